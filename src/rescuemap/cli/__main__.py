@@ -1,0 +1,5 @@
+import sys
+
+from rescuemap.cli import main
+
+sys.exit(main())
