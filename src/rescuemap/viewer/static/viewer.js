@@ -1,0 +1,746 @@
+// rescuemap map viewer: loads the maps served by rescuemap.viewer.server and draws them with three.js.
+// World frame REP 103: x forward, y left, z up; metres. The filter rules mirror rescuemap.viewer.view_state.
+import * as THREE from './three.min.js';
+
+const $ = (id) => document.getElementById(id);
+const T0 = performance.now();
+
+const state = {
+  scheme: 'four', accessible: false, pmin: 0, pmax: 1, boxOn: false, boxMode: 'inside',
+  box: [0, 0, 0, 0, 0, 0], view: 'iso', layout: 'overlay', robots: true, grid: true,
+};
+const layers = [];   // {meta, pos, prob, geom, points, group, shown, shownMean, shownStd}
+let meta = null;
+let renderer, scene, camera, controls, gridGroup, boxHelper, pickMarker;
+let picked = null;
+let renderQueued = false;
+let filterQueued = false;
+const api = { ready: false, error: null, timing: {}, frames: 0 };
+window.rescuemap = api;
+
+// ---------- loading ----------
+function setLoading(text, error = false) {
+  const el = $('loading');
+  el.textContent = text;
+  el.classList.toggle('error', error);
+  el.hidden = text === '';
+}
+
+async function fetchBinary(url, label) {
+  const res = await fetch(url);
+  if (!res.ok) throw new Error(`${url}: HTTP ${res.status}`);
+  const total = Number(res.headers.get('Content-Length')) || 0;
+  if (!res.body || !total) return new Uint8Array(await res.arrayBuffer()).buffer;
+  const buf = new Uint8Array(total);
+  const reader = res.body.getReader();
+  let got = 0;
+  let last = 0;
+  for (;;) {
+    const { done, value } = await reader.read();
+    if (done) break;
+    buf.set(value, got);
+    got += value.length;
+    if (performance.now() - last > 100) {
+      last = performance.now();
+      setLoading(`${label}: ${(got / 1e6).toFixed(1)} / ${(total / 1e6).toFixed(1)} MB`);
+    }
+  }
+  if (got !== total) throw new Error(`${url}: got ${got} of ${total} bytes`);
+  return buf.buffer;
+}
+
+function parseLayer(buffer, m) {
+  const head = new DataView(buffer, 0, 16);
+  const magic = String.fromCharCode(head.getUint8(0), head.getUint8(1), head.getUint8(2), head.getUint8(3));
+  if (magic !== 'RMV1') throw new Error(`layer ${m.index}: bad magic ${magic}`);
+  const count = head.getUint32(4, true);
+  if (count !== m.sent || buffer.byteLength !== 16 + count * 16) {
+    throw new Error(`layer ${m.index}: ${buffer.byteLength} bytes for ${count} points`);
+  }
+  return {
+    pos: new Float32Array(buffer, 16, count * 3),
+    prob: new Float32Array(buffer, 16 + count * 12, count),
+  };
+}
+
+// ---------- shader ----------
+const VERT = `
+attribute float prob;
+uniform float sizeM;
+uniform float pxPerUnit;
+uniform float minPx;
+varying float vProb;
+void main() {
+  vProb = prob;
+  vec4 mv = modelViewMatrix * vec4(position, 1.0);
+  gl_Position = projectionMatrix * mv;
+  gl_PointSize = clamp(sizeM * pxPerUnit / max(-mv.z, 1e-6), minPx, 96.0);
+}`;
+const FRAG = `
+uniform int scheme;
+uniform int accessible;
+uniform vec3 edges;
+uniform vec3 c0;
+uniform vec3 c1;
+uniform vec3 c2;
+uniform vec3 c3;
+uniform float greyOffset;
+uniform float greySpan;
+varying float vProb;
+void main() {
+  if (accessible == 1 && vProb < 0.5) {
+    vec2 d = gl_PointCoord - vec2(0.5);
+    if (dot(d, d) > 0.25) discard;
+  }
+  vec3 c;
+  if (scheme == 1) {
+    c = vec3((greyOffset + greySpan * vProb) / 255.0);
+  } else if (vProb < edges.x) { c = c0; } else if (vProb < edges.y) { c = c1; }
+  else if (vProb < edges.z) { c = c2; } else { c = c3; }
+  gl_FragColor = vec4(c, 1.0);
+}`;
+
+function rgb(c) { return new THREE.Vector3(c[0] / 255, c[1] / 255, c[2] / 255); }
+
+function makeMaterial(m) {
+  const col = meta.colours;
+  return new THREE.ShaderMaterial({
+    vertexShader: VERT,
+    fragmentShader: FRAG,
+    uniforms: {
+      sizeM: { value: m.resolution_m }, pxPerUnit: { value: 500 }, minPx: { value: 2 },
+      scheme: { value: 0 }, accessible: { value: 0 },
+      edges: { value: new THREE.Vector3(...col.band_edges) },
+      c0: { value: rgb(col.four_standard[0]) }, c1: { value: rgb(col.four_standard[1]) },
+      c2: { value: rgb(col.four_standard[2]) }, c3: { value: rgb(col.four_standard[3]) },
+      greyOffset: { value: col.grey_offset }, greySpan: { value: col.grey_span },
+    },
+  });
+}
+
+// ---------- scene ----------
+function unionBounds(which) {
+  const lo = [Infinity, Infinity, Infinity];
+  const hi = [-Infinity, -Infinity, -Infinity];
+  for (const L of which) {
+    if (L.meta.total === 0) continue;
+    for (let a = 0; a < 3; a++) {
+      lo[a] = Math.min(lo[a], L.meta.bounds_min[a]);
+      hi[a] = Math.max(hi[a], L.meta.bounds_max[a]);
+    }
+    for (const p of L.meta.positions) {
+      lo[0] = Math.min(lo[0], p.x); hi[0] = Math.max(hi[0], p.x);
+      lo[1] = Math.min(lo[1], p.y); hi[1] = Math.max(hi[1], p.y);
+      lo[2] = Math.min(lo[2], p.z); hi[2] = Math.max(hi[2], p.z);
+    }
+  }
+  if (!Number.isFinite(lo[0])) return { lo: [-1, -1, 0], hi: [1, 1, 1] };
+  return { lo, hi };
+}
+
+function textSprite(text) {
+  const c = document.createElement('canvas');
+  const ctx = c.getContext('2d');
+  ctx.font = 'bold 28px sans-serif';
+  const w = Math.ceil(ctx.measureText(text).width) + 16;
+  c.width = w; c.height = 40;
+  ctx.font = 'bold 28px sans-serif';
+  ctx.fillStyle = 'rgba(12,16,26,0.75)';
+  ctx.fillRect(0, 0, w, 40);
+  ctx.fillStyle = '#ffb347';
+  ctx.fillText(text, 8, 30);
+  const tex = new THREE.CanvasTexture(c);
+  tex.colorSpace = THREE.SRGBColorSpace;
+  const s = new THREE.Sprite(new THREE.SpriteMaterial({ map: tex, depthTest: false, sizeAttenuation: false }));
+  s.scale.set(0.035 * w / 40, 0.035, 1);
+  s.renderOrder = 10;
+  return s;
+}
+
+function robotAt(p, label) {
+  // The Mapper's body (about 0.44 x 0.38 x 0.18 m, SPEC 1) at a scan position, heading by yaw about +z.
+  const g = new THREE.Group();
+  g.position.set(p.x, p.y, p.z);
+  g.rotation.z = p.yaw;
+  const body = new THREE.LineSegments(
+    new THREE.EdgesGeometry(new THREE.BoxGeometry(0.44, 0.38, 0.18)),
+    new THREE.LineBasicMaterial({ color: 0xffb347 }));
+  g.add(body);
+  g.add(new THREE.ArrowHelper(new THREE.Vector3(1, 0, 0), new THREE.Vector3(0, 0, 0), 0.5, 0xffb347, 0.12, 0.08));
+  const ptz = new THREE.Mesh(new THREE.BoxGeometry(0.06, 0.06, 0.06), new THREE.MeshBasicMaterial({ color: 0xffe0a0 }));
+  ptz.position.set(0.30, 0, 0.145);
+  g.add(ptz);
+  const s = textSprite(label);
+  s.position.set(0, 0, 0.35);
+  g.add(s);
+  return g;
+}
+
+function buildGrid() {
+  const { lo, hi } = unionBounds(layers);
+  const g = new THREE.Group();
+  const half = Math.ceil(Math.max(hi[0] - lo[0], hi[1] - lo[1]) / 2) + 1;
+  const cx = Math.round((lo[0] + hi[0]) / 2);
+  const cy = Math.round((lo[1] + hi[1]) / 2);
+  const grid = new THREE.GridHelper(2 * half, 2 * half, 0x56627e, 0x3a4560);
+  grid.rotation.x = Math.PI / 2;  // GridHelper lies in x-z; ours lies in x-y (z up)
+  grid.position.set(cx, cy, 0);
+  g.add(grid);
+  g.add(new THREE.AxesHelper(1.0));
+  return g;
+}
+
+function setupLayer(m, data) {
+  const geom = new THREE.BufferGeometry();
+  geom.setAttribute('position', new THREE.BufferAttribute(data.pos, 3));
+  geom.setAttribute('prob', new THREE.BufferAttribute(data.prob, 1));
+  const index = new THREE.BufferAttribute(new Uint32Array(Math.max(1, m.sent)), 1);
+  index.setUsage(THREE.DynamicDrawUsage);
+  geom.setIndex(index);
+  const lo = m.bounds_min;
+  const hi = m.bounds_max;
+  geom.boundingBox = new THREE.Box3(new THREE.Vector3(...lo), new THREE.Vector3(...hi));
+  geom.boundingSphere = geom.boundingBox.getBoundingSphere(new THREE.Sphere());
+  geom.boundingSphere.radius += m.resolution_m;
+  const points = new THREE.Points(geom, makeMaterial(m));
+  points.frustumCulled = false;
+  const group = new THREE.Group();
+  group.add(points);
+  const robots = new THREE.Group();
+  m.positions.forEach((p) => robots.add(robotAt(p, p.name)));
+  group.add(robots);
+  scene.add(group);
+  const L = { meta: m, pos: data.pos, prob: data.prob, geom, points, group, robots, visible: true,
+    shown: 0, shownMean: NaN, shownStd: NaN };
+  layers.push(L);
+  return L;
+}
+
+// ---------- filters (mirror of rescuemap.viewer.view_state.visible_mask) ----------
+function refilter(L) {
+  const { pos, prob } = L;
+  const idx = L.geom.index.array;
+  const lo = state.pmin;
+  const hi = state.pmax;
+  const [x0, x1, y0, y1, z0, z1] = state.box;
+  const boxOn = state.boxOn;
+  const keepInside = state.boxMode === 'inside';
+  const n = prob.length;
+  let k = 0;
+  let s = 0;
+  let ss = 0;
+  for (let i = 0; i < n; i++) {
+    const p = prob[i];
+    if (!(p >= lo && p <= hi)) continue;
+    if (boxOn) {
+      const x = pos[3 * i];
+      const y = pos[3 * i + 1];
+      const z = pos[3 * i + 2];
+      const inside = x >= x0 && x <= x1 && y >= y0 && y <= y1 && z >= z0 && z <= z1;
+      if (inside !== keepInside) continue;
+    }
+    idx[k++] = i;
+    s += p;
+    ss += p * p;
+  }
+  L.shown = k;
+  L.shownMean = k ? s / k : NaN;
+  L.shownStd = k ? Math.sqrt(Math.max(0, ss / k - L.shownMean * L.shownMean)) : NaN;
+  const attr = L.geom.index;
+  attr.clearUpdateRanges();
+  attr.addUpdateRange(0, Math.max(1, k));
+  attr.needsUpdate = true;
+  L.geom.setDrawRange(0, k);
+}
+
+function applyFilters() {
+  filterQueued = false;
+  layers.forEach(refilter);
+  if (picked && !isShown(picked.layer, picked.index)) clearPick();
+  updateBoxHelper();
+  updateStatePanel();
+  requestRender();
+}
+
+function queueFilters() {
+  if (!filterQueued) {
+    filterQueued = true;
+    requestAnimationFrame(applyFilters);
+  }
+}
+
+function isShown(L, i) {
+  const idx = L.geom.index.array;
+  let a = 0;
+  let b = L.shown - 1;
+  while (a <= b) {  // indices are written in increasing order
+    const m = (a + b) >> 1;
+    if (idx[m] === i) return true;
+    if (idx[m] < i) a = m + 1; else b = m - 1;
+  }
+  return false;
+}
+
+function updateBoxHelper() {
+  boxHelper.visible = state.boxOn;
+  const [x0, x1, y0, y1, z0, z1] = state.box;
+  boxHelper.box.min.set(x0, y0, z0);
+  boxHelper.box.max.set(x1, y1, z1);
+}
+
+// ---------- styling ----------
+function applyStyle() {
+  const col = meta.colours;
+  const table = state.accessible ? col.four_accessible : col.four_standard;
+  for (const L of layers) {
+    const u = L.points.material.uniforms;
+    u.scheme.value = state.scheme === 'grey' ? 1 : 0;
+    u.accessible.value = state.accessible ? 1 : 0;
+    ['c0', 'c1', 'c2', 'c3'].forEach((k, i) => u[k].value.copy(rgb(table[i])));
+    const dec = L.meta.decimated ? Math.cbrt(L.meta.total / L.meta.sent) : 1;
+    u.sizeM.value = L.meta.resolution_m * dec * (state.accessible ? col.accessible_size_factor : 1);
+    u.minPx.value = state.accessible ? 4 : 2;
+    L.robots.visible = state.robots;
+  }
+  gridGroup.visible = state.grid;
+  updateLegend();
+  requestRender();
+}
+
+function updateLegend() {
+  const col = meta.colours;
+  const el = $('legend');
+  el.replaceChildren();
+  const add = (tag, cls, text) => {
+    const e = document.createElement(tag);
+    if (cls) e.className = cls;
+    if (text) e.textContent = text;
+    el.appendChild(e);
+    return e;
+  };
+  add('span', '', 'P(occupied):');
+  if (state.scheme === 'grey') {
+    const lo = col.grey_offset;
+    const hi = col.grey_offset + col.grey_span;
+    add('span', '', ' 0');
+    const r = add('span', 'ramp', '');
+    r.style.background = `linear-gradient(to right, rgb(${lo},${lo},${lo}), rgb(${hi},${hi},${hi}))`;
+    add('span', '', '1');
+  } else {
+    const table = state.accessible ? col.four_accessible : col.four_standard;
+    const e = col.band_edges;
+    const ranges = [`[0, ${e[0]})`, `[${e[0]}, ${e[1]})`, `[${e[1]}, ${e[2]})`, `[${e[2]}, 1]`];
+    table.forEach((c, i) => {
+      const sw = add('span', state.accessible && i < 2 ? 'swatch round' : 'swatch', '');
+      sw.style.background = `rgb(${c[0]},${c[1]},${c[2]})`;
+      add('span', '', ranges[i]);
+    });
+  }
+  add('span', 'dim', '   grid 1 m, axes x red y green z blue');
+}
+
+// ---------- camera ----------
+function fitView(name) {
+  const vis = layers.filter((L) => L.visible);
+  const { lo, hi } = unionBounds(vis.length ? vis : layers);
+  const c = new THREE.Vector3((lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, (lo[2] + hi[2]) / 2);
+  const r = Math.max(0.5, 0.5 * Math.hypot(hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]));
+  const aspect = Math.min(camera.aspect, 1);
+  const d = (1.1 * r) / Math.sin(THREE.MathUtils.degToRad(camera.fov / 2)) / Math.max(aspect, 0.5);
+  const dirs = {
+    iso: new THREE.Vector3(1, 1, 0.9),
+    top: new THREE.Vector3(-1e-3, 0, 1),
+    front: new THREE.Vector3(-1, 0, 0.15),
+    side: new THREE.Vector3(0, 1, 0.15),
+  };
+  const dir = (dirs[name] || dirs.iso).clone().normalize();
+  camera.position.copy(c).addScaledVector(dir, d);
+  camera.near = d / 1000;
+  camera.far = d * 20;
+  camera.updateProjectionMatrix();
+  controls.target.copy(c);
+  controls.update();
+  state.view = name;
+  $('view').value = name;
+  requestRender();
+}
+
+// ---------- rendering ----------
+function viewports() {
+  const w = renderer.domElement.clientWidth;
+  const h = renderer.domElement.clientHeight;
+  if (state.layout === 'beside' && layers.length === 2) {
+    const half = Math.floor(w / 2);
+    return [{ x: 0, w: half, h, layers: [layers[0]] }, { x: half, w: w - half, h, layers: [layers[1]] }];
+  }
+  return [{ x: 0, w, h, layers: layers.filter((L) => L.visible) }];
+}
+
+function render() {
+  renderQueued = false;
+  const h = renderer.domElement.clientHeight;
+  const pxPerUnit = h / (2 * Math.tan(THREE.MathUtils.degToRad(camera.fov / 2)));
+  renderer.setScissorTest(true);
+  for (const vp of viewports()) {
+    camera.aspect = vp.w / vp.h;
+    camera.updateProjectionMatrix();
+    for (const L of layers) {
+      L.group.visible = vp.layers.includes(L);
+      L.points.material.uniforms.pxPerUnit.value = pxPerUnit;
+    }
+    renderer.setViewport(vp.x, 0, vp.w, vp.h);
+    renderer.setScissor(vp.x, 0, vp.w, vp.h);
+    renderer.render(scene, camera);
+  }
+  api.frames += 1;
+}
+
+function requestRender() {
+  if (!renderQueued) {
+    renderQueued = true;
+    requestAnimationFrame(render);
+  }
+}
+
+function layoutChanged() {
+  const beside = state.layout === 'beside' && layers.length === 2;
+  $('divider').hidden = !beside;
+  const titles = $('titles');
+  titles.replaceChildren();
+  if (beside) {
+    layers.forEach((L, i) => {
+      const d = document.createElement('div');
+      d.textContent = `${L.meta.name} (${L.meta.method})`;
+      d.style.left = `${25 + 50 * i}%`;
+      titles.appendChild(d);
+    });
+  }
+  requestRender();
+}
+
+// ---------- picking ----------
+function pickAt(clientX, clientY) {
+  const rect = renderer.domElement.getBoundingClientRect();
+  const x = clientX - rect.left;
+  const y = clientY - rect.top;
+  const vp = viewports().find((v) => x >= v.x && x < v.x + v.w) || viewports()[0];
+  camera.aspect = vp.w / vp.h;
+  camera.updateProjectionMatrix();
+  const ndc = new THREE.Vector2(((x - vp.x) / vp.w) * 2 - 1, -(y / vp.h) * 2 + 1);
+  const ray = new THREE.Raycaster();
+  ray.setFromCamera(ndc, camera);
+  let best = null;
+  for (const L of vp.layers) {
+    if (L.shown === 0) continue;
+    // a voxel is hit when the ray passes within its drawn half-size (at least 3 px at its distance)
+    const dist = camera.position.distanceTo(controls.target);
+    const pxM = (2 * dist * Math.tan(THREE.MathUtils.degToRad(camera.fov / 2))) / vp.h;
+    ray.params.Points.threshold = Math.max(L.points.material.uniforms.sizeM.value / 2, 3 * pxM);
+    const hits = ray.intersectObject(L.points, false);
+    if (hits.length && (!best || hits[0].distance < best.distance)) best = { ...hits[0], layer: L };
+  }
+  if (best) setPick(best.layer, best.index); else clearPick();
+  requestRender();
+  return picked ? { layer: layers.indexOf(picked.layer), index: picked.index } : null;
+}
+
+function setPick(L, i) {
+  picked = { layer: L, index: i };
+  const s = L.meta.resolution_m;
+  pickMarker.scale.set(s * 1.6, s * 1.6, s * 1.6);
+  pickMarker.position.set(L.pos[3 * i], L.pos[3 * i + 1], L.pos[3 * i + 2]);
+  pickMarker.visible = true;
+  updateStatePanel();
+}
+
+function clearPick() {
+  picked = null;
+  pickMarker.visible = false;
+  updateStatePanel();
+}
+
+// ---------- panels ----------
+const fmtInt = (v) => v.toLocaleString('en-US');
+const fmtP = (v) => (v === null || Number.isNaN(v) ? '-' : v.toFixed(4));
+
+function updateStatePanel() {
+  const box = $('state-layers');
+  box.replaceChildren();
+  layers.forEach((L, i) => {
+    const m = L.meta;
+    const t = document.createElement('table');
+    t.className = 'layer';
+    t.id = `layer-${i}-state`;
+    const cap = t.createCaption();
+    cap.textContent = `${i + 1}. ${m.name}`;
+    const rows = [
+      ['voxels shown', `<span id="shown-${i}">${fmtInt(L.shown)}</span> / <span id="total-${i}">${fmtInt(m.total)}</span>`],
+      ['sent to page', `<span id="sent-${i}">${fmtInt(m.sent)}</span>${m.decimated ? ' (decimated)' : ''}`],
+      ['resolution', `<span id="res-${i}">${(m.resolution_m * 100).toFixed(1)}</span> cm`],
+      ['method', `<span id="method-${i}">${m.method}</span>`],
+      ['P min / max', `<span id="pmin-${i}">${fmtP(m.p.min)}</span> / <span id="pmax-${i}">${fmtP(m.p.max)}</span>`],
+      ['P mean ± std', `<span id="pmean-${i}">${fmtP(m.p.mean)}</span> ± <span id="pstd-${i}">${fmtP(m.p.std)}</span>`],
+      ['shown P mean ± std', `<span id="spmean-${i}">${fmtP(L.shownMean)}</span> ± <span id="spstd-${i}">${fmtP(L.shownStd)}</span>`],
+      ['P > 0.5 (occupied)', `<span id="occ-${i}">${fmtInt(m.occupied)}</span>`],
+      ['scan positions', `${m.positions.length}`],
+    ];
+    for (const [k, v] of rows) {
+      const tr = t.insertRow();
+      const th = document.createElement('th');
+      th.textContent = k;
+      tr.appendChild(th);
+      tr.insertCell().innerHTML = v;  // only numbers and the escaped method name go here
+    }
+    box.appendChild(t);
+  });
+  const p = $('picked');
+  if (picked) {
+    const L = picked.layer;
+    const i = picked.index;
+    const xyz = [0, 1, 2].map((a) => L.pos[3 * i + a].toFixed(3));
+    p.innerHTML = '';
+    p.append(`x, y, z = `);
+    const s = document.createElement('span');
+    s.id = 'picked-xyz';
+    s.textContent = xyz.join(', ');
+    p.append(s, ' m, P = ');
+    const q = document.createElement('span');
+    q.id = 'picked-p';
+    q.textContent = L.prob[i].toFixed(4);
+    p.append(q, ` (${L.meta.name})`);
+  } else {
+    p.textContent = 'none (click a point)';
+  }
+}
+
+function setBoxInputs() {
+  ['xmin', 'xmax', 'ymin', 'ymax', 'zmin', 'zmax'].forEach((k, i) => { $(`box-${k}`).value = state.box[i]; });
+}
+
+function boxWholeMap() {
+  const { lo, hi } = unionBounds(layers);
+  const r = Math.max(...layers.map((L) => L.meta.resolution_m)) / 2;
+  const round = (v) => Math.round(v * 1000) / 1000;
+  state.box = [round(lo[0] - r), round(hi[0] + r), round(lo[1] - r), round(hi[1] + r), round(lo[2] - r), round(hi[2] + r)];
+  setBoxInputs();
+}
+
+function syncControls() {
+  $('scheme').value = state.scheme;
+  $('accessible').checked = state.accessible;
+  $('pmin').value = state.pmin;
+  $('pmax').value = state.pmax;
+  $('pmin-out').textContent = state.pmin.toFixed(2);
+  $('pmax-out').textContent = state.pmax.toFixed(2);
+  $('box-on').checked = state.boxOn;
+  $('box-mode').value = state.boxMode;
+  $('layout').value = state.layout;
+  $('robots').checked = state.robots;
+  $('grid').checked = state.grid;
+  $('view').value = state.view;
+  setBoxInputs();
+}
+
+function toggleHelp(show) {
+  const h = $('help');
+  h.hidden = show === undefined ? !h.hidden : !show;
+}
+
+function screenshot() {
+  render();
+  const url = renderer.domElement.toDataURL('image/png');
+  const a = document.createElement('a');
+  a.href = url;
+  a.download = `rescuemap-${layers.map((L) => L.meta.name).join('-')}.png`;
+  document.body.appendChild(a);
+  a.click();
+  a.remove();
+  return url.length;
+}
+
+function wireControls() {
+  $('scheme').addEventListener('change', (e) => { state.scheme = e.target.value; applyStyle(); });
+  $('accessible').addEventListener('change', (e) => { state.accessible = e.target.checked; applyStyle(); });
+  const prange = (e) => {
+    let lo = parseFloat($('pmin').value);
+    let hi = parseFloat($('pmax').value);
+    if (lo > hi) {  // the moved thumb pushes the other one
+      if (e.target.id === 'pmin') hi = lo; else lo = hi;
+      $('pmin').value = lo;
+      $('pmax').value = hi;
+    }
+    state.pmin = lo;
+    state.pmax = hi;
+    $('pmin-out').textContent = lo.toFixed(2);
+    $('pmax-out').textContent = hi.toFixed(2);
+    queueFilters();
+  };
+  $('pmin').addEventListener('input', prange);
+  $('pmax').addEventListener('input', prange);
+  $('box-on').addEventListener('change', (e) => { state.boxOn = e.target.checked; queueFilters(); });
+  $('box-mode').addEventListener('change', (e) => { state.boxMode = e.target.value; queueFilters(); });
+  ['xmin', 'xmax', 'ymin', 'ymax', 'zmin', 'zmax'].forEach((k, i) => {
+    $(`box-${k}`).addEventListener('input', (e) => {
+      const v = parseFloat(e.target.value);
+      if (Number.isFinite(v)) { state.box[i] = v; queueFilters(); }
+    });
+  });
+  $('box-reset').addEventListener('click', () => { boxWholeMap(); queueFilters(); });
+  $('layout').addEventListener('change', (e) => { state.layout = e.target.value; layoutChanged(); });
+  $('robots').addEventListener('change', (e) => { state.robots = e.target.checked; applyStyle(); });
+  $('grid').addEventListener('change', (e) => { state.grid = e.target.checked; applyStyle(); });
+  $('view').addEventListener('change', (e) => fitView(e.target.value));
+  $('reset-view').addEventListener('click', () => fitView(state.view));
+  $('screenshot').addEventListener('click', screenshot);
+  $('help-btn').addEventListener('click', () => toggleHelp());
+  $('help-close').addEventListener('click', () => toggleHelp(false));
+  $('help').addEventListener('click', (e) => { if (e.target.id === 'help') toggleHelp(false); });
+
+  window.addEventListener('keydown', (e) => {
+    const t = e.target;
+    if (t && (t.tagName === 'SELECT' || (t.tagName === 'INPUT' && t.type === 'number'))) return;
+    if (e.ctrlKey || e.metaKey || e.altKey) return;
+    const k = e.key;
+    const views = { 1: 'iso', 2: 'top', 3: 'front', 4: 'side' };
+    if (k === 'h' || k === '?') toggleHelp();
+    else if (k === 'Escape') toggleHelp(false);
+    else if (k === 'c') { state.scheme = state.scheme === 'four' ? 'grey' : 'four'; syncControls(); applyStyle(); }
+    else if (k === 'a') { state.accessible = !state.accessible; syncControls(); applyStyle(); }
+    else if (k === 'w') { state.boxOn = !state.boxOn; syncControls(); queueFilters(); }
+    else if (k === 'i') { state.boxMode = state.boxMode === 'inside' ? 'outside' : 'inside'; syncControls(); queueFilters(); }
+    else if (k === 's') { $('state').hidden = !$('state').hidden; }
+    else if (k === 'r') fitView(state.view);
+    else if (views[k]) fitView(views[k]);
+    else if (k === 'l') { state.layout = state.layout === 'overlay' ? 'beside' : 'overlay'; syncControls(); layoutChanged(); }
+    else if (k === 'b') { state.robots = !state.robots; syncControls(); applyStyle(); }
+    else if (k === 'g') { state.grid = !state.grid; syncControls(); applyStyle(); }
+    else if (k === 'p') screenshot();
+    else return;
+    e.preventDefault();
+  });
+
+  let down = null;
+  renderer.domElement.addEventListener('pointerdown', (e) => { down = { x: e.clientX, y: e.clientY, b: e.button }; });
+  renderer.domElement.addEventListener('pointerup', (e) => {
+    if (down && down.b === 0 && Math.hypot(e.clientX - down.x, e.clientY - down.y) < 4) pickAt(e.clientX, e.clientY);
+    down = null;
+  });
+  window.addEventListener('resize', () => {
+    renderer.setSize(window.innerWidth, window.innerHeight, false);
+    requestRender();
+  });
+}
+
+function layerToggles() {
+  const box = $('layer-toggles');
+  layers.forEach((L, i) => {
+    const lab = document.createElement('label');
+    const cb = document.createElement('input');
+    cb.type = 'checkbox';
+    cb.checked = true;
+    cb.id = `layer-${i}-on`;
+    cb.addEventListener('change', () => { L.visible = cb.checked; requestRender(); });
+    lab.append(cb, ` ${i + 1}. ${L.meta.name} (${L.meta.method})`);
+    box.appendChild(lab);
+  });
+  $('layout').disabled = layers.length < 2;
+}
+
+// ---------- URL parameters (rescuemap.viewer.view_state.ViewState.to_query) ----------
+function readParams() {
+  const d = meta.defaults;
+  const q = new URLSearchParams(window.location.search);
+  const num = (k, v) => (q.has(k) && Number.isFinite(parseFloat(q.get(k))) ? parseFloat(q.get(k)) : v);
+  const pick = (k, allowed, v) => (q.has(k) && allowed.includes(q.get(k)) ? q.get(k) : v);
+  state.scheme = pick('scheme', ['four', 'grey'], d.scheme);
+  state.accessible = q.has('accessible') ? q.get('accessible') === '1' : d.accessible;
+  state.pmin = Math.min(1, Math.max(0, num('pmin', d.pmin)));
+  state.pmax = Math.min(1, Math.max(state.pmin, num('pmax', d.pmax)));
+  state.view = pick('view', ['iso', 'top', 'front', 'side'], d.view);
+  state.layout = pick('layout', ['overlay', 'beside'], d.layout);
+  state.boxMode = pick('boxmode', ['inside', 'outside'], d.boxmode);
+  const box = q.has('box') ? q.get('box').split(',').map(parseFloat) : d.box;
+  if (box && box.length === 6 && box.every(Number.isFinite)) { state.box = box; state.boxOn = true; }
+  else boxWholeMap();
+  if (q.get('panels') === '0') document.body.classList.add('no-panels');
+  if (q.get('legend') === '0') $('legend').hidden = true;
+}
+
+// ---------- start ----------
+async function main() {
+  const canvas = $('canvas');
+  renderer = new THREE.WebGLRenderer({ canvas, antialias: false, preserveDrawingBuffer: true });
+  renderer.setPixelRatio(1);
+  renderer.setSize(window.innerWidth, window.innerHeight, false);
+  scene = new THREE.Scene();
+  camera = new THREE.PerspectiveCamera(50, window.innerWidth / window.innerHeight, 0.01, 1000);
+  camera.up.set(0, 0, 1);
+  controls = new THREE.OrbitControls(camera, canvas);
+  controls.listenToKeyEvents(window);
+  controls.addEventListener('change', requestRender);
+
+  setLoading('Loading the map description…');
+  const res = await fetch('/api/meta.json');
+  if (!res.ok) throw new Error(`/api/meta.json: HTTP ${res.status}`);
+  meta = await res.json();
+  const bg = meta.colours.background;
+  scene.background = new THREE.Color().setRGB(bg[0] / 255, bg[1] / 255, bg[2] / 255, THREE.SRGBColorSpace);
+  api.timing.meta_ms = performance.now() - T0;
+  for (const m of meta.layers) {
+    const label = `map ${m.index + 1}/${meta.layers.length} (${m.name})`;
+    setLoading(`${label}…`);
+    const buf = await fetchBinary(`/api/layer/${m.index}.bin`, label);
+    setupLayer(m, parseLayer(buf, m));
+  }
+  api.timing.load_ms = performance.now() - T0;
+  gridGroup = buildGrid();
+  scene.add(gridGroup);
+  boxHelper = new THREE.Box3Helper(new THREE.Box3(), 0xffffff);
+  scene.add(boxHelper);
+  pickMarker = new THREE.LineSegments(new THREE.EdgesGeometry(new THREE.BoxGeometry(1, 1, 1)),
+    new THREE.LineBasicMaterial({ color: 0xff00ff, depthTest: false }));
+  pickMarker.visible = false;
+  pickMarker.renderOrder = 20;
+  scene.add(pickMarker);
+
+  readParams();
+  layerToggles();
+  syncControls();
+  wireControls();
+  $('budget-note').textContent = `Point budget ${fmtInt(meta.budget)} per map; above it: ${meta.decimation}.`;
+  layers.forEach(refilter);
+  updateBoxHelper();
+  applyStyle();
+  layoutChanged();
+  fitView(state.view);
+  updateStatePanel();
+  render();
+  // wait until the frame is really drawn (readPixels blocks until the GPU, or SwiftShader, is done)
+  const gl = renderer.getContext();
+  gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, new Uint8Array(4));
+  api.timing.first_frame_ms = performance.now() - T0;
+  setLoading('');
+  api.ready = true;
+  document.body.dataset.ready = '1';
+}
+
+// automation hooks (tests, snapshots): read-only views of what is drawn, and the picking used by a click
+api.shown = (i) => layers[i].shown;
+api.project = (i, j) => {
+  // client pixel coordinates of sent point j of layer i in the current view
+  const L = layers[i];
+  const vp = viewports().find((v) => v.layers.includes(L)) || viewports()[0];
+  camera.aspect = vp.w / vp.h;
+  camera.updateProjectionMatrix();
+  const v = new THREE.Vector3(L.pos[3 * j], L.pos[3 * j + 1], L.pos[3 * j + 2]).project(camera);
+  const rect = renderer.domElement.getBoundingClientRect();
+  return [rect.left + vp.x + ((v.x + 1) / 2) * vp.w, rect.top + ((1 - v.y) / 2) * vp.h];
+};
+api.pickAt = (x, y) => pickAt(x, y);
+api.state = () => JSON.parse(JSON.stringify(state));
+
+main().catch((err) => {
+  api.error = String(err && err.message ? err.message : err);
+  setLoading(`Could not open the map: ${api.error}`, true);
+  document.body.dataset.ready = 'error';
+});

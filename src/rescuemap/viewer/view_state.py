@@ -1,0 +1,104 @@
+"""What the page is asked to show, and the Python mirror of its two filters.
+
+A :class:`ViewState` is the page's setting: colour scheme, accessibility, the probability filter
+``[p_min, p_max]`` (inclusive), the window function (an axis-aligned box in ``world``, metres, that
+either keeps only what lies inside, ``box_mode="inside"``, or hides it, ``"outside"``), the camera view,
+the layout of two maps and whether the panels are drawn. It travels to the page as URL query parameters
+(:meth:`ViewState.to_query`), so a snapshot and a person's browser show the same thing.
+
+:func:`visible_mask` is the rule the page applies to each point, written the same way (float32 values of
+the wire form, compared in double precision, all bounds inclusive), so counts computed here equal the page's.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from urllib.parse import urlencode
+
+import numpy as np
+from numpy.typing import NDArray
+
+from rescuemap.config import check_choice, check_finite, check_range
+from rescuemap.errors import ConfigError
+from rescuemap.viewer.colours import SCHEMES
+
+__all__ = ["BOX_MODES", "LAYOUTS", "VIEWS", "ViewState", "visible_mask"]
+
+#: Named camera views: an isometric view from +x +y above, straight down, from -x (front), from +y (side).
+VIEWS = ("iso", "top", "front", "side")
+LAYOUTS = ("overlay", "beside")
+BOX_MODES = ("inside", "outside")
+
+
+@dataclass(frozen=True)
+class ViewState:
+    """A setting of the page; ``box`` is ``(x_min, x_max, y_min, y_max, z_min, z_max)`` metres or ``None``."""
+
+    scheme: str = "four"
+    accessible: bool = False
+    p_min: float = 0.0
+    p_max: float = 1.0
+    box: tuple[float, float, float, float, float, float] | None = None
+    box_mode: str = "inside"
+    view: str = "iso"
+    layout: str = "overlay"
+    panels: bool = True
+
+    def __post_init__(self) -> None:
+        check_choice("scheme", self.scheme, SCHEMES)
+        check_choice("view", self.view, VIEWS)
+        check_choice("layout", self.layout, LAYOUTS)
+        check_choice("box_mode", self.box_mode, BOX_MODES)
+        lo = check_range("p_min", self.p_min, 0.0, 1.0)
+        hi = check_range("p_max", self.p_max, 0.0, 1.0)
+        if lo > hi:
+            raise ConfigError(f"p_min ({lo}) must not exceed p_max ({hi})")
+        object.__setattr__(self, "p_min", lo)
+        object.__setattr__(self, "p_max", hi)
+        if self.box is not None:
+            if len(self.box) != 6:
+                raise ConfigError(
+                    f"box must have 6 numbers (x_min x_max y_min y_max z_min z_max), got {self.box!r}"
+                )
+            b = tuple(check_finite(f"box[{i}]", v) for i, v in enumerate(self.box))
+            for axis, (a, c) in zip("xyz", (b[0:2], b[2:4], b[4:6]), strict=True):
+                if a > c:
+                    raise ConfigError(f"box {axis}_min ({a}) must not exceed {axis}_max ({c})")
+            object.__setattr__(self, "box", b)
+
+    def to_query(self) -> str:
+        """URL query string (without ``?``) that sets the page to this state."""
+        q: dict[str, str] = {
+            "scheme": self.scheme,
+            "accessible": "1" if self.accessible else "0",
+            "pmin": repr(self.p_min),
+            "pmax": repr(self.p_max),
+            "view": self.view,
+            "layout": self.layout,
+            "panels": "1" if self.panels else "0",
+        }
+        if self.box is not None:
+            q["box"] = ",".join(repr(v) for v in self.box)
+            q["boxmode"] = self.box_mode
+        return urlencode(q)
+
+
+def visible_mask(
+    positions: NDArray[np.float32], probabilities: NDArray[np.float32], state: ViewState
+) -> NDArray[np.bool_]:
+    """Which of the sent points (m,) the page draws: positions (m, 3) float32 metres in ``world``, P (m,)."""
+    p = np.asarray(probabilities, dtype=np.float32).astype(np.float64)
+    keep = (p >= state.p_min) & (p <= state.p_max)
+    if state.box is not None:
+        x = np.asarray(positions, dtype=np.float32).astype(np.float64)
+        b = state.box
+        inside = (
+            (x[:, 0] >= b[0])
+            & (x[:, 0] <= b[1])
+            & (x[:, 1] >= b[2])
+            & (x[:, 1] <= b[3])
+            & (x[:, 2] >= b[4])
+            & (x[:, 2] <= b[5])
+        )
+        keep &= inside if state.box_mode == "inside" else ~inside
+    return keep
