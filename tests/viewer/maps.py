@@ -1,13 +1,14 @@
 """The synthetic test map of the viewer tests: a floor, a wall, a crate and four probe voxels, one per band.
 
 Resolution 0.1 m, frame ``world``. Every probability follows a formula, so the expected counts and colours are
-computed from the same arrays in the tests. The probe voxels float at z = 1.55 m, above everything else, so
-that the top view sees each of them unoccluded.
+computed from the same arrays in the tests. The probe voxels float at z = 1.55 m beside the floor
+(y = -0.45 m), so that the top view sees each of them over the background.
 """
 
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 
@@ -27,7 +28,7 @@ POSITIONS = (
 )
 
 
-def test_arrays() -> tuple[np.ndarray, np.ndarray]:
+def sample_arrays() -> tuple[np.ndarray, np.ndarray]:
     """Centres (n, 3) metres and P (n,) of the test map (n = 600 + 200 + 64 + 4 = 868)."""
     i, j = np.meshgrid(np.arange(30), np.arange(20), indexing="ij")
     floor = np.stack([(i + 0.5) * RES, (j + 0.5) * RES, np.full(i.shape, 0.05)], axis=-1).reshape(-1, 3)
@@ -45,14 +46,26 @@ def test_arrays() -> tuple[np.ndarray, np.ndarray]:
     return centers, probs
 
 
-def test_layer(name: str = "test", method: str = "bayes") -> MapLayer:
+def sample_layer(name: str = "test", method: str = "bayes") -> MapLayer:
     """The test map as a viewer layer."""
-    c, p = test_arrays()
+    c, p = sample_arrays()
     return MapLayer(c, p, RES, method, name, POSITIONS)
 
 
 def noisy_layer() -> MapLayer:
     """A second map for two-map tests: the test map with P moved by a fixed pattern, clipped to [0, 1]."""
-    c, p = test_arrays()
+    c, p = sample_arrays()
     q = np.clip(p + 0.15 * np.sin(np.arange(p.size)), 0.0, 1.0)
     return MapLayer(c, q, RES, "dumb", "noisy", POSITIONS)
+
+
+def save_as_map(layer: MapLayer, path: Path) -> Path:
+    """Write ``layer`` as a real map file of the map store (dumb fusion: a new voxel takes its value)."""
+    from rescuemap.grid import indices_of, pack_keys
+    from rescuemap.voxelmap import VoxelMap
+
+    m = VoxelMap(
+        layer.resolution_m, "dumb", metadata={"robot_positions": [p.to_json() for p in layer.positions]}
+    )
+    m.update_voxels(pack_keys(indices_of(layer.centers, layer.resolution_m)), layer.probabilities)
+    return m.save(path)

@@ -109,8 +109,8 @@ class MapLayer:
     positions: tuple[RobotPosition, ...] = field(default_factory=tuple)
 
     def __post_init__(self) -> None:
-        c = np.ascontiguousarray(self.centers, dtype=np.float64)
-        p = np.ascontiguousarray(self.probabilities, dtype=np.float64).reshape(-1)
+        c = np.array(self.centers, dtype=np.float64, order="C", copy=True)  # ours: made read-only below
+        p = np.array(self.probabilities, dtype=np.float64, copy=True).reshape(-1)
         if c.ndim != 2 or c.shape[1] != 3:
             raise ConfigError(f"layer {self.name!r}: centers must have shape (n, 3), got {c.shape}")
         if c.shape[0] != p.shape[0]:

@@ -1,0 +1,49 @@
+"""Fixtures of the viewer tests: a served test map and one headless Chromium shared by a test module."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from rescuemap.viewer import ViewerServer
+from rescuemap.viewer.browser import headless_page
+
+from .maps import noisy_layer, sample_layer
+
+WIDTH, HEIGHT = 1000, 700
+
+
+@pytest.fixture(scope="module")
+def private_home(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
+    """HOME, XDG_CONFIG_HOME, XDG_CACHE_HOME and MPLCONFIGDIR pointed at a temporary folder."""
+    home = tmp_path_factory.mktemp("home")
+    with pytest.MonkeyPatch.context() as mp:
+        for key, sub in (("HOME", ""), ("XDG_CONFIG_HOME", "config"), ("XDG_CACHE_HOME", "cache"),
+                         ("MPLCONFIGDIR", "mpl")):  # fmt: skip
+            (home / sub).mkdir(exist_ok=True)
+            mp.setenv(key, str(home / sub))
+        yield home
+
+
+@pytest.fixture(scope="module")
+def server() -> Iterator[ViewerServer]:
+    """The test map served on an ephemeral port of 127.0.0.1."""
+    with ViewerServer([sample_layer()]) as s:
+        yield s
+
+
+@pytest.fixture(scope="module")
+def server2() -> Iterator[ViewerServer]:
+    """The test map and a noisy copy, served together."""
+    with ViewerServer([sample_layer(), noisy_layer()]) as s:
+        yield s
+
+
+@pytest.fixture(scope="module")
+def browser_page(private_home: Path) -> Iterator[Any]:
+    """A Playwright page in headless Chromium, WIDTH x HEIGHT pixels."""
+    with headless_page(WIDTH, HEIGHT) as page:
+        yield page
