@@ -17,7 +17,8 @@ Syntax, one statement a line:
     examples, a variable is **allocated on first use**, one word of initial value 0).
 
 Literals: decimal or ``0x`` hexadecimal integers (``-3``, ``0x10``), and Q16.16 reals with a ``q`` suffix
-(``0.98q`` is ``round(0.98 * 65536)``). A literal operand is placed in a read-only constant pool in data memory
+(``0.98q`` is ``round(0.98 * 65536)``), and sums of
+them and of ``.const`` names (``CAP+2``). A literal operand is placed in a read-only constant pool in data memory
 (one word per distinct value), so that every operand is a data address as in the thesis's machine; writing to
 a literal is an error.
 
@@ -42,6 +43,7 @@ __all__ = ["Program", "assemble"]
 
 _NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_.]*$")
 _INT = re.compile(r"[+-]?(0x[0-9A-Fa-f]+|[0-9]+)$")
+_SUM = re.compile(r"(?<=[0-9A-Za-z_.])(?<![0-9][eE])([+-])")
 _QREAL = re.compile(r"[+-]?([0-9]+\.?[0-9]*|\.[0-9]+)([eE][+-]?[0-9]+)?q$")
 
 
@@ -124,7 +126,30 @@ def _strip(raw: str) -> str:
 
 
 def _literal(st: _State, token: str, line: int) -> int | None:
-    """Value of a literal or constant token, or None if it is a name of something else."""
+    """Value of a literal, a constant, or a sum of them (``CAP+2``), or None for any other name."""
+    parts = _SUM.split(token)
+    if len(parts) > 1 and parts[0]:
+        total = 0
+        sign = 1
+        for part in parts:
+            if part in ("+", "-"):
+                sign = 1 if part == "+" else -1
+                continue
+            v = _literal(st, part, line)
+            if v is None:
+                raise st.err(line, f"{part!r} in {token!r} is not a number or a .const")
+            total += sign * v
+        return _check32(st, token, total, line)
+    return _term(st, token, line)
+
+
+def _check32(st: _State, token: str, value: int, line: int) -> int:
+    if not (INT32_MIN <= value <= INT32_MAX):
+        raise st.err(line, f"literal {token} does not fit a 32-bit word")
+    return value
+
+
+def _term(st: _State, token: str, line: int) -> int | None:
     if _INT.match(token):
         value = int(token, 0)
     elif _QREAL.match(token):
@@ -133,9 +158,7 @@ def _literal(st: _State, token: str, line: int) -> int | None:
         return st.consts[token]
     else:
         return None
-    if not (INT32_MIN <= value <= INT32_MAX):
-        raise st.err(line, f"literal {token} does not fit a 32-bit word")
-    return value
+    return _check32(st, token, value, line)
 
 
 def _value(st: _State, token: str, line: int) -> int:

@@ -1,0 +1,813 @@
+; ===========================================================================================================
+; rescuemap embedded mapping kernel, for the emulated 32-bit integer-only CPU (thesis 3.5; SPEC §7).
+;
+; One reading in, the map store updated: the sonar's cone or the IR's line is built voxel by voxel in fixed
+; point, each voxel gets its P(occupied) from the three-region model (SPEC §3), and is fused into the point
+; store with the Bayesian update of formula 4. The desktop kernel it mirrors is rescuemap.sensor_model.
+;
+; Entry points (the host writes the peripherals first, then calls one of them):
+;   store_init      once, before the first reading: empties the point store.
+;   sonar_reading   reads `sonar`, the pose and the PTZ angles; updates the store with the cone.
+;   ir_reading      reads `ir`, the pose and the PTZ angles; updates the store with the line.
+;
+; NUMBERS. Every word is a 32-bit integer. Reals are Q16.16: x is held as round(x * 65536) (literal `0.5q`).
+;   * The pose peripherals are Q16.16 metres and radians; the transform works in metres.
+;   * The cone and the line work in VOXEL UNITS: a length in metres times INVRES (= 1/resolution, a Q16.16
+;     constant; exact for 0.02 m and 0.01 m). Voxel (i, j, k) has its centre at (i + 0.5, j + 0.5, k + 0.5)
+;     exactly, so the grid never drifts; a voxel unit is 2^-16 voxel precise (1.5e-7 m at 0.01 m).
+;   * Probabilities are Q16.16 (1.0 = 65536). Stored ones are saturated to [PMIN, PMAX] = [2^-16, 1 - 2^-16]
+;     so that formula 4 never divides by zero and a voxel never sticks at exactly 0 or 1.
+;   * Rounding: mulq/divq/sqrtq/hyp/trig round to nearest (see isa.py); shr floors; the half of the two model
+;     terms is rounded ((s + 1) >> 1). Saturation: mulq, divq, hyp, trig saturate to 32 bits.
+;
+; THE POINT STORE (thesis 3.6.3: an indexed, ordered, two-way linked list in arrays, searched by binary
+; search). Slots 0 and 1 are the head and tail sentinels (keys -1 and 2^31 - 1); a point lives in a slot
+;   st_key[s]  its voxel key, (i + 1024) << 20 | (j + 1024) << 9 | (k + 256): i, j in [-1024, 1023],
+;              k in [-256, 254]; keys sort like (i, j, k), the desktop's order
+;   st_p[s]    its P(occupied), Q16.16
+;   st_next[s], st_prev[s]   the two-way list in ascending key order
+;   st_idx[m]  the index: slots in key order, for the binary search (rebuilt after a reading that inserted)
+; so 5 words a point. New points go to the next free slot and are linked in place (O(1)); a search is a
+; short walk along the list from a cursor, or a binary search of the index then a walk.
+;
+; FUNCTION NAMES carry the cost category the report uses: xf_ transform, cone_ / line_ geometry and model,
+; srch_ search, upd_ update (formula 4 and insertion), idx_ index upkeep, rd_ reading setup.
+; ===========================================================================================================
+.strict
+
+; ---- parameters (the host may override any .const with assemble(defines=...)) ----
+.const CAP 65536            ; store capacity in points
+.const INVRES 50q           ; 1 / resolution (1/m), Q16.16: 50 for 0.02 m
+.const RMAX 5q              ; R, max range (m)
+.const EMAX 0.05q           ; E(R), the error at max range (m); E(d) = EMAX * d / RMAX
+.const COTB 22.9q           ; cot(beta), beta = half the beam angle (host sets it from the sensor spec)
+.const INVB 22.9q           ; 1 / beta (1/rad)
+.const TANB 0.0437q         ; tan(beta)
+.const MAXOCC 0.98q         ; cap of Region I (Murphy's 0.98)
+.const PRIOR 0.98q          ; P_-1 of a voxel never seen (the thesis: max_occupied)
+.const PTZX 0.30q           ; PTZ origin in base_link (m)
+.const PTZY 0q
+.const PTZZ 0.145q
+.const SONAR_MX 0.06q       ; sonar origin in ptz_tilt (m); it looks along +x
+.const SONAR_MZ 0.01q
+.const IR_MX 0.06q          ; IR origin in ptz_tilt (m)
+.const IR_MZ -0.01q
+.const ONE 65536
+.const HALF 32768
+.const PMIN 1
+.const PMAX 65535
+.const BIG 2147483647
+.const QSH 2                ; lengths / 2^QSH voxels in the column quadratic (host: 2 up to 0.01 m)
+.const TCAP 1073741824      ; cap of a line's t_delta (16384 voxels): keeps t_max + t_delta inside 32 bits
+
+; ---- the point store ----
+.space st_key CAP+2
+.space st_p CAP+2
+.space st_next CAP+2
+.space st_prev CAP+2
+.space st_idx CAP
+.var st_n nidx cur dirty st_full st_range captot
+.var KEYB PB NXB PVB IDXB
+
+; ---- transform ----
+.var sr cr sp cp syw cyw spa cpa st ct
+.var r00 r01 r02 r10 r11 r12 r20 r21 r22
+.var v0 v1 v2 o0 o1 o2 t1 t2 t3 m mx mz
+.var sx sy sz dx dy dz
+
+; ---- reading ----
+.var A E tol L ALO RV LEN
+; ---- cone ----
+.var rho ex ey ilo ihi jlo jhi i j wx wy h hq Lq T0 K1 K2 c3 A2 c2 bh hn2 qx qy nt D sD lo hi u1 u2 hs
+.var tt k0 k1 colkey key key1 u uc kc r xp c1 cc2 rr al tr ta s p
+; ---- line ----
+.var cx cy cz stx sty stz tmx tmy tmz tdx tdy tdz t0 tnext t1p rlo
+; ---- store access ----
+.var target pnew pold post num q1 q2 den ns ck nx nk fslot fk lo2 hi2 gap mid ms mk pos t
+
+; ===========================================================================================================
+; store_init: empty store = head (slot 0, key -1) <-> tail (slot 1, key 2^31 - 1).
+store_init:
+    ma st_key KEYB
+    ma st_p PB
+    ma st_next NXB
+    ma st_prev PVB
+    ma st_idx IDXB
+    vm -1 KEYB              ; st_key[0] = -1
+    add KEYB 1 t
+    vm BIG t                ; st_key[1] = 2^31 - 1
+    add NXB 0 t
+    vm 1 t                  ; st_next[0] = 1
+    add PVB 1 t
+    vm 0 t                  ; st_prev[1] = 0
+    add NXB 1 t
+    vm 1 t                  ; st_next[1] = 1 (the tail points to itself)
+    mov st_n 2
+    mov nidx 0
+    mov cur 0
+    mov dirty 0
+    mov st_full 0
+    mov st_range 0
+    add CAP 2 captot
+    ret
+
+; ===========================================================================================================
+; Entry points.
+sonar_reading:
+    mov mx SONAR_MX
+    mov mz SONAR_MZ
+    call xf_transform
+    mov A sonar
+    call rd_cone
+    call cone_build
+    ift dirty idx_rebuild
+    ret
+
+ir_reading:
+    mov mx IR_MX
+    mov mz IR_MZ
+    call xf_transform
+    mov A ir
+    call rd_line
+    call line_build
+    ift dirty idx_rebuild
+    ret
+
+; ===========================================================================================================
+; xf_transform: sensor origin (sx, sy, sz) in voxel units and unit axis (dx, dy, dz) in world.
+;   R_base = Rz(yaw) Ry(pitch) Rx(roll) (syw/cyw: sine/cosine of yaw, sp/cp pitch, sr/cr roll); R_pt = Rz(pan) Ry(tilt);
+;   d = R_base (R_pt e_x);  s = pose + R_base (ptz + R_pt (mx, 0, mz))   (rescuemap.frames.sensor2world)
+xf_transform:
+    sin pose_roll sr
+    cos pose_roll cr
+    sin pose_pitch sp
+    cos pose_pitch cp
+    sin pose_yaw syw
+    cos pose_yaw cyw
+    mulq cyw cp r00          ; r00 = cyw cp
+    mulq cyw sp t1           ; t1 = cyw sp
+    mulq t1 sr t2
+    mulq syw cr t3
+    sub t2 t3 r01           ; r01 = cyw sp sr - syw cr
+    mulq t1 cr t2
+    mulq syw sr t3
+    add t2 t3 r02           ; r02 = cyw sp cr + syw sr
+    mulq syw cp r10          ; r10 = syw cp
+    mulq syw sp t1           ; t1 = syw sp
+    mulq t1 sr t2
+    mulq cyw cr t3
+    add t2 t3 r11           ; r11 = syw sp sr + cyw cr
+    mulq t1 cr t2
+    mulq cyw sr t3
+    sub t2 t3 r12           ; r12 = syw sp cr - cyw sr
+    neg sp r20              ; r20 = -sp
+    mulq cp sr r21          ; r21 = cp sr
+    mulq cp cr r22          ; r22 = cp cr
+    sin pan spa
+    cos pan cpa
+    sin tilt st
+    cos tilt ct
+    mulq cpa ct v0          ; R_pt e_x = (cpa ct, spa ct, -st)
+    mulq spa ct v1
+    neg st v2
+    call xf_matvec
+    mov dx o0
+    mov dy o1
+    mov dz o2
+    mulq ct mx t1           ; R_pt (mx, 0, mz) = (cpa m, spa m, ct mz - st mx), m = ct mx + st mz
+    mulq st mz t2
+    add t1 t2 m
+    mulq cpa m t1
+    add PTZX t1 v0
+    mulq spa m t1
+    add PTZY t1 v1
+    mulq ct mz t1
+    mulq st mx t2
+    sub t1 t2 t3
+    add PTZZ t3 v2
+    call xf_matvec
+    add pose_x o0 sx        ; metres ...
+    add pose_y o1 sy
+    add pose_z o2 sz
+    mulq sx INVRES sx       ; ... to voxel units
+    mulq sy INVRES sy
+    mulq sz INVRES sz
+    ret
+
+; xf_matvec: (o0, o1, o2) = R_base (v0, v1, v2).
+xf_matvec:
+    mulq r00 v0 t1
+    mulq r01 v1 t2
+    add t1 t2 t1
+    mulq r02 v2 t2
+    add t1 t2 o0
+    mulq r10 v0 t1
+    mulq r11 v1 t2
+    add t1 t2 t1
+    mulq r12 v2 t2
+    add t1 t2 o1
+    mulq r20 v0 t1
+    mulq r21 v1 t2
+    add t1 t2 t1
+    mulq r22 v2 t2
+    add t1 t2 o2
+    ret
+
+; ===========================================================================================================
+; rd_cone / rd_line: the reading A (metres) -> voxel units; the bands of the model.
+;   cone: tol = E(A) + half a voxel (the desktop widens Region I so an ideal reading keeps a shell);
+;   line: tol = E(A). L = A + tol bounds the cone (or the line's length); ALO = A - tol starts Region I.
+;   A reading >= RMAX is a no-return: everything up to R is Region II (ALO = BIG).
+rd_common:
+    mulq RMAX INVRES RV     ; R in voxel units
+    mulq A INVRES A
+    mulq A EMAX t1          ; E(A) = A * EMAX / RMAX
+    divq t1 RMAX E
+    ret
+
+rd_cone:
+    call rd_common
+    add E HALF tol
+    add A tol L
+    sub A tol ALO
+    ifge A RV rd_noreturn
+    call rd_check
+    ret
+
+rd_line:
+    call rd_common
+    mov tol E
+    add A tol L
+    sub A tol ALO
+    ifge A RV rd_noreturn
+    call rd_check
+    ret
+
+rd_noreturn:
+    mov L RV
+    mov ALO BIG
+    ret
+
+; rd_check: the cone or line must stay inside the store's key range; else st_range = 1 and stop.
+rd_check:
+    abs sx t1
+    abs sy t2
+    max t1 t2 t1
+    add t1 L t1
+    add t1 ONE t1
+    ifg t1 1023q rd_out
+    abs sz t1
+    add t1 L t1
+    add t1 ONE t1
+    ifg t1 254q rd_out
+    ret
+
+rd_out:
+    mov st_range 1
+    halt
+
+; ===========================================================================================================
+; cone_build: every voxel whose centre has r <= L and alpha <= beta, in ascending key order:
+; columns (i, j) over the bounding box of the cone, and in each column the run of k given by the quadratic
+; below, widened by one voxel each side; every voxel of the run is tested exactly (cone_voxel).
+cone_build:
+    mulq L TANB rho         ; radius of the cone's cap, voxel units
+    mulq dx dx t1           ; x half extent of the cap: rho sqrt(1 - dx^2)
+    sub ONE t1 t1
+    max t1 0 t1
+    sqrtq t1 t1
+    mulq rho t1 ex
+    mulq dy dy t1
+    sub ONE t1 t1
+    max t1 0 t1
+    sqrtq t1 t1
+    mulq rho t1 ey
+    mulq L dx t1            ; cap centre x = sx + L dx
+    add sx t1 t1
+    sub t1 ex t2
+    min sx t2 t2
+    shr t2 16 ilo           ; floor to a voxel index
+    sub ilo 1 ilo           ; one column of margin for rounding
+    add t1 ex t2
+    max sx t2 t2
+    shr t2 16 ihi
+    add ihi 1 ihi
+    mulq L dy t1
+    add sy t1 t1
+    sub t1 ey t2
+    min sy t2 t2
+    shr t2 16 jlo
+    sub jlo 1 jlo
+    add t1 ey t2
+    max sy t2 t2
+    shr t2 16 jhi
+    add jhi 1 jhi
+    mulq dz dz t1           ; A2 = dz^2 - cos^2(beta), the quadratic's leading coefficient
+    mulq TANB TANB t2
+    add ONE t2 t2
+    divq ONE t2 c2          ; c2 = cos^2(beta) = 1 / (1 + tan^2(beta))
+    sub t1 c2 A2
+    shr L QSH Lq
+    mov i ilo
+    wle i ihi cone_slice
+    ret
+
+cone_slice:
+    shl i 16 t1             ; wx = i + 0.5 - sx
+    add t1 HALF t1
+    sub t1 sx wx
+    mov j jlo
+    wle j jhi cone_col_step
+    add i 1 i
+    ret
+
+cone_col_step:
+    call cone_column
+    add j 1 j
+    ret
+
+; cone_column: the run of voxels of column (i, j). The line (wx, wy, u) relative to the apex is in the cone
+; when q(u) = A2 u^2 + 2 bh u + Cq >= 0 (the double cone; bh = T0 dz, Cq = T0^2 - c2 h^2, T0 = wx dx + wy dy),
+; on the front nappe, and inside the sphere |v| <= L. Its quarter discriminant is written without the
+; cancellation of bh^2 - A2 Cq: D = c2 (T0^2 + A2 h^2). Lengths are divided by QS = 2^QSH voxels here so that
+; their squares fit Q16.16 (|x| / QS < 181).
+cone_column:
+    shl j 16 t1             ; wy = j + 0.5 - sy
+    add t1 HALF t1
+    sub t1 sy wy
+    hyp wx wy h             ; horizontal distance to the apex
+    ifgr h L                ; the column misses the sphere
+    shr wx QSH qx
+    shr wy QSH qy
+    shr h QSH hq
+    mulq qx dx t1
+    mulq qy dy t2
+    add t1 t2 nt            ; nt = T0 / QS
+    mulq hq hq hn2          ; (h / QS)^2
+    mulq Lq Lq t1           ; sphere: |u| <= sqrt(L^2 - h^2)
+    sub t1 hn2 t1
+    max t1 0 t1
+    sqrtq t1 hs
+    neg hs lo
+    mov hi hs
+    mulq nt dz bh           ; bh = nt dz
+    abs A2 t1
+    ifg t1 16 cone_roots    ; a leading coefficient of ~0: keep the sphere's interval (conservative)
+    shl lo QSH lo           ; back to voxel units, widened by one voxel
+    shl hi QSH hi
+    sub lo ONE lo
+    add hi ONE hi
+    add sz lo t1            ; k0 = floor(sz + lo - 0.5), k1 = floor(sz + hi - 0.5)
+    sub t1 HALF t1
+    shr t1 16 k0
+    add sz hi t1
+    sub t1 HALF t1
+    shr t1 16 k1
+    ifgr k0 k1
+    shl i 20 colkey         ; colkey = (i + 1024) << 20 | (j + 1024) << 9 | 256
+    add colkey 1073741824 colkey
+    shl j 9 t1
+    add t1 524288 t1
+    add colkey t1 colkey
+    add colkey 256 colkey
+    add colkey k0 key
+    add colkey k1 key1
+    mov target key
+    call srch_seek
+    shl k0 16 u             ; u = k0 + 0.5 - sz
+    add u HALF u
+    sub u sz u
+    mulq wx dx t1           ; T0 = wx dx + wy dy
+    mulq wy dy t2
+    add t1 t2 T0
+    mulq wy dz K1           ; cross product v x d = (wy dz - u dy, u dx - wx dz, wx dy - wy dx)
+    mulq wx dz K2
+    mulq wx dy t1
+    mulq wy dx t2
+    sub t1 t2 c3
+    wle key key1 cone_voxel
+    ret
+
+; cone_roots: narrow [lo, hi] (normalised) with the roots of q; the desktop's case analysis.
+cone_roots:
+    mulq nt nt t1
+    mulq A2 hn2 t2
+    add t1 t2 t1
+    mulq c2 t1 D            ; quarter discriminant D = c2 (nt^2 + A2 hn2)
+    ifl2 A2 0 cone_roots_neg cone_roots_pos
+    ret
+
+cone_roots_neg:             ; A2 < 0: q >= 0 between the roots (or nowhere)
+    ifl D 0 cone_empty
+    iflr D 0
+    sqrtq D sD
+    neg bh t1
+    add t1 sD t2
+    divq t2 A2 u1
+    sub t1 sD t2
+    divq t2 A2 u2
+    min u1 u2 t1
+    max u1 u2 u2
+    mov u1 t1
+    add u1 u2 t1            ; the front nappe: nt + mid dz >= 0 (mid = (u1 + u2) / 2)
+    shr t1 1 t1
+    mulq t1 dz t1
+    add nt t1 t1
+    ifl t1 0 cone_empty
+    iflr t1 0
+    max lo u1 lo
+    min hi u2 hi
+    ret
+
+cone_roots_pos:             ; A2 > 0 (axis within beta of the vertical): q >= 0 outside the roots
+    ifge2 D 0 cone_roots_pos_d cone_roots_pos_nod
+    ret
+
+cone_roots_pos_d:
+    sqrtq D sD
+    neg bh t1
+    sub t1 sD t2
+    divq t2 A2 u1
+    add t1 sD t2
+    divq t2 A2 u2
+    ifg2 dz 0 cone_lo_u2 cone_hi_u1
+    ret
+
+cone_lo_u2:
+    max lo u2 lo
+    ret
+
+cone_hi_u1:
+    min hi u1 hi
+    ret
+
+cone_roots_pos_nod:         ; no root: the front nappe starts where nt + u dz = 0
+    neg nt t1
+    divq t1 dz t1
+    ifg2 dz 0 cone_lo_t1 cone_hi_t1
+    ret
+
+cone_lo_t1:
+    max lo t1 lo
+    ret
+
+cone_hi_t1:
+    min hi t1 hi
+    ret
+
+cone_empty:                 ; make the run empty: lo > hi, even after widening
+    mov lo 1000q
+    mov hi -1000q
+    ret
+
+; cone_voxel: voxel `key` at height u above the apex; exact test, model, and the store.
+cone_voxel:
+    mov uc u                ; this voxel ...
+    add u ONE u             ; ... and the next one
+    mov kc key
+    add key 1 key
+    hyp h uc r              ; r = |v|
+    ifgr r L                ; beyond A + tol: Region III
+    mulq uc dz t1
+    add T0 t1 xp            ; distance along the axis
+    mulq uc dy t1
+    sub K1 t1 c1
+    mulq uc dx t1
+    sub t1 K2 cc2
+    hyp c1 cc2 t1
+    hyp t1 c3 rho           ; distance from the axis
+    mulq rho COTB t1
+    ifgr t1 xp              ; alpha > beta (or behind the apex)
+    atan2 rho xp al
+    call cone_model
+    mov target kc
+    mov pnew p
+    call upd_put
+    ret
+
+; cone_model: P(occupied) of a voxel at distance r, angle al: the mean of (R - r)/R and (beta - alpha)/beta
+; (each floored at 0); Region II (r < ALO) gives 1 - mean, Region I gives mean * MAXOCC.
+cone_model:
+    sub RV r t1
+    divq t1 RV tr
+    max tr 0 tr
+    mulq al INVB t1
+    sub ONE t1 ta
+    max ta 0 ta
+    add tr ta s
+    add s 1 s
+    shr s 1 s
+    ifl2 r ALO cone_region2 cone_region1
+    ret
+
+cone_region2:
+    sub ONE s p
+    ret
+
+cone_region1:
+    mulq s MAXOCC p
+    ret
+
+; ===========================================================================================================
+; line_build: the voxels the ray crosses (Amanatides & Woo, OctoMap's tie rule), each with the model at the
+; midpoint of its crossing [t0, t1] (t in voxel units). A voxel is Region II if t1 <= ALO, else Region I
+; with r clipped into [ALO, L]; the angular term is 1 (the axis). Traversal order, so each voxel is sought.
+line_build:
+    shr sx 16 cx
+    shr sy 16 cy
+    shr sz 16 cz
+    mov v0 dx               ; axis x
+    mov v1 sx
+    mov v2 cx
+    call line_axis
+    mov stx o0
+    mov tmx o1
+    mov tdx o2
+    mov v0 dy               ; axis y
+    mov v1 sy
+    mov v2 cy
+    call line_axis
+    mov sty o0
+    mov tmy o1
+    mov tdy o2
+    mov v0 dz               ; axis z
+    mov v1 sz
+    mov v2 cz
+    call line_axis
+    mov stz o0
+    mov tmz o1
+    mov tdz o2
+    mov t0 0
+    mov t1p -1
+    wl t1p L line_step
+    ret
+
+; line_axis: for direction v0, origin v1, cell v2 -> step o0, first boundary t o1, t between boundaries o2.
+line_axis:
+    mov o0 0
+    mov o1 BIG
+    mov o2 BIG
+    ifg v0 0 line_axis_pos
+    ifl v0 0 line_axis_neg
+    ret
+
+line_axis_pos:
+    mov o0 1
+    add v2 1 t1
+    shl t1 16 t1
+    sub t1 v1 t1
+    divq t1 v0 o1
+    divq ONE v0 o2
+    min o2 TCAP o2
+    ret
+
+line_axis_neg:
+    mov o0 -1
+    shl v2 16 t1
+    sub t1 v1 t1
+    divq t1 v0 o1
+    neg v0 t2
+    divq ONE t2 o2
+    min o2 TCAP o2
+    ret
+
+line_step:
+    min tmx tmy tnext
+    min tnext tmz tnext     ; this voxel is crossed over [t0, tnext]
+    ifle2 tnext ALO line_region2 line_region1
+    shl cx 20 key           ; key of voxel (cx, cy, cz)
+    add key 1073741824 key
+    shl cy 9 t1
+    add key t1 key
+    add key 524288 key
+    add key cz key
+    add key 256 key
+    mov target key
+    mov pnew p
+    call srch_seek
+    call upd_put
+    mov t1p tnext
+    ifl2 tmx tmy line_x_or_z line_y_or_z
+    ret
+
+line_region2:               ; r = (t0 + min(tnext, L)) / 2
+    min tnext L t1
+    add t0 t1 r
+    shr r 1 r
+    call line_terms
+    sub ONE s p
+    ret
+
+line_region1:               ; r = clip((t0 + tnext) / 2, ALO, L)
+    add t0 tnext r
+    shr r 1 r
+    max r ALO r
+    min r L r
+    call line_terms
+    mulq s MAXOCC p
+    ret
+
+line_terms:                 ; s = (max(0, (R - r)/R) + 1) / 2
+    sub RV r t1
+    divq t1 RV tr
+    max tr 0 tr
+    add tr ONE s
+    add s 1 s
+    shr s 1 s
+    ret
+
+line_x_or_z:
+    ifl2 tmx tmz line_go_x line_go_z
+    ret
+
+line_y_or_z:
+    ifl2 tmy tmz line_go_y line_go_z
+    ret
+
+line_go_x:
+    mov t0 tmx
+    add cx stx cx
+    add tmx tdx tmx
+    ret
+
+line_go_y:
+    mov t0 tmy
+    add cy sty cy
+    add tmy tdy tmy
+    ret
+
+line_go_z:
+    mov t0 tmz
+    add cz stz cz
+    add tmz tdz tmz
+    ret
+
+; ===========================================================================================================
+; srch_seek: place the cursor `cur` on a node with key <= target, close before it. Two steps along the list
+; from the cursor are tried first (a cone's columns follow each other); else a binary search of the index,
+; keeping the cursor if it lies between the node found and the target (it may pass nodes inserted since the
+; index was built).
+srch_seek:
+    mov pos 0
+    call srch_near
+    iftr pos
+    call srch_near
+    iftr pos
+    call srch_bsearch
+    add KEYB cur t
+    mv t ck
+    ifg ck target srch_take
+    ifg fk ck srch_take
+    ret
+
+srch_take:
+    mov cur fslot
+    ret
+
+; srch_near: if key[cur] <= target: pos = 1 when key[next[cur]] > target, else advance cur by one node.
+srch_near:
+    add KEYB cur t
+    mv t ck
+    ifgr ck target
+    add NXB cur t
+    mv t nx
+    add KEYB nx t
+    mv t nk
+    ifg nk target srch_positioned
+    iftr pos
+    mov cur nx
+    ret
+
+srch_positioned:
+    mov pos 1
+    ret
+
+; srch_bsearch: fslot = the last indexed slot with key <= target (the head, key -1, if none); fk its key.
+; Invariant: key[idx[lo2]] <= target < key[idx[hi2]], with idx[-1] the head and idx[nidx] the tail.
+srch_bsearch:
+    mov lo2 -1
+    mov hi2 nidx
+    sub hi2 lo2 gap
+    wg gap 1 srch_half
+    mov fslot 0
+    mov fk -1
+    ifge lo2 0 srch_found
+    ret
+
+srch_half:
+    add lo2 hi2 mid
+    shr mid 1 mid
+    add IDXB mid t
+    mv t ms
+    add KEYB ms t
+    mv t mk
+    ifle2 mk target srch_up srch_down
+    sub hi2 lo2 gap
+    ret
+
+srch_up:
+    mov lo2 mid
+    ret
+
+srch_down:
+    mov hi2 mid
+    ret
+
+srch_found:
+    add IDXB lo2 t
+    mv t fslot
+    add KEYB fslot t
+    mv t fk
+    ret
+
+; srch_walk: advance cur while the next node's key <= target. On return nx = next[cur].
+srch_walk:
+    add NXB cur t
+    mv t nx
+    add KEYB nx t
+    mv t nk
+    wle nk target srch_step
+    ret
+
+srch_step:
+    mov cur nx
+    add NXB cur t
+    mv t nx
+    add KEYB nx t
+    mv t nk
+    ret
+
+; ===========================================================================================================
+; upd_put: fuse P = pnew into the voxel `target`: found (key[cur] == target) -> formula 4 with its P_-1;
+; not found -> a new point after cur, with P_-1 = PRIOR. The cursor ends on the voxel.
+upd_put:
+    call srch_walk
+    add KEYB cur t
+    mv t ck
+    ife2 ck target upd_existing upd_insert
+    ret
+
+upd_existing:
+    add PB cur t
+    mv t pold
+    call upd_bayes
+    add PB cur t
+    vm post t
+    ret
+
+upd_insert:
+    mov pold PRIOR
+    call upd_bayes
+    mov ns st_n
+    ifge ns captot upd_full
+    add st_n 1 st_n
+    add KEYB ns t
+    vm target t             ; st_key[ns] = target
+    add PB ns t
+    vm post t               ; st_p[ns] = post
+    add NXB ns t
+    vm nx t                 ; st_next[ns] = next[cur]
+    add PVB ns t
+    vm cur t                ; st_prev[ns] = cur
+    add PVB nx t
+    vm ns t                 ; st_prev[next[cur]] = ns
+    add NXB cur t
+    vm ns t                 ; st_next[cur] = ns
+    mov cur ns
+    mov dirty 1
+    ret
+
+upd_full:                   ; no free slot: st_full = 1 and stop (the host reports it)
+    mov st_full 1
+    halt
+
+; upd_bayes: formula 4, post = P P-1 / (P P-1 + (1 - P)(1 - P-1)), saturated to [PMIN, PMAX].
+upd_bayes:
+    mulq pnew pold num
+    sub ONE pnew q1
+    sub ONE pold q2
+    mulq q1 q2 den
+    add den num den
+    max den 1 den
+    divq num den post
+    max post PMIN post
+    min post PMAX post
+    ret
+
+; ===========================================================================================================
+; idx_rebuild: after a reading that inserted, the index lists every point again, in key order.
+idx_rebuild:
+    mov ms 0
+    mv NXB s                ; s = st_next[0], the first point
+    wne s 1 idx_one
+    mov nidx ms
+    mov dirty 0
+    ret
+
+idx_one:
+    add IDXB ms t
+    vm s t
+    add ms 1 ms
+    add NXB s t
+    mv t s
+    ret
