@@ -69,3 +69,8 @@ def save_as_map(layer: MapLayer, path: Path) -> Path:
     )
     m.update_voxels(pack_keys(indices_of(layer.centers, layer.resolution_m)), layer.probabilities)
     return m.save(path)
+
+
+#: How the stored reference image (data/reference.png, made by make_reference.py) is rendered.
+REFERENCE_SIZE = (800, 600)
+REFERENCE_VIEW = "iso"

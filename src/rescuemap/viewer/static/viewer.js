@@ -186,7 +186,10 @@ function buildGrid() {
   grid.rotation.x = Math.PI / 2;  // GridHelper lies in x-z; ours lies in x-y (z up)
   grid.position.set(cx, cy, 0);
   g.add(grid);
-  g.add(new THREE.AxesHelper(1.0));
+  const axes = new THREE.AxesHelper(1.0);  // drawn over the map, so the frame is always visible
+  axes.material.depthTest = false;
+  axes.renderOrder = 5;
+  g.add(axes);
   return g;
 }
 
@@ -676,7 +679,7 @@ async function main() {
   camera = new THREE.PerspectiveCamera(50, window.innerWidth / window.innerHeight, 0.01, 1000);
   camera.up.set(0, 0, 1);
   controls = new THREE.OrbitControls(camera, canvas);
-  controls.listenToKeyEvents(window);
+  controls.listenToKeyEvents(canvas);  // arrow keys pan when the map has the focus (a slider keeps its own)
   controls.addEventListener('change', requestRender);
 
   setLoading('Loading the map description…');
