@@ -1,0 +1,741 @@
+"""The sparse voxel map: the thesis's ordered point store (3.6.3), made fast for whole readings at a time.
+
+Layout (chosen by measurement, see the README's benchmark section):
+
+* a **sorted run** of packed voxel keys (int64, :mod:`rescuemap.grid`) with one float32 value beside each: the
+  thesis's ordered list searched by binary search, without its links: 12 bytes per voxel;
+* a small **open-addressing hash** (linear probing, load <= 1/2) that takes voxels seen for the first time;
+  when it is half full it is sorted and merged into the run (amortised O(1) moves per new voxel). Its capacity
+  follows the run (1/4 to 1 of a quarter of it), so it adds at most ~3 bytes per voxel.
+
+A reading's voxels come out of the cone kernel in ascending key order, so the run is searched by galloping
+from the previous hit: one reading costs O(n log(N/n)) probes, mostly in cache. Everything from voxel
+enumeration to the update runs in one compiled loop per batch of readings (:meth:`VoxelMap.insert_readings`).
+
+The value per voxel is defined by the fusion method (:mod:`rescuemap.fusion`): a probability for the dumb
+method, a log-odds for Bayes and log-odds fusion; :meth:`VoxelMap.probabilities` converts.
+
+Map files (``.npz``, :meth:`VoxelMap.save` / :meth:`VoxelMap.load`) hold a JSON header (format, version,
+resolution, method and its parameters, metadata, count, SHA-256 of the arrays) and the sorted keys and values;
+they are written to a temporary file and renamed, and every length and the checksum are checked on load.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numba as nb
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from rescuemap.atomic import atomic_path
+from rescuemap.errors import ConfigError, MapFormatError, PoseError, ReadingError
+from rescuemap.frames import ROTATION_TOLERANCE
+from rescuemap.fusion import Fusion, fuse, make_fusion
+from rescuemap.grid import (
+    BITS,
+    INDEX_LIMIT,
+    MASK,
+    OFFSET,
+    centers_of,
+    check_resolution,
+    indices_of,
+    pack_keys,
+    unpack_keys,
+)
+from rescuemap.sensor_model import angular_mode, cone_kernel, line_kernel
+from rescuemap.sensors import ReadingStatus, SensorSpec, classify_readings
+
+__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "InsertStats", "VoxelMap"]
+
+FORMAT_NAME = "rescuemap-map"
+FORMAT_VERSION = 1
+EMPTY = -1
+MIN_HASH_CAPACITY = 1 << 16
+#: Rays of a line sensor fused as one sorted group (see _insert_batch).
+LINE_GROUP = 256
+# Fibonacci hashing: the golden-ratio multiplier as a wrapping int64 (0x9E3779B97F4A7C15 - 2**64).
+_HASH_MULT = 0x9E3779B97F4A7C15 - (1 << 64)
+
+
+@dataclass
+class InsertStats:
+    """Counts of one insertion call (or, in :attr:`VoxelMap.stats`, of the map's whole life).
+
+    ``readings`` counts every reading offered; ``by_status`` splits them by :class:`ReadingStatus` name;
+    ``voxel_updates`` counts voxel writes and ``new_voxels`` those that created a voxel.
+    """
+
+    readings: int = 0
+    voxel_updates: int = 0
+    new_voxels: int = 0
+    by_status: dict[str, int] = field(default_factory=lambda: {s.name.lower(): 0 for s in ReadingStatus})
+
+    def add(self, other: InsertStats) -> None:
+        """Accumulate ``other`` into this one."""
+        self.readings += other.readings
+        self.voxel_updates += other.voxel_updates
+        self.new_voxels += other.new_voxels
+        for k, v in other.by_status.items():
+            self.by_status[k] = self.by_status.get(k, 0) + v
+
+    @property
+    def skipped(self) -> int:
+        """Readings that changed nothing (invalid, too close, out of range)."""
+        return self.readings - self.by_status["valid"] - self.by_status["no_return"]
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain dict for JSON output."""
+        return {
+            "readings": self.readings,
+            "voxel_updates": self.voxel_updates,
+            "new_voxels": self.new_voxels,
+            "skipped": self.skipped,
+            **{f"readings_{k}": v for k, v in self.by_status.items()},
+        }
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Compiled store kernels.
+
+
+@nb.njit(cache=True, inline="always")
+def _hash_slot(key: int, shift: int, mask: int) -> int:
+    # Runs of 8 consecutive k (one cone column) share one hashed block of 8 slots: one cache line of keys.
+    # The block index is the top bits of the wrapped product (masking undoes the arithmetic shift's sign).
+    return ((((key >> 3) * _HASH_MULT) >> (shift + 3)) << 3 | (key & 7)) & mask
+
+
+@nb.njit(cache=True, inline="always")
+def _gallop(keys: NDArray[np.int64], q: int, lo: int) -> int:
+    """First index >= lo with keys[index] >= q (keys sorted), by exponential then binary search."""
+    n = keys.size
+    if lo >= n or keys[lo] >= q:
+        return lo
+    step = 1
+    hi = lo + 1
+    while hi < n and keys[hi] < q:
+        lo = hi
+        step *= 2
+        hi = lo + step
+    if hi > n:
+        hi = n
+    # keys[lo] < q <= keys[hi] (or hi == n)
+    lo += 1
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if keys[mid] < q:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@nb.njit(cache=True, inline="always")
+def _in_bounds(key: int, ib: NDArray[np.int64]) -> bool:
+    i = ((key >> (2 * BITS)) & MASK) - OFFSET
+    j = ((key >> BITS) & MASK) - OFFSET
+    k = (key & MASK) - OFFSET
+    return ib[0] <= i <= ib[3] and ib[1] <= j <= ib[4] and ib[2] <= k <= ib[5]
+
+
+@nb.njit(cache=True)
+def _apply(
+    run_keys: NDArray[np.int64],
+    run_vals: NDArray[np.float32],
+    h_keys: NDArray[np.int64],
+    h_vals: NDArray[np.float32],
+    h_state: NDArray[np.int64],
+    q_keys: NDArray[np.int64],
+    q_p: NDArray[np.float64],
+    n: int,
+    method: int,
+    a: float,
+    lo: float,
+    hi: float,
+    use_bounds: bool,
+    ib: NDArray[np.int64],
+) -> tuple[int, int]:
+    """Fuse ``q_p[:n]`` into voxels ``q_keys[:n]`` (each once); returns (updates, new voxels)."""
+    mask = h_keys.size - 1
+    shift = h_state[1]
+    pos = 0
+    last = -1
+    updates = 0
+    new = 0
+    for m in range(n):
+        q = q_keys[m]
+        if use_bounds and not _in_bounds(q, ib):
+            continue
+        p = q_p[m]
+        if q < last:
+            pos = 0
+        last = q
+        pos = _gallop(run_keys, q, pos)
+        updates += 1
+        if pos < run_keys.size and run_keys[pos] == q:
+            run_vals[pos] = fuse(method, run_vals[pos], True, p, a, lo, hi)
+            continue
+        s = _hash_slot(q, shift, mask)
+        while h_keys[s] != EMPTY and h_keys[s] != q:
+            s = (s + 1) & mask
+        if h_keys[s] == q:
+            h_vals[s] = fuse(method, h_vals[s], True, p, a, lo, hi)
+        else:
+            h_keys[s] = q
+            h_vals[s] = fuse(method, 0.0, False, p, a, lo, hi)
+            h_state[0] += 1
+            new += 1
+    return updates, new
+
+
+@nb.njit(cache=True)
+def _merge_runs(
+    keys: NDArray[np.int64], p: NDArray[np.float64], starts: NDArray[np.int64], g: int,
+    tk: NDArray[np.int64], tp: NDArray[np.float64],
+) -> bool:
+    """Stable bottom-up merge of ``g`` sorted runs ``keys[starts[r]:starts[r+1]]`` (with ``p``).
+
+    Equal keys keep run order, so applying the merged list replays the readings in their order for every
+    voxel. Returns True when the result ended in ``tk``/``tp`` rather than ``keys``/``p``.
+    """
+    src_k, src_p, dst_k, dst_p = keys, p, tk, tp
+    width = 1
+    swapped = False
+    while width < g:
+        r = 0
+        while r < g:
+            a0 = starts[r]
+            a1 = starts[min(r + width, g)]
+            b1 = starts[min(r + 2 * width, g)]
+            i, j, m = a0, a1, a0
+            while i < a1 and j < b1:
+                if src_k[j] < src_k[i]:
+                    dst_k[m] = src_k[j]
+                    dst_p[m] = src_p[j]
+                    j += 1
+                else:
+                    dst_k[m] = src_k[i]
+                    dst_p[m] = src_p[i]
+                    i += 1
+                m += 1
+            while i < a1:
+                dst_k[m] = src_k[i]
+                dst_p[m] = src_p[i]
+                i += 1
+                m += 1
+            while j < b1:
+                dst_k[m] = src_k[j]
+                dst_p[m] = src_p[j]
+                j += 1
+                m += 1
+            r += 2 * width
+        src_k, src_p, dst_k, dst_p = dst_k, dst_p, src_k, src_p
+        swapped = not swapped
+        width *= 2
+    return swapped
+
+
+@nb.njit(cache=True)
+def _insert_batch(
+    kind_cone: bool,
+    origins: NDArray[np.float64],
+    dirs: NDArray[np.float64],
+    readings: NDArray[np.float64],
+    tols: NDArray[np.float64],
+    start: int,
+    beta: float,
+    max_range: float,
+    max_occ: float,
+    mode: int,
+    binary: bool,
+    res: float,
+    run_keys: NDArray[np.int64],
+    run_vals: NDArray[np.float32],
+    h_keys: NDArray[np.int64],
+    h_vals: NDArray[np.float32],
+    h_state: NDArray[np.int64],
+    method: int,
+    a: float,
+    lo: float,
+    hi: float,
+    use_bounds: bool,
+    ib: NDArray[np.int64],
+    scratch_size: int,
+    line_group: int,
+) -> tuple[int, int, int, int, int]:
+    """Insert readings ``start..`` until done or the hash would pass half full.
+
+    Lines are taken in groups (up to ``line_group`` rays): their voxel lists are merged into one ascending
+    list so that the sorted run is searched by short gallops, as a cone's are.
+
+    Returns (next reading index, voxel updates, new voxels, scratch size needed or 0, hash room needed or 0).
+    """
+    keys = np.empty(scratch_size, np.int64)
+    p = np.empty(scratch_size, np.float64)
+    region = np.empty(scratch_size, np.int8)
+    tk = np.empty(0 if kind_cone else scratch_size, np.int64)
+    tp = np.empty(0 if kind_cone else scratch_size, np.float64)
+    group_max = 1 if kind_cone else line_group
+    starts = np.zeros(group_max + 1, np.int64)
+    updates = 0
+    new = 0
+    limit = h_keys.size // 2
+    i = start
+    while i < readings.size:
+        g = 0
+        off = 0
+        while g < group_max and i + g < readings.size:
+            r = i + g
+            if kind_cone:
+                n = cone_kernel(
+                    origins[r], dirs[r], beta, readings[r], tols[r], max_range, max_occ, binary, res,
+                    keys[off:], p[off:], region[off:],
+                )  # fmt: skip
+            else:
+                n = line_kernel(
+                    origins[r], dirs[r], readings[r], tols[r], max_range, max_occ, mode, binary, res,
+                    keys[off:], p[off:], region[off:],
+                )  # fmt: skip
+            if n < 0:
+                if g == 0:
+                    return i, updates, new, off - n, 0
+                break
+            if not kind_cone:
+                _sort_line(keys[off:], p[off:], n, dirs[r, 0] < 0.0)
+            off += n
+            g += 1
+            starts[g] = off
+        if h_state[0] + off > limit:
+            return i, updates, new, 0, off
+        qk, qp = keys, p
+        if g > 1 and _merge_runs(keys, p, starts, g, tk, tp):
+            qk, qp = tk, tp
+        u, w = _apply(run_keys, run_vals, h_keys, h_vals, h_state, qk, qp, off, method, a, lo, hi, use_bounds, ib)
+        updates += u
+        new += w
+        i += g
+    return readings.size, updates, new, 0, 0
+
+
+@nb.njit(cache=True)
+def _merge(
+    a_keys: NDArray[np.int64], a_vals: NDArray[np.float32], b_keys: NDArray[np.int64], b_vals: NDArray[np.float32]
+) -> tuple[NDArray[np.int64], NDArray[np.float32]]:
+    """Merge two sorted, disjoint key runs with their values (one sequential pass)."""
+    n = a_keys.size + b_keys.size
+    keys = np.empty(n, np.int64)
+    vals = np.empty(n, np.float32)
+    i = 0
+    j = 0
+    for m in range(n):
+        if j >= b_keys.size or (i < a_keys.size and a_keys[i] < b_keys[j]):
+            keys[m] = a_keys[i]
+            vals[m] = a_vals[i]
+            i += 1
+        else:
+            keys[m] = b_keys[j]
+            vals[m] = b_vals[j]
+            j += 1
+    return keys, vals
+
+
+@nb.njit(cache=True)
+def _sort_line(keys: NDArray[np.int64], p: NDArray[np.float64], n: int, reverse: bool) -> None:
+    """Sort a line's keys (with their P) in place.
+
+    Along a ray each voxel index is monotone, so after reversing a ray that runs towards -x the keys are
+    ascending except inside each x-slab: insertion sort finishes in about linear time.
+    """
+    if reverse:
+        for m in range(n // 2):
+            keys[m], keys[n - 1 - m] = keys[n - 1 - m], keys[m]
+            p[m], p[n - 1 - m] = p[n - 1 - m], p[m]
+    for m in range(1, n):
+        k = keys[m]
+        v = p[m]
+        q = m - 1
+        while q >= 0 and keys[q] > k:
+            keys[q + 1] = keys[q]
+            p[q + 1] = p[q]
+            q -= 1
+        keys[q + 1] = k
+        p[q + 1] = v
+
+
+# ---------------------------------------------------------------------------------------------------------
+
+
+def _check_poses(poses: NDArray[np.float64]) -> None:
+    """Raise PoseError naming the first pose (n, 4, 4) that is not a finite rigid transform."""
+    finite = np.all(np.isfinite(poses), axis=(1, 2))
+    R = poses[:, :3, :3]
+    err = np.max(np.abs(np.einsum("nji,njk->nik", R, R) - np.eye(3)), axis=(1, 2))
+    det = np.linalg.det(R) if len(R) else np.empty(0)
+    last = np.all(np.abs(poses[:, 3] - (0.0, 0.0, 0.0, 1.0)) <= 1e-9, axis=1)
+    bad = ~(finite & (err <= ROTATION_TOLERANCE) & (det > 0) & last)
+    if np.any(bad):
+        i = int(np.argmax(bad))
+        if not finite[i]:
+            why = "is not finite"
+        elif not last[i]:
+            why = "has a last row other than (0, 0, 0, 1)"
+        else:
+            why = f"has a rotation that is not orthonormal with det +1 (|R^T R - I| = {err[i]:.3g})"
+        raise PoseError(f"sensor pose {i} {why}")
+
+
+class VoxelMap:
+    """A sparse 3D occupancy map on a cubic grid.
+
+    Args:
+        resolution_m: voxel edge in metres (project default 0.02; 1 mm to 1 m accepted).
+        fusion: the method (``"dumb"``, ``"bayes"``, ``"logodds"``, a dict with ``name`` and parameters, or a
+            :class:`~rescuemap.fusion.Fusion`).
+        max_occupied: cap of Region I of the sensor model (0.98).
+        bounds_m: optional ``((xmin, ymin, zmin), (xmax, ymax, zmax))`` in world metres: voxels outside are never
+            stored (a ray that leaves the bounds keeps its in-bounds part).
+        metadata: free JSON-serialisable information saved with the map (robot positions, sensor, ...).
+    """
+
+    def __init__(
+        self,
+        resolution_m: float = 0.02,
+        fusion: str | dict[str, object] | Fusion = "bayes",
+        *,
+        max_occupied: float = 0.98,
+        bounds_m: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None,
+        metadata: dict[str, Any] | None = None,
+    ) -> None:
+        self.resolution_m = check_resolution(resolution_m)
+        self.fusion = make_fusion(fusion)
+        if not (0.0 < max_occupied <= 1.0):
+            raise ConfigError(f"max_occupied must be within (0, 1], got {max_occupied!r}")
+        self.max_occupied = float(max_occupied)
+        self.metadata: dict[str, Any] = dict(metadata or {})
+        self.bounds_m = bounds_m
+        self._ib = np.array([-INDEX_LIMIT] * 3 + [INDEX_LIMIT - 1] * 3, dtype=np.int64)
+        if bounds_m is not None:
+            lo = np.asarray(bounds_m[0], dtype=np.float64)
+            hi = np.asarray(bounds_m[1], dtype=np.float64)
+            if lo.shape != (3,) or hi.shape != (3,) or not (np.all(np.isfinite(lo)) and np.all(lo < hi)):
+                raise ConfigError(f"bounds_m must be two finite corners with min < max, got {bounds_m!r}")
+            self._ib = np.concatenate(
+                [indices_of(lo, self.resolution_m)[0], indices_of(hi, self.resolution_m)[0]]
+            ).astype(np.int64)
+        self._keys = np.empty(0, np.int64)
+        self._vals = np.empty(0, np.float32)
+        self._new_hash(MIN_HASH_CAPACITY)
+        self.stats = InsertStats()
+
+    # -- store management --------------------------------------------------------------------------------
+
+    def _new_hash(self, capacity: int) -> None:
+        cap = 1 << max(int(capacity - 1).bit_length(), 4)
+        self._hkeys = np.full(cap, EMPTY, np.int64)
+        self._hvals = np.zeros(cap, np.float32)
+        # [count, shift of the multiplicative hash]
+        self._hstate = np.array([0, 64 - (cap.bit_length() - 1)], np.int64)
+
+    def _compact(self, need: int = 0) -> None:
+        """Merge the hash into the sorted run; size the new hash for ``need`` more voxels."""
+        if self._hstate[0]:
+            used = self._hkeys != EMPTY
+            hk = self._hkeys[used]
+            hv = self._hvals[used]
+            order = np.argsort(hk)
+            self._keys, self._vals = _merge(self._keys, self._vals, hk[order], hv[order])
+        cap = max(MIN_HASH_CAPACITY, self._keys.size // 4, 2 * need + 2)
+        if cap > self._hkeys.size or self._hkeys.size > 4 * cap:
+            self._new_hash(cap)
+        elif self._hstate[0]:
+            self._hkeys.fill(EMPTY)
+            self._hstate[0] = 0
+
+    # -- insertion ---------------------------------------------------------------------------------------
+
+    def insert_reading(
+        self, spec: SensorSpec, sensor2world: ArrayLike, distance_m: float, *, strict: bool = False
+    ) -> InsertStats:
+        """Fuse one reading of ``spec`` taken from pose ``sensor2world`` (4, 4), distance in metres."""
+        return self.insert_readings(spec, np.asarray(sensor2world)[None], [distance_m], strict=strict)
+
+    def insert_readings(
+        self,
+        spec: SensorSpec,
+        sensor2world: ArrayLike,
+        distances_m: ArrayLike,
+        *,
+        strict: bool = False,
+    ) -> InsertStats:
+        """Fuse readings in order: ``sensor2world`` (n, 4, 4) poses in world, ``distances_m`` (n,) metres.
+
+        Readings are classified by REP 117 (:func:`~rescuemap.sensors.classify_readings`): NaN, -Inf and
+        out-of-range values change nothing and are counted; +Inf and the max range carve free space only. With
+        ``strict`` any such reading raises :class:`ReadingError` instead, before the map is touched. A bad pose
+        raises :class:`PoseError`, also before the map is touched.
+        """
+        poses = np.asarray(sensor2world, dtype=np.float64)
+        dist = np.asarray(distances_m, dtype=np.float64).reshape(-1)
+        if poses.ndim != 3 or poses.shape[1:] != (4, 4) or poses.shape[0] != dist.size:
+            raise ConfigError(
+                f"need (n, 4, 4) poses for n readings; got poses {poses.shape} for {dist.size} readings"
+            )
+        _check_poses(poses)
+        status = classify_readings(dist, spec)
+        stats = InsertStats(readings=int(dist.size))
+        for s in ReadingStatus:
+            stats.by_status[s.name.lower()] = int(np.count_nonzero(status == s))
+        use = (status == ReadingStatus.VALID) | (status == ReadingStatus.NO_RETURN)
+        if strict and not np.all(use):
+            i = int(np.argmin(use))
+            raise ReadingError(
+                f"{spec.name} reading {i} = {dist[i]!r} m is {ReadingStatus(int(status[i])).name.lower()} "
+                f"(valid: {spec.min_range_m} <= d < {spec.max_range_m}, or +inf/max for no return)"
+            )
+        origins = np.ascontiguousarray(poses[use, :3, 3])
+        axes = poses[use, :3, 0]
+        dirs = np.ascontiguousarray(axes / np.linalg.norm(axes, axis=1, keepdims=True))
+        lim = (INDEX_LIMIT - 1) * self.resolution_m - spec.max_range_m
+        if origins.size and not np.all(np.abs(origins) < lim):
+            raise PoseError(f"a sensor origin lies outside the addressable grid (|x|, |y|, |z| < {lim:.0f} m)")
+        readings = np.where(status[use] == ReadingStatus.NO_RETURN, np.inf, dist[use])
+        binary = self.fusion.binary
+        res = self.resolution_m
+        finite = np.where(np.isinf(readings), 0.0, readings)
+        err = np.zeros_like(readings) if binary else spec.max_error_m * finite / spec.max_range_m
+        tols = np.ascontiguousarray(err + (0.5 * res if spec.kind == "cone" else 0.0))
+        a, lo, hi = self.fusion.params
+        use_bounds = self.bounds_m is not None
+        scratch = 1 << (16 if spec.kind == "cone" else 18)
+        i = 0
+        while i < readings.size:
+            i, updates, new, need_scratch, need_room = _insert_batch(
+                spec.kind == "cone", origins, dirs, readings, tols, i, spec.half_angle_rad, spec.max_range_m,
+                self.max_occupied, angular_mode(spec), binary, res, self._keys, self._vals, self._hkeys,
+                self._hvals, self._hstate, self.fusion.code, a, lo, hi, use_bounds, self._ib, scratch, LINE_GROUP,
+            )  # fmt: skip
+            stats.voxel_updates += updates
+            stats.new_voxels += new
+            if need_room:
+                self._compact(need_room)
+            scratch = max(scratch, need_scratch)
+        self.stats.add(stats)
+        return stats
+
+    def update_voxels(self, keys: ArrayLike, p_occupied: ArrayLike) -> InsertStats:
+        """Fuse P(occupied) ``p_occupied`` (n,) into voxels ``keys`` (n,) int64, each key at most once."""
+        k = np.ascontiguousarray(keys, dtype=np.int64).reshape(-1)
+        p = np.ascontiguousarray(p_occupied, dtype=np.float64).reshape(-1)
+        if k.shape != p.shape:
+            raise ConfigError(f"keys {k.shape} and probabilities {p.shape} differ in length")
+        if not (np.all(p >= 0.0) and np.all(p <= 1.0)):
+            raise ConfigError("probabilities must lie in [0, 1]")
+        if np.unique(k).size != k.size:
+            raise ConfigError("a voxel may be updated at most once per call")
+        if self._hstate[0] + k.size > self._hkeys.size // 2:
+            self._compact(k.size)
+        a, lo, hi = self.fusion.params
+        updates, new = _apply(
+            self._keys, self._vals, self._hkeys, self._hvals, self._hstate, k, p, k.size, self.fusion.code,
+            a, lo, hi, self.bounds_m is not None, self._ib,
+        )  # fmt: skip
+        stats = InsertStats(voxel_updates=updates, new_voxels=new)
+        self.stats.add(stats)
+        return stats
+
+    # -- queries -----------------------------------------------------------------------------------------
+
+    def __len__(self) -> int:
+        return int(self._keys.size + self._hstate[0])
+
+    @property
+    def method(self) -> str:
+        """Name of the fusion method."""
+        return self.fusion.name
+
+    @property
+    def keys(self) -> NDArray[np.int64]:
+        """Packed voxel keys (n,), ascending (read-only)."""
+        self._compact()
+        out = self._keys.view()
+        out.flags.writeable = False
+        return out
+
+    @property
+    def values(self) -> NDArray[np.float32]:
+        """Stored values (n,) float32 beside :attr:`keys` (probability or log-odds, by method; read-only)."""
+        self._compact()
+        out = self._vals.view()
+        out.flags.writeable = False
+        return out
+
+    def indices(self) -> NDArray[np.int64]:
+        """Voxel indices (n, 3) of every voxel, in key order."""
+        return unpack_keys(self.keys)
+
+    def centers(self) -> NDArray[np.float64]:
+        """Voxel centres (n, 3), metres in ``world``, in key order."""
+        return centers_of(self.indices(), self.resolution_m)
+
+    def probabilities(self) -> NDArray[np.float64]:
+        """P(occupied) (n,) of every voxel, in key order."""
+        return self.fusion.to_probability(self.values)
+
+    def probability_at(self, points: ArrayLike) -> NDArray[np.float64]:
+        """P(occupied) (n,) at points (n, 3) metres in ``world``; NaN where the map knows nothing."""
+        keys = pack_keys(indices_of(points, self.resolution_m))
+        run = self.keys
+        pos = np.searchsorted(run, keys)
+        pos_c = np.minimum(pos, max(run.size - 1, 0))
+        found = (pos < run.size) & (run[pos_c] == keys) if run.size else np.zeros(keys.size, bool)
+        out = np.full(keys.size, np.nan)
+        out[found] = self.fusion.to_probability(self._vals[pos_c[found]])
+        return out
+
+    def query_box(self, lo_m: ArrayLike, hi_m: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Centres (m, 3) and P(occupied) (m,) of the voxels whose centres lie in the box [lo_m, hi_m] (world)."""
+        lo = np.asarray(lo_m, dtype=np.float64)
+        hi = np.asarray(hi_m, dtype=np.float64)
+        if lo.shape != (3,) or hi.shape != (3,) or not np.all(lo <= hi):
+            raise ConfigError(f"box corners must be (3,) with lo <= hi, got {lo.tolist()} and {hi.tolist()}")
+        c = self.centers()
+        inside = np.all((c >= lo) & (c <= hi), axis=1)
+        return c[inside], self.probabilities()[inside]
+
+    def query_probability(
+        self, p_min: float = 0.5, p_max: float = 1.0, *, exclusive_min: bool = True
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Centres (m, 3) and P (m,) of voxels with ``p_min < P <= p_max`` (``p_min <= P`` if not exclusive)."""
+        p = self.probabilities()
+        sel = ((p > p_min) if exclusive_min else (p >= p_min)) & (p <= p_max)
+        return self.centers()[sel], p[sel]
+
+    def occupied(self, threshold: float = 0.5) -> NDArray[np.float64]:
+        """Centres (m, 3) of the voxels with P(occupied) above ``threshold``."""
+        return self.query_probability(threshold, 1.0)[0]
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes held by the store's arrays (the sorted run and the hash)."""
+        return int(self._keys.nbytes + self._vals.nbytes + self._hkeys.nbytes + self._hvals.nbytes)
+
+    def copy(self) -> VoxelMap:
+        """A deep copy."""
+        other = VoxelMap(
+            self.resolution_m, self.fusion, max_occupied=self.max_occupied, bounds_m=self.bounds_m,
+            metadata=json.loads(json.dumps(self.metadata)),
+        )  # fmt: skip
+        other._keys = self.keys.copy()
+        other._vals = self.values.copy()
+        other.stats.add(self.stats)
+        return other
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, VoxelMap):
+            return NotImplemented
+        return (
+            self.resolution_m == other.resolution_m
+            and self.fusion == other.fusion
+            and self.max_occupied == other.max_occupied
+            and np.array_equal(self.keys, other.keys)
+            and np.array_equal(self.values, other.values)
+        )
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def __repr__(self) -> str:
+        return f"VoxelMap({len(self)} voxels, {self.resolution_m} m, {self.method})"
+
+    # -- files -------------------------------------------------------------------------------------------
+
+    def header(self) -> dict[str, Any]:
+        """The JSON header written in map files (without the checksum)."""
+        return {
+            "format": FORMAT_NAME,
+            "version": FORMAT_VERSION,
+            "resolution_m": self.resolution_m,
+            "method": self.method,
+            "fusion": self.fusion.to_dict(),
+            "max_occupied": self.max_occupied,
+            "bounds_m": [list(self.bounds_m[0]), list(self.bounds_m[1])] if self.bounds_m else None,
+            "count": len(self),
+            "metadata": self.metadata,
+        }
+
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Write the map to ``path`` (``.npz``) atomically; the map in memory is unchanged. Returns the path."""
+        keys = np.ascontiguousarray(self.keys)
+        vals = np.ascontiguousarray(self.values)
+        header = self.header()
+        header["sha256"] = _checksum(keys, vals)
+        blob = np.frombuffer(json.dumps(header, sort_keys=True).encode("utf-8"), dtype=np.uint8)
+        target = Path(path)
+        with atomic_path(target, suffix=".npz") as tmp:
+            np.savez(tmp, header=blob, keys=keys, values=vals)
+        return target
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> VoxelMap:
+        """Read a map file; raises :class:`MapFormatError` naming the file if it is not a valid map."""
+        p = Path(path)
+        try:
+            with np.load(p, allow_pickle=False) as z:
+                names = set(z.files)
+                missing = {"header", "keys", "values"} - names
+                if missing:
+                    raise MapFormatError(f"{p}: not a rescuemap map file (missing {', '.join(sorted(missing))})")
+                header = json.loads(bytes(z["header"]).decode("utf-8"))
+                keys = z["keys"]
+                vals = z["values"]
+        except MapFormatError:
+            raise
+        except FileNotFoundError as err:
+            raise MapFormatError(f"{p}: no such map file") from err
+        except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError, UnicodeDecodeError) as err:
+            raise MapFormatError(f"{p}: truncated or corrupt map file ({type(err).__name__}: {err})") from err
+        if not isinstance(header, dict) or header.get("format") != FORMAT_NAME:
+            raise MapFormatError(f"{p}: not a rescuemap map file (format {header.get('format')!r})")
+        if header.get("version") != FORMAT_VERSION:
+            raise MapFormatError(f"{p}: map format version {header.get('version')!r} is not {FORMAT_VERSION}")
+        if keys.dtype != np.int64 or vals.dtype != np.float32 or keys.ndim != 1 or keys.shape != vals.shape:
+            raise MapFormatError(f"{p}: arrays have wrong types or lengths ({keys.dtype}{keys.shape}, "
+                                 f"{vals.dtype}{vals.shape})")  # fmt: skip
+        if header.get("count") != keys.size:
+            raise MapFormatError(f"{p}: header says {header.get('count')} voxels, file holds {keys.size}")
+        if header.get("sha256") != _checksum(keys, vals):
+            raise MapFormatError(f"{p}: checksum mismatch (the file is corrupt)")
+        if keys.size > 1 and not np.all(np.diff(keys) > 0):
+            raise MapFormatError(f"{p}: voxel keys are not strictly ascending")
+        try:
+            bounds = header.get("bounds_m")
+            m = cls(
+                header["resolution_m"], header["fusion"], max_occupied=header.get("max_occupied", 0.98),
+                bounds_m=(tuple(bounds[0]), tuple(bounds[1])) if bounds else None,
+                metadata=header.get("metadata") or {},
+            )  # fmt: skip
+        except (ConfigError, KeyError, TypeError, IndexError) as err:
+            raise MapFormatError(f"{p}: bad header ({err})") from err
+        m._keys = np.ascontiguousarray(keys)
+        m._vals = np.ascontiguousarray(vals)
+        m._compact()
+        return m
+
+
+def _checksum(keys: NDArray[np.int64], vals: NDArray[np.float32]) -> str:
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(keys, dtype="<i8").tobytes())
+    h.update(np.ascontiguousarray(vals, dtype="<f4").tobytes())
+    return h.hexdigest()
+
+
+def bytes_per_voxel(m: VoxelMap) -> float:
+    """The store's array bytes per voxel (an accounting figure; benchmarks measure resident memory)."""
+    return m.nbytes / max(len(m), 1) if len(m) else math.nan
