@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import time
 from pathlib import Path
 from typing import Any
 
@@ -10,7 +11,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from rescuemap.viewer import ViewerServer, ViewState, colour_of, visible_mask
+from rescuemap.viewer import MapLayer, ViewerServer, ViewState, colour_of, visible_mask
 from rescuemap.viewer.browser import wait_until_ready
 from rescuemap.viewer.colours import BACKGROUND
 from rescuemap.viewer.layers import decimate, layer_stats
@@ -260,3 +261,21 @@ def test_page_reports_a_broken_layer(browser_page: Any, server: ViewerServer) ->
         assert "Could not open the map" in browser_page.text_content("#loading")
     finally:
         browser_page.unroute("**/api/layer/0.bin")
+
+
+def test_five_million_voxels_open_in_under_ten_seconds(browser_page: Any) -> None:
+    """The issue's bound, timed from the server's preparation (decimation, wire form) to the first frame."""
+    rng = np.random.default_rng(3)
+    n = 5_000_000
+    centers = (np.floor(rng.uniform(0, 10, (n, 3)) / 0.02) + 0.5) * 0.02
+    big = MapLayer(centers, rng.uniform(0, 1, n), 0.02, "logodds", "big")
+    del centers
+    t0 = time.perf_counter()
+    with ViewerServer([big]) as s:
+        open_page(browser_page, s)
+        elapsed = time.perf_counter() - t0
+        assert number(browser_page, "#total-0") == n
+        assert number(browser_page, "#sent-0") == 1_000_000
+        assert number(browser_page, "#shown-0") == 1_000_000
+        browser_page.goto("about:blank")
+    assert elapsed < 10.0
