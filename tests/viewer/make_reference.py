@@ -7,23 +7,26 @@ committing it: it is what the screenshot test compares every later rendering aga
 from __future__ import annotations
 
 import sys
+import tempfile
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
 from rescuemap.viewer import snapshot  # noqa: E402
-from viewer.maps import REFERENCE_SIZE, REFERENCE_VIEW, sample_layer  # noqa: E402
+from viewer.maps import REFERENCE_SIZE, REFERENCE_VIEW, sample_layer, save_as_map  # noqa: E402
 
 
 def main() -> int:
-    out = snapshot(
-        sample_layer(),
-        HERE / "data" / "reference.png",
-        view=REFERENCE_VIEW,
-        width=REFERENCE_SIZE[0],
-        height=REFERENCE_SIZE[1],
-    )
+    with tempfile.TemporaryDirectory() as folder:
+        path = save_as_map(sample_layer(), Path(folder) / "test.npz")  # drawn from a real map file
+        out = snapshot(
+            path,
+            HERE / "data" / "reference.png",
+            view=REFERENCE_VIEW,
+            width=REFERENCE_SIZE[0],
+            height=REFERENCE_SIZE[1],
+        )
     print(f"wrote {out.relative_to(HERE.parent.parent)}")
     return 0
 

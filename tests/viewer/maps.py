@@ -60,13 +60,19 @@ def noisy_layer() -> MapLayer:
 
 
 def save_as_map(layer: MapLayer, path: Path) -> Path:
-    """Write ``layer`` as a real map file of the map store (dumb fusion: a new voxel takes its value)."""
+    """Write ``layer`` as a real map file of the map store, with the layer's method.
+
+    A voxel seen once takes the value given (dumb: the new value; Bayes with prior 0.5: P * 0.5 / 0.5 = P),
+    stored as the store stores it (float32, Bayes in log-odds), so P agrees with the layer to about 1e-6.
+    """
     from rescuemap.grid import indices_of, pack_keys
     from rescuemap.voxelmap import VoxelMap
 
-    m = VoxelMap(
-        layer.resolution_m, "dumb", metadata={"robot_positions": [p.to_json() for p in layer.positions]}
+    fusion: str | dict[str, object] = (
+        {"name": "bayes", "prior": 0.5} if layer.method == "bayes" else layer.method
     )
+    meta = {"robot_positions": [p.to_json() for p in layer.positions]}
+    m = VoxelMap(layer.resolution_m, fusion, metadata=meta)
     m.update_voxels(pack_keys(indices_of(layer.centers, layer.resolution_m)), layer.probabilities)
     return m.save(path)
 
@@ -74,3 +80,12 @@ def save_as_map(layer: MapLayer, path: Path) -> Path:
 #: How the stored reference image (data/reference.png, made by make_reference.py) is rendered.
 REFERENCE_SIZE = (800, 600)
 REFERENCE_VIEW = "iso"
+
+
+def probe_indices(layer: MapLayer) -> list[int]:
+    """Where the four probe voxels are in ``layer`` (a map store keeps its voxels in key order)."""
+    out = []
+    for xyz, _ in PROBES:
+        (hit,) = np.nonzero(np.all(np.abs(layer.centers - np.array(xyz)) < 1e-6, axis=1))
+        out.append(int(hit[0]))
+    return out

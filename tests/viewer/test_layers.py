@@ -25,7 +25,7 @@ from rescuemap.viewer.layers import (
     load_layer,
 )
 
-from .maps import POSITIONS, sample_arrays, sample_layer
+from .maps import POSITIONS, sample_arrays, sample_layer, save_as_map
 
 
 def test_layer_validation_messages() -> None:
@@ -168,3 +168,26 @@ def test_layer_stats_known_numbers() -> None:
     empty = layer_stats(MapLayer(np.zeros((0, 3)), np.zeros(0), 0.05))
     assert empty["total"] == 0
     assert empty["p"]["mean"] is None
+
+
+def test_layer_from_a_real_map_store(tmp_path: Path) -> None:
+    """The adapter on the map store: same voxels, P within the store's float32 rounding, positions kept."""
+    layer = sample_layer()
+    path = save_as_map(layer, tmp_path / "m.npz")
+    loaded = load_layer(path)
+    assert loaded.name == "m"
+    assert loaded.method == "bayes"
+    assert loaded.resolution_m == 0.1
+    assert loaded.positions == POSITIONS
+    assert len(loaded) == len(layer)
+    order_in = np.lexsort(layer.centers.T)
+    order_out = np.lexsort(loaded.centers.T)
+    np.testing.assert_allclose(loaded.centers[order_out], layer.centers[order_in], atol=1e-9)
+    np.testing.assert_allclose(loaded.probabilities[order_out], layer.probabilities[order_in], atol=2e-6)
+
+
+def test_load_layer_of_a_file_that_is_not_a_map(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(b"not a zip file")
+    with pytest.raises(MapFormatError, match=r"bad\.npz"):
+        load_layer(bad)

@@ -17,12 +17,11 @@ from rescuemap.viewer.colours import BACKGROUND
 from rescuemap.viewer.layers import decimate, layer_stats
 
 from .conftest import HEIGHT, WIDTH
-from .maps import PROBES, noisy_layer, sample_layer
+from .maps import PROBES, probe_indices
 
 pytestmark = pytest.mark.slow
 
 N = 868
-PROBE_INDEX = [N - 4 + i for i in range(4)]  # the probes are the last four voxels
 
 
 def open_page(page: Any, server: ViewerServer, query: str = "") -> None:
@@ -43,18 +42,18 @@ def screenshot(page: Any) -> np.ndarray:
     return np.asarray(Image.open(io.BytesIO(page.screenshot(type="png"))).convert("RGB")).astype(int)
 
 
-def probe_pixels(page: Any) -> np.ndarray:
+def probe_pixels(page: Any, ref: MapLayer) -> np.ndarray:
     """The colour (4, 3) drawn at the centre of each probe voxel."""
     img = screenshot(page)
     out = []
-    for j in PROBE_INDEX:
+    for j in probe_indices(ref):
         x, y = page.evaluate(f"() => window.rescuemap.project(0, {j})")
         out.append(img[round(y - 0.5), round(x - 0.5)])
     return np.array(out)
 
 
-def python_count(state: ViewState, budget: int = 1_000_000) -> int:
-    pos, prob = decimate(sample_layer(), budget)
+def python_count(layer: MapLayer, state: ViewState, budget: int = 1_000_000) -> int:
+    pos, prob = decimate(layer, budget)
     return int(visible_mask(pos, prob, state).sum())
 
 
@@ -68,9 +67,11 @@ def test_loads_and_draws_something(browser_page: Any, server: ViewerServer) -> N
     assert red.sum() > 500  # the red band (P >= 0.75) is there in its colour
 
 
-def test_state_panel_shows_the_numbers_of_the_map(browser_page: Any, server: ViewerServer) -> None:
+def test_state_panel_shows_the_numbers_of_the_map(
+    browser_page: Any, server: ViewerServer, ref: MapLayer
+) -> None:
     open_page(browser_page, server)
-    s = layer_stats(sample_layer())
+    s = layer_stats(ref)
     assert number(browser_page, "#shown-0") == N
     assert number(browser_page, "#total-0") == N
     assert number(browser_page, "#sent-0") == N
@@ -83,7 +84,9 @@ def test_state_panel_shows_the_numbers_of_the_map(browser_page: Any, server: Vie
     assert number(browser_page, "#occ-0") == s["occupied"]
 
 
-def test_probability_filter_by_keyboard_matches_python(browser_page: Any, server: ViewerServer) -> None:
+def test_probability_filter_by_keyboard_matches_python(
+    browser_page: Any, server: ViewerServer, ref: MapLayer
+) -> None:
     open_page(browser_page, server)
     browser_page.focus("#pmin")
     for _ in range(35):
@@ -94,15 +97,17 @@ def test_probability_filter_by_keyboard_matches_python(browser_page: Any, server
     settle(browser_page)
     assert browser_page.text_content("#pmin-out") == "0.35"
     assert browser_page.text_content("#pmax-out") == "0.80"
-    expected = python_count(ViewState(p_min=0.35, p_max=0.8))
+    expected = python_count(ref, ViewState(p_min=0.35, p_max=0.8))
     assert 0 < expected < N
     assert number(browser_page, "#shown-0") == expected
-    pos, prob = decimate(sample_layer(), 1_000_000)
+    pos, prob = decimate(ref, 1_000_000)
     shown_p = prob[visible_mask(pos, prob, ViewState(p_min=0.35, p_max=0.8))].astype(np.float64)
     assert number(browser_page, "#spmean-0") == pytest.approx(shown_p.mean(), abs=5e-5)
 
 
-def test_window_cut_inside_and_outside_match_python(browser_page: Any, server: ViewerServer) -> None:
+def test_window_cut_inside_and_outside_match_python(
+    browser_page: Any, server: ViewerServer, ref: MapLayer
+) -> None:
     open_page(browser_page, server)
     browser_page.check("#box-on")
     box = {"xmin": 0.5, "xmax": 2.0, "ymin": 0.2, "ymax": 1.6, "zmin": 0.0, "zmax": 0.5}
@@ -110,36 +115,38 @@ def test_window_cut_inside_and_outside_match_python(browser_page: Any, server: V
         browser_page.fill(f"#box-{k}", str(v))
     settle(browser_page)
     b = (0.5, 2.0, 0.2, 1.6, 0.0, 0.5)
-    inside = python_count(ViewState(box=b))
+    inside = python_count(ref, ViewState(box=b))
     assert number(browser_page, "#shown-0") == inside
     browser_page.select_option("#box-mode", "outside")
     settle(browser_page)
-    assert number(browser_page, "#shown-0") == python_count(ViewState(box=b, box_mode="outside"))
+    assert number(browser_page, "#shown-0") == python_count(ref, ViewState(box=b, box_mode="outside"))
     assert number(browser_page, "#shown-0") == N - inside
     # with the probability filter too, set through the URL as a snapshot does
     state = ViewState(p_min=0.5, p_max=0.9, box=b, box_mode="inside")
     open_page(browser_page, server, state.to_query())
-    assert number(browser_page, "#shown-0") == python_count(state)
+    assert number(browser_page, "#shown-0") == python_count(ref, state)
     browser_page.keyboard.press("w")  # the window off: only the probability filter is left
     settle(browser_page)
-    assert number(browser_page, "#shown-0") == python_count(ViewState(p_min=0.5, p_max=0.9))
+    assert number(browser_page, "#shown-0") == python_count(ref, ViewState(p_min=0.5, p_max=0.9))
 
 
-def test_colour_of_known_voxels_under_each_scheme(browser_page: Any, server: ViewerServer) -> None:
+def test_colour_of_known_voxels_under_each_scheme(
+    browser_page: Any, server: ViewerServer, ref: MapLayer
+) -> None:
     p = [q for _, q in PROBES]
     open_page(browser_page, server, ViewState(view="top", panels=False).to_query())
-    np.testing.assert_allclose(probe_pixels(browser_page), colour_of(p, "four"), atol=2)
+    np.testing.assert_allclose(probe_pixels(browser_page, ref), colour_of(p, "four"), atol=2)
     browser_page.keyboard.press("c")  # grey scale
     settle(browser_page)
-    np.testing.assert_allclose(probe_pixels(browser_page), colour_of(p, "grey"), atol=2)
+    np.testing.assert_allclose(probe_pixels(browser_page, ref), colour_of(p, "grey"), atol=2)
     browser_page.keyboard.press("c")
     browser_page.keyboard.press("a")  # accessibility: colour-blind-safe palette
     settle(browser_page)
-    np.testing.assert_allclose(probe_pixels(browser_page), colour_of(p, "four", accessible=True), atol=2)
+    np.testing.assert_allclose(probe_pixels(browser_page, ref), colour_of(p, "four", accessible=True), atol=2)
 
 
 def test_accessibility_enlarges_points_and_rounds_the_free_ones(
-    browser_page: Any, server: ViewerServer
+    browser_page: Any, server: ViewerServer, ref: MapLayer
 ) -> None:
     def probe_area(j: int, colour: np.ndarray) -> int:
         img = screenshot(browser_page)
@@ -148,11 +155,11 @@ def test_accessibility_enlarges_points_and_rounds_the_free_ones(
         return int(np.all(np.abs(win - colour) <= 2, axis=2).sum())
 
     open_page(browser_page, server, ViewState(view="top", panels=False).to_query())
-    square_std = probe_area(PROBE_INDEX[3], colour_of([0.9])[0])
+    square_std = probe_area(probe_indices(ref)[3], colour_of([0.9])[0])
     browser_page.keyboard.press("a")
     settle(browser_page)
-    square_acc = probe_area(PROBE_INDEX[3], colour_of([0.9], accessible=True)[0])
-    round_acc = probe_area(PROBE_INDEX[0], colour_of([0.1], accessible=True)[0])
+    square_acc = probe_area(probe_indices(ref)[3], colour_of([0.9], accessible=True)[0])
+    round_acc = probe_area(probe_indices(ref)[0], colour_of([0.1], accessible=True)[0])
     assert square_acc == pytest.approx(1.5**2 * square_std, rel=0.25)  # 1.5 times the edge
     assert round_acc == pytest.approx(np.pi / 4 * square_acc, rel=0.2)  # a disc inside the same square
 
@@ -173,11 +180,13 @@ def test_help_opens_and_closes(browser_page: Any, server: ViewerServer) -> None:
     assert not browser_page.is_visible("#help")
 
 
-def test_clicking_a_voxel_shows_its_position_and_probability(browser_page: Any, server: ViewerServer) -> None:
+def test_clicking_a_voxel_shows_its_position_and_probability(
+    browser_page: Any, server: ViewerServer, ref: MapLayer
+) -> None:
     open_page(browser_page, server, ViewState(view="top").to_query())
     browser_page.keyboard.press("s")  # the state panel covers the probes in this view: hide it
     assert not browser_page.is_visible("#state")
-    x, y = browser_page.evaluate(f"() => window.rescuemap.project(0, {PROBE_INDEX[2]})")
+    x, y = browser_page.evaluate(f"() => window.rescuemap.project(0, {probe_indices(ref)[2]})")
     browser_page.mouse.click(x, y)
     settle(browser_page)
     browser_page.keyboard.press("s")
@@ -209,7 +218,9 @@ def test_scene_toggles_change_the_picture(browser_page: Any, server: ViewerServe
     np.testing.assert_array_equal(screenshot(browser_page), base)  # the views are fixed camera poses
 
 
-def test_two_maps_over_and_beside(browser_page: Any, server2: ViewerServer) -> None:
+def test_two_maps_over_and_beside(
+    browser_page: Any, server2: ViewerServer, ref: MapLayer, noisy: MapLayer
+) -> None:
     open_page(browser_page, server2)
     assert number(browser_page, "#shown-0") == N
     assert number(browser_page, "#shown-1") == N
@@ -222,20 +233,22 @@ def test_two_maps_over_and_beside(browser_page: Any, server2: ViewerServer) -> N
     browser_page.check("#box-on")
     settle(browser_page)
     b = tuple(browser_page.evaluate("() => window.rescuemap.state().box"))
-    for i, layer in enumerate((sample_layer(), noisy_layer())):
+    for i, layer in enumerate((ref, noisy)):
         pos, prob = decimate(layer, 1_000_000)
         assert number(browser_page, f"#shown-{i}") == int(visible_mask(pos, prob, ViewState(box=b)).sum())
     # in side-by-side view the second map's probe is drawn in the right half
-    x, _ = browser_page.evaluate(f"() => window.rescuemap.project(1, {PROBE_INDEX[0]})")
+    x, _ = browser_page.evaluate(f"() => window.rescuemap.project(1, {probe_indices(ref)[0]})")
     assert x > WIDTH / 2
 
 
-def test_decimated_map_counts_match_python(browser_page: Any) -> None:
-    with ViewerServer([sample_layer()], budget=400) as s:
+def test_decimated_map_counts_match_python(browser_page: Any, ref: MapLayer) -> None:
+    with ViewerServer([ref], budget=400) as s:
         open_page(browser_page, s, ViewState(p_min=0.2, p_max=0.7).to_query())
         assert number(browser_page, "#sent-0") == 400
         assert number(browser_page, "#total-0") == N
-        assert number(browser_page, "#shown-0") == python_count(ViewState(p_min=0.2, p_max=0.7), budget=400)
+        assert number(browser_page, "#shown-0") == python_count(
+            ref, ViewState(p_min=0.2, p_max=0.7), budget=400
+        )
 
 
 def test_screenshot_button_downloads_the_picture(

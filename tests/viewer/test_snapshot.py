@@ -18,7 +18,7 @@ from rescuemap.cli import main
 from rescuemap.errors import ConfigError
 from rescuemap.viewer import ViewState, snapshot
 
-from .maps import REFERENCE_SIZE, REFERENCE_VIEW, noisy_layer, sample_layer, save_as_map
+from .maps import REFERENCE_SIZE, REFERENCE_VIEW, noisy_layer, sample_layer
 
 pytestmark = pytest.mark.slow
 DATA = Path(__file__).parent / "data"
@@ -28,9 +28,11 @@ def image(path: Path) -> np.ndarray:
     return np.asarray(Image.open(path).convert("RGB")).astype(int)
 
 
-def test_snapshot_matches_the_stored_reference(private_home: Path, tmp_path: Path) -> None:
+def test_snapshot_matches_the_stored_reference(
+    private_home: Path, map_files: tuple[Path, Path], tmp_path: Path
+) -> None:
     out = snapshot(
-        sample_layer(),
+        map_files[0],
         tmp_path / "view.png",
         view=REFERENCE_VIEW,
         width=REFERENCE_SIZE[0],
@@ -87,14 +89,6 @@ def test_snapshot_argument_errors(tmp_path: Path) -> None:
         snapshot(sample_layer(), tmp_path / "view.png", view="below")
     with pytest.raises(ConfigError, match="width must be within"):
         snapshot(sample_layer(), tmp_path / "view.png", width=4)
-
-
-@pytest.fixture
-def map_files(tmp_path: Path) -> tuple[Path, Path]:
-    pytest.importorskip("rescuemap.voxelmap")
-    return save_as_map(sample_layer(), tmp_path / "ref.npz"), save_as_map(
-        noisy_layer(), tmp_path / "noisy.npz"
-    )
 
 
 def test_cli_snapshot_of_map_files(private_home: Path, map_files: tuple[Path, Path], tmp_path: Path) -> None:
@@ -157,7 +151,7 @@ def _stop(proc: subprocess.Popen[str]) -> tuple[int, str]:
 def test_cli_view_serves_the_maps_on_loopback(private_home: Path, map_files: tuple[Path, Path]) -> None:
     proc, line = _start_view([str(map_files[0]), str(map_files[1]), "--port", "0"], private_home)
     try:
-        assert line.startswith("serving ref, noisy at http://127.0.0.1:")
+        assert line.startswith("serving test, noisy at http://127.0.0.1:")
         url = line.split(" at ")[1].split()[0]
         with urllib.request.urlopen(url + "api/meta.json", timeout=10) as res:
             body = res.read()
@@ -183,7 +177,7 @@ def test_cli_view_warns_when_binding_a_public_address(
         [str(map_files[0]), "--host", "0.0.0.0", "--allow-remote", "--port", "0"], private_home
     )
     try:
-        assert line.startswith("serving ref at http://127.0.0.1:")
+        assert line.startswith("serving test at http://127.0.0.1:")
         time.sleep(0.2)
     finally:
         code, err = _stop(proc)
