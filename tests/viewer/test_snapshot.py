@@ -183,3 +183,15 @@ def test_cli_view_warns_when_binding_a_public_address(
         code, err = _stop(proc)
     assert code == 0
     assert "warning: serving on 0.0.0.0, reachable from other machines" in err
+
+
+def test_snapshot_of_a_loaded_map_object(
+    private_home: Path, map_files: tuple[Path, Path], tmp_path: Path
+) -> None:
+    """What the experiment report calls: a map store object goes through the adapter."""
+    from rescuemap.voxelmap import VoxelMap
+
+    out = snapshot(VoxelMap.load(map_files[0]), tmp_path / "obj.png", view="front", width=320, height=240)
+    img = image(out)
+    assert img.shape == (240, 320, 3)
+    assert np.any(np.abs(img - [230, 0, 0]).max(axis=2) <= 2)

@@ -166,7 +166,7 @@ def load_layer(path: str | os.PathLike[str]) -> MapLayer:
     p = Path(path)
     if not p.is_file():
         raise MapFormatError(f"map file {str(p)!r} does not exist")
-    from rescuemap.voxelmap import VoxelMap  # the store; imported here so the viewer works without it
+    from rescuemap.voxelmap import VoxelMap  # imported on use: it brings numba, which the server needs not
 
     return layer_from_map(VoxelMap.load(p), name=p.stem)
 
