@@ -43,6 +43,8 @@
 .const COTB 22.9q           ; cot(beta), beta = half the beam angle (host sets it from the sensor spec)
 .const INVB 22.9q           ; 1 / beta (1/rad)
 .const TANB 0.0437q         ; tan(beta)
+.const SINB 0.0436q         ; sin(beta)
+.const COSB 0.999q          ; cos(beta)
 .const MAXOCC 0.98q         ; cap of Region I (Murphy's 0.98)
 .const PRIOR 0.98q          ; P_-1 of a voxel never seen (the thesis: max_occupied)
 .const PTZX 0.30q           ; PTZ origin in base_link (m)
@@ -58,7 +60,10 @@
 .const PMAX 65535
 .const BIG 2147483647
 .const QSH 2                ; lengths / 2^QSH voxels in the column quadratic (host: 2 up to 0.01 m)
-.const TCAP 1073741824      ; cap of a line's t_delta (16384 voxels): keeps t_max + t_delta inside 32 bits
+.const TCAP 1073741824
+.const ATOL 2048            ; |A2| below 2048 ulp: linear (the root Cq / qq; qq / A2 would carry A2's rounding / |A2|)
+.const GTOL -8              ; ga above -8 ulp is a double root (ga is within ~3 ulp)
+.const WIDEN 2q             ; the run of a column is widened by 2 voxels each side; the exact test decides      ; cap of a line's t_delta (16384 voxels): keeps t_max + t_delta inside 32 bits
 
 ; ---- the point store ----
 .space st_key CAP+2
@@ -79,9 +84,10 @@
 .var A E tol L ALO RV LEN
 ; ---- cone ----
 .var rho ex ey ilo ihi jlo jhi i j wx wy h hq Lq T0 K1 K2 c3 A2 c2 bh hn2 qx qy nt D sD lo hi u1 u2 hs
+.var ga gb Cq qq rlo rhi
 .var tt k0 k1 colkey key key1 u uc kc r xp c1 cc2 rr al tr ta s p
 ; ---- line ----
-.var cx cy cz stx sty stz tmx tmy tmz tdx tdy tdz t0 tnext t1p rlo
+.var cx cy cz stx sty stz tmx tmy tmz tdx tdy tdz t0 tnext t1p
 ; ---- store access ----
 .var target pnew pold post num q1 q2 den ns ck nx nk fslot fk lo2 hi2 gap mid ms mk pos t
 
@@ -171,9 +177,11 @@ xf_transform:
     mulq spa ct v1
     neg st v2
     call xf_matvec
-    mov dx o0
-    mov dy o1
-    mov dz o2
+    hyp o0 o1 t1            ; normalise the axis: |d| = 1 to the last bit (t along the line is distance)
+    hyp t1 o2 t1
+    divq o0 t1 dx
+    divq o1 t1 dy
+    divq o2 t1 dz
     mulq ct mx t1           ; R_pt (mx, 0, mz) = (cpa m, spa m, ct mz - st mx), m = ct mx + st mz
     mulq st mz t2
     add t1 t2 m
@@ -248,18 +256,36 @@ rd_noreturn:
     mov ALO BIG
     ret
 
-; rd_check: the cone or line must stay inside the store's key range; else st_range = 1 and stop.
+; rd_check: the beam's bounding box, s + [min(0, L d), max(0, L d)] -+ (L tan(beta) + 1) on each axis, must
+; stay inside the store's key range; else st_range = 1 and stop.
 rd_check:
-    abs sx t1
-    abs sy t2
-    max t1 t2 t1
-    add t1 L t1
-    add t1 ONE t1
-    ifg t1 1023q rd_out
-    abs sz t1
-    add t1 L t1
-    add t1 ONE t1
-    ifg t1 254q rd_out
+    mulq L TANB rho
+    add rho ONE rho
+    mov v0 sx
+    mov v1 dx
+    mov v2 1023q
+    call rd_axis
+    mov v0 sy
+    mov v1 dy
+    call rd_axis
+    mov v0 sz
+    mov v1 dz
+    mov v2 254q
+    call rd_axis
+    ret
+
+rd_axis:                    ; v0 origin, v1 axis component, v2 the largest index allowed (+1 below 0)
+    mulq L v1 t1
+    min t1 0 t2
+    add v0 t2 t2
+    sub t2 rho t2
+    neg v2 t3
+    sub t3 ONE t3
+    ifl t2 t3 rd_out
+    max t1 0 t2
+    add v0 t2 t2
+    add t2 rho t2
+    ifg t2 v2 rd_out
     ret
 
 rd_out:
@@ -303,9 +329,7 @@ cone_build:
     shr t2 16 jhi
     add jhi 1 jhi
     mulq dz dz t1           ; A2 = dz^2 - cos^2(beta), the quadratic's leading coefficient
-    mulq TANB TANB t2
-    add ONE t2 t2
-    divq ONE t2 c2          ; c2 = cos^2(beta) = 1 / (1 + tan^2(beta))
+    mulq COSB COSB c2       ; c2 = cos^2(beta)
     sub t1 c2 A2
     shr L QSH Lq
     mov i ilo
@@ -326,11 +350,13 @@ cone_col_step:
     add j 1 j
     ret
 
-; cone_column: the run of voxels of column (i, j). The line (wx, wy, u) relative to the apex is in the cone
-; when q(u) = A2 u^2 + 2 bh u + Cq >= 0 (the double cone; bh = T0 dz, Cq = T0^2 - c2 h^2, T0 = wx dx + wy dy),
-; on the front nappe, and inside the sphere |v| <= L. Its quarter discriminant is written without the
-; cancellation of bh^2 - A2 Cq: D = c2 (T0^2 + A2 h^2). Lengths are divided by QS = 2^QSH voxels here so that
-; their squares fit Q16.16 (|x| / QS < 181).
+; cone_column: the run of voxels of column (i, j). The line (wx, wy, u) relative to the apex is in the double
+; cone where q(u) = A2 u^2 + 2 bh u + Cq >= 0 (A2 = dz^2 - cos^2 b, bh = T0 dz, Cq = T0^2 - cos^2 b h^2,
+; T0 = wx dx + wy dy, h the horizontal distance), on the front nappe, and inside the sphere |v| <= L.
+; Every quantity is formed without cancellation: the quarter discriminant is
+; D = cos^2 b (sin b h - |c3|)(sin b h + |c3|) with c3 = wx dy - wy dx, Cq = (T0 - cos b h)(T0 + cos b h), and
+; the roots are qq / A2 and Cq / qq with qq = -(bh + sign(bh) sqrt(D)) (the stable quadratic formula).
+; Lengths are divided by QS = 2^QSH voxels here so that their products fit Q16.16 (|x| / QS < 181).
 cone_column:
     shl j 16 t1             ; wy = j + 0.5 - sy
     add t1 HALF t1
@@ -351,12 +377,16 @@ cone_column:
     neg hs lo
     mov hi hs
     mulq nt dz bh           ; bh = nt dz
-    abs A2 t1
-    ifg t1 16 cone_roots    ; a leading coefficient of ~0: keep the sphere's interval (conservative)
-    shl lo QSH lo           ; back to voxel units, widened by one voxel
+    mulq wx dy t1           ; c3 = wx dy - wy dx (voxel units), the third component of v x d
+    mulq wy dx t2
+    sub t1 t2 c3
+    call cone_roots
+    min lo 1000q lo         ; (an empty run may hold a saturated bound)
+    max hi -1000q hi
+    shl lo QSH lo           ; back to voxel units, widened by WIDEN voxels
     shl hi QSH hi
-    sub lo ONE lo
-    add hi ONE hi
+    sub lo WIDEN lo
+    add hi WIDEN hi
     add sz lo t1            ; k0 = floor(sz + lo - 0.5), k1 = floor(sz + hi - 0.5)
     sub t1 HALF t1
     shr t1 16 k0
@@ -380,79 +410,92 @@ cone_column:
     mulq wx dx t1           ; T0 = wx dx + wy dy
     mulq wy dy t2
     add t1 t2 T0
-    mulq wy dz K1           ; cross product v x d = (wy dz - u dy, u dx - wx dz, wx dy - wy dx)
+    mulq wy dz K1           ; v x d = (wy dz - u dy, u dx - wx dz, c3)
     mulq wx dz K2
-    mulq wx dy t1
-    mulq wy dx t2
-    sub t1 t2 c3
     wle key key1 cone_voxel
     ret
 
-; cone_roots: narrow [lo, hi] (normalised) with the roots of q; the desktop's case analysis.
+; cone_roots: narrow [lo, hi] (in QS units) to the front nappe of the cone (the desktop's case analysis).
 cone_roots:
-    mulq nt nt t1
-    mulq A2 hn2 t2
-    add t1 t2 t1
-    mulq c2 t1 D            ; quarter discriminant D = c2 (nt^2 + A2 hn2)
-    ifl2 A2 0 cone_roots_neg cone_roots_pos
+    shr c3 QSH t1
+    abs t1 t1
+    mulq hq SINB t2
+    sub t2 t1 ga            ; ga = sin(b) h - |c3| (< 0: the vertical line passes outside the double cone)
+    add t2 t1 gb
+    max ga 0 t3
+    mulq t3 gb t3
+    mulq c2 t3 D
+    sqrtq D sD
+    mulq hq COSB t1
+    sub nt t1 t2
+    add nt t1 t3
+    mulq t2 t3 Cq
+    ifge2 bh 0 cone_qpos cone_qneg
+    ifer qq 0               ; bh = D = 0: keep the sphere's interval
+    divq Cq qq u2           ; the well-conditioned root
+    abs A2 t1
+    ifl2 t1 ATOL cone_linear cone_two
     ret
 
-cone_roots_neg:             ; A2 < 0: q >= 0 between the roots (or nowhere)
-    ifl D 0 cone_empty
-    iflr D 0
-    sqrtq D sD
-    neg bh t1
-    add t1 sD t2
-    divq t2 A2 u1
-    sub t1 sD t2
-    divq t2 A2 u2
-    min u1 u2 t1
-    max u1 u2 u2
-    mov u1 t1
-    add u1 u2 t1            ; the front nappe: nt + mid dz >= 0 (mid = (u1 + u2) / 2)
+cone_qpos:
+    add bh sD qq
+    neg qq qq
+    ret
+
+cone_qneg:
+    sub sD bh qq
+    ret
+
+cone_linear:                ; A2 ~ 0: q(u) = 2 bh u + Cq, one root u2
+    ifg2 bh 0 cone_lo_u2 cone_hi_u2
+    ret
+
+cone_two:
+    divq qq A2 u1
+    min u1 u2 rlo
+    max u1 u2 rhi
+    ifl2 A2 0 cone_two_neg cone_two_pos
+    ret
+
+cone_two_neg:               ; A2 < 0: q >= 0 between the roots, if there are any
+    ifl ga GTOL cone_empty
+    iflr ga GTOL
+    add rlo rhi t1          ; the front nappe: nt + mid dz >= 0, mid = (rlo + rhi) / 2
     shr t1 1 t1
     mulq t1 dz t1
     add nt t1 t1
     ifl t1 0 cone_empty
     iflr t1 0
-    max lo u1 lo
-    min hi u2 hi
+    max lo rlo lo
+    min hi rhi hi
     ret
 
-cone_roots_pos:             ; A2 > 0 (axis within beta of the vertical): q >= 0 outside the roots
-    ifge2 D 0 cone_roots_pos_d cone_roots_pos_nod
+cone_two_pos:               ; A2 > 0 (the axis within beta of the vertical): q >= 0 outside the roots
+    ifl ga GTOL cone_nappe
+    iflr ga GTOL
+    ifg2 dz 0 cone_lo_rhi cone_hi_rlo
     ret
 
-cone_roots_pos_d:
-    sqrtq D sD
-    neg bh t1
-    sub t1 sD t2
-    divq t2 A2 u1
-    add t1 sD t2
-    divq t2 A2 u2
-    ifg2 dz 0 cone_lo_u2 cone_hi_u1
+cone_nappe:                 ; no root: the front nappe starts where nt + u dz = 0
+    neg nt t1
+    divq t1 dz u2
+    ifg2 dz 0 cone_lo_u2 cone_hi_u2
     ret
 
 cone_lo_u2:
     max lo u2 lo
     ret
 
-cone_hi_u1:
-    min hi u1 hi
+cone_hi_u2:
+    min hi u2 hi
     ret
 
-cone_roots_pos_nod:         ; no root: the front nappe starts where nt + u dz = 0
-    neg nt t1
-    divq t1 dz t1
-    ifg2 dz 0 cone_lo_t1 cone_hi_t1
+cone_lo_rhi:
+    max lo rhi lo
     ret
 
-cone_lo_t1:
-    max lo t1 lo
-    ret
-
-cone_hi_t1:
-    min hi t1 hi
+cone_hi_rlo:
+    min hi rlo hi
     ret
 
 cone_empty:                 ; make the run empty: lo > hi, even after widening

@@ -1,0 +1,254 @@
+"""Cross-check: one reading through the desktop kernel (``rescuemap.sensor_model`` + ``fusion.Bayes``) and
+through the emulated CPU running ``kernel.asm``, compared voxel by voxel within a tolerance derived from the
+fixed-point format.
+
+The machine sees every input rounded to Q16.16 (pose, angles, reading); the desktop is given the same rounded
+values, so the comparison measures the machine's arithmetic, not the quantisation of its inputs. Two stages:
+
+**Stage A, the transform.** The kernel's sensor origin s (voxel units) and axis d against
+``frames.sensor2world``. Derived bound (u = 2^-16): each trigonometric result and each ``mulq`` rounds by
+u/2, so an entry of R_base (a product of up to three sines/cosines, two products) is within 2.5 u, the PTZ
+column within 1.5 u; a component of R_base (R_pt e_x) sums three products (each within 2.5 u + 1.5 u + u/2)
+and normalisation adds 1.5 u: |delta d_a| <= 15 u. The origin adds R_base's error times |ptz + R_pt mount|
+(< 0.35 m) and six roundings: |delta s_a| <= 6 u metres, plus u/2 voxel units for the conversion.
+(:data:`AXIS_BOUND`, :data:`ORIGIN_BOUND_M`.)
+
+**Stage B, the kernel.** Given s and d, per voxel (voxel units, u_v = 2^-16 voxel): r = hyp(hyp) is within
+1.5 u_v, the axial distance within 1.5 u_v, the distance from the axis within 3 u_v (two cross-product
+terms of 1.5 u_v, two hyp roundings), so alpha is within (3 u_v + 1.5 u_v tan beta)/r + u/2. The model adds
+u/2 per divq, mulq and the rounded halving, and the rounding of max_occupied: delta P <= (delta r / R +
+delta alpha / beta)/2 + 2.5 u. Formula 4 then maps delta P through its slope (evaluated exactly at P +- delta
+P), adds its own roundings (u/2 + 1.5 u / den), the rounding of the prior (its slope times |prior_q - prior|)
+and the store's saturation (u). A line's crossing times t accumulate one rounding of t_delta per step:
+delta t <= (n + 2) u_v at the n-th voxel.
+
+A voxel in one set only, or in different regions, is accepted only if its centre lies within the margins of
+a boundary (r near A + tol or A - tol, alpha near beta; for a line, a crossing shorter than 2 delta t or its
+end near the line's length): the cone is the set of centres *within* a surface, and a rounding can move a
+centre across it by no more than the bounds above. :func:`check_reading` runs stage B from the machine's own
+s and d (tight) or from the desktop's transform (``stage="end-to-end"``: the margins then also carry the
+measured transform difference).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from rescuemap.embedded.fixedpoint import ULP, from_fixed, to_fixed
+from rescuemap.embedded.kernel import EmbeddedMapper, KernelConfig
+from rescuemap.fusion import Bayes
+from rescuemap.frames import pose_to_transform, sensor2world
+from rescuemap.grid import pack_keys
+from rescuemap.sensor_model import reading_voxels
+
+__all__ = ["AXIS_BOUND", "ORIGIN_BOUND_M", "CrossCheck", "check_reading", "frame_from_axis"]
+
+#: Bound of each component of the kernel's axis error (stage A), dimensionless.
+AXIS_BOUND = 15 * ULP
+#: Bound of each component of the kernel's origin error (stage A), metres.
+ORIGIN_BOUND_M = 6 * ULP
+
+
+@dataclass(frozen=True)
+class CrossCheck:
+    """Result of one reading through both kernels.
+
+    Attributes:
+        n_desktop, n_machine, n_common: voxel counts.
+        only_desktop, only_machine: voxels in one set only, all of them (explained or not).
+        unexplained: voxels in one set only, or with a probability beyond tolerance, that are **not** within
+            the margins of a boundary: 0 for a pass.
+        max_abs_diff: largest |P_machine - P_desktop| over common voxels of the same region.
+        max_ratio: largest |P_machine - P_desktop| / tolerance over those voxels (< 1 for a pass).
+        origin_error_m, axis_error: stage A, the largest component errors of s and d.
+        cycles: instructions the machine ran for the reading.
+    """
+
+    n_desktop: int
+    n_machine: int
+    n_common: int
+    only_desktop: int
+    only_machine: int
+    unexplained: int
+    max_abs_diff: float
+    max_ratio: float
+    origin_error_m: float
+    axis_error: float
+    cycles: int
+
+    @property
+    def passed(self) -> bool:
+        """Whether every difference is within the derived tolerance and both transform bounds hold."""
+        return (
+            self.unexplained == 0
+            and self.max_ratio <= 1.0
+            and self.origin_error_m <= ORIGIN_BOUND_M + 0.5 * ULP
+            and self.axis_error <= AXIS_BOUND
+        )
+
+
+def frame_from_axis(origin_m: NDArray[np.float64], axis: NDArray[np.float64]) -> NDArray[np.float64]:
+    """A rigid ``sensor -> world`` transform (4, 4) with its x axis along ``axis`` (3,) and origin (3,) m."""
+    x = np.asarray(axis, dtype=np.float64) / np.linalg.norm(axis)
+    helper = np.array([0.0, 0.0, 1.0]) if abs(x[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    y = np.cross(helper, x)
+    y /= np.linalg.norm(y)
+    z = np.cross(x, y)
+    T = np.eye(4)
+    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, y, z, origin_m
+    return T
+
+
+def _bayes_tolerance(p: NDArray[np.float64], dp: NDArray[np.float64], prior: float, prior_q: float) -> NDArray[np.float64]:
+    f = Bayes.update_probability
+    lo = np.clip(p - dp, 0.0, 1.0)
+    hi = np.clip(p + dp, 0.0, 1.0)
+    centre = f(prior, p)
+    slope_spread = np.maximum(np.abs(f(prior, hi) - centre), np.abs(f(prior, lo) - centre))
+    den = p * prior + (1.0 - p) * (1.0 - prior)
+    dprev = (p * (1.0 - p)) / np.maximum(den, 1e-12) ** 2 * abs(prior_q - prior)
+    return np.asarray(slope_spread + dprev + 0.5 * ULP + 1.5 * ULP / np.maximum(den, 1e-12) + ULP)
+
+
+def _crossings(
+    ijk: NDArray[np.int64], origin_v: NDArray[np.float64], axis: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Entry and exit t (voxel units) of the ray through each voxel (n, 3) (slab method)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        a = (ijk - origin_v) / axis
+        b = (ijk + 1.0 - origin_v) / axis
+    lo = np.where(axis == 0.0, -np.inf, np.minimum(a, b))
+    hi = np.where(axis == 0.0, np.inf, np.maximum(a, b))
+    return lo.max(axis=1), hi.min(axis=1)
+
+
+def check_reading(
+    config: KernelConfig,
+    sensor: Literal["sonar", "ir"],
+    distance_m: float,
+    xyz_m: tuple[float, float, float],
+    rpy_rad: tuple[float, float, float],
+    pan_rad: float,
+    tilt_rad: float,
+    *,
+    stage: Literal["kernel", "end-to-end"] = "kernel",
+    mapper: EmbeddedMapper | None = None,
+) -> CrossCheck:
+    """Run one reading into an empty store on the machine and through the desktop kernel; compare.
+
+    ``stage="kernel"`` feeds the desktop the machine's own sensor origin and axis (stage B alone); with
+    ``"end-to-end"`` the desktop computes them from the pose (the cone only: a line's crossings move by the
+    transform difference over |d_a|, which has no useful bound). ``mapper`` (fresh, empty) saves assembling.
+    """
+    em = mapper if mapper is not None else EmbeddedMapper(config)
+    spec = config.spec(sensor)
+    res = config.resolution_m
+    stats = em.reading(sensor, distance_m, xyz_m, rpy_rad, pan_rad, tilt_rad)
+    m_ijk, m_p = em.points()
+    s_m, d_m = em.sensor_frame()
+    # The inputs as the machine saw them.
+    qx = from_fixed(to_fixed([*xyz_m, *rpy_rad, pan_rad, tilt_rad]))
+    A = float(from_fixed(to_fixed(distance_m)))
+    T_desk = sensor2world(pose_to_transform(*qx[:6]), qx[6], qx[7], spec.mount_xyz_m, config.ptz)
+    origin_err = float(np.max(np.abs(s_m - T_desk[:3, 3])))
+    axis_err = float(np.max(np.abs(d_m - T_desk[:3, 0])))
+    T_used = frame_from_axis(s_m, d_m) if stage == "kernel" else T_desk
+    rv = reading_voxels(spec, T_used, A, res, max_occupied=config.max_occupied)
+    uv = ULP  # one unit of a voxel-unit word, in voxels
+    o_v = T_used[:3, 3] / res
+    ax = T_used[:3, 0]
+    delta_s = float(np.linalg.norm(s_m - T_used[:3, 3])) / res
+    delta_d = float(np.linalg.norm(d_m - ax))
+    R_v = spec.max_range_m / res
+    E_v = spec.max_error_m * A / spec.max_range_m / res
+    cone = spec.kind == "cone"
+    no_return = A >= spec.max_range_m
+    tol_v = 0.0 if no_return else E_v + (0.5 if cone else 0.0)
+    L_v = R_v if no_return else A / res + tol_v
+    alo_v = math.inf if no_return else A / res - tol_v
+    # Per-voxel geometry on the desktop's ray.
+    d_keys = rv.keys
+    m_keys = pack_keys(m_ijk)
+    common, di, mi = np.intersect1d(d_keys, m_keys, return_indices=True)
+    only_d = np.setdiff1d(d_keys, m_keys)
+    only_m = np.setdiff1d(m_keys, d_keys)
+    # E(A) carries the rounding of EMAX (relative |EMAX_q - EMAX| / EMAX) and two roundings.
+    emax_q = float(from_fixed(to_fixed(spec.max_error_m)))
+    delta_e = E_v * abs(emax_q - spec.max_error_m) / spec.max_error_m + 2.0 * uv
+    margin_r = 3.0 * uv + delta_s + delta_e
+
+    def geometry(keys: NDArray[np.int64]) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        from rescuemap.grid import unpack_keys
+
+        ijk = unpack_keys(keys)
+        v = ijk + 0.5 - o_v
+        r = np.linalg.norm(v, axis=1)
+        t = v @ ax
+        alpha = np.arctan2(np.linalg.norm(np.cross(v, ax), axis=1), t)
+        margin_a = delta_d + (5.0 * uv + delta_s) / np.maximum(r, 1e-9) + ULP
+        return r, alpha, margin_a
+
+    if cone:
+        beta = spec.half_angle_rad
+
+        def near_boundary(keys: NDArray[np.int64]) -> NDArray[np.bool_]:
+            r, alpha, margin_a = geometry(keys)
+            return (np.abs(r - L_v) <= margin_r) | (np.abs(alpha - beta) <= margin_a) | (
+                np.abs(r - alo_v) <= margin_r
+            )
+
+        r_c, alpha_c, margin_c = geometry(common)
+        dr = margin_r
+        dalpha = margin_c + 1.5 * uv * math.tan(beta) / np.maximum(r_c, 1e-9)
+        dp_model = 0.5 * (dr / R_v + dalpha / beta) + 2.5 * ULP
+        region_flip = np.abs(r_c - alo_v) <= margin_r
+    else:
+        order = np.argsort(d_keys)
+        step_of = np.empty(d_keys.size, np.int64)
+        step_of[order] = np.arange(d_keys.size)
+        t_in_all, t_out_all = _crossings(rv.ijk.astype(np.float64), o_v, ax)
+        traversal = np.arange(d_keys.size)
+        dt_all = (traversal + 2.0) * uv + delta_s
+
+        def near_boundary(keys: NDArray[np.int64]) -> NDArray[np.bool_]:
+            from rescuemap.grid import unpack_keys
+
+            t_in, t_out = _crossings(unpack_keys(keys).astype(np.float64), o_v, ax)
+            dt = (rv.keys.size + 2.0) * uv + delta_s
+            return (t_out - t_in <= 2 * dt) | (np.abs(t_in - L_v) <= 2 * dt + 1.5 * uv)
+
+        pos = np.searchsorted(d_keys[order], common)
+        idx = order[pos]
+        dt_c = dt_all[idx]
+        dp_model = 0.5 * (dt_c + uv) / R_v + 2.0 * ULP
+        region_flip = np.abs(t_out_all[idx] - alo_v) <= dt_c + 1.5 * uv
+        del step_of, t_in_all
+    p_desk_model = rv.p_occupied[di]
+    prior_q = float(from_fixed(to_fixed(config.prior)))
+    tol = _bayes_tolerance(p_desk_model, np.asarray(dp_model, dtype=np.float64), config.prior, prior_q)
+    p_desk = Bayes.update_probability(config.prior, p_desk_model)
+    diff = np.abs(m_p[mi] - p_desk)
+    bad = (diff > tol) & ~region_flip
+    unexplained = int(np.count_nonzero(~near_boundary(only_d)) + np.count_nonzero(~near_boundary(only_m)))
+    unexplained += int(np.count_nonzero(bad))
+    same = ~region_flip
+    return CrossCheck(
+        n_desktop=int(d_keys.size),
+        n_machine=int(m_keys.size),
+        n_common=int(common.size),
+        only_desktop=int(only_d.size),
+        only_machine=int(only_m.size),
+        unexplained=unexplained,
+        max_abs_diff=float(diff[same].max(initial=0.0)),
+        max_ratio=float((diff[same] / tol[same]).max(initial=0.0)),
+        origin_error_m=origin_err,
+        axis_error=axis_err,
+        cycles=stats.cycles,
+    )
+
+
