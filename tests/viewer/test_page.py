@@ -292,3 +292,71 @@ def test_five_million_voxels_open_in_under_ten_seconds(browser_page: Any) -> Non
         assert number(browser_page, "#shown-0") == 1_000_000
         browser_page.goto("about:blank")
     assert elapsed < 10.0
+
+
+def test_orbit_zoom_pan_and_reset_view(browser_page: Any, server: ViewerServer) -> None:
+    open_page(browser_page, server, ViewState(panels=False).to_query())
+    base = screenshot(browser_page)
+    cx, cy = WIDTH / 2, HEIGHT / 2
+
+    def changed() -> float:
+        settle(browser_page)
+        return float(np.any(screenshot(browser_page) != base, axis=2).mean())
+
+    browser_page.mouse.move(cx, cy)
+    browser_page.mouse.down()
+    browser_page.mouse.move(cx + 120, cy + 30, steps=5)  # orbit
+    browser_page.mouse.up()
+    assert changed() > 0.05
+    browser_page.keyboard.press("r")
+    assert changed() == 0.0
+    browser_page.mouse.move(cx, cy)
+    browser_page.mouse.wheel(0, -400)  # zoom in
+    assert changed() > 0.05
+    browser_page.keyboard.press("r")
+    assert changed() == 0.0
+    browser_page.mouse.move(cx, cy)
+    browser_page.mouse.down(button="right")
+    browser_page.mouse.move(cx - 100, cy, steps=5)  # pan
+    browser_page.mouse.up(button="right")
+    assert changed() > 0.05
+    browser_page.mouse.click(WIDTH - 5, 5)  # the map takes the focus; arrow keys pan
+    browser_page.keyboard.press("r")
+    assert changed() == 0.0
+    browser_page.keyboard.press("ArrowUp")
+    assert changed() > 0.05
+
+
+def test_selects_and_layer_checkboxes_change_the_picture(browser_page: Any, server2: ViewerServer) -> None:
+    open_page(browser_page, server2)
+
+    def middle() -> np.ndarray:
+        return screenshot(browser_page)[:-40, 270:660]  # between the panels (focus rings), above the legend
+
+    base = middle()
+
+    def changed() -> float:
+        settle(browser_page)
+        return float(np.any(middle() != base, axis=2).mean())
+
+    browser_page.select_option("#scheme", "grey")
+    assert changed() > 0.02
+    browser_page.select_option("#scheme", "four")
+    assert changed() == 0.0
+    browser_page.select_option("#view", "side")
+    assert changed() > 0.05
+    browser_page.select_option("#view", "iso")
+    assert changed() == 0.0
+    browser_page.uncheck("#layer-1-on")  # the noisy map drawn over the first one is hidden
+    assert changed() > 0.01
+    browser_page.uncheck("#layer-0-on")
+    assert not np.any(np.all(np.abs(middle() - np.array([230, 0, 0])) <= 2, axis=2))  # no map colour left
+    browser_page.check("#layer-0-on")
+    browser_page.check("#layer-1-on")
+    assert changed() == 0.0
+    browser_page.select_option("#layout", "beside")
+    assert changed() > 0.05
+    beside = middle()
+    browser_page.check("#accessible")
+    settle(browser_page)
+    assert np.any(middle() != beside, axis=2).mean() > 0.02

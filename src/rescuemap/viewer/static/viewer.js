@@ -374,7 +374,8 @@ function viewports() {
   const h = renderer.domElement.clientHeight;
   if (state.layout === 'beside' && layers.length === 2) {
     const half = Math.floor(w / 2);
-    return [{ x: 0, w: half, h, layers: [layers[0]] }, { x: half, w: w - half, h, layers: [layers[1]] }];
+    const only = (L) => (L.visible ? [L] : []);
+    return [{ x: 0, w: half, h, layers: only(layers[0]) }, { x: half, w: w - half, h, layers: only(layers[1]) }];
   }
   return [{ x: 0, w, h, layers: layers.filter((L) => L.visible) }];
 }
@@ -732,7 +733,8 @@ api.shown = (i) => layers[i].shown;
 api.project = (i, j) => {
   // client pixel coordinates of sent point j of layer i in the current view
   const L = layers[i];
-  const vp = viewports().find((v) => v.layers.includes(L)) || viewports()[0];
+  const vps = viewports();
+  const vp = vps.length === 2 ? vps[i] : vps[0];
   camera.aspect = vp.w / vp.h;
   camera.updateProjectionMatrix();
   const v = new THREE.Vector3(L.pos[3 * j], L.pos[3 * j + 1], L.pos[3 * j + 2]).project(camera);
