@@ -60,10 +60,12 @@
 .const PMAX 65535
 .const BIG 2147483647
 .const QSH 2                ; lengths / 2^QSH voxels in the column quadratic (host: 2 up to 0.01 m)
-.const TCAP 1073741824
+.const TCAP 1073741824      ; cap of a line's t_delta (16384 voxels): keeps t_max + t_delta inside 32 bits
 .const ATOL 2048            ; |A2| below 2048 ulp: linear (the root Cq / qq; qq / A2 would carry A2's rounding / |A2|)
+.const NATOL -2048
 .const GTOL -8              ; ga above -8 ulp is a double root (ga is within ~3 ulp)
-.const WIDEN 2q             ; the run of a column is widened by 2 voxels each side; the exact test decides      ; cap of a line's t_delta (16384 voxels): keeps t_max + t_delta inside 32 bits
+.const WIDEN 1q             ; the run of a column is widened by 1 voxel each side; the exact test decides
+.const NPRIOR 0.02q         ; 1 - PRIOR
 
 ; ---- the point store ----
 .space st_key CAP+2
@@ -71,7 +73,7 @@
 .space st_next CAP+2
 .space st_prev CAP+2
 .space st_idx CAP
-.var st_n nidx cur dirty st_full st_range captot
+.var st_n nidx cur st_full st_range captot
 .var KEYB PB NXB PVB IDXB
 
 ; ---- transform ----
@@ -84,12 +86,12 @@
 .var A E tol L ALO RV LEN
 ; ---- cone ----
 .var rho ex ey ilo ihi jlo jhi i j wx wy h hq Lq T0 K1 K2 c3 A2 c2 bh hn2 qx qy nt D sD lo hi u1 u2 hs
-.var ga gb Cq qq rlo rhi
-.var tt k0 k1 colkey key key1 u uc kc r xp c1 cc2 rr al tr ta s p
+.var ga gb Cq qq rlo rhi jh tlo thi y1 y2 y3 y4 n0
+.var k0 k1 colkey key key1 u r xp c1 cc2 al tr ta s
 ; ---- line ----
 .var cx cy cz stx sty stz tmx tmy tmz tdx tdy tdz t0 tnext t1p
 ; ---- store access ----
-.var target pnew pold post num q1 q2 den ns ck nx nk fslot fk lo2 hi2 gap mid ms mk pos t
+.var pnew pold post num q1 q2 den ns ck nx nk fslot fk lo2 hi2 gap mid ms mk pos t
 
 ; ===========================================================================================================
 ; store_init: empty store = head (slot 0, key -1) <-> tail (slot 1, key 2^31 - 1).
@@ -111,7 +113,6 @@ store_init:
     mov st_n 2
     mov nidx 0
     mov cur 0
-    mov dirty 0
     mov st_full 0
     mov st_range 0
     add CAP 2 captot
@@ -125,8 +126,9 @@ sonar_reading:
     call xf_transform
     mov A sonar
     call rd_cone
+    mov n0 st_n
     call cone_build
-    ift dirty idx_rebuild
+    ifne n0 st_n idx_rebuild
     ret
 
 ir_reading:
@@ -135,8 +137,9 @@ ir_reading:
     call xf_transform
     mov A ir
     call rd_line
+    mov n0 st_n
     call line_build
-    ift dirty idx_rebuild
+    ifne n0 st_n idx_rebuild
     ret
 
 ; ===========================================================================================================
@@ -341,8 +344,46 @@ cone_slice:
     add t1 HALF t1
     sub t1 sx wx
     mov j jlo
-    wle j jhi cone_col_step
+    mov jh jhi
+    abs dx t1
+    ifg t1 TANB cone_slice_y
+    wle j jh cone_col_step
     add i 1 i
+    ret
+
+; cone_slice_y: the rows j of slice i that can meet the cone. A cone point is s + t d + q with |q| <= t tan(b)
+; and 0 <= t <= L, so on the plane x = wx: t (dx - tan b) <= wx <= t (dx + tan b), which bounds t when
+; |dx| > tan b; then y - sy lies within t (dy -+ tan b) over that t range (linear in t: its ends).
+cone_slice_y:
+    add dx TANB t1
+    sub dx TANB t2
+    divq wx t1 t1
+    divq wx t2 t2
+    min t1 t2 tlo
+    max t1 t2 thi
+    max tlo 0 tlo
+    min thi L thi
+    ifgr tlo thi            ; the plane misses the cone: no row
+    add dy TANB t1
+    sub dy TANB t2
+    mulq tlo t1 y1
+    mulq thi t1 y2
+    mulq tlo t2 y3
+    mulq thi t2 y4
+    min y1 y2 t1
+    min t1 y3 t1
+    min t1 y4 t1
+    add sy t1 t1
+    shr t1 16 t1
+    sub t1 1 t1             ; one row of margin for rounding
+    max j t1 j
+    max y1 y2 t1
+    max t1 y3 t1
+    max t1 y4 t1
+    add sy t1 t1
+    shr t1 16 t1
+    add t1 1 t1
+    min jh t1 jh
     ret
 
 cone_col_step:
@@ -402,8 +443,10 @@ cone_column:
     add colkey 256 colkey
     add colkey k0 key
     add colkey k1 key1
-    mov target key
     call srch_seek
+    sub k1 k0 t1            ; room for the whole run, checked once a column
+    add t1 st_n t1
+    ifge t1 captot upd_full
     shl k0 16 u             ; u = k0 + 0.5 - sz
     add u HALF u
     sub u sz u
@@ -412,7 +455,13 @@ cone_column:
     add t1 t2 T0
     mulq wy dz K1           ; v x d = (wy dz - u dy, u dx - wx dz, c3)
     mulq wx dz K2
-    wle key key1 cone_voxel
+    wle key key1 cone_vstep
+    ret
+
+cone_vstep:
+    call cone_voxel
+    add u ONE u
+    add key 1 key
     ret
 
 ; cone_roots: narrow [lo, hi] (in QS units) to the front nappe of the cone (the desktop's case analysis).
@@ -421,6 +470,8 @@ cone_roots:
     abs t1 t1
     mulq hq SINB t2
     sub t2 t1 ga            ; ga = sin(b) h - |c3| (< 0: the vertical line passes outside the double cone)
+    ifl ga GTOL cone_noroot
+    iflr ga GTOL
     add t2 t1 gb
     max ga 0 t3
     mulq t3 gb t3
@@ -435,6 +486,11 @@ cone_roots:
     divq Cq qq u2           ; the well-conditioned root
     abs A2 t1
     ifl2 t1 ATOL cone_linear cone_two
+    ret
+
+cone_noroot:                ; no real root: q keeps the sign of A2 (unless A2 is too small to have one)
+    ifl A2 NATOL cone_empty
+    ifg A2 ATOL cone_nappe
     ret
 
 cone_qpos:
@@ -457,9 +513,7 @@ cone_two:
     ifl2 A2 0 cone_two_neg cone_two_pos
     ret
 
-cone_two_neg:               ; A2 < 0: q >= 0 between the roots, if there are any
-    ifl ga GTOL cone_empty
-    iflr ga GTOL
+cone_two_neg:               ; A2 < 0: q >= 0 between the roots
     add rlo rhi t1          ; the front nappe: nt + mid dz >= 0, mid = (rlo + rhi) / 2
     shr t1 1 t1
     mulq t1 dz t1
@@ -471,8 +525,6 @@ cone_two_neg:               ; A2 < 0: q >= 0 between the roots, if there are any
     ret
 
 cone_two_pos:               ; A2 > 0 (the axis within beta of the vertical): q >= 0 outside the roots
-    ifl ga GTOL cone_nappe
-    iflr ga GTOL
     ifg2 dz 0 cone_lo_rhi cone_hi_rlo
     ret
 
@@ -505,17 +557,13 @@ cone_empty:                 ; make the run empty: lo > hi, even after widening
 
 ; cone_voxel: voxel `key` at height u above the apex; exact test, model, and the store.
 cone_voxel:
-    mov uc u                ; this voxel ...
-    add u ONE u             ; ... and the next one
-    mov kc key
-    add key 1 key
-    hyp h uc r              ; r = |v|
+    hyp h u r               ; r = |v|
     ifgr r L                ; beyond A + tol: Region III
-    mulq uc dz t1
+    mulq u dz t1
     add T0 t1 xp            ; distance along the axis
-    mulq uc dy t1
+    mulq u dy t1
     sub K1 t1 c1
-    mulq uc dx t1
+    mulq u dx t1
     sub t1 K2 cc2
     hyp c1 cc2 t1
     hyp t1 c3 rho           ; distance from the axis
@@ -523,8 +571,6 @@ cone_voxel:
     ifgr t1 xp              ; alpha > beta (or behind the apex)
     atan2 rho xp al
     call cone_model
-    mov target kc
-    mov pnew p
     call upd_put
     ret
 
@@ -544,11 +590,11 @@ cone_model:
     ret
 
 cone_region2:
-    sub ONE s p
+    sub ONE s pnew
     ret
 
 cone_region1:
-    mulq s MAXOCC p
+    mulq s MAXOCC pnew
     ret
 
 ; ===========================================================================================================
@@ -625,9 +671,8 @@ line_step:
     add key 524288 key
     add key cz key
     add key 256 key
-    mov target key
-    mov pnew p
     call srch_seek
+    ifge st_n captot upd_full
     call upd_put
     mov t1p tnext
     ifl2 tmx tmy line_x_or_z line_y_or_z
@@ -638,7 +683,7 @@ line_region2:               ; r = (t0 + min(tnext, L)) / 2
     add t0 t1 r
     shr r 1 r
     call line_terms
-    sub ONE s p
+    sub ONE s pnew
     ret
 
 line_region1:               ; r = clip((t0 + tnext) / 2, ALO, L)
@@ -647,7 +692,7 @@ line_region1:               ; r = clip((t0 + tnext) / 2, ALO, L)
     max r ALO r
     min r L r
     call line_terms
-    mulq s MAXOCC p
+    mulq s MAXOCC pnew
     ret
 
 line_terms:                 ; s = (max(0, (R - r)/R) + 1) / 2
@@ -686,9 +731,9 @@ line_go_z:
     ret
 
 ; ===========================================================================================================
-; srch_seek: place the cursor `cur` on a node with key <= target, close before it. Two steps along the list
+; srch_seek: place the cursor `cur` on a node with key <= key, close before it. Two steps along the list
 ; from the cursor are tried first (a cone's columns follow each other); else a binary search of the index,
-; keeping the cursor if it lies between the node found and the target (it may pass nodes inserted since the
+; keeping the cursor if it lies between the node found and the key (it may pass nodes inserted since the
 ; index was built).
 srch_seek:
     mov pos 0
@@ -699,7 +744,7 @@ srch_seek:
     call srch_bsearch
     add KEYB cur t
     mv t ck
-    ifg ck target srch_take
+    ifg ck key srch_take
     ifg fk ck srch_take
     ret
 
@@ -707,16 +752,16 @@ srch_take:
     mov cur fslot
     ret
 
-; srch_near: if key[cur] <= target: pos = 1 when key[next[cur]] > target, else advance cur by one node.
+; srch_near: if key[cur] <= key: pos = 1 when key[next[cur]] > key, else advance cur by one node.
 srch_near:
     add KEYB cur t
     mv t ck
-    ifgr ck target
+    ifgr ck key
     add NXB cur t
     mv t nx
     add KEYB nx t
     mv t nk
-    ifg nk target srch_positioned
+    ifg nk key srch_positioned
     iftr pos
     mov cur nx
     ret
@@ -725,8 +770,8 @@ srch_positioned:
     mov pos 1
     ret
 
-; srch_bsearch: fslot = the last indexed slot with key <= target (the head, key -1, if none); fk its key.
-; Invariant: key[idx[lo2]] <= target < key[idx[hi2]], with idx[-1] the head and idx[nidx] the tail.
+; srch_bsearch: fslot = the last indexed slot with key <= key (the head, key -1, if none); fk its key.
+; Invariant: key[idx[lo2]] <= key < key[idx[hi2]], with idx[-1] the head and idx[nidx] the tail.
 srch_bsearch:
     mov lo2 -1
     mov hi2 nidx
@@ -744,7 +789,7 @@ srch_half:
     mv t ms
     add KEYB ms t
     mv t mk
-    ifle2 mk target srch_up srch_down
+    ifle2 mk key srch_up srch_down
     sub hi2 lo2 gap
     ret
 
@@ -763,13 +808,13 @@ srch_found:
     mv t fk
     ret
 
-; srch_walk: advance cur while the next node's key <= target. On return nx = next[cur].
+; srch_walk: advance cur while the next node's key <= key. On return nx = next[cur].
 srch_walk:
     add NXB cur t
     mv t nx
     add KEYB nx t
     mv t nk
-    wle nk target srch_step
+    wle nk key srch_step
     ret
 
 srch_step:
@@ -781,13 +826,13 @@ srch_step:
     ret
 
 ; ===========================================================================================================
-; upd_put: fuse P = pnew into the voxel `target`: found (key[cur] == target) -> formula 4 with its P_-1;
+; upd_put: fuse P = pnew into the voxel `key`: found (key[cur] == key) -> formula 4 with its P_-1;
 ; not found -> a new point after cur, with P_-1 = PRIOR. The cursor ends on the voxel.
 upd_put:
     call srch_walk
     add KEYB cur t
     mv t ck
-    ife2 ck target upd_existing upd_insert
+    ife2 ck key upd_existing upd_insert
     ret
 
 upd_existing:
@@ -799,13 +844,11 @@ upd_existing:
     ret
 
 upd_insert:
-    mov pold PRIOR
-    call upd_bayes
+    call upd_bayes_prior
     mov ns st_n
-    ifge ns captot upd_full
     add st_n 1 st_n
     add KEYB ns t
-    vm target t             ; st_key[ns] = target
+    vm key t             ; st_key[ns] = key
     add PB ns t
     vm post t               ; st_p[ns] = post
     add NXB ns t
@@ -817,7 +860,6 @@ upd_insert:
     add NXB cur t
     vm ns t                 ; st_next[cur] = ns
     mov cur ns
-    mov dirty 1
     ret
 
 upd_full:                   ; no free slot: st_full = 1 and stop (the host reports it)
@@ -837,19 +879,28 @@ upd_bayes:
     min post PMAX post
     ret
 
+; upd_bayes_prior: formula 4 with P_-1 = PRIOR (a new point); den >= NPRIOR (1 - P) + PRIOR P > 0.
+upd_bayes_prior:
+    mulq pnew PRIOR num
+    sub ONE pnew q1
+    mulq q1 NPRIOR den
+    add den num den
+    divq num den post
+    max post PMIN post
+    min post PMAX post
+    ret
+
 ; ===========================================================================================================
 ; idx_rebuild: after a reading that inserted, the index lists every point again, in key order.
 idx_rebuild:
-    mov ms 0
+    mov ms IDXB             ; ms: where the next index entry goes
     mv NXB s                ; s = st_next[0], the first point
     wne s 1 idx_one
-    mov nidx ms
-    mov dirty 0
+    sub ms IDXB nidx
     ret
 
 idx_one:
-    add IDXB ms t
-    vm s t
+    vm s ms
     add ms 1 ms
     add NXB s t
     mv t s

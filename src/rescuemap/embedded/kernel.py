@@ -114,6 +114,7 @@ class KernelConfig:
             "COSB": q(math.cos(beta)),
             "MAXOCC": q(self.max_occupied),
             "PRIOR": q(self.prior),
+            "NPRIOR": ONE - q(self.prior),
             "PTZX": q(self.ptz.ptz_xyz_m[0]),
             "PTZZ": q(self.ptz.ptz_xyz_m[2]),
             "SONAR_MX": q(self.sonar.mount_xyz_m[0]),
