@@ -341,8 +341,9 @@ def test_selects_and_layer_checkboxes_change_the_picture(browser_page: Any, serv
 
     browser_page.select_option("#scheme", "grey")
     assert changed() > 0.02
-    browser_page.select_option("#scheme", "four")
+    browser_page.keyboard.press("c")  # the select gave the keyboard back: the shortcut works
     assert changed() == 0.0
+    assert browser_page.input_value("#scheme") == "four"
     browser_page.select_option("#view", "side")
     assert changed() > 0.05
     browser_page.select_option("#view", "iso")

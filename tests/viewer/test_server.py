@@ -201,3 +201,15 @@ def test_two_layers_are_served(server2: ViewerServer) -> None:
     assert [m["name"] for m in meta["layers"]] == ["test", "noisy"]
     assert get(server2, "/api/layer/1.bin")[0] == 200
     assert get(server2, "/api/layer/2.bin")[0] == 404
+
+
+def test_ipv6_loopback(server: ViewerServer) -> None:
+    with ViewerServer([sample_layer()], host="::1") as s:
+        assert s.url == f"http://[::1]:{s.port}/"
+        assert not s.remote
+        conn = http.client.HTTPConnection("::1", s.port, timeout=10)
+        try:
+            conn.request("GET", "/api/meta.json", headers={"Host": f"[::1]:{s.port}"})
+            assert conn.getresponse().status == 200
+        finally:
+            conn.close()

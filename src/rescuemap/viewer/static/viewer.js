@@ -348,8 +348,11 @@ function fitView(name) {
   const { lo, hi } = unionBounds(vis.length ? vis : layers);
   const c = new THREE.Vector3((lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, (lo[2] + hi[2]) / 2);
   const r = Math.max(0.5, 0.5 * Math.hypot(hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]));
-  const aspect = Math.min(camera.aspect, 1);
-  const d = (1.1 * r) / Math.sin(THREE.MathUtils.degToRad(camera.fov / 2)) / Math.max(aspect, 0.5);
+  // the bounding sphere fits the narrower of the vertical and horizontal fields of view of one viewport
+  const vp = viewports()[0];
+  const half = THREE.MathUtils.degToRad(camera.fov / 2);
+  const halfH = Math.atan(Math.tan(half) * (vp.w / vp.h));
+  const d = (1.05 * r) / Math.sin(Math.min(half, halfH));
   const dirs = {
     iso: new THREE.Vector3(1, 1, 0.9),
     top: new THREE.Vector3(-1e-3, 0, 1),
@@ -408,6 +411,7 @@ function requestRender() {
 
 function layoutChanged() {
   const beside = state.layout === 'beside' && layers.length === 2;
+  fitView(state.view);  // a viewport of another shape: fit the map again
   $('divider').hidden = !beside;
   const titles = $('titles');
   titles.replaceChildren();
@@ -623,6 +627,9 @@ function wireControls() {
     e.preventDefault();
   });
 
+  // a select keeps the keyboard (letters pick options): hand it back to the shortcuts once a choice is made
+  document.querySelectorAll('select').forEach((el) => el.addEventListener('change', () => el.blur()));
+
   let down = null;
   renderer.domElement.addEventListener('pointerdown', (e) => { down = { x: e.clientX, y: e.clientY, b: e.button }; });
   renderer.domElement.addEventListener('pointerup', (e) => {
@@ -715,8 +722,7 @@ async function main() {
   layers.forEach(refilter);
   updateBoxHelper();
   applyStyle();
-  layoutChanged();
-  fitView(state.view);
+  layoutChanged();  // also fits the view
   updateStatePanel();
   render();
   // wait until the frame is really drawn (readPixels blocks until the GPU, or SwiftShader, is done)
