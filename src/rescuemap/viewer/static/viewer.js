@@ -157,15 +157,19 @@ function textSprite(text) {
   return s;
 }
 
-function robotAt(p, label) {
-  // The Mapper's body (about 0.44 x 0.38 x 0.18 m, SPEC 1) at a scan position, heading by yaw about +z.
+function robotAt(p, label, current) {
+  // The Mapper's body (about 0.44 x 0.38 x 0.18 m, SPEC 1) at a scan position, heading by yaw about +z;
+  // the robot itself (its last position) is filled, earlier scan positions are outlines.
   const g = new THREE.Group();
   g.position.set(p.x, p.y, p.z);
   g.rotation.z = p.yaw;
-  const body = new THREE.LineSegments(
-    new THREE.EdgesGeometry(new THREE.BoxGeometry(0.44, 0.38, 0.18)),
-    new THREE.LineBasicMaterial({ color: 0xffb347 }));
+  const box = new THREE.BoxGeometry(0.44, 0.38, 0.18);
+  const body = new THREE.LineSegments(new THREE.EdgesGeometry(box), new THREE.LineBasicMaterial({ color: 0xffb347 }));
   g.add(body);
+  if (current) {
+    g.add(new THREE.Mesh(box, new THREE.MeshBasicMaterial({
+      color: 0xffb347, transparent: true, opacity: 0.45, depthWrite: false })));
+  }
   g.add(new THREE.ArrowHelper(new THREE.Vector3(1, 0, 0), new THREE.Vector3(0, 0, 0), 0.5, 0xffb347, 0.12, 0.08));
   const ptz = new THREE.Mesh(new THREE.BoxGeometry(0.06, 0.06, 0.06), new THREE.MeshBasicMaterial({ color: 0xffe0a0 }));
   ptz.position.set(0.30, 0, 0.145);
@@ -210,7 +214,7 @@ function setupLayer(m, data) {
   const group = new THREE.Group();
   group.add(points);
   const robots = new THREE.Group();
-  m.positions.forEach((p) => robots.add(robotAt(p, p.name)));
+  m.positions.forEach((p, k) => robots.add(robotAt(p, p.name, k === m.positions.length - 1)));
   group.add(robots);
   scene.add(group);
   const L = { meta: m, pos: data.pos, prob: data.prob, geom, points, group, robots, visible: true,
