@@ -1,0 +1,156 @@
+"""``rescuemap cpu``: the embedded proof. Runs the worst-case readings on the emulated integer-only CPU and prints
+instructions per reading, data memory and the minimum clock; ``--export-asm FILE`` writes the kernel's
+commented assembly; ``--isa`` prints the instruction set.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from rescuemap.cli._common import print_json
+from rescuemap.embedded.isa import reference_markdown
+from rescuemap.embedded.kernel import kernel_source
+from rescuemap.embedded.report import PARTS, WorstCase, worst_case
+from rescuemap.errors import ConfigError
+
+__all__ = ["register"]
+
+#: Rates of the default table: the sonar's 5 Hz (thesis) and the PTZ raster's (project assumption: a stop every
+#: 0.1 s, settling included).
+DEFAULT_RATES = (5.0, 10.0)
+DEFAULT_RESOLUTIONS = (0.02, 0.01)
+#: The clock the goal is measured against (a 16 MHz part) and the rate (the sonar's).
+BUDGET_HZ = 16e6
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``cpu`` sub-command."""
+    p = subparsers.add_parser(
+        "cpu",
+        help="worst-case instructions and minimum clock of the mapping kernel on the emulated CPU",
+        description=__doc__,
+    )
+    p.add_argument("--json", action="store_true", help='print {"cases": [...]} instead of the table')
+    p.add_argument(
+        "--resolution", type=float, nargs="+", default=list(DEFAULT_RESOLUTIONS), metavar="M",
+        help="voxel edges in metres (default 0.02 0.01)",
+    )  # fmt: skip
+    p.add_argument(
+        "--rate", type=float, nargs="+", default=list(DEFAULT_RATES), metavar="HZ",
+        help="readings per second (default 5 = the sonar, 10 = the PTZ raster, a project assumption)",
+    )  # fmt: skip
+    p.add_argument("--export-asm", metavar="FILE", help="write the kernel's commented assembly to FILE and stop")
+    p.add_argument("--isa", action="store_true", help="print the instruction set (Markdown) and stop")
+    p.set_defaults(func=_run)
+
+
+def _write_text_atomic(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _mhz(hz: float) -> str:
+    return f"{hz / 1e6:.2f} MHz"
+
+
+def _table(cases: list[WorstCase]) -> list[str]:
+    head = ["sensor", "res m", "rate Hz", "instr/reading", "transform", "cone|line", "search", "update",
+            "index", "points", "words/pt", "data words", "min clock"]  # fmt: skip
+    rows = [head]
+    for c in cases:
+        cat = c.by_category
+        rows.append([
+            c.sensor, f"{c.resolution_m:g}", f"{c.rate_hz:g}", f"{c.instructions_per_reading:,}",
+            f"{cat.get('transform', 0):,}", f"{cat.get('cone', 0) + cat.get('line', 0):,}",
+            f"{cat.get('search', 0):,}", f"{cat.get('update', 0):,}", f"{cat.get('index', 0):,}",
+            f"{c.points:,}", str(c.words_per_point), f"{c.data_words:,}", _mhz(c.min_clock_hz),
+        ])  # fmt: skip
+    widths = [max(len(r[i]) for r in rows) for i in range(len(head))]
+    out = ["  ".join(v.rjust(w) for v, w in zip(r, widths, strict=True)) for r in rows]
+    out.insert(1, "  ".join("-" * w for w in widths))
+    return out
+
+
+def _parts(cases: list[WorstCase]) -> list[str]:
+    out = ["Real parts: the fraction of the part's time the readings take (<= 1 keeps up), and whether the",
+           "data in use fits its RAM. Cycles per instruction class are assumptions:"]  # fmt: skip
+    for p in PARTS:
+        cyc = ", ".join(f"{k} {v:g}" for k, v in p.cycles.items())
+        out.append(f"  {p.name} ({p.ram_bytes // 1024} KB RAM): {cyc}; {p.note}")
+    out.append("")
+    for c in cases:
+        loads = []
+        for p in PARTS:
+            load = c.parts[p.name]
+            fits = c.data_words * 4 <= p.ram_bytes
+            verdict = "keeps up" if load <= 1.0 else "too slow"
+            loads.append(f"{p.name.split(' @')[0]}: {load:.2f} ({verdict}; RAM {'fits' if fits else 'too small'})")
+        out.append(f"  {c.sensor} {c.resolution_m:g} m {c.rate_hz:g} Hz: " + "; ".join(loads))
+    return out
+
+
+def _goal(cases: list[WorstCase]) -> list[str]:
+    out = []
+    for c in cases:
+        if c.sensor == "sonar" and c.rate_hz == 5.0:
+            ok = c.min_clock_hz <= BUDGET_HZ
+            out.append(
+                f"Goal, sonar at 5 Hz, {c.resolution_m:g} m: {_mhz(c.min_clock_hz)} needed, "
+                + ("within" if ok else f"{c.min_clock_hz / BUDGET_HZ:.1f} x over")
+                + f" a 16 MHz budget (worst case: {c.case})."
+            )
+            if not ok:
+                scale = (c.min_clock_hz / BUDGET_HZ) ** (1.0 / 3.0)
+                out.append(
+                    f"  Extrapolated (voxels grow as 1/res^3): {c.resolution_m * scale:.4f} m would fit 16 MHz at 5 Hz, "
+                    f"or {5.0 * BUDGET_HZ / c.min_clock_hz:.2f} readings/s at {c.resolution_m:g} m."
+                )
+    return out
+
+
+def _run(args: argparse.Namespace) -> int:
+    if args.export_asm:
+        path = Path(args.export_asm)
+        _write_text_atomic(path, kernel_source())
+        print(f"wrote {path}")
+        return 0
+    if args.isa:
+        print(reference_markdown(), end="")
+        return 0
+    for r in args.resolution:
+        if not (0.005 <= r <= 1.0):
+            raise ConfigError(f"--resolution must be within [0.005, 1] m, got {r}")
+    for hz in args.rate:
+        if not (0.0 < hz <= 1000.0):
+            raise ConfigError(f"--rate must be within (0, 1000] Hz, got {hz}")
+    cases: list[WorstCase] = []
+    for r in args.resolution:
+        cases.extend(worst_case(r, tuple(args.rate)))
+    if args.json:
+        print_json({"cases": [c.to_dict() for c in cases]})
+        return 0
+    print("Emulated CPU: 32-bit, integer only, one cycle per instruction (thesis 3.5). Worst case: a sonar")
+    print("reading just below max range (the largest cone), the IR's longest line; several orientations, store")
+    print("empty (every voxel inserted) or holding the reading (every voxel updated): the largest. 'both' is one")
+    print("PTZ raster stop (sonar + IR). Instructions counted as executed.")
+    print()
+    for line in _table(cases):
+        print(line)
+    print()
+    for line in _goal(cases):
+        print(line)
+    print()
+    for line in _parts(cases):
+        print(line)
+    return 0

@@ -1,0 +1,277 @@
+"""The embedded proof in figures: worst-case instructions per reading, data memory, minimum clock, real parts.
+
+The worst case of the sonar is its largest cone: a valid reading just below the max range
+(A = R - 2^-16 m, so that Region I is kept and the cone reaches A + E(A) + res/2; a reading of exactly R is a
+no-return, whose cone stops at R). It is run from several orientations (the count of voxels is nearly the
+same; the count of columns and of tested voxels is not) and into two store states: **empty** (every voxel is
+inserted, the index is rebuilt) and **repeat** (the same reading again: every voxel is found and updated);
+the largest is the worst case. The IR's worst case is its longest line, along a diagonal of the grid. A PTZ
+raster stop (``both``) reads both sensors: the sum of the two.
+
+The minimum clock of the emulated CPU is instructions x rate (one cycle per instruction, the thesis's
+assumption). Real parts execute one of our memory-to-memory instructions in several of their own cycles: the
+table :data:`PARTS` states cycles per instruction *class* (assumptions, to the order of magnitude), applied to
+the measured mix of instructions.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+from rescuemap.config import check_positive
+from rescuemap.embedded.kernel import WORDS_PER_POINT, EmbeddedMapper, KernelConfig
+from rescuemap.embedded.machine import RunStats
+from rescuemap.errors import MachineError
+
+__all__ = [
+    "CATEGORIES",
+    "ORIENTATIONS",
+    "PARTS",
+    "Part",
+    "WorstCase",
+    "instruction_class",
+    "worst_case",
+]
+
+#: Cost categories: the prefix of the kernel's function names -> the name in the report.
+CATEGORIES = {
+    "xf": "transform",
+    "rd": "setup",
+    "cone": "cone",
+    "line": "line",
+    "srch": "search",
+    "upd": "update",
+    "idx": "index",
+    "sonar": "setup",
+    "ir": "setup",
+}
+
+#: Orientations of the worst-case runs: name -> (yaw, tilt) radians, robot at the origin, pan 0.
+ORIENTATIONS: dict[str, tuple[float, float]] = {
+    "along x": (0.0, 0.0),
+    "diagonal xy": (math.pi / 4, 0.0),
+    "diagonal xyz": (math.pi / 4, -0.6155),
+    "tilted 45 deg": (0.0, -math.pi / 4),
+    "tilted 60 deg": (0.3, -math.pi / 3),
+}
+
+_CLASSES = {
+    "mul": ("mul", "mulq"),
+    "div": ("div", "rem", "divq"),
+    "sqrt": ("sqrt", "sqrtq", "hyp"),
+    "trig": ("sin", "cos", "tan", "atan", "atan2"),
+}
+
+
+def instruction_class(mnemonic: str) -> str:
+    """``simple``, ``mul``, ``div``, ``sqrt`` or ``trig``: the classes real parts are costed by."""
+    for cls, names in _CLASSES.items():
+        if mnemonic in names:
+            return cls
+    return "simple"
+
+
+@dataclass(frozen=True)
+class Part:
+    """A real microcontroller and the cycles it needs for one of our instructions, by class (assumptions).
+
+    ``ram_bytes`` is the on-chip RAM of a typical part (ATmega328: 2 KB, SAMD21: 32 KB, STM32F407: 192 KB).
+    ``simple`` covers moves, additions, comparisons, calls and the memory instructions: our operands live
+    in memory, so each is loads, the operation and a store.
+    """
+
+    name: str
+    clock_hz: float
+    ram_bytes: int
+    cycles: dict[str, float]
+    note: str
+
+    def cycles_for(self, by_mnemonic: dict[str, int]) -> float:
+        """Cycles this part needs for a measured mix of instructions."""
+        return sum(n * self.cycles[instruction_class(m)] for m, n in by_mnemonic.items())
+
+
+#: The parts of the issue, with cycles per instruction class (assumptions to the order of magnitude).
+PARTS: tuple[Part, ...] = (
+    Part(
+        "8-bit AVR (ATmega328) @ 16 MHz",
+        16e6,
+        2 * 1024,
+        {"simple": 20.0, "mul": 120.0, "div": 600.0, "sqrt": 800.0, "trig": 1500.0},
+        "32-bit words as 4 bytes from SRAM (2-cycle loads), 8x8 multiplier, software 64/32 division, "
+        "square root and CORDIC",
+    ),
+    Part(
+        "Cortex-M0 @ 48 MHz",
+        48e6,
+        32 * 1024,
+        {"simple": 5.0, "mul": 20.0, "div": 150.0, "sqrt": 200.0, "trig": 300.0},
+        "load/store around each operation, 32x32->32 multiplier (no 64-bit product), no divider",
+    ),
+    Part(
+        "Cortex-M4 @ 168 MHz",
+        168e6,
+        192 * 1024,
+        {"simple": 4.0, "mul": 6.0, "div": 40.0, "sqrt": 60.0, "trig": 100.0},
+        "load/store around each operation, SMULL for the 64-bit product, SDIV plus a correction step for "
+        "64/32 division, integer square root and CORDIC in software (no FPU use)",
+    ),
+)
+
+
+@dataclass(frozen=True)
+class WorstCase:
+    """The worst-case reading of one sensor at one resolution and rate.
+
+    Attributes:
+        sensor: ``sonar``, ``ir`` or ``both`` (one PTZ raster stop: sonar then IR).
+        resolution_m, rate_hz: the grid and the readings per second.
+        instructions_per_reading: instructions (= cycles) of the worst case.
+        by_category: those instructions by cost category (:data:`CATEGORIES`).
+        by_class: by instruction class (:func:`instruction_class`).
+        points: voxels the reading stored.
+        data_words: data memory in use after the reading: peripherals, variables, constants, the store's
+            sentinels and ``words_per_point`` for each point (the store's unused capacity excluded).
+        words_per_point: data words per stored point (key, P, next, previous, index entry).
+        min_clock_hz: instructions_per_reading x rate_hz.
+        case: which orientation and store state gave the worst case.
+        parts: part name -> the fraction of that part's time the readings would take (<= 1 keeps up).
+    """
+
+    sensor: str
+    resolution_m: float
+    rate_hz: float
+    instructions_per_reading: int
+    by_category: dict[str, int]
+    by_class: dict[str, int]
+    points: int
+    data_words: int
+    words_per_point: int
+    min_clock_hz: float
+    case: str
+    parts: dict[str, float]
+
+    def to_dict(self) -> dict[str, object]:
+        """A JSON-ready record."""
+        return {
+            "sensor": self.sensor,
+            "resolution_m": self.resolution_m,
+            "rate_hz": self.rate_hz,
+            "instructions_per_reading": self.instructions_per_reading,
+            "by_category": self.by_category,
+            "by_class": self.by_class,
+            "points": self.points,
+            "data_words": self.data_words,
+            "words_per_point": self.words_per_point,
+            "min_clock_hz": self.min_clock_hz,
+            "case": self.case,
+            "parts_load": self.parts,
+        }
+
+
+@dataclass(frozen=True)
+class _Run:
+    stats: RunStats
+    points: int
+    data_words: int
+    case: str
+
+
+def _categories(stats: RunStats) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for fn, n in stats.exclusive.items():
+        cat = CATEGORIES.get(fn.split("_")[0], "other")
+        out[cat] = out.get(cat, 0) + n
+    return out
+
+
+def _classes(stats: RunStats) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for m, n in stats.by_mnemonic.items():
+        c = instruction_class(m)
+        out[c] = out.get(c, 0) + n
+    return out
+
+
+def _merge(a: RunStats, b: RunStats) -> RunStats:
+    def add(x: dict[str, int], y: dict[str, int]) -> dict[str, int]:
+        return {k: x.get(k, 0) + y.get(k, 0) for k in {*x, *y}}
+
+    return RunStats(
+        a.cycles + b.cycles,
+        add(a.exclusive, b.exclusive),
+        add(a.inclusive, b.inclusive),
+        add(a.by_mnemonic, b.by_mnemonic),
+        add(a.by_kind, b.by_kind),
+        add(a.calls, b.calls),
+    )
+
+
+def _runs(config: KernelConfig, sensor: Literal["sonar", "ir"]) -> list[_Run]:
+    program = config.program()
+    spec = config.spec(sensor)
+    distance = spec.max_range_m - 2.0**-16
+    runs: list[_Run] = []
+    orientations = ORIENTATIONS
+    for name, (yaw, tilt) in orientations.items():
+        em = EmbeddedMapper(config, program=program)
+        try:
+            first = em.reading(sensor, distance, (0.0, 0.0, 0.0), (0.0, 0.0, yaw), 0.0, tilt)
+        except MachineError:
+            continue  # the beam leaves the key range (z within -256..254 voxels): not a case at this grid
+        runs.append(_Run(first, em.size, em.words_in_use(), f"{name}, empty store"))
+        again = em.reading(sensor, distance, (0.0, 0.0, 0.0), (0.0, 0.0, yaw), 0.0, tilt)
+        runs.append(_Run(again, em.size, em.words_in_use(), f"{name}, repeat reading"))
+    if not runs:
+        raise MachineError(f"no worst-case orientation of the {sensor} fits the key range at {config.resolution_m} m")
+    return runs
+
+
+def worst_case(
+    resolution_m: float,
+    rates_hz: tuple[float, ...] = (5.0,),
+    sensors: tuple[str, ...] = ("sonar", "ir", "both"),
+) -> list[WorstCase]:
+    """Worst-case figures, one record per sensor x rate, at ``resolution_m``, measured on the machine."""
+    for r in rates_hz:
+        check_positive("rate_hz", r)
+    longest = 5.1 / resolution_m
+    capacity = int(math.pi * (longest * 0.0437) ** 2 * longest / 3 * 1.2) + 4096
+    config = KernelConfig(resolution_m=resolution_m, capacity=capacity)
+    worst: dict[str, _Run] = {}
+    for sensor in ("sonar", "ir"):
+        if sensor in sensors or "both" in sensors:
+            runs = _runs(config, sensor)  # type: ignore[arg-type]
+            worst[sensor] = max(runs, key=lambda r: r.stats.cycles)
+    if "both" in sensors:
+        s, i = worst["sonar"], worst["ir"]
+        worst["both"] = _Run(
+            _merge(s.stats, i.stats),
+            s.points + i.points,
+            s.data_words + WORDS_PER_POINT * i.points,
+            f"sonar {s.case} + ir {i.case}",
+        )
+    out: list[WorstCase] = []
+    for sensor in sensors:
+        run = worst[sensor]
+        for rate in rates_hz:
+            load = {p.name: p.cycles_for(run.stats.by_mnemonic) * rate / p.clock_hz for p in PARTS}
+            out.append(
+                WorstCase(
+                    sensor=sensor,
+                    resolution_m=resolution_m,
+                    rate_hz=rate,
+                    instructions_per_reading=run.stats.cycles,
+                    by_category=_categories(run.stats),
+                    by_class=_classes(run.stats),
+                    points=run.points,
+                    data_words=run.data_words,
+                    words_per_point=WORDS_PER_POINT,
+                    min_clock_hz=float(run.stats.cycles * rate),
+                    case=run.case,
+                    parts=load,
+                )
+            )
+    return out
