@@ -281,8 +281,8 @@ def assemble(text: str, *, source: str = "<asm>", defines: dict[str, int] | None
             lit = _literal(st, tok, n)
             if lit is not None:
                 if kind != "r":
-                    what = "written" if kind == "w" else "have its address taken"
-                    raise st.err(n, f"operand {tok!r} of {ins.mnemonic} is a literal and cannot be {what}")
+                    what = "be written" if kind == "w" else "have its address taken"
+                    raise st.err(n, f"operand {tok!r} of {ins.mnemonic} is a literal and cannot {what}")
                 pool.setdefault(lit, len(pool))
                 ops.append(("k", lit))
                 continue

@@ -83,7 +83,7 @@
 .var sx sy sz dx dy dz
 
 ; ---- reading ----
-.var A E tol L ALO RV LEN
+.var A E tol L ALO RV LEN PFMAX
 ; ---- cone ----
 .var rho ex ey ilo ihi jlo jhi i j wx wy h hq Lq T0 K1 K2 c3 A2 c2 bh hn2 qx qy nt D sD lo hi u1 u2 hs
 .var ga gb Cq qq rlo rhi jh tlo thi y1 y2 y3 y4 n0
@@ -228,8 +228,10 @@ xf_matvec:
 ; rd_cone / rd_line: the reading A (metres) -> voxel units; the bands of the model.
 ;   cone: tol = E(A) + half a voxel (the desktop widens Region I so an ideal reading keeps a shell);
 ;   line: tol = E(A). L = A + tol bounds the cone (or the line's length); ALO = A - tol starts Region I.
-;   A reading >= RMAX is a no-return: everything up to R is Region II (ALO = BIG).
+;   A reading >= RMAX is a no-return: everything up to R is Region II (ALO = BIG), with P capped at 0.5
+;   (PFMAX): a no-return is no evidence of anything solid (the desktop's rule, rescuemap.sensor_model).
 rd_common:
+    mov PFMAX ONE
     mulq RMAX INVRES RV     ; R in voxel units
     mulq A INVRES A
     mulq A EMAX t1          ; E(A) = A * EMAX / RMAX
@@ -257,6 +259,7 @@ rd_line:
 rd_noreturn:
     mov L RV
     mov ALO BIG
+    mov PFMAX HALF          ; Region II capped at P = 0.5
     ret
 
 ; rd_check: the beam's bounding box, s + [min(0, L d), max(0, L d)] -+ (L tan(beta) + 1) on each axis, must
@@ -591,6 +594,7 @@ cone_model:
 
 cone_region2:
     sub ONE s pnew
+    min pnew PFMAX pnew     ; a no-return is no evidence of anything solid: capped at 0.5 (desktop's rule)
     ret
 
 cone_region1:
@@ -684,6 +688,7 @@ line_region2:               ; r = (t0 + min(tnext, L)) / 2
     shr r 1 r
     call line_terms
     sub ONE s pnew
+    min pnew PFMAX pnew
     ret
 
 line_region1:               ; r = clip((t0 + tnext) / 2, ALO, L)

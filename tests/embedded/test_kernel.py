@@ -1,0 +1,184 @@
+"""The mapping kernel on the machine: the cross-check against the desktop kernel over random readings and
+poses, the point store's invariants, and its documented errors."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from rescuemap.embedded.crosscheck import AXIS_BOUND, ORIGIN_BOUND_M, check_reading, frame_from_axis
+from rescuemap.embedded.fixedpoint import ULP
+from rescuemap.embedded.kernel import EmbeddedMapper, KernelConfig, decode_keys, kernel_source
+from rescuemap.errors import ConfigError, MachineError
+from rescuemap.fusion import Bayes
+from rescuemap.grid import pack_keys
+from rescuemap.sensor_model import reading_voxels
+
+CONFIG = KernelConfig(resolution_m=0.02, capacity=60000)
+
+
+@pytest.fixture(scope="module")
+def program():  # type: ignore[no-untyped-def]
+    return CONFIG.program()
+
+
+def _random_case(rng: np.random.Generator, sensor: str) -> tuple[float, tuple[float, ...], tuple[float, ...], float, float]:
+    xyz = (rng.uniform(-2, 2), rng.uniform(-2, 2), rng.uniform(-0.3, 0.3))
+    rpy = (rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3), rng.uniform(-math.pi, math.pi))
+    pan = rng.uniform(-1.5, 1.5)
+    tilt = rng.uniform(-1.5, 1.5) if rng.uniform() < 0.3 else rng.uniform(-0.4, 0.4)
+    distance = 5.0 if rng.uniform() < 0.1 else rng.uniform(0.05, 4.99)
+    return distance, xyz, rpy, pan, tilt
+
+
+def _fits(distance: float, xyz: tuple[float, ...], tilt: float) -> bool:
+    # the key range holds z within [-5.12, 5.08] m at 0.02 m
+    return abs(xyz[2]) + 0.5 + 5.1 * abs(math.sin(tilt)) + 0.4 < 5.0
+
+
+@pytest.mark.parametrize("sensor", ["sonar", "ir"])
+def test_crosscheck_many_random_readings(sensor: str, program) -> None:  # type: ignore[no-untyped-def]
+    rng = np.random.default_rng(2026 if sensor == "sonar" else 117)
+    checked = 0
+    total_voxels = 0
+    while checked < 40:
+        distance, xyz, rpy, pan, tilt = _random_case(rng, sensor)
+        em = EmbeddedMapper(CONFIG, program=program)
+        try:
+            r = check_reading(CONFIG, sensor, distance, xyz, rpy, pan, tilt, mapper=em)  # type: ignore[arg-type]
+        except MachineError as err:
+            assert "key range" in str(err)
+            continue
+        assert r.passed, r
+        # the differences are rare and all at boundaries
+        assert r.only_desktop + r.only_machine <= max(3, r.n_desktop // 500)
+        assert r.n_common >= r.n_desktop - r.only_desktop
+        checked += 1
+        total_voxels += r.n_common
+    assert total_voxels > (40_000 if sensor == "sonar" else 2_000)
+
+
+def test_crosscheck_end_to_end_from_the_pose(program) -> None:  # type: ignore[no-untyped-def]
+    rng = np.random.default_rng(5)
+    for _ in range(12):
+        distance, xyz, rpy, pan, tilt = _random_case(rng, "sonar")
+        if not _fits(distance, xyz, tilt):
+            continue
+        r = check_reading(CONFIG, "sonar", distance, xyz, rpy, pan, tilt, stage="end-to-end",
+                          mapper=EmbeddedMapper(CONFIG, program=program))  # fmt: skip
+        assert r.passed, r
+        assert r.origin_error_m <= ORIGIN_BOUND_M + 0.5 * ULP
+        assert r.axis_error <= AXIS_BOUND
+
+
+@pytest.mark.slow
+def test_crosscheck_at_one_centimetre() -> None:
+    config = KernelConfig(resolution_m=0.01, capacity=300000)
+    program = config.program()
+    rng = np.random.default_rng(9)
+    checked = 0
+    while checked < 8:
+        distance, xyz, rpy, pan, tilt = _random_case(rng, "sonar")
+        try:
+            r = check_reading(config, "sonar", distance, xyz, rpy, pan, 0.3 * tilt,
+                              mapper=EmbeddedMapper(config, program=program))  # fmt: skip
+        except MachineError:
+            continue
+        assert r.passed, r
+        checked += 1
+
+
+def test_a_horizontal_cone_matches_exactly_in_count(program) -> None:  # type: ignore[no-untyped-def]
+    em = EmbeddedMapper(CONFIG, program=program)
+    r = check_reading(CONFIG, "sonar", 3.0, (0.1, 0.2, 0.0), (0.0, 0.0, 0.3), 0.0, 0.0, mapper=em)
+    assert r.passed
+    assert r.n_machine > 5000
+
+
+def test_second_reading_updates_with_formula_4(program) -> None:  # type: ignore[no-untyped-def]
+    em = EmbeddedMapper(CONFIG, program=program)
+    pose = ((0.3, -0.2, 0.1), (0.0, 0.05, 0.4), 0.2, -0.1)
+    em.reading("sonar", 2.5, *pose)
+    n = em.size
+    em.reading("sonar", 2.5, *pose)
+    assert em.size == n  # the same voxels: all found, none inserted
+    ijk, p = em.points()
+    s, d = em.sensor_frame()
+    rv = reading_voxels(CONFIG.sonar, frame_from_axis(s, d), round(2.5 * 65536) / 65536, CONFIG.resolution_m)
+    common, di, mi = np.intersect1d(rv.keys, pack_keys(ijk), return_indices=True)
+    assert common.size >= rv.keys.size - 5
+    once = Bayes.update_probability(CONFIG.prior, rv.p_occupied[di])
+    twice = Bayes.update_probability(once, rv.p_occupied[di])
+    # two roundings of formula 4 and of the model: a few thousandths at most, far less typically
+    assert np.median(np.abs(p[mi] - twice)) < 1e-3
+
+
+def test_store_invariants_after_overlapping_readings(program) -> None:  # type: ignore[no-untyped-def]
+    em = EmbeddedMapper(CONFIG, program=program)
+    rng = np.random.default_rng(3)
+    for k in range(6):
+        sensor = "sonar" if k % 2 == 0 else "ir"
+        em.reading(sensor, rng.uniform(0.5, 3.0), (0.0, 0.0, 0.2), (0.0, 0.0, rng.uniform(-0.4, 0.4)),  # type: ignore[arg-type]
+                   rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3))  # fmt: skip
+    m = em.machine
+    n = em.size
+    nxt, prv = m.array("st_next"), m.array("st_prev")
+    keys = m.array("st_key")
+    # walk the list both ways: n points, ascending keys, prev(next(s)) = s
+    order = [int(nxt[0])]
+    for _ in range(n):
+        order.append(int(nxt[order[-1]]))
+    assert order[-1] == 1 and len(order) == n + 1
+    walk = np.array(order[:-1])
+    assert np.all(np.diff(keys[walk]) > 0)
+    assert np.array_equal(prv[walk], np.concatenate([[0], walk[:-1]]))
+    # the index is the list in order, and points() decodes it
+    assert np.array_equal(m.array("st_idx", n), walk)
+    ijk, p = em.points()
+    assert np.array_equal(pack_keys(ijk), np.sort(pack_keys(ijk)))
+    assert np.all((p > 0.0) & (p < 1.0))
+    assert np.array_equal(decode_keys(keys[walk]), ijk)
+
+
+def test_store_full_is_reported() -> None:
+    config = KernelConfig(resolution_m=0.05, capacity=50)
+    em = EmbeddedMapper(config)
+    with pytest.raises(MachineError, match=r"the point store is full \(50 points\)"):
+        em.reading("sonar", 3.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0)
+
+
+def test_beam_outside_the_key_range_is_reported(program) -> None:  # type: ignore[no-untyped-def]
+    em = EmbeddedMapper(CONFIG, program=program)
+    with pytest.raises(MachineError, match="leaves the store's key range"):
+        em.reading("sonar", 4.0, (19.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0)
+    em.reading("ir", 1.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0)  # the machine is still usable
+    assert em.size > 0
+
+
+def test_reading_and_config_errors(program) -> None:  # type: ignore[no-untyped-def]
+    em = EmbeddedMapper(CONFIG, program=program)
+    with pytest.raises(ConfigError, match=r"sonar reading must be within \[0, 5.0\] m"):
+        em.reading("sonar", 5.5, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0)
+    with pytest.raises(ConfigError, match="sensor must be sonar or ir"):
+        CONFIG.spec("lidar")
+    with pytest.raises(ConfigError, match="resolution_m must be >= 0.005"):
+        KernelConfig(resolution_m=0.002)
+    with pytest.raises(ConfigError, match="capacity must be within"):
+        KernelConfig(capacity=0)
+
+
+def test_no_return_reading_carves_free_space_only(program) -> None:  # type: ignore[no-untyped-def]
+    em = EmbeddedMapper(CONFIG, program=program)
+    em.reading("ir", 5.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.1), 0.0, 0.0)
+    _, p = em.points()
+    assert p.size > 240 and np.all(p < 0.98)  # every voxel lowered from the prior: Region II only
+
+
+def test_kernel_source_is_commented_and_assembles() -> None:
+    text = kernel_source()
+    assert text.count(";") > 200
+    for entry in ("store_init:", "sonar_reading:", "ir_reading:", "upd_bayes:", "srch_bsearch:"):
+        assert entry in text
+    assert CONFIG.program().op.size > 300
