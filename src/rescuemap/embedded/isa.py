@@ -97,13 +97,10 @@ class Instruction:
 
     @property
     def syntax(self) -> str:
-        """The instruction as written, with operand placeholders."""
-        names = {"r": "a", "w": "c", "n": "v", "f": "f"}
-        parts = [self.mnemonic]
-        letters = iter("abcd")
-        for k in self.operands:
-            parts.append(names[k] if k in "nf" else next(letters))
-        return " ".join(parts)
+        """The instruction as written: reads are ``a``, ``b``; the write ``c``; an address taken ``v``;
+        functions ``f``, ``g`` (the letters of :attr:`effect`)."""
+        letters = {"r": iter("ab"), "w": iter("c"), "n": iter("v"), "f": iter("fg")}
+        return " ".join([self.mnemonic, *(next(letters[k]) for k in self.operands)])
 
 
 def _conditionals() -> list[Instruction]:

@@ -1,0 +1,95 @@
+"""``rescuemap cpu`` end to end, and the worst-case figures behind it."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from rescuemap.cli import main
+from rescuemap.embedded.kernel import kernel_source
+from rescuemap.embedded.report import PARTS, instruction_class, worst_case
+
+
+def test_worst_case_figures_are_consistent() -> None:
+    cases = worst_case(0.05, (5.0, 10.0))
+    assert [(c.sensor, c.rate_hz) for c in cases] == [
+        ("sonar", 5.0), ("sonar", 10.0), ("ir", 5.0), ("ir", 10.0), ("both", 5.0), ("both", 10.0)
+    ]  # fmt: skip
+    by = {(c.sensor, c.rate_hz): c for c in cases}
+    for c in cases:
+        assert sum(c.by_category.values()) == c.instructions_per_reading
+        assert sum(c.by_class.values()) == c.instructions_per_reading
+        assert c.min_clock_hz == c.instructions_per_reading * c.rate_hz
+        assert c.words_per_point == 5
+    sonar, ir, both = by["sonar", 5.0], by["ir", 5.0], by["both", 5.0]
+    assert both.instructions_per_reading == sonar.instructions_per_reading + ir.instructions_per_reading
+    # the largest cone at 0.05 m: about pi (5.05 tan b)^2 5.05 / 3 / res^3 = 2,000 voxels
+    assert 1500 < sonar.points < 2600
+    assert sonar.by_category["cone"] > sonar.by_category["transform"]
+    assert set(sonar.parts) == {p.name for p in PARTS}
+
+
+def test_instruction_classes() -> None:
+    assert instruction_class("mulq") == "mul"
+    assert instruction_class("divq") == "div"
+    assert instruction_class("hyp") == "sqrt"
+    assert instruction_class("atan2") == "trig"
+    assert instruction_class("wle") == "simple"
+
+
+def test_cpu_json(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["cpu", "--json", "--resolution", "0.05", "--rate", "5", "20"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert len(out["cases"]) == 6
+    for rec in out["cases"]:
+        for key in ("sensor", "resolution_m", "rate_hz", "instructions_per_reading", "data_words", "min_clock_hz"):
+            assert key in rec
+        assert rec["resolution_m"] == 0.05
+        assert rec["min_clock_hz"] == rec["instructions_per_reading"] * rec["rate_hz"]
+
+
+def test_cpu_table(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["cpu", "--resolution", "0.05", "--rate", "5"]) == 0
+    out = capsys.readouterr().out
+    assert "instr/reading" in out and "min clock" in out
+    assert "Goal, sonar at 5 Hz, 0.05 m:" in out
+    assert "Cortex-M4 @ 168 MHz" in out
+
+
+def test_cpu_export_asm(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    target = tmp_path / "sub" / "kernel.asm"
+    assert main(["cpu", "--export-asm", str(target)]) == 0
+    assert target.read_text(encoding="utf-8") == kernel_source()
+    assert "wrote" in capsys.readouterr().out
+
+
+def test_cpu_isa(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["cpu", "--isa"]) == 0
+    out = capsys.readouterr().out
+    assert "| `ifge2 a b f g` |" in out and "| `mov c a` |" in out and "| `mv a c` |" in out
+
+
+@pytest.mark.parametrize(
+    ("argv", "match"),
+    [
+        (["cpu", "--resolution", "0.001"], "--resolution must be within"),
+        (["cpu", "--rate", "0"], r"--rate must be within \(0, 1000\] Hz"),
+    ],
+)
+def test_cpu_bad_options(argv: list[str], match: str, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(argv) == 1
+    err = capsys.readouterr().err
+    assert "rescuemap: error:" in err
+    import re
+
+    assert re.search(match, err)
+
+
+@pytest.mark.slow
+def test_cpu_default_table_quotes_the_goal(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["cpu", "--json"]) == 0
+    cases = json.loads(capsys.readouterr().out)["cases"]
+    sonar_002 = next(c for c in cases if c["sensor"] == "sonar" and c["resolution_m"] == 0.02 and c["rate_hz"] == 5)
+    assert sonar_002["min_clock_hz"] <= 16e6
