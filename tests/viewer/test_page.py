@@ -15,6 +15,7 @@ from rescuemap.viewer import MapLayer, ViewerServer, ViewState, colour_of, visib
 from rescuemap.viewer.browser import wait_until_ready
 from rescuemap.viewer.colours import BACKGROUND
 from rescuemap.viewer.layers import decimate, layer_stats
+from rescuemap.viewer.view_state import window_detail
 
 from .conftest import HEIGHT, WIDTH
 from .maps import PROBES, probe_indices
@@ -32,6 +33,13 @@ def open_page(page: Any, server: ViewerServer, query: str = "") -> None:
 def settle(page: Any) -> None:
     """Let queued filter runs and frames happen (two animation frames)."""
     page.evaluate("() => new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))")
+
+
+def wait_idle(page: Any) -> None:
+    """Wait until no window detail is being fetched and no filter run or frame is queued."""
+    page.wait_for_timeout(50)
+    page.wait_for_function("() => !window.rescuemap.busy()", timeout=30_000)
+    settle(page)
 
 
 def number(page: Any, selector: str) -> float:
@@ -249,6 +257,38 @@ def test_decimated_map_counts_match_python(browser_page: Any, ref: MapLayer) -> 
         assert number(browser_page, "#shown-0") == python_count(
             ref, ViewState(p_min=0.2, p_max=0.7), budget=400
         )
+
+
+def test_window_cut_of_a_decimated_map_fetches_the_voxels_inside(browser_page: Any, ref: MapLayer) -> None:
+    """Budget 300 of 868 voxels: cut to the floor's first metre, the page gets all its 200 voxels."""
+    with ViewerServer([ref], budget=300) as s:
+        open_page(browser_page, s)
+        assert number(browser_page, "#sent-0") == 300
+        browser_page.check("#box-on")
+        browser_page.fill("#box-xmax", "1.0")
+        browser_page.fill("#box-ymin", "0.0")
+        wait_idle(browser_page)
+        box = tuple(browser_page.evaluate("() => window.rescuemap.state().box"))
+        pos, prob, selected = window_detail(ref, box, "inside", 300)
+        assert selected == 200
+        assert number(browser_page, "#sent-0") == 200
+        assert "(window, all)" in browser_page.text_content("#layer-0-state")
+        assert (
+            number(browser_page, "#shown-0") == int(visible_mask(pos, prob, ViewState(box=box)).sum()) == 200
+        )
+        browser_page.select_option("#box-mode", "outside")  # the rest of the map: 668 voxels, over budget
+        wait_idle(browser_page)
+        pos, prob, selected = window_detail(ref, box, "outside", 300)
+        assert selected == 668
+        assert number(browser_page, "#sent-0") == 300
+        expected = int(visible_mask(pos, prob, ViewState(box=box, box_mode="outside")).sum())
+        assert number(browser_page, "#shown-0") == expected == 300
+        browser_page.keyboard.press("Enter")  # done typing in the box fields: keys are shortcuts again
+        browser_page.keyboard.press("w")  # window off: back to the first decimation
+        wait_idle(browser_page)
+        assert number(browser_page, "#sent-0") == 300
+        assert number(browser_page, "#shown-0") == 300
+        assert "(decimated)" in browser_page.text_content("#layer-0-state")
 
 
 def test_screenshot_button_downloads_the_picture(

@@ -5,6 +5,7 @@ from __future__ import annotations
 import http.client
 import json
 import socket
+import struct
 
 import numpy as np
 import pytest
@@ -13,6 +14,7 @@ from rescuemap.errors import ConfigError
 from rescuemap.viewer import ViewerServer
 from rescuemap.viewer.layers import HEADER_SIZE, decimate
 from rescuemap.viewer.server import is_loopback
+from rescuemap.viewer.view_state import window_detail
 
 from .maps import noisy_layer, sample_layer
 
@@ -213,3 +215,46 @@ def test_ipv6_loopback(server: ViewerServer) -> None:
             assert conn.getresponse().status == 200
         finally:
             conn.close()
+
+
+def window(server: ViewerServer, query: str) -> tuple[int, bytes]:
+    status, body, _ = get(server, f"/api/layer/0/window.bin?{query}")
+    return status, body
+
+
+@pytest.mark.parametrize(
+    ("query", "message"),
+    [
+        ("", b"box must be 6 comma-separated numbers"),
+        ("box=0,1,0,1,0", b"box must be 6 comma-separated numbers"),
+        ("box=0,1,0,1,0,x", b"box must be 6 comma-separated numbers"),
+        ("box=0,1,0,1,0,nan", b"box[5] must be finite"),
+        ("box=0,1,0,1,0,inf", b"box[5] must be finite"),
+        ("box=1,0,0,1,0,1", b"box x_min (1.0) must not exceed x_max (0.0)"),
+        ("box=0,1,0,1,0,1&mode=around", b"box_mode must be one of inside, outside"),
+        ("box=0,1,0,1,0,1&box=0,2,0,2,0,2", b"one box and at most one mode"),
+    ],
+)
+def test_window_query_errors_are_400(server: ViewerServer, query: str, message: bytes) -> None:
+    status, body = window(server, query)
+    assert status == 400
+    assert message in body
+
+
+def test_window_detail_is_served_decimated_under_the_budget() -> None:
+    layer = sample_layer()
+    box = (0.0, 1.0, 0.0, 2.0, 0.0, 2.0)
+    with ViewerServer([layer], budget=100) as s:
+        status, body = window(s, "box=0,1,0,2,0,2&mode=inside")
+        assert window(s, "box=0,1,0,2,0,2&mode=inside")[1] == body  # cached, same bytes
+        status_out, body_out = window(s, "box=0,1,0,2,0,2&mode=outside")
+        assert get(s, "/api/layer/0/../0/window.bin?box=0,1,0,2,0,2")[0] == 404
+        assert get(s, "/api/layer/1/window.bin?box=0,1,0,2,0,2")[0] == 404
+    assert status == status_out == 200
+    pos, prob, selected = window_detail(layer, box, "inside", 100)
+    count, total, _ = struct.unpack("<III", body[4:HEADER_SIZE])
+    assert (count, total) == (100, selected)
+    assert selected == 200  # floor x < 1 m: 10 x 20 voxels; nothing else there below x = 1 m
+    np.testing.assert_array_equal(np.frombuffer(body, "<f4", 300, HEADER_SIZE).reshape(100, 3), pos)
+    np.testing.assert_array_equal(np.frombuffer(body, "<f4", 100, HEADER_SIZE + 1200), prob)
+    assert struct.unpack("<III", body_out[4:HEADER_SIZE])[1] == 868 - 200

@@ -10,7 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rescuemap.errors import ConfigError
-from rescuemap.viewer.view_state import ViewState, visible_mask
+from rescuemap.viewer.layers import MapLayer
+from rescuemap.viewer.view_state import ViewState, visible_mask, window_detail
 
 
 def test_validation_messages() -> None:
@@ -90,3 +91,21 @@ def test_inside_and_outside_partition_the_filtered_points(
     outside = visible_mask(pos, p, ViewState(p_min=lo, p_max=hi, box=box, box_mode="outside"))
     assert not np.any(inside & outside)
     np.testing.assert_array_equal(inside | outside, only_p)
+
+
+def test_window_detail_keeps_all_inside_under_the_budget_and_decimates_above() -> None:
+    """A line of 1000 unit voxels on x; the window x in [100, 399.9] keeps exactly 300 of them."""
+    x = np.arange(1000, dtype=np.float64) + 0.5
+    layer = MapLayer(np.stack([x, 0 * x, 0 * x], axis=1), np.linspace(0, 1, 1000), 1.0)
+    box = (100.0, 399.9, -1.0, 1.0, -1.0, 1.0)
+    pos, prob, selected = window_detail(layer, box, "inside", 1000)
+    assert selected == 300
+    np.testing.assert_array_equal(pos[:, 0], x[100:400].astype(np.float32))
+    np.testing.assert_array_equal(prob, layer.probabilities[100:400].astype(np.float32))
+    pos, prob, selected = window_detail(layer, box, "inside", 50)
+    assert selected == 300
+    assert pos.shape == (50, 3)
+    assert np.all((pos[:, 0] >= 100) & (pos[:, 0] <= 399.9))
+    _, prob_out, selected_out = window_detail(layer, box, "outside", 1000)
+    assert selected_out == 700
+    assert prob_out.shape == (700,)

@@ -2,9 +2,11 @@
 
 Only these paths exist, each matched exactly (no file-system lookup happens per request, so no path can
 escape the static folder): ``/`` (the page), ``/static/NAME`` for the files of ``viewer/static`` read once
-at start, ``/api/meta.json`` (layers, statistics, colour tables, defaults) and ``/api/layer/N.bin`` (the
-wire form of layer ``N``, see :mod:`rescuemap.viewer.layers`). Anything else is 404; methods other than GET
-and HEAD are 405.
+at start, ``/api/meta.json`` (layers, statistics, colour tables, defaults), ``/api/layer/N.bin`` (the
+wire form of layer ``N``, see :mod:`rescuemap.viewer.layers`) and ``/api/layer/N/window.bin?box=X0,X1,Y0,
+Y1,Z0,Z1&mode=inside|outside`` (the voxels of the whole map the window keeps, decimated under the budget:
+:func:`~rescuemap.viewer.view_state.window_detail`; a malformed query is 400). Anything else is 404;
+methods other than GET and HEAD are 405.
 
 Requests whose ``Host`` header names anything but this server's loopback address and port are refused with
 403 (this defeats DNS rebinding: a page from a foreign site cannot read the map through a name that resolves
@@ -26,14 +28,17 @@ from http import HTTPStatus
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from importlib import resources
 from typing import Any
-from urllib.parse import urlsplit
+from urllib.parse import parse_qs, urlsplit
+
+import numpy as np
+from numpy.typing import NDArray
 
 from rescuemap import __version__
 from rescuemap.config import check_int
 from rescuemap.errors import ConfigError
 from rescuemap.viewer.colours import schemes_json
 from rescuemap.viewer.layers import DEFAULT_POINT_BUDGET, MapLayer, decimate, encode_layer, layer_stats
-from rescuemap.viewer.view_state import ViewState
+from rescuemap.viewer.view_state import ViewState, window_detail
 
 __all__ = ["STATIC_TYPES", "ViewerServer", "build_meta", "is_loopback"]
 
@@ -160,7 +165,12 @@ class _Handler(BaseHTTPRequestHandler):
         if host is None or not viewer.host_allowed(host):
             self._error(HTTPStatus.FORBIDDEN, "foreign Host header refused", head=head)
             return
-        found = viewer.resolve(urlsplit(self.path).path)
+        url = urlsplit(self.path)
+        try:
+            found = viewer.resolve(url.path, url.query)
+        except ConfigError as err:
+            self._error(HTTPStatus.BAD_REQUEST, str(err), head=head)
+            return
         if found is None:
             self._error(HTTPStatus.NOT_FOUND, "not found", head=head)
             return
@@ -245,6 +255,9 @@ class ViewerServer:
             self._allowed.add(f"{socket.gethostname().lower()}:{self.port}")
             self._allowed.add(f"{_bracket(self.host)}:{self.port}")
         self._thread: threading.Thread | None = None
+        self._lock = threading.Lock()
+        self._window_cache: dict[tuple[int, tuple[float, ...], str], bytes] = {}
+        self._positions32: dict[int, NDArray[np.float32]] = {}
 
     @property
     def url(self) -> str:
@@ -268,19 +281,56 @@ class ViewerServer:
             return False
         return True
 
-    def resolve(self, path: str) -> tuple[bytes, str] | None:
-        """The body and content type served at ``path``, or ``None`` (404)."""
+    def resolve(self, path: str, query: str = "") -> tuple[bytes, str] | None:
+        """The body and content type served at ``path``, or ``None`` (404); a bad query raises ConfigError."""
         if path in ("/", "/index.html"):
             return self._static["index.html"]
         if path == "/api/meta.json":
             return self._meta, "application/json"
         if path.startswith("/static/"):
             return self._static.get(path[len("/static/") :])
+        if path.startswith("/api/layer/") and path.endswith("/window.bin"):
+            num = path[len("/api/layer/") : -len("/window.bin")]
+            if num.isascii() and num.isdigit() and int(num) < len(self._payloads):
+                return self._window(int(num), query), "application/octet-stream"
+            return None
         if path.startswith("/api/layer/") and path.endswith(".bin"):
             num = path[len("/api/layer/") : -len(".bin")]
             if num.isascii() and num.isdigit() and int(num) < len(self._payloads):
                 return self._payloads[int(num)], "application/octet-stream"
         return None
+
+    def _window(self, index: int, query: str) -> bytes:
+        fields = parse_qs(query, keep_blank_values=True)
+        box_text = fields.get("box", [""])
+        mode = fields.get("mode", ["inside"])
+        if len(box_text) != 1 or len(mode) != 1:
+            raise ConfigError("window query needs one box and at most one mode")
+        parts = box_text[0].split(",")
+        try:
+            numbers = [float(v) for v in parts] if len(parts) == 6 else []
+        except ValueError:
+            numbers = []
+        if len(numbers) != 6:
+            raise ConfigError(f"box must be 6 comma-separated numbers, got {box_text[0][:80]!r}")
+        state = ViewState(box=(numbers[0], numbers[1], numbers[2], numbers[3], numbers[4], numbers[5]),
+                          box_mode=mode[0])  # fmt: skip
+        assert state.box is not None
+        key = (index, state.box, state.box_mode)
+        with self._lock:
+            cached = self._window_cache.get(key)
+            if cached is not None:
+                return cached
+            if index not in self._positions32:
+                self._positions32[index] = self.layers[index].centers.astype(np.float32)
+            pos32 = self._positions32[index]
+        pos, prob, selected = window_detail(self.layers[index], state.box, state.box_mode, self.budget, pos32)
+        body = encode_layer(pos, prob, selected)
+        with self._lock:
+            self._window_cache[key] = body
+            while len(self._window_cache) > 4:
+                self._window_cache.pop(next(iter(self._window_cache)))
+        return body
 
     def start(self) -> ViewerServer:
         """Serve in a background thread; returns ``self``."""

@@ -21,8 +21,9 @@ from numpy.typing import NDArray
 from rescuemap.config import check_choice, check_finite, check_range
 from rescuemap.errors import ConfigError
 from rescuemap.viewer.colours import SCHEMES
+from rescuemap.viewer.layers import MapLayer, decimation_indices
 
-__all__ = ["BOX_MODES", "LAYOUTS", "VIEWS", "ViewState", "visible_mask"]
+__all__ = ["BOX_MODES", "LAYOUTS", "VIEWS", "ViewState", "visible_mask", "window_detail"]
 
 #: Named camera views: an isometric view from +x +y above, straight down, from -x (front), from +y (side).
 VIEWS = ("iso", "top", "front", "side")
@@ -102,3 +103,24 @@ def visible_mask(
         )
         keep &= inside if state.box_mode == "inside" else ~inside
     return keep
+
+
+def window_detail(
+    layer: MapLayer,
+    box: tuple[float, float, float, float, float, float],
+    box_mode: str,
+    budget: int,
+    positions32: NDArray[np.float32] | None = None,
+) -> tuple[NDArray[np.float32], NDArray[np.float32], int]:
+    """The voxels of the whole map that the window keeps, decimated under ``budget`` by the same rule.
+
+    What the page fetches when a decimated map is cut by the window: positions (m, 3) float32 metres in
+    ``world``, P (m,) float32, and the number of voxels the window keeps before decimation. ``positions32``:
+    the layer's centres as float32, if the caller keeps them (the server does).
+    """
+    state = ViewState(box=box, box_mode=box_mode)
+    pos = layer.centers.astype(np.float32) if positions32 is None else positions32
+    prob = layer.probabilities.astype(np.float32)
+    selected = np.flatnonzero(visible_mask(pos, prob, state))
+    keep = selected[decimation_indices(int(selected.size), budget)]
+    return pos[keep], prob[keep], int(selected.size)

@@ -15,7 +15,7 @@ let renderer, scene, camera, controls, gridGroup, boxHelper, pickMarker;
 let picked = null;
 let renderQueued = false;
 let filterQueued = false;
-const api = { ready: false, error: null, timing: {}, frames: 0 };
+const api = { ready: false, error: null, timing: {}, frames: 0, pending: 0 };
 window.rescuemap = api;
 
 // ---------- loading ----------
@@ -218,7 +218,8 @@ function setupLayer(m, data) {
   group.add(robots);
   scene.add(group);
   const L = { meta: m, pos: data.pos, prob: data.prob, geom, points, group, robots, visible: true,
-    shown: 0, shownMean: NaN, shownStd: NaN };
+    shown: 0, shownMean: NaN, shownStd: NaN,
+    base: data, represented: m.total, windowKey: null, seq: 0 };
   layers.push(L);
   return L;
 }
@@ -267,6 +268,66 @@ function applyFilters() {
   updateBoxHelper();
   updateStatePanel();
   requestRender();
+  queueWindowDetail();
+}
+
+// ---------- window detail: a decimated map, cut by the window, gets the voxels inside at full density ----------
+let detailTimer = null;
+
+function windowKey() {
+  return state.boxOn ? `${state.box.join(',')}|${state.boxMode}` : null;
+}
+
+function queueWindowDetail() {
+  if (!layers.some((L) => L.meta.decimated && L.windowKey !== windowKey())) return;
+  clearTimeout(detailTimer);
+  detailTimer = setTimeout(() => { detailTimer = null; windowDetail(); }, 250);
+}
+
+function useArrays(L, data, represented, key) {
+  L.pos = data.pos;
+  L.prob = data.prob;
+  L.represented = represented;
+  L.windowKey = key;
+  const geom = L.geom;
+  geom.setAttribute('position', new THREE.BufferAttribute(data.pos, 3));
+  geom.setAttribute('prob', new THREE.BufferAttribute(data.prob, 1));
+  const index = new THREE.BufferAttribute(new Uint32Array(Math.max(1, data.prob.length)), 1);
+  index.setUsage(THREE.DynamicDrawUsage);
+  geom.setIndex(index);
+  if (picked && picked.layer === L) clearPick();
+}
+
+async function windowDetail() {
+  const key = windowKey();
+  const jobs = layers.filter((L) => L.meta.decimated && L.windowKey !== key).map(async (L) => {
+    const seq = ++L.seq;
+    if (key === null) {
+      useArrays(L, L.base, L.meta.total, null);
+      return;
+    }
+    api.pending += 1;
+    try {
+      const q = new URLSearchParams({ box: state.box.join(','), mode: state.boxMode });
+      const buf = await fetchBinary(`/api/layer/${L.meta.index}/window.bin?${q}`, `window detail of ${L.meta.name}`);
+      if (seq !== L.seq) return;  // a newer window was asked for meanwhile
+      const head = new DataView(buf, 0, 16);
+      const count = head.getUint32(4, true);
+      const total = head.getUint32(8, true);
+      useArrays(L, { pos: new Float32Array(buf, 16, count * 3), prob: new Float32Array(buf, 16 + count * 12, count) },
+        total, key);
+      setLoading('');
+    } catch (err) {
+      setLoading(`Window detail failed: ${err.message}`, true);
+    } finally {
+      api.pending -= 1;
+    }
+  });
+  await Promise.all(jobs);
+  applyStyle();
+  layers.forEach(refilter);
+  updateStatePanel();
+  requestRender();
 }
 
 function queueFilters() {
@@ -304,7 +365,7 @@ function applyStyle() {
     u.scheme.value = state.scheme === 'grey' ? 1 : 0;
     u.accessible.value = state.accessible ? 1 : 0;
     ['c0', 'c1', 'c2', 'c3'].forEach((k, i) => u[k].value.copy(rgb(table[i])));
-    const dec = L.meta.decimated ? Math.cbrt(L.meta.total / L.meta.sent) : 1;
+    const dec = Math.cbrt(Math.max(1, L.represented / Math.max(1, L.prob.length)));
     u.sizeM.value = L.meta.resolution_m * dec * (state.accessible ? col.accessible_size_factor : 1);
     u.minPx.value = state.accessible ? 4 : 2;
     L.robots.visible = state.robots;
@@ -475,6 +536,13 @@ function clearPick() {
 const fmtInt = (v) => v.toLocaleString('en-US');
 const fmtP = (v) => (v === null || Number.isNaN(v) ? '-' : v.toFixed(4));
 
+function sentNote(L) {
+  if (L.windowKey !== null) {
+    return L.represented > L.prob.length ? ` (window: ${fmtInt(L.represented)}, decimated)` : ' (window, all)';
+  }
+  return L.meta.decimated ? ' (decimated)' : '';
+}
+
 function updateStatePanel() {
   const box = $('state-layers');
   box.replaceChildren();
@@ -487,7 +555,7 @@ function updateStatePanel() {
     cap.textContent = `${i + 1}. ${m.name}`;
     const rows = [
       ['voxels shown', `<span id="shown-${i}">${fmtInt(L.shown)}</span> / <span id="total-${i}">${fmtInt(m.total)}</span>`],
-      ['sent to page', `<span id="sent-${i}">${fmtInt(m.sent)}</span>${m.decimated ? ' (decimated)' : ''}`],
+      ['sent to page', `<span id="sent-${i}">${fmtInt(L.prob.length)}</span>${sentNote(L)}`],
       ['resolution', `<span id="res-${i}">${(m.resolution_m * 100).toFixed(1)}</span> cm`],
       ['method', `<span id="method-${i}">${m.method}</span>`],
       ['P min / max', `<span id="pmin-${i}">${fmtP(m.p.min)}</span> / <span id="pmax-${i}">${fmtP(m.p.max)}</span>`],
@@ -633,6 +701,9 @@ function wireControls() {
 
   // a select keeps the keyboard (letters pick options): hand it back to the shortcuts once a choice is made
   document.querySelectorAll('select').forEach((el) => el.addEventListener('change', () => el.blur()));
+  document.querySelectorAll('input[type=number]').forEach((el) => el.addEventListener('keydown', (e) => {
+    if (e.key === 'Enter' || e.key === 'Escape') el.blur();  // done typing: keys are shortcuts again
+  }));
 
   let down = null;
   renderer.domElement.addEventListener('pointerdown', (e) => { down = { x: e.clientX, y: e.clientY, b: e.button }; });
@@ -728,6 +799,7 @@ async function main() {
   applyStyle();
   layoutChanged();  // also fits the view
   updateStatePanel();
+  if (state.boxOn && layers.some((L) => L.meta.decimated)) await windowDetail();
   render();
   // wait until the frame is really drawn (readPixels blocks until the GPU, or SwiftShader, is done)
   const gl = renderer.getContext();
@@ -740,6 +812,7 @@ async function main() {
 
 // automation hooks (tests, snapshots): read-only views of what is drawn, and the picking used by a click
 api.shown = (i) => layers[i].shown;
+api.busy = () => detailTimer !== null || api.pending > 0 || filterQueued || renderQueued;
 api.project = (i, j) => {
   // client pixel coordinates of sent point j of layer i in the current view
   const L = layers[i];
