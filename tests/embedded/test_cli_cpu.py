@@ -44,7 +44,14 @@ def test_cpu_json(capsys: pytest.CaptureFixture[str]) -> None:
     out = json.loads(capsys.readouterr().out)
     assert len(out["cases"]) == 6
     for rec in out["cases"]:
-        for key in ("sensor", "resolution_m", "rate_hz", "instructions_per_reading", "data_words", "min_clock_hz"):
+        for key in (
+            "sensor",
+            "resolution_m",
+            "rate_hz",
+            "instructions_per_reading",
+            "data_words",
+            "min_clock_hz",
+        ):
             assert key in rec
         assert rec["resolution_m"] == 0.05
         assert rec["min_clock_hz"] == rec["instructions_per_reading"] * rec["rate_hz"]
@@ -53,7 +60,8 @@ def test_cpu_json(capsys: pytest.CaptureFixture[str]) -> None:
 def test_cpu_table(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["cpu", "--resolution", "0.05", "--rate", "5"]) == 0
     out = capsys.readouterr().out
-    assert "instr/reading" in out and "min clock" in out
+    assert "instr/reading" in out
+    assert "min clock" in out
     assert "Goal, sonar at 5 Hz, 0.05 m:" in out
     assert "Cortex-M4 @ 168 MHz" in out
 
@@ -68,7 +76,8 @@ def test_cpu_export_asm(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> N
 def test_cpu_isa(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["cpu", "--isa"]) == 0
     out = capsys.readouterr().out
-    assert "| `ifge2 a b f g` |" in out and "| `mov c a` |" in out and "| `mv a c` |" in out
+    for row in ("| `ifge2 a b f g` |", "| `mov c a` |", "| `mv a c` |"):
+        assert row in out
 
 
 @pytest.mark.parametrize(

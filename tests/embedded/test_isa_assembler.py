@@ -66,7 +66,7 @@ def test_peripherals_have_fixed_addresses() -> None:
     with pytest.raises(ConfigError, match="unknown peripheral 'radar'"):
         address_of("radar")
     words = pose_words((1.0, 0.0, 0.0), (0.0, 0.0, 0.5), 0.25, -0.25)
-    assert words["pose_x"] == 65536 and words["pose_yaw"] == 32768 and words["tilt"] == -16384
+    assert (words["pose_x"], words["pose_yaw"], words["tilt"]) == (65536, 32768, -16384)
 
 
 @pytest.mark.parametrize(
@@ -95,5 +95,5 @@ def test_assembly_errors_name_the_line(text: str, match: str) -> None:
 
 
 def test_defines_of_unknown_constants_are_refused() -> None:
-    with pytest.raises(AssemblyError, match="defines name no .const of the program: M"):
+    with pytest.raises(AssemblyError, match=r"defines name no \.const of the program: M"):
         assemble(".const N 1\nhalt\n", defines={"M": 2})

@@ -24,7 +24,9 @@ def program():  # type: ignore[no-untyped-def]
     return CONFIG.program()
 
 
-def _random_case(rng: np.random.Generator, sensor: str) -> tuple[float, tuple[float, ...], tuple[float, ...], float, float]:
+def _random_case(
+    rng: np.random.Generator, sensor: str
+) -> tuple[float, tuple[float, ...], tuple[float, ...], float, float]:
     xyz = (rng.uniform(-2, 2), rng.uniform(-2, 2), rng.uniform(-0.3, 0.3))
     rpy = (rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3), rng.uniform(-math.pi, math.pi))
     pan = rng.uniform(-1.5, 1.5)
@@ -49,7 +51,8 @@ def test_crosscheck_many_random_readings(sensor: str, program) -> None:  # type:
         try:
             r = check_reading(CONFIG, sensor, distance, xyz, rpy, pan, tilt, mapper=em)  # type: ignore[arg-type]
         except MachineError as err:
-            assert "key range" in str(err)
+            if "key range" not in str(err):
+                raise
             continue
         assert r.passed, r
         # the differences are rare and all at boundaries
@@ -130,7 +133,8 @@ def test_store_invariants_after_overlapping_readings(program) -> None:  # type: 
     order = [int(nxt[0])]
     for _ in range(n):
         order.append(int(nxt[order[-1]]))
-    assert order[-1] == 1 and len(order) == n + 1
+    assert order[-1] == 1
+    assert len(order) == n + 1
     walk = np.array(order[:-1])
     assert np.all(np.diff(keys[walk]) > 0)
     assert np.array_equal(prv[walk], np.concatenate([[0], walk[:-1]]))
@@ -163,7 +167,7 @@ def test_reading_and_config_errors(program) -> None:  # type: ignore[no-untyped-
         em.reading("sonar", 5.5, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0)
     with pytest.raises(ConfigError, match="sensor must be sonar or ir"):
         CONFIG.spec("lidar")
-    with pytest.raises(ConfigError, match="resolution_m must be >= 0.005"):
+    with pytest.raises(ConfigError, match=r"resolution_m must be >= 0\.005"):
         KernelConfig(resolution_m=0.002)
     with pytest.raises(ConfigError, match="capacity must be within"):
         KernelConfig(capacity=0)
@@ -173,7 +177,8 @@ def test_no_return_reading_carves_free_space_only(program) -> None:  # type: ign
     em = EmbeddedMapper(CONFIG, program=program)
     em.reading("ir", 5.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.1), 0.0, 0.0)
     _, p = em.points()
-    assert p.size > 240 and np.all(p < 0.98)  # every voxel lowered from the prior: Region II only
+    assert p.size > 240
+    assert np.all(p < 0.98)  # every voxel lowered from the prior: Region II only
 
 
 def test_kernel_source_is_commented_and_assembles() -> None:

@@ -105,7 +105,8 @@ def test_figure_26_add_then_sine() -> None:
 
 @pytest.mark.parametrize(("a", "b", "c"), [(7, 3, 4), (2, 5, 3), (4, 4, 0)])
 def test_figure_27_two_target_if(a: int, b: int, c: int) -> None:
-    src = f".word a {a}\n.word b {b}\nmain: ifge2 a b add1 add2\nhalt\nadd1: sub a b c\nret\nadd2: sub b a c\nret\n"
+    src = f".word a {a}\n.word b {b}\nmain: ifge2 a b add1 add2\nhalt\n"
+    src += "add1: sub a b c\nret\nadd2: sub b a c\nret\n"
     m = Machine(assemble(src))
     stats = m.run()
     assert m.peek("c") == c
@@ -126,7 +127,8 @@ ret
 """
     m = Machine(assemble(src))
     m.run()
-    assert m.peek("y") == 1 and m.peek("x") == 0
+    assert m.peek("y") == 1
+    assert m.peek("x") == 0
 
 
 def _arith(expr: str, **values: int) -> int:
@@ -173,7 +175,10 @@ def test_square_roots() -> None:
     [
         (".word z 0\nmain: div 1 z c\nhalt\n", r"<asm>:2: `div 1 z c` in main: division by zero"),
         (".word z 0\nmain: divq 1 z c\nhalt\n", r"`divq 1 z c` in main: division by zero"),
-        ("main: mov p 999999\nmv p v\nhalt\n", r"`mv p v` in main: data address 999999 is outside data memory"),
+        (
+            "main: mov p 999999\nmv p v\nhalt\n",
+            r"`mv p v` in main: data address 999999 is outside data memory",
+        ),
         ("main: mov p -1\nvm 3 p\nhalt\n", r"`vm 3 p` in main: data address -1 is outside"),
         ("main: ma k p\nadd p 0 p\nmov k 7\nhalt\n", None),
         ("main: mov x -4\nsqrt x y\nhalt\n", r"`sqrt x y` in main: square root of a negative number \(-4\)"),

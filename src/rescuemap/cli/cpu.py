@@ -1,5 +1,5 @@
-"""``rescuemap cpu``: the embedded proof. Runs the worst-case readings on the emulated integer-only CPU and prints
-instructions per reading, data memory and the minimum clock; ``--export-asm FILE`` writes the kernel's
+"""``rescuemap cpu``: the embedded proof. Runs the worst-case readings on the emulated integer-only CPU and
+prints instructions per reading, data memory and the minimum clock; ``--export-asm FILE`` writes the kernel's
 commented assembly; ``--isa`` prints the instruction set.
 """
 
@@ -19,8 +19,8 @@ from rescuemap.errors import ConfigError
 
 __all__ = ["register"]
 
-#: Rates of the default table: the sonar's 5 Hz (thesis) and the PTZ raster's (project assumption: a stop every
-#: 0.1 s, settling included).
+#: Rates of the default table: the sonar's 5 Hz (thesis) and the PTZ raster's (project assumption: a stop
+#: every #: 0.1 s, settling included).
 DEFAULT_RATES = (5.0, 10.0)
 DEFAULT_RESOLUTIONS = (0.02, 0.01)
 #: The clock the goal is measured against (a 16 MHz part) and the rate (the sonar's).
@@ -113,7 +113,8 @@ def _goal(cases: list[WorstCase]) -> list[str]:
             if not ok:
                 scale = (c.min_clock_hz / BUDGET_HZ) ** (1.0 / 3.0)
                 out.append(
-                    f"  Extrapolated (voxels grow as 1/res^3): {c.resolution_m * scale:.4f} m would fit 16 MHz at 5 Hz, "
+                    f"  Extrapolated (voxels grow as 1/res^3): {c.resolution_m * scale:.4f} m would fit "
+                    "16 MHz at 5 Hz, "
                     f"or {5.0 * BUDGET_HZ / c.min_clock_hz:.2f} readings/s at {c.resolution_m:g} m."
                 )
     return out

@@ -18,8 +18,8 @@ Syntax, one statement a line:
 
 Literals: decimal or ``0x`` hexadecimal integers (``-3``, ``0x10``), and Q16.16 reals with a ``q`` suffix
 (``0.98q`` is ``round(0.98 * 65536)``), and sums of
-them and of ``.const`` names (``CAP+2``). A literal operand is placed in a read-only constant pool in data memory
-(one word per distinct value), so that every operand is a data address as in the thesis's machine; writing to
+them and of ``.const`` names (``CAP+2``). A literal operand is placed in a read-only constant pool in data
+memory (one word per distinct value), so that every operand is a data address as in the thesis's machine; writing to
 a literal is an error.
 
 Data memory layout: the peripherals (:mod:`.peripherals`) at 0 .., then declared words in the order of the
@@ -172,9 +172,7 @@ def _declare(st: _State, name: str, values: list[int], line: int) -> None:
     if not _NAME.match(name) or _literal(st, name, line) is not None:
         raise st.err(line, f"bad data name {name!r}")
     if name in st.data_values or name in _PERIPHERAL_NAMES:
-        raise st.err(
-            line, f"data word {name!r} is declared twice (first on line {st.declared_line.get(name)})"
-        )
+        raise st.err(line, f"data word {name!r} is declared twice (first on line {st.declared_line.get(name)})")
     st.data_names.append(name)
     st.data_values[name] = values
     st.declared_line[name] = line
@@ -268,9 +266,7 @@ def assemble(text: str, *, source: str = "<asm>", defines: dict[str, int] | None
             raise st.err(n, f"unknown instruction {words[0]!r}")
         args = words[1:]
         if len(args) != len(ins.operands):
-            raise st.err(
-                n, f"{ins.mnemonic} takes {len(ins.operands)} operand(s) ({ins.syntax}), got {len(args)}"
-            )
+            raise st.err(n, f"{ins.mnemonic} takes {len(ins.operands)} operand(s) ({ins.syntax}), got {len(args)}")
         ops: list[tuple[str, object]] = []
         for kind, tok in zip(ins.operands, args, strict=True):
             if kind == "f":

@@ -41,9 +41,9 @@ from numpy.typing import NDArray
 
 from rescuemap.embedded.fixedpoint import ULP, from_fixed, to_fixed
 from rescuemap.embedded.kernel import EmbeddedMapper, KernelConfig
-from rescuemap.fusion import Bayes
 from rescuemap.frames import pose_to_transform, sensor2world
-from rescuemap.grid import pack_keys
+from rescuemap.fusion import Bayes
+from rescuemap.grid import pack_keys, unpack_keys
 from rescuemap.sensor_model import reading_voxels
 
 __all__ = ["AXIS_BOUND", "ORIGIN_BOUND_M", "CrossCheck", "check_reading", "frame_from_axis"]
@@ -104,7 +104,9 @@ def frame_from_axis(origin_m: NDArray[np.float64], axis: NDArray[np.float64]) ->
     return T
 
 
-def _bayes_tolerance(p: NDArray[np.float64], dp: NDArray[np.float64], prior: float, prior_q: float) -> NDArray[np.float64]:
+def _bayes_tolerance(
+    p: NDArray[np.float64], dp: NDArray[np.float64], prior: float, prior_q: float
+) -> NDArray[np.float64]:
     f = Bayes.update_probability
     lo = np.clip(p - dp, 0.0, 1.0)
     hi = np.clip(p + dp, 0.0, 1.0)
@@ -167,7 +169,7 @@ def check_reading(
     R_v = spec.max_range_m / res
     E_v = spec.max_error_m * A / spec.max_range_m / res
     cone = spec.kind == "cone"
-    no_return = A >= spec.max_range_m
+    no_return = spec.max_range_m <= A
     tol_v = 0.0 if no_return else E_v + (0.5 if cone else 0.0)
     L_v = R_v if no_return else A / res + tol_v
     alo_v = math.inf if no_return else A / res - tol_v
@@ -182,7 +184,9 @@ def check_reading(
     delta_e = E_v * abs(emax_q - spec.max_error_m) / spec.max_error_m + 2.0 * uv
     margin_r = 3.0 * uv + delta_s + delta_e
 
-    def geometry(keys: NDArray[np.int64]) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    def geometry(
+        keys: NDArray[np.int64],
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         from rescuemap.grid import unpack_keys
 
         ijk = unpack_keys(keys)
@@ -198,39 +202,30 @@ def check_reading(
 
         def near_boundary(keys: NDArray[np.int64]) -> NDArray[np.bool_]:
             r, alpha, margin_a = geometry(keys)
-            return (np.abs(r - L_v) <= margin_r) | (np.abs(alpha - beta) <= margin_a) | (
-                np.abs(r - alo_v) <= margin_r
-            )
+            return (np.abs(r - L_v) <= margin_r) | (np.abs(alpha - beta) <= margin_a) | (np.abs(r - alo_v) <= margin_r)
 
-        r_c, alpha_c, margin_c = geometry(common)
-        dr = margin_r
+        r_c, _, margin_c = geometry(common)
         dalpha = margin_c + 1.5 * uv * math.tan(beta) / np.maximum(r_c, 1e-9)
-        dp_model = 0.5 * (dr / R_v + dalpha / beta) + 2.5 * ULP
+        dp_model = np.asarray(0.5 * (margin_r / R_v + dalpha / beta) + 2.5 * ULP, dtype=np.float64)
         region_flip = np.abs(r_c - alo_v) <= margin_r
     else:
-        order = np.argsort(d_keys)
-        step_of = np.empty(d_keys.size, np.int64)
-        step_of[order] = np.arange(d_keys.size)
-        t_in_all, t_out_all = _crossings(rv.ijk.astype(np.float64), o_v, ax)
-        traversal = np.arange(d_keys.size)
-        dt_all = (traversal + 2.0) * uv + delta_s
+        # Crossing times on the desktop's ray, in traversal order; the n-th voxel's t carries n roundings.
+        _, t_out_all = _crossings(rv.ijk.astype(np.float64), o_v, ax)
+        dt_all = (np.arange(d_keys.size) + 2.0) * uv + delta_s
+        dt_max = (d_keys.size + 2.0) * uv + delta_s
 
         def near_boundary(keys: NDArray[np.int64]) -> NDArray[np.bool_]:
-            from rescuemap.grid import unpack_keys
-
             t_in, t_out = _crossings(unpack_keys(keys).astype(np.float64), o_v, ax)
-            dt = (rv.keys.size + 2.0) * uv + delta_s
-            return (t_out - t_in <= 2 * dt) | (np.abs(t_in - L_v) <= 2 * dt + 1.5 * uv)
+            return np.asarray((t_out - t_in <= 2 * dt_max) | (np.abs(t_in - L_v) <= 2 * dt_max + 1.5 * uv))
 
-        pos = np.searchsorted(d_keys[order], common)
-        idx = order[pos]
+        order = np.argsort(d_keys)
+        idx = order[np.searchsorted(d_keys[order], common)]
         dt_c = dt_all[idx]
-        dp_model = 0.5 * (dt_c + uv) / R_v + 2.0 * ULP
+        dp_model = np.asarray(0.5 * (dt_c + uv) / R_v + 2.0 * ULP, dtype=np.float64)
         region_flip = np.abs(t_out_all[idx] - alo_v) <= dt_c + 1.5 * uv
-        del step_of, t_in_all
     p_desk_model = rv.p_occupied[di]
     prior_q = float(from_fixed(to_fixed(config.prior)))
-    tol = _bayes_tolerance(p_desk_model, np.asarray(dp_model, dtype=np.float64), config.prior, prior_q)
+    tol = _bayes_tolerance(p_desk_model, dp_model, config.prior, prior_q)
     p_desk = Bayes.update_probability(config.prior, p_desk_model)
     diff = np.abs(m_p[mi] - p_desk)
     bad = (diff > tol) & ~region_flip
@@ -250,5 +245,3 @@ def check_reading(
         axis_error=axis_err,
         cycles=stats.cycles,
     )
-
-

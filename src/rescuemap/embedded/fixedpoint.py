@@ -1,8 +1,8 @@
 """The Q16.16 fixed-point format of the emulated CPU, and conversions to and from floats.
 
 A real value x is held in one signed 32-bit word as ``round(x * 2**16)``: 16 integer bits (range
-[-32768, 32768)) and 16 fraction bits (one unit in the last place, ulp = 2**-16 = 1.53e-5). Lengths are metres,
-angles radians, probabilities plain numbers (1.0 = 65536). Conversions round to nearest and **saturate** to
+[-32768, 32768)) and 16 fraction bits (one unit in the last place, ulp = 2**-16 = 1.53e-5). Lengths are
+metres, angles radians, probabilities plain numbers (1.0 = 65536). Conversions round to nearest and **saturate** to
 the 32-bit range; they never wrap silently.
 """
 

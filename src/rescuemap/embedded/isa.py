@@ -128,9 +128,7 @@ INSTRUCTIONS: tuple[Instruction, ...] = (
     Instruction("ret", RET, -1, "", "A", "return; (with no caller: stop)", "thesis"),
     Instruction("halt", HALT, -1, "", "A", "stop the machine", "project"),
     *_conditionals(),
-    Instruction(
-        "mov", MOV, -1, "wr", "B", "c = a; (destination FIRST, as the thesis's figures and 80C51)", "thesis"
-    ),
+    Instruction("mov", MOV, -1, "wr", "B", "c = a; (destination FIRST, as the thesis's figures and 80C51)", "thesis"),
     Instruction("add", ADD, -1, "rrw", "B", "c = a + b;", "thesis"),
     Instruction("sub", SUB, -1, "rrw", "B", "c = a - b;", "thesis"),
     Instruction("mul", MUL, -1, "rrw", "B", "c = a * b; (low 32 bits)", "thesis"),
@@ -149,16 +147,12 @@ INSTRUCTIONS: tuple[Instruction, ...] = (
     Instruction("divq", DIVQ, -1, "rrw", "B", f"c = a * 2^16 / b; ({_Q})", "project"),
     Instruction("sqrt", SQRT, -1, "rw", "B", "c = floor(sqrt(a)); (integer; a >= 0)", "project"),
     Instruction("sqrtq", SQRTQ, -1, "rw", "B", f"c = sqrt(a); ({_Q}; a >= 0)", "project"),
-    Instruction(
-        "hyp", HYP, -1, "rrw", "B", "c = sqrt(a*a + b*b); (any scale, rounded, saturating)", "project"
-    ),
+    Instruction("hyp", HYP, -1, "rrw", "B", "c = sqrt(a*a + b*b); (any scale, rounded, saturating)", "project"),
     Instruction("sin", SIN, -1, "rw", "B", f"c = sin(a); ({_Q})", "thesis"),
     Instruction("cos", COS, -1, "rw", "B", f"c = cos(a); ({_Q})", "thesis"),
     Instruction("tan", TAN, -1, "rw", "B", f"c = tan(a); ({_Q})", "thesis"),
     Instruction("atan", ATAN, -1, "rw", "B", f"c = atan(a); ({_Q})", "project"),
-    Instruction(
-        "atan2", ATAN2, -1, "rrw", "B", "c = atan2(a, b); (a, b any common scale; c Q16.16)", "project"
-    ),
+    Instruction("atan2", ATAN2, -1, "rrw", "B", "c = atan2(a, b); (a, b any common scale; c Q16.16)", "project"),
     Instruction("ma", MA, -1, "nw", "C", "c = &v;", "thesis"),
     Instruction("mv", MV, -1, "rw", "C", "c = *a;", "thesis"),
     Instruction("vm", VM, -1, "rr", "C", "*b = a;", "project"),
@@ -178,6 +172,7 @@ def reference_markdown() -> str:
         "| syntax | type | effect (C) | cycles | origin |",
         "|---|---|---|---|---|",
     ]
-    for ins in INSTRUCTIONS:
-        lines.append(f"| `{ins.syntax}` | {ins.kind} | `{ins.effect}` | {ins.cycles} | {ins.origin} |")
+    lines.extend(
+        f"| `{ins.syntax}` | {ins.kind} | `{ins.effect}` | {ins.cycles} | {ins.origin} |" for ins in INSTRUCTIONS
+    )
     return "\n".join(lines) + "\n"

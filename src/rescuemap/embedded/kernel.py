@@ -1,4 +1,5 @@
-"""The host side of the embedded mapping kernel (``kernel.asm``): configure it, feed it readings, read its map.
+"""The host side of the embedded mapping kernel (``kernel.asm``): configure it, feed it readings, read its
+map.
 
 :class:`KernelConfig` turns sensor specs and a resolution into the ``.const`` values of the assembly (every
 real rounded once to Q16.16); :class:`EmbeddedMapper` is the robot's hardware abstraction layer: it writes a
@@ -37,6 +38,11 @@ WORDS_PER_POINT = 5
 def kernel_source() -> str:
     """The text of ``kernel.asm``, the kernel's commented assembly."""
     return resources.files("rescuemap.embedded").joinpath("kernel.asm").read_text(encoding="utf-8")
+
+
+def _q(x: float) -> int:
+    """The Q16.16 word of a real."""
+    return int(to_fixed(x))
 
 
 def decode_keys(keys: NDArray[np.int64]) -> NDArray[np.int64]:
@@ -101,26 +107,25 @@ class KernelConfig:
     def defines(self) -> dict[str, int]:
         """The ``.const`` values of ``kernel.asm`` for this configuration (Q16.16 words)."""
         beta = self.sonar.half_angle_rad
-        q = lambda x: int(to_fixed(x))  # noqa: E731 - a one-line local conversion
         return {
             "CAP": self.capacity,
-            "INVRES": q(1.0 / self.resolution_m),
-            "RMAX": q(self.sonar.max_range_m),
-            "EMAX": q(self.sonar.max_error_m),
-            "COTB": q(1.0 / math.tan(beta)),
-            "INVB": q(1.0 / beta),
-            "TANB": q(math.tan(beta)),
-            "SINB": q(math.sin(beta)),
-            "COSB": q(math.cos(beta)),
-            "MAXOCC": q(self.max_occupied),
-            "PRIOR": q(self.prior),
-            "NPRIOR": ONE - q(self.prior),
-            "PTZX": q(self.ptz.ptz_xyz_m[0]),
-            "PTZZ": q(self.ptz.ptz_xyz_m[2]),
-            "SONAR_MX": q(self.sonar.mount_xyz_m[0]),
-            "SONAR_MZ": q(self.sonar.mount_xyz_m[2]),
-            "IR_MX": q(self.ir.mount_xyz_m[0]),
-            "IR_MZ": q(self.ir.mount_xyz_m[2]),
+            "INVRES": _q(1.0 / self.resolution_m),
+            "RMAX": _q(self.sonar.max_range_m),
+            "EMAX": _q(self.sonar.max_error_m),
+            "COTB": _q(1.0 / math.tan(beta)),
+            "INVB": _q(1.0 / beta),
+            "TANB": _q(math.tan(beta)),
+            "SINB": _q(math.sin(beta)),
+            "COSB": _q(math.cos(beta)),
+            "MAXOCC": _q(self.max_occupied),
+            "PRIOR": _q(self.prior),
+            "NPRIOR": ONE - _q(self.prior),
+            "PTZX": _q(self.ptz.ptz_xyz_m[0]),
+            "PTZZ": _q(self.ptz.ptz_xyz_m[2]),
+            "SONAR_MX": _q(self.sonar.mount_xyz_m[0]),
+            "SONAR_MZ": _q(self.sonar.mount_xyz_m[2]),
+            "IR_MX": _q(self.ir.mount_xyz_m[0]),
+            "IR_MZ": _q(self.ir.mount_xyz_m[2]),
             "QSH": self.column_shift,
         }
 

@@ -66,7 +66,7 @@ def _sat_round(x: float) -> int:
         return 2147483647
     if x <= -2147483648.0:
         return -2147483648
-    return int(math.floor(x + 0.5))
+    return math.floor(x + 0.5)
 
 
 def _isqrt(x: int) -> int:
@@ -94,7 +94,7 @@ def _cond(cc: int, x: int, y: int) -> bool:
     return x != 0
 
 
-def _execute(  # noqa: C901 - one dispatch loop is the point: an interpreter
+def _execute(
     op: NDArray[np.int64],
     cc: NDArray[np.int64],
     operands: NDArray[np.int64],
@@ -360,9 +360,7 @@ class Machine:
             raise MachineError(f"{prog.source}:{int(prog.lines[pc])}: `{prog.texts[pc]}` in {where}: {msg}")
         raise MachineError(f"{prog.source}: pc {pc}: {msg}")
 
-    def _stats(
-        self, cycles: int, counts: NDArray[np.int64], inclusive: NDArray[np.int64], start: int
-    ) -> RunStats:
+    def _stats(self, cycles: int, counts: NDArray[np.int64], inclusive: NDArray[np.int64], start: int) -> RunStats:
         prog = self.program
         names = [*prog.functions, ""]
         per_fn = np.bincount(prog.function_of % len(names), weights=counts, minlength=len(names))

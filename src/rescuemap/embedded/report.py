@@ -243,7 +243,7 @@ def worst_case(
     worst: dict[str, _Run] = {}
     for sensor in ("sonar", "ir"):
         if sensor in sensors or "both" in sensors:
-            runs = _runs(config, sensor)  # type: ignore[arg-type]
+            runs = _runs(config, sensor)
             worst[sensor] = max(runs, key=lambda r: r.stats.cycles)
     if "both" in sensors:
         s, i = worst["sonar"], worst["ir"]
