@@ -45,7 +45,11 @@ def write_atomic(path: str | os.PathLike[str], writer: Callable[[IO[bytes]], Non
 
 def write_bytes_atomic(path: str | os.PathLike[str], data: bytes) -> None:
     """Write ``data`` to ``path`` atomically."""
-    write_atomic(path, lambda f: f.write(data) and None)
+
+    def writer(f: IO[bytes]) -> None:
+        f.write(data)
+
+    write_atomic(path, writer)
 
 
 def write_text_atomic(path: str | os.PathLike[str], text: str) -> None:

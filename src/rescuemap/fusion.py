@@ -128,7 +128,8 @@ class Fusion:
         p_arr = np.ascontiguousarray(p, dtype=np.float64).ravel()
         prev_arr = np.ascontiguousarray(np.broadcast_to(np.asarray(prev, np.float64), p_arr.shape))
         seen_arr = np.ascontiguousarray(np.broadcast_to(np.asarray(seen, np.bool_), p_arr.shape))
-        return _fuse_array(self.code, prev_arr, seen_arr, p_arr, *self.params)  # type: ignore[no-any-return]
+        out: NDArray[np.float64] = _fuse_array(self.code, prev_arr, seen_arr, p_arr, *self.params)
+        return out
 
     def to_probability(self, values: ArrayLike) -> NDArray[np.float64]:
         """P(occupied) (n,) of stored values (n,)."""
@@ -224,6 +225,6 @@ def make_fusion(spec: str | dict[str, object] | Fusion) -> Fusion:
     if name not in classes:
         raise ConfigError(f"fusion method must be one of {', '.join(METHODS)}; got {name!r}")
     try:
-        return classes[str(name)](**params)  # type: ignore[arg-type]
+        return classes[str(name)](**params)
     except TypeError as err:
         raise ConfigError(f"fusion method {name!r}: {err}") from err

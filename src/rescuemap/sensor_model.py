@@ -13,15 +13,24 @@ turns one reading into the voxels of its cone (sonar) or line (IR), each voxel a
 Discretisation (project choices, documented because the thesis is silent):
 
 * A **cone** holds every voxel whose *centre* lies within ``r <= A + tol`` and ``alpha <= beta``; ``r`` is the
-  centre's distance. The Region I band is widened by half a voxel, ``tol = E(A) + res/2``, so that an ideal
+  centre's distance. Near the apex, where the beam is thinner than a voxel, it may therefore hold none of the
+  voxels it crosses (at 0.05 m and the thesis's 5-degree beam, for the first ~0.6 m). The Region I band is
+  widened by half a voxel, ``tol = E(A) + res/2``, so that an ideal
   reading (``E = 0``) still has a one-voxel-thick occupied shell.
 * A **line** holds the voxels its ray traverses (Amanatides & Woo, with OctoMap's tie rule). A voxel crossed
   over ``[t0, t1]`` is Region II if ``t1 <= A - E``, Region I if ``t0 <= A + E`` and ``t1 > A - E``; its ``r`` is
   the midpoint of the crossing (for Region I clipped into the band). With ``E = 0`` these are exactly the voxels
   OctoMap marks free (``computeRayKeys``) and occupied (the end point's voxel).
 * A **no-return** reading (``+Inf`` or exactly the max range) carves free space only: every voxel up to ``R`` is
-  Region II; nothing is marked occupied.
+  Region II, with P(occupied) capped at 0.5. (Murphy's Region II gives P_occ = 1 - mean(terms), which exceeds 0.5
+  near the range and beam edges; for a reading that saw something we keep the book's formula, for a no-return,
+  which is no evidence of anything solid, we do not let it mark occupied.)
 * ``(R - r)/R`` is floored at 0, so a band reaching past ``R`` never gives a negative probability.
+
+The book's formulas let Region II reach P_occ > 0.5 near the range and beam edges (``1 - m`` with a small mean
+``m`` of the terms) and Region I fall below 0.5 there; the **bounded** form (project option, ``bounded=True``)
+maps the same evidence ``m`` to ``(1 - m)/2`` in Region II and ``0.5 + m (max_occ - 0.5)`` in Region I, so a
+region only ever pushes towards its own side. The default is the book's, as the thesis used it.
 """
 
 from __future__ import annotations
@@ -73,15 +82,30 @@ def _terms(r: float, alpha: float, max_range: float, beta: float, mode: int) -> 
 
 
 @nb.njit(cache=True, inline="always")
+def _evidence(m: float, region: int, max_occ: float, bounded: bool) -> float:
+    """P_occ from the mean of the terms ``m``: Murphy's formulas, or their bounded form (see module doc)."""
+    if region == 2:
+        return 0.5 * (1.0 - m) if bounded else 1.0 - m
+    return 0.5 + m * (max_occ - 0.5) if bounded else m * max_occ
+
+
+@nb.njit(cache=True, inline="always")
 def _p_occ(
-    r: float, alpha: float, reading: float, tol: float, max_range: float, beta: float, max_occ: float, mode: int
+    r: float,
+    alpha: float,
+    reading: float,
+    tol: float,
+    max_range: float,
+    beta: float,
+    max_occ: float,
+    mode: int,
+    bounded: bool,
 ) -> tuple[float, int]:
-    """Scalar model: (P_occ, region) for one element; region 3 gives NaN. Shared by every kernel."""
+    """Scalar model: (P_occ, region) for one element; region 3 gives NaN."""
     if r > reading + tol:
         return math.nan, 3
-    if r < reading - tol:
-        return 1.0 - _terms(r, alpha, max_range, beta, mode), 2
-    return _terms(r, alpha, max_range, beta, mode) * max_occ, 1
+    region = 2 if r < reading - tol else 1
+    return _evidence(_terms(r, alpha, max_range, beta, mode), region, max_occ, bounded), region
 
 
 @nb.njit(cache=True)
@@ -94,6 +118,7 @@ def _occupancy_array(
     beta: float,
     max_occ: float,
     mode: int,
+    bounded: bool,
 ) -> tuple[NDArray[np.float64], NDArray[np.int8]]:
     n = r.size
     p = np.empty(n, dtype=np.float64)
@@ -103,7 +128,7 @@ def _occupancy_array(
             p[i] = math.nan
             region[i] = 3
         else:
-            p[i], region[i] = _p_occ(r[i], alpha[i], reading, tol, max_range, beta, max_occ, mode)
+            p[i], region[i] = _p_occ(r[i], alpha[i], reading, tol, max_range, beta, max_occ, mode, bounded)
     return p, region
 
 
@@ -117,6 +142,7 @@ def occupancy(
     half_angle: float,
     max_occupied: float = 0.98,
     angular_term: bool = True,
+    bounded: bool = False,
 ) -> tuple[NDArray[np.float64], NDArray[np.int8]]:
     """P(occupied) and region of beam elements: the point-wise formula of SPEC §3.
 
@@ -131,6 +157,8 @@ def occupancy(
         max_occupied: the cap of Region I (Murphy's 0.98; the thesis's value is lost: project default).
         angular_term: use ``(beta - alpha)/beta``; for a line (``half_angle = 0``) True takes the term as 1 (the
             axis, project default) and False as 0 (the thesis's wording).
+        bounded: the bounded form of the model (project option): Region II gives ``(1 - m)/2`` and Region I
+            ``0.5 + m (max_occupied - 0.5)``, so that a region only ever pushes towards its own side of 0.5.
 
     Returns:
         ``(p_occupied, region)``: float64 and int8 arrays of the broadcast shape; region is 1, 2 or 3 and
@@ -156,7 +184,15 @@ def occupancy(
     else:
         mode = ANGULAR_AXIS if angular_term else ANGULAR_ZERO
     p, region = _occupancy_array(
-        np.ascontiguousarray(r_arr).ravel(), np.ascontiguousarray(a_arr).ravel(), A, tol, R, beta, mocc, mode
+        np.ascontiguousarray(r_arr).ravel(),
+        np.ascontiguousarray(a_arr).ravel(),
+        A,
+        tol,
+        R,
+        beta,
+        mocc,
+        mode,
+        bounded,
     )
     return p.reshape(r_arr.shape), region.reshape(r_arr.shape)
 
@@ -262,6 +298,7 @@ def cone_kernel(
     max_range: float,
     max_occ: float,
     binary: bool,
+    bounded: bool,
     res: float,
     out_keys: NDArray[np.int64],
     out_p: NDArray[np.float64],
@@ -279,6 +316,8 @@ def cone_kernel(
     ilo, ihi, jlo, jhi = _cone_columns(apex, d, tan_b, rmax, res)
     rmax2 = rmax * rmax
     lo_band = reading - tol
+    # A no-return is no evidence of anything solid: its Region II is capped at 0.5 (see the module doc).
+    p_free_max = 0.5 if math.isinf(reading) else 1.0
     inv_r = 1.0 / max_range
     inv_b = 1.0 / beta
     cap = out_keys.size
@@ -293,7 +332,7 @@ def cone_kernel(
             k0 = math.ceil((apex[2] + lo) / res - 0.5)
             k1 = math.floor((apex[2] + hi) / res - 0.5)
             if n + (k1 - k0 + 1) > cap:
-                return -2 * (cap + (k1 - k0 + 1))
+                return int(-2 * (cap + (k1 - k0 + 1)))
             base = (i + OFFSET) << (2 * BITS) | (j + OFFSET) << BITS
             wxy2 = wx * wx + wy * wy
             txy = wx * d[0] + wy * d[1]
@@ -322,12 +361,13 @@ def cone_kernel(
                 if term_a < 0.0:
                     term_a = 0.0
                 m = 0.5 * (term_r + term_a)
-                if r < lo_band:
-                    reg = 2
-                    p = 0.0 if binary else 1.0 - m
+                reg = 2 if r < lo_band else 1
+                if binary:
+                    p = 0.0 if reg == 2 else 1.0
                 else:
-                    reg = 1
-                    p = 1.0 if binary else m * max_occ
+                    p = _evidence(m, reg, max_occ, bounded)
+                    if reg == 2 and p > p_free_max:
+                        p = p_free_max
                 out_keys[n] = base | (k + OFFSET)
                 out_p[n] = p
                 out_region[n] = reg
@@ -345,6 +385,7 @@ def line_kernel(
     max_occ: float,
     mode: int,
     binary: bool,
+    bounded: bool,
     res: float,
     out_keys: NDArray[np.int64],
     out_p: NDArray[np.float64],
@@ -383,12 +424,13 @@ def line_kernel(
         t1 = min(t_max[0], min(t_max[1], t_max[2]))
         if t1 <= reading - tol:
             r = 0.5 * (t0 + min(t1, length))
-            p = 1.0 - _terms(r, 0.0, max_range, 0.0, mode)
             reg = 2
         else:
             r = min(max(0.5 * (t0 + t1), reading - tol), reading + tol)
-            p = _terms(r, 0.0, max_range, 0.0, mode) * max_occ
             reg = 1
+        p = _evidence(_terms(r, 0.0, max_range, 0.0, mode), reg, max_occ, bounded)
+        if reg == 2 and p > 0.5 and math.isinf(reading):
+            p = 0.5
         if binary:
             p = 1.0 if reg == 1 else 0.0
         out_keys[n] = _pack(cur[0], cur[1], cur[2])
@@ -459,6 +501,7 @@ def reading_voxels(
     max_occupied: float = 0.98,
     ideal: bool = False,
     binary: bool = False,
+    bounded: bool = False,
 ) -> ReadingVoxels:
     """The cone (sonar) or line (IR) of one reading, with region and P(occupied) for each voxel.
 
@@ -470,6 +513,7 @@ def reading_voxels(
         max_occupied: cap of Region I.
         ideal: take the error as zero (as for the dumb method and the ideal reference sensors).
         binary: the dumb method's values: 1.0 in Region I, 0.0 in Region II.
+        bounded: the bounded form of the model (see :func:`occupancy`).
     """
     res = check_resolution(resolution_m)
     origin, d = sensor_ray(sensor2world)
@@ -489,12 +533,12 @@ def reading_voxels(
         if spec.kind == "cone":
             n = cone_kernel(
                 origin, d, spec.half_angle_rad, reading, err + 0.5 * res, spec.max_range_m,
-                max_occupied, binary, res, keys, p, region,
+                max_occupied, binary, bounded, res, keys, p, region,
             )  # fmt: skip
         else:
             n = line_kernel(
-                origin, d, reading, err, spec.max_range_m, max_occupied, angular_mode(spec), binary, res,
-                keys, p, region,
+                origin, d, reading, err, spec.max_range_m, max_occupied, angular_mode(spec), binary, bounded,
+                res, keys, p, region,
             )  # fmt: skip
         if n >= 0:
             return ReadingVoxels(keys[:n].copy(), p[:n].copy(), region[:n].copy(), status)

@@ -87,7 +87,7 @@ class BoxRoom:
         if rng is not None:
             e = spec.error_at(np.minimum(dist, spec.max_range_m))
             dist = dist + rng.uniform(-1.0, 1.0, dist.shape) * e
-        return np.minimum(np.maximum(dist, 0.0), spec.max_range_m)
+        return np.asarray(np.minimum(np.maximum(dist, 0.0), spec.max_range_m), dtype=np.float64)
 
 
 def raster_angles(step_rad: float, ptz: PtzGeometry | None = None) -> NDArray[np.float64]:

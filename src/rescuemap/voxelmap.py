@@ -59,8 +59,8 @@ FORMAT_NAME = "rescuemap-map"
 FORMAT_VERSION = 1
 EMPTY = -1
 MIN_HASH_CAPACITY = 1 << 16
-#: Rays of a line sensor fused as one sorted group (see _insert_batch).
-LINE_GROUP = 256
+#: The column index may hold at most one entry (8 bytes) per this many voxels (at most 2 bytes per voxel).
+COLUMN_INDEX_RATIO = 4
 # Fibonacci hashing: the golden-ratio multiplier as a wrapping int64 (0x9E3779B97F4A7C15 - 2**64).
 _HASH_MULT = 0x9E3779B97F4A7C15 - (1 << 64)
 
@@ -143,13 +143,60 @@ def _in_bounds(key: int, ib: NDArray[np.int64]) -> bool:
     i = ((key >> (2 * BITS)) & MASK) - OFFSET
     j = ((key >> BITS) & MASK) - OFFSET
     k = (key & MASK) - OFFSET
-    return ib[0] <= i <= ib[3] and ib[1] <= j <= ib[4] and ib[2] <= k <= ib[5]
+    return bool(ib[0] <= i <= ib[3] and ib[1] <= j <= ib[4] and ib[2] <= k <= ib[5])
+
+
+@nb.njit(cache=True, inline="always")
+def _find(run_keys: NDArray[np.int64], columns: NDArray[np.int64], grid: NDArray[np.int64], q: int, hint: int) -> int:
+    """Index of key ``q`` in the sorted run, or -1.
+
+    With a column index (``grid[2] > 0``) only q's (i, j) column is searched, starting where q would lie if the
+    column had no gaps; without one, the whole run is galloped from ``hint``.
+    """
+    if grid[2] > 0:
+        i = ((q >> (2 * BITS)) & MASK) - OFFSET - grid[0]
+        j = ((q >> BITS) & MASK) - OFFSET - grid[1]
+        if i < 0 or j < 0 or i >= grid[2] or j >= grid[3]:
+            return -1
+        c = i * grid[3] + j
+        s = columns[c]
+        e = columns[c + 1]
+        if s == e:
+            return -1
+        # Columns are runs of ascending k: guess q's place from the first k (exact in a dense column).
+        g = s + (q - run_keys[s])
+        if g < s:
+            return -1
+        if g >= e:
+            g = e - 1
+        if run_keys[g] == q:
+            return int(g)
+        if run_keys[g] > q:
+            e = g
+        else:
+            s = g + 1
+        while s < e:
+            mid = (s + e) >> 1
+            if run_keys[mid] < q:
+                s = mid + 1
+            else:
+                e = mid
+        if s < columns[c + 1] and run_keys[s] == q:
+            return int(s)
+        return -1
+    lo = hint if 0 <= hint < run_keys.size and run_keys[hint] <= q else 0
+    pos = _gallop(run_keys, q, lo)
+    if pos < run_keys.size and run_keys[pos] == q:
+        return pos
+    return -1
 
 
 @nb.njit(cache=True)
 def _apply(
     run_keys: NDArray[np.int64],
     run_vals: NDArray[np.float32],
+    columns: NDArray[np.int64],
+    grid: NDArray[np.int64],
     h_keys: NDArray[np.int64],
     h_vals: NDArray[np.float32],
     h_state: NDArray[np.int64],
@@ -166,8 +213,7 @@ def _apply(
     """Fuse ``q_p[:n]`` into voxels ``q_keys[:n]`` (each once); returns (updates, new voxels)."""
     mask = h_keys.size - 1
     shift = h_state[1]
-    pos = 0
-    last = -1
+    hint = 0
     updates = 0
     new = 0
     for m in range(n):
@@ -175,13 +221,11 @@ def _apply(
         if use_bounds and not _in_bounds(q, ib):
             continue
         p = q_p[m]
-        if q < last:
-            pos = 0
-        last = q
-        pos = _gallop(run_keys, q, pos)
         updates += 1
-        if pos < run_keys.size and run_keys[pos] == q:
+        pos = _find(run_keys, columns, grid, q, hint)
+        if pos >= 0:
             run_vals[pos] = fuse(method, run_vals[pos], True, p, a, lo, hi)
+            hint = pos
             continue
         s = _hash_slot(q, shift, mask)
         while h_keys[s] != EMPTY and h_keys[s] != q:
@@ -197,53 +241,6 @@ def _apply(
 
 
 @nb.njit(cache=True)
-def _merge_runs(
-    keys: NDArray[np.int64], p: NDArray[np.float64], starts: NDArray[np.int64], g: int,
-    tk: NDArray[np.int64], tp: NDArray[np.float64],
-) -> bool:
-    """Stable bottom-up merge of ``g`` sorted runs ``keys[starts[r]:starts[r+1]]`` (with ``p``).
-
-    Equal keys keep run order, so applying the merged list replays the readings in their order for every
-    voxel. Returns True when the result ended in ``tk``/``tp`` rather than ``keys``/``p``.
-    """
-    src_k, src_p, dst_k, dst_p = keys, p, tk, tp
-    width = 1
-    swapped = False
-    while width < g:
-        r = 0
-        while r < g:
-            a0 = starts[r]
-            a1 = starts[min(r + width, g)]
-            b1 = starts[min(r + 2 * width, g)]
-            i, j, m = a0, a1, a0
-            while i < a1 and j < b1:
-                if src_k[j] < src_k[i]:
-                    dst_k[m] = src_k[j]
-                    dst_p[m] = src_p[j]
-                    j += 1
-                else:
-                    dst_k[m] = src_k[i]
-                    dst_p[m] = src_p[i]
-                    i += 1
-                m += 1
-            while i < a1:
-                dst_k[m] = src_k[i]
-                dst_p[m] = src_p[i]
-                i += 1
-                m += 1
-            while j < b1:
-                dst_k[m] = src_k[j]
-                dst_p[m] = src_p[j]
-                j += 1
-                m += 1
-            r += 2 * width
-        src_k, src_p, dst_k, dst_p = dst_k, dst_p, src_k, src_p
-        swapped = not swapped
-        width *= 2
-    return swapped
-
-
-@nb.njit(cache=True)
 def _insert_batch(
     kind_cone: bool,
     origins: NDArray[np.float64],
@@ -256,9 +253,12 @@ def _insert_batch(
     max_occ: float,
     mode: int,
     binary: bool,
+    bounded: bool,
     res: float,
     run_keys: NDArray[np.int64],
     run_vals: NDArray[np.float32],
+    columns: NDArray[np.int64],
+    grid: NDArray[np.int64],
     h_keys: NDArray[np.int64],
     h_vals: NDArray[np.float32],
     h_state: NDArray[np.int64],
@@ -269,60 +269,79 @@ def _insert_batch(
     use_bounds: bool,
     ib: NDArray[np.int64],
     scratch_size: int,
-    line_group: int,
 ) -> tuple[int, int, int, int, int]:
-    """Insert readings ``start..`` until done or the hash would pass half full.
-
-    Lines are taken in groups (up to ``line_group`` rays): their voxel lists are merged into one ascending
-    list so that the sorted run is searched by short gallops, as a cone's are.
+    """Insert readings ``start..`` in order until done or the hash would pass half full.
 
     Returns (next reading index, voxel updates, new voxels, scratch size needed or 0, hash room needed or 0).
     """
     keys = np.empty(scratch_size, np.int64)
     p = np.empty(scratch_size, np.float64)
     region = np.empty(scratch_size, np.int8)
-    tk = np.empty(0 if kind_cone else scratch_size, np.int64)
-    tp = np.empty(0 if kind_cone else scratch_size, np.float64)
-    group_max = 1 if kind_cone else line_group
-    starts = np.zeros(group_max + 1, np.int64)
     updates = 0
     new = 0
     limit = h_keys.size // 2
-    i = start
-    while i < readings.size:
-        g = 0
-        off = 0
-        while g < group_max and i + g < readings.size:
-            r = i + g
-            if kind_cone:
-                n = cone_kernel(
-                    origins[r], dirs[r], beta, readings[r], tols[r], max_range, max_occ, binary, res,
-                    keys[off:], p[off:], region[off:],
-                )  # fmt: skip
-            else:
-                n = line_kernel(
-                    origins[r], dirs[r], readings[r], tols[r], max_range, max_occ, mode, binary, res,
-                    keys[off:], p[off:], region[off:],
-                )  # fmt: skip
-            if n < 0:
-                if g == 0:
-                    return i, updates, new, off - n, 0
-                break
-            if not kind_cone:
-                _sort_line(keys[off:], p[off:], n, dirs[r, 0] < 0.0)
-            off += n
-            g += 1
-            starts[g] = off
-        if h_state[0] + off > limit:
-            return i, updates, new, 0, off
-        qk, qp = keys, p
-        if g > 1 and _merge_runs(keys, p, starts, g, tk, tp):
-            qk, qp = tk, tp
-        u, w = _apply(run_keys, run_vals, h_keys, h_vals, h_state, qk, qp, off, method, a, lo, hi, use_bounds, ib)
+    for i in range(start, readings.size):
+        if kind_cone:
+            n = cone_kernel(
+                origins[i],
+                dirs[i],
+                beta,
+                readings[i],
+                tols[i],
+                max_range,
+                max_occ,
+                binary,
+                bounded,
+                res,
+                keys,
+                p,
+                region,
+            )
+        else:
+            n = line_kernel(
+                origins[i],
+                dirs[i],
+                readings[i],
+                tols[i],
+                max_range,
+                max_occ,
+                mode,
+                binary,
+                bounded,
+                res,
+                keys,
+                p,
+                region,
+            )
+        if n < 0:
+            return i, updates, new, -n, 0
+        if h_state[0] + n > limit:
+            return i, updates, new, 0, n
+        u, w = _apply(
+            run_keys, run_vals, columns, grid, h_keys, h_vals, h_state, keys, p, n, method, a, lo, hi, use_bounds, ib
+        )
         updates += u
         new += w
-        i += g
     return readings.size, updates, new, 0, 0
+
+
+@nb.njit(cache=True)
+def _build_columns(run_keys: NDArray[np.int64], grid: NDArray[np.int64]) -> NDArray[np.int64]:
+    """Start of every (i, j) column of the grid ``(i0, j0, nx, ny)`` in the sorted run (nx*ny + 1,)."""
+    i0, j0, ny = grid[0], grid[1], grid[3]
+    ncells = grid[2] * ny
+    starts = np.empty(ncells + 1, np.int64)
+    cur = 0
+    for m in range(run_keys.size):
+        q = run_keys[m]
+        c = (((q >> (2 * BITS)) & MASK) - OFFSET - i0) * ny + (((q >> BITS) & MASK) - OFFSET - j0)
+        while cur <= c:
+            starts[cur] = m
+            cur += 1
+    while cur <= ncells:
+        starts[cur] = run_keys.size
+        cur += 1
+    return starts
 
 
 @nb.njit(cache=True)
@@ -345,29 +364,6 @@ def _merge(
             vals[m] = b_vals[j]
             j += 1
     return keys, vals
-
-
-@nb.njit(cache=True)
-def _sort_line(keys: NDArray[np.int64], p: NDArray[np.float64], n: int, reverse: bool) -> None:
-    """Sort a line's keys (with their P) in place.
-
-    Along a ray each voxel index is monotone, so after reversing a ray that runs towards -x the keys are
-    ascending except inside each x-slab: insertion sort finishes in about linear time.
-    """
-    if reverse:
-        for m in range(n // 2):
-            keys[m], keys[n - 1 - m] = keys[n - 1 - m], keys[m]
-            p[m], p[n - 1 - m] = p[n - 1 - m], p[m]
-    for m in range(1, n):
-        k = keys[m]
-        v = p[m]
-        q = m - 1
-        while q >= 0 and keys[q] > k:
-            keys[q + 1] = keys[q]
-            p[q + 1] = p[q]
-            q -= 1
-        keys[q + 1] = k
-        p[q + 1] = v
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -400,8 +396,9 @@ class VoxelMap:
         fusion: the method (``"dumb"``, ``"bayes"``, ``"logodds"``, a dict with ``name`` and parameters, or a
             :class:`~rescuemap.fusion.Fusion`).
         max_occupied: cap of Region I of the sensor model (0.98).
-        bounds_m: optional ``((xmin, ymin, zmin), (xmax, ymax, zmax))`` in world metres: voxels outside are never
-            stored (a ray that leaves the bounds keeps its in-bounds part).
+        bounded_model: use the bounded form of the sensor model (:func:`rescuemap.sensor_model.occupancy`).
+        bounds_m: optional ``((xmin, ymin, zmin), (xmax, ymax, zmax))`` in world metres: only voxels whose centres
+            lie inside are stored (a ray that leaves the bounds keeps its in-bounds part).
         metadata: free JSON-serialisable information saved with the map (robot positions, sensor, ...).
     """
 
@@ -411,6 +408,7 @@ class VoxelMap:
         fusion: str | dict[str, object] | Fusion = "bayes",
         *,
         max_occupied: float = 0.98,
+        bounded_model: bool = False,
         bounds_m: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None,
         metadata: dict[str, Any] | None = None,
     ) -> None:
@@ -419,6 +417,7 @@ class VoxelMap:
         if not (0.0 < max_occupied <= 1.0):
             raise ConfigError(f"max_occupied must be within (0, 1], got {max_occupied!r}")
         self.max_occupied = float(max_occupied)
+        self.bounded_model = bool(bounded_model)
         self.metadata: dict[str, Any] = dict(metadata or {})
         self.bounds_m = bounds_m
         self._ib = np.array([-INDEX_LIMIT] * 3 + [INDEX_LIMIT - 1] * 3, dtype=np.int64)
@@ -427,11 +426,14 @@ class VoxelMap:
             hi = np.asarray(bounds_m[1], dtype=np.float64)
             if lo.shape != (3,) or hi.shape != (3,) or not (np.all(np.isfinite(lo)) and np.all(lo < hi)):
                 raise ConfigError(f"bounds_m must be two finite corners with min < max, got {bounds_m!r}")
-            self._ib = np.concatenate(
-                [indices_of(lo, self.resolution_m)[0], indices_of(hi, self.resolution_m)[0]]
-            ).astype(np.int64)
+            # Voxels whose centres lie inside the box.
+            r = self.resolution_m
+            indices_of(np.stack([lo, hi]), r)  # range check
+            self._ib = np.concatenate([np.ceil(lo / r - 0.5), np.floor(hi / r - 0.5)]).astype(np.int64)
         self._keys = np.empty(0, np.int64)
         self._vals = np.empty(0, np.float32)
+        self._grid = np.zeros(4, np.int64)
+        self._columns = np.zeros(1, np.int64)
         self._new_hash(MIN_HASH_CAPACITY)
         self.stats = InsertStats()
 
@@ -444,6 +446,25 @@ class VoxelMap:
         # [count, shift of the multiplicative hash]
         self._hstate = np.array([0, 64 - (cap.bit_length() - 1)], np.int64)
 
+    def _index_columns(self) -> None:
+        """Rebuild the (i, j) column index of the sorted run, or drop it when it would be too large."""
+        n = self._keys.size
+        self._grid = np.zeros(4, np.int64)
+        self._columns = np.zeros(1, np.int64)
+        if n < 1024:
+            return
+        # Keys sort by i first: the i range comes from the two ends; the j range needs one pass.
+        i0 = int(unpack_keys(self._keys[:1])[0, 0])
+        i1 = int(unpack_keys(self._keys[-1:])[0, 0])
+        j = (self._keys >> BITS) & MASK
+        j0 = int(j.min()) - OFFSET
+        j1 = int(j.max()) - OFFSET
+        cells = (i1 - i0 + 1) * (j1 - j0 + 1)
+        if cells > max(n // COLUMN_INDEX_RATIO, 1):
+            return
+        self._grid = np.array([i0, j0, i1 - i0 + 1, j1 - j0 + 1], np.int64)
+        self._columns = _build_columns(self._keys, self._grid)
+
     def _compact(self, need: int = 0) -> None:
         """Merge the hash into the sorted run; size the new hash for ``need`` more voxels."""
         if self._hstate[0]:
@@ -452,6 +473,7 @@ class VoxelMap:
             hv = self._hvals[used]
             order = np.argsort(hk)
             self._keys, self._vals = _merge(self._keys, self._vals, hk[order], hv[order])
+            self._index_columns()
         cap = max(MIN_HASH_CAPACITY, self._keys.size // 4, 2 * need + 2)
         if cap > self._hkeys.size or self._hkeys.size > 4 * cap:
             self._new_hash(cap)
@@ -485,9 +507,7 @@ class VoxelMap:
         poses = np.asarray(sensor2world, dtype=np.float64)
         dist = np.asarray(distances_m, dtype=np.float64).reshape(-1)
         if poses.ndim != 3 or poses.shape[1:] != (4, 4) or poses.shape[0] != dist.size:
-            raise ConfigError(
-                f"need (n, 4, 4) poses for n readings; got poses {poses.shape} for {dist.size} readings"
-            )
+            raise ConfigError(f"need (n, 4, 4) poses for n readings; got poses {poses.shape} for {dist.size} readings")
         _check_poses(poses)
         status = classify_readings(dist, spec)
         stats = InsertStats(readings=int(dist.size))
@@ -497,7 +517,7 @@ class VoxelMap:
         if strict and not np.all(use):
             i = int(np.argmin(use))
             raise ReadingError(
-                f"{spec.name} reading {i} = {dist[i]!r} m is {ReadingStatus(int(status[i])).name.lower()} "
+                f"{spec.name} reading {i} = {float(dist[i])} m is {ReadingStatus(int(status[i])).name.lower()} "
                 f"(valid: {spec.min_range_m} <= d < {spec.max_range_m}, or +inf/max for no return)"
             )
         origins = np.ascontiguousarray(poses[use, :3, 3])
@@ -519,8 +539,10 @@ class VoxelMap:
         while i < readings.size:
             i, updates, new, need_scratch, need_room = _insert_batch(
                 spec.kind == "cone", origins, dirs, readings, tols, i, spec.half_angle_rad, spec.max_range_m,
-                self.max_occupied, angular_mode(spec), binary, res, self._keys, self._vals, self._hkeys,
-                self._hvals, self._hstate, self.fusion.code, a, lo, hi, use_bounds, self._ib, scratch, LINE_GROUP,
+                self.max_occupied, angular_mode(spec), binary, self.bounded_model, res, self._keys, self._vals,
+                self._columns, self._grid,
+                self._hkeys,
+                self._hvals, self._hstate, self.fusion.code, a, lo, hi, use_bounds, self._ib, scratch,
             )  # fmt: skip
             stats.voxel_updates += updates
             stats.new_voxels += new
@@ -544,7 +566,8 @@ class VoxelMap:
             self._compact(k.size)
         a, lo, hi = self.fusion.params
         updates, new = _apply(
-            self._keys, self._vals, self._hkeys, self._hvals, self._hstate, k, p, k.size, self.fusion.code,
+            self._keys, self._vals, self._columns, self._grid, self._hkeys, self._hvals, self._hstate, k, p, k.size,
+            self.fusion.code,
             a, lo, hi, self.bounds_m is not None, self._ib,
         )  # fmt: skip
         stats = InsertStats(voxel_updates=updates, new_voxels=new)
@@ -625,16 +648,20 @@ class VoxelMap:
     @property
     def nbytes(self) -> int:
         """Bytes held by the store's arrays (the sorted run and the hash)."""
-        return int(self._keys.nbytes + self._vals.nbytes + self._hkeys.nbytes + self._hvals.nbytes)
+        return int(
+            self._keys.nbytes + self._vals.nbytes + self._hkeys.nbytes + self._hvals.nbytes + self._columns.nbytes
+        )
 
     def copy(self) -> VoxelMap:
         """A deep copy."""
         other = VoxelMap(
-            self.resolution_m, self.fusion, max_occupied=self.max_occupied, bounds_m=self.bounds_m,
+            self.resolution_m, self.fusion, max_occupied=self.max_occupied, bounded_model=self.bounded_model,
+            bounds_m=self.bounds_m,
             metadata=json.loads(json.dumps(self.metadata)),
         )  # fmt: skip
         other._keys = self.keys.copy()
         other._vals = self.values.copy()
+        other._index_columns()
         other.stats.add(self.stats)
         return other
 
@@ -645,6 +672,7 @@ class VoxelMap:
             self.resolution_m == other.resolution_m
             and self.fusion == other.fusion
             and self.max_occupied == other.max_occupied
+            and self.bounded_model == other.bounded_model
             and np.array_equal(self.keys, other.keys)
             and np.array_equal(self.values, other.values)
         )
@@ -665,6 +693,7 @@ class VoxelMap:
             "method": self.method,
             "fusion": self.fusion.to_dict(),
             "max_occupied": self.max_occupied,
+            "bounded_model": self.bounded_model,
             "bounds_m": [list(self.bounds_m[0]), list(self.bounds_m[1])] if self.bounds_m else None,
             "count": len(self),
             "metadata": self.metadata,
@@ -718,6 +747,7 @@ class VoxelMap:
             bounds = header.get("bounds_m")
             m = cls(
                 header["resolution_m"], header["fusion"], max_occupied=header.get("max_occupied", 0.98),
+                bounded_model=bool(header.get("bounded_model", False)),
                 bounds_m=(tuple(bounds[0]), tuple(bounds[1])) if bounds else None,
                 metadata=header.get("metadata") or {},
             )  # fmt: skip
@@ -725,6 +755,7 @@ class VoxelMap:
             raise MapFormatError(f"{p}: bad header ({err})") from err
         m._keys = np.ascontiguousarray(keys)
         m._vals = np.ascontiguousarray(vals)
+        m._index_columns()
         m._compact()
         return m
 
