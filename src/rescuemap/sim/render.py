@@ -1,0 +1,278 @@
+"""Offscreen pictures of an arena with the robot and its named positions (top view and perspective).
+
+Rendering is headless: MuJoCo's EGL backend (Mesa's llvmpipe without a GPU), or OSMesa when
+``MUJOCO_GL=osmesa``. ``MUJOCO_GL`` is set to ``egl`` here only if it is unset; the OpenGL context is made
+from the backend's own module so that it works even if ``mujoco`` was imported before the variable was set.
+Positions are drawn as discs with an arrow along their heading and labelled with their names; the labels
+and the title are drawn with Pillow after MuJoCo renders.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+from typing import Any, Literal
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+from PIL import Image, ImageDraw, ImageFont
+
+from rescuemap.arenas import Arena
+from rescuemap.config import check_int
+from rescuemap.errors import ConfigError, SimulationError
+
+from .backend import MujocoBackend, PlaceTarget
+from .settings import SimConfig
+
+__all__ = ["VIEWS", "render_arena", "render_backend", "save_png"]
+
+View = Literal["top", "perspective", "both"]
+VIEWS = ("top", "perspective", "both")
+_U8 = NDArray[np.uint8]
+_POSITION_RGBA = np.array([0.1, 0.45, 0.95, 0.85], dtype=np.float32)
+_ROBOT_POSITION_RGBA = np.array([0.1, 0.75, 0.2, 0.85], dtype=np.float32)
+
+
+def _gl_context(width: int, height: int) -> Any:
+    backend = os.environ.get("MUJOCO_GL", "egl").strip().lower() or "egl"
+    try:
+        if backend == "osmesa":
+            from mujoco.osmesa import GLContext
+        elif backend == "egl":
+            from mujoco.egl import GLContext
+        else:
+            from mujoco.glfw import GLContext
+        return GLContext(width, height)
+    except Exception as err:  # the GL stacks raise many kinds (ImportError, RuntimeError, OSError, GLError)
+        raise SimulationError(
+            f"cannot open an offscreen OpenGL context with MUJOCO_GL={backend!r}: {err} "
+            "(EGL needs libegl1 libegl-mesa0 libgl1-mesa-dri libgbm1; OSMesa needs libosmesa6)"
+        ) from err
+
+
+class _Renderer:
+    """A minimal offscreen renderer that owns its GL context (closed explicitly, as OSMesa needs)."""
+
+    def __init__(self, model: Any, width: int, height: int) -> None:
+        self.model, self.width, self.height = model, width, height
+        self.ctx = _gl_context(width, height)
+        self.ctx.make_current()
+        self.scene = mujoco.MjvScene(model, maxgeom=20000)
+        self.option = mujoco.MjvOption()
+        self.option.flags[mujoco.mjtVisFlag.mjVIS_RANGEFINDER] = False
+        self.option.geomgroup[:4] = 1  # the world (0-2) and the robot (3)
+        self.option.sitegroup[:] = 0
+        self.mjr = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self.mjr)
+        self.rect = mujoco.MjrRect(0, 0, width, height)
+
+    def render(self, data: Any, camera: Any, extra: list[tuple[int, _F32, _F32, _F32, _F32]]) -> _U8:
+        self.ctx.make_current()
+        mujoco.mjv_updateScene(self.model, data, self.option, None, camera, mujoco.mjtCatBit.mjCAT_ALL, self.scene)
+        for gtype, size, pos, mat, rgba in extra:
+            if self.scene.ngeom >= self.scene.maxgeom:
+                break
+            g = self.scene.geoms[self.scene.ngeom]
+            mujoco.mjv_initGeom(g, gtype, size, pos, mat, rgba)
+            self.scene.ngeom += 1
+        mujoco.mjr_render(self.rect, self.scene, self.mjr)
+        rgb = np.empty((self.height, self.width, 3), dtype=np.uint8)
+        mujoco.mjr_readPixels(rgb, None, self.rect, self.mjr)
+        return np.ascontiguousarray(np.flipud(rgb))
+
+    def close(self) -> None:
+        self.mjr.free()
+        self.ctx.free()
+
+
+_F32 = NDArray[np.float32]
+
+
+def _markers(backend: MujocoBackend, robot_at: str | None) -> list[tuple[int, _F32, _F32, _F32, _F32]]:
+    """Discs and heading arrows at the named positions (decor only: they are not in the model)."""
+    out = []
+    z = backend.arena.floor_z + 0.004
+    for p in backend.arena.positions.values():
+        rgba = _ROBOT_POSITION_RGBA if p.name == robot_at else _POSITION_RGBA
+        out.append(
+            (
+                int(mujoco.mjtGeom.mjGEOM_CYLINDER),
+                np.array([0.33, 0.002, 0], np.float32),
+                np.array([p.x, p.y, z], np.float32),
+                np.eye(3, dtype=np.float32).ravel(),
+                rgba,
+            )
+        )
+        c, s = math.cos(p.yaw), math.sin(p.yaw)
+        # An arrow's axis is its local z: columns (x, y, z) of its frame with z along the heading.
+        mat = np.array([[0, -s, c], [0, c, s], [-1, 0, 0]], dtype=np.float32)
+        out.append(
+            (
+                int(mujoco.mjtGeom.mjGEOM_ARROW),
+                np.array([0.03, 0.03, 0.6], np.float32),
+                np.array([p.x, p.y, z + 0.45], np.float32),
+                mat.ravel(),
+                rgba,
+            )
+        )
+    return out
+
+
+def _camera(backend: MujocoBackend, view: str, aspect: float) -> tuple[Any, dict[str, float]]:
+    arena = backend.arena
+    x0, y0, x1, y1 = arena.extent
+    cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+    cam = mujoco.MjvCamera()
+    cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+    cam.lookat[:] = (cx, cy, 0.3)
+    m = backend.model
+    if view == "top":
+        span = max((y1 - y0) * 1.08, (x1 - x0) * 1.08 / aspect)
+        cam.orthographic = 1
+        m.vis.global_.fovy = span
+        cam.azimuth, cam.elevation, cam.distance = 90.0, -90.0, 12.0
+        return cam, {"span": span, "cx": cx, "cy": cy}
+    cam.orthographic = 0
+    m.vis.global_.fovy = 40.0
+    cam.lookat[:] = (cx, cy + 0.05 * (y1 - y0), 0.0)
+    cam.azimuth, cam.elevation = 62.0, -45.0
+    cam.distance = 1.05 * math.hypot(x1 - x0, y1 - y0)
+    return cam, {}
+
+
+def _project(backend: MujocoBackend, renderer: _Renderer, pts: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Pixel coordinates (n, 2) of world points (n, 3) in the last rendered frame."""
+    glcam = renderer.scene.camera[0]
+    pos = np.array(glcam.pos)
+    fwd = np.array(glcam.forward)
+    up = np.array(glcam.up)
+    right = np.cross(fwd, up)
+    rel = pts - pos
+    xc, yc, zc = rel @ right, rel @ up, rel @ fwd
+    half_h = glcam.frustum_top
+    near = glcam.frustum_near
+    w, h = renderer.width, renderer.height
+    if glcam.orthographic:
+        u, v = xc / half_h, yc / half_h
+    else:
+        u, v = xc * near / (zc * half_h), yc * near / (zc * half_h)
+    u = u - glcam.frustum_center / half_h
+    return np.column_stack((w / 2 + u * h / 2, h / 2 - v * h / 2))
+
+
+def _font(size: int) -> Any:
+    try:
+        return ImageFont.load_default(size=size)
+    except TypeError:  # pragma: no cover - Pillow without FreeType
+        return ImageFont.load_default()
+
+
+def _annotate(image: _U8, backend: MujocoBackend, renderer: _Renderer, title: str) -> _U8:
+    img = Image.fromarray(image)
+    draw = ImageDraw.Draw(img)
+    size = max(12, renderer.height // 36)
+    font = _font(size)
+    names = list(backend.arena.positions.values())
+    # Labels sit behind each position (opposite its heading) so that they do not hide the robot.
+    pts = np.array(
+        [[p.x - 0.5 * math.cos(p.yaw), p.y - 0.5 * math.sin(p.yaw), backend.arena.floor_z + 0.05] for p in names]
+    )
+    px = _project(backend, renderer, pts)
+    for p, (u, v) in zip(names, px, strict=True):
+        label = p.name
+        box = draw.textbbox((u, v), label, font=font, anchor="mm")
+        pad = size // 5
+        draw.rounded_rectangle(
+            (box[0] - pad, box[1] - pad, box[2] + pad, box[3] + pad),
+            radius=pad,
+            fill=(255, 255, 255),
+            outline=(20, 60, 160),
+        )
+        draw.text((u, v), label, fill=(10, 30, 110), font=font, anchor="mm")
+    tfont = _font(int(size * 1.1))
+    box = draw.textbbox((10, 8), title, font=tfont)
+    draw.rectangle((box[0] - 6, box[1] - 4, box[2] + 6, box[3] + 4), fill=(255, 255, 255))
+    draw.text((10, 8), title, fill=(0, 0, 0), font=tfont)
+    return np.asarray(img, dtype=np.uint8)
+
+
+def render_backend(
+    backend: MujocoBackend,
+    view: View = "top",
+    *,
+    width: int = 1200,
+    height: int = 900,
+    robot_at: str | None = None,
+    annotate: bool = True,
+) -> _U8:
+    """An RGB image (height, width, 3) uint8 of the backend's current state.
+
+    ``view`` is ``top`` (orthographic, from above), ``perspective`` (from the south-west corner, above), or
+    ``both`` (side by side, each ``width // 2`` wide). ``robot_at`` names the position the robot stands on,
+    drawn in green.
+    """
+    if view not in VIEWS:
+        raise ConfigError(f"view must be one of {', '.join(VIEWS)}, got {view!r}")
+    check_int("width", width, 16, 2560)
+    check_int("height", height, 16, 1600)
+    if view == "both":
+        left = render_backend(backend, "top", width=width // 2, height=height, robot_at=robot_at, annotate=annotate)
+        right = render_backend(
+            backend,
+            "perspective",
+            width=width - width // 2,
+            height=height,
+            robot_at=robot_at,
+            annotate=annotate,
+        )
+        return np.ascontiguousarray(np.hstack((left, right)))
+    backend.pose()  # brings the kinematics up to date
+    renderer = _Renderer(backend.model, width, height)
+    try:
+        cam, _ = _camera(backend, view, width / height)
+        image = renderer.render(backend.data, cam, _markers(backend, robot_at))
+        if annotate:
+            a = backend.arena
+            where = f", robot at {robot_at}" if robot_at else ""
+            image = _annotate(image, backend, renderer, f"{a.name} arena (seed {a.seed}), {view} view{where}")
+        return image
+    finally:
+        renderer.close()
+
+
+def render_arena(
+    arena: Arena | str,
+    view: View = "top",
+    *,
+    seed: int = 0,
+    robot_at: PlaceTarget = "1",
+    width: int = 1200,
+    height: int = 900,
+    annotate: bool = True,
+) -> _U8:
+    """An RGB image (height, width, 3) uint8 of an arena with the robot settled at ``robot_at``."""
+    backend = MujocoBackend(arena, arena_seed=seed, config=SimConfig(), start=robot_at)
+    return render_backend(
+        backend,
+        view,
+        width=width,
+        height=height,
+        robot_at=robot_at if isinstance(robot_at, str) else None,
+        annotate=annotate,
+    )
+
+
+def save_png(image: _U8, path: str | Path) -> Path:
+    """Write an RGB image as PNG, atomically (a temporary name, then a rename)."""
+    out = Path(path)
+    if out.suffix.lower() != ".png":
+        raise ConfigError(f"the output must be a .png file, got {str(out)!r}")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.tmp")
+    Image.fromarray(np.asarray(image, dtype=np.uint8)).save(tmp, format="PNG")
+    os.replace(tmp, out)
+    return out
