@@ -2,8 +2,9 @@
 
 Ours: the default point budget (decimation above it). Baselines in the same run and the same browser: the
 same map sent whole (budget = n, no decimation), and a small map (the fixed cost of the page). "Open" is from
-the start of the server's preparation (decimation, wire form) to the first frame drawn (the page reads a
-pixel back, so the frame is finished). Rendering is software WebGL (SwiftShader): a GPU is faster.
+the start of the server's preparation (decimation, wire form) to the first frame drawn. Every time ends with a
+frame whose pixels were read back, so that frame is finished (a change is thus drawn twice: by the page, and
+once more to be read). Rendering is software WebGL (SwiftShader): a GPU is faster.
 """
 
 from __future__ import annotations
@@ -35,6 +36,12 @@ def _room(n: int, seed: int = 7) -> MapLayer:
     return MapLayer(centers, rng.uniform(0, 1, n), 0.02, "bayes", f"room{n}")
 
 
+def _finish(page: Any) -> None:
+    """Wait until the page has applied what it was told and a frame of it is finished."""
+    page.wait_for_function("() => !window.rescuemap.busy()", polling=10, timeout=120_000)
+    page.evaluate("() => window.rescuemap.drawNow()")
+
+
 def _open(page: Any, layer: MapLayer, budget: int) -> dict[str, float]:
     t0 = time.perf_counter()
     with ViewerServer([layer], budget=budget) as server:
@@ -43,14 +50,23 @@ def _open(page: Any, layer: MapLayer, budget: int) -> dict[str, float]:
         wait_until_ready(page, 300)
         t2 = time.perf_counter()
         page.evaluate(
-            "() => { const s = document.getElementById('pmin'); s.value = 0.5;"
-            " s.dispatchEvent(new Event('input')); }"
+            "() => { const s = document.getElementById('pmin'); s.value = 0.5; s.dispatchEvent(new Event('input')); }"
         )
-        page.evaluate("() => new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))")
+        _finish(page)
         t3 = time.perf_counter()
         shown = int(page.evaluate("() => window.rescuemap.shown(0)"))
+        # the window cut to x <= 2.5 m: a decimated map fetches the voxels inside from the whole map
+        page.evaluate(
+            "() => { const x = document.getElementById('box-xmax'); x.value = 2.5;"
+            " x.dispatchEvent(new Event('input')); const c = document.getElementById('box-on');"
+            " c.checked = true; c.dispatchEvent(new Event('change')); }"
+        )
+        _finish(page)
+        t4 = time.perf_counter()
+        window_sent = int(float(page.text_content("#sent-0").replace(",", "")))
         page.goto("about:blank")
-    return {"prepare_s": t1 - t0, "page_s": t2 - t1, "open_s": t2 - t0, "filter_s": t3 - t2, "shown": shown}
+    return {"prepare_s": t1 - t0, "page_s": t2 - t1, "open_s": t2 - t0, "filter_s": t3 - t2,
+            "window_s": t4 - t3, "shown": shown, "window_sent": window_sent}  # fmt: skip
 
 
 def _median(runs: list[dict[str, float]], key: str) -> float:
@@ -68,7 +84,7 @@ def run(quick: bool) -> dict[str, Any]:
             results["ours"].append(_open(page, big, DEFAULT_POINT_BUDGET))
             results["whole"].append(_open(page, big, BIG))
             results["small"].append(_open(page, small, DEFAULT_POINT_BUDGET))
-    keys = ("prepare_s", "page_s", "open_s", "filter_s")
+    keys = ("prepare_s", "page_s", "open_s", "filter_s", "window_s")
     med = {k: {m: _median(v, m) for m in keys} for k, v in results.items()}
     o, w, s = med["ours"], med["whole"], med["small"]
     rows = [
@@ -78,6 +94,8 @@ def run(quick: bool) -> dict[str, Any]:
         ["  of which page load + first frame, s", f"{o['page_s']:.2f}", f"{w['page_s']:.2f}", ""],
         ["filter change to frame drawn, s", f"{o['filter_s']:.3f}", f"{w['filter_s']:.3f} (sent whole)",
          f"{w['filter_s'] / o['filter_s']:.1f}x"],
+        ["window cut x <= 2.5 m to frame drawn, s", f"{o['window_s']:.2f}", f"{w['window_s']:.2f} (sent whole)",
+         "ours refetches the voxels inside at full density (250 ms debounce included)"],
         [f"open {SMALL:,} voxels (fixed cost), s", f"{s['open_s']:.2f}", "-",
          f"{o['open_s'] / s['open_s']:.1f}x of it"],
     ]  # fmt: skip

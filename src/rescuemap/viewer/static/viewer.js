@@ -812,6 +812,12 @@ async function main() {
 
 // automation hooks (tests, snapshots): read-only views of what is drawn, and the picking used by a click
 api.shown = (i) => layers[i].shown;
+api.drawNow = () => {
+  // draw a frame now and wait until it is finished (reading a pixel back blocks until then); for timing
+  render();
+  const gl = renderer.getContext();
+  gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, new Uint8Array(4));
+};
 api.busy = () => detailTimer !== null || api.pending > 0 || filterQueued || renderQueued;
 api.project = (i, j) => {
   // client pixel coordinates of sent point j of layer i in the current view
