@@ -14,7 +14,7 @@ from typing import Any
 from rescuemap.cli._common import print_json
 from rescuemap.embedded.isa import reference_markdown
 from rescuemap.embedded.kernel import kernel_source
-from rescuemap.embedded.report import PARTS, WorstCase, worst_case
+from rescuemap.embedded.report import PARTS, WorstCase, finest_fitting_resolution, worst_case
 from rescuemap.errors import ConfigError
 
 __all__ = ["register"]
@@ -117,6 +117,22 @@ def _goal(cases: list[WorstCase]) -> list[str]:
                     "16 MHz at 5 Hz, "
                     f"or {5.0 * BUDGET_HZ / c.min_clock_hz:.2f} readings/s at {c.resolution_m:g} m."
                 )
+                grid = tuple(round(c.resolution_m + k * 0.0025, 4) for k in range(1, 9))
+                found = finest_fitting_resolution(BUDGET_HZ, 5.0, grid)
+                if found is not None:
+                    res, fit = found
+                    out.append(
+                        f"  Measured: the finest of {', '.join(f'{g:g}' for g in grid)} m that fits is {res:g} m "
+                        f"({fit.instructions_per_reading:,} instructions, {_mhz(fit.min_clock_hz)} at 5 Hz)."
+                    )
+        if c.sensor == "sonar" and c.rate_hz == 5.0 and c.points:
+            per_point = c.by_category.get("index", 0) / c.points
+            big = 100_000
+            out.append(
+                f"  Index upkeep is {per_point:.1f} instructions per stored point after a reading that inserts: "
+                f"a map of {big:,} points adds {per_point * big / 1e6:.2f} M instructions "
+                f"({per_point * big * 5.0 / 1e6:.2f} MHz at 5 Hz) to such a reading."
+            )
     return out
 
 

@@ -31,6 +31,7 @@ __all__ = [
     "PARTS",
     "Part",
     "WorstCase",
+    "finest_fitting_resolution",
     "instruction_class",
     "worst_case",
 ]
@@ -167,6 +168,9 @@ class WorstCase:
             "words_per_point": self.words_per_point,
             "min_clock_hz": self.min_clock_hz,
             "case": self.case,
+            "index_instructions_per_stored_point": (
+                self.by_category.get("index", 0) / self.points if self.points else 0.0
+            ),
             "parts_load": self.parts,
         }
 
@@ -275,3 +279,17 @@ def worst_case(
                 )
             )
     return out
+
+
+def finest_fitting_resolution(
+    budget_hz: float, rate_hz: float, candidates_m: tuple[float, ...]
+) -> tuple[float, WorstCase] | None:
+    """The finest of ``candidates_m`` whose measured worst-case sonar reading fits ``budget_hz`` at ``rate_hz``.
+
+    Candidates are tried finest first; returns (resolution, its worst case), or None if none fits.
+    """
+    for res in sorted(candidates_m):
+        case = worst_case(res, (rate_hz,), ("sonar",))[0]
+        if case.min_clock_hz <= budget_hz:
+            return res, case
+    return None
