@@ -97,3 +97,12 @@ def test_assembly_errors_name_the_line(text: str, match: str) -> None:
 def test_defines_of_unknown_constants_are_refused() -> None:
     with pytest.raises(AssemblyError, match=r"defines name no \.const of the program: M"):
         assemble(".const N 1\nhalt\n", defines={"M": 2})
+
+
+def test_package_readme_carries_the_current_instruction_table() -> None:
+    from pathlib import Path
+
+    readme = (Path(__file__).parents[2] / "src" / "rescuemap" / "embedded" / "README.md").read_text("utf-8")
+    assert isa.reference_markdown() in readme
+    for p in PERIPHERALS:
+        assert f"| `{p.name}` | {p.address} |" in readme

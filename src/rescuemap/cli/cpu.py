@@ -65,14 +65,14 @@ def _mhz(hz: float) -> str:
 
 
 def _table(cases: list[WorstCase]) -> list[str]:
-    head = ["sensor", "res m", "rate Hz", "instr/reading", "transform", "cone|line", "search", "update",
-            "index", "points", "words/pt", "data words", "min clock"]  # fmt: skip
+    head = ["sensor", "res m", "rate Hz", "instr/reading", "setup", "transform", "cone|line", "search",
+            "update", "index", "points", "words/pt", "data words", "min clock"]  # fmt: skip
     rows = [head]
     for c in cases:
         cat = c.by_category
         rows.append([
             c.sensor, f"{c.resolution_m:g}", f"{c.rate_hz:g}", f"{c.instructions_per_reading:,}",
-            f"{cat.get('transform', 0):,}", f"{cat.get('cone', 0) + cat.get('line', 0):,}",
+            f"{cat.get('setup', 0):,}", f"{cat.get('transform', 0):,}", f"{cat.get('cone', 0) + cat.get('line', 0):,}",
             f"{cat.get('search', 0):,}", f"{cat.get('update', 0):,}", f"{cat.get('index', 0):,}",
             f"{c.points:,}", str(c.words_per_point), f"{c.data_words:,}", _mhz(c.min_clock_hz),
         ])  # fmt: skip
