@@ -187,3 +187,33 @@ def test_kernel_source_is_commented_and_assembles() -> None:
     for entry in ("store_init:", "sonar_reading:", "ir_reading:", "upd_bayes:", "srch_bsearch:"):
         assert entry in text
     assert CONFIG.program().op.size > 300
+
+
+def test_overlapping_readings_fuse_as_on_the_desktop(program) -> None:  # type: ignore[no-untyped-def]
+    """Six readings, sonar and IR, into one store; the desktop fuses the same readings (from the machine's own
+    sensor frames) with formula 4 in float64. Boundary voxels can differ reading by reading, so the check is on
+    the bulk: nearly every common voxel agrees to the single-reading tolerance scale."""
+    em = EmbeddedMapper(CONFIG, program=program)
+    rng = np.random.default_rng(11)
+    desk: dict[int, float] = {}
+    for k in range(6):
+        sensor = "sonar" if k % 3 else "ir"
+        spec = CONFIG.spec(sensor)
+        distance = float(rng.uniform(1.0, 3.0))
+        pose = ((0.1, -0.1, 0.2), (0.0, 0.0, float(rng.uniform(-0.1, 0.1))), float(rng.uniform(-0.05, 0.05)), 0.0)
+        em.reading(sensor, distance, *pose)  # type: ignore[arg-type]
+        s, d = em.sensor_frame()
+        rv = reading_voxels(spec, frame_from_axis(s, d), round(distance * 65536) / 65536, CONFIG.resolution_m)
+        prev = np.array([desk.get(int(key), CONFIG.prior) for key in rv.keys])
+        post = Bayes.update_probability(prev, rv.p_occupied)
+        desk.update(zip(rv.keys.tolist(), post.tolist(), strict=True))
+    ijk, p = em.points()
+    m_keys = pack_keys(ijk)
+    d_keys = np.array(sorted(desk), dtype=np.int64)
+    d_p = np.array([desk[int(key)] for key in d_keys])
+    common, di, mi = np.intersect1d(d_keys, m_keys, return_indices=True)
+    assert common.size >= 0.995 * d_keys.size
+    assert m_keys.size <= 1.005 * d_keys.size
+    diff = np.abs(d_p[di] - p[mi])
+    assert np.quantile(diff, 0.995) < 2e-3
+    assert np.median(diff) < 2e-4
