@@ -68,9 +68,7 @@ def save_as_map(layer: MapLayer, path: Path) -> Path:
     from rescuemap.grid import indices_of, pack_keys
     from rescuemap.voxelmap import VoxelMap
 
-    fusion: str | dict[str, object] = (
-        {"name": "bayes", "prior": 0.5} if layer.method == "bayes" else layer.method
-    )
+    fusion: str | dict[str, object] = {"name": "bayes", "prior": 0.5} if layer.method == "bayes" else layer.method
     meta = {"robot_positions": [p.to_json() for p in layer.positions]}
     m = VoxelMap(layer.resolution_m, fusion, metadata=meta)
     m.update_voxels(pack_keys(indices_of(layer.centers, layer.resolution_m)), layer.probabilities)

@@ -75,9 +75,7 @@ def test_loads_and_draws_something(browser_page: Any, server: ViewerServer) -> N
     assert red.sum() > 500  # the red band (P >= 0.75) is there in its colour
 
 
-def test_state_panel_shows_the_numbers_of_the_map(
-    browser_page: Any, server: ViewerServer, ref: MapLayer
-) -> None:
+def test_state_panel_shows_the_numbers_of_the_map(browser_page: Any, server: ViewerServer, ref: MapLayer) -> None:
     open_page(browser_page, server)
     s = layer_stats(ref)
     assert number(browser_page, "#shown-0") == N
@@ -92,9 +90,7 @@ def test_state_panel_shows_the_numbers_of_the_map(
     assert number(browser_page, "#occ-0") == s["occupied"]
 
 
-def test_probability_filter_by_keyboard_matches_python(
-    browser_page: Any, server: ViewerServer, ref: MapLayer
-) -> None:
+def test_probability_filter_by_keyboard_matches_python(browser_page: Any, server: ViewerServer, ref: MapLayer) -> None:
     open_page(browser_page, server)
     browser_page.focus("#pmin")
     for _ in range(35):
@@ -113,9 +109,7 @@ def test_probability_filter_by_keyboard_matches_python(
     assert number(browser_page, "#spmean-0") == pytest.approx(shown_p.mean(), abs=5e-5)
 
 
-def test_window_cut_inside_and_outside_match_python(
-    browser_page: Any, server: ViewerServer, ref: MapLayer
-) -> None:
+def test_window_cut_inside_and_outside_match_python(browser_page: Any, server: ViewerServer, ref: MapLayer) -> None:
     open_page(browser_page, server)
     browser_page.check("#box-on")
     box = {"xmin": 0.5, "xmax": 2.0, "ymin": 0.2, "ymax": 1.6, "zmin": 0.0, "zmax": 0.5}
@@ -138,9 +132,7 @@ def test_window_cut_inside_and_outside_match_python(
     assert number(browser_page, "#shown-0") == python_count(ref, ViewState(p_min=0.5, p_max=0.9))
 
 
-def test_colour_of_known_voxels_under_each_scheme(
-    browser_page: Any, server: ViewerServer, ref: MapLayer
-) -> None:
+def test_colour_of_known_voxels_under_each_scheme(browser_page: Any, server: ViewerServer, ref: MapLayer) -> None:
     p = [q for _, q in PROBES]
     open_page(browser_page, server, ViewState(view="top", panels=False).to_query())
     np.testing.assert_allclose(probe_pixels(browser_page, ref), colour_of(p, "four"), atol=2)
@@ -226,9 +218,7 @@ def test_scene_toggles_change_the_picture(browser_page: Any, server: ViewerServe
     np.testing.assert_array_equal(screenshot(browser_page), base)  # the views are fixed camera poses
 
 
-def test_two_maps_over_and_beside(
-    browser_page: Any, server2: ViewerServer, ref: MapLayer, noisy: MapLayer
-) -> None:
+def test_two_maps_over_and_beside(browser_page: Any, server2: ViewerServer, ref: MapLayer, noisy: MapLayer) -> None:
     open_page(browser_page, server2)
     assert number(browser_page, "#shown-0") == N
     assert number(browser_page, "#shown-1") == N
@@ -254,9 +244,7 @@ def test_decimated_map_counts_match_python(browser_page: Any, ref: MapLayer) -> 
         open_page(browser_page, s, ViewState(p_min=0.2, p_max=0.7).to_query())
         assert number(browser_page, "#sent-0") == 400
         assert number(browser_page, "#total-0") == N
-        assert number(browser_page, "#shown-0") == python_count(
-            ref, ViewState(p_min=0.2, p_max=0.7), budget=400
-        )
+        assert number(browser_page, "#shown-0") == python_count(ref, ViewState(p_min=0.2, p_max=0.7), budget=400)
 
 
 def test_window_cut_of_a_decimated_map_fetches_the_voxels_inside(browser_page: Any, ref: MapLayer) -> None:
@@ -273,9 +261,7 @@ def test_window_cut_of_a_decimated_map_fetches_the_voxels_inside(browser_page: A
         assert selected == 200
         assert number(browser_page, "#sent-0") == 200
         assert "(window, all)" in browser_page.text_content("#layer-0-state")
-        assert (
-            number(browser_page, "#shown-0") == int(visible_mask(pos, prob, ViewState(box=box)).sum()) == 200
-        )
+        assert number(browser_page, "#shown-0") == int(visible_mask(pos, prob, ViewState(box=box)).sum()) == 200
         browser_page.select_option("#box-mode", "outside")  # the rest of the map: 668 voxels, over budget
         wait_idle(browser_page)
         pos, prob, selected = window_detail(ref, box, "outside", 300)
@@ -291,9 +277,7 @@ def test_window_cut_of_a_decimated_map_fetches_the_voxels_inside(browser_page: A
         assert "(decimated)" in browser_page.text_content("#layer-0-state")
 
 
-def test_screenshot_button_downloads_the_picture(
-    browser_page: Any, server: ViewerServer, tmp_path: Path
-) -> None:
+def test_screenshot_button_downloads_the_picture(browser_page: Any, server: ViewerServer, tmp_path: Path) -> None:
     open_page(browser_page, server)
     with browser_page.expect_download() as dl:
         browser_page.click("#screenshot")

@@ -19,9 +19,7 @@ from rescuemap.viewer.view_state import window_detail
 from .maps import noisy_layer, sample_layer
 
 
-def get(
-    server: ViewerServer, path: str, host: str | None = None, method: str = "GET"
-) -> tuple[int, bytes, dict]:
+def get(server: ViewerServer, path: str, host: str | None = None, method: str = "GET") -> tuple[int, bytes, dict]:
     conn = http.client.HTTPConnection("127.0.0.1", server.port, timeout=10)
     try:
         conn.putrequest(method, path, skip_host=True, skip_accept_encoding=True)
@@ -109,9 +107,7 @@ TRAVERSALS = [
 
 @pytest.mark.parametrize("path", TRAVERSALS)
 def test_path_traversal_finds_nothing(server: ViewerServer, path: str) -> None:
-    answer = raw(
-        server, f"GET {path} HTTP/1.1\r\nHost: 127.0.0.1:{server.port}\r\nConnection: close\r\n\r\n".encode()
-    )
+    answer = raw(server, f"GET {path} HTTP/1.1\r\nHost: 127.0.0.1:{server.port}\r\nConnection: close\r\n\r\n".encode())
     assert answer.startswith(b"HTTP/1.1 404"), answer[:80]
     assert b"root:" not in answer
     assert b"import" not in answer

@@ -99,9 +99,7 @@ def test_cli_snapshot_of_map_files(private_home: Path, map_files: tuple[Path, Pa
     assert Image.open(out).size == (640, 400)
 
 
-def test_cli_snapshot_errors(
-    map_files: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
+def test_cli_snapshot_errors(map_files: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["snapshot", str(map_files[0]), "--out", str(tmp_path / "x.gif")]) == 1
     assert "must be a .png file" in capsys.readouterr().err
     assert main(["snapshot", str(tmp_path / "missing.npz"), "--out", str(tmp_path / "x.png")]) == 1
@@ -170,12 +168,8 @@ def test_cli_view_refuses_a_public_address_without_the_flag(
     assert "not a loopback address" in capsys.readouterr().err
 
 
-def test_cli_view_warns_when_binding_a_public_address(
-    private_home: Path, map_files: tuple[Path, Path]
-) -> None:
-    proc, line = _start_view(
-        [str(map_files[0]), "--host", "0.0.0.0", "--allow-remote", "--port", "0"], private_home
-    )
+def test_cli_view_warns_when_binding_a_public_address(private_home: Path, map_files: tuple[Path, Path]) -> None:
+    proc, line = _start_view([str(map_files[0]), "--host", "0.0.0.0", "--allow-remote", "--port", "0"], private_home)
     try:
         assert line.startswith("serving test at http://127.0.0.1:")
         time.sleep(0.2)
@@ -185,9 +179,7 @@ def test_cli_view_warns_when_binding_a_public_address(
     assert "warning: serving on 0.0.0.0, reachable from other machines" in err
 
 
-def test_snapshot_of_a_loaded_map_object(
-    private_home: Path, map_files: tuple[Path, Path], tmp_path: Path
-) -> None:
+def test_snapshot_of_a_loaded_map_object(private_home: Path, map_files: tuple[Path, Path], tmp_path: Path) -> None:
     """What the experiment report calls: a map store object goes through the adapter."""
     from rescuemap.voxelmap import VoxelMap
 

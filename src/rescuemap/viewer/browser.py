@@ -61,9 +61,7 @@ def headless_page(width: int = 1280, height: int = 800) -> Iterator[Any]:
             os.makedirs(path, exist_ok=True)
             env[key] = path
         with sync_playwright() as pw:
-            browser = pw.chromium.launch(
-                executable_path=exe, args=list(CHROMIUM_FLAGS), env=env, headless=True
-            )
+            browser = pw.chromium.launch(executable_path=exe, args=list(CHROMIUM_FLAGS), env=env, headless=True)
             try:
                 context = browser.new_context(
                     viewport={"width": width, "height": height}, device_scale_factor=1, accept_downloads=True

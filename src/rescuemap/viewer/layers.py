@@ -122,9 +122,7 @@ class MapLayer:
         if not np.all((p >= 0.0) & (p <= 1.0)):
             raise ConfigError(f"layer {self.name!r}: probabilities must lie in [0, 1]")
         if self.method not in METHODS:
-            raise ConfigError(
-                f"layer {self.name!r}: method must be one of {', '.join(METHODS)}; got {self.method!r}"
-            )
+            raise ConfigError(f"layer {self.name!r}: method must be one of {', '.join(METHODS)}; got {self.method!r}")
         c.setflags(write=False)
         p.setflags(write=False)
         object.__setattr__(self, "centers", c)

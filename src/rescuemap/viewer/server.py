@@ -89,9 +89,7 @@ def _load_static() -> dict[str, tuple[bytes, str]]:
     return table
 
 
-def build_meta(
-    layers: Sequence[MapLayer], sent: Sequence[int], budget: int, defaults: ViewState
-) -> dict[str, Any]:
+def build_meta(layers: Sequence[MapLayer], sent: Sequence[int], budget: int, defaults: ViewState) -> dict[str, Any]:
     """The page's ``/api/meta.json``: per layer name, method, resolution, counts, statistics, positions."""
     out = []
     for i, (layer, m) in enumerate(zip(layers, sent, strict=True)):
@@ -313,10 +311,9 @@ class ViewerServer:
             numbers = []
         if len(numbers) != 6:
             raise ConfigError(f"box must be 6 comma-separated numbers, got {box_text[0][:80]!r}")
-        state = ViewState(box=(numbers[0], numbers[1], numbers[2], numbers[3], numbers[4], numbers[5]),
-                          box_mode=mode[0])  # fmt: skip
-        assert state.box is not None
-        key = (index, state.box, state.box_mode)
+        box = (numbers[0], numbers[1], numbers[2], numbers[3], numbers[4], numbers[5])
+        state = ViewState(box=box, box_mode=mode[0])  # validates: finite, min <= max, a known mode
+        key = (index, box, state.box_mode)
         with self._lock:
             cached = self._window_cache.get(key)
             if cached is not None:
@@ -324,7 +321,7 @@ class ViewerServer:
             if index not in self._positions32:
                 self._positions32[index] = self.layers[index].centers.astype(np.float32)
             pos32 = self._positions32[index]
-        pos, prob, selected = window_detail(self.layers[index], state.box, state.box_mode, self.budget, pos32)
+        pos, prob, selected = window_detail(self.layers[index], box, state.box_mode, self.budget, pos32)
         body = encode_layer(pos, prob, selected)
         with self._lock:
             self._window_cache[key] = body
@@ -335,9 +332,7 @@ class ViewerServer:
     def start(self) -> ViewerServer:
         """Serve in a background thread; returns ``self``."""
         if self._thread is None:
-            self._thread = threading.Thread(
-                target=self._httpd.serve_forever, name="rescuemap-viewer", daemon=True
-            )
+            self._thread = threading.Thread(target=self._httpd.serve_forever, name="rescuemap-viewer", daemon=True)
             self._thread.start()
         return self
 

@@ -58,9 +58,7 @@ class ViewState:
         object.__setattr__(self, "p_max", hi)
         if self.box is not None:
             if len(self.box) != 6:
-                raise ConfigError(
-                    f"box must have 6 numbers (x_min x_max y_min y_max z_min z_max), got {self.box!r}"
-                )
+                raise ConfigError(f"box must have 6 numbers (x_min x_max y_min y_max z_min z_max), got {self.box!r}")
             b = tuple(check_finite(f"box[{i}]", v) for i, v in enumerate(self.box))
             for axis, (a, c) in zip("xyz", (b[0:2], b[2:4], b[4:6]), strict=True):
                 if a > c:
