@@ -385,3 +385,15 @@ def test_selects_and_layer_checkboxes_change_the_picture(browser_page: Any, serv
     browser_page.check("#accessible")
     settle(browser_page)
     assert np.any(middle() != beside, axis=2).mean() > 0.02
+
+
+def test_an_empty_map_opens(browser_page: Any) -> None:
+    empty = MapLayer(np.zeros((0, 3)), np.zeros(0), 0.02, "logodds", "empty")
+    with ViewerServer([empty]) as s:
+        open_page(browser_page, s)
+        assert number(browser_page, "#shown-0") == 0
+        assert number(browser_page, "#total-0") == 0
+        assert browser_page.text_content("#pmean-0") == "-"
+        browser_page.keyboard.press("2")
+        browser_page.mouse.click(WIDTH / 2, HEIGHT / 2)  # picking nothing is fine
+        assert browser_page.evaluate("() => window.rescuemap.error") is None

@@ -151,6 +151,9 @@ def test_cli_view_serves_the_maps_on_loopback(private_home: Path, map_files: tup
     try:
         assert line.startswith("serving test, noisy at http://127.0.0.1:")
         url = line.split(" at ")[1].split()[0]
+        assert proc.stdout is not None
+        port = url.rsplit(":", 1)[1].rstrip("/")
+        assert proc.stdout.readline().startswith(f"from another machine: ssh -L {port}:127.0.0.1:{port} ")
         with urllib.request.urlopen(url + "api/meta.json", timeout=10) as res:
             body = res.read()
         assert b'"name": "noisy"' in body or b'"name":"noisy"' in body

@@ -69,6 +69,11 @@ def _view(args: argparse.Namespace) -> int:
         )
     names = ", ".join(layer.name for layer in layers)
     print(f"serving {names} at {server.url}  (Ctrl-C to stop)", flush=True)
+    if not server.remote:
+        print(
+            f"from another machine: ssh -L {server.port}:127.0.0.1:{server.port} THIS_HOST, then open {server.url}",
+            flush=True,
+        )
     try:
         server.serve_forever()
     except KeyboardInterrupt:
