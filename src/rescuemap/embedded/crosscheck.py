@@ -129,6 +129,60 @@ def _crossings(
     return lo.max(axis=1), hi.min(axis=1)
 
 
+@dataclass(frozen=True)
+class _Geometry:
+    """The desktop's ray and the reading's bands, in voxel units, with the margins of the machine's roundings."""
+
+    origin_v: NDArray[np.float64]
+    axis: NDArray[np.float64]
+    delta_s: float  # |s_machine - s_used|, voxels
+    delta_d: float  # |d_machine - d_used|
+    R_v: float
+    L_v: float
+    alo_v: float
+    margin_r: float
+
+
+def _cone_margins(
+    geo: _Geometry, beta: float, common: NDArray[np.int64], others: NDArray[np.int64]
+) -> tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_]]:
+    """(delta P of the model, region may flip) for ``common`` voxels; near a boundary for ``others``."""
+    uv = ULP
+
+    def r_alpha(keys: NDArray[np.int64]) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        v = unpack_keys(keys) + 0.5 - geo.origin_v
+        r = np.linalg.norm(v, axis=1)
+        alpha = np.arctan2(np.linalg.norm(np.cross(v, geo.axis), axis=1), v @ geo.axis)
+        margin_a = geo.delta_d + (5.0 * uv + geo.delta_s) / np.maximum(r, 1e-9) + ULP
+        return r, alpha, margin_a
+
+    r, alpha, margin_a = r_alpha(others)
+    near = (np.abs(r - geo.L_v) <= geo.margin_r) | (np.abs(alpha - beta) <= margin_a)
+    near |= np.abs(r - geo.alo_v) <= geo.margin_r
+    r_c, _, margin_c = r_alpha(common)
+    dalpha = margin_c + 1.5 * uv * math.tan(beta) / np.maximum(r_c, 1e-9)
+    dp = np.asarray(0.5 * (geo.margin_r / geo.R_v + dalpha / beta) + 2.5 * ULP, dtype=np.float64)
+    return dp, np.abs(r_c - geo.alo_v) <= geo.margin_r, near
+
+
+def _line_margins(
+    geo: _Geometry, traversal: NDArray[np.int64], common: NDArray[np.int64], others: NDArray[np.int64]
+) -> tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_]]:
+    """As :func:`_cone_margins` for a line whose voxels, in traversal order, are ``traversal``."""
+    uv = ULP
+    n = traversal.size
+    # The n-th voxel's crossing times carry n roundings of t_delta.
+    dt_max = (n + 2.0) * uv + geo.delta_s
+    t_in, t_out = _crossings(unpack_keys(others).astype(np.float64), geo.origin_v, geo.axis)
+    near = (t_out - t_in <= 2 * dt_max) | (np.abs(t_in - geo.L_v) <= 2 * dt_max + 1.5 * uv)
+    order = np.argsort(traversal)
+    step = order[np.searchsorted(traversal[order], common)]
+    dt = (step + 2.0) * uv + geo.delta_s
+    _, t_out_c = _crossings(unpack_keys(common).astype(np.float64), geo.origin_v, geo.axis)
+    dp = np.asarray(0.5 * (dt + uv) / geo.R_v + 2.0 * ULP, dtype=np.float64)
+    return dp, np.abs(t_out_c - geo.alo_v) <= dt + 1.5 * uv, near
+
+
 def check_reading(
     config: KernelConfig,
     sensor: Literal["sonar", "ir"],
@@ -157,91 +211,49 @@ def check_reading(
     qx = from_fixed(to_fixed([*xyz_m, *rpy_rad, pan_rad, tilt_rad]))
     A = float(from_fixed(to_fixed(distance_m)))
     T_desk = sensor2world(pose_to_transform(*qx[:6]), qx[6], qx[7], spec.mount_xyz_m, config.ptz)
-    origin_err = float(np.max(np.abs(s_m - T_desk[:3, 3])))
-    axis_err = float(np.max(np.abs(d_m - T_desk[:3, 0])))
     T_used = frame_from_axis(s_m, d_m) if stage == "kernel" else T_desk
     rv = reading_voxels(spec, T_used, A, res, max_occupied=config.max_occupied)
-    uv = ULP  # one unit of a voxel-unit word, in voxels
-    o_v = T_used[:3, 3] / res
-    ax = T_used[:3, 0]
-    delta_s = float(np.linalg.norm(s_m - T_used[:3, 3])) / res
-    delta_d = float(np.linalg.norm(d_m - ax))
+    # The bands in voxel units; E(A) carries the rounding of EMAX and two roundings of its own.
     R_v = spec.max_range_m / res
     E_v = spec.max_error_m * A / spec.max_range_m / res
-    cone = spec.kind == "cone"
-    no_return = spec.max_range_m <= A
-    tol_v = 0.0 if no_return else E_v + (0.5 if cone else 0.0)
-    L_v = R_v if no_return else A / res + tol_v
-    alo_v = math.inf if no_return else A / res - tol_v
-    # Per-voxel geometry on the desktop's ray.
-    d_keys = rv.keys
-    m_keys = pack_keys(m_ijk)
-    common, di, mi = np.intersect1d(d_keys, m_keys, return_indices=True)
-    only_d = np.setdiff1d(d_keys, m_keys)
-    only_m = np.setdiff1d(m_keys, d_keys)
-    # E(A) carries the rounding of EMAX (relative |EMAX_q - EMAX| / EMAX) and two roundings.
     emax_q = float(from_fixed(to_fixed(spec.max_error_m)))
-    delta_e = E_v * abs(emax_q - spec.max_error_m) / spec.max_error_m + 2.0 * uv
-    margin_r = 3.0 * uv + delta_s + delta_e
-
-    def geometry(
-        keys: NDArray[np.int64],
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-        from rescuemap.grid import unpack_keys
-
-        ijk = unpack_keys(keys)
-        v = ijk + 0.5 - o_v
-        r = np.linalg.norm(v, axis=1)
-        t = v @ ax
-        alpha = np.arctan2(np.linalg.norm(np.cross(v, ax), axis=1), t)
-        margin_a = delta_d + (5.0 * uv + delta_s) / np.maximum(r, 1e-9) + ULP
-        return r, alpha, margin_a
-
-    if cone:
-        beta = spec.half_angle_rad
-
-        def near_boundary(keys: NDArray[np.int64]) -> NDArray[np.bool_]:
-            r, alpha, margin_a = geometry(keys)
-            return (np.abs(r - L_v) <= margin_r) | (np.abs(alpha - beta) <= margin_a) | (np.abs(r - alo_v) <= margin_r)
-
-        r_c, _, margin_c = geometry(common)
-        dalpha = margin_c + 1.5 * uv * math.tan(beta) / np.maximum(r_c, 1e-9)
-        dp_model = np.asarray(0.5 * (margin_r / R_v + dalpha / beta) + 2.5 * ULP, dtype=np.float64)
-        region_flip = np.abs(r_c - alo_v) <= margin_r
+    delta_e = E_v * abs(emax_q - spec.max_error_m) / spec.max_error_m + 2.0 * ULP
+    delta_s = float(np.linalg.norm(s_m - T_used[:3, 3])) / res
+    no_return = spec.max_range_m <= A
+    tol_v = 0.0 if no_return else E_v + (0.5 if spec.kind == "cone" else 0.0)
+    geo = _Geometry(
+        origin_v=T_used[:3, 3] / res,
+        axis=T_used[:3, 0],
+        delta_s=delta_s,
+        delta_d=float(np.linalg.norm(d_m - T_used[:3, 0])),
+        R_v=R_v,
+        L_v=R_v if no_return else A / res + tol_v,
+        alo_v=math.inf if no_return else A / res - tol_v,
+        margin_r=3.0 * ULP + delta_s + delta_e,
+    )
+    m_keys = pack_keys(m_ijk)
+    common, di, mi = np.intersect1d(rv.keys, m_keys, return_indices=True)
+    only_d = np.setdiff1d(rv.keys, m_keys)
+    only_m = np.setdiff1d(m_keys, rv.keys)
+    others = np.concatenate([only_d, only_m])
+    if spec.kind == "cone":
+        dp_model, flip, near = _cone_margins(geo, spec.half_angle_rad, common, others)
     else:
-        # Crossing times on the desktop's ray, in traversal order; the n-th voxel's t carries n roundings.
-        _, t_out_all = _crossings(rv.ijk.astype(np.float64), o_v, ax)
-        dt_all = (np.arange(d_keys.size) + 2.0) * uv + delta_s
-        dt_max = (d_keys.size + 2.0) * uv + delta_s
-
-        def near_boundary(keys: NDArray[np.int64]) -> NDArray[np.bool_]:
-            t_in, t_out = _crossings(unpack_keys(keys).astype(np.float64), o_v, ax)
-            return np.asarray((t_out - t_in <= 2 * dt_max) | (np.abs(t_in - L_v) <= 2 * dt_max + 1.5 * uv))
-
-        order = np.argsort(d_keys)
-        idx = order[np.searchsorted(d_keys[order], common)]
-        dt_c = dt_all[idx]
-        dp_model = np.asarray(0.5 * (dt_c + uv) / R_v + 2.0 * ULP, dtype=np.float64)
-        region_flip = np.abs(t_out_all[idx] - alo_v) <= dt_c + 1.5 * uv
-    p_desk_model = rv.p_occupied[di]
-    prior_q = float(from_fixed(to_fixed(config.prior)))
-    tol = _bayes_tolerance(p_desk_model, dp_model, config.prior, prior_q)
-    p_desk = Bayes.update_probability(config.prior, p_desk_model)
-    diff = np.abs(m_p[mi] - p_desk)
-    bad = (diff > tol) & ~region_flip
-    unexplained = int(np.count_nonzero(~near_boundary(only_d)) + np.count_nonzero(~near_boundary(only_m)))
-    unexplained += int(np.count_nonzero(bad))
-    same = ~region_flip
+        dp_model, flip, near = _line_margins(geo, rv.keys, common, others)
+    p_model = rv.p_occupied[di]
+    tol = _bayes_tolerance(p_model, dp_model, config.prior, float(from_fixed(to_fixed(config.prior))))
+    diff = np.abs(m_p[mi] - Bayes.update_probability(config.prior, p_model))
+    same = ~flip
     return CrossCheck(
-        n_desktop=int(d_keys.size),
+        n_desktop=int(rv.keys.size),
         n_machine=int(m_keys.size),
         n_common=int(common.size),
         only_desktop=int(only_d.size),
         only_machine=int(only_m.size),
-        unexplained=unexplained,
+        unexplained=int(np.count_nonzero(~near) + np.count_nonzero((diff > tol) & same)),
         max_abs_diff=float(diff[same].max(initial=0.0)),
         max_ratio=float((diff[same] / tol[same]).max(initial=0.0)),
-        origin_error_m=origin_err,
-        axis_error=axis_err,
+        origin_error_m=float(np.max(np.abs(s_m - T_desk[:3, 3]))),
+        axis_error=float(np.max(np.abs(d_m - T_desk[:3, 0]))),
         cycles=stats.cycles,
     )
