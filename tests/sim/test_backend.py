@@ -194,3 +194,48 @@ def test_same_seed_gives_bit_identical_readings():
     a, b = _readings(3), _readings(3)
     assert a.tobytes() == b.tobytes()
     assert a.tobytes() != _readings(4).tobytes()
+
+
+def test_place_needs_ground_and_rest():
+    from rescuemap.arenas import Arena, Box, NamedPosition
+
+    floor = Box("floor", center=(0, 0, -0.05), half_size=(1.0, 1.0, 0.05), material="floor", kind="floor")
+    arena = Arena(
+        "island",
+        0,
+        "a floor smaller than its extent",
+        [floor],
+        [NamedPosition("1", 0, 0, 0)],
+        extent=(-3.0, -3.0, 3.0, 3.0),
+    )
+    b = MujocoBackend(arena)
+    with pytest.raises(SimulationError, match=r"no ground under \(2\.500, 2\.500\)"):
+        b.place((2.5, 2.5, 0.0))
+    with pytest.raises(SimulationError, match=r"did not come to rest within 0\.001 s"):
+        MujocoBackend(arena, config=SimConfig(rest_timeout_s=0.001))
+
+
+def test_unknown_site_and_bad_model(monkeypatch):
+    b = MujocoBackend("yellow")
+    with pytest.raises(ConfigError, match="no site 'lidar'"):
+        b.site_pose("lidar")
+    import rescuemap.sim.backend as backend_module
+
+    monkeypatch.setattr(backend_module, "world_mjcf", lambda *a, **k: "<mujoco><worldbody><bad/></worldbody></mujoco>")
+    with pytest.raises(SimulationError, match="MuJoCo rejected the model of arena 'yellow'"):
+        MujocoBackend("yellow")
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "match"),
+    [
+        ("error_scale", -1.0, "error_scale must be >= 0"),
+        ("noise", "pink", "noise must be one of uniform, gaussian"),
+        ("sonar_max_incidence_rad", 2.0, "sonar_max_incidence_rad must be within"),
+        ("settle_check_steps", 0, "settle_check_steps must be within"),
+        ("noise_seed", -3, "noise_seed must be within"),
+    ],
+)
+def test_bad_sim_config(field, value, match):
+    with pytest.raises(ConfigError, match=match):
+        SimConfig(**{field: value})

@@ -7,7 +7,7 @@ import pytest
 from PIL import Image
 
 from rescuemap.cli import main
-from rescuemap.errors import ConfigError
+from rescuemap.errors import ConfigError, SimulationError
 from rescuemap.sim import MujocoBackend
 from rescuemap.sim.render import render_arena, render_backend, save_png
 
@@ -80,3 +80,14 @@ def test_cli_render(tmp_path, capsys):
 def test_cli_errors(argv, message, capsys):
     assert main(argv) == 1
     assert message in capsys.readouterr().err
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+def test_bad_sizes_and_a_missing_gl_stack(monkeypatch):
+    b = MujocoBackend("yellow")
+    with pytest.raises(ConfigError, match="width must be within"):
+        render_backend(b, "top", width=5000, height=100)
+    monkeypatch.setenv("MUJOCO_GL", "glfw")  # no display here: the context cannot open
+    monkeypatch.delenv("DISPLAY", raising=False)
+    with pytest.raises(SimulationError, match="cannot open an offscreen OpenGL context with MUJOCO_GL='glfw'"):
+        render_backend(b, "top", width=64, height=48)

@@ -133,7 +133,7 @@ def world_mjcf(
   <statistic center="{_f(center[0], center[1], 0.5)}" extent="{_f(max(hi[0] - lo[0], hi[1] - lo[1]))}"/>
   <visual>
     <global offwidth="2560" offheight="1600" fovy="40"/>
-    <quality shadowsize="4096" offsamples="4"/>
+    <quality shadowsize="8192" offsamples="4"/>
     <headlight ambient="0.35 0.35 0.35" diffuse="0.45 0.45 0.45" specular="0.05 0.05 0.05"/>
     <map znear="0.01" zfar="60"/>
   </visual>
@@ -148,7 +148,7 @@ def world_mjcf(
     {assets}
   </asset>
   <worldbody>
-    <light name="sun" directional="true" pos="{_f(center[0], center[1], 10.0)}" dir="0.35 0.25 -1"
+    <light name="sun" directional="true" pos="{_f(center[0], center[1], 10.0)}" dir="0.2 0.3 -1"
            diffuse="0.55 0.55 0.55" specular="0.1 0.1 0.1" castshadow="true"/>
     {geoms}
     {robot_mjcf(ptz, sonar, ir, params, pos=robot_pos, quat=robot_quat)}

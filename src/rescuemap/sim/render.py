@@ -34,11 +34,23 @@ View = Literal["top", "perspective", "both"]
 VIEWS = ("top", "perspective", "both")
 _U8 = NDArray[np.uint8]
 _POSITION_RGBA = np.array([0.1, 0.45, 0.95, 0.85], dtype=np.float32)
+_LABEL_HEIGHT_M = 1.35
+_POLE_RGBA = np.array([0.08, 0.2, 0.55, 1.0], dtype=np.float32)
 _ROBOT_POSITION_RGBA = np.array([0.1, 0.75, 0.2, 0.85], dtype=np.float32)
 
 
-def _gl_context(width: int, height: int) -> Any:
+def _gl_error(backend: str, err: Exception) -> SimulationError:
+    return SimulationError(
+        f"cannot open an offscreen OpenGL context with MUJOCO_GL={backend!r}: {err} "
+        "(EGL needs libegl1 libegl-mesa0 libgl1-mesa-dri libgbm1; OSMesa needs libosmesa6)"
+    )
+
+
+def _open_gl(model: Any, width: int, height: int) -> tuple[Any, Any]:
+    """An OpenGL context of the backend named by ``MUJOCO_GL`` (default EGL), current, and MuJoCo's
+    rendering context on it."""
     backend = os.environ.get("MUJOCO_GL", "egl").strip().lower() or "egl"
+    ctx = None
     try:
         if backend == "osmesa":
             from mujoco.osmesa import GLContext
@@ -46,12 +58,13 @@ def _gl_context(width: int, height: int) -> Any:
             from mujoco.egl import GLContext
         else:
             from mujoco.glfw import GLContext
-        return GLContext(width, height)
-    except Exception as err:  # the GL stacks raise many kinds (ImportError, RuntimeError, OSError, GLError)
-        raise SimulationError(
-            f"cannot open an offscreen OpenGL context with MUJOCO_GL={backend!r}: {err} "
-            "(EGL needs libegl1 libegl-mesa0 libgl1-mesa-dri libgbm1; OSMesa needs libosmesa6)"
-        ) from err
+        ctx = GLContext(width, height)
+        ctx.make_current()
+        return ctx, mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
+    except Exception as err:  # the GL stacks raise many kinds (ImportError, OSError, GLError, FatalError)
+        if ctx is not None:
+            ctx.free()
+        raise _gl_error(backend, err) from err
 
 
 class _Renderer:
@@ -59,14 +72,12 @@ class _Renderer:
 
     def __init__(self, model: Any, width: int, height: int) -> None:
         self.model, self.width, self.height = model, width, height
-        self.ctx = _gl_context(width, height)
-        self.ctx.make_current()
+        self.ctx, self.mjr = _open_gl(model, width, height)
         self.scene = mujoco.MjvScene(model, maxgeom=20000)
         self.option = mujoco.MjvOption()
         self.option.flags[mujoco.mjtVisFlag.mjVIS_RANGEFINDER] = False
         self.option.geomgroup[:4] = 1  # the world (0-2) and the robot (3)
         self.option.sitegroup[:] = 0
-        self.mjr = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self.mjr)
         self.rect = mujoco.MjrRect(0, 0, width, height)
 
@@ -93,7 +104,7 @@ _F32 = NDArray[np.float32]
 
 
 def _markers(backend: MujocoBackend, robot_at: str | None) -> list[tuple[int, _F32, _F32, _F32, _F32]]:
-    """Discs and heading arrows at the named positions (decor only: they are not in the model)."""
+    """Discs, heading arrows and label poles at the named positions (decor only: they are not in the model)."""
     out = []
     z = backend.arena.floor_z + 0.004
     for p in backend.arena.positions.values():
@@ -105,6 +116,15 @@ def _markers(backend: MujocoBackend, robot_at: str | None) -> list[tuple[int, _F
                 np.array([p.x, p.y, z], np.float32),
                 np.eye(3, dtype=np.float32).ravel(),
                 rgba,
+            )
+        )
+        out.append(
+            (
+                int(mujoco.mjtGeom.mjGEOM_CYLINDER),
+                np.array([0.02, _LABEL_HEIGHT_M / 2, 0], np.float32),
+                np.array([p.x, p.y, z + _LABEL_HEIGHT_M / 2], np.float32),
+                np.eye(3, dtype=np.float32).ravel(),
+                _POLE_RGBA,
             )
         )
         c, s = math.cos(p.yaw), math.sin(p.yaw)
@@ -171,16 +191,18 @@ def _font(size: int) -> Any:
         return ImageFont.load_default()
 
 
-def _annotate(image: _U8, backend: MujocoBackend, renderer: _Renderer, title: str) -> _U8:
+def _annotate(image: _U8, backend: MujocoBackend, renderer: _Renderer, title: str, *, top: bool) -> _U8:
     img = Image.fromarray(image)
     draw = ImageDraw.Draw(img)
     size = max(12, renderer.height // 36)
     font = _font(size)
     names = list(backend.arena.positions.values())
-    # Labels sit behind each position (opposite its heading) so that they do not hide the robot.
-    pts = np.array(
-        [[p.x - 0.5 * math.cos(p.yaw), p.y - 0.5 * math.sin(p.yaw), backend.arena.floor_z + 0.05] for p in names]
-    )
+    if top:
+        # Behind each position (opposite its heading), so that the label does not hide the robot.
+        pts = np.array([[p.x - 0.5 * math.cos(p.yaw), p.y - 0.5 * math.sin(p.yaw), 0.0] for p in names])
+    else:
+        # On top of each position's pole, above the walls.
+        pts = np.array([[p.x, p.y, backend.arena.floor_z + _LABEL_HEIGHT_M + 0.08] for p in names])
     px = _project(backend, renderer, pts)
     for p, (u, v) in zip(names, px, strict=True):
         label = p.name
@@ -238,7 +260,8 @@ def render_backend(
         if annotate:
             a = backend.arena
             where = f", robot at {robot_at}" if robot_at else ""
-            image = _annotate(image, backend, renderer, f"{a.name} arena (seed {a.seed}), {view} view{where}")
+            title = f"{a.name} arena (seed {a.seed}), {view} view{where}"
+            image = _annotate(image, backend, renderer, title, top=view == "top")
         return image
     finally:
         renderer.close()
