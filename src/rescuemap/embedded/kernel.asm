@@ -736,8 +736,8 @@ line_go_z:
     ret
 
 ; ===========================================================================================================
-; srch_seek: place the cursor `cur` on a node with key <= key, close before it. Two steps along the list
-; from the cursor are tried first (a cone's columns follow each other); else a binary search of the index,
+; srch_seek: place the cursor `cur` on a node whose st_key <= key (the voxel sought), close before it. Two
+; steps along the list from the cursor are tried first (a cone's columns follow each other); else a binary search of the index,
 ; keeping the cursor if it lies between the node found and the key (it may pass nodes inserted since the
 ; index was built).
 srch_seek:
@@ -757,7 +757,7 @@ srch_take:
     mov cur fslot
     ret
 
-; srch_near: if key[cur] <= key: pos = 1 when key[next[cur]] > key, else advance cur by one node.
+; srch_near: if st_key[cur] <= key: pos = 1 when st_key[st_next[cur]] > key, else advance cur by one node.
 srch_near:
     add KEYB cur t
     mv t ck
@@ -767,7 +767,7 @@ srch_near:
     add KEYB nx t
     mv t nk
     ifg nk key srch_positioned
-    iftr pos
+    iftr pos                ; positioned: leave cur
     mov cur nx
     ret
 
@@ -775,8 +775,8 @@ srch_positioned:
     mov pos 1
     ret
 
-; srch_bsearch: fslot = the last indexed slot with key <= key (the head, key -1, if none); fk its key.
-; Invariant: key[idx[lo2]] <= key < key[idx[hi2]], with idx[-1] the head and idx[nidx] the tail.
+; srch_bsearch: fslot = the last indexed slot with st_key <= key (the head, key -1, if none); fk its st_key.
+; Invariant: st_key[st_idx[lo2]] <= key < st_key[st_idx[hi2]], st_idx[-1] the head, st_idx[nidx] the tail.
 srch_bsearch:
     mov lo2 -1
     mov hi2 nidx
@@ -813,7 +813,7 @@ srch_found:
     mv t fk
     ret
 
-; srch_walk: advance cur while the next node's key <= key. On return nx = next[cur].
+; srch_walk: advance cur while the next node's st_key <= key. On return nx = st_next[cur].
 srch_walk:
     add NXB cur t
     mv t nx
@@ -831,7 +831,7 @@ srch_step:
     ret
 
 ; ===========================================================================================================
-; upd_put: fuse P = pnew into the voxel `key`: found (key[cur] == key) -> formula 4 with its P_-1;
+; upd_put: fuse P = pnew into the voxel `key`: found (st_key[cur] == key) -> formula 4 with its P_-1;
 ; not found -> a new point after cur, with P_-1 = PRIOR. The cursor ends on the voxel.
 upd_put:
     call srch_walk
