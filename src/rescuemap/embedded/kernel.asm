@@ -61,7 +61,8 @@
 .const BIG 2147483647
 .const QSH 2                ; lengths / 2^QSH voxels in the column quadratic (host: 2 up to 0.01 m)
 .const TCAP 1073741824      ; cap of a line's t_delta (16384 voxels): keeps t_max + t_delta inside 32 bits
-.const ATOL 2048            ; |A2| below 2048 ulp: linear (the root Cq / qq; qq / A2 would carry A2's rounding / |A2|)
+.const ATOL 2048            ; |A2| below 2048 ulp: taken as linear, the root Cq / qq only
+;                             (qq / A2 would carry A2's rounding times 1 / |A2|)
 .const NATOL -2048
 .const GTOL -8              ; ga above -8 ulp is a double root (ga is within ~3 ulp)
 .const WIDEN 1q             ; the run of a column is widened by 1 voxel each side; the exact test decides
@@ -144,7 +145,8 @@ ir_reading:
 
 ; ===========================================================================================================
 ; xf_transform: sensor origin (sx, sy, sz) in voxel units and unit axis (dx, dy, dz) in world.
-;   R_base = Rz(yaw) Ry(pitch) Rx(roll) (syw/cyw: sine/cosine of yaw, sp/cp pitch, sr/cr roll); R_pt = Rz(pan) Ry(tilt);
+;   R_base = Rz(yaw) Ry(pitch) Rx(roll) (syw/cyw: sine/cosine of yaw, sp/cp pitch, sr/cr roll);
+;   R_pt = Rz(pan) Ry(tilt);
 ;   d = R_base (R_pt e_x);  s = pose + R_base (ptz + R_pt (mx, 0, mz))   (rescuemap.frames.sensor2world)
 xf_transform:
     sin pose_roll sr
@@ -737,8 +739,8 @@ line_go_z:
 
 ; ===========================================================================================================
 ; srch_seek: place the cursor `cur` on a node whose st_key <= key (the voxel sought), close before it. Two
-; steps along the list from the cursor are tried first (a cone's columns follow each other); else a binary search of the index,
-; keeping the cursor if it lies between the node found and the key (it may pass nodes inserted since the
+; steps along the list from the cursor are tried first (a cone's columns follow each other); else a binary
+; search of the index, keeping the cursor if it lies between the node found and the key (it may pass nodes inserted since the
 ; index was built).
 srch_seek:
     mov pos 0
