@@ -740,8 +740,8 @@ line_go_z:
 ; ===========================================================================================================
 ; srch_seek: place the cursor `cur` on a node whose st_key <= key (the voxel sought), close before it. Two
 ; steps along the list from the cursor are tried first (a cone's columns follow each other); else a binary
-; search of the index, keeping the cursor if it lies between the node found and the key (it may pass nodes inserted since the
-; index was built).
+; search of the index, keeping the cursor if it lies between the node found and the key (the cursor may be
+; past nodes inserted since the index was built).
 srch_seek:
     mov pos 0
     call srch_near
