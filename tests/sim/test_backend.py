@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from rescuemap.errors import ConfigError, SimulationError
+from rescuemap.errors import ConfigError, PoseError, SimulationError
 from rescuemap.sim import MujocoBackend, SettleTimeoutError, SimBackend, SimConfig, UnstableSimulationError
 from rescuemap.sim.robot import ROBOT_MASS_KG
 
@@ -147,6 +147,14 @@ def test_place_takes_a_pose_matrix():
     T = b.pose()
     other = MujocoBackend("yellow", start=T)
     np.testing.assert_allclose(other.pose()[:3, 3], T[:3, 3], atol=2e-3)
+    far = T.copy()
+    far[0, 3] = 20.0
+    with pytest.raises(SimulationError, match="the given pose is outside arena 'yellow'"):
+        other.place(far)
+    skew = T.copy()
+    skew[0, 0] = 2.0
+    with pytest.raises(PoseError, match="place pose rotation is not orthonormal"):
+        other.place(skew)
 
 
 def test_an_unstable_simulation_raises_naming_the_step(tmp_path, monkeypatch):

@@ -154,6 +154,12 @@ class MujocoBackend:
         ptz: where the PTZ sits and its limits.
         start: where to put the robot first (a named position, (x, y, yaw) or a pose); ``None`` keeps the
             model's initial pose at the arena's first position without settling.
+
+    Attributes:
+        arena: the arena simulated.
+        model, data: MuJoCo's ``MjModel`` and ``MjData`` (for rendering and inspection; stepping ``data``
+            directly bypasses the fault checks).
+        mjcf: the MJCF document the model was compiled from.
     """
 
     def __init__(
@@ -468,6 +474,11 @@ class MujocoBackend:
             raise SimulationError(f"place: there is no ground under ({x:.3f}, {y:.3f}) in arena {self.arena.name!r}")
         return z0 - float(dist)
 
+    def _check_inside_extent(self, x: float, y: float, label: str) -> None:
+        x0, y0, x1, y1 = self.arena.extent
+        if not (x0 <= x <= x1 and y0 <= y <= y1):
+            raise SimulationError(f"place: {label} is outside arena {self.arena.name!r} ({x0}..{x1}, {y0}..{y1} m)")
+
     def _target_pose(self, where: PlaceTarget) -> tuple[_F64, str]:
         if isinstance(where, str):
             p = self.arena.position(where)
@@ -475,16 +486,16 @@ class MujocoBackend:
         else:
             arr = np.asarray(where, dtype=np.float64)
             if arr.shape == (4, 4):
-                return check_transform(arr, name="place pose"), "the given pose"
+                T = check_transform(arr, name="place pose")
+                self._check_inside_extent(float(T[0, 3]), float(T[1, 3]), "the given pose")
+                return T, "the given pose"
             if arr.shape != (3,):
                 raise ConfigError(f"place: expected a position name, (x, y, yaw) or a 4x4 pose, got shape {arr.shape}")
             if not np.all(np.isfinite(arr)):
                 raise ConfigError(f"place: (x, y, yaw) must be finite, got {arr.tolist()}")
             x, y, yaw = (float(v) for v in arr)
             label = f"(x={x:.3f}, y={y:.3f}, yaw={yaw:.3f})"
-        x0, y0, x1, y1 = self.arena.extent
-        if not (x0 <= x <= x1 and y0 <= y <= y1):
-            raise SimulationError(f"place: {label} is outside arena {self.arena.name!r} ({x0}..{x1}, {y0}..{y1} m)")
+        self._check_inside_extent(x, y, label)
         mujoco.mj_kinematics(self.model, self.data)
         c, s = math.cos(yaw), math.sin(yaw)
         heights = [self._ground_height(x, y)]
@@ -495,8 +506,9 @@ class MujocoBackend:
     def place(self, where: PlaceTarget) -> None:
         """Put the robot down (see :class:`SimBackend`), check it is not inside anything, let it come to rest.
 
-        Raises :class:`SimulationError` if the pose is outside the arena, has no ground under it, or puts the
-        robot into a solid; :class:`ConfigError` for an unknown position name or a malformed pose.
+        Raises :class:`SimulationError` if the pose is outside the arena, has no ground under it, puts the
+        robot into a solid or does not come to rest; :class:`ConfigError` for an unknown position name or a
+        malformed target; :class:`PoseError` for a (4, 4) pose that is not rigid.
         """
         m, d = self.model, self.data
         T, label = self._target_pose(where)
@@ -542,4 +554,3 @@ class MujocoBackend:
             taken += 10
             moving = max(float(np.abs(d.qvel[b : b + 6]).max()), float(np.abs(d.qvel[self._v]).max()))
             calm = calm + 1 if moving < cfg.rest_tol_mps else 0
-        self._dirty = True

@@ -5,6 +5,10 @@ of the arena and what MuJoCo simulates are the same solids: boxes, cylinders, ca
 primitives of the same name (same centre, rotation and sizes), convex meshes to a ``<mesh>`` asset whose
 vertices are given in ``world`` (the geom sits at the origin, so MuJoCo's recentring of the mesh is undone by
 the geom frame it computes).
+
+Physics options (project defaults): a 2 ms step with the ``implicitfast`` integrator (the servos' damping is
+integrated implicitly, so stiff servos stay stable) and two ``noslip`` iterations, which stop MuJoCo's soft
+contacts from letting a parked robot creep down a ramp (without them it slides about 2 mm/s on 14 degrees).
 """
 
 from __future__ import annotations

@@ -142,7 +142,7 @@ def _markers(backend: MujocoBackend, robot_at: str | None) -> list[tuple[int, _F
     return out
 
 
-def _camera(backend: MujocoBackend, view: str, aspect: float) -> tuple[Any, dict[str, float]]:
+def _camera(backend: MujocoBackend, view: str, aspect: float) -> Any:
     arena = backend.arena
     x0, y0, x1, y1 = arena.extent
     cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
@@ -155,13 +155,13 @@ def _camera(backend: MujocoBackend, view: str, aspect: float) -> tuple[Any, dict
         cam.orthographic = 1
         m.vis.global_.fovy = span
         cam.azimuth, cam.elevation, cam.distance = 90.0, -90.0, 12.0
-        return cam, {"span": span, "cx": cx, "cy": cy}
+        return cam
     cam.orthographic = 0
     m.vis.global_.fovy = 40.0
     cam.lookat[:] = (cx, cy + 0.05 * (y1 - y0), 0.0)
     cam.azimuth, cam.elevation = 62.0, -45.0
     cam.distance = 1.05 * math.hypot(x1 - x0, y1 - y0)
-    return cam, {}
+    return cam
 
 
 def _project(backend: MujocoBackend, renderer: _Renderer, pts: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -255,7 +255,7 @@ def render_backend(
     backend.pose()  # brings the kinematics up to date
     renderer = _Renderer(backend.model, width, height)
     try:
-        cam, _ = _camera(backend, view, width / height)
+        cam = _camera(backend, view, width / height)
         image = renderer.render(backend.data, cam, _markers(backend, robot_at))
         if annotate:
             a = backend.arena
