@@ -172,6 +172,7 @@ class WorstCase:
                 self.by_category.get("index", 0) / self.points if self.points else 0.0
             ),
             "parts_load": self.parts,
+            "parts_ram_fits": {p.name: self.data_words * 4 <= p.ram_bytes for p in PARTS},
         }
 
 
