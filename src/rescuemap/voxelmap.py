@@ -6,7 +6,7 @@ Layout (chosen by measurement, see the README's benchmark section):
   thesis's ordered list searched by binary search, without its links: 12 bytes per voxel;
 * a small **open-addressing hash** (linear probing, load <= 1/2) that takes voxels seen for the first time;
   when it is half full it is sorted and merged into the run (amortised O(1) moves per new voxel). Its capacity
-  follows the run (1/4 to 1 of a quarter of it), so it adds at most ~3 bytes per voxel.
+  follows the run (a power of two between a twelfth and a sixth of it): 1-2 bytes per voxel.
 
 A reading's voxels come out of the cone kernel in ascending key order, so the run is searched by galloping
 from the previous hit: one reading costs O(n log(N/n)) probes, mostly in cache. Everything from voxel
@@ -35,6 +35,7 @@ import numba as nb
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from rescuemap._memory import fix_mmap_threshold
 from rescuemap.atomic import atomic_path
 from rescuemap.errors import ConfigError, MapFormatError, PoseError, ReadingError
 from rescuemap.frames import ROTATION_TOLERANCE
@@ -54,6 +55,8 @@ from rescuemap.sensor_model import angular_mode, cone_kernel, line_kernel
 from rescuemap.sensors import ReadingStatus, SensorSpec, classify_readings
 
 __all__ = ["FORMAT_NAME", "FORMAT_VERSION", "InsertStats", "VoxelMap"]
+
+fix_mmap_threshold()
 
 FORMAT_NAME = "rescuemap-map"
 FORMAT_VERSION = 1
@@ -474,8 +477,10 @@ class VoxelMap:
             order = np.argsort(hk)
             self._keys, self._vals = _merge(self._keys, self._vals, hk[order], hv[order])
             self._index_columns()
-        cap = max(MIN_HASH_CAPACITY, self._keys.size // 4, 2 * need + 2)
-        if cap > self._hkeys.size or self._hkeys.size > 4 * cap:
+        # A power of two between a twelfth and a sixth of the run (but room for ``need`` at half load).
+        target = max(MIN_HASH_CAPACITY, self._keys.size // 6)
+        cap = max(1 << (target.bit_length() - 1), 2 * need + 2)
+        if cap > self._hkeys.size or self._hkeys.size > 2 * cap:
             self._new_hash(cap)
         elif self._hstate[0]:
             self._hkeys.fill(EMPTY)
