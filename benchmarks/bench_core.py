@@ -124,10 +124,10 @@ def run(quick: bool) -> dict[str, Any]:
     rows: list[list[str]] = []
     for res in RESOLUTIONS:
         rep = 1 if res < 0.02 else repeats
-        rec: dict[str, Any] = {"resolution_m": res, "ir_rays": n_rays, "sonar_readings": int(len(scan))}
+        rec: dict[str, Any] = {"resolution_m": res, "ir_rays": n_rays, "sonar_readings": len(scan)}
         for method in METHODS:
 
-            def ir_build(method: str = method) -> tuple[int, int]:
+            def ir_build(method: str = method, res: float = res) -> tuple[int, int]:
                 m = VoxelMap(res, method)
                 st = m.insert_readings(IR, ir_poses, dist)
                 return st.voxel_updates, len(m)
@@ -137,7 +137,7 @@ def run(quick: bool) -> dict[str, Any]:
             rec[f"ir_{method}_voxel_updates_per_s"] = updates / t
             rec["ir_voxels"] = voxels
 
-            def sonar_build(method: str = method) -> tuple[int, VoxelMap]:
+            def sonar_build(method: str = method, res: float = res) -> tuple[int, VoxelMap]:
                 m = VoxelMap(res, method)
                 return m.insert_readings(SONAR, scan, scan_dist).voxel_updates, m
 
@@ -146,7 +146,7 @@ def run(quick: bool) -> dict[str, Any]:
             rec[f"sonar_{method}_voxel_updates_per_s"] = updates / t
             t_steady, st = _median_time(lambda m=m: m.insert_readings(SONAR, scan, scan_dist), rep)
             rec[f"sonar_{method}_steady_voxel_updates_per_s"] = st.voxel_updates / t_steady
-        t_oct, leaves = _median_time(lambda: _octomap_cloud(res, origin, dirs, dist), rep)
+        t_oct, leaves = _median_time(lambda res=res: _octomap_cloud(res, origin, dirs, dist), rep)
         rec["octomap_rays_per_s"] = n_rays / t_oct
         rec["octomap_leaves"] = leaves
         rec["ir_rays_per_s"] = rec["ir_logodds_rays_per_s"]
