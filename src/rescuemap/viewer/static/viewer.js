@@ -1,6 +1,9 @@
 // rescuemap map viewer: loads the maps served by rescuemap.viewer.server and draws them with three.js.
 // World frame REP 103: x forward, y left, z up; metres. The filter rules mirror rescuemap.viewer.view_state.
 import * as THREE from './three.min.js';
+import { filterIndices, makeMaterial, rgb } from './points.js';
+import { buildGrid, robotAt, unionBounds } from './scene.js';
+import { fetchBinary, parseLayer } from './wire.js';
 
 const $ = (id) => document.getElementById(id);
 const T0 = performance.now();
@@ -26,177 +29,11 @@ function setLoading(text, error = false) {
   el.hidden = text === '';
 }
 
-async function fetchBinary(url, label) {
-  const res = await fetch(url);
-  if (!res.ok) throw new Error(`${url}: HTTP ${res.status}`);
-  const total = Number(res.headers.get('Content-Length')) || 0;
-  if (!res.body || !total) return new Uint8Array(await res.arrayBuffer()).buffer;
-  const buf = new Uint8Array(total);
-  const reader = res.body.getReader();
-  let got = 0;
-  let last = 0;
-  for (;;) {
-    const { done, value } = await reader.read();
-    if (done) break;
-    buf.set(value, got);
-    got += value.length;
-    if (performance.now() - last > 100) {
-      last = performance.now();
-      setLoading(`${label}: ${(got / 1e6).toFixed(1)} / ${(total / 1e6).toFixed(1)} MB`);
-    }
-  }
-  if (got !== total) throw new Error(`${url}: got ${got} of ${total} bytes`);
-  return buf.buffer;
-}
+// A progress callback for fetchBinary that shows "label: got / total MB".
+const showProgress = (label) => (got, total) =>
+  setLoading(`${label}: ${(got / 1e6).toFixed(1)} / ${(total / 1e6).toFixed(1)} MB`);
 
-function parseLayer(buffer, m) {
-  const head = new DataView(buffer, 0, 16);
-  const magic = String.fromCharCode(head.getUint8(0), head.getUint8(1), head.getUint8(2), head.getUint8(3));
-  if (magic !== 'RMV1') throw new Error(`layer ${m.index}: bad magic ${magic}`);
-  const count = head.getUint32(4, true);
-  if (count !== m.sent || buffer.byteLength !== 16 + count * 16) {
-    throw new Error(`layer ${m.index}: ${buffer.byteLength} bytes for ${count} points`);
-  }
-  return {
-    pos: new Float32Array(buffer, 16, count * 3),
-    prob: new Float32Array(buffer, 16 + count * 12, count),
-  };
-}
-
-// ---------- shader ----------
-const VERT = `
-attribute float prob;
-uniform float sizeM;
-uniform float pxPerUnit;
-uniform float minPx;
-varying float vProb;
-void main() {
-  vProb = prob;
-  vec4 mv = modelViewMatrix * vec4(position, 1.0);
-  gl_Position = projectionMatrix * mv;
-  gl_PointSize = clamp(sizeM * pxPerUnit / max(-mv.z, 1e-6), minPx, 96.0);
-}`;
-const FRAG = `
-uniform int scheme;
-uniform int accessible;
-uniform vec3 edges;
-uniform vec3 c0;
-uniform vec3 c1;
-uniform vec3 c2;
-uniform vec3 c3;
-uniform float greyOffset;
-uniform float greySpan;
-varying float vProb;
-void main() {
-  if (accessible == 1 && vProb < 0.5) {
-    vec2 d = gl_PointCoord - vec2(0.5);
-    if (dot(d, d) > 0.25) discard;
-  }
-  vec3 c;
-  if (scheme == 1) {
-    c = vec3((greyOffset + greySpan * vProb) / 255.0);
-  } else if (vProb < edges.x) { c = c0; } else if (vProb < edges.y) { c = c1; }
-  else if (vProb < edges.z) { c = c2; } else { c = c3; }
-  gl_FragColor = vec4(c, 1.0);
-}`;
-
-function rgb(c) { return new THREE.Vector3(c[0] / 255, c[1] / 255, c[2] / 255); }
-
-function makeMaterial(m) {
-  const col = meta.colours;
-  return new THREE.ShaderMaterial({
-    vertexShader: VERT,
-    fragmentShader: FRAG,
-    uniforms: {
-      sizeM: { value: m.resolution_m }, pxPerUnit: { value: 500 }, minPx: { value: 2 },
-      scheme: { value: 0 }, accessible: { value: 0 },
-      edges: { value: new THREE.Vector3(...col.band_edges) },
-      c0: { value: rgb(col.four_standard[0]) }, c1: { value: rgb(col.four_standard[1]) },
-      c2: { value: rgb(col.four_standard[2]) }, c3: { value: rgb(col.four_standard[3]) },
-      greyOffset: { value: col.grey_offset }, greySpan: { value: col.grey_span },
-    },
-  });
-}
-
-// ---------- scene ----------
-function unionBounds(which) {
-  const lo = [Infinity, Infinity, Infinity];
-  const hi = [-Infinity, -Infinity, -Infinity];
-  for (const L of which) {
-    if (L.meta.total === 0) continue;
-    for (let a = 0; a < 3; a++) {
-      lo[a] = Math.min(lo[a], L.meta.bounds_min[a]);
-      hi[a] = Math.max(hi[a], L.meta.bounds_max[a]);
-    }
-    for (const p of L.meta.positions) {
-      lo[0] = Math.min(lo[0], p.x); hi[0] = Math.max(hi[0], p.x);
-      lo[1] = Math.min(lo[1], p.y); hi[1] = Math.max(hi[1], p.y);
-      lo[2] = Math.min(lo[2], p.z); hi[2] = Math.max(hi[2], p.z);
-    }
-  }
-  if (!Number.isFinite(lo[0])) return { lo: [-1, -1, 0], hi: [1, 1, 1] };
-  return { lo, hi };
-}
-
-function textSprite(text) {
-  const c = document.createElement('canvas');
-  const ctx = c.getContext('2d');
-  ctx.font = 'bold 28px sans-serif';
-  const w = Math.ceil(ctx.measureText(text).width) + 16;
-  c.width = w; c.height = 40;
-  ctx.font = 'bold 28px sans-serif';
-  ctx.fillStyle = 'rgba(12,16,26,0.75)';
-  ctx.fillRect(0, 0, w, 40);
-  ctx.fillStyle = '#ffb347';
-  ctx.fillText(text, 8, 30);
-  const tex = new THREE.CanvasTexture(c);
-  tex.colorSpace = THREE.SRGBColorSpace;
-  const s = new THREE.Sprite(new THREE.SpriteMaterial({ map: tex, depthTest: false, sizeAttenuation: false }));
-  s.scale.set(0.035 * w / 40, 0.035, 1);
-  s.renderOrder = 10;
-  return s;
-}
-
-function robotAt(p, label, current) {
-  // The Mapper's body (about 0.44 x 0.38 x 0.18 m, SPEC 1) at a scan position, heading by yaw about +z;
-  // the robot itself (its last position) is filled, earlier scan positions are outlines.
-  const g = new THREE.Group();
-  g.position.set(p.x, p.y, p.z);
-  g.rotation.z = p.yaw;
-  const box = new THREE.BoxGeometry(0.44, 0.38, 0.18);
-  const body = new THREE.LineSegments(new THREE.EdgesGeometry(box), new THREE.LineBasicMaterial({ color: 0xffb347 }));
-  g.add(body);
-  if (current) {
-    g.add(new THREE.Mesh(box, new THREE.MeshBasicMaterial({
-      color: 0xffb347, transparent: true, opacity: 0.45, depthWrite: false })));
-  }
-  g.add(new THREE.ArrowHelper(new THREE.Vector3(1, 0, 0), new THREE.Vector3(0, 0, 0), 0.5, 0xffb347, 0.12, 0.08));
-  const ptz = new THREE.Mesh(new THREE.BoxGeometry(0.06, 0.06, 0.06), new THREE.MeshBasicMaterial({ color: 0xffe0a0 }));
-  ptz.position.set(0.30, 0, 0.145);
-  g.add(ptz);
-  const s = textSprite(label);
-  s.position.set(0, 0, 0.35);
-  g.add(s);
-  return g;
-}
-
-function buildGrid() {
-  const { lo, hi } = unionBounds(layers);
-  const g = new THREE.Group();
-  const half = Math.ceil(Math.max(hi[0] - lo[0], hi[1] - lo[1]) / 2) + 1;
-  const cx = Math.round((lo[0] + hi[0]) / 2);
-  const cy = Math.round((lo[1] + hi[1]) / 2);
-  const grid = new THREE.GridHelper(2 * half, 2 * half, 0x56627e, 0x3a4560);
-  grid.rotation.x = Math.PI / 2;  // GridHelper lies in x-z; ours lies in x-y (z up)
-  grid.position.set(cx, cy, 0);
-  g.add(grid);
-  const axes = new THREE.AxesHelper(1.0);  // drawn over the map, so the frame is always visible
-  axes.material.depthTest = false;
-  axes.renderOrder = 5;
-  g.add(axes);
-  return g;
-}
-
+// ---------- layers ----------
 function setupLayer(m, data) {
   const geom = new THREE.BufferGeometry();
   geom.setAttribute('position', new THREE.BufferAttribute(data.pos, 3));
@@ -209,7 +46,7 @@ function setupLayer(m, data) {
   geom.boundingBox = new THREE.Box3(new THREE.Vector3(...lo), new THREE.Vector3(...hi));
   geom.boundingSphere = geom.boundingBox.getBoundingSphere(new THREE.Sphere());
   geom.boundingSphere.radius += m.resolution_m;
-  const points = new THREE.Points(geom, makeMaterial(m));
+  const points = new THREE.Points(geom, makeMaterial(m, meta.colours));
   points.frustumCulled = false;
   const group = new THREE.Group();
   group.add(points);
@@ -226,39 +63,15 @@ function setupLayer(m, data) {
 
 // ---------- filters (mirror of rescuemap.viewer.view_state.visible_mask) ----------
 function refilter(L) {
-  const { pos, prob } = L;
-  const idx = L.geom.index.array;
-  const lo = state.pmin;
-  const hi = state.pmax;
-  const [x0, x1, y0, y1, z0, z1] = state.box;
-  const boxOn = state.boxOn;
-  const keepInside = state.boxMode === 'inside';
-  const n = prob.length;
-  let k = 0;
-  let s = 0;
-  let ss = 0;
-  for (let i = 0; i < n; i++) {
-    const p = prob[i];
-    if (!(p >= lo && p <= hi)) continue;
-    if (boxOn) {
-      const x = pos[3 * i];
-      const y = pos[3 * i + 1];
-      const z = pos[3 * i + 2];
-      const inside = x >= x0 && x <= x1 && y >= y0 && y <= y1 && z >= z0 && z <= z1;
-      if (inside !== keepInside) continue;
-    }
-    idx[k++] = i;
-    s += p;
-    ss += p * p;
-  }
-  L.shown = k;
-  L.shownMean = k ? s / k : NaN;
-  L.shownStd = k ? Math.sqrt(Math.max(0, ss / k - L.shownMean * L.shownMean)) : NaN;
+  const r = filterIndices(L.pos, L.prob, L.geom.index.array, state);
+  L.shown = r.count;
+  L.shownMean = r.mean;
+  L.shownStd = r.std;
   const attr = L.geom.index;
   attr.clearUpdateRanges();
-  attr.addUpdateRange(0, Math.max(1, k));
+  attr.addUpdateRange(0, Math.max(1, r.count));
   attr.needsUpdate = true;
-  L.geom.setDrawRange(0, k);
+  L.geom.setDrawRange(0, r.count);
 }
 
 function applyFilters() {
@@ -309,13 +122,11 @@ async function windowDetail() {
     api.pending += 1;
     try {
       const q = new URLSearchParams({ box: state.box.join(','), mode: state.boxMode });
-      const buf = await fetchBinary(`/api/layer/${L.meta.index}/window.bin?${q}`, `window detail of ${L.meta.name}`);
+      const url = `/api/layer/${L.meta.index}/window.bin?${q}`;
+      const buf = await fetchBinary(url, showProgress(`window detail of ${L.meta.name}`));
       if (seq !== L.seq) return;  // a newer window was asked for meanwhile
-      const head = new DataView(buf, 0, 16);
-      const count = head.getUint32(4, true);
-      const total = head.getUint32(8, true);
-      useArrays(L, { pos: new Float32Array(buf, 16, count * 3), prob: new Float32Array(buf, 16 + count * 12, count) },
-        total, key);
+      const data = parseLayer(buf);
+      useArrays(L, data, data.total, key);
       setLoading('');
     } catch (err) {
       setLoading(`Window detail failed: ${err.message}`, true);
@@ -775,11 +586,15 @@ async function main() {
   for (const m of meta.layers) {
     const label = `map ${m.index + 1}/${meta.layers.length} (${m.name})`;
     setLoading(`${label}…`);
-    const buf = await fetchBinary(`/api/layer/${m.index}.bin`, label);
-    setupLayer(m, parseLayer(buf, m));
+    const buf = await fetchBinary(`/api/layer/${m.index}.bin`, showProgress(label));
+    const data = parseLayer(buf);
+    if (data.prob.length !== m.sent || data.total !== m.total) {
+      throw new Error(`map ${m.index + 1}: ${data.prob.length} of ${data.total} points, expected ${m.sent} of ${m.total}`);
+    }
+    setupLayer(m, data);
   }
   api.timing.load_ms = performance.now() - T0;
-  gridGroup = buildGrid();
+  gridGroup = buildGrid(layers);
   scene.add(gridGroup);
   boxHelper = new THREE.Box3Helper(new THREE.Box3(), 0xffffff);
   scene.add(boxHelper);
