@@ -13,6 +13,7 @@ from typing import Any
 
 import mujoco
 import numpy as np
+from scipy.spatial import cKDTree
 
 from rescuemap.sim import MujocoBackend, SimConfig
 
@@ -82,6 +83,32 @@ def _steps_per_s(backend: MujocoBackend, n: int) -> float:
     return n / (time.perf_counter() - t0)
 
 
+def _true_geometry(arena: Any, n_points: int) -> dict[str, float]:
+    """Sampling the true surface at 2 cm, and exact surface distances vs a k-d tree on 2 cm samples."""
+    rng = np.random.default_rng(0)
+    t0 = time.perf_counter()
+    samples = arena.sample_surface(0.02, rng)
+    t_sample = time.perf_counter() - t0
+    lo, hi = arena.bounds()
+    near = samples[rng.choice(len(samples), n_points)] + rng.normal(0.0, 0.05, (n_points, 3))
+    far = rng.uniform(lo, hi, (n_points, 3))
+    queries = np.vstack((near, far))
+    arena.surface_distance(queries[:10])  # builds the pruning index once
+    t0 = time.perf_counter()
+    arena.surface_distance(queries)
+    t_exact = time.perf_counter() - t0
+    tree = cKDTree(samples)
+    t0 = time.perf_counter()
+    tree.query(queries)
+    t_tree = time.perf_counter() - t0
+    return {
+        "samples": len(samples),
+        "sample_s": t_sample,
+        "exact_pps": len(queries) / t_exact,
+        "tree_pps": len(queries) / t_tree,
+    }
+
+
 def run(quick: bool) -> dict[str, Any]:
     backend = MujocoBackend("yellow", config=SimConfig(noise_seed=0))
     repeats = 1 if quick else 3
@@ -91,6 +118,7 @@ def run(quick: bool) -> dict[str, Any]:
     rays = _rays(backend, 50 if quick else 200)
     steps = _steps_per_s(backend, 5000 if quick else 20000)
     n_rays = backend.sonar_rangefinder.n_rays
+    geo = _true_geometry(backend.arena, 20000 if quick else 100000)
     rows = [
         [
             f"full scan, {poses} PTZ poses, settle + sonar + IR (s)",
@@ -122,6 +150,13 @@ def run(quick: bool) -> dict[str, Any]:
             "-",
             f"{steps * backend.config.timestep_s:.0f}x real time",
         ],
+        ["yellow true surface sampled at 2 cm (s)", f"{geo['sample_s']:.2f}", "-", f"{geo['samples']} points"],
+        [
+            "exact surface_distance, points/s",
+            f"{geo['exact_pps'] / 1e3:.0f} k",
+            f"{geo['tree_pps'] / 1e3:.0f} k (k-d tree query, 2 cm)",
+            f"{geo['exact_pps'] / geo['tree_pps']:.2f}x",
+        ],
     ]
     data = {
         "scan_seconds": round(wall, 3),
@@ -134,5 +169,9 @@ def run(quick: bool) -> dict[str, Any]:
         "sonar_rays_per_second_single_ray": round(rays["single"]),
         "rays_per_second_20000_per_call": round(rays["big"]),
         "physics_steps_per_second": round(steps),
+        "surface_samples_2cm": geo["samples"],
+        "surface_sampling_seconds_2cm": round(geo["sample_s"], 3),
+        "surface_distance_points_per_second": round(geo["exact_pps"]),
+        "kdtree_distance_points_per_second": round(geo["tree_pps"]),
     }
     return {"rows": rows, "data": data}
