@@ -96,7 +96,6 @@ def test_cpu_bad_options(argv: list[str], match: str, capsys: pytest.CaptureFixt
     assert re.search(match, err)
 
 
-@pytest.mark.slow
 def test_cpu_default_table_quotes_the_goal(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["cpu", "--json"]) == 0
     cases = json.loads(capsys.readouterr().out)["cases"]

@@ -76,7 +76,6 @@ def test_crosscheck_end_to_end_from_the_pose(program) -> None:  # type: ignore[n
         assert r.axis_error <= AXIS_BOUND
 
 
-@pytest.mark.slow
 def test_crosscheck_at_one_centimetre() -> None:
     config = KernelConfig(resolution_m=0.01, capacity=300000)
     program = config.program()
