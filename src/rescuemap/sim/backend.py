@@ -211,44 +211,29 @@ class MujocoBackend:
         self._steps = 0
         self._fault: UnstableSimulationError | None = None
         self._dirty = True
-        mask = ray_geomgroup((ROBOT_GEOM_GROUP, 4, 5))
         seeds = np.random.SeedSequence(self.config.noise_seed).spawn(2)
-        cfg = self.config
-        self._sonar = Rangefinder(
-            m,
-            self.data,
-            "sonar",
-            sonar,
-            cone_directions(sonar.half_angle_rad, cfg.sonar_pattern) if sonar.kind == "cone" else np.eye(3)[:1],
-            mask,
-            RangeNoise(
-                sonar,
-                np.random.Generator(np.random.PCG64(seeds[0])),
-                error_scale=cfg.error_scale,
-                kind=cfg.noise,
-            ),
-            max_incidence_rad=cfg.sonar_max_incidence_rad,
-        )
-        self._ir = Rangefinder(
-            m,
-            self.data,
-            "ir",
-            ir,
-            np.eye(3)[:1],
-            mask,
-            RangeNoise(
-                ir,
-                np.random.Generator(np.random.PCG64(seeds[1])),
-                error_scale=cfg.error_scale,
-                kind=cfg.noise,
-            ),
-        )
+        self._sonar = self._rangefinder(sonar, seeds[0], self.config.sonar_max_incidence_rad)
+        self._ir = self._rangefinder(ir, seeds[1], None)
         self._ground_mask = ray_geomgroup(tuple(g for g in range(6) if g != WORLD_GEOM_GROUP))
         if start is not None:
             self.place(start)
         else:
             mujoco.mj_forward(m, self.data)
             self._dirty = False
+
+    def _rangefinder(
+        self, spec: SensorSpec, seed: np.random.SeedSequence, max_incidence_rad: float | None
+    ) -> Rangefinder:
+        """The ray caster of the sensor at the model site named ``spec.name``, with its own noise stream."""
+        cfg = self.config
+        directions = cone_directions(spec.half_angle_rad, cfg.sonar_pattern) if spec.kind == "cone" else np.eye(3)[:1]
+        noise = RangeNoise(
+            spec, np.random.Generator(np.random.PCG64(seed)), error_scale=cfg.error_scale, kind=cfg.noise
+        )
+        mask = ray_geomgroup((ROBOT_GEOM_GROUP, 4, 5))
+        return Rangefinder(
+            self.model, self.data, spec.name, spec, directions, mask, noise, max_incidence_rad=max_incidence_rad
+        )
 
     # ----------------------------------------------------------------------------------------- properties
     @property

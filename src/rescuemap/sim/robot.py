@@ -11,7 +11,7 @@ ground when the robot stands on a flat floor.
   with a hinge about y (positive tilt points the sensors down). Both hinges are unlimited in the model: as in
   the thesis, the agent (here :meth:`MujocoBackend.set_ptz`) enforces the +-90 degree limits. Position servos
   with gravity compensation (a servo's integral term does the same on the real unit) hold the commands.
-- Sites: ``sonar`` and ``ir`` on ``ptz_tilt`` at the sensors' ``mount_xyz_m``, looking along their +x; a
+- Sites named after the sensors (``sonar``, ``ir``) on ``ptz_tilt`` at their ``mount_xyz_m``, looking along +x; a
   ``ground_truth`` site at ``base_link``'s origin.
 
 All robot geoms are in geom group :data:`ROBOT_GEOM_GROUP`, which the range sensors' rays exclude; they
@@ -129,8 +129,8 @@ def robot_mjcf(
             mass="0.01" material="sonar" {g}/>
       <geom name="ir_box" type="box" pos="{_f(ix - 0.006, iy, iz)}" size="0.006 0.012 0.005" mass="0.01"
             material="ir" {g}/>
-      <site name="sonar" pos="{_f(sx, sy, sz)}" size="0.004" rgba="0.1 0.4 1 1" group="{ROBOT_GEOM_GROUP}"/>
-      <site name="ir" pos="{_f(ix, iy, iz)}" size="0.004" rgba="1 0.1 0.1 1" group="{ROBOT_GEOM_GROUP}"/>
+      <site name="{sonar.name}" pos="{_f(sx, sy, sz)}" size="0.004" rgba="0.1 0.4 1 1" group="{ROBOT_GEOM_GROUP}"/>
+      <site name="{ir.name}" pos="{_f(ix, iy, iz)}" size="0.004" rgba="1 0.1 0.1 1" group="{ROBOT_GEOM_GROUP}"/>
     </body>
   </body>
 </body>"""
