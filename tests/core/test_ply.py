@@ -1,0 +1,40 @@
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rescuemap.errors import MapFormatError
+from rescuemap.io.ply import read_ply, write_ply
+
+
+@pytest.mark.parametrize("ascii", [False, True])
+def test_round_trip_and_other_readers(tmp_path: Path, ascii: bool) -> None:
+    plyfile = pytest.importorskip("plyfile")
+    rng = np.random.default_rng(0)
+    pts = rng.uniform(-3, 3, (500, 3))
+    p = rng.uniform(0, 1, 500)
+    path = write_ply(tmp_path / "m.ply", pts, p, ascii=ascii)
+    got, prob = read_ply(path)
+    np.testing.assert_allclose(got, pts.astype(np.float32), rtol=1e-6)
+    assert prob is not None
+    np.testing.assert_allclose(prob, p.astype(np.float32), rtol=1e-6)
+    # Another tool's reader (plyfile, as used by Open3D/trimesh users) sees the same vertices and field.
+    v = plyfile.PlyData.read(str(path))["vertex"]
+    np.testing.assert_allclose(np.column_stack([v["x"], v["y"], v["z"]]), pts.astype(np.float32), rtol=1e-6)
+    np.testing.assert_allclose(v["probability"], p.astype(np.float32), rtol=1e-6)
+
+
+def test_points_only_and_errors(tmp_path: Path) -> None:
+    path = write_ply(tmp_path / "p.ply", [[0.0, 1.0, 2.0]])
+    pts, prob = read_ply(path)
+    assert prob is None and pts.tolist() == [[0.0, 1.0, 2.0]]
+    raw = write_ply(tmp_path / "t.ply", np.zeros((100, 3)), np.zeros(100)).read_bytes()
+    (tmp_path / "cut.ply").write_bytes(raw[:-10])
+    with pytest.raises(MapFormatError, match=r"cut\.ply: truncated"):
+        read_ply(tmp_path / "cut.ply")
+    (tmp_path / "bad.ply").write_bytes(b"hello")
+    with pytest.raises(MapFormatError, match="not a PLY file"):
+        read_ply(tmp_path / "bad.ply")
+    with pytest.raises(Exception, match="finite"):
+        write_ply(tmp_path / "nan.ply", [[np.nan, 0.0, 0.0]])
+    assert not (tmp_path / "nan.ply").exists()
