@@ -11,8 +11,8 @@ ground when the robot stands on a flat floor.
   with a hinge about y (positive tilt points the sensors down). Both hinges are unlimited in the model: as in
   the thesis, the agent (here :meth:`MujocoBackend.set_ptz`) enforces the +-90 degree limits. Position servos
   with gravity compensation (a servo's integral term does the same on the real unit) hold the commands.
-- Sites named after the sensors (``sonar``, ``ir``) on ``ptz_tilt`` at their ``mount_xyz_m``, looking along +x; a
-  ``ground_truth`` site at ``base_link``'s origin.
+- Sites named after the sensors (``sonar``, ``ir``) on ``ptz_tilt`` at their ``mount_xyz_m``, looking along
+  +x; a ``ground_truth`` site at ``base_link``'s origin.
 
 All robot geoms are in geom group :data:`ROBOT_GEOM_GROUP`, which the range sensors' rays exclude; they
 collide with the world but not with each other.
