@@ -129,40 +129,107 @@ class BagContents:
 
 
 class _Columns:
-    """Growable per-topic lists of Range fields (appending to Python lists beats growing arrays here)."""
+    """The raw Range messages of one topic, decoded at the end in one vectorised pass (:func:`_decode_ranges`)."""
 
     def __init__(self) -> None:
-        self.stamp: list[int] = []
-        self.frame: list[int] = []
-        self.frames: dict[str, int] = {}
-        self.rad: list[int] = []
-        self.fov: list[float] = []
-        self.rmin: list[float] = []
-        self.rmax: list[float] = []
-        self.range: list[float] = []
-        self.corrupt = 0
+        self.raws: list[bytes | memoryview] = []
 
-    def add(self, msg: Any) -> None:
-        h = msg.header
-        fid = normalize_frame(h.frame_id)
-        idx = self.frames.get(fid)
-        if idx is None:
-            idx = self.frames[fid] = len(self.frames)
-        self.stamp.append(h.stamp.sec * 1_000_000_000 + h.stamp.nanosec)
-        self.frame.append(idx)
-        self.rad.append(msg.radiation_type)
-        self.fov.append(msg.field_of_view)
-        self.rmin.append(msg.min_range)
-        self.rmax.append(msg.max_range)
-        self.range.append(msg.range)
+    def freeze(self, topic: str, layout: str | None, deserialize: Callable[[bytes | memoryview], Any]) -> RangeStream:
+        n = len(self.raws)
+        stamp = np.zeros(n, np.int64)
+        rad = np.zeros(n, np.int64)
+        vals = np.zeros((n, 4))
+        frames = [""] * n
+        ok = np.zeros(n, dtype=bool)
+        if layout is not None and n:
+            ok, stamp, rad, vals, frames = _decode_ranges(self.raws, ros1=layout == "ros1")
+        for i in np.flatnonzero(~ok).tolist():
+            try:
+                msg = deserialize(self.raws[i])
+                h = msg.header
+                stamp[i] = h.stamp.sec * 1_000_000_000 + h.stamp.nanosec
+                rad[i] = msg.radiation_type
+                vals[i] = (msg.field_of_view, msg.min_range, msg.max_range, msg.range)
+                frames[i] = h.frame_id
+                ok[i] = True
+            except Exception:  # a damaged message: counted, the rest of the topic is kept
+                continue
+        names = [normalize_frame(f) for f in frames]
+        ids = {name: k for k, name in enumerate(dict.fromkeys(np.asarray(names, dtype=object)[ok].tolist()))}
+        fidx = np.asarray([ids.get(name, -1) for name in names], dtype=np.int64)
+        v = vals[ok]
+        return RangeStream(topic, stamp[ok], fidx[ok], list(ids), rad[ok], v[:, 0].copy(), v[:, 1].copy(),
+                           v[:, 2].copy(), v[:, 3].copy(), int(n - np.count_nonzero(ok)))  # fmt: skip
 
-    def freeze(self, topic: str) -> RangeStream:
-        f = np.asarray
-        return RangeStream(
-            topic, f(self.stamp, dtype=np.int64), f(self.frame, dtype=np.int64), list(self.frames),
-            f(self.rad, dtype=np.int64), f(self.fov, dtype=np.float64), f(self.rmin, dtype=np.float64),
-            f(self.rmax, dtype=np.float64), f(self.range, dtype=np.float64), self.corrupt,
-        )  # fmt: skip
+
+def _range_layout(typestore: Any, ros1: bool) -> str | None:
+    """``"cdr"`` / ``"ros1"`` when the bag's Range type has the standard layout :func:`_decode_ranges` reads."""
+    try:
+        fd = typestore.fielddefs
+        rng = [(name, t[1]) for name, t in fd[RANGE_TYPE][1]]
+        hdr = [name for name, _ in fd["std_msgs/msg/Header"][1]]
+        time = [(name, t[1][0]) for name, t in fd["builtin_interfaces/msg/Time"][1]]
+    except (KeyError, IndexError, TypeError):
+        return None
+    want = [("header", "std_msgs/msg/Header"), ("radiation_type", ("uint8", 0))]
+    want += [(name, ("float32", 0)) for name in ("field_of_view", "min_range", "max_range", "range")]
+    if rng[: len(want)] != want or hdr != (["seq", "stamp", "frame_id"] if ros1 else ["stamp", "frame_id"]):
+        return None
+    if [name for name, _ in time] != ["sec", "nanosec"]:
+        return None
+    return "ros1" if ros1 else "cdr"
+
+
+def _decode_ranges(
+    raws: list[bytes | memoryview], *, ros1: bool
+) -> tuple[NDArray[np.bool_], NDArray[np.int64], NDArray[np.int64], _F64, list[str]]:
+    """Decode Range messages without a Python call per field: (ok, stamp ns, radiation_type, (fov, min, max,
+    range) (n, 4), frame ids). ``ok`` is False where a message is not little-endian CDR or is shorter than its
+    own string length says; those are left to the generic decoder.
+
+    CDR (ROS 2): 4-byte encapsulation header, then int32 sec, uint32 nanosec, uint32 length L (with the NUL) and
+    L bytes of frame_id, uint8 radiation_type, then four float32 aligned to 4 (alignment counts from after the
+    encapsulation header). ROS 1: uint32 seq, sec, nsec, uint32 L (no NUL), L bytes, uint8, four packed float32.
+    """
+    lens = np.fromiter((len(r) for r in raws), dtype=np.int64, count=len(raws))
+    starts = np.zeros(lens.size, np.int64)
+    np.cumsum(lens[:-1], out=starts[1:])
+    buf = np.frombuffer(b"".join(raws), dtype=np.uint8)
+    end = starts + lens
+
+    def u32(pos: NDArray[np.int64], good: NDArray[np.bool_]) -> NDArray[np.uint32]:
+        idx = np.clip(pos, 0, max(buf.size - 4, 0))[:, None] + np.arange(4)
+        out = np.ascontiguousarray(buf[idx]).view("<u4")[:, 0] if buf.size >= 4 else np.zeros(pos.size, "<u4")
+        return np.where(good, out, 0).astype(np.uint32)
+
+    if ros1:
+        base = starts
+        ok = lens >= 16
+        sec = u32(base + 4, ok).astype(np.int64)
+        nsec = u32(base + 8, ok).astype(np.int64)
+        L = u32(base + 12, ok).astype(np.int64)
+        s0, slen = base + 16, L
+        rad_at = base + 16 + L
+        f_at = rad_at + 1
+    else:
+        base = starts + 4
+        head_ok = lens >= 16
+        hb = np.where(head_ok, buf[np.clip(starts + 1, 0, max(buf.size - 1, 0))], 0) if buf.size else lens * 0
+        ok = head_ok & (hb == 1) & (buf[np.clip(starts, 0, max(buf.size - 1, 0))] == 0)
+        sec = u32(base, ok).view(np.int32).astype(np.int64)
+        nsec = u32(base + 4, ok).astype(np.int64)
+        L = u32(base + 8, ok).astype(np.int64)
+        ok &= L >= 1
+        s0, slen = base + 12, np.maximum(L - 1, 0)
+        rad_at = base + 12 + L
+        f_at = base + ((12 + L + 1 + 3) & ~3)
+    ok &= (lens > L) & (f_at + 16 <= end) & (rad_at < end)
+    rad = np.where(ok, buf[np.clip(rad_at, 0, max(buf.size - 1, 0))], 0).astype(np.int64)
+    vals = np.stack([u32(f_at + 4 * k, ok).view(np.float32) for k in range(4)], axis=1).astype(np.float64)
+    raw = buf.tobytes()
+    frames = [raw[a : a + n].decode("utf-8", "replace") if good else "" for a, n, good in
+              zip(s0.tolist(), slen.tolist(), ok.tolist(), strict=True)]  # fmt: skip
+    return ok, sec * 1_000_000_000 + nsec, rad, vals, frames
 
 
 def _bag_paths(path: Path) -> list[Path]:
@@ -228,16 +295,13 @@ def read_bag(
                 done += 1
                 if progress is not None and done % 2048 == 0:
                     progress(2048)
+                if conn.topic in cols:
+                    cols[conn.topic].raws.append(raw)
+                    continue
                 try:
                     msg: Any = reader.deserialize(raw, conn.msgtype)
-                except Exception:
-                    if conn.topic in cols:
-                        cols[conn.topic].corrupt += 1
-                    else:
-                        tf_bad += 1
-                    continue
-                if conn.topic in cols:
-                    cols[conn.topic].add(msg)
+                except Exception:  # a damaged tf message: counted, the others are kept
+                    tf_bad += 1
                     continue
                 tf_messages += 1
                 static = tf_topics[conn.topic]
@@ -248,6 +312,10 @@ def read_bag(
                                                          tr.x, tr.y, tr.z, rot.x, rot.y, rot.z, rot.w])  # fmt: skip
             if progress is not None:
                 progress(done % 2048)
+            layout = _range_layout(reader.typestore, ros1=not reader.is2)
+            streams = {
+                t: c.freeze(t, layout, lambda raw: reader.deserialize(bytes(raw), RANGE_TYPE)) for t, c in cols.items()
+            }
     except BagError:
         raise
     except Exception as err:  # rosbags and sqlite raise many types for a damaged bag: one error here
@@ -258,8 +326,7 @@ def read_bag(
         a = np.asarray(rows, dtype=np.float64)
         stamps = np.asarray([r[0] for r in rows], dtype=np.int64)
         tf.add(parent, child, stamps, a[:, 1:4], a[:, 4:8], static=static)
-    return BagContents(p, _storage_of(paths[0]), {t: c.freeze(t) for t, c in cols.items()}, tf, tf_messages,
-                       all_topics)  # fmt: skip
+    return BagContents(p, _storage_of(paths[0]), streams, tf, tf_messages, all_topics)
 
 
 # ------------------------------------------------------------------------------------------------ mapping
@@ -377,6 +444,14 @@ def _topic_order(contents: BagContents, kinds: dict[str, str | None]) -> list[tu
     return sorted(((t, kinds.get(t)) for t in contents.ranges), key=lambda x: (kind_of(x[0]) != "cone", x[0]))
 
 
+def _kind_label(forced: str | None, rad: NDArray[np.int64]) -> str:
+    if forced:
+        return f"{'sonar cone' if forced == 'cone' else 'IR line'} (as asked)"
+    kinds = {ULTRASOUND: "sonar cone (ULTRASOUND)", INFRARED: "IR line (INFRARED)"}
+    seen = sorted({kinds.get(int(r), "unknown radiation_type") for r in np.unique(rad)})
+    return " + ".join(seen) or "no messages"
+
+
 def _runs(*cols: NDArray[Any]) -> Iterator[tuple[int, int]]:
     """(start, stop) of the runs of equal rows over the given (n,) columns."""
     n = cols[0].size
@@ -420,7 +495,7 @@ def map_bag(
             tf.lookup(target, fid, np.zeros(0, dtype=np.int64))
     for topic, forced in ordered:
         s = contents.ranges[topic]
-        rep = TopicReport(topic, forced or "by radiation_type", list(s.frame_ids), len(s) + s.corrupt)
+        rep = TopicReport(topic, _kind_label(forced, s.radiation_type), list(s.frame_ids), len(s) + s.corrupt)
         rep.skipped["corrupt_message"] += s.corrupt
         reports.append(rep)
         n = len(s)

@@ -165,7 +165,8 @@ class TfBuffer:
 
     ``rejected`` counts refused transforms by reason (``nan``, ``denormalized_quaternion``, ``self_transform``,
     ``empty_frame_id``), ``repeated`` the samples dropped because their edge already had one at that stamp
-    (tf2 keeps the first and warns TF_REPEATED_DATA), ``renormalized`` the quaternions renormalised.
+    (tf2 keeps the first and warns TF_REPEATED_DATA), ``renormalized`` the quaternions renormalised
+    (those off unit norm by more than 1e-9 in the square; rounding below that is not counted).
     """
 
     def __init__(self) -> None:
@@ -211,7 +212,7 @@ class TfBuffer:
         if not np.any(keep):
             return 0
         q = q[keep] / np.sqrt(norm2[keep])[:, None]
-        self.renormalized += int(np.count_nonzero(norm2[keep] != 1.0))
+        self.renormalized += int(np.count_nonzero(np.abs(norm2[keep] - 1.0) > 1e-9))
         self._parts.setdefault(child, []).append((parent, bool(static), s[keep], p[keep], q))
         self._edges = None
         return int(np.count_nonzero(keep))

@@ -1,0 +1,208 @@
+"""``rescuemap map-bag`` (a ROS bag of Range + tf in, a map out) and ``rescuemap record`` (a simulated scan out
+as a ROS 2 bag of the same messages).
+
+``record`` drives its own small raster through the :class:`~rescuemap.sim.SimBackend` interface (command the
+PTZ, settle, read both sensors, take the pose and the measured angles): the agent module (issue 4) had not
+landed when this was written; once it has, the scan should come from it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rescuemap.errors import BagError, ConfigError
+from rescuemap.io.bags import SKIP_REASONS, MapBagReport, map_bag, read_bag, write_readings_bag
+from rescuemap.voxelmap import VoxelMap
+
+from ._common import print_json, progress
+
+__all__ = ["register"]
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    """Add the ``map-bag`` and ``record`` sub-commands."""
+    p = sub.add_parser(
+        "map-bag",
+        help="build a map from the sensor_msgs/Range and tf messages of a ROS 1 or ROS 2 bag",
+        description="Fuse the Range readings of a bag (ULTRASOUND as a sonar cone, INFRARED as a line) at the "
+        "poses its /tf and /tf_static give, into a map file. By default every Range topic is used; "
+        "--sonar-topic / --ir-topic pick some and say which model to use.",
+    )
+    p.add_argument("bag", help="ROS 1 .bag file or ROS 2 bag folder (sqlite3 or MCAP)")
+    p.add_argument("--out", required=True, help="map file to write (.npz)")
+    p.add_argument("--sonar-topic", action="append", default=[], metavar="T", help="a Range topic mapped as a "
+                   "sonar cone (repeatable)")  # fmt: skip
+    p.add_argument("--ir-topic", action="append", default=[], metavar="T", help="a Range topic mapped as an IR "
+                   "line (repeatable)")  # fmt: skip
+    p.add_argument("--method", choices=("bayes", "dumb", "logodds"), default="bayes", help="fusion (default bayes)")
+    p.add_argument("--fixed-frame", default=None, help="frame of the map (default: the root of the tf tree)")
+    p.add_argument("--resolution", type=float, default=0.02, help="voxel edge in metres (default 0.02)")
+    p.add_argument("--reorder", action="store_true", help="sort each topic by stamp instead of skipping "
+                   "readings that arrive out of order")  # fmt: skip
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=run_map_bag)
+
+    r = sub.add_parser(
+        "record",
+        help="run a simulated raster scan and write what the robot saw as a ROS 2 bag",
+        description="Scan from a named position of an arena in the simulator and write the sonar and IR "
+        "readings as sensor_msgs/Range, the base pose and PTZ joints on /tf and the sensor mounts on "
+        "/tf_static. rescuemap map-bag on the bag gives the map that --map-out writes.",
+    )
+    r.add_argument("--out", required=True, help="bag to write (a ROS 2 folder)")
+    r.add_argument("--arena", default="yellow", help="arena name (default yellow)")
+    r.add_argument("--arena-seed", type=int, default=0, help="seed of the arena's debris (default 0)")
+    r.add_argument("--position", default="1", help="named robot position (default 1)")
+    r.add_argument("--step-deg", type=float, default=5.0, help="raster step in degrees (default 5)")
+    r.add_argument("--pan-deg", type=float, nargs=2, default=(-90.0, 90.0), metavar=("MIN", "MAX"))
+    r.add_argument("--tilt-deg", type=float, nargs=2, default=(-30.0, 60.0), metavar=("MIN", "MAX"))
+    r.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
+    r.add_argument("--ideal", action="store_true", help="ideal sensors (no noise)")
+    r.add_argument("--storage", choices=("sqlite3", "mcap"), default="sqlite3", help="ROS 2 storage (sqlite3)")
+    r.add_argument("--distro", choices=("humble", "jazzy"), default="humble", help="message definitions (humble)")
+    r.add_argument("--force", action="store_true", help="replace an existing bag")
+    r.add_argument("--map-out", help="also write the map of the readings as the bag carries them (.npz)")
+    r.add_argument("--method", choices=("bayes", "dumb", "logodds"), default="bayes", help="for --map-out")
+    r.add_argument("--resolution", type=float, default=0.02, help="for --map-out (default 0.02 m)")
+    r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    r.set_defaults(func=run_record)
+
+
+def _kinds(args: argparse.Namespace) -> dict[str, str | None]:
+    both = set(args.sonar_topic) & set(args.ir_topic)
+    if both:
+        raise ConfigError(f"topic(s) {', '.join(sorted(both))} given as both --sonar-topic and --ir-topic")
+    kinds: dict[str, str | None] = dict.fromkeys(args.sonar_topic, "cone")
+    kinds.update(dict.fromkeys(args.ir_topic, "line"))
+    return kinds
+
+
+def _print_summary(report: MapBagReport, vmap: VoxelMap, out: Path) -> None:
+    d = report.to_dict()
+    print(f"bag {d['bag']} ({d['storage']}), fixed frame {d['fixed_frame']}")
+    for t in d["topics"]:
+        skipped = ", ".join(f"{k} {v}" for k, v in sorted(t["skipped"].items())) or "none"
+        print(f"  {t['topic']}: {t['kind']}, frame {', '.join(t['frames']) or '-'}: {t['messages']} messages, "
+              f"{t['fused']} fused ({t['no_return']} no return), skipped: {skipped}")  # fmt: skip
+    total = sum(d["skipped"].values())
+    print(f"readings fused {d['fused']}, skipped {total}")
+    for k, v in d["skipped"].items():
+        why = SKIP_REASONS.get(k, {"invalid": "NaN (REP 117: invalid)", "too_close": "-Inf (REP 117: too close)",
+                                   "out_of_range": "outside [min_range, max_range]"}.get(k, ""))  # fmt: skip
+        print(f"  {k}: {v}  ({why})")
+    if d["tf_rejected"] or d["tf_repeated"] or d["tf_renormalized"]:
+        refused = ", ".join(f"{k} {v}" for k, v in d["tf_rejected"].items()) or "none"
+        print(f"tf: refused {refused}; repeated stamps dropped {d['tf_repeated']}; quaternions renormalised "
+              f"{d['tf_renormalized']}")  # fmt: skip
+    print(f"wrote {out} ({len(vmap)} voxels, {vmap.resolution_m} m, {vmap.method})")
+
+
+def run_map_bag(args: argparse.Namespace) -> int:
+    """Entry point of ``rescuemap map-bag``."""
+    kinds = _kinds(args)
+    vmap = VoxelMap(args.resolution, args.method)
+    quiet = args.no_progress or not sys.stderr.isatty()
+    bar: Any = None
+
+    def total(n: int) -> None:
+        nonlocal bar
+        bar = progress(n, "reading", "msg", disable=quiet)
+
+    def step(k: int) -> None:
+        if bar is not None:
+            bar.update(k)
+
+    try:
+        contents = read_bag(args.bag, topics=list(kinds) or None, progress=step, on_total=total)
+    finally:
+        if bar is not None:
+            bar.close()
+    if not contents.ranges:
+        listed = ", ".join(f"{t} ({ty})" for t, ty in sorted(contents.topics.items())) or "none"
+        raise BagError(f"{args.bag}: no sensor_msgs/Range topics (topics: {listed})")
+    n = sum(len(s) for s in contents.ranges.values())
+    with progress(n, "fusing", disable=quiet) as fbar:
+        report = map_bag(contents, vmap, kinds=kinds, fixed_frame=args.fixed_frame, reorder=args.reorder,
+                         progress=fbar.update)  # fmt: skip
+    if report.fused == 0:
+        raise BagError(f"{args.bag}: no reading could be fused (skipped: {report.skipped or 'none'}); no map written")
+    vmap.metadata.update({"source": "map-bag", "bag": report.bag, "fixed_frame": report.fixed_frame,
+                          "topics": [t.topic for t in report.topics]})  # fmt: skip
+    out = vmap.save(args.out)
+    if args.json:
+        print_json(report.to_dict() | {"out": str(out), "voxels": len(vmap)})
+    else:
+        _print_summary(report, vmap, out)
+    return 0
+
+
+def _raster(pan_deg: tuple[float, float], tilt_deg: tuple[float, float], step_deg: float) -> np.ndarray:
+    """(n, 2) pan, tilt radians: tilt rows, pan sweeping back and forth (a serpentine)."""
+    if not (step_deg > 0 and math.isfinite(step_deg)):
+        raise ConfigError(f"--step-deg must be > 0, got {step_deg}")
+    pans = np.radians(np.arange(pan_deg[0], pan_deg[1] + 1e-9, step_deg))
+    tilts = np.radians(np.arange(tilt_deg[0], tilt_deg[1] + 1e-9, step_deg))
+    rows = [np.column_stack([pans if k % 2 == 0 else pans[::-1], np.full(pans.size, t)]) for k, t in
+            enumerate(tilts)]  # fmt: skip
+    return np.concatenate(rows) if rows else np.zeros((0, 2))
+
+
+def run_record(args: argparse.Namespace) -> int:
+    """Entry point of ``rescuemap record``."""
+    from rescuemap.frames import sensor2world
+    from rescuemap.io.bags import as_recorded, recorded_spec
+    from rescuemap.readings import ReadingBatch
+    from rescuemap.sim import MujocoBackend, SimConfig
+
+    out = Path(args.out)
+    if out.exists() and not args.force:
+        raise ConfigError(f"{out} exists already (give --force to replace it)")
+    angles = _raster(tuple(args.pan_deg), tuple(args.tilt_deg), args.step_deg)
+    config = SimConfig(noise_seed=args.seed, error_scale=0.0 if args.ideal else 1.0)
+    backend = MujocoBackend(args.arena, arena_seed=args.arena_seed, config=config, start=args.position)
+    backend.ptz.check_angles(float(angles[:, 0].min()), float(angles[:, 1].min()))
+    backend.ptz.check_angles(float(angles[:, 0].max()), float(angles[:, 1].max()))
+    n = len(angles)
+    rows: dict[str, list[Any]] = {"stamp": [], "sonar": [], "ir": [], "base": [], "pan": [], "tilt": []}
+    with progress(n, "scanning", "pose", disable=args.no_progress or not sys.stderr.isatty()) as bar:
+        for pan, tilt in angles:
+            backend.set_ptz(float(pan), float(tilt))
+            backend.settle()
+            rows["sonar"].append(backend.read_sonar())
+            rows["ir"].append(backend.read_ir())
+            mpan, mtilt, _ = backend.ptz_state()
+            rows["stamp"].append(backend.time())
+            rows["base"].append(backend.pose())
+            rows["pan"].append(mpan)
+            rows["tilt"].append(mtilt)
+            bar.update(1)
+    base = np.stack(rows["base"])
+    pan_a, tilt_a = np.asarray(rows["pan"]), np.asarray(rows["tilt"])
+    batches = []
+    for spec in (backend.sonar, backend.ir):
+        poses = np.stack([sensor2world(B, p, t, spec.mount_xyz_m, backend.ptz) for B, p, t in
+                          zip(base, pan_a, tilt_a, strict=True)])  # fmt: skip
+        batches.append(ReadingBatch(spec.name, np.asarray(rows["stamp"]), np.asarray(rows[spec.name]), poses, base,
+                                    pan_a, tilt_a))  # fmt: skip
+    specs = {backend.sonar.name: backend.sonar, backend.ir.name: backend.ir}
+    write_readings_bag(out, batches, specs=specs, ptz=backend.ptz, storage=args.storage, distro=args.distro,
+                       overwrite=args.force)  # fmt: skip
+    noise = "ideal" if args.ideal else f"noise seed {args.seed}"
+    print(f"wrote {out} ({n} PTZ poses, {2 * n} Range messages, {args.storage}, {args.distro}; arena "
+          f"{args.arena} position {args.position}, {noise})")  # fmt: skip
+    if args.map_out:
+        vmap = VoxelMap(args.resolution, args.method)
+        for b in batches:
+            rec = as_recorded(b)
+            vmap.insert_readings(recorded_spec(specs[b.sensor]), rec.sensor2world, rec.distance_m)
+        vmap.metadata.update({"source": "record", "arena": args.arena, "position": args.position})
+        vmap.save(args.map_out)
+        print(f"wrote {args.map_out} ({len(vmap)} voxels, {vmap.resolution_m} m, {vmap.method})")
+    return 0
