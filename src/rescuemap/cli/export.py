@@ -1,0 +1,126 @@
+"""``rescuemap export`` (a map to PLY, PCD, OctoMap .bt or a PointCloud2 bag) and ``rescuemap import`` (a PLY or
+PCD point cloud, such as a reference scan, to a map)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from rescuemap.config import check_range
+from rescuemap.errors import ConfigError, MapFormatError
+from rescuemap.grid import indices_of, pack_keys
+from rescuemap.voxelmap import VoxelMap
+
+__all__ = ["register"]
+
+FORMATS = ("ply", "pcd", "bt", "pointcloud2-bag")
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    """Add the ``export`` and ``import`` sub-commands."""
+    p = sub.add_parser(
+        "export",
+        help="write a map as PLY, PCD, OctoMap .bt or a ROS 2 bag with a PointCloud2",
+        description="Occupied voxels are those with P(occupied) above --threshold. PLY and PCD hold the voxel "
+        "centres with their probability (the occupied ones, or all with --all); .bt holds every voxel as an "
+        "occupied or free leaf; the bag holds the occupied voxels as one sensor_msgs/PointCloud2.",
+    )
+    p.add_argument("map", help="map file (.npz)")
+    p.add_argument("--format", required=True, choices=FORMATS)
+    p.add_argument("--out", required=True, help="file (or bag folder) to write")
+    p.add_argument("--threshold", type=float, default=0.5, help="occupied above this P (default 0.5)")
+    p.add_argument("--all", action="store_true", help="PLY/PCD: every known voxel, not only the occupied")
+    p.add_argument("--ascii", action="store_true", help="PLY/PCD: text instead of binary")
+    p.add_argument("--frame-id", default=None, help="bag: frame of the cloud (default: the map's fixed frame)")
+    p.add_argument("--topic", default="/rescuemap/map", help="bag: topic (default /rescuemap/map)")
+    p.add_argument("--storage", choices=("sqlite3", "mcap"), default="sqlite3", help="bag: storage (sqlite3)")
+    p.add_argument("--force", action="store_true", help="bag: replace an existing bag")
+    p.set_defaults(func=run_export)
+
+    i = sub.add_parser(
+        "import",
+        help="turn a PLY or PCD point cloud (a reference scan) into a map",
+        description="Each point marks its voxel; a voxel takes the highest 'probability' field of its points, "
+        "or --probability when the cloud has none. The map's value is that probability (method dumb, or "
+        "logodds).",
+    )
+    i.add_argument("cloud", help="PLY or PCD file")
+    i.add_argument("--out", required=True, help="map file to write (.npz)")
+    i.add_argument("--resolution", type=float, default=0.02, help="voxel edge in metres (default 0.02)")
+    i.add_argument("--probability", type=float, default=1.0, help="P of points without a field (default 1)")
+    i.add_argument("--method", choices=("dumb", "logodds"), default="dumb", help="map method (default dumb)")
+    i.set_defaults(func=run_import)
+
+
+def run_export(args: argparse.Namespace) -> int:
+    """Entry point of ``rescuemap export``."""
+    threshold = check_range("--threshold", args.threshold, 0.0, 1.0)
+    vmap = VoxelMap.load(args.map)
+    p = vmap.probabilities()
+    occupied = p > threshold
+    out = Path(args.out)
+    if args.format in ("ply", "pcd"):
+        sel = np.ones_like(occupied) if args.all else occupied
+        centres = vmap.centers()[sel]
+        if args.format == "ply":
+            from rescuemap.io.ply import write_ply
+
+            write_ply(out, centres, p[sel], ascii=args.ascii)
+        else:
+            from rescuemap.io.pcd import write_pcd
+
+            write_pcd(out, centres, p[sel], ascii=args.ascii)
+        what = f"{int(sel.sum())} {'voxels' if args.all else 'occupied voxels'}"
+    elif args.format == "bt":
+        from rescuemap.io.octomap_bt import write_bt
+
+        write_bt(out, vmap.indices(), occupied, vmap.resolution_m)
+        what = f"{int(occupied.sum())} occupied and {int((~occupied).sum())} free voxels"
+    else:
+        from rescuemap.io.pointcloud2 import write_pointcloud2_bag
+
+        frame = args.frame_id or str(vmap.metadata.get("fixed_frame", "world"))
+        write_pointcloud2_bag(out, vmap.centers()[occupied], p[occupied], frame_id=frame, topic=args.topic,
+                              storage=args.storage, overwrite=args.force)  # fmt: skip
+        what = f"{int(occupied.sum())} occupied voxels on {args.topic} in frame {frame}"
+    print(f"wrote {out} ({args.format}: {what}, threshold {threshold})")
+    return 0
+
+
+def run_import(args: argparse.Namespace) -> int:
+    """Entry point of ``rescuemap import``."""
+    src = Path(args.cloud)
+    prob_default = check_range("--probability", args.probability, 0.0, 1.0)
+    suffix = src.suffix.lower()
+    if suffix == ".ply":
+        from rescuemap.io.ply import read_ply
+
+        points, prob = read_ply(src)
+    elif suffix == ".pcd":
+        from rescuemap.io.pcd import read_pcd
+
+        points, prob = read_pcd(src)
+    else:
+        raise ConfigError(f"{src}: cannot tell the format from the extension {src.suffix!r} (.ply or .pcd)")
+    keep = np.all(np.isfinite(points), axis=1)
+    points = points[keep]
+    if prob is None:
+        prob = np.full(points.shape[0], prob_default)
+    else:
+        prob = prob[keep]
+        if not (np.all(prob >= 0.0) and np.all(prob <= 1.0)):
+            raise MapFormatError(f"{src}: 'probability' values outside [0, 1]")
+    vmap = VoxelMap(args.resolution, args.method)
+    keys = pack_keys(indices_of(points, vmap.resolution_m))
+    # One value per voxel: the most confident point in it.
+    order = np.lexsort((-prob, keys))
+    keys, prob = keys[order], prob[order]
+    first = np.ones(keys.size, dtype=bool)
+    first[1:] = keys[1:] != keys[:-1]
+    vmap.update_voxels(keys[first], prob[first])
+    vmap.metadata.update({"source": "import", "cloud": src.name, "points": int(points.shape[0])})
+    out = vmap.save(args.out)
+    print(f"wrote {out} ({len(vmap)} voxels from {points.shape[0]} points of {src.name}, {vmap.resolution_m} m)")
+    return 0

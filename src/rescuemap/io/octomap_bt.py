@@ -1,0 +1,133 @@
+"""OctoMap's binary tree files (``.bt``), written from voxel indices: what octovis and octomap_server open.
+
+The format (OctoMap ``AbstractOccupancyOcTree::writeBinaryConst`` and ``OcTreeBaseImpl::writeBinaryNode``):
+a text header (``# Octomap OcTree binary file``, comment lines, ``id OcTree``, ``size <nodes>``,
+``res <metres>``, ``data``), then the tree depth first from the root, two bytes per inner node: 2 bits per
+child, children 0-3 in the first byte and 4-7 in the second, child i in bits 2i (low) and 2i+1 (high):
+``00`` no child (unknown), ``10`` (high bit) an occupied leaf, ``01`` (low bit) a free leaf, ``11`` an inner
+node, whose own two bytes follow after its parent's, in child order. A binary tree holds no probabilities: a
+leaf is occupied or free (OctoMap reads them back at its clamping bounds).
+
+Keys (OctoMap ``coordToKey``): 16 levels, key = voxel index + 32768 on each axis, so voxel (i, j, k) of a grid
+of resolution r covers [i r, (i + 1) r) exactly as :mod:`rescuemap.grid` does; child index at depth d is bit
+(15 - d) of x, y, z as bits 0, 1, 2. Like OctoMap's own ``writeBinary`` (max-likelihood, then ``prune``), eight
+leaf siblings of one state are merged into their parent, level by level; the root is never a leaf.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from rescuemap.atomic import write_bytes_atomic
+from rescuemap.errors import ConfigError
+
+__all__ = ["BT_HEADER", "TREE_DEPTH", "bt_bytes", "morton_codes", "write_bt"]
+
+BT_HEADER = "# Octomap OcTree binary file"
+TREE_DEPTH = 16
+KEY_OFFSET = 1 << (TREE_DEPTH - 1)
+_I64 = NDArray[np.int64]
+
+
+def morton_codes(ijk: ArrayLike) -> _I64:
+    """Path codes (n,) of voxel indices (n, 3): 3 bits per level, the root's child in the top bits.
+
+    Sorting the codes orders the leaves as a depth-first walk of the octree visits them. Raises
+    :class:`ConfigError` for an index outside OctoMap's key range [-32768, 32767].
+    """
+    a = np.asarray(ijk, dtype=np.int64).reshape(-1, 3)
+    if a.size and not (np.all(a >= -KEY_OFFSET) and np.all(a < KEY_OFFSET)):
+        raise ConfigError(f"voxel indices must lie within [-{KEY_OFFSET}, {KEY_OFFSET - 1}] for an OctoMap tree "
+                          f"(got {int(a.min())} .. {int(a.max())})")  # fmt: skip
+    key = a + KEY_OFFSET
+    code = np.zeros(a.shape[0], np.int64)
+    for bit in range(TREE_DEPTH - 1, -1, -1):
+        child = ((key[:, 0] >> bit) & 1) | (((key[:, 1] >> bit) & 1) << 1) | (((key[:, 2] >> bit) & 1) << 2)
+        code = (code << 3) | child
+    return code
+
+
+def _prune(codes: _I64, occupied: NDArray[np.bool_]) -> tuple[list[tuple[_I64, NDArray[np.bool_]]], list[_I64]]:
+    """Leaves and inner nodes per depth (0..16) after merging uniform complete sibling sets.
+
+    Returns ``leaves[d] = (codes, occupied)`` and ``inner[d] = codes`` where a code at depth d has 3 d bits.
+    """
+    leaves: list[tuple[_I64, NDArray[np.bool_]]] = [(np.zeros(0, np.int64), np.zeros(0, bool))] * (TREE_DEPTH + 1)
+    inner: list[_I64] = [np.zeros(0, np.int64)] * (TREE_DEPTH + 1)
+    lc, ls = codes, occupied
+    ic = np.zeros(0, np.int64)
+    for d in range(TREE_DEPTH, 0, -1):
+        # Nodes at depth d: leaves (lc, ls) and inner nodes ic. Their parents are at depth d - 1.
+        lp = lc >> 3
+        ip = ic >> 3
+        parents, inv = np.unique(np.concatenate([lp, ip]), return_inverse=True)
+        n_all = np.bincount(inv, minlength=parents.size)
+        n_leaf = np.bincount(inv[: lp.size], minlength=parents.size)
+        n_occ = np.bincount(inv[: lp.size], weights=ls.astype(np.float64), minlength=parents.size)
+        uniform = (n_all == 8) & (n_leaf == 8) & ((n_occ == 0) | (n_occ == 8))
+        if d == 1:
+            uniform[:] = False  # the root stays an inner node
+        merged = uniform[inv[: lp.size]]
+        leaves[d] = (lc[~merged], ls[~merged])
+        inner[d] = ic
+        lc = parents[uniform]
+        ls = n_occ[uniform] == 8
+        ic = parents[~uniform]
+    inner[0] = ic
+    return leaves, inner
+
+
+def bt_bytes(ijk: ArrayLike, occupied: ArrayLike, resolution_m: float) -> bytes:
+    """The ``.bt`` file of voxels ``ijk`` (n, 3) (indices on the grid of ``resolution_m``), each occupied or free.
+
+    Each voxel must appear once.
+    """
+    if not (0.0 < resolution_m < float("inf")):
+        raise ConfigError(f"resolution_m must be > 0, got {resolution_m!r}")
+    occ = np.asarray(occupied, dtype=bool).reshape(-1)
+    codes = morton_codes(ijk)
+    if codes.size != occ.size:
+        raise ConfigError(f"{codes.size} voxels but {occ.size} occupancy flags")
+    order = np.argsort(codes, kind="stable")
+    codes, occ = codes[order], occ[order]
+    if codes.size > 1 and not np.all(np.diff(codes) > 0):
+        raise ConfigError("a voxel appears more than once")
+    if codes.size == 0:
+        body = b""
+        size = 0
+    else:
+        leaves, inner = _prune(codes, occ)
+        # Every node below the root tells its parent what it is, in 2 bits at 2 * (child index).
+        words: dict[int, _I64] = {}
+        for d in range(TREE_DEPTH + 1):
+            words[d] = np.zeros(inner[d].size, np.int64)
+        for d in range(1, TREE_DEPTH + 1):
+            lc, ls = leaves[d]
+            for nodes, value in ((lc, np.where(ls, 2, 1)), (inner[d], np.full(inner[d].size, 3))):
+                if nodes.size == 0:
+                    continue
+                pos = np.searchsorted(inner[d - 1], nodes >> 3)
+                np.add.at(words[d - 1], pos, value.astype(np.int64) << (2 * (nodes & 7)))
+        # Depth-first order: by the code padded to full depth, a parent before its first child.
+        padded = np.concatenate([inner[d] << (3 * (TREE_DEPTH - d)) for d in range(TREE_DEPTH + 1)])
+        depth = np.concatenate([np.full(inner[d].size, d) for d in range(TREE_DEPTH + 1)])
+        w = np.concatenate([words[d] for d in range(TREE_DEPTH + 1)])
+        walk = np.lexsort((depth, padded))
+        body = w[walk].astype("<u2").tobytes()
+        size = int(sum(inner[d].size + leaves[d][0].size for d in range(TREE_DEPTH + 1)))
+    header = (
+        f"{BT_HEADER}\n# (feel free to add / change comments, but leave the first line as it is!)\n#\n"
+        f"# written by rescuemap\nid OcTree\nsize {size}\nres {resolution_m!r}\ndata\n"
+    )
+    return header.encode("ascii") + body
+
+
+def write_bt(path: str | os.PathLike[str], ijk: ArrayLike, occupied: ArrayLike, resolution_m: float) -> Path:
+    """Write :func:`bt_bytes` to ``path`` atomically; returns the path."""
+    target = Path(path)
+    write_bytes_atomic(target, bt_bytes(ijk, occupied, resolution_m))
+    return target
