@@ -22,7 +22,7 @@ def test_worst_case_figures_are_consistent() -> None:
         assert sum(c.by_category.values()) == c.instructions_per_reading
         assert sum(c.by_class.values()) == c.instructions_per_reading
         assert c.min_clock_hz == c.instructions_per_reading * c.rate_hz
-        assert c.words_per_point == 5
+        assert c.words_per_point == 4 + 1 / 16
     sonar, ir, both = by["sonar", 5.0], by["ir", 5.0], by["both", 5.0]
     assert both.instructions_per_reading == sonar.instructions_per_reading + ir.instructions_per_reading
     # the largest cone at 0.05 m: about pi (5.05 tan b)^2 5.05 / 3 / res^3 = 2,000 voxels

@@ -63,6 +63,26 @@ def test_crosscheck_many_random_readings(sensor: str, program) -> None:  # type:
     assert total_voxels > (40_000 if sensor == "sonar" else 2_000)
 
 
+def test_crosscheck_near_vertical_cones(program) -> None:  # type: ignore[no-untyped-def]
+    """Looking up or down: the cone's surface is nearly vertical on one side, the column quadratic's leading
+    coefficient nearly 0 and its far root ill-conditioned; the columns near the apex use linear bounds."""
+    rng = np.random.default_rng(77)
+    checked = 0
+    while checked < 30:
+        xyz = (rng.uniform(-2, 2), rng.uniform(-2, 2), rng.uniform(-0.2, 0.2))
+        rpy = (rng.uniform(-0.1, 0.1), rng.uniform(-0.1, 0.1), rng.uniform(-3, 3))
+        tilt = float(rng.choice([-1.0, 1.0]) * rng.uniform(1.40, math.pi / 2))
+        try:
+            r = check_reading(CONFIG, "sonar", rng.uniform(0.1, 4.6), xyz, rpy, rng.uniform(-1.5, 1.5), tilt,
+                              mapper=EmbeddedMapper(CONFIG, program=program))  # fmt: skip
+        except MachineError as err:
+            if "key range" not in str(err):
+                raise
+            continue
+        assert r.passed, r
+        checked += 1
+
+
 def test_crosscheck_end_to_end_from_the_pose(program) -> None:  # type: ignore[no-untyped-def]
     rng = np.random.default_rng(5)
     for _ in range(12):
@@ -137,8 +157,9 @@ def test_store_invariants_after_overlapping_readings(program) -> None:  # type: 
     walk = np.array(order[:-1])
     assert np.all(np.diff(keys[walk]) > 0)
     assert np.array_equal(prv[walk], np.concatenate([[0], walk[:-1]]))
-    # the index is the list in order, and points() decodes it
-    assert np.array_equal(m.array("st_idx", n), walk)
+    # the index is every 16th point of the list, and points() decodes the list
+    assert np.array_equal(m.array("st_idx", m.peek("nidx")), walk[::16])
+    assert np.array_equal(em.slots(), walk)
     ijk, p = em.points()
     assert np.array_equal(pack_keys(ijk), np.sort(pack_keys(ijk)))
     assert np.all((p > 0.0) & (p < 1.0))

@@ -26,8 +26,9 @@
 ;              k in [-256, 254]; keys sort like (i, j, k), the desktop's order
 ;   st_p[s]    its P(occupied), Q16.16
 ;   st_next[s], st_prev[s]   the two-way list in ascending key order
-;   st_idx[m]  the index: slots in key order, for the binary search (rebuilt after a reading that inserted)
-; so 5 words a point. New points go to the next free slot and are linked in place (O(1)); a search is a
+;   st_idx[m]  the index: every 16th slot in key order, for the binary search (rebuilt after a reading that
+;              inserted)
+; so 4 1/16 words a point. New points go to the next free slot and are linked in place (O(1)); a search is a
 ; short walk along the list from a cursor, or a binary search of the index then a walk.
 ;
 ; FUNCTION NAMES carry the cost category the report uses: xf_ transform, cone_ / line_ geometry and model,
@@ -37,6 +38,7 @@
 
 ; ---- parameters (the host may override any .const with assemble(defines=...)) ----
 .const CAP 65536            ; store capacity in points
+.const IDXCAP 4098          ; index capacity, CAP / 16 + 2
 .const INVRES 50q           ; 1 / resolution (1/m), Q16.16: 50 for 0.02 m
 .const RMAX 5q              ; R, max range (m)
 .const EMAX 0.05q           ; E(R), the error at max range (m); E(d) = EMAX * d / RMAX
@@ -61,10 +63,13 @@
 .const BIG 2147483647
 .const QSH 2                ; lengths / 2^QSH voxels in the column quadratic (host: 2 up to 0.01 m)
 .const TCAP 1073741824      ; cap of a line's t_delta (16384 voxels): keeps t_max + t_delta inside 32 bits
-.const ATOL 2048            ; |A2| below 2048 ulp: taken as linear, the root Cq / qq only
-;                             (qq / A2 would carry A2's rounding times 1 / |A2|)
-.const NATOL -2048
-.const GTOL -8              ; ga above -8 ulp is a double root (ga is within ~3 ulp)
+.const AUNK 16              ; |A2| <= 16 ulp: its sign is not known (A2 carries ~6 ulp of rounding)
+.const NAUNK -16
+.const ADELTA 8             ; the rounding allowed for A2 in the root qq / A2
+.const HSMALL 4q            ; columns nearer the apex than this (voxels): no quadratic (see cone_near)
+.const NEARC 0.01q          ; smallest coefficient of a linear bound in cone_near
+.const GTOL -8              ; ga above -8 ulp may be >= 0 (ga is within ~3 ulp)
+.const GERR 8               ; the rounding allowed for ga in sD
 .const WIDEN 1q             ; the run of a column is widened by 1 voxel each side; the exact test decides
 .const NPRIOR 0.02q         ; 1 - PRIOR
 
@@ -73,7 +78,7 @@
 .space st_p CAP+2
 .space st_next CAP+2
 .space st_prev CAP+2
-.space st_idx CAP
+.space st_idx IDXCAP         ; every 16th point: IDXCAP = CAP / 16 + 2
 .var st_n nidx cur st_full st_range captot
 .var KEYB PB NXB PVB IDXB
 
@@ -87,7 +92,7 @@
 .var A E tol L ALO RV LEN PFMAX
 ; ---- cone ----
 .var rho ex ey ilo ihi jlo jhi i j wx wy h hq Lq T0 K1 K2 c3 A2 c2 bh hn2 qx qy nt D sD lo hi u1 u2 hs
-.var ga gb Cq qq rlo rhi jh tlo thi y1 y2 y3 y4 n0
+.var ga gb Cq qq rlo rhi DH2 DHT jh tlo thi y1 y2 y3 y4 n0
 .var k0 k1 colkey key key1 u r xp c1 cc2 al tr ta s
 ; ---- line ----
 .var cx cy cz stx sty stz tmx tmy tmz tdx tdy tdz t0 tnext t1p
@@ -339,6 +344,10 @@ cone_build:
     mulq dz dz t1           ; A2 = dz^2 - cos^2(beta), the quadratic's leading coefficient
     mulq COSB COSB c2       ; c2 = cos^2(beta)
     sub t1 c2 A2
+    sub ONE t1 DH2          ; dh^2 = 1 - dz^2, dh tan(b): for the columns near the apex
+    max DH2 0 DH2
+    sqrtq DH2 t1
+    mulq t1 TANB DHT
     shr L QSH Lq
     mov i ilo
     wle i ihi cone_slice
@@ -402,6 +411,7 @@ cone_col_step:
 ; Every quantity is formed without cancellation: the quarter discriminant is
 ; D = cos^2 b (sin b h - |c3|)(sin b h + |c3|) with c3 = wx dy - wy dx, Cq = (T0 - cos b h)(T0 + cos b h), and
 ; the roots are qq / A2 and Cq / qq with qq = -(bh + sign(bh) sqrt(D)) (the stable quadratic formula).
+; (sqrt(D) = cos b sqrt(ga) sqrt(gb): two square roots, so that a small ga keeps its precision.)
 ; Lengths are divided by QS = 2^QSH voxels here so that their products fit Q16.16 (|x| / QS < 181).
 cone_column:
     shl j 16 t1             ; wy = j + 0.5 - sy
@@ -426,7 +436,7 @@ cone_column:
     mulq wx dy t1           ; c3 = wx dy - wy dx (voxel units), the third component of v x d
     mulq wy dx t2
     sub t1 t2 c3
-    call cone_roots
+    ifl2 h HSMALL cone_near cone_roots
     min lo 1000q lo         ; (an empty run may hold a saturated bound)
     max hi -1000q hi
     shl lo QSH lo           ; back to voxel units, widened by WIDEN voxels
@@ -470,6 +480,10 @@ cone_vstep:
     ret
 
 ; cone_roots: narrow [lo, hi] (in QS units) to the front nappe of the cone (the desktop's case analysis).
+; The discriminant's root sD is taken with ga -+ GERR, whichever widens the result. The root u2 = Cq / qq is
+; well conditioned; the other, qq / A2, carries A2's rounding (about 6 ulp) divided
+; by |A2|, so it is taken as the interval [rlo, rhi] of qq / (A2 -+ ADELTA) and every bound below is the
+; conservative one. When |A2| <= AUNK its sign is not known and the sphere's interval is kept.
 cone_roots:
     shr c3 QSH t1
     abs t1 t1
@@ -478,24 +492,88 @@ cone_roots:
     ifl ga GTOL cone_noroot
     iflr ga GTOL
     add t2 t1 gb
-    max ga 0 t3
-    mulq t3 gb t3
-    mulq c2 t3 D
-    sqrtq D sD
+    sqrtq gb gb             ; sqrt(gb), for sD = cos(b) sqrt(ga gb), taken with ga -+ GERR (ga's rounding):
+    ifl2 A2 0 cone_sd_hi cone_sd_lo
     mulq hq COSB t1
     sub nt t1 t2
     add nt t1 t3
     mulq t2 t3 Cq
     ifge2 bh 0 cone_qpos cone_qneg
     ifer qq 0               ; bh = D = 0: keep the sphere's interval
-    divq Cq qq u2           ; the well-conditioned root
     abs A2 t1
-    ifl2 t1 ATOL cone_linear cone_two
+    ifler t1 AUNK
+    divq Cq qq u2           ; the well-conditioned root
+    add A2 ADELTA t1        ; the other root, as an interval
+    divq qq t1 t2
+    sub A2 ADELTA t1
+    divq qq t1 t3
+    min t2 t3 rlo
+    max t2 t3 rhi
+    ifl2 A2 0 cone_between cone_outside
     ret
 
-cone_noroot:                ; no real root: q keeps the sign of A2 (unless A2 is too small to have one)
-    ifl A2 NATOL cone_empty
-    ifg A2 ATOL cone_nappe
+; cone_near: a column within HSMALL voxels of the apex, where the quadratic's coefficients are too small for
+; Q16.16. Linear bounds instead, all necessary conditions (so conservative): the front half-space,
+; nt + u dz >= -1 voxel; and, the distance from the axis being at least the component of v along the unit
+; vector (e_z - dz d) / dh (dh^2 = 1 - dz^2), |u dh^2 - dz nt| <= dh tan(b) (nt + u dz), two linear bounds
+; on u, used when their coefficient is at least NEARC (else they would amplify rounding).
+cone_near:
+    ifne dz 0 cone_near_half
+    mulq DHT dz t1
+    sub DH2 t1 t2           ; u (dh^2 - dh tan(b) dz) <= nt (dz + dh tan(b))
+    add dz DHT t3
+    mulq nt t3 t3
+    ifge t2 NEARC cone_near_hi
+    add DH2 t1 t2           ; u (dh^2 + dh tan(b) dz) >= nt (dz - dh tan(b))
+    sub dz DHT t3
+    mulq nt t3 t3
+    ifge t2 NEARC cone_near_lo
+    ret
+
+cone_near_half:
+    shr ONE QSH t1          ; one voxel in QS units
+    add nt t1 t1
+    neg t1 t1
+    divq t1 dz t1           ; u where nt + u dz = -1 voxel
+    ifg2 dz 0 cone_lo_t1 cone_hi_t1
+    ret
+
+cone_near_hi:
+    divq t3 t2 t3
+    min hi t3 hi
+    ret
+
+cone_near_lo:
+    divq t3 t2 t3
+    max lo t3 lo
+    ret
+
+cone_lo_t1:
+    max lo t1 lo
+    ret
+
+cone_hi_t1:
+    min hi t1 hi
+    ret
+
+cone_noroot:                ; no real root: q keeps the sign of A2 (unless that sign is not known)
+    ifl A2 NAUNK cone_empty
+    ifg A2 AUNK cone_nappe
+    ret
+
+cone_sd_hi:                 ; A2 < 0 (between the roots): the larger sD widens the interval
+    add ga GERR t3
+    sqrtq t3 t3
+    mulq t3 gb t3
+    mulq COSB t3 sD
+    ret
+
+cone_sd_lo:                 ; A2 > 0 (outside the roots): the smaller sD widens the front piece
+    sub ga GERR t3
+    max t3 0 t3
+    sqrtq t3 t3
+    mulq t3 gb t3
+    mulq COSB t3 sD
     ret
 
 cone_qpos:
@@ -507,30 +585,31 @@ cone_qneg:
     sub sD bh qq
     ret
 
-cone_linear:                ; A2 ~ 0: q(u) = 2 bh u + Cq, one root u2
-    ifg2 bh 0 cone_lo_u2 cone_hi_u2
-    ret
-
-cone_two:
-    divq qq A2 u1
-    min u1 u2 rlo
-    max u1 u2 rhi
-    ifl2 A2 0 cone_two_neg cone_two_pos
-    ret
-
-cone_two_neg:               ; A2 < 0: q >= 0 between the roots
-    add rlo rhi t1          ; the front nappe: nt + mid dz >= 0, mid = (rlo + rhi) / 2
-    shr t1 1 t1
-    mulq t1 dz t1
+cone_between:               ; A2 < 0: q >= 0 between the roots: the hull of u2 and [rlo, rhi] ...
+    min u2 rlo t1
+    max u2 rhi t2
+    max lo t1 lo
+    min hi t2 hi
+    mulq lo dz t1           ; ... unless all of it lies behind the apex (the back nappe): nt + u dz < 0 at both ends
     add nt t1 t1
+    mulq hi dz t2
+    add nt t2 t2
+    max t1 t2 t1
     ifl t1 0 cone_empty
-    iflr t1 0
-    max lo rlo lo
-    min hi rhi hi
     ret
 
-cone_two_pos:               ; A2 > 0 (the axis within beta of the vertical): q >= 0 outside the roots
-    ifg2 dz 0 cone_lo_rhi cone_hi_rlo
+cone_outside:               ; A2 > 0 (the axis within beta of the vertical): q >= 0 outside the roots
+    ifg2 dz 0 cone_out_up cone_out_down
+    ret
+
+cone_out_up:                ; front piece: above the larger root, at least max(u2, rlo)
+    max u2 rlo t1
+    max lo t1 lo
+    ret
+
+cone_out_down:              ; front piece: below the smaller root, at most min(u2, rhi)
+    min u2 rhi t1
+    min hi t1 hi
     ret
 
 cone_nappe:                 ; no root: the front nappe starts where nt + u dz = 0
@@ -545,14 +624,6 @@ cone_lo_u2:
 
 cone_hi_u2:
     min hi u2 hi
-    ret
-
-cone_lo_rhi:
-    max lo rhi lo
-    ret
-
-cone_hi_rlo:
-    min hi rlo hi
     ret
 
 cone_empty:                 ; make the run empty: lo > hi, even after widening
@@ -898,17 +969,49 @@ upd_bayes_prior:
     ret
 
 ; ===========================================================================================================
-; idx_rebuild: after a reading that inserted, the index lists every point again, in key order.
+; idx_rebuild: after a reading that inserted, the index lists every 16th point again, in key order (a search
+; ends with a walk along the list, so an index of every 16th point costs a search at most 15 more steps, and
+; the rebuild follows 16 links per entry written). The tail's next is itself, so running past it is harmless.
 idx_rebuild:
     mov ms IDXB             ; ms: where the next index entry goes
     mv NXB s                ; s = st_next[0], the first point
-    wne s 1 idx_one
+    wne s 1 idx_block
     sub ms IDXB nidx
     ret
 
-idx_one:
+idx_block:
     vm s ms
     add ms 1 ms
+    add NXB s t             ; 16 x s = st_next[s]
+    mv t s
+    add NXB s t
+    mv t s
+    add NXB s t
+    mv t s
+    add NXB s t
+    mv t s
+    add NXB s t
+    mv t s
+    add NXB s t
+    mv t s
+    add NXB s t
+    mv t s
+    add NXB s t
+    mv t s
+    add NXB s t
+    mv t s
+    add NXB s t
+    mv t s
+    add NXB s t
+    mv t s
+    add NXB s t
+    mv t s
+    add NXB s t
+    mv t s
+    add NXB s t
+    mv t s
+    add NXB s t
+    mv t s
     add NXB s t
     mv t s
     ret

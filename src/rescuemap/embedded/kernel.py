@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from importlib import resources
 from typing import Literal
 
+import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
@@ -31,8 +32,21 @@ __all__ = ["KEY_RANGE", "EmbeddedMapper", "KernelConfig", "decode_keys", "kernel
 
 #: Voxel index ranges the kernel's 31-bit keys hold: i and j in [-1024, 1023], k in [-256, 254].
 KEY_RANGE = ((-1024, 1023), (-1024, 1023), (-256, 254))
-#: Words of data memory per stored point: key, probability, next, previous, index entry.
-WORDS_PER_POINT = 5
+#: Points per index entry: the index lists every 16th point of the list.
+INDEX_STEP = 16
+#: Words of data memory per stored point: key, probability, next, previous, and 1/16 of an index entry.
+WORDS_PER_POINT = 4 + 1 / INDEX_STEP
+
+
+@nb.njit(cache=True, nogil=True)
+def _list_order(next_slot: NDArray[np.int64], n: int) -> NDArray[np.int64]:
+    """The first ``n`` slots of the list from the head (slot 0), following ``next_slot``."""
+    out = np.empty(n, np.int64)
+    s = next_slot[0]
+    for i in range(n):
+        out[i] = s
+        s = next_slot[s]
+    return out
 
 
 def kernel_source() -> str:
@@ -57,7 +71,7 @@ class KernelConfig:
 
     Attributes:
         resolution_m: voxel edge (m); its inverse is held in Q16.16 (exact for 0.02 and 0.01 m).
-        capacity: points the store can hold (5 words each).
+        capacity: points the store can hold (4 1/16 words each).
         sonar, ir: the sensors (max range, error at max range, half angle, mount): both must have the same
             max range and error (one model constant each in the kernel, as in the thesis's Table 10).
         max_occupied: cap of Region I; prior: P_-1 of a voxel never seen (thesis: max_occupied).
@@ -109,6 +123,7 @@ class KernelConfig:
         beta = self.sonar.half_angle_rad
         return {
             "CAP": self.capacity,
+            "IDXCAP": self.capacity // INDEX_STEP + 2,
             "INVRES": _q(1.0 / self.resolution_m),
             "RMAX": _q(self.sonar.max_range_m),
             "EMAX": _q(self.sonar.max_error_m),
@@ -182,11 +197,14 @@ class EmbeddedMapper:
         """Points in the store."""
         return self.machine.peek("st_n") - 2
 
+    def slots(self) -> NDArray[np.int64]:
+        """Store slots (n,) of the points in list order (ascending keys)."""
+        return _list_order(self.machine.array("st_next"), self.size)
+
     def points(self) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
         """Voxel indices (n, 3) int64 and P(occupied) (n,) float64 of the stored points, in key order."""
         m = self.machine
-        n = m.peek("nidx")
-        slots = m.array("st_idx", n)
+        slots = self.slots()
         keys = m.array("st_key")[slots]
         p = from_fixed(m.array("st_p")[slots])
         return decode_keys(keys), p
@@ -204,6 +222,7 @@ class EmbeddedMapper:
         return self.program.data_words
 
     def words_in_use(self) -> int:
-        """Data words in use: everything but the store's free slots."""
+        """Data words in use: everything but the store's free slots and free index entries."""
         free = self.config.capacity - self.size
-        return self.program.data_words - WORDS_PER_POINT * free
+        free_index = self.program.sizes["st_idx"] - self.machine.peek("nidx")
+        return self.program.data_words - 4 * free - free_index

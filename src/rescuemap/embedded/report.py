@@ -135,7 +135,7 @@ class WorstCase:
         points: voxels the reading stored.
         data_words: data memory in use after the reading: peripherals, variables, constants, the store's
             sentinels and ``words_per_point`` for each point (the store's unused capacity excluded).
-        words_per_point: data words per stored point (key, P, next, previous, index entry).
+        words_per_point: data words per stored point (key, P, next, previous, 1/16 of an index entry).
         min_clock_hz: instructions_per_reading x rate_hz.
         case: which orientation and store state gave the worst case.
         parts: part name -> the fraction of that part's time the readings would take (<= 1 keeps up).
@@ -149,7 +149,7 @@ class WorstCase:
     by_class: dict[str, int]
     points: int
     data_words: int
-    words_per_point: int
+    words_per_point: float
     min_clock_hz: float
     case: str
     parts: dict[str, float]
@@ -255,7 +255,7 @@ def worst_case(
         worst["both"] = _Run(
             _merge(s.stats, i.stats),
             s.points + i.points,
-            s.data_words + WORDS_PER_POINT * i.points,
+            s.data_words + round(WORDS_PER_POINT * i.points),
             f"sonar {s.case} + ir {i.case}",
         )
     out: list[WorstCase] = []
