@@ -62,6 +62,8 @@ FORMAT_NAME = "rescuemap-map"
 FORMAT_VERSION = 1
 EMPTY = -1
 MIN_HASH_CAPACITY = 1 << 16
+#: Lines fused as one sorted group (readings stay in order for every voxel: see _sort_group).
+LINE_GROUP = 1024
 #: The column index may hold at most one entry (8 bytes) per this many voxels (at most 2 bytes per voxel).
 COLUMN_INDEX_RATIO = 4
 # Fibonacci hashing: the golden-ratio multiplier as a wrapping int64 (0x9E3779B97F4A7C15 - 2**64).
@@ -212,35 +214,50 @@ def _apply(
     hi: float,
     use_bounds: bool,
     ib: NDArray[np.int64],
-) -> tuple[int, int]:
-    """Fuse ``q_p[:n]`` into voxels ``q_keys[:n]`` (each once); returns (updates, new voxels)."""
-    mask = h_keys.size - 1
-    shift = h_state[1]
+    pend_k: NDArray[np.int64],
+    pend_p: NDArray[np.float64],
+) -> tuple[int, int, int]:
+    """Fuse ``q_p[:n]`` into voxels ``q_keys[:n]`` (a voxel may repeat: updates apply in list order).
+
+    Voxels found in the sorted run are updated in place; the others go to the hash. When the hash has no room
+    for all of them (load 1/2), none goes in: they are left in ``pend_*`` (in order) and their count returned,
+    for the caller to merge the hash into the run and apply them then. This is exact: a voxel's updates are
+    either all applied now or all later, in order. Returns (updates, new voxels, pending).
+    """
     hint = 0
     updates = 0
-    new = 0
+    n_pend = 0
     for m in range(n):
         q = q_keys[m]
         if use_bounds and not _in_bounds(q, ib):
             continue
-        p = q_p[m]
         updates += 1
         pos = _find(run_keys, columns, grid, q, hint)
         if pos >= 0:
-            run_vals[pos] = fuse(method, run_vals[pos], True, p, a, lo, hi)
+            run_vals[pos] = fuse(method, run_vals[pos], True, q_p[m], a, lo, hi)
             hint = pos
-            continue
+        else:
+            pend_k[n_pend] = q
+            pend_p[n_pend] = q_p[m]
+            n_pend += 1
+    if h_state[0] + n_pend > h_keys.size // 2:
+        return updates, 0, n_pend
+    mask = h_keys.size - 1
+    shift = h_state[1]
+    new = 0
+    for m in range(n_pend):
+        q = pend_k[m]
         s = _hash_slot(q, shift, mask)
         while h_keys[s] != EMPTY and h_keys[s] != q:
             s = (s + 1) & mask
         if h_keys[s] == q:
-            h_vals[s] = fuse(method, h_vals[s], True, p, a, lo, hi)
+            h_vals[s] = fuse(method, h_vals[s], True, pend_p[m], a, lo, hi)
         else:
             h_keys[s] = q
-            h_vals[s] = fuse(method, 0.0, False, p, a, lo, hi)
+            h_vals[s] = fuse(method, 0.0, False, pend_p[m], a, lo, hi)
             h_state[0] += 1
             new += 1
-    return updates, new
+    return updates, new, 0
 
 
 @nb.njit(cache=True)
@@ -272,60 +289,124 @@ def _insert_batch(
     use_bounds: bool,
     ib: NDArray[np.int64],
     scratch_size: int,
+    pend_k: NDArray[np.int64],
+    pend_p: NDArray[np.float64],
 ) -> tuple[int, int, int, int, int]:
-    """Insert readings ``start..`` in order until done or the hash would pass half full.
+    """Insert readings ``start..`` in order until done, a group needs more scratch, or the hash is full.
 
-    Returns (next reading index, voxel updates, new voxels, scratch size needed or 0, hash room needed or 0).
+    Returns (next reading index, voxel updates, new voxels, scratch size needed or 0, pending voxels): with
+    pending voxels the group before the returned index was applied except those, left in ``pend_*`` (see
+    :func:`_apply`), which the caller applies after merging the hash.
     """
     keys = np.empty(scratch_size, np.int64)
     p = np.empty(scratch_size, np.float64)
     region = np.empty(scratch_size, np.int8)
+    tk = np.empty(0 if kind_cone else scratch_size, np.int64)
+    tp = np.empty(0 if kind_cone else scratch_size, np.float64)
     updates = 0
     new = 0
-    limit = h_keys.size // 2
-    for i in range(start, readings.size):
-        if kind_cone:
-            n = cone_kernel(
-                origins[i],
-                dirs[i],
-                beta,
-                readings[i],
-                tols[i],
-                max_range,
-                max_occ,
-                binary,
-                bounded,
-                res,
-                keys,
-                p,
-                region,
-            )
-        else:
-            n = line_kernel(
-                origins[i],
-                dirs[i],
-                readings[i],
-                tols[i],
-                max_range,
-                max_occ,
-                mode,
-                binary,
-                bounded,
-                res,
-                keys,
-                p,
-                region,
-            )
-        if n < 0:
-            return i, updates, new, -n, 0
-        if h_state[0] + n > limit:
-            return i, updates, new, 0, n
-        u, w = _apply(
-            run_keys, run_vals, columns, grid, h_keys, h_vals, h_state, keys, p, n, method, a, lo, hi, use_bounds, ib
-        )
+    group_max = 1 if kind_cone else LINE_GROUP
+    i = start
+    while i < readings.size:
+        # A group of readings: one cone, or up to LINE_GROUP lines whose voxels are sorted together.
+        g = 0
+        off = 0
+        while g < group_max and i + g < readings.size:
+            r = i + g
+            if kind_cone:
+                n = cone_kernel(
+                    origins[r], dirs[r], beta, readings[r], tols[r], max_range, max_occ, binary, bounded, res,
+                    keys[off:], p[off:], region[off:],
+                )  # fmt: skip
+            else:
+                n = line_kernel(
+                    origins[r], dirs[r], readings[r], tols[r], max_range, max_occ, mode, binary, bounded, res,
+                    keys[off:], p[off:], region[off:],
+                )  # fmt: skip
+            if n < 0:
+                if g == 0:
+                    return i, updates, new, off - n, 0
+                break
+            off += n
+            g += 1
+        qk, qp = keys, p
+        if g > 1 and _sort_group(keys, p, off, tk, tp):
+            qk, qp = tk, tp
+        u, w, pending = _apply(
+            run_keys, run_vals, columns, grid, h_keys, h_vals, h_state, qk, qp, off, method, a, lo, hi, use_bounds,
+            ib, pend_k, pend_p,
+        )  # fmt: skip
         updates += u
         new += w
+        i += g
+        if pending:
+            return i, updates, new, 0, pending
     return readings.size, updates, new, 0, 0
+
+
+@nb.njit(cache=True)
+def _sort_group(
+    keys: NDArray[np.int64], p: NDArray[np.float64], n: int, out_k: NDArray[np.int64], out_p: NDArray[np.float64]
+) -> bool:
+    """Stable sort of ``keys[:n]`` (with ``p``) into ``out_*``; False (nothing written) if the span is too wide.
+
+    A group's voxels lie within a few metres, so their (i, j, k) offsets from the group's minimum fit in a
+    compact code, sorted by a least-significant-digit radix sort (11-bit digits). Stability keeps the readings'
+    order for a voxel that several of them touch, so the fused values equal sequential insertion.
+    """
+    if n == 0:
+        return False
+    lo = np.full(3, 1 << 30, np.int64)
+    hi = np.full(3, -(1 << 30), np.int64)
+    for m in range(n):
+        q = keys[m]
+        for a, shift in ((0, 2 * BITS), (1, BITS), (2, 0)):
+            v = (q >> shift) & MASK
+            if v < lo[a]:
+                lo[a] = v
+            if v > hi[a]:
+                hi[a] = v
+    bits = np.empty(3, np.int64)
+    for a in range(3):
+        span = hi[a] - lo[a] + 1
+        b = 0
+        while (1 << b) < span:
+            b += 1
+        bits[a] = b
+    total = bits[0] + bits[1] + bits[2]
+    if total > 44:
+        return False
+    code = np.empty(n, np.int64)
+    for m in range(n):
+        q = keys[m]
+        ci = ((q >> (2 * BITS)) & MASK) - lo[0]
+        cj = ((q >> BITS) & MASK) - lo[1]
+        ck = (q & MASK) - lo[2]
+        code[m] = (ci << (bits[1] + bits[2])) | (cj << bits[2]) | ck
+    idx = np.arange(n)
+    tmp_idx = np.empty(n, np.int64)
+    tmp_code = np.empty(n, np.int64)
+    count = np.empty(2049, np.int64)
+    shift = 0
+    while shift < total:
+        count[:] = 0
+        for m in range(n):
+            count[((code[m] >> shift) & 2047) + 1] += 1
+        for d in range(2048):
+            count[d + 1] += count[d]
+        for m in range(n):
+            d = (code[m] >> shift) & 2047
+            pos = count[d]
+            count[d] = pos + 1
+            tmp_code[pos] = code[m]
+            tmp_idx[pos] = idx[m]
+        code, tmp_code = tmp_code, code
+        idx, tmp_idx = tmp_idx, idx
+        shift += 11
+    for m in range(n):
+        out_k[m] = keys[idx[m]]
+        out_p[m] = p[idx[m]]
+    return True
 
 
 @nb.njit(cache=True)
@@ -541,21 +622,37 @@ class VoxelMap:
         use_bounds = self.bounds_m is not None
         scratch = 1 << (16 if spec.kind == "cone" else 18)
         i = 0
+        pend_k = np.empty(scratch, np.int64)
+        pend_p = np.empty(scratch, np.float64)
         while i < readings.size:
-            i, updates, new, need_scratch, need_room = _insert_batch(
+            i, updates, new, need_scratch, pending = _insert_batch(
                 spec.kind == "cone", origins, dirs, readings, tols, i, spec.half_angle_rad, spec.max_range_m,
                 self.max_occupied, angular_mode(spec), binary, self.bounded_model, res, self._keys, self._vals,
-                self._columns, self._grid,
-                self._hkeys,
-                self._hvals, self._hstate, self.fusion.code, a, lo, hi, use_bounds, self._ib, scratch,
+                self._columns, self._grid, self._hkeys, self._hvals, self._hstate, self.fusion.code, a, lo, hi,
+                use_bounds, self._ib, scratch, pend_k, pend_p,
             )  # fmt: skip
             stats.voxel_updates += updates
             stats.new_voxels += new
-            if need_room:
-                self._compact(need_room)
-            scratch = max(scratch, need_scratch)
+            if pending:
+                stats.new_voxels += self._apply_pending(pend_k, pend_p, pending)
+            if need_scratch > scratch:
+                scratch = need_scratch
+                pend_k = np.empty(scratch, np.int64)
+                pend_p = np.empty(scratch, np.float64)
         self.stats.add(stats)
         return stats
+
+    def _apply_pending(self, pend_k: NDArray[np.int64], pend_p: NDArray[np.float64], n: int) -> int:
+        """Merge the hash into the run, then apply the ``n`` pending updates; returns the new voxels."""
+        self._compact(n)
+        a, lo, hi = self.fusion.params
+        _, new, left = _apply(
+            self._keys, self._vals, self._columns, self._grid, self._hkeys, self._hvals, self._hstate, pend_k, pend_p,
+            n, self.fusion.code, a, lo, hi, False, self._ib, np.empty(n, np.int64), np.empty(n, np.float64),
+        )  # fmt: skip
+        if left:  # pragma: no cover - _compact(n) leaves room for n
+            raise AssertionError("the map store lost updates")
+        return int(new)
 
     def update_voxels(self, keys: ArrayLike, p_occupied: ArrayLike) -> InsertStats:
         """Fuse P(occupied) ``p_occupied`` (n,) into voxels ``keys`` (n,) int64, each key at most once."""
@@ -567,14 +664,15 @@ class VoxelMap:
             raise ConfigError("probabilities must lie in [0, 1]")
         if np.unique(k).size != k.size:
             raise ConfigError("a voxel may be updated at most once per call")
-        if self._hstate[0] + k.size > self._hkeys.size // 2:
-            self._compact(k.size)
         a, lo, hi = self.fusion.params
-        updates, new = _apply(
+        pend_k = np.empty(k.size, np.int64)
+        pend_p = np.empty(k.size, np.float64)
+        updates, new, pending = _apply(
             self._keys, self._vals, self._columns, self._grid, self._hkeys, self._hvals, self._hstate, k, p, k.size,
-            self.fusion.code,
-            a, lo, hi, self.bounds_m is not None, self._ib,
+            self.fusion.code, a, lo, hi, self.bounds_m is not None, self._ib, pend_k, pend_p,
         )  # fmt: skip
+        if pending:
+            new += self._apply_pending(pend_k, pend_p, pending)
         stats = InsertStats(voxel_updates=updates, new_voxels=new)
         self.stats.add(stats)
         return stats
