@@ -426,7 +426,7 @@ def _pick_fixed_frame(tf: TfBuffer, frames: list[str], fixed_frame: str | None) 
     if not tf.frames:
         raise BagError("the bag has no transforms on /tf or /tf_static: the sensor poses are unknown "
                        f"(sensor frames: {', '.join(frames)})")  # fmt: skip
-    roots = {tf.root_of(f) for f in frames}
+    roots = {tf.root_of(f, " (the sensor frame)") for f in frames}
     if len(roots) > 1:
         raise BagError(f"the sensor frames lie in different tf trees (roots {', '.join(sorted(roots))}); "
                        "choose one with --fixed-frame")  # fmt: skip
@@ -547,7 +547,13 @@ def map_bag(
         if progress is not None:
             progress(n - rep.offered)
     return MapBagReport(
-        contents.path.name, contents.storage, target, reports, dict(tf.rejected), tf.repeated, tf.renormalized
+        contents.path.name,
+        contents.storage,
+        target,
+        reports,
+        {k: v for k, v in tf.rejected.items() if v},
+        tf.repeated,
+        tf.renormalized,
     )
 
 
@@ -692,7 +698,7 @@ def _check_chain(batch: ReadingBatch, spec: SensorSpec, ptz: PtzGeometry, tol_m:
     chain = batch.base2world @ _joint_transforms(batch.pan_rad, batch.tilt_rad, ptz, spec)
     err = np.max(np.abs(chain - batch.sensor2world), axis=(1, 2))
     if not np.all(err <= tol_m):
-        i = int(np.argmax(err))
+        i = int(np.argmax(~(err <= tol_m)))
         raise ConfigError(
             f"{batch.sensor} reading {i}: sensor2world differs from base2world x PTZ(pan, tilt) x mount by "
             f"{err[i]:.3g} (> {tol_m}); the bag's tf would not reproduce the readings' poses"

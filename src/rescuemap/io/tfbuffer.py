@@ -264,10 +264,11 @@ class TfBuffer:
             seen.add(frame)
         return path
 
-    def root_of(self, frame: str) -> str:
-        """The root of the tree that holds ``frame`` (raises if ``frame`` is not in the tf tree)."""
+    def root_of(self, frame: str, what: str = "") -> str:
+        """The root of the tree that holds ``frame`` (raises if ``frame`` is not in the tf tree; ``what`` says
+        what the frame is in that message)."""
         frame = normalize_frame(frame)
-        self._require(frame, "")
+        self._require(frame, what)
         path = self._path_to_root(frame)
         return path[-1].parent if path else frame
 

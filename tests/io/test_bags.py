@@ -1,0 +1,330 @@
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from bag_scenes import T0_S, range_msg, scan_batches, tf_msg
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from rescuemap.errors import BagError, ConfigError
+from rescuemap.frames import invert_transform
+from rescuemap.io.bags import (
+    INFRARED,
+    ULTRASOUND,
+    _decode_ranges,
+    _typestore,
+    as_recorded,
+    map_bag,
+    open_bag,
+    read_bag,
+    recorded_spec,
+    write_readings_bag,
+)
+from rescuemap.readings import ReadingBatch
+from rescuemap.sensors import IR, SONAR
+from rescuemap.voxelmap import VoxelMap
+
+RES = 0.05
+T0 = int(T0_S * 1e9)
+SPECS = {"sonar": SONAR, "ir": IR}
+
+
+def reference_map(batches: list[ReadingBatch], method: str) -> VoxelMap:
+    """The readings as the bag carries them, fused straight into a map (sonar first, then IR)."""
+    m = VoxelMap(RES, method)
+    for b in sorted(batches, key=lambda b: b.sensor != "sonar"):
+        r = as_recorded(b)
+        m.insert_readings(recorded_spec(SPECS[b.sensor]), r.sensor2world, r.distance_m)
+    return m
+
+
+def bag_path(tmp_path: Path, storage: str, name: str = "scan") -> Path:
+    return tmp_path / (f"{name}.bag" if storage == "ros1" else name)
+
+
+@pytest.fixture(scope="module")
+def batches() -> list[ReadingBatch]:
+    return scan_batches(np.pi / 12)
+
+
+@pytest.mark.parametrize("storage", ["sqlite3", "mcap", "ros1"])
+@pytest.mark.parametrize("method", ["bayes", "dumb", "logodds"])
+def test_replayed_bag_gives_the_same_map_as_the_readings(
+    tmp_path: Path, batches: list[ReadingBatch], storage: str, method: str
+) -> None:
+    path = write_readings_bag(bag_path(tmp_path, storage), batches, storage=storage)  # type: ignore[arg-type]
+    contents = read_bag(path)
+    assert contents.storage == storage
+    assert contents.range_topics == ["/ir", "/sonar"]
+    m = VoxelMap(RES, method)
+    report = map_bag(contents, m)
+    assert report.fixed_frame == "world"
+    assert report.fused == 2 * len(batches[0]) and report.skipped == {}
+    ref = reference_map(batches, method)
+    assert len(ref) > 1000
+    assert m == ref
+
+
+def test_jazzy_messages_with_variance_map_the_same(tmp_path: Path, batches: list[ReadingBatch]) -> None:
+    maps = []
+    for distro in ("humble", "jazzy"):
+        path = write_readings_bag(tmp_path / distro, batches, distro=distro)
+        m = VoxelMap(RES, "bayes")
+        map_bag(read_bag(path), m)
+        maps.append(m)
+    assert maps[0] == maps[1]
+
+
+def test_fixed_frame_can_be_the_robot_base(tmp_path: Path, batches: list[ReadingBatch]) -> None:
+    path = write_readings_bag(tmp_path / "b", batches)
+    contents = read_bag(path)
+    report = map_bag(contents, VoxelMap(RES, "bayes"), fixed_frame="base_link")
+    assert report.fixed_frame == "base_link" and report.fused == 2 * len(batches[0])
+    # The poses map-bag fuses in base_link are the readings' poses seen from the base (which does not move).
+    # (The maps are not compared bit for bit: in base_link the beams at pan 0 run exactly along voxel faces.)
+    for b in batches:
+        T, ok = contents.tf.lookup("base_link", b.sensor, np.round(b.stamp_s * 1e9).astype(np.int64))
+        assert ok.all()
+        np.testing.assert_allclose(T, invert_transform(b.base2world[0]) @ b.sensor2world, atol=1e-12)
+
+
+def test_topic_selection_and_a_forced_sensor_model(tmp_path: Path, batches: list[ReadingBatch]) -> None:
+    path = write_readings_bag(tmp_path / "b", batches)
+    contents = read_bag(path, topics=["/ir"])
+    assert contents.range_topics == ["/ir"]
+    m = VoxelMap(RES, "bayes")
+    report = map_bag(contents, m)
+    assert m == reference_map([batches[1]], "bayes")
+    # Forced to a cone, the IR's field_of_view of 0 cannot make one: every reading is skipped, and said why.
+    report = map_bag(contents, VoxelMap(RES, "bayes"), kinds={"/ir": "cone"})
+    assert report.skipped == {"bad_field_of_view": len(batches[1])}
+    assert report.topics[0].kind == "sonar cone (as asked)"
+
+
+def test_an_absent_topic_lists_the_range_topics(tmp_path: Path, batches: list[ReadingBatch]) -> None:
+    path = write_readings_bag(tmp_path / "b", batches)
+    with pytest.raises(BagError, match=r"topic\(s\) /nope not in the bag as sensor_msgs/Range; Range topics present: "
+                       r"/ir, /sonar"):  # fmt: skip
+        read_bag(path, topics=["/nope"])
+
+
+def write_bag(path: Path, ranges: list[tuple], tfs: list[tuple], static: list[tuple] = (), storage: str = "sqlite3"):
+    """A bag of Range rows (stamp_ns, frame, rad, fov, min, max, range) on /sonar, tf rows on /tf and /tf_static."""
+    with open_bag(path, storage=storage) as bw:  # type: ignore[arg-type]
+        if static:
+            bw.write("/tf_static", "tf2_msgs/msg/TFMessage", tf_msg(bw, list(static)), T0, latched=True)
+        for row in tfs:
+            bw.write("/tf", "tf2_msgs/msg/TFMessage", tf_msg(bw, [row]), row[0])
+        for k, row in enumerate(ranges):  # logged in the order given, whatever the header stamps say
+            bw.write("/sonar", "sensor_msgs/msg/Range", range_msg(bw, *row), T0 + 5 * 10**9 + k)
+    return path
+
+
+ID = (0.0, 0.0, 0.0, 1.0)
+BASE_TF = [(T0, "world", "base_link", (1, 1, 0), ID), (T0 + 10**9, "world", "base_link", (2, 1, 0), ID)]
+MOUNT = [(T0, "base_link", "sonar", (0.1, 0, 0.2), ID)]
+
+
+def sonar_row(stamp: int, value: float = 1.0, **kw: float) -> tuple:
+    f = {"rad": ULTRASOUND, "fov": 0.0873, "rmin": 0.0, "rmax": 5.0} | kw
+    return (stamp, "sonar", int(f["rad"]), f["fov"], f["rmin"], f["rmax"], value)
+
+
+def test_missing_transforms_name_the_frames_and_list_those_present(tmp_path: Path) -> None:
+    path = write_bag(tmp_path / "b", [sonar_row(T0)], BASE_TF)
+    with pytest.raises(BagError, match=r"frame 'sonar' \(the sensor frame\) is not in the tf tree \(frames present in "
+                       r"/tf and /tf_static: base_link, world\)"):  # fmt: skip
+        map_bag(read_bag(path), VoxelMap(RES))
+    path = write_bag(tmp_path / "c", [sonar_row(T0)], [])
+    with pytest.raises(BagError, match="no transforms on /tf or /tf_static: the sensor poses are unknown"):
+        map_bag(read_bag(path), VoxelMap(RES))
+    path = write_bag(tmp_path / "d", [sonar_row(T0)], BASE_TF, MOUNT)
+    with pytest.raises(BagError, match=r"frame 'map' \(the fixed frame\) is not in the tf tree"):
+        map_bag(read_bag(path), VoxelMap(RES), fixed_frame="map")
+
+
+def test_readings_outside_the_tf_data_are_skipped_not_extrapolated(tmp_path: Path) -> None:
+    rows = [sonar_row(T0 - 1), sonar_row(T0), sonar_row(T0 + 5 * 10**8), sonar_row(T0 + 10**9 + 1)]
+    path = write_bag(tmp_path / "b", rows, BASE_TF, MOUNT)
+    m = VoxelMap(RES)
+    report = map_bag(read_bag(path), m)
+    assert report.fused == 2
+    assert report.skipped == {"no_transform_at_stamp": 2}
+
+
+def test_readings_out_of_order_are_skipped_or_sorted(tmp_path: Path) -> None:
+    t = [T0, T0 + 3 * 10**8, T0 + 2 * 10**8, T0 + 4 * 10**8]
+    rows = [sonar_row(s, 1.0 + k / 10) for k, s in enumerate(t)]
+    path = write_bag(tmp_path / "b", rows, BASE_TF, MOUNT)
+    contents = read_bag(path)
+    report = map_bag(contents, VoxelMap(RES, "dumb"))
+    assert report.skipped == {"out_of_order": 1} and report.fused == 3
+    sorted_map = VoxelMap(RES, "dumb")
+    report = map_bag(contents, sorted_map, reorder=True)
+    assert report.skipped == {} and report.fused == 4
+    in_order = write_bag(tmp_path / "c", [rows[i] for i in (0, 2, 1, 3)], BASE_TF, MOUNT)
+    expected = VoxelMap(RES, "dumb")
+    map_bag(read_bag(in_order), expected)
+    assert sorted_map == expected
+
+
+def test_rep117_values_are_classified_and_counted(tmp_path: Path) -> None:
+    values = [np.nan, np.inf, -np.inf, -1.0, 7.0, 2.0]
+    rows = [sonar_row(T0 + k, v) for k, v in enumerate(values)]
+    path = write_bag(tmp_path / "b", rows, BASE_TF, MOUNT)
+    report = map_bag(read_bag(path), VoxelMap(RES))
+    assert report.fused == 2  # +Inf (free space only) and 2.0
+    assert report.topics[0].to_dict()["no_return"] == 1
+    assert report.skipped == {"invalid": 1, "too_close": 1, "out_of_range": 2}
+
+
+def test_bad_message_fields_are_skipped_with_their_reason(tmp_path: Path) -> None:
+    rows = [
+        sonar_row(T0, fov=np.nan),
+        sonar_row(T0 + 1, rmax=np.inf),
+        sonar_row(T0 + 2, rad=7),
+        sonar_row(T0 + 3, rmin=3.0, rmax=2.0),
+        sonar_row(T0 + 4, fov=3.0),
+        sonar_row(T0 + 5),
+        sonar_row(T0 + 6, rad=INFRARED, fov=0.0),
+    ]
+    path = write_bag(tmp_path / "b", rows, BASE_TF, MOUNT)
+    report = map_bag(read_bag(path), VoxelMap(RES))
+    assert report.fused == 2
+    assert report.skipped == {"nonfinite_field": 2, "unknown_radiation_type": 1, "bad_range_limits": 1,
+                              "bad_field_of_view": 1}  # fmt: skip
+
+
+def test_quaternions_renormalised_within_tf2_tolerance_and_refused_beyond(tmp_path: Path) -> None:
+    near = (0.0, 0.0, 0.0, math.sqrt(1.009))  # |q|^2 - 1 = 0.009 < 0.01
+    far = (0.0, 0.0, 0.0, math.sqrt(1.011))
+    tfs = [(T0, "world", "base_link", (1, 1, 0), near), (T0 + 10**9, "world", "base_link", (2, 1, 0), far)]
+    path = write_bag(tmp_path / "b", [sonar_row(T0), sonar_row(T0 + 5 * 10**8)], tfs, MOUNT)
+    report = map_bag(read_bag(path), VoxelMap(RES))
+    # The far sample is refused; the one left holds only at its own stamp.
+    assert report.tf_rejected == {"denormalized_quaternion": 1}
+    assert report.tf_renormalized == 1
+    assert report.fused == 1 and report.skipped == {"no_transform_at_stamp": 1}
+    only_bad = [(T0, "world", "base_link", (1, 1, 0), far)]
+    path = write_bag(tmp_path / "c", [sonar_row(T0)], only_bad, MOUNT)
+    with pytest.raises(BagError, match=r"frame 'world' \(the fixed frame\) is not in the tf tree"):
+        map_bag(read_bag(path), VoxelMap(RES), fixed_frame="world")
+
+
+def test_nan_transforms_are_refused(tmp_path: Path) -> None:
+    tfs = [*BASE_TF, (T0 + 2 * 10**9, "world", "base_link", (np.nan, 1, 0), ID)]
+    path = write_bag(tmp_path / "b", [sonar_row(T0)], tfs, MOUNT)
+    report = map_bag(read_bag(path), VoxelMap(RES))
+    assert report.tf_rejected == {"nan": 1} and report.fused == 1
+
+
+def test_an_undecodable_message_is_counted_and_the_rest_kept(tmp_path: Path) -> None:
+    path = tmp_path / "b"
+    with open_bag(path) as bw:
+        bw.write("/tf_static", "tf2_msgs/msg/TFMessage", tf_msg(bw, [*MOUNT, BASE_TF[0]]), T0, latched=True)
+        good = bw.typestore.serialize_cdr(range_msg(bw, *sonar_row(T0)), "sensor_msgs/msg/Range")
+        conn = bw.connection("/sonar", "sensor_msgs/msg/Range")
+        bw.writer.write(conn, T0, good)
+        bw.writer.write(conn, T0 + 1, good[:15])  # cut inside the frame_id
+        bw.writer.write(conn, T0 + 2, good)
+    report = map_bag(read_bag(path), VoxelMap(RES), fixed_frame="world")
+    assert report.skipped == {"corrupt_message": 1}
+    assert report.fused == 2
+
+
+@pytest.mark.parametrize("storage", ["sqlite3", "mcap", "ros1"])
+def test_truncated_bags_raise_bag_errors(tmp_path: Path, batches: list[ReadingBatch], storage: str) -> None:
+    path = write_readings_bag(bag_path(tmp_path, storage), batches, storage=storage)  # type: ignore[arg-type]
+    data_file = path if storage == "ros1" else next(p for p in path.iterdir() if p.suffix in (".db3", ".mcap"))
+    raw = data_file.read_bytes()
+    data_file.write_bytes(raw[: len(raw) // 2])
+    with pytest.raises(BagError, match=r"cannot read the bag \("):
+        map_bag(read_bag(path), VoxelMap(RES))
+
+
+def test_corrupt_bags_raise_bag_errors(tmp_path: Path, batches: list[ReadingBatch]) -> None:
+    path = write_readings_bag(tmp_path / "b", batches)
+    db = next(path.glob("*.db3"))
+    db.write_bytes(b"this is not a database" * 100)
+    with pytest.raises(BagError, match=r"b: cannot read the bag \("):
+        read_bag(path)
+    path = write_readings_bag(tmp_path / "c", batches)
+    (path / "metadata.yaml").unlink()
+    with pytest.raises(BagError, match=r"c: cannot read the bag \("):
+        read_bag(path)
+    with pytest.raises(BagError, match="no such bag"):
+        read_bag(tmp_path / "missing")
+
+
+def test_writing_refuses_an_existing_bag_and_leaves_nothing_on_failure(tmp_path: Path, batches: list[ReadingBatch]):
+    path = write_readings_bag(tmp_path / "b", batches)
+    with pytest.raises(ConfigError, match="exists already"):
+        write_readings_bag(path, batches)
+    bad = ReadingBatch("sonar", batches[0].stamp_s, batches[0].distance_m, batches[0].sensor2world,
+                       batches[0].base2world, batches[0].pan_rad + 0.01, batches[0].tilt_rad)  # fmt: skip
+    with pytest.raises(ConfigError, match=r"sonar reading 0: sensor2world differs from base2world x PTZ"):
+        write_readings_bag(tmp_path / "c", [bad])
+    with pytest.raises(ConfigError, match="disagree about the robot's pose"):
+        write_readings_bag(tmp_path / "d", [batches[0], _shifted_ir(batches)])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["b"]
+    with pytest.raises(ConfigError, match="bag storage must be sqlite3, mcap or ros1"):
+        write_readings_bag(tmp_path / "e", batches, storage="zip")  # type: ignore[arg-type]
+
+
+def _shifted_ir(batches: list[ReadingBatch]) -> ReadingBatch:
+    """IR readings at the sonar's stamps but with the robot 1 cm further along x."""
+    ir = batches[1]
+    base = ir.base2world.copy()
+    base[:, 0, 3] += 0.01
+    poses = ir.sensor2world.copy()
+    poses[:, 0, 3] += 0.01
+    return ReadingBatch("ir", ir.stamp_s, ir.distance_m, poses, base, ir.pan_rad, ir.tilt_rad)
+
+
+RANGE = "sensor_msgs/msg/Range"
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    st.sampled_from(["humble", "jazzy", "ros1"]),
+    st.lists(
+        st.tuples(
+            st.integers(0, 2**31 - 1),
+            st.integers(0, 10**9 - 1),
+            st.text("abcdefgh_/", max_size=9),
+            st.integers(0, 255),
+            *[st.floats(width=32, allow_nan=True, allow_infinity=True)] * 4,
+        ),
+        min_size=1,
+        max_size=6,
+    ),
+)
+def test_the_vectorised_decoder_reads_what_rosbags_reads(distro: str, rows: list[tuple]) -> None:
+    storage = "ros1" if distro == "ros1" else "sqlite3"
+    ts = _typestore(storage, distro if distro != "ros1" else "humble")  # type: ignore[arg-type]
+    types = ts.types
+    raws = []
+    for sec, nsec, frame, rad, *vals in rows:
+        stamp = types["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec)
+        header = types["std_msgs/msg/Header"](**({"seq": 1} if storage == "ros1" else {}), stamp=stamp, frame_id=frame)
+        kw = {"variance": 0.5} if "variance" in types[RANGE].__dataclass_fields__ else {}
+        msg = types[RANGE](header=header, radiation_type=rad, field_of_view=vals[0], min_range=vals[1],
+                           max_range=vals[2], range=vals[3], **kw)  # fmt: skip
+        raws.append(ts.serialize_ros1(msg, RANGE) if storage == "ros1" else ts.serialize_cdr(msg, RANGE))
+    ok, stamp, rad, vals, frames = _decode_ranges(raws, ros1=storage == "ros1")
+    assert ok.all()
+    for k, (sec, nsec, frame, r, *v) in enumerate(rows):
+        assert stamp[k] == sec * 10**9 + nsec and rad[k] == r and frames[k] == frame
+        np.testing.assert_array_equal(vals[k], np.asarray(v, dtype=np.float32).astype(np.float64))
+
+
+def test_the_vectorised_decoder_refuses_short_and_big_endian_messages() -> None:
+    ts = _typestore("sqlite3", "humble")
+    types = ts.types
+    header = types["std_msgs/msg/Header"](stamp=types["builtin_interfaces/msg/Time"](sec=1, nanosec=2), frame_id="ab")
+    raw = ts.serialize_cdr(types[RANGE](header=header, radiation_type=0, field_of_view=0.1, min_range=0.0,
+                                        max_range=5.0, range=1.0), RANGE)  # fmt: skip
+    big = bytes([0, 0]) + raw[2:]
+    ok, *_ = _decode_ranges([raw, raw[:-1], raw[:14], big], ros1=False)
+    assert ok.tolist() == [True, False, False, False]
