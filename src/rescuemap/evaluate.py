@@ -89,9 +89,7 @@ class ThesisStats:
 def thesis_statistics(noisy: VoxelMap, reference: VoxelMap) -> ThesisStats:
     """The thesis's statistics of ``noisy`` against ``reference`` (same resolution required)."""
     if noisy.resolution_m != reference.resolution_m:
-        raise ConfigError(
-            f"the maps have different resolutions ({noisy.resolution_m} and {reference.resolution_m} m)"
-        )
+        raise ConfigError(f"the maps have different resolutions ({noisy.resolution_m} and {reference.resolution_m} m)")
     common, i_n, i_r = np.intersect1d(noisy.keys, reference.keys, assume_unique=True, return_indices=True)
     e = np.abs(noisy.probabilities()[i_n] - reference.probabilities()[i_r])
     hist, _ = np.histogram(e, bins=HIST_BINS)
@@ -176,9 +174,9 @@ class Truth:
         idx = unpack_keys(keys) - self.lo_index
         hi = np.array(self.distance_m.shape) - 1
         clipped = np.clip(idx, 0, hi)
-        extra = np.linalg.norm((idx - clipped).astype(np.float64), axis=1) * self.resolution_m
-        d = self.distance_m[clipped[:, 0], clipped[:, 1], clipped[:, 2]].astype(np.float64)
-        return d + extra
+        extra: NDArray[np.float64] = np.linalg.norm((idx - clipped).astype(np.float64), axis=1) * self.resolution_m
+        near: NDArray[np.float64] = np.asarray(self.distance_m[clipped[:, 0], clipped[:, 1], clipped[:, 2]], np.float64)
+        return near + extra
 
     def save(self, path: str | Path) -> Path:
         """Write to ``path`` (``.npz``) atomically."""

@@ -96,12 +96,13 @@ class RunKey:
 
 def plan(config: ExperimentConfig) -> list[RunKey]:
     """Every run of the experiment, main runs first, in a fixed order."""
-    keys = [
-        RunKey(p, s, m, m) for p in config.positions for s in config.sensors for m in config.fusion.methods
-    ]
+    keys = [RunKey(p, s, m, m) for p in config.positions for s in config.sensors for m in config.fusion.methods]
     if config.fusion.bounded_variant:
-        extra = [("bayes", "bayes_prior0.5", False, 0.5), ("bayes", "bayes_prior0.5_bounded", True, 0.5)]
-        extra.append(("logodds", "logodds_bounded", True, None))
+        extra: list[tuple[str, str, bool, float | None]] = [
+            ("bayes", "bayes_prior0.5", False, 0.5),
+            ("bayes", "bayes_prior0.5_bounded", True, 0.5),
+            ("logodds", "logodds_bounded", True, None),
+        ]
         keys += [RunKey(p, s, m, v, b, pr) for p in config.positions for s in config.sensors for m, v, b, pr in extra]
     return keys
 
@@ -141,7 +142,9 @@ def _init_worker(queue: Any) -> None:
 def scan_position(config: ExperimentConfig, position: str, path: Path | None = None) -> Scan:
     """Run the agent's raster at ``position`` in a new simulator and save the scan to ``path``."""
     index = config.positions.index(position)
-    sim = SimConfig(noise_seed=_noise_seed(config, index), error_scale=config.noise.error_scale, noise=config.noise.kind)
+    sim = SimConfig(
+        noise_seed=_noise_seed(config, index), error_scale=config.noise.error_scale, noise=config.noise.kind
+    )
     backend = MujocoBackend(
         config.arena, arena_seed=config.arena_seed, config=sim, sonar=config.sonar_spec(), ir=config.ir_spec(),
         start=position,
@@ -349,9 +352,7 @@ def collect_results(config: ExperimentConfig, out: Path) -> dict[str, Any]:
     for k in keys:
         path = out / "runs" / f"{k.name}.json"
         records.append(json.loads(path.read_text(encoding="utf-8")))
-    scans = [
-        json.loads((out / "scans" / f"position_{p}.json").read_text(encoding="utf-8")) for p in config.positions
-    ]
+    scans = [json.loads((out / "scans" / f"position_{p}.json").read_text(encoding="utf-8")) for p in config.positions]
     main = [r for r, k in zip(records, keys, strict=True) if k.main]
     extra = [r for r, k in zip(records, keys, strict=True) if not k.main]
     return {
@@ -402,4 +403,3 @@ def _dumb_minus_bayes(main: list[dict[str, Any]]) -> list[dict[str, Any]]:
             "f1": r["f1"] - b["f1"],
         })  # fmt: skip
     return out
-

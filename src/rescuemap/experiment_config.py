@@ -326,7 +326,7 @@ def _where(source: str, text: str, section: str, key: str | None) -> str:
 
 def _coerce(section: str, key: str, value: Any, default: Any) -> Any:
     """``value`` in the type of ``default`` (ints are accepted for floats, lists become tuples)."""
-    if isinstance(default, bool) or isinstance(default, str):
+    if isinstance(default, (bool, str)):
         if type(value) is not type(default):
             raise ConfigError(f"[{section}] {key} must be a {type(default).__name__}, got {value!r}")
         return value

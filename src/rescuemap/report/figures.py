@@ -1,0 +1,126 @@
+"""The report's pictures, drawn headless with matplotlib (Agg) and, for the arena, MuJoCo's offscreen renderer.
+
+Map views are 3D scatter plots of the occupied voxels (P(occupied) > 0.5), coloured by probability (viridis
+from 0.5 to 1), decimated to a point budget with a seeded generator so that a figure is the same every time.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.colors import Normalize
+from numpy.typing import NDArray
+
+from rescuemap.atomic import atomic_path
+from rescuemap.errors import RescuemapError
+from rescuemap.evaluate import HIST_BINS
+from rescuemap.voxelmap import VoxelMap
+
+__all__ = ["arena_pictures", "error_histograms", "map_grid"]
+
+#: Most points drawn in one map view.
+POINT_BUDGET = 6000
+
+
+def _save(fig: Any, path: Path) -> Path:
+    with atomic_path(path, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=90, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def _points(m: VoxelMap, budget: int, seed: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    p = m.probabilities()
+    occ = np.flatnonzero(p > 0.5)
+    if occ.size > budget:
+        occ = np.sort(np.random.default_rng(seed).choice(occ, budget, replace=False))
+    return m.centers()[occ] if occ.size else np.empty((0, 3)), p[occ]
+
+
+def map_grid(
+    maps: Sequence[Sequence[VoxelMap | None]],
+    row_labels: Sequence[str],
+    col_labels: Sequence[str],
+    path: Path,
+    *,
+    title: str,
+    robot_xy: tuple[float, float] | None = None,
+    budget: int = POINT_BUDGET,
+) -> Path:
+    """One PNG: a grid of 3D views of the maps ``maps[row][col]`` (None leaves a cell empty)."""
+    rows, cols = len(maps), max(len(r) for r in maps)
+    fig = plt.figure(figsize=(4.2 * cols, 3.6 * rows))
+    norm = Normalize(0.5, 1.0)
+    for i, row in enumerate(maps):
+        for j, m in enumerate(row):
+            ax = fig.add_subplot(rows, cols, i * cols + j + 1, projection="3d")
+            if m is None:
+                ax.set_axis_off()
+                continue
+            pts, p = _points(m, budget, seed=i * cols + j)
+            occupied = int(np.count_nonzero(m.probabilities() > 0.5))
+            if pts.size:
+                ax.scatter(pts[:, 0], pts[:, 1], pts[:, 2], c=p, cmap="viridis", norm=norm, s=1.5, linewidths=0)
+                span = np.ptp(pts, axis=0)
+                ax.set_box_aspect((max(span[0], 0.1), max(span[1], 0.1), max(span[2], 0.1)))
+            if robot_xy is not None:
+                ax.scatter([robot_xy[0]], [robot_xy[1]], [0.2], c="red", s=25, marker="^")
+            ax.set_title(f"{row_labels[i]} / {col_labels[j]}\n{occupied:,} occupied of {len(m):,}", fontsize=8)
+            ax.view_init(elev=35, azim=-60)
+            ax.tick_params(labelsize=6)
+    fig.suptitle(title, fontsize=11)
+    mappable = plt.cm.ScalarMappable(norm=norm, cmap="viridis")
+    fig.colorbar(mappable, ax=fig.axes, shrink=0.5, label="P(occupied)")
+    return _save(fig, path)
+
+
+def error_histograms(records: Sequence[dict[str, Any]], sensors: Sequence[str], path: Path) -> Path:
+    """Histograms of |P_noisy - P_reference| per sensor, one line per variant, pooled over positions."""
+    fig, axes = plt.subplots(1, len(sensors), figsize=(5 * len(sensors), 3.6), squeeze=False)
+    centres = (HIST_BINS[:-1] + HIST_BINS[1:]) / 2
+    for ax, sensor in zip(axes[0], sensors, strict=True):
+        variants: dict[str, NDArray[np.float64]] = {}
+        for r in records:
+            if r["sensor"] == sensor:
+                h = np.asarray(r["abs_error_histogram"], dtype=np.float64)
+                variants[r["variant"]] = variants.get(r["variant"], np.zeros_like(h)) + h
+        for name, h in variants.items():
+            ax.plot(centres, h / max(h.sum(), 1.0), marker="o", ms=3, label=name)
+        ax.set_yscale("log")
+        ax.set_xlabel("|P_noisy - P_reference|")
+        ax.set_ylabel("fraction of common voxels")
+        ax.set_title(sensor)
+        ax.legend(fontsize=7)
+    return _save(fig, path)
+
+
+def arena_pictures(arena: str, seed: int, positions: Sequence[str], out_dir: Path) -> list[Path]:
+    """Top and perspective pictures of the arena with the named positions, one robot at each position.
+
+    Uses the simulator's offscreen renderer; returns the files written ([] if rendering is not available).
+    """
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    try:
+        from rescuemap.sim.render import render_arena, save_png
+    except ImportError:  # pragma: no cover - the simulator is a dependency
+        return []
+    paths = []
+    try:
+        for p in positions:
+            image = render_arena(arena, "both", seed=seed, robot_at=p, width=1400, height=560)
+            path = out_dir / f"arena_position_{p}.png"
+            with atomic_path(path, suffix=".png") as tmp:
+                save_png(image, tmp)
+            paths.append(path)
+    except RescuemapError:
+        return paths
+    return paths

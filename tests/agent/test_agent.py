@@ -1,0 +1,264 @@
+"""The agent: raster patterns, the batch transform, the main loop against a backend, map building, driving."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from rescuemap.agent import (
+    GroundTruthRanges,
+    Scan,
+    build_map,
+    drive_to,
+    raster,
+    raster_axis,
+    run_scan,
+    sensor2world_batch,
+)
+from rescuemap.arenas import Arena, Box, NamedPosition
+from rescuemap.errors import ConfigError, MapFormatError, SimulationError
+from rescuemap.experiment_config import ScanConfig
+from rescuemap.frames import PtzGeometry, pose_to_transform, sensor2world
+from rescuemap.fusion import Dumb, LogOdds
+from rescuemap.grid import indices_of, pack_keys
+from rescuemap.sensors import IR, SONAR
+from rescuemap.sim import MujocoBackend, SimBackend
+
+WALL_X = 2.0
+
+
+def wall_arena() -> Arena:
+    """A floor and a wall whose face is the plane x = 2 m, before a robot at the origin heading +x."""
+    shapes = [
+        Box("floor", center=(0.5, 0, -0.05), half_size=(3.0, 3.0, 0.05), material="floor", kind="floor"),
+        Box("wall", center=(WALL_X + 0.05, 0, 0.6), half_size=(0.05, 2.5, 0.6), kind="wall"),
+    ]
+    return Arena("wall", 0, "test", shapes, [NamedPosition("1", 0.0, 0.0, 0.0)], extent=(-2.0, -2.5, 3.0, 2.5))
+
+
+class FakeBackend:
+    """A backend whose sensors see a wall at x = 2 m analytically; it records the commands it gets."""
+
+    def __init__(self) -> None:
+        self.commands: list[tuple[float, float]] = []
+        self._cmd = (0.0, 0.0)
+        self._t = 0.0
+        self._ptz = PtzGeometry()
+
+    @property
+    def sonar(self):  # type: ignore[no-untyped-def]
+        return SONAR
+
+    @property
+    def ir(self):  # type: ignore[no-untyped-def]
+        return IR
+
+    @property
+    def ptz(self) -> PtzGeometry:
+        return self._ptz
+
+    def set_ptz(self, pan_rad: float, tilt_rad: float) -> None:
+        self._ptz.check_angles(pan_rad, tilt_rad)
+        self._cmd = (pan_rad, tilt_rad)
+        self.commands.append(self._cmd)
+
+    def ptz_state(self) -> tuple[float, float, bool]:
+        return self._cmd[0], self._cmd[1], True
+
+    def settle(self, timeout_s: float | None = None) -> float:
+        self._t += 0.1
+        return 0.1
+
+    def _range(self, spec) -> float:  # type: ignore[no-untyped-def]
+        T = sensor2world(self.pose(), *self._cmd, spec.mount_xyz_m, self._ptz)
+        d = (WALL_X - T[0, 3]) / T[0, 0] if T[0, 0] > 1e-9 else math.inf
+        return float(min(d, spec.max_range_m)) if d > 0 else spec.max_range_m
+
+    def read_sonar(self) -> float:
+        return self._range(SONAR) + 0.01
+
+    def read_ir(self) -> float:
+        return self._range(IR) - 0.01
+
+    def true_sonar(self) -> float:
+        return self._range(SONAR)
+
+    def true_ir(self) -> float:
+        return self._range(IR)
+
+    def pose(self) -> np.ndarray:
+        return pose_to_transform(0.0, 0.0, 0.1)
+
+    def drive(self, left_mps: float, right_mps: float) -> None:
+        pass
+
+    def step(self, seconds: float) -> None:
+        self._t += seconds
+
+    def time(self) -> float:
+        return self._t
+
+    def place(self, where: object) -> None:
+        pass
+
+
+def test_raster_axis_includes_both_limits_within_the_step() -> None:
+    a = raster_axis(-math.pi / 2, math.pi / 2, SONAR.half_angle_rad)
+    # pi / 0.04365 = 71.97 steps -> 72 intervals, 73 angles (the lead's 73 x 73 raster).
+    assert a.size == 73
+    assert a[0] == -math.pi / 2 and a[-1] == math.pi / 2
+    assert np.all(np.diff(a) <= SONAR.half_angle_rad + 1e-12)
+    assert np.allclose(np.diff(a), math.pi / 72)
+    assert raster_axis(0.3, 0.3, 0.1).tolist() == [0.3]
+    assert raster_axis(0.0, 1.0, 0.5).tolist() == [0.0, 0.5, 1.0]
+
+
+def test_raster_axis_refuses_a_bad_step() -> None:
+    with pytest.raises(ConfigError, match="step > 0"):
+        raster_axis(0.0, 1.0, 0.0)
+    with pytest.raises(ConfigError, match="lo <= hi"):
+        raster_axis(1.0, 0.0, 0.1)
+
+
+def test_raster_is_a_serpentine_of_rows() -> None:
+    pans, tilts = raster(
+        ScanConfig(pan_min_rad=-0.2, pan_max_rad=0.2, tilt_min_rad=0.0, tilt_max_rad=0.2, step_rad=0.1)
+    )
+    assert pans.size == tilts.size == 5 * 3
+    assert np.allclose(pans[:5], [-0.2, -0.1, 0.0, 0.1, 0.2])
+    assert np.allclose(pans[5:10], [0.2, 0.1, 0.0, -0.1, -0.2])
+    assert np.allclose(tilts, np.repeat([0.0, 0.1, 0.2], 5))
+    # The PTZ never swings across the pan range between rows.
+    assert np.max(np.abs(np.diff(pans))) <= 0.1 + 1e-12
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    pan=st.floats(-math.pi / 2, math.pi / 2),
+    tilt=st.floats(-math.pi / 2, math.pi / 2),
+    x=st.floats(-5, 5),
+    yaw=st.floats(-math.pi, math.pi),
+    pitch=st.floats(-0.5, 0.5),
+)
+def test_batch_transform_matches_the_frame_chain(pan: float, tilt: float, x: float, yaw: float, pitch: float) -> None:
+    B = pose_to_transform(x, -x / 2, 0.2, 0.1, pitch, yaw)
+    ptz = PtzGeometry()
+    got = sensor2world_batch(B[None], np.array([pan]), np.array([tilt]), SONAR.mount_xyz_m, ptz)[0]
+    assert np.allclose(got, sensor2world(B, pan, tilt, SONAR.mount_xyz_m, ptz), atol=1e-12)
+
+
+def test_main_loop_commands_the_raster_and_records_poses_and_readings() -> None:
+    backend = FakeBackend()
+    assert isinstance(backend, SimBackend) and isinstance(backend, GroundTruthRanges)
+    pans, tilts = raster(
+        ScanConfig(pan_min_rad=-0.3, pan_max_rad=0.3, tilt_min_rad=-0.2, tilt_max_rad=0.2, step_rad=0.1)
+    )
+    done: list[int] = []
+    scan = run_scan(backend, pans, tilts, position="1", on_stop=done.append)
+    assert backend.commands == list(zip(pans.tolist(), tilts.tolist(), strict=True))
+    assert done == list(range(1, pans.size + 1))
+    assert len(scan) == pans.size and scan.has_ideal
+    assert scan.settle_s == pytest.approx(0.1 * pans.size)
+    # Noisy and ideal readings from the same stop, with the fake's known offsets.
+    assert np.allclose(scan.sonar.distance_m - scan.sonar_ideal_m, 0.01)
+    assert np.allclose(scan.ir.distance_m - scan.ir_ideal_m, -0.01)
+    # Each ideal IR reading ends on the wall plane x = 2.
+    T = scan.ir.sensor2world
+    hit = T[:, :3, 3] + T[:, :3, 0] * scan.ir_ideal_m[:, None]
+    assert np.allclose(hit[:, 0], WALL_X)
+    assert np.allclose(scan.ir.pan_rad, pans) and np.allclose(scan.ir.tilt_rad, tilts)
+
+
+def test_main_loop_refuses_a_stop_beyond_the_limits_before_moving() -> None:
+    backend = FakeBackend()
+    with pytest.raises(ConfigError, match="outside the PTZ limits"):
+        run_scan(backend, np.array([0.0, 2.0]), np.array([0.0, 0.0]))
+    assert backend.commands == []
+    with pytest.raises(ConfigError, match="as many pan as tilt"):
+        run_scan(backend, np.array([0.0, 0.1]), np.array([0.0]))
+
+
+def test_scan_file_round_trip_and_corrupt_file(tmp_path: Path) -> None:
+    backend = FakeBackend()
+    pans, tilts = raster(
+        ScanConfig(pan_min_rad=-0.1, pan_max_rad=0.1, tilt_min_rad=0.0, tilt_max_rad=0.0, step_rad=0.1)
+    )
+    scan = run_scan(backend, pans, tilts, position="2")
+    back = Scan.load(scan.save(tmp_path / "s.npz"))
+    assert back.position == "2" and back.settle_s == scan.settle_s
+    for f in ("distance_m", "sensor2world", "pan_rad", "stamp_s"):
+        assert np.array_equal(getattr(back.sonar, f), getattr(scan.sonar, f))
+    assert np.array_equal(back.ir_ideal_m, scan.ir_ideal_m)
+    (tmp_path / "bad.npz").write_bytes(b"not a zip")
+    with pytest.raises(MapFormatError, match="not a readable scan file"):
+        Scan.load(tmp_path / "bad.npz")
+
+
+def _one_stop_scan() -> Scan:
+    backend = FakeBackend()
+    return run_scan(backend, np.array([0.0]), np.array([0.0]), position="1")
+
+
+def test_ideal_ir_map_of_one_reading_is_the_line_to_the_wall() -> None:
+    scan = _one_stop_scan()
+    res = 0.03  # the wall x = 2 m lies inside a voxel (2 / 0.03 = 66.7), not on a boundary
+    m = build_map(scan, "ir", ideal=True, fusion=Dumb(), specs={"sonar": SONAR, "ir": IR}, resolution_m=res)
+    origin = scan.ir.sensor2world[0, :3, 3]
+    d = scan.ir_ideal_m[0]
+    assert d == pytest.approx(WALL_X - origin[0])
+    # The dumb method: the voxel of the hit is occupied (1), every voxel the ray crossed before it is free (0).
+    hit_key = pack_keys(indices_of(origin + np.array([d, 0.0, 0.0]), res))[0]
+    p = dict(zip(m.keys.tolist(), m.probabilities().tolist(), strict=True))
+    assert p.pop(hit_key) == 1.0
+    assert set(p.values()) == {0.0}
+    n_before = math.floor((origin[0] + d) / res) - math.floor(origin[0] / res)
+    assert len(p) == n_before
+    assert m.stats.readings == 1
+
+
+def test_both_fuses_sonar_then_ir_at_each_stop() -> None:
+    scan = _one_stop_scan()
+    specs = {"sonar": SONAR, "ir": IR}
+    both = build_map(scan, "both", ideal=False, fusion=Dumb(), specs=specs, resolution_m=0.05)
+    assert both.stats.readings == 2
+    # The same two readings inserted by hand, sonar first, give the same map.
+    ref = build_map(scan, "sonar", ideal=False, fusion=Dumb(), specs=specs, resolution_m=0.05)
+    ref.insert_readings(IR, scan.ir.sensor2world, scan.ir.distance_m)
+    assert both == ref
+    with pytest.raises(ConfigError, match="sonar, ir or both"):
+        build_map(scan, "lidar", ideal=False, fusion=LogOdds(), specs=specs, resolution_m=0.05)
+
+
+def test_ideal_map_needs_ideal_readings() -> None:
+    scan = _one_stop_scan()
+    blind = Scan(scan.position, scan.sonar, scan.ir, np.full(1, np.nan), np.full(1, np.nan), 0.0)
+    with pytest.raises(ConfigError, match="holds no ideal readings"):
+        build_map(blind, "ir", ideal=True, fusion=Dumb(), specs={"sonar": SONAR, "ir": IR}, resolution_m=0.05)
+
+
+def test_scan_in_mujoco_reads_the_wall_where_the_geometry_says() -> None:
+    backend = MujocoBackend(wall_arena(), start="1")
+    pans, tilts = np.array([0.0, 0.2, -0.2]), np.array([0.0, -0.1, -0.1])  # level or up: the wall, not the floor
+    scan = run_scan(backend, pans, tilts, position="1")
+    T = scan.ir.sensor2world
+    expected = (WALL_X - T[:, 0, 3]) / T[:, 0, 0]
+    assert np.allclose(scan.ir_ideal_m, expected, atol=1e-6)
+    # Noise stays within the error curve E(d) = 0.05 d / 5.
+    assert np.all(np.abs(scan.ir.distance_m - scan.ir_ideal_m) <= IR.error_at(scan.ir_ideal_m) + 1e-12)
+    # The measured angles are the commanded ones within the settling tolerance.
+    assert np.allclose(scan.ir.pan_rad, pans, atol=2e-4) and np.allclose(scan.ir.tilt_rad, tilts, atol=2e-4)
+
+
+def test_drive_to_reaches_a_goal_and_reports_a_blocked_one() -> None:
+    backend = MujocoBackend(wall_arena(), start="1")
+    seconds = drive_to(backend, 0.6, 0.3, tolerance_m=0.05)
+    T = backend.pose()
+    assert math.hypot(T[0, 3] - 0.6, T[1, 3] - 0.3) <= 0.05 + 0.02
+    assert 0.0 < seconds < 20.0
+    with pytest.raises(SimulationError, match="did not reach"):
+        drive_to(backend, 2.6, 0.3, timeout_s=8.0)
