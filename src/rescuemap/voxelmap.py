@@ -232,7 +232,11 @@ def _apply(
         if use_bounds and not _in_bounds(q, ib):
             continue
         updates += 1
-        pos = _find(run_keys, columns, grid, q, hint)
+        # Fast path: the next voxel of a column run (a cone's voxels come in ascending k).
+        if hint + 1 < run_keys.size and run_keys[hint + 1] == q:
+            pos = hint + 1
+        else:
+            pos = _find(run_keys, columns, grid, q, hint)
         if pos >= 0:
             run_vals[pos] = fuse(method, run_vals[pos], True, q_p[m], a, lo, hi)
             hint = pos
@@ -432,21 +436,29 @@ def _build_columns(run_keys: NDArray[np.int64], grid: NDArray[np.int64]) -> NDAr
 def _merge(
     a_keys: NDArray[np.int64], a_vals: NDArray[np.float32], b_keys: NDArray[np.int64], b_vals: NDArray[np.float32]
 ) -> tuple[NDArray[np.int64], NDArray[np.float32]]:
-    """Merge two sorted, disjoint key runs with their values (one sequential pass)."""
+    """Merge a sorted run ``a`` with a smaller sorted run ``b`` of other keys.
+
+    Each key of b finds its place in a by galloping from the previous one, and the stretch of a before it is
+    block-copied: about one comparison per key of b, and memory-speed copies for a.
+    """
     n = a_keys.size + b_keys.size
     keys = np.empty(n, np.int64)
     vals = np.empty(n, np.float32)
     i = 0
-    j = 0
-    for m in range(n):
-        if j >= b_keys.size or (i < a_keys.size and a_keys[i] < b_keys[j]):
-            keys[m] = a_keys[i]
-            vals[m] = a_vals[i]
-            i += 1
-        else:
-            keys[m] = b_keys[j]
-            vals[m] = b_vals[j]
-            j += 1
+    m = 0
+    for j in range(b_keys.size):
+        p = _gallop(a_keys, b_keys[j], i)
+        length = p - i
+        if length:
+            keys[m : m + length] = a_keys[i:p]
+            vals[m : m + length] = a_vals[i:p]
+            m += length
+            i = p
+        keys[m] = b_keys[j]
+        vals[m] = b_vals[j]
+        m += 1
+    keys[m:] = a_keys[i:]
+    vals[m:] = a_vals[i:]
     return keys, vals
 
 
@@ -518,6 +530,7 @@ class VoxelMap:
         self._vals = np.empty(0, np.float32)
         self._grid = np.zeros(4, np.int64)
         self._columns = np.zeros(1, np.int64)
+        self._jrange: tuple[int, int] | None = None  # j range of the run's keys (None: compute on next index)
         self._new_hash(MIN_HASH_CAPACITY)
         self.stats = InsertStats()
 
@@ -537,12 +550,13 @@ class VoxelMap:
         self._columns = np.zeros(1, np.int64)
         if n < 1024:
             return
-        # Keys sort by i first: the i range comes from the two ends; the j range needs one pass.
+        # Keys sort by i first: the i range comes from the two ends; the j range is kept up to date by _compact.
         i0 = int(unpack_keys(self._keys[:1])[0, 0])
         i1 = int(unpack_keys(self._keys[-1:])[0, 0])
-        j = (self._keys >> BITS) & MASK
-        j0 = int(j.min()) - OFFSET
-        j1 = int(j.max()) - OFFSET
+        if self._jrange is None:
+            j = (self._keys >> BITS) & MASK
+            self._jrange = (int(j.min()) - OFFSET, int(j.max()) - OFFSET)
+        j0, j1 = self._jrange
         cells = (i1 - i0 + 1) * (j1 - j0 + 1)
         if cells > max(n // COLUMN_INDEX_RATIO, 1):
             return
@@ -556,6 +570,14 @@ class VoxelMap:
             hk = self._hkeys[used]
             hv = self._hvals[used]
             order = np.argsort(hk)
+            if self._keys.size and self._jrange is not None:
+                j = (hk >> BITS) & MASK
+                self._jrange = (
+                    min(self._jrange[0], int(j.min()) - OFFSET),
+                    max(self._jrange[1], int(j.max()) - OFFSET),
+                )
+            else:
+                self._jrange = None
             self._keys, self._vals = _merge(self._keys, self._vals, hk[order], hv[order])
             self._index_columns()
         # A power of two between a twelfth and a sixth of the run (but room for ``need`` at half load).
