@@ -68,6 +68,10 @@
 .const ADELTA 8             ; the rounding allowed for A2 in the root qq / A2
 .const HSMALL 4q            ; columns nearer the apex than this (voxels): no quadratic (see cone_near)
 .const NEARC 0.01q          ; smallest coefficient of a linear bound in cone_near
+.const REFA 0.02q           ; |A2| below this: runs are refined by the exact test (cone_refine)
+.const GREF 0.01q           ; ga at least this: u2 is accurate to a fraction of a voxel (cone_refine)
+.const REFMIN 16            ; runs of at most this many voxels are scanned as they are
+.const NOKIN -99999
 .const GTOL -8              ; ga above -8 ulp may be >= 0 (ga is within ~3 ulp)
 .const GERR 8               ; the rounding allowed for ga in sD
 .const WIDEN 1q             ; the run of a column is widened by 1 voxel each side; the exact test decides
@@ -92,7 +96,7 @@
 .var A E tol L ALO RV LEN PFMAX
 ; ---- cone ----
 .var rho ex ey ilo ihi jlo jhi i j wx wy h hq Lq T0 K1 K2 c3 A2 c2 bh hn2 qx qy nt D sD lo hi u1 u2 hs
-.var ga gb Cq qq rlo rhi DH2 DHT jh tlo thi y1 y2 y3 y4 n0
+.var ga gb Cq qq rlo rhi DH2 DHT u2ok ka kin kt blo bhi ut t4 inside km jh tlo thi y1 y2 y3 y4 n0
 .var k0 k1 colkey key key1 u r xp c1 cc2 al tr ta s
 ; ---- line ----
 .var cx cy cz stx sty stz tmx tmy tmz tdx tdy tdz t0 tnext t1p
@@ -436,6 +440,7 @@ cone_column:
     mulq wx dy t1           ; c3 = wx dy - wy dx (voxel units), the third component of v x d
     mulq wy dx t2
     sub t1 t2 c3
+    mov u2ok 0
     ifl2 h HSMALL cone_near cone_roots
     min lo 1000q lo         ; (an empty run may hold a saturated bound)
     max hi -1000q hi
@@ -449,6 +454,14 @@ cone_column:
     add sz hi t1
     sub t1 HALF t1
     shr t1 16 k1
+    ifgr k0 k1
+    mulq wx dx t1           ; T0 = wx dx + wy dy
+    mulq wy dy t2
+    add t1 t2 T0
+    mulq wy dz K1           ; v x d = (wy dz - u dy, u dx - wx dz, c3)
+    mulq wx dz K2
+    abs A2 t1
+    ifl t1 REFA cone_refine ; a near-critical cone: the run found by the exact test
     ifgr k0 k1
     shl i 20 colkey         ; colkey = (i + 1024) << 20 | (j + 1024) << 9 | 256
     add colkey 1073741824 colkey
@@ -465,11 +478,6 @@ cone_column:
     shl k0 16 u             ; u = k0 + 0.5 - sz
     add u HALF u
     sub u sz u
-    mulq wx dx t1           ; T0 = wx dx + wy dy
-    mulq wy dy t2
-    add t1 t2 T0
-    mulq wy dz K1           ; v x d = (wy dz - u dy, u dx - wx dz, c3)
-    mulq wx dz K2
     wle key key1 cone_vstep
     ret
 
@@ -477,6 +485,147 @@ cone_vstep:
     call cone_voxel
     add u ONE u
     add key 1 key
+    ret
+
+; cone_refine: near the critical orientation (|A2| < REFA: one side of the cone's surface nearly vertical) the
+; conservative run [k0, k1] can be far longer than the column's chord. The voxels inside form one contiguous
+; run (a line meets the convex cone-and-ball in one interval) and the root u2 is one of its ends: a voxel
+; within 2 of u2 that passes the exact test anchors two binary searches (with the same test) for the run's ends.
+; A run's ends are u2, the far root or the sphere, and the far root is beyond the sphere or u2 is the other
+; end, so when neither the voxels near u2 nor those at the sphere's ends are inside, the column holds none.
+; Without u2 (a column near the apex, or no root) the run is kept as it is.
+cone_refine:
+    ifer u2ok 0
+    sub k1 k0 t1
+    iflr t1 REFMIN
+    min u2 1000q t1
+    max t1 -1000q t1
+    shl t1 QSH t1
+    add sz t1 t1
+    sub t1 HALF t1
+    shr t1 16 ka            ; the voxel at u2
+    mov kin NOKIN
+    ifge ga GREF cone_try_u2 ; u2 is accurate unless the column grazes the cone (small ga)
+    call cone_try_mid
+    call cone_try_ends
+    ife kin NOKIN cone_none
+    ifer kin NOKIN
+    sub k0 1 blo            ; the first voxel inside: blo outside (or before k0), bhi inside
+    mov bhi kin
+    sub bhi blo gap
+    wg gap 1 cone_bs_left
+    mov k0 bhi
+    mov blo kin             ; the last voxel inside: blo inside, bhi outside (or after k1)
+    add k1 1 bhi
+    sub bhi blo gap
+    wg gap 1 cone_bs_right
+    mov k1 blo
+    ret
+
+cone_none:                  ; no voxel inside at any end the run could have: the column holds none
+    iflr ga GREF            ; (a grazing column: u2 may be off by a few voxels, so keep the run)
+    sub k0 1 k1
+    ret
+
+cone_try_u2:                ; the voxels within 2 of u2 (u2's own voxel may be just outside)
+    mov kt ka
+    call cone_try
+    add ka 1 kt
+    call cone_try
+    sub ka 1 kt
+    call cone_try
+    add ka 2 kt
+    call cone_try
+    sub ka 2 kt
+    call cone_try
+    ret
+
+cone_try_mid:               ; the middle of the run (a grazing column's run lies around the double root)
+    ifger ga GREF
+    add k0 k1 km
+    shr km 1 km
+    mov kt km
+    call cone_try
+    add km 1 kt
+    call cone_try
+    sub km 1 kt
+    call cone_try
+    add km 2 kt
+    call cone_try
+    sub km 2 kt
+    call cone_try
+    ret
+
+cone_try_ends:              ; the sphere's ends (the run of a clipped piece ends there)
+    mov kt k0
+    call cone_try
+    add k0 1 kt
+    call cone_try
+    add k0 2 kt
+    call cone_try
+    mov kt k1
+    call cone_try
+    sub k1 1 kt
+    call cone_try
+    sub k1 2 kt
+    call cone_try
+    ret
+
+cone_try:                   ; kin = kt, if no anchor yet, kt within [k0, k1] and inside
+    ifner kin NOKIN
+    iflr kt k0
+    ifgr kt k1
+    call cone_in
+    ift inside cone_take
+    ret
+
+cone_take:
+    mov kin kt
+    ret
+
+cone_bs_left:
+    add blo bhi kt
+    shr kt 1 kt
+    call cone_in
+    ift2 inside cone_bs_hi cone_bs_lo
+    sub bhi blo gap
+    ret
+
+cone_bs_right:
+    add blo bhi kt
+    shr kt 1 kt
+    call cone_in
+    ift2 inside cone_bs_lo cone_bs_hi
+    sub bhi blo gap
+    ret
+
+cone_bs_hi:
+    mov bhi kt
+    ret
+
+cone_bs_lo:
+    mov blo kt
+    ret
+
+; cone_in: inside = whether voxel kt of this column passes cone_voxel's exact test (the same arithmetic).
+cone_in:
+    mov inside 0
+    shl kt 16 ut
+    add ut HALF ut
+    sub ut sz ut
+    hyp h ut t1
+    ifgr t1 L
+    mulq ut dz t1
+    add T0 t1 t4            ; distance along the axis
+    mulq ut dy t1
+    sub K1 t1 t2
+    mulq ut dx t1
+    sub t1 K2 t3
+    hyp t2 t3 t1
+    hyp t1 c3 t1            ; distance from the axis
+    mulq t1 COTB t1
+    ifgr t1 t4
+    mov inside 1
     ret
 
 ; cone_roots: narrow [lo, hi] (in QS units) to the front nappe of the cone (the desktop's case analysis).
@@ -500,9 +649,10 @@ cone_roots:
     mulq t2 t3 Cq
     ifge2 bh 0 cone_qpos cone_qneg
     ifer qq 0               ; bh = D = 0: keep the sphere's interval
+    divq Cq qq u2           ; the well-conditioned root
+    mov u2ok 1
     abs A2 t1
     ifler t1 AUNK
-    divq Cq qq u2           ; the well-conditioned root
     add A2 ADELTA t1        ; the other root, as an interval
     divq qq t1 t2
     sub A2 ADELTA t1

@@ -49,13 +49,15 @@ CATEGORIES = {
     "ir": "setup",
 }
 
-#: Orientations of the worst-case runs: name -> (yaw, tilt) radians, robot at the origin, pan 0.
-ORIENTATIONS: dict[str, tuple[float, float]] = {
-    "along x": (0.0, 0.0),
-    "diagonal xy": (math.pi / 4, 0.0),
-    "diagonal xyz": (math.pi / 4, -0.6155),
-    "tilted 45 deg": (0.0, -math.pi / 4),
-    "tilted 60 deg": (0.3, -math.pi / 3),
+#: Orientations of the worst-case runs: name -> (yaw, tilt) radians and the robot's z (m), pan 0. The ones
+#: looking up start lower so that the beam stays inside the key range (z within -256..254 voxels).
+ORIENTATIONS: dict[str, tuple[float, float, float]] = {
+    "along x": (0.0, 0.0, 0.0),
+    "diagonal xy": (math.pi / 4, 0.0, 0.0),
+    "diagonal xyz": (math.pi / 4, -0.6155, 0.0),
+    "tilted 45 deg": (0.0, -math.pi / 4, 0.0),
+    "tilted 60 deg": (0.3, -math.pi / 3, -1.0),
+    "near vertical": (0.3, -1.53, -2.4),
 }
 
 _CLASSES = {
@@ -220,14 +222,15 @@ def _runs(config: KernelConfig, sensor: Literal["sonar", "ir"]) -> list[_Run]:
     distance = spec.max_range_m - 2.0**-16
     runs: list[_Run] = []
     orientations = ORIENTATIONS
-    for name, (yaw, tilt) in orientations.items():
+    for name, (yaw, tilt, z) in orientations.items():
         em = EmbeddedMapper(config, program=program)
+        pose = ((0.0, 0.0, z), (0.0, 0.0, yaw), 0.0, tilt)
         try:
-            first = em.reading(sensor, distance, (0.0, 0.0, 0.0), (0.0, 0.0, yaw), 0.0, tilt)
+            first = em.reading(sensor, distance, *pose)
         except MachineError:
             continue  # the beam leaves the key range (z within -256..254 voxels): not a case at this grid
         runs.append(_Run(first, em.size, em.words_in_use(), f"{name}, empty store"))
-        again = em.reading(sensor, distance, (0.0, 0.0, 0.0), (0.0, 0.0, yaw), 0.0, tilt)
+        again = em.reading(sensor, distance, *pose)
         runs.append(_Run(again, em.size, em.words_in_use(), f"{name}, repeat reading"))
     if not runs:
         raise MachineError(f"no worst-case orientation of the {sensor} fits the key range at {config.resolution_m} m")
