@@ -4,8 +4,8 @@ For each position of the arena the agent runs one raster scan that records the n
 readings of the same rays (:func:`rescuemap.agent.run_scan`). Every *run* is one (position, sensor, variant):
 a reference map from the ideal readings and sensors and a test map from the noisy ones, both saved, then
 evaluated (:mod:`rescuemap.evaluate`). The variants are the configured methods with the thesis's sensor model
-(``runs`` of ``results.json``) and, as extra variants, Bayes with Murphy's prior 0.5 and the bounded sensor
-model (``variants``).
+(``runs`` of ``results.json``) and two extra variants (``variants``): Bayes with Murphy's prior 0.5 instead of
+the thesis's 0.98 (the prior's effect), and log-odds with the bounded sensor model (the model's effect).
 
 Layout of the output folder (every file written atomically, temporary name then rename)::
 
@@ -68,7 +68,7 @@ class RunKey:
     """One run: a position, a sensor (``sonar``, ``ir``, ``both``) and a variant.
 
     ``method`` is the fusion method's name; ``variant`` names the variant (the method's name for the main
-    runs, e.g. ``bayes_prior0.5_bounded`` for an extra one); ``bounded`` picks the bounded sensor model;
+    runs, ``bayes_prior0.5`` or ``logodds_bounded`` for an extra one); ``bounded`` picks the bounded sensor model;
     ``prior`` overrides the Bayes prior (None: the configured one).
     """
 
@@ -97,10 +97,9 @@ class RunKey:
 def plan(config: ExperimentConfig) -> list[RunKey]:
     """Every run of the experiment, main runs first, in a fixed order."""
     keys = [RunKey(p, s, m, m) for p in config.positions for s in config.sensors for m in config.fusion.methods]
-    if config.fusion.bounded_variant:
+    if config.fusion.extra_variants:
         extra: list[tuple[str, str, bool, float | None]] = [
             ("bayes", "bayes_prior0.5", False, 0.5),
-            ("bayes", "bayes_prior0.5_bounded", True, 0.5),
             ("logodds", "logodds_bounded", True, None),
         ]
         keys += [RunKey(p, s, m, v, b, pr) for p in config.positions for s in config.sensors for m, v, b, pr in extra]

@@ -128,7 +128,7 @@ class FusionConfig:
     logodds_clamp_min: float = 0.1192
     logodds_clamp_max: float = 0.971
     logodds_prior: float = 0.5
-    bounded_variant: bool = True
+    extra_variants: bool = True
 
     def __post_init__(self) -> None:
         if not self.methods:
@@ -139,8 +139,8 @@ class FusionConfig:
             raise ConfigError(f"[fusion] methods lists a method twice: {list(self.methods)}")
         self.fusion("bayes")
         self.fusion("logodds")
-        if not isinstance(self.bounded_variant, bool):
-            raise ConfigError(f"[fusion] bounded_variant must be true or false, got {self.bounded_variant!r}")
+        if not isinstance(self.extra_variants, bool):
+            raise ConfigError(f"[fusion] extra_variants must be true or false, got {self.extra_variants!r}")
 
     def fusion(self, method: str) -> Fusion:
         """The :class:`~rescuemap.fusion.Fusion` of ``method`` with these parameters."""
@@ -271,7 +271,7 @@ PROVENANCE: dict[tuple[str, str], tuple[str, str]] = {
     ("fusion", "logodds_clamp_min"): ("ours", "OctoMap's default"),
     ("fusion", "logodds_clamp_max"): ("ours", "OctoMap's default"),
     ("fusion", "logodds_prior"): ("ours", "OctoMap's default"),
-    ("fusion", "bounded_variant"): ("ours", "also run the bounded sensor model"),
+    ("fusion", "extra_variants"): ("ours", "also run Bayes with prior 0.5 and log-odds with the bounded model"),
     ("evaluation", "threshold"): ("ours", "P above it is occupied (issue 4)"),
     ("evaluation", "tolerance_voxels"): ("ours", "a voxel this close to a true surface is right"),
 }
@@ -285,7 +285,7 @@ def _toml_value(v: Any) -> str:
     if isinstance(v, list | tuple):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
     if isinstance(v, float):
-        return repr(round(v, 10))
+        return repr(v)
     return str(v)
 
 
@@ -376,7 +376,7 @@ def parse_config(text: str, source: str = "<config>") -> ExperimentConfig:
         try:
             top[section] = replace(default, **values)
         except ConfigError as err:
-            key = next((k for k in values if k in str(err)), None)
+            key = next((k for k in values if k in str(err) or k.replace("_", ".", 1) in str(err)), None)
             msg = str(err) if str(err).startswith("[") else f"[{section}] {err}"
             raise ConfigError(f"{_where(source, text, section, key)}: {msg}") from err
     try:

@@ -1,7 +1,8 @@
 """The report's pictures, drawn headless with matplotlib (Agg) and, for the arena, MuJoCo's offscreen renderer.
 
-Map views are 3D scatter plots of the occupied voxels (P(occupied) > 0.5), coloured by probability (viridis
-from 0.5 to 1), decimated to a point budget with a seeded generator so that a figure is the same every time.
+Map views are oblique orthographic projections (:func:`iso_projection`) of the occupied voxels
+(P(occupied) > 0.5), drawn far to near, coloured by probability (viridis from 0.5 to 1) and decimated to a
+point budget with a seeded generator so that a figure is the same every time.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from rescuemap.errors import RescuemapError
 from rescuemap.evaluate import HIST_BINS
 from rescuemap.voxelmap import VoxelMap
 
-__all__ = ["arena_pictures", "error_histograms", "map_grid"]
+__all__ = ["arena_pictures", "error_histograms", "iso_projection", "map_grid"]
 
 #: Most points drawn in one map view.
 POINT_BUDGET = 6000
@@ -46,6 +47,16 @@ def _points(m: VoxelMap, budget: int, seed: int) -> tuple[NDArray[np.float64], N
     return m.centers()[occ] if occ.size else np.empty((0, 3)), p[occ]
 
 
+def iso_projection(points: NDArray[np.float64], azim_rad: float = -1.05, elev_rad: float = 0.6) -> NDArray[np.float64]:
+    """Screen coordinates (n, 2) and depth (n,) as columns (n, 3) of ``points`` (n, 3) metres in ``world``,
+    seen from azimuth ``azim_rad`` and elevation ``elev_rad`` (orthographic; larger depth is farther)."""
+    ca, sa, ce, se = np.cos(azim_rad), np.sin(azim_rad), np.cos(elev_rad), np.sin(elev_rad)
+    right = np.array([-sa, ca, 0.0])
+    toward = np.array([ca * ce, sa * ce, se])  # from the scene towards the eye
+    up = np.cross(toward, right)
+    return np.column_stack((points @ right, points @ up, -(points @ toward)))
+
+
 def map_grid(
     maps: Sequence[Sequence[VoxelMap | None]],
     row_labels: Sequence[str],
@@ -56,30 +67,37 @@ def map_grid(
     robot_xy: tuple[float, float] | None = None,
     budget: int = POINT_BUDGET,
 ) -> Path:
-    """One PNG: a grid of 3D views of the maps ``maps[row][col]`` (None leaves a cell empty)."""
+    """One PNG: a grid of oblique 3D views of the maps ``maps[row][col]`` (None leaves a cell empty).
+
+    Each view is an orthographic projection from the south-south-east, above, drawn far to near so that
+    near voxels cover far ones; the robot is a red triangle.
+    """
     rows, cols = len(maps), max(len(r) for r in maps)
-    fig = plt.figure(figsize=(4.2 * cols, 3.6 * rows))
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.4 * rows), squeeze=False)
     norm = Normalize(0.5, 1.0)
     for i, row in enumerate(maps):
-        for j, m in enumerate(row):
-            ax = fig.add_subplot(rows, cols, i * cols + j + 1, projection="3d")
+        for j in range(cols):
+            ax = axes[i][j]
+            ax.set_xticks([])
+            ax.set_yticks([])
+            m = row[j] if j < len(row) else None
             if m is None:
                 ax.set_axis_off()
                 continue
             pts, p = _points(m, budget, seed=i * cols + j)
             occupied = int(np.count_nonzero(m.probabilities() > 0.5))
             if pts.size:
-                ax.scatter(pts[:, 0], pts[:, 1], pts[:, 2], c=p, cmap="viridis", norm=norm, s=1.5, linewidths=0)
-                span = np.ptp(pts, axis=0)
-                ax.set_box_aspect((max(span[0], 0.1), max(span[1], 0.1), max(span[2], 0.1)))
+                q = iso_projection(pts)
+                order = np.argsort(-q[:, 2], kind="stable")
+                ax.scatter(q[order, 0], q[order, 1], c=p[order], cmap="viridis", norm=norm, s=2.0, linewidths=0)
             if robot_xy is not None:
-                ax.scatter([robot_xy[0]], [robot_xy[1]], [0.2], c="red", s=25, marker="^")
-            ax.set_title(f"{row_labels[i]} / {col_labels[j]}\n{occupied:,} occupied of {len(m):,}", fontsize=8)
-            ax.view_init(elev=35, azim=-60)
-            ax.tick_params(labelsize=6)
+                r = iso_projection(np.array([[robot_xy[0], robot_xy[1], 0.2]]))
+                ax.scatter(r[:, 0], r[:, 1], c="red", s=40, marker="^")
+            ax.set_aspect("equal", adjustable="datalim")
+            ax.set_title(f"{row_labels[i]} / {col_labels[j]}: {occupied:,} occupied of {len(m):,}", fontsize=8)
     fig.suptitle(title, fontsize=11)
     mappable = plt.cm.ScalarMappable(norm=norm, cmap="viridis")
-    fig.colorbar(mappable, ax=fig.axes, shrink=0.5, label="P(occupied)")
+    fig.colorbar(mappable, ax=axes.ravel().tolist(), shrink=0.5, label="P(occupied)")
     return _save(fig, path)
 
 
@@ -104,7 +122,7 @@ def error_histograms(records: Sequence[dict[str, Any]], sensors: Sequence[str], 
 
 
 def arena_pictures(arena: str, seed: int, positions: Sequence[str], out_dir: Path) -> list[Path]:
-    """Top and perspective pictures of the arena with the named positions, one robot at each position.
+    """Top and perspective pictures of the arena with every named position drawn, the robot at the first.
 
     Uses the simulator's offscreen renderer; returns the files written ([] if rendering is not available).
     """
@@ -115,9 +133,9 @@ def arena_pictures(arena: str, seed: int, positions: Sequence[str], out_dir: Pat
         return []
     paths = []
     try:
-        for p in positions:
+        for p in positions[:1]:
             image = render_arena(arena, "both", seed=seed, robot_at=p, width=1400, height=560)
-            path = out_dir / f"arena_position_{p}.png"
+            path = out_dir / "arena.png"
             with atomic_path(path, suffix=".png") as tmp:
                 save_png(image, tmp)
             paths.append(path)

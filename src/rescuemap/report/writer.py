@@ -291,8 +291,16 @@ def conclusions(results: dict[str, Any], config: ExperimentConfig) -> list[str]:
             "such a map are 'occupied' (see the occupied counts and the precision). A small |ΔP| means the noise "
             "changed the map little, not that the map is right."
         )
-    pairs = [("logodds", "logodds_bounded"), ("bayes_prior0.5", "bayes_prior0.5_bounded")]
-    for book, bounded in pairs:
+    f_prior = {v: _mean([r["f1"] for r in allr if r["variant"] == v and r["sensor"] != "ir"]) for v in
+               ("bayes", "bayes_prior0.5", "logodds")}  # fmt: skip
+    if all(math.isfinite(v) for v in f_prior.values()):
+        text.append(
+            f"The prior, sonar maps: Bayes with the thesis's prior 0.98 reaches a mean F1 of {f_prior['bayes']:.3f}, "
+            f"with Murphy's 0.5 {f_prior['bayes_prior0.5']:.3f} (log-odds, prior 0.5 and clamped: "
+            f"{f_prior['logodds']:.3f}). A prior of 0.5 lets free-space evidence win, but with the thesis's sensor "
+            "model the maps stay poor: see the sensor model below."
+        )
+    for book, bounded in [("logodds", "logodds_bounded")]:
         fb = [r["f1"] for r in allr if r["variant"] == book and r["sensor"] != "ir"]
         fd = [r["f1"] for r in allr if r["variant"] == bounded and r["sensor"] != "ir"]
         pb = [r["precision"] for r in allr if r["variant"] == book and r["sensor"] != "ir"]

@@ -1,0 +1,116 @@
+"""The experiment's TOML configuration: defaults, provenance marks, round trip, errors that name the key."""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import fields
+from pathlib import Path
+
+import pytest
+
+from rescuemap.errors import ConfigError
+from rescuemap.experiment_config import (
+    PROVENANCE,
+    ExperimentConfig,
+    FusionConfig,
+    MapConfig,
+    ScanConfig,
+    default_toml,
+    load_config,
+    parse_config,
+)
+from rescuemap.fusion import Bayes, LogOdds
+
+
+def test_defaults_are_the_thesis_values_where_it_gives_them() -> None:
+    c = ExperimentConfig()
+    assert c.scan.pan_min_rad == -math.pi / 2 and c.scan.tilt_max_rad == math.pi / 2
+    assert c.scan.step_rad == pytest.approx(0.0873 / 2)  # half the full beam angle
+    sonar = c.sonar_spec()
+    assert sonar.max_range_m == 5.0 and sonar.max_error_m == 0.05
+    assert sonar.half_angle_rad == pytest.approx(0.0873 / 2)
+    assert c.ir_spec().kind == "line" and c.ir_spec().half_angle_rad == 0.0
+    assert c.fusion.fusion("bayes") == Bayes(prior=0.98)
+    assert c.fusion.fusion("logodds") == LogOdds(0.1192, 0.971, 0.5)
+    assert c.positions == ("1", "2", "3") and c.sensors == ("sonar", "ir", "both")
+
+
+def test_default_toml_marks_every_key_and_parses_back_to_the_defaults() -> None:
+    text = default_toml()
+    assert parse_config(text) == ExperimentConfig()
+    data = tomllib.loads(text)
+    lines = [ln for ln in text.splitlines() if "=" in ln and not ln.startswith("#")]
+    assert len(lines) == sum(len(t) for t in data.values()) == len(PROVENANCE)
+    for ln in lines:
+        assert "# thesis:" in ln or "# ours:" in ln, ln
+    assert "step_rad = 0.043" in text and "# ours: half the sonar beam" in text
+    assert "max_range_m = 5.0" in text and "# thesis: Table 10" in text
+
+
+def test_every_field_has_a_provenance() -> None:
+    c = ExperimentConfig()
+    for section, table in c.to_dict().items():
+        for key in table:
+            assert (section, key) in PROVENANCE
+
+
+def test_a_file_overrides_some_keys(tmp_path: Path) -> None:
+    path = tmp_path / "c.toml"
+    path.write_text('[scan]\nstep_rad = 0.1\n[map]\nresolution_m = 0.05\n[experiment]\npositions = ["2"]\n')
+    c = load_config(path)
+    assert c.scan.step_rad == 0.1 and c.map.resolution_m == 0.05 and c.positions == ("2",)
+    assert c.scan.pan_max_rad == math.pi / 2  # the rest keeps its default
+
+
+def test_quick_is_coarser_in_step_and_voxels() -> None:
+    q = ExperimentConfig().quick()
+    assert q.scan.step_rad == pytest.approx(4 * ExperimentConfig().scan.step_rad)
+    assert q.map.resolution_m == 0.04
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("[scan]\nstepp = 0.1\n", r"c\.toml:2: unknown key 'stepp' in \[scan\]"),
+        ("[scan]\n\nstep_rad = -1.0\n", r"c\.toml:3: \[scan\] step_rad must be within"),
+        ("[scann]\nx = 1\n", r"c\.toml:1: unknown section \[scann\]"),
+        ('[map]\nresolution_m = "fine"\n', r"c\.toml:2: \[map\] resolution_m must be a number"),
+        ('[fusion]\nmethods = ["dumb", "smart"]\n', r"c\.toml:2: \[fusion\] methods must be one of"),
+        ("[fusion]\nbayes_prior = 1.5\n", r"c\.toml:2: \[fusion\] bayes.prior must be within"),
+        ('[experiment]\nsensors = ["sonar", "lidar"]\n', r"c\.toml:2: \[experiment\] sensors must be one of"),
+        ("[experiment]\nworkers = 0\n", r"c\.toml:2: \[experiment\] workers must be within"),
+        ("[sonar]\nbeam_angle_rad = 0.0\n", r"\[sonar\] beam_angle_rad must be > 0 for a cone"),
+        ("[ir]\nbeam_angle_rad = 0.1\n", r"\[ir\] beam_angle_rad must be 0 for a line"),
+        ("[scan]\npan_min_rad = 1.0\npan_max_rad = 0.5\n", r"pan_min_rad 1.0 is above pan_max_rad"),
+        ('[noise]\nkind = "pink"\n', r"c\.toml:2: \[noise\] kind must be one of uniform, gaussian"),
+        ("[evaluation]\ntolerance_voxels = 1.5\n", r"c\.toml:2: \[evaluation\] tolerance_voxels must be an integer"),
+        ("[fusion]\nextra_variants = 1\n", r"\[fusion\] extra_variants must be a bool"),
+        ("scan = 3\n", r"\[scan\] must be a table"),
+        ("[scan\n", r"c\.toml: not valid TOML"),
+    ],
+)
+def test_bad_files_name_the_line_and_the_key(tmp_path: Path, text: str, match: str) -> None:
+    path = tmp_path / "c.toml"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=match):
+        load_config(path)
+
+
+def test_unreadable_file(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="cannot read the configuration"):
+        load_config(tmp_path / "missing.toml")
+
+
+def test_dataclasses_validate_at_construction() -> None:
+    with pytest.raises(ConfigError, match=r"\[map\] resolution_m must be within"):
+        MapConfig(resolution_m=0.0)
+    with pytest.raises(ConfigError, match="lists a method twice"):
+        FusionConfig(methods=("dumb", "dumb"))
+    with pytest.raises(ConfigError, match="at least one method"):
+        FusionConfig(methods=())
+    with pytest.raises(ConfigError, match="lists a position twice"):
+        ExperimentConfig(positions=("1", "1"))
+    with pytest.raises(ConfigError, match=r"\[scan\] settle_timeout_s must be > 0"):
+        ScanConfig(settle_timeout_s=0.0)
+    assert {f.name for f in fields(ExperimentConfig())} >= {"scan", "map", "fusion", "noise", "evaluation"}

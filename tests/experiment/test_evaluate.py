@@ -1,0 +1,155 @@
+"""Evaluation: the thesis's statistics on hand-made maps, the weighted mean, true-geometry metrics on a box."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from rescuemap.arenas import Arena, Box, NamedPosition
+from rescuemap.errors import ConfigError, MapFormatError
+from rescuemap.evaluate import ThesisStats, Truth, map_counts, thesis_statistics, truth_metrics, weighted_mean
+from rescuemap.grid import pack_keys, unpack_keys
+from rescuemap.voxelmap import VoxelMap
+
+RES = 0.1
+
+
+def dumb_map(ijk: list[tuple[int, int, int]], p: list[float], res: float = RES) -> VoxelMap:
+    """A dumb-method map holding exactly the voxels ``ijk`` with probabilities ``p``."""
+    m = VoxelMap(res, "dumb")
+    m.update_voxels(pack_keys(np.array(ijk)), np.array(p))
+    return m
+
+
+def test_thesis_statistics_of_hand_made_maps() -> None:
+    ref = dumb_map([(0, 0, 0), (1, 0, 0), (2, 0, 0), (9, 9, 9)], [1.0, 0.0, 0.5, 1.0])
+    noisy = dumb_map([(0, 0, 0), (1, 0, 0), (2, 0, 0), (5, 5, 5), (6, 6, 6)], [0.5, 0.0, 1.0, 1.0, 0.0])
+    s = thesis_statistics(noisy, ref)
+    # Common voxels: the first three; |dP| = 0.5, 0, 0.5.
+    assert s.common == 3 and s.only_noisy == 2 and s.only_reference == 1
+    assert s.mean == pytest.approx(1 / 3)
+    assert s.std == pytest.approx(math.sqrt(1 / 18))  # deviations 1/6, -1/3, 1/6
+    assert sum(s.histogram) == 3 and s.histogram[0] == 1 and s.histogram[10] == 2
+    self_stats = thesis_statistics(ref, ref)
+    assert self_stats.mean == 0.0 and self_stats.std == 0.0 and self_stats.common == 4
+
+
+def test_thesis_statistics_without_common_voxels_is_nan() -> None:
+    s = thesis_statistics(dumb_map([(0, 0, 0)], [1.0]), dumb_map([(1, 1, 1)], [1.0]))
+    assert s.common == 0 and math.isnan(s.mean) and math.isnan(s.std)
+
+
+def test_thesis_statistics_needs_one_resolution() -> None:
+    with pytest.raises(ConfigError, match="different resolutions"):
+        thesis_statistics(dumb_map([(0, 0, 0)], [1.0]), dumb_map([(0, 0, 0)], [1.0], res=0.2))
+
+
+def test_weighted_mean_worked_example() -> None:
+    a = ThesisStats(1, 0.1, 0.0, 0, 0, ())
+    b = ThesisStats(3, 0.3, 0.0, 0, 0, ())
+    empty = ThesisStats(0, math.nan, math.nan, 0, 0, ())
+    m, s, n = weighted_mean([a, b, empty])
+    assert n == 4
+    assert m == pytest.approx(0.25)  # (1 * 0.1 + 3 * 0.3) / 4
+    assert s == pytest.approx(math.sqrt((0.15**2 + 3 * 0.05**2) / 4))
+    assert math.isnan(weighted_mean([empty])[0])
+
+
+@settings(max_examples=30, deadline=None)
+@given(groups=st.lists(st.lists(st.floats(0.0, 1.0, allow_nan=False), min_size=1, max_size=20), min_size=1, max_size=5))
+def test_weighted_mean_is_the_pooled_mean_and_std(groups: list[list[float]]) -> None:
+    stats = [ThesisStats(len(g), float(np.mean(g)), float(np.std(g)), 0, 0, ()) for g in groups]
+    m, s, n = weighted_mean(stats)
+    pooled = np.concatenate([np.array(g) for g in groups])
+    assert n == pooled.size
+    assert m == pytest.approx(float(pooled.mean()), abs=1e-9)
+    assert s == pytest.approx(float(pooled.std()), abs=1e-7)
+
+
+def box_arena() -> Arena:
+    """A 0.4 m cube resting on nothing, corners on the 0.1 m grid: (1, 1, 1) to (1.4, 1.4, 1.4) m."""
+    shapes = [Box("cube", center=(1.2, 1.2, 1.2), half_size=(0.2, 0.2, 0.2), kind="wall")]
+    return Arena("cube", 0, "test", shapes, [NamedPosition("1", 0.0, 0.0, 0.0)], extent=(0, 0, 3, 3))
+
+
+BOUNDS = ((0.0, 0.0, 0.0), (2.5, 2.5, 2.5))
+
+
+@pytest.fixture(scope="module")
+def truth() -> Truth:
+    return Truth.from_arena(box_arena(), RES, BOUNDS)
+
+
+def test_truth_voxels_of_a_cube_are_its_surface_layer(truth: Truth) -> None:
+    # Samples move inward by res/20, so the surface voxels are the cube's outer layer: indices 10..13 on each
+    # axis, minus the 2 x 2 x 2 interior: 4**3 - 2**3 = 56.
+    assert truth.surface_keys.size == 56
+    idx = np.array(np.unravel_index(np.argmin(truth.distance_m), truth.distance_m.shape)) + truth.lo_index
+    assert np.all((idx >= 10) & (idx <= 13))
+    # A voxel 3 cells from the cube's face along x is 0.3 m from the nearest surface voxel centre.
+    assert truth.distance_at(pack_keys(np.array([[16, 11, 11]])))[0] == pytest.approx(0.3)
+    # Outside the grid: the nearest cell's distance plus the way there.
+    far = truth.distance_at(pack_keys(np.array([[30, 11, 11]])))[0]
+    assert far == pytest.approx(truth.distance_at(pack_keys(np.array([[25, 11, 11]])))[0] + 0.5)
+
+
+def test_perfect_map_has_precision_recall_one_and_zero_distance(truth: Truth) -> None:
+    ijk = [tuple(int(v) for v in row) for row in unpack_keys(truth.surface_keys)]
+    m = dumb_map(ijk, [1.0] * len(ijk))
+    t = truth_metrics(m, truth)
+    assert (t.precision, t.recall, t.f1) == (1.0, 1.0, 1.0)
+    assert t.chamfer_mean_m == 0.0 and t.map_to_truth_p95_m == 0.0
+    assert t.occupied == t.seen_surface == 56
+
+
+def test_metrics_of_a_half_wrong_map(truth: Truth) -> None:
+    ijk = [tuple(int(v) for v in row) for row in unpack_keys(truth.surface_keys)]
+    # Every surface voxel known, only the 16 of the top layer (k = 13) occupied, plus 4 voxels 0.5 m away.
+    p = [1.0 if k == 13 else 0.0 for _, _, k in ijk]
+    stray = [(20, 11, 11), (20, 12, 11), (20, 11, 12), (20, 12, 12)]
+    t = truth_metrics(dumb_map(ijk + stray, p + [1.0] * 4), truth)
+    assert t.occupied == 20 and t.seen_surface == 56
+    assert t.precision == pytest.approx(16 / 20)
+    # The layer k = 12 touches the top layer (26-neighbourhood): 16 + 12 recalled of 56.
+    assert t.recall == pytest.approx((16 + 12) / 56)
+    assert t.f1 == pytest.approx(2 * 0.8 * 0.5 / 1.3)
+    # The stray voxels are 0.7 m (x = 20 vs 13) from the cube's surface voxels.
+    assert t.map_to_truth_mean_m == pytest.approx(4 * 0.7 / 20)
+    # Recall counts only the surface the map holds: a map of the top layer alone recalls all of it.
+    top = [v for v in ijk if v[2] == 13]
+    assert truth_metrics(dumb_map(top, [1.0] * 16), truth).recall == 1.0
+
+
+def test_metrics_of_maps_without_occupied_or_seen_voxels(truth: Truth) -> None:
+    free = truth_metrics(dumb_map([(11, 11, 13)], [0.0]), truth)
+    assert free.precision == 0.0 and free.recall == 0.0 and free.f1 == 0.0 and math.isnan(free.chamfer_mean_m)
+    elsewhere = truth_metrics(dumb_map([(0, 0, 0)], [1.0]), truth)
+    assert elsewhere.seen_surface == 0 and math.isnan(elsewhere.recall)
+
+
+def test_metrics_refuse_another_resolution(truth: Truth) -> None:
+    with pytest.raises(ConfigError, match="is not the truth's"):
+        truth_metrics(dumb_map([(0, 0, 0)], [1.0], res=0.2), truth)
+    with pytest.raises(ConfigError, match="threshold must be within"):
+        truth_metrics(dumb_map([(0, 0, 0)], [1.0]), truth, threshold=2.0)
+
+
+def test_truth_file_round_trip(truth: Truth, tmp_path: Path) -> None:
+    back = Truth.load(truth.save(tmp_path / "t.npz"))
+    assert np.array_equal(back.surface_keys, truth.surface_keys)
+    assert np.array_equal(back.distance_m, truth.distance_m) and back.resolution_m == RES
+    (tmp_path / "bad.npz").write_bytes(b"junk")
+    with pytest.raises(MapFormatError, match="not a readable truth file"):
+        Truth.load(tmp_path / "bad.npz")
+
+
+def test_map_counts() -> None:
+    m = dumb_map([(0, 0, 0), (1, 0, 0), (2, 0, 0)], [1.0, 0.0, 0.75])
+    c = map_counts(m)
+    assert c["voxels"] == 3 and c["occupied_voxels_at_0.5"] == 2
+    assert c["memory_bytes"] == m.nbytes and c["bytes_per_voxel"] == pytest.approx(m.nbytes / 3)
