@@ -328,3 +328,79 @@ def test_the_vectorised_decoder_refuses_short_and_big_endian_messages() -> None:
     big = bytes([0, 0]) + raw[2:]
     ok, *_ = _decode_ranges([raw, raw[:-1], raw[:14], big], ros1=False)
     assert ok.tolist() == [True, False, False, False]
+
+
+class _Reader:
+    """What :func:`_decode_tf_messages` asks of an AnyReader: the bag's kind, its types, a decoder."""
+
+    def __init__(self, ts: object, ros1: bool) -> None:
+        self.typestore, self.is2 = ts, not ros1
+
+    def deserialize(self, raw: bytes, typ: str) -> object:
+        if self.is2:
+            return self.typestore.deserialize_cdr(raw, typ)  # type: ignore[attr-defined]
+        return self.typestore.deserialize_ros1(raw, typ)  # type: ignore[attr-defined]
+
+
+name_st = st.text("abz_/", min_size=1, max_size=9)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    st.booleans(),
+    st.lists(
+        st.lists(
+            st.tuples(st.integers(0, 2**31 - 1), st.integers(0, 10**9 - 1), name_st, name_st,
+                      st.lists(st.floats(allow_nan=True), min_size=7, max_size=7)),
+            min_size=1, max_size=3,
+        ),
+        min_size=1, max_size=4,
+    ),
+)  # fmt: skip
+def test_the_compiled_tf_decoder_reads_what_rosbags_reads(ros1: bool, messages: list[list[tuple]]) -> None:
+    from rescuemap.io.bags import _decode_tf_messages
+    from rescuemap.io.tfbuffer import normalize_frame
+
+    ts = _typestore("ros1" if ros1 else "sqlite3", "humble")
+    types = ts.types
+    raws, expected = [], {}
+    for msg_rows in messages:
+        out = []
+        for sec, nsec, parent, child, v in msg_rows:
+            stamp = types["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec)
+            hdr = types["std_msgs/msg/Header"](**({"seq": 3} if ros1 else {}), stamp=stamp, frame_id=parent)
+            tr = types["geometry_msgs/msg/Vector3"](x=v[0], y=v[1], z=v[2])
+            rot = types["geometry_msgs/msg/Quaternion"](x=v[3], y=v[4], z=v[5], w=v[6])
+            out.append(types["geometry_msgs/msg/TransformStamped"](header=hdr, child_frame_id=child,
+                       transform=types["geometry_msgs/msg/Transform"](translation=tr, rotation=rot)))  # fmt: skip
+            key = (normalize_frame(parent), normalize_frame(child), False)
+            expected.setdefault(key, []).append((sec * 10**9 + nsec, v))
+        msg = types["tf2_msgs/msg/TFMessage"](transforms=out)
+        typ = "tf2_msgs/msg/TFMessage"
+        raws.append(ts.serialize_ros1(msg, typ) if ros1 else ts.serialize_cdr(msg, typ))
+    groups, bad = _decode_tf_messages(raws, [False] * len(raws), ["tf2_msgs/msg/TFMessage"] * len(raws),
+                                      _Reader(ts, ros1))  # fmt: skip
+    assert bad == 0
+    assert set(groups) == set(expected)
+    for key, rows in expected.items():
+        stamps, vals = groups[key]
+        assert stamps.tolist() == [r[0] for r in rows]
+        np.testing.assert_array_equal(vals, np.array([r[1] for r in rows]))
+
+
+def test_a_damaged_tf_message_falls_back_or_is_counted() -> None:
+    from rescuemap.io.bags import _decode_tf_messages
+
+    ts = _typestore("sqlite3", "humble")
+    types = ts.types
+    hdr = types["std_msgs/msg/Header"](stamp=types["builtin_interfaces/msg/Time"](sec=1, nanosec=0), frame_id="a")
+    tr = types["geometry_msgs/msg/Transform"](translation=types["geometry_msgs/msg/Vector3"](x=1.0, y=0.0, z=0.0),
+                                              rotation=types["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0,
+                                                                                             w=1.0))  # fmt: skip
+    msg = types["tf2_msgs/msg/TFMessage"](transforms=[types["geometry_msgs/msg/TransformStamped"](
+        header=hdr, child_frame_id="b", transform=tr)])  # fmt: skip
+    raw = ts.serialize_cdr(msg, "tf2_msgs/msg/TFMessage")
+    groups, bad = _decode_tf_messages([raw, raw[:-8]], [True, True], ["tf2_msgs/msg/TFMessage"] * 2,
+                                      _Reader(ts, False))  # fmt: skip
+    assert bad == 1
+    assert groups[("a", "b", True)][0].tolist() == [10**9]

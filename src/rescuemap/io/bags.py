@@ -39,6 +39,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
+import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
@@ -232,6 +233,191 @@ def _decode_ranges(
     return ok, sec * 1_000_000_000 + nsec, rad, vals, frames
 
 
+def _tf_layout(typestore: Any, ros1: bool) -> bool:
+    """Whether the bag's tf2_msgs/TFMessage has the standard layout :func:`_tf_kernel` reads."""
+    f64 = ("float64", 0)
+    try:
+        fd = typestore.fielddefs
+        ok = (
+            [n for n, _ in fd[TF_TYPES[0]][1]] == ["transforms"]
+            and [n for n, _ in fd["geometry_msgs/msg/TransformStamped"][1]] == ["header", "child_frame_id", "transform"]
+            and [n for n, _ in fd["geometry_msgs/msg/Transform"][1]] == ["translation", "rotation"]
+            and [(n, t[1]) for n, t in fd["geometry_msgs/msg/Vector3"][1]] == [(c, f64) for c in "xyz"]
+            and [(n, t[1]) for n, t in fd["geometry_msgs/msg/Quaternion"][1]] == [(c, f64) for c in "xyzw"]
+            and [n for n, _ in fd["std_msgs/msg/Header"][1]] == (["seq", "stamp", "frame_id"] if ros1 else
+                                                                 ["stamp", "frame_id"])
+        )  # fmt: skip
+    except (KeyError, IndexError, TypeError):
+        return False
+    return bool(ok)
+
+
+@nb.njit(cache=True, inline="always")
+def _rd32(buf: NDArray[np.uint8], p: int) -> int:
+    """The little-endian uint32 at ``buf[p:p + 4]``, as int64 (so that numba never unifies it to float)."""
+    i64 = np.int64
+    return i64(buf[p]) | (i64(buf[p + 1]) << i64(8)) | (i64(buf[p + 2]) << i64(16)) | (i64(buf[p + 3]) << i64(24))
+
+
+@nb.njit(cache=True)
+def _tf_kernel(
+    buf: NDArray[np.uint8],
+    starts: NDArray[np.int64],
+    lens: NDArray[np.int64],
+    first: NDArray[np.int64],
+    counts: NDArray[np.int64],
+    ros1: bool,
+    stamp: NDArray[np.int64],
+    strs: NDArray[np.int64],
+    vals: NDArray[np.uint8],
+) -> NDArray[np.bool_]:
+    """Parse TFMessages: per transform its stamp (ns), (offset, length) of parent and child names and the 56
+    bytes of translation + rotation; False for a message that ends early or is not little-endian CDR."""
+    ok = np.ones(starts.size, dtype=np.bool_)
+    for i in range(starts.size):
+        s = starts[i]
+        e = s + lens[i]
+        if ros1:
+            base = s
+            p = s + 4
+        else:
+            if lens[i] < 8 or buf[s] != 0 or buf[s + 1] != 1:
+                ok[i] = False
+                continue
+            base = s + 4
+            p = base + 4
+        for t in range(counts[i]):
+            k = first[i] + t
+            if not ros1:
+                p = base + ((p - base + 3) // 4) * 4
+                if p + 12 > e:
+                    ok[i] = False
+                    break
+                sec = _rd32(buf, p)
+                if sec >= np.int64(1 << 31):
+                    sec -= np.int64(1 << 32)
+                nsec = _rd32(buf, p + 4)
+                n = _rd32(buf, p + 8)
+                p += 12
+                if n < 1 or p + n > e:
+                    ok[i] = False
+                    break
+                strs[k, 0] = p
+                strs[k, 1] = n - 1
+                p = base + ((p + n - base + 3) // 4) * 4
+                if p + 4 > e:
+                    ok[i] = False
+                    break
+                n = _rd32(buf, p)
+                p += 4
+                if n < 1 or p + n > e:
+                    ok[i] = False
+                    break
+                strs[k, 2] = p
+                strs[k, 3] = n - 1
+                p = base + ((p + n - base + 7) // 8) * 8
+            else:
+                if p + 16 > e:
+                    ok[i] = False
+                    break
+                sec = _rd32(buf, p + 4)
+                nsec = _rd32(buf, p + 8)
+                n = _rd32(buf, p + 12)
+                p += 16
+                if p + n + 4 > e:
+                    ok[i] = False
+                    break
+                strs[k, 0] = p
+                strs[k, 1] = n
+                p += n
+                n = _rd32(buf, p)
+                p += 4
+                if p + n > e:
+                    ok[i] = False
+                    break
+                strs[k, 2] = p
+                strs[k, 3] = n
+                p += n
+            if p + 56 > e:
+                ok[i] = False
+                break
+            stamp[k] = sec * 1_000_000_000 + nsec
+            vals[k, :] = buf[p : p + 56]
+            p += 56
+    return ok
+
+
+def _decode_tf_messages(
+    raws: list[bytes | memoryview], static: list[bool], types: list[str], reader: Any
+) -> tuple[dict[tuple[str, str, bool], tuple[NDArray[np.int64], _F64]], int]:
+    """Transforms of the tf messages grouped by (parent, child, static): (stamps ns (m,), values (m, 7)).
+
+    Standard TFMessages are parsed by :func:`_tf_kernel`; others (old ``tf/tfMessage``, unusual layouts,
+    messages the kernel refuses) by rosbags. Returns the groups and the number of messages that could not be
+    decoded at all.
+    """
+    n = len(raws)
+    rows: dict[tuple[str, str, bool], tuple[list[int], list[_F64]]] = {}
+    if n == 0:
+        return {}, 0
+    ros1 = not reader.is2
+    lens = np.fromiter((len(r) for r in raws), dtype=np.int64, count=n)
+    starts = np.zeros(n, np.int64)
+    np.cumsum(lens[:-1], out=starts[1:])
+    blob = b"".join(raws)
+    buf = np.frombuffer(blob, dtype=np.uint8)
+    fast = np.asarray([t == TF_TYPES[0] for t in types]) & _tf_layout(reader.typestore, ros1)
+    at = starts + (0 if ros1 else 4)
+    idx = np.clip(at, 0, max(buf.size - 4, 0))[:, None] + np.arange(4)
+    counts = np.ascontiguousarray(buf[idx]).view("<u4")[:, 0].astype(np.int64) if buf.size >= 4 else lens * 0
+    fast &= (lens >= 8) & (counts * 60 <= lens)  # a transform takes at least 60 bytes
+    counts = np.where(fast, counts, 0)
+    first = np.zeros(n, np.int64)
+    np.cumsum(counts[:-1], out=first[1:])
+    m = int(counts.sum())
+    stamp = np.zeros(m, np.int64)
+    strs = np.zeros((m, 4), np.int64)
+    vals = np.zeros((m, 56), np.uint8)
+    ok = _tf_kernel(buf, starts, lens, first, counts, ros1, stamp, strs, vals) & fast
+    values = vals.view("<f8").reshape(m, 7)
+    keep = np.repeat(ok, counts)
+    names: dict[bytes, str] = {}
+
+    def name(a: int, k: int) -> str:
+        b = blob[a : a + k]
+        got = names.get(b)
+        if got is None:
+            got = names[b] = normalize_frame(b.decode("utf-8", "replace"))
+        return got
+
+    trans_static = np.repeat(np.asarray(static, dtype=bool), counts)
+    groups: dict[tuple[str, str, bool], list[int]] = {}
+    for k in np.flatnonzero(keep).tolist():
+        s0, l0, s1, l1 = strs[k]
+        groups.setdefault((name(s0, l0), name(s1, l1), bool(trans_static[k])), []).append(k)
+    out = {key: (stamp[ix], values[ix]) for key, ix in ((key, np.asarray(v)) for key, v in groups.items())}
+    bad = 0
+    for i in np.flatnonzero(~ok).tolist():
+        try:
+            msg: Any = reader.deserialize(bytes(raws[i]), types[i])
+        except Exception:  # a damaged tf message: counted, the others are kept
+            bad += 1
+            continue
+        for ts in msg.transforms:
+            key = (normalize_frame(ts.header.frame_id), normalize_frame(ts.child_frame_id), static[i])
+            tr, rot = ts.transform.translation, ts.transform.rotation
+            rows.setdefault(key, ([], []))
+            rows[key][0].append(ts.header.stamp.sec * 1_000_000_000 + ts.header.stamp.nanosec)
+            rows[key][1].append(np.array([tr.x, tr.y, tr.z, rot.x, rot.y, rot.z, rot.w]))
+    for key, (st, vs) in rows.items():
+        extra = (np.asarray(st, dtype=np.int64), np.stack(vs))
+        if key in out:
+            out[key] = (np.concatenate([out[key][0], extra[0]]), np.concatenate([out[key][1], extra[1]]))
+        else:
+            out[key] = extra
+    return out, bad
+
+
 def _bag_paths(path: Path) -> list[Path]:
     if not path.exists():
         raise BagError(f"{path}: no such bag")
@@ -267,9 +453,9 @@ def read_bag(
     p = Path(path)
     paths = _bag_paths(p)
     cols: dict[str, _Columns] = {}
-    tf_parts: dict[tuple[str, str, bool], list[list[float]]] = {}
-    tf_bad = 0
-    tf_messages = 0
+    tf_raws: list[bytes | memoryview] = []
+    tf_static: list[bool] = []
+    tf_types: list[str] = []
     try:
         with AnyReader(paths) as reader:
             all_topics = {c.topic: c.msgtype for c in reader.connections}
@@ -298,20 +484,12 @@ def read_bag(
                 if conn.topic in cols:
                     cols[conn.topic].raws.append(raw)
                     continue
-                try:
-                    msg: Any = reader.deserialize(raw, conn.msgtype)
-                except Exception:  # a damaged tf message: counted, the others are kept
-                    tf_bad += 1
-                    continue
-                tf_messages += 1
-                static = tf_topics[conn.topic]
-                for ts in msg.transforms:
-                    key = (ts.header.frame_id, ts.child_frame_id, static)
-                    tr, rot = ts.transform.translation, ts.transform.rotation
-                    tf_parts.setdefault(key, []).append([ts.header.stamp.sec * 1_000_000_000 + ts.header.stamp.nanosec,
-                                                         tr.x, tr.y, tr.z, rot.x, rot.y, rot.z, rot.w])  # fmt: skip
+                tf_raws.append(raw)
+                tf_static.append(tf_topics[conn.topic])
+                tf_types.append(conn.msgtype)
             if progress is not None:
                 progress(done % 2048)
+            tf_rows, tf_bad = _decode_tf_messages(tf_raws, tf_static, tf_types, reader)
             layout = _range_layout(reader.typestore, ros1=not reader.is2)
             streams = {
                 t: c.freeze(t, layout, lambda raw: reader.deserialize(bytes(raw), RANGE_TYPE)) for t, c in cols.items()
@@ -322,11 +500,9 @@ def read_bag(
         raise BagError(f"{p}: cannot read the bag ({type(err).__name__}: {err})") from err
     tf = TfBuffer()
     tf.rejected["corrupt_message"] += tf_bad
-    for (parent, child, static), rows in tf_parts.items():
-        a = np.asarray(rows, dtype=np.float64)
-        stamps = np.asarray([r[0] for r in rows], dtype=np.int64)
-        tf.add(parent, child, stamps, a[:, 1:4], a[:, 4:8], static=static)
-    return BagContents(p, _storage_of(paths[0]), streams, tf, tf_messages, all_topics)
+    for (parent, child, static), (stamps, vals) in tf_rows.items():
+        tf.add(parent, child, stamps, vals[:, :3], vals[:, 3:], static=static)
+    return BagContents(p, _storage_of(paths[0]), streams, tf, len(tf_raws) - tf_bad, all_topics)
 
 
 # ------------------------------------------------------------------------------------------------ mapping

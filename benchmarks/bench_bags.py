@@ -1,0 +1,124 @@
+"""Bags: a ROS 2 bag of 100,000 sensor_msgs/Range messages mapped at 0.05 m (reading + fusing), readings/s.
+
+The bag is a synthetic scan of the box room (rescuemap.synthetic): raster scans at a step of pi/72 from ten
+robot positions, sonar and IR read at each of 50,000 PTZ poses (100,000 Range messages), the base and PTZ
+joints on /tf at every pose (50,000 TFMessages), the mounts on /tf_static. The issue's target is 20,000
+readings/s for ``rescuemap map-bag`` on it (read the bag, decode, interpolate tf, fuse).
+
+Baselines measured in the same run: the same readings fused from memory (``VoxelMap.insert_readings``, the
+fusion alone), reading the bag alone, and decoding every message with rosbags' generic deserializer (what
+reading would cost without the vectorised Range decoder).
+"""
+
+from __future__ import annotations
+
+import statistics
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rescuemap.frames import PtzGeometry, pose_to_transform
+from rescuemap.io.bags import as_recorded, map_bag, read_bag, recorded_spec, write_readings_bag
+from rescuemap.readings import ReadingBatch
+from rescuemap.sensors import IR, SONAR
+from rescuemap.synthetic import BoxRoom, raster_angles
+from rescuemap.voxelmap import VoxelMap
+
+NAME = "bags"
+RESOLUTION_M = 0.05
+N_MESSAGES = 100_000
+TARGET_PER_S = 20_000
+
+
+def _batches(n_poses: int) -> list[ReadingBatch]:
+    """Sonar and IR batches of ``n_poses`` PTZ poses, raster scans from successive positions in the box room."""
+    room = BoxRoom()
+    ptz = PtzGeometry()
+    angles = raster_angles(np.pi / 72, ptz)
+    rng = np.random.default_rng(0)
+    rows: dict[str, list[ReadingBatch]] = {"sonar": [], "ir": []}
+    done, k = 0, 0
+    while done < n_poses:
+        take = min(len(angles), n_poses - done)
+        a = angles[:take]
+        base = pose_to_transform(0.8 + 0.25 * (k % 5), 0.8 + 0.5 * (k // 5), 0.0, yaw=0.4 * k)
+        stamps = 1_700_000_000.0 + 0.02 * np.arange(done, done + take)
+        for spec in (SONAR, IR):
+            J = np.stack([ptz.tilt2base(p, t) for p, t in a])
+            J[:, :3, 3] += np.einsum("nij,j->ni", J[:, :3, :3], spec.mount_xyz_m)
+            poses = base @ J
+            dist = room.read(spec, poses, rng)
+            rows[spec.name].append(ReadingBatch(spec.name, stamps, dist, poses, np.repeat(base[None], take, 0),
+                                                a[:, 0], a[:, 1]))  # fmt: skip
+        done += take
+        k += 1
+    return [ReadingBatch.concatenate(rows["sonar"]), ReadingBatch.concatenate(rows["ir"])]
+
+
+def _generic_decode(path: Path) -> float:
+    from rosbags.highlevel import AnyReader
+
+    t0 = time.perf_counter()
+    with AnyReader([path]) as reader:
+        for conn, _, raw in reader.messages():
+            reader.deserialize(raw, conn.msgtype)
+    return time.perf_counter() - t0
+
+
+def run(quick: bool) -> dict[str, Any]:
+    repeats = 1 if quick else 3
+    batches = _batches(N_MESSAGES // 2)
+    with tempfile.TemporaryDirectory(prefix="rescuemap-bench-bags-") as tmp:
+        path = write_readings_bag(Path(tmp) / "scan", batches)
+        # Warm the compiled kernels (and the page cache) once.
+        map_bag(read_bag(path), VoxelMap(RESOLUTION_M, "bayes"))
+        full, read_only, fused = [], [], []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            contents = read_bag(path)
+            t1 = time.perf_counter()
+            m = VoxelMap(RESOLUTION_M, "bayes")
+            report = map_bag(contents, m)
+            t2 = time.perf_counter()
+            full.append(t2 - t0)
+            read_only.append(t1 - t0)
+            ref = VoxelMap(RESOLUTION_M, "bayes")
+            recs = [as_recorded(b) for b in batches]
+            t3 = time.perf_counter()
+            for b, spec in zip(recs, (SONAR, IR), strict=True):
+                ref.insert_readings(recorded_spec(spec), b.sensor2world, b.distance_m)
+            fused.append(time.perf_counter() - t3)
+        generic = _generic_decode(path)
+        equal = m == ref
+    n = report.fused
+    rate = n / statistics.median(full)
+    rate_fuse = n / statistics.median(fused)
+    rate_read = n / statistics.median(read_only)
+    rate_generic = N_MESSAGES / generic
+    rows = [
+        ["map-bag readings/s (read + fuse, 0.05 m)", f"{rate:,.0f}", f"target {TARGET_PER_S:,}",
+         f"{rate / TARGET_PER_S:.2f}x target: {'pass' if rate >= TARGET_PER_S else 'FAIL'}"],
+        ["  fusion from memory readings/s", f"{rate_fuse:,.0f}", "-", f"bag path at {rate / rate_fuse:.2f} of it"],
+        ["  reading the bag alone readings/s", f"{rate_read:,.0f}", f"{rate_generic:,.0f} msgs/s rosbags decode",
+         f"{rate_read / rate_generic:.2f}x (vectorised Range decoder)"],
+        ["  readings fused / voxels", f"{n:,} / {len(m):,}", f"{len(ref):,} voxels from memory",
+         "maps equal" if equal else "MAPS DIFFER"],
+    ]  # fmt: skip
+    return {
+        "rows": rows,
+        "data": {
+            "messages": N_MESSAGES,
+            "readings_fused": n,
+            "resolution_m": RESOLUTION_M,
+            "seconds_map_bag": full,
+            "seconds_read_only": read_only,
+            "seconds_fuse_from_memory": fused,
+            "seconds_rosbags_generic_decode": generic,
+            "readings_per_s": rate,
+            "target_readings_per_s": TARGET_PER_S,
+            "maps_equal": bool(equal),
+        },
+    }
