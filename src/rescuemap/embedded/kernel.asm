@@ -493,11 +493,14 @@ cone_vstep:
 ; within 2 of u2 that passes the exact test anchors two binary searches (with the same test) for the run's ends.
 ; A run's ends are u2, the far root or the sphere, and the far root is beyond the sphere or u2 is the other
 ; end, so when neither the voxels near u2 nor those at the sphere's ends are inside, the column holds none.
-; Without u2 (a column near the apex, or no root) the run is kept as it is.
+; Without u2: a column with no root and A2 of unknown sign tries the sphere's ends only; a column near the
+; apex keeps its run.
 cone_refine:
     ifer u2ok 0
     sub k1 k0 t1
     iflr t1 REFMIN
+    ife u2ok 2 cone_refine_ends
+    ifer u2ok 2
     min u2 1000q t1
     max t1 -1000q t1
     shl t1 QSH t1
@@ -508,8 +511,13 @@ cone_refine:
     ifge ga GREF cone_try_u2 ; u2 is accurate unless the column grazes the cone (small ga)
     call cone_try_mid
     call cone_try_ends
+    ife kin NOKIN cone_sample
     ife kin NOKIN cone_none
     ifer kin NOKIN
+    call cone_bsearch_ends
+    ret
+
+cone_bsearch_ends:          ; from the anchor kin, the run's two ends by binary search
     sub k0 1 blo            ; the first voxel inside: blo outside (or before k0), bhi inside
     mov bhi kin
     sub bhi blo gap
@@ -522,9 +530,34 @@ cone_refine:
     mov k1 blo
     ret
 
-cone_none:                  ; no voxel inside at any end the run could have: the column holds none
-    iflr ga GREF            ; (a grazing column: u2 may be off by a few voxels, so keep the run)
+cone_refine_ends:           ; no root and A2 of unknown sign: a run, if any, reaches the sphere's end
+    mov kin NOKIN
+    call cone_try_ends
+    ife kin NOKIN cone_none
+    ifer kin NOKIN
+    call cone_bsearch_ends
+    ret
+
+cone_none:                  ; no voxel inside at any end the run could have, nor on the samples: none
     sub k0 1 k1
+    ret
+
+; cone_sample: a grazing column (u2 may be off by a few voxels) with no anchor yet: every second voxel of the
+; run is tried, so a run of two voxels or more is found.
+cone_sample:
+    ifger ga GREF
+    add k0 3 kt
+    wle kt k1 cone_sample_one
+    ret
+
+cone_sample_one:
+    call cone_try
+    add kt 2 kt
+    ifne kin NOKIN cone_sample_stop
+    ret
+
+cone_sample_stop:
+    add k1 1 kt
     ret
 
 cone_try_u2:                ; the voxels within 2 of u2 (u2's own voxel may be just outside)
@@ -709,6 +742,7 @@ cone_hi_t1:
 cone_noroot:                ; no real root: q keeps the sign of A2 (unless that sign is not known)
     ifl A2 NAUNK cone_empty
     ifg A2 AUNK cone_nappe
+    mov u2ok 2              ; A2's sign not known: if there is a run it reaches the sphere (cone_refine)
     ret
 
 cone_sd_hi:                 ; A2 < 0 (between the roots): the larger sD widens the interval
