@@ -97,13 +97,13 @@ def run(quick: bool) -> dict[str, Any]:
     rate = n / statistics.median(full)
     rate_fuse = n / statistics.median(fused)
     rate_read = n / statistics.median(read_only)
-    rate_generic = N_MESSAGES / generic
+    rate_generic = N_MESSAGES / generic  # readings/s when every message (Range and tf) goes through rosbags
     rows = [
         ["map-bag readings/s (read + fuse, 0.05 m)", f"{rate:,.0f}", f"target {TARGET_PER_S:,}",
          f"{rate / TARGET_PER_S:.2f}x target: {'pass' if rate >= TARGET_PER_S else 'FAIL'}"],
         ["  fusion from memory readings/s", f"{rate_fuse:,.0f}", "-", f"bag path at {rate / rate_fuse:.2f} of it"],
-        ["  reading the bag alone readings/s", f"{rate_read:,.0f}", f"{rate_generic:,.0f} msgs/s rosbags decode",
-         f"{rate_read / rate_generic:.2f}x (vectorised Range decoder)"],
+        ["  reading the bag alone readings/s", f"{rate_read:,.0f}", f"{rate_generic:,.0f} with rosbags' decoder",
+         f"{rate_read / rate_generic:.2f}x (vectorised Range, compiled tf decoders)"],
         ["  readings fused / voxels", f"{n:,} / {len(m):,}", f"{len(ref):,} voxels from memory",
          "maps equal" if equal else "MAPS DIFFER"],
     ]  # fmt: skip

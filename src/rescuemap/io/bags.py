@@ -253,7 +253,7 @@ def _tf_layout(typestore: Any, ros1: bool) -> bool:
 
 
 @nb.njit(cache=True, inline="always")
-def _rd32(buf: NDArray[np.uint8], p: int) -> int:
+def _rd32(buf: NDArray[np.uint8], p: int) -> np.int64:
     """The little-endian uint32 at ``buf[p:p + 4]``, as int64 (so that numba never unifies it to float)."""
     i64 = np.int64
     return i64(buf[p]) | (i64(buf[p + 1]) << i64(8)) | (i64(buf[p + 2]) << i64(16)) | (i64(buf[p + 3]) << i64(24))
@@ -293,7 +293,7 @@ def _tf_kernel(
                 if p + 12 > e:
                     ok[i] = False
                     break
-                sec = _rd32(buf, p)
+                sec: np.int64 = _rd32(buf, p)
                 if sec >= np.int64(1 << 31):
                     sec -= np.int64(1 << 32)
                 nsec = _rd32(buf, p + 4)
