@@ -295,7 +295,8 @@ def conclusions(results: dict[str, Any], config: ExperimentConfig) -> list[str]:
                ("bayes", "bayes_prior0.5", "logodds")}  # fmt: skip
     if all(math.isfinite(v) for v in f_prior.values()):
         text.append(
-            f"The prior, sonar maps: Bayes with the thesis's prior 0.98 reaches a mean F1 of {f_prior['bayes']:.3f}, "
+            "The prior, sonar and both maps: Bayes with the thesis's prior 0.98 reaches a mean F1 of "
+            f"{f_prior['bayes']:.3f}, "
             f"with Murphy's 0.5 {f_prior['bayes_prior0.5']:.3f} (log-odds, prior 0.5 and clamped: "
             f"{f_prior['logodds']:.3f}). A prior of 0.5 lets free-space evidence win, but with the thesis's sensor "
             "model the maps stay poor: see the sensor model below."
@@ -307,7 +308,7 @@ def conclusions(results: dict[str, Any], config: ExperimentConfig) -> list[str]:
         pd = [r["precision"] for r in allr if r["variant"] == bounded and r["sensor"] != "ir"]
         if fb and fd:
             text.append(
-                f"Sensor model, sonar maps ({book} vs {bounded}): mean F1 {_mean(fb):.3f} with the thesis's "
+                f"Sensor model, sonar and both maps ({book} vs {bounded}): mean F1 {_mean(fb):.3f} with the thesis's "
                 f"(Murphy's) Region II formula against {_mean(fd):.3f} with the bounded one (precision "
                 f"{_mean(pb):.3f} vs {_mean(pd):.3f}). The book's Region II gives P_occ = 1 − mean(terms), above "
                 "0.5 near the range and beam edges, so evidence of free space marks voxels occupied; the bounded "
