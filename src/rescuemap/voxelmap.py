@@ -295,6 +295,7 @@ def _insert_batch(
     scratch_size: int,
     pend_k: NDArray[np.int64],
     pend_p: NDArray[np.float64],
+    line_group: int,
 ) -> tuple[int, int, int, int, int]:
     """Insert readings ``start..`` in order until done, a group needs more scratch, or the hash is full.
 
@@ -309,7 +310,7 @@ def _insert_batch(
     tp = np.empty(0 if kind_cone else scratch_size, np.float64)
     updates = 0
     new = 0
-    group_max = 1 if kind_cone else LINE_GROUP
+    group_max = 1 if kind_cone else line_group
     i = start
     while i < readings.size:
         # A group of readings: one cone, or up to LINE_GROUP lines whose voxels are sorted together.
@@ -651,7 +652,7 @@ class VoxelMap:
                 spec.kind == "cone", origins, dirs, readings, tols, i, spec.half_angle_rad, spec.max_range_m,
                 self.max_occupied, angular_mode(spec), binary, self.bounded_model, res, self._keys, self._vals,
                 self._columns, self._grid, self._hkeys, self._hvals, self._hstate, self.fusion.code, a, lo, hi,
-                use_bounds, self._ib, scratch, pend_k, pend_p,
+                use_bounds, self._ib, scratch, pend_k, pend_p, LINE_GROUP,
             )  # fmt: skip
             stats.voxel_updates += updates
             stats.new_voxels += new
