@@ -404,3 +404,21 @@ def test_a_damaged_tf_message_falls_back_or_is_counted() -> None:
                                       _Reader(ts, False))  # fmt: skip
     assert bad == 1
     assert groups[("a", "b", True)][0].tolist() == [10**9]
+
+
+def test_a_ros1_bag_with_slashed_frame_names(tmp_path: Path) -> None:
+    """ROS 1 drivers often name frames '/sonar': tf2 strips the slash, and so does map-bag."""
+    rows = [(T0 + k * 10**8, "/sonar", ULTRASOUND, 0.0873, 0.0, 5.0, 1.0 + 0.1 * k) for k in range(5)]
+    tfs = [(T0, "/world", "/base_link", (1, 1, 0), ID), (T0 + 10**9, "/world", "/base_link", (2, 1, 0), ID)]
+    static = [(T0, "/base_link", "/sonar", (0.1, 0, 0.2), ID)]
+    slashed = write_bag(tmp_path / "a.bag", rows, tfs, static, storage="ros1")
+    plain_rows = [(r[0], "sonar", *r[2:]) for r in rows]
+    plain_tfs = [(t[0], t[1][1:], t[2][1:], *t[3:]) for t in tfs]
+    plain = write_bag(tmp_path / "b", plain_rows, plain_tfs, [(T0, "base_link", "sonar", *static[0][3:])])
+    maps = []
+    for path in (slashed, plain):
+        m = VoxelMap(RES, "bayes")
+        report = map_bag(read_bag(path), m)
+        assert report.fused == 5 and report.fixed_frame == "world"
+        maps.append(m)
+    assert maps[0] == maps[1]

@@ -172,3 +172,26 @@ def test_matrix_quaternion_round_trip(a: float, b: float, c: float) -> None:
 def test_quaternion_of_a_half_turn_is_accurate() -> None:
     for R in (rotation_x(math.pi), rotation_y(math.pi), rotation_z(math.pi)):
         np.testing.assert_allclose(quaternions_to_matrices(matrices_to_quaternions(R[None]))[0], R, atol=1e-15)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.floats(-3, 3), st.floats(-3, 3), st.floats(0, 1),
+    st.lists(st.floats(-5, 5), min_size=6, max_size=6),
+)  # fmt: skip
+def test_interpolated_transforms_are_rigid_and_between_their_samples(a: float, b: float, f: float, xyz: list) -> None:
+    tf = TfBuffer()
+    q0 = matrices_to_quaternions((rotation_z(a) @ rotation_x(b))[None])[0]
+    q1 = matrices_to_quaternions((rotation_y(b) @ rotation_z(-a))[None])[0]
+    tf.add("w", "c", [0, 10**9], [xyz[:3], xyz[3:]], [q0, q1], static=False)
+    T, ok = tf.lookup("w", "c", [round(f * 10**9)])
+    assert ok.all()
+    R = T[0, :3, :3]
+    np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
+    assert np.linalg.det(R) == pytest.approx(1.0, abs=1e-12)
+    t = round(f * 10**9) / 10**9
+    np.testing.assert_allclose(T[0, :3, 3], (1 - t) * np.array(xyz[:3]) + t * np.array(xyz[3:]), atol=1e-12)
+    # The rotation angle to the first sample grows with t: slerp moves at constant speed along the arc.
+    full = np.arccos(np.clip(abs(np.dot(q0, q1)), -1, 1)) * 2
+    got = np.arccos(np.clip((np.trace(quaternions_to_matrices(q0[None])[0].T @ R) - 1) / 2, -1, 1))
+    assert got == pytest.approx(t * full, abs=1e-6)

@@ -195,7 +195,8 @@ def _decode_ranges(
     lens = np.fromiter((len(r) for r in raws), dtype=np.int64, count=len(raws))
     starts = np.zeros(lens.size, np.int64)
     np.cumsum(lens[:-1], out=starts[1:])
-    buf = np.frombuffer(b"".join(raws), dtype=np.uint8)
+    raw = b"".join(raws)
+    buf = np.frombuffer(raw, dtype=np.uint8)
     end = starts + lens
 
     def u32(pos: NDArray[np.int64], good: NDArray[np.bool_]) -> NDArray[np.uint32]:
@@ -227,7 +228,6 @@ def _decode_ranges(
     ok &= (lens > L) & (f_at + 16 <= end) & (rad_at < end)
     rad = np.where(ok, buf[np.clip(rad_at, 0, max(buf.size - 1, 0))], 0).astype(np.int64)
     vals = np.stack([u32(f_at + 4 * k, ok).view(np.float32) for k in range(4)], axis=1).astype(np.float64)
-    raw = buf.tobytes()
     frames = [raw[a : a + n].decode("utf-8", "replace") if good else "" for a, n, good in
               zip(s0.tolist(), slen.tolist(), ok.tolist(), strict=True)]  # fmt: skip
     return ok, sec * 1_000_000_000 + nsec, rad, vals, frames

@@ -282,16 +282,6 @@ class TfBuffer:
             raise BagError(f"frame {frame!r}{what} is not in the tf tree (frames present in /tf and /tf_static: "
                            f"{present})")  # fmt: skip
 
-    def dynamic_span_ns(self, frame: str) -> tuple[int, int] | None:
-        """Earliest and latest stamp at which every dynamic link from ``frame`` to its root has data (or None)."""
-        lo, hi = None, None
-        for e in self._path_to_root(normalize_frame(frame)):
-            if e.static:
-                continue
-            lo = int(e.stamps_ns[0]) if lo is None else max(lo, int(e.stamps_ns[0]))
-            hi = int(e.stamps_ns[-1]) if hi is None else min(hi, int(e.stamps_ns[-1]))
-        return None if lo is None or hi is None else (lo, hi)
-
     # -- lookup -------------------------------------------------------------------------------------------
 
     def lookup(self, target: str, source: str, stamps_ns: ArrayLike) -> tuple[_F64, NDArray[np.bool_]]:
