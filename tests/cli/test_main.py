@@ -59,7 +59,7 @@ def test_debug_shows_the_traceback(tmp_path: Path) -> None:
             "ply",
             "--out",
             str(tmp_path / "x.ply"),
-        ],  # fmt: skip
+        ],
         capture_output=True,
         text=True,
         check=False,
