@@ -16,7 +16,7 @@ and normalisation adds 1.5 u: |delta d_a| <= 15 u. The origin adds R_base's erro
 **Stage B, the kernel.** Given s and d, per voxel (voxel units, u_v = 2^-16 voxel): r = hyp(hyp) is within
 1.5 u_v, the axial distance within 1.5 u_v, the distance from the axis within 3 u_v (two cross-product
 terms of 1.5 u_v, two hyp roundings), so alpha is within (3 u_v + 1.5 u_v tan beta)/r + u/2. The model adds
-u/2 per divq, mulq and the rounded halving, and the rounding of max_occupied: delta P <= (delta r / R +
+u/2 per divq, mulq and the (floored) halving, and the rounding of max_occupied: delta P <= (delta r / R +
 delta alpha / beta)/2 + 2.5 u. Formula 4 then maps delta P through its slope (evaluated exactly at P +- delta
 P), adds its own roundings (u/2 + 1.5 u / den), the rounding of the prior (its slope times |prior_q - prior|)
 and the store's saturation (u). A line's crossing times t accumulate one rounding of t_delta per step:

@@ -17,8 +17,8 @@
 ;     exactly, so the grid never drifts; a voxel unit is 2^-16 voxel precise (1.5e-7 m at 0.01 m).
 ;   * Probabilities are Q16.16 (1.0 = 65536). Stored ones are saturated to [PMIN, PMAX] = [2^-16, 1 - 2^-16]
 ;     so that formula 4 never divides by zero and a voxel never sticks at exactly 0 or 1.
-;   * Rounding: mulq/divq/sqrtq/hyp/trig round to nearest (see isa.py); shr floors; the half of the two model
-;     terms is rounded ((s + 1) >> 1). Saturation: mulq, divq, hyp, trig saturate to 32 bits.
+;   * Rounding: mulq/divq/sqrtq/hyp/trig round to nearest (see isa.py); shr floors (the half of the two model
+;     terms too: within 1 ulp). Saturation: mulq, divq, hyp, trig saturate to 32 bits.
 ;
 ; THE POINT STORE (thesis 3.6.3: an indexed, ordered, two-way linked list in arrays, searched by binary
 ; search). Slots 0 and 1 are the head and tail sentinels (keys -1 and 2^31 - 1); a point lives in a slot
@@ -101,7 +101,7 @@
 ; ---- line ----
 .var cx cy cz stx sty stz tmx tmy tmz tdx tdy tdz t0 tnext t1p
 ; ---- store access ----
-.var pnew pold post num q1 q2 den ns ck nx nk fslot fk lo2 hi2 gap mid ms mk pos t
+.var pnew pold post num q1 q2 den ck nx nk fslot fk lo2 hi2 gap mid ms mk pos t
 
 ; ===========================================================================================================
 ; store_init: empty store = head (slot 0, key -1) <-> tail (slot 1, key 2^31 - 1).
@@ -123,6 +123,7 @@ store_init:
     mov st_n 2
     mov nidx 0
     mov cur 0
+    mov ck -1               ; ck = st_key[cur] always (kept wherever cur moves)
     mov st_full 0
     mov st_range 0
     add CAP 2 captot
@@ -844,8 +845,7 @@ cone_model:
     sub ONE t1 ta
     max ta 0 ta
     add tr ta s
-    add s 1 s
-    shr s 1 s
+    shr s 1 s               ; the mean (floored)
     ifl2 r ALO cone_region2 cone_region1
     ret
 
@@ -962,7 +962,6 @@ line_terms:                 ; s = (max(0, (R - r)/R) + 1) / 2
     divq t1 RV tr
     max tr 0 tr
     add tr ONE s
-    add s 1 s
     shr s 1 s
     ret
 
@@ -1012,6 +1011,7 @@ srch_seek:
 
 srch_take:
     mov cur fslot
+    mov ck fk
     ret
 
 ; srch_near: if st_key[cur] <= key: pos = 1 when st_key[st_next[cur]] > key, else advance cur by one node.
@@ -1026,6 +1026,7 @@ srch_near:
     ifg nk key srch_positioned
     iftr pos                ; positioned: leave cur
     mov cur nx
+    mov ck nk
     ret
 
 srch_positioned:
@@ -1081,6 +1082,7 @@ srch_walk:
 
 srch_step:
     mov cur nx
+    mov ck nk
     add NXB cur t
     mv t nx
     add KEYB nx t
@@ -1092,8 +1094,6 @@ srch_step:
 ; not found -> a new point after cur, with P_-1 = PRIOR. The cursor ends on the voxel.
 upd_put:
     call srch_walk
-    add KEYB cur t
-    mv t ck
     ife2 ck key upd_existing upd_insert
     ret
 
@@ -1105,23 +1105,23 @@ upd_existing:
     vm post t
     ret
 
-upd_insert:
+upd_insert:                 ; the new point goes to slot st_n
     call upd_bayes_prior
-    mov ns st_n
-    add st_n 1 st_n
-    add KEYB ns t
-    vm key t             ; st_key[ns] = key
-    add PB ns t
-    vm post t               ; st_p[ns] = post
-    add NXB ns t
-    vm nx t                 ; st_next[ns] = next[cur]
-    add PVB ns t
-    vm cur t                ; st_prev[ns] = cur
+    add KEYB st_n t
+    vm key t                ; st_key[new] = key
+    add PB st_n t
+    vm post t               ; st_p[new] = post
+    add NXB st_n t
+    vm nx t                 ; st_next[new] = next[cur]
+    add PVB st_n t
+    vm cur t                ; st_prev[new] = cur
     add PVB nx t
-    vm ns t                 ; st_prev[next[cur]] = ns
+    vm st_n t               ; st_prev[next[cur]] = new
     add NXB cur t
-    vm ns t                 ; st_next[cur] = ns
-    mov cur ns
+    vm st_n t               ; st_next[cur] = new
+    mov cur st_n
+    mov ck key
+    add st_n 1 st_n
     ret
 
 upd_full:                   ; no free slot: st_full = 1 and stop (the host reports it)

@@ -57,7 +57,9 @@ ORIENTATIONS: dict[str, tuple[float, float, float]] = {
     "diagonal xyz": (math.pi / 4, -0.6155, 0.0),
     "tilted 45 deg": (0.0, -math.pi / 4, 0.0),
     "tilted 60 deg": (0.3, -math.pi / 3, -1.0),
-    "near vertical": (0.3, -1.53, -2.4),
+    "near vertical": (0.3, -1.56, -2.4),
+    # the axis beta from the vertical: one side of the cone's surface is vertical, the hardest for the columns
+    "critical": (0.0, -(math.pi / 2 - 0.04365), -2.4),
 }
 
 _CLASSES = {
