@@ -63,6 +63,22 @@ def test_map_bag_errors_write_nothing(scan_bag: Path, tmp_path: Path, capsys: py
     assert not out.exists()
 
 
+def test_map_bag_refuses_to_write_a_map_of_nothing(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from bag_scenes import range_msg, tf_msg
+
+    bag, out = tmp_path / "early", tmp_path / "m.npz"
+    ident = (0.0, 0.0, 0.0, 1.0)
+    with open_bag(bag) as bw:
+        bw.write("/tf_static", "tf2_msgs/msg/TFMessage", tf_msg(bw, [(5, "base_link", "sonar", (0, 0, 0), ident)]), 5)
+        for t in (100, 200):
+            bw.write("/tf", "tf2_msgs/msg/TFMessage", tf_msg(bw, [(t, "world", "base_link", (0, 0, 0), ident)]), t)
+        bw.write("/sonar", "sensor_msgs/msg/Range", range_msg(bw, 50, "sonar", 0, 0.1, 0.0, 5.0, 1.0), 50)
+    assert main(["map-bag", str(bag), "--out", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert "no reading could be fused (skipped: {'no_transform_at_stamp': 1}); no map written" in err
+    assert not out.exists()
+
+
 def test_export_and_import_every_format(scan_bag: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     src = tmp_path / "m.npz"
     assert main(["map-bag", str(scan_bag), "--out", str(src), "--resolution", "0.05", "--method", "logodds"]) == 0

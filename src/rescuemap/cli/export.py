@@ -43,8 +43,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "import",
         help="turn a PLY or PCD point cloud (a reference scan) into a map",
         description="Each point marks its voxel; a voxel takes the highest 'probability' field of its points, "
-        "or --probability when the cloud has none. The map's value is that probability (method dumb, or "
-        "logodds).",
+        "or --probability when the cloud has none. The map's value is that probability (method dumb; with "
+        "logodds it is held within OctoMap's clamping bounds, 0.1192 to 0.971).",
     )
     i.add_argument("cloud", help="PLY or PCD file")
     i.add_argument("--out", required=True, help="map file to write (.npz)")
