@@ -74,7 +74,7 @@ def _table(cases: list[WorstCase]) -> list[str]:
             c.sensor, f"{c.resolution_m:g}", f"{c.rate_hz:g}", f"{c.instructions_per_reading:,}",
             f"{cat.get('setup', 0):,}", f"{cat.get('transform', 0):,}", f"{cat.get('cone', 0) + cat.get('line', 0):,}",
             f"{cat.get('search', 0):,}", f"{cat.get('update', 0):,}", f"{cat.get('index', 0):,}",
-            f"{c.points:,}", str(c.words_per_point), f"{c.data_words:,}", _mhz(c.min_clock_hz),
+            f"{c.points:,}", f"{c.words_per_point:.2f}", f"{c.data_words:,}", _mhz(c.min_clock_hz),
         ])  # fmt: skip
     widths = [max(len(r[i]) for r in rows) for i in range(len(head))]
     out = ["  ".join(v.rjust(w) for v, w in zip(r, widths, strict=True)) for r in rows]
