@@ -83,6 +83,18 @@ def test_crosscheck_near_vertical_cones(program) -> None:  # type: ignore[no-unt
         checked += 1
 
 
+@pytest.mark.parametrize("yaw", [0.0, 0.7, 2.0, -2.6])
+@pytest.mark.parametrize("offset", [-0.003, 0.0, 0.002])
+def test_crosscheck_at_the_critical_orientation(yaw: float, offset: float, program) -> None:  # type: ignore[no-untyped-def]
+    """The axis beta from the vertical: one side of the cone's surface is vertical, the leading coefficient of
+    the column quadratic is ~0 and the runs come from the binary search with the exact test."""
+    tilt = -(math.pi / 2 - CONFIG.sonar.half_angle_rad + offset)
+    r = check_reading(CONFIG, "sonar", 4.9, (0.0, 0.0, -2.4), (0.0, 0.0, yaw), 0.0, tilt,
+                      mapper=EmbeddedMapper(CONFIG, program=program))  # fmt: skip
+    assert r.passed, r
+    assert r.n_machine > 25_000
+
+
 def test_crosscheck_end_to_end_from_the_pose(program) -> None:  # type: ignore[no-untyped-def]
     rng = np.random.default_rng(5)
     for _ in range(12):
