@@ -13,6 +13,7 @@ from rescuemap.io.bags import (
     INFRARED,
     ULTRASOUND,
     _decode_ranges,
+    _Decoder,
     _typestore,
     as_recorded,
     map_bag,
@@ -330,18 +331,6 @@ def test_the_vectorised_decoder_refuses_short_and_big_endian_messages() -> None:
     assert ok.tolist() == [True, False, False, False]
 
 
-class _Reader:
-    """What :func:`_decode_tf_messages` asks of an AnyReader: the bag's kind, its types, a decoder."""
-
-    def __init__(self, ts: object, ros1: bool) -> None:
-        self.typestore, self.is2 = ts, not ros1
-
-    def deserialize(self, raw: bytes, typ: str) -> object:
-        if self.is2:
-            return self.typestore.deserialize_cdr(raw, typ)  # type: ignore[attr-defined]
-        return self.typestore.deserialize_ros1(raw, typ)  # type: ignore[attr-defined]
-
-
 name_st = st.text("abz_/", min_size=1, max_size=9)
 
 
@@ -379,7 +368,7 @@ def test_the_compiled_tf_decoder_reads_what_rosbags_reads(ros1: bool, messages: 
         typ = "tf2_msgs/msg/TFMessage"
         raws.append(ts.serialize_ros1(msg, typ) if ros1 else ts.serialize_cdr(msg, typ))
     groups, bad = _decode_tf_messages(raws, [False] * len(raws), ["tf2_msgs/msg/TFMessage"] * len(raws),
-                                      _Reader(ts, ros1))  # fmt: skip
+                                      _Decoder(ts, ros1))  # fmt: skip
     assert bad == 0
     assert set(groups) == set(expected)
     for key, rows in expected.items():
@@ -401,7 +390,7 @@ def test_a_damaged_tf_message_falls_back_or_is_counted() -> None:
         header=hdr, child_frame_id="b", transform=tr)])  # fmt: skip
     raw = ts.serialize_cdr(msg, "tf2_msgs/msg/TFMessage")
     groups, bad = _decode_tf_messages([raw, raw[:-8]], [True, True], ["tf2_msgs/msg/TFMessage"] * 2,
-                                      _Reader(ts, False))  # fmt: skip
+                                      _Decoder(ts, False))  # fmt: skip
     assert bad == 1
     assert groups[("a", "b", True)][0].tolist() == [10**9]
 

@@ -233,6 +233,19 @@ def _decode_ranges(
     return ok, sec * 1_000_000_000 + nsec, rad, vals, frames
 
 
+@dataclass(frozen=True)
+class _Decoder:
+    """rosbags' generic decoder for one bag: its message types, and whether it is a ROS 1 bag."""
+
+    typestore: Any
+    ros1: bool
+
+    def __call__(self, raw: bytes | memoryview, msgtype: str) -> Any:
+        if self.ros1:
+            return self.typestore.deserialize_ros1(bytes(raw), msgtype)
+        return self.typestore.deserialize_cdr(bytes(raw), msgtype)
+
+
 def _tf_layout(typestore: Any, ros1: bool) -> bool:
     """Whether the bag's tf2_msgs/TFMessage has the standard layout :func:`_tf_kernel` reads."""
     f64 = ("float64", 0)
@@ -348,7 +361,7 @@ def _tf_kernel(
 
 
 def _decode_tf_messages(
-    raws: list[bytes | memoryview], static: list[bool], types: list[str], reader: Any
+    raws: list[bytes | memoryview], static: list[bool], types: list[str], decode: _Decoder
 ) -> tuple[dict[tuple[str, str, bool], tuple[NDArray[np.int64], _F64]], int]:
     """Transforms of the tf messages grouped by (parent, child, static): (stamps ns (m,), values (m, 7)).
 
@@ -360,13 +373,13 @@ def _decode_tf_messages(
     rows: dict[tuple[str, str, bool], tuple[list[int], list[_F64]]] = {}
     if n == 0:
         return {}, 0
-    ros1 = not reader.is2
+    ros1 = decode.ros1
     lens = np.fromiter((len(r) for r in raws), dtype=np.int64, count=n)
     starts = np.zeros(n, np.int64)
     np.cumsum(lens[:-1], out=starts[1:])
     blob = b"".join(raws)
     buf = np.frombuffer(blob, dtype=np.uint8)
-    fast = np.asarray([t == TF_TYPES[0] for t in types]) & _tf_layout(reader.typestore, ros1)
+    fast = np.asarray([t == TF_TYPES[0] for t in types]) & _tf_layout(decode.typestore, ros1)
     at = starts + (0 if ros1 else 4)
     idx = np.clip(at, 0, max(buf.size - 4, 0))[:, None] + np.arange(4)
     counts = np.ascontiguousarray(buf[idx]).view("<u4")[:, 0].astype(np.int64) if buf.size >= 4 else lens * 0
@@ -399,7 +412,7 @@ def _decode_tf_messages(
     bad = 0
     for i in np.flatnonzero(~ok).tolist():
         try:
-            msg: Any = reader.deserialize(bytes(raws[i]), types[i])
+            msg: Any = decode(raws[i], types[i])
         except Exception:  # a damaged tf message: counted, the others are kept
             bad += 1
             continue
@@ -489,15 +502,15 @@ def read_bag(
                 tf_types.append(conn.msgtype)
             if progress is not None:
                 progress(done % 2048)
-            tf_rows, tf_bad = _decode_tf_messages(tf_raws, tf_static, tf_types, reader)
-            layout = _range_layout(reader.typestore, ros1=not reader.is2)
-            streams = {
-                t: c.freeze(t, layout, lambda raw: reader.deserialize(bytes(raw), RANGE_TYPE)) for t, c in cols.items()
-            }
+            decode = _Decoder(reader.typestore, not reader.is2)
     except BagError:
         raise
-    except Exception as err:  # rosbags and sqlite raise many types for a damaged bag: one error here
+    except Exception as err:  # rosbags, sqlite/apsw, lz4, zstd raise many types for a damaged bag: one error here
         raise BagError(f"{p}: cannot read the bag ({type(err).__name__}: {err})") from err
+    # Decoding happens outside that net: a bad message is counted, anything else is a bug and says so.
+    tf_rows, tf_bad = _decode_tf_messages(tf_raws, tf_static, tf_types, decode)
+    layout = _range_layout(decode.typestore, ros1=decode.ros1)
+    streams = {t: c.freeze(t, layout, lambda raw: decode(raw, RANGE_TYPE)) for t, c in cols.items()}
     tf = TfBuffer()
     tf.rejected["corrupt_message"] += tf_bad
     for (parent, child, static), (stamps, vals) in tf_rows.items():
