@@ -411,3 +411,41 @@ def test_a_ros1_bag_with_slashed_frame_names(tmp_path: Path) -> None:
         assert report.fused == 5 and report.fixed_frame == "world"
         maps.append(m)
     assert maps[0] == maps[1]
+
+
+@pytest.mark.parametrize("kind", ["ros2-zstd-file", "ros2-zstd-message", "ros1-lz4", "ros1-bz2"])
+def test_compressed_bags_read_the_same(tmp_path: Path, batches: list[ReadingBatch], kind: str) -> None:
+    """Recorders often compress: rosbags decompresses (zstd, lz4, bz2) with what it installs itself."""
+    from rosbags.rosbag1 import Reader as Reader1
+    from rosbags.rosbag1 import Writer as Writer1
+    from rosbags.rosbag2 import CompressionFormat, CompressionMode
+    from rosbags.rosbag2 import Reader as Reader2
+    from rosbags.rosbag2 import Writer as Writer2
+
+    ros1 = kind.startswith("ros1")
+    src = write_readings_bag(bag_path(tmp_path, "ros1" if ros1 else "sqlite3", "plain"), batches,
+                             storage="ros1" if ros1 else "sqlite3")  # fmt: skip
+    dst = tmp_path / ("packed.bag" if ros1 else "packed")
+    if ros1:
+        w1 = Writer1(dst)
+        w1.set_compression(Writer1.CompressionFormat.LZ4 if kind == "ros1-lz4" else Writer1.CompressionFormat.BZ2)
+        with Reader1(src) as r, w1:
+            conns = {c.id: w1.add_connection(c.topic, c.msgtype, msgdef=c.msgdef.data, md5sum=c.digest)
+                     for c in r.connections}  # fmt: skip
+            for c, t, raw in r.messages():
+                w1.write(conns[c.id], t, raw)
+    else:
+        w2 = Writer2(dst, version=9)
+        w2.set_compression(CompressionMode.FILE if kind.endswith("file") else CompressionMode.MESSAGE,
+                           CompressionFormat.ZSTD)  # fmt: skip
+        with Reader2(src) as r, w2:
+            conns = {c.id: w2.add_connection(c.topic, c.msgtype, msgdef=c.msgdef.data, rihs01=c.digest)
+                     for c in r.connections}  # fmt: skip
+            for c, t, raw in r.messages():
+                w2.write(conns[c.id], t, raw)
+    maps = []
+    for path in (src, dst):
+        m = VoxelMap(RES, "bayes")
+        map_bag(read_bag(path), m)
+        maps.append(m)
+    assert maps[0] == maps[1] and len(maps[0]) > 1000
