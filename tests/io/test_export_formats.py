@@ -1,9 +1,12 @@
+import tempfile
 from pathlib import Path
 
 import numpy as np
 import pyoctomap
 import pytest
 from bag_scenes import scan_batches
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from rescuemap.errors import ConfigError, MapFormatError
 from rescuemap.io.octomap_bt import bt_bytes, morton_codes, write_bt
@@ -158,3 +161,18 @@ def test_pointcloud2_bag_round_trip(tmp_path: Path, storage: str) -> None:
     got, extra = cloud_arrays(msg)
     np.testing.assert_allclose(got, pts, rtol=1e-7)
     np.testing.assert_allclose(extra["probability"], [0.9, 0.6], rtol=1e-7)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 300), st.floats(0.0, 1.0), st.sampled_from([0.01, 0.05, 0.2]))
+def test_octomap_agrees_on_every_voxel_of_random_trees(seed: int, n: int, p_occ: float, res: float) -> None:
+    rng = np.random.default_rng(seed)
+    # Clustered voxels (whole blocks, so that pruning happens) around a random place, some far apart.
+    corner = rng.integers(-30000, 30000, 3)
+    ijk = np.unique(corner + rng.integers(0, 6, (n, 3)), axis=0)
+    block = corner + 8 + np.stack(np.meshgrid(*[np.arange(4)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    ijk = np.unique(np.concatenate([ijk, block, [[-32768, -32768, -32768], [32767, 32767, 32767]]]), axis=0)
+    occ = rng.random(len(ijk)) < p_occ
+    with tempfile.TemporaryDirectory() as tmp:
+        tree = read_with_octomap(write_bt(Path(tmp) / "t.bt", ijk, occ, res))
+    assert octomap_states(tree, (ijk + 0.5) * res) == occ.tolist()
