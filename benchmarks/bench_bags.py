@@ -93,6 +93,13 @@ def run(quick: bool) -> dict[str, Any]:
             fused.append(time.perf_counter() - t3)
         generic = _generic_decode(path)
         equal = m == ref
+        others: dict[str, float] = {}
+        if not quick:  # the same bag stored as MCAP and as ROS 1: one timed run each
+            for storage, name in (("mcap", "scan_mcap"), ("ros1", "scan.bag")):
+                other = write_readings_bag(Path(tmp) / name, batches, storage=storage)  # type: ignore[arg-type]
+                t0 = time.perf_counter()
+                map_bag(read_bag(other), VoxelMap(RESOLUTION_M, "bayes"))
+                others[storage] = time.perf_counter() - t0
     n = report.fused
     rate = n / statistics.median(full)
     rate_fuse = n / statistics.median(fused)
@@ -107,6 +114,10 @@ def run(quick: bool) -> dict[str, Any]:
         ["  readings fused / voxels", f"{n:,} / {len(m):,}", f"{len(ref):,} voxels from memory",
          "maps equal" if equal else "MAPS DIFFER"],
     ]  # fmt: skip
+    for storage, seconds in others.items():
+        r = n / seconds
+        rows.append([f"  map-bag readings/s, {storage} bag", f"{r:,.0f}", f"target {TARGET_PER_S:,}",
+                     f"{r / TARGET_PER_S:.2f}x target (one run)"])  # fmt: skip
     return {
         "rows": rows,
         "data": {
@@ -120,5 +131,6 @@ def run(quick: bool) -> dict[str, Any]:
             "readings_per_s": rate,
             "target_readings_per_s": TARGET_PER_S,
             "maps_equal": bool(equal),
+            "seconds_map_bag_other_storage": others,
         },
     }

@@ -58,6 +58,9 @@ def test_replayed_bag_gives_the_same_map_as_the_readings(
     contents = read_bag(path)
     assert contents.storage == storage
     assert contents.range_topics == ["/ir", "/sonar"]
+    if storage != "ros1":  # the storage file inside the bag folder names the bag too
+        inner = next(p for p in path.iterdir() if p.suffix in (".db3", ".mcap"))
+        assert read_bag(inner).storage == storage
     m = VoxelMap(RES, method)
     report = map_bag(contents, m)
     assert report.fixed_frame == "world"
