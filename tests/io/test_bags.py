@@ -452,3 +452,16 @@ def test_compressed_bags_read_the_same(tmp_path: Path, batches: list[ReadingBatc
         map_bag(read_bag(path), m)
         maps.append(m)
     assert maps[0] == maps[1] and len(maps[0]) > 1000
+
+
+def test_a_bag_that_fails_while_being_written_leaves_nothing(tmp_path: Path) -> None:
+    with pytest.raises(RuntimeError, match="disk full"), open_bag(tmp_path / "half") as bw:  # noqa: PT012
+        bw.write("/sonar", "sensor_msgs/msg/Range", range_msg(bw, *sonar_row(T0)), T0)
+        raise RuntimeError("disk full")
+    assert list(tmp_path.iterdir()) == []
+    # Replacing an existing bag is allowed when asked, and keeps nothing of the old one.
+    old = write_bag(tmp_path / "b", [sonar_row(T0)] * 3, BASE_TF, MOUNT)
+    with open_bag(old, overwrite=True) as bw:
+        bw.write("/sonar", "sensor_msgs/msg/Range", range_msg(bw, *sonar_row(T0)), T0)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["b"]
+    assert read_bag(old).ranges["/sonar"].stamp_ns.size == 1
