@@ -1,6 +1,15 @@
-"""rescuemap: probabilistic 3D maps of disaster sites from a sonar and an IR sensor on a pan-tilt unit."""
+"""rescuemap: probabilistic 3D maps of disaster sites from a sonar and an IR sensor on a pan-tilt unit.
+
+The public API, loaded on first use (the mapping kernels bring numba, which the viewer's server and the CLI's
+help need not import)::
+
+    from rescuemap import VoxelMap, SONAR, IR, Bayes, occupancy
+"""
 
 from __future__ import annotations
+
+import importlib
+from typing import Any
 
 from rescuemap.errors import (
     ConfigError,
@@ -14,16 +23,52 @@ from rescuemap.sensors import IR, SONAR, ReadingStatus, SensorSpec
 
 __version__ = "0.1.0"
 
+_LAZY = {
+    "VoxelMap": "rescuemap.voxelmap",
+    "InsertStats": "rescuemap.voxelmap",
+    "Dumb": "rescuemap.fusion",
+    "Bayes": "rescuemap.fusion",
+    "LogOdds": "rescuemap.fusion",
+    "make_fusion": "rescuemap.fusion",
+    "occupancy": "rescuemap.sensor_model",
+    "reading_voxels": "rescuemap.sensor_model",
+    "ReadingBatch": "rescuemap.readings",
+    "PtzGeometry": "rescuemap.frames",
+    "sensor2world": "rescuemap.frames",
+    "pose_to_transform": "rescuemap.frames",
+}
+
 __all__ = [
     "IR",
     "SONAR",
+    "Bayes",
     "ConfigError",
+    "Dumb",
+    "InsertStats",
+    "LogOdds",
     "MapFormatError",
     "PoseError",
+    "PtzGeometry",
+    "ReadingBatch",
     "ReadingError",
     "ReadingStatus",
     "RescuemapError",
     "SensorSpec",
     "SimulationError",
+    "VoxelMap",
     "__version__",
+    "make_fusion",
+    "occupancy",
+    "pose_to_transform",
+    "reading_voxels",
+    "sensor2world",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'rescuemap' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
