@@ -106,7 +106,13 @@ def test_export_and_import_every_format(scan_bag: Path, tmp_path: Path, capsys: 
     back = VoxelMap.load(tmp_path / "back.npz")
     np.testing.assert_array_equal(back.keys, m.keys)
     np.testing.assert_allclose(back.probabilities(), p, atol=1e-6)
-    capsys.readouterr()
+    # An OctoMap tree imports as its occupied and free voxels.
+    assert main(["import", str(tmp_path / "m.bt"), "--out", str(tmp_path / "tree.npz")]) == 0
+    tree = VoxelMap.load(tmp_path / "tree.npz")
+    np.testing.assert_array_equal(tree.keys, m.keys)
+    np.testing.assert_array_equal(tree.probabilities() > 0.5, occ)
+    assert main(["import", str(tmp_path / "m.bt"), "--out", str(tmp_path / "x.npz"), "--resolution", "0.1"]) == 1
+    assert "is a tree of 0.05 m voxels; --resolution 0.1 differs" in capsys.readouterr().err
 
 
 def test_import_a_cloud_without_probabilities(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rescuemap.errors import ConfigError, MapFormatError
-from rescuemap.io.octomap_bt import bt_bytes, morton_codes, write_bt
+from rescuemap.io.octomap_bt import bt_bytes, morton_codes, read_bt, write_bt
 from rescuemap.io.pcd import lzf_decompress, read_pcd, write_pcd
 from rescuemap.io.pointcloud2 import cloud_arrays, read_pointcloud2_bag, write_pointcloud2_bag
 from rescuemap.sensors import IR, SONAR
@@ -174,5 +174,47 @@ def test_octomap_agrees_on_every_voxel_of_random_trees(seed: int, n: int, p_occ:
     ijk = np.unique(np.concatenate([ijk, block, [[-32768, -32768, -32768], [32767, 32767, 32767]]]), axis=0)
     occ = rng.random(len(ijk)) < p_occ
     with tempfile.TemporaryDirectory() as tmp:
-        tree = read_with_octomap(write_bt(Path(tmp) / "t.bt", ijk, occ, res))
+        path = write_bt(Path(tmp) / "t.bt", ijk, occ, res)
+        tree = read_with_octomap(path)
+        ours = read_bt(path)
     assert octomap_states(tree, (ijk + 0.5) * res) == occ.tolist()
+    # Our reader gives the same voxels back (from leaves of 1, 2, 4 ... voxels a side).
+    v, o = ours.voxels()
+    a, b = np.lexsort(v.T[::-1]), np.lexsort(ijk.T[::-1])
+    np.testing.assert_array_equal(v[a], ijk[b])
+    np.testing.assert_array_equal(o[a], occ[b])
+    assert ours.resolution_m == res and ours.voxel_count == len(ijk)
+
+
+def test_read_a_tree_octomap_wrote_itself(tmp_path: Path) -> None:
+    rng = np.random.default_rng(5)
+    tree = pyoctomap.OcTree(0.1)
+    tree.insertPointCloud(np.ascontiguousarray(rng.uniform(-1, 1, (500, 3))), np.zeros(3), 3.0)
+    path = tmp_path / "octomap.bt"
+    tree.writeBinary(str(path))
+    back = read_with_octomap(path)
+    ours = read_bt(path)
+    assert ours.resolution_m == pytest.approx(0.1)
+    assert len(ours.size) == back.getNumLeafNodes() and ours.size.max() > 1  # OctoMap pruned free space
+    v, o = ours.voxels()
+    assert octomap_states(back, (v + 0.5) * 0.1) == o.tolist()
+
+
+def test_read_bt_faults(tmp_path: Path) -> None:
+    good = bt_bytes([[0, 0, 0], [5, 5, 5]], [True, False], 0.05)
+    path = tmp_path / "t.bt"
+    path.write_bytes(good[:-4])
+    with pytest.raises(MapFormatError, match=r"t.bt: truncated or corrupt tree \(\d+ nodes read, header says 20\)"):
+        read_bt(path)
+    path.write_bytes(good.replace(b"size 20", b"size 21"))
+    with pytest.raises(MapFormatError, match="header says 21"):
+        read_bt(path)
+    path.write_bytes(b"# Octomap OcTree file\nid OcTree\n")
+    with pytest.raises(MapFormatError, match="not an OctoMap binary file"):
+        read_bt(path)
+    path.write_bytes(good.replace(b"res 0.05", b"res -1"))
+    with pytest.raises(MapFormatError, match=r"header needs id OcTree, size >= 0 and res > 0"):
+        read_bt(path)
+    path.write_bytes(good.split(b"data\n")[0])
+    with pytest.raises(MapFormatError, match="header ends before its 'data' line"):
+        read_bt(path)

@@ -41,14 +41,16 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
     i = sub.add_parser(
         "import",
-        help="turn a PLY or PCD point cloud (a reference scan) into a map",
+        help="turn a PLY or PCD point cloud (a reference scan), or an OctoMap .bt, into a map",
         description="Each point marks its voxel; a voxel takes the highest 'probability' field of its points, "
         "or --probability when the cloud has none. The map's value is that probability (method dumb; with "
-        "logodds it is held within OctoMap's clamping bounds, 0.1192 to 0.971).",
+        "logodds it is held within OctoMap's clamping bounds, 0.1192 to 0.971). An OctoMap .bt gives its "
+        "leaves, occupied at 0.971 and free at 0.1192 (what OctoMap reads them back as), on its own grid.",
     )
-    i.add_argument("cloud", help="PLY or PCD file")
+    i.add_argument("cloud", help="PLY, PCD or .bt file")
     i.add_argument("--out", required=True, help="map file to write (.npz)")
-    i.add_argument("--resolution", type=float, default=0.02, help="voxel edge in metres (default 0.02)")
+    i.add_argument("--resolution", type=float, default=None, help="voxel edge in metres (default 0.02; a .bt "
+                   "keeps its own)")  # fmt: skip
     i.add_argument("--probability", type=float, default=1.0, help="P of points without a field (default 1)")
     i.add_argument("--method", choices=("dumb", "logodds"), default="dumb", help="map method (default dumb)")
     i.set_defaults(func=run_import)
@@ -94,6 +96,8 @@ def run_import(args: argparse.Namespace) -> int:
     src = Path(args.cloud)
     prob_default = check_range("--probability", args.probability, 0.0, 1.0)
     suffix = src.suffix.lower()
+    if suffix == ".bt":
+        return _import_bt(src, args)
     if suffix == ".ply":
         from rescuemap.io.ply import read_ply
 
@@ -112,7 +116,7 @@ def run_import(args: argparse.Namespace) -> int:
         prob = prob[keep]
         if not (np.all(prob >= 0.0) and np.all(prob <= 1.0)):
             raise MapFormatError(f"{src}: 'probability' values outside [0, 1]")
-    vmap = VoxelMap(args.resolution, args.method)
+    vmap = VoxelMap(args.resolution or 0.02, args.method)
     keys = pack_keys(indices_of(points, vmap.resolution_m))
     # One value per voxel: the most confident point in it.
     order = np.lexsort((-prob, keys))
@@ -123,4 +127,22 @@ def run_import(args: argparse.Namespace) -> int:
     vmap.metadata.update({"source": "import", "cloud": src.name, "points": int(points.shape[0])})
     out = vmap.save(args.out)
     print(f"wrote {out} ({len(vmap)} voxels from {points.shape[0]} points of {src.name}, {vmap.resolution_m} m)")
+    return 0
+
+
+def _import_bt(src: Path, args: argparse.Namespace) -> int:
+    from rescuemap.io.octomap_bt import read_bt
+
+    tree = read_bt(src)
+    if args.resolution is not None and args.resolution != tree.resolution_m:
+        raise ConfigError(f"{src} is a tree of {tree.resolution_m} m voxels; --resolution {args.resolution} differs")
+    ijk, occupied = tree.voxels()
+    vmap = VoxelMap(tree.resolution_m, args.method)
+    p = np.where(occupied, 0.971, 0.1192)  # OctoMap's clamping bounds, the values it reads leaves back as
+    keys = pack_keys(ijk)
+    order = np.argsort(keys)
+    vmap.update_voxels(keys[order], p[order])
+    vmap.metadata.update({"source": "import", "tree": src.name})
+    out = vmap.save(args.out)
+    print(f"wrote {out} ({len(vmap)} voxels from {len(tree.size)} leaves of {src.name}, {vmap.resolution_m} m)")
     return 0

@@ -12,20 +12,24 @@ Keys (OctoMap ``coordToKey``): 16 levels, key = voxel index + 32768 on each axis
 of resolution r covers [i r, (i + 1) r) exactly as :mod:`rescuemap.grid` does; child index at depth d is bit
 (15 - d) of x, y, z as bits 0, 1, 2. Like OctoMap's own ``writeBinary`` (max-likelihood, then ``prune``), eight
 leaf siblings of one state are merged into their parent, level by level; the root is never a leaf.
+
+:func:`read_bt` reads such files back (ours or OctoMap's) as leaves: cubes of 1, 2, 4 ... voxels.
 """
 
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 from pathlib import Path
 
+import numba as nb
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from rescuemap.atomic import write_bytes_atomic
-from rescuemap.errors import ConfigError
+from rescuemap.errors import ConfigError, MapFormatError
 
-__all__ = ["BT_HEADER", "TREE_DEPTH", "bt_bytes", "morton_codes", "write_bt"]
+__all__ = ["BT_HEADER", "TREE_DEPTH", "BtTree", "bt_bytes", "morton_codes", "read_bt", "write_bt"]
 
 BT_HEADER = "# Octomap OcTree binary file"
 TREE_DEPTH = 16
@@ -131,3 +135,126 @@ def write_bt(path: str | os.PathLike[str], ijk: ArrayLike, occupied: ArrayLike, 
     target = Path(path)
     write_bytes_atomic(target, bt_bytes(ijk, occupied, resolution_m))
     return target
+
+
+@nb.njit(cache=True)
+def _walk(words: NDArray[np.uint16], codes: _I64, depths: _I64, occ: NDArray[np.bool_]) -> tuple[int, int, int]:
+    """Walk a binary tree body depth first: fill the leaves; return (leaves, nodes, words used) or (-1, ...)."""
+    stack_code = np.zeros(TREE_DEPTH + 1, np.int64)
+    stack_word = np.zeros(TREE_DEPTH + 1, np.int64)
+    stack_child = np.zeros(TREE_DEPTH + 1, np.int64)
+    stack_code[0] = 0
+    stack_word[0] = words[0]
+    top = 0
+    pos = 1
+    leaves = 0
+    nodes = 1
+    while top >= 0:
+        c = stack_child[top]
+        if c == 8:
+            top -= 1
+            continue
+        stack_child[top] = c + 1
+        bits = (stack_word[top] >> (2 * c)) & 3
+        if bits == 0:
+            continue
+        code = (stack_code[top] << 3) | c
+        nodes += 1
+        if bits == 3:
+            if top + 1 >= TREE_DEPTH or pos >= words.size:
+                return -1, nodes, pos
+            top += 1
+            stack_code[top] = code
+            stack_word[top] = words[pos]
+            stack_child[top] = 0
+            pos += 1
+        else:
+            if leaves >= codes.size:
+                return -1, nodes, pos
+            codes[leaves] = code
+            depths[leaves] = top + 1
+            occ[leaves] = bits == 2
+            leaves += 1
+    return leaves, nodes, pos
+
+
+@dataclass(frozen=True)
+class BtTree:
+    """The leaves of a ``.bt`` file: each a cube of ``size`` (n,) voxels from voxel index ``corner`` (n, 3)."""
+
+    resolution_m: float
+    corner: _I64
+    size: _I64
+    occupied: NDArray[np.bool_]
+
+    @property
+    def voxel_count(self) -> int:
+        return int(np.sum(self.size.astype(np.float64) ** 3))
+
+    def voxels(self, limit: int = 50_000_000) -> tuple[_I64, NDArray[np.bool_]]:
+        """Every voxel of every leaf: indices (m, 3) and occupancy (m,); raises above ``limit`` voxels."""
+        if self.voxel_count > limit:
+            raise ConfigError(f"the tree's leaves cover {self.voxel_count:,} voxels, more than {limit:,}")
+        ijk, occ = [], []
+        for s in np.unique(self.size).tolist():
+            sel = self.size == s
+            r = np.arange(s)
+            offs = np.stack(np.meshgrid(r, r, r, indexing="ij"), -1).reshape(-1, 3)
+            ijk.append((self.corner[sel][:, None, :] + offs[None]).reshape(-1, 3))
+            occ.append(np.repeat(self.occupied[sel], offs.shape[0]))
+        if not ijk:
+            return np.zeros((0, 3), np.int64), np.zeros(0, bool)
+        return np.concatenate(ijk), np.concatenate(occ)
+
+
+def read_bt(path: str | os.PathLike[str]) -> BtTree:
+    """Read an OctoMap binary tree (ours or OctoMap's); raises :class:`MapFormatError` naming the file."""
+    p = Path(path)
+    try:
+        raw = p.read_bytes()
+    except OSError as err:
+        raise MapFormatError(f"{p}: cannot read ({err})") from err
+    if not raw.startswith(BT_HEADER.encode()):
+        raise MapFormatError(f"{p}: not an OctoMap binary file (first line is not {BT_HEADER!r})")
+    pos, tree_id, size, res = 0, None, None, None
+    while True:
+        nl = raw.find(b"\n", pos)
+        if nl < 0:
+            raise MapFormatError(f"{p}: header ends before its 'data' line")
+        words = raw[pos:nl].decode("ascii", errors="replace").split()
+        pos = nl + 1
+        if not words or words[0].startswith("#"):
+            continue
+        try:
+            if words[0] == "data":
+                break
+            if words[0] == "id":
+                tree_id = words[1]
+            elif words[0] == "size":
+                size = int(words[1])
+            elif words[0] == "res":
+                res = float(words[1])
+        except (IndexError, ValueError) as err:
+            raise MapFormatError(f"{p}: malformed header line {' '.join(words)!r}") from err
+    if tree_id != "OcTree" or size is None or res is None or not (res > 0) or size < 0:
+        raise MapFormatError(f"{p}: header needs id OcTree, size >= 0 and res > 0 (got {tree_id}, {size}, {res})")
+    body = np.frombuffer(raw[pos : pos + (len(raw) - pos) // 2 * 2], "<u2")
+    if size == 0:
+        z = np.zeros(0, np.int64)
+        return BtTree(res, np.zeros((0, 3), np.int64), z, np.zeros(0, bool))
+    if body.size == 0:
+        raise MapFormatError(f"{p}: truncated: {size} nodes announced, no tree data")
+    codes = np.zeros(size, np.int64)
+    depths = np.zeros(size, np.int64)
+    occ = np.zeros(size, bool)
+    leaves, nodes, _ = _walk(np.ascontiguousarray(body), codes, depths, occ)
+    if leaves < 0 or nodes != size:
+        raise MapFormatError(f"{p}: truncated or corrupt tree ({nodes} nodes read, header says {size})")
+    codes, depths, occ = codes[:leaves], depths[:leaves], occ[:leaves]
+    padded = codes << (3 * (TREE_DEPTH - depths))
+    key = np.zeros((leaves, 3), np.int64)
+    for level in range(TREE_DEPTH):
+        child = (padded >> (3 * (TREE_DEPTH - 1 - level))) & 7
+        for axis in range(3):
+            key[:, axis] |= ((child >> axis) & 1) << (TREE_DEPTH - 1 - level)
+    return BtTree(res, key - KEY_OFFSET, np.int64(1) << (TREE_DEPTH - depths), occ)
