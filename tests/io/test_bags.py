@@ -465,3 +465,21 @@ def test_a_bag_that_fails_while_being_written_leaves_nothing(tmp_path: Path) -> 
         bw.write("/sonar", "sensor_msgs/msg/Range", range_msg(bw, *sonar_row(T0)), T0)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["b"]
     assert read_bag(old).ranges["/sonar"].stamp_ns.size == 1
+
+
+def test_the_recorded_tf_tree_is_the_robots(tmp_path: Path, batches: list[ReadingBatch]) -> None:
+    """SPEC §1: world -> base_link -> ptz_pan -> ptz_tilt -> sonar, ir; the mounts latched on /tf_static."""
+    path = write_readings_bag(tmp_path / "b", batches)
+    contents = read_bag(path)
+    tf = contents.tf
+    assert tf.frames == ["base_link", "ir", "ptz_pan", "ptz_tilt", "sonar", "world"]
+    assert tf.roots() == ["world"]
+    assert [tf.root_of(f) for f in ("sonar", "ir")] == ["world", "world"]
+    T, ok = tf.lookup("ptz_tilt", "sonar", [0])  # static: at any time
+    assert ok.all() and T[0, :3, 3].tolist() == list(SONAR.mount_xyz_m)
+    T, ok = tf.lookup("base_link", "ptz_pan", np.round(batches[0].stamp_s[:1] * 1e9).astype(np.int64))
+    np.testing.assert_allclose(T[0, :3, 3], (0.30, 0.0, 0.145), atol=1e-15)  # the PTZ on the body
+    assert contents.tf_messages == len(batches[0]) + 1
+    meta = (path / "metadata.yaml").read_text()
+    static_qos = meta[meta.index("name: /tf_static") :].split("name:")[1]
+    assert "durability: transient_local" in static_qos
