@@ -136,7 +136,7 @@ def test_a_simulated_run_and_its_replayed_bag_give_the_same_map(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     bag, live, replay = tmp_path / "run", tmp_path / "live.npz", tmp_path / "replay.npz"
-    assert main(["record", "--out", str(bag), "--step-deg", "5", "--map-out", str(live),
+    assert main(["record", "--out", str(bag), "--step-deg", "5", "--tilt-deg", "-30", "60", "--map-out", str(live),
                  "--resolution", "0.05", "--no-progress"]) == 0  # fmt: skip
     assert main(["map-bag", str(bag), "--out", str(replay), "--resolution", "0.05", "--no-progress"]) == 0
     a, b = VoxelMap.load(live), VoxelMap.load(replay)
@@ -146,3 +146,11 @@ def test_a_simulated_run_and_its_replayed_bag_give_the_same_map(
     assert "wrote" in text and "readings fused 1406, skipped 0" in text
     assert main(["record", "--out", str(bag), "--step-deg", "15"]) == 1
     assert "exists already (give --force to replace it)" in capsys.readouterr().err
+    # The ideal readings of the same rays: another bag, another map, the same voxels seen from the same poses.
+    ideal, ideal_map = tmp_path / "ideal", tmp_path / "ideal.npz"
+    assert main(["record", "--out", str(ideal), "--step-deg", "5", "--tilt-deg", "-30", "60", "--ideal",
+                 "--map-out", str(ideal_map), "--resolution", "0.05", "--no-progress"]) == 0  # fmt: skip
+    assert main(["map-bag", str(ideal), "--out", str(replay), "--resolution", "0.05", "--no-progress"]) == 0
+    assert VoxelMap.load(ideal_map) == VoxelMap.load(replay) != a
+    assert main(["record", "--out", str(tmp_path / "x"), "--pan-deg", "-100", "0"]) == 1
+    assert "pan_min_rad must be within" in capsys.readouterr().err

@@ -1,9 +1,9 @@
 """``rescuemap map-bag`` (a ROS bag of Range + tf in, a map out) and ``rescuemap record`` (a simulated scan out
 as a ROS 2 bag of the same messages).
 
-``record`` drives its own small raster through the :class:`~rescuemap.sim.SimBackend` interface (command the
-PTZ, settle, read both sensors, take the pose and the measured angles): the agent module (issue 4) had not
-landed when this was written; once it has, the scan should come from it.
+``record`` scans with the agent (:func:`rescuemap.agent.run_scan`: command the PTZ, settle, read both sensors,
+take the pose and the measured angles) over the agent's raster, and writes the scan's readings, noisy or ideal
+(the same rays), with :func:`rescuemap.io.bags.write_readings_bag`.
 """
 
 from __future__ import annotations
@@ -13,8 +13,6 @@ import math
 import sys
 from pathlib import Path
 from typing import Any
-
-import numpy as np
 
 from rescuemap.errors import BagError, ConfigError
 from rescuemap.io.bags import SKIP_REASONS, MapBagReport, map_bag, read_bag, write_readings_bag
@@ -60,11 +58,14 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     r.add_argument("--arena", default="yellow", help="arena name (default yellow)")
     r.add_argument("--arena-seed", type=int, default=0, help="seed of the arena's debris (default 0)")
     r.add_argument("--position", default="1", help="named robot position (default 1)")
-    r.add_argument("--step-deg", type=float, default=5.0, help="raster step in degrees (default 5)")
-    r.add_argument("--pan-deg", type=float, nargs=2, default=(-90.0, 90.0), metavar=("MIN", "MAX"))
-    r.add_argument("--tilt-deg", type=float, nargs=2, default=(-30.0, 60.0), metavar=("MIN", "MAX"))
+    r.add_argument("--step-deg", type=float, default=None, help="raster step in degrees (default: the agent's, "
+                   "half the sonar beam)")  # fmt: skip
+    r.add_argument("--pan-deg", type=float, nargs=2, default=(-90.0, 90.0), metavar=("MIN", "MAX"),
+                   help="pan range (default -90 90)")  # fmt: skip
+    r.add_argument("--tilt-deg", type=float, nargs=2, default=(-90.0, 90.0), metavar=("MIN", "MAX"),
+                   help="tilt range, positive down (default -90 90)")  # fmt: skip
     r.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
-    r.add_argument("--ideal", action="store_true", help="ideal sensors (no noise)")
+    r.add_argument("--ideal", action="store_true", help="write the ideal readings of the same rays (no noise)")
     r.add_argument("--storage", choices=("sqlite3", "mcap"), default="sqlite3", help="ROS 2 storage (sqlite3)")
     r.add_argument("--distro", choices=("humble", "jazzy"), default="humble", help="message definitions (humble)")
     r.add_argument("--force", action="store_true", help="replace an existing bag")
@@ -143,59 +144,34 @@ def run_map_bag(args: argparse.Namespace) -> int:
     return 0
 
 
-def _raster(pan_deg: tuple[float, float], tilt_deg: tuple[float, float], step_deg: float) -> np.ndarray:
-    """(n, 2) pan, tilt radians: tilt rows, pan sweeping back and forth (a serpentine)."""
-    if not (step_deg > 0 and math.isfinite(step_deg)):
-        raise ConfigError(f"--step-deg must be > 0, got {step_deg}")
-    pans = np.radians(np.arange(pan_deg[0], pan_deg[1] + 1e-9, step_deg))
-    tilts = np.radians(np.arange(tilt_deg[0], tilt_deg[1] + 1e-9, step_deg))
-    rows = [np.column_stack([pans if k % 2 == 0 else pans[::-1], np.full(pans.size, t)]) for k, t in
-            enumerate(tilts)]  # fmt: skip
-    return np.concatenate(rows) if rows else np.zeros((0, 2))
-
-
 def run_record(args: argparse.Namespace) -> int:
     """Entry point of ``rescuemap record``."""
-    from rescuemap.frames import sensor2world
+    from rescuemap.agent import raster, run_scan
+    from rescuemap.experiment_config import ScanConfig
     from rescuemap.io.bags import as_recorded, recorded_spec
-    from rescuemap.readings import ReadingBatch
     from rescuemap.sim import MujocoBackend, SimConfig
 
     out = Path(args.out)
     if out.exists() and not args.force:
         raise ConfigError(f"{out} exists already (give --force to replace it)")
-    angles = _raster(tuple(args.pan_deg), tuple(args.tilt_deg), args.step_deg)
-    config = SimConfig(noise_seed=args.seed, error_scale=0.0 if args.ideal else 1.0)
-    backend = MujocoBackend(args.arena, arena_seed=args.arena_seed, config=config, start=args.position)
-    backend.ptz.check_angles(float(angles[:, 0].min()), float(angles[:, 1].min()))
-    backend.ptz.check_angles(float(angles[:, 0].max()), float(angles[:, 1].max()))
-    n = len(angles)
-    rows: dict[str, list[Any]] = {"stamp": [], "sonar": [], "ir": [], "base": [], "pan": [], "tilt": []}
-    with progress(n, "scanning", "pose", disable=args.no_progress or not sys.stderr.isatty()) as bar:
-        for pan, tilt in angles:
-            backend.set_ptz(float(pan), float(tilt))
-            backend.settle()
-            rows["sonar"].append(backend.read_sonar())
-            rows["ir"].append(backend.read_ir())
-            mpan, mtilt, _ = backend.ptz_state()
-            rows["stamp"].append(backend.time())
-            rows["base"].append(backend.pose())
-            rows["pan"].append(mpan)
-            rows["tilt"].append(mtilt)
-            bar.update(1)
-    base = np.stack(rows["base"])
-    pan_a, tilt_a = np.asarray(rows["pan"]), np.asarray(rows["tilt"])
-    batches = []
-    for spec in (backend.sonar, backend.ir):
-        poses = np.stack([sensor2world(B, p, t, spec.mount_xyz_m, backend.ptz) for B, p, t in
-                          zip(base, pan_a, tilt_a, strict=True)])  # fmt: skip
-        batches.append(ReadingBatch(spec.name, np.asarray(rows["stamp"]), np.asarray(rows[spec.name]), poses, base,
-                                    pan_a, tilt_a))  # fmt: skip
+    rad = [math.radians(v) for v in (*args.pan_deg, *args.tilt_deg)]
+    step = {} if args.step_deg is None else {"step_rad": math.radians(args.step_deg)}
+    scan_cfg = ScanConfig(pan_min_rad=rad[0], pan_max_rad=rad[1], tilt_min_rad=rad[2], tilt_max_rad=rad[3], **step)
+    pans, tilts = raster(scan_cfg)
+    backend = MujocoBackend(args.arena, arena_seed=args.arena_seed, config=SimConfig(noise_seed=args.seed),
+                            start=args.position)  # fmt: skip
+    n = pans.size
+    with progress(n, "scanning", "stop", disable=args.no_progress or not sys.stderr.isatty()) as bar:
+        scan = run_scan(backend, pans, tilts, position=args.position, settle_timeout_s=scan_cfg.settle_timeout_s,
+                        on_stop=lambda _: bar.update(1))  # fmt: skip
+    if args.ideal and not scan.has_ideal:
+        raise ConfigError("the simulator gave no ideal readings for this scan")
+    batches = [scan.batch("sonar", ideal=args.ideal), scan.batch("ir", ideal=args.ideal)]
     specs = {backend.sonar.name: backend.sonar, backend.ir.name: backend.ir}
     write_readings_bag(out, batches, specs=specs, ptz=backend.ptz, storage=args.storage, distro=args.distro,
                        overwrite=args.force)  # fmt: skip
     noise = "ideal" if args.ideal else f"noise seed {args.seed}"
-    print(f"wrote {out} ({n} PTZ poses, {2 * n} Range messages, {args.storage}, {args.distro}; arena "
+    print(f"wrote {out} ({n} PTZ stops, {2 * n} Range messages, {args.storage}, {args.distro}; arena "
           f"{args.arena} position {args.position}, {noise})")  # fmt: skip
     if args.map_out:
         vmap = VoxelMap(args.resolution, args.method)
