@@ -12,13 +12,15 @@ import argparse
 import math
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from rescuemap.errors import BagError, ConfigError
-from rescuemap.io.bags import SKIP_REASONS, MapBagReport, map_bag, read_bag, write_readings_bag
-from rescuemap.voxelmap import VoxelMap
 
 from ._common import print_json, progress
+
+if TYPE_CHECKING:  # the command line starts fast: the mapping stack is imported when a command runs
+    from rescuemap.io.bags import MapBagReport
+    from rescuemap.voxelmap import VoxelMap
 
 __all__ = ["register"]
 
@@ -86,6 +88,8 @@ def _kinds(args: argparse.Namespace) -> dict[str, str | None]:
 
 
 def _print_summary(report: MapBagReport, vmap: VoxelMap, out: Path) -> None:
+    from rescuemap.io.bags import SKIP_REASONS
+
     d = report.to_dict()
     print(f"bag {d['bag']} ({d['storage']}), fixed frame {d['fixed_frame']}")
     for t in d["topics"]:
@@ -107,6 +111,9 @@ def _print_summary(report: MapBagReport, vmap: VoxelMap, out: Path) -> None:
 
 def run_map_bag(args: argparse.Namespace) -> int:
     """Entry point of ``rescuemap map-bag``."""
+    from rescuemap.io.bags import map_bag, read_bag
+    from rescuemap.voxelmap import VoxelMap
+
     kinds = _kinds(args)
     vmap = VoxelMap(args.resolution, args.method)
     quiet = args.no_progress or not sys.stderr.isatty()
@@ -148,8 +155,9 @@ def run_record(args: argparse.Namespace) -> int:
     """Entry point of ``rescuemap record``."""
     from rescuemap.agent import raster, run_scan
     from rescuemap.experiment_config import ScanConfig
-    from rescuemap.io.bags import as_recorded, recorded_spec
+    from rescuemap.io.bags import as_recorded, recorded_spec, write_readings_bag
     from rescuemap.sim import MujocoBackend, SimConfig
+    from rescuemap.voxelmap import VoxelMap
 
     out = Path(args.out)
     if out.exists() and not args.force:

@@ -11,7 +11,6 @@ import numpy as np
 from rescuemap.config import check_range
 from rescuemap.errors import ConfigError, MapFormatError
 from rescuemap.grid import indices_of, pack_keys
-from rescuemap.voxelmap import VoxelMap
 
 __all__ = ["register"]
 
@@ -58,6 +57,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 def run_export(args: argparse.Namespace) -> int:
     """Entry point of ``rescuemap export``."""
+    from rescuemap.voxelmap import VoxelMap
+
     threshold = check_range("--threshold", args.threshold, 0.0, 1.0)
     vmap = VoxelMap.load(args.map)
     p = vmap.probabilities()
@@ -93,6 +94,8 @@ def run_export(args: argparse.Namespace) -> int:
 
 def run_import(args: argparse.Namespace) -> int:
     """Entry point of ``rescuemap import``."""
+    from rescuemap.voxelmap import VoxelMap
+
     src = Path(args.cloud)
     prob_default = check_range("--probability", args.probability, 0.0, 1.0)
     suffix = src.suffix.lower()
@@ -132,6 +135,7 @@ def run_import(args: argparse.Namespace) -> int:
 
 def _import_bt(src: Path, args: argparse.Namespace) -> int:
     from rescuemap.io.octomap_bt import read_bt
+    from rescuemap.voxelmap import VoxelMap
 
     tree = read_bt(src)
     if args.resolution is not None and args.resolution != tree.resolution_m:
