@@ -216,6 +216,7 @@ def run_one(config: ExperimentConfig, key: RunKey, scan: Scan, truth: Truth, map
         if maps_dir is not None:
             m.save(maps_dir / f"{key.name}_{kind}.npz")
         maps[kind] = m
+        t0 = time.perf_counter()
         tm = truth_metrics(
             m, truth, threshold=config.evaluation.threshold, tolerance_voxels=config.evaluation.tolerance_voxels
         )
@@ -224,6 +225,7 @@ def run_one(config: ExperimentConfig, key: RunKey, scan: Scan, truth: Truth, map
         for k, v in {**tm.to_dict(), **counts}.items():
             record[prefix + k] = v
         record[prefix + "seconds"] = seconds
+        record[prefix + "evaluation_seconds"] = time.perf_counter() - t0
         record[prefix + "map"] = f"maps/{key.name}_{kind}.npz"
     record.update(thesis_statistics(maps["noisy"], maps["reference"]).to_dict())
     return record
@@ -311,15 +313,7 @@ def run_experiment(
     queue = ctx.Queue()
     pool = ProcessPoolExecutor(max_workers=config.workers, mp_context=ctx, initializer=_init_worker, initargs=(queue,))
     try:
-        pending: set[Future[Any]] = set()
-        if not (out / "truth.npz").exists():
-            pending.add(pool.submit(_make_truth, config, out / "truth.npz"))
-        for p in scans_todo:
-            pending.add(pool.submit(_scan_task, config, p, out))
-        done = _drain(pending, queue, done, total, progress)
-        for k in runs_todo:
-            pending.add(pool.submit(_run_task, config, k, out))
-        done = _drain(pending, queue, done, total, progress)
+        done = _schedule(pool, config, out, scans_todo, runs_todo, queue, done, total, progress)
     except BaseException:
         pool.shutdown(wait=False, cancel_futures=True)
         raise
@@ -330,8 +324,40 @@ def run_experiment(
     return results
 
 
-def _drain(pending: set[Future[Any]], queue: Any, done: int, total: int, progress: Progress | None) -> int:
-    """Wait for every pending task, counting the progress the workers report; re-raises a task's error."""
+#: Relative cost of a run by sensor: runs are queued dearest first so that the cheap IR runs fill the end.
+_COST = {"both": 0, "sonar": 1, "ir": 2}
+
+
+def _schedule(
+    pool: ProcessPoolExecutor,
+    config: ExperimentConfig,
+    out: Path,
+    scans_todo: list[str],
+    runs_todo: list[RunKey],
+    queue: Any,
+    done: int,
+    total: int,
+    progress: Progress | None,
+) -> int:
+    """Run the truth, the scans and the runs in the pool, each run once its scan and the truth exist;
+    count the progress the workers report; re-raise the first task error."""
+    pending: dict[Future[Any], str] = {}
+    truth_ready = (out / "truth.npz").exists()
+    if not truth_ready:
+        pending[pool.submit(_make_truth, config, out / "truth.npz")] = "truth"
+    ready = {p for p in config.positions if p not in scans_todo}
+    for p in scans_todo:
+        pending[pool.submit(_scan_task, config, p, out)] = f"scan {p}"
+    waiting = sorted(runs_todo, key=lambda k: _COST[k.sensor])
+
+    def submit_ready() -> None:
+        if not truth_ready:
+            return
+        for k in [k for k in waiting if k.position in ready]:
+            waiting.remove(k)
+            pending[pool.submit(_run_task, config, k, out)] = k.name
+
+    submit_ready()
     while pending:
         finished, _ = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
         while not queue.empty():
@@ -339,8 +365,13 @@ def _drain(pending: set[Future[Any]], queue: Any, done: int, total: int, progres
         if progress is not None:
             progress(min(done, total), total)
         for f in finished:
-            pending.discard(f)
+            what = pending.pop(f)
             f.result()
+            if what == "truth":
+                truth_ready = True
+            elif what.startswith("scan "):
+                ready.add(what[5:])
+        submit_ready()
     return done
 
 

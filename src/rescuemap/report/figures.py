@@ -112,7 +112,8 @@ def error_histograms(records: Sequence[dict[str, Any]], sensors: Sequence[str], 
                 h = np.asarray(r["abs_error_histogram"], dtype=np.float64)
                 variants[r["variant"]] = variants.get(r["variant"], np.zeros_like(h)) + h
         for name, h in variants.items():
-            ax.plot(centres, h / max(h.sum(), 1.0), marker="o", ms=3, label=name)
+            frac = h / max(h.sum(), 1.0)
+            ax.plot(centres, np.where(frac > 0, frac, np.nan), marker="o", ms=3, label=name)  # gaps where empty
         ax.set_yscale("log")
         ax.set_xlabel("|P_noisy - P_reference|")
         ax.set_ylabel("fraction of common voxels")

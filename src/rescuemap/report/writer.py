@@ -84,7 +84,7 @@ class _Doc:
             elif b.kind == "img":
                 out.append(f"![{b.text}]({b.rows[0][0]})")
             else:
-                head, *body = b.rows
+                head, *body = (tuple(c.replace("|", "\\|") for c in row) for row in b.rows)
                 lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
                 lines += ["| " + " | ".join(r) + " |" for r in body]
                 out.append("\n".join(lines))
@@ -271,6 +271,16 @@ def conclusions(results: dict[str, Any], config: ExperimentConfig) -> list[str]:
             + f"). Closest to the true geometry among the thesis's runs is {best_f1} (mean F1 {main_f1[best_f1]:.3f}; "
             + ", ".join(f"{m} {v:.3f}" for m, v in main_f1.items() if m != best_f1)
             + f"); over every variant, {best_any} (F1 {f1[best_any]:.3f})."
+            + (
+                " The dumb method wins here because it takes the error as zero and Region II as exactly free "
+                "(P = 0): one free observation after an occupied one leaves the mean at 0.5, not occupied, so the "
+                "wide arc a sonar reading marks at its range is erased by the next cone that crosses it. The "
+                "probabilistic methods weigh Region II evidence (P_occ between 0 and 0.5, or above 0.5 near the "
+                "beam edges with the book's formula) against Region I's P up to 0.98, so an arc voxel needs "
+                "several free observations to drop below 0.5."
+                if best_any == "dumb" and s != "ir"
+                else ""
+            )
         )
     dmb = results["dumb_minus_bayes"]
     if dmb:
