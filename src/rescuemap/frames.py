@@ -70,20 +70,21 @@ def translation(position: ArrayLike) -> NDArray[np.float64]:
     return transform_from(np.eye(3), position)
 
 
-def quaternion_to_matrix(q_xyzw: ArrayLike, *, tolerance: float = 1e-3) -> NDArray[np.float64]:
+def quaternion_to_matrix(q_xyzw: ArrayLike, *, tolerance: float = 1e-2) -> NDArray[np.float64]:
     """Rotation matrix (3, 3) of a quaternion given in ROS order (x, y, z, w).
 
-    A quaternion whose norm differs from 1 by at most ``tolerance`` is renormalised (tf2 accepts the same
-    slack); one farther off, of zero norm, or not finite raises :class:`PoseError`.
+    As tf2 does, a quaternion with ``|q.q - 1| < tolerance`` (tf2's 10e-3) is renormalised; one farther off, of
+    zero norm, or not finite raises :class:`PoseError`.
     """
     q = np.asarray(q_xyzw, dtype=np.float64)
     if q.shape != (4,):
         raise PoseError(f"quaternion must have 4 components (x, y, z, w), got shape {q.shape}")
     if not np.all(np.isfinite(q)):
         raise PoseError(f"quaternion is not finite: {q.tolist()}")
-    n = float(np.linalg.norm(q))
-    if not (abs(n - 1.0) <= tolerance):
-        raise PoseError(f"quaternion norm {n:.6g} is not 1 within {tolerance} (x, y, z, w = {q.tolist()})")
+    n2 = float(q @ q)
+    if not (abs(n2 - 1.0) < tolerance):
+        raise PoseError(f"quaternion squared norm {n2:.6g} is not 1 within {tolerance} (x, y, z, w = {q.tolist()})")
+    n = np.sqrt(n2)
     x, y, z, w = q / n
     return np.array(
         [
