@@ -29,6 +29,7 @@ import hashlib
 import json
 import math
 import multiprocessing as mp
+import signal
 import time
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -134,8 +135,10 @@ def _report(n: int) -> None:
 
 
 def _init_worker(queue: Any) -> None:
+    """Workers report progress on ``queue`` and leave Ctrl-C to the main process, which stops them."""
     global _queue
     _queue = queue
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def scan_position(config: ExperimentConfig, position: str, path: Path | None = None) -> Scan:
@@ -315,7 +318,12 @@ def run_experiment(
     try:
         done = _schedule(pool, config, out, scans_todo, runs_todo, queue, done, total, progress)
     except BaseException:
+        # Ctrl-C or a failed task: drop the queued work and stop the runs under way (their outputs are
+        # written atomically, so nothing half-written stays behind; --resume redoes them).
+        workers = list((getattr(pool, "_processes", None) or {}).values())
         pool.shutdown(wait=False, cancel_futures=True)
+        for proc in workers:
+            proc.terminate()
         raise
     pool.shutdown(wait=True)
     results = collect_results(config, out)

@@ -162,3 +162,25 @@ def test_resume_after_a_kill_gives_the_same_results(quick_run: tuple[Path, str],
     assert 12 <= done < 45 and not (out / "results.json").exists()
     assert main(["experiment", "--quick", "--out", str(out), "--resume", "--no-report", "--no-progress"]) == 0
     assert _strip_times(_results(out)) == _strip_times(_results(straight))
+
+
+def test_ctrl_c_stops_cleanly_and_resume_finishes(quick_run: tuple[Path, str], tmp_path: Path) -> None:
+    straight, _ = quick_run
+    out = tmp_path / "interrupted"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", "import sys; from rescuemap.cli import main; sys.exit(main(sys.argv[1:]))",
+         "experiment", "--quick", "--out", str(out), "--no-report", "--no-progress"],
+        start_new_session=True, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if (out / "runs").exists() and len(list((out / "runs").glob("*.json"))) >= 3:
+            break
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C sends to the terminal's process group
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130
+    assert "rescuemap: interrupted" in err and "Traceback" not in err
+    assert not list((out / "maps").glob(".*.tmp*")), "a temporary file was left behind"
+    assert main(["experiment", "--quick", "--out", str(out), "--resume", "--no-report", "--no-progress"]) == 0
+    assert _strip_times(_results(out)) == _strip_times(_results(straight))
