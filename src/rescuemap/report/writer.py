@@ -125,6 +125,34 @@ def _load(out: Path, rel: str) -> VoxelMap | None:
     return VoxelMap.load(path) if path.exists() else None
 
 
+def _hero(out: Path, results: dict[str, Any], config: ExperimentConfig, doc: _Doc) -> None:
+    """One picture from the map viewer (headless Chromium): the first position's 'both' maps of the dumb
+    method and of the best variant by F1, occupied voxels only, side by side."""
+    p = config.positions[0]
+    cands = [r for r in results["runs"] + results["variants"] if str(r["position"]) == p and r["sensor"] == "both"]
+    dumb = next((r for r in cands if r["variant"] == "dumb"), None)
+    other = max((r for r in cands if r["variant"] != "dumb"), key=lambda r: r["f1"], default=None)
+    if dumb is None or other is None:
+        return
+    path = out / "figures" / f"viewer_position_{p}.png"
+    try:
+        from rescuemap.viewer.snapshot import snapshot
+        from rescuemap.viewer.view_state import ViewState
+
+        snapshot(
+            [out / dumb["map"], out / other["map"]], path, view="iso", width=1400, height=600,
+            state=ViewState(p_min=0.5, layout="beside"), timeout_s=60.0,
+        )  # fmt: skip
+    except Exception as err:  # a missing or failing browser must not cost the report
+        doc.p(f"(The map viewer's picture could not be made here: {type(err).__name__}: {err})")
+        return
+    doc.p(
+        f"The map viewer (rescuemap view), position {p}, sensors fused ('both'), occupied voxels (P ≥ 0.5), "
+        f"coloured by probability band: {dumb['variant']} (left) and {other['variant']} (right)."
+    )
+    doc.img(f"figures/{path.name}", "map viewer picture")
+
+
 def _figures(out: Path, results: dict[str, Any], config: ExperimentConfig, doc: _Doc) -> None:
     from rescuemap.arenas import get_arena
 
@@ -354,8 +382,14 @@ def _cpu_section(config: ExperimentConfig, doc: _Doc) -> None:
     )
 
 
-def write_report(out: str | Path, results: dict[str, Any], config: ExperimentConfig, *, cpu: bool = True) -> Path:
-    """Write ``out/report.md``, ``out/report.html`` and ``out/figures/*.png``; returns the HTML's path."""
+def write_report(
+    out: str | Path, results: dict[str, Any], config: ExperimentConfig, *, cpu: bool = True, hero: bool = True
+) -> Path:
+    """Write ``out/report.md``, ``out/report.html`` and ``out/figures/*.png``; returns the HTML's path.
+
+    ``cpu`` adds the embedded CPU's worst case (about 5 s); ``hero`` a picture from the map viewer in
+    headless Chromium (about 6 s; skipped with a note when no browser is there).
+    """
     out = Path(out)
     doc = _Doc()
     doc.h(1, f"rescuemap experiment: the {config.arena} arena, {len(config.positions)} positions")
@@ -396,6 +430,8 @@ def write_report(out: str | Path, results: dict[str, Any], config: ExperimentCon
     doc.h(2, "Against the true geometry")
     _truth_table(results, doc)
     doc.h(2, "Maps")
+    if hero:
+        _hero(out, results, config, doc)
     _figures(out, results, config, doc)
     doc.h(2, "Counts")
     _counts_table(results, doc)
