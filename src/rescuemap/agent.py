@@ -17,7 +17,7 @@ from row to row (a serpentine), so that the PTZ never swings back across the who
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
@@ -39,11 +39,13 @@ __all__ = [
     "GroundTruthRanges",
     "Scan",
     "build_map",
+    "drive_route",
     "drive_to",
     "raster",
     "raster_axis",
     "run_scan",
     "sensor2world_batch",
+    "turn_to",
 ]
 
 _F64 = NDArray[np.float64]
@@ -300,8 +302,7 @@ def drive_to(
             backend.drive(0.0, 0.0)
             backend.step(0.3)
             return backend.time() - start
-        heading = math.atan2(T[1, 0], T[0, 0])
-        err = math.atan2(dy, dx) - heading
+        err = math.atan2(dy, dx) - _heading(T)
         err = math.atan2(math.sin(err), math.cos(err))
         if abs(err) > 0.2:
             turn = math.copysign(min(speed_mps, 0.2 + abs(err) * 0.3), err)
@@ -316,3 +317,47 @@ def drive_to(
     raise SimulationError(
         f"drive_to: did not reach ({x:.3f}, {y:.3f}) within {timeout_s} s; stopped at ({T[0, 3]:.3f}, {T[1, 3]:.3f})"
     )
+
+
+def _heading(T: _F64) -> float:
+    return math.atan2(T[1, 0], T[0, 0])
+
+
+def turn_to(
+    backend: SimBackend,
+    yaw_rad: float,
+    *,
+    tolerance_rad: float = 0.03,
+    timeout_s: float = 30.0,
+    control_dt_s: float = 0.05,
+) -> float:
+    """Turn the robot on the spot to heading ``yaw_rad`` (``world``, radians) by wheel commands.
+
+    Returns the simulated seconds it took; raises :class:`SimulationError` after ``timeout_s``.
+    """
+    start = backend.time()
+    while backend.time() - start < timeout_s:
+        err = yaw_rad - _heading(backend.pose())
+        err = math.atan2(math.sin(err), math.cos(err))
+        if abs(err) <= tolerance_rad:
+            backend.drive(0.0, 0.0)
+            backend.step(0.3)
+            return backend.time() - start
+        v = math.copysign(min(0.3, 0.05 + abs(err) * 0.3), err)
+        backend.drive(-v, v)
+        backend.step(control_dt_s)
+    backend.drive(0.0, 0.0)
+    raise SimulationError(f"turn_to: did not reach heading {yaw_rad:.3f} rad within {timeout_s} s")
+
+
+def drive_route(
+    backend: SimBackend, waypoints: Sequence[tuple[float, float]], yaw_rad: float | None = None, **kw: Any
+) -> float:
+    """Drive through ``waypoints`` ((x, y) metres in ``world``) in order with :func:`drive_to`, then turn to
+    ``yaw_rad`` if given; returns the simulated seconds. ``kw`` goes to :func:`drive_to`."""
+    seconds = 0.0
+    for x, y in waypoints:
+        seconds += drive_to(backend, x, y, **kw)
+    if yaw_rad is not None:
+        seconds += turn_to(backend, yaw_rad)
+    return seconds

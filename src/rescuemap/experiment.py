@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from rescuemap.agent import Scan, build_map, raster, run_scan
+from rescuemap.agent import Scan, build_map, drive_route, raster, run_scan
 from rescuemap.arenas import get_arena
 from rescuemap.atomic import write_text_atomic
 from rescuemap.errors import ConfigError
@@ -142,15 +142,24 @@ def _init_worker(queue: Any) -> None:
 
 
 def scan_position(config: ExperimentConfig, position: str, path: Path | None = None) -> Scan:
-    """Run the agent's raster at ``position`` in a new simulator and save the scan to ``path``."""
+    """Run the agent's raster at ``position`` in a new simulator and save the scan to ``path``.
+
+    With ``move = "place"`` the robot is put down at the position; with ``"drive"`` it is put down at the
+    previous position and driven there by wheel commands along the configured route, then turned to the
+    position's heading (the scan is taken from wherever it stopped: the agent uses the ground-truth pose).
+    """
     index = config.positions.index(position)
     sim = SimConfig(
         noise_seed=_noise_seed(config, index), error_scale=config.noise.error_scale, noise=config.noise.kind
     )
+    drive = config.move == "drive" and index > 0
     backend = MujocoBackend(
         config.arena, arena_seed=config.arena_seed, config=sim, sonar=config.sonar_spec(), ir=config.ir_spec(),
-        start=position,
+        start=config.positions[index - 1] if drive else position,
     )  # fmt: skip
+    if drive:
+        goal = backend.arena.position(position)
+        drive_route(backend, [*config.routes[index - 1], (goal.x, goal.y)], goal.yaw)
     pans, tilts = raster(config.scan)
     done = [0]
 
@@ -245,8 +254,12 @@ def _run_task(config: ExperimentConfig, key: RunKey, out: Path) -> dict[str, Any
 def _scan_task(config: ExperimentConfig, position: str, out: Path) -> dict[str, Any]:
     t0 = time.perf_counter()
     scan = scan_position(config, position, out / "scans" / f"position_{position}.npz")
+    goal = get_arena(config.arena, config.arena_seed).position(position)
+    pose = scan.sonar.base2world[0]
     info = {
         "position": _position_number(position),
+        "moved_by": "drive" if config.move == "drive" and config.positions.index(position) > 0 else "place",
+        "pose_error_m": float(np.hypot(pose[0, 3] - goal.x, pose[1, 3] - goal.y)),
         "stops": len(scan),
         "settle_simulated_s": scan.settle_s,
         "sonar_no_return": int(np.count_nonzero(scan.sonar.distance_m >= config.sonar.max_range_m)),

@@ -37,6 +37,10 @@ __all__ = [
     "parse_config",
 ]
 
+#: Waypoints (x, y) metres of the yellow arena's routes from position 1 to 2 (through the doorway of the
+#: wall at x = 3.6 m) and from 2 to 3 (through the gap to the corridor); each route ends at the next position.
+YELLOW_ROUTES: tuple[tuple[tuple[float, float], ...], ...] = (((3.25, 1.45), (3.95, 1.45)), ((4.3, 3.6),))
+
 #: The maps of one position: each sensor alone, and both fused into one map.
 SENSORS = ("sonar", "ir", "both")
 _HALF_PI = math.pi / 2
@@ -175,6 +179,8 @@ class ExperimentConfig:
     positions: tuple[str, ...] = ("1", "2", "3")
     sensors: tuple[str, ...] = SENSORS
     workers: int = 2
+    move: Literal["place", "drive"] = "place"
+    routes: tuple[tuple[tuple[float, float], ...], ...] = YELLOW_ROUTES
     scan: ScanConfig = field(default_factory=ScanConfig)
     sonar: RangeSensorConfig = field(default_factory=lambda: RangeSensorConfig(beam_angle_rad=0.0873))
     ir: RangeSensorConfig = field(default_factory=RangeSensorConfig)
@@ -196,6 +202,14 @@ class ExperimentConfig:
         for s in self.sensors:
             check_choice("[experiment] sensors", s, SENSORS)
         check_int("[experiment] workers", self.workers, 1, 64)
+        check_choice("[experiment] move", self.move, ("place", "drive"))
+        object.__setattr__(self, "routes", _check_routes(self.routes))
+        if self.move == "drive" and len(self.routes) < len(self.positions) - 1:
+            raise ConfigError(
+                f"[experiment] routes must give one route (a list of [x, y] waypoints, maybe empty) from each "
+                f"position to the next: {len(self.positions) - 1} for {len(self.positions)} positions, "
+                f"got {len(self.routes)}"
+            )
         self.sonar_spec()
         self.ir_spec()
 
@@ -227,8 +241,27 @@ class ExperimentConfig:
         return out
 
 
+def _check_routes(routes: Any) -> tuple[tuple[tuple[float, float], ...], ...]:
+    """``routes`` as nested tuples of finite floats, or a :class:`ConfigError` naming the bad entry."""
+    if not isinstance(routes, list | tuple):
+        raise ConfigError(f"[experiment] routes must be a list of routes, got {routes!r}")
+    out = []
+    for i, route in enumerate(routes):
+        if not isinstance(route, list | tuple):
+            raise ConfigError(f"[experiment] routes[{i}] must be a list of [x, y] waypoints, got {route!r}")
+        points = []
+        for j, wp in enumerate(route):
+            ok = isinstance(wp, list | tuple) and len(wp) == 2
+            ok = ok and all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in wp)
+            if not ok:
+                raise ConfigError(f"[experiment] routes[{i}][{j}] must be [x, y] in metres, got {wp!r}")
+            points.append((float(wp[0]), float(wp[1])))
+        out.append(tuple(points))
+    return tuple(out)
+
+
 def _plain(v: Any) -> Any:
-    return list(v) if isinstance(v, tuple) else v
+    return [_plain(x) for x in v] if isinstance(v, tuple) else v
 
 
 _SECTIONS: dict[str, type[Any]] = {
@@ -248,6 +281,8 @@ PROVENANCE: dict[tuple[str, str], tuple[str, str]] = {
     ("experiment", "positions"): ("thesis", "three positions (where they stand is ours)"),
     ("experiment", "sensors"): ("thesis", "sonar, IR, and both fused into one map"),
     ("experiment", "workers"): ("ours", "processes that run positions in parallel"),
+    ("experiment", "move"): ("ours", "place the robot at each position, or drive it there by wheel commands"),
+    ("experiment", "routes"): ("ours", "waypoints [x, y] from each position to the next (for move = drive)"),
     ("scan", "pan_min_rad"): ("thesis", "-90 degrees (3.3.1)"),
     ("scan", "pan_max_rad"): ("thesis", "+90 degrees (3.3.1)"),
     ("scan", "tilt_min_rad"): ("thesis", "-90 degrees (3.3.1)"),
@@ -338,6 +373,8 @@ def _coerce(section: str, key: str, value: Any, default: Any) -> Any:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f"[{section}] {key} must be an integer, got {value!r}")
         return value
+    if key == "routes":
+        return _check_routes(value)
     if isinstance(default, tuple):
         if not isinstance(value, list) or not all(isinstance(x, str) for x in value):
             raise ConfigError(f"[{section}] {key} must be a list of strings, got {value!r}")

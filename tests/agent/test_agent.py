@@ -14,11 +14,13 @@ from rescuemap.agent import (
     GroundTruthRanges,
     Scan,
     build_map,
+    drive_route,
     drive_to,
     raster,
     raster_axis,
     run_scan,
     sensor2world_batch,
+    turn_to,
 )
 from rescuemap.arenas import Arena, Box, NamedPosition
 from rescuemap.errors import ConfigError, MapFormatError, SimulationError
@@ -262,3 +264,16 @@ def test_drive_to_reaches_a_goal_and_reports_a_blocked_one() -> None:
     assert 0.0 < seconds < 20.0
     with pytest.raises(SimulationError, match="did not reach"):
         drive_to(backend, 2.6, 0.3, timeout_s=8.0)
+
+
+def test_turn_to_and_a_route_end_at_the_goal_heading() -> None:
+    backend = MujocoBackend(wall_arena(), start="1")
+    turn_to(backend, math.pi / 2, tolerance_rad=0.03)
+    T = backend.pose()
+    assert abs(math.atan2(T[1, 0], T[0, 0]) - math.pi / 2) <= 0.03 + 0.01
+    drive_route(backend, [(0.0, 0.5), (0.5, 0.5)], yaw_rad=0.0)
+    T = backend.pose()
+    assert math.hypot(T[0, 3] - 0.5, T[1, 3] - 0.5) <= 0.07
+    assert abs(math.atan2(T[1, 0], T[0, 0])) <= 0.04
+    with pytest.raises(SimulationError, match="did not reach heading"):
+        turn_to(backend, math.pi, timeout_s=0.1)

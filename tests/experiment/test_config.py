@@ -88,6 +88,10 @@ def test_quick_is_coarser_in_step_and_voxels() -> None:
         ("[fusion]\nextra_variants = 1\n", r"\[fusion\] extra_variants must be a bool"),
         ("scan = 3\n", r"\[scan\] must be a table"),
         ("[scan\n", r"c\.toml: not valid TOML"),
+        ('[experiment]\nmove = "fly"\n', r"c\.toml:2: \[experiment\] move must be one of place, drive"),
+        ("[experiment]\nroutes = [[[1.0]]]\n", r"c\.toml:2: \[experiment\] routes\[0\]\[0\] must be \[x, y\]"),
+        ("[experiment]\nroutes = [3]\n", r"c\.toml:2: \[experiment\] routes\[0\] must be a list of"),
+        ('[experiment]\nmove = "drive"\nroutes = [[]]\n', r"routes must give one route .* 2 for 3 positions, got 1"),
     ],
 )
 def test_bad_files_name_the_line_and_the_key(tmp_path: Path, text: str, match: str) -> None:
@@ -114,3 +118,9 @@ def test_dataclasses_validate_at_construction() -> None:
     with pytest.raises(ConfigError, match=r"\[scan\] settle_timeout_s must be > 0"):
         ScanConfig(settle_timeout_s=0.0)
     assert {f.name for f in fields(ExperimentConfig())} >= {"scan", "map", "fusion", "noise", "evaluation"}
+
+
+def test_routes_parse_into_waypoints() -> None:
+    c = parse_config('[experiment]\nmove = "drive"\nroutes = [[[1, 2.5]], []]\n')
+    assert c.move == "drive" and c.routes == (((1.0, 2.5),), ())
+    assert ExperimentConfig().routes[0] == ((3.25, 1.45), (3.95, 1.45))

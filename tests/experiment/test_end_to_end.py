@@ -184,3 +184,20 @@ def test_ctrl_c_stops_cleanly_and_resume_finishes(quick_run: tuple[Path, str], t
     assert not list((out / "maps").glob(".*.tmp*")), "a temporary file was left behind"
     assert main(["experiment", "--quick", "--out", str(out), "--resume", "--no-report", "--no-progress"]) == 0
     assert _strip_times(_results(out)) == _strip_times(_results(straight))
+
+
+def test_drive_mode_drives_the_robot_to_the_next_position(tmp_path: Path) -> None:
+    config = tmp_path / "drive.toml"
+    config.write_text(
+        '[experiment]\npositions = ["1", "2"]\nsensors = ["ir"]\nmove = "drive"\n'
+        '[fusion]\nmethods = ["dumb"]\nextra_variants = false\n'
+    )
+    out = tmp_path / "drive"
+    assert (
+        main(["experiment", "--config", str(config), "--quick", "--out", str(out), "--no-report", "--no-progress"]) == 0
+    )
+    scans = {s["position"]: s for s in _results(out)["scans"]}
+    assert scans[1]["moved_by"] == "place" and scans[2]["moved_by"] == "drive"
+    # drive_to stops within 5 cm of the goal; the robot may slide a little as it stops and turns.
+    assert scans[2]["pose_error_m"] < 0.1
+    assert all(0.0 < r["f1"] <= 1.0 for r in _results(out)["runs"])

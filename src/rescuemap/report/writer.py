@@ -408,18 +408,19 @@ def write_report(
     from rescuemap.arenas import get_arena
 
     arena = get_arena(config.arena, config.arena_seed)
-    doc.table(
-        ["position", "x (m)", "y (m)", "yaw (rad)", "what it looks at"],
-        [
-            [
-                p,
-                f"{arena.position(p).x:.2f}",
-                f"{arena.position(p).y:.2f}",
-                f"{arena.position(p).yaw:.2f}",
-                arena.position(p).description,
-            ]
-            for p in config.positions
-        ],
+    scans = {str(sc["position"]): sc for sc in results.get("scans", [])}
+    rows = []
+    for p in config.positions:
+        pos, sc = arena.position(p), scans.get(p, {})
+        err = sc.get("pose_error_m")
+        rows.append([
+            p, f"{pos.x:.2f}", f"{pos.y:.2f}", f"{pos.yaw:.2f}", str(sc.get("moved_by", "place")),
+            "–" if err is None else f"{err:.3f}", pos.description,
+        ])  # fmt: skip
+    doc.table(["position", "x (m)", "y (m)", "yaw (rad)", "robot", "off by (m)", "what it looks at"], rows)
+    doc.p(
+        "'robot': put down at the position (place) or driven there by wheel commands from the previous one "
+        "(drive); 'off by': how far from the named position it scanned (the maps use the true pose)."
     )
     fig_dir = out / "figures"
     fig_dir.mkdir(exist_ok=True)
