@@ -293,7 +293,8 @@ def _check_manifest(out: Path, config: ExperimentConfig, resume: bool) -> None:
     write_text_atomic(path, json.dumps(manifest, indent=1) + "\n")
 
 
-def _units(config: ExperimentConfig, key: RunKey, stops: int) -> int:
+def _units(key: RunKey, stops: int) -> int:
+    """Readings a run fuses: its reference and its test map, two readings a stop for 'both'."""
     return 2 * stops * (2 if key.sensor == "both" else 1)
 
 
@@ -316,12 +317,12 @@ def run_experiment(
     keys = plan(config)
     pans, _ = raster(config.scan)
     stops = pans.size
-    total = 2 * stops * len(config.positions) + sum(_units(config, k, stops) for k in keys)
+    total = 2 * stops * len(config.positions) + sum(_units(k, stops) for k in keys)
     done = 0
     scans_todo = [p for p in config.positions if not (out / "scans" / f"position_{p}.json").exists()]
     runs_todo = [k for k in keys if not (out / "runs" / f"{k.name}.json").exists()]
     done += 2 * stops * (len(config.positions) - len(scans_todo))
-    done += sum(_units(config, k, stops) for k in keys if k not in runs_todo)
+    done += sum(_units(k, stops) for k in keys if k not in runs_todo)
     if progress is not None:
         progress(done, total)
     t0 = time.perf_counter()

@@ -6,6 +6,7 @@ import argparse
 import math
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -74,8 +75,6 @@ def _load(args: argparse.Namespace) -> ExperimentConfig:
     if args.workers is not None:
         if not (1 <= args.workers <= 64):
             raise ConfigError(f"--workers must be within [1, 64], got {args.workers}")
-        from dataclasses import replace
-
         config = replace(config, workers=args.workers)
     return config
 
