@@ -16,7 +16,8 @@ The value per voxel is defined by the fusion method (:mod:`rescuemap.fusion`): a
 method, a log-odds for Bayes and log-odds fusion; :meth:`VoxelMap.probabilities` converts.
 
 Map files (``.npz``, :meth:`VoxelMap.save` / :meth:`VoxelMap.load`) hold a JSON header (format, version,
-resolution, method and its parameters, metadata, count, SHA-256 of the arrays) and the sorted keys and values;
+resolution, method and its parameters, metadata, count, SHA-256 of the arrays), the sorted keys as differences
+(``keys_delta``, first one absolute) and the values, deflated;
 they are written to a temporary file and renamed, and every length and the checksum are checked on load.
 """
 
@@ -59,7 +60,9 @@ __all__ = ["FORMAT_NAME", "FORMAT_VERSION", "InsertStats", "VoxelMap"]
 fix_mmap_threshold()
 
 FORMAT_NAME = "rescuemap-map"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+#: Versions :meth:`VoxelMap.load` reads (1: raw keys, uncompressed; 2: delta-coded keys, deflated).
+READABLE_VERSIONS = (1, 2)
 EMPTY = -1
 MIN_HASH_CAPACITY = 1 << 16
 #: Lines fused as one sorted group (readings stay in order for every voxel: see _sort_group).
@@ -833,8 +836,16 @@ class VoxelMap:
         header["sha256"] = _checksum(keys, vals)
         blob = np.frombuffer(json.dumps(header, sort_keys=True).encode("utf-8"), dtype=np.uint8)
         target = Path(path)
-        with atomic_path(target, suffix=".npz") as tmp:
-            np.savez(tmp, header=blob, keys=keys, values=vals)
+        # Sorted keys differ by small steps: stored as differences they deflate about a hundredfold, so a fast
+        # compression level suffices (the file stays a plain .npz for numpy).
+        deltas = np.diff(keys, prepend=np.int64(0))
+        with (
+            atomic_path(target, suffix=".npz") as tmp,
+            zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as zf,
+        ):
+            for name, arr in (("header", blob), ("keys_delta", deltas), ("values", vals)):
+                with zf.open(f"{name}.npy", "w", force_zip64=True) as f:
+                    np.lib.format.write_array(f, np.ascontiguousarray(arr), allow_pickle=False)
         return target
 
     @classmethod
@@ -844,12 +855,15 @@ class VoxelMap:
         try:
             with np.load(p, allow_pickle=False) as z:
                 names = set(z.files)
-                missing = {"header", "keys", "values"} - names
+                key_member = "keys_delta" if "keys_delta" in names else "keys"
+                missing = {"header", key_member, "values"} - names
                 if missing:
                     raise MapFormatError(f"{p}: not a rescuemap map file (missing {', '.join(sorted(missing))})")
                 header = json.loads(bytes(z["header"]).decode("utf-8"))
-                keys = z["keys"]
+                keys = z[key_member]
                 vals = z["values"]
+            if key_member == "keys_delta" and keys.dtype == np.int64:
+                keys = np.cumsum(keys)
         except MapFormatError:
             raise
         except FileNotFoundError as err:
@@ -858,8 +872,8 @@ class VoxelMap:
             raise MapFormatError(f"{p}: truncated or corrupt map file ({type(err).__name__}: {err})") from err
         if not isinstance(header, dict) or header.get("format") != FORMAT_NAME:
             raise MapFormatError(f"{p}: not a rescuemap map file (format {header.get('format')!r})")
-        if header.get("version") != FORMAT_VERSION:
-            raise MapFormatError(f"{p}: map format version {header.get('version')!r} is not {FORMAT_VERSION}")
+        if header.get("version") not in READABLE_VERSIONS:
+            raise MapFormatError(f"{p}: map format version {header.get('version')!r} is not one of {READABLE_VERSIONS}")
         if keys.dtype != np.int64 or vals.dtype != np.float32 or keys.ndim != 1 or keys.shape != vals.shape:
             raise MapFormatError(f"{p}: arrays have wrong types or lengths ({keys.dtype}{keys.shape}, "
                                  f"{vals.dtype}{vals.shape})")  # fmt: skip

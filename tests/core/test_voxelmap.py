@@ -315,3 +315,20 @@ def test_ir_lines_match_octomap_ray_traversal() -> None:
     # Our voxel centres are OctoMap's leaf centres.
     centre = centers_of(indices_of([[0.07, -0.03, 0.11]], res), res)[0]
     np.testing.assert_allclose(centre, [0.075, -0.025, 0.125])
+
+
+def test_files_are_compact_and_version_1_still_loads(small_map: VoxelMap, tmp_path: Path) -> None:
+    import json
+
+    path = small_map.save(tmp_path / "m.npz")
+    assert path.stat().st_size < 0.6 * (small_map.keys.nbytes + small_map.values.nbytes)
+    # A version-1 file (raw keys, uncompressed) written by an earlier release.
+    header = small_map.header()
+    header["version"] = 1
+    from rescuemap.voxelmap import _checksum
+
+    header["sha256"] = _checksum(small_map.keys, small_map.values)
+    blob = np.frombuffer(json.dumps(header).encode(), dtype=np.uint8)
+    old = tmp_path / "v1.npz"
+    np.savez(old, header=blob, keys=small_map.keys, values=small_map.values)
+    assert VoxelMap.load(old) == small_map
