@@ -27,6 +27,7 @@ import hashlib
 import json
 import math
 import os
+import threading
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -295,7 +296,11 @@ def _insert_batch(
     hi: float,
     use_bounds: bool,
     ib: NDArray[np.int64],
-    scratch_size: int,
+    keys: NDArray[np.int64],
+    p: NDArray[np.float64],
+    region: NDArray[np.int8],
+    tk: NDArray[np.int64],
+    tp: NDArray[np.float64],
     pend_k: NDArray[np.int64],
     pend_p: NDArray[np.float64],
     line_group: int,
@@ -306,11 +311,6 @@ def _insert_batch(
     pending voxels the group before the returned index was applied except those, left in ``pend_*`` (see
     :func:`_apply`), which the caller applies after merging the hash.
     """
-    keys = np.empty(scratch_size, np.int64)
-    p = np.empty(scratch_size, np.float64)
-    region = np.empty(scratch_size, np.int8)
-    tk = np.empty(0 if kind_cone else scratch_size, np.int64)
-    tp = np.empty(0 if kind_cone else scratch_size, np.float64)
     updates = 0
     new = 0
     group_max = 1 if kind_cone else line_group
@@ -467,6 +467,26 @@ def _merge(
 
 
 # ---------------------------------------------------------------------------------------------------------
+
+_SCRATCH = threading.local()
+#: Voxels the per-thread scratch buffers hold at first (they grow for the largest cone asked for).
+SCRATCH_VOXELS = 1 << 18
+
+
+def _scratch(need: int = 0) -> tuple[NDArray[Any], ...]:
+    """This thread's scratch buffers (keys, p, region, sorted keys, sorted p, pending keys, pending p).
+
+    Shared by every map of the thread, so that a call with one reading allocates (and page-faults) nothing.
+    """
+    buf: tuple[NDArray[Any], ...] | None = getattr(_SCRATCH, "buffers", None)
+    if buf is None or buf[0].size < need:
+        n = max(SCRATCH_VOXELS, need, 0 if buf is None else 2 * buf[0].size)
+        buf = (
+            np.empty(n, np.int64), np.empty(n, np.float64), np.empty(n, np.int8), np.empty(n, np.int64),
+            np.empty(n, np.float64), np.empty(n, np.int64), np.empty(n, np.float64),
+        )  # fmt: skip
+        _SCRATCH.buffers = buf
+    return buf
 
 
 def _check_poses(poses: NDArray[np.float64]) -> None:
@@ -646,25 +666,21 @@ class VoxelMap:
         tols = np.ascontiguousarray(err + (0.5 * res if spec.kind == "cone" else 0.0))
         a, lo, hi = self.fusion.params
         use_bounds = self.bounds_m is not None
-        scratch = 1 << (16 if spec.kind == "cone" else 18)
         i = 0
-        pend_k = np.empty(scratch, np.int64)
-        pend_p = np.empty(scratch, np.float64)
         while i < readings.size:
+            b_keys, b_p, b_region, b_tk, b_tp, b_pk, b_pp = _scratch()
             i, updates, new, need_scratch, pending = _insert_batch(
                 spec.kind == "cone", origins, dirs, readings, tols, i, spec.half_angle_rad, spec.max_range_m,
                 self.max_occupied, angular_mode(spec), binary, self.bounded_model, res, self._keys, self._vals,
                 self._columns, self._grid, self._hkeys, self._hvals, self._hstate, self.fusion.code, a, lo, hi,
-                use_bounds, self._ib, scratch, pend_k, pend_p, LINE_GROUP,
+                use_bounds, self._ib, b_keys, b_p, b_region, b_tk, b_tp, b_pk, b_pp, LINE_GROUP,
             )  # fmt: skip
             stats.voxel_updates += updates
             stats.new_voxels += new
             if pending:
-                stats.new_voxels += self._apply_pending(pend_k, pend_p, pending)
-            if need_scratch > scratch:
-                scratch = need_scratch
-                pend_k = np.empty(scratch, np.int64)
-                pend_p = np.empty(scratch, np.float64)
+                stats.new_voxels += self._apply_pending(b_pk, b_pp, pending)
+            if need_scratch:
+                _scratch(need_scratch)
         self.stats.add(stats)
         return stats
 
