@@ -68,6 +68,19 @@ def _octomap_cloud(res: float, origin: np.ndarray, dirs: np.ndarray, dist: np.nd
     return int(tree.getNumLeafNodes())
 
 
+def _octomap_per_ray(res: float, origin: np.ndarray, dirs: np.ndarray, dist: np.ndarray) -> int:
+    """OctoMap with our semantics: each ray inserted as its own reading (lazy, inner nodes updated at the end)."""
+    import pyoctomap
+
+    tree = pyoctomap.OcTree(res)
+    o = np.ascontiguousarray(origin, dtype=np.float64)
+    pts = np.ascontiguousarray(origin + dirs * dist[:, None], dtype=np.float64)
+    for i in range(pts.shape[0]):
+        tree.insertPointCloud(pts[i : i + 1], o, max_range=-1.0, lazy_eval=True)
+    tree.updateInnerOccupancy()
+    return int(tree.getNumLeafNodes())
+
+
 def _memory_child(which: str, res: float, n: int) -> dict[str, float]:
     """Run in a fresh process: RSS per voxel of one library building the IR map."""
     code = f"""
@@ -149,6 +162,10 @@ def run(quick: bool) -> dict[str, Any]:
         t_oct, leaves = _median_time(lambda res=res: _octomap_cloud(res, origin, dirs, dist), rep)
         rec["octomap_rays_per_s"] = n_rays / t_oct
         rec["octomap_leaves"] = leaves
+        n_sub = min(n_rays, 5_000)
+        t_ray, _ = _median_time(lambda res=res, k=n_sub: _octomap_per_ray(res, origin, dirs[:k], dist[:k]), 1)
+        rec["octomap_per_ray_rays_per_s"] = n_sub / t_ray
+        rec["ir_vs_octomap_per_ray_ratio"] = rec["ir_logodds_rays_per_s"] / rec["octomap_per_ray_rays_per_s"]
         rec["ir_rays_per_s"] = rec["ir_logodds_rays_per_s"]
         rec["ir_vs_octomap_ratio"] = rec["ir_rays_per_s"] / rec["octomap_rays_per_s"]
         rec["sonar_voxel_updates_per_s"] = rec["sonar_bayes_voxel_updates_per_s"]
@@ -163,6 +180,9 @@ def run(quick: bool) -> dict[str, Any]:
         rows += [
             [f"IR rays/s, log-odds ({r})", f"{rec['ir_rays_per_s']:,.0f}", f"OctoMap {rec['octomap_rays_per_s']:,.0f}",
              f"x{rec['ir_vs_octomap_ratio']:.2f} (target x5 at 0.02 m)"],
+            [f"IR rays/s, log-odds, one reading at a time ({r})", f"{rec['ir_rays_per_s']:,.0f}",
+             f"OctoMap {rec['octomap_per_ray_rays_per_s']:,.0f} (a call per ray)",
+             f"x{rec['ir_vs_octomap_per_ray_ratio']:.1f} (same semantics)"],
             *[[f"IR rays/s, {mth} ({r})", f"{rec[f'ir_{mth}_rays_per_s']:,.0f}", "", ""] for mth in ("dumb", "bayes")],
             *[[f"sonar voxel updates/s, {mth} ({r})", f"{rec[f'sonar_{mth}_voxel_updates_per_s'] / 1e6:.1f} M",
                f"steady {rec[f'sonar_{mth}_steady_voxel_updates_per_s'] / 1e6:.1f} M",
