@@ -353,17 +353,13 @@ def _insert_batch(
 
 
 @nb.njit(cache=True)
-def _sort_group(
-    keys: NDArray[np.int64], p: NDArray[np.float64], n: int, out_k: NDArray[np.int64], out_p: NDArray[np.float64]
-) -> bool:
-    """Stable sort of ``keys[:n]`` (with ``p``) into ``out_*``; False (nothing written) if the span is too wide.
+def _radix_order(keys: NDArray[np.int64], n: int) -> NDArray[np.int64]:
+    """Stable sorting permutation of ``keys[:n]``, or an empty array if their span is too wide for it.
 
-    A group's voxels lie within a few metres, so their (i, j, k) offsets from the group's minimum fit in a
-    compact code, sorted by a least-significant-digit radix sort (11-bit digits). Stability keeps the readings'
-    order for a voxel that several of them touch, so the fused values equal sequential insertion.
+    Voxels of one group of readings, or of one map, span a bounded box, so their (i, j, k) offsets from the
+    minimum fit in a compact code, sorted by a least-significant-digit radix sort (11-bit digits): a few linear
+    passes instead of a comparison sort.
     """
-    if n == 0:
-        return False
     lo = np.full(3, 1 << 30, np.int64)
     hi = np.full(3, -(1 << 30), np.int64)
     for m in range(n):
@@ -382,8 +378,8 @@ def _sort_group(
             b += 1
         bits[a] = b
     total = bits[0] + bits[1] + bits[2]
-    if total > 44:
-        return False
+    if n == 0 or total > 44:
+        return np.empty(0, np.int64)
     code = np.empty(n, np.int64)
     for m in range(n):
         q = keys[m]
@@ -411,6 +407,21 @@ def _sort_group(
         code, tmp_code = tmp_code, code
         idx, tmp_idx = tmp_idx, idx
         shift += 11
+    return idx
+
+
+@nb.njit(cache=True)
+def _sort_group(
+    keys: NDArray[np.int64], p: NDArray[np.float64], n: int, out_k: NDArray[np.int64], out_p: NDArray[np.float64]
+) -> bool:
+    """Stable sort of ``keys[:n]`` (with ``p``) into ``out_*``; False (nothing written) if the span is too wide.
+
+    Stability keeps the readings' order for a voxel that several of them touch, so the fused values equal
+    sequential insertion.
+    """
+    idx = _radix_order(keys, n)
+    if idx.size == 0:
+        return False
     for m in range(n):
         out_k[m] = keys[idx[m]]
         out_p[m] = p[idx[m]]
@@ -593,7 +604,9 @@ class VoxelMap:
             used = self._hkeys != EMPTY
             hk = self._hkeys[used]
             hv = self._hvals[used]
-            order = np.argsort(hk)
+            order = _radix_order(hk, hk.size)
+            if order.size != hk.size:
+                order = np.argsort(hk)
             if self._keys.size and self._jrange is not None:
                 j = (hk >> BITS) & MASK
                 self._jrange = (
