@@ -232,17 +232,23 @@ class Box(_Oriented):
 
 
 @dataclass(frozen=True, eq=False)
-class Cylinder(_Oriented):
-    """A solid cylinder of ``radius`` and half length ``half_length`` along its local z axis."""
+class _Round(_Oriented):
+    """A shape round about its local z axis: a ``radius`` and a half length ``half_length`` along z."""
 
     radius: float = 0.05
     half_length: float = 0.5
-    type_name: ClassVar[str] = "cylinder"
 
     def __post_init__(self) -> None:
         super().__post_init__()
         check_positive(f"{self.name}.radius", self.radius)
         check_positive(f"{self.name}.half_length", self.half_length)
+
+
+@dataclass(frozen=True, eq=False)
+class Cylinder(_Round):
+    """A solid cylinder of ``radius`` and half length ``half_length`` along its local z axis."""
+
+    type_name: ClassVar[str] = "cylinder"
 
     def signed_distance(self, points: ArrayLike) -> _F64:
         q = self.to_local(points)
@@ -280,17 +286,10 @@ class Cylinder(_Oriented):
 
 
 @dataclass(frozen=True, eq=False)
-class Capsule(_Oriented):
+class Capsule(_Round):
     """A capsule: the points within ``radius`` of a segment of half length ``half_length`` on local z."""
 
-    radius: float = 0.05
-    half_length: float = 0.5
     type_name: ClassVar[str] = "capsule"
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        check_positive(f"{self.name}.radius", self.radius)
-        check_positive(f"{self.name}.half_length", self.half_length)
 
     def signed_distance(self, points: ArrayLike) -> _F64:
         q = self.to_local(points)
