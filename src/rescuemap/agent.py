@@ -6,9 +6,11 @@ take the ground-truth pose and the measured PTZ angles, transform each reading i
 :class:`~rescuemap.sim.SimBackend` interface only, never to MuJoCo.
 
 One scan feeds every map of a position: a backend that also gives the ideal reading of the same rays
-(:class:`GroundTruthRanges`, as the MuJoCo backend does) lets one scan record the noisy readings and the
-ideal ones from the same ray hits, so the reference maps and the test maps see exactly the same scene from
-exactly the same poses. :func:`build_map` then fuses a scan into one map (cone or line per reading, SPEC §3).
+(:class:`~rescuemap.sim.GroundTruthRanges`, as the MuJoCo backend does) lets one scan record the noisy
+readings and the ideal ones from the same ray hits, so the reference maps and the test maps see exactly the
+same scene from exactly the same poses. A backend without them (a robot, a bag replay) gives a scan whose
+ideal readings are NaN (``Scan.has_ideal`` is false): only noisy maps can be built from it. :func:`build_map`
+then fuses a scan into one map (cone or line per reading, SPEC §3).
 
 Raster order (project choice): tilt rows from ``tilt_min`` to ``tilt_max``; pan sweeps alternate direction
 from row to row (a serpentine), so that the PTZ never swings back across the whole pan range.
@@ -20,7 +22,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol, runtime_checkable
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -32,7 +34,7 @@ from rescuemap.frames import PtzGeometry
 from rescuemap.fusion import Fusion
 from rescuemap.readings import ReadingBatch
 from rescuemap.sensors import SensorSpec
-from rescuemap.sim import SimBackend
+from rescuemap.sim import GroundTruthRanges, SimBackend
 from rescuemap.voxelmap import VoxelMap
 
 __all__ = [
@@ -95,15 +97,6 @@ def sensor2world_batch(
     return np.ascontiguousarray(B @ local)
 
 
-@runtime_checkable
-class GroundTruthRanges(Protocol):
-    """A backend that also gives the ideal reading of the rays its last reading cast (no noise drawn)."""
-
-    def true_sonar(self) -> float: ...
-
-    def true_ir(self) -> float: ...
-
-
 @dataclass(frozen=True, eq=False)
 class Scan:
     """One raster from one position: the noisy readings of both sensors and, when the backend gives them,
@@ -129,8 +122,8 @@ class Scan:
 
     @property
     def has_ideal(self) -> bool:
-        """Whether the ideal readings were recorded."""
-        return bool(np.all(np.isfinite(self.sonar_ideal_m)) and np.all(np.isfinite(self.ir_ideal_m)))
+        """Whether the ideal readings were recorded (NaN marks one not known; -inf, too close, is a reading)."""
+        return not bool(np.isnan(self.sonar_ideal_m).any() or np.isnan(self.ir_ideal_m).any())
 
     def batch(self, sensor: str, *, ideal: bool) -> ReadingBatch:
         """The readings of ``sensor`` (``sonar`` or ``ir``), ideal or noisy, as a :class:`ReadingBatch`."""
@@ -202,7 +195,8 @@ def run_scan(
     sonar_true, ir_true = np.full(n, np.nan), np.full(n, np.nan)
     pan_m, tilt_m = np.empty(n), np.empty(n)
     base = np.empty((n, 4, 4))
-    truth = isinstance(backend, GroundTruthRanges)
+    # Narrowed once, so that a backend without ground truth (a robot, a bag replay) still scans.
+    truth = backend if isinstance(backend, GroundTruthRanges) else None
     settle_s = 0.0
     for k in range(n):
         backend.set_ptz(float(pans[k]), float(tilts[k]))
@@ -214,9 +208,9 @@ def run_scan(
         stamp[k] = backend.time()
         sonar[k] = backend.read_sonar()
         ir[k] = backend.read_ir()
-        if truth:
-            sonar_true[k] = backend.true_sonar()  # type: ignore[attr-defined]
-            ir_true[k] = backend.true_ir()  # type: ignore[attr-defined]
+        if truth is not None:
+            sonar_true[k] = truth.true_sonar()
+            ir_true[k] = truth.true_ir()
         if on_stop is not None:
             on_stop(k + 1)
     batches = []

@@ -29,7 +29,8 @@ from rescuemap.frames import PtzGeometry, pose_to_transform, sensor2world
 from rescuemap.fusion import Dumb, LogOdds
 from rescuemap.grid import indices_of, pack_keys
 from rescuemap.sensors import IR, SONAR
-from rescuemap.sim import MujocoBackend, SimBackend
+from rescuemap.sim import GroundTruthBackend, MujocoBackend, SimBackend
+from rescuemap.sim import GroundTruthRanges as SimGroundTruthRanges
 
 WALL_X = 2.0
 
@@ -43,8 +44,9 @@ def wall_arena() -> Arena:
     return Arena("wall", 0, "test", shapes, [NamedPosition("1", 0.0, 0.0, 0.0)], extent=(-2.0, -2.5, 3.0, 2.5))
 
 
-class FakeBackend:
-    """A backend whose sensors see a wall at x = 2 m analytically; it records the commands it gets."""
+class FakeRobot:
+    """A backend whose sensors see a wall at x = 2 m analytically, with no ground truth (like a real robot or
+    a bag replay); it records the commands it gets."""
 
     def __init__(self) -> None:
         self.commands: list[tuple[float, float]] = []
@@ -87,12 +89,6 @@ class FakeBackend:
     def read_ir(self) -> float:
         return self._range(IR) - 0.01
 
-    def true_sonar(self) -> float:
-        return self._range(SONAR)
-
-    def true_ir(self) -> float:
-        return self._range(IR)
-
     def pose(self) -> np.ndarray:
         return pose_to_transform(0.0, 0.0, 0.1)
 
@@ -107,6 +103,16 @@ class FakeBackend:
 
     def place(self, where: object) -> None:
         pass
+
+
+class FakeBackend(FakeRobot):
+    """:class:`FakeRobot` with the ideal readings a simulator gives."""
+
+    def true_sonar(self) -> float:
+        return self._range(SONAR)
+
+    def true_ir(self) -> float:
+        return self._range(IR)
 
 
 def test_raster_axis_includes_both_limits_within_the_step() -> None:
@@ -174,6 +180,37 @@ def test_main_loop_commands_the_raster_and_records_poses_and_readings() -> None:
     hit = T[:, :3, 3] + T[:, :3, 0] * scan.ir_ideal_m[:, None]
     assert np.allclose(hit[:, 0], WALL_X)
     assert np.allclose(scan.ir.pan_rad, pans) and np.allclose(scan.ir.tilt_rad, tilts)
+
+
+def test_main_loop_without_ground_truth_records_nan_ideal_readings() -> None:
+    robot, sim = FakeRobot(), FakeBackend()
+    assert isinstance(robot, SimBackend) and not isinstance(robot, GroundTruthRanges)
+    assert isinstance(sim, GroundTruthBackend)
+    pans, tilts = np.array([0.0, 0.1, -0.1]), np.array([0.0, 0.0, 0.1])
+    scan = run_scan(robot, pans, tilts, position="1")
+    assert not scan.has_ideal
+    assert np.isnan(scan.sonar_ideal_m).all() and np.isnan(scan.ir_ideal_m).all()
+    # The noisy readings and poses are those a backend with ground truth records.
+    with_truth = run_scan(sim, pans, tilts, position="1")
+    assert np.array_equal(scan.ir.distance_m, with_truth.ir.distance_m)
+    assert np.array_equal(scan.sonar.sensor2world, with_truth.sonar.sensor2world)
+    specs = {"sonar": SONAR, "ir": IR}
+    noisy = build_map(scan, "ir", ideal=False, fusion=Dumb(), specs=specs, resolution_m=0.05)
+    assert noisy == build_map(with_truth, "ir", ideal=False, fusion=Dumb(), specs=specs, resolution_m=0.05)
+    with pytest.raises(ConfigError, match="holds no ideal readings"):
+        build_map(scan, "ir", ideal=True, fusion=Dumb(), specs=specs, resolution_m=0.05)
+
+
+def test_ground_truth_protocol_is_declared_once_in_the_sim() -> None:
+    # The agent's name is the simulator's protocol, re-exported, not a second definition.
+    assert GroundTruthRanges is SimGroundTruthRanges
+    assert GroundTruthBackend in MujocoBackend.__mro__  # declared, so mypy checks it implements both
+
+
+def test_an_ideal_reading_too_close_is_still_an_ideal_reading() -> None:
+    scan = _one_stop_scan()
+    close = Scan(scan.position, scan.sonar, scan.ir, np.full(1, -np.inf), scan.ir_ideal_m, 0.0)
+    assert close.has_ideal
 
 
 def test_main_loop_refuses_a_stop_beyond_the_limits_before_moving() -> None:

@@ -8,7 +8,15 @@ import numpy as np
 import pytest
 
 from rescuemap.errors import ConfigError, PoseError, SimulationError
-from rescuemap.sim import MujocoBackend, SettleTimeoutError, SimBackend, SimConfig, UnstableSimulationError
+from rescuemap.sim import (
+    GroundTruthBackend,
+    GroundTruthRanges,
+    MujocoBackend,
+    SettleTimeoutError,
+    SimBackend,
+    SimConfig,
+    UnstableSimulationError,
+)
 from rescuemap.sim.robot import ROBOT_MASS_KG
 
 
@@ -18,7 +26,9 @@ def _yaw(T: np.ndarray) -> float:
 
 def test_it_is_a_sim_backend():
     b = MujocoBackend("yellow")
-    assert isinstance(b, SimBackend)
+    assert isinstance(b, SimBackend) and isinstance(b, GroundTruthRanges) and isinstance(b, GroundTruthBackend)
+    # The ideal readings are the noisy ones' rays without noise: within the error curve of each other.
+    assert abs(b.read_ir() - b.true_ir()) <= b.ir.error_at(b.true_ir()) + 1e-12
     assert b.sonar.name == "sonar"
     assert b.ir.name == "ir"
 

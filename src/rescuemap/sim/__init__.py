@@ -1,6 +1,7 @@
 """The simulator: the Mapper robot in MuJoCo (headless), its sonar and IR by ray casting, NIST-style arenas.
 
-The agent talks to :class:`SimBackend`; :class:`MujocoBackend` implements it. Pictures of arenas come from
+The agent talks to :class:`SimBackend` and, where the backend has them, to its :class:`GroundTruthRanges`
+(ideal readings); :class:`MujocoBackend` implements both (:class:`GroundTruthBackend`). Pictures of arenas come from
 :mod:`rescuemap.sim.render` (imported on demand: it sets ``MUJOCO_GL=egl`` when unset).
 """
 
@@ -12,6 +13,8 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from .backend import (
+    GroundTruthBackend,
+    GroundTruthRanges,
     MujocoBackend,
     PlaceTarget,
     SettleTimeoutError,
@@ -23,6 +26,8 @@ from .robot import RobotParams
 from .settings import SimConfig
 
 __all__ = [
+    "GroundTruthBackend",
+    "GroundTruthRanges",
     "MujocoBackend",
     "PlaceTarget",
     "RangeNoise",

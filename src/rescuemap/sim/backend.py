@@ -4,6 +4,12 @@ The agent of the experiment, a ROS robot driver or a bag replayer all look the s
 they command the pan-tilt unit, wait for it to settle, read both range sensors and ask for the ground-truth
 pose. :class:`MujocoBackend` does it in MuJoCo, headless, with the Mapper in an arena.
 
+A simulator knows more than a real robot: the ideal (noise-free) reading of the rays a sensor casts. That is
+:class:`GroundTruthRanges`, a separate protocol because a robot or a bag replay cannot give it; a backend
+that has both is a :class:`GroundTruthBackend`, which :class:`MujocoBackend` declares it implements (so mypy
+checks it does). The agent asks ``isinstance(backend, GroundTruthRanges)`` and records NaN ideal readings
+for a backend without them.
+
 Faults are one typed error at one place (dm_control's habit): every physics step goes through
 ``_advance``, which checks MuJoCo's warnings and the state; a simulation that goes unstable raises
 :class:`UnstableSimulationError` naming the step (found by replaying the last chunk step by step from a saved
@@ -32,6 +38,8 @@ from .robot import ROBOT_GEOM_GROUP, WHEEL_POSITIONS_M, WHEEL_RADIUS_M, WHEELS, 
 from .settings import SimConfig
 
 __all__ = [
+    "GroundTruthBackend",
+    "GroundTruthRanges",
     "MujocoBackend",
     "PlaceTarget",
     "SettleTimeoutError",
@@ -134,6 +142,28 @@ class SimBackend(Protocol):
         ...
 
 
+@runtime_checkable
+class GroundTruthRanges(Protocol):
+    """The ideal readings a simulator can give besides the noisy ones: same rays, same state, no noise drawn.
+
+    Each is what the matching ``read_*`` would return without noise if called now (SPEC §2 values: the max
+    range when nothing echoes, -inf closer than the min range), metres.
+    """
+
+    def true_sonar(self) -> float:
+        """The ideal sonar reading of the current state."""
+        ...
+
+    def true_ir(self) -> float:
+        """The ideal IR reading of the current state."""
+        ...
+
+
+@runtime_checkable
+class GroundTruthBackend(SimBackend, GroundTruthRanges, Protocol):
+    """A :class:`SimBackend` that also gives :class:`GroundTruthRanges` (a simulator, not a robot or a bag)."""
+
+
 def _finite_number(name: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float | np.floating | np.integer):
         raise ConfigError(f"{name} must be a number, got {value!r}")
@@ -143,8 +173,8 @@ def _finite_number(name: str, value: Any) -> float:
     return v
 
 
-class MujocoBackend:
-    """The Mapper in an arena, simulated by MuJoCo.
+class MujocoBackend(GroundTruthBackend):
+    """The Mapper in an arena, simulated by MuJoCo (a :class:`GroundTruthBackend`).
 
     Args:
         arena: an :class:`Arena` or the name of one (built with ``arena_seed``).
