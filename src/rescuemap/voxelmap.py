@@ -1,16 +1,11 @@
 """The sparse voxel map: the thesis's ordered point store (3.6.3), made fast for whole readings at a time.
 
-Layout (chosen by measurement, see the README's benchmark section):
-
-* a **sorted run** of packed voxel keys (int64, :mod:`rescuemap.grid`) with one float32 value beside each: the
-  thesis's ordered list searched by binary search, without its links: 12 bytes per voxel;
-* a small **open-addressing hash** (linear probing, load <= 1/2) that takes voxels seen for the first time;
-  when it is half full it is sorted and merged into the run (amortised O(1) moves per new voxel). Its capacity
-  follows the run (a power of two between a twelfth and a sixth of it): 1-2 bytes per voxel.
-
-A reading's voxels come out of the cone kernel in ascending key order, so the run is searched by galloping
-from the previous hit: one reading costs O(n log(N/n)) probes, mostly in cache. Everything from voxel
-enumeration to the update runs in one compiled loop per batch of readings (:meth:`VoxelMap.insert_readings`).
+The voxels live in a :class:`~rescuemap.voxelstore.VoxelStore`: bricks of 8 x 8 x 8 voxels found by hashing,
+each an ordered list of its voxels (the thesis's ordered store, 3.6.3, kept per brick) with a 512-bit
+occupancy mask, and 4 bytes per voxel for the value (the layout, and why, is in that module and in the README's
+benchmark section). Everything from the voxels of a reading to the fused value runs in one compiled loop over
+the readings (:meth:`VoxelMap.insert_readings`), reading after reading, so every voxel sees its updates in
+reading order: the map equals one-by-one insertion.
 
 The value per voxel is defined by the fusion method (:mod:`rescuemap.fusion`): a probability for the dumb
 method, a log-odds for Bayes and log-odds fusion; :meth:`VoxelMap.probabilities` converts.
@@ -41,12 +36,9 @@ from rescuemap._memory import fix_mmap_threshold
 from rescuemap.atomic import atomic_path
 from rescuemap.errors import ConfigError, MapFormatError, PoseError, ReadingError
 from rescuemap.frames import ROTATION_TOLERANCE
-from rescuemap.fusion import Fusion, fuse, make_fusion
+from rescuemap.fusion import Fusion, make_fusion
 from rescuemap.grid import (
-    BITS,
     INDEX_LIMIT,
-    MASK,
-    OFFSET,
     centers_of,
     check_resolution,
     indices_of,
@@ -55,6 +47,7 @@ from rescuemap.grid import (
 )
 from rescuemap.sensor_model import angular_mode, cone_kernel, line_kernel
 from rescuemap.sensors import ReadingStatus, SensorSpec, classify_readings
+from rescuemap.voxelstore import OK, VoxelStore, apply_updates
 
 __all__ = ["FORMAT_NAME", "FORMAT_VERSION", "InsertStats", "VoxelMap"]
 
@@ -64,14 +57,6 @@ FORMAT_NAME = "rescuemap-map"
 FORMAT_VERSION = 2
 #: Versions :meth:`VoxelMap.load` reads (1: raw keys, uncompressed; 2: delta-coded keys, deflated).
 READABLE_VERSIONS = (1, 2)
-EMPTY = -1
-MIN_HASH_CAPACITY = 1 << 16
-#: Lines fused as one sorted group (readings stay in order for every voxel: see _sort_group).
-LINE_GROUP = 1024
-#: The column index may hold at most one entry (8 bytes) per this many voxels (at most 2 bytes per voxel).
-COLUMN_INDEX_RATIO = 4
-# Fibonacci hashing: the golden-ratio multiplier as a wrapping int64 (0x9E3779B97F4A7C15 - 2**64).
-_HASH_MULT = 0x9E3779B97F4A7C15 - (1 << 64)
 
 
 @dataclass
@@ -112,160 +97,10 @@ class InsertStats:
 
 
 # ---------------------------------------------------------------------------------------------------------
-# Compiled store kernels.
+# The compiled insertion loop: the sensor model's kernels feeding the store.
 
-
-@nb.njit(cache=True, inline="always")
-def _hash_slot(key: int, shift: int, mask: int) -> int:
-    # Runs of 8 consecutive k (one cone column) share one hashed block of 8 slots: one cache line of keys.
-    # The block index is the top bits of the wrapped product (masking undoes the arithmetic shift's sign).
-    return ((((key >> 3) * _HASH_MULT) >> (shift + 3)) << 3 | (key & 7)) & mask
-
-
-@nb.njit(cache=True, inline="always")
-def _gallop(keys: NDArray[np.int64], q: int, lo: int) -> int:
-    """First index >= lo with keys[index] >= q (keys sorted), by exponential then binary search."""
-    n = keys.size
-    if lo >= n or keys[lo] >= q:
-        return lo
-    step = 1
-    hi = lo + 1
-    while hi < n and keys[hi] < q:
-        lo = hi
-        step *= 2
-        hi = lo + step
-    if hi > n:
-        hi = n
-    # keys[lo] < q <= keys[hi] (or hi == n)
-    lo += 1
-    while lo < hi:
-        mid = (lo + hi) >> 1
-        if keys[mid] < q:
-            lo = mid + 1
-        else:
-            hi = mid
-    return lo
-
-
-@nb.njit(cache=True, inline="always")
-def _in_bounds(key: int, ib: NDArray[np.int64]) -> bool:
-    i = ((key >> (2 * BITS)) & MASK) - OFFSET
-    j = ((key >> BITS) & MASK) - OFFSET
-    k = (key & MASK) - OFFSET
-    return bool(ib[0] <= i <= ib[3] and ib[1] <= j <= ib[4] and ib[2] <= k <= ib[5])
-
-
-@nb.njit(cache=True, inline="always")
-def _find(run_keys: NDArray[np.int64], columns: NDArray[np.int64], grid: NDArray[np.int64], q: int, hint: int) -> int:
-    """Index of key ``q`` in the sorted run, or -1.
-
-    With a column index (``grid[2] > 0``) only q's (i, j) column is searched, starting where q would lie if the
-    column had no gaps; without one, the whole run is galloped from ``hint``.
-    """
-    if grid[2] > 0:
-        i = ((q >> (2 * BITS)) & MASK) - OFFSET - grid[0]
-        j = ((q >> BITS) & MASK) - OFFSET - grid[1]
-        if i < 0 or j < 0 or i >= grid[2] or j >= grid[3]:
-            return -1
-        c = i * grid[3] + j
-        s = columns[c]
-        e = columns[c + 1]
-        if s == e:
-            return -1
-        # Columns are runs of ascending k: guess q's place from the first k (exact in a dense column).
-        g = s + (q - run_keys[s])
-        if g < s:
-            return -1
-        if g >= e:
-            g = e - 1
-        if run_keys[g] == q:
-            return int(g)
-        if run_keys[g] > q:
-            e = g
-        else:
-            s = g + 1
-        while s < e:
-            mid = (s + e) >> 1
-            if run_keys[mid] < q:
-                s = mid + 1
-            else:
-                e = mid
-        if s < columns[c + 1] and run_keys[s] == q:
-            return int(s)
-        return -1
-    lo = hint if 0 <= hint < run_keys.size and run_keys[hint] <= q else 0
-    pos = _gallop(run_keys, q, lo)
-    if pos < run_keys.size and run_keys[pos] == q:
-        return pos
-    return -1
-
-
-@nb.njit(cache=True)
-def _apply(
-    run_keys: NDArray[np.int64],
-    run_vals: NDArray[np.float32],
-    columns: NDArray[np.int64],
-    grid: NDArray[np.int64],
-    h_keys: NDArray[np.int64],
-    h_vals: NDArray[np.float32],
-    h_state: NDArray[np.int64],
-    q_keys: NDArray[np.int64],
-    q_p: NDArray[np.float64],
-    n: int,
-    method: int,
-    a: float,
-    lo: float,
-    hi: float,
-    use_bounds: bool,
-    ib: NDArray[np.int64],
-    pend_k: NDArray[np.int64],
-    pend_p: NDArray[np.float64],
-) -> tuple[int, int, int]:
-    """Fuse ``q_p[:n]`` into voxels ``q_keys[:n]`` (a voxel may repeat: updates apply in list order).
-
-    Voxels found in the sorted run are updated in place; the others go to the hash. When the hash has no room
-    for all of them (load 1/2), none goes in: they are left in ``pend_*`` (in order) and their count returned,
-    for the caller to merge the hash into the run and apply them then. This is exact: a voxel's updates are
-    either all applied now or all later, in order. Returns (updates, new voxels, pending).
-    """
-    hint = 0
-    updates = 0
-    n_pend = 0
-    for m in range(n):
-        q = q_keys[m]
-        if use_bounds and not _in_bounds(q, ib):
-            continue
-        updates += 1
-        # Fast path: the next voxel of a column run (a cone's voxels come in ascending k).
-        if hint + 1 < run_keys.size and run_keys[hint + 1] == q:
-            pos = hint + 1
-        else:
-            pos = _find(run_keys, columns, grid, q, hint)
-        if pos >= 0:
-            run_vals[pos] = fuse(method, run_vals[pos], True, q_p[m], a, lo, hi)
-            hint = pos
-        else:
-            pend_k[n_pend] = q
-            pend_p[n_pend] = q_p[m]
-            n_pend += 1
-    if h_state[0] + n_pend > h_keys.size // 2:
-        return updates, 0, n_pend
-    mask = h_keys.size - 1
-    shift = h_state[1]
-    new = 0
-    for m in range(n_pend):
-        q = pend_k[m]
-        s = _hash_slot(q, shift, mask)
-        while h_keys[s] != EMPTY and h_keys[s] != q:
-            s = (s + 1) & mask
-        if h_keys[s] == q:
-            h_vals[s] = fuse(method, h_vals[s], True, pend_p[m], a, lo, hi)
-        else:
-            h_keys[s] = q
-            h_vals[s] = fuse(method, 0.0, False, pend_p[m], a, lo, hi)
-            h_state[0] += 1
-            new += 1
-    return updates, new, 0
+#: Returned by :func:`_insert_batch` when a reading's voxels do not fit the scratch buffers.
+NEED_SCRATCH = 4
 
 
 @nb.njit(cache=True)
@@ -275,7 +110,9 @@ def _insert_batch(
     dirs: NDArray[np.float64],
     readings: NDArray[np.float64],
     tols: NDArray[np.float64],
-    start: int,
+    r0: int,
+    m0: int,
+    n0: int,
     beta: float,
     max_range: float,
     max_occ: float,
@@ -283,13 +120,16 @@ def _insert_batch(
     binary: bool,
     bounded: bool,
     res: float,
-    run_keys: NDArray[np.int64],
-    run_vals: NDArray[np.float32],
-    columns: NDArray[np.int64],
-    grid: NDArray[np.int64],
-    h_keys: NDArray[np.int64],
-    h_vals: NDArray[np.float32],
-    h_state: NDArray[np.int64],
+    hk: NDArray[np.int64],
+    hv: NDArray[np.int32],
+    bkey: NDArray[np.int64],
+    bm: NDArray[np.int64],
+    bpre: NDArray[np.int16],
+    bstart: NDArray[np.int64],
+    bcount: NDArray[np.int32],
+    bsize: NDArray[np.int32],
+    vals: NDArray[np.float32],
+    state: NDArray[np.int64],
     method: int,
     a: float,
     lo: float,
@@ -299,182 +139,43 @@ def _insert_batch(
     keys: NDArray[np.int64],
     p: NDArray[np.float64],
     region: NDArray[np.int8],
-    tk: NDArray[np.int64],
-    tp: NDArray[np.float64],
-    pend_k: NDArray[np.int64],
-    pend_p: NDArray[np.float64],
-    line_group: int,
-) -> tuple[int, int, int, int, int]:
-    """Insert readings ``start..`` in order until done, a group needs more scratch, or the hash is full.
+    counts: NDArray[np.int64],
+) -> tuple[int, int, int, int]:
+    """Insert readings ``r0..`` in order, each one's voxels computed into ``keys``/``p`` and then fused.
 
-    Returns (next reading index, voxel updates, new voxels, scratch size needed or 0, pending voxels): with
-    pending voxels the group before the returned index was applied except those, left in ``pend_*`` (see
-    :func:`_apply`), which the caller applies after merging the hash.
+    To resume, reading ``r0``'s ``n0`` voxels are already in the buffers and those before ``m0`` applied
+    (``n0 = -1``: not computed yet). Returns ``(reading, voxel, count, code)``: code ``OK`` when every reading
+    is in; a ``NEED_*`` code of :mod:`rescuemap.voxelstore` when the store must grow (then call again with the
+    same three numbers); ``NEED_SCRATCH`` when the buffers must hold ``count`` voxels (then call again with
+    ``(reading, 0, -1)``). ``counts`` accumulates (updates, new voxels).
     """
-    updates = 0
-    new = 0
-    group_max = 1 if kind_cone else line_group
-    i = start
-    while i < readings.size:
-        # A group of readings: one cone, or up to LINE_GROUP lines whose voxels are sorted together.
-        g = 0
-        off = 0
-        while g < group_max and i + g < readings.size:
-            r = i + g
+    r = r0
+    m = m0
+    n = n0
+    while r < readings.size:
+        if n < 0:
             if kind_cone:
                 n = cone_kernel(
                     origins[r], dirs[r], beta, readings[r], tols[r], max_range, max_occ, binary, bounded, res,
-                    keys[off:], p[off:], region[off:],
+                    keys, p, region,
                 )  # fmt: skip
             else:
                 n = line_kernel(
                     origins[r], dirs[r], readings[r], tols[r], max_range, max_occ, mode, binary, bounded, res,
-                    keys[off:], p[off:], region[off:],
+                    keys, p, region,
                 )  # fmt: skip
             if n < 0:
-                if g == 0:
-                    return i, updates, new, off - n, 0
-                break
-            off += n
-            g += 1
-        qk, qp = keys, p
-        if g > 1 and _sort_group(keys, p, off, tk, tp):
-            qk, qp = tk, tp
-        u, w, pending = _apply(
-            run_keys, run_vals, columns, grid, h_keys, h_vals, h_state, qk, qp, off, method, a, lo, hi, use_bounds,
-            ib, pend_k, pend_p,
+                return r, 0, -n, NEED_SCRATCH
+            m = 0
+        m, code = apply_updates(
+            hk, hv, bkey, bm, bpre, bstart, bcount, bsize, vals, state, keys, p, m, n, method, a, lo, hi, use_bounds,
+            ib, counts,
         )  # fmt: skip
-        updates += u
-        new += w
-        i += g
-        if pending:
-            return i, updates, new, 0, pending
-    return readings.size, updates, new, 0, 0
-
-
-@nb.njit(cache=True)
-def _radix_order(keys: NDArray[np.int64], n: int) -> NDArray[np.int64]:
-    """Stable sorting permutation of ``keys[:n]``, or an empty array if their span is too wide for it.
-
-    Voxels of one group of readings, or of one map, span a bounded box, so their (i, j, k) offsets from the
-    minimum fit in a compact code, sorted by a least-significant-digit radix sort (11-bit digits): a few linear
-    passes instead of a comparison sort.
-    """
-    lo = np.full(3, 1 << 30, np.int64)
-    hi = np.full(3, -(1 << 30), np.int64)
-    for m in range(n):
-        q = keys[m]
-        for a, shift in ((0, 2 * BITS), (1, BITS), (2, 0)):
-            v = (q >> shift) & MASK
-            if v < lo[a]:
-                lo[a] = v
-            if v > hi[a]:
-                hi[a] = v
-    bits = np.empty(3, np.int64)
-    for a in range(3):
-        span = hi[a] - lo[a] + 1
-        b = 0
-        while (1 << b) < span:
-            b += 1
-        bits[a] = b
-    total = bits[0] + bits[1] + bits[2]
-    if n == 0 or total > 44:
-        return np.empty(0, np.int64)
-    code = np.empty(n, np.int64)
-    for m in range(n):
-        q = keys[m]
-        ci = ((q >> (2 * BITS)) & MASK) - lo[0]
-        cj = ((q >> BITS) & MASK) - lo[1]
-        ck = (q & MASK) - lo[2]
-        code[m] = (ci << (bits[1] + bits[2])) | (cj << bits[2]) | ck
-    idx = np.arange(n)
-    tmp_idx = np.empty(n, np.int64)
-    tmp_code = np.empty(n, np.int64)
-    count = np.empty(2049, np.int64)
-    shift = 0
-    while shift < total:
-        count[:] = 0
-        for m in range(n):
-            count[((code[m] >> shift) & 2047) + 1] += 1
-        for d in range(2048):
-            count[d + 1] += count[d]
-        for m in range(n):
-            d = (code[m] >> shift) & 2047
-            pos = count[d]
-            count[d] = pos + 1
-            tmp_code[pos] = code[m]
-            tmp_idx[pos] = idx[m]
-        code, tmp_code = tmp_code, code
-        idx, tmp_idx = tmp_idx, idx
-        shift += 11
-    return idx
-
-
-@nb.njit(cache=True)
-def _sort_group(
-    keys: NDArray[np.int64], p: NDArray[np.float64], n: int, out_k: NDArray[np.int64], out_p: NDArray[np.float64]
-) -> bool:
-    """Stable sort of ``keys[:n]`` (with ``p``) into ``out_*``; False (nothing written) if the span is too wide.
-
-    Stability keeps the readings' order for a voxel that several of them touch, so the fused values equal
-    sequential insertion.
-    """
-    idx = _radix_order(keys, n)
-    if idx.size == 0:
-        return False
-    for m in range(n):
-        out_k[m] = keys[idx[m]]
-        out_p[m] = p[idx[m]]
-    return True
-
-
-@nb.njit(cache=True)
-def _build_columns(run_keys: NDArray[np.int64], grid: NDArray[np.int64]) -> NDArray[np.int64]:
-    """Start of every (i, j) column of the grid ``(i0, j0, nx, ny)`` in the sorted run (nx*ny + 1,)."""
-    i0, j0, ny = grid[0], grid[1], grid[3]
-    ncells = grid[2] * ny
-    starts = np.empty(ncells + 1, np.int64)
-    cur = 0
-    for m in range(run_keys.size):
-        q = run_keys[m]
-        c = (((q >> (2 * BITS)) & MASK) - OFFSET - i0) * ny + (((q >> BITS) & MASK) - OFFSET - j0)
-        while cur <= c:
-            starts[cur] = m
-            cur += 1
-    while cur <= ncells:
-        starts[cur] = run_keys.size
-        cur += 1
-    return starts
-
-
-@nb.njit(cache=True)
-def _merge(
-    a_keys: NDArray[np.int64], a_vals: NDArray[np.float32], b_keys: NDArray[np.int64], b_vals: NDArray[np.float32]
-) -> tuple[NDArray[np.int64], NDArray[np.float32]]:
-    """Merge a sorted run ``a`` with a smaller sorted run ``b`` of other keys.
-
-    Each key of b finds its place in a by galloping from the previous one, and the stretch of a before it is
-    block-copied: about one comparison per key of b, and memory-speed copies for a.
-    """
-    n = a_keys.size + b_keys.size
-    keys = np.empty(n, np.int64)
-    vals = np.empty(n, np.float32)
-    i = 0
-    m = 0
-    for j in range(b_keys.size):
-        p = _gallop(a_keys, b_keys[j], i)
-        length = p - i
-        if length:
-            keys[m : m + length] = a_keys[i:p]
-            vals[m : m + length] = a_vals[i:p]
-            m += length
-            i = p
-        keys[m] = b_keys[j]
-        vals[m] = b_vals[j]
-        m += 1
-    keys[m:] = a_keys[i:]
-    vals[m:] = a_vals[i:]
-    return keys, vals
+        if code != OK:
+            return r, m, n, code
+        r += 1
+        n = -1
+    return r, 0, -1, OK
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -485,17 +186,14 @@ SCRATCH_VOXELS = 1 << 18
 
 
 def _scratch(need: int = 0) -> tuple[NDArray[Any], ...]:
-    """This thread's scratch buffers (keys, p, region, sorted keys, sorted p, pending keys, pending p).
+    """This thread's scratch buffers (keys, p, region) for the voxels of one reading.
 
     Shared by every map of the thread, so that a call with one reading allocates (and page-faults) nothing.
     """
     buf: tuple[NDArray[Any], ...] | None = getattr(_SCRATCH, "buffers", None)
     if buf is None or buf[0].size < need:
         n = max(SCRATCH_VOXELS, need, 0 if buf is None else 2 * buf[0].size)
-        buf = (
-            np.empty(n, np.int64), np.empty(n, np.float64), np.empty(n, np.int8), np.empty(n, np.int64),
-            np.empty(n, np.float64), np.empty(n, np.int64), np.empty(n, np.float64),
-        )  # fmt: skip
+        buf = (np.empty(n, np.int64), np.empty(n, np.float64), np.empty(n, np.int8))
         _SCRATCH.buffers = buf
     return buf
 
@@ -561,70 +259,8 @@ class VoxelMap:
             r = self.resolution_m
             indices_of(np.stack([lo, hi]), r)  # range check
             self._ib = np.concatenate([np.ceil(lo / r - 0.5), np.floor(hi / r - 0.5)]).astype(np.int64)
-        self._keys = np.empty(0, np.int64)
-        self._vals = np.empty(0, np.float32)
-        self._grid = np.zeros(4, np.int64)
-        self._columns = np.zeros(1, np.int64)
-        self._jrange: tuple[int, int] | None = None  # j range of the run's keys (None: compute on next index)
-        self._new_hash(MIN_HASH_CAPACITY)
+        self._store = VoxelStore()
         self.stats = InsertStats()
-
-    # -- store management --------------------------------------------------------------------------------
-
-    def _new_hash(self, capacity: int) -> None:
-        cap = 1 << max(int(capacity - 1).bit_length(), 4)
-        self._hkeys = np.full(cap, EMPTY, np.int64)
-        self._hvals = np.zeros(cap, np.float32)
-        # [count, shift of the multiplicative hash]
-        self._hstate = np.array([0, 64 - (cap.bit_length() - 1)], np.int64)
-
-    def _index_columns(self) -> None:
-        """Rebuild the (i, j) column index of the sorted run, or drop it when it would be too large."""
-        n = self._keys.size
-        self._grid = np.zeros(4, np.int64)
-        self._columns = np.zeros(1, np.int64)
-        if n < 1024:
-            return
-        # Keys sort by i first: the i range comes from the two ends; the j range is kept up to date by _compact.
-        i0 = int(unpack_keys(self._keys[:1])[0, 0])
-        i1 = int(unpack_keys(self._keys[-1:])[0, 0])
-        if self._jrange is None:
-            j = (self._keys >> BITS) & MASK
-            self._jrange = (int(j.min()) - OFFSET, int(j.max()) - OFFSET)
-        j0, j1 = self._jrange
-        cells = (i1 - i0 + 1) * (j1 - j0 + 1)
-        if cells > max(n // COLUMN_INDEX_RATIO, 1):
-            return
-        self._grid = np.array([i0, j0, i1 - i0 + 1, j1 - j0 + 1], np.int64)
-        self._columns = _build_columns(self._keys, self._grid)
-
-    def _compact(self, need: int = 0) -> None:
-        """Merge the hash into the sorted run; size the new hash for ``need`` more voxels."""
-        if self._hstate[0]:
-            used = self._hkeys != EMPTY
-            hk = self._hkeys[used]
-            hv = self._hvals[used]
-            order = _radix_order(hk, hk.size)
-            if order.size != hk.size:
-                order = np.argsort(hk)
-            if self._keys.size and self._jrange is not None:
-                j = (hk >> BITS) & MASK
-                self._jrange = (
-                    min(self._jrange[0], int(j.min()) - OFFSET),
-                    max(self._jrange[1], int(j.max()) - OFFSET),
-                )
-            else:
-                self._jrange = None
-            self._keys, self._vals = _merge(self._keys, self._vals, hk[order], hv[order])
-            self._index_columns()
-        # A power of two between a twelfth and a sixth of the run (but room for ``need`` at half load).
-        target = max(MIN_HASH_CAPACITY, self._keys.size // 6)
-        cap = max(1 << (target.bit_length() - 1), 2 * need + 2)
-        if cap > self._hkeys.size or self._hkeys.size > 2 * cap:
-            self._new_hash(cap)
-        elif self._hstate[0]:
-            self._hkeys.fill(EMPTY)
-            self._hstate[0] = 0
 
     # -- insertion ---------------------------------------------------------------------------------------
 
@@ -679,35 +315,24 @@ class VoxelMap:
         tols = np.ascontiguousarray(err + (0.5 * res if spec.kind == "cone" else 0.0))
         a, lo, hi = self.fusion.params
         use_bounds = self.bounds_m is not None
-        i = 0
-        while i < readings.size:
-            b_keys, b_p, b_region, b_tk, b_tp, b_pk, b_pp = _scratch()
-            i, updates, new, need_scratch, pending = _insert_batch(
-                spec.kind == "cone", origins, dirs, readings, tols, i, spec.half_angle_rad, spec.max_range_m,
-                self.max_occupied, angular_mode(spec), binary, self.bounded_model, res, self._keys, self._vals,
-                self._columns, self._grid, self._hkeys, self._hvals, self._hstate, self.fusion.code, a, lo, hi,
-                use_bounds, self._ib, b_keys, b_p, b_region, b_tk, b_tp, b_pk, b_pp, LINE_GROUP,
+        counts = np.zeros(2, np.int64)
+        r, m, n = 0, 0, -1
+        while r < readings.size:
+            b_keys, b_p, b_region = _scratch()
+            r, m, n, code = _insert_batch(
+                spec.kind == "cone", origins, dirs, readings, tols, r, m, n, spec.half_angle_rad, spec.max_range_m,
+                self.max_occupied, angular_mode(spec), binary, self.bounded_model, res, *self._store.arrays(),
+                self.fusion.code, a, lo, hi, use_bounds, self._ib, b_keys, b_p, b_region, counts,
             )  # fmt: skip
-            stats.voxel_updates += updates
-            stats.new_voxels += new
-            if pending:
-                stats.new_voxels += self._apply_pending(b_pk, b_pp, pending)
-            if need_scratch:
-                _scratch(need_scratch)
+            if code == NEED_SCRATCH:
+                _scratch(n)
+                m, n = 0, -1
+            elif code != OK:
+                self._store.grow(code)
+        stats.voxel_updates = int(counts[0])
+        stats.new_voxels = int(counts[1])
         self.stats.add(stats)
         return stats
-
-    def _apply_pending(self, pend_k: NDArray[np.int64], pend_p: NDArray[np.float64], n: int) -> int:
-        """Merge the hash into the run, then apply the ``n`` pending updates; returns the new voxels."""
-        self._compact(n)
-        a, lo, hi = self.fusion.params
-        _, new, left = _apply(
-            self._keys, self._vals, self._columns, self._grid, self._hkeys, self._hvals, self._hstate, pend_k, pend_p,
-            n, self.fusion.code, a, lo, hi, False, self._ib, np.empty(n, np.int64), np.empty(n, np.float64),
-        )  # fmt: skip
-        if left:  # pragma: no cover - _compact(n) leaves room for n
-            raise AssertionError("the map store lost updates")
-        return int(new)
 
     def update_voxels(self, keys: ArrayLike, p_occupied: ArrayLike) -> InsertStats:
         """Fuse P(occupied) ``p_occupied`` (n,) into voxels ``keys`` (n,) int64, each key at most once."""
@@ -719,15 +344,9 @@ class VoxelMap:
             raise ConfigError("probabilities must lie in [0, 1]")
         if np.unique(k).size != k.size:
             raise ConfigError("a voxel may be updated at most once per call")
-        a, lo, hi = self.fusion.params
-        pend_k = np.empty(k.size, np.int64)
-        pend_p = np.empty(k.size, np.float64)
-        updates, new, pending = _apply(
-            self._keys, self._vals, self._columns, self._grid, self._hkeys, self._hvals, self._hstate, k, p, k.size,
-            self.fusion.code, a, lo, hi, self.bounds_m is not None, self._ib, pend_k, pend_p,
-        )  # fmt: skip
-        if pending:
-            new += self._apply_pending(pend_k, pend_p, pending)
+        updates, new = self._store.apply(
+            k, p, (self.fusion.code, *self.fusion.params), self._ib if self.bounds_m is not None else None
+        )
         stats = InsertStats(voxel_updates=updates, new_voxels=new)
         self.stats.add(stats)
         return stats
@@ -735,7 +354,7 @@ class VoxelMap:
     # -- queries -----------------------------------------------------------------------------------------
 
     def __len__(self) -> int:
-        return int(self._keys.size + self._hstate[0])
+        return len(self._store)
 
     @property
     def method(self) -> str:
@@ -744,19 +363,13 @@ class VoxelMap:
 
     @property
     def keys(self) -> NDArray[np.int64]:
-        """Packed voxel keys (n,), ascending (read-only)."""
-        self._compact()
-        out = self._keys.view()
-        out.flags.writeable = False
-        return out
+        """Packed voxel keys (n,), ascending (read-only; listed once and kept until the map changes)."""
+        return self._store.sorted_items()[0]
 
     @property
     def values(self) -> NDArray[np.float32]:
         """Stored values (n,) float32 beside :attr:`keys` (probability or log-odds, by method; read-only)."""
-        self._compact()
-        out = self._vals.view()
-        out.flags.writeable = False
-        return out
+        return self._store.sorted_items()[1]
 
     def indices(self) -> NDArray[np.int64]:
         """Voxel indices (n, 3) of every voxel, in key order."""
@@ -773,12 +386,9 @@ class VoxelMap:
     def probability_at(self, points: ArrayLike) -> NDArray[np.float64]:
         """P(occupied) (n,) at points (n, 3) metres in ``world``; NaN where the map knows nothing."""
         keys = pack_keys(indices_of(points, self.resolution_m))
-        run = self.keys
-        pos = np.searchsorted(run, keys)
-        pos_c = np.minimum(pos, max(run.size - 1, 0))
-        found = (pos < run.size) & (run[pos_c] == keys) if run.size else np.zeros(keys.size, bool)
-        out = np.full(keys.size, np.nan)
-        out[found] = self.fusion.to_probability(self._vals[pos_c[found]])
+        out = self._store.lookup(keys)
+        found = ~np.isnan(out)
+        out[found] = self.fusion.to_probability(out[found])
         return out
 
     def query_box(self, lo_m: ArrayLike, hi_m: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -805,10 +415,8 @@ class VoxelMap:
 
     @property
     def nbytes(self) -> int:
-        """Bytes held by the store's arrays (the sorted run and the hash)."""
-        return int(
-            self._keys.nbytes + self._vals.nbytes + self._hkeys.nbytes + self._hvals.nbytes + self._columns.nbytes
-        )
+        """Bytes the store uses (:attr:`rescuemap.voxelstore.VoxelStore.nbytes`; benchmarks measure resident memory)."""
+        return self._store.nbytes
 
     def copy(self) -> VoxelMap:
         """A deep copy."""
@@ -817,9 +425,7 @@ class VoxelMap:
             bounds_m=self.bounds_m,
             metadata=json.loads(json.dumps(self.metadata)),
         )  # fmt: skip
-        other._keys = self.keys.copy()
-        other._vals = self.values.copy()
-        other._index_columns()
+        other._store = self._store.copy()
         other.stats.add(self.stats)
         return other
 
@@ -922,10 +528,7 @@ class VoxelMap:
             )  # fmt: skip
         except (ConfigError, KeyError, TypeError, IndexError) as err:
             raise MapFormatError(f"{p}: bad header ({err})") from err
-        m._keys = np.ascontiguousarray(keys)
-        m._vals = np.ascontiguousarray(vals)
-        m._index_columns()
-        m._compact()
+        m._store = VoxelStore.from_sorted(np.ascontiguousarray(keys), np.ascontiguousarray(vals))
         return m
 
 

@@ -45,7 +45,7 @@ def test_map_equals_a_reference_replay(method: str, spec: object) -> None:
     poses, dist = _random_readings(60, seed=1)
     res = 0.05
     m = VoxelMap(res, method)
-    # Insert in small batches so that the hash is merged into the sorted run many times.
+    # Insert in small batches, so that the store grows (hash, bricks, pool) between and within calls.
     for i in range(0, 60, 7):
         m.insert_readings(spec, poses[i : i + 7], dist[i : i + 7])  # type: ignore[arg-type]
     fusion = make_fusion(method)
@@ -271,7 +271,8 @@ def test_memory_accounting(scan: tuple[np.ndarray, np.ndarray]) -> None:
     poses, dist = scan
     m = VoxelMap(0.02, "logodds")
     m.insert_readings(SONAR, poses, dist)
-    assert 12.0 <= m.nbytes / len(m) <= 16.0
+    # 4 bytes of value per voxel, plus the segments' spare room and the bricks' bookkeeping (voxelstore).
+    assert 4.0 < m.nbytes / len(m) <= 8.0
 
 
 # -- parity with OctoMap -----------------------------------------------------------------------------------

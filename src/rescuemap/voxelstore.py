@@ -1,0 +1,592 @@
+"""The voxel store behind :class:`~rescuemap.voxelmap.VoxelMap`: sparse bricks of 8 x 8 x 8 voxels.
+
+The thesis keeps its voxels in one ordered list searched by binary search (3.6.3). That order survives here,
+inside each brick; the bricks themselves are found by hashing, so that a ray or a cone, whose voxels are
+neighbours, touches a few bricks and finds each next voxel in memory it has just read:
+
+* a **brick** is the 512 voxels ``(i, j, k)`` sharing ``(i >> 3, j >> 3, k >> 3)``; its key is a voxel key
+  (:mod:`rescuemap.grid`) with the low 3 bits of each index cleared, its voxel's *local index* is
+  ``(i & 7) << 6 | (j & 7) << 3 | (k & 7)``;
+* an **open-addressing hash** (linear probing, load <= 1/2) maps brick keys to brick numbers;
+* per brick, a **512-bit occupancy mask** (8 words, word ``i & 7``) and the running count of set bits before
+  each word: a voxel's rank among its brick's voxels is one population count;
+* the **values** (float32) of a brick sit in ascending local index in one segment of a shared pool, so a
+  voxel's value is at ``start + rank``: no key is stored per voxel. A segment has room for 4, 8, 12, 16, 24,
+  32, 48, ... 512 values; a full one moves to the end of the pool with the next size, and the pool is
+  compacted when a quarter of it is left behind.
+
+Memory is the value (4 bytes), the segments' spare room and the bricks' 128 bytes of bookkeeping shared by
+their voxels: 5-8 bytes per voxel for maps of rays and cones (the bench measures resident memory).
+
+Voxel order: keys sort by i, then j, then k; within one brick that is ascending local index, so the ordered
+list of the whole map is read out brick by brick without sorting voxels (:func:`sorted_items`), and an ordered
+list is read in by appending (:meth:`VoxelStore.from_sorted`).
+
+Every kernel that adds voxels stops *before* the voxel it has no room for and says which array must grow
+(``NEED_*``); the caller grows it and calls again from there, so an update is applied exactly once.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, cast
+
+import numba as nb
+import numpy as np
+from numba import types
+from numba.extending import intrinsic
+from numpy.typing import NDArray
+
+from rescuemap.fusion import fuse
+from rescuemap.grid import BITS, MASK, OFFSET
+
+__all__ = ["BRICK_EDGE", "VoxelStore"]
+
+#: Voxels per brick edge.
+BRICK_EDGE = 8
+_LOW = (7 << (2 * BITS)) | (7 << BITS) | 7
+#: Clears the in-brick bits of a key (a Python int that numba folds in as a constant).
+_BRICK = ~_LOW
+EMPTY = -1
+MIN_SEGMENT = 4
+MAX_SEGMENT = 512
+#: Pools longer than this (values) are compacted as soon as a quarter of them is left-behind segments.
+COMPACT_FROM = 1 << 14
+# Fibonacci hashing: the golden-ratio multiplier as a wrapping int64 (0x9E3779B97F4A7C15 - 2**64).
+_HASH_MULT = 0x9E3779B97F4A7C15 - (1 << 64)
+
+# Kernel outcomes: done, or the array that must grow before the kernel can go on.
+OK = 0
+NEED_HASH = 1
+NEED_BRICKS = 2
+NEED_POOL = 3
+
+# Slots of the state array.
+S_BRICKS = 0
+S_VOXELS = 1
+S_END = 2
+S_GARBAGE = 3
+S_SHIFT = 4
+
+
+def _ctpop(typingctx: Any, x: Any) -> Any:
+    """Set bits of an integer: LLVM's ctpop, one instruction where the CPU has it."""
+    if not isinstance(x, types.Integer):
+        return None
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        return builder.ctpop(args[0])
+
+    return x(x), codegen
+
+
+_popcount = cast(Callable[[int], int], intrinsic(_ctpop))
+
+
+@nb.njit(cache=True, inline="always")
+def _slot(bk: int, shift: int, mask: int) -> int:
+    return ((bk * _HASH_MULT) >> shift) & mask
+
+
+@nb.njit(cache=True, inline="always")
+def _local(q: int) -> int:
+    return (((q >> (2 * BITS)) & 7) << 6) | (((q >> BITS) & 7) << 3) | (q & 7)
+
+
+@nb.njit(cache=True, inline="always")
+def _next_size(c: int) -> int:
+    """The segment size after ``c``: steps of 4 up to 16, then alternately x1.5 and x4/3 (24, 32, 48, ...)."""
+    if c < 16:
+        return c + 4
+    if c & (c - 1) == 0:
+        return min(c + (c >> 1), MAX_SEGMENT)
+    return min(c + c // 3, MAX_SEGMENT)
+
+
+@nb.njit(cache=True, inline="always")
+def _size_for(n: int) -> int:
+    c = MIN_SEGMENT
+    while c < n:
+        c = _next_size(c)
+    return c
+
+
+@nb.njit(cache=True, inline="always")
+def in_bounds(key: int, ib: NDArray[np.int64]) -> bool:
+    """Whether voxel ``key`` lies in the index box ``ib`` = (i0, j0, k0, i1, j1, k1), inclusive."""
+    i = ((key >> (2 * BITS)) & MASK) - OFFSET
+    j = ((key >> BITS) & MASK) - OFFSET
+    k = (key & MASK) - OFFSET
+    return bool(ib[0] <= i <= ib[3] and ib[1] <= j <= ib[4] and ib[2] <= k <= ib[5])
+
+
+@nb.njit(cache=True, inline="always")
+def _find_brick(hk: NDArray[np.int64], hv: NDArray[np.int32], bk: int, shift: int) -> int:
+    """The hash slot of brick key ``bk``: its slot, or the empty slot where it would go."""
+    mask = hk.size - 1
+    s = _slot(bk, shift, mask)
+    while hk[s] != EMPTY and hk[s] != bk:
+        s = (s + 1) & mask
+    return s
+
+
+@nb.njit(cache=True)
+def apply_updates(
+    hk: NDArray[np.int64],
+    hv: NDArray[np.int32],
+    bkey: NDArray[np.int64],
+    bm: NDArray[np.int64],
+    bpre: NDArray[np.int16],
+    bstart: NDArray[np.int64],
+    bcount: NDArray[np.int32],
+    bsize: NDArray[np.int32],
+    vals: NDArray[np.float32],
+    state: NDArray[np.int64],
+    q_keys: NDArray[np.int64],
+    q_p: NDArray[np.float64],
+    m0: int,
+    n: int,
+    method: int,
+    a: float,
+    lo: float,
+    hi: float,
+    use_bounds: bool,
+    ib: NDArray[np.int64],
+    counts: NDArray[np.int64],
+) -> tuple[int, int]:
+    """Fuse ``q_p[m0:n]`` into voxels ``q_keys[m0:n]`` in list order (a voxel may repeat).
+
+    Voxels outside the index box ``ib`` are skipped when ``use_bounds``. ``counts`` accumulates (updates, new
+    voxels). Returns ``(n, OK)``, or ``(m, NEED_*)`` when voxel ``m`` needs room: nothing of ``m`` and after it
+    has been applied.
+    """
+    shift = state[S_SHIFT]
+    last_bk = -1
+    b = 0
+    for m in range(m0, n):
+        q = q_keys[m]
+        if use_bounds and not in_bounds(q, ib):
+            continue
+        bk = q & _BRICK
+        if bk != last_bk:
+            s = _find_brick(hk, hv, bk, shift)
+            if hk[s] == EMPTY:
+                nb_ = state[S_BRICKS]
+                if 2 * (nb_ + 1) > hk.size:
+                    return m, NEED_HASH
+                if nb_ >= bkey.size:
+                    return m, NEED_BRICKS
+                if state[S_END] + MIN_SEGMENT > vals.size:
+                    return m, NEED_POOL
+                hk[s] = bk
+                hv[s] = nb_
+                bkey[nb_] = bk
+                bm[nb_, :] = 0
+                bpre[nb_, :] = 0
+                bstart[nb_] = state[S_END]
+                bcount[nb_] = 0
+                bsize[nb_] = MIN_SEGMENT
+                state[S_END] += MIN_SEGMENT
+                state[S_BRICKS] = nb_ + 1
+            b = hv[s]
+            last_bk = bk
+        loc = _local(q)
+        w = loc >> 6
+        bit = loc & 63
+        word = bm[b, w]
+        below = word & ((1 << bit) - 1)
+        rank = bpre[b, w] + _popcount(below)
+        if (word >> bit) & 1:
+            pos = bstart[b] + rank
+            vals[pos] = fuse(method, vals[pos], True, q_p[m], a, lo, hi)
+        else:
+            c = bcount[b]
+            start = bstart[b]
+            if c == bsize[b]:
+                size = _next_size(c)
+                end = state[S_END]
+                if start + c == end:
+                    # The last segment of the pool grows where it is.
+                    if start + size > vals.size:
+                        return m, NEED_POOL
+                    state[S_END] = start + size
+                else:
+                    if end + size > vals.size or (end > COMPACT_FROM and 4 * (state[S_GARBAGE] + c) > end):
+                        return m, NEED_POOL
+                    vals[end : end + c] = vals[start : start + c]
+                    state[S_GARBAGE] += c
+                    start = end
+                    bstart[b] = end
+                    state[S_END] = end + size
+                bsize[b] = size
+            for t in range(start + c, start + rank, -1):
+                vals[t] = vals[t - 1]
+            vals[start + rank] = fuse(method, 0.0, False, q_p[m], a, lo, hi)
+            bcount[b] = c + 1
+            bm[b, w] = word | (1 << bit)
+            for w2 in range(w + 1, 8):
+                bpre[b, w2] += 1
+            state[S_VOXELS] += 1
+            counts[1] += 1
+        counts[0] += 1
+    return n, OK
+
+
+@nb.njit(cache=True)
+def _lookup(
+    hk: NDArray[np.int64],
+    hv: NDArray[np.int32],
+    bm: NDArray[np.int64],
+    bpre: NDArray[np.int16],
+    bstart: NDArray[np.int64],
+    vals: NDArray[np.float32],
+    shift: int,
+    keys: NDArray[np.int64],
+    out: NDArray[np.float64],
+) -> None:
+    """Stored value of every key (n,) into ``out`` (n,), NaN where the store has no such voxel."""
+    for m in range(keys.size):
+        q = keys[m]
+        s = _find_brick(hk, hv, q & _BRICK, shift)
+        out[m] = np.nan
+        if hk[s] == EMPTY:
+            continue
+        b = hv[s]
+        loc = _local(q)
+        w = loc >> 6
+        bit = loc & 63
+        word = bm[b, w]
+        if (word >> bit) & 1:
+            out[m] = vals[bstart[b] + bpre[b, w] + _popcount(word & ((1 << bit) - 1))]
+
+
+@nb.njit(cache=True)
+def _sorted_items(
+    bkey: NDArray[np.int64],
+    bm: NDArray[np.int64],
+    bpre: NDArray[np.int16],
+    bstart: NDArray[np.int64],
+    vals: NDArray[np.float32],
+    order: NDArray[np.int64],
+    out_keys: NDArray[np.int64],
+    out_vals: NDArray[np.float32],
+) -> int:
+    """Every voxel's key and value in ascending key order; ``order`` lists the bricks by ascending key.
+
+    Keys sort by i, then j, then k, so the voxels of a slab of bricks (one ``i >> 3``) come out plane by plane
+    (``i & 7``), each plane column by column of bricks (``j >> 3``), row by row (``j & 7``), and each row brick
+    after brick (``k >> 3``): one byte of a brick's mask is one such row.
+    """
+    n = 0
+    nb_ = order.size
+    s = 0
+    while s < nb_:
+        slab = bkey[order[s]] >> (2 * BITS)
+        e = s
+        while e < nb_ and bkey[order[e]] >> (2 * BITS) == slab:
+            e += 1
+        for li in range(8):
+            c = s
+            while c < e:
+                col = (bkey[order[c]] >> BITS) & MASK
+                ce = c
+                while ce < e and (bkey[order[ce]] >> BITS) & MASK == col:
+                    ce += 1
+                for lj in range(8):
+                    sh = 8 * lj
+                    for t in range(c, ce):
+                        b = order[t]
+                        word = bm[b, li]
+                        row = (word >> sh) & 0xFF
+                        if row == 0:
+                            continue
+                        pos = bstart[b] + bpre[b, li] + _popcount(word & ((1 << sh) - 1))
+                        base = bkey[b] | (li << (2 * BITS)) | (lj << BITS)
+                        for lk in range(8):
+                            if (row >> lk) & 1:
+                                out_keys[n] = base | lk
+                                out_vals[n] = vals[pos]
+                                pos += 1
+                                n += 1
+                c = ce
+        s = e
+    return n
+
+
+@nb.njit(cache=True)
+def _count_bricks(keys: NDArray[np.int64], hk: NDArray[np.int64], hv: NDArray[np.int32], shift: int) -> int:
+    """Hash the distinct bricks of ascending ``keys``, numbered in order of first appearance; returns their count.
+
+    Returns -1 (the hash left half full) when there are more bricks than half the hash holds.
+    """
+    nb_ = 0
+    last = -1
+    for m in range(keys.size):
+        bk = keys[m] & _BRICK
+        if bk == last:
+            continue
+        last = bk
+        s = _find_brick(hk, hv, bk, shift)
+        if hk[s] == EMPTY:
+            if 2 * (nb_ + 1) > hk.size:
+                return -1
+            hk[s] = bk
+            hv[s] = nb_
+            nb_ += 1
+    return nb_
+
+
+@nb.njit(cache=True)
+def _layout_sorted(
+    keys: NDArray[np.int64],
+    hk: NDArray[np.int64],
+    hv: NDArray[np.int32],
+    shift: int,
+    bkey: NDArray[np.int64],
+    bstart: NDArray[np.int64],
+    bcount: NDArray[np.int32],
+    bsize: NDArray[np.int32],
+) -> int:
+    """Count the voxels of each brick (already hashed) of ``keys`` and place their segments; returns the end."""
+    for m in range(keys.size):
+        q = keys[m]
+        b = hv[_find_brick(hk, hv, q & _BRICK, shift)]
+        bkey[b] = q & _BRICK
+        bcount[b] += 1
+    end = 0
+    for b in range(bkey.size):
+        bstart[b] = end
+        bsize[b] = _size_for(bcount[b])
+        end += bsize[b]
+    return end
+
+
+@nb.njit(cache=True)
+def _fill_sorted(
+    keys: NDArray[np.int64],
+    values: NDArray[np.float32],
+    hk: NDArray[np.int64],
+    hv: NDArray[np.int32],
+    shift: int,
+    bm: NDArray[np.int64],
+    bpre: NDArray[np.int16],
+    bstart: NDArray[np.int64],
+    bcount: NDArray[np.int32],
+    vals: NDArray[np.float32],
+) -> None:
+    """Write ascending ``keys`` with their ``values`` into segments placed by :func:`_layout_sorted`."""
+    bcount[:] = 0
+    last = -1
+    b = 0
+    for m in range(keys.size):
+        q = keys[m]
+        bk = q & _BRICK
+        if bk != last:
+            b = hv[_find_brick(hk, hv, bk, shift)]
+            last = bk
+        loc = _local(q)
+        # Ascending keys reach each brick in ascending local index: every voxel is appended.
+        vals[bstart[b] + bcount[b]] = values[m]
+        bcount[b] += 1
+        bm[b, loc >> 6] |= 1 << (loc & 63)
+    for b in range(bstart.size):
+        c = 0
+        for w in range(8):
+            bpre[b, w] = c
+            c += _popcount(bm[b, w])
+
+
+@nb.njit(cache=True)
+def _rehash(bkey: NDArray[np.int64], nb_: int, hk: NDArray[np.int64], hv: NDArray[np.int32], shift: int) -> None:
+    for b in range(nb_):
+        s = _find_brick(hk, hv, bkey[b], shift)
+        hk[s] = bkey[b]
+        hv[s] = b
+
+
+@nb.njit(cache=True)
+def _compact(
+    nb_: int,
+    bstart: NDArray[np.int64],
+    bcount: NDArray[np.int32],
+    bsize: NDArray[np.int32],
+    vals: NDArray[np.float32],
+    out: NDArray[np.float32],
+) -> int:
+    """Copy every brick's values to ``out`` without gaps (each segment the smallest size that holds it)."""
+    end = 0
+    for b in range(nb_):
+        c = bcount[b]
+        out[end : end + c] = vals[bstart[b] : bstart[b] + c]
+        bstart[b] = end
+        bsize[b] = _size_for(c)
+        end += bsize[b]
+    return end
+
+
+#: (hk, hv, bkey, bm, bpre, bstart, bcount, bsize, vals, state), as the kernels take them.
+StoreArrays = tuple[
+    NDArray[np.int64], NDArray[np.int32], NDArray[np.int64], NDArray[np.int64], NDArray[np.int16],
+    NDArray[np.int64], NDArray[np.int32], NDArray[np.int32], NDArray[np.float32], NDArray[np.int64],
+]  # fmt: skip
+
+
+class VoxelStore:
+    """The arrays of a brick store and their growth (see the module docstring for the layout).
+
+    Kernels receive :meth:`arrays`; when one returns a ``NEED_*`` code, :meth:`grow` makes room and the kernel
+    is called again from where it stopped.
+    """
+
+    def __init__(self, bricks: int = 256, pool: int = 4096) -> None:
+        # [bricks, voxels, end of the pool, values left behind in it, shift of the multiplicative hash]
+        self.state = np.zeros(5, np.int64)
+        self._new_hash(4 * bricks)
+        self.bkey = np.zeros(bricks, np.int64)
+        self.bm = np.zeros((bricks, 8), np.int64)
+        self.bpre = np.zeros((bricks, 8), np.int16)
+        self.bstart = np.zeros(bricks, np.int64)
+        self.bcount = np.zeros(bricks, np.int32)
+        self.bsize = np.zeros(bricks, np.int32)
+        self.vals = np.zeros(pool, np.float32)
+        self._sorted: tuple[NDArray[np.int64], NDArray[np.float32]] | None = None
+
+    def _new_hash(self, capacity: int) -> None:
+        cap = 1 << max(int(capacity - 1).bit_length(), 4)
+        self.hk = np.full(cap, EMPTY, np.int64)
+        self.hv = np.zeros(cap, np.int32)
+        self.state[S_SHIFT] = 64 - (cap.bit_length() - 1)
+
+    def arrays(self) -> StoreArrays:
+        """(hk, hv, bkey, bm, bpre, bstart, bcount, bsize, vals, state): the arguments of the kernels."""
+        self._sorted = None  # the caller may change the store
+        return (
+            self.hk, self.hv, self.bkey, self.bm, self.bpre, self.bstart, self.bcount, self.bsize, self.vals,
+            self.state,
+        )  # fmt: skip
+
+    def __len__(self) -> int:
+        return int(self.state[S_VOXELS])
+
+    @property
+    def bricks(self) -> int:
+        """Bricks in use."""
+        return int(self.state[S_BRICKS])
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the store in use: the hash, the bricks' bookkeeping and the pool up to its end."""
+        nb_ = self.bricks
+        per_brick = (
+            self.bkey.itemsize + 8 * self.bm.itemsize + 8 * self.bpre.itemsize + self.bstart.itemsize
+            + self.bcount.itemsize + self.bsize.itemsize
+        )  # fmt: skip
+        return int(self.hk.nbytes + self.hv.nbytes + nb_ * per_brick + self.state[S_END] * self.vals.itemsize)
+
+    def grow(self, need: int) -> None:
+        """Make room for what a kernel returned ``need`` (a ``NEED_*`` code) for."""
+        nb_ = self.bricks
+        if need == NEED_HASH:
+            self._new_hash(2 * self.hk.size)
+            _rehash(self.bkey, nb_, self.hk, self.hv, int(self.state[S_SHIFT]))
+        elif need == NEED_BRICKS:
+            rows = 2 * self.bkey.size
+            for name in ("bkey", "bm", "bpre", "bstart", "bcount", "bsize"):
+                old = getattr(self, name)
+                new = np.zeros((rows, *old.shape[1:]), old.dtype)
+                new[:nb_] = old[:nb_]
+                setattr(self, name, new)
+        elif need == NEED_POOL:
+            end = int(self.state[S_END])
+            # The kernel asks with room to spare only when a quarter of the pool is segments left behind.
+            left_behind = self.state[S_GARBAGE] * 4 >= end or self.vals.size - end >= MAX_SEGMENT
+            if end > COMPACT_FROM and left_behind:
+                # Lay the live segments out again, into room for as many again.
+                live = int(self.bsize[:nb_].sum())
+                new_vals = np.empty(max(2 * live, 4096), np.float32)
+                self.state[S_END] = _compact(nb_, self.bstart, self.bcount, self.bsize, self.vals, new_vals)
+                self.state[S_GARBAGE] = 0
+            else:
+                new_vals = np.empty(max(2 * self.vals.size, 4096), np.float32)
+                new_vals[:end] = self.vals[:end]
+            self.vals = new_vals
+        else:  # pragma: no cover - the kernels return only the codes above
+            raise ValueError(f"unknown store request {need}")
+
+    def apply(
+        self,
+        keys: NDArray[np.int64],
+        p: NDArray[np.float64],
+        fusion: tuple[int, float, float, float],
+        ib: NDArray[np.int64] | None,
+    ) -> tuple[int, int]:
+        """Fuse P(occupied) ``p`` (n,) into voxels ``keys`` (n,) in order; returns (updates, new voxels)."""
+        counts = np.zeros(2, np.int64)
+        code, a, lo, hi = fusion
+        box = ib if ib is not None else np.zeros(6, np.int64)
+        m = 0
+        while True:
+            m, need = apply_updates(
+                *self.arrays(), keys, p, m, keys.size, code, a, lo, hi, ib is not None, box, counts
+            )  # fmt: skip
+            if need == OK:
+                return int(counts[0]), int(counts[1])
+            self.grow(need)
+
+    def lookup(self, keys: NDArray[np.int64]) -> NDArray[np.float64]:
+        """Stored values (n,) of voxel ``keys`` (n,), NaN where the store has none."""
+        out = np.empty(keys.size, np.float64)
+        _lookup(self.hk, self.hv, self.bm, self.bpre, self.bstart, self.vals, int(self.state[S_SHIFT]), keys, out)
+        return out
+
+    def sorted_items(self) -> tuple[NDArray[np.int64], NDArray[np.float32]]:
+        """Every voxel's key (n,) and value (n,), ascending keys (read-only arrays, kept until the next change)."""
+        if self._sorted is None:
+            nb_ = self.bricks
+            order = np.argsort(self.bkey[:nb_], kind="stable")
+            keys = np.empty(len(self), np.int64)
+            vals = np.empty(len(self), np.float32)
+            n = _sorted_items(self.bkey, self.bm, self.bpre, self.bstart, self.vals, order, keys, vals)
+            if n != keys.size:  # pragma: no cover - a broken invariant, never a user error
+                raise AssertionError(f"the store holds {keys.size} voxels but lists {n}")
+            keys.flags.writeable = False
+            vals.flags.writeable = False
+            self._sorted = (keys, vals)
+        return self._sorted
+
+    @classmethod
+    def from_sorted(cls, keys: NDArray[np.int64], values: NDArray[np.float32]) -> VoxelStore:
+        """A store holding strictly ascending ``keys`` (n,) with ``values`` (n,)."""
+        store = cls()
+        if keys.size == 0:
+            return store
+        # Bricks hold a few to 512 voxels: a hash sized for a brick per 8 voxels rarely has to grow twice.
+        cap = max(1024, keys.size // 4)
+        while True:
+            store._new_hash(cap)
+            nb_ = _count_bricks(keys, store.hk, store.hv, int(store.state[S_SHIFT]))
+            if nb_ >= 0:
+                break
+            cap *= 4
+        store.bkey = np.zeros(nb_, np.int64)
+        store.bm = np.zeros((nb_, 8), np.int64)
+        store.bpre = np.zeros((nb_, 8), np.int16)
+        store.bstart = np.zeros(nb_, np.int64)
+        store.bcount = np.zeros(nb_, np.int32)
+        store.bsize = np.zeros(nb_, np.int32)
+        shift = int(store.state[S_SHIFT])
+        end = _layout_sorted(keys, store.hk, store.hv, shift, store.bkey, store.bstart, store.bcount, store.bsize)
+        store.vals = np.empty(end + MAX_SEGMENT, np.float32)
+        _fill_sorted(
+            keys, values, store.hk, store.hv, shift, store.bm, store.bpre, store.bstart, store.bcount, store.vals
+        )
+        store.state[S_BRICKS] = nb_
+        store.state[S_VOXELS] = keys.size
+        store.state[S_END] = end
+        store.state[S_GARBAGE] = 0
+        return store
+
+    def copy(self) -> VoxelStore:
+        """A deep copy, laid out without gaps."""
+        keys, vals = self.sorted_items()
+        return VoxelStore.from_sorted(keys, vals)
