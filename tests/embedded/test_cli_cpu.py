@@ -101,3 +101,32 @@ def test_cpu_default_table_quotes_the_goal(capsys: pytest.CaptureFixture[str]) -
     cases = json.loads(capsys.readouterr().out)["cases"]
     sonar_002 = next(c for c in cases if c["sensor"] == "sonar" and c["resolution_m"] == 0.02 and c["rate_hz"] == 5)
     assert sonar_002["min_clock_hz"] <= 16e6
+
+
+def test_cpu_bounded(capsys: pytest.CaptureFixture[str]) -> None:
+    """``--bounded`` runs the bounded model: the same keys as without it, plus ``bounded``; the same worst-case
+    instructions (the two forms differ in the model's constants only)."""
+    assert main(["cpu", "--json", "--bounded", "--resolution", "0.05", "--rate", "5"]) == 0
+    bounded = json.loads(capsys.readouterr().out)["cases"]
+    assert main(["cpu", "--json", "--resolution", "0.05", "--rate", "5"]) == 0
+    book = json.loads(capsys.readouterr().out)["cases"]
+    assert [c["sensor"] for c in bounded] == ["sonar", "ir", "both"]
+    for b, k in zip(bounded, book, strict=True):
+        assert set(b) == set(k)
+        assert b["bounded"] is True and k["bounded"] is False
+        assert b["instructions_per_reading"] == k["instructions_per_reading"]
+        assert b["instructions_per_reading"] > 0
+    assert main(["cpu", "--bounded", "--resolution", "0.05", "--rate", "5"]) == 0
+    out = capsys.readouterr().out
+    assert "Sensor model: bounded" in out
+    assert "Goal, sonar at 5 Hz, 0.05 m:" in out
+
+
+def test_worst_case_runs_every_orientation_from_the_floor() -> None:
+    """No orientation is skipped: straight up and straight down from a robot on the floor are measured."""
+    from rescuemap.embedded.kernel import KernelConfig
+    from rescuemap.embedded.report import ORIENTATIONS, _runs
+
+    runs = _runs(KernelConfig(resolution_m=0.05, capacity=8192), "sonar")
+    assert len(runs) == 2 * len(ORIENTATIONS)
+    assert {"straight up, empty store", "straight down, empty store", "critical, empty store"} <= {r.case for r in runs}

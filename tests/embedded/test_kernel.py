@@ -10,13 +10,21 @@ import pytest
 
 from rescuemap.embedded.crosscheck import AXIS_BOUND, ORIGIN_BOUND_M, check_reading, frame_from_axis
 from rescuemap.embedded.fixedpoint import ULP
-from rescuemap.embedded.kernel import EmbeddedMapper, KernelConfig, decode_keys, kernel_source
+from rescuemap.embedded.kernel import (
+    BASE_Z_RANGE_M,
+    KEY_SPACE,
+    EmbeddedMapper,
+    KernelConfig,
+    decode_keys,
+    kernel_source,
+)
 from rescuemap.errors import ConfigError, MachineError
 from rescuemap.fusion import Bayes
 from rescuemap.grid import pack_keys
 from rescuemap.sensor_model import reading_voxels
 
 CONFIG = KernelConfig(resolution_m=0.02, capacity=60000)
+BOUNDED = KernelConfig(resolution_m=0.02, capacity=60000, bounded=True)
 
 
 @pytest.fixture(scope="module")
@@ -35,72 +43,98 @@ def _random_case(
     return distance, xyz, rpy, pan, tilt
 
 
-def _fits(distance: float, xyz: tuple[float, ...], tilt: float) -> bool:
-    # the key range holds z within [-5.12, 5.08] m at 0.02 m
-    return abs(xyz[2]) + 0.5 + 5.1 * abs(math.sin(tilt)) + 0.4 < 5.0
+@pytest.fixture(scope="module")
+def bounded_program():  # type: ignore[no-untyped-def]
+    return BOUNDED.program()
 
 
+def _program_of(config: KernelConfig, program, bounded_program):  # type: ignore[no-untyped-def]
+    return bounded_program if config.bounded else program
+
+
+@pytest.mark.parametrize("config", [CONFIG, BOUNDED], ids=["book", "bounded"])
 @pytest.mark.parametrize("sensor", ["sonar", "ir"])
-def test_crosscheck_many_random_readings(sensor: str, program) -> None:  # type: ignore[no-untyped-def]
+def test_crosscheck_many_random_readings(sensor: str, config: KernelConfig, program, bounded_program) -> None:  # type: ignore[no-untyped-def]
     rng = np.random.default_rng(2026 if sensor == "sonar" else 117)
-    checked = 0
     total_voxels = 0
-    while checked < 40:
+    for _ in range(40):
         distance, xyz, rpy, pan, tilt = _random_case(rng, sensor)
-        em = EmbeddedMapper(CONFIG, program=program)
-        try:
-            r = check_reading(CONFIG, sensor, distance, xyz, rpy, pan, tilt, mapper=em)  # type: ignore[arg-type]
-        except MachineError as err:
-            if "key range" not in str(err):
-                raise
-            continue
+        em = EmbeddedMapper(config, program=_program_of(config, program, bounded_program))
+        r = check_reading(config, sensor, distance, xyz, rpy, pan, tilt, mapper=em)  # type: ignore[arg-type]
         assert r.passed, r
         # the differences are rare and all at boundaries
         assert r.only_desktop + r.only_machine <= max(3, r.n_desktop // 500)
         assert r.n_common >= r.n_desktop - r.only_desktop
-        checked += 1
         total_voxels += r.n_common
     assert total_voxels > (40_000 if sensor == "sonar" else 2_000)
 
 
-def test_crosscheck_near_vertical_cones(program) -> None:  # type: ignore[no-untyped-def]
+@pytest.mark.parametrize("config", [CONFIG, BOUNDED], ids=["book", "bounded"])
+def test_crosscheck_near_vertical_cones(config: KernelConfig, program, bounded_program) -> None:  # type: ignore[no-untyped-def]
     """Looking up or down: the cone's surface is nearly vertical on one side, the column quadratic's leading
     coefficient nearly 0 and its far root ill-conditioned; the columns near the apex use linear bounds."""
     rng = np.random.default_rng(77)
-    checked = 0
-    while checked < 30:
+    for _ in range(30):
         xyz = (rng.uniform(-2, 2), rng.uniform(-2, 2), rng.uniform(-0.2, 0.2))
         rpy = (rng.uniform(-0.1, 0.1), rng.uniform(-0.1, 0.1), rng.uniform(-3, 3))
         tilt = float(rng.choice([-1.0, 1.0]) * rng.uniform(1.40, math.pi / 2))
-        try:
-            r = check_reading(CONFIG, "sonar", rng.uniform(0.1, 4.6), xyz, rpy, rng.uniform(-1.5, 1.5), tilt,
-                              mapper=EmbeddedMapper(CONFIG, program=program))  # fmt: skip
-        except MachineError as err:
-            if "key range" not in str(err):
-                raise
-            continue
+        em = EmbeddedMapper(config, program=_program_of(config, program, bounded_program))
+        r = check_reading(config, "sonar", rng.uniform(0.1, 4.6), xyz, rpy, rng.uniform(-1.5, 1.5), tilt,
+                          mapper=em)  # fmt: skip
         assert r.passed, r
-        checked += 1
 
 
 @pytest.mark.parametrize("yaw", [0.0, 0.7, 2.0, -2.6])
 @pytest.mark.parametrize("offset", [-0.003, 0.0, 0.002])
 def test_crosscheck_at_the_critical_orientation(yaw: float, offset: float, program) -> None:  # type: ignore[no-untyped-def]
     """The axis beta from the vertical: one side of the cone's surface is vertical, the leading coefficient of
-    the column quadratic is ~0 and the runs come from the binary search with the exact test."""
+    the column quadratic is ~0 and the runs come from the binary search with the exact test. The robot
+    stands on the floor: the key box holds a cone looking up."""
     tilt = -(math.pi / 2 - CONFIG.sonar.half_angle_rad + offset)
-    r = check_reading(CONFIG, "sonar", 4.9, (0.0, 0.0, -2.4), (0.0, 0.0, yaw), 0.0, tilt,
+    r = check_reading(CONFIG, "sonar", 4.9, (0.0, 0.0, 0.0), (0.0, 0.0, yaw), 0.0, tilt,
                       mapper=EmbeddedMapper(CONFIG, program=program))  # fmt: skip
     assert r.passed, r
     assert r.n_machine > 25_000
+
+
+@pytest.mark.parametrize("sensor", ["sonar", "ir"])
+def test_bounded_crosscheck_at_the_critical_orientation_and_no_return(sensor: str, bounded_program) -> None:  # type: ignore[no-untyped-def]
+    tilt = -(math.pi / 2 - BOUNDED.sonar.half_angle_rad)
+    for distance in (4.99, 5.0):  # a valid reading just below R, and a no-return (Region II only, capped)
+        r = check_reading(BOUNDED, sensor, distance, (0.0, 0.0, 0.0), (0.0, 0.0, 0.7), 0.0, tilt,  # type: ignore[arg-type]
+                          mapper=EmbeddedMapper(BOUNDED, program=bounded_program))  # fmt: skip
+        assert r.passed, r
+        assert r.n_machine > (25_000 if sensor == "sonar" else 240)
+
+
+def test_bounded_model_stays_on_its_side_of_one_half(bounded_program) -> None:  # type: ignore[no-untyped-def]
+    """With a prior of 0.5 formula 4 stores the model's P itself: the bounded form keeps Region II at or
+    below 0.5 and Region I at or above it, where the book's Region II exceeds 0.5 at the range and beam edges;
+    the two kernels run the same instructions (only the model's constants differ)."""
+    pose = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.3), 0.0, -0.2)
+    stored = {}
+    for bounded in (False, True):
+        config = KernelConfig(resolution_m=0.02, capacity=60000, prior=0.5, bounded=bounded)
+        em = EmbeddedMapper(config)
+        stats = em.reading("sonar", 4.5, *pose)
+        ijk, p = em.points()
+        s, d = em.sensor_frame()
+        rv = reading_voxels(config.sonar, frame_from_axis(s, d), 4.5, 0.02, bounded=bounded)
+        common, di, mi = np.intersect1d(rv.keys, pack_keys(ijk), return_indices=True)
+        assert common.size > 0.99 * rv.keys.size
+        stored[bounded] = (rv.region[di], p[mi], stats.cycles)
+    region, p, cycles_bounded = stored[True]
+    assert np.all(p[region == 2] <= 0.5 + 4 * ULP)
+    assert np.all(p[region == 1] >= 0.5 - 4 * ULP)
+    region, p, cycles_book = stored[False]
+    assert np.count_nonzero(p[region == 2] > 0.5) > 100
+    assert cycles_bounded == cycles_book
 
 
 def test_crosscheck_end_to_end_from_the_pose(program) -> None:  # type: ignore[no-untyped-def]
     rng = np.random.default_rng(5)
     for _ in range(12):
         distance, xyz, rpy, pan, tilt = _random_case(rng, "sonar")
-        if not _fits(distance, xyz, tilt):
-            continue
         r = check_reading(CONFIG, "sonar", distance, xyz, rpy, pan, tilt, stage="end-to-end",
                           mapper=EmbeddedMapper(CONFIG, program=program))  # fmt: skip
         assert r.passed, r
@@ -108,20 +142,16 @@ def test_crosscheck_end_to_end_from_the_pose(program) -> None:  # type: ignore[n
         assert r.axis_error <= AXIS_BOUND
 
 
-def test_crosscheck_at_one_centimetre() -> None:
-    config = KernelConfig(resolution_m=0.01, capacity=300000)
+@pytest.mark.parametrize("bounded", [False, True], ids=["book", "bounded"])
+def test_crosscheck_at_one_centimetre(bounded: bool) -> None:
+    config = KernelConfig(resolution_m=0.01, capacity=300000, bounded=bounded)
     program = config.program()
     rng = np.random.default_rng(9)
-    checked = 0
-    while checked < 8:
+    for _ in range(8):
         distance, xyz, rpy, pan, tilt = _random_case(rng, "sonar")
-        try:
-            r = check_reading(config, "sonar", distance, xyz, rpy, pan, 0.3 * tilt,
-                              mapper=EmbeddedMapper(config, program=program))  # fmt: skip
-        except MachineError:
-            continue
+        r = check_reading(config, "sonar", distance, xyz, rpy, pan, tilt,
+                          mapper=EmbeddedMapper(config, program=program))  # fmt: skip
         assert r.passed, r
-        checked += 1
 
 
 def test_a_horizontal_cone_matches_exactly_in_count(program) -> None:  # type: ignore[no-untyped-def]
@@ -175,7 +205,8 @@ def test_store_invariants_after_overlapping_readings(program) -> None:  # type: 
     ijk, p = em.points()
     assert np.array_equal(pack_keys(ijk), np.sort(pack_keys(ijk)))
     assert np.all((p > 0.0) & (p < 1.0))
-    assert np.array_equal(decode_keys(keys[walk]), ijk)
+    assert np.array_equal(decode_keys(keys[walk], CONFIG.keys), ijk)
+    assert np.array_equal(CONFIG.keys.encode(ijk), keys[walk])
 
 
 def test_store_full_is_reported() -> None:
@@ -187,8 +218,8 @@ def test_store_full_is_reported() -> None:
 
 def test_beam_outside_the_key_range_is_reported(program) -> None:  # type: ignore[no-untyped-def]
     em = EmbeddedMapper(CONFIG, program=program)
-    with pytest.raises(MachineError, match="leaves the store's key range"):
-        em.reading("sonar", 4.0, (19.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0)
+    with pytest.raises(MachineError, match=r"leaves the store's key range \(i -1310\.\.1310, j -1310\.\.1310, k -312"):
+        em.reading("sonar", 4.0, (24.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0)
     em.reading("ir", 1.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0)  # the machine is still usable
     assert em.size > 0
 
@@ -249,3 +280,68 @@ def test_overlapping_readings_fuse_as_on_the_desktop(program) -> None:  # type: 
     diff = np.abs(d_p[di] - p[mi])
     assert np.quantile(diff, 0.995) < 2e-3
     assert np.median(diff) < 2e-4
+
+
+@pytest.mark.parametrize("resolution", [0.02, 0.01])
+def test_every_ptz_orientation_fits_the_key_box(resolution: float) -> None:
+    """The default key box holds the largest cone and the longest line at every pan and tilt the PTZ can take
+    (its limits and between), from a level robot on the floor and from the ends of BASE_Z_RANGE_M tilted."""
+    config = KernelConfig(resolution_m=resolution, capacity=int(300_000 * (0.01 / resolution) ** 3))
+    program = config.program()
+    pan_lo, pan_hi = config.ptz.pan_limits_rad
+    tilt_lo, tilt_hi = config.ptz.tilt_limits_rad
+    poses = [
+        ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), pan, tilt)
+        for pan in (pan_lo, 0.0, pan_hi)
+        for tilt in (tilt_lo, -0.8, 0.0, 0.8, tilt_hi)
+    ]
+    lo_z, hi_z = BASE_Z_RANGE_M
+    poses += [((0.0, 0.0, hi_z), (0.0, -0.3, 0.0), 0.0, tilt_lo), ((0.0, 0.0, lo_z), (0.3, 0.3, 1.0), 0.0, tilt_hi)]
+    for sensor in ("sonar", "ir"):
+        distance = config.spec(sensor).max_range_m - 2.0**-16
+        for pose in poses:
+            em = EmbeddedMapper(config, program=program)
+            em.reading(sensor, distance, *pose)  # type: ignore[arg-type]
+            assert em.size > 0.9 * distance / resolution
+
+
+def test_key_layout_orders_and_round_trips() -> None:
+    layout = KernelConfig(resolution_m=0.01).keys
+    (i0, i1), (j0, j1), (k0, k1) = layout.box
+    assert layout.cells <= KEY_SPACE
+    # a cone looking straight up or down from the floor at 0.01 m reaches 5.06 m: 506 voxels each way
+    assert k0 < -560 and k1 > 560 and i0 < -900 and i1 > 900
+    rng = np.random.default_rng(1)
+    ijk = np.stack([rng.integers(lo, hi + 1, 500) for lo, hi in layout.box], axis=1)
+    ijk = np.concatenate([ijk, [[i0, j0, k0], [i1, j1, k1]]])
+    keys = layout.encode(ijk)
+    assert np.array_equal(layout.decode(keys), ijk)
+    # the same order as the desktop's keys, strictly between the store's sentinels
+    assert np.array_equal(np.argsort(keys), np.argsort(pack_keys(ijk)))
+    assert keys.min() > -(2**31) + 2**16 and keys.max() < 2**31 - 1 - 2**16
+
+
+def test_an_explicit_key_box_off_the_origin(program) -> None:  # type: ignore[no-untyped-def]
+    """A box over an arena (x from -1 to 10 m, y from -1 to 9 m at 0.02 m): keys, range check and decoding
+    follow it."""
+    config = KernelConfig(resolution_m=0.02, capacity=60000, key_box=((-50, 500), (-50, 450), (-300, 300)))
+    em = EmbeddedMapper(config)
+    r = check_reading(config, "sonar", 4.9, (4.0, 3.0, 0.0), (0.0, 0.0, 0.4), -0.5, -0.3, mapper=em)
+    assert r.passed, r
+    assert r.n_machine > 25_000
+    with pytest.raises(MachineError, match=r"key range \(i -50\.\.500, j -50\.\.450, k -300\.\.300 voxels"):
+        EmbeddedMapper(config).reading("sonar", 4.9, (4.0, 3.0, 0.0), (0.0, 0.0, math.pi), 0.0, 0.0)
+
+
+@pytest.mark.parametrize(
+    ("box", "match"),
+    [
+        (((-2000, 2000), (-2000, 2000), (-200, 200)), "more than the 4,294,836,222 keys of a 32-bit word"),
+        (((-10, 10), (-10, 10), (5, 5)), r"key_box k range must satisfy -16383 <= lowest < highest <= 16383"),
+        (((-10, 10), (-20000, 10), (0, 5)), "key_box j range must satisfy"),
+        (((-10, 10), (-10, 10)), "key_box must be three"),
+    ],
+)
+def test_key_box_errors(box, match: str) -> None:  # type: ignore[no-untyped-def]
+    with pytest.raises(ConfigError, match=match):
+        KernelConfig(key_box=box)

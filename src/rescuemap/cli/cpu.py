@@ -1,6 +1,7 @@
 """``rescuemap cpu``: the embedded proof. Runs the worst-case readings on the emulated integer-only CPU and
-prints instructions per reading, data memory and the minimum clock; ``--export-asm FILE`` writes the kernel's
-commented assembly; ``--isa`` prints the instruction set.
+prints instructions per reading, data memory and the minimum clock; ``--bounded`` runs the kernel with the
+bounded form of the sensor model; ``--export-asm FILE`` writes the kernel's commented assembly; ``--isa``
+prints the instruction set.
 """
 
 from __future__ import annotations
@@ -42,6 +43,10 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--rate", type=float, nargs="+", default=list(DEFAULT_RATES), metavar="HZ",
         help="readings per second (default 5 = the sonar, 10 = the PTZ raster, a project assumption)",
+    )  # fmt: skip
+    p.add_argument(
+        "--bounded", action="store_true",
+        help="the bounded sensor model (Region II (1 - m)/2, Region I 0.5 + m (max_occ - 0.5)) instead of the book's",
     )  # fmt: skip
     p.add_argument("--export-asm", metavar="FILE", help="write the kernel's commented assembly to FILE and stop")
     p.add_argument("--isa", action="store_true", help="print the instruction set (Markdown) and stop")
@@ -100,7 +105,7 @@ def _parts(cases: list[WorstCase]) -> list[str]:
     return out
 
 
-def _goal(cases: list[WorstCase]) -> list[str]:
+def _goal(cases: list[WorstCase], *, bounded: bool) -> list[str]:
     out = []
     for c in cases:
         if c.sensor == "sonar" and c.rate_hz == 5.0:
@@ -118,7 +123,7 @@ def _goal(cases: list[WorstCase]) -> list[str]:
                     f"or {5.0 * BUDGET_HZ / c.min_clock_hz:.2f} readings/s at {c.resolution_m:g} m."
                 )
                 grid = tuple(round(c.resolution_m + k * 0.0025, 4) for k in range(1, 9))
-                found = finest_fitting_resolution(BUDGET_HZ, 5.0, grid)
+                found = finest_fitting_resolution(BUDGET_HZ, 5.0, grid, bounded=bounded)
                 if found is not None:
                     res, fit = found
                     out.append(
@@ -153,7 +158,7 @@ def _run(args: argparse.Namespace) -> int:
             raise ConfigError(f"--rate must be within (0, 1000] Hz, got {hz}")
     cases: list[WorstCase] = []
     for r in args.resolution:
-        cases.extend(worst_case(r, tuple(args.rate)))
+        cases.extend(worst_case(r, tuple(args.rate), bounded=args.bounded))
     if args.json:
         print_json({"cases": [c.to_dict() for c in cases]})
         return 0
@@ -161,11 +166,15 @@ def _run(args: argparse.Namespace) -> int:
     print("reading just below max range (the largest cone), the IR's longest line; several orientations, store")
     print("empty (every voxel inserted) or holding the reading (every voxel updated): the largest. 'both' is one")
     print("PTZ raster stop (sonar + IR). Instructions counted as executed.")
+    if args.bounded:
+        print("Sensor model: bounded (Region II (1 - m)/2, Region I 0.5 + m (max_occ - 0.5)).")
+    else:
+        print("Sensor model: the book's (Region II 1 - m, Region I m max_occ).")
     print()
     for line in _table(cases):
         print(line)
     print()
-    for line in _goal(cases):
+    for line in _goal(cases, bounded=args.bounded):
         print(line)
     print()
     for line in _parts(cases):

@@ -17,8 +17,13 @@ and normalisation adds 1.5 u: |delta d_a| <= 15 u. The origin adds R_base's erro
 1.5 u_v, the axial distance within 1.5 u_v, the distance from the axis within 3 u_v (two cross-product
 terms of 1.5 u_v, two hyp roundings), so alpha is within (3 u_v + 1.5 u_v tan beta)/r + u/2. The model adds
 u/2 per divq, mulq and the (floored) halving, and the rounding of max_occupied: delta P <= (delta r / R +
-delta alpha / beta)/2 + 2.5 u. Formula 4 then maps delta P through its slope (evaluated exactly at P +- delta
-P), adds its own roundings (u/2 + 1.5 u / den), the rounding of the prior (its slope times |prior_q - prior|)
+delta alpha / beta)/2 + 2.5 u; that is the book's model, whose slope in the mean of the terms is at most 1
+(1 - m, m max_occupied). The bounded form's slope is at most 1/2 ((1 - m)/2, 1/2 + m (max_occupied - 1/2)),
+so its delta P is the same with the first term halved; its roundings stay within the same 2.5 u (2 u for a
+line, below) (the halving is
+folded into the one flooring shift of the mean, and 2 max_occupied - 1 is exact against the rounded
+max_occupied). Formula 4 then maps delta P through its slope (evaluated exactly at P +- delta P), adds its
+own roundings (u/2 + 1.5 u / den), the rounding of the prior (its slope times |prior_q - prior|)
 and the store's saturation (u). A line's crossing times t accumulate one rounding of t_delta per step:
 delta t <= (n + 2) u_v at the n-th voxel.
 
@@ -141,6 +146,7 @@ class _Geometry:
     L_v: float
     alo_v: float
     margin_r: float
+    slope: float  # the model's largest slope in the mean of its terms: 1 (the book's) or 1/2 (bounded)
 
 
 def _cone_margins(
@@ -161,7 +167,7 @@ def _cone_margins(
     near |= np.abs(r - geo.alo_v) <= geo.margin_r
     r_c, _, margin_c = r_alpha(common)
     dalpha = margin_c + 1.5 * uv * math.tan(beta) / np.maximum(r_c, 1e-9)
-    dp = np.asarray(0.5 * (geo.margin_r / geo.R_v + dalpha / beta) + 2.5 * ULP, dtype=np.float64)
+    dp = np.asarray(geo.slope * 0.5 * (geo.margin_r / geo.R_v + dalpha / beta) + 2.5 * ULP, dtype=np.float64)
     return dp, np.abs(r_c - geo.alo_v) <= geo.margin_r, near
 
 
@@ -179,7 +185,7 @@ def _line_margins(
     step = order[np.searchsorted(traversal[order], common)]
     dt = (step + 2.0) * uv + geo.delta_s
     _, t_out_c = _crossings(unpack_keys(common).astype(np.float64), geo.origin_v, geo.axis)
-    dp = np.asarray(0.5 * (dt + uv) / geo.R_v + 2.0 * ULP, dtype=np.float64)
+    dp = np.asarray(geo.slope * 0.5 * (dt + uv) / geo.R_v + 2.0 * ULP, dtype=np.float64)
     return dp, np.abs(t_out_c - geo.alo_v) <= dt + 1.5 * uv, near
 
 
@@ -212,7 +218,7 @@ def check_reading(
     A = float(from_fixed(to_fixed(distance_m)))
     T_desk = sensor2world(pose_to_transform(*qx[:6]), qx[6], qx[7], spec.mount_xyz_m, config.ptz)
     T_used = frame_from_axis(s_m, d_m) if stage == "kernel" else T_desk
-    rv = reading_voxels(spec, T_used, A, res, max_occupied=config.max_occupied)
+    rv = reading_voxels(spec, T_used, A, res, max_occupied=config.max_occupied, bounded=config.bounded)
     # The bands in voxel units; E(A) carries the rounding of EMAX and two roundings of its own.
     R_v = spec.max_range_m / res
     E_v = spec.max_error_m * A / spec.max_range_m / res
@@ -230,6 +236,7 @@ def check_reading(
         L_v=R_v if no_return else A / res + tol_v,
         alo_v=math.inf if no_return else A / res - tol_v,
         margin_r=3.0 * ULP + delta_s + delta_e,
+        slope=0.5 if config.bounded else 1.0,
     )
     m_keys = pack_keys(m_ijk)
     common, di, mi = np.intersect1d(rv.keys, m_keys, return_indices=True)

@@ -17,13 +17,24 @@
 ;     exactly, so the grid never drifts; a voxel unit is 2^-16 voxel precise (1.5e-7 m at 0.01 m).
 ;   * Probabilities are Q16.16 (1.0 = 65536). Stored ones are saturated to [PMIN, PMAX] = [2^-16, 1 - 2^-16]
 ;     so that formula 4 never divides by zero and a voxel never sticks at exactly 0 or 1.
+;   * The model is affine in the mean m of its two terms, in both of its forms (SPEC §3 and the desktop's
+;     bounded option): Region II P = F2 - m / 2^(SSH-1), Region I P = OCC0 + m OCC / 2^(SSH-1), with
+;       the book's     SSH 1, F2 1,   OCC max_occupied,         OCC0 0    (P = 1 - m,   m max_occupied)
+;       the bounded    SSH 2, F2 1/2, OCC 2 max_occupied - 1,   OCC0 1/2  (P = (1 - m)/2, 1/2 + m (max_occ - 1/2))
+;     so one instruction sequence serves both: the host picks the constants (KernelConfig.bounded), and the
+;     halving of the bounded form is folded into the one flooring shift of the mean.
 ;   * Rounding: mulq/divq/sqrtq/hyp/trig round to nearest (see isa.py); shr floors (the half of the two model
 ;     terms too: within 1 ulp). Saturation: mulq, divq, hyp, trig saturate to 32 bits.
 ;
 ; THE POINT STORE (thesis 3.6.3: an indexed, ordered, two-way linked list in arrays, searched by binary
-; search). Slots 0 and 1 are the head and tail sentinels (keys -1 and 2^31 - 1); a point lives in a slot
-;   st_key[s]  its voxel key, (i + 1024) << 20 | (j + 1024) << 9 | (k + 256): i, j in [-1024, 1023],
-;              k in [-256, 254]; keys sort like (i, j, k), the desktop's order
+; search). Slots 0 and 1 are the head and tail sentinels (keys -2^31 and 2^31 - 1); a point lives in a slot
+;   st_key[s]  its voxel key, i NJK + j NK + k + KOFF (wrapping 32-bit arithmetic): the mixed-radix number
+;              KLO + ((i - imin) NJ + (j - jmin)) NK + (k - kmin), for i, j, k within the host's key box
+;              (KernelConfig.key_box); keys sort like (i, j, k), the desktop's order. Bit fields would need
+;              11 bits an axis at 0.01 m (a beam reaches 530 voxels each way), 33 in all; the box itself has
+;              about 2^32 cells, so a mixed radix fits one word. KLO leaves 2^16 keys free above the head
+;              (and below the tail) so that a column's widened run, which may start or end a few voxels
+;              outside the box, never wraps around.
 ;   st_p[s]    its P(occupied), Q16.16
 ;   st_next[s], st_prev[s]   the two-way list in ascending key order
 ;   st_idx[m]  the index: every 16th slot in key order, for the binary search (rebuilt after a reading that
@@ -48,6 +59,20 @@
 .const SINB 0.0436q         ; sin(beta)
 .const COSB 0.999q          ; cos(beta)
 .const MAXOCC 0.98q         ; cap of Region I (Murphy's 0.98)
+.const SSH 1                ; the model (see NUMBERS): the book's by default, the host sets the bounded form
+.const F2 65536
+.const OCC 0.98q
+.const OCC0 0
+.const NJK 1638125          ; the key box (the host sets it from KernelConfig.key_box; here 0.02 m's): NJ NK
+.const NK 625               ; NK, voxels along z in the box
+.const KOFF -655299         ; KLO - imin NJK - jmin NK - kmin, wrapped to 32 bits
+.const KHEAD -2147483648    ; the head sentinel's key, below every key
+.const IMIN -1310q          ; the box in voxel units (Q16.16): lowest and highest index on each axis
+.const IMAX 1310q
+.const JMIN -1310q
+.const JMAX 1310q
+.const KMIN -312q
+.const KMAX 312q
 .const PRIOR 0.98q          ; P_-1 of a voxel never seen (the thesis: max_occupied)
 .const PTZX 0.30q           ; PTZ origin in base_link (m)
 .const PTZY 0q
@@ -83,7 +108,7 @@
 .space st_next CAP+2
 .space st_prev CAP+2
 .space st_idx IDXCAP         ; every 16th point: IDXCAP = CAP / 16 + 2
-.var st_n nidx cur st_full st_range captot
+.var st_n nidx cur st_full st_range captot lim_lo lim_hi
 .var KEYB PB NXB PVB IDXB
 
 ; ---- transform ----
@@ -104,14 +129,14 @@
 .var pnew pold post num q1 q2 den ck nx nk fslot fk lo2 hi2 gap mid ms mk pos t
 
 ; ===========================================================================================================
-; store_init: empty store = head (slot 0, key -1) <-> tail (slot 1, key 2^31 - 1).
+; store_init: empty store = head (slot 0, key -2^31) <-> tail (slot 1, key 2^31 - 1).
 store_init:
     ma st_key KEYB
     ma st_p PB
     ma st_next NXB
     ma st_prev PVB
     ma st_idx IDXB
-    vm -1 KEYB              ; st_key[0] = -1
+    vm KHEAD KEYB           ; st_key[0] = -2^31
     add KEYB 1 t
     vm BIG t                ; st_key[1] = 2^31 - 1
     add NXB 0 t
@@ -123,7 +148,7 @@ store_init:
     mov st_n 2
     mov nidx 0
     mov cur 0
-    mov ck -1               ; ck = st_key[cur] always (kept wherever cur moves)
+    mov ck KHEAD            ; ck = st_key[cur] always (kept wherever cur moves)
     mov st_full 0
     mov st_range 0
     add CAP 2 captot
@@ -275,35 +300,38 @@ rd_noreturn:
     ret
 
 ; rd_check: the beam's bounding box, s + [min(0, L d), max(0, L d)] -+ (L tan(beta) + 1) on each axis, must
-; stay inside the store's key range; else st_range = 1 and stop.
+; stay inside the store's key box; else st_range = 1 and stop. (The cone is within L tan(beta) of the segment
+; from s to s + L d; the voxel of margin covers the column bounds' rounding.)
 rd_check:
     mulq L TANB rho
     add rho ONE rho
     mov v0 sx
     mov v1 dx
-    mov v2 1023q
+    mov lim_lo IMIN
+    mov lim_hi IMAX
     call rd_axis
     mov v0 sy
     mov v1 dy
+    mov lim_lo JMIN
+    mov lim_hi JMAX
     call rd_axis
     mov v0 sz
     mov v1 dz
-    mov v2 254q
+    mov lim_lo KMIN
+    mov lim_hi KMAX
     call rd_axis
     ret
 
-rd_axis:                    ; v0 origin, v1 axis component, v2 the largest index allowed (+1 below 0)
+rd_axis:                    ; v0 origin, v1 axis component; lim_lo, lim_hi the lowest and highest index allowed
     mulq L v1 t1
     min t1 0 t2
     add v0 t2 t2
     sub t2 rho t2
-    neg v2 t3
-    sub t3 ONE t3
-    ifl t2 t3 rd_out
+    ifl t2 lim_lo rd_out
     max t1 0 t2
     add v0 t2 t2
     add t2 rho t2
-    ifg t2 v2 rd_out
+    ifg t2 lim_hi rd_out
     ret
 
 rd_out:
@@ -464,12 +492,10 @@ cone_column:
     abs A2 t1
     ifl t1 REFA cone_refine ; a near-critical cone: the run found by the exact test
     ifgr k0 k1
-    shl i 20 colkey         ; colkey = (i + 1024) << 20 | (j + 1024) << 9 | 256
-    add colkey 1073741824 colkey
-    shl j 9 t1
-    add t1 524288 t1
+    mul i NJK colkey        ; colkey = i NJK + j NK + KOFF, so that colkey + k is the key of (i, j, k)
+    mul j NK t1
     add colkey t1 colkey
-    add colkey 256 colkey
+    add colkey KOFF colkey
     add colkey k0 key
     add colkey k1 key1
     call srch_seek
@@ -835,8 +861,9 @@ cone_voxel:
     call upd_put
     ret
 
-; cone_model: P(occupied) of a voxel at distance r, angle al: the mean of (R - r)/R and (beta - alpha)/beta
-; (each floored at 0); Region II (r < ALO) gives 1 - mean, Region I gives mean * MAXOCC.
+; cone_model: P(occupied) of a voxel at distance r, angle al, from the mean m of (R - r)/R and
+; (beta - alpha)/beta (each floored at 0): s = m (the book's) or m/2 (bounded), floored once; Region II
+; (r < ALO) gives F2 - s, Region I OCC0 + s OCC (see NUMBERS at the top).
 cone_model:
     sub RV r t1
     divq t1 RV tr
@@ -845,17 +872,18 @@ cone_model:
     sub ONE t1 ta
     max ta 0 ta
     add tr ta s
-    shr s 1 s               ; the mean (floored)
+    shr s SSH s             ; the mean, or its half (floored)
     ifl2 r ALO cone_region2 cone_region1
     ret
 
 cone_region2:
-    sub ONE s pnew
+    sub F2 s pnew
     min pnew PFMAX pnew     ; a no-return is no evidence of anything solid: capped at 0.5 (desktop's rule)
     ret
 
 cone_region1:
-    mulq s MAXOCC pnew
+    mulq s OCC pnew
+    add pnew OCC0 pnew
     ret
 
 ; ===========================================================================================================
@@ -925,13 +953,11 @@ line_step:
     min tmx tmy tnext
     min tnext tmz tnext     ; this voxel is crossed over [t0, tnext]
     ifle2 tnext ALO line_region2 line_region1
-    shl cx 20 key           ; key of voxel (cx, cy, cz)
-    add key 1073741824 key
-    shl cy 9 t1
+    mul cx NJK key          ; key of voxel (cx, cy, cz): cx NJK + cy NK + cz + KOFF
+    mul cy NK t1
     add key t1 key
-    add key 524288 key
     add key cz key
-    add key 256 key
+    add key KOFF key
     call srch_seek
     ifge st_n captot upd_full
     call upd_put
@@ -944,7 +970,7 @@ line_region2:               ; r = (t0 + min(tnext, L)) / 2
     add t0 t1 r
     shr r 1 r
     call line_terms
-    sub ONE s pnew
+    sub F2 s pnew
     min pnew PFMAX pnew
     ret
 
@@ -954,15 +980,16 @@ line_region1:               ; r = clip((t0 + tnext) / 2, ALO, L)
     max r ALO r
     min r L r
     call line_terms
-    mulq s MAXOCC pnew
+    mulq s OCC pnew
+    add pnew OCC0 pnew
     ret
 
-line_terms:                 ; s = (max(0, (R - r)/R) + 1) / 2
+line_terms:                 ; s = (max(0, (R - r)/R) + 1) / 2^SSH: the mean (the book's) or its half (bounded)
     sub RV r t1
     divq t1 RV tr
     max tr 0 tr
     add tr ONE s
-    shr s 1 s
+    shr s SSH s
     ret
 
 line_x_or_z:
@@ -1033,7 +1060,7 @@ srch_positioned:
     mov pos 1
     ret
 
-; srch_bsearch: fslot = the last indexed slot with st_key <= key (the head, key -1, if none); fk its st_key.
+; srch_bsearch: fslot = the last indexed slot with st_key <= key (the head, key -2^31, if none); fk its st_key.
 ; Invariant: st_key[st_idx[lo2]] <= key < st_key[st_idx[hi2]], st_idx[-1] the head, st_idx[nidx] the tail.
 srch_bsearch:
     mov lo2 -1
@@ -1041,7 +1068,7 @@ srch_bsearch:
     sub hi2 lo2 gap
     wg gap 1 srch_half
     mov fslot 0
-    mov fk -1
+    mov fk KHEAD
     ifge lo2 0 srch_found
     ret
 

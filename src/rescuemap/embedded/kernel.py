@@ -28,10 +28,31 @@ from rescuemap.frames import PtzGeometry
 from rescuemap.grid import check_resolution
 from rescuemap.sensors import IR, SONAR, SensorSpec
 
-__all__ = ["KEY_RANGE", "EmbeddedMapper", "KernelConfig", "decode_keys", "kernel_source"]
+__all__ = [
+    "BASE_Z_RANGE_M",
+    "KEY_SPACE",
+    "EmbeddedMapper",
+    "KernelConfig",
+    "KeyLayout",
+    "decode_keys",
+    "default_key_box",
+    "kernel_source",
+]
 
-#: Voxel index ranges the kernel's 31-bit keys hold: i and j in [-1024, 1023], k in [-256, 254].
-KEY_RANGE = ((-1024, 1023), (-1024, 1023), (-256, 254))
+#: The store's sentinel keys (head and tail): every key lies strictly between them.
+KEY_HEAD = -(1 << 31)
+KEY_TAIL = (1 << 31) - 1
+#: Keys left free next to each sentinel, so that a column's widened run (which may reach a few voxels past
+#: the key box, see kernel.asm) never wraps around a 32-bit word.
+KEY_GUARD = 1 << 16
+#: Voxels the key box may hold: the 32-bit keys between the sentinels, less the two guards.
+KEY_SPACE = KEY_TAIL - KEY_HEAD - 1 - 2 * KEY_GUARD
+#: Largest |index| of the key box: voxel positions (Q16.16 voxel units) and a beam's reach past the box must
+#: stay within a 32-bit word (+-32768 voxels).
+INDEX_BOUND = 16383
+#: Heights of base_link (m) whose beams the default key box holds, in any attitude of the robot and at any pan
+#: and tilt (project choice: a ground robot within half a metre of the floor plane z = 0).
+BASE_Z_RANGE_M = (-0.5, 0.5)
 #: Points per index entry: the index lists every 16th point of the list.
 INDEX_STEP = 16
 #: Words of data memory per stored point: key, probability, next, previous, and 1/16 of an index entry.
@@ -59,10 +80,123 @@ def _q(x: float) -> int:
     return int(to_fixed(x))
 
 
-def decode_keys(keys: NDArray[np.int64]) -> NDArray[np.int64]:
-    """Voxel indices (n, 3) of kernel keys (n,): ``(i + 1024) << 20 | (j + 1024) << 9 | (k + 256)``."""
-    k = np.asarray(keys, dtype=np.int64)
-    return np.stack([(k >> 20) - 1024, ((k >> 9) & 2047) - 1024, (k & 511) - 256], axis=1)
+def _wrap32(x: int) -> int:
+    return ((x - KEY_HEAD) & 0xFFFFFFFF) + KEY_HEAD
+
+
+Box = tuple[tuple[int, int], tuple[int, int], tuple[int, int]]
+
+
+@dataclass(frozen=True)
+class KeyLayout:
+    """The kernel's voxel keys: a mixed-radix number over a box of voxel indices, in one 32-bit word.
+
+    ``key = KLO + ((i - imin) NJ + (j - jmin)) NK + (k - kmin)`` with ``KLO = KEY_HEAD + 1 + KEY_GUARD``: keys
+    sort like (i, j, k) and the kernel forms them as ``i NJK + j NK + k + KOFF`` in wrapping arithmetic.
+
+    Attributes:
+        box: ((imin, imax), (jmin, jmax), (kmin, kmax)), inclusive voxel index ranges.
+    """
+
+    box: Box
+
+    def __post_init__(self) -> None:
+        if len(self.box) != 3 or any(len(axis) != 2 for axis in self.box):
+            raise ConfigError(f"key_box must be three (lowest, highest) index pairs, got {self.box!r}")
+        for name, (lo, hi) in zip("ijk", self.box, strict=True):
+            if not (isinstance(lo, int) and isinstance(hi, int)):
+                raise ConfigError(f"key_box {name} range must be integers, got ({lo!r}, {hi!r})")
+            if not (-INDEX_BOUND <= lo < hi <= INDEX_BOUND):
+                raise ConfigError(
+                    f"key_box {name} range must satisfy -{INDEX_BOUND} <= lowest < highest <= {INDEX_BOUND}, "
+                    f"got ({lo}, {hi})"
+                )
+        if self.cells > KEY_SPACE:
+            raise ConfigError(f"key_box holds {self.cells:,} voxels, more than the {KEY_SPACE:,} keys of a 32-bit word")
+
+    @property
+    def sizes(self) -> tuple[int, int, int]:
+        """(NI, NJ, NK): voxels along each axis."""
+        (i0, i1), (j0, j1), (k0, k1) = self.box
+        return i1 - i0 + 1, j1 - j0 + 1, k1 - k0 + 1
+
+    @property
+    def cells(self) -> int:
+        """Voxels in the box."""
+        ni, nj, nk = self.sizes
+        return ni * nj * nk
+
+    @property
+    def lowest_key(self) -> int:
+        """KLO, the key of (imin, jmin, kmin)."""
+        return KEY_HEAD + 1 + KEY_GUARD
+
+    def defines(self) -> dict[str, int]:
+        """The key constants of ``kernel.asm`` (32-bit words)."""
+        (i0, i1), (j0, j1), (k0, k1) = self.box
+        _, nj, nk = self.sizes
+        return {
+            "NJK": nj * nk,
+            "NK": nk,
+            "KOFF": _wrap32(self.lowest_key - i0 * nj * nk - j0 * nk - k0),
+            "KHEAD": KEY_HEAD,
+            "IMIN": i0 << 16,
+            "IMAX": i1 << 16,
+            "JMIN": j0 << 16,
+            "JMAX": j1 << 16,
+            "KMIN": k0 << 16,
+            "KMAX": k1 << 16,
+        }
+
+    def encode(self, ijk: NDArray[np.int64]) -> NDArray[np.int64]:
+        """Keys (n,) of voxel indices (n, 3) inside the box."""
+        a = np.asarray(ijk, dtype=np.int64).reshape(-1, 3)
+        lo = np.array([axis[0] for axis in self.box], dtype=np.int64)
+        hi = np.array([axis[1] for axis in self.box], dtype=np.int64)
+        if a.size and not (np.all(a >= lo) and np.all(a <= hi)):
+            raise ConfigError(f"voxel indices outside the key box {self.box}")
+        _, nj, nk = self.sizes
+        d = a - lo
+        return np.asarray(self.lowest_key + (d[:, 0] * nj + d[:, 1]) * nk + d[:, 2], dtype=np.int64)
+
+    def decode(self, keys: NDArray[np.int64]) -> NDArray[np.int64]:
+        """Voxel indices (n, 3) of keys (n,)."""
+        d = np.asarray(keys, dtype=np.int64) - self.lowest_key
+        _, nj, nk = self.sizes
+        lo = np.array([axis[0] for axis in self.box], dtype=np.int64)
+        return np.stack([d // (nj * nk), (d // nk) % nj, d % nk], axis=1) + lo
+
+
+def decode_keys(keys: NDArray[np.int64], layout: KeyLayout) -> NDArray[np.int64]:
+    """Voxel indices (n, 3) of kernel keys (n,) in ``layout``."""
+    return layout.decode(keys)
+
+
+def _beam_reach_voxels(resolution_m: float, sonar: SensorSpec) -> float:
+    """How far past its origin the kernel's range check lets a beam reach (voxels): L (1 + tan(beta)) + 1
+    for the longest L (a reading just below R: A + E(A) + res/2), plus two voxels for rounding."""
+    longest = (sonar.max_range_m + sonar.max_error_m) / resolution_m + 0.5
+    return longest * (1.0 + math.tan(sonar.half_angle_rad)) + 3.0
+
+
+def default_key_box(resolution_m: float, sonar: SensorSpec, ir: SensorSpec, ptz: PtzGeometry) -> Box:
+    """The key box of a robot on the floor: it holds every beam of a robot whose base_link height is within
+    :data:`BASE_Z_RANGE_M`, in any attitude and at any pan and tilt, and as much of the horizontal plane around
+    the origin as the rest of the 32-bit keys allow (a square centred on the origin)."""
+    res = check_resolution(resolution_m)
+    reach = _beam_reach_voxels(res, sonar)
+    # The sensor origins are within |ptz| + |mount| of base_link whatever the attitude and the PTZ angles.
+    offset = float(np.linalg.norm(ptz.ptz_xyz_m)) + max(
+        float(np.linalg.norm(sonar.mount_xyz_m)), float(np.linalg.norm(ir.mount_xyz_m))
+    )
+    kmin = math.floor((BASE_Z_RANGE_M[0] - offset) / res - reach)
+    kmax = math.ceil((BASE_Z_RANGE_M[1] + offset) / res + reach)
+    if -kmin > INDEX_BOUND or kmax > INDEX_BOUND:
+        raise ConfigError(f"resolution_m {resolution_m} is too fine for the kernel's key box")
+    nk = kmax - kmin + 1
+    side = min(math.isqrt(KEY_SPACE // nk), 2 * INDEX_BOUND + 1)
+    imin = -(side // 2)
+    return (imin, imin + side - 1), (imin, imin + side - 1), (kmin, kmax)
 
 
 @dataclass(frozen=True)
@@ -76,6 +210,10 @@ class KernelConfig:
             max range and error (one model constant each in the kernel, as in the thesis's Table 10).
         max_occupied: cap of Region I; prior: P_-1 of a voxel never seen (thesis: max_occupied).
         ptz: where the pan-tilt unit sits on the robot.
+        bounded: the bounded form of the model (the desktop's ``bounded=True``, see
+            :mod:`rescuemap.sensor_model`); the book's by default.
+        key_box: ((imin, imax), (jmin, jmax), (kmin, kmax)) voxel indices the store's keys hold; None gives
+            :func:`default_key_box`.
     """
 
     resolution_m: float = 0.02
@@ -85,6 +223,8 @@ class KernelConfig:
     max_occupied: float = 0.98
     prior: float = 0.98
     ptz: PtzGeometry = field(default_factory=PtzGeometry)
+    bounded: bool = False
+    key_box: Box | None = None
 
     def __post_init__(self) -> None:
         check_resolution(self.resolution_m)
@@ -103,6 +243,17 @@ class KernelConfig:
             raise ConfigError("the kernel assumes the PTZ at y = 0 on base_link")
         if not self.ir.angular_term:
             raise ConfigError("the kernel implements the IR's angular term as 1 (angular_term=True)")
+        if not isinstance(self.bounded, bool):
+            raise ConfigError(f"bounded must be True or False, got {self.bounded!r}")
+        self.keys  # noqa: B018 (validates the key box)
+
+    @property
+    def keys(self) -> KeyLayout:
+        """The layout of the store's keys."""
+        box = self.key_box
+        if box is None:
+            box = default_key_box(self.resolution_m, self.sonar, self.ir, self.ptz)
+        return KeyLayout(box)
 
     def spec(self, sensor: str) -> SensorSpec:
         """The spec of ``sensor`` (``sonar`` or ``ir``)."""
@@ -118,10 +269,20 @@ class KernelConfig:
         longest = (self.sonar.max_range_m * 1.02 + self.resolution_m) / self.resolution_m
         return max(0, math.ceil(math.log2(longest / 128.0)))
 
+    def model_defines(self) -> dict[str, int]:
+        """The model's constants (see NUMBERS in ``kernel.asm``): Region II P = F2 - s, Region I
+        P = OCC0 + s OCC, with s the mean of the terms shifted right by SSH - 1 more bits."""
+        maxocc = _q(self.max_occupied)
+        if self.bounded:
+            # (1 - m)/2 = 1/2 - m/2 and 1/2 + m (max_occ - 1/2) = 1/2 + (m/2)(2 max_occ - 1): OCC is exact
+            # against the book's rounded MAXOCC.
+            return {"SSH": 2, "F2": ONE // 2, "OCC": 2 * maxocc - ONE, "OCC0": ONE // 2}
+        return {"SSH": 1, "F2": ONE, "OCC": maxocc, "OCC0": 0}
+
     def defines(self) -> dict[str, int]:
         """The ``.const`` values of ``kernel.asm`` for this configuration (Q16.16 words)."""
         beta = self.sonar.half_angle_rad
-        return {
+        values = {
             "CAP": self.capacity,
             "IDXCAP": self.capacity // INDEX_STEP + 2,
             "INVRES": _q(1.0 / self.resolution_m),
@@ -143,6 +304,7 @@ class KernelConfig:
             "IR_MZ": _q(self.ir.mount_xyz_m[2]),
             "QSH": self.column_shift,
         }
+        return values | self.model_defines() | self.keys.defines()
 
     def program(self) -> Program:
         """The kernel assembled for this configuration."""
@@ -184,9 +346,12 @@ class EmbeddedMapper:
         stats = m.run(f"{sensor}_reading", engine=engine)
         if m.peek("st_range"):
             m.poke("st_range", 0)
+            (i0, i1), (j0, j1), (k0, k1) = self.config.keys.box
+            res = self.config.resolution_m
             raise MachineError(
-                f"the {sensor} beam from {xyz_m} leaves the store's key range "
-                f"(i, j within +-1024, k within -256..254 voxels of {self.config.resolution_m} m)"
+                f"the {sensor} beam from {xyz_m} leaves the store's key range (i {i0}..{i1}, j {j0}..{j1}, "
+                f"k {k0}..{k1} voxels of {res} m: x {i0 * res:.2f}..{(i1 + 1) * res:.2f}, "
+                f"y {j0 * res:.2f}..{(j1 + 1) * res:.2f}, z {k0 * res:.2f}..{(k1 + 1) * res:.2f} m)"
             )
         if m.peek("st_full"):
             raise MachineError(f"the point store is full ({self.config.capacity} points)")
@@ -207,7 +372,7 @@ class EmbeddedMapper:
         slots = self.slots()
         keys = m.array("st_key")[slots]
         p = from_fixed(m.array("st_p")[slots])
-        return decode_keys(keys), p
+        return self.config.keys.decode(keys), p
 
     def sensor_frame(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """The last reading's sensor origin (3,) in metres and unit axis (3,), as the kernel computed them."""

@@ -6,7 +6,8 @@ no-return, whose cone stops at R). It is run from several orientations (the coun
 same; the count of columns and of tested voxels is not) and into two store states: **empty** (every voxel is
 inserted, the index is rebuilt) and **repeat** (the same reading again: every voxel is found and updated);
 the largest is the worst case. The IR's worst case is its longest line, along a diagonal of the grid. A PTZ
-raster stop (``both``) reads both sensors: the sum of the two.
+raster stop (``both``) reads both sensors: the sum of the two. Every run stands the robot at the origin on the
+floor (base_link at z = 0): the kernel's default key box holds every beam from there, at any pan and tilt.
 
 The minimum clock of the emulated CPU is instructions x rate (one cycle per instruction, the thesis's
 assumption). Real parts execute one of our memory-to-memory instructions in several of their own cycles: the
@@ -23,7 +24,6 @@ from typing import Literal
 from rescuemap.config import check_positive
 from rescuemap.embedded.kernel import WORDS_PER_POINT, EmbeddedMapper, KernelConfig
 from rescuemap.embedded.machine import RunStats
-from rescuemap.errors import MachineError
 
 __all__ = [
     "CATEGORIES",
@@ -49,17 +49,19 @@ CATEGORIES = {
     "ir": "setup",
 }
 
-#: Orientations of the worst-case runs: name -> (yaw, tilt) radians and the robot's z (m), pan 0. The ones
-#: looking up start lower so that the beam stays inside the key range (z within -256..254 voxels).
-ORIENTATIONS: dict[str, tuple[float, float, float]] = {
-    "along x": (0.0, 0.0, 0.0),
-    "diagonal xy": (math.pi / 4, 0.0, 0.0),
-    "diagonal xyz": (math.pi / 4, -0.6155, 0.0),
-    "tilted 45 deg": (0.0, -math.pi / 4, 0.0),
-    "tilted 60 deg": (0.3, -math.pi / 3, -1.0),
-    "near vertical": (0.3, -1.56, -2.4),
+#: Orientations of the worst-case runs: name -> (yaw, tilt) radians, pan 0, the robot level at the origin.
+#: Negative tilt looks up; the PTZ's tilt limits are +-pi/2.
+ORIENTATIONS: dict[str, tuple[float, float]] = {
+    "along x": (0.0, 0.0),
+    "diagonal xy": (math.pi / 4, 0.0),
+    "diagonal xyz": (math.pi / 4, -0.6155),
+    "tilted 45 deg": (0.0, -math.pi / 4),
+    "tilted 60 deg": (0.3, -math.pi / 3),
+    "near vertical": (0.3, -1.56),
     # the axis beta from the vertical: one side of the cone's surface is vertical, the hardest for the columns
-    "critical": (0.0, -(math.pi / 2 - 0.04365), -2.4),
+    "critical": (0.0, -(math.pi / 2 - 0.04365)),
+    "straight up": (0.0, -math.pi / 2),
+    "straight down": (0.0, math.pi / 2),
 }
 
 _CLASSES = {
@@ -143,6 +145,7 @@ class WorstCase:
         min_clock_hz: instructions_per_reading x rate_hz.
         case: which orientation and store state gave the worst case.
         parts: part name -> the fraction of that part's time the readings would take (<= 1 keeps up).
+        bounded: whether the kernel ran the bounded form of the model (else the book's).
     """
 
     sensor: str
@@ -157,6 +160,7 @@ class WorstCase:
     min_clock_hz: float
     case: str
     parts: dict[str, float]
+    bounded: bool = False
 
     def to_dict(self) -> dict[str, object]:
         """A JSON-ready record."""
@@ -177,6 +181,7 @@ class WorstCase:
             ),
             "parts_load": self.parts,
             "parts_ram_fits": {p.name: self.data_words * 4 <= p.ram_bytes for p in PARTS},
+            "bounded": self.bounded,
         }
 
 
@@ -219,23 +224,19 @@ def _merge(a: RunStats, b: RunStats) -> RunStats:
 
 
 def _runs(config: KernelConfig, sensor: Literal["sonar", "ir"]) -> list[_Run]:
+    """Every orientation of :data:`ORIENTATIONS`, empty store then repeat; a beam that leaves the key box is
+    an error (the default box holds them all), never a skipped case."""
     program = config.program()
     spec = config.spec(sensor)
     distance = spec.max_range_m - 2.0**-16
     runs: list[_Run] = []
-    orientations = ORIENTATIONS
-    for name, (yaw, tilt, z) in orientations.items():
+    for name, (yaw, tilt) in ORIENTATIONS.items():
         em = EmbeddedMapper(config, program=program)
-        pose = ((0.0, 0.0, z), (0.0, 0.0, yaw), 0.0, tilt)
-        try:
-            first = em.reading(sensor, distance, *pose)
-        except MachineError:
-            continue  # the beam leaves the key range (z within -256..254 voxels): not a case at this grid
+        pose = ((0.0, 0.0, 0.0), (0.0, 0.0, yaw), 0.0, tilt)
+        first = em.reading(sensor, distance, *pose)
         runs.append(_Run(first, em.size, em.words_in_use(), f"{name}, empty store"))
         again = em.reading(sensor, distance, *pose)
         runs.append(_Run(again, em.size, em.words_in_use(), f"{name}, repeat reading"))
-    if not runs:
-        raise MachineError(f"no worst-case orientation of the {sensor} fits the key range at {config.resolution_m} m")
     return runs
 
 
@@ -243,13 +244,16 @@ def worst_case(
     resolution_m: float,
     rates_hz: tuple[float, ...] = (5.0,),
     sensors: tuple[str, ...] = ("sonar", "ir", "both"),
+    *,
+    bounded: bool = False,
 ) -> list[WorstCase]:
-    """Worst-case figures, one record per sensor x rate, at ``resolution_m``, measured on the machine."""
+    """Worst-case figures, one record per sensor x rate, at ``resolution_m``, measured on the machine;
+    ``bounded`` runs the kernel with the bounded form of the model."""
     for r in rates_hz:
         check_positive("rate_hz", r)
     longest = 5.1 / resolution_m
     capacity = int(math.pi * (longest * 0.0437) ** 2 * longest / 3 * 1.2) + 4096
-    config = KernelConfig(resolution_m=resolution_m, capacity=capacity)
+    config = KernelConfig(resolution_m=resolution_m, capacity=capacity, bounded=bounded)
     worst: dict[str, _Run] = {}
     for sensor in ("sonar", "ir"):
         if sensor in sensors or "both" in sensors:
@@ -282,20 +286,21 @@ def worst_case(
                     min_clock_hz=float(run.stats.cycles * rate),
                     case=run.case,
                     parts=load,
+                    bounded=bounded,
                 )
             )
     return out
 
 
 def finest_fitting_resolution(
-    budget_hz: float, rate_hz: float, candidates_m: tuple[float, ...]
+    budget_hz: float, rate_hz: float, candidates_m: tuple[float, ...], *, bounded: bool = False
 ) -> tuple[float, WorstCase] | None:
     """The finest of ``candidates_m`` whose measured worst-case sonar reading fits ``budget_hz`` at ``rate_hz``.
 
     Candidates are tried finest first; returns (resolution, its worst case), or None if none fits.
     """
     for res in sorted(candidates_m):
-        case = worst_case(res, (rate_hz,), ("sonar",))[0]
+        case = worst_case(res, (rate_hz,), ("sonar",), bounded=bounded)[0]
         if case.min_clock_hz <= budget_hz:
             return res, case
     return None
