@@ -346,7 +346,8 @@ def cone_kernel(
                     ca = (txy + wz * d[2]) / r
                     if ca < cos_b:
                         continue
-                    x = 1.0 - ca
+                    # A centre on the axis can give ca a rounding above 1: alpha is then 0, never NaN.
+                    x = max(1.0 - ca, 0.0)
                     # acos near 1 by its series (relative error < 1e-8 for x < 0.01), else the library call.
                     if x < 0.01:
                         alpha = math.sqrt(2.0 * x) * (1.0 + x * (1.0 / 12.0 + x * (3.0 / 160.0)))

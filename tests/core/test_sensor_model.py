@@ -71,6 +71,13 @@ def _brute_cone(origin: np.ndarray, d: np.ndarray, beta: float, rmax: float, res
     return set(pack_keys(ijk[inside]).tolist())
 
 
+def test_cone_centres_on_the_axis_get_a_probability() -> None:
+    # Along (1, 1, 1) from the origin the voxel centres (n + 1/2)(1, 1, 1) res lie on the axis, where the
+    # cosine of the angle can round above 1 (it once gave NaN).
+    v = reading_voxels(SONAR, _pose(np.zeros(3), np.ones(3)), 1.0, 0.05)
+    assert v.keys.size > 0 and np.all(np.isfinite(v.p_occupied))
+
+
 @settings(max_examples=25, deadline=None)
 @given(
     st.floats(-1.0, 1.0), st.floats(-1.0, 1.0), st.floats(-1.0, 1.0),
