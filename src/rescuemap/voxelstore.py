@@ -163,9 +163,11 @@ def apply_updates(
     shift = state[S_SHIFT]
     last_bk = -1
     b = 0
-    for m in range(m0, n):
+    m = m0
+    while m < n:
         q = q_keys[m]
         if use_bounds and not in_bounds(q, ib):
+            m += 1
             continue
         bk = q & _BRICK
         if bk != last_bk:
@@ -191,44 +193,74 @@ def apply_updates(
             b = hv[s]
             last_bk = bk
         loc = _local(q)
-        w = loc >> 6
-        bit = loc & 63
-        word = bm[b, w]
-        below = word & ((1 << bit) - 1)
-        rank = bpre[b, w] + _popcount(below)
-        if (word >> bit) & 1:
-            pos = bstart[b] + rank
+        word = bm[b, loc >> 6]
+        if (word >> (loc & 63)) & 1:
+            pos = bstart[b] + bpre[b, loc >> 6] + _popcount(word & ((1 << (loc & 63)) - 1))
             vals[pos] = fuse(method, vals[pos], True, q_p[m], a, lo, hi)
-        else:
-            c = bcount[b]
-            start = bstart[b]
-            if c == bsize[b]:
-                size = _next_size(c)
-                end = state[S_END]
-                if start + c == end:
-                    # The last segment of the pool grows where it is.
-                    if start + size > vals.size:
-                        return m, NEED_POOL
-                    state[S_END] = start + size
-                else:
-                    if end + size > vals.size or (end > COMPACT_FROM and 4 * (state[S_GARBAGE] + c) > end):
-                        return m, NEED_POOL
-                    vals[end : end + c] = vals[start : start + c]
-                    state[S_GARBAGE] += c
-                    start = end
-                    bstart[b] = end
-                    state[S_END] = end + size
-                bsize[b] = size
-            for t in range(start + c, start + rank, -1):
-                vals[t] = vals[t - 1]
-            vals[start + rank] = fuse(method, 0.0, False, q_p[m], a, lo, hi)
-            bcount[b] = c + 1
-            bm[b, w] = word | (1 << bit)
-            for w2 in range(w + 1, 8):
-                bpre[b, w2] += 1
-            state[S_VOXELS] += 1
-            counts[1] += 1
-        counts[0] += 1
+            counts[0] += 1
+            m += 1
+            continue
+        # A new voxel starts a run: the updates from m on that stay in this brick in ascending local index (a
+        # cone's column, a ray's stretch through the brick); its new voxels are merged in one pass.
+        prev = loc
+        e = m + 1
+        fresh = 1
+        while e < n:
+            q2 = q_keys[e]
+            loc2 = _local(q2)
+            if q2 & _BRICK != bk or loc2 <= prev or (use_bounds and not in_bounds(q2, ib)):
+                break
+            fresh += 1 - ((bm[b, loc2 >> 6] >> (loc2 & 63)) & 1)
+            prev = loc2
+            e += 1
+        start = bstart[b]
+        c = bcount[b]
+        if c + fresh > bsize[b]:
+            size = _size_for(c + fresh)
+            end = state[S_END]
+            if start + bsize[b] == end:
+                # The last segment of the pool grows where it is.
+                if start + size > vals.size:
+                    return m, NEED_POOL
+            else:
+                if end + size > vals.size or (end > COMPACT_FROM and 4 * (state[S_GARBAGE] + bsize[b]) > end):
+                    return m, NEED_POOL
+                vals[end : end + c] = vals[start : start + c]
+                state[S_GARBAGE] += bsize[b]
+                start = end
+                bstart[b] = end
+            state[S_END] = start + size
+            bsize[b] = size
+        # Merge from the back: old values above each update move up by the new voxels below them.
+        w = start + c + fresh - 1
+        j = start + c - 1
+        for t in range(e - 1, m - 1, -1):
+            loc = _local(q_keys[t])
+            word = bm[b, loc >> 6]
+            rank = start + bpre[b, loc >> 6] + _popcount(word & ((1 << (loc & 63)) - 1))
+            seen = (word >> (loc & 63)) & 1
+            while j >= rank + seen:
+                vals[w] = vals[j]
+                w -= 1
+                j -= 1
+            if seen:
+                vals[w] = fuse(method, vals[j], True, q_p[t], a, lo, hi)
+                j -= 1
+            else:
+                vals[w] = fuse(method, 0.0, False, q_p[t], a, lo, hi)
+            w -= 1
+        for t in range(m, e):
+            loc = _local(q_keys[t])
+            bm[b, loc >> 6] |= 1 << (loc & 63)
+        total = 0
+        for wd in range(8):
+            bpre[b, wd] = total
+            total += _popcount(bm[b, wd])
+        bcount[b] = c + fresh
+        state[S_VOXELS] += fresh
+        counts[0] += e - m
+        counts[1] += fresh
+        m = e
     return n, OK
 
 
