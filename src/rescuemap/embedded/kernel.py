@@ -1,10 +1,11 @@
 """The host side of the embedded mapping kernel (``kernel.asm``): configure it, feed it readings, read its
 map.
 
-:class:`KernelConfig` turns sensor specs and a resolution into the ``.const`` values of the assembly (every
-real rounded once to Q16.16); :class:`EmbeddedMapper` is the robot's hardware abstraction layer: it writes a
-reading, the pose and the PTZ angles into the peripheral words, runs the kernel's entry point on the emulated
-CPU, and reads the point store back as voxel indices and probabilities.
+:class:`KernelConfig` turns sensor specs, a resolution, the model's form and the store's key layout
+(:class:`KeyLayout`, a mixed-radix number over a box of voxel indices) into the ``.const`` values of the
+assembly (every real rounded once to Q16.16); :class:`EmbeddedMapper` is the robot's hardware abstraction
+layer: it writes a reading, the pose and the PTZ angles into the peripheral words, runs the kernel's entry
+point on the emulated CPU, and reads the point store back as voxel indices and probabilities.
 """
 
 from __future__ import annotations
@@ -245,7 +246,8 @@ class KernelConfig:
             raise ConfigError("the kernel implements the IR's angular term as 1 (angular_term=True)")
         if not isinstance(self.bounded, bool):
             raise ConfigError(f"bounded must be True or False, got {self.bounded!r}")
-        self.keys  # noqa: B018 (validates the key box)
+        if self.key_box is not None:
+            KeyLayout(self.key_box)  # raises ConfigError naming the bad range
 
     @property
     def keys(self) -> KeyLayout:
