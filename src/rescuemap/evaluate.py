@@ -26,6 +26,15 @@ P > threshold (0.5) and a tolerance of ``t`` voxels (default 1):
 
 The true surface lies within ``res * sqrt(3) / 2`` of its voxel's centre, so the distances are those of the
 grid, not of the continuous surface.
+
+**How the truth is built, and how fast**: the surface samples are voxelised by scattering them into a boolean
+grid (its true cells, in C order, are the sorted unique voxels), and the distance grid is an exact Euclidean
+distance transform (Felzenszwalb and Huttenlocher's lower envelope of parabolas, one pass per axis, compiled
+with numba) of squared distances in whole voxels, which are integers and so exact; the metres are
+``sqrt(d2) * res`` rounded to float32. It equals scipy's ``distance_transform_edt`` (what this module used
+before, 3-4x slower and needing three int32 index grids) to within one float32 rounding, 4e-7 m at the
+distances of an arena (``tests/experiment/test_truth_grid.py`` pins both against each other and against the
+analytic distances of a box).
 """
 
 from __future__ import annotations
@@ -36,9 +45,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numba as nb
 import numpy as np
 from numpy.typing import NDArray
-from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from rescuemap.arenas import Arena
@@ -119,6 +128,74 @@ def weighted_mean(stats: Sequence[ThesisStats]) -> tuple[float, float, int]:
     return mw, sw, int(n.sum())
 
 
+@nb.njit(cache=True, nogil=True)
+def _envelope_1d(
+    f: NDArray[np.float64], out: NDArray[np.float64], v: NDArray[np.int64], z: NDArray[np.float64]
+) -> None:
+    """``out[q] = min_p f[p] + (q - p)**2`` over one line (n,) of squared distances, inf where there is no
+    finite ``f``; ``v`` (n,) and ``z`` (n + 1,) are scratch. Every intersection of two parabolas is compared
+    with whole numbers only, where float64 division of integers cannot land on the wrong side."""
+    n = f.size
+    k = -1
+    for q in range(n):
+        fq = f[q]
+        if fq == np.inf:
+            continue
+        s = -np.inf
+        while k >= 0:
+            p = v[k]
+            s = ((fq + q * q) - (f[p] + p * p)) / (2.0 * (q - p))
+            if s <= z[k]:
+                k -= 1
+            else:
+                break
+        k += 1
+        v[k] = q
+        z[k] = s if k > 0 else -np.inf
+        z[k + 1] = np.inf
+    if k < 0:
+        out[:] = np.inf
+        return
+    j = 0
+    for q in range(n):
+        while z[j + 1] < q:
+            j += 1
+        d = q - v[j]
+        out[q] = d * d + f[v[j]]
+
+
+@nb.njit(cache=True, nogil=True)
+def _distance_grid(surface: NDArray[np.bool_], resolution_m: float) -> NDArray[np.float32]:
+    """Euclidean distance (nx, ny, nz) float32 metres from each cell centre to the nearest ``surface`` cell
+    centre (inf everywhere if there is none): squared distances in voxels along z, then y, then x."""
+    nx, ny, nz = surface.shape
+    d2 = np.empty((nx, ny, nz), dtype=np.float64)
+    m = max(nx, ny, nz)
+    f = np.empty(m)
+    g = np.empty(m)
+    v = np.empty(m, dtype=np.int64)
+    z = np.empty(m + 1)
+    for i in range(nx):
+        for j in range(ny):
+            for k in range(nz):
+                f[k] = 0.0 if surface[i, j, k] else np.inf
+            _envelope_1d(f[:nz], g[:nz], v, z)
+            d2[i, j, :] = g[:nz]
+    for i in range(nx):
+        for k in range(nz):
+            f[:ny] = d2[i, :, k]
+            _envelope_1d(f[:ny], g[:ny], v, z)
+            d2[i, :, k] = g[:ny]
+    out = np.empty((nx, ny, nz), dtype=np.float32)
+    for j in range(ny):
+        for k in range(nz):
+            f[:nx] = d2[:, j, k]
+            _envelope_1d(f[:nx], g[:nx], v, z)
+            for i in range(nx):
+                out[i, j, k] = np.sqrt(g[i]) * resolution_m
+    return out
+
+
 @dataclass(frozen=True, eq=False)
 class Truth:
     """The true surface voxels of an arena on a grid of ``resolution_m`` inside ``bounds_m``.
@@ -129,7 +206,7 @@ class Truth:
         lo_index: (3,) int64 voxel index of the grid's first cell.
         surface_keys: (s,) sorted packed keys of the true surface voxels.
         distance_m: (nx, ny, nz) float32, distance from each cell's centre to the nearest true surface voxel
-            centre, metres (Euclidean distance transform).
+            centre, metres (Euclidean distance transform; inf everywhere if no surface voxel is in the grid).
     """
 
     arena: str
@@ -161,11 +238,11 @@ class Truth:
         shape = tuple(int(v) for v in hi_i - lo_i + 1)
         idx = indices_of(pts, resolution_m) - lo_i
         inside = np.all((idx >= 0) & (idx < np.array(shape)), axis=1)
-        idx = np.unique(idx[inside], axis=0)
-        grid = np.ones(shape, dtype=bool)
-        grid[idx[:, 0], idx[:, 1], idx[:, 2]] = False
-        dist = ndimage.distance_transform_edt(grid, sampling=resolution_m).astype(np.float32)
-        keys = np.sort(pack_keys(idx + lo_i))
+        idx = idx[inside]
+        surface = np.zeros(shape, dtype=bool)
+        surface[idx[:, 0], idx[:, 1], idx[:, 2]] = True
+        dist = _distance_grid(surface, float(resolution_m))
+        keys = np.sort(pack_keys(np.argwhere(surface) + lo_i))
         return cls(arena.name, arena.seed, float(resolution_m), lo_i.astype(np.int64), keys, dist)
 
     def distance_at(self, keys: NDArray[np.int64]) -> NDArray[np.float64]:

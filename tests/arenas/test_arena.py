@@ -56,3 +56,58 @@ def test_positions_and_errors():
         arena.surface_distance([[np.nan, 0, 0]])
     assert arena.clearance(-1, -1, 0.4) > 0.5
     assert arena.clearance(0.3, 0, 0.4) < 0
+
+
+def _near_by_testing_every_point(
+    arena: Arena, p: np.ndarray, reach: np.ndarray | float, owner: np.ndarray | None = None
+) -> list[tuple[int, np.ndarray]]:
+    """``Arena._near`` without the buckets: every point against every solid's box (what it did before)."""
+    r = np.broadcast_to(np.asarray(reach, dtype=np.float64), (len(p),))
+    out = []
+    for i in range(len(arena.shapes)):
+        lo, hi = arena.shapes[i].aabb()
+        gap = np.maximum(np.maximum(lo - p, p - hi), 0.0)
+        idx = np.flatnonzero(np.einsum("ij,ij->i", gap, gap) <= r * r)
+        if owner is not None:
+            idx = idx[owner[idx] != i]
+        if idx.size:
+            out.append((i, idx))
+    return out
+
+
+def _same_near(a: list[tuple[int, np.ndarray]], b: list[tuple[int, np.ndarray]]) -> bool:
+    return [i for i, _ in a] == [i for i, _ in b] and all(
+        np.array_equal(x, y) for (_, x), (_, y) in zip(a, b, strict=True)
+    )
+
+
+def test_bucketed_near_finds_exactly_the_points_of_testing_every_point():
+    from rescuemap.arenas import get_arena
+    from rescuemap.arenas.arena import _BUCKET_MIN_POINTS
+
+    arena = get_arena("yellow", 0)
+    rng = np.random.default_rng(2)
+    pts, _, owner = arena.sample_surface_with_normals(0.05, rng)
+    lo, hi = arena.bounds()
+    # Points a reach off the middle of each face of each box: the edge cases of the bucket range.
+    reach = 0.03
+    edges = []
+    for s in arena.shapes:
+        b_lo, b_hi = s.aabb()
+        for axis in range(3):
+            for value in (b_lo[axis] - reach, b_hi[axis] + reach):
+                q = (b_lo + b_hi) / 2
+                q[axis] = value
+                edges.append(q)
+    p = np.vstack([pts, rng.uniform(lo - 0.5, hi + 0.5, (30000, 3)), edges])
+    own = np.concatenate([owner, np.full(len(p) - len(owner), -1)])
+    assert len(p) >= _BUCKET_MIN_POINTS  # the bucketed path is the one under test
+    per_point = rng.uniform(0.0, 0.4, len(p))
+    for r in (1e-6, reach, per_point):
+        assert _same_near(arena._near(p, r), _near_by_testing_every_point(arena, p, r))
+    assert _same_near(arena._near(p, 1e-6, owner=own), _near_by_testing_every_point(arena, p, 1e-6, own))
+    # Few points take the direct path, with the same answer.
+    few = p[:: len(p) // 500]
+    assert len(few) < _BUCKET_MIN_POINTS
+    few_reach = per_point[:: len(p) // 500]
+    assert _same_near(arena._near(few, few_reach), _near_by_testing_every_point(arena, few, few_reach))

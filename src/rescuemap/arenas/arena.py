@@ -10,6 +10,11 @@ is the smallest distance to its members. Inside, the depth returned is that of t
 the point, a lower bound of the distance to the union's boundary that is exact wherever the nearest face of
 that solid is not buried in another one. A k-d tree over surface samples (``spacing`` 5 cm) only prunes the
 solids that need evaluating; it never approximates a distance.
+
+Which points lie near which solid (``_near``) is found by a bounding-box test; for many points (the
+millions of surface samples of a truth grid) the points are first bucketed into coarse cells, so that each
+solid tests only the points of the cells its box touches instead of all of them (the same points come out:
+the buckets only narrow what the exact test sees).
 """
 
 from __future__ import annotations
@@ -43,6 +48,10 @@ _TOUCH_M = 1e-7
 _AABB_SLACK_M = 1e-6
 #: Spacing of the surface samples behind the k-d tree that prunes distance queries.
 _INDEX_SPACING_M = 0.05
+#: From this many points on, ``_near`` buckets them first (below it, testing every point is as quick).
+_BUCKET_MIN_POINTS = 20_000
+#: Edge of the buckets: about a small solid's size, so that one touches a few buckets and a wall a row.
+_BUCKET_M = 0.1
 
 
 @dataclass(frozen=True)
@@ -165,13 +174,60 @@ class Arena:
         }
 
     # ----------------------------------------------------------------------------------------- true geometry
-    def _near(self, p: _F64, reach: _F64 | float) -> list[tuple[int, NDArray[np.intp]]]:
-        """For each shape, the indices of the points whose distance to its AABB is at most ``reach``."""
-        r = np.broadcast_to(np.asarray(reach, dtype=np.float64), (len(p),))
+    def _near(
+        self, p: _F64, reach: _F64 | float, *, owner: NDArray[np.int64] | None = None
+    ) -> list[tuple[int, NDArray[np.intp]]]:
+        """For each shape, the sorted indices of the points whose distance to its AABB is at most ``reach``
+        (a number, or (n,) one per point); with ``owner`` (n,), leaving out the shape's own points."""
+        r: _F64 | float = float(reach) if np.ndim(reach) == 0 else np.asarray(reach, dtype=np.float64)
+        if len(p) >= _BUCKET_MIN_POINTS:
+            return self._near_bucketed(p, r, owner)
         out = []
         for i in range(len(self.shapes)):
-            gap = np.maximum(np.maximum(self._lo[i] - p, p - self._hi[i]), 0.0)
-            idx = np.flatnonzero(np.einsum("ij,ij->i", gap, gap) <= r * r)
+            idx = np.flatnonzero(self._within_aabb(i, p, r))
+            if owner is not None:
+                idx = idx[owner[idx] != i]
+            if idx.size:
+                out.append((i, idx))
+        return out
+
+    def _within_aabb(self, i: int, p: _F64, r: _F64 | float) -> NDArray[np.bool_]:
+        """Whether each point (n, 3) is within ``r`` of shape ``i``'s AABB: the exact test of ``_near``."""
+        gap = np.maximum(np.maximum(self._lo[i] - p, p - self._hi[i]), 0.0)
+        return np.asarray(np.einsum("ij,ij->i", gap, gap) <= np.square(r))
+
+    def _near_bucketed(
+        self, p: _F64, r: _F64 | float, owner: NDArray[np.int64] | None
+    ) -> list[tuple[int, NDArray[np.intp]]]:
+        """``_near`` for many points: bucket them by a coarse grid, test each shape on its buckets' points."""
+        cell = np.floor(p / _BUCKET_M).astype(np.int64)
+        c0 = cell.min(axis=0)
+        dims = tuple(int(d) for d in cell.max(axis=0) - c0 + 1)
+        lin = np.ravel_multi_index(tuple((cell - c0).T), dims)
+        order = np.argsort(lin, kind="stable")
+        starts = np.concatenate(([0], np.cumsum(np.bincount(lin, minlength=math.prod(dims)))))
+        # The slack keeps a point whose rounded gap passes the exact test inside the buckets looked at.
+        grow = float(np.max(r)) + _AABB_SLACK_M
+        out = []
+        for i in range(len(self.shapes)):
+            a = np.maximum(np.floor((self._lo[i] - grow) / _BUCKET_M).astype(np.int64) - c0, 0)
+            b = np.minimum(np.floor((self._hi[i] + grow) / _BUCKET_M).astype(np.int64) - c0, np.array(dims) - 1)
+            if np.any(a > b):
+                continue
+            ranges = np.meshgrid(*(np.arange(lo, hi + 1) for lo, hi in zip(a, b, strict=True)), indexing="ij")
+            cells = np.ravel_multi_index(tuple(g.ravel() for g in ranges), dims)
+            first, count = starts[cells], starts[cells + 1] - starts[cells]
+            total = int(count.sum())
+            if total == 0:
+                continue
+            # The positions first[c] .. first[c] + count[c] - 1 of every bucket, concatenated.
+            offsets = np.repeat(first - (np.cumsum(count) - count), count)
+            cand = order[offsets + np.arange(total)]
+            if owner is not None:
+                # Before the exact test: the floor's buckets hold most samples, nearly all its own.
+                cand = cand[owner[cand] != i]
+            ri = r if isinstance(r, float) else r[cand]
+            idx = np.sort(cand[self._within_aabb(i, p[cand], ri)])
             if idx.size:
                 out.append((i, idx))
         return out
@@ -232,10 +288,8 @@ class Arena:
             owner.append(np.full(len(p), i, dtype=np.int64))
         P, N, own = np.vstack(pts), np.vstack(nrm), np.concatenate(owner)
         buried = np.zeros(len(P), dtype=bool)
-        for i, idx in self._near(P, _AABB_SLACK_M):
-            others = idx[own[idx] != i]
-            if others.size:
-                buried[others] |= self.shapes[i].signed_distance(P[others]) <= _TOUCH_M
+        for i, others in self._near(P, _AABB_SLACK_M, owner=own):
+            buried[others] |= self.shapes[i].signed_distance(P[others]) <= _TOUCH_M
         keep = ~buried
         return P[keep], N[keep], own[keep]
 
