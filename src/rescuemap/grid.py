@@ -15,6 +15,7 @@ from rescuemap.config import check_range
 from rescuemap.errors import ConfigError
 
 __all__ = [
+    "BRICK_BITS",
     "INDEX_LIMIT",
     "centers_of",
     "check_resolution",
@@ -26,6 +27,9 @@ __all__ = [
 BITS = 21
 OFFSET = 1 << (BITS - 1)
 MASK = (1 << BITS) - 1
+#: Bricks of the grid: the 2**BRICK_BITS cubed voxels sharing ``(i, j, k) >> BRICK_BITS`` (the map's store keeps
+#: voxels by brick, and the cone kernel lists them so).
+BRICK_BITS = 3
 #: Voxel indices must satisfy ``-INDEX_LIMIT <= i < INDEX_LIMIT``.
 INDEX_LIMIT = OFFSET
 #: Finest and coarsest grids accepted (metres).

@@ -45,7 +45,7 @@ from numpy.typing import ArrayLike, NDArray
 from rescuemap.config import check_positive, check_range
 from rescuemap.errors import ConfigError, PoseError, ReadingError
 from rescuemap.frames import check_transform
-from rescuemap.grid import BITS, INDEX_LIMIT, OFFSET, check_resolution
+from rescuemap.grid import BITS, BRICK_BITS, INDEX_LIMIT, OFFSET, check_resolution
 from rescuemap.sensors import ReadingStatus, SensorSpec, classify_readings
 
 __all__ = [
@@ -304,7 +304,10 @@ def cone_kernel(
     out_p: NDArray[np.float64],
     out_region: NDArray[np.int8],
 ) -> int:
-    """Voxels of one cone reading, written in ascending key order into the ``out_*`` buffers.
+    """Voxels of one cone reading, written brick by brick into the ``out_*`` buffers.
+
+    The order is the one the map's store applies fastest: bricks of 8 x 8 x 8 voxels (:data:`BRICK_BITS`) by
+    ``(i, j, k) >> 3``, and within a brick by ``(i, j, k)``; :func:`reading_voxels` sorts them by key.
 
     ``apex`` (3,) metres in world, ``d`` (3,) unit axis, ``reading`` = inf for no return (then the cone is
     carved to ``max_range``). ``binary`` gives the dumb method's values (1 in Region I, 0 in Region II).
@@ -322,57 +325,88 @@ def cone_kernel(
     inv_b = 1.0 / beta
     cap = out_keys.size
     n = 0
-    for i in range(ilo, ihi + 1):
-        wx = (i + 0.5) * res - apex[0]
-        for j in range(jlo, jhi + 1):
-            wy = (j + 0.5) * res - apex[1]
-            lo, hi = _column_interval(wx, wy, d[0], d[1], d[2], cos_b, rmax)
-            if lo > hi:
-                continue
-            k0 = math.ceil((apex[2] + lo) / res - 0.5)
-            k1 = math.floor((apex[2] + hi) / res - 0.5)
-            if n + (k1 - k0 + 1) > cap:
-                return int(-2 * (cap + (k1 - k0 + 1)))
-            base = (i + OFFSET) << (2 * BITS) | (j + OFFSET) << BITS
-            wxy2 = wx * wx + wy * wy
-            txy = wx * d[0] + wy * d[1]
-            for k in range(k0, k1 + 1):
-                wz = (k + 0.5) * res - apex[2]
-                r2 = wxy2 + wz * wz
-                if r2 > rmax2:
+    # Per column (i, j) of one brick column: its k range, the terms shared by its voxels, and its key base.
+    ck0 = np.empty(64, np.int64)
+    ck1 = np.empty(64, np.int64)
+    cwxy2 = np.empty(64, np.float64)
+    ctxy = np.empty(64, np.float64)
+    cbase = np.empty(64, np.int64)
+    for bi in range(ilo >> BRICK_BITS, (ihi >> BRICK_BITS) + 1):
+        for bj in range(jlo >> BRICK_BITS, (jhi >> BRICK_BITS) + 1):
+            kmin = 1 << 40
+            kmax = -(1 << 40)
+            total = 0
+            for c in range(64):
+                i = (bi << BRICK_BITS) + (c >> BRICK_BITS)
+                j = (bj << BRICK_BITS) + (c & 7)
+                ck0[c] = 1
+                ck1[c] = 0
+                if i < ilo or i > ihi or j < jlo or j > jhi:
                     continue
-                r = math.sqrt(r2)
-                if r > 0.0:
-                    ca = (txy + wz * d[2]) / r
-                    if ca < cos_b:
-                        continue
-                    # A centre on the axis can give ca a rounding above 1: alpha is then 0, never NaN.
-                    x = max(1.0 - ca, 0.0)
-                    # acos near 1 by its series (relative error < 1e-8 for x < 0.01), else the library call.
-                    if x < 0.01:
-                        alpha = math.sqrt(2.0 * x) * (1.0 + x * (1.0 / 12.0 + x * (3.0 / 160.0)))
-                    else:
-                        alpha = math.acos(ca)
-                else:
-                    alpha = 0.0
-                term_r = (max_range - r) * inv_r
-                if term_r < 0.0:
-                    term_r = 0.0
-                term_a = (beta - alpha) * inv_b
-                if term_a < 0.0:
-                    term_a = 0.0
-                m = 0.5 * (term_r + term_a)
-                reg = 2 if r < lo_band else 1
-                if binary:
-                    p = 0.0 if reg == 2 else 1.0
-                else:
-                    p = _evidence(m, reg, max_occ, bounded)
-                    if reg == 2 and p > p_free_max:
-                        p = p_free_max
-                out_keys[n] = base | (k + OFFSET)
-                out_p[n] = p
-                out_region[n] = reg
-                n += 1
+                wx = (i + 0.5) * res - apex[0]
+                wy = (j + 0.5) * res - apex[1]
+                lo, hi = _column_interval(wx, wy, d[0], d[1], d[2], cos_b, rmax)
+                if lo > hi:
+                    continue
+                k0 = math.ceil((apex[2] + lo) / res - 0.5)
+                k1 = math.floor((apex[2] + hi) / res - 0.5)
+                if k0 > k1:
+                    continue
+                ck0[c] = k0
+                ck1[c] = k1
+                cwxy2[c] = wx * wx + wy * wy
+                ctxy[c] = wx * d[0] + wy * d[1]
+                cbase[c] = (i + OFFSET) << (2 * BITS) | (j + OFFSET) << BITS
+                kmin = min(kmin, k0)
+                kmax = max(kmax, k1)
+                total += k1 - k0 + 1
+            if total == 0:
+                continue
+            if n + total > cap:
+                return int(-2 * (cap + total))
+            for bk in range(kmin >> BRICK_BITS, (kmax >> BRICK_BITS) + 1):
+                klo = bk << BRICK_BITS
+                for c in range(64):
+                    wxy2 = cwxy2[c]
+                    txy = ctxy[c]
+                    base = cbase[c]
+                    for k in range(max(ck0[c], klo), min(ck1[c], klo + 7) + 1):
+                        wz = (k + 0.5) * res - apex[2]
+                        r2 = wxy2 + wz * wz
+                        if r2 > rmax2:
+                            continue
+                        r = math.sqrt(r2)
+                        if r > 0.0:
+                            ca = (txy + wz * d[2]) / r
+                            if ca < cos_b:
+                                continue
+                            # A centre on the axis can give ca a rounding above 1: alpha is then 0, never NaN.
+                            x = max(1.0 - ca, 0.0)
+                            # acos near 1 by its series (relative error < 1e-8 for x < 0.01), else the library.
+                            if x < 0.01:
+                                alpha = math.sqrt(2.0 * x) * (1.0 + x * (1.0 / 12.0 + x * (3.0 / 160.0)))
+                            else:
+                                alpha = math.acos(ca)
+                        else:
+                            alpha = 0.0
+                        term_r = (max_range - r) * inv_r
+                        if term_r < 0.0:
+                            term_r = 0.0
+                        term_a = (beta - alpha) * inv_b
+                        if term_a < 0.0:
+                            term_a = 0.0
+                        m = 0.5 * (term_r + term_a)
+                        reg = 2 if r < lo_band else 1
+                        if binary:
+                            p = 0.0 if reg == 2 else 1.0
+                        else:
+                            p = _evidence(m, reg, max_occ, bounded)
+                            if reg == 2 and p > p_free_max:
+                                p = p_free_max
+                        out_keys[n] = base | (k + OFFSET)
+                        out_p[n] = p
+                        out_region[n] = reg
+                        n += 1
     return n
 
 
@@ -542,5 +576,6 @@ def reading_voxels(
                 res, keys, p, region,
             )  # fmt: skip
         if n >= 0:
-            return ReadingVoxels(keys[:n].copy(), p[:n].copy(), region[:n].copy(), status)
+            order = np.argsort(keys[:n], kind="stable") if spec.kind == "cone" else np.arange(n)
+            return ReadingVoxels(keys[order], p[order], region[order], status)
         size = -n

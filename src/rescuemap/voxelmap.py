@@ -129,6 +129,8 @@ def _insert_batch(
     bcount: NDArray[np.int32],
     bsize: NDArray[np.int32],
     vals: NDArray[np.float32],
+    links: NDArray[np.int64],
+    free: NDArray[np.int64],
     state: NDArray[np.int64],
     method: int,
     a: float,
@@ -168,8 +170,8 @@ def _insert_batch(
                 return r, 0, -n, NEED_SCRATCH
             m = 0
         m, code = apply_updates(
-            hk, hv, bkey, bm, bpre, bstart, bcount, bsize, vals, state, keys, p, m, n, method, a, lo, hi, use_bounds,
-            ib, counts,
+            hk, hv, bkey, bm, bpre, bstart, bcount, bsize, vals, links, free, state, keys, p, m, n, method, a, lo, hi,
+            use_bounds, ib, counts,
         )  # fmt: skip
         if code != OK:
             return r, m, n, code

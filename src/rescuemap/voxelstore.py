@@ -38,18 +38,21 @@ from numba.extending import intrinsic
 from numpy.typing import NDArray
 
 from rescuemap.fusion import fuse
-from rescuemap.grid import BITS, MASK, OFFSET
+from rescuemap.grid import BITS, BRICK_BITS, MASK, OFFSET
 
 __all__ = ["BRICK_EDGE", "VoxelStore"]
 
-#: Voxels per brick edge.
-BRICK_EDGE = 8
+#: Voxels per brick edge (the kernels below are written for 8: masks of 8 words of 64 bits).
+BRICK_EDGE = 1 << BRICK_BITS
+assert BRICK_EDGE == 8
 _LOW = (7 << (2 * BITS)) | (7 << BITS) | 7
 #: Clears the in-brick bits of a key (a Python int that numba folds in as a constant).
 _BRICK = ~_LOW
 EMPTY = -1
 MIN_SEGMENT = 4
 MAX_SEGMENT = 512
+#: Segment sizes: 4, 8, 12, 16, 24, 32, 48, 64, 96, 128, 192, 256, 384, 512.
+N_SIZES = 14
 #: Pools longer than this (values) are compacted as soon as a quarter of them is left-behind segments.
 COMPACT_FROM = 1 << 14
 # Fibonacci hashing: the golden-ratio multiplier as a wrapping int64 (0x9E3779B97F4A7C15 - 2**64).
@@ -112,6 +115,47 @@ def _size_for(n: int) -> int:
 
 
 @nb.njit(cache=True, inline="always")
+def _size_class(size: int) -> int:
+    """Index of a segment size among 4, 8, 12, 16, 24, 32, 48, ... 512 (0 to N_SIZES - 1)."""
+    if size <= 16:
+        return size // 4 - 1
+    p = 0
+    while (2 << p) <= size:
+        p += 1
+    # size is 2**p or 1.5 * 2**p
+    return 2 * (p - 4) + (3 if size == 1 << p else 4)
+
+
+@nb.njit(cache=True, inline="always")
+def _alloc(size: int, vals: NDArray[np.float32], links: NDArray[np.int64], free: NDArray[np.int64],
+           state: NDArray[np.int64]) -> int:  # fmt: skip
+    """Start of a free segment of ``size`` values: a left-behind one of that size, else the pool's end; -1 if
+    the pool is full."""
+    c = _size_class(size)
+    start = free[c]
+    if start >= 0:
+        free[c] = links[start >> 1]
+        state[S_GARBAGE] -= size
+        return start
+    start = state[S_END]
+    if start + size > vals.size:
+        return -1
+    state[S_END] = start + size
+    return start
+
+
+@nb.njit(cache=True, inline="always")
+def _release(start: int, size: int, links: NDArray[np.int64], free: NDArray[np.int64],
+             state: NDArray[np.int64]) -> None:  # fmt: skip
+    # A left-behind segment holds the start of the next one of its size (segments start at multiples of 4
+    # values, so the link is an aligned int64 of the pool seen as int64).
+    c = _size_class(size)
+    links[start >> 1] = free[c]
+    free[c] = start
+    state[S_GARBAGE] += size
+
+
+@nb.njit(cache=True, inline="always")
 def in_bounds(key: int, ib: NDArray[np.int64]) -> bool:
     """Whether voxel ``key`` lies in the index box ``ib`` = (i0, j0, k0, i1, j1, k1), inclusive."""
     i = ((key >> (2 * BITS)) & MASK) - OFFSET
@@ -141,6 +185,8 @@ def apply_updates(
     bcount: NDArray[np.int32],
     bsize: NDArray[np.int32],
     vals: NDArray[np.float32],
+    links: NDArray[np.int64],
+    free: NDArray[np.int64],
     state: NDArray[np.int64],
     q_keys: NDArray[np.int64],
     q_p: NDArray[np.float64],
@@ -178,26 +224,39 @@ def apply_updates(
                     return m, NEED_HASH
                 if nb_ >= bkey.size:
                     return m, NEED_BRICKS
-                if state[S_END] + MIN_SEGMENT > vals.size:
+                start = _alloc(MIN_SEGMENT, vals, links, free, state)
+                if start < 0:
                     return m, NEED_POOL
                 hk[s] = bk
                 hv[s] = nb_
                 bkey[nb_] = bk
                 bm[nb_, :] = 0
                 bpre[nb_, :] = 0
-                bstart[nb_] = state[S_END]
+                bstart[nb_] = start
                 bcount[nb_] = 0
                 bsize[nb_] = MIN_SEGMENT
-                state[S_END] += MIN_SEGMENT
                 state[S_BRICKS] = nb_ + 1
             b = hv[s]
             last_bk = bk
         loc = _local(q)
-        word = bm[b, loc >> 6]
+        w = loc >> 6
+        word = bm[b, w]
+        dense = bsize[b] == MAX_SEGMENT
         if (word >> (loc & 63)) & 1:
-            pos = bstart[b] + bpre[b, loc >> 6] + _popcount(word & ((1 << (loc & 63)) - 1))
+            pos = bstart[b] + (loc if dense else bpre[b, w] + _popcount(word & ((1 << (loc & 63)) - 1)))
             vals[pos] = fuse(method, vals[pos], True, q_p[m], a, lo, hi)
             counts[0] += 1
+            m += 1
+            continue
+        if dense:
+            vals[bstart[b] + loc] = fuse(method, 0.0, False, q_p[m], a, lo, hi)
+            bm[b, w] = word | (1 << (loc & 63))
+            for w2 in range(w + 1, 8):
+                bpre[b, w2] += 1
+            bcount[b] += 1
+            state[S_VOXELS] += 1
+            counts[0] += 1
+            counts[1] += 1
             m += 1
             continue
         # A new voxel starts a run: the updates from m on that stay in this brick in ascending local index (a
@@ -222,15 +281,31 @@ def apply_updates(
                 # The last segment of the pool grows where it is.
                 if start + size > vals.size:
                     return m, NEED_POOL
+                state[S_END] = start + size
+                new_start = start
             else:
-                if end + size > vals.size or (end > COMPACT_FROM and 4 * (state[S_GARBAGE] + bsize[b]) > end):
+                if end > COMPACT_FROM and 4 * (state[S_GARBAGE] + bsize[b]) > end:
                     return m, NEED_POOL
-                vals[end : end + c] = vals[start : start + c]
-                state[S_GARBAGE] += bsize[b]
-                start = end
-                bstart[b] = end
-            state[S_END] = start + size
+                new_start = _alloc(size, vals, links, free, state)
+                if new_start < 0:
+                    return m, NEED_POOL
+            if size == MAX_SEGMENT:
+                # The brick turns dense: each value at its local index. From the top down, so that in place no
+                # value is overwritten before it moves (a value's local index is at least its rank).
+                j = start + c - 1
+                for loc2 in range(MAX_SEGMENT - 1, -1, -1):
+                    if (bm[b, loc2 >> 6] >> (loc2 & 63)) & 1:
+                        vals[new_start + loc2] = vals[j]
+                        j -= 1
+            elif new_start != start:
+                vals[new_start : new_start + c] = vals[start : start + c]
+            if new_start != start:
+                _release(start, bsize[b], links, free, state)
+                bstart[b] = new_start
             bsize[b] = size
+            if size == MAX_SEGMENT:
+                continue  # the run again, through the dense path
+            start = new_start
         # Merge from the back: old values above each update move up by the new voxels below them.
         w = start + c + fresh - 1
         j = start + c - 1
@@ -271,6 +346,7 @@ def _lookup(
     bm: NDArray[np.int64],
     bpre: NDArray[np.int16],
     bstart: NDArray[np.int64],
+    bsize: NDArray[np.int32],
     vals: NDArray[np.float32],
     shift: int,
     keys: NDArray[np.int64],
@@ -289,7 +365,8 @@ def _lookup(
         bit = loc & 63
         word = bm[b, w]
         if (word >> bit) & 1:
-            out[m] = vals[bstart[b] + bpre[b, w] + _popcount(word & ((1 << bit) - 1))]
+            dense = bsize[b] == MAX_SEGMENT
+            out[m] = vals[bstart[b] + (loc if dense else bpre[b, w] + _popcount(word & ((1 << bit) - 1)))]
 
 
 @nb.njit(cache=True)
@@ -298,6 +375,7 @@ def _sorted_items(
     bm: NDArray[np.int64],
     bpre: NDArray[np.int16],
     bstart: NDArray[np.int64],
+    bsize: NDArray[np.int32],
     vals: NDArray[np.float32],
     order: NDArray[np.int64],
     out_keys: NDArray[np.int64],
@@ -332,13 +410,17 @@ def _sorted_items(
                         row = (word >> sh) & 0xFF
                         if row == 0:
                             continue
-                        pos = bstart[b] + bpre[b, li] + _popcount(word & ((1 << sh) - 1))
+                        dense = bsize[b] == MAX_SEGMENT
+                        if dense:
+                            pos = bstart[b] + (li << 6) + (lj << 3)
+                        else:
+                            pos = bstart[b] + bpre[b, li] + _popcount(word & ((1 << sh) - 1))
                         base = bkey[b] | (li << (2 * BITS)) | (lj << BITS)
                         for lk in range(8):
                             if (row >> lk) & 1:
                                 out_keys[n] = base | lk
-                                out_vals[n] = vals[pos]
-                                pos += 1
+                                out_vals[n] = vals[pos + lk] if dense else vals[pos]
+                                pos += 0 if dense else 1
                                 n += 1
                 c = ce
         s = e
@@ -404,6 +486,7 @@ def _fill_sorted(
     bpre: NDArray[np.int16],
     bstart: NDArray[np.int64],
     bcount: NDArray[np.int32],
+    bsize: NDArray[np.int32],
     vals: NDArray[np.float32],
 ) -> None:
     """Write ascending ``keys`` with their ``values`` into segments placed by :func:`_layout_sorted`."""
@@ -417,8 +500,9 @@ def _fill_sorted(
             b = hv[_find_brick(hk, hv, bk, shift)]
             last = bk
         loc = _local(q)
-        # Ascending keys reach each brick in ascending local index: every voxel is appended.
-        vals[bstart[b] + bcount[b]] = values[m]
+        # Ascending keys reach each brick in ascending local index: every voxel is appended (or, in a dense
+        # brick, written at its local index).
+        vals[bstart[b] + (loc if bsize[b] == MAX_SEGMENT else bcount[b])] = values[m]
         bcount[b] += 1
         bm[b, loc >> 6] |= 1 << (loc & 63)
     for b in range(bstart.size):
@@ -448,7 +532,8 @@ def _compact(
     """Copy every brick's values to ``out`` without gaps (each segment the smallest size that holds it)."""
     end = 0
     for b in range(nb_):
-        c = bcount[b]
+        # A dense brick stays dense (its values at their local indices); a sparse one keeps its count.
+        c = MAX_SEGMENT if bsize[b] == MAX_SEGMENT else bcount[b]
         out[end : end + c] = vals[bstart[b] : bstart[b] + c]
         bstart[b] = end
         bsize[b] = _size_for(c)
@@ -456,10 +541,11 @@ def _compact(
     return end
 
 
-#: (hk, hv, bkey, bm, bpre, bstart, bcount, bsize, vals, state), as the kernels take them.
+#: (hk, hv, bkey, bm, bpre, bstart, bcount, bsize, vals, links, free, state), as the kernels take them.
 StoreArrays = tuple[
     NDArray[np.int64], NDArray[np.int32], NDArray[np.int64], NDArray[np.int64], NDArray[np.int16],
     NDArray[np.int64], NDArray[np.int32], NDArray[np.int32], NDArray[np.float32], NDArray[np.int64],
+    NDArray[np.int64], NDArray[np.int64],
 ]  # fmt: skip
 
 
@@ -481,6 +567,8 @@ class VoxelStore:
         self.bcount = np.zeros(bricks, np.int32)
         self.bsize = np.zeros(bricks, np.int32)
         self.vals = np.zeros(pool, np.float32)
+        # First left-behind segment of each size (-1: none); each holds the start of the next (see _release).
+        self.free = np.full(N_SIZES, -1, np.int64)
         self._sorted: tuple[NDArray[np.int64], NDArray[np.float32]] | None = None
 
     def _new_hash(self, capacity: int) -> None:
@@ -490,11 +578,11 @@ class VoxelStore:
         self.state[S_SHIFT] = 64 - (cap.bit_length() - 1)
 
     def arrays(self) -> StoreArrays:
-        """(hk, hv, bkey, bm, bpre, bstart, bcount, bsize, vals, state): the arguments of the kernels."""
+        """The arguments of the kernels (:data:`StoreArrays`); the pool is passed also as int64, for the links."""
         self._sorted = None  # the caller may change the store
         return (
             self.hk, self.hv, self.bkey, self.bm, self.bpre, self.bstart, self.bcount, self.bsize, self.vals,
-            self.state,
+            self.vals.view(np.int64), self.free, self.state,
         )  # fmt: skip
 
     def __len__(self) -> int:
@@ -538,6 +626,7 @@ class VoxelStore:
                 new_vals = np.empty(max(2 * live, 4096), np.float32)
                 self.state[S_END] = _compact(nb_, self.bstart, self.bcount, self.bsize, self.vals, new_vals)
                 self.state[S_GARBAGE] = 0
+                self.free[:] = -1
             else:
                 new_vals = np.empty(max(2 * self.vals.size, 4096), np.float32)
                 new_vals[:end] = self.vals[:end]
@@ -568,7 +657,10 @@ class VoxelStore:
     def lookup(self, keys: NDArray[np.int64]) -> NDArray[np.float64]:
         """Stored values (n,) of voxel ``keys`` (n,), NaN where the store has none."""
         out = np.empty(keys.size, np.float64)
-        _lookup(self.hk, self.hv, self.bm, self.bpre, self.bstart, self.vals, int(self.state[S_SHIFT]), keys, out)
+        _lookup(
+            self.hk, self.hv, self.bm, self.bpre, self.bstart, self.bsize, self.vals, int(self.state[S_SHIFT]), keys,
+            out,
+        )  # fmt: skip
         return out
 
     def sorted_items(self) -> tuple[NDArray[np.int64], NDArray[np.float32]]:
@@ -578,7 +670,7 @@ class VoxelStore:
             order = np.argsort(self.bkey[:nb_], kind="stable")
             keys = np.empty(len(self), np.int64)
             vals = np.empty(len(self), np.float32)
-            n = _sorted_items(self.bkey, self.bm, self.bpre, self.bstart, self.vals, order, keys, vals)
+            n = _sorted_items(self.bkey, self.bm, self.bpre, self.bstart, self.bsize, self.vals, order, keys, vals)
             if n != keys.size:  # pragma: no cover - a broken invariant, never a user error
                 raise AssertionError(f"the store holds {keys.size} voxels but lists {n}")
             keys.flags.writeable = False
@@ -610,7 +702,17 @@ class VoxelStore:
         end = _layout_sorted(keys, store.hk, store.hv, shift, store.bkey, store.bstart, store.bcount, store.bsize)
         store.vals = np.empty(end + MAX_SEGMENT, np.float32)
         _fill_sorted(
-            keys, values, store.hk, store.hv, shift, store.bm, store.bpre, store.bstart, store.bcount, store.vals
+            keys,
+            values,
+            store.hk,
+            store.hv,
+            shift,
+            store.bm,
+            store.bpre,
+            store.bstart,
+            store.bcount,
+            store.bsize,
+            store.vals,
         )
         store.state[S_BRICKS] = nb_
         store.state[S_VOXELS] = keys.size

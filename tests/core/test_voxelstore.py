@@ -28,10 +28,18 @@ def _check(store: VoxelStore, ref: dict[int, float]) -> None:
 
 
 ijk = st.tuples(*[st.integers(-40, 40)] * 3)
+# Within 2 x 2 x 1 bricks: bricks fill up and turn dense.
+ijk_dense = st.tuples(st.integers(-8, 7), st.integers(0, 15), st.integers(0, 7))
 
 
 @settings(max_examples=60, deadline=None)
-@given(batches=st.lists(st.lists(st.tuples(ijk, st.floats(0.0, 1.0)), max_size=300), min_size=1, max_size=6))
+@given(
+    batches=st.one_of(
+        st.lists(st.lists(st.tuples(ijk, st.floats(0.0, 1.0)), max_size=300), min_size=1, max_size=6),
+        st.lists(st.lists(st.tuples(ijk_dense, st.floats(0.0, 1.0)), min_size=200, max_size=900), min_size=1,
+                 max_size=6),
+    )
+)  # fmt: skip
 def test_store_equals_a_dict_replay(batches: list[list[tuple[tuple[int, int, int], float]]]) -> None:
     """Any updates, in any order and batching, give what a dict gives; growth never loses one."""
     store = VoxelStore(bricks=2, pool=8)  # tiny, so that hash, bricks and pool all grow
