@@ -132,12 +132,12 @@ def _alloc(size: int, vals: NDArray[np.float32], links: NDArray[np.int64], free:
     """Start of a free segment of ``size`` values: a left-behind one of that size, else the pool's end; -1 if
     the pool is full."""
     c = _size_class(size)
-    start = free[c]
+    start = int(free[c])
     if start >= 0:
         free[c] = links[start >> 1]
         state[S_GARBAGE] -= size
         return start
-    start = state[S_END]
+    start = int(state[S_END])
     if start + size > vals.size:
         return -1
     state[S_END] = start + size
