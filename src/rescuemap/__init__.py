@@ -11,7 +11,12 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-from rescuemap.errors import (
+from rescuemap._jitcache import use_source_keyed_cache
+
+# Before any kernel is compiled: numba's cache must follow every source a kernel calls into (see _jitcache).
+use_source_keyed_cache()
+
+from rescuemap.errors import (  # noqa: E402
     ConfigError,
     MapFormatError,
     PoseError,
@@ -19,7 +24,7 @@ from rescuemap.errors import (
     RescuemapError,
     SimulationError,
 )
-from rescuemap.sensors import IR, SONAR, ReadingStatus, SensorSpec
+from rescuemap.sensors import IR, SONAR, ReadingStatus, SensorSpec  # noqa: E402
 
 __version__ = "0.1.0"
 

@@ -1,6 +1,6 @@
 """Make freed large arrays go back to the operating system (glibc only).
 
-The map store replaces its sorted run by a merged copy at every compaction. glibc raises its mmap threshold
+The map store replaces its value pool and brick arrays by larger copies as they grow. glibc raises its mmap threshold
 dynamically each time a large block is freed, after which blocks of that size come from the heap and stay
 resident when freed: a map's process then holds up to twice its live memory. Fixing the threshold at 1 MiB
 keeps large arrays on mmap, released on free. Set ``RESCUEMAP_KEEP_MALLOC=1`` to leave the allocator alone.
