@@ -32,7 +32,7 @@ grid (its true cells, in C order, are the sorted unique voxels), and the distanc
 distance transform (Felzenszwalb and Huttenlocher's lower envelope of parabolas, one pass per axis, compiled
 with numba) of squared distances in whole voxels, which are integers and so exact; the metres are
 ``sqrt(d2) * res`` rounded to float32. It equals scipy's ``distance_transform_edt`` (what this module used
-before, 3-4x slower and needing three int32 index grids) to within one float32 rounding, 4e-7 m at the
+before: 7-8x slower here and needing three int32 index grids besides) to within one float32 rounding, 4e-7 m at the
 distances of an arena (``tests/experiment/test_truth_grid.py`` pins both against each other and against the
 analytic distances of a box).
 """
@@ -167,32 +167,48 @@ def _envelope_1d(
 @nb.njit(cache=True, nogil=True)
 def _distance_grid(surface: NDArray[np.bool_], resolution_m: float) -> NDArray[np.float32]:
     """Euclidean distance (nx, ny, nz) float32 metres from each cell centre to the nearest ``surface`` cell
-    centre (inf everywhere if there is none): squared distances in voxels along z, then y, then x."""
+    centre (inf everywhere if there is none): squared distances in voxels along z, then y, then x.
+
+    The y and x lines are strided in memory; each (ny, nz) or (nx, nz) slab is copied transposed into a
+    small buffer first, so that the lines are read from cache, not from all over a grid of 100 M cells.
+    """
     nx, ny, nz = surface.shape
     d2 = np.empty((nx, ny, nz), dtype=np.float64)
-    m = max(nx, ny, nz)
-    f = np.empty(m)
-    g = np.empty(m)
-    v = np.empty(m, dtype=np.int64)
-    z = np.empty(m + 1)
+    v = np.empty(max(nx, ny, nz), dtype=np.int64)
+    z = np.empty(max(nx, ny, nz) + 1)
+    f = np.empty(nz)
+    g = np.empty(nz)
     for i in range(nx):
         for j in range(ny):
             for k in range(nz):
                 f[k] = 0.0 if surface[i, j, k] else np.inf
-            _envelope_1d(f[:nz], g[:nz], v, z)
-            d2[i, j, :] = g[:nz]
+            _envelope_1d(f, g, v, z)
+            d2[i, j, :] = g
+    slab = np.empty((nz, ny))
+    line = np.empty(ny)
     for i in range(nx):
+        for j in range(ny):
+            for k in range(nz):
+                slab[k, j] = d2[i, j, k]
         for k in range(nz):
-            f[:ny] = d2[i, :, k]
-            _envelope_1d(f[:ny], g[:ny], v, z)
-            d2[i, :, k] = g[:ny]
+            _envelope_1d(slab[k], line, v, z)
+            slab[k, :] = line
+        for j in range(ny):
+            for k in range(nz):
+                d2[i, j, k] = slab[k, j]
     out = np.empty((nx, ny, nz), dtype=np.float32)
+    slab = np.empty((nz, nx))
+    line = np.empty(nx)
     for j in range(ny):
+        for i in range(nx):
+            for k in range(nz):
+                slab[k, i] = d2[i, j, k]
         for k in range(nz):
-            f[:nx] = d2[:, j, k]
-            _envelope_1d(f[:nx], g[:nx], v, z)
-            for i in range(nx):
-                out[i, j, k] = np.sqrt(g[i]) * resolution_m
+            _envelope_1d(slab[k], line, v, z)
+            slab[k, :] = line
+        for i in range(nx):
+            for k in range(nz):
+                out[i, j, k] = np.sqrt(slab[k, i]) * resolution_m
     return out
 
 

@@ -113,3 +113,14 @@ def test_bad_shapes_are_refused():
         Sphere("s", radius=1.0, material="cheese")
     with pytest.raises(ConfigError, match="spacing_m"):
         SHAPES[0].sample_surface(0.0, np.random.default_rng(0))
+
+
+def test_rotating_in_pieces_is_bit_identical_to_one_product():
+    from rescuemap.arenas.shapes import _MATMUL_ROWS, _times
+
+    rng = np.random.default_rng(5)
+    for n in (0, 1, _MATMUL_ROWS - 1, _MATMUL_ROWS, 3 * _MATMUL_ROWS + 17, 200_003):
+        v = rng.uniform(-5.0, 5.0, (n, 3))
+        R = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+        assert np.array_equal(_times(v, R), v @ R)
+        assert np.array_equal(_times(v, R.T), v @ R.T)

@@ -178,7 +178,8 @@ class Arena:
         self, p: _F64, reach: _F64 | float, *, owner: NDArray[np.int64] | None = None
     ) -> list[tuple[int, NDArray[np.intp]]]:
         """For each shape, the sorted indices of the points whose distance to its AABB is at most ``reach``
-        (a number, or (n,) one per point); with ``owner`` (n,), leaving out the shape's own points."""
+        (a number, or (n,) one per point); with ``owner`` (n,) shape indices (-1: none), leaving out the
+        shape's own points."""
         r: _F64 | float = float(reach) if np.ndim(reach) == 0 else np.asarray(reach, dtype=np.float64)
         if len(p) >= _BUCKET_MIN_POINTS:
             return self._near_bucketed(p, r, owner)
@@ -199,33 +200,44 @@ class Arena:
     def _near_bucketed(
         self, p: _F64, r: _F64 | float, owner: NDArray[np.int64] | None
     ) -> list[tuple[int, NDArray[np.intp]]]:
-        """``_near`` for many points: bucket them by a coarse grid, test each shape on its buckets' points."""
-        cell = np.floor(p / _BUCKET_M).astype(np.int64)
-        c0 = cell.min(axis=0)
-        dims = tuple(int(d) for d in cell.max(axis=0) - c0 + 1)
-        lin = np.ravel_multi_index(tuple((cell - c0).T), dims)
-        order = np.argsort(lin, kind="stable")
-        starts = np.concatenate(([0], np.cumsum(np.bincount(lin, minlength=math.prod(dims)))))
+        """``_near`` for many points: bucket them by a coarse grid, test each shape on its buckets' points.
+
+        The points are sorted by (bucket, owner), so that a shape's own points, which ``owner`` leaves out, are
+        one stretch of each bucket that is never gathered (the floor's buckets hold millions of its samples).
+        """
+        n_shapes = len(self.shapes)
+        # Column by column: reductions over axis 0 of an (n, 3) array are several times slower.
+        cols = [np.floor(p[:, a] / _BUCKET_M).astype(np.int64) for a in range(3)]
+        c0 = np.array([c.min() for c in cols])
+        dims = tuple(int(c.max() - lo + 1) for c, lo in zip(cols, c0, strict=True))
+        lin = np.ravel_multi_index(tuple(c - lo for c, lo in zip(cols, c0, strict=True)), dims)
+        # Owners shifted by one: -1, a point of no shape, sorts first within its bucket.
+        span = n_shapes + 1 if owner is not None else 1
+        key = lin * span + (owner + 1 if owner is not None else 0)
+        order = np.argsort(key, kind="stable")
+        key = key[order]
         # The slack keeps a point whose rounded gap passes the exact test inside the buckets looked at.
         grow = float(np.max(r)) + _AABB_SLACK_M
         out = []
-        for i in range(len(self.shapes)):
+        for i in range(n_shapes):
             a = np.maximum(np.floor((self._lo[i] - grow) / _BUCKET_M).astype(np.int64) - c0, 0)
             b = np.minimum(np.floor((self._hi[i] + grow) / _BUCKET_M).astype(np.int64) - c0, np.array(dims) - 1)
             if np.any(a > b):
                 continue
             ranges = np.meshgrid(*(np.arange(lo, hi + 1) for lo, hi in zip(a, b, strict=True)), indexing="ij")
-            cells = np.ravel_multi_index(tuple(g.ravel() for g in ranges), dims)
-            first, count = starts[cells], starts[cells + 1] - starts[cells]
+            cells = np.ravel_multi_index(tuple(g.ravel() for g in ranges), dims) * span
+            if owner is None:
+                first, last = np.searchsorted(key, cells), np.searchsorted(key, cells + span)
+            else:
+                first = np.concatenate((np.searchsorted(key, cells), np.searchsorted(key, cells + i + 2)))
+                last = np.concatenate((np.searchsorted(key, cells + i + 1), np.searchsorted(key, cells + span)))
+            count = last - first
             total = int(count.sum())
             if total == 0:
                 continue
-            # The positions first[c] .. first[c] + count[c] - 1 of every bucket, concatenated.
+            # The positions first[c] .. last[c] - 1 of every stretch, concatenated.
             offsets = np.repeat(first - (np.cumsum(count) - count), count)
             cand = order[offsets + np.arange(total)]
-            if owner is not None:
-                # Before the exact test: the floor's buckets hold most samples, nearly all its own.
-                cand = cand[owner[cand] != i]
             ri = r if isinstance(r, float) else r[cand]
             idx = np.sort(cand[self._within_aabb(i, p[cand], ri)])
             if idx.size:

@@ -46,6 +46,10 @@ __all__ = [
 MATERIALS = ("floor", "plywood", "wood", "pipe", "metal", "concrete", "rubble", "victim", "cloth", "foam")
 
 _F64 = NDArray[np.float64]
+#: Rows per matrix product when rotating many points: OpenBLAS threads a tall (n, 3) @ (3, 3) product, and on a
+#: busy 2-core machine its threads wait more than they compute (5 M points: 0.4-2 s in one product, 0.07 s in
+#: pieces of this many rows, with bit-identical results, pinned in the tests).
+_MATMUL_ROWS = 8192
 
 
 def check_points(points: ArrayLike, name: str = "points") -> _F64:
@@ -82,6 +86,15 @@ def _check_rotation(name: str, value: ArrayLike | None) -> _F64:
     if not (np.max(np.abs(R.T @ R - np.eye(3))) <= 1e-9 and np.linalg.det(R) > 0):
         raise ConfigError(f"{name} is not a rotation (orthonormal, det +1)")
     return R
+
+
+def _times(v: _F64, m: _F64) -> _F64:
+    """``v @ m`` for points or vectors ``v`` (n, 3) and a (3, 3) ``m``, in pieces of ``_MATMUL_ROWS`` rows."""
+    out = np.empty((len(v), 3))
+    for start in range(0, len(v), _MATMUL_ROWS):
+        stop = start + _MATMUL_ROWS
+        np.matmul(v[start:stop], m, out=out[start:stop])
+    return out
 
 
 def _unit_sphere(n: int, rng: np.random.Generator, *, upper: bool = False) -> _F64:
@@ -168,10 +181,10 @@ class _Oriented(Shape):
     def to_local(self, points: ArrayLike) -> _F64:
         """Coordinates (n, 3) of ``points`` in the shape's local frame."""
         p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        return (p - self.c) @ self.rot
+        return _times(p - self.c, self.rot)
 
     def to_world(self, local: _F64, normals: _F64) -> tuple[_F64, _F64]:
-        return local @ self.rot.T + self.c, normals @ self.rot.T
+        return _times(local, self.rot.T) + self.c, _times(normals, self.rot.T)
 
     def _aabb_of_half_extents(self, half: _F64) -> tuple[_F64, _F64]:
         ext = np.abs(self.rot) @ half
