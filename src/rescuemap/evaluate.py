@@ -31,10 +31,10 @@ grid, not of the continuous surface.
 grid (its true cells, in C order, are the sorted unique voxels), and the distance grid is an exact Euclidean
 distance transform (Felzenszwalb and Huttenlocher's lower envelope of parabolas, one pass per axis, compiled
 with numba) of squared distances in whole voxels, which are integers and so exact; the metres are
-``sqrt(d2) * res`` rounded to float32. It equals scipy's ``distance_transform_edt`` (what this module used
-before: 7-8x slower here and needing three int32 index grids besides) to within one float32 rounding, 4e-7 m at the
-distances of an arena (``tests/experiment/test_truth_grid.py`` pins both against each other and against the
-analytic distances of a box).
+``sqrt(d2) * res`` rounded to float32. It equals scipy's ``distance_transform_edt`` (used before: 7-8x
+slower here, and needing three int32 index grids besides) to within one float32 rounding, 4e-7 m at the
+distances of an arena; on the three arenas at 0.02 m and yellow at 0.01 m it came out bit-identical
+(``tests/experiment/test_truth_grid.py`` pins it against scipy's and against the analytic distances of a box).
 """
 
 from __future__ import annotations
