@@ -59,6 +59,10 @@ FORMAT_VERSION = 2
 READABLE_VERSIONS = (1, 2)
 
 
+#: Names of the reading statuses, by code, as InsertStats counts them.
+_STATUS_NAMES = tuple(s.name.lower() for s in sorted(ReadingStatus))
+
+
 @dataclass
 class InsertStats:
     """Counts of one insertion call (or, in :attr:`VoxelMap.stats`, of the map's whole life).
@@ -70,7 +74,7 @@ class InsertStats:
     readings: int = 0
     voxel_updates: int = 0
     new_voxels: int = 0
-    by_status: dict[str, int] = field(default_factory=lambda: {s.name.lower(): 0 for s in ReadingStatus})
+    by_status: dict[str, int] = field(default_factory=lambda: dict.fromkeys(_STATUS_NAMES, 0))
 
     def add(self, other: InsertStats) -> None:
         """Accumulate ``other`` into this one."""
@@ -200,23 +204,47 @@ def _scratch(need: int = 0) -> tuple[NDArray[Any], ...]:
     return buf
 
 
+@nb.njit(cache=True)
+def _pose_fault(poses: NDArray[np.float64], tol: float) -> tuple[int, int, float]:
+    """First pose (n, 4, 4) that is not a finite rigid transform: (index, what, |R^T R - I|), or (-1, 0, 0).
+
+    ``what``: 1 not finite, 2 last row not (0, 0, 0, 1), 3 rotation not orthonormal with det +1.
+    """
+    for n in range(poses.shape[0]):
+        T = poses[n]
+        for a in range(4):
+            for b in range(4):
+                if not math.isfinite(T[a, b]):
+                    return n, 1, 0.0
+        if abs(T[3, 0]) > 1e-9 or abs(T[3, 1]) > 1e-9 or abs(T[3, 2]) > 1e-9 or abs(T[3, 3] - 1.0) > 1e-9:
+            return n, 2, 0.0
+        err = 0.0
+        for a in range(3):
+            for b in range(3):
+                dot = T[0, a] * T[0, b] + T[1, a] * T[1, b] + T[2, a] * T[2, b]
+                err = max(err, abs(dot - (1.0 if a == b else 0.0)))
+        det = (
+            T[0, 0] * (T[1, 1] * T[2, 2] - T[1, 2] * T[2, 1])
+            - T[0, 1] * (T[1, 0] * T[2, 2] - T[1, 2] * T[2, 0])
+            + T[0, 2] * (T[1, 0] * T[2, 1] - T[1, 1] * T[2, 0])
+        )
+        if not (err <= tol) or det <= 0.0:
+            return n, 3, err
+    return -1, 0, 0.0
+
+
 def _check_poses(poses: NDArray[np.float64]) -> None:
     """Raise PoseError naming the first pose (n, 4, 4) that is not a finite rigid transform."""
-    finite = np.all(np.isfinite(poses), axis=(1, 2))
-    R = poses[:, :3, :3]
-    err = np.max(np.abs(np.einsum("nji,njk->nik", R, R) - np.eye(3)), axis=(1, 2))
-    det = np.linalg.det(R) if len(R) else np.empty(0)
-    last = np.all(np.abs(poses[:, 3] - (0.0, 0.0, 0.0, 1.0)) <= 1e-9, axis=1)
-    bad = ~(finite & (err <= ROTATION_TOLERANCE) & (det > 0) & last)
-    if np.any(bad):
-        i = int(np.argmax(bad))
-        if not finite[i]:
-            why = "is not finite"
-        elif not last[i]:
-            why = "has a last row other than (0, 0, 0, 1)"
-        else:
-            why = f"has a rotation that is not orthonormal with det +1 (|R^T R - I| = {err[i]:.3g})"
-        raise PoseError(f"sensor pose {i} {why}")
+    i, what, err = _pose_fault(np.ascontiguousarray(poses), ROTATION_TOLERANCE)
+    if i < 0:
+        return
+    if what == 1:
+        why = "is not finite"
+    elif what == 2:
+        why = "has a last row other than (0, 0, 0, 1)"
+    else:
+        why = f"has a rotation that is not orthonormal with det +1 (|R^T R - I| = {err:.3g})"
+    raise PoseError(f"sensor pose {i} {why}")
 
 
 class VoxelMap:
@@ -294,8 +322,9 @@ class VoxelMap:
         _check_poses(poses)
         status = classify_readings(dist, spec)
         stats = InsertStats(readings=int(dist.size))
-        for s in ReadingStatus:
-            stats.by_status[s.name.lower()] = int(np.count_nonzero(status == s))
+        stats.by_status = dict(
+            zip(_STATUS_NAMES, np.bincount(status, minlength=len(_STATUS_NAMES)).tolist(), strict=True)
+        )
         use = (status == ReadingStatus.VALID) | (status == ReadingStatus.NO_RETURN)
         if strict and not np.all(use):
             i = int(np.argmin(use))

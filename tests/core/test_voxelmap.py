@@ -147,6 +147,13 @@ def test_bad_poses_and_shapes() -> None:
         m.insert_reading(SONAR, far, 1.0)
     with pytest.raises(ConfigError, match="poses"):
         m.insert_readings(SONAR, np.eye(4), [1.0, 2.0])
+    mirror = np.diag([1.0, 1.0, -1.0, 1.0])
+    with pytest.raises(PoseError, match=r"sensor pose 2 has a rotation .* det \+1"):
+        m.insert_readings(SONAR, np.stack([np.eye(4), np.eye(4), mirror]), [1.0, 1.0, 1.0])
+    projective = np.eye(4)
+    projective[3, 0] = 0.5
+    with pytest.raises(PoseError, match=r"sensor pose 1 has a last row other than \(0, 0, 0, 1\)"):
+        m.insert_readings(SONAR, np.stack([np.eye(4), projective]), [1.0, 1.0])
     assert len(m) == 0
 
 
