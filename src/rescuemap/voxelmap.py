@@ -24,6 +24,7 @@ import math
 import os
 import threading
 import zipfile
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -109,7 +110,7 @@ NEED_SCRATCH = 4
 
 @nb.njit(cache=True)
 def _insert_batch(
-    kind_cone: bool,
+    sensor: NDArray[np.int64],
     origins: NDArray[np.float64],
     dirs: NDArray[np.float64],
     readings: NDArray[np.float64],
@@ -117,10 +118,11 @@ def _insert_batch(
     r0: int,
     m0: int,
     n0: int,
-    beta: float,
-    max_range: float,
+    cone: NDArray[np.bool_],
+    beta: NDArray[np.float64],
+    max_range: NDArray[np.float64],
+    mode: NDArray[np.int64],
     max_occ: float,
-    mode: int,
     binary: bool,
     bounded: bool,
     res: float,
@@ -149,6 +151,9 @@ def _insert_batch(
 ) -> tuple[int, int, int, int]:
     """Insert readings ``r0..`` in order, each one's voxels computed into ``keys``/``p`` and then fused.
 
+    Reading ``r`` is of sensor ``sensor[r]``, whose kind (``cone``), half angle, max range and angular mode are
+    the entries of the per-sensor arrays.
+
     To resume, reading ``r0``'s ``n0`` voxels are already in the buffers and those before ``m0`` applied
     (``n0 = -1``: not computed yet). Returns ``(reading, voxel, count, code)``: code ``OK`` when every reading
     is in; a ``NEED_*`` code of :mod:`rescuemap.voxelstore` when the store must grow (then call again with the
@@ -160,14 +165,15 @@ def _insert_batch(
     n = n0
     while r < readings.size:
         if n < 0:
-            if kind_cone:
+            s = sensor[r]
+            if cone[s]:
                 n = cone_kernel(
-                    origins[r], dirs[r], beta, readings[r], tols[r], max_range, max_occ, binary, bounded, res,
+                    origins[r], dirs[r], beta[s], readings[r], tols[r], max_range[s], max_occ, binary, bounded, res,
                     keys, p, region,
                 )  # fmt: skip
             else:
                 n = line_kernel(
-                    origins[r], dirs[r], readings[r], tols[r], max_range, max_occ, mode, binary, bounded, res,
+                    origins[r], dirs[r], readings[r], tols[r], max_range[s], max_occ, mode[s], binary, bounded, res,
                     keys, p, region,
                 )  # fmt: skip
             if n < 0:
@@ -315,12 +321,39 @@ class VoxelMap:
         ``strict`` any such reading raises :class:`ReadingError` instead, before the map is touched. A bad pose
         raises :class:`PoseError`, also before the map is touched.
         """
+        dist = np.asarray(distances_m, dtype=np.float64).reshape(-1)
+        return self.insert_mixed([spec], np.zeros(dist.size, np.int64), sensor2world, dist, strict=strict)
+
+    def insert_mixed(
+        self,
+        specs: Sequence[SensorSpec],
+        sensor: ArrayLike,
+        sensor2world: ArrayLike,
+        distances_m: ArrayLike,
+        *,
+        strict: bool = False,
+    ) -> InsertStats:
+        """Fuse the readings of several sensors in the order given, in one call.
+
+        Reading ``i`` is of ``specs[sensor[i]]`` (``sensor`` (n,) int), taken from pose ``sensor2world[i]``
+        (n, 4, 4) with distance ``distances_m[i]`` (n,) metres: the thesis's loop, a sonar and an IR reading at
+        every stop, is one call. Everything else is as :meth:`insert_readings`.
+        """
         poses = np.asarray(sensor2world, dtype=np.float64)
         dist = np.asarray(distances_m, dtype=np.float64).reshape(-1)
+        which = np.asarray(sensor).reshape(-1)
         if poses.ndim != 3 or poses.shape[1:] != (4, 4) or poses.shape[0] != dist.size:
             raise ConfigError(f"need (n, 4, 4) poses for n readings; got poses {poses.shape} for {dist.size} readings")
+        if which.shape != dist.shape or not np.issubdtype(which.dtype, np.integer):
+            raise ConfigError(f"need one integer sensor index per reading; got {which.dtype}{which.shape}")
+        if which.size and not (which.min() >= 0 and which.max() < len(specs)):
+            raise ConfigError(f"sensor indices must lie in [0, {len(specs)}), got {which.min()}..{which.max()}")
+        which = which.astype(np.int64)
         _check_poses(poses)
-        status = classify_readings(dist, spec)
+        status = np.empty(dist.size, np.int8)
+        for k, spec in enumerate(specs):
+            sel = which == k
+            status[sel] = classify_readings(dist[sel], spec)
         stats = InsertStats(readings=int(dist.size))
         stats.by_status = dict(
             zip(_STATUS_NAMES, np.bincount(status, minlength=len(_STATUS_NAMES)).tolist(), strict=True)
@@ -328,22 +361,29 @@ class VoxelMap:
         use = (status == ReadingStatus.VALID) | (status == ReadingStatus.NO_RETURN)
         if strict and not np.all(use):
             i = int(np.argmin(use))
+            spec = specs[int(which[i])]
             raise ReadingError(
                 f"{spec.name} reading {i} = {float(dist[i])} m is {ReadingStatus(int(status[i])).name.lower()} "
                 f"(valid: {spec.min_range_m} <= d < {spec.max_range_m}, or +inf/max for no return)"
             )
+        which = which[use]
+        max_range = np.array([sp.max_range_m for sp in specs], np.float64)
         origins = np.ascontiguousarray(poses[use, :3, 3])
         axes = poses[use, :3, 0]
         dirs = np.ascontiguousarray(axes / np.linalg.norm(axes, axis=1, keepdims=True))
-        lim = (INDEX_LIMIT - 1) * self.resolution_m - spec.max_range_m
+        lim = (INDEX_LIMIT - 1) * self.resolution_m - max_range.max(initial=0.0)
         if origins.size and not np.all(np.abs(origins) < lim):
             raise PoseError(f"a sensor origin lies outside the addressable grid (|x|, |y|, |z| < {lim:.0f} m)")
         readings = np.where(status[use] == ReadingStatus.NO_RETURN, np.inf, dist[use])
         binary = self.fusion.binary
         res = self.resolution_m
+        cone = np.array([sp.kind == "cone" for sp in specs], np.bool_)
         finite = np.where(np.isinf(readings), 0.0, readings)
-        err = np.zeros_like(readings) if binary else spec.max_error_m * finite / spec.max_range_m
-        tols = np.ascontiguousarray(err + (0.5 * res if spec.kind == "cone" else 0.0))
+        max_error = np.array([sp.max_error_m for sp in specs], np.float64)
+        err = np.zeros_like(readings) if binary else max_error[which] * finite / max_range[which]
+        tols = np.ascontiguousarray(err + np.where(cone[which], 0.5 * res, 0.0))
+        beta = np.array([sp.half_angle_rad for sp in specs], np.float64)
+        mode = np.array([angular_mode(sp) for sp in specs], np.int64)
         a, lo, hi = self.fusion.params
         use_bounds = self.bounds_m is not None
         counts = np.zeros(2, np.int64)
@@ -351,9 +391,9 @@ class VoxelMap:
         while r < readings.size:
             b_keys, b_p, b_region = _scratch()
             r, m, n, code = _insert_batch(
-                spec.kind == "cone", origins, dirs, readings, tols, r, m, n, spec.half_angle_rad, spec.max_range_m,
-                self.max_occupied, angular_mode(spec), binary, self.bounded_model, res, *self._store.arrays(),
-                self.fusion.code, a, lo, hi, use_bounds, self._ib, b_keys, b_p, b_region, counts,
+                which, origins, dirs, readings, tols, r, m, n, cone, beta, max_range, mode, self.max_occupied, binary,
+                self.bounded_model, res, *self._store.arrays(), self.fusion.code, a, lo, hi, use_bounds, self._ib,
+                b_keys, b_p, b_region, counts,
             )  # fmt: skip
             if code == NEED_SCRATCH:
                 _scratch(n)

@@ -340,3 +340,32 @@ def test_files_are_compact_and_version_1_still_loads(small_map: VoxelMap, tmp_pa
     old = tmp_path / "v1.npz"
     np.savez(old, header=blob, keys=small_map.keys, values=small_map.values)
     assert VoxelMap.load(old) == small_map
+
+
+@pytest.mark.parametrize("method", ["dumb", "bayes"])
+def test_mixed_readings_equal_one_call_per_reading(method: str) -> None:
+    """insert_mixed gives the map of the same readings inserted one at a time, in the same order."""
+    poses, dist = _random_readings(40, seed=4)
+    which = np.random.default_rng(4).integers(0, 2, 40)
+    dist[5] = np.inf  # a no-return among them
+    specs = [SONAR, IR]
+    one = VoxelMap(0.05, method)
+    for T, d, w in zip(poses, dist, which, strict=True):
+        one.insert_reading(specs[w], T, d)
+    mixed = VoxelMap(0.05, method)
+    st = mixed.insert_mixed(specs, which, poses, dist)
+    assert mixed == one
+    assert st.readings == 40 and st.voxel_updates == one.stats.voxel_updates
+    assert st.by_status["no_return"] == 1
+
+
+def test_mixed_readings_bad_input() -> None:
+    m = VoxelMap(0.05)
+    T = np.stack([np.eye(4)] * 2)
+    with pytest.raises(ConfigError, match="sensor indices must lie in"):
+        m.insert_mixed([SONAR, IR], [0, 2], T, [1.0, 1.0])
+    with pytest.raises(ConfigError, match="one integer sensor index per reading"):
+        m.insert_mixed([SONAR, IR], [0.0, 1.0], T, [1.0, 1.0])
+    with pytest.raises(ReadingError, match="ir reading 1 = nan m is invalid"):
+        m.insert_mixed([SONAR, IR], [0, 1], T, [1.0, float("nan")], strict=True)
+    assert len(m) == 0
