@@ -263,11 +263,16 @@ def build_map(
             if on_readings is not None:
                 on_readings(min(_BATCH, n - i))
         return m
-    for i in range(n):
-        for spec, poses, dist in parts:
-            m.insert_readings(spec, poses[i : i + 1], dist[i : i + 1])
-        if on_readings is not None and (i % 64 == 63 or i == n - 1):
-            on_readings(2 * (i % 64 + 1))
+    # Interleaved: stop i's sonar reading, then its IR reading.
+    both_specs = [part[0] for part in parts]
+    both_poses = np.stack([part[1] for part in parts], axis=1).reshape(-1, 4, 4)
+    both_dist = np.stack([part[2] for part in parts], axis=1).reshape(-1)
+    which = np.tile(np.arange(len(parts)), n)
+    step = len(parts) * _BATCH
+    for i in range(0, both_dist.size, step):
+        m.insert_mixed(both_specs, which[i : i + step], both_poses[i : i + step], both_dist[i : i + step])
+        if on_readings is not None:
+            on_readings(min(step, both_dist.size - i))
     return m
 
 
