@@ -154,10 +154,12 @@ def run(quick: bool) -> dict[str, Any]:
                 m = VoxelMap(res, method)
                 return m.insert_readings(SONAR, scan, scan_dist).voxel_updates, m
 
-            t, (updates, m) = _median_time(sonar_build, rep)
+            # A scan takes a fraction of a second: more repeats, so that the median stands on this noisy machine.
+            sonar_rep = 1 if quick else 7
+            t, (updates, m) = _median_time(sonar_build, sonar_rep)
             rec[f"sonar_{method}_cones_per_s"] = len(scan) / t
             rec[f"sonar_{method}_voxel_updates_per_s"] = updates / t
-            t_steady, st = _median_time(lambda m=m: m.insert_readings(SONAR, scan, scan_dist), rep)
+            t_steady, st = _median_time(lambda m=m: m.insert_readings(SONAR, scan, scan_dist), sonar_rep)
             rec[f"sonar_{method}_steady_voxel_updates_per_s"] = st.voxel_updates / t_steady
         t_oct, leaves = _median_time(lambda res=res: _octomap_cloud(res, origin, dirs, dist), rep)
         rec["octomap_rays_per_s"] = n_rays / t_oct

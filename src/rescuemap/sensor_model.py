@@ -331,11 +331,13 @@ def cone_kernel(
     cwxy2 = np.empty(64, np.float64)
     ctxy = np.empty(64, np.float64)
     cbase = np.empty(64, np.int64)
+    active = np.empty(64, np.int64)
     for bi in range(ilo >> BRICK_BITS, (ihi >> BRICK_BITS) + 1):
         for bj in range(jlo >> BRICK_BITS, (jhi >> BRICK_BITS) + 1):
             kmin = 1 << 40
             kmax = -(1 << 40)
             total = 0
+            na = 0
             for c in range(64):
                 i = (bi << BRICK_BITS) + (c >> BRICK_BITS)
                 j = (bj << BRICK_BITS) + (c & 7)
@@ -360,13 +362,18 @@ def cone_kernel(
                 kmin = min(kmin, k0)
                 kmax = max(kmax, k1)
                 total += k1 - k0 + 1
+                active[na] = c
+                na += 1
             if total == 0:
                 continue
             if n + total > cap:
                 return int(-2 * (cap + total))
             for bk in range(kmin >> BRICK_BITS, (kmax >> BRICK_BITS) + 1):
                 klo = bk << BRICK_BITS
-                for c in range(64):
+                for t in range(na):
+                    c = active[t]
+                    if ck1[c] < klo or ck0[c] > klo + 7:
+                        continue
                     wxy2 = cwxy2[c]
                     txy = ctxy[c]
                     base = cbase[c]
