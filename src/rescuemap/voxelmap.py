@@ -313,6 +313,7 @@ class VoxelMap:
         distances_m: ArrayLike,
         *,
         strict: bool = False,
+        error_m: ArrayLike | None = None,
     ) -> InsertStats:
         """Fuse readings in order: ``sensor2world`` (n, 4, 4) poses in world, ``distances_m`` (n,) metres.
 
@@ -320,9 +321,15 @@ class VoxelMap:
         out-of-range values change nothing and are counted; +Inf and the max range carve free space only. With
         ``strict`` any such reading raises :class:`ReadingError` instead, before the map is touched. A bad pose
         raises :class:`PoseError`, also before the map is touched.
+
+        ``error_m`` (n,) metres, optional: each reading's own error E, the half width of the model's Region I
+        (e.g. from a message's variance), instead of the sensor's error curve E(d); NaN keeps E(d) for that
+        reading. The dumb method takes the error as zero either way.
         """
         dist = np.asarray(distances_m, dtype=np.float64).reshape(-1)
-        return self.insert_mixed([spec], np.zeros(dist.size, np.int64), sensor2world, dist, strict=strict)
+        return self.insert_mixed(
+            [spec], np.zeros(dist.size, np.int64), sensor2world, dist, strict=strict, error_m=error_m
+        )
 
     def insert_mixed(
         self,
@@ -332,6 +339,7 @@ class VoxelMap:
         distances_m: ArrayLike,
         *,
         strict: bool = False,
+        error_m: ArrayLike | None = None,
     ) -> InsertStats:
         """Fuse the readings of several sensors in the order given, in one call.
 
@@ -349,6 +357,15 @@ class VoxelMap:
         if which.size and not (which.min() >= 0 and which.max() < len(specs)):
             raise ConfigError(f"sensor indices must lie in [0, {len(specs)}), got {which.min()}..{which.max()}")
         which = which.astype(np.int64)
+        own_error = None
+        if error_m is not None:
+            own_error = np.asarray(error_m, dtype=np.float64).reshape(-1)
+            bad = ~(np.isnan(own_error) | ((own_error >= 0.0) & np.isfinite(own_error)))
+            if own_error.shape != dist.shape or np.any(bad):
+                where = f"reading {int(np.argmax(bad))} is {own_error[np.argmax(bad)]}" if np.any(bad) else ""
+                raise ConfigError(
+                    f"error_m needs one finite error >= 0 (or NaN) per reading, metres; got {own_error.shape} {where}"
+                )
         _check_poses(poses)
         status = np.empty(dist.size, np.int8)
         for k, spec in enumerate(specs):
@@ -380,7 +397,11 @@ class VoxelMap:
         cone = np.array([sp.kind == "cone" for sp in specs], np.bool_)
         finite = np.where(np.isinf(readings), 0.0, readings)
         max_error = np.array([sp.max_error_m for sp in specs], np.float64)
-        err = np.zeros_like(readings) if binary else max_error[which] * finite / max_range[which]
+        err = max_error[which] * finite / max_range[which]
+        if own_error is not None:
+            err = np.where(np.isnan(own_error[use]), err, own_error[use])
+        if binary:
+            err = np.zeros_like(readings)
         tols = np.ascontiguousarray(err + np.where(cone[which], 0.5 * res, 0.0))
         beta = np.array([sp.half_angle_rad for sp in specs], np.float64)
         mode = np.array([angular_mode(sp) for sp in specs], np.int64)

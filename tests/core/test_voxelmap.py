@@ -1,3 +1,4 @@
+import dataclasses
 import math
 import zipfile
 from pathlib import Path
@@ -12,7 +13,7 @@ from rescuemap.frames import transform_from
 from rescuemap.fusion import make_fusion
 from rescuemap.grid import centers_of, indices_of, pack_keys
 from rescuemap.sensor_model import reading_voxels
-from rescuemap.sensors import IR, SONAR
+from rescuemap.sensors import IR, SONAR, SensorSpec
 from rescuemap.synthetic import BoxRoom, raster_poses
 from rescuemap.voxelmap import VoxelMap
 
@@ -369,3 +370,24 @@ def test_mixed_readings_bad_input() -> None:
     with pytest.raises(ReadingError, match="ir reading 1 = nan m is invalid"):
         m.insert_mixed([SONAR, IR], [0, 1], T, [1.0, float("nan")], strict=True)
     assert len(m) == 0
+
+
+@pytest.mark.parametrize("spec", [SONAR, IR], ids=["sonar", "ir"])
+def test_a_reading_s_own_error_replaces_the_error_curve(spec: SensorSpec) -> None:
+    """error_m = E given per reading equals a sensor whose curve gives that E; NaN keeps the curve."""
+    poses, dist = _random_readings(12, seed=9)
+    wider = dataclasses.replace(spec, max_error_m=3 * spec.max_error_m)
+    want = VoxelMap(0.05, "logodds")
+    want.insert_readings(wider, poses[:6], dist[:6])
+    want.insert_readings(spec, poses[6:], dist[6:])
+    got = VoxelMap(0.05, "logodds")
+    own = np.concatenate([3 * spec.max_error_m * dist[:6] / spec.max_range_m, np.full(6, np.nan)])
+    got.insert_readings(spec, poses, dist, error_m=own)
+    assert got == want
+    plain = VoxelMap(0.05, "logodds")
+    plain.insert_readings(spec, poses, dist)
+    assert got != plain
+    with pytest.raises(ConfigError, match="error_m needs one finite error >= 0"):
+        got.insert_readings(spec, poses, dist, error_m=-own)
+    with pytest.raises(ConfigError, match="error_m needs"):
+        got.insert_readings(spec, poses, dist, error_m=own[:3])
