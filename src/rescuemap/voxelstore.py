@@ -12,11 +12,17 @@ neighbours, touches a few bricks and finds each next voxel in memory it has just
   each word: a voxel's rank among its brick's voxels is one population count;
 * the **values** (float32) of a brick sit in ascending local index in one segment of a shared pool, so a
   voxel's value is at ``start + rank``: no key is stored per voxel. A segment has room for 4, 8, 12, 16, 24,
-  32, 48, ... 512 values; a full one moves to the end of the pool with the next size, and the pool is
-  compacted when a quarter of it is left behind.
+  32, 48, ... 384 values; a full one moves to a segment of the next size, and the one it leaves goes on the
+  free list of its size (linked through the pool), where the next brick needing that size takes it. The pool
+  is compacted only when a quarter of it is still left behind;
+* a brick past 384 voxels is **dense**: a segment of 512 values, each at its local index (no rank, and a new
+  voxel moves nothing): the same room as a full sparse segment would take.
 
-Memory is the value (4 bytes), the segments' spare room and the bricks' 128 bytes of bookkeeping shared by
-their voxels: 5-8 bytes per voxel for maps of rays and cones (the bench measures resident memory).
+New voxels of one brick that come in ascending local index (a cone's voxels, listed brick by brick; a ray's
+stretch through a brick) are merged into its segment in one pass from the back.
+
+Memory is the value (4 bytes), the segments' spare room and the bricks' 104 bytes of bookkeeping shared by
+their voxels: 6-9 bytes per voxel for maps of rays and cones (the bench measures resident memory).
 
 Voxel order: keys sort by i, then j, then k; within one brick that is ascending local index, so the ordered
 list of the whole map is read out brick by brick without sorting voxels (:func:`sorted_items`), and an ordered
