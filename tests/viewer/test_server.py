@@ -52,7 +52,8 @@ def test_serves_the_page_assets_and_meta(server: ViewerServer) -> None:
     assert headers["Content-Type"].startswith("text/html")
     assert headers["X-Content-Type-Options"] == "nosniff"
     assert "default-src 'self'" in headers["Content-Security-Policy"]
-    for name in ("viewer.js", "wire.js", "points.js", "scene.js", "viewer.css", "three.min.js", "THREE-LICENSE.txt"):
+    scripts = ("viewer.js", "wire.js", "points.js", "scene.js", "windowbox.js", "three.min.js")
+    for name in (*scripts, "viewer.css", "THREE-LICENSE.txt"):
         status, body, _ = get(server, f"/static/{name}")
         assert status == 200, name
         assert len(body) > 500, name

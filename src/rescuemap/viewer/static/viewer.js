@@ -3,6 +3,7 @@
 import * as THREE from './three.min.js';
 import { filterIndices, makeMaterial, rgb } from './points.js';
 import { buildGrid, robotAt, unionBounds } from './scene.js';
+import { FACES, WindowBox } from './windowbox.js';
 import { fetchBinary, parseLayer } from './wire.js';
 
 const $ = (id) => document.getElementById(id);
@@ -14,7 +15,7 @@ const state = {
 };
 const layers = [];   // {meta, pos, prob, geom, points, group, shown, shownMean, shownStd}
 let meta = null;
-let renderer, scene, camera, controls, gridGroup, boxHelper, pickMarker;
+let renderer, scene, camera, controls, gridGroup, windowBox, pickMarker;
 let picked = null;
 let renderQueued = false;
 let filterQueued = false;
@@ -161,10 +162,15 @@ function isShown(L, i) {
 }
 
 function updateBoxHelper() {
-  boxHelper.visible = state.boxOn;
-  const [x0, x1, y0, y1, z0, z1] = state.box;
-  boxHelper.box.min.set(x0, y0, z0);
-  boxHelper.box.max.set(x1, y1, z1);
+  windowBox.sync();
+}
+
+// A drag of face k of the window box to v metres: the same state, fields and filter run as typing v.
+function dragFace(k, v) {
+  state.box[k] = v;
+  $(`box-${FACES[k]}`).value = v;
+  windowBox.sync();
+  queueFilters();
 }
 
 // ---------- styling ----------
@@ -271,6 +277,7 @@ function render() {
       L.group.visible = vp.layers.includes(L);
       L.points.material.uniforms.pxPerUnit.value = pxPerUnit;
     }
+    windowBox.beforeRender(vp.h);
     renderer.setViewport(vp.x, 0, vp.w, vp.h);
     renderer.setScissor(vp.x, 0, vp.w, vp.h);
     renderer.render(scene, camera);
@@ -303,11 +310,18 @@ function layoutChanged() {
 }
 
 // ---------- picking ----------
+// The viewport under client x (the left one, or the only one, off the canvas).
+function viewportAt(clientX) {
+  const x = clientX - renderer.domElement.getBoundingClientRect().left;
+  const vps = viewports();
+  return vps.find((v) => x >= v.x && x < v.x + v.w) || vps[0];
+}
+
 function pickAt(clientX, clientY) {
   const rect = renderer.domElement.getBoundingClientRect();
   const x = clientX - rect.left;
   const y = clientY - rect.top;
-  const vp = viewports().find((v) => x >= v.x && x < v.x + v.w) || viewports()[0];
+  const vp = viewportAt(clientX);
   camera.aspect = vp.w / vp.h;
   camera.updateProjectionMatrix();
   const ndc = new THREE.Vector2(((x - vp.x) / vp.w) * 2 - 1, -(y / vp.h) * 2 + 1);
@@ -408,11 +422,23 @@ function setBoxInputs() {
   ['xmin', 'xmax', 'ymin', 'ymax', 'zmin', 'zmax'].forEach((k, i) => { $(`box-${k}`).value = state.box[i]; });
 }
 
-function boxWholeMap() {
+// The box around all voxels and scan positions of the maps, to the millimetre.
+function mapBox() {
   const { lo, hi } = unionBounds(layers);
   const r = Math.max(...layers.map((L) => L.meta.resolution_m)) / 2;
   const round = (v) => Math.round(v * 1000) / 1000;
-  state.box = [round(lo[0] - r), round(hi[0] + r), round(lo[1] - r), round(hi[1] + r), round(lo[2] - r), round(hi[2] + r)];
+  return [round(lo[0] - r), round(hi[0] + r), round(lo[1] - r), round(hi[1] + r), round(lo[2] - r), round(hi[2] + r)];
+}
+
+// Where a dragged face may go: inside the map's box, and at least one voxel (the finest map's) from its
+// opposite face, so a drag never empties the box by turning it inside out.
+function boxLimits() {
+  const b = mapBox();
+  return { lo: [b[0], b[2], b[4]], hi: [b[1], b[3], b[5]], gap: Math.min(...layers.map((L) => L.meta.resolution_m)) };
+}
+
+function boxWholeMap() {
+  state.box = mapBox();
   setBoxInputs();
 }
 
@@ -596,8 +622,10 @@ async function main() {
   api.timing.load_ms = performance.now() - T0;
   gridGroup = buildGrid(layers);
   scene.add(gridGroup);
-  boxHelper = new THREE.Box3Helper(new THREE.Box3(), 0xffffff);
-  scene.add(boxHelper);
+  windowBox = new WindowBox(scene, {
+    camera, canvas, controls, getBox: () => state.box, isOn: () => state.boxOn, limits: boxLimits,
+    viewportAt, onDrag: dragFace, requestRender,
+  });
   pickMarker = new THREE.LineSegments(new THREE.EdgesGeometry(new THREE.BoxGeometry(1, 1, 1)),
     new THREE.LineBasicMaterial({ color: 0xff00ff, depthTest: false }));
   pickMarker.visible = false;
@@ -646,6 +674,26 @@ api.project = (i, j) => {
   return [rect.left + vp.x + ((v.x + 1) / 2) * vp.w, rect.top + ((1 - v.y) / 2) * vp.h];
 };
 api.pickAt = (x, y) => pickAt(x, y);
+api.camera = () => ({
+  position: camera.position.toArray(), target: controls.target.toArray(), up: camera.up.toArray(),
+  quaternion: camera.quaternion.toArray(), fov: camera.fov, zoom: camera.zoom,
+});
+// the window box's handles: face name, client pixel position (null when hidden), and which one is hovered
+api.windowHandles = () => {
+  const rect = renderer.domElement.getBoundingClientRect();
+  const vp = viewports()[0];
+  camera.aspect = vp.w / vp.h;
+  camera.updateProjectionMatrix();
+  const where = { ...vp, left: rect.left + vp.x, top: rect.top };
+  return {
+    hovered: windowBox.hovered >= 0 ? FACES[windowBox.hovered] : null,
+    dragging: windowBox.drag ? FACES[windowBox.drag.face] : null,
+    handles: FACES.map((face, k) => {
+      const p = windowBox.handles[k].visible && windowBox.group.visible ? windowBox.screenOf(k, where) : null;
+      return { face, xy: p ? [p[0], p[1]] : null };
+    }),
+  };
+};
 api.state = () => JSON.parse(JSON.stringify(state));
 
 main().catch((err) => {
