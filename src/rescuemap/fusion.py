@@ -14,6 +14,9 @@ the method defines, and one compiled rule :func:`fuse` serves every kernel.
 * :class:`LogOdds` (OctoMap's way, the modern reference): the same sensor model in log-odds, prior 0.5, with the
   value clamped to [logit(0.1192), logit(0.971)] on every write so that the map can keep changing its mind.
 
+Beside them, :class:`Count` is no fusion of evidence but a tally: its value is the number of readings that
+touched the voxel, so that a map of the same readings tells how many readings each voxel of a map rests on.
+
 Model probabilities are clipped to ``[P_EPS, 1 - P_EPS]`` before ``logit`` (the model gives exactly 0 on the
 beam axis at the sensor origin).
 """
@@ -36,6 +39,7 @@ __all__ = [
     "METHODS",
     "P_EPS",
     "Bayes",
+    "Count",
     "Dumb",
     "Fusion",
     "LogOdds",
@@ -44,7 +48,7 @@ __all__ = [
     "make_fusion",
 ]
 
-DUMB, BAYES, LOGODDS = 0, 1, 2
+DUMB, BAYES, LOGODDS, COUNT = 0, 1, 2, 3
 #: Method names, in the order of their codes.
 METHODS = ("dumb", "bayes", "logodds")
 #: Bound of the Bayesian log-odds value (keeps it finite; P = 1/(1 + e^40) ~ 4e-18).
@@ -71,6 +75,8 @@ def fuse(method: int, prev: float, seen: bool, p: float, a: float, lo: float, hi
     """
     if method == DUMB:
         return 0.5 * (prev + p) if seen else p
+    if method == COUNT:
+        return prev + 1.0 if seen else 1.0
     v = (prev if seen else a) + _logit(p)
     if v < lo:
         return lo
@@ -210,6 +216,38 @@ class LogOdds(Fusion):
         return {"name": self.name, "clamp_min": self.clamp_min, "clamp_max": self.clamp_max, "prior": self.prior}
 
 
+@dataclass(frozen=True)
+class Count(Fusion):
+    """Not a fusion: the value is how many readings touched the voxel (exact in float32 up to 2**24).
+
+    A map built with it from the same readings as another map holds the same voxels, each with its number of
+    readings. ``errorless`` takes the error as zero, as the dumb method does, so that the voxels are the dumb
+    map's. It has no probability (:meth:`to_probability` raises).
+    """
+
+    name: ClassVar[str] = "count"
+    code: ClassVar[int] = COUNT
+    log_odds: ClassVar[bool] = False
+    errorless: bool = False
+
+    @property
+    def binary(self) -> bool:  # type: ignore[override]
+        return self.errorless
+
+    @property
+    def params(self) -> tuple[float, float, float]:
+        return (0.0, 0.0, float(1 << 24))
+
+    def to_dict(self) -> dict[str, float | str]:
+        return {"name": self.name, "errorless": self.errorless}
+
+    def to_probability(self, values: ArrayLike) -> NDArray[np.float64]:
+        raise ConfigError("a count map holds numbers of readings, not probabilities (read its values)")
+
+    def from_probability(self, p: ArrayLike) -> NDArray[np.float64]:
+        raise ConfigError("a count map holds numbers of readings, not probabilities")
+
+
 def make_fusion(spec: str | dict[str, object] | Fusion) -> Fusion:
     """A fusion method from its name (``dumb``, ``bayes``, ``logodds``), a dict of name and parameters, or itself."""
     if isinstance(spec, Fusion):
@@ -221,9 +259,9 @@ def make_fusion(spec: str | dict[str, object] | Fusion) -> Fusion:
     else:
         raise ConfigError(f"fusion must be a method name or a table, got {spec!r}")
     name = params.pop("name", None)
-    classes: dict[str, type[Fusion]] = {"dumb": Dumb, "bayes": Bayes, "logodds": LogOdds}
+    classes: dict[str, type[Fusion]] = {"dumb": Dumb, "bayes": Bayes, "logodds": LogOdds, "count": Count}
     if name not in classes:
-        raise ConfigError(f"fusion method must be one of {', '.join(METHODS)}; got {name!r}")
+        raise ConfigError(f"fusion method must be one of {', '.join(METHODS)} (or count); got {name!r}")
     try:
         return classes[str(name)](**params)
     except TypeError as err:

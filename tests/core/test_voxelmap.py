@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from rescuemap.errors import ConfigError, MapFormatError, PoseError, ReadingError
 from rescuemap.frames import transform_from
-from rescuemap.fusion import make_fusion
+from rescuemap.fusion import Count, make_fusion
 from rescuemap.grid import centers_of, indices_of, pack_keys
 from rescuemap.sensor_model import reading_voxels
 from rescuemap.sensors import IR, SONAR, SensorSpec
@@ -391,3 +391,21 @@ def test_a_reading_s_own_error_replaces_the_error_curve(spec: SensorSpec) -> Non
         got.insert_readings(spec, poses, dist, error_m=-own)
     with pytest.raises(ConfigError, match="error_m needs"):
         got.insert_readings(spec, poses, dist, error_m=own[:3])
+
+
+@pytest.mark.parametrize(("method", "errorless"), [("bayes", False), ("dumb", True)])
+@pytest.mark.parametrize("spec", [SONAR, IR], ids=["sonar", "ir"])
+def test_a_count_map_holds_the_readings_of_each_voxel(method: str, errorless: bool, spec: SensorSpec) -> None:
+    poses, dist = _random_readings(30, seed=6)
+    m = VoxelMap(0.05, method)
+    m.insert_readings(spec, poses, dist)
+    c = VoxelMap(0.05, Count(errorless=errorless))
+    c.insert_readings(spec, poses, dist)
+    np.testing.assert_array_equal(c.keys, m.keys)  # the same voxels as the map it counts for
+    tally: dict[int, int] = {}
+    for T, d in zip(poses, dist, strict=True):
+        for k in reading_voxels(spec, T, d, 0.05, binary=errorless).keys.tolist():
+            tally[k] = tally.get(k, 0) + 1
+    np.testing.assert_array_equal(c.values, [tally[k] for k in c.keys.tolist()])
+    with pytest.raises(ConfigError, match="numbers of readings, not probabilities"):
+        c.probabilities()
