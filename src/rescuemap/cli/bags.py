@@ -43,6 +43,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--method", choices=("bayes", "dumb", "logodds"), default="bayes", help="fusion (default bayes)")
     p.add_argument("--fixed-frame", default=None, help="frame of the map (default: the root of the tf tree)")
     p.add_argument("--resolution", type=float, default=0.02, help="voxel edge in metres (default 0.02)")
+    p.add_argument("--variance-sigmas", type=float, default=2.0, metavar="K", help="a Range message's variance "
+                   "> 0 (Jazzy) gives its reading the error K*sqrt(variance) instead of 1%% of the distance; 0 "
+                   "ignores the variance (default 2, the ~95%% band of a Gaussian)")  # fmt: skip
     p.add_argument("--reorder", action="store_true", help="sort each topic by stamp instead of skipping "
                    "readings that arrive out of order")  # fmt: skip
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
@@ -93,11 +96,16 @@ def _print_summary(report: MapBagReport, vmap: VoxelMap, out: Path) -> None:
     d = report.to_dict()
     print(f"bag {d['bag']} ({d['storage']}), fixed frame {d['fixed_frame']}")
     for t in d["topics"]:
-        skipped = ", ".join(f"{k} {v}" for k, v in sorted(t["skipped"].items())) or "none"
+        first = t["first_skipped"]
+        skipped = ", ".join(f"{k} {v}" + (f" (first: message {first[k]})" if k in first else "")
+                            for k, v in sorted(t["skipped"].items())) or "none"  # fmt: skip
         print(f"  {t['topic']}: {t['kind']}, frame {', '.join(t['frames']) or '-'}: {t['messages']} messages, "
               f"{t['fused']} fused ({t['no_return']} no return), skipped: {skipped}")  # fmt: skip
     total = sum(d["skipped"].values())
     print(f"readings fused {d['fused']}, skipped {total}")
+    if d["variance_used"]:
+        print(f"  {d['variance_used']} with their own error from the message's variance "
+              f"(E = {d['variance_sigmas']:g} sqrt(variance))")  # fmt: skip
     for k, v in d["skipped"].items():
         why = SKIP_REASONS.get(k, {"invalid": "NaN (REP 117: invalid)", "too_close": "-Inf (REP 117: too close)",
                                    "out_of_range": "outside [min_range, max_range]"}.get(k, ""))  # fmt: skip
@@ -115,6 +123,9 @@ def run_map_bag(args: argparse.Namespace) -> int:
     from rescuemap.voxelmap import VoxelMap
 
     kinds = _kinds(args)
+    if not (math.isfinite(args.variance_sigmas) and args.variance_sigmas >= 0):  # before a long read, not after
+        raise ConfigError(f"--variance-sigmas must be a finite number >= 0 (0 ignores the variance), got "
+                          f"{args.variance_sigmas}")  # fmt: skip
     vmap = VoxelMap(args.resolution, args.method)
     quiet = args.no_progress or not sys.stderr.isatty()
     bar: Any = None
@@ -138,7 +149,7 @@ def run_map_bag(args: argparse.Namespace) -> int:
     n = sum(len(s) for s in contents.ranges.values())
     with progress(n, "fusing", disable=quiet) as fbar:
         report = map_bag(contents, vmap, kinds=kinds, fixed_frame=args.fixed_frame, reorder=args.reorder,
-                         progress=fbar.update)  # fmt: skip
+                         variance_sigmas=args.variance_sigmas, progress=fbar.update)  # fmt: skip
     if report.fused == 0:
         raise BagError(f"{args.bag}: no reading could be fused (skipped: {report.skipped or 'none'}); no map written")
     vmap.metadata.update({"source": "map-bag", "bag": report.bag, "fixed_frame": report.fixed_frame,

@@ -62,8 +62,22 @@ def _gather_u32(buf: NDArray[np.uint8], pos: _I64) -> NDArray[np.uint32]:
     return np.ascontiguousarray(buf[idx]).view("<u4")[:, 0].astype(np.uint32)
 
 
-def _range_layout(typestore: Any, ros1: bool) -> str | None:
-    """``"cdr"`` / ``"ros1"`` when the bag's Range type has the standard layout :func:`_decode_ranges` reads."""
+@dataclass(frozen=True)
+class RangeLayout:
+    """A Range type :func:`_decode_ranges` can read: ROS 1 or CDR, and whether a float32 ``variance`` (Jazzy and
+    later; 0 means unknown) follows ``range``."""
+
+    ros1: bool
+    variance: bool
+
+    @property
+    def floats(self) -> int:
+        """How many float32 fields follow ``radiation_type``."""
+        return 5 if self.variance else 4
+
+
+def _range_layout(typestore: Any, ros1: bool) -> RangeLayout | None:
+    """The layout of the bag's Range type when it is the standard one :func:`_decode_ranges` reads, else None."""
     try:
         fd = typestore.fielddefs
         rng = [(name, t[1]) for name, t in fd[RANGE_TYPE][1]]
@@ -77,19 +91,20 @@ def _range_layout(typestore: Any, ros1: bool) -> str | None:
         return None
     if [name for name, _ in time] != ["sec", "nanosec"]:
         return None
-    return "ros1" if ros1 else "cdr"
+    return RangeLayout(ros1, rng[len(want) :][:1] == [("variance", ("float32", 0))])
 
 
 def _decode_ranges(
-    raws: list[bytes | memoryview], *, ros1: bool
+    raws: list[bytes | memoryview], *, ros1: bool, floats: int = 4
 ) -> tuple[NDArray[np.bool_], _I64, _I64, _F64, list[str]]:
     """Decode Range messages without a Python call per field: (ok, stamp ns, radiation_type, (fov, min, max,
-    range) (n, 4), frame ids). ``ok`` is False where a message is not little-endian CDR or is shorter than its
-    own string length says; those are left to the generic decoder.
+    range[, variance]) (n, ``floats``), frame ids). ``ok`` is False where a message is not little-endian CDR or
+    is shorter than its own string length says; those are left to the generic decoder.
 
     CDR (ROS 2): 4-byte encapsulation header, then int32 sec, uint32 nanosec, uint32 length L (with the NUL) and
     L bytes of frame_id, uint8 radiation_type, then four float32 aligned to 4 (alignment counts from after the
-    encapsulation header). ROS 1: uint32 seq, sec, nsec, uint32 L (no NUL), L bytes, uint8, four packed float32.
+    encapsulation header), five with Jazzy's ``variance``. ROS 1: uint32 seq, sec, nsec, uint32 L (no NUL),
+    L bytes, uint8, four packed float32.
     """
     raw, buf, starts, lens = _concat(raws)
     end = starts + lens
@@ -118,9 +133,9 @@ def _decode_ranges(
         s0, slen = base + 12, np.maximum(L - 1, 0)
         rad_at = base + 12 + L
         f_at = base + ((12 + L + 1 + 3) & ~3)
-    ok &= (lens > L) & (f_at + 16 <= end) & (rad_at < end)
+    ok &= (lens > L) & (f_at + 4 * floats <= end) & (rad_at < end)
     rad = np.where(ok, buf[np.clip(rad_at, 0, max(buf.size - 1, 0))], 0).astype(np.int64)
-    vals = np.stack([u32(f_at + 4 * k, ok).view(np.float32) for k in range(4)], axis=1).astype(np.float64)
+    vals = np.stack([u32(f_at + 4 * k, ok).view(np.float32) for k in range(floats)], axis=1).astype(np.float64)
     frames = [raw[a : a + n].decode("utf-8", "replace") if good else "" for a, n, good in
               zip(s0.tolist(), slen.tolist(), ok.tolist(), strict=True)]  # fmt: skip
     return ok, sec * 1_000_000_000 + nsec, rad, vals, frames

@@ -27,17 +27,18 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from rescuemap.errors import BagError
-from rescuemap.sensors import SONAR, SensorSpec
+from rescuemap.errors import BagError, ConfigError
+from rescuemap.sensors import SONAR, ReadingStatus, SensorSpec, classify_readings
 from rescuemap.voxelmap import InsertStats, VoxelMap
 
 from .bag_decode import INFRARED, ULTRASOUND
-from .bag_read import BagContents
+from .bag_read import BagContents, RangeStream
 from .tfbuffer import TfBuffer, normalize_frame
 
 __all__ = [
     "ERROR_FRACTION",
     "SKIP_REASONS",
+    "VARIANCE_SIGMAS",
     "MapBagReport",
     "TopicReport",
     "bag_sensor_spec",
@@ -54,9 +55,13 @@ SKIP_REASONS = {
     "unknown_radiation_type": "radiation_type is neither ULTRASOUND (0) nor INFRARED (1)",
     "out_of_order": "stamped earlier than a reading already taken from its topic",
     "no_transform_at_stamp": "the tf chain has no data at or around the stamp (tf2 would extrapolate)",
+    "bad_variance": "variance is negative, NaN or infinite (0 means unknown; not checked with variance_sigmas 0)",
 }
 #: Error at max range as a fraction of it (thesis Table 10: 0.05 m at 5 m), for sensors read from bags.
 ERROR_FRACTION = SONAR.max_error_m / SONAR.max_range_m
+#: Project default: a message's variance (m^2) gives Region I the half width E = 2 sqrt(variance), the ~95 %
+#: band of a Gaussian error (the thesis's sensors gave no variance; its E(d) is a bound, not a deviation).
+VARIANCE_SIGMAS = 2.0
 
 
 @dataclass
@@ -69,6 +74,10 @@ class TopicReport:
     messages: int
     offered: int = 0
     skipped: Counter[str] = field(default_factory=Counter)
+    #: Per reason of :data:`SKIP_REASONS`, the first message skipped for it (its position in the topic).
+    first_skipped: dict[str, int] = field(default_factory=dict)
+    #: Readings fused with their own error from the message's variance (valid ones: a no-return has no Region I).
+    variance_used: int = 0
     stats: InsertStats = field(default_factory=InsertStats)
 
     def to_dict(self) -> dict[str, Any]:
@@ -80,7 +89,9 @@ class TopicReport:
             "messages": self.messages,
             "fused": self.stats.by_status["valid"] + self.stats.by_status["no_return"],
             "skipped": {k: v for k, v in self.skipped.items() if v} | rep117,
+            "first_skipped": dict(sorted(self.first_skipped.items())),
             "no_return": self.stats.by_status["no_return"],
+            "variance_used": self.variance_used,
         }
 
 
@@ -95,6 +106,7 @@ class MapBagReport:
     tf_rejected: dict[str, int]
     tf_repeated: int
     tf_renormalized: int
+    variance_sigmas: float = 0.0
 
     @property
     def fused(self) -> int:
@@ -111,6 +123,11 @@ class MapBagReport:
     def messages(self) -> int:
         return sum(t.messages for t in self.topics)
 
+    @property
+    def variance_used(self) -> int:
+        """Readings fused with E = variance_sigmas x sqrt(variance) instead of the error curve."""
+        return sum(t.variance_used for t in self.topics)
+
     def to_dict(self) -> dict[str, Any]:
         return {
             "bag": self.bag,
@@ -123,6 +140,8 @@ class MapBagReport:
             "tf_rejected": {k: v for k, v in self.tf_rejected.items() if v},
             "tf_repeated": self.tf_repeated,
             "tf_renormalized": self.tf_renormalized,
+            "variance_sigmas": self.variance_sigmas,
+            "variance_used": self.variance_used,
         }
 
 
@@ -200,6 +219,7 @@ def map_bag(
     kinds: dict[str, str | None] | None = None,
     fixed_frame: str | None = None,
     error_fraction: float = ERROR_FRACTION,
+    variance_sigmas: float = VARIANCE_SIGMAS,
     reorder: bool = False,
     progress: Callable[[int], None] | None = None,
 ) -> MapBagReport:
@@ -207,72 +227,28 @@ def map_bag(
 
     ``kinds`` maps a topic to ``"cone"`` / ``"line"`` (forcing the sensor model whatever radiation_type says) or
     None (by radiation_type); topics not in ``contents`` were not read. ``fixed_frame`` defaults to the root of
-    the tf tree holding the sensor frames. Raises :class:`BagError` when a sensor frame has no transform chain
-    to the fixed frame (naming the missing frames, listing those present).
+    the tf tree holding the sensor frames. A message with ``variance`` > 0 (Jazzy and later) has its own error
+    E = ``variance_sigmas`` x sqrt(variance) metres, the half width of the model's Region I; variance 0 (unknown,
+    and every ROS 1 or Humble message) keeps the error curve of ``error_fraction``; ``variance_sigmas`` 0 ignores
+    the field. Raises :class:`BagError` when a sensor frame has no transform chain to the fixed frame (naming
+    the missing frames, listing those present), :class:`ConfigError` for a ``variance_sigmas`` that is not a
+    finite number >= 0.
     """
+    if not (math.isfinite(variance_sigmas) and variance_sigmas >= 0):
+        raise ConfigError(
+            f"variance_sigmas must be a finite number >= 0 (0 ignores the variance), got {variance_sigmas}"
+        )
     kinds = dict(kinds or {})
     frames = sorted({f for s in contents.ranges.values() for f in s.frame_ids})
     tf = contents.tf
     target = _pick_fixed_frame(tf, frames, fixed_frame) if frames else normalize_frame(fixed_frame or "world")
-    reports: list[TopicReport] = []
     ordered = _topic_order(contents, kinds)
     # Check every chain first: nothing is fused from a bag that cannot be mapped whole.
     for topic, _ in ordered:
         for fid in contents.ranges[topic].frame_ids:
             tf.lookup(target, fid, np.zeros(0, dtype=np.int64))
-    for topic, forced in ordered:
-        s = contents.ranges[topic]
-        rep = TopicReport(topic, _kind_label(forced, s.radiation_type), list(s.frame_ids), len(s) + s.corrupt)
-        rep.skipped["corrupt_message"] += s.corrupt
-        reports.append(rep)
-        n = len(s)
-        if n == 0:
-            continue
-        order = np.argsort(s.stamp_ns, kind="stable") if reorder else np.arange(n)
-        stamp = s.stamp_ns[order]
-        use = np.ones(n, dtype=bool)
-        if not reorder:
-            late = np.zeros(n, dtype=bool)
-            late[1:] = stamp[1:] < np.maximum.accumulate(stamp)[:-1]
-            rep.skipped["out_of_order"] += int(np.count_nonzero(late))
-            use &= ~late
-        fov, rmin, rmax = s.field_of_view[order], s.min_range[order], s.max_range[order]
-        rad = s.radiation_type[order]
-        finite = np.isfinite(fov) & np.isfinite(rmin) & np.isfinite(rmax)
-        kind_code = np.where(rad == INFRARED, 1, np.where(rad == ULTRASOUND, 0, -1))
-        if forced:
-            kind_code = np.full(n, 0 if forced == "cone" else 1)
-        limits = (rmin >= 0) & (rmin < rmax)
-        cone_ok = (fov / 2 >= 1e-6) & (fov / 2 <= math.pi / 3)
-        for reason, bad in (
-            ("nonfinite_field", ~finite),
-            ("unknown_radiation_type", finite & (kind_code < 0)),
-            ("bad_range_limits", finite & (kind_code >= 0) & ~limits),
-            ("bad_field_of_view", finite & (kind_code == 0) & limits & ~cone_ok),
-        ):
-            rep.skipped[reason] += int(np.count_nonzero(use & bad))
-            use &= ~bad
-        fidx = s.frame_index[order]
-        poses = np.empty((n, 4, 4))
-        for k, fid in enumerate(s.frame_ids):
-            sel = np.flatnonzero(use & (fidx == k))
-            T, ok = tf.lookup(target, fid, stamp[sel])
-            poses[sel] = T
-            rep.skipped["no_transform_at_stamp"] += int(np.count_nonzero(~ok))
-            use[sel[~ok]] = False
-        idx = np.flatnonzero(use)
-        fov_cone = np.where(kind_code == 0, fov, 0.0)
-        for a, b in _runs(kind_code[idx], fov_cone[idx], rmin[idx], rmax[idx], fidx[idx]):
-            sel = idx[a:b]
-            i0 = sel[0]
-            spec = bag_sensor_spec("cone" if kind_code[i0] == 0 else "line", fov[i0], rmin[i0], rmax[i0],
-                                   name=s.frame_ids[fidx[i0]], error_fraction=error_fraction)  # fmt: skip
-            rep.stats.add(vmap.insert_readings(spec, poses[sel], s.range[order][sel]))
-            rep.offered += sel.size
-            if progress is not None:
-                progress(int(sel.size))
-        if progress is not None:
-            progress(n - rep.offered)
+    opts = _Options(tf, target, error_fraction, variance_sigmas, reorder, progress)
+    reports = [_map_topic(contents.ranges[topic], forced, vmap, opts) for topic, forced in ordered]
     return MapBagReport(
         contents.path.name,
         contents.storage,
@@ -281,11 +257,101 @@ def map_bag(
         {k: v for k, v in tf.rejected.items() if v},
         tf.repeated,
         tf.renormalized,
+        variance_sigmas,
     )
 
 
+@dataclass(frozen=True)
+class _Options:
+    """What :func:`map_bag` was asked, for each topic."""
+
+    tf: TfBuffer
+    target: str
+    error_fraction: float
+    variance_sigmas: float
+    reorder: bool
+    progress: Callable[[int], None] | None
+
+
+def _map_topic(s: RangeStream, forced: str | None, vmap: VoxelMap, opts: _Options) -> TopicReport:
+    """Fuse one topic's usable readings, in stamp order, one call per run of the same sensor description."""
+    rep = TopicReport(s.topic, _kind_label(forced, s.radiation_type), list(s.frame_ids), len(s) + s.corrupt)
+    rep.skipped["corrupt_message"] += s.corrupt
+    if s.corrupt:  # the first position that ``index`` skips is the first corrupt message
+        gaps = np.flatnonzero(s.index != np.arange(s.index.size))
+        rep.first_skipped["corrupt_message"] = int(gaps[0]) if gaps.size else int(s.index.size)
+    n = len(s)
+    if n == 0:
+        return rep
+    order = np.argsort(s.stamp_ns, kind="stable") if opts.reorder else np.arange(n)
+    stamp = s.stamp_ns[order]
+    index = s.index[order]
+    use = np.ones(n, dtype=bool)
+
+    def skip(reason: str, bad: NDArray[np.bool_]) -> None:
+        hit = use & bad
+        if hit.any():
+            rep.skipped[reason] += int(np.count_nonzero(hit))
+            rep.first_skipped.setdefault(reason, int(index[hit].min()))
+        use[hit] = False
+
+    if not opts.reorder:
+        late = np.zeros(n, dtype=bool)
+        late[1:] = stamp[1:] < np.maximum.accumulate(stamp)[:-1]
+        skip("out_of_order", late)
+    fov, rmin, rmax = s.field_of_view[order], s.min_range[order], s.max_range[order]
+    rad = s.radiation_type[order]
+    finite = np.isfinite(fov) & np.isfinite(rmin) & np.isfinite(rmax)
+    kind_code = np.where(rad == INFRARED, 1, np.where(rad == ULTRASOUND, 0, -1))
+    if forced:
+        kind_code = np.full(n, 0 if forced == "cone" else 1)
+    limits = (rmin >= 0) & (rmin < rmax)
+    cone_ok = (fov / 2 >= 1e-6) & (fov / 2 <= math.pi / 3)
+    skip("nonfinite_field", ~finite)
+    skip("unknown_radiation_type", finite & (kind_code < 0))
+    skip("bad_range_limits", finite & (kind_code >= 0) & ~limits)
+    skip("bad_field_of_view", finite & (kind_code == 0) & limits & ~cone_ok)
+    variance = s.variance[order]
+    own_error = None
+    if opts.variance_sigmas > 0:
+        skip("bad_variance", ~(np.isfinite(variance) & (variance >= 0)))
+        if np.any(use & (variance > 0)):
+            own_error = opts.variance_sigmas * np.sqrt(np.where(use & (variance > 0), variance, np.nan))
+    fidx = s.frame_index[order]
+    poses = np.empty((n, 4, 4))
+    for k, fid in enumerate(s.frame_ids):
+        sel = np.flatnonzero(use & (fidx == k))
+        T, ok = opts.tf.lookup(opts.target, fid, stamp[sel])
+        poses[sel] = T
+        missing = np.zeros(n, dtype=bool)
+        missing[sel[~ok]] = True
+        skip("no_transform_at_stamp", missing)
+    idx = np.flatnonzero(use)
+    dist = s.range[order]
+    fov_cone = np.where(kind_code == 0, fov, 0.0)
+    for a, b in _runs(kind_code[idx], fov_cone[idx], rmin[idx], rmax[idx], fidx[idx]):
+        sel = idx[a:b]
+        i0 = sel[0]
+        spec = bag_sensor_spec("cone" if kind_code[i0] == 0 else "line", fov[i0], rmin[i0], rmax[i0],
+                               name=s.frame_ids[fidx[i0]], error_fraction=opts.error_fraction)  # fmt: skip
+        err = None if own_error is None else own_error[sel]
+        if err is not None and np.all(np.isnan(err)):
+            err = None  # the sensor's curve for every reading: the map's plain path
+        rep.stats.add(vmap.insert_readings(spec, poses[sel], dist[sel], error_m=err))
+        if err is not None:  # a no-return reading has no Region I: its variance was not used
+            valid = classify_readings(dist[sel], spec) == ReadingStatus.VALID
+            rep.variance_used += int(np.count_nonzero(valid & ~np.isnan(err)))
+        rep.offered += sel.size
+        if opts.progress is not None:
+            opts.progress(int(sel.size))
+    if opts.progress is not None:
+        opts.progress(n - rep.offered)
+    return rep
+
+
 def recorded_spec(spec: SensorSpec, error_fraction: float = ERROR_FRACTION) -> SensorSpec:
-    """The sensor as :func:`map_bag` rebuilds it from the Range messages :func:`write_readings_bag` writes."""
+    """The sensor as :func:`map_bag` rebuilds it from the Range messages
+    :func:`~rescuemap.io.bag_write.write_readings_bag` writes."""
     f32 = np.float32
     return bag_sensor_spec(spec.kind, float(f32(2 * spec.half_angle_rad)), float(f32(spec.min_range_m)),
                            float(f32(spec.max_range_m)), name=spec.name, error_fraction=error_fraction)  # fmt: skip

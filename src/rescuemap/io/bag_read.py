@@ -20,7 +20,15 @@ from numpy.typing import NDArray
 
 from rescuemap.errors import BagError
 
-from .bag_decode import RANGE_TYPE, TF_TYPES, _decode_ranges, _decode_tf_messages, _Decoder, _range_layout
+from .bag_decode import (
+    RANGE_TYPE,
+    TF_TYPES,
+    RangeLayout,
+    _decode_ranges,
+    _decode_tf_messages,
+    _Decoder,
+    _range_layout,
+)
 from .tfbuffer import TfBuffer, normalize_frame
 
 __all__ = ["BagContents", "RangeStream", "read_bag"]
@@ -33,6 +41,9 @@ class RangeStream:
     """The Range messages of one topic, as columns in bag order (n,).
 
     ``frame_index`` points into ``frame_ids``; angles in radians, distances in metres (float32 in the bag).
+    ``variance`` (m^2) is 0 where the message has none (ROS 1, Humble) or says 0 (unknown). ``index`` is each
+    message's position among its topic's messages in the bag (the ``corrupt`` ones, dropped, leave gaps): what
+    a report names to point at a message.
     """
 
     topic: str
@@ -44,6 +55,8 @@ class RangeStream:
     min_range: _F64
     max_range: _F64
     range: _F64
+    variance: _F64
+    index: NDArray[np.int64]
     corrupt: int = 0
 
     def __len__(self) -> int:
@@ -72,22 +85,25 @@ class _Columns:
     def __init__(self) -> None:
         self.raws: list[bytes | memoryview] = []
 
-    def freeze(self, topic: str, layout: str | None, deserialize: Callable[[bytes | memoryview], Any]) -> RangeStream:
+    def freeze(
+        self, topic: str, layout: RangeLayout | None, deserialize: Callable[[bytes | memoryview], Any]
+    ) -> RangeStream:
         n = len(self.raws)
         stamp = np.zeros(n, np.int64)
         rad = np.zeros(n, np.int64)
-        vals = np.zeros((n, 4))
+        vals = np.zeros((n, 5))  # field_of_view, min_range, max_range, range, variance
         frames = [""] * n
         ok = np.zeros(n, dtype=bool)
         if layout is not None and n:
-            ok, stamp, rad, vals, frames = _decode_ranges(self.raws, ros1=layout == "ros1")
+            ok, stamp, rad, fast, frames = _decode_ranges(self.raws, ros1=layout.ros1, floats=layout.floats)
+            vals[:, : layout.floats] = fast
         for i in np.flatnonzero(~ok).tolist():
             try:
                 msg = deserialize(self.raws[i])
                 h = msg.header
                 stamp[i] = h.stamp.sec * 1_000_000_000 + h.stamp.nanosec
                 rad[i] = msg.radiation_type
-                vals[i] = (msg.field_of_view, msg.min_range, msg.max_range, msg.range)
+                vals[i] = (msg.field_of_view, msg.min_range, msg.max_range, msg.range, getattr(msg, "variance", 0.0))
                 frames[i] = h.frame_id
                 ok[i] = True
             except Exception:  # a damaged message: counted, the rest of the topic is kept
@@ -95,9 +111,9 @@ class _Columns:
         names = [normalize_frame(f) for f in frames]
         ids = {name: k for k, name in enumerate(dict.fromkeys(np.asarray(names, dtype=object)[ok].tolist()))}
         fidx = np.asarray([ids.get(name, -1) for name in names], dtype=np.int64)
-        v = vals[ok]
-        return RangeStream(topic, stamp[ok], fidx[ok], list(ids), rad[ok], v[:, 0].copy(), v[:, 1].copy(),
-                           v[:, 2].copy(), v[:, 3].copy(), int(n - np.count_nonzero(ok)))  # fmt: skip
+        v = vals[ok].T.copy()
+        return RangeStream(topic, stamp[ok], fidx[ok], list(ids), rad[ok], v[0], v[1], v[2], v[3], v[4],
+                           np.flatnonzero(ok), int(n - np.count_nonzero(ok)))  # fmt: skip
 
 
 def _bag_paths(path: Path) -> list[Path]:

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from rescuemap.errors import ConfigError
 from rescuemap.frames import PtzGeometry
@@ -151,7 +151,7 @@ def _tf_msg(bw: BagWriter, stamp_ns: int, frames: list[tuple[str, str]], T: _F64
     return types["tf2_msgs/msg/TFMessage"](transforms=out)
 
 
-def _range_msg(bw: BagWriter, stamp_ns: int, spec: SensorSpec, distance: float) -> Any:
+def _range_msg(bw: BagWriter, stamp_ns: int, spec: SensorSpec, distance: float, variance: float = 0.0) -> Any:
     types = bw.typestore.types
     kw: dict[str, Any] = {
         "header": bw.header(stamp_ns, spec.name),
@@ -162,7 +162,7 @@ def _range_msg(bw: BagWriter, stamp_ns: int, spec: SensorSpec, distance: float) 
         "range": float(distance),
     }
     if "variance" in types[RANGE_TYPE].__dataclass_fields__:
-        kw["variance"] = 0.0  # Jazzy and later: 0 means "unknown"
+        kw["variance"] = float(variance)  # Jazzy and later: 0 means "unknown"
     return types[RANGE_TYPE](**kw)
 
 
@@ -213,6 +213,29 @@ def as_recorded(batch: ReadingBatch) -> ReadingBatch:
     return replace(batch, distance_m=batch.distance_m.astype(np.float32).astype(np.float64))
 
 
+def _variances(
+    batches: Sequence[ReadingBatch], variances: dict[str, ArrayLike], storage: Storage, distro: str
+) -> list[_F64]:
+    """Each batch's variances (n,) m^2 for :func:`write_readings_bag`, 0 where not given; checked."""
+    if variances and "variance" not in _typestore(storage, distro).types[RANGE_TYPE].__dataclass_fields__:
+        raise ConfigError(f"{'ROS 1' if storage == 'ros1' else distro} sensor_msgs/Range has no variance field; "
+                          "write variances with distro='jazzy'")  # fmt: skip
+    unknown = sorted(set(variances) - {b.sensor for b in batches})
+    if unknown:
+        raise ConfigError(f"variances given for {', '.join(unknown)}, which have no readings here")
+    out = []
+    for b in batches:
+        v = np.asarray(variances.get(b.sensor, np.zeros(len(b))), dtype=np.float64)
+        if v.shape != (len(b),):
+            raise ConfigError(f"{b.sensor} variances must have shape ({len(b)},), got {v.shape}")
+        bad = ~((v >= 0) & (v <= np.finfo(np.float32).max))  # the field is a float32
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise ConfigError(f"{b.sensor} reading {i}: variance {v[i]} m^2 is not a finite float32 >= 0")
+        out.append(v)
+    return out
+
+
 def write_readings_bag(
     path: str | os.PathLike[str],
     batches: Sequence[ReadingBatch],
@@ -224,6 +247,7 @@ def write_readings_bag(
     storage: Storage = "sqlite3",
     distro: str = "humble",
     overwrite: bool = False,
+    variances: dict[str, ArrayLike] | None = None,
 ) -> Path:
     """Write ``batches`` (one per sensor) as a bag of Range + tf; returns the path.
 
@@ -233,6 +257,11 @@ def write_readings_bag(
     (default ``/<sensor>``). Stamps must be >= 0 s. Raises :class:`ConfigError` when a batch's poses do not
     follow from its base pose and PTZ angles (the bag could not reproduce them), or when two batches disagree
     about the pose at a shared stamp.
+
+    ``variances`` maps a sensor name to its readings' variances (n,) m^2, written in the Range messages'
+    ``variance`` field (only Jazzy's messages have one: ``distro="jazzy"``); a sensor not in it gets 0, which
+    ROS defines as "unknown". Write a variance only where it is known: :func:`map_bag` turns it into the
+    reading's own error.
     """
     specs = specs or {SONAR.name: SONAR, IR.name: IR}
     topics = topics or {}
@@ -243,6 +272,7 @@ def write_readings_bag(
         _check_chain(b, specs[b.sensor], geometry)
         if len(b) and not (np.min(b.stamp_s) >= 0):
             raise ConfigError(f"{b.sensor} stamps must be >= 0 s, got {float(np.min(b.stamp_s))}")
+    var = _variances(batches, variances or {}, storage, distro)
     stamp_ns = [np.round(b.stamp_s * 1e9).astype(np.int64) for b in batches]
     all_ns = np.concatenate(stamp_ns) if batches else np.zeros(0, np.int64)
     uniq, first = np.unique(all_ns, return_index=True)
@@ -283,6 +313,6 @@ def write_readings_bag(
                 bw.write("/tf", "tf2_msgs/msg/TFMessage", _tf_msg(bw, t, chain, T), t)
             else:
                 b = batches[bi]
-                msg = _range_msg(bw, t, specs[b.sensor], b.distance_m[i])
+                msg = _range_msg(bw, t, specs[b.sensor], b.distance_m[i], var[bi][i])
                 bw.write(topics.get(b.sensor, f"/{b.sensor}"), RANGE_TYPE, msg, t)
     return Path(path)

@@ -23,6 +23,7 @@ from .bag_decode import _Decoder as _Decoder
 from .bag_map import (
     ERROR_FRACTION,
     SKIP_REASONS,
+    VARIANCE_SIGMAS,
     MapBagReport,
     TopicReport,
     bag_sensor_spec,
@@ -40,6 +41,7 @@ __all__ = [
     "SKIP_REASONS",
     "TF_TYPES",
     "ULTRASOUND",
+    "VARIANCE_SIGMAS",
     "BagContents",
     "BagWriter",
     "MapBagReport",
