@@ -40,7 +40,7 @@ distances of an arena; on the three arenas at 0.02 m and yellow at 0.01 m it cam
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -63,6 +63,7 @@ __all__ = [
     "Truth",
     "TruthMetrics",
     "map_counts",
+    "readings_per_voxel",
     "thesis_statistics",
     "truth_metrics",
     "weighted_mean",
@@ -378,4 +379,28 @@ def map_counts(m: VoxelMap) -> dict[str, Any]:
         "occupied_voxels_at_0.5": int(np.count_nonzero(m.probabilities() > 0.5)),
         "memory_bytes": int(m.nbytes),
         "bytes_per_voxel": m.nbytes / n if n else math.nan,
+    }
+
+
+def readings_per_voxel(m: VoxelMap, counts: VoxelMap, *, threshold: float = 0.5) -> dict[str, float]:
+    """How many readings ``m``'s voxels rest on, from ``counts``, a :class:`~rescuemap.fusion.Count` map of the
+    same readings: median, mean and 90th percentile over all voxels and over the occupied ones (P >
+    ``threshold``), and the share of voxels one reading touched."""
+    if counts.method != "count":
+        raise ConfigError(f"the counts must be a count map, got a {counts.method} map")
+    if not np.array_equal(m.keys, counts.keys):
+        raise ConfigError("the count map holds other voxels than the map: it was built from other readings")
+    n = counts.values.astype(np.float64)
+    occ = n[m.probabilities() > threshold]
+
+    def stat(a: NDArray[np.float64], f: Callable[[NDArray[np.float64]], float]) -> float:
+        return float(f(a)) if a.size else math.nan
+
+    return {
+        "readings_per_voxel_median": stat(n, np.median),
+        "readings_per_voxel_mean": stat(n, np.mean),
+        "readings_per_voxel_p90": stat(n, lambda a: np.percentile(a, 90)),
+        "voxels_read_once_share": stat(n, lambda a: np.mean(a == 1)),
+        "readings_per_occupied_voxel_median": stat(occ, np.median),
+        "readings_per_occupied_voxel_mean": stat(occ, np.mean),
     }

@@ -43,9 +43,9 @@ from rescuemap.agent import Scan, build_map, drive_route, raster, run_scan
 from rescuemap.arenas import get_arena
 from rescuemap.atomic import write_text_atomic
 from rescuemap.errors import ConfigError
-from rescuemap.evaluate import Truth, map_counts, thesis_statistics, truth_metrics
+from rescuemap.evaluate import Truth, map_counts, readings_per_voxel, thesis_statistics, truth_metrics
 from rescuemap.experiment_config import ExperimentConfig
-from rescuemap.fusion import Bayes, Fusion
+from rescuemap.fusion import Bayes, Count, Fusion
 from rescuemap.sim import MujocoBackend, SimConfig
 
 __all__ = [
@@ -233,6 +233,14 @@ def run_one(config: ExperimentConfig, key: RunKey, scan: Scan, truth: Truth, map
             m, truth, threshold=config.evaluation.threshold, tolerance_voxels=config.evaluation.tolerance_voxels
         )
         counts = map_counts(m)
+        if kind == "noisy":
+            # The same readings counted per voxel: how many readings the test map's voxels rest on.
+            tally = build_map(
+                scan, key.sensor, ideal=False, fusion=Count(errorless=fusion.binary), specs=specs,
+                resolution_m=config.map.resolution_m, max_occupied=config.map.max_occupied, bounded_model=key.bounded,
+                bounds_m=map_bounds(config),
+            )  # fmt: skip
+            counts.update(readings_per_voxel(m, tally, threshold=config.evaluation.threshold))
         prefix = "" if kind == "noisy" else "reference_"
         for k, v in {**tm.to_dict(), **counts}.items():
             record[prefix + k] = v

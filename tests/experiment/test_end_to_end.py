@@ -77,6 +77,9 @@ def test_results_have_every_run_with_finite_figures_in_range(quick_run: tuple[Pa
         # 19 x 19 raster stops; 'both' fuses two readings per stop.
         assert x["readings"] == 361 * (2 if x["sensor"] == "both" else 1)
         assert x["memory_bytes"] > 0
+        # Every voxel was touched by at least one reading; a raster's cones overlap, so some by many.
+        assert 1.0 <= x["readings_per_voxel_median"] <= x["readings_per_voxel_p90"]
+        assert 0.0 <= x["voxels_read_once_share"] <= 1.0
         # A noisy map differs from its reference.
         assert x["abs_error_mean"] > 0.0
     assert len(r["dumb_minus_bayes"]) == 9

@@ -12,7 +12,16 @@ from hypothesis import strategies as st
 
 from rescuemap.arenas import Arena, Box, NamedPosition
 from rescuemap.errors import ConfigError, MapFormatError
-from rescuemap.evaluate import ThesisStats, Truth, map_counts, thesis_statistics, truth_metrics, weighted_mean
+from rescuemap.evaluate import (
+    ThesisStats,
+    Truth,
+    map_counts,
+    readings_per_voxel,
+    thesis_statistics,
+    truth_metrics,
+    weighted_mean,
+)
+from rescuemap.fusion import Count
 from rescuemap.grid import pack_keys, unpack_keys
 from rescuemap.voxelmap import VoxelMap
 
@@ -153,3 +162,22 @@ def test_map_counts() -> None:
     c = map_counts(m)
     assert c["voxels"] == 3 and c["occupied_voxels_at_0.5"] == 2
     assert c["memory_bytes"] == m.nbytes and c["bytes_per_voxel"] == pytest.approx(m.nbytes / 3)
+
+
+def test_readings_per_voxel_of_a_hand_made_tally() -> None:
+    m = dumb_map([(0, 0, 0), (1, 0, 0), (2, 0, 0), (3, 0, 0)], [1.0, 0.0, 0.75, 0.25])
+    tally = VoxelMap(RES, Count())
+    keys = pack_keys(np.array([(0, 0, 0), (1, 0, 0), (2, 0, 0), (3, 0, 0)]))
+    for n_readings, k in zip([1, 1, 3, 5], keys, strict=True):
+        for _ in range(n_readings):
+            tally.update_voxels([k], [0.5])
+    r = readings_per_voxel(m, tally)
+    assert r["readings_per_voxel_median"] == 2.0 and r["readings_per_voxel_mean"] == 2.5
+    assert r["voxels_read_once_share"] == 0.5
+    assert r["readings_per_occupied_voxel_median"] == 2.0  # voxels 0 (1 reading) and 2 (3 readings)
+    with pytest.raises(ConfigError, match="must be a count map"):
+        readings_per_voxel(m, m)
+    other = VoxelMap(RES, Count())
+    other.update_voxels(keys[:2], [0.5, 0.5])
+    with pytest.raises(ConfigError, match="other voxels"):
+        readings_per_voxel(m, other)

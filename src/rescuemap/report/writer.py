@@ -247,11 +247,22 @@ def _counts_table(results: dict[str, Any], doc: _Doc) -> None:
     rows = [
         [
             str(r["position"]), r["sensor"], r["variant"], _f(r["readings"]), _f(r["voxels"]), _f(r["occupied_voxels"]),
+            _f(r.get("readings_per_voxel_median"), 0), _f(100 * r.get("voxels_read_once_share", math.nan), 0),
+            _f(r.get("readings_per_occupied_voxel_median"), 0),
             f"{r['memory_bytes'] / 2**20:.1f}", _f(r["bytes_per_voxel"], 1), _f(r["seconds"], 2),
         ]
         for r in results["runs"] + results["variants"]
     ]  # fmt: skip
-    doc.table(["pos", "sensor", "variant", "readings", "voxels", "occupied", "MiB", "B/voxel", "build s"], rows)
+    doc.p(
+        "Readings per voxel: how many readings touched each voxel of the test map (median over all its voxels, "
+        "the share that one reading touched, and the median over its occupied voxels), counted from the same "
+        "readings."
+    )
+    doc.table(
+        ["pos", "sensor", "variant", "readings", "voxels", "occupied", "readings/voxel", "read once %",
+         "readings/occupied voxel", "MiB", "B/voxel", "build s"],
+        rows,
+    )  # fmt: skip
     scans = results.get("scans", [])
     if scans:
         doc.table(
@@ -275,6 +286,19 @@ def _by_variant(records: Sequence[dict[str, Any]], sensor: str, key: str) -> dic
         if r["sensor"] == sensor:
             out.setdefault(r["variant"], []).append(r[key])
     return {k: _mean(v) for k, v in out.items()}
+
+
+def _few_readings(results: dict[str, Any]) -> str:
+    """How few, measured: the readings per voxel of the Bayesian sonar maps, as a parenthesis (or nothing)."""
+    rs = [r for r in results["runs"] if r["variant"] == "bayes" and r["sensor"] == "sonar"]
+    med = _mean([r.get("readings_per_voxel_median", math.nan) for r in rs])
+    once = _mean([r.get("voxels_read_once_share", math.nan) for r in rs])
+    if not (math.isfinite(med) and math.isfinite(once)):
+        return ""
+    return (
+        f" (measured: a voxel of the Bayesian sonar maps rests on a median of {med:.0f} "
+        f"reading{'' if round(med) == 1 else 's'}, and {100 * once:.0f}% of them on a single one)"
+    )
 
 
 def conclusions(results: dict[str, Any], config: ExperimentConfig) -> list[str]:
@@ -324,7 +348,8 @@ def conclusions(results: dict[str, Any], config: ExperimentConfig) -> list[str]:
             )
             + f"Against the true geometry the dumb map has the higher F1 in {f1_neg} of {len(dmb)} cells. "
             "The reason is the thesis's prior: with P₋₁ = max_occupied = 0.98 for a voxel never seen, a voxel that "
-            "few readings touch stays near 0.98 in both the test map and the reference, so their difference is "
+            f"few readings touch{_few_readings(results)} stays near 0.98 in both the test map and the reference, so "
+            "their difference is "
             "small whatever the noise: the statistic rewards maps that the prior dominates, and most voxels of "
             "such a map are 'occupied' (see the occupied counts and the precision). A small |ΔP| means the noise "
             "changed the map little, not that the map is right."
