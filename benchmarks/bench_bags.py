@@ -8,6 +8,10 @@ readings/s for ``rescuemap map-bag`` on it (read the bag, decode, interpolate tf
 Baselines measured in the same run: the same readings fused from memory (``VoxelMap.insert_readings``, the
 fusion alone), reading the bag alone, and decoding every message with rosbags' generic deserializer (what
 reading would cost without the vectorised Range decoder).
+
+The same readings in a Jazzy bag whose Range messages carry a variance (one timed run): each reading's own
+error E = 2 sqrt(variance) goes to the map (``insert_readings(..., error_m=E)``), checked equal to the map of
+those errors fused from memory.
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from rescuemap.frames import PtzGeometry, pose_to_transform
 from rescuemap.io.bags import as_recorded, map_bag, read_bag, recorded_spec, write_readings_bag
@@ -58,6 +63,12 @@ def _batches(n_poses: int) -> list[ReadingBatch]:
     return [ReadingBatch.concatenate(rows["sonar"]), ReadingBatch.concatenate(rows["ir"])]
 
 
+def _variances(batches: list[ReadingBatch]) -> dict[str, NDArray[np.float64]]:
+    """Each reading's variance, 1e-4 to 4e-3 m^2 (E = 2 to 12.6 cm at k = 2), as a driver might report it."""
+    rng = np.random.default_rng(1)
+    return {b.sensor: rng.uniform(1e-4, 4e-3, len(b)) for b in batches}
+
+
 def _generic_decode(path: Path) -> float:
     from rosbags.highlevel import AnyReader
 
@@ -93,6 +104,21 @@ def run(quick: bool) -> dict[str, Any]:
             fused.append(time.perf_counter() - t3)
         generic = _generic_decode(path)
         equal = m == ref
+        var = _variances(batches)
+        jazzy = write_readings_bag(Path(tmp) / "scan_jazzy", batches, distro="jazzy", variances=var)
+        t0 = time.perf_counter()
+        m_var = VoxelMap(RESOLUTION_M, "bayes")
+        contents_var = read_bag(jazzy)
+        report_var = map_bag(contents_var, m_var)
+        seconds_var = time.perf_counter() - t0
+        ref_var = VoxelMap(RESOLUTION_M, "bayes")
+        for b, spec in zip(recs, (SONAR, IR), strict=True):
+            v = var[b.sensor].astype(np.float32).astype(np.float64)
+            # At the poses the bag's tf gives: its quaternions move a pose by up to ~1e-15, which can move a
+            # float32 voxel value by one ulp once Region I's width differs from reading to reading.
+            poses, _ = contents_var.tf.lookup("world", b.sensor, np.round(b.stamp_s * 1e9).astype(np.int64))
+            ref_var.insert_readings(recorded_spec(spec), poses, b.distance_m, error_m=2 * np.sqrt(v))
+        equal_var = m_var == ref_var
         others: dict[str, float] = {}
         if not quick:  # the same bag stored as MCAP and as ROS 1: one timed run each
             for storage, name in (("mcap", "scan_mcap"), ("ros1", "scan.bag")):
@@ -114,6 +140,15 @@ def run(quick: bool) -> dict[str, Any]:
         ["  readings fused / voxels", f"{n:,} / {len(m):,}", f"{len(ref):,} voxels from memory",
          "maps equal" if equal else "MAPS DIFFER"],
     ]  # fmt: skip
+    r = report_var.fused / seconds_var
+    rows.append(
+        [
+            "  map-bag readings/s, Jazzy bag with variances",
+            f"{r:,.0f}",
+            f"{report_var.variance_used:,} readings with E = 2 sqrt(variance)",
+            f"{r / rate:.2f}x the plain bag (one run); {'maps equal' if equal_var else 'MAPS DIFFER'}",
+        ]
+    )
     for storage, seconds in others.items():
         r = n / seconds
         rows.append([f"  map-bag readings/s, {storage} bag", f"{r:,.0f}", f"target {TARGET_PER_S:,}",
@@ -132,5 +167,8 @@ def run(quick: bool) -> dict[str, Any]:
             "target_readings_per_s": TARGET_PER_S,
             "maps_equal": bool(equal),
             "seconds_map_bag_other_storage": others,
+            "seconds_map_bag_jazzy_variance": seconds_var,
+            "readings_own_variance": report_var.variance_used,
+            "maps_equal_variance": bool(equal_var),
         },
     }
