@@ -187,6 +187,8 @@ def run_record(args: argparse.Namespace) -> int:
         raise ConfigError("the simulator gave no ideal readings for this scan")
     batches = [scan.batch("sonar", ideal=args.ideal), scan.batch("ir", ideal=args.ideal)]
     specs = {backend.sonar.name: backend.sonar, backend.ir.name: backend.ir}
+    # No variances: the simulator's readings carry no error estimate of their own, so a Jazzy bag says 0
+    # ("unknown") and map-bag uses the error curve, as --map-out does.
     write_readings_bag(out, batches, specs=specs, ptz=backend.ptz, storage=args.storage, distro=args.distro,
                        overwrite=args.force)  # fmt: skip
     noise = "ideal" if args.ideal else f"noise seed {args.seed}"
