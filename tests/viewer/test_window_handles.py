@@ -133,26 +133,32 @@ def test_dragging_the_x_max_handle_moves_the_face_by_the_camera_geometry(
         browser_page.mouse.down()
         assert handles(browser_page)["dragging"] == "xmax"
         browser_page.mouse.move(*end, steps=16)  # no pause as long as the refetch's 250 ms debounce
-        dragged = box_fields(browser_page)
+        box = tuple(browser_page.evaluate("() => window.rescuemap.state().box"))
+        assert box_fields(browser_page) == box  # the fields follow the drag
+        wait_idle(browser_page)  # the button still down: the drag pauses
+        assert handles(browser_page)["dragging"] == "xmax"
+        # the voxels inside were fetched once the drag paused, not once per mouse move; a second fetch would
+        # need a stall of 250 ms between two of the moves
+        fetched = len(requests)
+        assert 1 <= fetched <= 2
+        asked = parse_qs(urlparse(requests[-1]).query)
+        assert tuple(float(v) for v in asked["box"][0].split(",")) == box
+        pos, prob, selected = window_detail(ref, box, "inside", BUDGET)
+        assert selected > BUDGET  # still decimated: the page shows the server's subset of the voxels inside
+        assert number(browser_page, "#sent-0") == len(pos) == BUDGET
+        assert number(browser_page, "#shown-0") == int(visible_mask(pos, prob, ViewState(box=box)).sum())
         browser_page.mouse.up()
         wait_idle(browser_page)
+        assert len(requests) == fetched  # letting go where the drag paused fetches nothing more
     finally:
         browser_page.remove_listener("request", log)
 
-    box = tuple(browser_page.evaluate("() => window.rescuemap.state().box"))
     assert box[1] == pytest.approx(expected, abs=tol)
     assert box[:1] + box[2:] == BOX[:1] + BOX[2:]  # only the dragged face moved
-    assert box_fields(browser_page) == box == dragged  # the fields show the drag as it goes
+    assert box_fields(browser_page) == box
+    assert browser_page.evaluate("() => window.rescuemap.state().box") == list(box)
     assert camera(browser_page) == cam0  # orbit controls did not see the drag
-    # the voxels inside were fetched once, after the drag, not once per mouse move; a second fetch would
-    # need a stall of 250 ms between two moves
-    assert 1 <= len(requests) <= 2
-    asked = parse_qs(urlparse(requests[-1]).query)
-    assert tuple(float(v) for v in asked["box"][0].split(",")) == box
-    pos, prob, selected = window_detail(ref, box, "inside", BUDGET)
-    assert selected > BUDGET  # still decimated: the page shows the server's subset of the voxels inside
-    assert number(browser_page, "#sent-0") == len(pos) == BUDGET
-    assert number(browser_page, "#shown-0") == int(visible_mask(pos, prob, ViewState(box=box)).sum())
+    assert handles(browser_page)["dragging"] is None
 
 
 def drag(page: Any, start: np.ndarray, end: np.ndarray, steps: int = 8) -> None:
@@ -292,3 +298,24 @@ def test_a_touch_drag_moves_the_face(browser_page: Any, decimated: ViewerServer)
         assert handles(page)["hovered"] is None  # no hover left behind by a finger
     finally:
         context.close()
+
+
+def test_beside_layout_drags_in_the_right_half(browser_page: Any, server2: ViewerServer) -> None:
+    """Two maps side by side share the camera and the box: the right half's handles work the same way."""
+    # the panels cover both maps' boxes at this size
+    open_page(browser_page, server2, ViewState(box=BOX, layout="beside", panels=False).to_query())
+    half = WIDTH // 2
+    cam0 = camera(browser_page)
+    cam = Pinhole(cam0, half, HEIGHT)  # one viewport: half the width, the whole height
+    p = face_centre(BOX, 1)
+    np.testing.assert_allclose(handles(browser_page)["handles"][1]["xy"], cam.project(p), atol=0.01)
+    start, end = along_image(cam, p, 0, 60)
+    expected = BOX[1] + cam.along_axis(end, p, 0) - cam.along_axis(start, p, 0)
+    drag(browser_page, start + np.array([half, 0]), end + np.array([half, 0]))
+    settle(browser_page)
+    box = browser_page.evaluate("() => window.rescuemap.state().box")
+    q = p + np.array([expected - BOX[1], 0, 0])
+    m_per_px = 0.01 / float(np.linalg.norm(cam.project(q + np.array([0.01, 0, 0])) - cam.project(q)))
+    assert box[1] > BOX[1] + 0.2
+    assert box[1] == pytest.approx(expected, abs=0.0005 + m_per_px)
+    assert camera(browser_page) == cam0

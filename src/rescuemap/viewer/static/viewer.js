@@ -92,10 +92,31 @@ function windowKey() {
   return state.boxOn ? `${state.box.join(',')}|${state.boxMode}` : null;
 }
 
+const DETAIL_DEBOUNCE_MS = 250;
+
+let detailGen = 0;  // the latest queueing: a timer or frame of an earlier one does nothing
+
 function queueWindowDetail() {
   if (!layers.some((L) => L.meta.decimated && L.windowKey !== windowKey())) return;
   clearTimeout(detailTimer);
-  detailTimer = setTimeout(() => { detailTimer = null; windowDetail(); }, 250);
+  const gen = ++detailGen;
+  detailTimer = setTimeout(() => detailDue(gen), DETAIL_DEBOUNCE_MS);
+}
+
+// The debounce is over: fetch, unless a handle of the box is still being moved. A frame of a million points
+// takes longer than the debounce in software WebGL, so the timer alone would fire between the moves of one
+// drag; the check runs in an animation frame, after the pointer moves queued behind a slow frame are handled.
+function detailDue(gen) {
+  requestAnimationFrame(() => {
+    if (gen !== detailGen) return;
+    const still = windowBox.stillFor();
+    if (still < DETAIL_DEBOUNCE_MS) {
+      detailTimer = setTimeout(() => detailDue(gen), DETAIL_DEBOUNCE_MS - still);
+      return;
+    }
+    detailTimer = null;
+    windowDetail();
+  });
 }
 
 function useArrays(L, data, represented, key) {

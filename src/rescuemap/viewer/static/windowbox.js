@@ -180,7 +180,7 @@ export class WindowBox {
     const view = p.clone().sub(cam.position);
     const normal = view.sub(axis.clone().multiplyScalar(view.dot(axis))).normalize();
     this.drag = { face: k, pointerId: e.pointerId, vp, plane: new THREE.Plane().setFromNormalAndCoplanarPoint(normal, p),
-      value0: this.o.getBox()[k], t0: 0 };
+      value0: this.o.getBox()[k], t0: 0, lastMove: performance.now() };
     const t0 = this.axisCoordinate(e);
     if (t0 === null) { this.drag = null; return false; }
     this.drag.t0 = t0;
@@ -190,8 +190,14 @@ export class WindowBox {
     return true;
   }
 
+  // Milliseconds since the dragged handle last moved (Infinity without a drag): how long the drag has paused.
+  stillFor() {
+    return this.drag ? performance.now() - this.drag.lastMove : Infinity;
+  }
+
   move(e) {
     const d = this.drag;
+    d.lastMove = performance.now();
     const t = this.axisCoordinate(e);
     if (t === null) return;
     const k = d.face;
