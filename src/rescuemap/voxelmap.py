@@ -48,7 +48,7 @@ from rescuemap.grid import (
 )
 from rescuemap.sensor_model import angular_mode, cone_kernel, line_kernel
 from rescuemap.sensors import ReadingStatus, SensorSpec, classify_readings
-from rescuemap.voxelstore import OK, VoxelStore, apply_updates
+from rescuemap.voxelstore import OK, StoreArrays, VoxelStore, apply_updates
 
 __all__ = ["FORMAT_NAME", "FORMAT_VERSION", "InsertStats", "VoxelMap"]
 
@@ -126,18 +126,7 @@ def _insert_batch(
     binary: bool,
     bounded: bool,
     res: float,
-    hk: NDArray[np.int64],
-    hv: NDArray[np.int32],
-    bkey: NDArray[np.int64],
-    bm: NDArray[np.int64],
-    bpre: NDArray[np.int16],
-    bstart: NDArray[np.int64],
-    bcount: NDArray[np.int32],
-    bsize: NDArray[np.int32],
-    vals: NDArray[np.float32],
-    links: NDArray[np.int64],
-    free: NDArray[np.int64],
-    state: NDArray[np.int64],
+    store: StoreArrays,
     method: int,
     a: float,
     lo: float,
@@ -179,10 +168,7 @@ def _insert_batch(
             if n < 0:
                 return r, 0, -n, NEED_SCRATCH
             m = 0
-        m, code = apply_updates(
-            hk, hv, bkey, bm, bpre, bstart, bcount, bsize, vals, links, free, state, keys, p, m, n, method, a, lo, hi,
-            use_bounds, ib, counts,
-        )  # fmt: skip
+        m, code = apply_updates(store, keys, p, m, n, method, a, lo, hi, use_bounds, ib, counts)
         if code != OK:
             return r, m, n, code
         r += 1
@@ -413,7 +399,7 @@ class VoxelMap:
             b_keys, b_p, b_region = _scratch()
             r, m, n, code = _insert_batch(
                 which, origins, dirs, readings, tols, r, m, n, cone, beta, max_range, mode, self.max_occupied, binary,
-                self.bounded_model, res, *self._store.arrays(), self.fusion.code, a, lo, hi, use_bounds, self._ib,
+                self.bounded_model, res, self._store.arrays(), self.fusion.code, a, lo, hi, use_bounds, self._ib,
                 b_keys, b_p, b_region, counts,
             )  # fmt: skip
             if code == NEED_SCRATCH:

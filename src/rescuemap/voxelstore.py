@@ -77,6 +77,13 @@ S_END = 2
 S_GARBAGE = 3
 S_SHIFT = 4
 
+#: (hk, hv, bkey, bm, bpre, bstart, bcount, bsize, vals, links, free, state), as the kernels take them.
+StoreArrays = tuple[
+    NDArray[np.int64], NDArray[np.int32], NDArray[np.int64], NDArray[np.int64], NDArray[np.int16],
+    NDArray[np.int64], NDArray[np.int32], NDArray[np.int32], NDArray[np.float32], NDArray[np.int64],
+    NDArray[np.int64], NDArray[np.int64],
+]  # fmt: skip
+
 
 def _ctpop(typingctx: Any, x: Any) -> Any:
     """Set bits of an integer: LLVM's ctpop, one instruction where the CPU has it."""
@@ -182,18 +189,7 @@ def _find_brick(hk: NDArray[np.int64], hv: NDArray[np.int32], bk: int, shift: in
 
 @nb.njit(cache=True)
 def apply_updates(
-    hk: NDArray[np.int64],
-    hv: NDArray[np.int32],
-    bkey: NDArray[np.int64],
-    bm: NDArray[np.int64],
-    bpre: NDArray[np.int16],
-    bstart: NDArray[np.int64],
-    bcount: NDArray[np.int32],
-    bsize: NDArray[np.int32],
-    vals: NDArray[np.float32],
-    links: NDArray[np.int64],
-    free: NDArray[np.int64],
-    state: NDArray[np.int64],
+    st: StoreArrays,
     q_keys: NDArray[np.int64],
     q_p: NDArray[np.float64],
     m0: int,
@@ -212,6 +208,7 @@ def apply_updates(
     voxels). Returns ``(n, OK)``, or ``(m, NEED_*)`` when voxel ``m`` needs room: nothing of ``m`` and after it
     has been applied.
     """
+    hk, hv, bkey, bm, bpre, bstart, bcount, bsize, vals, links, free, state = st
     shift = state[S_SHIFT]
     last_bk = -1
     b = 0
@@ -346,19 +343,10 @@ def apply_updates(
 
 
 @nb.njit(cache=True)
-def _lookup(
-    hk: NDArray[np.int64],
-    hv: NDArray[np.int32],
-    bm: NDArray[np.int64],
-    bpre: NDArray[np.int16],
-    bstart: NDArray[np.int64],
-    bsize: NDArray[np.int32],
-    vals: NDArray[np.float32],
-    shift: int,
-    keys: NDArray[np.int64],
-    out: NDArray[np.float64],
-) -> None:
+def _lookup(st: StoreArrays, keys: NDArray[np.int64], out: NDArray[np.float64]) -> None:
     """Stored value of every key (n,) into ``out`` (n,), NaN where the store has no such voxel."""
+    hk, hv, _bkey, bm, bpre, bstart, _bcount, bsize, vals, _links, _free, state = st
+    shift = state[S_SHIFT]
     for m in range(keys.size):
         q = keys[m]
         s = _find_brick(hk, hv, q & _BRICK, shift)
@@ -377,15 +365,7 @@ def _lookup(
 
 @nb.njit(cache=True)
 def _sorted_items(
-    bkey: NDArray[np.int64],
-    bm: NDArray[np.int64],
-    bpre: NDArray[np.int16],
-    bstart: NDArray[np.int64],
-    bsize: NDArray[np.int32],
-    vals: NDArray[np.float32],
-    order: NDArray[np.int64],
-    out_keys: NDArray[np.int64],
-    out_vals: NDArray[np.float32],
+    st: StoreArrays, order: NDArray[np.int64], out_keys: NDArray[np.int64], out_vals: NDArray[np.float32]
 ) -> int:
     """Every voxel's key and value in ascending key order; ``order`` lists the bricks by ascending key.
 
@@ -393,6 +373,7 @@ def _sorted_items(
     (``i & 7``), each plane column by column of bricks (``j >> 3``), row by row (``j & 7``), and each row brick
     after brick (``k >> 3``): one byte of a brick's mask is one such row.
     """
+    _hk, _hv, bkey, bm, bpre, bstart, _bcount, bsize, vals, _links, _free, _state = st
     n = 0
     nb_ = order.size
     s = 0
@@ -457,17 +438,10 @@ def _count_bricks(keys: NDArray[np.int64], hk: NDArray[np.int64], hv: NDArray[np
 
 
 @nb.njit(cache=True)
-def _layout_sorted(
-    keys: NDArray[np.int64],
-    hk: NDArray[np.int64],
-    hv: NDArray[np.int32],
-    shift: int,
-    bkey: NDArray[np.int64],
-    bstart: NDArray[np.int64],
-    bcount: NDArray[np.int32],
-    bsize: NDArray[np.int32],
-) -> int:
+def _layout_sorted(st: StoreArrays, keys: NDArray[np.int64]) -> int:
     """Count the voxels of each brick (already hashed) of ``keys`` and place their segments; returns the end."""
+    hk, hv, bkey, _bm, _bpre, bstart, bcount, bsize, _vals, _links, _free, state = st
+    shift = state[S_SHIFT]
     for m in range(keys.size):
         q = keys[m]
         b = hv[_find_brick(hk, hv, q & _BRICK, shift)]
@@ -482,20 +456,10 @@ def _layout_sorted(
 
 
 @nb.njit(cache=True)
-def _fill_sorted(
-    keys: NDArray[np.int64],
-    values: NDArray[np.float32],
-    hk: NDArray[np.int64],
-    hv: NDArray[np.int32],
-    shift: int,
-    bm: NDArray[np.int64],
-    bpre: NDArray[np.int16],
-    bstart: NDArray[np.int64],
-    bcount: NDArray[np.int32],
-    bsize: NDArray[np.int32],
-    vals: NDArray[np.float32],
-) -> None:
+def _fill_sorted(st: StoreArrays, keys: NDArray[np.int64], values: NDArray[np.float32]) -> None:
     """Write ascending ``keys`` with their ``values`` into segments placed by :func:`_layout_sorted`."""
+    hk, hv, _bkey, bm, bpre, bstart, bcount, bsize, vals, _links, _free, state = st
+    shift = state[S_SHIFT]
     bcount[:] = 0
     last = -1
     b = 0
@@ -547,14 +511,6 @@ def _compact(
     return end
 
 
-#: (hk, hv, bkey, bm, bpre, bstart, bcount, bsize, vals, links, free, state), as the kernels take them.
-StoreArrays = tuple[
-    NDArray[np.int64], NDArray[np.int32], NDArray[np.int64], NDArray[np.int64], NDArray[np.int16],
-    NDArray[np.int64], NDArray[np.int32], NDArray[np.int32], NDArray[np.float32], NDArray[np.int64],
-    NDArray[np.int64], NDArray[np.int64],
-]  # fmt: skip
-
-
 class VoxelStore:
     """The arrays of a brick store and their growth (see the module docstring for the layout).
 
@@ -584,8 +540,12 @@ class VoxelStore:
         self.state[S_SHIFT] = 64 - (cap.bit_length() - 1)
 
     def arrays(self) -> StoreArrays:
-        """The arguments of the kernels (:data:`StoreArrays`); the pool is passed also as int64, for the links."""
-        self._sorted = None  # the caller may change the store
+        """The arrays, for a kernel that may change the store (:data:`StoreArrays`)."""
+        self._sorted = None
+        return self._arrays()
+
+    def _arrays(self) -> StoreArrays:
+        # The pool is passed also as int64, for the free lists' links.
         return (
             self.hk, self.hv, self.bkey, self.bm, self.bpre, self.bstart, self.bcount, self.bsize, self.vals,
             self.vals.view(np.int64), self.free, self.state,
@@ -654,7 +614,7 @@ class VoxelStore:
         m = 0
         while True:
             m, need = apply_updates(
-                *self.arrays(), keys, p, m, keys.size, code, a, lo, hi, ib is not None, box, counts
+                self.arrays(), keys, p, m, keys.size, code, a, lo, hi, ib is not None, box, counts
             )  # fmt: skip
             if need == OK:
                 return int(counts[0]), int(counts[1])
@@ -663,10 +623,7 @@ class VoxelStore:
     def lookup(self, keys: NDArray[np.int64]) -> NDArray[np.float64]:
         """Stored values (n,) of voxel ``keys`` (n,), NaN where the store has none."""
         out = np.empty(keys.size, np.float64)
-        _lookup(
-            self.hk, self.hv, self.bm, self.bpre, self.bstart, self.bsize, self.vals, int(self.state[S_SHIFT]), keys,
-            out,
-        )  # fmt: skip
+        _lookup(self._arrays(), keys, out)
         return out
 
     def sorted_items(self) -> tuple[NDArray[np.int64], NDArray[np.float32]]:
@@ -676,7 +633,7 @@ class VoxelStore:
             order = np.argsort(self.bkey[:nb_], kind="stable")
             keys = np.empty(len(self), np.int64)
             vals = np.empty(len(self), np.float32)
-            n = _sorted_items(self.bkey, self.bm, self.bpre, self.bstart, self.bsize, self.vals, order, keys, vals)
+            n = _sorted_items(self._arrays(), order, keys, vals)
             if n != keys.size:  # pragma: no cover - a broken invariant, never a user error
                 raise AssertionError(f"the store holds {keys.size} voxels but lists {n}")
             keys.flags.writeable = False
@@ -704,22 +661,9 @@ class VoxelStore:
         store.bstart = np.zeros(nb_, np.int64)
         store.bcount = np.zeros(nb_, np.int32)
         store.bsize = np.zeros(nb_, np.int32)
-        shift = int(store.state[S_SHIFT])
-        end = _layout_sorted(keys, store.hk, store.hv, shift, store.bkey, store.bstart, store.bcount, store.bsize)
+        end = _layout_sorted(store._arrays(), keys)
         store.vals = np.empty(end + MAX_SEGMENT, np.float32)
-        _fill_sorted(
-            keys,
-            values,
-            store.hk,
-            store.hv,
-            shift,
-            store.bm,
-            store.bpre,
-            store.bstart,
-            store.bcount,
-            store.bsize,
-            store.vals,
-        )
+        _fill_sorted(store._arrays(), keys, values)
         store.state[S_BRICKS] = nb_
         store.state[S_VOXELS] = keys.size
         store.state[S_END] = end
