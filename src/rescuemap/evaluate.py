@@ -69,6 +69,10 @@ __all__ = [
     "weighted_mean",
 ]
 
+TRUTH_FORMAT = "rescuemap-truth"
+#: Truth files: 1 held the distance grid; 2 holds the surface voxels only (distances recomputed on load).
+TRUTH_VERSION = 2
+
 #: Bin edges of the error histograms (absolute difference of probabilities).
 HIST_BINS = np.linspace(0.0, 1.0, 21)
 
@@ -273,25 +277,51 @@ class Truth:
         return near + extra
 
     def save(self, path: str | Path) -> Path:
-        """Write to ``path`` (``.npz``) atomically."""
+        """Write to ``path`` (``.npz``) atomically.
+
+        The file holds the surface voxels (keys as differences, deflated) and the grid, not the distances: they
+        are the distance transform of the surface, recomputed on load (a second at 0.02 m), which keeps the
+        file at about 1 MB instead of the grid's 40-70 MB.
+        """
+        keys = np.ascontiguousarray(self.surface_keys, np.int64)
         with atomic_path(path, suffix=".npz") as tmp:
-            np.savez(
-                tmp, arena=np.array(self.arena), seed=np.array(self.seed), resolution_m=np.array(self.resolution_m),
-                lo_index=self.lo_index, surface_keys=self.surface_keys, distance_m=self.distance_m,
+            np.savez_compressed(
+                tmp, format=np.array(TRUTH_FORMAT), version=np.array(TRUTH_VERSION), arena=np.array(self.arena),
+                seed=np.array(self.seed), resolution_m=np.array(self.resolution_m), lo_index=self.lo_index,
+                shape=np.array(self.distance_m.shape, np.int64), surface_keys_delta=np.diff(keys, prepend=np.int64(0)),
             )  # fmt: skip
         return Path(path)
 
     @classmethod
     def load(cls, path: str | Path) -> Truth:
-        """Read what :meth:`save` wrote; raises :class:`MapFormatError` naming the file."""
+        """Read what :meth:`save` wrote (or a version-1 file, distances included); raises :class:`MapFormatError`
+        naming the file."""
         try:
             with np.load(path, allow_pickle=False) as z:
-                return cls(
-                    str(z["arena"]), int(z["seed"]), float(z["resolution_m"]), z["lo_index"].astype(np.int64),
-                    z["surface_keys"].astype(np.int64), z["distance_m"].astype(np.float32),
-                )  # fmt: skip
-        except (OSError, KeyError, ValueError) as err:
+                head = (str(z["arena"]), int(z["seed"]), float(z["resolution_m"]), z["lo_index"].astype(np.int64))
+                if "distance_m" in z.files:  # version 1
+                    return cls(*head, z["surface_keys"].astype(np.int64), z["distance_m"].astype(np.float32))
+                version = int(z["version"])
+                if str(z["format"]) != TRUTH_FORMAT or version != TRUTH_VERSION:
+                    raise MapFormatError(f"{path}: truth format {str(z['format'])!r} version {version} is unknown")
+                keys = np.cumsum(z["surface_keys_delta"].astype(np.int64))
+                shape = tuple(int(v) for v in z["shape"])
+        except MapFormatError:
+            raise
+        except (OSError, KeyError, ValueError, EOFError) as err:
             raise MapFormatError(f"{path}: not a readable truth file ({err})") from err
+        idx = unpack_keys(keys) - head[3]
+        if (
+            len(shape) != 3
+            or min(shape, default=0) < 1
+            or (keys.size and (idx.min() < 0 or np.any(idx.max(0) >= shape)))
+        ):
+            raise MapFormatError(f"{path}: surface voxels outside the truth's grid {shape} (a corrupt file)")
+        if keys.size > 1 and not np.all(np.diff(keys) > 0):
+            raise MapFormatError(f"{path}: surface keys are not strictly ascending (a corrupt file)")
+        surface = np.zeros(shape, dtype=bool)
+        surface[idx[:, 0], idx[:, 1], idx[:, 2]] = True
+        return cls(*head, keys, _distance_grid(surface, head[2]))
 
 
 @dataclass(frozen=True)

@@ -152,9 +152,27 @@ def test_truth_file_round_trip(truth: Truth, tmp_path: Path) -> None:
     back = Truth.load(truth.save(tmp_path / "t.npz"))
     assert np.array_equal(back.surface_keys, truth.surface_keys)
     assert np.array_equal(back.distance_m, truth.distance_m) and back.resolution_m == RES
+    # The file holds the surface, not the distance grid (recomputed on load).
+    assert (tmp_path / "t.npz").stat().st_size < truth.surface_keys.nbytes + 4096 < truth.distance_m.nbytes
     (tmp_path / "bad.npz").write_bytes(b"junk")
     with pytest.raises(MapFormatError, match="not a readable truth file"):
         Truth.load(tmp_path / "bad.npz")
+
+
+def test_truth_files_of_version_1_still_load_and_corrupt_ones_are_named(truth: Truth, tmp_path: Path) -> None:
+    old = tmp_path / "v1.npz"
+    np.savez(
+        old, arena=np.array(truth.arena), seed=np.array(truth.seed), resolution_m=np.array(truth.resolution_m),
+        lo_index=truth.lo_index, surface_keys=truth.surface_keys, distance_m=truth.distance_m,
+    )  # fmt: skip
+    back = Truth.load(old)
+    assert np.array_equal(back.distance_m, truth.distance_m)
+    with np.load(truth.save(tmp_path / "t.npz")) as z:
+        parts = {k: z[k] for k in z.files}
+    parts["shape"] = np.array([1, 1, 1], np.int64)
+    np.savez(tmp_path / "small.npz", **parts)
+    with pytest.raises(MapFormatError, match=r"small.npz: surface voxels outside the truth's grid"):
+        Truth.load(tmp_path / "small.npz")
 
 
 def test_map_counts() -> None:
