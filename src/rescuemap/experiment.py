@@ -29,6 +29,7 @@ import hashlib
 import json
 import math
 import multiprocessing as mp
+import os
 import signal
 import time
 from collections.abc import Callable
@@ -134,11 +135,38 @@ def _report(n: int) -> None:
         _queue.put(n)
 
 
+class _Terminated(BaseException):
+    """Raised in a worker by SIGTERM, so that the files it was writing are removed as the stack unwinds."""
+
+
+_busy = False
+
+
+def _on_sigterm(signum: int, frame: Any) -> None:
+    if not _busy:  # waiting for work: nothing to clean up (and no traceback from the pool's loop)
+        os._exit(128 + signal.SIGTERM)
+    raise _Terminated
+
+
 def _init_worker(queue: Any) -> None:
-    """Workers report progress on ``queue`` and leave Ctrl-C to the main process, which stops them."""
+    """Workers report progress on ``queue`` and leave Ctrl-C to the main process, which stops them (SIGTERM)."""
     global _queue
     _queue = queue
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _on_sigterm)
+
+
+def _in_worker(fn: Callable[..., Any], *args: Any) -> Any:
+    """Run a task in a worker; stopped by SIGTERM, the worker exits once its temporary files are gone (without
+    that, SIGTERM's default action would kill it mid-write and leave them behind)."""
+    global _busy
+    try:
+        _busy = True
+        return fn(*args)
+    except _Terminated:
+        os._exit(128 + signal.SIGTERM)
+    finally:
+        _busy = False
 
 
 def scan_position(config: ExperimentConfig, position: str, path: Path | None = None) -> Scan:
@@ -346,6 +374,8 @@ def run_experiment(
         pool.shutdown(wait=False, cancel_futures=True)
         for proc in workers:
             proc.terminate()
+        for proc in workers:  # each removes what it was writing (see _in_worker), then exits
+            proc.join(timeout=60)
         raise
     pool.shutdown(wait=True)
     results = collect_results(config, out)
@@ -374,10 +404,10 @@ def _schedule(
     pending: dict[Future[Any], str] = {}
     truth_ready = (out / "truth.npz").exists()
     if not truth_ready:
-        pending[pool.submit(_make_truth, config, out / "truth.npz")] = "truth"
+        pending[pool.submit(_in_worker, _make_truth, config, out / "truth.npz")] = "truth"
     ready = {p for p in config.positions if p not in scans_todo}
     for p in scans_todo:
-        pending[pool.submit(_scan_task, config, p, out)] = f"scan {p}"
+        pending[pool.submit(_in_worker, _scan_task, config, p, out)] = f"scan {p}"
     waiting = sorted(runs_todo, key=lambda k: _COST[k.sensor])
 
     def submit_ready() -> None:
@@ -385,7 +415,7 @@ def _schedule(
             return
         for k in [k for k in waiting if k.position in ready]:
             waiting.remove(k)
-            pending[pool.submit(_run_task, config, k, out)] = k.name
+            pending[pool.submit(_in_worker, _run_task, config, k, out)] = k.name
 
     submit_ready()
     while pending:
