@@ -187,6 +187,67 @@ def _find_brick(hk: NDArray[np.int64], hv: NDArray[np.int32], bk: int, shift: in
     return s
 
 
+@nb.njit(cache=True, inline="always")
+def _add_brick(st: StoreArrays, s: int, bk: int) -> int:
+    """A new brick ``bk`` at empty hash slot ``s``: its number, or ``-NEED_*`` when an array is full."""
+    hk, hv, bkey, bm, bpre, bstart, bcount, bsize, vals, links, free, state = st
+    nb_ = state[S_BRICKS]
+    if 2 * (nb_ + 1) > hk.size:
+        return -NEED_HASH
+    if nb_ >= bkey.size:
+        return -NEED_BRICKS
+    start = _alloc(MIN_SEGMENT, vals, links, free, state)
+    if start < 0:
+        return -NEED_POOL
+    hk[s] = bk
+    hv[s] = nb_
+    bkey[nb_] = bk
+    bm[nb_, :] = 0
+    bpre[nb_, :] = 0
+    bstart[nb_] = start
+    bcount[nb_] = 0
+    bsize[nb_] = MIN_SEGMENT
+    state[S_BRICKS] = nb_ + 1
+    return int(nb_)
+
+
+@nb.njit(cache=True, inline="always")
+def _resize(st: StoreArrays, b: int, size: int) -> int:
+    """Give brick ``b`` a segment of ``size`` values (in place at the pool's end, else a free or new one; the
+    dense layout for MAX_SEGMENT). Returns OK, or NEED_POOL with nothing changed."""
+    _hk, _hv, _bkey, bm, _bpre, bstart, bcount, bsize, vals, links, free, state = st
+    start = bstart[b]
+    c = bcount[b]
+    end = state[S_END]
+    if start + bsize[b] == end:
+        # The last segment of the pool grows where it is.
+        if start + size > vals.size:
+            return NEED_POOL
+        state[S_END] = start + size
+        new_start = start
+    else:
+        if end > COMPACT_FROM and 4 * (state[S_GARBAGE] + bsize[b]) > end:
+            return NEED_POOL
+        new_start = _alloc(size, vals, links, free, state)
+        if new_start < 0:
+            return NEED_POOL
+    if size == MAX_SEGMENT:
+        # The brick turns dense: each value at its local index. From the top down, so that in place no value
+        # is overwritten before it moves (a value's local index is at least its rank).
+        j = start + c - 1
+        for loc in range(MAX_SEGMENT - 1, -1, -1):
+            if (bm[b, loc >> 6] >> (loc & 63)) & 1:
+                vals[new_start + loc] = vals[j]
+                j -= 1
+    elif new_start != start:
+        vals[new_start : new_start + c] = vals[start : start + c]
+    if new_start != start:
+        _release(start, bsize[b], links, free, state)
+        bstart[b] = new_start
+    bsize[b] = size
+    return OK
+
+
 @nb.njit(cache=True)
 def apply_updates(
     st: StoreArrays,
@@ -208,7 +269,7 @@ def apply_updates(
     voxels). Returns ``(n, OK)``, or ``(m, NEED_*)`` when voxel ``m`` needs room: nothing of ``m`` and after it
     has been applied.
     """
-    hk, hv, bkey, bm, bpre, bstart, bcount, bsize, vals, links, free, state = st
+    hk, hv, _bkey, bm, bpre, bstart, bcount, bsize, vals, _links, _free, state = st
     shift = state[S_SHIFT]
     last_bk = -1
     b = 0
@@ -221,25 +282,9 @@ def apply_updates(
         bk = q & _BRICK
         if bk != last_bk:
             s = _find_brick(hk, hv, bk, shift)
-            if hk[s] == EMPTY:
-                nb_ = state[S_BRICKS]
-                if 2 * (nb_ + 1) > hk.size:
-                    return m, NEED_HASH
-                if nb_ >= bkey.size:
-                    return m, NEED_BRICKS
-                start = _alloc(MIN_SEGMENT, vals, links, free, state)
-                if start < 0:
-                    return m, NEED_POOL
-                hk[s] = bk
-                hv[s] = nb_
-                bkey[nb_] = bk
-                bm[nb_, :] = 0
-                bpre[nb_, :] = 0
-                bstart[nb_] = start
-                bcount[nb_] = 0
-                bsize[nb_] = MIN_SEGMENT
-                state[S_BRICKS] = nb_ + 1
-            b = hv[s]
+            b = hv[s] if hk[s] != EMPTY else _add_brick(st, s, bk)
+            if b < 0:
+                return m, -b
             last_bk = bk
         loc = _local(q)
         w = loc >> 6
@@ -275,41 +320,16 @@ def apply_updates(
             fresh += 1 - ((bm[b, loc2 >> 6] >> (loc2 & 63)) & 1)
             prev = loc2
             e += 1
-        start = bstart[b]
-        c = bcount[b]
-        if c + fresh > bsize[b]:
-            size = _size_for(c + fresh)
-            end = state[S_END]
-            if start + bsize[b] == end:
-                # The last segment of the pool grows where it is.
-                if start + size > vals.size:
-                    return m, NEED_POOL
-                state[S_END] = start + size
-                new_start = start
-            else:
-                if end > COMPACT_FROM and 4 * (state[S_GARBAGE] + bsize[b]) > end:
-                    return m, NEED_POOL
-                new_start = _alloc(size, vals, links, free, state)
-                if new_start < 0:
-                    return m, NEED_POOL
-            if size == MAX_SEGMENT:
-                # The brick turns dense: each value at its local index. From the top down, so that in place no
-                # value is overwritten before it moves (a value's local index is at least its rank).
-                j = start + c - 1
-                for loc2 in range(MAX_SEGMENT - 1, -1, -1):
-                    if (bm[b, loc2 >> 6] >> (loc2 & 63)) & 1:
-                        vals[new_start + loc2] = vals[j]
-                        j -= 1
-            elif new_start != start:
-                vals[new_start : new_start + c] = vals[start : start + c]
-            if new_start != start:
-                _release(start, bsize[b], links, free, state)
-                bstart[b] = new_start
-            bsize[b] = size
+        if bcount[b] + fresh > bsize[b]:
+            size = _size_for(bcount[b] + fresh)
+            if _resize(st, b, size) != OK:
+                return m, NEED_POOL
             if size == MAX_SEGMENT:
                 continue  # the run again, through the dense path
-            start = new_start
-        # Merge from the back: old values above each update move up by the new voxels below them.
+        # Merge from the back: old values above each update move up by the new voxels below them. (Written
+        # here, not in a helper: as an inlined function it ran 18% slower.)
+        start = bstart[b]
+        c = bcount[b]
         w = start + c + fresh - 1
         j = start + c - 1
         for t in range(e - 1, m - 1, -1):
