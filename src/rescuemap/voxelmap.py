@@ -4,11 +4,14 @@ The voxels live in a :class:`~rescuemap.voxelstore.VoxelStore`: bricks of 8 x 8 
 each an ordered list of its voxels (the thesis's ordered store, 3.6.3, kept per brick) with a 512-bit
 occupancy mask, and 4 bytes per voxel for the value (the layout, and why, is in that module and in the README's
 benchmark section). Everything from the voxels of a reading to the fused value runs in one compiled loop over
-the readings (:meth:`VoxelMap.insert_readings`), reading after reading, so every voxel sees its updates in
-reading order: the map equals one-by-one insertion.
+the readings (:meth:`VoxelMap.insert_readings`; :meth:`VoxelMap.insert_mixed` for several sensors in one
+call), reading after reading, so every voxel sees its updates in reading order: the map equals one-by-one
+insertion. :attr:`VoxelMap.keys` and :attr:`VoxelMap.values` list the voxels in key order, read out of the
+bricks once and kept until the map changes.
 
 The value per voxel is defined by the fusion method (:mod:`rescuemap.fusion`): a probability for the dumb
-method, a log-odds for Bayes and log-odds fusion; :meth:`VoxelMap.probabilities` converts.
+method, a log-odds for Bayes and log-odds fusion, a number of readings for :class:`~rescuemap.fusion.Count`;
+:meth:`VoxelMap.probabilities` converts.
 
 Map files (``.npz``, :meth:`VoxelMap.save` / :meth:`VoxelMap.load`) hold a JSON header (format, version,
 resolution, method and its parameters, metadata, count, SHA-256 of the arrays), the sorted keys as differences
