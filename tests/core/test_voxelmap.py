@@ -1,5 +1,6 @@
 import dataclasses
 import math
+import threading
 import zipfile
 from pathlib import Path
 
@@ -8,6 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from rescuemap import voxelmap
 from rescuemap.errors import ConfigError, MapFormatError, PoseError, ReadingError
 from rescuemap.frames import transform_from
 from rescuemap.fusion import Count, make_fusion
@@ -409,3 +411,23 @@ def test_a_count_map_holds_the_readings_of_each_voxel(method: str, errorless: bo
     np.testing.assert_array_equal(c.values, [tally[k] for k in c.keys.tolist()])
     with pytest.raises(ConfigError, match="numbers of readings, not probabilities"):
         c.probabilities()
+
+
+def test_readings_larger_than_the_scratch_buffers(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A reading with more voxels than the thread's buffers hold makes them grow; nothing is lost or doubled."""
+    monkeypatch.setattr(voxelmap, "SCRATCH_VOXELS", 64)
+    poses, dist = _random_readings(6, seed=12)
+    got: list[VoxelMap] = []
+
+    def build() -> None:  # in a new thread: its buffers start at SCRATCH_VOXELS
+        m = VoxelMap(0.02, "bayes")
+        m.insert_readings(SONAR, poses, dist)
+        got.append(m)
+
+    t = threading.Thread(target=build)
+    t.start()
+    t.join()
+    want = VoxelMap(0.02, "bayes")
+    for T, d in zip(poses, dist, strict=True):
+        want.insert_reading(SONAR, T, d)
+    assert got[0] == want and len(want) > 64
