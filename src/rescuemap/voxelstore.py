@@ -531,6 +531,13 @@ def _compact(
     return end
 
 
+#: The per-brick arrays: name, dtype, and width (0 for one value a brick).
+_BRICK_ARRAYS = (
+    ("bkey", np.int64, 0), ("bm", np.int64, 8), ("bpre", np.int16, 8), ("bstart", np.int64, 0),
+    ("bcount", np.int32, 0), ("bsize", np.int32, 0),
+)  # fmt: skip
+
+
 class VoxelStore:
     """The arrays of a brick store and their growth (see the module docstring for the layout).
 
@@ -538,20 +545,31 @@ class VoxelStore:
     is called again from where it stopped.
     """
 
+    # Per brick (set by _new_bricks): key, occupancy mask, set bits before each word, segment start, count, size.
+    bkey: NDArray[np.int64]
+    bm: NDArray[np.int64]
+    bpre: NDArray[np.int16]
+    bstart: NDArray[np.int64]
+    bcount: NDArray[np.int32]
+    bsize: NDArray[np.int32]
+
     def __init__(self, bricks: int = 256, pool: int = 4096) -> None:
         # [bricks, voxels, end of the pool, values left behind in it, shift of the multiplicative hash]
         self.state = np.zeros(5, np.int64)
         self._new_hash(4 * bricks)
-        self.bkey = np.zeros(bricks, np.int64)
-        self.bm = np.zeros((bricks, 8), np.int64)
-        self.bpre = np.zeros((bricks, 8), np.int16)
-        self.bstart = np.zeros(bricks, np.int64)
-        self.bcount = np.zeros(bricks, np.int32)
-        self.bsize = np.zeros(bricks, np.int32)
+        self._new_bricks(bricks)
         self.vals = np.zeros(pool, np.float32)
         # First left-behind segment of each size (-1: none); each holds the start of the next (see _release).
         self.free = np.full(N_SIZES, -1, np.int64)
         self._sorted: tuple[NDArray[np.int64], NDArray[np.float32]] | None = None
+
+    def _new_bricks(self, rows: int, keep: int = 0) -> None:
+        """Brick arrays with room for ``rows`` bricks, keeping the first ``keep`` of the current ones."""
+        for name, dtype, width in _BRICK_ARRAYS:
+            new = np.zeros((rows, width) if width else rows, dtype)
+            if keep:
+                new[:keep] = getattr(self, name)[:keep]
+            setattr(self, name, new)
 
     def _new_hash(self, capacity: int) -> None:
         cap = 1 << max(int(capacity - 1).bit_length(), 4)
@@ -596,12 +614,7 @@ class VoxelStore:
             self._new_hash(2 * self.hk.size)
             _rehash(self.bkey, nb_, self.hk, self.hv, int(self.state[S_SHIFT]))
         elif need == NEED_BRICKS:
-            rows = 2 * self.bkey.size
-            for name in ("bkey", "bm", "bpre", "bstart", "bcount", "bsize"):
-                old = getattr(self, name)
-                new = np.zeros((rows, *old.shape[1:]), old.dtype)
-                new[:nb_] = old[:nb_]
-                setattr(self, name, new)
+            self._new_bricks(2 * self.bkey.size, keep=nb_)
         elif need == NEED_POOL:
             end = int(self.state[S_END])
             # The kernel asks with room to spare only when a quarter of the pool is segments left behind.
@@ -675,12 +688,7 @@ class VoxelStore:
             if nb_ >= 0:
                 break
             cap *= 4
-        store.bkey = np.zeros(nb_, np.int64)
-        store.bm = np.zeros((nb_, 8), np.int64)
-        store.bpre = np.zeros((nb_, 8), np.int16)
-        store.bstart = np.zeros(nb_, np.int64)
-        store.bcount = np.zeros(nb_, np.int32)
-        store.bsize = np.zeros(nb_, np.int32)
+        store._new_bricks(nb_)
         end = _layout_sorted(store._arrays(), keys)
         store.vals = np.empty(end + MAX_SEGMENT, np.float32)
         _fill_sorted(store._arrays(), keys, values)
