@@ -59,6 +59,7 @@ from rescuemap.voxelmap import VoxelMap
 
 __all__ = [
     "HIST_BINS",
+    "READINGS_BINS",
     "ThesisStats",
     "Truth",
     "TruthMetrics",
@@ -72,6 +73,9 @@ __all__ = [
 TRUTH_FORMAT = "rescuemap-truth"
 #: Truth files: 1 held the distance grid; 2 holds the surface voxels only (distances recomputed on load).
 TRUTH_VERSION = 2
+
+#: Bin edges of the readings-per-voxel histograms (a voxel with n readings falls in [edge_i, edge_i+1)).
+READINGS_BINS = (1, 2, 3, 4, 6, 11, 21, 51, 101, 1 << 31)
 
 #: Bin edges of the error histograms (absolute difference of probabilities).
 HIST_BINS = np.linspace(0.0, 1.0, 21)
@@ -412,10 +416,10 @@ def map_counts(m: VoxelMap) -> dict[str, Any]:
     }
 
 
-def readings_per_voxel(m: VoxelMap, counts: VoxelMap, *, threshold: float = 0.5) -> dict[str, float]:
+def readings_per_voxel(m: VoxelMap, counts: VoxelMap, *, threshold: float = 0.5) -> dict[str, Any]:
     """How many readings ``m``'s voxels rest on, from ``counts``, a :class:`~rescuemap.fusion.Count` map of the
     same readings: median, mean and 90th percentile over all voxels and over the occupied ones (P >
-    ``threshold``), and the share of voxels one reading touched."""
+    ``threshold``), the share of voxels one reading touched, and the histogram over :data:`READINGS_BINS`."""
     if counts.method != "count":
         raise ConfigError(f"the counts must be a count map, got a {counts.method} map")
     if not np.array_equal(m.keys, counts.keys):
@@ -426,7 +430,9 @@ def readings_per_voxel(m: VoxelMap, counts: VoxelMap, *, threshold: float = 0.5)
     def stat(a: NDArray[np.float64], f: Callable[[NDArray[np.float64]], float]) -> float:
         return float(f(a)) if a.size else math.nan
 
+    hist, _ = np.histogram(n, bins=np.array(READINGS_BINS, dtype=np.float64))
     return {
+        "readings_per_voxel_histogram": hist.astype(int).tolist(),
         "readings_per_voxel_median": stat(n, np.median),
         "readings_per_voxel_mean": stat(n, np.mean),
         "readings_per_voxel_p90": stat(n, lambda a: np.percentile(a, 90)),

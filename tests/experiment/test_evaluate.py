@@ -193,6 +193,8 @@ def test_readings_per_voxel_of_a_hand_made_tally() -> None:
     assert r["readings_per_voxel_median"] == 2.0 and r["readings_per_voxel_mean"] == 2.5
     assert r["voxels_read_once_share"] == 0.5
     assert r["readings_per_occupied_voxel_median"] == 2.0  # voxels 0 (1 reading) and 2 (3 readings)
+    # Bins [1, 2), [2, 3), [3, 4), [4, 6), ...: 1, 1 -> first; 3 -> third; 5 -> fourth.
+    assert r["readings_per_voxel_histogram"][:4] == [2, 0, 1, 1] and sum(r["readings_per_voxel_histogram"]) == 4
     with pytest.raises(ConfigError, match="must be a count map"):
         readings_per_voxel(m, m)
     other = VoxelMap(RES, Count())

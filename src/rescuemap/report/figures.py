@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Sequence
+from itertools import pairwise
 from pathlib import Path
 from typing import Any
 
@@ -23,10 +24,10 @@ from numpy.typing import NDArray
 
 from rescuemap.atomic import atomic_path
 from rescuemap.errors import RescuemapError
-from rescuemap.evaluate import HIST_BINS
+from rescuemap.evaluate import HIST_BINS, READINGS_BINS
 from rescuemap.voxelmap import VoxelMap
 
-__all__ = ["arena_pictures", "error_histograms", "iso_projection", "map_grid"]
+__all__ = ["arena_pictures", "error_histograms", "iso_projection", "map_grid", "readings_histograms"]
 
 #: Most points drawn in one map view.
 POINT_BUDGET = 6000
@@ -117,6 +118,31 @@ def error_histograms(records: Sequence[dict[str, Any]], sensors: Sequence[str], 
         ax.set_yscale("log")
         ax.set_xlabel("|P_noisy - P_reference|")
         ax.set_ylabel("fraction of common voxels")
+        ax.set_title(sensor)
+        ax.legend(fontsize=7)
+    return _save(fig, path)
+
+
+def readings_histograms(records: Sequence[dict[str, Any]], sensors: Sequence[str], path: Path) -> Path:
+    """How many readings the test maps' voxels rest on: per sensor, the share of voxels in each bin of
+    :data:`~rescuemap.evaluate.READINGS_BINS`, one bar group per variant, pooled over the positions."""
+    edges = READINGS_BINS
+    labels = [str(a) if b == a + 1 else (f">{a - 1}" if b == edges[-1] else f"{a}-{b - 1}") for a, b in pairwise(edges)]
+    fig, axes = plt.subplots(1, len(sensors), figsize=(5 * len(sensors), 3.6), squeeze=False)
+    x = np.arange(len(labels))
+    for ax, sensor in zip(axes[0], sensors, strict=True):
+        variants: dict[str, NDArray[np.float64]] = {}
+        for r in records:
+            if r["sensor"] == sensor and "readings_per_voxel_histogram" in r:
+                h = np.asarray(r["readings_per_voxel_histogram"], dtype=np.float64)
+                variants[r["variant"]] = variants.get(r["variant"], np.zeros_like(h)) + h
+        width = 0.8 / max(len(variants), 1)
+        for k, (name, h) in enumerate(variants.items()):
+            ax.bar(x + (k - (len(variants) - 1) / 2) * width, h / max(h.sum(), 1.0), width, label=name)
+        ax.set_yscale("log")  # the tail of voxels that many readings touched is a small fraction
+        ax.set_xticks(x, labels, fontsize=7)
+        ax.set_xlabel("readings that touched the voxel")
+        ax.set_ylabel("fraction of the map's voxels")
         ax.set_title(sensor)
         ax.legend(fontsize=7)
     return _save(fig, path)

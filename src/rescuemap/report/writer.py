@@ -21,7 +21,7 @@ from rescuemap.embedded.report import worst_case
 from rescuemap.errors import MachineError
 from rescuemap.experiment_config import PROVENANCE, ExperimentConfig
 from rescuemap.experiment_config import default_toml as _default_toml
-from rescuemap.report.figures import arena_pictures, error_histograms, map_grid
+from rescuemap.report.figures import arena_pictures, error_histograms, map_grid, readings_histograms
 from rescuemap.voxelmap import VoxelMap
 
 __all__ = ["write_report"]
@@ -243,7 +243,7 @@ def _truth_table(results: dict[str, Any], doc: _Doc) -> None:
     )  # fmt: skip
 
 
-def _counts_table(results: dict[str, Any], doc: _Doc) -> None:
+def _counts_table(results: dict[str, Any], doc: _Doc, fig_dir: Path | None = None) -> None:
     rows = [
         [
             str(r["position"]), r["sensor"], r["variant"], _f(r["readings"]), _f(r["voxels"]), _f(r["occupied_voxels"]),
@@ -263,6 +263,12 @@ def _counts_table(results: dict[str, Any], doc: _Doc) -> None:
          "readings/occupied voxel", "MiB", "B/voxel", "build s"],
         rows,
     )  # fmt: skip
+    records = [r for r in results["runs"] if "readings_per_voxel_histogram" in r]
+    if records and fig_dir is not None:
+        sensors = list(dict.fromkeys(r["sensor"] for r in records))
+        path = readings_histograms(records, sensors, fig_dir / "readings_per_voxel.png")
+        doc.p("How many readings touched each voxel of the test maps, pooled over the positions (log scale).")
+        doc.img(f"figures/{path.name}", "readings per voxel")
     scans = results.get("scans", [])
     if scans:
         doc.table(
@@ -460,7 +466,7 @@ def write_report(
         _hero(out, results, config, doc)
     _figures(out, results, config, doc)
     doc.h(2, "Counts")
-    _counts_table(results, doc)
+    _counts_table(results, doc, out / "figures")
     if cpu:
         _cpu_section(config, doc)
     doc.h(2, "Configuration")
