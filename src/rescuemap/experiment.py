@@ -48,6 +48,7 @@ from rescuemap.evaluate import Truth, map_counts, readings_per_voxel, thesis_sta
 from rescuemap.experiment_config import ExperimentConfig
 from rescuemap.fusion import Bayes, Count, Fusion
 from rescuemap.sim import MujocoBackend, SimConfig
+from rescuemap.voxelmap import VoxelMap
 
 __all__ = [
     "FORMAT_NAME",
@@ -240,17 +241,20 @@ def run_one(config: ExperimentConfig, key: RunKey, scan: Scan, truth: Truth, map
         "fusion": fusion.to_dict(),
     }
     maps = {}
+
+    def build(ideal: bool, fuse_with: Fusion, **extra: Any) -> VoxelMap:
+        return build_map(
+            scan, key.sensor, ideal=ideal, fusion=fuse_with, specs=specs, resolution_m=config.map.resolution_m,
+            max_occupied=config.map.max_occupied, bounded_model=key.bounded, bounds_m=map_bounds(config), **extra,
+        )  # fmt: skip
+
     for kind in ("reference", "noisy"):
         t0 = time.perf_counter()
         meta = {
             "arena": config.arena, "arena_seed": config.arena_seed, "position": key.position, "sensor": key.sensor,
             "variant": key.variant, "ideal": kind == "reference", "readings": 0,
         }  # fmt: skip
-        m = build_map(
-            scan, key.sensor, ideal=kind == "reference", fusion=fusion, specs=specs,
-            resolution_m=config.map.resolution_m, max_occupied=config.map.max_occupied, bounded_model=key.bounded,
-            bounds_m=map_bounds(config), metadata=meta, on_readings=_report,
-        )  # fmt: skip
+        m = build(kind == "reference", fusion, metadata=meta, on_readings=_report)
         m.metadata["readings"] = int(m.stats.readings)
         seconds = time.perf_counter() - t0
         if maps_dir is not None:
@@ -263,11 +267,7 @@ def run_one(config: ExperimentConfig, key: RunKey, scan: Scan, truth: Truth, map
         counts = map_counts(m)
         if kind == "noisy":
             # The same readings counted per voxel: how many readings the test map's voxels rest on.
-            tally = build_map(
-                scan, key.sensor, ideal=False, fusion=Count(errorless=fusion.binary), specs=specs,
-                resolution_m=config.map.resolution_m, max_occupied=config.map.max_occupied, bounded_model=key.bounded,
-                bounds_m=map_bounds(config),
-            )  # fmt: skip
+            tally = build(False, Count(errorless=fusion.binary))
             counts.update(readings_per_voxel(m, tally, threshold=config.evaluation.threshold))
         prefix = "" if kind == "noisy" else "reference_"
         for k, v in {**tm.to_dict(), **counts}.items():

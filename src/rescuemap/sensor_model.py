@@ -341,8 +341,6 @@ def cone_kernel(
             for c in range(64):
                 i = (bi << BRICK_BITS) + (c >> BRICK_BITS)
                 j = (bj << BRICK_BITS) + (c & 7)
-                ck0[c] = 1
-                ck1[c] = 0
                 if i < ilo or i > ihi or j < jlo or j > jhi:
                     continue
                 wx = (i + 0.5) * res - apex[0]

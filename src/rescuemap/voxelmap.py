@@ -386,11 +386,12 @@ class VoxelMap:
         cone = np.array([sp.kind == "cone" for sp in specs], np.bool_)
         finite = np.where(np.isinf(readings), 0.0, readings)
         max_error = np.array([sp.max_error_m for sp in specs], np.float64)
-        err = max_error[which] * finite / max_range[which]
-        if own_error is not None:
-            err = np.where(np.isnan(own_error[use]), err, own_error[use])
-        if binary:
+        if binary:  # the dumb method takes the error as zero
             err = np.zeros_like(readings)
+        else:
+            err = max_error[which] * finite / max_range[which]
+            if own_error is not None:
+                err = np.where(np.isnan(own_error[use]), err, own_error[use])
         tols = np.ascontiguousarray(err + np.where(cone[which], 0.5 * res, 0.0))
         beta = np.array([sp.half_angle_rad for sp in specs], np.float64)
         mode = np.array([angular_mode(sp) for sp in specs], np.int64)
