@@ -6,13 +6,35 @@ STAMP   := $(VENV)/.installed
 # Debian packages: headless Chromium for the viewer tests, EGL/OSMesa for MuJoCo's offscreen renderer.
 APT_PKGS := chromium libegl1 libegl-mesa0 libgl1-mesa-dri libgbm1 libopengl0 libosmesa6
 
-.PHONY: demo test test-fast bench lint system-deps clean
+LOCK    := requirements.lock
+# The platform the lock is resolved for (the README's: CPython >= 3.11 on Linux x86-64).
+LOCK_PY := 3.11
+LOCK_PLATFORM := x86_64-manylinux_2_28
 
-$(STAMP): pyproject.toml
+.PHONY: demo test test-fast test-latest bench lint lock system-deps clean
+
+# .venv holds exactly the locked versions: installed from the lock, then the project itself without resolving
+# again (no build isolation: setuptools and wheel are in the lock too). Rebuilt when the lock or pyproject changes.
+$(STAMP): pyproject.toml $(LOCK)
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[test,lint,bench]'
+	$(BIN)/python -m pip install --quiet --no-deps -r $(LOCK)
+	$(BIN)/python -m pip install --quiet --no-deps --no-build-isolation -e .
+	$(BIN)/python -m pip check
 	touch $(STAMP)
+
+# Refreshes the lock: the newest releases that pyproject.toml allows, for the platform above. Run
+# `make test-latest` first: it shows what would change and whether the tests still pass with it.
+lock:
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	test -x $(BIN)/uv || $(BIN)/python -m pip install --quiet uv
+	$(BIN)/uv pip compile pyproject.toml --all-extras --upgrade --quiet \
+	  --python-version $(LOCK_PY) --python-platform $(LOCK_PLATFORM) \
+	  --custom-compile-command "make lock" -o $(LOCK)
+
+# An early warning for new releases: a throw-away venv from pyproject.toml alone (no lock), the fast tests run
+# there, and the packages whose versions differ from the lock. Not part of CI; it never changes .venv or the lock.
+test-latest: $(STAMP) system-deps
+	$(BIN)/python tools/latest.py --lock $(LOCK)
 
 # Installs the Debian packages above when one is missing (needs root, as on CI and the dev machines).
 system-deps:
@@ -37,8 +59,8 @@ bench: $(STAMP) system-deps
 	$(BIN)/python -m benchmarks.run --out bench.json
 
 lint: $(STAMP)
-	$(BIN)/ruff check src tests benchmarks
-	$(BIN)/ruff format --check src tests benchmarks
+	$(BIN)/ruff check src tests benchmarks tools
+	$(BIN)/ruff format --check src tests benchmarks tools
 	$(BIN)/mypy
 	$(BIN)/lint-imports
 

@@ -9,7 +9,7 @@ from PIL import Image
 from rescuemap.cli import main
 from rescuemap.errors import ConfigError, SimulationError
 from rescuemap.sim import MujocoBackend
-from rescuemap.sim.render import render_arena, render_backend, save_png
+from rescuemap.sim.render import arena_outline, render_arena, render_backend, render_view, save_png
 
 
 def _looks_like_a_picture(img: np.ndarray) -> None:
@@ -30,14 +30,58 @@ def test_render_an_arena(view, tmp_path):
         assert im.mode == "RGB"
 
 
-def test_the_robot_shows_in_the_top_view():
+def _out_of_frame(view: str, frame, pts: np.ndarray, what: str) -> str:
+    px = frame.pixels(pts)
+    bad = ~frame.inside(pts)
+    listed = "; ".join(
+        f"{tuple(np.round(p, 2))} at pixel ({u:.0f}, {v:.0f})" for p, (u, v) in zip(pts[bad], px[bad], strict=True)
+    )
+    return (
+        f"{view} view: {bad.sum()} of {len(pts)} {what} fall outside the {frame.width}x{frame.height} frame: "
+        f"{listed} (camera half-height {frame.half_height:.3g} m, orthographic={frame.orthographic})"
+    )
+
+
+@pytest.mark.parametrize("arena", ["yellow", "orange", "red"])
+def test_the_top_view_frames_the_whole_arena(arena):
+    b = MujocoBackend(arena, start="1")
+    _, frame = render_view(b, "top", width=400, height=300, annotate=False)
+    corners = arena_outline(b.arena)
+    assert frame.inside(corners).all(), _out_of_frame("top", frame, corners, "corners of the arena's outline")
+    # Not zoomed out either: the arena spans the frame on its tighter axis, with the view's margin only.
+    px = frame.pixels(corners)
+    span = (px.max(axis=0) - px.min(axis=0)) / (frame.width, frame.height)
+    assert span.max() > 0.85, f"top view: the arena spans only {span.round(2)} of the frame (zoomed out)"
+
+
+def test_the_perspective_view_frames_the_whole_arena():
     b = MujocoBackend("yellow", start="1")
-    with_robot = render_backend(b, "top", width=400, height=300, annotate=False)
+    _, frame = render_view(b, "perspective", width=400, height=300, annotate=False)
+    corners = arena_outline(b.arena)
+    assert frame.inside(corners).all(), _out_of_frame("perspective", frame, corners, "corners of the arena's outline")
+
+
+@pytest.mark.parametrize("view", ["top", "perspective"])
+def test_the_robot_is_drawn_at_its_position(view):
+    """Moving the robot away changes the pixels where the view's camera says the robot stands, and only there
+    (within the robot's size): the projection and the picture agree, so the frame checks above are real."""
+    b = MujocoBackend("yellow", start="1")
+    with_robot, frame = render_view(b, view, width=400, height=300, annotate=False)
+    robot = b.pose()[:3, 3] + (0.0, 0.0, 0.15)  # the chassis, above the base frame's origin
+    assert frame.inside(robot[None]).all(), _out_of_frame(view, frame, robot[None], "points of the robot")
     b.place((6.5, 2.8, 0.0))
-    without = render_backend(b, "top", width=400, height=300, annotate=False)
-    # The robot moved away from position 1: pixels there changed (its red chassis was there).
-    diff = np.abs(with_robot.astype(int) - without.astype(int)).sum(axis=2)
-    assert (diff > 60).sum() > 50
+    without, _ = render_view(b, view, width=400, height=300, annotate=False)
+    changed = np.abs(with_robot.astype(int) - without.astype(int)).sum(axis=2) > 60
+    u, v = frame.pixels(robot[None])[0]
+    # The robot is about 0.6 m long: a disc of that radius around it, in this view's pixels.
+    edge = frame.pixels((robot + frame.right * 0.6)[None])[0]
+    radius = max(8.0, float(np.hypot(*(edge - (u, v)))))
+    rows, cols = np.nonzero(changed)
+    near = np.hypot(cols - u, rows - v) <= radius
+    assert near.sum() > 30, (
+        f"{view} view: the robot at {tuple(np.round(robot, 2))} should be drawn around pixel ({u:.0f}, {v:.0f}), "
+        f"but only {near.sum()} pixels within {radius:.0f} px changed when it moved away ({changed.sum()} in all)"
+    )
 
 
 def test_both_views_side_by_side_and_bad_views():

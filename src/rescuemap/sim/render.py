@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import os
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
@@ -28,7 +29,16 @@ from rescuemap.errors import ConfigError, SimulationError
 from .backend import MujocoBackend, PlaceTarget
 from .settings import SimConfig
 
-__all__ = ["VIEWS", "render_arena", "render_backend", "save_png"]
+__all__ = [
+    "OUTLINE_HEIGHT_M",
+    "VIEWS",
+    "ViewFrame",
+    "arena_outline",
+    "render_arena",
+    "render_backend",
+    "render_view",
+    "save_png",
+]
 
 View = Literal["top", "perspective", "both"]
 VIEWS = ("top", "perspective", "both")
@@ -142,7 +152,14 @@ def _markers(backend: MujocoBackend, robot_at: str | None) -> list[tuple[int, _F
     return out
 
 
-def _camera(backend: MujocoBackend, view: str, aspect: float) -> Any:
+#: Share of the frame the arena spans in the top view (a margin around it on the tighter axis).
+_TOP_MARGIN = 1.08
+#: Camera distance of the top view (metres above the look-at point; orthographic, so only clipping depends on it).
+_TOP_DISTANCE_M = 12.0
+
+
+def _camera(backend: MujocoBackend, view: str, aspect: float) -> tuple[Any, float]:
+    """The free camera of a view, and for the top view the half-height (metres) its frame must show."""
     arena = backend.arena
     x0, y0, x1, y1 = arena.extent
     cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
@@ -151,37 +168,122 @@ def _camera(backend: MujocoBackend, view: str, aspect: float) -> Any:
     cam.lookat[:] = (cx, cy, 0.3)
     m = backend.model
     if view == "top":
-        span = max((y1 - y0) * 1.08, (x1 - x0) * 1.08 / aspect)
+        span = max((y1 - y0) * _TOP_MARGIN, (x1 - x0) * _TOP_MARGIN / aspect)
         cam.orthographic = 1
-        m.vis.global_.fovy = span
-        cam.azimuth, cam.elevation, cam.distance = 90.0, -90.0, 12.0
-        return cam
+        cam.azimuth, cam.elevation, cam.distance = 90.0, -90.0, _TOP_DISTANCE_M
+        return cam, span / 2
     cam.orthographic = 0
     m.vis.global_.fovy = 40.0
     cam.lookat[:] = (cx, cy + 0.05 * (y1 - y0), 0.0)
     cam.azimuth, cam.elevation = 62.0, -45.0
     cam.distance = 1.05 * math.hypot(x1 - x0, y1 - y0)
-    return cam
+    return cam, 0.0
 
 
-def _project(backend: MujocoBackend, renderer: _Renderer, pts: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Pixel coordinates (n, 2) of world points (n, 3) in the last rendered frame."""
-    glcam = renderer.scene.camera[0]
-    pos = np.array(glcam.pos)
-    fwd = np.array(glcam.forward)
-    up = np.array(glcam.up)
-    right = np.cross(fwd, up)
-    rel = pts - pos
-    xc, yc, zc = rel @ right, rel @ up, rel @ fwd
-    half_h = glcam.frustum_top
-    near = glcam.frustum_near
-    w, h = renderer.width, renderer.height
-    if glcam.orthographic:
-        u, v = xc / half_h, yc / half_h
-    else:
-        u, v = xc * near / (zc * half_h), yc * near / (zc * half_h)
-    u = u - glcam.frustum_center / half_h
-    return np.column_stack((w / 2 + u * h / 2, h / 2 - v * h / 2))
+def _ortho_fovy_candidates(half_height_m: float, distance_m: float) -> tuple[float, float]:
+    """``vis.global_.fovy`` values that give an orthographic half-height, under the two conventions MuJoCo has
+    used for a free orthographic camera: fovy as the frame's full height in metres (MuJoCo 3.x, 4.0), and fovy
+    as an angle in degrees whose frustum is cut at the camera distance (MuJoCo 4.1: half-height =
+    distance * tan(fovy / 2))."""
+    return 2.0 * half_height_m, 2.0 * math.degrees(math.atan2(half_height_m, distance_m))
+
+
+def _frame_top_view(backend: MujocoBackend, renderer: _Renderer, cam: Any, half_height_m: float) -> None:
+    """Set ``fovy`` so that the top view's orthographic frame is ``half_height_m`` tall (half), whatever
+    convention the installed MuJoCo uses; the scene's own camera is read back to tell, so an upstream change
+    fails here with the numbers rather than as a zoomed picture."""
+    got = []
+    for fovy in _ortho_fovy_candidates(half_height_m, cam.distance):
+        backend.model.vis.global_.fovy = fovy
+        mujoco.mjv_updateCamera(backend.model, backend.data, cam, renderer.scene)
+        top = float(renderer.scene.camera[0].frustum_top)
+        if abs(top - half_height_m) <= 1e-3 * half_height_m:
+            return
+        got.append(f"fovy {fovy:.4g} gives {top:.4g} m")
+    raise SimulationError(
+        f"the top view cannot frame the arena with MuJoCo {mujoco.__version__}: it needs an orthographic "
+        f"half-height of {half_height_m:.4g} m, but {'; '.join(got)} (did MuJoCo change its orthographic camera?)"
+    )
+
+
+#: Height of the arena's outline box (metres above the floor) that the views keep in frame: the walls' tops.
+OUTLINE_HEIGHT_M = 1.0
+
+
+def arena_outline(arena: Arena, height_m: float = OUTLINE_HEIGHT_M) -> NDArray[np.float64]:
+    """The eight corners (8, 3) of the arena's outline box, world frame, metres: its extent from the floor up."""
+    x0, y0, x1, y1 = arena.extent
+    z0, z1 = arena.floor_z, arena.floor_z + height_m
+    return np.array([(x, y, z) for x in (x0, x1) for y in (y0, y1) for z in (z0, z1)], dtype=np.float64)
+
+
+def _frame_perspective_view(backend: MujocoBackend, renderer: _Renderer, cam: Any) -> None:
+    """Step the perspective camera back until the arena's outline is inside the frame with a small margin."""
+    corners = arena_outline(backend.arena)
+    for _ in range(40):
+        mujoco.mjv_updateCamera(backend.model, backend.data, cam, renderer.scene)
+        px = ViewFrame.of(renderer).pixels(corners)
+        margin = 0.02 * np.array([renderer.width, renderer.height])
+        if (px >= margin).all() and (px <= np.array([renderer.width, renderer.height]) - margin).all():
+            return
+        cam.distance *= 1.05
+
+
+@dataclass(frozen=True)
+class ViewFrame:
+    """How a rendered view maps world points to its pixels (read from the scene's camera after rendering).
+
+    ``pos``, ``right``, ``up``, ``forward``: the camera's position (metres) and axes in the world frame;
+    ``half_height``: the frustum's half-height at the near plane (orthographic: of the whole view), metres.
+    """
+
+    width: int
+    height: int
+    orthographic: bool
+    pos: NDArray[np.float64]
+    right: NDArray[np.float64]
+    up: NDArray[np.float64]
+    forward: NDArray[np.float64]
+    half_height: float
+    near: float
+    center: float
+
+    @classmethod
+    def of(cls, renderer: _Renderer) -> ViewFrame:
+        glcam = renderer.scene.camera[0]
+        fwd, up = np.array(glcam.forward, np.float64), np.array(glcam.up, np.float64)
+        return cls(
+            width=renderer.width,
+            height=renderer.height,
+            orthographic=bool(glcam.orthographic),
+            pos=np.array(glcam.pos, np.float64),
+            right=np.cross(fwd, up),
+            up=up,
+            forward=fwd,
+            half_height=float(glcam.frustum_top),
+            near=float(glcam.frustum_near),
+            center=float(glcam.frustum_center),
+        )
+
+    def pixels(self, points_world: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Pixel coordinates (n, 2): column u from the left, row v from the top, of world points (n, 3) in m."""
+        rel = np.atleast_2d(np.asarray(points_world, np.float64)) - self.pos
+        xc, yc, zc = rel @ self.right, rel @ self.up, rel @ self.forward
+        if self.orthographic:
+            u, v = xc / self.half_height, yc / self.half_height
+        else:
+            u, v = xc * self.near / (zc * self.half_height), yc * self.near / (zc * self.half_height)
+        u = u - self.center / self.half_height
+        w, h = self.width, self.height
+        return np.column_stack((w / 2 + u * h / 2, h / 2 - v * h / 2))
+
+    def inside(self, points_world: NDArray[np.float64]) -> NDArray[np.bool_]:
+        """Whether each world point (n, 3) falls inside the frame (and, in perspective, in front of the camera)."""
+        px = self.pixels(points_world)
+        ok = (px[:, 0] >= 0) & (px[:, 0] < self.width) & (px[:, 1] >= 0) & (px[:, 1] < self.height)
+        if not self.orthographic:
+            ok &= (np.atleast_2d(points_world) - self.pos) @ self.forward > self.near
+        return np.asarray(ok)
 
 
 def _font(size: int) -> Any:
@@ -191,10 +293,10 @@ def _font(size: int) -> Any:
         return ImageFont.load_default()
 
 
-def _annotate(image: _U8, backend: MujocoBackend, renderer: _Renderer, title: str, *, top: bool) -> _U8:
+def _annotate(image: _U8, backend: MujocoBackend, frame: ViewFrame, title: str, *, top: bool) -> _U8:
     img = Image.fromarray(image)
     draw = ImageDraw.Draw(img)
-    size = max(12, renderer.height // 36)
+    size = max(12, frame.height // 36)
     font = _font(size)
     names = list(backend.arena.positions.values())
     if top:
@@ -203,7 +305,7 @@ def _annotate(image: _U8, backend: MujocoBackend, renderer: _Renderer, title: st
     else:
         # On top of each position's pole, above the walls.
         pts = np.array([[p.x, p.y, backend.arena.floor_z + _LABEL_HEIGHT_M + 0.08] for p in names])
-    px = _project(backend, renderer, pts)
+    px = frame.pixels(pts)
     for p, (u, v) in zip(names, px, strict=True):
         label = p.name
         box = draw.textbbox((u, v), label, font=font, anchor="mm")
@@ -233,15 +335,16 @@ def render_backend(
 ) -> _U8:
     """An RGB image (height, width, 3) uint8 of the backend's current state.
 
-    ``view`` is ``top`` (orthographic, from above), ``perspective`` (from the south-west corner, above), or
-    ``both`` (side by side, each ``width // 2`` wide). ``robot_at`` names the position the robot stands on,
-    drawn in green.
+    ``view`` is ``top`` (orthographic, from above, the whole arena in the frame), ``perspective`` (from the
+    south-west corner, above), or ``both`` (side by side, each ``width // 2`` wide). ``robot_at`` names the
+    position the robot stands on, drawn in green.
+
+    Raises:
+        ConfigError: an unknown view or a size out of range.
+        SimulationError: no offscreen OpenGL context, or a top view that cannot frame the arena.
     """
-    if view not in VIEWS:
-        raise ConfigError(f"view must be one of {', '.join(VIEWS)}, got {view!r}")
-    check_int("width", width, 16, 2560)
-    check_int("height", height, 16, 1600)
     if view == "both":
+        check_int("width", width, 16, 2560)
         left = render_backend(backend, "top", width=width // 2, height=height, robot_at=robot_at, annotate=annotate)
         right = render_backend(
             backend,
@@ -252,17 +355,40 @@ def render_backend(
             annotate=annotate,
         )
         return np.ascontiguousarray(np.hstack((left, right)))
+    return render_view(backend, view, width=width, height=height, robot_at=robot_at, annotate=annotate)[0]
+
+
+def render_view(
+    backend: MujocoBackend,
+    view: Literal["top", "perspective"],
+    *,
+    width: int = 1200,
+    height: int = 900,
+    robot_at: str | None = None,
+    annotate: bool = True,
+) -> tuple[_U8, ViewFrame]:
+    """One view as :func:`render_backend` draws it, with the :class:`ViewFrame` that maps world points to its
+    pixels (what the render tests use to check that the arena and the robot are in the picture)."""
+    if view not in ("top", "perspective"):
+        raise ConfigError(f"view must be one of {', '.join(VIEWS)}, got {view!r}")
+    check_int("width", width, 16, 2560)
+    check_int("height", height, 16, 1600)
     backend.pose()  # brings the kinematics up to date
     renderer = _Renderer(backend.model, width, height)
     try:
-        cam = _camera(backend, view, width / height)
+        cam, half_height = _camera(backend, view, width / height)
+        if view == "top":
+            _frame_top_view(backend, renderer, cam, half_height)
+        else:
+            _frame_perspective_view(backend, renderer, cam)
         image = renderer.render(backend.data, cam, _markers(backend, robot_at))
+        frame = ViewFrame.of(renderer)
         if annotate:
             a = backend.arena
             where = f", robot at {robot_at}" if robot_at else ""
             title = f"{a.name} arena (seed {a.seed}), {view} view{where}"
-            image = _annotate(image, backend, renderer, title, top=view == "top")
-        return image
+            image = _annotate(image, backend, frame, title, top=view == "top")
+        return image, frame
     finally:
         renderer.close()
 
