@@ -1,6 +1,6 @@
 """Bags: a ROS 2 bag of 100,000 sensor_msgs/Range messages mapped at 0.05 m (reading + fusing), readings/s.
 
-The bag is a synthetic scan of the box room (rescuemap.synthetic): raster scans at a step of pi/72 from ten
+The bag is a synthetic scan of the box room (rescuemap.arenas.synthetic): raster scans at a step of pi/72 from ten
 robot positions, sonar and IR read at each of 50,000 PTZ poses (100,000 Range messages), the base and PTZ
 joints on /tf at every pose (50,000 TFMessages), the mounts on /tf_static. The issue's target is 20,000
 readings/s for ``rescuemap map-bag`` on it (read the bag, decode, interpolate tf, fuse).
@@ -25,12 +25,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from rescuemap.frames import PtzGeometry, pose_to_transform
-from rescuemap.io.bags import as_recorded, map_bag, read_bag, recorded_spec, write_readings_bag
-from rescuemap.readings import ReadingBatch
-from rescuemap.sensors import IR, SONAR
-from rescuemap.synthetic import BoxRoom, raster_angles
-from rescuemap.voxelmap import VoxelMap
+from rescuemap.agent.replay import map_bag, recorded_spec
+from rescuemap.arenas.synthetic import BoxRoom, raster_angles
+from rescuemap.geometry.frames import PtzGeometry, pose_to_transform
+from rescuemap.io.bags import as_recorded, read_bag, write_readings_bag
+from rescuemap.mapping.readings import ReadingBatch
+from rescuemap.mapping.sensors import IR, SONAR
+from rescuemap.mapping.voxelmap import VoxelMap
 
 NAME = "bags"
 RESOLUTION_M = 0.05

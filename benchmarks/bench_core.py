@@ -90,8 +90,8 @@ from benchmarks.bench_core import ir_rays, poses_along
 origin, dirs, dist = ir_rays({n})
 proc = psutil.Process()
 if {which!r} == "ours":
-    from rescuemap.sensors import IR
-    from rescuemap.voxelmap import VoxelMap
+    from rescuemap.mapping.sensors import IR
+    from rescuemap.mapping.voxelmap import VoxelMap
     warm = VoxelMap({res}, "logodds"); warm.insert_readings(IR, poses_along(origin, dirs[:20]), dist[:20]); del warm
     poses = poses_along(origin, dirs)
     rss0 = proc.memory_info().rss
@@ -117,9 +117,9 @@ else:
 
 
 def run(quick: bool) -> dict[str, Any]:
-    from rescuemap.sensors import IR, SONAR
-    from rescuemap.synthetic import BoxRoom, raster_poses
-    from rescuemap.voxelmap import VoxelMap
+    from rescuemap.arenas.synthetic import BoxRoom, raster_poses
+    from rescuemap.mapping.sensors import IR, SONAR
+    from rescuemap.mapping.voxelmap import VoxelMap
 
     n_rays = 10_000 if quick else 100_000
     repeats = 1 if quick else 3

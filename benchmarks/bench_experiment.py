@@ -29,10 +29,10 @@ from scipy import ndimage
 
 import rescuemap.arenas.arena as arena_module
 from rescuemap.arenas import Arena, get_arena
-from rescuemap.evaluate import Truth
-from rescuemap.experiment import map_bounds, run_experiment, scan_position
-from rescuemap.experiment_config import ExperimentConfig
-from rescuemap.grid import indices_of, pack_keys
+from rescuemap.experiment.config import ExperimentConfig
+from rescuemap.experiment.evaluate import Truth
+from rescuemap.experiment.runner import map_bounds, run_experiment, scan_position
+from rescuemap.geometry.grid import indices_of, pack_keys
 
 NAME = "experiment"
 BUDGET_FULL_S = 300.0

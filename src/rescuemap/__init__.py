@@ -24,23 +24,23 @@ from rescuemap.errors import (  # noqa: E402
     RescuemapError,
     SimulationError,
 )
-from rescuemap.sensors import IR, SONAR, ReadingStatus, SensorSpec  # noqa: E402
+from rescuemap.mapping.sensors import IR, SONAR, ReadingStatus, SensorSpec  # noqa: E402
 
 __version__ = "0.1.0"
 
 _LAZY = {
-    "VoxelMap": "rescuemap.voxelmap",
-    "InsertStats": "rescuemap.voxelmap",
-    "Dumb": "rescuemap.fusion",
-    "Bayes": "rescuemap.fusion",
-    "LogOdds": "rescuemap.fusion",
-    "make_fusion": "rescuemap.fusion",
-    "occupancy": "rescuemap.sensor_model",
-    "reading_voxels": "rescuemap.sensor_model",
-    "ReadingBatch": "rescuemap.readings",
-    "PtzGeometry": "rescuemap.frames",
-    "sensor2world": "rescuemap.frames",
-    "pose_to_transform": "rescuemap.frames",
+    "VoxelMap": "rescuemap.mapping.voxelmap",
+    "InsertStats": "rescuemap.mapping.voxelmap",
+    "Dumb": "rescuemap.mapping.fusion",
+    "Bayes": "rescuemap.mapping.fusion",
+    "LogOdds": "rescuemap.mapping.fusion",
+    "make_fusion": "rescuemap.mapping.fusion",
+    "occupancy": "rescuemap.mapping.sensor_model",
+    "reading_voxels": "rescuemap.mapping.sensor_model",
+    "ReadingBatch": "rescuemap.mapping.readings",
+    "PtzGeometry": "rescuemap.geometry.frames",
+    "sensor2world": "rescuemap.geometry.frames",
+    "pose_to_transform": "rescuemap.geometry.frames",
 }
 
 __all__ = [

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rescuemap.agent import (
+from rescuemap.agent.scan import (
     GroundTruthRanges,
     Scan,
     build_map,
@@ -24,11 +24,11 @@ from rescuemap.agent import (
 )
 from rescuemap.arenas import Arena, Box, NamedPosition
 from rescuemap.errors import ConfigError, MapFormatError, SimulationError
-from rescuemap.experiment_config import ScanConfig
-from rescuemap.frames import PtzGeometry, pose_to_transform, sensor2world
-from rescuemap.fusion import Dumb, LogOdds
-from rescuemap.grid import indices_of, pack_keys
-from rescuemap.sensors import IR, SONAR
+from rescuemap.experiment.config import ScanConfig
+from rescuemap.geometry.frames import PtzGeometry, pose_to_transform, sensor2world
+from rescuemap.geometry.grid import indices_of, pack_keys
+from rescuemap.mapping.fusion import Dumb, LogOdds
+from rescuemap.mapping.sensors import IR, SONAR
 from rescuemap.sim import GroundTruthBackend, MujocoBackend, SimBackend
 from rescuemap.sim import GroundTruthRanges as SimGroundTruthRanges
 

@@ -19,9 +19,9 @@ from rescuemap.embedded.kernel import (
     kernel_source,
 )
 from rescuemap.errors import ConfigError, MachineError
-from rescuemap.fusion import Bayes
-from rescuemap.grid import pack_keys
-from rescuemap.sensor_model import reading_voxels
+from rescuemap.geometry.grid import pack_keys
+from rescuemap.mapping.fusion import Bayes
+from rescuemap.mapping.sensor_model import reading_voxels
 
 CONFIG = KernelConfig(resolution_m=0.02, capacity=60000)
 BOUNDED = KernelConfig(resolution_m=0.02, capacity=60000, bounded=True)

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from rescuemap.cli import main
-from rescuemap.experiment_config import ExperimentConfig, parse_config
-from rescuemap.grid import pack_keys
-from rescuemap.voxelmap import VoxelMap
+from rescuemap.experiment.config import ExperimentConfig, parse_config
+from rescuemap.geometry.grid import pack_keys
+from rescuemap.mapping.voxelmap import VoxelMap
 
 
 def test_config_default_prints_the_marked_defaults(capsys: pytest.CaptureFixture[str]) -> None:

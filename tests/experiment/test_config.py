@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from rescuemap.errors import ConfigError
-from rescuemap.experiment_config import (
+from rescuemap.experiment.config import (
     PROVENANCE,
     ExperimentConfig,
     FusionConfig,
@@ -20,7 +20,7 @@ from rescuemap.experiment_config import (
     load_config,
     parse_config,
 )
-from rescuemap.fusion import Bayes, LogOdds
+from rescuemap.mapping.fusion import Bayes, LogOdds
 
 
 def test_defaults_are_the_thesis_values_where_it_gives_them() -> None:

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from rescuemap.arenas import Arena, Box, NamedPosition
 from rescuemap.errors import ConfigError, MapFormatError
-from rescuemap.evaluate import (
+from rescuemap.experiment.evaluate import (
     ThesisStats,
     Truth,
     map_counts,
@@ -21,9 +21,9 @@ from rescuemap.evaluate import (
     truth_metrics,
     weighted_mean,
 )
-from rescuemap.fusion import Count
-from rescuemap.grid import pack_keys, unpack_keys
-from rescuemap.voxelmap import VoxelMap
+from rescuemap.geometry.grid import pack_keys, unpack_keys
+from rescuemap.mapping.fusion import Count
+from rescuemap.mapping.voxelmap import VoxelMap
 
 RES = 0.1
 

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from rescuemap.arenas import get_arena
-from rescuemap.experiment import map_bounds, plan
-from rescuemap.experiment_config import ExperimentConfig, FusionConfig, MapConfig
-from rescuemap.fusion import Bayes
-from rescuemap.report import conclusions
+from rescuemap.experiment.config import ExperimentConfig, FusionConfig, MapConfig
+from rescuemap.experiment.report import conclusions
+from rescuemap.experiment.runner import map_bounds, plan
+from rescuemap.mapping.fusion import Bayes
 
 
 def test_plan_has_the_thesis_runs_then_the_variants() -> None:

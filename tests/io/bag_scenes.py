@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from rescuemap.frames import PtzGeometry, pose_to_transform, sensor2world
-from rescuemap.readings import ReadingBatch
-from rescuemap.sensors import IR, SONAR, SensorSpec
-from rescuemap.synthetic import BoxRoom, raster_angles
+from rescuemap.arenas.synthetic import BoxRoom, raster_angles
+from rescuemap.geometry.frames import PtzGeometry, pose_to_transform, sensor2world
+from rescuemap.mapping.readings import ReadingBatch
+from rescuemap.mapping.sensors import IR, SONAR, SensorSpec
 
 #: Where the scans start (seconds): a ROS-like epoch, so that stamps are far from zero.
 T0_S = 1_700_000_000.0

@@ -12,8 +12,8 @@ from rescuemap.errors import ConfigError, MapFormatError
 from rescuemap.io.octomap_bt import bt_bytes, morton_codes, read_bt, write_bt
 from rescuemap.io.pcd import lzf_decompress, read_pcd, write_pcd
 from rescuemap.io.pointcloud2 import cloud_arrays, read_pointcloud2_bag, write_pointcloud2_bag
-from rescuemap.sensors import IR, SONAR
-from rescuemap.voxelmap import VoxelMap
+from rescuemap.mapping.sensors import IR, SONAR
+from rescuemap.mapping.voxelmap import VoxelMap
 
 
 def read_with_octomap(path: Path) -> pyoctomap.OcTree:

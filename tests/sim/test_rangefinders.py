@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from rescuemap.errors import ConfigError
-from rescuemap.sensors import IR, SONAR
+from rescuemap.mapping.sensors import IR, SONAR
 from rescuemap.sim import RangeNoise, SonarPattern, cone_directions
 
 

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from rescuemap.arenas import Box
-from rescuemap.frames import sensor2world, transform_points
-from rescuemap.sensors import IR, SONAR
+from rescuemap.geometry.frames import sensor2world, transform_points
+from rescuemap.mapping.sensors import IR, SONAR
 from rescuemap.sim import MujocoBackend, SimConfig
 
 from ._helpers import post, sensor_ray_distance_to_wall, wall_arena

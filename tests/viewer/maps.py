@@ -65,8 +65,8 @@ def save_as_map(layer: MapLayer, path: Path) -> Path:
     A voxel seen once takes the value given (dumb: the new value; Bayes with prior 0.5: P * 0.5 / 0.5 = P),
     stored as the store stores it (float32, Bayes in log-odds), so P agrees with the layer to about 1e-6.
     """
-    from rescuemap.grid import indices_of, pack_keys
-    from rescuemap.voxelmap import VoxelMap
+    from rescuemap.geometry.grid import indices_of, pack_keys
+    from rescuemap.mapping.voxelmap import VoxelMap
 
     fusion: str | dict[str, object] = {"name": "bayes", "prior": 0.5} if layer.method == "bayes" else layer.method
     meta = {"robot_positions": [p.to_json() for p in layer.positions]}

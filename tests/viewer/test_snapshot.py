@@ -184,7 +184,7 @@ def test_cli_view_warns_when_binding_a_public_address(private_home: Path, map_fi
 
 def test_snapshot_of_a_loaded_map_object(private_home: Path, map_files: tuple[Path, Path], tmp_path: Path) -> None:
     """What the experiment report calls: a map store object goes through the adapter."""
-    from rescuemap.voxelmap import VoxelMap
+    from rescuemap.mapping.voxelmap import VoxelMap
 
     out = snapshot(VoxelMap.load(map_files[0]), tmp_path / "obj.png", view="front", width=320, height=240)
     img = image(out)

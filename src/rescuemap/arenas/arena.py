@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
-from rescuemap.config import check_finite, check_positive
+from rescuemap.checks import check_finite, check_positive
 from rescuemap.errors import ConfigError
 
 from .shapes import Shape, check_points

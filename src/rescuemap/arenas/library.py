@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from functools import lru_cache
 
-from rescuemap.config import check_int
+from rescuemap.checks import check_int
 from rescuemap.errors import ConfigError
 
 from . import orange, red, yellow

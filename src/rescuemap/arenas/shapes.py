@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import ConvexHull, QhullError
 
-from rescuemap.config import check_positive
+from rescuemap.checks import check_positive
 from rescuemap.errors import ConfigError
 
 __all__ = [

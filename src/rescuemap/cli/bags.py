@@ -1,7 +1,7 @@
 """``rescuemap map-bag`` (a ROS bag of Range + tf in, a map out) and ``rescuemap record`` (a simulated scan out
 as a ROS 2 bag of the same messages).
 
-``record`` scans with the agent (:func:`rescuemap.agent.run_scan`: command the PTZ, settle, read both sensors,
+``record`` scans with the agent (:func:`rescuemap.agent.scan.run_scan`: command the PTZ, settle, read both sensors,
 take the pose and the measured angles) over the agent's raster, and writes the scan's readings, noisy or ideal
 (the same rays), with :func:`rescuemap.io.bags.write_readings_bag`.
 """
@@ -19,8 +19,8 @@ from rescuemap.errors import BagError, ConfigError
 from ._common import print_json, progress
 
 if TYPE_CHECKING:  # the command line starts fast: the mapping stack is imported when a command runs
-    from rescuemap.io.bags import MapBagReport
-    from rescuemap.voxelmap import VoxelMap
+    from rescuemap.agent.replay import MapBagReport
+    from rescuemap.mapping.voxelmap import VoxelMap
 
 __all__ = ["register"]
 
@@ -91,7 +91,7 @@ def _kinds(args: argparse.Namespace) -> dict[str, str | None]:
 
 
 def _print_summary(report: MapBagReport, vmap: VoxelMap, out: Path) -> None:
-    from rescuemap.io.bags import SKIP_REASONS
+    from rescuemap.agent.replay import SKIP_REASONS
 
     d = report.to_dict()
     print(f"bag {d['bag']} ({d['storage']}), fixed frame {d['fixed_frame']}")
@@ -119,8 +119,9 @@ def _print_summary(report: MapBagReport, vmap: VoxelMap, out: Path) -> None:
 
 def run_map_bag(args: argparse.Namespace) -> int:
     """Entry point of ``rescuemap map-bag``."""
-    from rescuemap.io.bags import map_bag, read_bag
-    from rescuemap.voxelmap import VoxelMap
+    from rescuemap.agent.replay import map_bag
+    from rescuemap.io.bags import read_bag
+    from rescuemap.mapping.voxelmap import VoxelMap
 
     kinds = _kinds(args)
     if not (math.isfinite(args.variance_sigmas) and args.variance_sigmas >= 0):  # before a long read, not after
@@ -164,11 +165,12 @@ def run_map_bag(args: argparse.Namespace) -> int:
 
 def run_record(args: argparse.Namespace) -> int:
     """Entry point of ``rescuemap record``."""
-    from rescuemap.agent import raster, run_scan
-    from rescuemap.experiment_config import ScanConfig
-    from rescuemap.io.bags import as_recorded, recorded_spec, write_readings_bag
+    from rescuemap.agent.replay import recorded_spec
+    from rescuemap.agent.scan import raster, run_scan
+    from rescuemap.experiment.config import ScanConfig
+    from rescuemap.io.bags import as_recorded, write_readings_bag
+    from rescuemap.mapping.voxelmap import VoxelMap
     from rescuemap.sim import MujocoBackend, SimConfig
-    from rescuemap.voxelmap import VoxelMap
 
     out = Path(args.out)
     if out.exists() and not args.force:

@@ -11,11 +11,11 @@ from pathlib import Path
 from typing import Any
 
 from rescuemap.errors import ConfigError
-from rescuemap.evaluate import Truth, map_counts, thesis_statistics, truth_metrics
-from rescuemap.experiment import run_experiment
-from rescuemap.experiment_config import ExperimentConfig, default_toml, load_config
-from rescuemap.report import write_report
-from rescuemap.voxelmap import VoxelMap
+from rescuemap.experiment.config import ExperimentConfig, default_toml, load_config
+from rescuemap.experiment.evaluate import Truth, map_counts, thesis_statistics, truth_metrics
+from rescuemap.experiment.report import write_report
+from rescuemap.experiment.runner import run_experiment
+from rescuemap.mapping.voxelmap import VoxelMap
 
 from ._common import print_json, progress
 

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
-from rescuemap.config import check_range
+from rescuemap.checks import check_range
 from rescuemap.errors import ConfigError, MapFormatError
-from rescuemap.grid import indices_of, pack_keys
+from rescuemap.geometry.grid import indices_of, pack_keys
 
 __all__ = ["register"]
 
@@ -57,7 +57,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 def run_export(args: argparse.Namespace) -> int:
     """Entry point of ``rescuemap export``."""
-    from rescuemap.voxelmap import VoxelMap
+    from rescuemap.mapping.voxelmap import VoxelMap
 
     threshold = check_range("--threshold", args.threshold, 0.0, 1.0)
     vmap = VoxelMap.load(args.map)
@@ -94,7 +94,7 @@ def run_export(args: argparse.Namespace) -> int:
 
 def run_import(args: argparse.Namespace) -> int:
     """Entry point of ``rescuemap import``."""
-    from rescuemap.voxelmap import VoxelMap
+    from rescuemap.mapping.voxelmap import VoxelMap
 
     src = Path(args.cloud)
     prob_default = check_range("--probability", args.probability, 0.0, 1.0)
@@ -135,7 +135,7 @@ def run_import(args: argparse.Namespace) -> int:
 
 def _import_bt(src: Path, args: argparse.Namespace) -> int:
     from rescuemap.io.octomap_bt import read_bt
-    from rescuemap.voxelmap import VoxelMap
+    from rescuemap.mapping.voxelmap import VoxelMap
 
     tree = read_bt(src)
     if args.resolution is not None and args.resolution != tree.resolution_m:

@@ -1,4 +1,4 @@
-"""Cross-check: one reading through the desktop kernel (``rescuemap.sensor_model`` + ``fusion.Bayes``) and
+"""Cross-check: one reading through the desktop kernel (``rescuemap.mapping.sensor_model`` + ``fusion.Bayes``) and
 through the emulated CPU running ``kernel.asm``, compared voxel by voxel within a tolerance derived from the
 fixed-point format.
 
@@ -46,10 +46,10 @@ from numpy.typing import NDArray
 
 from rescuemap.embedded.fixedpoint import ULP, from_fixed, to_fixed
 from rescuemap.embedded.kernel import EmbeddedMapper, KernelConfig
-from rescuemap.frames import pose_to_transform, sensor2world
-from rescuemap.fusion import Bayes
-from rescuemap.grid import pack_keys, unpack_keys
-from rescuemap.sensor_model import reading_voxels
+from rescuemap.geometry.frames import pose_to_transform, sensor2world
+from rescuemap.geometry.grid import pack_keys, unpack_keys
+from rescuemap.mapping.fusion import Bayes
+from rescuemap.mapping.sensor_model import reading_voxels
 
 __all__ = ["AXIS_BOUND", "ORIGIN_BOUND_M", "CrossCheck", "check_reading", "frame_from_axis"]
 

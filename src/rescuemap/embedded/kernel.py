@@ -19,15 +19,15 @@ import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
-from rescuemap.config import check_int, check_range
+from rescuemap.checks import check_int, check_range
 from rescuemap.embedded.assembler import Program, assemble
 from rescuemap.embedded.fixedpoint import ONE, from_fixed, to_fixed
 from rescuemap.embedded.machine import Machine, RunStats
 from rescuemap.embedded.peripherals import pose_words
 from rescuemap.errors import ConfigError, MachineError
-from rescuemap.frames import PtzGeometry
-from rescuemap.grid import check_resolution
-from rescuemap.sensors import IR, SONAR, SensorSpec
+from rescuemap.geometry.frames import PtzGeometry
+from rescuemap.geometry.grid import check_resolution
+from rescuemap.mapping.sensors import IR, SONAR, SensorSpec
 
 __all__ = [
     "BASE_Z_RANGE_M",
@@ -212,7 +212,7 @@ class KernelConfig:
         max_occupied: cap of Region I; prior: P_-1 of a voxel never seen (thesis: max_occupied).
         ptz: where the pan-tilt unit sits on the robot.
         bounded: the bounded form of the model (the desktop's ``bounded=True``, see
-            :mod:`rescuemap.sensor_model`); the book's by default.
+            :mod:`rescuemap.mapping.sensor_model`); the book's by default.
         key_box: ((imin, imax), (jmin, jmax), (kmin, kmax)) voxel indices the store's keys hold; None gives
             :func:`default_key_box`.
     """

@@ -21,7 +21,7 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
-from rescuemap.config import check_positive
+from rescuemap.checks import check_positive
 from rescuemap.embedded.kernel import WORDS_PER_POINT, EmbeddedMapper, KernelConfig
 from rescuemap.embedded.machine import RunStats
 

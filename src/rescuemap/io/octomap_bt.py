@@ -9,7 +9,7 @@ node, whose own two bytes follow after its parent's, in child order. A binary tr
 leaf is occupied or free (OctoMap reads them back at its clamping bounds).
 
 Keys (OctoMap ``coordToKey``): 16 levels, key = voxel index + 32768 on each axis, so voxel (i, j, k) of a grid
-of resolution r covers [i r, (i + 1) r) exactly as :mod:`rescuemap.grid` does; child index at depth d is bit
+of resolution r covers [i r, (i + 1) r) exactly as :mod:`rescuemap.geometry.grid` does; child index at depth d is bit
 (15 - d) of x, y, z as bits 0, 1, 2. Like OctoMap's own ``writeBinary`` (max-likelihood, then ``prune``), eight
 leaf siblings of one state are merged into their parent, level by level; the root is never a leaf.
 

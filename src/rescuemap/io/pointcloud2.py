@@ -16,7 +16,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from rescuemap.errors import BagError, ConfigError
 
-from .bag_write import Storage, open_bag
+from .bags.write import Storage, open_bag
 
 __all__ = ["FLOAT32", "POINTCLOUD2_TYPE", "cloud_arrays", "read_pointcloud2_bag", "write_pointcloud2_bag"]
 

@@ -29,8 +29,8 @@ from numpy.typing import NDArray
 
 from rescuemap.arenas import Arena, get_arena
 from rescuemap.errors import ConfigError, SimulationError
-from rescuemap.frames import PtzGeometry, check_transform, pose_to_transform
-from rescuemap.sensors import IR, SONAR, SensorSpec
+from rescuemap.geometry.frames import PtzGeometry, check_transform, pose_to_transform
+from rescuemap.mapping.sensors import IR, SONAR, SensorSpec
 
 from .mjcf import WORLD_GEOM_GROUP, matrix_to_quat, world_mjcf
 from .rangefinders import Rangefinder, RangeNoise, cone_directions, ray_geomgroup

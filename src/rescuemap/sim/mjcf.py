@@ -18,8 +18,8 @@ from numpy.typing import NDArray
 
 from rescuemap.arenas import Arena, Box, Capsule, ConvexMesh, Cylinder, Shape, Sphere
 from rescuemap.errors import ConfigError
-from rescuemap.frames import PtzGeometry
-from rescuemap.sensors import SensorSpec
+from rescuemap.geometry.frames import PtzGeometry
+from rescuemap.mapping.sensors import SensorSpec
 
 from .robot import RobotParams, robot_actuators_mjcf, robot_mjcf
 

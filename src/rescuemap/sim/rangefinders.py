@@ -28,9 +28,9 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from rescuemap.config import check_choice, check_int, check_positive, check_range
+from rescuemap.checks import check_choice, check_int, check_positive, check_range
 from rescuemap.errors import ConfigError
-from rescuemap.sensors import SensorSpec
+from rescuemap.mapping.sensors import SensorSpec
 
 __all__ = ["RangeNoise", "Rangefinder", "SonarPattern", "cone_directions", "ray_geomgroup"]
 

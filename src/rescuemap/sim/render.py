@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 from PIL import Image, ImageDraw, ImageFont
 
 from rescuemap.arenas import Arena
-from rescuemap.config import check_int
+from rescuemap.checks import check_int
 from rescuemap.errors import ConfigError, SimulationError
 
 from .backend import MujocoBackend, PlaceTarget

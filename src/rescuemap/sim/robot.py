@@ -22,8 +22,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from rescuemap.frames import PtzGeometry
-from rescuemap.sensors import SensorSpec
+from rescuemap.geometry.frames import PtzGeometry
+from rescuemap.mapping.sensors import SensorSpec
 
 __all__ = [
     "ROBOT_GEOM_GROUP",

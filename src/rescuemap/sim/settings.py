@@ -6,7 +6,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Literal
 
-from rescuemap.config import check_choice, check_int, check_positive, check_range
+from rescuemap.checks import check_choice, check_int, check_positive, check_range
 from rescuemap.errors import ConfigError
 
 from .rangefinders import SonarPattern

@@ -14,7 +14,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
 
-from rescuemap.config import check_int
+from rescuemap.checks import check_int
 from rescuemap.errors import ConfigError
 
 __all__ = ["CHROMIUM_FLAGS", "chromium_path", "headless_page", "wait_until_ready"]

@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from rescuemap.config import check_choice
+from rescuemap.checks import check_choice
 
 __all__ = [
     "ACCESSIBLE_SIZE_FACTOR",

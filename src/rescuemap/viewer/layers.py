@@ -32,7 +32,7 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from rescuemap.config import check_finite, check_int, check_positive
+from rescuemap.checks import check_finite, check_int, check_positive
 from rescuemap.errors import ConfigError, MapFormatError
 
 __all__ = [
@@ -135,7 +135,7 @@ class MapLayer:
 
 
 class MapLike(Protocol):
-    """What :func:`layer_from_map` needs of a map store (``rescuemap.voxelmap.VoxelMap`` has it)."""
+    """What :func:`layer_from_map` needs of a map store (``rescuemap.mapping.voxelmap.VoxelMap`` has it)."""
 
     @property
     def resolution_m(self) -> float: ...
@@ -164,7 +164,7 @@ def load_layer(path: str | os.PathLike[str]) -> MapLayer:
     p = Path(path)
     if not p.is_file():
         raise MapFormatError(f"map file {str(p)!r} does not exist")
-    from rescuemap.voxelmap import VoxelMap  # imported on use: it brings numba, which the server needs not
+    from rescuemap.mapping.voxelmap import VoxelMap  # imported on use: it brings numba, which the server needs not
 
     return layer_from_map(VoxelMap.load(p), name=p.stem)
 

@@ -34,7 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rescuemap import __version__
-from rescuemap.config import check_int
+from rescuemap.checks import check_int
 from rescuemap.errors import ConfigError
 from rescuemap.viewer.colours import schemes_json
 from rescuemap.viewer.layers import DEFAULT_POINT_BUDGET, MapLayer, decimate, encode_layer, layer_stats

@@ -44,7 +44,7 @@ def snapshot(
 ) -> Path:
     """Render one or two maps exactly as ``rescuemap view`` shows them and write a PNG; returns its path.
 
-    ``maps``: a map file path (``.npz``), a loaded map (``rescuemap.voxelmap.VoxelMap``), a
+    ``maps``: a map file path (``.npz``), a loaded map (``rescuemap.mapping.voxelmap.VoxelMap``), a
     :class:`~rescuemap.viewer.layers.MapLayer`, or a list of one or two of these (two are drawn over each
     other, or side by side with ``state=ViewState(layout="beside")``). ``view``: ``iso``, ``top``, ``front``
     (from -x) or ``side`` (from +y). ``width`` x ``height``: the image in pixels. ``state``: colour scheme,

@@ -18,7 +18,7 @@ from urllib.parse import urlencode
 import numpy as np
 from numpy.typing import NDArray
 
-from rescuemap.config import check_choice, check_finite, check_range
+from rescuemap.checks import check_choice, check_finite, check_range
 from rescuemap.errors import ConfigError
 from rescuemap.viewer.colours import SCHEMES
 from rescuemap.viewer.layers import MapLayer, decimation_indices

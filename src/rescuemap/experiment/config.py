@@ -1,0 +1,409 @@
+"""The experiment's configuration: frozen dataclasses validated at construction, loaded from one TOML file.
+
+Every value has a provenance, ``thesis`` (a value the thesis gives: thesis Table 10, 3.3.1, 3.4.2) or ``ours``
+(a project default where the thesis is silent or its value is lost); :func:`default_toml` prints the defaults
+with that mark beside each key, and :data:`PROVENANCE` holds it for the report.
+
+Loading (:func:`load_config`) refuses unknown sections and keys and wrong types with a :class:`ConfigError`
+that names the file, the line and the key (``config.toml:12: [scan] step_rad must be > 0, got -1.0``).
+Angles are radians, lengths metres, times seconds.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any, Literal
+
+from rescuemap.agent.scan import ScanConfig
+from rescuemap.checks import check_choice, check_int, check_range
+from rescuemap.errors import ConfigError
+from rescuemap.mapping.fusion import METHODS, Bayes, Fusion, LogOdds, make_fusion
+from rescuemap.mapping.sensors import IR, SONAR, SensorSpec
+
+__all__ = [
+    "PROVENANCE",
+    "SENSORS",
+    "EvaluationConfig",
+    "ExperimentConfig",
+    "FusionConfig",
+    "MapConfig",
+    "NoiseConfig",
+    "RangeSensorConfig",
+    "ScanConfig",
+    "default_toml",
+    "load_config",
+    "parse_config",
+]
+
+#: Waypoints (x, y) metres of the yellow arena's routes from position 1 to 2 (through the doorway of the
+#: wall at x = 3.6 m) and from 2 to 3 (through the gap to the corridor); each route ends at the next position.
+YELLOW_ROUTES: tuple[tuple[tuple[float, float], ...], ...] = (((3.25, 1.45), (3.95, 1.45)), ((4.3, 3.6),))
+
+#: The maps of one position: each sensor alone, and both fused into one map.
+SENSORS = ("sonar", "ir", "both")
+_HALF_PI = math.pi / 2
+
+
+@dataclass(frozen=True)
+class RangeSensorConfig:
+    """One range sensor (thesis Table 10): max range, error at max range, full beam angle (0 for the IR)."""
+
+    max_range_m: float = 5.0
+    max_error_m: float = 0.05
+    beam_angle_rad: float = 0.0
+
+    def __post_init__(self) -> None:
+        check_range("max_range_m", self.max_range_m, 0.1, 100.0)
+        check_range("max_error_m", self.max_error_m, 0.0, self.max_range_m / 2)
+        check_range("beam_angle_rad", self.beam_angle_rad, 0.0, 2.0)
+
+    def spec(self, base: SensorSpec) -> SensorSpec:
+        """``base`` (:data:`~rescuemap.mapping.sensors.SONAR` or ``IR``) with these values."""
+        half = self.beam_angle_rad / 2 if base.kind == "cone" else 0.0
+        if base.kind == "cone" and half <= 0.0:
+            raise ConfigError(f"[{base.name}] beam_angle_rad must be > 0 for a cone, got {self.beam_angle_rad}")
+        if base.kind == "line" and self.beam_angle_rad != 0.0:
+            raise ConfigError(f"[{base.name}] beam_angle_rad must be 0 for a line sensor, got {self.beam_angle_rad}")
+        return replace(base, max_range_m=self.max_range_m, max_error_m=self.max_error_m, half_angle_rad=half)
+
+
+@dataclass(frozen=True)
+class NoiseConfig:
+    """Noise of the test maps' sensors (SPEC §2): reading = true + U(-E, E) (or clipped Gaussian), seeded."""
+
+    kind: Literal["uniform", "gaussian"] = "uniform"
+    seed: int = 0
+    error_scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        check_choice("[noise] kind", self.kind, ("uniform", "gaussian"))
+        check_int("[noise] seed", self.seed, 0, 2**31 - 1)
+        check_range("[noise] error_scale", self.error_scale, 0.0, 10.0)
+
+
+@dataclass(frozen=True)
+class MapConfig:
+    """The voxel maps: edge length, Region I cap, and the box they cover (the arena's bounds + ``margin_m``)."""
+
+    resolution_m: float = 0.02
+    max_occupied: float = 0.98
+    margin_m: float = 0.1
+
+    def __post_init__(self) -> None:
+        check_range("[map] resolution_m", self.resolution_m, 0.005, 0.5)
+        check_range("[map] max_occupied", self.max_occupied, 0.5, 1.0)
+        check_range("[map] margin_m", self.margin_m, 0.0, 5.0)
+
+
+@dataclass(frozen=True)
+class FusionConfig:
+    """The fusion methods to run and their parameters (SPEC §4)."""
+
+    methods: tuple[str, ...] = METHODS
+    bayes_prior: float = 0.98
+    logodds_clamp_min: float = 0.1192
+    logodds_clamp_max: float = 0.971
+    logodds_prior: float = 0.5
+    extra_variants: bool = True
+
+    def __post_init__(self) -> None:
+        if not self.methods:
+            raise ConfigError("[fusion] methods must name at least one method")
+        for m in self.methods:
+            check_choice("[fusion] methods", m, METHODS)
+        if len(set(self.methods)) != len(self.methods):
+            raise ConfigError(f"[fusion] methods lists a method twice: {list(self.methods)}")
+        self.fusion("bayes")
+        self.fusion("logodds")
+        if not isinstance(self.extra_variants, bool):
+            raise ConfigError(f"[fusion] extra_variants must be true or false, got {self.extra_variants!r}")
+
+    def fusion(self, method: str) -> Fusion:
+        """The :class:`~rescuemap.mapping.fusion.Fusion` of ``method`` with these parameters."""
+        try:
+            if method == "bayes":
+                return Bayes(prior=self.bayes_prior)
+            if method == "logodds":
+                return LogOdds(self.logodds_clamp_min, self.logodds_clamp_max, self.logodds_prior)
+            return make_fusion(method)
+        except ConfigError as err:
+            raise ConfigError(f"[fusion] {err}") from err
+
+
+@dataclass(frozen=True)
+class EvaluationConfig:
+    """Ground-truth metrics: P above ``threshold`` is occupied; a voxel is right within ``tolerance_voxels``."""
+
+    threshold: float = 0.5
+    tolerance_voxels: int = 1
+
+    def __post_init__(self) -> None:
+        check_range("[evaluation] threshold", self.threshold, 0.01, 0.99)
+        check_int("[evaluation] tolerance_voxels", self.tolerance_voxels, 0, 5)
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """The whole experiment: arena, positions, how the robot gets there, sensors, maps, methods, seeds."""
+
+    arena: str = "yellow"
+    arena_seed: int = 0
+    positions: tuple[str, ...] = ("1", "2", "3")
+    sensors: tuple[str, ...] = SENSORS
+    workers: int = 2
+    move: Literal["place", "drive"] = "place"
+    routes: tuple[tuple[tuple[float, float], ...], ...] = YELLOW_ROUTES
+    scan: ScanConfig = field(default_factory=ScanConfig)
+    sonar: RangeSensorConfig = field(default_factory=lambda: RangeSensorConfig(beam_angle_rad=0.0873))
+    ir: RangeSensorConfig = field(default_factory=RangeSensorConfig)
+    noise: NoiseConfig = field(default_factory=NoiseConfig)
+    map: MapConfig = field(default_factory=MapConfig)
+    fusion: FusionConfig = field(default_factory=FusionConfig)
+    evaluation: EvaluationConfig = field(default_factory=EvaluationConfig)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.arena, str) or not self.arena:
+            raise ConfigError(f"[experiment] arena must be an arena name, got {self.arena!r}")
+        check_int("[experiment] arena_seed", self.arena_seed, 0, 2**32 - 1)
+        if not self.positions or not all(isinstance(p, str) and p for p in self.positions):
+            raise ConfigError(f"[experiment] positions must be a list of position names, got {self.positions!r}")
+        if len(set(self.positions)) != len(self.positions):
+            raise ConfigError(f"[experiment] positions lists a position twice: {list(self.positions)}")
+        if not self.sensors:
+            raise ConfigError("[experiment] sensors must name at least one of sonar, ir, both")
+        for s in self.sensors:
+            check_choice("[experiment] sensors", s, SENSORS)
+        check_int("[experiment] workers", self.workers, 1, 64)
+        check_choice("[experiment] move", self.move, ("place", "drive"))
+        object.__setattr__(self, "routes", _check_routes(self.routes))
+        if self.move == "drive" and len(self.routes) < len(self.positions) - 1:
+            raise ConfigError(
+                f"[experiment] routes must give one route (a list of [x, y] waypoints, maybe empty) from each "
+                f"position to the next: {len(self.positions) - 1} for {len(self.positions)} positions, "
+                f"got {len(self.routes)}"
+            )
+        self.sonar_spec()
+        self.ir_spec()
+
+    def sonar_spec(self) -> SensorSpec:
+        """The noisy sonar (its ``.ideal()`` is the reference's)."""
+        return self.sonar.spec(SONAR)
+
+    def ir_spec(self) -> SensorSpec:
+        """The noisy IR."""
+        return self.ir.spec(IR)
+
+    def quick(self) -> ExperimentConfig:
+        """The ``--quick`` run: the same experiment with a raster 4 times coarser and 0.04 m voxels."""
+        return replace(
+            self,
+            scan=replace(self.scan, step_rad=self.scan.step_rad * 4),
+            map=replace(self.map, resolution_m=max(self.map.resolution_m, 0.04)),
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        """The configuration as TOML-shaped tables (for the manifest and the report)."""
+        out: dict[str, Any] = {"experiment": {}}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name in _SECTIONS:
+                out[f.name] = {g.name: _plain(getattr(v, g.name)) for g in fields(v)}
+            else:
+                out["experiment"][f.name] = _plain(v)
+        return out
+
+
+def _check_routes(routes: Any) -> tuple[tuple[tuple[float, float], ...], ...]:
+    """``routes`` as nested tuples of finite floats, or a :class:`ConfigError` naming the bad entry."""
+    if not isinstance(routes, list | tuple):
+        raise ConfigError(f"[experiment] routes must be a list of routes, got {routes!r}")
+    out = []
+    for i, route in enumerate(routes):
+        if not isinstance(route, list | tuple):
+            raise ConfigError(f"[experiment] routes[{i}] must be a list of [x, y] waypoints, got {route!r}")
+        points = []
+        for j, wp in enumerate(route):
+            ok = isinstance(wp, list | tuple) and len(wp) == 2
+            ok = ok and all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in wp)
+            if not ok:
+                raise ConfigError(f"[experiment] routes[{i}][{j}] must be [x, y] in metres, got {wp!r}")
+            points.append((float(wp[0]), float(wp[1])))
+        out.append(tuple(points))
+    return tuple(out)
+
+
+def _plain(v: Any) -> Any:
+    return [_plain(x) for x in v] if isinstance(v, tuple) else v
+
+
+_SECTIONS: dict[str, type[Any]] = {
+    "scan": ScanConfig,
+    "sonar": RangeSensorConfig,
+    "ir": RangeSensorConfig,
+    "noise": NoiseConfig,
+    "map": MapConfig,
+    "fusion": FusionConfig,
+    "evaluation": EvaluationConfig,
+}
+
+#: (section, key) -> (``thesis`` | ``ours``, why).
+PROVENANCE: dict[tuple[str, str], tuple[str, str]] = {
+    ("experiment", "arena"): ("thesis", "USARSim's yellow arena (ours is a NIST-style rebuild)"),
+    ("experiment", "arena_seed"): ("ours", "seed of the arena's loose debris"),
+    ("experiment", "positions"): ("thesis", "three positions (where they stand is ours)"),
+    ("experiment", "sensors"): ("thesis", "sonar, IR, and both fused into one map"),
+    ("experiment", "workers"): ("ours", "processes that run positions in parallel"),
+    ("experiment", "move"): ("ours", "place the robot at each position, or drive it there by wheel commands"),
+    ("experiment", "routes"): ("ours", "waypoints [x, y] from each position to the next (for move = drive)"),
+    ("scan", "pan_min_rad"): ("thesis", "-90 degrees (3.3.1)"),
+    ("scan", "pan_max_rad"): ("thesis", "+90 degrees (3.3.1)"),
+    ("scan", "tilt_min_rad"): ("thesis", "-90 degrees (3.3.1)"),
+    ("scan", "tilt_max_rad"): ("thesis", "+90 degrees (3.3.1)"),
+    ("scan", "step_rad"): ("ours", "half the sonar beam (SPEC 6)"),
+    ("scan", "settle_timeout_s"): ("ours", "longest wait for the PTZ at a stop"),
+    ("sonar", "max_range_m"): ("thesis", "Table 10"),
+    ("sonar", "max_error_m"): ("thesis", "Table 10, error at max range"),
+    ("sonar", "beam_angle_rad"): ("thesis", "Table 10, full cone angle"),
+    ("ir", "max_range_m"): ("thesis", "Table 10"),
+    ("ir", "max_error_m"): ("thesis", "Table 10, error at max range"),
+    ("ir", "beam_angle_rad"): ("thesis", "a single ray"),
+    ("noise", "kind"): ("ours", "uniform within the error curve (SPEC 2)"),
+    ("noise", "seed"): ("ours", "seed of the sensors' noise"),
+    ("noise", "error_scale"): ("ours", "multiplies the error curve"),
+    ("map", "resolution_m"): ("ours", "voxel edge (SPEC 4)"),
+    ("map", "max_occupied"): ("ours", "Murphy's value; the thesis's is lost"),
+    ("map", "margin_m"): ("ours", "maps cover the arena's bounds plus this"),
+    ("fusion", "methods"): ("thesis", "dumb and Bayesian (log-odds is ours, after OctoMap)"),
+    ("fusion", "bayes_prior"): ("thesis", "max_occupied as P of a point never seen"),
+    ("fusion", "logodds_clamp_min"): ("ours", "OctoMap's default"),
+    ("fusion", "logodds_clamp_max"): ("ours", "OctoMap's default"),
+    ("fusion", "logodds_prior"): ("ours", "OctoMap's default"),
+    ("fusion", "extra_variants"): ("ours", "also run Bayes with prior 0.5 and log-odds with the bounded model"),
+    ("evaluation", "threshold"): ("ours", "P above it is occupied (issue 4)"),
+    ("evaluation", "tolerance_voxels"): ("ours", "a voxel this close to a true surface is right"),
+}
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return f'"{v}"'
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, float):
+        return repr(v)
+    return str(v)
+
+
+def default_toml(config: ExperimentConfig | None = None) -> str:
+    """The configuration as a TOML file, every key marked ``# thesis`` or ``# ours`` with its reason."""
+    c = config if config is not None else ExperimentConfig()
+    lines = [
+        "# rescuemap experiment configuration. Angles in radians, lengths in metres, times in seconds.",
+        "# Each value is marked: 'thesis' (the thesis gives it) or 'ours' (a project default).",
+    ]
+    for section, table in c.to_dict().items():
+        lines += ["", f"[{section}]"]
+        width = max(len(f"{k} = {_toml_value(v)}") for k, v in table.items())
+        for k, v in table.items():
+            src, why = PROVENANCE[(section, k)]
+            lines.append(f"{f'{k} = {_toml_value(v)}':<{width}}  # {src}: {why}")
+    return "\n".join(lines) + "\n"
+
+
+def _key_line(text: str, section: str, key: str | None) -> int | None:
+    """1-based line of ``key`` in ``[section]`` (or of the section header when ``key`` is None)."""
+    current = "experiment"
+    for n, raw in enumerate(text.splitlines(), 1):
+        line = raw.split("#", 1)[0].strip()
+        if line.startswith("[") and line.endswith("]"):
+            current = line.strip("[] ")
+            if key is None and current == section:
+                return n
+        elif key is not None and current == section and line.split("=", 1)[0].strip() == key:
+            return n
+    return None
+
+
+def _where(source: str, text: str, section: str, key: str | None) -> str:
+    line = _key_line(text, section, key)
+    return f"{source}:{line}" if line else source
+
+
+def _coerce(section: str, key: str, value: Any, default: Any) -> Any:
+    """``value`` in the type of ``default`` (ints are accepted for floats, lists become tuples)."""
+    if isinstance(default, (bool, str)):
+        if type(value) is not type(default):
+            raise ConfigError(f"[{section}] {key} must be a {type(default).__name__}, got {value!r}")
+        return value
+    if isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f"[{section}] {key} must be a number, got {value!r}")
+        return float(value)
+    if isinstance(default, int):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"[{section}] {key} must be an integer, got {value!r}")
+        return value
+    if key == "routes":
+        return _check_routes(value)
+    if isinstance(default, tuple):
+        if not isinstance(value, list) or not all(isinstance(x, str) for x in value):
+            raise ConfigError(f"[{section}] {key} must be a list of strings, got {value!r}")
+        return tuple(value)
+    return value  # pragma: no cover - every field has one of the types above
+
+
+def parse_config(text: str, source: str = "<config>") -> ExperimentConfig:
+    """The configuration in TOML ``text``; missing keys take their defaults. ``source`` names the file."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"{source}: not valid TOML: {err}") from err
+    base = ExperimentConfig()
+    top: dict[str, Any] = {}
+    for section, table in data.items():
+        if section not in ("experiment", *_SECTIONS):
+            known = ", ".join(f"[{s}]" for s in ("experiment", *_SECTIONS))
+            raise ConfigError(f"{_where(source, text, section, None)}: unknown section [{section}]; known: {known}")
+        if not isinstance(table, dict):
+            raise ConfigError(f"{source}: [{section}] must be a table, got {table!r}")
+        default = base if section == "experiment" else getattr(base, section)
+        names = {f.name for f in fields(default) if section != "experiment" or f.name not in _SECTIONS}
+        values: dict[str, Any] = {}
+        for key, value in table.items():
+            where = _where(source, text, section, key)
+            if key not in names:
+                raise ConfigError(f"{where}: unknown key {key!r} in [{section}]; known: {', '.join(sorted(names))}")
+            try:
+                values[key] = _coerce(section, key, value, getattr(default, key))
+            except ConfigError as err:
+                raise ConfigError(f"{where}: {err}") from err
+        if section == "experiment":
+            top.update(values)
+            continue
+        try:
+            top[section] = replace(default, **values)
+        except ConfigError as err:
+            key = next((k for k in values if k in str(err) or k.replace("_", ".", 1) in str(err)), None)
+            msg = str(err) if str(err).startswith("[") else f"[{section}] {err}"
+            raise ConfigError(f"{_where(source, text, section, key)}: {msg}") from err
+    try:
+        return replace(base, **top)
+    except ConfigError as err:
+        key = next((k for k in top if k in str(err)), None)
+        section = "experiment" if key is None or key not in _SECTIONS else key
+        raise ConfigError(f"{_where(source, text, section, key)}: {err}") from err
+
+
+def load_config(path: str | Path) -> ExperimentConfig:
+    """The configuration in the TOML file ``path``."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as err:
+        raise ConfigError(f"{p}: cannot read the configuration ({err.strerror})") from err
+    return parse_config(text, str(p))

@@ -1,0 +1,171 @@
+"""The report's pictures, drawn headless with matplotlib (Agg) and, for the arena, MuJoCo's offscreen renderer.
+
+Map views are oblique orthographic projections (:func:`iso_projection`) of the occupied voxels
+(P(occupied) > 0.5), drawn far to near, coloured by probability (viridis from 0.5 to 1) and decimated to a
+point budget with a seeded generator so that a figure is the same every time.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from itertools import pairwise
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.colors import Normalize
+from numpy.typing import NDArray
+
+from rescuemap.atomic import atomic_path
+from rescuemap.errors import RescuemapError
+from rescuemap.experiment.evaluate import HIST_BINS, READINGS_BINS
+from rescuemap.mapping.voxelmap import VoxelMap
+
+__all__ = ["arena_pictures", "error_histograms", "iso_projection", "map_grid", "readings_histograms"]
+
+#: Most points drawn in one map view.
+POINT_BUDGET = 6000
+
+
+def _save(fig: Any, path: Path) -> Path:
+    with atomic_path(path, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=90, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def _points(m: VoxelMap, budget: int, seed: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    p = m.probabilities()
+    occ = np.flatnonzero(p > 0.5)
+    if occ.size > budget:
+        occ = np.sort(np.random.default_rng(seed).choice(occ, budget, replace=False))
+    return m.centers()[occ] if occ.size else np.empty((0, 3)), p[occ]
+
+
+def iso_projection(points: NDArray[np.float64], azim_rad: float = -1.05, elev_rad: float = 0.6) -> NDArray[np.float64]:
+    """Screen coordinates (n, 2) and depth (n,) as columns (n, 3) of ``points`` (n, 3) metres in ``world``,
+    seen from azimuth ``azim_rad`` and elevation ``elev_rad`` (orthographic; larger depth is farther)."""
+    ca, sa, ce, se = np.cos(azim_rad), np.sin(azim_rad), np.cos(elev_rad), np.sin(elev_rad)
+    right = np.array([-sa, ca, 0.0])
+    toward = np.array([ca * ce, sa * ce, se])  # from the scene towards the eye
+    up = np.cross(toward, right)
+    return np.column_stack((points @ right, points @ up, -(points @ toward)))
+
+
+def map_grid(
+    maps: Sequence[Sequence[VoxelMap | None]],
+    row_labels: Sequence[str],
+    col_labels: Sequence[str],
+    path: Path,
+    *,
+    title: str,
+    robot_xy: tuple[float, float] | None = None,
+    budget: int = POINT_BUDGET,
+) -> Path:
+    """One PNG: a grid of oblique 3D views of the maps ``maps[row][col]`` (None leaves a cell empty).
+
+    Each view is an orthographic projection from the south-south-east, above, drawn far to near so that
+    near voxels cover far ones; the robot is a red triangle.
+    """
+    rows, cols = len(maps), max(len(r) for r in maps)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.4 * rows), squeeze=False)
+    norm = Normalize(0.5, 1.0)
+    for i, row in enumerate(maps):
+        for j in range(cols):
+            ax = axes[i][j]
+            ax.set_xticks([])
+            ax.set_yticks([])
+            m = row[j] if j < len(row) else None
+            if m is None:
+                ax.set_axis_off()
+                continue
+            pts, p = _points(m, budget, seed=i * cols + j)
+            occupied = int(np.count_nonzero(m.probabilities() > 0.5))
+            if pts.size:
+                q = iso_projection(pts)
+                order = np.argsort(-q[:, 2], kind="stable")
+                ax.scatter(q[order, 0], q[order, 1], c=p[order], cmap="viridis", norm=norm, s=2.0, linewidths=0)
+            if robot_xy is not None:
+                r = iso_projection(np.array([[robot_xy[0], robot_xy[1], 0.2]]))
+                ax.scatter(r[:, 0], r[:, 1], c="red", s=40, marker="^")
+            ax.set_aspect("equal", adjustable="datalim")
+            ax.set_title(f"{row_labels[i]} / {col_labels[j]}: {occupied:,} occupied of {len(m):,}", fontsize=8)
+    fig.suptitle(title, fontsize=11)
+    mappable = plt.cm.ScalarMappable(norm=norm, cmap="viridis")
+    fig.colorbar(mappable, ax=axes.ravel().tolist(), shrink=0.5, label="P(occupied)")
+    return _save(fig, path)
+
+
+def error_histograms(records: Sequence[dict[str, Any]], sensors: Sequence[str], path: Path) -> Path:
+    """Histograms of |P_noisy - P_reference| per sensor, one line per variant, pooled over positions."""
+    fig, axes = plt.subplots(1, len(sensors), figsize=(5 * len(sensors), 3.6), squeeze=False)
+    centres = (HIST_BINS[:-1] + HIST_BINS[1:]) / 2
+    for ax, sensor in zip(axes[0], sensors, strict=True):
+        variants: dict[str, NDArray[np.float64]] = {}
+        for r in records:
+            if r["sensor"] == sensor:
+                h = np.asarray(r["abs_error_histogram"], dtype=np.float64)
+                variants[r["variant"]] = variants.get(r["variant"], np.zeros_like(h)) + h
+        for name, h in variants.items():
+            frac = h / max(h.sum(), 1.0)
+            ax.plot(centres, np.where(frac > 0, frac, np.nan), marker="o", ms=3, label=name)  # gaps where empty
+        ax.set_yscale("log")
+        ax.set_xlabel("|P_noisy - P_reference|")
+        ax.set_ylabel("fraction of common voxels")
+        ax.set_title(sensor)
+        ax.legend(fontsize=7)
+    return _save(fig, path)
+
+
+def readings_histograms(records: Sequence[dict[str, Any]], sensors: Sequence[str], path: Path) -> Path:
+    """How many readings the test maps' voxels rest on: per sensor, the share of voxels in each bin of
+    :data:`~rescuemap.experiment.evaluate.READINGS_BINS`, one bar group per variant, pooled over the positions."""
+    edges = READINGS_BINS
+    labels = [str(a) if b == a + 1 else (f">{a - 1}" if b == edges[-1] else f"{a}-{b - 1}") for a, b in pairwise(edges)]
+    fig, axes = plt.subplots(1, len(sensors), figsize=(5 * len(sensors), 3.6), squeeze=False)
+    x = np.arange(len(labels))
+    for ax, sensor in zip(axes[0], sensors, strict=True):
+        variants: dict[str, NDArray[np.float64]] = {}
+        for r in records:
+            if r["sensor"] == sensor and "readings_per_voxel_histogram" in r:
+                h = np.asarray(r["readings_per_voxel_histogram"], dtype=np.float64)
+                variants[r["variant"]] = variants.get(r["variant"], np.zeros_like(h)) + h
+        width = 0.8 / max(len(variants), 1)
+        for k, (name, h) in enumerate(variants.items()):
+            ax.bar(x + (k - (len(variants) - 1) / 2) * width, h / max(h.sum(), 1.0), width, label=name)
+        ax.set_yscale("log")  # the tail of voxels that many readings touched is a small fraction
+        ax.set_xticks(x, labels, fontsize=7)
+        ax.set_xlabel("readings that touched the voxel")
+        ax.set_ylabel("fraction of the map's voxels")
+        ax.set_title(sensor)
+        ax.legend(fontsize=7)
+    return _save(fig, path)
+
+
+def arena_pictures(arena: str, seed: int, positions: Sequence[str], out_dir: Path) -> list[Path]:
+    """Top and perspective pictures of the arena with every named position drawn, the robot at the first.
+
+    Uses the simulator's offscreen renderer; returns the files written ([] if rendering is not available).
+    """
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    try:
+        from rescuemap.sim.render import render_arena, save_png
+    except ImportError:  # pragma: no cover - the simulator is a dependency
+        return []
+    paths = []
+    try:
+        for p in positions[:1]:
+            image = render_arena(arena, "both", seed=seed, robot_at=p, width=1400, height=560)
+            path = out_dir / "arena.png"
+            with atomic_path(path, suffix=".png") as tmp:
+                save_png(image, tmp)
+            paths.append(path)
+    except RescuemapError:
+        return paths
+    return paths

@@ -1,0 +1,73 @@
+"""The cubic voxel grid: world points <-> integer voxel indices <-> packed 64-bit keys.
+
+Voxel ``(i, j, k)`` of a grid of resolution ``res`` (metres) covers ``[i*res, (i+1)*res)`` on x (likewise y,
+z) of frame ``world``; its centre is ``((i, j, k) + 0.5) * res``. A key packs the three indices, each offset
+by ``2**20``, into 21 bits: ``key = (i + 2**20) << 42 | (j + 2**20) << 21 | (k + 2**20)``. Keys therefore
+sort by i, then j, then k, and an index must lie in ``[-2**20, 2**20)`` (about +-10 km at 0.01 m).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from rescuemap.checks import check_range
+from rescuemap.errors import ConfigError
+
+__all__ = [
+    "BRICK_BITS",
+    "INDEX_LIMIT",
+    "centers_of",
+    "check_resolution",
+    "indices_of",
+    "pack_keys",
+    "unpack_keys",
+]
+
+BITS = 21
+OFFSET = 1 << (BITS - 1)
+MASK = (1 << BITS) - 1
+#: Bricks of the grid: the 2**BRICK_BITS cubed voxels sharing ``(i, j, k) >> BRICK_BITS`` (the map's store keeps
+#: voxels by brick, and the cone kernel lists them so).
+BRICK_BITS = 3
+#: Voxel indices must satisfy ``-INDEX_LIMIT <= i < INDEX_LIMIT``.
+INDEX_LIMIT = OFFSET
+#: Finest and coarsest grids accepted (metres).
+RESOLUTION_RANGE_M = (1e-3, 1.0)
+
+
+def check_resolution(resolution_m: object) -> float:
+    """Return the resolution as a float, or raise :class:`ConfigError` unless 1 mm <= it <= 1 m."""
+    return check_range("resolution_m", resolution_m, *RESOLUTION_RANGE_M)
+
+
+def indices_of(points: ArrayLike, resolution_m: float) -> NDArray[np.int64]:
+    """Voxel indices (n, 3) int64 of ``points`` (n, 3) metres in ``world``; raises if outside the key range."""
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    idx = np.floor(p / resolution_m)
+    if idx.size and not (np.all(idx >= -INDEX_LIMIT) and np.all(idx < INDEX_LIMIT)):
+        raise ConfigError(
+            f"points lie outside the addressable grid (+-{INDEX_LIMIT * resolution_m:.0f} m at {resolution_m} m)"
+        )
+    return idx.astype(np.int64)
+
+
+def centers_of(ijk: ArrayLike, resolution_m: float) -> NDArray[np.float64]:
+    """Centres (n, 3) metres in ``world`` of voxel indices ``ijk`` (n, 3)."""
+    return (np.asarray(ijk, dtype=np.float64).reshape(-1, 3) + 0.5) * resolution_m
+
+
+def pack_keys(ijk: ArrayLike) -> NDArray[np.int64]:
+    """Packed keys (n,) int64 of voxel indices ``ijk`` (n, 3); order of keys = lexicographic (i, j, k)."""
+    a = np.asarray(ijk, dtype=np.int64).reshape(-1, 3) + OFFSET
+    return (a[:, 0] << (2 * BITS)) | (a[:, 1] << BITS) | a[:, 2]
+
+
+def unpack_keys(keys: ArrayLike) -> NDArray[np.int64]:
+    """Voxel indices (n, 3) int64 of packed ``keys`` (n,)."""
+    k = np.asarray(keys, dtype=np.int64).reshape(-1)
+    out = np.empty((k.size, 3), dtype=np.int64)
+    out[:, 0] = ((k >> (2 * BITS)) & MASK) - OFFSET
+    out[:, 1] = ((k >> BITS) & MASK) - OFFSET
+    out[:, 2] = (k & MASK) - OFFSET
+    return out

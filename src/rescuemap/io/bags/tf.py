@@ -1,0 +1,332 @@
+"""A tf buffer for whole bags: the transforms of ``/tf`` and ``/tf_static``, looked up at many stamps at once.
+
+It follows tf2's ``BufferCore`` where it matters for mapping:
+
+* a transform ``parent -> child`` is stored on the child, with its stamp (int64 nanoseconds);
+* frame names lose a leading ``/`` (ROS 1 habit), as tf2's ``stripSlash`` does;
+* a transform with a NaN (or infinite) value is refused, and so is one whose quaternion has
+  ``|x^2 + y^2 + z^2 + w^2 - 1| >= 10e-3`` (tf2's ``QUATERNION_NORMALIZATION_TOLERANCE``, on the *squared*
+  norm); within it the quaternion is renormalised. A self transform (child = parent) or an empty name is refused;
+* a static transform holds at every time; a dynamic one is interpolated between the two samples around the
+  stamp (linear in translation, slerp in rotation), exact at a sample, and never extrapolated: before the first
+  or after the last sample the lookup fails (tf2's ExtrapolationException);
+* a frame with two parents, or published both static and dynamic, is an error (tf2 would let the last writer
+  win silently; a map made from such a bag would be wrong without a word).
+
+Transforms are 4x4 float64 ``A2B`` matrices (:mod:`rescuemap.geometry.frames`): ``child2parent`` maps points given in
+the child frame into the parent frame. Lookups never fall back to the identity: a frame that is missing or not
+connected raises :class:`~rescuemap.errors.BagError` naming it and listing the frames present.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from rescuemap.errors import BagError
+
+__all__ = [
+    "TF2_QUATERNION_TOLERANCE",
+    "TfBuffer",
+    "matrices_to_quaternions",
+    "normalize_frame",
+    "quaternions_to_matrices",
+    "slerp",
+]
+
+#: tf2's bound on ``|q.q - 1|`` (``QUATERNION_NORMALIZATION_TOLERANCE = 10e-3`` in tf2's buffer_core.cpp).
+TF2_QUATERNION_TOLERANCE = 10e-3
+_F64 = NDArray[np.float64]
+
+
+def normalize_frame(name: str) -> str:
+    """A frame name as tf2 stores it: without a leading ``/``."""
+    return name[1:] if name.startswith("/") else name
+
+
+def quaternions_to_matrices(q_xyzw: ArrayLike) -> _F64:
+    """Rotation matrices (n, 3, 3) of unit quaternions (n, 4) in ROS order (x, y, z, w)."""
+    q = np.asarray(q_xyzw, dtype=np.float64).reshape(-1, 4)
+    x, y, z, w = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    R = np.empty((q.shape[0], 3, 3))
+    R[:, 0, 0] = 1 - 2 * (y * y + z * z)
+    R[:, 0, 1] = 2 * (x * y - z * w)
+    R[:, 0, 2] = 2 * (x * z + y * w)
+    R[:, 1, 0] = 2 * (x * y + z * w)
+    R[:, 1, 1] = 1 - 2 * (x * x + z * z)
+    R[:, 1, 2] = 2 * (y * z - x * w)
+    R[:, 2, 0] = 2 * (x * z - y * w)
+    R[:, 2, 1] = 2 * (y * z + x * w)
+    R[:, 2, 2] = 1 - 2 * (x * x + y * y)
+    return R
+
+
+def matrices_to_quaternions(R: ArrayLike) -> _F64:
+    """Unit quaternions (n, 4), ROS order (x, y, z, w) with w >= 0, of rotation matrices (n, 3, 3).
+
+    Shepperd's method: each row is computed from the largest of w, x, y, z, so it stays accurate near 180 deg.
+    """
+    M = np.asarray(R, dtype=np.float64).reshape(-1, 3, 3)
+    m00, m11, m22 = M[:, 0, 0], M[:, 1, 1], M[:, 2, 2]
+    trace = m00 + m11 + m22
+    cand = np.stack([trace, m00, m11, m22], axis=1)
+    pick = np.argmax(cand, axis=1)
+    q = np.empty((M.shape[0], 4))
+    # w largest
+    s = np.sqrt(np.maximum(1.0 + trace, 0.0)) * 2.0
+    sw = np.where(s > 0, s, 1.0)
+    qw = np.stack([(M[:, 2, 1] - M[:, 1, 2]) / sw, (M[:, 0, 2] - M[:, 2, 0]) / sw,
+                   (M[:, 1, 0] - M[:, 0, 1]) / sw, 0.25 * s], axis=1)  # fmt: skip
+    s = np.sqrt(np.maximum(1.0 + m00 - m11 - m22, 0.0)) * 2.0
+    sx = np.where(s > 0, s, 1.0)
+    qx = np.stack([0.25 * s, (M[:, 0, 1] + M[:, 1, 0]) / sx, (M[:, 0, 2] + M[:, 2, 0]) / sx,
+                   (M[:, 2, 1] - M[:, 1, 2]) / sx], axis=1)  # fmt: skip
+    s = np.sqrt(np.maximum(1.0 + m11 - m00 - m22, 0.0)) * 2.0
+    sy = np.where(s > 0, s, 1.0)
+    qy = np.stack([(M[:, 0, 1] + M[:, 1, 0]) / sy, 0.25 * s, (M[:, 1, 2] + M[:, 2, 1]) / sy,
+                   (M[:, 0, 2] - M[:, 2, 0]) / sy], axis=1)  # fmt: skip
+    s = np.sqrt(np.maximum(1.0 + m22 - m00 - m11, 0.0)) * 2.0
+    sz = np.where(s > 0, s, 1.0)
+    qz = np.stack([(M[:, 0, 2] + M[:, 2, 0]) / sz, (M[:, 1, 2] + M[:, 2, 1]) / sz, 0.25 * s,
+                   (M[:, 1, 0] - M[:, 0, 1]) / sz], axis=1)  # fmt: skip
+    for k, cand_q in enumerate((qw, qx, qy, qz)):
+        sel = pick == k
+        q[sel] = cand_q[sel]
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    q[q[:, 3] < 0] *= -1.0
+    return q
+
+
+def slerp(q0: ArrayLike, q1: ArrayLike, t: ArrayLike) -> _F64:
+    """Spherical interpolation (n, 4) from unit quaternions q0 (n, 4) to q1 (n, 4) at fractions t (n,) in [0, 1].
+
+    Takes the shorter arc (q1 is flipped when q0.q1 < 0), as tf2's ``slerp`` does; exact at t = 0 and t = 1; for
+    nearly equal rotations it falls back to normalised linear interpolation.
+    """
+    a = np.asarray(q0, dtype=np.float64).reshape(-1, 4)
+    b = np.asarray(q1, dtype=np.float64).reshape(-1, 4).copy()
+    f = np.asarray(t, dtype=np.float64).reshape(-1, 1)
+    dot = np.sum(a * b, axis=1, keepdims=True)
+    b = np.where(dot < 0, -b, b)
+    dot = np.abs(dot)
+    near = dot > 1.0 - 1e-12
+    theta = np.arccos(np.clip(dot, -1.0, 1.0))
+    sin_t = np.where(near, 1.0, np.sin(theta))
+    w0 = np.where(near, 1.0 - f, np.sin((1.0 - f) * theta) / sin_t)
+    w1 = np.where(near, f, np.sin(f * theta) / sin_t)
+    out = w0 * a + w1 * b
+    out /= np.linalg.norm(out, axis=1, keepdims=True)
+    out[f[:, 0] == 0.0] = a[f[:, 0] == 0.0]
+    return np.asarray(out, dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class _Edge:
+    """All samples of one ``child -> parent`` transform, sorted by stamp."""
+
+    parent: str
+    child: str
+    static: bool
+    stamps_ns: NDArray[np.int64]
+    translations: _F64
+    quaternions: _F64
+
+    def at(self, stamps_ns: NDArray[np.int64]) -> tuple[_F64, NDArray[np.bool_]]:
+        """``child2parent`` (n, 4, 4) at ``stamps_ns`` (n,) and whether each could be found without extrapolating."""
+        n = stamps_ns.size
+        T = np.zeros((n, 4, 4))
+        T[:, 3, 3] = 1.0
+        if self.static:
+            # A static frame keeps its latest value at every time (tf2's StaticCache holds one).
+            T[:, :3, :3] = quaternions_to_matrices(self.quaternions[-1:])[0]
+            T[:, :3, 3] = self.translations[-1]
+            return T, np.ones(n, dtype=bool)
+        t = self.stamps_ns
+        i = np.searchsorted(t, stamps_ns, side="right") - 1
+        ic = np.clip(i, 0, t.size - 1)
+        exact = (i >= 0) & (t[ic] == stamps_ns)
+        inside = (i >= 0) & (i < t.size - 1)
+        ok = exact | inside
+        j = np.minimum(ic + 1, t.size - 1)
+        span = (t[j] - t[ic]).astype(np.float64)
+        frac = np.where(exact | ~inside, 0.0, (stamps_ns - t[ic]).astype(np.float64) / np.where(span > 0, span, 1.0))
+        q = slerp(self.quaternions[ic], self.quaternions[j], frac)
+        p = self.translations[ic] + frac[:, None] * (self.translations[j] - self.translations[ic])
+        T[:, :3, :3] = quaternions_to_matrices(q)
+        T[:, :3, 3] = p
+        return T, ok
+
+
+class TfBuffer:
+    """Transforms of a whole recording; fill with :meth:`add`, then query with :meth:`lookup`.
+
+    ``rejected`` counts refused transforms by reason (``nan``, ``denormalized_quaternion``, ``self_transform``,
+    ``empty_frame_id``), ``repeated`` the samples dropped because their edge already had one at that stamp
+    (tf2 keeps the first and warns TF_REPEATED_DATA), ``renormalized`` the quaternions renormalised
+    (those off unit norm by more than 1e-9 in the square; rounding below that is not counted).
+    """
+
+    def __init__(self) -> None:
+        self._parts: dict[str, list[tuple[str, bool, NDArray[np.int64], _F64, _F64]]] = {}
+        self._edges: dict[str, _Edge] | None = None
+        self.rejected: Counter[str] = Counter()
+        self.repeated = 0
+        self.renormalized = 0
+
+    def add(
+        self,
+        parent: str,
+        child: str,
+        stamps_ns: ArrayLike,
+        translations: ArrayLike,
+        quaternions_xyzw: ArrayLike,
+        *,
+        static: bool,
+    ) -> int:
+        """Add samples of ``child -> parent``: stamps (n,) int ns, translations (n, 3) m, quaternions (n, 4).
+
+        Returns how many were accepted; the rest are counted in :attr:`rejected`.
+        """
+        parent, child = normalize_frame(parent), normalize_frame(child)
+        s = np.asarray(stamps_ns, dtype=np.int64).reshape(-1)
+        p = np.asarray(translations, dtype=np.float64).reshape(-1, 3)
+        q = np.asarray(quaternions_xyzw, dtype=np.float64).reshape(-1, 4)
+        if not (s.size == p.shape[0] == q.shape[0]):
+            raise BagError(f"transform {parent} -> {child}: {s.size} stamps, {p.shape[0]} translations, {q.shape[0]} "
+                           "rotations")  # fmt: skip
+        if not parent or not child:
+            self.rejected["empty_frame_id"] += s.size
+            return 0
+        if parent == child:
+            self.rejected["self_transform"] += s.size
+            return 0
+        finite = np.all(np.isfinite(p), axis=1) & np.all(np.isfinite(q), axis=1)
+        norm2 = np.sum(np.where(np.isfinite(q), q, 0.0) ** 2, axis=1)
+        unit = np.abs(norm2 - 1.0) < TF2_QUATERNION_TOLERANCE
+        self.rejected["nan"] += int(np.count_nonzero(~finite))
+        self.rejected["denormalized_quaternion"] += int(np.count_nonzero(finite & ~unit))
+        keep = finite & unit
+        if not np.any(keep):
+            return 0
+        q = q[keep] / np.sqrt(norm2[keep])[:, None]
+        self.renormalized += int(np.count_nonzero(np.abs(norm2[keep] - 1.0) > 1e-9))
+        self._parts.setdefault(child, []).append((parent, bool(static), s[keep], p[keep], q))
+        self._edges = None
+        return int(np.count_nonzero(keep))
+
+    # -- structure -----------------------------------------------------------------------------------------
+
+    def _build(self) -> dict[str, _Edge]:
+        if self._edges is not None:
+            return self._edges
+        edges: dict[str, _Edge] = {}
+        for child, parts in self._parts.items():
+            parents = sorted({part[0] for part in parts})
+            if len(parents) > 1:
+                raise BagError(f"frame {child!r} has more than one parent in the tf tree: {', '.join(parents)}")
+            kinds = {part[1] for part in parts}
+            if len(kinds) > 1:
+                raise BagError(f"frame {child!r} is published both on /tf and /tf_static")
+            s = np.concatenate([part[2] for part in parts])
+            p = np.concatenate([part[3] for part in parts])
+            q = np.concatenate([part[4] for part in parts])
+            order = np.argsort(s, kind="stable")
+            s, p, q = s[order], p[order], q[order]
+            first = np.ones(s.size, dtype=bool)
+            first[1:] = s[1:] != s[:-1]
+            self.repeated += int(np.count_nonzero(~first))
+            edges[child] = _Edge(parents[0], child, kinds.pop(), s[first], p[first], q[first])
+        self._edges = edges
+        return edges
+
+    @property
+    def frames(self) -> list[str]:
+        """Every frame named by a transform (parents and children), sorted."""
+        edges = self._build()
+        return sorted(set(edges) | {e.parent for e in edges.values()})
+
+    def __contains__(self, frame: str) -> bool:
+        return normalize_frame(frame) in set(self.frames)
+
+    def _path_to_root(self, frame: str) -> list[_Edge]:
+        edges = self._build()
+        path: list[_Edge] = []
+        seen = {frame}
+        while frame in edges:
+            e = edges[frame]
+            path.append(e)
+            frame = e.parent
+            if frame in seen:
+                raise BagError(f"the tf tree has a loop through frame {frame!r}")
+            seen.add(frame)
+        return path
+
+    def root_of(self, frame: str, what: str = "") -> str:
+        """The root of the tree that holds ``frame`` (raises if ``frame`` is not in the tf tree; ``what`` says
+        what the frame is in that message)."""
+        frame = normalize_frame(frame)
+        self._require(frame, what)
+        path = self._path_to_root(frame)
+        return path[-1].parent if path else frame
+
+    def roots(self) -> list[str]:
+        """The roots of the tf forest, sorted."""
+        return sorted({self.root_of(f) for f in self.frames})
+
+    def _require(self, frame: str, what: str) -> None:
+        if frame not in set(self.frames):
+            present = ", ".join(self.frames) or "none"
+            raise BagError(f"frame {frame!r}{what} is not in the tf tree (frames present in /tf and /tf_static: "
+                           f"{present})")  # fmt: skip
+
+    # -- lookup -------------------------------------------------------------------------------------------
+
+    def lookup(self, target: str, source: str, stamps_ns: ArrayLike) -> tuple[_F64, NDArray[np.bool_]]:
+        """``source2target`` (n, 4, 4) at ``stamps_ns`` (n,) and a mask (n,) of the stamps where it exists.
+
+        A stamp fails (mask False, matrix undefined) when a dynamic link of the chain has no sample at or around
+        it. A frame missing from the tree, or two frames in different trees, raise :class:`BagError` naming them
+        and listing the frames present.
+        """
+        target, source = normalize_frame(target), normalize_frame(source)
+        s = np.asarray(stamps_ns, dtype=np.int64).reshape(-1)
+        n = s.size
+        if target == source:
+            return np.broadcast_to(np.eye(4), (n, 4, 4)).copy(), np.ones(n, dtype=bool)
+        self._require(source, " (the sensor frame)")
+        self._require(target, " (the fixed frame)")
+        up_s = self._path_to_root(source)
+        up_t = self._path_to_root(target)
+        root_s = up_s[-1].parent if up_s else source
+        root_t = up_t[-1].parent if up_t else target
+        if root_s != root_t:
+            raise BagError(
+                f"no transform from {source!r} to {target!r}: they are in different tf trees (roots {root_s!r} "
+                f"and {root_t!r}); frames present: {', '.join(self.frames)}"
+            )
+        # Drop the common part of the two paths: both end at the root.
+        while up_s and up_t and up_s[-1] is up_t[-1]:
+            up_s.pop()
+            up_t.pop()
+        ok = np.ones(n, dtype=bool)
+        src2anc = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
+        for e in up_s:  # source -> ... -> common ancestor
+            T, good = e.at(s)
+            src2anc = T @ src2anc
+            ok &= good
+        tgt2anc = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
+        for e in up_t:
+            T, good = e.at(s)
+            tgt2anc = T @ tgt2anc
+            ok &= good
+        if not up_t:
+            return src2anc, ok
+        R = tgt2anc[:, :3, :3]
+        inv = np.zeros_like(tgt2anc)
+        inv[:, :3, :3] = np.transpose(R, (0, 2, 1))
+        inv[:, :3, 3] = -np.einsum("nji,nj->ni", R, tgt2anc[:, :3, 3])
+        inv[:, 3, 3] = 1.0
+        return inv @ src2anc, ok

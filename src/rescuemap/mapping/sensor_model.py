@@ -1,0 +1,587 @@
+"""The three-region inverse sensor model (thesis 3.4.2, after Murphy, *Introduction to AI Robotics*, 11.3).
+
+A reading ``A`` with tolerance ``E`` splits the beam into:
+
+* Region II, ``r < A - E``: probably empty, ``P_occ = 1 - ((R - r)/R + (beta - alpha)/beta) / 2``;
+* Region I, ``A - E <= r <= A + E``: probably occupied, ``P_occ = ((R - r)/R + (beta - alpha)/beta) / 2 * max_occ``;
+* Region III, ``r > A + E``: unknown, no update.
+
+``r`` is the distance from the sensor origin (metres), ``alpha`` the angle from the beam axis (radians), ``R``
+the max range, ``beta`` the beam half angle. :func:`occupancy` is the point-wise formula; :func:`reading_voxels`
+turns one reading into the voxels of its cone (sonar) or line (IR), each voxel at most once.
+
+Discretisation (project choices, documented because the thesis is silent):
+
+* A **cone** holds every voxel whose *centre* lies within ``r <= A + tol`` and ``alpha <= beta``; ``r`` is the
+  centre's distance. Near the apex, where the beam is thinner than a voxel, it may therefore hold none of the
+  voxels it crosses (at 0.05 m and the thesis's 5-degree beam, for the first ~0.6 m). The Region I band is
+  widened by half a voxel, ``tol = E(A) + res/2``, so that an ideal
+  reading (``E = 0``) still has a one-voxel-thick occupied shell.
+* A **line** holds the voxels its ray traverses (Amanatides & Woo, with OctoMap's tie rule). A voxel crossed
+  over ``[t0, t1]`` is Region II if ``t1 <= A - E``, Region I if ``t0 <= A + E`` and ``t1 > A - E``; its ``r`` is
+  the midpoint of the crossing (for Region I clipped into the band). With ``E = 0`` these are exactly the voxels
+  OctoMap marks free (``computeRayKeys``) and occupied (the end point's voxel).
+* A **no-return** reading (``+Inf`` or exactly the max range) carves free space only: every voxel up to ``R`` is
+  Region II, with P(occupied) capped at 0.5. (Murphy's Region II gives P_occ = 1 - mean(terms), which exceeds 0.5
+  near the range and beam edges; for a reading that saw something we keep the book's formula, for a no-return,
+  which is no evidence of anything solid, we do not let it mark occupied.)
+* ``(R - r)/R`` is floored at 0, so a band reaching past ``R`` never gives a negative probability.
+
+The book's formulas let Region II reach P_occ > 0.5 near the range and beam edges (``1 - m`` with a small mean
+``m`` of the terms) and Region I fall below 0.5 there; the **bounded** form (project option, ``bounded=True``)
+maps the same evidence ``m`` to ``(1 - m)/2`` in Region II and ``0.5 + m (max_occ - 0.5)`` in Region I, so a
+region only ever pushes towards its own side. The default is the book's, as the thesis used it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from rescuemap.checks import check_positive, check_range
+from rescuemap.errors import ConfigError, PoseError, ReadingError
+from rescuemap.geometry.frames import check_transform
+from rescuemap.geometry.grid import BITS, BRICK_BITS, INDEX_LIMIT, OFFSET, check_resolution
+from rescuemap.mapping.sensors import ReadingStatus, SensorSpec, classify_readings
+
+__all__ = [
+    "ANGULAR_AXIS",
+    "ANGULAR_CONE",
+    "ANGULAR_ZERO",
+    "ReadingVoxels",
+    "occupancy",
+    "reading_voxels",
+]
+
+#: Angular term modes of the kernels: 0 -> the term is zero (thesis's wording for the IR), 1 -> (beta -
+#: alpha)/beta (a cone), 2 -> 1 (a line read as the axis of a cone, alpha = 0).
+ANGULAR_ZERO = 0
+ANGULAR_CONE = 1
+ANGULAR_AXIS = 2
+
+
+@nb.njit(cache=True, inline="always")
+def _terms(r: float, alpha: float, max_range: float, beta: float, mode: int) -> float:
+    """The mean of the range and angular terms, ((R - r)/R + (beta - alpha)/beta) / 2, each floored at 0."""
+    term_r = (max_range - r) / max_range
+    if term_r < 0.0:
+        term_r = 0.0
+    if mode == ANGULAR_CONE:
+        term_a = (beta - abs(alpha)) / beta
+        if term_a < 0.0:
+            term_a = 0.0
+    elif mode == ANGULAR_AXIS:
+        term_a = 1.0
+    else:
+        term_a = 0.0
+    return 0.5 * (term_r + term_a)
+
+
+@nb.njit(cache=True, inline="always")
+def _evidence(m: float, region: int, max_occ: float, bounded: bool) -> float:
+    """P_occ from the mean of the terms ``m``: Murphy's formulas, or their bounded form (see module doc)."""
+    if region == 2:
+        return 0.5 * (1.0 - m) if bounded else 1.0 - m
+    return 0.5 + m * (max_occ - 0.5) if bounded else m * max_occ
+
+
+@nb.njit(cache=True, inline="always")
+def _p_occ(
+    r: float,
+    alpha: float,
+    reading: float,
+    tol: float,
+    max_range: float,
+    beta: float,
+    max_occ: float,
+    mode: int,
+    bounded: bool,
+) -> tuple[float, int]:
+    """Scalar model: (P_occ, region) for one element; region 3 gives NaN."""
+    if r > reading + tol:
+        return math.nan, 3
+    region = 2 if r < reading - tol else 1
+    return _evidence(_terms(r, alpha, max_range, beta, mode), region, max_occ, bounded), region
+
+
+@nb.njit(cache=True)
+def _occupancy_array(
+    r: NDArray[np.float64],
+    alpha: NDArray[np.float64],
+    reading: float,
+    tol: float,
+    max_range: float,
+    beta: float,
+    max_occ: float,
+    mode: int,
+    bounded: bool,
+) -> tuple[NDArray[np.float64], NDArray[np.int8]]:
+    n = r.size
+    p = np.empty(n, dtype=np.float64)
+    region = np.empty(n, dtype=np.int8)
+    for i in range(n):
+        if abs(alpha[i]) > beta and mode == ANGULAR_CONE:
+            p[i] = math.nan
+            region[i] = 3
+        else:
+            p[i], region[i] = _p_occ(r[i], alpha[i], reading, tol, max_range, beta, max_occ, mode, bounded)
+    return p, region
+
+
+def occupancy(
+    r: ArrayLike,
+    alpha: ArrayLike,
+    *,
+    reading: float,
+    tolerance: float,
+    max_range: float,
+    half_angle: float,
+    max_occupied: float = 0.98,
+    angular_term: bool = True,
+    bounded: bool = False,
+) -> tuple[NDArray[np.float64], NDArray[np.int8]]:
+    """P(occupied) and region of beam elements: the point-wise formula of SPEC §3.
+
+    Args:
+        r: distances from the sensor origin, metres (any shape, broadcast with ``alpha``).
+        alpha: angles from the beam axis, radians; elements with ``|alpha| > half_angle`` lie outside the beam
+            and get region 3 (for ``half_angle = 0`` alpha is ignored: a line).
+        reading: the measured distance A, metres (``inf`` for a no-return reading: all Region II).
+        tolerance: the half width E of Region I, metres.
+        max_range: R, metres.
+        half_angle: beta, radians; 0 for a line.
+        max_occupied: the cap of Region I (Murphy's 0.98; the thesis's value is lost: project default).
+        angular_term: use ``(beta - alpha)/beta``; for a line (``half_angle = 0``) True takes the term as 1 (the
+            axis, project default) and False as 0 (the thesis's wording).
+        bounded: the bounded form of the model (project option): Region II gives ``(1 - m)/2`` and Region I
+            ``0.5 + m (max_occupied - 0.5)``, so that a region only ever pushes towards its own side of 0.5.
+
+    Returns:
+        ``(p_occupied, region)``: float64 and int8 arrays of the broadcast shape; region is 1, 2 or 3 and
+        ``p_occupied`` is NaN in region 3.
+
+    Murphy's worked example (R = 10, beta = 15 deg, reading 6, tolerance 0.5): r = 3.5, alpha = 0 gives
+    P_occ = 0.175; r = 6, alpha = 5 deg gives 0.52267.
+    """
+    R = check_positive("max_range", max_range)
+    beta = check_range("half_angle", half_angle, 0.0, math.pi / 2)
+    tol = check_positive("tolerance", tolerance, allow_zero=True)
+    mocc = check_range("max_occupied", max_occupied, 0.0, 1.0)
+    A = float(reading)
+    if math.isnan(A) or A < 0.0:
+        raise ReadingError(f"reading must be >= 0 (or inf for no return), got {reading!r}")
+    r_arr, a_arr = np.broadcast_arrays(np.asarray(r, dtype=np.float64), np.asarray(alpha, dtype=np.float64))
+    if not (np.all(np.isfinite(r_arr)) and np.all(r_arr >= 0.0)):
+        raise ConfigError("r must be finite and >= 0")
+    if not np.all(np.isfinite(a_arr)):
+        raise ConfigError("alpha must be finite")
+    if beta > 0.0:
+        mode = ANGULAR_CONE if angular_term else ANGULAR_ZERO
+    else:
+        mode = ANGULAR_AXIS if angular_term else ANGULAR_ZERO
+    p, region = _occupancy_array(
+        np.ascontiguousarray(r_arr).ravel(),
+        np.ascontiguousarray(a_arr).ravel(),
+        A,
+        tol,
+        R,
+        beta,
+        mocc,
+        mode,
+        bounded,
+    )
+    return p.reshape(r_arr.shape), region.reshape(r_arr.shape)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Kernels: one reading -> voxel keys (int64), P_occ (float64), region (int8), written into caller buffers.
+
+
+@nb.njit(cache=True, inline="always")
+def _pack(i: int, j: int, k: int) -> int:
+    return ((i + OFFSET) << (2 * BITS)) | ((j + OFFSET) << BITS) | (k + OFFSET)
+
+
+@nb.njit(cache=True, inline="always")
+def _column_interval(
+    wx: float, wy: float, dx: float, dy: float, dz: float, cos_b: float, rmax: float
+) -> tuple[float, float]:
+    """Interval of u = z - apex_z on the vertical line (wx, wy) relative to the apex inside the cone.
+
+    The cone is ``t >= cos_b * |v|`` (front nappe) and ``|v| <= rmax`` where ``v = (wx, wy, u)`` and
+    ``t = v . d``. Returns (lo, hi) with lo > hi when the line misses it.
+    """
+    W = wx * wx + wy * wy
+    h2 = rmax * rmax - W
+    if h2 < 0.0:
+        return 1.0, -1.0
+    h = math.sqrt(h2)
+    lo, hi = -h, h
+    T0 = wx * dx + wy * dy
+    c2 = cos_b * cos_b
+    A = dz * dz - c2
+    B = 2.0 * T0 * dz
+    C = T0 * T0 - c2 * W
+    if abs(A) < 1e-12:
+        # f(u) = B u + C is linear; front nappe needs t = T0 + u dz >= 0 too.
+        if abs(B) < 1e-15:
+            if C < 0.0 or T0 < 0.0:
+                return 1.0, -1.0
+        elif B > 0.0:
+            lo = max(lo, -C / B)
+        else:
+            hi = min(hi, -C / B)
+    else:
+        disc = B * B - 4.0 * A * C
+        if A < 0.0:
+            if disc < 0.0:
+                return 1.0, -1.0
+            s = math.sqrt(disc)
+            u1 = (-B + s) / (2.0 * A)
+            u2 = (-B - s) / (2.0 * A)
+            if u1 > u2:
+                u1, u2 = u2, u1
+            if T0 + 0.5 * (u1 + u2) * dz < 0.0:  # that bounded piece is the back nappe
+                return 1.0, -1.0
+            lo = max(lo, u1)
+            hi = min(hi, u2)
+        else:
+            if disc >= 0.0:
+                s = math.sqrt(disc)
+                u1 = (-B - s) / (2.0 * A)
+                u2 = (-B + s) / (2.0 * A)
+                if dz > 0.0:
+                    lo = max(lo, u2)
+                else:
+                    hi = min(hi, u1)
+            elif dz > 0.0:
+                lo = max(lo, -T0 / dz)
+            else:
+                hi = min(hi, -T0 / dz)
+    # Rounding: widen slightly; the exact per-voxel test below decides.
+    return lo - 1e-9, hi + 1e-9
+
+
+@nb.njit(cache=True, inline="always")
+def _cone_columns(
+    apex: NDArray[np.float64], d: NDArray[np.float64], tan_b: float, rmax: float, res: float
+) -> tuple[int, int, int, int]:
+    # The cone lies in the hull of its apex and the disc of radius rmax*tan(beta) at rmax along the axis.
+    rho = rmax * tan_b
+    cx = apex[0] + rmax * d[0]
+    cy = apex[1] + rmax * d[1]
+    ex = rho * math.sqrt(max(0.0, 1.0 - d[0] * d[0]))
+    ey = rho * math.sqrt(max(0.0, 1.0 - d[1] * d[1]))
+    xlo = min(apex[0], cx - ex)
+    xhi = max(apex[0], cx + ex)
+    ylo = min(apex[1], cy - ey)
+    yhi = max(apex[1], cy + ey)
+    return (
+        math.floor(xlo / res),
+        math.floor(xhi / res),
+        math.floor(ylo / res),
+        math.floor(yhi / res),
+    )
+
+
+@nb.njit(cache=True)
+def cone_kernel(
+    apex: NDArray[np.float64],
+    d: NDArray[np.float64],
+    beta: float,
+    reading: float,
+    tol: float,
+    max_range: float,
+    max_occ: float,
+    binary: bool,
+    bounded: bool,
+    res: float,
+    out_keys: NDArray[np.int64],
+    out_p: NDArray[np.float64],
+    out_region: NDArray[np.int8],
+) -> int:
+    """Voxels of one cone reading, written brick by brick into the ``out_*`` buffers.
+
+    The order is the one the map's store applies fastest: bricks of 8 x 8 x 8 voxels (:data:`BRICK_BITS`) by
+    ``(i, j, k) >> 3``, and within a brick by ``(i, j, k)``; :func:`reading_voxels` sorts them by key.
+
+    ``apex`` (3,) metres in world, ``d`` (3,) unit axis, ``reading`` = inf for no return (then the cone is
+    carved to ``max_range``). ``binary`` gives the dumb method's values (1 in Region I, 0 in Region II).
+    Returns the count, or ``-bound`` when the buffers are too small (the caller grows them and calls again).
+    """
+    rmax = max_range if math.isinf(reading) else reading + tol
+    tan_b = math.tan(beta)
+    cos_b = math.cos(beta)
+    ilo, ihi, jlo, jhi = _cone_columns(apex, d, tan_b, rmax, res)
+    rmax2 = rmax * rmax
+    lo_band = reading - tol
+    # A no-return is no evidence of anything solid: its Region II is capped at 0.5 (see the module doc).
+    p_free_max = 0.5 if math.isinf(reading) else 1.0
+    inv_r = 1.0 / max_range
+    inv_b = 1.0 / beta
+    cap = out_keys.size
+    n = 0
+    # Per column (i, j) of one brick column: its k range, the terms shared by its voxels, and its key base.
+    ck0 = np.empty(64, np.int64)
+    ck1 = np.empty(64, np.int64)
+    cwxy2 = np.empty(64, np.float64)
+    ctxy = np.empty(64, np.float64)
+    cbase = np.empty(64, np.int64)
+    active = np.empty(64, np.int64)
+    for bi in range(ilo >> BRICK_BITS, (ihi >> BRICK_BITS) + 1):
+        for bj in range(jlo >> BRICK_BITS, (jhi >> BRICK_BITS) + 1):
+            kmin = 1 << 40
+            kmax = -(1 << 40)
+            total = 0
+            na = 0
+            for c in range(64):
+                i = (bi << BRICK_BITS) + (c >> BRICK_BITS)
+                j = (bj << BRICK_BITS) + (c & 7)
+                if i < ilo or i > ihi or j < jlo or j > jhi:
+                    continue
+                wx = (i + 0.5) * res - apex[0]
+                wy = (j + 0.5) * res - apex[1]
+                lo, hi = _column_interval(wx, wy, d[0], d[1], d[2], cos_b, rmax)
+                if lo > hi:
+                    continue
+                k0 = math.ceil((apex[2] + lo) / res - 0.5)
+                k1 = math.floor((apex[2] + hi) / res - 0.5)
+                if k0 > k1:
+                    continue
+                ck0[c] = k0
+                ck1[c] = k1
+                cwxy2[c] = wx * wx + wy * wy
+                ctxy[c] = wx * d[0] + wy * d[1]
+                cbase[c] = (i + OFFSET) << (2 * BITS) | (j + OFFSET) << BITS
+                kmin = min(kmin, k0)
+                kmax = max(kmax, k1)
+                total += k1 - k0 + 1
+                active[na] = c
+                na += 1
+            if total == 0:
+                continue
+            if n + total > cap:
+                return int(-2 * (cap + total))
+            for bk in range(kmin >> BRICK_BITS, (kmax >> BRICK_BITS) + 1):
+                klo = bk << BRICK_BITS
+                for t in range(na):
+                    c = active[t]
+                    if ck1[c] < klo or ck0[c] > klo + 7:
+                        continue
+                    wxy2 = cwxy2[c]
+                    txy = ctxy[c]
+                    base = cbase[c]
+                    for k in range(max(ck0[c], klo), min(ck1[c], klo + 7) + 1):
+                        wz = (k + 0.5) * res - apex[2]
+                        r2 = wxy2 + wz * wz
+                        if r2 > rmax2:
+                            continue
+                        r = math.sqrt(r2)
+                        if r > 0.0:
+                            ca = (txy + wz * d[2]) / r
+                            if ca < cos_b:
+                                continue
+                            # A centre on the axis can give ca a rounding above 1: alpha is then 0, never NaN.
+                            x = max(1.0 - ca, 0.0)
+                            # acos near 1 by its series (relative error < 1e-8 for x < 0.01), else the library.
+                            if x < 0.01:
+                                alpha = math.sqrt(2.0 * x) * (1.0 + x * (1.0 / 12.0 + x * (3.0 / 160.0)))
+                            else:
+                                alpha = math.acos(ca)
+                        else:
+                            alpha = 0.0
+                        term_r = (max_range - r) * inv_r
+                        if term_r < 0.0:
+                            term_r = 0.0
+                        term_a = (beta - alpha) * inv_b
+                        if term_a < 0.0:
+                            term_a = 0.0
+                        m = 0.5 * (term_r + term_a)
+                        reg = 2 if r < lo_band else 1
+                        if binary:
+                            p = 0.0 if reg == 2 else 1.0
+                        else:
+                            p = _evidence(m, reg, max_occ, bounded)
+                            if reg == 2 and p > p_free_max:
+                                p = p_free_max
+                        out_keys[n] = base | (k + OFFSET)
+                        out_p[n] = p
+                        out_region[n] = reg
+                        n += 1
+    return n
+
+
+@nb.njit(cache=True)
+def line_kernel(
+    origin: NDArray[np.float64],
+    d: NDArray[np.float64],
+    reading: float,
+    tol: float,
+    max_range: float,
+    max_occ: float,
+    mode: int,
+    binary: bool,
+    bounded: bool,
+    res: float,
+    out_keys: NDArray[np.int64],
+    out_p: NDArray[np.float64],
+    out_region: NDArray[np.int8],
+) -> int:
+    """Voxels traversed by one line reading, in traversal order (Amanatides & Woo; OctoMap's tie rule).
+
+    Returns the count, or ``-bound`` when the buffers are too small.
+    """
+    length = max_range if math.isinf(reading) else reading + tol
+    bound = 3 * (int(length / res) + 2)
+    if bound > out_keys.size:
+        return -bound
+    cur = np.empty(3, dtype=np.int64)
+    step = np.empty(3, dtype=np.int64)
+    t_max = np.empty(3, dtype=np.float64)
+    t_delta = np.empty(3, dtype=np.float64)
+    for a in range(3):
+        cur[a] = math.floor(origin[a] / res)
+        if d[a] > 0.0:
+            step[a] = 1
+            t_max[a] = ((cur[a] + 1) * res - origin[a]) / d[a]
+            t_delta[a] = res / d[a]
+        elif d[a] < 0.0:
+            step[a] = -1
+            t_max[a] = (cur[a] * res - origin[a]) / d[a]
+            t_delta[a] = -res / d[a]
+        else:
+            step[a] = 0
+            t_max[a] = math.inf
+            t_delta[a] = math.inf
+    t0 = 0.0
+    n = 0
+    while t0 <= length and n < bound:
+        # This voxel is crossed over [t0, t1].
+        t1 = min(t_max[0], min(t_max[1], t_max[2]))
+        if t1 <= reading - tol:
+            r = 0.5 * (t0 + min(t1, length))
+            reg = 2
+        else:
+            r = min(max(0.5 * (t0 + t1), reading - tol), reading + tol)
+            reg = 1
+        p = _evidence(_terms(r, 0.0, max_range, 0.0, mode), reg, max_occ, bounded)
+        if reg == 2 and p > 0.5 and math.isinf(reading):
+            p = 0.5
+        if binary:
+            p = 1.0 if reg == 1 else 0.0
+        out_keys[n] = _pack(cur[0], cur[1], cur[2])
+        out_p[n] = p
+        out_region[n] = reg
+        n += 1
+        if t1 >= length:
+            break
+        # OctoMap's tie rule for the axis to step along.
+        if t_max[0] < t_max[1]:
+            dim = 0 if t_max[0] < t_max[2] else 2
+        else:
+            dim = 1 if t_max[1] < t_max[2] else 2
+        t0 = t_max[dim]
+        cur[dim] += step[dim]
+        t_max[dim] += t_delta[dim]
+    return n
+
+
+# ---------------------------------------------------------------------------------------------------------
+# The public entry point for one reading.
+
+
+@dataclass(frozen=True)
+class ReadingVoxels:
+    """The voxels of one reading.
+
+    Attributes:
+        keys: (n,) int64 packed voxel keys (see :mod:`rescuemap.geometry.grid`), each at most once; ascending for a
+            cone,
+            traversal order for a line.
+        p_occupied: (n,) float64 P(occupied) from the model (0/1 for the dumb method).
+        region: (n,) int8, 1 (probably occupied) or 2 (probably empty).
+        status: what the reading was (:class:`ReadingStatus`); no voxels unless VALID or NO_RETURN.
+    """
+
+    keys: NDArray[np.int64]
+    p_occupied: NDArray[np.float64]
+    region: NDArray[np.int8]
+    status: ReadingStatus
+
+    @property
+    def ijk(self) -> NDArray[np.int64]:
+        """Voxel indices (n, 3) of :attr:`keys`."""
+        from rescuemap.geometry.grid import unpack_keys
+
+        return unpack_keys(self.keys)
+
+
+def sensor_ray(sensor2world: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Origin (3,) and unit direction (3,) in ``world`` of a sensor looking along its +x axis."""
+    T = check_transform(sensor2world, name="sensor2world")
+    return np.ascontiguousarray(T[:3, 3]), np.ascontiguousarray(T[:3, 0] / np.linalg.norm(T[:3, 0]))
+
+
+def angular_mode(spec: SensorSpec) -> int:
+    """Kernel angular-term mode of a sensor spec."""
+    if spec.kind == "cone":
+        return ANGULAR_CONE
+    return ANGULAR_AXIS if spec.angular_term else ANGULAR_ZERO
+
+
+def reading_voxels(
+    spec: SensorSpec,
+    sensor2world: ArrayLike,
+    distance_m: float,
+    resolution_m: float,
+    *,
+    max_occupied: float = 0.98,
+    ideal: bool = False,
+    binary: bool = False,
+    bounded: bool = False,
+) -> ReadingVoxels:
+    """The cone (sonar) or line (IR) of one reading, with region and P(occupied) for each voxel.
+
+    Args:
+        spec: the sensor.
+        sensor2world: (4, 4) pose of the sensor frame in ``world`` (it looks along its +x).
+        distance_m: the reading, metres; REP 117 values are classified (NaN, -Inf, out of range: no voxels).
+        resolution_m: voxel edge, metres.
+        max_occupied: cap of Region I.
+        ideal: take the error as zero (as for the dumb method and the ideal reference sensors).
+        binary: the dumb method's values: 1.0 in Region I, 0.0 in Region II.
+        bounded: the bounded form of the model (see :func:`occupancy`).
+    """
+    res = check_resolution(resolution_m)
+    origin, d = sensor_ray(sensor2world)
+    if not np.all(np.abs(origin) < (INDEX_LIMIT - 1) * res - spec.max_range_m):
+        raise PoseError(f"sensor origin {origin.tolist()} lies outside the addressable grid at {res} m")
+    status = ReadingStatus(int(classify_readings(distance_m, spec)))
+    empty = ReadingVoxels(np.empty(0, np.int64), np.empty(0, np.float64), np.empty(0, np.int8), status)
+    if status not in (ReadingStatus.VALID, ReadingStatus.NO_RETURN):
+        return empty
+    reading = math.inf if status == ReadingStatus.NO_RETURN else float(distance_m)
+    err = 0.0 if (ideal or binary or math.isinf(reading)) else float(spec.error_at(reading))
+    size = 4096
+    while True:
+        keys = np.empty(size, np.int64)
+        p = np.empty(size, np.float64)
+        region = np.empty(size, np.int8)
+        if spec.kind == "cone":
+            n = cone_kernel(
+                origin, d, spec.half_angle_rad, reading, err + 0.5 * res, spec.max_range_m,
+                max_occupied, binary, bounded, res, keys, p, region,
+            )  # fmt: skip
+        else:
+            n = line_kernel(
+                origin, d, reading, err, spec.max_range_m, max_occupied, angular_mode(spec), binary, bounded,
+                res, keys, p, region,
+            )  # fmt: skip
+        if n >= 0:
+            order = np.argsort(keys[:n], kind="stable") if spec.kind == "cone" else np.arange(n)
+            return ReadingVoxels(keys[order], p[order], region[order], status)
+        size = -n

@@ -1,0 +1,704 @@
+"""The voxel store behind :class:`~rescuemap.mapping.voxelmap.VoxelMap`: sparse bricks of 8 x 8 x 8 voxels.
+
+The thesis keeps its voxels in one ordered list searched by binary search (3.6.3). That order survives here,
+inside each brick; the bricks themselves are found by hashing, so that a ray or a cone, whose voxels are
+neighbours, touches a few bricks and finds each next voxel in memory it has just read:
+
+* a **brick** is the 512 voxels ``(i, j, k)`` sharing ``(i >> 3, j >> 3, k >> 3)``; its key is a voxel key
+  (:mod:`rescuemap.geometry.grid`) with the low 3 bits of each index cleared, its voxel's *local index* is
+  ``(i & 7) << 6 | (j & 7) << 3 | (k & 7)``;
+* an **open-addressing hash** (linear probing, load <= 1/2) maps brick keys to brick numbers;
+* per brick, a **512-bit occupancy mask** (8 words, word ``i & 7``) and the running count of set bits before
+  each word: a voxel's rank among its brick's voxels is one population count;
+* the **values** (float32) of a brick sit in ascending local index in one segment of a shared pool, so a
+  voxel's value is at ``start + rank``: no key is stored per voxel. A segment has room for 4, 8, 12, 16, 24,
+  32, 48, ... 384 values; a full one moves to a segment of the next size, and the one it leaves goes on the
+  free list of its size (linked through the pool), where the next brick needing that size takes it. The pool
+  is compacted only when a quarter of it is still left behind;
+* a brick past 384 voxels is **dense**: a segment of 512 values, each at its local index (no rank, and a new
+  voxel moves nothing): the same room as a full sparse segment would take.
+
+New voxels of one brick that come in ascending local index (a cone's voxels, listed brick by brick; a ray's
+stretch through a brick) are merged into its segment in one pass from the back.
+
+Memory is the value (4 bytes), the segments' spare room and the bricks' 104 bytes of bookkeeping shared by
+their voxels: 6-9 bytes per voxel for maps of rays and cones (the bench measures resident memory).
+
+Voxel order: keys sort by i, then j, then k; within one brick that is ascending local index, so the ordered
+list of the whole map is read out brick by brick without sorting voxels (:func:`sorted_items`), and an ordered
+list is read in by appending (:meth:`VoxelStore.from_sorted`).
+
+Every kernel that adds voxels stops *before* the voxel it has no room for and says which array must grow
+(``NEED_*``); the caller grows it and calls again from there, so an update is applied exactly once.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, cast
+
+import numba as nb
+import numpy as np
+from numba import types
+from numba.extending import intrinsic
+from numpy.typing import NDArray
+
+from rescuemap.geometry.grid import BITS, BRICK_BITS, MASK, OFFSET
+from rescuemap.mapping.fusion import fuse
+
+__all__ = ["BRICK_EDGE", "VoxelStore"]
+
+#: Voxels per brick edge (the kernels below are written for 8: masks of 8 words of 64 bits).
+BRICK_EDGE = 1 << BRICK_BITS
+assert BRICK_EDGE == 8
+_LOW = (7 << (2 * BITS)) | (7 << BITS) | 7
+#: Clears the in-brick bits of a key (a Python int that numba folds in as a constant).
+_BRICK = ~_LOW
+EMPTY = -1
+MIN_SEGMENT = 4
+MAX_SEGMENT = 512
+#: Segment sizes: 4, 8, 12, 16, 24, 32, 48, 64, 96, 128, 192, 256, 384, 512.
+N_SIZES = 14
+#: Pools longer than this (values) are compacted as soon as a quarter of them is left-behind segments.
+COMPACT_FROM = 1 << 14
+# Fibonacci hashing: the golden-ratio multiplier as a wrapping int64 (0x9E3779B97F4A7C15 - 2**64).
+_HASH_MULT = 0x9E3779B97F4A7C15 - (1 << 64)
+
+# Kernel outcomes: done, or the array that must grow before the kernel can go on.
+OK = 0
+NEED_HASH = 1
+NEED_BRICKS = 2
+NEED_POOL = 3
+
+# Slots of the state array.
+S_BRICKS = 0
+S_VOXELS = 1
+S_END = 2
+S_GARBAGE = 3
+S_SHIFT = 4
+
+#: (hk, hv, bkey, bm, bpre, bstart, bcount, bsize, vals, links, free, state), as the kernels take them.
+StoreArrays = tuple[
+    NDArray[np.int64], NDArray[np.int32], NDArray[np.int64], NDArray[np.int64], NDArray[np.int16],
+    NDArray[np.int64], NDArray[np.int32], NDArray[np.int32], NDArray[np.float32], NDArray[np.int64],
+    NDArray[np.int64], NDArray[np.int64],
+]  # fmt: skip
+
+
+def _ctpop(typingctx: Any, x: Any) -> Any:
+    """Set bits of an integer: LLVM's ctpop, one instruction where the CPU has it."""
+    if not isinstance(x, types.Integer):
+        return None
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        return builder.ctpop(args[0])
+
+    return x(x), codegen
+
+
+_popcount = cast(Callable[[int], int], intrinsic(_ctpop))
+
+
+@nb.njit(cache=True, inline="always")
+def _slot(bk: int, shift: int, mask: int) -> int:
+    return ((bk * _HASH_MULT) >> shift) & mask
+
+
+@nb.njit(cache=True, inline="always")
+def _local(q: int) -> int:
+    return (((q >> (2 * BITS)) & 7) << 6) | (((q >> BITS) & 7) << 3) | (q & 7)
+
+
+@nb.njit(cache=True, inline="always")
+def _next_size(c: int) -> int:
+    """The segment size after ``c``: steps of 4 up to 16, then alternately x1.5 and x4/3 (24, 32, 48, ...)."""
+    if c < 16:
+        return c + 4
+    if c & (c - 1) == 0:
+        return min(c + (c >> 1), MAX_SEGMENT)
+    return min(c + c // 3, MAX_SEGMENT)
+
+
+@nb.njit(cache=True, inline="always")
+def _size_for(n: int) -> int:
+    c = MIN_SEGMENT
+    while c < n:
+        c = _next_size(c)
+    return c
+
+
+@nb.njit(cache=True, inline="always")
+def _size_class(size: int) -> int:
+    """Index of a segment size among 4, 8, 12, 16, 24, 32, 48, ... 512 (0 to N_SIZES - 1)."""
+    if size <= 16:
+        return size // 4 - 1
+    p = 0
+    while (2 << p) <= size:
+        p += 1
+    # size is 2**p or 1.5 * 2**p
+    return 2 * (p - 4) + (3 if size == 1 << p else 4)
+
+
+@nb.njit(cache=True, inline="always")
+def _alloc(size: int, vals: NDArray[np.float32], links: NDArray[np.int64], free: NDArray[np.int64],
+           state: NDArray[np.int64]) -> int:  # fmt: skip
+    """Start of a free segment of ``size`` values: a left-behind one of that size, else the pool's end; -1 if
+    the pool is full."""
+    c = _size_class(size)
+    start = int(free[c])
+    if start >= 0:
+        free[c] = links[start >> 1]
+        state[S_GARBAGE] -= size
+        return start
+    start = int(state[S_END])
+    if start + size > vals.size:
+        return -1
+    state[S_END] = start + size
+    return start
+
+
+@nb.njit(cache=True, inline="always")
+def _release(start: int, size: int, links: NDArray[np.int64], free: NDArray[np.int64],
+             state: NDArray[np.int64]) -> None:  # fmt: skip
+    # A left-behind segment holds the start of the next one of its size (segments start at multiples of 4
+    # values, so the link is an aligned int64 of the pool seen as int64).
+    c = _size_class(size)
+    links[start >> 1] = free[c]
+    free[c] = start
+    state[S_GARBAGE] += size
+
+
+@nb.njit(cache=True, inline="always")
+def in_bounds(key: int, ib: NDArray[np.int64]) -> bool:
+    """Whether voxel ``key`` lies in the index box ``ib`` = (i0, j0, k0, i1, j1, k1), inclusive."""
+    i = ((key >> (2 * BITS)) & MASK) - OFFSET
+    j = ((key >> BITS) & MASK) - OFFSET
+    k = (key & MASK) - OFFSET
+    return bool(ib[0] <= i <= ib[3] and ib[1] <= j <= ib[4] and ib[2] <= k <= ib[5])
+
+
+@nb.njit(cache=True, inline="always")
+def _find_brick(hk: NDArray[np.int64], hv: NDArray[np.int32], bk: int, shift: int) -> int:
+    """The hash slot of brick key ``bk``: its slot, or the empty slot where it would go."""
+    mask = hk.size - 1
+    s = _slot(bk, shift, mask)
+    while hk[s] != EMPTY and hk[s] != bk:
+        s = (s + 1) & mask
+    return s
+
+
+@nb.njit(cache=True, inline="always")
+def _add_brick(st: StoreArrays, s: int, bk: int) -> int:
+    """A new brick ``bk`` at empty hash slot ``s``: its number, or ``-NEED_*`` when an array is full."""
+    hk, hv, bkey, bm, bpre, bstart, bcount, bsize, vals, links, free, state = st
+    nb_ = state[S_BRICKS]
+    if 2 * (nb_ + 1) > hk.size:
+        return -NEED_HASH
+    if nb_ >= bkey.size:
+        return -NEED_BRICKS
+    start = _alloc(MIN_SEGMENT, vals, links, free, state)
+    if start < 0:
+        return -NEED_POOL
+    hk[s] = bk
+    hv[s] = nb_
+    bkey[nb_] = bk
+    bm[nb_, :] = 0
+    bpre[nb_, :] = 0
+    bstart[nb_] = start
+    bcount[nb_] = 0
+    bsize[nb_] = MIN_SEGMENT
+    state[S_BRICKS] = nb_ + 1
+    return int(nb_)
+
+
+@nb.njit(cache=True, inline="always")
+def _resize(st: StoreArrays, b: int, size: int) -> int:
+    """Give brick ``b`` a segment of ``size`` values (in place at the pool's end, else a free or new one; the
+    dense layout for MAX_SEGMENT). Returns OK, or NEED_POOL with nothing changed."""
+    _hk, _hv, _bkey, bm, _bpre, bstart, bcount, bsize, vals, links, free, state = st
+    start = bstart[b]
+    c = bcount[b]
+    end = state[S_END]
+    if start + bsize[b] == end:
+        # The last segment of the pool grows where it is.
+        if start + size > vals.size:
+            return NEED_POOL
+        state[S_END] = start + size
+        new_start = start
+    else:
+        if end > COMPACT_FROM and 4 * (state[S_GARBAGE] + bsize[b]) > end:
+            return NEED_POOL
+        new_start = _alloc(size, vals, links, free, state)
+        if new_start < 0:
+            return NEED_POOL
+    if size == MAX_SEGMENT:
+        # The brick turns dense: each value at its local index. From the top down, so that in place no value
+        # is overwritten before it moves (a value's local index is at least its rank).
+        j = start + c - 1
+        for loc in range(MAX_SEGMENT - 1, -1, -1):
+            if (bm[b, loc >> 6] >> (loc & 63)) & 1:
+                vals[new_start + loc] = vals[j]
+                j -= 1
+    elif new_start != start:
+        vals[new_start : new_start + c] = vals[start : start + c]
+    if new_start != start:
+        _release(start, bsize[b], links, free, state)
+        bstart[b] = new_start
+    bsize[b] = size
+    return OK
+
+
+@nb.njit(cache=True)
+def apply_updates(
+    st: StoreArrays,
+    q_keys: NDArray[np.int64],
+    q_p: NDArray[np.float64],
+    m0: int,
+    n: int,
+    method: int,
+    a: float,
+    lo: float,
+    hi: float,
+    use_bounds: bool,
+    ib: NDArray[np.int64],
+    counts: NDArray[np.int64],
+) -> tuple[int, int]:
+    """Fuse ``q_p[m0:n]`` into voxels ``q_keys[m0:n]`` in list order (a voxel may repeat).
+
+    Voxels outside the index box ``ib`` are skipped when ``use_bounds``. ``counts`` accumulates (updates, new
+    voxels). Returns ``(n, OK)``, or ``(m, NEED_*)`` when voxel ``m`` needs room: nothing of ``m`` and after it
+    has been applied.
+    """
+    hk, hv, _bkey, bm, bpre, bstart, bcount, bsize, vals, _links, _free, state = st
+    shift = state[S_SHIFT]
+    last_bk = -1
+    b = 0
+    m = m0
+    while m < n:
+        q = q_keys[m]
+        if use_bounds and not in_bounds(q, ib):
+            m += 1
+            continue
+        bk = q & _BRICK
+        if bk != last_bk:
+            s = _find_brick(hk, hv, bk, shift)
+            b = hv[s] if hk[s] != EMPTY else _add_brick(st, s, bk)
+            if b < 0:
+                return m, -b
+            last_bk = bk
+        loc = _local(q)
+        w = loc >> 6
+        word = bm[b, w]
+        dense = bsize[b] == MAX_SEGMENT
+        if (word >> (loc & 63)) & 1:
+            pos = bstart[b] + (loc if dense else bpre[b, w] + _popcount(word & ((1 << (loc & 63)) - 1)))
+            vals[pos] = fuse(method, vals[pos], True, q_p[m], a, lo, hi)
+            counts[0] += 1
+            m += 1
+            continue
+        if dense:
+            vals[bstart[b] + loc] = fuse(method, 0.0, False, q_p[m], a, lo, hi)
+            bm[b, w] = word | (1 << (loc & 63))
+            for w2 in range(w + 1, 8):
+                bpre[b, w2] += 1
+            bcount[b] += 1
+            state[S_VOXELS] += 1
+            counts[0] += 1
+            counts[1] += 1
+            m += 1
+            continue
+        # A new voxel starts a run: the updates from m on that stay in this brick in ascending local index (a
+        # cone's column, a ray's stretch through the brick); its new voxels are merged in one pass.
+        prev = loc
+        e = m + 1
+        fresh = 1
+        while e < n:
+            q2 = q_keys[e]
+            loc2 = _local(q2)
+            if q2 & _BRICK != bk or loc2 <= prev or (use_bounds and not in_bounds(q2, ib)):
+                break
+            fresh += 1 - ((bm[b, loc2 >> 6] >> (loc2 & 63)) & 1)
+            prev = loc2
+            e += 1
+        if bcount[b] + fresh > bsize[b]:
+            size = _size_for(bcount[b] + fresh)
+            if _resize(st, b, size) != OK:
+                return m, NEED_POOL
+            if size == MAX_SEGMENT:
+                continue  # the run again, through the dense path
+        # Merge from the back: old values above each update move up by the new voxels below them. (Written
+        # here, not in a helper: as an inlined function it ran 18% slower.)
+        start = bstart[b]
+        c = bcount[b]
+        w = start + c + fresh - 1
+        j = start + c - 1
+        for t in range(e - 1, m - 1, -1):
+            loc = _local(q_keys[t])
+            word = bm[b, loc >> 6]
+            rank = start + bpre[b, loc >> 6] + _popcount(word & ((1 << (loc & 63)) - 1))
+            seen = (word >> (loc & 63)) & 1
+            while j >= rank + seen:
+                vals[w] = vals[j]
+                w -= 1
+                j -= 1
+            if seen:
+                vals[w] = fuse(method, vals[j], True, q_p[t], a, lo, hi)
+                j -= 1
+            else:
+                vals[w] = fuse(method, 0.0, False, q_p[t], a, lo, hi)
+            w -= 1
+        for t in range(m, e):
+            loc = _local(q_keys[t])
+            bm[b, loc >> 6] |= 1 << (loc & 63)
+        total = 0
+        for wd in range(8):
+            bpre[b, wd] = total
+            total += _popcount(bm[b, wd])
+        bcount[b] = c + fresh
+        state[S_VOXELS] += fresh
+        counts[0] += e - m
+        counts[1] += fresh
+        m = e
+    return n, OK
+
+
+@nb.njit(cache=True)
+def _lookup(st: StoreArrays, keys: NDArray[np.int64], out: NDArray[np.float64]) -> None:
+    """Stored value of every key (n,) into ``out`` (n,), NaN where the store has no such voxel."""
+    hk, hv, _bkey, bm, bpre, bstart, _bcount, bsize, vals, _links, _free, state = st
+    shift = state[S_SHIFT]
+    for m in range(keys.size):
+        q = keys[m]
+        s = _find_brick(hk, hv, q & _BRICK, shift)
+        out[m] = np.nan
+        if hk[s] == EMPTY:
+            continue
+        b = hv[s]
+        loc = _local(q)
+        w = loc >> 6
+        bit = loc & 63
+        word = bm[b, w]
+        if (word >> bit) & 1:
+            dense = bsize[b] == MAX_SEGMENT
+            out[m] = vals[bstart[b] + (loc if dense else bpre[b, w] + _popcount(word & ((1 << bit) - 1)))]
+
+
+@nb.njit(cache=True)
+def _sorted_items(
+    st: StoreArrays, order: NDArray[np.int64], out_keys: NDArray[np.int64], out_vals: NDArray[np.float32]
+) -> int:
+    """Every voxel's key and value in ascending key order; ``order`` lists the bricks by ascending key.
+
+    Keys sort by i, then j, then k, so the voxels of a slab of bricks (one ``i >> 3``) come out plane by plane
+    (``i & 7``), each plane column by column of bricks (``j >> 3``), row by row (``j & 7``), and each row brick
+    after brick (``k >> 3``): one byte of a brick's mask is one such row.
+    """
+    _hk, _hv, bkey, bm, bpre, bstart, _bcount, bsize, vals, _links, _free, _state = st
+    n = 0
+    nb_ = order.size
+    s = 0
+    while s < nb_:
+        slab = bkey[order[s]] >> (2 * BITS)
+        e = s
+        while e < nb_ and bkey[order[e]] >> (2 * BITS) == slab:
+            e += 1
+        for li in range(8):
+            c = s
+            while c < e:
+                col = (bkey[order[c]] >> BITS) & MASK
+                ce = c
+                while ce < e and (bkey[order[ce]] >> BITS) & MASK == col:
+                    ce += 1
+                for lj in range(8):
+                    sh = 8 * lj
+                    for t in range(c, ce):
+                        b = order[t]
+                        word = bm[b, li]
+                        row = (word >> sh) & 0xFF
+                        if row == 0:
+                            continue
+                        dense = bsize[b] == MAX_SEGMENT
+                        if dense:
+                            pos = bstart[b] + (li << 6) + (lj << 3)
+                        else:
+                            pos = bstart[b] + bpre[b, li] + _popcount(word & ((1 << sh) - 1))
+                        base = bkey[b] | (li << (2 * BITS)) | (lj << BITS)
+                        for lk in range(8):
+                            if (row >> lk) & 1:
+                                out_keys[n] = base | lk
+                                out_vals[n] = vals[pos + lk] if dense else vals[pos]
+                                pos += 0 if dense else 1
+                                n += 1
+                c = ce
+        s = e
+    return n
+
+
+@nb.njit(cache=True)
+def _count_bricks(keys: NDArray[np.int64], hk: NDArray[np.int64], hv: NDArray[np.int32], shift: int) -> int:
+    """Hash the distinct bricks of ascending ``keys``, numbered in order of first appearance; returns their count.
+
+    Returns -1 (the hash left half full) when there are more bricks than half the hash holds.
+    """
+    nb_ = 0
+    last = -1
+    for m in range(keys.size):
+        bk = keys[m] & _BRICK
+        if bk == last:
+            continue
+        last = bk
+        s = _find_brick(hk, hv, bk, shift)
+        if hk[s] == EMPTY:
+            if 2 * (nb_ + 1) > hk.size:
+                return -1
+            hk[s] = bk
+            hv[s] = nb_
+            nb_ += 1
+    return nb_
+
+
+@nb.njit(cache=True)
+def _layout_sorted(st: StoreArrays, keys: NDArray[np.int64]) -> int:
+    """Count the voxels of each brick (already hashed) of ``keys`` and place their segments; returns the end."""
+    hk, hv, bkey, _bm, _bpre, bstart, bcount, bsize, _vals, _links, _free, state = st
+    shift = state[S_SHIFT]
+    for m in range(keys.size):
+        q = keys[m]
+        b = hv[_find_brick(hk, hv, q & _BRICK, shift)]
+        bkey[b] = q & _BRICK
+        bcount[b] += 1
+    end = 0
+    for b in range(bkey.size):
+        bstart[b] = end
+        bsize[b] = _size_for(bcount[b])
+        end += bsize[b]
+    return end
+
+
+@nb.njit(cache=True)
+def _fill_sorted(st: StoreArrays, keys: NDArray[np.int64], values: NDArray[np.float32]) -> None:
+    """Write ascending ``keys`` with their ``values`` into segments placed by :func:`_layout_sorted`."""
+    hk, hv, _bkey, bm, bpre, bstart, bcount, bsize, vals, _links, _free, state = st
+    shift = state[S_SHIFT]
+    bcount[:] = 0
+    last = -1
+    b = 0
+    for m in range(keys.size):
+        q = keys[m]
+        bk = q & _BRICK
+        if bk != last:
+            b = hv[_find_brick(hk, hv, bk, shift)]
+            last = bk
+        loc = _local(q)
+        # Ascending keys reach each brick in ascending local index: every voxel is appended (or, in a dense
+        # brick, written at its local index).
+        vals[bstart[b] + (loc if bsize[b] == MAX_SEGMENT else bcount[b])] = values[m]
+        bcount[b] += 1
+        bm[b, loc >> 6] |= 1 << (loc & 63)
+    for b in range(bstart.size):
+        c = 0
+        for w in range(8):
+            bpre[b, w] = c
+            c += _popcount(bm[b, w])
+
+
+@nb.njit(cache=True)
+def _rehash(bkey: NDArray[np.int64], nb_: int, hk: NDArray[np.int64], hv: NDArray[np.int32], shift: int) -> None:
+    for b in range(nb_):
+        s = _find_brick(hk, hv, bkey[b], shift)
+        hk[s] = bkey[b]
+        hv[s] = b
+
+
+@nb.njit(cache=True)
+def _compact(
+    nb_: int,
+    bstart: NDArray[np.int64],
+    bcount: NDArray[np.int32],
+    bsize: NDArray[np.int32],
+    vals: NDArray[np.float32],
+    out: NDArray[np.float32],
+) -> int:
+    """Copy every brick's values to ``out`` without gaps (each segment the smallest size that holds it)."""
+    end = 0
+    for b in range(nb_):
+        # A dense brick stays dense (its values at their local indices); a sparse one keeps its count.
+        c = MAX_SEGMENT if bsize[b] == MAX_SEGMENT else bcount[b]
+        out[end : end + c] = vals[bstart[b] : bstart[b] + c]
+        bstart[b] = end
+        bsize[b] = _size_for(c)
+        end += bsize[b]
+    return end
+
+
+#: The per-brick arrays: name, dtype, and width (0 for one value a brick).
+_BRICK_ARRAYS = (
+    ("bkey", np.int64, 0), ("bm", np.int64, 8), ("bpre", np.int16, 8), ("bstart", np.int64, 0),
+    ("bcount", np.int32, 0), ("bsize", np.int32, 0),
+)  # fmt: skip
+
+
+class VoxelStore:
+    """The arrays of a brick store and their growth (see the module docstring for the layout).
+
+    Kernels receive :meth:`arrays`; when one returns a ``NEED_*`` code, :meth:`grow` makes room and the kernel
+    is called again from where it stopped.
+    """
+
+    # Per brick (set by _new_bricks): key, occupancy mask, set bits before each word, segment start, count, size.
+    bkey: NDArray[np.int64]
+    bm: NDArray[np.int64]
+    bpre: NDArray[np.int16]
+    bstart: NDArray[np.int64]
+    bcount: NDArray[np.int32]
+    bsize: NDArray[np.int32]
+
+    def __init__(self, bricks: int = 256, pool: int = 4096) -> None:
+        # [bricks, voxels, end of the pool, values left behind in it, shift of the multiplicative hash]
+        self.state = np.zeros(5, np.int64)
+        self._new_hash(4 * bricks)
+        self._new_bricks(bricks)
+        self.vals = np.zeros(pool, np.float32)
+        # First left-behind segment of each size (-1: none); each holds the start of the next (see _release).
+        self.free = np.full(N_SIZES, -1, np.int64)
+        self._sorted: tuple[NDArray[np.int64], NDArray[np.float32]] | None = None
+
+    def _new_bricks(self, rows: int, keep: int = 0) -> None:
+        """Brick arrays with room for ``rows`` bricks, keeping the first ``keep`` of the current ones."""
+        for name, dtype, width in _BRICK_ARRAYS:
+            new = np.zeros((rows, width) if width else rows, dtype)
+            if keep:
+                new[:keep] = getattr(self, name)[:keep]
+            setattr(self, name, new)
+
+    def _new_hash(self, capacity: int) -> None:
+        cap = 1 << max(int(capacity - 1).bit_length(), 4)
+        self.hk = np.full(cap, EMPTY, np.int64)
+        self.hv = np.zeros(cap, np.int32)
+        self.state[S_SHIFT] = 64 - (cap.bit_length() - 1)
+
+    def arrays(self) -> StoreArrays:
+        """The arrays, for a kernel that may change the store (:data:`StoreArrays`)."""
+        self._sorted = None
+        return self._arrays()
+
+    def _arrays(self) -> StoreArrays:
+        # The pool is passed also as int64, for the free lists' links.
+        return (
+            self.hk, self.hv, self.bkey, self.bm, self.bpre, self.bstart, self.bcount, self.bsize, self.vals,
+            self.vals.view(np.int64), self.free, self.state,
+        )  # fmt: skip
+
+    def __len__(self) -> int:
+        return int(self.state[S_VOXELS])
+
+    @property
+    def bricks(self) -> int:
+        """Bricks in use."""
+        return int(self.state[S_BRICKS])
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the store in use: the hash, the bricks' bookkeeping and the pool up to its end."""
+        nb_ = self.bricks
+        per_brick = (
+            self.bkey.itemsize + 8 * self.bm.itemsize + 8 * self.bpre.itemsize + self.bstart.itemsize
+            + self.bcount.itemsize + self.bsize.itemsize
+        )  # fmt: skip
+        return int(self.hk.nbytes + self.hv.nbytes + nb_ * per_brick + self.state[S_END] * self.vals.itemsize)
+
+    def grow(self, need: int) -> None:
+        """Make room for what a kernel returned ``need`` (a ``NEED_*`` code) for."""
+        nb_ = self.bricks
+        if need == NEED_HASH:
+            self._new_hash(2 * self.hk.size)
+            _rehash(self.bkey, nb_, self.hk, self.hv, int(self.state[S_SHIFT]))
+        elif need == NEED_BRICKS:
+            self._new_bricks(2 * self.bkey.size, keep=nb_)
+        elif need == NEED_POOL:
+            end = int(self.state[S_END])
+            # The kernel asks with room to spare only when a quarter of the pool is segments left behind.
+            left_behind = self.state[S_GARBAGE] * 4 >= end or self.vals.size - end >= MAX_SEGMENT
+            if end > COMPACT_FROM and left_behind:
+                # Lay the live segments out again, into room for as many again.
+                live = int(self.bsize[:nb_].sum())
+                new_vals = np.empty(max(2 * live, 4096), np.float32)
+                self.state[S_END] = _compact(nb_, self.bstart, self.bcount, self.bsize, self.vals, new_vals)
+                self.state[S_GARBAGE] = 0
+                self.free[:] = -1
+            else:
+                new_vals = np.empty(max(2 * self.vals.size, 4096), np.float32)
+                new_vals[:end] = self.vals[:end]
+            self.vals = new_vals
+        else:  # pragma: no cover - the kernels return only the codes above
+            raise ValueError(f"unknown store request {need}")
+
+    def apply(
+        self,
+        keys: NDArray[np.int64],
+        p: NDArray[np.float64],
+        fusion: tuple[int, float, float, float],
+        ib: NDArray[np.int64] | None,
+    ) -> tuple[int, int]:
+        """Fuse P(occupied) ``p`` (n,) into voxels ``keys`` (n,) in order; returns (updates, new voxels)."""
+        counts = np.zeros(2, np.int64)
+        code, a, lo, hi = fusion
+        box = ib if ib is not None else np.zeros(6, np.int64)
+        m = 0
+        while True:
+            m, need = apply_updates(
+                self.arrays(), keys, p, m, keys.size, code, a, lo, hi, ib is not None, box, counts
+            )  # fmt: skip
+            if need == OK:
+                return int(counts[0]), int(counts[1])
+            self.grow(need)
+
+    def lookup(self, keys: NDArray[np.int64]) -> NDArray[np.float64]:
+        """Stored values (n,) of voxel ``keys`` (n,), NaN where the store has none."""
+        out = np.empty(keys.size, np.float64)
+        _lookup(self._arrays(), keys, out)
+        return out
+
+    def sorted_items(self) -> tuple[NDArray[np.int64], NDArray[np.float32]]:
+        """Every voxel's key (n,) and value (n,), ascending keys (read-only arrays, kept until the next change)."""
+        if self._sorted is None:
+            nb_ = self.bricks
+            order = np.argsort(self.bkey[:nb_], kind="stable")
+            keys = np.empty(len(self), np.int64)
+            vals = np.empty(len(self), np.float32)
+            n = _sorted_items(self._arrays(), order, keys, vals)
+            if n != keys.size:  # pragma: no cover - a broken invariant, never a user error
+                raise AssertionError(f"the store holds {keys.size} voxels but lists {n}")
+            keys.flags.writeable = False
+            vals.flags.writeable = False
+            self._sorted = (keys, vals)
+        return self._sorted
+
+    @classmethod
+    def from_sorted(cls, keys: NDArray[np.int64], values: NDArray[np.float32]) -> VoxelStore:
+        """A store holding strictly ascending ``keys`` (n,) with ``values`` (n,)."""
+        store = cls()
+        if keys.size == 0:
+            return store
+        # Bricks hold a few to 512 voxels: a hash sized for a brick per 8 voxels rarely has to grow twice.
+        cap = max(1024, keys.size // 4)
+        while True:
+            store._new_hash(cap)
+            nb_ = _count_bricks(keys, store.hk, store.hv, int(store.state[S_SHIFT]))
+            if nb_ >= 0:
+                break
+            cap *= 4
+        store._new_bricks(nb_)
+        end = _layout_sorted(store._arrays(), keys)
+        store.vals = np.empty(end + MAX_SEGMENT, np.float32)
+        _fill_sorted(store._arrays(), keys, values)
+        store.state[S_BRICKS] = nb_
+        store.state[S_VOXELS] = keys.size
+        store.state[S_END] = end
+        store.state[S_GARBAGE] = 0
+        return store
+
+    def copy(self) -> VoxelStore:
+        """A deep copy, laid out without gaps."""
+        keys, vals = self.sorted_items()
+        return VoxelStore.from_sorted(keys, vals)

@@ -1,0 +1,626 @@
+"""The sparse voxel map: the thesis's ordered point store (3.6.3), made fast for whole readings at a time.
+
+The voxels live in a :class:`~rescuemap.mapping.store.VoxelStore`: bricks of 8 x 8 x 8 voxels found by hashing,
+each an ordered list of its voxels (the thesis's ordered store, 3.6.3, kept per brick) with a 512-bit
+occupancy mask, and 4 bytes per voxel for the value (the layout, and why, is in that module and in the README's
+benchmark section). Everything from the voxels of a reading to the fused value runs in one compiled loop over
+the readings (:meth:`VoxelMap.insert_readings`; :meth:`VoxelMap.insert_mixed` for several sensors in one
+call), reading after reading, so every voxel sees its updates in reading order: the map equals one-by-one
+insertion. :attr:`VoxelMap.keys` and :attr:`VoxelMap.values` list the voxels in key order, read out of the
+bricks once and kept until the map changes.
+
+The value per voxel is defined by the fusion method (:mod:`rescuemap.mapping.fusion`): a probability for the dumb
+method, a log-odds for Bayes and log-odds fusion, a number of readings for :class:`~rescuemap.mapping.fusion.Count`;
+:meth:`VoxelMap.probabilities` converts.
+
+Map files (``.npz``, :meth:`VoxelMap.save` / :meth:`VoxelMap.load`) hold a JSON header (format, version,
+resolution, method and its parameters, metadata, count, SHA-256 of the arrays), the sorted keys as differences
+(``keys_delta``, first one absolute) and the values, deflated;
+they are written to a temporary file and renamed, and every length and the checksum are checked on load.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import threading
+import zipfile
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numba as nb
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from rescuemap.atomic import atomic_path
+from rescuemap.errors import ConfigError, MapFormatError, PoseError, ReadingError
+from rescuemap.geometry.frames import ROTATION_TOLERANCE
+from rescuemap.geometry.grid import (
+    INDEX_LIMIT,
+    centers_of,
+    check_resolution,
+    indices_of,
+    pack_keys,
+    unpack_keys,
+)
+from rescuemap.mapping._memory import fix_mmap_threshold
+from rescuemap.mapping.fusion import Fusion, make_fusion
+from rescuemap.mapping.sensor_model import angular_mode, cone_kernel, line_kernel
+from rescuemap.mapping.sensors import ReadingStatus, SensorSpec, classify_readings
+from rescuemap.mapping.store import OK, StoreArrays, VoxelStore, apply_updates
+
+__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "InsertStats", "VoxelMap"]
+
+fix_mmap_threshold()
+
+FORMAT_NAME = "rescuemap-map"
+FORMAT_VERSION = 2
+#: Versions :meth:`VoxelMap.load` reads (1: raw keys, uncompressed; 2: delta-coded keys, deflated).
+READABLE_VERSIONS = (1, 2)
+
+
+#: Names of the reading statuses, by code, as InsertStats counts them.
+_STATUS_NAMES = tuple(s.name.lower() for s in sorted(ReadingStatus))
+
+
+@dataclass
+class InsertStats:
+    """Counts of one insertion call (or, in :attr:`VoxelMap.stats`, of the map's whole life).
+
+    ``readings`` counts every reading offered; ``by_status`` splits them by :class:`ReadingStatus` name;
+    ``voxel_updates`` counts voxel writes and ``new_voxels`` those that created a voxel.
+    """
+
+    readings: int = 0
+    voxel_updates: int = 0
+    new_voxels: int = 0
+    by_status: dict[str, int] = field(default_factory=lambda: dict.fromkeys(_STATUS_NAMES, 0))
+
+    def add(self, other: InsertStats) -> None:
+        """Accumulate ``other`` into this one."""
+        self.readings += other.readings
+        self.voxel_updates += other.voxel_updates
+        self.new_voxels += other.new_voxels
+        for k, v in other.by_status.items():
+            self.by_status[k] = self.by_status.get(k, 0) + v
+
+    @property
+    def skipped(self) -> int:
+        """Readings that changed nothing (invalid, too close, out of range)."""
+        return self.readings - self.by_status["valid"] - self.by_status["no_return"]
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain dict for JSON output."""
+        return {
+            "readings": self.readings,
+            "voxel_updates": self.voxel_updates,
+            "new_voxels": self.new_voxels,
+            "skipped": self.skipped,
+            **{f"readings_{k}": v for k, v in self.by_status.items()},
+        }
+
+
+# ---------------------------------------------------------------------------------------------------------
+# The compiled insertion loop: the sensor model's kernels feeding the store.
+
+#: Returned by :func:`_insert_batch` when a reading's voxels do not fit the scratch buffers.
+NEED_SCRATCH = 4
+
+
+@nb.njit(cache=True)
+def _insert_batch(
+    sensor: NDArray[np.int64],
+    origins: NDArray[np.float64],
+    dirs: NDArray[np.float64],
+    readings: NDArray[np.float64],
+    tols: NDArray[np.float64],
+    r0: int,
+    m0: int,
+    n0: int,
+    cone: NDArray[np.bool_],
+    beta: NDArray[np.float64],
+    max_range: NDArray[np.float64],
+    mode: NDArray[np.int64],
+    max_occ: float,
+    binary: bool,
+    bounded: bool,
+    res: float,
+    store: StoreArrays,
+    method: int,
+    a: float,
+    lo: float,
+    hi: float,
+    use_bounds: bool,
+    ib: NDArray[np.int64],
+    keys: NDArray[np.int64],
+    p: NDArray[np.float64],
+    region: NDArray[np.int8],
+    counts: NDArray[np.int64],
+) -> tuple[int, int, int, int]:
+    """Insert readings ``r0..`` in order, each one's voxels computed into ``keys``/``p`` and then fused.
+
+    Reading ``r`` is of sensor ``sensor[r]``, whose kind (``cone``), half angle, max range and angular mode are
+    the entries of the per-sensor arrays.
+
+    To resume, reading ``r0``'s ``n0`` voxels are already in the buffers and those before ``m0`` applied
+    (``n0 = -1``: not computed yet). Returns ``(reading, voxel, count, code)``: code ``OK`` when every reading
+    is in; a ``NEED_*`` code of :mod:`rescuemap.mapping.store` when the store must grow (then call again with the
+    same three numbers); ``NEED_SCRATCH`` when the buffers must hold ``count`` voxels (then call again with
+    ``(reading, 0, -1)``). ``counts`` accumulates (updates, new voxels).
+    """
+    r = r0
+    m = m0
+    n = n0
+    while r < readings.size:
+        if n < 0:
+            s = sensor[r]
+            if cone[s]:
+                n = cone_kernel(
+                    origins[r], dirs[r], beta[s], readings[r], tols[r], max_range[s], max_occ, binary, bounded, res,
+                    keys, p, region,
+                )  # fmt: skip
+            else:
+                n = line_kernel(
+                    origins[r], dirs[r], readings[r], tols[r], max_range[s], max_occ, mode[s], binary, bounded, res,
+                    keys, p, region,
+                )  # fmt: skip
+            if n < 0:
+                return r, 0, -n, NEED_SCRATCH
+            m = 0
+        m, code = apply_updates(store, keys, p, m, n, method, a, lo, hi, use_bounds, ib, counts)
+        if code != OK:
+            return r, m, n, code
+        r += 1
+        n = -1
+    return r, 0, -1, OK
+
+
+# ---------------------------------------------------------------------------------------------------------
+
+_SCRATCH = threading.local()
+#: Voxels the per-thread scratch buffers hold at first (they grow for the largest cone asked for).
+SCRATCH_VOXELS = 1 << 18
+
+
+def _scratch(need: int = 0) -> tuple[NDArray[Any], ...]:
+    """This thread's scratch buffers (keys, p, region) for the voxels of one reading.
+
+    Shared by every map of the thread, so that a call with one reading allocates (and page-faults) nothing.
+    """
+    buf: tuple[NDArray[Any], ...] | None = getattr(_SCRATCH, "buffers", None)
+    if buf is None or buf[0].size < need:
+        n = max(SCRATCH_VOXELS, need, 0 if buf is None else 2 * buf[0].size)
+        buf = (np.empty(n, np.int64), np.empty(n, np.float64), np.empty(n, np.int8))
+        _SCRATCH.buffers = buf
+    return buf
+
+
+@nb.njit(cache=True)
+def _pose_fault(poses: NDArray[np.float64], tol: float) -> tuple[int, int, float]:
+    """First pose (n, 4, 4) that is not a finite rigid transform: (index, what, |R^T R - I|), or (-1, 0, 0).
+
+    ``what``: 1 not finite, 2 last row not (0, 0, 0, 1), 3 rotation not orthonormal with det +1.
+    """
+    for n in range(poses.shape[0]):
+        T = poses[n]
+        for a in range(4):
+            for b in range(4):
+                if not math.isfinite(T[a, b]):
+                    return n, 1, 0.0
+        if abs(T[3, 0]) > 1e-9 or abs(T[3, 1]) > 1e-9 or abs(T[3, 2]) > 1e-9 or abs(T[3, 3] - 1.0) > 1e-9:
+            return n, 2, 0.0
+        err = 0.0
+        for a in range(3):
+            for b in range(3):
+                dot = T[0, a] * T[0, b] + T[1, a] * T[1, b] + T[2, a] * T[2, b]
+                err = max(err, abs(dot - (1.0 if a == b else 0.0)))
+        det = (
+            T[0, 0] * (T[1, 1] * T[2, 2] - T[1, 2] * T[2, 1])
+            - T[0, 1] * (T[1, 0] * T[2, 2] - T[1, 2] * T[2, 0])
+            + T[0, 2] * (T[1, 0] * T[2, 1] - T[1, 1] * T[2, 0])
+        )
+        if not (err <= tol) or det <= 0.0:
+            return n, 3, err
+    return -1, 0, 0.0
+
+
+def _check_poses(poses: NDArray[np.float64]) -> None:
+    """Raise PoseError naming the first pose (n, 4, 4) that is not a finite rigid transform."""
+    i, what, err = _pose_fault(np.ascontiguousarray(poses), ROTATION_TOLERANCE)
+    if i < 0:
+        return
+    if what == 1:
+        why = "is not finite"
+    elif what == 2:
+        why = "has a last row other than (0, 0, 0, 1)"
+    else:
+        why = f"has a rotation that is not orthonormal with det +1 (|R^T R - I| = {err:.3g})"
+    raise PoseError(f"sensor pose {i} {why}")
+
+
+class VoxelMap:
+    """A sparse 3D occupancy map on a cubic grid.
+
+    Args:
+        resolution_m: voxel edge in metres (project default 0.02; 1 mm to 1 m accepted).
+        fusion: the method (``"dumb"``, ``"bayes"``, ``"logodds"``, a dict with ``name`` and parameters, or a
+            :class:`~rescuemap.mapping.fusion.Fusion`).
+        max_occupied: cap of Region I of the sensor model (0.98).
+        bounded_model: use the bounded form of the sensor model (:func:`rescuemap.mapping.sensor_model.occupancy`).
+        bounds_m: optional ``((xmin, ymin, zmin), (xmax, ymax, zmax))`` in world metres: only voxels whose centres
+            lie inside are stored (a ray that leaves the bounds keeps its in-bounds part).
+        metadata: free JSON-serialisable information saved with the map (robot positions, sensor, ...).
+    """
+
+    def __init__(
+        self,
+        resolution_m: float = 0.02,
+        fusion: str | dict[str, object] | Fusion = "bayes",
+        *,
+        max_occupied: float = 0.98,
+        bounded_model: bool = False,
+        bounds_m: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None,
+        metadata: dict[str, Any] | None = None,
+    ) -> None:
+        self.resolution_m = check_resolution(resolution_m)
+        self.fusion = make_fusion(fusion)
+        if not (0.0 < max_occupied <= 1.0):
+            raise ConfigError(f"max_occupied must be within (0, 1], got {max_occupied!r}")
+        self.max_occupied = float(max_occupied)
+        self.bounded_model = bool(bounded_model)
+        self.metadata: dict[str, Any] = dict(metadata or {})
+        self.bounds_m = bounds_m
+        self._ib = np.array([-INDEX_LIMIT] * 3 + [INDEX_LIMIT - 1] * 3, dtype=np.int64)
+        if bounds_m is not None:
+            lo = np.asarray(bounds_m[0], dtype=np.float64)
+            hi = np.asarray(bounds_m[1], dtype=np.float64)
+            if lo.shape != (3,) or hi.shape != (3,) or not (np.all(np.isfinite(lo)) and np.all(lo < hi)):
+                raise ConfigError(f"bounds_m must be two finite corners with min < max, got {bounds_m!r}")
+            # Voxels whose centres lie inside the box.
+            r = self.resolution_m
+            indices_of(np.stack([lo, hi]), r)  # range check
+            self._ib = np.concatenate([np.ceil(lo / r - 0.5), np.floor(hi / r - 0.5)]).astype(np.int64)
+        self._store = VoxelStore()
+        self.stats = InsertStats()
+
+    # -- insertion ---------------------------------------------------------------------------------------
+
+    def insert_reading(
+        self, spec: SensorSpec, sensor2world: ArrayLike, distance_m: float, *, strict: bool = False
+    ) -> InsertStats:
+        """Fuse one reading of ``spec`` taken from pose ``sensor2world`` (4, 4), distance in metres."""
+        return self.insert_readings(spec, np.asarray(sensor2world)[None], [distance_m], strict=strict)
+
+    def insert_readings(
+        self,
+        spec: SensorSpec,
+        sensor2world: ArrayLike,
+        distances_m: ArrayLike,
+        *,
+        strict: bool = False,
+        error_m: ArrayLike | None = None,
+    ) -> InsertStats:
+        """Fuse readings in order: ``sensor2world`` (n, 4, 4) poses in world, ``distances_m`` (n,) metres.
+
+        Readings are classified by REP 117 (:func:`~rescuemap.mapping.sensors.classify_readings`): NaN, -Inf and
+        out-of-range values change nothing and are counted; +Inf and the max range carve free space only. With
+        ``strict`` any such reading raises :class:`ReadingError` instead, before the map is touched. A bad pose
+        raises :class:`PoseError`, also before the map is touched.
+
+        ``error_m`` (n,) metres, optional: each reading's own error E, the half width of the model's Region I
+        (e.g. from a message's variance), instead of the sensor's error curve E(d); NaN keeps E(d) for that
+        reading. The dumb method takes the error as zero either way.
+        """
+        dist = np.asarray(distances_m, dtype=np.float64).reshape(-1)
+        return self.insert_mixed(
+            [spec], np.zeros(dist.size, np.int64), sensor2world, dist, strict=strict, error_m=error_m
+        )
+
+    def insert_mixed(
+        self,
+        specs: Sequence[SensorSpec],
+        sensor: ArrayLike,
+        sensor2world: ArrayLike,
+        distances_m: ArrayLike,
+        *,
+        strict: bool = False,
+        error_m: ArrayLike | None = None,
+    ) -> InsertStats:
+        """Fuse the readings of several sensors in the order given, in one call.
+
+        Reading ``i`` is of ``specs[sensor[i]]`` (``sensor`` (n,) int), taken from pose ``sensor2world[i]``
+        (n, 4, 4) with distance ``distances_m[i]`` (n,) metres: the thesis's loop, a sonar and an IR reading at
+        every stop, is one call. Everything else is as :meth:`insert_readings`.
+        """
+        poses = np.asarray(sensor2world, dtype=np.float64)
+        dist = np.asarray(distances_m, dtype=np.float64).reshape(-1)
+        which = np.asarray(sensor).reshape(-1)
+        if poses.ndim != 3 or poses.shape[1:] != (4, 4) or poses.shape[0] != dist.size:
+            raise ConfigError(f"need (n, 4, 4) poses for n readings; got poses {poses.shape} for {dist.size} readings")
+        if which.shape != dist.shape or not np.issubdtype(which.dtype, np.integer):
+            raise ConfigError(f"need one integer sensor index per reading; got {which.dtype}{which.shape}")
+        if which.size and not (which.min() >= 0 and which.max() < len(specs)):
+            raise ConfigError(f"sensor indices must lie in [0, {len(specs)}), got {which.min()}..{which.max()}")
+        which = which.astype(np.int64)
+        own_error = None
+        if error_m is not None:
+            own_error = np.asarray(error_m, dtype=np.float64).reshape(-1)
+            bad = ~(np.isnan(own_error) | ((own_error >= 0.0) & np.isfinite(own_error)))
+            if own_error.shape != dist.shape or np.any(bad):
+                where = f"reading {int(np.argmax(bad))} is {own_error[np.argmax(bad)]}" if np.any(bad) else ""
+                raise ConfigError(
+                    f"error_m needs one finite error >= 0 (or NaN) per reading, metres; got {own_error.shape} {where}"
+                )
+        _check_poses(poses)
+        status = np.empty(dist.size, np.int8)
+        for k, spec in enumerate(specs):
+            sel = which == k
+            status[sel] = classify_readings(dist[sel], spec)
+        stats = InsertStats(readings=int(dist.size))
+        stats.by_status = dict(
+            zip(_STATUS_NAMES, np.bincount(status, minlength=len(_STATUS_NAMES)).tolist(), strict=True)
+        )
+        use = (status == ReadingStatus.VALID) | (status == ReadingStatus.NO_RETURN)
+        if strict and not np.all(use):
+            i = int(np.argmin(use))
+            spec = specs[int(which[i])]
+            raise ReadingError(
+                f"{spec.name} reading {i} = {float(dist[i])} m is {ReadingStatus(int(status[i])).name.lower()} "
+                f"(valid: {spec.min_range_m} <= d < {spec.max_range_m}, or +inf/max for no return)"
+            )
+        which = which[use]
+        max_range = np.array([sp.max_range_m for sp in specs], np.float64)
+        origins = np.ascontiguousarray(poses[use, :3, 3])
+        axes = poses[use, :3, 0]
+        dirs = np.ascontiguousarray(axes / np.linalg.norm(axes, axis=1, keepdims=True))
+        lim = (INDEX_LIMIT - 1) * self.resolution_m - max_range.max(initial=0.0)
+        if origins.size and not np.all(np.abs(origins) < lim):
+            raise PoseError(f"a sensor origin lies outside the addressable grid (|x|, |y|, |z| < {lim:.0f} m)")
+        readings = np.where(status[use] == ReadingStatus.NO_RETURN, np.inf, dist[use])
+        binary = self.fusion.binary
+        res = self.resolution_m
+        cone = np.array([sp.kind == "cone" for sp in specs], np.bool_)
+        finite = np.where(np.isinf(readings), 0.0, readings)
+        max_error = np.array([sp.max_error_m for sp in specs], np.float64)
+        if binary:  # the dumb method takes the error as zero
+            err = np.zeros_like(readings)
+        else:
+            err = max_error[which] * finite / max_range[which]
+            if own_error is not None:
+                err = np.where(np.isnan(own_error[use]), err, own_error[use])
+        tols = np.ascontiguousarray(err + np.where(cone[which], 0.5 * res, 0.0))
+        beta = np.array([sp.half_angle_rad for sp in specs], np.float64)
+        mode = np.array([angular_mode(sp) for sp in specs], np.int64)
+        a, lo, hi = self.fusion.params
+        use_bounds = self.bounds_m is not None
+        counts = np.zeros(2, np.int64)
+        r, m, n = 0, 0, -1
+        while r < readings.size:
+            b_keys, b_p, b_region = _scratch()
+            r, m, n, code = _insert_batch(
+                which, origins, dirs, readings, tols, r, m, n, cone, beta, max_range, mode, self.max_occupied, binary,
+                self.bounded_model, res, self._store.arrays(), self.fusion.code, a, lo, hi, use_bounds, self._ib,
+                b_keys, b_p, b_region, counts,
+            )  # fmt: skip
+            if code == NEED_SCRATCH:
+                _scratch(n)
+                m, n = 0, -1
+            elif code != OK:
+                self._store.grow(code)
+        stats.voxel_updates = int(counts[0])
+        stats.new_voxels = int(counts[1])
+        self.stats.add(stats)
+        return stats
+
+    def update_voxels(self, keys: ArrayLike, p_occupied: ArrayLike) -> InsertStats:
+        """Fuse P(occupied) ``p_occupied`` (n,) into voxels ``keys`` (n,) int64, each key at most once."""
+        k = np.ascontiguousarray(keys, dtype=np.int64).reshape(-1)
+        p = np.ascontiguousarray(p_occupied, dtype=np.float64).reshape(-1)
+        if k.shape != p.shape:
+            raise ConfigError(f"keys {k.shape} and probabilities {p.shape} differ in length")
+        if not (np.all(p >= 0.0) and np.all(p <= 1.0)):
+            raise ConfigError("probabilities must lie in [0, 1]")
+        if np.unique(k).size != k.size:
+            raise ConfigError("a voxel may be updated at most once per call")
+        updates, new = self._store.apply(
+            k, p, (self.fusion.code, *self.fusion.params), self._ib if self.bounds_m is not None else None
+        )
+        stats = InsertStats(voxel_updates=updates, new_voxels=new)
+        self.stats.add(stats)
+        return stats
+
+    # -- queries -----------------------------------------------------------------------------------------
+
+    def __len__(self) -> int:
+        return len(self._store)
+
+    @property
+    def method(self) -> str:
+        """Name of the fusion method."""
+        return self.fusion.name
+
+    @property
+    def keys(self) -> NDArray[np.int64]:
+        """Packed voxel keys (n,), ascending (read-only; listed once and kept until the map changes)."""
+        return self._store.sorted_items()[0]
+
+    @property
+    def values(self) -> NDArray[np.float32]:
+        """Stored values (n,) float32 beside :attr:`keys` (probability or log-odds, by method; read-only)."""
+        return self._store.sorted_items()[1]
+
+    def indices(self) -> NDArray[np.int64]:
+        """Voxel indices (n, 3) of every voxel, in key order."""
+        return unpack_keys(self.keys)
+
+    def centers(self) -> NDArray[np.float64]:
+        """Voxel centres (n, 3), metres in ``world``, in key order."""
+        return centers_of(self.indices(), self.resolution_m)
+
+    def probabilities(self) -> NDArray[np.float64]:
+        """P(occupied) (n,) of every voxel, in key order."""
+        return self.fusion.to_probability(self.values)
+
+    def probability_at(self, points: ArrayLike) -> NDArray[np.float64]:
+        """P(occupied) (n,) at points (n, 3) metres in ``world``; NaN where the map knows nothing."""
+        keys = pack_keys(indices_of(points, self.resolution_m))
+        out = self._store.lookup(keys)
+        found = ~np.isnan(out)
+        out[found] = self.fusion.to_probability(out[found])
+        return out
+
+    def query_box(self, lo_m: ArrayLike, hi_m: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Centres (m, 3) and P(occupied) (m,) of the voxels whose centres lie in the box [lo_m, hi_m] (world)."""
+        lo = np.asarray(lo_m, dtype=np.float64)
+        hi = np.asarray(hi_m, dtype=np.float64)
+        if lo.shape != (3,) or hi.shape != (3,) or not np.all(lo <= hi):
+            raise ConfigError(f"box corners must be (3,) with lo <= hi, got {lo.tolist()} and {hi.tolist()}")
+        c = self.centers()
+        inside = np.all((c >= lo) & (c <= hi), axis=1)
+        return c[inside], self.probabilities()[inside]
+
+    def query_probability(
+        self, p_min: float = 0.5, p_max: float = 1.0, *, exclusive_min: bool = True
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Centres (m, 3) and P (m,) of voxels with ``p_min < P <= p_max`` (``p_min <= P`` if not exclusive)."""
+        p = self.probabilities()
+        sel = ((p > p_min) if exclusive_min else (p >= p_min)) & (p <= p_max)
+        return self.centers()[sel], p[sel]
+
+    def occupied(self, threshold: float = 0.5) -> NDArray[np.float64]:
+        """Centres (m, 3) of the voxels with P(occupied) above ``threshold``."""
+        return self.query_probability(threshold, 1.0)[0]
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes the store uses (:attr:`.store.VoxelStore.nbytes`; benchmarks measure resident memory)."""
+        return self._store.nbytes
+
+    def copy(self) -> VoxelMap:
+        """A deep copy."""
+        other = VoxelMap(
+            self.resolution_m, self.fusion, max_occupied=self.max_occupied, bounded_model=self.bounded_model,
+            bounds_m=self.bounds_m,
+            metadata=json.loads(json.dumps(self.metadata)),
+        )  # fmt: skip
+        other._store = self._store.copy()
+        other.stats.add(self.stats)
+        return other
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, VoxelMap):
+            return NotImplemented
+        return (
+            self.resolution_m == other.resolution_m
+            and self.fusion == other.fusion
+            and self.max_occupied == other.max_occupied
+            and self.bounded_model == other.bounded_model
+            and np.array_equal(self.keys, other.keys)
+            and np.array_equal(self.values, other.values)
+        )
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def __repr__(self) -> str:
+        return f"VoxelMap({len(self)} voxels, {self.resolution_m} m, {self.method})"
+
+    # -- files -------------------------------------------------------------------------------------------
+
+    def header(self) -> dict[str, Any]:
+        """The JSON header written in map files (without the checksum)."""
+        return {
+            "format": FORMAT_NAME,
+            "version": FORMAT_VERSION,
+            "resolution_m": self.resolution_m,
+            "method": self.method,
+            "fusion": self.fusion.to_dict(),
+            "max_occupied": self.max_occupied,
+            "bounded_model": self.bounded_model,
+            "bounds_m": [list(self.bounds_m[0]), list(self.bounds_m[1])] if self.bounds_m else None,
+            "count": len(self),
+            "metadata": self.metadata,
+        }
+
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Write the map to ``path`` (``.npz``) atomically; the map in memory is unchanged. Returns the path."""
+        keys = np.ascontiguousarray(self.keys)
+        vals = np.ascontiguousarray(self.values)
+        header = self.header()
+        header["sha256"] = _checksum(keys, vals)
+        blob = np.frombuffer(json.dumps(header, sort_keys=True).encode("utf-8"), dtype=np.uint8)
+        target = Path(path)
+        # Sorted keys differ by small steps: stored as differences they deflate about a hundredfold, so a fast
+        # compression level suffices (the file stays a plain .npz for numpy).
+        deltas = np.diff(keys, prepend=np.int64(0))
+        with (
+            atomic_path(target, suffix=".npz") as tmp,
+            zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as zf,
+        ):
+            for name, arr in (("header", blob), ("keys_delta", deltas), ("values", vals)):
+                with zf.open(f"{name}.npy", "w", force_zip64=True) as f:
+                    np.lib.format.write_array(f, np.ascontiguousarray(arr), allow_pickle=False)
+        return target
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> VoxelMap:
+        """Read a map file; raises :class:`MapFormatError` naming the file if it is not a valid map."""
+        p = Path(path)
+        try:
+            with np.load(p, allow_pickle=False) as z:
+                names = set(z.files)
+                key_member = "keys_delta" if "keys_delta" in names else "keys"
+                missing = {"header", key_member, "values"} - names
+                if missing:
+                    raise MapFormatError(f"{p}: not a rescuemap map file (missing {', '.join(sorted(missing))})")
+                header = json.loads(bytes(z["header"]).decode("utf-8"))
+                keys = z[key_member]
+                vals = z["values"]
+            if key_member == "keys_delta" and keys.dtype == np.int64:
+                keys = np.cumsum(keys)
+        except MapFormatError:
+            raise
+        except FileNotFoundError as err:
+            raise MapFormatError(f"{p}: no such map file") from err
+        except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError, UnicodeDecodeError) as err:
+            raise MapFormatError(f"{p}: truncated or corrupt map file ({type(err).__name__}: {err})") from err
+        if not isinstance(header, dict) or header.get("format") != FORMAT_NAME:
+            raise MapFormatError(f"{p}: not a rescuemap map file (format {header.get('format')!r})")
+        if header.get("version") not in READABLE_VERSIONS:
+            raise MapFormatError(f"{p}: map format version {header.get('version')!r} is not one of {READABLE_VERSIONS}")
+        if keys.dtype != np.int64 or vals.dtype != np.float32 or keys.ndim != 1 or keys.shape != vals.shape:
+            raise MapFormatError(f"{p}: arrays have wrong types or lengths ({keys.dtype}{keys.shape}, "
+                                 f"{vals.dtype}{vals.shape})")  # fmt: skip
+        if header.get("count") != keys.size:
+            raise MapFormatError(f"{p}: header says {header.get('count')} voxels, file holds {keys.size}")
+        if header.get("sha256") != _checksum(keys, vals):
+            raise MapFormatError(f"{p}: checksum mismatch (the file is corrupt)")
+        if keys.size > 1 and not np.all(np.diff(keys) > 0):
+            raise MapFormatError(f"{p}: voxel keys are not strictly ascending")
+        try:
+            bounds = header.get("bounds_m")
+            m = cls(
+                header["resolution_m"], header["fusion"], max_occupied=header.get("max_occupied", 0.98),
+                bounded_model=bool(header.get("bounded_model", False)),
+                bounds_m=(tuple(bounds[0]), tuple(bounds[1])) if bounds else None,
+                metadata=header.get("metadata") or {},
+            )  # fmt: skip
+        except (ConfigError, KeyError, TypeError, IndexError) as err:
+            raise MapFormatError(f"{p}: bad header ({err})") from err
+        m._store = VoxelStore.from_sorted(np.ascontiguousarray(keys), np.ascontiguousarray(vals))
+        return m
+
+
+def _checksum(keys: NDArray[np.int64], vals: NDArray[np.float32]) -> str:
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(keys, dtype="<i8").tobytes())
+    h.update(np.ascontiguousarray(vals, dtype="<f4").tobytes())
+    return h.hexdigest()
+
+
+def bytes_per_voxel(m: VoxelMap) -> float:
+    """The store's array bytes per voxel (an accounting figure; benchmarks measure resident memory)."""
+    return m.nbytes / max(len(m), 1) if len(m) else math.nan

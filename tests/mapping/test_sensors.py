@@ -1,0 +1,48 @@
+import numpy as np
+import pytest
+
+from rescuemap.errors import ConfigError
+from rescuemap.mapping.sensors import IR, SONAR, ReadingStatus, SensorSpec, classify_readings
+
+
+def test_thesis_values() -> None:
+    assert SONAR.max_range_m == 5.0 and IR.max_range_m == 5.0
+    assert SONAR.half_angle_rad == pytest.approx(0.0873 / 2)
+    assert SONAR.mount_xyz_m == (0.06, 0.0, 0.01) and IR.mount_xyz_m == (0.06, 0.0, -0.01)
+    np.testing.assert_allclose(SONAR.error_at([0.0, 2.5, 5.0]), [0.0, 0.025, 0.05])
+    assert SONAR.ideal().max_error_m == 0.0
+
+
+def test_rep117_classification() -> None:
+    v = [1.0, np.nan, np.inf, -np.inf, -0.5, 5.0, 7.0, 0.0]
+    s = classify_readings(v, SONAR)
+    assert s.tolist() == [
+        ReadingStatus.VALID, ReadingStatus.INVALID, ReadingStatus.NO_RETURN, ReadingStatus.TOO_CLOSE,
+        ReadingStatus.OUT_OF_RANGE, ReadingStatus.NO_RETURN, ReadingStatus.OUT_OF_RANGE, ReadingStatus.VALID,
+    ]  # fmt: skip
+    near = SensorSpec("sonar", "cone", half_angle_rad=0.1, min_range_m=0.2)
+    assert classify_readings([0.1], near)[0] == ReadingStatus.OUT_OF_RANGE
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"max_range_m": -1.0}, "max_range_m"),
+        ({"max_range_m": float("nan")}, "max_range_m"),
+        ({"max_error_m": -0.1}, "max_error_m"),
+        ({"half_angle_rad": 0.0}, "half_angle_rad"),
+        ({"kind": "laser"}, "kind"),
+        ({"min_range_m": 6.0}, "min_range_m"),
+        ({"mount_xyz_m": (0.0, 0.0)}, "mount_xyz_m"),
+    ],
+)
+def test_bad_specs(kwargs: dict[str, object], match: str) -> None:
+    base: dict[str, object] = {"name": "sonar", "kind": "cone", "half_angle_rad": 0.04}
+    base.update(kwargs)
+    with pytest.raises(ConfigError, match=match):
+        SensorSpec(**base)  # type: ignore[arg-type]
+
+
+def test_line_has_no_angle() -> None:
+    with pytest.raises(ConfigError, match="half_angle_rad must be 0"):
+        SensorSpec("ir", "line", half_angle_rad=0.1)
