@@ -1,7 +1,9 @@
 """rescuemap: probabilistic 3D maps of disaster sites from a sonar and an IR sensor on a pan-tilt unit.
 
 The public API, loaded on first use (the mapping kernels bring numba, which the viewer's server and the CLI's
-help need not import)::
+help need not import). Importing the package changes nothing in the process: no file or folder is created, no
+environment variable set, no allocator tuned (numba's cache is written when a kernel is first compiled, the
+allocator is tuned when the first map is made)::
 
     from rescuemap import VoxelMap, SONAR, IR, Bayes, occupancy
 """
@@ -11,12 +13,7 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-from rescuemap._jitcache import use_source_keyed_cache
-
-# Before any kernel is compiled: numba's cache must follow every source a kernel calls into (see _jitcache).
-use_source_keyed_cache()
-
-from rescuemap.errors import (  # noqa: E402
+from rescuemap.errors import (
     ConfigError,
     MapFormatError,
     PoseError,
@@ -24,7 +21,7 @@ from rescuemap.errors import (  # noqa: E402
     RescuemapError,
     SimulationError,
 )
-from rescuemap.mapping.sensors import IR, SONAR, ReadingStatus, SensorSpec  # noqa: E402
+from rescuemap.mapping.sensors import IR, SONAR, ReadingStatus, SensorSpec
 
 __version__ = "0.1.0"
 

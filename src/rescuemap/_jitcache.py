@@ -1,32 +1,48 @@
-"""Numba's on-disk cache, keyed by the package's sources.
+"""The package's compiled kernels (:func:`kernel`) and numba's on-disk cache for them, keyed by every source.
 
-numba (``cache=True``) keys a compiled function by its own file's time stamp only: a kernel that calls a
-kernel of another module (the map's insertion loop calls the sensor model, the store and the fusion rule)
-keeps running the old callee, compiled in, after that other module changed. So the cache lives in a folder
-named by a digest of every source file of the package (name, size, modification time): a changed source
-means a fresh cache, for every kernel. The folder is under the user's cache (``$XDG_CACHE_HOME`` or
-``~/.cache``), one per installed copy of the package; older digests of the same copy are removed after a day.
+numba (``cache=True``) keys a compiled function by its own source file only: a kernel that calls a kernel of
+another module (the map's insertion loop calls the sensor model, the store and the fusion rule) keeps running
+the old callee, compiled in, after that other module changed. So every kernel of the package is cached with a
+*source stamp* that is a digest of all the package's source files (name, size, modification time): a changed
+source makes every cached kernel stale, and numba recompiles and overwrites it.
 
-``NUMBA_CACHE_DIR``, when set, is left as the user set it.
+The cache lives under the user's cache folder (``$XDG_CACHE_HOME`` or ``~/.cache``, then
+``rescuemap/numba/<copy>``, one per installed copy of the package), or under ``NUMBA_CACHE_DIR`` when the user set
+it. Nothing is written, and no setting of numba or the process is changed, until a kernel is first compiled:
+importing the package has no side effects. With no writable cache folder the kernels still compile, uncached.
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
+import inspect
 import os
-import shutil
-import sys
-import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any, TypeVar, overload
 
-__all__ = ["use_source_keyed_cache"]
+import numba as nb
+from numba.core import caching as _caching
+from numba.core import config as _config
+
+__all__ = ["cache_root", "digest_sources", "kernel", "source_digest"]
 
 _PACKAGE = Path(__file__).resolve().parent
-#: Seconds a cache folder of an older digest stays after its last change.
-PRUNE_AFTER_S = 86_400.0
+# numba's caching classes are internal and only partly typed: used untyped here, behind the tests of this module.
+caching: Any = _caching
+config: Any = _config
 
 
-def _digest(root: Path) -> str:
+@functools.cache
+def source_digest() -> str:
+    """The stamp every cached kernel of the package carries: :func:`digest_sources` of the package, once per
+    process (a source edited while the process runs is not what it runs)."""
+    return digest_sources(_PACKAGE)
+
+
+def digest_sources(root: Path) -> str:
+    """A digest of every ``.py`` file under ``root``: relative name, size and modification time."""
     h = hashlib.sha256()
     for path in sorted(root.rglob("*.py")):
         st = path.stat()
@@ -34,33 +50,72 @@ def _digest(root: Path) -> str:
     return h.hexdigest()[:16]
 
 
-def cache_dir(root: Path = _PACKAGE) -> Path:
-    """The cache folder for the package's sources at ``root`` as they are now."""
-    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "rescuemap" / "numba"
-    copy = hashlib.sha256(str(root).encode()).hexdigest()[:12]
-    return base / copy / _digest(root)
+def cache_root(root: Path = _PACKAGE) -> Path:
+    """The folder that holds the cached kernels of the package copy at ``root`` (not created here)."""
+    base = Path(config.CACHE_DIR) if config.CACHE_DIR else None
+    if base is None:
+        base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "rescuemap" / "numba"
+    return base / hashlib.sha256(str(root).encode()).hexdigest()[:12]
 
 
-def use_source_keyed_cache(root: Path = _PACKAGE) -> Path | None:
-    """Point numba's cache at :func:`cache_dir` (unless ``NUMBA_CACHE_DIR`` is set); returns the folder used."""
-    if os.environ.get("NUMBA_CACHE_DIR"):
-        return None
-    try:
-        folder = cache_dir(root)
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError:
-        return None  # no writable cache home: numba's default (beside the sources) still works
-    # Older digests of this copy go once they have been idle a day (a process started before an edit may still
-    # be writing to one).
-    for old in folder.parent.iterdir():
+class _PackageLocator(caching._CacheLocator):  # type: ignore[misc]
+    """numba's cache locator for a function of this package: :func:`cache_root`, stamped by
+    :func:`source_digest`."""
+
+    def __init__(self, py_func: Callable[..., Any], py_file: str) -> None:
+        self._lineno = py_func.__code__.co_firstlineno
+        rel = Path(py_file).resolve().relative_to(_PACKAGE).with_suffix("")
+        self._path = str(cache_root() / rel)
+
+    def get_cache_path(self) -> str:
+        return self._path
+
+    def get_source_stamp(self) -> str:
+        return source_digest()
+
+    def get_disambiguator(self) -> str:
+        return str(self._lineno)
+
+    @classmethod
+    def from_function(cls, py_func: Callable[..., Any], py_file: str) -> _PackageLocator | None:
+        if not Path(py_file).resolve().is_relative_to(_PACKAGE):
+            return None
+        return cls(py_func, py_file)
+
+
+class _PackageCacheImpl(caching.CompileResultCacheImpl):  # type: ignore[misc]
+    _locator_classes = [_PackageLocator, *caching.CompileResultCacheImpl._locator_classes]  # noqa: RUF012
+
+
+class _PackageCache(caching.FunctionCache):  # type: ignore[misc]
+    _impl_class = _PackageCacheImpl
+
+    def save_overload(self, sig: Any, data: Any) -> None:
         try:
-            idle = time.time() - old.stat().st_mtime
-        except OSError:
-            continue
-        if old != folder and old.is_dir() and idle > PRUNE_AFTER_S:
-            shutil.rmtree(old, ignore_errors=True)
-    os.environ["NUMBA_CACHE_DIR"] = str(folder)
-    config = sys.modules.get("numba.core.config")
-    if config is not None:  # numba was imported first: its settings are read already
-        config.CACHE_DIR = str(folder)  # type: ignore[attr-defined]
-    return folder
+            super().save_overload(sig, data)
+        except OSError:  # no writable cache folder: the kernel runs all the same, compiled again next time
+            self.disable()
+
+
+_F = TypeVar("_F", bound=Callable[..., Any])
+
+
+@overload
+def kernel(fn: _F, **options: Any) -> _F: ...
+@overload
+def kernel(fn: None = None, **options: Any) -> Callable[[_F], _F]: ...
+def kernel(fn: Callable[..., Any] | None = None, **options: Any) -> Any:
+    """``numba.njit(**options)`` with the package's source-keyed disk cache (``nogil`` is on unless given).
+
+    Used as ``@kernel`` or ``@kernel(inline="always")``. The cache is attached when the module is imported but
+    touches the disk only when the kernel is first compiled. Typed as the function it compiles, so that its
+    callers are checked as if it were plain Python.
+    """
+    if fn is None:
+        return functools.partial(kernel, **options)
+    options.setdefault("nogil", True)
+    options.pop("cache", None)
+    dispatcher = nb.njit(**options)(fn)
+    if inspect.getsourcefile(fn):
+        dispatcher._cache = _PackageCache(dispatcher.py_func)
+    return dispatcher

@@ -15,10 +15,10 @@ from dataclasses import dataclass, field
 from importlib import resources
 from typing import Literal
 
-import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
+from rescuemap._jitcache import kernel
 from rescuemap.checks import check_int, check_range
 from rescuemap.embedded.assembler import Program, assemble
 from rescuemap.embedded.fixedpoint import ONE, from_fixed, to_fixed
@@ -60,7 +60,7 @@ INDEX_STEP = 16
 WORDS_PER_POINT = 4 + 1 / INDEX_STEP
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def _list_order(next_slot: NDArray[np.int64], n: int) -> NDArray[np.int64]:
     """The first ``n`` slots of the list from the head (slot 0), following ``next_slot``."""
     out = np.empty(n, np.int64)

@@ -18,12 +18,12 @@ from __future__ import annotations
 import math
 import types
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Literal
 
-import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
+from rescuemap._jitcache import kernel
 from rescuemap.embedded import isa
 from rescuemap.embedded.assembler import Program
 from rescuemap.errors import ConfigError, MachineError
@@ -263,12 +263,11 @@ def _execute(
 
 
 _py_execute = _execute
-_jit_opts: dict[str, Any] = {"cache": True, "nogil": True}
 # The compiled loop is the same code with the helpers bound to their compiled forms.
 _jit_globals = dict(globals())
 for _helper in (_wrap, _sat, _sat_round, _isqrt, _cond):
-    _jit_globals[_helper.__name__] = nb.njit(inline="always", **_jit_opts)(_helper)
-_jit_execute = nb.njit(**_jit_opts)(types.FunctionType(_execute.__code__, _jit_globals, "_execute"))
+    _jit_globals[_helper.__name__] = kernel(_helper, inline="always")
+_jit_execute = kernel(types.FunctionType(_execute.__code__, _jit_globals, "_execute"))
 
 
 @dataclass(frozen=True)

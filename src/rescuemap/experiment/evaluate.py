@@ -45,11 +45,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
+from rescuemap._jitcache import kernel
 from rescuemap.arenas import Arena
 from rescuemap.atomic import atomic_path
 from rescuemap.checks import check_int, check_range
@@ -137,7 +137,7 @@ def weighted_mean(stats: Sequence[ThesisStats]) -> tuple[float, float, int]:
     return mw, sw, int(n.sum())
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def _envelope_1d(
     f: NDArray[np.float64], out: NDArray[np.float64], v: NDArray[np.int64], z: NDArray[np.float64]
 ) -> None:
@@ -173,7 +173,7 @@ def _envelope_1d(
         out[q] = d * d + f[v[j]]
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def _distance_grid(surface: NDArray[np.bool_], resolution_m: float) -> NDArray[np.float32]:
     """Euclidean distance (nx, ny, nz) float32 metres from each cell centre to the nearest ``surface`` cell
     centre (inf everywhere if there is none): squared distances in voxels along z, then y, then x.

@@ -22,10 +22,10 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-import numba as nb
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from rescuemap._jitcache import kernel
 from rescuemap.atomic import write_bytes_atomic
 from rescuemap.errors import ConfigError, MapFormatError
 
@@ -137,7 +137,7 @@ def write_bt(path: str | os.PathLike[str], ijk: ArrayLike, occupied: ArrayLike, 
     return target
 
 
-@nb.njit(cache=True)
+@kernel
 def _walk(words: NDArray[np.uint16], codes: _I64, depths: _I64, occ: NDArray[np.bool_]) -> tuple[int, int, int]:
     """Walk a binary tree body depth first: fill the leaves; return (leaves, nodes, words used) or (-1, ...)."""
     stack_code = np.zeros(TREE_DEPTH + 1, np.int64)

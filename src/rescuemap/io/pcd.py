@@ -12,10 +12,10 @@ import os
 from pathlib import Path
 from typing import IO
 
-import numba as nb
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from rescuemap._jitcache import kernel
 from rescuemap.atomic import write_atomic
 from rescuemap.errors import ConfigError, MapFormatError
 
@@ -69,7 +69,7 @@ def write_pcd(
     return target
 
 
-@nb.njit(cache=True)
+@kernel
 def _lzf(src: NDArray[np.uint8], out: NDArray[np.uint8]) -> int:
     """LZF decompression (liblzf's format) of ``src`` into ``out``; returns bytes written or -1 if corrupt."""
     i = 0

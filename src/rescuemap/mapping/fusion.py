@@ -27,10 +27,10 @@ import math
 from dataclasses import dataclass
 from typing import ClassVar
 
-import numba as nb
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from rescuemap._jitcache import kernel
 from rescuemap.checks import check_range
 from rescuemap.errors import ConfigError
 
@@ -57,7 +57,7 @@ BAYES_LIMIT = 40.0
 P_EPS = 1e-6
 
 
-@nb.njit(cache=True, inline="always")
+@kernel(inline="always")
 def _logit(p: float) -> float:
     if p < P_EPS:
         p = P_EPS
@@ -66,7 +66,7 @@ def _logit(p: float) -> float:
     return math.log(p / (1.0 - p))
 
 
-@nb.njit(cache=True, inline="always")
+@kernel(inline="always")
 def fuse(method: int, prev: float, seen: bool, p: float, a: float, lo: float, hi: float) -> float:
     """New stored value of a voxel: the one compiled rule behind every method.
 
@@ -85,7 +85,7 @@ def fuse(method: int, prev: float, seen: bool, p: float, a: float, lo: float, hi
     return v
 
 
-@nb.njit(cache=True)
+@kernel
 def _fuse_array(
     method: int,
     prev: NDArray[np.float64],

@@ -38,10 +38,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numba as nb
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from rescuemap._jitcache import kernel
 from rescuemap.checks import check_positive, check_range
 from rescuemap.errors import ConfigError, PoseError, ReadingError
 from rescuemap.geometry.frames import check_transform
@@ -64,7 +64,7 @@ ANGULAR_CONE = 1
 ANGULAR_AXIS = 2
 
 
-@nb.njit(cache=True, inline="always")
+@kernel(inline="always")
 def _terms(r: float, alpha: float, max_range: float, beta: float, mode: int) -> float:
     """The mean of the range and angular terms, ((R - r)/R + (beta - alpha)/beta) / 2, each floored at 0."""
     term_r = (max_range - r) / max_range
@@ -81,7 +81,7 @@ def _terms(r: float, alpha: float, max_range: float, beta: float, mode: int) -> 
     return 0.5 * (term_r + term_a)
 
 
-@nb.njit(cache=True, inline="always")
+@kernel(inline="always")
 def _evidence(m: float, region: int, max_occ: float, bounded: bool) -> float:
     """P_occ from the mean of the terms ``m``: Murphy's formulas, or their bounded form (see module doc)."""
     if region == 2:
@@ -89,7 +89,7 @@ def _evidence(m: float, region: int, max_occ: float, bounded: bool) -> float:
     return 0.5 + m * (max_occ - 0.5) if bounded else m * max_occ
 
 
-@nb.njit(cache=True, inline="always")
+@kernel(inline="always")
 def _p_occ(
     r: float,
     alpha: float,
@@ -108,7 +108,7 @@ def _p_occ(
     return _evidence(_terms(r, alpha, max_range, beta, mode), region, max_occ, bounded), region
 
 
-@nb.njit(cache=True)
+@kernel
 def _occupancy_array(
     r: NDArray[np.float64],
     alpha: NDArray[np.float64],
@@ -201,12 +201,12 @@ def occupancy(
 # Kernels: one reading -> voxel keys (int64), P_occ (float64), region (int8), written into caller buffers.
 
 
-@nb.njit(cache=True, inline="always")
+@kernel(inline="always")
 def _pack(i: int, j: int, k: int) -> int:
     return ((i + OFFSET) << (2 * BITS)) | ((j + OFFSET) << BITS) | (k + OFFSET)
 
 
-@nb.njit(cache=True, inline="always")
+@kernel(inline="always")
 def _column_interval(
     wx: float, wy: float, dx: float, dy: float, dz: float, cos_b: float, rmax: float
 ) -> tuple[float, float]:
@@ -266,7 +266,7 @@ def _column_interval(
     return lo - 1e-9, hi + 1e-9
 
 
-@nb.njit(cache=True, inline="always")
+@kernel(inline="always")
 def _cone_columns(
     apex: NDArray[np.float64], d: NDArray[np.float64], tan_b: float, rmax: float, res: float
 ) -> tuple[int, int, int, int]:
@@ -288,7 +288,7 @@ def _cone_columns(
     )
 
 
-@nb.njit(cache=True)
+@kernel
 def cone_kernel(
     apex: NDArray[np.float64],
     d: NDArray[np.float64],
@@ -415,7 +415,7 @@ def cone_kernel(
     return n
 
 
-@nb.njit(cache=True)
+@kernel
 def line_kernel(
     origin: NDArray[np.float64],
     d: NDArray[np.float64],

@@ -37,13 +37,14 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any, cast
 
-import numba as nb
 import numpy as np
 from numba import types
 from numba.extending import intrinsic
 from numpy.typing import NDArray
 
+from rescuemap._jitcache import kernel
 from rescuemap.geometry.grid import BITS, BRICK_BITS, MASK, OFFSET
+from rescuemap.mapping._memory import fix_mmap_threshold
 from rescuemap.mapping.fusion import fuse
 
 __all__ = ["BRICK_EDGE", "VoxelStore"]
@@ -99,17 +100,17 @@ def _ctpop(typingctx: Any, x: Any) -> Any:
 _popcount = cast(Callable[[int], int], intrinsic(_ctpop))
 
 
-@nb.njit(cache=True, inline="always")
+@kernel(inline="always")
 def _slot(bk: int, shift: int, mask: int) -> int:
     return ((bk * _HASH_MULT) >> shift) & mask
 
 
-@nb.njit(cache=True, inline="always")
+@kernel(inline="always")
 def _local(q: int) -> int:
     return (((q >> (2 * BITS)) & 7) << 6) | (((q >> BITS) & 7) << 3) | (q & 7)
 
 
-@nb.njit(cache=True, inline="always")
+@kernel(inline="always")
 def _next_size(c: int) -> int:
     """The segment size after ``c``: steps of 4 up to 16, then alternately x1.5 and x4/3 (24, 32, 48, ...)."""
     if c < 16:
@@ -119,7 +120,7 @@ def _next_size(c: int) -> int:
     return min(c + c // 3, MAX_SEGMENT)
 
 
-@nb.njit(cache=True, inline="always")
+@kernel(inline="always")
 def _size_for(n: int) -> int:
     c = MIN_SEGMENT
     while c < n:
@@ -127,7 +128,7 @@ def _size_for(n: int) -> int:
     return c
 
 
-@nb.njit(cache=True, inline="always")
+@kernel(inline="always")
 def _size_class(size: int) -> int:
     """Index of a segment size among 4, 8, 12, 16, 24, 32, 48, ... 512 (0 to N_SIZES - 1)."""
     if size <= 16:
@@ -139,7 +140,7 @@ def _size_class(size: int) -> int:
     return 2 * (p - 4) + (3 if size == 1 << p else 4)
 
 
-@nb.njit(cache=True, inline="always")
+@kernel(inline="always")
 def _alloc(size: int, vals: NDArray[np.float32], links: NDArray[np.int64], free: NDArray[np.int64],
            state: NDArray[np.int64]) -> int:  # fmt: skip
     """Start of a free segment of ``size`` values: a left-behind one of that size, else the pool's end; -1 if
@@ -157,7 +158,7 @@ def _alloc(size: int, vals: NDArray[np.float32], links: NDArray[np.int64], free:
     return start
 
 
-@nb.njit(cache=True, inline="always")
+@kernel(inline="always")
 def _release(start: int, size: int, links: NDArray[np.int64], free: NDArray[np.int64],
              state: NDArray[np.int64]) -> None:  # fmt: skip
     # A left-behind segment holds the start of the next one of its size (segments start at multiples of 4
@@ -168,7 +169,7 @@ def _release(start: int, size: int, links: NDArray[np.int64], free: NDArray[np.i
     state[S_GARBAGE] += size
 
 
-@nb.njit(cache=True, inline="always")
+@kernel(inline="always")
 def in_bounds(key: int, ib: NDArray[np.int64]) -> bool:
     """Whether voxel ``key`` lies in the index box ``ib`` = (i0, j0, k0, i1, j1, k1), inclusive."""
     i = ((key >> (2 * BITS)) & MASK) - OFFSET
@@ -177,7 +178,7 @@ def in_bounds(key: int, ib: NDArray[np.int64]) -> bool:
     return bool(ib[0] <= i <= ib[3] and ib[1] <= j <= ib[4] and ib[2] <= k <= ib[5])
 
 
-@nb.njit(cache=True, inline="always")
+@kernel(inline="always")
 def _find_brick(hk: NDArray[np.int64], hv: NDArray[np.int32], bk: int, shift: int) -> int:
     """The hash slot of brick key ``bk``: its slot, or the empty slot where it would go."""
     mask = hk.size - 1
@@ -187,7 +188,7 @@ def _find_brick(hk: NDArray[np.int64], hv: NDArray[np.int32], bk: int, shift: in
     return s
 
 
-@nb.njit(cache=True, inline="always")
+@kernel(inline="always")
 def _add_brick(st: StoreArrays, s: int, bk: int) -> int:
     """A new brick ``bk`` at empty hash slot ``s``: its number, or ``-NEED_*`` when an array is full."""
     hk, hv, bkey, bm, bpre, bstart, bcount, bsize, vals, links, free, state = st
@@ -211,7 +212,7 @@ def _add_brick(st: StoreArrays, s: int, bk: int) -> int:
     return int(nb_)
 
 
-@nb.njit(cache=True, inline="always")
+@kernel(inline="always")
 def _resize(st: StoreArrays, b: int, size: int) -> int:
     """Give brick ``b`` a segment of ``size`` values (in place at the pool's end, else a free or new one; the
     dense layout for MAX_SEGMENT). Returns OK, or NEED_POOL with nothing changed."""
@@ -248,7 +249,7 @@ def _resize(st: StoreArrays, b: int, size: int) -> int:
     return OK
 
 
-@nb.njit(cache=True)
+@kernel
 def apply_updates(
     st: StoreArrays,
     q_keys: NDArray[np.int64],
@@ -362,7 +363,7 @@ def apply_updates(
     return n, OK
 
 
-@nb.njit(cache=True)
+@kernel
 def _lookup(st: StoreArrays, keys: NDArray[np.int64], out: NDArray[np.float64]) -> None:
     """Stored value of every key (n,) into ``out`` (n,), NaN where the store has no such voxel."""
     hk, hv, _bkey, bm, bpre, bstart, _bcount, bsize, vals, _links, _free, state = st
@@ -383,7 +384,7 @@ def _lookup(st: StoreArrays, keys: NDArray[np.int64], out: NDArray[np.float64]) 
             out[m] = vals[bstart[b] + (loc if dense else bpre[b, w] + _popcount(word & ((1 << bit) - 1)))]
 
 
-@nb.njit(cache=True)
+@kernel
 def _sorted_items(
     st: StoreArrays, order: NDArray[np.int64], out_keys: NDArray[np.int64], out_vals: NDArray[np.float32]
 ) -> int:
@@ -434,7 +435,7 @@ def _sorted_items(
     return n
 
 
-@nb.njit(cache=True)
+@kernel
 def _count_bricks(keys: NDArray[np.int64], hk: NDArray[np.int64], hv: NDArray[np.int32], shift: int) -> int:
     """Hash the distinct bricks of ascending ``keys``, numbered in order of first appearance; returns their count.
 
@@ -457,7 +458,7 @@ def _count_bricks(keys: NDArray[np.int64], hk: NDArray[np.int64], hv: NDArray[np
     return nb_
 
 
-@nb.njit(cache=True)
+@kernel
 def _layout_sorted(st: StoreArrays, keys: NDArray[np.int64]) -> int:
     """Count the voxels of each brick (already hashed) of ``keys`` and place their segments; returns the end."""
     hk, hv, bkey, _bm, _bpre, bstart, bcount, bsize, _vals, _links, _free, state = st
@@ -475,7 +476,7 @@ def _layout_sorted(st: StoreArrays, keys: NDArray[np.int64]) -> int:
     return end
 
 
-@nb.njit(cache=True)
+@kernel
 def _fill_sorted(st: StoreArrays, keys: NDArray[np.int64], values: NDArray[np.float32]) -> None:
     """Write ascending ``keys`` with their ``values`` into segments placed by :func:`_layout_sorted`."""
     hk, hv, _bkey, bm, bpre, bstart, bcount, bsize, vals, _links, _free, state = st
@@ -502,7 +503,7 @@ def _fill_sorted(st: StoreArrays, keys: NDArray[np.int64], values: NDArray[np.fl
             c += _popcount(bm[b, w])
 
 
-@nb.njit(cache=True)
+@kernel
 def _rehash(bkey: NDArray[np.int64], nb_: int, hk: NDArray[np.int64], hv: NDArray[np.int32], shift: int) -> None:
     for b in range(nb_):
         s = _find_brick(hk, hv, bkey[b], shift)
@@ -510,7 +511,7 @@ def _rehash(bkey: NDArray[np.int64], nb_: int, hk: NDArray[np.int64], hv: NDArra
         hv[s] = b
 
 
-@nb.njit(cache=True)
+@kernel
 def _compact(
     nb_: int,
     bstart: NDArray[np.int64],
@@ -554,6 +555,7 @@ class VoxelStore:
     bsize: NDArray[np.int32]
 
     def __init__(self, bricks: int = 256, pool: int = 4096) -> None:
+        fix_mmap_threshold()  # the first store of the process tunes the allocator (see _memory), not the import
         # [bricks, voxels, end of the pool, values left behind in it, shift of the multiplicative hash]
         self.state = np.zeros(5, np.int64)
         self._new_hash(4 * bricks)

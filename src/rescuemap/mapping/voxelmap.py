@@ -32,10 +32,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numba as nb
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from rescuemap._jitcache import kernel
 from rescuemap.atomic import atomic_path
 from rescuemap.errors import ConfigError, MapFormatError, PoseError, ReadingError
 from rescuemap.geometry.frames import ROTATION_TOLERANCE
@@ -47,15 +47,12 @@ from rescuemap.geometry.grid import (
     pack_keys,
     unpack_keys,
 )
-from rescuemap.mapping._memory import fix_mmap_threshold
 from rescuemap.mapping.fusion import Fusion, make_fusion
 from rescuemap.mapping.sensor_model import angular_mode, cone_kernel, line_kernel
 from rescuemap.mapping.sensors import ReadingStatus, SensorSpec, classify_readings
 from rescuemap.mapping.store import OK, StoreArrays, VoxelStore, apply_updates
 
 __all__ = ["FORMAT_NAME", "FORMAT_VERSION", "InsertStats", "VoxelMap"]
-
-fix_mmap_threshold()
 
 FORMAT_NAME = "rescuemap-map"
 FORMAT_VERSION = 2
@@ -111,7 +108,7 @@ class InsertStats:
 NEED_SCRATCH = 4
 
 
-@nb.njit(cache=True)
+@kernel
 def _insert_batch(
     sensor: NDArray[np.int64],
     origins: NDArray[np.float64],
@@ -199,7 +196,7 @@ def _scratch(need: int = 0) -> tuple[NDArray[Any], ...]:
     return buf
 
 
-@nb.njit(cache=True)
+@kernel
 def _pose_fault(poses: NDArray[np.float64], tol: float) -> tuple[int, int, float]:
     """First pose (n, 4, 4) that is not a finite rigid transform: (index, what, |R^T R - I|), or (-1, 0, 0).
 

@@ -13,9 +13,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-import numba as nb
 import numpy as np
 from numpy.typing import NDArray
+
+from rescuemap._jitcache import kernel
 
 from .tf import normalize_frame
 
@@ -159,14 +160,14 @@ def _tf_layout(typestore: Any, ros1: bool) -> bool:
     return bool(ok)
 
 
-@nb.njit(cache=True, inline="always")
+@kernel(inline="always")
 def _rd32(buf: NDArray[np.uint8], p: int) -> np.int64:
     """The little-endian uint32 at ``buf[p:p + 4]``, as int64 (so that numba never unifies it to float)."""
     i64 = np.int64
     return i64(buf[p]) | (i64(buf[p + 1]) << i64(8)) | (i64(buf[p + 2]) << i64(16)) | (i64(buf[p + 3]) << i64(24))
 
 
-@nb.njit(cache=True, inline="always")
+@kernel(inline="always")
 def _string(buf: NDArray[np.uint8], p: int, e: int, cdr: bool) -> tuple[int, int, int]:
     """The string whose uint32 length is at ``p`` (a message ending at ``e``): (start, length without the CDR
     NUL, end), or start -1 when it does not fit (or, in CDR, lacks its NUL)."""
@@ -179,13 +180,13 @@ def _string(buf: NDArray[np.uint8], p: int, e: int, cdr: bool) -> tuple[int, int
     return p, n - 1 if cdr else n, p + n
 
 
-@nb.njit(cache=True, inline="always")
+@kernel(inline="always")
 def _align(p: int, base: int, k: int) -> int:
     """``p`` rounded up to a multiple of ``k`` counted from ``base`` (CDR aligns from after its header)."""
     return base + ((p - base + k - 1) // k) * k
 
 
-@nb.njit(cache=True)
+@kernel
 def _tf_kernel(
     buf: NDArray[np.uint8],
     starts: _I64,
