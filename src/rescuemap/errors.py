@@ -1,12 +1,18 @@
 """One hierarchy of errors for the whole toolkit.
 
 Every error the library raises on purpose derives from :class:`RescuemapError`; the CLI turns them into a
-one-line message and exit code 1. Messages name the field, the value and, where there is one, the file.
+one-line message and exit code 1. Messages name the field, the value and, where there is one, the file. The
+classes say what kind of input was wrong: a configuration value (:class:`ConfigError`), an array
+(:class:`ArrayError`), a reading (:class:`ReadingError`), a pose (:class:`PoseError`), a file
+(:class:`MapFormatError`, :class:`BagError`), a request to the viewer (:class:`RequestError`); or what failed
+(:class:`SimulationError`, :class:`AssemblyError`, :class:`MachineError`). Those that are about a bad value are
+also ``ValueError``.
 """
 
 from __future__ import annotations
 
 __all__ = [
+    "ArrayError",
     "AssemblyError",
     "BagError",
     "ConfigError",
@@ -14,6 +20,7 @@ __all__ = [
     "MapFormatError",
     "PoseError",
     "ReadingError",
+    "RequestError",
     "RescuemapError",
     "SimulationError",
 ]
@@ -25,6 +32,16 @@ class RescuemapError(Exception):
 
 class ConfigError(RescuemapError, ValueError):
     """A configuration value (dataclass field, TOML key, CLI option) is missing or out of range."""
+
+
+class ArrayError(RescuemapError, ValueError):
+    """An input array has the wrong shape, dtype or length, or holds values it must not (NaN where finite
+    values are needed). Raised by the library's array-taking functions; a configuration value is a
+    :class:`ConfigError`, a reading that cannot be used a :class:`ReadingError`, a bad pose a :class:`PoseError`."""
+
+
+class RequestError(RescuemapError, ValueError):
+    """An HTTP request to the viewer's server is malformed (a query parameter missing, unknown or out of range)."""
 
 
 class ReadingError(RescuemapError, ValueError):
