@@ -12,7 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rescuemap.errors import ConfigError, MapFormatError
+from rescuemap.errors import ArrayError, ConfigError, MapFormatError
 from rescuemap.viewer.layers import (
     HEADER_SIZE,
     MapLayer,
@@ -30,15 +30,15 @@ from .maps import POSITIONS, sample_arrays, sample_layer, save_as_map
 
 def test_layer_validation_messages() -> None:
     c, p = sample_arrays()
-    with pytest.raises(ConfigError, match=r"centers must have shape \(n, 3\), got \(868, 2\)"):
+    with pytest.raises(ArrayError, match=r"centers must have shape \(n, 3\), got \(868, 2\)"):
         MapLayer(c[:, :2], p, 0.1)
-    with pytest.raises(ConfigError, match="868 centers but 867 probabilities"):
+    with pytest.raises(ArrayError, match="868 centers but 867 probabilities"):
         MapLayer(c, p[:-1], 0.1)
     bad = c.copy()
     bad[3, 1] = np.nan
-    with pytest.raises(ConfigError, match="centers must be finite"):
+    with pytest.raises(ArrayError, match="centers must be finite"):
         MapLayer(bad, p, 0.1)
-    with pytest.raises(ConfigError, match=r"probabilities must lie in \[0, 1\]"):
+    with pytest.raises(ArrayError, match=r"probabilities must lie in \[0, 1\]"):
         MapLayer(c, p + 0.5, 0.1)
     with pytest.raises(ConfigError, match="method must be one of dumb, bayes, logodds, unknown; got 'mean'"):
         MapLayer(c, p, 0.1, "mean")
@@ -150,7 +150,7 @@ def test_wire_form_round_trip() -> None:
     back_p = np.frombuffer(blob, "<f4", 500, HEADER_SIZE + 6000)
     np.testing.assert_array_equal(back_pos, pos)
     np.testing.assert_array_equal(back_p, prob)
-    with pytest.raises(ConfigError, match=r"positions must have shape \(500, 3\)"):
+    with pytest.raises(ArrayError, match=r"positions must have shape \(500, 3\)"):
         encode_layer(pos[:10], prob, 868)
 
 

@@ -33,7 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rescuemap.checks import check_finite, check_int, check_positive
-from rescuemap.errors import ConfigError, MapFormatError
+from rescuemap.errors import ArrayError, ConfigError, MapFormatError
 
 __all__ = [
     "DECIMATION_SEED",
@@ -112,15 +112,15 @@ class MapLayer:
         c = np.array(self.centers, dtype=np.float64, order="C", copy=True)  # ours: made read-only below
         p = np.array(self.probabilities, dtype=np.float64, copy=True).reshape(-1)
         if c.ndim != 2 or c.shape[1] != 3:
-            raise ConfigError(f"layer {self.name!r}: centers must have shape (n, 3), got {c.shape}")
+            raise ArrayError(f"layer {self.name!r}: centers must have shape (n, 3), got {c.shape}")
         if c.shape[0] != p.shape[0]:
-            raise ConfigError(f"layer {self.name!r}: {c.shape[0]} centers but {p.shape[0]} probabilities")
+            raise ArrayError(f"layer {self.name!r}: {c.shape[0]} centers but {p.shape[0]} probabilities")
         if c.shape[0] > MAX_POINTS:
             raise ConfigError(f"layer {self.name!r}: {c.shape[0]} voxels exceed {MAX_POINTS}")
         if not np.all(np.isfinite(c)):
-            raise ConfigError(f"layer {self.name!r}: centers must be finite")
+            raise ArrayError(f"layer {self.name!r}: centers must be finite")
         if not np.all((p >= 0.0) & (p <= 1.0)):
-            raise ConfigError(f"layer {self.name!r}: probabilities must lie in [0, 1]")
+            raise ArrayError(f"layer {self.name!r}: probabilities must lie in [0, 1]")
         if self.method not in METHODS:
             raise ConfigError(f"layer {self.name!r}: method must be one of {', '.join(METHODS)}; got {self.method!r}")
         c.setflags(write=False)
@@ -193,7 +193,7 @@ def encode_layer(positions: NDArray[np.float32], probabilities: NDArray[np.float
     """The wire form (module docstring) of decimated ``positions`` (m, 3) and ``probabilities`` (m,)."""
     m = int(probabilities.shape[0])
     if positions.shape != (m, 3):
-        raise ConfigError(f"positions must have shape ({m}, 3), got {positions.shape}")
+        raise ArrayError(f"positions must have shape ({m}, 3), got {positions.shape}")
     header = MAGIC + struct.pack("<III", m, total, 0)
     pos = np.ascontiguousarray(positions, dtype="<f4").tobytes()
     prob = np.ascontiguousarray(probabilities, dtype="<f4").tobytes()

@@ -35,7 +35,7 @@ from numpy.typing import NDArray
 
 from rescuemap import __version__
 from rescuemap.checks import check_int
-from rescuemap.errors import ConfigError
+from rescuemap.errors import ConfigError, RequestError
 from rescuemap.viewer.colours import schemes_json
 from rescuemap.viewer.layers import DEFAULT_POINT_BUDGET, MapLayer, decimate, encode_layer, layer_stats
 from rescuemap.viewer.view_state import ViewState, window_detail
@@ -166,7 +166,7 @@ class _Handler(BaseHTTPRequestHandler):
         url = urlsplit(self.path)
         try:
             found = viewer.resolve(url.path, url.query)
-        except ConfigError as err:
+        except RequestError as err:
             self._error(HTTPStatus.BAD_REQUEST, str(err), head=head)
             return
         if found is None:
@@ -280,7 +280,11 @@ class ViewerServer:
         return True
 
     def resolve(self, path: str, query: str = "") -> tuple[bytes, str] | None:
-        """The body and content type served at ``path``, or ``None`` (404); a bad query raises ConfigError."""
+        """The body and content type served at ``path``, or ``None`` (404).
+
+        Raises:
+            RequestError: a malformed window query (the server answers 400 with its message).
+        """
         if path in ("/", "/index.html"):
             return self._static["index.html"]
         if path == "/api/meta.json":
@@ -303,16 +307,19 @@ class ViewerServer:
         box_text = fields.get("box", [""])
         mode = fields.get("mode", ["inside"])
         if len(box_text) != 1 or len(mode) != 1:
-            raise ConfigError("window query needs one box and at most one mode")
+            raise RequestError("window query needs one box and at most one mode")
         parts = box_text[0].split(",")
         try:
             numbers = [float(v) for v in parts] if len(parts) == 6 else []
         except ValueError:
             numbers = []
         if len(numbers) != 6:
-            raise ConfigError(f"box must be 6 comma-separated numbers, got {box_text[0][:80]!r}")
+            raise RequestError(f"box must be 6 comma-separated numbers, got {box_text[0][:80]!r}")
         box = (numbers[0], numbers[1], numbers[2], numbers[3], numbers[4], numbers[5])
-        state = ViewState(box=box, box_mode=mode[0])  # validates: finite, min <= max, a known mode
+        try:
+            state = ViewState(box=box, box_mode=mode[0])  # validates: finite, min <= max, a known mode
+        except ConfigError as err:
+            raise RequestError(str(err)) from err
         key = (index, box, state.box_mode)
         with self._lock:
             cached = self._window_cache.get(key)
