@@ -1,0 +1,147 @@
+"""The honest metrics on small worked examples, and maps that try to cheat."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from rescuemap.errors import ArrayError, ConfigError
+from rescuemap.experiment.metrics import (
+    THRESHOLDS,
+    by_range,
+    heldout_beams,
+    heldout_threshold,
+    kl_to_reference,
+    near_max,
+    threshold_curve,
+)
+from rescuemap.geometry.grid import pack_keys
+
+
+def _keys(*ijk):
+    return pack_keys(np.array(ijk, dtype=np.int64))
+
+
+def test_near_max_looks_at_the_voxel_and_its_26_neighbours():
+    m_keys = np.sort(_keys((0, 0, 0), (1, 1, 1), (5, 5, 5)))
+    order = np.argsort(_keys((0, 0, 0), (1, 1, 1), (5, 5, 5)))
+    vals = np.array([0.2, 0.9, 0.7])[order]
+    q = _keys((0, 0, 0), (2, 2, 2), (3, 3, 3), (5, 5, 6))
+    got = near_max(m_keys, vals, q)
+    np.testing.assert_array_equal(got, [0.9, 0.9, -np.inf, 0.7])
+    np.testing.assert_array_equal(near_max(m_keys, vals, q, radius_voxels=0), [0.2, -np.inf, -np.inf, -np.inf])
+    with pytest.raises(ArrayError, match="strictly ascending"):
+        near_max(m_keys[::-1], vals, q)
+    with pytest.raises(ArrayError, match="differ in length"):
+        near_max(m_keys, vals[:2], q)
+
+
+def test_a_worked_curve():
+    # Four map voxels: P 0.9 (right), 0.8 (wrong), 0.6 (right), 0.3 (right); a mask of 5 voxels whose nearest
+    # map voxels have P 0.9, 0.6, 0.3, and none for two of them.
+    p = np.array([0.9, 0.8, 0.6, 0.3])
+    ok = np.array([True, False, True, True])
+    mask = np.array([0.9, 0.6, 0.3, -np.inf, -np.inf])
+    c = threshold_curve(p, ok, mask, mask[:3])
+    at = c.at(0.5)
+    assert at["precision"] == pytest.approx(2 / 3)
+    assert at["completeness"] == pytest.approx(2 / 5)
+    assert at["recall_seen"] == pytest.approx(2 / 3)
+    assert at["f1"] == pytest.approx(2 * (2 / 3) * 0.4 / (2 / 3 + 0.4))
+    # At t = 0.25 everything is occupied: precision 3/4, completeness 3/5.
+    assert c.at(0.25)["precision"] == pytest.approx(0.75)
+    assert c.at(0.25)["completeness"] == pytest.approx(0.6)
+    f1_best, t_best = c.best
+    assert f1_best == pytest.approx(2 * 0.75 * 0.6 / 1.35)
+    assert t_best == 0.0  # the lowest threshold that reaches it
+    # Average precision: completeness steps 0 -> 1/5 (p 1 at t in [0.8, 0.9)), -> 2/5 (p 2/3), -> 3/5 (p 3/4).
+    assert c.pr_auc == pytest.approx(0.2 * 1.0 + 0.2 * (2 / 3) + 0.2 * 0.75)
+    with pytest.raises(ConfigError, match="not on the curve's grid"):
+        c.at(0.5001)
+
+
+def test_ties_at_the_threshold_are_not_occupied():
+    c = threshold_curve(np.array([0.5, 0.5]), np.array([True, True]), np.array([0.5]), np.array([0.5]))
+    assert c.at(0.5) == {"precision": 0.0, "completeness": 0.0, "recall_seen": 0.0, "f1": 0.0}
+    assert c.at(0.4975)["f1"] == 1.0
+
+
+def test_cheating_maps_fail():
+    rng = np.random.default_rng(0)
+    mask_n = 5000
+    # A handful of correct voxels: precision 1, completeness tiny.
+    few = threshold_curve(np.full(20, 0.99), np.ones(20, bool), np.r_[np.full(20, 0.99), np.full(mask_n - 20, -np.inf)],
+                          np.full(20, 0.99))  # fmt: skip
+    assert few.at(0.5)["precision"] == 1.0
+    assert few.at(0.5)["recall_seen"] == 1.0  # the old recall is fooled...
+    assert few.at(0.5)["completeness"] < 0.05  # ...completeness is not
+    assert few.best[0] < 0.05 and few.pr_auc < 0.05
+    # A box full of P = 0.99: every mask voxel covered, but almost every occupied voxel wrong.
+    n = 400_000
+    full = threshold_curve(np.full(n, 0.99), rng.random(n) < 0.03, np.full(mask_n, 0.99), np.full(mask_n, 0.99))
+    assert full.at(0.5)["completeness"] == 1.0
+    assert full.at(0.5)["precision"] < 0.1
+    assert full.best[0] < 0.1
+    # The mask itself, as a map: f1 = 1.
+    exact = threshold_curve(np.full(mask_n, 0.99), np.ones(mask_n, bool), np.full(mask_n, 0.99), np.full(mask_n, 0.99))
+    assert exact.at(0.5)["f1"] == 1.0 and exact.pr_auc == pytest.approx(1.0)
+
+
+def test_the_heldout_threshold_comes_from_the_other_curves():
+    def curve(best):  # precision falls and completeness rises as t drops; F1 peaks near `best`
+        p = np.linspace(0, 1, 1001)
+        ok = np.abs(p - best) < 0.2
+        return threshold_curve(p, ok, p[ok], p[ok])
+
+    others = [curve(0.7), curve(0.72)]
+    t = heldout_threshold(others)
+    assert 0.45 <= t <= 0.55
+    assert heldout_threshold([]) == 0.5
+    assert t in THRESHOLDS
+
+
+def test_heldout_beams_counts_and_a_map_of_free_space_only():
+    free = _keys((0, 0, 0), (1, 0, 0), (2, 0, 0))
+    occ = _keys((4, 0, 0))
+    keys = np.sort(np.r_[free, occ])
+    # Map: free, free, occupied (wrong), and the hit voxel free (a false free).
+    probs = np.empty(4)
+    probs[np.searchsorted(keys, free)] = [0.1, 0.2, 0.9]
+    probs[np.searchsorted(keys, occ)] = 0.3
+    h = heldout_beams(keys, probs, free, occ)
+    assert (h.correct, h.wrong, h.unknown) == (0.5, 0.5, 0.0)
+    assert h.false_free_rate == 1.0 and h.voxels == 4 and h.occupied_voxels == 1
+    # A map of free space only, where the space is truly free: no false free, the hit unknown.
+    fk = np.sort(free)
+    h = heldout_beams(fk, np.full(3, 0.1), free, occ)
+    assert h.false_free_rate == 0.0 and h.correct == 0.75 and h.unknown == 0.25
+    # An empty map knows nothing.
+    h = heldout_beams(np.empty(0, np.int64), np.empty(0), free, occ)
+    assert h.unknown == 1.0 and h.false_free_rate == 0.0
+
+
+def test_by_range_bins_by_distance_from_the_origin():
+    origin = np.zeros(3)
+    centers = np.array([[0.2, 0, 0], [0.7, 0, 0], [0.8, 0, 0], [4.9, 0, 0], [7.0, 0, 0]])
+    occ = np.array([True, True, True, True, False])
+    ok = np.array([True, False, True, True, True])
+    mask = np.array([[0.3, 0, 0], [2.2, 0, 0]])
+    out = by_range(origin, centers, occ, ok, mask, np.array([True, False]))
+    assert len(out["range_m"]) == 10 and out["range_m"][1] == 0.5
+    assert out["precision"][0] == 1.0 and out["precision"][1] == 0.5 and out["precision"][9] == 1.0
+    assert math.isnan(out["precision"][2])
+    assert out["completeness"][0] == 1.0 and out["completeness"][4] == 0.0
+    with pytest.raises(ArrayError, match=r"map_occupied must have shape \(5,\)"):
+        by_range(origin, centers, occ[:3], ok, mask, np.array([True, False]))
+
+
+def test_kl_to_reference():
+    k = _keys((0, 0, 0), (1, 0, 0))
+    assert kl_to_reference(k, [0.3, 0.8], k, [0.3, 0.8]) == 0.0
+    p, q = 0.9, 0.5
+    want = (p * math.log(p / q) + (1 - p) * math.log((1 - p) / (1 - q))) / 2
+    assert kl_to_reference(k, [0.5, 0.8], k, [0.9, 0.8]) == pytest.approx(want)
+    assert kl_to_reference(k[:1], [0.5], _keys((9, 9, 9)), [0.9]) == 0.0
+    assert math.isfinite(kl_to_reference(k, [0.0, 1.0], k, [1.0, 0.0]))
