@@ -1,0 +1,70 @@
+"""The visible-surface mask and the held-out voxels, cast in MuJoCo, against a wall of known place."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rescuemap.agent.scan import run_scan
+from rescuemap.arenas import Arena, Box, NamedPosition
+from rescuemap.errors import ConfigError
+from rescuemap.experiment.evaluate import Truth
+from rescuemap.experiment.visible import cast_sweep, heldout_stops, heldout_voxels, visible_surface
+from rescuemap.geometry.grid import centers_of, unpack_keys
+from rescuemap.sim import MujocoBackend
+
+pytest.importorskip("mujoco")
+
+RES = 0.05
+WALL_FACE_X = 2.99
+
+
+@pytest.fixture(scope="module")
+def wall_scan():
+    arena = Arena(
+        "wall", 0, "a floor and a wall 2.99 m ahead of the robot", [
+            Box("floor", center=(0.5, 0, -0.05), half_size=(3.0, 3.0, 0.05), material="floor", kind="floor"),
+            Box("wall_0", center=(WALL_FACE_X + 0.01, 0, 0.6), half_size=(0.01, 2.5, 0.6), kind="wall"),
+        ], [NamedPosition("1", 0.0, 0.0, 0.0)], extent=(-2.0, -2.5, 3.0, 2.5),
+    )  # fmt: skip
+    backend = MujocoBackend(arena, start="1")
+    pans = np.repeat(np.linspace(-0.3, 0.3, 7), 5)
+    tilts = np.tile(np.linspace(-0.2, 0.2, 5), 7)
+    scan = run_scan(backend, pans, tilts, position="1")
+    truth = Truth.from_arena(arena, RES, ((-2.0, -2.5, -0.1), (3.1, 2.5, 1.3)))
+    return backend, scan, truth, WALL_FACE_X
+
+
+def test_the_mask_lies_on_the_wall_and_is_what_the_rays_hit(wall_scan):
+    backend, scan, truth, face_x = wall_scan
+    rays = cast_sweep(backend, scan)
+    assert len(rays) == len(scan.sonar) * 161 + len(scan.ir)
+    hit = np.isfinite(rays.distance_m)
+    # Every ray that hits, hits the wall's face (the floor is below the tilt range's rays' reach here or the wall).
+    pts = rays.origins[hit] + rays.directions[hit] * rays.distance_m[hit, None]
+    on_wall = np.abs(pts[:, 0] - face_x) < 1e-6
+    on_floor = np.abs(pts[:, 2]) < 1e-6
+    assert np.all(on_wall | on_floor)
+    # The ideal IR readings of the scan are the IR rays' distances.
+    ir = rays.select(np.arange(len(rays)) >= len(scan.sonar) * 161)
+    np.testing.assert_allclose(ir.distance_m, scan.ir_ideal_m, atol=1e-9)
+    mask = visible_surface(rays, truth)
+    assert mask.size > 50
+    assert np.all(np.isin(mask, truth.surface_keys))
+    c = centers_of(unpack_keys(mask), RES)
+    assert np.all((np.abs(c[:, 0] - (face_x + RES / 2)) < RES) | (np.abs(c[:, 2] + RES / 2) < RES))
+
+
+def test_heldout_voxels_free_before_the_wall_occupied_on_it(wall_scan):
+    backend, scan, truth, face_x = wall_scan
+    rays = cast_sweep(backend, scan)
+    held = heldout_stops(len(scan.sonar), every=5)
+    assert held.sum() == 7 and held[4] and not held[0]
+    free, occ = heldout_voxels(rays.select(held[rays.stop]), RES)
+    assert free.size > 100 and occ.size > 10
+    assert not np.intersect1d(free, occ).size
+    fc, oc = centers_of(unpack_keys(free), RES), centers_of(unpack_keys(occ), RES)
+    assert fc[:, 0].max() < face_x - RES  # nothing free within a voxel of the wall
+    assert np.all(np.isin(occ, truth.surface_keys) | (np.abs(oc[:, 0] - (face_x + RES / 2)) < RES))
+    with pytest.raises(ConfigError, match="heldout_every"):
+        heldout_stops(10, every=1)
