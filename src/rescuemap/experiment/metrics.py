@@ -356,7 +356,8 @@ def by_range(
     nbins = math.ceil(max_range_m / bin_m - 1e-9)
 
     def bins(c: _F64) -> _I64:
-        return np.minimum((np.linalg.norm(c - o, axis=1) / bin_m).astype(np.int64), nbins - 1)
+        b: _I64 = np.minimum((np.linalg.norm(c - o, axis=1) / bin_m).astype(np.int64), nbins - 1)
+        return b
 
     bm, bk = bins(mc[occ]), bins(kc)
     n_occ = np.bincount(bm, minlength=nbins)[:nbins]

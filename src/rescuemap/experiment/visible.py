@@ -124,7 +124,8 @@ def heldout_stops(n_stops: int, every: int = HELDOUT_EVERY) -> NDArray[np.bool_]
         ConfigError: ``every`` below 2 (nothing would be left to map, or nothing held out).
     """
     check_int("heldout_every", every, 2, 10_000)
-    return (np.arange(n_stops) % every) == every - 1
+    held: NDArray[np.bool_] = (np.arange(n_stops) % every) == every - 1
+    return held
 
 
 def heldout_voxels(rays: SweepRays, resolution_m: float) -> tuple[_I64, _I64]:
