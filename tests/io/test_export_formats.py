@@ -8,7 +8,7 @@ from bag_scenes import scan_batches
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rescuemap.errors import ConfigError, MapFormatError
+from rescuemap.errors import ArrayError, ConfigError, MapFormatError
 from rescuemap.io.octomap_bt import bt_bytes, morton_codes, read_bt, write_bt
 from rescuemap.io.pcd import lzf_decompress, read_pcd, write_pcd
 from rescuemap.io.pointcloud2 import cloud_arrays, read_pointcloud2_bag, write_pointcloud2_bag
@@ -74,12 +74,32 @@ def test_an_empty_map_is_an_empty_tree(tmp_path: Path) -> None:
 
 
 def test_bt_refuses_what_octomap_cannot_hold() -> None:
-    with pytest.raises(ConfigError, match=r"voxel indices must lie within \[-32768, 32767\]"):
+    with pytest.raises(ArrayError, match=r"voxel indices must lie within \[-32768, 32767\] .*\(got 0 \.\. 40000\)"):
         morton_codes([[40000, 0, 0]])
-    with pytest.raises(ConfigError, match="a voxel appears more than once"):
+    with pytest.raises(ArrayError, match=r"voxel indices must have shape \(n, 3\), got \(2, 2\)"):
+        morton_codes([[1, 2], [3, 4]])
+    with pytest.raises(ArrayError, match="a voxel appears more than once"):
         bt_bytes([[1, 2, 3], [1, 2, 3]], [True, False], 0.05)
-    with pytest.raises(ConfigError, match="2 voxels but 1 occupancy flags"):
+    with pytest.raises(ArrayError, match="2 voxels but 1 occupancy flags"):
         bt_bytes([[1, 2, 3], [1, 2, 4]], [True], 0.05)
+    with pytest.raises(ArrayError, match=r"occupancy flags must have shape \(n,\), got \(1, 2\)"):
+        bt_bytes([[1, 2, 3], [1, 2, 4]], [[True, False]], 0.05)
+    with pytest.raises(ConfigError, match=r"resolution_m must be > 0, got 0\.0"):
+        bt_bytes([[1, 2, 3]], [True], 0.0)
+    with pytest.raises(ConfigError, match="resolution_m must be finite, got inf"):
+        bt_bytes([[1, 2, 3]], [True], float("inf"))
+
+
+def test_bt_header_holds_a_plain_number_for_a_numpy_resolution() -> None:
+    assert b"\nres 0.05\ndata\n" in bt_bytes([[0, 0, 0]], [True], np.float64(0.05))
+
+
+def test_bt_expands_leaves_up_to_a_limit(tmp_path: Path) -> None:
+    block = np.stack(np.meshgrid(*[np.arange(2)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    tree = read_bt(write_bt(tmp_path / "b.bt", block, np.ones(8, bool), 0.1))  # one leaf of 2 x 2 x 2 voxels
+    assert tree.voxel_count == 8 and tree.voxels(limit=8)[0].shape == (8, 3)
+    with pytest.raises(ConfigError, match="the tree's leaves cover 8 voxels, more than 7"):
+        tree.voxels(limit=7)
 
 
 @pytest.mark.parametrize("ascii", [False, True])
@@ -111,7 +131,7 @@ def test_pcd_as_pcl_writes_it(tmp_path: Path) -> None:
 def test_lzf_literal_and_back_reference() -> None:
     assert lzf_decompress(bytes([0x00, 0x61, 0xE0, 0x00, 0x00]), 10) == b"a" * 10
     assert lzf_decompress(bytes([0x02]) + b"abc" + bytes([0x20, 0x02]), 6) == b"abcabc"
-    with pytest.raises(ValueError, match="decompresses to -1 bytes"):
+    with pytest.raises(MapFormatError, match="decompresses to -1 bytes"):
         lzf_decompress(bytes([0x20, 0x05]), 6)  # a reference before the start
 
 
@@ -126,6 +146,25 @@ def test_pcd_binary_compressed(tmp_path: Path) -> None:
     np.testing.assert_array_equal(read_pcd(path)[0], pts)
     path.write_bytes(head + np.array([len(lzf), len(plain) + 4], "<u4").tobytes() + lzf)
     with pytest.raises(MapFormatError, match=r"binary_compressed sizes \(25 -> 28 bytes\) do not fit 2 points"):
+        read_pcd(path)
+
+
+def test_pcd_refuses_bad_arrays(tmp_path: Path) -> None:
+    with pytest.raises(ArrayError, match=r"PCD points must be finite, got nan at flat index 4"):
+        write_pcd(tmp_path / "nan.pcd", [[0.0, 0.0, 0.0], [0.0, np.nan, 0.0]])
+    with pytest.raises(ArrayError, match=r"PCD points must have shape \(n, 3\), got \(4,\)"):
+        write_pcd(tmp_path / "flat.pcd", [0.0, 1.0, 2.0, 3.0])
+    with pytest.raises(ArrayError, match="2 points but 3 probabilities"):
+        write_pcd(tmp_path / "p.pcd", np.zeros((2, 3)), [0.1, 0.2, 0.3])
+    assert not list(tmp_path.iterdir())
+
+
+def test_pcd_corrupt_compressed_body(tmp_path: Path) -> None:
+    head = b"VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 1\nPOINTS 1\n"
+    head += b"DATA binary_compressed\n"
+    path = tmp_path / "z.pcd"
+    path.write_bytes(head + np.array([2, 12], "<u4").tobytes() + bytes([0x20, 0x05]))
+    with pytest.raises(MapFormatError, match=r"z.pcd: corrupt LZF data \(LZF data decompresses to -1 bytes"):
         read_pcd(path)
 
 

@@ -3,7 +3,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rescuemap.errors import MapFormatError
+from rescuemap.errors import ArrayError, MapFormatError
 from rescuemap.io.ply import read_ply, write_ply
 
 
@@ -35,6 +35,29 @@ def test_points_only_and_errors(tmp_path: Path) -> None:
     (tmp_path / "bad.ply").write_bytes(b"hello")
     with pytest.raises(MapFormatError, match="not a PLY file"):
         read_ply(tmp_path / "bad.ply")
-    with pytest.raises(Exception, match="finite"):
+    with pytest.raises(ArrayError, match="PLY points must be finite, got nan at flat index 0"):
         write_ply(tmp_path / "nan.ply", [[np.nan, 0.0, 0.0]])
     assert not (tmp_path / "nan.ply").exists()
+
+
+def test_write_refuses_bad_arrays(tmp_path: Path) -> None:
+    with pytest.raises(ArrayError, match=r"PLY points must have shape \(n, 3\), got \(2, 2\)"):
+        write_ply(tmp_path / "a.ply", [[0.0, 1.0], [2.0, 3.0]])
+    with pytest.raises(ArrayError, match="2 points but 1 probabilities"):
+        write_ply(tmp_path / "b.ply", np.zeros((2, 3)), [0.5])
+    with pytest.raises(ArrayError, match=r"PLY probability must have shape \(n,\), got \(2, 1\)"):
+        write_ply(tmp_path / "c.ply", np.zeros((2, 3)), [[0.5], [0.5]])
+    assert not list(tmp_path.iterdir())
+
+
+def test_read_refuses_a_header_that_ends_badly(tmp_path: Path) -> None:
+    path = tmp_path / "h.ply"
+    path.write_bytes(b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nend_header")
+    with pytest.raises(MapFormatError, match=r"h\.ply: not a PLY file \(no 'ply' magic or no end_header line\)"):
+        read_ply(path)
+    path.write_bytes(
+        b"ply\nformat ascii 1.0\nelement vertex -2\nproperty float x\nproperty float y\nproperty float z\n"
+        b"end_header\n1 2 3\n"
+    )
+    with pytest.raises(MapFormatError, match=r"h\.ply: the vertex element announces -2 vertices"):
+        read_ply(path)

@@ -27,7 +27,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from rescuemap._jitcache import kernel
 from rescuemap.atomic import write_bytes_atomic
-from rescuemap.errors import ConfigError, MapFormatError
+from rescuemap.checks import check_array, check_positive
+from rescuemap.errors import ArrayError, ConfigError, MapFormatError
 
 __all__ = ["BT_HEADER", "TREE_DEPTH", "BtTree", "bt_bytes", "morton_codes", "read_bt", "write_bt"]
 
@@ -40,13 +41,16 @@ _I64 = NDArray[np.int64]
 def morton_codes(ijk: ArrayLike) -> _I64:
     """Path codes (n,) of voxel indices (n, 3): 3 bits per level, the root's child in the top bits.
 
-    Sorting the codes orders the leaves as a depth-first walk of the octree visits them. Raises
-    :class:`ConfigError` for an index outside OctoMap's key range [-32768, 32767].
+    Sorting the codes orders the leaves as a depth-first walk of the octree visits them.
+
+    Raises:
+        ArrayError: ``ijk`` is not (n, 3) integers, or holds an index outside OctoMap's key range
+            [-32768, 32767].
     """
-    a = np.asarray(ijk, dtype=np.int64).reshape(-1, 3)
+    a = check_array("voxel indices", ijk, (None, 3), dtype=np.int64)
     if a.size and not (np.all(a >= -KEY_OFFSET) and np.all(a < KEY_OFFSET)):
-        raise ConfigError(f"voxel indices must lie within [-{KEY_OFFSET}, {KEY_OFFSET - 1}] for an OctoMap tree "
-                          f"(got {int(a.min())} .. {int(a.max())})")  # fmt: skip
+        raise ArrayError(f"voxel indices must lie within [-{KEY_OFFSET}, {KEY_OFFSET - 1}] for an OctoMap tree "
+                         f"(got {int(a.min())} .. {int(a.max())})")  # fmt: skip
     key = a + KEY_OFFSET
     code = np.zeros(a.shape[0], np.int64)
     for bit in range(TREE_DEPTH - 1, -1, -1):
@@ -89,17 +93,21 @@ def bt_bytes(ijk: ArrayLike, occupied: ArrayLike, resolution_m: float) -> bytes:
     """The ``.bt`` file of voxels ``ijk`` (n, 3) (indices on the grid of ``resolution_m``), each occupied or free.
 
     Each voxel must appear once.
+
+    Raises:
+        ConfigError: ``resolution_m`` is not a finite number > 0.
+        ArrayError: ``ijk`` is not (n, 3) integers within OctoMap's key range (:func:`morton_codes`),
+            ``occupied`` is not one flag per voxel, or a voxel appears more than once.
     """
-    if not (0.0 < resolution_m < float("inf")):
-        raise ConfigError(f"resolution_m must be > 0, got {resolution_m!r}")
-    occ = np.asarray(occupied, dtype=bool).reshape(-1)
+    resolution_m = check_positive("resolution_m", resolution_m)  # a float: numpy's repr would spoil the header
+    occ = check_array("occupancy flags", occupied, (None,), dtype=np.bool_)
     codes = morton_codes(ijk)
     if codes.size != occ.size:
-        raise ConfigError(f"{codes.size} voxels but {occ.size} occupancy flags")
+        raise ArrayError(f"{codes.size} voxels but {occ.size} occupancy flags")
     order = np.argsort(codes, kind="stable")
     codes, occ = codes[order], occ[order]
     if codes.size > 1 and not np.all(np.diff(codes) > 0):
-        raise ConfigError("a voxel appears more than once")
+        raise ArrayError("a voxel appears more than once")
     if codes.size == 0:
         body = b""
         size = 0
@@ -131,7 +139,12 @@ def bt_bytes(ijk: ArrayLike, occupied: ArrayLike, resolution_m: float) -> bytes:
 
 
 def write_bt(path: str | os.PathLike[str], ijk: ArrayLike, occupied: ArrayLike, resolution_m: float) -> Path:
-    """Write :func:`bt_bytes` to ``path`` atomically; returns the path."""
+    """Write :func:`bt_bytes` to ``path`` atomically; returns the path.
+
+    Raises:
+        ConfigError: ``resolution_m`` is not a finite number > 0.
+        ArrayError: bad voxels or flags, as for :func:`bt_bytes`.
+    """
     target = Path(path)
     write_bytes_atomic(target, bt_bytes(ijk, occupied, resolution_m))
     return target
@@ -192,7 +205,12 @@ class BtTree:
         return int(np.sum(self.size.astype(np.float64) ** 3))
 
     def voxels(self, limit: int = 50_000_000) -> tuple[_I64, NDArray[np.bool_]]:
-        """Every voxel of every leaf: indices (m, 3) and occupancy (m,); raises above ``limit`` voxels."""
+        """Every voxel of every leaf: indices (m, 3) and occupancy (m,).
+
+        Raises:
+            ConfigError: the leaves cover more than ``limit`` voxels (a guard against expanding a coarse
+                tree into more memory than intended).
+        """
         if self.voxel_count > limit:
             raise ConfigError(f"the tree's leaves cover {self.voxel_count:,} voxels, more than {limit:,}")
         ijk, occ = [], []
@@ -208,7 +226,12 @@ class BtTree:
 
 
 def read_bt(path: str | os.PathLike[str]) -> BtTree:
-    """Read an OctoMap binary tree (ours or OctoMap's); raises :class:`MapFormatError` naming the file."""
+    """Read an OctoMap binary tree (ours or OctoMap's).
+
+    Raises:
+        MapFormatError: the file cannot be read, is not an OctoMap binary tree, has a malformed header, or its
+            tree is truncated or corrupt; the message names the file.
+    """
     p = Path(path)
     try:
         raw = p.read_bytes()

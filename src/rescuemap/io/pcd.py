@@ -17,7 +17,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from rescuemap._jitcache import kernel
 from rescuemap.atomic import write_atomic
-from rescuemap.errors import ConfigError, MapFormatError
+from rescuemap.checks import check_array
+from rescuemap.errors import ArrayError, MapFormatError
 
 __all__ = ["lzf_decompress", "read_pcd", "write_pcd"]
 
@@ -27,16 +28,18 @@ _KINDS = {"F": "f", "I": "i", "U": "u"}
 def write_pcd(
     path: str | os.PathLike[str], points: ArrayLike, probability: ArrayLike | None = None, *, ascii: bool = False
 ) -> Path:
-    """Write ``points`` (n, 3) metres (and ``probability`` (n,)) as a PCD v0.7 file, atomically."""
-    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    if not np.all(np.isfinite(pts)):
-        raise ConfigError("points must be finite to be written as PCD")
+    """Write ``points`` (n, 3) metres (and ``probability`` (n,)) as a PCD v0.7 file, atomically.
+
+    Raises:
+        ArrayError: ``points`` is not (n, 3) or not finite, or ``probability`` is not one number per point.
+    """
+    pts = check_array("PCD points", points, (None, 3))
     names = ["x", "y", "z"]
     cols = [pts[:, 0], pts[:, 1], pts[:, 2]]
     if probability is not None:
-        prob = np.asarray(probability, dtype=np.float64).reshape(-1)
+        prob = check_array("PCD probability", probability, (None,), finite=False)
         if prob.shape[0] != pts.shape[0]:
-            raise ConfigError(f"{pts.shape[0]} points but {prob.shape[0]} probabilities")
+            raise ArrayError(f"{pts.shape[0]} points but {prob.shape[0]} probabilities")
         names.append("probability")
         cols.append(prob)
     data = np.empty(pts.shape[0], dtype=[(n, "<f4") for n in names])
@@ -108,20 +111,28 @@ def _lzf(src: NDArray[np.uint8], out: NDArray[np.uint8]) -> int:
 
 
 def lzf_decompress(data: bytes, size: int) -> bytes:
-    """Decompress LZF ``data`` to exactly ``size`` bytes; raises :class:`ValueError` if it is corrupt."""
+    """Decompress LZF ``data`` to exactly ``size`` bytes.
+
+    Raises:
+        MapFormatError: ``data`` is corrupt (a reference before the start, a run past either end) or does not
+            decompress to ``size`` bytes.
+    """
     out = np.empty(size, np.uint8)
     got = _lzf(np.frombuffer(data, np.uint8), out)
     if got != size:
-        raise ValueError(f"LZF data decompresses to {got} bytes, header says {size}")
+        raise MapFormatError(f"LZF data decompresses to {got} bytes, header says {size}")
     return out.tobytes()
 
 
 def read_pcd(path: str | os.PathLike[str]) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
     """Read a PCD file: ``(points (n, 3), probability (n,) or None)``.
 
-    Raises :class:`MapFormatError` naming the file and line for a malformed header, a missing x/y/z field, an
-    unknown DATA kind, or a body shorter than the header announces. Points with a NaN coordinate (PCL's
-    "no point" in organised clouds) are dropped.
+    Points with a NaN coordinate (PCL's "no point" in organised clouds) are dropped.
+
+    Raises:
+        MapFormatError: the file cannot be read, its header is malformed (the message names the line) or lacks
+            an x, y or z field, its DATA kind is unknown, its body is shorter than the header announces, or its
+            compressed body is corrupt; the message names the file.
     """
     p = Path(path)
     try:
@@ -187,7 +198,7 @@ def read_pcd(path: str | os.PathLike[str]) -> tuple[NDArray[np.float64], NDArray
                                      f"{npts} points of {itemsize} bytes")  # fmt: skip
             try:
                 plain = lzf_decompress(body[8 : 8 + csize], usize)
-            except ValueError as err:
+            except MapFormatError as err:
                 raise MapFormatError(f"{p}: corrupt LZF data ({err})") from err
             off = 0
             for n, dt, c in zip(names, dtypes, counts, strict=True):

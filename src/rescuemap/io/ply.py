@@ -15,7 +15,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from rescuemap.atomic import write_atomic
-from rescuemap.errors import ConfigError, MapFormatError
+from rescuemap.checks import check_array
+from rescuemap.errors import ArrayError, MapFormatError
 
 __all__ = ["read_ply", "write_ply"]
 
@@ -34,16 +35,18 @@ def write_ply(
     ascii: bool = False,
     comment: str = "rescuemap voxel map",
 ) -> Path:
-    """Write ``points`` (n, 3) metres (and ``probability`` (n,)) as a PLY file, atomically."""
-    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    """Write ``points`` (n, 3) metres (and ``probability`` (n,)) as a PLY file, atomically.
+
+    Raises:
+        ArrayError: ``points`` is not (n, 3) or not finite, or ``probability`` is not one number per point.
+    """
+    pts = check_array("PLY points", points, (None, 3))
     fields = [("x", "<f4"), ("y", "<f4"), ("z", "<f4")]
     if probability is not None:
-        prob = np.asarray(probability, dtype=np.float64).reshape(-1)
+        prob = check_array("PLY probability", probability, (None,), finite=False)
         if prob.shape[0] != pts.shape[0]:
-            raise ConfigError(f"{pts.shape[0]} points but {prob.shape[0]} probabilities")
+            raise ArrayError(f"{pts.shape[0]} points but {prob.shape[0]} probabilities")
         fields.append(("probability", "<f4"))
-    if not np.all(np.isfinite(pts)):
-        raise ConfigError("points must be finite to be written as PLY")
     data = np.empty(pts.shape[0], dtype=fields)
     data["x"], data["y"], data["z"] = pts[:, 0], pts[:, 1], pts[:, 2]
     if probability is not None:
@@ -69,8 +72,9 @@ def write_ply(
 def read_ply(path: str | os.PathLike[str]) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
     """Read the vertices of a PLY file: ``(points (n, 3), probability (n,) or None)``.
 
-    Raises :class:`MapFormatError` naming the file when the header is malformed, the vertex element is
-    missing, or the body is shorter than the header says.
+    Raises:
+        MapFormatError: the file cannot be read, its header is malformed, the vertex element is missing or
+            lacks x, y, z, or the body is shorter than the header says; the message names the file.
     """
     p = Path(path)
     try:
@@ -78,9 +82,10 @@ def read_ply(path: str | os.PathLike[str]) -> tuple[NDArray[np.float64], NDArray
     except OSError as err:
         raise MapFormatError(f"{p}: cannot read ({err})") from err
     end = raw.find(b"end_header")
-    if not raw.startswith(b"ply") or end < 0:
-        raise MapFormatError(f"{p}: not a PLY file (no 'ply' magic or no end_header)")
-    body_start = raw.index(b"\n", end) + 1
+    newline = raw.find(b"\n", end)
+    if not raw.startswith(b"ply") or end < 0 or newline < 0:
+        raise MapFormatError(f"{p}: not a PLY file (no 'ply' magic or no end_header line)")
+    body_start = newline + 1
     lines = raw[:end].decode("ascii", errors="replace").splitlines()
     fmt = None
     elements: list[tuple[str, int, list[tuple[str, str]]]] = []
@@ -104,6 +109,8 @@ def read_ply(path: str | os.PathLike[str]) -> tuple[NDArray[np.float64], NDArray
     if not elements or elements[0][0] != "vertex":
         raise MapFormatError(f"{p}: the first element must be 'vertex'")
     _, count, props = elements[0]
+    if count < 0:
+        raise MapFormatError(f"{p}: the vertex element announces {count} vertices")
     names = [name for name, _ in props]
     if not {"x", "y", "z"} <= set(names):
         raise MapFormatError(f"{p}: vertex element lacks x, y, z")
