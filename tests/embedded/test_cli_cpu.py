@@ -10,6 +10,7 @@ import pytest
 from rescuemap.cli import main
 from rescuemap.embedded.kernel import kernel_source
 from rescuemap.embedded.report import PARTS, instruction_class, worst_case
+from rescuemap.errors import ConfigError
 
 
 def test_worst_case_figures_are_consistent() -> None:
@@ -29,6 +30,15 @@ def test_worst_case_figures_are_consistent() -> None:
     assert 1500 < sonar.points < 2600
     assert sonar.by_category["cone"] > sonar.by_category["transform"]
     assert set(sonar.parts) == {p.name for p in PARTS}
+
+
+def test_worst_case_refuses_bad_arguments() -> None:
+    with pytest.raises(ConfigError, match="sensor must be one of sonar, ir, both; got 'lidar'"):
+        worst_case(0.05, (5.0,), ("sonar", "lidar"))
+    with pytest.raises(ConfigError, match=r"rate_hz must be > 0, got 0\.0"):
+        worst_case(0.05, (0.0,))
+    with pytest.raises(ConfigError, match=r"resolution_m must be > 0, got 0\.0"):
+        worst_case(0.0)
 
 
 def test_instruction_classes() -> None:

@@ -6,8 +6,9 @@ import pytest
 
 from rescuemap.embedded import isa
 from rescuemap.embedded.assembler import assemble
+from rescuemap.embedded.fixedpoint import to_fixed
 from rescuemap.embedded.peripherals import PERIPHERALS, address_of, pose_words
-from rescuemap.errors import AssemblyError, ConfigError
+from rescuemap.errors import ArrayError, AssemblyError, ConfigError
 
 
 def test_every_mnemonic_is_unique_and_documented() -> None:
@@ -67,6 +68,23 @@ def test_peripherals_have_fixed_addresses() -> None:
         address_of("radar")
     words = pose_words((1.0, 0.0, 0.0), (0.0, 0.0, 0.5), 0.25, -0.25)
     assert (words["pose_x"], words["pose_yaw"], words["tilt"]) == (65536, 32768, -16384)
+    with pytest.raises(ArrayError, match=r"cannot convert NaN to a Q16.16 word \(at flat index 6\)"):
+        pose_words((1.0, 0.0, 0.0), (0.0, 0.0, 0.5), float("nan"), 0.0)
+
+
+def test_fixed_point_words_round_saturate_and_refuse_nan() -> None:
+    assert to_fixed([1.0, -0.5, 0.75 * 2.0**-16, 1e6, -1e6]).tolist() == [65536, -32768, 1, 2**31 - 1, -(2**31)]
+    with pytest.raises(ArrayError, match=r"cannot convert NaN to a Q16.16 word \(at flat index 3\)"):
+        to_fixed([[0.0, 1.0], [2.0, float("nan")]])
+
+
+def test_unknown_names_of_a_program() -> None:
+    p = assemble("main: mov w 1\nhalt\n", source="tiny.asm")
+    assert p.start_of("main") == 0
+    with pytest.raises(AssemblyError, match=r"tiny\.asm: no function named 'start'"):
+        p.start_of("start")
+    with pytest.raises(AssemblyError, match=r"tiny\.asm: no data word named 'v'"):
+        p.address("v")
 
 
 @pytest.mark.parametrize(

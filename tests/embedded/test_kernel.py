@@ -18,7 +18,7 @@ from rescuemap.embedded.kernel import (
     decode_keys,
     kernel_source,
 )
-from rescuemap.errors import ConfigError, MachineError
+from rescuemap.errors import ArrayError, ConfigError, MachineError, ReadingError
 from rescuemap.geometry.grid import pack_keys
 from rescuemap.mapping.fusion import Bayes
 from rescuemap.mapping.sensor_model import reading_voxels
@@ -226,8 +226,15 @@ def test_beam_outside_the_key_range_is_reported(program) -> None:  # type: ignor
 
 def test_reading_and_config_errors(program) -> None:  # type: ignore[no-untyped-def]
     em = EmbeddedMapper(CONFIG, program=program)
-    with pytest.raises(ConfigError, match=r"sonar reading must be within \[0, 5.0\] m"):
+    with pytest.raises(ReadingError, match=r"sonar reading must be within \[0, 5.0\] m, got 5.5"):
         em.reading("sonar", 5.5, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0)
+    with pytest.raises(ReadingError, match=r"ir reading must be within \[0, 5.0\] m, got nan"):
+        em.reading("ir", math.nan, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0)
+    with pytest.raises(ArrayError, match=r"cannot convert NaN to a Q16.16 word \(at flat index 4\)"):
+        em.reading("ir", 1.0, (0.0, 0.0, 0.0), (0.0, math.nan, 0.0), 0.0, 0.0)
+    with pytest.raises(ConfigError, match="sensor must be sonar or ir, got 'lidar'"):
+        em.reading("lidar", 1.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0)  # type: ignore[arg-type]
+    assert em.size == 0  # nothing reached the store
     with pytest.raises(ConfigError, match="sensor must be sonar or ir"):
         CONFIG.spec("lidar")
     with pytest.raises(ConfigError, match=r"resolution_m must be >= 0\.005"):
@@ -319,6 +326,23 @@ def test_key_layout_orders_and_round_trips() -> None:
     # the same order as the desktop's keys, strictly between the store's sentinels
     assert np.array_equal(np.argsort(keys), np.argsort(pack_keys(ijk)))
     assert keys.min() > -(2**31) + 2**16 and keys.max() < 2**31 - 1 - 2**16
+    with pytest.raises(ArrayError, match=r"voxel indices outside the key box"):
+        layout.encode([[i1 + 1, 0, 0]])
+    with pytest.raises(ArrayError, match=r"voxel indices must have shape \(n, 3\), got \(2,\)"):
+        layout.encode([0, 0])
+
+
+def test_frame_from_axis_is_rigid_or_refuses() -> None:
+    T = frame_from_axis(np.array([1.0, 2.0, 3.0]), np.array([0.0, 3.0, 4.0]))
+    np.testing.assert_allclose(T[:3, 0], [0.0, 0.6, 0.8])
+    np.testing.assert_allclose(T[:3, :3].T @ T[:3, :3], np.eye(3), atol=1e-15)
+    np.testing.assert_array_equal(T[:3, 3], [1.0, 2.0, 3.0])
+    with pytest.raises(ArrayError, match="axis must not be zero"):
+        frame_from_axis(np.zeros(3), np.zeros(3))
+    with pytest.raises(ArrayError, match=r"origin_m must be finite, got nan at flat index 1"):
+        frame_from_axis(np.array([0.0, math.nan, 0.0]), np.array([1.0, 0.0, 0.0]))
+    with pytest.raises(ArrayError, match=r"axis must have shape \(3,\), got \(2,\)"):
+        frame_from_axis(np.zeros(3), np.array([1.0, 0.0]))
 
 
 def test_an_explicit_key_box_off_the_origin(program) -> None:  # type: ignore[no-untyped-def]

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from rescuemap.embedded.assembler import assemble
 from rescuemap.embedded.machine import Machine
 from rescuemap.embedded.peripherals import PERIPHERALS
-from rescuemap.errors import ConfigError, MachineError
+from rescuemap.errors import AssemblyError, ConfigError, MachineError
 
 FACTORIAL = """
 .word n 6
@@ -214,6 +214,10 @@ def test_machine_configuration_errors() -> None:
         m.poke("sonar", 2**31)
     with pytest.raises(ConfigError, match="offset 1 is outside 'sonar'"):
         m.peek("sonar", 1)
+    with pytest.raises(AssemblyError, match="no data word named 'radar'"):
+        m.poke("radar", 1)
+    with pytest.raises(AssemblyError, match="no function named 'start'"):
+        m.run("start")
 
 
 _OPS = ["add", "sub", "mul", "mulq", "min", "max", "and", "or", "xor", "shl", "shr", "hyp", "atan2"]

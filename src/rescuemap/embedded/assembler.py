@@ -83,14 +83,22 @@ class Program:
     constants: dict[str, int] = field(default_factory=dict)
 
     def start_of(self, function: str) -> int:
-        """First instruction of ``function``; raises :class:`AssemblyError` if there is none."""
+        """First instruction of ``function``.
+
+        Raises:
+            AssemblyError: the program has no function named ``function``.
+        """
         try:
             return self.starts[self.functions.index(function)]
         except ValueError:
             raise AssemblyError(f"{self.source}: no function named {function!r}") from None
 
     def address(self, name: str) -> int:
-        """Data address of ``name``; raises :class:`AssemblyError` if there is none."""
+        """Data address of ``name``.
+
+        Raises:
+            AssemblyError: the program has no data word named ``name``.
+        """
         try:
             return self.symbols[name]
         except KeyError:
@@ -223,9 +231,14 @@ def _split_label(st: _State, text: str, line: int) -> tuple[str | None, str]:
 
 
 def assemble(text: str, *, source: str = "<asm>", defines: dict[str, int] | None = None) -> Program:
-    """Assemble program ``text``; raise :class:`AssemblyError` naming the source line of the first fault.
+    """Assemble program ``text``.
 
     ``defines`` override ``.const`` values of the source by name (an unknown name is an error).
+
+    Raises:
+        AssemblyError: the first fault of the program (a bad directive, operand, literal or name, a name defined
+            twice, an undefined label, a define no ``.const`` has, no instruction at all), with its source
+            line where it has one.
     """
     st = _State(source=source, defines=dict(defines or {}))
     strict = [False]

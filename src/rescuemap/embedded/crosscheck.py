@@ -44,8 +44,10 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from rescuemap.checks import check_array
 from rescuemap.embedded.fixedpoint import ULP, from_fixed, to_fixed
 from rescuemap.embedded.kernel import EmbeddedMapper, KernelConfig
+from rescuemap.errors import ArrayError
 from rescuemap.geometry.frames import pose_to_transform, sensor2world
 from rescuemap.geometry.grid import pack_keys, unpack_keys
 from rescuemap.mapping.fusion import Bayes
@@ -98,14 +100,23 @@ class CrossCheck:
 
 
 def frame_from_axis(origin_m: NDArray[np.float64], axis: NDArray[np.float64]) -> NDArray[np.float64]:
-    """A rigid ``sensor -> world`` transform (4, 4) with its x axis along ``axis`` (3,) and origin (3,) m."""
-    x = np.asarray(axis, dtype=np.float64) / np.linalg.norm(axis)
+    """A rigid ``sensor -> world`` transform (4, 4) with its x axis along ``axis`` (3,) and origin (3,) m.
+
+    Raises:
+        ArrayError: ``origin_m`` or ``axis`` is not three finite numbers, or ``axis`` is zero.
+    """
+    origin = check_array("origin_m", origin_m, (3,))
+    x = check_array("axis", axis, (3,))
+    norm = float(np.linalg.norm(x))
+    if norm == 0.0:
+        raise ArrayError("axis must not be zero: it has no direction")
+    x = x / norm
     helper = np.array([0.0, 0.0, 1.0]) if abs(x[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
     y = np.cross(helper, x)
     y /= np.linalg.norm(y)
     z = np.cross(x, y)
     T = np.eye(4)
-    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, y, z, origin_m
+    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, y, z, origin
     return T
 
 
@@ -206,6 +217,12 @@ def check_reading(
     ``stage="kernel"`` feeds the desktop the machine's own sensor origin and axis (stage B alone); with
     ``"end-to-end"`` the desktop computes them from the pose (the cone only: a line's crossings move by the
     transform difference over |d_a|, which has no useful bound). ``mapper`` (fresh, empty) saves assembling.
+
+    Raises:
+        ConfigError: ``sensor`` is neither ``sonar`` nor ``ir``.
+        ReadingError: ``distance_m`` is not within [0, max range].
+        ArrayError: a coordinate or an angle of the pose is NaN.
+        MachineError: the machine faults, its store is full, or the beam leaves the key range.
     """
     em = mapper if mapper is not None else EmbeddedMapper(config)
     spec = config.spec(sensor)

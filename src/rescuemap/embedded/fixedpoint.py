@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from rescuemap.errors import ConfigError
+from rescuemap.errors import ArrayError
 
 __all__ = ["FRAC_BITS", "INT32_MAX", "INT32_MIN", "ONE", "ULP", "from_fixed", "to_fixed"]
 
@@ -28,11 +28,13 @@ INT32_MIN = -(1 << 31)
 def to_fixed(x: ArrayLike) -> NDArray[np.int64]:
     """Q16.16 words (int64 array of int32 values, same shape) of real values ``x``; saturating.
 
-    Raises :class:`ConfigError` for NaN (a value that has no word).
+    Raises:
+        ArrayError: ``x`` holds NaN (a value that has no word).
     """
     a = np.asarray(x, dtype=np.float64)
-    if np.any(np.isnan(a)):
-        raise ConfigError("cannot convert NaN to a Q16.16 word")
+    nan = np.isnan(a).reshape(-1)
+    if nan.any():
+        raise ArrayError(f"cannot convert NaN to a Q16.16 word (at flat index {int(np.argmax(nan))})")
     q = np.clip(np.round(a * ONE), INT32_MIN, INT32_MAX)
     return q.astype(np.int64)
 

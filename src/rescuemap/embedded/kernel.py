@@ -19,12 +19,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rescuemap._jitcache import kernel
-from rescuemap.checks import check_int, check_range
+from rescuemap.checks import check_array, check_int, check_range
 from rescuemap.embedded.assembler import Program, assemble
 from rescuemap.embedded.fixedpoint import ONE, from_fixed, to_fixed
 from rescuemap.embedded.machine import Machine, RunStats
 from rescuemap.embedded.peripherals import pose_words
-from rescuemap.errors import ConfigError, MachineError
+from rescuemap.errors import ArrayError, ConfigError, MachineError, ReadingError
 from rescuemap.geometry.frames import PtzGeometry
 from rescuemap.geometry.grid import check_resolution
 from rescuemap.mapping.sensors import IR, SONAR, SensorSpec
@@ -97,6 +97,10 @@ class KeyLayout:
 
     Attributes:
         box: ((imin, imax), (jmin, jmax), (kmin, kmax)), inclusive voxel index ranges.
+
+    Raises:
+        ConfigError: ``box`` is not three integer pairs with ``-16383 <= lowest < highest <= 16383``, or holds
+            more voxels than the keys of a 32-bit word (:data:`KEY_SPACE`).
     """
 
     box: Box
@@ -150,12 +154,16 @@ class KeyLayout:
         }
 
     def encode(self, ijk: NDArray[np.int64]) -> NDArray[np.int64]:
-        """Keys (n,) of voxel indices (n, 3) inside the box."""
-        a = np.asarray(ijk, dtype=np.int64).reshape(-1, 3)
+        """Keys (n,) of voxel indices (n, 3) inside the box.
+
+        Raises:
+            ArrayError: ``ijk`` is not (n, 3) integers, or holds an index outside the box.
+        """
+        a = check_array("voxel indices", ijk, (None, 3), dtype=np.int64)
         lo = np.array([axis[0] for axis in self.box], dtype=np.int64)
         hi = np.array([axis[1] for axis in self.box], dtype=np.int64)
         if a.size and not (np.all(a >= lo) and np.all(a <= hi)):
-            raise ConfigError(f"voxel indices outside the key box {self.box}")
+            raise ArrayError(f"voxel indices outside the key box {self.box}")
         _, nj, nk = self.sizes
         d = a - lo
         return np.asarray(self.lowest_key + (d[:, 0] * nj + d[:, 1]) * nk + d[:, 2], dtype=np.int64)
@@ -183,7 +191,12 @@ def _beam_reach_voxels(resolution_m: float, sonar: SensorSpec) -> float:
 def default_key_box(resolution_m: float, sonar: SensorSpec, ir: SensorSpec, ptz: PtzGeometry) -> Box:
     """The key box of a robot on the floor: it holds every beam of a robot whose base_link height is within
     :data:`BASE_Z_RANGE_M`, in any attitude and at any pan and tilt, and as much of the horizontal plane around
-    the origin as the rest of the 32-bit keys allow (a square centred on the origin)."""
+    the origin as the rest of the 32-bit keys allow (a square centred on the origin).
+
+    Raises:
+        ConfigError: ``resolution_m`` is outside [1 mm, 1 m], or so fine that the beams' heights need more
+            than :data:`INDEX_BOUND` voxels.
+    """
     res = check_resolution(resolution_m)
     reach = _beam_reach_voxels(res, sonar)
     # The sensor origins are within |ptz| + |mount| of base_link whatever the attitude and the PTZ angles.
@@ -215,6 +228,11 @@ class KernelConfig:
             :mod:`rescuemap.mapping.sensor_model`); the book's by default.
         key_box: ((imin, imax), (jmin, jmax), (kmin, kmax)) voxel indices the store's keys hold; None gives
             :func:`default_key_box`.
+
+    Raises:
+        ConfigError: a field is out of range, the sensors are not a cone and a line sharing max range and
+            error, a mount or the PTZ is off the plane y = 0, or ``key_box`` is not a valid
+            :class:`KeyLayout` box.
     """
 
     resolution_m: float = 0.02
@@ -258,7 +276,11 @@ class KernelConfig:
         return KeyLayout(box)
 
     def spec(self, sensor: str) -> SensorSpec:
-        """The spec of ``sensor`` (``sonar`` or ``ir``)."""
+        """The spec of ``sensor`` (``sonar`` or ``ir``).
+
+        Raises:
+            ConfigError: ``sensor`` is neither.
+        """
         if sensor == "sonar":
             return self.sonar
         if sensor == "ir":
@@ -336,11 +358,16 @@ class EmbeddedMapper:
         """Fuse one reading (metres; >= max range is a no-return) taken at a robot pose and PTZ angles.
 
         The caller classifies readings first (REP 117): NaN, -Inf and out-of-range values have no place here.
-        Raises :class:`MachineError` if the store is full or the beam leaves the key range.
+
+        Raises:
+            ConfigError: ``sensor`` is neither ``sonar`` nor ``ir``.
+            ReadingError: ``distance_m`` is not within [0, max range] (NaN included).
+            ArrayError: a coordinate or an angle of the pose is NaN.
+            MachineError: the store is full, the beam leaves the key range, or the machine faults.
         """
         spec = self.config.spec(sensor)
         if not (0.0 <= distance_m <= spec.max_range_m):
-            raise ConfigError(f"{sensor} reading must be within [0, {spec.max_range_m}] m, got {distance_m!r}")
+            raise ReadingError(f"{sensor} reading must be within [0, {spec.max_range_m}] m, got {distance_m!r}")
         m = self.machine
         for name, value in pose_words(xyz_m, rpy_rad, pan_rad, tilt_rad).items():
             m.poke(name, value)

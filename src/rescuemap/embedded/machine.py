@@ -294,7 +294,11 @@ class RunStats:
 
 
 class Machine:
-    """The emulated CPU with its data memory loaded from a program; the memory persists across runs."""
+    """The emulated CPU with its data memory loaded from a program; the memory persists across runs.
+
+    Raises:
+        ConfigError: ``max_cycles`` is not a positive integer.
+    """
 
     def __init__(self, program: Program, *, max_cycles: int = DEFAULT_MAX_CYCLES) -> None:
         if not (isinstance(max_cycles, int) and max_cycles > 0):
@@ -304,17 +308,31 @@ class Machine:
         self.memory: NDArray[np.int64] = program.data.copy()
 
     def poke(self, name: str, value: int, offset: int = 0) -> None:
-        """Write a 32-bit word into data word ``name`` (+ ``offset`` for an array element)."""
+        """Write a 32-bit word into data word ``name`` (+ ``offset`` for an array element).
+
+        Raises:
+            ConfigError: ``value`` does not fit a 32-bit word, or ``offset`` is outside ``name``.
+            AssemblyError: the program has no data word ``name``.
+        """
         if not (-(1 << 31) <= int(value) < (1 << 31)):
             raise ConfigError(f"value {value} for {name!r} does not fit a 32-bit word")
         self.memory[self._addr(name, offset)] = int(value)
 
     def peek(self, name: str, offset: int = 0) -> int:
-        """The 32-bit word at data word ``name`` (+ ``offset``)."""
+        """The 32-bit word at data word ``name`` (+ ``offset``).
+
+        Raises:
+            ConfigError: ``offset`` is outside ``name``.
+            AssemblyError: the program has no data word ``name``.
+        """
         return int(self.memory[self._addr(name, offset)])
 
     def array(self, name: str, count: int | None = None) -> NDArray[np.int64]:
-        """A copy of ``count`` words (default: the declared size) from data word ``name``."""
+        """A copy of ``count`` words (default: the declared size) from data word ``name``.
+
+        Raises:
+            AssemblyError: the program has no data word ``name``.
+        """
         base = self.program.address(name)
         n = self.program.sizes[name] if count is None else count
         return self.memory[base : base + n].copy()
@@ -334,7 +352,9 @@ class Machine:
     ) -> RunStats:
         """Execute from function ``entry`` (default: the program's entry) until it halts or returns.
 
-        Raises :class:`MachineError` on a fault; memory keeps the state at the fault.
+        Raises:
+            MachineError: a fault (see the module docstring); memory keeps the state at the fault.
+            AssemblyError: the program has no function ``entry``.
         """
         prog = self.program
         start = prog.entry if entry is None else prog.start_of(entry)

@@ -61,7 +61,11 @@ _ADDRESS = {p.name: p.address for p in PERIPHERALS}
 
 
 def address_of(name: str) -> int:
-    """Data address of peripheral ``name``; raises :class:`ConfigError` for an unknown name."""
+    """Data address of peripheral ``name``.
+
+    Raises:
+        ConfigError: ``name`` is not a peripheral.
+    """
     try:
         return _ADDRESS[name]
     except KeyError:
@@ -71,7 +75,11 @@ def address_of(name: str) -> int:
 def pose_words(
     xyz_m: tuple[float, float, float], rpy_rad: tuple[float, float, float], pan_rad: float, tilt_rad: float
 ) -> dict[str, int]:
-    """Peripheral words (Q16.16) of a robot pose and PTZ angles, ready for :meth:`Machine.poke`."""
+    """Peripheral words (Q16.16) of a robot pose and PTZ angles, ready for :meth:`Machine.poke`.
+
+    Raises:
+        ArrayError: a coordinate or an angle is NaN (:func:`~rescuemap.embedded.fixedpoint.to_fixed`).
+    """
     vals: NDArray[np.int64] = to_fixed([*xyz_m, *rpy_rad, pan_rad, tilt_rad])
     names = ("pose_x", "pose_y", "pose_z", "pose_roll", "pose_pitch", "pose_yaw", "pan", "tilt")
     return {n: int(v) for n, v in zip(names, vals, strict=True)}

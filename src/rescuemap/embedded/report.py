@@ -21,7 +21,7 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
-from rescuemap.checks import check_positive
+from rescuemap.checks import check_choice, check_positive
 from rescuemap.embedded.kernel import WORDS_PER_POINT, EmbeddedMapper, KernelConfig
 from rescuemap.embedded.machine import RunStats
 
@@ -248,9 +248,18 @@ def worst_case(
     bounded: bool = False,
 ) -> list[WorstCase]:
     """Worst-case figures, one record per sensor x rate, at ``resolution_m``, measured on the machine;
-    ``bounded`` runs the kernel with the bounded form of the model."""
+    ``bounded`` runs the kernel with the bounded form of the model.
+
+    Raises:
+        ConfigError: a rate is not a finite number > 0, a sensor is not ``sonar``, ``ir`` or ``both``, or
+            ``resolution_m`` is outside the kernel's range (:class:`~rescuemap.embedded.kernel.KernelConfig`).
+        MachineError: a worst-case beam leaves the default key box (never a skipped case) or the machine faults.
+    """
+    check_positive("resolution_m", resolution_m)  # before it divides; KernelConfig checks its range
     for r in rates_hz:
         check_positive("rate_hz", r)
+    for name in sensors:
+        check_choice("sensor", name, ("sonar", "ir", "both"))
     longest = 5.1 / resolution_m
     capacity = int(math.pi * (longest * 0.0437) ** 2 * longest / 3 * 1.2) + 4096
     config = KernelConfig(resolution_m=resolution_m, capacity=capacity, bounded=bounded)
@@ -298,6 +307,10 @@ def finest_fitting_resolution(
     """The finest of ``candidates_m`` whose measured worst-case sonar reading fits ``budget_hz`` at ``rate_hz``.
 
     Candidates are tried finest first; returns (resolution, its worst case), or None if none fits.
+
+    Raises:
+        ConfigError: ``rate_hz`` is not a finite number > 0, or a candidate is outside the kernel's range.
+        MachineError: as for :func:`worst_case`.
     """
     for res in sorted(candidates_m):
         case = worst_case(res, (rate_hz,), ("sonar",), bounded=bounded)[0]
