@@ -46,6 +46,15 @@ def test_layer_validation_messages() -> None:
         MapLayer(c, p, 0.0)
 
 
+def test_a_layer_beyond_the_wire_count_is_refused(monkeypatch: pytest.MonkeyPatch) -> None:
+    # The real bound is 2**32 - 1 voxels (the uint32 count of the wire form); lowered so the test stays small.
+    monkeypatch.setattr("rescuemap.viewer.layers.MAX_POINTS", 867)
+    c, p = sample_arrays()
+    with pytest.raises(ArrayError, match="layer 'map': 868 voxels exceed 867"):
+        MapLayer(c, p, 0.1)
+    assert len(MapLayer(c[:-1], p[:-1], 0.1)) == 867
+
+
 def test_layer_arrays_are_read_only_copies() -> None:
     c, p = sample_arrays()
     layer = MapLayer(c, p, 0.1)

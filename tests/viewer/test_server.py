@@ -10,7 +10,7 @@ import struct
 import numpy as np
 import pytest
 
-from rescuemap.errors import ConfigError
+from rescuemap.errors import ConfigError, RequestError
 from rescuemap.viewer import ViewerServer
 from rescuemap.viewer.layers import HEADER_SIZE, decimate
 from rescuemap.viewer.server import is_loopback
@@ -236,6 +236,15 @@ def test_window_query_errors_are_400(server: ViewerServer, query: str, message: 
     status, body = window(server, query)
     assert status == 400
     assert message in body
+
+
+def test_resolve_raises_request_error_for_a_malformed_window(server: ViewerServer) -> None:
+    with pytest.raises(RequestError, match=r"box must be 6 comma-separated numbers, got '0,1'"):
+        server.resolve("/api/layer/0/window.bin", "box=0,1")
+    with pytest.raises(RequestError, match="box_mode must be one of inside, outside; got 'around'") as caught:
+        server.resolve("/api/layer/0/window.bin", "box=0,1,0,1,0,1&mode=around")
+    assert isinstance(caught.value.__cause__, ConfigError)  # the ViewState's own message, chained
+    assert server.resolve("/api/layer/9/window.bin", "box=0,1") is None  # no such layer: 404, whatever the query
 
 
 def test_window_detail_is_served_decimated_under_the_budget() -> None:

@@ -36,7 +36,11 @@ CHROMIUM_FLAGS = (
 
 
 def chromium_path() -> str:
-    """Path of the Chromium executable, or raise :class:`ConfigError` naming the package to install."""
+    """Path of the Chromium executable.
+
+    Raises:
+        ConfigError: there is none on ``PATH``; the message names the package to install.
+    """
     for name in ("chromium", "chromium-browser"):
         found = shutil.which(name)
         if found:
@@ -46,7 +50,12 @@ def chromium_path() -> str:
 
 @contextmanager
 def headless_page(width: int = 1280, height: int = 800) -> Iterator[Any]:
-    """A Playwright page of ``width`` x ``height`` CSS pixels (device scale 1) in headless Chromium."""
+    """A Playwright page of ``width`` x ``height`` CSS pixels (device scale 1) in headless Chromium.
+
+    Raises:
+        ConfigError: ``width`` or ``height`` is not an integer within [16, 8192], or Playwright or Chromium
+            is missing.
+    """
     check_int("width", width, 16, 8192)
     check_int("height", height, 16, 8192)
     try:
@@ -74,7 +83,11 @@ def headless_page(width: int = 1280, height: int = 800) -> Iterator[Any]:
 
 
 def wait_until_ready(page: Any, timeout_s: float = 60.0) -> None:
-    """Wait until the viewer page has drawn its first frame; raise :class:`ConfigError` if it failed."""
+    """Wait until the viewer page has drawn its first frame.
+
+    Raises:
+        ConfigError: the page reported an error instead (its message follows).
+    """
     done = "() => document.body && ['1', 'error'].includes(document.body.dataset.ready)"
     page.wait_for_function(done, timeout=timeout_s * 1000)
     error = page.evaluate("() => window.rescuemap && window.rescuemap.error")

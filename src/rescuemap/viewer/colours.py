@@ -69,7 +69,11 @@ def band_of(p: ArrayLike) -> NDArray[np.int64]:
 
 
 def colour_of(p: ArrayLike, scheme: str = "four", *, accessible: bool = False) -> NDArray[np.uint8]:
-    """sRGB colours (n, 3) uint8 that the page draws for probabilities ``p`` (n,) under ``scheme``."""
+    """sRGB colours (n, 3) uint8 that the page draws for probabilities ``p`` (n,) under ``scheme``.
+
+    Raises:
+        ConfigError: ``scheme`` is not one of :data:`SCHEMES`.
+    """
     check_choice("scheme", scheme, SCHEMES)
     q = np.asarray(p, dtype=np.float32).astype(np.float64).reshape(-1)
     if scheme == "grey":

@@ -64,7 +64,11 @@ METHODS = ("dumb", "bayes", "logodds", "unknown")
 
 @dataclass(frozen=True)
 class RobotPosition:
-    """A named robot pose in ``world``: position (metres) and heading ``yaw_rad`` about +z."""
+    """A named robot pose in ``world``: position (metres) and heading ``yaw_rad`` about +z.
+
+    Raises:
+        ConfigError: ``name`` is empty or not a string, or a coordinate or the heading is not a finite number.
+    """
 
     name: str
     x: float
@@ -81,7 +85,11 @@ class RobotPosition:
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> RobotPosition:
-        """From a map's metadata entry ``{"name", "x", "y", "z", "yaw"}`` (yaw in radians)."""
+        """From a map's metadata entry ``{"name", "x", "y", "z", "yaw"}`` (yaw in radians).
+
+        Raises:
+            ConfigError: the entry lacks a key, or a value is not valid for :class:`RobotPosition`.
+        """
         missing = [k for k in ("name", "x", "y", "z", "yaw") if k not in d]
         if missing:
             raise ConfigError(f"robot position {dict(d)!r} lacks {', '.join(missing)}")
@@ -99,6 +107,11 @@ class MapLayer:
     ``centers``: (n, 3) float64, metres, frame ``world``; ``probabilities``: (n,) float64 in [0, 1];
     ``resolution_m``: edge of a voxel (metres); ``method``: ``dumb``, ``bayes``, ``logodds`` or ``unknown``;
     ``name``: shown on the page; ``positions``: the robot's scan positions.
+
+    Raises:
+        ArrayError: ``centers`` is not (n, 3) or not finite, there is not one probability per centre, a
+            probability lies outside [0, 1], or there are more voxels than the wire form's count can carry.
+        ConfigError: ``method`` is unknown or ``resolution_m`` is not a finite number > 0.
     """
 
     centers: NDArray[np.float64]
@@ -116,7 +129,7 @@ class MapLayer:
         if c.shape[0] != p.shape[0]:
             raise ArrayError(f"layer {self.name!r}: {c.shape[0]} centers but {p.shape[0]} probabilities")
         if c.shape[0] > MAX_POINTS:
-            raise ConfigError(f"layer {self.name!r}: {c.shape[0]} voxels exceed {MAX_POINTS}")
+            raise ArrayError(f"layer {self.name!r}: {c.shape[0]} voxels exceed {MAX_POINTS}")
         if not np.all(np.isfinite(c)):
             raise ArrayError(f"layer {self.name!r}: centers must be finite")
         if not np.all((p >= 0.0) & (p <= 1.0)):
@@ -150,7 +163,13 @@ class MapLike(Protocol):
 
 
 def layer_from_map(m: MapLike, name: str = "map") -> MapLayer:
-    """The viewer's layer of a loaded map: its centres, probabilities, resolution, method and positions."""
+    """The viewer's layer of a loaded map: its centres, probabilities, resolution, method and positions.
+
+    Raises:
+        ConfigError: the map's ``robot_positions`` metadata is not a list of valid positions, or its
+            resolution is not a finite number > 0.
+        ArrayError: the map's centres or probabilities are not valid for :class:`MapLayer`.
+    """
     raw = m.metadata.get("robot_positions", []) if isinstance(m.metadata, Mapping) else []
     if not isinstance(raw, Sequence) or isinstance(raw, str | bytes):
         raise ConfigError(f"map {name!r}: metadata robot_positions must be a list, got {type(raw).__name__}")
@@ -160,7 +179,12 @@ def layer_from_map(m: MapLike, name: str = "map") -> MapLayer:
 
 
 def load_layer(path: str | os.PathLike[str]) -> MapLayer:
-    """Load a map file (``.npz`` written by the map store) as a layer named after the file."""
+    """Load a map file (``.npz`` written by the map store) as a layer named after the file.
+
+    Raises:
+        MapFormatError: the file does not exist or is not a readable map file.
+        ConfigError: its ``robot_positions`` metadata is not a list of valid positions.
+    """
     p = Path(path)
     if not p.is_file():
         raise MapFormatError(f"map file {str(p)!r} does not exist")
@@ -170,7 +194,11 @@ def load_layer(path: str | os.PathLike[str]) -> MapLayer:
 
 
 def decimation_indices(n: int, budget: int) -> NDArray[np.int64]:
-    """Indices (m,) int64, increasing, of the voxels kept of ``n`` under ``budget``; m = min(n, budget)."""
+    """Indices (m,) int64, increasing, of the voxels kept of ``n`` under ``budget``; m = min(n, budget).
+
+    Raises:
+        ConfigError: ``n`` is not an integer within [0, 2**32 - 1] or ``budget`` within [1, 2**32 - 1].
+    """
     check_int("n", n, 0, MAX_POINTS)
     check_int("budget", budget, 1, MAX_POINTS)
     if n <= budget:
@@ -182,7 +210,11 @@ def decimation_indices(n: int, budget: int) -> NDArray[np.int64]:
 
 
 def decimate(layer: MapLayer, budget: int) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
-    """Positions (m, 3) float32 metres in ``world`` and probabilities (m,) float32 the page receives."""
+    """Positions (m, 3) float32 metres in ``world`` and probabilities (m,) float32 the page receives.
+
+    Raises:
+        ConfigError: ``budget`` is not an integer within [1, 2**32 - 1].
+    """
     keep = decimation_indices(len(layer), budget)
     if keep.shape[0] == len(layer):
         return layer.centers.astype(np.float32), layer.probabilities.astype(np.float32)
@@ -190,7 +222,11 @@ def decimate(layer: MapLayer, budget: int) -> tuple[NDArray[np.float32], NDArray
 
 
 def encode_layer(positions: NDArray[np.float32], probabilities: NDArray[np.float32], total: int) -> bytes:
-    """The wire form (module docstring) of decimated ``positions`` (m, 3) and ``probabilities`` (m,)."""
+    """The wire form (module docstring) of decimated ``positions`` (m, 3) and ``probabilities`` (m,).
+
+    Raises:
+        ArrayError: ``positions`` is not one row of three per probability.
+    """
     m = int(probabilities.shape[0])
     if positions.shape != (m, 3):
         raise ArrayError(f"positions must have shape ({m}, 3), got {positions.shape}")

@@ -205,6 +205,11 @@ class ViewerServer:
 
     ``budget`` is the point budget per layer (see :mod:`rescuemap.viewer.layers`); ``defaults`` the setting
     the page opens with (URL parameters override it).
+
+    Raises:
+        ConfigError: there are no layers or more than two, ``port`` or ``budget`` is out of range, ``host`` is
+            not a loopback address and ``allow_remote`` is not set, the address cannot be bound, or the
+            installation lacks the page.
     """
 
     def __init__(

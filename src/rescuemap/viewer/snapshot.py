@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 
+from rescuemap.atomic import write_bytes_atomic
 from rescuemap.errors import ConfigError
 from rescuemap.viewer.browser import headless_page, wait_until_ready
 from rescuemap.viewer.layers import DEFAULT_POINT_BUDGET, MapLayer, MapLike, layer_from_map, load_layer
@@ -18,7 +18,13 @@ __all__ = ["as_layers", "snapshot"]
 
 
 def as_layers(maps: Sequence[MapLayer | MapLike | str | os.PathLike[str]]) -> list[MapLayer]:
-    """Layers of ``maps``: layers as they are, map objects through :func:`layer_from_map`, paths loaded."""
+    """Layers of ``maps``: layers as they are, map objects through :func:`layer_from_map`, paths loaded.
+
+    Raises:
+        MapFormatError: a path is not a readable map file.
+        ConfigError: a map's ``robot_positions`` metadata is not a list of valid positions.
+        ArrayError: a map's centres or probabilities are not valid for a layer.
+    """
     out: list[MapLayer] = []
     for i, m in enumerate(maps):
         if isinstance(m, MapLayer):
@@ -51,8 +57,13 @@ def snapshot(
     accessibility, probability filter, window cut and layout (its ``view`` and ``panels`` are replaced by
     the arguments). ``panels``: also draw the control and state panels (the legend is always drawn).
     The page is served on an ephemeral port of 127.0.0.1 for the time of the call. The PNG is written
-    atomically. Raises :class:`~rescuemap.errors.ConfigError` for bad arguments, a missing Chromium or a
-    page that failed to load, :class:`~rescuemap.errors.MapFormatError` for an unreadable map file.
+    atomically.
+
+    Raises:
+        ConfigError: ``out`` is not a ``.png`` file in an existing folder, an argument is out of range, there
+            are more than two maps, Chromium or Playwright is missing, or the page failed to load.
+        MapFormatError: a map file is missing or unreadable.
+        ArrayError: a map's centres or probabilities are not valid for a layer.
     """
     if isinstance(maps, MapLayer | str | os.PathLike) or not isinstance(maps, Sequence):
         items: Sequence[MapLayer | MapLike | str | os.PathLike[str]] = [maps]
@@ -69,12 +80,5 @@ def snapshot(
         page.goto(f"{server.url}?{settings.to_query()}", timeout=timeout_s * 1000)
         wait_until_ready(page, timeout_s)
         png: bytes = page.screenshot(type="png", full_page=False)
-    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(png)
-        os.replace(tmp, target)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_bytes_atomic(target, png)
     return target

@@ -33,7 +33,12 @@ BOX_MODES = ("inside", "outside")
 
 @dataclass(frozen=True)
 class ViewState:
-    """A setting of the page; ``box`` is ``(x_min, x_max, y_min, y_max, z_min, z_max)`` metres or ``None``."""
+    """A setting of the page; ``box`` is ``(x_min, x_max, y_min, y_max, z_min, z_max)`` metres or ``None``.
+
+    Raises:
+        ConfigError: a name is not one of its choices, ``p_min`` or ``p_max`` is outside [0, 1] or
+            ``p_min > p_max``, or ``box`` is not six finite numbers with each minimum <= its maximum.
+    """
 
     scheme: str = "four"
     accessible: bool = False
@@ -115,6 +120,10 @@ def window_detail(
     What the page fetches when a decimated map is cut by the window: positions (m, 3) float32 metres in
     ``world``, P (m,) float32, and the number of voxels the window keeps before decimation. ``positions32``:
     the layer's centres as float32, if the caller keeps them (the server does).
+
+    Raises:
+        ConfigError: ``box`` or ``box_mode`` is not valid for :class:`ViewState`, or ``budget`` is not an
+            integer within [1, 2**32 - 1].
     """
     state = ViewState(box=box, box_mode=box_mode)
     pos = layer.centers.astype(np.float32) if positions32 is None else positions32
