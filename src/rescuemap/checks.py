@@ -25,7 +25,11 @@ def _as_float(name: str, value: Any) -> float:
 
 
 def check_finite(name: str, value: Any) -> float:
-    """Return ``value`` as a float, or raise if it is not a finite number."""
+    """Return ``value`` as a float.
+
+    Raises:
+        ConfigError: ``value`` is not a number (a bool is not one) or is NaN or infinite.
+    """
     v = _as_float(name, value)
     if not math.isfinite(v):
         raise ConfigError(f"{name} must be finite, got {v!r}")
@@ -33,7 +37,11 @@ def check_finite(name: str, value: Any) -> float:
 
 
 def check_positive(name: str, value: Any, *, allow_zero: bool = False) -> float:
-    """Return ``value`` as a float, or raise if it is not finite and > 0 (>= 0 with ``allow_zero``)."""
+    """Return ``value`` as a float.
+
+    Raises:
+        ConfigError: ``value`` is not a finite number, or not > 0 (>= 0 with ``allow_zero``).
+    """
     v = check_finite(name, value)
     if not (v >= 0.0 if allow_zero else v > 0.0):
         bound = ">= 0" if allow_zero else "> 0"
@@ -42,7 +50,11 @@ def check_positive(name: str, value: Any, *, allow_zero: bool = False) -> float:
 
 
 def check_range(name: str, value: Any, lo: float, hi: float) -> float:
-    """Return ``value`` as a float, or raise unless ``lo <= value <= hi``."""
+    """Return ``value`` as a float.
+
+    Raises:
+        ConfigError: ``value`` is not a number, or not ``lo <= value <= hi`` (NaN never is).
+    """
     v = _as_float(name, value)
     if not (lo <= v <= hi):
         raise ConfigError(f"{name} must be within [{lo}, {hi}], got {v!r}")
@@ -50,7 +62,11 @@ def check_range(name: str, value: Any, lo: float, hi: float) -> float:
 
 
 def check_int(name: str, value: Any, lo: int, hi: int) -> int:
-    """Return ``value`` as an int, or raise unless it is an integer with ``lo <= value <= hi``."""
+    """Return ``value`` as an int.
+
+    Raises:
+        ConfigError: ``value`` is not an integer (a bool or a float is not one), or not ``lo <= value <= hi``.
+    """
     if isinstance(value, bool) or not isinstance(value, int):
         raise ConfigError(f"{name} must be an integer, got {value!r}")
     if not (lo <= value <= hi):
@@ -59,7 +75,11 @@ def check_int(name: str, value: Any, lo: int, hi: int) -> int:
 
 
 def check_choice(name: str, value: Any, choices: tuple[str, ...]) -> str:
-    """Return ``value`` unchanged, or raise unless it is one of ``choices``."""
+    """Return ``value`` as a str.
+
+    Raises:
+        ConfigError: ``value`` is not one of ``choices``.
+    """
     if value not in choices:
         raise ConfigError(f"{name} must be one of {', '.join(choices)}; got {value!r}")
     return str(value)

@@ -36,8 +36,9 @@ class ConfigError(RescuemapError, ValueError):
 
 class ArrayError(RescuemapError, ValueError):
     """An input array has the wrong shape, dtype or length, or holds values it must not (NaN where finite
-    values are needed). Raised by the library's array-taking functions; a configuration value is a
-    :class:`ConfigError`, a reading that cannot be used a :class:`ReadingError`, a bad pose a :class:`PoseError`."""
+    values are needed, an index outside the range it must lie in, a voxel twice). Raised by the library's
+    array-taking functions; a configuration value is a :class:`ConfigError`, a reading that cannot be used a
+    :class:`ReadingError`, a bad pose a :class:`PoseError`."""
 
 
 class RequestError(RescuemapError, ValueError):
@@ -45,7 +46,8 @@ class RequestError(RescuemapError, ValueError):
 
 
 class ReadingError(RescuemapError, ValueError):
-    """A range reading cannot be used (and strict handling was asked for)."""
+    """A range reading cannot be used: where strict handling was asked for, or where the interface takes only
+    classified readings (the embedded kernel, a single reading's model)."""
 
 
 class PoseError(RescuemapError, ValueError):
