@@ -52,7 +52,12 @@ def _list() -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Entry point of ``rescuemap arena``."""
+    """Entry point of ``rescuemap arena``.
+
+    Raises:
+        ConfigError: neither an arena name nor ``--list`` is given, ``--out`` is missing, or an option is
+            out of range (an unknown arena, a bad ``--size``, a position the arena lacks).
+    """
     if args.list:
         return _list()
     if not args.name:

@@ -118,7 +118,12 @@ def _print_summary(report: MapBagReport, vmap: VoxelMap, out: Path) -> None:
 
 
 def run_map_bag(args: argparse.Namespace) -> int:
-    """Entry point of ``rescuemap map-bag``."""
+    """Entry point of ``rescuemap map-bag``.
+
+    Raises:
+        ConfigError: an option is out of range (``--variance-sigmas``, a topic given for both sensors).
+        BagError: the bag is unreadable, has no ``sensor_msgs/Range`` topic, or no reading could be fused.
+    """
     from rescuemap.agent.replay import map_bag
     from rescuemap.io.bags import read_bag
     from rescuemap.mapping.voxelmap import VoxelMap
@@ -164,7 +169,12 @@ def run_map_bag(args: argparse.Namespace) -> int:
 
 
 def run_record(args: argparse.Namespace) -> int:
-    """Entry point of ``rescuemap record``."""
+    """Entry point of ``rescuemap record``.
+
+    Raises:
+        ConfigError: the output exists and ``--force`` is not given, an option is out of range, or
+            ``--ideal`` is asked of a scan without ideal readings.
+    """
     from rescuemap.agent.replay import recorded_spec
     from rescuemap.agent.scan import raster, run_scan
     from rescuemap.experiment.config import ScanConfig

@@ -7,11 +7,10 @@ prints the instruction set.
 from __future__ import annotations
 
 import argparse
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
+from rescuemap.atomic import write_text_atomic
 from rescuemap.cli._common import print_json
 from rescuemap.embedded.isa import reference_markdown
 from rescuemap.embedded.kernel import kernel_source
@@ -51,18 +50,6 @@ def register(subparsers: Any) -> None:
     p.add_argument("--export-asm", metavar="FILE", help="write the kernel's commented assembly to FILE and stop")
     p.add_argument("--isa", action="store_true", help="print the instruction set (Markdown) and stop")
     p.set_defaults(func=_run)
-
-
-def _write_text_atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def _mhz(hz: float) -> str:
@@ -144,7 +131,7 @@ def _goal(cases: list[WorstCase], *, bounded: bool) -> list[str]:
 def _run(args: argparse.Namespace) -> int:
     if args.export_asm:
         path = Path(args.export_asm)
-        _write_text_atomic(path, kernel_source())
+        write_text_atomic(path, kernel_source())
         print(f"wrote {path}")
         return 0
     if args.isa:

@@ -93,7 +93,13 @@ def run_export(args: argparse.Namespace) -> int:
 
 
 def run_import(args: argparse.Namespace) -> int:
-    """Entry point of ``rescuemap import``."""
+    """Entry point of ``rescuemap import``.
+
+    Raises:
+        ConfigError: the extension is not ``.ply``, ``.pcd`` or ``.bt``, an option is out of range, or
+            ``--resolution`` differs from a tree's.
+        MapFormatError: the cloud or tree is unreadable, or its ``probability`` values leave [0, 1].
+    """
     from rescuemap.mapping.voxelmap import VoxelMap
 
     src = Path(args.cloud)
