@@ -14,10 +14,12 @@ import importlib
 from typing import Any
 
 from rescuemap.errors import (
+    ArrayError,
     ConfigError,
     MapFormatError,
     PoseError,
     ReadingError,
+    RequestError,
     RescuemapError,
     SimulationError,
 )
@@ -43,6 +45,7 @@ _LAZY = {
 __all__ = [
     "IR",
     "SONAR",
+    "ArrayError",
     "Bayes",
     "ConfigError",
     "Dumb",
@@ -54,6 +57,7 @@ __all__ = [
     "ReadingBatch",
     "ReadingError",
     "ReadingStatus",
+    "RequestError",
     "RescuemapError",
     "SensorSpec",
     "SimulationError",
