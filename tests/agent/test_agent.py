@@ -7,8 +7,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 from rescuemap.agent.scan import (
     GroundTruthRanges,
@@ -19,7 +17,6 @@ from rescuemap.agent.scan import (
     raster,
     raster_axis,
     run_scan,
-    sensor2world_batch,
     turn_to,
 )
 from rescuemap.arenas import Arena, Box, NamedPosition
@@ -143,21 +140,6 @@ def test_raster_is_a_serpentine_of_rows() -> None:
     assert np.allclose(tilts, np.repeat([0.0, 0.1, 0.2], 5))
     # The PTZ never swings across the pan range between rows.
     assert np.max(np.abs(np.diff(pans))) <= 0.1 + 1e-12
-
-
-@settings(max_examples=40, deadline=None)
-@given(
-    pan=st.floats(-math.pi / 2, math.pi / 2),
-    tilt=st.floats(-math.pi / 2, math.pi / 2),
-    x=st.floats(-5, 5),
-    yaw=st.floats(-math.pi, math.pi),
-    pitch=st.floats(-0.5, 0.5),
-)
-def test_batch_transform_matches_the_frame_chain(pan: float, tilt: float, x: float, yaw: float, pitch: float) -> None:
-    B = pose_to_transform(x, -x / 2, 0.2, 0.1, pitch, yaw)
-    ptz = PtzGeometry()
-    got = sensor2world_batch(B[None], np.array([pan]), np.array([tilt]), SONAR.mount_xyz_m, ptz)[0]
-    assert np.allclose(got, sensor2world(B, pan, tilt, SONAR.mount_xyz_m, ptz), atol=1e-12)
 
 
 def test_main_loop_commands_the_raster_and_records_poses_and_readings() -> None:

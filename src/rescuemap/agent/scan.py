@@ -30,7 +30,8 @@ from numpy.typing import NDArray
 from rescuemap.atomic import atomic_path
 from rescuemap.checks import check_positive, check_range
 from rescuemap.errors import ConfigError, MapFormatError, SimulationError
-from rescuemap.geometry.frames import PtzGeometry
+from rescuemap.geometry.frames import sensor2world
+from rescuemap.geometry.raster import raster_axis, raster_stops
 from rescuemap.mapping.fusion import Fusion
 from rescuemap.mapping.readings import ReadingBatch
 from rescuemap.mapping.sensors import SONAR, SensorSpec
@@ -47,7 +48,6 @@ __all__ = [
     "raster",
     "raster_axis",
     "run_scan",
-    "sensor2world_batch",
     "turn_to",
 ]
 
@@ -85,46 +85,12 @@ class ScanConfig:
         check_positive("[scan] settle_timeout_s", self.settle_timeout_s)
 
 
-def raster_axis(lo: float, hi: float, step: float) -> _F64:
-    """Angles (k,) from ``lo`` to ``hi`` radians, both included, evenly spaced at most ``step`` apart."""
-    if not (step > 0.0) or not (lo <= hi):
-        raise ConfigError(f"raster axis needs lo <= hi and step > 0, got ({lo}, {hi}, {step})")
-    span = hi - lo
-    k = max(math.ceil(span / step - 1e-9), 0) + 1
-    return np.linspace(lo, hi, k) if k > 1 else np.array([lo])
-
-
 def raster(scan: ScanConfig) -> tuple[_F64, _F64]:
-    """The stops of a raster: pan (n,) and tilt (n,) radians, tilt row by row, pan serpentine."""
-    pans = raster_axis(scan.pan_min_rad, scan.pan_max_rad, scan.step_rad)
-    tilts = raster_axis(scan.tilt_min_rad, scan.tilt_max_rad, scan.step_rad)
-    rows = [pans if i % 2 == 0 else pans[::-1] for i in range(tilts.size)]
-    return np.concatenate(rows), np.repeat(tilts, pans.size)
-
-
-def sensor2world_batch(
-    base2world: _F64, pan_rad: _F64, tilt_rad: _F64, mount_xyz_m: tuple[float, float, float], ptz: PtzGeometry
-) -> _F64:
-    """``sensor -> world`` (n, 4, 4) for ground-truth poses (n, 4, 4) and PTZ angles (n,), radians.
-
-    The vectorised form of :func:`rescuemap.geometry.frames.sensor2world`:
-    ``base2world @ T(ptz_xyz) Rz(pan) @ Ry(tilt) @ T(mount)``.
-    """
-    B = np.asarray(base2world, dtype=np.float64)
-    p = np.asarray(pan_rad, dtype=np.float64)
-    t = np.asarray(tilt_rad, dtype=np.float64)
-    n = p.size
-    cp, sp, ct, st = np.cos(p), np.sin(p), np.cos(t), np.sin(t)
-    R = np.zeros((n, 3, 3))
-    # Rz(pan) @ Ry(tilt)
-    R[:, 0, 0], R[:, 0, 1], R[:, 0, 2] = cp * ct, -sp, cp * st
-    R[:, 1, 0], R[:, 1, 1], R[:, 1, 2] = sp * ct, cp, sp * st
-    R[:, 2, 0], R[:, 2, 1], R[:, 2, 2] = -st, 0.0, ct
-    local = np.zeros((n, 4, 4))
-    local[:, :3, :3] = R
-    local[:, :3, 3] = np.asarray(ptz.ptz_xyz_m) + R @ np.asarray(mount_xyz_m, dtype=np.float64)
-    local[:, 3, 3] = 1.0
-    return np.ascontiguousarray(B @ local)
+    """The stops of the agent's raster: pan (n,) and tilt (n,) radians, both limits of each axis included
+    (:func:`rescuemap.geometry.raster.raster_stops` with ``spacing="fit"``), tilt row by row, pan serpentine."""
+    return raster_stops(
+        (scan.pan_min_rad, scan.pan_max_rad), (scan.tilt_min_rad, scan.tilt_max_rad), scan.step_rad, spacing="fit"
+    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -245,7 +211,7 @@ def run_scan(
             on_stop(k + 1)
     batches = []
     for spec, d in ((backend.sonar, sonar), (backend.ir, ir)):
-        poses = sensor2world_batch(base, pan_m, tilt_m, spec.mount_xyz_m, geometry)
+        poses = sensor2world(base, pan_m, tilt_m, spec.mount_xyz_m, geometry)
         batches.append(ReadingBatch(spec.name, stamp, d, poses, base, pan_m, tilt_m))
     return Scan(position, batches[0], batches[1], sonar_true, ir_true, settle_s)
 

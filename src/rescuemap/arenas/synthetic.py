@@ -12,9 +12,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from rescuemap.checks import check_positive
+from rescuemap.checks import check_array, check_positive
 from rescuemap.errors import ConfigError
-from rescuemap.geometry.frames import PtzGeometry, pose_to_transform, sensor2world
+from rescuemap.geometry.frames import PtzGeometry, check_transform, pose_to_transform, sensor2world
+from rescuemap.geometry.raster import raster_stops
 from rescuemap.mapping.sensors import SensorSpec
 
 __all__ = ["BoxRoom", "raster_angles", "raster_poses"]
@@ -22,7 +23,11 @@ __all__ = ["BoxRoom", "raster_angles", "raster_poses"]
 
 @dataclass(frozen=True)
 class BoxRoom:
-    """A room ``[0, size_x] x [0, size_y] x [0, size_z]`` metres with box obstacles ``(lo, hi)`` corners."""
+    """A room ``[0, size_x] x [0, size_y] x [0, size_z]`` metres with box obstacles ``(lo, hi)`` corners.
+
+    Raises:
+        ConfigError: a size that is not a finite number > 0, or an obstacle without lo < hi on every axis.
+    """
 
     size_m: tuple[float, float, float] = (4.0, 3.0, 1.2)
     obstacles: tuple[tuple[tuple[float, float, float], tuple[float, float, float]], ...] = (
@@ -38,9 +43,13 @@ class BoxRoom:
                 raise ConfigError(f"obstacle {n} must have lo < hi on every axis, got {lo} / {hi}")
 
     def cast(self, origins: ArrayLike, dirs: ArrayLike) -> NDArray[np.float64]:
-        """Distance (n,) metres from ``origins`` (n, 3) along unit ``dirs`` (n, 3) to the first surface."""
-        o = np.atleast_2d(np.asarray(origins, dtype=np.float64))
-        d = np.atleast_2d(np.asarray(dirs, dtype=np.float64))
+        """Distance (n,) metres from ``origins`` (n, 3) along unit ``dirs`` (n, 3) to the first surface.
+
+        Raises:
+            ArrayError: ``origins`` or ``dirs`` are not finite (n, 3) or (3,) arrays of the same length.
+        """
+        o = check_array("origins", np.atleast_2d(origins), (None, 3))
+        d = check_array("dirs", np.atleast_2d(dirs), (o.shape[0], 3))
         with np.errstate(divide="ignore", invalid="ignore"):
             inv = 1.0 / d
             # Leaving the room: the exit distance of the slab intersection.
@@ -69,8 +78,11 @@ class BoxRoom:
 
         A cone is sampled by its axis and ``rings`` rings of ``rays_per_ring`` rays; noise is U(-E(d), E(d))
         from ``rng`` (none when ``rng`` is None); readings saturate at the max range.
+
+        Raises:
+            PoseError: ``poses`` are not rigid transforms (4, 4) or (n, 4, 4).
         """
-        P = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
+        P = check_transform(poses, name="poses").reshape(-1, 4, 4)
         if spec.kind == "cone":
             local = [np.array([1.0, 0.0, 0.0])]
             for ring in range(1, rings + 1):
@@ -91,21 +103,32 @@ class BoxRoom:
 
 
 def raster_angles(step_rad: float, ptz: PtzGeometry | None = None) -> NDArray[np.float64]:
-    """(n, 2) pan, tilt pairs of a raster over the PTZ limits with ``step_rad`` (boustrophedon order)."""
+    """(n, 2) pan, tilt pairs of a raster over the PTZ limits with ``step_rad`` (serpentine order).
+
+    The stops are exactly ``step_rad`` apart from the lower limits (:mod:`rescuemap.geometry.raster`'s
+    ``spacing="step"``), so the upper limits are stops only when the step divides the range: the scenes of the
+    tests and benchmarks were made so.
+
+    Raises:
+        ConfigError: ``step_rad`` is not a finite number > 0.
+    """
     g = ptz or PtzGeometry()
     check_positive("step_rad", step_rad)
-    pans = np.arange(g.pan_limits_rad[0], g.pan_limits_rad[1] + 1e-9, step_rad)
-    tilts = np.arange(g.tilt_limits_rad[0], g.tilt_limits_rad[1] + 1e-9, step_rad)
-    rows = [np.column_stack([pans if n % 2 == 0 else pans[::-1], np.full(pans.size, t)]) for n, t in
-            enumerate(tilts)]  # fmt: skip
-    return np.concatenate(rows)
+    pans, tilts = raster_stops(g.pan_limits_rad, g.tilt_limits_rad, step_rad, spacing="step")
+    return np.column_stack([pans, tilts])
 
 
 def raster_poses(
     spec: SensorSpec, base_xy_yaw: tuple[float, float, float], step_rad: float, ptz: PtzGeometry | None = None
 ) -> NDArray[np.float64]:
-    """Sensor poses (n, 4, 4) in world for a raster scan from a robot at (x, y, yaw) on the floor."""
+    """Sensor poses (n, 4, 4) in world for a raster scan (:func:`raster_angles`) from a robot at (x, y, yaw)
+    on the floor.
+
+    Raises:
+        ConfigError: ``step_rad`` is not a finite number > 0.
+        PoseError: the robot's pose is not finite.
+    """
     x, y, yaw = base_xy_yaw
     base = pose_to_transform(x, y, 0.0, yaw=yaw)
     angles = raster_angles(step_rad, ptz)
-    return np.stack([sensor2world(base, pan, tilt, spec.mount_xyz_m, ptz) for pan, tilt in angles])
+    return sensor2world(base, angles[:, 0], angles[:, 1], spec.mount_xyz_m, ptz)

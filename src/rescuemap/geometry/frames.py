@@ -7,6 +7,11 @@ pytransform3d): ``points_world = transform_points(sensor2world, points_sensor)``
 Angles are radians. Pan is a rotation about the ``ptz_pan`` z axis (positive turns the sensors to the left,
 towards +y); tilt is a rotation about the ``ptz_tilt`` y axis, so by the right-hand rule a positive tilt points
 the sensors *down* (as a positive pitch does in ROS).
+
+The PTZ chain is written once, batched: a pose ``(4, 4)`` with scalar angles, or a stack ``(n, 4, 4)`` with
+angles ``(n,)`` (either side may be the single one), runs the same code, so row ``i`` of a batch is exactly the
+single-pose result of row ``i``. The agent, the bag writer and the synthetic scenes all build their sensor poses
+with :func:`sensor2world`. Quaternions live in :mod:`rescuemap.geometry.quaternions`.
 """
 
 from __future__ import annotations
@@ -17,10 +22,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from rescuemap.checks import check_finite
-from rescuemap.errors import ConfigError, PoseError
+from rescuemap.checks import check_array, check_finite
+from rescuemap.errors import ArrayError, ConfigError, PoseError
+
+from .quaternions import ROTATION_TOLERANCE, quaternion_to_matrix
 
 __all__ = [
+    "ROTATION_TOLERANCE",
     "PtzGeometry",
     "check_transform",
     "invert_transform",
@@ -35,72 +43,86 @@ __all__ = [
     "translation",
 ]
 
-#: Largest tolerated deviation of R^T R from the identity before a matrix is refused as not a rotation.
-ROTATION_TOLERANCE = 1e-6
+_F64 = NDArray[np.float64]
+#: The two axes a rotation about x, y or z turns, in the order (c, -s; s, c).
+_PLANES = {0: (1, 2), 1: (2, 0), 2: (0, 1)}
+_LAST_ROW = np.array([0.0, 0.0, 0.0, 1.0])
+_LAST_ROW_TOL = 1e-8 + 1e-5 * _LAST_ROW
 
 
-def rotation_x(angle: float) -> NDArray[np.float64]:
-    """Rotation matrix, shape (3, 3), about +x by ``angle`` radians."""
-    c, s = np.cos(angle), np.sin(angle)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+def _angles(name: str, value: ArrayLike) -> _F64:
+    """``value`` as float64 angles, a scalar or (n,); raises ArrayError for more axes or a non-finite one."""
+    a = np.asarray(value)
+    if a.ndim > 1:
+        raise ArrayError(f"{name} must be a scalar or have shape (n,), got {a.shape}")
+    return check_array(name, a.reshape(-1), (None,)).reshape(a.shape)
 
 
-def rotation_y(angle: float) -> NDArray[np.float64]:
-    """Rotation matrix, shape (3, 3), about +y by ``angle`` radians (positive sends +x towards -z)."""
-    c, s = np.cos(angle), np.sin(angle)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+def _rotation(angle: ArrayLike, axis: int, name: str) -> _F64:
+    a = _angles(name, angle)
+    c, s = np.cos(a), np.sin(a)
+    i, j = _PLANES[axis]
+    R = np.zeros((*a.shape, 3, 3))
+    R[..., axis, axis] = 1.0
+    R[..., i, i], R[..., i, j], R[..., j, i], R[..., j, j] = c, -s, s, c
+    return R
 
 
-def rotation_z(angle: float) -> NDArray[np.float64]:
-    """Rotation matrix, shape (3, 3), about +z by ``angle`` radians (positive sends +x towards +y)."""
-    c, s = np.cos(angle), np.sin(angle)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+def rotation_x(angle: ArrayLike) -> _F64:
+    """Rotation matrices about +x by ``angle`` radians: (3, 3) for a scalar, (n, 3, 3) for angles (n,).
+
+    Raises:
+        ArrayError: an angle that is not finite, or angles of more than one axis.
+    """
+    return _rotation(angle, 0, "angle")
 
 
-def transform_from(rotation: ArrayLike, position: ArrayLike) -> NDArray[np.float64]:
-    """Homogeneous transform, shape (4, 4), from a rotation (3, 3) and a position (3,) in metres."""
+def rotation_y(angle: ArrayLike) -> _F64:
+    """Rotation matrices about +y by ``angle`` radians (positive sends +x towards -z): (3, 3) or (n, 3, 3).
+
+    Raises:
+        ArrayError: an angle that is not finite, or angles of more than one axis.
+    """
+    return _rotation(angle, 1, "angle")
+
+
+def rotation_z(angle: ArrayLike) -> _F64:
+    """Rotation matrices about +z by ``angle`` radians (positive sends +x towards +y): (3, 3) or (n, 3, 3).
+
+    Raises:
+        ArrayError: an angle that is not finite, or angles of more than one axis.
+    """
+    return _rotation(angle, 2, "angle")
+
+
+def transform_from(rotation: ArrayLike, position: ArrayLike) -> _F64:
+    """Homogeneous transform, shape (4, 4), from a rotation (3, 3) and a position (3,) in metres.
+
+    Raises:
+        PoseError: the result is not a finite rigid transform (see :func:`check_transform`).
+    """
     T = np.eye(4)
     T[:3, :3] = np.asarray(rotation, dtype=np.float64)
     T[:3, 3] = np.asarray(position, dtype=np.float64)
     return check_transform(T)
 
 
-def translation(position: ArrayLike) -> NDArray[np.float64]:
-    """Pure translation, shape (4, 4), by ``position`` (3,) metres."""
+def translation(position: ArrayLike) -> _F64:
+    """Pure translation, shape (4, 4), by ``position`` (3,) metres.
+
+    Raises:
+        PoseError: the position is not finite.
+    """
     return transform_from(np.eye(3), position)
 
 
-def quaternion_to_matrix(q_xyzw: ArrayLike, *, tolerance: float = 1e-2) -> NDArray[np.float64]:
-    """Rotation matrix (3, 3) of a quaternion given in ROS order (x, y, z, w).
-
-    As tf2 does, a quaternion with ``|q.q - 1| < tolerance`` (tf2's 10e-3) is renormalised; one farther off, of
-    zero norm, or not finite raises :class:`PoseError`.
-    """
-    q = np.asarray(q_xyzw, dtype=np.float64)
-    if q.shape != (4,):
-        raise PoseError(f"quaternion must have 4 components (x, y, z, w), got shape {q.shape}")
-    if not np.all(np.isfinite(q)):
-        raise PoseError(f"quaternion is not finite: {q.tolist()}")
-    n2 = float(q @ q)
-    if not (abs(n2 - 1.0) < tolerance):
-        raise PoseError(f"quaternion squared norm {n2:.6g} is not 1 within {tolerance} (x, y, z, w = {q.tolist()})")
-    n = np.sqrt(n2)
-    x, y, z, w = q / n
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
-def pose_to_transform(
-    x: float, y: float, z: float, roll: float = 0.0, pitch: float = 0.0, yaw: float = 0.0
-) -> NDArray[np.float64]:
+def pose_to_transform(x: float, y: float, z: float, roll: float = 0.0, pitch: float = 0.0, yaw: float = 0.0) -> _F64:
     """``base_link -> world`` transform (4, 4) of a pose in metres and ROS fixed-axis roll/pitch/yaw radians.
 
     The rotation is ``Rz(yaw) @ Ry(pitch) @ Rx(roll)`` (REP 103).
+
+    Raises:
+        PoseError: a value that is not a finite number.
     """
     for name, v in (("x", x), ("y", y), ("z", z), ("roll", roll), ("pitch", pitch), ("yaw", yaw)):
         try:
@@ -111,36 +133,80 @@ def pose_to_transform(
     return transform_from(R, (x, y, z))
 
 
-def check_transform(T: Any, *, name: str = "transform") -> NDArray[np.float64]:
-    """Return ``T`` as a float64 (4, 4) rigid transform, or raise :class:`PoseError` naming what is wrong."""
+def check_transform(T: Any, *, name: str = "transform") -> _F64:
+    """``T`` as a float64 rigid transform (4, 4), or a stack (n, 4, 4) of them.
+
+    Raises:
+        PoseError: another shape, a value that is not finite, a last row other than (0, 0, 0, 1), or a rotation
+            that is not orthonormal with det +1 (:data:`ROTATION_TOLERANCE`); the message names ``name`` and,
+            in a stack, the first bad row.
+    """
     A = np.asarray(T, dtype=np.float64)
-    if A.shape != (4, 4):
-        raise PoseError(f"{name} must be a 4x4 matrix, got shape {A.shape}")
-    if not np.all(np.isfinite(A)):
-        raise PoseError(f"{name} is not finite")
-    if not np.allclose(A[3], (0.0, 0.0, 0.0, 1.0)):
-        raise PoseError(f"{name} last row must be (0, 0, 0, 1), got {A[3].tolist()}")
-    R = A[:3, :3]
-    err = float(np.max(np.abs(R.T @ R - np.eye(3))))
-    if not (err <= ROTATION_TOLERANCE) or not (np.linalg.det(R) > 0):
-        raise PoseError(f"{name} rotation is not orthonormal with det +1 (|R^T R - I| = {err:.3g})")
+    if A.ndim not in (2, 3) or A.shape[-2:] != (4, 4):
+        raise PoseError(f"{name} must be a 4x4 matrix or an (n, 4, 4) stack, got shape {A.shape}")
+    S = A.reshape(-1, 4, 4)
+
+    def where(bad: ArrayLike) -> str:
+        return f"{name}[{int(np.argmax(bad))}]" if A.ndim == 3 else name
+
+    finite = np.isfinite(S).all(axis=(1, 2))
+    if not finite.all():
+        raise PoseError(f"{where(~finite)} is not finite")
+    # np.isclose's default tolerances (atol 1e-8, rtol 1e-5), written out: isclose costs more than the rest.
+    last = (np.abs(S[:, 3] - _LAST_ROW) <= _LAST_ROW_TOL).all(axis=1)
+    if not last.all():
+        raise PoseError(f"{where(~last)} last row must be (0, 0, 0, 1), got {S[int(np.argmax(~last)), 3].tolist()}")
+    R = S[:, :3, :3]
+    err = np.max(np.abs(np.matmul(R.transpose(0, 2, 1), R) - np.eye(3)), axis=(1, 2), initial=0.0)
+    bad = ~(err <= ROTATION_TOLERANCE) | ~(np.linalg.det(R) > 0)
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise PoseError(f"{where(bad)} rotation is not orthonormal with det +1 (|R^T R - I| = {err[i]:.3g})")
     return A
 
 
-def invert_transform(T: ArrayLike) -> NDArray[np.float64]:
-    """Inverse of a rigid transform (4, 4), computed as ``[R^T, -R^T p]``."""
-    A = check_transform(T)
-    inv = np.eye(4)
-    inv[:3, :3] = A[:3, :3].T
-    inv[:3, 3] = -A[:3, :3].T @ A[:3, 3]
+def invert_transform(T: ArrayLike, *, check: bool = True) -> _F64:
+    """Inverses of rigid transforms (4, 4) or (n, 4, 4), computed as ``[R^T, -R^T p]``.
+
+    ``check=False`` skips :func:`check_transform` for transforms the caller has validated.
+
+    Raises:
+        PoseError: (with ``check``) ``T`` is not a rigid transform or a stack of them.
+    """
+    A = check_transform(T) if check else np.asarray(T, dtype=np.float64)
+    R = A[..., :3, :3]
+    inv = np.zeros_like(A)
+    inv[..., :3, :3] = np.swapaxes(R, -1, -2)
+    inv[..., :3, 3] = -np.einsum("...ji,...j->...i", R, A[..., :3, 3])
+    inv[..., 3, 3] = 1.0
     return inv
 
 
-def transform_points(T: ArrayLike, points: ArrayLike) -> NDArray[np.float64]:
+def transform_points(T: ArrayLike, points: ArrayLike) -> _F64:
     """Apply transform ``T`` (4, 4) to ``points`` of shape (n, 3) or (3,), metres; returns the same shape."""
     A = np.asarray(T, dtype=np.float64)
     p = np.asarray(points, dtype=np.float64)
     return p @ A[:3, :3].T + A[:3, 3]
+
+
+def _pan_tilt_rotation(pan: _F64, tilt: _F64) -> _F64:
+    """``Rz(pan) @ Ry(tilt)`` (n, 3, 3) for angles (n,), the product written out (no matrix product per stop)."""
+    cp, sp, ct, st = np.cos(pan), np.sin(pan), np.cos(tilt), np.sin(tilt)
+    R = np.zeros((pan.size, 3, 3))
+    R[:, 0, 0], R[:, 0, 1], R[:, 0, 2] = cp * ct, -sp, cp * st
+    R[:, 1, 0], R[:, 1, 1], R[:, 1, 2] = sp * ct, cp, sp * st
+    R[:, 2, 0], R[:, 2, 1], R[:, 2, 2] = -st, 0.0, ct
+    return R
+
+
+def _joint_angles(pan: ArrayLike, tilt: ArrayLike) -> tuple[_F64, _F64, tuple[int, ...]]:
+    """Pan and tilt broadcast to one length (n,), and their leading shape (``()`` when both are scalars)."""
+    p, t = _angles("pan", pan), _angles("tilt", tilt)
+    try:
+        lead = np.broadcast_shapes(p.shape, t.shape)
+    except ValueError as err:
+        raise ArrayError(f"pan {p.shape} and tilt {t.shape} angles differ in length") from err
+    return np.broadcast_to(p, lead).reshape(-1), np.broadcast_to(t, lead).reshape(-1), lead
 
 
 @dataclass(frozen=True)
@@ -149,6 +215,11 @@ class PtzGeometry:
 
     ``ptz_xyz_m`` is the origin of ``ptz_pan`` in ``base_link`` (thesis: (0.30, 0, 0.145) m). The limits are
     the thesis's desired architecture: +-90 degrees from centre on each axis, enforced by the agent.
+
+    The joint transforms take a scalar angle (a (4, 4) result) or angles (n,) (a stack (n, 4, 4)).
+
+    Raises:
+        ConfigError: a coordinate or limit that is not finite, or limits outside -pi <= lo < hi <= pi.
     """
 
     ptz_xyz_m: tuple[float, float, float] = (0.30, 0.0, 0.145)
@@ -166,7 +237,11 @@ class PtzGeometry:
                 raise ConfigError(f"{name} must satisfy -pi <= lo < hi <= pi, got ({lo}, {hi})")
 
     def check_angles(self, pan: float, tilt: float) -> None:
-        """Raise :class:`ConfigError` if a pan or tilt command is not finite or beyond the limits."""
+        """Check one pan and tilt command (radians) against the limits.
+
+        Raises:
+            ConfigError: an angle that is not finite or beyond the limits (by more than 1e-9 rad).
+        """
         for name, v, (lo, hi) in (
             ("pan", pan, self.pan_limits_rad),
             ("tilt", tilt, self.tilt_limits_rad),
@@ -174,24 +249,86 @@ class PtzGeometry:
             if not (lo - 1e-9 <= v <= hi + 1e-9):
                 raise ConfigError(f"{name} {v!r} rad is outside the PTZ limits [{lo:.4f}, {hi:.4f}]")
 
-    def tilt2base(self, pan: float, tilt: float) -> NDArray[np.float64]:
-        """``ptz_tilt -> base_link`` transform (4, 4) for the given pan and tilt angles (radians)."""
-        pan2base = transform_from(rotation_z(pan), self.ptz_xyz_m)
-        tilt2pan = transform_from(rotation_y(tilt), (0.0, 0.0, 0.0))
-        return pan2base @ tilt2pan
+    def pan2base(self, pan: ArrayLike) -> _F64:
+        """``ptz_pan -> base_link`` (4, 4) or (n, 4, 4): the pan joint at ``pan`` radians.
+
+        Raises:
+            ArrayError: an angle that is not finite, or angles of more than one axis.
+        """
+        R = rotation_z(pan)
+        T = np.zeros((*R.shape[:-2], 4, 4))
+        T[..., :3, :3] = R
+        T[..., :3, 3] = self.ptz_xyz_m
+        T[..., 3, 3] = 1.0
+        return T
+
+    @staticmethod
+    def tilt2pan(tilt: ArrayLike) -> _F64:
+        """``ptz_tilt -> ptz_pan`` (4, 4) or (n, 4, 4): the tilt joint at ``tilt`` radians (no offset).
+
+        Raises:
+            ArrayError: an angle that is not finite, or angles of more than one axis.
+        """
+        R = rotation_y(tilt)
+        T = np.zeros((*R.shape[:-2], 4, 4))
+        T[..., :3, :3] = R
+        T[..., 3, 3] = 1.0
+        return T
+
+    def sensor2base(
+        self, pan: ArrayLike, tilt: ArrayLike, mount_xyz_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    ) -> _F64:
+        """``sensor -> base_link`` (4, 4) or (n, 4, 4) for a sensor whose origin is ``mount_xyz_m`` in
+        ``ptz_tilt``: ``T(ptz_xyz) Rz(pan) Ry(tilt) T(mount)``. With the default mount it is ``ptz_tilt ->
+        base_link``.
+
+        Raises:
+            ArrayError: angles that are not finite, of more than one axis, or of two different lengths.
+        """
+        p, t, lead = _joint_angles(pan, tilt)
+        R = _pan_tilt_rotation(p, t)
+        T = np.zeros((p.size, 4, 4))
+        T[:, :3, :3] = R
+        T[:, :3, 3] = np.asarray(self.ptz_xyz_m, dtype=np.float64) + R @ np.asarray(mount_xyz_m, dtype=np.float64)
+        T[:, 3, 3] = 1.0
+        return T.reshape((*lead, 4, 4))
+
+    def tilt2base(self, pan: ArrayLike, tilt: ArrayLike) -> _F64:
+        """``ptz_tilt -> base_link`` (4, 4) or (n, 4, 4) for the given pan and tilt angles (radians).
+
+        Raises:
+            ArrayError: angles that are not finite, of more than one axis, or of two different lengths.
+        """
+        return self.sensor2base(pan, tilt)
 
 
 def sensor2world(
     base2world: ArrayLike,
-    pan: float,
-    tilt: float,
+    pan: ArrayLike,
+    tilt: ArrayLike,
     mount_xyz_m: tuple[float, float, float],
     ptz: PtzGeometry | None = None,
-) -> NDArray[np.float64]:
-    """``sensor -> world`` transform (4, 4): the whole chain for a sensor mounted on the tilt link.
+    *,
+    check: bool = True,
+) -> _F64:
+    """``sensor -> world``, the whole chain ``base2world @ T(ptz_xyz) Rz(pan) Ry(tilt) T(mount)`` for a sensor
+    mounted on the tilt link (it looks along +x of that link; ``mount_xyz_m`` is its origin in ``ptz_tilt``).
 
-    ``mount_xyz_m`` is the sensor's origin in ``ptz_tilt`` (the sensor looks along +x of that link).
+    ``base2world`` is one pose (4, 4) or poses (n, 4, 4); ``pan`` and ``tilt`` are radians, scalars or (n,).
+    The result is (4, 4) when all are single, else (n, 4, 4). ``check=False`` skips validating ``base2world``
+    (for poses the caller has checked).
+
+    Raises:
+        PoseError: (with ``check``) ``base2world`` is not a rigid transform or a stack of them.
+        ArrayError: angles that are not finite, of more than one axis, or lengths that differ.
     """
     geometry = ptz if ptz is not None else PtzGeometry()
-    B = check_transform(base2world, name="base2world")
-    return B @ geometry.tilt2base(pan, tilt) @ translation(mount_xyz_m)
+    B = check_transform(base2world, name="base2world") if check else np.asarray(base2world, dtype=np.float64)
+    local = geometry.sensor2base(pan, tilt, mount_xyz_m)
+    try:
+        lead = np.broadcast_shapes(B.shape[:-2], local.shape[:-2])
+    except ValueError as err:
+        raise ArrayError(f"{B.shape[0]} base poses but {local.shape[0]} pan/tilt angles") from err
+    # Always a stack, so that a single pose takes the same matrix product as a row of a batch.
+    out = np.matmul(B.reshape(-1, 4, 4), local.reshape(-1, 4, 4))
+    return np.ascontiguousarray(out.reshape((*lead, 4, 4)))

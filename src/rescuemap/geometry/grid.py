@@ -11,8 +11,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from rescuemap.checks import check_range
-from rescuemap.errors import ConfigError
+from rescuemap.checks import check_array, check_range
+from rescuemap.errors import ArrayError
 
 __all__ = [
     "BRICK_BITS",
@@ -37,16 +37,24 @@ RESOLUTION_RANGE_M = (1e-3, 1.0)
 
 
 def check_resolution(resolution_m: object) -> float:
-    """Return the resolution as a float, or raise :class:`ConfigError` unless 1 mm <= it <= 1 m."""
+    """The resolution as a float, metres.
+
+    Raises:
+        ConfigError: it is not a number within [1 mm, 1 m].
+    """
     return check_range("resolution_m", resolution_m, *RESOLUTION_RANGE_M)
 
 
 def indices_of(points: ArrayLike, resolution_m: float) -> NDArray[np.int64]:
-    """Voxel indices (n, 3) int64 of ``points`` (n, 3) metres in ``world``; raises if outside the key range."""
-    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    """Voxel indices (n, 3) int64 of ``points`` ((n, 3) or (3,), metres in ``world``).
+
+    Raises:
+        ArrayError: the points are not a finite (n, 3) or (3,) array, or lie outside the key range.
+    """
+    p = check_array("points", np.atleast_2d(points) if np.ndim(points) == 1 else points, (None, 3))
     idx = np.floor(p / resolution_m)
     if idx.size and not (np.all(idx >= -INDEX_LIMIT) and np.all(idx < INDEX_LIMIT)):
-        raise ConfigError(
+        raise ArrayError(
             f"points lie outside the addressable grid (+-{INDEX_LIMIT * resolution_m:.0f} m at {resolution_m} m)"
         )
     return idx.astype(np.int64)

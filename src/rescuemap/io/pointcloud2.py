@@ -14,7 +14,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from rescuemap.errors import BagError, ConfigError
+from rescuemap.checks import check_array
+from rescuemap.errors import ArrayError, BagError
 
 from .bags.write import Storage, open_bag
 
@@ -38,13 +39,16 @@ def write_pointcloud2_bag(
     distro: str = "humble",
     overwrite: bool = False,
 ) -> Path:
-    """Write ``points`` (n, 3) metres in ``frame_id`` with ``probability`` (n,) as one PointCloud2 in a bag."""
-    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    """Write ``points`` (n, 3) metres in ``frame_id`` with ``probability`` (n,) as one PointCloud2 in a bag.
+
+    Raises:
+        ArrayError: ``points`` are not finite (n, 3), or ``probability`` does not hold one value per point.
+        ConfigError: a bad ``storage`` or ``distro``, or ``path`` exists and ``overwrite`` is false.
+    """
+    pts = check_array("points", np.atleast_2d(points) if np.ndim(points) == 1 else points, (None, 3))
     prob = np.asarray(probability, dtype=np.float64).reshape(-1)
     if prob.size != pts.shape[0]:
-        raise ConfigError(f"{pts.shape[0]} points but {prob.size} probabilities")
-    if not np.all(np.isfinite(pts)):
-        raise ConfigError("points must be finite to be written as a PointCloud2")
+        raise ArrayError(f"{pts.shape[0]} points but {prob.size} probabilities")
     data = np.empty(pts.shape[0], dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("probability", "<f4")])
     data["x"], data["y"], data["z"], data["probability"] = pts[:, 0], pts[:, 1], pts[:, 2], prob
     with open_bag(path, storage=storage, distro=distro, overwrite=overwrite) as bw:
@@ -60,7 +64,11 @@ def write_pointcloud2_bag(
 
 
 def cloud_arrays(msg: Any) -> tuple[NDArray[np.float64], dict[str, NDArray[np.float64]]]:
-    """Points (n, 3) and every other scalar field (n,) of a PointCloud2 message (NaN points kept)."""
+    """Points (n, 3) and every other scalar field (n,) of a PointCloud2 message (NaN points kept).
+
+    Raises:
+        BagError: the message lacks x, y, z fields or holds fewer bytes than its points need.
+    """
     names = {f.name: f for f in msg.fields}
     if not {"x", "y", "z"} <= set(names):
         raise BagError(f"PointCloud2 fields {sorted(names)} lack x, y, z")
@@ -82,7 +90,11 @@ def cloud_arrays(msg: Any) -> tuple[NDArray[np.float64], dict[str, NDArray[np.fl
 
 
 def read_pointcloud2_bag(path: str | os.PathLike[str], topic: str | None = None) -> list[tuple[str, Any]]:
-    """Every PointCloud2 message of a bag (on ``topic``, or any): ``[(frame_id, message), ...]`` in bag order."""
+    """Every PointCloud2 message of a bag (on ``topic``, or any): ``[(frame_id, message), ...]`` in bag order.
+
+    Raises:
+        BagError: the bag cannot be read; the message names it.
+    """
     from rosbags.highlevel import AnyReader
 
     p = Path(path)

@@ -32,7 +32,7 @@ from rescuemap.errors import ConfigError, SimulationError
 from rescuemap.geometry.frames import PtzGeometry, check_transform, pose_to_transform
 from rescuemap.mapping.sensors import IR, SONAR, SensorSpec
 
-from .mjcf import WORLD_GEOM_GROUP, matrix_to_quat, world_mjcf
+from .mjcf import WORLD_GEOM_GROUP, mujoco_quat, world_mjcf
 from .rangefinders import Rangefinder, RangeNoise, cone_directions, ray_geomgroup
 from .robot import ROBOT_GEOM_GROUP, WHEEL_POSITIONS_M, WHEEL_RADIUS_M, WHEELS, is_left
 from .settings import SimConfig
@@ -217,7 +217,7 @@ class MujocoBackend(GroundTruthBackend):
             params=self.config.robot,
             timestep_s=self.config.timestep_s,
             robot_pos=(first.x, first.y, self.arena.floor_z + 0.01),
-            robot_quat=matrix_to_quat(pose_to_transform(0, 0, 0, yaw=first.yaw)[:3, :3]),
+            robot_quat=mujoco_quat(pose_to_transform(0, 0, 0, yaw=first.yaw)[:3, :3]),
         )
         self.mjcf = xml
         try:
@@ -533,7 +533,7 @@ class MujocoBackend(GroundTruthBackend):
         self._fault = None
         a = self._base_qpos
         d.qpos[a : a + 3] = T[:3, 3]
-        d.qpos[a + 3 : a + 7] = matrix_to_quat(T[:3, :3])
+        d.qpos[a + 3 : a + 7] = mujoco_quat(T[:3, :3])
         d.qpos[self._q] = self._cmd
         d.ctrl[self._act_ptz] = self._cmd
         d.ctrl[self._act_wheels] = 0.0

@@ -19,11 +19,12 @@ from numpy.typing import NDArray
 from rescuemap.arenas import Arena, Box, Capsule, ConvexMesh, Cylinder, Shape, Sphere
 from rescuemap.errors import ConfigError
 from rescuemap.geometry.frames import PtzGeometry
+from rescuemap.geometry.quaternions import matrix_to_quaternion, xyzw_to_wxyz
 from rescuemap.mapping.sensors import SensorSpec
 
 from .robot import RobotParams, robot_actuators_mjcf, robot_mjcf
 
-__all__ = ["MATERIAL_RGBA", "WORLD_GEOM_GROUP", "arena_geoms_mjcf", "matrix_to_quat", "world_mjcf"]
+__all__ = ["MATERIAL_RGBA", "WORLD_GEOM_GROUP", "arena_geoms_mjcf", "mujoco_quat", "world_mjcf"]
 
 #: Geom group of the arena's solids (seen by the range sensors' rays).
 WORLD_GEOM_GROUP = 0
@@ -56,26 +57,15 @@ def _f(*values: float) -> str:
     return " ".join(repr(float(v)) for v in values)
 
 
-def matrix_to_quat(R: NDArray[np.float64]) -> tuple[float, float, float, float]:
-    """Unit quaternion (w, x, y, z) of a rotation matrix (3, 3) (Shepperd's method), w >= 0."""
-    m = np.asarray(R, dtype=np.float64)
-    tr = m[0, 0] + m[1, 1] + m[2, 2]
-    if tr > 0:
-        s = 2.0 * np.sqrt(tr + 1.0)
-        q = np.array([0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s])
-    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
-        s = 2.0 * np.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
-        q = np.array([(m[2, 1] - m[1, 2]) / s, 0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s])
-    elif m[1, 1] > m[2, 2]:
-        s = 2.0 * np.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
-        q = np.array([(m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s])
-    else:
-        s = 2.0 * np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
-        q = np.array([(m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s])
-    q /= np.linalg.norm(q)
-    if q[0] < 0:
-        q = -q
-    return (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
+def mujoco_quat(R: NDArray[np.float64]) -> tuple[float, float, float, float]:
+    """The unit quaternion of a rotation (3, 3) in MuJoCo's order (w, x, y, z), w >= 0, as MJCF and ``qpos``
+    take it.
+
+    Raises:
+        PoseError: ``R`` is not a rotation matrix.
+    """
+    w, x, y, z = xyzw_to_wxyz(matrix_to_quaternion(R)).tolist()
+    return (w, x, y, z)
 
 
 def _geom(shape: Shape) -> tuple[str, str]:
@@ -88,7 +78,7 @@ def _geom(shape: Shape) -> tuple[str, str]:
         asset = f'<mesh name="mesh_{shape.name}" vertex="{verts}" face="{faces}"/>'
         return asset, f'<geom {common} type="mesh" mesh="mesh_{shape.name}"/>'
     if isinstance(shape, Box | Cylinder | Capsule | Sphere):
-        pos = f'pos="{_f(*np.asarray(shape.center))}" quat="{_f(*matrix_to_quat(shape.rot))}"'
+        pos = f'pos="{_f(*np.asarray(shape.center))}" quat="{_f(*mujoco_quat(shape.rot))}"'
         if isinstance(shape, Box):
             return "", f'<geom {common} type="box" {pos} size="{_f(*shape.h)}"/>'
         if isinstance(shape, Cylinder):

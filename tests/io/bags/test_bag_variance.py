@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from rescuemap.agent.replay import map_bag, recorded_spec
 from rescuemap.cli import main
-from rescuemap.errors import ConfigError
+from rescuemap.errors import ArrayError, ConfigError
 from rescuemap.io.bags import (
     RANGE_TYPE,
     ULTRASOUND,
@@ -185,9 +185,9 @@ def test_writing_variances_is_checked(tmp_path: Path, batches: list[ReadingBatch
     with pytest.raises(ConfigError, match="ROS 1 sensor_msgs/Range has no variance field"):
         write_readings_bag(tmp_path / "a.bag", batches, storage="ros1", variances=var)
     bad = dict(var, ir=np.where(np.arange(len(batches[1])) == 3, -1e-3, var["ir"]))
-    with pytest.raises(ConfigError, match=r"ir reading 3: variance -0.001 m\^2 is not a finite float32 >= 0"):
+    with pytest.raises(ArrayError, match=r"ir reading 3: variance -0.001 m\^2 is not a finite float32 >= 0"):
         write_readings_bag(tmp_path / "a", batches, distro="jazzy", variances=bad)
-    with pytest.raises(ConfigError, match=r"sonar variances must have shape \(169,\), got \(3,\)"):
+    with pytest.raises(ArrayError, match=r"sonar variances must have shape \(169,\), got \(3,\)"):
         write_readings_bag(tmp_path / "a", batches, distro="jazzy", variances={"sonar": [0.0, 0.0, 0.0]})
     with pytest.raises(ConfigError, match="variances given for lidar, which have no readings here"):
         write_readings_bag(tmp_path / "a", batches, distro="jazzy", variances={"lidar": [0.0]})

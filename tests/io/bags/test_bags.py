@@ -1,4 +1,5 @@
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -8,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rescuemap.agent.replay import map_bag, recorded_spec
-from rescuemap.errors import BagError, ConfigError
+from rescuemap.errors import ArrayError, BagError, ConfigError
 from rescuemap.geometry.frames import invert_transform
 from rescuemap.io.bags import (
     INFRARED,
@@ -266,10 +267,13 @@ def test_writing_refuses_an_existing_bag_and_leaves_nothing_on_failure(tmp_path:
         write_readings_bag(path, batches)
     bad = ReadingBatch("sonar", batches[0].stamp_s, batches[0].distance_m, batches[0].sensor2world,
                        batches[0].base2world, batches[0].pan_rad + 0.01, batches[0].tilt_rad)  # fmt: skip
-    with pytest.raises(ConfigError, match=r"sonar reading 0: sensor2world differs from base2world x PTZ"):
+    with pytest.raises(ArrayError, match=r"sonar reading 0: sensor2world differs from base2world x PTZ"):
         write_readings_bag(tmp_path / "c", [bad])
-    with pytest.raises(ConfigError, match="disagree about the robot's pose"):
+    with pytest.raises(ArrayError, match="disagree about the robot's pose"):
         write_readings_bag(tmp_path / "d", [batches[0], _shifted_ir(batches)])
+    early = replace(batches[0], stamp_s=batches[0].stamp_s - batches[0].stamp_s[0] - 1.0)
+    with pytest.raises(ArrayError, match=r"sonar stamps must be >= 0 s, got -1\.0"):
+        write_readings_bag(tmp_path / "f", [early])
     assert sorted(p.name for p in tmp_path.iterdir()) == ["b"]
     with pytest.raises(ConfigError, match="bag storage must be sqlite3, mcap or ros1"):
         write_readings_bag(tmp_path / "e", batches, storage="zip")  # type: ignore[arg-type]

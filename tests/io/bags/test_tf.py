@@ -5,15 +5,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rescuemap.errors import BagError
+from rescuemap.errors import ArrayError, BagError
 from rescuemap.geometry.frames import rotation_x, rotation_y, rotation_z
-from rescuemap.io.bags.tf import (
-    TF2_QUATERNION_TOLERANCE,
-    TfBuffer,
-    matrices_to_quaternions,
-    quaternions_to_matrices,
-    slerp,
-)
+from rescuemap.geometry.quaternions import matrix_to_quaternion, quaternion_to_matrix, slerp
+from rescuemap.io.bags.tf import TF2_QUATERNION_TOLERANCE, TfBuffer
 
 S = 1_000_000_000  # ns per second
 
@@ -38,7 +33,7 @@ def test_slerp_halfway_between_0_and_90_degrees_is_45() -> None:
 def test_slerp_takes_the_short_way_and_is_exact_at_the_ends() -> None:
     a, b = np.array([qz(0.1)]), -np.array([qz(0.3)])  # b is the same rotation as qz(0.3), other sign
     np.testing.assert_array_equal(slerp(a, b, [0.0]), a)
-    np.testing.assert_allclose(quaternions_to_matrices(slerp(a, b, [0.5])), [rotation_z(0.2)], atol=1e-15)
+    np.testing.assert_allclose(quaternion_to_matrix(slerp(a, b, [0.5])), [rotation_z(0.2)], atol=1e-15)
 
 
 def test_lookup_interpolates_translation_linearly_and_rotation_by_slerp() -> None:
@@ -164,14 +159,14 @@ def test_a_loop_is_reported() -> None:
 @given(st.floats(-math.pi, math.pi), st.floats(-math.pi, math.pi), st.floats(-math.pi, math.pi))
 def test_matrix_quaternion_round_trip(a: float, b: float, c: float) -> None:
     R = rotation_z(a) @ rotation_y(b) @ rotation_x(c)
-    q = matrices_to_quaternions(R[None])
+    q = matrix_to_quaternion(R[None])
     assert abs(np.linalg.norm(q) - 1) < 1e-12 and q[0, 3] >= 0
-    np.testing.assert_allclose(quaternions_to_matrices(q)[0], R, atol=1e-12)
+    np.testing.assert_allclose(quaternion_to_matrix(q)[0], R, atol=1e-12)
 
 
 def test_quaternion_of_a_half_turn_is_accurate() -> None:
     for R in (rotation_x(math.pi), rotation_y(math.pi), rotation_z(math.pi)):
-        np.testing.assert_allclose(quaternions_to_matrices(matrices_to_quaternions(R[None]))[0], R, atol=1e-15)
+        np.testing.assert_allclose(quaternion_to_matrix(matrix_to_quaternion(R[None]))[0], R, atol=1e-15)
 
 
 @settings(max_examples=60, deadline=None)
@@ -181,8 +176,8 @@ def test_quaternion_of_a_half_turn_is_accurate() -> None:
 )  # fmt: skip
 def test_interpolated_transforms_are_rigid_and_between_their_samples(a: float, b: float, f: float, xyz: list) -> None:
     tf = TfBuffer()
-    q0 = matrices_to_quaternions((rotation_z(a) @ rotation_x(b))[None])[0]
-    q1 = matrices_to_quaternions((rotation_y(b) @ rotation_z(-a))[None])[0]
+    q0 = matrix_to_quaternion((rotation_z(a) @ rotation_x(b))[None])[0]
+    q1 = matrix_to_quaternion((rotation_y(b) @ rotation_z(-a))[None])[0]
     tf.add("w", "c", [0, 10**9], [xyz[:3], xyz[3:]], [q0, q1], static=False)
     T, ok = tf.lookup("w", "c", [round(f * 10**9)])
     assert ok.all()
@@ -193,5 +188,15 @@ def test_interpolated_transforms_are_rigid_and_between_their_samples(a: float, b
     np.testing.assert_allclose(T[0, :3, 3], (1 - t) * np.array(xyz[:3]) + t * np.array(xyz[3:]), atol=1e-12)
     # The rotation angle to the first sample grows with t: slerp moves at constant speed along the arc.
     full = np.arccos(np.clip(abs(np.dot(q0, q1)), -1, 1)) * 2
-    got = np.arccos(np.clip((np.trace(quaternions_to_matrices(q0[None])[0].T @ R) - 1) / 2, -1, 1))
+    got = np.arccos(np.clip((np.trace(quaternion_to_matrix(q0[None])[0].T @ R) - 1) / 2, -1, 1))
     assert got == pytest.approx(t * full, abs=1e-6)
+
+
+def test_samples_of_other_shapes_or_lengths_are_array_errors() -> None:
+    tf = TfBuffer()
+    with pytest.raises(ArrayError, match="transform world -> base_link: 2 stamps, 1 translations, 1 rotations"):
+        tf.add("world", "base_link", [1, 2], [[0, 0, 0]], [[0, 0, 0, 1]], static=False)
+    with pytest.raises(ArrayError, match=r"translations must have shape \(n, 3\), got \(1, 2\)"):
+        tf.add("world", "base_link", [1], [0, 0], [0, 0, 0, 1], static=False)
+    # One sample may come as vectors.
+    assert tf.add("world", "base_link", [1], [1, 2, 3], [0, 0, 0, 1], static=True) == 1

@@ -16,6 +16,10 @@ It follows tf2's ``BufferCore`` where it matters for mapping:
 Transforms are 4x4 float64 ``A2B`` matrices (:mod:`rescuemap.geometry.frames`): ``child2parent`` maps points given in
 the child frame into the parent frame. Lookups never fall back to the identity: a frame that is missing or not
 connected raises :class:`~rescuemap.errors.BagError` naming it and listing the frames present.
+
+This module keeps the tree over time; the maths (quaternions to matrices, slerp, inverses) is the geometry's
+(:mod:`rescuemap.geometry.quaternions`, :mod:`rescuemap.geometry.frames`), called unchecked on the lookup path
+because :meth:`TfBuffer.add` has validated and renormalised every quaternion already.
 """
 
 from __future__ import annotations
@@ -26,101 +30,19 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from rescuemap.errors import BagError
+from rescuemap.checks import check_array
+from rescuemap.errors import ArrayError, BagError
+from rescuemap.geometry.frames import invert_transform
+from rescuemap.geometry.quaternions import TF2_QUATERNION_TOLERANCE, quaternion_to_matrix, slerp
 
-__all__ = [
-    "TF2_QUATERNION_TOLERANCE",
-    "TfBuffer",
-    "matrices_to_quaternions",
-    "normalize_frame",
-    "quaternions_to_matrices",
-    "slerp",
-]
+__all__ = ["TF2_QUATERNION_TOLERANCE", "TfBuffer", "normalize_frame"]
 
-#: tf2's bound on ``|q.q - 1|`` (``QUATERNION_NORMALIZATION_TOLERANCE = 10e-3`` in tf2's buffer_core.cpp).
-TF2_QUATERNION_TOLERANCE = 10e-3
 _F64 = NDArray[np.float64]
 
 
 def normalize_frame(name: str) -> str:
     """A frame name as tf2 stores it: without a leading ``/``."""
     return name[1:] if name.startswith("/") else name
-
-
-def quaternions_to_matrices(q_xyzw: ArrayLike) -> _F64:
-    """Rotation matrices (n, 3, 3) of unit quaternions (n, 4) in ROS order (x, y, z, w)."""
-    q = np.asarray(q_xyzw, dtype=np.float64).reshape(-1, 4)
-    x, y, z, w = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    R = np.empty((q.shape[0], 3, 3))
-    R[:, 0, 0] = 1 - 2 * (y * y + z * z)
-    R[:, 0, 1] = 2 * (x * y - z * w)
-    R[:, 0, 2] = 2 * (x * z + y * w)
-    R[:, 1, 0] = 2 * (x * y + z * w)
-    R[:, 1, 1] = 1 - 2 * (x * x + z * z)
-    R[:, 1, 2] = 2 * (y * z - x * w)
-    R[:, 2, 0] = 2 * (x * z - y * w)
-    R[:, 2, 1] = 2 * (y * z + x * w)
-    R[:, 2, 2] = 1 - 2 * (x * x + y * y)
-    return R
-
-
-def matrices_to_quaternions(R: ArrayLike) -> _F64:
-    """Unit quaternions (n, 4), ROS order (x, y, z, w) with w >= 0, of rotation matrices (n, 3, 3).
-
-    Shepperd's method: each row is computed from the largest of w, x, y, z, so it stays accurate near 180 deg.
-    """
-    M = np.asarray(R, dtype=np.float64).reshape(-1, 3, 3)
-    m00, m11, m22 = M[:, 0, 0], M[:, 1, 1], M[:, 2, 2]
-    trace = m00 + m11 + m22
-    cand = np.stack([trace, m00, m11, m22], axis=1)
-    pick = np.argmax(cand, axis=1)
-    q = np.empty((M.shape[0], 4))
-    # w largest
-    s = np.sqrt(np.maximum(1.0 + trace, 0.0)) * 2.0
-    sw = np.where(s > 0, s, 1.0)
-    qw = np.stack([(M[:, 2, 1] - M[:, 1, 2]) / sw, (M[:, 0, 2] - M[:, 2, 0]) / sw,
-                   (M[:, 1, 0] - M[:, 0, 1]) / sw, 0.25 * s], axis=1)  # fmt: skip
-    s = np.sqrt(np.maximum(1.0 + m00 - m11 - m22, 0.0)) * 2.0
-    sx = np.where(s > 0, s, 1.0)
-    qx = np.stack([0.25 * s, (M[:, 0, 1] + M[:, 1, 0]) / sx, (M[:, 0, 2] + M[:, 2, 0]) / sx,
-                   (M[:, 2, 1] - M[:, 1, 2]) / sx], axis=1)  # fmt: skip
-    s = np.sqrt(np.maximum(1.0 + m11 - m00 - m22, 0.0)) * 2.0
-    sy = np.where(s > 0, s, 1.0)
-    qy = np.stack([(M[:, 0, 1] + M[:, 1, 0]) / sy, 0.25 * s, (M[:, 1, 2] + M[:, 2, 1]) / sy,
-                   (M[:, 0, 2] - M[:, 2, 0]) / sy], axis=1)  # fmt: skip
-    s = np.sqrt(np.maximum(1.0 + m22 - m00 - m11, 0.0)) * 2.0
-    sz = np.where(s > 0, s, 1.0)
-    qz = np.stack([(M[:, 0, 2] + M[:, 2, 0]) / sz, (M[:, 1, 2] + M[:, 2, 1]) / sz, 0.25 * s,
-                   (M[:, 1, 0] - M[:, 0, 1]) / sz], axis=1)  # fmt: skip
-    for k, cand_q in enumerate((qw, qx, qy, qz)):
-        sel = pick == k
-        q[sel] = cand_q[sel]
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
-    q[q[:, 3] < 0] *= -1.0
-    return q
-
-
-def slerp(q0: ArrayLike, q1: ArrayLike, t: ArrayLike) -> _F64:
-    """Spherical interpolation (n, 4) from unit quaternions q0 (n, 4) to q1 (n, 4) at fractions t (n,) in [0, 1].
-
-    Takes the shorter arc (q1 is flipped when q0.q1 < 0), as tf2's ``slerp`` does; exact at t = 0 and t = 1; for
-    nearly equal rotations it falls back to normalised linear interpolation.
-    """
-    a = np.asarray(q0, dtype=np.float64).reshape(-1, 4)
-    b = np.asarray(q1, dtype=np.float64).reshape(-1, 4).copy()
-    f = np.asarray(t, dtype=np.float64).reshape(-1, 1)
-    dot = np.sum(a * b, axis=1, keepdims=True)
-    b = np.where(dot < 0, -b, b)
-    dot = np.abs(dot)
-    near = dot > 1.0 - 1e-12
-    theta = np.arccos(np.clip(dot, -1.0, 1.0))
-    sin_t = np.where(near, 1.0, np.sin(theta))
-    w0 = np.where(near, 1.0 - f, np.sin((1.0 - f) * theta) / sin_t)
-    w1 = np.where(near, f, np.sin(f * theta) / sin_t)
-    out = w0 * a + w1 * b
-    out /= np.linalg.norm(out, axis=1, keepdims=True)
-    out[f[:, 0] == 0.0] = a[f[:, 0] == 0.0]
-    return np.asarray(out, dtype=np.float64)
 
 
 @dataclass(frozen=True)
@@ -141,7 +63,7 @@ class _Edge:
         T[:, 3, 3] = 1.0
         if self.static:
             # A static frame keeps its latest value at every time (tf2's StaticCache holds one).
-            T[:, :3, :3] = quaternions_to_matrices(self.quaternions[-1:])[0]
+            T[:, :3, :3] = quaternion_to_matrix(self.quaternions[-1], check=False)
             T[:, :3, 3] = self.translations[-1]
             return T, np.ones(n, dtype=bool)
         t = self.stamps_ns
@@ -153,9 +75,9 @@ class _Edge:
         j = np.minimum(ic + 1, t.size - 1)
         span = (t[j] - t[ic]).astype(np.float64)
         frac = np.where(exact | ~inside, 0.0, (stamps_ns - t[ic]).astype(np.float64) / np.where(span > 0, span, 1.0))
-        q = slerp(self.quaternions[ic], self.quaternions[j], frac)
+        q = slerp(self.quaternions[ic], self.quaternions[j], frac, check=False)
         p = self.translations[ic] + frac[:, None] * (self.translations[j] - self.translations[ic])
-        T[:, :3, :3] = quaternions_to_matrices(q)
+        T[:, :3, :3] = quaternion_to_matrix(q, check=False)
         T[:, :3, 3] = p
         return T, ok
 
@@ -186,17 +108,23 @@ class TfBuffer:
         *,
         static: bool,
     ) -> int:
-        """Add samples of ``child -> parent``: stamps (n,) int ns, translations (n, 3) m, quaternions (n, 4).
+        """Add samples of ``child -> parent``: stamps (n,) int ns, translations (n, 3) m, quaternions (n, 4)
+        (a single sample may be given as (3,) and (4,)).
 
-        Returns how many were accepted; the rest are counted in :attr:`rejected`.
+        Returns how many were accepted; the rest (NaN, a quaternion off unit norm, an empty or self frame) are
+        counted in :attr:`rejected`, as tf2 drops them with a warning.
+
+        Raises:
+            ArrayError: the arrays have other shapes, or their lengths differ.
         """
         parent, child = normalize_frame(parent), normalize_frame(child)
-        s = np.asarray(stamps_ns, dtype=np.int64).reshape(-1)
-        p = np.asarray(translations, dtype=np.float64).reshape(-1, 3)
-        q = np.asarray(quaternions_xyzw, dtype=np.float64).reshape(-1, 4)
+        s = check_array("stamps_ns", np.reshape(stamps_ns, -1), (None,), dtype=np.int64)
+        # Non-finite values are data to count, not errors: they are checked row by row below.
+        p = check_array("translations", np.atleast_2d(translations), (None, 3), finite=False)
+        q = check_array("quaternions_xyzw", np.atleast_2d(quaternions_xyzw), (None, 4), finite=False)
         if not (s.size == p.shape[0] == q.shape[0]):
-            raise BagError(f"transform {parent} -> {child}: {s.size} stamps, {p.shape[0]} translations, {q.shape[0]} "
-                           "rotations")  # fmt: skip
+            raise ArrayError(f"transform {parent} -> {child}: {s.size} stamps, {p.shape[0]} translations, "
+                             f"{q.shape[0]} rotations")  # fmt: skip
         if not parent or not child:
             self.rejected["empty_frame_id"] += s.size
             return 0
@@ -244,7 +172,11 @@ class TfBuffer:
 
     @property
     def frames(self) -> list[str]:
-        """Every frame named by a transform (parents and children), sorted."""
+        """Every frame named by a transform (parents and children), sorted.
+
+        Raises:
+            BagError: a frame has two parents, or is published both on /tf and /tf_static.
+        """
         edges = self._build()
         return sorted(set(edges) | {e.parent for e in edges.values()})
 
@@ -265,15 +197,23 @@ class TfBuffer:
         return path
 
     def root_of(self, frame: str, what: str = "") -> str:
-        """The root of the tree that holds ``frame`` (raises if ``frame`` is not in the tf tree; ``what`` says
-        what the frame is in that message)."""
+        """The root of the tree that holds ``frame``; ``what`` says what the frame is, in the error's message.
+
+        Raises:
+            BagError: ``frame`` is not in the tf tree (listing the frames present), or the tree is malformed (a
+                loop, two parents, static and dynamic at once).
+        """
         frame = normalize_frame(frame)
         self._require(frame, what)
         path = self._path_to_root(frame)
         return path[-1].parent if path else frame
 
     def roots(self) -> list[str]:
-        """The roots of the tf forest, sorted."""
+        """The roots of the tf forest, sorted.
+
+        Raises:
+            BagError: the tree is malformed (a loop, two parents, static and dynamic at once).
+        """
         return sorted({self.root_of(f) for f in self.frames})
 
     def _require(self, frame: str, what: str) -> None:
@@ -288,8 +228,11 @@ class TfBuffer:
         """``source2target`` (n, 4, 4) at ``stamps_ns`` (n,) and a mask (n,) of the stamps where it exists.
 
         A stamp fails (mask False, matrix undefined) when a dynamic link of the chain has no sample at or around
-        it. A frame missing from the tree, or two frames in different trees, raise :class:`BagError` naming them
-        and listing the frames present.
+        it: that is data, not an error.
+
+        Raises:
+            BagError: a frame missing from the tree, or the two frames in different trees (naming them and listing
+                the frames present), or a malformed tree.
         """
         target, source = normalize_frame(target), normalize_frame(source)
         s = np.asarray(stamps_ns, dtype=np.int64).reshape(-1)
@@ -324,9 +267,5 @@ class TfBuffer:
             ok &= good
         if not up_t:
             return src2anc, ok
-        R = tgt2anc[:, :3, :3]
-        inv = np.zeros_like(tgt2anc)
-        inv[:, :3, :3] = np.transpose(R, (0, 2, 1))
-        inv[:, :3, 3] = -np.einsum("nji,nj->ni", R, tgt2anc[:, :3, 3])
-        inv[:, 3, 3] = 1.0
-        return inv @ src2anc, ok
+        # Products of the validated samples: rigid up to rounding, so not checked again.
+        return invert_transform(tgt2anc, check=False) @ src2anc, ok

@@ -22,13 +22,13 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from rescuemap.errors import ConfigError
-from rescuemap.geometry.frames import PtzGeometry
+from rescuemap.errors import ArrayError, ConfigError
+from rescuemap.geometry.frames import PtzGeometry, sensor2world
+from rescuemap.geometry.quaternions import matrix_to_quaternion
 from rescuemap.mapping.readings import ReadingBatch
 from rescuemap.mapping.sensors import IR, SONAR, SensorSpec
 
 from .decode import INFRARED, RANGE_TYPE, ULTRASOUND
-from .tf import matrices_to_quaternions
 
 __all__ = ["BagWriter", "Storage", "as_recorded", "open_bag", "write_readings_bag"]
 
@@ -105,6 +105,9 @@ def open_bag(
 
     ROS 2 bags are folders (``storage`` sqlite3 or mcap), ROS 1 bags files (``ros1``). An existing ``path`` is
     refused unless ``overwrite``.
+
+    Raises:
+        ConfigError: an unknown ``storage`` or ROS 2 ``distro``, or ``path`` exists and ``overwrite`` is false.
     """
     from rosbags.rosbag1 import Writer as Writer1
     from rosbags.rosbag2 import StoragePlugin, Writer
@@ -140,7 +143,7 @@ def open_bag(
 def _tf_msg(bw: BagWriter, stamp_ns: int, frames: list[tuple[str, str]], T: _F64) -> Any:
     """A TFMessage of transforms ``T`` (k, 4, 4) for (parent, child) pairs, all at ``stamp_ns``."""
     types = bw.typestore.types
-    q = matrices_to_quaternions(T[:, :3, :3])
+    q = matrix_to_quaternion(T[:, :3, :3], check=False)  # the chain's own joints and poses, checked before
     out = []
     for (parent, child), Tk, qk in zip(frames, T, q, strict=True):
         tr = types["geometry_msgs/msg/Vector3"](x=float(Tk[0, 3]), y=float(Tk[1, 3]), z=float(Tk[2, 3]))
@@ -168,44 +171,16 @@ def _range_msg(bw: BagWriter, stamp_ns: int, spec: SensorSpec, distance: float, 
 
 def _check_chain(batch: ReadingBatch, spec: SensorSpec, ptz: PtzGeometry, tol_m: float = 1e-6) -> None:
     """Raise unless each reading's sensor2world is base2world @ PTZ(pan, tilt) @ mount (what the bag will say)."""
-    n = len(batch)
-    if n == 0:
+    if len(batch) == 0:
         return
-    chain = batch.base2world @ _joint_transforms(batch.pan_rad, batch.tilt_rad, ptz, spec)
+    chain = sensor2world(batch.base2world, batch.pan_rad, batch.tilt_rad, spec.mount_xyz_m, ptz)
     err = np.max(np.abs(chain - batch.sensor2world), axis=(1, 2))
     if not np.all(err <= tol_m):
         i = int(np.argmax(~(err <= tol_m)))
-        raise ConfigError(
+        raise ArrayError(
             f"{batch.sensor} reading {i}: sensor2world differs from base2world x PTZ(pan, tilt) x mount by "
             f"{err[i]:.3g} (> {tol_m}); the bag's tf would not reproduce the readings' poses"
         )
-
-
-def _rz(a: _F64) -> _F64:
-    """Rotations (n, 3, 3) about +z by angles a (n,) radians."""
-    c, s = np.cos(a), np.sin(a)
-    R = np.zeros((a.size, 3, 3))
-    R[:, 0, 0], R[:, 0, 1], R[:, 1, 0], R[:, 1, 1], R[:, 2, 2] = c, -s, s, c, 1.0
-    return R
-
-
-def _ry(a: _F64) -> _F64:
-    """Rotations (n, 3, 3) about +y by angles a (n,) radians."""
-    c, s = np.cos(a), np.sin(a)
-    R = np.zeros((a.size, 3, 3))
-    R[:, 0, 0], R[:, 0, 2], R[:, 2, 0], R[:, 2, 2], R[:, 1, 1] = c, s, -s, c, 1.0
-    return R
-
-
-def _joint_transforms(pan: _F64, tilt: _F64, ptz: PtzGeometry, spec: SensorSpec | None) -> _F64:
-    """sensor2base (n, 4, 4) (or tilt2base when ``spec`` is None) for pan, tilt (n,) radians."""
-    T = np.zeros((pan.size, 4, 4))
-    T[:, 3, 3] = 1.0
-    T[:, :3, :3] = _rz(pan) @ _ry(tilt)
-    T[:, :3, 3] = ptz.ptz_xyz_m
-    if spec is not None:
-        T[:, :3, 3] += T[:, :3, :3] @ np.asarray(spec.mount_xyz_m)
-    return T
 
 
 def as_recorded(batch: ReadingBatch) -> ReadingBatch:
@@ -227,11 +202,11 @@ def _variances(
     for b in batches:
         v = np.asarray(variances.get(b.sensor, np.zeros(len(b))), dtype=np.float64)
         if v.shape != (len(b),):
-            raise ConfigError(f"{b.sensor} variances must have shape ({len(b)},), got {v.shape}")
+            raise ArrayError(f"{b.sensor} variances must have shape ({len(b)},), got {v.shape}")
         bad = ~((v >= 0) & (v <= np.finfo(np.float32).max))  # the field is a float32
         if bad.any():
             i = int(np.argmax(bad))
-            raise ConfigError(f"{b.sensor} reading {i}: variance {v[i]} m^2 is not a finite float32 >= 0")
+            raise ArrayError(f"{b.sensor} reading {i}: variance {v[i]} m^2 is not a finite float32 >= 0")
         out.append(v)
     return out
 
@@ -254,14 +229,21 @@ def write_readings_bag(
     The tf tree is ``fixed_frame -> base_link -> ptz_pan -> ptz_tilt -> <sensor>`` (SPEC §1): the base pose, the
     pan and the tilt joints on ``/tf`` at every reading's stamp, the sensor mounts on ``/tf_static``. ``specs``
     maps a batch's sensor name to its spec (default: the thesis's ``sonar`` and ``ir``), ``topics`` to its topic
-    (default ``/<sensor>``). Stamps must be >= 0 s. Raises :class:`ConfigError` when a batch's poses do not
-    follow from its base pose and PTZ angles (the bag could not reproduce them), or when two batches disagree
-    about the pose at a shared stamp.
+    (default ``/<sensor>``). Stamps must be >= 0 s.
 
     ``variances`` maps a sensor name to its readings' variances (n,) m^2, written in the Range messages'
     ``variance`` field (only Jazzy's messages have one: ``distro="jazzy"``); a sensor not in it gets 0, which
     ROS defines as "unknown". Write a variance only where it is known: :func:`map_bag` turns it into the
     reading's own error.
+
+    Raises:
+        ArrayError: a batch's sensor poses do not follow from its base poses and PTZ angles (the bag could not
+            reproduce them), two batches disagree about the pose at a shared stamp, a stamp is below 0 s, or a
+            sensor's variances are not (n,) finite float32 values >= 0.
+        PoseError: a batch's base poses are not rigid transforms.
+        ConfigError: a batch of a sensor without a spec, variances for a sensor without readings or for a
+            distro whose Range has no variance field, or a bad ``storage``, ``distro`` or existing ``path``
+            (:func:`open_bag`).
     """
     specs = specs or {SONAR.name: SONAR, IR.name: IR}
     topics = topics or {}
@@ -271,7 +253,7 @@ def write_readings_bag(
             raise ConfigError(f"no sensor spec for readings of {b.sensor!r} (known: {', '.join(specs)})")
         _check_chain(b, specs[b.sensor], geometry)
         if len(b) and not (np.min(b.stamp_s) >= 0):
-            raise ConfigError(f"{b.sensor} stamps must be >= 0 s, got {float(np.min(b.stamp_s))}")
+            raise ArrayError(f"{b.sensor} stamps must be >= 0 s, got {float(np.min(b.stamp_s))}")
     var = _variances(batches, variances or {}, storage, distro)
     stamp_ns = [np.round(b.stamp_s * 1e9).astype(np.int64) for b in batches]
     all_ns = np.concatenate(stamp_ns) if batches else np.zeros(0, np.int64)
@@ -284,14 +266,9 @@ def write_readings_bag(
     dev = np.maximum(dev, np.abs(pan - pan[first][where]))
     dev = np.maximum(dev, np.abs(tilt - tilt[first][where]))
     if dev.size and not np.all(dev <= 1e-9):
-        raise ConfigError(f"readings at stamp {int(all_ns[int(np.argmax(dev))])} ns disagree about the robot's pose")
-    pan2base = np.zeros((uniq.size, 4, 4))
-    pan2base[:, 3, 3] = 1.0
-    pan2base[:, :3, :3] = _rz(pan[first])
-    pan2base[:, :3, 3] = geometry.ptz_xyz_m
-    tilt2pan = np.zeros((uniq.size, 4, 4))
-    tilt2pan[:, 3, 3] = 1.0
-    tilt2pan[:, :3, :3] = _ry(tilt[first])
+        raise ArrayError(f"readings at stamp {int(all_ns[int(np.argmax(dev))])} ns disagree about the robot's pose")
+    pan2base = geometry.pan2base(pan[first])
+    tilt2pan = geometry.tilt2pan(tilt[first])
     # Messages in time order: the tf of a stamp, then the readings taken at it.
     events: list[tuple[int, int, int]] = [(int(t), -1, k) for k, t in enumerate(uniq)]
     for bi, ns in enumerate(stamp_ns):
