@@ -135,9 +135,9 @@ def test_bad_input_is_a_clear_error():
         b.place((2.9, 5.6, 0.0))  # in the shelf of room B
     with pytest.raises(SimulationError, match="outside arena 'yellow'"):
         b.place((9.0, 1.0, 0.0))
-    with pytest.raises(ConfigError, match="4x4 pose"):
+    with pytest.raises(PoseError, match="4x4 pose"):
         b.place((1.0, 2.0))
-    with pytest.raises(ConfigError, match="finite"):
+    with pytest.raises(PoseError, match=r"\(x, y, yaw\) must be finite"):
         b.place((1.0, math.nan, 0.0))
     with pytest.raises(ConfigError, match=r"left_mps must be within \[-1.0, 1.0\]"):
         b.drive(2.0, 0.0)

@@ -1,29 +1,35 @@
-"""The simulator: the Mapper robot in MuJoCo (headless), its sonar and IR by ray casting, NIST-style arenas.
+"""The simulator: the interface the agent talks to, and the Mapper robot in MuJoCo (headless) behind it.
 
-The agent talks to :class:`SimBackend` and, where the backend has them, to its :class:`GroundTruthRanges`
-(ideal readings); :class:`MujocoBackend` implements both (:class:`GroundTruthBackend`). Pictures of arenas come from
+:mod:`.protocol` holds the interface (:class:`SimBackend`, :class:`GroundTruthRanges` for the ideal readings,
+:class:`GroundTruthBackend` for both) and imports without MuJoCo, so a ROS robot or a replayed bag can stand in
+for the simulator on a machine without it. :class:`MujocoBackend` implements both; it, the ray-casting
+rangefinders and the other MuJoCo-backed names are loaded on first use, so ``import rescuemap.sim`` and
+``from rescuemap.sim import SimBackend`` never import MuJoCo. Pictures of arenas come from
 :mod:`rescuemap.sim.render` (imported on demand: it sets ``MUJOCO_GL=egl`` when unset).
 """
 
 from __future__ import annotations
 
-import os
+import importlib
+from typing import TYPE_CHECKING, Any
 
-# MuJoCo picks its OpenGL backend when it is first imported; headless machines need EGL (or OSMesa).
-os.environ.setdefault("MUJOCO_GL", "egl")
-
-from .backend import (
-    GroundTruthBackend,
-    GroundTruthRanges,
-    MujocoBackend,
-    PlaceTarget,
-    SettleTimeoutError,
-    SimBackend,
-    UnstableSimulationError,
-)
-from .rangefinders import Rangefinder, RangeNoise, SonarPattern, cone_directions
+from .protocol import GroundTruthBackend, GroundTruthRanges, PlaceTarget, SettleTimeoutError, SimBackend
 from .robot import RobotParams
-from .settings import SimConfig
+
+if TYPE_CHECKING:
+    from .backend import MujocoBackend, UnstableSimulationError
+    from .rangefinders import Rangefinder, RangeNoise, SonarPattern, cone_directions
+    from .settings import SimConfig
+
+_LAZY = {
+    "MujocoBackend": "rescuemap.sim.backend",
+    "UnstableSimulationError": "rescuemap.sim.backend",
+    "Rangefinder": "rescuemap.sim.rangefinders",
+    "RangeNoise": "rescuemap.sim.rangefinders",
+    "SonarPattern": "rescuemap.sim.rangefinders",
+    "cone_directions": "rescuemap.sim.rangefinders",
+    "SimConfig": "rescuemap.sim.settings",  # it holds a SonarPattern, which lives with the ray caster
+}
 
 __all__ = [
     "GroundTruthBackend",
@@ -40,3 +46,12 @@ __all__ = [
     "UnstableSimulationError",
     "cone_directions",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'rescuemap.sim' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value

@@ -1,14 +1,10 @@
-"""The simulator interface the agent talks to (:class:`SimBackend`) and its MuJoCo implementation.
+"""The MuJoCo implementation of the simulator interface (:class:`~rescuemap.sim.protocol.SimBackend`).
 
-The agent of the experiment, a ROS robot driver or a bag replayer all look the same to the mapping code:
-they command the pan-tilt unit, wait for it to settle, read both range sensors and ask for the ground-truth
-pose. :class:`MujocoBackend` does it in MuJoCo, headless, with the Mapper in an arena.
-
-A simulator knows more than a real robot: the ideal (noise-free) reading of the rays a sensor casts. That is
-:class:`GroundTruthRanges`, a separate protocol because a robot or a bag replay cannot give it; a backend
-that has both is a :class:`GroundTruthBackend`, which :class:`MujocoBackend` declares it implements (so mypy
-checks it does). The agent asks ``isinstance(backend, GroundTruthRanges)`` and records NaN ideal readings
-for a backend without them.
+:class:`MujocoBackend` commands the pan-tilt unit, lets it settle, reads both range sensors and gives the
+ground-truth pose, in MuJoCo, headless, with the Mapper in an arena; it also gives the ideal readings of the same
+rays (it is a :class:`~rescuemap.sim.protocol.GroundTruthBackend`). The protocols live in
+:mod:`rescuemap.sim.protocol`, which does not import MuJoCo; they are re-exported here for the callers of the
+first layout.
 
 Faults are one typed error at one place (dm_control's habit): every physics step goes through
 ``_advance``, which checks MuJoCo's warnings and the state; a simulation that goes unstable raises
@@ -20,19 +16,19 @@ state, which is exact because MuJoCo is deterministic), and the backend refuses 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
-from typing import Any, Protocol, runtime_checkable
+from typing import Any
 
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
 from rescuemap.arenas import Arena, get_arena
-from rescuemap.errors import ConfigError, SimulationError
+from rescuemap.errors import ConfigError, PoseError, SimulationError
 from rescuemap.geometry.frames import PtzGeometry, check_transform, pose_to_transform
 from rescuemap.mapping.sensors import IR, SONAR, SensorSpec
 
 from .mjcf import WORLD_GEOM_GROUP, mujoco_quat, world_mjcf
+from .protocol import GroundTruthBackend, GroundTruthRanges, PlaceTarget, SettleTimeoutError, SimBackend
 from .rangefinders import Rangefinder, RangeNoise, cone_directions, ray_geomgroup
 from .robot import ROBOT_GEOM_GROUP, WHEEL_POSITIONS_M, WHEEL_RADIUS_M, WHEELS, is_left
 from .settings import SimConfig
@@ -48,8 +44,6 @@ __all__ = [
 ]
 
 _F64 = NDArray[np.float64]
-#: A named position, (x, y, yaw) on the floor, or a (4, 4) ``base_link -> world`` pose.
-PlaceTarget = str | Sequence[float] | NDArray[np.float64]
 
 _STATE = mujoco.mjtState.mjSTATE_INTEGRATION
 _BAD = (
@@ -72,96 +66,6 @@ class UnstableSimulationError(SimulationError):
         self.time_s = time_s
         self.reason = reason
         super().__init__(f"simulation went unstable at step {step} (t = {time_s:.3f} s): {reason}")
-
-
-class SettleTimeoutError(SimulationError):
-    """The pan-tilt unit did not settle within the timeout."""
-
-
-@runtime_checkable
-class SimBackend(Protocol):
-    """What the agent needs from a robot, simulated or real. Angles in radians, lengths in metres.
-
-    Range readings follow SPEC §2: the sensor's max range when nothing echoes; REP 117 values (NaN, +-inf)
-    may come from backends that replay real data.
-    """
-
-    @property
-    def sonar(self) -> SensorSpec:
-        """The sonar's specification (as simulated or as mounted)."""
-        ...
-
-    @property
-    def ir(self) -> SensorSpec:
-        """The IR's specification."""
-        ...
-
-    @property
-    def ptz(self) -> PtzGeometry:
-        """Where the pan-tilt unit sits and its limits (which the backend enforces)."""
-        ...
-
-    def set_ptz(self, pan_rad: float, tilt_rad: float) -> None:
-        """Command the pan-tilt unit; raises :class:`ConfigError` beyond the limits or if not finite."""
-        ...
-
-    def ptz_state(self) -> tuple[float, float, bool]:
-        """Measured (pan, tilt) and whether the unit has settled on its command."""
-        ...
-
-    def settle(self, timeout_s: float | None = None) -> float:
-        """Wait until the PTZ has settled; returns the (simulated) seconds it took."""
-        ...
-
-    def read_sonar(self) -> float:
-        """One sonar reading."""
-        ...
-
-    def read_ir(self) -> float:
-        """One IR reading."""
-        ...
-
-    def pose(self) -> _F64:
-        """Ground truth ``base_link -> world`` (4, 4)."""
-        ...
-
-    def drive(self, left_mps: float, right_mps: float) -> None:
-        """Set the wheel speeds of the left and right sides (teleoperation)."""
-        ...
-
-    def step(self, seconds: float) -> None:
-        """Let time pass."""
-        ...
-
-    def time(self) -> float:
-        """Seconds since the backend started."""
-        ...
-
-    def place(self, where: PlaceTarget) -> None:
-        """Put the robot at a named position, at (x, y, yaw) on the floor, or at a (4, 4) pose."""
-        ...
-
-
-@runtime_checkable
-class GroundTruthRanges(Protocol):
-    """The ideal readings a simulator can give besides the noisy ones: same rays, same state, no noise drawn.
-
-    Each is what the matching ``read_*`` would return without noise if called now (SPEC §2 values: the max
-    range when nothing echoes, -inf closer than the min range), metres.
-    """
-
-    def true_sonar(self) -> float:
-        """The ideal sonar reading of the current state."""
-        ...
-
-    def true_ir(self) -> float:
-        """The ideal IR reading of the current state."""
-        ...
-
-
-@runtime_checkable
-class GroundTruthBackend(SimBackend, GroundTruthRanges, Protocol):
-    """A :class:`SimBackend` that also gives :class:`GroundTruthRanges` (a simulator, not a robot or a bag)."""
 
 
 def _finite_number(name: str, value: Any) -> float:
@@ -190,6 +94,14 @@ class MujocoBackend(GroundTruthBackend):
         model, data: MuJoCo's ``MjModel`` and ``MjData`` (for rendering and inspection; stepping ``data``
             directly bypasses the fault checks).
         mjcf: the MJCF document the model was compiled from.
+
+    Raises:
+        ConfigError: an unknown arena name or bad seed.
+        SimulationError: MuJoCo rejects the model, or ``start`` cannot be taken (see :meth:`place`).
+        PoseError: a ``start`` pose that is not a pose (see :meth:`place`).
+
+    Every method that reads or advances the state raises :class:`UnstableSimulationError` once the physics has
+    blown up, until :meth:`place` puts the robot down again.
     """
 
     def __init__(
@@ -294,6 +206,11 @@ class MujocoBackend(GroundTruthBackend):
 
     # ---------------------------------------------------------------------------------------- PTZ, sensors
     def set_ptz(self, pan_rad: float, tilt_rad: float) -> None:
+        """Command the pan-tilt unit (radians).
+
+        Raises:
+            ConfigError: an angle that is not a finite number or beyond the PTZ's limits.
+        """
         pan = _finite_number("pan_rad", pan_rad)
         tilt = _finite_number("tilt_rad", tilt_rad)
         self._ptz.check_angles(pan, tilt)
@@ -316,11 +233,23 @@ class MujocoBackend(GroundTruthBackend):
         )
 
     def ptz_state(self) -> tuple[float, float, bool]:
+        """Measured (pan, tilt) radians and whether the unit has settled on its command.
+
+        Raises:
+            UnstableSimulationError: the simulation went unstable (now or before, until :meth:`place`).
+        """
         self._check_ok()
         q = self.data.qpos[self._q]
         return float(q[0]), float(q[1]), self._ptz_settled()
 
     def settle(self, timeout_s: float | None = None) -> float:
+        """Step the physics until the PTZ has settled on its command; returns the simulated seconds it took.
+
+        Raises:
+            SettleTimeoutError: it did not settle within ``timeout_s`` (the config's ``settle_timeout_s`` if None).
+            ConfigError: a ``timeout_s`` that is not a finite number.
+            UnstableSimulationError: the simulation went unstable (now or before, until :meth:`place`).
+        """
         timeout = self.config.settle_timeout_s if timeout_s is None else _finite_number("timeout_s", timeout_s)
         self._check_ok()
         chunk = self.config.settle_check_steps
@@ -344,25 +273,48 @@ class MujocoBackend(GroundTruthBackend):
             self._dirty = False
 
     def read_sonar(self) -> float:
+        """One noisy sonar reading of the current state.
+
+        Raises:
+            UnstableSimulationError: the simulation went unstable (now or before, until :meth:`place`).
+        """
         self._sync()
         return self._sonar.read()
 
     def read_ir(self) -> float:
+        """One noisy IR reading of the current state.
+
+        Raises:
+            UnstableSimulationError: the simulation went unstable (now or before, until :meth:`place`).
+        """
         self._sync()
         return self._ir.read()
 
     def true_sonar(self) -> float:
-        """The ideal sonar reading of the current state (draws no noise)."""
+        """The ideal sonar reading of the current state (draws no noise).
+
+        Raises:
+            UnstableSimulationError: the simulation went unstable (now or before, until :meth:`place`).
+        """
         self._sync()
         return self._sonar.true_range()
 
     def true_ir(self) -> float:
-        """The ideal IR reading of the current state (draws no noise)."""
+        """The ideal IR reading of the current state (draws no noise).
+
+        Raises:
+            UnstableSimulationError: the simulation went unstable (now or before, until :meth:`place`).
+        """
         self._sync()
         return self._ir.true_range()
 
     def site_pose(self, site: str) -> _F64:
-        """``site -> world`` (4, 4) of a model site (``sonar``, ``ir``, ``ground_truth``) as MuJoCo has it."""
+        """``site -> world`` (4, 4) of a model site (``sonar``, ``ir``, ``ground_truth``) as MuJoCo has it.
+
+        Raises:
+            ConfigError: the model has no site ``site``.
+            UnstableSimulationError: the simulation went unstable (now or before, until :meth:`place`).
+        """
         self._sync()
         sid = int(mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, site))
         if sid < 0:
@@ -374,6 +326,11 @@ class MujocoBackend(GroundTruthBackend):
 
     # ------------------------------------------------------------------------------------- body and time
     def pose(self) -> _F64:
+        """Ground truth ``base_link -> world`` (4, 4).
+
+        Raises:
+            UnstableSimulationError: the simulation went unstable (now or before, until :meth:`place`).
+        """
         self._sync()
         T = np.eye(4)
         T[:3, :3] = self.data.xmat[self._base].reshape(3, 3)
@@ -381,6 +338,11 @@ class MujocoBackend(GroundTruthBackend):
         return T
 
     def drive(self, left_mps: float, right_mps: float) -> None:
+        """Set the wheel speeds (m/s) of the left and right sides.
+
+        Raises:
+            ConfigError: a speed that is not a finite number or beyond the robot's ``max_wheel_speed_mps``.
+        """
         vmax = self.config.robot.max_wheel_speed_mps
         speeds = []
         for name, v in (("left_mps", left_mps), ("right_mps", right_mps)):
@@ -391,6 +353,12 @@ class MujocoBackend(GroundTruthBackend):
         self.data.ctrl[self._act_wheels] = np.where(self._left, speeds[0], speeds[1])
 
     def step(self, seconds: float) -> None:
+        """Let ``seconds`` of simulated time pass (rounded to whole physics steps).
+
+        Raises:
+            ConfigError: ``seconds`` is not a finite number within [0, 3600].
+            UnstableSimulationError: the simulation went unstable (now or before, until :meth:`place`).
+        """
         s = _finite_number("seconds", seconds)
         if not (0.0 <= s <= 3600.0):
             raise ConfigError(f"seconds must be within [0, 3600], got {s}")
@@ -505,9 +473,9 @@ class MujocoBackend(GroundTruthBackend):
                 self._check_inside_extent(float(T[0, 3]), float(T[1, 3]), "the given pose")
                 return T, "the given pose"
             if arr.shape != (3,):
-                raise ConfigError(f"place: expected a position name, (x, y, yaw) or a 4x4 pose, got shape {arr.shape}")
+                raise PoseError(f"place: expected a position name, (x, y, yaw) or a 4x4 pose, got shape {arr.shape}")
             if not np.all(np.isfinite(arr)):
-                raise ConfigError(f"place: (x, y, yaw) must be finite, got {arr.tolist()}")
+                raise PoseError(f"place: (x, y, yaw) must be finite, got {arr.tolist()}")
             x, y, yaw = (float(v) for v in arr)
             label = f"(x={x:.3f}, y={y:.3f}, yaw={yaw:.3f})"
         self._check_inside_extent(x, y, label)
@@ -521,9 +489,12 @@ class MujocoBackend(GroundTruthBackend):
     def place(self, where: PlaceTarget) -> None:
         """Put the robot down (see :class:`SimBackend`), check it is not inside anything, let it come to rest.
 
-        Raises :class:`SimulationError` if the pose is outside the arena, has no ground under it, puts the
-        robot into a solid or does not come to rest; :class:`ConfigError` for an unknown position name or a
-        malformed target; :class:`PoseError` for a (4, 4) pose that is not rigid.
+        Raises:
+            SimulationError: the pose is outside the arena, has no ground under it, puts the robot into a solid
+                or does not come to rest.
+            ConfigError: an unknown position name.
+            PoseError: a target that is neither a name, (x, y, yaw) nor (4, 4), one that is not finite, or a
+                (4, 4) pose that is not rigid.
         """
         m, d = self.model, self.data
         T, label = self._target_pose(where)

@@ -28,8 +28,8 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from rescuemap.checks import check_choice, check_int, check_positive, check_range
-from rescuemap.errors import ConfigError
+from rescuemap.checks import check_array, check_choice, check_int, check_positive, check_range
+from rescuemap.errors import ArrayError, ConfigError
 from rescuemap.mapping.sensors import SensorSpec
 
 __all__ = ["RangeNoise", "Rangefinder", "SonarPattern", "cone_directions", "ray_geomgroup"]
@@ -39,7 +39,11 @@ _F64 = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class SonarPattern:
-    """How the sonar's cone is sampled by rays (USARSim: 10 rings of 16 rays around a central ray)."""
+    """How the sonar's cone is sampled by rays (USARSim: 10 rings of 16 rays around a central ray).
+
+    Raises:
+        ConfigError: ``rings`` outside [0, 100] or ``rays_per_ring`` outside [1, 360].
+    """
 
     rings: int = 10
     rays_per_ring: int = 16
@@ -82,7 +86,11 @@ def ray_geomgroup(excluded_groups: tuple[int, ...]) -> NDArray[np.uint8]:
 
 
 class RangeNoise:
-    """Noise of one range sensor: reading = true + e, e ~ U(-E, E) (or N(0, E/3) clipped to +-E)."""
+    """Noise of one range sensor: reading = true + e, e ~ U(-E, E) (or N(0, E/3) clipped to +-E).
+
+    Raises:
+        ConfigError: an ``error_scale`` that is not a finite number >= 0, or an unknown ``kind``.
+    """
 
     def __init__(
         self,
@@ -121,6 +129,10 @@ class Rangefinder:
 
     ``directions`` (n, 3) are unit vectors in the site's frame. :meth:`true_range` is the ideal reading of the
     current state (kinematics must be up to date), :meth:`read` adds noise.
+
+    Raises:
+        ArrayError: ``directions`` are not a finite (n, 3) array with at least one ray.
+        ConfigError: the model has no site ``site``, or ``max_incidence_rad`` is outside [0, pi/2].
     """
 
     def __init__(
@@ -142,8 +154,10 @@ class Rangefinder:
         self.site_id = int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, site))
         if self.site_id < 0:
             raise ConfigError(f"the model has no site {site!r}")
-        self.directions = np.ascontiguousarray(directions, dtype=np.float64)
+        self.directions = check_array("directions", directions, (None, 3))
         self.n_rays = len(self.directions)
+        if self.n_rays == 0:
+            raise ArrayError("a rangefinder needs at least one ray direction, got (0, 3)")
         self.geomgroup = geomgroup
         if max_incidence_rad is not None:
             check_range("max_incidence_rad", max_incidence_rad, 0.0, math.pi / 2)

@@ -368,7 +368,12 @@ def render_view(
     annotate: bool = True,
 ) -> tuple[_U8, ViewFrame]:
     """One view as :func:`render_backend` draws it, with the :class:`ViewFrame` that maps world points to its
-    pixels (what the render tests use to check that the arena and the robot are in the picture)."""
+    pixels (what the render tests use to check that the arena and the robot are in the picture).
+
+    Raises:
+        ConfigError: an unknown view, or a width or height out of range.
+        SimulationError: no offscreen OpenGL context can be opened.
+    """
     if view not in ("top", "perspective"):
         raise ConfigError(f"view must be one of {', '.join(VIEWS)}, got {view!r}")
     check_int("width", width, 16, 2560)
@@ -403,7 +408,12 @@ def render_arena(
     height: int = 900,
     annotate: bool = True,
 ) -> _U8:
-    """An RGB image (height, width, 3) uint8 of an arena with the robot settled at ``robot_at``."""
+    """An RGB image (height, width, 3) uint8 of an arena with the robot settled at ``robot_at``.
+
+    Raises:
+        ConfigError: an unknown arena, view or position, or a size out of range.
+        SimulationError: the robot cannot be placed at ``robot_at``, or no OpenGL context can be opened.
+    """
     backend = MujocoBackend(arena, arena_seed=seed, config=SimConfig(), start=robot_at)
     return render_backend(
         backend,
@@ -416,7 +426,11 @@ def render_arena(
 
 
 def save_png(image: _U8, path: str | Path) -> Path:
-    """Write an RGB image as PNG, atomically (a temporary name, then a rename)."""
+    """Write an RGB image as PNG, atomically (a temporary name, then a rename).
+
+    Raises:
+        ConfigError: ``path`` does not end in ``.png``.
+    """
     out = Path(path)
     if out.suffix.lower() != ".png":
         raise ConfigError(f"the output must be a .png file, got {str(out)!r}")

@@ -33,6 +33,9 @@ class SimConfig:
         rest_tol_mps: after ``place()``, the body is at rest when its speed is below this (and its turn rate
             below ``rest_tol_mps`` rad/s).
         robot: servo and drive parameters.
+
+    Raises:
+        ConfigError: a value out of its range or of the wrong type (the message names the field).
     """
 
     noise_seed: int = 0
