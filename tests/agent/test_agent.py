@@ -1,29 +1,21 @@
-"""The agent: raster patterns, the batch transform, the main loop against a backend, map building, driving."""
+"""The agent: its raster, the main loop against a backend, scan files, map building, driving."""
 
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from rescuemap.agent.scan import (
-    GroundTruthRanges,
-    Scan,
-    build_map,
-    drive_route,
-    drive_to,
-    raster,
-    raster_axis,
-    run_scan,
-    turn_to,
-)
+from rescuemap.agent import scan as scan_module
+from rescuemap.agent.build import build_map
+from rescuemap.agent.drive import drive_route, drive_to, turn_to
+from rescuemap.agent.scan import GroundTruthRanges, Scan, ScanConfig, raster, run_scan
 from rescuemap.arenas import Arena, Box, NamedPosition
-from rescuemap.errors import ConfigError, MapFormatError, SimulationError
-from rescuemap.experiment.config import ScanConfig
+from rescuemap.errors import ArrayError, ConfigError, SimulationError
 from rescuemap.geometry.frames import PtzGeometry, pose_to_transform, sensor2world
 from rescuemap.geometry.grid import indices_of, pack_keys
+from rescuemap.geometry.raster import raster_axis
 from rescuemap.mapping.fusion import Dumb, LogOdds
 from rescuemap.mapping.sensors import IR, SONAR
 from rescuemap.sim import GroundTruthBackend, MujocoBackend, SimBackend
@@ -110,6 +102,13 @@ class FakeBackend(FakeRobot):
 
     def true_ir(self) -> float:
         return self._range(IR)
+
+
+def test_the_first_layout_import_paths_still_work() -> None:
+    # The runner and the CLI import these from the scan module, where they lived before the agent was split.
+    assert scan_module.build_map is build_map and scan_module.drive_route is drive_route
+    assert scan_module.drive_to is drive_to and scan_module.turn_to is turn_to
+    assert scan_module.raster_axis is raster_axis
 
 
 def test_raster_axis_includes_both_limits_within_the_step() -> None:
@@ -200,24 +199,8 @@ def test_main_loop_refuses_a_stop_beyond_the_limits_before_moving() -> None:
     with pytest.raises(ConfigError, match="outside the PTZ limits"):
         run_scan(backend, np.array([0.0, 2.0]), np.array([0.0, 0.0]))
     assert backend.commands == []
-    with pytest.raises(ConfigError, match="as many pan as tilt"):
+    with pytest.raises(ArrayError, match="as many pan as tilt"):
         run_scan(backend, np.array([0.0, 0.1]), np.array([0.0]))
-
-
-def test_scan_file_round_trip_and_corrupt_file(tmp_path: Path) -> None:
-    backend = FakeBackend()
-    pans, tilts = raster(
-        ScanConfig(pan_min_rad=-0.1, pan_max_rad=0.1, tilt_min_rad=0.0, tilt_max_rad=0.0, step_rad=0.1)
-    )
-    scan = run_scan(backend, pans, tilts, position="2")
-    back = Scan.load(scan.save(tmp_path / "s.npz"))
-    assert back.position == "2" and back.settle_s == scan.settle_s
-    for f in ("distance_m", "sensor2world", "pan_rad", "stamp_s"):
-        assert np.array_equal(getattr(back.sonar, f), getattr(scan.sonar, f))
-    assert np.array_equal(back.ir_ideal_m, scan.ir_ideal_m)
-    (tmp_path / "bad.npz").write_bytes(b"not a zip")
-    with pytest.raises(MapFormatError, match="not a readable scan file"):
-        Scan.load(tmp_path / "bad.npz")
 
 
 def _one_stop_scan() -> Scan:

@@ -24,6 +24,9 @@ _WITHOUT_MUJOCO = textwrap.dedent(
     from rescuemap.sim import GroundTruthRanges, SimBackend
     from rescuemap.sim.protocol import GroundTruthBackend, PlaceTarget, SettleTimeoutError
     from rescuemap.agent.scan import Scan, ScanConfig, raster, run_scan
+    from rescuemap.agent.build import build_map
+    from rescuemap.agent.drive import drive_to
+    from rescuemap.agent.scanfile import load_scan
     from rescuemap.geometry.frames import PtzGeometry, pose_to_transform
     from rescuemap.mapping.sensors import IR, SONAR
 
@@ -47,7 +50,7 @@ _WITHOUT_MUJOCO = textwrap.dedent(
                                     step_rad=0.1))
     scan = run_scan(robot, pans, tilts, position="1")
     assert len(scan) == 3 and not scan.has_ideal
-    assert Scan.load(scan.save(sys.argv[1])).position == "1"
+    assert load_scan(scan.save(sys.argv[1])).position == "1"
     try:
         from rescuemap.sim import MujocoBackend
     except ImportError:
