@@ -230,9 +230,13 @@ def map_bag(
     the tf tree holding the sensor frames. A message with ``variance`` > 0 (Jazzy and later) has its own error
     E = ``variance_sigmas`` x sqrt(variance) metres, the half width of the model's Region I; variance 0 (unknown,
     and every ROS 1 or Humble message) keeps the error curve of ``error_fraction``; ``variance_sigmas`` 0 ignores
-    the field. Raises :class:`BagError` when a sensor frame has no transform chain to the fixed frame (naming
-    the missing frames, listing those present), :class:`ConfigError` for a ``variance_sigmas`` that is not a
-    finite number >= 0.
+    the field.
+
+    Raises:
+        BagError: a sensor frame has no transform chain to the fixed frame (naming the missing frames, listing
+            those present), the bag has no transforms, or the sensor frames lie in different tf trees and no
+            ``fixed_frame`` is given.
+        ConfigError: a ``variance_sigmas`` that is not a finite number >= 0.
     """
     if not (math.isfinite(variance_sigmas) and variance_sigmas >= 0):
         raise ConfigError(

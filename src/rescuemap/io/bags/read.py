@@ -141,10 +141,13 @@ def read_bag(
 ) -> BagContents:
     """Read the Range topics (all, or ``topics``) and ``/tf`` + ``/tf_static`` of a ROS 1 or ROS 2 bag.
 
-    ``on_total(n)`` is told how many messages will be read, ``progress(k)`` is called as they are. A bag that
-    cannot be opened or read (missing, truncated, corrupt index or chunk, no type definitions) raises
-    :class:`BagError` naming the file; a message that cannot be decoded is counted (``corrupt_message``). A
-    requested topic that is absent or not a Range topic raises, listing the Range topics present.
+    ``on_total(n)`` is told how many messages will be read, ``progress(k)`` is called as they are. A message
+    that cannot be decoded is counted (``corrupt_message``), not raised.
+
+    Raises:
+        BagError: the bag cannot be opened or read (missing, truncated, corrupt index or chunk, no type
+            definitions), naming the file; or a requested topic is absent or not a Range topic, listing the
+            Range topics present.
     """
     from rosbags.highlevel import AnyReader
 
