@@ -29,6 +29,7 @@ from scipy.spatial import ConvexHull, QhullError
 
 from rescuemap.checks import check_positive
 from rescuemap.errors import ConfigError
+from rescuemap.geometry.frames import rotation_z as rotation_about_z  # the arenas' name for it
 
 __all__ = [
     "MATERIALS",
@@ -62,12 +63,6 @@ def check_points(points: ArrayLike, name: str = "points") -> _F64:
     if not np.all(np.isfinite(p)):
         raise ConfigError(f"{name} must be finite")
     return p
-
-
-def rotation_about_z(yaw: float) -> _F64:
-    """Rotation (3, 3) about +z by ``yaw`` radians."""
-    c, s = math.cos(yaw), math.sin(yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 def _check_vec3(name: str, value: ArrayLike) -> _F64:
