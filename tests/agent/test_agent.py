@@ -1,32 +1,21 @@
-"""The agent: raster patterns, the batch transform, the main loop against a backend, map building, driving."""
+"""The agent: its raster, the main loop against a backend, scan files, map building, driving."""
 
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
-from rescuemap.agent.scan import (
-    GroundTruthRanges,
-    Scan,
-    build_map,
-    drive_route,
-    drive_to,
-    raster,
-    raster_axis,
-    run_scan,
-    sensor2world_batch,
-    turn_to,
-)
+from rescuemap.agent import scan as scan_module
+from rescuemap.agent.build import build_map
+from rescuemap.agent.drive import drive_route, drive_to, turn_to
+from rescuemap.agent.scan import GroundTruthRanges, Scan, ScanConfig, raster, run_scan
 from rescuemap.arenas import Arena, Box, NamedPosition
-from rescuemap.errors import ConfigError, MapFormatError, SimulationError
-from rescuemap.experiment.config import ScanConfig
+from rescuemap.errors import ArrayError, ConfigError, SimulationError
 from rescuemap.geometry.frames import PtzGeometry, pose_to_transform, sensor2world
 from rescuemap.geometry.grid import indices_of, pack_keys
+from rescuemap.geometry.raster import raster_axis
 from rescuemap.mapping.fusion import Dumb, LogOdds
 from rescuemap.mapping.sensors import IR, SONAR
 from rescuemap.sim import GroundTruthBackend, MujocoBackend, SimBackend
@@ -115,6 +104,13 @@ class FakeBackend(FakeRobot):
         return self._range(IR)
 
 
+def test_the_first_layout_import_paths_still_work() -> None:
+    # The runner and the CLI import these from the scan module, where they lived before the agent was split.
+    assert scan_module.build_map is build_map and scan_module.drive_route is drive_route
+    assert scan_module.drive_to is drive_to and scan_module.turn_to is turn_to
+    assert scan_module.raster_axis is raster_axis
+
+
 def test_raster_axis_includes_both_limits_within_the_step() -> None:
     a = raster_axis(-math.pi / 2, math.pi / 2, SONAR.half_angle_rad)
     # pi / 0.04365 = 71.97 steps -> 72 intervals, 73 angles (the lead's 73 x 73 raster).
@@ -143,21 +139,6 @@ def test_raster_is_a_serpentine_of_rows() -> None:
     assert np.allclose(tilts, np.repeat([0.0, 0.1, 0.2], 5))
     # The PTZ never swings across the pan range between rows.
     assert np.max(np.abs(np.diff(pans))) <= 0.1 + 1e-12
-
-
-@settings(max_examples=40, deadline=None)
-@given(
-    pan=st.floats(-math.pi / 2, math.pi / 2),
-    tilt=st.floats(-math.pi / 2, math.pi / 2),
-    x=st.floats(-5, 5),
-    yaw=st.floats(-math.pi, math.pi),
-    pitch=st.floats(-0.5, 0.5),
-)
-def test_batch_transform_matches_the_frame_chain(pan: float, tilt: float, x: float, yaw: float, pitch: float) -> None:
-    B = pose_to_transform(x, -x / 2, 0.2, 0.1, pitch, yaw)
-    ptz = PtzGeometry()
-    got = sensor2world_batch(B[None], np.array([pan]), np.array([tilt]), SONAR.mount_xyz_m, ptz)[0]
-    assert np.allclose(got, sensor2world(B, pan, tilt, SONAR.mount_xyz_m, ptz), atol=1e-12)
 
 
 def test_main_loop_commands_the_raster_and_records_poses_and_readings() -> None:
@@ -218,24 +199,8 @@ def test_main_loop_refuses_a_stop_beyond_the_limits_before_moving() -> None:
     with pytest.raises(ConfigError, match="outside the PTZ limits"):
         run_scan(backend, np.array([0.0, 2.0]), np.array([0.0, 0.0]))
     assert backend.commands == []
-    with pytest.raises(ConfigError, match="as many pan as tilt"):
+    with pytest.raises(ArrayError, match="as many pan as tilt"):
         run_scan(backend, np.array([0.0, 0.1]), np.array([0.0]))
-
-
-def test_scan_file_round_trip_and_corrupt_file(tmp_path: Path) -> None:
-    backend = FakeBackend()
-    pans, tilts = raster(
-        ScanConfig(pan_min_rad=-0.1, pan_max_rad=0.1, tilt_min_rad=0.0, tilt_max_rad=0.0, step_rad=0.1)
-    )
-    scan = run_scan(backend, pans, tilts, position="2")
-    back = Scan.load(scan.save(tmp_path / "s.npz"))
-    assert back.position == "2" and back.settle_s == scan.settle_s
-    for f in ("distance_m", "sensor2world", "pan_rad", "stamp_s"):
-        assert np.array_equal(getattr(back.sonar, f), getattr(scan.sonar, f))
-    assert np.array_equal(back.ir_ideal_m, scan.ir_ideal_m)
-    (tmp_path / "bad.npz").write_bytes(b"not a zip")
-    with pytest.raises(MapFormatError, match="not a readable scan file"):
-        Scan.load(tmp_path / "bad.npz")
 
 
 def _one_stop_scan() -> Scan:
