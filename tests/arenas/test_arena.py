@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from rescuemap.arenas import Arena, Box, NamedPosition, Sphere
-from rescuemap.errors import ConfigError
+from rescuemap.errors import ArrayError, ConfigError
 
 
 def _two_boxes() -> Arena:
@@ -50,10 +50,12 @@ def test_positions_and_errors():
         arena.position("7")
     with pytest.raises(ConfigError, match="must be unique"):
         Arena("x", 0, "", [Sphere("a", radius=1), Sphere("a", radius=2)], [], extent=(0, 0, 1, 1))
-    with pytest.raises(ConfigError, match=r"shape \(n, 3\)"):
+    with pytest.raises(ArrayError, match=r"points must have shape \(n, 3\), got \(1, 2\)"):
         arena.contains([[1, 2]])
-    with pytest.raises(ConfigError, match="finite"):
+    with pytest.raises(ArrayError, match="points must be finite, got nan at flat index 0"):
         arena.surface_distance([[np.nan, 0, 0]])
+    with pytest.raises(ArrayError, match="points must be an array of float64"):
+        arena.contains([[1, 2, 3], [4, 5]])
     assert arena.clearance(-1, -1, 0.4) > 0.5
     assert arena.clearance(0.3, 0, 0.4) < 0
 
@@ -111,3 +113,36 @@ def test_bucketed_near_finds_exactly_the_points_of_testing_every_point():
     assert len(few) < _BUCKET_MIN_POINTS
     few_reach = per_point[:: len(p) // 500]
     assert _same_near(arena._near(few, few_reach), _near_by_testing_every_point(arena, few, few_reach))
+
+
+def _with_routes(routes: dict[tuple[str, str], list[tuple[float, float]]]) -> Arena:
+    positions = [NamedPosition("1", -1, -1, 0), NamedPosition("2", 1, -1, 0), NamedPosition("3", 1, 1, 0)]
+    shapes = [Box("floor", center=(0, 0, -0.05), half_size=(2, 2, 0.05), material="floor", kind="floor")]
+    return Arena("routes", 0, "", shapes, positions, extent=(-2, -2, 2, 2), routes=routes)
+
+
+def test_routes_between_positions_both_ways():
+    arena = _with_routes({("1", "2"): [(0, -1.5), (0.5, -1.5)], ("2", "3"): []})
+    assert arena.route("1", "2") == ((0.0, -1.5), (0.5, -1.5))
+    assert arena.route("2", "1") == ((0.5, -1.5), (0.0, -1.5))  # the way back, reversed
+    assert arena.route("2", "3") == () and arena.route("3", "2") == ()
+    assert arena.route("1", "3") is None
+
+
+def test_routes_must_join_known_positions_through_finite_waypoints():
+    with pytest.raises(ConfigError, match="the route 1 -> 9 names no position '9'"):
+        _with_routes({("1", "9"): []})
+    with pytest.raises(ArrayError, match=r"route 1 -> 2 must have shape \(n, 2\), got \(1, 3\)"):
+        _with_routes({("1", "2"): [(0, 0, 0)]})  # type: ignore[list-item]
+    with pytest.raises(ArrayError, match="route 1 -> 2 must be finite"):
+        _with_routes({("1", "2"): [(0, np.inf)]})
+
+
+def test_the_yellow_arena_routes_its_experiment_through_the_doorways():
+    from rescuemap.arenas import get_arena
+
+    yellow = get_arena("yellow")
+    # Through W1's doorway (x = 3.6 m, open for 1.0 <= y <= 1.9 m), then through the gap west of W3 (x < 4.8 m).
+    assert yellow.route("1", "2") == ((3.25, 1.45), (3.95, 1.45))
+    assert yellow.route("2", "3") == ((4.3, 3.6),)
+    assert get_arena("orange").route("1", "2") is None

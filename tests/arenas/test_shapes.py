@@ -12,7 +12,7 @@ from scipy.spatial import cKDTree
 
 from rescuemap.arenas import Box, Capsule, ConvexMesh, Cylinder, Sphere
 from rescuemap.arenas.shapes import rotation_about_z
-from rescuemap.errors import ConfigError
+from rescuemap.errors import ArrayError, ConfigError, PoseError
 
 
 def _rot(yaw: float, pitch: float) -> np.ndarray:
@@ -105,8 +105,18 @@ def test_analytic_values():
 def test_bad_shapes_are_refused():
     with pytest.raises(ConfigError, match="half_size must be > 0"):
         Box("b", half_size=(1, 0, 1))
-    with pytest.raises(ConfigError, match="not a rotation"):
+    with pytest.raises(PoseError, match=r"b.rotation is not a rotation \(orthonormal, det \+1\)"):
         Box("b", half_size=(1, 1, 1), rotation=np.diag([1.0, 1.0, 2.0]))
+    with pytest.raises(ArrayError, match=r"b.rotation must have shape \(3, 3\), got \(2, 2\)"):
+        Box("b", rotation=np.eye(2))
+    with pytest.raises(ArrayError, match=r"b.center must have shape \(3,\), got \(2,\)"):
+        Box("b", center=(1, 2))
+    with pytest.raises(ArrayError, match=r"b\.half_size must be finite, got nan at flat index 1"):
+        Box("b", half_size=(1, np.nan, 1))
+    with pytest.raises(ArrayError, match=r"m.vertices must be at least 4 points \(n, 3\), got 3"):
+        ConvexMesh("m", vertices=[[0, 0, 0], [1, 0, 0], [0, 1, 0]])
+    with pytest.raises(ArrayError, match=r"m.vertices must have shape \(n, 3\)"):
+        ConvexMesh("m", vertices=[[0, 0], [1, 0], [0, 1], [1, 1]])
     with pytest.raises(ConfigError, match="no volume"):
         ConvexMesh("flat", vertices=[[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]])
     with pytest.raises(ConfigError, match="material"):

@@ -44,7 +44,7 @@ def _rot_yaw_pitch(yaw: float, pitch: float) -> _F64:
 
 
 class ArenaBuilder:
-    """Collects the shapes, positions and victims of one arena; ``rng`` draws its seeded variation."""
+    """Collects the shapes, positions, routes and victims of one arena; ``rng`` draws its seeded variation."""
 
     def __init__(self, name: str, seed: int, extent: tuple[float, float, float, float]) -> None:
         self.name = name
@@ -54,6 +54,7 @@ class ArenaBuilder:
         self.shapes: list[Shape] = []
         self.positions: list[NamedPosition] = []
         self.victims: list[Victim] = []
+        self.routes: dict[tuple[str, str], Sequence[tuple[float, float]]] = {}
         self._counts: dict[str, int] = {}
 
     # ------------------------------------------------------------------------------------------- plumbing
@@ -75,6 +76,7 @@ class ArenaBuilder:
             self.positions,
             self.victims,
             extent=self.extent,
+            routes=self.routes,
         )
 
     # ------------------------------------------------------------------------------------------ structure
@@ -122,6 +124,9 @@ class ArenaBuilder:
 
         ``openings`` are (start, end, z_lo, z_hi) metres along the wall from ``p0``: a doorway (z_lo = 0)
         keeps a header above z_hi, a window keeps a sill below z_lo as well.
+
+        Raises:
+            ConfigError: an opening does not fit within the wall's length.
         """
         a, b = np.asarray(p0, dtype=np.float64), np.asarray(p1, dtype=np.float64)
         length = float(np.linalg.norm(b - a))
@@ -279,9 +284,17 @@ class ArenaBuilder:
     def position(self, name: str, x: float, y: float, yaw: float, description: str) -> None:
         self.positions.append(NamedPosition(name, x, y, yaw, description))
 
+    def route(self, start: str, goal: str, waypoints: Sequence[tuple[float, float]]) -> None:
+        """The way from position ``start`` to ``goal`` (and back, reversed): the waypoints (x, y) between them."""
+        self.routes[(start, goal)] = waypoints
+
     def victim(self, xy: Sequence[float], yaw: float, pose: str = "lying") -> None:
         """A mannequin of about 1.7 m: ``lying`` on its back with its head towards ``yaw``, or ``sitting``
-        against something behind it, facing ``yaw``."""
+        against something behind it, facing ``yaw``.
+
+        Raises:
+            ConfigError: ``pose`` is neither ``lying`` nor ``sitting``.
+        """
         name = f"victim_{len(self.victims)}"
         R = rotation_about_z(yaw)
         names: list[str] = []

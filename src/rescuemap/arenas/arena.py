@@ -1,4 +1,5 @@
-"""An arena: the solids of a rescue site, its named robot positions, its victims, and its true geometry.
+"""An arena: the solids of a rescue site, its named robot positions, the routes between them, its victims, and
+its true geometry.
 
 The true geometry is the union of the arena's solids (``shapes``), the very shapes the simulator turns into
 MuJoCo geoms. Its *surface* is the boundary of that union: a face buried in another solid (a wall's foot in
@@ -28,14 +29,16 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
-from rescuemap.checks import check_finite, check_positive
+from rescuemap.checks import check_array, check_finite, check_positive
 from rescuemap.errors import ConfigError
 
 from .shapes import Shape, check_points
 
-__all__ = ["ROBOT_KEEPOUT_RADIUS_M", "Arena", "NamedPosition", "Victim"]
+__all__ = ["ROBOT_KEEPOUT_RADIUS_M", "Arena", "NamedPosition", "Victim", "Waypoints"]
 
 _F64 = NDArray[np.float64]
+#: A route: the waypoints (x, y) metres in ``world`` a robot drives through, in order.
+Waypoints = tuple[tuple[float, float], ...]
 
 #: Radius of the disc around a named position (centred 5 cm ahead of ``base_link``) that the arena keeps free
 #: of any solid but the floor, so that the Mapper (0.53 m x 0.50 m, PTZ reaching 0.40 m ahead) fits there and
@@ -56,7 +59,11 @@ _BUCKET_M = 0.1
 
 @dataclass(frozen=True)
 class NamedPosition:
-    """A robot position on the floor: ``base_link`` at (x, y) metres, heading ``yaw`` radians (REP 103)."""
+    """A robot position on the floor: ``base_link`` at (x, y) metres, heading ``yaw`` radians (REP 103).
+
+    Raises:
+        ConfigError: x, y or yaw is not a finite number.
+    """
 
     name: str
     x: float
@@ -100,9 +107,14 @@ class Arena:
         description: one line.
         shapes: the solids, each with a unique name; the first is the floor.
         positions: named robot positions, in order; at least ``"1"``, ``"2"``, ``"3"``.
+        routes: (start, goal) position names -> the waypoints between them (see :meth:`route`).
         victims: the victim mannequins.
         extent: (xmin, ymin, xmax, ymax) metres of the floor.
         floor_z: height of the floor's top surface (0).
+
+    Raises:
+        ConfigError: two shapes or two positions share a name, or a route names a position the arena lacks.
+        ArrayError: a route's waypoints are not finite (x, y) pairs.
     """
 
     def __init__(
@@ -116,6 +128,7 @@ class Arena:
         *,
         extent: tuple[float, float, float, float],
         floor_z: float = 0.0,
+        routes: Mapping[tuple[str, str], Sequence[tuple[float, float]]] | None = None,
     ) -> None:
         self.name = name
         self.seed = seed
@@ -132,6 +145,9 @@ class Arena:
         self.positions: Mapping[str, NamedPosition] = {p.name: p for p in positions}
         if len(self.positions) != len(positions):
             raise ConfigError(f"arena {name!r}: position names must be unique")
+        self.routes: Mapping[tuple[str, str], Waypoints] = {
+            ends: self._check_route(ends, waypoints) for ends, waypoints in (routes or {}).items()
+        }
         bounds = [s.aabb() for s in self.shapes]
         self._lo = np.array([b[0] for b in bounds]).reshape(-1, 3)
         self._hi = np.array([b[1] for b in bounds]).reshape(-1, 3)
@@ -146,8 +162,30 @@ class Arena:
             known = ", ".join(self.positions)
             raise ConfigError(f"arena {self.name!r} has no position {name!r}; known positions: {known}") from None
 
+    def route(self, start: str, goal: str) -> Waypoints | None:
+        """The waypoints from position ``start`` to position ``goal``, the goal itself left out (the robot drives
+        through them, then to the goal): the route the arena gives between the two, or the reverse of the one it
+        gives from ``goal`` to ``start``; None if it gives neither."""
+        if (start, goal) in self.routes:
+            return self.routes[(start, goal)]
+        back = self.routes.get((goal, start))
+        return None if back is None else back[::-1]
+
+    def _check_route(self, ends: tuple[str, str], waypoints: Sequence[tuple[float, float]]) -> Waypoints:
+        missing = [p for p in ends if p not in self.positions]
+        if missing:
+            raise ConfigError(f"arena {self.name!r}: the route {ends[0]} -> {ends[1]} names no position {missing[0]!r}")
+        if len(waypoints) == 0:
+            return ()
+        xy = check_array(f"arena {self.name!r} route {ends[0]} -> {ends[1]}", waypoints, (None, 2))
+        return tuple((float(x), float(y)) for x, y in xy)
+
     def shape(self, name: str) -> Shape:
-        """The shape called ``name``."""
+        """The shape called ``name``.
+
+        Raises:
+            ConfigError: the arena has no shape ``name``.
+        """
         try:
             return self.shapes[self._by_name[name]]
         except KeyError:
@@ -245,7 +283,11 @@ class Arena:
         return out
 
     def contains(self, points: ArrayLike) -> NDArray[np.bool_]:
-        """Whether each point (n, 3) of ``world`` lies in a solid (surfaces included)."""
+        """Whether each point (n, 3) of ``world`` lies in a solid (surfaces included).
+
+        Raises:
+            ArrayError: ``points`` is not (n, 3) (or one (3,) point) or not finite.
+        """
         p = check_points(points)
         inside = np.zeros(len(p), dtype=bool)
         for i, idx in self._near(p, _AABB_SLACK_M):
@@ -258,6 +300,9 @@ class Arena:
         Exact outside the solids; inside, the depth in the deepest solid that contains the point (a lower
         bound of the distance to the union's surface, exact unless that solid's nearest face is buried in
         another).
+
+        Raises:
+            ArrayError: ``points`` is not (n, 3) (or one (3,) point) or not finite.
         """
         p = check_points(points)
         upper, _ = self._surface_index().query(p)
@@ -275,11 +320,19 @@ class Arena:
         return np.where(inside, -depth, best_out)
 
     def surface_distance(self, points: ArrayLike) -> _F64:
-        """Distance (n,) metres from points (n, 3) to the nearest true surface (see ``signed_distance``)."""
+        """Distance (n,) metres from points (n, 3) to the nearest true surface (see ``signed_distance``).
+
+        Raises:
+            ArrayError: ``points`` is not (n, 3) (or one (3,) point) or not finite.
+        """
         return np.abs(self.signed_distance(points))
 
     def sample_surface(self, spacing_m: float, rng: np.random.Generator) -> _F64:
-        """Points (n, 3) of ``world`` on the true surface, about one per ``spacing_m**2`` of visible area."""
+        """Points (n, 3) of ``world`` on the true surface, about one per ``spacing_m**2`` of visible area.
+
+        Raises:
+            ConfigError: ``spacing_m`` is not a finite number > 0.
+        """
         points, _, _ = self.sample_surface_with_normals(spacing_m, rng)
         return points
 
@@ -290,6 +343,9 @@ class Arena:
 
         Samples of a face buried in another solid, or lying on another solid's face (two solids touching face
         to face, like a shelf standing on the floor), are dropped: neither face can be seen.
+
+        Raises:
+            ConfigError: ``spacing_m`` is not a finite number > 0.
         """
         check_positive("spacing_m", spacing_m)
         pts, nrm, owner = [], [], []

@@ -29,7 +29,11 @@ def list_arenas() -> tuple[str, ...]:
 
 
 def describe_arena(name: str) -> str:
-    """One line about the arena ``name``."""
+    """One line about the arena ``name``.
+
+    Raises:
+        ConfigError: no arena is called ``name`` (the message lists the known ones).
+    """
     return _BUILDERS[_check_name(name)][1]
 
 
@@ -43,6 +47,10 @@ def get_arena(name: str, seed: int = 0) -> Arena:
     """The arena ``name`` with its variable parts drawn from ``seed`` (an integer in [0, 2**32)).
 
     Arenas are built once per (name, seed) and shared: treat them as read-only.
+
+    Raises:
+        ConfigError: no arena is called ``name`` (the message lists the known ones), or ``seed`` is not an
+            integer in [0, 2**32).
     """
     _check_name(name)
     check_int("arena seed", seed, 0, 2**32 - 1)

@@ -27,8 +27,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import ConvexHull, QhullError
 
-from rescuemap.checks import check_positive
-from rescuemap.errors import ConfigError
+from rescuemap.checks import check_array, check_positive
+from rescuemap.errors import ArrayError, ConfigError, PoseError
 
 __all__ = [
     "MATERIALS",
@@ -53,15 +53,16 @@ _MATMUL_ROWS = 8192
 
 
 def check_points(points: ArrayLike, name: str = "points") -> _F64:
-    """Return ``points`` as a float64 array of shape (n, 3), or raise :class:`ConfigError`."""
-    p = np.asarray(points, dtype=np.float64)
-    if p.ndim == 1 and p.shape == (3,):
-        p = p.reshape(1, 3)
-    if p.ndim != 2 or p.shape[1] != 3:
-        raise ConfigError(f"{name} must have shape (n, 3), got {p.shape}")
-    if not np.all(np.isfinite(p)):
-        raise ConfigError(f"{name} must be finite")
-    return p
+    """``points`` as a float64 array (n, 3); one point (3,) becomes (1, 3).
+
+    Raises:
+        ArrayError: ``points`` is not numeric, not (n, 3) or (3,), or not finite.
+    """
+    try:
+        p = np.asarray(points, dtype=np.float64)
+    except (TypeError, ValueError) as err:
+        raise ArrayError(f"{name} must be an array of float64: {err}") from err
+    return check_array(name, p.reshape(1, 3) if p.shape == (3,) else p, (None, 3))
 
 
 def rotation_about_z(yaw: float) -> _F64:
@@ -71,20 +72,15 @@ def rotation_about_z(yaw: float) -> _F64:
 
 
 def _check_vec3(name: str, value: ArrayLike) -> _F64:
-    v = np.asarray(value, dtype=np.float64)
-    if v.shape != (3,) or not np.all(np.isfinite(v)):
-        raise ConfigError(f"{name} must be 3 finite numbers, got {value!r}")
-    return v
+    return check_array(name, value, (3,))
 
 
 def _check_rotation(name: str, value: ArrayLike | None) -> _F64:
     if value is None:
         return np.eye(3)
-    R = np.asarray(value, dtype=np.float64)
-    if R.shape != (3, 3) or not np.all(np.isfinite(R)):
-        raise ConfigError(f"{name} must be a finite 3x3 matrix")
+    R = check_array(name, value, (3, 3))
     if not (np.max(np.abs(R.T @ R - np.eye(3))) <= 1e-9 and np.linalg.det(R) > 0):
-        raise ConfigError(f"{name} is not a rotation (orthonormal, det +1)")
+        raise PoseError(f"{name} is not a rotation (orthonormal, det +1)")
     return R
 
 
@@ -121,7 +117,17 @@ def _check_spacing(spacing_m: float) -> float:
 
 @dataclass(frozen=True, eq=False)
 class Shape(ABC):
-    """A closed solid with a name (unique in its arena), a material and a kind (wall, ramp, victim, ...)."""
+    """A closed solid with a name (unique in its arena), a material and a kind (wall, ramp, victim, ...).
+
+    The batch methods trust their ``points`` (n, 3) float64: the arena (:class:`~rescuemap.arenas.Arena`) checks
+    them once before asking each of its shapes.
+
+    Raises:
+        ConfigError: the name is empty, the material unknown, or a size not > 0 (and, for a mesh, its vertices
+            span no volume).
+        ArrayError: a centre, size, rotation or the vertices have the wrong shape or are not finite.
+        PoseError: the rotation is not one (orthonormal, determinant +1).
+    """
 
     name: str
     material: str = field(default="plywood", kw_only=True)
@@ -141,7 +147,11 @@ class Shape(ABC):
 
     @abstractmethod
     def sample_surface(self, spacing_m: float, rng: np.random.Generator) -> tuple[_F64, _F64]:
-        """Points (k, 3) on the surface, about one per ``spacing_m**2``, with outward unit normals (k, 3)."""
+        """Points (k, 3) on the surface, about one per ``spacing_m**2``, with outward unit normals (k, 3).
+
+        Raises:
+            ConfigError: ``spacing_m`` is not a finite number > 0.
+        """
 
     @abstractmethod
     def aabb(self) -> tuple[_F64, _F64]:
@@ -378,9 +388,9 @@ class ConvexMesh(Shape):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        v = np.asarray(self.vertices, dtype=np.float64)
-        if v.ndim != 2 or v.shape[1] != 3 or len(v) < 4 or not np.all(np.isfinite(v)):
-            raise ConfigError(f"{self.name}.vertices must be at least 4 finite points of shape (n, 3)")
+        v = check_array(f"{self.name}.vertices", self.vertices, (None, 3))
+        if len(v) < 4:
+            raise ArrayError(f"{self.name}.vertices must be at least 4 points (n, 3), got {len(v)}")
         try:
             hull = ConvexHull(v)
         except QhullError as err:

@@ -2,7 +2,8 @@
 
 Walls 1.2 m high; doorways (one with a header), a window and a crawl hole; a table with a victim lying under
 it, a ramp up to a platform, a panel leaning on a wall, pipes along a wall, crates, a victim sitting against a
-wall. The seed moves the loose debris only; the named positions stay clear of everything for every seed.
+wall. The seed moves the loose debris only; the named positions stay clear of everything for every seed, and the
+routes from position 1 to 2 and from 2 to 3 lead through doorways.
 
 Layout (x east, y north, metres)::
 
@@ -69,6 +70,10 @@ def build(seed: int = 0) -> Arena:
     b.position("3", 4.55, 4.35, 0.55, "room D, looking north-east at the pipes along the wall")
     b.position("4", 2.55, 4.1, 2.5, "room B, looking north-west at the sitting victim and the leaning panel")
     b.position("5", 4.2, 3.3, math.pi / 2, "the corridor between rooms C and D, looking north")
+    # The experiment's moves (``move = "drive"``): from 1 through W1's doorway with the header into room C, and
+    # from 2 through the gap at the west end of W3 into room D.
+    b.route("1", "2", [(3.25, 1.45), (3.95, 1.45)])
+    b.route("2", "3", [(4.3, 3.6)])
 
     # Seeded debris in each room (never within the positions' discs).
     b.scatter_debris((0.1, 0.1, 3.5, 2.9), 5)
