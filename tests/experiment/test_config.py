@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import fields
+from dataclasses import fields, replace
 from pathlib import Path
 
 import pytest
@@ -16,21 +16,24 @@ from rescuemap.experiment.config import (
     FusionConfig,
     MapConfig,
     ScanConfig,
+    config_from_dict,
     default_toml,
     load_config,
     parse_config,
 )
 from rescuemap.mapping.fusion import Bayes, LogOdds
+from rescuemap.mapping.sensors import IR, SONAR
 
 
 def test_defaults_are_the_thesis_values_where_it_gives_them() -> None:
     c = ExperimentConfig()
     assert c.scan.pan_min_rad == -math.pi / 2 and c.scan.tilt_max_rad == math.pi / 2
     assert c.scan.step_rad == pytest.approx(0.0873 / 2)  # half the full beam angle
-    sonar = c.sonar_spec()
-    assert sonar.max_range_m == 5.0 and sonar.max_error_m == 0.05
-    assert sonar.half_angle_rad == pytest.approx(0.0873 / 2)
-    assert c.ir_spec().kind == "line" and c.ir_spec().half_angle_rad == 0.0
+    assert c.sonar == SONAR and c.ir == IR  # the mapping core's specs of the thesis's sensors, no copy of them
+    assert c.sonar.max_range_m == 5.0 and c.sonar.max_error_m == 0.05
+    assert c.sonar.half_angle_rad == 0.0873 / 2
+    assert c.ir.kind == "line" and c.ir.half_angle_rad == 0.0
+    assert c.specs == {"sonar": SONAR, "ir": IR}
     assert c.fusion.fusion("bayes") == Bayes(prior=0.98)
     assert c.fusion.fusion("logodds") == LogOdds(0.1192, 0.971, 0.5)
     assert c.positions == ("1", "2", "3") and c.sensors == ("sonar", "ir", "both")
@@ -123,4 +126,45 @@ def test_dataclasses_validate_at_construction() -> None:
 def test_routes_parse_into_waypoints() -> None:
     c = parse_config('[experiment]\nmove = "drive"\nroutes = [[[1, 2.5]], []]\n')
     assert c.move == "drive" and c.routes == (((1.0, 2.5),), ())
-    assert ExperimentConfig().routes[0] == ((3.25, 1.45), (3.95, 1.45))
+    assert c.route_to(1) == ((1.0, 2.5),) and c.route_to(2) == ()
+
+
+def test_routes_are_the_arenas_unless_given() -> None:
+    # The yellow arena's routes, between the configured positions in their order.
+    assert ExperimentConfig().routes == (((3.25, 1.45), (3.95, 1.45)), ((4.3, 3.6),))
+    assert ExperimentConfig(positions=("3", "2")).routes == (((4.3, 3.6),),)
+    assert parse_config('[experiment]\npositions = ["2", "1"]\n').routes == (((3.95, 1.45), (3.25, 1.45)),)
+    # An arena without routes: none when the robot is placed, a clear error when it must drive.
+    assert ExperimentConfig(arena="orange").routes == ()
+    with pytest.raises(ConfigError, match="arena 'orange' gives no route from position '1' to '2'"):
+        ExperimentConfig(arena="orange", move="drive")
+    assert ExperimentConfig(arena="orange", move="drive", routes=((), ())).routes == ((), ())
+    # A file that changes the arena does not keep the default arena's routes.
+    assert parse_config('[experiment]\narena = "red"\n').routes == ()
+    assert replace(ExperimentConfig(), arena="red", routes=None).routes == ()
+
+
+def test_unknown_arena_and_foreign_sensors_are_refused() -> None:
+    with pytest.raises(ConfigError, match=r"c\.toml:2: \[experiment\] arena must be one of yellow, orange, red"):
+        parse_config('[experiment]\narena = "purple"\n', "c.toml")
+    with pytest.raises(ConfigError, match=r"\[sonar\] must be the sonar \(cone\) sensor"):
+        ExperimentConfig(sonar=IR)
+    with pytest.raises(ConfigError, match=r"\[ir\] max_range_m must be within \[0.1, 100.0\], got 0.05"):
+        ExperimentConfig(ir=replace(IR, max_range_m=0.05, max_error_m=0.0))
+
+
+def test_sensor_sections_set_the_specs_in_their_own_keys() -> None:
+    c = parse_config("[sonar]\nmax_range_m = 3\nbeam_angle_rad = 0.2\n[ir]\nmax_error_m = 0.02\n")
+    assert c.sonar == replace(SONAR, max_range_m=3.0, half_angle_rad=0.1)
+    assert c.ir == replace(IR, max_error_m=0.02)
+    assert c.to_dict()["sonar"] == {"max_range_m": 3.0, "max_error_m": 0.05, "beam_angle_rad": 0.2}
+    with pytest.raises(ConfigError, match=r"c.toml:2: \[sonar\] max_error_m must be within \[0.0, 1.5\]"):
+        parse_config("[sonar]\nmax_error_m = 2.0\nmax_range_m = 3.0\n", "c.toml")
+
+
+def test_tables_round_trip_to_the_same_configuration() -> None:
+    c = parse_config('[experiment]\npositions = ["2", "3"]\nmove = "drive"\n[sonar]\nbeam_angle_rad = 0.1\n')
+    assert config_from_dict(c.to_dict()) == c
+    assert config_from_dict(ExperimentConfig().quick().to_dict()) == ExperimentConfig().quick()
+    with pytest.raises(ConfigError, match=r"results\.json: unknown key 'voxel' in \[map\]"):
+        config_from_dict({"map": {"voxel": 1}}, "results.json")

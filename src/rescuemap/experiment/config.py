@@ -7,17 +7,25 @@ with that mark beside each key, and :data:`PROVENANCE` holds it for the report.
 Loading (:func:`load_config`) refuses unknown sections and keys and wrong types with a :class:`ConfigError`
 that names the file, the line and the key (``config.toml:12: [scan] step_rad must be > 0, got -1.0``).
 Angles are radians, lengths metres, times seconds.
+
+The sensors are the mapping core's :class:`~rescuemap.mapping.sensors.SensorSpec` (the thesis's sonar and IR
+with the values of their sections); a section names the three values a user sets, the full beam angle among
+them (``beam_angle_rad``, twice the spec's half angle). The routes of ``move = "drive"`` are the arena's
+(:meth:`~rescuemap.arenas.Arena.route`) unless the configuration gives its own.
 """
 
 from __future__ import annotations
 
 import math
 import tomllib
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields, replace
+from itertools import pairwise
 from pathlib import Path
 from typing import Any, Literal
 
 from rescuemap.agent.scan import ScanConfig
+from rescuemap.arenas import Waypoints, get_arena, list_arenas
 from rescuemap.checks import check_choice, check_int, check_range
 from rescuemap.errors import ConfigError
 from rescuemap.mapping.fusion import METHODS, Bayes, Fusion, LogOdds, make_fusion
@@ -31,48 +39,27 @@ __all__ = [
     "FusionConfig",
     "MapConfig",
     "NoiseConfig",
-    "RangeSensorConfig",
+    "Routes",
     "ScanConfig",
+    "config_from_dict",
     "default_toml",
     "load_config",
     "parse_config",
 ]
 
-#: Waypoints (x, y) metres of the yellow arena's routes from position 1 to 2 (through the doorway of the
-#: wall at x = 3.6 m) and from 2 to 3 (through the gap to the corridor); each route ends at the next position.
-YELLOW_ROUTES: tuple[tuple[tuple[float, float], ...], ...] = (((3.25, 1.45), (3.95, 1.45)), ((4.3, 3.6),))
-
 #: The maps of one position: each sensor alone, and both fused into one map.
 SENSORS = ("sonar", "ir", "both")
-_HALF_PI = math.pi / 2
-
-
-@dataclass(frozen=True)
-class RangeSensorConfig:
-    """One range sensor (thesis Table 10): max range, error at max range, full beam angle (0 for the IR)."""
-
-    max_range_m: float = 5.0
-    max_error_m: float = 0.05
-    beam_angle_rad: float = 0.0
-
-    def __post_init__(self) -> None:
-        check_range("max_range_m", self.max_range_m, 0.1, 100.0)
-        check_range("max_error_m", self.max_error_m, 0.0, self.max_range_m / 2)
-        check_range("beam_angle_rad", self.beam_angle_rad, 0.0, 2.0)
-
-    def spec(self, base: SensorSpec) -> SensorSpec:
-        """``base`` (:data:`~rescuemap.mapping.sensors.SONAR` or ``IR``) with these values."""
-        half = self.beam_angle_rad / 2 if base.kind == "cone" else 0.0
-        if base.kind == "cone" and half <= 0.0:
-            raise ConfigError(f"[{base.name}] beam_angle_rad must be > 0 for a cone, got {self.beam_angle_rad}")
-        if base.kind == "line" and self.beam_angle_rad != 0.0:
-            raise ConfigError(f"[{base.name}] beam_angle_rad must be 0 for a line sensor, got {self.beam_angle_rad}")
-        return replace(base, max_range_m=self.max_range_m, max_error_m=self.max_error_m, half_angle_rad=half)
+#: One route per move: the waypoints from each position to the next.
+Routes = tuple[Waypoints, ...]
 
 
 @dataclass(frozen=True)
 class NoiseConfig:
-    """Noise of the test maps' sensors (SPEC §2): reading = true + U(-E, E) (or clipped Gaussian), seeded."""
+    """Noise of the test maps' sensors (SPEC §2): reading = true + U(-E, E) (or clipped Gaussian), seeded.
+
+    Raises:
+        ConfigError: the kind is unknown or a value out of range.
+    """
 
     kind: Literal["uniform", "gaussian"] = "uniform"
     seed: int = 0
@@ -86,7 +73,11 @@ class NoiseConfig:
 
 @dataclass(frozen=True)
 class MapConfig:
-    """The voxel maps: edge length, Region I cap, and the box they cover (the arena's bounds + ``margin_m``)."""
+    """The voxel maps: edge length, Region I cap, and the box they cover (the arena's bounds + ``margin_m``).
+
+    Raises:
+        ConfigError: a value is out of range.
+    """
 
     resolution_m: float = 0.02
     max_occupied: float = 0.98
@@ -100,7 +91,11 @@ class MapConfig:
 
 @dataclass(frozen=True)
 class FusionConfig:
-    """The fusion methods to run and their parameters (SPEC §4)."""
+    """The fusion methods to run and their parameters (SPEC §4).
+
+    Raises:
+        ConfigError: a method is unknown or listed twice, none is listed, or a parameter is out of range.
+    """
 
     methods: tuple[str, ...] = METHODS
     bayes_prior: float = 0.98
@@ -122,7 +117,11 @@ class FusionConfig:
             raise ConfigError(f"[fusion] extra_variants must be true or false, got {self.extra_variants!r}")
 
     def fusion(self, method: str) -> Fusion:
-        """The :class:`~rescuemap.mapping.fusion.Fusion` of ``method`` with these parameters."""
+        """The :class:`~rescuemap.mapping.fusion.Fusion` of ``method`` with these parameters.
+
+        Raises:
+            ConfigError: ``method`` is unknown or a parameter is out of range.
+        """
         try:
             if method == "bayes":
                 return Bayes(prior=self.bayes_prior)
@@ -135,7 +134,11 @@ class FusionConfig:
 
 @dataclass(frozen=True)
 class EvaluationConfig:
-    """Ground-truth metrics: P above ``threshold`` is occupied; a voxel is right within ``tolerance_voxels``."""
+    """Ground-truth metrics: P above ``threshold`` is occupied; a voxel is right within ``tolerance_voxels``.
+
+    Raises:
+        ConfigError: a value is out of range.
+    """
 
     threshold: float = 0.5
     tolerance_voxels: int = 1
@@ -147,7 +150,17 @@ class EvaluationConfig:
 
 @dataclass(frozen=True)
 class ExperimentConfig:
-    """The whole experiment: arena, positions, how the robot gets there, sensors, maps, methods, seeds."""
+    """The whole experiment: arena, positions, how the robot gets there, sensors, maps, methods, seeds.
+
+    ``routes`` None (the default) takes the arena's routes between consecutive positions, looked up at
+    construction (so :func:`dataclasses.replace` keeps them: pass ``routes=None`` with another arena);
+    after construction it always holds one route per move, or none if the arena lacks one and the robot is
+    placed. ``sonar`` and ``ir`` are the noisy sensors (their ``.ideal()`` are the reference maps').
+
+    Raises:
+        ConfigError: a value is out of range or of the wrong type, the arena or a sensor is unknown (the
+            sonar must be the thesis's cone, the IR its line), or driving needs a route that is missing.
+    """
 
     arena: str = "yellow"
     arena_seed: int = 0
@@ -155,10 +168,10 @@ class ExperimentConfig:
     sensors: tuple[str, ...] = SENSORS
     workers: int = 2
     move: Literal["place", "drive"] = "place"
-    routes: tuple[tuple[tuple[float, float], ...], ...] = YELLOW_ROUTES
+    routes: Routes | None = None
     scan: ScanConfig = field(default_factory=ScanConfig)
-    sonar: RangeSensorConfig = field(default_factory=lambda: RangeSensorConfig(beam_angle_rad=0.0873))
-    ir: RangeSensorConfig = field(default_factory=RangeSensorConfig)
+    sonar: SensorSpec = SONAR
+    ir: SensorSpec = IR
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     map: MapConfig = field(default_factory=MapConfig)
     fusion: FusionConfig = field(default_factory=FusionConfig)
@@ -167,6 +180,7 @@ class ExperimentConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.arena, str) or not self.arena:
             raise ConfigError(f"[experiment] arena must be an arena name, got {self.arena!r}")
+        check_choice("[experiment] arena", self.arena, list_arenas())
         check_int("[experiment] arena_seed", self.arena_seed, 0, 2**32 - 1)
         if not self.positions or not all(isinstance(p, str) and p for p in self.positions):
             raise ConfigError(f"[experiment] positions must be a list of position names, got {self.positions!r}")
@@ -178,23 +192,41 @@ class ExperimentConfig:
             check_choice("[experiment] sensors", s, SENSORS)
         check_int("[experiment] workers", self.workers, 1, 64)
         check_choice("[experiment] move", self.move, ("place", "drive"))
-        object.__setattr__(self, "routes", _check_routes(self.routes))
-        if self.move == "drive" and len(self.routes) < len(self.positions) - 1:
+        routes = self._arena_routes() if self.routes is None else _check_routes(self.routes)
+        object.__setattr__(self, "routes", routes)
+        if self.move == "drive" and len(routes) < len(self.positions) - 1:
             raise ConfigError(
                 f"[experiment] routes must give one route (a list of [x, y] waypoints, maybe empty) from each "
                 f"position to the next: {len(self.positions) - 1} for {len(self.positions)} positions, "
-                f"got {len(self.routes)}"
+                f"got {len(routes)}"
             )
-        self.sonar_spec()
-        self.ir_spec()
+        for section, base in (("sonar", SONAR), ("ir", IR)):
+            spec = getattr(self, section)
+            if not isinstance(spec, SensorSpec) or (spec.name, spec.kind) != (base.name, base.kind):
+                raise ConfigError(f"[{section}] must be the {base.name} ({base.kind}) sensor, got {spec!r}")
+            _sensor_from_table(section, spec, _sensor_table(spec))  # the ranges a section accepts
 
-    def sonar_spec(self) -> SensorSpec:
-        """The noisy sonar (its ``.ideal()`` is the reference's)."""
-        return self.sonar.spec(SONAR)
+    def _arena_routes(self) -> Routes:
+        arena = get_arena(self.arena, self.arena_seed)
+        routes = [arena.route(a, b) for a, b in pairwise(self.positions)]
+        for (a, b), route in zip(pairwise(self.positions), routes, strict=True):
+            if route is None:
+                if self.move == "drive":
+                    raise ConfigError(
+                        f"[experiment] routes: arena {self.arena!r} gives no route from position {a!r} to {b!r}; "
+                        "give the routes (one list of [x, y] waypoints per move)"
+                    )
+                return ()
+        return tuple(r for r in routes if r is not None)
 
-    def ir_spec(self) -> SensorSpec:
-        """The noisy IR."""
-        return self.ir.spec(IR)
+    def route_to(self, index: int) -> Waypoints:
+        """The waypoints of the move to ``positions[index]`` from the position before it (``index >= 1``)."""
+        return (self.routes or ())[index - 1]
+
+    @property
+    def specs(self) -> dict[str, SensorSpec]:
+        """The noisy sensors by name (``sonar``, ``ir``), as the agent's map building takes them."""
+        return {"sonar": self.sonar, "ir": self.ir}
 
     def quick(self) -> ExperimentConfig:
         """The ``--quick`` run: the same experiment with a raster 4 times coarser and 0.04 m voxels."""
@@ -205,18 +237,18 @@ class ExperimentConfig:
         )
 
     def to_dict(self) -> dict[str, Any]:
-        """The configuration as TOML-shaped tables (for the manifest and the report)."""
+        """The configuration as TOML-shaped tables (for the manifest, ``results.json`` and the report)."""
         out: dict[str, Any] = {"experiment": {}}
         for f in fields(self):
             v = getattr(self, f.name)
             if f.name in _SECTIONS:
-                out[f.name] = {g.name: _plain(getattr(v, g.name)) for g in fields(v)}
+                out[f.name] = {k: _plain(x) for k, x in _SECTIONS[f.name].keys(v).items()}
             else:
                 out["experiment"][f.name] = _plain(v)
         return out
 
 
-def _check_routes(routes: Any) -> tuple[tuple[tuple[float, float], ...], ...]:
+def _check_routes(routes: Any) -> Routes:
     """``routes`` as nested tuples of finite floats, or a :class:`ConfigError` naming the bad entry."""
     if not isinstance(routes, list | tuple):
         raise ConfigError(f"[experiment] routes must be a list of routes, got {routes!r}")
@@ -239,14 +271,48 @@ def _plain(v: Any) -> Any:
     return [_plain(x) for x in v] if isinstance(v, tuple) else v
 
 
-_SECTIONS: dict[str, type[Any]] = {
-    "scan": ScanConfig,
-    "sonar": RangeSensorConfig,
-    "ir": RangeSensorConfig,
-    "noise": NoiseConfig,
-    "map": MapConfig,
-    "fusion": FusionConfig,
-    "evaluation": EvaluationConfig,
+def _sensor_table(spec: SensorSpec) -> dict[str, Any]:
+    """The values of a sensor's section: the full beam angle, not the spec's half angle."""
+    return {"max_range_m": spec.max_range_m, "max_error_m": spec.max_error_m, "beam_angle_rad": 2 * spec.half_angle_rad}
+
+
+def _sensor_from_table(section: str, base: SensorSpec, values: Mapping[str, Any]) -> SensorSpec:
+    """``base`` with the values of its section (thesis Table 10: max range, error at max range, full beam angle),
+    within the ranges the experiment accepts."""
+    table = {**_sensor_table(base), **values}
+    max_range = check_range(f"[{section}] max_range_m", table["max_range_m"], 0.1, 100.0)
+    max_error = check_range(f"[{section}] max_error_m", table["max_error_m"], 0.0, max_range / 2)
+    beam = check_range(f"[{section}] beam_angle_rad", table["beam_angle_rad"], 0.0, 2.0)
+    if base.kind == "cone" and beam <= 0.0:
+        raise ConfigError(f"[{section}] beam_angle_rad must be > 0 for a cone, got {beam}")
+    if base.kind == "line" and beam != 0.0:
+        raise ConfigError(f"[{section}] beam_angle_rad must be 0 for a line sensor, got {beam}")
+    return replace(base, max_range_m=max_range, max_error_m=max_error, half_angle_rad=beam / 2)
+
+
+@dataclass(frozen=True)
+class _Section:
+    """How one TOML table maps to a field of :class:`ExperimentConfig`: its keys and values, and the field's
+    value from its default and the keys a file gives."""
+
+    keys: Callable[[Any], dict[str, Any]]
+    build: Callable[[str, Any, dict[str, Any]], Any]
+
+
+def _dataclass_keys(value: Any) -> dict[str, Any]:
+    return {f.name: getattr(value, f.name) for f in fields(value)}
+
+
+_TABLE = _Section(_dataclass_keys, lambda section, default, values: replace(default, **values))
+_SENSOR = _Section(_sensor_table, _sensor_from_table)
+_SECTIONS: dict[str, _Section] = {
+    "scan": _TABLE,
+    "sonar": _SENSOR,
+    "ir": _SENSOR,
+    "noise": _TABLE,
+    "map": _TABLE,
+    "fusion": _TABLE,
+    "evaluation": _TABLE,
 }
 
 #: (section, key) -> (``thesis`` | ``ours``, why).
@@ -358,11 +424,30 @@ def _coerce(section: str, key: str, value: Any, default: Any) -> Any:
 
 
 def parse_config(text: str, source: str = "<config>") -> ExperimentConfig:
-    """The configuration in TOML ``text``; missing keys take their defaults. ``source`` names the file."""
+    """The configuration in TOML ``text``; missing keys take their defaults. ``source`` names the file.
+
+    Raises:
+        ConfigError: the text is not TOML, or names an unknown section or key, or a value is wrong; the
+            message starts with ``source`` and the line of the key.
+    """
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"{source}: not valid TOML: {err}") from err
+    return _from_tables(data, source, text)
+
+
+def config_from_dict(tables: Mapping[str, Any], source: str = "<config>") -> ExperimentConfig:
+    """The configuration in TOML-shaped ``tables`` (what :meth:`ExperimentConfig.to_dict` gives, as in
+    ``results.json``); missing keys take their defaults.
+
+    Raises:
+        ConfigError: a table or a key is unknown or a value is wrong; the message starts with ``source``.
+    """
+    return _from_tables(tables, source, "")
+
+
+def _from_tables(data: Mapping[str, Any], source: str, text: str) -> ExperimentConfig:
     base = ExperimentConfig()
     top: dict[str, Any] = {}
     for section, table in data.items():
@@ -371,26 +456,30 @@ def parse_config(text: str, source: str = "<config>") -> ExperimentConfig:
             raise ConfigError(f"{_where(source, text, section, None)}: unknown section [{section}]; known: {known}")
         if not isinstance(table, dict):
             raise ConfigError(f"{source}: [{section}] must be a table, got {table!r}")
-        default = base if section == "experiment" else getattr(base, section)
-        names = {f.name for f in fields(default) if section != "experiment" or f.name not in _SECTIONS}
+        if section == "experiment":
+            defaults = {f.name: getattr(base, f.name) for f in fields(base) if f.name not in _SECTIONS}
+        else:
+            defaults = _SECTIONS[section].keys(getattr(base, section))
         values: dict[str, Any] = {}
         for key, value in table.items():
             where = _where(source, text, section, key)
-            if key not in names:
-                raise ConfigError(f"{where}: unknown key {key!r} in [{section}]; known: {', '.join(sorted(names))}")
+            if key not in defaults:
+                known = ", ".join(sorted(defaults))
+                raise ConfigError(f"{where}: unknown key {key!r} in [{section}]; known: {known}")
             try:
-                values[key] = _coerce(section, key, value, getattr(default, key))
+                values[key] = _coerce(section, key, value, defaults[key])
             except ConfigError as err:
                 raise ConfigError(f"{where}: {err}") from err
         if section == "experiment":
             top.update(values)
             continue
         try:
-            top[section] = replace(default, **values)
+            top[section] = _SECTIONS[section].build(section, getattr(base, section), values)
         except ConfigError as err:
             key = next((k for k in values if k in str(err) or k.replace("_", ".", 1) in str(err)), None)
             msg = str(err) if str(err).startswith("[") else f"[{section}] {err}"
             raise ConfigError(f"{_where(source, text, section, key)}: {msg}") from err
+    top.setdefault("routes", None)  # not given: the arena's (the defaults' are the default arena's)
     try:
         return replace(base, **top)
     except ConfigError as err:
@@ -400,7 +489,11 @@ def parse_config(text: str, source: str = "<config>") -> ExperimentConfig:
 
 
 def load_config(path: str | Path) -> ExperimentConfig:
-    """The configuration in the TOML file ``path``."""
+    """The configuration in the TOML file ``path``.
+
+    Raises:
+        ConfigError: the file cannot be read, or :func:`parse_config` refuses its text.
+    """
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")

@@ -183,12 +183,12 @@ def scan_position(config: ExperimentConfig, position: str, path: Path | None = N
     )
     drive = config.move == "drive" and index > 0
     backend = MujocoBackend(
-        config.arena, arena_seed=config.arena_seed, config=sim, sonar=config.sonar_spec(), ir=config.ir_spec(),
+        config.arena, arena_seed=config.arena_seed, config=sim, sonar=config.sonar, ir=config.ir,
         start=config.positions[index - 1] if drive else position,
     )  # fmt: skip
     if drive:
         goal = backend.arena.position(position)
-        drive_route(backend, [*config.routes[index - 1], (goal.x, goal.y)], goal.yaw)
+        drive_route(backend, [*config.route_to(index), (goal.x, goal.y)], goal.yaw)
     pans, tilts = raster(config.scan)
     done = [0]
 
@@ -229,7 +229,7 @@ def _position_number(p: str) -> int | str:
 def run_one(config: ExperimentConfig, key: RunKey, scan: Scan, truth: Truth, maps_dir: Path | None) -> dict[str, Any]:
     """Build the reference and the test map of run ``key`` from ``scan``, save them under ``maps_dir`` and
     evaluate them; returns the run's record (see ``results.json`` in the module docstring)."""
-    specs = {"sonar": config.sonar_spec(), "ir": config.ir_spec()}
+    specs = config.specs
     fusion = key.fusion(config)
     record: dict[str, Any] = {
         "name": key.name,
