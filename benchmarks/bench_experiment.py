@@ -30,8 +30,8 @@ from scipy import ndimage
 import rescuemap.arenas.arena as arena_module
 from rescuemap.arenas import Arena, get_arena
 from rescuemap.experiment.config import ExperimentConfig
-from rescuemap.experiment.evaluate import Truth
 from rescuemap.experiment.runner import map_bounds, run_experiment, scan_position
+from rescuemap.experiment.truth import Truth
 from rescuemap.geometry.grid import indices_of, pack_keys
 
 NAME = "experiment"

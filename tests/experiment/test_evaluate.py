@@ -3,29 +3,27 @@
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rescuemap.arenas import Arena, Box, NamedPosition
-from rescuemap.errors import ConfigError, MapFormatError
+from rescuemap.errors import ConfigError
 from rescuemap.experiment.evaluate import (
     ThesisStats,
-    Truth,
     map_counts,
     readings_per_voxel,
     thesis_statistics,
     truth_metrics,
     weighted_mean,
 )
+from rescuemap.experiment.truth import Truth
 from rescuemap.geometry.grid import pack_keys, unpack_keys
 from rescuemap.mapping.fusion import Count
 from rescuemap.mapping.voxelmap import VoxelMap
 
-RES = 0.1
+from .conftest import RES
 
 
 def dumb_map(ijk: list[tuple[int, int, int]], p: list[float], res: float = RES) -> VoxelMap:
@@ -80,33 +78,6 @@ def test_weighted_mean_is_the_pooled_mean_and_std(groups: list[list[float]]) -> 
     assert s == pytest.approx(float(pooled.std()), abs=1e-7)
 
 
-def box_arena() -> Arena:
-    """A 0.4 m cube resting on nothing, corners on the 0.1 m grid: (1, 1, 1) to (1.4, 1.4, 1.4) m."""
-    shapes = [Box("cube", center=(1.2, 1.2, 1.2), half_size=(0.2, 0.2, 0.2), kind="wall")]
-    return Arena("cube", 0, "test", shapes, [NamedPosition("1", 0.0, 0.0, 0.0)], extent=(0, 0, 3, 3))
-
-
-BOUNDS = ((0.0, 0.0, 0.0), (2.5, 2.5, 2.5))
-
-
-@pytest.fixture(scope="module")
-def truth() -> Truth:
-    return Truth.from_arena(box_arena(), RES, BOUNDS)
-
-
-def test_truth_voxels_of_a_cube_are_its_surface_layer(truth: Truth) -> None:
-    # Samples move inward by res/20, so the surface voxels are the cube's outer layer: indices 10..13 on each
-    # axis, minus the 2 x 2 x 2 interior: 4**3 - 2**3 = 56.
-    assert truth.surface_keys.size == 56
-    idx = np.array(np.unravel_index(np.argmin(truth.distance_m), truth.distance_m.shape)) + truth.lo_index
-    assert np.all((idx >= 10) & (idx <= 13))
-    # A voxel 3 cells from the cube's face along x is 0.3 m from the nearest surface voxel centre.
-    assert truth.distance_at(pack_keys(np.array([[16, 11, 11]])))[0] == pytest.approx(0.3)
-    # Outside the grid: the nearest cell's distance plus the way there.
-    far = truth.distance_at(pack_keys(np.array([[30, 11, 11]])))[0]
-    assert far == pytest.approx(truth.distance_at(pack_keys(np.array([[25, 11, 11]])))[0] + 0.5)
-
-
 def test_perfect_map_has_precision_recall_one_and_zero_distance(truth: Truth) -> None:
     ijk = [tuple(int(v) for v in row) for row in unpack_keys(truth.surface_keys)]
     m = dumb_map(ijk, [1.0] * len(ijk))
@@ -146,33 +117,6 @@ def test_metrics_refuse_another_resolution(truth: Truth) -> None:
         truth_metrics(dumb_map([(0, 0, 0)], [1.0], res=0.2), truth)
     with pytest.raises(ConfigError, match="threshold must be within"):
         truth_metrics(dumb_map([(0, 0, 0)], [1.0]), truth, threshold=2.0)
-
-
-def test_truth_file_round_trip(truth: Truth, tmp_path: Path) -> None:
-    back = Truth.load(truth.save(tmp_path / "t.npz"))
-    assert np.array_equal(back.surface_keys, truth.surface_keys)
-    assert np.array_equal(back.distance_m, truth.distance_m) and back.resolution_m == RES
-    # The file holds the surface, not the distance grid (recomputed on load).
-    assert (tmp_path / "t.npz").stat().st_size < truth.surface_keys.nbytes + 4096 < truth.distance_m.nbytes
-    (tmp_path / "bad.npz").write_bytes(b"junk")
-    with pytest.raises(MapFormatError, match="not a readable truth file"):
-        Truth.load(tmp_path / "bad.npz")
-
-
-def test_truth_files_of_version_1_still_load_and_corrupt_ones_are_named(truth: Truth, tmp_path: Path) -> None:
-    old = tmp_path / "v1.npz"
-    np.savez(
-        old, arena=np.array(truth.arena), seed=np.array(truth.seed), resolution_m=np.array(truth.resolution_m),
-        lo_index=truth.lo_index, surface_keys=truth.surface_keys, distance_m=truth.distance_m,
-    )  # fmt: skip
-    back = Truth.load(old)
-    assert np.array_equal(back.distance_m, truth.distance_m)
-    with np.load(truth.save(tmp_path / "t.npz")) as z:
-        parts = {k: z[k] for k in z.files}
-    parts["shape"] = np.array([1, 1, 1], np.int64)
-    np.savez(tmp_path / "small.npz", **parts)
-    with pytest.raises(MapFormatError, match=r"small.npz: surface voxels outside the truth's grid"):
-        Truth.load(tmp_path / "small.npz")
 
 
 def test_map_counts() -> None:

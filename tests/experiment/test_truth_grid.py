@@ -11,7 +11,7 @@ from scipy import ndimage
 
 import rescuemap.arenas.arena as arena_module
 from rescuemap.arenas import Arena, Box, Capsule, Cylinder, NamedPosition, Sphere
-from rescuemap.experiment.evaluate import Truth, _distance_grid
+from rescuemap.experiment.truth import Truth, _distance_grid
 from rescuemap.geometry.grid import indices_of, pack_keys
 
 #: The documented tolerance: one float32 rounding of distances up to a few metres.

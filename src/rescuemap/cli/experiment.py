@@ -12,9 +12,10 @@ from typing import Any
 
 from rescuemap.errors import ConfigError
 from rescuemap.experiment.config import ExperimentConfig, default_toml, load_config
-from rescuemap.experiment.evaluate import Truth, map_counts, thesis_statistics, truth_metrics
+from rescuemap.experiment.evaluate import map_counts, thesis_statistics, truth_metrics
 from rescuemap.experiment.report import write_report
 from rescuemap.experiment.runner import run_experiment
+from rescuemap.experiment.truth import Truth
 from rescuemap.mapping.voxelmap import VoxelMap
 
 from ._common import print_json, progress

@@ -11,9 +11,8 @@ voxels::
     mean_w = sum_i n_i * mean_i / sum_i n_i
     std_w  = sqrt( sum_i n_i * (std_i**2 + (mean_i - mean_w)**2) / sum_i n_i )
 
-**True geometry** (:class:`Truth`, :func:`truth_metrics`): the arena's surfaces are sampled (every half a
-voxel) and voxelised on the map's grid; those are the *true surface voxels*. With ``occupied`` the voxels of
-P > threshold (0.5) and a tolerance of ``t`` voxels (default 1):
+**True geometry** (:class:`~rescuemap.experiment.truth.Truth`, :func:`truth_metrics`): with ``occupied`` the
+voxels of P > threshold (0.5) and a tolerance of ``t`` voxels (default 1):
 
 * precision = occupied voxels within ``t * sqrt(3) * res`` of a true surface voxel (centre to centre; for
   ``t = 1`` exactly the voxel itself or one of its 26 neighbours) / occupied voxels;
@@ -23,18 +22,6 @@ P > threshold (0.5) and a tolerance of ``t`` voxels (default 1):
 * distances, centre to centre, metres: map -> truth (each occupied voxel to the nearest true surface voxel)
   and truth -> map (each seen true surface voxel to the nearest occupied voxel), their means and 95th
   percentiles; ``chamfer_mean_m`` is the mean of the two means.
-
-The true surface lies within ``res * sqrt(3) / 2`` of its voxel's centre, so the distances are those of the
-grid, not of the continuous surface.
-
-**How the truth is built, and how fast**: the surface samples are voxelised by scattering them into a boolean
-grid (its true cells, in C order, are the sorted unique voxels), and the distance grid is an exact Euclidean
-distance transform (Felzenszwalb and Huttenlocher's lower envelope of parabolas, one pass per axis, compiled
-with numba) of squared distances in whole voxels, which are integers and so exact; the metres are
-``sqrt(d2) * res`` rounded to float32. It equals scipy's ``distance_transform_edt`` (used before: 7-8x
-slower here, and needing three int32 index grids besides) to within one float32 rounding, 4e-7 m at the
-distances of an arena; on the three arenas at 0.02 m and yellow at 0.01 m it came out bit-identical
-(``tests/experiment/test_truth_grid.py`` pins it against scipy's and against the analytic distances of a box).
 """
 
 from __future__ import annotations
@@ -42,26 +29,22 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
-from rescuemap._jitcache import kernel
-from rescuemap.arenas import Arena
-from rescuemap.atomic import atomic_path
 from rescuemap.checks import check_int, check_range
-from rescuemap.errors import ConfigError, MapFormatError
-from rescuemap.geometry.grid import centers_of, indices_of, pack_keys, unpack_keys
+from rescuemap.errors import ConfigError
+from rescuemap.experiment.truth import Truth
+from rescuemap.geometry.grid import centers_of, unpack_keys
 from rescuemap.mapping.voxelmap import VoxelMap
 
 __all__ = [
     "HIST_BINS",
     "READINGS_BINS",
     "ThesisStats",
-    "Truth",
     "TruthMetrics",
     "map_counts",
     "readings_per_voxel",
@@ -69,10 +52,6 @@ __all__ = [
     "truth_metrics",
     "weighted_mean",
 ]
-
-TRUTH_FORMAT = "rescuemap-truth"
-#: Truth files: 1 held the distance grid; 2 holds the surface voxels only (distances recomputed on load).
-TRUTH_VERSION = 2
 
 #: Bin edges of the readings-per-voxel histograms (a voxel with n readings falls in [edge_i, edge_i+1)).
 READINGS_BINS = (1, 2, 3, 4, 6, 11, 21, 51, 101, 1 << 31)
@@ -135,197 +114,6 @@ def weighted_mean(stats: Sequence[ThesisStats]) -> tuple[float, float, int]:
     mw = float(np.sum(n * m) / np.sum(n))
     sw = float(math.sqrt(np.sum(n * (sd**2 + (m - mw) ** 2)) / np.sum(n)))
     return mw, sw, int(n.sum())
-
-
-@kernel
-def _envelope_1d(
-    f: NDArray[np.float64], out: NDArray[np.float64], v: NDArray[np.int64], z: NDArray[np.float64]
-) -> None:
-    """``out[q] = min_p f[p] + (q - p)**2`` over one line (n,) of squared distances, inf where there is no
-    finite ``f``; ``v`` (n,) and ``z`` (n + 1,) are scratch. Every intersection of two parabolas is compared
-    with whole numbers only, where float64 division of integers cannot land on the wrong side."""
-    n = f.size
-    k = -1
-    for q in range(n):
-        fq = f[q]
-        if fq == np.inf:
-            continue
-        s = -np.inf
-        while k >= 0:
-            p = v[k]
-            s = ((fq + q * q) - (f[p] + p * p)) / (2.0 * (q - p))
-            if s <= z[k]:
-                k -= 1
-            else:
-                break
-        k += 1
-        v[k] = q
-        z[k] = s if k > 0 else -np.inf
-        z[k + 1] = np.inf
-    if k < 0:
-        out[:] = np.inf
-        return
-    j = 0
-    for q in range(n):
-        while z[j + 1] < q:
-            j += 1
-        d = q - v[j]
-        out[q] = d * d + f[v[j]]
-
-
-@kernel
-def _distance_grid(surface: NDArray[np.bool_], resolution_m: float) -> NDArray[np.float32]:
-    """Euclidean distance (nx, ny, nz) float32 metres from each cell centre to the nearest ``surface`` cell
-    centre (inf everywhere if there is none): squared distances in voxels along z, then y, then x.
-
-    The y and x lines are strided in memory; each (ny, nz) or (nx, nz) slab is copied transposed into a
-    small buffer first, so that the lines are read from cache, not from all over a grid of 100 M cells.
-    """
-    nx, ny, nz = surface.shape
-    d2 = np.empty((nx, ny, nz), dtype=np.float64)
-    v = np.empty(max(nx, ny, nz), dtype=np.int64)
-    z = np.empty(max(nx, ny, nz) + 1)
-    f = np.empty(nz)
-    g = np.empty(nz)
-    for i in range(nx):
-        for j in range(ny):
-            for k in range(nz):
-                f[k] = 0.0 if surface[i, j, k] else np.inf
-            _envelope_1d(f, g, v, z)
-            d2[i, j, :] = g
-    slab = np.empty((nz, ny))
-    line = np.empty(ny)
-    for i in range(nx):
-        for j in range(ny):
-            for k in range(nz):
-                slab[k, j] = d2[i, j, k]
-        for k in range(nz):
-            _envelope_1d(slab[k], line, v, z)
-            slab[k, :] = line
-        for j in range(ny):
-            for k in range(nz):
-                d2[i, j, k] = slab[k, j]
-    out = np.empty((nx, ny, nz), dtype=np.float32)
-    slab = np.empty((nz, nx))
-    line = np.empty(nx)
-    for j in range(ny):
-        for i in range(nx):
-            for k in range(nz):
-                slab[k, i] = d2[i, j, k]
-        for k in range(nz):
-            _envelope_1d(slab[k], line, v, z)
-            slab[k, :] = line
-        for i in range(nx):
-            for k in range(nz):
-                out[i, j, k] = np.sqrt(slab[k, i]) * resolution_m
-    return out
-
-
-@dataclass(frozen=True, eq=False)
-class Truth:
-    """The true surface voxels of an arena on a grid of ``resolution_m`` inside ``bounds_m``.
-
-    Attributes:
-        arena, seed: which arena.
-        resolution_m: the grid (that of the maps it judges).
-        lo_index: (3,) int64 voxel index of the grid's first cell.
-        surface_keys: (s,) sorted packed keys of the true surface voxels.
-        distance_m: (nx, ny, nz) float32, distance from each cell's centre to the nearest true surface voxel
-            centre, metres (Euclidean distance transform; inf everywhere if no surface voxel is in the grid).
-    """
-
-    arena: str
-    seed: int
-    resolution_m: float
-    lo_index: NDArray[np.int64]
-    surface_keys: NDArray[np.int64]
-    distance_m: NDArray[np.float32]
-
-    @classmethod
-    def from_arena(
-        cls,
-        arena: Arena,
-        resolution_m: float,
-        bounds_m: tuple[tuple[float, float, float], tuple[float, float, float]],
-        *,
-        seed: int = 0,
-    ) -> Truth:
-        """Sample the arena's visible surfaces every ``resolution_m / 2`` (seeded) and voxelise them.
-
-        Each sample is moved ``resolution_m / 20`` into its solid first, so that a face lying on a voxel
-        boundary (the floor at z = 0) belongs to the voxel of the solid, not to the free voxel above it.
-        """
-        check_range("resolution_m", resolution_m, 0.005, 1.0)
-        pts, normals, _ = arena.sample_surface_with_normals(resolution_m / 2, np.random.default_rng(seed))
-        pts = pts - normals * (resolution_m / 20)
-        lo_i = indices_of(np.asarray(bounds_m[0]), resolution_m)[0]
-        hi_i = indices_of(np.asarray(bounds_m[1]), resolution_m)[0]
-        shape = tuple(int(v) for v in hi_i - lo_i + 1)
-        idx = indices_of(pts, resolution_m) - lo_i
-        inside = np.all((idx >= 0) & (idx < np.array(shape)), axis=1)
-        idx = idx[inside]
-        surface = np.zeros(shape, dtype=bool)
-        surface[idx[:, 0], idx[:, 1], idx[:, 2]] = True
-        dist = _distance_grid(surface, float(resolution_m))
-        keys = np.sort(pack_keys(np.argwhere(surface) + lo_i))
-        return cls(arena.name, arena.seed, float(resolution_m), lo_i.astype(np.int64), keys, dist)
-
-    def distance_at(self, keys: NDArray[np.int64]) -> NDArray[np.float64]:
-        """Distance (n,) metres from voxels ``keys`` (n,) to the nearest true surface voxel (centre to centre);
-        voxels outside the grid get the distance of the nearest cell plus the way there (an upper bound)."""
-        idx = unpack_keys(keys) - self.lo_index
-        hi = np.array(self.distance_m.shape) - 1
-        clipped = np.clip(idx, 0, hi)
-        extra: NDArray[np.float64] = np.linalg.norm((idx - clipped).astype(np.float64), axis=1) * self.resolution_m
-        near: NDArray[np.float64] = np.asarray(self.distance_m[clipped[:, 0], clipped[:, 1], clipped[:, 2]], np.float64)
-        return near + extra
-
-    def save(self, path: str | Path) -> Path:
-        """Write to ``path`` (``.npz``) atomically.
-
-        The file holds the surface voxels (keys as differences, deflated) and the grid, not the distances: they
-        are the distance transform of the surface, recomputed on load (a second at 0.02 m), which keeps the
-        file at about 1 MB instead of the grid's 40-70 MB.
-        """
-        keys = np.ascontiguousarray(self.surface_keys, np.int64)
-        with atomic_path(path, suffix=".npz") as tmp:
-            np.savez_compressed(
-                tmp, format=np.array(TRUTH_FORMAT), version=np.array(TRUTH_VERSION), arena=np.array(self.arena),
-                seed=np.array(self.seed), resolution_m=np.array(self.resolution_m), lo_index=self.lo_index,
-                shape=np.array(self.distance_m.shape, np.int64), surface_keys_delta=np.diff(keys, prepend=np.int64(0)),
-            )  # fmt: skip
-        return Path(path)
-
-    @classmethod
-    def load(cls, path: str | Path) -> Truth:
-        """Read what :meth:`save` wrote (or a version-1 file, distances included); raises :class:`MapFormatError`
-        naming the file."""
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                head = (str(z["arena"]), int(z["seed"]), float(z["resolution_m"]), z["lo_index"].astype(np.int64))
-                if "distance_m" in z.files:  # version 1
-                    return cls(*head, z["surface_keys"].astype(np.int64), z["distance_m"].astype(np.float32))
-                version = int(z["version"])
-                if str(z["format"]) != TRUTH_FORMAT or version != TRUTH_VERSION:
-                    raise MapFormatError(f"{path}: truth format {str(z['format'])!r} version {version} is unknown")
-                keys = np.cumsum(z["surface_keys_delta"].astype(np.int64))
-                shape = tuple(int(v) for v in z["shape"])
-        except MapFormatError:
-            raise
-        except (OSError, KeyError, ValueError, EOFError) as err:
-            raise MapFormatError(f"{path}: not a readable truth file ({err})") from err
-        idx = unpack_keys(keys) - head[3]
-        if (
-            len(shape) != 3
-            or min(shape, default=0) < 1
-            or (keys.size and (idx.min() < 0 or np.any(idx.max(0) >= shape)))
-        ):
-            raise MapFormatError(f"{path}: surface voxels outside the truth's grid {shape} (a corrupt file)")
-        if keys.size > 1 and not np.all(np.diff(keys) > 0):
-            raise MapFormatError(f"{path}: surface keys are not strictly ascending (a corrupt file)")
-        surface = np.zeros(shape, dtype=bool)
-        surface[idx[:, 0], idx[:, 1], idx[:, 2]] = True
-        return cls(*head, keys, _distance_grid(surface, head[2]))
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,7 @@ the thesis's 0.98 (the prior's effect), and log-odds with the bounded sensor mod
 Layout of the output folder (every file written atomically, temporary name then rename)::
 
     manifest.json            the configuration and the plan; written first, checked on --resume
-    truth.npz                the arena's true surface voxels on the map grid
+    truth.npz                the arena's true surface voxels on the map grid (rescuemap.experiment.truthfile)
     scans/position_N.npz     one scan per position (noisy and ideal readings, poses)
     maps/RUN_reference.npz   the maps (rescuemap map files)
     maps/RUN_noisy.npz
@@ -45,7 +45,9 @@ from rescuemap.arenas import get_arena
 from rescuemap.atomic import write_text_atomic
 from rescuemap.errors import ConfigError
 from rescuemap.experiment.config import ExperimentConfig
-from rescuemap.experiment.evaluate import Truth, map_counts, readings_per_voxel, thesis_statistics, truth_metrics
+from rescuemap.experiment.evaluate import map_counts, readings_per_voxel, thesis_statistics, truth_metrics
+from rescuemap.experiment.truth import Truth
+from rescuemap.experiment.truthfile import load_truth, save_truth
 from rescuemap.mapping.fusion import Bayes, Count, Fusion
 from rescuemap.mapping.voxelmap import VoxelMap
 from rescuemap.sim import MujocoBackend, SimConfig
@@ -207,7 +209,7 @@ def scan_position(config: ExperimentConfig, position: str, path: Path | None = N
 
 def _make_truth(config: ExperimentConfig, path: Path) -> None:
     arena = get_arena(config.arena, config.arena_seed)
-    Truth.from_arena(arena, config.map.resolution_m, map_bounds(config)).save(path)
+    save_truth(Truth.from_arena(arena, config.map.resolution_m, map_bounds(config)), path)
 
 
 _cache: dict[str, Any] = {}
@@ -281,7 +283,7 @@ def run_one(config: ExperimentConfig, key: RunKey, scan: Scan, truth: Truth, map
 
 def _run_task(config: ExperimentConfig, key: RunKey, out: Path) -> dict[str, Any]:
     scan = _cached(out / "scans" / f"position_{key.position}.npz", Scan.load)
-    truth = _cached(out / "truth.npz", Truth.load)
+    truth = _cached(out / "truth.npz", load_truth)
     record = run_one(config, key, scan, truth, out / "maps")
     write_text_atomic(out / "runs" / f"{key.name}.json", json.dumps(record, indent=1, allow_nan=True) + "\n")
     return record
