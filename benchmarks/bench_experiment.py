@@ -30,8 +30,9 @@ from scipy import ndimage
 import rescuemap.arenas.arena as arena_module
 from rescuemap.arenas import Arena, get_arena
 from rescuemap.experiment.config import ExperimentConfig
-from rescuemap.experiment.runner import map_bounds, run_experiment, scan_position
+from rescuemap.experiment.runner import run_experiment
 from rescuemap.experiment.truth import Truth
+from rescuemap.experiment.work import map_bounds, scan_position
 from rescuemap.geometry.grid import indices_of, pack_keys
 
 NAME = "experiment"
@@ -43,7 +44,7 @@ def _experiment_s(config: ExperimentConfig) -> tuple[float, int]:
     with tempfile.TemporaryDirectory(prefix="rescuemap-bench-") as d:
         t0 = time.perf_counter()
         results = run_experiment(config, Path(d) / "run")
-        return time.perf_counter() - t0, len(results["runs"]) + len(results["variants"])
+        return time.perf_counter() - t0, len(results.records)
 
 
 def _simulation_s(config: ExperimentConfig) -> float:

@@ -27,6 +27,9 @@ from typing import Any
 import pytest
 
 from rescuemap.cli import main
+from rescuemap.experiment.folder import ExperimentFolder
+
+from .test_records import RUN_KEYS, SCAN_KEYS
 
 pytestmark = pytest.mark.slow
 
@@ -84,6 +87,17 @@ def test_results_have_every_run_with_finite_figures_in_range(quick_run: tuple[Pa
         assert x["abs_error_mean"] > 0.0
     assert len(r["dumb_minus_bayes"]) == 9
     assert {w["sensor"] for w in r["weighted"]} == {"sonar", "ir", "both"}
+
+
+def test_results_json_reads_back_into_the_records_it_was_written_from(quick_run: tuple[Path, str]) -> None:
+    out, _ = quick_run
+    text = (out / "results.json").read_text()
+    results = ExperimentFolder(out).read_results()
+    assert json.dumps(results.to_dict(), indent=1, allow_nan=True) + "\n" == text
+    data = json.loads(text)
+    assert all(list(r) == RUN_KEYS for r in data["runs"] + data["variants"])
+    assert all(list(s) == SCAN_KEYS for s in data["scans"])
+    assert results.records[0].name == "p1_sonar_dumb" and results.records[0].position == "1"
 
 
 def test_ideal_ir_maps_match_the_true_geometry(quick_run: tuple[Path, str]) -> None:

@@ -1,4 +1,5 @@
-"""Evaluation: the thesis's statistics on hand-made maps, the weighted mean, true-geometry metrics on a box."""
+"""Evaluation: the thesis's statistics on hand-made maps, the weighted mean, true-geometry metrics on a box,
+the counts; each record under the names results.json gives it."""
 
 from __future__ import annotations
 
@@ -11,7 +12,11 @@ from hypothesis import strategies as st
 
 from rescuemap.errors import ConfigError
 from rescuemap.experiment.evaluate import (
+    WEIGHTED_MEAN_FORMULA,
+    MapCounts,
+    ReadingsPerVoxel,
     ThesisStats,
+    TruthMetrics,
     map_counts,
     readings_per_voxel,
     thesis_statistics,
@@ -42,6 +47,10 @@ def test_thesis_statistics_of_hand_made_maps() -> None:
     assert s.mean == pytest.approx(1 / 3)
     assert s.std == pytest.approx(math.sqrt(1 / 18))  # deviations 1/6, -1/3, 1/6
     assert sum(s.histogram) == 3 and s.histogram[0] == 1 and s.histogram[10] == 2
+    assert s.to_dict() == {
+        "common_voxels": 3, "abs_error_mean": s.mean, "abs_error_std": s.std, "only_noisy_voxels": 2,
+        "only_reference_voxels": 1, "abs_error_histogram": list(s.histogram),
+    }  # fmt: skip
     self_stats = thesis_statistics(ref, ref)
     assert self_stats.mean == 0.0 and self_stats.std == 0.0 and self_stats.common == 4
 
@@ -65,6 +74,7 @@ def test_weighted_mean_worked_example() -> None:
     assert m == pytest.approx(0.25)  # (1 * 0.1 + 3 * 0.3) / 4
     assert s == pytest.approx(math.sqrt((0.15**2 + 3 * 0.05**2) / 4))
     assert math.isnan(weighted_mean([empty])[0])
+    assert "mean_w = Σ_i n_i·mean_i / Σ_i n_i" in WEIGHTED_MEAN_FORMULA  # the words the report quotes
 
 
 @settings(max_examples=30, deadline=None)
@@ -83,6 +93,8 @@ def test_perfect_map_has_precision_recall_one_and_zero_distance(truth: Truth) ->
     m = dumb_map(ijk, [1.0] * len(ijk))
     t = truth_metrics(m, truth)
     assert (t.precision, t.recall, t.f1) == (1.0, 1.0, 1.0)
+    assert list(t.to_dict())[:2] == ["occupied_voxels", "seen_surface_voxels"]
+    assert TruthMetrics.from_dict(t.to_dict()) == t
     assert t.chamfer_mean_m == 0.0 and t.map_to_truth_p95_m == 0.0
     assert t.occupied == t.seen_surface == 56
 
@@ -122,8 +134,14 @@ def test_metrics_refuse_another_resolution(truth: Truth) -> None:
 def test_map_counts() -> None:
     m = dumb_map([(0, 0, 0), (1, 0, 0), (2, 0, 0)], [1.0, 0.0, 0.75])
     c = map_counts(m)
-    assert c["voxels"] == 3 and c["occupied_voxels_at_0.5"] == 2
-    assert c["memory_bytes"] == m.nbytes and c["bytes_per_voxel"] == pytest.approx(m.nbytes / 3)
+    assert c.voxels == 3 and c.occupied_at_half == 2 and c.readings == 0
+    assert c.memory_bytes == m.nbytes and c.bytes_per_voxel == pytest.approx(m.nbytes / 3)
+    assert c.to_dict() == {
+        "readings": 0, "voxels": 3, "occupied_voxels_at_0.5": 2, "memory_bytes": m.nbytes,
+        "bytes_per_voxel": m.nbytes / 3,
+    }  # fmt: skip
+    assert MapCounts.from_dict(c.to_dict()) == c
+    assert math.isnan(map_counts(VoxelMap(RES, "dumb")).bytes_per_voxel)
 
 
 def test_readings_per_voxel_of_a_hand_made_tally() -> None:
@@ -134,11 +152,18 @@ def test_readings_per_voxel_of_a_hand_made_tally() -> None:
         for _ in range(n_readings):
             tally.update_voxels([k], [0.5])
     r = readings_per_voxel(m, tally)
-    assert r["readings_per_voxel_median"] == 2.0 and r["readings_per_voxel_mean"] == 2.5
-    assert r["voxels_read_once_share"] == 0.5
-    assert r["readings_per_occupied_voxel_median"] == 2.0  # voxels 0 (1 reading) and 2 (3 readings)
+    assert r.median == 2.0 and r.mean == 2.5 and r.p90 == pytest.approx(4.4)
+    assert r.read_once_share == 0.5
+    assert r.occupied_median == 2.0 and r.occupied_mean == 2.0  # voxels 0 (1 reading) and 2 (3 readings)
     # Bins [1, 2), [2, 3), [3, 4), [4, 6), ...: 1, 1 -> first; 3 -> third; 5 -> fourth.
-    assert r["readings_per_voxel_histogram"][:4] == [2, 0, 1, 1] and sum(r["readings_per_voxel_histogram"]) == 4
+    assert r.histogram[:4] == (2, 0, 1, 1) and sum(r.histogram) == 4
+    assert list(r.to_dict()) == [
+        "readings_per_voxel_histogram", "readings_per_voxel_median", "readings_per_voxel_mean",
+        "readings_per_voxel_p90", "voxels_read_once_share", "readings_per_occupied_voxel_median",
+        "readings_per_occupied_voxel_mean",
+    ]  # fmt: skip
+    assert r.to_dict()["readings_per_voxel_histogram"] == [2, 0, 1, 1, 0, 0, 0, 0, 0]
+    assert ReadingsPerVoxel.from_dict(r.to_dict()) == r
     with pytest.raises(ConfigError, match="must be a count map"):
         readings_per_voxel(m, m)
     other = VoxelMap(RES, Count())

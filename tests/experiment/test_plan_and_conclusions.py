@@ -3,16 +3,19 @@
 from __future__ import annotations
 
 from dataclasses import replace
-from typing import Any
 
 import numpy as np
 import pytest
 
 from rescuemap.arenas import get_arena
 from rescuemap.experiment.config import ExperimentConfig, FusionConfig, MapConfig
+from rescuemap.experiment.plan import plan
+from rescuemap.experiment.records import DumbMinusBayes, Results, WeightedStats
 from rescuemap.experiment.report import conclusions
-from rescuemap.experiment.runner import map_bounds, plan
+from rescuemap.experiment.work import map_bounds
 from rescuemap.mapping.fusion import Bayes
+
+from ._records import run_record
 
 
 def test_plan_has_the_thesis_runs_then_the_variants() -> None:
@@ -36,28 +39,21 @@ def test_maps_cover_the_arena_and_the_margin() -> None:
     assert np.allclose([x0, y0, z0], lo - 0.25) and np.allclose([x1, y1, z1], hi + 0.25)
 
 
-def _record(
-    position: int, sensor: str, method: str, err: float, f1: float, variant: str | None = None
-) -> dict[str, Any]:
-    return {
-        "position": position, "sensor": sensor, "method": method, "variant": variant or method,
-        "abs_error_mean": err, "abs_error_std": err, "common_voxels": 100, "f1": f1, "precision": f1,
-    }  # fmt: skip
-
-
 def test_conclusion_names_the_winners_from_the_numbers() -> None:
     config = replace(ExperimentConfig(), positions=("1",), sensors=("ir",))
-    runs = [
-        _record(1, "ir", "dumb", 0.02, 0.9),
-        _record(1, "ir", "bayes", 0.01, 0.2),
-        _record(1, "ir", "logodds", 0.03, 0.95),
-    ]
-    results = {
-        "runs": runs,
-        "variants": [_record(1, "ir", "logodds", 0.04, 0.97, "logodds_bounded")],
-        "weighted": [{"sensor": "ir", "variant": r["variant"], "abs_error_mean_w": r["abs_error_mean"]} for r in runs],
-        "dumb_minus_bayes": [{"position": 1, "sensor": "ir", "abs_error_mean": 0.01, "abs_error_std": 0.0, "f1": 0.7}],
-    }
+    runs = (
+        run_record("1", "ir", "dumb", 0.02, 0.9),
+        run_record("1", "ir", "bayes", 0.01, 0.2),
+        run_record("1", "ir", "logodds", 0.03, 0.95),
+    )
+    results = Results(
+        config=config,
+        runs=runs,
+        variants=(run_record("1", "ir", "logodds", 0.04, 0.97, "logodds_bounded"),),
+        weighted=tuple(WeightedStats("ir", r.variant, r.thesis.mean, 0.0, 100) for r in runs),
+        dumb_minus_bayes=(DumbMinusBayes("1", "ir", 0.01, 0.0, 0.7),),
+        scans=(),
+    )
     text = conclusions(results, config)
     assert text[0].startswith(
         "ir: closest to its own reference (thesis statistic, weighted mean |ΔP|) is bayes (0.0100"
@@ -67,23 +63,25 @@ def test_conclusion_names_the_winners_from_the_numbers() -> None:
     assert "closer to its reference in 1 of 1" in text[1] and "we agree with its conclusion" in text[1]
     assert "the dumb map has the higher F1 in 1 of 1" in text[1]
     # The other way round, the text says so.
-    results["dumb_minus_bayes"][0]["abs_error_mean"] = -0.01
+    results = replace(results, dumb_minus_bayes=(DumbMinusBayes("1", "ir", -0.01, 0.0, 0.7),))
     assert "we do not reproduce its conclusion" in conclusions(results, config)[1]
 
 
 @pytest.mark.parametrize("missing", ["bayes_prior0.5", "logodds_bounded"])
 def test_conclusion_skips_what_was_not_run(missing: str) -> None:
     config = replace(ExperimentConfig(), positions=("1",), sensors=("sonar",))
-    runs = [_record(1, "sonar", m, 0.01, 0.5) for m in ("dumb", "bayes", "logodds")]
-    variants = [
-        _record(1, "sonar", "bayes", 0.01, 0.5, v) for v in ("bayes_prior0.5", "logodds_bounded") if v != missing
-    ]
-    results = {
-        "runs": runs,
-        "variants": variants,
-        "weighted": [{"sensor": "sonar", "variant": m, "abs_error_mean_w": 0.01} for m in ("dumb", "bayes", "logodds")],
-        "dumb_minus_bayes": [],
-    }
+    runs = tuple(run_record("1", "sonar", m, 0.01, 0.5) for m in ("dumb", "bayes", "logodds"))
+    variants = tuple(
+        run_record("1", "sonar", "bayes", 0.01, 0.5, v) for v in ("bayes_prior0.5", "logodds_bounded") if v != missing
+    )
+    results = Results(
+        config=config,
+        runs=runs,
+        variants=variants,
+        weighted=tuple(WeightedStats("sonar", m, 0.01, 0.0, 100) for m in ("dumb", "bayes", "logodds")),
+        dumb_minus_bayes=(),
+        scans=(),
+    )
     text = " ".join(conclusions(results, config))
     assert ("The prior" in text) == (missing != "bayes_prior0.5")
     assert ("Sensor model" in text) == (missing != "logodds_bounded")

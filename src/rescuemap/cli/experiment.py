@@ -11,11 +11,12 @@ from pathlib import Path
 from typing import Any
 
 from rescuemap.errors import ConfigError
-from rescuemap.experiment.config import ExperimentConfig, default_toml, load_config
+from rescuemap.experiment.config import ExperimentConfig, MapConfig, default_toml, load_config
 from rescuemap.experiment.evaluate import map_counts, thesis_statistics, truth_metrics
 from rescuemap.experiment.report import write_report
 from rescuemap.experiment.runner import run_experiment
 from rescuemap.experiment.truth import Truth
+from rescuemap.experiment.work import arena_box
 from rescuemap.mapping.voxelmap import VoxelMap
 
 from ._common import print_json, progress
@@ -97,9 +98,8 @@ def run_cli_experiment(args: argparse.Namespace) -> int:
         results = run_experiment(config, out, resume=args.resume, progress=on_progress)
     finally:
         bar.close()
-    runs = results["runs"]
-    extra = len(results["variants"])
-    print(f"{len(runs)} runs (+{extra} variants) in {time.perf_counter() - t0:.1f} s: {out / 'results.json'}")
+    elapsed = time.perf_counter() - t0
+    print(f"{len(results.runs)} runs (+{len(results.variants)} variants) in {elapsed:.1f} s: {out / 'results.json'}")
     if not args.no_report:
         path = write_report(out, results, config)
         print(f"report: {path} and {out / 'report.md'}")
@@ -122,7 +122,7 @@ def _finite(obj: Any) -> Any:
 
 def _evaluate(args: argparse.Namespace) -> int:
     m = VoxelMap.load(args.map)
-    out: dict[str, Any] = {"map": args.map, **map_counts(m)}
+    out: dict[str, Any] = {"map": args.map, **map_counts(m).to_dict()}
     if "readings" in m.metadata:
         out["readings"] = m.metadata["readings"]
     if args.reference:
@@ -134,11 +134,7 @@ def _evaluate(args: argparse.Namespace) -> int:
 
         seed = args.arena_seed if args.arena_seed is not None else int(m.metadata.get("arena_seed", 0))
         arena = get_arena(args.truth, seed)
-        lo, hi = arena.bounds()
-        bounds = m.bounds_m or (
-            (float(lo[0]) - 0.1, float(lo[1]) - 0.1, float(lo[2]) - 0.1),
-            (float(hi[0]) + 0.1, float(hi[1]) + 0.1, float(hi[2]) + 0.1),
-        )
+        bounds = m.bounds_m or arena_box(arena, MapConfig().margin_m)  # the experiment's maps' box
         truth = Truth.from_arena(arena, m.resolution_m, bounds)
         tm = truth_metrics(m, truth, threshold=args.threshold, tolerance_voxels=args.tolerance_voxels)
         out["truth"] = {"arena": args.truth, "seed": seed}

@@ -1,2 +1,11 @@
-"""The thesis's experiment and its evaluation: configuration (:mod:`.config`), the runs (:mod:`.runner`), the
-metrics against reference maps and the true geometry (:mod:`.evaluate`) and the report (:mod:`.report`)."""
+"""The thesis's experiment and its evaluation, in the order the data flows:
+
+* :mod:`.config` the configuration (TOML), :mod:`.plan` the runs it makes;
+* :mod:`.truth` the true geometry on the maps' grid, :mod:`.truthfile` its file;
+* :mod:`.evaluate` the metrics against reference maps and the true geometry;
+* :mod:`.records` the typed records from run to report (:mod:`.keyed` their JSON), :mod:`.folder` the output
+  folder that holds them;
+* :mod:`.work` one scan, one run; :mod:`.pool` the worker processes; :mod:`.runner` the scheduling and resume;
+  :mod:`.aggregate` the tables from the records;
+* :mod:`.report` the report.
+"""

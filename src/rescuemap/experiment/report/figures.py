@@ -23,8 +23,10 @@ from matplotlib.colors import Normalize
 from numpy.typing import NDArray
 
 from rescuemap.atomic import atomic_path
+from rescuemap.checks import check_array
 from rescuemap.errors import RescuemapError
 from rescuemap.experiment.evaluate import HIST_BINS, READINGS_BINS
+from rescuemap.experiment.records import RunRecord
 from rescuemap.mapping.voxelmap import VoxelMap
 
 __all__ = ["arena_pictures", "error_histograms", "iso_projection", "map_grid", "readings_histograms"]
@@ -50,7 +52,12 @@ def _points(m: VoxelMap, budget: int, seed: int) -> tuple[NDArray[np.float64], N
 
 def iso_projection(points: NDArray[np.float64], azim_rad: float = -1.05, elev_rad: float = 0.6) -> NDArray[np.float64]:
     """Screen coordinates (n, 2) and depth (n,) as columns (n, 3) of ``points`` (n, 3) metres in ``world``,
-    seen from azimuth ``azim_rad`` and elevation ``elev_rad`` (orthographic; larger depth is farther)."""
+    seen from azimuth ``azim_rad`` and elevation ``elev_rad`` (orthographic; larger depth is farther).
+
+    Raises:
+        ArrayError: ``points`` is not (n, 3) or not finite.
+    """
+    points = check_array("points", points, (None, 3))
     ca, sa, ce, se = np.cos(azim_rad), np.sin(azim_rad), np.cos(elev_rad), np.sin(elev_rad)
     right = np.array([-sa, ca, 0.0])
     toward = np.array([ca * ce, sa * ce, se])  # from the scene towards the eye
@@ -102,16 +109,16 @@ def map_grid(
     return _save(fig, path)
 
 
-def error_histograms(records: Sequence[dict[str, Any]], sensors: Sequence[str], path: Path) -> Path:
+def error_histograms(records: Sequence[RunRecord], sensors: Sequence[str], path: Path) -> Path:
     """Histograms of |P_noisy - P_reference| per sensor, one line per variant, pooled over positions."""
     fig, axes = plt.subplots(1, len(sensors), figsize=(5 * len(sensors), 3.6), squeeze=False)
     centres = (HIST_BINS[:-1] + HIST_BINS[1:]) / 2
     for ax, sensor in zip(axes[0], sensors, strict=True):
         variants: dict[str, NDArray[np.float64]] = {}
         for r in records:
-            if r["sensor"] == sensor:
-                h = np.asarray(r["abs_error_histogram"], dtype=np.float64)
-                variants[r["variant"]] = variants.get(r["variant"], np.zeros_like(h)) + h
+            if r.sensor == sensor:
+                h = np.asarray(r.thesis.histogram, dtype=np.float64)
+                variants[r.variant] = variants.get(r.variant, np.zeros_like(h)) + h
         for name, h in variants.items():
             frac = h / max(h.sum(), 1.0)
             ax.plot(centres, np.where(frac > 0, frac, np.nan), marker="o", ms=3, label=name)  # gaps where empty
@@ -123,7 +130,7 @@ def error_histograms(records: Sequence[dict[str, Any]], sensors: Sequence[str], 
     return _save(fig, path)
 
 
-def readings_histograms(records: Sequence[dict[str, Any]], sensors: Sequence[str], path: Path) -> Path:
+def readings_histograms(records: Sequence[RunRecord], sensors: Sequence[str], path: Path) -> Path:
     """How many readings the test maps' voxels rest on: per sensor, the share of voxels in each bin of
     :data:`~rescuemap.experiment.evaluate.READINGS_BINS`, one bar group per variant, pooled over the positions."""
     edges = READINGS_BINS
@@ -133,9 +140,10 @@ def readings_histograms(records: Sequence[dict[str, Any]], sensors: Sequence[str
     for ax, sensor in zip(axes[0], sensors, strict=True):
         variants: dict[str, NDArray[np.float64]] = {}
         for r in records:
-            if r["sensor"] == sensor and "readings_per_voxel_histogram" in r:
-                h = np.asarray(r["readings_per_voxel_histogram"], dtype=np.float64)
-                variants[r["variant"]] = variants.get(r["variant"], np.zeros_like(h)) + h
+            counted = r.noisy.readings_per_voxel
+            if r.sensor == sensor and counted is not None:
+                h = np.asarray(counted.histogram, dtype=np.float64)
+                variants[r.variant] = variants.get(r.variant, np.zeros_like(h)) + h
         width = 0.8 / max(len(variants), 1)
         for k, (name, h) in enumerate(variants.items()):
             ax.bar(x + (k - (len(variants) - 1) / 2) * width, h / max(h.sum(), 1.0), width, label=name)

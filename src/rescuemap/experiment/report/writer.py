@@ -1,15 +1,16 @@
-"""The experiment's report: ``report.md`` and ``report.html`` from ``results.json`` and the saved maps.
+"""The experiment's report: ``report.md`` and ``report.html`` from the results and the saved maps.
 
 The document is built once as a list of blocks (headings, paragraphs, tables, images) and written in both
-forms, so the two always say the same. Every number in the text comes from ``results.json``; the conclusion
-is worded from those numbers (which method wins where), not written in advance.
+forms, so the two always say the same. Every number in the text comes from the results
+(:class:`~rescuemap.experiment.records.Results`, what ``results.json`` holds); the conclusion is worded from
+those numbers (which method wins where), not written in advance.
 """
 
 from __future__ import annotations
 
 import html
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -21,16 +22,12 @@ from rescuemap.embedded.report import worst_case
 from rescuemap.errors import MachineError
 from rescuemap.experiment.config import PROVENANCE, ExperimentConfig
 from rescuemap.experiment.config import default_toml as _default_toml
+from rescuemap.experiment.evaluate import WEIGHTED_MEAN_FORMULA, ReadingsPerVoxel
+from rescuemap.experiment.records import Results, RunRecord
 from rescuemap.experiment.report.figures import arena_pictures, error_histograms, map_grid, readings_histograms
 from rescuemap.mapping.voxelmap import VoxelMap
 
-__all__ = ["write_report"]
-
-_WEIGHTED_FORMULA = (
-    "mean_w = Σ_i n_i·mean_i / Σ_i n_i,  std_w = sqrt(Σ_i n_i·(std_i² + (mean_i − mean_w)²) / Σ_i n_i), "
-    "with n_i the voxels common to map i and its reference (the pooled mean and standard deviation of all "
-    "those voxels)"
-)
+__all__ = ["conclusions", "write_report"]
 
 
 @dataclass(frozen=True)
@@ -51,6 +48,12 @@ def _f(v: Any, digits: int = 4) -> str:
 def _mean(xs: Sequence[float]) -> float:
     a = np.array([x for x in xs if x is not None and math.isfinite(x)], dtype=np.float64)
     return float(a.mean()) if a.size else math.nan
+
+
+def _per_voxel(r: RunRecord, get: Callable[[ReadingsPerVoxel], float]) -> float:
+    """A figure of the readings per voxel of ``r``'s test map (NaN if it was not counted)."""
+    counted = r.noisy.readings_per_voxel
+    return get(counted) if counted is not None else math.nan
 
 
 class _Doc:
@@ -125,13 +128,13 @@ def _load(out: Path, rel: str) -> VoxelMap | None:
     return VoxelMap.load(path) if path.exists() else None
 
 
-def _hero(out: Path, results: dict[str, Any], config: ExperimentConfig, doc: _Doc) -> None:
+def _hero(out: Path, results: Results, config: ExperimentConfig, doc: _Doc) -> None:
     """One picture from the map viewer (headless Chromium): the first position's 'both' maps of the dumb
     method and of the best variant by F1, occupied voxels only, side by side."""
     p = config.positions[0]
-    cands = [r for r in results["runs"] + results["variants"] if str(r["position"]) == p and r["sensor"] == "both"]
-    dumb = next((r for r in cands if r["variant"] == "dumb"), None)
-    other = max((r for r in cands if r["variant"] != "dumb"), key=lambda r: r["f1"], default=None)
+    cands = [r for r in results.records if r.position == p and r.sensor == "both"]
+    dumb = next((r for r in cands if r.variant == "dumb"), None)
+    other = max((r for r in cands if r.variant != "dumb"), key=lambda r: r.noisy.truth.f1, default=None)
     if dumb is None or other is None:
         return
     path = out / "figures" / f"viewer_position_{p}.png"
@@ -140,7 +143,7 @@ def _hero(out: Path, results: dict[str, Any], config: ExperimentConfig, doc: _Do
         from rescuemap.viewer.view_state import ViewState
 
         snapshot(
-            [out / dumb["map"], out / other["map"]], path, view="iso", width=1400, height=600,
+            [out / dumb.noisy.map, out / other.noisy.map], path, view="iso", width=1400, height=600,
             state=ViewState(p_min=0.5, layout="beside"), timeout_s=60.0,
         )  # fmt: skip
     except Exception as err:  # a missing or failing browser must not cost the report
@@ -148,33 +151,33 @@ def _hero(out: Path, results: dict[str, Any], config: ExperimentConfig, doc: _Do
         return
     doc.p(
         f"The map viewer (rescuemap view), position {p}, sensors fused ('both'), occupied voxels (P ≥ 0.5), "
-        f"coloured by probability band: {dumb['variant']} (left) and {other['variant']} (right)."
+        f"coloured by probability band: {dumb.variant} (left) and {other.variant} (right)."
     )
     doc.img(f"figures/{path.name}", "map viewer picture")
 
 
-def _figures(out: Path, results: dict[str, Any], config: ExperimentConfig, doc: _Doc) -> None:
+def _figures(out: Path, results: Results, config: ExperimentConfig, doc: _Doc) -> None:
     from rescuemap.arenas import get_arena
 
     arena = get_arena(config.arena, config.arena_seed)
     fig_dir = out / "figures"
     fig_dir.mkdir(exist_ok=True)
-    runs, variants = results["runs"], results["variants"]
+    runs, variants = results.runs, results.variants
     methods = list(config.fusion.methods)
     sensors = list(config.sensors)
     for p in config.positions:
         pos = arena.position(p)
         doc.h(3, f"Position {p}: {pos.description}")
-        by = {(r["sensor"], r["variant"]): r for r in runs + variants if str(r["position"]) == p}
-        grid = [[_load(out, by[(s, m)]["map"]) if (s, m) in by else None for m in methods] for s in sensors]
+        by = {(r.sensor, r.variant): r for r in runs + variants if r.position == p}
+        grid = [[_load(out, by[(s, m)].noisy.map) if (s, m) in by else None for m in methods] for s in sensors]
         path = map_grid(
             grid, sensors, methods, fig_dir / f"maps_position_{p}.png",
             title=f"Position {p}: test maps (noisy sensors), occupied voxels coloured by P", robot_xy=(pos.x, pos.y),
         )  # fmt: skip
         doc.img(f"figures/{path.name}", f"maps of position {p}")
-        names = sorted({r["variant"] for r in variants})
+        names = sorted({r.variant for r in variants})
         if names:
-            grid = [[_load(out, by[(s, v)]["map"]) if (s, v) in by else None for v in names] for s in sensors]
+            grid = [[_load(out, by[(s, v)].noisy.map) if (s, v) in by else None for v in names] for s in sensors]
             path = map_grid(
                 grid, sensors, names, fig_dir / f"variants_position_{p}.png",
                 title=f"Position {p}: extra variants (noisy sensors)", robot_xy=(pos.x, pos.y),
@@ -186,8 +189,8 @@ def _figures(out: Path, results: dict[str, Any], config: ExperimentConfig, doc: 
     doc.img(f"figures/{path.name}", "error histograms")
 
 
-def _thesis_tables(results: dict[str, Any], config: ExperimentConfig, doc: _Doc) -> None:
-    runs = results["runs"]
+def _thesis_tables(results: Results, config: ExperimentConfig, doc: _Doc) -> None:
+    runs = results.runs
     doc.p(
         "Over the voxels present in both the test map and its reference, the absolute difference of P(occupied): "
         "its mean and standard deviation (the thesis's statistics), per position, sensor and method."
@@ -196,9 +199,9 @@ def _thesis_tables(results: dict[str, Any], config: ExperimentConfig, doc: _Doc)
         rows = []
         for s in config.sensors:
             for m in config.fusion.methods:
-                r = next((x for x in runs if str(x["position"]) == p and x["sensor"] == s and x["method"] == m), None)
+                r = next((x for x in runs if x.position == p and x.sensor == s and x.method == m), None)
                 if r:
-                    rows.append([s, m, _f(r["abs_error_mean"]), _f(r["abs_error_std"]), _f(r["common_voxels"])])
+                    rows.append([s, m, _f(r.thesis.mean), _f(r.thesis.std), _f(r.thesis.common)])
         doc.h(4, f"Position {p}")
         doc.table(["sensor", "method", "mean |ΔP|", "std |ΔP|", "common voxels"], rows)
     doc.h(4, "Dumb minus Bayesian")
@@ -206,22 +209,19 @@ def _thesis_tables(results: dict[str, Any], config: ExperimentConfig, doc: _Doc)
     doc.table(
         ["position", "sensor", "Δ mean", "Δ std", "Δ F1 (true geometry)"],
         [
-            [str(r["position"]), r["sensor"], _f(r["abs_error_mean"]), _f(r["abs_error_std"]), _f(r["f1"], 3)]
-            for r in results["dumb_minus_bayes"]
+            [r.position, r.sensor, _f(r.abs_error_mean), _f(r.abs_error_std), _f(r.f1, 3)]
+            for r in results.dumb_minus_bayes
         ],
     )
     doc.h(4, "Weighted over the positions")
-    doc.p(f"Our weighted mean (the thesis's formula (5) is lost): {_WEIGHTED_FORMULA}.")
+    doc.p(f"Our weighted mean (the thesis's formula (5) is lost): {WEIGHTED_MEAN_FORMULA}.")
     doc.table(
         ["sensor", "variant", "mean_w |ΔP|", "std_w |ΔP|", "common voxels"],
-        [
-            [w["sensor"], w["variant"], _f(w["abs_error_mean_w"]), _f(w["abs_error_std_w"]), _f(w["common_voxels"])]
-            for w in results["weighted"]
-        ],
+        [[w.sensor, w.variant, _f(w.mean), _f(w.std), _f(w.common_voxels)] for w in results.weighted],
     )
 
 
-def _truth_table(results: dict[str, Any], doc: _Doc) -> None:
+def _truth_table(results: Results, doc: _Doc) -> None:
     doc.p(
         "Occupied voxels (P > 0.5) against the voxels of the arena's true surfaces. Precision: occupied voxels "
         "within one voxel (26-neighbourhood) of a true surface voxel. Recall: true surface voxels the map holds "
@@ -230,11 +230,12 @@ def _truth_table(results: dict[str, Any], doc: _Doc) -> None:
     )
     rows = [
         [
-            str(r["position"]), r["sensor"], r["variant"], _f(r["precision"], 3), _f(r["recall"], 3), _f(r["f1"], 3),
-            _f(r["reference_f1"], 3), _f(r["map_to_truth_mean_m"], 3), _f(r["map_to_truth_p95_m"], 3),
-            _f(r["truth_to_map_mean_m"], 3), _f(r["truth_to_map_p95_m"], 3), _f(r["chamfer_mean_m"], 3),
+            r.position, r.sensor, r.variant, _f(t.precision, 3), _f(t.recall, 3), _f(t.f1, 3),
+            _f(r.reference.truth.f1, 3), _f(t.map_to_truth_mean_m, 3), _f(t.map_to_truth_p95_m, 3),
+            _f(t.truth_to_map_mean_m, 3), _f(t.truth_to_map_p95_m, 3), _f(t.chamfer_mean_m, 3),
         ]
-        for r in results["runs"] + results["variants"]
+        for r in results.records
+        for t in (r.noisy.truth,)
     ]  # fmt: skip
     doc.table(
         ["pos", "sensor", "variant", "precision", "recall", "F1", "ref F1", "map→truth mean", "map→truth p95",
@@ -243,15 +244,16 @@ def _truth_table(results: dict[str, Any], doc: _Doc) -> None:
     )  # fmt: skip
 
 
-def _counts_table(results: dict[str, Any], doc: _Doc, fig_dir: Path | None = None) -> None:
+def _counts_table(results: Results, doc: _Doc, fig_dir: Path | None = None) -> None:
     rows = [
         [
-            str(r["position"]), r["sensor"], r["variant"], _f(r["readings"]), _f(r["voxels"]), _f(r["occupied_voxels"]),
-            _f(r.get("readings_per_voxel_median"), 0), _f(100 * r.get("voxels_read_once_share", math.nan), 0),
-            _f(r.get("readings_per_occupied_voxel_median"), 0),
-            f"{r['memory_bytes'] / 2**20:.1f}", _f(r["bytes_per_voxel"], 1), _f(r["seconds"], 2),
+            r.position, r.sensor, r.variant, _f(c.readings), _f(c.voxels), _f(r.noisy.truth.occupied),
+            _f(_per_voxel(r, lambda v: v.median), 0), _f(100 * _per_voxel(r, lambda v: v.read_once_share), 0),
+            _f(_per_voxel(r, lambda v: v.occupied_median), 0),
+            f"{c.memory_bytes / 2**20:.1f}", _f(c.bytes_per_voxel, 1), _f(r.noisy.seconds, 2),
         ]
-        for r in results["runs"] + results["variants"]
+        for r in results.records
+        for c in (r.noisy.counts,)
     ]  # fmt: skip
     doc.p(
         "Readings per voxel: how many readings touched each voxel of the test map (median over all its voxels, "
@@ -263,42 +265,39 @@ def _counts_table(results: dict[str, Any], doc: _Doc, fig_dir: Path | None = Non
          "readings/occupied voxel", "MiB", "B/voxel", "build s"],
         rows,
     )  # fmt: skip
-    records = [r for r in results["runs"] if "readings_per_voxel_histogram" in r]
+    records = [r for r in results.runs if r.noisy.readings_per_voxel is not None]
     if records and fig_dir is not None:
-        sensors = list(dict.fromkeys(r["sensor"] for r in records))
+        sensors = list(dict.fromkeys(r.sensor for r in records))
         path = readings_histograms(records, sensors, fig_dir / "readings_per_voxel.png")
         doc.p("How many readings touched each voxel of the test maps, pooled over the positions (log scale).")
         doc.img(f"figures/{path.name}", "readings per voxel")
-    scans = results.get("scans", [])
-    if scans:
+    if results.scans:
         doc.table(
             ["position", "PTZ stops", "sonar no-return", "IR no-return", "simulated settling s"],
             [
-                [
-                    str(s["position"]),
-                    _f(s["stops"]),
-                    _f(s["sonar_no_return"]),
-                    _f(s["ir_no_return"]),
-                    _f(s["settle_simulated_s"], 1),
-                ]
-                for s in scans
+                [s.position, _f(s.stops), _f(s.sonar_no_return), _f(s.ir_no_return), _f(s.settle_simulated_s, 1)]
+                for s in results.scans
             ],
         )
 
 
-def _by_variant(records: Sequence[dict[str, Any]], sensor: str, key: str) -> dict[str, float]:
+def _by_variant(records: Sequence[RunRecord], sensor: str, get: Callable[[RunRecord], float]) -> dict[str, float]:
     out: dict[str, list[float]] = {}
     for r in records:
-        if r["sensor"] == sensor:
-            out.setdefault(r["variant"], []).append(r[key])
+        if r.sensor == sensor:
+            out.setdefault(r.variant, []).append(get(r))
     return {k: _mean(v) for k, v in out.items()}
 
 
-def _few_readings(results: dict[str, Any]) -> str:
+def _f1(r: RunRecord) -> float:
+    return r.noisy.truth.f1
+
+
+def _few_readings(results: Results) -> str:
     """How few, measured: the readings per voxel of the Bayesian sonar maps, as a parenthesis (or nothing)."""
-    rs = [r for r in results["runs"] if r["variant"] == "bayes" and r["sensor"] == "sonar"]
-    med = _mean([r.get("readings_per_voxel_median", math.nan) for r in rs])
-    once = _mean([r.get("voxels_read_once_share", math.nan) for r in rs])
+    rs = [r for r in results.runs if r.variant == "bayes" and r.sensor == "sonar"]
+    med = _mean([_per_voxel(r, lambda v: v.median) for r in rs])
+    once = _mean([_per_voxel(r, lambda v: v.read_once_share) for r in rs])
     if not (math.isfinite(med) and math.isfinite(once)):
         return ""
     return (
@@ -307,15 +306,14 @@ def _few_readings(results: dict[str, Any]) -> str:
     )
 
 
-def conclusions(results: dict[str, Any], config: ExperimentConfig) -> list[str]:
+def conclusions(results: Results, config: ExperimentConfig) -> list[str]:
     """The conclusion's paragraphs, worded from the numbers of ``results``."""
-    runs, variants = results["runs"], results["variants"]
-    allr = runs + variants
+    allr = results.records
     text = []
-    weighted = {(w["sensor"], w["variant"]): w["abs_error_mean_w"] for w in results["weighted"]}
+    weighted = {(w.sensor, w.variant): w.mean for w in results.weighted}
     for s in config.sensors:
         err = {m: weighted[(s, m)] for m in config.fusion.methods if (s, m) in weighted}
-        f1 = _by_variant(allr, s, "f1")
+        f1 = _by_variant(allr, s, _f1)
         main_f1 = {m: f1[m] for m in config.fusion.methods if m in f1}
         if not err or not f1:
             continue
@@ -340,10 +338,10 @@ def conclusions(results: dict[str, Any], config: ExperimentConfig) -> list[str]:
                 else ""
             )
         )
-    dmb = results["dumb_minus_bayes"]
+    dmb = results.dumb_minus_bayes
     if dmb:
-        pos = sum(1 for r in dmb if r["abs_error_mean"] > 0)
-        f1_neg = sum(1 for r in dmb if r["f1"] > 0)
+        pos = sum(1 for r in dmb if r.abs_error_mean > 0)
+        f1_neg = sum(1 for r in dmb if r.f1 > 0)
         text.append(
             f"Dumb minus Bayesian: the Bayesian test map lies closer to its reference in {pos} of {len(dmb)} "
             f"position × sensor cells, so by the thesis's own statistic "
@@ -360,7 +358,7 @@ def conclusions(results: dict[str, Any], config: ExperimentConfig) -> list[str]:
             "such a map are 'occupied' (see the occupied counts and the precision). A small |ΔP| means the noise "
             "changed the map little, not that the map is right."
         )
-    f_prior = {v: _mean([r["f1"] for r in allr if r["variant"] == v and r["sensor"] != "ir"]) for v in
+    f_prior = {v: _mean([_f1(r) for r in allr if r.variant == v and r.sensor != "ir"]) for v in
                ("bayes", "bayes_prior0.5", "logodds")}  # fmt: skip
     if all(math.isfinite(v) for v in f_prior.values()):
         text.append(
@@ -371,10 +369,10 @@ def conclusions(results: dict[str, Any], config: ExperimentConfig) -> list[str]:
             "model the maps stay poor: see the sensor model below."
         )
     for book, bounded in [("logodds", "logodds_bounded")]:
-        fb = [r["f1"] for r in allr if r["variant"] == book and r["sensor"] != "ir"]
-        fd = [r["f1"] for r in allr if r["variant"] == bounded and r["sensor"] != "ir"]
-        pb = [r["precision"] for r in allr if r["variant"] == book and r["sensor"] != "ir"]
-        pd = [r["precision"] for r in allr if r["variant"] == bounded and r["sensor"] != "ir"]
+        fb = [_f1(r) for r in allr if r.variant == book and r.sensor != "ir"]
+        fd = [_f1(r) for r in allr if r.variant == bounded and r.sensor != "ir"]
+        pb = [r.noisy.truth.precision for r in allr if r.variant == book and r.sensor != "ir"]
+        pd = [r.noisy.truth.precision for r in allr if r.variant == bounded and r.sensor != "ir"]
         if fb and fd:
             text.append(
                 f"Sensor model, sonar and both maps ({book} vs {bounded}): mean F1 {_mean(fb):.3f} with the thesis's "
@@ -414,12 +412,15 @@ def _cpu_section(config: ExperimentConfig, doc: _Doc) -> None:
 
 
 def write_report(
-    out: str | Path, results: dict[str, Any], config: ExperimentConfig, *, cpu: bool = True, hero: bool = True
+    out: str | Path, results: Results, config: ExperimentConfig, *, cpu: bool = True, hero: bool = True
 ) -> Path:
     """Write ``out/report.md``, ``out/report.html`` and ``out/figures/*.png``; returns the HTML's path.
 
     ``cpu`` adds the embedded CPU's worst case (about 5 s); ``hero`` a picture from the map viewer in
     headless Chromium (about 6 s; skipped with a note when no browser is there).
+
+    Raises:
+        MapFormatError: a map file the results name is there but corrupt (a missing one leaves its picture out).
     """
     out = Path(out)
     doc = _Doc()
@@ -439,14 +440,13 @@ def write_report(
     from rescuemap.arenas import get_arena
 
     arena = get_arena(config.arena, config.arena_seed)
-    scans = {str(sc["position"]): sc for sc in results.get("scans", [])}
+    scans = {sc.position: sc for sc in results.scans}
     rows = []
     for p in config.positions:
-        pos, sc = arena.position(p), scans.get(p, {})
-        err = sc.get("pose_error_m")
+        pos, sc = arena.position(p), scans.get(p)
         rows.append([
-            p, f"{pos.x:.2f}", f"{pos.y:.2f}", f"{pos.yaw:.2f}", str(sc.get("moved_by", "place")),
-            "–" if err is None else f"{err:.3f}", pos.description,
+            p, f"{pos.x:.2f}", f"{pos.y:.2f}", f"{pos.yaw:.2f}", "place" if sc is None else sc.moved_by,
+            "–" if sc is None else f"{sc.pose_error_m:.3f}", pos.description,
         ])  # fmt: skip
     doc.table(["position", "x (m)", "y (m)", "yaw (rad)", "robot", "off by (m)", "what it looks at"], rows)
     doc.p(

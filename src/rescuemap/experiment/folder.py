@@ -1,0 +1,167 @@
+"""The experiment's output folder: where each of its files lives, and the JSON files of our own in it.
+
+Layout (every file written atomically: a temporary name, then renamed)::
+
+    manifest.json            the configuration and the plan; written first, checked on --resume
+    truth.npz                the arena's true surface voxels on the map grid (rescuemap.experiment.truthfile)
+    scans/position_N.npz     one scan per position (noisy and ideal readings, poses: the agent's scan file)
+    scans/position_N.json    the scan's record (ScanRecord)
+    maps/RUN_reference.npz   the maps (rescuemap map files)
+    maps/RUN_noisy.npz
+    runs/RUN.json            the record of a finished run (RunRecord): the journal of the experiment
+    results.json             every record and the tables (Results); written last
+
+A scan or a run is finished when its JSON record exists, so an interrupted experiment resumes from the
+records. The JSON files are those of :mod:`rescuemap.experiment.records` (``manifest.json`` and
+``results.json`` carry its format name and version), written with an indent of 1 and NaN where a figure is
+not defined.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal, TypeVar
+
+from rescuemap.atomic import write_text_atomic
+from rescuemap.errors import ConfigError, MapFormatError
+from rescuemap.experiment.config import ExperimentConfig
+from rescuemap.experiment.keyed import Keyed
+from rescuemap.experiment.records import FORMAT_NAME, FORMAT_VERSION, Results, RunRecord, ScanRecord
+
+__all__ = ["ExperimentFolder", "config_digest", "map_file"]
+
+_R = TypeVar("_R", bound=Keyed)
+
+
+def map_file(run: str, kind: Literal["reference", "noisy"]) -> str:
+    """Where the ``kind`` map of run ``run`` is, relative to the folder (as the records name it)."""
+    return f"maps/{run}_{kind}.npz"
+
+
+def config_digest(config: ExperimentConfig) -> str:
+    """The SHA-256 of the configuration's tables: the manifest's check that a folder holds this experiment."""
+    return hashlib.sha256(json.dumps(config.to_dict(), sort_keys=True).encode()).hexdigest()
+
+
+@dataclass(frozen=True)
+class ExperimentFolder:
+    """The output folder at ``root`` (see the module docstring)."""
+
+    root: Path
+
+    @property
+    def manifest(self) -> Path:
+        return self.root / "manifest.json"
+
+    @property
+    def truth(self) -> Path:
+        return self.root / "truth.npz"
+
+    @property
+    def results(self) -> Path:
+        return self.root / "results.json"
+
+    def scan(self, position: str) -> Path:
+        """The scan file of ``position``."""
+        return self.root / "scans" / f"position_{position}.npz"
+
+    def scan_record(self, position: str) -> Path:
+        return self.root / "scans" / f"position_{position}.json"
+
+    def run_record(self, run: str) -> Path:
+        return self.root / "runs" / f"{run}.json"
+
+    def create(self) -> None:
+        """Make the folder and its sub-folders (those that exist are kept)."""
+        for sub in ("scans", "maps", "runs"):
+            (self.root / sub).mkdir(parents=True, exist_ok=True)
+
+    def start(self, config: ExperimentConfig, runs: list[str], *, resume: bool) -> None:
+        """Write the manifest of ``config`` and its ``runs``, or, with ``resume``, check the one there.
+
+        Raises:
+            ConfigError: the folder holds an experiment and ``resume`` is false, or its manifest is unreadable
+                or was written for another configuration.
+        """
+        path = self.manifest
+        if path.exists():
+            if not resume:
+                raise ConfigError(
+                    f"{self.root} already holds an experiment: pass --resume to go on with it, or another --out"
+                )
+            try:
+                old = json.loads(path.read_text(encoding="utf-8"))
+            except (OSError, ValueError) as err:
+                raise ConfigError(f"{path}: unreadable manifest ({err})") from err
+            if not isinstance(old, dict) or old.get("config_sha256") != config_digest(config):
+                raise ConfigError(f"{path}: the experiment there was run with another configuration; use another --out")
+            return
+        manifest = {
+            "format": FORMAT_NAME,
+            "version": FORMAT_VERSION,
+            "config": config.to_dict(),
+            "config_sha256": config_digest(config),
+            "runs": runs,
+        }
+        write_text_atomic(path, json.dumps(manifest, indent=1) + "\n")
+
+    def write_scan(self, record: ScanRecord) -> None:
+        """Write a scan's record (which marks the scan finished)."""
+        write_text_atomic(self.scan_record(record.position), json.dumps(record.to_dict(), indent=1) + "\n")
+
+    def read_scan(self, position: str) -> ScanRecord:
+        """The record of ``position``'s scan.
+
+        Raises:
+            MapFormatError: the file is missing, not JSON, or not a scan record; the message names it.
+        """
+        return _read(self.scan_record(position), ScanRecord)
+
+    def write_run(self, record: RunRecord) -> None:
+        """Write a run's record (which marks the run finished)."""
+        write_text_atomic(self.run_record(record.name), json.dumps(record.to_dict(), indent=1, allow_nan=True) + "\n")
+
+    def read_run(self, run: str) -> RunRecord:
+        """The record of the run ``run``.
+
+        Raises:
+            MapFormatError: the file is missing, not JSON, or not a run record; the message names it.
+        """
+        return _read(self.run_record(run), RunRecord)
+
+    def write_results(self, results: Results) -> None:
+        """Write ``results.json``."""
+        write_text_atomic(self.results, json.dumps(results.to_dict(), indent=1, allow_nan=True) + "\n")
+
+    def read_results(self) -> Results:
+        """What ``results.json`` holds.
+
+        Raises:
+            MapFormatError: the file is missing, not JSON, of another format or version, or does not hold what
+                :class:`~rescuemap.experiment.records.Results` does; the message names it.
+        """
+        results = _read(self.results, Results)
+        if (results.format, results.version) != (FORMAT_NAME, FORMAT_VERSION):
+            raise MapFormatError(
+                f"{self.results}: format {results.format!r} version {results.version} is not "
+                f"{FORMAT_NAME!r} version {FORMAT_VERSION}"
+            )
+        return results
+
+
+def _read(path: Path, kind: type[_R]) -> _R:
+    try:
+        data: Any = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError as err:
+        raise MapFormatError(f"{path}: no such file") from err
+    except (OSError, ValueError) as err:
+        raise MapFormatError(f"{path}: not readable JSON ({err})") from err
+    if not isinstance(data, dict):
+        raise MapFormatError(f"{path}: not a {kind.__name__} (a JSON {type(data).__name__}, not an object)")
+    try:
+        return kind.from_dict(data)
+    except MapFormatError as err:
+        raise MapFormatError(f"{path}: not a {kind.__name__}: {err}") from err

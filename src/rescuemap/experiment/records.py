@@ -1,0 +1,174 @@
+"""The experiment's records, from a run to the report: frozen dataclasses, written as the JSON objects of
+``runs/RUN.json``, ``scans/position_N.json`` and ``results.json`` (format ``rescuemap-experiment``, version 1).
+
+The JSON is flat, as the report's tables read it: a run's record holds its test map's figures under their own
+names (``f1``), its reference map's under the same names prefixed (``reference_f1``), and the thesis's statistics
+of the pair (``abs_error_mean``). The records name their keys once (:mod:`rescuemap.experiment.keyed`), so that
+``Results.from_dict(results.to_dict()) == results`` and the keys are those the files have always had::
+
+    RunRecord     name position sensor method variant sensor_model fusion
+                  reference_<MapRecord keys>  <MapRecord keys>  <ThesisStats keys>
+    MapRecord     <TruthMetrics keys> <MapCounts keys> [<ReadingsPerVoxel keys>: test maps only]
+                  seconds evaluation_seconds map
+    ScanRecord    position moved_by pose_error_m stops settle_simulated_s sonar_no_return ir_no_return
+                  scan_seconds
+    Results       format version config runs variants weighted dumb_minus_bayes scans [timing]
+
+A position named by a whole number is written as that number (``"position": 1``), as the thesis's tables do.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+from rescuemap.errors import ConfigError
+from rescuemap.experiment.config import ExperimentConfig, config_from_dict
+from rescuemap.experiment.evaluate import MapCounts, ReadingsPerVoxel, ThesisStats, TruthMetrics
+from rescuemap.experiment.keyed import Keyed, codec, key, splice
+from rescuemap.mapping.fusion import Fusion, make_fusion
+
+__all__ = [
+    "FORMAT_NAME",
+    "FORMAT_VERSION",
+    "DumbMinusBayes",
+    "MapRecord",
+    "Results",
+    "RunRecord",
+    "ScanRecord",
+    "Timing",
+    "WeightedStats",
+]
+
+#: The experiment's files (``manifest.json``, ``results.json``) carry this name and version.
+FORMAT_NAME = "rescuemap-experiment"
+FORMAT_VERSION = 1
+
+
+def _position_json(name: str) -> int | str:
+    """A position's name as the files hold it: a whole number as a number (only where that reads back the same)."""
+    return int(name) if name.isdigit() and str(int(name)) == name else name
+
+
+def _position_name(value: Any) -> str:
+    if isinstance(value, bool) or not isinstance(value, int | str):
+        raise ConfigError(f"a position is a name or a number, got {value!r}")
+    return str(value)
+
+
+_POSITION = codec(_position_json, _position_name)
+
+
+def _many(kind: type[Keyed]) -> dict[str, Any]:
+    """Field metadata: a tuple of ``kind`` records, written as a list of objects."""
+
+    def decode(value: Any) -> tuple[Any, ...]:
+        if not isinstance(value, list):
+            raise ConfigError(f"must be a list of objects, got {type(value).__name__}")
+        return tuple(kind.from_dict(v) for v in value)
+
+    return codec(lambda records: [r.to_dict() for r in records], decode)
+
+
+@dataclass(frozen=True)
+class MapRecord(Keyed):
+    """One map of a run: its metrics against the true geometry, its counts, how many readings its voxels
+    rest on (test maps only), the seconds to build and to evaluate it, and its file (relative to the output
+    folder)."""
+
+    truth: TruthMetrics = field(metadata=splice(TruthMetrics))
+    counts: MapCounts = field(metadata=splice(MapCounts))
+    readings_per_voxel: ReadingsPerVoxel | None = field(metadata=splice(ReadingsPerVoxel))
+    seconds: float
+    evaluation_seconds: float
+    map: str
+
+
+@dataclass(frozen=True)
+class RunRecord(Keyed):
+    """A finished run: which one (:class:`~rescuemap.experiment.plan.RunKey`'s fields, the sensor model and the
+    fusion with its parameters), its reference map, its test map and the thesis's statistics of the two."""
+
+    name: str
+    position: str = field(metadata=_POSITION)
+    sensor: str
+    method: str
+    variant: str
+    sensor_model: Literal["thesis", "bounded"]
+    fusion: Fusion = field(metadata=codec(lambda f: f.to_dict(), make_fusion))
+    reference: MapRecord = field(metadata=splice(MapRecord, "reference_"))
+    noisy: MapRecord = field(metadata=splice(MapRecord))
+    thesis: ThesisStats = field(metadata=splice(ThesisStats))
+
+    @property
+    def main(self) -> bool:
+        """Whether this is one of the thesis's runs (``runs`` of results.json) rather than an extra variant."""
+        return self.variant == self.method
+
+
+@dataclass(frozen=True)
+class ScanRecord(Keyed):
+    """A position's scan: how the robot got there and how far from the position it scanned (metres), PTZ
+    stops, simulated settling time, readings with no return, and the seconds it took."""
+
+    position: str = field(metadata=_POSITION)
+    moved_by: Literal["place", "drive"]
+    pose_error_m: float
+    stops: int
+    settle_simulated_s: float
+    sonar_no_return: int
+    ir_no_return: int
+    scan_seconds: float
+
+
+@dataclass(frozen=True)
+class WeightedStats(Keyed):
+    """The thesis's statistics of one sensor and variant over every position, weighted by common voxels
+    (:func:`~rescuemap.experiment.evaluate.weighted_mean`)."""
+
+    sensor: str
+    variant: str
+    mean: float = field(metadata=key("abs_error_mean_w"))
+    std: float = field(metadata=key("abs_error_std_w"))
+    common_voxels: int
+
+
+@dataclass(frozen=True)
+class DumbMinusBayes(Keyed):
+    """The thesis's table at one position and sensor: the dumb run's mean and std of the absolute error, and its
+    F1, minus the Bayesian run's (> 0 in the error: the Bayesian map is closer to its reference)."""
+
+    position: str = field(metadata=_POSITION)
+    sensor: str
+    abs_error_mean: float
+    abs_error_std: float
+    f1: float
+
+
+@dataclass(frozen=True)
+class Timing(Keyed):
+    """The experiment's wall time in this process, and whether it finished an interrupted one."""
+
+    experiment_seconds: float
+    resumed: bool
+
+
+@dataclass(frozen=True, kw_only=True)
+class Results(Keyed):
+    """``results.json``: the configuration, every run record (the thesis's runs, then the extra variants), the
+    tables computed from them, the scans, and the timing of the process that finished it."""
+
+    format: str = FORMAT_NAME
+    version: int = FORMAT_VERSION
+    config: ExperimentConfig = field(metadata=codec(lambda c: c.to_dict(), config_from_dict))
+    runs: tuple[RunRecord, ...] = field(metadata=_many(RunRecord))
+    variants: tuple[RunRecord, ...] = field(metadata=_many(RunRecord))
+    weighted: tuple[WeightedStats, ...] = field(metadata=_many(WeightedStats))
+    dumb_minus_bayes: tuple[DumbMinusBayes, ...] = field(metadata=_many(DumbMinusBayes))
+    scans: tuple[ScanRecord, ...] = field(metadata=_many(ScanRecord))
+    timing: Timing | None = field(default=None, metadata=codec(lambda t: t.to_dict(), Timing.from_dict))
+
+    @property
+    def records(self) -> tuple[RunRecord, ...]:
+        """Every run record, the thesis's runs first."""
+        return self.runs + self.variants
