@@ -1,31 +1,34 @@
-"""Evaluation: the thesis's statistics on hand-made maps, the weighted mean, true-geometry metrics on a box."""
+"""Evaluation: the thesis's statistics on hand-made maps, the weighted mean, true-geometry metrics on a box,
+the counts; each record under the names results.json gives it."""
 
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rescuemap.arenas import Arena, Box, NamedPosition
-from rescuemap.errors import ConfigError, MapFormatError
+from rescuemap.errors import ConfigError
 from rescuemap.experiment.evaluate import (
+    WEIGHTED_MEAN_FORMULA,
+    MapCounts,
+    ReadingsPerVoxel,
     ThesisStats,
-    Truth,
+    TruthMetrics,
     map_counts,
     readings_per_voxel,
     thesis_statistics,
     truth_metrics,
     weighted_mean,
 )
+from rescuemap.experiment.truth import Truth
 from rescuemap.geometry.grid import pack_keys, unpack_keys
 from rescuemap.mapping.fusion import Count
 from rescuemap.mapping.voxelmap import VoxelMap
 
-RES = 0.1
+from .conftest import RES
 
 
 def dumb_map(ijk: list[tuple[int, int, int]], p: list[float], res: float = RES) -> VoxelMap:
@@ -44,6 +47,10 @@ def test_thesis_statistics_of_hand_made_maps() -> None:
     assert s.mean == pytest.approx(1 / 3)
     assert s.std == pytest.approx(math.sqrt(1 / 18))  # deviations 1/6, -1/3, 1/6
     assert sum(s.histogram) == 3 and s.histogram[0] == 1 and s.histogram[10] == 2
+    assert s.to_dict() == {
+        "common_voxels": 3, "abs_error_mean": s.mean, "abs_error_std": s.std, "only_noisy_voxels": 2,
+        "only_reference_voxels": 1, "abs_error_histogram": list(s.histogram),
+    }  # fmt: skip
     self_stats = thesis_statistics(ref, ref)
     assert self_stats.mean == 0.0 and self_stats.std == 0.0 and self_stats.common == 4
 
@@ -67,6 +74,7 @@ def test_weighted_mean_worked_example() -> None:
     assert m == pytest.approx(0.25)  # (1 * 0.1 + 3 * 0.3) / 4
     assert s == pytest.approx(math.sqrt((0.15**2 + 3 * 0.05**2) / 4))
     assert math.isnan(weighted_mean([empty])[0])
+    assert "mean_w = Σ_i n_i·mean_i / Σ_i n_i" in WEIGHTED_MEAN_FORMULA  # the words the report quotes
 
 
 @settings(max_examples=30, deadline=None)
@@ -80,38 +88,13 @@ def test_weighted_mean_is_the_pooled_mean_and_std(groups: list[list[float]]) -> 
     assert s == pytest.approx(float(pooled.std()), abs=1e-7)
 
 
-def box_arena() -> Arena:
-    """A 0.4 m cube resting on nothing, corners on the 0.1 m grid: (1, 1, 1) to (1.4, 1.4, 1.4) m."""
-    shapes = [Box("cube", center=(1.2, 1.2, 1.2), half_size=(0.2, 0.2, 0.2), kind="wall")]
-    return Arena("cube", 0, "test", shapes, [NamedPosition("1", 0.0, 0.0, 0.0)], extent=(0, 0, 3, 3))
-
-
-BOUNDS = ((0.0, 0.0, 0.0), (2.5, 2.5, 2.5))
-
-
-@pytest.fixture(scope="module")
-def truth() -> Truth:
-    return Truth.from_arena(box_arena(), RES, BOUNDS)
-
-
-def test_truth_voxels_of_a_cube_are_its_surface_layer(truth: Truth) -> None:
-    # Samples move inward by res/20, so the surface voxels are the cube's outer layer: indices 10..13 on each
-    # axis, minus the 2 x 2 x 2 interior: 4**3 - 2**3 = 56.
-    assert truth.surface_keys.size == 56
-    idx = np.array(np.unravel_index(np.argmin(truth.distance_m), truth.distance_m.shape)) + truth.lo_index
-    assert np.all((idx >= 10) & (idx <= 13))
-    # A voxel 3 cells from the cube's face along x is 0.3 m from the nearest surface voxel centre.
-    assert truth.distance_at(pack_keys(np.array([[16, 11, 11]])))[0] == pytest.approx(0.3)
-    # Outside the grid: the nearest cell's distance plus the way there.
-    far = truth.distance_at(pack_keys(np.array([[30, 11, 11]])))[0]
-    assert far == pytest.approx(truth.distance_at(pack_keys(np.array([[25, 11, 11]])))[0] + 0.5)
-
-
 def test_perfect_map_has_precision_recall_one_and_zero_distance(truth: Truth) -> None:
     ijk = [tuple(int(v) for v in row) for row in unpack_keys(truth.surface_keys)]
     m = dumb_map(ijk, [1.0] * len(ijk))
     t = truth_metrics(m, truth)
     assert (t.precision, t.recall, t.f1) == (1.0, 1.0, 1.0)
+    assert list(t.to_dict())[:2] == ["occupied_voxels", "seen_surface_voxels"]
+    assert TruthMetrics.from_dict(t.to_dict()) == t
     assert t.chamfer_mean_m == 0.0 and t.map_to_truth_p95_m == 0.0
     assert t.occupied == t.seen_surface == 56
 
@@ -148,38 +131,17 @@ def test_metrics_refuse_another_resolution(truth: Truth) -> None:
         truth_metrics(dumb_map([(0, 0, 0)], [1.0]), truth, threshold=2.0)
 
 
-def test_truth_file_round_trip(truth: Truth, tmp_path: Path) -> None:
-    back = Truth.load(truth.save(tmp_path / "t.npz"))
-    assert np.array_equal(back.surface_keys, truth.surface_keys)
-    assert np.array_equal(back.distance_m, truth.distance_m) and back.resolution_m == RES
-    # The file holds the surface, not the distance grid (recomputed on load).
-    assert (tmp_path / "t.npz").stat().st_size < truth.surface_keys.nbytes + 4096 < truth.distance_m.nbytes
-    (tmp_path / "bad.npz").write_bytes(b"junk")
-    with pytest.raises(MapFormatError, match="not a readable truth file"):
-        Truth.load(tmp_path / "bad.npz")
-
-
-def test_truth_files_of_version_1_still_load_and_corrupt_ones_are_named(truth: Truth, tmp_path: Path) -> None:
-    old = tmp_path / "v1.npz"
-    np.savez(
-        old, arena=np.array(truth.arena), seed=np.array(truth.seed), resolution_m=np.array(truth.resolution_m),
-        lo_index=truth.lo_index, surface_keys=truth.surface_keys, distance_m=truth.distance_m,
-    )  # fmt: skip
-    back = Truth.load(old)
-    assert np.array_equal(back.distance_m, truth.distance_m)
-    with np.load(truth.save(tmp_path / "t.npz")) as z:
-        parts = {k: z[k] for k in z.files}
-    parts["shape"] = np.array([1, 1, 1], np.int64)
-    np.savez(tmp_path / "small.npz", **parts)
-    with pytest.raises(MapFormatError, match=r"small.npz: surface voxels outside the truth's grid"):
-        Truth.load(tmp_path / "small.npz")
-
-
 def test_map_counts() -> None:
     m = dumb_map([(0, 0, 0), (1, 0, 0), (2, 0, 0)], [1.0, 0.0, 0.75])
     c = map_counts(m)
-    assert c["voxels"] == 3 and c["occupied_voxels_at_0.5"] == 2
-    assert c["memory_bytes"] == m.nbytes and c["bytes_per_voxel"] == pytest.approx(m.nbytes / 3)
+    assert c.voxels == 3 and c.occupied_at_half == 2 and c.readings == 0
+    assert c.memory_bytes == m.nbytes and c.bytes_per_voxel == pytest.approx(m.nbytes / 3)
+    assert c.to_dict() == {
+        "readings": 0, "voxels": 3, "occupied_voxels_at_0.5": 2, "memory_bytes": m.nbytes,
+        "bytes_per_voxel": m.nbytes / 3,
+    }  # fmt: skip
+    assert MapCounts.from_dict(c.to_dict()) == c
+    assert math.isnan(map_counts(VoxelMap(RES, "dumb")).bytes_per_voxel)
 
 
 def test_readings_per_voxel_of_a_hand_made_tally() -> None:
@@ -190,11 +152,18 @@ def test_readings_per_voxel_of_a_hand_made_tally() -> None:
         for _ in range(n_readings):
             tally.update_voxels([k], [0.5])
     r = readings_per_voxel(m, tally)
-    assert r["readings_per_voxel_median"] == 2.0 and r["readings_per_voxel_mean"] == 2.5
-    assert r["voxels_read_once_share"] == 0.5
-    assert r["readings_per_occupied_voxel_median"] == 2.0  # voxels 0 (1 reading) and 2 (3 readings)
+    assert r.median == 2.0 and r.mean == 2.5 and r.p90 == pytest.approx(4.4)
+    assert r.read_once_share == 0.5
+    assert r.occupied_median == 2.0 and r.occupied_mean == 2.0  # voxels 0 (1 reading) and 2 (3 readings)
     # Bins [1, 2), [2, 3), [3, 4), [4, 6), ...: 1, 1 -> first; 3 -> third; 5 -> fourth.
-    assert r["readings_per_voxel_histogram"][:4] == [2, 0, 1, 1] and sum(r["readings_per_voxel_histogram"]) == 4
+    assert r.histogram[:4] == (2, 0, 1, 1) and sum(r.histogram) == 4
+    assert list(r.to_dict()) == [
+        "readings_per_voxel_histogram", "readings_per_voxel_median", "readings_per_voxel_mean",
+        "readings_per_voxel_p90", "voxels_read_once_share", "readings_per_occupied_voxel_median",
+        "readings_per_occupied_voxel_mean",
+    ]  # fmt: skip
+    assert r.to_dict()["readings_per_voxel_histogram"] == [2, 0, 1, 1, 0, 0, 0, 0, 0]
+    assert ReadingsPerVoxel.from_dict(r.to_dict()) == r
     with pytest.raises(ConfigError, match="must be a count map"):
         readings_per_voxel(m, m)
     other = VoxelMap(RES, Count())

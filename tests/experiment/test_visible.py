@@ -8,7 +8,7 @@ import pytest
 from rescuemap.agent.scan import run_scan
 from rescuemap.arenas import Arena, Box, NamedPosition
 from rescuemap.errors import ConfigError
-from rescuemap.experiment.evaluate import Truth
+from rescuemap.experiment.truth import Truth
 from rescuemap.experiment.visible import cast_sweep, heldout_stops, heldout_voxels, visible_surface
 from rescuemap.geometry.grid import centers_of, unpack_keys
 from rescuemap.sim import MujocoBackend

@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 
 from rescuemap.agent.scan import Scan
 from rescuemap.checks import check_int
-from rescuemap.experiment.evaluate import Truth
+from rescuemap.experiment.truth import Truth
 from rescuemap.geometry.grid import indices_of, pack_keys, unpack_keys
 from rescuemap.mapping.fusion import Dumb
 from rescuemap.mapping.readings import ReadingBatch
