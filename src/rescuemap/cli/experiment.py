@@ -12,7 +12,7 @@ from typing import Any
 
 from rescuemap.errors import ConfigError
 from rescuemap.experiment.config import ExperimentConfig, MapConfig, default_toml, load_config
-from rescuemap.experiment.evaluate import map_counts, thesis_statistics, truth_metrics
+from rescuemap.experiment.evaluate import kl_maps, map_counts, thesis_statistics, truth_metrics
 from rescuemap.experiment.report import write_report
 from rescuemap.experiment.runner import run_experiment
 from rescuemap.experiment.truth import Truth
@@ -37,16 +37,21 @@ def register(subparsers: Any) -> None:
 
     e = subparsers.add_parser(
         "evaluate",
-        help="evaluate saved maps: against a reference map and/or the arena's true geometry",
-        description="Print the thesis statistics of MAP against --reference, the true-geometry metrics against "
-        "--truth ARENA and the map's counts, as JSON.",
+        help="evaluate a saved map: against the arena's true geometry and what could be seen, and a reference",
+        description="Print MAP's counts; with --truth ARENA its precision, completeness (against the visible-"
+        "surface mask of the position it was scanned from), F1, recall_seen, pr_auc, f1_best, the held-out "
+        "beams and distances; with --reference its thesis statistics and KL divergence. The arena (seed) and "
+        "position default from the map's metadata (the experiment's maps carry them). The mask comes from the "
+        "experiment's folder beside the map, or is cast anew from a scan at the position.",
     )
     e.add_argument("map", metavar="MAP", help="a rescuemap map file (.npz)")
     e.add_argument("--reference", metavar="MAP2", help="the reference map (ideal sensors)")
-    e.add_argument("--truth", metavar="ARENA", help="an arena name (yellow, orange, red)")
+    e.add_argument("--truth", metavar="ARENA", help="an arena name (yellow, orange, red); default: the map's")
+    e.add_argument("--position", metavar="N", help="the position it was scanned from (default: the map's)")
     e.add_argument("--arena-seed", type=int, default=None, help="the arena's seed (default: the map's, or 0)")
-    e.add_argument("--threshold", type=float, default=0.5, help="P above it is occupied (default 0.5)")
+    e.add_argument("--threshold", type=float, default=0.5, help="occupied means P > it (default 0.5)")
     e.add_argument("--tolerance-voxels", type=int, default=1, help="a voxel this close is right (default 1)")
+    e.add_argument("--json", action="store_true", help="print JSON (default: one 'key: value' a line)")
     e.set_defaults(func=_evaluate)
 
     c = subparsers.add_parser(
@@ -66,6 +71,8 @@ def _experiment_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quick", action="store_true", help="a smaller run: 4x coarser raster, 0.04 m voxels")
     p.add_argument("--resume", action="store_true", help="go on with an interrupted experiment in DIR")
     p.add_argument("--workers", type=int, default=None, help="processes (default: the configuration's)")
+    p.add_argument("--seeds", type=int, default=None, help="noise seeds per cell (default: [noise] seeds, 5)")
+    p.add_argument("--arena-seeds", type=int, default=None, help="arena seeds (default: [experiment] arena_seeds)")
     p.add_argument("--no-report", action="store_true", help="write results.json only")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -78,6 +85,14 @@ def _load(args: argparse.Namespace) -> ExperimentConfig:
         if not (1 <= args.workers <= 64):
             raise ConfigError(f"--workers must be within [1, 64], got {args.workers}")
         config = replace(config, workers=args.workers)
+    if args.seeds is not None:
+        if not (1 <= args.seeds <= 1000):
+            raise ConfigError(f"--seeds must be within [1, 1000], got {args.seeds}")
+        config = replace(config, noise=replace(config.noise, seeds=args.seeds))
+    if args.arena_seeds is not None:
+        if not (1 <= args.arena_seeds <= 1000):
+            raise ConfigError(f"--arena-seeds must be within [1, 1000], got {args.arena_seeds}")
+        config = replace(config, arena_seeds=args.arena_seeds)
     return config
 
 
@@ -120,28 +135,62 @@ def _finite(obj: Any) -> Any:
     return obj
 
 
+def _visibility_for(m: VoxelMap, map_path: Path, arena: str, arena_seed: int, position: str, truth: Truth) -> Any:
+    """The visibility of the map's position: the experiment's file beside the map, or cast from a new scan."""
+    from rescuemap.experiment.visibility import load_visibility
+
+    beside = map_path.resolve().parent.parent / "scans" / f"a{arena_seed}_position_{position}_visible.npz"
+    if beside.is_file():
+        vis = load_visibility(beside)
+        if vis.resolution_m == m.resolution_m:
+            return vis
+    from rescuemap.experiment.work import make_visibility, scan_position
+
+    print(f"rescuemap: note: casting the visible-surface mask of position {position} anew", file=sys.stderr)
+    every = int(m.metadata.get("heldout_every", 5))
+    config = ExperimentConfig(arena=arena, arena_seed=arena_seed, positions=(position,))
+    config = replace(config, evaluation=replace(config.evaluation, heldout_every=max(2, every)))
+    scan = scan_position(config, position, arena_seed=arena_seed)
+    return make_visibility(config, scan, truth, arena_seed)
+
+
 def _evaluate(args: argparse.Namespace) -> int:
     m = VoxelMap.load(args.map)
     out: dict[str, Any] = {"map": args.map, **map_counts(m).to_dict()}
     if "readings" in m.metadata:
         out["readings"] = m.metadata["readings"]
+    out["threshold_operator"] = f"P > {args.threshold}"
     if args.reference:
         ref = VoxelMap.load(args.reference)
         out["reference"] = args.reference
         out.update(thesis_statistics(m, ref).to_dict())
-    if args.truth:
+        out["kl_to_reference"] = kl_maps(m, ref)
+    arena_name = args.truth or m.metadata.get("arena")
+    if arena_name:
         from rescuemap.arenas import get_arena
 
         seed = args.arena_seed if args.arena_seed is not None else int(m.metadata.get("arena_seed", 0))
-        arena = get_arena(args.truth, seed)
+        position = args.position or m.metadata.get("position")
+        if position is None:
+            raise ConfigError("--position N is needed: the map does not say which position it was scanned from")
+        arena = get_arena(str(arena_name), seed)
+        arena.position(str(position))  # an unknown position is refused here, before any work
         bounds = m.bounds_m or arena_box(arena, MapConfig().margin_m)  # the experiment's maps' box
         truth = Truth.from_arena(arena, m.resolution_m, bounds)
-        tm = truth_metrics(m, truth, threshold=args.threshold, tolerance_voxels=args.tolerance_voxels)
-        out["truth"] = {"arena": args.truth, "seed": seed}
-        out.update(tm.to_dict())
-    if not args.reference and not args.truth:
+        vis = _visibility_for(m, Path(args.map), str(arena_name), seed, str(position), truth)
+        j = truth_metrics(m, truth, vis, threshold=args.threshold, tolerance_voxels=args.tolerance_voxels)
+        out["truth"] = {"arena": arena_name, "seed": seed, "position": str(position)}
+        out.update(j.truth.to_dict())
+        out.update(j.heldout.to_dict())
+        if "heldout_every" not in m.metadata:
+            out["heldout_note"] = "the map may hold the held-out stops' readings: the held-out figures flatter it"
+    if not args.reference and not arena_name:
         print("rescuemap: note: give --reference and/or --truth for more than counts", file=sys.stderr)
-    print_json(_finite(out))
+    if args.json:
+        print_json(_finite(out))
+    else:
+        for k, v in out.items():
+            print(f"{k}: {v if not isinstance(v, float) else round(v, 6)}")
     return 0
 
 

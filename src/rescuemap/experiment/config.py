@@ -64,11 +64,13 @@ class NoiseConfig:
     kind: Literal["uniform", "gaussian"] = "uniform"
     seed: int = 0
     error_scale: float = 1.0
+    seeds: int = 5
 
     def __post_init__(self) -> None:
         check_choice("[noise] kind", self.kind, ("uniform", "gaussian"))
         check_int("[noise] seed", self.seed, 0, 2**31 - 1)
         check_range("[noise] error_scale", self.error_scale, 0.0, 10.0)
+        check_int("[noise] seeds", self.seeds, 1, 1000)
 
 
 @dataclass(frozen=True)
@@ -142,10 +144,16 @@ class EvaluationConfig:
 
     threshold: float = 0.5
     tolerance_voxels: int = 1
+    heldout_every: int = 5
 
     def __post_init__(self) -> None:
         check_range("[evaluation] threshold", self.threshold, 0.01, 0.99)
+        if abs(self.threshold * 400 - round(self.threshold * 400)) > 1e-9:
+            raise ConfigError(
+                f"[evaluation] threshold must be a multiple of 0.0025 (the curves' grid), got {self.threshold}"
+            )
         check_int("[evaluation] tolerance_voxels", self.tolerance_voxels, 0, 5)
+        check_int("[evaluation] heldout_every", self.heldout_every, 2, 1000)
 
 
 @dataclass(frozen=True)
@@ -164,6 +172,7 @@ class ExperimentConfig:
 
     arena: str = "yellow"
     arena_seed: int = 0
+    arena_seeds: int = 1
     positions: tuple[str, ...] = ("1", "2", "3")
     sensors: tuple[str, ...] = SENSORS
     workers: int = 2
@@ -182,6 +191,7 @@ class ExperimentConfig:
             raise ConfigError(f"[experiment] arena must be an arena name, got {self.arena!r}")
         check_choice("[experiment] arena", self.arena, list_arenas())
         check_int("[experiment] arena_seed", self.arena_seed, 0, 2**32 - 1)
+        check_int("[experiment] arena_seeds", self.arena_seeds, 1, 1000)
         if not self.positions or not all(isinstance(p, str) and p for p in self.positions):
             raise ConfigError(f"[experiment] positions must be a list of position names, got {self.positions!r}")
         if len(set(self.positions)) != len(self.positions):
@@ -228,12 +238,19 @@ class ExperimentConfig:
         """The noisy sensors by name (``sonar``, ``ir``), as the agent's map building takes them."""
         return {"sonar": self.sonar, "ir": self.ir}
 
+    @property
+    def arena_seed_list(self) -> tuple[int, ...]:
+        """The arena seeds of the experiment: ``arena_seed``, ``arena_seed + 1``, ... (``arena_seeds`` of them)."""
+        return tuple(self.arena_seed + i for i in range(self.arena_seeds))
+
     def quick(self) -> ExperimentConfig:
-        """The ``--quick`` run: the same experiment with a raster 4 times coarser and 0.04 m voxels."""
+        """The ``--quick`` run: the same experiment with a raster 4 times coarser, 0.04 m voxels and at most
+        two noise seeds."""
         return replace(
             self,
             scan=replace(self.scan, step_rad=self.scan.step_rad * 4),
             map=replace(self.map, resolution_m=max(self.map.resolution_m, 0.04)),
+            noise=replace(self.noise, seeds=min(self.noise.seeds, 2)),
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -318,7 +335,8 @@ _SECTIONS: dict[str, _Section] = {
 #: (section, key) -> (``thesis`` | ``ours``, why).
 PROVENANCE: dict[tuple[str, str], tuple[str, str]] = {
     ("experiment", "arena"): ("thesis", "USARSim's yellow arena (ours is a NIST-style rebuild)"),
-    ("experiment", "arena_seed"): ("ours", "seed of the arena's loose debris"),
+    ("experiment", "arena_seed"): ("ours", "seed of the arena's loose debris (the first, with arena_seeds > 1)"),
+    ("experiment", "arena_seeds"): ("ours", "arenas of seeds arena_seed, arena_seed + 1, ...: each its own scans"),
     ("experiment", "positions"): ("thesis", "three positions (where they stand is ours)"),
     ("experiment", "sensors"): ("thesis", "sonar, IR, and both fused into one map"),
     ("experiment", "workers"): ("ours", "processes that run positions in parallel"),
@@ -339,6 +357,7 @@ PROVENANCE: dict[tuple[str, str], tuple[str, str]] = {
     ("noise", "kind"): ("ours", "uniform within the error curve (SPEC 2)"),
     ("noise", "seed"): ("ours", "seed of the sensors' noise"),
     ("noise", "error_scale"): ("ours", "multiplies the error curve"),
+    ("noise", "seeds"): ("ours", "noise draws per cell (position, sensor, method): the intervals are over them"),
     ("map", "resolution_m"): ("ours", "voxel edge (SPEC 4)"),
     ("map", "max_occupied"): ("ours", "Murphy's value; the thesis's is lost"),
     ("map", "margin_m"): ("ours", "maps cover the arena's bounds plus this"),
@@ -348,8 +367,9 @@ PROVENANCE: dict[tuple[str, str], tuple[str, str]] = {
     ("fusion", "logodds_clamp_max"): ("ours", "OctoMap's default"),
     ("fusion", "logodds_prior"): ("ours", "OctoMap's default"),
     ("fusion", "extra_variants"): ("ours", "also run Bayes with prior 0.5 and log-odds with the bounded model"),
-    ("evaluation", "threshold"): ("ours", "P above it is occupied (issue 4)"),
+    ("evaluation", "threshold"): ("ours", "occupied means P > threshold, free P <= threshold (everywhere)"),
     ("evaluation", "tolerance_voxels"): ("ours", "a voxel this close to a true surface is right"),
+    ("evaluation", "heldout_every"): ("ours", "every k-th PTZ stop is left out of the maps and judges them"),
 }
 
 

@@ -8,17 +8,17 @@ noisy map and its reference (the map of the same scan from ideal sensors), the a
 maps pooled with each map weighted by its number of common voxels ``n_i``, i.e. the mean and standard
 deviation over all their voxels (:data:`WEIGHTED_MEAN_FORMULA`, which the report quotes).
 
-**True geometry** (:class:`~rescuemap.experiment.truth.Truth`, :func:`truth_metrics`): with ``occupied`` the
-voxels of P > threshold (0.5) and a tolerance of ``t`` voxels (default 1):
+**True geometry and what could be seen** (:func:`truth_metrics`): the measures of :mod:`.metrics`, which a
+degenerate map cannot pass: precision of the occupied voxels (P > threshold) against the true surface,
+completeness against the position's visible-surface mask (:class:`~rescuemap.experiment.visibility.Visibility`),
+F1 of the two, ``recall_seen`` (the old recall, over the true surface voxels the map holds: near 1 for every
+map, kept to show it), the curve over every threshold (``pr_auc``, ``f1_best`` at ``threshold_best``), the
+held-out beams (``heldout_*``, ``false_free_rate``) and counts by range. Distances, centre to centre, metres:
+map -> truth (each occupied voxel to the nearest true surface voxel) and truth -> map (each mask voxel to the
+nearest occupied voxel), their means and 95th percentiles; ``chamfer_mean_m`` is the mean of the two means.
 
-* precision = occupied voxels within ``t * sqrt(3) * res`` of a true surface voxel (centre to centre; for
-  ``t = 1`` exactly the voxel itself or one of its 26 neighbours) / occupied voxels;
-* recall = *seen* true surface voxels (those the map holds a value for: a scan cannot be blamed for what it
-  never reached) with an occupied voxel within the same distance / seen true surface voxels;
-* F1 = 2 P R / (P + R);
-* distances, centre to centre, metres: map -> truth (each occupied voxel to the nearest true surface voxel)
-  and truth -> map (each seen true surface voxel to the nearest occupied voxel), their means and 95th
-  percentiles; ``chamfer_mean_m`` is the mean of the two means.
+**Against the reference** beyond the thesis: ``kl_to_reference`` (:func:`kl_maps`) and the thesis's statistic
+as a function of the Bayes prior (:func:`thesis_by_prior`).
 
 **Counts** (:func:`map_counts`, :func:`readings_per_voxel`): what a map holds and how many readings its voxels
 rest on. Every result is a frozen record whose fields carry the names ``results.json`` and ``rescuemap
@@ -38,20 +38,37 @@ from scipy.spatial import cKDTree
 from rescuemap.checks import check_int, check_range
 from rescuemap.errors import ConfigError
 from rescuemap.experiment.keyed import Keyed, key
+from rescuemap.experiment.metrics import (
+    ThresholdCurve,
+    by_range,
+    heldout_beams,
+    kl_to_reference,
+    near_max,
+    threshold_curve,
+)
 from rescuemap.experiment.truth import Truth
+from rescuemap.experiment.visibility import Visibility
 from rescuemap.geometry.grid import centers_of, unpack_keys
+from rescuemap.mapping.fusion import Bayes
 from rescuemap.mapping.voxelmap import VoxelMap
 
 __all__ = [
     "HIST_BINS",
+    "PRIORS",
     "READINGS_BINS",
     "WEIGHTED_MEAN_FORMULA",
+    "HeldoutRecord",
+    "Judgement",
     "MapCounts",
+    "RangeCounts",
     "ReadingsPerVoxel",
     "ThesisStats",
     "TruthMetrics",
+    "kl_maps",
+    "logit",
     "map_counts",
     "readings_per_voxel",
+    "thesis_by_prior",
     "thesis_statistics",
     "truth_metrics",
     "weighted_mean",
@@ -123,13 +140,21 @@ def weighted_mean(stats: Sequence[ThesisStats]) -> tuple[float, float, int]:
 
 @dataclass(frozen=True)
 class TruthMetrics(Keyed):
-    """A map against the true geometry (module docstring); distances in metres."""
+    """A map against the true geometry and what its scan could see (:mod:`.metrics`); distances in metres.
+
+    ``precision``, ``completeness``, ``recall_seen`` and ``f1`` at the configured threshold (occupied means P >
+    threshold); ``pr_auc``, ``f1_best`` and ``threshold_best`` over every threshold of the curves' grid."""
 
     occupied: int = field(metadata=key("occupied_voxels"))
+    mask: int = field(metadata=key("mask_voxels"))
     seen_surface: int = field(metadata=key("seen_surface_voxels"))
     precision: float
-    recall: float
+    completeness: float
+    recall_seen: float
     f1: float
+    pr_auc: float
+    f1_best: float
+    threshold_best: float
     map_to_truth_mean_m: float
     map_to_truth_p95_m: float
     truth_to_map_mean_m: float
@@ -137,35 +162,79 @@ class TruthMetrics(Keyed):
     chamfer_mean_m: float
 
 
-def truth_metrics(m: VoxelMap, truth: Truth, *, threshold: float = 0.5, tolerance_voxels: int = 1) -> TruthMetrics:
-    """Precision, recall, F1 and distances of ``m``'s occupied voxels (P > ``threshold``) against ``truth``.
+@dataclass(frozen=True)
+class HeldoutRecord(Keyed):
+    """The held-out beams' verdict on a map (:func:`~rescuemap.experiment.metrics.heldout_beams`): shares of the
+    judged voxels, the false-free rate, and how many voxels were judged (of which truly occupied)."""
 
-    A map with no occupied voxel has precision 0 and infinite map-to-truth distances are not defined: they
-    are reported as NaN, and so is everything about the surface when the map saw none of it.
+    correct: float = field(metadata=key("heldout_correct"))
+    wrong: float = field(metadata=key("heldout_wrong"))
+    unknown: float = field(metadata=key("heldout_unknown"))
+    false_free_rate: float
+    voxels: int = field(metadata=key("heldout_voxels"))
+    occupied_voxels: int = field(metadata=key("heldout_occupied_voxels"))
+
+
+@dataclass(frozen=True)
+class RangeCounts(Keyed):
+    """Counts per range bin of :data:`~rescuemap.experiment.metrics.RANGE_BIN_M` from the position's sensor
+    origin, to pool over runs: occupied voxels, those right, mask voxels, those covered."""
+
+    occupied: tuple[int, ...] = field(metadata=key("range_occupied"))
+    correct: tuple[int, ...] = field(metadata=key("range_correct"))
+    mask: tuple[int, ...] = field(metadata=key("range_mask"))
+    covered: tuple[int, ...] = field(metadata=key("range_covered"))
+
+
+@dataclass(frozen=True)
+class Judgement:
+    """Everything :func:`truth_metrics` finds about one map: the metrics, the held-out beams' verdict, the
+    counts by range, and the curve over every threshold."""
+
+    truth: TruthMetrics
+    heldout: HeldoutRecord
+    ranges: RangeCounts
+    curve: ThresholdCurve
+
+
+def truth_metrics(
+    m: VoxelMap, truth: Truth, vis: Visibility, *, threshold: float = 0.5, tolerance_voxels: int = 1
+) -> Judgement:
+    """Judge ``m`` against ``truth`` and what its scan could see (``vis``), occupied meaning P > ``threshold``.
+
+    A map with no occupied voxel has precision 0; distances that are not defined (no occupied voxel, an empty
+    mask) are NaN.
 
     Raises:
-        ConfigError: the map's resolution is not the truth's, ``threshold`` is outside [0, 1] or
-            ``tolerance_voxels`` outside [0, 10].
+        ConfigError: the map, the truth and the visibility are on different grids, ``threshold`` is outside
+            [0, 1] or not on the curves' grid, or ``tolerance_voxels`` outside [0, 10].
     """
-    if m.resolution_m != truth.resolution_m:
-        raise ConfigError(f"the map's resolution {m.resolution_m} m is not the truth's {truth.resolution_m} m")
+    res = m.resolution_m
+    if res != truth.resolution_m or res != vis.resolution_m:
+        raise ConfigError(
+            f"the map ({res} m), the truth ({truth.resolution_m} m) and the visibility ({vis.resolution_m} m) "
+            "must be on one grid"
+        )
     check_range("threshold", threshold, 0.0, 1.0)
     check_int("tolerance_voxels", tolerance_voxels, 0, 10)
-    tol = tolerance_voxels * math.sqrt(3.0) * m.resolution_m * (1 + 1e-6) + 1e-9
-    keys = m.keys
-    occ = keys[m.probabilities() > threshold]
+    tol = tolerance_voxels * math.sqrt(3.0) * res * (1 + 1e-6) + 1e-9
+    keys, probs = m.keys, m.probabilities()
+    d_all = truth.distance_at(keys)
+    correct = d_all <= tol
     seen = truth.surface_keys[np.isin(truth.surface_keys, keys, assume_unique=True)]
-    d_map = truth.distance_at(occ)
-    precision = float(np.mean(d_map <= tol)) if occ.size else 0.0
-    if occ.size and seen.size:
-        tree = cKDTree(centers_of(unpack_keys(occ), m.resolution_m), balanced_tree=False, compact_nodes=False)
-        d_truth, _ = tree.query(centers_of(unpack_keys(seen), m.resolution_m), workers=1)
-        d_truth = np.asarray(d_truth, dtype=np.float64)
-        recall = float(np.mean(d_truth <= tol))
+    mask_best = near_max(keys, probs, vis.mask, radius_voxels=tolerance_voxels)
+    covered = mask_best > threshold
+    curve = threshold_curve(probs, correct, mask_best, near_max(keys, probs, seen, radius_voxels=tolerance_voxels))
+    at = curve.at(threshold)
+    occupied = probs > threshold
+    occ = keys[occupied]
+    d_map = d_all[occupied]
+    mask_c = centers_of(unpack_keys(vis.mask), res)
+    if occ.size and vis.mask.size:
+        tree = cKDTree(centers_of(unpack_keys(occ), res), balanced_tree=False, compact_nodes=False)
+        d_truth = np.asarray(tree.query(mask_c, workers=1)[0], dtype=np.float64)
     else:
         d_truth = np.empty(0)
-        recall = 0.0 if seen.size else math.nan
-    f1 = 2 * precision * recall / (precision + recall) if precision + recall > 0 else 0.0
 
     def mean(x: NDArray[np.float64]) -> float:
         return float(x.mean()) if x.size else math.nan
@@ -173,18 +242,83 @@ def truth_metrics(m: VoxelMap, truth: Truth, *, threshold: float = 0.5, toleranc
     def p95(x: NDArray[np.float64]) -> float:
         return float(np.percentile(x, 95)) if x.size else math.nan
 
-    return TruthMetrics(
+    f1_best, threshold_best = curve.best
+    metrics = TruthMetrics(
         occupied=int(occ.size),
+        mask=int(vis.mask.size),
         seen_surface=int(seen.size),
-        precision=precision,
-        recall=recall,
-        f1=float(f1),
+        precision=at["precision"],
+        completeness=at["completeness"],
+        recall_seen=at["recall_seen"],
+        f1=at["f1"],
+        pr_auc=curve.pr_auc,
+        f1_best=f1_best,
+        threshold_best=threshold_best,
         map_to_truth_mean_m=mean(d_map),
         map_to_truth_p95_m=p95(d_map),
         truth_to_map_mean_m=mean(d_truth),
         truth_to_map_p95_m=p95(d_truth),
         chamfer_mean_m=(mean(d_map) + mean(d_truth)) / 2,
     )
+    h = heldout_beams(keys, probs, vis.free, vis.occupied, threshold=threshold)
+    heldout = HeldoutRecord(h.correct, h.wrong, h.unknown, h.false_free_rate, h.voxels, h.occupied_voxels)
+    rng = by_range(vis.origin_m, centers_of(unpack_keys(keys), res), occupied, correct, mask_c, covered)
+    ranges = RangeCounts(*(tuple(int(v) for v in rng[k]) for k in ("occupied", "correct", "mask", "covered")))
+    return Judgement(metrics, heldout, ranges, curve)
+
+
+#: The priors of the thesis's statistic against the prior (:func:`thesis_by_prior`).
+PRIORS: tuple[float, ...] = (0.5, 0.55, 0.6, 0.65, 0.7, 0.75, 0.8, 0.85, 0.9, 0.95, 0.98)
+
+
+def thesis_by_prior(noisy: VoxelMap, reference: VoxelMap, priors: Sequence[float] = PRIORS) -> tuple[float, ...]:
+    """The thesis's mean |ΔP| of two Bayesian maps of formula 4 as if both had been built with each prior.
+
+    Formula 4 in log-odds adds the prior's log-odds once to the sum of the readings' (the map stores exactly
+    that), so a map of another prior is the same map shifted by ``logit(p) − logit(p_map)``: one pair of maps
+    gives the statistic at every prior, bit for bit what rebuilding them would give (but where a voxel hit the
+    store's clamp). NaN where the maps share no voxel.
+
+    Raises:
+        ConfigError: either map is not a Bayesian map, or their resolutions differ.
+    """
+    if not (isinstance(noisy.fusion, Bayes) and isinstance(reference.fusion, Bayes)):
+        raise ConfigError(
+            f"the statistic against the prior needs two bayes maps, got {noisy.method} and {reference.method}"
+        )
+    if noisy.resolution_m != reference.resolution_m:
+        raise ConfigError(f"the maps have different resolutions ({noisy.resolution_m} and {reference.resolution_m} m)")
+    _, i_n, i_r = np.intersect1d(noisy.keys, reference.keys, assume_unique=True, return_indices=True)
+    if i_n.size == 0:
+        return tuple(math.nan for _ in priors)
+    ln = noisy.values[i_n].astype(np.float64) - logit(noisy.fusion.prior)
+    lr = reference.values[i_r].astype(np.float64) - logit(reference.fusion.prior)
+    out = []
+    for p in priors:
+        s = logit(check_range("prior", p, 1e-6, 1 - 1e-6))
+        out.append(float(np.mean(np.abs(_sigmoid(ln + s) - _sigmoid(lr + s)))))
+    return tuple(out)
+
+
+def _sigmoid(x: NDArray[np.float64]) -> NDArray[np.float64]:
+    out: NDArray[np.float64] = 0.5 * (1.0 + np.tanh(0.5 * x))
+    return out
+
+
+def logit(p: float) -> float:
+    """log(p / (1 - p))."""
+    return math.log(p / (1.0 - p))
+
+
+def kl_maps(noisy: VoxelMap, reference: VoxelMap) -> float:
+    """:func:`~rescuemap.experiment.metrics.kl_to_reference` of two maps.
+
+    Raises:
+        ConfigError: the maps have different resolutions.
+    """
+    if noisy.resolution_m != reference.resolution_m:
+        raise ConfigError(f"the maps have different resolutions ({noisy.resolution_m} and {reference.resolution_m} m)")
+    return kl_to_reference(noisy.keys, noisy.probabilities(), reference.keys, reference.probabilities())
 
 
 @dataclass(frozen=True)

@@ -2,14 +2,16 @@
 
 Layout (every file written atomically: a temporary name, then renamed)::
 
-    manifest.json            the configuration and the plan; written first, checked on --resume
-    truth.npz                the arena's true surface voxels on the map grid (rescuemap.experiment.truthfile)
-    scans/position_N.npz     one scan per position (noisy and ideal readings, poses: the agent's scan file)
-    scans/position_N.json    the scan's record (ScanRecord)
-    maps/RUN_reference.npz   the maps (rescuemap map files)
-    maps/RUN_noisy.npz
-    runs/RUN.json            the record of a finished run (RunRecord): the journal of the experiment
-    results.json             every record and the tables (Results); written last
+    manifest.json                the configuration and the plan; written first, checked on --resume
+    truth_aA.npz                 arena seed A's true surface voxels on the map grid (experiment.truthfile)
+    scans/aA_position_N.npz      one scan per arena seed and position (noisy and ideal readings, poses)
+    scans/aA_position_N.json     the scan's record (ScanRecord)
+    scans/aA_position_N_visible.npz  what the scan could see (experiment.visibility)
+    maps/CELL_reference.npz      a cell's reference map (rescuemap map files), and its record
+    runs/CELL_reference.json     (MapRecord), shared by the cell's seeds
+    maps/RUN_noisy.npz           the test map of a run, kept for noise seed 0 only
+    runs/RUN.json                the record of a finished run (RunRecord): the journal of the experiment
+    results.json                 every record and the tables (Results); written last
 
 A scan or a run is finished when its JSON record exists, so an interrupted experiment resumes from the
 records. The JSON files are those of :mod:`rescuemap.experiment.records` (``manifest.json`` and
@@ -29,16 +31,17 @@ from rescuemap.atomic import write_text_atomic
 from rescuemap.errors import ConfigError, MapFormatError
 from rescuemap.experiment.config import ExperimentConfig
 from rescuemap.experiment.keyed import Keyed
-from rescuemap.experiment.records import FORMAT_NAME, FORMAT_VERSION, Results, RunRecord, ScanRecord
+from rescuemap.experiment.records import FORMAT_NAME, FORMAT_VERSION, MapRecord, Results, RunRecord, ScanRecord
 
 __all__ = ["ExperimentFolder", "config_digest", "map_file"]
 
 _R = TypeVar("_R", bound=Keyed)
 
 
-def map_file(run: str, kind: Literal["reference", "noisy"]) -> str:
-    """Where the ``kind`` map of run ``run`` is, relative to the folder (as the records name it)."""
-    return f"maps/{run}_{kind}.npz"
+def map_file(name: str, kind: Literal["reference", "noisy"]) -> str:
+    """Where the ``kind`` map of a cell (reference) or run (noisy) ``name`` is, relative to the folder (as the
+    records name it)."""
+    return f"maps/{name}_{kind}.npz"
 
 
 def config_digest(config: ExperimentConfig) -> str:
@@ -56,20 +59,27 @@ class ExperimentFolder:
     def manifest(self) -> Path:
         return self.root / "manifest.json"
 
-    @property
-    def truth(self) -> Path:
-        return self.root / "truth.npz"
+    def truth(self, arena_seed: int) -> Path:
+        """The truth file of arena seed ``arena_seed``."""
+        return self.root / f"truth_a{arena_seed}.npz"
 
     @property
     def results(self) -> Path:
         return self.root / "results.json"
 
-    def scan(self, position: str) -> Path:
-        """The scan file of ``position``."""
-        return self.root / "scans" / f"position_{position}.npz"
+    def scan(self, arena_seed: int, position: str) -> Path:
+        """The scan file of ``position`` in the arena of ``arena_seed``."""
+        return self.root / "scans" / f"a{arena_seed}_position_{position}.npz"
 
-    def scan_record(self, position: str) -> Path:
-        return self.root / "scans" / f"position_{position}.json"
+    def scan_record(self, arena_seed: int, position: str) -> Path:
+        return self.root / "scans" / f"a{arena_seed}_position_{position}.json"
+
+    def visibility(self, arena_seed: int, position: str) -> Path:
+        """What the scan of ``position`` in the arena of ``arena_seed`` could see."""
+        return self.root / "scans" / f"a{arena_seed}_position_{position}_visible.npz"
+
+    def reference_record(self, cell: str) -> Path:
+        return self.root / "runs" / f"{cell}_reference.json"
 
     def run_record(self, run: str) -> Path:
         return self.root / "runs" / f"{run}.json"
@@ -110,15 +120,28 @@ class ExperimentFolder:
 
     def write_scan(self, record: ScanRecord) -> None:
         """Write a scan's record (which marks the scan finished)."""
-        write_text_atomic(self.scan_record(record.position), json.dumps(record.to_dict(), indent=1) + "\n")
+        path = self.scan_record(record.arena_seed, record.position)
+        write_text_atomic(path, json.dumps(record.to_dict(), indent=1) + "\n")
 
-    def read_scan(self, position: str) -> ScanRecord:
-        """The record of ``position``'s scan.
+    def read_scan(self, arena_seed: int, position: str) -> ScanRecord:
+        """The record of ``position``'s scan in the arena of ``arena_seed``.
 
         Raises:
             MapFormatError: the file is missing, not JSON, or not a scan record; the message names it.
         """
-        return _read(self.scan_record(position), ScanRecord)
+        return _read(self.scan_record(arena_seed, position), ScanRecord)
+
+    def write_reference(self, cell: str, record: MapRecord) -> None:
+        """Write the record of a cell's reference map (shared by its seeds' runs)."""
+        write_text_atomic(self.reference_record(cell), json.dumps(record.to_dict(), indent=1, allow_nan=True) + "\n")
+
+    def read_reference(self, cell: str) -> MapRecord:
+        """The record of a cell's reference map.
+
+        Raises:
+            MapFormatError: the file is missing, not JSON, or not a map record; the message names it.
+        """
+        return _read(self.reference_record(cell), MapRecord)
 
     def write_run(self, record: RunRecord) -> None:
         """Write a run's record (which marks the run finished)."""

@@ -339,7 +339,7 @@ def by_range(
         mask_centers_m: (m, 3) the visible-surface mask's voxel centres; ``mask_covered`` (m,) bool.
 
     Returns ``range_m`` (bin starts), ``precision`` and ``completeness`` (NaN for an empty bin), and the counts
-    ``occupied`` and ``mask`` per bin.
+    ``occupied``, ``correct``, ``mask`` and ``covered`` per bin.
 
     Raises:
         ArrayError: arrays of mismatched shapes.
@@ -372,7 +372,9 @@ def by_range(
         "precision": [float(v) for v in precision],
         "completeness": [float(v) for v in completeness],
         "occupied": [int(v) for v in n_occ],
+        "correct": [int(v) for v in np.rint(n_ok)],
         "mask": [int(v) for v in n_mask],
+        "covered": [int(v) for v in np.rint(n_cov)],
     }
 
 

@@ -1,20 +1,22 @@
 """The experiment's plan: every run it makes, named and in a fixed order.
 
-A *run* is one (position, sensor, variant): a reference map from the ideal readings and sensors and a test map
-from the noisy ones. The variants are the configured methods with the thesis's sensor model (the thesis's runs,
-``runs`` of ``results.json``) and, with ``[fusion] extra_variants``, two more (``variants``): Bayes with
-Murphy's prior 0.5 instead of the thesis's 0.98 (the prior's effect), and log-odds with the bounded sensor
-model (the model's effect).
+A *cell* is one (arena seed, position, sensor, variant): a reference map from the ideal readings and sensors.
+A *run* is a cell and a noise seed: a test map from the readings of that seed's noise, judged against the cell's
+reference and the true geometry. The variants are the configured methods with the thesis's sensor model (the
+thesis's runs, ``runs`` of ``results.json``) and, with ``[fusion] extra_variants``, more (``variants``): Bayes
+with Murphy's prior 0.5 instead of the thesis's 0.98 (the prior's effect), log-odds with the bounded sensor
+model (the model's effect), and Bayes with the thesis's literal IR model (angular term 0, for the maps that use
+the IR: what the thesis's words give, beside our reading of them).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from rescuemap.experiment.config import ExperimentConfig
 from rescuemap.mapping.fusion import Bayes, Fusion
 
-__all__ = ["EXTRA_VARIANTS", "RunKey", "plan"]
+__all__ = ["EXTRA_VARIANTS", "RunKey", "cells", "plan", "scenes"]
 
 
 @dataclass(frozen=True)
@@ -22,8 +24,10 @@ class RunKey:
     """One run: a position, a sensor (``sonar``, ``ir``, ``both``) and a variant.
 
     ``method`` is the fusion method's name; ``variant`` names the variant (the method's name for the thesis's
-    runs, ``bayes_prior0.5`` or ``logodds_bounded`` for an extra one); ``bounded`` picks the bounded sensor
-    model; ``prior`` overrides the Bayes prior (None: the configured one).
+    runs, ``bayes_prior0.5``, ``logodds_bounded`` or ``bayes_ir_literal`` for an extra one); ``bounded`` picks
+    the bounded sensor model; ``prior`` overrides the Bayes prior (None: the configured one); ``ir_literal``
+    sets the IR's angular term to 0; ``arena_seed`` and ``seed`` (the noise seed's index, 0 to ``[noise] seeds``
+    - 1) say which scene and which noise draw.
     """
 
     position: str
@@ -32,6 +36,9 @@ class RunKey:
     variant: str
     bounded: bool = False
     prior: float | None = None
+    ir_literal: bool = False
+    arena_seed: int = 0
+    seed: int = 0
 
     @property
     def main(self) -> bool:
@@ -39,9 +46,19 @@ class RunKey:
         return self.variant == self.method
 
     @property
+    def cell(self) -> str:
+        """The cell's name (its reference map's): ``a<arena seed>_p<position>_<sensor>_<variant>``."""
+        return f"a{self.arena_seed}_p{self.position}_{self.sensor}_{self.variant}"
+
+    @property
     def name(self) -> str:
-        """The run's name, that of its files: ``p<position>_<sensor>_<variant>``."""
-        return f"p{self.position}_{self.sensor}_{self.variant}"
+        """The run's name, that of its files: ``<cell>_s<seed>``."""
+        return f"{self.cell}_s{self.seed}"
+
+    @property
+    def scene(self) -> tuple[int, str]:
+        """(arena seed, position): the scan this run is built from."""
+        return self.arena_seed, self.position
 
     def fusion(self, config: ExperimentConfig) -> Fusion:
         """The fusion method of this run, with the configured parameters but for an overridden prior.
@@ -54,18 +71,37 @@ class RunKey:
         return config.fusion.fusion(self.method)
 
 
-#: The extra variants: (method, variant, bounded sensor model, Bayes prior).
-EXTRA_VARIANTS: tuple[tuple[str, str, bool, float | None], ...] = (
-    ("bayes", "bayes_prior0.5", False, 0.5),
-    ("logodds", "logodds_bounded", True, None),
+#: The extra variants: (method, variant, bounded sensor model, Bayes prior, the IR's literal angular term).
+EXTRA_VARIANTS: tuple[tuple[str, str, bool, float | None, bool], ...] = (
+    ("bayes", "bayes_prior0.5", False, 0.5, False),
+    ("logodds", "logodds_bounded", True, None, False),
+    ("bayes", "bayes_ir_literal", False, None, True),
 )
 
 
-def plan(config: ExperimentConfig) -> list[RunKey]:
-    """Every run of the experiment: the thesis's runs, then the extra variants; each by position, sensor,
-    method."""
-    keys = [RunKey(p, s, m, m) for p in config.positions for s in config.sensors for m in config.fusion.methods]
+def cells(config: ExperimentConfig) -> list[RunKey]:
+    """Every cell of the experiment (as the key of its seed 0): the thesis's runs, then the extra variants
+    (the IR-literal one only for the maps that use the IR); each by arena seed, position, sensor, method."""
+    out = []
+    for a in config.arena_seed_list:
+        out += [RunKey(p, s, m, m, arena_seed=a) for p in config.positions for s in config.sensors
+                for m in config.fusion.methods]  # fmt: skip
     if config.fusion.extra_variants:
-        extra = EXTRA_VARIANTS
-        keys += [RunKey(p, s, m, v, b, pr) for p in config.positions for s in config.sensors for m, v, b, pr in extra]
-    return keys
+        for a in config.arena_seed_list:
+            out += [
+                RunKey(p, s, m, v, b, pr, lit, arena_seed=a)
+                for p in config.positions for s in config.sensors for m, v, b, pr, lit in EXTRA_VARIANTS
+                if not (lit and s == "sonar")
+            ]  # fmt: skip
+    return out
+
+
+def plan(config: ExperimentConfig) -> list[RunKey]:
+    """Every run of the experiment: each cell of :func:`cells` with each noise seed, seed by seed within a
+    cell."""
+    return [replace(k, seed=s) for k in cells(config) for s in range(config.noise.seeds)]
+
+
+def scenes(config: ExperimentConfig) -> list[tuple[int, str]]:
+    """Every (arena seed, position) the experiment scans, in order."""
+    return [(a, p) for a in config.arena_seed_list for p in config.positions]

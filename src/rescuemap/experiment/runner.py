@@ -1,6 +1,7 @@
 """The thesis's experiment (thesis 4, SPEC §6), resumable: what is left to do, in which order, in which process.
 
-:func:`run_experiment` schedules the truth, one scan per position and every run of the plan
+:func:`run_experiment` schedules the truth of each arena seed, one scan per arena seed and position (with what
+it could see) and every run of the plan
 (:mod:`rescuemap.experiment.plan`) in a pool of workers (:mod:`rescuemap.experiment.pool`), each run once its
 scan and the truth exist; the work itself is :mod:`rescuemap.experiment.work`'s, the files are those of
 :mod:`rescuemap.experiment.folder`, and the tables are computed from the run records at the end
@@ -25,12 +26,13 @@ from rescuemap.agent.scan import Scan, raster
 from rescuemap.experiment import aggregate
 from rescuemap.experiment.config import ExperimentConfig
 from rescuemap.experiment.folder import ExperimentFolder
-from rescuemap.experiment.plan import RunKey, plan
+from rescuemap.experiment.plan import RunKey, plan, scenes
 from rescuemap.experiment.pool import WorkerPool, report_progress
 from rescuemap.experiment.records import Results, Timing
 from rescuemap.experiment.truth import Truth
 from rescuemap.experiment.truthfile import load_truth, save_truth
-from rescuemap.experiment.work import make_truth, run_one, scan_position, scan_record
+from rescuemap.experiment.visibility import Visibility, load_visibility, save_visibility
+from rescuemap.experiment.work import make_truth, make_visibility, run_one, scan_position, scan_record
 
 __all__ = ["Progress", "collect_results", "run_experiment"]
 
@@ -53,32 +55,49 @@ def _truth_at(path: Path, mtime_ns: int) -> Truth:
     return load_truth(path)
 
 
-def _truth_task(config: ExperimentConfig, folder: ExperimentFolder) -> None:
-    save_truth(make_truth(config), folder.truth)
+@functools.lru_cache(maxsize=3)
+def _visibility_at(path: Path, mtime_ns: int) -> Visibility:
+    return load_visibility(path)
 
 
-def _scan_task(config: ExperimentConfig, position: str, folder: ExperimentFolder) -> None:
+def _truth_task(config: ExperimentConfig, arena_seed: int, folder: ExperimentFolder) -> None:
+    save_truth(make_truth(config, arena_seed), folder.truth(arena_seed))
+
+
+def _scan_task(config: ExperimentConfig, arena_seed: int, position: str, folder: ExperimentFolder) -> None:
+    """Scan a position, then find what the scan could see (which needs the truth, built first)."""
     t0 = time.perf_counter()
-    scan = scan_position(config, position, folder.scan(position), on_readings=report_progress)
-    folder.write_scan(scan_record(config, scan, time.perf_counter() - t0))
+    scan = scan_position(
+        config, position, folder.scan(arena_seed, position), arena_seed=arena_seed, on_readings=report_progress
+    )
+    seconds = time.perf_counter() - t0
+    truth_path = folder.truth(arena_seed)
+    truth = _truth_at(truth_path, truth_path.stat().st_mtime_ns)
+    save_visibility(make_visibility(config, scan, truth, arena_seed), folder.visibility(arena_seed, position))
+    folder.write_scan(scan_record(config, scan, seconds, arena_seed))
 
 
 def _run_task(config: ExperimentConfig, key: RunKey, folder: ExperimentFolder) -> None:
-    scan_path, truth_path = folder.scan(key.position), folder.truth
+    a, p = key.scene
+    scan_path, truth_path, vis_path = folder.scan(a, p), folder.truth(a), folder.visibility(a, p)
     scan = _scan_at(scan_path, scan_path.stat().st_mtime_ns)
     truth = _truth_at(truth_path, truth_path.stat().st_mtime_ns)
-    folder.write_run(run_one(config, key, scan, truth, folder, on_readings=report_progress))
+    vis = _visibility_at(vis_path, vis_path.stat().st_mtime_ns)
+    folder.write_run(run_one(config, key, scan, truth, vis, folder, on_readings=report_progress))
 
 
 @dataclass(frozen=True)
 class _Truth:
-    """The task that builds the truth."""
+    """The task that builds the truth of an arena seed."""
+
+    arena_seed: int
 
 
 @dataclass(frozen=True)
 class _Scan:
-    """The task that scans ``position``."""
+    """The task that scans ``position`` of the arena of ``arena_seed``."""
 
+    arena_seed: int
     position: str
 
 
@@ -113,10 +132,11 @@ def run_experiment(
     keys = plan(config)
     folder.start(config, [k.name for k in keys], resume=resume)
     stops = raster(config.scan)[0].size
-    total = 2 * stops * len(config.positions) + sum(_units(k, stops) for k in keys)
-    scans_todo = [p for p in config.positions if not folder.scan_record(p).exists()]
+    all_scenes = scenes(config)
+    total = 2 * stops * len(all_scenes) + sum(_units(k, stops) for k in keys)
+    scans_todo = [s for s in all_scenes if not folder.scan_record(*s).exists()]
     runs_todo = [k for k in keys if not folder.run_record(k.name).exists()]
-    done = 2 * stops * (len(config.positions) - len(scans_todo))
+    done = 2 * stops * (len(all_scenes) - len(scans_todo))
     done += sum(_units(k, stops) for k in keys if k not in runs_todo)
     if progress is not None:
         progress(done, total)
@@ -134,27 +154,30 @@ def _schedule(
     pool: WorkerPool,
     config: ExperimentConfig,
     folder: ExperimentFolder,
-    scans_todo: list[str],
+    scans_todo: list[tuple[int, str]],
     runs_todo: list[RunKey],
     done: int,
     total: int,
     progress: Progress | None,
 ) -> None:
-    """Run the truth, the scans and the runs in the pool, each run once its scan and the truth exist;
-    count the progress the workers report; re-raise the first task error."""
+    """Run the truths, the scans and the runs in the pool: a scan once its arena's truth exists, a run once its
+    scan does, and a later noise seed of a cell once its seed 0 has built the cell's reference map; count the
+    progress the workers report; re-raise the first task error."""
     pending: dict[Future[None], _Task] = {}
-    truth_ready = folder.truth.exists()
-    if not truth_ready:
-        pending[pool.submit(_truth_task, config, folder)] = _Truth()
-    ready = {p for p in config.positions if p not in scans_todo}
-    for p in scans_todo:
-        pending[pool.submit(_scan_task, config, p, folder)] = _Scan(p)
-    waiting = sorted(runs_todo, key=lambda k: _COST[k.sensor])
+    truths = {a: folder.truth(a).exists() for a in config.arena_seed_list}
+    for a, ok in truths.items():
+        if not ok:
+            pending[pool.submit(_truth_task, config, a, folder)] = _Truth(a)
+    ready = {s for s in scenes(config) if s not in scans_todo}
+    unscanned = list(scans_todo)
+    cells_done = {k.cell for k in plan(config) if k.seed == 0 and k not in runs_todo}
+    waiting = sorted(runs_todo, key=lambda k: (k.seed > 0, _COST[k.sensor]))
 
     def submit_ready() -> None:
-        if not truth_ready:
-            return
-        for k in [k for k in waiting if k.position in ready]:
+        for s in [s for s in unscanned if truths[s[0]]]:
+            unscanned.remove(s)
+            pending[pool.submit(_scan_task, config, *s, folder)] = _Scan(*s)
+        for k in [k for k in waiting if k.scene in ready and (k.seed == 0 or k.cell in cells_done)]:
             waiting.remove(k)
             pending[pool.submit(_run_task, config, k, folder)] = k
 
@@ -168,9 +191,11 @@ def _schedule(
             task = pending.pop(f)
             f.result()
             if isinstance(task, _Truth):
-                truth_ready = True
+                truths[task.arena_seed] = True
             elif isinstance(task, _Scan):
-                ready.add(task.position)
+                ready.add((task.arena_seed, task.position))
+            elif task.seed == 0:
+                cells_done.add(task.cell)
         submit_ready()
 
 
@@ -182,5 +207,5 @@ def collect_results(config: ExperimentConfig, out: str | Path) -> Results:
     """
     folder = ExperimentFolder(Path(out))
     records = [folder.read_run(k.name) for k in plan(config)]
-    scans = [folder.read_scan(p) for p in config.positions]
+    scans = [folder.read_scan(a, p) for a, p in scenes(config)]
     return aggregate.results(config, records, scans)

@@ -26,6 +26,7 @@ from numpy.typing import NDArray
 from rescuemap.agent.scan import Scan
 from rescuemap.checks import check_int
 from rescuemap.experiment.truth import Truth
+from rescuemap.experiment.visibility import Visibility
 from rescuemap.geometry.grid import indices_of, pack_keys, unpack_keys
 from rescuemap.mapping.fusion import Dumb
 from rescuemap.mapping.readings import ReadingBatch
@@ -35,11 +36,23 @@ from rescuemap.sim import MujocoBackend
 from rescuemap.sim.rangefinders import cone_directions, ray_geomgroup
 from rescuemap.sim.robot import ROBOT_GEOM_GROUP
 
-__all__ = ["HELDOUT_EVERY", "SweepRays", "cast_sweep", "heldout_stops", "heldout_voxels", "visible_surface"]
+__all__ = [
+    "HELDOUT_EVERY",
+    "MAX_FREE",
+    "SweepRays",
+    "cast_sweep",
+    "heldout_stops",
+    "heldout_voxels",
+    "visibility",
+    "visible_surface",
+]
 
 #: Every k-th PTZ stop is held out of mapping (project default, as OctoMap's eval_octree_accuracy leaves out
 #: every k-th scan).
 HELDOUT_EVERY = 5
+#: Held-out free voxels judged per position: a seeded sample keeps the judging of 250 maps cheap (the hit
+#: voxels, far fewer and the ones that matter for false free, are all kept).
+MAX_FREE = 200_000
 _F64 = NDArray[np.float64]
 _I64 = NDArray[np.int64]
 
@@ -158,3 +171,35 @@ def heldout_voxels(rays: SweepRays, resolution_m: float) -> tuple[_I64, _I64]:
 
 
 _NEIGHBOURS: _I64 = np.stack(np.meshgrid(*([np.arange(-1, 2)] * 3), indexing="ij"), axis=-1).reshape(-1, 3)
+
+
+def visibility(
+    backend: MujocoBackend,
+    scan: Scan,
+    truth: Truth,
+    *,
+    heldout_every: int = HELDOUT_EVERY,
+    max_free: int = MAX_FREE,
+    seed: int = 0,
+) -> Visibility:
+    """What ``scan`` could see, on ``truth``'s grid: the mask from every stop's rays, the held-out voxels from
+    the rays of the held-out stops (:func:`heldout_stops`), the free ones sampled down to ``max_free``.
+
+    Raises:
+        ConfigError: ``heldout_every`` below 2 or ``max_free`` below 1.
+    """
+    check_int("max_free", max_free, 1, 1 << 40)
+    rays = cast_sweep(backend, scan)
+    held = heldout_stops(len(scan), heldout_every)
+    free, occupied = heldout_voxels(rays.select(held[rays.stop]), truth.resolution_m)
+    if free.size > max_free:
+        pick = np.random.default_rng(seed).choice(free.size, size=max_free, replace=False)
+        free = np.sort(free[pick])
+    return Visibility(
+        resolution_m=truth.resolution_m,
+        mask=visible_surface(rays, truth),
+        free=free,
+        occupied=occupied,
+        origin_m=scan.sonar.sensor2world[:, :3, 3].mean(axis=0),
+        heldout_every=heldout_every,
+    )

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import Any, Literal
 
@@ -21,18 +22,40 @@ import numpy as np
 
 from rescuemap.agent.scan import Scan, build_map, drive_route, raster, run_scan
 from rescuemap.arenas import Arena, get_arena
-from rescuemap.errors import ConfigError
+from rescuemap.errors import ConfigError, MapFormatError
 from rescuemap.experiment.config import ExperimentConfig
-from rescuemap.experiment.evaluate import map_counts, readings_per_voxel, thesis_statistics, truth_metrics
+from rescuemap.experiment.evaluate import (
+    kl_maps,
+    map_counts,
+    readings_per_voxel,
+    thesis_by_prior,
+    thesis_statistics,
+    truth_metrics,
+)
 from rescuemap.experiment.folder import ExperimentFolder, map_file
 from rescuemap.experiment.plan import RunKey
-from rescuemap.experiment.records import MapRecord, RunRecord, ScanRecord
+from rescuemap.experiment.records import REFERENCE_ERROR_MODEL, MapRecord, RunRecord, ScanRecord
 from rescuemap.experiment.truth import Bounds, Truth
-from rescuemap.mapping.fusion import Count, Fusion
+from rescuemap.experiment.visibility import Visibility
+from rescuemap.experiment.visible import heldout_stops, visibility
+from rescuemap.mapping.fusion import Bayes, Count, Fusion
+from rescuemap.mapping.readings import ReadingBatch
+from rescuemap.mapping.sensors import SensorSpec
 from rescuemap.mapping.voxelmap import VoxelMap
 from rescuemap.sim import MujocoBackend, SimConfig
+from rescuemap.sim.rangefinders import RangeNoise
 
-__all__ = ["OnReadings", "arena_box", "make_truth", "map_bounds", "run_one", "scan_position", "scan_record"]
+__all__ = [
+    "OnReadings",
+    "arena_box",
+    "make_truth",
+    "make_visibility",
+    "map_bounds",
+    "run_one",
+    "scan_position",
+    "scan_record",
+    "seeded_scan",
+]
 
 #: Called with the number of readings taken or fused since the last call.
 OnReadings = Callable[[int], None]
@@ -48,13 +71,21 @@ def arena_box(arena: Arena, margin_m: float) -> Bounds:
     )
 
 
-def map_bounds(config: ExperimentConfig) -> Bounds:
-    """The box every map covers: the arena's solids' bounds grown by ``[map] margin_m``."""
-    return arena_box(get_arena(config.arena, config.arena_seed), config.map.margin_m)
+def map_bounds(config: ExperimentConfig, arena_seed: int | None = None) -> Bounds:
+    """The box every map of an arena seed covers: the arena's solids' bounds grown by ``[map] margin_m``."""
+    a = config.arena_seed if arena_seed is None else arena_seed
+    return arena_box(get_arena(config.arena, a), config.map.margin_m)
 
 
-def _noise_seed(config: ExperimentConfig, index: int) -> int:
-    return int(np.random.SeedSequence([config.noise.seed, index]).generate_state(1)[0])
+def _noise_seed(config: ExperimentConfig, index: int, arena_seed: int, seed: int = 0) -> int:
+    """The noise stream of a position's scan (``seed`` 0) or of a later noise seed: seeded by the noise seed,
+    the position's index, the arena seed (beyond the first) and the noise seed's index."""
+    words = [config.noise.seed, index]
+    if arena_seed != config.arena_seed or seed:
+        words.append(arena_seed - config.arena_seed)
+    if seed:
+        words.append(seed)
+    return int(np.random.SeedSequence(words).generate_state(1)[0])
 
 
 def _index(config: ExperimentConfig, position: str) -> int:
@@ -68,10 +99,23 @@ def _moved_by(config: ExperimentConfig, index: int) -> Literal["place", "drive"]
     return "drive" if config.move == "drive" and index > 0 else "place"
 
 
+def _backend(config: ExperimentConfig, arena_seed: int, index: int, start: str | None) -> MujocoBackend:
+    sim = SimConfig(
+        noise_seed=_noise_seed(config, index, arena_seed), error_scale=config.noise.error_scale, noise=config.noise.kind
+    )
+    return MujocoBackend(config.arena, arena_seed=arena_seed, config=sim, sonar=config.sonar, ir=config.ir, start=start)
+
+
 def scan_position(
-    config: ExperimentConfig, position: str, path: Path | None = None, *, on_readings: OnReadings | None = None
+    config: ExperimentConfig,
+    position: str,
+    path: Path | None = None,
+    *,
+    arena_seed: int | None = None,
+    on_readings: OnReadings | None = None,
 ) -> Scan:
-    """Run the agent's raster at ``position`` in a new simulator and save the scan to ``path``.
+    """Run the agent's raster at ``position`` (of the arena of ``arena_seed``, by default the configured one) in
+    a new simulator and save the scan to ``path``.
 
     With ``move = "place"`` the robot is put down at the position; with ``"drive"`` it is put down at the
     previous position and driven there by wheel commands along the configured route, then turned to the
@@ -82,15 +126,10 @@ def scan_position(
         ConfigError: ``position`` is not one of the configuration's, or not the arena's.
         SimulationError: the simulator failed (a pose inside a wall, an unstable state).
     """
+    a = config.arena_seed if arena_seed is None else arena_seed
     index = _index(config, position)
-    sim = SimConfig(
-        noise_seed=_noise_seed(config, index), error_scale=config.noise.error_scale, noise=config.noise.kind
-    )
     drive = _moved_by(config, index) == "drive"
-    backend = MujocoBackend(
-        config.arena, arena_seed=config.arena_seed, config=sim, sonar=config.sonar, ir=config.ir,
-        start=config.positions[index - 1] if drive else position,
-    )  # fmt: skip
+    backend = _backend(config, a, index, config.positions[index - 1] if drive else position)
     if drive:
         goal = backend.arena.position(position)
         drive_route(backend, [*config.route_to(index), (goal.x, goal.y)], goal.yaw)
@@ -111,17 +150,19 @@ def scan_position(
     return scan
 
 
-def scan_record(config: ExperimentConfig, scan: Scan, seconds: float) -> ScanRecord:
+def scan_record(config: ExperimentConfig, scan: Scan, seconds: float, arena_seed: int | None = None) -> ScanRecord:
     """The record of ``scan``, taken in ``seconds``: how the robot got to its position and how far from it the
     scan was taken, the stops, and the readings with no return.
 
     Raises:
         ConfigError: the scan's position is not the arena's, or not the configuration's.
     """
+    a = config.arena_seed if arena_seed is None else arena_seed
     index = _index(config, scan.position)
-    goal = get_arena(config.arena, config.arena_seed).position(scan.position)
+    goal = get_arena(config.arena, a).position(scan.position)
     pose = scan.sonar.base2world[0]
     return ScanRecord(
+        arena_seed=a,
         position=scan.position,
         moved_by=_moved_by(config, index),
         pose_error_m=float(np.hypot(pose[0, 3] - goal.x, pose[1, 3] - goal.y)),
@@ -133,10 +174,58 @@ def scan_record(config: ExperimentConfig, scan: Scan, seconds: float) -> ScanRec
     )
 
 
-def make_truth(config: ExperimentConfig) -> Truth:
-    """The true surface voxels of the configured arena on the maps' grid (:func:`map_bounds`)."""
-    arena = get_arena(config.arena, config.arena_seed)
-    return Truth.from_arena(arena, config.map.resolution_m, map_bounds(config))
+def make_truth(config: ExperimentConfig, arena_seed: int | None = None) -> Truth:
+    """The true surface voxels of the configured arena (of ``arena_seed``) on the maps' grid."""
+    a = config.arena_seed if arena_seed is None else arena_seed
+    return Truth.from_arena(get_arena(config.arena, a), config.map.resolution_m, map_bounds(config, a))
+
+
+def make_visibility(config: ExperimentConfig, scan: Scan, truth: Truth, arena_seed: int | None = None) -> Visibility:
+    """What ``scan`` could see (:func:`rescuemap.experiment.visible.visibility`), in the arena it was taken in.
+
+    Raises:
+        ConfigError: the scan's position is not the configuration's.
+    """
+    a = config.arena_seed if arena_seed is None else arena_seed
+    backend = _backend(config, a, _index(config, scan.position), None)
+    return visibility(backend, scan, truth, heldout_every=config.evaluation.heldout_every, seed=config.noise.seed)
+
+
+def _redrawn(batch: ReadingBatch, ideal: np.ndarray, spec: SensorSpec, config: ExperimentConfig,
+             seq: np.random.SeedSequence) -> ReadingBatch:  # fmt: skip
+    noise = RangeNoise(spec, np.random.Generator(np.random.PCG64(seq)), error_scale=config.noise.error_scale,
+                       kind=config.noise.kind)  # fmt: skip
+    # One reading at a time, in order: the same draws, in the same order, as the simulator makes.
+    distance = np.array([noise.apply(float(d)) for d in ideal])
+    return replace(batch, distance_m=distance)
+
+
+def seeded_scan(config: ExperimentConfig, scan: Scan, seed: int, arena_seed: int | None = None) -> Scan:
+    """The scan as noise seed ``seed`` reads it, without its held-out stops: the scan itself for seed 0, new
+    noise on its ideal readings for seed k > 0 (module docstring).
+
+    Raises:
+        ConfigError: a seed k > 0 of a scan that holds no ideal readings, or a position not the configuration's.
+    """
+    a = config.arena_seed if arena_seed is None else arena_seed
+    out = scan
+    if seed:
+        if not scan.has_ideal:
+            raise ConfigError(f"noise seed {seed} of position {scan.position!r} needs the scan's ideal readings")
+        streams = np.random.SeedSequence(_noise_seed(config, _index(config, scan.position), a, seed)).spawn(2)
+        out = replace(
+            scan,
+            sonar=_redrawn(scan.sonar, scan.sonar_ideal_m, config.sonar, config, streams[0]),
+            ir=_redrawn(scan.ir, scan.ir_ideal_m, config.ir, config, streams[1]),
+        )
+    keep = ~heldout_stops(len(scan), config.evaluation.heldout_every)
+    return replace(
+        out,
+        sonar=out.sonar.select(keep),
+        ir=out.ir.select(keep),
+        sonar_ideal_m=out.sonar_ideal_m[keep],
+        ir_ideal_m=out.ir_ideal_m[keep],
+    )
 
 
 def run_one(
@@ -144,58 +233,97 @@ def run_one(
     key: RunKey,
     scan: Scan,
     truth: Truth,
+    vis: Visibility,
     folder: ExperimentFolder | None = None,
     *,
     on_readings: OnReadings | None = None,
 ) -> RunRecord:
-    """Build the reference and the test map of run ``key`` from ``scan``, save them in ``folder`` (not saved
-    without one) and evaluate them against each other and against ``truth``.
+    """Build (or, for a later seed of its cell, load) the reference map of run ``key``, build its test map from
+    ``scan`` (the position's whole scan: :func:`seeded_scan` draws the seed's readings and leaves out the held-out
+    stops), save them in ``folder`` (not saved without one; the test map for noise seed 0 only) and evaluate
+    them against each other, against ``truth`` and against what the scan could see (``vis``).
 
     Raises:
         ConfigError: the scan holds no ideal readings, or the truth is on another grid than the maps.
     """
     fusion = key.fusion(config)
-    bounds = map_bounds(config)
+    bounds = map_bounds(config, key.arena_seed)
+    specs = dict(config.specs)
+    if key.ir_literal:
+        specs["ir"] = replace(specs["ir"], angular_term=False)
+    threshold = config.evaluation.threshold
+    seeded = seeded_scan(config, scan, key.seed, key.arena_seed)
 
     def build(ideal: bool, fuse_with: Fusion, **extra: Any) -> VoxelMap:
         return build_map(
-            scan, key.sensor, ideal=ideal, fusion=fuse_with, specs=config.specs, resolution_m=config.map.resolution_m,
+            seeded, key.sensor, ideal=ideal, fusion=fuse_with, specs=specs, resolution_m=config.map.resolution_m,
             max_occupied=config.map.max_occupied, bounded_model=key.bounded, bounds_m=bounds, **extra,
         )  # fmt: skip
 
-    def one(kind: Literal["reference", "noisy"]) -> tuple[VoxelMap, MapRecord]:
+    def judge(m: VoxelMap, t_build: float, rel: str, tally: Any) -> MapRecord:
         t0 = time.perf_counter()
-        meta = {
-            "arena": config.arena, "arena_seed": config.arena_seed, "position": key.position, "sensor": key.sensor,
-            "variant": key.variant, "ideal": kind == "reference", "readings": 0,
-        }  # fmt: skip
-        m = build(kind == "reference", fusion, metadata=meta, on_readings=on_readings)
-        m.metadata["readings"] = int(m.stats.readings)
-        seconds = time.perf_counter() - t0
-        rel = map_file(key.name, kind)
-        if folder is not None:
-            m.save(folder.root / rel)
-        t0 = time.perf_counter()
-        threshold = config.evaluation.threshold
-        metrics = truth_metrics(m, truth, threshold=threshold, tolerance_voxels=config.evaluation.tolerance_voxels)
-        counts = map_counts(m)
-        # The test map's readings counted per voxel: how many readings its voxels rest on.
-        tally = readings_per_voxel(m, build(False, Count(errorless=fusion.binary)), threshold=threshold) if (
-            kind == "noisy"
-        ) else None  # fmt: skip
-        return m, MapRecord(metrics, counts, tally, seconds, time.perf_counter() - t0, rel)
+        j = truth_metrics(m, truth, vis, threshold=threshold, tolerance_voxels=config.evaluation.tolerance_voxels)
+        curve = tuple(round(float(v), 6) for v in j.curve.f1)
+        return MapRecord(j.truth, j.heldout, j.ranges, curve, None, map_counts(m), tally, t_build,
+                         time.perf_counter() - t0, rel)  # fmt: skip
 
-    reference, reference_record = one("reference")
-    noisy, noisy_record = one("noisy")
+    def meta(kind: str) -> dict[str, Any]:
+        return {
+            "arena": config.arena, "arena_seed": key.arena_seed, "position": key.position, "sensor": key.sensor,
+            "variant": key.variant, "ideal": kind == "reference", "seed": None if kind == "reference" else key.seed,
+            "heldout_every": config.evaluation.heldout_every, "readings": 0,
+        }  # fmt: skip
+
+    reference_rel = map_file(key.cell, "reference")
+    reference: VoxelMap | None = None
+    reference_record: MapRecord | None = None
+    if folder is not None and (folder.root / reference_rel).exists() and folder.reference_record(key.cell).exists():
+        try:
+            reference = VoxelMap.load(folder.root / reference_rel)
+            reference_record = folder.read_reference(key.cell)
+        except MapFormatError:
+            reference = None  # a reference cut short by an interruption: built again
+    if reference is None or reference_record is None:
+        t0 = time.perf_counter()
+        reference = build(True, fusion, metadata=meta("reference"), on_readings=on_readings)
+        reference.metadata["readings"] = int(reference.stats.readings)
+        seconds = time.perf_counter() - t0
+        if folder is not None:
+            reference.save(folder.root / reference_rel)
+        reference_record = judge(reference, seconds, reference_rel, None)
+        if folder is not None:
+            folder.write_reference(key.cell, reference_record)
+    t0 = time.perf_counter()
+    noisy = build(False, fusion, metadata=meta("noisy"), on_readings=on_readings)
+    noisy.metadata["readings"] = int(noisy.stats.readings)
+    seconds = time.perf_counter() - t0
+    noisy_rel = map_file(key.name, "noisy") if key.seed == 0 else ""
+    if folder is not None and noisy_rel:
+        noisy.save(folder.root / noisy_rel)
+    # The test map's readings counted per voxel (seed 0): how many readings its voxels rest on.
+    tally = (
+        readings_per_voxel(noisy, build(False, Count(errorless=fusion.binary)), threshold=threshold)
+        if key.seed == 0
+        else None
+    )
+    noisy_record = judge(noisy, seconds, noisy_rel, tally)
+    by_prior = thesis_by_prior(noisy, reference) if isinstance(fusion, Bayes) else None
     return RunRecord(
         name=key.name,
+        arena_seed=key.arena_seed,
+        seed=key.seed,
         position=key.position,
         sensor=key.sensor,
         method=key.method,
         variant=key.variant,
-        sensor_model="bounded" if key.bounded else "thesis",
+        sensor_model="bounded" if key.bounded else "murphy",
+        ir_angular_term=int(specs["ir"].angular_term),
+        threshold_operator=f"P > {threshold}",
+        reference_error_model=REFERENCE_ERROR_MODEL,
         fusion=fusion,
         reference=reference_record,
         noisy=noisy_record,
         thesis=thesis_statistics(noisy, reference),
+        kl_to_reference=kl_maps(noisy, reference),
+        abs_error_mean_by_prior=by_prior,
     )

@@ -125,14 +125,19 @@ class _Doc:
 
 def _load(out: Path, rel: str) -> VoxelMap | None:
     path = out / rel
-    return VoxelMap.load(path) if path.exists() else None
+    return VoxelMap.load(path) if rel and path.is_file() else None
+
+
+def _first_draw(records: Sequence[RunRecord], config: ExperimentConfig) -> list[RunRecord]:
+    """The runs of the first draw (the configured arena seed, noise seed 0): those whose test maps are kept."""
+    return [r for r in records if r.seed == 0 and r.arena_seed == config.arena_seed]
 
 
 def _hero(out: Path, results: Results, config: ExperimentConfig, doc: _Doc) -> None:
     """One picture from the map viewer (headless Chromium): the first position's 'both' maps of the dumb
     method and of the best variant by F1, occupied voxels only, side by side."""
     p = config.positions[0]
-    cands = [r for r in results.records if r.position == p and r.sensor == "both"]
+    cands = [r for r in _first_draw(results.records, config) if r.position == p and r.sensor == "both"]
     dumb = next((r for r in cands if r.variant == "dumb"), None)
     other = max((r for r in cands if r.variant != "dumb"), key=lambda r: r.noisy.truth.f1, default=None)
     if dumb is None or other is None:
@@ -168,7 +173,7 @@ def _figures(out: Path, results: Results, config: ExperimentConfig, doc: _Doc) -
     for p in config.positions:
         pos = arena.position(p)
         doc.h(3, f"Position {p}: {pos.description}")
-        by = {(r.sensor, r.variant): r for r in runs + variants if r.position == p}
+        by = {(r.sensor, r.variant): r for r in _first_draw(runs + variants, config) if r.position == p}
         grid = [[_load(out, by[(s, m)].noisy.map) if (s, m) in by else None for m in methods] for s in sensors]
         path = map_grid(
             grid, sensors, methods, fig_dir / f"maps_position_{p}.png",
@@ -223,22 +228,27 @@ def _thesis_tables(results: Results, config: ExperimentConfig, doc: _Doc) -> Non
 
 def _truth_table(results: Results, doc: _Doc) -> None:
     doc.p(
-        "Occupied voxels (P > 0.5) against the voxels of the arena's true surfaces. Precision: occupied voxels "
-        "within one voxel (26-neighbourhood) of a true surface voxel. Recall: true surface voxels the map holds "
-        "a value for (seen) with an occupied voxel within one voxel. Distances centre to centre in metres; "
-        "chamfer = mean of the two mean distances. 'ref F1' is the reference (ideal-sensor) map's F1."
+        "Occupied means P > 0.5. Precision: occupied voxels within one voxel (26-neighbourhood) of a true "
+        "surface voxel. Completeness: voxels of the position's visible-surface mask (the true surface voxels the "
+        "ideal rays of the whole sweep hit, both sensors, the same for every map) with an occupied voxel within "
+        "one voxel. F1 of the two. 'recall seen' is the old recall, over the true surface voxels the map holds "
+        "a value for: near 1 for every map, it cannot tell a good map from a few correct voxels. Distances "
+        "centre to centre in metres; chamfer = mean of the two mean distances. 'ref F1' is the reference "
+        "(ideal-sensor) map's F1. Noise seed 0 of each cell; the intervals over seeds are in the summary table."
     )
     rows = [
         [
-            r.position, r.sensor, r.variant, _f(t.precision, 3), _f(t.recall, 3), _f(t.f1, 3),
+            r.position, r.sensor, r.variant, _f(t.precision, 3), _f(t.completeness, 3), _f(t.recall_seen, 3),
+            _f(t.f1, 3),
             _f(r.reference.truth.f1, 3), _f(t.map_to_truth_mean_m, 3), _f(t.map_to_truth_p95_m, 3),
             _f(t.truth_to_map_mean_m, 3), _f(t.truth_to_map_p95_m, 3), _f(t.chamfer_mean_m, 3),
         ]
-        for r in results.records
+        for r in _first_draw(results.records, results.config)
         for t in (r.noisy.truth,)
     ]  # fmt: skip
     doc.table(
-        ["pos", "sensor", "variant", "precision", "recall", "F1", "ref F1", "map→truth mean", "map→truth p95",
+        ["pos", "sensor", "variant", "precision", "completeness", "recall seen", "F1", "ref F1", "map→truth mean",
+         "map→truth p95",
          "truth→map mean", "truth→map p95", "chamfer"],
         rows,
     )  # fmt: skip
@@ -252,7 +262,7 @@ def _counts_table(results: Results, doc: _Doc, fig_dir: Path | None = None) -> N
             _f(_per_voxel(r, lambda v: v.occupied_median), 0),
             f"{c.memory_bytes / 2**20:.1f}", _f(c.bytes_per_voxel, 1), _f(r.noisy.seconds, 2),
         ]
-        for r in results.records
+        for r in _first_draw(results.records, results.config)
         for c in (r.noisy.counts,)
     ]  # fmt: skip
     doc.p(

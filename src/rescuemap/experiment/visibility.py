@@ -1,0 +1,97 @@
+"""What a position's scan could see (:class:`Visibility`), and its file (format ``rescuemap-visibility``).
+
+:mod:`.visible` casts the rays that build it; :mod:`.metrics` judges maps with it. The file is an ``.npz``
+written atomically, holding the format name and version, the grid, the held-out rule and the keys as sorted
+differences; a corrupt or foreign file raises :class:`~rescuemap.errors.MapFormatError` naming it.
+"""
+
+from __future__ import annotations
+
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from rescuemap.atomic import atomic_path
+from rescuemap.checks import check_array, check_int, check_range
+from rescuemap.errors import ArrayError, ConfigError, MapFormatError
+
+__all__ = ["VISIBILITY_FORMAT", "VISIBILITY_VERSION", "Visibility", "load_visibility", "save_visibility"]
+
+VISIBILITY_FORMAT = "rescuemap-visibility"
+VISIBILITY_VERSION = 1
+_I64 = NDArray[np.int64]
+
+
+@dataclass(frozen=True, eq=False)
+class Visibility:
+    """A position's visible-surface mask and held-out beams on a grid of ``resolution_m``.
+
+    Attributes:
+        mask: (m,) sorted keys of the true surface voxels the ideal rays of the whole sweep hit.
+        free: (f,) sorted keys the held-out stops' rays cross before their hits (truly free; a seeded sample of
+            at most ``max_free`` of them, see :func:`.visible.visibility`).
+        occupied: (o,) sorted keys the held-out stops' rays hit (truly occupied).
+        origin_m: (3,) the position's sensor origin (the mean of the sonar's origins), metres, world.
+        heldout_every: every this-many-th PTZ stop was held out of the maps.
+
+    Raises:
+        ArrayError: keys that are not 1-D sorted unique int64, or an origin that is not 3 finite numbers.
+        ConfigError: a resolution or held-out rule out of range.
+    """
+
+    resolution_m: float
+    mask: _I64
+    free: _I64
+    occupied: _I64
+    origin_m: NDArray[np.float64]
+    heldout_every: int
+
+    def __post_init__(self) -> None:
+        check_range("resolution_m", self.resolution_m, 1e-3, 1.0)
+        check_int("heldout_every", self.heldout_every, 2, 10_000)
+        for name in ("mask", "free", "occupied"):
+            keys = check_array(name, getattr(self, name), (None,), dtype=np.int64)
+            if keys.size > 1 and not np.all(keys[1:] > keys[:-1]):
+                raise ArrayError(f"visibility {name} keys must be sorted and unique")
+            object.__setattr__(self, name, keys)
+        object.__setattr__(self, "origin_m", check_array("origin_m", self.origin_m, (3,)))
+
+
+def save_visibility(vis: Visibility, path: str | Path) -> Path:
+    """Write ``vis`` to ``path`` (``.npz``) atomically."""
+    with atomic_path(path, suffix=".npz") as tmp:
+        np.savez_compressed(
+            tmp, format=np.array(VISIBILITY_FORMAT), version=np.array(VISIBILITY_VERSION),
+            resolution_m=np.array(vis.resolution_m), heldout_every=np.array(vis.heldout_every),
+            origin_m=vis.origin_m, **{f"{n}_delta": np.diff(getattr(vis, n), prepend=np.int64(0))
+                                      for n in ("mask", "free", "occupied")},
+        )  # fmt: skip
+    return Path(path)
+
+
+def load_visibility(path: str | Path) -> Visibility:
+    """Read what :func:`save_visibility` wrote.
+
+    Raises:
+        MapFormatError: the file is missing, unreadable, of another format or version, or corrupt.
+    """
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            fmt, version = str(z["format"]), int(z["version"])
+            if fmt != VISIBILITY_FORMAT or version != VISIBILITY_VERSION:
+                raise MapFormatError(f"{path}: format {fmt!r} version {version} is not a visibility file")
+            keys = {n: np.cumsum(z[f"{n}_delta"].astype(np.int64)) for n in ("mask", "free", "occupied")}
+            return Visibility(
+                float(z["resolution_m"]), keys["mask"], keys["free"], keys["occupied"],
+                z["origin_m"].astype(np.float64), int(z["heldout_every"]),
+            )  # fmt: skip
+    except MapFormatError:
+        raise
+    except (ArrayError, ConfigError) as err:
+        raise MapFormatError(f"{path}: a corrupt visibility file ({err})") from err
+    except (OSError, KeyError, ValueError, TypeError, EOFError, zipfile.BadZipFile, RuntimeError,
+            NotImplementedError) as err:  # fmt: skip
+        raise MapFormatError(f"{path}: not a readable visibility file ({err})") from err
