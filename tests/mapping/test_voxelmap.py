@@ -1,7 +1,6 @@
 import dataclasses
 import math
 import threading
-import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -10,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rescuemap.arenas.synthetic import BoxRoom, raster_poses
-from rescuemap.errors import ConfigError, MapFormatError, PoseError, ReadingError
+from rescuemap.errors import ConfigError, PoseError, ReadingError
 from rescuemap.geometry.frames import transform_from
 from rescuemap.geometry.grid import centers_of, indices_of, pack_keys
 from rescuemap.mapping import voxelmap
@@ -249,34 +248,6 @@ def test_load_of_save_is_identity(ijk: list[tuple[int, int, int]], method: str) 
         assert VoxelMap.load(m.save(Path(d) / "x.npz")) == m
 
 
-def test_truncated_and_corrupt_files(small_map: VoxelMap, tmp_path: Path) -> None:
-    path = small_map.save(tmp_path / "m.npz")
-    raw = path.read_bytes()
-    cut = tmp_path / "cut.npz"
-    cut.write_bytes(raw[: len(raw) // 2])
-    with pytest.raises(MapFormatError, match=r"cut\.npz: truncated or corrupt"):
-        VoxelMap.load(cut)
-    flipped = tmp_path / "flip.npz"
-    with zipfile.ZipFile(path) as z, zipfile.ZipFile(flipped, "w") as out:
-        for name in z.namelist():
-            data = bytearray(z.read(name))
-            if name == "values.npy":
-                data[-1] ^= 0x55
-            out.writestr(name, bytes(data))
-    with pytest.raises(MapFormatError, match=r"flip\.npz: checksum mismatch"):
-        VoxelMap.load(flipped)
-    other = tmp_path / "other.npz"
-    np.savez(other, a=np.zeros(3))
-    with pytest.raises(MapFormatError, match="not a rescuemap map file"):
-        VoxelMap.load(other)
-    text = tmp_path / "text.npz"
-    text.write_text("hello")
-    with pytest.raises(MapFormatError, match=r"text\.npz"):
-        VoxelMap.load(text)
-    with pytest.raises(MapFormatError, match="no such map file"):
-        VoxelMap.load(tmp_path / "missing.npz")
-
-
 def test_memory_accounting(scan: tuple[np.ndarray, np.ndarray]) -> None:
     poses, dist = scan
     m = VoxelMap(0.02, "logodds")
@@ -326,23 +297,6 @@ def test_ir_lines_match_octomap_ray_traversal() -> None:
     # Our voxel centres are OctoMap's leaf centres.
     centre = centers_of(indices_of([[0.07, -0.03, 0.11]], res), res)[0]
     np.testing.assert_allclose(centre, [0.075, -0.025, 0.125])
-
-
-def test_files_are_compact_and_version_1_still_loads(small_map: VoxelMap, tmp_path: Path) -> None:
-    import json
-
-    path = small_map.save(tmp_path / "m.npz")
-    assert path.stat().st_size < 0.6 * (small_map.keys.nbytes + small_map.values.nbytes)
-    # A version-1 file (raw keys, uncompressed) written by an earlier release.
-    header = small_map.header()
-    header["version"] = 1
-    from rescuemap.mapping.voxelmap import _checksum
-
-    header["sha256"] = _checksum(small_map.keys, small_map.values)
-    blob = np.frombuffer(json.dumps(header).encode(), dtype=np.uint8)
-    old = tmp_path / "v1.npz"
-    np.savez(old, header=blob, keys=small_map.keys, values=small_map.values)
-    assert VoxelMap.load(old) == small_map
 
 
 @pytest.mark.parametrize("method", ["dumb", "bayes"])

@@ -13,20 +13,16 @@ The value per voxel is defined by the fusion method (:mod:`rescuemap.mapping.fus
 method, a log-odds for Bayes and log-odds fusion, a number of readings for :class:`~rescuemap.mapping.fusion.Count`;
 :meth:`VoxelMap.probabilities` converts.
 
-Map files (``.npz``, :meth:`VoxelMap.save` / :meth:`VoxelMap.load`) hold a JSON header (format, version,
-resolution, method and its parameters, metadata, count, SHA-256 of the arrays), the sorted keys as differences
-(``keys_delta``, first one absolute) and the values, deflated;
-they are written to a temporary file and renamed, and every length and the checksum are checked on load.
+Map files (``.npz``, :meth:`VoxelMap.save` / :meth:`VoxelMap.load`) are the map's native format, versioned, in
+:mod:`rescuemap.mapping.mapfile`.
 """
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import os
 import threading
-import zipfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,7 +32,6 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from rescuemap._jitcache import kernel
-from rescuemap.atomic import atomic_path
 from rescuemap.errors import ConfigError, MapFormatError, PoseError, ReadingError
 from rescuemap.geometry.frames import ROTATION_TOLERANCE
 from rescuemap.geometry.grid import (
@@ -48,16 +43,12 @@ from rescuemap.geometry.grid import (
     unpack_keys,
 )
 from rescuemap.mapping.fusion import Fusion, make_fusion
+from rescuemap.mapping.mapfile import FORMAT_NAME, FORMAT_VERSION, READABLE_VERSIONS, MapContents, read_map, write_map
 from rescuemap.mapping.sensor_model import angular_mode, cone_kernel, line_kernel
 from rescuemap.mapping.sensors import ReadingStatus, SensorSpec, classify_readings
 from rescuemap.mapping.store import OK, StoreArrays, VoxelStore, apply_updates
 
-__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "InsertStats", "VoxelMap"]
-
-FORMAT_NAME = "rescuemap-map"
-FORMAT_VERSION = 2
-#: Versions :meth:`VoxelMap.load` reads (1: raw keys, uncompressed; 2: delta-coded keys, deflated).
-READABLE_VERSIONS = (1, 2)
+__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "READABLE_VERSIONS", "InsertStats", "VoxelMap"]
 
 
 #: Names of the reading statuses, by code, as InsertStats counts them.
@@ -527,95 +518,45 @@ class VoxelMap:
 
     # -- files -------------------------------------------------------------------------------------------
 
+    def contents(self) -> MapContents:
+        """The map's settings and voxels, as its file holds them (:class:`~rescuemap.mapping.mapfile.MapContents`)."""
+        return MapContents(
+            resolution_m=self.resolution_m,
+            fusion=self.fusion.to_dict(),
+            max_occupied=self.max_occupied,
+            bounded_model=self.bounded_model,
+            bounds_m=self.bounds_m,
+            metadata=self.metadata,
+            keys=self.keys,
+            values=self.values,
+        )
+
     def header(self) -> dict[str, Any]:
         """The JSON header written in map files (without the checksum)."""
-        return {
-            "format": FORMAT_NAME,
-            "version": FORMAT_VERSION,
-            "resolution_m": self.resolution_m,
-            "method": self.method,
-            "fusion": self.fusion.to_dict(),
-            "max_occupied": self.max_occupied,
-            "bounded_model": self.bounded_model,
-            "bounds_m": [list(self.bounds_m[0]), list(self.bounds_m[1])] if self.bounds_m else None,
-            "count": len(self),
-            "metadata": self.metadata,
-        }
+        return self.contents().header()
 
     def save(self, path: str | os.PathLike[str]) -> Path:
-        """Write the map to ``path`` (``.npz``) atomically; the map in memory is unchanged. Returns the path."""
-        keys = np.ascontiguousarray(self.keys)
-        vals = np.ascontiguousarray(self.values)
-        header = self.header()
-        header["sha256"] = _checksum(keys, vals)
-        blob = np.frombuffer(json.dumps(header, sort_keys=True).encode("utf-8"), dtype=np.uint8)
-        target = Path(path)
-        # Sorted keys differ by small steps: stored as differences they deflate about a hundredfold, so a fast
-        # compression level suffices (the file stays a plain .npz for numpy).
-        deltas = np.diff(keys, prepend=np.int64(0))
-        with (
-            atomic_path(target, suffix=".npz") as tmp,
-            zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as zf,
-        ):
-            for name, arr in (("header", blob), ("keys_delta", deltas), ("values", vals)):
-                with zf.open(f"{name}.npy", "w", force_zip64=True) as f:
-                    np.lib.format.write_array(f, np.ascontiguousarray(arr), allow_pickle=False)
-        return target
+        """Write the map to ``path`` (``.npz``, :mod:`~rescuemap.mapping.mapfile`) atomically; the map in memory is
+        unchanged. Returns the path."""
+        return write_map(path, self.contents())
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> VoxelMap:
-        """Read a map file; raises :class:`MapFormatError` naming the file if it is not a valid map."""
-        p = Path(path)
+        """Read a map file of any readable version (:func:`~rescuemap.mapping.mapfile.read_map`).
+
+        Raises:
+            MapFormatError: naming the file, if it is not a valid map file or its settings are out of range.
+        """
+        c = read_map(path)
         try:
-            with np.load(p, allow_pickle=False) as z:
-                names = set(z.files)
-                key_member = "keys_delta" if "keys_delta" in names else "keys"
-                missing = {"header", key_member, "values"} - names
-                if missing:
-                    raise MapFormatError(f"{p}: not a rescuemap map file (missing {', '.join(sorted(missing))})")
-                header = json.loads(bytes(z["header"]).decode("utf-8"))
-                keys = z[key_member]
-                vals = z["values"]
-            if key_member == "keys_delta" and keys.dtype == np.int64:
-                keys = np.cumsum(keys)
-        except MapFormatError:
-            raise
-        except FileNotFoundError as err:
-            raise MapFormatError(f"{p}: no such map file") from err
-        except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError, UnicodeDecodeError) as err:
-            raise MapFormatError(f"{p}: truncated or corrupt map file ({type(err).__name__}: {err})") from err
-        if not isinstance(header, dict) or header.get("format") != FORMAT_NAME:
-            raise MapFormatError(f"{p}: not a rescuemap map file (format {header.get('format')!r})")
-        if header.get("version") not in READABLE_VERSIONS:
-            raise MapFormatError(f"{p}: map format version {header.get('version')!r} is not one of {READABLE_VERSIONS}")
-        if keys.dtype != np.int64 or vals.dtype != np.float32 or keys.ndim != 1 or keys.shape != vals.shape:
-            raise MapFormatError(f"{p}: arrays have wrong types or lengths ({keys.dtype}{keys.shape}, "
-                                 f"{vals.dtype}{vals.shape})")  # fmt: skip
-        if header.get("count") != keys.size:
-            raise MapFormatError(f"{p}: header says {header.get('count')} voxels, file holds {keys.size}")
-        if header.get("sha256") != _checksum(keys, vals):
-            raise MapFormatError(f"{p}: checksum mismatch (the file is corrupt)")
-        if keys.size > 1 and not np.all(np.diff(keys) > 0):
-            raise MapFormatError(f"{p}: voxel keys are not strictly ascending")
-        try:
-            bounds = header.get("bounds_m")
             m = cls(
-                header["resolution_m"], header["fusion"], max_occupied=header.get("max_occupied", 0.98),
-                bounded_model=bool(header.get("bounded_model", False)),
-                bounds_m=(tuple(bounds[0]), tuple(bounds[1])) if bounds else None,
-                metadata=header.get("metadata") or {},
+                c.resolution_m, c.fusion, max_occupied=c.max_occupied, bounded_model=c.bounded_model,
+                bounds_m=c.bounds_m, metadata=c.metadata,
             )  # fmt: skip
-        except (ConfigError, KeyError, TypeError, IndexError) as err:
-            raise MapFormatError(f"{p}: bad header ({err})") from err
-        m._store = VoxelStore.from_sorted(np.ascontiguousarray(keys), np.ascontiguousarray(vals))
+        except ConfigError as err:
+            raise MapFormatError(f"{Path(path)}: bad header ({err})") from err
+        m._store = VoxelStore.from_sorted(c.keys, c.values)
         return m
-
-
-def _checksum(keys: NDArray[np.int64], vals: NDArray[np.float32]) -> str:
-    h = hashlib.sha256()
-    h.update(np.ascontiguousarray(keys, dtype="<i8").tobytes())
-    h.update(np.ascontiguousarray(vals, dtype="<f4").tobytes())
-    return h.hexdigest()
 
 
 def bytes_per_voxel(m: VoxelMap) -> float:

@@ -1,0 +1,199 @@
+"""The map's native file format (``.npz``, format ``rescuemap-map``), versioned; what ``VoxelMap.save``/``load`` use.
+
+A map file is a zip of three ``.npy`` members that numpy opens as it is (``np.load``):
+
+* ``header``: uint8, UTF-8 JSON with sorted keys: ``format`` (``rescuemap-map``), ``version``,
+  ``resolution_m``, ``method`` (the fusion method's name), ``fusion`` (its name and parameters),
+  ``max_occupied``, ``bounded_model``, ``bounds_m`` (two corners, or null), ``count`` (voxels), ``metadata``
+  (free JSON) and ``sha256``, the SHA-256 of the keys as little-endian int64 followed by the values as
+  little-endian float32;
+* the keys (int64, strictly ascending): version 2 stores them as differences, ``keys_delta`` (the first one
+  absolute: sorted keys differ by small steps and deflate about a hundredfold), version 1 as they are,
+  ``keys``;
+* ``values``: float32, one per key (a probability or a log-odds, as the method defines).
+
+Version 2 (written) deflates every member at level 1; version 1 (still read) was uncompressed. A file is
+written to a temporary name and renamed (:mod:`rescuemap.atomic`); on reading, every length, type, the voxel
+count and the checksum are checked before anything is trusted.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from rescuemap.atomic import atomic_path
+from rescuemap.checks import check_array
+from rescuemap.errors import ArrayError, ConfigError, MapFormatError
+
+__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "READABLE_VERSIONS", "MapContents", "checksum", "read_map", "write_map"]
+
+FORMAT_NAME = "rescuemap-map"
+FORMAT_VERSION = 2
+#: Versions :func:`read_map` reads (1: raw keys, uncompressed; 2: delta-coded keys, deflated).
+READABLE_VERSIONS = (1, 2)
+#: The member that holds the keys, by version.
+_KEY_MEMBER = {1: "keys", 2: "keys_delta"}
+
+Bounds = tuple[tuple[float, float, float], tuple[float, float, float]]
+
+
+@dataclass(frozen=True, eq=False)
+class MapContents:
+    """What a map file holds: a map's settings and its voxels.
+
+    Attributes:
+        resolution_m: voxel edge, metres.
+        fusion: the fusion method's name and parameters (``Fusion.to_dict()``; ``name`` is required).
+        max_occupied: cap of Region I of the sensor model.
+        bounded_model: whether the map uses the bounded form of the sensor model.
+        bounds_m: ``((xmin, ymin, zmin), (xmax, ymax, zmax))`` metres in ``world``, or None.
+        metadata: free JSON-serialisable information.
+        keys: (n,) int64 packed voxel keys, strictly ascending.
+        values: (n,) float32 stored values beside ``keys``.
+
+    Raises:
+        ConfigError: ``fusion`` is not a table with a ``name``.
+        ArrayError: ``keys`` or ``values`` is not (n,) of its type, they differ in length, or the keys are not
+            strictly ascending.
+    """
+
+    resolution_m: float
+    fusion: dict[str, Any]
+    max_occupied: float
+    bounded_model: bool
+    bounds_m: Bounds | None
+    metadata: dict[str, Any]
+    keys: NDArray[np.int64]
+    values: NDArray[np.float32]
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.fusion, dict) and isinstance(self.fusion.get("name"), str)):
+            raise ConfigError(f"fusion must be a table with a method name, got {self.fusion!r}")
+        keys = check_array("keys", self.keys, (None,), dtype=np.int64)
+        values = check_array("values", self.values, (keys.size,), dtype=np.float32, finite=False)
+        if keys.size > 1 and not np.all(keys[1:] > keys[:-1]):
+            i = int(np.argmin(keys[1:] > keys[:-1]))
+            raise ArrayError(f"keys must be strictly ascending; key {i + 1} is not above key {i}")
+        object.__setattr__(self, "keys", keys)
+        object.__setattr__(self, "values", values)
+
+    def header(self) -> dict[str, Any]:
+        """The JSON header of the file (without the checksum)."""
+        return {
+            "format": FORMAT_NAME,
+            "version": FORMAT_VERSION,
+            "resolution_m": self.resolution_m,
+            "method": self.fusion["name"],
+            "fusion": self.fusion,
+            "max_occupied": self.max_occupied,
+            "bounded_model": self.bounded_model,
+            "bounds_m": [list(self.bounds_m[0]), list(self.bounds_m[1])] if self.bounds_m else None,
+            "count": int(self.keys.size),
+            "metadata": self.metadata,
+        }
+
+
+def checksum(keys: ArrayLike, values: ArrayLike) -> str:
+    """The ``sha256`` of a header: keys (n,) as little-endian int64, then values (n,) as little-endian float32."""
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(keys, dtype="<i8").tobytes())
+    h.update(np.ascontiguousarray(values, dtype="<f4").tobytes())
+    return h.hexdigest()
+
+
+def write_map(path: str | os.PathLike[str], contents: MapContents) -> Path:
+    """Write ``contents`` to ``path`` in the current version, atomically (nothing is written if the metadata is
+    not JSON-serialisable). Returns the path."""
+    header = contents.header()
+    header["sha256"] = checksum(contents.keys, contents.values)
+    blob = np.frombuffer(json.dumps(header, sort_keys=True).encode("utf-8"), dtype=np.uint8)
+    deltas = np.diff(contents.keys, prepend=np.int64(0))
+    target = Path(path)
+    # The deltas deflate well at a fast level; the file stays a plain .npz for numpy.
+    with (
+        atomic_path(target, suffix=".npz") as tmp,
+        zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as zf,
+    ):
+        for name, arr in (("header", blob), (_KEY_MEMBER[FORMAT_VERSION], deltas), ("values", contents.values)):
+            with zf.open(f"{name}.npy", "w", force_zip64=True) as f:
+                np.lib.format.write_array(f, np.ascontiguousarray(arr), allow_pickle=False)
+    return target
+
+
+def _members(p: Path) -> tuple[dict[str, Any], NDArray[Any], NDArray[Any]]:
+    """The header (checked for format and version), the keys (decoded) and the values of the file at ``p``."""
+    with np.load(p, allow_pickle=False) as z:
+        names = set(z.files)
+        if "header" not in names:
+            raise MapFormatError(f"{p}: not a rescuemap map file (missing header)")
+        header = json.loads(bytes(z["header"]).decode("utf-8"))
+        if not isinstance(header, dict) or header.get("format") != FORMAT_NAME:
+            found = header.get("format") if isinstance(header, dict) else type(header).__name__
+            raise MapFormatError(f"{p}: not a rescuemap map file (format {found!r})")
+        version = header.get("version")
+        if type(version) is not int or version not in READABLE_VERSIONS:
+            raise MapFormatError(f"{p}: map format version {version!r} is not one of {READABLE_VERSIONS}")
+        key_member = _KEY_MEMBER[version]
+        missing = {key_member, "values"} - names
+        if missing:
+            raise MapFormatError(f"{p}: not a rescuemap map file (missing {', '.join(sorted(missing))})")
+        keys = z[key_member]
+        values = z["values"]
+    if keys.dtype != np.int64 or values.dtype != np.float32 or keys.ndim != 1 or keys.shape != values.shape:
+        raise MapFormatError(
+            f"{p}: arrays have wrong types or lengths ({keys.dtype}{keys.shape}, {values.dtype}{values.shape})"
+        )
+    if key_member == "keys_delta":
+        keys = np.cumsum(keys)
+    return header, keys, values
+
+
+def read_map(path: str | os.PathLike[str]) -> MapContents:
+    """The contents of the map file at ``path``, of any readable version.
+
+    The settings are returned as the file holds them; the map made from them checks their values.
+
+    Raises:
+        MapFormatError: naming the file: it does not exist, is truncated or corrupt, is not a map file, is of
+            an unknown version, its arrays have wrong types or lengths, its voxel count or checksum does not
+            match, its keys are not strictly ascending, or its header lacks a setting.
+    """
+    p = Path(path)
+    try:
+        header, keys, values = _members(p)
+    except MapFormatError:
+        raise
+    except FileNotFoundError as err:
+        raise MapFormatError(f"{p}: no such map file") from err
+    except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError, UnicodeDecodeError) as err:
+        raise MapFormatError(f"{p}: truncated or corrupt map file ({type(err).__name__}: {err})") from err
+    if header.get("count") != keys.size:
+        raise MapFormatError(f"{p}: header says {header.get('count')} voxels, file holds {keys.size}")
+    if header.get("sha256") != checksum(keys, values):
+        raise MapFormatError(f"{p}: checksum mismatch (the file is corrupt)")
+    try:
+        bounds = header.get("bounds_m")
+        return MapContents(
+            resolution_m=header["resolution_m"],
+            fusion=header["fusion"],
+            # Files written before these settings existed hold the defaults of their day.
+            max_occupied=header.get("max_occupied", 0.98),
+            bounded_model=bool(header.get("bounded_model", False)),
+            bounds_m=(tuple(bounds[0]), tuple(bounds[1])) if bounds else None,
+            metadata=header.get("metadata") or {},
+            keys=keys,
+            values=values,
+        )
+    except ArrayError as err:
+        raise MapFormatError(f"{p}: {err} (the file is corrupt)") from err
+    except (ConfigError, KeyError, TypeError, IndexError) as err:
+        raise MapFormatError(f"{p}: bad header ({type(err).__name__}: {err})") from err
