@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rescuemap.errors import ConfigError, ReadingError
+from rescuemap.errors import ArrayError, ConfigError, ReadingError
 from rescuemap.geometry.frames import transform_from
 from rescuemap.geometry.grid import centers_of, indices_of, pack_keys, unpack_keys
 from rescuemap.mapping.sensor_model import occupancy, reading_voxels
@@ -46,7 +46,7 @@ def test_bad_arguments() -> None:
         occupancy(1.0, 0.0, reading=float("nan"), tolerance=0.1, max_range=5.0, half_angle=0.1)
     with pytest.raises(ConfigError, match="max_range"):
         occupancy(1.0, 0.0, reading=1.0, tolerance=0.1, max_range=0.0, half_angle=0.1)
-    with pytest.raises(ConfigError, match="r must be finite"):
+    with pytest.raises(ArrayError, match="r must be finite"):
         occupancy(-1.0, 0.0, reading=1.0, tolerance=0.1, max_range=5.0, half_angle=0.1)
 
 

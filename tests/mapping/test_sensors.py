@@ -46,3 +46,11 @@ def test_bad_specs(kwargs: dict[str, object], match: str) -> None:
 def test_line_has_no_angle() -> None:
     with pytest.raises(ConfigError, match="half_angle_rad must be 0"):
         SensorSpec("ir", "line", half_angle_rad=0.1)
+
+
+def test_a_spec_is_canonical_and_hashable() -> None:
+    spec = SensorSpec("ir", "line", mount_xyz_m=[0.06, 0, -0.01])  # type: ignore[arg-type]  # as TOML gives it
+    assert spec.mount_xyz_m == (0.06, 0.0, -0.01) and spec == IR
+    assert len({spec, IR, SONAR}) == 2
+    with pytest.raises(ConfigError, match=r"ir\.mount_xyz_m\[2\] must be finite"):
+        SensorSpec("ir", "line", mount_xyz_m=(0.0, 0.0, float("nan")))

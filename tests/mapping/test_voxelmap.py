@@ -9,10 +9,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rescuemap.arenas.synthetic import BoxRoom, raster_poses
-from rescuemap.errors import ConfigError, PoseError, ReadingError
+from rescuemap.errors import ArrayError, ConfigError, PoseError, ReadingError
 from rescuemap.geometry.frames import transform_from
 from rescuemap.geometry.grid import centers_of, indices_of, pack_keys
-from rescuemap.mapping import voxelmap
+from rescuemap.mapping import sensor_model
 from rescuemap.mapping.fusion import Count, make_fusion
 from rescuemap.mapping.sensor_model import reading_voxels
 from rescuemap.mapping.sensors import IR, SONAR, SensorSpec
@@ -147,7 +147,7 @@ def test_bad_poses_and_shapes() -> None:
     far[0, 3] = 1e9
     with pytest.raises(PoseError, match="addressable grid"):
         m.insert_reading(SONAR, far, 1.0)
-    with pytest.raises(ConfigError, match="poses"):
+    with pytest.raises(ArrayError, match=r"sensor2world must have shape \(2, 4, 4\), got \(4, 4\)"):
         m.insert_readings(SONAR, np.eye(4), [1.0, 2.0])
     mirror = np.diag([1.0, 1.0, -1.0, 1.0])
     with pytest.raises(PoseError, match=r"sensor pose 2 has a rotation .* det \+1"):
@@ -195,8 +195,10 @@ def test_queries(scan: tuple[np.ndarray, np.ndarray]) -> None:
     assert np.all((p2 > 0.2) & (p2 <= 0.6))
     np.testing.assert_allclose(m.probability_at(c2), p2)
     assert math.isnan(m.probability_at([[50.0, 50.0, 50.0]])[0])
-    with pytest.raises(ConfigError, match="box corners"):
+    with pytest.raises(ArrayError, match="box corners must have lo <= hi"):
         m.query_box([1, 1, 1], [0, 0, 0])
+    with pytest.raises(ArrayError, match=r"hi_m must have shape \(3,\)"):
+        m.query_box([1, 1, 1], [2, 2])
 
 
 def test_update_voxels_directly() -> None:
@@ -205,10 +207,12 @@ def test_update_voxels_directly() -> None:
     m.update_voxels(keys, [1.0, 0.0])
     m.update_voxels(keys[:1], [0.0])
     np.testing.assert_allclose(m.probabilities(), [0.5, 0.0])
-    with pytest.raises(ConfigError, match="at most once"):
+    with pytest.raises(ArrayError, match="at most once"):
         m.update_voxels([keys[0], keys[0]], [0.1, 0.2])
-    with pytest.raises(ConfigError, match=r"\[0, 1\]"):
+    with pytest.raises(ArrayError, match=r"\[0, 1\]"):
         m.update_voxels(keys, [1.5, 0.0])
+    with pytest.raises(ArrayError, match=r"p_occupied must have shape \(2,\), got \(1,\)"):
+        m.update_voxels(keys, [0.5])
 
 
 # -- files -------------------------------------------------------------------------------------------------
@@ -319,9 +323,9 @@ def test_mixed_readings_equal_one_call_per_reading(method: str) -> None:
 def test_mixed_readings_bad_input() -> None:
     m = VoxelMap(0.05)
     T = np.stack([np.eye(4)] * 2)
-    with pytest.raises(ConfigError, match="sensor indices must lie in"):
+    with pytest.raises(ArrayError, match="sensor indices must lie in"):
         m.insert_mixed([SONAR, IR], [0, 2], T, [1.0, 1.0])
-    with pytest.raises(ConfigError, match="one integer sensor index per reading"):
+    with pytest.raises(ArrayError, match="one integer sensor index per reading"):
         m.insert_mixed([SONAR, IR], [0.0, 1.0], T, [1.0, 1.0])
     with pytest.raises(ReadingError, match="ir reading 1 = nan m is invalid"):
         m.insert_mixed([SONAR, IR], [0, 1], T, [1.0, float("nan")], strict=True)
@@ -343,9 +347,9 @@ def test_a_reading_s_own_error_replaces_the_error_curve(spec: SensorSpec) -> Non
     plain = VoxelMap(0.05, "logodds")
     plain.insert_readings(spec, poses, dist)
     assert got != plain
-    with pytest.raises(ConfigError, match="error_m needs one finite error >= 0"):
+    with pytest.raises(ArrayError, match=r"error_m needs one finite error >= 0 .* reading 0 is -"):
         got.insert_readings(spec, poses, dist, error_m=-own)
-    with pytest.raises(ConfigError, match="error_m needs"):
+    with pytest.raises(ArrayError, match=r"error_m must have shape \(12,\), got \(3,\)"):
         got.insert_readings(spec, poses, dist, error_m=own[:3])
 
 
@@ -369,7 +373,7 @@ def test_a_count_map_holds_the_readings_of_each_voxel(method: str, errorless: bo
 
 def test_readings_larger_than_the_scratch_buffers(monkeypatch: pytest.MonkeyPatch) -> None:
     """A reading with more voxels than the thread's buffers hold makes them grow; nothing is lost or doubled."""
-    monkeypatch.setattr(voxelmap, "SCRATCH_VOXELS", 64)
+    monkeypatch.setattr(sensor_model, "SCRATCH_VOXELS", 64)
     poses, dist = _random_readings(6, seed=12)
     got: list[VoxelMap] = []
 

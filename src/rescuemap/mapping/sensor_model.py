@@ -7,16 +7,22 @@ A reading ``A`` with tolerance ``E`` splits the beam into:
 * Region III, ``r > A + E``: unknown, no update.
 
 ``r`` is the distance from the sensor origin (metres), ``alpha`` the angle from the beam axis (radians), ``R``
-the max range, ``beta`` the beam half angle. :func:`occupancy` is the point-wise formula; :func:`reading_voxels`
-turns one reading into the voxels of its cone (sonar) or line (IR), each voxel at most once.
+the max range, ``beta`` the beam half angle.
+
+The model is written once: ``_terms`` (the mean ``m`` of the two terms) and ``_voxel_value`` (P(occupied) from
+``m`` and the region: the book's or the bounded form, the dumb method's 0/1, a no-return's cap) serve the
+point-wise formula :func:`occupancy` and both kernels. A reading reaches the kernels as a beam
+(:mod:`rescuemap.mapping.beams`: the one preparation, error band and checks included), and :func:`beam_voxels`
+turns a beam into the voxels of its cone (sonar) or line (IR), each voxel at most once, for
+:func:`reading_voxels` and for the map's insertion loop alike.
 
 Discretisation (project choices, documented because the thesis is silent):
 
 * A **cone** holds every voxel whose *centre* lies within ``r <= A + tol`` and ``alpha <= beta``; ``r`` is the
   centre's distance. Near the apex, where the beam is thinner than a voxel, it may therefore hold none of the
   voxels it crosses (at 0.05 m and the thesis's 5-degree beam, for the first ~0.6 m). The Region I band is
-  widened by half a voxel, ``tol = E(A) + res/2``, so that an ideal
-  reading (``E = 0``) still has a one-voxel-thick occupied shell.
+  widened by half a voxel, ``tol = E(A) + res/2``, so that an ideal reading (``E = 0``) still has a
+  one-voxel-thick occupied shell.
 * A **line** holds the voxels its ray traverses (Amanatides & Woo, with OctoMap's tie rule). A voxel crossed
   over ``[t0, t1]`` is Region II if ``t1 <= A - E``, Region I if ``t0 <= A + E`` and ``t1 > A - E``; its ``r`` is
   the midpoint of the crossing (for Region I clipped into the band). With ``E = 0`` these are exactly the voxels
@@ -36,42 +42,56 @@ region only ever pushes towards its own side. The default is the book's, as the 
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from rescuemap._jitcache import kernel
-from rescuemap.checks import check_positive, check_range
-from rescuemap.errors import ConfigError, PoseError, ReadingError
-from rescuemap.geometry.frames import check_transform
-from rescuemap.geometry.grid import BITS, BRICK_BITS, INDEX_LIMIT, OFFSET, check_resolution
-from rescuemap.mapping.sensors import ReadingStatus, SensorSpec, classify_readings
+from rescuemap.checks import check_array, check_positive, check_range
+from rescuemap.errors import ArrayError, ReadingError
+from rescuemap.geometry.grid import BITS, BRICK_BITS, OFFSET
+from rescuemap.mapping.beams import (
+    ANGULAR_AXIS,
+    ANGULAR_CONE,
+    ANGULAR_ZERO,
+    BeamModel,
+    Beams,
+    angular_mode,
+    beam_model,
+    check_max_occupied,
+    prepare_beams,
+)
+from rescuemap.mapping.sensors import ReadingStatus, SensorSpec
 
 __all__ = [
     "ANGULAR_AXIS",
     "ANGULAR_CONE",
     "ANGULAR_ZERO",
     "ReadingVoxels",
+    "beam_voxels",
     "occupancy",
     "reading_voxels",
+    "scratch_buffers",
 ]
-
-#: Angular term modes of the kernels: 0 -> the term is zero (thesis's wording for the IR), 1 -> (beta -
-#: alpha)/beta (a cone), 2 -> 1 (a line read as the axis of a cone, alpha = 0).
-ANGULAR_ZERO = 0
-ANGULAR_CONE = 1
-ANGULAR_AXIS = 2
 
 
 @kernel(inline="always")
-def _terms(r: float, alpha: float, max_range: float, beta: float, mode: int) -> float:
-    """The mean of the range and angular terms, ((R - r)/R + (beta - alpha)/beta) / 2, each floored at 0."""
-    term_r = (max_range - r) / max_range
+def _terms(
+    r: float, alpha: float, max_range: float, inv_range: float, beta: float, inv_beta: float, mode: int
+) -> float:
+    """The mean of the range and angular terms, ((R - r)/R + (beta - alpha)/beta) / 2, each floored at 0.
+
+    ``alpha`` >= 0 (the angle from the axis, unsigned); the angular term is that of ``mode`` (``ANGULAR_*``).
+    ``inv_range`` = 1/R and ``inv_beta`` = 1/beta (any value when the mode is not a cone) are passed in because
+    the kernels evaluate this per voxel, where a multiplication costs less than a division.
+    """
+    term_r = (max_range - r) * inv_range
     if term_r < 0.0:
         term_r = 0.0
     if mode == ANGULAR_CONE:
-        term_a = (beta - abs(alpha)) / beta
+        term_a = (beta - alpha) * inv_beta
         if term_a < 0.0:
             term_a = 0.0
     elif mode == ANGULAR_AXIS:
@@ -90,22 +110,24 @@ def _evidence(m: float, region: int, max_occ: float, bounded: bool) -> float:
 
 
 @kernel(inline="always")
-def _p_occ(
-    r: float,
-    alpha: float,
-    reading: float,
-    tol: float,
-    max_range: float,
-    beta: float,
-    max_occ: float,
-    mode: int,
-    bounded: bool,
-) -> tuple[float, int]:
-    """Scalar model: (P_occ, region) for one element; region 3 gives NaN."""
-    if r > reading + tol:
-        return math.nan, 3
-    region = 2 if r < reading - tol else 1
-    return _evidence(_terms(r, alpha, max_range, beta, mode), region, max_occ, bounded), region
+def _free_cap(reading: float) -> float:
+    """The cap of Region II's P(occupied): a no-return is no evidence of anything solid (see the module doc)."""
+    return 0.5 if math.isinf(reading) else 1.0
+
+
+@kernel(inline="always")
+def _voxel_value(m: float, region: int, free_cap: float, max_occ: float, bounded: bool, binary: bool) -> float:
+    """A voxel's P(occupied) in ``region`` (1 or 2) from the mean of the terms ``m``: every path's one rule.
+
+    ``free_cap`` is the reading's :func:`_free_cap`; ``binary`` gives the dumb method's 1 and 0.
+    """
+    if binary:
+        p = 1.0 if region == 1 else 0.0
+    else:
+        p = _evidence(m, region, max_occ, bounded)
+        if region == 2 and p > free_cap:
+            p = free_cap
+    return p
 
 
 @kernel
@@ -123,12 +145,18 @@ def _occupancy_array(
     n = r.size
     p = np.empty(n, dtype=np.float64)
     region = np.empty(n, dtype=np.int8)
+    inv_range = 1.0 / max_range
+    inv_beta = 1.0 / beta if beta > 0.0 else 0.0
+    free_cap = _free_cap(reading)
     for i in range(n):
-        if abs(alpha[i]) > beta and mode == ANGULAR_CONE:
+        if (beta > 0.0 and abs(alpha[i]) > beta) or r[i] > reading + tol:
             p[i] = math.nan
             region[i] = 3
         else:
-            p[i], region[i] = _p_occ(r[i], alpha[i], reading, tol, max_range, beta, max_occ, mode, bounded)
+            reg = 2 if r[i] < reading - tol else 1
+            m = _terms(r[i], abs(alpha[i]), max_range, inv_range, beta, inv_beta, mode)
+            p[i] = _voxel_value(m, reg, free_cap, max_occ, bounded, False)
+            region[i] = reg
     return p, region
 
 
@@ -144,13 +172,14 @@ def occupancy(
     angular_term: bool = True,
     bounded: bool = False,
 ) -> tuple[NDArray[np.float64], NDArray[np.int8]]:
-    """P(occupied) and region of beam elements: the point-wise formula of SPEC §3.
+    """P(occupied) and region of beam elements: the point-wise formula of SPEC §3, as the kernels evaluate it.
 
     Args:
         r: distances from the sensor origin, metres (any shape, broadcast with ``alpha``).
         alpha: angles from the beam axis, radians; elements with ``|alpha| > half_angle`` lie outside the beam
             and get region 3 (for ``half_angle = 0`` alpha is ignored: a line).
-        reading: the measured distance A, metres (``inf`` for a no-return reading: all Region II).
+        reading: the measured distance A, metres (``inf`` for a no-return reading: all Region II, with
+            P(occupied) capped at 0.5).
         tolerance: the half width E of Region I, metres.
         max_range: R, metres.
         half_angle: beta, radians; 0 for a line.
@@ -164,36 +193,35 @@ def occupancy(
         ``(p_occupied, region)``: float64 and int8 arrays of the broadcast shape; region is 1, 2 or 3 and
         ``p_occupied`` is NaN in region 3.
 
+    Raises:
+        ConfigError: ``max_range``, ``half_angle``, ``tolerance`` or ``max_occupied`` is out of range.
+        ReadingError: ``reading`` is NaN or negative.
+        ArrayError: ``r`` and ``alpha`` do not broadcast, ``r`` is negative or not finite, or ``alpha`` is not
+            finite.
+
     Murphy's worked example (R = 10, beta = 15 deg, reading 6, tolerance 0.5): r = 3.5, alpha = 0 gives
     P_occ = 0.175; r = 6, alpha = 5 deg gives 0.52267.
     """
     R = check_positive("max_range", max_range)
     beta = check_range("half_angle", half_angle, 0.0, math.pi / 2)
     tol = check_positive("tolerance", tolerance, allow_zero=True)
-    mocc = check_range("max_occupied", max_occupied, 0.0, 1.0)
+    mocc = check_max_occupied(max_occupied)
     A = float(reading)
     if math.isnan(A) or A < 0.0:
         raise ReadingError(f"reading must be >= 0 (or inf for no return), got {reading!r}")
-    r_arr, a_arr = np.broadcast_arrays(np.asarray(r, dtype=np.float64), np.asarray(alpha, dtype=np.float64))
-    if not (np.all(np.isfinite(r_arr)) and np.all(r_arr >= 0.0)):
-        raise ConfigError("r must be finite and >= 0")
-    if not np.all(np.isfinite(a_arr)):
-        raise ConfigError("alpha must be finite")
-    if beta > 0.0:
-        mode = ANGULAR_CONE if angular_term else ANGULAR_ZERO
-    else:
-        mode = ANGULAR_AXIS if angular_term else ANGULAR_ZERO
+    r_in = np.asarray(r, dtype=np.float64)
+    a_in = np.asarray(alpha, dtype=np.float64)
+    try:
+        r_arr, a_arr = np.broadcast_arrays(r_in, a_in)
+    except ValueError as err:
+        raise ArrayError(f"r {r_in.shape} and alpha {a_in.shape} do not broadcast together") from err
+    r_flat = check_array("r", r_arr.ravel(), (None,))
+    if not np.all(r_flat >= 0.0):
+        raise ArrayError(f"r must be finite and >= 0, got {float(r_flat[np.argmin(r_flat >= 0.0)])}")
     p, region = _occupancy_array(
-        np.ascontiguousarray(r_arr).ravel(),
-        np.ascontiguousarray(a_arr).ravel(),
-        A,
-        tol,
-        R,
-        beta,
-        mocc,
-        mode,
-        bounded,
-    )
+        r_flat, check_array("alpha", a_arr.ravel(), (None,)), A, tol, R, beta, mocc,
+        angular_mode(beta > 0.0, angular_term), bounded,
+    )  # fmt: skip
     return p.reshape(r_arr.shape), region.reshape(r_arr.shape)
 
 
@@ -292,35 +320,38 @@ def _cone_columns(
 def cone_kernel(
     apex: NDArray[np.float64],
     d: NDArray[np.float64],
-    beta: float,
     reading: float,
     tol: float,
+    beta: float,
     max_range: float,
     max_occ: float,
-    binary: bool,
     bounded: bool,
+    binary: bool,
     res: float,
     out_keys: NDArray[np.int64],
     out_p: NDArray[np.float64],
     out_region: NDArray[np.int8],
 ) -> int:
-    """Voxels of one cone reading, written brick by brick into the ``out_*`` buffers.
+    """Voxels of one cone beam, written brick by brick into the ``out_*`` buffers.
 
     The order is the one the map's store applies fastest: bricks of 8 x 8 x 8 voxels (:data:`BRICK_BITS`) by
     ``(i, j, k) >> 3``, and within a brick by ``(i, j, k)``; :func:`reading_voxels` sorts them by key.
 
-    ``apex`` (3,) metres in world, ``d`` (3,) unit axis, ``reading`` = inf for no return (then the cone is
-    carved to ``max_range``). ``binary`` gives the dumb method's values (1 in Region I, 0 in Region II).
-    Returns the count, or ``-bound`` when the buffers are too small (the caller grows them and calls again).
+    ``apex`` (3,) metres in world, ``d`` (3,) unit axis, ``reading`` and ``tol`` the beam's distance and Region I
+    half width (:class:`~rescuemap.mapping.beams.Beams`; ``reading`` = inf for a no-return, then the cone is
+    carved to ``max_range``), the rest the :class:`~rescuemap.mapping.beams.BeamModel`'s. Returns the count, or
+    ``-bound`` when the buffers are too small (the caller grows them and calls again).
     """
+    free_cap = _free_cap(reading)
     rmax = max_range if math.isinf(reading) else reading + tol
     tan_b = math.tan(beta)
     cos_b = math.cos(beta)
     ilo, ihi, jlo, jhi = _cone_columns(apex, d, tan_b, rmax, res)
+    # In scalars: the stores into the out_* buffers might alias the arrays, which would reload them per voxel.
+    ax, ay, az = apex[0], apex[1], apex[2]
+    dx, dy, dz = d[0], d[1], d[2]
     rmax2 = rmax * rmax
     lo_band = reading - tol
-    # A no-return is no evidence of anything solid: its Region II is capped at 0.5 (see the module doc).
-    p_free_max = 0.5 if math.isinf(reading) else 1.0
     inv_r = 1.0 / max_range
     inv_b = 1.0 / beta
     cap = out_keys.size
@@ -343,19 +374,19 @@ def cone_kernel(
                 j = (bj << BRICK_BITS) + (c & 7)
                 if i < ilo or i > ihi or j < jlo or j > jhi:
                     continue
-                wx = (i + 0.5) * res - apex[0]
-                wy = (j + 0.5) * res - apex[1]
-                lo, hi = _column_interval(wx, wy, d[0], d[1], d[2], cos_b, rmax)
+                wx = (i + 0.5) * res - ax
+                wy = (j + 0.5) * res - ay
+                lo, hi = _column_interval(wx, wy, dx, dy, dz, cos_b, rmax)
                 if lo > hi:
                     continue
-                k0 = math.ceil((apex[2] + lo) / res - 0.5)
-                k1 = math.floor((apex[2] + hi) / res - 0.5)
+                k0 = math.ceil((az + lo) / res - 0.5)
+                k1 = math.floor((az + hi) / res - 0.5)
                 if k0 > k1:
                     continue
                 ck0[c] = k0
                 ck1[c] = k1
                 cwxy2[c] = wx * wx + wy * wy
-                ctxy[c] = wx * d[0] + wy * d[1]
+                ctxy[c] = wx * dx + wy * dy
                 cbase[c] = (i + OFFSET) << (2 * BITS) | (j + OFFSET) << BITS
                 kmin = min(kmin, k0)
                 kmax = max(kmax, k1)
@@ -376,13 +407,13 @@ def cone_kernel(
                     txy = ctxy[c]
                     base = cbase[c]
                     for k in range(max(ck0[c], klo), min(ck1[c], klo + 7) + 1):
-                        wz = (k + 0.5) * res - apex[2]
+                        wz = (k + 0.5) * res - az
                         r2 = wxy2 + wz * wz
                         if r2 > rmax2:
                             continue
                         r = math.sqrt(r2)
                         if r > 0.0:
-                            ca = (txy + wz * d[2]) / r
+                            ca = (txy + wz * dz) / r
                             if ca < cos_b:
                                 continue
                             # A centre on the axis can give ca a rounding above 1: alpha is then 0, never NaN.
@@ -394,22 +425,10 @@ def cone_kernel(
                                 alpha = math.acos(ca)
                         else:
                             alpha = 0.0
-                        term_r = (max_range - r) * inv_r
-                        if term_r < 0.0:
-                            term_r = 0.0
-                        term_a = (beta - alpha) * inv_b
-                        if term_a < 0.0:
-                            term_a = 0.0
-                        m = 0.5 * (term_r + term_a)
                         reg = 2 if r < lo_band else 1
-                        if binary:
-                            p = 0.0 if reg == 2 else 1.0
-                        else:
-                            p = _evidence(m, reg, max_occ, bounded)
-                            if reg == 2 and p > p_free_max:
-                                p = p_free_max
+                        m = _terms(r, alpha, max_range, inv_r, beta, inv_b, ANGULAR_CONE)
                         out_keys[n] = base | (k + OFFSET)
-                        out_p[n] = p
+                        out_p[n] = _voxel_value(m, reg, free_cap, max_occ, bounded, binary)
                         out_region[n] = reg
                         n += 1
     return n
@@ -421,20 +440,23 @@ def line_kernel(
     d: NDArray[np.float64],
     reading: float,
     tol: float,
+    mode: int,
     max_range: float,
     max_occ: float,
-    mode: int,
-    binary: bool,
     bounded: bool,
+    binary: bool,
     res: float,
     out_keys: NDArray[np.int64],
     out_p: NDArray[np.float64],
     out_region: NDArray[np.int8],
 ) -> int:
-    """Voxels traversed by one line reading, in traversal order (Amanatides & Woo; OctoMap's tie rule).
+    """Voxels traversed by one line beam, in traversal order (Amanatides & Woo; OctoMap's tie rule).
 
-    Returns the count, or ``-bound`` when the buffers are too small.
+    Arguments as :func:`cone_kernel`'s, with the angular-term ``mode`` in place of the half angle. Returns the
+    count, or ``-bound`` when the buffers are too small.
     """
+    free_cap = _free_cap(reading)
+    inv_r = 1.0 / max_range
     length = max_range if math.isinf(reading) else reading + tol
     bound = 3 * (int(length / res) + 2)
     if bound > out_keys.size:
@@ -468,13 +490,9 @@ def line_kernel(
         else:
             r = min(max(0.5 * (t0 + t1), reading - tol), reading + tol)
             reg = 1
-        p = _evidence(_terms(r, 0.0, max_range, 0.0, mode), reg, max_occ, bounded)
-        if reg == 2 and p > 0.5 and math.isinf(reading):
-            p = 0.5
-        if binary:
-            p = 1.0 if reg == 1 else 0.0
+        m = _terms(r, 0.0, max_range, inv_r, 0.0, 0.0, mode)
         out_keys[n] = _pack(cur[0], cur[1], cur[2])
-        out_p[n] = p
+        out_p[n] = _voxel_value(m, reg, free_cap, max_occ, bounded, binary)
         out_region[n] = reg
         n += 1
         if t1 >= length:
@@ -490,6 +508,52 @@ def line_kernel(
     return n
 
 
+@kernel(inline="always")
+def beam_voxels(
+    model: BeamModel,
+    beams: Beams,
+    b: int,
+    out_keys: NDArray[np.int64],
+    out_p: NDArray[np.float64],
+    out_region: NDArray[np.int8],
+) -> int:
+    """Voxels of beam ``b`` (its cone or its line), with P(occupied) and region, into the ``out_*`` buffers.
+
+    The one entry point of every path from a beam to its voxels: :func:`reading_voxels` and the map's insertion
+    loop. Returns the count, or ``-bound`` when the buffers are too small (grow them to ``bound`` and call again).
+    """
+    s = beams.sensor[b]
+    if model.cone[s]:
+        return cone_kernel(
+            beams.origin[b], beams.axis[b], beams.reading[b], beams.band[b], model.half_angle_rad[s],
+            model.max_range_m[s], model.max_occupied, model.bounded, model.binary, model.resolution_m,
+            out_keys, out_p, out_region,
+        )  # fmt: skip
+    return line_kernel(
+        beams.origin[b], beams.axis[b], beams.reading[b], beams.band[b], model.angular[s], model.max_range_m[s],
+        model.max_occupied, model.bounded, model.binary, model.resolution_m, out_keys, out_p, out_region,
+    )  # fmt: skip
+
+
+_SCRATCH = threading.local()
+#: Voxels the per-thread scratch buffers hold at first (they grow for the largest cone asked for).
+SCRATCH_VOXELS = 1 << 18
+
+
+def scratch_buffers(need: int = 0) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.int8]]:
+    """This thread's scratch buffers (keys, p, region) for :func:`beam_voxels`, holding at least ``need`` voxels.
+
+    Shared by every map and call of the thread, so that a call with one reading allocates (and page-faults)
+    nothing; what a caller keeps of them it copies.
+    """
+    buf: tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.int8]] | None = getattr(_SCRATCH, "buffers", None)
+    if buf is None or buf[0].size < need:
+        n = max(SCRATCH_VOXELS, need, 0 if buf is None else 2 * buf[0].size)
+        buf = (np.empty(n, np.int64), np.empty(n, np.float64), np.empty(n, np.int8))
+        _SCRATCH.buffers = buf
+    return buf
+
+
 # ---------------------------------------------------------------------------------------------------------
 # The public entry point for one reading.
 
@@ -500,8 +564,7 @@ class ReadingVoxels:
 
     Attributes:
         keys: (n,) int64 packed voxel keys (see :mod:`rescuemap.geometry.grid`), each at most once; ascending for a
-            cone,
-            traversal order for a line.
+            cone, traversal order for a line.
         p_occupied: (n,) float64 P(occupied) from the model (0/1 for the dumb method).
         region: (n,) int8, 1 (probably occupied) or 2 (probably empty).
         status: what the reading was (:class:`ReadingStatus`); no voxels unless VALID or NO_RETURN.
@@ -520,19 +583,6 @@ class ReadingVoxels:
         return unpack_keys(self.keys)
 
 
-def sensor_ray(sensor2world: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Origin (3,) and unit direction (3,) in ``world`` of a sensor looking along its +x axis."""
-    T = check_transform(sensor2world, name="sensor2world")
-    return np.ascontiguousarray(T[:3, 3]), np.ascontiguousarray(T[:3, 0] / np.linalg.norm(T[:3, 0]))
-
-
-def angular_mode(spec: SensorSpec) -> int:
-    """Kernel angular-term mode of a sensor spec."""
-    if spec.kind == "cone":
-        return ANGULAR_CONE
-    return ANGULAR_AXIS if spec.angular_term else ANGULAR_ZERO
-
-
 def reading_voxels(
     spec: SensorSpec,
     sensor2world: ArrayLike,
@@ -543,8 +593,12 @@ def reading_voxels(
     ideal: bool = False,
     binary: bool = False,
     bounded: bool = False,
+    error_m: float | None = None,
 ) -> ReadingVoxels:
     """The cone (sonar) or line (IR) of one reading, with region and P(occupied) for each voxel.
+
+    The voxels and values are those the map fuses for the same reading (one preparation,
+    :func:`~rescuemap.mapping.beams.prepare_beams`, and one kernel, :func:`beam_voxels`, serve both).
 
     Args:
         spec: the sensor.
@@ -555,33 +609,27 @@ def reading_voxels(
         ideal: take the error as zero (as for the dumb method and the ideal reference sensors).
         binary: the dumb method's values: 1.0 in Region I, 0.0 in Region II.
         bounded: the bounded form of the model (see :func:`occupancy`).
+        error_m: the reading's own error E, metres, instead of the sensor's curve E(d) (None or NaN: the curve).
+
+    Raises:
+        ConfigError: the resolution or ``max_occupied`` is out of range.
+        ArrayError: ``sensor2world`` is not a (4, 4) array, or ``error_m`` is negative or infinite.
+        PoseError: the pose is not a finite rigid transform, or its origin lies outside the addressable grid.
     """
-    res = check_resolution(resolution_m)
-    origin, d = sensor_ray(sensor2world)
-    if not np.all(np.abs(origin) < (INDEX_LIMIT - 1) * res - spec.max_range_m):
-        raise PoseError(f"sensor origin {origin.tolist()} lies outside the addressable grid at {res} m")
-    status = ReadingStatus(int(classify_readings(distance_m, spec)))
-    empty = ReadingVoxels(np.empty(0, np.int64), np.empty(0, np.float64), np.empty(0, np.int8), status)
-    if status not in (ReadingStatus.VALID, ReadingStatus.NO_RETURN):
-        return empty
-    reading = math.inf if status == ReadingStatus.NO_RETURN else float(distance_m)
-    err = 0.0 if (ideal or binary or math.isinf(reading)) else float(spec.error_at(reading))
-    size = 4096
+    T = check_array("sensor2world", sensor2world, (4, 4), finite=False)
+    model = beam_model([spec], resolution_m, max_occupied=max_occupied, bounded=bounded, binary=binary)
+    own = None if error_m is None else [error_m]
+    beams, status = prepare_beams([spec], model, [0], T[None], [distance_m], error_m=own, ideal=ideal)
+    state = ReadingStatus(int(status[0]))
+    if beams.reading.size == 0:
+        return ReadingVoxels(np.empty(0, np.int64), np.empty(0, np.float64), np.empty(0, np.int8), state)
+    need = 0
     while True:
-        keys = np.empty(size, np.int64)
-        p = np.empty(size, np.float64)
-        region = np.empty(size, np.int8)
-        if spec.kind == "cone":
-            n = cone_kernel(
-                origin, d, spec.half_angle_rad, reading, err + 0.5 * res, spec.max_range_m,
-                max_occupied, binary, bounded, res, keys, p, region,
-            )  # fmt: skip
-        else:
-            n = line_kernel(
-                origin, d, reading, err, spec.max_range_m, max_occupied, angular_mode(spec), binary, bounded,
-                res, keys, p, region,
-            )  # fmt: skip
+        keys, p, region = scratch_buffers(need)
+        n = beam_voxels(model, beams, 0, keys, p, region)
         if n >= 0:
-            order = np.argsort(keys[:n], kind="stable") if spec.kind == "cone" else np.arange(n)
-            return ReadingVoxels(keys[order], p[order], region[order], status)
-        size = -n
+            break
+        need = -n
+    # Copies out of the scratch buffers, sorted by key for a cone (a line keeps its traversal order).
+    order = np.argsort(keys[:n], kind="stable") if model.cone[0] else np.arange(n)
+    return ReadingVoxels(keys[order], p[order], region[order], state)

@@ -73,8 +73,10 @@ class SensorSpec:
             raise ConfigError(f"{self.name}.half_angle_rad must be 0 for a line sensor, got {self.half_angle_rad}")
         if len(self.mount_xyz_m) != 3:
             raise ConfigError(f"{self.name}.mount_xyz_m must have 3 components, got {self.mount_xyz_m!r}")
-        for i, v in enumerate(self.mount_xyz_m):
-            check_finite(f"{self.name}.mount_xyz_m[{i}]", v)
+        # A tuple of floats whatever it came as (a TOML list): a spec is hashable, the mapping kernels' models are
+        # kept by it.
+        mount = tuple(check_finite(f"{self.name}.mount_xyz_m[{i}]", v) for i, v in enumerate(self.mount_xyz_m))
+        object.__setattr__(self, "mount_xyz_m", mount)
         if not isinstance(self.angular_term, bool):
             raise ConfigError(f"{self.name}.angular_term must be true or false, got {self.angular_term!r}")
 
@@ -108,6 +110,19 @@ IR = SensorSpec(
 )
 
 
+# The codes as plain ints: looking up an IntEnum member costs a microsecond, paid on every one-reading call.
+_VALID, _NO_RETURN, _TOO_CLOSE, _INVALID, _OUT_OF_RANGE = (
+    int(s)
+    for s in (
+        ReadingStatus.VALID,
+        ReadingStatus.NO_RETURN,
+        ReadingStatus.TOO_CLOSE,
+        ReadingStatus.INVALID,
+        ReadingStatus.OUT_OF_RANGE,
+    )
+)
+
+
 def classify_readings(readings: ArrayLike, spec: SensorSpec) -> NDArray[np.int8]:
     """REP 117 status of each reading (any shape), as :class:`ReadingStatus` codes, dtype int8.
 
@@ -115,9 +130,9 @@ def classify_readings(readings: ArrayLike, spec: SensorSpec) -> NDArray[np.int8]
     range is a no-return (USARSim and MuJoCo's rangefinder saturate there).
     """
     v = np.asarray(readings, dtype=np.float64)
-    status = np.full(v.shape, ReadingStatus.OUT_OF_RANGE, dtype=np.int8)
-    status[(spec.min_range_m <= v) & (v < spec.max_range_m)] = ReadingStatus.VALID
-    status[(v == spec.max_range_m) | (v == np.inf)] = ReadingStatus.NO_RETURN
-    status[v == -np.inf] = ReadingStatus.TOO_CLOSE
-    status[np.isnan(v)] = ReadingStatus.INVALID
+    status = np.full(v.shape, _OUT_OF_RANGE, dtype=np.int8)
+    status[(spec.min_range_m <= v) & (v < spec.max_range_m)] = _VALID
+    status[(v == spec.max_range_m) | (v == np.inf)] = _NO_RETURN
+    status[v == -np.inf] = _TOO_CLOSE
+    status[np.isnan(v)] = _INVALID
     return status

@@ -6,8 +6,11 @@ occupancy mask, and 4 bytes per voxel for the value (the layout, and why, is in 
 benchmark section). Everything from the voxels of a reading to the fused value runs in one compiled loop over
 the readings (:meth:`VoxelMap.insert_readings`; :meth:`VoxelMap.insert_mixed` for several sensors in one
 call), reading after reading, so every voxel sees its updates in reading order: the map equals one-by-one
-insertion. :attr:`VoxelMap.keys` and :attr:`VoxelMap.values` list the voxels in key order, read out of the
-bricks once and kept until the map changes.
+insertion. The readings are prepared and turned into voxels exactly as for
+:func:`~rescuemap.mapping.sensor_model.reading_voxels` (:mod:`rescuemap.mapping.beams`, then
+:func:`~rescuemap.mapping.sensor_model.beam_voxels`), so a map fuses the voxels and values that function
+gives. :attr:`VoxelMap.keys` and :attr:`VoxelMap.values` list the voxels in key order, read out of the bricks
+once and kept until the map changes.
 
 The value per voxel is defined by the fusion method (:mod:`rescuemap.mapping.fusion`): a probability for the dumb
 method, a log-odds for Bayes and log-odds fusion, a number of readings for :class:`~rescuemap.mapping.fusion.Count`;
@@ -22,7 +25,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import threading
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,20 +34,14 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from rescuemap._jitcache import kernel
-from rescuemap.errors import ConfigError, MapFormatError, PoseError, ReadingError
-from rescuemap.geometry.frames import ROTATION_TOLERANCE
-from rescuemap.geometry.grid import (
-    INDEX_LIMIT,
-    centers_of,
-    check_resolution,
-    indices_of,
-    pack_keys,
-    unpack_keys,
-)
+from rescuemap.checks import check_array
+from rescuemap.errors import ArrayError, ConfigError, MapFormatError
+from rescuemap.geometry.grid import INDEX_LIMIT, centers_of, check_resolution, indices_of, pack_keys, unpack_keys
+from rescuemap.mapping.beams import BeamModel, Beams, beam_model, check_max_occupied, prepare_beams
 from rescuemap.mapping.fusion import Fusion, make_fusion
 from rescuemap.mapping.mapfile import FORMAT_NAME, FORMAT_VERSION, READABLE_VERSIONS, MapContents, read_map, write_map
-from rescuemap.mapping.sensor_model import angular_mode, cone_kernel, line_kernel
-from rescuemap.mapping.sensors import ReadingStatus, SensorSpec, classify_readings
+from rescuemap.mapping.sensor_model import beam_voxels, scratch_buffers
+from rescuemap.mapping.sensors import ReadingStatus, SensorSpec
 from rescuemap.mapping.store import OK, StoreArrays, VoxelStore, apply_updates
 
 __all__ = ["FORMAT_NAME", "FORMAT_VERSION", "READABLE_VERSIONS", "InsertStats", "VoxelMap"]
@@ -101,22 +97,11 @@ NEED_SCRATCH = 4
 
 @kernel
 def _insert_batch(
-    sensor: NDArray[np.int64],
-    origins: NDArray[np.float64],
-    dirs: NDArray[np.float64],
-    readings: NDArray[np.float64],
-    tols: NDArray[np.float64],
+    model: BeamModel,
+    beams: Beams,
     r0: int,
     m0: int,
     n0: int,
-    cone: NDArray[np.bool_],
-    beta: NDArray[np.float64],
-    max_range: NDArray[np.float64],
-    mode: NDArray[np.int64],
-    max_occ: float,
-    binary: bool,
-    bounded: bool,
-    res: float,
     store: StoreArrays,
     method: int,
     a: float,
@@ -129,33 +114,21 @@ def _insert_batch(
     region: NDArray[np.int8],
     counts: NDArray[np.int64],
 ) -> tuple[int, int, int, int]:
-    """Insert readings ``r0..`` in order, each one's voxels computed into ``keys``/``p`` and then fused.
+    """Insert beams ``r0..`` in order, each one's voxels computed into ``keys``/``p`` and then fused.
 
-    Reading ``r`` is of sensor ``sensor[r]``, whose kind (``cone``), half angle, max range and angular mode are
-    the entries of the per-sensor arrays.
-
-    To resume, reading ``r0``'s ``n0`` voxels are already in the buffers and those before ``m0`` applied
-    (``n0 = -1``: not computed yet). Returns ``(reading, voxel, count, code)``: code ``OK`` when every reading
-    is in; a ``NEED_*`` code of :mod:`rescuemap.mapping.store` when the store must grow (then call again with the
-    same three numbers); ``NEED_SCRATCH`` when the buffers must hold ``count`` voxels (then call again with
-    ``(reading, 0, -1)``). ``counts`` accumulates (updates, new voxels).
+    To resume, beam ``r0``'s ``n0`` voxels are already in the buffers and those before ``m0`` applied
+    (``n0 = -1``: not computed yet). Returns ``(beam, voxel, count, code)``: code ``OK`` when every beam is in;
+    a ``NEED_*`` code of :mod:`rescuemap.mapping.store` when the store must grow (then call again with the same
+    three numbers); ``NEED_SCRATCH`` when the buffers must hold ``count`` voxels (then call again with
+    ``(beam, 0, -1)``). ``method``, ``a``, ``lo``, ``hi`` are the fusion's (:func:`~rescuemap.mapping.fusion.fuse`),
+    ``ib`` the index box kept when ``use_bounds``; ``counts`` accumulates (updates, new voxels).
     """
     r = r0
     m = m0
     n = n0
-    while r < readings.size:
+    while r < beams.reading.size:
         if n < 0:
-            s = sensor[r]
-            if cone[s]:
-                n = cone_kernel(
-                    origins[r], dirs[r], beta[s], readings[r], tols[r], max_range[s], max_occ, binary, bounded, res,
-                    keys, p, region,
-                )  # fmt: skip
-            else:
-                n = line_kernel(
-                    origins[r], dirs[r], readings[r], tols[r], max_range[s], max_occ, mode[s], binary, bounded, res,
-                    keys, p, region,
-                )  # fmt: skip
+            n = beam_voxels(model, beams, r, keys, p, region)
             if n < 0:
                 return r, 0, -n, NEED_SCRATCH
             m = 0
@@ -165,69 +138,6 @@ def _insert_batch(
         r += 1
         n = -1
     return r, 0, -1, OK
-
-
-# ---------------------------------------------------------------------------------------------------------
-
-_SCRATCH = threading.local()
-#: Voxels the per-thread scratch buffers hold at first (they grow for the largest cone asked for).
-SCRATCH_VOXELS = 1 << 18
-
-
-def _scratch(need: int = 0) -> tuple[NDArray[Any], ...]:
-    """This thread's scratch buffers (keys, p, region) for the voxels of one reading.
-
-    Shared by every map of the thread, so that a call with one reading allocates (and page-faults) nothing.
-    """
-    buf: tuple[NDArray[Any], ...] | None = getattr(_SCRATCH, "buffers", None)
-    if buf is None or buf[0].size < need:
-        n = max(SCRATCH_VOXELS, need, 0 if buf is None else 2 * buf[0].size)
-        buf = (np.empty(n, np.int64), np.empty(n, np.float64), np.empty(n, np.int8))
-        _SCRATCH.buffers = buf
-    return buf
-
-
-@kernel
-def _pose_fault(poses: NDArray[np.float64], tol: float) -> tuple[int, int, float]:
-    """First pose (n, 4, 4) that is not a finite rigid transform: (index, what, |R^T R - I|), or (-1, 0, 0).
-
-    ``what``: 1 not finite, 2 last row not (0, 0, 0, 1), 3 rotation not orthonormal with det +1.
-    """
-    for n in range(poses.shape[0]):
-        T = poses[n]
-        for a in range(4):
-            for b in range(4):
-                if not math.isfinite(T[a, b]):
-                    return n, 1, 0.0
-        if abs(T[3, 0]) > 1e-9 or abs(T[3, 1]) > 1e-9 or abs(T[3, 2]) > 1e-9 or abs(T[3, 3] - 1.0) > 1e-9:
-            return n, 2, 0.0
-        err = 0.0
-        for a in range(3):
-            for b in range(3):
-                dot = T[0, a] * T[0, b] + T[1, a] * T[1, b] + T[2, a] * T[2, b]
-                err = max(err, abs(dot - (1.0 if a == b else 0.0)))
-        det = (
-            T[0, 0] * (T[1, 1] * T[2, 2] - T[1, 2] * T[2, 1])
-            - T[0, 1] * (T[1, 0] * T[2, 2] - T[1, 2] * T[2, 0])
-            + T[0, 2] * (T[1, 0] * T[2, 1] - T[1, 1] * T[2, 0])
-        )
-        if not (err <= tol) or det <= 0.0:
-            return n, 3, err
-    return -1, 0, 0.0
-
-
-def _check_poses(poses: NDArray[np.float64]) -> None:
-    """Raise PoseError naming the first pose (n, 4, 4) that is not a finite rigid transform."""
-    i, what, err = _pose_fault(np.ascontiguousarray(poses), ROTATION_TOLERANCE)
-    if i < 0:
-        return
-    if what == 1:
-        why = "is not finite"
-    elif what == 2:
-        why = "has a last row other than (0, 0, 0, 1)"
-    else:
-        why = f"has a rotation that is not orthonormal with det +1 (|R^T R - I| = {err:.3g})"
-    raise PoseError(f"sensor pose {i} {why}")
 
 
 class VoxelMap:
@@ -242,6 +152,11 @@ class VoxelMap:
         bounds_m: optional ``((xmin, ymin, zmin), (xmax, ymax, zmax))`` in world metres: only voxels whose centres
             lie inside are stored (a ray that leaves the bounds keeps its in-bounds part).
         metadata: free JSON-serialisable information saved with the map (robot positions, sensor, ...).
+
+    Raises:
+        ConfigError: the resolution is outside 1 mm to 1 m, the fusion method is unknown or its parameters out of
+            range, ``max_occupied`` is outside (0, 1], or ``bounds_m`` is not two finite corners with min < max
+            inside the addressable grid.
     """
 
     def __init__(
@@ -256,9 +171,7 @@ class VoxelMap:
     ) -> None:
         self.resolution_m = check_resolution(resolution_m)
         self.fusion = make_fusion(fusion)
-        if not (0.0 < max_occupied <= 1.0):
-            raise ConfigError(f"max_occupied must be within (0, 1], got {max_occupied!r}")
-        self.max_occupied = float(max_occupied)
+        self.max_occupied = check_max_occupied(max_occupied)
         self.bounded_model = bool(bounded_model)
         self.metadata: dict[str, Any] = dict(metadata or {})
         self.bounds_m = bounds_m
@@ -280,7 +193,11 @@ class VoxelMap:
     def insert_reading(
         self, spec: SensorSpec, sensor2world: ArrayLike, distance_m: float, *, strict: bool = False
     ) -> InsertStats:
-        """Fuse one reading of ``spec`` taken from pose ``sensor2world`` (4, 4), distance in metres."""
+        """Fuse one reading of ``spec`` taken from pose ``sensor2world`` (4, 4), distance in metres.
+
+        Raises:
+            ArrayError, PoseError, ReadingError: as :meth:`insert_readings`.
+        """
         return self.insert_readings(spec, np.asarray(sensor2world)[None], [distance_m], strict=strict)
 
     def insert_readings(
@@ -296,16 +213,23 @@ class VoxelMap:
 
         Readings are classified by REP 117 (:func:`~rescuemap.mapping.sensors.classify_readings`): NaN, -Inf and
         out-of-range values change nothing and are counted; +Inf and the max range carve free space only. With
-        ``strict`` any such reading raises :class:`ReadingError` instead, before the map is touched. A bad pose
-        raises :class:`PoseError`, also before the map is touched.
+        ``strict`` any such reading raises :class:`ReadingError` instead. Whatever is raised, is raised before the
+        map is touched.
 
         ``error_m`` (n,) metres, optional: each reading's own error E, the half width of the model's Region I
         (e.g. from a message's variance), instead of the sensor's error curve E(d); NaN keeps E(d) for that
         reading. The dumb method takes the error as zero either way.
+
+        Raises:
+            ArrayError: the poses are not (n, 4, 4) for n readings, or ``error_m`` is not (n,) of finite errors
+                >= 0 or NaN.
+            PoseError: a pose is not a finite rigid transform, or a sensor origin lies outside the addressable
+                grid.
+            ReadingError: with ``strict``, a reading is NaN, -Inf or out of range.
         """
-        dist = np.asarray(distances_m, dtype=np.float64).reshape(-1)
+        n = np.size(distances_m)
         return self.insert_mixed(
-            [spec], np.zeros(dist.size, np.int64), sensor2world, dist, strict=strict, error_m=error_m
+            [spec], np.zeros(n, np.int64), sensor2world, distances_m, strict=strict, error_m=error_m
         )
 
     def insert_mixed(
@@ -322,80 +246,36 @@ class VoxelMap:
 
         Reading ``i`` is of ``specs[sensor[i]]`` (``sensor`` (n,) int), taken from pose ``sensor2world[i]``
         (n, 4, 4) with distance ``distances_m[i]`` (n,) metres: the thesis's loop, a sonar and an IR reading at
-        every stop, is one call. Everything else is as :meth:`insert_readings`.
+        every stop, is one call. Everything else is as :meth:`insert_readings`; the readings become beams as
+        for :func:`~rescuemap.mapping.sensor_model.reading_voxels` (:func:`~rescuemap.mapping.beams.prepare_beams`).
+
+        Raises:
+            ArrayError: ``sensor`` is not one integer index in ``[0, len(specs))`` per reading, or as
+                :meth:`insert_readings`.
+            PoseError, ReadingError: as :meth:`insert_readings`.
         """
-        poses = np.asarray(sensor2world, dtype=np.float64)
-        dist = np.asarray(distances_m, dtype=np.float64).reshape(-1)
-        which = np.asarray(sensor).reshape(-1)
-        if poses.ndim != 3 or poses.shape[1:] != (4, 4) or poses.shape[0] != dist.size:
-            raise ConfigError(f"need (n, 4, 4) poses for n readings; got poses {poses.shape} for {dist.size} readings")
-        if which.shape != dist.shape or not np.issubdtype(which.dtype, np.integer):
-            raise ConfigError(f"need one integer sensor index per reading; got {which.dtype}{which.shape}")
-        if which.size and not (which.min() >= 0 and which.max() < len(specs)):
-            raise ConfigError(f"sensor indices must lie in [0, {len(specs)}), got {which.min()}..{which.max()}")
-        which = which.astype(np.int64)
-        own_error = None
-        if error_m is not None:
-            own_error = np.asarray(error_m, dtype=np.float64).reshape(-1)
-            bad = ~(np.isnan(own_error) | ((own_error >= 0.0) & np.isfinite(own_error)))
-            if own_error.shape != dist.shape or np.any(bad):
-                where = f"reading {int(np.argmax(bad))} is {own_error[np.argmax(bad)]}" if np.any(bad) else ""
-                raise ConfigError(
-                    f"error_m needs one finite error >= 0 (or NaN) per reading, metres; got {own_error.shape} {where}"
-                )
-        _check_poses(poses)
-        status = np.empty(dist.size, np.int8)
-        for k, spec in enumerate(specs):
-            sel = which == k
-            status[sel] = classify_readings(dist[sel], spec)
-        stats = InsertStats(readings=int(dist.size))
+        model = beam_model(
+            specs, self.resolution_m, max_occupied=self.max_occupied, bounded=self.bounded_model,
+            binary=self.fusion.binary,
+        )  # fmt: skip
+        dist = np.ravel(distances_m)  # any shape, as it always was: one reading per element
+        beams, status = prepare_beams(specs, model, sensor, sensor2world, dist, error_m=error_m, strict=strict)
+        stats = InsertStats(readings=int(status.size))
         stats.by_status = dict(
             zip(_STATUS_NAMES, np.bincount(status, minlength=len(_STATUS_NAMES)).tolist(), strict=True)
         )
-        use = (status == ReadingStatus.VALID) | (status == ReadingStatus.NO_RETURN)
-        if strict and not np.all(use):
-            i = int(np.argmin(use))
-            spec = specs[int(which[i])]
-            raise ReadingError(
-                f"{spec.name} reading {i} = {float(dist[i])} m is {ReadingStatus(int(status[i])).name.lower()} "
-                f"(valid: {spec.min_range_m} <= d < {spec.max_range_m}, or +inf/max for no return)"
-            )
-        which = which[use]
-        max_range = np.array([sp.max_range_m for sp in specs], np.float64)
-        origins = np.ascontiguousarray(poses[use, :3, 3])
-        axes = poses[use, :3, 0]
-        dirs = np.ascontiguousarray(axes / np.linalg.norm(axes, axis=1, keepdims=True))
-        lim = (INDEX_LIMIT - 1) * self.resolution_m - max_range.max(initial=0.0)
-        if origins.size and not np.all(np.abs(origins) < lim):
-            raise PoseError(f"a sensor origin lies outside the addressable grid (|x|, |y|, |z| < {lim:.0f} m)")
-        readings = np.where(status[use] == ReadingStatus.NO_RETURN, np.inf, dist[use])
-        binary = self.fusion.binary
-        res = self.resolution_m
-        cone = np.array([sp.kind == "cone" for sp in specs], np.bool_)
-        finite = np.where(np.isinf(readings), 0.0, readings)
-        max_error = np.array([sp.max_error_m for sp in specs], np.float64)
-        if binary:  # the dumb method takes the error as zero
-            err = np.zeros_like(readings)
-        else:
-            err = max_error[which] * finite / max_range[which]
-            if own_error is not None:
-                err = np.where(np.isnan(own_error[use]), err, own_error[use])
-        tols = np.ascontiguousarray(err + np.where(cone[which], 0.5 * res, 0.0))
-        beta = np.array([sp.half_angle_rad for sp in specs], np.float64)
-        mode = np.array([angular_mode(sp) for sp in specs], np.int64)
         a, lo, hi = self.fusion.params
         use_bounds = self.bounds_m is not None
         counts = np.zeros(2, np.int64)
         r, m, n = 0, 0, -1
-        while r < readings.size:
-            b_keys, b_p, b_region = _scratch()
+        while r < beams.reading.size:
+            b_keys, b_p, b_region = scratch_buffers()
             r, m, n, code = _insert_batch(
-                which, origins, dirs, readings, tols, r, m, n, cone, beta, max_range, mode, self.max_occupied, binary,
-                self.bounded_model, res, self._store.arrays(), self.fusion.code, a, lo, hi, use_bounds, self._ib,
+                model, beams, r, m, n, self._store.arrays(), self.fusion.code, a, lo, hi, use_bounds, self._ib,
                 b_keys, b_p, b_region, counts,
             )  # fmt: skip
             if code == NEED_SCRATCH:
-                _scratch(n)
+                scratch_buffers(n)
                 m, n = 0, -1
             elif code != OK:
                 self._store.grow(code)
@@ -405,15 +285,17 @@ class VoxelMap:
         return stats
 
     def update_voxels(self, keys: ArrayLike, p_occupied: ArrayLike) -> InsertStats:
-        """Fuse P(occupied) ``p_occupied`` (n,) into voxels ``keys`` (n,) int64, each key at most once."""
+        """Fuse P(occupied) ``p_occupied`` (n,) into voxels ``keys`` (n,) int64, each key at most once.
+
+        Raises:
+            ArrayError: the arrays differ in length, a probability lies outside [0, 1], or a key comes twice.
+        """
         k = np.ascontiguousarray(keys, dtype=np.int64).reshape(-1)
-        p = np.ascontiguousarray(p_occupied, dtype=np.float64).reshape(-1)
-        if k.shape != p.shape:
-            raise ConfigError(f"keys {k.shape} and probabilities {p.shape} differ in length")
+        p = check_array("p_occupied", np.ravel(p_occupied), (k.size,), finite=False)
         if not (np.all(p >= 0.0) and np.all(p <= 1.0)):
-            raise ConfigError("probabilities must lie in [0, 1]")
+            raise ArrayError("probabilities must lie in [0, 1]")
         if np.unique(k).size != k.size:
-            raise ConfigError("a voxel may be updated at most once per call")
+            raise ArrayError("a voxel may be updated at most once per call")
         updates, new = self._store.apply(
             k, p, (self.fusion.code, *self.fusion.params), self._ib if self.bounds_m is not None else None
         )
@@ -450,11 +332,19 @@ class VoxelMap:
         return centers_of(self.indices(), self.resolution_m)
 
     def probabilities(self) -> NDArray[np.float64]:
-        """P(occupied) (n,) of every voxel, in key order."""
+        """P(occupied) (n,) of every voxel, in key order.
+
+        Raises:
+            ConfigError: the map counts readings (:class:`~rescuemap.mapping.fusion.Count`): it has no probability.
+        """
         return self.fusion.to_probability(self.values)
 
     def probability_at(self, points: ArrayLike) -> NDArray[np.float64]:
-        """P(occupied) (n,) at points (n, 3) metres in ``world``; NaN where the map knows nothing."""
+        """P(occupied) (n,) at points (n, 3) metres in ``world``; NaN where the map knows nothing.
+
+        Raises:
+            ConfigError: a point lies outside the addressable grid, or the map counts readings.
+        """
         keys = pack_keys(indices_of(points, self.resolution_m))
         out = self._store.lookup(keys)
         found = ~np.isnan(out)
@@ -462,11 +352,16 @@ class VoxelMap:
         return out
 
     def query_box(self, lo_m: ArrayLike, hi_m: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Centres (m, 3) and P(occupied) (m,) of the voxels whose centres lie in the box [lo_m, hi_m] (world)."""
-        lo = np.asarray(lo_m, dtype=np.float64)
-        hi = np.asarray(hi_m, dtype=np.float64)
-        if lo.shape != (3,) or hi.shape != (3,) or not np.all(lo <= hi):
-            raise ConfigError(f"box corners must be (3,) with lo <= hi, got {lo.tolist()} and {hi.tolist()}")
+        """Centres (m, 3) and P(occupied) (m,) of the voxels whose centres lie in the box [lo_m, hi_m] (world).
+
+        Raises:
+            ArrayError: a corner is not (3,) or not finite, or ``lo_m`` lies above ``hi_m`` on an axis.
+            ConfigError: the map counts readings.
+        """
+        lo = check_array("lo_m", lo_m, (3,))
+        hi = check_array("hi_m", hi_m, (3,))
+        if not np.all(lo <= hi):
+            raise ArrayError(f"box corners must have lo <= hi, got {lo.tolist()} and {hi.tolist()}")
         c = self.centers()
         inside = np.all((c >= lo) & (c <= hi), axis=1)
         return c[inside], self.probabilities()[inside]
@@ -474,13 +369,21 @@ class VoxelMap:
     def query_probability(
         self, p_min: float = 0.5, p_max: float = 1.0, *, exclusive_min: bool = True
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Centres (m, 3) and P (m,) of voxels with ``p_min < P <= p_max`` (``p_min <= P`` if not exclusive)."""
+        """Centres (m, 3) and P (m,) of voxels with ``p_min < P <= p_max`` (``p_min <= P`` if not exclusive).
+
+        Raises:
+            ConfigError: the map counts readings.
+        """
         p = self.probabilities()
         sel = ((p > p_min) if exclusive_min else (p >= p_min)) & (p <= p_max)
         return self.centers()[sel], p[sel]
 
     def occupied(self, threshold: float = 0.5) -> NDArray[np.float64]:
-        """Centres (m, 3) of the voxels with P(occupied) above ``threshold``."""
+        """Centres (m, 3) of the voxels with P(occupied) above ``threshold``.
+
+        Raises:
+            ConfigError: the map counts readings.
+        """
         return self.query_probability(threshold, 1.0)[0]
 
     @property
