@@ -169,7 +169,11 @@ class Dumb(Fusion):
 
 @dataclass(frozen=True)
 class Bayes(Fusion):
-    """Thesis formula 4. ``prior`` is P_-1 of a voxel never seen: 0.98 (= max_occupied, the thesis) or 0.5."""
+    """Thesis formula 4. ``prior`` is P_-1 of a voxel never seen: 0.98 (= max_occupied, the thesis) or 0.5.
+
+    Raises:
+        ConfigError: ``prior`` is outside [1e-6, 1 - 1e-6].
+    """
 
     prior: float = 0.98
     name: ClassVar[str] = "bayes"
@@ -195,7 +199,12 @@ class Bayes(Fusion):
 
 @dataclass(frozen=True)
 class LogOdds(Fusion):
-    """Log-odds with clamping (OctoMap's defaults: clamp 0.1192 / 0.971, prior 0.5)."""
+    """Log-odds with clamping (OctoMap's defaults: clamp 0.1192 / 0.971, prior 0.5).
+
+    Raises:
+        ConfigError: ``clamp_min`` is outside [1e-6, 0.5], ``clamp_max`` outside [0.5, 1 - 1e-6], or ``prior``
+            outside the clamps.
+    """
 
     clamp_min: float = 0.1192
     clamp_max: float = 0.971
@@ -242,14 +251,28 @@ class Count(Fusion):
         return {"name": self.name, "errorless": self.errorless}
 
     def to_probability(self, values: ArrayLike) -> NDArray[np.float64]:
+        """None: a count is no probability.
+
+        Raises:
+            ConfigError: always.
+        """
         raise ConfigError("a count map holds numbers of readings, not probabilities (read its values)")
 
     def from_probability(self, p: ArrayLike) -> NDArray[np.float64]:
+        """None: a count is no probability.
+
+        Raises:
+            ConfigError: always.
+        """
         raise ConfigError("a count map holds numbers of readings, not probabilities")
 
 
 def make_fusion(spec: str | dict[str, object] | Fusion) -> Fusion:
-    """A fusion method from its name (``dumb``, ``bayes``, ``logodds``), a dict of name and parameters, or itself."""
+    """A fusion method from its name (``dumb``, ``bayes``, ``logodds``), a dict of name and parameters, or itself.
+
+    Raises:
+        ConfigError: the method is unknown, a parameter is unknown, or a parameter is out of range.
+    """
     if isinstance(spec, Fusion):
         return spec
     if isinstance(spec, str):

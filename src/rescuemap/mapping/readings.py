@@ -10,7 +10,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from rescuemap.errors import ConfigError
+from rescuemap.checks import check_array
+from rescuemap.errors import ArrayError, ConfigError
 
 __all__ = ["ReadingBatch"]
 
@@ -26,6 +27,10 @@ class ReadingBatch:
         sensor2world: (n, 4, 4) float64 pose of the sensor frame in ``world`` at each reading.
         base2world: (n, 4, 4) float64 pose of ``base_link`` in ``world`` (the ground-truth pose).
         pan_rad, tilt_rad: (n,) float64 PTZ angles at each reading.
+
+    Raises:
+        ArrayError: a field is not numeric or not of its shape (``n`` is the number of distances), or the stamps
+            decrease.
     """
 
     sensor: str
@@ -46,12 +51,15 @@ class ReadingBatch:
             ("pan_rad", (n,)),
             ("tilt_rad", (n,)),
         ):
-            arr = np.ascontiguousarray(getattr(self, name), dtype=np.float64)
-            if arr.shape != shape:
-                raise ConfigError(f"ReadingBatch.{name} must have shape {shape}, got {arr.shape}")
+            # Non-finite values are the readers' business: REP 117 readings, poses checked where they are used.
+            arr = check_array(f"ReadingBatch.{name}", getattr(self, name), shape, finite=False)
             object.__setattr__(self, name, arr)
         if n > 1 and not np.all(np.diff(self.stamp_s) >= 0):
-            raise ConfigError("ReadingBatch.stamp_s must be non-decreasing")
+            i = int(np.argmin(np.diff(self.stamp_s) >= 0))
+            raise ArrayError(
+                f"ReadingBatch.stamp_s must be non-decreasing; stamp {i + 1} ({self.stamp_s[i + 1]} s) comes before "
+                f"stamp {i} ({self.stamp_s[i]} s)"
+            )
 
     def __len__(self) -> int:
         return int(self.distance_m.size)
@@ -64,7 +72,12 @@ class ReadingBatch:
 
     @classmethod
     def concatenate(cls, batches: list[ReadingBatch]) -> ReadingBatch:
-        """One batch of several of the same sensor, in the given order."""
+        """One batch of several of the same sensor, in the given order.
+
+        Raises:
+            ConfigError: ``batches`` is empty or holds readings of different sensors.
+            ArrayError: the stamps decrease from one batch to the next.
+        """
         if not batches:
             raise ConfigError("nothing to concatenate")
         names = {b.sensor for b in batches}

@@ -47,6 +47,9 @@ class SensorSpec:
         angular_term: for a line, whether the model's angular term (beta - alpha)/beta is taken as 1 (on the
             axis, alpha = 0: project default) or 0 (the thesis's literal wording, which puts line readings
             below 0.5 in Region I; kept for comparison). Cones always use the term.
+
+    Raises:
+        ConfigError: a field is missing its kind or out of range (the message names the sensor and the field).
     """
 
     name: str
