@@ -269,29 +269,29 @@ def prepare_beams(
             f"{spec.name} reading {i} = {float(dist[i])} m is {ReadingStatus(int(status[i])).name.lower()} "
             f"(valid: {spec.min_range_m} <= d < {spec.max_range_m}, or +inf/max for no return)"
         )
-    index = np.flatnonzero(use)
-    which = which[index]
-    reading = np.where(status[index] == _NO_RETURN, np.inf, dist[index])
-    err = np.zeros(index.size)
+    which = which[use]
+    reading = np.where(status[use] == _NO_RETURN, np.inf, dist[use])
+    err = np.zeros(reading.size)
     if not (ideal or model.binary):
         seen = np.isfinite(reading)
         for k, spec in enumerate(specs):
             sel = seen & (which == k)
             err[sel] = spec.error_at(reading[sel])
         if own is not None:
-            err = np.where(seen & ~np.isnan(own[index]), own[index], err)
+            err = np.where(seen & ~np.isnan(own[use]), own[use], err)
     res = model.resolution_m
     band = err + np.where(model.cone[which] & np.isfinite(reading), 0.5 * res, 0.0)
-    origin = np.ascontiguousarray(poses[index, :3, 3])
-    axes = poses[index, :3, 0]
+    origin = np.ascontiguousarray(poses[use, :3, 3])
+    axes = poses[use, :3, 0]
     axis = np.ascontiguousarray(axes / np.linalg.norm(axes, axis=1, keepdims=True))
     # Every voxel within the sensor's range must have a key: the origin keeps R inside the grid's edge.
     limit = (INDEX_LIMIT - 1) * res - model.max_range_m[which]
     off = ~np.all(np.abs(origin) < limit[:, None], axis=1)
     if np.any(off):
         b = int(np.argmax(off))
+        i = int(np.flatnonzero(use)[b])
         raise PoseError(
-            f"sensor pose {int(index[b])}: origin {origin[b].tolist()} lies outside the addressable grid at {res} m "
+            f"sensor pose {i}: origin {origin[b].tolist()} lies outside the addressable grid at {res} m "
             f"(|x|, |y|, |z| < {limit[b]:.0f} m for a {model.max_range_m[which[b]]} m range)"
         )
     return Beams(which, origin, axis, np.ascontiguousarray(reading), band), status
