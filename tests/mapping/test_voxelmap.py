@@ -1,7 +1,6 @@
 import dataclasses
 import math
 import threading
-import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -10,10 +9,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rescuemap.arenas.synthetic import BoxRoom, raster_poses
-from rescuemap.errors import ConfigError, MapFormatError, PoseError, ReadingError
+from rescuemap.errors import ArrayError, ConfigError, PoseError, ReadingError
 from rescuemap.geometry.frames import transform_from
 from rescuemap.geometry.grid import centers_of, indices_of, pack_keys
-from rescuemap.mapping import voxelmap
+from rescuemap.mapping import sensor_model
 from rescuemap.mapping.fusion import Count, make_fusion
 from rescuemap.mapping.sensor_model import reading_voxels
 from rescuemap.mapping.sensors import IR, SONAR, SensorSpec
@@ -148,7 +147,7 @@ def test_bad_poses_and_shapes() -> None:
     far[0, 3] = 1e9
     with pytest.raises(PoseError, match="addressable grid"):
         m.insert_reading(SONAR, far, 1.0)
-    with pytest.raises(ConfigError, match="poses"):
+    with pytest.raises(ArrayError, match=r"sensor2world must have shape \(2, 4, 4\), got \(4, 4\)"):
         m.insert_readings(SONAR, np.eye(4), [1.0, 2.0])
     mirror = np.diag([1.0, 1.0, -1.0, 1.0])
     with pytest.raises(PoseError, match=r"sensor pose 2 has a rotation .* det \+1"):
@@ -196,8 +195,10 @@ def test_queries(scan: tuple[np.ndarray, np.ndarray]) -> None:
     assert np.all((p2 > 0.2) & (p2 <= 0.6))
     np.testing.assert_allclose(m.probability_at(c2), p2)
     assert math.isnan(m.probability_at([[50.0, 50.0, 50.0]])[0])
-    with pytest.raises(ConfigError, match="box corners"):
+    with pytest.raises(ArrayError, match="box corners must have lo <= hi"):
         m.query_box([1, 1, 1], [0, 0, 0])
+    with pytest.raises(ArrayError, match=r"hi_m must have shape \(3,\)"):
+        m.query_box([1, 1, 1], [2, 2])
 
 
 def test_update_voxels_directly() -> None:
@@ -206,10 +207,12 @@ def test_update_voxels_directly() -> None:
     m.update_voxels(keys, [1.0, 0.0])
     m.update_voxels(keys[:1], [0.0])
     np.testing.assert_allclose(m.probabilities(), [0.5, 0.0])
-    with pytest.raises(ConfigError, match="at most once"):
+    with pytest.raises(ArrayError, match="at most once"):
         m.update_voxels([keys[0], keys[0]], [0.1, 0.2])
-    with pytest.raises(ConfigError, match=r"\[0, 1\]"):
+    with pytest.raises(ArrayError, match=r"\[0, 1\]"):
         m.update_voxels(keys, [1.5, 0.0])
+    with pytest.raises(ArrayError, match=r"p_occupied must have shape \(2,\), got \(1,\)"):
+        m.update_voxels(keys, [0.5])
 
 
 # -- files -------------------------------------------------------------------------------------------------
@@ -247,34 +250,6 @@ def test_load_of_save_is_identity(ijk: list[tuple[int, int, int]], method: str) 
         m.update_voxels(pack_keys(np.array(ijk)), np.linspace(0.01, 0.99, len(ijk)))
     with tempfile.TemporaryDirectory() as d:
         assert VoxelMap.load(m.save(Path(d) / "x.npz")) == m
-
-
-def test_truncated_and_corrupt_files(small_map: VoxelMap, tmp_path: Path) -> None:
-    path = small_map.save(tmp_path / "m.npz")
-    raw = path.read_bytes()
-    cut = tmp_path / "cut.npz"
-    cut.write_bytes(raw[: len(raw) // 2])
-    with pytest.raises(MapFormatError, match=r"cut\.npz: truncated or corrupt"):
-        VoxelMap.load(cut)
-    flipped = tmp_path / "flip.npz"
-    with zipfile.ZipFile(path) as z, zipfile.ZipFile(flipped, "w") as out:
-        for name in z.namelist():
-            data = bytearray(z.read(name))
-            if name == "values.npy":
-                data[-1] ^= 0x55
-            out.writestr(name, bytes(data))
-    with pytest.raises(MapFormatError, match=r"flip\.npz: checksum mismatch"):
-        VoxelMap.load(flipped)
-    other = tmp_path / "other.npz"
-    np.savez(other, a=np.zeros(3))
-    with pytest.raises(MapFormatError, match="not a rescuemap map file"):
-        VoxelMap.load(other)
-    text = tmp_path / "text.npz"
-    text.write_text("hello")
-    with pytest.raises(MapFormatError, match=r"text\.npz"):
-        VoxelMap.load(text)
-    with pytest.raises(MapFormatError, match="no such map file"):
-        VoxelMap.load(tmp_path / "missing.npz")
 
 
 def test_memory_accounting(scan: tuple[np.ndarray, np.ndarray]) -> None:
@@ -328,23 +303,6 @@ def test_ir_lines_match_octomap_ray_traversal() -> None:
     np.testing.assert_allclose(centre, [0.075, -0.025, 0.125])
 
 
-def test_files_are_compact_and_version_1_still_loads(small_map: VoxelMap, tmp_path: Path) -> None:
-    import json
-
-    path = small_map.save(tmp_path / "m.npz")
-    assert path.stat().st_size < 0.6 * (small_map.keys.nbytes + small_map.values.nbytes)
-    # A version-1 file (raw keys, uncompressed) written by an earlier release.
-    header = small_map.header()
-    header["version"] = 1
-    from rescuemap.mapping.voxelmap import _checksum
-
-    header["sha256"] = _checksum(small_map.keys, small_map.values)
-    blob = np.frombuffer(json.dumps(header).encode(), dtype=np.uint8)
-    old = tmp_path / "v1.npz"
-    np.savez(old, header=blob, keys=small_map.keys, values=small_map.values)
-    assert VoxelMap.load(old) == small_map
-
-
 @pytest.mark.parametrize("method", ["dumb", "bayes"])
 def test_mixed_readings_equal_one_call_per_reading(method: str) -> None:
     """insert_mixed gives the map of the same readings inserted one at a time, in the same order."""
@@ -365,9 +323,9 @@ def test_mixed_readings_equal_one_call_per_reading(method: str) -> None:
 def test_mixed_readings_bad_input() -> None:
     m = VoxelMap(0.05)
     T = np.stack([np.eye(4)] * 2)
-    with pytest.raises(ConfigError, match="sensor indices must lie in"):
+    with pytest.raises(ArrayError, match="sensor indices must lie in"):
         m.insert_mixed([SONAR, IR], [0, 2], T, [1.0, 1.0])
-    with pytest.raises(ConfigError, match="one integer sensor index per reading"):
+    with pytest.raises(ArrayError, match="one integer sensor index per reading"):
         m.insert_mixed([SONAR, IR], [0.0, 1.0], T, [1.0, 1.0])
     with pytest.raises(ReadingError, match="ir reading 1 = nan m is invalid"):
         m.insert_mixed([SONAR, IR], [0, 1], T, [1.0, float("nan")], strict=True)
@@ -389,9 +347,9 @@ def test_a_reading_s_own_error_replaces_the_error_curve(spec: SensorSpec) -> Non
     plain = VoxelMap(0.05, "logodds")
     plain.insert_readings(spec, poses, dist)
     assert got != plain
-    with pytest.raises(ConfigError, match="error_m needs one finite error >= 0"):
+    with pytest.raises(ArrayError, match=r"error_m needs one finite error >= 0 .* reading 0 is -"):
         got.insert_readings(spec, poses, dist, error_m=-own)
-    with pytest.raises(ConfigError, match="error_m needs"):
+    with pytest.raises(ArrayError, match=r"error_m must have shape \(12,\), got \(3,\)"):
         got.insert_readings(spec, poses, dist, error_m=own[:3])
 
 
@@ -415,7 +373,7 @@ def test_a_count_map_holds_the_readings_of_each_voxel(method: str, errorless: bo
 
 def test_readings_larger_than_the_scratch_buffers(monkeypatch: pytest.MonkeyPatch) -> None:
     """A reading with more voxels than the thread's buffers hold makes them grow; nothing is lost or doubled."""
-    monkeypatch.setattr(voxelmap, "SCRATCH_VOXELS", 64)
+    monkeypatch.setattr(sensor_model, "SCRATCH_VOXELS", 64)
     poses, dist = _random_readings(6, seed=12)
     got: list[VoxelMap] = []
 

@@ -47,6 +47,9 @@ class SensorSpec:
         angular_term: for a line, whether the model's angular term (beta - alpha)/beta is taken as 1 (on the
             axis, alpha = 0: project default) or 0 (the thesis's literal wording, which puts line readings
             below 0.5 in Region I; kept for comparison). Cones always use the term.
+
+    Raises:
+        ConfigError: a field is missing its kind or out of range (the message names the sensor and the field).
     """
 
     name: str
@@ -73,8 +76,10 @@ class SensorSpec:
             raise ConfigError(f"{self.name}.half_angle_rad must be 0 for a line sensor, got {self.half_angle_rad}")
         if len(self.mount_xyz_m) != 3:
             raise ConfigError(f"{self.name}.mount_xyz_m must have 3 components, got {self.mount_xyz_m!r}")
-        for i, v in enumerate(self.mount_xyz_m):
-            check_finite(f"{self.name}.mount_xyz_m[{i}]", v)
+        # A tuple of floats whatever it came as (a TOML list): a spec is hashable, the mapping kernels' models are
+        # kept by it.
+        mount = tuple(check_finite(f"{self.name}.mount_xyz_m[{i}]", v) for i, v in enumerate(self.mount_xyz_m))
+        object.__setattr__(self, "mount_xyz_m", mount)
         if not isinstance(self.angular_term, bool):
             raise ConfigError(f"{self.name}.angular_term must be true or false, got {self.angular_term!r}")
 
@@ -108,6 +113,19 @@ IR = SensorSpec(
 )
 
 
+# The codes as plain ints: looking up an IntEnum member costs a microsecond, paid on every one-reading call.
+_VALID, _NO_RETURN, _TOO_CLOSE, _INVALID, _OUT_OF_RANGE = (
+    int(s)
+    for s in (
+        ReadingStatus.VALID,
+        ReadingStatus.NO_RETURN,
+        ReadingStatus.TOO_CLOSE,
+        ReadingStatus.INVALID,
+        ReadingStatus.OUT_OF_RANGE,
+    )
+)
+
+
 def classify_readings(readings: ArrayLike, spec: SensorSpec) -> NDArray[np.int8]:
     """REP 117 status of each reading (any shape), as :class:`ReadingStatus` codes, dtype int8.
 
@@ -115,9 +133,9 @@ def classify_readings(readings: ArrayLike, spec: SensorSpec) -> NDArray[np.int8]
     range is a no-return (USARSim and MuJoCo's rangefinder saturate there).
     """
     v = np.asarray(readings, dtype=np.float64)
-    status = np.full(v.shape, ReadingStatus.OUT_OF_RANGE, dtype=np.int8)
-    status[(spec.min_range_m <= v) & (v < spec.max_range_m)] = ReadingStatus.VALID
-    status[(v == spec.max_range_m) | (v == np.inf)] = ReadingStatus.NO_RETURN
-    status[v == -np.inf] = ReadingStatus.TOO_CLOSE
-    status[np.isnan(v)] = ReadingStatus.INVALID
+    status = np.full(v.shape, _OUT_OF_RANGE, dtype=np.int8)
+    status[(spec.min_range_m <= v) & (v < spec.max_range_m)] = _VALID
+    status[(v == spec.max_range_m) | (v == np.inf)] = _NO_RETURN
+    status[v == -np.inf] = _TOO_CLOSE
+    status[np.isnan(v)] = _INVALID
     return status
