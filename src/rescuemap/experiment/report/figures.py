@@ -1,14 +1,17 @@
 """The report's pictures, drawn headless with matplotlib (Agg) and, for the arena, MuJoCo's offscreen renderer.
 
 Map views are oblique orthographic projections (:func:`iso_projection`) of the occupied voxels
-(P(occupied) > 0.5), drawn far to near, coloured by probability (viridis from 0.5 to 1) and decimated to a
-point budget with a seeded generator so that a figure is the same every time.
+(P(occupied) > threshold, 0.5 by default), drawn far to near, coloured by probability (viridis from the threshold
+to 1) and decimated to a point budget with a seeded generator so that a figure is the same every time.
+
+Two figures carry the conclusion's causes: precision and completeness by range (:func:`range_figure`, the
+sensor model's inversion beyond r = R/3) and the thesis's statistic against the prior (:func:`prior_figure`).
 """
 
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from itertools import pairwise
 from pathlib import Path
 from typing import Any
@@ -26,10 +29,19 @@ from rescuemap.atomic import atomic_path
 from rescuemap.checks import check_array
 from rescuemap.errors import RescuemapError
 from rescuemap.experiment.evaluate import HIST_BINS, READINGS_BINS
-from rescuemap.experiment.records import RunRecord
+from rescuemap.experiment.records import PriorCurve, RunRecord
+from rescuemap.experiment.report.inversion import MIN_BIN_VOXELS, PooledRanges
 from rescuemap.mapping.voxelmap import VoxelMap
 
-__all__ = ["arena_pictures", "error_histograms", "iso_projection", "map_grid", "readings_histograms"]
+__all__ = [
+    "arena_pictures",
+    "error_histograms",
+    "iso_projection",
+    "map_grid",
+    "prior_figure",
+    "range_figure",
+    "readings_histograms",
+]
 
 #: Most points drawn in one map view.
 POINT_BUDGET = 6000
@@ -42,9 +54,9 @@ def _save(fig: Any, path: Path) -> Path:
     return path
 
 
-def _points(m: VoxelMap, budget: int, seed: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def _points(m: VoxelMap, budget: int, seed: int, threshold: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     p = m.probabilities()
-    occ = np.flatnonzero(p > 0.5)
+    occ = np.flatnonzero(p > threshold)
     if occ.size > budget:
         occ = np.sort(np.random.default_rng(seed).choice(occ, budget, replace=False))
     return m.centers()[occ] if occ.size else np.empty((0, 3)), p[occ]
@@ -74,15 +86,17 @@ def map_grid(
     title: str,
     robot_xy: tuple[float, float] | None = None,
     budget: int = POINT_BUDGET,
+    threshold: float = 0.5,
 ) -> Path:
-    """One PNG: a grid of oblique 3D views of the maps ``maps[row][col]`` (None leaves a cell empty).
+    """One PNG: a grid of oblique 3D views of the maps ``maps[row][col]`` (None leaves a cell empty), their
+    occupied voxels (P > ``threshold``).
 
     Each view is an orthographic projection from the south-south-east, above, drawn far to near so that
     near voxels cover far ones; the robot is a red triangle.
     """
     rows, cols = len(maps), max(len(r) for r in maps)
     fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.4 * rows), squeeze=False)
-    norm = Normalize(0.5, 1.0)
+    norm = Normalize(threshold, 1.0)
     for i, row in enumerate(maps):
         for j in range(cols):
             ax = axes[i][j]
@@ -92,8 +106,8 @@ def map_grid(
             if m is None:
                 ax.set_axis_off()
                 continue
-            pts, p = _points(m, budget, seed=i * cols + j)
-            occupied = int(np.count_nonzero(m.probabilities() > 0.5))
+            pts, p = _points(m, budget, seed=i * cols + j, threshold=threshold)
+            occupied = int(np.count_nonzero(m.probabilities() > threshold))
             if pts.size:
                 q = iso_projection(pts)
                 order = np.argsort(-q[:, 2], kind="stable")
@@ -153,6 +167,101 @@ def readings_histograms(records: Sequence[RunRecord], sensors: Sequence[str], pa
         ax.set_ylabel("fraction of the map's voxels")
         ax.set_title(sensor)
         ax.legend(fontsize=7)
+    return _save(fig, path)
+
+
+def _styles(variants: Sequence[str]) -> dict[str, dict[str, Any]]:
+    """One colour and marker per variant, the same in every panel (lines that coincide stay told apart)."""
+    cmap = plt.get_cmap("tab10")
+    markers = "osD^vP*X"
+    return {
+        v: {"color": cmap(i % 10), "marker": markers[i % len(markers)], "ms": 4, "lw": 1.4, "mfc": "none",
+            "ls": "--" if v.endswith("bounded") else "-"}
+        for i, v in enumerate(variants)
+    }  # fmt: skip
+
+
+def range_figure(
+    pooled: Mapping[tuple[str, str], PooledRanges],
+    sensors: Sequence[str],
+    variants: Sequence[str],
+    path: Path,
+    *,
+    marks: Mapping[str, float],
+    threshold: float = 0.5,
+) -> Path:
+    """One PNG: precision, completeness and falsely occupied voxels per map against the range (metres, from the
+    position's sensor origin), one column per sensor and one line per variant of ``pooled[(sensor, variant)]``;
+    a vertical line at ``marks[sensor]`` (r = R/3, where Murphy's Region II passes 0.5 on average). Bins with
+    fewer than :data:`MIN_BIN_VOXELS` pooled voxels are left out of the shares."""
+    styles = _styles(variants)
+    fig, axes = plt.subplots(3, len(sensors), figsize=(4.8 * len(sensors), 9.0), squeeze=False, sharex=True)
+    handles: dict[str, Any] = {}
+    for j, sensor in enumerate(sensors):
+        axes[0][j].set_title(sensor)
+        for v in variants:
+            p = pooled.get((sensor, v))
+            if p is None:
+                continue
+            x = p.starts_m + p.bin_m / 2
+            prec = np.where(p.occupied >= MIN_BIN_VOXELS, p.precision, np.nan)
+            comp = np.where(p.mask >= MIN_BIN_VOXELS, p.completeness, np.nan)
+            wrong = (p.occupied - p.correct) / max(p.runs, 1)
+            (handles[v],) = axes[0][j].plot(x, prec, label=v, **styles[v])
+            axes[1][j].plot(x, comp, **styles[v])
+            axes[2][j].plot(x, np.where(wrong > 0, wrong, np.nan), **styles[v])  # log axis: gaps where none
+        mark = marks.get(sensor)
+        for ax in axes[:, j]:
+            if mark is not None:
+                handles.setdefault("mark", ax.axvline(mark, color="0.3", ls=":", lw=1.2))
+            ax.grid(alpha=0.3)
+        axes[0][j].set_ylim(-0.02, 1.02)
+        axes[1][j].set_ylim(-0.02, 1.02)
+        axes[2][j].set_yscale("log")
+        axes[2][j].set_xlabel("range from the sensor (m); the last bin holds all beyond")
+    first = next(iter(pooled.values()), None)
+    if first is not None:
+        axes[2][0].set_xticks(np.append(first.starts_m, first.starts_m[-1] + first.bin_m))
+    axes[0][0].set_ylabel(f"precision (occupied: P > {threshold:g})")
+    axes[1][0].set_ylabel("completeness")
+    axes[2][0].set_ylabel("falsely occupied voxels per map")
+    labels = [v for v in variants if v in handles]
+    lines = [handles[v] for v in labels]
+    if "mark" in handles:
+        lines.append(handles["mark"])
+        labels.append(f"r = R/3 = {next(iter(marks.values())):.2f} m (the sonar's R)")
+    fig.legend(lines, labels, loc="lower center", ncol=min(len(labels), 4), fontsize=8, frameon=False)
+    fig.suptitle("By range: the test maps, counts pooled over every position and draw", fontsize=11)
+    fig.tight_layout(rect=(0, 0.06, 1, 0.97))
+    return _save(fig, path)
+
+
+def prior_figure(curves: Sequence[PriorCurve], path: Path, *, prior: float) -> Path:
+    """One PNG: the thesis's statistic (weighted mean |ΔP|) of the Bayesian maps against the prior, one panel per
+    sensor of ``curves``, dumb's as a horizontal line, the crossover (the lowest prior from which Bayes stays
+    below dumb) as a vertical line, and the configured ``prior`` ringed."""
+    fig, axes = plt.subplots(1, len(curves), figsize=(4.8 * len(curves), 3.8), squeeze=False)
+    for ax, c in zip(axes[0], curves, strict=True):
+        x, y = np.asarray(c.priors), np.asarray(c.bayes)
+        ax.plot(x, y, marker="o", ms=4, color="tab:blue", label="Bayes (formula 4)")
+        ax.axhline(c.dumb, color="tab:orange", ls="--", label="dumb")
+        here = np.flatnonzero(np.isclose(x, prior))
+        if here.size:
+            ax.plot(x[here], y[here], "o", ms=11, mfc="none", mec="k", label=f"the run's prior {prior:g}")
+        if c.crossover is None:
+            title = "Bayes beats dumb at no prior"
+        else:
+            ax.axvline(c.crossover, color="tab:green", ls=":", lw=1.5, label=f"crossover {c.crossover:g}")
+            every = " (every prior)" if c.crossover == c.priors[0] else ""
+            title = f"Bayes beats dumb from prior >= {c.crossover:g}{every}"
+        ax.set_title(f"{c.sensor}: {title}", fontsize=10)
+        ax.set_xlabel("Bayes prior P₋₁")
+        ax.set_ylabel("mean |ΔP| to the reference (lower: closer)")
+        ax.set_ylim(bottom=0)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle("The thesis's statistic against the prior (pooled over positions and draws)", fontsize=11)
+    fig.tight_layout()
     return _save(fig, path)
 
 

@@ -1,19 +1,15 @@
 """The experiment's report: ``report.md`` and ``report.html`` from the results and the saved maps.
 
-The document is built once as a list of blocks (headings, paragraphs, tables, images) and written in both
-forms, so the two always say the same. Every number in the text comes from the results
-(:class:`~rescuemap.experiment.records.Results`, what ``results.json`` holds); the conclusion is worded from
-those numbers (which method wins where), not written in advance.
+The document is built once (:class:`~rescuemap.experiment.report.document.Document`) and written in both forms,
+so the two always say the same. Every number in the text comes from the results
+(:class:`~rescuemap.experiment.records.Results`, what ``results.json`` holds) or from the mapping core's own
+sensor model; the conclusion (:mod:`.conclusions`) is worded from those numbers, as intervals over the draws
+and paired comparisons, not written in advance.
 """
 
 from __future__ import annotations
 
-import html
-import math
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -22,105 +18,31 @@ from rescuemap.embedded.report import worst_case
 from rescuemap.errors import MachineError
 from rescuemap.experiment.config import PROVENANCE, ExperimentConfig
 from rescuemap.experiment.config import default_toml as _default_toml
-from rescuemap.experiment.evaluate import WEIGHTED_MEAN_FORMULA, ReadingsPerVoxel
-from rescuemap.experiment.records import Results, RunRecord
-from rescuemap.experiment.report.figures import arena_pictures, error_histograms, map_grid, readings_histograms
+from rescuemap.experiment.records import Results
+from rescuemap.experiment.report.conclusions import conclusions, prior_sentence
+from rescuemap.experiment.report.document import Document
+from rescuemap.experiment.report.figures import (
+    arena_pictures,
+    error_histograms,
+    map_grid,
+    prior_figure,
+    range_figure,
+    readings_histograms,
+)
+from rescuemap.experiment.report.inversion import MIN_BIN_VOXELS, cone_shares, pool_ranges
+from rescuemap.experiment.report.tables import (
+    counts_table,
+    first_draw,
+    model_table,
+    provenance_table,
+    scans_table,
+    summary_tables,
+    thesis_tables,
+    truth_table,
+)
 from rescuemap.mapping.voxelmap import VoxelMap
 
-__all__ = ["conclusions", "write_report"]
-
-
-@dataclass(frozen=True)
-class _Block:
-    kind: str  # h1, h2, h3, p, table, img, pre
-    text: str = ""
-    rows: tuple[tuple[str, ...], ...] = ()
-
-
-def _f(v: Any, digits: int = 4) -> str:
-    if isinstance(v, int | np.integer):
-        return f"{int(v):,}"
-    if v is None or (isinstance(v, float) and not math.isfinite(v)):
-        return "–"
-    return f"{float(v):.{digits}f}"
-
-
-def _mean(xs: Sequence[float]) -> float:
-    a = np.array([x for x in xs if x is not None and math.isfinite(x)], dtype=np.float64)
-    return float(a.mean()) if a.size else math.nan
-
-
-def _per_voxel(r: RunRecord, get: Callable[[ReadingsPerVoxel], float]) -> float:
-    """A figure of the readings per voxel of ``r``'s test map (NaN if it was not counted)."""
-    counted = r.noisy.readings_per_voxel
-    return get(counted) if counted is not None else math.nan
-
-
-class _Doc:
-    def __init__(self) -> None:
-        self.blocks: list[_Block] = []
-
-    def h(self, level: int, text: str) -> None:
-        self.blocks.append(_Block(f"h{level}", text))
-
-    def p(self, text: str) -> None:
-        self.blocks.append(_Block("p", text))
-
-    def pre(self, text: str) -> None:
-        self.blocks.append(_Block("pre", text))
-
-    def table(self, header: Sequence[str], rows: Sequence[Sequence[str]]) -> None:
-        self.blocks.append(_Block("table", rows=(tuple(header), *(tuple(r) for r in rows))))
-
-    def img(self, path: str, alt: str) -> None:
-        self.blocks.append(_Block("img", alt, ((path,),)))
-
-    def markdown(self) -> str:
-        out = []
-        for b in self.blocks:
-            if b.kind.startswith("h"):
-                out.append("#" * int(b.kind[1]) + " " + b.text)
-            elif b.kind == "p":
-                out.append(b.text)
-            elif b.kind == "pre":
-                out.append("```\n" + b.text.rstrip() + "\n```")
-            elif b.kind == "img":
-                out.append(f"![{b.text}]({b.rows[0][0]})")
-            else:
-                head, *body = (tuple(c.replace("|", "\\|") for c in row) for row in b.rows)
-                lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-                lines += ["| " + " | ".join(r) + " |" for r in body]
-                out.append("\n".join(lines))
-        return "\n\n".join(out) + "\n"
-
-    def html(self, title: str) -> str:
-        e = html.escape
-        out = [
-            "<!DOCTYPE html>",
-            '<html lang="en"><head><meta charset="utf-8">',
-            f"<title>{e(title)}</title>",
-            "<style>body{font-family:sans-serif;max-width:1200px;margin:2em auto;padding:0 1em;line-height:1.45}"
-            "table{border-collapse:collapse;margin:1em 0;font-size:90%}td,th{border:1px solid #bbb;padding:3px 7px;"
-            "text-align:right}th{background:#eee}td:first-child,th:first-child{text-align:left}"
-            "img{max-width:100%;border:1px solid #ddd}pre{background:#f6f6f6;padding:1em;overflow:auto}</style>",
-            "</head><body>",
-        ]
-        for b in self.blocks:
-            if b.kind.startswith("h"):
-                out.append(f"<{b.kind}>{e(b.text)}</{b.kind}>")
-            elif b.kind == "p":
-                out.append(f"<p>{e(b.text)}</p>")
-            elif b.kind == "pre":
-                out.append(f"<pre>{e(b.text)}</pre>")
-            elif b.kind == "img":
-                out.append(f'<p><img src="{e(b.rows[0][0])}" alt="{e(b.text)}"></p>')
-            else:
-                head, *body = b.rows
-                out.append("<table><thead><tr>" + "".join(f"<th>{e(c)}</th>" for c in head) + "</tr></thead><tbody>")
-                out += ["<tr>" + "".join(f"<td>{e(c)}</td>" for c in r) + "</tr>" for r in body]
-                out.append("</tbody></table>")
-        out.append("</body></html>")
-        return "\n".join(out) + "\n"
+__all__ = ["write_report"]
 
 
 def _load(out: Path, rel: str) -> VoxelMap | None:
@@ -128,273 +50,140 @@ def _load(out: Path, rel: str) -> VoxelMap | None:
     return VoxelMap.load(path) if rel and path.is_file() else None
 
 
-def _first_draw(records: Sequence[RunRecord], config: ExperimentConfig) -> list[RunRecord]:
-    """The runs of the first draw (the configured arena seed, noise seed 0): those whose test maps are kept."""
-    return [r for r in records if r.seed == 0 and r.arena_seed == config.arena_seed]
-
-
-def _hero(out: Path, results: Results, config: ExperimentConfig, doc: _Doc) -> None:
+def _hero(out: Path, results: Results, config: ExperimentConfig, doc: Document) -> None:
     """One picture from the map viewer (headless Chromium): the first position's 'both' maps of the dumb
     method and of the best variant by F1, occupied voxels only, side by side."""
     p = config.positions[0]
-    cands = [r for r in _first_draw(results.records, config) if r.position == p and r.sensor == "both"]
+    cands = [r for r in first_draw(results) if r.position == p and r.sensor == "both"]
     dumb = next((r for r in cands if r.variant == "dumb"), None)
     other = max((r for r in cands if r.variant != "dumb"), key=lambda r: r.noisy.truth.f1, default=None)
     if dumb is None or other is None:
         return
     path = out / "figures" / f"viewer_position_{p}.png"
+    t = config.evaluation.threshold
     try:
         from rescuemap.viewer.snapshot import snapshot
         from rescuemap.viewer.view_state import ViewState
 
+        # The viewer's band is inclusive; the next float above the threshold makes it 'P > threshold'.
         snapshot(
             [out / dumb.noisy.map, out / other.noisy.map], path, view="iso", width=1400, height=600,
-            state=ViewState(p_min=0.5, layout="beside"), timeout_s=60.0,
+            state=ViewState(p_min=float(np.nextafter(t, 1.0)), layout="beside"), timeout_s=60.0,
         )  # fmt: skip
     except Exception as err:  # a missing or failing browser must not cost the report
         doc.p(f"(The map viewer's picture could not be made here: {type(err).__name__}: {err})")
         return
     doc.p(
-        f"The map viewer (rescuemap view), position {p}, sensors fused ('both'), occupied voxels (P ≥ 0.5), "
+        f"The map viewer (rescuemap view), position {p}, sensors fused ('both'), occupied voxels (P > {t:g}), "
         f"coloured by probability band: {dumb.variant} (left) and {other.variant} (right)."
     )
     doc.img(f"figures/{path.name}", "map viewer picture")
 
 
-def _figures(out: Path, results: Results, config: ExperimentConfig, doc: _Doc) -> None:
+def _maps(out: Path, results: Results, config: ExperimentConfig, doc: Document) -> None:
     from rescuemap.arenas import get_arena
 
     arena = get_arena(config.arena, config.arena_seed)
     fig_dir = out / "figures"
-    fig_dir.mkdir(exist_ok=True)
-    runs, variants = results.runs, results.variants
     methods = list(config.fusion.methods)
     sensors = list(config.sensors)
+    t = config.evaluation.threshold
+    drawn = first_draw(results)
+    names = list(dict.fromkeys(r.variant for r in results.variants))
     for p in config.positions:
         pos = arena.position(p)
         doc.h(3, f"Position {p}: {pos.description}")
-        by = {(r.sensor, r.variant): r for r in _first_draw(runs + variants, config) if r.position == p}
-        grid = [[_load(out, by[(s, m)].noisy.map) if (s, m) in by else None for m in methods] for s in sensors]
-        path = map_grid(
-            grid, sensors, methods, fig_dir / f"maps_position_{p}.png",
-            title=f"Position {p}: test maps (noisy sensors), occupied voxels coloured by P", robot_xy=(pos.x, pos.y),
-        )  # fmt: skip
-        doc.img(f"figures/{path.name}", f"maps of position {p}")
-        names = sorted({r.variant for r in variants})
-        if names:
-            grid = [[_load(out, by[(s, v)].noisy.map) if (s, v) in by else None for v in names] for s in sensors]
+        by = {(r.sensor, r.variant): r for r in drawn if r.position == p}
+        for cols, stem, title in (
+            (methods, "maps", "test maps (noisy sensors)"),
+            (names, "variants", "extra variants (noisy sensors)"),
+        ):
+            if not cols:
+                continue
+            grid = [[_load(out, by[(s, m)].noisy.map) if (s, m) in by else None for m in cols] for s in sensors]
             path = map_grid(
-                grid, sensors, names, fig_dir / f"variants_position_{p}.png",
-                title=f"Position {p}: extra variants (noisy sensors)", robot_xy=(pos.x, pos.y),
+                grid, sensors, cols, fig_dir / f"{stem}_position_{p}.png",
+                title=f"Position {p}: {title}, occupied voxels (P > {t:g}) coloured by P", robot_xy=(pos.x, pos.y),
+                threshold=t,
             )  # fmt: skip
-            doc.img(f"figures/{path.name}", f"variant maps of position {p}")
-    path = error_histograms(runs + variants, sensors, fig_dir / "error_histograms.png")
+            doc.img(f"figures/{path.name}", f"{stem} of position {p}")
+    path = error_histograms(results.records, sensors, fig_dir / "error_histograms.png")
     doc.h(3, "Error histograms")
-    doc.p("The distribution of |P_noisy − P_reference| over the common voxels, pooled over the positions (log scale).")
+    doc.p(
+        "The distribution of |P_noisy − P_reference| over the common voxels, pooled over the positions and the "
+        "draws (log scale)."
+    )
     doc.img(f"figures/{path.name}", "error histograms")
 
 
-def _thesis_tables(results: Results, config: ExperimentConfig, doc: _Doc) -> None:
-    runs = results.runs
-    doc.p(
-        "Over the voxels present in both the test map and its reference, the absolute difference of P(occupied): "
-        "its mean and standard deviation (the thesis's statistics), per position, sensor and method."
+def _by_range(results: Results, config: ExperimentConfig, doc: Document, fig_dir: Path) -> None:
+    sensors = list(config.sensors)
+    variants = list(dict.fromkeys(r.variant for r in results.records))
+    pooled = {(s, v): p for s in sensors for v in variants if (p := pool_ranges(results.records, s, v)) is not None}
+    if not pooled:
+        return
+    R = config.sonar.max_range_m
+    marks = {s: R / 3 for s in sensors if s != "ir"}  # the IR's ray has no cross-section to invert over
+    path = range_figure(
+        pooled, sensors, variants, fig_dir / "by_range.png", marks=marks, threshold=config.evaluation.threshold
     )
+    near = cone_shares(config.sonar, [0.5, 1.0], max_occupied=config.map.max_occupied).free_marked_occupied
+    doc.p(
+        "Precision and completeness of the test maps per 0.5 m range bin (distance from the position's sensor "
+        "origin), counts pooled over every position and draw, and the falsely occupied voxels per map (occupied, "
+        f"not within the tolerance of a true surface). The dotted line is r = R/3 = {R / 3:.2f} m, beyond which "
+        "Murphy's Region II marks the average voxel of a cone occupied when a reading saw through it; the share "
+        f"grows from the sensor on ({100 * near[0]:.0f} % of a cone's free voxels at 0.5 m, {100 * near[1]:.0f} % "
+        "at 1 m), so the Murphy-model maps (bayes, logodds, bayes_prior0.5) lose precision from the first bins, "
+        "while dumb and the bounded model (dashed) do not invert. Bins with fewer than "
+        f"{MIN_BIN_VOXELS} pooled voxels are left out of the shares."
+    )
+    doc.img(f"figures/{path.name}", "precision and completeness by range")
+
+
+def _against_prior(results: Results, config: ExperimentConfig, doc: Document, fig_dir: Path) -> None:
+    curves = [c for s in config.sensors for c in results.prior_curves if c.sensor == s]
+    if not curves:
+        return
+    path = prior_figure(curves, fig_dir / "prior_curve.png", prior=config.fusion.bayes_prior)
+    doc.p(
+        "The thesis's statistic (mean |ΔP| between a test map and its reference, weighted by common voxels over "
+        "every position and draw) of the Bayesian maps as if both had been built with each prior (formula 4 adds "
+        "the prior's log-odds once, so one pair of maps gives every prior), dumb's as the dashed line. "
+        + "; ".join(prior_sentence(c) for c in curves)
+        + "."
+    )
+    doc.img(f"figures/{path.name}", "the thesis's statistic against the prior")
+    doc.table(
+        ["prior", *(f"{c.sensor}: Bayes" for c in curves)],
+        [[f"{p:g}", *(f"{c.bayes[i]:.4f}" for c in curves)] for i, p in enumerate(curves[0].priors)]
+        + [["dumb", *(f"{c.dumb:.4f}" for c in curves)]],
+    )
+
+
+def _arena(results: Results, config: ExperimentConfig, doc: Document, fig_dir: Path) -> None:
+    from rescuemap.arenas import get_arena
+
+    arena = get_arena(config.arena, config.arena_seed)
+    scans = {sc.position: sc for sc in results.scans if sc.arena_seed == config.arena_seed}
+    rows = []
     for p in config.positions:
-        rows = []
-        for s in config.sensors:
-            for m in config.fusion.methods:
-                r = next((x for x in runs if x.position == p and x.sensor == s and x.method == m), None)
-                if r:
-                    rows.append([s, m, _f(r.thesis.mean), _f(r.thesis.std), _f(r.thesis.common)])
-        doc.h(4, f"Position {p}")
-        doc.table(["sensor", "method", "mean |ΔP|", "std |ΔP|", "common voxels"], rows)
-    doc.h(4, "Dumb minus Bayesian")
-    doc.p("Positive: the Bayesian map lies closer to its reference than the dumb one.")
-    doc.table(
-        ["position", "sensor", "Δ mean", "Δ std", "Δ F1 (true geometry)"],
-        [
-            [r.position, r.sensor, _f(r.abs_error_mean), _f(r.abs_error_std), _f(r.f1, 3)]
-            for r in results.dumb_minus_bayes
-        ],
-    )
-    doc.h(4, "Weighted over the positions")
-    doc.p(f"Our weighted mean (the thesis's formula (5) is lost): {WEIGHTED_MEAN_FORMULA}.")
-    doc.table(
-        ["sensor", "variant", "mean_w |ΔP|", "std_w |ΔP|", "common voxels"],
-        [[w.sensor, w.variant, _f(w.mean), _f(w.std), _f(w.common_voxels)] for w in results.weighted],
-    )
-
-
-def _truth_table(results: Results, doc: _Doc) -> None:
+        pos, sc = arena.position(p), scans.get(p)
+        rows.append([
+            p, f"{pos.x:.2f}", f"{pos.y:.2f}", f"{pos.yaw:.2f}", "place" if sc is None else sc.moved_by,
+            "–" if sc is None else f"{sc.pose_error_m:.3f}", pos.description,
+        ])  # fmt: skip
+    doc.table(["position", "x (m)", "y (m)", "yaw (rad)", "robot", "off by (m)", "what it looks at"], rows)
     doc.p(
-        "Occupied means P > 0.5. Precision: occupied voxels within one voxel (26-neighbourhood) of a true "
-        "surface voxel. Completeness: voxels of the position's visible-surface mask (the true surface voxels the "
-        "ideal rays of the whole sweep hit, both sensors, the same for every map) with an occupied voxel within "
-        "one voxel. F1 of the two. 'recall seen' is the old recall, over the true surface voxels the map holds "
-        "a value for: near 1 for every map, it cannot tell a good map from a few correct voxels. Distances "
-        "centre to centre in metres; chamfer = mean of the two mean distances. 'ref F1' is the reference "
-        "(ideal-sensor) map's F1. Noise seed 0 of each cell; the intervals over seeds are in the summary table."
+        "'robot': put down at the position (place) or driven there by wheel commands from the previous one "
+        "(drive); 'off by': how far from the named position it scanned (the maps use the true pose). The arena "
+        f"of seed {config.arena_seed}; other arena seeds move its loose debris."
     )
-    rows = [
-        [
-            r.position, r.sensor, r.variant, _f(t.precision, 3), _f(t.completeness, 3), _f(t.recall_seen, 3),
-            _f(t.f1, 3),
-            _f(r.reference.truth.f1, 3), _f(t.map_to_truth_mean_m, 3), _f(t.map_to_truth_p95_m, 3),
-            _f(t.truth_to_map_mean_m, 3), _f(t.truth_to_map_p95_m, 3), _f(t.chamfer_mean_m, 3),
-        ]
-        for r in _first_draw(results.records, results.config)
-        for t in (r.noisy.truth,)
-    ]  # fmt: skip
-    doc.table(
-        ["pos", "sensor", "variant", "precision", "completeness", "recall seen", "F1", "ref F1", "map→truth mean",
-         "map→truth p95",
-         "truth→map mean", "truth→map p95", "chamfer"],
-        rows,
-    )  # fmt: skip
+    for path in arena_pictures(config.arena, config.arena_seed, config.positions, fig_dir):
+        doc.img(f"figures/{path.name}", path.stem)
 
 
-def _counts_table(results: Results, doc: _Doc, fig_dir: Path | None = None) -> None:
-    rows = [
-        [
-            r.position, r.sensor, r.variant, _f(c.readings), _f(c.voxels), _f(r.noisy.truth.occupied),
-            _f(_per_voxel(r, lambda v: v.median), 0), _f(100 * _per_voxel(r, lambda v: v.read_once_share), 0),
-            _f(_per_voxel(r, lambda v: v.occupied_median), 0),
-            f"{c.memory_bytes / 2**20:.1f}", _f(c.bytes_per_voxel, 1), _f(r.noisy.seconds, 2),
-        ]
-        for r in _first_draw(results.records, results.config)
-        for c in (r.noisy.counts,)
-    ]  # fmt: skip
-    doc.p(
-        "Readings per voxel: how many readings touched each voxel of the test map (median over all its voxels, "
-        "the share that one reading touched, and the median over its occupied voxels), counted from the same "
-        "readings."
-    )
-    doc.table(
-        ["pos", "sensor", "variant", "readings", "voxels", "occupied", "readings/voxel", "read once %",
-         "readings/occupied voxel", "MiB", "B/voxel", "build s"],
-        rows,
-    )  # fmt: skip
-    records = [r for r in results.runs if r.noisy.readings_per_voxel is not None]
-    if records and fig_dir is not None:
-        sensors = list(dict.fromkeys(r.sensor for r in records))
-        path = readings_histograms(records, sensors, fig_dir / "readings_per_voxel.png")
-        doc.p("How many readings touched each voxel of the test maps, pooled over the positions (log scale).")
-        doc.img(f"figures/{path.name}", "readings per voxel")
-    if results.scans:
-        doc.table(
-            ["position", "PTZ stops", "sonar no-return", "IR no-return", "simulated settling s"],
-            [
-                [s.position, _f(s.stops), _f(s.sonar_no_return), _f(s.ir_no_return), _f(s.settle_simulated_s, 1)]
-                for s in results.scans
-            ],
-        )
-
-
-def _by_variant(records: Sequence[RunRecord], sensor: str, get: Callable[[RunRecord], float]) -> dict[str, float]:
-    out: dict[str, list[float]] = {}
-    for r in records:
-        if r.sensor == sensor:
-            out.setdefault(r.variant, []).append(get(r))
-    return {k: _mean(v) for k, v in out.items()}
-
-
-def _f1(r: RunRecord) -> float:
-    return r.noisy.truth.f1
-
-
-def _few_readings(results: Results) -> str:
-    """How few, measured: the readings per voxel of the Bayesian sonar maps, as a parenthesis (or nothing)."""
-    rs = [r for r in results.runs if r.variant == "bayes" and r.sensor == "sonar"]
-    med = _mean([_per_voxel(r, lambda v: v.median) for r in rs])
-    once = _mean([_per_voxel(r, lambda v: v.read_once_share) for r in rs])
-    if not (math.isfinite(med) and math.isfinite(once)):
-        return ""
-    return (
-        f" (measured: a voxel of the Bayesian sonar maps rests on a median of {med:.0f} "
-        f"reading{'' if round(med) == 1 else 's'}, and {100 * once:.0f}% of them on a single one)"
-    )
-
-
-def conclusions(results: Results, config: ExperimentConfig) -> list[str]:
-    """The conclusion's paragraphs, worded from the numbers of ``results``."""
-    allr = results.records
-    text = []
-    weighted = {(w.sensor, w.variant): w.mean for w in results.weighted}
-    for s in config.sensors:
-        err = {m: weighted[(s, m)] for m in config.fusion.methods if (s, m) in weighted}
-        f1 = _by_variant(allr, s, _f1)
-        main_f1 = {m: f1[m] for m in config.fusion.methods if m in f1}
-        if not err or not f1:
-            continue
-        best_err = min(err, key=lambda k: err[k])
-        best_f1 = max(main_f1, key=lambda k: main_f1[k])
-        best_any = max(f1, key=lambda k: f1[k])
-        text.append(
-            f"{s}: closest to its own reference (thesis statistic, weighted mean |ΔP|) is {best_err} "
-            f"({err[best_err]:.4f}; "
-            + ", ".join(f"{m} {v:.4f}" for m, v in err.items() if m != best_err)
-            + f"). Closest to the true geometry among the thesis's runs is {best_f1} (mean F1 {main_f1[best_f1]:.3f}; "
-            + ", ".join(f"{m} {v:.3f}" for m, v in main_f1.items() if m != best_f1)
-            + f"); over every variant, {best_any} (F1 {f1[best_any]:.3f})."
-            + (
-                " The dumb method wins here because it takes the error as zero and Region II as exactly free "
-                "(P = 0): one free observation after an occupied one leaves the mean at 0.5, not occupied, so the "
-                "wide arc a sonar reading marks at its range is erased by the next cone that crosses it. The "
-                "probabilistic methods weigh Region II evidence (P_occ between 0 and 0.5, or above 0.5 near the "
-                "beam edges with the book's formula) against Region I's P up to 0.98, so an arc voxel needs "
-                "several free observations to drop below 0.5."
-                if best_any == "dumb" and s != "ir"
-                else ""
-            )
-        )
-    dmb = results.dumb_minus_bayes
-    if dmb:
-        pos = sum(1 for r in dmb if r.abs_error_mean > 0)
-        f1_neg = sum(1 for r in dmb if r.f1 > 0)
-        text.append(
-            f"Dumb minus Bayesian: the Bayesian test map lies closer to its reference in {pos} of {len(dmb)} "
-            f"position × sensor cells, so by the thesis's own statistic "
-            + (
-                "we agree with its conclusion (Bayesian better than dumb). "
-                if pos > len(dmb) / 2
-                else "we do not reproduce its conclusion (Bayesian better than dumb). "
-            )
-            + f"Against the true geometry the dumb map has the higher F1 in {f1_neg} of {len(dmb)} cells. "
-            "The reason is the thesis's prior: with P₋₁ = max_occupied = 0.98 for a voxel never seen, a voxel that "
-            f"few readings touch{_few_readings(results)} stays near 0.98 in both the test map and the reference, so "
-            "their difference is "
-            "small whatever the noise: the statistic rewards maps that the prior dominates, and most voxels of "
-            "such a map are 'occupied' (see the occupied counts and the precision). A small |ΔP| means the noise "
-            "changed the map little, not that the map is right."
-        )
-    f_prior = {v: _mean([_f1(r) for r in allr if r.variant == v and r.sensor != "ir"]) for v in
-               ("bayes", "bayes_prior0.5", "logodds")}  # fmt: skip
-    if all(math.isfinite(v) for v in f_prior.values()):
-        text.append(
-            "The prior, sonar and both maps: Bayes with the thesis's prior 0.98 reaches a mean F1 of "
-            f"{f_prior['bayes']:.3f}, "
-            f"with Murphy's 0.5 {f_prior['bayes_prior0.5']:.3f} (log-odds, prior 0.5 and clamped: "
-            f"{f_prior['logodds']:.3f}). A prior of 0.5 lets free-space evidence win, but with the thesis's sensor "
-            "model the maps stay poor: see the sensor model below."
-        )
-    for book, bounded in [("logodds", "logodds_bounded")]:
-        fb = [_f1(r) for r in allr if r.variant == book and r.sensor != "ir"]
-        fd = [_f1(r) for r in allr if r.variant == bounded and r.sensor != "ir"]
-        pb = [r.noisy.truth.precision for r in allr if r.variant == book and r.sensor != "ir"]
-        pd = [r.noisy.truth.precision for r in allr if r.variant == bounded and r.sensor != "ir"]
-        if fb and fd:
-            text.append(
-                f"Sensor model, sonar and both maps ({book} vs {bounded}): mean F1 {_mean(fb):.3f} with the thesis's "
-                f"(Murphy's) Region II formula against {_mean(fd):.3f} with the bounded one (precision "
-                f"{_mean(pb):.3f} vs {_mean(pd):.3f}). The book's Region II gives P_occ = 1 − mean(terms), above "
-                "0.5 near the range and beam edges, so evidence of free space marks voxels occupied; the bounded "
-                "form keeps each region on its own side of 0.5."
-            )
-    return text
-
-
-def _cpu_section(config: ExperimentConfig, doc: _Doc) -> None:
+def _cpu_section(config: ExperimentConfig, doc: Document) -> None:
     doc.h(2, "The embedded CPU (worst case)")
     try:
         cases = worst_case(config.map.resolution_m, (5.0,))
@@ -410,9 +199,9 @@ def _cpu_section(config: ExperimentConfig, doc: _Doc) -> None:
         [
             [
                 c.sensor,
-                _f(c.instructions_per_reading),
-                _f(c.points),
-                _f(c.data_words),
+                f"{c.instructions_per_reading:,}",
+                f"{c.points:,}",
+                f"{c.data_words:,}",
                 f"{c.min_clock_hz / 1e6:.2f}",
                 c.case,
             ]
@@ -433,50 +222,53 @@ def write_report(
         MapFormatError: a map file the results name is there but corrupt (a missing one leaves its picture out).
     """
     out = Path(out)
-    doc = _Doc()
+    fig_dir = out / "figures"
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    doc = Document()
     doc.h(1, f"rescuemap experiment: the {config.arena} arena, {len(config.positions)} positions")
     doc.p(
         "Each position: one raster of the pan-tilt unit "
         f"(pan {config.scan.pan_min_rad:.3f}…{config.scan.pan_max_rad:.3f} rad, "
         f"tilt {config.scan.tilt_min_rad:.3f}…{config.scan.tilt_max_rad:.3f} rad, step ≤ "
-        f"{config.scan.step_rad:.4f} rad), both sensors read at every stop. The reference maps use the ideal "
-        "readings of the same rays with the ideal sensor model; the test maps the noisy readings (uniform noise "
-        f"within the error curve). Voxels of {config.map.resolution_m} m."
+        f"{config.scan.step_rad:.4f} rad), both sensors read at every stop but every "
+        f"{config.evaluation.heldout_every}th, which is held out to judge the maps. The reference maps use the "
+        "ideal readings of the same rays with the ideal sensor model; the test maps the noisy readings (uniform "
+        f"noise within the error curve). Voxels of {config.map.resolution_m} m."
     )
     doc.h(2, "Conclusion")
     for t in conclusions(results, config):
         doc.p(t)
+    doc.h(2, "Summary over the draws")
+    summary_tables(results, config, doc)
+    doc.h(2, "Provenance: what was run")
+    provenance_table(results, config, doc)
+    doc.h(2, "The sensor model, by range")
+    model_table(config, doc)
+    _by_range(results, config, doc, fig_dir)
+    doc.h(2, "The thesis's statistic against the prior")
+    _against_prior(results, config, doc, fig_dir)
     doc.h(2, "The arena and the positions")
-    from rescuemap.arenas import get_arena
-
-    arena = get_arena(config.arena, config.arena_seed)
-    scans = {sc.position: sc for sc in results.scans}
-    rows = []
-    for p in config.positions:
-        pos, sc = arena.position(p), scans.get(p)
-        rows.append([
-            p, f"{pos.x:.2f}", f"{pos.y:.2f}", f"{pos.yaw:.2f}", "place" if sc is None else sc.moved_by,
-            "–" if sc is None else f"{sc.pose_error_m:.3f}", pos.description,
-        ])  # fmt: skip
-    doc.table(["position", "x (m)", "y (m)", "yaw (rad)", "robot", "off by (m)", "what it looks at"], rows)
-    doc.p(
-        "'robot': put down at the position (place) or driven there by wheel commands from the previous one "
-        "(drive); 'off by': how far from the named position it scanned (the maps use the true pose)."
-    )
-    fig_dir = out / "figures"
-    fig_dir.mkdir(exist_ok=True)
-    for path in arena_pictures(config.arena, config.arena_seed, config.positions, fig_dir):
-        doc.img(f"figures/{path.name}", path.stem)
+    _arena(results, config, doc, fig_dir)
     doc.h(2, "The thesis's statistics")
-    _thesis_tables(results, config, doc)
+    thesis_tables(results, config, doc)
     doc.h(2, "Against the true geometry")
-    _truth_table(results, doc)
+    truth_table(results, doc)
     doc.h(2, "Maps")
     if hero:
         _hero(out, results, config, doc)
-    _figures(out, results, config, doc)
+    _maps(out, results, config, doc)
     doc.h(2, "Counts")
-    _counts_table(results, doc, out / "figures")
+    counts_table(results, doc)
+    counted = [r for r in results.runs if r.noisy.readings_per_voxel is not None]
+    if counted:
+        sensors = list(dict.fromkeys(r.sensor for r in counted))
+        path = readings_histograms(counted, sensors, fig_dir / "readings_per_voxel.png")
+        doc.p(
+            "How many readings touched each voxel of the test maps, pooled over the positions and the draws "
+            "(log scale)."
+        )
+        doc.img(f"figures/{path.name}", "readings per voxel")
+    scans_table(results, doc)
     if cpu:
         _cpu_section(config, doc)
     doc.h(2, "Configuration")
