@@ -46,10 +46,6 @@ class Document:
     def img(self, path: str, alt: str) -> None:
         self.blocks.append(_Block("img", alt, ((path,),)))
 
-    def paragraphs(self) -> list[str]:
-        """The text of every paragraph, in order (what the tests read the wording from)."""
-        return [b.text for b in self.blocks if b.kind == "p"]
-
     def markdown(self) -> str:
         out = []
         for b in self.blocks:
