@@ -24,16 +24,7 @@ from rescuemap import errors
 
 #: Module prefixes whose owners have not yet given their raises a ``Raises:`` section (issue 12, item 8);
 #: their modules are skipped, by name. Empty it once their work is merged.
-NOT_YET = (
-    "rescuemap.mapping",
-    "rescuemap.geometry",
-    "rescuemap.agent",
-    "rescuemap.sim",
-    "rescuemap.io.bags",
-    "rescuemap.io.pointcloud2",
-    "rescuemap.experiment",
-    "rescuemap.arenas",
-)
+NOT_YET: tuple[str, ...] = ()
 
 ERROR_NAMES = frozenset(errors.__all__)
 _ENTRY = re.compile(r"(\w+)\s*:")

@@ -155,7 +155,11 @@ class Arena:
 
     # ----------------------------------------------------------------------------------------------- lookup
     def position(self, name: str) -> NamedPosition:
-        """The named position ``name``; raises :class:`ConfigError` listing the known ones."""
+        """The named position ``name``.
+
+        Raises:
+            ConfigError: the arena has no position ``name`` (the message lists the known ones).
+        """
         try:
             return self.positions[str(name)]
         except KeyError:
