@@ -149,6 +149,12 @@ def _read(cls: Any, data: Mapping[str, Any], prefix: str, taken: set[str]) -> An
 
 def _checked(name: str, value: Any, hint: Any) -> Any:
     """``value`` as the field's type ``hint`` wants it (lists become tuples), or a MapFormatError."""
+    if _optional(hint):
+        # ``X | None`` (an F1 curve, the statistic by prior): a present value must be an X, read as an X (a
+        # list a tuple), or the record read back would not equal the one written.
+        if value is None:
+            return None
+        (hint,) = (a for a in typing.get_args(hint) if a is not type(None))
     if typing.get_origin(hint) is typing.Literal:
         if value not in typing.get_args(hint):
             raise MapFormatError(f"{name} must be one of {', '.join(map(repr, typing.get_args(hint)))}, got {value!r}")
