@@ -198,12 +198,18 @@ class Judgement:
 
 
 def truth_metrics(
-    m: VoxelMap, truth: Truth, vis: Visibility, *, threshold: float = 0.5, tolerance_voxels: int = 1
+    m: VoxelMap,
+    truth: Truth,
+    vis: Visibility,
+    *,
+    threshold: float = 0.5,
+    tolerance_voxels: int = 1,
+    max_range_m: float = 5.0,
 ) -> Judgement:
     """Judge ``m`` against ``truth`` and what its scan could see (``vis``), occupied meaning P > ``threshold``.
 
     A map with no occupied voxel has precision 0; distances that are not defined (no occupied voxel, an empty
-    mask) are NaN.
+    mask) are NaN. The range bins reach ``max_range_m`` (the sensors' range).
 
     Raises:
         ConfigError: the map, the truth and the visibility are on different grids, ``threshold`` is outside
@@ -262,7 +268,9 @@ def truth_metrics(
     )
     h = heldout_beams(keys, probs, vis.free, vis.occupied, threshold=threshold)
     heldout = HeldoutRecord(h.correct, h.wrong, h.unknown, h.false_free_rate, h.voxels, h.occupied_voxels)
-    rng = by_range(vis.origin_m, centers_of(unpack_keys(keys), res), occupied, correct, mask_c, covered)
+    rng = by_range(
+        vis.origin_m, centers_of(unpack_keys(keys), res), occupied, correct, mask_c, covered, max_range_m=max_range_m
+    )
     ranges = RangeCounts(*(tuple(int(v) for v in rng[k]) for k in ("occupied", "correct", "mask", "covered")))
     return Judgement(metrics, heldout, ranges, curve)
 

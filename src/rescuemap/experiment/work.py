@@ -262,7 +262,10 @@ def run_one(
 
     def judge(m: VoxelMap, t_build: float, rel: str, tally: Any) -> MapRecord:
         t0 = time.perf_counter()
-        j = truth_metrics(m, truth, vis, threshold=threshold, tolerance_voxels=config.evaluation.tolerance_voxels)
+        j = truth_metrics(
+            m, truth, vis, threshold=threshold, tolerance_voxels=config.evaluation.tolerance_voxels,
+            max_range_m=max(config.sonar.max_range_m, config.ir.max_range_m),
+        )  # fmt: skip
         curve = tuple(round(float(v), 6) for v in j.curve.f1)
         return MapRecord(j.truth, j.heldout, j.ranges, curve, None, map_counts(m), tally, t_build,
                          time.perf_counter() - t0, rel)  # fmt: skip
