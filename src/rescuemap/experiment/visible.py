@@ -173,6 +173,12 @@ def heldout_voxels(rays: SweepRays, resolution_m: float) -> tuple[_I64, _I64]:
 _NEIGHBOURS: _I64 = np.stack(np.meshgrid(*([np.arange(-1, 2)] * 3), indexing="ij"), axis=-1).reshape(-1, 3)
 
 
+def _inside(keys: _I64, truth: Truth) -> NDArray[np.bool_]:
+    idx = unpack_keys(keys) - truth.lo_index
+    inside: NDArray[np.bool_] = np.all((idx >= 0) & (idx < np.array(truth.distance_m.shape)), axis=1)
+    return inside
+
+
 def visibility(
     backend: MujocoBackend,
     scan: Scan,
@@ -183,7 +189,8 @@ def visibility(
     seed: int = 0,
 ) -> Visibility:
     """What ``scan`` could see, on ``truth``'s grid: the mask from every stop's rays, the held-out voxels from
-    the rays of the held-out stops (:func:`heldout_stops`), the free ones sampled down to ``max_free``.
+    the rays of the held-out stops (:func:`heldout_stops`) inside the truth's grid (the maps' box), the free ones
+    sampled down to ``max_free``.
 
     Raises:
         ConfigError: ``heldout_every`` below 2 or ``max_free`` below 1.
@@ -192,6 +199,9 @@ def visibility(
     rays = cast_sweep(backend, scan)
     held = heldout_stops(len(scan), heldout_every)
     free, occupied = heldout_voxels(rays.select(held[rays.stop]), truth.resolution_m)
+    # Only what the maps can hold: rays that leave the arena (up, where it has no ceiling) carve free space to
+    # the sensors' range, outside the maps' box; judged there, every map would "not know" it.
+    free, occupied = (k[_inside(k, truth)] for k in (free, occupied))
     if free.size > max_free:
         pick = np.random.default_rng(seed).choice(free.size, size=max_free, replace=False)
         free = np.sort(free[pick])
