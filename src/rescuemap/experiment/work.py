@@ -266,7 +266,9 @@ def run_one(
             m, truth, vis, threshold=threshold, tolerance_voxels=config.evaluation.tolerance_voxels,
             max_range_m=max(config.sonar.max_range_m, config.ir.max_range_m),
         )  # fmt: skip
-        curve = tuple(round(float(v), 6) for v in j.curve.f1)
+        # Kept exact, not rounded: f1_heldout_threshold is read off this curve, and a rounded value could exceed
+        # f1_best or differ from f1 at the same threshold.
+        curve = tuple(float(v) for v in j.curve.f1)
         return MapRecord(j.truth, j.heldout, j.ranges, curve, None, map_counts(m), tally, t_build,
                          time.perf_counter() - t0, rel)  # fmt: skip
 
