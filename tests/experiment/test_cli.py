@@ -56,10 +56,40 @@ def test_evaluate_counts_and_missing_map(tmp_path: Path, capsys: pytest.CaptureF
     m = VoxelMap(0.1, "dumb")
     m.update_voxels(pack_keys(np.array([[0, 0, 0], [1, 0, 0]])), np.array([1.0, 0.0]))
     path = m.save(tmp_path / "m.npz")
-    assert main(["evaluate", str(path)]) == 0
+    assert main(["evaluate", str(path), "--json"]) == 0
     captured = capsys.readouterr()
     got = json.loads(captured.out)
-    assert got["voxels"] == 2 and got["occupied_voxels_at_0.5"] == 1
+    assert got["voxels"] == 2 and got["occupied_voxels_at_0.5"] == 1 and got["threshold_operator"] == "P > 0.5"
     assert "give --reference and/or --truth" in captured.err
+    # Without --json: one "key: value" a line, the same figures.
+    assert main(["evaluate", str(path), "--threshold", "0.25"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert "voxels: 2" in lines and "occupied_voxels_at_0.5: 1" in lines and "threshold_operator: P > 0.25" in lines
     assert main(["evaluate", str(tmp_path / "none.npz")]) == 1
     assert "no such map file" in capsys.readouterr().err
+
+
+def test_evaluate_needs_a_position_it_can_find(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    m = VoxelMap(0.1, "dumb")
+    m.update_voxels(pack_keys(np.array([[0, 0, 0]])), np.array([1.0]))
+    path = m.save(tmp_path / "m.npz")
+    # A map that does not say where it was scanned from: the position must be given.
+    assert main(["evaluate", str(path), "--truth", "yellow"]) == 1
+    err = capsys.readouterr().err
+    assert "--position N is needed: the map does not say which position it was scanned from" in err
+    assert err.count("\n") == 1
+    # An unknown position is refused before any scan is cast.
+    assert main(["evaluate", str(path), "--truth", "yellow", "--position", "9"]) == 1
+    assert "arena 'yellow' has no position '9'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("option", "match"),
+    [("--seeds", "--seeds must be within [1, 1000], got 0"), ("--arena-seeds", "--arena-seeds must be within")],
+)
+def test_experiment_refuses_no_seeds(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], option: str, match: str
+) -> None:
+    assert main(["experiment", "--out", str(tmp_path / "o"), option, "0", "--no-progress"]) == 1
+    assert match in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()  # refused before anything is written

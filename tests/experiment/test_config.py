@@ -70,6 +70,26 @@ def test_quick_is_coarser_in_step_and_voxels() -> None:
     q = ExperimentConfig().quick()
     assert q.scan.step_rad == pytest.approx(4 * ExperimentConfig().scan.step_rad)
     assert q.map.resolution_m == 0.04
+    # Two noise seeds (of the default five): an interval, quickly; fewer if the configuration asks for fewer.
+    assert ExperimentConfig().noise.seeds == 5 and q.noise.seeds == 2
+    one = replace(ExperimentConfig(), noise=replace(ExperimentConfig().noise, seeds=1))
+    assert one.quick().noise.seeds == 1
+
+
+def test_seeds_arena_seeds_and_heldout_stops_from_a_file(tmp_path: Path) -> None:
+    path = tmp_path / "c.toml"
+    path.write_text(
+        "[experiment]\narena_seed = 3\narena_seeds = 2\n[noise]\nseeds = 7\n[evaluation]\nheldout_every = 4\n"
+        "threshold = 0.6\n"
+    )
+    c = load_config(path)
+    assert (c.arena_seed, c.arena_seeds, c.arena_seed_list) == (3, 2, (3, 4))
+    assert c.noise.seeds == 7 and c.evaluation.heldout_every == 4 and c.evaluation.threshold == 0.6
+    assert config_from_dict(c.to_dict()) == c
+    defaults = ExperimentConfig()
+    assert defaults.arena_seeds == 1 and defaults.arena_seed_list == (0,) and defaults.evaluation.heldout_every == 5
+    for key in (("noise", "seeds"), ("experiment", "arena_seeds"), ("evaluation", "heldout_every")):
+        assert PROVENANCE[key][0] == "ours"
 
 
 @pytest.mark.parametrize(
@@ -95,6 +115,11 @@ def test_quick_is_coarser_in_step_and_voxels() -> None:
         ("[experiment]\nroutes = [[[1.0]]]\n", r"c\.toml:2: \[experiment\] routes\[0\]\[0\] must be \[x, y\]"),
         ("[experiment]\nroutes = [3]\n", r"c\.toml:2: \[experiment\] routes\[0\] must be a list of"),
         ('[experiment]\nmove = "drive"\nroutes = [[]]\n', r"routes must give one route .* 2 for 3 positions, got 1"),
+        ("[noise]\nseeds = 0\n", r"c\.toml:2: \[noise\] seeds must be within \[1, 1000\], got 0"),
+        ("[noise]\nseeds = 2.5\n", r"c\.toml:2: \[noise\] seeds must be an integer"),
+        ("[experiment]\narena_seeds = 0\n", r"c\.toml:2: \[experiment\] arena_seeds must be within"),
+        ("[evaluation]\nheldout_every = 1\n", r"c\.toml:2: \[evaluation\] heldout_every must be within \[2, 1000\]"),
+        ("[evaluation]\nthreshold = 0.501\n", r"c\.toml:2: \[evaluation\] threshold must be a multiple of 0\.0025"),
     ],
 )
 def test_bad_files_name_the_line_and_the_key(tmp_path: Path, text: str, match: str) -> None:

@@ -1,5 +1,6 @@
-"""Evaluation: the thesis's statistics on hand-made maps, the weighted mean, true-geometry metrics on a box,
-the counts; each record under the names results.json gives it."""
+"""Evaluation: the thesis's statistics on hand-made maps, the weighted mean, true-geometry metrics on a box
+against what a robot could see of it (a hand-made visibility), the counts; each record under the names
+results.json gives it."""
 
 from __future__ import annotations
 
@@ -9,23 +10,29 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from numpy.typing import NDArray
 
 from rescuemap.errors import ConfigError
 from rescuemap.experiment.evaluate import (
+    PRIORS,
     WEIGHTED_MEAN_FORMULA,
+    HeldoutRecord,
     MapCounts,
     ReadingsPerVoxel,
     ThesisStats,
     TruthMetrics,
+    kl_maps,
     map_counts,
     readings_per_voxel,
+    thesis_by_prior,
     thesis_statistics,
     truth_metrics,
     weighted_mean,
 )
 from rescuemap.experiment.truth import Truth
+from rescuemap.experiment.visibility import Visibility
 from rescuemap.geometry.grid import pack_keys, unpack_keys
-from rescuemap.mapping.fusion import Count
+from rescuemap.mapping.fusion import Bayes, Count
 from rescuemap.mapping.voxelmap import VoxelMap
 
 from .conftest import RES
@@ -88,47 +95,136 @@ def test_weighted_mean_is_the_pooled_mean_and_std(groups: list[list[float]]) -> 
     assert s == pytest.approx(float(pooled.std()), abs=1e-7)
 
 
-def test_perfect_map_has_precision_recall_one_and_zero_distance(truth: Truth) -> None:
-    ijk = [tuple(int(v) for v in row) for row in unpack_keys(truth.surface_keys)]
-    m = dumb_map(ijk, [1.0] * len(ijk))
-    t = truth_metrics(m, truth)
-    assert (t.precision, t.recall, t.f1) == (1.0, 1.0, 1.0)
-    assert list(t.to_dict())[:2] == ["occupied_voxels", "seen_surface_voxels"]
+def _surface(truth: Truth) -> list[tuple[int, int, int]]:
+    return [(int(i), int(j), int(k)) for i, j, k in unpack_keys(truth.surface_keys)]
+
+
+#: A held-out ray along +x at j = k = 12 into the cube's face x = 1.0 m: voxels i = 5..8 truly free (i = 9 is
+#: within a voxel of the hit, left out), the hit voxel (10, 12, 12) truly occupied.
+HELD_FREE = [(i, 12, 12) for i in range(5, 9)]
+HELD_HIT = [(10, 12, 12)]
+
+
+def cube_visibility(truth: Truth, mask: NDArray[np.int64] | None = None) -> Visibility:
+    """What a robot at (0, 1.2, 1.2) m could see of the cube: its whole surface (or ``mask``), and one held-out
+    ray. Every cube voxel is 1.05 to 1.37 m from it: the range bin [1.0, 1.5) m."""
+    return Visibility(
+        resolution_m=RES, mask=truth.surface_keys if mask is None else mask,
+        free=np.sort(pack_keys(np.array(HELD_FREE))), occupied=pack_keys(np.array(HELD_HIT)),
+        origin_m=np.array([0.0, 1.2, 1.2]), heldout_every=5,
+    )  # fmt: skip
+
+
+def test_perfect_map_has_precision_completeness_one_and_zero_distance(truth: Truth) -> None:
+    ijk = _surface(truth)
+    j = truth_metrics(dumb_map(ijk, [1.0] * len(ijk)), truth, cube_visibility(truth))
+    t = j.truth
+    assert (t.precision, t.completeness, t.recall_seen, t.f1) == (1.0, 1.0, 1.0, 1.0)
+    assert (t.pr_auc, t.f1_best, t.threshold_best) == (1.0, 1.0, 0.0)  # every threshold below 1 gives F1 1
+    assert list(t.to_dict())[:7] == [
+        "occupied_voxels", "mask_voxels", "seen_surface_voxels", "precision", "completeness", "recall_seen", "f1",
+    ]  # fmt: skip
     assert TruthMetrics.from_dict(t.to_dict()) == t
     assert t.chamfer_mean_m == 0.0 and t.map_to_truth_p95_m == 0.0
-    assert t.occupied == t.seen_surface == 56
+    assert t.occupied == t.seen_surface == t.mask == 56
+    # The held-out hit voxel is occupied (right); the free voxels before it the map does not hold.
+    assert j.heldout == HeldoutRecord(0.2, 0.0, 0.8, 0.0, 5, 1)
+    assert j.ranges.mask == j.ranges.covered == j.ranges.occupied == j.ranges.correct == (0, 0, 56) + (0,) * 7
+    assert j.curve.f1[-1] == 0.0 and j.curve.f1[0] == 1.0  # nothing is above P = 1
 
 
 def test_metrics_of_a_half_wrong_map(truth: Truth) -> None:
-    ijk = [tuple(int(v) for v in row) for row in unpack_keys(truth.surface_keys)]
-    # Every surface voxel known, only the 16 of the top layer (k = 13) occupied, plus 4 voxels 0.5 m away.
+    ijk = _surface(truth)
+    # Every surface voxel known, only the 16 of the top layer (k = 13) occupied, plus 4 voxels 0.7 m away.
     p = [1.0 if k == 13 else 0.0 for _, _, k in ijk]
     stray = [(20, 11, 11), (20, 12, 11), (20, 11, 12), (20, 12, 12)]
-    t = truth_metrics(dumb_map(ijk + stray, p + [1.0] * 4), truth)
-    assert t.occupied == 20 and t.seen_surface == 56
+    j = truth_metrics(dumb_map(ijk + stray, p + [1.0] * 4), truth, cube_visibility(truth))
+    t = j.truth
+    assert t.occupied == 20 and t.seen_surface == 56 and t.mask == 56
     assert t.precision == pytest.approx(16 / 20)
-    # The layer k = 12 touches the top layer (26-neighbourhood): 16 + 12 recalled of 56.
-    assert t.recall == pytest.approx((16 + 12) / 56)
+    # The layer k = 12 touches the top layer (26-neighbourhood): 16 + 12 of the 56 mask voxels are covered.
+    assert t.completeness == pytest.approx((16 + 12) / 56)
+    assert t.recall_seen == pytest.approx((16 + 12) / 56)  # the map holds the whole surface: the same here
     assert t.f1 == pytest.approx(2 * 0.8 * 0.5 / 1.3)
+    # P is 0 or 1: the curve is flat below 1, where nothing is occupied.
+    assert t.f1_best == pytest.approx(2 * 0.8 * 0.5 / 1.3) and t.threshold_best == 0.0
+    assert t.pr_auc == pytest.approx(0.5 * 0.8)  # one step of completeness, 0 to 0.5, at precision 0.8
     # The stray voxels are 0.7 m (x = 20 vs 13) from the cube's surface voxels.
     assert t.map_to_truth_mean_m == pytest.approx(4 * 0.7 / 20)
-    # Recall counts only the surface the map holds: a map of the top layer alone recalls all of it.
+    # The held-out hit voxel is a side voxel the map holds at P = 0: a false free, the error that hits walls.
+    assert j.heldout == HeldoutRecord(0.0, 0.2, 0.8, 1.0, 5, 1)
+    # By range from (0, 1.2, 1.2): the cube in [1.0, 1.5) m, the strays (x = 2.05 m) in [2.0, 2.5).
+    assert j.ranges.occupied == (0, 0, 16, 0, 4, 0, 0, 0, 0, 0)
+    assert j.ranges.correct == (0, 0, 16) + (0,) * 7
+    assert j.ranges.mask == (0, 0, 56) + (0,) * 7 and j.ranges.covered == (0, 0, 28) + (0,) * 7
+    # Without tolerance a mask voxel is covered only by itself.
+    assert truth_metrics(dumb_map(ijk + stray, p + [1.0] * 4), truth, cube_visibility(truth),
+                         tolerance_voxels=0).truth.completeness == pytest.approx(16 / 56)  # fmt: skip
+    # The old recall counts only the surface the map holds: a map of the top layer alone "recalls" all of it,
+    # completeness does not let it.
     top = [v for v in ijk if v[2] == 13]
-    assert truth_metrics(dumb_map(top, [1.0] * 16), truth).recall == 1.0
+    alone = truth_metrics(dumb_map(top, [1.0] * 16), truth, cube_visibility(truth)).truth
+    assert alone.recall_seen == 1.0 and alone.precision == 1.0
+    assert alone.completeness == pytest.approx(28 / 56) and alone.f1 == pytest.approx(2 * 0.5 / 1.5)
+    # Judged on a mask of the top layer alone (what a robot above the cube could see), it is complete.
+    top_mask = np.sort(pack_keys(np.array(top)))
+    assert truth_metrics(dumb_map(top, [1.0] * 16), truth, cube_visibility(truth, top_mask)).truth.f1 == 1.0
+
+
+def test_occupied_means_above_the_threshold_and_every_threshold_is_scored(truth: Truth) -> None:
+    ijk = _surface(truth)
+    # The top layer at P 0.9, the bottom one (k = 10) at exactly 0.5, the rest at 0.3; the held-out ray free.
+    p = [0.9 if k == 13 else 0.5 if k == 10 else 0.3 for _, _, k in ijk]
+    m = dumb_map(ijk + HELD_FREE, p + [0.1] * 4)
+    j = truth_metrics(m, truth, cube_visibility(truth))
+    # P = 0.5 is free at the threshold 0.5: the top layer alone is occupied.
+    assert j.truth.occupied == 16 and j.truth.completeness == pytest.approx(28 / 56)
+    # At 0.4975 the bottom layer is occupied too: layers 10, 11 (touching it), 12 and 13 are all covered.
+    assert j.curve.at(0.4975) == {"precision": 1.0, "completeness": 1.0, "recall_seen": 1.0, "f1": 1.0}
+    assert truth_metrics(m, truth, cube_visibility(truth), threshold=0.4975).truth.occupied == 32
+    # F1 is 1 from just above the free voxels' P (0.1, held as the float32 0.10000000149: occupied at t = 0.1)
+    # up to below the bottom layer's 0.5; the best is the lowest such threshold of the grid.
+    assert (j.truth.f1_best, j.truth.threshold_best) == (1.0, 0.1025)
+    assert j.curve.at(0.1)["precision"] == pytest.approx(56 / 60) and j.curve.at(0.3)["f1"] == 1.0
+    assert j.curve.at(0.5)["f1"] == pytest.approx(2 * 0.5 / 1.5) == j.truth.f1
+    # Completeness over the curve: 0 above 0.9, 0.5 down to 0.5, 1 below; precision 1 throughout, until the
+    # free voxels at 0.1 and the cube's P = 0.3 voxels (all true surface) come in.
+    assert j.truth.pr_auc == pytest.approx(0.5 * 1.0 + 0.5 * 1.0)
+    # The held-out ray: four free voxels right (P 0.1), the hit voxel (a side voxel, P 0.3) a false free.
+    assert j.heldout == HeldoutRecord(0.8, 0.2, 0.0, 1.0, 5, 1)
+    # At a threshold of 0.25 the hit voxel is occupied: no false free.
+    assert truth_metrics(m, truth, cube_visibility(truth), threshold=0.25).heldout.false_free_rate == 0.0
 
 
 def test_metrics_of_maps_without_occupied_or_seen_voxels(truth: Truth) -> None:
-    free = truth_metrics(dumb_map([(11, 11, 13)], [0.0]), truth)
-    assert free.precision == 0.0 and free.recall == 0.0 and free.f1 == 0.0 and math.isnan(free.chamfer_mean_m)
-    elsewhere = truth_metrics(dumb_map([(0, 0, 0)], [1.0]), truth)
-    assert elsewhere.seen_surface == 0 and math.isnan(elsewhere.recall)
+    vis = cube_visibility(truth)
+    free = truth_metrics(dumb_map([(11, 11, 13)], [0.0]), truth, vis).truth
+    assert free.precision == 0.0 and free.completeness == 0.0 and free.f1 == 0.0 and free.recall_seen == 0.0
+    assert math.isnan(free.chamfer_mean_m) and math.isnan(free.truth_to_map_mean_m) and free.pr_auc == 0.0
+    elsewhere = truth_metrics(dumb_map([(0, 0, 0)], [1.0]), truth, vis).truth
+    assert elsewhere.seen_surface == 0 and elsewhere.recall_seen == 0.0 and elsewhere.precision == 0.0
+    assert elsewhere.completeness == 0.0 and elsewhere.map_to_truth_mean_m > 1.0
+    # An empty mask (a position that saw nothing): completeness 0, no distance to it.
+    blind = truth_metrics(dumb_map(_surface(truth), [1.0] * 56), truth, cube_visibility(truth, np.empty(0, np.int64)))
+    assert blind.truth.mask == 0 and blind.truth.completeness == 0.0 and blind.truth.precision == 1.0
+    assert math.isnan(blind.truth.truth_to_map_mean_m)
+    empty = truth_metrics(VoxelMap(RES, "dumb"), truth, vis)
+    assert empty.truth.occupied == 0 and empty.heldout.unknown == 1.0 and empty.heldout.false_free_rate == 0.0
 
 
-def test_metrics_refuse_another_resolution(truth: Truth) -> None:
-    with pytest.raises(ConfigError, match="is not the truth's"):
-        truth_metrics(dumb_map([(0, 0, 0)], [1.0], res=0.2), truth)
+def test_metrics_refuse_another_grid_or_threshold(truth: Truth) -> None:
+    vis = cube_visibility(truth)
+    with pytest.raises(ConfigError, match=r"the map \(0.2 m\), the truth \(0.1 m\) and the visibility \(0.1 m\)"):
+        truth_metrics(dumb_map([(0, 0, 0)], [1.0], res=0.2), truth, vis)
+    other = Visibility(0.2, vis.mask, vis.free, vis.occupied, vis.origin_m, 5)
+    with pytest.raises(ConfigError, match="must be on one grid"):
+        truth_metrics(dumb_map([(0, 0, 0)], [1.0]), truth, other)
     with pytest.raises(ConfigError, match="threshold must be within"):
-        truth_metrics(dumb_map([(0, 0, 0)], [1.0]), truth, threshold=2.0)
+        truth_metrics(dumb_map([(0, 0, 0)], [1.0]), truth, vis, threshold=2.0)
+    with pytest.raises(ConfigError, match="not on the curve's grid"):
+        truth_metrics(dumb_map([(0, 0, 0)], [1.0]), truth, vis, threshold=0.501)
+    with pytest.raises(ConfigError, match="tolerance_voxels must be within"):
+        truth_metrics(dumb_map([(0, 0, 0)], [1.0]), truth, vis, tolerance_voxels=11)
 
 
 def test_map_counts() -> None:
@@ -170,3 +266,46 @@ def test_readings_per_voxel_of_a_hand_made_tally() -> None:
     other.update_voxels(keys[:2], [0.5, 0.5])
     with pytest.raises(ConfigError, match="other voxels"):
         readings_per_voxel(m, other)
+
+
+def _bayes_map(prior: float, rounds: list[list[float]]) -> VoxelMap:
+    """A Bayesian map of prior ``prior`` over voxels (0..n-1, 0, 0), fused with one reading per round."""
+    m = VoxelMap(RES, Bayes(prior=prior))
+    for p in rounds:
+        m.update_voxels(pack_keys(np.array([(i, 0, 0) for i in range(len(p))])), np.array(p))
+    return m
+
+
+def test_the_thesis_statistic_at_every_prior_is_that_of_maps_built_with_it() -> None:
+    noisy = [[0.9, 0.2, 0.6, 0.5], [0.7, 0.4, 0.55, 0.3]]
+    ideal = [[0.98, 0.1, 0.7, 0.5], [0.98, 0.1, 0.5, 0.4]]
+    by_prior = thesis_by_prior(_bayes_map(0.98, noisy), _bayes_map(0.98, ideal))
+    assert len(by_prior) == len(PRIORS) and PRIORS[0] == 0.5 and PRIORS[-1] == 0.98
+    for prior, got in zip(PRIORS, by_prior, strict=True):
+        rebuilt = thesis_statistics(_bayes_map(prior, noisy), _bayes_map(prior, ideal)).mean
+        assert got == pytest.approx(rebuilt, abs=1e-6), prior
+    # Worked at prior 0.5, voxel 0: noisy odds 9 * 7/3 = 21 -> 21/22; ideal 49 * 49 -> 2401/2402.
+    e0 = abs(21 / 22 - 2401 / 2402)
+    one = thesis_by_prior(
+        _bayes_map(0.98, [noisy[0][:1], noisy[1][:1]]), _bayes_map(0.98, [ideal[0][:1], ideal[1][:1]])
+    )
+    assert one[0] == pytest.approx(e0, abs=1e-6)
+    # Maps from another prior give the same curve: the prior is only a shift of the log-odds.
+    np.testing.assert_allclose(thesis_by_prior(_bayes_map(0.5, noisy), _bayes_map(0.7, ideal)), by_prior, atol=1e-6)
+    apart = thesis_by_prior(_bayes_map(0.98, [[0.9]]), VoxelMap(RES, Bayes()))
+    assert all(math.isnan(v) for v in apart)  # no common voxel
+    with pytest.raises(ConfigError, match="needs two bayes maps, got dumb and bayes"):
+        thesis_by_prior(dumb_map([(0, 0, 0)], [1.0]), _bayes_map(0.98, ideal))
+    with pytest.raises(ConfigError, match="different resolutions"):
+        thesis_by_prior(_bayes_map(0.98, noisy), VoxelMap(0.2, Bayes()))
+
+
+def test_kl_of_a_map_from_its_reference() -> None:
+    ref = dumb_map([(0, 0, 0), (1, 0, 0), (2, 0, 0)], [0.9, 0.5, 0.25])
+    test = dumb_map([(0, 0, 0), (1, 0, 0), (5, 0, 0)], [0.5, 0.5, 1.0])
+    # Common voxels 0 (0.9 against 0.5) and 1 (equal): the mean of D(0.9 || 0.5) and 0.
+    d = 0.9 * math.log(0.9 / 0.5) + 0.1 * math.log(0.1 / 0.5)
+    assert kl_maps(test, ref) == pytest.approx(d / 2, rel=1e-6)
+    assert kl_maps(ref, ref) == pytest.approx(0.0, abs=1e-12)
+    with pytest.raises(ConfigError, match="different resolutions"):
+        kl_maps(test, dumb_map([(0, 0, 0)], [1.0], res=0.2))
