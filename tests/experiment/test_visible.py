@@ -9,7 +9,7 @@ from rescuemap.agent.scan import run_scan
 from rescuemap.arenas import Arena, Box, NamedPosition
 from rescuemap.errors import ConfigError
 from rescuemap.experiment.truth import Truth
-from rescuemap.experiment.visible import cast_sweep, heldout_stops, heldout_voxels, visible_surface
+from rescuemap.experiment.visible import cast_sweep, heldout_stops, heldout_voxels, visibility, visible_surface
 from rescuemap.geometry.grid import centers_of, unpack_keys
 from rescuemap.sim import MujocoBackend
 
@@ -68,3 +68,23 @@ def test_heldout_voxels_free_before_the_wall_occupied_on_it(wall_scan):
     assert np.all(np.isin(occ, truth.surface_keys) | (np.abs(oc[:, 0] - (face_x + RES / 2)) < RES))
     with pytest.raises(ConfigError, match="heldout_every"):
         heldout_stops(10, every=1)
+
+
+def test_heldout_voxels_are_those_the_maps_box_holds(wall_scan):
+    backend, scan, truth, _ = wall_scan
+    rays = cast_sweep(backend, scan)
+    free, occ = heldout_voxels(rays.select(heldout_stops(len(scan.sonar), every=5)[rays.stop]), RES)
+    # The held-out stops are the last of each pan's five tilts, the lowest rays: they hit the floor 0.6 to 0.9 m
+    # ahead. With the truth (the maps' box) cut at y = 0, half of what they cross and hit is kept.
+    half = Truth.from_arena(backend.arena, RES, ((-2.0, -2.5, -0.1), (3.1, 0.0, 1.3)))
+    vis = visibility(backend, scan, half, heldout_every=5)
+    assert 0 < vis.free.size < free.size and 0 < vis.occupied.size < occ.size
+    # Exactly those of the whole sets inside the grid (y index <= 0); the free voxels beside a hit outside it
+    # stay out, as they are without the cut.
+    np.testing.assert_array_equal(vis.free, free[unpack_keys(free)[:, 1] <= 0])
+    np.testing.assert_array_equal(vis.occupied, occ[unpack_keys(occ)[:, 1] <= 0])
+    # The whole truth's grid holds them all.
+    whole = visibility(backend, scan, truth, heldout_every=5)
+    np.testing.assert_array_equal(whole.free, free)
+    np.testing.assert_array_equal(whole.occupied, occ)
+    assert np.all(np.isin(vis.mask, whole.mask)) and vis.mask.size < whole.mask.size

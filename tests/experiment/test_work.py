@@ -1,4 +1,5 @@
-"""One scan's record and one run's maps and record, from a hand-made scan of one PTZ stop (no simulator)."""
+"""One scan's record and one run's maps and record, from a hand-made scan of one PTZ stop (the simulator only
+casts what that stop could see); the noise seeds and the held-out stops of a scan."""
 
 from __future__ import annotations
 
@@ -12,9 +13,13 @@ import pytest
 from rescuemap.agent.scan import Scan
 from rescuemap.errors import ConfigError
 from rescuemap.experiment.config import ExperimentConfig, MapConfig
+from rescuemap.experiment.evaluate import PRIORS
 from rescuemap.experiment.folder import ExperimentFolder
 from rescuemap.experiment.plan import RunKey
-from rescuemap.experiment.work import make_truth, run_one, scan_position, scan_record
+from rescuemap.experiment.records import REFERENCE_ERROR_MODEL
+from rescuemap.experiment.visible import heldout_stops
+from rescuemap.experiment.work import make_truth, make_visibility, run_one, scan_position, scan_record, seeded_scan
+from rescuemap.mapping.fusion import Bayes
 from rescuemap.mapping.readings import ReadingBatch
 from rescuemap.mapping.voxelmap import VoxelMap
 
@@ -56,20 +61,104 @@ def test_one_run_builds_saves_and_evaluates_its_two_maps(tmp_path: Path) -> None
     folder = ExperimentFolder(tmp_path)
     scan = _scan("1", 2.9, 1.25, 5.0, 0.9)
     truth = make_truth(CONFIG)
+    vis = make_visibility(CONFIG, scan, truth)
+    # One stop: nothing held out (stops 4, 9, ... are); what the sonar's cone and the IR ray hit is the mask.
+    assert vis.free.size == vis.occupied.size == 0 and vis.mask.size == 24
+    np.testing.assert_allclose(vis.origin_m, (2.9, 1.25, 0.3))
     readings: list[int] = []
-    record = run_one(CONFIG, RunKey("1", "ir", "dumb", "dumb"), scan, truth, folder, on_readings=readings.append)
-    assert record.name == "p1_ir_dumb" and record.sensor_model == "thesis" and record.fusion.name == "dumb"
+    record = run_one(CONFIG, RunKey("1", "ir", "dumb", "dumb"), scan, truth, vis, folder, on_readings=readings.append)
+    assert record.name == "a0_p1_ir_dumb_s0" and (record.arena_seed, record.seed) == (0, 0)
+    assert record.sensor_model == "murphy" and record.fusion.name == "dumb"
+    # The disclosures: our IR model keeps the angular term, occupied means P > 0.5, the references are ideal.
+    assert record.ir_angular_term == 1 and record.threshold_operator == "P > 0.5"
+    assert record.reference_error_model == REFERENCE_ERROR_MODEL
     assert sum(readings) == 2  # one reading for the reference map, one for the test map
+    assert record.reference.map == "maps/a0_p1_ir_dumb_reference.npz"
+    assert record.noisy.map == "maps/a0_p1_ir_dumb_s0_noisy.npz"
     for kind, part in (("reference", record.reference), ("noisy", record.noisy)):
-        assert part.map == f"maps/p1_ir_dumb_{kind}.npz"
         saved = VoxelMap.load(tmp_path / part.map)
         assert len(saved) == part.counts.voxels > 0 and part.counts.readings == 1
-        assert saved.metadata["ideal"] == (kind == "reference") and saved.metadata["readings"] == 1
-    # A ray of 0.9 m at 0.1 m voxels: its voxels up to the hit, the hit occupied.
-    assert record.noisy.truth.occupied == 1 and record.noisy.readings_per_voxel is not None
-    assert record.noisy.readings_per_voxel.median == 1.0 and record.reference.readings_per_voxel is None
+        # The map says where it comes from: `rescuemap evaluate` takes its defaults from it.
+        assert saved.metadata == {
+            "arena": "yellow", "arena_seed": 0, "position": "1", "sensor": "ir", "variant": "dumb",
+            "ideal": kind == "reference", "seed": None if kind == "reference" else 0, "heldout_every": 5,
+            "readings": 1,
+        }  # fmt: skip
+    assert folder.read_reference("a0_p1_ir_dumb") == record.reference
+    # A ray of 0.9 m at 0.1 m voxels: its voxels up to the hit, the hit occupied, within a voxel of the wall.
+    t = record.noisy.truth
+    assert t.occupied == 1 and t.precision == 1.0 and t.mask == 24
+    # The ray ends on the wall's face (x = 3.8 m), its hit voxel just in front of it: it covers the one mask
+    # voxel beside it of the 24 the sonar's cone and the IR could see. Precision 1, completeness 1 / 24.
+    assert t.completeness == pytest.approx(1 / 24) and t.f1 == pytest.approx(2 * (1 / 24) / (1 + 1 / 24))
+    assert record.noisy.readings_per_voxel is not None and record.reference.readings_per_voxel is None
+    assert record.noisy.readings_per_voxel.median == 1.0
+    assert record.noisy.f1_curve is not None and len(record.noisy.f1_curve) == 401
+    assert record.noisy.f1_curve[200] == t.f1  # the curve at 0.5, exactly
     # The same readings, ideal and noisy: the two maps are the same, the thesis's error is 0 over all voxels.
     assert record.thesis.common == record.noisy.counts.voxels and record.thesis.mean == 0.0
-    bounded = run_one(CONFIG, RunKey("1", "ir", "logodds", "logodds_bounded", bounded=True), scan, truth)
-    assert bounded.sensor_model == "bounded" and not (tmp_path / bounded.noisy.map).exists()  # no folder: not saved
+    assert record.kl_to_reference == 0.0 and record.abs_error_mean_by_prior is None  # not a Bayesian run
+    # Seed 1 of the cell: the cell's reference map is read back, not built again; its test map is not kept.
+    readings.clear()
+    again = run_one(CONFIG, RunKey("1", "ir", "dumb", "dumb", seed=1), scan, truth, vis, folder,
+                    on_readings=readings.append)  # fmt: skip
+    assert again.name == "a0_p1_ir_dumb_s1" and again.seed == 1 and sum(readings) == 1
+    assert again.reference == record.reference and again.noisy.map == "" and again.noisy.readings_per_voxel is None
+    assert not (tmp_path / "maps" / "a0_p1_ir_dumb_s1_noisy.npz").exists()
+    bounded = run_one(CONFIG, RunKey("1", "ir", "logodds", "logodds_bounded", bounded=True), scan, truth, vis)
+    assert bounded.sensor_model == "bounded"
+    assert not (tmp_path / bounded.noisy.map).exists()  # no folder: not saved
     assert math.isfinite(bounded.noisy.truth.chamfer_mean_m)
+    # The thesis's literal IR model (angular term 0) is disclosed in its record; a Bayesian run carries its
+    # statistic at every prior.
+    literal = run_one(CONFIG, RunKey("1", "ir", "bayes", "bayes_ir_literal", ir_literal=True), scan, truth, vis)
+    assert literal.ir_angular_term == 0 and literal.fusion == Bayes(prior=0.98)
+    assert literal.abs_error_mean_by_prior is not None and len(literal.abs_error_mean_by_prior) == len(PRIORS)
+
+
+def test_a_reference_cut_short_is_built_again(tmp_path: Path) -> None:
+    folder = ExperimentFolder(tmp_path)
+    scan = _scan("1", 2.9, 1.25, 5.0, 0.9)
+    truth = make_truth(CONFIG)
+    vis = make_visibility(CONFIG, scan, truth)
+    first = run_one(CONFIG, RunKey("1", "ir", "dumb", "dumb"), scan, truth, vis, folder)
+    (tmp_path / first.reference.map).write_bytes(b"cut short")
+    readings: list[int] = []
+    again = run_one(CONFIG, RunKey("1", "ir", "dumb", "dumb", seed=1), scan, truth, vis, folder,
+                    on_readings=readings.append)  # fmt: skip
+    assert sum(readings) == 2 and VoxelMap.load(tmp_path / first.reference.map).metadata["ideal"] is True
+    assert again.reference.truth == first.reference.truth
+
+
+def _stops(n: int) -> Scan:
+    """``n`` stops, the sonar and IR ideal readings 1 m + 0.01 m per stop, the noisy ones equal to them."""
+    pose = np.eye(4)
+    ideal = 1.0 + 0.01 * np.arange(n)
+
+    def batch(name: str) -> ReadingBatch:
+        return ReadingBatch(name, np.zeros(n), ideal.copy(), np.repeat(pose[None], n, 0), np.repeat(pose[None], n, 0),
+                            np.zeros(n), np.zeros(n))  # fmt: skip
+
+    return Scan("1", batch("sonar"), batch("ir"), ideal.copy(), ideal.copy(), 0.0)
+
+
+def test_seeded_scans_redraw_the_noise_and_leave_out_the_heldout_stops() -> None:
+    scan = _stops(12)
+    held = heldout_stops(12, 5)
+    assert np.flatnonzero(held).tolist() == [4, 9]
+    s0 = seeded_scan(CONFIG, scan, 0)
+    # Seed 0 is the scan's own readings; the held-out stops 4 and 9 are not in any seed's scan.
+    assert len(s0) == 10 and np.array_equal(s0.ir.distance_m, np.delete(scan.ir.distance_m, [4, 9]))
+    np.testing.assert_array_equal(s0.sonar_ideal_m, np.delete(scan.sonar_ideal_m, [4, 9]))
+    s1, s1_again, s2 = seeded_scan(CONFIG, scan, 1), seeded_scan(CONFIG, scan, 1), seeded_scan(CONFIG, scan, 2)
+    # A new draw on the same ideal readings: reproducible, different for each seed, within the error curve.
+    np.testing.assert_array_equal(s1.sonar.distance_m, s1_again.sonar.distance_m)
+    assert not np.array_equal(s1.sonar.distance_m, s0.sonar.distance_m)
+    assert not np.array_equal(s1.sonar.distance_m, s2.sonar.distance_m)
+    np.testing.assert_array_equal(s1.sonar_ideal_m, s0.sonar_ideal_m)
+    assert np.all(np.abs(s1.sonar.distance_m - s1.sonar_ideal_m) <= CONFIG.sonar.max_error_m)
+    assert np.all(np.abs(s1.ir.distance_m - s1.ir_ideal_m) <= CONFIG.ir.max_error_m)
+    # Another arena seed draws other noise for the same seed index.
+    assert not np.array_equal(seeded_scan(CONFIG, scan, 1, arena_seed=1).sonar.distance_m, s1.sonar.distance_m)
+    with pytest.raises(ConfigError, match="noise seed 1 of position '1' needs the scan's ideal readings"):
+        seeded_scan(CONFIG, replace(scan, sonar_ideal_m=np.full(12, np.nan), ir_ideal_m=np.full(12, np.nan)), 1)
