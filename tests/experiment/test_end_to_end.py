@@ -1,15 +1,19 @@
 """End to end: ``rescuemap experiment --quick``, its results, report, ``evaluate`` and resuming after a kill.
 
 What must hold whatever method wins: a reference map against itself has zero error, a noisy map a positive
-one, every figure is finite and in range, the ideal IR maps match the true geometry, and an experiment killed
-half way and resumed gives the same results.json as one run straight through (timings aside).
+one, every figure is finite and in range, every record discloses how it was made, every cell has its two
+noise seeds, the ideal IR maps match the true geometry, ``rescuemap evaluate`` on a map of the folder gives
+its record's figures, and an experiment killed half way and resumed gives the same results.json as one run
+straight through (timings aside).
 
-The bound on the ideal IR maps comes from the geometry: an ideal IR reading ends on a true surface, so its
+The bounds on the ideal IR maps come from the geometry: an ideal IR reading ends on a true surface, so its
 occupied voxel is a true surface voxel or one of its neighbours, and precision is 1 (>= 0.99 leaves room for a
-hit voxel that a later ray grazing the surface carves free, which the dumb mean can push to 0.5). Recall misses
-only the surface voxels that rays cross at grazing incidence before their hit (the floor far from the robot,
-where a ray crosses the one-voxel layer over more than one voxel of length): measured 0.79 to 0.97 over the
-quick run's positions, so F1 >= 0.85 holds with precision 1 and recall >= 0.75.
+hit voxel that a later ray grazing the surface carves free, which the dumb mean can push to 0.5). The old
+recall (``recall_seen``) misses only the surface voxels that rays cross at grazing incidence before their hit
+(the floor far from the robot, where a ray crosses the one-voxel layer over more than one voxel of length):
+measured 0.78 to 0.97 over the quick run's positions, so >= 0.75. Its completeness, against what the sonar's
+cone could also see, is what the IR's single ray leaves out: 0.25 to 0.29, below the ideal sonar map's at
+every position (0.33 to 0.40).
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -28,15 +33,31 @@ import pytest
 
 from rescuemap.cli import main
 from rescuemap.experiment.folder import ExperimentFolder
+from rescuemap.experiment.metrics import THRESHOLDS
+from rescuemap.experiment.records import REFERENCE_ERROR_MODEL
+from rescuemap.experiment.visible import heldout_stops
 
-from .test_records import RUN_KEYS, SCAN_KEYS
+from .test_records import MAP_KEYS, RUN_KEYS, SCAN_KEYS
+
+PER_VOXEL_KEYS = MAP_KEYS[MAP_KEYS.index("readings_per_voxel_histogram") : MAP_KEYS.index("seconds")]
 
 pytestmark = pytest.mark.slow
 
-REQUIRED = (
-    "position", "sensor", "method", "abs_error_mean", "abs_error_std", "precision", "recall", "f1",
-    "chamfer_mean_m", "voxels", "readings", "seconds",
+#: The keys every run record of results.json adds for issue 13 (item 10): all finite.
+ISSUE_KEYS = (
+    "seed", "arena_seed", "completeness", "recall_seen", "pr_auc", "f1_best", "threshold_best",
+    "f1_heldout_threshold", "heldout_correct", "heldout_wrong", "heldout_unknown", "false_free_rate",
+    "kl_to_reference", "f1", "precision",
 )  # fmt: skip
+#: Those of them that are shares (or thresholds), within [0, 1], for the test map and its reference.
+SHARES = (
+    "completeness", "recall_seen", "pr_auc", "f1_best", "threshold_best", "f1_heldout_threshold",
+    "heldout_correct", "heldout_wrong", "heldout_unknown", "false_free_rate", "f1", "precision",
+)  # fmt: skip
+#: 19 x 19 raster stops, every 5th held out of the maps.
+STOPS = 361
+MAPPED = STOPS - int(heldout_stops(STOPS, 5).sum())
+_RUN_FILE = re.compile(r"_s\d+\.json$")
 
 
 @pytest.fixture(scope="module")
@@ -58,35 +79,86 @@ def _results(out: Path) -> dict[str, Any]:
     return json.loads((out / "results.json").read_text())
 
 
+def _run_files(out: Path) -> list[Path]:
+    """The finished runs' records (``runs/`` also holds the cells' reference map records)."""
+    return [p for p in (out / "runs").glob("*.json") if _RUN_FILE.search(p.name)] if (out / "runs").exists() else []
+
+
 def test_results_have_every_run_with_finite_figures_in_range(quick_run: tuple[Path, str]) -> None:
     out, _ = quick_run
     r = _results(out)
-    runs = r["runs"]
-    assert len(runs) == 27
-    assert {(x["position"], x["sensor"], x["method"]) for x in runs} == {
-        (p, s, m) for p in (1, 2, 3) for s in ("sonar", "ir", "both") for m in ("dumb", "bayes", "logodds")
-    }
-    assert len(r["variants"]) == 18
-    for x in runs + r["variants"]:
-        for k in REQUIRED:
-            assert k in x, k
-        for k in ("abs_error_mean", "precision", "recall", "f1", "reference_f1"):
+    assert r["format"] == "rescuemap-experiment" and r["version"] == 2
+    runs, variants = r["runs"], r["variants"]
+    # 27 cells of the thesis's runs and 24 of the variants, each with --quick's two noise seeds.
+    assert len(runs) == 27 * 2 and len(variants) == 24 * 2
+    assert {(x["position"], x["sensor"], x["method"], x["seed"]) for x in runs} == {
+        (p, s, m, seed) for p in (1, 2, 3) for s in ("sonar", "ir", "both") for m in ("dumb", "bayes", "logodds")
+        for seed in (0, 1)
+    }  # fmt: skip
+    seeds: dict[str, set[int]] = {}
+    for x in runs + variants:
+        seeds.setdefault(x["name"].rsplit("_s", 1)[0], set()).add(x["seed"])
+    assert len(seeds) == 51 and all(v == {0, 1} for v in seeds.values())
+    assert {x["arena_seed"] for x in runs + variants} == {0}
+    for x in runs + variants:
+        for k in ISSUE_KEYS:
+            assert k in x and isinstance(x[k], int | float) and math.isfinite(x[k]), (x["name"], k)
+        for k in SHARES:
             assert 0.0 <= x[k] <= 1.0, (x["name"], k, x[k])
+            assert 0.0 <= x[f"reference_{k}"] <= 1.0, (x["name"], k)
+        assert x["name"] == f"a0_p{x['position']}_{x['sensor']}_{x['variant']}_s{x['seed']}"
+        assert x["heldout_correct"] + x["heldout_wrong"] + x["heldout_unknown"] == pytest.approx(1.0)
+        assert x["kl_to_reference"] >= 0.0 and x["heldout_voxels"] > x["heldout_occupied_voxels"] > 0
+        # The best F1 over every threshold is at least that at 0.5 and that at the held-out threshold.
+        assert x["threshold_best"] in THRESHOLDS and x["f1_best"] >= max(x["f1"], x["f1_heldout_threshold"])
         assert 0.0 <= x["abs_error_std"] <= 0.5
         for k in ("chamfer_mean_m", "map_to_truth_p95_m", "truth_to_map_p95_m", "seconds"):
             assert math.isfinite(x[k]) and x[k] >= 0.0, (x["name"], k)
         assert x["chamfer_mean_m"] < 1.0
-        assert isinstance(x["voxels"], int) and x["voxels"] > 0
-        # 19 x 19 raster stops; 'both' fuses two readings per stop.
-        assert x["readings"] == 361 * (2 if x["sensor"] == "both" else 1)
-        assert x["memory_bytes"] > 0
-        # Every voxel was touched by at least one reading; a raster's cones overlap, so some by many.
-        assert 1.0 <= x["readings_per_voxel_median"] <= x["readings_per_voxel_p90"]
-        assert 0.0 <= x["voxels_read_once_share"] <= 1.0
+        assert isinstance(x["voxels"], int) and x["voxels"] > 0 and x["memory_bytes"] > 0
+        # The held-out stops are in no map; 'both' fuses two readings per stop.
+        assert x["readings"] == x["reference_readings"] == MAPPED * (2 if x["sensor"] == "both" else 1)
+        # The same visible-surface mask judges every method and sensor of a position.
+        assert x["mask_voxels"] == x["reference_mask_voxels"] > 1000
         # A noisy map differs from its reference.
         assert x["abs_error_mean"] > 0.0
+        if x["seed"] == 0:  # the test map's readings counted per voxel, and its file kept
+            # Every voxel was touched by at least one reading; a raster's cones overlap, so some by many.
+            assert 1.0 <= x["readings_per_voxel_median"] <= x["readings_per_voxel_p90"]
+            assert 0.0 <= x["voxels_read_once_share"] <= 1.0
+            assert (out / x["map"]).is_file()
+        else:
+            assert x["map"] == "" and "readings_per_voxel_median" not in x
+        assert (out / x["reference_map"]).is_file()
+    masks = {}
+    for x in runs + variants:
+        assert masks.setdefault(x["position"], x["mask_voxels"]) == x["mask_voxels"]
     assert len(r["dumb_minus_bayes"]) == 9
     assert {w["sensor"] for w in r["weighted"]} == {"sonar", "ir", "both"}
+    # Every summary is over the two seeds; the comparisons pair them; the statistic against the prior per sensor.
+    assert r["summaries"] and all(s["n"] == 2 for s in r["summaries"] if s["metric"] != "f1_heldout_threshold")
+    assert r["comparisons"] and all(c["n"] == 2 and 0 <= c["wins"] <= 2 for c in r["comparisons"])
+    assert [c["sensor"] for c in r["prior_curves"]] == ["sonar", "ir", "both"]
+    assert all(len(c["bayes"]) == len(c["priors"]) == 11 for c in r["prior_curves"])
+
+
+def test_every_record_discloses_how_it_was_made(quick_run: tuple[Path, str]) -> None:
+    out, _ = quick_run
+    r = _results(out)
+    for x in r["runs"] + r["variants"]:
+        assert x["threshold_operator"] == "P > 0.5", x["name"]
+        assert x["reference_error_model"] == REFERENCE_ERROR_MODEL, x["name"]
+        # Our IR model keeps the angular term; the variant of the thesis's literal IR model sets it to 0.
+        assert x["ir_angular_term"] == (0 if x["variant"] == "bayes_ir_literal" else 1), x["name"]
+        assert x["sensor_model"] == ("bounded" if x["variant"] == "logodds_bounded" else "murphy"), x["name"]
+        # The prior is in the fusion's parameters: the thesis's 0.98, Murphy's 0.5, OctoMap's 0.5.
+        want = {"bayes": 0.98, "bayes_ir_literal": 0.98, "bayes_prior0.5": 0.5, "logodds": 0.5, "logodds_bounded": 0.5}
+        if x["method"] == "dumb":
+            assert x["fusion"] == {"name": "dumb"}
+        else:
+            assert x["fusion"]["name"] == x["method"] and x["fusion"]["prior"] == want[x["variant"]], x["name"]
+        assert ("abs_error_mean_by_prior" in x) == (x["method"] == "bayes"), x["name"]
+    assert {x["sensor"] for x in r["variants"] if x["variant"] == "bayes_ir_literal"} == {"ir", "both"}
 
 
 def test_results_json_reads_back_into_the_records_it_was_written_from(quick_run: tuple[Path, str]) -> None:
@@ -95,36 +167,56 @@ def test_results_json_reads_back_into_the_records_it_was_written_from(quick_run:
     results = ExperimentFolder(out).read_results()
     assert json.dumps(results.to_dict(), indent=1, allow_nan=True) + "\n" == text
     data = json.loads(text)
-    assert all(list(r) == RUN_KEYS for r in data["runs"] + data["variants"])
+    for x in data["runs"] + data["variants"]:
+        want = [*RUN_KEYS, "abs_error_mean_by_prior"] if x["method"] == "bayes" else list(RUN_KEYS)
+        if x["seed"] > 0:  # a later seed's test map: no readings counted per voxel
+            want = [k for k in want if k not in PER_VOXEL_KEYS]
+        assert list(x) == want, x["name"]
     assert all(list(s) == SCAN_KEYS for s in data["scans"])
-    assert results.records[0].name == "p1_sonar_dumb" and results.records[0].position == "1"
+    assert results.records[0].name == "a0_p1_sonar_dumb_s0" and results.records[0].position == "1"
+    assert results.records[1].name == "a0_p1_sonar_dumb_s1"
 
 
 def test_ideal_ir_maps_match_the_true_geometry(quick_run: tuple[Path, str]) -> None:
     out, _ = quick_run
-    for x in _results(out)["runs"]:
+    runs = _results(out)["runs"]
+    sonar = {
+        x["position"]: x["reference_completeness"] for x in runs if (x["sensor"], x["method"]) == ("sonar", "dumb")
+    }
+    for x in runs:
         if x["sensor"] == "ir" and x["method"] in ("dumb", "logodds"):
             assert x["reference_precision"] >= 0.99, x["name"]
-            assert x["reference_f1"] >= 0.85, x["name"]
+            assert x["reference_recall_seen"] >= 0.75, x["name"]
+            # One ray a stop sees less of the surface than the sonar's cone: IR coverage is not hidden.
+            assert 0.2 < x["reference_completeness"] < sonar[x["position"]], x["name"]
 
 
-def test_evaluate_a_reference_against_itself_and_a_noisy_map(
+def test_evaluate_a_map_of_the_folder_gives_its_records_figures(
     quick_run: tuple[Path, str], capsys: pytest.CaptureFixture[str]
 ) -> None:
     out, _ = quick_run
-    ref = out / "maps" / "p2_sonar_logodds_reference.npz"
-    noisy = out / "maps" / "p2_sonar_logodds_noisy.npz"
-    assert main(["evaluate", str(ref), "--reference", str(ref)]) == 0
+    ref = out / "maps" / "a0_p2_sonar_logodds_reference.npz"
+    noisy = out / "maps" / "a0_p2_sonar_logodds_s0_noisy.npz"
+    assert main(["evaluate", str(ref), "--reference", str(ref), "--json"]) == 0
     same = json.loads(capsys.readouterr().out)
-    assert same["abs_error_mean"] == 0.0 and same["abs_error_std"] == 0.0
+    assert same["abs_error_mean"] == 0.0 and same["abs_error_std"] == 0.0 and same["kl_to_reference"] == 0.0
     assert same["common_voxels"] == same["voxels"] > 0
-    assert main(["evaluate", str(noisy), "--reference", str(ref), "--truth", "yellow"]) == 0
-    got = json.loads(capsys.readouterr().out)
-    rec = next(x for x in _results(out)["runs"] if x["name"] == "p2_sonar_logodds")
-    assert got["abs_error_mean"] > 0.0
-    assert got["abs_error_mean"] == pytest.approx(rec["abs_error_mean"])
-    assert got["f1"] == pytest.approx(rec["f1"])
-    assert got["readings"] == 361
+    # No --truth, no --position: the arena, its seed and the position come from the map, the mask from the folder.
+    assert main(["evaluate", str(noisy), "--reference", str(ref), "--json"]) == 0
+    captured = capsys.readouterr()
+    assert "anew" not in captured.err  # the folder's visible-surface mask, not a new scan
+    got = json.loads(captured.out)
+    rec = next(x for x in _results(out)["runs"] if x["name"] == "a0_p2_sonar_logodds_s0")
+    assert got["truth"] == {"arena": "yellow", "seed": 0, "position": "2"}
+    assert got["completeness"] == rec["completeness"] and got["mask_voxels"] == rec["mask_voxels"]
+    for k in ("precision", "f1", "recall_seen", "pr_auc", "f1_best", "threshold_best", "heldout_correct",
+              "heldout_wrong", "heldout_unknown", "false_free_rate", "abs_error_mean", "kl_to_reference"):  # fmt: skip
+        assert got[k] == pytest.approx(rec[k]), k
+    assert got["abs_error_mean"] > 0.0 and got["readings"] == MAPPED and got["threshold_operator"] == "P > 0.5"
+    assert "heldout_note" not in got  # the experiment's maps say the held-out stops were left out
+    # The reference map is judged the same way.
+    assert main(["evaluate", str(ref), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["completeness"] == rec["reference_completeness"]
 
 
 def test_report_has_its_sections_and_pictures(quick_run: tuple[Path, str]) -> None:
@@ -168,16 +260,15 @@ def test_resume_after_a_kill_gives_the_same_results(quick_run: tuple[Path, str],
     deadline = time.monotonic() + 120
     try:
         while time.monotonic() < deadline and proc.poll() is None:
-            runs = out / "runs"
-            if runs.exists() and len(list(runs.glob("*.json"))) >= 12:
+            if len(_run_files(out)) >= 12:
                 break
             time.sleep(0.05)
         assert proc.poll() is None, "the experiment finished before it could be killed"
     finally:
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
-    done = len(list((out / "runs").glob("*.json")))
-    assert 12 <= done < 45 and not (out / "results.json").exists()
+    done = len(_run_files(out))
+    assert 12 <= done < 102 and not (out / "results.json").exists()
     assert main(["experiment", "--quick", "--out", str(out), "--resume", "--no-report", "--no-progress"]) == 0
     assert _strip_times(_results(out)) == _strip_times(_results(straight))
 
@@ -192,7 +283,7 @@ def test_ctrl_c_stops_cleanly_and_resume_finishes(quick_run: tuple[Path, str], t
     )  # fmt: skip
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and proc.poll() is None:
-        if (out / "runs").exists() and len(list((out / "runs").glob("*.json"))) >= 3:
+        if len(_run_files(out)) >= 3:
             break
         time.sleep(0.05)
     os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C sends to the terminal's process group
