@@ -13,13 +13,13 @@ held-out beams are the experiment's own (:func:`~rescuemap.experiment.work.make_
 
 What the issue's bounds are measured against, and where they do not hold on this arena: every occupied voxel
 counts as right within one voxel (26-neighbourhood) of a true surface voxel, and every mask voxel as covered
-within one voxel of an occupied one. So one correct voxel covers up to 9 mask voxels of a wall, and a band
+within one voxel of an occupied one. So one correct voxel covers about 9 mask voxels of a wall, and a band
 three voxels thick around every surface is "right". At the ``--quick`` 0.04 m voxels the mask of position 1
-has 2485 voxels, and 20 IR voxels cover 5 to 8 % of it: the issue's bound of 5 % holds at the experiment's
-0.02 m (a mask of 6393 voxels: 2 to 3 %), which the test checks too. The yellow arena is cluttered: 10.2 % of
-its box (0.04 m; 5.1 % at 0.02 m) are true surface voxels, 23.9 % (13.3 %) lie within the tolerance of one, so
-a map of the whole box has precision 0.239 (0.133), not the issue's < 0.1; the held-out beams are what give it
-away (96.6 % of them wrong).
+has 2485 voxels, and 20 IR voxels cover 6 to 7.5 % of it (measured over three choices of the 20): the
+issue's bound of 5 % holds at the experiment's 0.02 m (a mask of 6393 voxels: 2.4 to 2.9 %), which the test
+checks. The yellow arena is cluttered: 10.2 % of its box (0.04 m; 5.1 % at 0.02 m) are true surface voxels,
+23.9 % (13.3 %) lie within the tolerance of one, so a map of the whole box has precision 0.239 (0.133), not
+the issue's < 0.1; the held-out beams are what give it away (96.6 % of them wrong).
 """
 
 from __future__ import annotations
@@ -113,8 +113,9 @@ def test_a_handful_of_correct_voxels_is_far_from_complete(quick: Scene, fine: Sc
     t = _judge(quick, _map(config, _handful(quick), 0.99)).truth
     assert t.occupied == 20 and t.precision == 1.0
     assert t.recall_seen == 1.0  # the old recall is fooled: it counts only the surface the map holds
-    # Each voxel covers at most the mask voxels of its 27-neighbourhood; on a wall, 9: 20 of them at most 180.
-    assert t.completeness <= 20 * 9 / vis.mask.size < 0.08 and t.f1 < 0.15 and t.pr_auc < 0.08
+    # Each voxel covers at most the mask voxels of its 27-neighbourhood, about 9 on a wall: 6 % at 0.04 m.
+    assert t.completeness < 0.08 and t.f1 < 0.15 and t.pr_auc < 0.08
+    assert t.completeness * vis.mask.size <= 27 * 20
     assert t.f1_best < 0.15  # no threshold helps
     # On the experiment's own 0.02 m grid, the issue's bound: completeness < 0.05.
     f = _judge(fine, _map(fine[0], _handful(fine), 0.99)).truth
