@@ -14,6 +14,7 @@ import importlib
 from typing import Any
 
 from rescuemap.errors import (
+    AnalysisError,
     ArrayError,
     ConfigError,
     MapFormatError,
@@ -45,6 +46,7 @@ _LAZY = {
 __all__ = [
     "IR",
     "SONAR",
+    "AnalysisError",
     "ArrayError",
     "Bayes",
     "ConfigError",

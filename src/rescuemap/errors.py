@@ -4,7 +4,8 @@ Every error the library raises on purpose derives from :class:`RescuemapError`; 
 one-line message and exit code 1. Messages name the field, the value and, where there is one, the file. The
 classes say what kind of input was wrong: a configuration value (:class:`ConfigError`), an array
 (:class:`ArrayError`), a reading (:class:`ReadingError`), a pose (:class:`PoseError`), a file
-(:class:`MapFormatError`, :class:`BagError`), a request to the viewer (:class:`RequestError`); or what failed
+(:class:`MapFormatError`, :class:`BagError`), a request to the viewer (:class:`RequestError`), a map that cannot
+be analysed (:class:`AnalysisError`); or what failed
 (:class:`SimulationError`, :class:`AssemblyError`, :class:`MachineError`). Those that are about a bad value are
 also ``ValueError``.
 """
@@ -12,6 +13,7 @@ also ``ValueError``.
 from __future__ import annotations
 
 __all__ = [
+    "AnalysisError",
     "ArrayError",
     "AssemblyError",
     "BagError",
@@ -68,6 +70,10 @@ class AssemblyError(RescuemapError):
 
 class MachineError(RescuemapError):
     """The emulated CPU stopped: bad address, division by zero, instruction limit."""
+
+
+class AnalysisError(RescuemapError, ValueError):
+    """A map cannot be analysed (2D projection, terrain, voids): it is too small, or it holds no ground."""
 
 
 class BagError(RescuemapError):
