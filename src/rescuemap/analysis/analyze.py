@@ -1,0 +1,114 @@
+"""The whole analysis of one map, as ``rescuemap analyze`` and the report's figures run it: the 2D map, the
+terrain, where the robot can drive and the voids (:func:`analyze_map`, :class:`MapAnalysis`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from rescuemap.checks import check_finite
+from rescuemap.errors import ConfigError
+from rescuemap.mapping.voxelmap import VoxelMap
+
+from .projection import Grid2D, project
+from .robot import MAPPER, RobotSpec
+from .terrain import FILL_RADIUS_M, SLOPE_RADIUS_M, SUPPORT_RADIUS_M, terrain
+from .traversability import Traversability, traversability
+from .voids import CLOSING_M, MIN_VOLUME_M3, Void, find_voids
+from .voxelstates import MAX_HEIGHT_M, voxel_states
+
+__all__ = ["MapAnalysis", "analyze_map", "robot_position_of"]
+
+
+@dataclass(frozen=True, eq=False)
+class MapAnalysis:
+    """What :func:`analyze_map` finds in a map.
+
+    Attributes:
+        grid: the 2D map (:func:`~rescuemap.analysis.projection.project`).
+        traversability: the terrain and where the robot can drive (its ``terrain`` is the 2.5D layer).
+        voids: the voids, largest first.
+        robot_xyz_m: the robot's position the distances are from, if known.
+        parameters: every parameter used, for the record.
+    """
+
+    grid: Grid2D
+    traversability: Traversability
+    voids: tuple[Void, ...]
+    robot_xyz_m: tuple[float, float, float] | None
+    parameters: dict[str, Any] = field(default_factory=dict)
+
+
+def robot_position_of(metadata: Mapping[str, Any]) -> tuple[float, float, float] | None:
+    """The robot's last position ``(x, y, z)`` in a map's metadata (``robot_positions``, as the viewer reads
+    them), or None if it has none.
+
+    Raises:
+        ConfigError: ``robot_positions`` is there but its last entry lacks x, y or z, or they are not finite.
+    """
+    raw = metadata.get("robot_positions")
+    if not isinstance(raw, Sequence) or isinstance(raw, str | bytes) or not raw:
+        return None
+    last = raw[-1]
+    if not isinstance(last, Mapping) or not all(k in last for k in ("x", "y", "z")):
+        raise ConfigError(f"the map's last robot position {last!r} lacks x, y or z")
+    return (
+        check_finite("robot position x", last["x"]),
+        check_finite("robot position y", last["y"]),
+        check_finite("robot position z", last["z"]),
+    )
+
+
+def analyze_map(
+    m: VoxelMap,
+    *,
+    robot: RobotSpec = MAPPER,
+    z_min_m: float | None = None,
+    z_max_m: float | None = None,
+    mode: str = "trinary",
+    threshold: float = 0.5,
+    max_height_m: float = MAX_HEIGHT_M,
+    fill_radius_m: float = FILL_RADIUS_M,
+    support_radius_m: float = SUPPORT_RADIUS_M,
+    slope_radius_m: float = SLOPE_RADIUS_M,
+    closing_m: float = CLOSING_M,
+    min_volume_m3: float = MIN_VOLUME_M3,
+    robot_xyz_m: Sequence[float] | None = None,
+) -> MapAnalysis:
+    """The 2D map (between ``z_min_m`` and ``z_max_m``, in ``mode``), the terrain and traversability for
+    ``robot``, and the voids of ``m``; distances from ``robot_xyz_m`` or, without it, from the map's last robot
+    position (:func:`robot_position_of`), if any.
+
+    Raises:
+        ConfigError: a parameter is out of range, or a height lies outside the map's extent.
+        ArrayError: the map holds no voxel, or ``robot_xyz_m`` is not three finite numbers.
+        AnalysisError: the map is too small to analyse, too large, or has no ground.
+    """
+    grid = project(m, z_min_m=z_min_m, z_max_m=z_max_m, robot=robot, mode=mode, threshold=threshold)
+    states = voxel_states(m, threshold=threshold, max_height_m=max_height_m)
+    layer = terrain(
+        states, fill_radius_m=fill_radius_m, support_radius_m=support_radius_m, slope_radius_m=slope_radius_m
+    )
+    trav = traversability(layer, robot)
+    where = robot_position_of(m.metadata) if robot_xyz_m is None else tuple(float(v) for v in robot_xyz_m)
+    voids = find_voids(states, min_volume_m3=min_volume_m3, closing_m=closing_m, robot_xyz_m=where)
+    xyz = None if where is None else (float(where[0]), float(where[1]), float(where[2]))
+    assert grid.z_range_m is not None
+    parameters = {
+        "robot": robot.to_dict(),
+        "z_min_m": grid.z_range_m[0],
+        "z_max_m": grid.z_range_m[1],
+        "mode": mode,
+        "threshold": threshold,
+        "floor_m": states.floor_m,
+        "max_height_m": max_height_m,
+        "fill_radius_m": fill_radius_m,
+        "support_radius_m": support_radius_m,
+        "slope_radius_m": slope_radius_m,
+        "closing_m": closing_m,
+        "min_volume_m3": min_volume_m3,
+        "robot_xyz_m": None if xyz is None else list(xyz),
+    }
+    return MapAnalysis(grid, trav, voids, xyz, parameters)
