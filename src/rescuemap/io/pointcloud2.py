@@ -3,6 +3,9 @@
 One message, fields x, y, z, probability (FLOAT32, little-endian, 16 bytes a point, ``height`` 1), stamped
 ``stamp_ns`` in frame ``frame_id``, on a topic offered with transient-local durability so that a late RViz
 still receives it. :func:`read_pointcloud2_bag` reads such messages back (any PointCloud2 with float x, y, z).
+With a 2D map (``grid``), the bag also carries it as a ``nav_msgs/OccupancyGrid`` on ``/map``, latched the
+same way, in the same frame and at the same stamp (:func:`rescuemap.io.nav2.occupancy_grid_message`), so that
+RViz and nav2 take it as they take a map_server's.
 """
 
 from __future__ import annotations
@@ -14,9 +17,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from rescuemap.analysis.projection import Grid2D
 from rescuemap.errors import BagError, ConfigError
 
 from .bags.write import Storage, open_bag
+from .nav2 import OCCUPANCY_GRID_TYPE, occupancy_grid_message
 
 __all__ = ["FLOAT32", "POINTCLOUD2_TYPE", "cloud_arrays", "read_pointcloud2_bag", "write_pointcloud2_bag"]
 
@@ -37,8 +42,11 @@ def write_pointcloud2_bag(
     storage: Storage = "sqlite3",
     distro: str = "humble",
     overwrite: bool = False,
+    grid: Grid2D | None = None,
+    grid_topic: str = "/map",
 ) -> Path:
-    """Write ``points`` (n, 3) metres in ``frame_id`` with ``probability`` (n,) as one PointCloud2 in a bag."""
+    """Write ``points`` (n, 3) metres in ``frame_id`` with ``probability`` (n,) as one PointCloud2 in a bag, and
+    ``grid``, if given, as an OccupancyGrid on ``grid_topic``."""
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     prob = np.asarray(probability, dtype=np.float64).reshape(-1)
     if prob.size != pts.shape[0]:
@@ -56,6 +64,9 @@ def write_pointcloud2_bag(
             point_step=16, row_step=16 * pts.shape[0], data=np.frombuffer(data.tobytes(), np.uint8), is_dense=True,
         )  # fmt: skip
         bw.write(topic, POINTCLOUD2_TYPE, msg, stamp_ns, latched=True)
+        if grid is not None:
+            grid_msg = occupancy_grid_message(types, grid, bw.header(stamp_ns, frame_id))
+            bw.write(grid_topic, OCCUPANCY_GRID_TYPE, grid_msg, stamp_ns, latched=True)
     return Path(path)
 
 
