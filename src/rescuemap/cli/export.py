@@ -1,34 +1,38 @@
-"""``rescuemap export`` (a map to PLY, PCD, OctoMap .bt or a PointCloud2 bag) and ``rescuemap import`` (a PLY or
-PCD point cloud, such as a reference scan, to a map)."""
+"""``rescuemap export`` (a map to PLY, PCD, OctoMap .bt, a PointCloud2 bag or a nav2 map) and ``rescuemap import``
+(a PLY or PCD point cloud, such as a reference scan, to a map)."""
 
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from rescuemap.checks import check_range
-from rescuemap.errors import ConfigError, MapFormatError
+from rescuemap.errors import AnalysisError, ConfigError, MapFormatError
 from rescuemap.geometry.grid import indices_of, pack_keys
 
 __all__ = ["register"]
 
-FORMATS = ("ply", "pcd", "bt", "pointcloud2-bag")
+FORMATS = ("ply", "pcd", "bt", "pointcloud2-bag", "nav2")
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     """Add the ``export`` and ``import`` sub-commands."""
     p = sub.add_parser(
         "export",
-        help="write a map as PLY, PCD, OctoMap .bt or a ROS 2 bag with a PointCloud2",
+        help="write a map as PLY, PCD, OctoMap .bt, a ROS 2 bag with a PointCloud2, or a nav2 map",
         description="Occupied voxels are those with P(occupied) above --threshold. PLY and PCD hold the voxel "
         "centres with their probability (the occupied ones, or all with --all); .bt holds every voxel as an "
-        "occupied or free leaf; the bag holds the occupied voxels as one sensor_msgs/PointCloud2.",
+        "occupied or free leaf; the bag holds the occupied voxels as one sensor_msgs/PointCloud2 and the 2D map "
+        "as a nav_msgs/OccupancyGrid on /map; nav2 writes OUT/map.yaml and OUT/map.pgm (OUT/map.png in scale "
+        "mode) as nav2's map_server reads them. The 2D map projects the voxels between --z-min and --z-max "
+        "(default: from just above the floor to the Mapper's height).",
     )
     p.add_argument("map", help="map file (.npz)")
     p.add_argument("--format", required=True, choices=FORMATS)
-    p.add_argument("--out", required=True, help="file (or bag folder) to write")
+    p.add_argument("--out", required=True, help="file (or bag folder, or nav2 folder) to write")
     p.add_argument("--threshold", type=float, default=0.5, help="occupied above this P (default 0.5)")
     p.add_argument("--all", action="store_true", help="PLY/PCD: every known voxel, not only the occupied")
     p.add_argument("--ascii", action="store_true", help="PLY/PCD: text instead of binary")
@@ -36,6 +40,18 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--topic", default="/rescuemap/map", help="bag: topic (default /rescuemap/map)")
     p.add_argument("--storage", choices=("sqlite3", "mcap"), default="sqlite3", help="bag: storage (sqlite3)")
     p.add_argument("--force", action="store_true", help="bag: replace an existing bag")
+    p.add_argument(
+        "--z-min", type=float, default=None, metavar="M",
+        help="nav2, bag's /map: lowest height projected, metres (default: the floor's top)",
+    )  # fmt: skip
+    p.add_argument(
+        "--z-max", type=float, default=None, metavar="M",
+        help="nav2, bag's /map: height projected up to, metres (default: the floor plus the robot's height)",
+    )  # fmt: skip
+    p.add_argument(
+        "--mode", choices=("trinary", "scale"), default="trinary",
+        help="nav2, bag's /map: occupied, free or unknown; or the occupancy in percent (default trinary)",
+    )  # fmt: skip
     p.set_defaults(func=run_export)
 
     i = sub.add_parser(
@@ -56,7 +72,12 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def run_export(args: argparse.Namespace) -> int:
-    """Entry point of ``rescuemap export``."""
+    """Entry point of ``rescuemap export``.
+
+    Raises:
+        ConfigError: ``--threshold`` is outside [0, 1], or (nav2) a height lies outside the map's extent.
+    """
+    from rescuemap.analysis.projection import project
     from rescuemap.mapping.voxelmap import VoxelMap
 
     threshold = check_range("--threshold", args.threshold, 0.0, 1.0)
@@ -81,15 +102,37 @@ def run_export(args: argparse.Namespace) -> int:
 
         write_bt(out, vmap.indices(), occupied, vmap.resolution_m)
         what = f"{int(occupied.sum())} occupied and {int((~occupied).sum())} free voxels"
+    elif args.format == "nav2":
+        from rescuemap.io.nav2 import write_nav2
+
+        grid = project(vmap, z_min_m=args.z_min, z_max_m=args.z_max, mode=args.mode, threshold=threshold)
+        files = write_nav2(out, grid, mode=args.mode)
+        what = f"{_grid_summary(grid)}; {files.yaml.name} and {files.image.name}"
     else:
         from rescuemap.io.pointcloud2 import write_pointcloud2_bag
 
         frame = args.frame_id or str(vmap.metadata.get("fixed_frame", "world"))
+        try:
+            grid = project(vmap, z_min_m=args.z_min, z_max_m=args.z_max, mode=args.mode, threshold=threshold)
+        except AnalysisError as err:
+            # A map with nothing occupied has no floor to project above: the cloud alone, as before /map was.
+            print(f"rescuemap: note: no /map in the bag: {err} (give --z-min and --z-max)")
+            grid = None
         write_pointcloud2_bag(out, vmap.centers()[occupied], p[occupied], frame_id=frame, topic=args.topic,
-                              storage=args.storage, overwrite=args.force)  # fmt: skip
+                              storage=args.storage, overwrite=args.force, grid=grid)  # fmt: skip
         what = f"{int(occupied.sum())} occupied voxels on {args.topic} in frame {frame}"
+        if grid is not None:
+            what += f", /map: {_grid_summary(grid)}"
     print(f"wrote {out} ({args.format}: {what}, threshold {threshold})")
     return 0
+
+
+def _grid_summary(grid: Any) -> str:
+    data = grid.data
+    z0, z1 = grid.z_range_m
+    return (f"{grid.width} x {grid.height} cells of {grid.resolution_m} m from z {z0:.3f} to {z1:.3f} m, "
+            f"{int((data == 100).sum())} occupied, {int(((data >= 0) & (data < 100)).sum())} free or partly, "
+            f"{int((data < 0).sum())} unknown")  # fmt: skip
 
 
 def run_import(args: argparse.Namespace) -> int:

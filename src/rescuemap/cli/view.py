@@ -8,6 +8,7 @@ from typing import Any
 
 from rescuemap.viewer import DEFAULT_POINT_BUDGET, ViewerServer, ViewState, load_layer, snapshot
 from rescuemap.viewer.colours import SCHEMES
+from rescuemap.viewer.overlays import AnalysisOverlay, load_overlay
 from rescuemap.viewer.view_state import LAYOUTS, VIEWS
 
 __all__ = ["register"]
@@ -28,6 +29,12 @@ def _add_state_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--hide-inside", action="store_true", help="hide the box (default: show only it)")
     p.add_argument("--view", choices=VIEWS, default="iso", help="camera view (default iso)")
     p.add_argument("--layout", choices=LAYOUTS, default="overlay", help="two maps over each other or beside")
+    p.add_argument(
+        "--analysis",
+        metavar="DIR",
+        default=None,
+        help="a folder of rescuemap analyze: its 2D map, traversability and voids as layers (keys m, t, v)",
+    )
     p.add_argument(
         "--budget",
         type=int,
@@ -50,9 +57,14 @@ def _state(args: argparse.Namespace, *, panels: bool) -> ViewState:
     )
 
 
+def _analysis(args: argparse.Namespace) -> AnalysisOverlay | None:
+    return None if args.analysis is None else load_overlay(args.analysis)
+
+
 def _view(args: argparse.Namespace) -> int:
     state = _state(args, panels=True)
     layers = [load_layer(p) for p in args.maps]
+    analysis = _analysis(args)
     server = ViewerServer(
         layers,
         host=args.host,
@@ -60,6 +72,7 @@ def _view(args: argparse.Namespace) -> int:
         allow_remote=args.allow_remote,
         budget=args.budget,
         defaults=state,
+        analysis=analysis,
     )
     if server.remote:
         print(
@@ -69,6 +82,8 @@ def _view(args: argparse.Namespace) -> int:
         )
     names = ", ".join(layer.name for layer in layers)
     print(f"serving {names} at {server.url}  (Ctrl-C to stop)", flush=True)
+    if analysis is not None:
+        print(f"with the analysis {analysis.name}: keys m (2D map), t (traversability), v (voids)", flush=True)
     if not server.remote:
         print(
             f"from another machine: ssh -L {server.port}:127.0.0.1:{server.port} THIS_HOST, then open {server.url}",
@@ -92,6 +107,7 @@ def _snapshot(args: argparse.Namespace) -> int:
         state=state,
         panels=args.panels,
         budget=args.budget,
+        analysis=_analysis(args),
     )
     print(f"wrote {out}")
     return 0
