@@ -5,8 +5,9 @@ escape the static folder): ``/`` (the page), ``/static/NAME`` for the files of `
 at start, ``/api/meta.json`` (layers, statistics, colour tables, defaults), ``/api/layer/N.bin`` (the
 wire form of layer ``N``, see :mod:`rescuemap.viewer.layers`) and ``/api/layer/N/window.bin?box=X0,X1,Y0,
 Y1,Z0,Z1&mode=inside|outside`` (the voxels of the whole map the window keeps, decimated under the budget:
-:func:`~rescuemap.viewer.view_state.window_detail`; a malformed query is 400). Anything else is 404;
-methods other than GET and HEAD are 405.
+:func:`~rescuemap.viewer.view_state.window_detail`; a malformed query is 400); with an analysis
+(:mod:`rescuemap.viewer.overlays`), ``/api/analysis.json`` and ``/api/analysis/KIND.bin`` for its layers of
+cells. Anything else is 404; methods other than GET and HEAD are 405.
 
 Requests whose ``Host`` header names anything but this server's loopback address and port are refused with
 403 (this defeats DNS rebinding: a page from a foreign site cannot read the map through a name that resolves
@@ -38,6 +39,7 @@ from rescuemap.checks import check_int
 from rescuemap.errors import ConfigError, RequestError
 from rescuemap.viewer.colours import schemes_json
 from rescuemap.viewer.layers import DEFAULT_POINT_BUDGET, MapLayer, decimate, encode_layer, layer_stats
+from rescuemap.viewer.overlays import KINDS, AnalysisOverlay
 from rescuemap.viewer.view_state import ViewState, window_detail
 
 __all__ = ["STATIC_TYPES", "ViewerServer", "build_meta", "is_loopback"]
@@ -89,8 +91,11 @@ def _load_static() -> dict[str, tuple[bytes, str]]:
     return table
 
 
-def build_meta(layers: Sequence[MapLayer], sent: Sequence[int], budget: int, defaults: ViewState) -> dict[str, Any]:
-    """The page's ``/api/meta.json``: per layer name, method, resolution, counts, statistics, positions."""
+def build_meta(
+    layers: Sequence[MapLayer], sent: Sequence[int], budget: int, defaults: ViewState, *, analysis: bool = False
+) -> dict[str, Any]:
+    """The page's ``/api/meta.json``: per layer name, method, resolution, counts, statistics, positions; and
+    whether an analysis is served."""
     out = []
     for i, (layer, m) in enumerate(zip(layers, sent, strict=True)):
         stats = layer_stats(layer)
@@ -111,6 +116,7 @@ def build_meta(layers: Sequence[MapLayer], sent: Sequence[int], budget: int, def
         "budget": budget,
         "decimation": "seeded subset (PCG64, seed 0) of `budget` voxels, in map order",
         "layers": out,
+        "analysis": analysis,
         "colours": schemes_json(),
         "defaults": {
             "scheme": defaults.scheme,
@@ -204,7 +210,7 @@ class ViewerServer:
     """Serve ``layers`` on ``http://host:port/`` (port 0: an ephemeral one); a context manager.
 
     ``budget`` is the point budget per layer (see :mod:`rescuemap.viewer.layers`); ``defaults`` the setting
-    the page opens with (URL parameters override it).
+    the page opens with (URL parameters override it); ``analysis`` an analysis to draw over the maps.
 
     Raises:
         ConfigError: there are no layers or more than two, ``port`` or ``budget`` is out of range, ``host`` is
@@ -221,6 +227,7 @@ class ViewerServer:
         allow_remote: bool = False,
         budget: int = DEFAULT_POINT_BUDGET,
         defaults: ViewState | None = None,
+        analysis: AnalysisOverlay | None = None,
     ) -> None:
         if not layers:
             raise ConfigError("the viewer needs at least one map")
@@ -242,8 +249,19 @@ class ViewerServer:
             payloads.append(encode_layer(pos, prob, len(layer)))
             sent.append(int(prob.shape[0]))
         self._payloads = payloads
-        meta = build_meta(self.layers, sent, budget, defaults or ViewState())
+        meta = build_meta(self.layers, sent, budget, defaults or ViewState(), analysis=analysis is not None)
         self._meta = json.dumps(meta, allow_nan=False).encode()
+        self.analysis = analysis
+        self._analysis: dict[str, tuple[bytes, str]] = {}
+        if analysis is not None:
+            self._analysis["/api/analysis.json"] = (
+                json.dumps(analysis.to_json(), allow_nan=False).encode(),
+                "application/json",
+            )
+            for kind in KINDS:
+                pos, val = analysis.cells[kind]
+                body = encode_layer(pos, val, int(val.shape[0]))
+                self._analysis[f"/api/analysis/{kind}.bin"] = (body, "application/octet-stream")
         cls = _Server6 if ":" in host.strip("[]") else _Server
         try:
             self._httpd = cls((host.strip("[]"), port), _Handler)
@@ -294,6 +312,8 @@ class ViewerServer:
             return self._static["index.html"]
         if path == "/api/meta.json":
             return self._meta, "application/json"
+        if path in self._analysis:
+            return self._analysis[path]
         if path.startswith("/static/"):
             return self._static.get(path[len("/static/") :])
         if path.startswith("/api/layer/") and path.endswith("/window.bin"):

@@ -11,6 +11,7 @@ from rescuemap.atomic import write_bytes_atomic
 from rescuemap.errors import ConfigError
 from rescuemap.viewer.browser import headless_page, wait_until_ready
 from rescuemap.viewer.layers import DEFAULT_POINT_BUDGET, MapLayer, MapLike, layer_from_map, load_layer
+from rescuemap.viewer.overlays import KINDS, AnalysisOverlay
 from rescuemap.viewer.server import ViewerServer
 from rescuemap.viewer.view_state import ViewState
 
@@ -47,6 +48,8 @@ def snapshot(
     panels: bool = False,
     budget: int = DEFAULT_POINT_BUDGET,
     timeout_s: float = 120.0,
+    analysis: AnalysisOverlay | None = None,
+    overlays: Sequence[str] = (*KINDS, "voids"),
 ) -> Path:
     """Render one or two maps exactly as ``rescuemap view`` shows them and write a PNG; returns its path.
 
@@ -56,12 +59,14 @@ def snapshot(
     (from -x) or ``side`` (from +y). ``width`` x ``height``: the image in pixels. ``state``: colour scheme,
     accessibility, probability filter, window cut and layout (its ``view`` and ``panels`` are replaced by
     the arguments). ``panels``: also draw the control and state panels (the legend is always drawn).
-    The page is served on an ephemeral port of 127.0.0.1 for the time of the call. The PNG is written
-    atomically.
+    ``analysis``: an analysis drawn over the maps, with its layers named in ``overlays`` (``map2d``,
+    ``traversability``, ``voids``; all by default) switched on. The page is served on an ephemeral port of
+    127.0.0.1 for the time of the call. The PNG is written atomically.
 
     Raises:
         ConfigError: ``out`` is not a ``.png`` file in an existing folder, an argument is out of range, there
-            are more than two maps, Chromium or Playwright is missing, or the page failed to load.
+            are more than two maps, an overlay is unknown, Chromium or Playwright is missing, or the page failed
+            to load.
         MapFormatError: a map file is missing or unreadable.
         ArrayError: a map's centres or probabilities are not valid for a layer.
     """
@@ -76,8 +81,12 @@ def snapshot(
         raise ConfigError(f"snapshot output folder {str(target.parent)!r} does not exist")
     layers = as_layers(items)
     settings = replace(state or ViewState(), view=view, panels=panels)
-    with ViewerServer(layers, budget=budget) as server, headless_page(width, height) as page:
-        page.goto(f"{server.url}?{settings.to_query()}", timeout=timeout_s * 1000)
+    unknown = sorted(set(overlays) - {*KINDS, "voids"})
+    if unknown:
+        raise ConfigError(f"unknown overlay {', '.join(unknown)}; known: {', '.join((*KINDS, 'voids'))}")
+    query = settings.to_query() + (f"&overlays={','.join(overlays)}" if analysis is not None else "")
+    with ViewerServer(layers, budget=budget, analysis=analysis) as server, headless_page(width, height) as page:
+        page.goto(f"{server.url}?{query}", timeout=timeout_s * 1000)
         wait_until_ready(page, timeout_s)
         png: bytes = page.screenshot(type="png", full_page=False)
     write_bytes_atomic(target, png)

@@ -5,6 +5,7 @@ import { filterIndices, makeMaterial, rgb } from './points.js';
 import { buildGrid, robotAt, unionBounds } from './scene.js';
 import { FACES, WindowBox } from './windowbox.js';
 import { fetchBinary, parseLayer } from './wire.js';
+import { isVisible, loadOverlays, setPxPerUnit, setVisible } from './overlays.js';
 
 const $ = (id) => document.getElementById(id);
 const T0 = performance.now();
@@ -15,6 +16,8 @@ const state = {
 };
 const layers = [];   // {meta, pos, prob, geom, points, group, shown, shownMean, shownStd}
 let meta = null;
+let overlays = null;  // the analysis (overlays.js), when the server has one
+const OVERLAY_KINDS = ['map2d', 'traversability', 'voids'];
 let renderer, scene, camera, controls, gridGroup, windowBox, pickMarker;
 let picked = null;
 let renderQueued = false;
@@ -299,6 +302,7 @@ function render() {
       L.points.material.uniforms.pxPerUnit.value = pxPerUnit;
     }
     windowBox.beforeRender(vp.h);
+    if (overlays) setPxPerUnit(overlays, pxPerUnit);
     renderer.setViewport(vp.x, 0, vp.w, vp.h);
     renderer.setScissor(vp.x, 0, vp.w, vp.h);
     renderer.render(scene, camera);
@@ -553,7 +557,10 @@ function wireControls() {
     else if (k === 'b') { state.robots = !state.robots; syncControls(); applyStyle(); }
     else if (k === 'g') { state.grid = !state.grid; syncControls(); applyStyle(); }
     else if (k === 'p') screenshot();
-    else return;
+    else if (overlays && (k === 'm' || k === 't' || k === 'v')) {
+      const kind = { m: 'map2d', t: 'traversability', v: 'voids' }[k];
+      setOverlay(kind, !isVisible(overlays, kind));
+    } else return;
     e.preventDefault();
   });
 
@@ -590,6 +597,43 @@ function layerToggles() {
   $('layout').disabled = layers.length < 2;
 }
 
+// ---------- the analysis (rescuemap.viewer.overlays) ----------
+function setOverlay(kind, on) {
+  if (!overlays) return;
+  setVisible(overlays, kind, on);
+  $(`ov-${kind}`).checked = on;
+  requestRender();
+}
+
+function analysisPanel() {
+  const a = overlays.info;
+  $('analysis-set').hidden = false;
+  $('analysis-name').textContent = a.name;
+  const css = (c) => `rgb(${c[0]},${c[1]},${c[2]})`;
+  const pal = a.palettes;
+  $('sw-map2d-free').style.background = css(pal.map2d[0]);
+  $('sw-map2d-occ').style.background = css(pal.map2d[100]);
+  $('sw-cost-easy').style.background = css(pal.traversability[0]);
+  $('sw-cost-inscribed').style.background = css(pal.traversability[99]);
+  $('sw-cost-lethal').style.background = css(pal.traversability[100]);
+  const cols = a.summary.columns || {};
+  $('ov-map2d-n').textContent = `(${fmtInt(a.layers.map2d.count)} cells)`;
+  $('ov-traversability-n').textContent = `(${fmtInt(cols.traversable || 0)} of ${fmtInt(a.layers.traversability.count)} cells)`;
+  $('ov-voids-n').textContent = `(${a.voids.length})`;
+  const list = $('void-list');
+  list.replaceChildren();
+  a.voids.slice(0, 10).forEach((v) => {
+    const li = document.createElement('li');
+    const far = v.robot_distance_m === null ? '' : `, ${v.robot_distance_m.toFixed(2)} m away`;
+    li.textContent = `${v.volume_m3.toFixed(3)} m³ at (${v.centroid_m.map((c) => c.toFixed(2)).join(', ')})${far}`;
+    list.appendChild(li);
+  });
+  OVERLAY_KINDS.forEach((k) => {
+    $(`ov-${k}`).checked = isVisible(overlays, k);
+    $(`ov-${k}`).addEventListener('change', (e) => setOverlay(k, e.target.checked));
+  });
+}
+
 // ---------- URL parameters (rescuemap.viewer.view_state.ViewState.to_query) ----------
 function readParams() {
   const d = meta.defaults;
@@ -607,6 +651,10 @@ function readParams() {
   if (box && box.length === 6 && box.every(Number.isFinite)) { state.box = box; state.boxOn = true; }
   else boxWholeMap();
   if (q.get('panels') === '0') document.body.classList.add('no-panels');
+  if (overlays && q.has('overlays')) {
+    const on = q.get('overlays').split(',');
+    OVERLAY_KINDS.forEach((k) => setVisible(overlays, k, on.includes(k)));
+  }
   if (q.get('legend') === '0') $('legend').hidden = true;
 }
 
@@ -640,6 +688,10 @@ async function main() {
     }
     setupLayer(m, data);
   }
+  if (meta.analysis) {
+    setLoading('the analysis…');
+    overlays = await loadOverlays(scene);
+  }
   api.timing.load_ms = performance.now() - T0;
   gridGroup = buildGrid(layers);
   scene.add(gridGroup);
@@ -654,6 +706,7 @@ async function main() {
   scene.add(pickMarker);
 
   readParams();
+  if (overlays) analysisPanel();
   layerToggles();
   syncControls();
   wireControls();
@@ -716,6 +769,30 @@ api.windowHandles = () => {
   };
 };
 api.state = () => JSON.parse(JSON.stringify(state));
+// the analysis: per layer, how many cells (voids) it draws and whether it is on; null without an analysis
+api.overlays = () => {
+  if (!overlays) return null;
+  const out = {};
+  for (const k of OVERLAY_KINDS) {
+    out[k] = { count: k === 'voids' ? overlays.info.voids.length : overlays.layers[k].count, visible: isVisible(overlays, k) };
+  }
+  return out;
+};
+// client pixel coordinates of world point xyz in the (first) view
+function projectPoint(xyz) {
+  const vp = viewports()[0];
+  camera.aspect = vp.w / vp.h;
+  camera.updateProjectionMatrix();
+  const v = new THREE.Vector3(...xyz).project(camera);
+  const rect = renderer.domElement.getBoundingClientRect();
+  return [rect.left + vp.x + ((v.x + 1) / 2) * vp.w, rect.top + ((1 - v.y) / 2) * vp.h];
+}
+api.projectOverlay = (kind, j) => {
+  const p = overlays.layers[kind].pos;
+  return projectPoint([p[3 * j], p[3 * j + 1], p[3 * j + 2]]);
+};
+api.overlayValue = (kind, j) => overlays.layers[kind].value[j];
+api.projectVoid = (k) => projectPoint(overlays.info.voids[k].centroid_m);
 
 main().catch((err) => {
   api.error = String(err && err.message ? err.message : err);
