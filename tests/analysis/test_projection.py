@@ -80,3 +80,10 @@ def test_grid_values_are_checked() -> None:
         Grid2D(np.zeros((2, 2)), R, (0.0, 0.0))
     with pytest.raises(ConfigError, match="resolution_m must be > 0"):
         Grid2D(np.zeros((2, 2), np.int8), 0.0, (0.0, 0.0))
+
+
+def test_default_heights_stay_within_the_map() -> None:
+    m = Scene(R).occupied((0, 0, -1), (4, 4, 0)).free((0, 0, 0), (4, 4, 2)).map()  # voxels up to z = 0.10 m
+    assert project(m).z_range_m == pytest.approx((0.0, 0.1))
+    with pytest.raises(AnalysisError, match=r"holds nothing above its floor at 0\.000 m"):
+        project(Scene(R).occupied((0, 0, -1), (4, 4, 0)).map())

@@ -86,8 +86,9 @@ def analyze_map(
         ArrayError: the map holds no voxel, or ``robot_xyz_m`` is not three finite numbers.
         AnalysisError: the map is too small to analyse, too large, or has no ground.
     """
-    grid = project(m, z_min_m=z_min_m, z_max_m=z_max_m, robot=robot, mode=mode, threshold=threshold)
+    # The dense box first: it says why a map is too small or has no ground before any height is looked at.
     states = voxel_states(m, threshold=threshold, max_height_m=max_height_m)
+    grid = project(m, z_min_m=z_min_m, z_max_m=z_max_m, robot=robot, mode=mode, threshold=threshold)
     layer = terrain(
         states, fill_radius_m=fill_radius_m, support_radius_m=support_radius_m, slope_radius_m=slope_radius_m
     )

@@ -56,8 +56,7 @@ def _robot(ax: Any, a: MapAnalysis) -> None:
 def _field(ax: Any, fig: Any, values: NDArray[np.float64], a: MapAnalysis, title: str, label: str,
            cmap: str, vmin: float, vmax: float) -> None:  # fmt: skip
     t = a.traversability.terrain
-    cm = plt.get_cmap(cmap).copy()
-    cm.set_bad(_UNKNOWN_RGB)
+    cm = plt.get_cmap(cmap).with_extremes(bad=_UNKNOWN_RGB)
     im = ax.imshow(np.ma.masked_invalid(values), origin="lower", extent=_extent(t.origin_xy_m, t.shape,
                    t.resolution_m), cmap=cm, vmin=vmin, vmax=vmax, interpolation="nearest")  # fmt: skip
     fig.colorbar(im, ax=ax, label=label, shrink=0.85)
@@ -95,8 +94,7 @@ def traversability_figure(a: MapAnalysis, path: str | os.PathLike[str], *, title
     cost[trav.cost < 0] = np.nan
     # Traversable by cost in greens, the robot's centre cannot be (inscribed) orange, obstacles red.
     colours = [*plt.get_cmap("Greens_r")(np.linspace(0.15, 0.75, 8)), (1.0, 0.6, 0.1, 1.0), (0.8, 0.0, 0.0, 1.0)]
-    cm = ListedColormap(colours)
-    cm.set_bad(_UNKNOWN_RGB)
+    cm = ListedColormap(colours).with_extremes(bad=_UNKNOWN_RGB)
     bounds = [*np.linspace(0, INSCRIBED, 9), INSCRIBED + 0.5, 100.5]
     ax = axes[1, 1]
     im = ax.imshow(np.ma.masked_invalid(cost), origin="lower", extent=_extent(t.origin_xy_m, t.shape,

@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from rescuemap.checks import check_array, check_choice, check_finite, check_positive, check_range
-from rescuemap.errors import ArrayError, ConfigError
+from rescuemap.errors import AnalysisError, ArrayError, ConfigError
 from rescuemap.mapping.voxelmap import VoxelMap
 
 from .robot import MAPPER, RobotSpec
@@ -151,14 +151,15 @@ def project(
     threshold: float = 0.5,
 ) -> Grid2D:
     """The 2D map of ``m`` (module docstring) from the voxels between ``z_min_m`` and ``z_max_m`` (metres in
-    ``world``; defaults: the floor's top and that plus ``robot.height_m``).
+    ``world``; defaults: the floor's top and that plus ``robot.height_m``, within the map's extent).
 
     Raises:
         ConfigError: ``mode`` is not ``trinary`` or ``scale``, ``threshold`` is not within [0, 1], a height is
             not finite or lies outside the map's extent (the message gives the extent), or ``z_min_m`` is not
             below ``z_max_m``.
         ArrayError: the map holds no voxel.
-        AnalysisError: a default height is needed and the map has no occupied voxel (no floor).
+        AnalysisError: a default height is needed and the map has no occupied voxel (no floor), or nothing
+            above its floor.
     """
     mode = check_choice("mode", mode, MODES)
     threshold = check_range("threshold", threshold, 0.0, 1.0)
@@ -166,11 +167,17 @@ def project(
     r = m.resolution_m
     ijk = m.indices()
     p = m.probabilities()
-    if z_min_m is None or z_max_m is None:
-        floor_m = floor_height(ijk, p > threshold, r)
-        z_min_m = floor_m if z_min_m is None else z_min_m
-        z_max_m = floor_m + robot.height_m if z_max_m is None else z_max_m
     z_lo, z_hi = extent[2]
+    if z_min_m is None or z_max_m is None:
+        # Defaults stay within the map: a map that ends below the robot's height is projected to its top.
+        floor_m = floor_height(ijk, p > threshold, r)
+        z_min_m = max(floor_m, z_lo) if z_min_m is None else z_min_m
+        z_max_m = min(floor_m + robot.height_m, z_hi) if z_max_m is None else z_max_m
+        if not z_min_m < z_max_m:
+            raise AnalysisError(
+                f"the map holds nothing above its floor at {floor_m:.3f} m (its voxels reach z = {z_hi:.3f} m): "
+                "there is no 2D map to project"
+            )
     for name, v in (("z_min_m", z_min_m), ("z_max_m", z_max_m)):
         check_finite(name, v)
         if not (z_lo <= v <= z_hi):

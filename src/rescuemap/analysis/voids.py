@@ -11,11 +11,12 @@ hits, and a void behind a wall seen in rows of hits would leak through the rows.
 2. *reachable* is every voxel connected (face to face) through unblocked voxels to an observed free voxel or
    to the sides or top of the box (beyond the box lies unknown space the map knows nothing of);
 3. each remaining connected region holds no observed free voxel (those are where the flood starts): the scan did
-   not see into it. It grows back by ``closing_m`` into the unknown voxels around it (what step 1 took off it,
-   up to its walls, but not what lies within ``closing_m`` of the reachable space: that is a gap in its walls),
-   and is a void unless that is smaller than ``min_volume_m3``. Free voxels within ``closing_m`` of its walls
-   do not count as seeing into it: a voxel on a wall's outer face is partly outside, and rays that end on the
-   face mark it free.
+   not see into it. It grows back through the unknown voxels around it up to its walls (what step 1 took off
+   it), but not into what lies within ``closing_m`` of the reachable space (that is a gap in its walls), and is
+   a void unless that is smaller than ``min_volume_m3``. Free voxels within ``closing_m`` of its walls do not
+   count as seeing into it: a voxel on a wall's outer face is partly outside, and rays that end on the face
+   mark it free. The unseen inside of its walls counts with it (a wall seen from outside only has an unknown
+   thickness).
 
 Voids are ranked by volume, largest first. Each has its centroid and bounding box (metres, ``world``), its
 volume (voxels times the voxel's volume), the distance from the robot (``base_link``, when known) to the
@@ -225,18 +226,22 @@ def find_voids(
         # A void is at most its core's box grown by g on every side: too small a box, too small a void.
         if np.prod([s.stop - s.start + 2 * g for s in sl]) * r**3 < min_volume_m3:
             continue
-        # The crop holds the candidate grown by g and the outside space within g of that.
-        reach = math.ceil(2 * g) + 1
+        # The crop holds the candidate, the walls around it (within 2g: the candidate keeps g from them, and
+        # they are g thick at least where they are closed) and the outside space within g of those.
+        reach = math.ceil(3 * g) + 2
         a0 = np.maximum([s.start - reach for s in sl], 0)
         a1 = np.minimum([s.stop + reach for s in sl], shape)
         box = tuple(slice(int(a), int(b)) for a, b in zip(a0, a1, strict=True))
         crop_labels = labels[box]
-        # Where the candidate's walls have a gap the closing shut, its grown edge meets the outside's: the voxels
-        # there belong to the outside (the surfaces' gap, not the void).
-        grown = _near(crop_labels == lab, g) & ~_near(reached[crop_labels] & (crop_labels > 0), g)
-        region = grown & (state[box] == UNKNOWN) & ~claimed[box]
+        core = crop_labels == lab
+        # Grown back through unknown voxels up to the walls, but not into what lies within g of the outside:
+        # where the walls have a gap the closing shut, that is the gap, not the void.
+        allowed = (state[box] == UNKNOWN) & ~claimed[box] & ~_near(reached[crop_labels] & (crop_labels > 0), g)
         if box[2].start < below:
-            region[:, :, : below - box[2].start] = False
+            allowed[:, :, : below - box[2].start] = False
+        parts, _ = ndimage.label(allowed)
+        keep = np.unique(parts[core & allowed])
+        region = np.isin(parts, keep[keep > 0])
         count = int(region.sum())
         if count == 0 or count * r**3 < min_volume_m3:
             continue

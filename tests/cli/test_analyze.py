@@ -1,0 +1,88 @@
+"""``rescuemap analyze`` end to end on a map of known voxels: the files, what they hold, and its errors."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from nav2_reader import map_server_reads
+from voxel_scenes import Scene, shell
+
+from rescuemap.analysis.traversability import Traversability
+from rescuemap.analysis.voids import read_voids
+from rescuemap.cli import main
+from rescuemap.io.analysis_folder import FILES, read_analysis_folder
+
+R = 0.05
+
+
+def scene() -> Scene:
+    """A floor, free air, a closed box whose inside was never seen (0.056 m^3), and a post."""
+    s = Scene(R).occupied((0, 0, -1), (40, 30, 0)).free((0, 0, 0), (40, 30, 16))
+    shell(s, (10, 10, 0), (20, 20, 9)).clear((11, 11, 1), (19, 19, 8))
+    return s.occupied((30, 5, 0), (32, 7, 6))
+
+
+def test_analyze_writes_the_folder(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    robot = {"name": "1", "x": 0.5, "y": 1.0, "z": 0.0, "yaw": 0.0}
+    path = scene().map(robot_positions=[robot]).save(tmp_path / "box.npz")
+    out = tmp_path / "analysis"
+    assert main(["analyze", str(path), "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "robot at (0.50, 1.00, 0.00) m, from the map's robot_positions" in text
+    assert "1 void(s) of at least 0.02 m^3" in text and "1. 0.056 m^3 at (0.75, 0.75, 0.23) m" in text
+    names = {p.name for p in out.iterdir()}
+    assert names == {*FILES.values(), "map.pgm", "costmap.png"}
+    (v,), about = read_voids(out / "voids.json")
+    assert v.voxels == 448 and v.robot_distance_m == pytest.approx(math.dist((0.5, 1.0, 0.0), v.centroid_m))
+    assert about["map"] == "box.npz" and about["robot"]["name"] == "mapper" and about["closing_m"] == 0.1
+    summary = json.loads((out / "analysis.json").read_text())
+    assert summary["voids"] == 1 and summary["files"]["costmap_image"] == "costmap.png"
+    trav = Traversability.load(out / "terrain.npz")
+    assert summary["columns"] == trav.counts()
+    # The costmap nav2 loads is the cost of terrain.npz, cell by cell; the box and the post are obstacles.
+    cost, doc = map_server_reads(out / "costmap.yaml")
+    assert doc["mode"] == "scale"
+    np.testing.assert_array_equal(cost, trav.cost)
+    assert trav.obstacle.any() and (cost == 100).sum() == (trav.obstacle != 0).sum()
+    folder = read_analysis_folder(out)
+    assert folder.voids == (v,) and np.array_equal(folder.costmap.data, trav.cost)
+    # The 2D map is the one `export --format nav2` writes.
+    assert main(["export", str(path), "--format", "nav2", "--out", str(tmp_path / "nav2")]) == 0
+    assert (tmp_path / "nav2" / "map.pgm").read_bytes() == (out / "map.pgm").read_bytes()
+
+
+def test_options_and_the_robot_position(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = scene().map(arena="red", position="1").save(tmp_path / "m.npz")
+    out = tmp_path / "a"
+    assert main(["analyze", str(path), "--out", str(out), "--max-step", "0.4", "--max-slope", "60",
+                 "--min-void", "0.06", "--mode", "scale"]) == 0  # fmt: skip
+    text = capsys.readouterr().out
+    assert "robot at (2.60, 0.65, 0.00) m, from position 1 of the red arena" in text
+    assert "0 void(s) of at least 0.06 m^3" in text
+    trav = Traversability.load(out / "terrain.npz")
+    assert trav.robot.max_step_m == 0.4 and math.degrees(trav.robot.max_slope_rad) == pytest.approx(60.0)
+    assert main(["analyze", str(path), "--out", str(out), "--robot-at", "0", "0", "0"]) == 0
+    assert "from --robot-at" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("voxels", "args", "message"),
+    [
+        (Scene(R).occupied((0, 0, 0), (2, 2, 1)), [], "the map is too small to analyse"),
+        (Scene(R).free((0, 0, 0), (5, 5, 5)), [], "no occupied voxel: there is no ground"),
+        (scene(), ["--z-min", "-3"], "z_min_m -3.0 m lies outside the map's extent: x [0.000, 2.000] m"),
+        (scene(), ["--max-slope", "95"], "max_slope_rad must be within"),
+    ],
+)
+def test_errors_are_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], voxels: Scene, args: list[str], message: str
+) -> None:
+    path = voxels.map().save(tmp_path / "m.npz")
+    assert main(["analyze", str(path), "--out", str(tmp_path / "out"), *args]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("rescuemap: error: ") and err.count("\n") == 1 and message in err
+    assert not (tmp_path / "out" / "analysis.json").exists()
