@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from nav2_reader import map_server_reads
-from voxel_scenes import Scene, shell
+from voxel_scenes import Scene, box_room
 
 from rescuemap.analysis.traversability import Traversability
 from rescuemap.analysis.voids import read_voids
@@ -20,10 +20,7 @@ R = 0.05
 
 
 def scene() -> Scene:
-    """A floor, free air, a closed box whose inside was never seen (0.056 m^3), and a post."""
-    s = Scene(R).occupied((0, 0, -1), (40, 30, 0)).free((0, 0, 0), (40, 30, 16))
-    shell(s, (10, 10, 0), (20, 20, 9)).clear((11, 11, 1), (19, 19, 8))
-    return s.occupied((30, 5, 0), (32, 7, 6))
+    return box_room(R)
 
 
 def test_analyze_writes_the_folder(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

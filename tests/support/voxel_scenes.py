@@ -66,3 +66,11 @@ def shell(scene: Scene, lo: tuple[int, int, int], hi: tuple[int, int, int]) -> S
             b[axis] = side + 1
             scene.occupied(a, b)
     return scene
+
+
+def box_room(resolution_m: float = 0.05) -> Scene:
+    """40 x 30 columns of floor (layer -1) under free air, a closed box whose inside (8 x 8 x 7 voxels, 0.056 m^3
+    at 0.05 m) was never seen, and a post 0.3 m high: the scene of the CLI's and the viewer's analysis tests."""
+    s = Scene(resolution_m).occupied((0, 0, -1), (40, 30, 0)).free((0, 0, 0), (40, 30, 16))
+    shell(s, (10, 10, 0), (20, 20, 9)).clear((11, 11, 1), (19, 19, 8))
+    return s.occupied((30, 5, 0), (32, 7, 6))
