@@ -58,6 +58,7 @@ __all__ = [
     "Void",
     "find_voids",
     "read_voids",
+    "void_regions",
     "write_voids",
 ]
 
@@ -176,24 +177,17 @@ def _look_from(
             margin *= 2
 
 
-def find_voids(
-    states: VoxelStates,
-    *,
-    min_volume_m3: float = MIN_VOLUME_M3,
-    closing_m: float = CLOSING_M,
-    robot_xyz_m: Sequence[float] | None = None,
-) -> tuple[Void, ...]:
-    """The voids of ``states`` (module docstring), largest first.
-
-    ``robot_xyz_m`` (3,): the robot's ``base_link`` in ``world``, for the distances; None leaves them out.
+def void_regions(
+    states: VoxelStates, *, min_volume_m3: float = MIN_VOLUME_M3, closing_m: float = CLOSING_M
+) -> list[NDArray[np.int64]]:
+    """The voxels of each void of ``states`` (module docstring): box positions (n, 3) of ``states.state``,
+    largest void first.
 
     Raises:
         ConfigError: ``min_volume_m3`` or ``closing_m`` is not a finite number >= 0.
-        ArrayError: ``robot_xyz_m`` is not three finite numbers.
     """
     min_volume_m3 = check_positive("min_volume_m3", min_volume_m3, allow_zero=True)
     closing_m = check_positive("closing_m", closing_m, allow_zero=True)
-    robot = None if robot_xyz_m is None else check_array("robot_xyz_m", robot_xyz_m, (3,))
     r = states.resolution_m
     state = states.state
     g = closing_m / r
@@ -204,7 +198,7 @@ def find_voids(
     blocked[:, :, :below] = True
     labels, n = ndimage.label(~blocked)
     if n == 0:
-        return ()
+        return []
     seeds = (state == FREE) & ~blocked
     reached = np.zeros(n + 1, dtype=bool)
     reached[np.unique(labels[seeds])] = True
@@ -213,7 +207,7 @@ def find_voids(
     reached[0] = True
     candidates = np.flatnonzero(~reached)
     if candidates.size == 0:
-        return ()
+        return []
     slices = ndimage.find_objects(labels)
     eroded = np.bincount(labels.reshape(-1), minlength=n + 1)
     claimed = np.zeros(state.shape, dtype=bool)
@@ -248,8 +242,29 @@ def find_voids(
         claimed[box] |= region
         found.append((count, np.argwhere(region) + a0))
     found.sort(key=lambda item: -item[0])
+    return [abc for _, abc in found]
+
+
+def find_voids(
+    states: VoxelStates,
+    *,
+    min_volume_m3: float = MIN_VOLUME_M3,
+    closing_m: float = CLOSING_M,
+    robot_xyz_m: Sequence[float] | None = None,
+) -> tuple[Void, ...]:
+    """The voids of ``states`` (module docstring), largest first.
+
+    ``robot_xyz_m`` (3,): the robot's ``base_link`` in ``world``, for the distances; None leaves them out.
+
+    Raises:
+        ConfigError: ``min_volume_m3`` or ``closing_m`` is not a finite number >= 0.
+        ArrayError: ``robot_xyz_m`` is not three finite numbers.
+    """
+    robot = None if robot_xyz_m is None else check_array("robot_xyz_m", robot_xyz_m, (3,))
+    r = states.resolution_m
     voids = []
-    for rank, (count, abc) in enumerate(found, start=1):
+    for rank, abc in enumerate(void_regions(states, min_volume_m3=min_volume_m3, closing_m=closing_m), start=1):
+        count = abc.shape[0]
         centres = states.centers(abc)
         centroid = centres.mean(axis=0)
         lo = abc.min(axis=0)
