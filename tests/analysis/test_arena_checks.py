@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 import pytest
+from arena_truth import seen_into, tents, true_clearances, true_tops, true_voids
 
 from rescuemap.agent.scan import ScanConfig, build_map, raster, run_scan
 from rescuemap.analysis.terrain import terrain
@@ -23,8 +24,6 @@ from rescuemap.mapping.fusion import LogOdds
 from rescuemap.mapping.sensors import IR, SONAR
 from rescuemap.mapping.voxelmap import VoxelMap
 from rescuemap.sim import MujocoBackend, SimConfig
-
-from .arena_truth import seen_into, tents, true_clearances, true_tops, true_voids
 
 pytestmark = pytest.mark.slow
 
@@ -98,7 +97,7 @@ def test_ramp_slope_within_two_degrees() -> None:
     lo, hi = arena.shape("crossramp_3").aabb()
     m = t.slope_radius_m + R
     sel, _ = columns_in(t, (lo[0] + m, hi[0] - m, lo[1] + m, hi[1] - m), np.isfinite(t.slope_rad))
-    assert sel.sum() >= 40
+    assert sel.sum() >= 20
     slope = float(np.degrees(np.median(t.slope_rad[sel])))
     assert abs(slope - 15.0) <= 2.0, slope
 

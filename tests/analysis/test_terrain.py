@@ -86,7 +86,7 @@ def test_slope_of_a_voxelised_ramp() -> None:
     for i in range(20, 45):
         top = math.floor((i - 20 + 0.5) * math.tan(math.radians(15.0)))
         s.occupied((i, 0, 0), (i + 1, 20, top + 1))
-    t = terrain(voxel_states(s.map(), max_height_m=0.5))
+    t = terrain(voxel_states(s.map(), max_height_m=0.5), slope_radius_m=0.1)
     x0, y0 = t.origin_xy_m
     row = round(10 - y0 / r)
     inner = [round(i - x0 / r) for i in range(27, 38)]

@@ -63,10 +63,12 @@ _F64 = NDArray[np.float64]
 #: The eight neighbours, (d_col, d_row) = (dx, dy) in cells: east first, then counter-clockwise (REP 103).
 NEIGHBOURS = ((1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1))
 #: Project defaults: how far a column's ground fills its neighbours unconditionally, how far where free space
-#: begins within MIN_OVERHEAD_M above it, and the radius of the slope's plane fit.
+#: begins within MIN_OVERHEAD_M above it, and the radius of the slope's plane fit (about the Mapper's inscribed
+#: radius: the robot tilts with the ground under its body, and over a smaller disc the voxels' steps of a
+#: flat floor seen in two layers read as slopes of 10 to 25 degrees at 0.05 m).
 FILL_RADIUS_M = 0.10
 SUPPORT_RADIUS_M = 0.50
-SLOPE_RADIUS_M = 0.10
+SLOPE_RADIUS_M = 0.25
 #: Free space at least this far below a column's lowest occupied voxel makes that voxel overhead (project
 #: default: twice the sensors' largest error, 0.05 m at 5 m, so that an error band is never taken for a roof).
 MIN_OVERHEAD_M = 0.10

@@ -1,4 +1,5 @@
-"""True geometry for the analysis checks, from an arena's solids (``contains``), and a small scene with voids.
+"""True geometry for the analysis checks (tests/analysis, the CLI's end-to-end test) from an arena's solids
+(``contains``), and a small scene with voids.
 
 A column of the map's grid covers a square; a step edge may run through it, so its truth is a range: the
 lowest and highest true value over points of its closed square (5 x 5, reaching 1 mm past its edges, where a
