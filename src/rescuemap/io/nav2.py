@@ -27,7 +27,6 @@ Both files are written atomically, the image first: the YAML, which makes the pa
 
 from __future__ import annotations
 
-import math
 import os
 import re
 from dataclasses import dataclass
@@ -111,10 +110,6 @@ def pixel_of(values: NDArray[Any], mode: str) -> tuple[NDArray[np.uint8], NDArra
     return grey, alpha
 
 
-def _number(v: float) -> str:
-    return repr(float(v)) if math.isfinite(v) else "0.0"
-
-
 def write_nav2(folder: str | os.PathLike[str], grid: Grid2D, *, mode: str = "trinary", name: str = "map") -> Nav2Files:
     """Write ``grid`` as ``FOLDER/NAME.yaml`` and its image (``NAME.pgm`` for trinary, ``NAME.png`` for scale).
 
@@ -140,8 +135,8 @@ def write_nav2(folder: str | os.PathLike[str], grid: Grid2D, *, mode: str = "tri
     text = (
         f"image: {image.name}\n"
         f"mode: {mode}\n"
-        f"resolution: {_number(grid.resolution_m)}\n"
-        f"origin: [{_number(x0)}, {_number(y0)}, 0.0]\n"
+        f"resolution: {float(grid.resolution_m)!r}\n"
+        f"origin: [{float(x0)!r}, {float(y0)!r}, 0.0]\n"
         "negate: 0\n"
         f"occupied_thresh: {occupied}\n"
         f"free_thresh: {free}\n"
