@@ -73,12 +73,15 @@ def test_options_and_the_robot_position(tmp_path: Path, capsys: pytest.CaptureFi
         (Scene(R).free((0, 0, 0), (5, 5, 5)), [], "no occupied voxel: there is no ground"),
         (scene(), ["--z-min", "-3"], "z_min_m -3.0 m lies outside the map's extent: x [0.000, 2.000] m"),
         (scene(), ["--max-slope", "95"], "max_slope_rad must be within"),
+        (scene(), ["--out", "FILE"], "is a file: the analysis is written into a folder"),
     ],
 )
 def test_errors_are_one_line(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], voxels: Scene, args: list[str], message: str
 ) -> None:
     path = voxels.map().save(tmp_path / "m.npz")
+    (tmp_path / "FILE").write_text("")
+    args = [str(tmp_path / a) if a == "FILE" else a for a in args]
     assert main(["analyze", str(path), "--out", str(tmp_path / "out"), *args]) == 1
     err = capsys.readouterr().err
     assert err.startswith("rescuemap: error: ") and err.count("\n") == 1 and message in err

@@ -91,6 +91,9 @@ def test_bad_names_and_files(tmp_path: Path) -> None:
         write_nav2(tmp_path, grid, name="../map")
     with pytest.raises(ConfigError, match="mode must be one of trinary, scale"):
         write_nav2(tmp_path, grid, mode="raw")
+    (tmp_path / "f").write_text("")
+    with pytest.raises(ConfigError, match="is a file: a nav2 map is written into a folder"):
+        write_nav2(tmp_path / "f", grid)
     with pytest.raises(MapFormatError, match="no such map YAML"):
         read_nav2(tmp_path / "none.yaml")
     (tmp_path / "a.yaml").write_text("image: a.pgm\nresolution: 0.05\n")

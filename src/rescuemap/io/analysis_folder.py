@@ -23,7 +23,7 @@ from rescuemap.analysis.projection import Grid2D
 from rescuemap.analysis.traversability import Traversability
 from rescuemap.analysis.voids import Void, read_voids, write_voids
 from rescuemap.atomic import write_text_atomic
-from rescuemap.errors import MapFormatError
+from rescuemap.errors import ConfigError, MapFormatError
 
 from .nav2 import read_nav2, write_nav2
 
@@ -59,11 +59,13 @@ def write_analysis_folder(
     names the map in the summary; ``title`` heads the figures. Returns the paths by role.
 
     Raises:
-        ConfigError: ``mode`` is not ``trinary`` or ``scale``.
+        ConfigError: ``mode`` is not ``trinary`` or ``scale``, or ``folder`` is an existing file.
     """
     from rescuemap.analysis.figures import traversability_figure, voids_figure
 
     out = Path(folder)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"{out} is a file: the analysis is written into a folder")
     out.mkdir(parents=True, exist_ok=True)
     files = write_nav2(out, analysis.grid, mode=mode, name="map")
     cost = write_nav2(out, analysis.traversability.costmap(), mode="scale", name="costmap")

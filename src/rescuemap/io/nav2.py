@@ -39,7 +39,7 @@ from numpy.typing import NDArray
 from rescuemap.analysis.projection import MODES, UNKNOWN_CELL, Grid2D
 from rescuemap.atomic import atomic_path, write_text_atomic
 from rescuemap.checks import check_choice
-from rescuemap.errors import ArrayError, MapFormatError
+from rescuemap.errors import ArrayError, ConfigError, MapFormatError
 
 __all__ = [
     "OCCUPANCY_GRID_TYPE",
@@ -114,7 +114,7 @@ def write_nav2(folder: str | os.PathLike[str], grid: Grid2D, *, mode: str = "tri
     """Write ``grid`` as ``FOLDER/NAME.yaml`` and its image (``NAME.pgm`` for trinary, ``NAME.png`` for scale).
 
     Raises:
-        ConfigError: ``mode`` is not ``trinary`` or ``scale``.
+        ConfigError: ``mode`` is not ``trinary`` or ``scale``, or ``folder`` is an existing file.
         ArrayError: ``name`` is not a plain file name (no folder, no spaces or quotes).
     """
     from PIL import Image
@@ -123,6 +123,8 @@ def write_nav2(folder: str | os.PathLike[str], grid: Grid2D, *, mode: str = "tri
     if not re.fullmatch(r"[A-Za-z0-9_.-]+", name) or name.startswith("."):
         raise ArrayError(f"map name {name!r} must be a plain file name (letters, digits, '_', '-', '.')")
     out = Path(folder)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"{out} is a file: a nav2 map is written into a folder")
     image = out / f"{name}.{'pgm' if mode == 'trinary' else 'png'}"
     grey, alpha = pixel_of(grid.data[::-1], mode)  # the image's top row is the grid's highest y
     with atomic_path(image, suffix=image.suffix) as tmp:
