@@ -36,6 +36,7 @@ from rescuemap.checks import check_array
 from rescuemap.errors import ArrayError, ConfigError, PoseError, ReadingError
 from rescuemap.geometry.frames import ROTATION_TOLERANCE
 from rescuemap.geometry.grid import INDEX_LIMIT, check_resolution
+from rescuemap.mapping.models import PARAMS, Bounded, Murphy, SensorModel
 from rescuemap.mapping.sensors import ReadingStatus, SensorSpec, classify_readings
 
 __all__ = [
@@ -67,8 +68,8 @@ class BeamModel(NamedTuple):
         half_angle_rad: (s,) float64 beta, radians (0 for a line).
         max_range_m: (s,) float64 R, metres.
         angular: (s,) int64 angular-term mode (``ANGULAR_*``).
-        max_occupied: the cap of Region I, in (0, 1].
-        bounded: the bounded form of the model (:func:`~rescuemap.mapping.sensor_model.occupancy`).
+        model_code: (s,) int64 each sensor's inverse model (``code`` of :mod:`rescuemap.mapping.models`).
+        model_params: (s, PARAMS) float64 each sensor's model parameters (:meth:`SensorModel.row`).
         binary: the dumb method's values, 1 in Region I and 0 in Region II (and the error taken as zero).
         resolution_m: voxel edge, metres.
     """
@@ -77,8 +78,8 @@ class BeamModel(NamedTuple):
     half_angle_rad: NDArray[np.float64]
     max_range_m: NDArray[np.float64]
     angular: NDArray[np.int64]
-    max_occupied: float
-    bounded: bool
+    model_code: NDArray[np.int64]
+    model_params: NDArray[np.float64]
     binary: bool
     resolution_m: float
 
@@ -124,33 +125,43 @@ def beam_model(
     specs: Sequence[SensorSpec],
     resolution_m: float,
     *,
+    models: Sequence[SensorModel] | None = None,
     max_occupied: float = 0.98,
     bounded: bool = False,
     binary: bool = False,
 ) -> BeamModel:
     """The :class:`BeamModel` of sensors ``specs`` on a grid of ``resolution_m`` metres (its arrays read-only).
 
+    ``models`` gives each sensor's inverse model; without it every sensor has Murphy's (or, with ``bounded``, the
+    bounded form) with ``max_occupied``.
+
     Raises:
-        ConfigError: the resolution is outside 1 mm to 1 m, or ``max_occupied`` outside (0, 1].
+        ConfigError: the resolution is outside 1 mm to 1 m, ``max_occupied`` outside (0, 1], or ``models`` is
+            not one model per sensor.
     """
-    return _beam_model(
-        tuple(specs), check_resolution(resolution_m), check_max_occupied(max_occupied), bool(bounded), bool(binary)
-    )
+    if models is None:
+        one = (Bounded if bounded else Murphy)(max_occupied=check_max_occupied(max_occupied))
+        models = [one] * len(specs)
+    if len(models) != len(specs) or not all(isinstance(m, SensorModel) for m in models):
+        raise ConfigError(f"need one sensor model per sensor: {len(specs)} sensors, got {models!r}")
+    return _beam_model(tuple(specs), check_resolution(resolution_m), tuple(models), bool(binary))
 
 
 # A map builds the model of its sensors on every call, most often the same one: kept, it costs a dictionary look-up.
 @functools.lru_cache(maxsize=64)
 def _beam_model(
-    specs: tuple[SensorSpec, ...], resolution_m: float, max_occupied: float, bounded: bool, binary: bool
+    specs: tuple[SensorSpec, ...], resolution_m: float, models: tuple[SensorModel, ...], binary: bool
 ) -> BeamModel:
     cone = np.array([s.kind == "cone" for s in specs], np.bool_)
     # A cone always uses its angular term; a line takes it as 1 or 0 (SensorSpec.angular_term).
     angular = np.array([angular_mode(s.kind == "cone", s.kind == "cone" or s.angular_term) for s in specs], np.int64)
     half_angle = np.array([s.half_angle_rad for s in specs], np.float64)
     max_range = np.array([s.max_range_m for s in specs], np.float64)
-    for arr in (cone, half_angle, max_range, angular):
+    code = np.array([m.code for m in models], np.int64)
+    params = np.array([m.row() for m in models], np.float64).reshape(len(models), PARAMS)
+    for arr in (cone, half_angle, max_range, angular, code, params):
         arr.flags.writeable = False  # shared by every caller of the cache
-    return BeamModel(cone, half_angle, max_range, angular, max_occupied, bounded, binary, resolution_m)
+    return BeamModel(cone, half_angle, max_range, angular, code, params, binary, resolution_m)
 
 
 @kernel

@@ -4,9 +4,10 @@ A map file is a zip of three ``.npy`` members that numpy opens as it is (``np.lo
 
 * ``header``: uint8, UTF-8 JSON with sorted keys: ``format`` (``rescuemap-map``), ``version``,
   ``resolution_m``, ``method`` (the fusion method's name), ``fusion`` (its name and parameters),
-  ``max_occupied``, ``bounded_model``, ``bounds_m`` (two corners, or null), ``count`` (voxels), ``metadata``
-  (free JSON) and ``sha256``, the SHA-256 of the keys as little-endian int64 followed by the values as
-  little-endian float32;
+  ``max_occupied``, ``bounded_model``, ``sensor_model`` (the inverse model(s) and their parameters; absent
+  when ``max_occupied`` and ``bounded_model`` say it all), ``bounds_m`` (two corners, or null),
+  ``count`` (voxels), ``metadata`` (free JSON) and ``sha256``, the SHA-256 of the keys as little-endian int64
+  followed by the values as little-endian float32;
 * the keys (int64, strictly ascending): version 2 stores them as differences, ``keys_delta`` (the first one
   absolute: sorted keys differ by small steps and deflate about a hundredfold), version 1 as they are,
   ``keys``;
@@ -59,6 +60,9 @@ class MapContents:
         metadata: free JSON-serialisable information.
         keys: (n,) int64 packed voxel keys, strictly ascending.
         values: (n,) float32 stored values beside ``keys``.
+        sensor_model: the inverse model(s) as a JSON table (:func:`~rescuemap.mapping.models.models_to_json`), or
+            None when ``max_occupied`` and ``bounded_model`` say it all (Murphy's or the bounded model, as every
+            file written before models could be chosen): such a file is the same, byte for byte, as before.
 
     Raises:
         ConfigError: ``fusion`` is not a table with a ``name``.
@@ -74,6 +78,7 @@ class MapContents:
     metadata: dict[str, Any]
     keys: NDArray[np.int64]
     values: NDArray[np.float32]
+    sensor_model: dict[str, Any] | None = None
 
     def __post_init__(self) -> None:
         if not (isinstance(self.fusion, dict) and isinstance(self.fusion.get("name"), str)):
@@ -87,8 +92,10 @@ class MapContents:
         object.__setattr__(self, "values", values)
 
     def header(self) -> dict[str, Any]:
-        """The JSON header of the file (without the checksum)."""
+        """The JSON header of the file (without the checksum); ``sensor_model`` only when it is set."""
+        extra = {} if self.sensor_model is None else {"sensor_model": self.sensor_model}
         return {
+            **extra,
             "format": FORMAT_NAME,
             "version": FORMAT_VERSION,
             "resolution_m": self.resolution_m,
@@ -192,6 +199,7 @@ def read_map(path: str | os.PathLike[str]) -> MapContents:
             metadata=header.get("metadata") or {},
             keys=keys,
             values=values,
+            sensor_model=header.get("sensor_model"),
         )
     except ArrayError as err:
         raise MapFormatError(f"{p}: {err} (the file is corrupt)") from err

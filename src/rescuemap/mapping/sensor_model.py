@@ -63,6 +63,13 @@ from rescuemap.mapping.beams import (
     check_max_occupied,
     prepare_beams,
 )
+from rescuemap.mapping.models import (
+    BOUNDED,
+    CONSTANT,
+    NO_RETURN_SLOT,
+    ModelLike,
+    resolve_model,
+)
 from rescuemap.mapping.sensors import ReadingStatus, SensorSpec
 
 __all__ = [
@@ -110,24 +117,71 @@ def _evidence(m: float, region: int, max_occ: float, bounded: bool) -> float:
 
 
 @kernel(inline="always")
-def _free_cap(reading: float) -> float:
-    """The cap of Region II's P(occupied): a no-return is no evidence of anything solid (see the module doc)."""
-    return 0.5 if math.isinf(reading) else 1.0
+def _elfes(
+    r: float, alpha: float, reading: float, tol: float, region: int, max_range: float, inv_beta: float, mode: int,
+    p_occ: float, p_free: float,
+) -> float:  # fmt: skip
+    """Moravec and Elfes's profiles (:class:`~rescuemap.mapping.models.Elfes`): O_r or E_r times A_a, around 0.5."""
+    fall = 1.0
+    if mode == ANGULAR_CONE:
+        q = alpha * inv_beta
+        fall = max(1.0 - q * q, 0.0)
+    if region == 1:
+        z = (r - reading) / tol if tol > 0.0 else 0.0
+        return 0.5 + (p_occ - 0.5) * max(1.0 - z * z, 0.0) * fall
+    extent = max_range if math.isinf(reading) else reading - tol
+    q = r / extent if extent > 0.0 else 1.0
+    return 0.5 - (0.5 - p_free) * max(1.0 - q * q, 0.0) * fall
 
 
 @kernel(inline="always")
-def _voxel_value(m: float, region: int, free_cap: float, max_occ: float, bounded: bool, binary: bool) -> float:
-    """A voxel's P(occupied) in ``region`` (1 or 2) from the mean of the terms ``m``: every path's one rule.
+def _voxel_value(
+    code: int,
+    prm: tuple[float, ...],
+    r: float,
+    alpha: float,
+    reading: float,
+    tol: float,
+    region: int,
+    max_range: float,
+    inv_range: float,
+    beta: float,
+    inv_beta: float,
+    mode: int,
+    binary: bool,
+) -> float:
+    """A voxel's P(occupied) in ``region`` (1 or 2) under model ``code`` with parameter row ``prm``: every path's
+    one rule (the formulas are in :mod:`rescuemap.mapping.models`).
 
-    ``free_cap`` is the reading's :func:`_free_cap`; ``binary`` gives the dumb method's 1 and 0.
+    ``r`` metres and ``alpha`` radians (>= 0) locate the voxel; ``reading`` and ``tol`` are the beam's A (inf for
+    a no-return) and band; ``binary`` gives the dumb method's 1 and 0.
     """
     if binary:
-        p = 1.0 if region == 1 else 0.0
+        return 1.0 if region == 1 else 0.0
+    if code <= BOUNDED:  # MURPHY or BOUNDED
+        m = _terms(r, alpha, max_range, inv_range, beta, inv_beta, mode)
+        p = _evidence(m, region, prm[0], code == BOUNDED)
+    elif code == CONSTANT:
+        p = prm[0] if region == 1 else prm[1]
     else:
-        p = _evidence(m, region, max_occ, bounded)
-        if region == 2 and p > free_cap:
-            p = free_cap
+        p = _elfes(r, alpha, reading, tol, region, max_range, inv_beta, mode, prm[0], prm[1])
+    if region == 2 and math.isinf(reading):
+        # A no-return is no evidence of anything solid; its weight moves it towards 0.5 (models module doc).
+        p = min(p, 0.5)
+        w = prm[NO_RETURN_SLOT]
+        if w != 1.0:
+            p = 0.5 - w * (0.5 - p)
     return p
+
+
+@kernel(inline="always")
+def _row(params: NDArray[np.float64], s: int) -> tuple[float, ...]:
+    """Sensor ``s``'s parameter row as a tuple of scalars: a store into the kernels' output buffers cannot alias
+    it, so it is read once per beam, not once per voxel."""
+    return (
+        params[s, 0], params[s, 1], params[s, 2], params[s, 3], params[s, 4], params[s, 5],
+        params[s, 6], params[s, 7], params[s, 8], params[s, 9], params[s, 10], params[s, 11],
+    )  # fmt: skip
 
 
 @kernel
@@ -138,24 +192,25 @@ def _occupancy_array(
     tol: float,
     max_range: float,
     beta: float,
-    max_occ: float,
     mode: int,
-    bounded: bool,
+    code: int,
+    params: NDArray[np.float64],
 ) -> tuple[NDArray[np.float64], NDArray[np.int8]]:
     n = r.size
     p = np.empty(n, dtype=np.float64)
     region = np.empty(n, dtype=np.int8)
     inv_range = 1.0 / max_range
     inv_beta = 1.0 / beta if beta > 0.0 else 0.0
-    free_cap = _free_cap(reading)
+    prm = _row(params, 0)
     for i in range(n):
         if (beta > 0.0 and abs(alpha[i]) > beta) or r[i] > reading + tol:
             p[i] = math.nan
             region[i] = 3
         else:
             reg = 2 if r[i] < reading - tol else 1
-            m = _terms(r[i], abs(alpha[i]), max_range, inv_range, beta, inv_beta, mode)
-            p[i] = _voxel_value(m, reg, free_cap, max_occ, bounded, False)
+            p[i] = _voxel_value(
+                code, prm, r[i], abs(alpha[i]), reading, tol, reg, max_range, inv_range, beta, inv_beta, mode, False
+            )
             region[i] = reg
     return p, region
 
@@ -171,6 +226,7 @@ def occupancy(
     max_occupied: float = 0.98,
     angular_term: bool = True,
     bounded: bool = False,
+    model: ModelLike | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.int8]]:
     """P(occupied) and region of beam elements: the point-wise formula of SPEC §3, as the kernels evaluate it.
 
@@ -188,13 +244,16 @@ def occupancy(
             axis, project default) and False as 0 (the thesis's wording).
         bounded: the bounded form of the model (project option): Region II gives ``(1 - m)/2`` and Region I
             ``0.5 + m (max_occupied - 0.5)``, so that a region only ever pushes towards its own side of 0.5.
+        model: the inverse model (:mod:`rescuemap.mapping.models`: a model or its name); None: Murphy's, or with
+            ``bounded`` the bounded form, with ``max_occupied``.
 
     Returns:
         ``(p_occupied, region)``: float64 and int8 arrays of the broadcast shape; region is 1, 2 or 3 and
         ``p_occupied`` is NaN in region 3.
 
     Raises:
-        ConfigError: ``max_range``, ``half_angle``, ``tolerance`` or ``max_occupied`` is out of range.
+        ConfigError: ``max_range``, ``half_angle``, ``tolerance`` or ``max_occupied`` is out of range, or the
+            model is unknown.
         ReadingError: ``reading`` is NaN or negative.
         ArrayError: ``r`` and ``alpha`` do not broadcast, ``r`` is negative or not finite, or ``alpha`` is not
             finite.
@@ -206,6 +265,7 @@ def occupancy(
     beta = check_range("half_angle", half_angle, 0.0, math.pi / 2)
     tol = check_positive("tolerance", tolerance, allow_zero=True)
     mocc = check_max_occupied(max_occupied)
+    chosen = resolve_model(("bounded" if bounded else "murphy") if model is None else model, max_occupied=mocc)
     A = float(reading)
     if math.isnan(A) or A < 0.0:
         raise ReadingError(f"reading must be >= 0 (or inf for no return), got {reading!r}")
@@ -219,8 +279,8 @@ def occupancy(
     if not np.all(r_flat >= 0.0):
         raise ArrayError(f"r must be finite and >= 0, got {float(r_flat[np.argmin(r_flat >= 0.0)])}")
     p, region = _occupancy_array(
-        r_flat, check_array("alpha", a_arr.ravel(), (None,)), A, tol, R, beta, mocc,
-        angular_mode(beta > 0.0, angular_term), bounded,
+        r_flat, check_array("alpha", a_arr.ravel(), (None,)), A, tol, R, beta, angular_mode(beta > 0.0, angular_term),
+        chosen.code, np.array([chosen.row()], np.float64),
     )  # fmt: skip
     return p.reshape(r_arr.shape), region.reshape(r_arr.shape)
 
@@ -324,8 +384,8 @@ def cone_kernel(
     tol: float,
     beta: float,
     max_range: float,
-    max_occ: float,
-    bounded: bool,
+    code: int,
+    prm: tuple[float, ...],
     binary: bool,
     res: float,
     out_keys: NDArray[np.int64],
@@ -342,7 +402,6 @@ def cone_kernel(
     carved to ``max_range``), the rest the :class:`~rescuemap.mapping.beams.BeamModel`'s. Returns the count, or
     ``-bound`` when the buffers are too small (the caller grows them and calls again).
     """
-    free_cap = _free_cap(reading)
     rmax = max_range if math.isinf(reading) else reading + tol
     tan_b = math.tan(beta)
     cos_b = math.cos(beta)
@@ -426,9 +485,22 @@ def cone_kernel(
                         else:
                             alpha = 0.0
                         reg = 2 if r < lo_band else 1
-                        m = _terms(r, alpha, max_range, inv_r, beta, inv_b, ANGULAR_CONE)
                         out_keys[n] = base | (k + OFFSET)
-                        out_p[n] = _voxel_value(m, reg, free_cap, max_occ, bounded, binary)
+                        out_p[n] = _voxel_value(
+                            code,
+                            prm,
+                            r,
+                            alpha,
+                            reading,
+                            tol,
+                            reg,
+                            max_range,
+                            inv_r,
+                            beta,
+                            inv_b,
+                            ANGULAR_CONE,
+                            binary,
+                        )
                         out_region[n] = reg
                         n += 1
     return n
@@ -442,8 +514,8 @@ def line_kernel(
     tol: float,
     mode: int,
     max_range: float,
-    max_occ: float,
-    bounded: bool,
+    code: int,
+    prm: tuple[float, ...],
     binary: bool,
     res: float,
     out_keys: NDArray[np.int64],
@@ -455,7 +527,6 @@ def line_kernel(
     Arguments as :func:`cone_kernel`'s, with the angular-term ``mode`` in place of the half angle. Returns the
     count, or ``-bound`` when the buffers are too small.
     """
-    free_cap = _free_cap(reading)
     inv_r = 1.0 / max_range
     length = max_range if math.isinf(reading) else reading + tol
     bound = 3 * (int(length / res) + 2)
@@ -490,9 +561,8 @@ def line_kernel(
         else:
             r = min(max(0.5 * (t0 + t1), reading - tol), reading + tol)
             reg = 1
-        m = _terms(r, 0.0, max_range, inv_r, 0.0, 0.0, mode)
         out_keys[n] = _pack(cur[0], cur[1], cur[2])
-        out_p[n] = _voxel_value(m, reg, free_cap, max_occ, bounded, binary)
+        out_p[n] = _voxel_value(code, prm, r, 0.0, reading, tol, reg, max_range, inv_r, 0.0, 0.0, mode, binary)
         out_region[n] = reg
         n += 1
         if t1 >= length:
@@ -526,12 +596,13 @@ def beam_voxels(
     if model.cone[s]:
         return cone_kernel(
             beams.origin[b], beams.axis[b], beams.reading[b], beams.band[b], model.half_angle_rad[s],
-            model.max_range_m[s], model.max_occupied, model.bounded, model.binary, model.resolution_m,
-            out_keys, out_p, out_region,
+            model.max_range_m[s], model.model_code[s], _row(model.model_params, s), model.binary,
+            model.resolution_m, out_keys, out_p, out_region,
         )  # fmt: skip
     return line_kernel(
         beams.origin[b], beams.axis[b], beams.reading[b], beams.band[b], model.angular[s], model.max_range_m[s],
-        model.max_occupied, model.bounded, model.binary, model.resolution_m, out_keys, out_p, out_region,
+        model.model_code[s], _row(model.model_params, s), model.binary, model.resolution_m, out_keys, out_p,
+        out_region,
     )  # fmt: skip
 
 
@@ -594,6 +665,7 @@ def reading_voxels(
     binary: bool = False,
     bounded: bool = False,
     error_m: float | None = None,
+    model: ModelLike | None = None,
 ) -> ReadingVoxels:
     """The cone (sonar) or line (IR) of one reading, with region and P(occupied) for each voxel.
 
@@ -610,26 +682,31 @@ def reading_voxels(
         binary: the dumb method's values: 1.0 in Region I, 0.0 in Region II.
         bounded: the bounded form of the model (see :func:`occupancy`).
         error_m: the reading's own error E, metres, instead of the sensor's curve E(d) (None or NaN: the curve).
+        model: the inverse model (a model or its name, :mod:`rescuemap.mapping.models`); None: Murphy's, or with
+            ``bounded`` the bounded form, with ``max_occupied``.
 
     Raises:
-        ConfigError: the resolution or ``max_occupied`` is out of range.
+        ConfigError: the resolution or ``max_occupied`` is out of range, or the model is unknown.
         ArrayError: ``sensor2world`` is not a (4, 4) array, or ``error_m`` is negative or infinite.
         PoseError: the pose is not a finite rigid transform, or its origin lies outside the addressable grid.
     """
     T = check_array("sensor2world", sensor2world, (4, 4), finite=False)
-    model = beam_model([spec], resolution_m, max_occupied=max_occupied, bounded=bounded, binary=binary)
+    chosen = resolve_model(
+        ("bounded" if bounded else "murphy") if model is None else model, max_occupied=check_max_occupied(max_occupied)
+    )
+    bm = beam_model([spec], resolution_m, models=[chosen], binary=binary)
     own = None if error_m is None else [error_m]
-    beams, status = prepare_beams([spec], model, [0], T[None], [distance_m], error_m=own, ideal=ideal)
+    beams, status = prepare_beams([spec], bm, [0], T[None], [distance_m], error_m=own, ideal=ideal)
     state = ReadingStatus(int(status[0]))
     if beams.reading.size == 0:
         return ReadingVoxels(np.empty(0, np.int64), np.empty(0, np.float64), np.empty(0, np.int8), state)
     need = 0
     while True:
         keys, p, region = scratch_buffers(need)
-        n = beam_voxels(model, beams, 0, keys, p, region)
+        n = beam_voxels(bm, beams, 0, keys, p, region)
         if n >= 0:
             break
         need = -n
     # Copies out of the scratch buffers, sorted by key for a cone (a line keeps its traversal order).
-    order = np.argsort(keys[:n], kind="stable") if model.cone[0] else np.arange(n)
+    order = np.argsort(keys[:n], kind="stable") if bm.cone[0] else np.arange(n)
     return ReadingVoxels(keys[order], p[order], region[order], state)

@@ -40,6 +40,17 @@ from rescuemap.geometry.grid import INDEX_LIMIT, centers_of, check_resolution, i
 from rescuemap.mapping.beams import BeamModel, Beams, beam_model, check_max_occupied, prepare_beams
 from rescuemap.mapping.fusion import Fusion, make_fusion
 from rescuemap.mapping.mapfile import FORMAT_NAME, FORMAT_VERSION, READABLE_VERSIONS, MapContents, read_map, write_map
+from rescuemap.mapping.models import (
+    Bounded,
+    ModelChoice,
+    ModelSpec,
+    Murphy,
+    SensorModel,
+    model_for,
+    models_from_json,
+    models_to_json,
+    resolve_models,
+)
 from rescuemap.mapping.sensor_model import beam_voxels, scratch_buffers
 from rescuemap.mapping.sensors import ReadingStatus, SensorSpec
 from rescuemap.mapping.store import OK, StoreArrays, VoxelStore, apply_updates
@@ -147,16 +158,19 @@ class VoxelMap:
         resolution_m: voxel edge in metres (project default 0.02; 1 mm to 1 m accepted).
         fusion: the method (``"dumb"``, ``"bayes"``, ``"logodds"``, a dict with ``name`` and parameters, or a
             :class:`~rescuemap.mapping.fusion.Fusion`).
-        max_occupied: cap of Region I of the sensor model (0.98).
-        bounded_model: use the bounded form of the sensor model (:func:`rescuemap.mapping.sensor_model.occupancy`).
+        max_occupied: cap of Region I of the sensor model (0.98), for a model given by name (Murphy's or bounded).
+        bounded_model: use the bounded form of the sensor model (the same as ``model="bounded"``, kept as an alias).
+        model: the inverse sensor model (:mod:`rescuemap.mapping.models`): a name, a model, or a table of them keyed
+            by sensor name or kind (``cone``, ``line``), one per sensor of a map that fuses several; None:
+            ``murphy`` (or ``bounded`` with ``bounded_model``).
         bounds_m: optional ``((xmin, ymin, zmin), (xmax, ymax, zmax))`` in world metres: only voxels whose centres
             lie inside are stored (a ray that leaves the bounds keeps its in-bounds part).
         metadata: free JSON-serialisable information saved with the map (robot positions, sensor, ...).
 
     Raises:
         ConfigError: the resolution is outside 1 mm to 1 m, the fusion method is unknown or its parameters out of
-            range, ``max_occupied`` is outside (0, 1], or ``bounds_m`` is not two finite corners with min < max
-            inside the addressable grid.
+            range, ``max_occupied`` is outside (0, 1], the model is unknown (or contradicts ``bounded_model``), or
+            ``bounds_m`` is not two finite corners with min < max inside the addressable grid.
     """
 
     def __init__(
@@ -166,13 +180,19 @@ class VoxelMap:
         *,
         max_occupied: float = 0.98,
         bounded_model: bool = False,
+        model: ModelSpec | None = None,
         bounds_m: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None,
         metadata: dict[str, Any] | None = None,
     ) -> None:
         self.resolution_m = check_resolution(resolution_m)
         self.fusion = make_fusion(fusion)
         self.max_occupied = check_max_occupied(max_occupied)
-        self.bounded_model = bool(bounded_model)
+        chosen = resolve_models(
+            ("bounded" if bounded_model else "murphy") if model is None else model, max_occupied=self.max_occupied
+        )
+        if bounded_model and not isinstance(chosen, Bounded):
+            raise ConfigError(f"bounded_model=True asks for the bounded model, but model={model!r} was given")
+        self.model: ModelChoice = chosen
         self.metadata: dict[str, Any] = dict(metadata or {})
         self.bounds_m = bounds_m
         self._ib = np.array([-INDEX_LIMIT] * 3 + [INDEX_LIMIT - 1] * 3, dtype=np.int64)
@@ -187,6 +207,23 @@ class VoxelMap:
             self._ib = np.concatenate([np.ceil(lo / r - 0.5), np.floor(hi / r - 0.5)]).astype(np.int64)
         self._store = VoxelStore()
         self.stats = InsertStats()
+
+    @property
+    def bounded_model(self) -> bool:
+        """Whether every sensor uses the bounded model (the keyword's alias)."""
+        return isinstance(self.model, Bounded)
+
+    def _legacy_model(self) -> SensorModel:
+        """The model that ``max_occupied`` and ``bounded_model`` alone describe (as map files before models did)."""
+        return (Bounded if self.bounded_model else Murphy)(max_occupied=self.max_occupied)
+
+    def sensor_models(self, specs: Sequence[SensorSpec]) -> tuple[SensorModel, ...]:
+        """The model of each of ``specs`` in this map.
+
+        Raises:
+            ConfigError: the map's models are per sensor and one of ``specs`` has none.
+        """
+        return tuple(model_for(self.model, s.name, s.kind) for s in specs)
 
     # -- insertion ---------------------------------------------------------------------------------------
 
@@ -253,11 +290,9 @@ class VoxelMap:
             ArrayError: ``sensor`` is not one integer index in ``[0, len(specs))`` per reading, or as
                 :meth:`insert_readings`.
             PoseError, ReadingError: as :meth:`insert_readings`.
+            ConfigError: the map's models are per sensor and a sensor of ``specs`` has none.
         """
-        model = beam_model(
-            specs, self.resolution_m, max_occupied=self.max_occupied, bounded=self.bounded_model,
-            binary=self.fusion.binary,
-        )  # fmt: skip
+        model = beam_model(specs, self.resolution_m, models=self.sensor_models(specs), binary=self.fusion.binary)
         dist = np.ravel(distances_m)  # any shape, as it always was: one reading per element
         beams, status = prepare_beams(specs, model, sensor, sensor2world, dist, error_m=error_m, strict=strict)
         stats = InsertStats(readings=int(status.size))
@@ -394,8 +429,7 @@ class VoxelMap:
     def copy(self) -> VoxelMap:
         """A deep copy."""
         other = VoxelMap(
-            self.resolution_m, self.fusion, max_occupied=self.max_occupied, bounded_model=self.bounded_model,
-            bounds_m=self.bounds_m,
+            self.resolution_m, self.fusion, max_occupied=self.max_occupied, model=self.model, bounds_m=self.bounds_m,
             metadata=json.loads(json.dumps(self.metadata)),
         )  # fmt: skip
         other._store = self._store.copy()
@@ -409,7 +443,7 @@ class VoxelMap:
             self.resolution_m == other.resolution_m
             and self.fusion == other.fusion
             and self.max_occupied == other.max_occupied
-            and self.bounded_model == other.bounded_model
+            and self.model == other.model
             and np.array_equal(self.keys, other.keys)
             and np.array_equal(self.values, other.values)
         )
@@ -432,6 +466,7 @@ class VoxelMap:
             metadata=self.metadata,
             keys=self.keys,
             values=self.values,
+            sensor_model=None if self.model == self._legacy_model() else models_to_json(self.model),
         )
 
     def header(self) -> dict[str, Any]:
@@ -452,9 +487,11 @@ class VoxelMap:
         """
         c = read_map(path)
         try:
+            # Files written before models could be chosen say only whether theirs was the bounded one.
+            model = None if c.sensor_model is None else models_from_json(c.sensor_model)
             m = cls(
-                c.resolution_m, c.fusion, max_occupied=c.max_occupied, bounded_model=c.bounded_model,
-                bounds_m=c.bounds_m, metadata=c.metadata,
+                c.resolution_m, c.fusion, max_occupied=c.max_occupied, model=model,
+                bounded_model=c.bounded_model if model is None else False, bounds_m=c.bounds_m, metadata=c.metadata,
             )  # fmt: skip
         except ConfigError as err:
             raise MapFormatError(f"{Path(path)}: bad header ({err})") from err

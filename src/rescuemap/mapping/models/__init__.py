@@ -1,0 +1,299 @@
+"""Inverse sensor models: what one reading says about the voxels of its cone or line, one interface for all.
+
+A model is a small frozen dataclass of its parameters, validated at construction. The kernels do not call it:
+each model has a ``code`` and a fixed-length row of parameters (:meth:`SensorModel.row`), and the kernels of
+:mod:`rescuemap.mapping.sensor_model` evaluate the formula of that code per voxel, compiled, with the voxel's
+distance ``r`` from the sensor (metres), its angle ``alpha`` from the beam axis (radians), the reading ``A``, the
+half width of Region I (the band, ``E`` plus half a voxel for a cone), the max range ``R`` and the half angle
+``beta``. Region I is the band ``|r - A| <= band``, Region II the part of the beam before it, Region III (beyond)
+is not touched; that discretisation is the same for every model (see :mod:`rescuemap.mapping.sensor_model`).
+
+The models:
+
+* :class:`Murphy`: the thesis's (3.4.2, after Murphy, *Introduction to AI Robotics*, 11.3), unchanged:
+  ``m = ((R - r)/R + (beta - alpha)/beta) / 2``; Region I ``m * max_occupied``, Region II ``1 - m``.
+* :class:`Bounded`: the project's bounded form of the same evidence ``m``: Region I ``0.5 + m (max_occupied -
+  0.5)``, Region II ``(1 - m) / 2``, so that a region only ever pushes towards its own side of 0.5.
+* :class:`Constant`: OctoMap's sensor model (Hornung et al., *OctoMap*, Autonomous Robots 2013, 2.3; the
+  defaults of ``OccupancyOcTreeBase``, ``prob_hit`` 0.7 and ``prob_miss`` 0.4): ``p_hit`` in Region I and
+  ``p_miss`` in Region II, whatever the range and angle, over the same cone or line.
+* :class:`Elfes`: a range profile around the reading with an angular fall-off, after Moravec & Elfes, *High
+  resolution maps from wide angle sonar* (ICRA 1985) and Elfes, *Using occupancy grids for mobile robot
+  perception and navigation* (IEEE Computer 22(6), 1989). Their empty and occupied profiles are
+  ``E_r = 1 - (r / L)^2`` over Region II (``L = A - band``, the start of Region I, or ``R`` for a no-return),
+  ``O_r = 1 - ((r - A) / band)^2`` over Region I (1 when the band is 0), and the angular fall-off
+  ``A_a = 1 - (alpha / beta)^2`` (1 on a line), each floored at 0. We map them to probabilities around 0.5 as
+  Elfes's later papers do: Region I ``0.5 + (p_occupied - 0.5) O_r A_a``, Region II ``0.5 - (0.5 - p_free) E_r
+  A_a``. So free evidence is strongest near the sensor and on the axis, and fades to nothing just before the
+  surface, where a wide beam's edge may already see it.
+
+Every model has ``no_return_weight`` ``w`` in [0, 1]: how strongly a no-return reading (REP 117 ``+Inf`` or the
+max range: a specular miss as much as empty space) carves free space. Its Region II value ``p`` is first capped
+at 0.5 (a no-return is no evidence of anything solid) and then moved towards 0.5: ``0.5 - w (0.5 - p)``; ``w = 1``
+keeps ``p`` as it is (the thesis's runs), ``w = 0`` lets no-returns change nothing.
+
+:func:`resolve_model` turns what a user gives (a model, or a name of :data:`MODEL_NAMES`) into a model.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass
+from typing import Any, ClassVar
+
+from rescuemap.errors import ConfigError
+
+__all__ = [
+    "BOUNDED",
+    "CONSTANT",
+    "ELFES",
+    "MODEL_NAMES",
+    "MURPHY",
+    "NO_RETURN_SLOT",
+    "PARAMS",
+    "Bounded",
+    "Constant",
+    "Elfes",
+    "ModelChoice",
+    "ModelLike",
+    "ModelSpec",
+    "Murphy",
+    "SensorModel",
+    "choice_name",
+    "model_for",
+    "model_from_dict",
+    "models_from_json",
+    "models_to_json",
+    "resolve_model",
+    "resolve_models",
+]
+
+#: The kernels' model codes.
+MURPHY, BOUNDED, CONSTANT, ELFES = 0, 1, 2, 3
+#: Length of every model's parameter row; the no-return weight is always in the last slot.
+PARAMS = 12
+NO_RETURN_SLOT = PARAMS - 1
+
+
+def _probability(owner: str, field: str, value: object, lo: float, hi: float, *, open_lo: bool = False) -> float:
+    v = float(value) if isinstance(value, numbers.Real) and not isinstance(value, bool) else math.nan
+    ok = (lo < v <= hi) if open_lo else (lo <= v <= hi)
+    if not ok:
+        low = "(" if open_lo else "["
+        raise ConfigError(f"sensor model {owner!r}: {field} must be within {low}{lo}, {hi}], got {value!r}")
+    return v
+
+
+@dataclass(frozen=True)
+class SensorModel:
+    """What every model has: its name, its kernel code, and the weight of a no-return reading (module doc).
+
+    Raises:
+        ConfigError: ``no_return_weight`` is not a number in [0, 1].
+    """
+
+    name: ClassVar[str] = ""
+    code: ClassVar[int] = -1
+    no_return_weight: float = 1.0
+
+    def __post_init__(self) -> None:
+        w = _probability(self.name, "no_return_weight", self.no_return_weight, 0.0, 1.0)
+        object.__setattr__(self, "no_return_weight", w)
+
+    def _slots(self) -> tuple[float, ...]:
+        """The model's own parameters, in the order its formula in the kernels reads them."""
+        return ()
+
+    def row(self) -> tuple[float, ...]:
+        """The kernels' parameter row: :data:`PARAMS` floats, the no-return weight last."""
+        own = self._slots()
+        return (*own, *([0.0] * (NO_RETURN_SLOT - len(own))), self.no_return_weight)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The model as a JSON table: ``name`` and its parameters (:func:`model_from_dict` reads it back)."""
+        return {"name": self.name, **asdict(self)}
+
+
+@dataclass(frozen=True)
+class Murphy(SensorModel):
+    """The thesis's three-region model (module doc); ``max_occupied`` caps Region I (Murphy's 0.98).
+
+    Raises:
+        ConfigError: a parameter is out of range (``max_occupied`` in (0, 1]).
+    """
+
+    name: ClassVar[str] = "murphy"
+    code: ClassVar[int] = MURPHY
+    max_occupied: float = 0.98
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        object.__setattr__(
+            self, "max_occupied", _probability(self.name, "max_occupied", self.max_occupied, 0.0, 1.0, open_lo=True)
+        )
+
+    def _slots(self) -> tuple[float, ...]:
+        return (self.max_occupied,)
+
+
+@dataclass(frozen=True)
+class Bounded(Murphy):
+    """The bounded form of Murphy's model (module doc): each region pushes only towards its own side of 0.5."""
+
+    name: ClassVar[str] = "bounded"
+    code: ClassVar[int] = BOUNDED
+
+
+@dataclass(frozen=True)
+class Constant(SensorModel):
+    """OctoMap's model (module doc): ``p_hit`` in Region I, ``p_miss`` in Region II.
+
+    Raises:
+        ConfigError: ``p_hit`` is not in [0.5, 1] or ``p_miss`` not in [0, 0.5].
+    """
+
+    name: ClassVar[str] = "constant"
+    code: ClassVar[int] = CONSTANT
+    p_hit: float = 0.7
+    p_miss: float = 0.4
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        object.__setattr__(self, "p_hit", _probability(self.name, "p_hit", self.p_hit, 0.5, 1.0))
+        object.__setattr__(self, "p_miss", _probability(self.name, "p_miss", self.p_miss, 0.0, 0.5))
+
+    def _slots(self) -> tuple[float, ...]:
+        return (self.p_hit, self.p_miss)
+
+
+@dataclass(frozen=True)
+class Elfes(SensorModel):
+    """Moravec and Elfes's range profile with an angular fall-off (module doc).
+
+    ``p_occupied`` is the value at the reading on the axis, ``p_free`` at the sensor on the axis.
+
+    Raises:
+        ConfigError: ``p_occupied`` is not in [0.5, 1] or ``p_free`` not in [0, 0.5].
+    """
+
+    name: ClassVar[str] = "elfes"
+    code: ClassVar[int] = ELFES
+    p_occupied: float = 0.9
+    p_free: float = 0.3
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        object.__setattr__(self, "p_occupied", _probability(self.name, "p_occupied", self.p_occupied, 0.5, 1.0))
+        object.__setattr__(self, "p_free", _probability(self.name, "p_free", self.p_free, 0.0, 0.5))
+
+    def _slots(self) -> tuple[float, ...]:
+        return (self.p_occupied, self.p_free)
+
+
+_CLASSES: dict[str, type[SensorModel]] = {c.name: c for c in (Murphy, Bounded, Constant, Elfes)}
+#: The names :func:`resolve_model` accepts.
+MODEL_NAMES: tuple[str, ...] = tuple(_CLASSES)
+
+ModelLike = str | SensorModel
+
+
+def resolve_model(model: ModelLike, *, max_occupied: float = 0.98) -> SensorModel:
+    """The model ``model`` names (or ``model`` itself); ``max_occupied`` is given to a named Murphy or bounded model.
+
+    Raises:
+        ConfigError: ``model`` is neither a :class:`SensorModel` nor one of :data:`MODEL_NAMES`.
+    """
+    if isinstance(model, SensorModel):
+        return model
+    cls = _CLASSES.get(model) if isinstance(model, str) else None
+    if cls is None:
+        raise ConfigError(f"unknown sensor model {model!r} (known: {', '.join(MODEL_NAMES)})")
+    if issubclass(cls, Murphy):
+        return cls(max_occupied=max_occupied)
+    return cls()
+
+
+def model_from_dict(table: object) -> SensorModel:
+    """The model of a JSON table written by :meth:`SensorModel.to_dict`.
+
+    Raises:
+        ConfigError: ``table`` is not a table with a known ``name``, or its parameters are unknown or out of range.
+    """
+    if not isinstance(table, dict) or not isinstance(table.get("name"), str):
+        raise ConfigError(f"a sensor model must be a table with a name, got {table!r}")
+    params = {k: v for k, v in table.items() if k != "name"}
+    cls = _CLASSES.get(table["name"])
+    if cls is None:
+        raise ConfigError(f"unknown sensor model {table['name']!r} (known: {', '.join(MODEL_NAMES)})")
+    try:
+        return cls(**params)
+    except TypeError as err:
+        raise ConfigError(f"sensor model {table['name']!r}: unknown parameter in {sorted(params)}") from err
+
+
+#: One model for every sensor, or one per sensor: keyed by the sensor's name or, as a fallback, its kind
+#: (``cone`` or ``line``).
+ModelSpec = ModelLike | Mapping[str, ModelLike]
+ModelChoice = SensorModel | dict[str, SensorModel]
+
+
+def resolve_models(models: ModelSpec, *, max_occupied: float = 0.98) -> ModelChoice:
+    """One model (:func:`resolve_model`), or a dict of them keyed by sensor name or kind.
+
+    Raises:
+        ConfigError: a model is unknown, or a key is not a non-empty string.
+    """
+    if isinstance(models, Mapping):
+        out: dict[str, SensorModel] = {}
+        for key, value in models.items():
+            if not (isinstance(key, str) and key):
+                raise ConfigError(f"sensor models are keyed by sensor name or kind, got key {key!r}")
+            out[key] = resolve_model(value, max_occupied=max_occupied)
+        if not out:
+            raise ConfigError("an empty table of sensor models: give one model or one per sensor")
+        return out
+    return resolve_model(models, max_occupied=max_occupied)
+
+
+def model_for(choice: ModelChoice, name: str, kind: str) -> SensorModel:
+    """The model of the sensor called ``name`` of kind ``kind`` (``cone`` or ``line``) in ``choice``.
+
+    Raises:
+        ConfigError: ``choice`` is per sensor and has neither the name nor the kind.
+    """
+    if isinstance(choice, SensorModel):
+        return choice
+    found = choice.get(name, choice.get(kind))
+    if found is None:
+        raise ConfigError(f"no sensor model for sensor {name!r} ({kind}); models are given for {sorted(choice)}")
+    return found
+
+
+def models_to_json(choice: ModelChoice) -> dict[str, Any]:
+    """``choice`` as a JSON table (:func:`models_from_json` reads it back)."""
+    if isinstance(choice, SensorModel):
+        return choice.to_dict()
+    return {"per_sensor": {k: m.to_dict() for k, m in sorted(choice.items())}}
+
+
+def models_from_json(table: object) -> ModelChoice:
+    """The models of a table written by :func:`models_to_json`.
+
+    Raises:
+        ConfigError: the table is malformed or a model in it is unknown or out of range.
+    """
+    if isinstance(table, dict) and "per_sensor" in table:
+        per = table["per_sensor"]
+        if not isinstance(per, dict) or not per:
+            raise ConfigError(f"per_sensor must be a non-empty table of models, got {per!r}")
+        return {str(k): model_from_dict(v) for k, v in per.items()}
+    return model_from_dict(table)
+
+
+def choice_name(choice: ModelChoice) -> str:
+    """A short name of ``choice``: the model's, or ``name:model`` pairs joined by commas."""
+    if isinstance(choice, SensorModel):
+        return choice.name
+    return ",".join(f"{k}:{m.name}" for k, m in sorted(choice.items()))

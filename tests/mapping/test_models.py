@@ -1,0 +1,168 @@
+"""The inverse sensor models: one interface, each formula pinned by worked numbers, per-sensor choice, files."""
+
+import json
+import math
+import zipfile
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rescuemap.errors import ConfigError
+from rescuemap.geometry.frames import transform_from
+from rescuemap.mapping.models import (
+    MODEL_NAMES,
+    Bounded,
+    Constant,
+    Elfes,
+    Murphy,
+    model_from_dict,
+    models_from_json,
+    models_to_json,
+    resolve_model,
+)
+from rescuemap.mapping.sensor_model import occupancy, reading_voxels
+from rescuemap.mapping.sensors import IR, SONAR
+from rescuemap.mapping.voxelmap import VoxelMap
+
+# Murphy's worked example: R = 10 m, beta = 15 deg, reading 6 m, tolerance 0.5 m; two beam elements.
+BOOK = {"reading": 6.0, "tolerance": 0.5, "max_range": 10.0, "half_angle": math.radians(15)}
+R_ALPHA = ([3.5, 6.0], [0.0, math.radians(5)])
+
+
+def _p(model: object, reading: float = 6.0) -> list[float]:
+    p, region = occupancy(*R_ALPHA, **{**BOOK, "reading": reading}, model=model)  # type: ignore[arg-type]
+    assert region.tolist() == [2, 1] or reading == math.inf
+    return [float(v) for v in p]
+
+
+def test_every_model_by_its_worked_numbers() -> None:
+    # The mean of the terms: r = 3.5, alpha = 0 -> (0.65 + 1) / 2 = 0.825; r = 6, alpha = 5 deg -> (0.4 + 2/3) / 2.
+    m2, m1 = 0.825, (0.4 + 2.0 / 3.0) / 2.0
+    assert _p("murphy") == pytest.approx([1.0 - m2, m1 * 0.98])  # 0.175, 0.52267 (Murphy 11.3)
+    assert _p("bounded") == pytest.approx([(1.0 - m2) / 2.0, 0.5 + m1 * 0.48])  # 0.0875, 0.756
+    assert _p("constant") == pytest.approx([0.4, 0.7])  # OctoMap's prob_miss and prob_hit
+    # Elfes: Region II E_r = 1 - (3.5 / 5.5)^2 on the axis; Region I O_r = 1 at the reading, A_a = 1 - (5/15)^2.
+    e_r, a_a = 1.0 - (3.5 / 5.5) ** 2, 1.0 - (1.0 / 3.0) ** 2
+    assert _p("elfes") == pytest.approx([0.5 - 0.2 * e_r, 0.5 + 0.4 * a_a])  # 0.380992, 0.855556
+    assert _p("elfes") == pytest.approx([0.380992, 0.855556], abs=1e-6)
+
+
+def test_elfes_range_profile_in_the_band_and_at_the_beam_edge() -> None:
+    # Half way through the band O_r = 1 - 0.5^2 = 0.75; at the beam edge A_a = 0; just before the band E_r -> 0.
+    p, region = occupancy([6.25, 6.0, 5.4999], [0.0, math.radians(15), 0.0], **BOOK, model=Elfes())
+    assert region.tolist() == [1, 1, 2]
+    assert p == pytest.approx([0.5 + 0.4 * 0.75, 0.5, 0.5 - 0.2 * (1.0 - (5.4999 / 5.5) ** 2)])
+    # A line (half angle 0) has no angular fall-off; a zero band makes the whole Region I the peak.
+    p, _ = occupancy([2.0, 1.0], 0.0, reading=2.0, tolerance=0.0, max_range=5.0, half_angle=0.0, model="elfes")
+    assert p == pytest.approx([0.9, 0.5 - 0.2 * 0.75])
+
+
+def test_no_return_weight_moves_free_evidence_towards_one_half() -> None:
+    inf = math.inf
+    # Murphy's Region II at r = 3.5 is 0.175 for any reading (the terms do not depend on A); a no-return keeps it.
+    assert _p("murphy", inf)[0] == pytest.approx(0.175)
+    assert _p(Constant(no_return_weight=0.25), inf)[0] == pytest.approx(0.5 - 0.25 * 0.1)
+    assert _p(Constant(no_return_weight=0.0), inf)[0] == 0.5
+    # Elfes carves a no-return to R: E_r = 1 - (3.5 / 10)^2.
+    assert _p(Elfes(no_return_weight=0.5), inf)[0] == pytest.approx(0.5 - 0.5 * 0.2 * (1.0 - 0.35**2))
+    # Murphy's free evidence above 0.5 (near the range and beam edge) is capped at 0.5 for a no-return.
+    p, region = occupancy(9.9, math.radians(14.9), **{**BOOK, "reading": inf})
+    assert region.tolist() == 2 and float(p) == 0.5
+
+
+def test_models_are_validated_with_the_field_named() -> None:
+    with pytest.raises(ConfigError, match=r"'constant': p_hit must be within \[0.5, 1.0\], got 0.3"):
+        Constant(p_hit=0.3)
+    with pytest.raises(ConfigError, match=r"'elfes': p_free must be within \[0.0, 0.5\]"):
+        Elfes(p_free=0.6)
+    with pytest.raises(ConfigError, match=r"'murphy': no_return_weight must be within \[0.0, 1.0\], got nan"):
+        Murphy(no_return_weight=math.nan)
+    with pytest.raises(ConfigError, match=r"'bounded': max_occupied must be within \(0.0, 1.0\]"):
+        Bounded(max_occupied=0.0)
+    with pytest.raises(ConfigError, match=r"unknown sensor model 'octomap' \(known: murphy, bounded"):
+        resolve_model("octomap")
+    with pytest.raises(ConfigError, match="unknown parameter"):
+        model_from_dict({"name": "elfes", "p_hit": 0.7})
+    with pytest.raises(ConfigError, match="unknown sensor model"):
+        VoxelMap(model="nope")
+
+
+def test_names_and_tables_round_trip() -> None:
+    assert set(MODEL_NAMES) >= {"murphy", "bounded", "constant", "elfes"}
+    assert resolve_model("murphy", max_occupied=0.9) == Murphy(max_occupied=0.9)
+    for name in MODEL_NAMES:
+        m = resolve_model(name)
+        assert model_from_dict(json.loads(json.dumps(m.to_dict()))) == m
+    per = {"sonar": Elfes(p_free=0.25), "line": Constant()}
+    assert models_from_json(json.loads(json.dumps(models_to_json(per)))) == per
+
+
+def _pose(yaw_deg: float = 0.0) -> np.ndarray:
+    c, s = math.cos(math.radians(yaw_deg)), math.sin(math.radians(yaw_deg))
+    return transform_from(np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]), [0.01, 0.01, 0.01])
+
+
+@pytest.mark.parametrize("full_deg", [2.0, 15.0, 30.0])
+@pytest.mark.parametrize("model", ["murphy", "constant", "elfes"])
+def test_wide_and_narrow_cones_stay_in_their_beam(full_deg: float, model: str) -> None:
+    spec = replace(SONAR, half_angle_rad=math.radians(full_deg / 2))
+    rv = reading_voxels(spec, _pose(), 2.0, 0.05, model=model)
+    centres = rv.ijk * 0.05 + 0.025 - np.array([0.01, 0.01, 0.01])
+    r = np.linalg.norm(centres, axis=1)
+    alpha = np.arccos(np.clip(centres[:, 0] / r, -1.0, 1.0))
+    assert np.all(alpha <= spec.half_angle_rad + 1e-9) and np.all(r <= 2.0 + spec.error_at(2.0) + 0.025 + 1e-9)
+    assert np.all((rv.p_occupied >= 0.0) & (rv.p_occupied <= 1.0))
+    # Each voxel's value is the point-wise formula at its centre.
+    p, region = occupancy(r, alpha, reading=2.0, tolerance=float(spec.error_at(2.0)) + 0.025, max_range=5.0,
+                          half_angle=spec.half_angle_rad, model=model)  # fmt: skip
+    assert np.array_equal(region, rv.region) and np.allclose(p, rv.p_occupied, atol=1e-7)
+    # A 30-degree cone at 2 m holds a spherical cap of radius 2 m: 2 pi r^2 (1 - cos beta) r/3 of volume.
+    if full_deg == 30.0:
+        volume = 2.0 * math.pi * 2.025**3 * (1.0 - math.cos(spec.half_angle_rad)) / 3.0
+        assert len(rv.keys) == pytest.approx(volume / 0.05**3, rel=0.05)
+
+
+def test_a_map_takes_one_model_per_sensor() -> None:
+    poses = np.stack([_pose(), _pose(40.0)])
+    per = VoxelMap(0.05, "logodds", model={"sonar": "elfes", "line": Constant()})
+    per.insert_mixed([SONAR, IR], [0, 1], poses, [2.0, 1.5])
+    sonar = VoxelMap(0.05, "logodds", model="elfes")
+    sonar.insert_reading(SONAR, poses[0], 2.0)
+    ir = VoxelMap(0.05, "logodds", model="constant")
+    ir.insert_reading(IR, poses[1], 1.5)
+    both = dict(zip(sonar.keys.tolist(), sonar.values.tolist(), strict=True))
+    for k, v in zip(ir.keys.tolist(), ir.values.tolist(), strict=True):
+        both[k] = both.get(k, 0.0) + v
+    assert dict(zip(per.keys.tolist(), per.values.tolist(), strict=True)) == pytest.approx(both)
+    # The IR's voxels carry OctoMap's log-odds, log(0.7/0.3) at the hit and log(0.4/0.6) before it.
+    expected = [math.log(0.4 / 0.6), math.log(0.7 / 0.3)]
+    assert sorted(set(np.round(ir.values, 4).tolist())) == pytest.approx(expected, abs=1e-4)
+    with pytest.raises(ConfigError, match=r"no sensor model for sensor 'ir' \(line\); models are given for \['sonar"):
+        VoxelMap(0.05, model={"sonar": "elfes"}).insert_reading(IR, poses[1], 1.5)
+
+
+def test_bounded_model_keyword_is_an_alias() -> None:
+    assert VoxelMap(bounded_model=True) == VoxelMap(model="bounded")
+    assert VoxelMap(bounded_model=True).model == Bounded()
+    assert VoxelMap().model == Murphy() and not VoxelMap().bounded_model
+    with pytest.raises(ConfigError, match="bounded_model=True asks for the bounded model"):
+        VoxelMap(bounded_model=True, model="elfes")
+
+
+def _header(path: Path) -> dict[str, object]:
+    with zipfile.ZipFile(path) as z, z.open("header.npy") as f:
+        return json.loads(np.lib.format.read_array(f).tobytes())  # type: ignore[no-any-return]
+
+
+def test_map_files_keep_the_models(tmp_path: Path) -> None:
+    m = VoxelMap(0.05, "logodds", model={"sonar": Elfes(no_return_weight=0.3), "ir": "constant"})
+    m.insert_reading(SONAR, _pose(), 2.0)
+    back = VoxelMap.load(m.save(tmp_path / "m.npz"))
+    assert back == m and back.model == m.model
+    assert _header(tmp_path / "m.npz")["sensor_model"] == models_to_json(m.model)
+    # Murphy's model with the map's max_occupied is what files said before models: the header stays as it was.
+    plain = VoxelMap(0.05, max_occupied=0.9)
+    assert "sensor_model" not in _header(plain.save(tmp_path / "p.npz"))
+    assert VoxelMap.load(tmp_path / "p.npz").model == Murphy(max_occupied=0.9)
