@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from rescuemap.errors import BagError, ConfigError
+from rescuemap.mapping.models import MODEL_NAMES, choice_name
 
 from ._common import print_json, progress
 
@@ -41,6 +42,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--ir-topic", action="append", default=[], metavar="T", help="a Range topic mapped as an IR "
                    "line (repeatable)")  # fmt: skip
     p.add_argument("--method", choices=("bayes", "dumb", "logodds"), default="bayes", help="fusion (default bayes)")
+    p.add_argument("--model", choices=MODEL_NAMES, default="murphy", help="inverse sensor model of every sensor "
+                   "(default murphy, the thesis's)")  # fmt: skip
     p.add_argument("--fixed-frame", default=None, help="frame of the map (default: the root of the tf tree)")
     p.add_argument("--resolution", type=float, default=0.02, help="voxel edge in metres (default 0.02)")
     p.add_argument("--variance-sigmas", type=float, default=2.0, metavar="K", help="a Range message's variance "
@@ -77,6 +80,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     r.add_argument("--map-out", help="also write the map of the readings as the bag carries them (.npz)")
     r.add_argument("--method", choices=("bayes", "dumb", "logodds"), default="bayes", help="for --map-out")
     r.add_argument("--resolution", type=float, default=0.02, help="for --map-out (default 0.02 m)")
+    r.add_argument("--model", choices=MODEL_NAMES, default="murphy", help="for --map-out: the inverse sensor "
+                   "model (default murphy)")  # fmt: skip
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.set_defaults(func=run_record)
 
@@ -114,7 +119,7 @@ def _print_summary(report: MapBagReport, vmap: VoxelMap, out: Path) -> None:
         refused = ", ".join(f"{k} {v}" for k, v in d["tf_rejected"].items()) or "none"
         print(f"tf: refused {refused}; repeated stamps dropped {d['tf_repeated']}; quaternions renormalised "
               f"{d['tf_renormalized']}")  # fmt: skip
-    print(f"wrote {out} ({len(vmap)} voxels, {vmap.resolution_m} m, {vmap.method})")
+    print(f"wrote {out} ({len(vmap)} voxels, {vmap.resolution_m} m, {vmap.method}, model {choice_name(vmap.model)})")
 
 
 def run_map_bag(args: argparse.Namespace) -> int:
@@ -132,7 +137,7 @@ def run_map_bag(args: argparse.Namespace) -> int:
     if not (math.isfinite(args.variance_sigmas) and args.variance_sigmas >= 0):  # before a long read, not after
         raise ConfigError(f"--variance-sigmas must be a finite number >= 0 (0 ignores the variance), got "
                           f"{args.variance_sigmas}")  # fmt: skip
-    vmap = VoxelMap(args.resolution, args.method)
+    vmap = VoxelMap(args.resolution, args.method, model=args.model)
     quiet = args.no_progress or not sys.stderr.isatty()
     bar: Any = None
 
@@ -207,11 +212,12 @@ def run_record(args: argparse.Namespace) -> int:
     print(f"wrote {out} ({n} PTZ stops, {2 * n} Range messages, {args.storage}, {args.distro}; arena "
           f"{args.arena} position {args.position}, {noise})")  # fmt: skip
     if args.map_out:
-        vmap = VoxelMap(args.resolution, args.method)
+        vmap = VoxelMap(args.resolution, args.method, model=args.model)
         for b in batches:
             rec = as_recorded(b)
             vmap.insert_readings(recorded_spec(specs[b.sensor]), rec.sensor2world, rec.distance_m)
         vmap.metadata.update({"source": "record", "arena": args.arena, "position": args.position})
         vmap.save(args.map_out)
-        print(f"wrote {args.map_out} ({len(vmap)} voxels, {vmap.resolution_m} m, {vmap.method})")
+        print(f"wrote {args.map_out} ({len(vmap)} voxels, {vmap.resolution_m} m, {vmap.method}, model "
+              f"{choice_name(vmap.model)})")  # fmt: skip
     return 0

@@ -40,6 +40,26 @@ def test_map_bag_prints_its_summary_and_writes_the_map(
     assert m.metadata["fixed_frame"] == "world" and m.metadata["bag"] == "scan"
 
 
+def test_map_bag_takes_the_sensor_model_by_name(
+    scan_bag: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "m.npz"
+    args = ["map-bag", str(scan_bag), "--out", str(out), "--resolution", "0.05", "--method", "logodds"]
+    assert main([*args, "--model", "elfes", "--no-progress"]) == 0
+    assert "logodds, model elfes)" in capsys.readouterr().out
+    m = VoxelMap.load(out)
+    ref = VoxelMap(0.05, "logodds", model="elfes")
+    for b, spec in zip(scan_batches(np.pi / 12), (SONAR, IR), strict=True):
+        r = as_recorded(b)
+        ref.insert_readings(recorded_spec(spec), r.sensor2world, r.distance_m)
+    assert m == ref
+    assert main([*args, "--no-progress"]) == 0  # the thesis's model by default: another map of the same readings
+    assert VoxelMap.load(out) != m and VoxelMap.load(out).model.name == "murphy"  # type: ignore[union-attr]
+    with pytest.raises(SystemExit):
+        main([*args, "--model", "octomap"])
+    assert "invalid choice: 'octomap'" in capsys.readouterr().err
+
+
 def test_map_bag_json_and_topic_choice(scan_bag: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "m.npz"
     args = ["map-bag", str(scan_bag), "--out", str(out), "--resolution", "0.05", "--sonar-topic", "/sonar", "--json"]
