@@ -11,6 +11,7 @@ import numpy as np
 
 from rescuemap.errors import ConfigError
 from rescuemap.mapping.fusion import Fusion
+from rescuemap.mapping.models import ModelSpec
 from rescuemap.mapping.sensors import SensorSpec
 from rescuemap.mapping.voxelmap import VoxelMap
 
@@ -33,6 +34,7 @@ def build_map(
     resolution_m: float,
     max_occupied: float = 0.98,
     bounded_model: bool = False,
+    model: ModelSpec | None = None,
     bounds_m: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None,
     metadata: dict[str, Any] | None = None,
     on_readings: Callable[[int], None] | None = None,
@@ -42,7 +44,8 @@ def build_map(
 
     ``specs`` maps ``sonar``/``ir`` to the noisy sensors' specifications. For ``both`` each stop's sonar
     reading is fused, then its IR reading, as the thesis's loop does (the order matters for the dumb mean).
-    ``on_readings(k)`` is called with the number of readings fused since the last call.
+    ``model`` is the inverse sensor model (:class:`~rescuemap.mapping.voxelmap.VoxelMap`'s); ``on_readings(k)`` is
+    called with the number of readings fused since the last call.
 
     Raises:
         ConfigError: an unknown ``sensor``, an ideal map from a scan without ideal readings, or a map setting
@@ -53,8 +56,8 @@ def build_map(
     if ideal and not scan.has_ideal:
         raise ConfigError(f"the scan of position {scan.position!r} holds no ideal readings")
     m = VoxelMap(
-        resolution_m, fusion, max_occupied=max_occupied, bounded_model=bounded_model, bounds_m=bounds_m,
-        metadata=metadata,
+        resolution_m, fusion, max_occupied=max_occupied, bounded_model=bounded_model, model=model,
+        bounds_m=bounds_m, metadata=metadata,
     )  # fmt: skip
     names = ("sonar", "ir") if sensor == "both" else (sensor,)
     parts = []

@@ -29,6 +29,7 @@ from rescuemap.arenas import Waypoints, get_arena, list_arenas
 from rescuemap.checks import check_choice, check_int, check_range
 from rescuemap.errors import ConfigError
 from rescuemap.mapping.fusion import METHODS, Bayes, Fusion, LogOdds, make_fusion
+from rescuemap.mapping.models import MODEL_NAMES
 from rescuemap.mapping.sensors import IR, SONAR, SensorSpec
 
 __all__ = [
@@ -93,10 +94,12 @@ class MapConfig:
 
 @dataclass(frozen=True)
 class FusionConfig:
-    """The fusion methods to run and their parameters (SPEC §4).
+    """The fusion methods to run and their parameters (SPEC §4), and the inverse sensor model of the main runs
+    (``sensor_model``, one of :data:`~rescuemap.mapping.models.MODEL_NAMES`; the thesis's is ``murphy``).
 
     Raises:
-        ConfigError: a method is unknown or listed twice, none is listed, or a parameter is out of range.
+        ConfigError: a method is unknown or listed twice, none is listed, a parameter is out of range, or the
+            sensor model is unknown.
     """
 
     methods: tuple[str, ...] = METHODS
@@ -105,6 +108,7 @@ class FusionConfig:
     logodds_clamp_max: float = 0.971
     logodds_prior: float = 0.5
     extra_variants: bool = True
+    sensor_model: str = "murphy"
 
     def __post_init__(self) -> None:
         if not self.methods:
@@ -117,6 +121,7 @@ class FusionConfig:
         self.fusion("logodds")
         if not isinstance(self.extra_variants, bool):
             raise ConfigError(f"[fusion] extra_variants must be true or false, got {self.extra_variants!r}")
+        check_choice("[fusion] sensor_model", self.sensor_model, MODEL_NAMES)
 
     def fusion(self, method: str) -> Fusion:
         """The :class:`~rescuemap.mapping.fusion.Fusion` of ``method`` with these parameters.
@@ -367,6 +372,7 @@ PROVENANCE: dict[tuple[str, str], tuple[str, str]] = {
     ("fusion", "logodds_clamp_max"): ("ours", "OctoMap's default"),
     ("fusion", "logodds_prior"): ("ours", "OctoMap's default"),
     ("fusion", "extra_variants"): ("ours", "also run Bayes with prior 0.5 and log-odds with the bounded model"),
+    ("fusion", "sensor_model"): ("thesis", "the inverse sensor model of the thesis's runs: Murphy's (3.4.2)"),
     ("evaluation", "threshold"): ("ours", "occupied means P > threshold, free P <= threshold (everywhere)"),
     ("evaluation", "tolerance_voxels"): ("ours", "a voxel this close to a true surface is right"),
     ("evaluation", "heldout_every"): ("ours", "every k-th PTZ stop is left out of the maps and judges them"),

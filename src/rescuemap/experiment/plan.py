@@ -24,21 +24,30 @@ class RunKey:
     """One run: a position, a sensor (``sonar``, ``ir``, ``both``) and a variant.
 
     ``method`` is the fusion method's name; ``variant`` names the variant (the method's name for the thesis's
-    runs, ``bayes_prior0.5``, ``logodds_bounded`` or ``bayes_ir_literal`` for an extra one); ``bounded`` picks
-    the bounded sensor model; ``prior`` overrides the Bayes prior (None: the configured one); ``ir_literal``
-    sets the IR's angular term to 0; ``arena_seed`` and ``seed`` (the noise seed's index, 0 to ``[noise] seeds``
-    - 1) say which scene and which noise draw.
+    runs, ``bayes_prior0.5``, ``logodds_bounded`` or ``bayes_ir_literal`` for an extra one); ``model`` names the
+    inverse sensor model (None: the configured ``[fusion] sensor_model``); ``prior`` overrides the Bayes prior
+    (None: the configured one); ``ir_literal`` sets the IR's angular term to 0; ``arena_seed`` and ``seed`` (the
+    noise seed's index, 0 to ``[noise] seeds`` - 1) say which scene and which noise draw.
     """
 
     position: str
     sensor: str
     method: str
     variant: str
-    bounded: bool = False
+    model: str | None = None
     prior: float | None = None
     ir_literal: bool = False
     arena_seed: int = 0
     seed: int = 0
+
+    @property
+    def bounded(self) -> bool:
+        """Whether this run uses the bounded sensor model."""
+        return self.model == "bounded"
+
+    def sensor_model(self, config: ExperimentConfig) -> str:
+        """The name of this run's inverse sensor model."""
+        return config.fusion.sensor_model if self.model is None else self.model
 
     @property
     def main(self) -> bool:
@@ -71,11 +80,12 @@ class RunKey:
         return config.fusion.fusion(self.method)
 
 
-#: The extra variants: (method, variant, bounded sensor model, Bayes prior, the IR's literal angular term).
-EXTRA_VARIANTS: tuple[tuple[str, str, bool, float | None, bool], ...] = (
-    ("bayes", "bayes_prior0.5", False, 0.5, False),
-    ("logodds", "logodds_bounded", True, None, False),
-    ("bayes", "bayes_ir_literal", False, None, True),
+#: The extra variants: (method, variant, sensor model (None: the configured one), Bayes prior, the IR's literal
+#: angular term).
+EXTRA_VARIANTS: tuple[tuple[str, str, str | None, float | None, bool], ...] = (
+    ("bayes", "bayes_prior0.5", None, 0.5, False),
+    ("logodds", "logodds_bounded", "bounded", None, False),
+    ("bayes", "bayes_ir_literal", None, None, True),
 )
 
 

@@ -128,7 +128,7 @@ class RunRecord(Keyed):
     sensor: str
     method: str
     variant: str
-    sensor_model: Literal["murphy", "bounded"]
+    sensor_model: Literal["murphy", "bounded", "constant", "elfes"]
     ir_angular_term: int
     threshold_operator: str
     reference_error_model: str

@@ -247,6 +247,7 @@ def run_one(
         ConfigError: the scan holds no ideal readings, or the truth is on another grid than the maps.
     """
     fusion = key.fusion(config)
+    model = key.sensor_model(config)
     bounds = map_bounds(config, key.arena_seed)
     specs = dict(config.specs)
     if key.ir_literal:
@@ -257,7 +258,7 @@ def run_one(
     def build(ideal: bool, fuse_with: Fusion, **extra: Any) -> VoxelMap:
         return build_map(
             seeded, key.sensor, ideal=ideal, fusion=fuse_with, specs=specs, resolution_m=config.map.resolution_m,
-            max_occupied=config.map.max_occupied, bounded_model=key.bounded, bounds_m=bounds, **extra,
+            max_occupied=config.map.max_occupied, model=model, bounds_m=bounds, **extra,
         )  # fmt: skip
 
     def judge(m: VoxelMap, t_build: float, rel: str, tally: Any) -> MapRecord:
@@ -316,7 +317,7 @@ def run_one(
         sensor=key.sensor,
         method=key.method,
         variant=key.variant,
-        sensor_model="bounded" if key.bounded else "murphy",
+        sensor_model=model,  # type: ignore[arg-type]  # one of MODEL_NAMES: the config checked it
         ir_angular_term=int(specs["ir"].angular_term),
         threshold_operator=f"P > {threshold}",
         reference_error_model=REFERENCE_ERROR_MODEL,
