@@ -66,6 +66,7 @@ from rescuemap.mapping.beams import (
 from rescuemap.mapping.models import (
     BOUNDED,
     CONSTANT,
+    ELFES,
     NO_RETURN_SLOT,
     ModelLike,
     resolve_model,
@@ -135,6 +136,37 @@ def _elfes(
 
 
 @kernel(inline="always")
+def _learned(
+    r: float, alpha: float, reading: float, tol: float, region: int, inv_range: float, inv_beta: float, mode: int,
+    prm: tuple[float, ...],
+) -> float:  # fmt: skip
+    """The learned logistic model (:class:`~rescuemap.mapping.models.Learned`; features as
+    :func:`~rescuemap.mapping.models.learned.features` computes them)."""
+    cone = mode == ANGULAR_CONE
+    a2 = 0.0
+    if cone:
+        a2 = alpha * inv_beta
+        a2 *= a2
+    q = 1.0 if math.isinf(reading) else reading * inv_range
+    if region == 1:
+        f = (r - reading) / tol if tol > 0.0 else 0.0
+        if cone:
+            c0, c1, c2, c3, c4 = prm[0], prm[1], prm[2], prm[3], prm[4]
+        else:
+            c0, c1, c2, c3, c4 = prm[10], prm[11], prm[12], prm[13], prm[14]
+    else:
+        extent = 1.0 / inv_range if math.isinf(reading) else reading - tol
+        f = min(r / extent, 1.0) if extent > 0.0 else 1.0
+        if cone:
+            c0, c1, c2, c3, c4 = prm[5], prm[6], prm[7], prm[8], prm[9]
+        else:
+            c0, c1, c2, c3, c4 = prm[15], prm[16], prm[17], prm[18], prm[19]
+    # Clipped so that exp cannot overflow; a probability 2e-9 from 0 or 1 is as sure as the fusion clamps allow.
+    x = min(max(c0 + f * (c1 + f * c2) + c3 * a2 + c4 * q, -20.0), 20.0)
+    return 1.0 / (1.0 + math.exp(-x))
+
+
+@kernel(inline="always")
 def _voxel_value(
     code: int,
     prm: tuple[float, ...],
@@ -163,8 +195,10 @@ def _voxel_value(
         p = _evidence(m, region, prm[0], code == BOUNDED)
     elif code == CONSTANT:
         p = prm[0] if region == 1 else prm[1]
-    else:
+    elif code == ELFES:
         p = _elfes(r, alpha, reading, tol, region, max_range, inv_beta, mode, prm[0], prm[1])
+    else:
+        p = _learned(r, alpha, reading, tol, region, inv_range, inv_beta, mode, prm)
     if region == 2 and math.isinf(reading):
         # A no-return is no evidence of anything solid; its weight moves it towards 0.5 (models module doc).
         p = min(p, 0.5)
@@ -179,8 +213,10 @@ def _row(params: NDArray[np.float64], s: int) -> tuple[float, ...]:
     """Sensor ``s``'s parameter row as a tuple of scalars: a store into the kernels' output buffers cannot alias
     it, so it is read once per beam, not once per voxel."""
     return (
-        params[s, 0], params[s, 1], params[s, 2], params[s, 3], params[s, 4], params[s, 5],
-        params[s, 6], params[s, 7], params[s, 8], params[s, 9], params[s, 10], params[s, 11],
+        params[s, 0], params[s, 1], params[s, 2], params[s, 3], params[s, 4], params[s, 5], params[s, 6],
+        params[s, 7], params[s, 8], params[s, 9], params[s, 10], params[s, 11], params[s, 12], params[s, 13],
+        params[s, 14], params[s, 15], params[s, 16], params[s, 17], params[s, 18], params[s, 19], params[s, 20],
+        params[s, 21],
     )  # fmt: skip
 
 

@@ -26,6 +26,11 @@ The models:
   Elfes's later papers do: Region I ``0.5 + (p_occupied - 0.5) O_r A_a``, Region II ``0.5 - (0.5 - p_free) E_r
   A_a``. So free evidence is strongest near the sensor and on the axis, and fades to nothing just before the
   surface, where a wide beam's edge may already see it.
+* :class:`Learned`: a logistic inverse model calibrated on simulator labels (:mod:`.learned`): per region and
+  per beam kind (cone, line), ``P = 1 / (1 + exp(-(c0 + c1 f + c2 f^2 + c3 (alpha/beta)^2 + c4 A/R)))`` with
+  ``f = (r - A)/band`` in Region I (0 when the band is 0) and ``f = r / L`` in Region II (``L`` as for Elfes);
+  ``A/R`` is 1 for a no-return, ``(alpha/beta)^2`` 0 on a line. The fit and the shipped file are in
+  :mod:`.learned`.
 
 Every model has ``no_return_weight`` ``w`` in [0, 1]: how strongly a no-return reading (REP 117 ``+Inf`` or the
 max range: a specular miss as much as empty space) carves free space. Its Region II value ``p`` is first capped
@@ -49,6 +54,8 @@ __all__ = [
     "BOUNDED",
     "CONSTANT",
     "ELFES",
+    "LEARNED",
+    "LEARNED_TERMS",
     "MODEL_NAMES",
     "MURPHY",
     "NO_RETURN_SLOT",
@@ -56,6 +63,7 @@ __all__ = [
     "Bounded",
     "Constant",
     "Elfes",
+    "Learned",
     "ModelChoice",
     "ModelLike",
     "ModelSpec",
@@ -71,9 +79,11 @@ __all__ = [
 ]
 
 #: The kernels' model codes.
-MURPHY, BOUNDED, CONSTANT, ELFES = 0, 1, 2, 3
+MURPHY, BOUNDED, CONSTANT, ELFES, LEARNED = 0, 1, 2, 3, 4
 #: Length of every model's parameter row; the no-return weight is always in the last slot.
-PARAMS = 12
+PARAMS = 22
+#: Coefficients of a learned model per (beam kind, region): c0..c4 of the module doc.
+LEARNED_TERMS = 5
 NO_RETURN_SLOT = PARAMS - 1
 
 
@@ -192,7 +202,47 @@ class Elfes(SensorModel):
         return (self.p_occupied, self.p_free)
 
 
-_CLASSES: dict[str, type[SensorModel]] = {c.name: c for c in (Murphy, Bounded, Constant, Elfes)}
+def _coefficients(field: str, value: object) -> tuple[float, ...]:
+    try:
+        out = tuple(float(v) for v in value)  # type: ignore[attr-defined]
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"sensor model 'learned': {field} must be {LEARNED_TERMS} numbers, got {value!r}") from err
+    if len(out) != LEARNED_TERMS or not all(math.isfinite(v) for v in out):
+        raise ConfigError(f"sensor model 'learned': {field} must be {LEARNED_TERMS} finite numbers, got {value!r}")
+    return out
+
+
+@dataclass(frozen=True)
+class Learned(SensorModel):
+    """A logistic inverse model fitted on simulator labels (module doc; :mod:`.learned` fits, writes and loads it).
+
+    ``cone_occupied``, ``cone_free``, ``line_occupied``, ``line_free``: the coefficients c0..c4 of Region I and
+    Region II of a cone and of a line.
+
+    Raises:
+        ConfigError: a set of coefficients is not :data:`LEARNED_TERMS` finite numbers.
+    """
+
+    name: ClassVar[str] = "learned"
+    code: ClassVar[int] = LEARNED
+    cone_occupied: tuple[float, ...] = (0.0,) * LEARNED_TERMS
+    cone_free: tuple[float, ...] = (0.0,) * LEARNED_TERMS
+    line_occupied: tuple[float, ...] = (0.0,) * LEARNED_TERMS
+    line_free: tuple[float, ...] = (0.0,) * LEARNED_TERMS
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        for f in ("cone_occupied", "cone_free", "line_occupied", "line_free"):
+            object.__setattr__(self, f, _coefficients(f, getattr(self, f)))
+
+    def _slots(self) -> tuple[float, ...]:
+        return (*self.cone_occupied, *self.cone_free, *self.line_occupied, *self.line_free)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"name": self.name, **{k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}}
+
+
+_CLASSES: dict[str, type[SensorModel]] = {c.name: c for c in (Murphy, Bounded, Constant, Elfes, Learned)}
 #: The names :func:`resolve_model` accepts.
 MODEL_NAMES: tuple[str, ...] = tuple(_CLASSES)
 
@@ -212,6 +262,10 @@ def resolve_model(model: ModelLike, *, max_occupied: float = 0.98) -> SensorMode
         raise ConfigError(f"unknown sensor model {model!r} (known: {', '.join(MODEL_NAMES)})")
     if issubclass(cls, Murphy):
         return cls(max_occupied=max_occupied)
+    if cls is Learned:
+        from rescuemap.mapping.models.learned import shipped_model  # the file is read at first use
+
+        return shipped_model()
     return cls()
 
 

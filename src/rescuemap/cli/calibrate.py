@@ -1,0 +1,107 @@
+"""``rescuemap calibrate``: refit the learned inverse sensor model for another sensor, on simulator labels.
+
+The agent scans the training scenes (``--train ARENA:POSITION``, repeatable) with the sensor described by the
+options (sonar beam width, both sensors' range, noise), every voxel each reading touches is labelled from the
+true geometry, and a logistic model per beam kind and region is fitted
+(:func:`rescuemap.experiment.calibrate.calibrate`); the held-out scenes (``--heldout``) score it. The model is
+written atomically as a learned-model file (:mod:`rescuemap.mapping.models.learned`), which
+``VoxelMap(model=read_learned(path)[0])`` uses.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from dataclasses import replace
+from pathlib import Path
+
+from rescuemap.errors import ConfigError
+
+from ._common import print_json
+
+__all__ = ["register"]
+
+_TRAIN = ("yellow:1", "yellow:2", "orange:1", "orange:2")
+_HELDOUT = ("yellow:3", "orange:3", "red:1", "red:2", "red:3")
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    """Add the ``calibrate`` sub-command."""
+    p = sub.add_parser("calibrate", help="fit the learned inverse sensor model on simulator labels",
+                       description=__doc__.split("\n\n")[1].replace("\n", " "))  # fmt: skip
+    p.add_argument("--out", required=True, help="learned-model file to write (.json)")
+    p.add_argument("--train", action="append", metavar="ARENA:POS", help=f"a training scene (default "
+                   f"{' '.join(_TRAIN)})")  # fmt: skip
+    p.add_argument("--heldout", action="append", metavar="ARENA:POS", help=f"a held-out scene (default "
+                   f"{' '.join(_HELDOUT)})")  # fmt: skip
+    p.add_argument("--beam-deg", type=float, default=None, help="the sonar's full beam angle in degrees "
+                   "(default the thesis's 5)")  # fmt: skip
+    p.add_argument("--max-range", type=float, default=None, help="both sensors' max range, metres (default 5)")
+    p.add_argument("--noise-scale", type=float, default=1.0, help="multiplies the sensors' error curve (default 1)")
+    p.add_argument("--noise-kind", choices=("uniform", "gaussian"), default="uniform", help="noise (uniform)")
+    p.add_argument("--resolution", type=float, default=0.02, help="voxel edge in metres (default 0.02)")
+    p.add_argument("--step-factor", type=float, default=4.0, help="the raster's step times this (default 4)")
+    p.add_argument("--no-return-weight", type=float, default=1.0, help="weight of a no-return reading (1)")
+    p.add_argument("--force", action="store_true", help="replace an existing file")
+    p.add_argument("--json", action="store_true", help="print the fit's scores as JSON")
+    p.set_defaults(func=run_calibrate)
+
+
+def _scenes(values: list[str] | None, default: tuple[str, ...], option: str) -> list[tuple[str, str]]:
+    out = []
+    for v in values or default:
+        arena, sep, position = v.partition(":")
+        if not (sep and arena and position):
+            raise ConfigError(f"{option} must be ARENA:POSITION, got {v!r}")
+        out.append((arena, position))
+    return out
+
+
+def run_calibrate(args: argparse.Namespace) -> int:
+    """Entry point of ``rescuemap calibrate``.
+
+    Raises:
+        ConfigError: the output exists without ``--force``, a scene is malformed, unknown or in both lists, or
+            an option is out of range.
+    """
+    from rescuemap.experiment.calibrate import calibrate
+    from rescuemap.experiment.config import ExperimentConfig
+    from rescuemap.mapping.models.learned import write_learned
+
+    out = Path(args.out)
+    if out.exists() and not args.force:
+        raise ConfigError(f"{out} exists already (give --force to replace it)")
+    if not (math.isfinite(args.step_factor) and args.step_factor >= 1.0):
+        raise ConfigError(f"--step-factor must be a number >= 1, got {args.step_factor}")
+    train = _scenes(args.train, _TRAIN, "--train")
+    heldout = _scenes(args.heldout, _HELDOUT, "--heldout")
+    base = ExperimentConfig()
+    sonar, ir = base.sonar, base.ir
+    if args.beam_deg is not None:
+        sonar = replace(sonar, half_angle_rad=math.radians(args.beam_deg) / 2)
+    if args.max_range is not None:
+        sonar = replace(sonar, max_range_m=args.max_range)
+        ir = replace(ir, max_range_m=args.max_range)
+    config = replace(
+        base, sonar=sonar, ir=ir, scan=replace(base.scan, step_rad=base.scan.step_rad * args.step_factor),
+        map=replace(base.map, resolution_m=args.resolution),
+        noise=replace(base.noise, error_scale=args.noise_scale, kind=args.noise_kind),
+    )  # fmt: skip
+    model, fit = calibrate(config, train, heldout, no_return_weight=args.no_return_weight,
+                           on_scene=None if args.json else lambda a, p: print(f"scanned {a} position {p}"))  # fmt: skip
+    sensor = {
+        "sonar": {"half_angle_rad": sonar.half_angle_rad, "max_range_m": sonar.max_range_m,
+                  "max_error_m": sonar.max_error_m},
+        "ir": {"max_range_m": ir.max_range_m, "max_error_m": ir.max_error_m},
+        "noise": {"kind": args.noise_kind, "error_scale": args.noise_scale},
+    }  # fmt: skip
+    write_learned(out, model, sensor=sensor, fit=fit)
+    if args.json:
+        print_json({"out": str(out), "model": model.to_dict(), "fit": fit})
+    else:
+        for name, s in fit["scores"].items():
+            h = s["heldout"]
+            print(f"  {name}: held-out balanced accuracy {h.get('balanced_accuracy', float('nan')):.3f} "
+                  f"over {h['samples']} voxels")  # fmt: skip
+        print(f"wrote {out}")
+    return 0

@@ -1,0 +1,187 @@
+"""The learned inverse model: its features, its fit (logistic regression, numpy only) and its parameter file.
+
+A :class:`~rescuemap.mapping.models.Learned` model gives P(occupied) of a voxel of a beam as a logistic function
+of a few features, per beam kind (cone, line) and region (I: the band around the reading, II: before it):
+
+* Region I: ``f = (r - A) / band`` (0 when the band is 0), where the reading lies in the band;
+* Region II: ``f = r / L``, ``L = A - band`` (``R`` for a no-return), how far towards the reading;
+* both: ``(alpha / beta)^2`` (0 on a line), how far off the axis; ``A / R`` (1 for a no-return), how far the
+  reading reached.
+
+The row of features is ``(1, f, f^2, (alpha/beta)^2, A/R)`` and ``P = 1 / (1 + exp(-row . c))``; the kernels
+evaluate the same formula (:mod:`rescuemap.mapping.sensor_model`), this module's :func:`features` is its numpy
+twin for fitting and checking.
+
+:func:`fit_logistic` fits ``c`` by Newton's method (iteratively reweighted least squares) with the two classes
+weighted equally: then ``logit P`` estimates the log-likelihood ratio ``log p(features | occupied) / p(features
+| free)``, which is what a log-odds map adds per reading (the map's prior is its own, not the training set's
+share of occupied voxels).
+
+The fitted model ships as a small JSON file, ``learned_default.json`` beside this module, format
+:data:`FORMAT_NAME` version :data:`FORMAT_VERSION`: ``format``, ``version``, ``model`` (the four coefficient
+sets and ``no_return_weight``, as :meth:`Learned.to_dict`), ``sensor`` (what it was fitted for) and ``fit``
+(where: training and held-out scenes, samples, held-out scores). :func:`read_learned` checks every field;
+:func:`write_learned` writes atomically. ``rescuemap calibrate`` refits it for another sensor.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from rescuemap.atomic import write_text_atomic
+from rescuemap.errors import ConfigError, MapFormatError
+from rescuemap.mapping.models import LEARNED_TERMS, Learned, model_from_dict
+
+__all__ = [
+    "FORMAT_NAME",
+    "FORMAT_VERSION",
+    "SHIPPED",
+    "features",
+    "fit_logistic",
+    "read_learned",
+    "shipped_model",
+    "write_learned",
+]
+
+FORMAT_NAME = "rescuemap-learned-model"
+FORMAT_VERSION = 1
+#: The file shipped in the package.
+SHIPPED = Path(__file__).with_name("learned_default.json")
+
+
+def features(
+    r: ArrayLike,
+    alpha: ArrayLike,
+    region: ArrayLike,
+    *,
+    reading: ArrayLike,
+    band: ArrayLike,
+    max_range: float,
+    half_angle: float,
+) -> NDArray[np.float64]:
+    """The rows ``(1, f, f^2, (alpha/beta)^2, A/R)`` (n, 5) of beam elements (module doc).
+
+    Args:
+        r: (n,) distances from the sensor, metres.
+        alpha: (n,) angles from the axis, radians (ignored on a line, ``half_angle = 0``).
+        region: (n,) 1 or 2.
+        reading: (n,) or scalar, the reading A, metres (``inf`` for a no-return).
+        band: (n,) or scalar, the half width of Region I, metres.
+        max_range: R, metres.
+        half_angle: beta, radians; 0 for a line.
+    """
+    r_, a_, reg = (np.asarray(v, np.float64).ravel() for v in (r, alpha, region))
+    A = np.broadcast_to(np.asarray(reading, np.float64), r_.shape)
+    tol = np.broadcast_to(np.asarray(band, np.float64), r_.shape)
+    seen = np.isfinite(A)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        f1 = np.where(tol > 0.0, (r_ - A) / tol, 0.0)
+        extent = np.where(seen, A - tol, max_range)
+        f2 = np.where(extent > 0.0, np.minimum(r_ / extent, 1.0), 1.0)
+    f = np.where(reg == 1, f1, f2)
+    a2 = (np.abs(a_) / half_angle) ** 2 if half_angle > 0.0 else np.zeros_like(r_)
+    q = np.where(seen, A / max_range, 1.0)
+    return np.stack([np.ones_like(r_), f, f * f, a2, q], axis=1)
+
+
+def _sigmoid(x: NDArray[np.float64]) -> NDArray[np.float64]:
+    out: NDArray[np.float64] = 1.0 / (1.0 + np.exp(-np.clip(x, -20.0, 20.0)))
+    return out
+
+
+def fit_logistic(
+    rows: ArrayLike, labels: ArrayLike, *, ridge: float = 1e-3, iterations: int = 50
+) -> NDArray[np.float64]:
+    """Coefficients (k,) of a logistic regression of ``labels`` (n,) bool on ``rows`` (n, k), both classes
+    weighted equally (module doc), with an L2 penalty ``ridge`` (on the mean loss) that keeps it finite when the
+    classes separate.
+
+    Raises:
+        ConfigError: fewer than one sample of each class, or rows that are not (n, k) finite numbers.
+    """
+    X = np.asarray(rows, np.float64)
+    y = np.asarray(labels, bool).ravel()
+    if X.ndim != 2 or X.shape[0] != y.size or not np.all(np.isfinite(X)):
+        raise ConfigError(f"need (n, k) finite feature rows and n labels, got {X.shape} and {y.size}")
+    pos = int(y.sum())
+    if pos == 0 or pos == y.size:
+        raise ConfigError(f"need samples of both classes to fit, got {pos} occupied of {y.size}")
+    weight = np.where(y, 0.5 / pos, 0.5 / (y.size - pos))
+    c = np.zeros(X.shape[1])
+    eye = ridge * np.eye(X.shape[1])
+    for _ in range(iterations):
+        p = _sigmoid(X @ c)
+        grad = X.T @ (weight * (p - y)) + ridge * c
+        hess = (X * (weight * p * (1.0 - p))[:, None]).T @ X + eye
+        step = np.linalg.solve(hess, grad)
+        c -= step
+        if float(np.max(np.abs(step))) < 1e-10:
+            break
+    return c
+
+
+def _bad(path: Path, why: str) -> MapFormatError:
+    return MapFormatError(f"{path}: not a valid learned sensor model ({why})")
+
+
+def read_learned(path: str | os.PathLike[str]) -> tuple[Learned, dict[str, Any]]:
+    """The model of a learned-model file and the file's whole table.
+
+    Raises:
+        MapFormatError: naming the file: it cannot be read, is not JSON, is of another format or version, or its
+            coefficients are not four sets of :data:`~rescuemap.mapping.models.LEARNED_TERMS` finite numbers.
+    """
+    p = Path(path)
+    try:
+        table = json.loads(p.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise _bad(p, f"{type(err).__name__}: {err}") from err
+    if not isinstance(table, dict) or table.get("format") != FORMAT_NAME:
+        raise _bad(p, f"format is not {FORMAT_NAME!r}")
+    if table.get("version") != FORMAT_VERSION:
+        raise _bad(p, f"version {table.get('version')!r}, this release reads {FORMAT_VERSION}")
+    model = table.get("model")
+    if not isinstance(model, dict) or model.get("name") != "learned":
+        raise _bad(p, "its 'model' is not a learned model's table")
+    for key in ("cone_occupied", "cone_free", "line_occupied", "line_free"):
+        v = model.get(key)
+        if not (isinstance(v, list) and len(v) == LEARNED_TERMS):
+            raise _bad(p, f"{key} must hold {LEARNED_TERMS} numbers, got {v!r}")
+        if not all(isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x) for x in v):
+            raise _bad(p, f"{key} holds a value that is not a finite number: {v!r}")
+    try:
+        learned = model_from_dict(model)
+    except ConfigError as err:
+        raise _bad(p, str(err)) from err
+    assert isinstance(learned, Learned)
+    return learned, table
+
+
+def write_learned(path: str | os.PathLike[str], model: Learned, *, sensor: dict[str, Any], fit: dict[str, Any]) -> Path:
+    """Write ``model`` with what it was fitted for (``sensor``) and how (``fit``) to ``path``, atomically.
+
+    Returns the path.
+    """
+    table = {"format": FORMAT_NAME, "version": FORMAT_VERSION, "model": model.to_dict(), "sensor": sensor,
+             "fit": fit}  # fmt: skip
+    p = Path(path)
+    write_text_atomic(p, json.dumps(table, indent=1, sort_keys=True) + "\n")
+    return p
+
+
+@functools.cache
+def shipped_model() -> Learned:
+    """The learned model shipped in the package (read at first use, then kept).
+
+    Raises:
+        MapFormatError: the shipped file is damaged.
+    """
+    return read_learned(SHIPPED)[0]

@@ -1,0 +1,118 @@
+"""The learned inverse model: kernel and numpy features agree, the fit recovers known coefficients, the file is
+checked on load."""
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rescuemap.errors import ConfigError, MapFormatError
+from rescuemap.mapping.models import Learned, resolve_model
+from rescuemap.mapping.models.learned import (
+    FORMAT_NAME,
+    FORMAT_VERSION,
+    SHIPPED,
+    features,
+    fit_logistic,
+    read_learned,
+    shipped_model,
+    write_learned,
+)
+from rescuemap.mapping.sensor_model import occupancy
+
+MODEL = Learned(
+    cone_occupied=(0.5, -0.2, -1.5, -2.0, 0.3),
+    cone_free=(1.0, -4.0, 2.5, -0.5, 0.1),
+    line_occupied=(2.0, 0.1, -0.4, 0.0, -0.2),
+    line_free=(-1.5, -0.5, 0.3, 0.0, 0.4),
+)
+
+
+def _sigmoid(x: np.ndarray) -> np.ndarray:
+    return 1.0 / (1.0 + np.exp(-x))
+
+
+@pytest.mark.parametrize("reading", [3.0, math.inf])
+@pytest.mark.parametrize("half_angle", [math.radians(15), 0.0])
+def test_the_kernel_evaluates_the_features_formula(reading: float, half_angle: float) -> None:
+    r = np.linspace(0.1, 3.1, 31)
+    alpha = np.linspace(0.0, half_angle, 31)
+    p, region = occupancy(r, alpha, reading=reading, tolerance=0.1, max_range=5.0, half_angle=half_angle,
+                          model=MODEL)  # fmt: skip
+    inside = region < 3
+    band = 0.0 if math.isinf(reading) else 0.1
+    rows = features(r[inside], alpha[inside], region[inside], reading=reading, band=band, max_range=5.0,
+                    half_angle=half_angle)  # fmt: skip
+    kind = "cone" if half_angle > 0 else "line"
+    c = {1: np.array(getattr(MODEL, f"{kind}_occupied")), 2: np.array(getattr(MODEL, f"{kind}_free"))}
+    expected = np.array([_sigmoid(row @ c[int(g)]) for row, g in zip(rows, region[inside], strict=True)])
+    if math.isinf(reading):  # a no-return is capped at 0.5 (models module doc)
+        expected = np.minimum(expected, 0.5)
+    assert np.allclose(p[inside], expected, rtol=1e-12, atol=1e-12)
+
+
+def test_worked_features() -> None:
+    # Region I at r = 3.05 of a reading 3 with band 0.1: f = 0.5; Region II at r = 1.45: f = 1.45 / 2.9 = 0.5.
+    rows = features([3.05, 1.45], [math.radians(7.5), 0.0], [1, 2], reading=3.0, band=0.1, max_range=5.0,
+                    half_angle=math.radians(15))  # fmt: skip
+    assert rows == pytest.approx(np.array([[1.0, 0.5, 0.25, 0.25, 0.6], [1.0, 0.5, 0.25, 0.0, 0.6]]))
+
+
+def test_the_fit_recovers_known_coefficients() -> None:
+    rng = np.random.default_rng(7)
+    f = rng.uniform(-1.0, 1.0, 40000)
+    a2 = rng.uniform(0.0, 1.0, f.size)
+    X = np.stack([np.ones_like(f), f, f * f, a2, np.full_like(f, 0.5)], axis=1)
+    true = np.array([0.0, 3.0, -2.0, -1.0, 0.0])
+    y = rng.uniform(size=f.size) < _sigmoid(X @ true)
+    c = fit_logistic(X, y, ridge=1e-6)
+    # The balanced weights move only the intercept (by the log-odds of the occupied share); the slopes stay.
+    assert c[1:4] == pytest.approx(true[1:4], abs=0.15)
+    with pytest.raises(ConfigError, match="need samples of both classes to fit, got 0 occupied of 3"):
+        fit_logistic(np.ones((3, 5)), [False, False, False])
+
+
+def _write(path: Path, **change: object) -> Path:
+    table = {"format": FORMAT_NAME, "version": FORMAT_VERSION, "model": MODEL.to_dict(), "sensor": {}, "fit": {}}
+    table.update(change)
+    path.write_text(json.dumps(table))
+    return path
+
+
+def test_files_round_trip_and_the_shipped_one_loads(tmp_path: Path) -> None:
+    p = write_learned(tmp_path / "m.json", MODEL, sensor={"sonar": {}}, fit={"train": []})
+    model, table = read_learned(p)
+    assert model == MODEL and table["version"] == FORMAT_VERSION
+    shipped, table = read_learned(SHIPPED)
+    assert shipped == shipped_model() == resolve_model("learned")
+    assert (
+        table["fit"]["train"]
+        and table["fit"]["heldout"]
+        and not set(map(tuple, table["fit"]["train"])) & set(map(tuple, table["fit"]["heldout"]))
+    )
+
+
+@pytest.mark.parametrize(
+    ("change", "match"),
+    [
+        ({"format": "other"}, "format is not 'rescuemap-learned-model'"),
+        ({"version": 2}, "version 2, this release reads 1"),
+        ({"model": {"name": "elfes"}}, "its 'model' is not a learned model's table"),
+        ({"model": {**MODEL.to_dict(), "cone_free": [1.0, 2.0]}}, r"cone_free must hold 5 numbers, got \[1.0, 2.0\]"),
+        ({"model": {**MODEL.to_dict(), "line_free": [1.0, 2.0, math.nan, 0.0, 0.0]}}, "not a finite number"),
+        ({"model": {**MODEL.to_dict(), "no_return_weight": 2.0}}, r"no_return_weight must be within \[0.0, 1.0\]"),
+    ],
+)
+def test_a_bad_file_is_refused_with_its_name(tmp_path: Path, change: dict[str, object], match: str) -> None:
+    with pytest.raises(MapFormatError, match=rf"m\.json: not a valid learned sensor model \(.*{match}"):
+        read_learned(_write(tmp_path / "m.json", **change))
+
+
+def test_a_file_that_is_not_json(tmp_path: Path) -> None:
+    (tmp_path / "m.json").write_text("{")
+    with pytest.raises(MapFormatError, match=r"m\.json: not a valid learned sensor model \(JSONDecodeError"):
+        read_learned(tmp_path / "m.json")
+    with pytest.raises(MapFormatError, match="FileNotFoundError"):
+        read_learned(tmp_path / "missing.json")
