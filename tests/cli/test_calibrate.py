@@ -1,0 +1,37 @@
+"""``rescuemap calibrate``: a learned model fitted on simulator labels, written as a checked file."""
+
+from pathlib import Path
+
+import pytest
+
+from rescuemap.cli import main
+from rescuemap.mapping.models import Learned
+from rescuemap.mapping.models.learned import read_learned
+
+
+def test_bad_scenes_and_an_existing_file_are_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "m.json"
+    assert main(["calibrate", "--out", str(out), "--train", "yellow"]) == 1
+    assert "--train must be ARENA:POSITION, got 'yellow'" in capsys.readouterr().err
+    assert main(["calibrate", "--out", str(out), "--train", "yellow:1", "--heldout", "yellow:1"]) == 1
+    assert "scenes both trained on and held out: [('yellow', '1')]" in capsys.readouterr().err
+    out.write_text("{}")
+    assert main(["calibrate", "--out", str(out)]) == 1
+    assert "exists already (give --force to replace it)" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_calibrate_fits_a_wide_sonar_and_scores_the_heldout_scene(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "m.json"
+    args = ["calibrate", "--out", str(out), "--train", "yellow:1", "--train", "yellow:2", "--heldout", "yellow:3",
+            "--beam-deg", "30", "--resolution", "0.05", "--no-return-weight", "0.5"]  # fmt: skip
+    assert main(args) == 0
+    assert f"wrote {out}" in capsys.readouterr().out
+    model, table = read_learned(out)
+    assert isinstance(model, Learned) and model.no_return_weight == 0.5
+    assert table["sensor"]["sonar"]["half_angle_rad"] == pytest.approx(0.2617993878)
+    assert table["fit"]["train"] == [["yellow", "1"], ["yellow", "2"]] and table["fit"]["heldout"] == [["yellow", "3"]]
+    scores = table["fit"]["scores"]["cone_occupied"]["heldout"]
+    assert scores["samples"] > 100 and scores["balanced_accuracy"] > 0.5  # better than a coin on unseen scenes
