@@ -15,7 +15,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from rescuemap.errors import BagError, ConfigError
-from rescuemap.mapping.models import MODEL_NAMES, choice_name
+from rescuemap.mapping.models import MODEL_CHOICES, choice_name
+from rescuemap.mapping.presets import PRESETS, preset
 
 from ._common import print_json, progress
 
@@ -41,9 +42,12 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
                    "sonar cone (repeatable)")  # fmt: skip
     p.add_argument("--ir-topic", action="append", default=[], metavar="T", help="a Range topic mapped as an IR "
                    "line (repeatable)")  # fmt: skip
-    p.add_argument("--method", choices=("bayes", "dumb", "logodds"), default="bayes", help="fusion (default bayes)")
-    p.add_argument("--model", choices=MODEL_NAMES, default="murphy", help="inverse sensor model of every sensor "
-                   "(default murphy, the thesis's)")  # fmt: skip
+    p.add_argument("--preset", choices=tuple(PRESETS), default="default", help="default: log-odds with the sensor "
+                   "model chosen by measurement; thesis: the thesis's method (Bayes, prior 0.98, murphy)")  # fmt: skip
+    p.add_argument("--method", choices=("bayes", "dumb", "logodds"), default=None, help="fusion (default: the "
+                   "preset's)")  # fmt: skip
+    p.add_argument("--model", choices=MODEL_CHOICES, default=None, help="inverse sensor model of every sensor "
+                   "(default: the preset's)")  # fmt: skip
     p.add_argument("--fixed-frame", default=None, help="frame of the map (default: the root of the tf tree)")
     p.add_argument("--resolution", type=float, default=0.02, help="voxel edge in metres (default 0.02)")
     p.add_argument("--variance-sigmas", type=float, default=2.0, metavar="K", help="a Range message's variance "
@@ -78,10 +82,12 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     r.add_argument("--distro", choices=("humble", "jazzy"), default="humble", help="message definitions (humble)")
     r.add_argument("--force", action="store_true", help="replace an existing bag")
     r.add_argument("--map-out", help="also write the map of the readings as the bag carries them (.npz)")
-    r.add_argument("--method", choices=("bayes", "dumb", "logodds"), default="bayes", help="for --map-out")
+    r.add_argument("--preset", choices=tuple(PRESETS), default="default", help="for --map-out (as map-bag's)")
+    r.add_argument("--method", choices=("bayes", "dumb", "logodds"), default=None, help="for --map-out (default: "
+                   "the preset's)")  # fmt: skip
     r.add_argument("--resolution", type=float, default=0.02, help="for --map-out (default 0.02 m)")
-    r.add_argument("--model", choices=MODEL_NAMES, default="murphy", help="for --map-out: the inverse sensor "
-                   "model (default murphy)")  # fmt: skip
+    r.add_argument("--model", choices=MODEL_CHOICES, default=None, help="for --map-out: the inverse sensor "
+                   "model (default: the preset's)")  # fmt: skip
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.set_defaults(func=run_record)
 
@@ -122,6 +128,14 @@ def _print_summary(report: MapBagReport, vmap: VoxelMap, out: Path) -> None:
     print(f"wrote {out} ({len(vmap)} voxels, {vmap.resolution_m} m, {vmap.method}, model {choice_name(vmap.model)})")
 
 
+def _new_map(args: argparse.Namespace) -> VoxelMap:
+    """The empty map of ``--resolution``, ``--preset`` and the ``--method`` and ``--model`` that override it."""
+    from rescuemap.mapping.voxelmap import VoxelMap
+
+    chosen = preset(args.preset)
+    return VoxelMap(args.resolution, args.method or chosen.method, model=args.model or chosen.model)
+
+
 def run_map_bag(args: argparse.Namespace) -> int:
     """Entry point of ``rescuemap map-bag``.
 
@@ -131,13 +145,12 @@ def run_map_bag(args: argparse.Namespace) -> int:
     """
     from rescuemap.agent.replay import map_bag
     from rescuemap.io.bags import read_bag
-    from rescuemap.mapping.voxelmap import VoxelMap
 
     kinds = _kinds(args)
     if not (math.isfinite(args.variance_sigmas) and args.variance_sigmas >= 0):  # before a long read, not after
         raise ConfigError(f"--variance-sigmas must be a finite number >= 0 (0 ignores the variance), got "
                           f"{args.variance_sigmas}")  # fmt: skip
-    vmap = VoxelMap(args.resolution, args.method, model=args.model)
+    vmap = _new_map(args)
     quiet = args.no_progress or not sys.stderr.isatty()
     bar: Any = None
 
@@ -184,7 +197,6 @@ def run_record(args: argparse.Namespace) -> int:
     from rescuemap.agent.scan import raster, run_scan
     from rescuemap.experiment.config import ScanConfig
     from rescuemap.io.bags import as_recorded, write_readings_bag
-    from rescuemap.mapping.voxelmap import VoxelMap
     from rescuemap.sim import MujocoBackend, SimConfig
 
     out = Path(args.out)
@@ -212,7 +224,7 @@ def run_record(args: argparse.Namespace) -> int:
     print(f"wrote {out} ({n} PTZ stops, {2 * n} Range messages, {args.storage}, {args.distro}; arena "
           f"{args.arena} position {args.position}, {noise})")  # fmt: skip
     if args.map_out:
-        vmap = VoxelMap(args.resolution, args.method, model=args.model)
+        vmap = _new_map(args)
         for b in batches:
             rec = as_recorded(b)
             vmap.insert_readings(recorded_spec(specs[b.sensor]), rec.sensor2world, rec.distance_m)

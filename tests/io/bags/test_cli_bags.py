@@ -12,6 +12,7 @@ from rescuemap.io.bags import as_recorded, open_bag, write_readings_bag
 from rescuemap.io.pcd import read_pcd
 from rescuemap.io.ply import read_ply
 from rescuemap.io.pointcloud2 import cloud_arrays, read_pointcloud2_bag
+from rescuemap.mapping.models import resolve_model
 from rescuemap.mapping.sensors import IR, SONAR
 from rescuemap.mapping.voxelmap import VoxelMap
 
@@ -32,7 +33,7 @@ def test_map_bag_prints_its_summary_and_writes_the_map(
     assert "/ir: IR line (INFRARED), frame ir: 169 messages, 169 fused" in text
     assert "readings fused 338, skipped 0" in text
     m = VoxelMap.load(out)
-    ref = VoxelMap(0.05, "dumb")
+    ref = VoxelMap(0.05, "dumb", model="default")  # the default preset's model (the dumb method's values are 0/1)
     for b, spec in zip(scan_batches(np.pi / 12), (SONAR, IR), strict=True):
         r = as_recorded(b)
         ref.insert_readings(recorded_spec(spec), r.sensor2world, r.distance_m)
@@ -53,8 +54,15 @@ def test_map_bag_takes_the_sensor_model_by_name(
         r = as_recorded(b)
         ref.insert_readings(recorded_spec(spec), r.sensor2world, r.distance_m)
     assert m == ref
-    assert main([*args, "--no-progress"]) == 0  # the thesis's model by default: another map of the same readings
-    assert VoxelMap.load(out) != m and VoxelMap.load(out).model.name == "murphy"  # type: ignore[union-attr]
+    assert main([*args, "--no-progress"]) == 0  # the default model: another map of the same readings
+    assert VoxelMap.load(out) != m and VoxelMap.load(out).model == resolve_model("default")
+    # The thesis's method, one flag away: Bayes with the prior 0.98 and Murphy's model.
+    assert main(["map-bag", str(scan_bag), "--out", str(out), "--resolution", "0.05", "--preset", "thesis"]) == 0
+    thesis = VoxelMap(0.05, "bayes", model="murphy")
+    for b, spec in zip(scan_batches(np.pi / 12), (SONAR, IR), strict=True):
+        r = as_recorded(b)
+        thesis.insert_readings(recorded_spec(spec), r.sensor2world, r.distance_m)
+    assert VoxelMap.load(out) == thesis
     with pytest.raises(SystemExit):
         main([*args, "--model", "octomap"])
     assert "invalid choice: 'octomap'" in capsys.readouterr().err

@@ -37,7 +37,11 @@ max range: a specular miss as much as empty space) carves free space. Its Region
 at 0.5 (a no-return is no evidence of anything solid) and then moved towards 0.5: ``0.5 - w (0.5 - p)``; ``w = 1``
 keeps ``p`` as it is (the thesis's runs), ``w = 0`` lets no-returns change nothing.
 
-:func:`resolve_model` turns what a user gives (a model, or a name of :data:`MODEL_NAMES`) into a model.
+:func:`resolve_model` turns what a user gives (a model, or a name of :data:`MODEL_CHOICES`) into a model.
+``default`` names the model chosen by measurement, :data:`DEFAULT_MODEL`: the README's "Choosing the default
+sensor model" has the table (``tools/compare_models.py``: log-odds fusion on the yellow, orange and red arenas,
+three positions, five noise seeds), where it has the best ``pr_auc`` of the sonar and fused maps, an F1 tied
+with the best, and no false free voxel.
 """
 
 from __future__ import annotations
@@ -53,9 +57,11 @@ from rescuemap.errors import ConfigError
 __all__ = [
     "BOUNDED",
     "CONSTANT",
+    "DEFAULT_MODEL",
     "ELFES",
     "LEARNED",
     "LEARNED_TERMS",
+    "MODEL_CHOICES",
     "MODEL_NAMES",
     "MURPHY",
     "NO_RETURN_SLOT",
@@ -243,8 +249,12 @@ class Learned(SensorModel):
 
 
 _CLASSES: dict[str, type[SensorModel]] = {c.name: c for c in (Murphy, Bounded, Constant, Elfes, Learned)}
-#: The names :func:`resolve_model` accepts.
+#: The models' own names.
 MODEL_NAMES: tuple[str, ...] = tuple(_CLASSES)
+#: The model ``default`` names, chosen by measurement (module doc).
+DEFAULT_MODEL = "bounded"
+#: The names :func:`resolve_model` accepts: the models' and ``default``.
+MODEL_CHOICES: tuple[str, ...] = (*MODEL_NAMES, "default")
 
 ModelLike = str | SensorModel
 
@@ -253,13 +263,15 @@ def resolve_model(model: ModelLike, *, max_occupied: float = 0.98) -> SensorMode
     """The model ``model`` names (or ``model`` itself); ``max_occupied`` is given to a named Murphy or bounded model.
 
     Raises:
-        ConfigError: ``model`` is neither a :class:`SensorModel` nor one of :data:`MODEL_NAMES`.
+        ConfigError: ``model`` is neither a :class:`SensorModel` nor one of :data:`MODEL_CHOICES`.
     """
     if isinstance(model, SensorModel):
         return model
+    if model == "default":
+        model = DEFAULT_MODEL
     cls = _CLASSES.get(model) if isinstance(model, str) else None
     if cls is None:
-        raise ConfigError(f"unknown sensor model {model!r} (known: {', '.join(MODEL_NAMES)})")
+        raise ConfigError(f"unknown sensor model {model!r} (known: {', '.join(MODEL_CHOICES)})")
     if issubclass(cls, Murphy):
         return cls(max_occupied=max_occupied)
     if cls is Learned:
