@@ -29,7 +29,7 @@ from rescuemap.arenas import Waypoints, get_arena, list_arenas
 from rescuemap.checks import check_choice, check_int, check_range
 from rescuemap.errors import ConfigError
 from rescuemap.mapping.fusion import METHODS, Bayes, Fusion, LogOdds, make_fusion
-from rescuemap.mapping.models import MODEL_NAMES
+from rescuemap.mapping.models import MODEL_CHOICES
 from rescuemap.mapping.sensors import IR, SONAR, SensorSpec
 
 __all__ = [
@@ -95,7 +95,7 @@ class MapConfig:
 @dataclass(frozen=True)
 class FusionConfig:
     """The fusion methods to run and their parameters (SPEC §4), and the inverse sensor model of the main runs
-    (``sensor_model``, one of :data:`~rescuemap.mapping.models.MODEL_NAMES`; the thesis's is ``murphy``).
+    (``sensor_model``, one of :data:`~rescuemap.mapping.models.MODEL_CHOICES`; the thesis's is ``murphy``).
 
     Raises:
         ConfigError: a method is unknown or listed twice, none is listed, a parameter is out of range, or the
@@ -121,7 +121,7 @@ class FusionConfig:
         self.fusion("logodds")
         if not isinstance(self.extra_variants, bool):
             raise ConfigError(f"[fusion] extra_variants must be true or false, got {self.extra_variants!r}")
-        check_choice("[fusion] sensor_model", self.sensor_model, MODEL_NAMES)
+        check_choice("[fusion] sensor_model", self.sensor_model, MODEL_CHOICES)
 
     def fusion(self, method: str) -> Fusion:
         """The :class:`~rescuemap.mapping.fusion.Fusion` of ``method`` with these parameters.

@@ -5,8 +5,10 @@ A *run* is a cell and a noise seed: a test map from the readings of that seed's 
 reference and the true geometry. The variants are the configured methods with the thesis's sensor model (the
 thesis's runs, ``runs`` of ``results.json``) and, with ``[fusion] extra_variants``, more (``variants``): Bayes
 with Murphy's prior 0.5 instead of the thesis's 0.98 (the prior's effect), log-odds with the bounded sensor
-model (the model's effect), and Bayes with the thesis's literal IR model (angular term 0, for the maps that use
-the IR: what the thesis's words give, beside our reading of them).
+model (the model's effect), Bayes with the thesis's literal IR model (angular term 0, for the maps that use
+the IR: what the thesis's words give, beside our reading of them), the default a user gets (``default``:
+log-odds with the model chosen by measurement, its records naming that model in ``sensor_model``) and
+OctoMap's model with log-odds (``constant``).
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from dataclasses import dataclass, replace
 
 from rescuemap.experiment.config import ExperimentConfig
 from rescuemap.mapping.fusion import Bayes, Fusion
+from rescuemap.mapping.models import DEFAULT_MODEL
 
 __all__ = ["EXTRA_VARIANTS", "RunKey", "cells", "plan", "scenes"]
 
@@ -46,8 +49,9 @@ class RunKey:
         return self.model == "bounded"
 
     def sensor_model(self, config: ExperimentConfig) -> str:
-        """The name of this run's inverse sensor model."""
-        return config.fusion.sensor_model if self.model is None else self.model
+        """The name of this run's inverse sensor model (``default`` resolved to the model it names)."""
+        name = config.fusion.sensor_model if self.model is None else self.model
+        return DEFAULT_MODEL if name == "default" else name
 
     @property
     def main(self) -> bool:
@@ -86,6 +90,9 @@ EXTRA_VARIANTS: tuple[tuple[str, str, str | None, float | None, bool], ...] = (
     ("bayes", "bayes_prior0.5", None, 0.5, False),
     ("logodds", "logodds_bounded", "bounded", None, False),
     ("bayes", "bayes_ir_literal", None, None, True),
+    # The default a user gets (log-odds with the model chosen by measurement) and OctoMap's own model.
+    ("logodds", "default", "default", None, False),
+    ("logodds", "constant", "constant", None, False),
 )
 
 

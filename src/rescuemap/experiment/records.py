@@ -128,7 +128,7 @@ class RunRecord(Keyed):
     sensor: str
     method: str
     variant: str
-    sensor_model: Literal["murphy", "bounded", "constant", "elfes"]
+    sensor_model: Literal["murphy", "bounded", "constant", "elfes", "learned"]
     ir_angular_term: int
     threshold_operator: str
     reference_error_model: str
