@@ -166,3 +166,14 @@ def test_map_files_keep_the_models(tmp_path: Path) -> None:
     plain = VoxelMap(0.05, max_occupied=0.9)
     assert "sensor_model" not in _header(plain.save(tmp_path / "p.npz"))
     assert VoxelMap.load(tmp_path / "p.npz").model == Murphy(max_occupied=0.9)
+
+
+def test_default_names_the_measured_model_and_the_presets_pair_it_with_a_method() -> None:
+    from rescuemap.mapping.models import DEFAULT_MODEL
+    from rescuemap.mapping.presets import Preset, preset
+
+    assert DEFAULT_MODEL == "bounded" and resolve_model("default") == Bounded()
+    assert VoxelMap(model="default").model == Bounded()
+    assert preset("thesis") == Preset("bayes", "murphy") and preset("default") == Preset("logodds", "default")
+    with pytest.raises(ConfigError, match=r"unknown preset 'octomap' \(known: default, thesis\)"):
+        preset("octomap")
