@@ -9,9 +9,11 @@ A reading ``A`` with tolerance ``E`` splits the beam into:
 ``r`` is the distance from the sensor origin (metres), ``alpha`` the angle from the beam axis (radians), ``R``
 the max range, ``beta`` the beam half angle.
 
-The model is written once: ``_terms`` (the mean ``m`` of the two terms) and ``_voxel_value`` (P(occupied) from
-``m`` and the region: the book's or the bounded form, the dumb method's 0/1, a no-return's cap) serve the
-point-wise formula :func:`occupancy` and both kernels. A reading reaches the kernels as a beam
+That is Murphy's model; the others (bounded, OctoMap's constant, Elfes's profiles, the learned one) are
+described in :mod:`rescuemap.mapping.models`, which gives each a kernel code and a parameter row. Every model is
+written once: ``_voxel_value`` (P(occupied) of a voxel from its ``r``, ``alpha`` and region under the model's
+code and row, the dumb method's 0/1, a no-return's cap and weight) serves the point-wise formula
+:func:`occupancy` and both kernels. A reading reaches the kernels as a beam
 (:mod:`rescuemap.mapping.beams`: the one preparation, error band and checks included), and :func:`beam_voxels`
 turns a beam into the voxels of its cone (sonar) or line (IR), each voxel at most once, for
 :func:`reading_voxels` and for the map's insertion loop alike.
@@ -36,7 +38,8 @@ Discretisation (project choices, documented because the thesis is silent):
 The book's formulas let Region II reach P_occ > 0.5 near the range and beam edges (``1 - m`` with a small mean
 ``m`` of the terms) and Region I fall below 0.5 there; the **bounded** form (project option, ``bounded=True``)
 maps the same evidence ``m`` to ``(1 - m)/2`` in Region II and ``0.5 + m (max_occ - 0.5)`` in Region I, so a
-region only ever pushes towards its own side. The default is the book's, as the thesis used it.
+region only ever pushes towards its own side. Without a model named, these functions use the book's, as the
+thesis did.
 """
 
 from __future__ import annotations
