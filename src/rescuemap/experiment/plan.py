@@ -5,8 +5,10 @@ A *run* is a cell and a noise seed: a test map from the readings of that seed's 
 reference and the true geometry. The variants are the configured methods with the thesis's sensor model (the
 thesis's runs, ``runs`` of ``results.json``) and, with ``[fusion] extra_variants``, more (``variants``): Bayes
 with Murphy's prior 0.5 instead of the thesis's 0.98 (the prior's effect), log-odds with the bounded sensor
-model (the model's effect), and Bayes with the thesis's literal IR model (angular term 0, for the maps that use
-the IR: what the thesis's words give, beside our reading of them).
+model (the model's effect), Bayes with the thesis's literal IR model (angular term 0, for the maps that use
+the IR: what the thesis's words give, beside our reading of them), the default a user gets (``default``:
+log-odds with the model chosen by measurement, its records naming that model in ``sensor_model``) and
+OctoMap's model with log-odds (``constant``).
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from dataclasses import dataclass, replace
 
 from rescuemap.experiment.config import ExperimentConfig
 from rescuemap.mapping.fusion import Bayes, Fusion
+from rescuemap.mapping.models import DEFAULT_MODEL
 
 __all__ = ["EXTRA_VARIANTS", "RunKey", "cells", "plan", "scenes"]
 
@@ -24,21 +27,31 @@ class RunKey:
     """One run: a position, a sensor (``sonar``, ``ir``, ``both``) and a variant.
 
     ``method`` is the fusion method's name; ``variant`` names the variant (the method's name for the thesis's
-    runs, ``bayes_prior0.5``, ``logodds_bounded`` or ``bayes_ir_literal`` for an extra one); ``bounded`` picks
-    the bounded sensor model; ``prior`` overrides the Bayes prior (None: the configured one); ``ir_literal``
-    sets the IR's angular term to 0; ``arena_seed`` and ``seed`` (the noise seed's index, 0 to ``[noise] seeds``
-    - 1) say which scene and which noise draw.
+    runs, ``bayes_prior0.5``, ``logodds_bounded`` or ``bayes_ir_literal`` for an extra one); ``model`` names the
+    inverse sensor model (None: the configured ``[fusion] sensor_model``); ``prior`` overrides the Bayes prior
+    (None: the configured one); ``ir_literal`` sets the IR's angular term to 0; ``arena_seed`` and ``seed`` (the
+    noise seed's index, 0 to ``[noise] seeds`` - 1) say which scene and which noise draw.
     """
 
     position: str
     sensor: str
     method: str
     variant: str
-    bounded: bool = False
+    model: str | None = None
     prior: float | None = None
     ir_literal: bool = False
     arena_seed: int = 0
     seed: int = 0
+
+    @property
+    def bounded(self) -> bool:
+        """Whether this run uses the bounded sensor model."""
+        return self.model == "bounded"
+
+    def sensor_model(self, config: ExperimentConfig) -> str:
+        """The name of this run's inverse sensor model (``default`` resolved to the model it names)."""
+        name = config.fusion.sensor_model if self.model is None else self.model
+        return DEFAULT_MODEL if name == "default" else name
 
     @property
     def main(self) -> bool:
@@ -71,11 +84,15 @@ class RunKey:
         return config.fusion.fusion(self.method)
 
 
-#: The extra variants: (method, variant, bounded sensor model, Bayes prior, the IR's literal angular term).
-EXTRA_VARIANTS: tuple[tuple[str, str, bool, float | None, bool], ...] = (
-    ("bayes", "bayes_prior0.5", False, 0.5, False),
-    ("logodds", "logodds_bounded", True, None, False),
-    ("bayes", "bayes_ir_literal", False, None, True),
+#: The extra variants: (method, variant, sensor model (None: the configured one), Bayes prior, the IR's literal
+#: angular term).
+EXTRA_VARIANTS: tuple[tuple[str, str, str | None, float | None, bool], ...] = (
+    ("bayes", "bayes_prior0.5", None, 0.5, False),
+    ("logodds", "logodds_bounded", "bounded", None, False),
+    ("bayes", "bayes_ir_literal", None, None, True),
+    # The default a user gets (log-odds with the model chosen by measurement) and OctoMap's own model.
+    ("logodds", "default", "default", None, False),
+    ("logodds", "constant", "constant", None, False),
 )
 
 
