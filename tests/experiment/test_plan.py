@@ -21,10 +21,13 @@ def test_plan_has_the_thesis_runs_then_the_variants() -> None:
     assert config.noise.seeds == 5 and config.arena_seeds == 1
     keys = plan(config)
     main = [k for k in keys if k.main]
-    # 27 thesis cells (3 positions x 3 sensors x 3 methods), then 9 + 9 + 6 extra (the IR-literal variant only
-    # for the maps that use the IR), each with its 5 noise seeds, seed by seed within a cell.
+    # 27 thesis cells (3 positions x 3 sensors x 3 methods), then the extra variants (each on 9 cells, the
+    # IR-literal one only on the 6 maps that use the IR), each with its 5 noise seeds, seed by seed in a cell.
+    from rescuemap.experiment.plan import EXTRA_VARIANTS
+
+    extra = sum(6 if v[-1] else 9 for v in EXTRA_VARIANTS)
     assert len(main) == 27 * 5 and keys[: 27 * 5] == main
-    assert len(keys) == (27 + 9 + 9 + 6) * 5
+    assert len(keys) == (27 + extra) * 5
     assert len({k.name for k in keys}) == len(keys)
     assert [k.name for k in keys[:6]] == [*(f"a0_p1_sonar_dumb_s{s}" for s in range(5)), "a0_p1_sonar_bayes_s0"]
     assert keys[7].cell == "a0_p1_sonar_bayes" and keys[7].scene == (0, "1") and keys[7].seed == 2

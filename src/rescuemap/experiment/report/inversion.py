@@ -77,7 +77,9 @@ def _cone(spec: SensorSpec) -> tuple[_F64, _F64]:
     return alpha, w / w.sum()
 
 
-def _region_values(spec: SensorSpec, r: _F64, alpha: _F64, region: int, max_occupied: float, **kw: bool) -> _F64:
+def _region_values(
+    spec: SensorSpec, r: _F64, alpha: _F64, region: int, max_occupied: float, *, angular_term: bool = True
+) -> _F64:
     """P_occ of the book's model at ranges ``r`` (n,) × angles ``alpha`` (k,) in Region ``region`` (1 or 2).
 
     The values depend on the range and the angle only; the reading and its tolerance only say which region a
@@ -88,7 +90,7 @@ def _region_values(spec: SensorSpec, r: _F64, alpha: _F64, region: int, max_occu
     reading, tolerance = (far + 1.0, 0.0) if region == 2 else (far / 2, far / 2 + 1e-9)
     p, _ = occupancy(
         rr, aa, reading=reading, tolerance=tolerance, max_range=spec.max_range_m, half_angle=spec.half_angle_rad,
-        max_occupied=max_occupied, **kw,
+        max_occupied=max_occupied, angular_term=angular_term,
     )  # fmt: skip
     return p
 
