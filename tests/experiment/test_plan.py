@@ -45,7 +45,9 @@ def test_plan_has_the_thesis_runs_then_the_variants() -> None:
 def test_plan_with_arena_seeds_and_one_noise_seed() -> None:
     config = replace(ExperimentConfig(arena_seed=7, arena_seeds=2), noise=NoiseConfig(seeds=1))
     keys = plan(config)
-    assert len(keys) == 2 * (27 + 24)
+    from rescuemap.experiment.plan import EXTRA_VARIANTS
+
+    assert len(keys) == 2 * (27 + sum(6 if v[-1] else 9 for v in EXTRA_VARIANTS))
     # The thesis's runs of both arenas first, then the variants of both.
     assert [k.arena_seed for k in keys[:54]] == [7] * 27 + [8] * 27
     assert keys[27].name == "a8_p1_sonar_dumb_s0" and keys[54].name == "a7_p1_sonar_bayes_prior0.5_s0"

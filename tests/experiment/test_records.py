@@ -178,7 +178,7 @@ def test_positions_named_by_numbers_are_written_as_numbers(name: str, written: i
         ({"precision": "high"}, "precision must be a float, got 'high'"),
         ({"voxels": True}, "voxels must be a int, got True"),
         ({"arena_seed": 0.5}, "arena_seed must be a int, got 0.5"),
-        ({"sensor_model": "thesis"}, "sensor_model must be one of 'murphy', 'bounded', got 'thesis'"),
+        ({"sensor_model": "thesis"}, "sensor_model must be one of 'murphy', 'bounded', .*got 'thesis'"),
         ({"fusion": {"name": "smart"}}, "fusion: fusion method must be one of"),
         ({"position": [1]}, r"position: a position is a name or a number, got \[1\]"),
         ({"abs_error_histogram": 3}, "abs_error_histogram must be a list, got 3"),

@@ -105,7 +105,7 @@ def test_one_run_builds_saves_and_evaluates_its_two_maps(tmp_path: Path) -> None
     assert again.name == "a0_p1_ir_dumb_s1" and again.seed == 1 and sum(readings) == 1
     assert again.reference == record.reference and again.noisy.map == "" and again.noisy.readings_per_voxel is None
     assert not (tmp_path / "maps" / "a0_p1_ir_dumb_s1_noisy.npz").exists()
-    bounded = run_one(CONFIG, RunKey("1", "ir", "logodds", "logodds_bounded", bounded=True), scan, truth, vis)
+    bounded = run_one(CONFIG, RunKey("1", "ir", "logodds", "logodds_bounded", model="bounded"), scan, truth, vis)
     assert bounded.sensor_model == "bounded"
     assert not (tmp_path / bounded.noisy.map).exists()  # no folder: not saved
     assert math.isfinite(bounded.noisy.truth.chamfer_mean_m)
