@@ -170,13 +170,22 @@ def _pick_fixed_frame(tf: TfBuffer, frames: list[str], fixed_frame: str | None) 
     if fixed_frame:
         return normalize_frame(fixed_frame)
     if not tf.frames:
+        refused = "; ".join(filter(None, (tf.refusals_above(f) for f in frames)))
+        refused = f"; refused: {refused}" if refused else ""
         raise BagError("the bag has no transforms on /tf or /tf_static: the sensor poses are unknown "
-                       f"(sensor frames: {', '.join(frames)})")  # fmt: skip
+                       f"(sensor frames: {', '.join(frames)}){refused}")  # fmt: skip
     roots = {tf.root_of(f, " (the sensor frame)") for f in frames}
     if len(roots) > 1:
         raise BagError(f"the sensor frames lie in different tf trees (roots {', '.join(sorted(roots))}); "
                        "choose one with --fixed-frame")  # fmt: skip
-    return roots.pop()
+    root = roots.pop()
+    # A root that is only a root because its transforms to the fixed frame were refused would map every reading
+    # in the robot's frame, as if it stood still: refuse instead, naming what was refused.
+    refused = tf.refusals_above(root)
+    if refused:
+        raise BagError(f"every transform above {root!r} was refused, so the readings lost their chain to the fixed "
+                       f"frame: {refused}; give --fixed-frame {root} to map in {root!r} deliberately")  # fmt: skip
+    return root
 
 
 def _topic_order(contents: BagContents, kinds: dict[str, str | None]) -> list[tuple[str, str | None]]:
@@ -234,8 +243,9 @@ def map_bag(
 
     Raises:
         BagError: a sensor frame has no transform chain to the fixed frame (naming the missing frames, listing
-            those present), the bag has no transforms, or the sensor frames lie in different tf trees and no
-            ``fixed_frame`` is given.
+            those present and the transforms refused), the bag has no transforms, the sensor frames lie in
+            different tf trees and no ``fixed_frame`` is given, or (with no ``fixed_frame``) the root of their tree
+            is a root only because every transform to its parent was refused (naming them by reason).
         ConfigError: a ``variance_sigmas`` that is not a finite number >= 0.
     """
     if not (math.isfinite(variance_sigmas) and variance_sigmas >= 0):

@@ -486,3 +486,50 @@ def test_the_recorded_tf_tree_is_the_robots(tmp_path: Path, batches: list[Readin
     meta = (path / "metadata.yaml").read_text()
     static_qos = meta[meta.index("name: /tf_static") :].split("name:")[1]
     assert "durability: transient_local" in static_qos
+
+
+@pytest.mark.parametrize(
+    ("bad", "reason"),
+    [
+        ((np.nan, 1, 0), ID),  # a NaN translation
+        ((1, 1, 0), (0.0, 0.0, 0.0, 0.0)),  # a zero quaternion
+        ((1, 1, 0), (0.0, 0.0, 0.0, 2.0)),  # far from unit norm
+        ((1, 1, 0), (np.nan, 0.0, 0.0, 1.0)),  # a NaN quaternion
+    ],
+    ids=["nan_translation", "zero_quaternion", "non_unit_quaternion", "nan_quaternion"],
+)
+def test_a_bag_whose_robot_transforms_are_all_refused_is_an_error(tmp_path: Path, bad: tuple, reason: tuple) -> None:
+    tfs = [(T0, "world", "base_link", bad, reason), (T0 + 10**9, "world", "base_link", bad, reason)]
+    path = write_bag(tmp_path / "b", [sonar_row(T0), sonar_row(T0 + 5 * 10**8)], tfs, MOUNT)
+    contents = read_bag(path)
+    why = "nan 2" if np.isnan(bad).any() or np.isnan(reason).any() else "denormalized_quaternion 2"
+    lost = r"every transform above 'base_link' was refused, so the readings lost their chain to the fixed frame: "
+    with pytest.raises(BagError, match=rf"{lost}world -> base_link \({why}\); give --fixed-frame base_link"):
+        map_bag(contents, VoxelMap(RES))
+    with pytest.raises(BagError, match=rf"frame 'world' \(the fixed frame\) is not in the tf tree .*; refused: "
+                       rf"world -> base_link \({why}\)"):  # fmt: skip
+        map_bag(contents, VoxelMap(RES), fixed_frame="world")
+    # Asked for explicitly, the robot's frame is a choice, not a fallback.
+    report = map_bag(contents, VoxelMap(RES), fixed_frame="base_link")
+    assert report.fused == 2 and report.tf_rejected == {why.split()[0]: 2}
+
+
+def test_a_tf_topic_of_the_wrong_type_is_an_error_not_a_static_robot(tmp_path: Path) -> None:
+    path = tmp_path / "b"
+    with open_bag(path) as bw:
+        bw.write("/tf_static", "tf2_msgs/msg/TFMessage", tf_msg(bw, [*MOUNT, BASE_TF[0]]), T0, latched=True)
+        bw.write("/tf", "std_msgs/msg/String", bw.typestore.types["std_msgs/msg/String"](data="x"), T0)
+        bw.write("/sonar", "sensor_msgs/msg/Range", range_msg(bw, *sonar_row(T0)), T0 + 1)
+    contents = read_bag(path)
+    assert contents.tf.rejected["wrong_type"] == 1
+    with pytest.raises(BagError, match=r"every transform above 'world' was refused.*: /tf has type "
+                       r"std_msgs/msg/String \(1 messages\)"):  # fmt: skip
+        map_bag(contents, VoxelMap(RES))
+    assert map_bag(contents, VoxelMap(RES), fixed_frame="world").fused == 1
+
+
+def test_a_refused_self_transform_does_not_hide_the_root(tmp_path: Path) -> None:
+    tfs = [*BASE_TF, (T0, "world", "world", (0, 0, 0), ID)]
+    path = write_bag(tmp_path / "b", [sonar_row(T0)], tfs, MOUNT)
+    report = map_bag(read_bag(path), VoxelMap(RES))
+    assert report.fixed_frame == "world" and report.tf_rejected == {"self_transform": 1}

@@ -173,6 +173,8 @@ def read_bag(
             tf_topics = {"/tf": False, "/tf_static": True}
             conns = [c for c in reader.connections if c.topic in wanted or (c.topic in tf_topics and c.msgtype
                                                                             in TF_TYPES)]  # fmt: skip
+            wrong_tf = [(c.topic, c.msgtype, c.msgcount) for c in reader.connections
+                        if c.topic in tf_topics and c.msgtype not in TF_TYPES]  # fmt: skip
             if on_total is not None:
                 on_total(sum(c.msgcount for c in conns))
             for t in wanted:
@@ -201,6 +203,8 @@ def read_bag(
     streams = {t: c.freeze(t, layout, lambda raw: decode(raw, RANGE_TYPE)) for t, c in cols.items()}
     tf = TfBuffer()
     tf.rejected["corrupt_message"] += tf_bad
+    for topic, msgtype, count in wrong_tf:
+        tf.refuse_topic(topic, msgtype, count)
     for (parent, child, static), (stamps, vals) in tf_rows.items():
         tf.add(parent, child, stamps, vals[:, :3], vals[:, 3:], static=static)
     return BagContents(p, _storage_of(paths[0]), streams, tf, len(tf_raws) - tf_bad, all_topics)

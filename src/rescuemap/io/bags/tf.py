@@ -25,6 +25,7 @@ because :meth:`TfBuffer.add` has validated and renormalised every quaternion alr
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -89,12 +90,17 @@ class TfBuffer:
     ``empty_frame_id``), ``repeated`` the samples dropped because their edge already had one at that stamp
     (tf2 keeps the first and warns TF_REPEATED_DATA), ``renormalized`` the quaternions renormalised
     (those off unit norm by more than 1e-9 in the square; rounding below that is not counted).
+    ``refused_edges`` holds the same counts per ``(parent, child)`` and ``refused_topics`` the tf topics that
+    could not be read at all (a wrong message type): a frame whose every transform to its parent was refused
+    must not silently become a root (:meth:`refusals_above`).
     """
 
     def __init__(self) -> None:
         self._parts: dict[str, list[tuple[str, bool, NDArray[np.int64], _F64, _F64]]] = {}
         self._edges: dict[str, _Edge] | None = None
         self.rejected: Counter[str] = Counter()
+        self.refused_edges: dict[tuple[str, str], Counter[str]] = {}
+        self.refused_topics: dict[str, tuple[str, int]] = {}
         self.repeated = 0
         self.renormalized = 0
 
@@ -126,16 +132,16 @@ class TfBuffer:
             raise ArrayError(f"transform {parent} -> {child}: {s.size} stamps, {p.shape[0]} translations, "
                              f"{q.shape[0]} rotations")  # fmt: skip
         if not parent or not child:
-            self.rejected["empty_frame_id"] += s.size
+            self._refuse(parent, child, "empty_frame_id", s.size)
             return 0
         if parent == child:
-            self.rejected["self_transform"] += s.size
+            self._refuse(parent, child, "self_transform", s.size)
             return 0
         finite = np.all(np.isfinite(p), axis=1) & np.all(np.isfinite(q), axis=1)
         norm2 = np.sum(np.where(np.isfinite(q), q, 0.0) ** 2, axis=1)
         unit = np.abs(norm2 - 1.0) < TF2_QUATERNION_TOLERANCE
-        self.rejected["nan"] += int(np.count_nonzero(~finite))
-        self.rejected["denormalized_quaternion"] += int(np.count_nonzero(finite & ~unit))
+        self._refuse(parent, child, "nan", int(np.count_nonzero(~finite)))
+        self._refuse(parent, child, "denormalized_quaternion", int(np.count_nonzero(finite & ~unit)))
         keep = finite & unit
         if not np.any(keep):
             return 0
@@ -144,6 +150,39 @@ class TfBuffer:
         self._parts.setdefault(child, []).append((parent, bool(static), s[keep], p[keep], q))
         self._edges = None
         return int(np.count_nonzero(keep))
+
+    def _refuse(self, parent: str, child: str, reason: str, n: int) -> None:
+        self.rejected[reason] += n
+        if n:
+            self.refused_edges.setdefault((parent, child), Counter())[reason] += n
+
+    def refuse_topic(self, topic: str, msgtype: str, messages: int) -> None:
+        """Record that ``topic`` (``/tf`` or ``/tf_static``) has type ``msgtype``, so none of its ``messages``
+        could be read as transforms (counted as ``wrong_type``)."""
+        self.refused_topics[topic] = (msgtype, messages)
+        self.rejected["wrong_type"] += messages
+
+    def refusals_above(self, frame: str) -> str:
+        """What was refused that could have given ``frame`` a parent: the edges ``parent -> frame`` whose every
+        sample was refused and the unreadable tf topics, by reason; ``""`` when nothing was.
+
+        Raises:
+            BagError: the tree is malformed (a loop, two parents, static and dynamic at once).
+        """
+        frame = normalize_frame(frame)
+        if frame in self._build():
+            return ""  # the frame has a parent: whatever was refused left some samples
+        # A self transform could not have been a parent.
+        return self._describe_refused(lambda parent, child: child == frame and parent != child)
+
+    def _describe_refused(self, keep: Callable[[str, str], bool]) -> str:
+        parts = [
+            f"{parent or '(empty)'} -> {child or '(empty)'} ({', '.join(f'{k} {v}' for k, v in sorted(c.items()))})"
+            for (parent, child), c in sorted(self.refused_edges.items())
+            if keep(parent, child)
+        ]
+        parts += [f"{t} has type {ty} ({n} messages)" for t, (ty, n) in sorted(self.refused_topics.items())]
+        return "; ".join(parts)
 
     # -- structure -----------------------------------------------------------------------------------------
 
@@ -219,8 +258,10 @@ class TfBuffer:
     def _require(self, frame: str, what: str) -> None:
         if frame not in set(self.frames):
             present = ", ".join(self.frames) or "none"
+            refused = self._describe_refused(lambda parent, child: frame in (parent, child))
+            refused = f"; refused: {refused}" if refused else ""
             raise BagError(f"frame {frame!r}{what} is not in the tf tree (frames present in /tf and /tf_static: "
-                           f"{present})")  # fmt: skip
+                           f"{present}){refused}")  # fmt: skip
 
     # -- lookup -------------------------------------------------------------------------------------------
 
