@@ -144,7 +144,12 @@ def _good() -> tuple[dict[str, Any], np.ndarray, np.ndarray]:
         ({"resolution_m": 5.0}, r"bad header \(resolution_m must be within"),
         ({"fusion": {"name": "mean"}}, r"bad header \(fusion method must be one of"),
         ({"fusion": "bayes"}, r"bad header \(ConfigError: fusion must be a table"),
-        ({"bounds_m": [[0.0, 0.0]]}, r"bad header \(IndexError"),
+        ({"bounds_m": [[0.0, 0.0]]}, r"bad header \(ConfigError: bounds_m must be null or two corners of three "),
+        ({"bounds_m": "abc"}, r"bad header \(ConfigError: bounds_m must be null or two corners .* got 'abc'\)"),
+        ({"bounds_m": [[0, 0, 0], [1, 1, float("nan")]]}, r"bad header \(ConfigError: bounds_m must be null"),
+        ({"metadata": [1]}, r"bad header \(ConfigError: metadata must be a table, got list\)"),
+        ({"count": -1}, r"bad header \(count must be a whole number >= 0, got -1\)"),
+        ({"count": 2.5}, r"bad header \(count must be a whole number >= 0, got 2.5\)"),
         ({"max_occupied": 0.0}, r"bad header \(max_occupied must be within \(0, 1\]"),
     ],
 )
@@ -168,9 +173,9 @@ def test_a_header_that_is_not_a_table_or_lacks_a_setting_is_refused(tmp_path: Pa
 
 def test_bad_arrays_are_refused(tmp_path: Path) -> None:
     header, deltas, values = _good()
-    with pytest.raises(MapFormatError, match=r"arrays have wrong types or lengths \(int64\(24,\), float64\(24,\)\)"):
+    with pytest.raises(MapFormatError, match=r"arrays have wrong types or lengths \(values: float64\(24,\)\)"):
         read_map(_write_raw(tmp_path / "f64.npz", header, keys_delta=deltas, values=values.astype(np.float64)))
-    with pytest.raises(MapFormatError, match=r"arrays have wrong types or lengths \(int64\(23,\), float32\(24,\)\)"):
+    with pytest.raises(MapFormatError, match=r"header says 24 voxels, file holds 23 \(keys_delta\)"):
         read_map(_write_raw(tmp_path / "short.npz", header, keys_delta=deltas[:-1], values=values))
     with pytest.raises(MapFormatError, match=r"not a rescuemap map file \(missing values\)"):
         read_map(_write_raw(tmp_path / "novalues.npz", header, keys_delta=deltas))
@@ -191,6 +196,128 @@ def test_contents_are_checked_at_construction() -> None:
         _contents(keys=np.zeros((2, 2), np.int64), values=np.zeros(2, np.float32))
     with pytest.raises(ConfigError, match="fusion must be a table with a method name"):
         _contents(fusion={"prior": 0.5})
+
+
+def test_a_header_that_is_a_number_or_a_string_is_refused(tmp_path: Path) -> None:
+    _, deltas, values = _good()
+    for blob, kind in ((b"17", "int"), (b'"map"', "str"), (b"null", "NoneType")):
+        path = tmp_path / f"{kind}.npz"
+        np.savez(path, header=np.frombuffer(blob, np.uint8), keys_delta=deltas, values=values)
+        with pytest.raises(MapFormatError, match=rf"not a rescuemap map file \(format '{kind}'\)"):
+            read_map(path)
+
+
+def test_nan_and_infinite_values_are_refused(tmp_path: Path) -> None:
+    header, deltas, values = _good()
+    values[[3, 7, 9]] = [np.nan, np.inf, -np.inf]
+    header["sha256"] = checksum(np.cumsum(deltas), values)
+    path = _write_raw(tmp_path / "nan.npz", header, keys_delta=deltas, values=values)
+    with pytest.raises(MapFormatError, match=r"nan\.npz: 3 values are NaN or infinite \(first: voxel 3\)"):
+        VoxelMap.load(path)
+
+
+def _npy_declaring(shape: tuple[int, ...], dtype: str, data: bytes = b"") -> bytes:
+    """An .npy member whose header declares ``shape`` whatever data follows."""
+    import io
+
+    buf = io.BytesIO()
+    np.lib.format.write_array_header_1_0(buf, {"descr": dtype, "fortran_order": False, "shape": shape})
+    return buf.getvalue() + data
+
+
+def test_declared_shapes_are_checked_against_the_count_before_any_data_is_read(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    header, deltas, values = _good()
+    path = golden_map().save(tmp_path / "m.npz")
+    reads: list[int] = []
+    real_read = zipfile.ZipExtFile.read
+
+    def counting_read(self: zipfile.ZipExtFile, n: int = -1) -> bytes:
+        reads.append(n)
+        return real_read(self, n)
+
+    huge = tmp_path / "huge.npz"
+    with zipfile.ZipFile(huge, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("header.npy", _npy_declaring((len(json.dumps(header)),), "|u1", json.dumps(header).encode()))
+        z.writestr("keys_delta.npy", _npy_declaring((1 << 40,), "<i8", deltas.tobytes()))
+        z.writestr("values.npy", _npy_declaring((24,), "<f4", values.tobytes()))
+    monkeypatch.setattr(zipfile.ZipExtFile, "read", counting_read)
+    with pytest.raises(MapFormatError, match=r"huge\.npz: header says 24 voxels, file holds 1099511627776"):
+        read_map(huge)
+    assert max(reads) < 1 << 20  # nothing near the declared 8 TiB was asked for
+    # The count itself inflated, the shapes agreeing: the zip's own sizes give it away before the data is read.
+    header["count"] = 1 << 27
+    bomb = tmp_path / "bomb.npz"
+    with zipfile.ZipFile(bomb, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("header.npy", _npy_declaring((len(json.dumps(header)),), "|u1", json.dumps(header).encode()))
+        z.writestr("keys_delta.npy", _npy_declaring((1 << 27,), "<i8", deltas.tobytes()))
+        z.writestr("values.npy", _npy_declaring((1 << 27,), "<f4", values.tobytes()))
+    reads.clear()
+    with pytest.raises(MapFormatError, match=r"bomb\.npz: truncated or corrupt map file \(member keys_delta declares "
+                       r"1073741824 bytes of data, holds 192\)"):  # fmt: skip
+        read_map(bomb)
+    assert max(reads) < 1 << 20
+    assert read_map(path).keys.size == 24
+
+
+def test_a_zip_member_that_claims_more_than_deflate_can_give_is_refused(tmp_path: Path) -> None:
+    path = golden_map().save(tmp_path / "m.npz")
+    raw = bytearray(path.read_bytes())
+    with zipfile.ZipFile(path) as z:
+        info = z.getinfo("values.npy")
+    # The central directory's uncompressed size of values.npy (offset 24 in its record), set to 1 GiB.
+    cd = raw.rfind(b"PK\x01\x02" + raw[raw.find(b"PK\x01\x02") + 4 : raw.find(b"PK\x01\x02") + 6])
+    at = raw.find(b"values.npy", cd) - 46
+    assert int.from_bytes(raw[at + 24 : at + 28], "little") in (info.file_size, 0xFFFFFFFF)
+    raw[at + 24 : at + 28] = (1 << 30).to_bytes(4, "little")
+    bad = tmp_path / "claims.npz"
+    bad.write_bytes(bytes(raw))
+    with pytest.raises(MapFormatError, match=r"claims\.npz: truncated or corrupt map file"):
+        read_map(bad)
+
+
+def test_random_bytes_folders_and_unreadable_files_get_their_own_messages(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    noise = tmp_path / "noise.npz"
+    noise.write_bytes(np.random.default_rng(0).bytes(4096))
+    with pytest.raises(MapFormatError, match=r"noise\.npz: truncated or corrupt map file") as info:
+        read_map(noise)
+    assert "allow_pickle" not in str(info.value)
+    (tmp_path / "sub").mkdir()
+    with pytest.raises(MapFormatError, match=r"sub: is a folder, not a map file"):
+        read_map(tmp_path / "sub")
+    path = golden_map().save(tmp_path / "m.npz")
+
+    def refuse(*_: object, **__: object) -> None:
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(zipfile, "ZipFile", refuse)
+    with pytest.raises(MapFormatError, match=r"m\.npz: cannot read the map file \(permission denied\)") as info:
+        read_map(path)
+    assert "corrupt" not in str(info.value)
+
+
+def test_flipped_bytes_give_map_format_errors_only(tmp_path: Path) -> None:
+    golden = golden_map()
+    raw = golden.save(tmp_path / "m.npz").read_bytes()
+    rng = np.random.default_rng(16)
+    path = tmp_path / "f.npz"
+    refused = 0
+    for _ in range(300):
+        data = bytearray(raw)
+        for i in rng.integers(0, len(data), rng.integers(1, 4)):
+            data[i] ^= int(rng.integers(1, 256))
+        path.write_bytes(bytes(data))
+        try:
+            loaded = VoxelMap.load(path)
+        except MapFormatError:
+            refused += 1
+            continue
+        # A flip the format does not check (a zip timestamp, a comment) must leave the map as it was.
+        assert loaded == golden
+    assert refused > 200
 
 
 if __name__ == "__main__":  # writes the golden file of the current version (see the module docstring)

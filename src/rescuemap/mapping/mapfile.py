@@ -23,9 +23,10 @@ import hashlib
 import json
 import os
 import zipfile
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -129,13 +130,69 @@ def write_map(path: str | os.PathLike[str], contents: MapContents) -> Path:
     return target
 
 
+#: Largest JSON header read (metadata is free, but a header is settings, not data).
+_MAX_HEADER_BYTES = 64 << 20
+#: Deflate cannot expand data more than about 1032 times: a member that claims more is corrupt.
+_MAX_DEFLATE_RATIO = 1100
+#: The dtype of each member, as written (little-endian).
+_DTYPES = {"header": np.dtype("|u1"), "keys": np.dtype("<i8"), "keys_delta": np.dtype("<i8"), "values": np.dtype("<f4")}
+
+
+def _npy_header(p: Path, name: str, f: IO[bytes]) -> tuple[tuple[int, ...], np.dtype[Any]]:
+    """The declared shape and dtype of the ``.npy`` member open as ``f``, read before any of its data."""
+    try:
+        major, minor = np.lib.format.read_magic(f)
+        read = np.lib.format.read_array_header_1_0 if major == 1 else np.lib.format.read_array_header_2_0
+        if (major, minor) not in ((1, 0), (2, 0)):
+            raise ValueError(f"npy version {major}.{minor}")
+        shape, fortran, dtype = read(f)  # numpy's parser: a damaged header fails in many ways, all "corrupt" here
+    except Exception as err:
+        raise MapFormatError(
+            f"{p}: truncated or corrupt map file (member {name}: {type(err).__name__}: {err})"
+        ) from err
+    if fortran and len(shape) > 1:
+        raise MapFormatError(f"{p}: member {name} is a Fortran-ordered array")
+    return tuple(int(n) for n in shape), dtype
+
+
+def _read_member(p: Path, zf: zipfile.ZipFile, name: str, count: int | None) -> NDArray[Any]:
+    """Member ``name`` as a 1-D array, its declared shape checked against ``count`` voxels (when given), its type
+    against the format's, and its declared size against the zip's, all before its data is read."""
+    info = zf.getinfo(f"{name}.npy")
+    limit = info.compress_size * (_MAX_DEFLATE_RATIO if info.compress_type == zipfile.ZIP_DEFLATED else 1) + 1024
+    if info.file_size > limit:
+        raise MapFormatError(f"{p}: truncated or corrupt map file (member {name} claims {info.file_size} bytes "
+                             f"from {info.compress_size})")  # fmt: skip
+    with zf.open(info) as f:
+        shape, dtype = _npy_header(p, name, f)
+        if count is not None and shape != (count,):
+            raise MapFormatError(f"{p}: header says {count} voxels, file holds {_describe(shape)} ({name})")
+        if dtype != _DTYPES[name] or len(shape) != 1:
+            raise MapFormatError(f"{p}: arrays have wrong types or lengths ({name}: {dtype}{shape})")
+        nbytes = shape[0] * dtype.itemsize
+        if name == "header" and nbytes > _MAX_HEADER_BYTES:
+            raise MapFormatError(f"{p}: header of {nbytes} bytes is over the limit of {_MAX_HEADER_BYTES}")
+        if info.file_size - f.tell() != nbytes:
+            raise MapFormatError(f"{p}: truncated or corrupt map file (member {name} declares {nbytes} bytes of "
+                                 f"data, holds {info.file_size - f.tell()})")  # fmt: skip
+        data = f.read(nbytes)
+    if len(data) != nbytes:
+        raise MapFormatError(f"{p}: truncated or corrupt map file (member {name} ends after {len(data)} bytes)")
+    return np.frombuffer(data, dtype=dtype).astype(dtype.newbyteorder("="))
+
+
+def _describe(shape: tuple[int, ...]) -> str:
+    return str(shape[0]) if len(shape) == 1 else f"an array of shape {shape}"
+
+
 def _members(p: Path) -> tuple[dict[str, Any], NDArray[Any], NDArray[Any]]:
-    """The header (checked for format and version), the keys (decoded) and the values of the file at ``p``."""
-    with np.load(p, allow_pickle=False) as z:
-        names = set(z.files)
+    """The header (checked for format, version and count), the keys (decoded) and the values of the file at
+    ``p``; each array's declared type and shape are checked before its data is read."""
+    with zipfile.ZipFile(p) as zf:
+        names = {n.removesuffix(".npy") for n in zf.namelist() if n.endswith(".npy")}
         if "header" not in names:
             raise MapFormatError(f"{p}: not a rescuemap map file (missing header)")
-        header = json.loads(bytes(z["header"]).decode("utf-8"))
+        header = json.loads(bytes(_read_member(p, zf, "header", None)).decode("utf-8"))
         if not isinstance(header, dict) or header.get("format") != FORMAT_NAME:
             found = header.get("format") if isinstance(header, dict) else type(header).__name__
             raise MapFormatError(f"{p}: not a rescuemap map file (format {found!r})")
@@ -146,15 +203,35 @@ def _members(p: Path) -> tuple[dict[str, Any], NDArray[Any], NDArray[Any]]:
         missing = {key_member, "values"} - names
         if missing:
             raise MapFormatError(f"{p}: not a rescuemap map file (missing {', '.join(sorted(missing))})")
-        keys = z[key_member]
-        values = z["values"]
-    if keys.dtype != np.int64 or values.dtype != np.float32 or keys.ndim != 1 or keys.shape != values.shape:
-        raise MapFormatError(
-            f"{p}: arrays have wrong types or lengths ({keys.dtype}{keys.shape}, {values.dtype}{values.shape})"
-        )
+        count = header.get("count")
+        if type(count) is not int or count < 0:
+            raise MapFormatError(f"{p}: bad header (count must be a whole number >= 0, got {count!r})")
+        keys = _read_member(p, zf, key_member, count)
+        values = _read_member(p, zf, "values", count)
+    bad = ~np.isfinite(values)
+    if bad.any():
+        raise MapFormatError(f"{p}: {int(np.count_nonzero(bad))} values are NaN or infinite (first: voxel "
+                             f"{int(np.argmax(bad))}); the file is corrupt")  # fmt: skip
     if key_member == "keys_delta":
         keys = np.cumsum(keys)
     return header, keys, values
+
+
+def _metadata(header: dict[str, Any]) -> dict[str, Any]:
+    meta = header.get("metadata") or {}
+    if not isinstance(meta, dict):
+        raise ConfigError(f"metadata must be a table, got {type(meta).__name__}")
+    return meta
+
+
+def _bounds(header: dict[str, Any]) -> Bounds | None:
+    b = header.get("bounds_m")
+    if b is None:
+        return None
+    ok = isinstance(b, list) and len(b) == 2 and all(isinstance(c, list) and len(c) == 3 for c in b)
+    if not ok or not all(type(v) in (int, float) and np.isfinite(v) for c in b for v in c):
+        raise ConfigError(f"bounds_m must be null or two corners of three finite numbers, got {b!r}")
+    return (tuple(b[0]), tuple(b[1]))
 
 
 def read_map(path: str | os.PathLike[str]) -> MapContents:
@@ -165,7 +242,10 @@ def read_map(path: str | os.PathLike[str]) -> MapContents:
     Raises:
         MapFormatError: naming the file: it does not exist, is truncated or corrupt, is not a map file, is of
             an unknown version, its arrays have wrong types or lengths, its voxel count or checksum does not
-            match, its keys are not strictly ascending, or its header lacks a setting.
+            match, its values are NaN or infinite, its keys are not strictly ascending, or its header lacks a
+            setting or holds one of the wrong kind; it is a folder or cannot be read (permission denied). Each
+            array's declared shape is checked against the header's voxel count before its data is read, so a
+            damaged count or shape never allocates what it claims.
     """
     p = Path(path)
     try:
@@ -174,22 +254,25 @@ def read_map(path: str | os.PathLike[str]) -> MapContents:
         raise
     except FileNotFoundError as err:
         raise MapFormatError(f"{p}: no such map file") from err
-    except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError, UnicodeDecodeError) as err:
+    except IsADirectoryError as err:
+        raise MapFormatError(f"{p}: is a folder, not a map file") from err
+    except PermissionError as err:
+        raise MapFormatError(f"{p}: cannot read the map file (permission denied)") from err
+    except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, KeyError, NotImplementedError,
+            RuntimeError) as err:  # fmt: skip
+        # zipfile raises NotImplementedError for an unknown compression, RuntimeError for an encrypted member.
         raise MapFormatError(f"{p}: truncated or corrupt map file ({type(err).__name__}: {err})") from err
-    if header.get("count") != keys.size:
-        raise MapFormatError(f"{p}: header says {header.get('count')} voxels, file holds {keys.size}")
     if header.get("sha256") != checksum(keys, values):
         raise MapFormatError(f"{p}: checksum mismatch (the file is corrupt)")
     try:
-        bounds = header.get("bounds_m")
         return MapContents(
             resolution_m=header["resolution_m"],
             fusion=header["fusion"],
             # Files written before these settings existed hold the defaults of their day.
             max_occupied=header.get("max_occupied", 0.98),
             bounded_model=bool(header.get("bounded_model", False)),
-            bounds_m=(tuple(bounds[0]), tuple(bounds[1])) if bounds else None,
-            metadata=header.get("metadata") or {},
+            bounds_m=_bounds(header),
+            metadata=_metadata(header),
             keys=keys,
             values=values,
         )
