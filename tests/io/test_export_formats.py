@@ -110,7 +110,7 @@ def test_pcd_round_trip(tmp_path: Path, ascii: bool) -> None:
     path = write_pcd(tmp_path / "c.pcd", pts, prob, ascii=ascii)
     text = path.read_bytes()[:400]
     assert b"FIELDS x y z probability\n" in text and b"POINTS 500\n" in text
-    got, gp = read_pcd(path)
+    got, gp, _ = read_pcd(path)
     np.testing.assert_allclose(got, pts, rtol=1e-6)
     np.testing.assert_allclose(gp, prob, rtol=1e-6)  # type: ignore[arg-type]
 
@@ -123,8 +123,8 @@ def test_pcd_as_pcl_writes_it(tmp_path: Path) -> None:
         "COUNT 1 1 1 1\nWIDTH 3\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS 3\nDATA ascii\n"
         "0.93773 0.33763 0 4.2108e+06\n0.90805 0.35641 0 4.2108e+06\nnan nan nan 0\n"
     )
-    pts, prob = read_pcd(path)
-    assert prob is None
+    pts, prob, dropped = read_pcd(path)
+    assert prob is None and dropped == 1
     np.testing.assert_allclose(pts, [[0.93773, 0.33763, 0], [0.90805, 0.35641, 0]])
 
 
@@ -187,6 +187,24 @@ def test_pcd_faults(tmp_path: Path) -> None:
         read_pcd(path)
     path.write_text("VERSION 0.7")
     with pytest.raises(MapFormatError, match="header ends before its DATA line"):
+        read_pcd(path)
+    path.write_text(
+        "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 0 1\nWIDTH 1\nPOINTS 1\nDATA ascii\n1 2\n"
+    )
+    with pytest.raises(MapFormatError, match=r"c.pcd: malformed PCD header .*POINTS 1 and COUNT 1 0 1 must be"):
+        read_pcd(path)
+    path.write_text("VERSION 0.7\nFIELDS x y z\nSIZE 4 4 3\nTYPE F F F\nWIDTH 1\nPOINTS 1\nDATA binary\n")
+    with pytest.raises(MapFormatError, match=r"c.pcd: malformed PCD header .*TYPE and SIZE F3 are not among"):
+        read_pcd(path)
+
+
+def test_pcd_compressed_sizes_beyond_what_lzf_can_give_are_refused_unallocated(tmp_path: Path) -> None:
+    n = 1 << 28  # 3 GiB of points from a file of a few bytes
+    head = (f"VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH {n}\nHEIGHT 1\nPOINTS {n}\n"
+            "DATA binary_compressed\n").encode()  # fmt: skip
+    path = tmp_path / "big.pcd"
+    path.write_bytes(head + np.array([4, 12 * n], "<u4").tobytes() + bytes([0xE0, 0xFF, 0x00, 0x00]))
+    with pytest.raises(MapFormatError, match=r"big.pcd: binary_compressed sizes \(4 -> 3221225472 bytes\) do not fit"):
         read_pcd(path)
 
 
@@ -257,3 +275,11 @@ def test_read_bt_faults(tmp_path: Path) -> None:
     path.write_bytes(good.split(b"data\n")[0])
     with pytest.raises(MapFormatError, match="header ends before its 'data' line"):
         read_bt(path)
+    path.write_bytes(good.replace(b"size 20", b"size 100000000000"))
+    with pytest.raises(MapFormatError, match=r"t.bt: truncated or corrupt tree \(header says 100000000000 nodes, \d+ "
+                       r"words of tree data hold at most \d+\)"):  # fmt: skip
+        read_bt(path)
+    for res in (b"inf", b"nan"):
+        path.write_bytes(good.replace(b"res 0.05", b"res " + res))
+        with pytest.raises(MapFormatError, match=r"header needs id OcTree, size >= 0 and res > 0"):
+            read_bt(path)

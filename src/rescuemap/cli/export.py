@@ -110,19 +110,16 @@ def run_import(args: argparse.Namespace) -> int:
     if suffix == ".ply":
         from rescuemap.io.ply import read_ply
 
-        points, prob = read_ply(src)
+        points, prob, dropped = read_ply(src)
     elif suffix == ".pcd":
         from rescuemap.io.pcd import read_pcd
 
-        points, prob = read_pcd(src)
+        points, prob, dropped = read_pcd(src)
     else:
         raise ConfigError(f"{src}: cannot tell the format from the extension {src.suffix!r} (.ply or .pcd)")
-    keep = np.all(np.isfinite(points), axis=1)
-    points = points[keep]
     if prob is None:
         prob = np.full(points.shape[0], prob_default)
     else:
-        prob = prob[keep]
         if not (np.all(prob >= 0.0) and np.all(prob <= 1.0)):
             raise MapFormatError(f"{src}: 'probability' values outside [0, 1]")
     vmap = VoxelMap(args.resolution or 0.02, args.method)
@@ -133,9 +130,12 @@ def run_import(args: argparse.Namespace) -> int:
     first = np.ones(keys.size, dtype=bool)
     first[1:] = keys[1:] != keys[:-1]
     vmap.update_voxels(keys[first], prob[first])
-    vmap.metadata.update({"source": "import", "cloud": src.name, "points": int(points.shape[0])})
+    vmap.metadata.update({"source": "import", "cloud": src.name, "points": int(points.shape[0]),
+                          "dropped_points": dropped})  # fmt: skip
     out = vmap.save(args.out)
-    print(f"wrote {out} ({len(vmap)} voxels from {points.shape[0]} points of {src.name}, {vmap.resolution_m} m)")
+    nan = f"; {dropped} points with a NaN or infinite coordinate dropped" if dropped else ""
+    print(f"wrote {out} ({len(vmap)} voxels from {points.shape[0]} points of {src.name}, {vmap.resolution_m} m"
+          f"{nan})")  # fmt: skip
     return 0
 
 

@@ -18,6 +18,7 @@ leaf siblings of one state are merged into their parent, level by level; the roo
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -230,7 +231,8 @@ def read_bt(path: str | os.PathLike[str]) -> BtTree:
 
     Raises:
         MapFormatError: the file cannot be read, is not an OctoMap binary tree, has a malformed header, or its
-            tree is truncated or corrupt; the message names the file.
+            tree is truncated or corrupt (a size its data cannot hold is refused before anything is allocated);
+            the message names the file.
     """
     p = Path(path)
     try:
@@ -259,9 +261,13 @@ def read_bt(path: str | os.PathLike[str]) -> BtTree:
                 res = float(words[1])
         except (IndexError, ValueError) as err:
             raise MapFormatError(f"{p}: malformed header line {' '.join(words)!r}") from err
-    if tree_id != "OcTree" or size is None or res is None or not (res > 0) or size < 0:
+    if tree_id != "OcTree" or size is None or res is None or not (0 < res < math.inf) or size < 0:
         raise MapFormatError(f"{p}: header needs id OcTree, size >= 0 and res > 0 (got {tree_id}, {size}, {res})")
     body = np.frombuffer(raw[pos : pos + (len(raw) - pos) // 2 * 2], "<u2")
+    # Each 16-bit word describes the 8 children of one node: a size beyond that is a lie, refused unallocated.
+    if size > 1 + 8 * body.size:
+        raise MapFormatError(f"{p}: truncated or corrupt tree (header says {size} nodes, {body.size} words of "
+                             f"tree data hold at most {1 + 8 * body.size})")  # fmt: skip
     if size == 0:
         z = np.zeros(0, np.int64)
         return BtTree(res, np.zeros((0, 3), np.int64), z, np.zeros(0, bool))

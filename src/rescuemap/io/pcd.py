@@ -19,10 +19,15 @@ from rescuemap._jitcache import kernel
 from rescuemap.atomic import write_atomic
 from rescuemap.checks import check_array
 from rescuemap.errors import ArrayError, MapFormatError
+from rescuemap.io.cloud import PointCloud, finite_cloud
 
 __all__ = ["lzf_decompress", "read_pcd", "write_pcd"]
 
 _KINDS = {"F": "f", "I": "i", "U": "u"}
+#: The sizes (bytes) each TYPE may have in a PCD file.
+_SIZES = {"F": (4, 8), "I": (1, 2, 4, 8), "U": (1, 2, 4, 8)}
+#: LZF gives at most 264 bytes for a 3-byte back reference: a header that claims more is corrupt.
+_LZF_MAX_RATIO = 88
 
 
 def write_pcd(
@@ -124,15 +129,16 @@ def lzf_decompress(data: bytes, size: int) -> bytes:
     return out.tobytes()
 
 
-def read_pcd(path: str | os.PathLike[str]) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
-    """Read a PCD file: ``(points (n, 3), probability (n,) or None)``.
+def read_pcd(path: str | os.PathLike[str]) -> PointCloud:
+    """Read a PCD file: points (n, 3), probability (n,) or None, and how many points were dropped.
 
-    Points with a NaN coordinate (PCL's "no point" in organised clouds) are dropped.
+    Points with a NaN coordinate (PCL's "no point" in organised clouds) are dropped and counted.
 
     Raises:
-        MapFormatError: the file cannot be read, its header is malformed (the message names the line) or lacks
-            an x, y or z field, its DATA kind is unknown, its body is shorter than the header announces, or its
-            compressed body is corrupt; the message names the file.
+        MapFormatError: the file cannot be read, its header is malformed (the message names the line: a COUNT
+            below 1, a SIZE its TYPE cannot have, a negative POINTS) or lacks an x, y or z field, its DATA kind
+            is unknown, its body is shorter than the header announces, or its compressed body is corrupt or
+            claims more than LZF can give; the message names the file.
     """
     p = Path(path)
     try:
@@ -167,8 +173,13 @@ def read_pcd(path: str | os.PathLike[str]) -> tuple[NDArray[np.float64], NDArray
         width = int(fields["WIDTH"][0])
         height = int(fields.get("HEIGHT", ["1"])[0])
         npts = int(fields.get("POINTS", [str(width * height)])[0])
-        if not (len(names) == len(sizes) == len(types) == len(counts)) or npts < 0:
+        if not (len(names) == len(sizes) == len(types) == len(counts)):
             raise ValueError("FIELDS, SIZE, TYPE and COUNT differ in length")
+        if npts < 0 or min(counts, default=1) < 1:
+            raise ValueError(f"POINTS {npts} and COUNT {' '.join(map(str, counts))} must be >= 0 and >= 1")
+        odd = [f"{t}{s}" for t, s in zip(types, sizes, strict=True) if s not in _SIZES.get(t, ())]
+        if odd:
+            raise ValueError(f"TYPE and SIZE {', '.join(odd)} are not among F4 F8 I1-I8 U1-U8")
         dtypes = [np.dtype(f"<{_KINDS[t]}{s}") for t, s in zip(types, sizes, strict=True)]
     except (KeyError, IndexError, ValueError, TypeError) as err:
         raise MapFormatError(f"{p}: malformed PCD header before line {line_no} ({err})") from err
@@ -193,7 +204,7 @@ def read_pcd(path: str | os.PathLike[str]) -> tuple[NDArray[np.float64], NDArray
             if len(body) < 8:
                 raise MapFormatError(f"{p}: truncated binary_compressed body")
             csize, usize = np.frombuffer(body[:8], "<u4").tolist()
-            if usize != npts * itemsize or len(body) < 8 + csize:
+            if usize != npts * itemsize or len(body) < 8 + csize or usize > _LZF_MAX_RATIO * csize + 32:
                 raise MapFormatError(f"{p}: binary_compressed sizes ({csize} -> {usize} bytes) do not fit "
                                      f"{npts} points of {itemsize} bytes")  # fmt: skip
             try:
@@ -214,7 +225,4 @@ def read_pcd(path: str | os.PathLike[str]) -> tuple[NDArray[np.float64], NDArray
             cols = {n: arr[f"f{i}"][:, 0].astype(np.float64) for i, n in enumerate(names)}
     else:
         raise MapFormatError(f"{p}: unknown PCD DATA kind {data_kind!r} (ascii, binary, binary_compressed)")
-    points = np.column_stack([cols["x"], cols["y"], cols["z"]])
-    keep = np.all(np.isfinite(points), axis=1)
-    prob = cols.get("probability")
-    return points[keep], (prob[keep] if prob is not None else None)
+    return finite_cloud(np.column_stack([cols["x"], cols["y"], cols["z"]]), cols.get("probability"))

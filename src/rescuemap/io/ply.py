@@ -2,7 +2,8 @@
 
 Written binary little-endian by default (``ascii=True`` for text), one vertex per voxel centre in ``world``
 metres with the voxel's P(occupied) as a float property ``probability``. The reader accepts what the writer
-produces and plain PLY vertex clouds from other tools (any of float/double/uchar... x, y, z properties).
+produces and plain PLY vertex clouds from other tools (any of float/double/uchar... x, y, z properties);
+vertices with a NaN or infinite coordinate are dropped and counted (:class:`~rescuemap.io.cloud.PointCloud`).
 """
 
 from __future__ import annotations
@@ -12,11 +13,12 @@ from pathlib import Path
 from typing import IO
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from rescuemap.atomic import write_atomic
 from rescuemap.checks import check_array
 from rescuemap.errors import ArrayError, MapFormatError
+from rescuemap.io.cloud import PointCloud, finite_cloud
 
 __all__ = ["read_ply", "write_ply"]
 
@@ -69,12 +71,14 @@ def write_ply(
     return target
 
 
-def read_ply(path: str | os.PathLike[str]) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
-    """Read the vertices of a PLY file: ``(points (n, 3), probability (n,) or None)``.
+def read_ply(path: str | os.PathLike[str]) -> PointCloud:
+    """Read the vertices of a PLY file: points (n, 3), probability (n,) or None, and how many vertices were
+    dropped for a NaN or infinite coordinate.
 
     Raises:
-        MapFormatError: the file cannot be read, its header is malformed, the vertex element is missing or
-            lacks x, y, z, or the body is shorter than the header says; the message names the file.
+        MapFormatError: the file cannot be read, its header is malformed (a negative count, a property named
+            twice), the vertex element is missing or lacks x, y, z, or the body is shorter than the header says;
+            the message names the file.
     """
     p = Path(path)
     try:
@@ -82,10 +86,11 @@ def read_ply(path: str | os.PathLike[str]) -> tuple[NDArray[np.float64], NDArray
     except OSError as err:
         raise MapFormatError(f"{p}: cannot read ({err})") from err
     end = raw.find(b"end_header")
-    newline = raw.find(b"\n", end)
-    if not raw.startswith(b"ply") or end < 0 or newline < 0:
+    if not raw.startswith(b"ply") or end < 0:
         raise MapFormatError(f"{p}: not a PLY file (no 'ply' magic or no end_header line)")
-    body_start = newline + 1
+    newline = raw.find(b"\n", end)
+    # A file that stops right after end_header has an empty body (what its vertex count must then allow).
+    body_start = len(raw) if newline < 0 else newline + 1
     lines = raw[:end].decode("ascii", errors="replace").splitlines()
     fmt = None
     elements: list[tuple[str, int, list[tuple[str, str]]]] = []
@@ -112,6 +117,9 @@ def read_ply(path: str | os.PathLike[str]) -> tuple[NDArray[np.float64], NDArray
     if count < 0:
         raise MapFormatError(f"{p}: the vertex element announces {count} vertices")
     names = [name for name, _ in props]
+    twice = sorted({name for name in names if names.count(name) > 1})
+    if twice:
+        raise MapFormatError(f"{p}: the vertex element names a property twice: {', '.join(twice)}")
     if not {"x", "y", "z"} <= set(names):
         raise MapFormatError(f"{p}: vertex element lacks x, y, z")
     body = raw[body_start:]
@@ -133,6 +141,4 @@ def read_ply(path: str | os.PathLike[str]) -> tuple[NDArray[np.float64], NDArray
             )
         arr = np.frombuffer(body, dtype=dtype, count=count)
         cols = {name: arr[name].astype(np.float64) for name in names}
-    points = np.column_stack([cols["x"], cols["y"], cols["z"]])
-    prob = cols.get("probability")
-    return points, prob
+    return finite_cloud(np.column_stack([cols["x"], cols["y"], cols["z"]]), cols.get("probability"))

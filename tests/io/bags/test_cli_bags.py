@@ -92,7 +92,7 @@ def test_export_and_import_every_format(scan_bag: Path, tmp_path: Path, capsys: 
         f"wrote {tmp_path / 'm.bt'} (bt: {occ.sum()} occupied and {(~occ).sum()} free voxels" in capsys.readouterr().out
     )
     for reader, name in ((read_ply, "m.ply"), (read_pcd, "m.pcd")):
-        pts, prob = reader(tmp_path / name)
+        pts, prob, _ = reader(tmp_path / name)
         np.testing.assert_allclose(pts, m.centers()[occ], atol=1e-6)
         np.testing.assert_allclose(prob, p[occ], atol=1e-7)  # type: ignore[arg-type]
     tree = pyoctomap.OcTree(0.1)
