@@ -1,19 +1,59 @@
-"""Atomic file writing: a temporary file in the same folder, flushed to disk, then renamed over the target.
+"""Atomic file writing, and the one policy for command outputs.
 
-A reader therefore sees the old file or the new one, never half of one, and an interrupted write leaves the
-target untouched.
+A file is written to a temporary file in the same folder, flushed to disk, then renamed over the target. A reader
+therefore sees the old file or the new one, never half of one, and an interrupted write leaves the target
+untouched. The temporary file comes from ``mkstemp``: it, and so the file it becomes, is private (0600) whatever
+the umask, and replacing a 0644 file leaves a 0600 one. While it is written it holds an exclusive ``flock``;
+a hidden ``.<name>.XXXXXXXX.tmp`` left by a writer that was killed holds none, and the next save of that file
+removes it (a save still under way elsewhere keeps its lock and its file).
+
+An OS error while writing (a full disk, a folder that refuses) is raised as an ``OSError`` naming the target,
+not the temporary name. :func:`check_output` is what a command calls before its work: an existing output is
+refused unless it is to be replaced, a folder where a file is wanted (or the reverse) is refused, and the folder
+that will hold the output must accept a new file.
 """
 
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import os
+import re
 import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import IO
 
-__all__ = ["atomic_path", "write_atomic", "write_bytes_atomic", "write_text_atomic"]
+from rescuemap.errors import ConfigError
+
+__all__ = ["atomic_path", "check_output", "remove_stale_temporaries", "write_atomic", "write_bytes_atomic",
+           "write_text_atomic"]  # fmt: skip
+
+
+def _stale_pattern(target: Path) -> re.Pattern[str]:
+    # mkstemp's random part is 8 characters of [a-z0-9_]; anchoring on it keeps "a" from matching ".a.b.x.tmp".
+    return re.compile(rf"\.{re.escape(target.name)}\.[a-z0-9_]{{8}}\.tmp.*")
+
+
+def remove_stale_temporaries(path: str | os.PathLike[str]) -> list[Path]:
+    """Remove the temporary files of earlier saves of ``path`` whose writer is gone (no lock held on them);
+    returns those removed."""
+    target = Path(path)
+    pattern = _stale_pattern(target)
+    removed = []
+    with contextlib.suppress(OSError):
+        for entry in os.scandir(target.parent):
+            if not (entry.is_file(follow_symlinks=False) and pattern.fullmatch(entry.name)):
+                continue
+            with contextlib.suppress(OSError):
+                fd = os.open(entry.path, os.O_RDONLY)
+                try:
+                    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # fails while a live writer holds it
+                    os.unlink(entry.path)
+                    removed.append(Path(entry.path))
+                finally:
+                    os.close(fd)
+    return removed
 
 
 @contextlib.contextmanager
@@ -21,20 +61,30 @@ def atomic_path(path: str | os.PathLike[str], suffix: str = "") -> Iterator[Path
     """Yield a temporary path beside ``path``; on success it is renamed to ``path``, on error removed.
 
     ``suffix`` is kept on the temporary name for writers that insist on an extension (``np.savez``, PNG).
+    An ``OSError`` raised while the file is made, written or renamed names ``path``.
     """
     target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=f".tmp{suffix}")
-    os.close(fd)
     try:
-        yield Path(tmp)
-        with open(tmp, "rb+") as f:
-            os.fsync(f.fileno())
-        os.replace(tmp, target)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        remove_stale_temporaries(target)
+        fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=f".tmp{suffix}")
+    except OSError as err:
+        raise OSError(err.errno, f"cannot write {target}: {err.strerror}") from err
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        try:
+            yield Path(tmp)
+            with open(tmp, "rb+") as f:
+                os.fsync(f.fileno())
+            os.replace(tmp, target)
+        except OSError as err:  # said of the target: the temporary name means nothing to the user
+            raise OSError(err.errno, f"cannot write {target}: {err.strerror or err}") from err
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+    finally:
+        os.close(fd)
 
 
 def write_atomic(path: str | os.PathLike[str], writer: Callable[[IO[bytes]], None]) -> None:
@@ -55,3 +105,37 @@ def write_bytes_atomic(path: str | os.PathLike[str], data: bytes) -> None:
 def write_text_atomic(path: str | os.PathLike[str], text: str) -> None:
     """Write UTF-8 ``text`` to ``path`` atomically."""
     write_bytes_atomic(path, text.encode("utf-8"))
+
+
+def check_output(path: str | os.PathLike[str], *, force: bool, folder: bool = False, option: str = "--out") -> Path:
+    """Check, before any work, that ``path`` can be written as a file (or, with ``folder``, a folder such as a
+    ROS 2 bag); returns it.
+
+    Raises:
+        ConfigError: ``path`` exists and ``force`` is false; it is a folder where a file is wanted or a file
+            where a folder is, or a device, socket or pipe; a parent of it is a file; or the folder that would
+            hold it refuses a new file (read-only, no permission), the message naming ``option``, the path and
+            the reason.
+    """
+    target = Path(path)
+    if target.is_dir() and not folder:
+        raise ConfigError(f"{option} {target} is a folder; give the name of a file")
+    if target.exists() and folder and not target.is_dir():
+        raise ConfigError(f"{option} {target} is a file; give the name of a folder")
+    if target.exists() and not folder and not target.is_file():
+        # A device, a socket or a pipe: renaming over it would replace it (/dev/full, as root), not write to it.
+        raise ConfigError(f"{option} {target} is not a regular file")
+    if target.exists() and not force:
+        raise ConfigError(f"{option} {target} exists already (give --force to replace it)")
+    parent = target.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise ConfigError(f"{option} {target}: {parent} is a file, not a folder")
+    try:  # the surest test of a folder's permissions (and of a read-only file system) is to try it
+        fd, probe = tempfile.mkstemp(dir=parent, prefix=".rescuemap-probe.", suffix=".tmp")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as err:
+        raise ConfigError(f"{option} {target}: cannot write in {parent} ({err.strerror})") from err
+    return target

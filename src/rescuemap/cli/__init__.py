@@ -2,7 +2,7 @@
 
 Each sub-command lives in a module of this package that defines ``register(subparsers)``; modules are found
 by discovery so that each command group is one file. Exit codes: 0 success, 1 a user error (one line, no
-traceback unless ``--debug``), 2 usage.
+traceback unless ``--debug``; an ``OSError`` too, as the OS's reason and the path), 2 usage.
 """
 
 from __future__ import annotations
@@ -49,6 +49,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.debug:
             raise
         print(f"rescuemap: error: {err}", file=sys.stderr)
+        return 1
+    except OSError as err:  # the OS refused (a full disk, a folder that refuses): what and where, in one line
+        if args.debug:
+            raise
+        where = f"{err.filename}: " if err.filename else ""
+        print(f"rescuemap: error: {where}{err.strerror or err}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print("rescuemap: interrupted", file=sys.stderr)

@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from rescuemap.atomic import check_output
 from rescuemap.errors import BagError, ConfigError
 
 from ._common import print_json, progress
@@ -48,6 +49,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
                    "ignores the variance (default 2, the ~95%% band of a Gaussian)")  # fmt: skip
     p.add_argument("--reorder", action="store_true", help="sort each topic by stamp instead of skipping "
                    "readings that arrive out of order")  # fmt: skip
+    p.add_argument("--force", action="store_true", help="replace an existing map file")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run_map_bag)
@@ -73,7 +75,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     r.add_argument("--ideal", action="store_true", help="write the ideal readings of the same rays (no noise)")
     r.add_argument("--storage", choices=("sqlite3", "mcap"), default="sqlite3", help="ROS 2 storage (sqlite3)")
     r.add_argument("--distro", choices=("humble", "jazzy"), default="humble", help="message definitions (humble)")
-    r.add_argument("--force", action="store_true", help="replace an existing bag")
+    r.add_argument("--force", action="store_true", help="replace an existing bag (and --map-out file)")
     r.add_argument("--map-out", help="also write the map of the readings as the bag carries them (.npz)")
     r.add_argument("--method", choices=("bayes", "dumb", "logodds"), default="bayes", help="for --map-out")
     r.add_argument("--resolution", type=float, default=0.02, help="for --map-out (default 0.02 m)")
@@ -133,6 +135,7 @@ def run_map_bag(args: argparse.Namespace) -> int:
         raise ConfigError(f"--variance-sigmas must be a finite number >= 0 (0 ignores the variance), got "
                           f"{args.variance_sigmas}")  # fmt: skip
     vmap = VoxelMap(args.resolution, args.method)
+    check_output(args.out, force=args.force)
     quiet = args.no_progress or not sys.stderr.isatty()
     bar: Any = None
 
@@ -182,9 +185,11 @@ def run_record(args: argparse.Namespace) -> int:
     from rescuemap.mapping.voxelmap import VoxelMap
     from rescuemap.sim import MujocoBackend, SimConfig
 
-    out = Path(args.out)
-    if out.exists() and not args.force:
-        raise ConfigError(f"{out} exists already (give --force to replace it)")
+    out = check_output(args.out, force=args.force, folder=True)
+    # The map's settings and output are checked before the scan, not after the bag is written.
+    vmap = VoxelMap(args.resolution, args.method) if args.map_out else None
+    if args.map_out:
+        check_output(args.map_out, force=args.force, option="--map-out")
     rad = [math.radians(v) for v in (*args.pan_deg, *args.tilt_deg)]
     step = {} if args.step_deg is None else {"step_rad": math.radians(args.step_deg)}
     scan_cfg = ScanConfig(pan_min_rad=rad[0], pan_max_rad=rad[1], tilt_min_rad=rad[2], tilt_max_rad=rad[3], **step)
@@ -206,8 +211,7 @@ def run_record(args: argparse.Namespace) -> int:
     noise = "ideal" if args.ideal else f"noise seed {args.seed}"
     print(f"wrote {out} ({n} PTZ stops, {2 * n} Range messages, {args.storage}, {args.distro}; arena "
           f"{args.arena} position {args.position}, {noise})")  # fmt: skip
-    if args.map_out:
-        vmap = VoxelMap(args.resolution, args.method)
+    if vmap is not None:
         for b in batches:
             rec = as_recorded(b)
             vmap.insert_readings(recorded_spec(specs[b.sensor]), rec.sensor2world, rec.distance_m)

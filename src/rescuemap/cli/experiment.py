@@ -10,6 +10,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from rescuemap.atomic import check_output
 from rescuemap.errors import ConfigError
 from rescuemap.experiment.config import ExperimentConfig, MapConfig, default_toml, load_config
 from rescuemap.experiment.evaluate import kl_maps, map_counts, thesis_statistics, truth_metrics
@@ -99,7 +100,10 @@ def _load(args: argparse.Namespace) -> ExperimentConfig:
 def run_cli_experiment(args: argparse.Namespace) -> int:
     """Run the experiment as the options in ``args`` say, with a progress bar; print where the report is."""
     config = _load(args)
-    out = Path(args.out)
+    # An existing folder is the experiment's own business (--resume, or a refusal naming it).
+    out = check_output(args.out, force=True, folder=True)
+    if args.resume:
+        _check_finished(config, out)
     bar = progress(0, "readings", disable=args.no_progress)
 
     def on_progress(done: int, total: int) -> None:
@@ -119,6 +123,23 @@ def run_cli_experiment(args: argparse.Namespace) -> int:
         path = write_report(out, results, config)
         print(f"report: {path} and {out / 'report.md'}")
     return 0
+
+
+def _check_finished(config: ExperimentConfig, out: Path) -> None:
+    """Read every record and scan a resumed experiment would take as finished, before any work: a damaged one
+    is found now, naming it, not after hours at the report."""
+    from rescuemap.agent.scanfile import load_scan
+    from rescuemap.experiment.folder import ExperimentFolder
+    from rescuemap.experiment.plan import plan, scenes
+
+    folder = ExperimentFolder(out)
+    for arena_seed, position in scenes(config):
+        if folder.scan_record(arena_seed, position).exists():
+            folder.read_scan(arena_seed, position)
+            load_scan(folder.scan(arena_seed, position))
+    for key in plan(config):
+        if folder.run_record(key.name).exists():
+            folder.read_run(key.name)
 
 
 def _experiment(args: argparse.Namespace) -> int:

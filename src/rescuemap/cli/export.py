@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rescuemap.atomic import check_output
 from rescuemap.checks import check_range
 from rescuemap.errors import ConfigError, MapFormatError
 from rescuemap.geometry.grid import indices_of, pack_keys
@@ -35,7 +36,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--frame-id", default=None, help="bag: frame of the cloud (default: the map's fixed frame)")
     p.add_argument("--topic", default="/rescuemap/map", help="bag: topic (default /rescuemap/map)")
     p.add_argument("--storage", choices=("sqlite3", "mcap"), default="sqlite3", help="bag: storage (sqlite3)")
-    p.add_argument("--force", action="store_true", help="bag: replace an existing bag")
+    p.add_argument("--force", action="store_true", help="replace an existing output")
     p.set_defaults(func=run_export)
 
     i = sub.add_parser(
@@ -52,6 +53,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
                    "keeps its own)")  # fmt: skip
     i.add_argument("--probability", type=float, default=1.0, help="P of points without a field (default 1)")
     i.add_argument("--method", choices=("dumb", "logodds"), default="dumb", help="map method (default dumb)")
+    i.add_argument("--force", action="store_true", help="replace an existing output")
     i.set_defaults(func=run_import)
 
 
@@ -60,10 +62,10 @@ def run_export(args: argparse.Namespace) -> int:
     from rescuemap.mapping.voxelmap import VoxelMap
 
     threshold = check_range("--threshold", args.threshold, 0.0, 1.0)
+    out = check_output(args.out, force=args.force, folder=args.format == "pointcloud2-bag")
     vmap = VoxelMap.load(args.map)
     p = vmap.probabilities()
     occupied = p > threshold
-    out = Path(args.out)
     if args.format in ("ply", "pcd"):
         sel = np.ones_like(occupied) if args.all else occupied
         centres = vmap.centers()[sel]
@@ -104,6 +106,9 @@ def run_import(args: argparse.Namespace) -> int:
 
     src = Path(args.cloud)
     prob_default = check_range("--probability", args.probability, 0.0, 1.0)
+    if args.resolution is not None:  # the map's own limits, before the cloud is read (0 was taken as 0.02)
+        VoxelMap(args.resolution, args.method)
+    check_output(args.out, force=args.force)
     suffix = src.suffix.lower()
     if suffix == ".bt":
         return _import_bt(src, args)
@@ -122,7 +127,7 @@ def run_import(args: argparse.Namespace) -> int:
     else:
         if not (np.all(prob >= 0.0) and np.all(prob <= 1.0)):
             raise MapFormatError(f"{src}: 'probability' values outside [0, 1]")
-    vmap = VoxelMap(args.resolution or 0.02, args.method)
+    vmap = VoxelMap(0.02 if args.resolution is None else args.resolution, args.method)
     keys = pack_keys(indices_of(points, vmap.resolution_m))
     # One value per voxel: the most confident point in it.
     order = np.lexsort((-prob, keys))

@@ -155,7 +155,7 @@ def test_map_bag_cli_names_bad_variances_and_takes_k(tmp_path: Path, capsys: pyt
            "(first: message 1)" in text  # fmt: skip
     assert "bad_variance: 4  (variance is negative, NaN or infinite" in text
     assert "1 with their own error from the message's variance (E = 2 sqrt(variance))" in text
-    assert main(["map-bag", str(bag), "--out", str(out), "--variance-sigmas", "0", "--no-progress"]) == 0
+    assert main(["map-bag", str(bag), "--out", str(out), "--variance-sigmas", "0", "--no-progress", "--force"]) == 0
     assert "readings fused 6, skipped 0" in capsys.readouterr().out
     assert main(["map-bag", str(bag), "--out", str(out), "--variance-sigmas", "-2"]) == 1
     err = capsys.readouterr().err

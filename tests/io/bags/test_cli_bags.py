@@ -151,7 +151,9 @@ def test_a_simulated_run_and_its_replayed_bag_give_the_same_map(
     ideal, ideal_map = tmp_path / "ideal", tmp_path / "ideal.npz"
     assert main(["record", "--out", str(ideal), "--step-deg", "5", "--tilt-deg", "-30", "60", "--ideal",
                  "--map-out", str(ideal_map), "--resolution", "0.05", "--no-progress"]) == 0  # fmt: skip
-    assert main(["map-bag", str(ideal), "--out", str(replay), "--resolution", "0.05", "--no-progress"]) == 0
+    assert main(["map-bag", str(ideal), "--out", str(replay), "--resolution", "0.05", "--no-progress"]) == 1
+    assert f"--out {replay} exists already (give --force to replace it)" in capsys.readouterr().err
+    assert main(["map-bag", str(ideal), "--out", str(replay), "--resolution", "0.05", "--no-progress", "--force"]) == 0
     assert VoxelMap.load(ideal_map) == VoxelMap.load(replay) != a
     assert main(["record", "--out", str(tmp_path / "x"), "--pan-deg", "-100", "0"]) == 1
     assert "pan_min_rad must be within" in capsys.readouterr().err

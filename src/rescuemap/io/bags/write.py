@@ -132,6 +132,9 @@ def open_bag(
             yield BagWriter(writer, typestore, storage)
         finally:
             writer.close()
+        # Private, as the atomic files are (0600 whatever the umask; the folder is mkdtemp's 0700).
+        for f in [inner, *inner.rglob("*")] if inner.is_dir() else [inner]:
+            os.chmod(f, 0o700 if f.is_dir() else 0o600)
         if target.exists():
             old = tmpdir / ".old"
             os.replace(target, old)
