@@ -217,5 +217,14 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 def _config(args: argparse.Namespace) -> int:
     config = load_config(args.check) if args.check else ExperimentConfig()
+    if args.check:  # the names a run would look up first: a check that passes them must not fail the run
+        from rescuemap.arenas import get_arena
+
+        try:
+            arena = get_arena(config.arena, config.arena_seed)
+            for position in config.positions:
+                arena.position(position)
+        except ConfigError as err:
+            raise ConfigError(f"{args.check}: {err}") from err
     sys.stdout.write(default_toml(config))
     return 0

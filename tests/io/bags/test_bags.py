@@ -108,7 +108,8 @@ def test_topic_selection_and_a_forced_sensor_model(tmp_path: Path, batches: list
 
 def test_an_absent_topic_lists_the_range_topics(tmp_path: Path, batches: list[ReadingBatch]) -> None:
     path = write_readings_bag(tmp_path / "b", batches)
-    with pytest.raises(BagError, match=r"topic\(s\) /nope not in the bag as sensor_msgs/Range; Range topics present: "
+    with pytest.raises(BagError, match=r"topic\(s\) /nope \(absent\) not in the bag as sensor_msgs/Range; Range topics "
+                       r"present: "
                        r"/ir, /sonar"):  # fmt: skip
         read_bag(path, topics=["/nope"])
 

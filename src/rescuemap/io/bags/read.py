@@ -165,8 +165,9 @@ def read_bag(
             if topics:
                 missing = [t for t in topics if all_topics.get(t) != RANGE_TYPE]
                 if missing:
+                    found = ", ".join(f"{t} ({all_topics.get(t, 'absent')})" for t in missing)
                     raise BagError(
-                        f"{p}: topic(s) {', '.join(missing)} not in the bag as sensor_msgs/Range; Range topics "
+                        f"{p}: topic(s) {found} not in the bag as sensor_msgs/Range; Range topics "
                         f"present: {', '.join(range_topics) or 'none'}"
                     )
                 wanted = set(topics)
@@ -180,7 +181,8 @@ def read_bag(
             for t in wanted:
                 cols[t] = _Columns()
             done = 0
-            for conn, _, raw in reader.messages(connections=conns):
+            # rosbags reads every connection when given none: a bag without Range or tf topics reads nothing.
+            for conn, _, raw in reader.messages(connections=conns) if conns else ():
                 done += 1
                 if progress is not None and done % 2048 == 0:
                     progress(2048)
