@@ -11,7 +11,7 @@ LOCK    := requirements.lock
 LOCK_PY := 3.11
 LOCK_PLATFORM := x86_64-manylinux_2_28
 
-.PHONY: demo test test-fast test-latest bench lint lock system-deps clean
+.PHONY: demo test test-fast test-latest fuzz bench lint lock system-deps clean
 
 # .venv holds exactly the locked versions: installed from the lock, then the project itself without resolving
 # again (no build isolation: setuptools and wheel are in the lock too). Rebuilt when the lock or pyproject changes.
@@ -54,6 +54,14 @@ test: $(STAMP) system-deps
 
 test-fast: $(STAMP)
 	$(BIN)/python -m pytest -q -m "not slow"
+
+# The parsers' fuzz campaign: the fuzz tests of `make test` (a few thousand cases) run 25 times over, with another
+# seed; FUZZ_SEED picks it. A case that fails names its seed and number; it becomes a case of test_findings.
+FUZZ_SCALE ?= 25
+FUZZ_SEED  ?= 2026
+fuzz: $(STAMP)
+	RESCUEMAP_FUZZ_SCALE=$(FUZZ_SCALE) RESCUEMAP_FUZZ_SEED=$(FUZZ_SEED) $(BIN)/python -m pytest -q \
+	  --timeout 3600 tests/fuzz
 
 bench: $(STAMP) system-deps
 	$(BIN)/python -m benchmarks.run --out bench.json

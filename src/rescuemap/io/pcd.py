@@ -214,7 +214,8 @@ def read_pcd(path: str | os.PathLike[str]) -> PointCloud:
             off = 0
             for n, dt, c in zip(names, dtypes, counts, strict=True):
                 block = np.frombuffer(plain, dt, count=npts * c, offset=off).reshape(npts, c)
-                cols[n] = block[:, 0].astype(np.float64)
+                with np.errstate(invalid="ignore"):
+                    cols[n] = block[:, 0].astype(np.float64)
                 off += npts * c * dt.itemsize
         else:
             if len(body) < npts * itemsize:
@@ -222,7 +223,8 @@ def read_pcd(path: str | os.PathLike[str]) -> PointCloud:
                                      f"{len(body)}")  # fmt: skip
             rec = np.dtype([(f"f{i}", dt, (c,)) for i, (dt, c) in enumerate(zip(dtypes, counts, strict=True))])
             arr = np.frombuffer(body, rec, count=npts)
-            cols = {n: arr[f"f{i}"][:, 0].astype(np.float64) for i, n in enumerate(names)}
+            with np.errstate(invalid="ignore"):  # a signalling NaN warns as it widens; it is dropped below
+                cols = {n: arr[f"f{i}"][:, 0].astype(np.float64) for i, n in enumerate(names)}
     else:
         raise MapFormatError(f"{p}: unknown PCD DATA kind {data_kind!r} (ascii, binary, binary_compressed)")
     return finite_cloud(np.column_stack([cols["x"], cols["y"], cols["z"]]), cols.get("probability"))

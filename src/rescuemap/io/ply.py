@@ -140,5 +140,6 @@ def read_ply(path: str | os.PathLike[str]) -> PointCloud:
                 f"{p}: truncated: {count} vertices need {count * dtype.itemsize} bytes, body has {len(body)}"
             )
         arr = np.frombuffer(body, dtype=dtype, count=count)
-        cols = {name: arr[name].astype(np.float64) for name in names}
+        with np.errstate(invalid="ignore"):  # a signalling NaN in the file warns as it widens; it is dropped below
+            cols = {name: arr[name].astype(np.float64) for name in names}
     return finite_cloud(np.column_stack([cols["x"], cols["y"], cols["z"]]), cols.get("probability"))

@@ -138,7 +138,8 @@ class TfBuffer:
             self._refuse(parent, child, "self_transform", s.size)
             return 0
         finite = np.all(np.isfinite(p), axis=1) & np.all(np.isfinite(q), axis=1)
-        norm2 = np.sum(np.where(np.isfinite(q), q, 0.0) ** 2, axis=1)
+        with np.errstate(over="ignore"):  # a huge component squares to inf: off unit norm, refused below
+            norm2 = np.sum(np.where(np.isfinite(q), q, 0.0) ** 2, axis=1)
         unit = np.abs(norm2 - 1.0) < TF2_QUATERNION_TOLERANCE
         self._refuse(parent, child, "nan", int(np.count_nonzero(~finite)))
         self._refuse(parent, child, "denormalized_quaternion", int(np.count_nonzero(finite & ~unit)))
