@@ -2,13 +2,14 @@
 
 Each sub-command lives in a module of this package that defines ``register(subparsers)``; modules are found
 by discovery so that each command group is one file. Exit codes: 0 success, 1 a user error (one line, no
-traceback unless ``--debug``), 2 usage.
+traceback unless ``--debug``; an ``OSError`` too, as the OS's reason and the path), 2 usage.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import pkgutil
 import sys
 from collections.abc import Sequence
@@ -45,10 +46,22 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     try:
         code = args.func(args)
+        sys.stdout.flush()  # inside the net: a reader that went away (| head) is found here
+    except BrokenPipeError:
+        # The reader of our output closed it (``| head -1``): not an error of ours. Python would complain again
+        # when it flushes stdout at exit, so stdout goes to /dev/null first.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141  # 128 + SIGPIPE, as a shell reports a command killed by it
     except RescuemapError as err:
         if args.debug:
             raise
         print(f"rescuemap: error: {err}", file=sys.stderr)
+        return 1
+    except OSError as err:  # the OS refused (a full disk, a folder that refuses): what and where, in one line
+        if args.debug:
+            raise
+        where = f"{err.filename}: " if err.filename else ""
+        print(f"rescuemap: error: {where}{err.strerror or err}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print("rescuemap: interrupted", file=sys.stderr)

@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from rescuemap.atomic import check_output
 from rescuemap.checks import check_range
 from rescuemap.errors import AnalysisError, ConfigError, MapFormatError
 from rescuemap.geometry.grid import indices_of, pack_keys
@@ -39,7 +40,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--frame-id", default=None, help="bag: frame of the cloud (default: the map's fixed frame)")
     p.add_argument("--topic", default="/rescuemap/map", help="bag: topic (default /rescuemap/map)")
     p.add_argument("--storage", choices=("sqlite3", "mcap"), default="sqlite3", help="bag: storage (sqlite3)")
-    p.add_argument("--force", action="store_true", help="bag: replace an existing bag")
+    p.add_argument("--force", action="store_true", help="replace an existing output")
     p.add_argument(
         "--z-min", type=float, default=None, metavar="M",
         help="nav2, bag's /map: lowest height projected, metres (default: the floor's top)",
@@ -68,6 +69,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
                    "keeps its own)")  # fmt: skip
     i.add_argument("--probability", type=float, default=1.0, help="P of points without a field (default 1)")
     i.add_argument("--method", choices=("dumb", "logodds"), default="dumb", help="map method (default dumb)")
+    i.add_argument("--force", action="store_true", help="replace an existing output")
     i.set_defaults(func=run_import)
 
 
@@ -81,10 +83,14 @@ def run_export(args: argparse.Namespace) -> int:
     from rescuemap.mapping.voxelmap import VoxelMap
 
     threshold = check_range("--threshold", args.threshold, 0.0, 1.0)
+    if args.format == "nav2":  # a folder of its own files: map.yaml is the one that makes it a map
+        check_output(Path(args.out) / "map.yaml", force=args.force)
+        out = Path(args.out)
+    else:
+        out = check_output(args.out, force=args.force, folder=args.format == "pointcloud2-bag")
     vmap = VoxelMap.load(args.map)
     p = vmap.probabilities()
     occupied = p > threshold
-    out = Path(args.out)
     if args.format in ("ply", "pcd"):
         sel = np.ones_like(occupied) if args.all else occupied
         centres = vmap.centers()[sel]
@@ -147,28 +153,28 @@ def run_import(args: argparse.Namespace) -> int:
 
     src = Path(args.cloud)
     prob_default = check_range("--probability", args.probability, 0.0, 1.0)
+    if args.resolution is not None:  # the map's own limits, before the cloud is read (0 was taken as 0.02)
+        VoxelMap(args.resolution, args.method)
+    check_output(args.out, force=args.force)
     suffix = src.suffix.lower()
     if suffix == ".bt":
         return _import_bt(src, args)
     if suffix == ".ply":
         from rescuemap.io.ply import read_ply
 
-        points, prob = read_ply(src)
+        points, prob, dropped = read_ply(src)
     elif suffix == ".pcd":
         from rescuemap.io.pcd import read_pcd
 
-        points, prob = read_pcd(src)
+        points, prob, dropped = read_pcd(src)
     else:
         raise ConfigError(f"{src}: cannot tell the format from the extension {src.suffix!r} (.ply or .pcd)")
-    keep = np.all(np.isfinite(points), axis=1)
-    points = points[keep]
     if prob is None:
         prob = np.full(points.shape[0], prob_default)
     else:
-        prob = prob[keep]
         if not (np.all(prob >= 0.0) and np.all(prob <= 1.0)):
             raise MapFormatError(f"{src}: 'probability' values outside [0, 1]")
-    vmap = VoxelMap(args.resolution or 0.02, args.method)
+    vmap = VoxelMap(0.02 if args.resolution is None else args.resolution, args.method)
     keys = pack_keys(indices_of(points, vmap.resolution_m))
     # One value per voxel: the most confident point in it.
     order = np.lexsort((-prob, keys))
@@ -176,9 +182,12 @@ def run_import(args: argparse.Namespace) -> int:
     first = np.ones(keys.size, dtype=bool)
     first[1:] = keys[1:] != keys[:-1]
     vmap.update_voxels(keys[first], prob[first])
-    vmap.metadata.update({"source": "import", "cloud": src.name, "points": int(points.shape[0])})
+    vmap.metadata.update({"source": "import", "cloud": src.name, "points": int(points.shape[0]),
+                          "dropped_points": dropped})  # fmt: skip
     out = vmap.save(args.out)
-    print(f"wrote {out} ({len(vmap)} voxels from {points.shape[0]} points of {src.name}, {vmap.resolution_m} m)")
+    nan = f"; {dropped} points with a NaN or infinite coordinate dropped" if dropped else ""
+    print(f"wrote {out} ({len(vmap)} voxels from {points.shape[0]} points of {src.name}, {vmap.resolution_m} m"
+          f"{nan})")  # fmt: skip
     return 0
 
 

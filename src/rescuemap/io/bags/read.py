@@ -165,20 +165,24 @@ def read_bag(
             if topics:
                 missing = [t for t in topics if all_topics.get(t) != RANGE_TYPE]
                 if missing:
+                    found = ", ".join(f"{t} ({all_topics.get(t, 'absent')})" for t in missing)
                     raise BagError(
-                        f"{p}: topic(s) {', '.join(missing)} not in the bag as sensor_msgs/Range; Range topics "
+                        f"{p}: topic(s) {found} not in the bag as sensor_msgs/Range; Range topics "
                         f"present: {', '.join(range_topics) or 'none'}"
                     )
                 wanted = set(topics)
             tf_topics = {"/tf": False, "/tf_static": True}
             conns = [c for c in reader.connections if c.topic in wanted or (c.topic in tf_topics and c.msgtype
                                                                             in TF_TYPES)]  # fmt: skip
+            wrong_tf = [(c.topic, c.msgtype, c.msgcount) for c in reader.connections
+                        if c.topic in tf_topics and c.msgtype not in TF_TYPES]  # fmt: skip
             if on_total is not None:
                 on_total(sum(c.msgcount for c in conns))
             for t in wanted:
                 cols[t] = _Columns()
             done = 0
-            for conn, _, raw in reader.messages(connections=conns):
+            # rosbags reads every connection when given none: a bag without Range or tf topics reads nothing.
+            for conn, _, raw in reader.messages(connections=conns) if conns else ():
                 done += 1
                 if progress is not None and done % 2048 == 0:
                     progress(2048)
@@ -201,6 +205,8 @@ def read_bag(
     streams = {t: c.freeze(t, layout, lambda raw: decode(raw, RANGE_TYPE)) for t, c in cols.items()}
     tf = TfBuffer()
     tf.rejected["corrupt_message"] += tf_bad
+    for topic, msgtype, count in wrong_tf:
+        tf.refuse_topic(topic, msgtype, count)
     for (parent, child, static), (stamps, vals) in tf_rows.items():
         tf.add(parent, child, stamps, vals[:, :3], vals[:, 3:], static=static)
     return BagContents(p, _storage_of(paths[0]), streams, tf, len(tf_raws) - tf_bad, all_topics)
