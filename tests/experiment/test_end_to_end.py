@@ -36,6 +36,7 @@ from rescuemap.experiment.folder import ExperimentFolder
 from rescuemap.experiment.metrics import THRESHOLDS
 from rescuemap.experiment.records import REFERENCE_ERROR_MODEL
 from rescuemap.experiment.visible import heldout_stops
+from rescuemap.mapping.models import resolve_model
 
 from .test_records import MAP_KEYS, RUN_KEYS, SCAN_KEYS
 
@@ -90,7 +91,9 @@ def test_results_have_every_run_with_finite_figures_in_range(quick_run: tuple[Pa
     assert r["format"] == "rescuemap-experiment" and r["version"] == 2
     runs, variants = r["runs"], r["variants"]
     # 27 cells of the thesis's runs and 24 of the variants, each with --quick's two noise seeds.
-    assert len(runs) == 27 * 2 and len(variants) == 24 * 2
+    from rescuemap.experiment.plan import EXTRA_VARIANTS
+
+    assert len(runs) == 27 * 2 and len(variants) == sum(6 if v[-1] else 9 for v in EXTRA_VARIANTS) * 2
     assert {(x["position"], x["sensor"], x["method"], x["seed"]) for x in runs} == {
         (p, s, m, seed) for p in (1, 2, 3) for s in ("sonar", "ir", "both") for m in ("dumb", "bayes", "logodds")
         for seed in (0, 1)
@@ -98,7 +101,9 @@ def test_results_have_every_run_with_finite_figures_in_range(quick_run: tuple[Pa
     seeds: dict[str, set[int]] = {}
     for x in runs + variants:
         seeds.setdefault(x["name"].rsplit("_s", 1)[0], set()).add(x["seed"])
-    assert len(seeds) == 51 and all(v == {0, 1} for v in seeds.values())
+    assert len(seeds) == 27 + sum(6 if v[-1] else 9 for v in EXTRA_VARIANTS) and all(
+        v == {0, 1} for v in seeds.values()
+    )
     assert {x["arena_seed"] for x in runs + variants} == {0}
     for x in runs + variants:
         for k in ISSUE_KEYS:
@@ -150,9 +155,18 @@ def test_every_record_discloses_how_it_was_made(quick_run: tuple[Path, str]) -> 
         assert x["reference_error_model"] == REFERENCE_ERROR_MODEL, x["name"]
         # Our IR model keeps the angular term; the variant of the thesis's literal IR model sets it to 0.
         assert x["ir_angular_term"] == (0 if x["variant"] == "bayes_ir_literal" else 1), x["name"]
-        assert x["sensor_model"] == ("bounded" if x["variant"] == "logodds_bounded" else "murphy"), x["name"]
+        models = {"logodds_bounded": "bounded", "default": resolve_model("default").name, "constant": "constant"}
+        assert x["sensor_model"] == models.get(x["variant"], "murphy"), x["name"]
         # The prior is in the fusion's parameters: the thesis's 0.98, Murphy's 0.5, OctoMap's 0.5.
-        want = {"bayes": 0.98, "bayes_ir_literal": 0.98, "bayes_prior0.5": 0.5, "logodds": 0.5, "logodds_bounded": 0.5}
+        want = {
+            "bayes": 0.98,
+            "bayes_ir_literal": 0.98,
+            "bayes_prior0.5": 0.5,
+            "logodds": 0.5,
+            "logodds_bounded": 0.5,
+            "default": 0.5,
+            "constant": 0.5,
+        }
         if x["method"] == "dumb":
             assert x["fusion"] == {"name": "dumb"}
         else:

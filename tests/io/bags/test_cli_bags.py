@@ -54,10 +54,13 @@ def test_map_bag_takes_the_sensor_model_by_name(
         r = as_recorded(b)
         ref.insert_readings(recorded_spec(spec), r.sensor2world, r.distance_m)
     assert m == ref
-    assert main([*args, "--no-progress"]) == 0  # the default model: another map of the same readings
+    assert main([*args, "--no-progress", "--force"]) == 0  # the default model: another map of the same readings
     assert VoxelMap.load(out) != m and VoxelMap.load(out).model == resolve_model("default")
     # The thesis's method, one flag away: Bayes with the prior 0.98 and Murphy's model.
-    assert main(["map-bag", str(scan_bag), "--out", str(out), "--resolution", "0.05", "--preset", "thesis"]) == 0
+    assert (
+        main(["map-bag", str(scan_bag), "--out", str(out), "--resolution", "0.05", "--preset", "thesis", "--force"])
+        == 0
+    )
     thesis = VoxelMap(0.05, "bayes", model="murphy")
     for b, spec in zip(scan_batches(np.pi / 12), (SONAR, IR), strict=True):
         r = as_recorded(b)
