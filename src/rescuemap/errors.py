@@ -5,8 +5,8 @@ one-line message and exit code 1. Messages name the field, the value and, where 
 classes say what kind of input was wrong: a configuration value (:class:`ConfigError`), an array
 (:class:`ArrayError`), a reading (:class:`ReadingError`), a pose (:class:`PoseError`), a file
 (:class:`MapFormatError`, :class:`BagError`), a request to the viewer (:class:`RequestError`); or what failed
-(:class:`SimulationError`, :class:`AssemblyError`, :class:`MachineError`). Those that are about a bad value are
-also ``ValueError``.
+(:class:`SimulationError`, :class:`AssemblyError`, :class:`MachineError`, :class:`EngineError`). Those that
+are about a bad value are also ``ValueError``.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ __all__ = [
     "AssemblyError",
     "BagError",
     "ConfigError",
+    "EngineError",
     "MachineError",
     "MapFormatError",
     "PoseError",
@@ -68,6 +69,11 @@ class AssemblyError(RescuemapError):
 
 class MachineError(RescuemapError):
     """The emulated CPU stopped: bad address, division by zero, instruction limit."""
+
+
+class EngineError(RescuemapError):
+    """The distributed engine failed: no scheduler answers at the address given, the cluster went away, or a
+    task kept killing the workers that ran it."""
 
 
 class BagError(RescuemapError):

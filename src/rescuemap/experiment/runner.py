@@ -1,88 +1,62 @@
-"""The thesis's experiment (thesis 4, SPEC §6), resumable: what is left to do, in which order, in which process.
+"""The thesis's experiment (thesis 4, SPEC §6) on the engine, resumable: what is left to do, as Dask tasks.
 
-:func:`run_experiment` schedules the truth, one scan per position and every run of the plan
-(:mod:`rescuemap.experiment.plan`) in a pool of workers (:mod:`rescuemap.experiment.pool`), each run once its
-scan and the truth exist; the work itself is :mod:`rescuemap.experiment.work`'s, the files are those of
-:mod:`rescuemap.experiment.folder`, and the tables are computed from the run records at the end
-(:mod:`rescuemap.experiment.aggregate`).
+:func:`run_experiment` submits to the engine (:mod:`rescuemap.experiment.engine`) the truth, one scan per
+position and every run of the plan (:mod:`rescuemap.experiment.plan`), each run depending on its position's
+scan and on the truth: Dask starts a run once both exist and sends them to the worker that runs it. The work
+itself is :mod:`rescuemap.experiment.work`'s, the files are those of :mod:`rescuemap.experiment.folder`, and
+the tables are computed from the run records at the end (:mod:`rescuemap.experiment.aggregate`).
 
-A scan or a run is finished when its record exists; ``resume=True`` skips every finished one, so an
-interrupted experiment (Ctrl-C, a crash) loses at most the runs under way. Since every position's scan has its
-own seeded simulator, the results do not depend on the order the work is done in, or on whether it was
+A scan or a run is finished when its record exists; ``resume=True`` skips every finished one (a finished scan
+that runs still need is read back from its file), so an interrupted experiment (Ctrl-C, a crash, a killed
+worker) loses at most the runs under way. Since every position's scan has its own seeded simulator, the results
+depend neither on the order the work is done in, nor on the number of workers, nor on whether it was
 interrupted.
 """
 
 from __future__ import annotations
 
-import functools
+import hashlib
 import time
-from collections.abc import Callable
-from concurrent.futures import Future
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 from rescuemap.agent.scan import Scan, raster
+from rescuemap.atomic import remove_temporaries
 from rescuemap.experiment import aggregate
 from rescuemap.experiment.config import ExperimentConfig
-from rescuemap.experiment.folder import ExperimentFolder
+from rescuemap.experiment.engine import Engine, EngineConfig, Progress
+from rescuemap.experiment.folder import ExperimentFolder, config_digest
 from rescuemap.experiment.plan import RunKey, plan
-from rescuemap.experiment.pool import WorkerPool, report_progress
 from rescuemap.experiment.records import Results, Timing
 from rescuemap.experiment.truth import Truth
 from rescuemap.experiment.truthfile import load_truth, save_truth
 from rescuemap.experiment.work import make_truth, run_one, scan_position, scan_record
 
-__all__ = ["Progress", "collect_results", "run_experiment"]
+__all__ = ["collect_results", "run_experiment"]
 
-#: Called with (readings done, readings in all) as the experiment goes.
-Progress = Callable[[int, int], None]
-
-#: Relative cost of a run by sensor: runs are queued dearest first so that the cheap IR runs fill the end.
+#: Relative cost of a run by sensor: the dearest run first, so that the cheap IR runs fill the end.
 _COST = {"both": 0, "sonar": 1, "ir": 2}
+#: The truth and the scans come before every run.
+_FIRST = 10
 
 
-# ----------------------------------------------------------------------- the tasks, run in the workers
-@functools.lru_cache(maxsize=3)
-def _scan_at(path: Path, mtime_ns: int) -> Scan:
-    """A scan file, loaded once per worker for the runs of its position (the time stamp keys a new file)."""
-    return Scan.load(path)
+# ----------------------------------------------------------------------- the tasks, run on the workers
+def _truth_task(config: ExperimentConfig, folder: ExperimentFolder) -> Truth:
+    truth = make_truth(config)
+    save_truth(truth, folder.truth)
+    return truth
 
 
-@functools.lru_cache(maxsize=1)
-def _truth_at(path: Path, mtime_ns: int) -> Truth:
-    return load_truth(path)
-
-
-def _truth_task(config: ExperimentConfig, folder: ExperimentFolder) -> None:
-    save_truth(make_truth(config), folder.truth)
-
-
-def _scan_task(config: ExperimentConfig, position: str, folder: ExperimentFolder) -> None:
+def _scan_task(config: ExperimentConfig, position: str, folder: ExperimentFolder) -> Scan:
     t0 = time.perf_counter()
-    scan = scan_position(config, position, folder.scan(position), on_readings=report_progress)
+    scan = scan_position(config, position, folder.scan(position))
     folder.write_scan(scan_record(config, scan, time.perf_counter() - t0))
+    return scan
 
 
-def _run_task(config: ExperimentConfig, key: RunKey, folder: ExperimentFolder) -> None:
-    scan_path, truth_path = folder.scan(key.position), folder.truth
-    scan = _scan_at(scan_path, scan_path.stat().st_mtime_ns)
-    truth = _truth_at(truth_path, truth_path.stat().st_mtime_ns)
-    folder.write_run(run_one(config, key, scan, truth, folder, on_readings=report_progress))
-
-
-@dataclass(frozen=True)
-class _Truth:
-    """The task that builds the truth."""
-
-
-@dataclass(frozen=True)
-class _Scan:
-    """The task that scans ``position``."""
-
-    position: str
-
-
-_Task = _Truth | _Scan | RunKey
+def _run_task(config: ExperimentConfig, key: RunKey, scan: Scan, truth: Truth, folder: ExperimentFolder) -> None:
+    folder.write_run(run_one(config, key, scan, truth, folder))
 
 
 # ------------------------------------------------------------------------------------------ the runner
@@ -97,18 +71,21 @@ def run_experiment(
     *,
     resume: bool = False,
     progress: Progress | None = None,
+    engine: EngineConfig | None = None,
 ) -> Results:
     """Run (or, with ``resume``, finish) the experiment into folder ``out``; returns what ``results.json`` holds.
 
-    ``progress(done, total)`` is called as readings are taken and fused (``total`` counts both). Work runs in
-    ``[experiment] workers`` processes.
+    ``progress`` hears of the readings taken and fused (a task's when it finishes) and of the tasks. The work
+    runs on ``engine`` (default: a local cluster of ``[experiment] workers`` processes); on a cluster of other
+    machines ``out`` must be a folder they share.
 
     Raises:
         ConfigError: ``out`` holds another experiment (or one, without ``resume``).
         SimulationError: a scan's simulation failed.
         MapFormatError: a file of an interrupted experiment is corrupt.
+        EngineError: the engine failed (no scheduler at the address, a task that kept killing its workers).
     """
-    folder = ExperimentFolder(Path(out))
+    folder = ExperimentFolder(Path(out).resolve())  # the workers find it by its full name
     folder.create()
     keys = plan(config)
     folder.start(config, [k.name for k in keys], resume=resume)
@@ -118,11 +95,17 @@ def run_experiment(
     runs_todo = [k for k in keys if not folder.run_record(k.name).exists()]
     done = 2 * stops * (len(config.positions) - len(scans_todo))
     done += sum(_units(k, stops) for k in keys if k not in runs_todo)
-    if progress is not None:
-        progress(done, total)
+    engine = engine if engine is not None else EngineConfig(workers=config.workers)
     t0 = time.perf_counter()
-    with WorkerPool(config.workers) as pool:
-        _schedule(pool, config, folder, scans_todo, runs_todo, done, total, progress)
+    if engine.scheduler is None:
+        remove_temporaries(folder.root)  # left by the workers of a run that was killed
+    try:
+        with Engine(engine) as e:
+            units = _submit(e, config, folder, scans_todo, runs_todo, stops)
+            e.drain(units, progress, done=done, total=total)
+    finally:
+        if engine.scheduler is None:  # our workers are gone: what they were writing when stopped is garbage
+            remove_temporaries(folder.root)
     results = replace(
         collect_results(config, folder.root), timing=Timing(experiment_seconds=time.perf_counter() - t0, resumed=resume)
     )
@@ -130,48 +113,35 @@ def run_experiment(
     return results
 
 
-def _schedule(
-    pool: WorkerPool,
+def _submit(
+    e: Engine,
     config: ExperimentConfig,
     folder: ExperimentFolder,
     scans_todo: list[str],
     runs_todo: list[RunKey],
-    done: int,
-    total: int,
-    progress: Progress | None,
-) -> None:
-    """Run the truth, the scans and the runs in the pool, each run once its scan and the truth exist;
-    count the progress the workers report; re-raise the first task error."""
-    pending: dict[Future[None], _Task] = {}
-    truth_ready = folder.truth.exists()
-    if not truth_ready:
-        pending[pool.submit(_truth_task, config, folder)] = _Truth()
-    ready = {p for p in config.positions if p not in scans_todo}
+    stops: int,
+) -> dict[Any, int]:
+    """Submit the scans left and the runs left (with the truth and the finished scans they need); returns each
+    future with the readings it is worth."""
+    # Keys name the computation: this configuration into this folder (a shared scheduler may hold others).
+    token = hashlib.sha256(f"{config_digest(config)}\0{folder.root}".encode()).hexdigest()[:10]
+    units: dict[Any, int] = {}
+    scans: dict[str, Any] = {}
     for p in scans_todo:
-        pending[pool.submit(_scan_task, config, p, folder)] = _Scan(p)
-    waiting = sorted(runs_todo, key=lambda k: _COST[k.sensor])
-
-    def submit_ready() -> None:
-        if not truth_ready:
-            return
-        for k in [k for k in waiting if k.position in ready]:
-            waiting.remove(k)
-            pending[pool.submit(_run_task, config, k, folder)] = k
-
-    submit_ready()
-    while pending:
-        finished = pool.wait(set(pending), timeout_s=0.25)
-        done += pool.progress()
-        if progress is not None:
-            progress(min(done, total), total)
-        for f in finished:
-            task = pending.pop(f)
-            f.result()
-            if isinstance(task, _Truth):
-                truth_ready = True
-            elif isinstance(task, _Scan):
-                ready.add(task.position)
-        submit_ready()
+        scans[p] = e.submit(_scan_task, config, p, folder, key=f"scan-p{p}-{token}", priority=_FIRST)
+        units[scans[p]] = 2 * stops
+    if not runs_todo:
+        return units
+    if folder.truth.exists():
+        truth = e.submit(load_truth, folder.truth, key=f"truth-load-{token}", priority=_FIRST)
+    else:
+        truth = e.submit(_truth_task, config, folder, key=f"truth-{token}", priority=_FIRST)
+    for p in {k.position for k in runs_todo} - set(scans):
+        scans[p] = e.submit(Scan.load, folder.scan(p), key=f"scan-load-p{p}-{token}", priority=_FIRST)
+    for k in runs_todo:
+        args = (config, k, scans[k.position], truth, folder)
+        units[e.submit(_run_task, *args, key=f"run-{k.name}-{token}", priority=-_COST[k.sensor])] = _units(k, stops)
+    return units
 
 
 def collect_results(config: ExperimentConfig, out: str | Path) -> Results:
