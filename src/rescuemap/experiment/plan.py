@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from rescuemap.experiment.config import ExperimentConfig
-from rescuemap.mapping.fusion import Bayes, Fusion
+from rescuemap.mapping.fusion import Fusion, make_fusion
 
 __all__ = ["EXTRA_VARIANTS", "RunKey", "plan"]
 
@@ -23,7 +23,8 @@ class RunKey:
 
     ``method`` is the fusion method's name; ``variant`` names the variant (the method's name for the thesis's
     runs, ``bayes_prior0.5`` or ``logodds_bounded`` for an extra one); ``bounded`` picks the bounded sensor
-    model; ``prior`` overrides the Bayes prior (None: the configured one).
+    model; ``prior`` overrides the Bayes prior (None: the configured one); ``params`` override any other of
+    the method's parameters, as ``(name, value)`` pairs (a sweep's fusion axis).
     """
 
     position: str
@@ -32,6 +33,7 @@ class RunKey:
     variant: str
     bounded: bool = False
     prior: float | None = None
+    params: tuple[tuple[str, float], ...] = ()
 
     @property
     def main(self) -> bool:
@@ -47,11 +49,11 @@ class RunKey:
         """The fusion method of this run, with the configured parameters but for an overridden prior.
 
         Raises:
-            ConfigError: the method is unknown or the prior is not within (0, 1).
+            ConfigError: the method is unknown, a parameter is not the method's, or a value is out of range.
         """
-        if self.prior is not None:
-            return Bayes(prior=self.prior)
-        return config.fusion.fusion(self.method)
+        base = config.fusion.fusion(self.method)
+        over = dict(self.params) | ({} if self.prior is None else {"prior": self.prior})
+        return make_fusion({**base.to_dict(), **over}) if over else base
 
 
 #: The extra variants: (method, variant, bounded sensor model, Bayes prior).
