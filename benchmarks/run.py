@@ -8,6 +8,10 @@ Each bench module defines ``NAME`` and ``run(quick: bool) -> dict`` returning::
 Every figure is measured in this run, beside a baseline measured in the same run (the machines are shared
 and noisy, so modules report medians of repeats and ratios). The core module also provides
 ``data["records"]``: one record per resolution, copied to ``bench.json["records"]``.
+
+Before/after: each module also runs as it was at a baseline commit (``benchmarks/baseline.rev``, or
+``--against REV``; ``--against none`` skips it), interleaved with today's, and a second table pairs the figures
+both runs share (see :mod:`benchmarks.against`); ``bench.json["before_after"]`` keeps those rows.
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 import benchmarks
+from benchmarks.against import Baseline, compare, default_baseline
 
 
 def _write_atomic(path: Path, obj: Any) -> None:
@@ -35,9 +40,10 @@ def _write_atomic(path: Path, obj: Any) -> None:
     os.replace(tmp, path)
 
 
-def _print_table(title: str, rows: list[list[str]]) -> None:
-    header = ["metric", "ours", "baseline", "ratio / note"]
-    table = [header, *[[str(c) for c in r] for r in rows]]
+def _print_table(
+    title: str, rows: list[list[str]], header: tuple[str, ...] = ("metric", "ours", "baseline", "ratio / note")
+) -> None:
+    table = [list(header), *[[str(c) for c in r] for r in rows]]
     widths = [max(len(r[i]) for r in table) for i in range(4)]
     print(f"\n== {title}")
     for n, r in enumerate(table):
@@ -51,26 +57,52 @@ def main() -> int:
     parser.add_argument("--out", default="bench.json")
     parser.add_argument("--quick", action="store_true", help="fewer repeats (a smoke run)")
     parser.add_argument("--only", nargs="*", default=None, help="bench module names to run")
+    parser.add_argument(
+        "--against",
+        default=default_baseline(),
+        help="a commit to measure beside today's code in the same run (default: benchmarks/baseline.rev; none)",
+    )
     args = parser.parse_args()
+    baseline: Baseline | None = None
+    if args.against and args.against != "none":
+        try:
+            baseline = Baseline(args.against)
+            print(f"baseline: {args.against} ({baseline.sha[:12]}), each module run before today's")
+        except RuntimeError as exc:
+            print(f"no before/after table: {exc}", file=sys.stderr)
     result: dict[str, Any] = {
         "machine": {"python": platform.python_version(), "cpus": os.cpu_count(), "platform": platform.platform()},
         "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
         "records": [],
     }
+    if baseline is not None:
+        result["before_after"] = {"baseline": baseline.sha}
     names = sorted(m.name for m in pkgutil.iter_modules(benchmarks.__path__) if m.name.startswith("bench_"))
     for name in names:
         module = importlib.import_module(f"benchmarks.{name}")
         title = getattr(module, "NAME", name)
         if args.only and title not in args.only and name not in args.only:
             continue
+        before = baseline.run(name, args.quick) if baseline is not None and name in baseline.modules() else None
         t0 = time.perf_counter()
         section = module.run(args.quick)
         section["data"]["bench_seconds"] = round(time.perf_counter() - t0, 2)
         _print_table(title, section["rows"])
+        if before is not None:
+            rows = compare(before, section["data"])
+            result["before_after"][title] = rows
+            moved = [r for r in rows if not r[3].endswith("same")]
+            _print_table(
+                f"{title}: before ({args.against}) / after, {len(rows) - len(moved)} of {len(rows)} figures identical",
+                moved,
+                ("figure", "before", "after", "ratio"),
+            )
         result[title] = section["data"]
         if "records" in section["data"]:
             result["records"].extend(section["data"]["records"])
         _write_atomic(Path(args.out), result)
+    if baseline is not None:
+        baseline.close()
     print(f"\nwrote {args.out}")
     return 0
 
