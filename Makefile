@@ -63,8 +63,9 @@ fuzz: $(STAMP)
 	RESCUEMAP_FUZZ_SCALE=$(FUZZ_SCALE) RESCUEMAP_FUZZ_SEED=$(FUZZ_SEED) $(BIN)/python -m pytest -q \
 	  --timeout 3600 tests/fuzz
 
+# BENCH_AGAINST: the commit measured beside today's code (default: benchmarks/baseline.rev; none to skip).
 bench: $(STAMP) system-deps
-	$(BIN)/python -m benchmarks.run --out bench.json
+	$(BIN)/python -m benchmarks.run --out bench.json $(if $(BENCH_AGAINST),--against $(BENCH_AGAINST))
 
 lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks tools

@@ -6,7 +6,6 @@ from __future__ import annotations
 import subprocess
 
 import pytest
-
 from benchmarks.against import Baseline, compare, direction, numeric_leaves
 
 
