@@ -241,8 +241,10 @@ def test_report_has_its_sections_and_pictures(quick_run: tuple[Path, str]) -> No
         for heading in ("Conclusion", "The arena and the positions", "The thesis", "Dumb minus Bayesian",
                         "Against the true geometry", "Error histograms", "embedded CPU", "Configuration"):  # fmt: skip
             assert heading in text, heading
+    assert "Where the robot can drive, and the voids" in md
     for name in ("maps_position_1.png", "maps_position_3.png", "variants_position_2.png", "error_histograms.png",
-                 "readings_per_voxel.png"):  # fmt: skip
+                 "readings_per_voxel.png", "analysis_position_1_traversability.png",
+                 "analysis_position_3_voids.png"):  # fmt: skip
         assert (out / "figures" / name).stat().st_size > 10_000
         assert f"figures/{name}" in html
     assert "mean_w" in md  # our weighted mean, with its formula

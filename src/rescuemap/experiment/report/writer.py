@@ -116,6 +116,48 @@ def _maps(out: Path, results: Results, config: ExperimentConfig, doc: Document) 
     doc.img(f"figures/{path.name}", "error histograms")
 
 
+def _analysis(out: Path, results: Results, config: ExperimentConfig, doc: Document, fig_dir: Path) -> None:
+    """Where the Mapper could drive and the voids, for each position's best fused map (issue 17's analysis).
+
+    The map is the 'both' test map of the variant with the best F1 at that position (the `default` variant
+    when it ties), the same choice as the viewer's picture; a map the analysis refuses (too small, no ground)
+    gets a line saying why instead of its figures.
+    """
+    from rescuemap.analysis.figures import analysis_figures
+    from rescuemap.arenas import get_arena
+    from rescuemap.errors import RescuemapError
+
+    arena = get_arena(config.arena, config.arena_seed)
+    t = config.evaluation.threshold
+    drawn = first_draw(results)
+    doc.p(
+        "For each position, the 'both' test map of the best variant by F1 analysed as `rescuemap analyze` does "
+        "(the Mapper robot's footprint and step; occupied is P > "
+        f"{t:g}): where the ground is flat and low enough to drive, the nav2-style costmap, and the enclosed "
+        "unknown volumes (voids), biggest first."
+    )
+    for p in config.positions:
+        cands = [r for r in drawn if r.position == p and r.sensor == "both"]
+        best = max(cands, key=lambda r: (r.noisy.truth.f1, r.variant == "default"), default=None)
+        if best is None:
+            continue
+        m = _load(out, best.noisy.map)
+        if m is None:
+            continue
+        pos = arena.position(p)
+        try:
+            paths = analysis_figures(
+                m, fig_dir, prefix=f"analysis_position_{p}", title=f"position {p}, {best.variant}, both sensors",
+                threshold=t, robot_xyz_m=(pos.x, pos.y, arena.floor_z),
+            )  # fmt: skip
+        except RescuemapError as err:
+            doc.p(f"Position {p} ({best.variant}): no analysis ({err}).")
+            continue
+        doc.h(3, f"Position {p}: traversability and voids ({best.variant})")
+        for path in paths:
+            doc.img(f"figures/{path.name}", path.stem.replace("_", " "))
+
+
 def _by_range(results: Results, config: ExperimentConfig, doc: Document, fig_dir: Path) -> None:
     sensors = list(config.sensors)
     variants = list(dict.fromkeys(r.variant for r in results.records))
@@ -257,6 +299,8 @@ def write_report(
     if hero:
         _hero(out, results, config, doc)
     _maps(out, results, config, doc)
+    doc.h(2, "Where the robot can drive, and the voids")
+    _analysis(out, results, config, doc, fig_dir)
     doc.h(2, "Counts")
     counts_table(results, doc)
     counted = [r for r in results.runs if r.noisy.readings_per_voxel is not None]
