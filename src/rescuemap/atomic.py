@@ -5,7 +5,10 @@ therefore sees the old file or the new one, never half of one, and an interrupte
 untouched. The temporary file comes from ``mkstemp``: it, and so the file it becomes, is private (0600) whatever
 the umask, and replacing a 0644 file leaves a 0600 one. While it is written it holds an exclusive ``flock``;
 a hidden ``.<name>.XXXXXXXX.tmp`` left by a writer that was killed holds none, and the next save of that file
-removes it (a save still under way elsewhere keeps its lock and its file).
+removes it (a save still under way elsewhere keeps its lock and its file), as does
+:func:`remove_temporaries` for a whole folder. :func:`write_text_once` publishes with a hard link instead of a
+rename, so that of several writers of one file (a task run again after its worker died) the first wins and the
+file never changes after it appeared.
 
 An OS error while writing (a full disk, a folder that refuses) is raised as an ``OSError`` naming the target,
 not the temporary name. :func:`check_output` is what a command calls before its work: an existing output is
@@ -26,8 +29,8 @@ from typing import IO
 
 from rescuemap.errors import ConfigError
 
-__all__ = ["atomic_path", "check_output", "remove_stale_temporaries", "write_atomic", "write_bytes_atomic",
-           "write_text_atomic"]  # fmt: skip
+__all__ = ["atomic_path", "check_output", "remove_stale_temporaries", "remove_temporaries", "write_atomic",
+           "write_bytes_atomic", "write_text_atomic", "write_text_once"]  # fmt: skip
 
 
 def _stale_pattern(target: Path) -> re.Pattern[str]:
@@ -35,24 +38,47 @@ def _stale_pattern(target: Path) -> re.Pattern[str]:
     return re.compile(rf"\.{re.escape(target.name)}\.[a-z0-9_]{{8}}\.tmp.*")
 
 
+def _remove_unlocked(path: str) -> bool:
+    """Remove the temporary file ``path`` unless a live writer holds its lock; returns whether it went."""
+    with contextlib.suppress(OSError):
+        fd = os.open(path, os.O_RDONLY)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # fails while a live writer holds it
+            os.unlink(path)
+            return True
+        finally:
+            os.close(fd)
+    return False
+
+
 def remove_stale_temporaries(path: str | os.PathLike[str]) -> list[Path]:
     """Remove the temporary files of earlier saves of ``path`` whose writer is gone (no lock held on them);
     returns those removed."""
     target = Path(path)
     pattern = _stale_pattern(target)
-    removed = []
-    with contextlib.suppress(OSError):
-        for entry in os.scandir(target.parent):
-            if not (entry.is_file(follow_symlinks=False) and pattern.fullmatch(entry.name)):
-                continue
-            with contextlib.suppress(OSError):
-                fd = os.open(entry.path, os.O_RDONLY)
-                try:
-                    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # fails while a live writer holds it
-                    os.unlink(entry.path)
-                    removed.append(Path(entry.path))
-                finally:
-                    os.close(fd)
+    try:
+        entries = list(os.scandir(target.parent))
+    except OSError:
+        return []
+    return [
+        Path(e.path)
+        for e in entries
+        if e.is_file(follow_symlinks=False) and pattern.fullmatch(e.name) and _remove_unlocked(e.path)
+    ]
+
+
+#: Any temporary file of :func:`atomic_path`: ``.<target name>.<8 random characters>.tmp<suffix>``.
+_ANY_TEMPORARY = re.compile(r"\..+\.[a-z0-9_]{8}\.tmp.*")
+
+
+def remove_temporaries(folder: str | os.PathLike[str]) -> int:
+    """Remove, anywhere under ``folder``, the temporary files whose writer is gone (killed mid-write: a worker
+    of a stopped engine); returns how many. Safe while others write there: a live writer's file is locked."""
+    removed = 0
+    for dirpath, _, names in os.walk(folder):
+        for name in names:
+            if _ANY_TEMPORARY.fullmatch(name) and _remove_unlocked(os.path.join(dirpath, name)):
+                removed += 1
     return removed
 
 
@@ -63,7 +89,15 @@ def atomic_path(path: str | os.PathLike[str], suffix: str = "") -> Iterator[Path
     ``suffix`` is kept on the temporary name for writers that insist on an extension (``np.savez``, PNG).
     An ``OSError`` raised while the file is made, written or renamed names ``path``.
     """
-    target = Path(path)
+    with _published(Path(path), suffix, once=False) as tmp:
+        yield tmp
+
+
+@contextlib.contextmanager
+def _published(target: Path, suffix: str, *, once: bool) -> Iterator[Path]:
+    """A locked private temporary file beside ``target``, published when the block ends normally: renamed over
+    ``target``, or with ``once`` hard-linked to it (:class:`FileExistsError` if ``target`` exists); removed
+    in every case but the rename."""
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
         remove_stale_temporaries(target)
@@ -76,7 +110,13 @@ def atomic_path(path: str | os.PathLike[str], suffix: str = "") -> Iterator[Path
             yield Path(tmp)
             with open(tmp, "rb+") as f:
                 os.fsync(f.fileno())
-            os.replace(tmp, target)
+            if once:
+                os.link(tmp, target)
+                os.unlink(tmp)
+            else:
+                os.replace(tmp, target)
+        except FileExistsError:
+            raise
         except OSError as err:  # said of the target: the temporary name means nothing to the user
             raise OSError(err.errno, f"cannot write {target}: {err.strerror or err}") from err
     except BaseException:
@@ -105,6 +145,24 @@ def write_bytes_atomic(path: str | os.PathLike[str], data: bytes) -> None:
 def write_text_atomic(path: str | os.PathLike[str], text: str) -> None:
     """Write UTF-8 ``text`` to ``path`` atomically."""
     write_bytes_atomic(path, text.encode("utf-8"))
+
+
+def write_text_once(path: str | os.PathLike[str], text: str) -> bool:
+    """Write UTF-8 ``text`` to ``path`` atomically unless ``path`` exists; returns whether this call wrote it.
+
+    The file is published with a hard link, which fails if the target exists, so that of two writers racing for
+    one file exactly one succeeds and the file never changes after it appeared (a file system without hard links
+    raises the ``OSError`` naming ``path``).
+    """
+    target = Path(path)
+    if target.exists():
+        return False
+    try:
+        with _published(target, "", once=True) as tmp:
+            tmp.write_bytes(text.encode("utf-8"))
+    except FileExistsError:
+        return False
+    return True
 
 
 def check_output(path: str | os.PathLike[str], *, force: bool, folder: bool = False, option: str = "--out") -> Path:

@@ -6,8 +6,8 @@ classes say what kind of input was wrong: a configuration value (:class:`ConfigE
 (:class:`ArrayError`), a reading (:class:`ReadingError`), a pose (:class:`PoseError`), a file
 (:class:`MapFormatError`, :class:`BagError`), a request to the viewer (:class:`RequestError`), a map that cannot
 be analysed (:class:`AnalysisError`); or what failed
-(:class:`SimulationError`, :class:`AssemblyError`, :class:`MachineError`). Those that are about a bad value are
-also ``ValueError``.
+(:class:`SimulationError`, :class:`AssemblyError`, :class:`MachineError`, :class:`EngineError`). Those that
+are about a bad value are also ``ValueError``.
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ __all__ = [
     "AssemblyError",
     "BagError",
     "ConfigError",
+    "EngineError",
     "MachineError",
     "MapFormatError",
     "PoseError",
@@ -74,6 +75,11 @@ class MachineError(RescuemapError):
 
 class AnalysisError(RescuemapError, ValueError):
     """A map cannot be analysed (2D projection, terrain, voids): it is too small, or it holds no ground."""
+
+
+class EngineError(RescuemapError):
+    """The distributed engine failed: no scheduler answers at the address given, the cluster went away, or a
+    task kept killing the workers that ran it."""
 
 
 class BagError(RescuemapError):

@@ -1,19 +1,69 @@
-"""Helpers shared by the sub-command modules: progress bars, JSON output, degree parsing."""
+"""Helpers shared by the sub-command modules: progress bars, the engine's options, JSON output."""
 
 from __future__ import annotations
 
+import argparse
+import contextlib
 import json
 import sys
+from collections.abc import Iterator
 from typing import Any
 
 from tqdm import tqdm
 
-__all__ = ["print_json", "progress"]
+from rescuemap.experiment.engine import EngineConfig, Progress, Tick
+
+__all__ = ["engine_args", "engine_config", "print_json", "progress", "task_bar"]
 
 
 def progress(total: int, desc: str, unit: str = "reading", *, disable: bool = False) -> Any:
     """A progress bar on stderr with counts, rate and time left."""
     return tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, disable=disable, dynamic_ncols=True)
+
+
+@contextlib.contextmanager
+def task_bar(desc: str, unit: str, *, disable: bool = False) -> Iterator[Progress]:
+    """A progress bar for the engine's work (:class:`~rescuemap.experiment.engine.Tick`): units done of all,
+    their rate and the time left, and beside them the tasks (unless the unit is the task) and the workers."""
+    bar = progress(0, desc, unit, disable=disable)
+
+    def on_tick(t: Tick) -> None:
+        if bar.total != t.total:
+            bar.total = t.total
+            bar.refresh()
+        tasks = "" if unit == "task" else f"{t.tasks_done}/{t.tasks} tasks, "
+        bar.set_postfix_str(f"{tasks}{t.workers} worker{'s' if t.workers != 1 else ''}", refresh=False)
+        bar.update(t.done - bar.n)
+
+    try:
+        yield on_tick
+    finally:
+        bar.close()
+
+
+def engine_args(p: argparse.ArgumentParser) -> None:
+    """The options of the engine, but ``--workers`` (each command says what its default is)."""
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="run on the Dask cluster whose scheduler is at ADDRESS (tcp://host:8786) instead of local workers",
+    )
+    p.add_argument(
+        "--dashboard", action="store_true", help="serve Dask's dashboard on 127.0.0.1:8787 (local workers; bokeh)"
+    )
+
+
+def engine_config(args: argparse.Namespace, default_workers: int | None = None) -> EngineConfig:
+    """The engine the options ask for: ``--scheduler``'s cluster, or ``--workers`` local processes (default
+    ``default_workers``; None: one per core).
+
+    Raises:
+        ConfigError: the options contradict each other or a value is out of range.
+    """
+    if args.scheduler is not None:
+        return EngineConfig(workers=args.workers, scheduler=args.scheduler, dashboard=args.dashboard)
+    workers = args.workers if args.workers is not None else default_workers
+    return EngineConfig(workers=workers, dashboard=args.dashboard)
 
 
 def print_json(obj: Any) -> None:

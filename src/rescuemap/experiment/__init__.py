@@ -5,7 +5,7 @@
 * :mod:`.evaluate` the metrics against reference maps and the true geometry;
 * :mod:`.records` the typed records from run to report (:mod:`.keyed` their JSON), :mod:`.folder` the output
   folder that holds them;
-* :mod:`.work` one scan, one run; :mod:`.pool` the worker processes; :mod:`.runner` the scheduling and resume;
+* :mod:`.work` one scan, one run; :mod:`.engine` the Dask engine; :mod:`.runner` the tasks and resume;
   :mod:`.aggregate` the tables from the records;
 * :mod:`.report` the report.
 """

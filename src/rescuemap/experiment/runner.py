@@ -1,107 +1,96 @@
-"""The thesis's experiment (thesis 4, SPEC §6), resumable: what is left to do, in which order, in which process.
+"""The thesis's experiment (thesis 4, SPEC §6) on the engine, resumable: what is left to do, as Dask tasks.
 
-:func:`run_experiment` schedules the truth of each arena seed, one scan per arena seed and position (with what
-it could see) and every run of the plan
-(:mod:`rescuemap.experiment.plan`) in a pool of workers (:mod:`rescuemap.experiment.pool`), each run once its
-scan and the truth exist; the work itself is :mod:`rescuemap.experiment.work`'s, the files are those of
-:mod:`rescuemap.experiment.folder`, and the tables are computed from the run records at the end
+:func:`run_experiment` submits to the engine (:mod:`rescuemap.experiment.engine`) the truth of each arena seed,
+one scan per arena seed and position, what that scan could see (its visibility, which needs the truth), and
+every run of the plan (:mod:`rescuemap.experiment.plan`). A run depends on its scene's scan and visibility and on
+its arena's truth; a run of noise seed k > 0 also on its cell's seed 0, which builds the reference map they all
+share (the later seeds read it from the folder). Dask starts a task once what it depends on exists and sends
+those results to the worker that runs it. The work itself is :mod:`rescuemap.experiment.work`'s, the files are
+those of :mod:`rescuemap.experiment.folder`, and the tables are computed from the run records at the end
 (:mod:`rescuemap.experiment.aggregate`).
 
-A scan or a run is finished when its record exists; ``resume=True`` skips every finished one, so an
-interrupted experiment (Ctrl-C, a crash) loses at most the runs under way. Since every position's scan has its
-own seeded simulator, the results do not depend on the order the work is done in, or on whether it was
-interrupted.
+A scan or a run is finished when its record exists (a scan's record is written after its visibility);
+``resume=True`` skips every finished one (a finished scan that runs still need is read back from its files), so
+an interrupted experiment (Ctrl-C, a crash, a killed worker) loses at most the runs under way. Since every
+position's scan has its own seeded simulator and every noise seed its own stream, the results depend neither on
+the order the work is done in, nor on the number of workers, nor on whether it was interrupted.
 """
 
 from __future__ import annotations
 
-import functools
+import hashlib
 import time
-from collections.abc import Callable
-from concurrent.futures import Future
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
 from rescuemap.agent.scan import Scan, raster
+from rescuemap.atomic import remove_temporaries
 from rescuemap.experiment import aggregate
 from rescuemap.experiment.config import ExperimentConfig
-from rescuemap.experiment.folder import ExperimentFolder
+from rescuemap.experiment.engine import Engine, EngineConfig, Progress
+from rescuemap.experiment.folder import ExperimentFolder, config_digest
 from rescuemap.experiment.plan import RunKey, plan, scenes
-from rescuemap.experiment.pool import WorkerPool, report_progress
 from rescuemap.experiment.records import Results, Timing
 from rescuemap.experiment.truth import Truth
 from rescuemap.experiment.truthfile import load_truth, save_truth
 from rescuemap.experiment.visibility import Visibility, load_visibility, save_visibility
 from rescuemap.experiment.work import make_truth, make_visibility, run_one, scan_position, scan_record
 
-__all__ = ["Progress", "collect_results", "run_experiment"]
+__all__ = ["collect_results", "run_experiment"]
 
-#: Called with (readings done, readings in all) as the experiment goes.
-Progress = Callable[[int, int], None]
-
-#: Relative cost of a run by sensor: runs are queued dearest first so that the cheap IR runs fill the end.
+#: Relative cost of a run by sensor: the dearest run first, so that the cheap IR runs fill the end.
 _COST = {"both": 0, "sonar": 1, "ir": 2}
+#: The truths, the scans and their visibility come before every run.
+_FIRST = 10
 
 
-# ----------------------------------------------------------------------- the tasks, run in the workers
-@functools.lru_cache(maxsize=3)
-def _scan_at(path: Path, mtime_ns: int) -> Scan:
-    """A scan file, loaded once per worker for the runs of its position (the time stamp keys a new file)."""
-    return Scan.load(path)
+# ----------------------------------------------------------------------- the tasks, run on the workers
+@dataclass(frozen=True)
+class _Scanned:
+    """A scan and the seconds it took (its record is written once its visibility is saved)."""
+
+    scan: Scan
+    seconds: float
 
 
-@functools.lru_cache(maxsize=1)
-def _truth_at(path: Path, mtime_ns: int) -> Truth:
-    return load_truth(path)
+def _truth_task(config: ExperimentConfig, arena_seed: int, folder: ExperimentFolder) -> Truth:
+    truth = make_truth(config, arena_seed)
+    save_truth(truth, folder.truth(arena_seed))
+    return truth
 
 
-@functools.lru_cache(maxsize=3)
-def _visibility_at(path: Path, mtime_ns: int) -> Visibility:
-    return load_visibility(path)
-
-
-def _truth_task(config: ExperimentConfig, arena_seed: int, folder: ExperimentFolder) -> None:
-    save_truth(make_truth(config, arena_seed), folder.truth(arena_seed))
-
-
-def _scan_task(config: ExperimentConfig, arena_seed: int, position: str, folder: ExperimentFolder) -> None:
-    """Scan a position, then find what the scan could see (which needs the truth, built first)."""
+def _scan_task(config: ExperimentConfig, arena_seed: int, position: str, folder: ExperimentFolder) -> _Scanned:
     t0 = time.perf_counter()
-    scan = scan_position(
-        config, position, folder.scan(arena_seed, position), arena_seed=arena_seed, on_readings=report_progress
-    )
-    seconds = time.perf_counter() - t0
-    truth_path = folder.truth(arena_seed)
-    truth = _truth_at(truth_path, truth_path.stat().st_mtime_ns)
-    save_visibility(make_visibility(config, scan, truth, arena_seed), folder.visibility(arena_seed, position))
-    folder.write_scan(scan_record(config, scan, seconds, arena_seed))
+    scan = scan_position(config, position, folder.scan(arena_seed, position), arena_seed=arena_seed)
+    return _Scanned(scan, time.perf_counter() - t0)
 
 
-def _run_task(config: ExperimentConfig, key: RunKey, folder: ExperimentFolder) -> None:
-    a, p = key.scene
-    scan_path, truth_path, vis_path = folder.scan(a, p), folder.truth(a), folder.visibility(a, p)
-    scan = _scan_at(scan_path, scan_path.stat().st_mtime_ns)
-    truth = _truth_at(truth_path, truth_path.stat().st_mtime_ns)
-    vis = _visibility_at(vis_path, vis_path.stat().st_mtime_ns)
-    folder.write_run(run_one(config, key, scan, truth, vis, folder, on_readings=report_progress))
+def _visibility_task(
+    config: ExperimentConfig, arena_seed: int, scanned: _Scanned, truth: Truth, folder: ExperimentFolder
+) -> Visibility:
+    """What the scan could see; then the scan's record, which marks the scan finished."""
+    vis = make_visibility(config, scanned.scan, truth, arena_seed)
+    save_visibility(vis, folder.visibility(arena_seed, scanned.scan.position))
+    folder.write_scan(scan_record(config, scanned.scan, scanned.seconds, arena_seed))
+    return vis
 
 
-@dataclass(frozen=True)
-class _Truth:
-    """The task that builds the truth of an arena seed."""
-
-    arena_seed: int
+def _scan_of(scanned: _Scanned) -> Scan:
+    return scanned.scan
 
 
-@dataclass(frozen=True)
-class _Scan:
-    """The task that scans ``position`` of the arena of ``arena_seed``."""
-
-    arena_seed: int
-    position: str
-
-
-_Task = _Truth | _Scan | RunKey
+def _run_task(
+    config: ExperimentConfig,
+    key: RunKey,
+    scan: Scan,
+    truth: Truth,
+    vis: Visibility,
+    folder: ExperimentFolder,
+    after: Any = None,
+) -> None:
+    """One run; ``after`` is the future of the cell's seed 0 for a later seed (only waited for)."""
+    folder.write_run(run_one(config, key, scan, truth, vis, folder))
 
 
 # ------------------------------------------------------------------------------------------ the runner
@@ -116,18 +105,21 @@ def run_experiment(
     *,
     resume: bool = False,
     progress: Progress | None = None,
+    engine: EngineConfig | None = None,
 ) -> Results:
     """Run (or, with ``resume``, finish) the experiment into folder ``out``; returns what ``results.json`` holds.
 
-    ``progress(done, total)`` is called as readings are taken and fused (``total`` counts both). Work runs in
-    ``[experiment] workers`` processes.
+    ``progress`` hears of the readings taken and fused (a task's when it finishes) and of the tasks. The work
+    runs on ``engine`` (default: a local cluster of ``[experiment] workers`` processes); on a cluster of other
+    machines ``out`` must be a folder they share.
 
     Raises:
         ConfigError: ``out`` holds another experiment (or one, without ``resume``).
         SimulationError: a scan's simulation failed.
         MapFormatError: a file of an interrupted experiment is corrupt.
+        EngineError: the engine failed (no scheduler at the address, a task that kept killing its workers).
     """
-    folder = ExperimentFolder(Path(out))
+    folder = ExperimentFolder(Path(out).resolve())  # the workers find it by its full name
     folder.create()
     keys = plan(config)
     folder.start(config, [k.name for k in keys], resume=resume)
@@ -138,11 +130,15 @@ def run_experiment(
     runs_todo = [k for k in keys if not folder.run_record(k.name).exists()]
     done = 2 * stops * (len(all_scenes) - len(scans_todo))
     done += sum(_units(k, stops) for k in keys if k not in runs_todo)
-    if progress is not None:
-        progress(done, total)
+    engine = engine if engine is not None else EngineConfig(workers=config.workers)
     t0 = time.perf_counter()
-    with WorkerPool(config.workers) as pool:
-        _schedule(pool, config, folder, scans_todo, runs_todo, done, total, progress)
+    remove_temporaries(folder.root)  # left by the workers of a run that was killed (a live writer's are locked)
+    try:
+        with Engine(engine) as e:
+            units = _submit(e, config, folder, scans_todo, runs_todo, stops)
+            e.drain(units, progress, done=done, total=total)
+    finally:
+        remove_temporaries(folder.root)  # what workers stopped mid-write left
     results = replace(
         collect_results(config, folder.root), timing=Timing(experiment_seconds=time.perf_counter() - t0, resumed=resume)
     )
@@ -150,53 +146,53 @@ def run_experiment(
     return results
 
 
-def _schedule(
-    pool: WorkerPool,
+def _submit(
+    e: Engine,
     config: ExperimentConfig,
     folder: ExperimentFolder,
     scans_todo: list[tuple[int, str]],
     runs_todo: list[RunKey],
-    done: int,
-    total: int,
-    progress: Progress | None,
-) -> None:
-    """Run the truths, the scans and the runs in the pool: a scan once its arena's truth exists, a run once its
-    scan does, and a later noise seed of a cell once its seed 0 has built the cell's reference map; count the
-    progress the workers report; re-raise the first task error."""
-    pending: dict[Future[None], _Task] = {}
-    truths = {a: folder.truth(a).exists() for a in config.arena_seed_list}
-    for a, ok in truths.items():
-        if not ok:
-            pending[pool.submit(_truth_task, config, a, folder)] = _Truth(a)
-    ready = {s for s in scenes(config) if s not in scans_todo}
-    unscanned = list(scans_todo)
-    cells_done = {k.cell for k in plan(config) if k.seed == 0 and k not in runs_todo}
-    waiting = sorted(runs_todo, key=lambda k: (k.seed > 0, _COST[k.sensor]))
+    stops: int,
+) -> dict[Any, int]:
+    """Submit the scans left and the runs left, with the truths and the finished scans they need; returns each
+    future to wait for with the readings it is worth."""
+    # Keys name the computation: this configuration into this folder (a shared scheduler may hold others).
+    token = hashlib.sha256(f"{config_digest(config)}\0{folder.root}".encode()).hexdigest()[:10]
+    units: dict[Any, int] = {}
+    truths: dict[int, Any] = {}
 
-    def submit_ready() -> None:
-        for s in [s for s in unscanned if truths[s[0]]]:
-            unscanned.remove(s)
-            pending[pool.submit(_scan_task, config, *s, folder)] = _Scan(*s)
-        for k in [k for k in waiting if k.scene in ready and (k.seed == 0 or k.cell in cells_done)]:
-            waiting.remove(k)
-            pending[pool.submit(_run_task, config, k, folder)] = k
+    def truth(a: int) -> Any:
+        if a not in truths:
+            path = folder.truth(a)
+            if path.exists():
+                truths[a] = e.submit(load_truth, path, key=f"truth-load-a{a}-{token}", priority=_FIRST)
+            else:
+                truths[a] = e.submit(_truth_task, config, a, folder, key=f"truth-a{a}-{token}", priority=_FIRST)
+        return truths[a]
 
-    submit_ready()
-    while pending:
-        finished = pool.wait(set(pending), timeout_s=0.25)
-        done += pool.progress()
-        if progress is not None:
-            progress(min(done, total), total)
-        for f in finished:
-            task = pending.pop(f)
-            f.result()
-            if isinstance(task, _Truth):
-                truths[task.arena_seed] = True
-            elif isinstance(task, _Scan):
-                ready.add((task.arena_seed, task.position))
-            elif task.seed == 0:
-                cells_done.add(task.cell)
-        submit_ready()
+    scans: dict[tuple[int, str], tuple[Any, Any]] = {}
+    for a, p in scans_todo:
+        name = f"a{a}-p{p}-{token}"
+        scanned = e.submit(_scan_task, config, a, p, folder, key=f"scan-{name}", priority=_FIRST)
+        vis = e.submit(_visibility_task, config, a, scanned, truth(a), folder, key=f"visible-{name}", priority=_FIRST)
+        scan = e.submit(_scan_of, scanned, key=f"scan-of-{name}", priority=_FIRST)
+        scans[a, p] = scan, vis
+        units[vis] = 2 * stops
+    for a, p in sorted({k.scene for k in runs_todo} - set(scans)):
+        name = f"a{a}-p{p}-{token}"
+        scan = e.submit(Scan.load, folder.scan(a, p), key=f"scan-load-{name}", priority=_FIRST)
+        vis = e.submit(load_visibility, folder.visibility(a, p), key=f"visible-load-{name}", priority=_FIRST)
+        scans[a, p] = scan, vis
+    first: dict[str, Any] = {}
+    for k in sorted(runs_todo, key=lambda k: k.seed):  # a cell's seed 0 is submitted before its later seeds
+        scan, vis = scans[k.scene]
+        args = (config, k, scan, truth(k.arena_seed), vis, folder, first.get(k.cell))
+        priority = -(3 * (k.seed > 0) + _COST[k.sensor])  # seeds 0 first: the later ones wait for them
+        future = e.submit(_run_task, *args, key=f"run-{k.name}-{token}", priority=priority)
+        if k.seed == 0:
+            first[k.cell] = future
+        units[future] = _units(k, stops)
+    return units
 
 
 def collect_results(config: ExperimentConfig, out: str | Path) -> Results:

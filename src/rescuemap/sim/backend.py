@@ -153,9 +153,9 @@ class MujocoBackend(GroundTruthBackend):
         self._steps = 0
         self._fault: UnstableSimulationError | None = None
         self._dirty = True
-        seeds = np.random.SeedSequence(self.config.noise_seed).spawn(2)
-        self._sonar = self._rangefinder(sonar, seeds[0], self.config.sonar_max_incidence_rad)
-        self._ir = self._rangefinder(ir, seeds[1], None)
+        sonar_noise, ir_noise = self.config.noises(sonar, ir)
+        self._sonar = self._rangefinder(sonar, sonar_noise, self.config.sonar_max_incidence_rad)
+        self._ir = self._rangefinder(ir, ir_noise, None)
         self._ground_mask = ray_geomgroup(tuple(g for g in range(6) if g != WORLD_GEOM_GROUP))
         if start is not None:
             self.place(start)
@@ -163,15 +163,10 @@ class MujocoBackend(GroundTruthBackend):
             mujoco.mj_forward(m, self.data)
             self._dirty = False
 
-    def _rangefinder(
-        self, spec: SensorSpec, seed: np.random.SeedSequence, max_incidence_rad: float | None
-    ) -> Rangefinder:
+    def _rangefinder(self, spec: SensorSpec, noise: RangeNoise, max_incidence_rad: float | None) -> Rangefinder:
         """The ray caster of the sensor at the model site named ``spec.name``, with its own noise stream."""
         cfg = self.config
         directions = cone_directions(spec.half_angle_rad, cfg.sonar_pattern) if spec.kind == "cone" else np.eye(3)[:1]
-        noise = RangeNoise(
-            spec, np.random.Generator(np.random.PCG64(seed)), error_scale=cfg.error_scale, kind=cfg.noise
-        )
         mask = ray_geomgroup((ROBOT_GEOM_GROUP, 4, 5))
         return Rangefinder(
             self.model, self.data, spec.name, spec, directions, mask, noise, max_incidence_rad=max_incidence_rad

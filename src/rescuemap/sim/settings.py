@@ -6,10 +6,13 @@ import math
 from dataclasses import dataclass, field
 from typing import Literal
 
+import numpy as np
+
 from rescuemap.checks import check_choice, check_int, check_positive, check_range
 from rescuemap.errors import ConfigError
+from rescuemap.mapping.sensors import SensorSpec
 
-from .rangefinders import SonarPattern
+from .rangefinders import RangeNoise, SonarPattern
 from .robot import RobotParams
 
 __all__ = ["SimConfig"]
@@ -69,3 +72,17 @@ class SimConfig:
             raise ConfigError(f"sonar_pattern must be a SonarPattern, got {self.sonar_pattern!r}")
         if not isinstance(self.robot, RobotParams):
             raise ConfigError(f"robot must be RobotParams, got {self.robot!r}")
+
+    def noises(self, sonar: SensorSpec, ir: SensorSpec) -> tuple[RangeNoise, RangeNoise]:
+        """The noise of the robot's sonar and IR: one stream each, spawned from ``noise_seed`` in that order.
+
+        The simulator draws a sensor's noise from its stream one reading after the other, so the same streams
+        applied to the ideal readings of a scan, in order, give its noisy readings exactly.
+        """
+        sonar_seed, ir_seed = np.random.SeedSequence(self.noise_seed).spawn(2)
+
+        def noise(spec: SensorSpec, seed: np.random.SeedSequence) -> RangeNoise:
+            rng = np.random.Generator(np.random.PCG64(seed))
+            return RangeNoise(spec, rng, error_scale=self.error_scale, kind=self.noise)
+
+        return noise(sonar, sonar_seed), noise(ir, ir_seed)
