@@ -46,6 +46,7 @@ __all__ = [
     "default_toml",
     "load_config",
     "parse_config",
+    "toml_where",
 ]
 
 #: The maps of one position: each sensor alone, and both fused into one map.
@@ -407,23 +408,30 @@ def default_toml(config: ExperimentConfig | None = None) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _key_line(text: str, section: str, key: str | None) -> int | None:
-    """1-based line of ``key`` in ``[section]`` (or of the section header when ``key`` is None)."""
-    current = "experiment"
+def _key_line(text: str, section: str, key: str | None, nth: int = 0, top: str = "experiment") -> int | None:
+    """1-based line of ``key`` in ``[section]`` (or of the section header when ``key`` is None); ``nth`` picks
+    one table of an array of tables (``[[section]]``); keys before the first header are in ``top``."""
+    current, seen = top, -1
     for n, raw in enumerate(text.splitlines(), 1):
         line = raw.split("#", 1)[0].strip()
         if line.startswith("[") and line.endswith("]"):
             current = line.strip("[] ")
-            if key is None and current == section:
+            seen += current == section
+            if key is None and current == section and seen == nth:
                 return n
-        elif key is not None and current == section and line.split("=", 1)[0].strip() == key:
+        elif key is not None and current == section and max(seen, 0) == nth and line.split("=", 1)[0].strip() == key:
             return n
     return None
 
 
-def _where(source: str, text: str, section: str, key: str | None) -> str:
-    line = _key_line(text, section, key)
+def toml_where(source: str, text: str, section: str, key: str | None, nth: int = 0, top: str = "experiment") -> str:
+    """``source:line`` of ``key`` in ``[section]`` of the TOML ``text`` (:func:`_key_line`), or ``source`` alone
+    when it is not found: where an error message points."""
+    line = _key_line(text, section, key, nth, top)
     return f"{source}:{line}" if line else source
+
+
+_where = toml_where
 
 
 def _coerce(section: str, key: str, value: Any, default: Any) -> Any:

@@ -33,7 +33,7 @@ from rescuemap.experiment.config import ExperimentConfig
 from rescuemap.experiment.keyed import Keyed
 from rescuemap.experiment.records import FORMAT_NAME, FORMAT_VERSION, MapRecord, Results, RunRecord, ScanRecord
 
-__all__ = ["ExperimentFolder", "config_digest", "map_file"]
+__all__ = ["ExperimentFolder", "config_digest", "map_file", "start_manifest", "tables_digest"]
 
 _R = TypeVar("_R", bound=Keyed)
 
@@ -46,7 +46,36 @@ def map_file(name: str, kind: Literal["reference", "noisy"]) -> str:
 
 def config_digest(config: ExperimentConfig) -> str:
     """The SHA-256 of the configuration's tables: the manifest's check that a folder holds this experiment."""
-    return hashlib.sha256(json.dumps(config.to_dict(), sort_keys=True).encode()).hexdigest()
+    return tables_digest(config.to_dict())
+
+
+def tables_digest(tables: dict[str, Any]) -> str:
+    """The SHA-256 of a configuration's TOML-shaped tables (key order aside)."""
+    return hashlib.sha256(json.dumps(tables, sort_keys=True).encode()).hexdigest()
+
+
+def start_manifest(path: Path, manifest: dict[str, Any], *, resume: bool, what: str) -> None:
+    """Write ``manifest`` (whose ``config_sha256`` names the configuration) to ``path``, or, with ``resume``,
+    check that the manifest there names the same configuration; ``what`` says what the folder holds.
+
+    Raises:
+        ConfigError: the folder holds one (``what``) and ``resume`` is false, or its manifest is unreadable or
+            was written for another configuration.
+    """
+    root = path.parent
+    if path.exists():
+        if not resume:
+            raise ConfigError(f"{root} already holds {what}: pass --resume to go on with it, or another --out")
+        try:
+            old = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as err:
+            raise ConfigError(f"{path}: unreadable manifest ({err})") from err
+        if not isinstance(old, dict) or old.get("config_sha256") != manifest["config_sha256"]:
+            raise ConfigError(
+                f"{path}: the {what.split()[-1]} there was run with another configuration; use another --out"
+            )
+        return
+    write_text_atomic(path, json.dumps(manifest, indent=1) + "\n")
 
 
 @dataclass(frozen=True)
@@ -96,19 +125,6 @@ class ExperimentFolder:
             ConfigError: the folder holds an experiment and ``resume`` is false, or its manifest is unreadable
                 or was written for another configuration.
         """
-        path = self.manifest
-        if path.exists():
-            if not resume:
-                raise ConfigError(
-                    f"{self.root} already holds an experiment: pass --resume to go on with it, or another --out"
-                )
-            try:
-                old = json.loads(path.read_text(encoding="utf-8"))
-            except (OSError, ValueError) as err:
-                raise ConfigError(f"{path}: unreadable manifest ({err})") from err
-            if not isinstance(old, dict) or old.get("config_sha256") != config_digest(config):
-                raise ConfigError(f"{path}: the experiment there was run with another configuration; use another --out")
-            return
         manifest = {
             "format": FORMAT_NAME,
             "version": FORMAT_VERSION,
@@ -116,7 +132,7 @@ class ExperimentFolder:
             "config_sha256": config_digest(config),
             "runs": runs,
         }
-        write_text_atomic(path, json.dumps(manifest, indent=1) + "\n")
+        start_manifest(self.manifest, manifest, resume=resume, what="an experiment")
 
     def write_scan(self, record: ScanRecord) -> None:
         """Write a scan's record (which marks the scan finished)."""

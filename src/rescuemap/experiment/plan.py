@@ -16,7 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 from rescuemap.experiment.config import ExperimentConfig
-from rescuemap.mapping.fusion import Bayes, Fusion
+from rescuemap.mapping.fusion import Fusion, make_fusion
 from rescuemap.mapping.models import DEFAULT_MODEL
 
 __all__ = ["EXTRA_VARIANTS", "RunKey", "cells", "plan", "scenes"]
@@ -30,7 +30,8 @@ class RunKey:
     runs, ``bayes_prior0.5``, ``logodds_bounded`` or ``bayes_ir_literal`` for an extra one); ``model`` names the
     inverse sensor model (None: the configured ``[fusion] sensor_model``); ``prior`` overrides the Bayes prior
     (None: the configured one); ``ir_literal`` sets the IR's angular term to 0; ``arena_seed`` and ``seed`` (the
-    noise seed's index, 0 to ``[noise] seeds`` - 1) say which scene and which noise draw.
+    noise seed's index, 0 to ``[noise] seeds`` - 1) say which scene and which noise draw; ``params`` override
+    any other of the method's parameters, as ``(name, value)`` pairs (a sweep's fusion axis).
     """
 
     position: str
@@ -42,6 +43,7 @@ class RunKey:
     ir_literal: bool = False
     arena_seed: int = 0
     seed: int = 0
+    params: tuple[tuple[str, float], ...] = ()
 
     @property
     def bounded(self) -> bool:
@@ -77,11 +79,11 @@ class RunKey:
         """The fusion method of this run, with the configured parameters but for an overridden prior.
 
         Raises:
-            ConfigError: the method is unknown or the prior is not within (0, 1).
+            ConfigError: the method is unknown, a parameter is not the method's, or a value is out of range.
         """
-        if self.prior is not None:
-            return Bayes(prior=self.prior)
-        return config.fusion.fusion(self.method)
+        base = config.fusion.fusion(self.method)
+        over = dict(self.params) | ({} if self.prior is None else {"prior": self.prior})
+        return make_fusion({**base.to_dict(), **over}) if over else base
 
 
 #: The extra variants: (method, variant, sensor model (None: the configured one), Bayes prior, the IR's literal
