@@ -65,7 +65,8 @@ def _sweep(args: argparse.Namespace) -> int:
     with task_bar("tasks", "task", disable=args.no_progress) as on_progress:
         results = run_sweep(sweep, out, resume=args.resume, progress=on_progress, engine=engine)
     elapsed = time.perf_counter() - t0
-    print(f"{len(results.records)} tasks in {elapsed:.1f} s on {results.workers} workers: {out / 'sweep.json'}")
+    workers = f"{results.workers} worker{'s' if results.workers != 1 else ''}"
+    print(f"{len(results.records)} tasks in {elapsed:.1f} s on {workers}: {out / 'sweep.json'}")
     if not args.no_report:
         path = write_sweep_report(out, results)
         print(f"report: {path} and {out / 'sweep.md'}")
@@ -85,7 +86,8 @@ def _dry_run(args: argparse.Namespace, sweep: SweepConfig, engine: EngineConfig)
     est = estimate(sweep, max(1, workers), done=done)
     print(
         f"{est.tasks} tasks: {est.scenes} scenes × {est.draws} noise draws × {est.variants} variants "
-        f"({est.scenes} scans, {est.truths} truths){f'; {done} done, {est.todo} left' if done else ''}"
+        f"({est.scenes} scan{'s' if est.scenes != 1 else ''}, {est.truths} truth{'s' if est.truths != 1 else ''})"
+        f"{f'; {done} done, {est.todo} left' if done else ''}"
     )
     print(
         f"estimated {est.wall_s / 60:.1f} min on {where} ({est.work_s / 60:.1f} worker-minutes: a scan "

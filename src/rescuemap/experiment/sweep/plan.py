@@ -20,8 +20,10 @@ import hashlib
 from dataclasses import dataclass
 from typing import Any
 
+from rescuemap.arenas import list_arenas
+from rescuemap.checks import check_choice, check_int, check_range
 from rescuemap.errors import ConfigError
-from rescuemap.experiment.config import ExperimentConfig, FusionConfig, NoiseConfig
+from rescuemap.experiment.config import SENSORS, ExperimentConfig, FusionConfig, NoiseConfig
 from rescuemap.experiment.plan import RunKey
 from rescuemap.experiment.sweep.config import SENSOR_MODELS, FusionSpec, SweepConfig
 from rescuemap.mapping.presets import PRESETS
@@ -31,11 +33,21 @@ __all__ = ["Draw", "Scene", "SweepTask", "Variant", "draws", "method_name", "met
 
 @dataclass(frozen=True)
 class Scene:
-    """Where a scan is taken: ``position`` of ``arena`` with the debris of ``arena_seed``."""
+    """Where a scan is taken: ``position`` of ``arena`` with the debris of ``arena_seed``.
+
+    Raises:
+        ConfigError: an unknown arena, a seed out of range, or a position that is not a name.
+    """
 
     arena: str
     arena_seed: int
     position: str
+
+    def __post_init__(self) -> None:
+        check_choice("arena", self.arena, list_arenas())
+        check_int("arena_seed", self.arena_seed, 0, 2**32 - 1)
+        if not isinstance(self.position, str) or not self.position:
+            raise ConfigError(f"a position is a name, got {self.position!r}")
 
     @property
     def name(self) -> str:
@@ -50,10 +62,18 @@ class Scene:
 
 @dataclass(frozen=True)
 class Draw:
-    """The noise of the test maps' readings: a seed and a multiple of the error curve (0: ideal)."""
+    """The noise of the test maps' readings: a seed and a multiple of the error curve (0: ideal).
+
+    Raises:
+        ConfigError: a seed or a scale out of range.
+    """
 
     noise_seed: int
     noise_scale: float
+
+    def __post_init__(self) -> None:
+        check_int("noise_seed", self.noise_seed, 0, 2**31 - 1)
+        object.__setattr__(self, "noise_scale", check_range("noise_scale", self.noise_scale, 0.0, 10.0))
 
     @property
     def name(self) -> str:
@@ -67,12 +87,24 @@ def method_name(fusion: FusionSpec, sensor_model: str) -> str:
 
 @dataclass(frozen=True)
 class Variant:
-    """How a task's maps are built: sensor (``sonar``, ``ir``, ``both``), fusion, sensor model, resolution."""
+    """How a task's maps are built: sensor (``sonar``, ``ir``, ``both``), fusion, sensor model, resolution.
+
+    Raises:
+        ConfigError: an unknown sensor or sensor model, a fusion that is not a FusionSpec, a resolution out of
+            range.
+    """
 
     sensor: str
     fusion: FusionSpec
     sensor_model: str
     resolution_m: float
+
+    def __post_init__(self) -> None:
+        check_choice("sensor", self.sensor, SENSORS)
+        check_choice("sensor_model", self.sensor_model, tuple(SENSOR_MODELS))
+        if not isinstance(self.fusion, FusionSpec):
+            raise ConfigError(f"a variant's fusion must be a FusionSpec, got {self.fusion!r}")
+        object.__setattr__(self, "resolution_m", check_range("resolution_m", self.resolution_m, 0.005, 0.5))
 
     @property
     def method(self) -> str:

@@ -1,0 +1,186 @@
+"""The engine: its options, tasks on a local Dask cluster, what its workers are set up with, errors, and that
+killing the main process of a run leaves no worker behind."""
+
+from __future__ import annotations
+
+import contextlib
+import itertools
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import psutil
+import pytest
+
+from rescuemap._jitcache import cache_root
+from rescuemap.errors import ConfigError, EngineError
+from rescuemap.experiment.engine import Engine, EngineConfig, Tick
+
+
+def _square(x: int) -> tuple[int, int]:
+    return x * x, os.getpid()
+
+
+def _fail(x: int) -> None:
+    raise ConfigError(f"task {x} failed")
+
+
+def _worker_state() -> tuple[object, int, str]:
+    import numba
+
+    return signal.getsignal(signal.SIGINT), numba.get_num_threads(), str(cache_root())
+
+
+@pytest.fixture(scope="module")
+def engine() -> Iterator[Engine]:
+    with Engine(EngineConfig(workers=2)) as e:
+        yield e
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"workers": 0}, r"--workers must be within \[1, 256\], got 0"),
+        ({"scheduler": "8786"}, r"--scheduler must be an address like tcp://host:8786, got '8786'"),
+        ({"scheduler": "tcp://a b:1"}, "--scheduler must be an address"),
+        ({"scheduler": "tcp://127.0.0.1:8786", "workers": 2}, "--workers starts local workers"),
+        ({"scheduler": "tcp://127.0.0.1:8786", "dashboard": True}, "--dashboard serves a local cluster's"),
+        ({"connect_timeout_s": 0.0}, "connect_timeout_s must be > 0"),
+    ],
+)
+def test_bad_options_are_refused(kwargs: dict[str, object], match: str) -> None:
+    with pytest.raises(ConfigError, match=match):
+        EngineConfig(**kwargs)  # type: ignore[arg-type]
+
+
+def test_a_bare_host_and_port_means_tcp() -> None:
+    assert EngineConfig(scheduler="127.0.0.1:8786").scheduler == "tcp://127.0.0.1:8786"
+
+
+def test_tasks_run_in_worker_processes_and_progress_counts_them(engine: Engine) -> None:
+    assert engine.local and engine.workers == 2 and engine.address.startswith("tcp://127.0.0.1:")
+    futures = {engine.submit(_square, x, key=f"square-{x}"): 10 for x in range(5)}
+    ticks: list[Tick] = []
+    engine.drain(futures, ticks.append, done=7, total=57)
+    assert ticks[0] == Tick(7, 57, 0, 5, 2) and ticks[-1] == Tick(57, 57, 5, 5, 2)
+    assert all(a.done <= b.done for a, b in itertools.pairwise(ticks))
+    results = sorted(f.result() for f in futures)
+    assert [r for r, _ in results] == [0, 1, 4, 9, 16]
+    assert all(pid != os.getpid() for _, pid in results)
+
+
+def test_workers_leave_ctrl_c_to_us_match_numba_threads_and_share_our_kernel_cache(engine: Engine) -> None:
+    states = engine.run_on_workers(_worker_state)
+    assert len(states) == 2
+    for sigint, threads, cache in states.values():
+        assert sigint == signal.SIG_IGN  # Ctrl-C reaches the process group: the main process stops the cluster
+        assert threads == 1  # one thread a worker, and numba's the same
+        assert cache == str(cache_root())  # the compiled kernels are those this process would load
+
+
+def test_a_tasks_error_reaches_the_caller_as_it_was_raised(engine: Engine) -> None:
+    with pytest.raises(ConfigError, match="task 7 failed"):
+        engine.drain({engine.submit(_fail, 7, key="fail-7"): 1})
+
+
+def test_no_scheduler_at_the_address_is_an_engine_error() -> None:
+    with socket.socket() as s:  # a port nothing listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    with pytest.raises(EngineError, match=rf"no Dask scheduler answers at tcp://127.0.0.1:{port} within 2 s"):
+        Engine(EngineConfig(scheduler=f"tcp://127.0.0.1:{port}", connect_timeout_s=2.0)).__enter__()
+
+
+def test_an_engine_out_of_its_block_says_so() -> None:
+    with pytest.raises(EngineError, match="not running"):
+        Engine().submit(_square, 1, key="square-1")
+
+
+# --------------------------------------------------------------------- no worker outlives the main process
+def _session(sid: int) -> list[psutil.Process]:
+    """The live processes of session ``sid`` (zombies are dead: only their exit status is left to reap)."""
+    out = []
+    for p in psutil.process_iter():
+        try:
+            if os.getsid(p.pid) == sid and p.status() != psutil.STATUS_ZOMBIE:
+                out.append(p)
+        except (psutil.Error, ProcessLookupError, PermissionError):
+            continue
+    return out
+
+
+def _workers(sid: int) -> list[psutil.Process]:
+    """The Dask worker processes of session ``sid`` (started by multiprocessing's spawn)."""
+    out = []
+    for p in _session(sid):
+        try:
+            if any("spawn_main" in part for part in p.cmdline()):
+                out.append(p)
+        except psutil.Error:
+            continue
+    return out
+
+
+#: A child that watches its parent as the engine's local workers do, and a parent that waits for it forever.
+_WATCHER = """
+import os, subprocess, sys, time
+if sys.argv[1] == "child":
+    from rescuemap.experiment._worker import _exit_with
+    print(os.getpid(), flush=True)
+    _exit_with(int(sys.argv[2]))
+else:
+    child = subprocess.Popen([sys.executable, "-c", sys.argv[2], "child", str(os.getpid()), sys.argv[2]],
+                             stdout=sys.stdout)
+    time.sleep(600)
+"""
+
+
+def test_a_worker_watching_its_parent_exits_when_the_parent_is_killed() -> None:
+    parent = subprocess.Popen(
+        [sys.executable, "-c", _WATCHER, "parent", _WATCHER], stdout=subprocess.PIPE, text=True, start_new_session=True
+    )
+    try:
+        assert parent.stdout is not None
+        child = psutil.Process(int(parent.stdout.readline()))
+        assert child.is_running() and child.ppid() == parent.pid
+        parent.kill()
+        parent.wait()
+        gone, _ = psutil.wait_procs([child], timeout=5)  # it polls every PARENT_POLL_S = 0.5 s
+        assert gone == [child]
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(parent.pid, signal.SIGKILL)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM], ids=["SIGKILL", "SIGTERM"])
+def test_killing_the_main_process_leaves_no_worker_behind(tmp_path: Path, sig: signal.Signals) -> None:
+    out = tmp_path / "run"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", "import sys; from rescuemap.cli import main; sys.exit(main(sys.argv[1:]))",
+         "experiment", "--quick", "--out", str(out), "--workers", "2", "--no-report", "--no-progress"],
+        start_new_session=True, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and proc.poll() is None:
+            if len(_workers(proc.pid)) >= 2 and list(out.glob("scans/*.json")):  # at work, the scans under way
+                break
+            time.sleep(0.05)
+        assert proc.poll() is None, "the experiment ended before it could be killed"
+        workers = _workers(proc.pid)
+        os.kill(proc.pid, sig)
+        proc.wait(timeout=10)
+        deadline = time.monotonic() + 10
+        while _session(proc.pid) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        left = _session(proc.pid)
+        assert len(workers) == 2 and not left, [p.cmdline() for p in left]
+    finally:
+        for p in _session(proc.pid):  # never leave them to the next test, even when this one fails
+            p.kill()
