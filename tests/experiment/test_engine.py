@@ -19,6 +19,7 @@ import pytest
 
 from rescuemap._jitcache import cache_root
 from rescuemap.errors import ConfigError, EngineError
+from rescuemap.experiment import engine as engine_module
 from rescuemap.experiment.engine import Engine, EngineConfig, Tick
 
 
@@ -86,6 +87,17 @@ def test_workers_leave_ctrl_c_to_us_match_numba_threads_and_share_our_kernel_cac
 def test_a_tasks_error_reaches_the_caller_as_it_was_raised(engine: Engine) -> None:
     with pytest.raises(ConfigError, match="task 7 failed"):
         engine.drain({engine.submit(_fail, 7, key="fail-7"): 1})
+
+
+def test_a_local_cluster_left_without_workers_is_an_engine_error(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(engine_module, "NO_WORKERS_S", 1.0)
+    with Engine(EngineConfig(workers=1)) as e:
+        e._cluster.scale(0)  # as if every worker had died and none came back
+        deadline = time.monotonic() + 30
+        while e.workers and time.monotonic() < deadline:
+            time.sleep(0.2)
+        with pytest.raises(EngineError, match="has had no worker for 1 s"):
+            e.drain({e.submit(_square, 3, key="square-orphan"): 1})
 
 
 def test_no_scheduler_at_the_address_is_an_engine_error() -> None:

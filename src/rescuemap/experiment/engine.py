@@ -42,13 +42,16 @@ from typing import Any, Self
 from rescuemap.checks import check_int, check_positive
 from rescuemap.errors import ConfigError, EngineError
 
-__all__ = ["Engine", "EngineConfig", "Progress", "Tick", "default_workers"]
+__all__ = ["NO_WORKERS_S", "Engine", "EngineConfig", "Progress", "Tick", "default_workers"]
 
 _ADDRESS = re.compile(r"^(tcp|tls)://[^\s/:]+:\d{1,5}$")
 #: How long the progress may stay silent while tasks run, seconds.
 _POLL_S = 0.25
 #: How often the number of workers is asked of the scheduler, seconds.
 _WORKERS_EVERY_S = 1.0
+#: How long a local cluster may have no worker before the engine gives up, seconds: its nannies restart a
+#: worker that died within seconds, so a cluster without any for this long will not get one.
+NO_WORKERS_S = 60.0
 
 
 def default_workers() -> int:
@@ -231,7 +234,8 @@ class Engine:
 
         Raises:
             RescuemapError: the first task that failed raised it (any other error of a task is re-raised too).
-            EngineError: a task kept killing its workers, or was lost with the scheduler.
+            EngineError: a task kept killing its workers, or was lost with the scheduler, or a local cluster has
+                had no worker for :data:`NO_WORKERS_S`.
         """
         import distributed
 
@@ -240,11 +244,20 @@ class Engine:
         client = self._live()
         total = done + sum(units.values()) if total is None else total
         pending, finished = set(units), 0
+        workerless_since = time.monotonic()
         while True:
+            workers = self.workers
             if progress is not None:
-                progress(Tick(min(done, total), total, finished, len(units), self.workers))
+                progress(Tick(min(done, total), total, finished, len(units), workers))
             if not pending:
                 return
+            if workers or not self.local:  # a cluster of others' may wait for its workers to join
+                workerless_since = time.monotonic()
+            elif time.monotonic() - workerless_since > NO_WORKERS_S:
+                raise EngineError(
+                    f"the local Dask cluster has had no worker for {NO_WORKERS_S:g} s: they failed to start or "
+                    "kept dying"
+                )
             try:
                 with client.as_current():
                     ready, pending = dask.wait(pending, timeout=_POLL_S, return_when="FIRST_COMPLETED")
