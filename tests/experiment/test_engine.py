@@ -4,6 +4,7 @@ killing the main process of a run leaves no worker behind."""
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import itertools
 import os
 import signal
@@ -106,6 +107,12 @@ def test_no_scheduler_at_the_address_is_an_engine_error() -> None:
         port = s.getsockname()[1]
     with pytest.raises(EngineError, match=rf"no Dask scheduler answers at tcp://127.0.0.1:{port} within 2 s"):
         Engine(EngineConfig(scheduler=f"tcp://127.0.0.1:{port}", connect_timeout_s=2.0)).__enter__()
+
+
+@pytest.mark.skipif(importlib.util.find_spec("bokeh") is not None, reason="bokeh is installed: a dashboard can start")
+def test_a_dashboard_needs_bokeh() -> None:
+    with pytest.raises(ConfigError, match="--dashboard needs Dask's dashboard, which needs bokeh"):
+        Engine(EngineConfig(workers=1, dashboard=True)).__enter__()
 
 
 def test_an_engine_out_of_its_block_says_so() -> None:

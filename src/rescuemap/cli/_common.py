@@ -13,7 +13,7 @@ from tqdm import tqdm
 
 from rescuemap.experiment.engine import EngineConfig, Progress, Tick
 
-__all__ = ["engine_args", "engine_config", "print_json", "progress", "task_bar"]
+__all__ = ["engine_args", "engine_config", "note_dashboard", "print_json", "progress", "task_bar"]
 
 
 def progress(total: int, desc: str, unit: str = "reading", *, disable: bool = False) -> Any:
@@ -64,6 +64,12 @@ def engine_config(args: argparse.Namespace, default_workers: int | None = None) 
         return EngineConfig(workers=args.workers, scheduler=args.scheduler, dashboard=args.dashboard)
     workers = args.workers if args.workers is not None else default_workers
     return EngineConfig(workers=workers, dashboard=args.dashboard)
+
+
+def note_dashboard(engine: EngineConfig) -> None:
+    """Say where Dask's dashboard is, when one was asked for (it serves while the command runs)."""
+    if engine.dashboard:
+        print("Dask's dashboard, while this runs: http://127.0.0.1:8787/status", file=sys.stderr)
 
 
 def print_json(obj: Any) -> None:

@@ -20,7 +20,7 @@ from rescuemap.experiment.truth import Truth
 from rescuemap.experiment.work import arena_box
 from rescuemap.mapping.voxelmap import VoxelMap
 
-from ._common import engine_args, engine_config, print_json, task_bar
+from ._common import engine_args, engine_config, note_dashboard, print_json, task_bar
 
 __all__ = ["register", "run_cli_experiment"]
 
@@ -71,7 +71,7 @@ def _experiment_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", metavar="DIR", required=True, help="folder for the maps, results and report")
     p.add_argument("--quick", action="store_true", help="a smaller run: 4x coarser raster, 0.04 m voxels")
     p.add_argument("--resume", action="store_true", help="go on with an interrupted experiment in DIR")
-    p.add_argument("--workers", type=int, default=None, help="local worker processes (default: the configuration's)")
+    p.add_argument("--workers", type=int, metavar="N", help="local worker processes (default: the configuration's)")
     p.add_argument("--seeds", type=int, default=None, help="noise seeds per cell (default: [noise] seeds, 5)")
     p.add_argument("--arena-seeds", type=int, default=None, help="arena seeds (default: [experiment] arena_seeds)")
     engine_args(p)
@@ -106,6 +106,7 @@ def run_cli_experiment(args: argparse.Namespace) -> int:
     if args.resume:
         _check_finished(config, out)
     engine = engine_config(args, default_workers=config.workers)
+    note_dashboard(engine)
     t0 = time.perf_counter()
     with task_bar("readings", "reading", disable=args.no_progress) as on_progress:
         results = run_experiment(config, out, resume=args.resume, progress=on_progress, engine=engine)

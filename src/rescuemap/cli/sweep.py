@@ -16,7 +16,7 @@ from rescuemap.experiment.sweep.records import SweepFolder
 from rescuemap.experiment.sweep.report import write_sweep_report
 from rescuemap.experiment.sweep.run import estimate, run_sweep
 
-from ._common import engine_args, engine_config, task_bar
+from ._common import engine_args, engine_config, note_dashboard, task_bar
 
 __all__ = ["register"]
 
@@ -38,7 +38,7 @@ def register(subparsers: Any) -> None:
         help="print the default sweep (about 10 minutes on a 2-core laptop) and exit",
     )
     p.add_argument("--out", metavar="DIR", help="folder for the records, sweep.json and the report")
-    p.add_argument("--workers", type=int, default=None, help="local worker processes (default: one per core)")
+    p.add_argument("--workers", type=int, metavar="N", help="local worker processes (default: one per core)")
     engine_args(p)
     p.add_argument("--resume", action="store_true", help="go on with an interrupted sweep in DIR")
     p.add_argument(
@@ -61,6 +61,7 @@ def _sweep(args: argparse.Namespace) -> int:
         args.parser.error("--out DIR is needed to run a sweep (or --dry-run to see what it costs)")
     # An existing folder is the sweep's own business (--resume, or a refusal naming it).
     out = check_output(args.out, force=True, folder=True)
+    note_dashboard(engine)
     t0 = time.perf_counter()
     with task_bar("tasks", "task", disable=args.no_progress) as on_progress:
         results = run_sweep(sweep, out, resume=args.resume, progress=on_progress, engine=engine)

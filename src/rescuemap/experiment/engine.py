@@ -34,6 +34,7 @@ import math
 import os
 import re
 import time
+import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from types import TracebackType
@@ -157,20 +158,29 @@ class Engine:
             raise ConfigError("--dashboard needs Dask's dashboard, which needs bokeh: pip install bokeh")
         n = cfg.workers if cfg.workers is not None else default_workers()
         try:
-            self._cluster = dask.LocalCluster(
-                n_workers=n,
-                threads_per_worker=1,
-                processes=True,
-                host="127.0.0.1",
-                dashboard_address="127.0.0.1:8787" if cfg.dashboard else None,
-                silence_logs=logging.CRITICAL,  # task errors reach the caller as exceptions, not as log lines
-                # Read by numba when a worker first imports it: no more threads than the worker has.
-                env={"NUMBA_NUM_THREADS": "1"},
-            )
+            with warnings.catch_warnings():
+                # The scheduler's HTTP server (health checks, no dashboard) takes another port on 127.0.0.1 when
+                # 8787 is taken, by another cluster say, and says so: nothing the user needs to hear about.
+                warnings.filterwarnings("ignore", message="Port 8787 is already in use")
+                self._cluster = self._local_cluster(dask, n)
         except (OSError, TimeoutError, RuntimeError) as err:
             raise EngineError(f"the local Dask cluster of {n} workers did not start ({err})") from err
         self._client = dask.Client(self._cluster.scheduler_address, set_as_default=False)
         self._client.register_plugin(WorkerSetup(parent_pid=os.getpid()))
+
+    def _local_cluster(self, dask: Any, n: int) -> Any:
+        """``n`` worker processes on 127.0.0.1, one thread each, quiet (task errors reach the caller as
+        exceptions, not as log lines)."""
+        return dask.LocalCluster(
+            n_workers=n,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address="127.0.0.1:8787" if self.config.dashboard else None,
+            silence_logs=logging.CRITICAL,
+            # Read by numba when a worker first imports it: no more threads than the worker has.
+            env={"NUMBA_NUM_THREADS": "1"},
+        )
 
     def _close(self) -> None:
         client, cluster = self._client, self._cluster
@@ -194,11 +204,6 @@ class Engine:
     def address(self) -> str:
         """The scheduler's address."""
         return str(self._live().scheduler.address)
-
-    @property
-    def dashboard(self) -> str | None:
-        """The dashboard's link, if one is served."""
-        return str(self._live().dashboard_link) if self.config.dashboard else None
 
     @property
     def workers(self) -> int:

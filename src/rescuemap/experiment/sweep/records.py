@@ -133,7 +133,7 @@ class SweepResults:
         Raises:
             MapFormatError: another format or version, a key missing, or a record refused.
         """
-        if (data.get("format"), data.get("version")) != (FORMAT_NAME, FORMAT_VERSION):
+        if not isinstance(data, Mapping) or (data.get("format"), data.get("version")) != (FORMAT_NAME, FORMAT_VERSION):
             raise MapFormatError(f"not a {FORMAT_NAME} file of version {FORMAT_VERSION}")
         try:
             timing = data["timing"]

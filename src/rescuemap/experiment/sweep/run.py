@@ -77,6 +77,7 @@ def run_sweep(
             units = _submit(e, sweep, folder, todo)
             e.drain(units, progress, done=len(finished), total=len(tasks))
             workers = e.workers
+        remove_temporaries(folder.records)  # every task is done: a temporary file left is a dead worker's
     finally:
         if engine.scheduler is None:  # our workers are gone: what they were writing when stopped is garbage
             remove_temporaries(folder.records)
