@@ -7,26 +7,17 @@ import math
 import numpy as np
 import pytest
 
-from rescuemap.experiment.sweep.stats import MIN_SCENES, Interval, bootstrap_mean, compare, scene_means, summarize
+from rescuemap.experiment.stats import mean_ci
+from rescuemap.experiment.sweep.stats import MIN_SCENES, compare, scene_means, summarize
 
 from ._records import BAYES, DUMB, record
 
 
-def test_the_bootstrap_of_known_values() -> None:
-    empty = bootstrap_mean([math.nan])
-    assert empty.n == 0 and math.isnan(empty.mean) and math.isnan(empty.lo)
-    assert bootstrap_mean([0.25]) == Interval(0.25, 0.25, 0.25, 1)
-    assert bootstrap_mean([0.5, 0.5, 0.5]) == Interval(0.5, 0.5, 0.5, 3)
-    iv = bootstrap_mean([1.0, 2.0, 3.0, 4.0, math.nan])
-    assert (iv.mean, iv.n) == (2.5, 4) and 1.0 <= iv.lo < 2.5 < iv.hi <= 4.0
-    assert iv == bootstrap_mean([1.0, 2.0, 3.0, 4.0])  # seeded: the same interval every time
-    # Many values: the percentile interval approaches mean +- 1.96 standard errors.
-    x = np.random.default_rng(1).normal(10.0, 2.0, 400)
-    big = bootstrap_mean(x)
-    se = x.std() / math.sqrt(x.size)
-    assert big.lo == pytest.approx(x.mean() - 1.96 * se, abs=0.35 * se)
-    assert big.hi == pytest.approx(x.mean() + 1.96 * se, abs=0.35 * se)
-    assert iv.text(2) == f"2.50 [{iv.lo:.2f}, {iv.hi:.2f}]" and Interval(math.nan, 0, 0, 0).text() == "–"
+def test_the_intervals_are_the_experiments_bootstrap_over_scene_means() -> None:
+    recs = [record(p, seed=s, f1=v + s / 10) for p, v in (("1", 0.2), ("2", 0.5), ("3", 0.9)) for s in (0, 1)]
+    # One home for the bootstrap: the sweep's interval is the experiment's mean_ci over the three scene means.
+    assert summarize(recs, "f1") == mean_ci(np.array([0.25, 0.55, 0.95]))
+    assert summarize([record("1", f1=math.nan)], "f1").n == 0
 
 
 def test_a_scene_is_one_value_however_many_draws_it_has() -> None:

@@ -130,6 +130,12 @@ def _thesis_fusions() -> tuple[FusionSpec, ...]:
     return (FusionSpec("dumb"), FusionSpec("bayes"), FusionSpec("bayes", (("prior", 0.5),)), FusionSpec("logodds"))
 
 
+def _sweep_raster() -> ScanConfig:
+    """The default sweep's raster: 1.5 times coarser than the thesis's (49 x 49 stops for 73 x 73), so that the
+    default sweep's 1,512 tasks take about 10 minutes on 2 cores."""
+    return ScanConfig(step_rad=1.5 * ScanConfig().step_rad)
+
+
 @dataclass(frozen=True)
 class SweepConfig:
     """The factorial (see the module docstring); the defaults are the sweep ``rescuemap sweep --default-config``
@@ -151,7 +157,7 @@ class SweepConfig:
     presets: tuple[str, ...] = ()
     resolutions_m: tuple[float, ...] = (0.05,)
     fusions: tuple[FusionSpec, ...] = field(default_factory=_thesis_fusions)
-    scan: ScanConfig = field(default_factory=ScanConfig)
+    scan: ScanConfig = field(default_factory=_sweep_raster)
     max_occupied: float = 0.98
     margin_m: float = 0.1
     evaluation: EvaluationConfig = field(default_factory=EvaluationConfig)

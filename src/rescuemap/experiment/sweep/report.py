@@ -271,9 +271,10 @@ def _overview(doc: Document, results: SweepResults, metrics: list[str]) -> None:
     doc.p(
         "How to read the numbers: the unit of evidence is the scene (an arena, its debris, a position), since "
         "the noise draws of one scene share its geometry. A figure is averaged over a scene's records first; "
-        "intervals are 95 % percentile bootstraps over the scenes (2,000 resamples, seeded). Metrics and their "
-        "directions: " + "; ".join(f"{m} ({BETTER[m]} is better)" for m in metrics) + ". Every record, with "
-        "every metric, is in sweep.json."
+        "intervals are 95 % percentile bootstraps over the scenes (4,000 resamples, seeded, as the experiment's "
+        "report). Metrics and their directions: "
+        + "; ".join(f"{m} ({BETTER[m]} is better)" for m in metrics)
+        + ". Every record, with every metric, is in sweep.json."
     )
 
 

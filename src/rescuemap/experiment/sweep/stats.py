@@ -3,9 +3,10 @@
 The unit of evidence is the **scene** (an arena, its debris seed, a position): the noise draws of one scene
 share its geometry, so they are not independent evidence about a method. A figure is first averaged over the
 records of each scene that the question pools (its draws, say), and its interval is a percentile bootstrap
-over the scenes: the 2.5 % and 97.5 % points of the means of 2,000 resamples of the scene means, drawn from a
-seeded generator so that a report reads the same every time it is written. With one scene the interval is the
-value itself; with few it is wide, as it should be.
+over the scenes, the experiment's own (:func:`rescuemap.experiment.stats.mean_ci`: the 2.5 % and 97.5 % points of
+the means of 4,000 resamples of the scene means, drawn from a seeded generator so that a report reads the same
+every time it is written). With one scene the interval is the value itself; with few it is wide, as it should
+be.
 
 A **paired comparison** of method A against method B (same sensor) pairs each record of A with the record of B
 of the same scene, draw and resolution, so that both saw the same readings; a scene's difference is the mean of
@@ -24,61 +25,17 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-from numpy.typing import ArrayLike
 
+from rescuemap.experiment.stats import MeanCI, mean_ci
 from rescuemap.experiment.sweep.plan import Scene
 from rescuemap.experiment.sweep.records import SweepRecord
 
-__all__ = [
-    "LEVEL",
-    "MIN_SCENES",
-    "RESAMPLES",
-    "Comparison",
-    "Interval",
-    "bootstrap_mean",
-    "compare",
-    "scene_means",
-    "summarize",
-]
+__all__ = ["MIN_SCENES", "Comparison", "compare", "scene_means", "summarize"]
 
-#: Bootstrap resamples of every interval.
-RESAMPLES = 2000
-#: The intervals' level.
-LEVEL = 0.95
 #: Scenes a verdict needs: a bootstrap over fewer values has next to no resamples that differ.
 MIN_SCENES = 3
 
 Better = Literal["higher", "lower"]
-
-
-@dataclass(frozen=True)
-class Interval:
-    """A mean over ``n`` values (NaN ones left out) and its bootstrap interval [lo, hi]; NaN for no value."""
-
-    mean: float
-    lo: float
-    hi: float
-    n: int
-
-    def text(self, digits: int = 3) -> str:
-        """``0.612 [0.580, 0.641]`` (``–`` when there is no value)."""
-        if self.n == 0:
-            return "–"
-        return f"{self.mean:.{digits}f} [{self.lo:.{digits}f}, {self.hi:.{digits}f}]"
-
-
-def bootstrap_mean(values: ArrayLike, *, resamples: int = RESAMPLES, level: float = LEVEL, seed: int = 0) -> Interval:
-    """The mean of the finite ``values`` (n,) and its percentile bootstrap interval at ``level``."""
-    x = np.asarray(values, dtype=np.float64).reshape(-1)
-    x = x[np.isfinite(x)]
-    if x.size == 0:
-        return Interval(math.nan, math.nan, math.nan, 0)
-    mean = float(x.mean())
-    if x.size == 1:
-        return Interval(mean, mean, mean, 1)
-    picks = np.random.default_rng(seed).integers(0, x.size, size=(resamples, x.size))
-    lo, hi = np.quantile(x[picks].mean(axis=1), [(1 - level) / 2, (1 + level) / 2])
-    return Interval(mean, float(lo), float(hi), int(x.size))
 
 
 def scene_means(records: Iterable[SweepRecord], metric: str) -> dict[Scene, float]:
@@ -91,9 +48,9 @@ def scene_means(records: Iterable[SweepRecord], metric: str) -> dict[Scene, floa
     return {scene: float(np.mean(v)) for scene, v in by.items()}
 
 
-def summarize(records: Iterable[SweepRecord], metric: str) -> Interval:
+def summarize(records: Iterable[SweepRecord], metric: str) -> MeanCI:
     """``metric`` over ``records``: averaged per scene, the mean over scenes with its interval."""
-    return bootstrap_mean(list(scene_means(records, metric).values()))
+    return mean_ci(np.array(list(scene_means(records, metric).values()), dtype=np.float64))
 
 
 @dataclass(frozen=True)
@@ -107,7 +64,7 @@ class Comparison:
     better: Better
     wins: int
     n: int
-    diff: Interval
+    diff: MeanCI
 
     @property
     def verdict(self) -> str:
@@ -155,4 +112,4 @@ def compare(
     diffs = np.array([np.mean(v) for v in by_scene.values()])
     sign = 1.0 if better == "higher" else -1.0
     wins = int(np.count_nonzero(sign * diffs > 0))
-    return Comparison(names[0], names[1], metric, better, wins, int(diffs.size), bootstrap_mean(diffs))
+    return Comparison(names[0], names[1], metric, better, wins, int(diffs.size), mean_ci(diffs))
