@@ -21,13 +21,14 @@ def test_plan_has_the_thesis_runs_then_the_variants() -> None:
     assert config.noise.seeds == 5 and config.arena_seeds == 1
     keys = plan(config)
     main = [k for k in keys if k.main]
-    # 27 thesis cells (3 positions x 3 sensors x 3 methods), then the extra variants (each on 9 cells, the
-    # IR-literal one only on the 6 maps that use the IR), each with its 5 noise seeds, seed by seed in a cell.
+    # 27 thesis cells (3 positions x 3 sensors x 3 methods) with their 5 noise seeds, then the extra variants (each
+    # on 9 cells, the IR-literal one only on the 6 maps that use the IR) with the first 2, seed by seed in a cell.
     from rescuemap.experiment.plan import EXTRA_VARIANTS
 
     extra = sum(6 if v[-1] else 9 for v in EXTRA_VARIANTS)
     assert len(main) == 27 * 5 and keys[: 27 * 5] == main
-    assert len(keys) == (27 + extra) * 5
+    assert config.fusion.extra_seeds == 2 and len(keys) == 27 * 5 + extra * 2
+    assert {k.seed for k in keys if not k.main} == {0, 1}
     assert len({k.name for k in keys}) == len(keys)
     assert [k.name for k in keys[:6]] == [*(f"a0_p1_sonar_dumb_s{s}" for s in range(5)), "a0_p1_sonar_bayes_s0"]
     assert keys[7].cell == "a0_p1_sonar_bayes" and keys[7].scene == (0, "1") and keys[7].seed == 2
@@ -35,11 +36,13 @@ def test_plan_has_the_thesis_runs_then_the_variants() -> None:
     assert prior.fusion(config) == Bayes(prior=0.5) and not prior.bounded and not prior.ir_literal
     assert next(k for k in keys if k.variant == "logodds_bounded").bounded
     literal = [k for k in keys if k.variant == "bayes_ir_literal"]
-    assert len(literal) == 30 and {k.sensor for k in literal} == {"ir", "both"} and all(k.ir_literal for k in literal)
+    assert len(literal) == 12 and {k.sensor for k in literal} == {"ir", "both"} and all(k.ir_literal for k in literal)
     assert literal[0].fusion(config) == Bayes(prior=0.98)
     assert next(k for k in keys if k.name == "a0_p2_both_bayes_s3").fusion(config) == Bayes(prior=0.98)
     assert len(plan(replace(config, fusion=FusionConfig(extra_variants=False)))) == 27 * 5
     assert cells(config) == [k for k in keys if k.seed == 0]
+    every = plan(replace(config, fusion=FusionConfig(extra_seeds=5)))  # the extra variants at every seed too
+    assert len(every) == (27 + extra) * 5
 
 
 def test_plan_with_arena_seeds_and_one_noise_seed() -> None:

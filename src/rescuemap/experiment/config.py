@@ -109,6 +109,7 @@ class FusionConfig:
     logodds_clamp_max: float = 0.971
     logodds_prior: float = 0.5
     extra_variants: bool = True
+    extra_seeds: int = 2
     sensor_model: str = "murphy"
 
     def __post_init__(self) -> None:
@@ -122,6 +123,7 @@ class FusionConfig:
         self.fusion("logodds")
         if not isinstance(self.extra_variants, bool):
             raise ConfigError(f"[fusion] extra_variants must be true or false, got {self.extra_variants!r}")
+        check_int("[fusion] extra_seeds", self.extra_seeds, 1, 1000)
         check_choice("[fusion] sensor_model", self.sensor_model, MODEL_CHOICES)
 
     def fusion(self, method: str) -> Fusion:
@@ -373,6 +375,7 @@ PROVENANCE: dict[tuple[str, str], tuple[str, str]] = {
     ("fusion", "logodds_clamp_max"): ("ours", "OctoMap's default"),
     ("fusion", "logodds_prior"): ("ours", "OctoMap's default"),
     ("fusion", "extra_variants"): ("ours", "also run Bayes with prior 0.5 and log-odds with the bounded model"),
+    ("fusion", "extra_seeds"): ("ours", "noise seeds of the extra variants: the first of [noise] seeds (time budget)"),
     ("fusion", "sensor_model"): ("thesis", "the inverse sensor model of the thesis's runs: Murphy's (3.4.2)"),
     ("evaluation", "threshold"): ("ours", "occupied means P > threshold, free P <= threshold (everywhere)"),
     ("evaluation", "tolerance_voxels"): ("ours", "a voxel this close to a true surface is right"),

@@ -2,13 +2,14 @@
 
 A *cell* is one (arena seed, position, sensor, variant): a reference map from the ideal readings and sensors.
 A *run* is a cell and a noise seed: a test map from the readings of that seed's noise, judged against the cell's
-reference and the true geometry. The variants are the configured methods with the thesis's sensor model (the
-thesis's runs, ``runs`` of ``results.json``) and, with ``[fusion] extra_variants``, more (``variants``): Bayes
-with Murphy's prior 0.5 instead of the thesis's 0.98 (the prior's effect), log-odds with the bounded sensor
-model (the model's effect), Bayes with the thesis's literal IR model (angular term 0, for the maps that use
-the IR: what the thesis's words give, beside our reading of them), the default a user gets (``default``:
-log-odds with the model chosen by measurement, its records naming that model in ``sensor_model``) and
-OctoMap's model with log-odds (``constant``).
+reference and the true geometry (an extra variant's cell runs the first ``[fusion] extra_seeds`` seeds only).
+The variants are the configured methods with the thesis's sensor model (the thesis's runs, ``runs`` of
+``results.json``) and, with ``[fusion] extra_variants``, more (``variants``): Bayes with Murphy's prior 0.5
+instead of the thesis's 0.98 (the prior's effect), log-odds with the bounded sensor model (the model's effect),
+Bayes with the thesis's literal IR model (angular term 0, for the maps that use the IR: what the thesis's words
+give, beside our reading of them), the default a user gets (``default``: log-odds with the model chosen by
+measurement, its records naming that model in ``sensor_model``) and OctoMap's model with log-odds
+(``constant``).
 """
 
 from __future__ import annotations
@@ -116,9 +117,11 @@ def cells(config: ExperimentConfig) -> list[RunKey]:
 
 
 def plan(config: ExperimentConfig) -> list[RunKey]:
-    """Every run of the experiment: each cell of :func:`cells` with each noise seed, seed by seed within a
-    cell."""
-    return [replace(k, seed=s) for k in cells(config) for s in range(config.noise.seeds)]
+    """Every run of the experiment: each cell of :func:`cells` with each noise seed, seed by seed within a cell;
+    the extra variants with the first ``[fusion] extra_seeds`` of them only (they are 42 of the 69 cells: at every
+    seed they take the full run past its 10-minute budget; comparisons are over the draws both sides have)."""
+    extra = min(config.noise.seeds, config.fusion.extra_seeds)
+    return [replace(k, seed=s) for k in cells(config) for s in range(config.noise.seeds if k.main else extra)]
 
 
 def scenes(config: ExperimentConfig) -> list[tuple[int, str]]:

@@ -117,6 +117,7 @@ def provenance_table(results: Results, config: ExperimentConfig, doc: Document) 
     logodds = [r for r in rs if isinstance(r.fusion, LogOdds)]
     ir = [r for r in rs if r.sensor != "sonar"]
     draws = sorted({(r.arena_seed, r.seed) for r in rs})
+    extra = [r for r in rs if r.variant != r.method]
     rows = [
         ["sensor model", _by_variant(rs, lambda r: r.sensor_model), "Murphy's three regions (3.4.2)",
          "the thesis's; the bounded form is ours (logodds_bounded)"],
@@ -137,6 +138,9 @@ def provenance_table(results: Results, config: ExperimentConfig, doc: Document) 
          "ours: the draw of the noise"],
         ["draws", f"{len(draws)}: arena seeds {sorted({a for a, _ in draws})} × noise seeds "
          f"{sorted({s for _, s in draws})}", "–", "ours: every interval is over them"],
+        *([["extra variants' draws", f"noise seeds {sorted({r.seed for r in extra})} only", "–",
+            "ours: the full run's time budget; their comparisons are over the draws both sides have"]]
+          if extra and {r.seed for r in extra} != {s for _, s in draws} else []),
         ["held-out stops", f"every {config.evaluation.heldout_every}th PTZ stop, left out of every map", "–",
          "ours, as OctoMap's eval_octree_accuracy"],
         ["match tolerance", f"{config.evaluation.tolerance_voxels} voxel ({config.map.resolution_m:g} m voxels)",
