@@ -46,6 +46,7 @@ __all__ = [
     "default_toml",
     "load_config",
     "parse_config",
+    "toml_where",
 ]
 
 #: The maps of one position: each sensor alone, and both fused into one map.
@@ -108,6 +109,7 @@ class FusionConfig:
     logodds_clamp_max: float = 0.971
     logodds_prior: float = 0.5
     extra_variants: bool = True
+    extra_seeds: int = 2
     sensor_model: str = "murphy"
 
     def __post_init__(self) -> None:
@@ -121,6 +123,7 @@ class FusionConfig:
         self.fusion("logodds")
         if not isinstance(self.extra_variants, bool):
             raise ConfigError(f"[fusion] extra_variants must be true or false, got {self.extra_variants!r}")
+        check_int("[fusion] extra_seeds", self.extra_seeds, 1, 1000)
         check_choice("[fusion] sensor_model", self.sensor_model, MODEL_CHOICES)
 
     def fusion(self, method: str) -> Fusion:
@@ -372,6 +375,7 @@ PROVENANCE: dict[tuple[str, str], tuple[str, str]] = {
     ("fusion", "logodds_clamp_max"): ("ours", "OctoMap's default"),
     ("fusion", "logodds_prior"): ("ours", "OctoMap's default"),
     ("fusion", "extra_variants"): ("ours", "also run Bayes with prior 0.5 and log-odds with the bounded model"),
+    ("fusion", "extra_seeds"): ("ours", "noise seeds of the extra variants: the first of [noise] seeds (time budget)"),
     ("fusion", "sensor_model"): ("thesis", "the inverse sensor model of the thesis's runs: Murphy's (3.4.2)"),
     ("evaluation", "threshold"): ("ours", "occupied means P > threshold, free P <= threshold (everywhere)"),
     ("evaluation", "tolerance_voxels"): ("ours", "a voxel this close to a true surface is right"),
@@ -407,23 +411,30 @@ def default_toml(config: ExperimentConfig | None = None) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _key_line(text: str, section: str, key: str | None) -> int | None:
-    """1-based line of ``key`` in ``[section]`` (or of the section header when ``key`` is None)."""
-    current = "experiment"
+def _key_line(text: str, section: str, key: str | None, nth: int = 0, top: str = "experiment") -> int | None:
+    """1-based line of ``key`` in ``[section]`` (or of the section header when ``key`` is None); ``nth`` picks
+    one table of an array of tables (``[[section]]``); keys before the first header are in ``top``."""
+    current, seen = top, -1
     for n, raw in enumerate(text.splitlines(), 1):
         line = raw.split("#", 1)[0].strip()
         if line.startswith("[") and line.endswith("]"):
             current = line.strip("[] ")
-            if key is None and current == section:
+            seen += current == section
+            if key is None and current == section and seen == nth:
                 return n
-        elif key is not None and current == section and line.split("=", 1)[0].strip() == key:
+        elif key is not None and current == section and max(seen, 0) == nth and line.split("=", 1)[0].strip() == key:
             return n
     return None
 
 
-def _where(source: str, text: str, section: str, key: str | None) -> str:
-    line = _key_line(text, section, key)
+def toml_where(source: str, text: str, section: str, key: str | None, nth: int = 0, top: str = "experiment") -> str:
+    """``source:line`` of ``key`` in ``[section]`` of the TOML ``text`` (:func:`_key_line`), or ``source`` alone
+    when it is not found: where an error message points."""
+    line = _key_line(text, section, key, nth, top)
     return f"{source}:{line}" if line else source
+
+
+_where = toml_where
 
 
 def _coerce(section: str, key: str, value: Any, default: Any) -> Any:

@@ -2,13 +2,14 @@
 
 A *cell* is one (arena seed, position, sensor, variant): a reference map from the ideal readings and sensors.
 A *run* is a cell and a noise seed: a test map from the readings of that seed's noise, judged against the cell's
-reference and the true geometry. The variants are the configured methods with the thesis's sensor model (the
-thesis's runs, ``runs`` of ``results.json``) and, with ``[fusion] extra_variants``, more (``variants``): Bayes
-with Murphy's prior 0.5 instead of the thesis's 0.98 (the prior's effect), log-odds with the bounded sensor
-model (the model's effect), Bayes with the thesis's literal IR model (angular term 0, for the maps that use
-the IR: what the thesis's words give, beside our reading of them), the default a user gets (``default``:
-log-odds with the model chosen by measurement, its records naming that model in ``sensor_model``) and
-OctoMap's model with log-odds (``constant``).
+reference and the true geometry (an extra variant's cell runs the first ``[fusion] extra_seeds`` seeds only).
+The variants are the configured methods with the thesis's sensor model (the thesis's runs, ``runs`` of
+``results.json``) and, with ``[fusion] extra_variants``, more (``variants``): Bayes with Murphy's prior 0.5
+instead of the thesis's 0.98 (the prior's effect), log-odds with the bounded sensor model (the model's effect),
+Bayes with the thesis's literal IR model (angular term 0, for the maps that use the IR: what the thesis's words
+give, beside our reading of them), the default a user gets (``default``: log-odds with the model chosen by
+measurement, its records naming that model in ``sensor_model``) and OctoMap's model with log-odds
+(``constant``).
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 from rescuemap.experiment.config import ExperimentConfig
-from rescuemap.mapping.fusion import Bayes, Fusion
+from rescuemap.mapping.fusion import Fusion, make_fusion
 from rescuemap.mapping.models import DEFAULT_MODEL
 
 __all__ = ["EXTRA_VARIANTS", "RunKey", "cells", "plan", "scenes"]
@@ -30,7 +31,8 @@ class RunKey:
     runs, ``bayes_prior0.5``, ``logodds_bounded`` or ``bayes_ir_literal`` for an extra one); ``model`` names the
     inverse sensor model (None: the configured ``[fusion] sensor_model``); ``prior`` overrides the Bayes prior
     (None: the configured one); ``ir_literal`` sets the IR's angular term to 0; ``arena_seed`` and ``seed`` (the
-    noise seed's index, 0 to ``[noise] seeds`` - 1) say which scene and which noise draw.
+    noise seed's index, 0 to ``[noise] seeds`` - 1) say which scene and which noise draw; ``params`` override
+    any other of the method's parameters, as ``(name, value)`` pairs (a sweep's fusion axis).
     """
 
     position: str
@@ -42,6 +44,7 @@ class RunKey:
     ir_literal: bool = False
     arena_seed: int = 0
     seed: int = 0
+    params: tuple[tuple[str, float], ...] = ()
 
     @property
     def bounded(self) -> bool:
@@ -77,11 +80,11 @@ class RunKey:
         """The fusion method of this run, with the configured parameters but for an overridden prior.
 
         Raises:
-            ConfigError: the method is unknown or the prior is not within (0, 1).
+            ConfigError: the method is unknown, a parameter is not the method's, or a value is out of range.
         """
-        if self.prior is not None:
-            return Bayes(prior=self.prior)
-        return config.fusion.fusion(self.method)
+        base = config.fusion.fusion(self.method)
+        over = dict(self.params) | ({} if self.prior is None else {"prior": self.prior})
+        return make_fusion({**base.to_dict(), **over}) if over else base
 
 
 #: The extra variants: (method, variant, sensor model (None: the configured one), Bayes prior, the IR's literal
@@ -114,9 +117,11 @@ def cells(config: ExperimentConfig) -> list[RunKey]:
 
 
 def plan(config: ExperimentConfig) -> list[RunKey]:
-    """Every run of the experiment: each cell of :func:`cells` with each noise seed, seed by seed within a
-    cell."""
-    return [replace(k, seed=s) for k in cells(config) for s in range(config.noise.seeds)]
+    """Every run of the experiment: each cell of :func:`cells` with each noise seed, seed by seed within a cell;
+    the extra variants with the first ``[fusion] extra_seeds`` of them only (they are 42 of the 69 cells: at every
+    seed they take the full run past its 10-minute budget; comparisons are over the draws both sides have)."""
+    extra = min(config.noise.seeds, config.fusion.extra_seeds)
+    return [replace(k, seed=s) for k in cells(config) for s in range(config.noise.seeds if k.main else extra)]
 
 
 def scenes(config: ExperimentConfig) -> list[tuple[int, str]]:
