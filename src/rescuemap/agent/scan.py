@@ -22,7 +22,7 @@ the agent was split.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -44,12 +44,14 @@ __all__ = [
     "GroundTruthRanges",
     "Scan",
     "ScanConfig",
+    "Stop",
     "build_map",
     "drive_route",
     "drive_to",
     "raster",
     "raster_axis",
     "run_scan",
+    "scan_stops",
     "turn_to",
 ]
 
@@ -163,6 +165,66 @@ class Scan:
         return load_scan(path)
 
 
+@dataclass(frozen=True)
+class Stop:
+    """What the robot recorded at one stop of the raster (as :func:`scan_stops` yields it).
+
+    ``index`` is the stop's place in the raster (0-based); ``stamp_s`` the simulated time; ``base2world``
+    (4, 4) the ground-truth pose of ``base_link`` in ``world``; ``pan_rad``/``tilt_rad`` the measured PTZ angles;
+    ``sonar_m``/``ir_m`` the readings (REP 117) and ``*_ideal_m`` the ideal ones (NaN when the backend has none).
+    """
+
+    index: int
+    stamp_s: float
+    base2world: _F64
+    pan_rad: float
+    tilt_rad: float
+    sonar_m: float
+    ir_m: float
+    sonar_ideal_m: float
+    ir_ideal_m: float
+    settle_s: float
+
+
+def scan_stops(
+    backend: SimBackend, pans: ArrayLike, tilts: ArrayLike, *, settle_timeout_s: float | None = None
+) -> Iterator[Stop]:
+    """The thesis's main loop over the raster stops ``pans`` (n,), ``tilts`` (n,) radians, one :class:`Stop` at
+    a time as the robot takes it: command, settle, read both sensors, record the pose and the measured angles.
+
+    The stops are checked before the robot moves (the first ``next()`` raises). :func:`run_scan` collects them
+    into a :class:`Scan`; ``rescuemap live`` fuses each as it comes.
+
+    Raises:
+        ArrayError: ``pans`` and ``tilts`` differ in length.
+        ConfigError: a stop beyond the PTZ's limits or not finite.
+        SimulationError: the backend's, if the PTZ does not settle
+            (:class:`~rescuemap.sim.protocol.SettleTimeoutError`).
+    """
+    pans = np.asarray(pans, dtype=np.float64).reshape(-1)
+    tilts = np.asarray(tilts, dtype=np.float64).reshape(-1)
+    if pans.shape != tilts.shape:
+        raise ArrayError(f"need as many pan as tilt angles, got {pans.size} and {tilts.size}")
+    geometry = backend.ptz
+    for p, t in zip(pans, tilts, strict=True):
+        geometry.check_angles(float(p), float(t))
+    # Narrowed once, so that a backend without ground truth (a robot, a bag replay) still scans.
+    truth = backend if isinstance(backend, GroundTruthRanges) else None
+    for k in range(pans.size):
+        backend.set_ptz(float(pans[k]), float(tilts[k]))
+        settle_s = backend.settle(settle_timeout_s)
+        pan_m, tilt_m, settled = backend.ptz_state()
+        if not settled:  # pragma: no cover - settle() returns only once settled
+            raise SimulationError(f"the PTZ reported unsettled after settle() at stop {k}")
+        base = backend.pose()
+        stamp = backend.time()
+        sonar = backend.read_sonar()
+        ir = backend.read_ir()
+        sonar_true = truth.true_sonar() if truth is not None else math.nan
+        ir_true = truth.true_ir() if truth is not None else math.nan
+        yield Stop(k, stamp, base, pan_m, tilt_m, sonar, ir, sonar_true, ir_true, settle_s)
+
+
 def run_scan(
     backend: SimBackend,
     pans: ArrayLike,
@@ -172,8 +234,8 @@ def run_scan(
     settle_timeout_s: float | None = None,
     on_stop: Callable[[int], None] | None = None,
 ) -> Scan:
-    """The thesis's main loop over the raster stops ``pans`` (n,), ``tilts`` (n,) radians, from where the
-    robot stands: command, settle, read both sensors, record the pose and the measured PTZ angles.
+    """The thesis's main loop (:func:`scan_stops`) over the raster stops ``pans`` (n,), ``tilts`` (n,) radians,
+    from where the robot stands, collected into a :class:`Scan`.
 
     ``on_stop(k)`` is called after each stop with the number of stops done.
 
@@ -184,38 +246,21 @@ def run_scan(
             (:class:`~rescuemap.sim.protocol.SettleTimeoutError`).
         PoseError: the backend reports a pose that is not a rigid transform.
     """
-    pans = np.asarray(pans, dtype=np.float64).reshape(-1)
-    tilts = np.asarray(tilts, dtype=np.float64).reshape(-1)
-    if pans.shape != tilts.shape:
-        raise ArrayError(f"need as many pan as tilt angles, got {pans.size} and {tilts.size}")
-    geometry = backend.ptz
-    for p, t in zip(pans, tilts, strict=True):
-        geometry.check_angles(float(p), float(t))
-    n = pans.size
+    n = np.size(pans)
     stamp, sonar, ir = np.empty(n), np.empty(n), np.empty(n)
     sonar_true, ir_true = np.full(n, np.nan), np.full(n, np.nan)
     pan_m, tilt_m = np.empty(n), np.empty(n)
     base = np.empty((n, 4, 4))
-    # Narrowed once, so that a backend without ground truth (a robot, a bag replay) still scans.
-    truth = backend if isinstance(backend, GroundTruthRanges) else None
     settle_s = 0.0
-    for k in range(n):
-        backend.set_ptz(float(pans[k]), float(tilts[k]))
-        settle_s += backend.settle(settle_timeout_s)
-        pan_m[k], tilt_m[k], settled = backend.ptz_state()
-        if not settled:  # pragma: no cover - settle() returns only once settled
-            raise SimulationError(f"the PTZ reported unsettled after settle() at stop {k}")
-        base[k] = backend.pose()
-        stamp[k] = backend.time()
-        sonar[k] = backend.read_sonar()
-        ir[k] = backend.read_ir()
-        if truth is not None:
-            sonar_true[k] = truth.true_sonar()
-            ir_true[k] = truth.true_ir()
+    for s in scan_stops(backend, pans, tilts, settle_timeout_s=settle_timeout_s):
+        k = s.index
+        stamp[k], base[k], pan_m[k], tilt_m[k] = s.stamp_s, s.base2world, s.pan_rad, s.tilt_rad
+        sonar[k], ir[k], sonar_true[k], ir_true[k] = s.sonar_m, s.ir_m, s.sonar_ideal_m, s.ir_ideal_m
+        settle_s += s.settle_s
         if on_stop is not None:
             on_stop(k + 1)
     batches = []
     for spec, d in ((backend.sonar, sonar), (backend.ir, ir)):
-        poses = sensor2world(base, pan_m, tilt_m, spec.mount_xyz_m, geometry)
+        poses = sensor2world(base, pan_m, tilt_m, spec.mount_xyz_m, backend.ptz)
         batches.append(ReadingBatch(spec.name, stamp, d, poses, base, pan_m, tilt_m))
     return Scan(position, batches[0], batches[1], sonar_true, ir_true, settle_s)
