@@ -532,6 +532,21 @@ def _compact(
     return end
 
 
+@kernel
+def _relax(
+    nb_: int, bstart: NDArray[np.int64], bcount: NDArray[np.int32], bsize: NDArray[np.int32],
+    vals: NDArray[np.float32], target: float, factor: float,
+) -> None:
+    """Every stored value ``v`` becomes ``target + (v - target) * factor``; segments left behind are not touched
+    (they hold the free lists' links)."""
+    for b in range(nb_):
+        # A dense brick's unused slots are never read, so the whole segment is relaxed; a sparse one its count.
+        c = MAX_SEGMENT if bsize[b] == MAX_SEGMENT else bcount[b]
+        s = bstart[b]
+        for i in range(s, s + c):
+            vals[i] = target + (vals[i] - target) * factor
+
+
 #: The per-brick arrays: name, dtype, and width (0 for one value a brick).
 _BRICK_ARRAYS = (
     ("bkey", np.int64, 0), ("bm", np.int64, 8), ("bpre", np.int16, 8), ("bstart", np.int64, 0),
@@ -654,6 +669,11 @@ class VoxelStore:
             if need == OK:
                 return int(counts[0]), int(counts[1])
             self.grow(need)
+
+    def relax(self, target: float, factor: float) -> None:
+        """Pull every stored value towards ``target``: ``v <- target + (v - target) * factor``."""
+        self._sorted = None
+        _relax(self.bricks, self.bstart, self.bcount, self.bsize, self.vals, target, factor)
 
     def lookup(self, keys: NDArray[np.int64]) -> NDArray[np.float64]:
         """Stored values (n,) of voxel ``keys`` (n,), NaN where the store has none."""

@@ -338,6 +338,32 @@ class VoxelMap:
         self.stats.add(stats)
         return stats
 
+    def decay_toward_prior(self, factor: float) -> None:
+        """Pull every voxel's log-odds towards the prior's: ``L <- a + (L - a) * factor``, ``factor`` in [0, 1]
+        (``0.5 ** (dt / half_life)`` forgets half of the evidence in ``half_life``). One compiled pass over the
+        stored values; within the clamps, as both ends are.
+
+        Raises:
+            ConfigError: ``factor`` is outside [0, 1], or the map does not hold log-odds (dumb mean, counts).
+        """
+        if not 0.0 <= factor <= 1.0:
+            raise ConfigError(f"a decay factor must lie in [0, 1], got {factor!r}")
+        if self.fusion.name not in ("bayes", "logodds"):
+            raise ConfigError(f"decay pulls log-odds toward the prior; a {self.fusion.name} map holds none")
+        self._store.relax(self.fusion.params[0], factor)
+
+    def probability_of_keys(self, keys: ArrayLike) -> NDArray[np.float64]:
+        """P(occupied) (n,) of the voxels ``keys`` (n,) int64 (packed, :mod:`rescuemap.geometry.grid`); NaN where
+        the map holds none.
+
+        Raises:
+            ConfigError: the map counts readings.
+        """
+        out = self._store.lookup(np.ascontiguousarray(keys, dtype=np.int64).reshape(-1))
+        found = ~np.isnan(out)
+        out[found] = self.fusion.to_probability(out[found])
+        return out
+
     # -- queries -----------------------------------------------------------------------------------------
 
     def __len__(self) -> int:

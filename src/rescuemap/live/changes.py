@@ -1,0 +1,175 @@
+"""What a batch of readings changed, and the occupied voxels kept up to date from it.
+
+Fusing a reading writes only the voxels of its cone or line, so the voxels whose state (occupied or not) can
+have changed since the last message are those of the readings fused since then. :func:`beam_keys` lists them
+with the map's own preparation and kernel (:func:`~rescuemap.mapping.beams.prepare_beams`,
+:func:`~rescuemap.mapping.sensor_model.beam_voxels`: the voxels the map fused), and :class:`OccupiedSet` turns
+their values now into the voxels that became occupied and those that stopped being: the work is that of the new
+readings, not of the whole map, so a message of a map of millions of voxels costs what its new readings cost.
+
+Occupied means P(occupied) > ``threshold`` (0.5, as :meth:`~rescuemap.mapping.voxelmap.VoxelMap.occupied`).
+A change that touches every voxel (decay toward a prior other than 0.5, which may cross the threshold) is
+followed by :meth:`OccupiedSet.reset`, which reads the whole map.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from rescuemap._jitcache import kernel
+from rescuemap.geometry.grid import centers_of, unpack_keys
+from rescuemap.mapping.beams import BeamModel, Beams, beam_model, prepare_beams
+from rescuemap.mapping.sensor_model import beam_voxels, scratch_buffers
+from rescuemap.mapping.sensors import SensorSpec
+from rescuemap.mapping.voxelmap import VoxelMap
+
+__all__ = ["Changes", "OccupiedSet", "beam_keys"]
+
+_I64 = NDArray[np.int64]
+_F32 = NDArray[np.float32]
+
+_DONE = -1
+_NEED_OUT = 0
+
+
+@kernel
+def _collect(
+    model: BeamModel,
+    beams: Beams,
+    r0: int,
+    out: _I64,
+    n0: int,
+    kbuf: _I64,
+    pbuf: NDArray[np.float64],
+    rbuf: NDArray[np.int8],
+) -> tuple[int, int, int]:
+    """Append the keys of beams ``r0..`` to ``out`` from ``n0``; returns ``(beam, n, code)``: ``_DONE``, or
+    ``_NEED_OUT`` (grow ``out`` and call again from ``beam``), or the scratch size beam ``beam`` needs (> 0)."""
+    r = r0
+    n = n0
+    while r < beams.reading.size:
+        c = beam_voxels(model, beams, r, kbuf, pbuf, rbuf)
+        if c < 0:
+            return r, n, -c
+        if n + c > out.size:
+            return r, n, _NEED_OUT
+        out[n : n + c] = kbuf[:c]
+        n += c
+        r += 1
+    return r, n, _DONE
+
+
+def beam_keys(
+    vmap: VoxelMap,
+    specs: Sequence[SensorSpec],
+    sensor: ArrayLike,
+    sensor2world: ArrayLike,
+    distances_m: ArrayLike,
+    *,
+    error_m: ArrayLike | None = None,
+) -> _I64:
+    """Keys (m,) int64 of every voxel the readings write when fused into ``vmap`` (as
+    :meth:`~rescuemap.mapping.voxelmap.VoxelMap.insert_mixed` takes them: ``sensor`` (n,) indices into ``specs``,
+    ``sensor2world`` (n, 4, 4) world poses, ``distances_m`` (n,) metres, REP 117), a voxel once per reading that
+    touches it.
+
+    Raises:
+        ArrayError, PoseError: as :meth:`~rescuemap.mapping.voxelmap.VoxelMap.insert_mixed`.
+    """
+    model = beam_model(specs, vmap.resolution_m, models=vmap.sensor_models(specs), binary=vmap.fusion.binary)
+    beams, _ = prepare_beams(specs, model, sensor, sensor2world, np.ravel(distances_m), error_m=error_m)
+    out = np.empty(max(1024, 4096 * beams.reading.size), np.int64)
+    r, n, need = 0, 0, 0
+    while True:
+        kbuf, pbuf, rbuf = scratch_buffers(max(need, 0))
+        r, n, code = _collect(model, beams, r, out, n, kbuf, pbuf, rbuf)
+        if code == _DONE:
+            return out[:n]
+        if code == _NEED_OUT:
+            grown = np.empty(2 * out.size, np.int64)
+            grown[:n] = out[:n]
+            out = grown
+        need = code
+
+
+@dataclass(frozen=True)
+class Changes:
+    """Voxels that became occupied (``added``) and stopped being (``removed``): keys (k,) int64 ascending,
+    centres (k, 3) float32 metres in ``world``."""
+
+    added_keys: _I64
+    added_xyz: _F32
+    removed_keys: _I64
+    removed_xyz: _F32
+
+    def __len__(self) -> int:
+        return int(self.added_keys.size + self.removed_keys.size)
+
+
+def _centers32(keys: _I64, resolution_m: float) -> _F32:
+    return centers_of(unpack_keys(keys), resolution_m).astype(np.float32)
+
+
+def _members(sorted_keys: _I64, keys: _I64) -> NDArray[np.bool_]:
+    if sorted_keys.size == 0:
+        return np.zeros(keys.size, np.bool_)
+    pos = np.minimum(np.searchsorted(sorted_keys, keys), sorted_keys.size - 1)
+    found: NDArray[np.bool_] = sorted_keys[pos] == keys
+    return found
+
+
+class OccupiedSet:
+    """The occupied voxels of one map, kept in step with it by :meth:`update` (or read anew by :meth:`reset`).
+
+    :attr:`keys` (n,) int64 ascending and :attr:`xyz` (n, 3) float32 world metres are the voxels with
+    P > ``threshold``, in key order: :meth:`~rescuemap.mapping.voxelmap.VoxelMap.occupied` of the map, in float32.
+    """
+
+    def __init__(self, vmap: VoxelMap, threshold: float = 0.5) -> None:
+        self.map = vmap
+        self.threshold = threshold
+        self.keys: _I64 = np.empty(0, np.int64)
+        self.xyz: _F32 = np.empty((0, 3), np.float32)
+        self.reset()
+
+    def __len__(self) -> int:
+        return int(self.keys.size)
+
+    def reset(self) -> Changes:
+        """Read the occupied voxels from the whole map; returns what differs from the set before."""
+        keys = self.map.keys
+        now = np.ascontiguousarray(keys[self.map.probabilities() > self.threshold]) if keys.size else keys
+        added = now[~_members(self.keys, now)]
+        removed = self.keys[~_members(now, self.keys)]
+        self.keys = now.copy()
+        self.xyz = _centers32(self.keys, self.map.resolution_m)
+        r = self.map.resolution_m
+        return Changes(added, _centers32(added, r), removed, _centers32(removed, r))
+
+    def update(self, touched: ArrayLike) -> Changes:
+        """Bring the set up to date after readings wrote the voxels ``touched`` (m,) int64 (repeats allowed,
+        :func:`beam_keys`); returns what changed. Voxels not touched keep their state, as fusing leaves them."""
+        t = np.asarray(touched, dtype=np.int64).reshape(-1)
+        if t.size == 0:
+            empty = np.empty(0, np.int64)
+            return Changes(empty, np.empty((0, 3), np.float32), empty, np.empty((0, 3), np.float32))
+        occ = self.map.probability_of_keys(t) > self.threshold  # NaN (never stored: out of bounds) is not
+        member = _members(self.keys, t)
+        added = np.unique(t[occ & ~member])
+        removed = np.unique(t[~occ & member])
+        r = self.map.resolution_m
+        removed_xyz = _centers32(removed, r)
+        if removed.size:
+            keep = np.ones(self.keys.size, np.bool_)
+            keep[np.searchsorted(self.keys, removed)] = False
+            self.keys, self.xyz = self.keys[keep], self.xyz[keep]
+        added_xyz = _centers32(added, r)
+        if added.size:
+            at = np.searchsorted(self.keys, added)
+            self.keys = np.insert(self.keys, at, added)
+            self.xyz = np.insert(self.xyz, at, added_xyz, axis=0)
+        return Changes(added, added_xyz, removed, removed_xyz)
