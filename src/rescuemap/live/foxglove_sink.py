@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -54,6 +55,7 @@ from foxglove.messages import (
     Vector2,
     Vector3,
 )
+from foxglove.websocket import ServerListener
 from numpy.typing import NDArray
 
 from rescuemap.analysis.projection import Grid2D
@@ -175,6 +177,16 @@ def grid_message(grid: Grid2D, stamp_s: float, frame_id: str = "world") -> Grid:
                 fields=[field], data=np.ascontiguousarray(grid.data).tobytes())  # fmt: skip
 
 
+class _Listener(ServerListener):
+    """Sets ``event`` when a client subscribes (the SDK calls it from its own thread)."""
+
+    def __init__(self, event: threading.Event) -> None:
+        self.event = event
+
+    def on_subscribe(self, client: Any, channel: Any) -> None:
+        self.event.set()
+
+
 class FoxgloveSink:
     """A :class:`~rescuemap.live.session.Sink` logging every frame to a Foxglove WebSocket server on
     ``host:port`` (``port`` None: no server; 0: a free port, see :attr:`port`) and/or an MCAP file ``mcap``.
@@ -188,6 +200,7 @@ class FoxgloveSink:
             raise ConfigError("a Foxglove sink needs a server port, an MCAP file, or both")
         self.context = foxglove.Context()
         self._stack = contextlib.ExitStack()
+        self._subscribed = threading.Event()
         self.server: Any = None
         self.mcap = None if mcap is None else Path(mcap)
         self.messages = dict.fromkeys(TOPICS, 0)
@@ -200,7 +213,7 @@ class FoxgloveSink:
             if port is not None:
                 try:
                     self.server = foxglove.start_server(name="rescuemap live", host=host, port=port,
-                                                        context=self.context)  # fmt: skip
+                                                        context=self.context, server_listener=_Listener(self._subscribed))  # fmt: skip
                 except Exception as err:  # the SDK raises its own error types for a port in use
                     raise ConfigError(f"--foxglove {port}: cannot listen on {host}:{port} ({err})") from err
                 self._stack.callback(self.server.stop)
@@ -218,6 +231,11 @@ class FoxgloveSink:
     def port(self) -> int | None:
         """The port the server listens on (None without a server)."""
         return None if self.server is None else int(self.server.port())
+
+    def wait_for_subscriber(self, timeout_s: float) -> bool:
+        """Wait up to ``timeout_s`` seconds until a client of the server subscribes to a topic; returns whether
+        one did (False at once without a server)."""
+        return self.server is not None and self._subscribed.wait(timeout_s)
 
     def _log(self, channel: Any, topic: str, msg: Any, log_time: int) -> None:
         channel.log(msg, log_time=log_time)
