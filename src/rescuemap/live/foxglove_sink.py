@@ -230,7 +230,7 @@ class FoxgloveSink:
     @property
     def port(self) -> int | None:
         """The port the server listens on (None without a server)."""
-        return None if self.server is None else int(self.server.port())
+        return None if self.server is None else int(self.server.port)
 
     def wait_for_subscriber(self, timeout_s: float) -> bool:
         """Wait up to ``timeout_s`` seconds until a client of the server subscribes to a topic; returns whether
