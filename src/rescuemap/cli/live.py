@@ -122,7 +122,7 @@ def run_live(args: argparse.Namespace) -> int:
     sinks: list[Any] = []
     fox = None
     if args.foxglove is not None or args.mcap is not None:
-        host = "0.0.0.0" if args.allow_remote else "127.0.0.1"  # noqa: S104 - only with --allow-remote
+        host = "0.0.0.0" if args.allow_remote else "127.0.0.1"  # every interface: only with --allow-remote
         fox = FoxgloveSink(port=args.foxglove, mcap=args.mcap, host=host)
         sinks.append(fox)
         if fox.port is not None:

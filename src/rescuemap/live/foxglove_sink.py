@@ -167,7 +167,7 @@ def scene_update(beams: tuple[Beam, ...], stamp_s: float, robot: RobotSpec = MAP
 def grid_message(grid: Grid2D, stamp_s: float, frame_id: str = "world") -> Grid:
     """The 2D map as a ``foxglove.Grid`` of int8 cells ``value``, row 0 the lowest y, its lower-left corner at
     the grid's origin and the bottom of its height band."""
-    h, w = grid.data.shape
+    w = grid.data.shape[1]
     z = 0.0 if grid.z_range_m is None else grid.z_range_m[0]
     ox, oy = grid.origin_xy_m
     field = PackedElementField(name="value", offset=0, type=PackedElementFieldNumericType.Int8)
@@ -212,8 +212,9 @@ class FoxgloveSink:
                 self._stack.callback(writer.close)  # closed (summary written) before the rename
             if port is not None:
                 try:
+                    listener = _Listener(self._subscribed)
                     self.server = foxglove.start_server(name="rescuemap live", host=host, port=port,
-                                                        context=self.context, server_listener=_Listener(self._subscribed))  # fmt: skip
+                                                        context=self.context, server_listener=listener)  # fmt: skip
                 except Exception as err:  # the SDK raises its own error types for a port in use
                     raise ConfigError(f"--foxglove {port}: cannot listen on {host}:{port} ({err})") from err
                 self._stack.callback(self.server.stop)

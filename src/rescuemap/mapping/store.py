@@ -536,7 +536,7 @@ def _compact(
 def _relax(
     nb_: int, bstart: NDArray[np.int64], bcount: NDArray[np.int32], bsize: NDArray[np.int32],
     vals: NDArray[np.float32], target: float, factor: float,
-) -> None:
+) -> None:  # fmt: skip
     """Every stored value ``v`` becomes ``target + (v - target) * factor``; segments left behind are not touched
     (they hold the free lists' links)."""
     for b in range(nb_):
