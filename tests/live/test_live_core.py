@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from rescuemap.analysis.projection import Grid2D, project
 from rescuemap.errors import ConfigError, PoseError
 from rescuemap.geometry.frames import pose_to_transform, sensor2world
 from rescuemap.live.changes import OccupiedSet, beam_keys
@@ -33,10 +34,14 @@ def _readings(n: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 class _Recorder:
     def __init__(self) -> None:
         self.frames: list[LiveFrame] = []
+        self.grids: list[tuple[Grid2D, float]] = []
         self.closed = False
 
     def publish(self, frame: LiveFrame) -> None:
         self.frames.append(frame)
+
+    def publish_grid(self, grid: Grid2D, stamp_s: float) -> None:
+        self.grids.append((grid, stamp_s))
 
     def close(self) -> None:
         self.closed = True
@@ -73,6 +78,8 @@ def test_live_map_equals_the_batch_map_bit_for_bit_and_the_stream_ends_on_it() -
     assert np.array_equal(last.occupied_keys, occupied)
     np.testing.assert_array_equal(last.occupied_xyz, batch.occupied().astype(np.float32))
     counts = [f.occupied_keys.size for f in rec.frames]
+    # The 2D map: every 2 s of the clock (about 3.3 s of it went by) and once at the end, of the final map.
+    assert len(rec.grids) == 2 and np.array_equal(rec.grids[-1][0].data, project(batch).data)
     assert counts[0] < counts[-1]
     # Every reading's latency was measured: arrival to the message that carried it.
     assert len(session.latencies_s) == d.size

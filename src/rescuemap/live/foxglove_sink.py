@@ -243,8 +243,7 @@ class FoxgloveSink:
         self.messages[topic] += 1
 
     def publish(self, frame: LiveFrame) -> None:
-        """Log ``frame``: the occupied cloud and the changes every time, the frames and the scene when known, the
-        2D map when the frame holds one."""
+        """Log ``frame``: the occupied cloud, the changes and the scene, and the frames when known."""
         t = round(max(frame.stamp_s, 0.0) * 1e9)
         s = frame.stamp_s
         self._log(self._occupied, "/map/occupied", occupied_cloud(frame.occupied_xyz, s), t)
@@ -255,9 +254,11 @@ class FoxgloveSink:
         if frame.frames is not None:
             self._log(self._tf, "/tf", frame_transforms(frame.frames), t)
         self._log(self._scene, "/scene", scene_update(frame.beams, s), t)
-        if frame.grid is not None:
-            self._log(self._grid, "/map/grid", grid_message(frame.grid, s), t)
-            self.bytes["/map/grid"] += frame.grid.data.nbytes
+
+    def publish_grid(self, grid: Grid2D, stamp_s: float) -> None:
+        """Log the 2D map."""
+        self._log(self._grid, "/map/grid", grid_message(grid, stamp_s), round(max(stamp_s, 0.0) * 1e9))
+        self.bytes["/map/grid"] += grid.data.nbytes
 
     def close(self) -> None:
         """Stop the server and finish the MCAP file (written, then renamed to its name)."""

@@ -4,9 +4,9 @@
 with the map's own insertion, so the map after the last reading is the batch map of the same readings. Every
 ``1 / rate_hz`` seconds of wall time (at most; checked after each batch) the session lists what the readings
 fused since the last message changed (:mod:`.changes`) and hands a :class:`LiveFrame` to each sink; the 2D map,
-a projection of the whole map, goes at most every ``grid_every_s``. Every ``save_every_s`` the map is written
-atomically to ``out``, and :meth:`LiveSession.close` publishes and saves the final map, so a run stopped at any
-moment leaves the last complete save.
+a projection of the whole map (O(voxels)), goes after it, every ``grid_every_s`` and at the end. Every
+``save_every_s`` the map is written atomically to ``out``, and :meth:`LiveSession.close` publishes and saves the
+final map, so a run stopped at any moment leaves the last complete save.
 
 Latency, per reading: from its arrival in :meth:`~LiveSession.fuse` to the moment the message holding its
 voxels has been handed to every sink (:attr:`LiveSession.latencies_s`).
@@ -67,8 +67,8 @@ class LiveConfig:
 @dataclass(frozen=True, eq=False)
 class LiveFrame:
     """One message's worth: the occupied voxels now (``occupied``: keys ascending and float32 centres, world), what
-    changed since the last frame, the robot's frames and beams (if known), the 2D map (when due), the stamp of
-    the latest reading (seconds, robot clock) and the count of frames before this one."""
+    changed since the last frame, the robot's frames and beams (if known), the stamp of the latest reading
+    (seconds, robot clock) and the count of frames before this one."""
 
     seq: int
     stamp_s: float
@@ -77,7 +77,6 @@ class LiveFrame:
     changes: Changes
     frames: FrameTree | None
     beams: tuple[Beam, ...]
-    grid: Grid2D | None
     final: bool = False
 
 
@@ -86,6 +85,9 @@ class Sink(Protocol):
 
     def publish(self, frame: LiveFrame) -> None:
         """Send one frame."""
+
+    def publish_grid(self, grid: Grid2D, stamp_s: float) -> None:
+        """Send the 2D map (after the frame of the same moment)."""
 
     def close(self) -> None:
         """Finish (write what makes a file valid, stop a server)."""
@@ -140,6 +142,7 @@ class LiveSession:
         self.stamp_s = 0.0
         self.published = 0
         self.saves = 0
+        self.grids = 0
         self.grid_skipped = 0
         self.latencies_s: list[float] = []
         self._pending = _Pending()
@@ -148,7 +151,7 @@ class LiveSession:
         now = clock()
         self.started = now
         self._last_publish = now
-        self._last_grid = -float("inf")
+        self._last_grid = now
         self._last_save = now
         self._closed = False
 
@@ -225,12 +228,12 @@ class LiveSession:
             return None
 
     def publish(self, *, final: bool = False) -> LiveFrame:
-        """List what changed since the last frame, hand one frame to every sink, and return it."""
+        """List what changed since the last frame, hand one frame to every sink, then the 2D map if it is due
+        (after the voxels have left: it reads the whole map); returns the frame."""
         changes = self._changes()
-        now = self.clock()
         frame = LiveFrame(
             self.published, self.stamp_s, self.occupied.keys, self.occupied.xyz, changes, self.frames, self.beams,
-            self._grid_now(now, final), final,
+            final,
         )  # fmt: skip
         for sink in self.sinks:
             sink.publish(frame)
@@ -241,6 +244,11 @@ class LiveSession:
         p.clear()
         self.published += 1
         self._last_publish = sent
+        grid = self._grid_now(sent, final) if self.sinks else None
+        if grid is not None:
+            for sink in self.sinks:
+                sink.publish_grid(grid, self.stamp_s)
+            self.grids += 1
         return frame
 
     def save(self) -> Path | None:
