@@ -182,3 +182,15 @@ def test_existing_outputs_are_refused_without_force(tmp_path: Path, capsys: pyte
     assert main(["live", *SHORT, "--mcap", str(tmp_path / "r.mcap")]) == 1
     assert "--mcap" in capsys.readouterr().err
     assert (tmp_path / "m.npz").read_bytes() == b"keep" and (tmp_path / "r.mcap").read_bytes() == b"keep"
+
+
+def test_a_port_in_use_is_a_one_line_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        assert main(["live", *SHORT, "--foxglove", str(port), "--mcap", str(tmp_path / "r.mcap")]) == 1
+    assert f"--foxglove {port}: cannot listen on 127.0.0.1:{port}" in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())  # the MCAP file begun for the run is gone with it

@@ -82,7 +82,7 @@ def beam_keys(
     """
     model = beam_model(specs, vmap.resolution_m, models=vmap.sensor_models(specs), binary=vmap.fusion.binary)
     beams, _ = prepare_beams(specs, model, sensor, sensor2world, np.ravel(distances_m), error_m=error_m)
-    out = np.empty(max(1024, 4096 * beams.reading.size), np.int64)
+    out = np.empty(min(max(1024, 4096 * beams.reading.size), 1 << 22), np.int64)  # doubled when full
     r, n, need = 0, 0, 0
     while True:
         kbuf, pbuf, rbuf = scratch_buffers(max(need, 0))

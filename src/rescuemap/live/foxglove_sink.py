@@ -218,8 +218,8 @@ class FoxgloveSink:
                 except Exception as err:  # the SDK raises its own error types for a port in use
                     raise ConfigError(f"--foxglove {port}: cannot listen on {host}:{port} ({err})") from err
                 self._stack.callback(self.server.stop)
-        except BaseException:
-            self._stack.close()
+        except BaseException as err:  # unwound with the error, so the MCAP begun is removed, not renamed
+            self._stack.__exit__(type(err), err, err.__traceback__)
             raise
         ctx = self.context
         self._occupied = PointCloudChannel("/map/occupied", context=ctx)
