@@ -147,7 +147,6 @@ class LiveSession:
         self.latencies_s: list[float] = []
         self._pending = _Pending()
         self._decayed = False
-        self._grid: Grid2D | None = None
         now = clock()
         self.started = now
         self._last_publish = now
