@@ -4,7 +4,8 @@
 with the map's own insertion, so the map after the last reading is the batch map of the same readings. Every
 ``1 / rate_hz`` seconds of wall time (at most; checked after each batch) the session lists what the readings
 fused since the last message changed (:mod:`.changes`) and hands a :class:`LiveFrame` to each sink; the 2D map,
-a projection of the whole map (O(voxels)), goes after it, every ``grid_every_s`` and at the end. Every
+a projection of the whole map (O(voxels)), goes after it, every ``grid_every_s`` (or four times its own cost,
+if longer) and at the end. Every
 ``save_every_s`` the map is written atomically to ``out``, and :meth:`LiveSession.close` publishes and saves the
 final map, so a run stopped at any moment leaves the last complete save.
 
@@ -42,7 +43,8 @@ class LiveConfig:
 
     Attributes:
         rate_hz: most messages per second of wall time (2).
-        grid_every_s: least wall time between two 2D maps (a projection of the whole map), seconds (2).
+        grid_every_s: least wall time between two 2D maps (a projection of the whole map), seconds (2); at
+            least four times what the last one took.
         save_every_s: wall time between two saves of the map to the session's ``out`` (None: only at the end).
         decay_half_life_s: half-life of the evidence in stamp time (:mod:`.decay`; None: no decay).
 
@@ -151,6 +153,7 @@ class LiveSession:
         self.started = now
         self._last_publish = now
         self._last_grid = now
+        self._grid_cost_s = 0.0
         self._last_save = now
         self._closed = False
 
@@ -217,14 +220,18 @@ class LiveSession:
         return self.occupied.update(touched)
 
     def _grid_now(self, now: float, force: bool) -> Grid2D | None:
-        if not force and now - self._last_grid < self.config.grid_every_s:
+        # The projection reads the whole map: on a large map it is spaced out so that it takes at most a fifth
+        # of the loop (4 times its own cost between two), however short grid_every_s is.
+        if not force and now - self._last_grid < max(self.config.grid_every_s, 4.0 * self._grid_cost_s):
             return None
-        self._last_grid = now
         try:
             return project(self.map)
         except (AnalysisError, ArrayError):  # no voxel yet, or no floor seen yet: no 2D map to show
             self.grid_skipped += 1
             return None
+        finally:
+            self._last_grid = self.clock()
+            self._grid_cost_s = self._last_grid - now
 
     def publish(self, *, final: bool = False) -> LiveFrame:
         """List what changed since the last frame, hand one frame to every sink, then the 2D map if it is due
