@@ -157,15 +157,16 @@ class OccupiedSet:
         if t.size == 0:
             empty = np.empty(0, np.int64)
             return Changes(empty, np.empty((0, 3), np.float32), empty, np.empty((0, 3), np.float32))
+        # Touched voxels are many (a cone's free space), occupied ones few: the new ones are looked for among the
+        # touched that are occupied now, the lost ones among the set's own (only touched voxels can be lost).
         occ = self.map.probability_of_keys(t) > self.threshold  # NaN (never stored: out of bounds) is not
-        member = _members(self.keys, t)
-        added = np.unique(t[occ & ~member])
-        removed = np.unique(t[~occ & member])
+        now = np.unique(t[occ])
+        added = now[~_members(self.keys, now)]
+        keep = self.map.probability_of_keys(self.keys) > self.threshold
+        removed = self.keys[~keep]
         r = self.map.resolution_m
         removed_xyz = _centers32(removed, r)
         if removed.size:
-            keep = np.ones(self.keys.size, np.bool_)
-            keep[np.searchsorted(self.keys, removed)] = False
             self.keys, self.xyz = self.keys[keep], self.xyz[keep]
         added_xyz = _centers32(added, r)
         if added.size:
