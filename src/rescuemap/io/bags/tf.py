@@ -206,9 +206,35 @@ class TfBuffer:
             first = np.ones(s.size, dtype=bool)
             first[1:] = s[1:] != s[:-1]
             self.repeated += int(np.count_nonzero(~first))
-            edges[child] = _Edge(parents[0], child, kinds.pop(), s[first], p[first], q[first])
+            static = kinds.pop()
+            edges[child] = _Edge(parents[0], child, static, s[first], p[first], q[first])
+            # Kept as one part: a buffer that grows while it is read (a live stream) builds again and again, and
+            # must neither count a repeated stamp twice nor sort its whole past each time.
+            self._parts[child] = [(parents[0], static, s[first], p[first], q[first])]
         self._edges = edges
         return edges
+
+    def forget_before(self, stamp_ns: int) -> None:
+        """Drop the dynamic samples older than ``stamp_ns`` that no lookup at or after it needs (each edge keeps
+        the last sample before it), as tf2's cache forgets what is older than its cache time; static transforms
+        are kept. A live stream calls this so that the buffer holds a window, not the whole run.
+
+        Raises:
+            BagError: the tree is malformed (a loop, two parents, static and dynamic at once).
+        """
+        for child, e in self._build().items():
+            if e.static:
+                continue
+            keep = max(int(np.searchsorted(e.stamps_ns, stamp_ns, side="right")) - 1, 0)
+            if keep:
+                self._parts[child] = [(e.parent, False, e.stamps_ns[keep:], e.translations[keep:],
+                                       e.quaternions[keep:])]  # fmt: skip
+                self._edges = None
+
+    @property
+    def samples(self) -> int:
+        """How many transform samples the buffer holds (after :meth:`forget_before`)."""
+        return sum(part[2].size for parts in self._parts.values() for part in parts)
 
     @property
     def frames(self) -> list[str]:
@@ -265,6 +291,30 @@ class TfBuffer:
                            f"{present}){refused}")  # fmt: skip
 
     # -- lookup -------------------------------------------------------------------------------------------
+
+    def latest_common_time(self, target: str, source: str) -> int | None:
+        """The latest stamp (int ns) at which every dynamic link of the chain ``source -> target`` has data, as
+        tf2's ``getLatestCommonTime``: a lookup at a stamp up to it is final (later samples of the links cannot
+        change it). ``INT64_MAX`` when every link is static, None when a frame is missing or the two lie in
+        different trees (a live stream may still bring the missing links).
+
+        Raises:
+            BagError: the tree is malformed (a loop, two parents, static and dynamic at once).
+        """
+        target, source = normalize_frame(target), normalize_frame(source)
+        if target == source:
+            return int(np.iinfo(np.int64).max)
+        frames = set(self.frames)
+        if source not in frames or target not in frames:
+            return None
+        up_s, up_t = self._path_to_root(source), self._path_to_root(target)
+        if (up_s[-1].parent if up_s else source) != (up_t[-1].parent if up_t else target):
+            return None
+        while up_s and up_t and up_s[-1] is up_t[-1]:  # the links above the common ancestor are not used
+            up_s.pop()
+            up_t.pop()
+        latest = [int(e.stamps_ns[-1]) for e in up_s + up_t if not e.static]
+        return min(latest, default=int(np.iinfo(np.int64).max))
 
     def lookup(self, target: str, source: str, stamps_ns: ArrayLike) -> tuple[_F64, NDArray[np.bool_]]:
         """``source2target`` (n, 4, 4) at ``stamps_ns`` (n,) and a mask (n,) of the stamps where it exists.
