@@ -4,7 +4,7 @@ Every error the library raises on purpose derives from :class:`RescuemapError`; 
 one-line message and exit code 1. Messages name the field, the value and, where there is one, the file. The
 classes say what kind of input was wrong: a configuration value (:class:`ConfigError`), an array
 (:class:`ArrayError`), a reading (:class:`ReadingError`), a pose (:class:`PoseError`), a file
-(:class:`MapFormatError`, :class:`BagError`), a request to the viewer (:class:`RequestError`), a map that cannot
+(:class:`MapFormatError`, :class:`BagError`), a live stream (:class:`StreamError`), a request to the viewer (:class:`RequestError`), a map that cannot
 be analysed (:class:`AnalysisError`); or what failed
 (:class:`SimulationError`, :class:`AssemblyError`, :class:`MachineError`). Those that are about a bad value are
 also ``ValueError``.
@@ -25,6 +25,7 @@ __all__ = [
     "RequestError",
     "RescuemapError",
     "SimulationError",
+    "StreamError",
 ]
 
 
@@ -78,3 +79,8 @@ class AnalysisError(RescuemapError, ValueError):
 
 class BagError(RescuemapError):
     """A ROS bag is unreadable or lacks what mapping needs (topics, transforms)."""
+
+
+class StreamError(RescuemapError):
+    """A live stream failed: its server could not be reached, was lost beyond the retries, or speaks another
+    protocol."""
