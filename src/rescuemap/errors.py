@@ -4,8 +4,8 @@ Every error the library raises on purpose derives from :class:`RescuemapError`; 
 one-line message and exit code 1. Messages name the field, the value and, where there is one, the file. The
 classes say what kind of input was wrong: a configuration value (:class:`ConfigError`), an array
 (:class:`ArrayError`), a reading (:class:`ReadingError`), a pose (:class:`PoseError`), a file
-(:class:`MapFormatError`, :class:`BagError`), a live stream (:class:`StreamError`), a request to the viewer (:class:`RequestError`), a map that cannot
-be analysed (:class:`AnalysisError`); or what failed
+(:class:`MapFormatError`, :class:`BagError`), a live stream (:class:`StreamError`), a request to the viewer
+(:class:`RequestError`), a map that cannot be analysed (:class:`AnalysisError`); or what failed
 (:class:`SimulationError`, :class:`AssemblyError`, :class:`MachineError`). Those that are about a bad value are
 also ``ValueError``.
 """

@@ -175,7 +175,7 @@ class BagBridge:
                     self.proxy.drop()
                     self.dropped = True
                     before = {cid for cid, _ in self.subscriptions}
-                    self._wait(lambda: self._subscribed(before), deadline)
+                    self._wait(lambda old=before: self._subscribed(old), deadline)
                     self._resend_static()
                     w0 = time.monotonic() - (t - t0) / 1e9 / self.speed
             time.sleep(0.5)  # let the last frames leave before the closing handshake
