@@ -95,11 +95,13 @@ class BagBridge:
     """The SDK's server replaying ``bag`` (a ROS 2 bag folder) ``speed`` times faster than its stamps.
 
     Start with :meth:`start`; :attr:`url` is where a client connects (through the proxy when ``drop_after`` is
-    set). The server stops (a clean close) once every message is sent, or after ``timeout_s``.
+    set). The server stops (a clean close) once every message is sent, or after ``timeout_s``. ``backlog``: the
+    messages the SDK queues per client before it drops the oldest (its default 1024; a benchmark sending as fast
+    as it can raises it).
     """
 
     def __init__(self, bag: Path, *, speed: float = 50.0, drop_after: int | None = None, timeout_s: float = 60.0,
-                 wait_topics: Callable[[str], bool] | None = None) -> None:  # fmt: skip
+                 wait_topics: Callable[[str], bool] | None = None, backlog: int | None = None) -> None:  # fmt: skip
         from rosbags.highlevel import AnyReader
 
         self.ctx = Context()
@@ -117,7 +119,8 @@ class BagBridge:
         #: (client id, topic) of every subscription the server has had.
         self.subscriptions: set[tuple[int, str]] = set()
         self.server = foxglove.start_server(name="rescuemap test bridge", host="127.0.0.1", port=0, context=self.ctx,
-                                            server_listener=_Listener(self.subscriptions))  # fmt: skip
+                                            server_listener=_Listener(self.subscriptions),
+                                            message_backlog_size=backlog)  # fmt: skip
         self.proxy = DroppingProxy(self.server.port) if drop_after is not None else None
         self.sent = 0
         self.dropped = False

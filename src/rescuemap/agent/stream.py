@@ -318,7 +318,8 @@ class StreamMapper:
         self._frames: dict[str, int] = {}
         self._frame_names: list[str] = []
         self._forget_at = 4096
-        self._queue: _Rows = {k: np.zeros(0, dtype=t) for k, t in _COLUMNS.items()}
+        self._rows: _Rows = {k: np.zeros(0, dtype=t) for k, t in _COLUMNS.items()}
+        self._chunks: list[_Rows] = []  # offered since the last release: joined once, not on every offer
         self._newest: int | None = None
         self._finished = False
 
@@ -327,7 +328,7 @@ class StreamMapper:
     @property
     def pending(self) -> int:
         """Readings waiting for tf (live) or for :meth:`finish` (batch)."""
-        return int(self._queue["stamp"].size)
+        return int(self._rows["stamp"].size) + sum(int(c["stamp"].size) for c in self._chunks)
 
     def add_transforms(
         self,
@@ -375,7 +376,7 @@ class StreamMapper:
         if n == 0:
             return
         rows = self._check(st, s, base)
-        self._queue = {k: np.concatenate([self._queue[k], rows[k]]) for k in _COLUMNS}
+        self._chunks.append(rows)
         newest = int(s.stamp_ns.max())
         self._newest = newest if self._newest is None else max(self._newest, newest)
 
@@ -454,9 +455,18 @@ class StreamMapper:
         return self.report()
 
     def _pop(self, k: int) -> _Rows:
-        head = {key: v[:k] for key, v in self._queue.items()}
-        self._queue = {key: v[k:] for key, v in self._queue.items()}
+        q = self._queue
+        head = {key: v[:k] for key, v in q.items()}
+        self._rows = {key: v[k:] for key, v in q.items()}
         return head
+
+    @property
+    def _queue(self) -> _Rows:
+        """The waiting readings, in the order offered."""
+        if self._chunks:
+            self._rows = {k: np.concatenate([self._rows[k]] + [c[k] for c in self._chunks]) for k in _COLUMNS}
+            self._chunks = []
+        return self._rows
 
     def _frame_name(self, idx: int) -> str:
         return self._frame_names[idx]

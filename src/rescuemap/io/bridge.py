@@ -327,20 +327,38 @@ class _Session:
             for (parent, child, static), (stamps, values) in rows.items():
                 sink.add_transforms(parent, child, stamps, values, static=static)
         ranges = [(ch, p) for ch, p in burst if not ch.tf]
+        decoded = {id(d): _ranges(d, [p for ch, p in ranges if ch.decoder is d])
+                   for d in {id(ch.decoder): ch.decoder for ch, _ in ranges}.values()}  # fmt: skip
+        # Arrival order: runs of one topic, each cut from its decoder's columns (one vectorised decode a burst).
+        seen: dict[int, int] = {}
         start = 0
         for k, (ch, _) in enumerate(ranges):
             nxt = ranges[k + 1][0] if k + 1 < len(ranges) else None
             if nxt is None or nxt.topic != ch.topic or nxt.decoder is not ch.decoder:
-                sink.add_ranges(_ranges(ch, [p for _, p in ranges[start : k + 1]]))
+                a = seen.get(id(ch.decoder), 0)
+                seen[id(ch.decoder)] = a + k + 1 - start
+                sink.add_ranges(_cut(decoded[id(ch.decoder)], ch.topic, a, a + k + 1 - start))
                 start = k + 1
         sink.flush()
 
 
-def _ranges(ch: _Channel, payloads: list[memoryview]) -> RangeStream:
+def _ranges(decoder: _Decoder, payloads: list[memoryview]) -> RangeStream:
+    """Range payloads decoded in one pass (as a bag's topic is, :mod:`.bags.read`); corrupt ones dropped."""
     cols = _Columns()
     cols.raws.extend(payloads)
-    store = ch.decoder.typestore
-    return cols.freeze(ch.topic, _range_layout(store, ros1=False), lambda raw: ch.decoder(raw, RANGE_TYPE))
+    layout = _range_layout(decoder.typestore, ros1=False)
+    return cols.freeze("", layout, lambda raw: decoder(raw, RANGE_TYPE))
+
+
+def _cut(s: RangeStream, topic: str, a: int, b: int) -> RangeStream:
+    """Messages ``a`` to ``b`` (positions among the decoded payloads, corrupt ones included) of ``s``, as a
+    topic's chunk: positions from 0, the corrupt ones counted, only the frames they name."""
+    sel = (s.index >= a) & (s.index < b)
+    used, fidx = np.unique(s.frame_index[sel], return_inverse=True)
+    cols = ("stamp_ns", "radiation_type", "field_of_view", "min_range", "max_range", "range", "variance")
+    return RangeStream(topic, frame_index=fidx.reshape(-1).astype(np.int64), frame_ids=[s.frame_ids[i] for i in used],
+                       index=s.index[sel] - a, corrupt=int(b - a - np.count_nonzero(sel)),
+                       **{c: getattr(s, c)[sel] for c in cols})  # fmt: skip
 
 
 class BridgeClient:
