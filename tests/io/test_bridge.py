@@ -7,6 +7,8 @@ from __future__ import annotations
 import asyncio
 import json
 import socket
+import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -250,3 +252,38 @@ def test_live_connect_errors_are_one_line(tmp_path: Path, capsys: pytest.Capture
     err = capsys.readouterr().err
     assert code == 1 and err.count("\n") == 1 and "gave up after 1 failed attempts" in err
     assert "no reading was fused, no map written" in err and not (tmp_path / "m.npz").exists()
+
+
+def test_live_connect_saves_every_few_seconds_while_streaming(bag: Path, tmp_path: Path) -> None:
+    server = BagBridge(bag, speed=8).start()  # about a second of stamps
+    out = tmp_path / "live.npz"
+    codes: list[int] = []
+    cli = threading.Thread(target=lambda: codes.append(main(["live-connect", "--connect", server.url, "--out",
+                                                             str(out), "--resolution", str(RES),
+                                                             "--save-every", "0.1"])))  # fmt: skip
+    cli.start()
+    sent_at_first_save = None
+    while cli.is_alive() and sent_at_first_save is None:
+        if out.exists():
+            sent_at_first_save = server.sent
+        time.sleep(0.01)
+    cli.join(60)
+    server.join()
+    assert codes == [0]
+    assert sent_at_first_save is not None and sent_at_first_save < len(server.messages)
+
+
+def test_live_connect_keeps_the_map_so_far_when_the_retries_run_out(
+    bag: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    server = BagBridge(bag, speed=100, drop_after=200, timeout_s=3).start()
+    out = tmp_path / "live.npz"
+    code = main(["live-connect", "--connect", server.url, "--out", str(out), "--resolution", str(RES),
+                 "--retries", "0"])  # fmt: skip
+    with pytest.raises(TimeoutError, match="did not subscribe"):  # the server waited for the client in vain
+        server.join()
+    err = capsys.readouterr().err
+    assert code == 1 and "gave up after 1 failed attempts: connection lost" in err
+    assert f"the map so far is in {out}" in err
+    partial = VoxelMap.load(out)
+    assert len(partial) > 0 and partial.metadata["source"] == "live-connect"

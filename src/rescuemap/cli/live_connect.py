@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from rescuemap.atomic import check_output
-from rescuemap.errors import ConfigError, StreamError
+from rescuemap.errors import BagError, ConfigError, RescuemapError, StreamError
 from rescuemap.mapping.models import MODEL_CHOICES
 from rescuemap.mapping.presets import PRESETS
 
@@ -171,17 +171,18 @@ def run(args: argparse.Namespace) -> int:
     vmap = _new_map(args)
     check_output(args.out, force=args.force)
     mapper = StreamMapper(vmap, options, live=True)
-    failure: StreamError | None = None
+    failure: RescuemapError | None = None
     try:
         ended = asyncio.run(_stream(client, mapper, vmap, args))
-    except StreamError as err:
+    except RescuemapError as err:  # the bridge lost, or the robot's tf tree malformed: the map so far is kept
         failure, ended = err, str(err)
-    mapper.finish()
+    if not isinstance(failure, BagError):  # a malformed tree would refuse the waiting readings' lookups again
+        mapper.finish()
     out = _save(vmap, mapper, args)
     report = mapper.report(args.connect, "foxglove.websocket")
     if failure is not None:
         kept = f"; the map so far is in {out}" if out else "; no reading was fused, no map written"
-        raise StreamError(f"{failure}{kept}") from failure
+        raise type(failure)(f"{failure}{kept}") from failure
     if out is None:
         raise StreamError(f"{args.connect}: no reading could be fused (ended: {ended}; skipped: "
                           f"{report.skipped or 'none'}; bridge: {client.stats.to_dict()}); no map written")  # fmt: skip

@@ -166,7 +166,7 @@ class BridgeStats:
             "last_error": self.last_error,
             "frames": self.frames,
             "messages": dict(sorted(self.messages.items())),
-            "malformed": dict(sorted(self.malformed.items())),
+            "malformed": {k: v for k, v in sorted(self.malformed.items()) if v},
             "refused_channels": dict(sorted(self.refused_channels.items())),
             "status": dict(sorted(self.status.items())),
             "ended": self.ended,
