@@ -216,3 +216,17 @@ def test_a_growing_buffer_counts_a_repeated_stamp_once() -> None:
     assert tf.frames and tf.repeated == 1
     robot_tf(tf, [2.0], mount_too=False)
     assert tf.frames and tf.repeated == 1  # built again: the repeat is not counted twice
+
+
+def test_a_tree_that_becomes_malformed_live_is_an_error_naming_the_frame() -> None:
+    from rescuemap.errors import BagError
+
+    mapper = StreamMapper(VoxelMap(RES, "logodds"), StreamOptions(), live=True)
+    robot_tf(mapper, [0.0, 1.0])
+    mapper.add_ranges(ranges("ir", [0.5]))
+    mapper.flush()
+    mapper.add_transforms("odom", "base_link", np.array([T0]), np.array([[0, 0, 0, 0, 0, 0, 1.0]]), static=False)
+    mapper.add_ranges(ranges("ir", [0.6]))
+    with pytest.raises(BagError, match="frame 'base_link' has more than one parent in the tf tree: odom, world"):
+        mapper.flush()
+    assert mapper.report().fused == 1  # what was fused before stays in the map

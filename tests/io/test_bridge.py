@@ -287,3 +287,17 @@ def test_live_connect_keeps_the_map_so_far_when_the_retries_run_out(
     assert f"the map so far is in {out}" in err
     partial = VoxelMap.load(out)
     assert len(partial) > 0 and partial.metadata["source"] == "live-connect"
+
+
+def test_the_bridge_options_can_join_another_command() -> None:
+    import argparse
+
+    from rescuemap.cli.live_connect import add_arguments
+
+    p = argparse.ArgumentParser()
+    p.add_argument("--out")  # the host command's own
+    add_arguments(p, common=False)
+    args = p.parse_args(["--out", "m.npz", "--retries", "2", "--tf-wait", "0.5"])
+    assert (args.connect, args.retries, args.tf_wait, args.out) == (None, 2, 0.5, "m.npz")
+    with pytest.raises(SystemExit):
+        p.parse_args(["--save-every", "3"])  # not a bridge option: the host command defines its own

@@ -43,27 +43,20 @@ def _seconds(text: str) -> float:
     return v
 
 
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    """The options of a live run from a bridge (``--connect`` and what goes with it)."""
-    p.add_argument("--connect", required=True, metavar="URL", help="foxglove_bridge's WebSocket, ws://HOST:PORT")
-    p.add_argument("--out", required=True, help="map file to write (.npz), at the end and every --save-every")
+def add_arguments(p: argparse.ArgumentParser, *, common: bool = True) -> None:
+    """The options of a live run from a bridge. With ``common=False`` only those of the bridge (``--connect``,
+    the topics, the fixed frame, the variance, the retries and timeouts, ``--tf-wait``), for a command that
+    defines the others itself: :func:`run` reads ``out``, ``force``, ``json``, ``save_every``, ``duration``,
+    ``resolution``, ``preset``, ``method`` and ``model`` from the same namespace."""
+    # Required here; a command with another source (the simulator) makes it the choice between them.
+    p.add_argument("--connect", required=common, metavar="URL", help="foxglove_bridge's WebSocket, ws://HOST:PORT")
     p.add_argument("--sonar-topic", action="append", default=[], metavar="T", help="a Range topic mapped as a "
                    "sonar cone (repeatable; default: every Range topic, by its radiation_type)")  # fmt: skip
     p.add_argument("--ir-topic", action="append", default=[], metavar="T", help="a Range topic mapped as an IR "
                    "line (repeatable)")  # fmt: skip
     p.add_argument("--fixed-frame", default=None, help="frame of the map (default: the root of the first reading's "
                    "tf tree once it holds the robot's pose; name it when the tree may grow upwards)")  # fmt: skip
-    p.add_argument("--preset", choices=tuple(PRESETS), default="default", help="as map-bag's")
-    p.add_argument("--method", choices=("bayes", "dumb", "logodds"), default=None, help="fusion (default: the "
-                   "preset's)")  # fmt: skip
-    p.add_argument("--model", choices=MODEL_CHOICES, default=None, help="inverse sensor model (default: the "
-                   "preset's)")  # fmt: skip
-    p.add_argument("--resolution", type=float, default=0.02, help="voxel edge in metres (default 0.02)")
     p.add_argument("--variance-sigmas", type=float, default=2.0, metavar="K", help="as map-bag's (default 2)")
-    p.add_argument("--save-every", type=_seconds, default=10.0, metavar="S", help="write the map so far every S "
-                   "seconds (default 10)")  # fmt: skip
-    p.add_argument("--duration", type=_seconds, default=None, metavar="S", help="stop after S seconds (default: "
-                   "when the server closes, or Ctrl-C)")  # fmt: skip
     p.add_argument("--retries", type=int, default=5, metavar="N", help="reconnect attempts in a row before giving "
                    "up on a lost connection (default 5; back-off 0.5 s doubling to 8 s)")  # fmt: skip
     p.add_argument("--connect-timeout", type=_seconds, default=5.0, metavar="S", help="opening handshake (5 s)")
@@ -71,6 +64,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "unanswered this long is lost (10 s)")  # fmt: skip
     p.add_argument("--tf-wait", type=_seconds, default=2.0, metavar="S", help="how long (stamp time) a reading "
                    "may wait for tf to cover its stamp (default 2 s)")  # fmt: skip
+    if not common:
+        return
+    p.add_argument("--out", required=True, help="map file to write (.npz), at the end and every --save-every")
+    p.add_argument("--preset", choices=tuple(PRESETS), default="default", help="as map-bag's")
+    p.add_argument("--method", choices=("bayes", "dumb", "logodds"), default=None, help="fusion (default: the "
+                   "preset's)")  # fmt: skip
+    p.add_argument("--model", choices=MODEL_CHOICES, default=None, help="inverse sensor model (default: the "
+                   "preset's)")  # fmt: skip
+    p.add_argument("--resolution", type=float, default=0.02, help="voxel edge in metres (default 0.02)")
+    p.add_argument("--save-every", type=_seconds, default=10.0, metavar="S", help="write the map so far every S "
+                   "seconds (default 10)")  # fmt: skip
+    p.add_argument("--duration", type=_seconds, default=None, metavar="S", help="stop after S seconds (default: "
+                   "when the server closes, or Ctrl-C)")  # fmt: skip
     p.add_argument("--force", action="store_true", help="replace an existing map file")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
 
