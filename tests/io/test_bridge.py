@@ -41,10 +41,17 @@ def reference(bag: Path) -> tuple[VoxelMap, dict]:
     return m, map_bag(read_bag(bag), m, order="stamp").to_dict()
 
 
-def stream(url: str, **kw: object) -> tuple[VoxelMap, dict, dict]:
+def stream(server: BagBridge, **kw: object) -> tuple[VoxelMap, dict, dict]:
     m = VoxelMap(RES, "logodds")
     mapper = StreamMapper(m, StreamOptions())
-    stats = run(BridgeClient(BridgeOptions(url, backoff_s=0.05, **kw)).run(mapper))  # type: ignore[arg-type]
+    client = BridgeClient(BridgeOptions(server.url, backoff_s=0.05, **kw))  # type: ignore[arg-type]
+    resent = 1 if server.drop_after is not None else 0  # /tf_static again to the new subscriber
+    server.until = lambda: sum(client.stats.messages.values()) >= len(server.messages) + resent
+    try:
+        stats = run(client.run(mapper))
+    except StreamError as err:
+        raise AssertionError(f"{err}; client {client.stats.to_dict()}; server sent {server.sent}, "
+                             f"subscriptions {sorted(server.subscriptions)}, error {server.error!r}") from err
     return m, mapper.finish().to_dict(), stats.to_dict()
 
 
@@ -71,7 +78,7 @@ def test_bridge_options_are_checked() -> None:
 
 def test_the_live_map_equals_map_bag_of_the_same_bag(bag: Path, reference: tuple[VoxelMap, dict]) -> None:
     server = BagBridge(bag, speed=100).start()
-    live, report, stats = stream(server.url)
+    live, report, stats = stream(server)
     server.join()
     want, want_report = reference
     assert live == want and len(live) > 1000
@@ -85,8 +92,10 @@ def test_a_connection_dropped_mid_stream_is_retried_and_the_map_still_equals(
     bag: Path, reference: tuple[VoxelMap, dict]
 ) -> None:
     server = BagBridge(bag, speed=100, drop_after=200).start()
-    live, report, stats = stream(server.url)
-    server.join()
+    try:
+        live, report, stats = stream(server, retries=10)
+    finally:
+        server.join()  # a failure of the server's own (it raises it) says more than the client's
     assert server.dropped and server.proxy is not None and server.proxy.accepted == 2
     assert stats["connections"] == 2 and stats["lost"] == 1 and "connection lost" in stats["last_error"]
     assert live == reference[0] and report["fused"] == 338
@@ -276,7 +285,7 @@ def test_live_connect_saves_every_few_seconds_while_streaming(bag: Path, tmp_pat
 def test_live_connect_keeps_the_map_so_far_when_the_retries_run_out(
     bag: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    server = BagBridge(bag, speed=100, drop_after=200, timeout_s=3).start()
+    server = BagBridge(bag, speed=100, drop_after=200, rejoin_timeout_s=2).start()
     out = tmp_path / "live.npz"
     code = main(["live-connect", "--connect", server.url, "--out", str(out), "--resolution", str(RES),
                  "--retries", "0"])  # fmt: skip

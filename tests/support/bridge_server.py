@@ -49,7 +49,11 @@ class DroppingProxy:
                 client, _ = self._listen.accept()
             except OSError:
                 return
-            up = socket.create_connection(("127.0.0.1", self.upstream))
+            try:
+                up = socket.create_connection(("127.0.0.1", self.upstream))
+            except OSError:  # the server has gone (the replay ended): this client gets a reset, the proxy goes on
+                client.close()
+                continue
             with self._lock:
                 self._socks += [client, up]
                 self.accepted += 1
@@ -77,7 +81,8 @@ class DroppingProxy:
             s.close()
 
     def close(self) -> None:
-        self.drop()
+        """Accept no more; the connections through it end as their server ends them (a reset here could
+        overtake the closing handshake still on its way)."""
         self._listen.close()
 
 
@@ -97,11 +102,13 @@ class BagBridge:
     Start with :meth:`start`; :attr:`url` is where a client connects (through the proxy when ``drop_after`` is
     set). The server stops (a clean close) once every message is sent, or after ``timeout_s``. ``backlog``: the
     messages the SDK queues per client before it drops the oldest (its default 1024; a benchmark sending as fast
-    as it can raises it).
+    as it can raises it). ``rejoin_timeout_s``: how long to wait for the client to come back after the cut
+    (default ``timeout_s``).
     """
 
     def __init__(self, bag: Path, *, speed: float = 50.0, drop_after: int | None = None, timeout_s: float = 60.0,
-                 wait_topics: Callable[[str], bool] | None = None, backlog: int | None = None) -> None:  # fmt: skip
+                 wait_topics: Callable[[str], bool] | None = None, backlog: int | None = None,
+                 rejoin_timeout_s: float | None = None) -> None:  # fmt: skip
         from rosbags.highlevel import AnyReader
 
         self.ctx = Context()
@@ -115,6 +122,9 @@ class BagBridge:
         self.speed = speed
         self.drop_after = drop_after
         self.timeout_s = timeout_s
+        self.rejoin_timeout_s = timeout_s if rejoin_timeout_s is None else rejoin_timeout_s
+        #: Set by a test that can tell: True once the client has received everything (the server then stops).
+        self.until: Callable[[], bool] | None = None
         self.wait_topics = wait_topics or (lambda topic: True)
         #: (client id, topic) of every subscription the server has had.
         self.subscriptions: set[tuple[int, str]] = set()
@@ -175,13 +185,18 @@ class BagBridge:
                 self.sent += 1
                 if self.proxy is not None and k + 1 == self.drop_after:
                     time.sleep(0.5)  # what was sent reaches the client before the line is cut
+                    before = {cid for cid, _ in self.subscriptions}  # before the cut: a quick return is new
                     self.proxy.drop()
                     self.dropped = True
-                    before = {cid for cid, _ in self.subscriptions}
+                    deadline = time.monotonic() + self.rejoin_timeout_s
                     self._wait(lambda old=before: self._subscribed(old), deadline)
                     self._resend_static()
                     w0 = time.monotonic() - (t - t0) / 1e9 / self.speed
-            time.sleep(0.5)  # let the last frames leave before the closing handshake
+            # The SDK drops a client's queued frames when it stops: wait until the client has them (when the test
+            # can tell), or a while.
+            end = time.monotonic() + (self.timeout_s if self.until is not None else 1.0)
+            while time.monotonic() < end and not (self.until is not None and self.until()):
+                time.sleep(0.01)
         except BaseException as err:  # reported to the test by join()
             self.error = err
         finally:
