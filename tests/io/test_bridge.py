@@ -1,6 +1,6 @@
 """The bridge client against real loopback servers: the Foxglove SDK's server replaying a bag (the live map equals
 map-bag's, also across a dropped connection), a scripted foxglove.websocket.v1 server (malformed frames), and
-the command ``rescuemap live-connect``."""
+the command ``rescuemap live --connect``."""
 
 from __future__ import annotations
 
@@ -50,8 +50,10 @@ def stream(server: BagBridge, **kw: object) -> tuple[VoxelMap, dict, dict]:
     try:
         stats = run(client.run(mapper))
     except StreamError as err:
-        raise AssertionError(f"{err}; client {client.stats.to_dict()}; server sent {server.sent}, "
-                             f"subscriptions {sorted(server.subscriptions)}, error {server.error!r}") from err
+        raise AssertionError(
+            f"{err}; client {client.stats.to_dict()}; server sent {server.sent}, "
+            f"subscriptions {sorted(server.subscriptions)}, error {server.error!r}"
+        ) from err
     return m, mapper.finish().to_dict(), stats.to_dict()
 
 
@@ -236,27 +238,27 @@ def test_live_connect_writes_map_bags_map_and_says_what_it_did(
     map_bag(read_bag(bag), want, order="stamp")
     server = BagBridge(bag, speed=100).start()
     out = tmp_path / "live.npz"
-    code = main(["live-connect", "--connect", server.url, "--out", str(out), "--resolution", str(RES), "--json"])
+    code = main(["live", "--connect", server.url, "--out", str(out), "--resolution", str(RES), "--json"])
     server.join()
     assert code == 0
     d = json.loads(capsys.readouterr().out)
     assert d["fused"] == 338 and d["bridge"]["connections"] == 1 and d["fixed_frame"] == "world"
     got = VoxelMap.load(out)
-    assert got == want and got.metadata["source"] == "live-connect"
+    assert got == want and got.metadata["source"] == "live --connect"
     assert (out.stat().st_mode & 0o777) == 0o600
     # The output policy: an existing map is refused before connecting, unless --force.
-    assert main(["live-connect", "--connect", server.url, "--out", str(out)]) == 1
+    assert main(["live", "--connect", server.url, "--out", str(out)]) == 1
     assert "exists" in capsys.readouterr().err
 
 
 def test_live_connect_errors_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["live-connect", "--connect", "http://robot:8765", "--out", str(tmp_path / "m.npz")]) == 1
+    assert main(["live", "--connect", "http://robot:8765", "--out", str(tmp_path / "m.npz")]) == 1
     assert capsys.readouterr().err.strip() == (
         "rescuemap: error: the bridge URL must be ws://HOST:PORT or wss://HOST:PORT, got 'http://robot:8765'"
     )
     with socket.create_server(("127.0.0.1", 0)) as s:
         port = s.getsockname()[1]
-    code = main(["live-connect", "--connect", f"ws://127.0.0.1:{port}", "--out", str(tmp_path / "m.npz"),
+    code = main(["live", "--connect", f"ws://127.0.0.1:{port}", "--out", str(tmp_path / "m.npz"),
                  "--retries", "0"])  # fmt: skip
     err = capsys.readouterr().err
     assert code == 1 and err.count("\n") == 1 and "gave up after 1 failed attempts" in err
@@ -267,7 +269,7 @@ def test_live_connect_saves_every_few_seconds_while_streaming(bag: Path, tmp_pat
     server = BagBridge(bag, speed=8).start()  # about a second of stamps
     out = tmp_path / "live.npz"
     codes: list[int] = []
-    cli = threading.Thread(target=lambda: codes.append(main(["live-connect", "--connect", server.url, "--out",
+    cli = threading.Thread(target=lambda: codes.append(main(["live", "--connect", server.url, "--out",
                                                              str(out), "--resolution", str(RES),
                                                              "--save-every", "0.1"])))  # fmt: skip
     cli.start()
@@ -287,7 +289,7 @@ def test_live_connect_keeps_the_map_so_far_when_the_retries_run_out(
 ) -> None:
     server = BagBridge(bag, speed=100, drop_after=200, rejoin_timeout_s=2).start()
     out = tmp_path / "live.npz"
-    code = main(["live-connect", "--connect", server.url, "--out", str(out), "--resolution", str(RES),
+    code = main(["live", "--connect", server.url, "--out", str(out), "--resolution", str(RES),
                  "--retries", "0"])  # fmt: skip
     with pytest.raises(TimeoutError, match="did not subscribe"):  # the server waited for the client in vain
         server.join()
@@ -295,13 +297,13 @@ def test_live_connect_keeps_the_map_so_far_when_the_retries_run_out(
     assert code == 1 and "gave up after 1 failed attempts: connection lost" in err
     assert f"the map so far is in {out}" in err
     partial = VoxelMap.load(out)
-    assert len(partial) > 0 and partial.metadata["source"] == "live-connect"
+    assert len(partial) > 0 and partial.metadata["source"] == "live --connect"
 
 
 def test_the_bridge_options_can_join_another_command() -> None:
     import argparse
 
-    from rescuemap.cli.live_connect import add_arguments
+    from rescuemap.cli._live_connect import add_arguments
 
     p = argparse.ArgumentParser()
     p.add_argument("--out")  # the host command's own

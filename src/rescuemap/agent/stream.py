@@ -1,7 +1,7 @@
 """Mapping a stream of Range readings and tf, message by message, by ``map-bag``'s rules (:class:`StreamMapper`).
 
 One mapper serves both paths, so that they cannot drift apart: :func:`rescuemap.agent.replay.map_bag` offers each
-topic of a bag whole with the whole tf known (``live=False``), a live client (``rescuemap live-connect``, over
+topic of a bag whole with the whole tf known (``live=False``), a live client (``rescuemap live --connect``, over
 :mod:`rescuemap.io.bridge`) offers messages and transforms as they arrive (``live=True``).
 
 The rules, the same on both paths:

@@ -18,6 +18,7 @@ from rescuemap.errors import ConfigError
 from rescuemap.mapping.models import MODEL_CHOICES, choice_name
 from rescuemap.mapping.presets import PRESETS
 
+from . import _live_connect as live_connect
 from ._common import print_json, progress
 
 __all__ = ["register"]
@@ -33,7 +34,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "2D map, at most --rate times a second, to a Foxglove WebSocket server and/or an MCAP file; the map is "
         "saved atomically every --save-every seconds and at the end. Ctrl-C stops the scan and saves the map.",
     )
-    p.add_argument("--arena", default=None, help="arena of the simulated robot (e.g. yellow)")
+    p.add_argument("--arena", default=None, help="arena of the simulated robot (e.g. yellow); or --connect")
     p.add_argument("--arena-seed", type=int, default=0, help="seed of the arena's debris (default 0)")
     p.add_argument("--position", default="1", help="named robot position (default 1)")
     p.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
@@ -68,7 +69,31 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--force", action="store_true", help="replace an existing --out or --mcap file")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="with --connect: stop after S "
+                   "seconds (default: when the server closes, or Ctrl-C)")  # fmt: skip
+    # The other source: a real robot through foxglove_bridge (its options: rescuemap.cli.live_connect).
+    live_connect.add_arguments(p, common=False)
     p.set_defaults(func=run_live)
+
+
+#: Options that only the simulated robot has, refused beside --connect.
+_SIMULATOR_ONLY = ("arena", "foxglove", "mcap", "decay_half_life", "step_deg")
+
+
+def _run_connected(args: argparse.Namespace) -> int:
+    """``live --connect``: the robot's own readings from foxglove_bridge, mapped as map-bag maps a bag."""
+    given = [f"--{name.replace('_', '-')}" for name in _SIMULATOR_ONLY if getattr(args, name) is not None]
+    if given:
+        raise ConfigError(f"--connect maps a real robot's stream; {', '.join(given)} belong to the simulated scan")
+    if args.out is None:
+        raise ConfigError("rescuemap live --connect needs --out MAP: the map file to write")
+    if args.save_every is None:
+        args.save_every = 10.0
+    for name in ("save_every", "duration"):
+        value = getattr(args, name)
+        if value is not None and not (math.isfinite(value) and value > 0):
+            raise ConfigError(f"--{name.replace('_', '-')} must be a finite number of seconds > 0, got {value}")
+    return live_connect.run(args)
 
 
 def _check_args(args: argparse.Namespace) -> None:
@@ -105,6 +130,10 @@ def run_live(args: argparse.Namespace) -> int:
 
     from .bags import _new_map
 
+    if args.connect is not None:
+        return _run_connected(args)
+    if args.duration is not None:
+        raise ConfigError("--duration is about --connect; the simulated scan ends when its raster does")
     _check_args(args)
     config = LiveConfig(rate_hz=args.rate, save_every_s=args.save_every, decay_half_life_s=args.decay_half_life)
     vmap = _new_map(args)

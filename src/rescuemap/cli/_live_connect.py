@@ -1,8 +1,8 @@
-"""``rescuemap live-connect --connect ws://HOST:PORT --out MAP``: a real robot's ``sensor_msgs/Range`` and tf,
+"""``rescuemap live --connect ws://HOST:PORT --out MAP``: a real robot's ``sensor_msgs/Range`` and tf,
 streamed by ``foxglove_bridge`` (no ROS installation here), mapped as they arrive by ``map-bag``'s rules.
 
-:func:`add_arguments` and :func:`run` are the whole command, so that ``rescuemap live --connect`` can take them
-over; :func:`register` adds them as their own sub-command until then. The client is
+:func:`add_arguments` (the bridge's options) and :func:`run` are the connected half of ``rescuemap live``
+(:mod:`.live`). The client is
 :class:`rescuemap.io.bridge.BridgeClient`, the mapping :class:`rescuemap.agent.stream.StreamMapper` (live: arrival
 order, readings wait for tf). The map is written atomically at the end (the server closing, ``--duration``, or
 Ctrl-C) and every ``--save-every`` seconds, always to ``--out``; when the retries run out, the map so far is
@@ -33,7 +33,7 @@ if TYPE_CHECKING:
     from rescuemap.io.bridge import BridgeClient, BridgeStats
     from rescuemap.mapping.voxelmap import VoxelMap
 
-__all__ = ["add_arguments", "register", "run"]
+__all__ = ["add_arguments", "run"]
 
 
 def _seconds(text: str) -> float:
@@ -81,25 +81,12 @@ def add_arguments(p: argparse.ArgumentParser, *, common: bool = True) -> None:
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
 
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    """Add ``live-connect`` (until ``rescuemap live --connect`` takes :func:`add_arguments` and :func:`run`)."""
-    p = sub.add_parser(
-        "live-connect",
-        help="map a robot's Range and tf live from foxglove_bridge (no ROS needed)",
-        description="Connect to foxglove_bridge (protocol foxglove.websocket.v1), subscribe to the "
-        "sensor_msgs/Range topics and /tf, /tf_static, and fuse each reading once tf covers its stamp, as "
-        "map-bag does. A lost connection is retried with back-off; the map is kept and saved.",
-    )
-    add_arguments(p)
-    p.set_defaults(func=run)
-
-
 def _save(vmap: VoxelMap, mapper: StreamMapper, args: argparse.Namespace) -> Path | None:
     """Write the map when it holds a fused reading (an empty map is not a map of the run)."""
     report = mapper.report(args.connect, "foxglove.websocket")
     if report.fused == 0:
         return None
-    vmap.metadata.update({"source": "live-connect", "url": args.connect, "fixed_frame": report.fixed_frame,
+    vmap.metadata.update({"source": "live --connect", "url": args.connect, "fixed_frame": report.fixed_frame,
                           "topics": [t.topic for t in report.topics]})  # fmt: skip
     return vmap.save(args.out)
 
