@@ -113,7 +113,9 @@ def test_rep117_readings_counted_and_map_unchanged() -> None:
     poses, _ = _random_readings(5, seed=2)
     m = VoxelMap(0.05)
     stats = m.insert_readings(SONAR, poses, [np.nan, -np.inf, -1.0, 7.0, 1.0])
-    assert stats.by_status == {"valid": 1, "no_return": 0, "too_close": 1, "invalid": 1, "out_of_range": 2}
+    assert stats.by_status == {
+        "valid": 1, "no_return": 0, "too_close": 1, "invalid": 1, "out_of_range": 2, "too_large": 0
+    }  # fmt: skip
     assert stats.skipped == 4
     before = (m.keys.copy(), m.values.copy())
     with pytest.raises(ReadingError, match="reading 1 = nan m is invalid"):

@@ -28,15 +28,19 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from rescuemap.checks import check_int, check_positive
 from rescuemap.errors import BagError, ConfigError
 from rescuemap.io.bags.decode import INFRARED, ULTRASOUND
 from rescuemap.io.bags.read import BagContents, RangeStream
 from rescuemap.io.bags.tf import TfBuffer, normalize_frame
+from rescuemap.mapping.beams import MAX_READING_VOXELS
 from rescuemap.mapping.sensors import SONAR, ReadingStatus, SensorSpec, classify_readings
 from rescuemap.mapping.voxelmap import InsertStats, VoxelMap
 
 __all__ = [
     "ERROR_FRACTION",
+    "MAX_ERROR_M",
+    "MAX_RANGE_M",
     "SKIP_REASONS",
     "VARIANCE_SIGMAS",
     "MapBagReport",
@@ -56,12 +60,21 @@ SKIP_REASONS = {
     "out_of_order": "stamped earlier than a reading already taken from its topic",
     "no_transform_at_stamp": "the tf chain has no data at or around the stamp (tf2 would extrapolate)",
     "bad_variance": "variance is negative, NaN or infinite (0 means unknown; not checked with variance_sigmas 0)",
+    "implausible_error": "the error from the variance, variance_sigmas x sqrt(variance), exceeds max_error_m",
+    "implausible_range": "max_range exceeds max_range_m",
+    "too_large": "its voxels, estimated from its geometry, exceed max_reading_voxels (nothing was allocated)",
 }
 #: Error at max range as a fraction of it (thesis Table 10: 0.05 m at 5 m), for sensors read from bags.
 ERROR_FRACTION = SONAR.max_error_m / SONAR.max_range_m
 #: Project default: a message's variance (m^2) gives Region I the half width E = 2 sqrt(variance), the ~95 %
 #: band of a Gaussian error (the thesis's sensors gave no variance; its E(d) is a bound, not a deviation).
 VARIANCE_SIGMAS = 2.0
+#: Project default: a Range message whose max_range exceeds 50 m is skipped (sonars and IR rangers reach 10 m or
+#: so, single-beam lidars 40 m); a larger one would be a cone of more voxels than any reading should take.
+MAX_RANGE_M = 50.0
+#: Project default: a reading whose error from its variance exceeds 1 m (sigma 0.5 m at 2 sigmas) is skipped: a
+#: sensor that unsure says nothing a map can use.
+MAX_ERROR_M = 1.0
 
 
 @dataclass
@@ -107,6 +120,8 @@ class MapBagReport:
     tf_repeated: int
     tf_renormalized: int
     variance_sigmas: float = 0.0
+    #: The limits a reading was held to (``max_range_m``, ``max_error_m``, ``max_reading_voxels``).
+    limits: dict[str, float] = field(default_factory=dict)
 
     @property
     def fused(self) -> int:
@@ -142,6 +157,7 @@ class MapBagReport:
             "tf_renormalized": self.tf_renormalized,
             "variance_sigmas": self.variance_sigmas,
             "variance_used": self.variance_used,
+            "limits": dict(self.limits),
         }
 
 
@@ -231,6 +247,9 @@ def map_bag(
     variance_sigmas: float = VARIANCE_SIGMAS,
     reorder: bool = False,
     progress: Callable[[int], None] | None = None,
+    max_range_m: float = MAX_RANGE_M,
+    max_error_m: float = MAX_ERROR_M,
+    max_reading_voxels: int = MAX_READING_VOXELS,
 ) -> MapBagReport:
     """Fuse the Range readings of ``contents`` into ``vmap``; returns the report of what was used and skipped.
 
@@ -241,17 +260,29 @@ def map_bag(
     and every ROS 1 or Humble message) keeps the error curve of ``error_fraction``; ``variance_sigmas`` 0 ignores
     the field.
 
+    Every reading's memory is bounded: a message whose ``max_range`` exceeds ``max_range_m`` is skipped as
+    ``implausible_range``, one whose error from its variance exceeds ``max_error_m`` as ``implausible_error``,
+    and one whose voxels (estimated from its geometry before anything is allocated) exceed
+    ``max_reading_voxels`` as ``too_large`` (:meth:`~rescuemap.mapping.voxelmap.VoxelMap.insert_readings`);
+    the report names the limits.
+
     Raises:
         BagError: a sensor frame has no transform chain to the fixed frame (naming the missing frames, listing
             those present and the transforms refused), the bag has no transforms, the sensor frames lie in
             different tf trees and no ``fixed_frame`` is given, or (with no ``fixed_frame``) the root of their tree
             is a root only because every transform to its parent was refused (naming them by reason).
-        ConfigError: a ``variance_sigmas`` that is not a finite number >= 0.
+        ConfigError: a ``variance_sigmas`` that is not a finite number >= 0, a ``max_range_m`` or ``max_error_m``
+            that is not a finite number > 0, or a ``max_reading_voxels`` that is not an integer >= 1.
     """
     if not (math.isfinite(variance_sigmas) and variance_sigmas >= 0):
         raise ConfigError(
             f"variance_sigmas must be a finite number >= 0 (0 ignores the variance), got {variance_sigmas}"
         )
+    limits = {
+        "max_range_m": check_positive("max_range_m", max_range_m),
+        "max_error_m": check_positive("max_error_m", max_error_m),
+        "max_reading_voxels": check_int("max_reading_voxels", max_reading_voxels, 1, 2**62),
+    }
     kinds = dict(kinds or {})
     frames = sorted({f for s in contents.ranges.values() for f in s.frame_ids})
     tf = contents.tf
@@ -261,7 +292,7 @@ def map_bag(
     for topic, _ in ordered:
         for fid in contents.ranges[topic].frame_ids:
             tf.lookup(target, fid, np.zeros(0, dtype=np.int64))
-    opts = _Options(tf, target, error_fraction, variance_sigmas, reorder, progress)
+    opts = _Options(tf, target, error_fraction, variance_sigmas, reorder, progress, limits)
     reports = [_map_topic(contents.ranges[topic], forced, vmap, opts) for topic, forced in ordered]
     return MapBagReport(
         contents.path.name,
@@ -272,6 +303,7 @@ def map_bag(
         tf.repeated,
         tf.renormalized,
         variance_sigmas,
+        limits,
     )
 
 
@@ -285,6 +317,7 @@ class _Options:
     variance_sigmas: float
     reorder: bool
     progress: Callable[[int], None] | None
+    limits: dict[str, Any]
 
 
 def _map_topic(s: RangeStream, forced: str | None, vmap: VoxelMap, opts: _Options) -> TopicReport:
@@ -325,12 +358,14 @@ def _map_topic(s: RangeStream, forced: str | None, vmap: VoxelMap, opts: _Option
     skip("unknown_radiation_type", finite & (kind_code < 0))
     skip("bad_range_limits", finite & (kind_code >= 0) & ~limits)
     skip("bad_field_of_view", finite & (kind_code == 0) & limits & ~cone_ok)
+    skip("implausible_range", ~(rmax <= opts.limits["max_range_m"]))
     variance = s.variance[order]
     own_error = None
     if opts.variance_sigmas > 0:
         skip("bad_variance", ~(np.isfinite(variance) & (variance >= 0)))
         if np.any(use & (variance > 0)):
             own_error = opts.variance_sigmas * np.sqrt(np.where(use & (variance > 0), variance, np.nan))
+            skip("implausible_error", own_error > opts.limits["max_error_m"])
     fidx = s.frame_index[order]
     poses = np.empty((n, 4, 4))
     for k, fid in enumerate(s.frame_ids):
@@ -351,7 +386,8 @@ def _map_topic(s: RangeStream, forced: str | None, vmap: VoxelMap, opts: _Option
         err = None if own_error is None else own_error[sel]
         if err is not None and np.all(np.isnan(err)):
             err = None  # the sensor's curve for every reading: the map's plain path
-        rep.stats.add(vmap.insert_readings(spec, poses[sel], dist[sel], error_m=err))
+        rep.stats.add(vmap.insert_readings(spec, poses[sel], dist[sel], error_m=err,
+                                           max_reading_voxels=opts.limits["max_reading_voxels"]))  # fmt: skip
         if err is not None:  # a no-return reading has no Region I: its variance was not used
             valid = classify_readings(dist[sel], spec) == ReadingStatus.VALID
             rep.variance_used += int(np.count_nonzero(valid & ~np.isnan(err)))

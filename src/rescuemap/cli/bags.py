@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from rescuemap.atomic import check_output
+from rescuemap.checks import check_int, check_positive
 from rescuemap.errors import BagError, ConfigError
 from rescuemap.mapping.models import MODEL_CHOICES, choice_name
 from rescuemap.mapping.presets import PRESETS, preset
@@ -54,6 +55,13 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--variance-sigmas", type=float, default=2.0, metavar="K", help="a Range message's variance "
                    "> 0 (Jazzy) gives its reading the error K*sqrt(variance) instead of 1%% of the distance; 0 "
                    "ignores the variance (default 2, the ~95%% band of a Gaussian)")  # fmt: skip
+    p.add_argument("--max-range", type=float, default=50.0, metavar="M", help="skip a message whose max_range "
+                   "exceeds M metres (default 50)")  # fmt: skip
+    p.add_argument("--max-error", type=float, default=1.0, metavar="M", help="skip a reading whose error from its "
+                   "variance exceeds M metres (default 1)")  # fmt: skip
+    p.add_argument("--max-reading-voxels", type=int, default=None, metavar="N", help="skip a reading whose "
+                   "voxels, estimated before anything is allocated, exceed N (default 4194304: 512 MiB "
+                   "per reading)")  # fmt: skip
     p.add_argument("--reorder", action="store_true", help="sort each topic by stamp instead of skipping "
                    "readings that arrive out of order")  # fmt: skip
     p.add_argument("--force", action="store_true", help="replace an existing map file")
@@ -116,6 +124,9 @@ def _print_summary(report: MapBagReport, vmap: VoxelMap, out: Path) -> None:
               f"{t['fused']} fused ({t['no_return']} no return), skipped: {skipped}")  # fmt: skip
     total = sum(d["skipped"].values())
     print(f"readings fused {d['fused']}, skipped {total}")
+    lim = d["limits"]
+    print(f"  limits per reading: --max-range {lim['max_range_m']:g} m, --max-error {lim['max_error_m']:g} m, "
+          f"--max-reading-voxels {lim['max_reading_voxels']}")  # fmt: skip
     if d["variance_used"]:
         print(f"  {d['variance_used']} with their own error from the message's variance "
               f"(E = {d['variance_sigmas']:g} sqrt(variance))")  # fmt: skip
@@ -142,16 +153,21 @@ def run_map_bag(args: argparse.Namespace) -> int:
     """Entry point of ``rescuemap map-bag``.
 
     Raises:
-        ConfigError: an option is out of range (``--variance-sigmas``, a topic given for both sensors).
+        ConfigError: an option is out of range (``--variance-sigmas``, ``--max-range``, ``--max-error``,
+            ``--max-reading-voxels``, a topic given for both sensors).
         BagError: the bag is unreadable, has no ``sensor_msgs/Range`` topic, or no reading could be fused.
     """
     from rescuemap.agent.replay import map_bag
     from rescuemap.io.bags import read_bag
+    from rescuemap.mapping.beams import MAX_READING_VOXELS
 
     kinds = _kinds(args)
     if not (math.isfinite(args.variance_sigmas) and args.variance_sigmas >= 0):  # before a long read, not after
         raise ConfigError(f"--variance-sigmas must be a finite number >= 0 (0 ignores the variance), got "
                           f"{args.variance_sigmas}")  # fmt: skip
+    max_range = check_positive("--max-range", args.max_range)
+    max_error = check_positive("--max-error", args.max_error)
+    max_voxels = check_int("--max-reading-voxels", args.max_reading_voxels or MAX_READING_VOXELS, 1, 2**62)
     vmap = _new_map(args)
     check_output(args.out, force=args.force)
     quiet = args.no_progress or not sys.stderr.isatty()
@@ -176,7 +192,8 @@ def run_map_bag(args: argparse.Namespace) -> int:
     n = sum(len(s) for s in contents.ranges.values())
     with progress(n, "fusing", disable=quiet) as fbar:
         report = map_bag(contents, vmap, kinds=kinds, fixed_frame=args.fixed_frame, reorder=args.reorder,
-                         variance_sigmas=args.variance_sigmas, progress=fbar.update)  # fmt: skip
+                         variance_sigmas=args.variance_sigmas, progress=fbar.update, max_range_m=max_range,
+                         max_error_m=max_error, max_reading_voxels=max_voxels)  # fmt: skip
     if report.fused == 0:
         raise BagError(f"{args.bag}: no reading could be fused (skipped: {report.skipped or 'none'}); no map written")
     vmap.metadata.update({"source": "map-bag", "bag": report.bag, "fixed_frame": report.fixed_frame,

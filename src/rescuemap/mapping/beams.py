@@ -15,7 +15,13 @@ name.
   no-return readings become beams, in the order given;
 * a beam's error E is its sensor's curve (:meth:`SensorSpec.error_at`) or the reading's own ``error_m``; it is
   zero for a no-return (which has no Region I), for an ideal sensor and for the dumb method's 0/1 values;
-* its Region I half width is E for a line and E + res/2 for a cone (see :mod:`.sensor_model`);
+* its Region I half width is E for a line and E + res/2 for a cone (see :mod:`.sensor_model`); the kernels clip
+  it at the sensor's reach (:attr:`BeamModel.reach_m`, R + E(R)), so however large a reading's own E is, its
+  beam never reaches farther than one of the sensor's own curve;
+* its voxels are *estimated from its geometry before anything is allocated* (:func:`beam_voxel_bound`, an upper
+  bound, vectorised over the beams): a reading over the per-reading limit (``max_reading_voxels``, default
+  :data:`MAX_READING_VOXELS`, from the memory bound :data:`READING_MEMORY_BYTES`) becomes no beam; its status is
+  :data:`TOO_LARGE` (counted as ``too_large`` by the map; a :class:`ReadingError` with ``strict``);
 * its origin must lie far enough inside the addressable grid that every voxel within its sensor's range has a
   key (:mod:`rescuemap.geometry.grid`).
 """
@@ -32,7 +38,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from rescuemap._jitcache import kernel
-from rescuemap.checks import check_array
+from rescuemap.checks import check_array, check_int
 from rescuemap.errors import ArrayError, ConfigError, PoseError, ReadingError
 from rescuemap.geometry.frames import ROTATION_TOLERANCE
 from rescuemap.geometry.grid import INDEX_LIMIT, check_resolution
@@ -43,10 +49,15 @@ __all__ = [
     "ANGULAR_AXIS",
     "ANGULAR_CONE",
     "ANGULAR_ZERO",
+    "BYTES_PER_READING_VOXEL",
+    "MAX_READING_VOXELS",
+    "READING_MEMORY_BYTES",
+    "TOO_LARGE",
     "BeamModel",
     "Beams",
     "angular_mode",
     "beam_model",
+    "beam_voxel_bound",
     "check_max_occupied",
     "prepare_beams",
 ]
@@ -58,6 +69,19 @@ ANGULAR_CONE = 1
 ANGULAR_AXIS = 2
 # Plain ints: looking up an IntEnum member costs a microsecond, paid on every one-reading call.
 _VALID, _NO_RETURN = int(ReadingStatus.VALID), int(ReadingStatus.NO_RETURN)
+#: Status code (beside the :class:`ReadingStatus` codes) of a reading whose voxels, estimated from its geometry,
+#: exceed the per-reading limit: it becomes no beam, nothing is allocated for it.
+TOO_LARGE = max(int(s) for s in ReadingStatus) + 1
+#: Bytes one reading may take per voxel it touches, at most: the thread's scratch buffers (a key, a value and a
+#: region, 17 bytes per slot) grow to at most 4 slots per voxel while the old ones are still held (5 in all, 85
+#: bytes), and the map's store adds a value and its share of a brick for each new voxel. Measured peaks stay
+#: below this (``tests/mapping/test_reading_bound.py``).
+BYTES_PER_READING_VOXEL = 128
+#: Project default memory bound of one reading: 512 MiB.
+READING_MEMORY_BYTES = 512 * 2**20
+#: The default per-reading limit of voxels, from that bound (4,194,304: the thesis's sonar carving its whole 5 m
+#: cone needs at most 0.29 M of them at 0.01 m, a 30-degree cone 1.5 M at 0.02 m).
+MAX_READING_VOXELS = READING_MEMORY_BYTES // BYTES_PER_READING_VOXEL
 
 
 class BeamModel(NamedTuple):
@@ -67,6 +91,8 @@ class BeamModel(NamedTuple):
         cone: (s,) bool, sensor ``s`` is a cone (else a line).
         half_angle_rad: (s,) float64 beta, radians (0 for a line).
         max_range_m: (s,) float64 R, metres.
+        reach_m: (s,) float64 the farthest Region I reaches, metres: R + E(R) of the sensor's own curve, plus half
+            a voxel for a cone (0 with ``binary``); a wider own error is clipped there.
         angular: (s,) int64 angular-term mode (``ANGULAR_*``).
         model_code: (s,) int64 each sensor's inverse model (``code`` of :mod:`rescuemap.mapping.models`).
         model_params: (s, PARAMS) float64 each sensor's model parameters (:meth:`SensorModel.row`).
@@ -77,6 +103,7 @@ class BeamModel(NamedTuple):
     cone: NDArray[np.bool_]
     half_angle_rad: NDArray[np.float64]
     max_range_m: NDArray[np.float64]
+    reach_m: NDArray[np.float64]
     angular: NDArray[np.int64]
     model_code: NDArray[np.int64]
     model_params: NDArray[np.float64]
@@ -157,11 +184,14 @@ def _beam_model(
     angular = np.array([angular_mode(s.kind == "cone", s.kind == "cone" or s.angular_term) for s in specs], np.int64)
     half_angle = np.array([s.half_angle_rad for s in specs], np.float64)
     max_range = np.array([s.max_range_m for s in specs], np.float64)
+    # The farthest a reading of the sensor's own curve reaches (d < R, so d + E(d) + res/2 < R + E(R) + res/2).
+    own_error = np.array([0.0 if binary else s.max_error_m for s in specs], np.float64)
+    reach = max_range + own_error + np.where(cone, 0.5 * resolution_m, 0.0)
     code = np.array([m.code for m in models], np.int64)
     params = np.array([m.row() for m in models], np.float64).reshape(len(models), PARAMS)
-    for arr in (cone, half_angle, max_range, angular, code, params):
+    for arr in (cone, half_angle, max_range, reach, angular, code, params):
         arr.flags.writeable = False  # shared by every caller of the cache
-    return BeamModel(cone, half_angle, max_range, angular, code, params, binary, resolution_m)
+    return BeamModel(cone, half_angle, max_range, reach, angular, code, params, binary, resolution_m)
 
 
 @kernel
@@ -225,6 +255,35 @@ def _own_errors(error_m: ArrayLike, n: int) -> NDArray[np.float64]:
     return own
 
 
+def beam_voxel_bound(
+    cone: NDArray[np.bool_], half_angle_rad: NDArray[np.float64], reach_m: NDArray[np.float64], resolution_m: float
+) -> NDArray[np.float64]:
+    """An upper bound (n,) of the voxels each beam's kernel lists, from its geometry alone (nothing allocated).
+
+    Args:
+        cone: (n,) bool, the beam is a cone (else a line).
+        half_angle_rad: (n,) beta of each cone, radians (ignored for a line).
+        reach_m: (n,) how far each beam reaches, metres (``min(A + band, R)``, or R for a no-return).
+        resolution_m: voxel edge, metres.
+
+    A cone holds the voxels whose centres lie in the spherical sector ``r <= L, alpha <= beta``; each such voxel
+    lies inside the sector grown by half a voxel's diagonal ``h``, a convex body (beta <= 60 degrees) whose volume
+    Steiner's formula gives, ``V + S h + M h^2 + 4/3 pi h^3``, with the sector's volume ``V = 2/3 pi L^3 (1 -
+    cos beta)``, its surface ``S = pi L^2 sin beta + 2 pi L^2 (1 - cos beta)`` and ``M <= 4 pi L`` (its mean width
+    is at most its diameter, 2L). A line crosses at most ``3 (L / res + 2)`` voxels (the line kernel's own bound).
+    """
+    res = float(resolution_m)
+    L = reach_m
+    h = 0.8660254037844386 * res  # sqrt(3) / 2
+    one_minus_cos = 2.0 * np.sin(0.5 * half_angle_rad) ** 2  # 1 - cos(beta) without cancellation
+    L2 = L * L
+    volume = (2.0 * np.pi / 3.0) * L2 * L * one_minus_cos
+    surface = np.pi * L2 * (np.sin(half_angle_rad) + 2.0 * one_minus_cos)
+    grown = volume + surface * h + (4.0 * np.pi * h * h) * L + (4.0 * np.pi / 3.0) * h**3
+    line = 3.0 * (np.floor(L / res) + 2.0)
+    return np.where(cone, np.ceil(grown / res**3), line)
+
+
 def prepare_beams(
     specs: Sequence[SensorSpec],
     model: BeamModel,
@@ -235,6 +294,7 @@ def prepare_beams(
     error_m: ArrayLike | None = None,
     ideal: bool = False,
     strict: bool = False,
+    max_reading_voxels: int = MAX_READING_VOXELS,
 ) -> tuple[Beams, NDArray[np.int8]]:
     """The beams of readings of several sensors, and the REP 117 status of every reading.
 
@@ -247,19 +307,26 @@ def prepare_beams(
         error_m: (n,) metres, optional: each reading's own error E instead of its sensor's curve; NaN keeps the
             curve for that reading.
         ideal: take every error as zero (the ideal sensors of the reference maps).
-        strict: raise on a reading that is not valid or a no-return, instead of only classifying it.
+        strict: raise on a reading that is not valid or a no-return, or over the limit, instead of only
+            classifying it.
+        max_reading_voxels: the per-reading limit: a reading whose voxels (:func:`beam_voxel_bound`) would exceed
+            it becomes no beam, with status :data:`TOO_LARGE`.
 
     Returns:
-        ``(beams, status)``: the :class:`Beams` of the valid and no-return readings, in order, and the (n,) int8
-        :class:`~rescuemap.mapping.sensors.ReadingStatus` of every reading.
+        ``(beams, status)``: the :class:`Beams` of the valid and no-return readings within the limit, in order,
+        and the (n,) int8 :class:`~rescuemap.mapping.sensors.ReadingStatus` of every reading (or
+        :data:`TOO_LARGE`).
 
     Raises:
-        ConfigError: ``model`` is of another number of sensors than ``specs``.
+        ConfigError: ``model`` is of another number of sensors than ``specs``, or ``max_reading_voxels`` is not an
+            integer >= 1.
         ArrayError: the arrays' shapes disagree, a sensor index is not an integer in range, or an ``error_m``
             is negative or infinite.
         PoseError: a pose is not a finite rigid transform, or a beam's origin lies outside the addressable grid.
-        ReadingError: with ``strict``, a reading is NaN, -Inf or out of range (the first is named).
+        ReadingError: with ``strict``, a reading is NaN, -Inf or out of range, or over the limit (the first is
+            named).
     """
+    limit = check_int("max_reading_voxels", max_reading_voxels, 1, 2**62)
     if model.cone.size != len(specs):
         raise ConfigError(f"the beam model is of {model.cone.size} sensors, not of the {len(specs)} given")
     dist = check_array("distances_m", distances_m, (None,), finite=False)
@@ -291,18 +358,41 @@ def prepare_beams(
         if own is not None:
             err = np.where(seen & ~np.isnan(own[use]), own[use], err)
     res = model.resolution_m
-    band = err + np.where(model.cone[which] & np.isfinite(reading), 0.5 * res, 0.0)
+    cone = model.cone[which]
+    band = err + np.where(cone & np.isfinite(reading), 0.5 * res, 0.0)
+    # How far each beam reaches: the kernels clip Region I at the sensor's reach, carve a no-return to R.
+    reach = np.where(np.isinf(reading), model.max_range_m[which], np.minimum(reading + band, model.reach_m[which]))
+    voxels = beam_voxel_bound(cone, model.half_angle_rad[which], reach, res)
+    small = voxels <= limit
+    if not np.all(small):
+        b = int(np.argmin(small))
+        i = int(np.flatnonzero(use)[b])
+        if strict:
+            raise ReadingError(
+                f"{specs[int(which[b])].name} reading {i} = {float(dist[i])} m would touch up to {voxels[b]:.3g} "
+                f"voxels at {res} m, over the limit of {limit} per reading (max_reading_voxels)"
+            )
+        status[np.flatnonzero(use)[~small]] = TOO_LARGE
+        use[use] = small
+        which, reading, band = which[small], reading[small], band[small]
     origin = np.ascontiguousarray(poses[use, :3, 3])
     axes = poses[use, :3, 0]
     axis = np.ascontiguousarray(axes / np.linalg.norm(axes, axis=1, keepdims=True))
     # Every voxel within the sensor's range must have a key: the origin keeps R inside the grid's edge.
-    limit = (INDEX_LIMIT - 1) * res - model.max_range_m[which]
-    off = ~np.all(np.abs(origin) < limit[:, None], axis=1)
+    edge = (INDEX_LIMIT - 1) * res
+    room = edge - model.max_range_m[which]
+    off = ~np.all(np.abs(origin) < room[:, None], axis=1)
     if np.any(off):
         b = int(np.argmax(off))
         i = int(np.flatnonzero(use)[b])
+        r_b = float(model.max_range_m[which[b]])
+        if room[b] <= 0.0:  # no origin at all leaves room for such a range: say so, not a negative bound
+            raise PoseError(
+                f"sensor pose {i}: a {r_b} m range does not fit the addressable grid at {res} m (it spans "
+                f"+-{edge:.0f} m: the range must be below {edge:.0f} m)"
+            )
         raise PoseError(
             f"sensor pose {i}: origin {origin[b].tolist()} lies outside the addressable grid at {res} m "
-            f"(|x|, |y|, |z| < {limit[b]:.0f} m for a {model.max_range_m[which[b]]} m range)"
+            f"(|x|, |y|, |z| < {room[b]:.0f} m for a {r_b} m range)"
         )
     return Beams(which, origin, axis, np.ascontiguousarray(reading), band), status

@@ -33,6 +33,10 @@ Discretisation (project choices, documented because the thesis is silent):
   Region II, with P(occupied) capped at 0.5. (Murphy's Region II gives P_occ = 1 - mean(terms), which exceeds 0.5
   near the range and beam edges; for a reading that saw something we keep the book's formula, for a no-return,
   which is no evidence of anything solid, we do not let it mark occupied.)
+* Region I is clipped at the sensor's **reach**, ``R + E(R)`` (plus half a voxel for a cone): the farthest a
+  reading of the sensor's own error curve reaches, so the curve's readings are unchanged, and a reading's own
+  error (a message's variance) widens its beam only up to there. The voxels a beam may touch are bounded before
+  anything is allocated (:func:`~rescuemap.mapping.beams.beam_voxel_bound`).
 * ``(R - r)/R`` is floored at 0, so a band reaching past ``R`` never gives a negative probability.
 
 The book's formulas let Region II reach P_occ > 0.5 near the range and beam edges (``1 - m`` with a small mean
@@ -59,6 +63,8 @@ from rescuemap.mapping.beams import (
     ANGULAR_AXIS,
     ANGULAR_CONE,
     ANGULAR_ZERO,
+    MAX_READING_VOXELS,
+    TOO_LARGE,
     BeamModel,
     Beams,
     angular_mode,
@@ -423,6 +429,7 @@ def cone_kernel(
     tol: float,
     beta: float,
     max_range: float,
+    reach: float,
     code: int,
     prm: tuple[float, ...],
     binary: bool,
@@ -438,10 +445,12 @@ def cone_kernel(
 
     ``apex`` (3,) metres in world, ``d`` (3,) unit axis, ``reading`` and ``tol`` the beam's distance and Region I
     half width (:class:`~rescuemap.mapping.beams.Beams`; ``reading`` = inf for a no-return, then the cone is
-    carved to ``max_range``), the rest the :class:`~rescuemap.mapping.beams.BeamModel`'s. Returns the count, or
+    carved to ``max_range``; Region I ends at ``reach`` at the farthest), the rest the
+    :class:`~rescuemap.mapping.beams.BeamModel`'s. Returns the count, or
     ``-bound`` when the buffers are too small (the caller grows them and calls again).
     """
-    rmax = max_range if math.isinf(reading) else reading + tol
+    # Clipped at the sensor's reach: a reading's own error (a message's variance) cannot stretch the cone past it.
+    rmax = max_range if math.isinf(reading) else min(reading + tol, reach)
     tan_b = math.tan(beta)
     cos_b = math.cos(beta)
     ilo, ihi, jlo, jhi = _cone_columns(apex, d, tan_b, rmax, res)
@@ -553,6 +562,7 @@ def line_kernel(
     tol: float,
     mode: int,
     max_range: float,
+    reach: float,
     code: int,
     prm: tuple[float, ...],
     binary: bool,
@@ -567,7 +577,7 @@ def line_kernel(
     count, or ``-bound`` when the buffers are too small.
     """
     inv_r = 1.0 / max_range
-    length = max_range if math.isinf(reading) else reading + tol
+    length = max_range if math.isinf(reading) else min(reading + tol, reach)  # clipped as a cone is
     bound = 3 * (int(length / res) + 2)
     if bound > out_keys.size:
         return -bound
@@ -635,13 +645,13 @@ def beam_voxels(
     if model.cone[s]:
         return cone_kernel(
             beams.origin[b], beams.axis[b], beams.reading[b], beams.band[b], model.half_angle_rad[s],
-            model.max_range_m[s], model.model_code[s], _row(model.model_params, s), model.binary,
+            model.max_range_m[s], model.reach_m[s], model.model_code[s], _row(model.model_params, s), model.binary,
             model.resolution_m, out_keys, out_p, out_region,
         )  # fmt: skip
     return line_kernel(
         beams.origin[b], beams.axis[b], beams.reading[b], beams.band[b], model.angular[s], model.max_range_m[s],
-        model.model_code[s], _row(model.model_params, s), model.binary, model.resolution_m, out_keys, out_p,
-        out_region,
+        model.reach_m[s], model.model_code[s], _row(model.model_params, s), model.binary, model.resolution_m,
+        out_keys, out_p, out_region,
     )  # fmt: skip
 
 
@@ -705,6 +715,7 @@ def reading_voxels(
     bounded: bool = False,
     error_m: float | None = None,
     model: ModelLike | None = None,
+    max_reading_voxels: int = MAX_READING_VOXELS,
 ) -> ReadingVoxels:
     """The cone (sonar) or line (IR) of one reading, with region and P(occupied) for each voxel.
 
@@ -723,11 +734,15 @@ def reading_voxels(
         error_m: the reading's own error E, metres, instead of the sensor's curve E(d) (None or NaN: the curve).
         model: the inverse model (a model or its name, :mod:`rescuemap.mapping.models`); None: Murphy's, or with
             ``bounded`` the bounded form, with ``max_occupied``.
+        max_reading_voxels: the per-reading limit (:func:`~rescuemap.mapping.beams.prepare_beams`).
 
     Raises:
-        ConfigError: the resolution or ``max_occupied`` is out of range, or the model is unknown.
+        ConfigError: the resolution or ``max_occupied`` is out of range, the model is unknown, or
+            ``max_reading_voxels`` is not an integer >= 1.
         ArrayError: ``sensor2world`` is not a (4, 4) array, or ``error_m`` is negative or infinite.
         PoseError: the pose is not a finite rigid transform, or its origin lies outside the addressable grid.
+        ReadingError: the reading's voxels, estimated from its geometry, exceed ``max_reading_voxels`` (one
+            reading has no count to report it in, so it is refused; a map skips and counts it).
     """
     T = check_array("sensor2world", sensor2world, (4, 4), finite=False)
     chosen = resolve_model(
@@ -735,7 +750,12 @@ def reading_voxels(
     )
     bm = beam_model([spec], resolution_m, models=[chosen], binary=binary)
     own = None if error_m is None else [error_m]
-    beams, status = prepare_beams([spec], bm, [0], T[None], [distance_m], error_m=own, ideal=ideal)
+    # One reading has no count to put a skip in: over the limit it is refused (strict), as the map counts it.
+    beams, status = prepare_beams([spec], bm, [0], T[None], [distance_m], error_m=own, ideal=ideal,
+                                  max_reading_voxels=max_reading_voxels)  # fmt: skip
+    if status[0] == TOO_LARGE:
+        prepare_beams([spec], bm, [0], T[None], [distance_m], error_m=own, ideal=ideal, strict=True,
+                      max_reading_voxels=max_reading_voxels)  # fmt: skip
     state = ReadingStatus(int(status[0]))
     if beams.reading.size == 0:
         return ReadingVoxels(np.empty(0, np.int64), np.empty(0, np.float64), np.empty(0, np.int8), state)

@@ -37,7 +37,15 @@ from rescuemap._jitcache import kernel
 from rescuemap.checks import check_array
 from rescuemap.errors import ArrayError, ConfigError, MapFormatError
 from rescuemap.geometry.grid import INDEX_LIMIT, centers_of, check_resolution, indices_of, pack_keys, unpack_keys
-from rescuemap.mapping.beams import BeamModel, Beams, beam_model, check_max_occupied, prepare_beams
+from rescuemap.mapping.beams import (
+    MAX_READING_VOXELS,
+    TOO_LARGE,
+    BeamModel,
+    Beams,
+    beam_model,
+    check_max_occupied,
+    prepare_beams,
+)
 from rescuemap.mapping.fusion import Fusion, make_fusion
 from rescuemap.mapping.mapfile import FORMAT_NAME, FORMAT_VERSION, READABLE_VERSIONS, MapContents, read_map, write_map
 from rescuemap.mapping.models import (
@@ -58,15 +66,18 @@ from rescuemap.mapping.store import OK, StoreArrays, VoxelStore, apply_updates
 __all__ = ["FORMAT_NAME", "FORMAT_VERSION", "READABLE_VERSIONS", "InsertStats", "VoxelMap"]
 
 
-#: Names of the reading statuses, by code, as InsertStats counts them.
-_STATUS_NAMES = tuple(s.name.lower() for s in sorted(ReadingStatus))
+#: Names of the reading statuses, by code, as InsertStats counts them; then ``too_large``, the readings over the
+#: per-reading limit of voxels (:data:`~rescuemap.mapping.beams.TOO_LARGE`), skipped before anything is allocated.
+_STATUS_NAMES = (*(s.name.lower() for s in sorted(ReadingStatus)), "too_large")
+assert len(_STATUS_NAMES) == TOO_LARGE + 1
 
 
 @dataclass
 class InsertStats:
     """Counts of one insertion call (or, in :attr:`VoxelMap.stats`, of the map's whole life).
 
-    ``readings`` counts every reading offered; ``by_status`` splits them by :class:`ReadingStatus` name;
+    ``readings`` counts every reading offered; ``by_status`` splits them by :class:`ReadingStatus` name, and
+    ``too_large`` for the valid or no-return readings skipped over the per-reading limit of voxels;
     ``voxel_updates`` counts voxel writes and ``new_voxels`` those that created a voxel.
     """
 
@@ -85,7 +96,7 @@ class InsertStats:
 
     @property
     def skipped(self) -> int:
-        """Readings that changed nothing (invalid, too close, out of range)."""
+        """Readings that changed nothing (invalid, too close, out of range, too large)."""
         return self.readings - self.by_status["valid"] - self.by_status["no_return"]
 
     def to_dict(self) -> dict[str, Any]:
@@ -228,14 +239,22 @@ class VoxelMap:
     # -- insertion ---------------------------------------------------------------------------------------
 
     def insert_reading(
-        self, spec: SensorSpec, sensor2world: ArrayLike, distance_m: float, *, strict: bool = False
+        self,
+        spec: SensorSpec,
+        sensor2world: ArrayLike,
+        distance_m: float,
+        *,
+        strict: bool = False,
+        max_reading_voxels: int = MAX_READING_VOXELS,
     ) -> InsertStats:
         """Fuse one reading of ``spec`` taken from pose ``sensor2world`` (4, 4), distance in metres.
 
         Raises:
-            ArrayError, PoseError, ReadingError: as :meth:`insert_readings`.
+            ArrayError, ConfigError, PoseError, ReadingError: as :meth:`insert_readings`.
         """
-        return self.insert_readings(spec, np.asarray(sensor2world)[None], [distance_m], strict=strict)
+        return self.insert_readings(
+            spec, np.asarray(sensor2world)[None], [distance_m], strict=strict, max_reading_voxels=max_reading_voxels
+        )
 
     def insert_readings(
         self,
@@ -245,6 +264,7 @@ class VoxelMap:
         *,
         strict: bool = False,
         error_m: ArrayLike | None = None,
+        max_reading_voxels: int = MAX_READING_VOXELS,
     ) -> InsertStats:
         """Fuse readings in order: ``sensor2world`` (n, 4, 4) poses in world, ``distances_m`` (n,) metres.
 
@@ -255,19 +275,28 @@ class VoxelMap:
 
         ``error_m`` (n,) metres, optional: each reading's own error E, the half width of the model's Region I
         (e.g. from a message's variance), instead of the sensor's error curve E(d); NaN keeps E(d) for that
-        reading. The dumb method takes the error as zero either way.
+        reading. The dumb method takes the error as zero either way. Region I is clipped at the sensor's range,
+        so a large error widens a beam only up to R.
+
+        Memory per reading is bounded: each reading's voxels are estimated from its geometry before anything is
+        allocated (:func:`~rescuemap.mapping.beams.beam_voxel_bound`), and a reading over ``max_reading_voxels``
+        (default :data:`~rescuemap.mapping.beams.MAX_READING_VOXELS`, 512 MiB at
+        :data:`~rescuemap.mapping.beams.BYTES_PER_READING_VOXEL`) is skipped and counted as ``too_large``, as
+        REP 117's unusable readings are; with ``strict`` it raises :class:`ReadingError`.
 
         Raises:
             ArrayError: the poses are not (n, 4, 4) for n readings, or ``error_m`` is not (n,) of finite errors
                 >= 0 or NaN.
+            ConfigError: ``max_reading_voxels`` is not an integer >= 1.
             PoseError: a pose is not a finite rigid transform, or a sensor origin lies outside the addressable
                 grid.
-            ReadingError: with ``strict``, a reading is NaN, -Inf or out of range.
+            ReadingError: with ``strict``, a reading is NaN, -Inf, out of range or over ``max_reading_voxels``.
         """
         n = np.size(distances_m)
         return self.insert_mixed(
-            [spec], np.zeros(n, np.int64), sensor2world, distances_m, strict=strict, error_m=error_m
-        )
+            [spec], np.zeros(n, np.int64), sensor2world, distances_m, strict=strict, error_m=error_m,
+            max_reading_voxels=max_reading_voxels,
+        )  # fmt: skip
 
     def insert_mixed(
         self,
@@ -278,6 +307,7 @@ class VoxelMap:
         *,
         strict: bool = False,
         error_m: ArrayLike | None = None,
+        max_reading_voxels: int = MAX_READING_VOXELS,
     ) -> InsertStats:
         """Fuse the readings of several sensors in the order given, in one call.
 
@@ -290,11 +320,15 @@ class VoxelMap:
             ArrayError: ``sensor`` is not one integer index in ``[0, len(specs))`` per reading, or as
                 :meth:`insert_readings`.
             PoseError, ReadingError: as :meth:`insert_readings`.
-            ConfigError: the map's models are per sensor and a sensor of ``specs`` has none.
+            ConfigError: the map's models are per sensor and a sensor of ``specs`` has none, or as
+                :meth:`insert_readings`.
         """
         model = beam_model(specs, self.resolution_m, models=self.sensor_models(specs), binary=self.fusion.binary)
         dist = np.ravel(distances_m)  # any shape, as it always was: one reading per element
-        beams, status = prepare_beams(specs, model, sensor, sensor2world, dist, error_m=error_m, strict=strict)
+        beams, status = prepare_beams(
+            specs, model, sensor, sensor2world, dist, error_m=error_m, strict=strict,
+            max_reading_voxels=max_reading_voxels,
+        )  # fmt: skip
         stats = InsertStats(readings=int(status.size))
         stats.by_status = dict(
             zip(_STATUS_NAMES, np.bincount(status, minlength=len(_STATUS_NAMES)).tolist(), strict=True)
