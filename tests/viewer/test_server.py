@@ -136,7 +136,9 @@ def test_own_host_names_are_accepted(server: ViewerServer, host: str) -> None:
 
 def test_request_without_host_header_is_refused(server: ViewerServer) -> None:
     answer = raw(server, b"GET / HTTP/1.0\r\n\r\n")
-    assert answer.startswith(b"HTTP/1.1 403")
+    # aiohttp answers an HTTP/1.0 request in HTTP/1.0 (http.server said 1.1): the status is what matters.
+    assert answer.startswith(b"HTTP/1.0 403")
+    assert b"\r\nX-Content-Type-Options: nosniff\r\n" in answer
 
 
 @pytest.mark.parametrize("method", ["POST", "PUT", "DELETE", "PATCH", "OPTIONS"])

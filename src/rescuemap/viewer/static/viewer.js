@@ -22,7 +22,7 @@ let renderer, scene, camera, controls, gridGroup, windowBox, pickMarker;
 let picked = null;
 let renderQueued = false;
 let filterQueued = false;
-const api = { ready: false, error: null, timing: {}, frames: 0, pending: 0 };
+const api = { ready: false, error: null, timing: {}, frames: 0, pending: 0, liveUpdates: 0, live: false };
 window.rescuemap = api;
 
 // ---------- loading ----------
@@ -38,6 +38,43 @@ const showProgress = (label) => (got, total) =>
   setLoading(`${label}: ${(got / 1e6).toFixed(1)} / ${(total / 1e6).toFixed(1)} MB`);
 
 // ---------- layers ----------
+// Layer `index`'s meta entry and wire form as one consistent pair: a map replaced between the two fetches (a live
+// run) shows as counts that disagree, and both are fetched again.
+async function fetchLayer(index, label) {
+  for (let attempt = 0; ; attempt++) {
+    const res = await fetch('/api/meta.json');
+    if (!res.ok) throw new Error(`/api/meta.json: HTTP ${res.status}`);
+    const fresh = await res.json();
+    const m = fresh.layers[index];
+    const data = parseLayer(await fetchBinary(`/api/layer/${index}.bin`, showProgress(label)));
+    if (data.prob.length === m.sent && data.total === m.total) return { fresh, m, data };
+    if (attempt >= 5) {
+      throw new Error(`map ${index + 1}: ${data.prob.length} of ${data.total} points, expected ${m.sent} of ${m.total}`);
+    }
+  }
+}
+
+function robotsOf(m) {
+  const robots = new THREE.Group();
+  m.positions.forEach((p, k) => robots.add(robotAt(p, p.name, k === m.positions.length - 1)));
+  return robots;
+}
+
+function setBounds(geom, m) {
+  const lo = m.bounds_min;
+  const hi = m.bounds_max;
+  geom.boundingBox = new THREE.Box3(new THREE.Vector3(...lo), new THREE.Vector3(...hi));
+  geom.boundingSphere = geom.boundingBox.getBoundingSphere(new THREE.Sphere());
+  geom.boundingSphere.radius += m.resolution_m;
+}
+
+function dispose(group) {
+  group.traverse((o) => {
+    if (o.geometry) o.geometry.dispose();
+    if (o.material) [o.material].flat().forEach((mat) => { if (mat.map) mat.map.dispose(); mat.dispose(); });
+  });
+}
+
 function setupLayer(m, data) {
   const geom = new THREE.BufferGeometry();
   geom.setAttribute('position', new THREE.BufferAttribute(data.pos, 3));
@@ -45,22 +82,17 @@ function setupLayer(m, data) {
   const index = new THREE.BufferAttribute(new Uint32Array(Math.max(1, m.sent)), 1);
   index.setUsage(THREE.DynamicDrawUsage);
   geom.setIndex(index);
-  const lo = m.bounds_min;
-  const hi = m.bounds_max;
-  geom.boundingBox = new THREE.Box3(new THREE.Vector3(...lo), new THREE.Vector3(...hi));
-  geom.boundingSphere = geom.boundingBox.getBoundingSphere(new THREE.Sphere());
-  geom.boundingSphere.radius += m.resolution_m;
+  setBounds(geom, m);
   const points = new THREE.Points(geom, makeMaterial(m, meta.colours));
   points.frustumCulled = false;
   const group = new THREE.Group();
   group.add(points);
-  const robots = new THREE.Group();
-  m.positions.forEach((p, k) => robots.add(robotAt(p, p.name, k === m.positions.length - 1)));
+  const robots = robotsOf(m);
   group.add(robots);
   scene.add(group);
   const L = { meta: m, pos: data.pos, prob: data.prob, geom, points, group, robots, visible: true,
     shown: 0, shownMean: NaN, shownStd: NaN,
-    base: data, represented: m.total, windowKey: null, seq: 0 };
+    base: data, represented: m.total, windowKey: null, seq: 0, version: 0, updating: Promise.resolve() };
   layers.push(L);
   return L;
 }
@@ -678,15 +710,11 @@ async function main() {
   const bg = meta.colours.background;
   scene.background = new THREE.Color().setRGB(bg[0] / 255, bg[1] / 255, bg[2] / 255, THREE.SRGBColorSpace);
   api.timing.meta_ms = performance.now() - T0;
-  for (const m of meta.layers) {
-    const label = `map ${m.index + 1}/${meta.layers.length} (${m.name})`;
+  for (const first of meta.layers) {
+    const label = `map ${first.index + 1}/${meta.layers.length} (${first.name})`;
     setLoading(`${label}…`);
-    const buf = await fetchBinary(`/api/layer/${m.index}.bin`, showProgress(label));
-    const data = parseLayer(buf);
-    if (data.prob.length !== m.sent || data.total !== m.total) {
-      throw new Error(`map ${m.index + 1}: ${data.prob.length} of ${data.total} points, expected ${m.sent} of ${m.total}`);
-    }
-    setupLayer(m, data);
+    const { fresh, m, data } = await fetchLayer(first.index, label);
+    setupLayer(m, data).version = fresh.versions[first.index];
   }
   if (meta.analysis) {
     setLoading('the analysis…');
@@ -725,6 +753,65 @@ async function main() {
   setLoading('');
   api.ready = true;
   document.body.dataset.ready = '1';
+  listenLive();
+}
+
+// ---------- live updates: the server says when a map changed (/api/live); the page redraws it in place ----------
+// The camera, the filters and the window stay as they are; only the layer's points, statistics, robot positions
+// and the grid under them change.
+async function refreshLayer(i) {
+  const L = layers[i];
+  api.pending += 1;
+  try {
+    const { fresh, m, data } = await fetchLayer(i, `update of ${L.meta.name}`);
+    if (fresh.versions[i] <= L.version) return;
+    L.version = fresh.versions[i];
+    L.meta = m;
+    meta.layers[i] = m;
+    L.base = data;
+    L.seq += 1;  // a window detail still coming is of the old map
+    useArrays(L, data, m.total, null);
+    setBounds(L.geom, m);
+    L.group.remove(L.robots);
+    dispose(L.robots);
+    L.robots = robotsOf(m);
+    L.group.add(L.robots);
+    scene.remove(gridGroup);
+    dispose(gridGroup);
+    gridGroup = buildGrid(layers);
+    scene.add(gridGroup);
+    applyStyle();
+    refilter(L);
+    updateStatePanel();
+    if (state.boxOn && m.decimated) queueWindowDetail();
+    setLoading('');
+    api.liveUpdates += 1;
+    requestRender();
+  } catch (err) {
+    setLoading(`Update of map ${i + 1} failed: ${err.message}`, true);
+  } finally {
+    api.pending -= 1;
+  }
+}
+
+function updateLayer(i, version) {
+  const L = layers[i];
+  if (!L || version <= L.version) return;
+  L.updating = L.updating.then(() => refreshLayer(i));  // one update of a layer at a time, in order
+}
+
+function listenLive(delayMs = 1000) {
+  const ws = new WebSocket(`ws://${location.host}/api/live`);
+  ws.onopen = () => { api.live = true; delayMs = 1000; };
+  ws.onmessage = (ev) => {
+    const msg = JSON.parse(ev.data);
+    if (msg.type === 'hello') msg.versions.forEach((v, i) => updateLayer(i, v));  // what changed while away
+    else if (msg.type === 'layer') updateLayer(msg.index, msg.version);
+  };
+  ws.onclose = () => {
+    api.live = false;
+    setTimeout(() => listenLive(Math.min(2 * delayMs, 30000)), delayMs);  // the server may come back
+  };
 }
 
 // automation hooks (tests, snapshots): read-only views of what is drawn, and the picking used by a click
