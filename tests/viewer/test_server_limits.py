@@ -114,6 +114,7 @@ def test_a_duplicate_host_header_is_refused(server: ViewerServer) -> None:
         (b"POST / HTTP/1.1\r\nHost: {host}\r\nContent-Length: 0\r\n\r\n", b"405"),
         (b"GET /api/layer/0/window.bin?box=1 HTTP/1.1\r\nHost: {host}\r\nConnection: close\r\n\r\n", b"400"),
         (b"NOT HTTP AT ALL\r\n\r\n", b"400"),
+        (b"GET /api/live HTTP/1.1\r\nHost: {host}\r\nConnection: close\r\n\r\n", b"400"),
         (b"GET / HTTP/1.1\r\nHost: {host}\r\nBad Header\r\n\r\n", b"400"),
     ],
 )

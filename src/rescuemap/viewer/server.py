@@ -186,7 +186,8 @@ def _text_response(status: int, message: str) -> web.Response:
 
 class _Connection(web.RequestHandler):
     """aiohttp's connection handler, whose error answers (a malformed request, a duplicate Host header: the HTTP
-    parser's 400s) carry the security headers and log at debug level only: a bad client is no traceback."""
+    parser's 400s) carry the security headers and log at debug level only: a bad client is no traceback. A 500
+    is a fault of ours, logged as an error with its traceback."""
 
     #: Requests in flight on this connection (the server counts them), and when it was last idle.
     in_flight: int
@@ -195,7 +196,8 @@ class _Connection(web.RequestHandler):
     def handle_error(
         self, request: BaseRequest, status: int = 500, exc: BaseException | None = None, message: str | None = None
     ) -> web.StreamResponse:
-        log.debug("request from %s failed with %d: %s", request.remote, status, message or exc, exc_info=exc)
+        level = logging.ERROR if status >= 500 and not isinstance(exc, ConnectionError) else logging.DEBUG
+        log.log(level, "request from %s failed with %d: %s", request.remote, status, message or exc, exc_info=exc)
         if request.writer.output_size > 0:  # the answer had begun: nothing left to do but close
             raise ConnectionError("the response had begun")
         # What the parser objected to ("Duplicate 'Host' header found."); an error of ours (500) says no more.
@@ -502,9 +504,11 @@ class ViewerServer:
             return _text_response(HTTPStatus.SERVICE_UNAVAILABLE, f"at most {MAX_LIVE_SOCKETS} live pages")
         ws = web.WebSocketResponse(heartbeat=max(self.timeout_s, 1.0), max_msg_size=4096)
         ws.headers.update(_SECURITY_HEADERS)
-        await ws.prepare(request)
-        self._sockets.add(ws)
+        if not ws.can_prepare(request).ok:
+            return _text_response(HTTPStatus.BAD_REQUEST, f"{_LIVE_PATH} is a WebSocket: an upgrade is needed")
         try:
+            await ws.prepare(request)
+            self._sockets.add(ws)
             with self._lock:
                 versions = list(self._versions)
             await ws.send_json({"type": "hello", "versions": versions})
@@ -517,11 +521,13 @@ class ViewerServer:
         return ws
 
     async def _broadcast(self, message: dict[str, Any]) -> None:
-        for ws in list(self._sockets):
+        async def tell(ws: web.WebSocketResponse) -> None:
             try:
                 await asyncio.wait_for(ws.send_json(message), self.timeout_s)
-            except (ConnectionError, TimeoutError, RuntimeError) as err:
+            except (ConnectionError, TimeoutError, RuntimeError) as err:  # a page going away: it reloads anyway
                 log.debug("could not tell a live page: %r", err)
+
+        await asyncio.gather(*(tell(ws) for ws in list(self._sockets)))  # a stuck page delays no other
 
     def _spawn(self, coro: Coroutine[Any, Any, None]) -> None:
         task = asyncio.get_running_loop().create_task(coro)
