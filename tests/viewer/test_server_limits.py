@@ -97,6 +97,23 @@ def test_a_client_that_disconnects_mid_response_leaves_no_traceback(
     assert not [r for r in caplog.records if r.levelno >= logging.WARNING]
 
 
+def test_a_client_that_stops_reading_is_dropped_after_the_timeout() -> None:
+    size = HEADER_SIZE + 600_000 * 16  # 9.6 MB: more than the socket buffers hold
+    with ViewerServer([room(600_000)], timeout_s=1.0) as s:
+        c = socket.socket()
+        c.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+        c.connect(("127.0.0.1", s.port))
+        c.sendall(f"GET /api/layer/0.bin HTTP/1.1\r\nHost: 127.0.0.1:{s.port}\r\n\r\n".encode())
+        time.sleep(3.0)  # reads nothing: the response stalls
+        c.settimeout(5)
+        got = 0
+        while chunk := c.recv(1 << 16):
+            got += len(chunk)
+        c.close()
+        assert got < size  # the server gave up on it and closed the connection
+        assert get(s, "/api/layer/0.bin")[0] == 200
+
+
 def test_a_duplicate_host_header_is_refused(server: ViewerServer) -> None:
     host = f"127.0.0.1:{server.port}"
     for second in (host, "evil.example"):
