@@ -255,15 +255,60 @@ def _own_errors(error_m: ArrayLike, n: int) -> NDArray[np.float64]:
     return own
 
 
+@kernel(inline="always")
+def _voxel_bound(cone: bool, beta: float, reach: float, res: float) -> float:
+    """The bound of :func:`beam_voxel_bound` for one beam."""
+    if not cone:
+        return 3.0 * (math.floor(reach / res) + 2.0)
+    h = 0.8660254037844386 * res  # half a voxel's diagonal, sqrt(3) / 2 res
+    s = math.sin(0.5 * beta)
+    one_minus_cos = 2.0 * s * s  # 1 - cos(beta) without cancellation
+    L2 = reach * reach
+    volume = (2.0 * math.pi / 3.0) * L2 * reach * one_minus_cos
+    surface = math.pi * L2 * (math.sin(beta) + 2.0 * one_minus_cos)
+    grown = volume + surface * h + 4.0 * math.pi * h * h * reach + (4.0 * math.pi / 3.0) * h * h * h
+    return math.ceil(grown / (res * res * res))
+
+
+@kernel
+def _voxel_bounds(
+    cone: NDArray[np.bool_], beta: NDArray[np.float64], reach: NDArray[np.float64], res: float
+) -> NDArray[np.float64]:
+    out = np.empty(reach.size)
+    for b in range(reach.size):
+        out[b] = _voxel_bound(cone[b], beta[b], reach[b], res)
+    return out
+
+
+@kernel
+def _first_over(
+    cone: NDArray[np.bool_], beta: NDArray[np.float64], max_range: NDArray[np.float64], reach_m: NDArray[np.float64],
+    res: float, which: NDArray[np.int64], reading: NDArray[np.float64], band: NDArray[np.float64], limit: float,
+    bound: NDArray[np.float64],
+) -> int:  # fmt: skip
+    """Each beam's bound into ``bound``; the first beam over ``limit``, or -1. How far a beam reaches: the
+    kernels clip Region I at the sensor's reach and carve a no-return to R. (The model's arrays one by one: a
+    NamedTuple costs numba's dispatch 10 microseconds more, a tenth of preparing one reading.)"""
+    first = -1
+    for b in range(reading.size):
+        s = which[b]
+        d = reading[b]
+        reach = max_range[s] if math.isinf(d) else min(d + band[b], reach_m[s])
+        bound[b] = _voxel_bound(cone[s], beta[s], reach, res)
+        if first < 0 and bound[b] > limit:
+            first = b
+    return first
+
+
 def beam_voxel_bound(
-    cone: NDArray[np.bool_], half_angle_rad: NDArray[np.float64], reach_m: NDArray[np.float64], resolution_m: float
+    cone: ArrayLike, half_angle_rad: ArrayLike, reach_m: ArrayLike, resolution_m: float
 ) -> NDArray[np.float64]:
     """An upper bound (n,) of the voxels each beam's kernel lists, from its geometry alone (nothing allocated).
 
     Args:
         cone: (n,) bool, the beam is a cone (else a line).
         half_angle_rad: (n,) beta of each cone, radians (ignored for a line).
-        reach_m: (n,) how far each beam reaches, metres (``min(A + band, R)``, or R for a no-return).
+        reach_m: (n,) how far each beam reaches, metres (``min(A + band, reach)``, or R for a no-return).
         resolution_m: voxel edge, metres.
 
     A cone holds the voxels whose centres lie in the spherical sector ``r <= L, alpha <= beta``; each such voxel
@@ -271,17 +316,13 @@ def beam_voxel_bound(
     Steiner's formula gives, ``V + S h + M h^2 + 4/3 pi h^3``, with the sector's volume ``V = 2/3 pi L^3 (1 -
     cos beta)``, its surface ``S = pi L^2 sin beta + 2 pi L^2 (1 - cos beta)`` and ``M <= 4 pi L`` (its mean width
     is at most its diameter, 2L). A line crosses at most ``3 (L / res + 2)`` voxels (the line kernel's own bound).
+    The same compiled formula bounds every reading in :func:`prepare_beams`.
     """
-    res = float(resolution_m)
-    L = reach_m
-    h = 0.8660254037844386 * res  # sqrt(3) / 2
-    one_minus_cos = 2.0 * np.sin(0.5 * half_angle_rad) ** 2  # 1 - cos(beta) without cancellation
-    L2 = L * L
-    volume = (2.0 * np.pi / 3.0) * L2 * L * one_minus_cos
-    surface = np.pi * L2 * (np.sin(half_angle_rad) + 2.0 * one_minus_cos)
-    grown = volume + surface * h + (4.0 * np.pi * h * h) * L + (4.0 * np.pi / 3.0) * h**3
-    line = 3.0 * (np.floor(L / res) + 2.0)
-    return np.where(cone, np.ceil(grown / res**3), line)
+    reach = np.ascontiguousarray(reach_m, dtype=np.float64).reshape(-1)
+    n = reach.size
+    cones = np.ascontiguousarray(np.broadcast_to(np.asarray(cone, np.bool_).reshape(-1), (n,)))
+    beta = np.ascontiguousarray(np.broadcast_to(np.asarray(half_angle_rad, np.float64).reshape(-1), (n,)))
+    return _voxel_bounds(cones, beta, reach, float(resolution_m))
 
 
 def prepare_beams(
@@ -358,14 +399,15 @@ def prepare_beams(
         if own is not None:
             err = np.where(seen & ~np.isnan(own[use]), own[use], err)
     res = model.resolution_m
-    cone = model.cone[which]
-    band = err + np.where(cone & np.isfinite(reading), 0.5 * res, 0.0)
-    # How far each beam reaches: the kernels clip Region I at the sensor's reach, carve a no-return to R.
-    reach = np.where(np.isinf(reading), model.max_range_m[which], np.minimum(reading + band, model.reach_m[which]))
-    voxels = beam_voxel_bound(cone, model.half_angle_rad[which], reach, res)
-    small = voxels <= limit
-    if not np.all(small):
-        b = int(np.argmin(small))
+    band = err + np.where(model.cone[which] & np.isfinite(reading), 0.5 * res, 0.0)
+    # Compiled: a few numpy calls on one reading would cost more than the rest of its preparation.
+    voxels = np.empty(reading.size)
+    b = _first_over(
+        model.cone, model.half_angle_rad, model.max_range_m, model.reach_m, res, which, reading, band, float(limit),
+        voxels,
+    )  # fmt: skip
+    if b >= 0:
+        small = voxels <= limit
         i = int(np.flatnonzero(use)[b])
         if strict:
             raise ReadingError(
