@@ -213,3 +213,5 @@ def test_a_stopped_server_lets_go_of_its_port() -> None:
     with pytest.raises(OSError):
         http.client.HTTPConnection("127.0.0.1", port, timeout=2).request("GET", "/")
     ViewerServer([sample_layer()], port=port).stop()  # the port is free again
+    with pytest.raises(ConfigError, match="was stopped; make a new one"):
+        s.start()

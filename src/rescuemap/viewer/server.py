@@ -572,8 +572,6 @@ class ViewerServer:
                 with contextlib.suppress(Exception):
                     await asyncio.wait_for(ws.close(), 1.0)
             await manager.shutdown(1.0)
-            for task in list(self._tasks):
-                task.cancel()
 
     def _run(self, ready: threading.Event) -> None:
         _quiet_http_log()
@@ -588,12 +586,23 @@ class ViewerServer:
                 loop.run_until_complete(task)
             raise
         finally:
+            # Whatever is still running (a broadcast, a connection's task) ends here, not as a warning at exit.
+            pending = asyncio.all_tasks(loop)
+            for t in pending:
+                t.cancel()
             with contextlib.suppress(Exception):
+                loop.run_until_complete(asyncio.gather(*pending, return_exceptions=True))
                 loop.run_until_complete(loop.shutdown_asyncgens())
             loop.close()
 
     def start(self) -> ViewerServer:
-        """Serve from an event loop in a background thread; returns ``self`` once it accepts connections."""
+        """Serve from an event loop in a background thread; returns ``self`` once it accepts connections.
+
+        Raises:
+            ConfigError: the server was stopped (make a new one).
+        """
+        if self._thread is None and self._sock is None:
+            raise ConfigError("this viewer server was stopped; make a new one")
         if self._thread is None:
             ready = threading.Event()
             self._thread = threading.Thread(target=self._run, args=(ready,), name="rescuemap-viewer", daemon=True)
@@ -626,8 +635,8 @@ class ViewerServer:
 
 
 def _quiet_http_log() -> None:
-    """aiohttp logs a bad request as an error with its traceback: kept to our logger, shown only if the
-    application configures logging (``--debug``), never by Python's last-resort handler on the terminal."""
+    """aiohttp logs a bad request as an error with its traceback: kept to our logger, shown only where the
+    application configures logging, never by Python's last-resort handler on the terminal."""
     if not _http_log.handlers:
         _http_log.addHandler(logging.NullHandler())
 
