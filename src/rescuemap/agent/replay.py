@@ -33,11 +33,14 @@ import numpy as np
 from rescuemap.io.bags.decode import INFRARED
 from rescuemap.io.bags.read import BagContents, RangeStream
 from rescuemap.io.bags.tf import normalize_frame
+from rescuemap.mapping.beams import MAX_READING_VOXELS
 from rescuemap.mapping.sensors import SensorSpec
 from rescuemap.mapping.voxelmap import VoxelMap
 
 from .stream import (
     ERROR_FRACTION,
+    MAX_ERROR_M,
+    MAX_RANGE_M,
     SKIP_REASONS,
     VARIANCE_SIGMAS,
     MapBagReport,
@@ -50,6 +53,8 @@ from .stream import (
 
 __all__ = [
     "ERROR_FRACTION",
+    "MAX_ERROR_M",
+    "MAX_RANGE_M",
     "SKIP_REASONS",
     "VARIANCE_SIGMAS",
     "MapBagReport",
@@ -90,6 +95,9 @@ def map_bag(
     reorder: bool = False,
     order: Literal["topics", "stamp"] = "topics",
     progress: Callable[[int], None] | None = None,
+    max_range_m: float = MAX_RANGE_M,
+    max_error_m: float = MAX_ERROR_M,
+    max_reading_voxels: int = MAX_READING_VOXELS,
 ) -> MapBagReport:
     """Fuse the Range readings of ``contents`` into ``vmap``; returns the report of what was used and skipped.
 
@@ -100,16 +108,25 @@ def map_bag(
     and every ROS 1 or Humble message) keeps the error curve of ``error_fraction``; ``variance_sigmas`` 0 ignores
     the field. ``order``: see the module's docstring.
 
+    Every reading's memory is bounded: a message whose ``max_range`` exceeds ``max_range_m`` is skipped as
+    ``implausible_range``, one whose error from its variance exceeds ``max_error_m`` as ``implausible_error``,
+    and one whose voxels (estimated from its geometry before anything is allocated) exceed
+    ``max_reading_voxels`` as ``too_large`` (:meth:`~rescuemap.mapping.voxelmap.VoxelMap.insert_readings`);
+    the report names the limits.
+
     Raises:
         BagError: a sensor frame has no transform chain to the fixed frame (naming the missing frames, listing
             those present and the transforms refused), the bag has no transforms, the sensor frames lie in
             different tf trees and no ``fixed_frame`` is given, or (with no ``fixed_frame``) the root of their tree
             is a root only because every transform to its parent was refused (naming them by reason).
-        ConfigError: a ``variance_sigmas`` that is not a finite number >= 0, or an unknown ``order``.
+        ConfigError: a ``variance_sigmas`` that is not a finite number >= 0, an unknown ``order``, a
+            ``max_range_m`` or ``max_error_m`` that is not a finite number > 0, or a ``max_reading_voxels`` that is
+            not an integer >= 1.
     """
     kinds = dict(kinds or {})
     options = StreamOptions(kinds=kinds, fixed_frame=fixed_frame, error_fraction=error_fraction,
-                            variance_sigmas=variance_sigmas)  # fmt: skip
+                            variance_sigmas=variance_sigmas, max_range_m=max_range_m, max_error_m=max_error_m,
+                            max_reading_voxels=max_reading_voxels)  # fmt: skip
     frames = sorted({f for s in contents.ranges.values() for f in s.frame_ids})
     tf = contents.tf
     target = pick_fixed_frame(tf, frames, fixed_frame) if frames else normalize_frame(fixed_frame or "world")

@@ -47,15 +47,19 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from rescuemap.checks import check_int, check_positive
 from rescuemap.errors import BagError, ConfigError
 from rescuemap.io.bags.decode import INFRARED, ULTRASOUND
 from rescuemap.io.bags.read import RangeStream
 from rescuemap.io.bags.tf import TfBuffer, normalize_frame
+from rescuemap.mapping.beams import MAX_READING_VOXELS, TOO_LARGE, beam_model, prepare_beams
 from rescuemap.mapping.sensors import SONAR, ReadingStatus, SensorSpec, classify_readings
 from rescuemap.mapping.voxelmap import VoxelMap
 
 __all__ = [
     "ERROR_FRACTION",
+    "MAX_ERROR_M",
+    "MAX_RANGE_M",
     "SKIP_REASONS",
     "VARIANCE_SIGMAS",
     "MapBagReport",
@@ -77,13 +81,22 @@ SKIP_REASONS = {
     "no_transform_at_stamp": "the tf chain has no data at or around the stamp (tf2 would extrapolate)",
     "bad_variance": "variance is negative, NaN or infinite (0 means unknown; not checked with variance_sigmas 0)",
     "tf_timeout": "live: tf did not cover the stamp within the wait (tf_wait_s, max_pending) or before the end",
+    "implausible_error": "the error from the variance, variance_sigmas x sqrt(variance), exceeds max_error_m",
+    "implausible_range": "max_range exceeds max_range_m",
+    "too_large": "its voxels, estimated from its geometry, exceed max_reading_voxels (nothing was allocated)",
 }
 #: Error at max range as a fraction of it (thesis Table 10: 0.05 m at 5 m), for sensors read from messages.
 ERROR_FRACTION = SONAR.max_error_m / SONAR.max_range_m
 #: Project default: a message's variance (m^2) gives Region I the half width E = 2 sqrt(variance), the ~95 %
 #: band of a Gaussian error (the thesis's sensors gave no variance; its E(d) is a bound, not a deviation).
 VARIANCE_SIGMAS = 2.0
-_STATUS = {int(s): s.name.lower() for s in ReadingStatus}
+#: Project default: a Range message whose max_range exceeds 50 m is skipped (sonars and IR rangers reach 10 m or
+#: so, single-beam lidars 40 m); a larger one would be a cone of more voxels than any reading should take.
+MAX_RANGE_M = 50.0
+#: Project default: a reading whose error from its variance exceeds 1 m (sigma 0.5 m at 2 sigmas) is skipped: a
+#: sensor that unsure says nothing a map can use.
+MAX_ERROR_M = 1.0
+_STATUS = {int(s): s.name.lower() for s in ReadingStatus} | {TOO_LARGE: "too_large"}
 _ALWAYS = int(np.iinfo(np.int64).max)
 
 
@@ -132,6 +145,8 @@ class MapBagReport:
     tf_repeated: int
     tf_renormalized: int
     variance_sigmas: float = 0.0
+    #: The limits a reading was held to (``max_range_m``, ``max_error_m``, ``max_reading_voxels``).
+    limits: dict[str, float] = field(default_factory=dict)
 
     @property
     def fused(self) -> int:
@@ -167,6 +182,7 @@ class MapBagReport:
             "tf_renormalized": self.tf_renormalized,
             "variance_sigmas": self.variance_sigmas,
             "variance_used": self.variance_used,
+            "limits": dict(self.limits),
         }
 
 
@@ -226,12 +242,16 @@ class StreamOptions:
     ``kinds`` maps a topic to ``"cone"`` / ``"line"`` (forcing the sensor model whatever radiation_type says) or
     None (by radiation_type). ``error_fraction``: the error at max range as a fraction of it, for readings
     without a variance. ``variance_sigmas``: a message's variance > 0 gives its reading E = K sqrt(variance)
-    metres (0 ignores the field). Live only: ``tf_wait_s`` seconds of stamp time and ``max_pending`` readings
-    bound the wait for tf (see the module's docstring).
+    metres (0 ignores the field). Every reading's memory is bounded: a message whose ``max_range`` exceeds
+    ``max_range_m`` is skipped as ``implausible_range``, one whose error from its variance exceeds
+    ``max_error_m`` as ``implausible_error``, and one whose voxels (estimated from its geometry before anything
+    is allocated) exceed ``max_reading_voxels`` as ``too_large``. Live only: ``tf_wait_s`` seconds of stamp
+    time and ``max_pending`` readings bound the wait for tf (see the module's docstring).
 
     Raises:
         ConfigError: a kind other than cone, line or None; ``error_fraction`` not in [0, 1); ``variance_sigmas``
-            not a finite number >= 0; ``tf_wait_s`` not finite and > 0; ``max_pending`` < 1.
+            not a finite number >= 0; ``tf_wait_s`` not finite and > 0; ``max_pending`` < 1; ``max_range_m`` or
+            ``max_error_m`` not a finite number > 0; ``max_reading_voxels`` not an integer >= 1.
     """
 
     kinds: Mapping[str, str | None] = field(default_factory=dict)
@@ -240,8 +260,14 @@ class StreamOptions:
     variance_sigmas: float = VARIANCE_SIGMAS
     tf_wait_s: float = 2.0
     max_pending: int = 100_000
+    max_range_m: float = MAX_RANGE_M
+    max_error_m: float = MAX_ERROR_M
+    max_reading_voxels: int = MAX_READING_VOXELS
 
     def __post_init__(self) -> None:
+        check_positive("max_range_m", self.max_range_m)
+        check_positive("max_error_m", self.max_error_m)
+        check_int("max_reading_voxels", self.max_reading_voxels, 1, 2**62)
         bad = {t: k for t, k in self.kinds.items() if k not in ("cone", "line", None)}
         if bad:
             raise ConfigError(f"a topic's kind must be cone, line or None, got {bad}")
@@ -409,12 +435,14 @@ class StreamMapper:
         skip("unknown_radiation_type", finite & (kind < 0))
         skip("bad_range_limits", finite & (kind >= 0) & ~limits)
         skip("bad_field_of_view", finite & (kind == 0) & limits & ~cone_ok)
+        skip("implausible_range", ~(rmax <= opts.max_range_m))
         err = np.full(n, np.nan)
         if opts.variance_sigmas > 0:
             v = s.variance
             skip("bad_variance", ~(np.isfinite(v) & (v >= 0)))
             own = use & (v > 0)
             err[own] = opts.variance_sigmas * np.sqrt(v[own])
+            skip("implausible_error", err > opts.max_error_m)
         for f in s.frame_ids:
             if f not in self._frames:
                 self._frames[f] = len(self._frame_names)
@@ -549,11 +577,20 @@ class StreamMapper:
                                  error_fraction=self.options.error_fraction) for i in first.tolist()]  # fmt: skip
         err = rows["err"]
         own = ~np.isnan(err)
-        self.vmap.insert_mixed(specs, which, poses, rows["dist"], error_m=err if own.any() else None)
-        status = np.empty(which.size, np.int8)
-        for k, spec in enumerate(specs):
-            sel = which == k
-            status[sel] = classify_readings(rows["dist"][sel], spec)
+        own_err = err if own.any() else None
+        limit = self.options.max_reading_voxels
+        stats = self.vmap.insert_mixed(specs, which, poses, rows["dist"], error_m=own_err, max_reading_voxels=limit)
+        if stats.by_status.get("too_large", 0):
+            # Rare: which readings the map refused is asked again of the one preparation the map used.
+            vm = self.vmap
+            model = beam_model(specs, vm.resolution_m, models=vm.sensor_models(specs), binary=vm.fusion.binary)
+            _, status = prepare_beams(specs, model, which, poses, rows["dist"], error_m=own_err,
+                                      max_reading_voxels=limit)  # fmt: skip
+        else:
+            status = np.empty(which.size, np.int8)
+            for k, spec in enumerate(specs):
+                sel = which == k
+                status[sel] = classify_readings(rows["dist"][sel], spec)
         valid = status == ReadingStatus.VALID
         topics = list(self._topics.values())
         for t in np.unique(rows["topic"]).tolist():
@@ -578,4 +615,9 @@ class StreamMapper:
             tf.repeated,
             tf.renormalized,
             self.options.variance_sigmas,
+            {
+                "max_range_m": self.options.max_range_m,
+                "max_error_m": self.options.max_error_m,
+                "max_reading_voxels": self.options.max_reading_voxels,
+            },
         )
