@@ -161,6 +161,9 @@ def test_ctrl_c_stops_the_scan_and_saves_the_map(tmp_path: Path) -> None:
         (["--arena", "nowhere", "--out", "m.npz"], "unknown arena 'nowhere'; known arenas: yellow"),
         (["--arena", "yellow", "--position", "9", "--out", "m.npz"], "has no position '9'"),
         (["--arena", "yellow", "--out", "m.npz", "--step-deg", "0"], "step_rad"),
+        (["--arena", "yellow", "--view", "70000"], r"--view must be a port in \[0, 65535\]"),
+        (["--connect", "ws://127.0.0.1:9", "--view", "0", "--out", "m.npz"], "--view belong to the simulated scan"),
+        (["--arena", "yellow", "--out", "m.npz", "--duration", "3"], "--duration is about --connect"),
     ],
 )
 def test_bad_flags_are_one_line_errors(
@@ -194,3 +197,19 @@ def test_a_port_in_use_is_a_one_line_error(tmp_path: Path, capsys: pytest.Captur
         assert main(["live", *SHORT, "--foxglove", str(port), "--mcap", str(tmp_path / "r.mcap")]) == 1
     assert f"--foxglove {port}: cannot listen on 127.0.0.1:{port}" in capsys.readouterr().err
     assert not list(tmp_path.iterdir())  # the MCAP file begun for the run is gone with it
+
+
+def test_view_serves_the_map_and_ends_with_the_run(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``--view 0``: our viewer on a free port of 127.0.0.1, updated during the scan, stopped when the run ends
+    (the page itself is checked in headless Chromium in tests/viewer/test_live_page.py)."""
+    import urllib.error
+    import urllib.request
+
+    out = tmp_path / "m.npz"
+    assert main(["live", *SHORT, "--view", "0", "--out", str(out), "--rate", "50"]) == 0
+    printed = capsys.readouterr().out
+    url = re.search(r"viewer: (http://127\.0\.0\.1:\d+/)", printed)
+    assert url is not None, printed
+    with pytest.raises(urllib.error.URLError):
+        urllib.request.urlopen(url.group(1), timeout=2)
+    assert len(VoxelMap.load(out)) > 0

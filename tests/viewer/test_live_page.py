@@ -39,3 +39,38 @@ def test_a_replaced_layer_is_drawn_without_a_reload_keeping_the_camera(browser_p
         assert page.evaluate("() => window.sameDocument") is True
         assert page.evaluate("() => window.rescuemap.camera()") == camera
         assert page.text_content("#loading") == "" and page.evaluate("() => window.rescuemap.error") is None
+
+
+def test_a_live_session_grows_the_page_to_the_final_map(browser_page: Any) -> None:
+    """``rescuemap live --view``'s sink: readings fused one stop at a time, the page's voxel count follows the map
+    without a reload and ends at the final map's."""
+    from rescuemap.live.session import LiveConfig, LiveSession
+    from rescuemap.live.viewer_sink import ViewerSink
+    from rescuemap.mapping.sensors import IR
+    from rescuemap.mapping.voxelmap import VoxelMap
+
+    page = browser_page
+    vmap = VoxelMap(0.05, "logodds")
+    sink = ViewerSink(vmap, min_interval_s=0.0)
+    try:
+        page.goto(sink.url)
+        wait_until_ready(page, 60)
+        page.wait_for_function("() => window.rescuemap.live", timeout=10_000)
+        page.evaluate("() => { window.sameDocument = true; }")
+        session = LiveSession(vmap, (IR,), [sink], LiveConfig(rate_hz=1000.0))
+        counts = []
+        for k, yaw in enumerate(np.linspace(-0.6, 0.6, 4)):
+            T = np.eye(4)
+            T[:3, :3] = [[np.cos(yaw), -np.sin(yaw), 0.0], [np.sin(yaw), np.cos(yaw), 0.0], [0.0, 0.0, 1.0]]
+            T[2, 3] = 0.3
+            session.fuse([0], T[None], [2.0 + 0.5 * k], stamp_s=float(k))
+            session.publish()
+            page.wait_for_function(f"() => window.rescuemap.liveUpdates >= {sink.updates}", timeout=30_000)
+            wait_idle(page)
+            counts.append(number(page, "#total-0"))
+            assert counts[-1] == len(vmap)
+        session.close()
+        assert counts == sorted(counts) and counts[0] > 0
+        assert page.evaluate("() => window.sameDocument") is True
+    finally:
+        sink.close()

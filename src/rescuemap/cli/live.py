@@ -51,6 +51,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--wait-viewer", type=float, default=0.0, metavar="S", help="with --foxglove: wait up to S "
                    "seconds for a viewer to subscribe before scanning (default 0)")  # fmt: skip
     p.add_argument("--mcap", default=None, metavar="FILE", help="also log every message to this MCAP file")
+    p.add_argument("--view", type=int, default=None, metavar="PORT", help="serve our web viewer on "
+                   "127.0.0.1:PORT (0: a free port, printed); the page redraws the map as it grows")  # fmt: skip
     p.add_argument("--out", default=None, metavar="MAP", help="map file to save (.npz), every --save-every "
                    "seconds and at the end")  # fmt: skip
     p.add_argument("--rate", type=float, default=2.0, metavar="HZ", help="most messages a second (default 2)")
@@ -77,7 +79,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 #: Options that only the simulated robot has, refused beside --connect.
-_SIMULATOR_ONLY = ("arena", "foxglove", "mcap", "decay_half_life", "step_deg")
+_SIMULATOR_ONLY = ("arena", "foxglove", "mcap", "view", "decay_half_life", "step_deg")
 
 
 def _run_connected(args: argparse.Namespace) -> int:
@@ -99,14 +101,17 @@ def _run_connected(args: argparse.Namespace) -> int:
 def _check_args(args: argparse.Namespace) -> None:
     if args.arena is None:
         raise ConfigError("rescuemap live needs --arena NAME: the arena of the simulated robot")
-    if args.foxglove is None and args.mcap is None and args.out is None:
-        raise ConfigError("rescuemap live has nowhere to send the map: give --foxglove PORT, --mcap FILE or --out MAP")
-    if args.foxglove is not None and not 0 <= args.foxglove <= 65535:
-        raise ConfigError(f"--foxglove must be a port in [0, 65535], got {args.foxglove}")
+    if args.foxglove is None and args.mcap is None and args.out is None and args.view is None:
+        raise ConfigError(
+            "rescuemap live has nowhere to send the map: give --foxglove PORT, --mcap FILE, --view PORT or --out MAP"
+        )
+    for flag, port in (("--foxglove", args.foxglove), ("--view", args.view)):
+        if port is not None and not 0 <= port <= 65535:
+            raise ConfigError(f"{flag} must be a port in [0, 65535], got {port}")
     if args.save_every is not None and args.out is None:
         raise ConfigError("--save-every needs --out MAP: the file to save")
-    if args.allow_remote and args.foxglove is None:
-        raise ConfigError("--allow-remote is about the --foxglove server; no server was asked for")
+    if args.allow_remote and args.foxglove is None and args.view is None:
+        raise ConfigError("--allow-remote is about the --foxglove and --view servers; no server was asked for")
     if not (math.isfinite(args.wait_viewer) and args.wait_viewer >= 0):
         raise ConfigError(f"--wait-viewer must be a number of seconds >= 0, got {args.wait_viewer}")
     if args.wait_viewer and args.foxglove is None:
@@ -156,6 +161,13 @@ def run_live(args: argparse.Namespace) -> int:
         sinks.append(fox)
         if fox.port is not None:
             print(f"foxglove: ws://{host}:{fox.port} (Foxglove app: Open connection)", flush=True)
+    if args.view is not None:
+        from rescuemap.live.viewer_sink import ViewerSink
+
+        host = "0.0.0.0" if args.allow_remote else "127.0.0.1"
+        viewer = ViewerSink(vmap, port=args.view, host=host, allow_remote=args.allow_remote)
+        sinks.append(viewer)
+        print(f"viewer: {viewer.url}", flush=True)
     session = LiveSession(vmap, (backend.sonar, backend.ir), sinks, config, out=args.out)
     n = pans.size
     interrupted = False
