@@ -142,8 +142,13 @@ def direction(path: str) -> int:
     (1, -1, 0)
     >>> direction("ir_rays_per_s_2_threads"), direction("duration"), direction("min_clock_hz")
     (1, 0, 0)
+    >>> direction("bags.seconds_map_bag.0"), direction("core.runs.2.ir_rays_per_s")
+    (-1, 1)
     """
-    name = path.rsplit(".", 1)[-1].lower()
+    # The figure's own name: the last part of the path that is not a list index.
+    name = next((p for p in reversed(path.lower().split(".")) if not p.isdigit()), "")
+    if name.startswith("seconds"):
+        return -1
     if name.endswith(_HIGHER) or any(s in name for s in _HIGHER_INSIDE):
         return 1
     if name.endswith(_LOWER):
