@@ -8,9 +8,10 @@ from pathlib import Path
 import pytest
 
 from rescuemap.cli import main
-from rescuemap.embedded.kernel import kernel_source
+from rescuemap.embedded.kernel import kernel_bounded, kernel_source
 from rescuemap.embedded.report import PARTS, instruction_class, worst_case
 from rescuemap.errors import ConfigError
+from rescuemap.mapping.models import DEFAULT_MODEL, Bounded
 
 
 def test_worst_case_figures_are_consistent() -> None:
@@ -114,12 +115,15 @@ def test_cpu_default_table_quotes_the_goal(capsys: pytest.CaptureFixture[str]) -
 
 
 def test_cpu_bounded(capsys: pytest.CaptureFixture[str]) -> None:
-    """``--bounded`` runs the bounded model: the same keys as without it, plus ``bounded``; the same worst-case
-    instructions (the two forms differ in the model's constants only)."""
+    """``--bounded`` (``--model bounded``) runs the bounded model: the same keys as the book's (``--model
+    murphy``), plus ``bounded``; the same worst-case instructions (the two forms differ in the model's constants
+    only)."""
     assert main(["cpu", "--json", "--bounded", "--resolution", "0.05", "--rate", "5"]) == 0
     bounded = json.loads(capsys.readouterr().out)["cases"]
-    assert main(["cpu", "--json", "--resolution", "0.05", "--rate", "5"]) == 0
-    book = json.loads(capsys.readouterr().out)["cases"]
+    assert main(["cpu", "--json", "--model", "murphy", "--resolution", "0.05", "--rate", "5"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    book = out["cases"]
+    assert (out["model"], out["bounded"]) == ("murphy", False)
     assert [c["sensor"] for c in bounded] == ["sonar", "ir", "both"]
     for b, k in zip(bounded, book, strict=True):
         assert set(b) == set(k)
@@ -130,6 +134,42 @@ def test_cpu_bounded(capsys: pytest.CaptureFixture[str]) -> None:
     out = capsys.readouterr().out
     assert "Sensor model: bounded" in out
     assert "Goal, sonar at 5 Hz, 0.05 m:" in out
+
+
+def test_cpu_runs_the_default_model_by_default(capsys: pytest.CaptureFixture[str]) -> None:
+    """No ``--model`` is ``--model default``: the model the map uses by default, in the kernel's form of it."""
+    assert main(["cpu", "--json", "--resolution", "0.05", "--rate", "5"]) == 0
+    plain = json.loads(capsys.readouterr().out)
+    assert main(["cpu", "--json", "--model", "default", "--resolution", "0.05", "--rate", "5"]) == 0
+    named = json.loads(capsys.readouterr().out)
+    assert plain["model"] == named["model"] == "default"
+    assert plain["bounded"] is named["bounded"] is kernel_bounded(DEFAULT_MODEL)
+    assert plain["cases"] == named["cases"]
+    assert main(["cpu", "--model", "default", "--resolution", "0.05", "--rate", "5"]) == 0
+    assert "Sensor model: default, " in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("argv", "match"),
+    [
+        (["--model", "constant"], "the embedded kernel implements the murphy and bounded models, not 'constant'"),
+        (["--model", "learned"], "the embedded kernel implements the murphy and bounded models, not 'learned'"),
+        (["--bounded", "--model", "murphy"], "--bounded asks for the bounded model, but --model murphy was given"),
+    ],
+)
+def test_cpu_refuses_a_model_the_kernel_does_not_run(
+    argv: list[str], match: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["cpu", *argv, "--resolution", "0.05"]) == 1
+    assert match in capsys.readouterr().err
+
+
+def test_kernel_bounded_names_the_form_and_refuses_a_weighted_no_return() -> None:
+    assert kernel_bounded("murphy") is False
+    assert kernel_bounded("bounded") is True
+    assert kernel_bounded(Bounded(max_occupied=0.9)) is True
+    with pytest.raises(ConfigError, match=r"carves no-returns with weight 1, not 0\.2 \('bounded'\)"):
+        kernel_bounded(Bounded(no_return_weight=0.2))
 
 
 def test_worst_case_runs_every_orientation_from_the_floor() -> None:

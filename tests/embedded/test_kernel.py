@@ -16,11 +16,13 @@ from rescuemap.embedded.kernel import (
     EmbeddedMapper,
     KernelConfig,
     decode_keys,
+    kernel_bounded,
     kernel_source,
 )
 from rescuemap.errors import ArrayError, ConfigError, MachineError, ReadingError
 from rescuemap.geometry.grid import pack_keys
 from rescuemap.mapping.fusion import Bayes
+from rescuemap.mapping.models import DEFAULT_MODEL
 from rescuemap.mapping.sensor_model import reading_voxels
 
 CONFIG = KernelConfig(resolution_m=0.02, capacity=60000)
@@ -369,3 +371,16 @@ def test_an_explicit_key_box_off_the_origin(program) -> None:  # type: ignore[no
 def test_key_box_errors(box, match: str) -> None:  # type: ignore[no-untyped-def]
     with pytest.raises(ConfigError, match=match):
         KernelConfig(key_box=box)
+
+
+@pytest.mark.parametrize("sensor", ["sonar", "ir"])
+def test_the_default_model_crosschecks_on_the_machine(sensor: str, program, bounded_program) -> None:  # type: ignore[no-untyped-def]
+    """``rescuemap cpu --model default``'s kernel: the default model's form, cross-checked as the others."""
+    config = KernelConfig(resolution_m=0.02, capacity=60000, bounded=kernel_bounded(DEFAULT_MODEL))
+    rng = np.random.default_rng(15)
+    for _ in range(10):
+        distance, xyz, rpy, pan, tilt = _random_case(rng, sensor)
+        em = EmbeddedMapper(config, program=_program_of(config, program, bounded_program))
+        r = check_reading(config, sensor, distance, xyz, rpy, pan, tilt, mapper=em)  # type: ignore[arg-type]
+        assert r.passed, r
+        assert r.n_common > 0

@@ -54,3 +54,23 @@ def test_a_spec_is_canonical_and_hashable() -> None:
     assert len({spec, IR, SONAR}) == 2
     with pytest.raises(ConfigError, match=r"ir\.mount_xyz_m\[2\] must be finite"):
         SensorSpec("ir", "line", mount_xyz_m=(0.0, 0.0, float("nan")))
+
+
+def test_region_band_is_the_beams_rule() -> None:
+    """E plus half a voxel for a cone, E for a line: what prepare_beams gives the kernels (and the embedded
+    cross-check restates in voxel units)."""
+    from rescuemap.mapping.beams import beam_model, prepare_beams
+    from rescuemap.mapping.sensors import region_band
+
+    assert region_band(0.03, 0.02, True) == pytest.approx(0.04)
+    assert region_band(0.03, 0.02, False) == pytest.approx(0.03)
+    assert region_band(1.5, 1.0, [True, False]).tolist() == [2.0, 1.5]
+    specs = [SONAR, IR]
+    bm = beam_model(specs, 0.02)
+    poses = np.repeat(np.eye(4)[None], 4, axis=0)
+    dist = np.array([1.0, 4.0, 2.5, 0.3])
+    beams, _ = prepare_beams(specs, bm, [0, 0, 1, 1], poses, dist)
+    cone = np.array([True, True, False, False])
+    expected = region_band(np.array([SONAR.error_at(1.0), SONAR.error_at(4.0), IR.error_at(2.5), IR.error_at(0.3)]),
+                           0.02, cone)  # fmt: skip
+    np.testing.assert_allclose(beams.band, expected, rtol=0, atol=1e-15)

@@ -80,14 +80,30 @@ def _beam_dirs(spec: SensorSpec) -> NDArray[np.float64]:
 
 
 def first_echoes(
-    room: BoxRoom, spec: SensorSpec, poses: NDArray[np.float64]
+    room: BoxRoom, spec: SensorSpec, poses: NDArray[np.float64], *, floor_echoes: bool = True
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Ideal first-echo distances (n,) metres of ``spec`` from sensor poses (n, 4, 4), capped at the max range,
-    and the hit points (n, 3) (NaN where nothing lies within the range)."""
+    and the hit points (n, 3) (NaN where nothing lies within the range).
+
+    Without ``floor_echoes`` the floor and the ceiling give no echo: a ray that meets them first is lost, as
+    sound is at the grazing incidence of a horizontal sonar ring (it reflects away, specularly); the walls and
+    boxes, which the obstacles of :func:`corridor_room` span floor to ceiling, still do.
+    """
     local = _beam_dirs(spec)
     dirs = np.einsum("nij,rj->nri", poses[:, :3, :3], local)
     origins = np.broadcast_to(poses[:, None, :3, 3], dirs.shape)
-    t = room.cast(origins.reshape(-1, 3), dirs.reshape(-1, 3)).reshape(len(poses), -1)
+    if floor_echoes:
+        t = room.cast(origins.reshape(-1, 3), dirs.reshape(-1, 3)).reshape(len(poses), -1)
+    else:
+        # The walls alone: the same room made so tall that its floor and ceiling lie beyond any range, the
+        # rays lifted to its middle; a wall met below the floor or above the ceiling is no echo.
+        lift = 1e4
+        tall = BoxRoom((room.size_m[0], room.size_m[1], 2 * lift),
+                       tuple((lo[:2] + (0.0,), hi[:2] + (2 * lift,)) for lo, hi in room.obstacles))  # fmt: skip
+        o = origins.reshape(-1, 3) + np.array([0.0, 0.0, lift])
+        t = tall.cast(o, dirs.reshape(-1, 3))
+        z = o[:, 2] - lift + t * dirs.reshape(-1, 3)[:, 2]
+        t = np.where((z >= 0.0) & (z <= room.size_m[2]), t, np.inf).reshape(len(poses), -1)
     best = np.argmin(t, axis=1)
     dist = t[np.arange(len(poses)), best]
     hit = poses[:, :3, 3] + dirs[np.arange(len(poses)), best] * dist[:, None]
@@ -198,8 +214,10 @@ def corridor_bag(
     noise: float = 0.01,
     miss_rate: float = 0.05,
     ring_height_m: float = 0.3,
+    floor_echoes: bool = False,
 ) -> TargetBag:
-    """Bag B at ``path`` (a ROS 1 file): the ring and the IR read at 5 Hz along the corridor's path."""
+    """Bag B at ``path`` (a ROS 1 file): the ring and the IR read at 5 Hz along the corridor's path; the sonars
+    get no echo from the floor and ceiling unless ``floor_echoes`` (:func:`first_echoes`), the IR does."""
     room = corridor_room(width_m, legs_m)
     rng = np.random.default_rng(seed)
     duration = (legs_m[1] - width_m) / speed_mps + 3.0 + (legs_m[0] - width_m) / speed_mps
@@ -216,7 +234,7 @@ def corridor_bag(
     readings: list[tuple[int, str, SensorSpec, float]] = []
     for spec, yaw in zip(specs, yaws, strict=True):
         mount = pose_to_transform(*spec.mount_xyz_m, yaw=yaw)
-        dist, hit = first_echoes(room, spec, base @ mount)
+        dist, hit = first_echoes(room, spec, base @ mount, floor_echoes=floor_echoes or spec.kind == "line")
         noisy = dist + rng.normal(0.0, noise, dist.shape) * dist
         miss = rng.random(dist.shape) < miss_rate
         n_miss += int(miss.sum())

@@ -1,6 +1,7 @@
 """``rescuemap cpu``: the embedded proof. Runs the worst-case readings on the emulated integer-only CPU and
-prints instructions per reading, data memory and the minimum clock; ``--bounded`` runs the kernel with the
-bounded form of the sensor model; ``--export-asm FILE`` writes the kernel's commented assembly; ``--isa``
+prints instructions per reading, data memory and the minimum clock; ``--model NAME`` picks the sensor model the
+kernel runs (``default``, the model the map uses by default, unless named; the kernel implements ``murphy`` and
+``bounded``; ``--bounded`` is ``--model bounded``); ``--export-asm FILE`` writes the kernel's commented assembly; ``--isa``
 prints the instruction set.
 """
 
@@ -13,9 +14,10 @@ from typing import Any
 from rescuemap.atomic import write_text_atomic
 from rescuemap.cli._common import print_json
 from rescuemap.embedded.isa import reference_markdown
-from rescuemap.embedded.kernel import kernel_source
+from rescuemap.embedded.kernel import kernel_bounded, kernel_source
 from rescuemap.embedded.report import PARTS, WorstCase, finest_fitting_resolution, worst_case
 from rescuemap.errors import ConfigError
+from rescuemap.mapping.models import DEFAULT_MODEL, MODEL_CHOICES
 
 __all__ = ["register"]
 
@@ -44,8 +46,13 @@ def register(subparsers: Any) -> None:
         help="readings per second (default 5 = the sonar, 10 = the PTZ raster, a project assumption)",
     )  # fmt: skip
     p.add_argument(
+        "--model", choices=MODEL_CHOICES, default=None,
+        help=f"the sensor model the kernel runs (default: default, the map's, now {DEFAULT_MODEL}; the kernel "
+        "implements murphy and bounded)",
+    )  # fmt: skip
+    p.add_argument(
         "--bounded", action="store_true",
-        help="the bounded sensor model (Region II (1 - m)/2, Region I 0.5 + m (max_occ - 0.5)) instead of the book's",
+        help="the bounded sensor model (Region II (1 - m)/2, Region I 0.5 + m (max_occ - 0.5)): --model bounded",
     )  # fmt: skip
     p.add_argument("--export-asm", metavar="FILE", help="write the kernel's commented assembly to FILE and stop")
     p.add_argument("--isa", action="store_true", help="print the instruction set (Markdown) and stop")
@@ -137,6 +144,10 @@ def _run(args: argparse.Namespace) -> int:
     if args.isa:
         print(reference_markdown(), end="")
         return 0
+    if args.bounded and args.model not in (None, "bounded"):
+        raise ConfigError(f"--bounded asks for the bounded model, but --model {args.model} was given")
+    name = "bounded" if args.bounded else args.model or "default"
+    bounded = kernel_bounded(name)
     for r in args.resolution:
         if not (0.005 <= r <= 1.0):
             raise ConfigError(f"--resolution must be within [0.005, 1] m, got {r}")
@@ -145,23 +156,24 @@ def _run(args: argparse.Namespace) -> int:
             raise ConfigError(f"--rate must be within (0, 1000] Hz, got {hz}")
     cases: list[WorstCase] = []
     for r in args.resolution:
-        cases.extend(worst_case(r, tuple(args.rate), bounded=args.bounded))
+        cases.extend(worst_case(r, tuple(args.rate), bounded=bounded))
     if args.json:
-        print_json({"cases": [c.to_dict() for c in cases]})
+        print_json({"model": name, "bounded": bounded, "cases": [c.to_dict() for c in cases]})
         return 0
     print("Emulated CPU: 32-bit, integer only, one cycle per instruction (thesis 3.5). Worst case: a sonar")
     print("reading just below max range (the largest cone), the IR's longest line; several orientations, store")
     print("empty (every voxel inserted) or holding the reading (every voxel updated): the largest. 'both' is one")
     print("PTZ raster stop (sonar + IR). Instructions counted as executed.")
-    if args.bounded:
-        print("Sensor model: bounded (Region II (1 - m)/2, Region I 0.5 + m (max_occ - 0.5)).")
+    named = f"{name}, " if name == "default" else ""
+    if bounded:
+        print(f"Sensor model: {named}bounded (Region II (1 - m)/2, Region I 0.5 + m (max_occ - 0.5)).")
     else:
-        print("Sensor model: the book's (Region II 1 - m, Region I m max_occ).")
+        print(f"Sensor model: {named}the book's, murphy (Region II 1 - m, Region I m max_occ).")
     print()
     for line in _table(cases):
         print(line)
     print()
-    for line in _goal(cases, bounded=args.bounded):
+    for line in _goal(cases, bounded=bounded):
         print(line)
     print()
     for line in _parts(cases):

@@ -52,6 +52,7 @@ from rescuemap.geometry.frames import pose_to_transform, sensor2world
 from rescuemap.geometry.grid import pack_keys, unpack_keys
 from rescuemap.mapping.fusion import Bayes
 from rescuemap.mapping.sensor_model import reading_voxels
+from rescuemap.mapping.sensors import region_band
 
 __all__ = ["AXIS_BOUND", "ORIGIN_BOUND_M", "CrossCheck", "check_reading", "frame_from_axis"]
 
@@ -243,7 +244,8 @@ def check_reading(
     delta_e = E_v * abs(emax_q - spec.max_error_m) / spec.max_error_m + 2.0 * ULP
     delta_s = float(np.linalg.norm(s_m - T_used[:3, 3])) / res
     no_return = spec.max_range_m <= A
-    tol_v = 0.0 if no_return else E_v + (0.5 if spec.kind == "cone" else 0.0)
+    # The desktop's rule in voxel units (a voxel edge of 1); a no-return has no band.
+    tol_v = 0.0 if no_return else float(region_band(E_v, 1.0, spec.kind == "cone"))
     geo = _Geometry(
         origin_v=T_used[:3, 3] / res,
         axis=T_used[:3, 0],

@@ -27,6 +27,7 @@ from rescuemap.embedded.peripherals import pose_words
 from rescuemap.errors import ArrayError, ConfigError, MachineError, ReadingError
 from rescuemap.geometry.frames import PtzGeometry
 from rescuemap.geometry.grid import check_resolution
+from rescuemap.mapping.models import Bounded, ModelLike, Murphy, resolve_model
 from rescuemap.mapping.sensors import IR, SONAR, SensorSpec
 
 __all__ = [
@@ -37,6 +38,7 @@ __all__ = [
     "KeyLayout",
     "decode_keys",
     "default_key_box",
+    "kernel_bounded",
     "kernel_source",
 ]
 
@@ -69,6 +71,24 @@ def _list_order(next_slot: NDArray[np.int64], n: int) -> NDArray[np.int64]:
         out[i] = s
         s = next_slot[s]
     return out
+
+
+def kernel_bounded(model: ModelLike) -> bool:
+    """Whether the kernel runs ``model`` (a model, or a name such as ``default``) in its bounded form (else the
+    book's): the kernel implements Murphy's model and its bounded form (``KernelConfig.bounded``), with the
+    no-return weight 1 (a no-return carves with P capped at 0.5).
+
+    Raises:
+        ConfigError: the model is unknown, is neither of the two, or has another no-return weight.
+    """
+    chosen = resolve_model(model)
+    if not isinstance(chosen, Murphy):
+        raise ConfigError(f"the embedded kernel implements the murphy and bounded models, not {chosen.name!r}")
+    if chosen.no_return_weight != 1.0:
+        raise ConfigError(
+            f"the embedded kernel carves no-returns with weight 1, not {chosen.no_return_weight} ({chosen.name!r})"
+        )
+    return isinstance(chosen, Bounded)
 
 
 def kernel_source() -> str:

@@ -15,7 +15,7 @@ from numpy.typing import ArrayLike, NDArray
 from rescuemap.checks import check_choice, check_finite, check_positive, check_range
 from rescuemap.errors import ConfigError
 
-__all__ = ["IR", "SONAR", "ReadingStatus", "SensorSpec", "classify_readings"]
+__all__ = ["IR", "SONAR", "ReadingStatus", "SensorSpec", "classify_readings", "region_band"]
 
 
 class ReadingStatus(IntEnum):
@@ -139,3 +139,19 @@ def classify_readings(readings: ArrayLike, spec: SensorSpec) -> NDArray[np.int8]
     status[v == -np.inf] = _TOO_CLOSE
     status[np.isnan(v)] = _INVALID
     return status
+
+
+def region_band(error_m: ArrayLike, resolution_m: float, cone: ArrayLike) -> NDArray[np.float64]:
+    """The half width of Region I (the band ``|r - A| <= band``, :mod:`rescuemap.mapping.sensor_model`): the
+    reading's error E, plus half a voxel for a cone, whose voxels are taken by their centres, so that an ideal
+    reading (E = 0) still has a one-voxel-thick occupied shell; a line takes the voxels it crosses, E alone.
+
+    Args:
+        error_m: E (any shape), in the unit of ``resolution_m`` (metres, or 1 for voxel units).
+        resolution_m: the voxel edge.
+        cone: whether each reading's beam is a cone (broadcast with ``error_m``).
+
+    Returns:
+        float64 array of the broadcast shape. A no-return has no band (its caller gives it 0: it is all Region II).
+    """
+    return np.asarray(np.asarray(error_m, np.float64) + np.where(cone, 0.5 * resolution_m, 0.0), np.float64)
