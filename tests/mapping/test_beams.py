@@ -58,7 +58,7 @@ def test_the_map_fuses_exactly_the_voxels_and_probabilities_reading_voxels_gives
 ) -> None:
     for T, d in _readings(spec):
         rv = reading_voxels(spec, T, d, RES, binary=fusion.binary, bounded=bounded, error_m=own_error)
-        m = VoxelMap(RES, fusion, bounded_model=bounded)
+        m = VoxelMap(RES, fusion, bounded_model=bounded, model=None)
         st = m.insert_readings(spec, T[None], [d], error_m=None if own_error is None else [own_error])
         order = np.argsort(rv.keys)
         assert rv.keys.size > 0 and st.voxel_updates == st.new_voxels == rv.keys.size

@@ -12,6 +12,7 @@ import pytest
 from rescuemap.errors import ConfigError
 from rescuemap.geometry.frames import transform_from
 from rescuemap.mapping.models import (
+    DEFAULT_MODEL,
     MODEL_NAMES,
     Bounded,
     Constant,
@@ -22,6 +23,7 @@ from rescuemap.mapping.models import (
     models_to_json,
     resolve_model,
 )
+from rescuemap.mapping.presets import PRESETS
 from rescuemap.mapping.sensor_model import occupancy, reading_voxels
 from rescuemap.mapping.sensors import IR, SONAR
 from rescuemap.mapping.voxelmap import VoxelMap
@@ -146,7 +148,18 @@ def test_a_map_takes_one_model_per_sensor() -> None:
 def test_bounded_model_keyword_is_an_alias() -> None:
     assert VoxelMap(bounded_model=True) == VoxelMap(model="bounded")
     assert VoxelMap(bounded_model=True).model == Bounded()
-    assert VoxelMap().model == Murphy() and not VoxelMap().bounded_model
+    assert VoxelMap(model=None).model == Murphy() and not VoxelMap(model=None).bounded_model
+
+
+def test_voxelmap_defaults_are_the_default_preset() -> None:
+    """``VoxelMap()`` is the ``default`` preset: its fusion and the model chosen by measurement; the thesis's
+    method is the ``thesis`` preset, named."""
+    chosen = PRESETS["default"]
+    assert VoxelMap().method == chosen.method == "logodds"
+    assert VoxelMap().model == resolve_model(chosen.model) == resolve_model(DEFAULT_MODEL)
+    thesis = PRESETS["thesis"]
+    assert (VoxelMap(fusion=thesis.method, model=thesis.model).method, VoxelMap(model="murphy").model) == (
+        "bayes", Murphy())
     with pytest.raises(ConfigError, match="bounded_model=True asks for the bounded model"):
         VoxelMap(bounded_model=True, model="elfes")
 

@@ -83,7 +83,7 @@ def _surface_distance(p: np.ndarray, room: BoxRoom) -> np.ndarray:
 )
 def test_scan_of_a_box_room(scan: tuple[np.ndarray, np.ndarray], method: object, bounded: bool, near: float) -> None:
     poses, dist = scan
-    m = VoxelMap(0.05, method, bounded_model=bounded)  # type: ignore[arg-type]
+    m = VoxelMap(0.05, method, bounded_model=bounded, model=None)  # type: ignore[arg-type]
     stats = m.insert_readings(SONAR, poses, dist)
     assert stats.by_status["valid"] == len(dist) and stats.skipped == 0
     # Occupied voxels lie on the true surfaces (walls, floor, ceiling, the two boxes) to within two voxels; the

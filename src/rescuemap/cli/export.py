@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -13,6 +13,9 @@ from rescuemap.atomic import check_output
 from rescuemap.checks import check_range
 from rescuemap.errors import AnalysisError, ConfigError, MapFormatError
 from rescuemap.geometry.grid import indices_of, pack_keys
+
+if TYPE_CHECKING:
+    from rescuemap.mapping.voxelmap import VoxelMap
 
 __all__ = ["register"]
 
@@ -34,7 +37,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("map", help="map file (.npz)")
     p.add_argument("--format", required=True, choices=FORMATS)
     p.add_argument("--out", required=True, help="file (or bag folder, or nav2 folder) to write")
-    p.add_argument("--threshold", type=float, default=0.5, help="occupied above this P (default 0.5)")
+    p.add_argument("--threshold", type=float, default=None, help="occupied above this P (default: the map's "
+                   "preset's, 0.7 for the default preset's method and model, 0.5 for the thesis's and the dumb "
+                   "method)")  # fmt: skip
     p.add_argument("--all", action="store_true", help="PLY/PCD: every known voxel, not only the occupied")
     p.add_argument("--ascii", action="store_true", help="PLY/PCD: text instead of binary")
     p.add_argument("--frame-id", default=None, help="bag: frame of the cloud (default: the map's fixed frame)")
@@ -73,6 +78,19 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     i.set_defaults(func=run_import)
 
 
+def _threshold(given: float | None, vmap: VoxelMap) -> float:
+    """``--threshold``, or the occupied threshold of the preset the map was made with (the default preset's for a
+    log-odds map of the default model; 0.5 for the thesis's and for a dumb map, whose values are 0 and 1)."""
+    from rescuemap.mapping.models import choice_name
+    from rescuemap.mapping.presets import occupied_threshold
+
+    if given is not None:
+        return given
+    if vmap.method == "dumb":
+        return 0.5
+    return occupied_threshold(vmap.method, choice_name(vmap.model))
+
+
 def run_export(args: argparse.Namespace) -> int:
     """Entry point of ``rescuemap export``.
 
@@ -82,13 +100,15 @@ def run_export(args: argparse.Namespace) -> int:
     from rescuemap.analysis.projection import project
     from rescuemap.mapping.voxelmap import VoxelMap
 
-    threshold = check_range("--threshold", args.threshold, 0.0, 1.0)
+    if args.threshold is not None:
+        check_range("--threshold", args.threshold, 0.0, 1.0)
     if args.format == "nav2":  # a folder of its own files: map.yaml is the one that makes it a map
         check_output(Path(args.out) / "map.yaml", force=args.force)
         out = Path(args.out)
     else:
         out = check_output(args.out, force=args.force, folder=args.format == "pointcloud2-bag")
     vmap = VoxelMap.load(args.map)
+    threshold = _threshold(args.threshold, vmap)
     p = vmap.probabilities()
     occupied = p > threshold
     if args.format in ("ply", "pcd"):

@@ -1,10 +1,13 @@
 """Named settings of a map: the method a user gets by default, and the thesis's, one flag away.
 
 * ``default``: log-odds fusion (OctoMap's clamps) with the sensor model chosen by measurement
-  (:data:`~rescuemap.mapping.models.DEFAULT_MODEL`, the README's "Choosing the default sensor model");
+  (:data:`~rescuemap.mapping.models.DEFAULT_MODEL`, the README's "Choosing the default sensor model"), its
+  occupied voxels those above 0.7 (measured on the bags of ``tools/bag_targets.py``: at 0.5 a wide sonar's
+  Region I arc, seen once and never carved, is exported wherever one reading put it; at 0.7 a voxel needs
+  one strong or several agreeing hits);
 * ``thesis``: the thesis's method, Bayes fusion by formula 4 with the prior 0.98, Murphy's model, the IR read
   on the beam's axis (our term: :attr:`~rescuemap.mapping.sensors.SensorSpec.angular_term`, the sensors'
-  default): what the experiment's main runs use.
+  default): what the experiment's main runs use; occupied above 0.5.
 """
 
 from __future__ import annotations
@@ -13,18 +16,31 @@ from dataclasses import dataclass
 
 from rescuemap.errors import ConfigError
 
-__all__ = ["PRESETS", "Preset", "preset"]
+__all__ = ["PRESETS", "Preset", "occupied_threshold", "preset"]
 
 
 @dataclass(frozen=True)
 class Preset:
-    """A fusion method's name (:func:`~rescuemap.mapping.fusion.make_fusion`) and a sensor model's name."""
+    """A fusion method's name (:func:`~rescuemap.mapping.fusion.make_fusion`), a sensor model's name, and the
+    P(occupied) above which a voxel counts as occupied (``rescuemap export``'s default ``--threshold``).
+
+    Raises:
+        ConfigError: ``occupied_threshold`` is not within [0.5, 1).
+    """
 
     method: str
     model: str
+    occupied_threshold: float = 0.5
+
+    def __post_init__(self) -> None:
+        if not (0.5 <= self.occupied_threshold < 1.0):
+            raise ConfigError(f"occupied_threshold must be within [0.5, 1), got {self.occupied_threshold!r}")
 
 
-PRESETS: dict[str, Preset] = {"default": Preset("logodds", "default"), "thesis": Preset("bayes", "murphy")}
+PRESETS: dict[str, Preset] = {
+    "default": Preset("logodds", "default", occupied_threshold=0.7),
+    "thesis": Preset("bayes", "murphy"),
+}
 
 
 def preset(name: str) -> Preset:
@@ -37,3 +53,15 @@ def preset(name: str) -> Preset:
     if found is None:
         raise ConfigError(f"unknown preset {name!r} (known: {', '.join(PRESETS)})")
     return found
+
+
+def occupied_threshold(method: str, model_name: str) -> float:
+    """The occupied threshold of the preset whose method and model a map has (its fusion's name and its model's
+    name, :func:`~rescuemap.mapping.models.choice_name`), else the ``default`` preset's."""
+    from rescuemap.mapping.models import DEFAULT_MODEL  # no cycle: models imports only errors
+
+    for p in PRESETS.values():
+        name = DEFAULT_MODEL if p.model == "default" else p.model
+        if (p.method, name) == (method, model_name):
+            return p.occupied_threshold
+    return PRESETS["default"].occupied_threshold

@@ -157,12 +157,14 @@ class VoxelMap:
     Args:
         resolution_m: voxel edge in metres (project default 0.02; 1 mm to 1 m accepted).
         fusion: the method (``"dumb"``, ``"bayes"``, ``"logodds"``, a dict with ``name`` and parameters, or a
-            :class:`~rescuemap.mapping.fusion.Fusion`).
+            :class:`~rescuemap.mapping.fusion.Fusion`); by default the ``default`` preset's, log-odds
+            (:mod:`rescuemap.mapping.presets`; the thesis's is ``"bayes"`` with ``model="murphy"``).
         max_occupied: cap of Region I of the sensor model (0.98), for a model given by name (Murphy's or bounded).
         bounded_model: use the bounded form of the sensor model (the same as ``model="bounded"``, kept as an alias).
         model: the inverse sensor model (:mod:`rescuemap.mapping.models`): a name, a model, or a table of them keyed
-            by sensor name or kind (``cone``, ``line``), one per sensor of a map that fuses several; None:
-            ``murphy`` (or ``bounded`` with ``bounded_model``).
+            by sensor name or kind (``cone``, ``line``), one per sensor of a map that fuses several; by default
+            ``default``, the model chosen by measurement (the ``default`` preset's); None: ``murphy`` (or
+            ``bounded`` with ``bounded_model``).
         bounds_m: optional ``((xmin, ymin, zmin), (xmax, ymax, zmax))`` in world metres: only voxels whose centres
             lie inside are stored (a ray that leaves the bounds keeps its in-bounds part).
         metadata: free JSON-serialisable information saved with the map (robot positions, sensor, ...).
@@ -176,11 +178,11 @@ class VoxelMap:
     def __init__(
         self,
         resolution_m: float = 0.02,
-        fusion: str | dict[str, object] | Fusion = "bayes",
+        fusion: str | dict[str, object] | Fusion = "logodds",
         *,
         max_occupied: float = 0.98,
         bounded_model: bool = False,
-        model: ModelSpec | None = None,
+        model: ModelSpec | None = "default",
         bounds_m: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None,
         metadata: dict[str, Any] | None = None,
     ) -> None:

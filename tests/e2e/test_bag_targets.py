@@ -1,0 +1,60 @@
+"""Issue 15's bag targets, end to end: a bag of each kind (``target_bags``) through ``rescuemap map-bag BAG --out
+m.npz`` and ``rescuemap export m.npz --format ply --out m.ply`` with every default, the cloud judged against the
+bag's true surfaces and hit points (within 0.10 m).
+
+Bag A (a thesis-like PTZ raster, 5-degree sonar and IR, ideal readings, ROS 2) meets both targets: >= 95 % of
+the exported points on a surface and >= 90 % of the true hits covered. Bag B (the ring of eight 15-degree sonars
+driving the L corridor, noise and specular misses, ROS 1) covers its hits but puts about 93 % of its points on a
+surface (``tools/bag_targets.py``; the README's "Choosing the default sensor model"): the remaining points are
+Region I arcs of wide beams that no later reading carves. Its precision target is kept as a strict expected
+failure, so that the day the default meets it this test says so.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+from pathlib import Path
+
+import pytest
+
+from rescuemap.cli import main
+from rescuemap.io.ply import read_ply
+
+from target_bags import TargetBag, cloud_scores, corridor_bag, ptz_room_bag
+
+pytestmark = pytest.mark.slow
+
+
+def _scores(bag: TargetBag, tmp_path: Path) -> tuple[float, float]:
+    m, ply = tmp_path / "m.npz", tmp_path / "m.ply"
+    with contextlib.redirect_stdout(io.StringIO()):
+        assert main(["map-bag", str(bag.path), "--out", str(m), "--no-progress"]) == 0
+        assert main(["export", str(m), "--format", "ply", "--out", str(ply)]) == 0
+    return cloud_scores(read_ply(ply).points, bag.surfaces, bag.hits)
+
+
+def test_a_ptz_raster_bag_maps_onto_the_walls(tmp_path: Path) -> None:
+    bag = ptz_room_bag(tmp_path / "a", step_deg=5.0)
+    on_surface, covered = _scores(bag, tmp_path)
+    assert on_surface >= 0.95
+    assert covered >= 0.90
+
+
+@pytest.fixture(scope="module")
+def corridor_scores(tmp_path_factory: pytest.TempPathFactory) -> tuple[float, float]:
+    tmp = tmp_path_factory.mktemp("corridor")
+    bag = corridor_bag(tmp / "b.bag", seed=1)
+    assert bag.misses > 0  # the specular misses are in the bag
+    return _scores(bag, tmp)
+
+
+def test_a_sonar_ring_bag_covers_its_hits_and_lies_mostly_on_the_walls(corridor_scores: tuple[float, float]) -> None:
+    on_surface, covered = corridor_scores
+    assert covered >= 0.90
+    assert on_surface >= 0.90  # what the default does today (0.93 measured); the target is below
+
+
+@pytest.mark.xfail(strict=True, reason="issue 15: the default puts ~93 % of a wide sonar ring's points on a surface")
+def test_a_sonar_ring_bag_meets_the_precision_target(corridor_scores: tuple[float, float]) -> None:
+    assert corridor_scores[0] >= 0.95
