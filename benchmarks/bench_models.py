@@ -54,10 +54,12 @@ def run(quick: bool) -> dict[str, Any]:
         [f"default model ({DEFAULT_MODEL}): ns per voxel", f"{med['default'] * 1e9:.1f}",
          f"{med['murphy'] * 1e9:.1f} (murphy)", f"{ratio:.2f}x (target <= {TARGET_RATIO})"],
     ]  # fmt: skip
-    for name in MODEL_NAMES:
-        if name != "murphy":
-            rows.append([f"{name}: ns per voxel", f"{med[name] * 1e9:.1f}", f"{med['murphy'] * 1e9:.1f} (murphy)",
-                         f"{med[name] / med['murphy']:.2f}x"])  # fmt: skip
+    rows.extend(
+        [f"{name}: ns per voxel", f"{med[name] * 1e9:.1f}", f"{med['murphy'] * 1e9:.1f} (murphy)",
+         f"{med[name] / med['murphy']:.2f}x"]
+        for name in MODEL_NAMES
+        if name != "murphy"
+    )  # fmt: skip
     data: dict[str, Any] = {
         "default_model": DEFAULT_MODEL,
         "default_model_cost_ratio": ratio,

@@ -22,11 +22,11 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests" / "support"))
 
-from target_bags import TargetBag, cloud_scores, corridor_bag, ptz_room_bag  # noqa: E402
+from target_bags import TargetBag, cloud_scores, corridor_bag, ptz_room_bag  # type: ignore[import-not-found]
 
-from rescuemap.arenas.synthetic import BoxRoom  # noqa: E402
-from rescuemap.cli import main as cli  # noqa: E402
-from rescuemap.io.ply import read_ply  # noqa: E402
+from rescuemap.arenas.synthetic import BoxRoom
+from rescuemap.cli import main as cli
+from rescuemap.io.ply import read_ply
 
 #: name -> extra map-bag arguments.
 VARIANTS: dict[str, list[str]] = {
@@ -44,8 +44,8 @@ VARIANTS: dict[str, list[str]] = {
 def bags(folder: Path, quick: bool) -> list[tuple[str, TargetBag]]:
     """The bags of the run: (label, bag)."""
     out: list[tuple[str, TargetBag]] = []
-    rooms = {"room4x3": BoxRoom(), "room6x5": BoxRoom(size_m=(6.0, 5.0, 1.5), obstacles=(
-        ((3.5, 1.0, 0.0), (4.3, 2.0, 0.6)), ((1.8, 3.2, 0.0), (2.2, 3.6, 1.2)), ((4.5, 3.5, 0.0), (5.2, 4.0, 0.3))))}  # fmt: skip
+    boxes = (((3.5, 1.0, 0.0), (4.3, 2.0, 0.6)), ((1.8, 3.2, 0.0), (2.2, 3.6, 1.2)), ((4.5, 3.5, 0.0), (5.2, 4.0, 0.3)))
+    rooms = {"room4x3": BoxRoom(), "room6x5": BoxRoom(size_m=(6.0, 5.0, 1.5), obstacles=boxes)}
     a_cases = [("room4x3", 5.0)] if quick else [("room4x3", 5.0), ("room4x3", 2.0), ("room6x5", 5.0), ("room4x3", 10.0)]
     for room, beam in a_cases:
         label = f"A {room} beam {beam:g}"

@@ -17,11 +17,10 @@ import io
 from pathlib import Path
 
 import pytest
+from target_bags import TargetBag, cloud_scores, corridor_bag, ptz_room_bag
 
 from rescuemap.cli import main
 from rescuemap.io.ply import read_ply
-
-from target_bags import TargetBag, cloud_scores, corridor_bag, ptz_room_bag
 
 pytestmark = pytest.mark.slow
 
@@ -35,7 +34,7 @@ def _scores(bag: TargetBag, tmp_path: Path) -> tuple[float, float]:
 
 
 def test_a_ptz_raster_bag_maps_onto_the_walls(tmp_path: Path) -> None:
-    bag = ptz_room_bag(tmp_path / "a", step_deg=5.0)
+    bag = ptz_room_bag(tmp_path / "a")  # the thesis-like raster: a stop every half beam
     on_surface, covered = _scores(bag, tmp_path)
     assert on_surface >= 0.95
     assert covered >= 0.90
@@ -44,7 +43,7 @@ def test_a_ptz_raster_bag_maps_onto_the_walls(tmp_path: Path) -> None:
 @pytest.fixture(scope="module")
 def corridor_scores(tmp_path_factory: pytest.TempPathFactory) -> tuple[float, float]:
     tmp = tmp_path_factory.mktemp("corridor")
-    bag = corridor_bag(tmp / "b.bag", seed=1)
+    bag = corridor_bag(tmp / "b.bag", seed=0)
     assert bag.misses > 0  # the specular misses are in the bag
     return _scores(bag, tmp)
 

@@ -159,7 +159,9 @@ def test_voxelmap_defaults_are_the_default_preset() -> None:
     assert VoxelMap().model == resolve_model(chosen.model) == resolve_model(DEFAULT_MODEL)
     thesis = PRESETS["thesis"]
     assert (VoxelMap(fusion=thesis.method, model=thesis.model).method, VoxelMap(model="murphy").model) == (
-        "bayes", Murphy())
+        "bayes",
+        Murphy(),
+    )
     with pytest.raises(ConfigError, match="bounded_model=True asks for the bounded model"):
         VoxelMap(bounded_model=True, model="elfes")
 
@@ -176,7 +178,7 @@ def test_map_files_keep_the_models(tmp_path: Path) -> None:
     assert back == m and back.model == m.model
     assert _header(tmp_path / "m.npz")["sensor_model"] == models_to_json(m.model)
     # Murphy's model with the map's max_occupied is what files said before models: the header stays as it was.
-    plain = VoxelMap(0.05, max_occupied=0.9)
+    plain = VoxelMap(0.05, max_occupied=0.9, model=None)
     assert "sensor_model" not in _header(plain.save(tmp_path / "p.npz"))
     assert VoxelMap.load(tmp_path / "p.npz").model == Murphy(max_occupied=0.9)
 

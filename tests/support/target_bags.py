@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from bag_scenes import T0_S, range_msg, tf_msg
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
@@ -35,8 +36,6 @@ from rescuemap.geometry.frames import PtzGeometry, pose_to_transform, sensor2wor
 from rescuemap.io.bags import open_bag, write_readings_bag
 from rescuemap.mapping.readings import ReadingBatch
 from rescuemap.mapping.sensors import IR, SONAR, SensorSpec
-
-from bag_scenes import T0_S, range_msg, tf_msg
 
 __all__ = [
     "SURFACE_STEP_M",
@@ -99,7 +98,7 @@ def first_echoes(
         # rays lifted to its middle; a wall met below the floor or above the ceiling is no echo.
         lift = 1e4
         tall = BoxRoom((room.size_m[0], room.size_m[1], 2 * lift),
-                       tuple((lo[:2] + (0.0,), hi[:2] + (2 * lift,)) for lo, hi in room.obstacles))  # fmt: skip
+                       tuple(((*lo[:2], 0.0), (*hi[:2], 2 * lift)) for lo, hi in room.obstacles))  # fmt: skip
         o = origins.reshape(-1, 3) + np.array([0.0, 0.0, lift])
         t = tall.cast(o, dirs.reshape(-1, 3))
         z = o[:, 2] - lift + t * dirs.reshape(-1, 3)[:, 2]
@@ -196,7 +195,9 @@ def _path(room: BoxRoom, width_m: float, t: NDArray[np.float64], speed: float) -
     a = t <= t1
     out[a] = np.column_stack([np.full(a.sum(), mid), ly - mid - speed * t[a], np.full(a.sum(), -np.pi / 2)])
     b = (t > t1) & (t <= t1 + turn_s)
-    out[b] = np.column_stack([np.full(b.sum(), mid), np.full(b.sum(), mid), -np.pi / 2 + (t[b] - t1) / turn_s * np.pi / 2])
+    out[b] = np.column_stack(
+        [np.full(b.sum(), mid), np.full(b.sum(), mid), -np.pi / 2 + (t[b] - t1) / turn_s * np.pi / 2]
+    )
     c = t > t1 + turn_s
     s = np.minimum(speed * (t[c] - t1 - turn_s), leg2)
     out[c] = np.column_stack([mid + s, np.full(c.sum(), mid), np.zeros(c.sum())])
@@ -240,22 +241,32 @@ def corridor_bag(
         n_miss += int(miss.sum())
         noisy = np.where(miss | (dist >= spec.max_range_m), spec.max_range_m, np.clip(noisy, 0.0, spec.max_range_m))
         hits.append(hit[~miss])
-        readings.extend((int(round((T0_S + t) * 1e9)), f"/{spec.name}", spec, float(v)) for t, v in zip(t_read, noisy, strict=True))
+        readings.extend(
+            (round(((T0_S + t) * 1e9)), f"/{spec.name}", spec, float(v)) for t, v in zip(t_read, noisy, strict=True)
+        )
     readings.sort(key=lambda r: r[0])
     tf_xyyaw = _path(room, width_m, t_tf, speed_mps)
     with open_bag(path, storage="ros1") as bw:
-        t0 = int(round((T0_S + t_tf[0]) * 1e9))
+        t0 = round((T0_S + t_tf[0]) * 1e9)
         static = []
         for spec, yaw in zip(specs, yaws, strict=True):
-            static.append((t0, "base_link", spec.name, spec.mount_xyz_m, (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2))))
+            static.append(
+                (t0, "base_link", spec.name, spec.mount_xyz_m, (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)))
+            )
         bw.write("/tf_static", "tf2_msgs/msg/TFMessage", tf_msg(bw, static), t0, latched=True)
-        events = [(int(round((T0_S + t) * 1e9)), 0, i) for i, t in enumerate(t_tf)]
+        events = [(round((T0_S + t) * 1e9), 0, i) for i, t in enumerate(t_tf)]
         events += [(r[0], 1, i) for i, r in enumerate(readings)]
         events.sort()
         for stamp, kind, i in events:
             if kind == 0:
                 x, y, w = tf_xyyaw[i]
-                row = (stamp, "odom", "base_link", (float(x), float(y), 0.0), (0.0, 0.0, math.sin(w / 2), math.cos(w / 2)))
+                row = (
+                    stamp,
+                    "odom",
+                    "base_link",
+                    (float(x), float(y), 0.0),
+                    (0.0, 0.0, math.sin(w / 2), math.cos(w / 2)),
+                )
                 bw.write("/tf", "tf2_msgs/msg/TFMessage", tf_msg(bw, [row]), stamp)
             else:
                 _, topic, spec, value = readings[i]

@@ -1,8 +1,8 @@
 """``rescuemap cpu``: the embedded proof. Runs the worst-case readings on the emulated integer-only CPU and
-prints instructions per reading, data memory and the minimum clock; ``--model NAME`` picks the sensor model the
-kernel runs (``default``, the model the map uses by default, unless named; the kernel implements ``murphy`` and
-``bounded``; ``--bounded`` is ``--model bounded``); ``--export-asm FILE`` writes the kernel's commented assembly; ``--isa``
-prints the instruction set.
+prints instructions per reading, data memory and the minimum clock; ``--model NAME`` picks the sensor model
+the kernel runs (``default``, the model the map uses by default, unless named; the kernel implements
+``murphy`` and ``bounded``; ``--bounded`` is ``--model bounded``); ``--export-asm FILE`` writes the kernel's
+commented assembly; ``--isa`` prints the instruction set.
 """
 
 from __future__ import annotations
