@@ -189,6 +189,18 @@ def test_default_names_the_measured_model_and_the_presets_pair_it_with_a_method(
 
     assert DEFAULT_MODEL == "bounded" and resolve_model("default") == Bounded()
     assert VoxelMap(model="default").model == Bounded()
-    assert preset("thesis") == Preset("bayes", "murphy") and preset("default") == Preset("logodds", "default")
+    assert preset("thesis") == Preset("bayes", "murphy") and preset("default") == Preset("logodds", "default", 0.7)
     with pytest.raises(ConfigError, match=r"unknown preset 'octomap' \(known: default, thesis\)"):
         preset("octomap")
+
+
+def test_presets_carry_their_occupied_threshold() -> None:
+    """The default preset's maps count as occupied above 0.7 (measured, README), the thesis's above 0.5; a map of
+    neither takes the default's."""
+    from rescuemap.mapping.presets import Preset, occupied_threshold
+
+    assert occupied_threshold("logodds", DEFAULT_MODEL) == PRESETS["default"].occupied_threshold == 0.7
+    assert occupied_threshold("bayes", "murphy") == PRESETS["thesis"].occupied_threshold == 0.5
+    assert occupied_threshold("logodds", "elfes") == 0.7
+    with pytest.raises(ConfigError, match=r"occupied_threshold must be within \[0\.5, 1\), got 1\.0"):
+        Preset("logodds", "default", occupied_threshold=1.0)

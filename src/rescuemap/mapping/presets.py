@@ -15,6 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from rescuemap.errors import ConfigError
+from rescuemap.mapping.models import DEFAULT_MODEL
 
 __all__ = ["PRESETS", "Preset", "occupied_threshold", "preset"]
 
@@ -58,8 +59,6 @@ def preset(name: str) -> Preset:
 def occupied_threshold(method: str, model_name: str) -> float:
     """The occupied threshold of the preset whose method and model a map has (its fusion's name and its model's
     name, :func:`~rescuemap.mapping.models.choice_name`), else the ``default`` preset's."""
-    from rescuemap.mapping.models import DEFAULT_MODEL  # no cycle: models imports only errors
-
     for p in PRESETS.values():
         name = DEFAULT_MODEL if p.model == "default" else p.model
         if (p.method, name) == (method, model_name):
