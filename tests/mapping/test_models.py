@@ -195,12 +195,12 @@ def test_default_names_the_measured_model_and_the_presets_pair_it_with_a_method(
 
 
 def test_presets_carry_their_occupied_threshold() -> None:
-    """The default preset's maps count as occupied above 0.7 (measured, README), the thesis's above 0.5; a map of
-    neither takes the default's."""
+    """The default preset's maps count as occupied above 0.7 (measured, README), the thesis's above 0.5, as does
+    a map of neither."""
     from rescuemap.mapping.presets import Preset, occupied_threshold
 
     assert occupied_threshold("logodds", DEFAULT_MODEL) == PRESETS["default"].occupied_threshold == 0.7
     assert occupied_threshold("bayes", "murphy") == PRESETS["thesis"].occupied_threshold == 0.5
-    assert occupied_threshold("logodds", "elfes") == 0.7
+    assert occupied_threshold("logodds", "elfes") == occupied_threshold("logodds", "murphy") == 0.5
     with pytest.raises(ConfigError, match=r"occupied_threshold must be within \[0\.5, 1\), got 1\.0"):
         Preset("logodds", "default", occupied_threshold=1.0)

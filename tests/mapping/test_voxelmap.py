@@ -46,7 +46,7 @@ def test_map_equals_a_reference_replay(method: str, spec: object) -> None:
     """The compiled store gives what a plain dict replay of reading_voxels + the fusion rule gives."""
     poses, dist = _random_readings(60, seed=1)
     res = 0.05
-    m = VoxelMap(res, method)
+    m = VoxelMap(res, method, model=None)
     # Insert in small batches, so that the store grows (hash, bricks, pool) between and within calls.
     for i in range(0, 60, 7):
         m.insert_readings(spec, poses[i : i + 7], dist[i : i + 7])  # type: ignore[arg-type]
@@ -100,7 +100,7 @@ def test_book_model_marks_the_far_beam_edge(scan: tuple[np.ndarray, np.ndarray])
     # A documented property of Murphy's Region II: 1 - mean(terms) > 0.5 near the range and beam edges, so a
     # sonar map made with the book's formulas holds occupied voxels in free space; the bounded form does not.
     poses, dist = scan
-    book = VoxelMap(0.05, "logodds")
+    book = VoxelMap(0.05, "logodds", model="murphy")
     book.insert_readings(SONAR, poses, dist)
     bounded = VoxelMap(0.05, "logodds", bounded_model=True)
     bounded.insert_readings(SONAR, poses, dist)

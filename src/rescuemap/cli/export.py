@@ -38,8 +38,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--format", required=True, choices=FORMATS)
     p.add_argument("--out", required=True, help="file (or bag folder, or nav2 folder) to write")
     p.add_argument("--threshold", type=float, default=None, help="occupied above this P (default: the map's "
-                   "preset's, 0.7 for the default preset's method and model, 0.5 for the thesis's and the dumb "
-                   "method)")  # fmt: skip
+                   "preset's, 0.7 for the default preset's method and model, else 0.5)")  # fmt: skip
     p.add_argument("--all", action="store_true", help="PLY/PCD: every known voxel, not only the occupied")
     p.add_argument("--ascii", action="store_true", help="PLY/PCD: text instead of binary")
     p.add_argument("--frame-id", default=None, help="bag: frame of the cloud (default: the map's fixed frame)")
@@ -79,15 +78,13 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def _threshold(given: float | None, vmap: VoxelMap) -> float:
-    """``--threshold``, or the occupied threshold of the preset the map was made with (the default preset's for a
-    log-odds map of the default model; 0.5 for the thesis's and for a dumb map, whose values are 0 and 1)."""
+    """``--threshold``, or the occupied threshold of the preset the map was made with (0.7 for a log-odds map of the
+    default model, :mod:`rescuemap.mapping.presets`), else 0.5."""
     from rescuemap.mapping.models import choice_name
     from rescuemap.mapping.presets import occupied_threshold
 
     if given is not None:
         return given
-    if vmap.method == "dumb":
-        return 0.5
     return occupied_threshold(vmap.method, choice_name(vmap.model))
 
 

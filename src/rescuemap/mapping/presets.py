@@ -58,9 +58,9 @@ def preset(name: str) -> Preset:
 
 def occupied_threshold(method: str, model_name: str) -> float:
     """The occupied threshold of the preset whose method and model a map has (its fusion's name and its model's
-    name, :func:`~rescuemap.mapping.models.choice_name`), else the ``default`` preset's."""
+    name, :func:`~rescuemap.mapping.models.choice_name`); 0.5, the usual one, for a map of no preset."""
     for p in PRESETS.values():
         name = DEFAULT_MODEL if p.model == "default" else p.model
         if (p.method, name) == (method, model_name):
             return p.occupied_threshold
-    return PRESETS["default"].occupied_threshold
+    return 0.5
