@@ -12,6 +12,7 @@ import pytest
 from rescuemap.errors import ConfigError
 from rescuemap.geometry.frames import transform_from
 from rescuemap.mapping.models import (
+    DEFAULT_MODEL,
     MODEL_NAMES,
     Bounded,
     Constant,
@@ -22,6 +23,7 @@ from rescuemap.mapping.models import (
     models_to_json,
     resolve_model,
 )
+from rescuemap.mapping.presets import PRESETS
 from rescuemap.mapping.sensor_model import occupancy, reading_voxels
 from rescuemap.mapping.sensors import IR, SONAR
 from rescuemap.mapping.voxelmap import VoxelMap
@@ -146,7 +148,20 @@ def test_a_map_takes_one_model_per_sensor() -> None:
 def test_bounded_model_keyword_is_an_alias() -> None:
     assert VoxelMap(bounded_model=True) == VoxelMap(model="bounded")
     assert VoxelMap(bounded_model=True).model == Bounded()
-    assert VoxelMap().model == Murphy() and not VoxelMap().bounded_model
+    assert VoxelMap(model=None).model == Murphy() and not VoxelMap(model=None).bounded_model
+
+
+def test_voxelmap_defaults_are_the_default_preset() -> None:
+    """``VoxelMap()`` is the ``default`` preset: its fusion and the model chosen by measurement; the thesis's
+    method is the ``thesis`` preset, named."""
+    chosen = PRESETS["default"]
+    assert VoxelMap().method == chosen.method == "logodds"
+    assert VoxelMap().model == resolve_model(chosen.model) == resolve_model(DEFAULT_MODEL)
+    thesis = PRESETS["thesis"]
+    assert (VoxelMap(fusion=thesis.method, model=thesis.model).method, VoxelMap(model="murphy").model) == (
+        "bayes",
+        Murphy(),
+    )
     with pytest.raises(ConfigError, match="bounded_model=True asks for the bounded model"):
         VoxelMap(bounded_model=True, model="elfes")
 
@@ -163,7 +178,7 @@ def test_map_files_keep_the_models(tmp_path: Path) -> None:
     assert back == m and back.model == m.model
     assert _header(tmp_path / "m.npz")["sensor_model"] == models_to_json(m.model)
     # Murphy's model with the map's max_occupied is what files said before models: the header stays as it was.
-    plain = VoxelMap(0.05, max_occupied=0.9)
+    plain = VoxelMap(0.05, max_occupied=0.9, model=None)
     assert "sensor_model" not in _header(plain.save(tmp_path / "p.npz"))
     assert VoxelMap.load(tmp_path / "p.npz").model == Murphy(max_occupied=0.9)
 
@@ -174,6 +189,18 @@ def test_default_names_the_measured_model_and_the_presets_pair_it_with_a_method(
 
     assert DEFAULT_MODEL == "bounded" and resolve_model("default") == Bounded()
     assert VoxelMap(model="default").model == Bounded()
-    assert preset("thesis") == Preset("bayes", "murphy") and preset("default") == Preset("logodds", "default")
+    assert preset("thesis") == Preset("bayes", "murphy") and preset("default") == Preset("logodds", "default", 0.7)
     with pytest.raises(ConfigError, match=r"unknown preset 'octomap' \(known: default, thesis\)"):
         preset("octomap")
+
+
+def test_presets_carry_their_occupied_threshold() -> None:
+    """The default preset's maps count as occupied above 0.7 (measured, README), the thesis's above 0.5, as does
+    a map of neither."""
+    from rescuemap.mapping.presets import Preset, occupied_threshold
+
+    assert occupied_threshold("logodds", DEFAULT_MODEL) == PRESETS["default"].occupied_threshold == 0.7
+    assert occupied_threshold("bayes", "murphy") == PRESETS["thesis"].occupied_threshold == 0.5
+    assert occupied_threshold("logodds", "elfes") == occupied_threshold("logodds", "murphy") == 0.5
+    with pytest.raises(ConfigError, match=r"occupied_threshold must be within \[0\.5, 1\), got 1\.0"):
+        Preset("logodds", "default", occupied_threshold=1.0)
