@@ -43,7 +43,7 @@ from rescuemap.errors import ArrayError, ConfigError, PoseError, ReadingError
 from rescuemap.geometry.frames import ROTATION_TOLERANCE
 from rescuemap.geometry.grid import INDEX_LIMIT, check_resolution
 from rescuemap.mapping.models import PARAMS, Bounded, Murphy, SensorModel
-from rescuemap.mapping.sensors import ReadingStatus, SensorSpec, classify_readings
+from rescuemap.mapping.sensors import ReadingStatus, SensorSpec, classify_readings, region_band
 
 __all__ = [
     "ANGULAR_AXIS",
@@ -186,7 +186,7 @@ def _beam_model(
     max_range = np.array([s.max_range_m for s in specs], np.float64)
     # The farthest a reading of the sensor's own curve reaches (d < R, so d + E(d) + res/2 < R + E(R) + res/2).
     own_error = np.array([0.0 if binary else s.max_error_m for s in specs], np.float64)
-    reach = max_range + own_error + np.where(cone, 0.5 * resolution_m, 0.0)
+    reach = max_range + region_band(own_error, resolution_m, cone)
     code = np.array([m.code for m in models], np.int64)
     params = np.array([m.row() for m in models], np.float64).reshape(len(models), PARAMS)
     for arr in (cone, half_angle, max_range, reach, angular, code, params):
@@ -399,7 +399,8 @@ def prepare_beams(
         if own is not None:
             err = np.where(seen & ~np.isnan(own[use]), own[use], err)
     res = model.resolution_m
-    band = err + np.where(model.cone[which] & np.isfinite(reading), 0.5 * res, 0.0)
+    # A no-return has no Region I: no band (its error is 0 already).
+    band = region_band(err, res, model.cone[which] & np.isfinite(reading))
     # Compiled: a few numpy calls on one reading would cost more than the rest of its preparation.
     voxels = np.empty(reading.size)
     b = _first_over(
