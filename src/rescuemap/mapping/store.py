@@ -47,7 +47,7 @@ from rescuemap.geometry.grid import BITS, BRICK_BITS, MASK, OFFSET
 from rescuemap.mapping._memory import fix_mmap_threshold
 from rescuemap.mapping.fusion import fuse
 
-__all__ = ["BRICK_EDGE", "VoxelStore"]
+__all__ = ["BRICK_EDGE", "ShardedStore", "VoxelStore"]
 
 #: Voxels per brick edge (the kernels below are written for 8: masks of 8 words of 64 bits).
 BRICK_EDGE = 1 << BRICK_BITS
@@ -103,6 +103,20 @@ _popcount = cast(Callable[[int], int], intrinsic(_ctpop))
 @kernel(inline="always")
 def _slot(bk: int, shift: int, mask: int) -> int:
     return ((bk * _HASH_MULT) >> shift) & mask
+
+
+@kernel(inline="always")
+def owner(bk: int, shards: int) -> int:
+    """The shard (0 to ``shards - 1``) that holds brick ``bk`` (a brick key): bits of its Fibonacci hash other
+    than those that pick its hash slot, so that neighbouring bricks spread evenly over the shards."""
+    return (((bk * _HASH_MULT) >> 24) & 0x7FFFFFFF) % shards
+
+
+@kernel
+def owners(keys: NDArray[np.int64], shards: int, out: NDArray[np.int64]) -> None:
+    """The shard of every voxel key (n,) into ``out`` (n,)."""
+    for m in range(keys.size):
+        out[m] = owner(keys[m] & _BRICK, shards)
 
 
 @kernel(inline="always")
@@ -262,17 +276,21 @@ def apply_updates(
     hi: float,
     use_bounds: bool,
     ib: NDArray[np.int64],
+    shard: int,
+    shards: int,
     counts: NDArray[np.int64],
 ) -> tuple[int, int]:
     """Fuse ``q_p[m0:n]`` into voxels ``q_keys[m0:n]`` in list order (a voxel may repeat).
 
-    Voxels outside the index box ``ib`` are skipped when ``use_bounds``. ``counts`` accumulates (updates, new
-    voxels). Returns ``(n, OK)``, or ``(m, NEED_*)`` when voxel ``m`` needs room: nothing of ``m`` and after it
-    has been applied.
+    Voxels outside the index box ``ib`` are skipped when ``use_bounds``, and so are those of bricks that another
+    shard holds (:func:`owner`: this store is shard ``shard`` of ``shards``). ``counts`` accumulates (updates,
+    new voxels). Returns ``(n, OK)``, or ``(m, NEED_*)`` when voxel ``m`` needs room: nothing of ``m`` and after
+    it has been applied.
     """
     hk, hv, _bkey, bm, bpre, bstart, bcount, bsize, vals, _links, _free, state = st
     shift = state[S_SHIFT]
     last_bk = -1
+    mine = True
     b = 0
     m = m0
     while m < n:
@@ -282,11 +300,16 @@ def apply_updates(
             continue
         bk = q & _BRICK
         if bk != last_bk:
-            s = _find_brick(hk, hv, bk, shift)
-            b = hv[s] if hk[s] != EMPTY else _add_brick(st, s, bk)
-            if b < 0:
-                return m, -b
+            mine = shards == 1 or owner(bk, shards) == shard
+            if mine:
+                s = _find_brick(hk, hv, bk, shift)
+                b = hv[s] if hk[s] != EMPTY else _add_brick(st, s, bk)
+                if b < 0:
+                    return m, -b
             last_bk = bk
+        if not mine:
+            m += 1
+            continue
         loc = _local(q)
         w = loc >> 6
         word = bm[b, w]
@@ -641,15 +664,20 @@ class VoxelStore:
         p: NDArray[np.float64],
         fusion: tuple[int, float, float, float],
         ib: NDArray[np.int64] | None,
+        shard: int = 0,
+        shards: int = 1,
     ) -> tuple[int, int]:
-        """Fuse P(occupied) ``p`` (n,) into voxels ``keys`` (n,) in order; returns (updates, new voxels)."""
+        """Fuse P(occupied) ``p`` (n,) into voxels ``keys`` (n,) in order; returns (updates, new voxels).
+
+        As shard ``shard`` of ``shards`` (:class:`ShardedStore`), only the voxels of its own bricks.
+        """
         counts = np.zeros(2, np.int64)
         code, a, lo, hi = fusion
         box = ib if ib is not None else np.zeros(6, np.int64)
         m = 0
         while True:
             m, need = apply_updates(
-                self.arrays(), keys, p, m, keys.size, code, a, lo, hi, ib is not None, box, counts
+                self.arrays(), keys, p, m, keys.size, code, a, lo, hi, ib is not None, box, shard, shards, counts
             )  # fmt: skip
             if need == OK:
                 return int(counts[0]), int(counts[1])
@@ -704,3 +732,114 @@ class VoxelStore:
         """A deep copy, laid out without gaps."""
         keys, vals = self.sorted_items()
         return VoxelStore.from_sorted(keys, vals)
+
+
+@kernel
+def _merge_sorted(
+    keys: tuple[NDArray[np.int64], ...],
+    vals: tuple[NDArray[np.float32], ...],
+    out_keys: NDArray[np.int64],
+    out_vals: NDArray[np.float32],
+) -> None:
+    """Merge ascending key lists (and their values), disjoint, into one ascending list."""
+    parts = len(keys)
+    at = np.zeros(parts, np.int64)
+    for n in range(out_keys.size):
+        best = -1
+        for s in range(parts):
+            if at[s] < keys[s].size and (best < 0 or keys[s][at[s]] < keys[best][at[best]]):
+                best = s
+        out_keys[n] = keys[best][at[best]]
+        out_vals[n] = vals[best][at[best]]
+        at[best] += 1
+
+
+class ShardedStore:
+    """A map's voxels in ``shards`` :class:`VoxelStore` s, each brick in one (:func:`owner`), so that as many
+    threads insert at once into stores of their own, each voxel still getting its updates in order.
+
+    With one shard it is one store. Listings (:meth:`sorted_items`) and look-ups are of the whole map.
+    """
+
+    def __init__(self, shards: int = 1, parts: list[VoxelStore] | None = None) -> None:
+        self.parts = parts if parts is not None else [VoxelStore() for _ in range(shards)]
+        self._sorted: tuple[NDArray[np.int64], NDArray[np.float32]] | None = None
+
+    @property
+    def shards(self) -> int:
+        """Number of stores."""
+        return len(self.parts)
+
+    def __len__(self) -> int:
+        return sum(len(p) for p in self.parts)
+
+    @property
+    def bricks(self) -> int:
+        """Bricks in use, over all shards."""
+        return sum(p.bricks for p in self.parts)
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the stores in use (:attr:`VoxelStore.nbytes`)."""
+        return sum(p.nbytes for p in self.parts)
+
+    def arrays(self) -> tuple[StoreArrays, ...]:
+        """Every shard's arrays, for a kernel that may change the stores."""
+        self._sorted = None
+        return tuple(p.arrays() for p in self.parts)
+
+    def owners(self, keys: NDArray[np.int64]) -> NDArray[np.int64]:
+        """The shard (n,) of each voxel key (n,)."""
+        out = np.empty(keys.size, np.int64)
+        owners(keys, self.shards, out)
+        return out
+
+    def apply(
+        self,
+        keys: NDArray[np.int64],
+        p: NDArray[np.float64],
+        fusion: tuple[int, float, float, float],
+        ib: NDArray[np.int64] | None,
+    ) -> tuple[int, int]:
+        """Fuse P(occupied) ``p`` (n,) into voxels ``keys`` (n,) in order; returns (updates, new voxels)."""
+        self._sorted = None
+        done = [s.apply(keys, p, fusion, ib, i, self.shards) for i, s in enumerate(self.parts)]
+        return sum(d[0] for d in done), sum(d[1] for d in done)
+
+    def lookup(self, keys: NDArray[np.int64]) -> NDArray[np.float64]:
+        """Stored values (n,) of voxel ``keys`` (n,), NaN where the map has none."""
+        if self.shards == 1:
+            return self.parts[0].lookup(keys)
+        own = self.owners(keys)
+        out = np.empty(keys.size, np.float64)
+        for i, s in enumerate(self.parts):
+            sel = own == i
+            out[sel] = s.lookup(np.ascontiguousarray(keys[sel]))
+        return out
+
+    def sorted_items(self) -> tuple[NDArray[np.int64], NDArray[np.float32]]:
+        """Every voxel's key (n,) and value (n,), ascending keys (read-only arrays, kept until the next change)."""
+        if self.shards == 1:
+            return self.parts[0].sorted_items()
+        if self._sorted is None:
+            items = [s.sorted_items() for s in self.parts]
+            keys = np.empty(len(self), np.int64)
+            vals = np.empty(len(self), np.float32)
+            _merge_sorted(tuple(k for k, _ in items), tuple(v for _, v in items), keys, vals)
+            keys.flags.writeable = False
+            vals.flags.writeable = False
+            self._sorted = (keys, vals)
+        return self._sorted
+
+    @classmethod
+    def from_sorted(cls, keys: NDArray[np.int64], values: NDArray[np.float32], shards: int = 1) -> ShardedStore:
+        """``shards`` stores holding strictly ascending ``keys`` (n,) with ``values`` (n,)."""
+        if shards == 1:
+            return cls(parts=[VoxelStore.from_sorted(keys, values)])
+        own = np.empty(keys.size, np.int64)
+        owners(keys, shards, own)
+        return cls(parts=[VoxelStore.from_sorted(keys[own == i], values[own == i]) for i in range(shards)])
+
+    def copy(self) -> ShardedStore:
+        """A deep copy, laid out without gaps."""
+        return ShardedStore(parts=[p.copy() for p in self.parts])

@@ -33,12 +33,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from rescuemap._jitcache import kernel
 from rescuemap.checks import check_array
 from rescuemap.errors import ArrayError, ConfigError, MapFormatError
 from rescuemap.geometry.grid import INDEX_LIMIT, centers_of, check_resolution, indices_of, pack_keys, unpack_keys
-from rescuemap.mapping.beams import BeamModel, Beams, beam_model, check_max_occupied, prepare_beams
+from rescuemap.mapping.beams import beam_model, check_max_occupied, prepare_beams
 from rescuemap.mapping.fusion import Fusion, make_fusion
+from rescuemap.mapping.insert import default_threads, insert_beams
 from rescuemap.mapping.mapfile import FORMAT_NAME, FORMAT_VERSION, READABLE_VERSIONS, MapContents, read_map, write_map
 from rescuemap.mapping.models import (
     Bounded,
@@ -51,9 +51,8 @@ from rescuemap.mapping.models import (
     models_to_json,
     resolve_models,
 )
-from rescuemap.mapping.sensor_model import beam_voxels, scratch_buffers
 from rescuemap.mapping.sensors import ReadingStatus, SensorSpec
-from rescuemap.mapping.store import OK, StoreArrays, VoxelStore, apply_updates
+from rescuemap.mapping.store import ShardedStore
 
 __all__ = ["FORMAT_NAME", "FORMAT_VERSION", "READABLE_VERSIONS", "InsertStats", "VoxelMap"]
 
@@ -99,58 +98,6 @@ class InsertStats:
         }
 
 
-# ---------------------------------------------------------------------------------------------------------
-# The compiled insertion loop: the sensor model's kernels feeding the store.
-
-#: Returned by :func:`_insert_batch` when a reading's voxels do not fit the scratch buffers.
-NEED_SCRATCH = 4
-
-
-@kernel
-def _insert_batch(
-    model: BeamModel,
-    beams: Beams,
-    r0: int,
-    m0: int,
-    n0: int,
-    store: StoreArrays,
-    method: int,
-    a: float,
-    lo: float,
-    hi: float,
-    use_bounds: bool,
-    ib: NDArray[np.int64],
-    keys: NDArray[np.int64],
-    p: NDArray[np.float64],
-    region: NDArray[np.int8],
-    counts: NDArray[np.int64],
-) -> tuple[int, int, int, int]:
-    """Insert beams ``r0..`` in order, each one's voxels computed into ``keys``/``p`` and then fused.
-
-    To resume, beam ``r0``'s ``n0`` voxels are already in the buffers and those before ``m0`` applied
-    (``n0 = -1``: not computed yet). Returns ``(beam, voxel, count, code)``: code ``OK`` when every beam is in;
-    a ``NEED_*`` code of :mod:`rescuemap.mapping.store` when the store must grow (then call again with the same
-    three numbers); ``NEED_SCRATCH`` when the buffers must hold ``count`` voxels (then call again with
-    ``(beam, 0, -1)``). ``method``, ``a``, ``lo``, ``hi`` are the fusion's (:func:`~rescuemap.mapping.fusion.fuse`),
-    ``ib`` the index box kept when ``use_bounds``; ``counts`` accumulates (updates, new voxels).
-    """
-    r = r0
-    m = m0
-    n = n0
-    while r < beams.reading.size:
-        if n < 0:
-            n = beam_voxels(model, beams, r, keys, p, region)
-            if n < 0:
-                return r, 0, -n, NEED_SCRATCH
-            m = 0
-        m, code = apply_updates(store, keys, p, m, n, method, a, lo, hi, use_bounds, ib, counts)
-        if code != OK:
-            return r, m, n, code
-        r += 1
-        n = -1
-    return r, 0, -1, OK
-
-
 class VoxelMap:
     """A sparse 3D occupancy map on a cubic grid.
 
@@ -166,11 +113,14 @@ class VoxelMap:
         bounds_m: optional ``((xmin, ymin, zmin), (xmax, ymax, zmax))`` in world metres: only voxels whose centres
             lie inside are stored (a ray that leaves the bounds keeps its in-bounds part).
         metadata: free JSON-serialisable information saved with the map (robot positions, sensor, ...).
+        threads: threads that insert a batch of readings (:mod:`rescuemap.mapping.insert`); None: the cores this
+            process may run on. The map is the same, bit for bit, for any number.
 
     Raises:
         ConfigError: the resolution is outside 1 mm to 1 m, the fusion method is unknown or its parameters out of
             range, ``max_occupied`` is outside (0, 1], the model is unknown (or contradicts ``bounded_model``), or
-            ``bounds_m`` is not two finite corners with min < max inside the addressable grid.
+            ``bounds_m`` is not two finite corners with min < max inside the addressable grid, or ``threads`` is
+            not a whole number >= 1.
     """
 
     def __init__(
@@ -183,7 +133,13 @@ class VoxelMap:
         model: ModelSpec | None = None,
         bounds_m: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None,
         metadata: dict[str, Any] | None = None,
+        threads: int | None = None,
     ) -> None:
+        if threads is None:
+            threads = default_threads()
+        if isinstance(threads, bool) or not isinstance(threads, int | np.integer) or threads < 1:
+            raise ConfigError(f"threads must be a whole number >= 1, got {threads!r}")
+        self.threads = int(threads)
         self.resolution_m = check_resolution(resolution_m)
         self.fusion = make_fusion(fusion)
         self.max_occupied = check_max_occupied(max_occupied)
@@ -205,7 +161,7 @@ class VoxelMap:
             r = self.resolution_m
             indices_of(np.stack([lo, hi]), r)  # range check
             self._ib = np.concatenate([np.ceil(lo / r - 0.5), np.floor(hi / r - 0.5)]).astype(np.int64)
-        self._store = VoxelStore()
+        self._store = ShardedStore(self.threads)
         self.stats = InsertStats()
 
     @property
@@ -299,23 +255,12 @@ class VoxelMap:
         stats.by_status = dict(
             zip(_STATUS_NAMES, np.bincount(status, minlength=len(_STATUS_NAMES)).tolist(), strict=True)
         )
-        a, lo, hi = self.fusion.params
-        use_bounds = self.bounds_m is not None
-        counts = np.zeros(2, np.int64)
-        r, m, n = 0, 0, -1
-        while r < beams.reading.size:
-            b_keys, b_p, b_region = scratch_buffers()
-            r, m, n, code = _insert_batch(
-                model, beams, r, m, n, self._store.arrays(), self.fusion.code, a, lo, hi, use_bounds, self._ib,
-                b_keys, b_p, b_region, counts,
-            )  # fmt: skip
-            if code == NEED_SCRATCH:
-                scratch_buffers(n)
-                m, n = 0, -1
-            elif code != OK:
-                self._store.grow(code)
-        stats.voxel_updates = int(counts[0])
-        stats.new_voxels = int(counts[1])
+        updates, new = insert_beams(
+            self._store, model, beams, (self.fusion.code, *self.fusion.params),
+            self._ib if self.bounds_m is not None else None,
+        )  # fmt: skip
+        stats.voxel_updates = updates
+        stats.new_voxels = new
         self.stats.add(stats)
         return stats
 
@@ -430,7 +375,7 @@ class VoxelMap:
         """A deep copy."""
         other = VoxelMap(
             self.resolution_m, self.fusion, max_occupied=self.max_occupied, model=self.model, bounds_m=self.bounds_m,
-            metadata=json.loads(json.dumps(self.metadata)),
+            metadata=json.loads(json.dumps(self.metadata)), threads=self.threads,
         )  # fmt: skip
         other._store = self._store.copy()
         other.stats.add(self.stats)
@@ -479,8 +424,9 @@ class VoxelMap:
         return write_map(path, self.contents())
 
     @classmethod
-    def load(cls, path: str | os.PathLike[str]) -> VoxelMap:
-        """Read a map file of any readable version (:func:`~rescuemap.mapping.mapfile.read_map`).
+    def load(cls, path: str | os.PathLike[str], *, threads: int | None = None) -> VoxelMap:
+        """Read a map file of any readable version (:func:`~rescuemap.mapping.mapfile.read_map`), into a map of
+        ``threads`` (as the constructor's).
 
         Raises:
             MapFormatError: naming the file, if it is not a valid map file or its settings are out of range.
@@ -492,10 +438,11 @@ class VoxelMap:
             m = cls(
                 c.resolution_m, c.fusion, max_occupied=c.max_occupied, model=model,
                 bounded_model=c.bounded_model if model is None else False, bounds_m=c.bounds_m, metadata=c.metadata,
+                threads=threads,
             )  # fmt: skip
         except ConfigError as err:
             raise MapFormatError(f"{Path(path)}: bad header ({err})") from err
-        m._store = VoxelStore.from_sorted(c.keys, c.values)
+        m._store = ShardedStore.from_sorted(c.keys, c.values, m.threads)
         return m
 
 

@@ -1,0 +1,164 @@
+"""The compiled insertion loop, on one thread or several: the sensor model's kernels feeding the stores.
+
+Every beam's voxels come from :func:`~rescuemap.mapping.sensor_model.beam_voxels` (the kernel of
+:func:`~rescuemap.mapping.sensor_model.reading_voxels` too) and go straight into the store
+(:func:`~rescuemap.mapping.store.apply_updates`), beam after beam, so every voxel sees its updates in reading
+order: the map equals one-by-one insertion.
+
+**Threads.** A map of ``threads`` = N keeps its bricks in N stores (:class:`~rescuemap.mapping.store.ShardedStore`,
+each brick in the one :func:`~rescuemap.mapping.store.owner` names). Each of N threads runs the whole loop over
+all the beams and fuses only the voxels of its own store's bricks: the stores are disjoint, no thread waits for
+another, and each voxel gets the updates of the same readings, in the same order, with the same arithmetic as
+on one thread (no ``fastmath``, nothing reassociated), so the map is the same bit for bit whatever N is. The cost
+is that every thread computes every beam's voxels (the cheaper part of an insertion: the store's is the larger),
+so N threads run about ``1 / (c + (1 - c) / N)`` times faster for a share ``c`` of that work.
+
+The kernels release the GIL; the helper threads are a pool made at first use (:func:`_pool`), one per process
+and size, so importing this module starts nothing. A batch of few beams is inserted on the caller's thread,
+shard after shard: handing it to threads would cost more than it saves.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+from numpy.typing import NDArray
+
+from rescuemap._jitcache import kernel
+from rescuemap.mapping.beams import BeamModel, Beams
+from rescuemap.mapping.sensor_model import beam_voxels, scratch_buffers
+from rescuemap.mapping.store import OK, ShardedStore, StoreArrays, VoxelStore, apply_updates
+
+__all__ = ["PARALLEL_FROM", "default_threads", "insert_beams"]
+
+#: Returned by :func:`_insert_batch` when a reading's voxels do not fit the scratch buffers.
+NEED_SCRATCH = 4
+#: Beams of a batch from which its shards are inserted by threads of their own (fewer: one after the other).
+PARALLEL_FROM = 64
+
+
+def default_threads() -> int:
+    """The cores this process may run on (``os.sched_getaffinity``; ``os.cpu_count`` where that is missing)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+@kernel
+def _insert_batch(
+    model: BeamModel,
+    beams: Beams,
+    r0: int,
+    m0: int,
+    n0: int,
+    store: StoreArrays,
+    method: int,
+    a: float,
+    lo: float,
+    hi: float,
+    use_bounds: bool,
+    ib: NDArray[np.int64],
+    shard: int,
+    shards: int,
+    keys: NDArray[np.int64],
+    p: NDArray[np.float64],
+    region: NDArray[np.int8],
+    counts: NDArray[np.int64],
+) -> tuple[int, int, int, int]:
+    """Insert beams ``r0..`` in order into shard ``shard`` of ``shards``, each one's voxels computed into
+    ``keys``/``p`` and then fused (those of the shard's bricks).
+
+    To resume, beam ``r0``'s ``n0`` voxels are already in the buffers and those before ``m0`` applied
+    (``n0 = -1``: not computed yet). Returns ``(beam, voxel, count, code)``: code ``OK`` when every beam is in;
+    a ``NEED_*`` code of :mod:`rescuemap.mapping.store` when the store must grow (then call again with the same
+    three numbers); ``NEED_SCRATCH`` when the buffers must hold ``count`` voxels (then call again with
+    ``(beam, 0, -1)``). ``method``, ``a``, ``lo``, ``hi`` are the fusion's (:func:`~rescuemap.mapping.fusion.fuse`),
+    ``ib`` the index box kept when ``use_bounds``; ``counts`` accumulates (updates, new voxels).
+    """
+    r = r0
+    m = m0
+    n = n0
+    while r < beams.reading.size:
+        if n < 0:
+            n = beam_voxels(model, beams, r, keys, p, region)
+            if n < 0:
+                return r, 0, -n, NEED_SCRATCH
+            m = 0
+        m, code = apply_updates(store, keys, p, m, n, method, a, lo, hi, use_bounds, ib, shard, shards, counts)
+        if code != OK:
+            return r, m, n, code
+        r += 1
+        n = -1
+    return r, 0, -1, OK
+
+
+def _insert_shard(
+    store: VoxelStore,
+    shard: int,
+    shards: int,
+    model: BeamModel,
+    beams: Beams,
+    fusion: tuple[int, float, float, float],
+    ib: NDArray[np.int64] | None,
+) -> NDArray[np.int64]:
+    """Every beam into one shard, growing its store and this thread's buffers as the kernel asks; returns the
+    counts (updates, new voxels)."""
+    method, a, lo, hi = fusion
+    use_bounds = ib is not None
+    box = ib if ib is not None else np.zeros(6, np.int64)
+    counts = np.zeros(2, np.int64)
+    r, m, n = 0, 0, -1
+    while r < beams.reading.size:
+        keys, p, region = scratch_buffers()
+        r, m, n, code = _insert_batch(
+            model, beams, r, m, n, store.arrays(), method, a, lo, hi, use_bounds, box, shard, shards, keys, p,
+            region, counts,
+        )  # fmt: skip
+        if code == NEED_SCRATCH:
+            scratch_buffers(n)
+            m, n = 0, -1
+        elif code != OK:
+            store.grow(code)
+    return counts
+
+
+_POOLS: dict[int, ThreadPoolExecutor] = {}
+_POOLS_LOCK = threading.Lock()
+
+
+def _pool(threads: int) -> ThreadPoolExecutor:
+    """The process's pool of ``threads - 1`` helper threads (the caller's thread is the last one)."""
+    with _POOLS_LOCK:
+        pool = _POOLS.get(threads)
+        if pool is None:
+            pool = _POOLS[threads] = ThreadPoolExecutor(threads - 1, thread_name_prefix="rescuemap-insert")
+        return pool
+
+
+def insert_beams(
+    stores: ShardedStore,
+    model: BeamModel,
+    beams: Beams,
+    fusion: tuple[int, float, float, float],
+    ib: NDArray[np.int64] | None,
+) -> tuple[int, int]:
+    """Fuse every beam of ``beams`` into ``stores`` in order, a thread per shard; returns (updates, new voxels).
+
+    ``fusion`` is ``(code, prior log-odds, lower, upper)`` (:func:`~rescuemap.mapping.fusion.fuse`), ``ib`` the
+    index box (i0, j0, k0, i1, j1, k1) outside which voxels are not stored (None: all are).
+    """
+    stores.arrays()  # the listing of the map is stale from here on
+    n = stores.shards
+    if n == 1 or beams.reading.size < PARALLEL_FROM:
+        done = [_insert_shard(s, i, n, model, beams, fusion, ib) for i, s in enumerate(stores.parts)]
+    else:
+        pool = _pool(n)
+        futures = [
+            pool.submit(_insert_shard, s, i, n, model, beams, fusion, ib) for i, s in enumerate(stores.parts) if i
+        ]
+        done = [_insert_shard(stores.parts[0], 0, n, model, beams, fusion, ib), *[f.result() for f in futures]]
+    return sum(int(c[0]) for c in done), sum(int(c[1]) for c in done)
