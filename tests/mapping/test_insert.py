@@ -4,25 +4,14 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from ray_poses import poses_along as _poses
 
 from rescuemap.errors import ConfigError
-from rescuemap.geometry.frames import transform_from
 from rescuemap.mapping import insert
 from rescuemap.mapping.insert import default_threads
 from rescuemap.mapping.sensors import IR, SONAR
 from rescuemap.mapping.store import ShardedStore
 from rescuemap.mapping.voxelmap import VoxelMap
-
-
-def _poses(origins: np.ndarray, dirs: np.ndarray) -> np.ndarray:
-    out = []
-    for o, d in zip(origins, dirs, strict=True):
-        d = d / np.linalg.norm(d)
-        a = np.array([0.0, 0.0, 1.0]) if abs(d[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
-        y = np.cross(a, d)
-        y /= np.linalg.norm(y)
-        out.append(transform_from(np.column_stack([d, y, np.cross(d, y)]), o))
-    return np.stack(out)
 
 
 def _same_bits(a: VoxelMap, b: VoxelMap) -> None:

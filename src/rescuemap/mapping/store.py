@@ -386,25 +386,36 @@ def apply_updates(
     return n, OK
 
 
-@kernel
-def _lookup(st: StoreArrays, keys: NDArray[np.int64], out: NDArray[np.float64]) -> None:
-    """Stored value of every key (n,) into ``out`` (n,), NaN where the store has no such voxel."""
+@kernel(inline="always")
+def value_of(st: StoreArrays, q: int) -> float:
+    """Stored value of voxel key ``q`` in one store, NaN where it has no such voxel."""
     hk, hv, _bkey, bm, bpre, bstart, _bcount, bsize, vals, _links, _free, state = st
-    shift = state[S_SHIFT]
+    s = _find_brick(hk, hv, q & _BRICK, state[S_SHIFT])
+    if hk[s] == EMPTY:
+        return np.nan
+    b = hv[s]
+    loc = _local(q)
+    w = loc >> 6
+    bit = loc & 63
+    word = bm[b, w]
+    if not (word >> bit) & 1:
+        return np.nan
+    dense = bsize[b] == MAX_SEGMENT
+    return float(vals[bstart[b] + (loc if dense else bpre[b, w] + _popcount(word & ((1 << bit) - 1)))])
+
+
+@kernel(inline="always")
+def sharded_value_of(stores: tuple[StoreArrays, ...], q: int) -> float:
+    """Stored value of voxel key ``q`` in the shard that holds its brick (:func:`owner`), NaN if none."""
+    n = len(stores)
+    return value_of(stores[0 if n == 1 else owner(q & _BRICK, n)], q)
+
+
+@kernel
+def _lookup(stores: tuple[StoreArrays, ...], keys: NDArray[np.int64], out: NDArray[np.float64]) -> None:
+    """Stored value of every key (n,) into ``out`` (n,), NaN where the stores have no such voxel."""
     for m in range(keys.size):
-        q = keys[m]
-        s = _find_brick(hk, hv, q & _BRICK, shift)
-        out[m] = np.nan
-        if hk[s] == EMPTY:
-            continue
-        b = hv[s]
-        loc = _local(q)
-        w = loc >> 6
-        bit = loc & 63
-        word = bm[b, w]
-        if (word >> bit) & 1:
-            dense = bsize[b] == MAX_SEGMENT
-            out[m] = vals[bstart[b] + (loc if dense else bpre[b, w] + _popcount(word & ((1 << bit) - 1)))]
+        out[m] = sharded_value_of(stores, keys[m])
 
 
 @kernel
@@ -686,7 +697,7 @@ class VoxelStore:
     def lookup(self, keys: NDArray[np.int64]) -> NDArray[np.float64]:
         """Stored values (n,) of voxel ``keys`` (n,), NaN where the store has none."""
         out = np.empty(keys.size, np.float64)
-        _lookup(self._arrays(), keys, out)
+        _lookup((self._arrays(),), keys, out)
         return out
 
     def sorted_items(self) -> tuple[NDArray[np.int64], NDArray[np.float32]]:
@@ -788,6 +799,10 @@ class ShardedStore:
         self._sorted = None
         return tuple(p.arrays() for p in self.parts)
 
+    def read_arrays(self) -> tuple[StoreArrays, ...]:
+        """Every shard's arrays, for a kernel that only reads them (:func:`sharded_value_of`)."""
+        return tuple(p._arrays() for p in self.parts)
+
     def owners(self, keys: NDArray[np.int64]) -> NDArray[np.int64]:
         """The shard (n,) of each voxel key (n,)."""
         out = np.empty(keys.size, np.int64)
@@ -808,13 +823,8 @@ class ShardedStore:
 
     def lookup(self, keys: NDArray[np.int64]) -> NDArray[np.float64]:
         """Stored values (n,) of voxel ``keys`` (n,), NaN where the map has none."""
-        if self.shards == 1:
-            return self.parts[0].lookup(keys)
-        own = self.owners(keys)
         out = np.empty(keys.size, np.float64)
-        for i, s in enumerate(self.parts):
-            sel = own == i
-            out[sel] = s.lookup(np.ascontiguousarray(keys[sel]))
+        _lookup(self.read_arrays(), keys, out)
         return out
 
     def sorted_items(self) -> tuple[NDArray[np.int64], NDArray[np.float32]]:

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from rescuemap.checks import check_array
+from rescuemap.checks import check_array, check_positive, check_range
 from rescuemap.errors import ArrayError, ConfigError, MapFormatError
 from rescuemap.geometry.grid import INDEX_LIMIT, centers_of, check_resolution, indices_of, pack_keys, unpack_keys
 from rescuemap.mapping.beams import beam_model, check_max_occupied, prepare_beams
@@ -51,10 +51,11 @@ from rescuemap.mapping.models import (
     models_to_json,
     resolve_models,
 )
+from rescuemap.mapping.raycast import RayHits, cast_rays
 from rescuemap.mapping.sensors import ReadingStatus, SensorSpec
 from rescuemap.mapping.store import ShardedStore
 
-__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "READABLE_VERSIONS", "InsertStats", "VoxelMap"]
+__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "READABLE_VERSIONS", "InsertStats", "RayHits", "VoxelMap"]
 
 
 #: Names of the reading statuses, by code, as InsertStats counts them.
@@ -330,6 +331,51 @@ class VoxelMap:
         found = ~np.isnan(out)
         out[found] = self.fusion.to_probability(out[found])
         return out
+
+    def cast_ray(
+        self, origins: ArrayLike, directions: ArrayLike, max_range_m: float, threshold: float = 0.5
+    ) -> RayHits:
+        """The first voxel with P(occupied) above ``threshold`` along each ray, as OctoMap's ``castRay``.
+
+        Rays start at ``origins`` ((n, 3) or one (3,) for all, metres in ``world``) and go along ``directions``
+        ((n, 3), any length but 0); each walks the grid voxel by voxel from its origin's voxel on
+        (:mod:`rescuemap.mapping.raycast`), through unknown voxels, until a voxel above ``threshold`` or past
+        ``max_range_m`` metres. Returns a :class:`~rescuemap.mapping.raycast.RayHits` (hit, voxel centre,
+        distance).
+
+        Raises:
+            ArrayError: ``directions`` is not a finite (n, 3) array without a zero row, or ``origins`` is neither
+                (3,) nor (n, 3) finite; a ray would leave the addressable grid.
+            ConfigError: ``max_range_m`` is not a finite number > 0, ``threshold`` is outside [0, 1), or the map
+                counts readings.
+        """
+        d = check_array("directions", directions, (None, 3))
+        n = d.shape[0]
+        o = check_array(
+            "origins",
+            np.broadcast_to(np.asarray(origins, np.float64), (n, 3)) if np.shape(origins) == (3,) else origins,
+            (n, 3),
+        )
+        rng = check_positive("max_range_m", max_range_m)
+        if not math.isfinite(rng):
+            raise ConfigError(f"max_range_m must be finite, got {max_range_m!r}")
+        t = check_range("threshold", threshold, 0.0, 1.0)
+        if t >= 1.0:
+            raise ConfigError("threshold must lie in [0, 1): no voxel is above P = 1")
+        self.fusion.to_probability(np.zeros(0))  # a count map has no probability: its error
+        norm = np.linalg.norm(d, axis=1)
+        if n and not np.all(norm > 0.0):
+            raise ArrayError(f"directions must not be zero; row {int(np.argmin(norm > 0.0))} is")
+        unit = np.ascontiguousarray(d / norm[:, None]) if n else np.zeros((0, 3))
+        indices_of(o - rng, self.resolution_m)  # the walk stays inside the grid
+        indices_of(o + rng, self.resolution_m)
+        above = (float(np.log(t / (1.0 - t))) if t > 0.0 else -math.inf) if self.fusion.log_odds else t
+        ijk = np.zeros((n, 3), np.int64)
+        dist = np.empty(n, np.float64)
+        cast_rays(self._store.read_arrays(), np.ascontiguousarray(o), unit, rng, above, self.resolution_m, ijk, dist)
+        hit = ~np.isnan(dist)
+        centers = np.where(hit[:, None], centers_of(ijk, self.resolution_m), np.nan)
+        return RayHits(hit, centers, dist)
 
     def query_box(self, lo_m: ArrayLike, hi_m: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Centres (m, 3) and P(occupied) (m,) of the voxels whose centres lie in the box [lo_m, hi_m] (world).
