@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 
 from rescuemap._jitcache import kernel
 from rescuemap.geometry.grid import BITS, OFFSET
-from rescuemap.mapping.store import StoreArrays, sharded_value_of
+from rescuemap.mapping.store import BRICK_MASK, StoreArrays, brick_of, shard_of, value_in
 
 __all__ = ["RayHits", "cast_rays"]
 
@@ -54,6 +54,7 @@ def cast_rays(
     the distance at which the ray enters it (metres) into ``out_t``; ``out_t`` is NaN for a ray that meets none
     within ``max_range`` metres.
     """
+    shards = len(stores)
     cur = np.empty(3, np.int64)
     step = np.empty(3, np.int64)
     t_max = np.empty(3, np.float64)
@@ -77,9 +78,17 @@ def cast_rays(
                 t_delta[a] = math.inf
         out_t[r] = math.nan
         t0 = 0.0
+        last_bk = -1
+        st = stores[0]
+        b = -1
         while t0 <= max_range:
             q = ((cur[0] + OFFSET) << (2 * BITS)) | ((cur[1] + OFFSET) << BITS) | (cur[2] + OFFSET)
-            v = sharded_value_of(stores, q)
+            bk = q & BRICK_MASK
+            if bk != last_bk:  # a ray crosses a brick in several voxels: one look-up for them all
+                st = stores[shard_of(shards, q)]
+                b = brick_of(st, bk)
+                last_bk = bk
+            v = value_in(st, b, q)
             if v > above:  # False for NaN: unknown voxels are passed through
                 out_ijk[r, 0] = cur[0]
                 out_ijk[r, 1] = cur[1]

@@ -34,6 +34,7 @@ Every kernel that adds voxels stops *before* the voxel it has no room for and sa
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import Any, cast
 
@@ -55,6 +56,8 @@ assert BRICK_EDGE == 8
 _LOW = (7 << (2 * BITS)) | (7 << BITS) | 7
 #: Clears the in-brick bits of a key (a Python int that numba folds in as a constant).
 _BRICK = ~_LOW
+#: The same, public: a voxel key ``& BRICK_MASK`` is its brick's key.
+BRICK_MASK = _BRICK
 EMPTY = -1
 MIN_SEGMENT = 4
 MAX_SEGMENT = 512
@@ -387,13 +390,19 @@ def apply_updates(
 
 
 @kernel(inline="always")
-def value_of(st: StoreArrays, q: int) -> float:
-    """Stored value of voxel key ``q`` in one store, NaN where it has no such voxel."""
-    hk, hv, _bkey, bm, bpre, bstart, _bcount, bsize, vals, _links, _free, state = st
-    s = _find_brick(hk, hv, q & _BRICK, state[S_SHIFT])
-    if hk[s] == EMPTY:
+def brick_of(st: StoreArrays, bk: int) -> int:
+    """The number of brick ``bk`` (a brick key) in one store, or -1 where it has none."""
+    hk, hv = st[0], st[1]
+    s = _find_brick(hk, hv, bk, st[11][S_SHIFT])
+    return -1 if hk[s] == EMPTY else int(hv[s])
+
+
+@kernel(inline="always")
+def value_in(st: StoreArrays, b: int, q: int) -> float:
+    """Stored value of voxel key ``q`` of brick number ``b`` (-1: none) in one store, NaN where it has none."""
+    if b < 0:
         return np.nan
-    b = hv[s]
+    bm, bpre, bstart, bsize, vals = st[3], st[4], st[5], st[7], st[8]
     loc = _local(q)
     w = loc >> 6
     bit = loc & 63
@@ -405,17 +414,35 @@ def value_of(st: StoreArrays, q: int) -> float:
 
 
 @kernel(inline="always")
-def sharded_value_of(stores: tuple[StoreArrays, ...], q: int) -> float:
-    """Stored value of voxel key ``q`` in the shard that holds its brick (:func:`owner`), NaN if none."""
-    n = len(stores)
-    return value_of(stores[0 if n == 1 else owner(q & _BRICK, n)], q)
+def shard_of(shards: int, q: int) -> int:
+    """The shard of voxel key ``q`` among ``shards`` (0 for one)."""
+    return 0 if shards == 1 else owner(q & _BRICK, shards)
 
 
 @kernel
 def _lookup(stores: tuple[StoreArrays, ...], keys: NDArray[np.int64], out: NDArray[np.float64]) -> None:
     """Stored value of every key (n,) into ``out`` (n,), NaN where the stores have no such voxel."""
+    n = len(stores)
     for m in range(keys.size):
-        out[m] = sharded_value_of(stores, keys[m])
+        q = keys[m]
+        st = stores[shard_of(n, q)]
+        out[m] = value_in(st, brick_of(st, q & _BRICK), q)
+
+
+@kernel
+def _values_at_points(
+    stores: tuple[StoreArrays, ...], points: NDArray[np.float64], res: float, out: NDArray[np.float64]
+) -> None:
+    """Stored value of the voxel of every point (n, 3) (metres, inside the grid) into ``out`` (n,), NaN if none."""
+    n = len(stores)
+    for m in range(points.shape[0]):
+        q = (
+            ((math.floor(points[m, 0] / res) + OFFSET) << (2 * BITS))
+            | ((math.floor(points[m, 1] / res) + OFFSET) << BITS)
+            | (math.floor(points[m, 2] / res) + OFFSET)
+        )
+        st = stores[shard_of(n, q)]
+        out[m] = value_in(st, brick_of(st, q & _BRICK), q)
 
 
 @kernel
@@ -800,7 +827,7 @@ class ShardedStore:
         return tuple(p.arrays() for p in self.parts)
 
     def read_arrays(self) -> tuple[StoreArrays, ...]:
-        """Every shard's arrays, for a kernel that only reads them (:func:`sharded_value_of`)."""
+        """Every shard's arrays, for a kernel that only reads them (:func:`value_in`)."""
         return tuple(p._arrays() for p in self.parts)
 
     def owners(self, keys: NDArray[np.int64]) -> NDArray[np.int64]:
@@ -825,6 +852,13 @@ class ShardedStore:
         """Stored values (n,) of voxel ``keys`` (n,), NaN where the map has none."""
         out = np.empty(keys.size, np.float64)
         _lookup(self.read_arrays(), keys, out)
+        return out
+
+    def values_at(self, points: NDArray[np.float64], resolution_m: float) -> NDArray[np.float64]:
+        """Stored values (n,) of the voxels of ``points`` (n, 3) (finite metres inside the grid of
+        ``resolution_m``; :func:`~rescuemap.geometry.grid.indices_of` checks that), NaN where the map has none."""
+        out = np.empty(points.shape[0], np.float64)
+        _values_at_points(self.read_arrays(), np.ascontiguousarray(points, np.float64), resolution_m, out)
         return out
 
     def sorted_items(self) -> tuple[NDArray[np.int64], NDArray[np.float32]]:

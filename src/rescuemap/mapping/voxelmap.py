@@ -35,7 +35,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from rescuemap.checks import check_array, check_positive, check_range
 from rescuemap.errors import ArrayError, ConfigError, MapFormatError
-from rescuemap.geometry.grid import INDEX_LIMIT, centers_of, check_resolution, indices_of, pack_keys, unpack_keys
+from rescuemap.geometry.grid import INDEX_LIMIT, centers_of, check_resolution, indices_of, unpack_keys
 from rescuemap.mapping.beams import beam_model, check_max_occupied, prepare_beams
 from rescuemap.mapping.fusion import Fusion, make_fusion
 from rescuemap.mapping.insert import default_threads, insert_beams
@@ -326,11 +326,11 @@ class VoxelMap:
         Raises:
             ConfigError: a point lies outside the addressable grid, or the map counts readings.
         """
-        keys = pack_keys(indices_of(points, self.resolution_m))
-        out = self._store.lookup(keys)
-        found = ~np.isnan(out)
-        out[found] = self.fusion.to_probability(out[found])
-        return out
+        p = check_array("points", np.atleast_2d(points) if np.ndim(points) == 1 else points, (None, 3))
+        if p.size:
+            indices_of(np.stack([p.min(axis=0), p.max(axis=0)]), self.resolution_m)  # all inside the grid
+        # NaN (unknown) stays NaN through the conversion.
+        return self.fusion.to_probability(self._store.values_at(p, self.resolution_m))
 
     def cast_ray(
         self, origins: ArrayLike, directions: ArrayLike, max_range_m: float, threshold: float = 0.5
