@@ -30,6 +30,11 @@ list is read in by appending (:meth:`VoxelStore.from_sorted`).
 
 Every kernel that adds voxels stops *before* the voxel it has no room for and says which array must grow
 (``NEED_*``); the caller grows it and calls again from there, so an update is applied exactly once.
+
+A map inserted by N threads keeps its bricks in N such stores (:class:`ShardedStore`): each brick lives in the
+one :func:`owner` names (bits of its Fibonacci hash), each thread fills its own store, and look-ups and listings
+go to the owner (:func:`shard_of`, :func:`brick_of`, :func:`value_in`: one look-up serves the point queries and
+the ray casts).
 """
 
 from __future__ import annotations

@@ -10,7 +10,9 @@ insertion. The readings are prepared and turned into voxels exactly as for
 :func:`~rescuemap.mapping.sensor_model.reading_voxels` (:mod:`rescuemap.mapping.beams`, then
 :func:`~rescuemap.mapping.sensor_model.beam_voxels`), so a map fuses the voxels and values that function
 gives. :attr:`VoxelMap.keys` and :attr:`VoxelMap.values` list the voxels in key order, read out of the bricks
-once and kept until the map changes.
+once and kept until the map changes. A map of ``threads`` = N inserts on N threads into N disjoint stores, with
+the same result bit for bit (:mod:`rescuemap.mapping.insert`); :meth:`VoxelMap.cast_ray` finds the first occupied
+voxel along rays (:mod:`rescuemap.mapping.raycast`).
 
 The value per voxel is defined by the fusion method (:mod:`rescuemap.mapping.fusion`): a probability for the dumb
 method, a log-odds for Bayes and log-odds fusion, a number of readings for :class:`~rescuemap.mapping.fusion.Count`;
