@@ -109,3 +109,21 @@ def test_default_threads_are_the_cores_we_may_use() -> None:
 
     assert default_threads() == len(os.sched_getaffinity(0))
     assert VoxelMap(0.05).threads == default_threads()
+
+
+def _build_in_child(n: int) -> int:
+    rng = np.random.default_rng(4)
+    m = VoxelMap(0.05, "logodds", threads=2)
+    m.insert_readings(IR, _poses(np.zeros((n, 3)), rng.normal(size=(n, 3))), rng.uniform(0.3, 2.0, n))
+    return len(m)
+
+
+def test_a_forked_child_inserts_on_threads_of_its_own() -> None:
+    """A child forked after the parent's pool started (the experiment's workers) gets a pool of its own: the
+    parent's threads are not in it, and work handed to them would never finish."""
+    import multiprocessing
+
+    n = 2 * insert.PARALLEL_FROM
+    want = _build_in_child(n)  # the parent's pool now exists
+    with multiprocessing.get_context("fork").Pool(1) as pool:
+        assert pool.apply_async(_build_in_child, (n,)).get(timeout=120) == want

@@ -15,7 +15,8 @@ so N threads run about ``1 / (c + (1 - c) / N)`` times faster for a share ``c`` 
 
 The kernels release the GIL; the helper threads are a pool made at first use (:func:`_pool`), one per process
 and size, so importing this module starts nothing. A batch of few beams is inserted on the caller's thread,
-shard after shard: handing it to threads would cost more than it saves.
+each beam's voxels computed once and fused into shard after shard: handing it to threads would cost more than it
+saves.
 """
 
 from __future__ import annotations
@@ -96,6 +97,77 @@ def _insert_batch(
     return r, 0, -1, OK
 
 
+@kernel
+def _insert_all(
+    model: BeamModel,
+    beams: Beams,
+    r0: int,
+    s0: int,
+    m0: int,
+    n0: int,
+    stores: tuple[StoreArrays, ...],
+    method: int,
+    a: float,
+    lo: float,
+    hi: float,
+    use_bounds: bool,
+    ib: NDArray[np.int64],
+    keys: NDArray[np.int64],
+    p: NDArray[np.float64],
+    region: NDArray[np.int8],
+    counts: NDArray[np.int64],
+) -> tuple[int, int, int, int, int]:
+    """:func:`_insert_batch` on one thread for every shard: each beam's voxels computed once, then fused into
+    shard after shard. Returns and resumes as it does, with the shard: ``(beam, shard, voxel, count, code)``."""
+    r = r0
+    s = s0
+    m = m0
+    n = n0
+    shards = len(stores)
+    while r < beams.reading.size:
+        if n < 0:
+            n = beam_voxels(model, beams, r, keys, p, region)
+            if n < 0:
+                return r, 0, 0, -n, NEED_SCRATCH
+            s = 0
+            m = 0
+        while s < shards:
+            m, code = apply_updates(stores[s], keys, p, m, n, method, a, lo, hi, use_bounds, ib, s, shards, counts)
+            if code != OK:
+                return r, s, m, n, code
+            s += 1
+            m = 0
+        r += 1
+        n = -1
+    return r, 0, 0, -1, OK
+
+
+def _insert_serial(
+    stores: ShardedStore,
+    model: BeamModel,
+    beams: Beams,
+    fusion: tuple[int, float, float, float],
+    ib: NDArray[np.int64] | None,
+) -> NDArray[np.int64]:
+    """Every beam into every shard on the caller's thread (:func:`_insert_all`); returns the counts."""
+    method, a, lo, hi = fusion
+    use_bounds = ib is not None
+    box = ib if ib is not None else np.zeros(6, np.int64)
+    counts = np.zeros(2, np.int64)
+    r, s, m, n = 0, 0, 0, -1
+    while r < beams.reading.size:
+        keys, p, region = scratch_buffers()
+        r, s, m, n, code = _insert_all(
+            model, beams, r, s, m, n, stores.arrays(), method, a, lo, hi, use_bounds, box, keys, p, region, counts
+        )  # fmt: skip
+        if code == NEED_SCRATCH:
+            scratch_buffers(n)
+            s, m, n = 0, 0, -1
+        elif code != OK:
+            stores.parts[s].grow(code)
+    return counts
+
+
 def _insert_shard(
     store: VoxelStore,
     shard: int,
@@ -126,16 +198,21 @@ def _insert_shard(
     return counts
 
 
-_POOLS: dict[int, ThreadPoolExecutor] = {}
+_POOLS: dict[tuple[int, int], ThreadPoolExecutor] = {}
 _POOLS_LOCK = threading.Lock()
 
 
 def _pool(threads: int) -> ThreadPoolExecutor:
-    """The process's pool of ``threads - 1`` helper threads (the caller's thread is the last one)."""
+    """This process's pool of ``threads - 1`` helper threads (the caller's thread is the last one).
+
+    Keyed by the process id too: a child forked from a process with a pool (the experiment's workers) inherits
+    the pool object but none of its threads, and work handed to it would wait for ever.
+    """
+    key = (os.getpid(), threads)
     with _POOLS_LOCK:
-        pool = _POOLS.get(threads)
+        pool = _POOLS.get(key)
         if pool is None:
-            pool = _POOLS[threads] = ThreadPoolExecutor(threads - 1, thread_name_prefix="rescuemap-insert")
+            pool = _POOLS[key] = ThreadPoolExecutor(threads - 1, thread_name_prefix="rescuemap-insert")
         return pool
 
 
@@ -154,7 +231,7 @@ def insert_beams(
     stores.arrays()  # the listing of the map is stale from here on
     n = stores.shards
     if n == 1 or beams.reading.size < PARALLEL_FROM:
-        done = [_insert_shard(s, i, n, model, beams, fusion, ib) for i, s in enumerate(stores.parts)]
+        done = [_insert_serial(stores, model, beams, fusion, ib)]
     else:
         pool = _pool(n)
         futures = [
