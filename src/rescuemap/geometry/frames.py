@@ -28,6 +28,9 @@ from rescuemap.errors import ArrayError, ConfigError, PoseError
 from .quaternions import ROTATION_TOLERANCE, quaternion_to_matrix
 
 __all__ = [
+    "BAD_LAST_ROW",
+    "NOT_A_ROTATION",
+    "NOT_FINITE",
     "ROTATION_TOLERANCE",
     "PtzGeometry",
     "check_transform",
@@ -38,6 +41,7 @@ __all__ = [
     "rotation_y",
     "rotation_z",
     "sensor2world",
+    "transform_fault",
     "transform_from",
     "transform_points",
     "translation",
@@ -145,24 +149,37 @@ def check_transform(T: Any, *, name: str = "transform") -> _F64:
     if A.ndim not in (2, 3) or A.shape[-2:] != (4, 4):
         raise PoseError(f"{name} must be a 4x4 matrix or an (n, 4, 4) stack, got shape {A.shape}")
     S = A.reshape(-1, 4, 4)
+    i, what, err = transform_fault(S)
+    if i < 0:
+        return A
+    at = f"{name}[{i}]" if A.ndim == 3 else name
+    if what == NOT_FINITE:
+        raise PoseError(f"{at} is not finite")
+    if what == BAD_LAST_ROW:
+        raise PoseError(f"{at} last row must be (0, 0, 0, 1), got {S[i, 3].tolist()}")
+    raise PoseError(f"{at} rotation is not orthonormal with det +1 (|R^T R - I| = {err:.3g})")
 
-    def where(bad: ArrayLike) -> str:
-        return f"{name}[{int(np.argmax(bad))}]" if A.ndim == 3 else name
 
-    finite = np.isfinite(S).all(axis=(1, 2))
-    if not finite.all():
-        raise PoseError(f"{where(~finite)} is not finite")
+#: What :func:`transform_fault` found wrong with a transform.
+NOT_FINITE, BAD_LAST_ROW, NOT_A_ROTATION = 1, 2, 3
+
+
+def transform_fault(S: NDArray[np.float64]) -> tuple[int, int, float]:
+    """The first transform of a stack ``S`` (n, 4, 4) that is not a finite rigid transform: ``(index, what,
+    |R^T R - I|)``, ``what`` one of ``NOT_FINITE``, ``BAD_LAST_ROW``, ``NOT_A_ROTATION`` (the first that applies);
+    ``(-1, 0, 0.0)`` when all are. The one test behind :func:`check_transform` and the map's pose check."""
+    finite = np.asarray(np.isfinite(S).all(axis=(1, 2)))
     # np.isclose's default tolerances (atol 1e-8, rtol 1e-5), written out: isclose costs more than the rest.
-    last = (np.abs(S[:, 3] - _LAST_ROW) <= _LAST_ROW_TOL).all(axis=1)
-    if not last.all():
-        raise PoseError(f"{where(~last)} last row must be (0, 0, 0, 1), got {S[int(np.argmax(~last)), 3].tolist()}")
-    R = S[:, :3, :3]
+    last = np.asarray((np.abs(S[:, 3] - _LAST_ROW) <= _LAST_ROW_TOL).all(axis=1))
+    R = np.where(finite[:, None, None], S, np.eye(4))[:, :3, :3]  # no warnings from NaN rows
     err = np.max(np.abs(np.matmul(R.transpose(0, 2, 1), R) - np.eye(3)), axis=(1, 2), initial=0.0)
-    bad = ~(err <= ROTATION_TOLERANCE) | ~(np.linalg.det(R) > 0)
-    if bad.any():
-        i = int(np.argmax(bad))
-        raise PoseError(f"{where(bad)} rotation is not orthonormal with det +1 (|R^T R - I| = {err[i]:.3g})")
-    return A
+    rotation = (err <= ROTATION_TOLERANCE) & (np.linalg.det(R) > 0)
+    bad = ~(finite & last & rotation)
+    if not bad.any():
+        return -1, 0, 0.0
+    i = int(np.argmax(bad))
+    what = NOT_FINITE if not finite[i] else BAD_LAST_ROW if not last[i] else NOT_A_ROTATION
+    return i, what, float(err[i])
 
 
 def invert_transform(T: ArrayLike, *, check: bool = True) -> _F64:

@@ -31,10 +31,9 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from rescuemap._jitcache import kernel
 from rescuemap.checks import check_array
 from rescuemap.errors import ArrayError, ConfigError, PoseError, ReadingError
-from rescuemap.geometry.frames import ROTATION_TOLERANCE
+from rescuemap.geometry.frames import BAD_LAST_ROW, NOT_FINITE, transform_fault
 from rescuemap.geometry.grid import INDEX_LIMIT, check_resolution
 from rescuemap.mapping.models import PARAMS, Bounded, Murphy, SensorModel
 from rescuemap.mapping.sensors import ReadingStatus, SensorSpec, classify_readings
@@ -164,43 +163,14 @@ def _beam_model(
     return BeamModel(cone, half_angle, max_range, angular, code, params, binary, resolution_m)
 
 
-@kernel
-def _pose_fault(poses: NDArray[np.float64], tol: float) -> tuple[int, int, float]:
-    """First pose (n, 4, 4) that is not a finite rigid transform: (index, what, |R^T R - I|), or (-1, 0, 0).
-
-    ``what``: 1 not finite, 2 last row not (0, 0, 0, 1), 3 rotation not orthonormal with det +1.
-    """
-    for n in range(poses.shape[0]):
-        T = poses[n]
-        for a in range(4):
-            for b in range(4):
-                if not math.isfinite(T[a, b]):
-                    return n, 1, 0.0
-        if abs(T[3, 0]) > 1e-9 or abs(T[3, 1]) > 1e-9 or abs(T[3, 2]) > 1e-9 or abs(T[3, 3] - 1.0) > 1e-9:
-            return n, 2, 0.0
-        err = 0.0
-        for a in range(3):
-            for b in range(3):
-                dot = T[0, a] * T[0, b] + T[1, a] * T[1, b] + T[2, a] * T[2, b]
-                err = max(err, abs(dot - (1.0 if a == b else 0.0)))
-        det = (
-            T[0, 0] * (T[1, 1] * T[2, 2] - T[1, 2] * T[2, 1])
-            - T[0, 1] * (T[1, 0] * T[2, 2] - T[1, 2] * T[2, 0])
-            + T[0, 2] * (T[1, 0] * T[2, 1] - T[1, 1] * T[2, 0])
-        )
-        if not (err <= tol) or det <= 0.0:
-            return n, 3, err
-    return -1, 0, 0.0
-
-
 def _check_poses(poses: NDArray[np.float64]) -> None:
     """Raise PoseError naming the first pose (n, 4, 4) that is not a finite rigid transform."""
-    i, what, err = _pose_fault(poses, ROTATION_TOLERANCE)
+    i, what, err = transform_fault(poses)
     if i < 0:
         return
-    if what == 1:
+    if what == NOT_FINITE:
         why = "is not finite"
-    elif what == 2:
+    elif what == BAD_LAST_ROW:
         why = "has a last row other than (0, 0, 0, 1)"
     else:
         why = f"has a rotation that is not orthonormal with det +1 (|R^T R - I| = {err:.3g})"
