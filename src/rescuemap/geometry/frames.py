@@ -16,12 +16,14 @@ with :func:`sensor2world`. Quaternions live in :mod:`rescuemap.geometry.quaterni
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from rescuemap._jitcache import kernel
 from rescuemap.checks import check_array, check_finite
 from rescuemap.errors import ArrayError, ConfigError, PoseError
 
@@ -50,8 +52,6 @@ __all__ = [
 _F64 = NDArray[np.float64]
 #: The two axes a rotation about x, y or z turns, in the order (c, -s; s, c).
 _PLANES = {0: (1, 2), 1: (2, 0), 2: (0, 1)}
-_LAST_ROW = np.array([0.0, 0.0, 0.0, 1.0])
-_LAST_ROW_TOL = 1e-8 + 1e-5 * _LAST_ROW
 
 
 def _angles(name: str, value: ArrayLike) -> _F64:
@@ -148,7 +148,7 @@ def check_transform(T: Any, *, name: str = "transform") -> _F64:
     A = np.asarray(T, dtype=np.float64)
     if A.ndim not in (2, 3) or A.shape[-2:] != (4, 4):
         raise PoseError(f"{name} must be a 4x4 matrix or an (n, 4, 4) stack, got shape {A.shape}")
-    S = A.reshape(-1, 4, 4)
+    S = np.ascontiguousarray(A.reshape(-1, 4, 4))
     i, what, err = transform_fault(S)
     if i < 0:
         return A
@@ -164,22 +164,34 @@ def check_transform(T: Any, *, name: str = "transform") -> _F64:
 NOT_FINITE, BAD_LAST_ROW, NOT_A_ROTATION = 1, 2, 3
 
 
+@kernel
 def transform_fault(S: NDArray[np.float64]) -> tuple[int, int, float]:
     """The first transform of a stack ``S`` (n, 4, 4) that is not a finite rigid transform: ``(index, what,
     |R^T R - I|)``, ``what`` one of ``NOT_FINITE``, ``BAD_LAST_ROW``, ``NOT_A_ROTATION`` (the first that applies);
-    ``(-1, 0, 0.0)`` when all are. The one test behind :func:`check_transform` and the map's pose check."""
-    finite = np.asarray(np.isfinite(S).all(axis=(1, 2)))
-    # np.isclose's default tolerances (atol 1e-8, rtol 1e-5), written out: isclose costs more than the rest.
-    last = np.asarray((np.abs(S[:, 3] - _LAST_ROW) <= _LAST_ROW_TOL).all(axis=1))
-    R = np.where(finite[:, None, None], S, np.eye(4))[:, :3, :3]  # no warnings from NaN rows
-    err = np.max(np.abs(np.matmul(R.transpose(0, 2, 1), R) - np.eye(3)), axis=(1, 2), initial=0.0)
-    rotation = (err <= ROTATION_TOLERANCE) & (np.linalg.det(R) > 0)
-    bad = ~(finite & last & rotation)
-    if not bad.any():
-        return -1, 0, 0.0
-    i = int(np.argmax(bad))
-    what = NOT_FINITE if not finite[i] else BAD_LAST_ROW if not last[i] else NOT_A_ROTATION
-    return i, what, float(err[i])
+    ``(-1, 0, 0.0)`` when all are. The one test behind :func:`check_transform` and the map's pose check, compiled:
+    a map checks the pose of every reading, one reading at a time as often as a million."""
+    for n in range(S.shape[0]):
+        T = S[n]
+        for a in range(4):
+            for b in range(4):
+                if not math.isfinite(T[a, b]):
+                    return n, NOT_FINITE, 0.0
+        # np.isclose's default tolerances (atol 1e-8, rtol 1e-5) against (0, 0, 0, 1).
+        if abs(T[3, 0]) > 1e-8 or abs(T[3, 1]) > 1e-8 or abs(T[3, 2]) > 1e-8 or abs(T[3, 3] - 1.0) > 1e-8 + 1e-5:
+            return n, BAD_LAST_ROW, 0.0
+        err = 0.0
+        for a in range(3):
+            for b in range(3):
+                dot = T[0, a] * T[0, b] + T[1, a] * T[1, b] + T[2, a] * T[2, b]
+                err = max(err, abs(dot - (1.0 if a == b else 0.0)))
+        det = (
+            T[0, 0] * (T[1, 1] * T[2, 2] - T[1, 2] * T[2, 1])
+            - T[0, 1] * (T[1, 0] * T[2, 2] - T[1, 2] * T[2, 0])
+            + T[0, 2] * (T[1, 0] * T[2, 1] - T[1, 1] * T[2, 0])
+        )
+        if not (err <= ROTATION_TOLERANCE) or not det > 0.0:
+            return n, NOT_A_ROTATION, err
+    return -1, 0, 0.0
 
 
 def invert_transform(T: ArrayLike, *, check: bool = True) -> _F64:
