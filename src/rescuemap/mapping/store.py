@@ -30,10 +30,16 @@ list is read in by appending (:meth:`VoxelStore.from_sorted`).
 
 Every kernel that adds voxels stops *before* the voxel it has no room for and says which array must grow
 (``NEED_*``); the caller grows it and calls again from there, so an update is applied exactly once.
+
+A map inserted by N threads keeps its bricks in N such stores (:class:`ShardedStore`): each brick lives in the
+one :func:`owner` names (bits of its Fibonacci hash), each thread fills its own store, and look-ups and listings
+go to the owner (:func:`shard_of`, :func:`brick_of`, :func:`value_in`: one look-up serves the point queries and
+the ray casts).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import Any, cast
 
@@ -47,7 +53,7 @@ from rescuemap.geometry.grid import BITS, BRICK_BITS, MASK, OFFSET
 from rescuemap.mapping._memory import fix_mmap_threshold
 from rescuemap.mapping.fusion import fuse
 
-__all__ = ["BRICK_EDGE", "VoxelStore"]
+__all__ = ["BRICK_EDGE", "ShardedStore", "VoxelStore"]
 
 #: Voxels per brick edge (the kernels below are written for 8: masks of 8 words of 64 bits).
 BRICK_EDGE = 1 << BRICK_BITS
@@ -55,6 +61,8 @@ assert BRICK_EDGE == 8
 _LOW = (7 << (2 * BITS)) | (7 << BITS) | 7
 #: Clears the in-brick bits of a key (a Python int that numba folds in as a constant).
 _BRICK = ~_LOW
+#: The same, public: a voxel key ``& BRICK_MASK`` is its brick's key.
+BRICK_MASK = _BRICK
 EMPTY = -1
 MIN_SEGMENT = 4
 MAX_SEGMENT = 512
@@ -103,6 +111,20 @@ _popcount = cast(Callable[[int], int], intrinsic(_ctpop))
 @kernel(inline="always")
 def _slot(bk: int, shift: int, mask: int) -> int:
     return ((bk * _HASH_MULT) >> shift) & mask
+
+
+@kernel(inline="always")
+def owner(bk: int, shards: int) -> int:
+    """The shard (0 to ``shards - 1``) that holds brick ``bk`` (a brick key): bits of its Fibonacci hash other
+    than those that pick its hash slot, so that neighbouring bricks spread evenly over the shards."""
+    return (((bk * _HASH_MULT) >> 24) & 0x7FFFFFFF) % shards
+
+
+@kernel
+def owners(keys: NDArray[np.int64], shards: int, out: NDArray[np.int64]) -> None:
+    """The shard of every voxel key (n,) into ``out`` (n,)."""
+    for m in range(keys.size):
+        out[m] = owner(keys[m] & _BRICK, shards)
 
 
 @kernel(inline="always")
@@ -262,17 +284,21 @@ def apply_updates(
     hi: float,
     use_bounds: bool,
     ib: NDArray[np.int64],
+    shard: int,
+    shards: int,
     counts: NDArray[np.int64],
 ) -> tuple[int, int]:
     """Fuse ``q_p[m0:n]`` into voxels ``q_keys[m0:n]`` in list order (a voxel may repeat).
 
-    Voxels outside the index box ``ib`` are skipped when ``use_bounds``. ``counts`` accumulates (updates, new
-    voxels). Returns ``(n, OK)``, or ``(m, NEED_*)`` when voxel ``m`` needs room: nothing of ``m`` and after it
-    has been applied.
+    Voxels outside the index box ``ib`` are skipped when ``use_bounds``, and so are those of bricks that another
+    shard holds (:func:`owner`: this store is shard ``shard`` of ``shards``). ``counts`` accumulates (updates,
+    new voxels). Returns ``(n, OK)``, or ``(m, NEED_*)`` when voxel ``m`` needs room: nothing of ``m`` and after
+    it has been applied.
     """
     hk, hv, _bkey, bm, bpre, bstart, bcount, bsize, vals, _links, _free, state = st
     shift = state[S_SHIFT]
     last_bk = -1
+    mine = True
     b = 0
     m = m0
     while m < n:
@@ -282,11 +308,16 @@ def apply_updates(
             continue
         bk = q & _BRICK
         if bk != last_bk:
-            s = _find_brick(hk, hv, bk, shift)
-            b = hv[s] if hk[s] != EMPTY else _add_brick(st, s, bk)
-            if b < 0:
-                return m, -b
+            mine = shards == 1 or owner(bk, shards) == shard
+            if mine:
+                s = _find_brick(hk, hv, bk, shift)
+                b = hv[s] if hk[s] != EMPTY else _add_brick(st, s, bk)
+                if b < 0:
+                    return m, -b
             last_bk = bk
+        if not mine:
+            m += 1
+            continue
         loc = _local(q)
         w = loc >> 6
         word = bm[b, w]
@@ -363,25 +394,60 @@ def apply_updates(
     return n, OK
 
 
+@kernel(inline="always")
+def brick_of(st: StoreArrays, bk: int) -> int:
+    """The number of brick ``bk`` (a brick key) in one store, or -1 where it has none."""
+    hk, hv = st[0], st[1]
+    s = _find_brick(hk, hv, bk, st[11][S_SHIFT])
+    return -1 if hk[s] == EMPTY else int(hv[s])
+
+
+@kernel(inline="always")
+def value_in(st: StoreArrays, b: int, q: int) -> float:
+    """Stored value of voxel key ``q`` of brick number ``b`` (-1: none) in one store, NaN where it has none."""
+    if b < 0:
+        return np.nan
+    bm, bpre, bstart, bsize, vals = st[3], st[4], st[5], st[7], st[8]
+    loc = _local(q)
+    w = loc >> 6
+    bit = loc & 63
+    word = bm[b, w]
+    if not (word >> bit) & 1:
+        return np.nan
+    dense = bsize[b] == MAX_SEGMENT
+    return float(vals[bstart[b] + (loc if dense else bpre[b, w] + _popcount(word & ((1 << bit) - 1)))])
+
+
+@kernel(inline="always")
+def shard_of(shards: int, q: int) -> int:
+    """The shard of voxel key ``q`` among ``shards`` (0 for one)."""
+    return 0 if shards == 1 else owner(q & _BRICK, shards)
+
+
 @kernel
-def _lookup(st: StoreArrays, keys: NDArray[np.int64], out: NDArray[np.float64]) -> None:
-    """Stored value of every key (n,) into ``out`` (n,), NaN where the store has no such voxel."""
-    hk, hv, _bkey, bm, bpre, bstart, _bcount, bsize, vals, _links, _free, state = st
-    shift = state[S_SHIFT]
+def _lookup(stores: tuple[StoreArrays, ...], keys: NDArray[np.int64], out: NDArray[np.float64]) -> None:
+    """Stored value of every key (n,) into ``out`` (n,), NaN where the stores have no such voxel."""
+    n = len(stores)
     for m in range(keys.size):
         q = keys[m]
-        s = _find_brick(hk, hv, q & _BRICK, shift)
-        out[m] = np.nan
-        if hk[s] == EMPTY:
-            continue
-        b = hv[s]
-        loc = _local(q)
-        w = loc >> 6
-        bit = loc & 63
-        word = bm[b, w]
-        if (word >> bit) & 1:
-            dense = bsize[b] == MAX_SEGMENT
-            out[m] = vals[bstart[b] + (loc if dense else bpre[b, w] + _popcount(word & ((1 << bit) - 1)))]
+        st = stores[shard_of(n, q)]
+        out[m] = value_in(st, brick_of(st, q & _BRICK), q)
+
+
+@kernel
+def _values_at_points(
+    stores: tuple[StoreArrays, ...], points: NDArray[np.float64], res: float, out: NDArray[np.float64]
+) -> None:
+    """Stored value of the voxel of every point (n, 3) (metres, inside the grid) into ``out`` (n,), NaN if none."""
+    n = len(stores)
+    for m in range(points.shape[0]):
+        q = (
+            ((math.floor(points[m, 0] / res) + OFFSET) << (2 * BITS))
+            | ((math.floor(points[m, 1] / res) + OFFSET) << BITS)
+            | (math.floor(points[m, 2] / res) + OFFSET)
+        )
+        st = stores[shard_of(n, q)]
+        out[m] = value_in(st, brick_of(st, q & _BRICK), q)
 
 
 @kernel
@@ -656,15 +722,20 @@ class VoxelStore:
         p: NDArray[np.float64],
         fusion: tuple[int, float, float, float],
         ib: NDArray[np.int64] | None,
+        shard: int = 0,
+        shards: int = 1,
     ) -> tuple[int, int]:
-        """Fuse P(occupied) ``p`` (n,) into voxels ``keys`` (n,) in order; returns (updates, new voxels)."""
+        """Fuse P(occupied) ``p`` (n,) into voxels ``keys`` (n,) in order; returns (updates, new voxels).
+
+        As shard ``shard`` of ``shards`` (:class:`ShardedStore`), only the voxels of its own bricks.
+        """
         counts = np.zeros(2, np.int64)
         code, a, lo, hi = fusion
         box = ib if ib is not None else np.zeros(6, np.int64)
         m = 0
         while True:
             m, need = apply_updates(
-                self.arrays(), keys, p, m, keys.size, code, a, lo, hi, ib is not None, box, counts
+                self.arrays(), keys, p, m, keys.size, code, a, lo, hi, ib is not None, box, shard, shards, counts
             )  # fmt: skip
             if need == OK:
                 return int(counts[0]), int(counts[1])
@@ -678,7 +749,7 @@ class VoxelStore:
     def lookup(self, keys: NDArray[np.int64]) -> NDArray[np.float64]:
         """Stored values (n,) of voxel ``keys`` (n,), NaN where the store has none."""
         out = np.empty(keys.size, np.float64)
-        _lookup(self._arrays(), keys, out)
+        _lookup((self._arrays(),), keys, out)
         return out
 
     def sorted_items(self) -> tuple[NDArray[np.int64], NDArray[np.float32]]:
@@ -724,3 +795,126 @@ class VoxelStore:
         """A deep copy, laid out without gaps."""
         keys, vals = self.sorted_items()
         return VoxelStore.from_sorted(keys, vals)
+
+
+@kernel
+def _merge_sorted(
+    keys: tuple[NDArray[np.int64], ...],
+    vals: tuple[NDArray[np.float32], ...],
+    out_keys: NDArray[np.int64],
+    out_vals: NDArray[np.float32],
+) -> None:
+    """Merge ascending key lists (and their values), disjoint, into one ascending list."""
+    parts = len(keys)
+    at = np.zeros(parts, np.int64)
+    for n in range(out_keys.size):
+        best = -1
+        for s in range(parts):
+            if at[s] < keys[s].size and (best < 0 or keys[s][at[s]] < keys[best][at[best]]):
+                best = s
+        out_keys[n] = keys[best][at[best]]
+        out_vals[n] = vals[best][at[best]]
+        at[best] += 1
+
+
+class ShardedStore:
+    """A map's voxels in ``shards`` :class:`VoxelStore` s, each brick in one (:func:`owner`), so that as many
+    threads insert at once into stores of their own, each voxel still getting its updates in order.
+
+    With one shard it is one store. Listings (:meth:`sorted_items`) and look-ups are of the whole map.
+    """
+
+    def __init__(self, shards: int = 1, parts: list[VoxelStore] | None = None) -> None:
+        self.parts = parts if parts is not None else [VoxelStore() for _ in range(shards)]
+        self._sorted: tuple[NDArray[np.int64], NDArray[np.float32]] | None = None
+
+    @property
+    def shards(self) -> int:
+        """Number of stores."""
+        return len(self.parts)
+
+    def __len__(self) -> int:
+        return sum(len(p) for p in self.parts)
+
+    @property
+    def bricks(self) -> int:
+        """Bricks in use, over all shards."""
+        return sum(p.bricks for p in self.parts)
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the stores in use (:attr:`VoxelStore.nbytes`)."""
+        return sum(p.nbytes for p in self.parts)
+
+    def arrays(self) -> tuple[StoreArrays, ...]:
+        """Every shard's arrays, for a kernel that may change the stores."""
+        self._sorted = None
+        return tuple(p.arrays() for p in self.parts)
+
+    def read_arrays(self) -> tuple[StoreArrays, ...]:
+        """Every shard's arrays, for a kernel that only reads them (:func:`value_in`)."""
+        return tuple(p._arrays() for p in self.parts)
+
+    def owners(self, keys: NDArray[np.int64]) -> NDArray[np.int64]:
+        """The shard (n,) of each voxel key (n,)."""
+        out = np.empty(keys.size, np.int64)
+        owners(keys, self.shards, out)
+        return out
+
+    def apply(
+        self,
+        keys: NDArray[np.int64],
+        p: NDArray[np.float64],
+        fusion: tuple[int, float, float, float],
+        ib: NDArray[np.int64] | None,
+    ) -> tuple[int, int]:
+        """Fuse P(occupied) ``p`` (n,) into voxels ``keys`` (n,) in order; returns (updates, new voxels)."""
+        self._sorted = None
+        done = [s.apply(keys, p, fusion, ib, i, self.shards) for i, s in enumerate(self.parts)]
+        return sum(d[0] for d in done), sum(d[1] for d in done)
+
+    def lookup(self, keys: NDArray[np.int64]) -> NDArray[np.float64]:
+        """Stored values (n,) of voxel ``keys`` (n,), NaN where the map has none."""
+        out = np.empty(keys.size, np.float64)
+        _lookup(self.read_arrays(), keys, out)
+        return out
+
+    def relax(self, target: float, factor: float) -> None:
+        """Every stored value pulled toward ``target`` (:meth:`VoxelStore.relax`), in every shard."""
+        self._sorted = None
+        for part in self.parts:
+            part.relax(target, factor)
+
+    def values_at(self, points: NDArray[np.float64], resolution_m: float) -> NDArray[np.float64]:
+        """Stored values (n,) of the voxels of ``points`` (n, 3) (finite metres inside the grid of
+        ``resolution_m``; :func:`~rescuemap.geometry.grid.indices_of` checks that), NaN where the map has none."""
+        out = np.empty(points.shape[0], np.float64)
+        _values_at_points(self.read_arrays(), np.ascontiguousarray(points, np.float64), resolution_m, out)
+        return out
+
+    def sorted_items(self) -> tuple[NDArray[np.int64], NDArray[np.float32]]:
+        """Every voxel's key (n,) and value (n,), ascending keys (read-only arrays, kept until the next change)."""
+        if self.shards == 1:
+            return self.parts[0].sorted_items()
+        if self._sorted is None:
+            items = [s.sorted_items() for s in self.parts]
+            keys = np.empty(len(self), np.int64)
+            vals = np.empty(len(self), np.float32)
+            _merge_sorted(tuple(k for k, _ in items), tuple(v for _, v in items), keys, vals)
+            keys.flags.writeable = False
+            vals.flags.writeable = False
+            self._sorted = (keys, vals)
+        return self._sorted
+
+    @classmethod
+    def from_sorted(cls, keys: NDArray[np.int64], values: NDArray[np.float32], shards: int = 1) -> ShardedStore:
+        """``shards`` stores holding strictly ascending ``keys`` (n,) with ``values`` (n,)."""
+        if shards == 1:
+            return cls(parts=[VoxelStore.from_sorted(keys, values)])
+        own = np.empty(keys.size, np.int64)
+        owners(keys, shards, own)
+        return cls(parts=[VoxelStore.from_sorted(keys[own == i], values[own == i]) for i in range(shards)])
+
+    def copy(self) -> ShardedStore:
+        """A deep copy, laid out without gaps."""
+        return ShardedStore(parts=[p.copy() for p in self.parts])

@@ -10,7 +10,9 @@ insertion. The readings are prepared and turned into voxels exactly as for
 :func:`~rescuemap.mapping.sensor_model.reading_voxels` (:mod:`rescuemap.mapping.beams`, then
 :func:`~rescuemap.mapping.sensor_model.beam_voxels`), so a map fuses the voxels and values that function
 gives. :attr:`VoxelMap.keys` and :attr:`VoxelMap.values` list the voxels in key order, read out of the bricks
-once and kept until the map changes.
+once and kept until the map changes. A map of ``threads`` = N inserts on N threads into N disjoint stores, with
+the same result bit for bit (:mod:`rescuemap.mapping.insert`); :meth:`VoxelMap.cast_ray` finds the first occupied
+voxel along rays (:mod:`rescuemap.mapping.raycast`).
 
 The value per voxel is defined by the fusion method (:mod:`rescuemap.mapping.fusion`): a probability for the dumb
 method, a log-odds for Bayes and log-odds fusion, a number of readings for :class:`~rescuemap.mapping.fusion.Count`;
@@ -33,20 +35,18 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from rescuemap._jitcache import kernel
-from rescuemap.checks import check_array
+from rescuemap.checks import check_array, check_positive, check_range
 from rescuemap.errors import ArrayError, ConfigError, MapFormatError
-from rescuemap.geometry.grid import INDEX_LIMIT, centers_of, check_resolution, indices_of, pack_keys, unpack_keys
+from rescuemap.geometry.grid import INDEX_LIMIT, centers_of, check_resolution, indices_of, unpack_keys
 from rescuemap.mapping.beams import (
     MAX_READING_VOXELS,
     TOO_LARGE,
-    BeamModel,
-    Beams,
     beam_model,
     check_max_occupied,
     prepare_beams,
 )
 from rescuemap.mapping.fusion import Fusion, make_fusion
+from rescuemap.mapping.insert import default_threads, insert_beams
 from rescuemap.mapping.mapfile import FORMAT_NAME, FORMAT_VERSION, READABLE_VERSIONS, MapContents, read_map, write_map
 from rescuemap.mapping.models import (
     Bounded,
@@ -59,11 +59,11 @@ from rescuemap.mapping.models import (
     models_to_json,
     resolve_models,
 )
-from rescuemap.mapping.sensor_model import beam_voxels, scratch_buffers
+from rescuemap.mapping.raycast import RayHits, cast_rays
 from rescuemap.mapping.sensors import ReadingStatus, SensorSpec
-from rescuemap.mapping.store import OK, StoreArrays, VoxelStore, apply_updates
+from rescuemap.mapping.store import ShardedStore
 
-__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "READABLE_VERSIONS", "InsertStats", "VoxelMap"]
+__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "READABLE_VERSIONS", "InsertStats", "RayHits", "VoxelMap"]
 
 
 #: Names of the reading statuses, by code, as InsertStats counts them; then ``too_large``, the readings over the
@@ -110,58 +110,6 @@ class InsertStats:
         }
 
 
-# ---------------------------------------------------------------------------------------------------------
-# The compiled insertion loop: the sensor model's kernels feeding the store.
-
-#: Returned by :func:`_insert_batch` when a reading's voxels do not fit the scratch buffers.
-NEED_SCRATCH = 4
-
-
-@kernel
-def _insert_batch(
-    model: BeamModel,
-    beams: Beams,
-    r0: int,
-    m0: int,
-    n0: int,
-    store: StoreArrays,
-    method: int,
-    a: float,
-    lo: float,
-    hi: float,
-    use_bounds: bool,
-    ib: NDArray[np.int64],
-    keys: NDArray[np.int64],
-    p: NDArray[np.float64],
-    region: NDArray[np.int8],
-    counts: NDArray[np.int64],
-) -> tuple[int, int, int, int]:
-    """Insert beams ``r0..`` in order, each one's voxels computed into ``keys``/``p`` and then fused.
-
-    To resume, beam ``r0``'s ``n0`` voxels are already in the buffers and those before ``m0`` applied
-    (``n0 = -1``: not computed yet). Returns ``(beam, voxel, count, code)``: code ``OK`` when every beam is in;
-    a ``NEED_*`` code of :mod:`rescuemap.mapping.store` when the store must grow (then call again with the same
-    three numbers); ``NEED_SCRATCH`` when the buffers must hold ``count`` voxels (then call again with
-    ``(beam, 0, -1)``). ``method``, ``a``, ``lo``, ``hi`` are the fusion's (:func:`~rescuemap.mapping.fusion.fuse`),
-    ``ib`` the index box kept when ``use_bounds``; ``counts`` accumulates (updates, new voxels).
-    """
-    r = r0
-    m = m0
-    n = n0
-    while r < beams.reading.size:
-        if n < 0:
-            n = beam_voxels(model, beams, r, keys, p, region)
-            if n < 0:
-                return r, 0, -n, NEED_SCRATCH
-            m = 0
-        m, code = apply_updates(store, keys, p, m, n, method, a, lo, hi, use_bounds, ib, counts)
-        if code != OK:
-            return r, m, n, code
-        r += 1
-        n = -1
-    return r, 0, -1, OK
-
-
 class VoxelMap:
     """A sparse 3D occupancy map on a cubic grid.
 
@@ -179,11 +127,14 @@ class VoxelMap:
         bounds_m: optional ``((xmin, ymin, zmin), (xmax, ymax, zmax))`` in world metres: only voxels whose centres
             lie inside are stored (a ray that leaves the bounds keeps its in-bounds part).
         metadata: free JSON-serialisable information saved with the map (robot positions, sensor, ...).
+        threads: threads that insert a batch of readings (:mod:`rescuemap.mapping.insert`); None: the cores this
+            process may run on. The map is the same, bit for bit, for any number.
 
     Raises:
         ConfigError: the resolution is outside 1 mm to 1 m, the fusion method is unknown or its parameters out of
             range, ``max_occupied`` is outside (0, 1], the model is unknown (or contradicts ``bounded_model``), or
-            ``bounds_m`` is not two finite corners with min < max inside the addressable grid.
+            ``bounds_m`` is not two finite corners with min < max inside the addressable grid, or ``threads`` is
+            not a whole number >= 1.
     """
 
     def __init__(
@@ -196,7 +147,13 @@ class VoxelMap:
         model: ModelSpec | None = "default",
         bounds_m: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None,
         metadata: dict[str, Any] | None = None,
+        threads: int | None = None,
     ) -> None:
+        if threads is None:
+            threads = default_threads()
+        if isinstance(threads, bool) or not isinstance(threads, int | np.integer) or threads < 1:
+            raise ConfigError(f"threads must be a whole number >= 1, got {threads!r}")
+        self.threads = int(threads)
         self.resolution_m = check_resolution(resolution_m)
         self.fusion = make_fusion(fusion)
         self.max_occupied = check_max_occupied(max_occupied)
@@ -218,7 +175,7 @@ class VoxelMap:
             r = self.resolution_m
             indices_of(np.stack([lo, hi]), r)  # range check
             self._ib = np.concatenate([np.ceil(lo / r - 0.5), np.floor(hi / r - 0.5)]).astype(np.int64)
-        self._store = VoxelStore()
+        self._store = ShardedStore(self.threads)
         self.stats = InsertStats()
 
     @property
@@ -335,23 +292,12 @@ class VoxelMap:
         stats.by_status = dict(
             zip(_STATUS_NAMES, np.bincount(status, minlength=len(_STATUS_NAMES)).tolist(), strict=True)
         )
-        a, lo, hi = self.fusion.params
-        use_bounds = self.bounds_m is not None
-        counts = np.zeros(2, np.int64)
-        r, m, n = 0, 0, -1
-        while r < beams.reading.size:
-            b_keys, b_p, b_region = scratch_buffers()
-            r, m, n, code = _insert_batch(
-                model, beams, r, m, n, self._store.arrays(), self.fusion.code, a, lo, hi, use_bounds, self._ib,
-                b_keys, b_p, b_region, counts,
-            )  # fmt: skip
-            if code == NEED_SCRATCH:
-                scratch_buffers(n)
-                m, n = 0, -1
-            elif code != OK:
-                self._store.grow(code)
-        stats.voxel_updates = int(counts[0])
-        stats.new_voxels = int(counts[1])
+        updates, new = insert_beams(
+            self._store, model, beams, (self.fusion.code, *self.fusion.params),
+            self._ib if self.bounds_m is not None else None,
+        )  # fmt: skip
+        stats.voxel_updates = updates
+        stats.new_voxels = new
         self.stats.add(stats)
         return stats
 
@@ -442,11 +388,56 @@ class VoxelMap:
         Raises:
             ConfigError: a point lies outside the addressable grid, or the map counts readings.
         """
-        keys = pack_keys(indices_of(points, self.resolution_m))
-        out = self._store.lookup(keys)
-        found = ~np.isnan(out)
-        out[found] = self.fusion.to_probability(out[found])
-        return out
+        p = check_array("points", np.atleast_2d(points) if np.ndim(points) == 1 else points, (None, 3))
+        if p.size:
+            indices_of(np.stack([p.min(axis=0), p.max(axis=0)]), self.resolution_m)  # all inside the grid
+        # NaN (unknown) stays NaN through the conversion.
+        return self.fusion.to_probability(self._store.values_at(p, self.resolution_m))
+
+    def cast_ray(
+        self, origins: ArrayLike, directions: ArrayLike, max_range_m: float, threshold: float = 0.5
+    ) -> RayHits:
+        """The first voxel with P(occupied) above ``threshold`` along each ray, as OctoMap's ``castRay``.
+
+        Rays start at ``origins`` ((n, 3) or one (3,) for all, metres in ``world``) and go along ``directions``
+        ((n, 3), any length but 0); each walks the grid voxel by voxel from its origin's voxel on
+        (:mod:`rescuemap.mapping.raycast`), through unknown voxels, until a voxel above ``threshold`` or past
+        ``max_range_m`` metres. Returns a :class:`~rescuemap.mapping.raycast.RayHits` (hit, voxel centre,
+        distance).
+
+        Raises:
+            ArrayError: ``directions`` is not a finite (n, 3) array without a zero row, or ``origins`` is neither
+                (3,) nor (n, 3) finite; a ray would leave the addressable grid.
+            ConfigError: ``max_range_m`` is not a finite number > 0, ``threshold`` is outside [0, 1), or the map
+                counts readings.
+        """
+        d = check_array("directions", directions, (None, 3))
+        n = d.shape[0]
+        o = check_array(
+            "origins",
+            np.broadcast_to(np.asarray(origins, np.float64), (n, 3)) if np.shape(origins) == (3,) else origins,
+            (n, 3),
+        )
+        rng = check_positive("max_range_m", max_range_m)
+        if not math.isfinite(rng):
+            raise ConfigError(f"max_range_m must be finite, got {max_range_m!r}")
+        t = check_range("threshold", threshold, 0.0, 1.0)
+        if t >= 1.0:
+            raise ConfigError("threshold must lie in [0, 1): no voxel is above P = 1")
+        self.fusion.to_probability(np.zeros(0))  # a count map has no probability: its error
+        norm = np.linalg.norm(d, axis=1)
+        if n and not np.all(norm > 0.0):
+            raise ArrayError(f"directions must not be zero; row {int(np.argmin(norm > 0.0))} is")
+        unit = np.ascontiguousarray(d / norm[:, None]) if n else np.zeros((0, 3))
+        indices_of(o - rng, self.resolution_m)  # the walk stays inside the grid
+        indices_of(o + rng, self.resolution_m)
+        above = (float(np.log(t / (1.0 - t))) if t > 0.0 else -math.inf) if self.fusion.log_odds else t
+        ijk = np.zeros((n, 3), np.int64)
+        dist = np.empty(n, np.float64)
+        cast_rays(self._store.read_arrays(), np.ascontiguousarray(o), unit, rng, above, self.resolution_m, ijk, dist)
+        hit = ~np.isnan(dist)
+        centers = np.where(hit[:, None], centers_of(ijk, self.resolution_m), np.nan)
+        return RayHits(hit, centers, dist)
 
     def query_box(self, lo_m: ArrayLike, hi_m: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Centres (m, 3) and P(occupied) (m,) of the voxels whose centres lie in the box [lo_m, hi_m] (world).
@@ -492,7 +483,7 @@ class VoxelMap:
         """A deep copy."""
         other = VoxelMap(
             self.resolution_m, self.fusion, max_occupied=self.max_occupied, model=self.model, bounds_m=self.bounds_m,
-            metadata=json.loads(json.dumps(self.metadata)),
+            metadata=json.loads(json.dumps(self.metadata)), threads=self.threads,
         )  # fmt: skip
         other._store = self._store.copy()
         other.stats.add(self.stats)
@@ -541,8 +532,9 @@ class VoxelMap:
         return write_map(path, self.contents())
 
     @classmethod
-    def load(cls, path: str | os.PathLike[str]) -> VoxelMap:
-        """Read a map file of any readable version (:func:`~rescuemap.mapping.mapfile.read_map`).
+    def load(cls, path: str | os.PathLike[str], *, threads: int | None = None) -> VoxelMap:
+        """Read a map file of any readable version (:func:`~rescuemap.mapping.mapfile.read_map`), into a map of
+        ``threads`` (as the constructor's).
 
         Raises:
             MapFormatError: naming the file, if it is not a valid map file or its settings are out of range.
@@ -554,10 +546,11 @@ class VoxelMap:
             m = cls(
                 c.resolution_m, c.fusion, max_occupied=c.max_occupied, model=model,
                 bounded_model=c.bounded_model if model is None else False, bounds_m=c.bounds_m, metadata=c.metadata,
+                threads=threads,
             )  # fmt: skip
         except ConfigError as err:
             raise MapFormatError(f"{Path(path)}: bad header ({err})") from err
-        m._store = VoxelStore.from_sorted(c.keys, c.values)
+        m._store = ShardedStore.from_sorted(c.keys, c.values, m.threads)
         return m
 
 
