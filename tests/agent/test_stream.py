@@ -60,9 +60,9 @@ def robot_tf(tf: TfBuffer | StreamMapper, stamps_s: list[float], *, mount_too: b
 
 def test_a_live_stream_message_by_message_gives_map_bags_map_in_stamp_order(bag: Path) -> None:
     contents = read_bag(bag)
-    batch = VoxelMap(RES, "logodds")
+    batch = VoxelMap(RES, "logodds", model="murphy")
     want = map_bag(contents, batch, order="stamp")
-    live = VoxelMap(RES, "logodds")
+    live = VoxelMap(RES, "logodds", model="murphy")
     mapper = StreamMapper(live, StreamOptions(), tf=contents.tf, live=True)
     # The bag's order: at each stamp the sonar reading, then the IR one (as write_readings_bag writes them).
     events = sorted((int(s.stamp_ns[i]), topic != "/sonar", topic, i) for topic, s in contents.ranges.items()
@@ -73,8 +73,9 @@ def test_a_live_stream_message_by_message_gives_map_bags_map_in_stamp_order(bag:
     got = mapper.finish()
     assert live == batch and len(live) > 1000
     assert got.fused == want.fused == 338 and got.skipped == want.skipped == {}
-    # The default order (sonar topics, then IR) is another map: why a live stream is compared in stamp order.
-    topics_first = VoxelMap(RES, "logodds")
+    # The default order (sonar topics, then IR) is another map: why a live stream is compared in stamp order
+    # (Murphy's model, whose cones reach the clamps, where the order of log-odds updates shows).
+    topics_first = VoxelMap(RES, "logodds", model="murphy")
     map_bag(contents, topics_first)
     assert topics_first != live
 
