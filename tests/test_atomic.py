@@ -37,3 +37,19 @@ def test_the_temporaries_of_killed_writers_go_and_a_live_writers_stay(tmp_path: 
     finally:
         os.close(fd)
     assert remove_temporaries(tmp_path) == 1 and not live.exists()  # its writer is gone now
+
+
+def test_abandon_temporaries_removes_the_saves_under_way_and_nothing_else(tmp_path: Path) -> None:
+    """What a worker does before ``os._exit`` when its main process is gone: the temporary file of a save in
+    progress goes, the target and the files already published stay."""
+    from rescuemap.atomic import abandon_temporaries, atomic_path, write_text_atomic
+
+    write_text_atomic(tmp_path / "done.json", "{}")
+    (tmp_path / "target.json").write_text("old")
+    with atomic_path(tmp_path / "target.json") as tmp:
+        tmp.write_text("half")
+        assert abandon_temporaries() == 1
+        assert not tmp.exists()
+        assert abandon_temporaries() == 0  # each once
+        tmp.write_text("half")  # the writer goes on (it would not, in a process ending now): it publishes
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["done.json", "target.json"]

@@ -23,14 +23,35 @@ import fcntl
 import os
 import re
 import tempfile
+import threading
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import IO
 
 from rescuemap.errors import ConfigError
 
-__all__ = ["atomic_path", "check_output", "remove_stale_temporaries", "remove_temporaries", "write_atomic",
-           "write_bytes_atomic", "write_text_atomic", "write_text_once"]  # fmt: skip
+__all__ = ["abandon_temporaries", "atomic_path", "check_output", "remove_stale_temporaries", "remove_temporaries",
+           "write_atomic", "write_bytes_atomic", "write_text_atomic", "write_text_once"]  # fmt: skip
+
+# The temporary files this process is writing now, so that a process that must end at once (a worker whose
+# main process is gone exits without unwinding its threads) can remove them first: see abandon_temporaries.
+_in_progress: set[str] = set()
+_in_progress_lock = threading.Lock()
+
+
+def abandon_temporaries() -> int:
+    """Remove the temporary files of every save this process has under way (their targets are left as they
+    were); returns how many. For a process about to end without unwinding (``os._exit``): nothing it was
+    writing is left behind."""
+    with _in_progress_lock:
+        paths = list(_in_progress)
+        _in_progress.clear()
+    removed = 0
+    for path in paths:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(path)
+            removed += 1
+    return removed
 
 
 def _stale_pattern(target: Path) -> re.Pattern[str]:
@@ -104,6 +125,8 @@ def _published(target: Path, suffix: str, *, once: bool) -> Iterator[Path]:
         fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=f".tmp{suffix}")
     except OSError as err:
         raise OSError(err.errno, f"cannot write {target}: {err.strerror}") from err
+    with _in_progress_lock:
+        _in_progress.add(tmp)
     try:
         fcntl.flock(fd, fcntl.LOCK_EX)
         try:
@@ -124,6 +147,8 @@ def _published(target: Path, suffix: str, *, once: bool) -> Iterator[Path]:
             os.unlink(tmp)
         raise
     finally:
+        with _in_progress_lock:
+            _in_progress.discard(tmp)
         os.close(fd)
 
 

@@ -19,6 +19,7 @@ import psutil
 import pytest
 
 from rescuemap._jitcache import cache_root
+from rescuemap.atomic import _ANY_TEMPORARY
 from rescuemap.errors import ConfigError, EngineError
 from rescuemap.experiment import engine as engine_module
 from rescuemap.experiment.engine import Engine, EngineConfig, Tick
@@ -200,6 +201,9 @@ def test_killing_the_main_process_leaves_no_worker_behind(tmp_path: Path, sig: s
             time.sleep(0.1)
         left = _session(proc.pid)
         assert len(workers) == 2 and not left, [p.cmdline() for p in left]
+        # Nor a temporary file: a worker mid-save removes its own before it exits.
+        temporaries = [p for p in out.rglob("*") if p.is_file() and _ANY_TEMPORARY.fullmatch(p.name)]
+        assert not temporaries, temporaries
     finally:
         for p in _session(proc.pid):  # never leave them to the next test, even when this one fails
             p.kill()

@@ -52,6 +52,9 @@ class WorkerSetup(WorkerPlugin):
 def _exit_with(parent_pid: int) -> None:
     """Exit this process as soon as its parent is no longer ``parent_pid`` (the parent died: SIGKILL, SIGTERM);
     a worker left behind would hold a core and its memory until the machine restarts."""
+    from rescuemap.atomic import abandon_temporaries
+
     while os.getppid() == parent_pid:
         time.sleep(PARENT_POLL_S)
+    abandon_temporaries()  # a task's save under way leaves no temporary file: the record is simply not there
     os._exit(1)
