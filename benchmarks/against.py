@@ -32,7 +32,7 @@ _HIGHER = ("_per_s", "per_second", "ratio")
 _HIGHER_INSIDE = ("speedup", "_per_s_")
 _LOWER = ("_s", "_seconds", "seconds", "_bytes", "bytes_per_voxel", "_ms", "latency", "_mb")
 #: Figures that are setup, not results.
-_SKIP = ("bench_seconds", "records")
+_SKIP = ("bench_seconds",)
 #: Within this factor a change is noise on a shared machine.
 NOISE = 0.10
 
@@ -114,10 +114,13 @@ class Baseline:
 
 
 def numeric_leaves(obj: Any, prefix: str = "") -> Iterator[tuple[str, float]]:
-    """Every finite number under ``obj`` as (dotted path, value); lists are indexed, booleans skipped.
+    """Every finite number under ``obj`` as (dotted path, value); lists are indexed (a record with a
+    ``resolution_m`` by it), booleans skipped.
 
     >>> dict(numeric_leaves({"a": {"b": 2, "c": [1.5, True]}, "bench_seconds": 3}))
     {'a.b': 2.0, 'a.c.0': 1.5}
+    >>> dict(numeric_leaves({"records": [{"resolution_m": 0.02, "ir_rays_per_s": 5e4}]}))
+    {'records.0.02 m.resolution_m': 0.02, 'records.0.02 m.ir_rays_per_s': 50000.0}
     """
     if isinstance(obj, bool):
         return
@@ -132,7 +135,10 @@ def numeric_leaves(obj: Any, prefix: str = "") -> Iterator[tuple[str, float]]:
             yield from numeric_leaves(value, f"{prefix}.{key}" if prefix else str(key))
     elif isinstance(obj, list):
         for i, value in enumerate(obj):
-            yield from numeric_leaves(value, f"{prefix}.{i}" if prefix else str(i))
+            # A record of one resolution is named by it, so that runs of other resolutions still pair up.
+            res = value.get("resolution_m") if isinstance(value, dict) else None
+            label = f"{res:g} m" if isinstance(res, int | float) and not isinstance(res, bool) else str(i)
+            yield from numeric_leaves(value, f"{prefix}.{label}" if prefix else label)
 
 
 def direction(path: str) -> int:

@@ -11,7 +11,16 @@ from benchmarks.against import Baseline, compare, direction, numeric_leaves
 
 def test_numeric_leaves_flattens_dicts_and_lists_and_skips_setup() -> None:
     data = {"a": {"b": 2, "c": [1.5, True, float("nan")]}, "bench_seconds": 3.0, "records": [{"x": 1}], "s": "t"}
-    assert dict(numeric_leaves(data)) == {"a.b": 2.0, "a.c.0": 1.5}
+    assert dict(numeric_leaves(data)) == {"a.b": 2.0, "a.c.0": 1.5, "records.0.x": 1.0}
+
+
+def test_records_pair_up_by_resolution_whatever_their_order() -> None:
+    before = {"records": [{"resolution_m": 0.05, "ir_rays_per_s": 100.0},
+                          {"resolution_m": 0.02, "ir_rays_per_s": 10.0}]}  # fmt: skip
+    after = {"records": [{"resolution_m": 0.02, "ir_rays_per_s": 20.0}]}
+    rows = {r[0]: r for r in compare(before, after)}
+    assert rows["records.0.02 m.ir_rays_per_s"][3] == "2.00x better"
+    assert rows["records.0.02 m.resolution_m"][3] == "1 same"
 
 
 @pytest.mark.parametrize(
