@@ -85,7 +85,9 @@ def test_a_websocket_client_sees_the_map_grow(tmp_path: Path) -> None:
     from websockets.sync.client import connect
 
     out = tmp_path / "live.npz"
-    proc = _start([*SHORT, "--foxglove", "0", "--wait-viewer", "60", "--out", str(out), "--rate", "20"], tmp_path)
+    # A message after every stop (the rate's bound is never reached): on a quiet machine the short scan ends in
+    # well under a second, too soon for a few messages at a rate of 20 a second.
+    proc = _start([*SHORT, "--foxglove", "0", "--wait-viewer", "60", "--out", str(out), "--rate", "1000"], tmp_path)
     try:
         assert proc.stdout is not None
         line = proc.stdout.readline()
