@@ -72,6 +72,31 @@ def note_dashboard(engine: EngineConfig) -> None:
         print("Dask's dashboard, while this runs: http://127.0.0.1:8787/status", file=sys.stderr)
 
 
+def raster_args(p: argparse.ArgumentParser) -> None:
+    """The simulated PTZ raster's options (``record``, ``live``): ``--step-deg``, ``--pan-deg``, ``--tilt-deg``."""
+    p.add_argument("--step-deg", type=float, default=None, help="raster step in degrees (default: the agent's, "
+                   "half the sonar beam)")  # fmt: skip
+    p.add_argument("--pan-deg", type=float, nargs=2, default=(-90.0, 90.0), metavar=("MIN", "MAX"),
+                   help="pan range (default -90 90)")  # fmt: skip
+    p.add_argument("--tilt-deg", type=float, nargs=2, default=(-90.0, 90.0), metavar=("MIN", "MAX"),
+                   help="tilt range, positive down (default -90 90)")  # fmt: skip
+
+
+def scan_config(args: argparse.Namespace) -> Any:
+    """The :class:`~rescuemap.agent.scan.ScanConfig` of :func:`raster_args`' options (degrees to radians).
+
+    Raises:
+        ConfigError: a range or step the scan refuses.
+    """
+    import math
+
+    from rescuemap.agent.scan import ScanConfig
+
+    rad = [math.radians(v) for v in (*args.pan_deg, *args.tilt_deg)]
+    step = {} if args.step_deg is None else {"step_rad": math.radians(args.step_deg)}
+    return ScanConfig(pan_min_rad=rad[0], pan_max_rad=rad[1], tilt_min_rad=rad[2], tilt_max_rad=rad[3], **step)
+
+
 def print_json(obj: Any) -> None:
     """Print ``obj`` as indented JSON on stdout."""
     json.dump(obj, sys.stdout, indent=2, sort_keys=False)

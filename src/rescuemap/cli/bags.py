@@ -20,7 +20,7 @@ from rescuemap.errors import BagError, ConfigError
 from rescuemap.mapping.models import MODEL_CHOICES, choice_name
 from rescuemap.mapping.presets import PRESETS, preset
 
-from ._common import print_json, progress
+from ._common import print_json, progress, raster_args, scan_config
 
 if TYPE_CHECKING:  # the command line starts fast: the mapping stack is imported when a command runs
     from rescuemap.agent.replay import MapBagReport
@@ -80,12 +80,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     r.add_argument("--arena", default="yellow", help="arena name (default yellow)")
     r.add_argument("--arena-seed", type=int, default=0, help="seed of the arena's debris (default 0)")
     r.add_argument("--position", default="1", help="named robot position (default 1)")
-    r.add_argument("--step-deg", type=float, default=None, help="raster step in degrees (default: the agent's, "
-                   "half the sonar beam)")  # fmt: skip
-    r.add_argument("--pan-deg", type=float, nargs=2, default=(-90.0, 90.0), metavar=("MIN", "MAX"),
-                   help="pan range (default -90 90)")  # fmt: skip
-    r.add_argument("--tilt-deg", type=float, nargs=2, default=(-90.0, 90.0), metavar=("MIN", "MAX"),
-                   help="tilt range, positive down (default -90 90)")  # fmt: skip
+    raster_args(r)
     r.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
     r.add_argument("--ideal", action="store_true", help="write the ideal readings of the same rays (no noise)")
     r.add_argument("--storage", choices=("sqlite3", "mcap"), default="sqlite3", help="ROS 2 storage (sqlite3)")
@@ -215,7 +210,6 @@ def run_record(args: argparse.Namespace) -> int:
     """
     from rescuemap.agent.replay import recorded_spec
     from rescuemap.agent.scan import raster, run_scan
-    from rescuemap.experiment.config import ScanConfig
     from rescuemap.io.bags import as_recorded, write_readings_bag
     from rescuemap.sim import MujocoBackend, SimConfig
 
@@ -224,9 +218,7 @@ def run_record(args: argparse.Namespace) -> int:
     vmap = _new_map(args) if args.map_out else None
     if args.map_out:
         check_output(args.map_out, force=args.force, option="--map-out")
-    rad = [math.radians(v) for v in (*args.pan_deg, *args.tilt_deg)]
-    step = {} if args.step_deg is None else {"step_rad": math.radians(args.step_deg)}
-    scan_cfg = ScanConfig(pan_min_rad=rad[0], pan_max_rad=rad[1], tilt_min_rad=rad[2], tilt_max_rad=rad[3], **step)
+    scan_cfg = scan_config(args)
     pans, tilts = raster(scan_cfg)
     backend = MujocoBackend(args.arena, arena_seed=args.arena_seed, config=SimConfig(noise_seed=args.seed),
                             start=args.position)  # fmt: skip

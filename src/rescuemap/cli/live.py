@@ -19,7 +19,7 @@ from rescuemap.mapping.models import MODEL_CHOICES, choice_name
 from rescuemap.mapping.presets import PRESETS
 
 from . import _live_connect as live_connect
-from ._common import print_json, progress
+from ._common import print_json, progress, raster_args, scan_config
 
 __all__ = ["register"]
 
@@ -38,12 +38,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--arena-seed", type=int, default=0, help="seed of the arena's debris (default 0)")
     p.add_argument("--position", default="1", help="named robot position (default 1)")
     p.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
-    p.add_argument("--step-deg", type=float, default=None, help="raster step in degrees (default: the agent's, "
-                   "half the sonar beam)")  # fmt: skip
-    p.add_argument("--pan-deg", type=float, nargs=2, default=(-90.0, 90.0), metavar=("MIN", "MAX"),
-                   help="pan range (default -90 90)")  # fmt: skip
-    p.add_argument("--tilt-deg", type=float, nargs=2, default=(-90.0, 90.0), metavar=("MIN", "MAX"),
-                   help="tilt range, positive down (default -90 90)")  # fmt: skip
+    raster_args(p)
     p.add_argument("--foxglove", type=int, default=None, metavar="PORT", help="serve the Foxglove WebSocket "
                    "protocol on 127.0.0.1:PORT (0: a free port, printed)")  # fmt: skip
     p.add_argument("--allow-remote", action="store_true", help="let the server listen on every interface, "
@@ -127,7 +122,7 @@ def run_live(args: argparse.Namespace) -> int:
         ConfigError: a flag is out of range or contradicts another, an output exists without ``--force``, an
             unknown arena or position, or the server cannot listen on the port.
     """
-    from rescuemap.agent.scan import ScanConfig, raster
+    from rescuemap.agent.scan import raster
     from rescuemap.live.foxglove_sink import FoxgloveSink
     from rescuemap.live.session import LiveConfig, LiveSession
     from rescuemap.live.simulated import stream_scan
@@ -146,9 +141,7 @@ def run_live(args: argparse.Namespace) -> int:
         check_output(args.out, force=args.force)
     if args.mcap is not None:
         check_output(args.mcap, force=args.force, option="--mcap")
-    rad = [math.radians(v) for v in (*args.pan_deg, *args.tilt_deg)]
-    step = {} if args.step_deg is None else {"step_rad": math.radians(args.step_deg)}
-    scan_cfg = ScanConfig(pan_min_rad=rad[0], pan_max_rad=rad[1], tilt_min_rad=rad[2], tilt_max_rad=rad[3], **step)
+    scan_cfg = scan_config(args)
     pans, tilts = raster(scan_cfg)
     backend = MujocoBackend(args.arena, arena_seed=args.arena_seed, config=SimConfig(noise_seed=args.seed),
                             start=args.position)  # fmt: skip
