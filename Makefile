@@ -63,9 +63,10 @@ fuzz: $(STAMP)
 	RESCUEMAP_FUZZ_SCALE=$(FUZZ_SCALE) RESCUEMAP_FUZZ_SEED=$(FUZZ_SEED) $(BIN)/python -m pytest -q \
 	  --timeout 3600 tests/fuzz
 
-# BENCH_AGAINST: the commit measured beside today's code (default: benchmarks/baseline.rev; none to skip).
+# BENCH_AGAINST: the commit measured beside today's code (default: benchmarks/baseline.rev; none to skip);
+# BENCH_ROUNDS=K: alternate before/after K times, figures the medians (default 1).
 bench: $(STAMP) system-deps
-	$(BIN)/python -m benchmarks.run --out bench.json $(if $(BENCH_AGAINST),--against $(BENCH_AGAINST))
+	$(BIN)/python -m benchmarks.run --out bench.json $(if $(BENCH_AGAINST),--against $(BENCH_AGAINST)) $(if $(BENCH_ROUNDS),--rounds $(BENCH_ROUNDS))
 
 lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks tools

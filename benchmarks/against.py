@@ -9,6 +9,10 @@ figure's name says which way is better, whether it is faster or slower.
 
 The baseline is named in ``benchmarks/baseline.rev`` (the last release's commit) or by ``--against REV``;
 ``--against none`` skips it. A baseline the clone does not hold (a shallow clone) is reported and skipped.
+
+``--rounds K`` alternates the two K times (before, after, before, after, ...); each side's figures are then the
+medians over its rounds (:func:`median_section`), so that one burst of load on a shared machine moves one round,
+not the verdict.
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import statistics
 import subprocess
 import sys
 import tarfile
@@ -139,6 +144,30 @@ def numeric_leaves(obj: Any, prefix: str = "") -> Iterator[tuple[str, float]]:
             res = value.get("resolution_m") if isinstance(value, dict) else None
             label = f"{res:g} m" if isinstance(res, int | float) and not isinstance(res, bool) else str(i)
             yield from numeric_leaves(value, f"{prefix}.{label}" if prefix else label)
+
+
+def median_section(sections: list[Any]) -> Any:
+    """One section from the same section measured in several rounds: every number the median of its rounds'
+    values, everything else (text, flags, structure) as in the first round; a number missing from some rounds
+    is the median of those that have it.
+
+    >>> median_section([{"a": 1.0, "b": [3, "x"]}, {"a": 5.0, "b": [1, "y"]}, {"a": 2.0, "b": [2, "z"]}])
+    {'a': 2.0, 'b': [2, 'x']}
+    """
+    first = sections[0]
+    if isinstance(first, bool) or not isinstance(first, int | float | dict | list):
+        return first
+    if isinstance(first, int | float):
+        values = [s for s in sections if isinstance(s, int | float) and not isinstance(s, bool)]
+        finite = [float(v) for v in values if math.isfinite(v)]
+        if not finite:
+            return first
+        m = statistics.median(finite)
+        return int(m) if isinstance(first, int) and m.is_integer() else m
+    if isinstance(first, dict):
+        return {key: median_section([s[key] for s in sections if isinstance(s, dict) and key in s]) for key in first}
+    same = [s for s in sections if isinstance(s, list) and len(s) == len(first)]
+    return [median_section([s[i] for s in same]) for i in range(len(first))]
 
 
 def direction(path: str) -> int:

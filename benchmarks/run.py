@@ -11,7 +11,9 @@ and noisy, so modules report medians of repeats and ratios). The core module als
 
 Before/after: each module also runs as it was at a baseline commit (``benchmarks/baseline.rev``, or
 ``--against REV``; ``--against none`` skips it), interleaved with today's, and a second table pairs the figures
-both runs share (see :mod:`benchmarks.against`); ``bench.json["before_after"]`` keeps those rows.
+both runs share (see :mod:`benchmarks.against`); ``bench.json["before_after"]`` keeps those rows. With
+``--rounds K`` the two alternate K times and both sides' figures are medians over their rounds (the module's own
+table above it is of its last round).
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ from pathlib import Path
 from typing import Any
 
 import benchmarks
-from benchmarks.against import Baseline, compare, default_baseline
+from benchmarks.against import Baseline, compare, default_baseline, median_section
 
 
 def _write_atomic(path: Path, obj: Any) -> None:
@@ -52,6 +54,10 @@ def _print_table(
             print("  " + "  ".join("-" * w for w in widths))
 
 
+def _rounds(n: int) -> str:
+    return f" (medians of {n} alternating rounds)" if n > 1 else ""
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--out", default="bench.json")
@@ -62,7 +68,15 @@ def main() -> int:
         default=default_baseline(),
         help="a commit to measure beside today's code in the same run (default: benchmarks/baseline.rev; none)",
     )
+    parser.add_argument(
+        "--rounds",
+        type=int,
+        default=1,
+        help="with a baseline: alternate before/after this many times, figures the medians (default 1)",
+    )
     args = parser.parse_args()
+    if args.rounds < 1:
+        parser.error(f"--rounds must be >= 1, got {args.rounds}")
     baseline: Baseline | None = None
     if args.against and args.against != "none":
         try:
@@ -83,17 +97,30 @@ def main() -> int:
         title = getattr(module, "NAME", name)
         if args.only and title not in args.only and name not in args.only:
             continue
-        before = baseline.run(name, args.quick) if baseline is not None and name in baseline.modules() else None
+        paired = baseline is not None and name in baseline.modules()
+        befores: list[Any] = []
+        afters: list[dict[str, Any]] = []
         t0 = time.perf_counter()
-        section = module.run(args.quick)
+        for _ in range(args.rounds if paired else 1):
+            if baseline is not None and paired:
+                old = baseline.run(name, args.quick)
+                if old is not None:
+                    befores.append(old)
+            afters.append(module.run(args.quick))
+        section = afters[-1]
+        if len(afters) > 1:
+            section["data"] = median_section([a["data"] for a in afters])
+            section["data"]["rounds"] = len(afters)
         section["data"]["bench_seconds"] = round(time.perf_counter() - t0, 2)
         _print_table(title, section["rows"])
+        before = median_section(befores) if befores else None
         if before is not None:
             rows = compare(before, section["data"])
             result["before_after"][title] = rows
             moved = [r for r in rows if not r[3].endswith("same")]
             _print_table(
-                f"{title}: before ({args.against}) / after, {len(rows) - len(moved)} of {len(rows)} figures identical",
+                f"{title}: before ({args.against}) / after{_rounds(len(afters))}, "
+                f"{len(rows) - len(moved)} of {len(rows)} figures identical",
                 moved,
                 ("figure", "before", "after", "ratio"),
             )

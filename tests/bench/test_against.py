@@ -6,7 +6,7 @@ from __future__ import annotations
 import subprocess
 
 import pytest
-from benchmarks.against import Baseline, compare, direction, numeric_leaves
+from benchmarks.against import Baseline, compare, direction, median_section, numeric_leaves
 
 
 def test_numeric_leaves_flattens_dicts_and_lists_and_skips_setup() -> None:
@@ -70,3 +70,20 @@ def test_baseline_extracts_the_commits_sources() -> None:
 def test_an_unknown_baseline_is_a_clear_error() -> None:
     with pytest.raises(RuntimeError, match="not a commit of this clone"):
         Baseline("no-such-revision-anywhere")
+
+
+def test_median_section_takes_each_figure_s_median_over_rounds() -> None:
+    rounds = [
+        {"rays_per_s": 100.0, "n": 3, "label": "a", "records": [{"resolution_m": 0.02, "load_s": 1.0}], "only": 1.0},
+        {"rays_per_s": 300.0, "n": 5, "label": "b", "records": [{"resolution_m": 0.02, "load_s": 9.0}]},
+        {"rays_per_s": 200.0, "n": 4, "label": "c", "records": [{"resolution_m": 0.02, "load_s": 2.0}], "only": 3.0},
+    ]
+    m = median_section(rounds)
+    assert m == {"rays_per_s": 200.0, "n": 4, "label": "a", "records": [{"resolution_m": 0.02, "load_s": 2.0}],
+                 "only": 2.0}  # fmt: skip
+    assert isinstance(m["n"], int)
+    # A burst of load in one round (the 9.0) does not move the verdict against a steady baseline.
+    rows = {
+        r[0]: r for r in compare(median_section([{"load_s": 2.2}, {"load_s": 2.1}, {"load_s": 1.9}]), m["records"][0])
+    }
+    assert rows["load_s"][3] == "0.95x within noise"
