@@ -168,8 +168,9 @@ def test_kernel_bounded_names_the_form_and_refuses_a_weighted_no_return() -> Non
     assert kernel_bounded("murphy") is False
     assert kernel_bounded("bounded") is True
     assert kernel_bounded(Bounded(max_occupied=0.9)) is True
-    with pytest.raises(ConfigError, match=r"carves no-returns with weight 1, not 0\.2 \('bounded'\)"):
+    with pytest.raises(ConfigError, match=r"weights a no-return by 2\^-k .*not 0\.2"):
         kernel_bounded(Bounded(no_return_weight=0.2))
+    assert kernel_bounded(Bounded(no_return_weight=0.25)) is True
 
 
 def test_worst_case_runs_every_orientation_from_the_floor() -> None:

@@ -17,12 +17,13 @@ from rescuemap.embedded.kernel import (
     KernelConfig,
     decode_keys,
     kernel_bounded,
+    kernel_model,
     kernel_source,
 )
 from rescuemap.errors import ArrayError, ConfigError, MachineError, ReadingError
 from rescuemap.geometry.grid import pack_keys
 from rescuemap.mapping.fusion import Bayes
-from rescuemap.mapping.models import DEFAULT_MODEL
+from rescuemap.mapping.models import DEFAULT_MODEL, Bounded, Murphy
 from rescuemap.mapping.sensor_model import reading_voxels
 
 CONFIG = KernelConfig(resolution_m=0.02, capacity=60000)
@@ -107,6 +108,44 @@ def test_bounded_crosscheck_at_the_critical_orientation_and_no_return(sensor: st
                           mapper=EmbeddedMapper(BOUNDED, program=bounded_program))  # fmt: skip
         assert r.passed, r
         assert r.n_machine > (25_000 if sensor == "sonar" else 240)
+
+
+@pytest.mark.parametrize("weight", [0.5, 0.25, 0.125])
+@pytest.mark.parametrize("sensor", ["sonar", "ir"])
+def test_a_weighted_no_return_crosschecks_and_carves_less(sensor: str, weight: float) -> None:
+    """A no-return of weight 2^-k: the kernel shifts the model's term k bits more, the desktop computes
+    1/2 - w (1/2 - P); the two agree voxel by voxel, valid readings are untouched, and with a prior of 0.5 each
+    carved voxel moves w times as far below 0.5 as with weight 1."""
+    weighted = KernelConfig(resolution_m=0.02, capacity=60000, bounded=True, no_return_weight=weight)
+    tilt = -0.3
+    for distance in (3.0, 5.0):  # a valid reading (unchanged by the weight) and a no-return
+        r = check_reading(weighted, sensor, distance, (0.0, 0.0, 0.0), (0.0, 0.0, 0.7), 0.0, tilt)  # type: ignore[arg-type]
+        assert r.passed, r
+    lowered = {}
+    for w in (1.0, weight):
+        config = KernelConfig(resolution_m=0.02, capacity=60000, prior=0.5, bounded=True, no_return_weight=w)
+        em = EmbeddedMapper(config)
+        em.reading(sensor, 5.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.3), 0.0, tilt)  # type: ignore[arg-type]
+        ijk, p = em.points()
+        lowered[w] = dict(zip(pack_keys(ijk).tolist(), (0.5 - p).tolist(), strict=True))
+    assert lowered[1.0].keys() == lowered[weight].keys()
+    full = np.array([lowered[1.0][k] for k in lowered[1.0]])
+    part = np.array([lowered[weight][k] for k in lowered[1.0]])
+    assert np.all(full >= 0.0) and np.count_nonzero(full > 0.01) > 100
+    np.testing.assert_allclose(part, weight * full, atol=4 * ULP)
+
+
+def test_the_kernel_runs_only_the_no_return_weights_it_can_shift() -> None:
+    assert kernel_model("bounded") == (True, 1.0)
+    assert kernel_model(Bounded(no_return_weight=0.25)) == (True, 0.25)
+    with pytest.raises(ConfigError, match=r"2\^-k"):
+        kernel_model(Bounded(no_return_weight=0.3))
+    with pytest.raises(ConfigError, match="book's no-returns with weight 1"):
+        kernel_model(Murphy(no_return_weight=0.5))
+    with pytest.raises(ConfigError, match="needs the bounded form"):
+        KernelConfig(no_return_weight=0.5)
+    with pytest.raises(ConfigError, match=r"2\^-k"):
+        KernelConfig(bounded=True, no_return_weight=0.3)
 
 
 def test_bounded_model_stays_on_its_side_of_one_half(bounded_program) -> None:  # type: ignore[no-untyped-def]

@@ -51,6 +51,7 @@ from rescuemap.errors import ArrayError
 from rescuemap.geometry.frames import pose_to_transform, sensor2world
 from rescuemap.geometry.grid import pack_keys, unpack_keys
 from rescuemap.mapping.fusion import Bayes
+from rescuemap.mapping.models import Bounded, Murphy
 from rescuemap.mapping.sensor_model import reading_voxels
 from rescuemap.mapping.sensors import region_band
 
@@ -236,7 +237,12 @@ def check_reading(
     A = float(from_fixed(to_fixed(distance_m)))
     T_desk = sensor2world(pose_to_transform(*qx[:6]), qx[6], qx[7], spec.mount_xyz_m, config.ptz)
     T_used = frame_from_axis(s_m, d_m) if stage == "kernel" else T_desk
-    rv = reading_voxels(spec, T_used, A, res, max_occupied=config.max_occupied, bounded=config.bounded)
+    model = (
+        Bounded(max_occupied=config.max_occupied, no_return_weight=config.no_return_weight)
+        if config.bounded
+        else Murphy(max_occupied=config.max_occupied)
+    )
+    rv = reading_voxels(spec, T_used, A, res, model=model)
     # The bands in voxel units; E(A) carries the rounding of EMAX and two roundings of its own.
     R_v = spec.max_range_m / res
     E_v = spec.max_error_m * A / spec.max_range_m / res

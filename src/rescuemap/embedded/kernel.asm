@@ -60,6 +60,7 @@
 .const COSB 0.999q          ; cos(beta)
 .const MAXOCC 0.98q         ; cap of Region I (Murphy's 0.98)
 .const SSH 1                ; the model (see NUMBERS): the book's by default, the host sets the bounded form
+.const NRK 0                ; a no-return's weight is 2^-NRK (bounded form only: its Region II is 1/2 - m/2^(SSH-1+NRK))
 .const F2 65536
 .const OCC 0.98q
 .const OCC0 0
@@ -118,7 +119,7 @@
 .var sx sy sz dx dy dz
 
 ; ---- reading ----
-.var A E tol L ALO RV LEN PFMAX
+.var A E tol L ALO RV LEN PFMAX SHV
 ; ---- cone ----
 .var rho ex ey ilo ihi jlo jhi i j wx wy h hq Lq T0 K1 K2 c3 A2 c2 bh hn2 qx qy nt D sD lo hi u1 u2 hs
 .var ga gb Cq qq rlo rhi DH2 DHT u2ok ka kin kt blo bhi ut t4 inside km jh tlo thi y1 y2 y3 y4 n0
@@ -267,8 +268,12 @@ xf_matvec:
 ;   line: tol = E(A). L = A + tol bounds the cone (or the line's length); ALO = A - tol starts Region I.
 ;   A reading >= RMAX is a no-return: everything up to R is Region II (ALO = BIG), with P capped at 0.5
 ;   (PFMAX): a no-return is no evidence of anything solid (the desktop's rule, rescuemap.sensor_model).
+;   Its weight w = 2^-NRK moves that P towards 1/2 (the desktop's 1/2 - w (1/2 - P)): in the bounded form
+;   P = 1/2 - m/2, so 1/2 - w m/2 is the same subtraction with s shifted NRK bits more (SHV), at no cost per
+;   voxel.
 rd_common:
     mov PFMAX ONE
+    mov SHV SSH
     mulq RMAX INVRES RV     ; R in voxel units
     mulq A INVRES A
     mulq A EMAX t1          ; E(A) = A * EMAX / RMAX
@@ -297,6 +302,7 @@ rd_noreturn:
     mov L RV
     mov ALO BIG
     mov PFMAX HALF          ; Region II capped at P = 0.5
+    add SSH NRK SHV         ; and weighted: s shifted NRK bits more
     ret
 
 ; rd_check: the beam's bounding box, s + [min(0, L d), max(0, L d)] -+ (L tan(beta) + 1) on each axis, must
@@ -872,7 +878,7 @@ cone_model:
     sub ONE t1 ta
     max ta 0 ta
     add tr ta s
-    shr s SSH s             ; the mean, or its half (floored)
+    shr s SHV s             ; the mean, or its half (floored); a no-return's weighted
     ifl2 r ALO cone_region2 cone_region1
     ret
 
@@ -984,12 +990,12 @@ line_region1:               ; r = clip((t0 + tnext) / 2, ALO, L)
     add pnew OCC0 pnew
     ret
 
-line_terms:                 ; s = (max(0, (R - r)/R) + 1) / 2^SSH: the mean (the book's) or its half (bounded)
+line_terms:                 ; s = (max(0, (R - r)/R) + 1) / 2^SHV: the mean (the book's) or its half (bounded)
     sub RV r t1
     divq t1 RV tr
     max tr 0 tr
     add tr ONE s
-    shr s SSH s
+    shr s SHV s
     ret
 
 line_x_or_z:

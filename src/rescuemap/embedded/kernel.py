@@ -39,6 +39,8 @@ __all__ = [
     "decode_keys",
     "default_key_box",
     "kernel_bounded",
+    "kernel_model",
+    "kernel_no_return_shift",
     "kernel_source",
 ]
 
@@ -73,22 +75,46 @@ def _list_order(next_slot: NDArray[np.int64], n: int) -> NDArray[np.int64]:
     return out
 
 
-def kernel_bounded(model: ModelLike) -> bool:
-    """Whether the kernel runs ``model`` (a model, or a name such as ``default``) in its bounded form (else the
-    book's): the kernel implements Murphy's model and its bounded form (``KernelConfig.bounded``), with the
-    no-return weight 1 (a no-return carves with P capped at 0.5).
+def kernel_no_return_shift(weight: float) -> int:
+    """``k`` of a no-return weight ``2^-k`` (the kernel weights a no-return by shifting, at no cost per voxel).
 
     Raises:
-        ConfigError: the model is unknown, is neither of the two, or has another no-return weight.
+        ConfigError: ``weight`` is not one of 1, 1/2, 1/4, ... 2^-15.
+    """
+    for k in range(16):
+        if weight == 2.0**-k:
+            return k
+    raise ConfigError(f"the embedded kernel weights a no-return by 2^-k (1, 0.5, 0.25, ... 2^-15), not {weight}")
+
+
+def kernel_model(model: ModelLike) -> tuple[bool, float]:
+    """How the kernel runs ``model`` (a model, or a name such as ``default``): whether in its bounded form (else
+    the book's), and the no-return weight. The kernel implements Murphy's model and its bounded form
+    (``KernelConfig.bounded``); the book's with a no-return weight of 1 (a no-return carves with P capped at
+    0.5), the bounded form with any weight ``2^-k``.
+
+    Raises:
+        ConfigError: the model is unknown, is neither of the two, or has a no-return weight the kernel cannot
+            run.
     """
     chosen = resolve_model(model)
     if not isinstance(chosen, Murphy):
         raise ConfigError(f"the embedded kernel implements the murphy and bounded models, not {chosen.name!r}")
-    if chosen.no_return_weight != 1.0:
-        raise ConfigError(
-            f"the embedded kernel carves no-returns with weight 1, not {chosen.no_return_weight} ({chosen.name!r})"
-        )
-    return isinstance(chosen, Bounded)
+    bounded = isinstance(chosen, Bounded)
+    w = chosen.no_return_weight
+    if not bounded and w != 1.0:
+        raise ConfigError(f"the embedded kernel carves the book's no-returns with weight 1, not {w} ({chosen.name!r})")
+    kernel_no_return_shift(w)
+    return bounded, w
+
+
+def kernel_bounded(model: ModelLike) -> bool:
+    """Whether the kernel runs ``model`` in its bounded form (:func:`kernel_model`'s first half).
+
+    Raises:
+        ConfigError: as :func:`kernel_model`.
+    """
+    return kernel_model(model)[0]
 
 
 def kernel_source() -> str:
@@ -248,11 +274,13 @@ class KernelConfig:
             :mod:`rescuemap.mapping.sensor_model`); the book's by default.
         key_box: ((imin, imax), (jmin, jmax), (kmin, kmax)) voxel indices the store's keys hold; None gives
             :func:`default_key_box`.
+        no_return_weight: how strongly a no-return carves (the models' ``no_return_weight``): 1, or with
+            ``bounded`` any ``2^-k``.
 
     Raises:
         ConfigError: a field is out of range, the sensors are not a cone and a line sharing max range and
             error, a mount or the PTZ is off the plane y = 0, or ``key_box`` is not a valid
-            :class:`KeyLayout` box.
+            :class:`KeyLayout` box, or ``no_return_weight`` is not one the kernel runs.
     """
 
     resolution_m: float = 0.02
@@ -264,6 +292,7 @@ class KernelConfig:
     ptz: PtzGeometry = field(default_factory=PtzGeometry)
     bounded: bool = False
     key_box: Box | None = None
+    no_return_weight: float = 1.0
 
     def __post_init__(self) -> None:
         check_resolution(self.resolution_m)
@@ -286,6 +315,9 @@ class KernelConfig:
             raise ConfigError(f"bounded must be True or False, got {self.bounded!r}")
         if self.key_box is not None:
             KeyLayout(self.key_box)  # raises ConfigError naming the bad range
+        kernel_no_return_shift(self.no_return_weight)
+        if self.no_return_weight != 1.0 and not self.bounded:
+            raise ConfigError(f"no_return_weight {self.no_return_weight} needs the bounded form (bounded=True)")
 
     @property
     def keys(self) -> KeyLayout:
@@ -320,8 +352,9 @@ class KernelConfig:
         if self.bounded:
             # (1 - m)/2 = 1/2 - m/2 and 1/2 + m (max_occ - 1/2) = 1/2 + (m/2)(2 max_occ - 1): OCC is exact
             # against the book's rounded MAXOCC.
-            return {"SSH": 2, "F2": ONE // 2, "OCC": 2 * maxocc - ONE, "OCC0": ONE // 2}
-        return {"SSH": 1, "F2": ONE, "OCC": maxocc, "OCC0": 0}
+            nrk = kernel_no_return_shift(self.no_return_weight)
+            return {"SSH": 2, "F2": ONE // 2, "OCC": 2 * maxocc - ONE, "OCC0": ONE // 2, "NRK": nrk}
+        return {"SSH": 1, "F2": ONE, "OCC": maxocc, "OCC0": 0, "NRK": 0}
 
     def defines(self) -> dict[str, int]:
         """The ``.const`` values of ``kernel.asm`` for this configuration (Q16.16 words)."""
