@@ -7,11 +7,12 @@ import os
 import stat
 import subprocess
 import sys
-import tempfile
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
+from temporaries import CHILD_WITHOUT_PROC
 
 from rescuemap.atomic import check_output, write_bytes_atomic
 from rescuemap.cli import main
@@ -114,8 +115,9 @@ def test_a_stale_temporary_file_is_removed_by_the_next_save(tmp_path: Path) -> N
     assert sorted(p.name for p in tmp_path.iterdir()) == [other.name, "m.npz"]
 
 
-def test_a_killed_save_leaves_a_temporary_that_the_next_save_removes(tmp_path: Path) -> None:
-    code = (
+@pytest.mark.parametrize("mode", ["unnamed", "no /proc"])
+def test_a_killed_save_leaves_nothing_or_a_temporary_that_the_next_save_removes(tmp_path: Path, mode: str) -> None:
+    code = (CHILD_WITHOUT_PROC if mode != "unnamed" else "") + (
         "import os, sys\n"
         "from rescuemap.atomic import atomic_path\n"
         "with atomic_path(sys.argv[1]) as tmp:\n"
@@ -125,8 +127,11 @@ def test_a_killed_save_leaves_a_temporary_that_the_next_save_removes(tmp_path: P
     target = tmp_path / "m.bin"
     env = os.environ | {"PYTHONPATH": os.pathsep.join(sys.path)}
     assert subprocess.run([sys.executable, "-c", code, str(target)], env=env, check=False).returncode == -9
-    (left,) = tmp_path.iterdir()
-    assert left.name.startswith(".m.bin.") and left.name.endswith(".tmp")
+    if mode == "unnamed":  # Linux: the temporary file had no name, and went with the process
+        assert list(tmp_path.iterdir()) == []
+    else:  # where the OS has no unnamed files: mkstemp's hidden name stays until the next save of the file
+        (left,) = tmp_path.iterdir()
+        assert left.name.startswith(".m.bin.") and left.name.endswith(".tmp")
     write_bytes_atomic(target, b"whole")
     assert [p.name for p in tmp_path.iterdir()] == ["m.bin"] and target.read_bytes() == b"whole"
 
@@ -145,14 +150,17 @@ def test_an_out_that_is_a_folder_or_in_a_folder_that_refuses_is_refused_before_t
     assert capsys.readouterr().err == f"rescuemap: error: --out {afile} is a file; give the name of a folder\n"
     assert main(["import", str(_cloud(tmp_path / "c.ply")), "--out", str(afile / "m.npz")]) == 1
     assert capsys.readouterr().err == f"rescuemap: error: --out {afile / 'm.npz'}: {afile} is a file, not a folder\n"
-    real_mkstemp = tempfile.mkstemp
+    real_open = os.open
 
-    def refusing(*args: object, dir: str | None = None, **kw: object) -> tuple[int, str]:
-        if Path(str(dir)) == folder:
+    def refusing(path: Any, flags: int, *args: Any, **kw: Any) -> int:
+        # A new file in the folder, unnamed (O_TMPFILE opens the folder itself) or by mkstemp: refused, as a
+        # read-only folder would (root is let in whatever the permissions say).
+        new = flags & os.O_CREAT or flags & os.O_TMPFILE == os.O_TMPFILE
+        if new and folder in (Path(str(path)), Path(str(path)).parent):
             raise PermissionError(13, "Permission denied")
-        return real_mkstemp(*args, dir=dir, **kw)  # type: ignore[call-overload,no-any-return]
+        return real_open(path, flags, *args, **kw)
 
-    monkeypatch.setattr(tempfile, "mkstemp", refusing)
+    monkeypatch.setattr(os, "open", refusing)
     loads: list[object] = []
     monkeypatch.setattr(VoxelMap, "load", lambda *a: loads.append(a))
     assert main(["export", str(src), "--format", "ply", "--out", str(folder / "o.ply")]) == 1

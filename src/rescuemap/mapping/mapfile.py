@@ -126,9 +126,10 @@ def write_map(path: str | os.PathLike[str], contents: MapContents) -> Path:
     blob = np.frombuffer(json.dumps(header, sort_keys=True).encode("utf-8"), dtype=np.uint8)
     deltas = np.diff(contents.keys, prepend=np.int64(0))
     target = Path(path)
-    # The deltas deflate well at a fast level; the file stays a plain .npz for numpy.
+    # The deltas deflate well at a fast level; the file stays a plain .npz for numpy. No suffix on the
+    # temporary file: zipfile needs none, so it can be unnamed and a kill mid-save leaves nothing.
     with (
-        atomic_path(target, suffix=".npz") as tmp,
+        atomic_path(target) as tmp,
         zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as zf,
     ):
         for name, arr in (("header", blob), (_KEY_MEMBER[FORMAT_VERSION], deltas), ("values", contents.values)):
