@@ -110,7 +110,8 @@ class TopicReport:
     messages: int
     offered: int = 0
     skipped: Counter[str] = field(default_factory=Counter)
-    #: Per reason of :data:`SKIP_REASONS`, the first message skipped for it (its position in the topic).
+    #: Per reason of :data:`SKIP_REASONS` (and REP 117 status not fused), the first message skipped for it (its
+    #: position in the topic).
     first_skipped: dict[str, int] = field(default_factory=dict)
     #: Readings fused with their own error from the message's variance (valid ones: a no-return has no Region I).
     variance_used: int = 0
@@ -592,6 +593,7 @@ class StreamMapper:
                 sel = which == k
                 status[sel] = classify_readings(rows["dist"][sel], spec)
         valid = status == ReadingStatus.VALID
+        fused = valid | (status == ReadingStatus.NO_RETURN)
         topics = list(self._topics.values())
         for t in np.unique(rows["topic"]).tolist():
             sel = rows["topic"] == t
@@ -599,7 +601,10 @@ class StreamMapper:
             counts = np.bincount(status[sel], minlength=len(_STATUS))
             rep.by_status.update({_STATUS[c]: int(v) for c, v in enumerate(counts.tolist()) if v})
             rep.offered += int(np.count_nonzero(sel))
+            # Only a fused reading used its variance: one skipped here (too_large, REP 117) used nothing.
             rep.variance_used += int(np.count_nonzero(sel & valid & own))
+            for c in np.unique(status[sel & ~fused]).tolist():  # named as every other skip: its first message
+                rep.first_skipped.setdefault(_STATUS[c], int(rows["pos"][sel & (status == c)].min()))
 
     # -- output -------------------------------------------------------------------------------------------
 

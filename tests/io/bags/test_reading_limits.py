@@ -39,15 +39,18 @@ ADVERSARIAL = [
 ]
 
 
-def adversarial_bag(path: Path) -> Path:
-    """A Jazzy bag of one sensor frame on a robot standing at (1, 1, 0) and the messages of ADVERSARIAL."""
+Message = tuple[int, float, float, float, float, str | None]
+
+
+def adversarial_bag(path: Path, messages: list[Message] = ADVERSARIAL) -> Path:
+    """A Jazzy bag of one sensor frame on a robot standing at (1, 1, 0) and ``messages`` (as ADVERSARIAL's)."""
     with open_bag(path, distro="jazzy") as bw:
         bw.write("/tf_static", "tf2_msgs/msg/TFMessage", tf_msg(bw, [(T0, "base_link", "sonar", (0.1, 0, 0.2), IDENT)]),
                  T0, latched=True)  # fmt: skip
         for k in range(2):
             t = T0 + k * 10**10
             bw.write("/tf", "tf2_msgs/msg/TFMessage", tf_msg(bw, [(t, "world", "base_link", (1, 1, 0), IDENT)]), t)
-        for k, (rad, fov, rmax, value, var, _) in enumerate(ADVERSARIAL):
+        for k, (rad, fov, rmax, value, var, _) in enumerate(messages):
             stamp = T0 + (k + 1) * 10**8
             msg = bw.typestore.types[RANGE_TYPE](header=bw.header(stamp, "sonar"), radiation_type=rad,
                                                  field_of_view=fov, min_range=0.0, max_range=rmax, range=value,
@@ -70,9 +73,37 @@ def test_each_adversarial_message_is_skipped_by_its_reason(tmp_path: Path) -> No
     assert report.skipped == expected_skips() == {"implausible_error": 4, "implausible_range": 2, "too_large": 2}
     assert report.fused == 3 and report.variance_used == 1
     (topic,) = report.topics
-    assert topic.to_dict()["first_skipped"] == {"implausible_error": 0, "implausible_range": 4}
+    assert topic.to_dict()["first_skipped"] == {"implausible_error": 0, "implausible_range": 4, "too_large": 6}
     assert report.to_dict()["limits"] == {"max_range_m": 50.0, "max_error_m": 1.0, "max_reading_voxels": 4194304}
     assert 0 < len(m) < 20_000  # the three good readings only
+
+
+#: Readings with a variance of their own (E = 2 sqrt(0.01) = 0.2 m, within --max-error) that the map skips:
+#: too large (a 57-degree cone of 49 m, and its no-return), NaN (REP 117 invalid); two fused with it.
+OWN_VARIANCE = [
+    (ULTRASOUND, 0.0873, 5.0, 2.0, 0.01, None),
+    (ULTRASOUND, 2.0, 50.0, 49.0, 0.01, "too_large"),
+    (ULTRASOUND, 0.0873, 5.0, math.nan, 0.01, "invalid"),
+    (ULTRASOUND, 2.0, 50.0, math.inf, 0.01, "too_large"),
+    (INFRARED, 0.0, 5.0, 3.0, 0.01, None),
+]
+
+
+def test_a_skipped_reading_did_not_use_its_variance_and_is_named_first(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bag = adversarial_bag(tmp_path / "b", OWN_VARIANCE)
+    report = map_bag(read_bag(bag), VoxelMap(0.02, "logodds"))
+    assert report.skipped == {"too_large": 2, "invalid": 1} and report.fused == 2
+    assert report.variance_used == 2  # the two fused, not the three skipped
+    assert report.topics[0].first_skipped == {"too_large": 1, "invalid": 2}
+    assert main(["map-bag", str(bag), "--out", str(tmp_path / "m.npz"), "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert (
+        "/range: IR line (INFRARED) + sonar cone (ULTRASOUND), frame sonar: 5 messages, 2 fused (0 no return), "
+        "skipped: invalid 1 (first: message 2), too_large 2 (first: message 1)\n"
+    ) in out
+    assert "  2 with their own error from the message's variance (E = 2 sqrt(variance))" in out
 
 
 def test_the_limits_are_parameters(tmp_path: Path) -> None:
