@@ -17,7 +17,9 @@ cluster is reached by its address too.
   same numba disk cache as this process (:mod:`rescuemap._jitcache`, under ``NUMBA_CACHE_DIR`` or the user's
   cache), and only the first worker to need a kernel compiles it. They ignore Ctrl-C, which reaches the whole
   process group (this process stops them), and they watch this process: if it dies (SIGKILL, SIGTERM) they
-  exit within a second (:mod:`rescuemap.experiment._worker`).
+  exit within a second (:mod:`rescuemap.experiment._worker`). Dask's scratch space (the scheduler's and every
+  worker's folder) lies in a temporary folder of the engine's own, which a small janitor process removes when
+  the engine closes, or when this process dies (SIGKILL included): a run leaves none of it.
 * **Stopping**: leaving the context closes the client (the scheduler drops the tasks nobody waits for) and the
   local cluster, if it is ours; on an error or Ctrl-C that stops the tasks under way. A local worker stopped
   mid-task may leave a temporary file; the caller removes them once the cluster is closed
@@ -29,10 +31,15 @@ logging).
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import os
 import re
+import shutil
+import subprocess
+import sys
+import tempfile
 import time
 import warnings
 from collections.abc import Callable, Mapping
@@ -53,6 +60,20 @@ _WORKERS_EVERY_S = 1.0
 #: How long a local cluster may have no worker before the engine gives up, seconds: its nannies restart a
 #: worker that died within seconds, so a cluster without any for this long will not get one.
 NO_WORKERS_S = 60.0
+#: The janitor of a local cluster's scratch folder (argv[1]): it waits on a pipe from the engine's process, then
+#: removes the folder. Told "closed", the workers are gone: once. At the end of the pipe without a word, the
+#: process died (nothing of it can clean up after a SIGKILL) and its workers are dying too (Dask's exit at once,
+#: without unwinding): again and again for a few seconds, so that a worker's last files go as well.
+_JANITOR = """
+import shutil, sys, time
+word = sys.stdin.buffer.read()
+until = time.monotonic() + (0 if word == b"closed" else 3)
+while True:
+    shutil.rmtree(sys.argv[1], ignore_errors=True)
+    if time.monotonic() >= until:
+        break
+    time.sleep(0.2)
+"""
 
 
 def default_workers() -> int:
@@ -122,6 +143,8 @@ class Engine:
         self.config = config if config is not None else EngineConfig()
         self._cluster: Any = None
         self._client: Any = None
+        self._scratch: str | None = None
+        self._janitor: subprocess.Popen[bytes] | None = None
         self._workers = 0
         self._workers_at = -math.inf
 
@@ -170,17 +193,24 @@ class Engine:
 
     def _local_cluster(self, dask: Any, n: int) -> Any:
         """``n`` worker processes on 127.0.0.1, one thread each, quiet (task errors reach the caller as
-        exceptions, not as log lines)."""
-        return dask.LocalCluster(
-            n_workers=n,
-            threads_per_worker=1,
-            processes=True,
-            host="127.0.0.1",
-            dashboard_address="127.0.0.1:8787" if self.config.dashboard else None,
-            silence_logs=logging.CRITICAL,
-            # Read by numba when a worker first imports it: no more threads than the worker has.
-            env={"NUMBA_NUM_THREADS": "1"},
-        )
+        exceptions, not as log lines), their scratch space and the scheduler's in a folder of this engine's own."""
+        import dask as dask_core
+
+        self._scratch = tempfile.mkdtemp(prefix="rescuemap-dask-")
+        self._janitor = subprocess.Popen([sys.executable, "-I", "-c", _JANITOR, self._scratch], stdin=subprocess.PIPE,
+                                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+        with dask_core.config.set({"temporary-directory": self._scratch}):  # the scheduler's folder goes there too
+            return dask.LocalCluster(
+                n_workers=n,
+                threads_per_worker=1,
+                processes=True,
+                host="127.0.0.1",
+                dashboard_address="127.0.0.1:8787" if self.config.dashboard else None,
+                silence_logs=logging.CRITICAL,
+                # Read by numba when a worker first imports it: no more threads than the worker has.
+                env={"NUMBA_NUM_THREADS": "1"},
+                local_directory=self._scratch,  # a worker a nanny restarts later, out of the block, as well
+            )
 
     def _close(self) -> None:
         client, cluster = self._client, self._cluster
@@ -193,6 +223,15 @@ class Engine:
             # Errors while a cluster is torn down mid-task (closed connections) say nothing the caller needs.
             logging.getLogger("distributed").setLevel(logging.CRITICAL)
             _quietly(cluster.close)
+        janitor, self._janitor = self._janitor, None
+        if janitor is not None and janitor.stdin is not None:
+            with contextlib.suppress(OSError):  # a janitor that is gone: the folder is removed below
+                janitor.stdin.write(b"closed")
+                janitor.stdin.close()
+            janitor.wait()
+        if self._scratch is not None:
+            shutil.rmtree(self._scratch, ignore_errors=True)  # gone already, unless the janitor could not start
+            self._scratch = None
 
     # ----------------------------------------------------------------------------------------- the cluster
     @property
