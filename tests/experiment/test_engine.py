@@ -17,9 +17,9 @@ from pathlib import Path
 
 import psutil
 import pytest
+from leftovers import assert_nothing_left, command, dask_workers
 
 from rescuemap._jitcache import cache_root
-from rescuemap.atomic import _ANY_TEMPORARY
 from rescuemap.errors import ConfigError, EngineError
 from rescuemap.experiment import engine as engine_module
 from rescuemap.experiment.engine import Engine, EngineConfig, Tick
@@ -122,30 +122,6 @@ def test_an_engine_out_of_its_block_says_so() -> None:
 
 
 # --------------------------------------------------------------------- no worker outlives the main process
-def _session(sid: int) -> list[psutil.Process]:
-    """The live processes of session ``sid`` (zombies are dead: only their exit status is left to reap)."""
-    out = []
-    for p in psutil.process_iter():
-        try:
-            if os.getsid(p.pid) == sid and p.status() != psutil.STATUS_ZOMBIE:
-                out.append(p)
-        except (psutil.Error, ProcessLookupError, PermissionError):
-            continue
-    return out
-
-
-def _workers(sid: int) -> list[psutil.Process]:
-    """The Dask worker processes of session ``sid`` (started by multiprocessing's spawn)."""
-    out = []
-    for p in _session(sid):
-        try:
-            if any("spawn_main" in part for part in p.cmdline()):
-                out.append(p)
-        except psutil.Error:
-            continue
-    return out
-
-
 #: A child that watches its parent as the engine's local workers do, and a parent that waits for it forever.
 _WATCHER = """
 import os, subprocess, sys, time
@@ -181,29 +157,10 @@ def test_a_worker_watching_its_parent_exits_when_the_parent_is_killed() -> None:
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM], ids=["SIGKILL", "SIGTERM"])
 def test_killing_the_main_process_leaves_no_worker_behind(tmp_path: Path, sig: signal.Signals) -> None:
     out = tmp_path / "run"
-    proc = subprocess.Popen(
-        [sys.executable, "-c", "import sys; from rescuemap.cli import main; sys.exit(main(sys.argv[1:]))",
-         "experiment", "--quick", "--out", str(out), "--workers", "2", "--no-report", "--no-progress"],
-        start_new_session=True, stderr=subprocess.DEVNULL,
-    )  # fmt: skip
-    try:
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline and proc.poll() is None:
-            if len(_workers(proc.pid)) >= 2 and list(out.glob("scans/*.json")):  # at work, the scans under way
-                break
-            time.sleep(0.05)
-        assert proc.poll() is None, "the experiment ended before it could be killed"
-        workers = _workers(proc.pid)
-        os.kill(proc.pid, sig)
-        proc.wait(timeout=10)
-        deadline = time.monotonic() + 10
-        while _session(proc.pid) and time.monotonic() < deadline:
-            time.sleep(0.1)
-        left = _session(proc.pid)
-        assert len(workers) == 2 and not left, [p.cmdline() for p in left]
-        # Nor a temporary file: a worker mid-save removes its own before it exits.
-        temporaries = [p for p in out.rglob("*") if p.is_file() and _ANY_TEMPORARY.fullmatch(p.name)]
-        assert not temporaries, temporaries
-    finally:
-        for p in _session(proc.pid):  # never leave them to the next test, even when this one fails
-            p.kill()
+    args = ["experiment", "--quick", "--out", str(out), "--workers", "2", "--no-report", "--no-progress"]
+    with command(args, tmp_path, watched=[out]) as cmd:
+        # At work, the scans under way.
+        cmd.wait_until(lambda: len(dask_workers(cmd.proc.pid)) >= 2 and bool(list(out.glob("scans/*.json"))), 120)
+        assert len(dask_workers(cmd.proc.pid)) == 2
+        # No process, no temporary file: a worker mid-save leaves none; Dask's scratch folder goes too.
+        assert_nothing_left(cmd, sig)
