@@ -80,8 +80,10 @@ def save_scan(scan: Scan, path: str | os.PathLike[str]) -> Path:
     blob = np.frombuffer(json.dumps(header, sort_keys=True).encode("utf-8"), dtype=np.uint8)
     members: dict[str, Any] = {"header": blob, **arrays}
     target = Path(path)
-    with atomic_path(target, suffix=".npz") as tmp:
-        np.savez(tmp, **members)
+    # Written through a file object, so that the temporary file needs no .npz suffix and can have no name: a
+    # worker killed mid-save (Dask ends it at once when the main process dies) leaves nothing.
+    with atomic_path(target) as tmp, open(tmp, "wb") as f:
+        np.savez(f, **members)
     return target
 
 
