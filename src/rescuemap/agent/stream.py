@@ -40,9 +40,9 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, Literal, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -54,7 +54,7 @@ from rescuemap.io.bags.read import RangeStream
 from rescuemap.io.bags.tf import TfBuffer, normalize_frame
 from rescuemap.mapping.beams import MAX_READING_VOXELS, TOO_LARGE, beam_model, prepare_beams
 from rescuemap.mapping.sensors import SONAR, ReadingStatus, SensorSpec, classify_readings
-from rescuemap.mapping.voxelmap import VoxelMap
+from rescuemap.mapping.voxelmap import InsertStats, VoxelMap
 
 __all__ = [
     "ERROR_FRACTION",
@@ -62,6 +62,7 @@ __all__ = [
     "MAX_RANGE_M",
     "SKIP_REASONS",
     "VARIANCE_SIGMAS",
+    "Insert",
     "MapBagReport",
     "StreamMapper",
     "StreamOptions",
@@ -312,10 +313,30 @@ def _kind_label(forced: str | None, radiation: set[int]) -> str:
     return " + ".join(seen) or "no messages"
 
 
+class Insert(Protocol):
+    """How a mapper's readings reach the map: :meth:`~rescuemap.mapping.voxelmap.VoxelMap.insert_mixed`'s
+    arguments, and each reading's header stamp ``stamps_ns`` (n,) int ns (a live session stamps what it streams
+    with them). The default is the map's own ``insert_mixed``."""
+
+    def __call__(
+        self,
+        specs: Sequence[SensorSpec],
+        sensor: NDArray[np.int64],
+        sensor2world: NDArray[np.float64],
+        distances_m: NDArray[np.float64],
+        *,
+        error_m: NDArray[np.float64] | None,
+        max_reading_voxels: int,
+        stamps_ns: NDArray[np.int64],
+    ) -> InsertStats: ...
+
+
 class StreamMapper:
     """Fuses Range readings into ``vmap`` as they are offered (:meth:`add_ranges`), at the poses of ``tf`` (a
     batch's whole buffer, or one that :meth:`add_transforms` fills live); :meth:`finish` ends the stream and
     :meth:`report` says what was fused and skipped, and why. See the module's docstring for the rules.
+    ``insert``, if given, fuses instead of ``vmap.insert_mixed`` (into ``vmap``: a live session's, which streams
+    what changed).
 
     Raises:
         ConfigError: ``order`` other than ``"topics"`` or ``"stamp"``, or ``order="stamp"`` live (arrival order).
@@ -329,12 +350,14 @@ class StreamMapper:
         tf: TfBuffer | None = None,
         live: bool = True,
         order: Literal["topics", "stamp"] = "topics",
+        insert: Insert | None = None,
     ) -> None:
         if order not in ("topics", "stamp"):
             raise ConfigError(f"order must be 'topics' or 'stamp', got {order!r}")
         if live and order != "topics":
             raise ConfigError("a live stream is fused in arrival order: order='stamp' is for a whole bag")
         self.vmap = vmap
+        self.insert = insert
         self.options = options or StreamOptions()
         self.tf = tf if tf is not None else TfBuffer()
         self.live = live
@@ -579,7 +602,12 @@ class StreamMapper:
         own = ~np.isnan(err)
         own_err = err if own.any() else None
         limit = self.options.max_reading_voxels
-        stats = self.vmap.insert_mixed(specs, which, poses, rows["dist"], error_m=own_err, max_reading_voxels=limit)
+        if self.insert is None:
+            stats = self.vmap.insert_mixed(specs, which, poses, rows["dist"], error_m=own_err,
+                                           max_reading_voxels=limit)  # fmt: skip
+        else:
+            stats = self.insert(specs, which, poses, rows["dist"], error_m=own_err, max_reading_voxels=limit,
+                                stamps_ns=rows["stamp"])  # fmt: skip
         if stats.by_status.get("too_large", 0):
             # Rare: which readings the map refused is asked again of the one preparation the map used.
             vm = self.vmap

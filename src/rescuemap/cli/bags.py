@@ -64,6 +64,10 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
                    "per reading)")  # fmt: skip
     p.add_argument("--reorder", action="store_true", help="sort each topic by stamp instead of skipping "
                    "readings that arrive out of order")  # fmt: skip
+    p.add_argument("--order", choices=("topics", "stamp"), default="topics", help="order of fusion: topics "
+                   "(each topic whole, the sonar topics first, then the IR ones; default) or stamp (every topic "
+                   "merged by header stamp, as a live stream arrives: the map rescuemap live --connect makes of "
+                   "the same recording)")  # fmt: skip
     p.add_argument("--force", action="store_true", help="replace an existing map file")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -187,8 +191,8 @@ def run_map_bag(args: argparse.Namespace) -> int:
     n = sum(len(s) for s in contents.ranges.values())
     with progress(n, "fusing", disable=quiet) as fbar:
         report = map_bag(contents, vmap, kinds=kinds, fixed_frame=args.fixed_frame, reorder=args.reorder,
-                         variance_sigmas=args.variance_sigmas, progress=fbar.update, max_range_m=max_range,
-                         max_error_m=max_error, max_reading_voxels=max_voxels)  # fmt: skip
+                         order=args.order, variance_sigmas=args.variance_sigmas, progress=fbar.update,
+                         max_range_m=max_range, max_error_m=max_error, max_reading_voxels=max_voxels)  # fmt: skip
     if report.fused == 0:
         raise BagError(f"{args.bag}: no reading could be fused (skipped: {report.skipped or 'none'}); no map written")
     vmap.metadata.update({"source": "map-bag", "bag": report.bag, "fixed_frame": report.fixed_frame,
