@@ -52,11 +52,16 @@ def _points(payload: bytes, schema: bytes) -> np.ndarray:
 
 def test_live_writes_an_mcap_and_the_batch_map(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     mcap, out = tmp_path / "run.mcap", tmp_path / "live.npz"
-    assert main(["live", *SHORT, "--mcap", str(mcap), "--out", str(out), "--rate", "50", "--json"]) == 0
+    args = ["live", *SHORT, "--mcap", str(mcap), "--out", str(out), "--rate", "50", "--changes-every", "0"]
+    assert main([*args, "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)
     live = VoxelMap.load(out)
     assert live == _batch_map()  # bit for bit: the same keys, the same float32 values, the same settings
     assert summary["voxels"] == len(live) and summary["stops"] == 28 and not summary["interrupted"]
+    # map-bag's keys where they mean the same: the 56 readings all went in (the simulator's are all valid or
+    # no-returns), under the limit per reading.
+    assert summary["fused"] == 56 and summary["skipped"] == {} == summary["first_skipped"]
+    assert summary["limits"] == {"max_reading_voxels": 4194304}
     assert stat.S_IMODE(os.stat(out).st_mode) == 0o600 and stat.S_IMODE(os.stat(mcap).st_mode) == 0o600
     with mcap.open("rb") as f:
         reader = make_reader(f)
@@ -65,10 +70,12 @@ def test_live_writes_an_mcap_and_the_batch_map(tmp_path: Path, capsys: pytest.Ca
         topics = {c.topic: s.schemas[c.schema_id].name for c in s.channels.values()}
         assert topics == TOPICS
         counts = {s.channels[cid].topic: n for cid, n in s.statistics.channel_message_counts.items()}
-        n = summary["messages"]
-        assert n >= 2
-        assert counts["/map/occupied"] == counts["/map/changes"] == counts["/tf"] == counts["/scene"] == n
-        assert 1 <= counts["/map/grid"] <= n
+        # --changes-every 0: a frame of changes after each of the 28 stops, and the last one; the whole occupied
+        # set with the snapshots among them (at most 50 a second, and the last).
+        n, snapshots = summary["stream"]["frames"], summary["stream"]["snapshots"]
+        assert n == 29 and 2 <= snapshots <= n
+        assert counts["/map/changes"] == counts["/tf"] == counts["/scene"] == n
+        assert counts["/map/occupied"] == snapshots and 1 <= counts["/map/grid"] <= snapshots
         clouds = [(sch.data, msg.data) for sch, ch, msg in reader.iter_messages(topics=["/map/occupied"])]
     sizes = [_points(d, sch).shape[0] for sch, d in clouds]
     assert sizes[0] < sizes[-1] == summary["occupied"]

@@ -4,6 +4,7 @@ kept from the new readings is the map's, decay pulls toward the prior and clears
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -34,14 +35,14 @@ def _readings(n: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 class _Recorder:
     def __init__(self) -> None:
         self.frames: list[LiveFrame] = []
-        self.grids: list[tuple[Grid2D, float]] = []
+        self.grids: list[tuple[Grid2D, LiveFrame]] = []
         self.closed = False
 
     def publish(self, frame: LiveFrame) -> None:
         self.frames.append(frame)
 
-    def publish_grid(self, grid: Grid2D, stamp_s: float) -> None:
-        self.grids.append((grid, stamp_s))
+    def publish_grid(self, grid: Grid2D, frame: LiveFrame) -> None:
+        self.grids.append((grid, frame))
 
     def close(self) -> None:
         self.closed = True
@@ -71,19 +72,95 @@ def test_live_map_equals_the_batch_map_bit_for_bit_and_the_stream_ends_on_it() -
     session.close()
     assert live == batch
     assert rec.closed and rec.frames[-1].final
-    # 300 readings, 0.02 s of clock per stop (arrival and check), a message every 0.1 s: about 30 of them.
-    assert 25 <= len(rec.frames) <= 40
+    # 300 readings, 0.02 s of clock per stop (arrival and check): a frame of changes every 0.05 s (every third
+    # stop: about 50), a snapshot of them every 0.1 s (about 30), over 3.3 s of clock.
+    snapshots = [f for f in rec.frames if f.snapshot]
+    assert 45 <= len(rec.frames) <= 70 and 25 <= len(snapshots) <= 40
+    assert session.published == len(rec.frames) and session.snapshots == len(snapshots)
+    assert [f.seq for f in rec.frames] == list(range(len(rec.frames)))
     last = rec.frames[-1]
     occupied = batch.keys[batch.probabilities() > 0.5]
     assert np.array_equal(last.occupied_keys, occupied)
     np.testing.assert_array_equal(last.occupied_xyz, batch.occupied().astype(np.float32))
-    counts = [f.occupied_keys.size for f in rec.frames]
+    counts = [f.occupied_keys.size for f in snapshots]
+    # The changes, frame by frame, add up to the final occupied set.
+    mirror: set[int] = set()
+    for f in rec.frames:
+        mirror = (mirror | set(f.changes.added_keys.tolist())) - set(f.changes.removed_keys.tolist())
+    assert mirror == set(occupied.tolist())
     # The 2D map: every 2 s of the clock (about 3.3 s of it went by) and once at the end, of the final map.
     assert len(rec.grids) == 2 and np.array_equal(rec.grids[-1][0].data, project(batch).data)
     assert counts[0] < counts[-1]
-    # Every reading's latency was measured: arrival to the message that carried it.
+    # Every reading's latency was measured: arrival to the frame of changes that carried it (every 0.05 s, not
+    # the snapshots' 0.1 s).
     assert len(session.latencies_s) == d.size
-    assert 0.0 < session.latency_p95_s() <= 0.1 + 0.03
+    assert 0.0 < session.latency_p95_s() <= 0.05 + 0.03
+
+
+class _Manual:
+    """A wall clock the test sets."""
+
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def test_changes_leave_after_every_batch_and_snapshots_at_the_rate() -> None:
+    sensor, poses, d = _readings(20, seed=5)
+    rec = _Recorder()
+    clock = _Manual()
+    session = LiveSession(VoxelMap(0.05, "logodds"), (SONAR, IR), [rec],
+                          LiveConfig(rate_hz=2.0, changes_every_s=0.0), clock=clock)  # fmt: skip
+    for k, i in enumerate(range(0, d.size, 2)):
+        clock.t = 0.1 * (k + 1)  # a stop every 0.1 s; each leaves at once (the clock does not move meanwhile)
+        session.fuse(sensor[i : i + 2], poses[i : i + 2], d[i : i + 2], stamp_s=clock.t)
+    assert session.published == 20 and session.latencies_s == [0.0] * 40
+    # A snapshot when 0.5 s have gone since the last: at 0.5, 1.0, 1.5 and 2.0 s.
+    assert [round(f.stamp_s, 3) for f in rec.frames if f.snapshot] == [0.5, 1.0, 1.5, 2.0]
+    clock.t = 2.2
+    session.poll()  # nothing new since the snapshot at 2.0 s, and none due: no frame
+    assert session.published == 20
+    clock.t = 2.3
+    _, new_poses, _ = _readings(1, seed=9)
+    session.fuse([1], new_poses[1:], [2.0], stamp_s=2.3)  # an IR hit where none was: a voxel becomes occupied
+    assert not rec.frames[-1].snapshot and rec.frames[-1].changes.added_keys.size > 0
+    clock.t = 2.6
+    session.poll()  # the robot fell quiet: the snapshot still comes, with no change of its own
+    assert session.published == 22 and rec.frames[-1].snapshot and len(rec.frames[-1].changes) == 0
+    # The 2D map after the snapshot at 2.0 s (2 s after the start).
+    assert session.stream_summary() | {"rate_hz": None} == {
+        "frames": 22, "snapshots": 5, "grids": 1, "saves": 0, "rate_hz": None, "rate_hz_asked": 2.0,
+        "changes_every_s": 0.0, "latency_p95_s": 0.0,
+    }  # fmt: skip
+
+
+def test_batches_of_their_own_sensors_and_the_readings_skipped_by_reason() -> None:
+    sensor, poses, d = _readings(30, seed=6)
+    d[[3, 10]] = np.nan  # REP 117: invalid
+    d[7] = -np.inf  # too close
+    batch = VoxelMap(0.02, "logodds", model="default")
+    batch.insert_mixed([SONAR, IR], sensor, poses, d)
+    live = VoxelMap(0.02, "logodds", model="default")
+    session = LiveSession(live, config=LiveConfig(changes_every_s=1e9))  # one frame at the end: every batch in it
+    for i in range(d.size):  # one reading a call, each with its own sensor list
+        session.fuse([0], poses[i : i + 1], d[i : i + 1], stamp_s=0.1 * i, specs=[(SONAR, IR)[int(sensor[i])]])
+    session.close()
+    assert live == batch
+    assert np.array_equal(session.occupied.keys, batch.keys[batch.probabilities() > 0.5])
+    assert session.readings_summary() == {
+        "fused": 57, "no_return": int(np.count_nonzero(np.isposinf(d))), "skipped": {"invalid": 2, "too_close": 1},
+        "first_skipped": {"invalid": 3, "too_close": 7},
+    }  # fmt: skip
+
+
+def test_nothing_is_saved_before_a_reading_is_fused(tmp_path: Path) -> None:
+    out = tmp_path / "m.npz"
+    session = LiveSession(VoxelMap(0.05, "logodds"), (IR,), out=out)
+    session.fuse([0], np.eye(4)[None], [np.nan], stamp_s=0.0)  # invalid: the map took nothing
+    session.close()
+    assert session.saves == 0 and not out.exists()
 
 
 def test_the_changes_add_up_to_the_occupied_set() -> None:

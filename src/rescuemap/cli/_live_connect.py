@@ -1,12 +1,13 @@
 """``rescuemap live --connect ws://HOST:PORT --out MAP``: a real robot's ``sensor_msgs/Range`` and tf,
 streamed by ``foxglove_bridge`` (no ROS installation here), mapped as they arrive by ``map-bag``'s rules.
 
-:func:`add_arguments` (the bridge's options) and :func:`run` are the connected half of ``rescuemap live``
-(:mod:`.live`). The client is
-:class:`rescuemap.io.bridge.BridgeClient`, the mapping :class:`rescuemap.agent.stream.StreamMapper` (live: arrival
-order, readings wait for tf). The map is written atomically at the end (the server closing, ``--duration``, or
-Ctrl-C) and every ``--save-every`` seconds, always to ``--out``; when the retries run out, the map so far is
-written and the command fails.
+:func:`add_arguments` (the bridge's options), :func:`options` (checked before anything is opened) and
+:func:`stream` are the connected source of ``rescuemap live`` (:mod:`.live`), which owns the session and its sinks
+(Foxglove, MCAP, our viewer, the map file) for both sources. The client is
+:class:`rescuemap.io.bridge.BridgeClient`, its sink :class:`rescuemap.live.connected.RobotFeed` (the mapping of
+:class:`rescuemap.agent.stream.StreamMapper`, live: arrival order, readings wait for tf, fused through the
+session). The run ends when the server closes, after ``--duration``, on Ctrl-C, or when the retries run out (then
+the command fails after the map so far is written).
 """
 
 from __future__ import annotations
@@ -16,24 +17,25 @@ import asyncio
 import contextlib
 import math
 import signal
-import sys
-from pathlib import Path
-from typing import TYPE_CHECKING
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
-from rescuemap.atomic import check_output
-from rescuemap.errors import BagError, ConfigError, RescuemapError, StreamError
+from rescuemap.errors import BagError, ConfigError, RescuemapError
 from rescuemap.mapping.models import MODEL_CHOICES
 from rescuemap.mapping.presets import PRESETS
 
-from ._common import print_json
-from .bags import _kinds, _new_map, _print_summary
+from .bags import _kinds
 
 if TYPE_CHECKING:
-    from rescuemap.agent.stream import StreamMapper
-    from rescuemap.io.bridge import BridgeClient, BridgeStats
-    from rescuemap.mapping.voxelmap import VoxelMap
+    from rescuemap.agent.stream import StreamOptions
+    from rescuemap.io.bridge import BridgeClient, BridgeOptions, BridgeStats
+    from rescuemap.live.connected import RobotFeed
+    from rescuemap.live.session import LiveSession
 
-__all__ = ["add_arguments", "run"]
+__all__ = ["Outcome", "add_arguments", "options", "print_bridge", "stream", "summary"]
+
+#: Wall seconds between two looks at the session while the robot is quiet (a frame or a save may be due).
+_TICK_S = 0.02
 
 
 def _seconds(text: str) -> float:
@@ -46,8 +48,8 @@ def _seconds(text: str) -> float:
 def add_arguments(p: argparse.ArgumentParser, *, common: bool = True) -> None:
     """The options of a live run from a bridge. With ``common=False`` only those of the bridge (``--connect``,
     the topics, the fixed frame, the variance, the retries and timeouts, ``--tf-wait``), for a command that
-    defines the others itself: :func:`run` reads ``out``, ``force``, ``json``, ``save_every``, ``duration``,
-    ``resolution``, ``preset``, ``method`` and ``model`` from the same namespace."""
+    defines the others itself (``out``, ``force``, ``json``, ``save_every``, ``duration``, ``resolution``,
+    ``preset``, ``method`` and ``model``, in the same namespace)."""
     # Required here; a command with another source (the simulator) makes it the choice between them.
     p.add_argument("--connect", required=common, metavar="URL", help="foxglove_bridge's WebSocket, ws://HOST:PORT")
     p.add_argument("--sonar-topic", action="append", default=[], metavar="T", help="a Range topic mapped as a "
@@ -81,55 +83,96 @@ def add_arguments(p: argparse.ArgumentParser, *, common: bool = True) -> None:
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
 
 
-def _save(vmap: VoxelMap, mapper: StreamMapper, args: argparse.Namespace) -> Path | None:
-    """Write the map when it holds a fused reading (an empty map is not a map of the run)."""
-    report = mapper.report(args.connect, "foxglove.websocket")
-    if report.fused == 0:
-        return None
-    vmap.metadata.update({"source": "live --connect", "url": args.connect, "fixed_frame": report.fixed_frame,
-                          "topics": [t.topic for t in report.topics]})  # fmt: skip
-    return vmap.save(args.out)
+def options(args: argparse.Namespace) -> tuple[StreamOptions, BridgeOptions]:
+    """The mapper's and the client's options from the command line, checked before anything is opened.
+
+    Raises:
+        ConfigError: an option out of range (the URL, ``--retries``, ``--variance-sigmas``, ``--tf-wait``, a topic
+            for both sensors).
+    """
+    from rescuemap.agent.stream import StreamOptions
+    from rescuemap.io.bridge import BridgeOptions
+
+    kinds = _kinds(args)
+    if args.retries < 0:
+        raise ConfigError(f"--retries must be >= 0, got {args.retries}")
+    mapping = StreamOptions(kinds=kinds, fixed_frame=args.fixed_frame, variance_sigmas=args.variance_sigmas,
+                            tf_wait_s=args.tf_wait)  # fmt: skip
+    bridge = BridgeOptions(args.connect, range_topics=tuple(kinds), retries=args.retries,
+                           connect_timeout_s=args.connect_timeout, ping_timeout_s=args.ping_timeout)  # fmt: skip
+    return mapping, bridge
 
 
-async def _stream(client: BridgeClient, mapper: StreamMapper, vmap: VoxelMap, args: argparse.Namespace) -> str:
-    """Run the client until it ends; save every ``--save-every`` s. Returns how the run ended."""
+@dataclass
+class Outcome:
+    """How a connected run went: the feed (its mapper's report), the client (its stats), why it ended, whether
+    by Ctrl-C, and the error that ended it (the bridge lost beyond the retries, a malformed tf tree)."""
+
+    feed: RobotFeed
+    client: BridgeClient
+    ended: str = ""
+    interrupted: bool = False
+    failure: RescuemapError | None = None
+
+    def finish(self) -> None:
+        """Resolve the readings still waiting (not after a malformed tree, which would refuse them again)."""
+        if not isinstance(self.failure, BagError):
+            self.feed.finish()
+
+
+async def _run(outcome: Outcome, args: argparse.Namespace) -> None:
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
-    why = ""
+    session = outcome.feed.session
 
     def interrupt() -> None:
-        nonlocal why
-        why = "interrupted (Ctrl-C)"
+        outcome.interrupted = True
+        outcome.ended = "interrupted (Ctrl-C)"
         stop.set()
 
     with contextlib.suppress(NotImplementedError, RuntimeError):  # no signal handlers off the main thread
         loop.add_signal_handler(signal.SIGINT, interrupt)
 
-    async def saver() -> None:
+    async def ticker() -> None:
         while True:
-            await asyncio.sleep(args.save_every)
-            _save(vmap, mapper, args)
+            await asyncio.sleep(_TICK_S)
+            session.poll()
 
     async def timer() -> None:
-        nonlocal why
         await asyncio.sleep(args.duration)
-        why = why or f"--duration {args.duration:g} s"
+        outcome.ended = outcome.ended or f"--duration {args.duration:g} s"
         stop.set()
 
-    tasks = [asyncio.ensure_future(saver())]
+    tasks = [asyncio.ensure_future(ticker())]
     if args.duration is not None:
         tasks.append(asyncio.ensure_future(timer()))
     try:
-        stats = await client.run(mapper, stop)
+        stats = await outcome.client.run(outcome.feed, stop)
+        outcome.ended = outcome.ended or stats.ended
     finally:
         for t in tasks:
             t.cancel()
         with contextlib.suppress(NotImplementedError, RuntimeError):
             loop.remove_signal_handler(signal.SIGINT)
-    return why or stats.ended
 
 
-def _print_bridge(stats: BridgeStats) -> None:
+def stream(session: LiveSession, mapping: StreamOptions, bridge: BridgeOptions, args: argparse.Namespace) -> Outcome:
+    """Run the client into ``session`` until the run ends (see the module's docstring). The error that ends it
+    is kept in the outcome, not raised: the caller closes the session (the map so far saved) first."""
+    from rescuemap.io.bridge import BridgeClient
+    from rescuemap.live.connected import RobotFeed
+
+    outcome = Outcome(RobotFeed(session, mapping), BridgeClient(bridge))
+    session.map.metadata.update({"source": "live --connect", "url": args.connect})
+    try:
+        asyncio.run(_run(outcome, args))
+    except RescuemapError as err:  # the bridge lost, or the robot's tf tree malformed: the map so far is kept
+        outcome.failure, outcome.ended = err, str(err)
+    return outcome
+
+
+def print_bridge(stats: BridgeStats) -> None:
+    """The client's summary line and what it could not use."""
     d = stats.to_dict()
     print(f"bridge {d['url']} ({d['server'] or 'no server info'}, {d['subprotocol'] or '-'}): {d['connections']} "
           f"connection(s), {d['lost']} lost or failed, {d['frames']} frames; ended: {d['ended']}")  # fmt: skip
@@ -140,50 +183,7 @@ def _print_bridge(stats: BridgeStats) -> None:
         print(f"  channel {topic} not used: {reason}")
 
 
-def run(args: argparse.Namespace) -> int:
-    """Entry point of a live run from a bridge.
-
-    Raises:
-        ConfigError: an option out of range (the URL, ``--retries``, ``--variance-sigmas``, a topic for both
-            sensors), or an existing ``--out`` without ``--force``.
-        StreamError: the bridge could not be reached or was lost beyond ``--retries`` (the map so far is
-            written first), or no reading could be fused.
-        BagError: the robot's tf tree is malformed (two parents, a loop, static and dynamic at once).
-    """
-    from rescuemap.agent.stream import StreamMapper, StreamOptions
-    from rescuemap.io.bridge import BridgeClient, BridgeOptions
-
-    kinds = _kinds(args)
-    if args.retries < 0:
-        raise ConfigError(f"--retries must be >= 0, got {args.retries}")
-    options = StreamOptions(kinds=kinds, fixed_frame=args.fixed_frame, variance_sigmas=args.variance_sigmas,
-                            tf_wait_s=args.tf_wait)  # fmt: skip
-    client = BridgeClient(BridgeOptions(args.connect, range_topics=tuple(kinds), retries=args.retries,
-                                        connect_timeout_s=args.connect_timeout,
-                                        ping_timeout_s=args.ping_timeout))  # fmt: skip
-    vmap = _new_map(args)
-    check_output(args.out, force=args.force)
-    mapper = StreamMapper(vmap, options, live=True)
-    failure: RescuemapError | None = None
-    try:
-        ended = asyncio.run(_stream(client, mapper, vmap, args))
-    except RescuemapError as err:  # the bridge lost, or the robot's tf tree malformed: the map so far is kept
-        failure, ended = err, str(err)
-    if not isinstance(failure, BagError):  # a malformed tree would refuse the waiting readings' lookups again
-        mapper.finish()
-    out = _save(vmap, mapper, args)
-    report = mapper.report(args.connect, "foxglove.websocket")
-    if failure is not None:
-        kept = f"; the map so far is in {out}" if out else "; no reading was fused, no map written"
-        raise type(failure)(f"{failure}{kept}") from failure
-    if out is None:
-        raise StreamError(f"{args.connect}: no reading could be fused (ended: {ended}; skipped: "
-                          f"{report.skipped or 'none'}; bridge: {client.stats.to_dict()}); no map written")  # fmt: skip
-    if args.json:
-        print_json(report.to_dict() | {"bridge": client.stats.to_dict(), "ended": ended, "out": str(out),
-                                       "voxels": len(vmap)})  # fmt: skip
-    else:
-        _print_bridge(client.stats)
-        _print_summary(report, vmap, out)
-    sys.stdout.flush()
-    return 0
+def summary(outcome: Outcome) -> dict[str, Any]:
+    """map-bag's summary of what was fused and skipped (the mapper's report), with the client's and the end."""
+    report = outcome.feed.mapper.report(outcome.client.options.url, "foxglove.websocket")
+    return report.to_dict() | {"bridge": outcome.client.stats.to_dict(), "ended": outcome.ended}

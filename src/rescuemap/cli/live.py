@@ -1,8 +1,11 @@
-"""``rescuemap live``: the simulated robot's scan, fused reading by reading, the map streamed as it grows.
+"""``rescuemap live``: the simulated robot's scan, or a real robot's stream (``--connect``), fused reading by
+reading, the map streamed as it grows.
 
 The map goes to a Foxglove WebSocket server (``--foxglove PORT``, the Foxglove app's "Open connection"), an MCAP
-file (``--mcap FILE``) and/or a map file saved every ``--save-every`` seconds and at the end (``--out``). The
-streams are :mod:`rescuemap.live`'s; the scan is the one ``record`` and the experiment run.
+file (``--mcap FILE``), our viewer (``--view PORT``) and/or a map file saved every ``--save-every`` seconds and
+at the end (``--out``), through one :class:`~rescuemap.live.session.LiveSession` whichever the source: the
+simulator's scan (the one ``record`` and the experiment run) or a robot's ``foxglove_bridge``
+(:mod:`._live_connect`).
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ import sys
 from typing import Any
 
 from rescuemap.atomic import check_output
-from rescuemap.errors import ConfigError
+from rescuemap.errors import ConfigError, StreamError
 from rescuemap.mapping.models import MODEL_CHOICES, choice_name
 from rescuemap.mapping.presets import PRESETS
 
@@ -28,11 +31,13 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     """Add the ``live`` sub-command."""
     p = sub.add_parser(
         "live",
-        help="scan in the simulator and watch the map grow (Foxglove server, MCAP, map file)",
-        description="Run the simulated robot's PTZ raster from a position of an arena, fuse each stop's sonar and "
-        "IR readings as they arrive, and stream the occupied voxels, the frames, the robot and its beams and the "
-        "2D map, at most --rate times a second, to a Foxglove WebSocket server and/or an MCAP file; the map is "
-        "saved atomically every --save-every seconds and at the end. Ctrl-C stops the scan and saves the map.",
+        help="watch the map grow, from the simulator or a robot's foxglove_bridge (Foxglove, MCAP, viewer, map file)",
+        description="Run the simulated robot's PTZ raster from a position of an arena (--arena), or map a real "
+        "robot's Range and tf messages from its foxglove_bridge (--connect), fuse the readings as they arrive, and "
+        "stream what changed (every --changes-every seconds), the whole occupied set (at most --rate times a "
+        "second), the frames, the robot and its beams and the 2D map to a Foxglove WebSocket server, an MCAP file "
+        "and/or our viewer; the map is saved atomically every --save-every seconds and at the end. Ctrl-C stops, "
+        "publishes and saves the map so far, and exits 130.",
     )
     p.add_argument("--arena", default=None, help="arena of the simulated robot (e.g. yellow); or --connect")
     p.add_argument("--arena-seed", type=int, default=0, help="seed of the arena's debris (default 0)")
@@ -50,7 +55,11 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
                    "127.0.0.1:PORT (0: a free port, printed); the page redraws the map as it grows")  # fmt: skip
     p.add_argument("--out", default=None, metavar="MAP", help="map file to save (.npz), every --save-every "
                    "seconds and at the end")  # fmt: skip
-    p.add_argument("--rate", type=float, default=2.0, metavar="HZ", help="most messages a second (default 2)")
+    p.add_argument("--rate", type=float, default=2.0, metavar="HZ", help="most snapshots of the whole occupied "
+                   "set a second (default 2)")  # fmt: skip
+    p.add_argument("--changes-every", type=float, default=None, metavar="S", help="least seconds between two "
+                   "messages of what changed (default 0.05, the session's CHANGES_EVERY_S; 0: after every batch "
+                   "of readings)")  # fmt: skip
     p.add_argument("--save-every", type=float, default=None, metavar="S", help="with --out: save the map every "
                    "S seconds of the run too (default: at the end only)")  # fmt: skip
     p.add_argument("--decay-half-life", type=float, default=None, metavar="S", help="pull each voxel's "
@@ -74,28 +83,26 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 #: Options that only the simulated robot has, refused beside --connect.
-_SIMULATOR_ONLY = ("arena", "foxglove", "mcap", "view", "decay_half_life", "step_deg")
-
-
-def _run_connected(args: argparse.Namespace) -> int:
-    """``live --connect``: the robot's own readings from foxglove_bridge, mapped as map-bag maps a bag."""
-    given = [f"--{name.replace('_', '-')}" for name in _SIMULATOR_ONLY if getattr(args, name) is not None]
-    if given:
-        raise ConfigError(f"--connect maps a real robot's stream; {', '.join(given)} belong to the simulated scan")
-    if args.out is None:
-        raise ConfigError("rescuemap live --connect needs --out MAP: the map file to write")
-    if args.save_every is None:
-        args.save_every = 10.0
-    for name in ("save_every", "duration"):
-        value = getattr(args, name)
-        if value is not None and not (math.isfinite(value) and value > 0):
-            raise ConfigError(f"--{name.replace('_', '-')} must be a finite number of seconds > 0, got {value}")
-    return live_connect.run(args)
+_SIMULATOR_ONLY = ("arena", "step_deg")
 
 
 def _check_args(args: argparse.Namespace) -> None:
-    if args.arena is None:
-        raise ConfigError("rescuemap live needs --arena NAME: the arena of the simulated robot")
+    if args.connect is not None:
+        given = [f"--{name.replace('_', '-')}" for name in _SIMULATOR_ONLY if getattr(args, name) is not None]
+        if given:
+            raise ConfigError(f"--connect maps a real robot's stream; {', '.join(given)} belong to the simulated "
+                              "scan")  # fmt: skip
+        if args.out is None:
+            raise ConfigError("rescuemap live --connect needs --out MAP: the map file to write")
+        if args.save_every is None:
+            args.save_every = 10.0
+        if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+            raise ConfigError(f"--duration must be a finite number of seconds > 0, got {args.duration}")
+    else:
+        if args.duration is not None:
+            raise ConfigError("--duration is about --connect; the simulated scan ends when its raster does")
+        if args.arena is None:
+            raise ConfigError("rescuemap live needs --arena NAME: the arena of the simulated robot")
     if args.foxglove is None and args.mcap is None and args.out is None and args.view is None:
         raise ConfigError(
             "rescuemap live has nowhere to send the map: give --foxglove PORT, --mcap FILE, --view PORT or --out MAP"
@@ -115,88 +122,178 @@ def _check_args(args: argparse.Namespace) -> None:
         raise ConfigError(f"--mcap and --out name the same file {args.out}")
 
 
+def _open_sinks(args: argparse.Namespace, vmap: Any) -> tuple[list[Any], Any]:
+    """The sinks asked for (printing where the servers listen); returns them and the Foxglove sink (or None).
+
+    Raises:
+        ConfigError: a server cannot listen on its port.
+    """
+    from rescuemap.live.foxglove_sink import FoxgloveSink
+
+    host = "0.0.0.0" if args.allow_remote else "127.0.0.1"  # every interface: only with --allow-remote
+    sinks: list[Any] = []
+    fox = None
+    try:
+        if args.foxglove is not None or args.mcap is not None:
+            fox = FoxgloveSink(port=args.foxglove, mcap=args.mcap, host=host)
+            sinks.append(fox)
+            if fox.port is not None:
+                print(f"foxglove: ws://{host}:{fox.port} (Foxglove app: Open connection)", flush=True)
+        if args.view is not None:
+            from rescuemap.live.viewer_sink import ViewerSink
+
+            viewer = ViewerSink(vmap, port=args.view, host=host, allow_remote=args.allow_remote)
+            sinks.append(viewer)
+            print(f"viewer: {viewer.url}", flush=True)
+    except BaseException:  # the ones opened are closed (an MCAP begun is removed with its server stopped)
+        for sink in sinks:
+            sink.close()
+        raise
+    return sinks, fox
+
+
+def _print_stream(session: Any, args: argparse.Namespace) -> None:
+    st = session.stream_summary()
+    print(f"published {st['frames']} frames of changes, {st['snapshots']} of them snapshots at "
+          f"{session.rate_hz:.2f} Hz (asked {args.rate:g}); latency p95 {session.latency_p95_s():.3f} s; "
+          f"{len(session.occupied)} occupied voxels")  # fmt: skip
+    if args.mcap:
+        print(f"wrote {args.mcap}")
+
+
 def run_live(args: argparse.Namespace) -> int:
-    """Entry point of ``rescuemap live``.
+    """Entry point of ``rescuemap live`` (both sources).
 
     Raises:
         ConfigError: a flag is out of range or contradicts another, an output exists without ``--force``, an
-            unknown arena or position, or the server cannot listen on the port.
+            unknown arena or position, or a server cannot listen on its port.
+        StreamError: (``--connect``) the bridge could not be reached or was lost beyond ``--retries`` (the map
+            so far is written first), or no reading could be fused.
+        BagError: (``--connect``) the robot's tf tree is malformed.
     """
-    from rescuemap.agent.scan import raster
-    from rescuemap.live.foxglove_sink import FoxgloveSink
-    from rescuemap.live.session import LiveConfig, LiveSession
-    from rescuemap.live.simulated import stream_scan
-    from rescuemap.sim import MujocoBackend, SimConfig
+    from rescuemap.live.session import CHANGES_EVERY_S, LiveConfig, LiveSession
 
     from .bags import _new_map
 
-    if args.connect is not None:
-        return _run_connected(args)
-    if args.duration is not None:
-        raise ConfigError("--duration is about --connect; the simulated scan ends when its raster does")
     _check_args(args)
-    config = LiveConfig(rate_hz=args.rate, save_every_s=args.save_every, decay_half_life_s=args.decay_half_life)
+    changes = CHANGES_EVERY_S if args.changes_every is None else args.changes_every
+    config = LiveConfig(rate_hz=args.rate, changes_every_s=changes, save_every_s=args.save_every,
+                        decay_half_life_s=args.decay_half_life)  # fmt: skip
     vmap = _new_map(args)
     if args.out is not None:
         check_output(args.out, force=args.force)
     if args.mcap is not None:
         check_output(args.mcap, force=args.force, option="--mcap")
-    scan_cfg = scan_config(args)
-    pans, tilts = raster(scan_cfg)
-    backend = MujocoBackend(args.arena, arena_seed=args.arena_seed, config=SimConfig(noise_seed=args.seed),
-                            start=args.position)  # fmt: skip
-    vmap.metadata.update({"source": "live", "arena": args.arena, "position": args.position})
-    sinks: list[Any] = []
-    fox = None
-    if args.foxglove is not None or args.mcap is not None:
-        host = "0.0.0.0" if args.allow_remote else "127.0.0.1"  # every interface: only with --allow-remote
-        fox = FoxgloveSink(port=args.foxglove, mcap=args.mcap, host=host)
-        sinks.append(fox)
-        if fox.port is not None:
-            print(f"foxglove: ws://{host}:{fox.port} (Foxglove app: Open connection)", flush=True)
-    if args.view is not None:
-        from rescuemap.live.viewer_sink import ViewerSink
-
-        host = "0.0.0.0" if args.allow_remote else "127.0.0.1"
-        viewer = ViewerSink(vmap, port=args.view, host=host, allow_remote=args.allow_remote)
-        sinks.append(viewer)
-        print(f"viewer: {viewer.url}", flush=True)
-    session = LiveSession(vmap, (backend.sonar, backend.ir), sinks, config, out=args.out)
-    n = pans.size
+    if args.connect is not None:
+        source: Any = live_connect.options(args)  # checked before a server is opened
+        specs: tuple[Any, ...] = ()
+    else:
+        source = _simulator(args)
+        specs = (source[0].sonar, source[0].ir)
+        vmap.metadata.update({"source": "live", "arena": args.arena, "position": args.position})
+    sinks, fox = _open_sinks(args, vmap)
+    session = LiveSession(vmap, specs, sinks, config, out=args.out)
+    outcome: live_connect.Outcome | None = None
+    stops = 0
     interrupted = False
-    quiet = args.no_progress or not sys.stderr.isatty()
     try:
         if fox is not None and args.wait_viewer > 0 and not fox.wait_for_subscriber(args.wait_viewer):
-            print(f"no viewer subscribed within {args.wait_viewer:g} s; scanning anyway", file=sys.stderr)
-        with progress(n, "scanning", "stop", disable=quiet) as bar:
-            stream_scan(backend, pans, tilts, session, settle_timeout_s=scan_cfg.settle_timeout_s,
-                               on_stop=lambda _: bar.update(1))  # fmt: skip
+            print(f"no viewer subscribed within {args.wait_viewer:g} s; streaming anyway", file=sys.stderr)
+        if args.connect is not None:
+            outcome = live_connect.stream(session, source[0], source[1], args)
+        else:
+            stops = _scan(args, session, source)
     except KeyboardInterrupt:
         interrupted = True
     finally:
         previous = signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not break the last save
         try:
-            session.close()
+            if outcome is not None:
+                outcome.finish()
         finally:
-            signal.signal(signal.SIGINT, previous)
+            try:
+                session.close()
+            finally:
+                signal.signal(signal.SIGINT, previous)
+    if outcome is not None:
+        return _connected_end(outcome, session, args, interrupted)
+    n = source[1].size
     summary = {
-        "arena": args.arena, "position": args.position, "stops": int(session.stats.readings // 2), "of_stops": n,
-        "interrupted": interrupted, "readings": session.stats.readings, "voxels": len(vmap),
-        "occupied": len(session.occupied), "messages": session.published, "rate_hz": round(session.rate_hz, 3),
-        "latency_p95_s": round(session.latency_p95_s(), 4), "saves": session.saves, "out": args.out,
-        "mcap": args.mcap, "decay_half_life_s": args.decay_half_life,
+        "arena": args.arena, "position": args.position, "stops": stops, "of_stops": n,
+        "interrupted": interrupted, **session.readings_summary(), "limits": _limits(),
+        "voxels": len(vmap), "occupied": len(session.occupied), "out": args.out, "mcap": args.mcap,
+        "decay_half_life_s": args.decay_half_life, "stream": session.stream_summary(),
     }  # fmt: skip
     if args.json:
         print_json(summary)
     else:
         state = "interrupted after" if interrupted else "scanned"
-        print(f"{state} {summary['stops']} of {n} stops ({session.stats.readings} readings), arena {args.arena} "
-              f"position {args.position}")  # fmt: skip
-        print(f"published {session.published} messages at {session.rate_hz:.2f} Hz (asked {args.rate:g}); latency "
-              f"p95 {session.latency_p95_s():.3f} s; {len(session.occupied)} occupied voxels")  # fmt: skip
-        if args.mcap:
-            print(f"wrote {args.mcap}")
-        if args.out:
+        print(f"{state} {stops} of {n} stops ({session.stats.readings} readings, {session.fused} fused), arena "
+              f"{args.arena} position {args.position}")  # fmt: skip
+        _print_stream(session, args)
+        if args.out and session.saves:
             print(f"wrote {args.out} ({len(vmap)} voxels, {vmap.resolution_m} m, {vmap.method}, model "
                   f"{choice_name(vmap.model)}; saved {session.saves} times)")  # fmt: skip
+    return 130 if interrupted else 0
+
+
+def _limits() -> dict[str, int]:
+    from rescuemap.mapping.beams import MAX_READING_VOXELS
+
+    return {"max_reading_voxels": MAX_READING_VOXELS}
+
+
+def _simulator(args: argparse.Namespace) -> tuple[Any, Any, Any, Any]:
+    """The backend at its position and the raster (pans, tilts) with its settle timeout."""
+    from rescuemap.agent.scan import raster
+    from rescuemap.sim import MujocoBackend, SimConfig
+
+    scan_cfg = scan_config(args)
+    pans, tilts = raster(scan_cfg)
+    backend = MujocoBackend(args.arena, arena_seed=args.arena_seed, config=SimConfig(noise_seed=args.seed),
+                            start=args.position)  # fmt: skip
+    return backend, pans, tilts, scan_cfg.settle_timeout_s
+
+
+def _scan(args: argparse.Namespace, session: Any, source: tuple[Any, Any, Any, Any]) -> int:
+    from rescuemap.live.simulated import stream_scan
+
+    backend, pans, tilts, settle = source
+    done = 0
+
+    def step(k: int) -> None:
+        nonlocal done
+        done = k
+        bar.update(1)
+
+    with progress(pans.size, "scanning", "stop", disable=args.no_progress or not sys.stderr.isatty()) as bar:
+        stream_scan(backend, pans, tilts, session, settle_timeout_s=settle, on_stop=step)
+    return done
+
+
+def _connected_end(outcome: live_connect.Outcome, session: Any, args: argparse.Namespace, interrupted: bool) -> int:
+    """The connected run's summary, or its error (after the map so far was saved)."""
+    from .bags import _print_summary
+
+    interrupted = interrupted or outcome.interrupted
+    vmap = session.map
+    report = outcome.feed.mapper.report(args.connect, "foxglove.websocket")
+    out = session.out if session.saves else None
+    if outcome.failure is not None:
+        kept = f"; the map so far is in {out}" if out else "; no reading was fused, no map written"
+        raise type(outcome.failure)(f"{outcome.failure}{kept}") from outcome.failure
+    if out is None:
+        raise StreamError(f"{args.connect}: no reading could be fused (ended: {outcome.ended}; skipped: "
+                          f"{report.skipped or 'none'}; bridge: {outcome.client.stats.to_dict()}); "
+                          "no map written")  # fmt: skip
+    if args.json:
+        print_json(live_connect.summary(outcome) | {
+            "interrupted": interrupted, "voxels": len(vmap), "occupied": len(session.occupied), "out": str(out),
+            "mcap": args.mcap, "decay_half_life_s": args.decay_half_life, "stream": session.stream_summary(),
+        })  # fmt: skip
+    else:
+        live_connect.print_bridge(outcome.client.stats)
+        _print_summary(report, vmap, out)
+        _print_stream(session, args)
+    sys.stdout.flush()
     return 130 if interrupted else 0

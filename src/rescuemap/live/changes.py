@@ -22,7 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from rescuemap._jitcache import kernel
 from rescuemap.geometry.grid import centers_of, unpack_keys
-from rescuemap.mapping.beams import BeamModel, Beams, beam_model, prepare_beams
+from rescuemap.mapping.beams import MAX_READING_VOXELS, BeamModel, Beams, beam_model, prepare_beams
 from rescuemap.mapping.sensor_model import beam_voxels, scratch_buffers
 from rescuemap.mapping.sensors import SensorSpec
 from rescuemap.mapping.voxelmap import VoxelMap
@@ -71,17 +71,19 @@ def beam_keys(
     distances_m: ArrayLike,
     *,
     error_m: ArrayLike | None = None,
+    max_reading_voxels: int = MAX_READING_VOXELS,
 ) -> _I64:
     """Keys (m,) int64 of every voxel the readings write when fused into ``vmap`` (as
     :meth:`~rescuemap.mapping.voxelmap.VoxelMap.insert_mixed` takes them: ``sensor`` (n,) indices into ``specs``,
-    ``sensor2world`` (n, 4, 4) world poses, ``distances_m`` (n,) metres, REP 117), a voxel once per reading that
-    touches it.
+    ``sensor2world`` (n, 4, 4) world poses, ``distances_m`` (n,) metres, REP 117, ``max_reading_voxels``: a
+    reading over the limit writes none), a voxel once per reading that touches it.
 
     Raises:
         ArrayError, PoseError: as :meth:`~rescuemap.mapping.voxelmap.VoxelMap.insert_mixed`.
     """
     model = beam_model(specs, vmap.resolution_m, models=vmap.sensor_models(specs), binary=vmap.fusion.binary)
-    beams, _ = prepare_beams(specs, model, sensor, sensor2world, np.ravel(distances_m), error_m=error_m)
+    beams, _ = prepare_beams(specs, model, sensor, sensor2world, np.ravel(distances_m), error_m=error_m,
+                             max_reading_voxels=max_reading_voxels)  # fmt: skip
     out = np.empty(min(max(1024, 4096 * beams.reading.size), 1 << 22), np.int64)  # doubled when full
     r, n, need = 0, 0, 0
     while True:
@@ -153,24 +155,22 @@ class OccupiedSet:
     def update(self, touched: ArrayLike) -> Changes:
         """Bring the set up to date after readings wrote the voxels ``touched`` (m,) int64 (repeats allowed,
         :func:`beam_keys`); returns what changed. Voxels not touched keep their state, as fusing leaves them."""
-        t = np.asarray(touched, dtype=np.int64).reshape(-1)
+        t = np.unique(np.asarray(touched, dtype=np.int64))
         if t.size == 0:
             empty = np.empty(0, np.int64)
             return Changes(empty, np.empty((0, 3), np.float32), empty, np.empty((0, 3), np.float32))
-        # Touched voxels are many (a cone's free space), occupied ones few: the new ones are looked for among the
-        # touched that are occupied now, the lost ones among the set's own (only touched voxels can be lost).
+        # Only a touched voxel can change state: the work is that of the new readings (a search of the set per
+        # touched voxel), never a pass over the whole occupied set.
         occ = self.map.probability_of_keys(t) > self.threshold  # NaN (never stored: out of bounds) is not
-        now = np.unique(t[occ])
-        added = now[~_members(self.keys, now)]
-        keep = self.map.probability_of_keys(self.keys) > self.threshold
-        removed = self.keys[~keep]
+        was = _members(self.keys, t)
+        added, removed = t[occ & ~was], t[~occ & was]
         r = self.map.resolution_m
-        removed_xyz = _centers32(removed, r)
         if removed.size:
+            keep = ~_members(removed, self.keys)
             self.keys, self.xyz = self.keys[keep], self.xyz[keep]
         added_xyz = _centers32(added, r)
         if added.size:
             at = np.searchsorted(self.keys, added)
             self.keys = np.insert(self.keys, at, added)
             self.xyz = np.insert(self.xyz, at, added_xyz, axis=0)
-        return Changes(added, added_xyz, removed, removed_xyz)
+        return Changes(added, added_xyz, removed, _centers32(removed, r))

@@ -2,17 +2,21 @@
 
 Topics (schemas of ``foxglove.messages``; frame names of :mod:`.frames`, REP 103):
 
-* ``/map/occupied`` (``foxglove.PointCloud``): the centre of every occupied voxel, x/y/z float32 in ``world``.
-  Foxglove's 3D panel replaces a topic's cloud with each message, so this one carries the whole occupied set;
-* ``/map/changes`` (``foxglove.PointCloud``): what changed since the last message, x/y/z float32 and
+* ``/map/changes`` (``foxglove.PointCloud``), every frame: what changed since the last frame, x/y/z float32 and
   ``occupied`` float32 (1: became occupied, 0: stopped being), for a client that keeps its own copy: much
-  smaller than the whole set once the map is large;
-* ``/tf`` (``foxglove.FrameTransforms``): ``world -> base_link -> ptz_pan -> ptz_tilt -> sonar | ir``;
+  smaller than the whole set once the map is large, and what a reading's voxels leave in first;
+* ``/map/occupied`` (``foxglove.PointCloud``), every snapshot frame: the centre of every occupied voxel, x/y/z
+  float32. Foxglove's 3D panel replaces a topic's cloud with each message, so this one carries the whole set;
+* ``/tf`` (``foxglove.FrameTransforms``): the simulated robot's ``world -> base_link -> ptz_pan -> ptz_tilt ->
+  sonar | ir``, or the transforms a real robot sends, at the latest reading's stamp;
 * ``/scene`` (``foxglove.SceneUpdate``): the robot's body (a box in ``base_link``) and the current beams (a
   line along each sensor's +x to its reading, green for a hit, grey to the max range for no return; a sonar's
   cone edges too);
 * ``/map/grid`` (``foxglove.Grid``): the 2D map (:func:`~rescuemap.analysis.projection.project`), int8 cells
   ``value`` as ``nav_msgs/OccupancyGrid`` (-1 unknown, 0 free, 100 occupied), at the floor's height.
+
+The clouds and the grid are in the map's frame (:attr:`~rescuemap.live.session.LiveFrame.map_frame`: ``world``
+for the simulator, the fixed frame of a robot's stream, which its own ``/tf`` places).
 
 Every message is stamped with the robot's clock (its ``timestamp`` and the log time). The server binds
 127.0.0.1 unless asked otherwise; the MCAP file is written under a temporary name and renamed when closed
@@ -243,21 +247,25 @@ class FoxgloveSink:
         self.messages[topic] += 1
 
     def publish(self, frame: LiveFrame) -> None:
-        """Log ``frame``: the occupied cloud, the changes and the scene, and the frames when known."""
+        """Log ``frame``: the changes, the frames when known and the scene; the whole occupied cloud too when the
+        frame is a snapshot. Clouds are in the frame's ``map_frame``."""
         t = round(max(frame.stamp_s, 0.0) * 1e9)
-        s = frame.stamp_s
-        self._log(self._occupied, "/map/occupied", occupied_cloud(frame.occupied_xyz, s), t)
-        self.bytes["/map/occupied"] += frame.occupied_xyz.nbytes
+        s, where = frame.stamp_s, frame.map_frame
         ch = frame.changes
-        self._log(self._changes, "/map/changes", changes_cloud(ch.added_xyz, ch.removed_xyz, s), t)
+        # The changes first: they are what a reading's voxels leave in soonest.
+        self._log(self._changes, "/map/changes", changes_cloud(ch.added_xyz, ch.removed_xyz, s, where), t)
         self.bytes["/map/changes"] += 16 * len(ch)
+        if frame.snapshot:
+            self._log(self._occupied, "/map/occupied", occupied_cloud(frame.occupied_xyz, s, where), t)
+            self.bytes["/map/occupied"] += frame.occupied_xyz.nbytes
         if frame.frames is not None:
             self._log(self._tf, "/tf", frame_transforms(frame.frames), t)
         self._log(self._scene, "/scene", scene_update(frame.beams, s), t)
 
-    def publish_grid(self, grid: Grid2D, stamp_s: float) -> None:
-        """Log the 2D map."""
-        self._log(self._grid, "/map/grid", grid_message(grid, stamp_s), round(max(stamp_s, 0.0) * 1e9))
+    def publish_grid(self, grid: Grid2D, frame: LiveFrame) -> None:
+        """Log the 2D map, stamped and placed as ``frame``."""
+        t = round(max(frame.stamp_s, 0.0) * 1e9)
+        self._log(self._grid, "/map/grid", grid_message(grid, frame.stamp_s, frame.map_frame), t)
         self.bytes["/map/grid"] += grid.data.nbytes
 
     def close(self) -> None:

@@ -56,9 +56,10 @@ class ViewerSink:
         return self.server.url
 
     def publish(self, frame: LiveFrame) -> None:
-        """Replace the served layer by the map as it is now (throttled, see the module's docstring)."""
+        """Replace the served layer by the map as it is now, on a snapshot frame (throttled, see the module's
+        docstring)."""
         now = time.perf_counter()
-        if not frame.final and now < self._next:
+        if not frame.final and (not frame.snapshot or now < self._next):
             return
         t0 = time.perf_counter()
         self.server.replace_layer(0, layer_from_map(self.vmap, self.name))
@@ -66,7 +67,7 @@ class ViewerSink:
         self._next = now + max(self.min_interval_s, 4.0 * self._cost_s)
         self.updates += 1
 
-    def publish_grid(self, grid: Grid2D, stamp_s: float) -> None:
+    def publish_grid(self, grid: Grid2D, frame: LiveFrame) -> None:
         """The viewer draws its 2D map from the layer itself: nothing to send."""
 
     def close(self) -> None:
