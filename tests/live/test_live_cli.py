@@ -171,7 +171,9 @@ def test_ctrl_c_stops_the_scan_and_saves_the_map(tmp_path: Path) -> None:
         (["--arena", "yellow", "--position", "9", "--out", "m.npz"], "has no position '9'"),
         (["--arena", "yellow", "--out", "m.npz", "--step-deg", "0"], "step_rad"),
         (["--arena", "yellow", "--view", "70000"], r"--view must be a port in \[0, 65535\]"),
-        (["--connect", "ws://127.0.0.1:9", "--view", "0", "--out", "m.npz"], "--view belong to the simulated scan"),
+        (["--connect", "ws://127.0.0.1:9", "--arena", "yellow", "--out", "m.npz"], "--arena belong to the simulated"),
+        (["--connect", "ws://127.0.0.1:9", "--view", "0"], "--connect needs --out MAP"),
+        (["--connect", "ws://127.0.0.1:9", "--out", "m.npz", "--changes-every", "-1"], "changes_every_s must be"),
         (["--arena", "yellow", "--out", "m.npz", "--duration", "3"], "--duration is about --connect"),
     ],
 )
