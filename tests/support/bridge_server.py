@@ -114,10 +114,12 @@ class BagBridge:
         self.ctx = Context()
         self.channels: dict[str, Channel] = {}
         self.messages: list[tuple[str, int, bytes]] = []
+        self._types: dict[str, tuple[str, str]] = {}
         with AnyReader([bag]) as reader:
             for c in reader.connections:
                 schema = Schema(name=c.msgtype, encoding="ros2msg", data=c.msgdef.data.encode())
                 self.channels[c.topic] = Channel(c.topic, schema=schema, message_encoding="cdr", context=self.ctx)
+                self._types[c.topic] = (c.msgtype, c.msgdef.data)
             self.messages = [(c.topic, t, bytes(raw)) for c, t, raw in reader.messages()]
         self.speed = speed
         self.drop_after = drop_after
@@ -149,6 +151,21 @@ class BagBridge:
         self._thread.join(self.timeout_s + 5)
         if self.error is not None:
             raise self.error
+
+    def prefix_bag(self, n: int, path: Path) -> Path:
+        """The first ``n`` messages of the replay, in the order it sends them, as a ROS 2 bag at ``path``: what a
+        client that received ``n`` of them (on one connection) was given."""
+        from rosbags.rosbag2 import Writer
+        from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+
+        store = get_typestore(Stores.EMPTY)
+        for msgtype, msgdef in self._types.values():
+            store.register(get_types_from_msg(msgdef, msgtype))
+        with Writer(path, version=8) as w:
+            conns = {t: w.add_connection(t, msgtype, typestore=store) for t, (msgtype, _) in self._types.items()}
+            for topic, t, raw in self.messages[:n]:
+                w.write(conns[topic], t, raw)
+        return path
 
     def _subscribed(self, clients_before: set[int] | None = None) -> bool:
         """Whether one client (a new one, when ``clients_before`` is given) has subscribed to every topic."""
