@@ -156,7 +156,7 @@ class BagBridge:
         """The first ``n`` messages of the replay, in the order it sends them, as a ROS 2 bag at ``path``: what a
         client that received ``n`` of them (on one connection) was given."""
         from rosbags.rosbag2 import Writer
-        from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+        from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
         store = get_typestore(Stores.EMPTY)
         for msgtype, msgdef in self._types.values():
