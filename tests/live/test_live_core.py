@@ -168,14 +168,16 @@ def test_the_changes_add_up_to_the_occupied_set() -> None:
     m = VoxelMap(0.05, "logodds", model="default")
     occ = OccupiedSet(m)
     mirror: set[int] = set()
-    for i in range(0, d.size, 40):
-        sl = slice(i, i + 40)
+    for i in range(0, d.size, 8):
+        sl = slice(i, i + 8)
         m.insert_mixed([SONAR, IR], sensor[sl], poses[sl], d[sl])
         ch = occ.update(beam_keys(m, [SONAR, IR], sensor[sl], poses[sl], d[sl]))
         assert not mirror & set(ch.added_keys.tolist())
         assert set(ch.removed_keys.tolist()) <= mirror
         mirror = (mirror | set(ch.added_keys.tolist())) - set(ch.removed_keys.tolist())
-        assert np.array_equal(occ.keys, m.keys[m.probabilities() > 0.5])
+        assert len(occ) == len(mirror)
+        if i % 48 == 0:  # read now and then only: the changes held apart in between are merged when read
+            assert np.array_equal(occ.keys, m.keys[m.probabilities() > 0.5])
     assert mirror == set(occ.keys.tolist())
     assert occ.xyz.dtype == np.float32 and occ.xyz.shape == (len(occ), 3)
     again = OccupiedSet(m)

@@ -129,26 +129,56 @@ class OccupiedSet:
 
     :attr:`keys` (n,) int64 ascending and :attr:`xyz` (n, 3) float32 world metres are the voxels with
     P > ``threshold``, in key order: :meth:`~rescuemap.mapping.voxelmap.VoxelMap.occupied` of the map, in float32.
+
+    An update costs what its touched voxels cost, whatever the size of the set: the changes since the last time
+    :attr:`keys` was read are held apart (those added, those removed, both small and sorted) and merged into the
+    sorted set, one pass over it, when it is read (a snapshot, at the stream's slower rate) or when they grow to
+    a sixteenth of it.
     """
 
     def __init__(self, vmap: VoxelMap, threshold: float = 0.5) -> None:
         self.map = vmap
         self.threshold = threshold
-        self.keys: _I64 = np.empty(0, np.int64)
-        self.xyz: _F32 = np.empty((0, 3), np.float32)
+        self._keys: _I64 = np.empty(0, np.int64)
+        self._xyz: _F32 | None = np.empty((0, 3), np.float32)
+        # The set is (_keys minus _minus) plus _plus, with _minus within _keys and _plus outside it.
+        self._plus: _I64 = np.empty(0, np.int64)
+        self._minus: _I64 = np.empty(0, np.int64)
         self.reset()
 
     def __len__(self) -> int:
-        return int(self.keys.size)
+        return int(self._keys.size - self._minus.size + self._plus.size)
+
+    def _merge(self) -> None:
+        if self._plus.size or self._minus.size:
+            kept = self._keys[~_members(self._minus, self._keys)] if self._minus.size else self._keys
+            # Both sorted and apart: one insertion pass, not a sort of the whole set.
+            self._keys = np.insert(kept, np.searchsorted(kept, self._plus), self._plus) if self._plus.size else kept
+            self._plus = self._minus = np.empty(0, np.int64)
+            self._xyz = None
+
+    @property
+    def keys(self) -> _I64:
+        """The occupied voxels' keys (n,) int64, ascending."""
+        self._merge()
+        return self._keys
+
+    @property
+    def xyz(self) -> _F32:
+        """Their centres (n, 3) float32, metres in ``world``, in key order."""
+        self._merge()
+        if self._xyz is None:
+            self._xyz = _centers32(self._keys, self.map.resolution_m)
+        return self._xyz
 
     def reset(self) -> Changes:
         """Read the occupied voxels from the whole map; returns what differs from the set before."""
+        before = self.keys
         keys = self.map.keys
         now = np.ascontiguousarray(keys[self.map.probabilities() > self.threshold]) if keys.size else keys
-        added = now[~_members(self.keys, now)]
-        removed = self.keys[~_members(now, self.keys)]
-        self.keys = now.copy()
-        self.xyz = _centers32(self.keys, self.map.resolution_m)
+        added = now[~_members(before, now)]
+        removed = before[~_members(now, before)]
+        self._keys, self._xyz = now.copy(), None
         r = self.map.resolution_m
         return Changes(added, _centers32(added, r), removed, _centers32(removed, r))
 
@@ -159,18 +189,21 @@ class OccupiedSet:
         if t.size == 0:
             empty = np.empty(0, np.int64)
             return Changes(empty, np.empty((0, 3), np.float32), empty, np.empty((0, 3), np.float32))
-        # Only a touched voxel can change state: the work is that of the new readings (a search of the set per
-        # touched voxel), never a pass over the whole occupied set.
+        # Only a touched voxel can change state: the work is that of the new readings (searches of the sorted
+        # set per touched voxel), never a pass over the whole occupied set.
         occ = self.map.probability_of_keys(t) > self.threshold  # NaN (never stored: out of bounds) is not
-        was = _members(self.keys, t)
+        in_keys = _members(self._keys, t)
+        in_minus = _members(self._minus, t)
+        was = (in_keys & ~in_minus) | _members(self._plus, t)
         added, removed = t[occ & ~was], t[~occ & was]
+        # Added: back from _minus if it was in _keys, else into _plus; removed: out of _plus, else into _minus.
+        back = occ & ~was & in_keys
+        gone = ~occ & was & in_keys
+        if added.size or removed.size:
+            self._minus = np.union1d(np.setdiff1d(self._minus, t[back], assume_unique=True), t[gone])
+            self._plus = np.union1d(np.setdiff1d(self._plus, t[~occ & was & ~in_keys], assume_unique=True),
+                                    t[occ & ~was & ~in_keys])  # fmt: skip
+            if 16 * (self._plus.size + self._minus.size) > self._keys.size:
+                self._merge()
         r = self.map.resolution_m
-        if removed.size:
-            keep = ~_members(removed, self.keys)
-            self.keys, self.xyz = self.keys[keep], self.xyz[keep]
-        added_xyz = _centers32(added, r)
-        if added.size:
-            at = np.searchsorted(self.keys, added)
-            self.keys = np.insert(self.keys, at, added)
-            self.xyz = np.insert(self.xyz, at, added_xyz, axis=0)
-        return Changes(added, added_xyz, removed, _centers32(removed, r))
+        return Changes(added, _centers32(added, r), removed, _centers32(removed, r))

@@ -102,7 +102,8 @@ class RobotFeed:
         session = self.session
         session.map_frame = self.mapper.fixed_frame or session.map_frame
         vmap = session.map
-        vmap.metadata.update({"fixed_frame": session.map_frame})
+        vmap.metadata.update({"fixed_frame": session.map_frame,
+                              "topics": [t.topic for t in self.mapper.report().topics]})  # fmt: skip
         if session.decay is None:
             cuts = [0, stamps_ns.size]
         else:  # a run of one stamp a call: each reading decayed up to its own stamp

@@ -53,6 +53,8 @@ CHANGES_EVERY_S = 0.05
 #: Names of the statuses of :func:`~rescuemap.mapping.beams.prepare_beams`, by code (the map's own counting).
 _STATUS_NAMES = tuple(InsertStats().by_status)
 _FUSED = ("valid", "no_return")
+_NO_KEYS = np.empty(0, np.int64)
+_NO_XYZ = np.empty((0, 3), np.float32)
 
 
 @dataclass(frozen=True)
@@ -91,10 +93,11 @@ class LiveConfig:
 
 @dataclass(frozen=True, eq=False)
 class LiveFrame:
-    """One frame: what changed since the last frame (``changes``), the occupied voxels now (``occupied_keys``
-    ascending and their float32 centres ``occupied_xyz``, in ``map_frame``), the robot's frames and beams (if
-    known), the stamp of the latest reading (seconds, robot clock) and the count of frames before this one.
-    ``snapshot``: the sinks send the whole occupied set with this frame (every ``1 / rate_hz``, and the last)."""
+    """One frame: what changed since the last frame (``changes``), the robot's frames and beams (if known), the
+    stamp of the latest reading (seconds, robot clock) and the count of frames before this one. A ``snapshot``
+    (every ``1 / rate_hz``, and the last frame) also holds the occupied voxels now, for the sinks to send whole
+    (``occupied_keys`` ascending and their float32 centres ``occupied_xyz``, in ``map_frame``); the other frames
+    hold none there."""
 
     seq: int
     stamp_s: float
@@ -324,10 +327,10 @@ class LiveSession:
         the frame. The last frame (``final``) is a snapshot."""
         snapshot = snapshot or final
         changes = self._changes()
-        frame = LiveFrame(
-            self.published, self.stamp_s, self.occupied.keys, self.occupied.xyz, changes, self.frames, self.beams,
-            final, snapshot, self.map_frame,
-        )  # fmt: skip
+        # The whole set only for a snapshot: reading it merges what changed into it, a pass over the set.
+        keys, xyz = (self.occupied.keys, self.occupied.xyz) if snapshot else (_NO_KEYS, _NO_XYZ)
+        frame = LiveFrame(self.published, self.stamp_s, keys, xyz, changes, self.frames, self.beams, final, snapshot,
+                          self.map_frame)  # fmt: skip
         for sink in self.sinks:
             sink.publish(frame)
         sent = self.clock()
