@@ -69,7 +69,7 @@ def _prefilled(room: BoxRoom, rng: np.random.Generator) -> VoxelMap:
     return m
 
 
-def _subscriber(port: int, got: dict[str, list[float]], ready: threading.Event) -> None:
+def _subscriber(port: int, got: dict[str, list[Any]], ready: threading.Event) -> None:
     """Subscribe to the occupied cloud and the changes; note each message's size, and for the changes their log
     time (ns) and the wall time they arrived (the session's clock, ``time.monotonic``)."""
     from websockets.sync.client import connect
@@ -95,7 +95,8 @@ def _subscriber(port: int, got: dict[str, list[float]], ready: threading.Event) 
                     if _TOPICS[sub] == "/map/changes":
                         got["changes_at"].append(now)
                         got["changes_log_ns"].append(log_time)
-        except Exception:  # the server stops at the end of the run
+        except Exception as err:  # the server stops at the end of the run (or the client failed: reported)
+            got["error"] = [f"{type(err).__name__}: {err}"]
             return
 
 
@@ -103,7 +104,7 @@ def _live_run(base: VoxelMap, stops: _Stops, rate_hz: float, changes_every_s: fl
     m = base.copy()
     sensor, poses, dist = stops
     sink = FoxgloveSink(port=0)
-    got: dict[str, list[float]] = {"bytes": [], "changes_at": [], "changes_log_ns": []}
+    got: dict[str, list[Any]] = {"bytes": [], "changes_at": [], "changes_log_ns": [], "error": []}
     ready = threading.Event()
     client = threading.Thread(target=_subscriber, args=(sink.port, got, ready), daemon=True)
     client.start()
@@ -128,6 +129,8 @@ def _live_run(base: VoxelMap, stops: _Stops, rate_hz: float, changes_every_s: fl
     # Each stop's first message: the first frame of changes whose log time (its newest reading's stamp) is at
     # or after the stop's own.
     log_ns = np.asarray(got["changes_log_ns"], np.int64)
+    if log_ns.size == 0:
+        raise RuntimeError(f"the client received no frame of changes of the {session.published} sent ({got['error']})")
     stamps_ns = np.round(_stamp_s(np.arange(arrival.size)) * 1e9).astype(np.int64)
     first = np.searchsorted(log_ns, stamps_ns)
     missed = int(np.count_nonzero(first >= log_ns.size))

@@ -224,3 +224,11 @@ def test_view_serves_the_map_and_ends_with_the_run(tmp_path: Path, capsys: pytes
     with pytest.raises(urllib.error.URLError):
         urllib.request.urlopen(url.group(1), timeout=2)
     assert len(VoxelMap.load(out)) > 0
+
+
+def test_the_help_gives_the_sessions_default_cadence(capsys: pytest.CaptureFixture[str]) -> None:
+    from rescuemap.live.session import CHANGES_EVERY_S
+
+    with pytest.raises(SystemExit):
+        main(["live", "--help"])
+    assert f"(default {CHANGES_EVERY_S:g}, the session's CHANGES_EVERY_S" in " ".join(capsys.readouterr().out.split())

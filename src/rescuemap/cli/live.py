@@ -61,7 +61,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--rate", type=float, default=2.0, metavar="HZ", help="most snapshots of the whole occupied "
                    "set a second (default 2)")  # fmt: skip
     p.add_argument("--changes-every", type=float, default=None, metavar="S", help="least seconds between two "
-                   "messages of what changed (default 0.05, the session's CHANGES_EVERY_S; 0: after every batch "
+                   "messages of what changed (default 0.02, the session's CHANGES_EVERY_S; 0: after every batch "
                    "of readings)")  # fmt: skip
     p.add_argument("--save-every", type=float, default=None, metavar="S", help="with --out: save the map every "
                    "S seconds of the run too (default: at the end only)")  # fmt: skip

@@ -116,6 +116,15 @@ def _centers32(keys: _I64, resolution_m: float) -> _F32:
     return centers_of(unpack_keys(keys), resolution_m).astype(np.float32)
 
 
+def _unique(keys: _I64) -> _I64:
+    """``keys`` sorted, each once. By a sort, not ``np.unique``: numpy 2.4's hashing unique took 4.8 s for 3 M voxel
+    keys (1 M distinct) where the sort takes 0.11 s, and a frame's touched voxels are that many."""
+    s = np.sort(keys)
+    first = np.ones(s.size, np.bool_)
+    np.not_equal(s[1:], s[:-1], out=first[1:])
+    return s[first]
+
+
 def _members(sorted_keys: _I64, keys: _I64) -> NDArray[np.bool_]:
     if sorted_keys.size == 0:
         return np.zeros(keys.size, np.bool_)
@@ -185,7 +194,7 @@ class OccupiedSet:
     def update(self, touched: ArrayLike) -> Changes:
         """Bring the set up to date after readings wrote the voxels ``touched`` (m,) int64 (repeats allowed,
         :func:`beam_keys`); returns what changed. Voxels not touched keep their state, as fusing leaves them."""
-        t = np.unique(np.asarray(touched, dtype=np.int64))
+        t = _unique(np.asarray(touched, dtype=np.int64).reshape(-1))
         if t.size == 0:
             empty = np.empty(0, np.int64)
             return Changes(empty, np.empty((0, 3), np.float32), empty, np.empty((0, 3), np.float32))

@@ -46,9 +46,9 @@ from .frames import Beam, FrameTree
 
 __all__ = ["CHANGES_EVERY_S", "LiveConfig", "LiveFrame", "LiveSession", "Sink"]
 
-#: Project default: what changed goes out at most 20 times a second (``benchmarks/bench_live.py`` measured a
+#: Project default: what changed goes out at most 50 times a second (``benchmarks/bench_live.py`` measured a
 #: frame after every stop too: see the README's "Live" section).
-CHANGES_EVERY_S = 0.05
+CHANGES_EVERY_S = 0.02
 
 #: Names of the statuses of :func:`~rescuemap.mapping.beams.prepare_beams`, by code (the map's own counting).
 _STATUS_NAMES = tuple(InsertStats().by_status)
