@@ -66,7 +66,8 @@ def test_live_map_equals_the_batch_map_bit_for_bit_and_the_stream_ends_on_it() -
     batch.insert_mixed([SONAR, IR], sensor, poses, d)
     live = VoxelMap(0.02, "logodds", model="default")
     rec = _Recorder()
-    session = LiveSession(live, (SONAR, IR), [rec], LiveConfig(rate_hz=10.0), clock=_Clock(0.01))
+    config = LiveConfig(rate_hz=10.0, changes_every_s=0.05)
+    session = LiveSession(live, (SONAR, IR), [rec], config, clock=_Clock(0.01))
     for i in range(0, d.size, 2):
         session.fuse(sensor[i : i + 2], poses[i : i + 2], d[i : i + 2], stamp_s=i * 0.1)
     session.close()
