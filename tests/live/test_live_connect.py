@@ -205,3 +205,39 @@ def test_connect_serves_our_viewer_and_stops_it_at_the_end(
         urllib.request.urlopen(url.group(1), timeout=2)
     assert "readings fused 338" in printed and "snapshots at" in printed
     assert len(VoxelMap.load(out)) > 1000
+
+
+def test_a_robots_batch_decays_stamp_by_stamp_and_streams_the_robots_frames() -> None:
+    """The feed's insertion, without a server: with decay a batch is fused in runs of one stamp (as if each
+    stamp's readings had come alone); the frames are the transforms the robot sent, at the batch's newest stamp;
+    the beams the last reading of each sensor."""
+    from rescuemap.geometry.frames import pose_to_transform, sensor2world
+    from rescuemap.live.connected import RobotFeed
+    from rescuemap.live.session import LiveConfig, LiveSession
+    from rescuemap.mapping.sensors import IR, SONAR
+
+    rng = np.random.default_rng(4)
+    n = 12
+    base = pose_to_transform(1.0, 2.0, 0.0, yaw=0.3)
+    poses = sensor2world(np.repeat(base[None], n, 0), rng.uniform(-1, 1, n), rng.uniform(-0.5, 0.5, n), (0, 0, 0))
+    which = np.tile(np.array([0, 1], np.int64), n // 2)
+    dist = rng.uniform(0.5, 3.0, n)
+    stamps = (10**9 * np.repeat([1, 2, 3, 5], 3)).astype(np.int64)
+    specs = [SONAR, IR]
+    config = LiveConfig(decay_half_life_s=2.0, changes_every_s=1e9)
+    feed = RobotFeed(LiveSession(VoxelMap(0.05, "logodds"), config=config))
+    moving = np.array([[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0], [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]])
+    feed.add_transforms("world", "base_link", np.array([0, 10 * 10**9]), moving, static=False)
+    feed.add_transforms("base_link", "ir", np.array([0]), moving[:1], static=True)
+    feed._insert(specs, which, poses, dist, error_m=None, max_reading_voxels=10**6, stamps_ns=stamps)
+    want = LiveSession(VoxelMap(0.05, "logodds"), specs, config=config)
+    for s in np.unique(stamps):
+        sel = stamps == s
+        want.fuse(which[sel], poses[sel], dist[sel], stamp_s=s / 1e9)
+    assert feed.session.map == want.map and feed.session.decay is not None and feed.session.decay.applied == 3
+    tree = feed.session.frames
+    assert tree is not None and tree.stamp_s == 5.0
+    edges = {(p, c): T for p, c, T in tree.edges}
+    assert set(edges) == {("world", "base_link"), ("base_link", "ir")}
+    np.testing.assert_allclose(edges["world", "base_link"][:3, 3], [0.5, 0.0, 0.0])  # halfway from 0 to 10 s
+    assert [(b.sensor, b.distance_m) for b in feed.session.beams] == [("sonar", dist[-2]), ("ir", dist[-1])]
