@@ -32,7 +32,7 @@ if TYPE_CHECKING:
     from rescuemap.live.connected import RobotFeed
     from rescuemap.live.session import LiveSession
 
-__all__ = ["Outcome", "add_arguments", "options", "print_bridge", "stream", "summary"]
+__all__ = ["Outcome", "add_arguments", "options", "print_bridge", "start", "stream", "summary"]
 
 #: Wall seconds between two looks at the session while the robot is quiet (a frame or a save may be due).
 _TICK_S = 0.02
@@ -156,19 +156,23 @@ async def _run(outcome: Outcome, args: argparse.Namespace) -> None:
             loop.remove_signal_handler(signal.SIGINT)
 
 
-def stream(session: LiveSession, mapping: StreamOptions, bridge: BridgeOptions, args: argparse.Namespace) -> Outcome:
-    """Run the client into ``session`` until the run ends (see the module's docstring). The error that ends it
-    is kept in the outcome, not raised: the caller closes the session (the map so far saved) first."""
+def start(session: LiveSession, mapping: StreamOptions, bridge: BridgeOptions, args: argparse.Namespace) -> Outcome:
+    """The feed into ``session`` and the client, not yet connected (so that the caller holds the outcome even
+    when Ctrl-C comes before the stream does)."""
     from rescuemap.io.bridge import BridgeClient
     from rescuemap.live.connected import RobotFeed
 
-    outcome = Outcome(RobotFeed(session, mapping), BridgeClient(bridge))
     session.map.metadata.update({"source": "live --connect", "url": args.connect})
+    return Outcome(RobotFeed(session, mapping), BridgeClient(bridge))
+
+
+def stream(outcome: Outcome, args: argparse.Namespace) -> None:
+    """Run the client into the session until the run ends (see the module's docstring). The error that ends it
+    is kept in ``outcome``, not raised: the caller closes the session (the map so far saved) first."""
     try:
         asyncio.run(_run(outcome, args))
     except RescuemapError as err:  # the bridge lost, or the robot's tf tree malformed: the map so far is kept
         outcome.failure, outcome.ended = err, str(err)
-    return outcome
 
 
 def print_bridge(stats: BridgeStats) -> None:

@@ -196,14 +196,14 @@ def run_live(args: argparse.Namespace) -> int:
         vmap.metadata.update({"source": "live", "arena": args.arena, "position": args.position})
     sinks, fox = _open_sinks(args, vmap)
     session = LiveSession(vmap, specs, sinks, config, out=args.out)
-    outcome: live_connect.Outcome | None = None
+    outcome = None if args.connect is None else live_connect.start(session, source[0], source[1], args)
     stops = 0
     interrupted = False
     try:
         if fox is not None and args.wait_viewer > 0 and not fox.wait_for_subscriber(args.wait_viewer):
             print(f"no viewer subscribed within {args.wait_viewer:g} s; streaming anyway", file=sys.stderr)
-        if args.connect is not None:
-            outcome = live_connect.stream(session, source[0], source[1], args)
+        if outcome is not None:
+            live_connect.stream(outcome, args)
         else:
             stops = _scan(args, session, source)
     except KeyboardInterrupt:
