@@ -52,11 +52,16 @@ def _points(payload: bytes, schema: bytes) -> np.ndarray:
 
 def test_live_writes_an_mcap_and_the_batch_map(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     mcap, out = tmp_path / "run.mcap", tmp_path / "live.npz"
-    assert main(["live", *SHORT, "--mcap", str(mcap), "--out", str(out), "--rate", "50", "--json"]) == 0
+    args = ["live", *SHORT, "--mcap", str(mcap), "--out", str(out), "--rate", "50", "--changes-every", "0"]
+    assert main([*args, "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)
     live = VoxelMap.load(out)
     assert live == _batch_map()  # bit for bit: the same keys, the same float32 values, the same settings
     assert summary["voxels"] == len(live) and summary["stops"] == 28 and not summary["interrupted"]
+    # map-bag's keys where they mean the same: the 56 readings all went in (the simulator's are all valid or
+    # no-returns), under the limit per reading.
+    assert summary["fused"] == 56 and summary["skipped"] == {} == summary["first_skipped"]
+    assert summary["limits"] == {"max_reading_voxels": 4194304}
     assert stat.S_IMODE(os.stat(out).st_mode) == 0o600 and stat.S_IMODE(os.stat(mcap).st_mode) == 0o600
     with mcap.open("rb") as f:
         reader = make_reader(f)
@@ -65,10 +70,12 @@ def test_live_writes_an_mcap_and_the_batch_map(tmp_path: Path, capsys: pytest.Ca
         topics = {c.topic: s.schemas[c.schema_id].name for c in s.channels.values()}
         assert topics == TOPICS
         counts = {s.channels[cid].topic: n for cid, n in s.statistics.channel_message_counts.items()}
-        n = summary["messages"]
-        assert n >= 2
-        assert counts["/map/occupied"] == counts["/map/changes"] == counts["/tf"] == counts["/scene"] == n
-        assert 1 <= counts["/map/grid"] <= n
+        # --changes-every 0: a frame of changes after each of the 28 stops, and the last one; the whole occupied
+        # set with the snapshots among them (at most 50 a second, and the last).
+        n, snapshots = summary["stream"]["frames"], summary["stream"]["snapshots"]
+        assert n == 29 and 2 <= snapshots <= n
+        assert counts["/map/changes"] == counts["/tf"] == counts["/scene"] == n
+        assert counts["/map/occupied"] == snapshots and 1 <= counts["/map/grid"] <= snapshots
         clouds = [(sch.data, msg.data) for sch, ch, msg in reader.iter_messages(topics=["/map/occupied"])]
     sizes = [_points(d, sch).shape[0] for sch, d in clouds]
     assert sizes[0] < sizes[-1] == summary["occupied"]
@@ -164,7 +171,9 @@ def test_ctrl_c_stops_the_scan_and_saves_the_map(tmp_path: Path) -> None:
         (["--arena", "yellow", "--position", "9", "--out", "m.npz"], "has no position '9'"),
         (["--arena", "yellow", "--out", "m.npz", "--step-deg", "0"], "step_rad"),
         (["--arena", "yellow", "--view", "70000"], r"--view must be a port in \[0, 65535\]"),
-        (["--connect", "ws://127.0.0.1:9", "--view", "0", "--out", "m.npz"], "--view belong to the simulated scan"),
+        (["--connect", "ws://127.0.0.1:9", "--arena", "yellow", "--out", "m.npz"], "--arena belong to the simulated"),
+        (["--connect", "ws://127.0.0.1:9", "--view", "0"], "--connect needs --out MAP"),
+        (["--connect", "ws://127.0.0.1:9", "--out", "m.npz", "--changes-every", "-1"], "changes_every_s must be"),
         (["--arena", "yellow", "--out", "m.npz", "--duration", "3"], "--duration is about --connect"),
     ],
 )
@@ -215,3 +224,11 @@ def test_view_serves_the_map_and_ends_with_the_run(tmp_path: Path, capsys: pytes
     with pytest.raises(urllib.error.URLError):
         urllib.request.urlopen(url.group(1), timeout=2)
     assert len(VoxelMap.load(out)) > 0
+
+
+def test_the_help_gives_the_sessions_default_cadence(capsys: pytest.CaptureFixture[str]) -> None:
+    from rescuemap.live.session import CHANGES_EVERY_S
+
+    with pytest.raises(SystemExit):
+        main(["live", "--help"])
+    assert f"(default {CHANGES_EVERY_S:g}, the session's CHANGES_EVERY_S" in " ".join(capsys.readouterr().out.split())

@@ -22,7 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from rescuemap._jitcache import kernel
 from rescuemap.geometry.grid import centers_of, unpack_keys
-from rescuemap.mapping.beams import BeamModel, Beams, beam_model, prepare_beams
+from rescuemap.mapping.beams import MAX_READING_VOXELS, BeamModel, Beams, beam_model, prepare_beams
 from rescuemap.mapping.sensor_model import beam_voxels, scratch_buffers
 from rescuemap.mapping.sensors import SensorSpec
 from rescuemap.mapping.voxelmap import VoxelMap
@@ -71,17 +71,19 @@ def beam_keys(
     distances_m: ArrayLike,
     *,
     error_m: ArrayLike | None = None,
+    max_reading_voxels: int = MAX_READING_VOXELS,
 ) -> _I64:
     """Keys (m,) int64 of every voxel the readings write when fused into ``vmap`` (as
     :meth:`~rescuemap.mapping.voxelmap.VoxelMap.insert_mixed` takes them: ``sensor`` (n,) indices into ``specs``,
-    ``sensor2world`` (n, 4, 4) world poses, ``distances_m`` (n,) metres, REP 117), a voxel once per reading that
-    touches it.
+    ``sensor2world`` (n, 4, 4) world poses, ``distances_m`` (n,) metres, REP 117, ``max_reading_voxels``: a
+    reading over the limit writes none), a voxel once per reading that touches it.
 
     Raises:
         ArrayError, PoseError: as :meth:`~rescuemap.mapping.voxelmap.VoxelMap.insert_mixed`.
     """
     model = beam_model(specs, vmap.resolution_m, models=vmap.sensor_models(specs), binary=vmap.fusion.binary)
-    beams, _ = prepare_beams(specs, model, sensor, sensor2world, np.ravel(distances_m), error_m=error_m)
+    beams, _ = prepare_beams(specs, model, sensor, sensor2world, np.ravel(distances_m), error_m=error_m,
+                             max_reading_voxels=max_reading_voxels)  # fmt: skip
     out = np.empty(min(max(1024, 4096 * beams.reading.size), 1 << 22), np.int64)  # doubled when full
     r, n, need = 0, 0, 0
     while True:
@@ -114,6 +116,15 @@ def _centers32(keys: _I64, resolution_m: float) -> _F32:
     return centers_of(unpack_keys(keys), resolution_m).astype(np.float32)
 
 
+def _unique(keys: _I64) -> _I64:
+    """``keys`` sorted, each once. By a sort, not ``np.unique``: numpy 2.4's hashing unique took 4.8 s for 3 M voxel
+    keys (1 M distinct) where the sort takes 0.11 s, and a frame's touched voxels are that many."""
+    s = np.sort(keys)
+    first = np.ones(s.size, np.bool_)
+    np.not_equal(s[1:], s[:-1], out=first[1:])
+    return s[first]
+
+
 def _members(sorted_keys: _I64, keys: _I64) -> NDArray[np.bool_]:
     if sorted_keys.size == 0:
         return np.zeros(keys.size, np.bool_)
@@ -127,50 +138,81 @@ class OccupiedSet:
 
     :attr:`keys` (n,) int64 ascending and :attr:`xyz` (n, 3) float32 world metres are the voxels with
     P > ``threshold``, in key order: :meth:`~rescuemap.mapping.voxelmap.VoxelMap.occupied` of the map, in float32.
+
+    An update costs what its touched voxels cost, whatever the size of the set: the changes since the last time
+    :attr:`keys` was read are held apart (those added, those removed, both small and sorted) and merged into the
+    sorted set, one pass over it, when it is read (a snapshot, at the stream's slower rate) or when they grow to
+    a sixteenth of it.
     """
 
     def __init__(self, vmap: VoxelMap, threshold: float = 0.5) -> None:
         self.map = vmap
         self.threshold = threshold
-        self.keys: _I64 = np.empty(0, np.int64)
-        self.xyz: _F32 = np.empty((0, 3), np.float32)
+        self._keys: _I64 = np.empty(0, np.int64)
+        self._xyz: _F32 | None = np.empty((0, 3), np.float32)
+        # The set is (_keys minus _minus) plus _plus, with _minus within _keys and _plus outside it.
+        self._plus: _I64 = np.empty(0, np.int64)
+        self._minus: _I64 = np.empty(0, np.int64)
         self.reset()
 
     def __len__(self) -> int:
-        return int(self.keys.size)
+        return int(self._keys.size - self._minus.size + self._plus.size)
+
+    def _merge(self) -> None:
+        if self._plus.size or self._minus.size:
+            kept = self._keys[~_members(self._minus, self._keys)] if self._minus.size else self._keys
+            # Both sorted and apart: one insertion pass, not a sort of the whole set.
+            self._keys = np.insert(kept, np.searchsorted(kept, self._plus), self._plus) if self._plus.size else kept
+            self._plus = self._minus = np.empty(0, np.int64)
+            self._xyz = None
+
+    @property
+    def keys(self) -> _I64:
+        """The occupied voxels' keys (n,) int64, ascending."""
+        self._merge()
+        return self._keys
+
+    @property
+    def xyz(self) -> _F32:
+        """Their centres (n, 3) float32, metres in ``world``, in key order."""
+        self._merge()
+        if self._xyz is None:
+            self._xyz = _centers32(self._keys, self.map.resolution_m)
+        return self._xyz
 
     def reset(self) -> Changes:
         """Read the occupied voxels from the whole map; returns what differs from the set before."""
+        before = self.keys
         keys = self.map.keys
         now = np.ascontiguousarray(keys[self.map.probabilities() > self.threshold]) if keys.size else keys
-        added = now[~_members(self.keys, now)]
-        removed = self.keys[~_members(now, self.keys)]
-        self.keys = now.copy()
-        self.xyz = _centers32(self.keys, self.map.resolution_m)
+        added = now[~_members(before, now)]
+        removed = before[~_members(now, before)]
+        self._keys, self._xyz = now.copy(), None
         r = self.map.resolution_m
         return Changes(added, _centers32(added, r), removed, _centers32(removed, r))
 
     def update(self, touched: ArrayLike) -> Changes:
         """Bring the set up to date after readings wrote the voxels ``touched`` (m,) int64 (repeats allowed,
         :func:`beam_keys`); returns what changed. Voxels not touched keep their state, as fusing leaves them."""
-        t = np.asarray(touched, dtype=np.int64).reshape(-1)
+        t = _unique(np.asarray(touched, dtype=np.int64).reshape(-1))
         if t.size == 0:
             empty = np.empty(0, np.int64)
             return Changes(empty, np.empty((0, 3), np.float32), empty, np.empty((0, 3), np.float32))
-        # Touched voxels are many (a cone's free space), occupied ones few: the new ones are looked for among the
-        # touched that are occupied now, the lost ones among the set's own (only touched voxels can be lost).
+        # Only a touched voxel can change state: the work is that of the new readings (searches of the sorted
+        # set per touched voxel), never a pass over the whole occupied set.
         occ = self.map.probability_of_keys(t) > self.threshold  # NaN (never stored: out of bounds) is not
-        now = np.unique(t[occ])
-        added = now[~_members(self.keys, now)]
-        keep = self.map.probability_of_keys(self.keys) > self.threshold
-        removed = self.keys[~keep]
+        in_keys = _members(self._keys, t)
+        in_minus = _members(self._minus, t)
+        was = (in_keys & ~in_minus) | _members(self._plus, t)
+        added, removed = t[occ & ~was], t[~occ & was]
+        # Added: back from _minus if it was in _keys, else into _plus; removed: out of _plus, else into _minus.
+        back = occ & ~was & in_keys
+        gone = ~occ & was & in_keys
+        if added.size or removed.size:
+            self._minus = np.union1d(np.setdiff1d(self._minus, t[back], assume_unique=True), t[gone])
+            self._plus = np.union1d(np.setdiff1d(self._plus, t[~occ & was & ~in_keys], assume_unique=True),
+                                    t[occ & ~was & ~in_keys])  # fmt: skip
+            if 16 * (self._plus.size + self._minus.size) > self._keys.size:
+                self._merge()
         r = self.map.resolution_m
-        removed_xyz = _centers32(removed, r)
-        if removed.size:
-            self.keys, self.xyz = self.keys[keep], self.xyz[keep]
-        added_xyz = _centers32(added, r)
-        if added.size:
-            at = np.searchsorted(self.keys, added)
-            self.keys = np.insert(self.keys, at, added)
-            self.xyz = np.insert(self.xyz, at, added_xyz, axis=0)
-        return Changes(added, added_xyz, removed, removed_xyz)
+        return Changes(added, _centers32(added, r), removed, _centers32(removed, r))
