@@ -21,6 +21,8 @@ __all__ = [
     "check_resolution",
     "indices_of",
     "pack_keys",
+    "union_keys",
+    "unique_keys",
     "unpack_keys",
 ]
 
@@ -69,6 +71,35 @@ def pack_keys(ijk: ArrayLike) -> NDArray[np.int64]:
     """Packed keys (n,) int64 of voxel indices ``ijk`` (n, 3); order of keys = lexicographic (i, j, k)."""
     a = np.asarray(ijk, dtype=np.int64).reshape(-1, 3) + OFFSET
     return (a[:, 0] << (2 * BITS)) | (a[:, 1] << BITS) | a[:, 2]
+
+
+def unique_keys(keys: ArrayLike) -> NDArray[np.int64]:
+    """The distinct ``keys`` (n,) int64, ascending: ``np.unique`` by one sort.
+
+    numpy 2.3+ answers a plain ``np.unique`` of integers from a hash table, which on voxel keys (spread over 63
+    bits) is some 50 times slower than sorting them (4.6 s against 0.09 s for 3 M keys on this machine), and
+    ``np.union1d`` or ``np.intersect1d`` without ``assume_unique`` call it.
+
+    >>> unique_keys([5, 1, 5, 3, 1]).tolist()
+    [1, 3, 5]
+    """
+    s = np.sort(np.asarray(keys, dtype=np.int64).reshape(-1))
+    if s.size < 2:
+        return s
+    keep = np.empty(s.size, dtype=np.bool_)
+    keep[0] = True
+    np.not_equal(s[1:], s[:-1], out=keep[1:])
+    return s[keep]
+
+
+def union_keys(a: ArrayLike, b: ArrayLike) -> NDArray[np.int64]:
+    """The keys in ``a`` or ``b``, distinct and ascending (``np.union1d`` by one sort, see :func:`unique_keys`).
+
+    >>> union_keys([3, 1], [2, 3]).tolist()
+    [1, 2, 3]
+    """
+    return unique_keys(np.concatenate([np.asarray(a, dtype=np.int64).reshape(-1),
+                                       np.asarray(b, dtype=np.int64).reshape(-1)]))  # fmt: skip
 
 
 def unpack_keys(keys: ArrayLike) -> NDArray[np.int64]:

@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from rescuemap._jitcache import kernel
-from rescuemap.geometry.grid import centers_of, unpack_keys
+from rescuemap.geometry.grid import centers_of, union_keys, unique_keys, unpack_keys
 from rescuemap.mapping.beams import MAX_READING_VOXELS, BeamModel, Beams, beam_model, prepare_beams
 from rescuemap.mapping.sensor_model import beam_voxels, scratch_buffers
 from rescuemap.mapping.sensors import SensorSpec
@@ -116,15 +116,6 @@ def _centers32(keys: _I64, resolution_m: float) -> _F32:
     return centers_of(unpack_keys(keys), resolution_m).astype(np.float32)
 
 
-def _unique(keys: _I64) -> _I64:
-    """``keys`` sorted, each once. By a sort, not ``np.unique``: numpy 2.4's hashing unique took 4.8 s for 3 M voxel
-    keys (1 M distinct) where the sort takes 0.11 s, and a frame's touched voxels are that many."""
-    s = np.sort(keys)
-    first = np.ones(s.size, np.bool_)
-    np.not_equal(s[1:], s[:-1], out=first[1:])
-    return s[first]
-
-
 def _members(sorted_keys: _I64, keys: _I64) -> NDArray[np.bool_]:
     if sorted_keys.size == 0:
         return np.zeros(keys.size, np.bool_)
@@ -194,7 +185,7 @@ class OccupiedSet:
     def update(self, touched: ArrayLike) -> Changes:
         """Bring the set up to date after readings wrote the voxels ``touched`` (m,) int64 (repeats allowed,
         :func:`beam_keys`); returns what changed. Voxels not touched keep their state, as fusing leaves them."""
-        t = _unique(np.asarray(touched, dtype=np.int64).reshape(-1))
+        t = unique_keys(touched)  # by a sort: a frame's touched voxels can be millions
         if t.size == 0:
             empty = np.empty(0, np.int64)
             return Changes(empty, np.empty((0, 3), np.float32), empty, np.empty((0, 3), np.float32))
@@ -209,8 +200,8 @@ class OccupiedSet:
         back = occ & ~was & in_keys
         gone = ~occ & was & in_keys
         if added.size or removed.size:
-            self._minus = np.union1d(np.setdiff1d(self._minus, t[back], assume_unique=True), t[gone])
-            self._plus = np.union1d(np.setdiff1d(self._plus, t[~occ & was & ~in_keys], assume_unique=True),
+            self._minus = union_keys(np.setdiff1d(self._minus, t[back], assume_unique=True), t[gone])
+            self._plus = union_keys(np.setdiff1d(self._plus, t[~occ & was & ~in_keys], assume_unique=True),
                                     t[occ & ~was & ~in_keys])  # fmt: skip
             if 16 * (self._plus.size + self._minus.size) > self._keys.size:
                 self._merge()
