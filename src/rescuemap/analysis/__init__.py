@@ -5,6 +5,8 @@ where victims may be trapped.
   ``nav_msgs/OccupancyGrid`` (:class:`Grid2D`, :func:`project`); :mod:`rescuemap.io.nav2` writes it for nav2.
 * :mod:`~rescuemap.analysis.voxelstates`: a map's voxels on a dense box, unknown, free or occupied, and the
   floor (:func:`voxel_states`).
+* :mod:`~rescuemap.analysis.evidence`: the sensors' error band, and which occupied voxels are evidence of a
+  surface (:func:`surface_states`).
 * :mod:`~rescuemap.analysis.terrain`: the 2.5D layer, per column the ground height, the step to each
   neighbour, the slope and the overhead clearance (:func:`terrain`).
 * :mod:`~rescuemap.analysis.robot` and :mod:`~rescuemap.analysis.traversability`: a robot's footprint and
@@ -28,6 +30,9 @@ _LAZY = {
     "MapAnalysis": "rescuemap.analysis.analyze",
     "analyze_map": "rescuemap.analysis.analyze",
     "robot_position_of": "rescuemap.analysis.analyze",
+    "error_band_m": "rescuemap.analysis.evidence",
+    "one_reading_support": "rescuemap.analysis.evidence",
+    "surface_states": "rescuemap.analysis.evidence",
     "FREE_CELL": "rescuemap.analysis.projection",
     "OCCUPIED_CELL": "rescuemap.analysis.projection",
     "UNKNOWN_CELL": "rescuemap.analysis.projection",
@@ -73,13 +78,16 @@ __all__ = [
     "Void",
     "VoxelStates",
     "analyze_map",
+    "error_band_m",
     "find_voids",
     "floor_height",
     "map_extent",
+    "one_reading_support",
     "project",
     "read_voids",
     "robot_position_of",
     "robot_spec",
+    "surface_states",
     "terrain",
     "traversability",
     "voxel_states",

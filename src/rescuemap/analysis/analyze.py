@@ -12,6 +12,7 @@ from rescuemap.checks import check_finite
 from rescuemap.errors import ConfigError
 from rescuemap.mapping.voxelmap import VoxelMap
 
+from .evidence import surface_states
 from .projection import Grid2D, project
 from .robot import MAPPER, RobotSpec
 from .terrain import FILL_RADIUS_M, SLOPE_RADIUS_M, SUPPORT_RADIUS_M, terrain
@@ -76,10 +77,16 @@ def analyze_map(
     closing_m: float = CLOSING_M,
     min_volume_m3: float = MIN_VOLUME_M3,
     robot_xyz_m: Sequence[float] | None = None,
+    surface_evidence: bool = True,
 ) -> MapAnalysis:
     """The 2D map (between ``z_min_m`` and ``z_max_m``, in ``mode``), the terrain and traversability for
     ``robot``, and the voids of ``m``; distances from ``robot_xyz_m`` or, without it, from the map's last robot
     position (:func:`robot_position_of`), if any.
+
+    With ``surface_evidence`` the terrain rests only on the occupied voxels that are evidence of a surface
+    (:func:`~rescuemap.analysis.evidence.surface_states`: one on-axis reading's support, not seen through within
+    the error band), the distances to the sensor taken from that robot position (the range of the sensors when
+    it is unknown); the voids always see every occupied voxel (a weak one still closes a wall).
 
     Raises:
         ConfigError: a parameter is out of range, or a height lies outside the map's extent.
@@ -89,11 +96,12 @@ def analyze_map(
     # The dense box first: it says why a map is too small or has no ground before any height is looked at.
     states = voxel_states(m, threshold=threshold, max_height_m=max_height_m)
     grid = project(m, z_min_m=z_min_m, z_max_m=z_max_m, robot=robot, mode=mode, threshold=threshold)
+    where = robot_position_of(m.metadata) if robot_xyz_m is None else tuple(float(v) for v in robot_xyz_m)
+    ground_states = surface_states(states, m, sensor_xyz_m=where)[0] if surface_evidence else states
     layer = terrain(
-        states, fill_radius_m=fill_radius_m, support_radius_m=support_radius_m, slope_radius_m=slope_radius_m
+        ground_states, fill_radius_m=fill_radius_m, support_radius_m=support_radius_m, slope_radius_m=slope_radius_m
     )
     trav = traversability(layer, robot)
-    where = robot_position_of(m.metadata) if robot_xyz_m is None else tuple(float(v) for v in robot_xyz_m)
     voids = find_voids(states, min_volume_m3=min_volume_m3, closing_m=closing_m, robot_xyz_m=where)
     xyz = None if where is None else (float(where[0]), float(where[1]), float(where[2]))
     assert grid.z_range_m is not None
@@ -110,6 +118,7 @@ def analyze_map(
         "slope_radius_m": slope_radius_m,
         "closing_m": closing_m,
         "min_volume_m3": min_volume_m3,
+        "surface_evidence": surface_evidence,
         "robot_xyz_m": None if xyz is None else list(xyz),
     }
     return MapAnalysis(grid, trav, voids, xyz, parameters)

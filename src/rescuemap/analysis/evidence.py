@@ -1,0 +1,129 @@
+"""Which occupied voxels of a map are evidence of a surface, by the sensors' error band and each voxel's
+support (:func:`error_band_m`, :func:`one_reading_support`, :func:`surface_states`).
+
+A range reading locates its hit only within its error band: Region I covers ``|r - A| <= E(A)`` along the beam
+(E = ``max_error_m * d / max_range_m``, 0.02 m at 2 m for the thesis's sensors), so a hit on a face marks voxels
+up to 2E in front of it, and a hit on a top up to 2E beyond its far edge. At 0.05 m that stays inside one voxel;
+at 0.02 m it reaches two columns at 2 m. A cone (the sonar) marks its whole cross-section at the range of its
+nearest hit, so its Region I hangs in the air beside and above the surface it hit, up to ``d tan(beta)`` away
+(0.087 m at 2 m). This module says which occupied voxels the terrain may trust as a surface:
+
+* **support** (:func:`one_reading_support`): a voxel's P(occupied) must be at least what one reading on the
+  beam's axis gives a voxel at its distance from the sensor (through the map's own model and fusion, from its
+  prior: a probe map built the same way takes that reading). A voxel only grazed by cones off their axes, or
+  struck by one reading and crossed by others as free space, is below it: its surface is nowhere near as
+  certain as one line reading's hit. Without a sensor position the distance is the sensors' range (the weakest
+  support, so nothing is dropped for want of it).
+* **seen through** (:func:`surface_states`): a voxel with observed free space on both sides along x or along y
+  within the error band is a band hanging in the air, not the face or top of a solid: rays passed behind it.
+
+Voxels that fail either are taken as unknown (not free: nothing says the space is empty). The error band
+itself (:func:`error_band_m`, 2E at the distance, the width over which the map cannot place a step's edge) is
+what the checks of the terrain against the truth allow for (``tests/analysis/test_arena_checks.py``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from rescuemap.checks import check_array
+from rescuemap.geometry.frames import pose_to_transform
+from rescuemap.mapping.sensors import IR, SensorSpec
+from rescuemap.mapping.voxelmap import VoxelMap
+
+from .voxelstates import FREE, OCCUPIED, UNKNOWN, VoxelStates
+
+__all__ = ["error_band_m", "one_reading_support", "surface_states"]
+
+_F64 = NDArray[np.float64]
+#: Distances at which one reading's support is probed (metres); values in between are interpolated (the support
+#: of the models is linear or smooth in the distance).
+_PROBE_STEP_M = 0.1
+
+
+def error_band_m(distance_m: ArrayLike, specs: Sequence[SensorSpec] = (IR,)) -> _F64:
+    """The width (any shape, metres) along a beam over which a hit at ``distance_m`` may mark voxels: 2E(d), the
+    largest of ``specs`` (Region I is ``A +- E`` and A itself is ``d +- E``)."""
+    d = np.asarray(distance_m, dtype=np.float64)
+    return np.asarray(2.0 * np.max([s.error_at(d) for s in specs], axis=0), np.float64)
+
+
+def one_reading_support(m: VoxelMap, distance_m: ArrayLike, spec: SensorSpec = IR) -> _F64:
+    """P(occupied) (shape of ``distance_m``) that one reading of ``spec`` on its axis gives the voxel it hit at
+    each distance, in a map of ``m``'s resolution, model and fusion, from the prior: the least a voxel hit by one
+    such reading holds. Probed every 0.1 m with a real insertion and interpolated; beyond the sensor's range,
+    the value at the range."""
+    d = np.asarray(distance_m, dtype=np.float64)
+    top = spec.max_range_m - _PROBE_STEP_M / 2
+    probes = np.arange(_PROBE_STEP_M, top, _PROBE_STEP_M)
+    probe = VoxelMap(m.resolution_m, m.fusion, max_occupied=m.max_occupied, model=m.model, threads=1)
+    # One reading per probe, each along +x from its own row (y) so that no two touch the same voxels.
+    poses = np.stack([pose_to_transform(0.0, 4.0 * k * m.resolution_m, 0.0) for k in range(probes.size)])
+    probe.insert_readings(spec, poses, probes)
+    hit = np.column_stack([probes, poses[:, 1, 3], np.zeros(probes.size)])
+    p = probe.probability_at(hit)
+    return np.asarray(np.interp(d, probes, p), np.float64)
+
+
+def _seen_through(state: NDArray[np.int8], reach: NDArray[np.int64]) -> NDArray[np.bool_]:
+    """Occupied voxels with an observed free voxel within ``reach`` (nx, ny, nz, voxels) of them on both sides
+    along x, or along y."""
+    occ = state == OCCUPIED
+    free = state == FREE
+    top = int(reach.max(initial=0))
+    out = np.zeros_like(occ)
+    for axis in (0, 1):
+        n = state.shape[axis]
+        # Distance (voxels) to the nearest free voxel after and before each voxel along the axis, up to ``top``.
+        after = np.full(state.shape, top + 1, dtype=np.int64)
+        before = np.full(state.shape, top + 1, dtype=np.int64)
+        for k in range(min(top, n - 1), 0, -1):
+            lo = [slice(None)] * 3
+            hi = [slice(None)] * 3
+            lo[axis], hi[axis] = slice(0, n - k), slice(k, n)
+            a = after[tuple(lo)]
+            a[free[tuple(hi)]] = k
+            b = before[tuple(hi)]
+            b[free[tuple(lo)]] = k
+        out |= occ & (after <= reach) & (before <= reach)
+    return out
+
+
+def surface_states(
+    states: VoxelStates,
+    m: VoxelMap,
+    *,
+    sensor_xyz_m: Sequence[float] | None = None,
+    specs: Sequence[SensorSpec] = (IR,),
+) -> tuple[VoxelStates, NDArray[np.bool_]]:
+    """``states`` with the occupied voxels that are no evidence of a surface (module docstring) made unknown, and
+    the mask (nx, ny, nz) of those voxels. ``sensor_xyz_m`` (3,): where the readings were taken from (the
+    robot's position; metres, ``world``); None: the distance is taken as the range of ``specs[0]``.
+
+    ``states`` must be :func:`~rescuemap.analysis.voxelstates.voxel_states` of ``m``.
+
+    Raises:
+        ArrayError: ``sensor_xyz_m`` is not three finite numbers.
+    """
+    r = states.resolution_m
+    state = states.state
+    occ = np.argwhere(state == OCCUPIED)
+    if sensor_xyz_m is None:
+        d = np.full(occ.shape[0], specs[0].max_range_m)
+    else:
+        origin = check_array("sensor_xyz_m", sensor_xyz_m, (3,))
+        d = np.linalg.norm(states.centers(occ) - origin, axis=1)
+    p = m.probability_at(states.centers(occ))
+    weak = np.zeros(state.shape, dtype=bool)
+    # The support of one reading, less a hair for float32 storage of the value.
+    low = p < one_reading_support(m, d, specs[0]) - 1e-6
+    weak[occ[low, 0], occ[low, 1], occ[low, 2]] = True
+    reach = np.zeros(state.shape, dtype=np.int64)
+    reach[occ[:, 0], occ[:, 1], occ[:, 2]] = np.maximum(1, np.ceil(error_band_m(d, specs) / r - 1e-9)).astype(np.int64)
+    drop = weak | _seen_through(state, reach)
+    out = state.copy()
+    out[drop] = UNKNOWN
+    return VoxelStates(out, states.origin_ijk, r, states.floor_m, states.threshold), drop
