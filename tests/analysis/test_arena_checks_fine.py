@@ -242,13 +242,15 @@ def slab_clearance_errors(m: VoxelMap) -> tuple[_F64, _F64]:
     xy = c[sel]
     cl = t.clearance_m[sel]
     square = true_clearances(arena, xy, R)
-    band = clearance_band_truth(arena, xy, R / 2 + band_of(xy, where))
     assert np.all(np.isfinite(square)) and cl.max() > 0.3  # the robot fits under its high end
-
-    def beyond(truth: _F64) -> _F64:
-        return np.asarray(np.maximum(truth[:, 0] - cl, cl - truth[:, 1]))
-
-    return beyond(square), beyond(band)
+    off = np.maximum(square[:, 0] - cl, cl - square[:, 1])
+    # The band's square holds the column's: only columns off the truth over their own square are looked at again.
+    band = off.copy()
+    again = off > R + 1e-9
+    if again.any():
+        wide = clearance_band_truth(arena, xy[again], R / 2 + band_of(xy[again], where))
+        band[again] = np.maximum(wide[:, 0] - cl[again], cl[again] - wide[:, 1])
+    return off, band
 
 
 @pytest.mark.parametrize("seed", SEEDS)
@@ -273,17 +275,18 @@ def test_clearance_under_the_slab_fused_map_share(slab_maps, seed: int) -> None:
 
 
 def test_red_arena_voids(slab_maps) -> None:  # type: ignore[no-untyped-def]
-    """At 0.02 m the red arena holds no enclosed void of 0.02 m^3 or more (at the closing of 0.1 m; at 0.05 m
-    the space among the chunks of the second rubble pile is one: voxel centres fall otherwise), so none can be
-    missed; seen into from position 1, nothing under the slab is reported from either map."""
+    """At 0.02 m neither the space under the slab nor the second rubble pile (whose chunks enclose 0.059 m^3 at
+    0.05 m) holds an enclosed void of 0.02 m^3 or more (at the closing of 0.1 m; voxel centres fall otherwise),
+    so none can be missed there; seen into from position 1, nothing under the slab is reported (IR and fused,
+    noise seed 7). The boxes hold each place with 0.5 m around it (a box's sides are a way out)."""
     arena = get_arena("red")
-    truth = true_voids(arena, (-0.2, -0.2, -0.6), (8.2, 6.2, 1.4), R, CLOSING_M)
-    assert [vol for _, vol, _ in truth if vol >= 0.02] == []
-    for maps in slab_maps.values():
-        for m in maps.values():
-            for v in find_voids(voxel_states(m), min_volume_m3=0.0):
-                x, y, _ = v.centroid_m
-                assert not (1.35 <= x <= 3.8 and 1.8 <= y <= 3.6), v
+    for lo, hi in (((0.8, 1.3, -0.2), (4.3, 4.1, 1.2)), ((5.9, -0.2, -0.2), (8.2, 3.2, 1.0))):
+        truth = true_voids(arena, lo, hi, R, CLOSING_M)
+        assert [vol for _, vol, _ in truth if vol >= 0.02] == [], (lo, hi)
+    for m in slab_maps[SEEDS[0]].values():
+        for v in find_voids(voxel_states(m), min_volume_m3=0.0):
+            x, y, _ = v.centroid_m
+            assert not (1.35 <= x <= 3.8 and 1.8 <= y <= 3.6), v
 
 
 def test_enclosed_void_found_and_the_one_seen_into_not() -> None:

@@ -13,9 +13,12 @@ nearest hit, so its Region I hangs in the air beside and above the surface it hi
   prior: a probe map built the same way takes that reading). A voxel only grazed by cones off their axes, or
   struck by one reading and crossed by others as free space, is below it: its surface is nowhere near as
   certain as one line reading's hit. Without a sensor position the distance is the sensors' range (the weakest
-  support, so nothing is dropped for want of it).
+  support, so nothing is dropped for want of it). Fusions of 0/1 readings (the dumb mean, a count) have no
+  support to judge: one reading gives 1, and a voxel below it is no weaker a surface for that.
 * **seen through** (:func:`surface_states`): a voxel with observed free space on both sides along x or along y
-  within the error band is a band hanging in the air, not the face or top of a solid: rays passed behind it.
+  within the error band (2E at its distance, at least one voxel) is a band hanging in the air, not the face or
+  top of a solid: rays passed behind it. (A solid thinner than the band cannot be told from one, and goes too.)
+  Only when the sensor's position is known: without the distances there is no band to judge by.
 
 Voxels that fail either are taken as unknown (not free: nothing says the space is empty). The error band
 itself (:func:`error_band_m`, 2E at the distance, the width over which the map cannot place a step's edge) is
@@ -53,9 +56,9 @@ def error_band_m(distance_m: ArrayLike, specs: Sequence[SensorSpec] = (IR,)) -> 
 
 def one_reading_support(m: VoxelMap, distance_m: ArrayLike, spec: SensorSpec = IR) -> _F64:
     """P(occupied) (shape of ``distance_m``) that one reading of ``spec`` on its axis gives the voxel it hit at
-    each distance, in a map of ``m``'s resolution, model and fusion, from the prior: the least a voxel hit by one
-    such reading holds. Probed every 0.1 m with a real insertion and interpolated; beyond the sensor's range,
-    the value at the range."""
+    each distance, in a map of ``m``'s resolution, model and fusion, from the prior: what a voxel hit by one such
+    reading holds. Probed every 0.1 m with a real insertion (the highest value along the reading: the nearest
+    voxel of its Region I) and interpolated; beyond the probes, the value at the last one."""
     d = np.asarray(distance_m, dtype=np.float64)
     top = spec.max_range_m - _PROBE_STEP_M / 2
     probes = np.arange(_PROBE_STEP_M, top, _PROBE_STEP_M)
@@ -63,9 +66,11 @@ def one_reading_support(m: VoxelMap, distance_m: ArrayLike, spec: SensorSpec = I
     # One reading per probe, each along +x from its own row (y) so that no two touch the same voxels.
     poses = np.stack([pose_to_transform(0.0, 4.0 * k * m.resolution_m, 0.0) for k in range(probes.size)])
     probe.insert_readings(spec, poses, probes)
-    hit = np.column_stack([probes, poses[:, 1, 3], np.zeros(probes.size)])
-    p = probe.probability_at(hit)
-    return np.asarray(np.interp(d, probes, p), np.float64)
+    # The voxel it hit holds the reading's highest value (its Region I); rows are 4 voxels apart.
+    row = np.round(probe.indices()[:, 1] / 4).astype(np.int64)
+    best = np.zeros(probes.size)
+    np.maximum.at(best, row, probe.probabilities())
+    return np.asarray(np.interp(d, probes, best), np.float64)
 
 
 def _seen_through(state: NDArray[np.int8], reach: NDArray[np.int64]) -> NDArray[np.bool_]:
@@ -101,7 +106,8 @@ def surface_states(
 ) -> tuple[VoxelStates, NDArray[np.bool_]]:
     """``states`` with the occupied voxels that are no evidence of a surface (module docstring) made unknown, and
     the mask (nx, ny, nz) of those voxels. ``sensor_xyz_m`` (3,): where the readings were taken from (the
-    robot's position; metres, ``world``); None: the distance is taken as the range of ``specs[0]``.
+    robot's position; metres, ``world``); None: the distance is taken as the range of ``specs[0]`` and only the
+    support is judged.
 
     ``states`` must be :func:`~rescuemap.analysis.voxelstates.voxel_states` of ``m``.
 
@@ -111,19 +117,22 @@ def surface_states(
     r = states.resolution_m
     state = states.state
     occ = np.argwhere(state == OCCUPIED)
+    centres = states.centers(occ)
     if sensor_xyz_m is None:
         d = np.full(occ.shape[0], specs[0].max_range_m)
     else:
         origin = check_array("sensor_xyz_m", sensor_xyz_m, (3,))
-        d = np.linalg.norm(states.centers(occ) - origin, axis=1)
-    p = m.probability_at(states.centers(occ))
-    weak = np.zeros(state.shape, dtype=bool)
-    # The support of one reading, less a hair for float32 storage of the value.
-    low = p < one_reading_support(m, d, specs[0]) - 1e-6
-    weak[occ[low, 0], occ[low, 1], occ[low, 2]] = True
-    reach = np.zeros(state.shape, dtype=np.int64)
-    reach[occ[:, 0], occ[:, 1], occ[:, 2]] = np.maximum(1, np.ceil(error_band_m(d, specs) / r - 1e-9)).astype(np.int64)
-    drop = weak | _seen_through(state, reach)
+        d = np.linalg.norm(centres - origin, axis=1)
+    drop = np.zeros(state.shape, dtype=bool)
+    if not m.fusion.binary:
+        # The support of one reading, less a hair for the float32 the map stores.
+        low = m.probability_at(centres) < one_reading_support(m, d, specs[0]) - 1e-6
+        drop[occ[low, 0], occ[low, 1], occ[low, 2]] = True
+    if sensor_xyz_m is not None:
+        # Without the distances there is no band to judge by: a solid thinner than the band would go too.
+        reach = np.zeros(state.shape, dtype=np.int64)
+        reach[occ[:, 0], occ[:, 1], occ[:, 2]] = np.maximum(1, np.ceil(error_band_m(d, specs) / r - 1e-9))
+        drop |= _seen_through(state, reach)
     out = state.copy()
     out[drop] = UNKNOWN
     return VoxelStates(out, states.origin_ijk, r, states.floor_m, states.threshold), drop
