@@ -167,6 +167,7 @@ def test_step_field_ir_heights_and_steps_within_one_voxel(step_maps, field: int,
     arena, maps = step_maps[field, seed]
     where = robot_xyz(arena, "1")
     err, step_err, heights = step_field_errors(arena, ground_layer(maps["ir"], where), where)
+    print(f"step field {field}, seed {seed}, IR: {err.size} columns, {step_err.size} steps, worst {err.max():+.3f} m")
     assert err.size >= 30  # seen from 0.155 m above the floor, the posts show mostly their faces
     assert np.all(err <= R + 1e-9), (err.max(), np.mean(err <= R + 1e-9))
     assert step_err.size >= 20 and np.all(step_err <= R + 1e-9), step_err.max()
@@ -187,9 +188,11 @@ def test_step_field_fused_map_share_within_one_voxel(step_maps, field: int, seed
     err, _, _ = step_field_errors(arena, ground_layer(maps["both"], where), where)
     raw, _, _ = step_field_errors(arena, ground_layer(maps["both"], where, evidence=False), where)
     share = float(np.mean(err <= R + 1e-9))
+    before = float(np.mean(raw <= R + 1e-9))
+    print(f"step field {field}, seed {seed}, fused: {share:.0%} of {err.size} columns ({before:.0%} of {raw.size} raw)")
     assert err.size >= 30
     assert share >= 0.75, share
-    assert share > float(np.mean(raw <= R + 1e-9)) + 0.05
+    assert share > before + 0.05
 
 
 @pytest.mark.parametrize("sensor", ["ir", "both"])
@@ -203,6 +206,7 @@ def test_ramp_slope_within_two_degrees(sensor: str) -> None:
     sel, _ = in_box(t, (lo[0] + g, hi[0] - g, lo[1] + g, hi[1] - g), np.isfinite(t.slope_rad))
     assert sel.sum() >= 20
     slope = float(np.degrees(np.median(t.slope_rad[sel])))
+    print(f"ramp, {sensor}: {slope:.1f} degrees over {int(sel.sum())} columns")
     assert abs(slope - 15.0) <= 2.0, slope
 
 
@@ -259,6 +263,7 @@ def test_clearance_under_the_slab_ir(slab_maps, seed: int) -> None:  # type: ign
     error band (the slab's underside slopes by 15.6 degrees: a band of 2E along it is 0.011 m of height). Over
     the column's square alone, measured: 78 to 88 % (a clearance of 0.52 m where the truth is 0.542 to 0.548)."""
     square, band = slab_clearance_errors(slab_maps[seed]["ir"])
+    print(f"slab, seed {seed}, IR: {np.mean(square <= R + 1e-9):.0%} of {square.size} columns over the square")
     assert square.size >= 10
     assert np.all(band <= R + 1e-9), band
     assert np.mean(square <= R + 1e-9) >= 0.75
@@ -270,6 +275,7 @@ def test_clearance_under_the_slab_fused_map_share(slab_maps, seed: int) -> None:
     wide there) leave, after the evidence filter, about half of the measured columns within one voxel of the
     band's truth (measured: 46 to 53 %). Pinned, not a pass: the fused map's clearance at 0.02 m does not hold."""
     _, band = slab_clearance_errors(slab_maps[seed]["both"])
+    print(f"slab, seed {seed}, fused: {np.mean(band <= R + 1e-9):.0%} of {band.size} columns within the band")
     assert band.size >= 10
     assert np.mean(band <= R + 1e-9) >= 0.4, np.mean(band <= R + 1e-9)
 
@@ -301,6 +307,7 @@ def test_enclosed_void_found_and_the_one_seen_into_not() -> None:
     found = find_voids(states)
     for ijk, _, centroid in truth:
         near = [f for f in found if math.dist(f.centroid_m, centroid) <= 0.2]
+        print(f"tent at y = {centroid[1]:+.1f}: {[round(math.dist(f.centroid_m, centroid), 3) for f in near]} m off")
         if centroid[1] > 0:
             assert seen_into(states, ijk) == 0 and len(near) == 1, (centroid, found)
         else:

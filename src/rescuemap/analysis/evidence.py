@@ -76,10 +76,10 @@ def one_reading_support(m: VoxelMap, distance_m: ArrayLike, spec: SensorSpec = I
 def _seen_through(state: NDArray[np.int8], reach: NDArray[np.int64]) -> NDArray[np.bool_]:
     """Occupied voxels with an observed free voxel within ``reach`` (nx, ny, nz, voxels) of them on both sides
     along x, or along y."""
-    occ = state == OCCUPIED
-    free = state == FREE
+    occ = np.asarray(state == OCCUPIED)
+    free = np.asarray(state == FREE)
     top = int(reach.max(initial=0))
-    out = np.zeros_like(occ)
+    out: NDArray[np.bool_] = np.zeros(state.shape, dtype=bool)
     for axis in (0, 1):
         n = state.shape[axis]
         # Distance (voxels) to the nearest free voxel after and before each voxel along the axis, up to ``top``.
