@@ -118,7 +118,7 @@ def test_step_field_fused_map_share_within_one_voxel(step_maps, field: int, seed
     """Sonar and IR fused: the sonar's Region I spans its cone's cross-section (0.087 m at 2 m, four voxels) at
     the range of its nearest hit, so it hangs over and beside the posts. Taking only the surface evidence
     (:func:`~rescuemap.analysis.evidence.surface_states`) removes most of it; what remains, measured: 78 to 86 %
-    of the measured columns within one voxel of the band's truth (47 to 55 % without the evidence filter), the
+    of the measured columns within one voxel of the band's truth (48 to 57 % without the evidence filter), the
     rest mostly one to three voxels high where several cones' arcs over a top reinforce each other (P up to
     0.93). Not every column holds: the share is pinned, and the filter must help."""
     arena, maps = step_maps[field, seed]

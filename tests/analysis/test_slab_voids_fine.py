@@ -74,7 +74,7 @@ def slab_clearance_errors(m: VoxelMap) -> tuple[_F64, _F64]:
 def test_clearance_under_the_slab_ir(slab_maps, seed: int) -> None:  # type: ignore[no-untyped-def]
     """IR: every clearance the map measured under the slab within one voxel of the true free height within its
     error band (the slab's underside slopes by 15.6 degrees: a band of 2E along it is 0.011 m of height). Over
-    the column's square alone, measured: 78 to 88 % (a clearance of 0.52 m where the truth is 0.542 to 0.548)."""
+    the column's square alone, measured: 76 to 87 % (a clearance of 0.52 m where the truth is 0.542 to 0.548)."""
     square, band = slab_clearance_errors(slab_maps[seed]["ir"])
     print(f"slab, seed {seed}, IR: {np.mean(square <= R + 1e-9):.0%} of {square.size} columns over the square")
     assert square.size >= 10
@@ -85,12 +85,12 @@ def test_clearance_under_the_slab_ir(slab_maps, seed: int) -> None:  # type: ign
 @pytest.mark.parametrize("seed", SEEDS)
 def test_clearance_under_the_slab_fused_map_share(slab_maps, seed: int) -> None:  # type: ignore[no-untyped-def]
     """Sonar and IR fused: the sonar's arcs under the slab and over the rubble under it (its cone is 0.1 to 0.2 m
-    wide there) leave, after the evidence filter, about half of the measured columns within one voxel of the
-    band's truth (measured: 46 to 53 %). Pinned, not a pass: the fused map's clearance at 0.02 m does not hold."""
+    wide there) leave, after the evidence filter, 69 to 71 % of the measured columns within one voxel of the
+    band's truth (measured). Pinned, not a pass: the fused map's clearance at 0.02 m does not hold."""
     _, band = slab_clearance_errors(slab_maps[seed]["both"])
     print(f"slab, seed {seed}, fused: {np.mean(band <= R + 1e-9):.0%} of {band.size} columns within the band")
     assert band.size >= 10
-    assert np.mean(band <= R + 1e-9) >= 0.4, np.mean(band <= R + 1e-9)
+    assert np.mean(band <= R + 1e-9) >= 0.6, np.mean(band <= R + 1e-9)
 
 
 def test_red_arena_voids(slab_maps) -> None:  # type: ignore[no-untyped-def]
@@ -110,7 +110,7 @@ def test_red_arena_voids(slab_maps) -> None:  # type: ignore[no-untyped-def]
 
 def test_enclosed_void_found_and_the_one_seen_into_not() -> None:
     """Two tents in a room, scanned from around (IR, noise seed 7): the closed one's void is found, its centroid
-    within 0.2 m of the true one's (measured: 0.04 m); the other, enclosed too, but looked into through its slot,
+    within 0.2 m of the true one's (measured: 0.035 m); the other, enclosed too, but looked into through its slot,
     is not reported."""
     arena = tents()
     m = fuse([scan(arena, p, (-70.0, 70.0), (-30.0, 35.0), 7) for p in ("1", "2", "3", "5")], "ir")
