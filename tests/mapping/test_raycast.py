@@ -4,10 +4,12 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from ray_poses import poses_along as _poses
 
 from rescuemap.errors import ArrayError, ConfigError
-from rescuemap.geometry.grid import centers_of, indices_of
+from rescuemap.geometry.grid import centers_of, indices_of, pack_keys
 from rescuemap.mapping.fusion import Count
 from rescuemap.mapping.sensors import IR, SONAR
 from rescuemap.mapping.voxelmap import VoxelMap
@@ -54,6 +56,44 @@ def test_cast_ray_equals_a_brute_force_walk(method: str, thr: float) -> None:
         else:
             assert np.isnan(got.centers_m[i]).all() and math.isnan(got.distance_m[i])
     assert 30 < got.hit.sum() < 290  # both outcomes are exercised
+
+
+def _check_walks(m: VoxelMap, o: np.ndarray, d: np.ndarray, rng: float, thr: float) -> int:
+    got = m.cast_ray(o, d, rng, thr)
+    for i in range(o.shape[0]):
+        hit, c, t = _walk(m, o[i], d[i], rng, thr)
+        assert got.hit[i] == hit
+        if hit:
+            np.testing.assert_allclose(got.centers_m[i], c, atol=1e-9)
+            assert got.distance_m[i] == pytest.approx(t, abs=1e-9)
+    return int(got.hit.sum())
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    density=st.sampled_from([0.02, 0.3, 0.9, 1.0]),
+    thr=st.sampled_from([0.3, 0.5, 0.8]),
+    threads=st.integers(1, 3),
+)
+def test_cast_ray_skips_free_bricks_as_the_walk_does(seed: int, density: float, thr: float, threads: int) -> None:
+    """Random sparse and dense bricks, mostly free, a few voxels above the threshold: the walk that passes whole
+    bricks with nothing above the threshold finds what the voxel-by-voxel walk finds, also after the map
+    changes (new occupied voxels, a decay) between casts."""
+    rng = np.random.default_rng(seed)
+    m = VoxelMap(0.05, "logodds", threads=threads)
+    ijk = np.argwhere(rng.random((24, 24, 24)) < density) - 12
+    p = np.where(rng.random(len(ijk)) < 0.01, 0.9, 0.2)
+    m.update_voxels(pack_keys(ijk), p)
+    o = rng.uniform(-0.4, 0.4, (40, 3))
+    d = rng.normal(size=(40, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    _check_walks(m, o, d, 1.0, thr)
+    wall = ijk[rng.random(len(ijk)) < 0.05]
+    m.update_voxels(pack_keys(wall), np.full(len(wall), 0.97))  # occupied voxels appear in cast-through bricks
+    _check_walks(m, o, d, 1.0, thr)
+    m.decay_toward_prior(0.5)  # and the values move
+    _check_walks(m, o, d, 1.0, thr)
 
 
 def test_cast_ray_worked_example() -> None:

@@ -5,6 +5,11 @@ A ray walks the grid voxel by voxel (Amanatides & Woo with OctoMap's tie rule, a
 value is above the threshold's, or when the next voxel begins beyond ``max_range`` metres from the origin.
 Voxels the map does not hold (unknown) are passed through, as OctoMap's ``castRay(..., ignoreUnknownCells=True)``;
 a ray whose origin voxel is occupied hits it at distance 0.
+
+A ray looks each brick it enters up once. A brick the map does not hold, or whose largest value is not above the
+threshold (free space: :meth:`~rescuemap.mapping.store.VoxelStore.brick_max`, computed at the first cast after a
+change), is stepped through without reading its voxels: the walk and its result are those of the voxel-by-voxel
+walk, at a few integer steps a voxel.
 """
 
 from __future__ import annotations
@@ -40,6 +45,7 @@ class RayHits(NamedTuple):
 @kernel
 def cast_rays(
     stores: tuple[StoreArrays, ...],
+    bmax: tuple[NDArray[np.float32], ...],
     origins: NDArray[np.float64],
     dirs: NDArray[np.float64],
     max_range: float,
@@ -48,7 +54,8 @@ def cast_rays(
     out_ijk: NDArray[np.int64],
     out_t: NDArray[np.float64],
 ) -> None:
-    """Walk rays ``origins`` (n, 3) metres in world along unit ``dirs`` (n, 3) through the ``stores``.
+    """Walk rays ``origins`` (n, 3) metres in world along unit ``dirs`` (n, 3) through the ``stores``, whose
+    bricks' largest values are ``bmax`` (:meth:`~rescuemap.mapping.store.VoxelStore.brick_max`, one array a store).
 
     Writes the voxel index (n, 3) of each ray's first voxel with a stored value ``> above`` into ``out_ijk`` and
     the distance at which the ray enters it (metres) into ``out_t``; ``out_t`` is NaN for a ray that meets none
@@ -81,14 +88,22 @@ def cast_rays(
         last_bk = -1
         st = stores[0]
         b = -1
+        skip = False
         while t0 <= max_range:
             q = ((cur[0] + OFFSET) << (2 * BITS)) | ((cur[1] + OFFSET) << BITS) | (cur[2] + OFFSET)
             bk = q & BRICK_MASK
             if bk != last_bk:  # a ray crosses a brick in several voxels: one look-up for them all
-                st = stores[shard_of(shards, q)]
+                s = shard_of(shards, q)
+                st = stores[s]
                 b = brick_of(st, bk)
+                # Unknown bricks and bricks with nothing above the threshold (free space): their voxels are
+                # stepped through without a look-up, the same walk as voxel by voxel.
+                skip = b < 0 or not bmax[s][b] > above
                 last_bk = bk
-            v = value_in(st, b, q)
+            if skip:
+                v = math.nan
+            else:
+                v = value_in(st, b, q)
             if v > above:  # False for NaN: unknown voxels are passed through
                 out_ijk[r, 0] = cur[0]
                 out_ijk[r, 1] = cur[1]

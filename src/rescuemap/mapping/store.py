@@ -613,6 +613,27 @@ def _relax(
             vals[i] = target + (vals[i] - target) * factor
 
 
+@kernel
+def _brick_max(
+    nb_: int, bm: NDArray[np.int64], bstart: NDArray[np.int64], bcount: NDArray[np.int32],
+    bsize: NDArray[np.int32], vals: NDArray[np.float32], out: NDArray[np.float32],
+) -> None:  # fmt: skip
+    """The largest stored value of each of the first ``nb_`` bricks into ``out`` (nb_,) (-inf for none)."""
+    for b in range(nb_):
+        top = np.float32(-np.inf)
+        s = bstart[b]
+        if bsize[b] == MAX_SEGMENT:
+            # A dense brick's unused slots hold anything: only the voxels its mask names.
+            for loc in range(MAX_SEGMENT):
+                if (bm[b, loc >> 6] >> (loc & 63)) & 1 and vals[s + loc] > top:
+                    top = vals[s + loc]
+        else:
+            for i in range(s, s + bcount[b]):
+                if vals[i] > top:
+                    top = vals[i]
+        out[b] = top
+
+
 #: The per-brick arrays: name, dtype, and width (0 for one value a brick).
 _BRICK_ARRAYS = (
     ("bkey", np.int64, 0), ("bm", np.int64, 8), ("bpre", np.int16, 8), ("bstart", np.int64, 0),
@@ -645,6 +666,7 @@ class VoxelStore:
         # First left-behind segment of each size (-1: none); each holds the start of the next (see _release).
         self.free = np.full(N_SIZES, -1, np.int64)
         self._sorted: tuple[NDArray[np.int64], NDArray[np.float32]] | None = None
+        self._bmax: NDArray[np.float32] | None = None
 
     def _new_bricks(self, rows: int, keep: int = 0) -> None:
         """Brick arrays with room for ``rows`` bricks, keeping the first ``keep`` of the current ones."""
@@ -663,6 +685,7 @@ class VoxelStore:
     def arrays(self) -> StoreArrays:
         """The arrays, for a kernel that may change the store (:data:`StoreArrays`)."""
         self._sorted = None
+        self._bmax = None
         return self._arrays()
 
     def _arrays(self) -> StoreArrays:
@@ -744,6 +767,7 @@ class VoxelStore:
     def relax(self, target: float, factor: float) -> None:
         """Pull every stored value towards ``target``: ``v <- target + (v - target) * factor``."""
         self._sorted = None
+        self._bmax = None
         _relax(self.bricks, self.bstart, self.bcount, self.bsize, self.vals, target, factor)
 
     def lookup(self, keys: NDArray[np.int64]) -> NDArray[np.float64]:
@@ -751,6 +775,15 @@ class VoxelStore:
         out = np.empty(keys.size, np.float64)
         _lookup((self._arrays(),), keys, out)
         return out
+
+    def brick_max(self) -> NDArray[np.float32]:
+        """The largest value (float32) of each brick, by brick number (kept until the next change): a ray cast
+        passes a brick whose largest value is not above its threshold without looking at its voxels."""
+        if self._bmax is None:
+            out = np.empty(max(self.bricks, 1), np.float32)
+            _brick_max(self.bricks, self.bm, self.bstart, self.bcount, self.bsize, self.vals, out)
+            self._bmax = out
+        return self._bmax
 
     def sorted_items(self) -> tuple[NDArray[np.int64], NDArray[np.float32]]:
         """Every voxel's key (n,) and value (n,), ascending keys (read-only arrays, kept until the next change)."""
@@ -854,6 +887,10 @@ class ShardedStore:
     def read_arrays(self) -> tuple[StoreArrays, ...]:
         """Every shard's arrays, for a kernel that only reads them (:func:`value_in`)."""
         return tuple(p._arrays() for p in self.parts)
+
+    def brick_max(self) -> tuple[NDArray[np.float32], ...]:
+        """Every shard's :meth:`VoxelStore.brick_max`, in the order of :meth:`read_arrays`."""
+        return tuple(p.brick_max() for p in self.parts)
 
     def owners(self, keys: NDArray[np.int64]) -> NDArray[np.int64]:
         """The shard (n,) of each voxel key (n,)."""

@@ -434,7 +434,10 @@ class VoxelMap:
         above = (float(np.log(t / (1.0 - t))) if t > 0.0 else -math.inf) if self.fusion.log_odds else t
         ijk = np.zeros((n, 3), np.int64)
         dist = np.empty(n, np.float64)
-        cast_rays(self._store.read_arrays(), np.ascontiguousarray(o), unit, rng, above, self.resolution_m, ijk, dist)
+        cast_rays(
+            self._store.read_arrays(), self._store.brick_max(), np.ascontiguousarray(o), unit, rng, above,
+            self.resolution_m, ijk, dist,
+        )  # fmt: skip
         hit = ~np.isnan(dist)
         centers = np.where(hit[:, None], centers_of(ijk, self.resolution_m), np.nan)
         return RayHits(hit, centers, dist)
