@@ -13,7 +13,8 @@ Workloads (seeded, the same for both libraries):
 * **Peers** (:mod:`benchmarks.peers`): OctoMap and DUFOMap on the same single-origin cloud and on a robot's clouds
   (100 poses x 1,000 rays along a corridor), with the share of our occupied voxels each also calls occupied.
 * **Threads**: the same IR and sonar work on a map of 2 threads (``VoxelMap(threads=2)``); every other figure of
-  ours is of one thread.
+  ours is of one thread. Beside the wall-clock rate, ``ir_2_threads_cpu_bound_ratio``: one thread's CPU time over
+  the busiest of two threads' (the ratio two free cores give; the load average is printed beside it).
 * **Queries**: ``probability_at`` for 1 M random points around the single-origin cloud's map and ``cast_ray`` for
   100,000 rays from the corridor's poses into the map of its clouds, beside OctoMap's ``search`` and ``castRay`` on
   its map of the same rays (one Python call per point or ray: its interface).
@@ -206,7 +207,8 @@ def _peer_rows(rec: dict[str, Any], r: str) -> list[list[str]]:
          f"2 threads x{rec['ir_2_threads_vs_dufomap_ratio']:.2f}"],
         [f"IR rays/s, 2 threads ({r})", f"{rec['ir_rays_per_s_2_threads']:,.0f}",
          f"1 thread {rec['ir_rays_per_s']:,.0f}",
-         f"x{rec['ir_rays_per_s_2_threads'] / rec['ir_rays_per_s']:.2f} (target x1.7)"],
+         f"x{rec['ir_rays_per_s_2_threads'] / rec['ir_rays_per_s']:.2f} (target x1.7); CPU-bound "
+         f"x{rec['ir_2_threads_cpu_bound_ratio']:.2f}, load {os.getloadavg()[0]:.1f}"],
         [f"IR rays/s, a robot's clouds ({r})", f"{rec['ir_clouds_rays_per_s']:,.0f}",
          f"DUFOMap {rec['dufomap_clouds_rays_per_s']:,.0f}, OctoMap {rec['octomap_clouds_rays_per_s']:,.0f}",
          f"x{rec['ir_vs_dufomap_ratio_clouds']:.2f} DUFOMap (target x1.5), x{rec['ir_vs_octomap_ratio_clouds']:.1f} "
@@ -246,10 +248,17 @@ def run(quick: bool) -> dict[str, Any]:
         rep = 1 if res < 0.02 else repeats
         rec: dict[str, Any] = {"resolution_m": res, "ir_rays": n_rays, "sonar_readings": len(scan)}
         for method in METHODS:
+            cpu: dict[int, list[float]] = {1: [], 2: []}
 
-            def ir_build(method: str = method, res: float = res, threads: int = 1) -> tuple[int, VoxelMap]:
+            def ir_build(
+                method: str = method, res: float = res, threads: int = 1, cpu: dict[int, list[float]] = cpu
+            ) -> tuple[int, VoxelMap]:
                 m = VoxelMap(res, method, threads=threads)
+                p0, c0 = time.process_time(), time.thread_time()
                 st = m.insert_readings(IR, ir_poses, dist)
+                main = time.thread_time() - c0
+                # The busiest thread's CPU time: this one's, or the helper's (the process's less this one's).
+                cpu[threads].append(max(main, time.process_time() - p0 - main))
                 return st.voxel_updates, m
 
             t, (updates, ir_map) = _median_time(ir_build, rep)
@@ -259,6 +268,9 @@ def run(quick: bool) -> dict[str, Any]:
             if method == "logodds":
                 t2, (_, ir_map2) = _median_time(lambda ir_build=ir_build: ir_build(threads=2), rep)
                 rec["ir_rays_per_s_2_threads"] = n_rays / t2
+                # What two free cores would give: one thread's CPU time over the busiest thread's of two. On a
+                # machine shared with other work the wall-clock ratio above says more about the others' load.
+                rec["ir_2_threads_cpu_bound_ratio"] = statistics.median(cpu[1]) / statistics.median(cpu[2])
                 if ir_map2 != ir_map:  # pragma: no cover - the tests pin it; a bench that measured a wrong map lies
                     raise AssertionError("the 2-thread map differs from the 1-thread map")
                 logodds_map = ir_map

@@ -4,7 +4,7 @@ from hypothesis import strategies as st
 
 from rescuemap.geometry.grid import pack_keys
 from rescuemap.mapping.fusion import make_fusion
-from rescuemap.mapping.store import COMPACT_FROM, S_END, S_GARBAGE, VoxelStore
+from rescuemap.mapping.store import COMPACT_FROM, DENSE_FROM, MAX_SEGMENT, S_END, S_GARBAGE, VoxelStore
 
 DUMB = make_fusion("dumb")
 DUMB_PARAMS = (DUMB.code, *DUMB.params)
@@ -51,6 +51,22 @@ def test_store_equals_a_dict_replay(batches: list[list[tuple[tuple[int, int, int
         updates, _ = store.apply(keys, p, DUMB_PARAMS, None)
         assert updates == keys.size
     _check(store, _replay(arrays))
+
+
+def test_a_brick_turns_dense_past_dense_from_voxels() -> None:
+    """192 voxels fill a sparse segment of 192; the 193rd turns the brick dense (512 values at their local
+    indices), with every value where it was, also after a compaction and a copy."""
+    local = np.argwhere(np.ones((8, 8, 8), bool))[np.random.default_rng(5).permutation(512)]
+    store = VoxelStore()
+    ref: dict[int, float] = {}
+    for n, p in ((DENSE_FROM, 0.25), (1, 0.75), (20, 0.5)):
+        keys = pack_keys(local[len(ref) : len(ref) + n])
+        store.apply(keys, np.full(n, p), DUMB_PARAMS, None)
+        ref.update(dict.fromkeys(keys.tolist(), p))
+        assert int(store.bsize[0]) == (DENSE_FROM if len(ref) == DENSE_FROM else MAX_SEGMENT)
+        _check(store, ref)
+    _check(store.copy(), ref)
+    assert int(store.copy().bsize[0]) == MAX_SEGMENT
 
 
 def test_sorted_order_across_bricks_and_negative_indices() -> None:

@@ -12,11 +12,13 @@ neighbours, touches a few bricks and finds each next voxel in memory it has just
   each word: a voxel's rank among its brick's voxels is one population count;
 * the **values** (float32) of a brick sit in ascending local index in one segment of a shared pool, so a
   voxel's value is at ``start + rank``: no key is stored per voxel. A segment has room for 4, 8, 12, 16, 24,
-  32, 48, ... 384 values; a full one moves to a segment of the next size, and the one it leaves goes on the
+  32, 48, ... 192 values; a full one moves to a segment of the next size, and the one it leaves goes on the
   free list of its size (linked through the pool), where the next brick needing that size takes it. The pool
   is compacted only when a quarter of it is still left behind;
-* a brick past 384 voxels is **dense**: a segment of 512 values, each at its local index (no rank, and a new
-  voxel moves nothing): the same room as a full sparse segment would take.
+* a brick past :data:`DENSE_FROM` (192) voxels is **dense**: a segment of 512 values, each at its local index
+  (no rank, and a new voxel moves nothing). A brick that far full is one rays keep crossing (near a sensor);
+  turning it dense at 192 rather than 384 voxels made building faster (the README's numbers) for 0.4-0.9 bytes
+  more a voxel.
 
 New voxels of one brick that come in ascending local index (a cone's voxels, listed brick by brick; a ray's
 stretch through a brick) are merged into its segment in one pass from the back.
@@ -66,7 +68,10 @@ BRICK_MASK = _BRICK
 EMPTY = -1
 MIN_SEGMENT = 4
 MAX_SEGMENT = 512
-#: Segment sizes: 4, 8, 12, 16, 24, 32, 48, 64, 96, 128, 192, 256, 384, 512.
+#: A brick of more voxels than this is dense (MAX_SEGMENT values at their local indices).
+DENSE_FROM = 192
+#: Segment size classes: 4, 8, 12, 16, 24, 32, 48, 64, 96, 128, 192, 256, 384, 512 (those above DENSE_FROM but
+#: 512 unused, kept so that the classes do not depend on it).
 N_SIZES = 14
 #: Pools longer than this (values) are compacted as soon as a quarter of them is left-behind segments.
 COMPACT_FROM = 1 << 14
@@ -134,9 +139,12 @@ def _local(q: int) -> int:
 
 @kernel(inline="always")
 def _next_size(c: int) -> int:
-    """The segment size after ``c``: steps of 4 up to 16, then alternately x1.5 and x4/3 (24, 32, 48, ...)."""
+    """The segment size after ``c``: steps of 4 up to 16, then alternately x1.5 and x4/3 (24, 32, 48, ...), and
+    the dense size after DENSE_FROM."""
     if c < 16:
         return c + 4
+    if c >= DENSE_FROM:
+        return MAX_SEGMENT
     if c & (c - 1) == 0:
         return min(c + (c >> 1), MAX_SEGMENT)
     return min(c + c // 3, MAX_SEGMENT)
