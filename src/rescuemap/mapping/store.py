@@ -12,11 +12,13 @@ neighbours, touches a few bricks and finds each next voxel in memory it has just
   each word: a voxel's rank among its brick's voxels is one population count;
 * the **values** (float32) of a brick sit in ascending local index in one segment of a shared pool, so a
   voxel's value is at ``start + rank``: no key is stored per voxel. A segment has room for 4, 8, 12, 16, 24,
-  32, 48, ... 384 values; a full one moves to a segment of the next size, and the one it leaves goes on the
+  32, 48, ... 192 values; a full one moves to a segment of the next size, and the one it leaves goes on the
   free list of its size (linked through the pool), where the next brick needing that size takes it. The pool
   is compacted only when a quarter of it is still left behind;
-* a brick past 384 voxels is **dense**: a segment of 512 values, each at its local index (no rank, and a new
-  voxel moves nothing): the same room as a full sparse segment would take.
+* a brick past :data:`DENSE_FROM` (192) voxels is **dense**: a segment of 512 values, each at its local index
+  (no rank, and a new voxel moves nothing). A brick that far full is one rays keep crossing (near a sensor);
+  turning it dense at 192 rather than 384 voxels made building faster (the README's numbers) for 0.4-0.9 bytes
+  more a voxel.
 
 New voxels of one brick that come in ascending local index (a cone's voxels, listed brick by brick; a ray's
 stretch through a brick) are merged into its segment in one pass from the back.
@@ -66,7 +68,10 @@ BRICK_MASK = _BRICK
 EMPTY = -1
 MIN_SEGMENT = 4
 MAX_SEGMENT = 512
-#: Segment sizes: 4, 8, 12, 16, 24, 32, 48, 64, 96, 128, 192, 256, 384, 512.
+#: A brick of more voxels than this is dense (MAX_SEGMENT values at their local indices).
+DENSE_FROM = 192
+#: Segment size classes: 4, 8, 12, 16, 24, 32, 48, 64, 96, 128, 192, 256, 384, 512 (those above DENSE_FROM but
+#: 512 unused, kept so that the classes do not depend on it).
 N_SIZES = 14
 #: Pools longer than this (values) are compacted as soon as a quarter of them is left-behind segments.
 COMPACT_FROM = 1 << 14
@@ -134,9 +139,12 @@ def _local(q: int) -> int:
 
 @kernel(inline="always")
 def _next_size(c: int) -> int:
-    """The segment size after ``c``: steps of 4 up to 16, then alternately x1.5 and x4/3 (24, 32, 48, ...)."""
+    """The segment size after ``c``: steps of 4 up to 16, then alternately x1.5 and x4/3 (24, 32, 48, ...), and
+    the dense size after DENSE_FROM."""
     if c < 16:
         return c + 4
+    if c >= DENSE_FROM:
+        return MAX_SEGMENT
     if c & (c - 1) == 0:
         return min(c + (c >> 1), MAX_SEGMENT)
     return min(c + c // 3, MAX_SEGMENT)
@@ -613,6 +621,27 @@ def _relax(
             vals[i] = target + (vals[i] - target) * factor
 
 
+@kernel
+def _brick_max(
+    nb_: int, bm: NDArray[np.int64], bstart: NDArray[np.int64], bcount: NDArray[np.int32],
+    bsize: NDArray[np.int32], vals: NDArray[np.float32], out: NDArray[np.float32],
+) -> None:  # fmt: skip
+    """The largest stored value of each of the first ``nb_`` bricks into ``out`` (nb_,) (-inf for none)."""
+    for b in range(nb_):
+        top = np.float32(-np.inf)
+        s = bstart[b]
+        if bsize[b] == MAX_SEGMENT:
+            # A dense brick's unused slots hold anything: only the voxels its mask names.
+            for loc in range(MAX_SEGMENT):
+                if (bm[b, loc >> 6] >> (loc & 63)) & 1 and vals[s + loc] > top:
+                    top = vals[s + loc]
+        else:
+            for i in range(s, s + bcount[b]):
+                if vals[i] > top:
+                    top = vals[i]
+        out[b] = top
+
+
 #: The per-brick arrays: name, dtype, and width (0 for one value a brick).
 _BRICK_ARRAYS = (
     ("bkey", np.int64, 0), ("bm", np.int64, 8), ("bpre", np.int16, 8), ("bstart", np.int64, 0),
@@ -645,6 +674,7 @@ class VoxelStore:
         # First left-behind segment of each size (-1: none); each holds the start of the next (see _release).
         self.free = np.full(N_SIZES, -1, np.int64)
         self._sorted: tuple[NDArray[np.int64], NDArray[np.float32]] | None = None
+        self._bmax: NDArray[np.float32] | None = None
 
     def _new_bricks(self, rows: int, keep: int = 0) -> None:
         """Brick arrays with room for ``rows`` bricks, keeping the first ``keep`` of the current ones."""
@@ -663,6 +693,7 @@ class VoxelStore:
     def arrays(self) -> StoreArrays:
         """The arrays, for a kernel that may change the store (:data:`StoreArrays`)."""
         self._sorted = None
+        self._bmax = None
         return self._arrays()
 
     def _arrays(self) -> StoreArrays:
@@ -744,6 +775,7 @@ class VoxelStore:
     def relax(self, target: float, factor: float) -> None:
         """Pull every stored value towards ``target``: ``v <- target + (v - target) * factor``."""
         self._sorted = None
+        self._bmax = None
         _relax(self.bricks, self.bstart, self.bcount, self.bsize, self.vals, target, factor)
 
     def lookup(self, keys: NDArray[np.int64]) -> NDArray[np.float64]:
@@ -751,6 +783,15 @@ class VoxelStore:
         out = np.empty(keys.size, np.float64)
         _lookup((self._arrays(),), keys, out)
         return out
+
+    def brick_max(self) -> NDArray[np.float32]:
+        """The largest value (float32) of each brick, by brick number (kept until the next change): a ray cast
+        passes a brick whose largest value is not above its threshold without looking at its voxels."""
+        if self._bmax is None:
+            out = np.empty(max(self.bricks, 1), np.float32)
+            _brick_max(self.bricks, self.bm, self.bstart, self.bcount, self.bsize, self.vals, out)
+            self._bmax = out
+        return self._bmax
 
     def sorted_items(self) -> tuple[NDArray[np.int64], NDArray[np.float32]]:
         """Every voxel's key (n,) and value (n,), ascending keys (read-only arrays, kept until the next change)."""
@@ -854,6 +895,10 @@ class ShardedStore:
     def read_arrays(self) -> tuple[StoreArrays, ...]:
         """Every shard's arrays, for a kernel that only reads them (:func:`value_in`)."""
         return tuple(p._arrays() for p in self.parts)
+
+    def brick_max(self) -> tuple[NDArray[np.float32], ...]:
+        """Every shard's :meth:`VoxelStore.brick_max`, in the order of :meth:`read_arrays`."""
+        return tuple(p.brick_max() for p in self.parts)
 
     def owners(self, keys: NDArray[np.int64]) -> NDArray[np.int64]:
         """The shard (n,) of each voxel key (n,)."""
