@@ -23,7 +23,7 @@ from matplotlib.colors import BoundaryNorm, ListedColormap
 from matplotlib.patches import Rectangle
 from numpy.typing import NDArray
 
-from rescuemap.atomic import atomic_path
+from rescuemap.atomic import write_atomic
 from rescuemap.mapping.voxelmap import VoxelMap
 
 from .analyze import MapAnalysis, analyze_map
@@ -36,8 +36,8 @@ _UNKNOWN_RGB = (0.55, 0.55, 0.58)
 
 
 def _save(fig: Any, path: str | os.PathLike[str]) -> Path:
-    with atomic_path(path, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=90, bbox_inches="tight")
+    # Through a file object: the temporary then needs no extension and has no name until it is renamed.
+    write_atomic(path, lambda f: fig.savefig(f, format="png", dpi=90, bbox_inches="tight"))
     plt.close(fig)
     return Path(path)
 

@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
-from rescuemap.atomic import atomic_path
+from rescuemap.atomic import write_atomic
 from rescuemap.checks import check_positive
 from rescuemap.errors import ConfigError, MapFormatError
 
@@ -131,8 +131,7 @@ class Traversability:
             "cost": self.cost,
             "traversable": self.traversable,
         }
-        with atomic_path(path, suffix=".npz") as tmp:
-            np.savez_compressed(tmp, **arrays)  # type: ignore[arg-type]
+        write_atomic(path, lambda f: np.savez_compressed(f, **arrays))  # type: ignore[arg-type]
         return Path(path)
 
     @classmethod

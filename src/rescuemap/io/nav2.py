@@ -37,7 +37,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rescuemap.analysis.projection import MODES, UNKNOWN_CELL, Grid2D
-from rescuemap.atomic import atomic_path, write_text_atomic
+from rescuemap.atomic import write_atomic, write_text_atomic
 from rescuemap.checks import check_choice
 from rescuemap.errors import ArrayError, ConfigError, MapFormatError
 
@@ -127,11 +127,11 @@ def write_nav2(folder: str | os.PathLike[str], grid: Grid2D, *, mode: str = "tri
         raise ConfigError(f"{out} is a file: a nav2 map is written into a folder")
     image = out / f"{name}.{'pgm' if mode == 'trinary' else 'png'}"
     grey, alpha = pixel_of(grid.data[::-1], mode)  # the image's top row is the grid's highest y
-    with atomic_path(image, suffix=image.suffix) as tmp:
-        if alpha is None:
-            Image.fromarray(np.ascontiguousarray(grey), mode="L").save(tmp, format="PPM")
-        else:
-            Image.fromarray(np.ascontiguousarray(np.stack([grey, alpha], axis=-1)), mode="LA").save(tmp, format="PNG")
+    if alpha is None:
+        picture, fmt = Image.fromarray(np.ascontiguousarray(grey), mode="L"), "PPM"
+    else:
+        picture, fmt = Image.fromarray(np.ascontiguousarray(np.stack([grey, alpha], axis=-1)), mode="LA"), "PNG"
+    write_atomic(image, lambda f: picture.save(f, format=fmt))
     occupied, free = THRESHOLDS[mode]
     x0, y0 = grid.origin_xy_m
     text = (
