@@ -111,7 +111,8 @@ def cube_visibility(truth: Truth, mask: NDArray[np.int64] | None = None) -> Visi
     return Visibility(
         resolution_m=RES, mask=truth.surface_keys if mask is None else mask,
         free=np.sort(pack_keys(np.array(HELD_FREE))), occupied=pack_keys(np.array(HELD_HIT)),
-        origin_m=np.array([0.0, 1.2, 1.2]), heldout_every=5,
+        stop_origins_m=np.array([[[0.0, 1.2, 1.2]]] * 2), stop_axes=np.array([[[1.0, 0.0, 0.0]]] * 2),
+        heldout_every=5,
     )  # fmt: skip
 
 
@@ -169,6 +170,37 @@ def test_metrics_of_a_half_wrong_map(truth: Truth) -> None:
     # Judged on a mask of the top layer alone (what a robot above the cube could see), it is complete.
     top_mask = np.sort(pack_keys(np.array(top)))
     assert truth_metrics(dumb_map(top, [1.0] * 16), truth, cube_visibility(truth, top_mask)).truth.f1 == 1.0
+    # The whole true surface, judged on that mask: only the voxels within one voxel of a surface the robot could
+    # see are right, the top layer and the 12 of layer 12 touching it: precision 28 / 56, not 1.
+    whole = truth_metrics(dumb_map(ijk, [1.0] * 56), truth, cube_visibility(truth, top_mask)).truth
+    assert whole.precision == pytest.approx(28 / 56) and whole.completeness == 1.0
+    assert whole.map_to_truth_mean_m == 0.0  # every voxel is on the true surface: the distance cannot tell
+
+
+def test_each_map_measures_its_ranges_from_its_own_sensor(truth: Truth) -> None:
+    # The sonar at (0, 1.2, 1.2) and the IR 0.5 m behind it, both looking along +x at the cube: the cube's face
+    # x = 1.0 (voxel centres x = 1.05 m, the 16 voxels i = 10) is 1.05 to 1.12 m from the sonar (the bin
+    # [1.0, 1.5)) and 1.55 to 1.60 m from the IR (the bin [1.5, 2.0)).
+    base = cube_visibility(truth)
+    origins = np.array([[[0.0, 1.2, 1.2]], [[-0.5, 1.2, 1.2]]])
+    vis = Visibility(RES, base.mask, base.free, base.occupied, origins, base.stop_axes, 5)
+    face = [v for v in _surface(truth) if v[0] == 10]
+    assert len(face) == 16
+    bins = {}
+    for sensor in ("sonar", "ir", "both"):
+        m = dumb_map(face, [1.0] * 16)
+        m.metadata["sensor"] = sensor
+        bins[sensor] = truth_metrics(m, truth, vis).ranges.occupied  # the sensor from the map's metadata
+        assert truth_metrics(m, truth, vis, sensor=sensor).ranges == truth_metrics(m, truth, vis).ranges
+    assert bins["sonar"] == (0, 0, 16) + (0,) * 7
+    assert bins["ir"] == (0, 0, 0, 16) + (0,) * 6
+    assert bins["both"] == bins["sonar"]  # the nearer of the two
+    # The mask is binned from the same sensor: the IR map's mask voxels lie 0.5 m farther out.
+    m = dumb_map(face, [1.0] * 16)
+    assert sum(truth_metrics(m, truth, vis, sensor="ir").ranges.mask[3:]) > 0
+    assert sum(truth_metrics(m, truth, vis, sensor="sonar").ranges.mask[3:]) == 0
+    with pytest.raises(ConfigError, match="sensor must be one of sonar, ir, both; got 'lidar'"):
+        truth_metrics(m, truth, vis, sensor="lidar")
 
 
 def test_occupied_means_above_the_threshold_and_every_threshold_is_scored(truth: Truth) -> None:
@@ -206,7 +238,9 @@ def test_metrics_of_maps_without_occupied_or_seen_voxels(truth: Truth) -> None:
     assert elsewhere.completeness == 0.0 and elsewhere.map_to_truth_mean_m > 1.0
     # An empty mask (a position that saw nothing): completeness 0, no distance to it.
     blind = truth_metrics(dumb_map(_surface(truth), [1.0] * 56), truth, cube_visibility(truth, np.empty(0, np.int64)))
-    assert blind.truth.mask == 0 and blind.truth.completeness == 0.0 and blind.truth.precision == 1.0
+    # Nothing the map holds lies on a surface the robot could see: no precision either.
+    assert blind.truth.mask == 0 and blind.truth.completeness == 0.0 and blind.truth.precision == 0.0
+    assert blind.truth.map_to_truth_mean_m == 0.0  # though every voxel is on the true surface
     assert math.isnan(blind.truth.truth_to_map_mean_m)
     empty = truth_metrics(VoxelMap(RES, "dumb"), truth, vis)
     assert empty.truth.occupied == 0 and empty.heldout.unknown == 1.0 and empty.heldout.false_free_rate == 0.0
@@ -216,7 +250,7 @@ def test_metrics_refuse_another_grid_or_threshold(truth: Truth) -> None:
     vis = cube_visibility(truth)
     with pytest.raises(ConfigError, match=r"the map \(0.2 m\), the truth \(0.1 m\) and the visibility \(0.1 m\)"):
         truth_metrics(dumb_map([(0, 0, 0)], [1.0], res=0.2), truth, vis)
-    other = Visibility(0.2, vis.mask, vis.free, vis.occupied, vis.origin_m, 5)
+    other = Visibility(0.2, vis.mask, vis.free, vis.occupied, vis.stop_origins_m, vis.stop_axes, 5)
     with pytest.raises(ConfigError, match="must be on one grid"):
         truth_metrics(dumb_map([(0, 0, 0)], [1.0]), truth, other)
     with pytest.raises(ConfigError, match="threshold must be within"):

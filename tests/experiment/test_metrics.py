@@ -15,9 +15,12 @@ from rescuemap.experiment.metrics import (
     heldout_threshold,
     kl_to_reference,
     near_max,
+    observed_range,
     threshold_curve,
 )
+from rescuemap.frames import sensor2world
 from rescuemap.geometry.grid import pack_keys
+from rescuemap.mapping.sensors import IR, SONAR, SensorSpec
 
 
 def _keys(*ijk):
@@ -122,19 +125,59 @@ def test_heldout_beams_counts_and_a_map_of_free_space_only():
     assert h.unknown == 1.0 and h.false_free_rate == 0.0
 
 
-def test_by_range_bins_by_distance_from_the_origin():
-    origin = np.zeros(3)
-    centers = np.array([[0.2, 0, 0], [0.7, 0, 0], [0.8, 0, 0], [4.9, 0, 0], [7.0, 0, 0]])
-    occ = np.array([True, True, True, True, False])
+def test_by_range_bins_the_ranges_it_is_given():
+    # Occupied voxels at 0.2, 0.7, 0.8, 4.9 and 7.0 m (the last bin holds everything beyond 4.5 m).
+    ranges = np.array([0.2, 0.7, 0.8, 4.9, 7.0])
     ok = np.array([True, False, True, True, True])
-    mask = np.array([[0.3, 0, 0], [2.2, 0, 0]])
-    out = by_range(origin, centers, occ, ok, mask, np.array([True, False]))
+    out = by_range(ranges, ok, np.array([0.3, 2.2]), np.array([True, False]))
     assert len(out["range_m"]) == 10 and out["range_m"][1] == 0.5
     assert out["precision"][0] == 1.0 and out["precision"][1] == 0.5 and out["precision"][9] == 1.0
+    assert out["occupied"] == [1, 2, 0, 0, 0, 0, 0, 0, 0, 2] and out["correct"][9] == 2
     assert math.isnan(out["precision"][2])
     assert out["completeness"][0] == 1.0 and out["completeness"][4] == 0.0
-    with pytest.raises(ArrayError, match=r"map_occupied must have shape \(5,\)"):
-        by_range(origin, centers, occ[:3], ok, mask, np.array([True, False]))
+    with pytest.raises(ArrayError, match=r"map_correct must have shape \(5,\)"):
+        by_range(ranges, ok[:3], np.array([0.3]), np.array([True]))
+    with pytest.raises(ArrayError, match="ranges must be >= 0"):
+        by_range(-ranges, ok, np.array([0.3]), np.array([True]))
+
+
+def _ptz_stops(spec: SensorSpec) -> tuple[np.ndarray, np.ndarray]:
+    """The sensor's (origins, axes) at two stops of the PTZ chain, the base at the world's origin: pan 0 (looking
+    along +x) and pan pi/2 (along +y), tilt 0."""
+    T = sensor2world(np.eye(4), np.array([0.0, math.pi / 2]), np.zeros(2), spec.mount_xyz_m)
+    return T[:, :3, 3], T[:, :3, 0]
+
+
+def test_the_range_is_from_the_stop_that_observed_the_voxel_a_worked_example():
+    # The PTZ chain puts the sonar at (0.36, 0, 0.155) and the IR 2 cm below it, (0.36, 0, 0.135), at pan 0; at
+    # pan pi/2 both swing to x = 0.30, y = 0.06.
+    so, sa = _ptz_stops(SONAR)
+    io, ia = _ptz_stops(IR)
+    np.testing.assert_allclose(so, [(0.36, 0.0, 0.155), (0.30, 0.06, 0.155)], atol=1e-12)
+    np.testing.assert_allclose(io, so - (0.0, 0.0, 0.02), atol=1e-12)
+    # A voxel 0.49 m ahead of the sonar and 0.11 m below it, seen at pan 0: from the sonar sqrt(0.49^2 + 0.11^2)
+    # = 0.50220 m (bin [0.5, 1.0)), from the IR sqrt(0.49^2 + 0.09^2) = 0.49820 m (bin [0, 0.5)). A voxel 1 m to
+    # the IR's left, level with it, is seen at pan pi/2: 1 m from the IR, sqrt(1 + 0.02^2) from the sonar.
+    ahead = so[0] + (0.49, 0.0, -0.11)
+    left = io[1] + (0.0, 1.0, 0.0)
+    centres = np.array([ahead, left])
+    sonar_r = observed_range(centres, so, sa)
+    ir_r = observed_range(centres, io, ia)
+    np.testing.assert_allclose(sonar_r, [math.hypot(0.49, 0.11), math.hypot(1.0, 0.02)], rtol=1e-12)
+    np.testing.assert_allclose(ir_r, [math.hypot(0.49, 0.09), 1.0], rtol=1e-12)
+    # The stop's own origin, not the nearest one: from pan pi/2's sonar the voxel ahead is 0.5639 m away.
+    assert np.linalg.norm(ahead - so[1]) == pytest.approx(math.sqrt(0.55**2 + 0.06**2 + 0.11**2))
+    # Binned, the two sensors put the voxel ahead in different bins.
+    ok = np.ones(2, dtype=bool)
+    assert by_range(sonar_r, ok, sonar_r, ok)["occupied"][:3] == [0, 1, 1]
+    assert by_range(ir_r, ok, ir_r, ok)["occupied"][:3] == [1, 0, 1]
+    # One candidate stop (the axis nearest the direction from the mean origin) gives the same here.
+    np.testing.assert_array_equal(observed_range(centres, so, sa, candidates=1), sonar_r)
+    assert observed_range(np.empty((0, 3)), so, sa).shape == (0,)
+    with pytest.raises(ArrayError, match="at least one stop"):
+        observed_range(centres, np.empty((0, 3)), np.empty((0, 3)))
+    with pytest.raises(ArrayError, match=r"stop_axes must have shape \(2, 3\)"):
+        observed_range(centres, so, sa[:1])
 
 
 def test_kl_to_reference():

@@ -64,7 +64,9 @@ def test_one_run_builds_saves_and_evaluates_its_two_maps(tmp_path: Path) -> None
     vis = make_visibility(CONFIG, scan, truth)
     # One stop: nothing held out (stops 4, 9, ... are); what the sonar's cone and the IR ray hit is the mask.
     assert vis.free.size == vis.occupied.size == 0 and vis.mask.size == 24
-    np.testing.assert_allclose(vis.origin_m, (2.9, 1.25, 0.3))
+    # Each sensor's frame at the stop, the ranges' origin: both at the head, looking along +x.
+    np.testing.assert_allclose(vis.stop_origins_m, [[(2.9, 1.25, 0.3)]] * 2)
+    np.testing.assert_allclose(vis.stop_axes, [[(1.0, 0.0, 0.0)]] * 2)
     readings: list[int] = []
     record = run_one(CONFIG, RunKey("1", "ir", "dumb", "dumb"), scan, truth, vis, folder, on_readings=readings.append)
     assert record.name == "a0_p1_ir_dumb_s0" and (record.arena_seed, record.seed) == (0, 0)

@@ -13,7 +13,7 @@ from typing import Any
 from rescuemap.atomic import check_output
 from rescuemap.errors import ConfigError
 from rescuemap.experiment.config import ExperimentConfig, MapConfig, default_toml, load_config
-from rescuemap.experiment.evaluate import kl_maps, map_counts, thesis_statistics, truth_metrics
+from rescuemap.experiment.evaluate import kl_maps, map_counts, map_sensor, thesis_statistics, truth_metrics
 from rescuemap.experiment.report import write_report
 from rescuemap.experiment.runner import run_experiment
 from rescuemap.experiment.truth import Truth
@@ -193,9 +193,11 @@ def _evaluate(args: argparse.Namespace) -> int:
         truth = Truth.from_arena(arena, m.resolution_m, bounds)
         vis = _visibility_for(m, Path(args.map), str(arena_name), seed, str(position), truth)
         j = truth_metrics(m, truth, vis, threshold=args.threshold, tolerance_voxels=args.tolerance_voxels)
+        out["range_from"] = map_sensor(m)
         out["truth"] = {"arena": arena_name, "seed": seed, "position": str(position)}
         out.update(j.truth.to_dict())
         out.update(j.heldout.to_dict())
+        out.update(j.ranges.to_dict())
         if "heldout_every" not in m.metadata:
             out["heldout_note"] = "the map may hold the held-out stops' readings: the held-out figures flatter it"
     if not args.reference and not arena_name:

@@ -35,8 +35,9 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
-from rescuemap.checks import check_int, check_range
+from rescuemap.checks import check_choice, check_int, check_range
 from rescuemap.errors import ConfigError
+from rescuemap.experiment.config import SENSORS
 from rescuemap.experiment.keyed import Keyed, key
 from rescuemap.experiment.metrics import (
     ThresholdCurve,
@@ -44,10 +45,11 @@ from rescuemap.experiment.metrics import (
     heldout_beams,
     kl_to_reference,
     near_max,
+    observed_range,
     threshold_curve,
 )
 from rescuemap.experiment.truth import Truth
-from rescuemap.experiment.visibility import Visibility
+from rescuemap.experiment.visibility import STOP_SENSORS, Visibility
 from rescuemap.geometry.grid import centers_of, unpack_keys
 from rescuemap.mapping.fusion import Bayes
 from rescuemap.mapping.voxelmap import VoxelMap
@@ -67,6 +69,7 @@ __all__ = [
     "kl_maps",
     "logit",
     "map_counts",
+    "map_sensor",
     "readings_per_voxel",
     "thesis_by_prior",
     "thesis_statistics",
@@ -177,8 +180,9 @@ class HeldoutRecord(Keyed):
 
 @dataclass(frozen=True)
 class RangeCounts(Keyed):
-    """Counts per range bin of :data:`~rescuemap.experiment.metrics.RANGE_BIN_M` from the position's sensor
-    origin, to pool over runs: occupied voxels, those right, mask voxels, those covered."""
+    """Counts per range bin of :data:`~rescuemap.experiment.metrics.RANGE_BIN_M`, each voxel's range from the
+    sensor that observed it (:func:`truth_metrics`), to pool over runs: occupied voxels, those right, mask voxels,
+    those covered."""
 
     occupied: tuple[int, ...] = field(metadata=key("range_occupied"))
     correct: tuple[int, ...] = field(metadata=key("range_correct"))
@@ -197,6 +201,23 @@ class Judgement:
     curve: ThresholdCurve
 
 
+def map_sensor(m: VoxelMap) -> str:
+    """The sensor a map is of, from its ``sensor`` metadata (``sonar``, ``ir``, ``both``); ``both`` when it does
+    not say (the nearer of the two is the range of a voxel either may have observed)."""
+    meta = m.metadata.get("sensor")
+    return meta if isinstance(meta, str) and meta in SENSORS else "both"
+
+
+def _ranges(vis: Visibility, sensor: str, centers_m: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The range of each voxel from the sensor that observed it (:func:`~rescuemap.experiment.metrics.
+    observed_range` over the sweep's stops): the sonar's for a sonar map, the IR's for an IR map, the nearer of
+    the two for a fused one (either may have put the voxel there; the two sit 2 cm apart on the tilt link)."""
+    names = STOP_SENSORS if sensor == "both" else (sensor,)
+    ranges = [observed_range(centers_m, *vis.stops_of(n)) for n in names]
+    out: NDArray[np.float64] = np.minimum.reduce(ranges)
+    return out
+
+
 def truth_metrics(
     m: VoxelMap,
     truth: Truth,
@@ -205,15 +226,20 @@ def truth_metrics(
     threshold: float = 0.5,
     tolerance_voxels: int = 1,
     max_range_m: float = 5.0,
+    sensor: str | None = None,
 ) -> Judgement:
     """Judge ``m`` against ``truth`` and what its scan could see (``vis``), occupied meaning P > ``threshold``.
 
-    A map with no occupied voxel has precision 0; distances that are not defined (no occupied voxel, an empty
-    mask) are NaN. The range bins reach ``max_range_m`` (the sensors' range).
+    An occupied voxel is right when it lies within ``tolerance_voxels`` of a voxel of the visible-surface mask
+    (:mod:`.metrics`): a voxel on a surface the sweep could not see earns nothing. A map with no occupied voxel
+    has precision 0; distances that are not defined (no occupied voxel, an empty mask) are NaN. The range bins
+    reach ``max_range_m`` (the sensors' range), each voxel's range measured from the sensor that observed it
+    (``sensor``: ``sonar``, ``ir`` or ``both``, the nearer of the two; by default the map's own ``sensor``
+    metadata, else ``both``).
 
     Raises:
         ConfigError: the map, the truth and the visibility are on different grids, ``threshold`` is outside
-            [0, 1] or not on the curves' grid, or ``tolerance_voxels`` outside [0, 10].
+            [0, 1] or not on the curves' grid, ``tolerance_voxels`` outside [0, 10], or ``sensor`` unknown.
     """
     res = m.resolution_m
     if res != truth.resolution_m or res != vis.resolution_m:
@@ -223,10 +249,10 @@ def truth_metrics(
         )
     check_range("threshold", threshold, 0.0, 1.0)
     check_int("tolerance_voxels", tolerance_voxels, 0, 10)
-    tol = tolerance_voxels * math.sqrt(3.0) * res * (1 + 1e-6) + 1e-9
+    sensor = check_choice("sensor", map_sensor(m) if sensor is None else sensor, SENSORS)
     keys, probs = m.keys, m.probabilities()
     d_all = truth.distance_at(keys)
-    correct = d_all <= tol
+    correct = near_max(vis.mask, np.ones(vis.mask.size), keys, radius_voxels=tolerance_voxels) > 0
     seen = truth.surface_keys[np.isin(truth.surface_keys, keys, assume_unique=True)]
     mask_best = near_max(keys, probs, vis.mask, radius_voxels=tolerance_voxels)
     covered = mask_best > threshold
@@ -235,9 +261,10 @@ def truth_metrics(
     occupied = probs > threshold
     occ = keys[occupied]
     d_map = d_all[occupied]
+    occ_c = centers_of(unpack_keys(occ), res)
     mask_c = centers_of(unpack_keys(vis.mask), res)
     if occ.size and vis.mask.size:
-        tree = cKDTree(centers_of(unpack_keys(occ), res), balanced_tree=False, compact_nodes=False)
+        tree = cKDTree(occ_c, balanced_tree=False, compact_nodes=False)
         d_truth = np.asarray(tree.query(mask_c, workers=1)[0], dtype=np.float64)
     else:
         d_truth = np.empty(0)
@@ -269,8 +296,9 @@ def truth_metrics(
     h = heldout_beams(keys, probs, vis.free, vis.occupied, threshold=threshold)
     heldout = HeldoutRecord(h.correct, h.wrong, h.unknown, h.false_free_rate, h.voxels, h.occupied_voxels)
     rng = by_range(
-        vis.origin_m, centers_of(unpack_keys(keys), res), occupied, correct, mask_c, covered, max_range_m=max_range_m
-    )
+        _ranges(vis, sensor, occ_c), correct[occupied], _ranges(vis, sensor, mask_c), covered,
+        max_range_m=max_range_m,
+    )  # fmt: skip
     ranges = RangeCounts(*(tuple(int(v) for v in rng[k]) for k in ("occupied", "correct", "mask", "covered")))
     return Judgement(metrics, heldout, ranges, curve)
 

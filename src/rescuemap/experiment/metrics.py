@@ -46,12 +46,14 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import cKDTree
 
-from rescuemap.checks import check_array, check_range
+from rescuemap.checks import check_array, check_int, check_range
 from rescuemap.errors import ArrayError, ConfigError
 from rescuemap.geometry.grid import pack_keys, unpack_keys
 
 __all__ = [
+    "OBSERVER_CANDIDATES",
     "RANGE_BIN_M",
     "THRESHOLDS",
     "HeldoutMetrics",
@@ -61,6 +63,7 @@ __all__ = [
     "heldout_threshold",
     "kl_to_reference",
     "near_max",
+    "observed_range",
     "threshold_curve",
 ]
 
@@ -68,6 +71,8 @@ __all__ = [
 THRESHOLDS: NDArray[np.float64] = np.round(np.linspace(0.0, 1.0, 401), 6)
 #: Width of the range bins of :func:`by_range`, metres.
 RANGE_BIN_M = 0.5
+#: Stops compared exactly per voxel by :func:`observed_range`.
+OBSERVER_CANDIDATES = 8
 _KL_EPS = 1e-6
 _F64 = NDArray[np.float64]
 _I64 = NDArray[np.int64]
@@ -319,49 +324,91 @@ def heldout_beams(
     )
 
 
+def observed_range(
+    centers_m: ArrayLike, stop_origins_m: ArrayLike, stop_axes: ArrayLike, *, candidates: int = OBSERVER_CANDIDATES
+) -> _F64:
+    """The range of each voxel from the stop of a sweep that observed it: the distance from that stop's sensor
+    origin, the observing stop being the one whose beam axis points nearest to the voxel as seen from its own
+    origin (largest ``cos`` of the angle between the axis and ``centre - origin``).
+
+    The stops are searched among the ``candidates`` whose axes are nearest to the direction from the mean origin
+    (a k-d tree on the axes): the sensors' origins move a few centimetres with pan and tilt, so the true best
+    axis is among the nearest few wherever a voxel is more than a few centimetres away.
+
+    Args:
+        centers_m: (n, 3) voxel centres, metres, world.
+        stop_origins_m: (s, 3) the sensor's origin at each stop, metres, world.
+        stop_axes: (s, 3) its unit beam axis at each stop, world.
+        candidates: stops compared exactly per voxel (at least 1).
+
+    Returns (n,) metres.
+
+    Raises:
+        ArrayError: arrays of mismatched shapes, no stop, or non-finite values.
+        ConfigError: ``candidates`` below 1.
+    """
+    c = check_array("centers_m", centers_m, (None, 3))
+    o = check_array("stop_origins_m", stop_origins_m, (None, 3))
+    a = check_array("stop_axes", stop_axes, o.shape)
+    check_int("candidates", candidates, 1, 10_000)
+    if o.shape[0] == 0:
+        raise ArrayError("observed_range needs at least one stop")
+    if c.shape[0] == 0:
+        return np.empty(0)
+    k = min(candidates, o.shape[0])
+    u = c - o.mean(axis=0)
+    u /= np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-12)
+    _, idx = cKDTree(a).query(u, k=k, workers=1)
+    idx = np.asarray(idx, dtype=np.int64).reshape(c.shape[0], k)
+    v = c[:, None, :] - o[idx]  # (n, k, 3) from each candidate stop's origin to the voxel
+    dist = np.linalg.norm(v, axis=2)
+    cos = np.einsum("nkj,nkj->nk", v, a[idx]) / np.maximum(dist, 1e-12)
+    best = np.argmax(cos, axis=1)
+    out: _F64 = dist[np.arange(c.shape[0]), best]
+    return out
+
+
 def by_range(
-    origin_m: ArrayLike,
-    map_centers_m: ArrayLike,
-    map_occupied: ArrayLike,
+    map_range_m: ArrayLike,
     map_correct: ArrayLike,
-    mask_centers_m: ArrayLike,
+    mask_range_m: ArrayLike,
     mask_covered: ArrayLike,
     *,
     max_range_m: float = 5.0,
     bin_m: float = RANGE_BIN_M,
 ) -> dict[str, list[float]]:
-    """Precision and completeness per range bin ``[k * bin_m, (k + 1) * bin_m)`` up to ``max_range_m``.
+    """Precision and completeness per range bin ``[k * bin_m, (k + 1) * bin_m)`` up to ``max_range_m`` (the last
+    bin holds everything beyond).
 
     Args:
-        origin_m: (3,) the position's sensor origin, metres, world.
-        map_centers_m: (n, 3) the map's voxel centres; ``map_occupied`` (n,) bool at the threshold;
-            ``map_correct`` (n,) bool within the tolerance of a true surface voxel.
-        mask_centers_m: (m, 3) the visible-surface mask's voxel centres; ``mask_covered`` (m,) bool.
+        map_range_m: (n,) the range of each of the map's occupied voxels (:func:`observed_range`), metres;
+            ``map_correct`` (n,) bool, whether each is right (module docstring).
+        mask_range_m: (m,) the range of each visible-surface mask voxel; ``mask_covered`` (m,) bool.
 
     Returns ``range_m`` (bin starts), ``precision`` and ``completeness`` (NaN for an empty bin), and the counts
     ``occupied``, ``correct``, ``mask`` and ``covered`` per bin.
 
     Raises:
-        ArrayError: arrays of mismatched shapes.
+        ArrayError: arrays of mismatched shapes, or negative or non-finite ranges.
         ConfigError: a non-positive bin or range.
     """
     check_range("bin_m", bin_m, 1e-3, 100.0)
     check_range("max_range_m", max_range_m, bin_m, 1000.0)
-    o = check_array("origin_m", origin_m, (3,))
-    mc = check_array("map_centers_m", map_centers_m, (None, 3))
-    occ = check_array("map_occupied", map_occupied, (mc.shape[0],), dtype=np.bool_)
-    ok = check_array("map_correct", map_correct, (mc.shape[0],), dtype=np.bool_)
-    kc = check_array("mask_centers_m", mask_centers_m, (None, 3))
-    cov = check_array("mask_covered", mask_covered, (kc.shape[0],), dtype=np.bool_)
+    rm = check_array("map_range_m", map_range_m, (None,))
+    ok = check_array("map_correct", map_correct, rm.shape, dtype=np.bool_)
+    rk = check_array("mask_range_m", mask_range_m, (None,))
+    cov = check_array("mask_covered", mask_covered, rk.shape, dtype=np.bool_)
+    if np.any(rm < 0) or np.any(rk < 0):
+        raise ArrayError("ranges must be >= 0")
     nbins = math.ceil(max_range_m / bin_m - 1e-9)
 
-    def bins(c: _F64) -> _I64:
-        b: _I64 = np.minimum((np.linalg.norm(c - o, axis=1) / bin_m).astype(np.int64), nbins - 1)
+    def bins(r: _F64) -> _I64:
+        b: _I64 = np.minimum((r / bin_m).astype(np.int64), nbins - 1)
         return b
 
-    bm, bk = bins(mc[occ]), bins(kc)
+    bm, bk = bins(rm), bins(rk)
     n_occ = np.bincount(bm, minlength=nbins)[:nbins]
-    n_ok = np.bincount(bm, weights=ok[occ].astype(np.float64), minlength=nbins)[:nbins]
+    n_ok = np.bincount(bm, weights=ok.astype(np.float64), minlength=nbins)[:nbins]
     n_mask = np.bincount(bk, minlength=nbins)[:nbins]
     n_cov = np.bincount(bk, weights=cov.astype(np.float64), minlength=nbins)[:nbins]
     with np.errstate(invalid="ignore", divide="ignore"):

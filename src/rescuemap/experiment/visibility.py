@@ -1,8 +1,10 @@
 """What a position's scan could see (:class:`Visibility`), and its file (format ``rescuemap-visibility``).
 
 :mod:`.visible` casts the rays that build it; :mod:`.metrics` judges maps with it. The file is an ``.npz``
-written atomically, holding the format name and version, the grid, the held-out rule and the keys as sorted
-differences; a corrupt or foreign file raises :class:`~rescuemap.errors.MapFormatError` naming it.
+written atomically, holding the format name and version, the grid, the held-out rule, the keys as sorted
+differences and each sensor's frame at every stop; a corrupt or foreign file raises
+:class:`~rescuemap.errors.MapFormatError` naming it (version 1, which kept one mean origin instead of the stops'
+frames, is refused: its maps' ranges would be measured from the wrong place).
 """
 
 from __future__ import annotations
@@ -15,14 +17,24 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rescuemap.atomic import atomic_path
-from rescuemap.checks import check_array, check_int, check_range
+from rescuemap.checks import check_array, check_choice, check_int, check_range
 from rescuemap.errors import ArrayError, ConfigError, MapFormatError
 
-__all__ = ["VISIBILITY_FORMAT", "VISIBILITY_VERSION", "Visibility", "load_visibility", "save_visibility"]
+__all__ = [
+    "STOP_SENSORS",
+    "VISIBILITY_FORMAT",
+    "VISIBILITY_VERSION",
+    "Visibility",
+    "load_visibility",
+    "save_visibility",
+]
 
 VISIBILITY_FORMAT = "rescuemap-visibility"
-VISIBILITY_VERSION = 1
+VISIBILITY_VERSION = 2
+#: The sensors whose frames at each stop a visibility keeps, in the order of its ``stop_*`` arrays' first axis.
+STOP_SENSORS = ("sonar", "ir")
 _I64 = NDArray[np.int64]
+_F64 = NDArray[np.float64]
 
 
 @dataclass(frozen=True, eq=False)
@@ -34,11 +46,14 @@ class Visibility:
         free: (f,) sorted keys the held-out stops' rays cross before their hits (truly free; a seeded sample of
             at most ``max_free`` of them, see :func:`.visible.visibility`).
         occupied: (o,) sorted keys the held-out stops' rays hit (truly occupied).
-        origin_m: (3,) the position's sensor origin (the mean of the sonar's origins), metres, world.
+        stop_origins_m: (2, n, 3) each sensor's origin at each of the sweep's n stops (the PTZ chain's
+            ``sensor2world`` translation), sonar first (:data:`STOP_SENSORS`), metres, world.
+        stop_axes: (2, n, 3) each sensor's unit beam axis (its frame's +x) at each stop, world.
         heldout_every: every this-many-th PTZ stop was held out of the maps.
 
     Raises:
-        ArrayError: keys that are not 1-D sorted unique int64, or an origin that is not 3 finite numbers.
+        ArrayError: keys that are not 1-D sorted unique int64, stop frames of another shape or not finite, or
+            axes that are not unit vectors.
         ConfigError: a resolution or held-out rule out of range.
     """
 
@@ -46,7 +61,8 @@ class Visibility:
     mask: _I64
     free: _I64
     occupied: _I64
-    origin_m: NDArray[np.float64]
+    stop_origins_m: _F64
+    stop_axes: _F64
     heldout_every: int
 
     def __post_init__(self) -> None:
@@ -57,7 +73,24 @@ class Visibility:
             if keys.size > 1 and not np.all(keys[1:] > keys[:-1]):
                 raise ArrayError(f"visibility {name} keys must be sorted and unique")
             object.__setattr__(self, name, keys)
-        object.__setattr__(self, "origin_m", check_array("origin_m", self.origin_m, (3,)))
+        origins = check_array("stop_origins_m", self.stop_origins_m, (len(STOP_SENSORS), None, 3))
+        axes = check_array("stop_axes", self.stop_axes, origins.shape)
+        if origins.shape[1] == 0:
+            raise ArrayError("a visibility needs the sensors' frames of at least one stop")
+        if not np.allclose(np.linalg.norm(axes, axis=2), 1.0, atol=1e-6):
+            raise ArrayError("stop_axes must be unit vectors")
+        object.__setattr__(self, "stop_origins_m", origins)
+        object.__setattr__(self, "stop_axes", axes)
+
+    def stops_of(self, sensor: str) -> tuple[_F64, _F64]:
+        """(origins (n, 3), axes (n, 3)) of ``sensor`` (one of :data:`STOP_SENSORS`) at every stop.
+
+        Raises:
+            ConfigError: ``sensor`` is not one of them.
+        """
+        check_choice("sensor", sensor, STOP_SENSORS)
+        i = STOP_SENSORS.index(sensor)
+        return self.stop_origins_m[i], self.stop_axes[i]
 
 
 def save_visibility(vis: Visibility, path: str | Path) -> Path:
@@ -66,8 +99,8 @@ def save_visibility(vis: Visibility, path: str | Path) -> Path:
         np.savez_compressed(
             tmp, format=np.array(VISIBILITY_FORMAT), version=np.array(VISIBILITY_VERSION),
             resolution_m=np.array(vis.resolution_m), heldout_every=np.array(vis.heldout_every),
-            origin_m=vis.origin_m, **{f"{n}_delta": np.diff(getattr(vis, n), prepend=np.int64(0))
-                                      for n in ("mask", "free", "occupied")},
+            stop_origins_m=vis.stop_origins_m, stop_axes=vis.stop_axes,
+            **{f"{n}_delta": np.diff(getattr(vis, n), prepend=np.int64(0)) for n in ("mask", "free", "occupied")},
         )  # fmt: skip
     return Path(path)
 
@@ -86,7 +119,7 @@ def load_visibility(path: str | Path) -> Visibility:
             keys = {n: np.cumsum(z[f"{n}_delta"].astype(np.int64)) for n in ("mask", "free", "occupied")}
             return Visibility(
                 float(z["resolution_m"]), keys["mask"], keys["free"], keys["occupied"],
-                z["origin_m"].astype(np.float64), int(z["heldout_every"]),
+                z["stop_origins_m"].astype(np.float64), z["stop_axes"].astype(np.float64), int(z["heldout_every"]),
             )  # fmt: skip
     except MapFormatError:
         raise

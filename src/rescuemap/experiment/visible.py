@@ -190,7 +190,7 @@ def visibility(
 ) -> Visibility:
     """What ``scan`` could see, on ``truth``'s grid: the mask from every stop's rays, the held-out voxels from
     the rays of the held-out stops (:func:`heldout_stops`) inside the truth's grid (the maps' box), the free ones
-    sampled down to ``max_free``.
+    sampled down to ``max_free``, and both sensors' frames at every stop (what the ranges are measured from).
 
     Raises:
         ConfigError: ``heldout_every`` below 2 or ``max_free`` below 1.
@@ -210,6 +210,7 @@ def visibility(
         mask=visible_surface(rays, truth),
         free=free,
         occupied=occupied,
-        origin_m=scan.sonar.sensor2world[:, :3, 3].mean(axis=0),
+        stop_origins_m=np.stack([b.sensor2world[:, :3, 3] for b in (scan.sonar, scan.ir)]),
+        stop_axes=np.stack([b.sensor2world[:, :3, 0] for b in (scan.sonar, scan.ir)]),
         heldout_every=heldout_every,
     )

@@ -265,7 +265,7 @@ def run_one(
         t0 = time.perf_counter()
         j = truth_metrics(
             m, truth, vis, threshold=threshold, tolerance_voxels=config.evaluation.tolerance_voxels,
-            max_range_m=max(config.sonar.max_range_m, config.ir.max_range_m),
+            max_range_m=max(config.sonar.max_range_m, config.ir.max_range_m), sensor=key.sensor,
         )  # fmt: skip
         # Kept exact, not rounded: f1_heldout_threshold is read off this curve, and a rounded value could exceed
         # f1_best or differ from f1 at the same threshold.
