@@ -2,24 +2,23 @@
 
 The yellow arena's position 1, scanned with the ``--quick`` raster; the truth, what the scan could see and the
 held-out beams are the experiment's own (:func:`~rescuemap.experiment.work.make_truth`,
-:func:`~rescuemap.experiment.work.make_visibility`). Four degenerate maps:
+:func:`~rescuemap.experiment.work.make_visibility`). An occupied voxel is right when it lies within the tolerance
+(one voxel, the 26-neighbourhood) of a voxel of the mask, a surface the robot could see; a mask voxel is covered
+when an occupied voxel lies within the tolerance of it. The cheats and their verdicts:
 
 * a handful (20) of correct voxels, copied from the ideal IR map: precision 1 and the old ``recall_seen`` 1,
-  but completeness tiny;
-* the maps' whole box at P = 0.99: completeness 1, but precision no better than the share of the box that lies
-  within the tolerance of a true surface, and nearly every held-out free voxel called occupied;
+  but completeness tiny (< 0.05 on the experiment's 0.02 m grid; one voxel covers about 9 mask voxels of a
+  wall, so 6 to 7.5 % at the quick 0.04 m);
+* the maps' whole box at P = 0.99: completeness 1, precision the share of the box near the mask, 1.3 % (it was
+  23.9 % when any true surface voxel, seen or not, made a voxel right), and nearly every held-out free voxel
+  called occupied;
+* the faces of the arena's bounding box, the whole true surface of the arena (seen or not), random fills of
+  1 %, 10 % and 50 % of the box, the mask grown by 2 and 3 voxels: precision below 0.1 (0.45 and 0.25 for the
+  grown masks, whose extra voxels lie beyond the tolerance of any surface);
+* the mask grown by 1 voxel, the tolerance itself: F1 1, as the mask's, since the metric cannot see inside its
+  tolerance; its mean distance to the true surface gives it away;
 * the mask itself: F1 1;
 * free space only, the voxels the held-out rays cross at P = 0.1: no false free.
-
-What the issue's bounds are measured against, and where they do not hold on this arena: every occupied voxel
-counts as right within one voxel (26-neighbourhood) of a true surface voxel, and every mask voxel as covered
-within one voxel of an occupied one. So one correct voxel covers about 9 mask voxels of a wall, and a band
-three voxels thick around every surface is "right". At the ``--quick`` 0.04 m voxels the mask of position 1
-has 2485 voxels, and 20 IR voxels cover 6 to 7.5 % of it (measured over three choices of the 20): the
-issue's bound of 5 % holds at the experiment's 0.02 m (a mask of 6393 voxels: 2.4 to 2.9 %), which the test
-checks. The yellow arena is cluttered: 10.2 % of its box (0.04 m; 5.1 % at 0.02 m) are true surface voxels,
-23.9 % (13.3 %) lie within the tolerance of one, so a map of the whole box has precision 0.239 (0.133), not
-the issue's < 0.1; the held-out beams are what give it away (96.6 % of them wrong).
 """
 
 from __future__ import annotations
@@ -31,12 +30,14 @@ import numpy as np
 import pytest
 
 from rescuemap.agent.scan import Scan, build_map
+from rescuemap.arenas import get_arena
 from rescuemap.experiment.config import ExperimentConfig
 from rescuemap.experiment.evaluate import Judgement, truth_metrics
+from rescuemap.experiment.metrics import near_max
 from rescuemap.experiment.truth import Truth
 from rescuemap.experiment.visibility import Visibility
 from rescuemap.experiment.work import make_truth, make_visibility, map_bounds, scan_position, seeded_scan
-from rescuemap.geometry.grid import indices_of, pack_keys
+from rescuemap.geometry.grid import indices_of, pack_keys, unpack_keys
 from rescuemap.mapping.fusion import Dumb
 from rescuemap.mapping.voxelmap import VoxelMap
 
@@ -126,29 +127,93 @@ def test_a_handful_of_correct_voxels_is_far_from_complete(quick: Scene, fine: Sc
     assert whole.precision > 0.99 and whole.completeness > 4 * t.completeness
 
 
+def _box_keys(config: ExperimentConfig) -> np.ndarray:
+    """Every voxel whose centre lies in the maps' box (the maps' own rule: the box drops the rest), and a voxel
+    more on every side."""
+    lo, hi = map_bounds(config)
+    i0, i1 = indices_of(np.array([lo, hi]), config.map.resolution_m)
+    axes = [np.arange(a - 1, b + 2) for a, b in zip(i0, i1, strict=True)]
+    keys: np.ndarray = pack_keys(np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3))
+    return keys
+
+
+def _near_mask(vis: Visibility, keys: np.ndarray) -> np.ndarray:
+    """Whether each voxel lies within one voxel of the mask: what precision credits."""
+    return near_max(vis.mask, np.ones(vis.mask.size), keys) > 0
+
+
+def _grown(keys: np.ndarray, voxels: int) -> np.ndarray:
+    """``keys`` grown by ``voxels`` on every axis (a cube neighbourhood)."""
+    r = np.arange(-voxels, voxels + 1)
+    off = np.stack(np.meshgrid(r, r, r, indexing="ij"), axis=-1).reshape(-1, 3)
+    grown: np.ndarray = np.unique(pack_keys((unpack_keys(keys)[:, None, :] + off[None]).reshape(-1, 3)))
+    return grown
+
+
 def test_a_map_filling_the_box_is_imprecise_and_fails_the_heldout_beams(quick: Scene) -> None:
     config, _, truth, vis = quick
     res = config.map.resolution_m
-    lo, hi = map_bounds(config)
-    # Every voxel whose centre lies in the maps' box (the maps' own rule: the box drops the rest).
-    i0, i1 = indices_of(np.array([lo, hi]), res)
-    axes = [np.arange(a - 1, b + 2) for a, b in zip(i0, i1, strict=True)]
-    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-    box = _map(config, pack_keys(grid), 0.99)
+    box = _map(config, _box_keys(config), 0.99)
     j = _judge(quick, box)
     t = j.truth
     assert t.occupied == len(box) > 10**6
     assert t.completeness == 1.0 and t.recall_seen == 1.0
-    # Precision is the share of the box within the tolerance of a true surface: 23.9 % on this cluttered arena
-    # (10.2 % of the box are true surface voxels), not the issue's 10 % (module docstring).
+    # Precision is the share of the box within the tolerance of the mask: 1.3 %, the issue's < 10 %.
+    assert t.precision == pytest.approx(float(np.mean(_near_mask(vis, box.keys))))
+    assert t.precision < 0.02 and t.f1 < 0.03 and t.pr_auc < 0.02 and t.f1_best < 0.03
+    # Credited near any true surface, seen or not, the same box scored 0.239 (10.2 % of it is true surface).
     tol = math.sqrt(3.0) * res * (1 + 1e-6) + 1e-9
-    assert t.precision == pytest.approx(float(np.mean(truth.distance_at(box.keys) <= tol)))
-    assert 0.2 < t.precision < 0.25 and t.f1 < 0.4 and t.pr_auc < 0.25
+    assert 0.2 < float(np.mean(truth.distance_at(box.keys) <= tol)) < 0.25
     # The held-out beams: the map knows every voxel they judge, and calls nearly all of them occupied.
     h = j.heldout
     share_free = vis.free.size / (vis.free.size + vis.occupied.size)
     assert h.unknown == 0.0 and h.false_free_rate == 0.0
     assert h.wrong == pytest.approx(share_free) and h.wrong > 0.9 and h.correct < 0.1
+
+
+def _cheats(scene: Scene) -> dict[str, np.ndarray]:
+    config, _, truth, vis = scene
+    box = _box_keys(config)
+    ijk = unpack_keys(box)
+    lo, hi = indices_of(np.array(get_arena(config.arena, config.arena_seed).bounds()), config.map.resolution_m)
+    inside = np.all((ijk >= lo) & (ijk <= hi), axis=1)
+    faces = inside & np.any((ijk == lo) | (ijk == hi), axis=1)
+    rng = np.random.default_rng(13)
+    return {
+        "bounding-box faces": box[faces],
+        "whole true surface": truth.surface_keys,
+        **{f"random {pct} %": np.sort(rng.choice(box, box.size * pct // 100, replace=False)) for pct in (1, 10, 50)},
+        **{f"mask grown by {v}": _grown(vis.mask, v) for v in (1, 2, 3)},
+    }
+
+
+#: Each cheat's verdict on the quick scene (measured: precision, F1): none but the mask grown by the tolerance
+#: itself scores like the mask.
+VERDICTS = {
+    "bounding-box faces": (0.1, 0.2),  # measured 0.06, 0.11
+    "whole true surface": (0.1, 0.15),  # 0.062, 0.117: completeness 1, but 94 % of it was never seen
+    "random 1 %": (0.02, 0.03),  # 0.012, 0.023
+    "random 10 %": (0.02, 0.03),
+    "random 50 %": (0.02, 0.03),
+    "mask grown by 2": (0.45, 0.6),  # 0.394, 0.565
+    "mask grown by 3": (0.25, 0.4),  # 0.219, 0.360
+}
+
+
+def test_maps_that_claim_more_than_could_be_seen_are_imprecise(quick: Scene) -> None:
+    config, _, _, vis = quick
+    for name, keys in _cheats(quick).items():
+        m = _map(config, keys, 0.99)
+        t = _judge(quick, m).truth
+        assert t.precision == pytest.approx(float(np.mean(_near_mask(vis, m.keys)))), name  # what the box holds
+        if name == "mask grown by 1":
+            # The tolerance itself: every voxel lies within a voxel of the mask, so it scores as the mask does;
+            # the distance to the true surface (0 for the mask) is what shows it.
+            assert (t.precision, t.completeness, t.f1) == (1.0, 1.0, 1.0)
+            assert t.occupied > 5 * vis.mask.size and t.map_to_truth_mean_m > 0.5 * config.map.resolution_m
+            continue
+        max_precision, max_f1 = VERDICTS[name]
+        assert t.precision < max_precision and t.f1 < max_f1, (name, t.precision, t.f1)
 
 
 def test_the_mask_itself_as_a_map_is_perfect(quick: Scene) -> None:

@@ -171,8 +171,8 @@ def test_the_range_is_from_the_stop_that_observed_the_voxel_a_worked_example():
     ok = np.ones(2, dtype=bool)
     assert by_range(sonar_r, ok, sonar_r, ok)["occupied"][:3] == [0, 1, 1]
     assert by_range(ir_r, ok, ir_r, ok)["occupied"][:3] == [1, 0, 1]
-    # One candidate stop (the axis nearest the direction from the mean origin) gives the same here.
-    np.testing.assert_array_equal(observed_range(centres, so, sa, candidates=1), sonar_r)
+    # Two stops compared exactly, each from its own origin, give the same here.
+    np.testing.assert_allclose(observed_range(centres, so, sa, candidates=2), sonar_r, rtol=1e-12)
     assert observed_range(np.empty((0, 3)), so, sa).shape == (0,)
     with pytest.raises(ArrayError, match="at least one stop"):
         observed_range(centres, np.empty((0, 3)), np.empty((0, 3)))

@@ -9,10 +9,11 @@ maps pooled with each map weighted by its number of common voxels ``n_i``, i.e. 
 deviation over all their voxels (:data:`WEIGHTED_MEAN_FORMULA`, which the report quotes).
 
 **True geometry and what could be seen** (:func:`truth_metrics`): the measures of :mod:`.metrics`, which a
-degenerate map cannot pass: precision of the occupied voxels (P > threshold) against the true surface,
-completeness against the position's visible-surface mask (:class:`~rescuemap.experiment.visibility.Visibility`),
-F1 of the two, ``recall_seen`` (the old recall, over the true surface voxels the map holds: near 1 for every
-map, kept to show it), the curve over every threshold (``pr_auc``, ``f1_best`` at ``threshold_best``), the
+degenerate map cannot pass: precision of the occupied voxels (P > threshold) against the surface the robot
+could see (within the tolerance of the position's visible-surface mask,
+:class:`~rescuemap.experiment.visibility.Visibility`), completeness against that mask, F1 of the two,
+``recall_seen`` (the old recall, over the true surface voxels the map holds: near 1 for every map, kept to
+show it), the curve over every threshold (``pr_auc``, ``f1_best`` at ``threshold_best``), the
 held-out beams (``heldout_*``, ``false_free_rate``) and counts by range. Distances, centre to centre, metres:
 map -> truth (each occupied voxel to the nearest true surface voxel) and truth -> map (each mask voxel to the
 nearest occupied voxel), their means and 95th percentiles; ``chamfer_mean_m`` is the mean of the two means.

@@ -12,7 +12,17 @@ the ideal rays of that position's full PTZ sweep hit, both sensors' rays (the so
 IR ray) within the sensors' range. A voxel matches within ``tolerance_voxels`` (1: the voxel itself or one of
 its 26 neighbours; centre to centre ``<= t * sqrt(3) * res``).
 
-* ``precision(t)``: the share of the map's occupied voxels within the tolerance of a true surface voxel;
+* ``precision(t)``: the share of the map's occupied voxels within the tolerance of a *mask* voxel (a surface the
+  robot could have seen). A voxel on a true surface no ray of the sweep reached earns nothing: crediting any
+  true surface voxel let a map of the arena's whole box score 0.239 on the cluttered yellow arena (0.04 m;
+  0.133 at 0.02 m), since a quarter of its box lies within a voxel of some surface, seen or not; now it scores
+  0.013. Precision and completeness are then the two directions of one relation, "within the tolerance of",
+  between the occupied voxels and the mask, and the mask itself scores 1 on both. What it costs honest maps
+  (``--quick``, noise seed 0, mean of positions 1-3): sonar precision 0.699 -> 0.691 (dumb), 0.638 -> 0.624
+  (bounded), 0.053 -> 0.048 (Bayes); IR 1.000 -> 0.999 (bounded), 0.085 -> 0.074 (Bayes); F1 moves by at most
+  0.016 (the sonar's cone holds surface voxels between the rays of its simulated bundle, that no ray hit). The
+  mask grown by the tolerance scores as the mask does: the metric cannot see inside its own tolerance (its
+  ``map_to_truth_mean_m`` can);
 * ``completeness(t)``: the share of the mask that has an occupied map voxel within the tolerance;
 * ``f1(t)``: their harmonic mean;
 * ``recall_seen(t)``: the old recall, over the true surface voxels the map holds a value for (kept to show
@@ -30,8 +40,10 @@ grid cannot tell them apart) and the hit voxel is truly occupied. Each such voxe
 what the truth is), *wrong* (the opposite) or *unknown*; ``false_free_rate`` is the share of the truly occupied
 held-out voxels that the map calls free: the error that drives a robot into a wall.
 
-**By range** (:func:`by_range`): precision and completeness per range bin, the range being the distance from the
-position's sensor origin (the PTZ's sensors stay within a few centimetres of it) to the voxel.
+**By range** (:func:`by_range`): precision and completeness per range bin, a voxel's range being its distance
+from the sensor that observed it at the stop that observed it (:func:`observed_range`: the stop whose beam axis
+points nearest to the voxel, the sensor's origin there from the PTZ chain); for a map of both sensors, the
+nearer of the two.
 
 **Map against map** (:func:`kl_to_reference`): over the voxels in both maps, the mean Kullback-Leibler
 divergence ``D(P_ref || P_test)`` of the Bernoulli occupancies, in nats, with both probabilities clipped to
@@ -71,8 +83,8 @@ __all__ = [
 THRESHOLDS: NDArray[np.float64] = np.round(np.linspace(0.0, 1.0, 401), 6)
 #: Width of the range bins of :func:`by_range`, metres.
 RANGE_BIN_M = 0.5
-#: Stops compared exactly per voxel by :func:`observed_range`.
-OBSERVER_CANDIDATES = 8
+#: Stops compared exactly per voxel by :func:`observed_range` (module docstring: one is enough for the bins).
+OBSERVER_CANDIDATES = 1
 _KL_EPS = 1e-6
 _F64 = NDArray[np.float64]
 _I64 = NDArray[np.int64]
@@ -328,12 +340,14 @@ def observed_range(
     centers_m: ArrayLike, stop_origins_m: ArrayLike, stop_axes: ArrayLike, *, candidates: int = OBSERVER_CANDIDATES
 ) -> _F64:
     """The range of each voxel from the stop of a sweep that observed it: the distance from that stop's sensor
-    origin, the observing stop being the one whose beam axis points nearest to the voxel as seen from its own
-    origin (largest ``cos`` of the angle between the axis and ``centre - origin``).
+    origin, the observing stop being the one whose beam axis points nearest to the voxel.
 
-    The stops are searched among the ``candidates`` whose axes are nearest to the direction from the mean origin
-    (a k-d tree on the axes): the sensors' origins move a few centimetres with pan and tilt, so the true best
-    axis is among the nearest few wherever a voxel is more than a few centimetres away.
+    The stop is found by a k-d tree on the axes, queried with the direction from the sweep's mean origin; with
+    ``candidates`` > 1 the nearest few are compared exactly, each from its own origin (largest ``cos`` of the
+    angle between its axis and ``centre - origin``). One is the default: the origins move a few centimetres
+    with pan and tilt, so a stop or two off changes the origin, and the range, by millimetres (a 6 cm lever
+    times a step of 2.5 degrees), while a sweep's two sensors, 2 cm apart, or a held-out stop's rays and the
+    mapped ones, differ by what the bins can show.
 
     Args:
         centers_m: (n, 3) voxel centres, metres, world.
@@ -357,14 +371,15 @@ def observed_range(
         return np.empty(0)
     k = min(candidates, o.shape[0])
     u = c - o.mean(axis=0)
-    u /= np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-12)
+    u /= np.maximum(np.sqrt(np.einsum("ij,ij->i", u, u)), 1e-12)[:, None]
     _, idx = cKDTree(a).query(u, k=k, workers=1)
     idx = np.asarray(idx, dtype=np.int64).reshape(c.shape[0], k)
-    v = c[:, None, :] - o[idx]  # (n, k, 3) from each candidate stop's origin to the voxel
-    dist = np.linalg.norm(v, axis=2)
-    cos = np.einsum("nkj,nkj->nk", v, a[idx]) / np.maximum(dist, 1e-12)
-    best = np.argmax(cos, axis=1)
-    out: _F64 = dist[np.arange(c.shape[0]), best]
+    if k > 1:
+        v = c[:, None, :] - o[idx]  # (n, k, 3) from each candidate stop's origin to the voxel
+        cos = np.einsum("nkj,nkj->nk", v, a[idx]) / np.maximum(np.sqrt(np.einsum("nkj,nkj->nk", v, v)), 1e-12)
+        idx = idx[np.arange(c.shape[0]), np.argmax(cos, axis=1)][:, None]
+    d = c - o[idx[:, 0]]
+    out: _F64 = np.sqrt(np.einsum("ij,ij->i", d, d))
     return out
 
 

@@ -15,7 +15,7 @@ import pytest
 from rescuemap.errors import ArrayError, ConfigError, MapFormatError
 from rescuemap.experiment.records import Comparison, PriorCurve, Results, Summary
 from rescuemap.experiment.report import conclusions, write_report
-from rescuemap.experiment.report.conclusions import claim, interval, prior_sentence
+from rescuemap.experiment.report.conclusions import claim, interval, prior_sentence, unknown_text
 from rescuemap.experiment.report.figures import iso_projection
 from rescuemap.experiment.report.inversion import (
     bins_below,
@@ -232,3 +232,16 @@ def test_a_corrupt_map_stops_the_report_with_its_name(tmp_path: Path) -> None:
     (tmp_path / kept.noisy.map).write_bytes(b"not a map")
     with pytest.raises(MapFormatError, match=re.escape(Path(kept.noisy.map).name) + ": "):
         write_report(tmp_path, res, res.config, cpu=False, hero=False)
+
+
+def test_the_report_states_how_much_of_the_heldout_beams_the_maps_do_not_know() -> None:
+    res, cfg = _results.results(), _results.config()
+    # Every test map of the chosen results does not know 30 % of its held-out voxels.
+    text = unknown_text(res, cfg)
+    assert text is not None and "on average sonar 30%, ir 30%" in text
+    # The full raster's step is half the sonar's beam: its cones cover the held-out stops' rays.
+    assert "the raster's step, 2.5°, is within the sonar's beam, 5.0°" in text
+    # The --quick raster's is twice the beam: the share is the raster's.
+    quick = unknown_text(res, cfg.quick())
+    assert quick is not None and "the raster's step, 10.0°, is wider than the sonar's beam, 5.0°" in quick
+    assert text in " ".join(conclusions(res, cfg))

@@ -28,7 +28,17 @@ from rescuemap.experiment.report.inversion import (
 )
 from rescuemap.experiment.stats import MeanCI
 
-__all__ = ["DIGITS", "METRIC_NAMES", "Facts", "claim", "conclusions", "draws_text", "interval", "prior_sentence"]
+__all__ = [
+    "DIGITS",
+    "METRIC_NAMES",
+    "Facts",
+    "claim",
+    "conclusions",
+    "draws_text",
+    "interval",
+    "prior_sentence",
+    "unknown_text",
+]
 
 #: How the text names the metrics of ``results.json``.
 METRIC_NAMES = {
@@ -354,7 +364,39 @@ def _ir_text(config: ExperimentConfig, f: Facts) -> str | None:
     )
 
 
-def _heldout_text(config: ExperimentConfig, f: Facts) -> str | None:
+def unknown_text(results: Results, config: ExperimentConfig) -> str | None:
+    """How much of the held-out voxels the test maps do not know, per sensor (the range over variants of the
+    mean over runs), and why: whether the raster's step lets a mapped stop's cone reach a held-out stop's rays."""
+    shares = []
+    for s in config.sensors:
+        by_variant: dict[str, list[float]] = {}
+        for r in results.records:
+            if r.sensor == s and r.noisy.heldout.voxels:
+                by_variant.setdefault(r.variant, []).append(r.noisy.heldout.unknown)
+        if by_variant:
+            means = [float(np.mean(v)) for v in by_variant.values()]
+            lo, hi = min(means), max(means)
+            shares.append(f"{s} {lo:.0%}" + (f" to {hi:.0%}" if round(hi, 2) != round(lo, 2) else ""))
+    if not shares:
+        return None
+    step = math.degrees(config.scan.step_rad)
+    beam = math.degrees(2 * config.sonar.half_angle_rad)
+    why = (
+        f"the raster's step, {step:.1f}°, is wider than the sonar's beam, {beam:.1f}°, so the cones of the mapped "
+        "stops do not reach the rays of a held-out stop beyond the first centimetres: the share is the raster's, "
+        "not the maps' fault, and the false-free rate rests on the few voxels the maps do know"
+        if step > beam
+        else f"the raster's step, {step:.1f}°, is within the sonar's beam, {beam:.1f}°, so the mapped stops' cones "
+        "cover the held-out stops' rays; the IR's single rays, one step apart, do not"
+    )
+    return (
+        "Of the held-out voxels the test maps do not know (hold no value for) on average "
+        + ", ".join(shares)
+        + f": {why}."
+    )
+
+
+def _heldout_text(results: Results, config: ExperimentConfig, f: Facts) -> str | None:
     parts = []
     for s in config.sensors:
         ranked = f.variants(s, "false_free_rate", higher_is_better=False)
@@ -362,11 +404,12 @@ def _heldout_text(config: ExperimentConfig, f: Facts) -> str | None:
             parts.append(f"{s}: " + ", ".join(f"{v} {interval(x)}" for v, x in ranked))
     if not parts:
         return None
+    unknown = unknown_text(results, config)
     return (
         f"Held-out beams: every {config.evaluation.heldout_every}th PTZ stop is left out of the maps, and along "
         "its ideal rays the voxels before the hit are truly free and the hit truly occupied. The false-free rate, "
         "the share of those truly occupied voxels that a map calls free (the error that drives a robot into a "
-        "wall), lowest first: " + "; ".join(parts) + "."
+        "wall), lowest first: " + "; ".join(parts) + "." + (f" {unknown}" if unknown else "")
     )
 
 
@@ -382,6 +425,6 @@ def conclusions(results: Results, config: ExperimentConfig) -> list[str]:
         _sensor_model_text(results, config, f),
         _prior_text(config, f),
         _ir_text(config, f),
-        _heldout_text(config, f),
+        _heldout_text(results, config, f),
     ]
     return [p for p in parts if p]

@@ -145,6 +145,12 @@ def provenance_table(results: Results, config: ExperimentConfig, doc: Document) 
          "ours, as OctoMap's eval_octree_accuracy"],
         ["match tolerance", f"{config.evaluation.tolerance_voxels} voxel ({config.map.resolution_m:g} m voxels)",
          "–", "ours"],
+        ["precision and completeness", "an occupied voxel is right within the tolerance of the visible-surface "
+         "mask (the true surface the ideal rays of the whole sweep hit: a surface the robot could see); a mask "
+         "voxel is covered within the tolerance of an occupied voxel", "–",
+         "ours: a voxel on a surface no ray reached earns nothing (a map filling the box cannot score)"],
+        ["range of a voxel (figures by range)", "from the sensor that observed it, at the stop whose beam axis "
+         "points nearest to it (PTZ chain); a fused map: the nearer of the two sensors", "–", "ours"],
     ]  # fmt: skip
     doc.table(["what", "this run", "the thesis", "whose"], rows)
 
