@@ -172,6 +172,7 @@ def test_a_map_filling_the_box_is_imprecise_and_fails_the_heldout_beams(quick: S
 
 
 def _cheats(scene: Scene) -> dict[str, np.ndarray]:
+    """The cheating maps' voxels by name (the random fills seeded)."""
     config, _, truth, vis = scene
     box = _box_keys(config)
     ijk = unpack_keys(box)
@@ -200,20 +201,20 @@ VERDICTS = {
 }
 
 
-def test_maps_that_claim_more_than_could_be_seen_are_imprecise(quick: Scene) -> None:
+@pytest.mark.parametrize("name", [*VERDICTS, "mask grown by 1"])
+def test_maps_that_claim_more_than_could_be_seen_are_imprecise(quick: Scene, name: str) -> None:
     config, _, _, vis = quick
-    for name, keys in _cheats(quick).items():
-        m = _map(config, keys, 0.99)
-        t = _judge(quick, m).truth
-        assert t.precision == pytest.approx(float(np.mean(_near_mask(vis, m.keys)))), name  # what the box holds
-        if name == "mask grown by 1":
-            # The tolerance itself: every voxel lies within a voxel of the mask, so it scores as the mask does;
-            # the distance to the true surface (0 for the mask) is what shows it.
-            assert (t.precision, t.completeness, t.f1) == (1.0, 1.0, 1.0)
-            assert t.occupied > 5 * vis.mask.size and t.map_to_truth_mean_m > 0.5 * config.map.resolution_m
-            continue
-        max_precision, max_f1 = VERDICTS[name]
-        assert t.precision < max_precision and t.f1 < max_f1, (name, t.precision, t.f1)
+    m = _map(config, _cheats(quick)[name], 0.99)
+    t = _judge(quick, m).truth
+    assert t.precision == pytest.approx(float(np.mean(_near_mask(vis, m.keys))))  # of what the box holds
+    if name == "mask grown by 1":
+        # The tolerance itself: every voxel lies within a voxel of the mask, so it scores as the mask does; the
+        # distance to the true surface (0 for the mask) is what shows it.
+        assert (t.precision, t.completeness, t.f1) == (1.0, 1.0, 1.0)
+        assert t.occupied > 5 * vis.mask.size and t.map_to_truth_mean_m > 0.5 * config.map.resolution_m
+        return
+    max_precision, max_f1 = VERDICTS[name]
+    assert t.precision < max_precision and t.f1 < max_f1, (t.precision, t.f1)
 
 
 def test_the_mask_itself_as_a_map_is_perfect(quick: Scene) -> None:
