@@ -33,7 +33,7 @@ from rescuemap.agent.scan import Scan, build_map
 from rescuemap.arenas import get_arena
 from rescuemap.experiment.config import ExperimentConfig
 from rescuemap.experiment.evaluate import Judgement, truth_metrics
-from rescuemap.experiment.metrics import near_max
+from rescuemap.experiment.metrics import dilate_keys, near_max
 from rescuemap.experiment.truth import Truth
 from rescuemap.experiment.visibility import Visibility
 from rescuemap.experiment.work import make_truth, make_visibility, map_bounds, scan_position, seeded_scan
@@ -142,14 +142,6 @@ def _near_mask(vis: Visibility, keys: np.ndarray) -> np.ndarray:
     return near_max(vis.mask, np.ones(vis.mask.size), keys) > 0
 
 
-def _grown(keys: np.ndarray, voxels: int) -> np.ndarray:
-    """``keys`` grown by ``voxels`` on every axis (a cube neighbourhood)."""
-    r = np.arange(-voxels, voxels + 1)
-    off = np.stack(np.meshgrid(r, r, r, indexing="ij"), axis=-1).reshape(-1, 3)
-    grown: np.ndarray = np.unique(pack_keys((unpack_keys(keys)[:, None, :] + off[None]).reshape(-1, 3)))
-    return grown
-
-
 def test_a_map_filling_the_box_is_imprecise_and_fails_the_heldout_beams(quick: Scene) -> None:
     config, _, truth, vis = quick
     res = config.map.resolution_m
@@ -184,7 +176,7 @@ def _cheats(scene: Scene) -> dict[str, np.ndarray]:
         "bounding-box faces": box[faces],
         "whole true surface": truth.surface_keys,
         **{f"random {pct} %": np.sort(rng.choice(box, box.size * pct // 100, replace=False)) for pct in (1, 10, 50)},
-        **{f"mask grown by {v}": _grown(vis.mask, v) for v in (1, 2, 3)},
+        **{f"mask grown by {v}": dilate_keys(vis.mask, v) for v in (1, 2, 3)},
     }
 
 

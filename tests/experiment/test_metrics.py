@@ -11,6 +11,7 @@ from rescuemap.errors import ArrayError, ConfigError
 from rescuemap.experiment.metrics import (
     THRESHOLDS,
     by_range,
+    dilate_keys,
     heldout_beams,
     heldout_threshold,
     kl_to_reference,
@@ -19,12 +20,23 @@ from rescuemap.experiment.metrics import (
     threshold_curve,
 )
 from rescuemap.frames import sensor2world
-from rescuemap.geometry.grid import pack_keys
+from rescuemap.geometry.grid import pack_keys, unpack_keys
 from rescuemap.mapping.sensors import IR, SONAR, SensorSpec
 
 
 def _keys(*ijk):
     return pack_keys(np.array(ijk, dtype=np.int64))
+
+
+def test_dilate_keys_grows_a_voxel_into_its_cube():
+    grown = dilate_keys(_keys((0, 0, 0), (1, 0, 0)))
+    # Two neighbours' cubes of 27 overlap in 18: 36 voxels, x from -1 to 2.
+    assert grown.size == 36 and np.all(np.diff(grown) > 0)
+    assert set(unpack_keys(grown)[:, 0]) == {-1, 0, 1, 2}
+    np.testing.assert_array_equal(dilate_keys(_keys((5, 5, 5)), 0), _keys((5, 5, 5)))
+    assert dilate_keys(_keys((0, 0, 0)), 2).size == 125
+    with pytest.raises(ConfigError, match="radius_voxels must be within"):
+        dilate_keys(_keys((0, 0, 0)), 11)
 
 
 def test_near_max_looks_at_the_voxel_and_its_26_neighbours():

@@ -43,6 +43,7 @@ from rescuemap.experiment.keyed import Keyed, key
 from rescuemap.experiment.metrics import (
     ThresholdCurve,
     by_range,
+    dilate_keys,
     heldout_beams,
     kl_to_reference,
     near_max,
@@ -253,7 +254,12 @@ def truth_metrics(
     sensor = check_choice("sensor", map_sensor(m) if sensor is None else sensor, SENSORS)
     keys, probs = m.keys, m.probabilities()
     d_all = truth.distance_at(keys)
-    correct = near_max(vis.mask, np.ones(vis.mask.size), keys, radius_voxels=tolerance_voxels) > 0
+    # The mask grown by the tolerance once (about 27 keys a mask voxel), then one sorted lookup per map voxel:
+    # a map holds millions of voxels, the mask thousands.
+    near_mask = dilate_keys(vis.mask, tolerance_voxels)
+    correct = np.zeros(keys.size, dtype=np.bool_)
+    if near_mask.size:
+        correct = near_mask[np.minimum(np.searchsorted(near_mask, keys), near_mask.size - 1)] == keys
     seen = truth.surface_keys[np.isin(truth.surface_keys, keys, assume_unique=True)]
     mask_best = near_max(keys, probs, vis.mask, radius_voxels=tolerance_voxels)
     covered = mask_best > threshold

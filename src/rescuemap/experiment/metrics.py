@@ -71,6 +71,7 @@ __all__ = [
     "HeldoutMetrics",
     "ThresholdCurve",
     "by_range",
+    "dilate_keys",
     "heldout_beams",
     "heldout_threshold",
     "kl_to_reference",
@@ -93,6 +94,21 @@ _I64 = NDArray[np.int64]
 def _offsets(radius: int) -> _I64:
     r = np.arange(-radius, radius + 1)
     return np.stack(np.meshgrid(r, r, r, indexing="ij"), axis=-1).reshape(-1, 3)
+
+
+def dilate_keys(keys: ArrayLike, radius_voxels: int = 1) -> _I64:
+    """The voxels within ``radius_voxels`` on each axis of any of ``keys`` (the keys themselves and their
+    neighbours: 27 a voxel for radius 1), sorted and unique.
+
+    Raises:
+        ArrayError: ``keys`` not a 1-D int64 array.
+        ConfigError: ``radius_voxels`` outside [0, 10].
+    """
+    k = check_array("keys", keys, (None,), dtype=np.int64)
+    check_int("radius_voxels", radius_voxels, 0, 10)
+    ijk = unpack_keys(k)
+    grown: _I64 = np.unique(pack_keys((ijk[:, None, :] + _offsets(radius_voxels)[None]).reshape(-1, 3)))
+    return grown
 
 
 def near_max(map_keys: ArrayLike, map_values: ArrayLike, query_keys: ArrayLike, *, radius_voxels: int = 1) -> _F64:
