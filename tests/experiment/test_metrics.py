@@ -183,8 +183,8 @@ def test_the_range_is_from_the_stop_that_observed_the_voxel_a_worked_example():
     ok = np.ones(2, dtype=bool)
     assert by_range(sonar_r, ok, sonar_r, ok)["occupied"][:3] == [0, 1, 1]
     assert by_range(ir_r, ok, ir_r, ok)["occupied"][:3] == [1, 0, 1]
-    # Two stops compared exactly, each from its own origin, give the same here.
-    np.testing.assert_allclose(observed_range(centres, so, sa, candidates=2), sonar_r, rtol=1e-12)
+    # A finer lookup grid of directions gives the same stops.
+    np.testing.assert_array_equal(observed_range(centres, so, sa, grid_deg=0.1), sonar_r)
     assert observed_range(np.empty((0, 3)), so, sa).shape == (0,)
     with pytest.raises(ArrayError, match="at least one stop"):
         observed_range(centres, np.empty((0, 3)), np.empty((0, 3)))
@@ -200,3 +200,18 @@ def test_kl_to_reference():
     assert kl_to_reference(k, [0.5, 0.8], k, [0.9, 0.8]) == pytest.approx(want)
     assert kl_to_reference(k[:1], [0.5], _keys((9, 9, 9)), [0.9]) == 0.0
     assert math.isfinite(kl_to_reference(k, [0.0, 1.0], k, [1.0, 0.0]))
+
+
+def test_the_observing_stop_is_found_to_within_millimetres_of_range():
+    # A raster of 2.5 degree steps through the PTZ chain; voxels 0.5 to 5 m out in the directions it covers.
+    pan, tilt = np.meshgrid(np.radians(np.arange(-50, 51, 2.5)), np.radians(np.arange(-20, 21, 2.5)))
+    T = sensor2world(np.eye(4), pan.ravel(), tilt.ravel(), SONAR.mount_xyz_m)
+    origins, axes = T[:, :3, 3], T[:, :3, 0]
+    rng = np.random.default_rng(4)
+    pick = rng.integers(0, len(axes), 300)
+    centres = origins[pick] + axes[pick] * rng.uniform(0.5, 5.0, (300, 1)) + rng.normal(0, 0.01, (300, 3))
+    # Brute force: every stop, from its own origin, the largest cosine.
+    v = centres[:, None, :] - origins[None]
+    cos = np.einsum("nsj,sj->ns", v, axes) / np.linalg.norm(v, axis=2)
+    exact = np.linalg.norm(centres - origins[np.argmax(cos, axis=1)], axis=1)
+    np.testing.assert_allclose(observed_range(centres, origins, axes), exact, atol=5e-3)

@@ -65,7 +65,7 @@ from rescuemap.errors import ArrayError, ConfigError
 from rescuemap.geometry.grid import pack_keys, unpack_keys
 
 __all__ = [
-    "OBSERVER_CANDIDATES",
+    "OBSERVER_GRID_DEG",
     "RANGE_BIN_M",
     "THRESHOLDS",
     "HeldoutMetrics",
@@ -84,8 +84,8 @@ __all__ = [
 THRESHOLDS: NDArray[np.float64] = np.round(np.linspace(0.0, 1.0, 401), 6)
 #: Width of the range bins of :func:`by_range`, metres.
 RANGE_BIN_M = 0.5
-#: Stops compared exactly per voxel by :func:`observed_range` (module docstring: one is enough for the bins).
-OBSERVER_CANDIDATES = 1
+#: The cell of :func:`observed_range`'s lookup grid of directions, degrees.
+OBSERVER_GRID_DEG = 1.0
 _KL_EPS = 1e-6
 _F64 = NDArray[np.float64]
 _I64 = NDArray[np.int64]
@@ -353,48 +353,51 @@ def heldout_beams(
 
 
 def observed_range(
-    centers_m: ArrayLike, stop_origins_m: ArrayLike, stop_axes: ArrayLike, *, candidates: int = OBSERVER_CANDIDATES
+    centers_m: ArrayLike, stop_origins_m: ArrayLike, stop_axes: ArrayLike, *, grid_deg: float = OBSERVER_GRID_DEG
 ) -> _F64:
     """The range of each voxel from the stop of a sweep that observed it: the distance from that stop's sensor
-    origin, the observing stop being the one whose beam axis points nearest to the voxel.
+    origin, the observing stop being the one whose beam axis points nearest to the voxel's direction.
 
-    The stop is found by a k-d tree on the axes, queried with the direction from the sweep's mean origin; with
-    ``candidates`` > 1 the nearest few are compared exactly, each from its own origin (largest ``cos`` of the
-    angle between its axis and ``centre - origin``). One is the default: the origins move a few centimetres
-    with pan and tilt, so a stop or two off changes the origin, and the range, by millimetres (a 6 cm lever
-    times a step of 2.5 degrees), while a sweep's two sensors, 2 cm apart, or a held-out stop's rays and the
-    mapped ones, differ by what the bins can show.
+    The direction is taken from the sweep's mean origin and looked up on a grid of ``grid_deg`` in azimuth and
+    elevation, whose cells hold their nearest stop (a k-d tree on the axes, queried once per cell, not once per
+    voxel: a map holds up to millions of voxels). The origins move a few centimetres with pan and tilt, so a stop
+    or two off changes the origin, and the range, by millimetres (a 6 cm lever times a step of 2.5 degrees),
+    while the two sensors, 2 cm apart, and the stops of a sweep stay what the bins tell apart.
 
     Args:
         centers_m: (n, 3) voxel centres, metres, world.
         stop_origins_m: (s, 3) the sensor's origin at each stop, metres, world.
         stop_axes: (s, 3) its unit beam axis at each stop, world.
-        candidates: stops compared exactly per voxel (at least 1).
+        grid_deg: the lookup grid's cell, degrees.
 
     Returns (n,) metres.
 
     Raises:
         ArrayError: arrays of mismatched shapes, no stop, or non-finite values.
-        ConfigError: ``candidates`` below 1.
+        ConfigError: ``grid_deg`` outside [0.01, 10].
     """
     c = check_array("centers_m", centers_m, (None, 3))
     o = check_array("stop_origins_m", stop_origins_m, (None, 3))
     a = check_array("stop_axes", stop_axes, o.shape)
-    check_int("candidates", candidates, 1, 10_000)
+    check_range("grid_deg", grid_deg, 0.01, 10.0)
     if o.shape[0] == 0:
         raise ArrayError("observed_range needs at least one stop")
     if c.shape[0] == 0:
         return np.empty(0)
-    k = min(candidates, o.shape[0])
+    cell = math.radians(grid_deg)
+    n_az, n_el = math.ceil(2 * math.pi / cell), math.ceil(math.pi / cell)
+    az_c = (np.arange(n_az) + 0.5) * (2 * math.pi / n_az) - math.pi
+    el_c = (np.arange(n_el) + 0.5) * (math.pi / n_el) - math.pi / 2
+    az_g, el_g = np.meshgrid(az_c, el_c, indexing="ij")
+    dirs = np.stack((np.cos(el_g) * np.cos(az_g), np.cos(el_g) * np.sin(az_g), np.sin(el_g)), axis=-1)
+    _, table = cKDTree(a).query(dirs.reshape(-1, 3), k=1, workers=1)
+    table = np.asarray(table, dtype=np.int64).reshape(n_az, n_el)
     u = c - o.mean(axis=0)
-    u /= np.maximum(np.sqrt(np.einsum("ij,ij->i", u, u)), 1e-12)[:, None]
-    _, idx = cKDTree(a).query(u, k=k, workers=1)
-    idx = np.asarray(idx, dtype=np.int64).reshape(c.shape[0], k)
-    if k > 1:
-        v = c[:, None, :] - o[idx]  # (n, k, 3) from each candidate stop's origin to the voxel
-        cos = np.einsum("nkj,nkj->nk", v, a[idx]) / np.maximum(np.sqrt(np.einsum("nkj,nkj->nk", v, v)), 1e-12)
-        idx = idx[np.arange(c.shape[0]), np.argmax(cos, axis=1)][:, None]
-    d = c - o[idx[:, 0]]
+    az = np.arctan2(u[:, 1], u[:, 0])
+    el = np.arctan2(u[:, 2], np.hypot(u[:, 0], u[:, 1]))
+    i = np.clip(((az + math.pi) / (2 * math.pi) * n_az).astype(np.int64), 0, n_az - 1)
+    j = np.clip(((el + math.pi / 2) / math.pi * n_el).astype(np.int64), 0, n_el - 1)
+    d = c - o[table[i, j]]
     out: _F64 = np.sqrt(np.einsum("ij,ij->i", d, d))
     return out
 
