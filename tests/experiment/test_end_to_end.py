@@ -228,6 +228,10 @@ def test_evaluate_a_map_of_the_folder_gives_its_records_figures(
         assert got[k] == pytest.approx(rec[k]), k
     assert got["abs_error_mean"] > 0.0 and got["readings"] == MAPPED and got["threshold_operator"] == "P > 0.5"
     assert "heldout_note" not in got  # the experiment's maps say the held-out stops were left out
+    # By range, from the sensor the map says it is of (the sonar's stops), as the run's record has it.
+    assert got["range_from"] == "sonar"
+    for k in ("range_occupied", "range_correct", "range_mask", "range_covered"):
+        assert got[k] == rec[k], k
     # The reference map is judged the same way.
     assert main(["evaluate", str(ref), "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["completeness"] == rec["reference_completeness"]
