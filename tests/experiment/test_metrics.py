@@ -11,6 +11,7 @@ from rescuemap.errors import ArrayError, ConfigError
 from rescuemap.experiment.metrics import (
     THRESHOLDS,
     by_range,
+    common_indices,
     dilate_keys,
     heldout_beams,
     heldout_threshold,
@@ -215,3 +216,16 @@ def test_the_observing_stop_is_found_to_within_millimetres_of_range():
     cos = np.einsum("nsj,sj->ns", v, axes) / np.linalg.norm(v, axis=2)
     exact = np.linalg.norm(centres - origins[np.argmax(cos, axis=1)], axis=1)
     np.testing.assert_allclose(observed_range(centres, origins, axes), exact, atol=5e-3)
+
+
+def test_common_indices_are_those_of_intersect1d():
+    rng = np.random.default_rng(7)
+    a = np.unique(rng.integers(0, 5000, 3000))
+    b = np.unique(rng.integers(0, 5000, 2000))
+    _, want_a, want_b = np.intersect1d(a, b, assume_unique=True, return_indices=True)
+    got_a, got_b = common_indices(a, b)
+    np.testing.assert_array_equal(got_a, want_a)
+    np.testing.assert_array_equal(got_b, want_b)
+    assert [x.size for x in common_indices(a, np.empty(0, np.int64))] == [0, 0]
+    with pytest.raises(ArrayError, match="b_keys must be strictly ascending"):
+        common_indices(a, b[::-1])

@@ -43,6 +43,7 @@ from rescuemap.experiment.keyed import Keyed, key
 from rescuemap.experiment.metrics import (
     ThresholdCurve,
     by_range,
+    common_indices,
     dilate_keys,
     heldout_beams,
     kl_to_reference,
@@ -114,10 +115,10 @@ def thesis_statistics(noisy: VoxelMap, reference: VoxelMap) -> ThesisStats:
     """
     if noisy.resolution_m != reference.resolution_m:
         raise ConfigError(f"the maps have different resolutions ({noisy.resolution_m} and {reference.resolution_m} m)")
-    common, i_n, i_r = np.intersect1d(noisy.keys, reference.keys, assume_unique=True, return_indices=True)
+    i_n, i_r = common_indices(noisy.keys, reference.keys)
     e = np.abs(noisy.probabilities()[i_n] - reference.probabilities()[i_r])
     hist, _ = np.histogram(e, bins=HIST_BINS)
-    n = int(common.size)
+    n = int(i_n.size)
     return ThesisStats(
         common=n,
         mean=float(e.mean()) if n else math.nan,
@@ -331,7 +332,7 @@ def thesis_by_prior(noisy: VoxelMap, reference: VoxelMap, priors: Sequence[float
         )
     if noisy.resolution_m != reference.resolution_m:
         raise ConfigError(f"the maps have different resolutions ({noisy.resolution_m} and {reference.resolution_m} m)")
-    _, i_n, i_r = np.intersect1d(noisy.keys, reference.keys, assume_unique=True, return_indices=True)
+    i_n, i_r = common_indices(noisy.keys, reference.keys)
     if i_n.size == 0:
         return tuple(math.nan for _ in priors)
     ln = noisy.values[i_n].astype(np.float64) - logit(noisy.fusion.prior)

@@ -71,6 +71,7 @@ __all__ = [
     "HeldoutMetrics",
     "ThresholdCurve",
     "by_range",
+    "common_indices",
     "dilate_keys",
     "heldout_beams",
     "heldout_threshold",
@@ -94,6 +95,27 @@ _I64 = NDArray[np.int64]
 def _offsets(radius: int) -> _I64:
     r = np.arange(-radius, radius + 1)
     return np.stack(np.meshgrid(r, r, r, indexing="ij"), axis=-1).reshape(-1, 3)
+
+
+def common_indices(a_keys: ArrayLike, b_keys: ArrayLike) -> tuple[_I64, _I64]:
+    """(ia, ib): the indices into ``a_keys`` and ``b_keys`` of the keys both hold, in ascending key order (what
+    ``np.intersect1d(..., return_indices=True)`` gives, by one sorted lookup instead of sorting the two arrays
+    together: maps hold millions of voxels).
+
+    Raises:
+        ArrayError: keys not 1-D int64, or not strictly ascending.
+    """
+    a = check_array("a_keys", a_keys, (None,), dtype=np.int64)
+    b = check_array("b_keys", b_keys, (None,), dtype=np.int64)
+    for name, k in (("a_keys", a), ("b_keys", b)):
+        if k.size > 1 and not np.all(k[1:] > k[:-1]):
+            raise ArrayError(f"{name} must be strictly ascending")
+    if a.size == 0 or b.size == 0:
+        return np.empty(0, np.int64), np.empty(0, np.int64)
+    pos = np.minimum(np.searchsorted(b, a), b.size - 1)
+    ia: _I64 = np.flatnonzero(b[pos] == a).astype(np.int64)
+    ib: _I64 = pos[ia].astype(np.int64)
+    return ia, ib
 
 
 def dilate_keys(keys: ArrayLike, radius_voxels: int = 1) -> _I64:
@@ -471,7 +493,7 @@ def kl_to_reference(
     tp = check_array("test_probabilities", test_probabilities, (tk.size,))
     rk = check_array("ref_keys", ref_keys, (None,), dtype=np.int64)
     rp = check_array("ref_probabilities", ref_probabilities, (rk.size,))
-    _, it, ir = np.intersect1d(tk, rk, assume_unique=True, return_indices=True)
+    it, ir = common_indices(tk, rk)
     if it.size == 0:
         return 0.0
     q = np.clip(tp[it], _KL_EPS, 1 - _KL_EPS)
