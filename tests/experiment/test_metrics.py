@@ -11,17 +11,33 @@ from rescuemap.errors import ArrayError, ConfigError
 from rescuemap.experiment.metrics import (
     THRESHOLDS,
     by_range,
+    common_indices,
+    dilate_keys,
     heldout_beams,
     heldout_threshold,
     kl_to_reference,
     near_max,
+    observed_range,
     threshold_curve,
 )
-from rescuemap.geometry.grid import pack_keys
+from rescuemap.frames import sensor2world
+from rescuemap.geometry.grid import pack_keys, unpack_keys
+from rescuemap.mapping.sensors import IR, SONAR, SensorSpec
 
 
 def _keys(*ijk):
     return pack_keys(np.array(ijk, dtype=np.int64))
+
+
+def test_dilate_keys_grows_a_voxel_into_its_cube():
+    grown = dilate_keys(_keys((0, 0, 0), (1, 0, 0)))
+    # Two neighbours' cubes of 27 overlap in 18: 36 voxels, x from -1 to 2.
+    assert grown.size == 36 and np.all(np.diff(grown) > 0)
+    assert set(unpack_keys(grown)[:, 0]) == {-1, 0, 1, 2}
+    np.testing.assert_array_equal(dilate_keys(_keys((5, 5, 5)), 0), _keys((5, 5, 5)))
+    assert dilate_keys(_keys((0, 0, 0)), 2).size == 125
+    with pytest.raises(ConfigError, match="radius_voxels must be within"):
+        dilate_keys(_keys((0, 0, 0)), 11)
 
 
 def test_near_max_looks_at_the_voxel_and_its_26_neighbours():
@@ -122,19 +138,59 @@ def test_heldout_beams_counts_and_a_map_of_free_space_only():
     assert h.unknown == 1.0 and h.false_free_rate == 0.0
 
 
-def test_by_range_bins_by_distance_from_the_origin():
-    origin = np.zeros(3)
-    centers = np.array([[0.2, 0, 0], [0.7, 0, 0], [0.8, 0, 0], [4.9, 0, 0], [7.0, 0, 0]])
-    occ = np.array([True, True, True, True, False])
+def test_by_range_bins_the_ranges_it_is_given():
+    # Occupied voxels at 0.2, 0.7, 0.8, 4.9 and 7.0 m (the last bin holds everything beyond 4.5 m).
+    ranges = np.array([0.2, 0.7, 0.8, 4.9, 7.0])
     ok = np.array([True, False, True, True, True])
-    mask = np.array([[0.3, 0, 0], [2.2, 0, 0]])
-    out = by_range(origin, centers, occ, ok, mask, np.array([True, False]))
+    out = by_range(ranges, ok, np.array([0.3, 2.2]), np.array([True, False]))
     assert len(out["range_m"]) == 10 and out["range_m"][1] == 0.5
     assert out["precision"][0] == 1.0 and out["precision"][1] == 0.5 and out["precision"][9] == 1.0
+    assert out["occupied"] == [1, 2, 0, 0, 0, 0, 0, 0, 0, 2] and out["correct"][9] == 2
     assert math.isnan(out["precision"][2])
     assert out["completeness"][0] == 1.0 and out["completeness"][4] == 0.0
-    with pytest.raises(ArrayError, match=r"map_occupied must have shape \(5,\)"):
-        by_range(origin, centers, occ[:3], ok, mask, np.array([True, False]))
+    with pytest.raises(ArrayError, match=r"map_correct must have shape \(5,\)"):
+        by_range(ranges, ok[:3], np.array([0.3]), np.array([True]))
+    with pytest.raises(ArrayError, match="ranges must be >= 0"):
+        by_range(-ranges, ok, np.array([0.3]), np.array([True]))
+
+
+def _ptz_stops(spec: SensorSpec) -> tuple[np.ndarray, np.ndarray]:
+    """The sensor's (origins, axes) at two stops of the PTZ chain, the base at the world's origin: pan 0 (looking
+    along +x) and pan pi/2 (along +y), tilt 0."""
+    T = sensor2world(np.eye(4), np.array([0.0, math.pi / 2]), np.zeros(2), spec.mount_xyz_m)
+    return T[:, :3, 3], T[:, :3, 0]
+
+
+def test_the_range_is_from_the_stop_that_observed_the_voxel_a_worked_example():
+    # The PTZ chain puts the sonar at (0.36, 0, 0.155) and the IR 2 cm below it, (0.36, 0, 0.135), at pan 0; at
+    # pan pi/2 both swing to x = 0.30, y = 0.06.
+    so, sa = _ptz_stops(SONAR)
+    io, ia = _ptz_stops(IR)
+    np.testing.assert_allclose(so, [(0.36, 0.0, 0.155), (0.30, 0.06, 0.155)], atol=1e-12)
+    np.testing.assert_allclose(io, so - (0.0, 0.0, 0.02), atol=1e-12)
+    # A voxel 0.49 m ahead of the sonar and 0.11 m below it, seen at pan 0: from the sonar sqrt(0.49^2 + 0.11^2)
+    # = 0.50220 m (bin [0.5, 1.0)), from the IR sqrt(0.49^2 + 0.09^2) = 0.49820 m (bin [0, 0.5)). A voxel 1 m to
+    # the IR's left, level with it, is seen at pan pi/2: 1 m from the IR, sqrt(1 + 0.02^2) from the sonar.
+    ahead = so[0] + (0.49, 0.0, -0.11)
+    left = io[1] + (0.0, 1.0, 0.0)
+    centres = np.array([ahead, left])
+    sonar_r = observed_range(centres, so, sa)
+    ir_r = observed_range(centres, io, ia)
+    np.testing.assert_allclose(sonar_r, [math.hypot(0.49, 0.11), math.hypot(1.0, 0.02)], rtol=1e-12)
+    np.testing.assert_allclose(ir_r, [math.hypot(0.49, 0.09), 1.0], rtol=1e-12)
+    # The stop's own origin, not the nearest one: from pan pi/2's sonar the voxel ahead is 0.5639 m away.
+    assert np.linalg.norm(ahead - so[1]) == pytest.approx(math.sqrt(0.55**2 + 0.06**2 + 0.11**2))
+    # Binned, the two sensors put the voxel ahead in different bins.
+    ok = np.ones(2, dtype=bool)
+    assert by_range(sonar_r, ok, sonar_r, ok)["occupied"][:3] == [0, 1, 1]
+    assert by_range(ir_r, ok, ir_r, ok)["occupied"][:3] == [1, 0, 1]
+    # A finer lookup grid of directions gives the same stops.
+    np.testing.assert_array_equal(observed_range(centres, so, sa, grid_deg=0.1), sonar_r)
+    assert observed_range(np.empty((0, 3)), so, sa).shape == (0,)
+    with pytest.raises(ArrayError, match="at least one stop"):
+        observed_range(centres, np.empty((0, 3)), np.empty((0, 3)))
+    with pytest.raises(ArrayError, match=r"stop_axes must have shape \(2, 3\)"):
+        observed_range(centres, so, sa[:1])
 
 
 def test_kl_to_reference():
@@ -145,3 +201,31 @@ def test_kl_to_reference():
     assert kl_to_reference(k, [0.5, 0.8], k, [0.9, 0.8]) == pytest.approx(want)
     assert kl_to_reference(k[:1], [0.5], _keys((9, 9, 9)), [0.9]) == 0.0
     assert math.isfinite(kl_to_reference(k, [0.0, 1.0], k, [1.0, 0.0]))
+
+
+def test_the_observing_stop_is_found_to_within_millimetres_of_range():
+    # A raster of 2.5 degree steps through the PTZ chain; voxels 0.5 to 5 m out in the directions it covers.
+    pan, tilt = np.meshgrid(np.radians(np.arange(-50, 51, 2.5)), np.radians(np.arange(-20, 21, 2.5)))
+    T = sensor2world(np.eye(4), pan.ravel(), tilt.ravel(), SONAR.mount_xyz_m)
+    origins, axes = T[:, :3, 3], T[:, :3, 0]
+    rng = np.random.default_rng(4)
+    pick = rng.integers(0, len(axes), 300)
+    centres = origins[pick] + axes[pick] * rng.uniform(0.5, 5.0, (300, 1)) + rng.normal(0, 0.01, (300, 3))
+    # Brute force: every stop, from its own origin, the largest cosine.
+    v = centres[:, None, :] - origins[None]
+    cos = np.einsum("nsj,sj->ns", v, axes) / np.linalg.norm(v, axis=2)
+    exact = np.linalg.norm(centres - origins[np.argmax(cos, axis=1)], axis=1)
+    np.testing.assert_allclose(observed_range(centres, origins, axes), exact, atol=5e-3)
+
+
+def test_common_indices_are_those_of_intersect1d():
+    rng = np.random.default_rng(7)
+    a = np.unique(rng.integers(0, 5000, 3000))
+    b = np.unique(rng.integers(0, 5000, 2000))
+    _, want_a, want_b = np.intersect1d(a, b, assume_unique=True, return_indices=True)
+    got_a, got_b = common_indices(a, b)
+    np.testing.assert_array_equal(got_a, want_a)
+    np.testing.assert_array_equal(got_b, want_b)
+    assert [x.size for x in common_indices(a, np.empty(0, np.int64))] == [0, 0]
+    with pytest.raises(ArrayError, match="b_keys must be strictly ascending"):
+        common_indices(a, b[::-1])

@@ -12,7 +12,17 @@ the ideal rays of that position's full PTZ sweep hit, both sensors' rays (the so
 IR ray) within the sensors' range. A voxel matches within ``tolerance_voxels`` (1: the voxel itself or one of
 its 26 neighbours; centre to centre ``<= t * sqrt(3) * res``).
 
-* ``precision(t)``: the share of the map's occupied voxels within the tolerance of a true surface voxel;
+* ``precision(t)``: the share of the map's occupied voxels within the tolerance of a *mask* voxel (a surface the
+  robot could have seen). A voxel on a true surface no ray of the sweep reached earns nothing: crediting any
+  true surface voxel let a map of the arena's whole box score 0.239 on the cluttered yellow arena (0.04 m;
+  0.133 at 0.02 m), since a quarter of its box lies within a voxel of some surface, seen or not; now it scores
+  0.013. Precision and completeness are then the two directions of one relation, "within the tolerance of",
+  between the occupied voxels and the mask, and the mask itself scores 1 on both. What it costs honest maps
+  (``--quick``, noise seed 0, mean of positions 1-3): sonar precision 0.699 -> 0.691 (dumb), 0.638 -> 0.624
+  (bounded), 0.053 -> 0.048 (Bayes); IR 1.000 -> 0.999 (bounded), 0.085 -> 0.074 (Bayes); F1 moves by at most
+  0.016 (the sonar's cone holds surface voxels between the rays of its simulated bundle, that no ray hit). The
+  mask grown by the tolerance scores as the mask does: the metric cannot see inside its own tolerance (its
+  ``map_to_truth_mean_m`` can);
 * ``completeness(t)``: the share of the mask that has an occupied map voxel within the tolerance;
 * ``f1(t)``: their harmonic mean;
 * ``recall_seen(t)``: the old recall, over the true surface voxels the map holds a value for (kept to show
@@ -30,8 +40,10 @@ grid cannot tell them apart) and the hit voxel is truly occupied. Each such voxe
 what the truth is), *wrong* (the opposite) or *unknown*; ``false_free_rate`` is the share of the truly occupied
 held-out voxels that the map calls free: the error that drives a robot into a wall.
 
-**By range** (:func:`by_range`): precision and completeness per range bin, the range being the distance from the
-position's sensor origin (the PTZ's sensors stay within a few centimetres of it) to the voxel.
+**By range** (:func:`by_range`): precision and completeness per range bin, a voxel's range being its distance
+from the sensor that observed it at the stop that observed it (:func:`observed_range`: the stop whose beam axis
+points nearest to the voxel, the sensor's origin there from the PTZ chain); for a map of both sensors, the
+nearer of the two.
 
 **Map against map** (:func:`kl_to_reference`): over the voxels in both maps, the mean Kullback-Leibler
 divergence ``D(P_ref || P_test)`` of the Bernoulli occupancies, in nats, with both probabilities clipped to
@@ -46,21 +58,26 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import cKDTree
 
-from rescuemap.checks import check_array, check_range
+from rescuemap.checks import check_array, check_int, check_range
 from rescuemap.errors import ArrayError, ConfigError
 from rescuemap.geometry.grid import pack_keys, unpack_keys
 
 __all__ = [
+    "OBSERVER_GRID_DEG",
     "RANGE_BIN_M",
     "THRESHOLDS",
     "HeldoutMetrics",
     "ThresholdCurve",
     "by_range",
+    "common_indices",
+    "dilate_keys",
     "heldout_beams",
     "heldout_threshold",
     "kl_to_reference",
     "near_max",
+    "observed_range",
     "threshold_curve",
 ]
 
@@ -68,6 +85,8 @@ __all__ = [
 THRESHOLDS: NDArray[np.float64] = np.round(np.linspace(0.0, 1.0, 401), 6)
 #: Width of the range bins of :func:`by_range`, metres.
 RANGE_BIN_M = 0.5
+#: The cell of :func:`observed_range`'s lookup grid of directions, degrees.
+OBSERVER_GRID_DEG = 1.0
 _KL_EPS = 1e-6
 _F64 = NDArray[np.float64]
 _I64 = NDArray[np.int64]
@@ -76,6 +95,42 @@ _I64 = NDArray[np.int64]
 def _offsets(radius: int) -> _I64:
     r = np.arange(-radius, radius + 1)
     return np.stack(np.meshgrid(r, r, r, indexing="ij"), axis=-1).reshape(-1, 3)
+
+
+def common_indices(a_keys: ArrayLike, b_keys: ArrayLike) -> tuple[_I64, _I64]:
+    """(ia, ib): the indices into ``a_keys`` and ``b_keys`` of the keys both hold, in ascending key order (what
+    ``np.intersect1d(..., return_indices=True)`` gives, by one sorted lookup instead of sorting the two arrays
+    together: maps hold millions of voxels).
+
+    Raises:
+        ArrayError: keys not 1-D int64, or not strictly ascending.
+    """
+    a = check_array("a_keys", a_keys, (None,), dtype=np.int64)
+    b = check_array("b_keys", b_keys, (None,), dtype=np.int64)
+    for name, k in (("a_keys", a), ("b_keys", b)):
+        if k.size > 1 and not np.all(k[1:] > k[:-1]):
+            raise ArrayError(f"{name} must be strictly ascending")
+    if a.size == 0 or b.size == 0:
+        return np.empty(0, np.int64), np.empty(0, np.int64)
+    pos = np.minimum(np.searchsorted(b, a), b.size - 1)
+    ia: _I64 = np.flatnonzero(b[pos] == a).astype(np.int64)
+    ib: _I64 = pos[ia].astype(np.int64)
+    return ia, ib
+
+
+def dilate_keys(keys: ArrayLike, radius_voxels: int = 1) -> _I64:
+    """The voxels within ``radius_voxels`` on each axis of any of ``keys`` (the keys themselves and their
+    neighbours: 27 a voxel for radius 1), sorted and unique.
+
+    Raises:
+        ArrayError: ``keys`` not a 1-D int64 array.
+        ConfigError: ``radius_voxels`` outside [0, 10].
+    """
+    k = check_array("keys", keys, (None,), dtype=np.int64)
+    check_int("radius_voxels", radius_voxels, 0, 10)
+    ijk = unpack_keys(k)
+    grown: _I64 = np.unique(pack_keys((ijk[:, None, :] + _offsets(radius_voxels)[None]).reshape(-1, 3)))
+    return grown
 
 
 def near_max(map_keys: ArrayLike, map_values: ArrayLike, query_keys: ArrayLike, *, radius_voxels: int = 1) -> _F64:
@@ -319,49 +374,97 @@ def heldout_beams(
     )
 
 
+def observed_range(
+    centers_m: ArrayLike, stop_origins_m: ArrayLike, stop_axes: ArrayLike, *, grid_deg: float = OBSERVER_GRID_DEG
+) -> _F64:
+    """The range of each voxel from the stop of a sweep that observed it: the distance from that stop's sensor
+    origin, the observing stop being the one whose beam axis points nearest to the voxel's direction.
+
+    The direction is taken from the sweep's mean origin and looked up on a grid of ``grid_deg`` in azimuth and
+    elevation, whose cells hold their nearest stop (a k-d tree on the axes, queried once per cell, not once per
+    voxel: a map holds up to millions of voxels). The origins move a few centimetres with pan and tilt, so a stop
+    or two off changes the origin, and the range, by millimetres (a 6 cm lever times a step of 2.5 degrees),
+    while the two sensors, 2 cm apart, and the stops of a sweep stay what the bins tell apart.
+
+    Args:
+        centers_m: (n, 3) voxel centres, metres, world.
+        stop_origins_m: (s, 3) the sensor's origin at each stop, metres, world.
+        stop_axes: (s, 3) its unit beam axis at each stop, world.
+        grid_deg: the lookup grid's cell, degrees.
+
+    Returns (n,) metres.
+
+    Raises:
+        ArrayError: arrays of mismatched shapes, no stop, or non-finite values.
+        ConfigError: ``grid_deg`` outside [0.01, 10].
+    """
+    c = check_array("centers_m", centers_m, (None, 3))
+    o = check_array("stop_origins_m", stop_origins_m, (None, 3))
+    a = check_array("stop_axes", stop_axes, o.shape)
+    check_range("grid_deg", grid_deg, 0.01, 10.0)
+    if o.shape[0] == 0:
+        raise ArrayError("observed_range needs at least one stop")
+    if c.shape[0] == 0:
+        return np.empty(0)
+    cell = math.radians(grid_deg)
+    n_az, n_el = math.ceil(2 * math.pi / cell), math.ceil(math.pi / cell)
+    az_c = (np.arange(n_az) + 0.5) * (2 * math.pi / n_az) - math.pi
+    el_c = (np.arange(n_el) + 0.5) * (math.pi / n_el) - math.pi / 2
+    az_g, el_g = np.meshgrid(az_c, el_c, indexing="ij")
+    dirs = np.stack((np.cos(el_g) * np.cos(az_g), np.cos(el_g) * np.sin(az_g), np.sin(el_g)), axis=-1)
+    _, table = cKDTree(a).query(dirs.reshape(-1, 3), k=1, workers=1)
+    table = np.asarray(table, dtype=np.int64).reshape(n_az, n_el)
+    u = c - o.mean(axis=0)
+    az = np.arctan2(u[:, 1], u[:, 0])
+    el = np.arctan2(u[:, 2], np.hypot(u[:, 0], u[:, 1]))
+    i = np.clip(((az + math.pi) / (2 * math.pi) * n_az).astype(np.int64), 0, n_az - 1)
+    j = np.clip(((el + math.pi / 2) / math.pi * n_el).astype(np.int64), 0, n_el - 1)
+    d = c - o[table[i, j]]
+    out: _F64 = np.sqrt(np.einsum("ij,ij->i", d, d))
+    return out
+
+
 def by_range(
-    origin_m: ArrayLike,
-    map_centers_m: ArrayLike,
-    map_occupied: ArrayLike,
+    map_range_m: ArrayLike,
     map_correct: ArrayLike,
-    mask_centers_m: ArrayLike,
+    mask_range_m: ArrayLike,
     mask_covered: ArrayLike,
     *,
     max_range_m: float = 5.0,
     bin_m: float = RANGE_BIN_M,
 ) -> dict[str, list[float]]:
-    """Precision and completeness per range bin ``[k * bin_m, (k + 1) * bin_m)`` up to ``max_range_m``.
+    """Precision and completeness per range bin ``[k * bin_m, (k + 1) * bin_m)`` up to ``max_range_m`` (the last
+    bin holds everything beyond).
 
     Args:
-        origin_m: (3,) the position's sensor origin, metres, world.
-        map_centers_m: (n, 3) the map's voxel centres; ``map_occupied`` (n,) bool at the threshold;
-            ``map_correct`` (n,) bool within the tolerance of a true surface voxel.
-        mask_centers_m: (m, 3) the visible-surface mask's voxel centres; ``mask_covered`` (m,) bool.
+        map_range_m: (n,) the range of each of the map's occupied voxels (:func:`observed_range`), metres;
+            ``map_correct`` (n,) bool, whether each is right (module docstring).
+        mask_range_m: (m,) the range of each visible-surface mask voxel; ``mask_covered`` (m,) bool.
 
     Returns ``range_m`` (bin starts), ``precision`` and ``completeness`` (NaN for an empty bin), and the counts
     ``occupied``, ``correct``, ``mask`` and ``covered`` per bin.
 
     Raises:
-        ArrayError: arrays of mismatched shapes.
+        ArrayError: arrays of mismatched shapes, or negative or non-finite ranges.
         ConfigError: a non-positive bin or range.
     """
     check_range("bin_m", bin_m, 1e-3, 100.0)
     check_range("max_range_m", max_range_m, bin_m, 1000.0)
-    o = check_array("origin_m", origin_m, (3,))
-    mc = check_array("map_centers_m", map_centers_m, (None, 3))
-    occ = check_array("map_occupied", map_occupied, (mc.shape[0],), dtype=np.bool_)
-    ok = check_array("map_correct", map_correct, (mc.shape[0],), dtype=np.bool_)
-    kc = check_array("mask_centers_m", mask_centers_m, (None, 3))
-    cov = check_array("mask_covered", mask_covered, (kc.shape[0],), dtype=np.bool_)
+    rm = check_array("map_range_m", map_range_m, (None,))
+    ok = check_array("map_correct", map_correct, rm.shape, dtype=np.bool_)
+    rk = check_array("mask_range_m", mask_range_m, (None,))
+    cov = check_array("mask_covered", mask_covered, rk.shape, dtype=np.bool_)
+    if np.any(rm < 0) or np.any(rk < 0):
+        raise ArrayError("ranges must be >= 0")
     nbins = math.ceil(max_range_m / bin_m - 1e-9)
 
-    def bins(c: _F64) -> _I64:
-        b: _I64 = np.minimum((np.linalg.norm(c - o, axis=1) / bin_m).astype(np.int64), nbins - 1)
+    def bins(r: _F64) -> _I64:
+        b: _I64 = np.minimum((r / bin_m).astype(np.int64), nbins - 1)
         return b
 
-    bm, bk = bins(mc[occ]), bins(kc)
+    bm, bk = bins(rm), bins(rk)
     n_occ = np.bincount(bm, minlength=nbins)[:nbins]
-    n_ok = np.bincount(bm, weights=ok[occ].astype(np.float64), minlength=nbins)[:nbins]
+    n_ok = np.bincount(bm, weights=ok.astype(np.float64), minlength=nbins)[:nbins]
     n_mask = np.bincount(bk, minlength=nbins)[:nbins]
     n_cov = np.bincount(bk, weights=cov.astype(np.float64), minlength=nbins)[:nbins]
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -390,7 +493,7 @@ def kl_to_reference(
     tp = check_array("test_probabilities", test_probabilities, (tk.size,))
     rk = check_array("ref_keys", ref_keys, (None,), dtype=np.int64)
     rp = check_array("ref_probabilities", ref_probabilities, (rk.size,))
-    _, it, ir = np.intersect1d(tk, rk, assume_unique=True, return_indices=True)
+    it, ir = common_indices(tk, rk)
     if it.size == 0:
         return 0.0
     q = np.clip(tp[it], _KL_EPS, 1 - _KL_EPS)
