@@ -62,7 +62,7 @@ from scipy.spatial import cKDTree
 
 from rescuemap.checks import check_array, check_int, check_range
 from rescuemap.errors import ArrayError, ConfigError
-from rescuemap.geometry.grid import pack_keys, unpack_keys
+from rescuemap.geometry.grid import pack_keys, unique_keys, unpack_keys
 
 __all__ = [
     "OBSERVER_GRID_DEG",
@@ -129,7 +129,7 @@ def dilate_keys(keys: ArrayLike, radius_voxels: int = 1) -> _I64:
     k = check_array("keys", keys, (None,), dtype=np.int64)
     check_int("radius_voxels", radius_voxels, 0, 10)
     ijk = unpack_keys(k)
-    grown: _I64 = np.unique(pack_keys((ijk[:, None, :] + _offsets(radius_voxels)[None]).reshape(-1, 3)))
+    grown: _I64 = unique_keys(pack_keys((ijk[:, None, :] + _offsets(radius_voxels)[None]).reshape(-1, 3)))
     return grown
 
 

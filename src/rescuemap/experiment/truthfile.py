@@ -51,9 +51,9 @@ def save_truth(truth: Truth, path: str | Path) -> Path:
     """Write ``truth`` to ``path`` (``.npz``) in version 2, atomically (a temporary file, then renamed);
     returns the path."""
     keys = np.ascontiguousarray(truth.surface_keys, np.int64)
-    with atomic_path(path, suffix=".npz") as tmp:
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:  # a file object: the temporary stays unnamed
         np.savez_compressed(
-            tmp, format=np.array(FORMAT_NAME), version=np.array(FORMAT_VERSION), arena=np.array(truth.arena),
+            f, format=np.array(FORMAT_NAME), version=np.array(FORMAT_VERSION), arena=np.array(truth.arena),
             seed=np.array(truth.seed), resolution_m=np.array(truth.resolution_m), lo_index=truth.lo_index,
             shape=np.array(truth.shape, np.int64), surface_keys_delta=np.diff(keys, prepend=np.int64(0)),
         )  # fmt: skip

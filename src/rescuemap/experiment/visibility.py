@@ -95,9 +95,9 @@ class Visibility:
 
 def save_visibility(vis: Visibility, path: str | Path) -> Path:
     """Write ``vis`` to ``path`` (``.npz``) atomically."""
-    with atomic_path(path, suffix=".npz") as tmp:
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:  # a file object: the temporary stays unnamed
         np.savez_compressed(
-            tmp, format=np.array(VISIBILITY_FORMAT), version=np.array(VISIBILITY_VERSION),
+            f, format=np.array(VISIBILITY_FORMAT), version=np.array(VISIBILITY_VERSION),
             resolution_m=np.array(vis.resolution_m), heldout_every=np.array(vis.heldout_every),
             stop_origins_m=vis.stop_origins_m, stop_axes=vis.stop_axes,
             **{f"{n}_delta": np.diff(getattr(vis, n), prepend=np.int64(0)) for n in ("mask", "free", "occupied")},

@@ -27,7 +27,7 @@ from rescuemap.agent.scan import Scan
 from rescuemap.checks import check_int
 from rescuemap.experiment.truth import Truth
 from rescuemap.experiment.visibility import Visibility
-from rescuemap.geometry.grid import indices_of, pack_keys, unpack_keys
+from rescuemap.geometry.grid import indices_of, pack_keys, unique_keys, unpack_keys
 from rescuemap.mapping.fusion import Dumb
 from rescuemap.mapping.readings import ReadingBatch
 from rescuemap.mapping.sensors import SensorSpec
@@ -126,7 +126,7 @@ def visible_surface(rays: SweepRays, truth: Truth) -> _I64:
     A hit whose voxel is not a true surface voxel (a grazing ray, the surface sampled a hair off) is not in the
     mask: the mask holds only what is both true and seen.
     """
-    keys = np.unique(_hit_keys(rays, truth.resolution_m))
+    keys = unique_keys(_hit_keys(rays, truth.resolution_m))
     return keys[np.isin(keys, truth.surface_keys, assume_unique=True)]
 
 
@@ -148,7 +148,7 @@ def heldout_voxels(rays: SweepRays, resolution_m: float) -> tuple[_I64, _I64]:
     so that the truth and the maps discretise alike), minus every voxel within one voxel of a hit voxel; a ray
     with no hit within range carves free space to its sensor's range, as a no-return reading does.
     """
-    occupied = np.unique(_hit_keys(rays, resolution_m))
+    occupied = unique_keys(_hit_keys(rays, resolution_m))
     if len(rays) == 0:
         return np.empty(0, np.int64), occupied
     # One pose per ray with its +x along the ray: a zero-error line sensor reads it as the ideal IR would.
@@ -166,7 +166,7 @@ def heldout_voxels(rays: SweepRays, resolution_m: float) -> tuple[_I64, _I64]:
         free_map.insert_readings(spec, T[sel], rays.distance_m[sel])
     keys = free_map.keys
     free = keys[free_map.probabilities() == 0.0]
-    near_hit = np.unique(pack_keys((unpack_keys(occupied)[:, None, :] + _NEIGHBOURS[None]).reshape(-1, 3)))
+    near_hit = unique_keys(pack_keys((unpack_keys(occupied)[:, None, :] + _NEIGHBOURS[None]).reshape(-1, 3)))
     return free[~np.isin(free, near_hit)], occupied
 
 

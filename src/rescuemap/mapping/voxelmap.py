@@ -37,7 +37,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from rescuemap.checks import check_array, check_positive, check_range
 from rescuemap.errors import ArrayError, ConfigError, MapFormatError
-from rescuemap.geometry.grid import INDEX_LIMIT, centers_of, check_resolution, indices_of, unpack_keys
+from rescuemap.geometry.grid import INDEX_LIMIT, centers_of, check_resolution, indices_of, unique_keys, unpack_keys
 from rescuemap.mapping.beams import (
     MAX_READING_VOXELS,
     TOO_LARGE,
@@ -311,7 +311,7 @@ class VoxelMap:
         p = check_array("p_occupied", np.ravel(p_occupied), (k.size,), finite=False)
         if not (np.all(p >= 0.0) and np.all(p <= 1.0)):
             raise ArrayError("probabilities must lie in [0, 1]")
-        if np.unique(k).size != k.size:
+        if unique_keys(k).size != k.size:
             raise ArrayError("a voxel may be updated at most once per call")
         updates, new = self._store.apply(
             k, p, (self.fusion.code, *self.fusion.params), self._ib if self.bounds_m is not None else None

@@ -23,6 +23,7 @@ from numpy.typing import NDArray
 from PIL import Image, ImageDraw, ImageFont
 
 from rescuemap.arenas import Arena
+from rescuemap.atomic import write_atomic
 from rescuemap.checks import check_int
 from rescuemap.errors import ConfigError, SimulationError
 
@@ -426,7 +427,8 @@ def render_arena(
 
 
 def save_png(image: _U8, path: str | Path) -> Path:
-    """Write an RGB image as PNG, atomically (a temporary name, then a rename).
+    """Write an RGB image as PNG, atomically (:func:`rescuemap.atomic.write_atomic`: an unnamed temporary, then a
+    rename).
 
     Raises:
         ConfigError: ``path`` does not end in ``.png``.
@@ -435,7 +437,6 @@ def save_png(image: _U8, path: str | Path) -> Path:
     if out.suffix.lower() != ".png":
         raise ConfigError(f"the output must be a .png file, got {str(out)!r}")
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp")
-    Image.fromarray(np.asarray(image, dtype=np.uint8)).save(tmp, format="PNG")
-    os.replace(tmp, out)
+    picture = Image.fromarray(np.asarray(image, dtype=np.uint8))
+    write_atomic(out, lambda f: picture.save(f, format="PNG"))
     return out

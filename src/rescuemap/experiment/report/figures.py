@@ -25,7 +25,7 @@ import numpy as np
 from matplotlib.colors import Normalize
 from numpy.typing import NDArray
 
-from rescuemap.atomic import atomic_path
+from rescuemap.atomic import write_atomic
 from rescuemap.checks import check_array
 from rescuemap.errors import RescuemapError
 from rescuemap.experiment.evaluate import HIST_BINS, READINGS_BINS
@@ -48,8 +48,8 @@ POINT_BUDGET = 6000
 
 
 def _save(fig: Any, path: Path) -> Path:
-    with atomic_path(path, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=90, bbox_inches="tight")
+    # Through a file object: the temporary then needs no extension and has no name until it is renamed.
+    write_atomic(path, lambda f: fig.savefig(f, format="png", dpi=90, bbox_inches="tight"))
     plt.close(fig)
     return path
 
@@ -280,8 +280,7 @@ def arena_pictures(arena: str, seed: int, positions: Sequence[str], out_dir: Pat
         for p in positions[:1]:
             image = render_arena(arena, "both", seed=seed, robot_at=p, width=1400, height=560)
             path = out_dir / "arena.png"
-            with atomic_path(path, suffix=".png") as tmp:
-                save_png(image, tmp)
+            save_png(image, path)
             paths.append(path)
     except RescuemapError:
         return paths

@@ -28,7 +28,7 @@ matplotlib.use("Agg")
 
 import matplotlib.pyplot as plt
 
-from rescuemap.atomic import atomic_path, write_text_atomic
+from rescuemap.atomic import write_atomic, write_text_atomic
 from rescuemap.experiment.report.document import Document
 from rescuemap.experiment.sweep.config import FusionSpec, SweepConfig, sweep_toml
 from rescuemap.experiment.sweep.evaluation import BETTER
@@ -113,8 +113,8 @@ class _Index:
 
 
 def _save(fig: Any, path: Path) -> Path:
-    with atomic_path(path, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=90, bbox_inches="tight")
+    # Through a file object: the temporary then needs no extension and has no name until it is renamed.
+    write_atomic(path, lambda f: fig.savefig(f, format="png", dpi=90, bbox_inches="tight"))
     plt.close(fig)
     return path
 
