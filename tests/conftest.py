@@ -14,3 +14,36 @@ for var in ("HOME", "XDG_CONFIG_HOME", "XDG_CACHE_HOME", "MPLCONFIGDIR"):
     os.environ.setdefault(f"RESCUEMAP_ORIG_{var}", os.environ.get(var, ""))
     os.environ[var] = _home
 os.environ.setdefault("MPLBACKEND", "Agg")
+
+
+import signal  # noqa: E402
+import warnings  # noqa: E402
+
+import pytest  # noqa: E402
+
+
+@pytest.fixture(autouse=True)
+def _sigint_left_as_it_was(request: pytest.FixtureRequest):  # type: ignore[no-untyped-def]
+    """A test that leaves Ctrl-C ignored in this process would pass that on to every later subprocess (an
+    ignored signal stays ignored across exec), and their Ctrl-C tests would see runs that cannot be
+    interrupted: put it back, and say which test did it."""
+    before = signal.getsignal(signal.SIGINT), _os_ignores_sigint()
+    yield
+    after = signal.getsignal(signal.SIGINT), _os_ignores_sigint()
+    if after != before:
+        signal.signal(signal.SIGINT, before[0])  # also resets what the OS was told
+        warnings.warn(
+            f"{request.node.nodeid} left SIGINT's handler changed (python's handler, ignored by the "
+            f"OS: {before!r} -> {after!r}); put back",
+            stacklevel=1,
+        )
+
+
+def _os_ignores_sigint() -> bool:
+    """Whether the process ignores SIGINT at the OS level (a library's sigaction that Python does not see)."""
+    try:
+        with open("/proc/self/status") as f:
+            mask = next((int(line.split()[1], 16) for line in f if line.startswith("SigIgn:")), 0)
+    except OSError:
+        return False
+    return bool(mask & (1 << (signal.SIGINT - 1)))

@@ -1,5 +1,5 @@
-"""Killing ``rescuemap map-bag`` of a bag that takes several seconds (SIGKILL or SIGTERM of its main process),
-while it maps and while it saves the map: no process and no temporary file is left within 10 s, and an earlier
+"""Killing ``rescuemap map-bag`` of a bag that takes a second or more (SIGKILL or SIGTERM of its main process),
+while it reads and maps and while it saves the map: no process and no temporary file is left within 10 s, and an earlier
 map at ``--out`` stays as it was (issue 16, the kill test)."""
 
 from __future__ import annotations
@@ -34,9 +34,10 @@ def test_killing_map_bag_leaves_no_process_and_no_temporary(
     out.write_bytes(b"the earlier map")
     args = ["map-bag", str(big_bag), "--out", str(out), "--force", "--no-progress"]
     with command(args, tmp_path, watched=[maps]) as cmd:
-        if when == "mapping":  # the bag read, its readings being fused
+        if when == "mapping":  # the bag being read and its readings fused, before any save
             cmd.wait_until(lambda: open_under(cmd.proc.pid, big_bag))
-            time.sleep(1.0)
+            # A quiet machine reads and maps this bag in about a second, a loaded one in tens: kill early.
+            time.sleep(0.1)
             assert cmd.proc.poll() is None and not open_under(cmd.proc.pid, maps)
         else:  # the map's file being written (its temporary has no name: only the process's descriptor shows it)
             cmd.wait_until(lambda: open_under(cmd.proc.pid, maps, min_bytes=1))
