@@ -50,7 +50,7 @@ demo: $(STAMP) system-deps
 	$(BIN)/rescuemap demo --out out/demo
 
 test: $(STAMP) system-deps
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q --durations=15
 
 test-fast: $(STAMP)
 	$(BIN)/python -m pytest -q -m "not slow"
