@@ -21,6 +21,12 @@ import warnings  # noqa: E402
 
 import pytest  # noqa: E402
 
+# The tests that press Ctrl-C need it to reach their subprocesses. A suite started in the background of a
+# script (`make test &`, nohup) inherits SIGINT ignored, and an ignored signal stays ignored across exec, in
+# every subprocess: their runs could not be interrupted. Python's own handler again (the OS's default in
+# every child).
+signal.signal(signal.SIGINT, signal.default_int_handler)
+
 
 @pytest.fixture(autouse=True)
 def _sigint_left_as_it_was(request: pytest.FixtureRequest):  # type: ignore[no-untyped-def]
