@@ -11,7 +11,7 @@ import pytest
 from nav2_reader import map_server_reads
 from voxel_scenes import Scene, box_room
 
-from rescuemap.analysis.traversability import Traversability
+from rescuemap.analysis.traversability import CLEARANCE, Traversability
 from rescuemap.analysis.voids import read_voids
 from rescuemap.cli import main
 from rescuemap.io.analysis_folder import FILES, read_analysis_folder
@@ -86,3 +86,25 @@ def test_errors_are_one_line(
     err = capsys.readouterr().err
     assert err.startswith("rescuemap: error: ") and err.count("\n") == 1 and message in err
     assert not (tmp_path / "out" / "analysis.json").exists()
+
+
+def test_surface_evidence_flag(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A voxel hanging in the air 0.25 m over the floor, free space on both sides of it (a band, not a surface):
+    on the surface evidence (the default, or --surface-evidence) the terrain drops it and its column is open;
+    with --no-surface-evidence it is an overhead 0.25 m up, under the Mapper's 0.30 m of clearance: an obstacle."""
+    s = scene().occupied((25, 20, 4), (26, 21, 5))
+    robot = {"name": "1", "x": 0.5, "y": 1.0, "z": 0.0, "yaw": 0.0}
+    path = s.map(robot_positions=[robot]).save(tmp_path / "m.npz")
+    got = {}
+    for flag in ("", "--surface-evidence", "--no-surface-evidence"):
+        out = tmp_path / (flag or "default")
+        assert main(["analyze", str(path), "--out", str(out), *([flag] if flag else [])]) == 0
+        trav = Traversability.load(out / "terrain.npz")
+        row, col = 20 - round(trav.terrain.origin_xy_m[1] / R), 25 - round(trav.terrain.origin_xy_m[0] / R)
+        summary = json.loads((out / "analysis.json").read_text())
+        got[flag] = (summary["parameters"]["surface_evidence"], trav.terrain.clearance_m[row, col],
+                     int(trav.obstacle[row, col]), trav.counts()["obstacle_clearance"])  # fmt: skip
+    capsys.readouterr()
+    assert got[""] == got["--surface-evidence"] == (True, math.inf, 0, 0)
+    on, clearance, why, n = got["--no-surface-evidence"]
+    assert not on and clearance == pytest.approx(0.25) and why == CLEARANCE and n == 1

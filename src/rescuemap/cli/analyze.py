@@ -44,6 +44,14 @@ def register(sub: Any) -> None:
     p.add_argument("--closing", type=float, default=None, metavar="M", help="voids: gaps closed in surfaces (0.1 m)")
     p.add_argument("--robot-at", type=float, nargs=3, default=None, metavar=("X", "Y", "Z"),
                    help="the robot's base_link in world, metres, for the distances")  # fmt: skip
+    p.add_argument(
+        "--surface-evidence",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="the terrain rests only on the occupied voxels that are evidence of a surface (one on-axis "
+        "reading's support, not seen through within the error band); --no-surface-evidence: on every occupied "
+        "voxel (default: on)",
+    )
     p.set_defaults(func=run_analyze)
 
 
@@ -103,6 +111,7 @@ def run_analyze(args: argparse.Namespace) -> int:
         min_volume_m3=MIN_VOLUME_M3 if args.min_void is None else args.min_void,
         closing_m=CLOSING_M if args.closing is None else args.closing,
         robot_xyz_m=where,
+        surface_evidence=args.surface_evidence,
     )
     name = Path(args.map).name
     paths = write_analysis_folder(args.out, analysis, mode=args.mode, source=name, title=name)
