@@ -41,8 +41,21 @@ def test_the_mapper_is_the_simulated_robot() -> None:
     assert MAPPER.height_m == pytest.approx(top)
 
 
+def test_the_sensors_look_from_the_pan_tilt_unit() -> None:
+    """The distances start at the PTZ's origin, 0.30 m ahead of the base and 0.145 m up (SPEC §1): from a base at
+    (1, 2, 0) heading 90 degrees, at (1, 2.3, 0.145); heading unknown, at (1, 2, 0.145), the height alone."""
+    assert MAPPER.sensor_xyz_m == PtzGeometry().ptz_xyz_m
+    assert MAPPER.sensor_origin((1.0, 2.0, 0.0), math.pi / 2) == pytest.approx((1.0, 2.3, 0.145))
+    assert MAPPER.sensor_origin((1.0, 2.0, 0.0), 0.0) == pytest.approx((1.3, 2.0, 0.145))
+    assert MAPPER.sensor_origin((1.0, 2.0, 0.0), None) == pytest.approx((1.0, 2.0, 0.145))
+
+
 def test_round_trip_and_bad_values() -> None:
     assert RobotSpec.from_dict(MAPPER.to_dict()) == MAPPER
+    old = {k: v for k, v in MAPPER.to_dict().items() if k != "sensor_xyz_m"}  # a file written before it was kept
+    assert RobotSpec.from_dict(old) == MAPPER
+    with pytest.raises(ConfigError, match=r"sensor_xyz_m\[2\]"):
+        replace(MAPPER, sensor_xyz_m=(0.3, 0.0, math.nan))
     with pytest.raises(ConfigError, match="must hold the origin"):
         replace(MAPPER, footprint_m=(0.1, 0.3, -0.2, 0.2))
     with pytest.raises(ConfigError, match="below its height"):

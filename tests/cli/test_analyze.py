@@ -33,8 +33,12 @@ def test_analyze_writes_the_folder(tmp_path: Path, capsys: pytest.CaptureFixture
     assert "1 void(s) of at least 0.02 m^3" in text and "1. 0.056 m^3 at (0.75, 0.75, 0.23) m" in text
     names = {p.name for p in out.iterdir()}
     assert names == {*FILES.values(), "map.pgm", "costmap.png"}
+    # Distances from the sensors: the pan-tilt unit 0.30 m ahead of the base (heading +x) and 0.145 m up; to the
+    # void's centroid (0.75, 0.75, 0.225): sqrt(0.05^2 + 0.25^2 + 0.08^2) = 0.267 m (0.419 m from the base).
+    assert "distances from its sensors at (0.800, 1.000, 0.145) m" in text and "0.27 m from the robot" in text
     (v,), about = read_voids(out / "voids.json")
-    assert v.voxels == 448 and v.robot_distance_m == pytest.approx(math.dist((0.5, 1.0, 0.0), v.centroid_m))
+    assert v.voxels == 448 and v.centroid_m == pytest.approx((0.75, 0.75, 0.225))
+    assert v.robot_distance_m == pytest.approx(math.sqrt(0.05**2 + 0.25**2 + 0.08**2))
     assert about["map"] == "box.npz" and about["robot"]["name"] == "mapper" and about["closing_m"] == 0.1
     summary = json.loads((out / "analysis.json").read_text())
     assert summary["voids"] == 1 and summary["files"]["costmap_image"] == "costmap.png"
@@ -63,7 +67,12 @@ def test_options_and_the_robot_position(tmp_path: Path, capsys: pytest.CaptureFi
     trav = Traversability.load(out / "terrain.npz")
     assert trav.robot.max_step_m == 0.4 and math.degrees(trav.robot.max_slope_rad) == pytest.approx(60.0)
     assert main(["analyze", str(path), "--out", str(out), "--robot-at", "0", "0", "0"]) == 0
-    assert "from --robot-at" in capsys.readouterr().out
+    text = capsys.readouterr().out
+    assert "from --robot-at" in text and "sensors at (0.000, 0.000, 0.145) m (heading unknown: above the base)" in text
+    assert main(["analyze", str(path), "--out", str(out), "--robot-at", "0", "0", "0", "--robot-yaw", "90"]) == 0
+    assert "sensors at (0.000, 0.300, 0.145) m\n" in capsys.readouterr().out
+    assert main(["analyze", str(path), "--out", str(out), "--robot-yaw", "90"]) == 1
+    assert "--robot-yaw gives the heading of --robot-at" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize(

@@ -106,8 +106,8 @@ def surface_states(
 ) -> tuple[VoxelStates, NDArray[np.bool_]]:
     """``states`` with the occupied voxels that are no evidence of a surface (module docstring) made unknown, and
     the mask (nx, ny, nz) of those voxels. ``sensor_xyz_m`` (3,): where the readings were taken from (the
-    robot's position; metres, ``world``); None: the distance is taken as the range of ``specs[0]`` and only the
-    support is judged.
+    sensors' origin, :meth:`~rescuemap.analysis.robot.RobotSpec.sensor_origin`; metres, ``world``); None: the
+    distance is taken as the range of ``specs[0]`` and only the support is judged.
 
     ``states`` must be :func:`~rescuemap.analysis.voxelstates.voxel_states` of ``m``.
 

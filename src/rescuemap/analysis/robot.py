@@ -5,7 +5,10 @@ The Mapper's body (SPEC §1, thesis Table 9, and the MJCF of :mod:`rescuemap.sim
 repeat and a test keeps equal): wheels of radius 0.131 m and width 0.095 m on axles at x = +-0.132 m,
 y = +-0.204 m, so the wheels span x in [-0.263, 0.263] m and y in [-0.2515, 0.2515] m of ``base_link``; the
 pan-tilt unit on its bracket reaches x = 0.36 m (pan axis at 0.30 m, sensors 0.06 m ahead of it); the deck on
-the chassis is the highest part, 0.28 m above the ground.
+the chassis is the highest part, 0.28 m above the ground. The readings come from the pan-tilt unit: its origin
+(the pan and tilt axes) is at (0.30, 0, 0.145) m of ``base_link`` (SPEC §1), and the sensors sit 0.06 m ahead
+of it on the tilt link, 0.01 m above and below its axis: the distances of the analysis (a voxel's from the
+sensor, for its error band; a void's from the robot) are from that origin, not from the base on the floor.
 
 The limits are **project defaults** (the thesis gives none), after the rated values of the Pioneer 3-AT, the
 P2AT's successor: a step of 0.10 m (about three quarters of the wheel radius), a grade of 35 % (19.3 degrees),
@@ -15,6 +18,7 @@ and a clearance of the robot's height plus 0.02 m.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -38,6 +42,7 @@ class RobotSpec:
         max_step_m: the highest step between neighbouring ground columns it drives over.
         max_slope_rad: the steepest slope it drives on.
         min_clearance_m: the least free height above the ground it drives under (at least ``height_m``).
+        sensor_xyz_m: where its range sensors look from: the origin of the pan-tilt unit, ``base_link``.
 
     Raises:
         ConfigError: a value is not a finite number, the footprint does not hold the origin, a length is not
@@ -51,6 +56,7 @@ class RobotSpec:
     max_step_m: float = 0.10
     max_slope_rad: float = math.atan(0.35)
     min_clearance_m: float = 0.30
+    sensor_xyz_m: tuple[float, float, float] = (0.30, 0.0, 0.145)
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -65,6 +71,11 @@ class RobotSpec:
                 "y_min < 0 < y_max)"
             )
         object.__setattr__(self, "footprint_m", (x0, x1, y0, y1))
+        if len(self.sensor_xyz_m) != 3:
+            raise ConfigError(f"robot {self.name!r}: sensor_xyz_m must be (x, y, z)")
+        sx, sy, sz = (check_finite(f"robot {self.name!r} sensor_xyz_m[{i}]", v) for i, v in
+                      enumerate(self.sensor_xyz_m))  # fmt: skip
+        object.__setattr__(self, "sensor_xyz_m", (sx, sy, sz))
         for field in ("wheel_radius_m", "height_m", "max_step_m", "min_clearance_m"):
             object.__setattr__(self, field, check_positive(f"robot {self.name!r} {field}", getattr(self, field)))
         slope = check_range(f"robot {self.name!r} max_slope_rad", self.max_slope_rad, 1e-6, math.pi / 2 - 1e-6)
@@ -88,6 +99,17 @@ class RobotSpec:
         x0, x1, y0, y1 = self.footprint_m
         return max(math.hypot(x, y) for x in (x0, x1) for y in (y0, y1))
 
+    def sensor_origin(self, base_xyz_m: Sequence[float], yaw_rad: float | None) -> tuple[float, float, float]:
+        """Where the sensors look from (``world``, metres), the robot's ``base_link`` at ``base_xyz_m`` heading
+        ``yaw_rad`` (about +z, REP 103). Without the heading only the height is known: the point above the base
+        at the sensors' height (off by at most the unit's reach ahead of the base, 0.30 m for the Mapper)."""
+        x, y, z = (float(v) for v in base_xyz_m)
+        sx, sy, sz = self.sensor_xyz_m
+        if yaw_rad is None:
+            return (x, y, z + sz)
+        c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+        return (x + c * sx - s * sy, y + s * sx + c * sy, z + sz)
+
     def to_dict(self) -> dict[str, Any]:
         """Plain values for JSON (angles also in degrees, for people)."""
         return {
@@ -99,19 +121,22 @@ class RobotSpec:
             "max_slope_rad": self.max_slope_rad,
             "max_slope_deg": math.degrees(self.max_slope_rad),
             "min_clearance_m": self.min_clearance_m,
+            "sensor_xyz_m": list(self.sensor_xyz_m),
             "inscribed_radius_m": self.inscribed_radius_m,
             "circumscribed_radius_m": self.circumscribed_radius_m,
         }
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> RobotSpec:
-        """The robot written by :meth:`to_dict` (derived values are ignored).
+        """The robot written by :meth:`to_dict` (derived values are ignored; without ``sensor_xyz_m``, as files
+        written before it was recorded, the Mapper's).
 
         Raises:
             ConfigError: a key is missing, or a value is not valid for :class:`RobotSpec`.
         """
         try:
             x0, x1, y0, y1 = (float(v) for v in d["footprint_m"])
+            sx, sy, sz = (float(v) for v in d.get("sensor_xyz_m", cls.sensor_xyz_m))
             return cls(
                 name=str(d["name"]),
                 footprint_m=(x0, x1, y0, y1),
@@ -120,6 +145,7 @@ class RobotSpec:
                 max_step_m=d["max_step_m"],
                 max_slope_rad=d["max_slope_rad"],
                 min_clearance_m=d["min_clearance_m"],
+                sensor_xyz_m=(sx, sy, sz),
             )
         except ConfigError:
             raise

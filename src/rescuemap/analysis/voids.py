@@ -254,7 +254,8 @@ def find_voids(
 ) -> tuple[Void, ...]:
     """The voids of ``states`` (module docstring), largest first.
 
-    ``robot_xyz_m`` (3,): the robot's ``base_link`` in ``world``, for the distances; None leaves them out.
+    ``robot_xyz_m`` (3,): where the distances are from, in ``world`` (``analyze_map`` gives the point its sensors
+    looked from, the pan-tilt unit above the robot's base); None leaves them out.
 
     Raises:
         ConfigError: ``min_volume_m3`` or ``closing_m`` is not a finite number >= 0.

@@ -25,8 +25,10 @@ def register(sub: Any) -> None:
         "OUT/costmap.yaml with costmap.png (a nav2 costmap, scale mode), OUT/terrain.npz (the 2.5D layer: ground "
         "height, steps, slope, overhead clearance, obstacles, cost, the traversable mask), OUT/voids.json (unseen "
         "volumes enclosed by occupied voxels, largest first), the figures traversability.png and voids.png, and "
-        "OUT/analysis.json (a summary). Distances are from --robot-at, else from the map's robot position "
-        "(metadata robot_positions, or the arena's named position it was scanned from).",
+        "OUT/analysis.json (a summary). The robot stood at --robot-at (heading --robot-yaw), else at the map's robot "
+        "position (metadata robot_positions, or the arena's named position it was scanned from); distances are "
+        "from its sensors (the pan-tilt unit, 0.145 m above the Mapper's base). The terrain rests on the surface "
+        "evidence unless --no-surface-evidence.",
     )
     p.add_argument("map", help="map file (.npz)")
     p.add_argument("--out", required=True, help="folder to write")
@@ -44,6 +46,8 @@ def register(sub: Any) -> None:
     p.add_argument("--closing", type=float, default=None, metavar="M", help="voids: gaps closed in surfaces (0.1 m)")
     p.add_argument("--robot-at", type=float, nargs=3, default=None, metavar=("X", "Y", "Z"),
                    help="the robot's base_link in world, metres, for the distances")  # fmt: skip
+    p.add_argument("--robot-yaw", type=float, default=None, metavar="DEG",
+                   help="with --robot-at: the robot's heading, degrees (REP 103), to place its sensors")  # fmt: skip
     p.add_argument(
         "--surface-evidence",
         action=argparse.BooleanOptionalAction,
@@ -55,13 +59,13 @@ def register(sub: Any) -> None:
     p.set_defaults(func=run_analyze)
 
 
-def _robot_position(vmap: Any) -> tuple[tuple[float, float, float] | None, str]:
-    """The robot's position from the map's metadata, and where it came from."""
-    from rescuemap.analysis.analyze import robot_position_of
+def _robot_position(vmap: Any) -> tuple[tuple[float, float, float] | None, float | None, str]:
+    """The robot's position and heading (None if unknown) from the map's metadata, and where they came from."""
+    from rescuemap.analysis.analyze import robot_position_of, robot_yaw_of
 
     found = robot_position_of(vmap.metadata)
     if found is not None:
-        return found, "the map's robot_positions"
+        return found, robot_yaw_of(vmap.metadata), "the map's robot_positions"
     meta = vmap.metadata
     if "arena" in meta and "position" in meta:
         from rescuemap.arenas import get_arena
@@ -70,9 +74,9 @@ def _robot_position(vmap: Any) -> tuple[tuple[float, float, float] | None, str]:
             arena = get_arena(str(meta["arena"]), int(meta.get("arena_seed", 0)))
             pos = arena.position(str(meta["position"]))
         except (ConfigError, TypeError, ValueError):
-            return None, ""
-        return (pos.x, pos.y, arena.floor_z), f"position {pos.name} of the {arena.name} arena"
-    return None, ""
+            return None, None, ""
+        return (pos.x, pos.y, arena.floor_z), pos.yaw, f"position {pos.name} of the {arena.name} arena"
+    return None, None, ""
 
 
 def run_analyze(args: argparse.Namespace) -> int:
@@ -94,13 +98,17 @@ def run_analyze(args: argparse.Namespace) -> int:
         max_slope_rad=base.max_slope_rad if args.max_slope is None else math.radians(args.max_slope),
         min_clearance_m=base.min_clearance_m if args.min_clearance is None else args.min_clearance,
     )
+    if args.robot_yaw is not None and args.robot_at is None:
+        raise ConfigError("--robot-yaw gives the heading of --robot-at; give --robot-at X Y Z too")
     vmap = VoxelMap.load(args.map)
     where: tuple[float, float, float] | None
+    yaw: float | None
     if args.robot_at is not None:
         x, y, z = args.robot_at
         where, source = (float(x), float(y), float(z)), "--robot-at"
+        yaw = None if args.robot_yaw is None else math.radians(args.robot_yaw)
     else:
-        where, source = _robot_position(vmap)
+        where, yaw, source = _robot_position(vmap)
     analysis = analyze_map(
         vmap,
         robot=robot,
@@ -111,6 +119,7 @@ def run_analyze(args: argparse.Namespace) -> int:
         min_volume_m3=MIN_VOLUME_M3 if args.min_void is None else args.min_void,
         closing_m=CLOSING_M if args.closing is None else args.closing,
         robot_xyz_m=where,
+        robot_yaw_rad=yaw,
         surface_evidence=args.surface_evidence,
     )
     name = Path(args.map).name
@@ -123,6 +132,10 @@ def run_analyze(args: argparse.Namespace) -> int:
         print("robot position unknown (give --robot-at X Y Z): voids have no distance from the robot")
     else:
         print(f"robot at ({where[0]:.2f}, {where[1]:.2f}, {where[2]:.2f}) m, from {source}")
+        s = analysis.sensor_xyz_m
+        assert s is not None
+        known = "" if yaw is not None else " (heading unknown: above the base)"
+        print(f"distances from its sensors at ({s[0]:.3f}, {s[1]:.3f}, {s[2]:.3f}) m{known}")
     print(f"{len(analysis.voids)} void(s) of at least {analysis.parameters['min_volume_m3']} m^3")
     for v in analysis.voids[:5]:
         c = v.centroid_m
