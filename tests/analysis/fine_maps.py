@@ -1,17 +1,21 @@
 """Maps like the experiment's at its 0.02 m voxels, for the fine checks of the analysis against the arenas'
 truth (``test_arena_checks_fine.py``, ``test_slab_voids_fine.py``): scans, maps built as the experiment's best
 variant builds them (log-odds, the default model, IR alone or sonar and IR fused), the terrain as
-``analyze_map`` builds it, and the error band of a column."""
+``analyze_map`` builds it, and the error band of a column. Scans and maps are made once per test session
+(:func:`scan` and :func:`fuse` are cached: the two modules' fixtures and tests share them)."""
 
 from __future__ import annotations
 
+import functools
 import math
+from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
 
 from rescuemap.agent.scan import Scan, ScanConfig, build_map, raster, run_scan
-from rescuemap.analysis.evidence import error_band_m, surface_states
+from rescuemap.analysis.evidence import error_band_m, line_hits, surface_states
+from rescuemap.analysis.robot import MAPPER
 from rescuemap.analysis.terrain import Terrain, terrain
 from rescuemap.analysis.voxelstates import voxel_states
 from rescuemap.arenas import Arena
@@ -27,8 +31,19 @@ SPECS = {"sonar": SONAR, "ir": IR}
 _F64 = NDArray[np.float64]
 
 
+_SCANS: dict[tuple[object, ...], Scan] = {}
+
+
 def scan(arena: Arena, position: str, pan_deg: tuple[float, float], tilt_deg: tuple[float, float], seed: int) -> Scan:
-    """One raster from a named position over the given pan and tilt ranges (degrees, tilt down positive)."""
+    """One raster from a named position over the given pan and tilt ranges (degrees, tilt down positive); made
+    once per session for each arena (by name and seed) and arguments."""
+    key = (arena.name, arena.seed, position, pan_deg, tilt_deg, seed)
+    if key not in _SCANS:
+        _SCANS[key] = _scan(arena, position, pan_deg, tilt_deg, seed)
+    return _SCANS[key]
+
+
+def _scan(arena: Arena, position: str, pan_deg: tuple[float, float], tilt_deg: tuple[float, float], seed: int) -> Scan:
     cfg = ScanConfig(
         pan_min_rad=math.radians(pan_deg[0]), pan_max_rad=math.radians(pan_deg[1]),
         tilt_min_rad=math.radians(tilt_deg[0]), tilt_max_rad=math.radians(tilt_deg[1]),
@@ -38,8 +53,10 @@ def scan(arena: Arena, position: str, pan_deg: tuple[float, float], tilt_deg: tu
     return run_scan(backend, pans, tilts, position=position)
 
 
-def fuse(scans: list[Scan], sensor: str) -> VoxelMap:
-    """The map of ``sensor`` (``ir`` or ``both``) over the scans, as the experiment builds one."""
+@functools.cache
+def fuse(scans: tuple[Scan, ...], sensor: str) -> VoxelMap:
+    """The map of ``sensor`` (``ir`` or ``both``) over the scans, as the experiment builds one; made once per
+    session (no test changes a map)."""
     out: VoxelMap | None = None
     for s in scans:
         part = build_map(s, sensor, ideal=False, fusion=LogOdds(), specs=SPECS, resolution_m=R, model="default")
@@ -53,16 +70,25 @@ def fuse(scans: list[Scan], sensor: str) -> VoxelMap:
     return out
 
 
-def robot_xyz(arena: Arena, position: str) -> tuple[float, float, float]:
+def sensor_xyz(arena: Arena, position: str) -> tuple[float, float, float]:
+    """Where the sensors look from at a named position (the pan-tilt unit, as ``analyze`` takes it)."""
     p = arena.position(position)
-    return (p.x, p.y, arena.floor_z)
+    return MAPPER.sensor_origin((p.x, p.y, arena.floor_z), p.yaw)
 
 
-def ground_layer(m: VoxelMap, where: tuple[float, float, float], *, evidence: bool = True) -> Terrain:
-    """The terrain of ``m`` as ``analyze_map`` builds it (on the surface evidence, from the robot at ``where``)."""
+def ground_layer(
+    m: VoxelMap, where: tuple[float, float, float], *, evidence: bool = True, scans: Sequence[Scan] = ()
+) -> Terrain:
+    """The terrain of ``m`` as ``analyze_map`` builds it: on the surface evidence (unless not ``evidence``),
+    the sensors at ``where``, placed by the IR readings of ``scans`` when given (``analyze --scan``)."""
     states = voxel_states(m)
     if evidence:
-        states = surface_states(states, m, sensor_xyz_m=where)[0]
+        placed = None
+        if scans:
+            placed = np.zeros(states.state.shape, dtype=bool)
+            for s in scans:
+                placed |= line_hits(states, IR, s.ir.sensor2world, s.ir.distance_m)
+        states = surface_states(states, m, sensor_xyz_m=where, placed=placed)[0]
     return terrain(states)
 
 
@@ -75,5 +101,6 @@ def in_box(
 
 
 def band_of(xy: _F64, where: tuple[float, float, float]) -> _F64:
-    """The error band 2E (n,) at the columns ``xy`` (n, 2), from the robot at ``where``."""
+    """The error band 2E (n,) at the columns ``xy`` (n, 2), from the sensors at ``where`` (horizontal distance:
+    a column's height is what is being judged)."""
     return error_band_m(np.hypot(xy[:, 0] - where[0], xy[:, 1] - where[1]), (IR,))

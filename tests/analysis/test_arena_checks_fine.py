@@ -2,13 +2,19 @@
 
 Maps are built as the experiment's best variant builds them: log-odds, the default (bounded) model, the PTZ
 raster of the default step (half the sonar's beam) over the part of the scene a check looks at, the simulator's
-noise (U(-E, E), E = 0.01 m per metre), IR alone and the fused sonar+IR map, on two noise seeds; the step field
-of the orange arena of seeds 0 and 1 (two fields). Scans are made once per module (fixtures).
+noise (U(-E, E), E = 0.01 m per metre), IR alone and the fused sonar+IR map; the step field of the orange arena
+of seeds 0 and 1 (two fields) on noise seeds 7 and 8, and a third field (seed 2) on noise seed 9 that no rule was
+tuned on. Scans and maps are made once per session (:mod:`.fine_maps`).
 
 At 0.02 m a reading's error band (2E, 0.04 m at 2 m: two columns) is wider than a voxel: a reading cannot place
 an edge better than that, so a column's truth is the range of true heights over its square grown by the band
-2E(d) (d its distance from the robot; :func:`rescuemap.analysis.evidence.error_band_m`), where the 0.05 m
+2E(d) (d its distance from the sensors; :func:`rescuemap.analysis.evidence.error_band_m`), where the 0.05 m
 checks (``test_arena_checks.py``) take the square alone. Heights must then be within one voxel (0.02 m) of it.
+
+The fused map's terrain meets that when the analysis has the scan (``analyze --scan``: the surfaces rest on the
+voxels the IR's readings placed). From the map alone it cannot: every column it misses is one the IR never
+measured, whose occupied voxels only the sonar's cones put there (their arcs place a top only to within the
+cone's width, 0.14 m at 1.6 m); those shares are pinned.
 """
 
 from __future__ import annotations
@@ -18,15 +24,16 @@ import pytest
 from arena_truth import true_tops
 from numpy.typing import NDArray
 
+from rescuemap.agent.scan import Scan
 from rescuemap.analysis.terrain import Terrain
 from rescuemap.arenas import Arena, get_arena
-from rescuemap.mapping.voxelmap import VoxelMap
 
-from .fine_maps import SEEDS, R, band_of, fuse, ground_layer, in_box, robot_xyz, scan
+from .fine_maps import R, band_of, fuse, ground_layer, in_box, scan, sensor_xyz
 
 pytestmark = pytest.mark.slow
 
-FIELD_SEEDS = (0, 1)
+#: (arena seed, noise seed): two fields on two noise seeds, and a held-out third field on a third noise seed.
+CASES = ((0, 7), (0, 8), (1, 7), (1, 8), (2, 9))
 #: The step field of the orange arena (any seed): 8 x 12 posts of 0.15 m from (0.4, 3.6).
 FIELD = (0.4, 1.6, 3.6, 5.4)
 
@@ -85,60 +92,74 @@ def step_field_errors(arena: Arena, t: Terrain, where: tuple[float, float, float
     return err, np.asarray(step_err), len(heights)
 
 
-@pytest.fixture(scope="module")
-def step_maps() -> dict[tuple[int, int], tuple[Arena, dict[str, VoxelMap]]]:
-    """Orange of seeds 0 and 1, position 1, looking north-west at the step field, noise seeds 7 and 8."""
-    out = {}
-    for field in FIELD_SEEDS:
-        arena = get_arena("orange", field)
-        for seed in SEEDS:
-            s = scan(arena, "1", (-45.0, 15.0), (-10.0, 25.0), seed)
-            out[field, seed] = (arena, {sensor: fuse([s], sensor) for sensor in ("ir", "both")})
-    return out
+def step_scan(field: int, seed: int) -> tuple[Arena, Scan]:
+    """Orange of seed ``field``, position 1, looking north-west at the step field, noise seed ``seed``."""
+    arena = get_arena("orange", field)
+    return arena, scan(arena, "1", (-45.0, 15.0), (-10.0, 25.0), seed)
 
 
-@pytest.mark.parametrize("field", FIELD_SEEDS)
-@pytest.mark.parametrize("seed", SEEDS)
-def test_step_field_ir_heights_and_steps_within_one_voxel(step_maps, field: int, seed: int) -> None:  # type: ignore[no-untyped-def]
-    """IR: every column the map measured in the step field has its ground within one voxel of the true heights
-    within its error band, and every step between two measured neighbours within one voxel of the true step."""
-    arena, maps = step_maps[field, seed]
-    where = robot_xyz(arena, "1")
-    err, step_err, heights = step_field_errors(arena, ground_layer(maps["ir"], where), where)
-    print(f"step field {field}, seed {seed}, IR: {err.size} columns, {step_err.size} steps, worst {err.max():+.3f} m")
+@pytest.mark.parametrize(("field", "seed"), CASES)
+@pytest.mark.parametrize("sensor", ["ir", "both"])
+def test_step_field_heights_and_steps_within_one_voxel(field: int, seed: int, sensor: str) -> None:
+    """IR alone, and the fused map analysed with its scan: every column the map measured in the step field has
+    its ground within one voxel of the true heights within its error band, and every step between two measured
+    neighbours within one voxel of the true step."""
+    arena, s = step_scan(field, seed)
+    where = sensor_xyz(arena, "1")
+    m = fuse((s,), sensor)
+    t = ground_layer(m, where) if sensor == "ir" else ground_layer(m, where, scans=[s])
+    err, step_err, heights = step_field_errors(arena, t, where)
+    worst = f"worst {err.max():+.3f} m"
+    print(f"step field {field}, seed {seed}, {sensor}: {err.size} columns, {step_err.size} steps, {worst}")
     assert err.size >= 30  # seen from 0.155 m above the floor, the posts show mostly their faces
     assert np.all(err <= R + 1e-9), (err.max(), np.mean(err <= R + 1e-9))
     assert step_err.size >= 20 and np.all(step_err <= R + 1e-9), step_err.max()
     assert heights >= 3  # several of the field's heights were seen, not the floor only
 
 
-@pytest.mark.parametrize("field", FIELD_SEEDS)
-@pytest.mark.parametrize("seed", SEEDS)
-def test_step_field_fused_map_share_within_one_voxel(step_maps, field: int, seed: int) -> None:  # type: ignore[no-untyped-def]
-    """Sonar and IR fused: the sonar's Region I spans its cone's cross-section (0.087 m at 2 m, four voxels) at
-    the range of its nearest hit, so it hangs over and beside the posts. Taking only the surface evidence
-    (:func:`~rescuemap.analysis.evidence.surface_states`) removes most of it; what remains, measured: 78 to 86 %
-    of the measured columns within one voxel of the band's truth (48 to 57 % without the evidence filter), the
-    rest mostly one to three voxels high where several cones' arcs over a top reinforce each other (P up to
-    0.93). Not every column holds: the share is pinned, and the filter must help."""
-    arena, maps = step_maps[field, seed]
-    where = robot_xyz(arena, "1")
-    err, _, _ = step_field_errors(arena, ground_layer(maps["both"], where), where)
-    raw, _, _ = step_field_errors(arena, ground_layer(maps["both"], where, evidence=False), where)
-    share = float(np.mean(err <= R + 1e-9))
-    before = float(np.mean(raw <= R + 1e-9))
-    print(f"step field {field}, seed {seed}, fused: {share:.0%} of {err.size} columns ({before:.0%} of {raw.size} raw)")
-    assert err.size >= 30
-    assert share >= 0.75, share
-    assert share > before + 0.05
+@pytest.mark.parametrize(("field", "seed"), CASES)
+def test_step_field_fused_map_alone_misses_only_sonar_columns(field: int, seed: int) -> None:
+    """The fused map without its scan: the sonar's Region I spans its cone's cross-section at the range of its
+    nearest hit, so it hangs over and beside the posts, and several cones' arcs over a top edge reinforce each
+    other (P up to 0.97). The surface evidence (:func:`~rescuemap.analysis.evidence.surface_states`) removes
+    most of it: measured, 78 to 86 % of the measured columns within one voxel of the band's truth (48 to 57 %
+    without it). Every column it misses is one the IR alone never measured (a sonar-only column, where the
+    sonar places a top only to within its cone); on the columns the IR measured too it holds (measured: all
+    but one, of 38 to 85 per map). Pinned: the share, and where the misses are."""
+    arena, s = step_scan(field, seed)
+    where = sensor_xyz(arena, "1")
+    t = ground_layer(fuse((s,), "both"), where)
+    err, _, _ = step_field_errors(arena, t, where)
+    raw, _, _ = step_field_errors(arena, ground_layer(fuse((s,), "both"), where, evidence=False), where)
+    # Which of the fused map's measured columns the IR map measured too (the grids differ in their origins).
+    ir = ground_layer(fuse((s,), "ir"), where)
+    sel, c = in_box(t, FIELD, t.measured)
+    ij = np.floor((c[sel] - np.asarray(ir.origin_xy_m)) / R).astype(np.int64)
+    inside = np.all((ij >= 0) & (ij < np.asarray(ir.shape)[::-1]), axis=1)
+    by_ir = np.zeros(ij.shape[0], dtype=bool)
+    by_ir[inside] = ir.measured[ij[inside, 1], ij[inside, 0]]
+    ok = err <= R + 1e-9
+    share, before = float(np.mean(ok)), float(np.mean(raw <= R + 1e-9))
+    print(f"step field {field}, seed {seed}, fused, map alone: {share:.0%} of {err.size} columns ({before:.0%} of "
+          f"{raw.size} raw); {np.mean(ok[by_ir]):.0%} of the {by_ir.sum()} the IR measured, {np.mean(ok[~by_ir]):.0%} "
+          f"of the {(~by_ir).sum()} sonar-only")  # fmt: skip
+    assert err.size >= 30 and by_ir.sum() >= 30
+    assert share >= 0.75 and share > before + 0.05, (share, before)
+    assert np.sum(~ok & by_ir) <= 1 and np.mean(ok[~by_ir]) <= 0.6  # the misses: sonar-only columns
+
+
+@pytest.fixture(scope="module")
+def ramp_scan() -> tuple[Arena, Scan]:
+    """Orange, position 2: the 15 degree ramp in front of the robot (crossramp_3, rising north), noise seed 7."""
+    arena = get_arena("orange")
+    return arena, scan(arena, "2", (-35.0, 35.0), (-10.0, 25.0), 7)
 
 
 @pytest.mark.parametrize("sensor", ["ir", "both"])
-def test_ramp_slope_within_two_degrees(sensor: str) -> None:
-    """Orange, position 2: the 15 degree ramp in front of the robot (crossramp_3, rising north), noise seed 7."""
-    arena = get_arena("orange")
-    m = fuse([scan(arena, "2", (-35.0, 35.0), (-10.0, 25.0), 7)], sensor)
-    t = ground_layer(m, robot_xyz(arena, "2"))
+def test_ramp_slope_within_two_degrees(ramp_scan: tuple[Arena, Scan], sensor: str) -> None:
+    """The ramp's median slope within 2 degrees, IR alone and fused (the map alone, as it is most used)."""
+    arena, s = ramp_scan
+    t = ground_layer(fuse((s,), sensor), sensor_xyz(arena, "2"))
     lo, hi = arena.shape("crossramp_3").aabb()
     g = t.slope_radius_m + R
     sel, _ = in_box(t, (lo[0] + g, hi[0] - g, lo[1] + g, hi[1] - g), np.isfinite(t.slope_rad))

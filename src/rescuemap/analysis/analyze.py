@@ -8,11 +8,15 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from rescuemap.checks import check_array, check_finite
 from rescuemap.errors import ConfigError
+from rescuemap.mapping.readings import ReadingBatch
+from rescuemap.mapping.sensors import IR, SensorSpec
 from rescuemap.mapping.voxelmap import VoxelMap
 
-from .evidence import surface_states
+from .evidence import line_hits, surface_states
 from .projection import Grid2D, project
 from .robot import MAPPER, RobotSpec
 from .terrain import FILL_RADIUS_M, SLOPE_RADIUS_M, SUPPORT_RADIUS_M, terrain
@@ -98,6 +102,8 @@ def analyze_map(
     robot_xyz_m: Sequence[float] | None = None,
     robot_yaw_rad: float | None = None,
     surface_evidence: bool = True,
+    line_readings: Sequence[ReadingBatch] = (),
+    line_spec: SensorSpec = IR,
 ) -> MapAnalysis:
     """The 2D map (between ``z_min_m`` and ``z_max_m``, in ``mode``), the terrain and traversability for
     ``robot``, and the voids of ``m``. The robot stood at ``robot_xyz_m`` heading ``robot_yaw_rad`` or, without
@@ -128,7 +134,12 @@ def analyze_map(
         where = (x, y, z)
         yaw = None if robot_yaw_rad is None else check_finite("robot_yaw_rad", robot_yaw_rad)
     sensor = None if where is None else robot.sensor_origin(where, yaw)
-    ground_states = surface_states(states, m, sensor_xyz_m=sensor)[0] if surface_evidence else states
+    placed = None
+    if surface_evidence and line_readings:
+        placed = np.zeros(states.state.shape, dtype=bool)
+        for b in line_readings:
+            placed |= line_hits(states, line_spec, b.sensor2world, b.distance_m)
+    ground_states = surface_states(states, m, sensor_xyz_m=sensor, placed=placed)[0] if surface_evidence else states
     layer = terrain(
         ground_states, fill_radius_m=fill_radius_m, support_radius_m=support_radius_m, slope_radius_m=slope_radius_m
     )
@@ -150,6 +161,7 @@ def analyze_map(
         "closing_m": closing_m,
         "min_volume_m3": min_volume_m3,
         "surface_evidence": surface_evidence,
+        "line_readings": int(sum(len(b) for b in line_readings)),
         "robot_xyz_m": None if xyz is None else list(xyz),
         "robot_yaw_rad": yaw,
         "sensor_xyz_m": None if sensor is None else list(sensor),

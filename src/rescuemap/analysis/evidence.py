@@ -1,5 +1,5 @@
 """Which occupied voxels of a map are evidence of a surface, by the sensors' error band and each voxel's
-support (:func:`error_band_m`, :func:`one_reading_support`, :func:`surface_states`).
+support (:func:`error_band_m`, :func:`one_reading_support`, :func:`line_hits`, :func:`surface_states`).
 
 A range reading locates its hit only within its error band: Region I covers ``|r - A| <= E(A)`` along the beam
 (E = ``max_error_m * d / max_range_m``, 0.02 m at 2 m for the thesis's sensors), so a hit on a face marks voxels
@@ -20,26 +20,35 @@ nearest hit, so its Region I hangs in the air beside and above the surface it hi
   top of a solid: rays passed behind it. (A solid thinner than the band cannot be told from one, and goes too.)
   Only when the sensor's position is known: without the distances there is no band to judge by.
 
-Voxels that fail either are taken as unknown (not free: nothing says the space is empty). The error band
+* **placed by a line** (:func:`line_hits`, only when the readings are at hand: ``rescuemap analyze --scan``): a
+  cone's Region I spans its cross-section, so a voxel that only cones made occupied places its surface to
+  within the cone's width (``2 d tan(beta)``, 0.17 m at 2 m: eight voxels at 0.02 m), not to one voxel; the
+  arcs of several cones over a step's top edge lie at the same range and reinforce each other (P up to 0.97),
+  which no threshold on the fused P undoes. With the line sensor's readings, an occupied voxel is evidence
+  only where one of them put it in its Region I (the voxels its ray crosses within E of the reading).
+
+Voxels that fail any are taken as unknown (not free: nothing says the space is empty). The error band
 itself (:func:`error_band_m`, 2E at the distance, the width over which the map cannot place a step's edge) is
 what the checks of the terrain against the truth allow for (``tests/analysis/test_arena_checks.py``).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from rescuemap.checks import check_array
+from rescuemap.errors import ConfigError
 from rescuemap.geometry.frames import pose_to_transform
-from rescuemap.mapping.sensors import IR, SensorSpec
+from rescuemap.mapping.sensors import IR, ReadingStatus, SensorSpec, classify_readings
 from rescuemap.mapping.voxelmap import VoxelMap
 
 from .voxelstates import FREE, OCCUPIED, UNKNOWN, VoxelStates
 
-__all__ = ["error_band_m", "one_reading_support", "surface_states"]
+__all__ = ["error_band_m", "line_hits", "one_reading_support", "surface_states"]
 
 _F64 = NDArray[np.float64]
 #: Distances at which one reading's support is probed (metres); values in between are interpolated (the support
@@ -73,6 +82,39 @@ def one_reading_support(m: VoxelMap, distance_m: ArrayLike, spec: SensorSpec = I
     return np.asarray(np.interp(d, probes, best), np.float64)
 
 
+def line_hits(
+    states: VoxelStates, spec: SensorSpec, sensor2world: ArrayLike, distance_m: ArrayLike
+) -> NDArray[np.bool_]:
+    """The voxels (nx, ny, nz) of ``states``' box that a line sensor's valid readings put in their Region I:
+    those its ray crosses between ``A - E(A)`` and ``A + E(A)`` (``sensor2world`` (n, 4, 4), the sensor looking
+    along its +x; ``distance_m`` (n,) the readings A; no-returns and invalid readings mark nothing).
+
+    Raises:
+        ConfigError: ``spec`` is not a line sensor.
+        ArrayError: the poses or the readings are not of their shapes, or a pose is not finite.
+    """
+    if spec.kind != "line":
+        raise ConfigError(f"line_hits takes a line sensor's readings; {spec.name!r} is a {spec.kind}")
+    T = check_array("sensor2world", sensor2world, (None, 4, 4))
+    d = check_array("distance_m", distance_m, (T.shape[0],), finite=False)
+    ok = classify_readings(d, spec) == int(ReadingStatus.VALID)
+    out: NDArray[np.bool_] = np.zeros(states.state.shape, dtype=bool)
+    if not ok.any():
+        return out
+    a, e = d[ok], spec.error_at(d[ok])
+    r = states.resolution_m
+    # Samples a quarter voxel apart along the band: a ray crossing a voxel's corner for less than that is missed,
+    # which only a hit within a quarter voxel of an edge can do.
+    k = max(2, math.ceil(2.0 * float(e.max()) / (r / 4.0)) + 1)
+    t = a[:, None] + e[:, None] * np.linspace(-1.0, 1.0, k)[None, :]
+    pts = T[ok, None, :3, 3] + T[ok, None, :3, 0] * t[..., None]
+    ijk = np.floor(pts.reshape(-1, 3) / r).astype(np.int64) - np.asarray(states.origin_ijk, np.int64)
+    inside = np.all((ijk >= 0) & (ijk < np.asarray(states.state.shape)), axis=1)
+    ijk = ijk[inside]
+    out[ijk[:, 0], ijk[:, 1], ijk[:, 2]] = True
+    return out
+
+
 def _seen_through(state: NDArray[np.int8], reach: NDArray[np.int64]) -> NDArray[np.bool_]:
     """Occupied voxels with an observed free voxel within ``reach`` (nx, ny, nz, voxels) of them on both sides
     along x, or along y."""
@@ -103,16 +145,20 @@ def surface_states(
     *,
     sensor_xyz_m: Sequence[float] | None = None,
     specs: Sequence[SensorSpec] = (IR,),
+    placed: NDArray[np.bool_] | None = None,
 ) -> tuple[VoxelStates, NDArray[np.bool_]]:
     """``states`` with the occupied voxels that are no evidence of a surface (module docstring) made unknown, and
     the mask (nx, ny, nz) of those voxels. ``sensor_xyz_m`` (3,): where the readings were taken from (the
     sensors' origin, :meth:`~rescuemap.analysis.robot.RobotSpec.sensor_origin`; metres, ``world``); None: the
     distance is taken as the range of ``specs[0]`` and only the support is judged.
 
+    ``placed`` (nx, ny, nz), when given: the voxels a line sensor's readings placed (:func:`line_hits`); an
+    occupied voxel outside it is no evidence.
+
     ``states`` must be :func:`~rescuemap.analysis.voxelstates.voxel_states` of ``m``.
 
     Raises:
-        ArrayError: ``sensor_xyz_m`` is not three finite numbers.
+        ArrayError: ``sensor_xyz_m`` is not three finite numbers, or ``placed`` is not of the box's shape.
     """
     r = states.resolution_m
     state = states.state
@@ -124,6 +170,9 @@ def surface_states(
         origin = check_array("sensor_xyz_m", sensor_xyz_m, (3,))
         d = np.linalg.norm(centres - origin, axis=1)
     drop = np.zeros(state.shape, dtype=bool)
+    if placed is not None:
+        p = check_array("placed", placed, state.shape, dtype=np.bool_)
+        drop[occ[:, 0], occ[:, 1], occ[:, 2]] = ~p[occ[:, 0], occ[:, 1], occ[:, 2]]
     if not m.fusion.binary:
         # The support of one reading, less a hair for the float32 the map stores.
         low = m.probability_at(centres) < one_reading_support(m, d, specs[0]) - 1e-6

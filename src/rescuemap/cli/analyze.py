@@ -49,6 +49,14 @@ def register(sub: Any) -> None:
     p.add_argument("--robot-yaw", type=float, default=None, metavar="DEG",
                    help="with --robot-at: the robot's heading, degrees (REP 103), to place its sensors")  # fmt: skip
     p.add_argument(
+        "--scan",
+        nargs="+",
+        default=[],
+        metavar="SCAN",
+        help="the scan file(s) the map was built from: the terrain then rests only on occupied voxels the IR's "
+        "readings placed (a sonar cone's arcs place a surface only to within the cone's width)",
+    )
+    p.add_argument(
         "--surface-evidence",
         action=argparse.BooleanOptionalAction,
         default=True,
@@ -85,6 +93,7 @@ def run_analyze(args: argparse.Namespace) -> int:
     Raises:
         ConfigError: an option is out of range, or a height lies outside the map's extent.
     """
+    from rescuemap.agent.scan import Scan
     from rescuemap.analysis.analyze import analyze_map
     from rescuemap.analysis.robot import robot_spec
     from rescuemap.analysis.voids import CLOSING_M, MIN_VOLUME_M3
@@ -100,7 +109,10 @@ def run_analyze(args: argparse.Namespace) -> int:
     )
     if args.robot_yaw is not None and args.robot_at is None:
         raise ConfigError("--robot-yaw gives the heading of --robot-at; give --robot-at X Y Z too")
+    if args.scan and not args.surface_evidence:
+        raise ConfigError("--scan places the surface evidence: it has no use with --no-surface-evidence")
     vmap = VoxelMap.load(args.map)
+    scans = [Scan.load(p) for p in args.scan]
     where: tuple[float, float, float] | None
     yaw: float | None
     if args.robot_at is not None:
@@ -121,6 +133,7 @@ def run_analyze(args: argparse.Namespace) -> int:
         robot_xyz_m=where,
         robot_yaw_rad=yaw,
         surface_evidence=args.surface_evidence,
+        line_readings=[s.batch("ir", ideal=False) for s in scans],
     )
     name = Path(args.map).name
     paths = write_analysis_folder(args.out, analysis, mode=args.mode, source=name, title=name)
@@ -128,6 +141,9 @@ def run_analyze(args: argparse.Namespace) -> int:
     print(f"analysed {name} for the {robot.name}: {n['traversable']} traversable, {n['obstacle']} obstacle "
           f"(step {n['obstacle_step']}, slope {n['obstacle_slope']}, clearance {n['obstacle_clearance']}), "
           f"{n['unknown']} unknown columns of {analysis.grid.resolution_m} m")  # fmt: skip
+    if scans:
+        print(f"the terrain rests on the voxels placed by {analysis.parameters['line_readings']} IR readings of "
+              f"{len(scans)} scan(s)")  # fmt: skip
     if where is None:
         print("robot position unknown (give --robot-at X Y Z): voids have no distance from the robot")
     else:
