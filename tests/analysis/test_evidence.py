@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 from voxel_scenes import Scene
 
-from rescuemap.analysis.evidence import error_band_m, one_reading_support, surface_states
+from rescuemap.analysis.evidence import error_band_m, line_hits, one_reading_support, surface_states
 from rescuemap.analysis.voxelstates import FREE, OCCUPIED, UNKNOWN, voxel_states
-from rescuemap.errors import ArrayError
+from rescuemap.errors import ArrayError, ConfigError
+from rescuemap.geometry.frames import pose_to_transform
 from rescuemap.geometry.grid import pack_keys
 from rescuemap.mapping.sensors import IR, SONAR
 from rescuemap.mapping.voxelmap import VoxelMap
@@ -78,3 +79,26 @@ def test_surface_states_bad_position() -> None:
     m = logodds_map(scene())
     with pytest.raises(ArrayError, match="sensor_xyz_m"):
         surface_states(voxel_states(m, max_height_m=0.5), m, sensor_xyz_m=(1.0, np.nan, 0.0))
+
+
+def test_line_hits_are_the_voxels_a_ray_crosses_within_its_error() -> None:
+    """A ray along +x from (0, 0.125, 0.125) m reading 0.5 m: E = 0.005 m, so Region I is x in [0.495, 0.505] m,
+    the voxels i = 9 and 10 of row j = k = 2 at 0.05 m; a no-return, a NaN and a ray along +y from (0.325, 0.125)
+    reading 0.225 m (y = 0.35 +- 0.00225 m: j = 6 and 7 of i = 6) add only the latter's two."""
+    m = logodds_map(scene())
+    states = voxel_states(m, max_height_m=0.5)
+    o = np.asarray(states.origin_ijk)
+    east = pose_to_transform(0.0, 0.125, 0.125)
+    poses = np.stack([east, east, east, pose_to_transform(0.325, 0.125, 0.125, yaw=np.pi / 2)])
+    got = line_hits(states, IR, poses, [0.5, 5.0, np.nan, 0.225])
+    want = {(9, 2, 2), (10, 2, 2), (6, 6, 2), (6, 7, 2)}
+    assert {tuple(int(v) for v in ijk + o) for ijk in np.argwhere(got)} == want
+    # With them, the surface evidence keeps only the occupied voxels they placed (here none: all else goes).
+    out, dropped = surface_states(states, m, sensor_xyz_m=(0.0, 0.125, 0.125), placed=got)
+    assert not (out.state == OCCUPIED).any() and dropped.sum() == (states.state == OCCUPIED).sum()
+    with pytest.raises(ConfigError, match="line_hits takes a line sensor's readings; 'sonar' is a cone"):
+        line_hits(states, SONAR, poses, [0.5] * 4)
+    with pytest.raises(ArrayError, match="distance_m must have shape"):
+        line_hits(states, IR, poses, [0.5])
+    with pytest.raises(ArrayError, match="placed must have shape"):
+        surface_states(states, m, placed=got[:-1])

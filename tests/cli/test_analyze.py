@@ -117,3 +117,34 @@ def test_surface_evidence_flag(tmp_path: Path, capsys: pytest.CaptureFixture[str
     assert got[""] == got["--surface-evidence"] == (True, math.inf, 0, 0)
     on, clearance, why, n = got["--no-surface-evidence"]
     assert not on and clearance == pytest.approx(0.25) and why == CLEARANCE and n == 1
+
+
+def test_scan_places_the_surfaces(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """--scan: the terrain rests only on the occupied voxels the scan's IR readings placed. One IR reading
+    straight down from 0.5 m over column (5, 5) reading 0.5 m places the floor's voxel there: that column alone
+    is measured (the rest of the floor is filled from it), where without the scan every floor column is."""
+    from rescuemap.agent.scan import Scan
+    from rescuemap.geometry.frames import pose_to_transform
+    from rescuemap.mapping.readings import ReadingBatch
+
+    down = pose_to_transform(0.275, 0.275, 0.5, pitch=math.pi / 2)[None]
+    one = {"stamp_s": np.zeros(1), "sensor2world": down, "base2world": np.eye(4)[None], "pan_rad": np.zeros(1),
+           "tilt_rad": np.zeros(1)}  # fmt: skip
+    sonar, ir = (ReadingBatch(name, distance_m=np.array([d]), **one) for name, d in (("sonar", 5.0), ("ir", 0.5)))
+    s = Scan("1", sonar, ir, np.full(1, np.nan), np.full(1, np.nan), 0.0)
+    scan_path = s.save(tmp_path / "scan.npz")
+    path = scene().map().save(tmp_path / "m.npz")
+    assert main(["analyze", str(path), "--out", str(tmp_path / "a"), "--scan", str(scan_path)]) == 0
+    assert "the terrain rests on the voxels placed by 1 IR readings of 1 scan(s)" in capsys.readouterr().out
+    assert main(["analyze", str(path), "--out", str(tmp_path / "b")]) == 0
+    with_scan, alone = (Traversability.load(tmp_path / d / "terrain.npz").terrain for d in ("a", "b"))
+    x0, y0 = with_scan.origin_xy_m
+    ((row, col),) = np.argwhere(with_scan.measured)
+    assert (col, row) == (5 - round(x0 / R), 5 - round(y0 / R)) and with_scan.ground_m[row, col] == pytest.approx(
+        -0.025
+    )
+    assert alone.measured.sum() > 1000
+    assert json.loads((tmp_path / "a" / "analysis.json").read_text())["parameters"]["line_readings"] == 1
+    assert main(["analyze", str(path), "--out", str(tmp_path / "c"), "--scan", str(scan_path),
+                 "--no-surface-evidence"]) == 1  # fmt: skip
+    assert "--scan places the surface evidence" in capsys.readouterr().err
