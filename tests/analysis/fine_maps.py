@@ -70,6 +70,25 @@ def fuse(scans: tuple[Scan, ...], sensor: str) -> VoxelMap:
     return out
 
 
+_CROPS: dict[tuple[int, tuple[float, float, float, float]], VoxelMap] = {}
+
+
+def crop(m: VoxelMap, box: tuple[float, float, float, float]) -> VoxelMap:
+    """The voxels of ``m`` whose centres lie within ``box`` (x0, x1, y0, y1) on x and y, at every height, in a map
+    of its resolution, fusion and model (fused from its prior 0.5: the values themselves): the place a check looks
+    at, with room around it, so that the dense boxes of the analysis are no larger than needed. Once per map."""
+    key = (id(m), box)
+    if key not in _CROPS:
+        c = m.centers()
+        inside = (c[:, 0] >= box[0]) & (c[:, 0] <= box[1]) & (c[:, 1] >= box[2]) & (c[:, 1] <= box[3])
+        out = VoxelMap(m.resolution_m, m.fusion, max_occupied=m.max_occupied, model=m.model, threads=1)
+        keys = m.keys()[inside]
+        order = np.argsort(keys)
+        out.update_voxels(keys[order], m.probabilities()[inside][order])
+        _CROPS[key] = out
+    return _CROPS[key]
+
+
 def sensor_xyz(arena: Arena, position: str) -> tuple[float, float, float]:
     """Where the sensors look from at a named position (the pan-tilt unit, as ``analyze`` takes it)."""
     p = arena.position(position)

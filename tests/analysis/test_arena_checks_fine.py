@@ -40,7 +40,17 @@ FIELD = (0.4, 1.6, 3.6, 5.4)
 _F64 = NDArray[np.float64]
 
 
+_TOPS: dict[int, tuple[_F64, _F64, _F64]] = {}
+
+
 def field_tops(arena: Arena) -> tuple[_F64, _F64, _F64]:
+    """:func:`_field_tops`, once per arena seed."""
+    if arena.seed not in _TOPS:
+        _TOPS[arena.seed] = _field_tops(arena)
+    return _TOPS[arena.seed]
+
+
+def _field_tops(arena: Arena) -> tuple[_F64, _F64, _F64]:
     """The step field's true top heights on a 5 mm raster over it and a band around it (the floor's top, 0, off
     the posts): xs (nx,), ys (ny,), tops (nx, ny); read off the posts' boxes, checked against the solids."""
     xs = np.arange(FIELD[0] - 0.15, FIELD[1] + 0.15, 0.005) + 0.0025
@@ -68,14 +78,16 @@ def band_truth(xs: _F64, ys: _F64, tops: _F64, xy: _F64, half_m: _F64) -> _F64:
     return out
 
 
-def step_field_errors(arena: Arena, t: Terrain, where: tuple[float, float, float]) -> tuple[_F64, _F64, int]:
+def step_field_errors(
+    arena: Arena, t: Terrain, where: tuple[float, float, float], *, grown: bool = True
+) -> tuple[_F64, _F64, int]:
     """For the columns the map measured in the field: each ground's distance beyond the band's true range
-    (<= 0: within it), and each step to a measured east or north neighbour's beyond its true range; how many
-    distinct heights (to 0.05 m) were seen."""
+    (<= 0: within it; over the column's square alone if not ``grown``), and each step to a measured east or
+    north neighbour's beyond its true range; how many distinct heights (to 0.05 m) were seen."""
     sel, c = in_box(t, FIELD, t.measured)
     xs, ys, tops = field_tops(arena)
     xy = c[sel]
-    truth = band_truth(xs, ys, tops, xy, R / 2 + band_of(xy, where))
+    truth = band_truth(xs, ys, tops, xy, R / 2 + (band_of(xy, where) if grown else np.zeros(len(xy))))
     g = t.ground_m[sel]
     err = np.maximum(truth[:, 0] - g, g - truth[:, 1])
     rows, cols = np.nonzero(sel)
@@ -109,8 +121,10 @@ def test_step_field_heights_and_steps_within_one_voxel(field: int, seed: int, se
     m = fuse((s,), sensor)
     t = ground_layer(m, where) if sensor == "ir" else ground_layer(m, where, scans=[s])
     err, step_err, heights = step_field_errors(arena, t, where)
-    worst = f"worst {err.max():+.3f} m"
-    print(f"step field {field}, seed {seed}, {sensor}: {err.size} columns, {step_err.size} steps, {worst}")
+    square, square_steps, _ = step_field_errors(arena, t, where, grown=False)
+    alone = f"over the square alone {np.mean(square <= R + 1e-9):.0%}, steps {np.mean(square_steps <= R + 1e-9):.0%}"
+    print(f"step field {field}, seed {seed}, {sensor}: {err.size} columns, {step_err.size} steps, worst "
+          f"{err.max():+.3f} m; {alone}")  # fmt: skip
     assert err.size >= 30  # seen from 0.155 m above the floor, the posts show mostly their faces
     assert np.all(err <= R + 1e-9), (err.max(), np.mean(err <= R + 1e-9))
     assert step_err.size >= 20 and np.all(step_err <= R + 1e-9), step_err.max()

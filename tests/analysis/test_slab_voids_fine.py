@@ -16,7 +16,7 @@ from rescuemap.analysis.voids import CLOSING_M, find_voids
 from rescuemap.analysis.voxelstates import voxel_states
 from rescuemap.arenas import Arena, get_arena
 
-from .fine_maps import SEEDS, R, band_of, fuse, ground_layer, in_box, scan, sensor_xyz
+from .fine_maps import SEEDS, R, band_of, crop, fuse, ground_layer, in_box, scan, sensor_xyz
 
 pytestmark = pytest.mark.slow
 
@@ -47,9 +47,11 @@ def slab_clearance_errors(s: Scan, sensor: str, *, with_scan: bool = False) -> t
     range over its square, and beyond the true range within its error band."""
     arena = get_arena("red")
     where = sensor_xyz(arena, "1")
-    t = ground_layer(fuse((s,), sensor), where, scans=[s] if with_scan else [])
-    # Under the slab, a voxel and a half from its open sides (y = 1.8, 3.6 m) and from the stub (x = 3.8 m).
+    # Under the slab, a voxel and a half from its open sides (y = 1.8, 3.6 m) and from the stub (x = 3.8 m); the
+    # map around it with room for the terrain's filling (0.5 m) and more.
     box = (1.35, 3.8 - 1.5 * R, 1.8 + 1.5 * R, 3.6 - 1.5 * R)
+    m = crop(fuse((s,), sensor), (box[0] - 0.7, box[1] + 0.7, box[2] - 0.7, box[3] + 0.7))
+    t = ground_layer(m, where, scans=[s] if with_scan else [])
     sel, c = in_box(t, box, np.isfinite(t.clearance_m) & t.measured)
     xy = c[sel]
     cl = t.clearance_m[sel]

@@ -115,18 +115,20 @@ def line_hits(
     return out
 
 
-def _seen_through(state: NDArray[np.int8], reach: NDArray[np.int64]) -> NDArray[np.bool_]:
+def _seen_through(state: NDArray[np.int8], reach: NDArray[np.int32]) -> NDArray[np.bool_]:
     """Occupied voxels with an observed free voxel within ``reach`` (nx, ny, nz, voxels) of them on both sides
     along x, or along y."""
     occ = np.asarray(state == OCCUPIED)
     free = np.asarray(state == FREE)
     top = int(reach.max(initial=0))
+    # The reach is a few voxels (2E / r, at most 5 m * 0.02 / r): small integers keep the box's arrays small.
+    small = np.int16 if top < np.iinfo(np.int16).max else np.int32
     out: NDArray[np.bool_] = np.zeros(state.shape, dtype=bool)
     for axis in (0, 1):
         n = state.shape[axis]
         # Distance (voxels) to the nearest free voxel after and before each voxel along the axis, up to ``top``.
-        after = np.full(state.shape, top + 1, dtype=np.int64)
-        before = np.full(state.shape, top + 1, dtype=np.int64)
+        after = np.full(state.shape, top + 1, dtype=small)
+        before = np.full(state.shape, top + 1, dtype=small)
         for k in range(min(top, n - 1), 0, -1):
             lo = [slice(None)] * 3
             hi = [slice(None)] * 3
@@ -179,7 +181,7 @@ def surface_states(
         drop[occ[low, 0], occ[low, 1], occ[low, 2]] = True
     if sensor_xyz_m is not None:
         # Without the distances there is no band to judge by: a solid thinner than the band would go too.
-        reach = np.zeros(state.shape, dtype=np.int64)
+        reach = np.zeros(state.shape, dtype=np.int32)
         reach[occ[:, 0], occ[:, 1], occ[:, 2]] = np.maximum(1, np.ceil(error_band_m(d, specs) / r - 1e-9))
         drop |= _seen_through(state, reach)
     out = state.copy()
