@@ -82,9 +82,7 @@ def crop(m: VoxelMap, box: tuple[float, float, float, float]) -> VoxelMap:
         c = m.centers()
         inside = (c[:, 0] >= box[0]) & (c[:, 0] <= box[1]) & (c[:, 1] >= box[2]) & (c[:, 1] <= box[3])
         out = VoxelMap(m.resolution_m, m.fusion, max_occupied=m.max_occupied, model=m.model, threads=1)
-        keys = m.keys()[inside]
-        order = np.argsort(keys)
-        out.update_voxels(keys[order], m.probabilities()[inside][order])
+        out.update_voxels(m.keys[inside], m.probabilities()[inside])  # the keys ascend, as update_voxels wants
         _CROPS[key] = out
     return _CROPS[key]
 
