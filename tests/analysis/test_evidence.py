@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from voxel_scenes import Scene
 
 from rescuemap.analysis.evidence import error_band_m, line_hits, one_reading_support, surface_states
-from rescuemap.analysis.voxelstates import FREE, OCCUPIED, UNKNOWN, voxel_states
+from rescuemap.analysis.voxelstates import FREE, OCCUPIED, UNKNOWN, VoxelStates, voxel_states
 from rescuemap.errors import ArrayError, ConfigError
 from rescuemap.geometry.frames import pose_to_transform
 from rescuemap.geometry.grid import pack_keys
@@ -102,3 +106,31 @@ def test_line_hits_are_the_voxels_a_ray_crosses_within_its_error() -> None:
         line_hits(states, IR, poses, [0.5])
     with pytest.raises(ArrayError, match="placed must have shape"):
         surface_states(states, m, placed=got[:-1])
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    origin=st.tuples(*[st.floats(0.3, 0.7) for _ in range(3)]),
+    yaw=st.floats(-math.pi, math.pi),
+    pitch=st.floats(-1.2, 1.2),
+    reading=st.floats(0.05, 0.25),
+)
+def test_line_hits_hold_the_hit_and_nothing_beyond_its_band(
+    origin: tuple[float, float, float], yaw: float, pitch: float, reading: float
+) -> None:
+    """Any ray in a 1 m box of 0.02 m voxels: the voxel of the point at the reading is marked, and every marked
+    voxel is one the ray crosses within E of it (its centre within E plus half a voxel's diagonal of the ray's
+    band)."""
+    r = 0.02
+    states = VoxelStates(np.zeros((50, 50, 50), np.int8), (0, 0, 0), r, 0.0)
+    pose = pose_to_transform(*origin, pitch=pitch, yaw=yaw)
+    got = line_hits(states, IR, pose[None], [reading])
+    ray = pose[:3, 0]
+    hit = np.asarray(origin) + ray * reading
+    assert got[tuple(np.floor(hit / r).astype(int))]
+    centres = (np.argwhere(got) + 0.5) * r
+    along = (centres - np.asarray(origin)) @ ray
+    off = np.linalg.norm(centres - np.asarray(origin) - along[:, None] * ray, axis=1)
+    e = float(IR.error_at(reading))
+    reach = r * math.sqrt(3) / 2
+    assert np.all(np.abs(along - reading) <= e + reach + 1e-9) and np.all(off <= reach + 1e-9)

@@ -7,6 +7,8 @@ import re
 from dataclasses import replace
 
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from rescuemap.analysis.robot import MAPPER, ROBOTS, RobotSpec, robot_spec
 from rescuemap.errors import ConfigError
@@ -48,6 +50,15 @@ def test_the_sensors_look_from_the_pan_tilt_unit() -> None:
     assert MAPPER.sensor_origin((1.0, 2.0, 0.0), math.pi / 2) == pytest.approx((1.0, 2.3, 0.145))
     assert MAPPER.sensor_origin((1.0, 2.0, 0.0), 0.0) == pytest.approx((1.3, 2.0, 0.145))
     assert MAPPER.sensor_origin((1.0, 2.0, 0.0), None) == pytest.approx((1.0, 2.0, 0.145))
+
+
+@given(st.floats(-50, 50), st.floats(-50, 50), st.floats(-1, 1), st.floats(-10, 10))
+def test_the_sensors_are_the_units_reach_from_the_base_at_any_heading(x: float, y: float, z: float, yaw: float) -> None:
+    sx, sy, sz = MAPPER.sensor_origin((x, y, z), yaw)
+    assert math.hypot(sx - x, sy - y) == pytest.approx(math.hypot(*MAPPER.sensor_xyz_m[:2]), abs=1e-9)
+    assert sz == pytest.approx(z + 0.145) and MAPPER.sensor_origin((x, y, z), None)[2] == sz
+    # Ahead of the base: along the heading.
+    assert (sx - x) * math.cos(yaw) + (sy - y) * math.sin(yaw) == pytest.approx(0.30, abs=1e-9)
 
 
 def test_round_trip_and_bad_values() -> None:

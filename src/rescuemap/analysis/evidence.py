@@ -103,9 +103,9 @@ def line_hits(
         return out
     a, e = d[ok], spec.error_at(d[ok])
     r = states.resolution_m
-    # Samples a quarter voxel apart along the band: a ray crossing a voxel's corner for less than that is missed,
-    # which only a hit within a quarter voxel of an edge can do.
-    k = max(2, math.ceil(2.0 * float(e.max()) / (r / 4.0)) + 1)
+    # Samples at most a quarter voxel apart along the band, one at the reading itself (its voxel is always
+    # marked): a ray crossing a voxel's corner for less than that between two samples may miss it.
+    k = 2 * max(1, math.ceil(float(e.max()) / (r / 4.0))) + 1
     t = a[:, None] + e[:, None] * np.linspace(-1.0, 1.0, k)[None, :]
     pts = T[ok, None, :3, 3] + T[ok, None, :3, 0] * t[..., None]
     ijk = np.floor(pts.reshape(-1, 3) / r).astype(np.int64) - np.asarray(states.origin_ijk, np.int64)
