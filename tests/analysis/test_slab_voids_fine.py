@@ -84,7 +84,7 @@ def test_clearance_under_the_slab(seed: int, sensor: str) -> None:
 @pytest.mark.parametrize("seed", SEEDS)
 def test_clearance_under_the_slab_fused_map_alone_share(seed: int) -> None:
     """The fused map without its scan: the sonar's arcs under the slab and over the rubble under it (its cone is
-    0.1 to 0.2 m wide there) leave, after the evidence filter, 69 to 71 % of the measured columns within one
+    0.1 to 0.2 m wide there) leave, after the evidence filter, 65 to 66 % of the measured columns within one
     voxel of the band's truth (measured). Pinned, not a pass: from the map alone the fused clearance at 0.02 m
     does not hold."""
     _, band = slab_clearance_errors(slab_scan(seed), "both")
