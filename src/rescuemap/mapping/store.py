@@ -23,6 +23,9 @@ neighbours, touches a few bricks and finds each next voxel in memory it has just
 New voxels of one brick that come in ascending local index (a cone's voxels, listed brick by brick; a ray's
 stretch through a brick) are merged into its segment in one pass from the back.
 
+Before a line's updates (a call of at most :data:`PREFETCH_UPTO`), the memory is asked for its bricks
+(:func:`_prefetch_bricks`): the far bricks of a ray are cold, and their misses then overlap instead of queuing.
+
 Memory is the value (4 bytes), the segments' spare room and the bricks' 104 bytes of bookkeeping shared by
 their voxels: 6-9 bytes per voxel for maps of rays and cones (the bench measures resident memory).
 
