@@ -1,10 +1,19 @@
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rescuemap.geometry.grid import pack_keys
 from rescuemap.mapping.fusion import make_fusion
-from rescuemap.mapping.store import COMPACT_FROM, DENSE_FROM, MAX_SEGMENT, S_END, S_GARBAGE, VoxelStore
+from rescuemap.mapping.store import (
+    COMPACT_FROM,
+    DENSE_FROM,
+    MAX_SEGMENT,
+    POOL_GROWTH,
+    S_END,
+    S_GARBAGE,
+    VoxelStore,
+)
 
 DUMB = make_fusion("dumb")
 DUMB_PARAMS = (DUMB.code, *DUMB.params)
@@ -121,3 +130,23 @@ def test_bounds_skip_voxels_outside() -> None:
     updates, new = store.apply(keys, np.full(3, 0.5), DUMB_PARAMS, np.array([0, 0, 0, 5, 5, 5], np.int64))
     assert (updates, new) == (2, 2)
     np.testing.assert_array_equal(store.sorted_items()[0], np.sort(keys[:2]))
+
+
+def test_a_full_pool_grows_pool_growth_times_or_twice_when_refused(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A full pool is copied into one POOL_GROWTH times its size, twice where that much memory is refused; the
+    values survive either way."""
+    keys = pack_keys(np.stack(np.meshgrid(*[np.arange(16)] * 3, indexing="ij"), -1).reshape(-1, 3))
+    real_empty = np.empty
+    for refuse in (False, True):
+        store = VoxelStore(bricks=4, pool=4096)
+
+        def empty(n: int, dtype: type[np.float32], refuse: bool = refuse) -> np.ndarray:
+            if refuse and n > 2 * 4096:
+                raise MemoryError("refused")
+            return real_empty(n, dtype)
+
+        monkeypatch.setattr(np, "empty", empty)
+        store.apply(keys, np.full(keys.size, 0.75), DUMB_PARAMS, None)
+        monkeypatch.setattr(np, "empty", real_empty)
+        assert store.vals.size == (2 if refuse else POOL_GROWTH) * 4096
+        _check(store, dict.fromkeys(keys.tolist(), 0.75))

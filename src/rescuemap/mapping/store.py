@@ -23,9 +23,6 @@ neighbours, touches a few bricks and finds each next voxel in memory it has just
 New voxels of one brick that come in ascending local index (a cone's voxels, listed brick by brick; a ray's
 stretch through a brick) are merged into its segment in one pass from the back.
 
-Before a line's updates (a call of at most :data:`PREFETCH_UPTO`), the memory is asked for its bricks
-(:func:`_prefetch_bricks`): the far bricks of a ray are cold, and their misses then overlap instead of queuing.
-
 Memory is the value (4 bytes), the segments' spare room and the bricks' 104 bytes of bookkeeping shared by
 their voxels: 6-9 bytes per voxel for maps of rays and cones (the bench measures resident memory).
 
@@ -50,7 +47,6 @@ from typing import Any, cast
 
 import numpy as np
 from numba import types
-from numba.core import cgutils as _cgutils
 from numba.extending import intrinsic
 from numpy.typing import NDArray
 
@@ -79,6 +75,8 @@ DENSE_FROM = 192
 N_SIZES = 14
 #: Pools longer than this (values) are compacted as soon as a quarter of them is left-behind segments.
 COMPACT_FROM = 1 << 14
+#: A full pool is copied into one this many times its size (:meth:`VoxelStore.grow`).
+POOL_GROWTH = 4
 # Fibonacci hashing: the golden-ratio multiplier as a wrapping int64 (0x9E3779B97F4A7C15 - 2**64).
 _HASH_MULT = 0x9E3779B97F4A7C15 - (1 << 64)
 
@@ -115,30 +113,6 @@ def _ctpop(typingctx: Any, x: Any) -> Any:
 
 
 _popcount = cast(Callable[[int], int], intrinsic(_ctpop))
-
-
-def _prefetch_at(typingctx: Any, arr: Any, idx: Any) -> Any:
-    """A hint that element ``idx`` of a 1-D array will be read soon (LLVM's prefetch: read, keep in all levels);
-    it changes nothing and cannot fault."""
-    if not isinstance(arr, types.Array) or arr.ndim != 1 or not isinstance(idx, types.Integer):
-        return None
-
-    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
-        cg: Any = _cgutils  # numba's code-generation helpers carry no type hints
-        aryty = signature.args[0]
-        ary = context.make_array(aryty)(context, builder, args[0])
-        ptr = cg.get_item_pointer(context, builder, aryty, ary, [args[1]], wraparound=False)
-        i32 = cg.int32_t
-        fnty = cg.ir.FunctionType(cg.ir.VoidType(), [cg.voidptr_t, i32, i32, i32])
-        fn = cg.get_or_insert_function(builder.module, fnty, "llvm.prefetch.p0")
-        read, keep_in_all_levels, data = (cg.ir.Constant(i32, v) for v in (0, 3, 1))
-        builder.call(fn, [builder.bitcast(ptr, cg.voidptr_t), read, keep_in_all_levels, data])
-        return context.get_dummy_value()
-
-    return types.none(arr, idx), codegen
-
-
-_prefetch = cast(Callable[[Any, int], None], intrinsic(_prefetch_at))
 
 
 @kernel(inline="always")
@@ -307,49 +281,6 @@ def _resize(st: StoreArrays, b: int, size: int) -> int:
     return OK
 
 
-@kernel(inline="always")
-def _prefetch_bricks(st: StoreArrays, q_keys: NDArray[np.int64], m0: int, n: int, shard: int, shards: int) -> None:
-    """Ask the memory for the bricks of voxels ``q_keys[m0:n]`` (those of this shard) before they are updated.
-
-    A ray's bricks far from its origin are cold, and each costs a few cache misses (its hash slot, its mask and
-    counts, its values) that the update loop would wait for one after the other; here the slots of all of them
-    are asked for at once, then, once those are in, the bricks' own arrays.
-    """
-    hk, hv, _bkey, bm, bpre, bstart, bcount, bsize, _vals, _links, _free, state = st
-    shift = state[S_SHIFT]
-    mask = hk.size - 1
-    last = -1
-    for m in range(m0, n):
-        bk = q_keys[m] & _BRICK
-        if bk != last:
-            last = bk
-            if shards == 1 or owner(bk, shards) == shard:
-                s = _slot(bk, shift, mask)
-                _prefetch(hk, s)
-                _prefetch(hv, s)
-    bmf = bm.reshape(bm.size)
-    bpf = bpre.reshape(bpre.size)
-    last = -1
-    for m in range(m0, n):
-        bk = q_keys[m] & _BRICK
-        if bk != last:
-            last = bk
-            if shards == 1 or owner(bk, shards) == shard:
-                s = _find_brick(hk, hv, bk, shift)
-                if hk[s] != EMPTY:
-                    b = hv[s]
-                    _prefetch(bmf, 8 * b)
-                    _prefetch(bmf, 8 * b + 7)
-                    _prefetch(bpf, 8 * b)
-                    _prefetch(bstart, b)
-                    _prefetch(bcount, b)
-                    _prefetch(bsize, b)
-
-
-#: Updates of one call up to which its bricks are prefetched (a line's; a cone's bricks are few for its voxels).
-PREFETCH_UPTO = 4096
-
-
 @kernel
 def apply_updates(
     st: StoreArrays,
@@ -376,8 +307,6 @@ def apply_updates(
     """
     hk, hv, _bkey, bm, bpre, bstart, bcount, bsize, vals, _links, _free, state = st
     shift = state[S_SHIFT]
-    if n - m0 <= PREFETCH_UPTO:
-        _prefetch_bricks(st, q_keys, m0, n, shard, shards)
     last_bk = -1
     mine = True
     b = 0
@@ -814,11 +743,23 @@ class VoxelStore:
                 self.state[S_GARBAGE] = 0
                 self.free[:] = -1
             else:
-                new_vals = np.empty(max(2 * self.vals.size, 4096), np.float32)
+                new_vals = self._larger_pool()
                 new_vals[:end] = self.vals[:end]
             self.vals = new_vals
         else:  # pragma: no cover - the kernels return only the codes above
             raise ValueError(f"unknown store request {need}")
+
+    def _larger_pool(self) -> NDArray[np.float32]:
+        """An empty pool POOL_GROWTH times the size (twice where that much address space is refused).
+
+        Only the values up to the pool's end are ever written, and a large array's pages that are never written
+        take no memory (they are mapped on first write), so a larger step costs address space, not resident
+        memory, and saves copies: each copy writes, and so page-faults, memory the step after it drops.
+        """
+        try:
+            return np.empty(max(POOL_GROWTH * self.vals.size, 4096), np.float32)
+        except MemoryError:
+            return np.empty(max(2 * self.vals.size, 4096), np.float32)
 
     def apply(
         self,
