@@ -75,6 +75,8 @@ DENSE_FROM = 192
 N_SIZES = 14
 #: Pools longer than this (values) are compacted as soon as a quarter of them is left-behind segments.
 COMPACT_FROM = 1 << 14
+#: A full pool is copied into one this many times its size (:meth:`VoxelStore.grow`).
+POOL_GROWTH = 4
 # Fibonacci hashing: the golden-ratio multiplier as a wrapping int64 (0x9E3779B97F4A7C15 - 2**64).
 _HASH_MULT = 0x9E3779B97F4A7C15 - (1 << 64)
 
@@ -741,11 +743,23 @@ class VoxelStore:
                 self.state[S_GARBAGE] = 0
                 self.free[:] = -1
             else:
-                new_vals = np.empty(max(2 * self.vals.size, 4096), np.float32)
+                new_vals = self._larger_pool()
                 new_vals[:end] = self.vals[:end]
             self.vals = new_vals
         else:  # pragma: no cover - the kernels return only the codes above
             raise ValueError(f"unknown store request {need}")
+
+    def _larger_pool(self) -> NDArray[np.float32]:
+        """An empty pool POOL_GROWTH times the size (twice where that much address space is refused).
+
+        Only the values up to the pool's end are ever written, and a large array's pages that are never written
+        take no memory (they are mapped on first write), so a larger step costs address space, not resident
+        memory, and saves copies: each copy writes, and so page-faults, memory the step after it drops.
+        """
+        try:
+            return np.empty(max(POOL_GROWTH * self.vals.size, 4096), np.float32)
+        except MemoryError:
+            return np.empty(max(2 * self.vals.size, 4096), np.float32)
 
     def apply(
         self,
