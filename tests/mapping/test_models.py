@@ -5,9 +5,12 @@ import math
 import zipfile
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from rescuemap.errors import ConfigError
 from rescuemap.geometry.frames import transform_from
@@ -18,6 +21,7 @@ from rescuemap.mapping.models import (
     Constant,
     Elfes,
     Murphy,
+    Spread,
     model_from_dict,
     models_from_json,
     models_to_json,
@@ -49,6 +53,12 @@ def test_every_model_by_its_worked_numbers() -> None:
     e_r, a_a = 1.0 - (3.5 / 5.5) ** 2, 1.0 - (1.0 / 3.0) ** 2
     assert _p("elfes") == pytest.approx([0.5 - 0.2 * e_r, 0.5 + 0.4 * a_a])  # 0.380992, 0.855556
     assert _p("elfes") == pytest.approx([0.380992, 0.855556], abs=1e-6)
+    # Spread: Region II is the bounded one; Region I keeps 1/n of the bounded odds' excess over 1, with the arc
+    # of radius 6 sin 15 deg = 1.5529 m holding n = 1 + (1.5529 / 0.2)^2 = 61.289 patches of 0.2 m.
+    n = 1.0 + (6.0 * math.sin(math.radians(15)) / 0.2) ** 2
+    odds = 1.0 + (0.756 / 0.244 - 1.0) / n
+    assert _p("spread") == pytest.approx([0.0875, odds / (1.0 + odds)])
+    assert _p("spread") == pytest.approx([0.0875, 0.508415], abs=1e-6)
 
 
 def test_elfes_range_profile_in_the_band_and_at_the_beam_edge() -> None:
@@ -61,6 +71,48 @@ def test_elfes_range_profile_in_the_band_and_at_the_beam_edge() -> None:
     assert p == pytest.approx([0.9, 0.5 - 0.2 * 0.75])
 
 
+def test_spread_leaves_a_line_and_a_certain_voxel_alone_and_halves_at_one_footprint() -> None:
+    # A line (half angle 0): the arc is one voxel, n = 1, the bounded values (0.5 + 0.8 * 0.48 at 2 m of 5).
+    kw: dict[str, Any] = {"reading": 2.0, "tolerance": 0.0, "max_range": 5.0, "half_angle": 0.0}
+    assert occupancy(2.0, 0.0, **kw, model="spread")[0] == occupancy(2.0, 0.0, **kw, model="bounded")[0] == 0.884
+    # max_occupied 1 on the axis at r = 0 gives p = 1, which stays 1 (no division by 1 - p).
+    one = occupancy(0.0, 0.0, reading=0.0, tolerance=0.1, max_range=5.0, half_angle=0.5, model=Spread(max_occupied=1.0))
+    assert float(one[0]) == 1.0
+    # An arc of radius A sin(beta) equal to the footprint: n = 2, the odds' excess halves (0.7: 7/3 - 1 -> 2/3).
+    beta = math.asin(0.1 / 2.0)
+    p_b = float(occupancy(2.0, 0.0, reading=2.0, tolerance=0.0, max_range=5.0, half_angle=beta, model="bounded")[0])
+    p_s = float(occupancy(2.0, 0.0, reading=2.0, tolerance=0.0, max_range=5.0, half_angle=beta,
+                          model=Spread(footprint_m=0.1))[0])  # fmt: skip
+    assert p_s / (1.0 - p_s) - 1.0 == pytest.approx((p_b / (1.0 - p_b) - 1.0) / 2.0)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    r_frac=st.floats(0.0, 1.0),
+    alpha_frac=st.floats(0.0, 1.0),
+    reading=st.floats(0.2, 5.0),
+    beam_deg=st.floats(2.0, 30.0),
+    footprint=st.floats(0.01, 1.0),
+)
+def test_spread_evidence_lies_between_one_half_and_the_bounded_models(
+    r_frac: float, alpha_frac: float, reading: float, beam_deg: float, footprint: float
+) -> None:
+    beta = math.radians(beam_deg) / 2
+    kw: dict[str, Any] = {"reading": reading, "tolerance": 0.05, "max_range": 5.0, "half_angle": beta}
+    r, alpha = (reading - 0.05) + 0.1 * r_frac, alpha_frac * beta  # in the band, inside the cone
+    p_b, reg = occupancy(r, alpha, **kw, model="bounded")
+    p_s, _ = occupancy(r, alpha, **kw, model=Spread(footprint_m=footprint))
+    assert int(reg) == 1 and 0.5 <= float(p_s) <= float(p_b) + 1e-12
+    # The wider the arc (a farther reading, a smaller footprint), the less each voxel is told.
+    p_wider, _ = occupancy(r, alpha, **kw, model=Spread(footprint_m=footprint / 2))
+    assert float(p_wider) <= float(p_s) + 1e-12
+    # Region II is the bounded model's, whatever the footprint.
+    before = max(reading - 0.06, 0.0) * r_frac
+    assert occupancy(before, alpha, **kw, model=Spread(footprint_m=footprint))[0] == pytest.approx(
+        occupancy(before, alpha, **kw, model="bounded")[0]
+    )
+
+
 def test_no_return_weight_moves_free_evidence_towards_one_half() -> None:
     inf = math.inf
     # Murphy's Region II at r = 3.5 is 0.175 for any reading (the terms do not depend on A); a no-return keeps it.
@@ -69,6 +121,8 @@ def test_no_return_weight_moves_free_evidence_towards_one_half() -> None:
     assert _p(Constant(no_return_weight=0.0), inf)[0] == 0.5
     # Elfes carves a no-return to R: E_r = 1 - (3.5 / 10)^2.
     assert _p(Elfes(no_return_weight=0.5), inf)[0] == pytest.approx(0.5 - 0.5 * 0.2 * (1.0 - 0.35**2))
+    # Spread carves a no-return as the bounded model does, weighted: 0.5 - 0.25 (0.5 - 0.0875).
+    assert _p(Spread(no_return_weight=0.25), inf)[0] == pytest.approx(0.5 - 0.25 * (0.5 - 0.0875))
     # Murphy's free evidence above 0.5 (near the range and beam edge) is capped at 0.5 for a no-return.
     p, region = occupancy(9.9, math.radians(14.9), **{**BOOK, "reading": inf})
     assert region.tolist() == 2 and float(p) == 0.5
@@ -83,6 +137,10 @@ def test_models_are_validated_with_the_field_named() -> None:
         Murphy(no_return_weight=math.nan)
     with pytest.raises(ConfigError, match=r"'bounded': max_occupied must be within \(0.0, 1.0\]"):
         Bounded(max_occupied=0.0)
+    with pytest.raises(ConfigError, match=r"'spread': footprint_m must be a finite number > 0 metres, got 0.0"):
+        Spread(footprint_m=0.0)
+    with pytest.raises(ConfigError, match=r"'spread': max_occupied must be within \(0.0, 1.0\]"):
+        Spread(max_occupied=1.5)
     with pytest.raises(ConfigError, match=r"unknown sensor model 'octomap' \(known: murphy, bounded"):
         resolve_model("octomap")
     with pytest.raises(ConfigError, match="unknown parameter"):
@@ -94,6 +152,7 @@ def test_models_are_validated_with_the_field_named() -> None:
 def test_names_and_tables_round_trip() -> None:
     assert set(MODEL_NAMES) >= {"murphy", "bounded", "constant", "elfes"}
     assert resolve_model("murphy", max_occupied=0.9) == Murphy(max_occupied=0.9)
+    assert resolve_model("spread", max_occupied=0.9) == Spread(max_occupied=0.9)
     for name in MODEL_NAMES:
         m = resolve_model(name)
         assert model_from_dict(json.loads(json.dumps(m.to_dict()))) == m
@@ -107,7 +166,7 @@ def _pose(yaw_deg: float = 0.0) -> np.ndarray:
 
 
 @pytest.mark.parametrize("full_deg", [2.0, 15.0, 30.0])
-@pytest.mark.parametrize("model", ["murphy", "constant", "elfes"])
+@pytest.mark.parametrize("model", ["murphy", "constant", "elfes", "spread"])
 def test_wide_and_narrow_cones_stay_in_their_beam(full_deg: float, model: str) -> None:
     spec = replace(SONAR, half_angle_rad=math.radians(full_deg / 2))
     rv = reading_voxels(spec, _pose(), 2.0, 0.05, model=model)

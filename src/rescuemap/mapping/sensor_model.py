@@ -9,7 +9,8 @@ A reading ``A`` with tolerance ``E`` splits the beam into:
 ``r`` is the distance from the sensor origin (metres), ``alpha`` the angle from the beam axis (radians), ``R``
 the max range, ``beta`` the beam half angle.
 
-That is Murphy's model; the others (bounded, OctoMap's constant, Elfes's profiles, the learned one) are
+That is Murphy's model; the others (bounded, OctoMap's constant, Elfes's profiles, the learned one, the
+bounded one spread over the arc) are
 described in :mod:`rescuemap.mapping.models`, which gives each a kernel code and a parameter row. Every model is
 written once: ``_voxel_value`` (P(occupied) of a voxel from its ``r``, ``alpha`` and region under the model's
 code and row, the dumb method's 0/1, a no-return's cap and weight) serves the point-wise formula
@@ -77,6 +78,7 @@ from rescuemap.mapping.models import (
     CONSTANT,
     ELFES,
     NO_RETURN_SLOT,
+    SPREAD,
     ModelLike,
     resolve_model,
 )
@@ -176,6 +178,26 @@ def _learned(
 
 
 @kernel(inline="always")
+def _spread(
+    r: float, alpha: float, reading: float, region: int, max_range: float, inv_range: float, beta: float,
+    inv_beta: float, mode: int, max_occ: float, footprint: float,
+) -> float:  # fmt: skip
+    """The bounded model with its Region I evidence spread over the arc (:class:`~rescuemap.mapping.models.Spread`).
+
+    The bounded ``p``'s odds keep ``1/n`` of their excess over 1, ``n = 1 + (A sin(beta) / footprint)^2``,
+    computed as ``(u + d) / (2u + d)`` with ``d = 2p - 1`` and ``u = (1 - p) n``: no division by ``1 - p``, so
+    ``p = 1`` stays 1, and no transcendental but the one ``sin`` of a Region I voxel.
+    """
+    p = _evidence(_terms(r, alpha, max_range, inv_range, beta, inv_beta, mode), region, max_occ, True)
+    if region == 2 or mode != ANGULAR_CONE:
+        return p
+    q = reading * math.sin(beta) / footprint
+    u = (1.0 - p) * (1.0 + q * q)
+    d = 2.0 * p - 1.0
+    return (u + d) / (2.0 * u + d)
+
+
+@kernel(inline="always")
 def _voxel_value(
     code: int,
     prm: tuple[float, ...],
@@ -206,6 +228,8 @@ def _voxel_value(
         p = prm[0] if region == 1 else prm[1]
     elif code == ELFES:
         p = _elfes(r, alpha, reading, tol, region, max_range, inv_beta, mode, prm[0], prm[1])
+    elif code == SPREAD:
+        p = _spread(r, alpha, reading, region, max_range, inv_range, beta, inv_beta, mode, prm[0], prm[1])
     else:
         p = _learned(r, alpha, reading, tol, region, inv_range, inv_beta, mode, prm)
     if region == 2 and math.isinf(reading):

@@ -31,6 +31,18 @@ The models:
   ``f = (r - A)/band`` in Region I (0 when the band is 0) and ``f = r / L`` in Region II (``L`` as for Elfes);
   ``A/R`` is 1 for a no-return, ``(alpha/beta)^2`` 0 on a line. The fit and the shipped file are in
   :mod:`.learned`.
+* :class:`Spread`: the bounded model with its Region I evidence spread over the arc, for the wide beams of
+  sonar rings (15 to 30 degrees; issue 15). A reading says that the echo came from *somewhere* on its arc of
+  radius ``A sin(beta)``, not from every voxel of it; taking the surface that echoes as a patch of radius
+  ``footprint_m``, the arc holds ``n = 1 + (A sin(beta) / footprint_m)^2`` such patches, and each voxel keeps
+  ``1/n`` of the bounded model's odds in favour: ``odds - 1`` becomes ``(odds - 1) / n`` (the issue's
+  ``log(1 + (odds - 1)/n)`` in log-odds). An arc alone then stays below the export threshold, and only where
+  readings agree (the wall) does the evidence rise above it; near readings, with small arcs, count most.
+  Region II is the bounded model's (a first echo at ``A`` says the whole cone before it is empty), and so is a
+  line (``beta = 0``, ``n = 1``) and a narrow beam close by (``n`` near 1). The form is the project's; the idea
+  of spreading an arc's evidence over its voxels is Moravec and Elfes's (ICRA 1985: the occupied probability
+  of the arc "normalized" over it) and Konolige's (*Improved occupancy grids for map building*, Autonomous
+  Robots 4, 1997), kept to a per-voxel formula.
 
 Every model has ``no_return_weight`` ``w`` in [0, 1]: how strongly a no-return reading (REP 117 ``+Inf`` or the
 max range: a specular miss as much as empty space) carves free space. Its Region II value ``p`` is first capped
@@ -66,6 +78,7 @@ __all__ = [
     "MURPHY",
     "NO_RETURN_SLOT",
     "PARAMS",
+    "SPREAD",
     "Bounded",
     "Constant",
     "Elfes",
@@ -75,6 +88,7 @@ __all__ = [
     "ModelSpec",
     "Murphy",
     "SensorModel",
+    "Spread",
     "choice_name",
     "model_for",
     "model_from_dict",
@@ -85,7 +99,7 @@ __all__ = [
 ]
 
 #: The kernels' model codes.
-MURPHY, BOUNDED, CONSTANT, ELFES, LEARNED = 0, 1, 2, 3, 4
+MURPHY, BOUNDED, CONSTANT, ELFES, LEARNED, SPREAD = 0, 1, 2, 3, 4, 5
 #: Length of every model's parameter row; the no-return weight is always in the last slot.
 PARAMS = 22
 #: Coefficients of a learned model per (beam kind, region): c0..c4 of the module doc.
@@ -248,7 +262,37 @@ class Learned(SensorModel):
         return {"name": self.name, **{k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}}
 
 
-_CLASSES: dict[str, type[SensorModel]] = {c.name: c for c in (Murphy, Bounded, Constant, Elfes, Learned)}
+@dataclass(frozen=True)
+class Spread(SensorModel):
+    """The bounded model with its Region I evidence spread over the arc (module doc); ``footprint_m`` is the
+    radius of the patch of surface one echo stands for (0.2 m measured on the bags of issue 15: the README's
+    "Choosing the default sensor model").
+
+    Raises:
+        ConfigError: a parameter is out of range (``max_occupied`` in (0, 1], ``footprint_m`` a finite number > 0).
+    """
+
+    name: ClassVar[str] = "spread"
+    code: ClassVar[int] = SPREAD
+    max_occupied: float = 0.98
+    footprint_m: float = 0.2
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        object.__setattr__(
+            self, "max_occupied", _probability(self.name, "max_occupied", self.max_occupied, 0.0, 1.0, open_lo=True)
+        )
+        v = self.footprint_m
+        f = float(v) if isinstance(v, numbers.Real) and not isinstance(v, bool) else math.nan
+        if not (math.isfinite(f) and f > 0.0):
+            raise ConfigError(f"sensor model {self.name!r}: footprint_m must be a finite number > 0 metres, got {v!r}")
+        object.__setattr__(self, "footprint_m", f)
+
+    def _slots(self) -> tuple[float, ...]:
+        return (self.max_occupied, self.footprint_m)
+
+
+_CLASSES: dict[str, type[SensorModel]] = {c.name: c for c in (Murphy, Bounded, Constant, Elfes, Learned, Spread)}
 #: The models' own names.
 MODEL_NAMES: tuple[str, ...] = tuple(_CLASSES)
 #: The model ``default`` names, chosen by measurement (module doc).
@@ -260,7 +304,8 @@ ModelLike = str | SensorModel
 
 
 def resolve_model(model: ModelLike, *, max_occupied: float = 0.98) -> SensorModel:
-    """The model ``model`` names (or ``model`` itself); ``max_occupied`` is given to a named Murphy or bounded model.
+    """The model ``model`` names (or ``model`` itself); ``max_occupied`` is given to a named Murphy, bounded or
+    spread model.
 
     Raises:
         ConfigError: ``model`` is neither a :class:`SensorModel` nor one of :data:`MODEL_CHOICES`.
@@ -272,7 +317,7 @@ def resolve_model(model: ModelLike, *, max_occupied: float = 0.98) -> SensorMode
     cls = _CLASSES.get(model) if isinstance(model, str) else None
     if cls is None:
         raise ConfigError(f"unknown sensor model {model!r} (known: {', '.join(MODEL_CHOICES)})")
-    if issubclass(cls, Murphy):
+    if issubclass(cls, Murphy | Spread):  # the models with a Region I cap
         return cls(max_occupied=max_occupied)
     if cls is Learned:
         from rescuemap.mapping.models.learned import shipped_model  # the file is read at first use
