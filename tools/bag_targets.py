@@ -38,6 +38,7 @@ VARIANTS: dict[str, list[str]] = {
     "murphy": ["--model", "murphy"],
     "elfes": ["--model", "elfes"],
     "learned": ["--model", "learned"],
+    "spread": ["--preset", "spread"],
 }
 
 

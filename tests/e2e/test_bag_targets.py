@@ -7,7 +7,8 @@ the exported points on a surface and >= 90 % of the true hits covered. Bag B (th
 driving the L corridor, noise and specular misses, ROS 1) covers its hits but puts about 93 % of its points on a
 surface (``tools/bag_targets.py``; the README's "Choosing the default sensor model"): the remaining points are
 Region I arcs of wide beams that no later reading carves. Its precision target is kept as a strict expected
-failure, so that the day the default meets it this test says so.
+failure, so that the day the default meets it this test says so. The ``spread`` model (the bounded one with
+its Region I evidence spread over the arc) meets both targets on both bags.
 """
 
 from __future__ import annotations
@@ -25,11 +26,11 @@ from rescuemap.io.ply import read_ply
 pytestmark = pytest.mark.slow
 
 
-def _scores(bag: TargetBag, tmp_path: Path) -> tuple[float, float]:
+def _scores(bag: TargetBag, tmp_path: Path, *options: str) -> tuple[float, float]:
     m, ply = tmp_path / "m.npz", tmp_path / "m.ply"
     with contextlib.redirect_stdout(io.StringIO()):
-        assert main(["map-bag", str(bag.path), "--out", str(m), "--no-progress"]) == 0
-        assert main(["export", str(m), "--format", "ply", "--out", str(ply)]) == 0
+        assert main(["map-bag", str(bag.path), "--out", str(m), "--no-progress", "--force", *options]) == 0
+        assert main(["export", str(m), "--format", "ply", "--out", str(ply), "--force"]) == 0
     return cloud_scores(read_ply(ply).points, bag.surfaces, bag.hits)
 
 
@@ -41,11 +42,16 @@ def test_a_ptz_raster_bag_maps_onto_the_walls(tmp_path: Path) -> None:
 
 
 @pytest.fixture(scope="module")
-def corridor_scores(tmp_path_factory: pytest.TempPathFactory) -> tuple[float, float]:
+def corridor(tmp_path_factory: pytest.TempPathFactory) -> tuple[TargetBag, Path]:
     tmp = tmp_path_factory.mktemp("corridor")
     bag = corridor_bag(tmp / "b.bag", seed=0)
     assert bag.misses > 0  # the specular misses are in the bag
-    return _scores(bag, tmp)
+    return bag, tmp
+
+
+@pytest.fixture(scope="module")
+def corridor_scores(corridor: tuple[TargetBag, Path]) -> tuple[float, float]:
+    return _scores(*corridor)
 
 
 def test_a_sonar_ring_bag_covers_its_hits_and_lies_mostly_on_the_walls(corridor_scores: tuple[float, float]) -> None:
@@ -57,3 +63,15 @@ def test_a_sonar_ring_bag_covers_its_hits_and_lies_mostly_on_the_walls(corridor_
 @pytest.mark.xfail(strict=True, reason="issue 15: the default puts ~93 % of a wide sonar ring's points on a surface")
 def test_a_sonar_ring_bag_meets_the_precision_target(corridor_scores: tuple[float, float]) -> None:
     assert corridor_scores[0] >= 0.95
+
+
+def test_the_spread_model_maps_both_kinds_of_bag_onto_the_walls(
+    corridor: tuple[TargetBag, Path], tmp_path: Path
+) -> None:
+    # Measured (tools/bag_targets.py): B seed 0 0.996 / 0.962, A 0.962 / 1.000 at the preset's threshold 0.7.
+    on_surface, covered = _scores(corridor[0], tmp_path, "--preset", "spread")
+    assert on_surface >= 0.95
+    assert covered >= 0.90
+    on_surface, covered = _scores(ptz_room_bag(tmp_path / "a"), tmp_path, "--preset", "spread")
+    assert on_surface >= 0.95
+    assert covered >= 0.90

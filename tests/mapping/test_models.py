@@ -249,7 +249,7 @@ def test_default_names_the_measured_model_and_the_presets_pair_it_with_a_method(
     assert DEFAULT_MODEL == "bounded" and resolve_model("default") == Bounded()
     assert VoxelMap(model="default").model == Bounded()
     assert preset("thesis") == Preset("bayes", "murphy") and preset("default") == Preset("logodds", "default", 0.7)
-    with pytest.raises(ConfigError, match=r"unknown preset 'octomap' \(known: default, thesis\)"):
+    with pytest.raises(ConfigError, match=r"unknown preset 'octomap' \(known: default, thesis, spread\)"):
         preset("octomap")
 
 
@@ -260,6 +260,7 @@ def test_presets_carry_their_occupied_threshold() -> None:
 
     assert occupied_threshold("logodds", DEFAULT_MODEL) == PRESETS["default"].occupied_threshold == 0.7
     assert occupied_threshold("bayes", "murphy") == PRESETS["thesis"].occupied_threshold == 0.5
+    assert occupied_threshold("logodds", "spread") == PRESETS["spread"].occupied_threshold == 0.7
     assert occupied_threshold("logodds", "elfes") == occupied_threshold("logodds", "murphy") == 0.5
     with pytest.raises(ConfigError, match=r"occupied_threshold must be within \[0\.5, 1\), got 1\.0"):
         Preset("logodds", "default", occupied_threshold=1.0)

@@ -7,7 +7,11 @@
   one strong or several agreeing hits);
 * ``thesis``: the thesis's method, Bayes fusion by formula 4 with the prior 0.98, Murphy's model, the IR read
   on the beam's axis (our term: :attr:`~rescuemap.mapping.sensors.SensorSpec.angular_term`, the sensors'
-  default): what the experiment's main runs use; occupied above 0.5.
+  default): what the experiment's main runs use; occupied above 0.5;
+* ``spread``: log-odds fusion with the ``spread`` model (:class:`~rescuemap.mapping.models.Spread`: the bounded
+  model with its Region I evidence spread over the arc, for sonar rings of 15 to 30 degree beams), occupied
+  above 0.7 as the default: the model is built for a threshold above one reading's evidence (an arc alone stays
+  below it), and at 0.5 every arc seen once is exported again (the README's bag targets).
 """
 
 from __future__ import annotations
@@ -41,6 +45,7 @@ class Preset:
 PRESETS: dict[str, Preset] = {
     "default": Preset("logodds", "default", occupied_threshold=0.7),
     "thesis": Preset("bayes", "murphy"),
+    "spread": Preset("logodds", "spread", occupied_threshold=0.7),
 }
 
 

@@ -10,11 +10,10 @@ A reading ``A`` with tolerance ``E`` splits the beam into:
 the max range, ``beta`` the beam half angle.
 
 That is Murphy's model; the others (bounded, OctoMap's constant, Elfes's profiles, the learned one, the
-bounded one spread over the arc) are
-described in :mod:`rescuemap.mapping.models`, which gives each a kernel code and a parameter row. Every model is
-written once: ``_voxel_value`` (P(occupied) of a voxel from its ``r``, ``alpha`` and region under the model's
-code and row, the dumb method's 0/1, a no-return's cap and weight) serves the point-wise formula
-:func:`occupancy` and both kernels. A reading reaches the kernels as a beam
+bounded one spread over the arc) are described in :mod:`rescuemap.mapping.models`, which gives each a kernel
+code and a parameter row. Every model is written once: ``_voxel_value`` (P(occupied) of a voxel from its
+``r``, ``alpha`` and region under the model's code and row, the dumb method's 0/1, a no-return's cap and
+weight) serves the point-wise formula :func:`occupancy` and both kernels. A reading reaches the kernels as a beam
 (:mod:`rescuemap.mapping.beams`: the one preparation, error band and checks included), and :func:`beam_voxels`
 turns a beam into the voxels of its cone (sonar) or line (IR), each voxel at most once, for
 :func:`reading_voxels` and for the map's insertion loop alike.

@@ -72,7 +72,7 @@ def test_presets_add_their_fusion_and_model_beside_the_product() -> None:
     assert default.run_key().fusion(default.experiment(c)) == LogOdds()
     # "default" is resolved to the model chosen by measurement.
     assert default.run_key().sensor_model(default.experiment(c)) == DEFAULT_MODEL
-    with pytest.raises(ConfigError, match=r"s\.toml:2: \[sweep\] presets must be one of default, thesis"):
+    with pytest.raises(ConfigError, match=r"s\.toml:2: \[sweep\] presets must be one of default, thesis, spread"):
         parse_sweep_config('[sweep]\npresets = ["fast"]\n', "s.toml")
 
 
