@@ -7,8 +7,9 @@ the exported points on a surface and >= 90 % of the true hits covered. Bag B (th
 driving the L corridor, noise and specular misses, ROS 1) covers its hits but puts about 93 % of its points on a
 surface (``tools/bag_targets.py``; the README's "Choosing the default sensor model"): the remaining points are
 Region I arcs of wide beams that no later reading carves. Its precision target is kept as a strict expected
-failure, so that the day the default meets it this test says so. The ``spread`` model (the bounded one with
-its Region I evidence spread over the arc) meets both targets on both bags.
+failure, so that the day the default meets it this test says so. The ``spread`` preset (log-odds, the bounded
+model with its Region I evidence spread over the arc, threshold 0.7) meets both targets on both bags; it is not
+the default because the embedded kernel does not run it.
 """
 
 from __future__ import annotations

@@ -154,6 +154,8 @@ def test_cpu_runs_the_default_model_by_default(capsys: pytest.CaptureFixture[str
     [
         (["--model", "constant"], "the embedded kernel implements the murphy and bounded models, not 'constant'"),
         (["--model", "learned"], "the embedded kernel implements the murphy and bounded models, not 'learned'"),
+        # A spread model holds the bounded one's terms but is not it: the kernel must not run it as either.
+        (["--model", "spread"], "the embedded kernel implements the murphy and bounded models, not 'spread'"),
         (["--bounded", "--model", "murphy"], "--bounded asks for the bounded model, but --model murphy was given"),
     ],
 )
