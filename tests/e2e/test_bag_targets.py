@@ -35,9 +35,14 @@ def _scores(bag: TargetBag, tmp_path: Path, *options: str) -> tuple[float, float
     return cloud_scores(read_ply(ply).points, bag.surfaces, bag.hits)
 
 
-def test_a_ptz_raster_bag_maps_onto_the_walls(tmp_path: Path) -> None:
-    bag = ptz_room_bag(tmp_path / "a")  # the thesis-like raster: a stop every half beam
-    on_surface, covered = _scores(bag, tmp_path)
+@pytest.fixture(scope="module")
+def room(tmp_path_factory: pytest.TempPathFactory) -> tuple[TargetBag, Path]:
+    tmp = tmp_path_factory.mktemp("room")
+    return ptz_room_bag(tmp / "a"), tmp  # the thesis-like raster: a stop every half beam
+
+
+def test_a_ptz_raster_bag_maps_onto_the_walls(room: tuple[TargetBag, Path]) -> None:
+    on_surface, covered = _scores(*room)
     assert on_surface >= 0.95
     assert covered >= 0.90
 
@@ -66,13 +71,10 @@ def test_a_sonar_ring_bag_meets_the_precision_target(corridor_scores: tuple[floa
     assert corridor_scores[0] >= 0.95
 
 
-def test_the_spread_model_maps_both_kinds_of_bag_onto_the_walls(
-    corridor: tuple[TargetBag, Path], tmp_path: Path
-) -> None:
-    # Measured (tools/bag_targets.py): B seed 0 0.996 / 0.962, A 0.962 / 1.000 at the preset's threshold 0.7.
-    on_surface, covered = _scores(corridor[0], tmp_path, "--preset", "spread")
-    assert on_surface >= 0.95
-    assert covered >= 0.90
-    on_surface, covered = _scores(ptz_room_bag(tmp_path / "a"), tmp_path, "--preset", "spread")
+@pytest.mark.parametrize("kind", ["room", "corridor"])
+def test_the_spread_preset_maps_both_kinds_of_bag_onto_the_walls(kind: str, request: pytest.FixtureRequest) -> None:
+    # Measured (tools/bag_targets.py, threshold 0.7): A 0.962 / 1.000, B seed 0 0.996 / 1.000.
+    bag, tmp = request.getfixturevalue(kind)
+    on_surface, covered = _scores(bag, tmp, "--preset", "spread")
     assert on_surface >= 0.95
     assert covered >= 0.90

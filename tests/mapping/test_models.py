@@ -121,8 +121,9 @@ def test_no_return_weight_moves_free_evidence_towards_one_half() -> None:
     assert _p(Constant(no_return_weight=0.0), inf)[0] == 0.5
     # Elfes carves a no-return to R: E_r = 1 - (3.5 / 10)^2.
     assert _p(Elfes(no_return_weight=0.5), inf)[0] == pytest.approx(0.5 - 0.5 * 0.2 * (1.0 - 0.35**2))
-    # Spread carves a no-return as the bounded model does, weighted: 0.5 - 0.25 (0.5 - 0.0875).
-    assert _p(Spread(no_return_weight=0.25), inf)[0] == pytest.approx(0.5 - 0.25 * (0.5 - 0.0875))
+    # Spread carves a no-return as the bounded model does, weighted by its measured 1/4 unless told otherwise.
+    assert _p("spread", inf)[0] == _p(Spread(no_return_weight=0.25), inf)[0] == pytest.approx(0.5 - 0.25 * 0.4125)
+    assert _p(Spread(no_return_weight=1.0), inf)[0] == pytest.approx(0.0875)
     # Murphy's free evidence above 0.5 (near the range and beam edge) is capped at 0.5 for a no-return.
     p, region = occupancy(9.9, math.radians(14.9), **{**BOOK, "reading": inf})
     assert region.tolist() == 2 and float(p) == 0.5

@@ -266,7 +266,9 @@ class Learned(SensorModel):
 class Spread(SensorModel):
     """The bounded model with its Region I evidence spread over the arc (module doc); ``footprint_m`` is the
     radius of the patch of surface one echo stands for (0.2 m measured on the bags of issue 15: the README's
-    "Choosing the default sensor model").
+    "Choosing the default sensor model"). Its no-return weight is 1/4 unless given: on the same bags it keeps
+    0.98-1.00 of the true hits covered against 0.92-0.96 at weight 1 (a specular miss no longer erases the wall
+    the arcs agreed on), with the same share of points on a surface.
 
     Raises:
         ConfigError: a parameter is out of range (``max_occupied`` in (0, 1], ``footprint_m`` a finite number > 0).
@@ -274,6 +276,7 @@ class Spread(SensorModel):
 
     name: ClassVar[str] = "spread"
     code: ClassVar[int] = SPREAD
+    no_return_weight: float = 0.25
     max_occupied: float = 0.98
     footprint_m: float = 0.2
 
