@@ -40,9 +40,8 @@ The models:
   readings agree (the wall) does the evidence rise above it; near readings, with small arcs, count most.
   Region II is the bounded model's (a first echo at ``A`` says the whole cone before it is empty), and so is a
   line (``beta = 0``, ``n = 1``) and a narrow beam close by (``n`` near 1). The form is the project's; the idea
-  of spreading an arc's evidence over its voxels is Moravec and Elfes's (ICRA 1985: the occupied probability
-  of the arc "normalized" over it) and Konolige's (*Improved occupancy grids for map building*, Autonomous
-  Robots 4, 1997), kept to a per-voxel formula.
+  that one echo's occupied evidence is shared by the arc, not given whole to each of its cells, goes back to
+  Moravec and Elfes (ICRA 1985, cited above), here kept to a per-voxel formula.
 
 Every model has ``no_return_weight`` ``w`` in [0, 1]: how strongly a no-return reading (REP 117 ``+Inf`` or the
 max range: a specular miss as much as empty space) carves free space. Its Region II value ``p`` is first capped
