@@ -76,6 +76,7 @@ from rescuemap.mapping.models import (
     BOUNDED,
     CONSTANT,
     ELFES,
+    MURPHY,
     NO_RETURN_SLOT,
     ModelLike,
     resolve_model,
@@ -421,7 +422,90 @@ def _cone_columns(
     )
 
 
-@kernel
+@kernel(inline="always")
+def _capsule_span(x: float, ex: float, ey: float, rho: float) -> tuple[float, float]:
+    """The interval of y on the line at ``x`` within ``rho`` of the segment from (0, 0) to (ex, ey): (lo, hi),
+    lo > hi when the line misses it."""
+    lo = math.inf
+    hi = -math.inf
+    # The discs around the segment's ends.
+    h2 = rho * rho - x * x
+    if h2 >= 0.0:
+        h = math.sqrt(h2)
+        lo, hi = -h, h
+    h2 = rho * rho - (x - ex) * (x - ex)
+    if h2 >= 0.0:
+        h = math.sqrt(h2)
+        lo = min(lo, ey - h)
+        hi = max(hi, ey + h)
+    # The rectangle between them: s = x ux + y uy along the segment in [0, L], q = y ux - x uy across it within rho.
+    length = math.sqrt(ex * ex + ey * ey)
+    if length > 0.0:
+        ux = ex / length
+        uy = ey / length
+        a = -math.inf
+        b = math.inf
+        if uy != 0.0:
+            s0 = -x * ux / uy
+            s1 = (length - x * ux) / uy
+            a = max(a, min(s0, s1))
+            b = min(b, max(s0, s1))
+        elif x * ux < 0.0 or x * ux > length:
+            a, b = 1.0, -1.0
+        if ux != 0.0:
+            q0 = (x * uy - rho) / ux
+            q1 = (x * uy + rho) / ux
+            a = max(a, min(q0, q1))
+            b = min(b, max(q0, q1))
+        elif abs(x * uy) > rho:
+            a, b = 1.0, -1.0
+        if a <= b:
+            lo = min(lo, a)
+            hi = max(hi, b)
+    return lo, hi
+
+
+@kernel(inline="always")
+def _brick_values(
+    nv: int, n: int, vwxy2: NDArray[np.float64], vtxy: NDArray[np.float64], vwz: NDArray[np.float64],
+    vin: NDArray[np.bool_], dz: float, rmax2: float, cos_b: float, lo_band: float, series: bool, code: int,
+    prm: tuple[float, ...], reading: float, tol: float, max_range: float, inv_r: float, beta: float, inv_b: float,
+    binary: bool, out_p: NDArray[np.float64], out_region: NDArray[np.int8],
+) -> int:  # fmt: skip
+    """P and region of one brick's ``nv`` candidate voxels of a cone into ``out_*[n:n + nv]``, whether each is
+    inside into ``vin``; returns how many are not (a column's interval is widened against rounding).
+
+    ``vwxy2``, ``vtxy`` and ``vwz`` give each candidate's centre relative to the apex: its column's squared
+    horizontal distance and horizontal part of the dot product with the axis, and its height. ``series``: every
+    voxel inside the cone is close enough to the axis for acos's series (see :func:`cone_kernel`).
+    """
+    outside = 0
+    for v in range(nv):
+        wz = vwz[v]
+        r2 = vwxy2[v] + wz * wz
+        r = math.sqrt(r2)
+        ca = (vtxy[v] + wz * dz) / r
+        inside = r2 <= rmax2 and (r == 0.0 or ca >= cos_b)
+        # A centre on the axis can give ca a rounding above 1: alpha is then 0, never NaN.
+        x = max(1.0 - ca, 0.0)
+        # acos near 1 by its series (relative error < 1e-8 for x < 0.01), else the library.
+        if series or x < 0.01:
+            alpha = math.sqrt(2.0 * x) * (1.0 + x * (1.0 / 12.0 + x * (3.0 / 160.0)))
+        else:
+            alpha = math.acos(ca)
+        if r == 0.0:
+            alpha = 0.0
+        reg = 2 if r < lo_band else 1
+        out_p[n + v] = _voxel_value(
+            code, prm, r, alpha, reading, tol, reg, max_range, inv_r, beta, inv_b, ANGULAR_CONE, binary
+        )
+        out_region[n + v] = reg
+        vin[v] = inside
+        outside += 0 if inside else 1
+    return outside
+
+
+@kernel(error_model="numpy")
 def cone_kernel(
     apex: NDArray[np.float64],
     d: NDArray[np.float64],
@@ -470,87 +554,115 @@ def cone_kernel(
     ctxy = np.empty(64, np.float64)
     cbase = np.empty(64, np.int64)
     active = np.empty(64, np.int64)
+    # Per candidate voxel of one brick (at most 512): the terms of its r and alpha, and whether it is inside.
+    vwxy2 = np.empty(512, np.float64)
+    vtxy = np.empty(512, np.float64)
+    vwz = np.empty(512, np.float64)
+    vin = np.empty(512, np.bool_)
+    # A voxel inside has alpha <= beta, so 1 - cos(alpha) <= 1 - cos(beta) (rounding is monotonic): below the
+    # series' bound, every voxel takes the series and the brick's loop has no call to acos (it vectorises).
+    series = 1.0 - cos_b < 0.01
+    # The columns a cone can cross, row by row: a point of the cone lies within rmax*tan(beta) of its axis's
+    # first rmax, so its column lies within that of the axis's projection (padded against rounding: the exact
+    # tests of each column and voxel decide, this only skips columns that cannot hold one).
+    rows = ihi - ilo + 1
+    row_j0 = np.empty(rows, np.int64)
+    row_j1 = np.empty(rows, np.int64)
+    rho = rmax * tan_b + 1e-7 * rmax
+    for di in range(rows):
+        ylo, yhi = _capsule_span((ilo + di + 0.5) * res - ax, rmax * dx, rmax * dy, rho)
+        row_j0[di] = max(jlo, math.ceil((ay + ylo) / res - 0.5)) if ylo <= yhi else 1
+        row_j1[di] = min(jhi, math.floor((ay + yhi) / res - 0.5)) if ylo <= yhi else 0
     for bi in range(ilo >> BRICK_BITS, (ihi >> BRICK_BITS) + 1):
-        for bj in range(jlo >> BRICK_BITS, (jhi >> BRICK_BITS) + 1):
+        # The brick columns of this row of bricks that the rows' spans reach.
+        r0 = max(ilo, bi << BRICK_BITS) - ilo
+        r1 = min(ihi, (bi << BRICK_BITS) + 7) - ilo
+        span0 = 1 << 40
+        span1 = -(1 << 40)
+        for di in range(r0, r1 + 1):
+            if row_j0[di] <= row_j1[di]:
+                span0 = min(span0, row_j0[di])
+                span1 = max(span1, row_j1[di])
+        if span0 > span1:
+            continue
+        for bj in range(span0 >> BRICK_BITS, (span1 >> BRICK_BITS) + 1):
             kmin = 1 << 40
             kmax = -(1 << 40)
             total = 0
             na = 0
-            for c in range(64):
-                i = (bi << BRICK_BITS) + (c >> BRICK_BITS)
-                j = (bj << BRICK_BITS) + (c & 7)
-                if i < ilo or i > ihi or j < jlo or j > jhi:
-                    continue
-                wx = (i + 0.5) * res - ax
-                wy = (j + 0.5) * res - ay
-                lo, hi = _column_interval(wx, wy, dx, dy, dz, cos_b, rmax)
-                if lo > hi:
-                    continue
-                k0 = math.ceil((az + lo) / res - 0.5)
-                k1 = math.floor((az + hi) / res - 0.5)
-                if k0 > k1:
-                    continue
-                ck0[c] = k0
-                ck1[c] = k1
-                cwxy2[c] = wx * wx + wy * wy
-                ctxy[c] = wx * dx + wy * dy
-                cbase[c] = (i + OFFSET) << (2 * BITS) | (j + OFFSET) << BITS
-                kmin = min(kmin, k0)
-                kmax = max(kmax, k1)
-                total += k1 - k0 + 1
-                active[na] = c
-                na += 1
+            for di in range(r0, r1 + 1):
+                i = ilo + di
+                for j in range(max(row_j0[di], bj << BRICK_BITS), min(row_j1[di], (bj << BRICK_BITS) + 7) + 1):
+                    c = (i & 7) << BRICK_BITS | (j & 7)
+                    wx = (i + 0.5) * res - ax
+                    wy = (j + 0.5) * res - ay
+                    lo, hi = _column_interval(wx, wy, dx, dy, dz, cos_b, rmax)
+                    if lo > hi:
+                        continue
+                    k0 = math.ceil((az + lo) / res - 0.5)
+                    k1 = math.floor((az + hi) / res - 0.5)
+                    if k0 > k1:
+                        continue
+                    ck0[c] = k0
+                    ck1[c] = k1
+                    cwxy2[c] = wx * wx + wy * wy
+                    ctxy[c] = wx * dx + wy * dy
+                    cbase[c] = (i + OFFSET) << (2 * BITS) | (j + OFFSET) << BITS
+                    kmin = min(kmin, k0)
+                    kmax = max(kmax, k1)
+                    total += k1 - k0 + 1
+                    active[na] = c
+                    na += 1
             if total == 0:
                 continue
             if n + total > cap:
                 return int(-2 * (cap + total))
             for bk in range(kmin >> BRICK_BITS, (kmax >> BRICK_BITS) + 1):
                 klo = bk << BRICK_BITS
+                # The brick's candidates (its columns' k ranges, in key order), keyed straight into the output.
+                nv = 0
                 for t in range(na):
                     c = active[t]
                     if ck1[c] < klo or ck0[c] > klo + 7:
                         continue
-                    wxy2 = cwxy2[c]
-                    txy = ctxy[c]
-                    base = cbase[c]
                     for k in range(max(ck0[c], klo), min(ck1[c], klo + 7) + 1):
-                        wz = (k + 0.5) * res - az
-                        r2 = wxy2 + wz * wz
-                        if r2 > rmax2:
-                            continue
-                        r = math.sqrt(r2)
-                        if r > 0.0:
-                            ca = (txy + wz * dz) / r
-                            if ca < cos_b:
-                                continue
-                            # A centre on the axis can give ca a rounding above 1: alpha is then 0, never NaN.
-                            x = max(1.0 - ca, 0.0)
-                            # acos near 1 by its series (relative error < 1e-8 for x < 0.01), else the library.
-                            if x < 0.01:
-                                alpha = math.sqrt(2.0 * x) * (1.0 + x * (1.0 / 12.0 + x * (3.0 / 160.0)))
-                            else:
-                                alpha = math.acos(ca)
-                        else:
-                            alpha = 0.0
-                        reg = 2 if r < lo_band else 1
-                        out_keys[n] = base | (k + OFFSET)
-                        out_p[n] = _voxel_value(
-                            code,
-                            prm,
-                            r,
-                            alpha,
-                            reading,
-                            tol,
-                            reg,
-                            max_range,
-                            inv_r,
-                            beta,
-                            inv_b,
-                            ANGULAR_CONE,
-                            binary,
-                        )
-                        out_region[n] = reg
-                        n += 1
+                        vwxy2[nv] = cwxy2[c]
+                        vtxy[nv] = ctxy[c]
+                        vwz[nv] = (k + 0.5) * res - az
+                        out_keys[n + nv] = cbase[c] | (k + OFFSET)
+                        nv += 1
+                # Specialised with constants for the common models, so that the loop has no branch left with a
+                # library call in it (acos, exp) and compiles to vector instructions; the values are the same.
+                if series and binary:
+                    outside = _brick_values(
+                        nv, n, vwxy2, vtxy, vwz, vin, dz, rmax2, cos_b, lo_band, True, MURPHY, prm, reading, tol,
+                        max_range, inv_r, beta, inv_b, True, out_p, out_region,
+                    )  # fmt: skip
+                elif series and code == MURPHY:
+                    outside = _brick_values(
+                        nv, n, vwxy2, vtxy, vwz, vin, dz, rmax2, cos_b, lo_band, True, MURPHY, prm, reading, tol,
+                        max_range, inv_r, beta, inv_b, False, out_p, out_region,
+                    )  # fmt: skip
+                elif series and code == BOUNDED:
+                    outside = _brick_values(
+                        nv, n, vwxy2, vtxy, vwz, vin, dz, rmax2, cos_b, lo_band, True, BOUNDED, prm, reading, tol,
+                        max_range, inv_r, beta, inv_b, False, out_p, out_region,
+                    )  # fmt: skip
+                else:
+                    outside = _brick_values(
+                        nv, n, vwxy2, vtxy, vwz, vin, dz, rmax2, cos_b, lo_band, series, code, prm, reading, tol,
+                        max_range, inv_r, beta, inv_b, binary, out_p, out_region,
+                    )  # fmt: skip
+                if outside:
+                    m = n
+                    for v in range(nv):
+                        if vin[v]:
+                            out_keys[m] = out_keys[n + v]
+                            out_p[m] = out_p[n + v]
+                            out_region[m] = out_region[n + v]
+                            m += 1
+                    nv -= outside
+                n += nv
     return n
 
 
