@@ -114,6 +114,74 @@ def test_cone_is_exactly_the_voxel_centres_inside(
     np.testing.assert_array_equal(v.region, region)
 
 
+_AXES = [
+    (0.0, 0.0, 1.0), (0.0, 0.0, -1.0), (1.0, 0.0, 0.0), (0.0, -1.0, 0.0), (1.0, 1.0, 0.0), (-1.0, 1.0, 1.0),
+    (0.3, -0.2, 0.93), (1e-9, 0.0, 1.0), (0.7, 0.1, -0.05),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize("beta", [SONAR.half_angle_rad, 0.2, 0.6])
+@pytest.mark.parametrize("axis", _AXES)
+def test_cone_is_the_voxel_centres_inside_along_the_grid_s_axes(axis: tuple[float, float, float], beta: float) -> None:
+    """The kernel tests only the columns within rmax tan(beta) of the axis's projection (and, for a beam as narrow
+    as the thesis's, runs the brick loop without acos): along axes and diagonals of the grid, with the apex on a
+    voxel corner, where those bounds and a column's interval are tightest, it holds every voxel whose centre is
+    inside, and the point-wise formula's P."""
+    d = np.array(axis) / np.linalg.norm(axis)
+    origin = np.array([0.4, -0.2, 0.1])
+    spec = SensorSpec("sonar", "cone", half_angle_rad=beta, max_error_m=0.05)
+    res = 0.05
+    reading = 1.3 if beta < 0.5 else 0.6
+    v = reading_voxels(spec, _pose(origin, d), reading, res, model="bounded")
+    rmax = reading + float(spec.error_at(reading)) + res / 2
+    got = set(v.keys.tolist())
+    assert len(got) == v.keys.size
+    for key in got ^ _brute_cone(origin, d, beta, rmax, res):
+        c = centers_of(unpack_keys([key]), res)[0] - origin
+        r = np.linalg.norm(c)
+        assert abs(r - rmax) < 1e-9 or abs(c @ d / r - math.cos(beta)) < 1e-9
+    c = centers_of(v.ijk, res) - origin
+    r = np.linalg.norm(c, axis=1)
+    alpha = np.arccos(np.clip(c @ d / np.maximum(r, 1e-300), -1, 1))
+    p, region = occupancy(
+        r, alpha, reading=reading, tolerance=rmax - reading, max_range=5.0, half_angle=beta, model="bounded"
+    )
+    np.testing.assert_allclose(v.p_occupied, p, atol=1e-7)
+    np.testing.assert_array_equal(v.region, region)
+    dumb = reading_voxels(spec, _pose(origin, d), reading, res, binary=True)
+    np.testing.assert_array_equal(dumb.p_occupied, np.where(dumb.region == 1, 1.0, 0.0))
+
+
+@pytest.mark.parametrize(
+    ("kind", "voxels", "digest"),
+    [
+        ("murphy", 58135, "549cabe349e5fb66"),
+        ("bounded", 58135, "754f6b1e6ec86dd3"),
+        ("dumb", 56477, "b3f72e965a75be58"),
+    ],
+)
+def test_the_cone_kernel_s_output_is_pinned_to_the_bit(kind: str, voxels: int, digest: str) -> None:
+    """81 readings of the thesis's raster scan of the box room at 0.02 m: the voxels, P and regions are those the
+    kernel gave before it was vectorised, bit for bit (the digest of the scalar kernel, session 5). Only sqrt,
+    division and arithmetic enter these models' values (no acos: the beam is narrow; no exp), which IEEE 754
+    rounds the same on every machine."""
+    import hashlib
+
+    from rescuemap.arenas.synthetic import BoxRoom, raster_poses
+
+    scan = raster_poses(SONAR, (0.8, 1.5, 0.0), 4 * SONAR.half_angle_rad)[::4]
+    dist = BoxRoom().read(SONAR, raster_poses(SONAR, (0.8, 1.5, 0.0), 4 * SONAR.half_angle_rad),
+                          np.random.default_rng(0))[::4]  # fmt: skip
+    kw: dict[str, object] = {"binary": True, "ideal": True} if kind == "dumb" else {"model": kind}
+    h = hashlib.sha256()
+    n = 0
+    for pose, reading in zip(scan, dist, strict=True):
+        v = reading_voxels(SONAR, pose, float(reading), 0.02, **kw)  # type: ignore[arg-type]
+        h.update(v.keys.tobytes() + v.p_occupied.tobytes() + v.region.tobytes())
+        n += v.keys.size
+    assert (n, h.hexdigest()[:16]) == (voxels, digest)
+
+
 def test_cone_volume_matches_geometry() -> None:
     # A reading at 4.9 m: the cone (r <= A + E + res/2, alpha <= beta) holds V / res^3 voxels.
     res = 0.02
