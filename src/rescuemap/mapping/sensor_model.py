@@ -423,46 +423,45 @@ def _cone_columns(
 
 
 @kernel(inline="always")
-def _capsule_span(x: float, ex: float, ey: float, rho: float) -> tuple[float, float]:
-    """The interval of y on the line at ``x`` within ``rho`` of the segment from (0, 0) to (ex, ey): (lo, hi),
-    lo > hi when the line misses it."""
+def _edge_span(
+    x: float, x0: float, y0: float, x1: float, y1: float, pad: float, lo: float, hi: float
+) -> tuple[float, float]:
+    """(lo, hi) grown by where the line at ``x`` crosses the segment from (x0, y0) to (x1, y1), if it passes
+    within ``pad`` of its ends' x (then at the nearer end)."""
+    if min(x0, x1) - pad <= x <= max(x0, x1) + pad:
+        if x0 == x1:
+            return min(lo, y0, y1), max(hi, y0, y1)
+        t = min(max((x - x0) / (x1 - x0), 0.0), 1.0)
+        y = y0 + t * (y1 - y0)
+        return min(lo, y), max(hi, y)
+    return lo, hi
+
+
+@kernel(inline="always")
+def _hull_span(x: float, ex: float, ey: float, rho: float, pad: float) -> tuple[float, float]:
+    """The interval of y on the line at ``x`` inside the convex hull of (0, 0) and the disc of radius ``rho``
+    around (ex, ey), grown by ``pad``: (lo, hi), lo > hi when the line misses it. The hull is the disc and the
+    triangle of (0, 0) and the points where the disc's two tangents from (0, 0) touch it (the disc alone when it
+    holds (0, 0))."""
     lo = math.inf
     hi = -math.inf
-    # The discs around the segment's ends.
-    h2 = rho * rho - x * x
+    r = rho + pad
+    h2 = r * r - (x - ex) * (x - ex)
     if h2 >= 0.0:
         h = math.sqrt(h2)
-        lo, hi = -h, h
-    h2 = rho * rho - (x - ex) * (x - ex)
-    if h2 >= 0.0:
-        h = math.sqrt(h2)
-        lo = min(lo, ey - h)
-        hi = max(hi, ey + h)
-    # The rectangle between them: s = x ux + y uy along the segment in [0, L], q = y ux - x uy across it within rho.
-    length = math.sqrt(ex * ex + ey * ey)
-    if length > 0.0:
-        ux = ex / length
-        uy = ey / length
-        a = -math.inf
-        b = math.inf
-        if uy != 0.0:
-            s0 = -x * ux / uy
-            s1 = (length - x * ux) / uy
-            a = max(a, min(s0, s1))
-            b = min(b, max(s0, s1))
-        elif x * ux < 0.0 or x * ux > length:
-            a, b = 1.0, -1.0
-        if ux != 0.0:
-            q0 = (x * uy - rho) / ux
-            q1 = (x * uy + rho) / ux
-            a = max(a, min(q0, q1))
-            b = min(b, max(q0, q1))
-        elif abs(x * uy) > rho:
-            a, b = 1.0, -1.0
-        if a <= b:
-            lo = min(lo, a)
-            hi = max(hi, b)
-    return lo, hi
+        lo, hi = ey - h, ey + h
+    d2 = ex * ex + ey * ey
+    if d2 > rho * rho:
+        d = math.sqrt(d2)
+        ux, uy = ex / d, ey / d
+        s = rho / d
+        c = math.sqrt(max(1.0 - s * s, 0.0))
+        t1x, t1y = ex - rho * (s * ux + c * uy), ey - rho * (s * uy - c * ux)
+        t2x, t2y = ex - rho * (s * ux - c * uy), ey - rho * (s * uy + c * ux)
+        lo, hi = _edge_span(x, 0.0, 0.0, t1x, t1y, pad, lo, hi)
+        lo, hi = _edge_span(x, 0.0, 0.0, t2x, t2y, pad, lo, hi)
+        lo, hi = _edge_span(x, t1x, t1y, t2x, t2y, pad, lo, hi)
+    return lo - pad, hi + pad
 
 
 @kernel(inline="always")
@@ -562,15 +561,17 @@ def cone_kernel(
     # A voxel inside has alpha <= beta, so 1 - cos(alpha) <= 1 - cos(beta) (rounding is monotonic): below the
     # series' bound, every voxel takes the series and the brick's loop has no call to acos (it vectorises).
     series = 1.0 - cos_b < 0.01
-    # The columns a cone can cross, row by row: a point of the cone lies within rmax*tan(beta) of its axis's
-    # first rmax, so its column lies within that of the axis's projection (padded against rounding: the exact
-    # tests of each column and voxel decide, this only skips columns that cannot hold one).
+    # The columns a cone can cross, row by row: the cone lies in the hull of its apex and the disc of radius
+    # rmax*tan(beta) at rmax along its axis, so its columns lie in the hull of the apex's and the disc's
+    # projections, and the disc's projection in the disc of that radius (padded against rounding: the exact tests
+    # of each column and voxel decide, this only skips columns that cannot hold one).
     rows = ihi - ilo + 1
     row_j0 = np.empty(rows, np.int64)
     row_j1 = np.empty(rows, np.int64)
-    rho = rmax * tan_b + 1e-7 * rmax
+    rho = rmax * tan_b
+    pad = 1e-7 * rmax
     for di in range(rows):
-        ylo, yhi = _capsule_span((ilo + di + 0.5) * res - ax, rmax * dx, rmax * dy, rho)
+        ylo, yhi = _hull_span((ilo + di + 0.5) * res - ax, rmax * dx, rmax * dy, rho, pad)
         row_j0[di] = max(jlo, math.ceil((ay + ylo) / res - 0.5)) if ylo <= yhi else 1
         row_j1[di] = min(jhi, math.floor((ay + yhi) / res - 0.5)) if ylo <= yhi else 0
     for bi in range(ilo >> BRICK_BITS, (ihi >> BRICK_BITS) + 1):
