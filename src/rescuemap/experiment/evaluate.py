@@ -29,8 +29,10 @@ evaluate`` give them (:class:`~rescuemap.experiment.keyed.Keyed`).
 from __future__ import annotations
 
 import math
+import weakref
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -41,6 +43,7 @@ from rescuemap.errors import ConfigError
 from rescuemap.experiment.config import SENSORS
 from rescuemap.experiment.keyed import Keyed, key
 from rescuemap.experiment.metrics import (
+    Observer,
     ThresholdCurve,
     by_range,
     common_indices,
@@ -48,7 +51,6 @@ from rescuemap.experiment.metrics import (
     heldout_beams,
     kl_to_reference,
     near_max,
-    observed_range,
     threshold_curve,
 )
 from rescuemap.experiment.truth import Truth
@@ -94,6 +96,56 @@ WEIGHTED_MEAN_FORMULA = (
 )
 
 
+_T = TypeVar("_T")
+#: P(occupied) of a map, computed once per state of the map: a run's test map is judged, counted and compared
+#: with its reference (five conversions of millions of values otherwise). Keyed by the map's identity and checked
+#: against its ``values`` array, which the map lists anew whenever it changes.
+_PROBABILITIES: dict[int, tuple[weakref.ref[VoxelMap], NDArray[np.float32], NDArray[np.float64]]] = {}
+#: What judging derives from a visibility alone (the observers' lookup grids, the mask's ranges, the grown mask),
+#: kept while the visibility lives: it is the same for every map of the position, and it was most of an IR run's
+#: judging.
+_DERIVED: weakref.WeakKeyDictionary[Visibility, dict[tuple[Any, ...], Any]] = weakref.WeakKeyDictionary()
+
+
+def _probabilities(m: VoxelMap) -> NDArray[np.float64]:
+    values = m.values
+    hit = _PROBABILITIES.get(id(m))
+    if hit is not None and hit[0]() is m and hit[1] is values:
+        return hit[2]
+    p = m.probabilities()
+    p.flags.writeable = False  # shared by every caller
+    if hit is None or hit[0]() is not m:
+        weakref.finalize(m, _PROBABILITIES.pop, id(m), None)
+    _PROBABILITIES[id(m)] = (weakref.ref(m), values, p)
+    return p
+
+
+def _derived(vis: Visibility, key: tuple[Any, ...], make: Callable[[], _T]) -> _T:
+    cache = _DERIVED.setdefault(vis, {})
+    if key not in cache:
+        cache[key] = make()
+    out: _T = cache[key]
+    return out
+
+
+def _compared(noisy: VoxelMap, reference: VoxelMap) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """The common voxels of two maps (:func:`~rescuemap.experiment.metrics.common_indices`), found once for the
+    three comparisons of a run (the thesis's statistic, the KL divergence, the statistic against the prior)."""
+    if noisy.resolution_m != reference.resolution_m:
+        raise ConfigError(f"the maps have different resolutions ({noisy.resolution_m} and {reference.resolution_m} m)")
+    nk, rk = noisy.keys, reference.keys
+    last = _COMMON[0]
+    if last is not None and last[0] is nk and last[1] is rk:
+        return last[2], last[3]
+    ia, ib = common_indices(nk, rk)
+    _COMMON[0] = (nk, rk, ia, ib)
+    return ia, ib
+
+
+#: The last pair of key arrays :func:`_compared` was asked about, and their common indices.
+_COMMON: list[tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]] | None] = [None]
+
+
 @dataclass(frozen=True)
 class ThesisStats(Keyed):
     """Absolute difference of P(occupied) over the voxels in both maps (``common``); ``histogram`` counts it
@@ -113,10 +165,8 @@ def thesis_statistics(noisy: VoxelMap, reference: VoxelMap) -> ThesisStats:
     Raises:
         ConfigError: the two maps have different resolutions.
     """
-    if noisy.resolution_m != reference.resolution_m:
-        raise ConfigError(f"the maps have different resolutions ({noisy.resolution_m} and {reference.resolution_m} m)")
-    i_n, i_r = common_indices(noisy.keys, reference.keys)
-    e = np.abs(noisy.probabilities()[i_n] - reference.probabilities()[i_r])
+    i_n, i_r = _compared(noisy, reference)
+    e = np.abs(_probabilities(noisy)[i_n] - _probabilities(reference)[i_r])
     hist, _ = np.histogram(e, bins=HIST_BINS)
     n = int(i_n.size)
     return ThesisStats(
@@ -216,7 +266,7 @@ def _ranges(vis: Visibility, sensor: str, centers_m: NDArray[np.float64]) -> NDA
     observed_range` over the sweep's stops): the sonar's for a sonar map, the IR's for an IR map, the nearer of
     the two for a fused one (either may have put the voxel there; the two sit 2 cm apart on the tilt link)."""
     names = STOP_SENSORS if sensor == "both" else (sensor,)
-    ranges = [observed_range(centers_m, *vis.stops_of(n)) for n in names]
+    ranges = [_derived(vis, ("observer", n), lambda n=n: Observer(*vis.stops_of(n))).range(centers_m) for n in names]
     out: NDArray[np.float64] = np.minimum.reduce(ranges)
     return out
 
@@ -253,24 +303,21 @@ def truth_metrics(
     check_range("threshold", threshold, 0.0, 1.0)
     check_int("tolerance_voxels", tolerance_voxels, 0, 10)
     sensor = check_choice("sensor", map_sensor(m) if sensor is None else sensor, SENSORS)
-    keys, probs = m.keys, m.probabilities()
-    d_all = truth.distance_at(keys)
+    keys, probs = m.keys, _probabilities(m)
     # The mask grown by the tolerance once (about 27 keys a mask voxel), then one sorted lookup per map voxel:
     # a map holds millions of voxels, the mask thousands.
-    near_mask = dilate_keys(vis.mask, tolerance_voxels)
-    correct = np.zeros(keys.size, dtype=np.bool_)
-    if near_mask.size:
-        correct = near_mask[np.minimum(np.searchsorted(near_mask, keys), near_mask.size - 1)] == keys
-    seen = truth.surface_keys[np.isin(truth.surface_keys, keys, assume_unique=True)]
+    near_mask = _derived(vis, ("grown", tolerance_voxels), lambda: dilate_keys(vis.mask, tolerance_voxels))
+    correct = _holds(near_mask, keys)
+    seen = truth.surface_keys[_holds(keys, truth.surface_keys)]
     mask_best = near_max(keys, probs, vis.mask, radius_voxels=tolerance_voxels)
     covered = mask_best > threshold
     curve = threshold_curve(probs, correct, mask_best, near_max(keys, probs, seen, radius_voxels=tolerance_voxels))
     at = curve.at(threshold)
     occupied = probs > threshold
     occ = keys[occupied]
-    d_map = d_all[occupied]
+    d_map = truth.distance_at(occ)
     occ_c = centers_of(unpack_keys(occ), res)
-    mask_c = centers_of(unpack_keys(vis.mask), res)
+    mask_c = _derived(vis, ("centers",), lambda: centers_of(unpack_keys(vis.mask), res))
     if occ.size and vis.mask.size:
         tree = cKDTree(occ_c, balanced_tree=False, compact_nodes=False)
         d_truth = np.asarray(tree.query(mask_c, workers=1)[0], dtype=np.float64)
@@ -303,12 +350,20 @@ def truth_metrics(
     )
     h = heldout_beams(keys, probs, vis.free, vis.occupied, threshold=threshold)
     heldout = HeldoutRecord(h.correct, h.wrong, h.unknown, h.false_free_rate, h.voxels, h.occupied_voxels)
-    rng = by_range(
-        _ranges(vis, sensor, occ_c), correct[occupied], _ranges(vis, sensor, mask_c), covered,
-        max_range_m=max_range_m,
-    )  # fmt: skip
+    mask_ranges = _derived(vis, ("mask ranges", sensor), lambda: _ranges(vis, sensor, mask_c))
+    rng = by_range(_ranges(vis, sensor, occ_c), correct[occupied], mask_ranges, covered, max_range_m=max_range_m)
     ranges = RangeCounts(*(tuple(int(v) for v in rng[k]) for k in ("occupied", "correct", "mask", "covered")))
     return Judgement(metrics, heldout, ranges, curve)
+
+
+def _holds(sorted_keys: NDArray[np.int64], query: NDArray[np.int64]) -> NDArray[np.bool_]:
+    """(m,) whether each of ``query`` is one of ``sorted_keys`` (strictly ascending): a sorted lookup, not
+    ``np.isin``'s sort of both arrays together (a map holds millions of voxels, the truth's surface far fewer)."""
+    if sorted_keys.size == 0:
+        return np.zeros(query.size, dtype=np.bool_)
+    at = np.minimum(np.searchsorted(sorted_keys, query), sorted_keys.size - 1)
+    found: NDArray[np.bool_] = sorted_keys[at] == query
+    return found
 
 
 #: The priors of the thesis's statistic against the prior (:func:`thesis_by_prior`).
@@ -330,9 +385,7 @@ def thesis_by_prior(noisy: VoxelMap, reference: VoxelMap, priors: Sequence[float
         raise ConfigError(
             f"the statistic against the prior needs two bayes maps, got {noisy.method} and {reference.method}"
         )
-    if noisy.resolution_m != reference.resolution_m:
-        raise ConfigError(f"the maps have different resolutions ({noisy.resolution_m} and {reference.resolution_m} m)")
-    i_n, i_r = common_indices(noisy.keys, reference.keys)
+    i_n, i_r = _compared(noisy, reference)
     if i_n.size == 0:
         return tuple(math.nan for _ in priors)
     ln = noisy.values[i_n].astype(np.float64) - logit(noisy.fusion.prior)
@@ -360,9 +413,10 @@ def kl_maps(noisy: VoxelMap, reference: VoxelMap) -> float:
     Raises:
         ConfigError: the maps have different resolutions.
     """
-    if noisy.resolution_m != reference.resolution_m:
-        raise ConfigError(f"the maps have different resolutions ({noisy.resolution_m} and {reference.resolution_m} m)")
-    return kl_to_reference(noisy.keys, noisy.probabilities(), reference.keys, reference.probabilities())
+    i_n, i_r = _compared(noisy, reference)
+    return kl_to_reference(
+        noisy.keys, _probabilities(noisy), reference.keys, _probabilities(reference), common=(i_n, i_r)
+    )
 
 
 @dataclass(frozen=True)
@@ -383,7 +437,7 @@ def map_counts(m: VoxelMap) -> MapCounts:
     return MapCounts(
         readings=int(m.stats.readings),
         voxels=n,
-        occupied_at_half=int(np.count_nonzero(m.probabilities() > 0.5)),
+        occupied_at_half=int(np.count_nonzero(_probabilities(m) > 0.5)),
         memory_bytes=int(m.nbytes),
         bytes_per_voxel=m.nbytes / n if n else math.nan,
     )
@@ -416,7 +470,7 @@ def readings_per_voxel(m: VoxelMap, counts: VoxelMap, *, threshold: float = 0.5)
     if not np.array_equal(m.keys, counts.keys):
         raise ConfigError("the count map holds other voxels than the map: it was built from other readings")
     n = counts.values.astype(np.float64)
-    occ = n[m.probabilities() > threshold]
+    occ = n[_probabilities(m) > threshold]
 
     def stat(a: NDArray[np.float64], f: Callable[[NDArray[np.float64]], float]) -> float:
         return float(f(a)) if a.size else math.nan

@@ -69,6 +69,7 @@ __all__ = [
     "RANGE_BIN_M",
     "THRESHOLDS",
     "HeldoutMetrics",
+    "Observer",
     "ThresholdCurve",
     "by_range",
     "common_indices",
@@ -385,6 +386,7 @@ def observed_range(
     voxel: a map holds up to millions of voxels). The origins move a few centimetres with pan and tilt, so a stop
     or two off changes the origin, and the range, by millimetres (a 6 cm lever times a step of 2.5 degrees),
     while the two sensors, 2 cm apart, and the stops of a sweep stay what the bins tell apart.
+    :class:`Observer` keeps the grid for a sweep's many maps.
 
     Args:
         centers_m: (n, 3) voxel centres, metres, world.
@@ -398,30 +400,54 @@ def observed_range(
         ArrayError: arrays of mismatched shapes, no stop, or non-finite values.
         ConfigError: ``grid_deg`` outside [0.01, 10].
     """
-    c = check_array("centers_m", centers_m, (None, 3))
-    o = check_array("stop_origins_m", stop_origins_m, (None, 3))
-    a = check_array("stop_axes", stop_axes, o.shape)
-    check_range("grid_deg", grid_deg, 0.01, 10.0)
-    if o.shape[0] == 0:
-        raise ArrayError("observed_range needs at least one stop")
-    if c.shape[0] == 0:
-        return np.empty(0)
-    cell = math.radians(grid_deg)
-    n_az, n_el = math.ceil(2 * math.pi / cell), math.ceil(math.pi / cell)
-    az_c = (np.arange(n_az) + 0.5) * (2 * math.pi / n_az) - math.pi
-    el_c = (np.arange(n_el) + 0.5) * (math.pi / n_el) - math.pi / 2
-    az_g, el_g = np.meshgrid(az_c, el_c, indexing="ij")
-    dirs = np.stack((np.cos(el_g) * np.cos(az_g), np.cos(el_g) * np.sin(az_g), np.sin(el_g)), axis=-1)
-    _, table = cKDTree(a).query(dirs.reshape(-1, 3), k=1, workers=1)
-    table = np.asarray(table, dtype=np.int64).reshape(n_az, n_el)
-    u = c - o.mean(axis=0)
-    az = np.arctan2(u[:, 1], u[:, 0])
-    el = np.arctan2(u[:, 2], np.hypot(u[:, 0], u[:, 1]))
-    i = np.clip(((az + math.pi) / (2 * math.pi) * n_az).astype(np.int64), 0, n_az - 1)
-    j = np.clip(((el + math.pi / 2) / math.pi * n_el).astype(np.int64), 0, n_el - 1)
-    d = c - o[table[i, j]]
-    out: _F64 = np.sqrt(np.einsum("ij,ij->i", d, d))
-    return out
+    return Observer(stop_origins_m, stop_axes, grid_deg=grid_deg).range(centers_m)
+
+
+class Observer:
+    """:func:`observed_range` for one sweep: the lookup grid of its stops, built once and kept for every map
+    judged on that sweep (the grid's 64,800 cells cost more than an IR map's voxels).
+
+    Raises:
+        ArrayError: arrays of mismatched shapes, no stop, or non-finite values.
+        ConfigError: ``grid_deg`` outside [0.01, 10].
+    """
+
+    def __init__(self, stop_origins_m: ArrayLike, stop_axes: ArrayLike, *, grid_deg: float = OBSERVER_GRID_DEG):
+        o = check_array("stop_origins_m", stop_origins_m, (None, 3))
+        a = check_array("stop_axes", stop_axes, o.shape)
+        check_range("grid_deg", grid_deg, 0.01, 10.0)
+        if o.shape[0] == 0:
+            raise ArrayError("observed_range needs at least one stop")
+        cell = math.radians(grid_deg)
+        n_az, n_el = math.ceil(2 * math.pi / cell), math.ceil(math.pi / cell)
+        az_c = (np.arange(n_az) + 0.5) * (2 * math.pi / n_az) - math.pi
+        el_c = (np.arange(n_el) + 0.5) * (math.pi / n_el) - math.pi / 2
+        az_g, el_g = np.meshgrid(az_c, el_c, indexing="ij")
+        dirs = np.stack((np.cos(el_g) * np.cos(az_g), np.cos(el_g) * np.sin(az_g), np.sin(el_g)), axis=-1)
+        _, table = cKDTree(a).query(dirs.reshape(-1, 3), k=1, workers=1)
+        self._origins = o
+        self._mean = o.mean(axis=0)
+        self._table: _I64 = np.asarray(table, dtype=np.int64).reshape(n_az, n_el)
+        self._n_az, self._n_el = n_az, n_el
+
+    def range(self, centers_m: ArrayLike) -> _F64:
+        """(n,) metres: the range of each voxel centre ``centers_m`` (n, 3) from the stop that observed it.
+
+        Raises:
+            ArrayError: centres not (n, 3) finite metres.
+        """
+        c = check_array("centers_m", centers_m, (None, 3))
+        if c.shape[0] == 0:
+            return np.empty(0)
+        n_az, n_el = self._n_az, self._n_el
+        u = c - self._mean
+        az = np.arctan2(u[:, 1], u[:, 0])
+        el = np.arctan2(u[:, 2], np.hypot(u[:, 0], u[:, 1]))
+        i = np.clip(((az + math.pi) / (2 * math.pi) * n_az).astype(np.int64), 0, n_az - 1)
+        j = np.clip(((el + math.pi / 2) / math.pi * n_el).astype(np.int64), 0, n_el - 1)
+        d = c - self._origins[self._table[i, j]]
+        out: _F64 = np.sqrt(np.einsum("ij,ij->i", d, d))
+        return out
 
 
 def by_range(
@@ -482,9 +508,15 @@ def by_range(
 
 
 def kl_to_reference(
-    test_keys: ArrayLike, test_probabilities: ArrayLike, ref_keys: ArrayLike, ref_probabilities: ArrayLike
+    test_keys: ArrayLike,
+    test_probabilities: ArrayLike,
+    ref_keys: ArrayLike,
+    ref_probabilities: ArrayLike,
+    *,
+    common: tuple[_I64, _I64] | None = None,
 ) -> float:
     """Mean ``D(P_ref || P_test)`` in nats over the voxels in both maps (module docstring); 0 if none.
+    ``common`` is :func:`common_indices` of the two key arrays, when the caller has it already.
 
     Raises:
         ArrayError: keys and probabilities of different lengths.
@@ -493,7 +525,7 @@ def kl_to_reference(
     tp = check_array("test_probabilities", test_probabilities, (tk.size,))
     rk = check_array("ref_keys", ref_keys, (None,), dtype=np.int64)
     rp = check_array("ref_probabilities", ref_probabilities, (rk.size,))
-    it, ir = common_indices(tk, rk)
+    it, ir = common_indices(tk, rk) if common is None else common
     if it.size == 0:
         return 0.0
     q = np.clip(tp[it], _KL_EPS, 1 - _KL_EPS)
