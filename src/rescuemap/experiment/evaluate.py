@@ -261,12 +261,16 @@ def map_sensor(m: VoxelMap) -> str:
     return meta if isinstance(meta, str) and meta in SENSORS else "both"
 
 
+def _observer(vis: Visibility, sensor: str) -> Observer:
+    return _derived(vis, ("observer", sensor), lambda: Observer(*vis.stops_of(sensor)))
+
+
 def _ranges(vis: Visibility, sensor: str, centers_m: NDArray[np.float64]) -> NDArray[np.float64]:
     """The range of each voxel from the sensor that observed it (:func:`~rescuemap.experiment.metrics.
     observed_range` over the sweep's stops): the sonar's for a sonar map, the IR's for an IR map, the nearer of
     the two for a fused one (either may have put the voxel there; the two sit 2 cm apart on the tilt link)."""
     names = STOP_SENSORS if sensor == "both" else (sensor,)
-    ranges = [_derived(vis, ("observer", n), lambda n=n: Observer(*vis.stops_of(n))).range(centers_m) for n in names]
+    ranges = [_observer(vis, n).range(centers_m) for n in names]
     out: NDArray[np.float64] = np.minimum.reduce(ranges)
     return out
 
