@@ -343,3 +343,17 @@ def test_kl_of_a_map_from_its_reference() -> None:
     assert kl_maps(ref, ref) == pytest.approx(0.0, abs=1e-12)
     with pytest.raises(ConfigError, match="different resolutions"):
         kl_maps(test, dumb_map([(0, 0, 0)], [1.0], res=0.2))
+
+
+def test_a_map_judged_again_after_it_changed_is_judged_as_it_is_now() -> None:
+    # The evaluation keeps a map's P(occupied) and two maps' common voxels between calls: a change to the map
+    # must show, as it does in a fresh copy of it.
+    ref = dumb_map([(0, 0, 0), (1, 0, 0)], [1.0, 1.0])
+    m = dumb_map([(0, 0, 0), (1, 0, 0)], [1.0, 1.0])
+    assert map_counts(m).occupied_at_half == 2 and thesis_statistics(m, ref).mean == 0.0
+    m.update_voxels(pack_keys(np.array([(1, 0, 0), (2, 0, 0)])), np.array([0.0, 0.0]))
+    fresh = m.copy()
+    assert map_counts(m) == map_counts(fresh) and map_counts(m).occupied_at_half == 1
+    assert thesis_statistics(m, ref) == thesis_statistics(fresh, ref)
+    assert thesis_statistics(m, ref).common == 2 and thesis_statistics(m, ref).only_noisy == 1
+    assert kl_maps(m, ref) == kl_maps(fresh, ref) > 0

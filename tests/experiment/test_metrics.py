@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from rescuemap.errors import ArrayError, ConfigError
 from rescuemap.experiment.metrics import (
@@ -15,6 +17,7 @@ from rescuemap.experiment.metrics import (
     dilate_keys,
     heldout_beams,
     heldout_threshold,
+    in_sorted,
     kl_to_reference,
     near_max,
     observed_range,
@@ -229,3 +232,10 @@ def test_common_indices_are_those_of_intersect1d():
     assert [x.size for x in common_indices(a, np.empty(0, np.int64))] == [0, 0]
     with pytest.raises(ArrayError, match="b_keys must be strictly ascending"):
         common_indices(a, b[::-1])
+
+
+@given(st.sets(st.integers(-(1 << 40), 1 << 40), max_size=60), st.lists(st.integers(-(1 << 40), 1 << 40), max_size=60))
+def test_in_sorted_is_isin(keys: set[int], query: list[int]) -> None:
+    k = np.array(sorted(keys), dtype=np.int64)
+    q = np.array(query + sorted(keys)[:5], dtype=np.int64)
+    np.testing.assert_array_equal(in_sorted(k, q), np.isin(q, k))

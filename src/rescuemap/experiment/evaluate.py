@@ -49,6 +49,7 @@ from rescuemap.experiment.metrics import (
     common_indices,
     dilate_keys,
     heldout_beams,
+    in_sorted,
     kl_to_reference,
     near_max,
     threshold_curve,
@@ -311,8 +312,8 @@ def truth_metrics(
     # The mask grown by the tolerance once (about 27 keys a mask voxel), then one sorted lookup per map voxel:
     # a map holds millions of voxels, the mask thousands.
     near_mask = _derived(vis, ("grown", tolerance_voxels), lambda: dilate_keys(vis.mask, tolerance_voxels))
-    correct = _holds(near_mask, keys)
-    seen = truth.surface_keys[_holds(keys, truth.surface_keys)]
+    correct = in_sorted(near_mask, keys)
+    seen = truth.surface_keys[in_sorted(keys, truth.surface_keys)]
     mask_best = near_max(keys, probs, vis.mask, radius_voxels=tolerance_voxels)
     covered = mask_best > threshold
     curve = threshold_curve(probs, correct, mask_best, near_max(keys, probs, seen, radius_voxels=tolerance_voxels))
@@ -358,16 +359,6 @@ def truth_metrics(
     rng = by_range(_ranges(vis, sensor, occ_c), correct[occupied], mask_ranges, covered, max_range_m=max_range_m)
     ranges = RangeCounts(*(tuple(int(v) for v in rng[k]) for k in ("occupied", "correct", "mask", "covered")))
     return Judgement(metrics, heldout, ranges, curve)
-
-
-def _holds(sorted_keys: NDArray[np.int64], query: NDArray[np.int64]) -> NDArray[np.bool_]:
-    """(m,) whether each of ``query`` is one of ``sorted_keys`` (strictly ascending): a sorted lookup, not
-    ``np.isin``'s sort of both arrays together (a map holds millions of voxels, the truth's surface far fewer)."""
-    if sorted_keys.size == 0:
-        return np.zeros(query.size, dtype=np.bool_)
-    at = np.minimum(np.searchsorted(sorted_keys, query), sorted_keys.size - 1)
-    found: NDArray[np.bool_] = sorted_keys[at] == query
-    return found
 
 
 #: The priors of the thesis's statistic against the prior (:func:`thesis_by_prior`).

@@ -76,6 +76,7 @@ __all__ = [
     "dilate_keys",
     "heldout_beams",
     "heldout_threshold",
+    "in_sorted",
     "kl_to_reference",
     "near_max",
     "observed_range",
@@ -117,6 +118,21 @@ def common_indices(a_keys: ArrayLike, b_keys: ArrayLike) -> tuple[_I64, _I64]:
     ia: _I64 = np.flatnonzero(b[pos] == a).astype(np.int64)
     ib: _I64 = pos[ia].astype(np.int64)
     return ia, ib
+
+
+def in_sorted(sorted_keys: ArrayLike, query: ArrayLike) -> NDArray[np.bool_]:
+    """(m,) whether each of ``query`` (m,) is one of ``sorted_keys`` (strictly ascending int64): one sorted lookup
+    per query key, what ``np.isin`` gives without sorting the two arrays together (maps hold millions of voxels).
+
+    Raises:
+        ArrayError: keys not 1-D int64.
+    """
+    keys = check_array("sorted_keys", sorted_keys, (None,), dtype=np.int64)
+    q = check_array("query", query, (None,), dtype=np.int64)
+    if keys.size == 0:
+        return np.zeros(q.size, dtype=np.bool_)
+    found: NDArray[np.bool_] = keys[np.minimum(np.searchsorted(keys, q), keys.size - 1)] == q
+    return found
 
 
 def dilate_keys(keys: ArrayLike, radius_voxels: int = 1) -> _I64:

@@ -24,6 +24,8 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from rescuemap.agent.scan import Scan, raster
 from rescuemap.atomic import remove_temporaries
 from rescuemap.experiment import aggregate
@@ -35,6 +37,7 @@ from rescuemap.experiment.records import Results, Timing
 from rescuemap.experiment.truth import Truth
 from rescuemap.experiment.truthfile import load_truth, save_truth
 from rescuemap.experiment.visibility import Visibility, load_visibility, save_visibility
+from rescuemap.experiment.visible import heldout_stops
 from rescuemap.experiment.work import make_truth, make_visibility, run_one, scan_position, scan_record
 
 __all__ = ["collect_results", "run_experiment"]
@@ -94,9 +97,12 @@ def _run_task(
 
 
 # ------------------------------------------------------------------------------------------ the runner
-def _units(key: RunKey, stops: int) -> int:
-    """Readings a run fuses: its reference and its test map, two readings a stop for 'both'."""
-    return 2 * stops * (2 if key.sensor == "both" else 1)
+def _units(key: RunKey, kept: int) -> int:
+    """Readings a run fuses, ``kept`` being the stops left after the held-out ones: one a stop and sensor for
+    each map it builds (two for 'both'). Seed 0 builds the cell's reference, the test map and the test map's
+    counts; a later seed its test map only (it reads the reference), so that the bar's rate is the rate at which
+    readings are fused."""
+    return kept * (2 if key.sensor == "both" else 1) * (3 if key.seed == 0 else 1)
 
 
 def run_experiment(
@@ -124,18 +130,19 @@ def run_experiment(
     keys = plan(config)
     folder.start(config, [k.name for k in keys], resume=resume)
     stops = raster(config.scan)[0].size
+    kept = stops - int(np.count_nonzero(heldout_stops(stops, config.evaluation.heldout_every)))
     all_scenes = scenes(config)
-    total = 2 * stops * len(all_scenes) + sum(_units(k, stops) for k in keys)
+    total = 2 * stops * len(all_scenes) + sum(_units(k, kept) for k in keys)
     scans_todo = [s for s in all_scenes if not folder.scan_record(*s).exists()]
     runs_todo = [k for k in keys if not folder.run_record(k.name).exists()]
     done = 2 * stops * (len(all_scenes) - len(scans_todo))
-    done += sum(_units(k, stops) for k in keys if k not in runs_todo)
+    done += sum(_units(k, kept) for k in keys if k not in runs_todo)
     engine = engine if engine is not None else EngineConfig(workers=config.workers)
     t0 = time.perf_counter()
     remove_temporaries(folder.root)  # left by the workers of a run that was killed (a live writer's are locked)
     try:
         with Engine(engine) as e:
-            units = _submit(e, config, folder, scans_todo, runs_todo, stops)
+            units = _submit(e, config, folder, scans_todo, runs_todo, stops, kept)
             e.drain(units, progress, done=done, total=total)
     finally:
         remove_temporaries(folder.root)  # what workers stopped mid-write left
@@ -153,6 +160,7 @@ def _submit(
     scans_todo: list[tuple[int, str]],
     runs_todo: list[RunKey],
     stops: int,
+    kept: int,
 ) -> dict[Any, int]:
     """Submit the scans left and the runs left, with the truths and the finished scans they need; returns each
     future to wait for with the readings it is worth."""
@@ -191,7 +199,7 @@ def _submit(
         future = e.submit(_run_task, *args, key=f"run-{k.name}-{token}", priority=priority)
         if k.seed == 0:
             first[k.cell] = future
-        units[future] = _units(k, stops)
+        units[future] = _units(k, kept)
     return units
 
 

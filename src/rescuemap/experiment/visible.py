@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 
 from rescuemap.agent.scan import Scan
 from rescuemap.checks import check_int
+from rescuemap.experiment.metrics import in_sorted
 from rescuemap.experiment.truth import Truth
 from rescuemap.experiment.visibility import Visibility
 from rescuemap.geometry.grid import indices_of, pack_keys, unique_keys, unpack_keys
@@ -127,7 +128,7 @@ def visible_surface(rays: SweepRays, truth: Truth) -> _I64:
     mask: the mask holds only what is both true and seen.
     """
     keys = unique_keys(_hit_keys(rays, truth.resolution_m))
-    return keys[np.isin(keys, truth.surface_keys, assume_unique=True)]
+    return keys[in_sorted(truth.surface_keys, keys)]
 
 
 def heldout_stops(n_stops: int, every: int = HELDOUT_EVERY) -> NDArray[np.bool_]:
@@ -167,7 +168,7 @@ def heldout_voxels(rays: SweepRays, resolution_m: float) -> tuple[_I64, _I64]:
     keys = free_map.keys
     free = keys[free_map.probabilities() == 0.0]
     near_hit = unique_keys(pack_keys((unpack_keys(occupied)[:, None, :] + _NEIGHBOURS[None]).reshape(-1, 3)))
-    return free[~np.isin(free, near_hit)], occupied
+    return free[~in_sorted(near_hit, free)], occupied
 
 
 _NEIGHBOURS: _I64 = np.stack(np.meshgrid(*([np.arange(-1, 2)] * 3), indexing="ij"), axis=-1).reshape(-1, 3)
