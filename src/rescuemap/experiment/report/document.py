@@ -46,6 +46,10 @@ class Document:
     def img(self, path: str, alt: str) -> None:
         self.blocks.append(_Block("img", alt, ((path,),)))
 
+    def extend(self, other: Document) -> None:
+        """Append ``other``'s blocks (a section written apart)."""
+        self.blocks.extend(other.blocks)
+
     def markdown(self) -> str:
         out = []
         for b in self.blocks:

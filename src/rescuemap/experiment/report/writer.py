@@ -9,7 +9,10 @@ and paired comparisons, not written in advance.
 
 from __future__ import annotations
 
+import multiprocessing
+from concurrent.futures import Future, ProcessPoolExecutor
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
@@ -252,6 +255,24 @@ def _cpu_section(config: ExperimentConfig, doc: Document) -> None:
     )
 
 
+#: The sections that draw the most, drawn apart (:func:`_drawn`).
+_Section = Literal["hero", "maps", "analysis", "cpu"]
+
+
+def _drawn(section: _Section, out: Path, results: Results, config: ExperimentConfig) -> Document:
+    """One of the sections that cost the most, written into a document of its own (in a process of its own)."""
+    doc = Document()
+    if section == "hero":
+        _hero(out, results, config, doc)
+    elif section == "maps":
+        _maps(out, results, config, doc)
+    elif section == "analysis":
+        _analysis(out, results, config, doc, out / "figures")
+    else:
+        _cpu_section(config, doc)
+    return doc
+
+
 def write_report(
     out: str | Path, results: Results, config: ExperimentConfig, *, cpu: bool = True, hero: bool = True
 ) -> Path:
@@ -266,6 +287,20 @@ def write_report(
     out = Path(out)
     fig_dir = out / "figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
+    # The report is the experiment's serial tail, and most of it is drawing (at --quick 50 CPU s, 33 of them in
+    # matplotlib's savefig, one figure after another): the map pictures, the analysis, the viewer's picture and
+    # the CPU's worst case are written in two processes of their own while this one writes the rest. A fresh
+    # interpreter each (spawn): this process may hold threads that a fork would copy mid-step.
+    wanted: dict[_Section, bool] = {"hero": hero, "maps": True, "analysis": True, "cpu": cpu}
+    sections = [s for s, on in wanted.items() if on]
+    with ProcessPoolExecutor(max_workers=2, mp_context=multiprocessing.get_context("spawn")) as pool:
+        drawn = {s: pool.submit(_drawn, s, out, results, config) for s in sections}
+        return _write(out, results, config, drawn)
+
+
+def _write(out: Path, results: Results, config: ExperimentConfig, drawn: dict[_Section, Future[Document]]) -> Path:
+    """The report, with the sections of ``drawn`` taken from their processes where they belong."""
+    fig_dir = out / "figures"
     doc = Document()
     doc.h(1, f"rescuemap experiment: the {config.arena} arena, {len(config.positions)} positions")
     doc.p(
@@ -296,11 +331,11 @@ def write_report(
     doc.h(2, "Against the true geometry")
     truth_table(results, doc)
     doc.h(2, "Maps")
-    if hero:
-        _hero(out, results, config, doc)
-    _maps(out, results, config, doc)
+    if "hero" in drawn:
+        doc.extend(drawn["hero"].result())
+    doc.extend(drawn["maps"].result())
     doc.h(2, "Where the robot can drive, and the voids")
-    _analysis(out, results, config, doc, fig_dir)
+    doc.extend(drawn["analysis"].result())
     doc.h(2, "Counts")
     counts_table(results, doc)
     counted = [r for r in results.runs if r.noisy.readings_per_voxel is not None]
@@ -313,8 +348,8 @@ def write_report(
         )
         doc.img(f"figures/{path.name}", "readings per voxel")
     scans_table(results, doc)
-    if cpu:
-        _cpu_section(config, doc)
+    if "cpu" in drawn:
+        doc.extend(drawn["cpu"].result())
     doc.h(2, "Configuration")
     n_thesis = sum(1 for v in PROVENANCE.values() if v[0] == "thesis")
     doc.p(f"{n_thesis} values are the thesis's, the others ours; each is marked.")
