@@ -29,7 +29,7 @@ def metrics(
     p = f1 if precision is None else precision
     c = f1 if completeness is None else completeness
     return TruthMetrics(occupied, 40, 38, p, c, 0.999, f1, f1 * 0.9, min(1.0, f1 + 0.05), 0.4, 0.01, 0.02, 0.03,
-                        0.04, 0.02)  # fmt: skip
+                        0.04, 0.02, 30, min(1.0, c + 0.1), p, min(1.0, f1 + 0.01), f1 * 0.95)  # fmt: skip
 
 
 def heldout(false_free_rate: float = 0.125) -> HeldoutRecord:

@@ -88,7 +88,7 @@ def _run_files(out: Path) -> list[Path]:
 def test_results_have_every_run_with_finite_figures_in_range(quick_run: tuple[Path, str]) -> None:
     out, _ = quick_run
     r = _results(out)
-    assert r["format"] == "rescuemap-experiment" and r["version"] == 2
+    assert r["format"] == "rescuemap-experiment" and r["version"] == 3
     runs, variants = r["runs"], r["variants"]
     # 27 cells of the thesis's runs and 24 of the variants, each with --quick's two noise seeds.
     from rescuemap.experiment.plan import EXTRA_VARIANTS

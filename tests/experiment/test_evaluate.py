@@ -106,10 +106,12 @@ HELD_HIT = [(10, 12, 12)]
 
 
 def cube_visibility(truth: Truth, mask: NDArray[np.int64] | None = None) -> Visibility:
-    """What a robot at (0, 1.2, 1.2) m could see of the cube: its whole surface (or ``mask``), and one held-out
-    ray. Every cube voxel is 1.05 to 1.37 m from it: the range bin [1.0, 1.5) m."""
+    """What a robot at (0, 1.2, 1.2) m could see of the cube: its whole surface (or ``mask``), the sonar's own
+    mask, and the IR's (the voxels of the face x = 1.0 m, i = 10, within it), and one held-out ray. Every cube
+    voxel is 1.05 to 1.37 m from it: the range bin [1.0, 1.5) m."""
+    m = truth.surface_keys if mask is None else mask
     return Visibility(
-        resolution_m=RES, mask=truth.surface_keys if mask is None else mask,
+        resolution_m=RES, mask=m, mask_sonar=m, mask_ir=m[unpack_keys(m)[:, 0] == 10],
         free=np.sort(pack_keys(np.array(HELD_FREE))), occupied=pack_keys(np.array(HELD_HIT)),
         stop_origins_m=np.array([[[0.0, 1.2, 1.2]]] * 2), stop_axes=np.array([[[1.0, 0.0, 0.0]]] * 2),
         heldout_every=5,
@@ -177,13 +179,58 @@ def test_metrics_of_a_half_wrong_map(truth: Truth) -> None:
     assert whole.map_to_truth_mean_m == 0.0  # every voxel is on the true surface: the distance cannot tell
 
 
+def _sensor_map(ijk: list[tuple[int, int, int]], sensor: str) -> VoxelMap:
+    m = dumb_map(ijk, [1.0] * len(ijk))
+    m.metadata["sensor"] = sensor
+    return m
+
+
+def test_each_sensor_is_judged_against_its_own_mask_too(truth: Truth) -> None:
+    # The IR saw the face x = 1.0 m (the 16 voxels i = 10), the sonar the whole cube (56): an IR map equal to its
+    # own mask is perfect against it, and covers half of the mask of both (the face and the ring of 12 of the
+    # layer i = 11 touching it, 28 of 56).
+    vis = cube_visibility(truth)
+    assert vis.mask_ir.size == 16 and vis.mask_sonar.size == vis.mask.size == 56
+    face = [v for v in _surface(truth) if v[0] == 10]
+    t = truth_metrics(_sensor_map(face, "ir"), truth, vis).truth
+    assert (t.precision_own, t.completeness_own, t.f1_own, t.pr_auc_own) == (1.0, 1.0, 1.0, 1.0)
+    assert t.mask_own == 16 and t.mask == 56
+    assert t.precision == 1.0 and t.completeness == pytest.approx(28 / 56) and t.f1 == pytest.approx(2 / 3)
+    # Precision against the own mask: an IR voxel on a surface no IR ray hit earns nothing, even where the
+    # sonar saw it. The whole cube as an IR map: right within a voxel of the face only, 28 of 56.
+    whole = truth_metrics(_sensor_map(_surface(truth), "ir"), truth, vis).truth
+    assert whole.precision == 1.0 and whole.f1 == 1.0
+    assert whole.precision_own == pytest.approx(28 / 56) and whole.completeness_own == 1.0
+    assert whole.f1_own == pytest.approx(2 * 0.5 / 1.5) and whole.pr_auc_own == pytest.approx(0.5)
+    # The same face as a sonar map is judged on the sonar's mask, the whole cube: as against both.
+    sonar = truth_metrics(_sensor_map(face, "sonar"), truth, vis).truth
+    assert sonar.mask_own == 56 and sonar.f1_own == sonar.f1 == pytest.approx(2 / 3)
+    # A fused map's own mask is the mask of both; so is that of a map that does not say its sensor.
+    for m in (_sensor_map(face, "both"), dumb_map(face, [1.0] * 16)):
+        b = truth_metrics(m, truth, vis).truth
+        assert (b.completeness_own, b.precision_own, b.f1_own, b.pr_auc_own, b.mask_own) == (
+            b.completeness,
+            b.precision,
+            b.f1,
+            b.pr_auc,
+            b.mask,
+        )
+    # The sensor given overrides the map's metadata, for the own mask as for the ranges.
+    assert truth_metrics(_sensor_map(face, "sonar"), truth, vis, sensor="ir").truth.f1_own == 1.0
+    # An empty map: nothing right, nothing covered.
+    e = truth_metrics(VoxelMap(RES, "dumb"), truth, vis, sensor="ir").truth
+    assert (e.precision_own, e.completeness_own, e.f1_own, e.pr_auc_own) == (0.0, 0.0, 0.0, 0.0)
+
+
 def test_each_map_measures_its_ranges_from_its_own_sensor(truth: Truth) -> None:
     # The sonar at (0, 1.2, 1.2) and the IR 0.5 m behind it, both looking along +x at the cube: the cube's face
     # x = 1.0 (voxel centres x = 1.05 m, the 16 voxels i = 10) is 1.05 to 1.12 m from the sonar (the bin
     # [1.0, 1.5)) and 1.55 to 1.60 m from the IR (the bin [1.5, 2.0)).
     base = cube_visibility(truth)
     origins = np.array([[[0.0, 1.2, 1.2]], [[-0.5, 1.2, 1.2]]])
-    vis = Visibility(RES, base.mask, base.free, base.occupied, origins, base.stop_axes, 5)
+    vis = Visibility(
+        RES, base.mask, base.free, base.occupied, origins, base.stop_axes, 5, base.mask_sonar, base.mask_ir
+    )
     face = [v for v in _surface(truth) if v[0] == 10]
     assert len(face) == 16
     bins = {}
@@ -250,7 +297,9 @@ def test_metrics_refuse_another_grid_or_threshold(truth: Truth) -> None:
     vis = cube_visibility(truth)
     with pytest.raises(ConfigError, match=r"the map \(0.2 m\), the truth \(0.1 m\) and the visibility \(0.1 m\)"):
         truth_metrics(dumb_map([(0, 0, 0)], [1.0], res=0.2), truth, vis)
-    other = Visibility(0.2, vis.mask, vis.free, vis.occupied, vis.stop_origins_m, vis.stop_axes, 5)
+    other = Visibility(
+        0.2, vis.mask, vis.free, vis.occupied, vis.stop_origins_m, vis.stop_axes, 5, vis.mask_sonar, vis.mask_ir
+    )
     with pytest.raises(ConfigError, match="must be on one grid"):
         truth_metrics(dumb_map([(0, 0, 0)], [1.0]), truth, other)
     with pytest.raises(ConfigError, match="threshold must be within"):

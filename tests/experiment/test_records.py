@@ -1,4 +1,4 @@
-"""The typed records from run to report: the JSON keys of the files (format version 2), a lossless round trip,
+"""The typed records from run to report: the JSON keys of the files (format version 3), a lossless round trip,
 strict reading."""
 
 from __future__ import annotations
@@ -35,7 +35,8 @@ from ._records import run_record
 MAP_KEYS = [
     "occupied_voxels", "mask_voxels", "seen_surface_voxels", "precision", "completeness", "recall_seen", "f1",
     "pr_auc", "f1_best", "threshold_best", "map_to_truth_mean_m", "map_to_truth_p95_m", "truth_to_map_mean_m",
-    "truth_to_map_p95_m", "chamfer_mean_m", "heldout_correct", "heldout_wrong", "heldout_unknown",
+    "truth_to_map_p95_m", "chamfer_mean_m", "mask_own_voxels", "completeness_own", "precision_own", "f1_own",
+    "pr_auc_own", "heldout_correct", "heldout_wrong", "heldout_unknown",
     "false_free_rate", "heldout_voxels", "heldout_occupied_voxels", "range_occupied", "range_correct",
     "range_mask", "range_covered", "f1_heldout_threshold", "readings", "voxels", "occupied_voxels_at_0.5",
     "memory_bytes", "bytes_per_voxel", "readings_per_voxel_histogram", "readings_per_voxel_median",
@@ -96,14 +97,15 @@ def _results() -> Results:
 def test_the_keys_are_those_of_the_files() -> None:
     results = _results()
     d = results.to_dict()
-    assert list(d) == RESULTS_KEYS and d["format"] == "rescuemap-experiment" and d["version"] == 2
+    assert list(d) == RESULTS_KEYS and d["format"] == "rescuemap-experiment" and d["version"] == 3
     assert list(d["runs"][0]) == RUN_KEYS
     assert list(d["runs"][1]) == [*RUN_KEYS, "abs_error_mean_by_prior"]  # a Bayesian run: the statistic by prior
     # A run's own file holds its F1 curves, where results.json holds the F1 at the held-out threshold.
     own = run_record("1", "sonar", "dumb", 0.02, 0.9, curve=True).to_dict()
     assert len(own["f1_curve"]) == len(own["reference_f1_curve"]) == 401 and "f1_heldout_threshold" not in own
     # Every key a record may have: the curves of a run's file, the reference's readings-per-voxel figures.
-    every_map_key = [*MAP_KEYS[:25], "f1_curve", *MAP_KEYS[25:]]
+    at = MAP_KEYS.index("f1_heldout_threshold")
+    every_map_key = [*MAP_KEYS[:at], "f1_curve", *MAP_KEYS[at:]]
     assert MapRecord.keys() == every_map_key
     assert RunRecord.keys() == [
         *RUN_KEYS[:12], *(f"reference_{k}" for k in every_map_key), *every_map_key, *RUN_KEYS[-7:],

@@ -9,7 +9,14 @@ from rescuemap.agent.scan import run_scan
 from rescuemap.arenas import Arena, Box, NamedPosition
 from rescuemap.errors import ConfigError
 from rescuemap.experiment.truth import Truth
-from rescuemap.experiment.visible import cast_sweep, heldout_stops, heldout_voxels, visibility, visible_surface
+from rescuemap.experiment.visible import (
+    cast_sensors,
+    cast_sweep,
+    heldout_stops,
+    heldout_voxels,
+    visibility,
+    visible_surface,
+)
 from rescuemap.geometry.grid import centers_of, unpack_keys
 from rescuemap.sim import MujocoBackend
 
@@ -88,3 +95,18 @@ def test_heldout_voxels_are_those_the_maps_box_holds(wall_scan):
     np.testing.assert_array_equal(whole.free, free)
     np.testing.assert_array_equal(whole.occupied, occ)
     assert np.all(np.isin(vis.mask, whole.mask)) and vis.mask.size < whole.mask.size
+
+
+def test_each_sensor_has_its_own_mask_of_its_own_rays(wall_scan):
+    backend, scan, truth, _ = wall_scan
+    rays = cast_sensors(backend, scan)
+    assert len(rays["sonar"]) == len(scan.sonar) * 161 and len(rays["ir"]) == len(scan.ir)
+    vis = visibility(backend, scan, truth, heldout_every=5)
+    np.testing.assert_array_equal(vis.mask_sonar, visible_surface(rays["sonar"], truth))
+    np.testing.assert_array_equal(vis.mask_ir, visible_surface(rays["ir"], truth))
+    # The mask of both is what all the rays together hit.
+    np.testing.assert_array_equal(vis.mask, visible_surface(cast_sweep(backend, scan), truth))
+    # One IR ray a stop against the sonar's bundle of 161: the IR sees a few voxels, nearly all in the
+    # sonar's bundle too (the IR sits 2 cm from the sonar, along its axis).
+    assert 0 < vis.mask_ir.size <= len(scan.ir) and vis.mask_sonar.size > 10 * vis.mask_ir.size
+    assert np.mean(np.isin(vis.mask_ir, vis.mask_sonar)) > 0.5

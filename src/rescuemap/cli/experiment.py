@@ -40,7 +40,8 @@ def register(subparsers: Any) -> None:
         "evaluate",
         help="evaluate a saved map: against the arena's true geometry and what could be seen, and a reference",
         description="Print MAP's counts; with --truth ARENA its precision, completeness (against the visible-"
-        "surface mask of the position it was scanned from), F1, recall_seen, pr_auc, f1_best, the held-out "
+        "surface mask of the position it was scanned from), F1, recall_seen, pr_auc, f1_best, the same against the "
+        "mask of the map's own sensor (completeness_own, precision_own, f1_own, pr_auc_own), the held-out "
         "beams and distances; with --reference its thesis statistics and KL divergence. The arena (seed) and "
         "position default from the map's metadata (the experiment's maps carry them). The mask comes from the "
         "experiment's folder beside the map, or is cast anew from a scan at the position.",
@@ -150,14 +151,20 @@ def _finite(obj: Any) -> Any:
 
 
 def _visibility_for(m: VoxelMap, map_path: Path, arena: str, arena_seed: int, position: str, truth: Truth) -> Any:
-    """The visibility of the map's position: the experiment's file beside the map, or cast from a new scan."""
+    """The visibility of the map's position: the experiment's file beside the map, or cast from a new scan (also
+    when that file is of an older version, which lacks what is judged now: the note says so)."""
+    from rescuemap.errors import MapFormatError
     from rescuemap.experiment.visibility import load_visibility
 
     beside = map_path.resolve().parent.parent / "scans" / f"a{arena_seed}_position_{position}_visible.npz"
     if beside.is_file():
-        vis = load_visibility(beside)
-        if vis.resolution_m == m.resolution_m:
-            return vis
+        try:
+            vis = load_visibility(beside)
+        except MapFormatError as err:
+            print(f"rescuemap: note: {err}", file=sys.stderr)
+        else:
+            if vis.resolution_m == m.resolution_m:
+                return vis
     from rescuemap.experiment.work import make_visibility, scan_position
 
     print(f"rescuemap: note: casting the visible-surface mask of position {position} anew", file=sys.stderr)

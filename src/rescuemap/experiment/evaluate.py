@@ -149,7 +149,9 @@ class TruthMetrics(Keyed):
     """A map against the true geometry and what its scan could see (:mod:`.metrics`); distances in metres.
 
     ``precision``, ``completeness``, ``recall_seen`` and ``f1`` at the configured threshold (occupied means P >
-    threshold); ``pr_auc``, ``f1_best`` and ``threshold_best`` over every threshold of the curves' grid."""
+    threshold); ``pr_auc``, ``f1_best`` and ``threshold_best`` over every threshold of the curves' grid. The
+    ``*_own`` figures are the same against the map's sensor's own mask (``mask_own_voxels`` of them; for a map
+    of both sensors, the mask itself): ``completeness_own``, ``precision_own``, ``f1_own``, ``pr_auc_own``."""
 
     occupied: int = field(metadata=key("occupied_voxels"))
     mask: int = field(metadata=key("mask_voxels"))
@@ -166,6 +168,11 @@ class TruthMetrics(Keyed):
     truth_to_map_mean_m: float
     truth_to_map_p95_m: float
     chamfer_mean_m: float
+    mask_own: int = field(metadata=key("mask_own_voxels"))
+    completeness_own: float = field(metadata=key("completeness_own"))
+    precision_own: float = field(metadata=key("precision_own"))
+    f1_own: float = field(metadata=key("f1_own"))
+    pr_auc_own: float = field(metadata=key("pr_auc_own"))
 
 
 @dataclass(frozen=True)
@@ -221,6 +228,21 @@ def _ranges(vis: Visibility, sensor: str, centers_m: NDArray[np.float64]) -> NDA
     return out
 
 
+def _against(
+    mask: NDArray[np.int64], keys: NDArray[np.int64], probs: NDArray[np.float64], tolerance_voxels: int
+) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
+    """(correct (n,), mask_best (m,)): whether each map voxel lies within the tolerance of a ``mask`` voxel, and
+    for each mask voxel the largest P of a map voxel within the tolerance (:func:`~rescuemap.experiment.metrics.
+    near_max`)."""
+    # The mask grown by the tolerance once (about 27 keys a mask voxel), then one sorted lookup per map voxel:
+    # a map holds millions of voxels, the mask thousands.
+    near_mask = dilate_keys(mask, tolerance_voxels)
+    correct = np.zeros(keys.size, dtype=np.bool_)
+    if near_mask.size:
+        correct = near_mask[np.minimum(np.searchsorted(near_mask, keys), near_mask.size - 1)] == keys
+    return correct, near_max(keys, probs, mask, radius_voxels=tolerance_voxels)
+
+
 def truth_metrics(
     m: VoxelMap,
     truth: Truth,
@@ -234,11 +256,12 @@ def truth_metrics(
     """Judge ``m`` against ``truth`` and what its scan could see (``vis``), occupied meaning P > ``threshold``.
 
     An occupied voxel is right when it lies within ``tolerance_voxels`` of a voxel of the visible-surface mask
-    (:mod:`.metrics`): a voxel on a surface the sweep could not see earns nothing. A map with no occupied voxel
-    has precision 0; distances that are not defined (no occupied voxel, an empty mask) are NaN. The range bins
-    reach ``max_range_m`` (the sensors' range), each voxel's range measured from the sensor that observed it
-    (``sensor``: ``sonar``, ``ir`` or ``both``, the nearer of the two; by default the map's own ``sensor``
-    metadata, else ``both``).
+    (:mod:`.metrics`): a voxel on a surface the sweep could not see earns nothing. The ``*_own`` figures judge
+    it against the own mask of the map's sensor (``sensor``) instead, completeness and precision alike. A map
+    with no occupied voxel has precision 0; distances that are not defined (no occupied voxel, an empty mask)
+    are NaN. The range bins reach ``max_range_m`` (the sensors' range), each voxel's range measured from the
+    sensor that observed it (``sensor``: ``sonar``, ``ir`` or ``both``, the nearer of the two; by default the
+    map's own ``sensor`` metadata, else ``both``).
 
     Raises:
         ConfigError: the map, the truth and the visibility are on different grids, ``threshold`` is outside
@@ -255,16 +278,17 @@ def truth_metrics(
     sensor = check_choice("sensor", map_sensor(m) if sensor is None else sensor, SENSORS)
     keys, probs = m.keys, m.probabilities()
     d_all = truth.distance_at(keys)
-    # The mask grown by the tolerance once (about 27 keys a mask voxel), then one sorted lookup per map voxel:
-    # a map holds millions of voxels, the mask thousands.
-    near_mask = dilate_keys(vis.mask, tolerance_voxels)
-    correct = np.zeros(keys.size, dtype=np.bool_)
-    if near_mask.size:
-        correct = near_mask[np.minimum(np.searchsorted(near_mask, keys), near_mask.size - 1)] == keys
     seen = truth.surface_keys[np.isin(truth.surface_keys, keys, assume_unique=True)]
-    mask_best = near_max(keys, probs, vis.mask, radius_voxels=tolerance_voxels)
+    seen_best = near_max(keys, probs, seen, radius_voxels=tolerance_voxels)
+    correct, mask_best = _against(vis.mask, keys, probs, tolerance_voxels)
     covered = mask_best > threshold
-    curve = threshold_curve(probs, correct, mask_best, near_max(keys, probs, seen, radius_voxels=tolerance_voxels))
+    curve = threshold_curve(probs, correct, mask_best, seen_best)
+    own_mask = vis.mask_of(sensor)
+    # A map of both sensors is judged against the mask of both: its own curve is the curve.
+    own = curve if sensor == "both" else threshold_curve(
+        probs, *_against(own_mask, keys, probs, tolerance_voxels), seen_best
+    )  # fmt: skip
+    at_own = own.at(threshold)
     at = curve.at(threshold)
     occupied = probs > threshold
     occ = keys[occupied]
@@ -300,6 +324,11 @@ def truth_metrics(
         truth_to_map_mean_m=mean(d_truth),
         truth_to_map_p95_m=p95(d_truth),
         chamfer_mean_m=(mean(d_map) + mean(d_truth)) / 2,
+        mask_own=int(own_mask.size),
+        completeness_own=at_own["completeness"],
+        precision_own=at_own["precision"],
+        f1_own=at_own["f1"],
+        pr_auc_own=own.pr_auc,
     )
     h = heldout_beams(keys, probs, vis.free, vis.occupied, threshold=threshold)
     heldout = HeldoutRecord(h.correct, h.wrong, h.unknown, h.false_free_rate, h.voxels, h.occupied_voxels)

@@ -59,8 +59,8 @@ def start_manifest(path: Path, manifest: dict[str, Any], *, resume: bool, what: 
     check that the manifest there names the same configuration; ``what`` says what the folder holds.
 
     Raises:
-        ConfigError: the folder holds one (``what``) and ``resume`` is false, or its manifest is unreadable or
-            was written for another configuration.
+        ConfigError: the folder holds one (``what``) and ``resume`` is false, or its manifest is unreadable,
+            of another format version, or was written for another configuration.
     """
     root = path.parent
     if path.exists():
@@ -70,6 +70,13 @@ def start_manifest(path: Path, manifest: dict[str, Any], *, resume: bool, what: 
             old = json.loads(path.read_text(encoding="utf-8"))
         except (OSError, ValueError) as err:
             raise ConfigError(f"{path}: unreadable manifest ({err})") from err
+        if isinstance(old, dict) and old.get("version") != manifest.get("version"):
+            # Its records lack keys this version writes (or hold ones it does not): they would be refused one
+            # by one, hours in.
+            raise ConfigError(
+                f"{path}: the {what.split()[-1]} there was written in format version {old.get('version')}, this "
+                f"is version {manifest.get('version')}; use another --out"
+            )
         if not isinstance(old, dict) or old.get("config_sha256") != manifest["config_sha256"]:
             raise ConfigError(
                 f"{path}: the {what.split()[-1]} there was run with another configuration; use another --out"

@@ -1,6 +1,7 @@
 """The experiment's records, from a run to the report: frozen dataclasses, written as the JSON objects of
-``runs/RUN.json``, ``scans/position_N.json`` and ``results.json`` (format ``rescuemap-experiment``, version 2:
-version 1, before the honest metrics and the seeds, is not read).
+``runs/RUN.json``, ``scans/position_N.json`` and ``results.json`` (format ``rescuemap-experiment``, version 3:
+versions 1, before the honest metrics and the seeds, and 2, before the metrics against each sensor's own mask,
+are not read).
 
 The JSON is flat, as the report's tables read it: a run's record holds its test map's figures under their own
 names (``f1``), its reference map's under the same names prefixed (``reference_f1``), and the thesis's statistics
@@ -58,7 +59,7 @@ __all__ = [
 
 #: The experiment's files (``manifest.json``, ``results.json``) carry this name and version.
 FORMAT_NAME = "rescuemap-experiment"
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
 
 
 def _position_json(name: str) -> int | str:

@@ -2,9 +2,11 @@
 
 :mod:`.visible` casts the rays that build it; :mod:`.metrics` judges maps with it. The file is an ``.npz``
 written atomically, holding the format name and version, the grid, the held-out rule, the keys as sorted
-differences and each sensor's frame at every stop; a corrupt or foreign file raises
-:class:`~rescuemap.errors.MapFormatError` naming it (version 1, which kept one mean origin instead of the stops'
-frames, is refused: its maps' ranges would be measured from the wrong place).
+differences (the mask of both sensors and each sensor's own) and each sensor's frame at every stop; a corrupt or
+foreign file raises :class:`~rescuemap.errors.MapFormatError` naming it. Older versions are refused, naming
+what they lack: version 1 kept one mean origin instead of the stops' frames (its maps' ranges would be measured
+from the wrong place), version 2 only the mask of both sensors (a map of one sensor could not be judged against
+what that sensor could see).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from numpy.typing import NDArray
 from rescuemap.atomic import atomic_path
 from rescuemap.checks import check_array, check_choice, check_int, check_range
 from rescuemap.errors import ArrayError, ConfigError, MapFormatError
+from rescuemap.geometry.grid import union_keys
 
 __all__ = [
     "STOP_SENSORS",
@@ -30,19 +33,28 @@ __all__ = [
 ]
 
 VISIBILITY_FORMAT = "rescuemap-visibility"
-VISIBILITY_VERSION = 2
+VISIBILITY_VERSION = 3
+#: What each older version lacks, for the error that refuses it.
+_OLD_VERSIONS = {
+    1: "the stops' frames (it kept one mean origin)",
+    2: "each sensor's own mask (it kept only the mask of both sensors)",
+}
 #: The sensors whose frames at each stop a visibility keeps, in the order of its ``stop_*`` arrays' first axis.
 STOP_SENSORS = ("sonar", "ir")
 _I64 = NDArray[np.int64]
 _F64 = NDArray[np.float64]
+_KEYS = ("mask", "free", "occupied", "mask_sonar", "mask_ir")
 
 
 @dataclass(frozen=True, eq=False)
 class Visibility:
-    """A position's visible-surface mask and held-out beams on a grid of ``resolution_m``.
+    """A position's visible-surface masks and held-out beams on a grid of ``resolution_m``.
 
     Attributes:
-        mask: (m,) sorted keys of the true surface voxels the ideal rays of the whole sweep hit.
+        mask: (m,) sorted keys of the true surface voxels the ideal rays of the whole sweep hit, both sensors'
+            (the union of the two below).
+        mask_sonar: sorted keys of those the sonar's rays (its whole bundle) hit: the sonar's own mask.
+        mask_ir: sorted keys of those the IR's rays hit: the IR's own mask.
         free: (f,) sorted keys the held-out stops' rays cross before their hits (truly free; a seeded sample of
             at most ``max_free`` of them, see :func:`.visible.visibility`).
         occupied: (o,) sorted keys the held-out stops' rays hit (truly occupied).
@@ -52,8 +64,8 @@ class Visibility:
         heldout_every: every this-many-th PTZ stop was held out of the maps.
 
     Raises:
-        ArrayError: keys that are not 1-D sorted unique int64, stop frames of another shape or not finite, or
-            axes that are not unit vectors.
+        ArrayError: keys that are not 1-D sorted unique int64, a ``mask`` that is not the union of the sensors'
+            masks, stop frames of another shape or not finite, or axes that are not unit vectors.
         ConfigError: a resolution or held-out rule out of range.
     """
 
@@ -64,15 +76,19 @@ class Visibility:
     stop_origins_m: _F64
     stop_axes: _F64
     heldout_every: int
+    mask_sonar: _I64
+    mask_ir: _I64
 
     def __post_init__(self) -> None:
         check_range("resolution_m", self.resolution_m, 1e-3, 1.0)
         check_int("heldout_every", self.heldout_every, 2, 10_000)
-        for name in ("mask", "free", "occupied"):
+        for name in _KEYS:
             keys = check_array(name, getattr(self, name), (None,), dtype=np.int64)
             if keys.size > 1 and not np.all(keys[1:] > keys[:-1]):
                 raise ArrayError(f"visibility {name} keys must be sorted and unique")
             object.__setattr__(self, name, keys)
+        if not np.array_equal(self.mask, union_keys(self.mask_sonar, self.mask_ir)):
+            raise ArrayError("the visibility mask must be the union of mask_sonar and mask_ir")
         origins = check_array("stop_origins_m", self.stop_origins_m, (len(STOP_SENSORS), None, 3))
         axes = check_array("stop_axes", self.stop_axes, origins.shape)
         if origins.shape[1] == 0:
@@ -92,6 +108,16 @@ class Visibility:
         i = STOP_SENSORS.index(sensor)
         return self.stop_origins_m[i], self.stop_axes[i]
 
+    def mask_of(self, sensor: str) -> _I64:
+        """The own mask of ``sensor`` (``sonar``, ``ir``), or of both sensors (``both``: :attr:`mask`).
+
+        Raises:
+            ConfigError: ``sensor`` is none of these.
+        """
+        check_choice("sensor", sensor, (*STOP_SENSORS, "both"))
+        own: _I64 = self.mask if sensor == "both" else getattr(self, f"mask_{sensor}")
+        return own
+
 
 def save_visibility(vis: Visibility, path: str | Path) -> Path:
     """Write ``vis`` to ``path`` (``.npz``) atomically."""
@@ -100,7 +126,7 @@ def save_visibility(vis: Visibility, path: str | Path) -> Path:
             f, format=np.array(VISIBILITY_FORMAT), version=np.array(VISIBILITY_VERSION),
             resolution_m=np.array(vis.resolution_m), heldout_every=np.array(vis.heldout_every),
             stop_origins_m=vis.stop_origins_m, stop_axes=vis.stop_axes,
-            **{f"{n}_delta": np.diff(getattr(vis, n), prepend=np.int64(0)) for n in ("mask", "free", "occupied")},
+            **{f"{n}_delta": np.diff(getattr(vis, n), prepend=np.int64(0)) for n in _KEYS},
         )  # fmt: skip
     return Path(path)
 
@@ -114,12 +140,18 @@ def load_visibility(path: str | Path) -> Visibility:
     try:
         with np.load(path, allow_pickle=False) as z:
             fmt, version = str(z["format"]), int(z["version"])
+            if fmt == VISIBILITY_FORMAT and version in _OLD_VERSIONS:
+                raise MapFormatError(
+                    f"{path}: visibility version {version} lacks {_OLD_VERSIONS[version]}; this is version "
+                    f"{VISIBILITY_VERSION}: run the experiment again in a new folder"
+                )
             if fmt != VISIBILITY_FORMAT or version != VISIBILITY_VERSION:
                 raise MapFormatError(f"{path}: format {fmt!r} version {version} is not a visibility file")
-            keys = {n: np.cumsum(z[f"{n}_delta"].astype(np.int64)) for n in ("mask", "free", "occupied")}
+            keys = {n: np.cumsum(z[f"{n}_delta"].astype(np.int64)) for n in _KEYS}
             return Visibility(
                 float(z["resolution_m"]), keys["mask"], keys["free"], keys["occupied"],
                 z["stop_origins_m"].astype(np.float64), z["stop_axes"].astype(np.float64), int(z["heldout_every"]),
+                keys["mask_sonar"], keys["mask_ir"],
             )  # fmt: skip
     except MapFormatError:
         raise

@@ -6,13 +6,15 @@ bundle, :func:`~rescuemap.sim.rangefinders.cone_directions`, and the IR ray), as
 turns the hits into voxel keys on the map's grid:
 
 * :func:`visible_surface`: the *visible-surface mask*, the true surface voxels the rays hit within the sensors'
-  range (a hit point is moved ``res / 20`` on along its ray, into the solid, as the truth's surface samples are
-  moved into theirs, so that a face on a voxel boundary belongs to the solid's voxel);
+  range: of both sensors' rays, and each sensor's *own mask* of its rays alone (a hit point is moved
+  ``res / 20`` on along its ray, into the solid, as the truth's surface samples are moved into theirs, so that
+  a face on a voxel boundary belongs to the solid's voxel);
 * :func:`heldout_voxels`: for the rays of the held-out stops, the voxels they cross before their hits (truly
   free) and the voxels they hit (truly occupied), the voxels within one voxel of a hit left out of the free ones.
 
 The same rays serve every method and sensor of a position: a map of the IR alone is judged on the surface the
-sonar could also have seen, which is what makes its narrow coverage visible.
+sonar could also have seen, which is what makes its narrow coverage visible; beside that, against its own mask,
+it is judged on what its own rays could see, which is what a per-sensor target asks of it.
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ from rescuemap.agent.scan import Scan
 from rescuemap.checks import check_int
 from rescuemap.experiment.truth import Truth
 from rescuemap.experiment.visibility import Visibility
-from rescuemap.geometry.grid import indices_of, pack_keys, unique_keys, unpack_keys
+from rescuemap.geometry.grid import indices_of, pack_keys, union_keys, unique_keys, unpack_keys
 from rescuemap.mapping.fusion import Dumb
 from rescuemap.mapping.readings import ReadingBatch
 from rescuemap.mapping.sensors import SensorSpec
@@ -40,6 +42,7 @@ __all__ = [
     "HELDOUT_EVERY",
     "MAX_FREE",
     "SweepRays",
+    "cast_sensors",
     "cast_sweep",
     "heldout_stops",
     "heldout_voxels",
@@ -102,15 +105,25 @@ def _cast(backend: MujocoBackend, batch: ReadingBatch, spec: SensorSpec, local_d
     )
 
 
-def cast_sweep(backend: MujocoBackend, scan: Scan) -> SweepRays:
-    """Every ideal ray of ``scan``'s stops, both sensors, cast in ``backend``'s world (the robot's own geoms
-    are not hit). Sonar rays first, then IR rays; ``stop`` numbers the scan's stops in order."""
-    sonar = _cast(
-        backend, scan.sonar, backend.sonar, cone_directions(backend.sonar.half_angle_rad, backend.config.sonar_pattern)
-    )
-    ir = _cast(backend, scan.ir, backend.ir, np.array([[1.0, 0.0, 0.0]]))
+def cast_sensors(backend: MujocoBackend, scan: Scan) -> dict[str, SweepRays]:
+    """Every ideal ray of ``scan``'s stops cast in ``backend``'s world (the robot's own geoms are not hit), per
+    sensor: ``sonar`` (its whole ray bundle) and ``ir``; ``stop`` numbers the scan's stops in order."""
+    return {
+        "sonar": _cast(backend, scan.sonar, backend.sonar,
+                       cone_directions(backend.sonar.half_angle_rad, backend.config.sonar_pattern)),
+        "ir": _cast(backend, scan.ir, backend.ir, np.array([[1.0, 0.0, 0.0]])),
+    }  # fmt: skip
+
+
+def _joined(sonar: SweepRays, ir: SweepRays) -> SweepRays:
     return SweepRays(*(np.concatenate((getattr(sonar, f), getattr(ir, f))) for f in (
         "origins", "directions", "distance_m", "stop", "max_range_m")))  # fmt: skip
+
+
+def cast_sweep(backend: MujocoBackend, scan: Scan) -> SweepRays:
+    """Every ideal ray of ``scan``'s stops, both sensors (:func:`cast_sensors`), sonar rays first, then IR rays."""
+    rays = cast_sensors(backend, scan)
+    return _joined(rays["sonar"], rays["ir"])
 
 
 def _hit_keys(rays: SweepRays, resolution_m: float) -> _I64:
@@ -188,7 +201,8 @@ def visibility(
     max_free: int = MAX_FREE,
     seed: int = 0,
 ) -> Visibility:
-    """What ``scan`` could see, on ``truth``'s grid: the mask from every stop's rays, the held-out voxels from
+    """What ``scan`` could see, on ``truth``'s grid: the mask from every stop's rays (and each sensor's own
+    mask, from its rays alone), the held-out voxels from
     the rays of the held-out stops (:func:`heldout_stops`) inside the truth's grid (the maps' box), the free ones
     sampled down to ``max_free``, and both sensors' frames at every stop (what the ranges are measured from).
 
@@ -196,7 +210,8 @@ def visibility(
         ConfigError: ``heldout_every`` below 2 or ``max_free`` below 1.
     """
     check_int("max_free", max_free, 1, 1 << 40)
-    rays = cast_sweep(backend, scan)
+    per_sensor = cast_sensors(backend, scan)
+    rays = _joined(per_sensor["sonar"], per_sensor["ir"])
     held = heldout_stops(len(scan), heldout_every)
     free, occupied = heldout_voxels(rays.select(held[rays.stop]), truth.resolution_m)
     # Only what the maps can hold: rays that leave the arena (up, where it has no ceiling) carve free space to
@@ -205,9 +220,13 @@ def visibility(
     if free.size > max_free:
         pick = np.random.default_rng(seed).choice(free.size, size=max_free, replace=False)
         free = np.sort(free[pick])
+    # The mask of both is the union of the two own masks: a key's membership does not depend on the other rays.
+    own = {name: visible_surface(r, truth) for name, r in per_sensor.items()}
     return Visibility(
         resolution_m=truth.resolution_m,
-        mask=visible_surface(rays, truth),
+        mask=union_keys(own["sonar"], own["ir"]),
+        mask_sonar=own["sonar"],
+        mask_ir=own["ir"],
         free=free,
         occupied=occupied,
         stop_origins_m=np.stack([b.sensor2world[:, :3, 3] for b in (scan.sonar, scan.ir)]),

@@ -49,6 +49,7 @@ def map_record(name: str, f1: float, inverted: bool, *, kept: bool = True) -> Ma
         occupied=500, mask=400, seen_surface=300, precision=f1, completeness=f1, recall_seen=0.99, f1=f1,
         pr_auc=f1 - 0.05, f1_best=f1 + 0.02, threshold_best=0.5, map_to_truth_mean_m=0.02,
         map_to_truth_p95_m=0.05, truth_to_map_mean_m=0.03, truth_to_map_p95_m=0.08, chamfer_mean_m=0.025,
+        mask_own=300, completeness_own=f1, precision_own=f1, f1_own=f1, pr_auc_own=f1 - 0.05,
     )  # fmt: skip
     occupied, correct = INVERTED if inverted else UPRIGHT
     return MapRecord(
