@@ -1,122 +1,232 @@
 """Compare the inverse sensor models on the simulator's arenas: the measurement behind the default model.
 
-For each arena (yellow, orange, red) and position (1, 2, 3) the agent scans once (the experiment's raster, made
-coarser by ``--step-factor``); each noise seed redraws the readings (:func:`~rescuemap.experiment.work.
+For each arena and position the agent scans once (the experiment's raster, made coarser by ``--step-factor``;
+1 is the experiment's own); each noise seed redraws the readings (:func:`~rescuemap.experiment.work.
 seeded_scan`, held-out stops left out) and each variant builds the sonar, IR and fused maps, judged by the
-experiment's :func:`~rescuemap.experiment.evaluate.truth_metrics` (coverage-aware F1 against the visible-surface
-mask, ``pr_auc``, the held-out beams' ``false_free_rate``). Writes one JSON line per map to ``--out`` and prints
-the table of means, with the paired 95 % interval of each model's F1 minus the dumb method's and OctoMap's
-(``constant``) over every arena x position x seed cell.
+experiment's :func:`~rescuemap.experiment.evaluate.truth_metrics`: coverage-aware F1 against the
+visible-surface mask of both sensors (``f1``, ``precision``, ``completeness``, ``pr_auc``) and against the
+map's own sensor's mask (``f1_own``, ``precision_own``, ``completeness_own``, ``pr_auc_own``: what the issue's
+per-sensor targets are judged on), and the held-out beams' ``false_free_rate``.
 
-    python tools/compare_models.py --out models.jsonl [--seeds 5] [--resolution 0.02] [--step-factor 4]
+Writes one JSON line per map to ``--out`` as it goes; a run given an ``--out`` that holds lines already goes
+on with it, skipping the maps there (the same raster and grid only: another one is refused), so an interrupted
+run, or one with more ``--variants`` or seeds, redoes nothing. Then prints the table of means over the arena x
+position x seed cells, with the paired difference of each variant's F1 (both masks) minus the dumb method's
+and OctoMap's (``constant``) and its 95 % bootstrap interval (:func:`~rescuemap.experiment.stats.paired`), and
+the per-cell check of the issue's target: in how many arena x position x sensor cells the default beats
+``dumb`` and ``constant`` with the interval over the seeds above zero.
+
+    python tools/compare_models.py --out models.jsonl [--seeds 5] [--resolution 0.02] [--step-factor 1]
+        [--arenas yellow,orange,red] [--positions 1,2,3] [--variants default,dumb,constant]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import math
 import time
 from collections import defaultdict
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from rescuemap.agent.scan import build_map
 from rescuemap.experiment.config import ExperimentConfig
 from rescuemap.experiment.evaluate import truth_metrics
+from rescuemap.experiment.stats import paired
 from rescuemap.experiment.work import make_truth, make_visibility, map_bounds, scan_position, seeded_scan
-from rescuemap.mapping.fusion import Bayes, Dumb, LogOdds
+from rescuemap.mapping.fusion import Bayes, Dumb, Fusion, LogOdds
+from rescuemap.mapping.models import DEFAULT_MODEL
 
-#: (variant, fusion, sensor model): the thesis's methods beside log-odds with each model.
-VARIANTS = (
-    ("dumb", Dumb(), "murphy"),
-    ("thesis", Bayes(prior=0.98), "murphy"),
-    ("logodds_murphy", LogOdds(), "murphy"),
-    ("logodds_bounded", LogOdds(), "bounded"),
-    ("constant", LogOdds(), "constant"),
-    ("logodds_elfes", LogOdds(), "elfes"),
-    ("logodds_learned", LogOdds(), "learned"),
-)
+#: variant -> (fusion, sensor model): the thesis's methods beside log-odds with each model; ``default`` is the
+#: shipped default model (:data:`~rescuemap.mapping.models.DEFAULT_MODEL`), whichever it is.
+VARIANTS: dict[str, tuple[Fusion, str]] = {
+    "dumb": (Dumb(), "murphy"),
+    "thesis": (Bayes(prior=0.98), "murphy"),
+    "default": (LogOdds(), DEFAULT_MODEL),
+    "logodds_murphy": (LogOdds(), "murphy"),
+    "logodds_bounded": (LogOdds(), "bounded"),
+    "constant": (LogOdds(), "constant"),
+    "logodds_elfes": (LogOdds(), "elfes"),
+    "logodds_learned": (LogOdds(), "learned"),
+}
+SENSORS = ("sonar", "ir", "both")
+#: The variants the default is compared with, cell by cell (the issue's target).
+RIVALS = ("dumb", "constant")
 #: The scenes the shipped learned model was fitted on (its file's ``fit.train``): its scores there are not
 #: held out.
 TRAINED = {("yellow", "1"), ("yellow", "2"), ("orange", "1"), ("orange", "2")}
+#: What a row holds of a map's judgement (:class:`~rescuemap.experiment.evaluate.TruthMetrics`), by key.
+TRUTH_KEYS = ("f1", "precision", "completeness", "pr_auc", "f1_own", "precision_own", "completeness_own",
+              "pr_auc_own", "mask_voxels", "mask_own_voxels", "occupied_voxels")  # fmt: skip
 
 
-def run(out: Path, seeds: int, resolution_m: float, step_factor: float) -> None:
-    with out.open("w") as f:
-        for arena in ("yellow", "orange", "red"):
+def _cell(row: dict[str, Any]) -> tuple[str, str, int, str, str]:
+    return row["arena"], str(row["position"]), int(row["seed"]), row["sensor"], row["variant"]
+
+
+def _current(row: dict[str, Any]) -> bool:
+    """Whether a row is of its variant as defined now (``default`` follows the shipped model: rows of an older
+    default are neither skipped nor summarised)."""
+    return row["variant"] in VARIANTS and row["sensor_model"] == VARIANTS[row["variant"]][1]
+
+
+def _read(out: Path) -> list[dict[str, Any]]:
+    """The rows already in ``out`` (none if it does not exist); a last line cut short by a kill is dropped."""
+    if not out.exists():
+        return []
+    lines = out.read_text().splitlines()
+    rows = []
+    for i, line in enumerate(lines):
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:
+            if i != len(lines) - 1:
+                raise SystemExit(f"{out}: line {i + 1} is not JSON") from None
+    return rows
+
+
+def run(out: Path, *, arenas: list[str], positions: list[str] | None, variants: list[str], seeds: int,
+        resolution_m: float, step_factor: float) -> None:  # fmt: skip
+    done = _read(out)
+    grids = {(r["step_factor"], r["resolution_m"]) for r in done}
+    if grids - {(step_factor, resolution_m)}:
+        raise SystemExit(f"{out} holds rows of another raster or grid {sorted(grids)}: use another --out")
+    have = {_cell(r) for r in done if _current(r)}
+    if done and not out.read_text().endswith("\n"):  # a line cut short: start the next one on its own
+        out.write_text("\n".join(json.dumps(r) for r in done) + "\n")
+    with out.open("a") as f:
+        for arena in arenas:
             base = ExperimentConfig(arena=arena)
             cfg = replace(base, scan=replace(base.scan, step_rad=base.scan.step_rad * step_factor),
                           map=replace(base.map, resolution_m=resolution_m),
                           noise=replace(base.noise, seeds=seeds))  # fmt: skip
-            truth = make_truth(cfg)
-            bounds = map_bounds(cfg)
-            for position in cfg.positions:
-                t0 = time.time()
+            todo = {p: [(s, sensor, v) for s in range(seeds) for sensor in SENSORS for v in variants
+                        if (arena, p, s, sensor, v) not in have] for p in positions or cfg.positions}  # fmt: skip
+            if not any(todo.values()):
+                continue
+            truth, bounds = make_truth(cfg), map_bounds(cfg)
+            for position, cells in todo.items():
+                if not cells:
+                    continue
+                c0, t0 = time.process_time(), time.time()
                 scan = scan_position(cfg, position)
                 vis = make_visibility(cfg, scan, truth)
-                for seed in range(seeds):
-                    seeded = seeded_scan(cfg, scan, seed)
-                    for sensor in ("sonar", "ir", "both"):
-                        for variant, fusion, model in VARIANTS:
-                            m = build_map(seeded, sensor, ideal=False, fusion=fusion, specs=dict(cfg.specs),
-                                          resolution_m=resolution_m, model=model, bounds_m=bounds)  # fmt: skip
-                            j = truth_metrics(m, truth, vis, tolerance_voxels=cfg.evaluation.tolerance_voxels)
-                            row = {"arena": arena, "position": position, "seed": seed, "sensor": sensor,
-                                   "variant": variant, "sensor_model": model, "f1": j.truth.f1,
-                                   "precision": j.truth.precision, "completeness": j.truth.completeness,
-                                   "pr_auc": j.truth.pr_auc, "false_free_rate": j.heldout.false_free_rate,
-                                   "heldout_for_learned": (arena, position) not in TRAINED}  # fmt: skip
-                            f.write(json.dumps(row) + "\n")
-                f.flush()
-                print(f"{arena} {position}: {time.time() - t0:.0f} s", flush=True)
+                seeded: dict[int, Any] = {}
+                for seed, sensor, variant in cells:
+                    if seed not in seeded:
+                        seeded = {seed: seeded_scan(cfg, scan, seed)}
+                    fusion, model = VARIANTS[variant]
+                    m = build_map(seeded[seed], sensor, ideal=False, fusion=fusion, specs=dict(cfg.specs),
+                                  resolution_m=resolution_m, model=model, bounds_m=bounds)  # fmt: skip
+                    j = truth_metrics(m, truth, vis, tolerance_voxels=cfg.evaluation.tolerance_voxels, sensor=sensor)
+                    t = j.truth.to_dict()
+                    row = {"arena": arena, "position": position, "seed": seed, "sensor": sensor, "variant": variant,
+                           "sensor_model": model, "step_factor": step_factor, "resolution_m": resolution_m,
+                           **{k: t[k] for k in TRUTH_KEYS}, "false_free_rate": j.heldout.false_free_rate,
+                           "heldout_for_learned": (arena, position) not in TRAINED}  # fmt: skip
+                    f.write(json.dumps(row) + "\n")
+                    f.flush()
+                print(f"{arena} {position}: {len(cells)} maps, {time.process_time() - c0:.0f} CPU s, "
+                      f"{time.time() - t0:.0f} s", flush=True)  # fmt: skip
 
 
-def _ci(d: np.ndarray) -> str:
-    half = 1.96 * float(np.std(d, ddof=1)) / math.sqrt(d.size) if d.size > 1 else math.nan
-    return f"{float(np.mean(d)):+.3f} ± {half:.3f}"
+def _diff(p: Any) -> str:
+    d = p.difference
+    return f"{d.mean:+.3f} [{d.lo:+.3f}, {d.hi:+.3f}]"
 
 
-def summarise(path: Path, heldout_only: bool) -> None:
-    rows = [json.loads(line) for line in path.read_text().splitlines()]
+def summarise(path: Path, heldout_only: bool, variants: list[str]) -> None:
+    rows = [r for r in _read(path) if _current(r)]
     if heldout_only:
         rows = [r for r in rows if r["heldout_for_learned"]]
-    by = defaultdict(list)
-    cell = {}
+    by: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
+    value: dict[tuple[str, str, int, str, str], dict[str, Any]] = {}
     for r in rows:
         by[r["variant"], r["sensor"]].append(r)
-        cell[r["variant"], r["sensor"], r["arena"], r["position"], r["seed"]] = r["f1"]
-    print("| variant | sensor | F1 | precision | completeness | pr_auc | false_free_rate | F1 − dumb | F1 − constant |")
-    print("|---|---|---|---|---|---|---|---|---|")
-    for variant, _, _ in VARIANTS:
-        for sensor in ("sonar", "ir", "both"):
+        value[_cell(r)] = r
+    n_cells = len({(r["arena"], r["position"], r["seed"]) for r in rows})
+    print(f"means over {n_cells} arena x position x seed cells (step factor "
+          f"{sorted({r['step_factor'] for r in rows})}, {sorted({r['resolution_m'] for r in rows})} m)")  # fmt: skip
+    print(
+        "| variant | sensor | F1 | F1 own | precision | precision own | completeness | completeness own | "
+        "pr_auc | pr_auc own | false_free_rate | F1 − dumb | F1 own − dumb | F1 − constant | F1 own − constant |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for variant in [v for v in VARIANTS if v in variants]:
+        for sensor in SENSORS:
             rs = by[variant, sensor]
             if not rs:
                 continue
-            mean = {k: float(np.nanmean([r[k] for r in rs])) for k in
-                    ("f1", "precision", "completeness", "pr_auc", "false_free_rate")}  # fmt: skip
-            keys = [(r["arena"], r["position"], r["seed"]) for r in rs]
-            diffs = [np.array([cell[variant, sensor, *k] - cell[other, sensor, *k] for k in keys])
-                     for other in ("dumb", "constant")]  # fmt: skip
-            print(f"| {variant} | {sensor} | {mean['f1']:.3f} | {mean['precision']:.3f} | "
-                  f"{mean['completeness']:.3f} | {mean['pr_auc']:.3f} | {mean['false_free_rate']:.4f} | "
-                  f"{_ci(diffs[0])} | {_ci(diffs[1])} |")  # fmt: skip
+            mean = {k: float(np.nanmean([r[k] for r in rs])) for k in (*TRUTH_KEYS, "false_free_rate")}
+            diffs = []
+            for rival in RIVALS:
+                found = [(r, value.get((*_cell(r)[:4], rival))) for r in rs]
+                pairs = [(r, o) for r, o in found if o is not None]
+                diffs += [_diff(paired([r[k] for r, _ in pairs], [o[k] for _, o in pairs])) if pairs else ""
+                          for k in ("f1", "f1_own")]  # fmt: skip
+            print(f"| {variant} | {sensor} | {mean['f1']:.3f} | {mean['f1_own']:.3f} | {mean['precision']:.3f} | "
+                  f"{mean['precision_own']:.3f} | {mean['completeness']:.3f} | {mean['completeness_own']:.3f} | "
+                  f"{mean['pr_auc']:.3f} | {mean['pr_auc_own']:.3f} | {mean['false_free_rate']:.4f} | "
+                  f"{' | '.join(diffs)} |")  # fmt: skip
+    _per_cell(rows, value)
+
+
+def _per_cell(rows: list[dict[str, Any]], value: dict[tuple[str, str, int, str, str], dict[str, Any]]) -> None:
+    """The issue's target, cell by cell: the default against each rival in every arena x position x sensor cell,
+    paired over the seeds, the claim holding where the interval lies above zero."""
+    cells = sorted({(r["arena"], r["position"], r["sensor"]) for r in rows if r["variant"] == "default"})
+    if not cells:
+        return
+    print("\ndefault against its rivals per arena x position x sensor cell (paired over seeds, 95 % bootstrap):")
+    print("| arena | position | sensor | seeds | default F1 own | " + " | ".join(
+        f"F1 − {r} | F1 own − {r}" for r in RIVALS) + " |")  # fmt: skip
+    print("|---|---|---|---|---|" + "---|---|" * len(RIVALS))
+    held = {(rival, k): 0 for rival in RIVALS for k in ("f1", "f1_own")}
+    for arena, position, sensor in cells:
+        seeds = sorted(s for (a, p, s, se, v) in value if (a, p, se, v) == (arena, position, sensor, "default"))
+        mine = [value[arena, position, s, sensor, "default"] for s in seeds]
+        out = []
+        for rival in RIVALS:
+            theirs = [value.get((arena, position, s, sensor, rival)) for s in seeds]
+            for k in ("f1", "f1_own"):
+                if any(t is None for t in theirs):
+                    out.append("")
+                    continue
+                p = paired([m[k] for m in mine], [t[k] for t in theirs if t is not None])
+                held[rival, k] += p.holds
+                out.append(_diff(p) + (" ✓" if p.holds else ""))
+        f1_own = float(np.mean([m["f1_own"] for m in mine]))
+        print(f"| {arena} | {position} | {sensor} | {len(seeds)} | {f1_own:.3f} | {' | '.join(out)} |")
+    for (rival, k), n in held.items():
+        print(f"default beats {rival} in {k} with the interval above zero in {n} of {len(cells)} cells")
+
+
+def _names(text: str) -> list[str]:
+    return [t for t in text.split(",") if t]
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--out", type=Path, required=True, help="JSON lines, appended to (resumed) if they exist")
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--resolution", type=float, default=0.02)
-    p.add_argument("--step-factor", type=float, default=4.0)
+    p.add_argument("--step-factor", type=float, default=1.0, help="the raster's step times this (1: the experiment's)")
+    p.add_argument("--arenas", type=_names, default=["yellow", "orange", "red"])
+    p.add_argument("--positions", type=_names, default=None, help="default: each arena's positions")
+    p.add_argument("--variants", type=_names, default=list(VARIANTS), help=f"of {', '.join(VARIANTS)}")
     p.add_argument("--summary-only", action="store_true")
     p.add_argument("--heldout-only", action="store_true", help="only the scenes the learned model was not fit on")
     a = p.parse_args()
+    unknown = [v for v in a.variants if v not in VARIANTS]
+    if unknown:
+        p.error(f"unknown variant(s) {', '.join(unknown)}: choose from {', '.join(VARIANTS)}")
     if not a.summary_only:
-        run(a.out, a.seeds, a.resolution, a.step_factor)
-    summarise(a.out, a.heldout_only)
+        run(a.out, arenas=a.arenas, positions=a.positions, variants=a.variants, seeds=a.seeds,
+            resolution_m=a.resolution, step_factor=a.step_factor)  # fmt: skip
+    summarise(a.out, a.heldout_only, a.variants)
 
 
 if __name__ == "__main__":
