@@ -160,7 +160,7 @@ def test_comparisons_are_paired_draw_by_draw() -> None:
     assert {(c.a, c.b) for c in got} == {("bayes", "dumb")}  # the only pair of COMPARISONS that was run
     assert ("bayes", "dumb") in COMPARISONS
     by = {c.metric: c for c in got}
-    assert list(by) == ["f1", "completeness", "pr_auc", "false_free_rate", "abs_error_mean"]
+    assert list(by) == ["f1", "completeness", "pr_auc", "f1_own", "false_free_rate", "abs_error_mean"]
     f1 = by["f1"]  # bayes - dumb: -0.5, -0.6, -0.7 over the three draws
     assert (f1.wins, f1.n, f1.holds) == (0, 3, False)
     assert f1.difference == pytest.approx(-0.6) and f1.lo == pytest.approx(-0.7) and f1.hi == pytest.approx(-0.5)

@@ -53,6 +53,10 @@ SUMMARY_METRICS: tuple[tuple[str, bool], ...] = (
     ("pr_auc", True),
     ("f1_best", True),
     ("f1_heldout_threshold", True),
+    ("f1_own", True),
+    ("precision_own", True),
+    ("completeness_own", True),
+    ("pr_auc_own", True),
     ("false_free_rate", False),
     ("heldout_correct", True),
     ("abs_error_mean", False),
@@ -69,7 +73,7 @@ COMPARISONS: tuple[tuple[str, str], ...] = (
     ("bayes", "bayes_prior0.5"),
     ("bayes", "bayes_ir_literal"),
 )
-_COMPARED = ("f1", "completeness", "pr_auc", "false_free_rate", "abs_error_mean")
+_COMPARED = ("f1", "completeness", "pr_auc", "f1_own", "false_free_rate", "abs_error_mean")
 
 
 def metric(r: RunRecord, name: str) -> float:

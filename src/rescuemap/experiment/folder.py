@@ -70,7 +70,7 @@ def start_manifest(path: Path, manifest: dict[str, Any], *, resume: bool, what: 
             old = json.loads(path.read_text(encoding="utf-8"))
         except (OSError, ValueError) as err:
             raise ConfigError(f"{path}: unreadable manifest ({err})") from err
-        if isinstance(old, dict) and old.get("version") != manifest.get("version"):
+        if isinstance(old, dict) and "version" in old and old["version"] != manifest.get("version"):
             # Its records lack keys this version writes (or hold ones it does not): they would be refused one
             # by one, hours in.
             raise ConfigError(

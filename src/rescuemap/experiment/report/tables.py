@@ -82,6 +82,19 @@ def summary_tables(results: Results, config: ExperimentConfig, doc: Document) ->
          for s, v in pairs],
     )  # fmt: skip
     doc.p(
+        "Against each sensor's own mask (the true surface voxels the ideal rays of that sensor alone hit: the "
+        "sonar's whole ray bundle, the IR's one ray a stop; for the fused maps, the mask above), what a "
+        "per-sensor target is judged on: the IR's one ray a stop sees a fraction of the surface the sonar's "
+        "bundle sees, so against the mask of both its completeness, and F1, are bounded by that fraction. An "
+        "occupied voxel is right within the tolerance of its own sensor's mask (a voxel on a surface only the "
+        "other sensor's rays hit earns nothing); the same threshold."
+    )
+    own = ("f1_own", "precision_own", "completeness_own", "pr_auc_own")
+    doc.table(
+        ["sensor", "variant", "F1 own", "precision own", "completeness own", "PR AUC own"],
+        [[s, v, *(f.ci(s, v, m) for m in own)] for s, v in pairs],
+    )
+    doc.p(
         "The held-out beams and the maps against their references: false-free rate, the share of the held-out "
         "rays' truly occupied voxels that the map calls free (lower is better); held-out correct, the share of "
         "the judged voxels the map gets right (the rest wrong or not in the map); mean |ΔP|, the thesis's "
@@ -149,6 +162,8 @@ def provenance_table(results: Results, config: ExperimentConfig, doc: Document) 
          "mask (the true surface the ideal rays of the whole sweep hit: a surface the robot could see); a mask "
          "voxel is covered within the tolerance of an occupied voxel", "–",
          "ours: a voxel on a surface no ray reached earns nothing (a map filling the box cannot score)"],
+        ["the own metrics (*_own)", "the same against the own mask of the map's sensor (the surface its rays "
+         "alone hit; a fused map: the mask of both), precision too", "–", "ours (issue 15's per-sensor targets)"],
         ["range of a voxel (figures by range)", "from the sensor that observed it, at the stop whose beam axis "
          "points nearest to it (PTZ chain); a fused map: the nearer of the two sensors", "–", "ours"],
     ]  # fmt: skip
