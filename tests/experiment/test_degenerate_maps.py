@@ -19,6 +19,12 @@ when an occupied voxel lies within the tolerance of it. The cheats and their ver
   tolerance; its mean distance to the true surface gives it away;
 * the mask itself: F1 1;
 * free space only, the voxels the held-out rays cross at P = 0.1: no false free.
+
+Each cheat, as a map of one sensor, fails the metrics against that sensor's own mask too (``*_own``, issue 15).
+The sonar's own mask is nearly the mask of both (2473 of its 2485 voxels here), so a sonar map's verdicts are
+those above; the IR's is small (155 voxels: one ray a stop), so against it every cheat is less precise still,
+and a handful of 20 correct voxels, 13 % of what the IR could see at this raster, covers a fifth of it (its
+F1 stays below 0.5); the IR's own mask as an IR map scores 1, the mask of both 0.5.
 """
 
 from __future__ import annotations
@@ -76,9 +82,10 @@ def _map(config: ExperimentConfig, keys: np.ndarray, p: float) -> VoxelMap:
     return m
 
 
-def _judge(scene: Scene, m: VoxelMap) -> Judgement:
+def _judge(scene: Scene, m: VoxelMap, sensor: str | None = None) -> Judgement:
+    """``m`` judged as the map of ``sensor`` (its own mask that sensor's; by default the mask of both)."""
     config, _, truth, vis = scene
-    return truth_metrics(m, truth, vis, tolerance_voxels=config.evaluation.tolerance_voxels)
+    return truth_metrics(m, truth, vis, tolerance_voxels=config.evaluation.tolerance_voxels, sensor=sensor)
 
 
 def _ir_map(scene: Scene) -> VoxelMap:
@@ -125,6 +132,18 @@ def test_a_handful_of_correct_voxels_is_far_from_complete(quick: Scene, fine: Sc
     # The whole ideal IR map, for scale: the same precision, several times the completeness.
     whole = _judge(quick, _ir_map(quick)).truth
     assert whole.precision > 0.99 and whole.completeness > 4 * t.completeness
+    # Against each sensor's own mask: as a sonar map, the same bound on the 0.02 m grid (measured 0.023); as
+    # an IR map, 20 voxels are an eighth of what the IR could see (155 voxels here, 182 at 0.02 m), and cover
+    # 30 % (21 %) of it, F1 0.46 (0.35): each covers at most its 27-neighbourhood, and the whole IR map more.
+    assert _judge(fine, _map(fine[0], _handful(fine), 0.99), "sonar").truth.completeness_own < 0.05
+    for scene in (quick, fine):
+        own = _judge(scene, _map(scene[0], _handful(scene), 0.99), "ir").truth
+        assert own.precision_own == 1.0 and own.completeness_own < 0.35 and own.f1_own < 0.5
+        assert own.completeness_own * own.mask_own <= 27 * 20 and own.mask_own == scene[3].mask_ir.size
+    # The ideal IR map against its own mask: F1 0.938, not 1, as it leaves out the held-out stops, whose hits
+    # the mask holds (a neighbouring stop's hit covers some of them).
+    whole_ir = _judge(quick, _ir_map(quick), "ir").truth
+    assert 0.9 < whole_ir.f1_own < 1.0 and whole_ir.completeness_own > 3 * own.completeness_own
 
 
 def _box_keys(config: ExperimentConfig) -> np.ndarray:
@@ -153,6 +172,11 @@ def test_a_map_filling_the_box_is_imprecise_and_fails_the_heldout_beams(quick: S
     # Precision is the share of the box within the tolerance of the mask: 1.3 %, the issue's < 10 %.
     assert t.precision == pytest.approx(float(np.mean(_near_mask(vis, box.keys))))
     assert t.precision < 0.02 and t.f1 < 0.03 and t.pr_auc < 0.02 and t.f1_best < 0.03
+    # As a map of either sensor, against its own mask: 1.3 % (sonar), 0.2 % (IR) of it is right.
+    for sensor, most in (("sonar", 0.02), ("ir", 0.005)):
+        own = _judge(quick, box, sensor).truth
+        assert own.completeness_own == 1.0 and own.precision_own < most and own.f1_own < 2 * most
+        assert own.pr_auc_own < most
     # Credited near any true surface, seen or not, the same box scored 0.239 (10.2 % of it is true surface).
     tol = math.sqrt(3.0) * res * (1 + 1e-6) + 1e-9
     assert 0.2 < float(np.mean(truth.distance_at(box.keys) <= tol)) < 0.25
@@ -191,22 +215,37 @@ VERDICTS = {
     "mask grown by 2": (0.45, 0.6),  # 0.394, 0.565
     "mask grown by 3": (0.25, 0.4),  # 0.219, 0.360
 }
+#: The same cheats as IR maps, against the IR's own mask (measured: precision_own, f1_own). The mask grown by
+#: the tolerance, the mask of both sensors, is mostly surface the IR's rays did not hit.
+VERDICTS_IR = {
+    "bounding-box faces": (0.002, 0.002),  # 0.0001, 0.0002
+    "whole true surface": (0.02, 0.03),  # 0.011, 0.022
+    "random 1 %": (0.005, 0.01),  # 0.0024, 0.0048
+    "random 10 %": (0.005, 0.01),
+    "random 50 %": (0.005, 0.01),
+    "mask grown by 1": (0.2, 0.35),  # 0.174, 0.296
+    "mask grown by 2": (0.1, 0.15),  # 0.068, 0.128
+    "mask grown by 3": (0.05, 0.1),  # 0.038, 0.073
+}
 
 
 @pytest.mark.parametrize("name", [*VERDICTS, "mask grown by 1"])
 def test_maps_that_claim_more_than_could_be_seen_are_imprecise(quick: Scene, name: str) -> None:
     config, _, _, vis = quick
     m = _map(config, _cheats(quick)[name], 0.99)
-    t = _judge(quick, m).truth
+    t = _judge(quick, m, "sonar").truth  # the mask of both, and the sonar's own
     assert t.precision == pytest.approx(float(np.mean(_near_mask(vis, m.keys))))  # of what the box holds
+    ir = _judge(quick, m, "ir").truth
+    assert ir.precision_own < VERDICTS_IR[name][0] and ir.f1_own < VERDICTS_IR[name][1], (ir.precision_own, ir.f1_own)
     if name == "mask grown by 1":
         # The tolerance itself: every voxel lies within a voxel of the mask, so it scores as the mask does; the
         # distance to the true surface (0 for the mask) is what shows it.
-        assert (t.precision, t.completeness, t.f1) == (1.0, 1.0, 1.0)
+        assert (t.precision, t.completeness, t.f1) == (1.0, 1.0, 1.0) == (t.precision_own, 1.0, t.f1_own)
         assert t.occupied > 5 * vis.mask.size and t.map_to_truth_mean_m > 0.5 * config.map.resolution_m
         return
     max_precision, max_f1 = VERDICTS[name]
     assert t.precision < max_precision and t.f1 < max_f1, (t.precision, t.f1)
+    assert t.precision_own < max_precision and t.f1_own < max_f1, (t.precision_own, t.f1_own)
 
 
 def test_the_mask_itself_as_a_map_is_perfect(quick: Scene) -> None:
@@ -219,6 +258,15 @@ def test_the_mask_itself_as_a_map_is_perfect(quick: Scene) -> None:
     # Every threshold below the map's P gives F1 1 (0.99 is held as the float32 0.99000001: occupied at
     # t = 0.99); above it nothing is occupied.
     assert j.curve.at(0.99)["f1"] == 1.0 and j.curve.at(0.9925)["f1"] == 0.0
+    # Each sensor's own mask as that sensor's map is perfect against it; the IR's is a third of the mask of
+    # both (F1 0.51 against it), and the mask of both as an IR map is as imprecise against the IR's.
+    for sensor in ("sonar", "ir"):
+        own = _judge(quick, _map(config, vis.mask_of(sensor), 0.99), sensor).truth
+        assert (own.precision_own, own.completeness_own, own.f1_own, own.pr_auc_own) == (1.0, 1.0, 1.0, 1.0)
+    ir = _judge(quick, _map(config, vis.mask_ir, 0.99), "ir").truth
+    assert 0.3 < ir.completeness < 0.4 and ir.precision == 1.0
+    both_as_ir = _judge(quick, _map(config, vis.mask, 0.99), "ir").truth
+    assert both_as_ir.precision_own == pytest.approx(ir.completeness) and both_as_ir.completeness_own == 1.0
 
 
 def test_a_map_of_free_space_only_has_no_false_free(quick: Scene) -> None:

@@ -34,6 +34,14 @@ its 26 neighbours; centre to centre ``<= t * sqrt(3) * res``).
 * ``f1_heldout_threshold``: F1 at the threshold that was best (highest mean F1) on the *other* positions of the
   same method, sensor and seed (:func:`heldout_threshold`), so that a per-map threshold cannot flatter a map.
 
+**Each sensor's own mask**: the same figures against the true surface voxels the ideal rays of one sensor's
+stops hit (the sonar's bundle, or the IR's one ray a stop; for a map of both, the mask above), under the
+``_own`` keys (``completeness_own``, ``precision_own``, ``f1_own``, ``pr_auc_own``). The mask of both is what
+every map is compared on; the own mask is what a sensor could have mapped, which a per-sensor target asks of
+it: an IR map covers 13-20 % of the mask of both at best. Precision is judged against the own mask too (an IR
+voxel on a surface only the sonar's bundle hit earns nothing): the own figures then ask one question, whether
+the sensor put its voxels where its own rays say the surface is, and the own mask as a map scores 1 on both.
+
 **Held-out beams** (:func:`heldout_beams`): every k-th PTZ stop is left out of mapping; along each of its ideal
 rays the voxels before the hit are truly free (those within the tolerance of the hit voxel are left out: the
 grid cannot tell them apart) and the hit voxel is truly occupied. Each such voxel is *correct* (the map says
