@@ -14,7 +14,7 @@ run, or one with more ``--variants`` or seeds, redoes nothing. Then prints the t
 position x seed cells, with the paired difference of each variant's F1 (both masks) minus the dumb method's
 and OctoMap's (``constant``) and its 95 % bootstrap interval (:func:`~rescuemap.experiment.stats.paired`), and
 the per-cell check of the issue's target: in how many arena x position x sensor cells the default beats
-``dumb`` and ``constant`` with the interval over the seeds above zero.
+``dumb`` and ``constant`` with the interval over the seeds above zero (a cell of one seed claims nothing).
 
     python tools/compare_models.py --out models.jsonl [--seeds 5] [--resolution 0.02] [--step-factor 1]
         [--arenas yellow,orange,red] [--positions 1,2,3] [--variants default,dumb,constant]
@@ -55,6 +55,8 @@ VARIANTS: dict[str, tuple[Fusion, str]] = {
 SENSORS = ("sonar", "ir", "both")
 #: The variants the default is compared with, cell by cell (the issue's target).
 RIVALS = ("dumb", "constant")
+#: The fewest seeds a cell's claim rests on (one seed's "interval" is its one difference).
+MIN_SEEDS = 2
 #: The scenes the shipped learned model was fitted on (its file's ``fit.train``): its scores there are not
 #: held out.
 TRAINED = {("yellow", "1"), ("yellow", "2"), ("orange", "1"), ("orange", "2")}
@@ -133,9 +135,9 @@ def run(out: Path, *, arenas: list[str], positions: list[str] | None, variants: 
                       f"{time.time() - t0:.0f} s", flush=True)  # fmt: skip
 
 
-def _diff(p: Any) -> str:
+def _diff(p: Any, digits: int = 3) -> str:
     d = p.difference
-    return f"{d.mean:+.3f} [{d.lo:+.3f}, {d.hi:+.3f}]"
+    return f"{d.mean:+.{digits}f} [{d.lo:+.{digits}f}, {d.hi:+.{digits}f}]"
 
 
 def summarise(path: Path, heldout_only: bool, variants: list[str]) -> None:
@@ -196,8 +198,9 @@ def _per_cell(rows: list[dict[str, Any]], value: dict[tuple[str, str, int, str, 
                     out.append("")
                     continue
                 p = paired([m[k] for m in mine], [t[k] for t in theirs if t is not None])
-                held[rival, k] += p.holds
-                out.append(_diff(p) + (" ✓" if p.holds else ""))
+                holds = p.holds and p.n >= MIN_SEEDS
+                held[rival, k] += holds
+                out.append(_diff(p, 4) + (" ✓" if holds else ""))
         f1_own = float(np.mean([m["f1_own"] for m in mine]))
         print(f"| {arena} | {position} | {sensor} | {len(seeds)} | {f1_own:.3f} | {' | '.join(out)} |")
     for (rival, k), n in held.items():

@@ -63,7 +63,11 @@ def test_the_default_beats_a_rival_in_a_cell_where_its_interval_is_above_zero(
     text = capsys.readouterr().out
     assert "| yellow | 1 | ir | 5 | 0.920 |" in text
     # f1_own: default − dumb is 0.05..0.09, mean 0.07, its bootstrap interval (resampling the 5 seeds) above zero.
-    assert "+0.070 [+0.058, +0.082] ✓" in text
+    assert "+0.0700 [+0.0580, +0.0820] ✓" in text
     assert "default beats dumb in f1_own with the interval above zero in 1 of 1 cells" in text
     assert "default beats constant in f1_own with the interval above zero in 0 of 1 cells" in text
     assert "default beats dumb in f1 with the interval above zero in 0 of 1 cells" in text  # f1 0.5 = 0.5
+    # One seed is no interval: the same lead over dumb claims nothing.
+    out.write_text("".join(json.dumps(r) + "\n" for r in rows if r["seed"] == 0))
+    tool.summarise(out, False, list(tool.VARIANTS))
+    assert "default beats dumb in f1_own with the interval above zero in 0 of 1 cells" in capsys.readouterr().out
