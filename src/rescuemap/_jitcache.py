@@ -14,11 +14,14 @@ importing the package has no side effects. With no writable cache folder the ker
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import functools
 import hashlib
 import inspect
+import itertools
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, TypeVar, overload
 
@@ -87,8 +90,46 @@ class _PackageCacheImpl(caching.CompileResultCacheImpl):  # type: ignore[misc]
     _locator_classes = [_PackageLocator, *caching.CompileResultCacheImpl._locator_classes]  # noqa: RUF012
 
 
+class _LockedCacheFile(caching.IndexDataCacheFile):  # type: ignore[misc]
+    """numba's index and data files of one kernel, safe for processes that compile it at once (two test workers
+    on a cold cache, the workers of a sweep). numba's own ``save`` reads the index, writes it with the new
+    entry, then the data: two processes compiling two signatures pick the same free data file, and the index can
+    end up naming the other signature's code; a process reading between the index and the data loads a stale
+    compile that the file held before. Here a save holds an exclusive lock on the kernel's index for its
+    read-modify-write, and the data is in place before the index names it. Loads need no lock: both files are
+    replaced whole, and a data file the index names is never rewritten with another signature's code."""
+
+    def save(self, key: Any, data: Any) -> None:
+        with _locked(f"{self._index_path}.lock"):
+            overloads = self._load_index()
+            name = overloads.get(key)
+            if name is None:
+                taken = set(overloads.values())
+                name = next(n for n in map(self._data_name, itertools.count(1)) if n not in taken)
+            self._save_data(name, data)
+            if overloads.get(key) != name:
+                self._save_index({**overloads, key: name})
+
+
+@contextlib.contextmanager
+def _locked(path: str) -> Iterator[None]:
+    """An exclusive ``flock`` on ``path`` (created if need be) for the block; released when the file closes,
+    also by a process that dies holding it."""
+    with open(path, "ab") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        yield
+
+
 class _PackageCache(caching.FunctionCache):  # type: ignore[misc]
     _impl_class = _PackageCacheImpl
+
+    def __init__(self, py_func: Callable[..., Any]) -> None:
+        super().__init__(py_func)
+        self._cache_file = _LockedCacheFile(
+            cache_path=self._cache_path,
+            filename_base=self._impl.filename_base,
+            source_stamp=self._impl.locator.get_source_stamp(),
+        )
 
     def save_overload(self, sig: Any, data: Any) -> None:
         try:
