@@ -49,11 +49,17 @@ system-deps:
 demo: $(STAMP) system-deps
 	$(BIN)/rescuemap demo --out out/demo
 
+# The suite on TEST_WORKERS processes (pytest-xdist; CI's machine has 2 cores), a test module to one worker at a
+# time: its module fixtures (an experiment run, a browser, a Dask cluster) are built once. TEST_WORKERS=0: one
+# process, no xdist.
+TEST_WORKERS ?= 2
+PYTEST_N = $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist loadfile)
+
 test: $(STAMP) system-deps
-	$(BIN)/python -m pytest -q --durations=15
+	$(BIN)/python -m pytest -q $(PYTEST_N) --durations=15
 
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -q -m "not slow"
+	$(BIN)/python -m pytest -q $(PYTEST_N) -m "not slow"
 
 # The parsers' fuzz campaign: the fuzz tests of `make test` (a few thousand cases) run 25 times over, with another
 # seed; FUZZ_SEED picks it. A case that fails names its seed and number; it becomes a case of test_findings.

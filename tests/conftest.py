@@ -28,6 +28,18 @@ import pytest  # noqa: E402
 signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """The modules that hold slow tests run first, each module's tests kept together and in order. `make test`
+    hands the modules out to its workers one at a time in this order (pytest-xdist's loadfile): a long module
+    handed out last would keep one worker busy while the other has nothing left to do."""
+    slow = {_module(item) for item in items if item.get_closest_marker("slow")}
+    items.sort(key=lambda item: _module(item) not in slow)
+
+
+def _module(item: pytest.Item) -> str:
+    return item.nodeid.partition("::")[0]
+
+
 @pytest.fixture(autouse=True)
 def _sigint_left_as_it_was(request: pytest.FixtureRequest):  # type: ignore[no-untyped-def]
     """A test that leaves Ctrl-C ignored in this process would pass that on to every later subprocess (an
