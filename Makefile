@@ -50,10 +50,11 @@ demo: $(STAMP) system-deps
 	$(BIN)/rescuemap demo --out out/demo
 
 # The suite on TEST_WORKERS processes (pytest-xdist; CI's machine has 2 cores), a test module to one worker at a
-# time: its module fixtures (an experiment run, a browser, a Dask cluster) are built once. TEST_WORKERS=0: one
-# process, no xdist.
+# time: its module fixtures (an experiment run, a browser, a Dask cluster) are built once. The modules go out in
+# the order tests/conftest.py gives them, the slow ones first (xdist's own order, the most tests first, would
+# hand out the few long end-to-end modules last). TEST_WORKERS=0: one process, no xdist.
 TEST_WORKERS ?= 2
-PYTEST_N = $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist loadfile)
+PYTEST_N = $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder)
 
 test: $(STAMP) system-deps
 	$(BIN)/python -m pytest -q $(PYTEST_N) --durations=15
