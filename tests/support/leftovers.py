@@ -78,6 +78,8 @@ class Command:
     watched: list[Path]
     #: The processes of the command seen at work (the main one excluded), recorded by :meth:`wait_until`.
     seen: list[psutil.Process] = field(default_factory=list)
+    #: Whether :meth:`wait_until` stopped the main process (SIGSTOP) where it was seen at work.
+    frozen: bool = False
 
     def processes(self) -> list[psutil.Process]:
         """Every live process of the command: its session, and any process elsewhere carrying its mark."""
@@ -96,20 +98,29 @@ class Command:
             found += [p for p in folder.rglob("*") if p.is_file() and _ANY_TEMPORARY.fullmatch(p.name)]
         return found
 
-    def wait_until(self, at_work: Callable[[], bool], timeout_s: float = 180.0) -> None:
-        """Wait until ``at_work()`` holds, while the command runs; fails if it ends first or takes too long."""
+    def wait_until(self, at_work: Callable[[], bool], timeout_s: float = 180.0, freeze: bool = False) -> None:
+        """Wait until ``at_work()`` holds, while the command runs; fails if it ends first or takes too long.
+        ``freeze``: stop the main process right there (SIGSTOP; :meth:`kill` lets it go on with its signal), for a
+        moment of work shorter than the look for its processes takes on a loaded machine (a save that ended
+        before the kill landed, seen with two test workers busy)."""
         deadline = time.monotonic() + timeout_s
         while not at_work():
             code = self.proc.poll()
             assert code is None, f"the command ended ({code}) before it could be killed"
             assert time.monotonic() < deadline, f"the command was not at work within {timeout_s} s"
             time.sleep(0.02)
+        if freeze:
+            os.kill(self.proc.pid, signal.SIGSTOP)
+            self.frozen = True
+            assert at_work(), "the command went past the moment of work before it could be stopped"
         self.seen = [p for p in self.processes() if p.pid != self.proc.pid]
 
     def kill(self, sig: signal.Signals) -> tuple[list[str], list[Path]]:
         """Send ``sig`` to the main process only, then give the rest up to :data:`WITHIN_S` seconds to go;
         returns what is left then: the command lines of the processes, and the temporary files."""
         os.kill(self.proc.pid, sig)
+        if self.frozen:  # a stopped process dies of SIGKILL at once, and handles SIGTERM once it goes on
+            os.kill(self.proc.pid, signal.SIGCONT)
         self.proc.wait(timeout=WITHIN_S)
         deadline = time.monotonic() + WITHIN_S
         while (self.processes() or self.temporaries()) and time.monotonic() < deadline:

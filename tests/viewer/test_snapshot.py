@@ -138,8 +138,8 @@ def _start_view(args: list[str], home: Path) -> tuple[subprocess.Popen[str], str
 
 def _stop(proc: subprocess.Popen[str]) -> tuple[int, str]:
     proc.send_signal(signal.SIGINT)
-    try:
-        _, err = proc.communicate(timeout=10)
+    try:  # a loaded machine (two test workers and more) can take tens of seconds to wind a server down
+        _, err = proc.communicate(timeout=60)
     except subprocess.TimeoutExpired:
         proc.kill()
         _, err = proc.communicate()

@@ -40,6 +40,6 @@ def test_killing_map_bag_leaves_no_process_and_no_temporary(
             time.sleep(0.1)
             assert cmd.proc.poll() is None and not open_under(cmd.proc.pid, maps)
         else:  # the map's file being written (its temporary has no name: only the process's descriptor shows it)
-            cmd.wait_until(lambda: open_under(cmd.proc.pid, maps, min_bytes=1))
+            cmd.wait_until(lambda: open_under(cmd.proc.pid, maps, min_bytes=1), freeze=True)
         assert_nothing_left(cmd, sig)
     assert sorted(p.name for p in maps.iterdir()) == ["m.npz"] and out.read_bytes() == b"the earlier map"
