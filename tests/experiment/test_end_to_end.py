@@ -256,6 +256,24 @@ def test_report_has_its_sections_and_pictures(quick_run: tuple[Path, str]) -> No
     assert "readings" in stderr and "reading/s" in stderr
 
 
+def test_the_report_analyses_a_fused_map_with_the_ir_readings_it_was_built_from(quick_run: tuple[Path, str]) -> None:
+    # The report's terrain rests on the voxels the IR placed (as `analyze --scan`): the readings must be the
+    # noise-seed-0 test map's own, the scan without its held-out stops, and a missing scan leaves the map alone.
+    from rescuemap.agent.scan import Scan
+    from rescuemap.experiment.config import ExperimentConfig
+    from rescuemap.experiment.report.writer import _ir_readings
+
+    out, _ = quick_run
+    config = ExperimentConfig().quick()
+    (batch,) = _ir_readings(out, config, 0, "1")
+    scan = Scan.load(ExperimentFolder(out).scan(0, "1"))
+    keep = ~heldout_stops(len(scan), config.evaluation.heldout_every)
+    assert 0 < len(batch) == int(keep.sum()) < len(scan.ir)
+    assert (batch.distance_m == scan.ir.distance_m[keep]).all()
+    assert _ir_readings(out, config, 0, "9") == ()
+    assert "as `rescuemap analyze --scan` does" in (out / "report.md").read_text()
+
+
 def test_a_second_run_into_the_same_folder_needs_resume(quick_run: tuple[Path, str]) -> None:
     out, _ = quick_run
     assert main(["experiment", "--quick", "--out", str(out), "--no-report", "--no-progress"]) == 1

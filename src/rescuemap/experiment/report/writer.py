@@ -43,6 +43,7 @@ from rescuemap.experiment.report.tables import (
     thesis_tables,
     truth_table,
 )
+from rescuemap.mapping.readings import ReadingBatch
 from rescuemap.mapping.voxelmap import VoxelMap
 
 __all__ = ["write_report"]
@@ -136,7 +137,8 @@ def _analysis(out: Path, results: Results, config: ExperimentConfig, doc: Docume
     doc.p(
         "For each position, the 'both' test map of the best variant by F1 analysed as `rescuemap analyze` does "
         "(the Mapper robot's footprint and step; occupied is P > "
-        f"{t:g}): where the ground is flat and low enough to drive, the nav2-style costmap, and the enclosed "
+        f"{t:g}; the terrain resting on the voxels the IR's readings of that map placed, as `rescuemap analyze "
+        "--scan` does): where the ground is flat and low enough to drive, the nav2-style costmap, and the enclosed "
         "unknown volumes (voids), biggest first."
     )
     for p in config.positions:
@@ -151,7 +153,8 @@ def _analysis(out: Path, results: Results, config: ExperimentConfig, doc: Docume
         try:
             paths = analysis_figures(
                 m, fig_dir, prefix=f"analysis_position_{p}", title=f"position {p}, {best.variant}, both sensors",
-                threshold=t, robot_xyz_m=(pos.x, pos.y, arena.floor_z),
+                threshold=t, robot_xyz_m=(pos.x, pos.y, arena.floor_z), robot_yaw_rad=pos.yaw,
+                line_readings=_ir_readings(out, config, best.arena_seed, p),
             )  # fmt: skip
         except RescuemapError as err:
             doc.p(f"Position {p} ({best.variant}): no analysis ({err}).")
@@ -159,6 +162,25 @@ def _analysis(out: Path, results: Results, config: ExperimentConfig, doc: Docume
         doc.h(3, f"Position {p}: traversability and voids ({best.variant})")
         for path in paths:
             doc.img(f"figures/{path.name}", path.stem.replace("_", " "))
+
+
+def _ir_readings(out: Path, config: ExperimentConfig, arena_seed: int, position: str) -> tuple[ReadingBatch, ...]:
+    """The IR readings the position's noise-seed-0 test maps were built from (the scan without its held-out
+    stops): with them the analysis rests a fused map's terrain on the voxels the IR placed, not on the sonar's
+    arcs over a top (``rescuemap analyze --scan``). None (an empty tuple) when the scan is missing or
+    unreadable: the analysis then reads the map alone."""
+    from rescuemap.agent.scan import Scan
+    from rescuemap.errors import RescuemapError
+    from rescuemap.experiment.folder import ExperimentFolder
+    from rescuemap.experiment.work import seeded_scan
+
+    path = ExperimentFolder(out).scan(arena_seed, position)
+    if not path.exists():
+        return ()
+    try:
+        return (seeded_scan(config, Scan.load(path), 0, arena_seed).batch("ir", ideal=False),)
+    except RescuemapError:
+        return ()
 
 
 def _by_range(results: Results, config: ExperimentConfig, doc: Document, fig_dir: Path) -> None:
