@@ -28,6 +28,7 @@ import statistics
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -51,12 +52,14 @@ RESOLUTIONS = (0.05, 0.02, 0.01)
 METHODS = ("dumb", "bayes", "logodds")
 
 
-def _median_time(fn: Any, repeats: int) -> tuple[float, Any]:
+def _median_time(fn: Any, repeats: int, clock: Callable[[], float] = time.perf_counter) -> tuple[float, Any]:
+    """The median over ``repeats`` calls of ``fn`` of the time ``clock`` measures (wall clock by default;
+    ``time.process_time`` for CPU time on a loaded machine), and the last call's result."""
     times, out = [], None
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = clock()
         out = fn()
-        times.append(time.perf_counter() - t0)
+        times.append(clock() - t0)
     return statistics.median(times), out
 
 

@@ -15,23 +15,19 @@ import argparse
 import hashlib
 import json
 import os
-import statistics
 import time
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
+from benchmarks.bench_core import _median_time
+
 METHODS = ("dumb", "bayes", "logodds")
 
 
 def _median_cpu(fn: Callable[[], Any], repeats: int) -> tuple[float, Any]:
-    times, out = [], None
-    for _ in range(repeats):
-        t0 = time.process_time()
-        out = fn()
-        times.append(time.process_time() - t0)
-    return statistics.median(times), out
+    return _median_time(fn, repeats, clock=time.process_time)
 
 
 def run(resolution_m: float, repeats: int, methods: tuple[str, ...] = METHODS) -> dict[str, Any]:
