@@ -27,6 +27,13 @@ own roundings (u/2 + 1.5 u / den), the rounding of the prior (its slope times |p
 and the store's saturation (u). A line's crossing times t accumulate one rounding of t_delta per step:
 delta t <= (n + 2) u_v at the n-th voxel.
 
+The spread model is the bounded form whose cone maps Region I's x = P - 1/2 to x / (n - 2 (n - 1) x), n = 1 +
+(A sin(beta) / footprint)^2: increasing in x, so the bounded form's interval [x - delta x, x + delta x] maps
+to an interval, evaluated exactly. The kernel's n carries q = A SPQ's rounding (u/2 plus A times SPQ's own)
+and that of q^2 (u/2): delta n <= 2 q delta q + delta q^2 + u/2, moving P by x (1 - 2 x) / den^2 per unit of n
+(den = n - 2 (n - 1) x >= 1); the product 2 (n - 1) x and the division add u/2 each (the first divided by
+den^2). Region II and a line are the bounded form's.
+
 A voxel in one set only, or in different regions, is accepted only if its centre lies within the margins of
 a boundary (r near A + tol or A - tol, alpha near beta; for a line, a crossing shorter than 2 delta t or its
 end near the line's length): the cone is the set of centres *within* a surface, and a rounding can move a
@@ -51,7 +58,6 @@ from rescuemap.errors import ArrayError
 from rescuemap.geometry.frames import pose_to_transform, sensor2world
 from rescuemap.geometry.grid import pack_keys, unpack_keys
 from rescuemap.mapping.fusion import Bayes
-from rescuemap.mapping.models import Bounded, Murphy
 from rescuemap.mapping.sensor_model import reading_voxels
 from rescuemap.mapping.sensors import region_band
 
@@ -133,6 +139,22 @@ def _bayes_tolerance(
     den = p * prior + (1.0 - p) * (1.0 - prior)
     dprev = (p * (1.0 - p)) / np.maximum(den, 1e-12) ** 2 * abs(prior_q - prior)
     return np.asarray(slope_spread + dprev + 0.5 * ULP + 1.5 * ULP / np.maximum(den, 1e-12) + ULP)
+
+
+def _spread_margin(p: NDArray[np.float64], dp: NDArray[np.float64], n: float, dn: float) -> NDArray[np.float64]:
+    """delta P of the spread model's Region I voxels of P ``p`` (the desktop's), given the bounded form's delta P
+    ``dp`` of the same voxels and the kernel's error ``dn`` in n (module doc)."""
+
+    def spread(x: NDArray[np.float64]) -> NDArray[np.float64]:
+        return np.asarray(x / (n - 2.0 * (n - 1.0) * x), dtype=np.float64)
+
+    y = p - 0.5
+    x = y * n / (1.0 + 2.0 * (n - 1.0) * y)  # the bounded form's x, inverted from the spread P
+    hi = spread(np.clip(x + dp, -0.5, 0.5)) - y
+    lo = y - spread(np.clip(x - dp, -0.5, 0.5))
+    den = n - 2.0 * (n - 1.0) * x
+    own = (x * (1.0 - 2.0 * x) * dn + 0.5 * ULP * np.abs(x)) / den**2 + 0.5 * ULP
+    return np.asarray(np.maximum(hi, lo) + own, dtype=np.float64)
 
 
 def _crossings(
@@ -237,12 +259,7 @@ def check_reading(
     A = float(from_fixed(to_fixed(distance_m)))
     T_desk = sensor2world(pose_to_transform(*qx[:6]), qx[6], qx[7], spec.mount_xyz_m, config.ptz)
     T_used = frame_from_axis(s_m, d_m) if stage == "kernel" else T_desk
-    model = (
-        Bounded(max_occupied=config.max_occupied, no_return_weight=config.no_return_weight)
-        if config.bounded
-        else Murphy(max_occupied=config.max_occupied)
-    )
-    rv = reading_voxels(spec, T_used, A, res, model=model)
+    rv = reading_voxels(spec, T_used, A, res, model=config.model)
     # The bands in voxel units; E(A) carries the rounding of EMAX and two roundings of its own.
     R_v = spec.max_range_m / res
     E_v = spec.max_error_m * A / spec.max_range_m / res
@@ -273,6 +290,15 @@ def check_reading(
     else:
         dp_model, flip, near = _line_margins(geo, rv.keys, common, others)
     p_model = rv.p_occupied[di]
+    if spec.kind == "cone" and config.footprint_m is not None and not no_return:
+        # n as the desktop has it; the kernel's q = A SPQ carries its own rounding and SPQ's (module doc).
+        q = A * config.spread_q
+        spq_q = float(from_fixed(to_fixed(config.spread_q)))
+        dq = 0.5 * ULP + A * abs(spq_q - config.spread_q)
+        region1 = rv.region[di] == 1
+        dp_model[region1] = _spread_margin(
+            p_model[region1], dp_model[region1], 1.0 + q * q, 2.0 * q * dq + dq * dq + 0.5 * ULP
+        )
     tol = _bayes_tolerance(p_model, dp_model, config.prior, float(from_fixed(to_fixed(config.prior))))
     diff = np.abs(m_p[mi] - Bayes.update_probability(config.prior, p_model))
     same = ~flip

@@ -23,6 +23,13 @@
 ;       the bounded    SSH 2, F2 1/2, OCC 2 max_occupied - 1,   OCC0 1/2  (P = (1 - m)/2, 1/2 + m (max_occ - 1/2))
 ;     so one instruction sequence serves both: the host picks the constants (KernelConfig.bounded), and the
 ;     halving of the bounded form is folded into the one flooring shift of the mean.
+;   * The spread model (the desktop's `spread`) is the bounded form whose cone keeps 1/n of Region I's odds in
+;     favour, n = 1 + (A sin(beta) / footprint)^2, constant per reading. With x = P - 1/2 of the bounded
+;     form, the odds 1 + (odds - 1)/n are those of P = 1/2 + x / (n - 2 (n - 1) x): one division a voxel,
+;     none by 1 - P. rd_cone forms NN = n and N2 = 2 (n - 1) from SPQ = sin(beta) / footprint (1/m), and
+;     cone_region1 always runs the step: with SPQ = 0 (the book's, bounded) NN = 1 and N2 = 0, and the
+;     step returns x exactly (divq by 1 is exact). So the three forms execute the same instructions. A
+;     line is the bounded form (n = 1, as the desktop's spread on a line).
 ;   * Rounding: mulq/divq/sqrtq/hyp/trig round to nearest (see isa.py); shr floors (the half of the two model
 ;     terms too: within 1 ulp). Saturation: mulq, divq, hyp, trig saturate to 32 bits.
 ;
@@ -64,6 +71,7 @@
 .const F2 65536
 .const OCC 0.98q
 .const OCC0 0
+.const SPQ 0                ; the spread model's sin(beta) / footprint (1/m, Q16.16); 0: no spread (n = 1)
 .const NJK 1638125          ; the key box (the host sets it from KernelConfig.key_box; here 0.02 m's): NJ NK
 .const NK 625               ; NK, voxels along z in the box
 .const KOFF -655299         ; KLO - imin NJK - jmin NK - kmin, wrapped to 32 bits
@@ -119,7 +127,7 @@
 .var sx sy sz dx dy dz
 
 ; ---- reading ----
-.var A E tol L ALO RV LEN PFMAX SHV
+.var A E tol L ALO RV LEN PFMAX SHV NN N2
 ; ---- cone ----
 .var rho ex ey ilo ihi jlo jhi i j wx wy h hq Lq T0 K1 K2 c3 A2 c2 bh hn2 qx qy nt D sD lo hi u1 u2 hs
 .var ga gb Cq qq rlo rhi DH2 DHT u2ok ka kin kt blo bhi ut t4 inside km jh tlo thi y1 y2 y3 y4 n0
@@ -282,6 +290,10 @@ rd_common:
 
 rd_cone:
     call rd_common
+    mulq sonar SPQ t1       ; A sin(beta) / footprint, A in metres as read (spread; else 0)
+    mulq t1 t1 t1           ; n - 1
+    add ONE t1 NN           ; n
+    add t1 t1 N2            ; 2 (n - 1)
     add E HALF tol
     add A tol L
     sub A tol ALO
@@ -868,8 +880,8 @@ cone_voxel:
     ret
 
 ; cone_model: P(occupied) of a voxel at distance r, angle al, from the mean m of (R - r)/R and
-; (beta - alpha)/beta (each floored at 0): s = m (the book's) or m/2 (bounded), floored once; Region II
-; (r < ALO) gives F2 - s, Region I OCC0 + s OCC (see NUMBERS at the top).
+; (beta - alpha)/beta (each floored at 0): s = m (the book's) or m/2 (bounded, spread), floored once; Region II
+; (r < ALO) gives F2 - s, Region I OCC0 + x / (NN - N2 x) with x = s OCC (see NUMBERS at the top).
 cone_model:
     sub RV r t1
     divq t1 RV tr
@@ -888,7 +900,10 @@ cone_region2:
     ret
 
 cone_region1:
-    mulq s OCC pnew
+    mulq s OCC pnew         ; x
+    mulq pnew N2 t1
+    sub NN t1 t1            ; n - 2 (n - 1) x: 1 without spread, else >= 1 as x <= 1/2 (no overflow)
+    divq pnew t1 pnew       ; the spread's share of x (x itself when n = 1)
     add pnew OCC0 pnew
     ret
 

@@ -13,13 +13,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from importlib import resources
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
 from rescuemap._jitcache import kernel
-from rescuemap.checks import check_array, check_int, check_range
+from rescuemap.checks import check_array, check_int, check_positive, check_range
 from rescuemap.embedded.assembler import Program, assemble
 from rescuemap.embedded.fixedpoint import ONE, from_fixed, to_fixed
 from rescuemap.embedded.machine import Machine, RunStats
@@ -27,12 +27,14 @@ from rescuemap.embedded.peripherals import pose_words
 from rescuemap.errors import ArrayError, ConfigError, MachineError, ReadingError
 from rescuemap.geometry.frames import PtzGeometry
 from rescuemap.geometry.grid import check_resolution
-from rescuemap.mapping.models import Bounded, ModelLike, Murphy, resolve_model
+from rescuemap.mapping.models import Bounded, ModelLike, Murphy, SensorModel, Spread, resolve_model
 from rescuemap.mapping.sensors import IR, SONAR, SensorSpec
 
 __all__ = [
     "BASE_Z_RANGE_M",
+    "KERNEL_MODELS",
     "KEY_SPACE",
+    "SPREAD_Q_MAX",
     "EmbeddedMapper",
     "KernelConfig",
     "KeyLayout",
@@ -62,6 +64,12 @@ BASE_Z_RANGE_M = (-0.5, 0.5)
 INDEX_STEP = 16
 #: Words of data memory per stored point: key, probability, next, previous, and 1/16 of an index entry.
 WORDS_PER_POINT = 4 + 1 / INDEX_STEP
+#: The models the kernel implements, exactly these classes (a subclass may change the formula): the book's,
+#: its bounded form, and the bounded form spread over the arc.
+KERNEL_MODELS: tuple[type[SensorModel], ...] = (Murphy, Bounded, Spread)
+#: Largest ``A sin(beta) / footprint`` of the spread model at the max range: its square, n - 1, and the
+#: kernel's 2 (n - 1) x stay far inside a Q16.16 word (< 32768).
+SPREAD_Q_MAX = 128.0
 
 
 @kernel
@@ -87,34 +95,38 @@ def kernel_no_return_shift(weight: float) -> int:
     raise ConfigError(f"the embedded kernel weights a no-return by 2^-k (1, 0.5, 0.25, ... 2^-15), not {weight}")
 
 
-def kernel_model(model: ModelLike) -> tuple[bool, float]:
-    """How the kernel runs ``model`` (a model, or a name such as ``default``): whether in its bounded form (else
-    the book's), and the no-return weight. The kernel implements Murphy's model and its bounded form
-    (``KernelConfig.bounded``); the book's with a no-return weight of 1 (a no-return carves with P capped at
-    0.5), the bounded form with any weight ``2^-k``.
+def kernel_model(model: ModelLike) -> Murphy | Spread:
+    """The model ``model`` names (or ``model`` itself, ``default`` included) if the kernel runs it, checked.
+
+    The kernel implements exactly :data:`KERNEL_MODELS`: Murphy's model with a no-return weight of 1 (a
+    no-return carves with P capped at 0.5), its bounded form and the spread model with any weight ``2^-k``.
+    A subclass of one of them is refused: it may change the formula the kernel would not follow.
 
     Raises:
-        ConfigError: the model is unknown, is neither of the two, or has a no-return weight the kernel cannot
-            run.
+        ConfigError: the model is unknown, is not one of those classes, or has a no-return weight the kernel
+            cannot run.
     """
     chosen = resolve_model(model)
-    if not isinstance(chosen, Murphy):
-        raise ConfigError(f"the embedded kernel implements the murphy and bounded models, not {chosen.name!r}")
-    bounded = isinstance(chosen, Bounded)
+    if type(chosen) not in KERNEL_MODELS or not isinstance(chosen, Murphy | Spread):
+        names = ", ".join(c.name for c in KERNEL_MODELS)
+        raise ConfigError(
+            f"the embedded kernel implements the {names} models, not {chosen.name!r} ({type(chosen).__qualname__})"
+        )
     w = chosen.no_return_weight
-    if not bounded and w != 1.0:
+    if type(chosen) is Murphy and w != 1.0:
         raise ConfigError(f"the embedded kernel carves the book's no-returns with weight 1, not {w} ({chosen.name!r})")
     kernel_no_return_shift(w)
-    return bounded, w
+    return chosen
 
 
 def kernel_bounded(model: ModelLike) -> bool:
-    """Whether the kernel runs ``model`` in its bounded form (:func:`kernel_model`'s first half).
+    """Whether the kernel runs ``model`` in the bounded form (``bounded``, and ``spread``, which is the bounded
+    form with its cone's Region I spread over the arc); else the book's.
 
     Raises:
         ConfigError: as :func:`kernel_model`.
     """
-    return kernel_model(model)[0]
+    return type(kernel_model(model)) is not Murphy
 
 
 def kernel_source() -> str:
@@ -276,11 +288,17 @@ class KernelConfig:
             :func:`default_key_box`.
         no_return_weight: how strongly a no-return carves (the models' ``no_return_weight``): 1, or with
             ``bounded`` any ``2^-k``.
+        footprint_m: with ``bounded``, the spread model's footprint (m; :class:`~rescuemap.mapping.models.
+            Spread`): the cone's Region I keeps 1/n of its odds in favour, n = 1 + (A sin(beta) / footprint)^2;
+            None (the default) is no spread. :meth:`for_model` sets it, and the model's other fields, from a
+            model.
 
     Raises:
         ConfigError: a field is out of range, the sensors are not a cone and a line sharing max range and
             error, a mount or the PTZ is off the plane y = 0, or ``key_box`` is not a valid
-            :class:`KeyLayout` box, or ``no_return_weight`` is not one the kernel runs.
+            :class:`KeyLayout` box, or ``no_return_weight`` is not one the kernel runs, or ``footprint_m`` is
+            given without ``bounded``, or so small that ``R sin(beta) / footprint`` exceeds
+            :data:`SPREAD_Q_MAX`.
     """
 
     resolution_m: float = 0.02
@@ -293,6 +311,7 @@ class KernelConfig:
     bounded: bool = False
     key_box: Box | None = None
     no_return_weight: float = 1.0
+    footprint_m: float | None = None
 
     def __post_init__(self) -> None:
         check_resolution(self.resolution_m)
@@ -318,6 +337,54 @@ class KernelConfig:
         kernel_no_return_shift(self.no_return_weight)
         if self.no_return_weight != 1.0 and not self.bounded:
             raise ConfigError(f"no_return_weight {self.no_return_weight} needs the bounded form (bounded=True)")
+        if self.footprint_m is not None:
+            if not self.bounded:
+                raise ConfigError("footprint_m (the spread model) needs the bounded form (bounded=True)")
+            check_positive("footprint_m", self.footprint_m)
+            q = self.sonar.max_range_m * math.sin(self.sonar.half_angle_rad) / self.footprint_m
+            if not q <= SPREAD_Q_MAX:
+                raise ConfigError(
+                    f"footprint_m {self.footprint_m} is too small for the kernel: R sin(beta) / footprint_m = "
+                    f"{q:.4g} exceeds {SPREAD_Q_MAX:g} (n - 1 would leave its Q16.16 word)"
+                )
+
+    @classmethod
+    def for_model(cls, model: ModelLike, **fields: Any) -> KernelConfig:
+        """The configuration that runs ``model`` (:func:`kernel_model`), with ``fields`` for the rest.
+
+        Raises:
+            ConfigError: the kernel does not run ``model``; ``fields`` sets a field the model sets (``bounded``,
+                ``max_occupied``, ``no_return_weight``, ``footprint_m``), or is out of range.
+        """
+        chosen = kernel_model(model)
+        clash = sorted({"bounded", "max_occupied", "no_return_weight", "footprint_m"} & set(fields))
+        if clash:
+            raise ConfigError(f"the model {chosen.name!r} sets {', '.join(clash)}: give them in the model")
+        return cls(
+            bounded=type(chosen) is not Murphy,
+            max_occupied=chosen.max_occupied,
+            no_return_weight=chosen.no_return_weight,
+            footprint_m=chosen.footprint_m if isinstance(chosen, Spread) else None,
+            **fields,
+        )
+
+    @property
+    def model(self) -> SensorModel:
+        """The desktop's model this configuration runs (:mod:`rescuemap.mapping.models`)."""
+        if self.footprint_m is not None:
+            return Spread(
+                no_return_weight=self.no_return_weight, max_occupied=self.max_occupied, footprint_m=self.footprint_m
+            )
+        if self.bounded:
+            return Bounded(max_occupied=self.max_occupied, no_return_weight=self.no_return_weight)
+        return Murphy(max_occupied=self.max_occupied)
+
+    @property
+    def spread_q(self) -> float:
+        """sin(beta) / footprint (1/m), the spread model's n = 1 + (A spread_q)^2; 0 without spread."""
+        if self.footprint_m is None:
+            return 0.0
+        return math.sin(self.sonar.half_angle_rad) / self.footprint_m
 
     @property
     def keys(self) -> KeyLayout:
@@ -347,14 +414,16 @@ class KernelConfig:
 
     def model_defines(self) -> dict[str, int]:
         """The model's constants (see NUMBERS in ``kernel.asm``): Region II P = F2 - s, Region I
-        P = OCC0 + s OCC, with s the mean of the terms shifted right by SSH - 1 more bits."""
+        P = OCC0 + x / (n - 2 (n - 1) x), x = s OCC, with s the mean of the terms shifted right by SSH - 1 more
+        bits and n = 1 + (A SPQ)^2 (1 unless the spread model's SPQ is set)."""
         maxocc = _q(self.max_occupied)
+        spread = {"SPQ": _q(self.spread_q)}
         if self.bounded:
             # (1 - m)/2 = 1/2 - m/2 and 1/2 + m (max_occ - 1/2) = 1/2 + (m/2)(2 max_occ - 1): OCC is exact
             # against the book's rounded MAXOCC.
             nrk = kernel_no_return_shift(self.no_return_weight)
-            return {"SSH": 2, "F2": ONE // 2, "OCC": 2 * maxocc - ONE, "OCC0": ONE // 2, "NRK": nrk}
-        return {"SSH": 1, "F2": ONE, "OCC": maxocc, "OCC0": 0, "NRK": 0}
+            return {"SSH": 2, "F2": ONE // 2, "OCC": 2 * maxocc - ONE, "OCC0": ONE // 2, "NRK": nrk} | spread
+        return {"SSH": 1, "F2": ONE, "OCC": maxocc, "OCC0": 0, "NRK": 0} | spread
 
     def defines(self) -> dict[str, int]:
         """The ``.const`` values of ``kernel.asm`` for this configuration (Q16.16 words)."""
