@@ -11,7 +11,8 @@ from rescuemap.cli import main
 from rescuemap.embedded.kernel import kernel_bounded, kernel_source
 from rescuemap.embedded.report import PARTS, instruction_class, worst_case
 from rescuemap.errors import ConfigError
-from rescuemap.mapping.models import DEFAULT_MODEL, Bounded
+from rescuemap.mapping import models
+from rescuemap.mapping.models import DEFAULT_MODEL, Bounded, Spread
 
 
 def test_worst_case_figures_are_consistent() -> None:
@@ -136,6 +137,43 @@ def test_cpu_bounded(capsys: pytest.CaptureFixture[str]) -> None:
     assert "Goal, sonar at 5 Hz, 0.05 m:" in out
 
 
+def test_cpu_spread(capsys: pytest.CaptureFixture[str]) -> None:
+    """``--model spread``: the bounded form with its cone's Region I spread over the arc, run by the same
+    instructions as the book's model (the spread step runs in every form, as a division by 1 in the others):
+    the same worst-case instructions and minimum clock, the data memory but the constant pool's words of its
+    own constants (SPQ, and the bounded form's OCC and F2), and records naming the model."""
+    assert main(["cpu", "--json", "--model", "spread", "--resolution", "0.05", "--rate", "5"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert (out["model"], out["kernel_model"], out["bounded"]) == ("spread", "spread", True)
+    assert main(["cpu", "--json", "--model", "murphy", "--resolution", "0.05", "--rate", "5"]) == 0
+    book = json.loads(capsys.readouterr().out)["cases"]
+    assert [c["sensor"] for c in out["cases"]] == ["sonar", "ir", "both"]
+    for s, k in zip(out["cases"], book, strict=True):
+        assert (s["model"], s["bounded"], k["model"]) == ("spread", True, "murphy")
+        for key in ("instructions_per_reading", "min_clock_hz", "points"):
+            assert s[key] == k[key] > 0
+        assert 0 <= s["data_words"] - k["data_words"] <= 3
+    assert main(["cpu", "--model", "spread", "--resolution", "0.05", "--rate", "5"]) == 0
+    text = capsys.readouterr().out
+    assert "Sensor model: spread (the bounded form; the cone's Region I keeps 1/n of its odds in favour, " in text
+    assert "n = 1 + (A sin(beta) / 0.2 m)^2; no-return weight 0.25)." in text
+    assert "Goal, sonar at 5 Hz, 0.05 m:" in text and "instr/reading" in text
+
+
+@pytest.mark.parametrize("default", ["bounded", "spread"])
+def test_cpu_default_follows_the_default_model(
+    default: str, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``--model default`` runs whichever of the kernel's models ``DEFAULT_MODEL`` names."""
+    monkeypatch.setattr(models, "DEFAULT_MODEL", default)
+    assert main(["cpu", "--json", "--model", "default", "--resolution", "0.05", "--rate", "5"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert (out["model"], out["kernel_model"], out["bounded"]) == ("default", default, True)
+    assert {c["model"] for c in out["cases"]} == {default}
+    assert main(["cpu", "--resolution", "0.05", "--rate", "5"]) == 0
+    assert f"Sensor model: default, {default} (" in capsys.readouterr().out
+
+
 def test_cpu_runs_the_default_model_by_default(capsys: pytest.CaptureFixture[str]) -> None:
     """No ``--model`` is ``--model default``: the model the map uses by default, in the kernel's form of it."""
     assert main(["cpu", "--json", "--resolution", "0.05", "--rate", "5"]) == 0
@@ -152,10 +190,9 @@ def test_cpu_runs_the_default_model_by_default(capsys: pytest.CaptureFixture[str
 @pytest.mark.parametrize(
     ("argv", "match"),
     [
-        (["--model", "constant"], "the embedded kernel implements the murphy and bounded models, not 'constant'"),
-        (["--model", "learned"], "the embedded kernel implements the murphy and bounded models, not 'learned'"),
-        # A spread model holds the bounded one's terms but is not it: the kernel must not run it as either.
-        (["--model", "spread"], "the embedded kernel implements the murphy and bounded models, not 'spread'"),
+        (["--model", "constant"], "the embedded kernel implements the murphy, bounded, spread models, not 'constant'"),
+        (["--model", "learned"], "the embedded kernel implements the murphy, bounded, spread models, not 'learned'"),
+        (["--model", "elfes"], "the embedded kernel implements the murphy, bounded, spread models, not 'elfes'"),
         (["--bounded", "--model", "murphy"], "--bounded asks for the bounded model, but --model murphy was given"),
     ],
 )
@@ -173,6 +210,8 @@ def test_kernel_bounded_names_the_form_and_refuses_a_weighted_no_return() -> Non
     with pytest.raises(ConfigError, match=r"weights a no-return by 2\^-k .*not 0\.2"):
         kernel_bounded(Bounded(no_return_weight=0.2))
     assert kernel_bounded(Bounded(no_return_weight=0.25)) is True
+    assert kernel_bounded("spread") is True  # the bounded form, its cone's Region I spread
+    assert kernel_bounded(Spread(no_return_weight=1.0)) is True
 
 
 def test_worst_case_runs_every_orientation_from_the_floor() -> None:

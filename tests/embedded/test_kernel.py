@@ -4,9 +4,12 @@ poses, the point store's invariants, and its documented errors."""
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from rescuemap.embedded.crosscheck import AXIS_BOUND, ORIGIN_BOUND_M, check_reading, frame_from_axis
 from rescuemap.embedded.fixedpoint import ULP
@@ -16,18 +19,18 @@ from rescuemap.embedded.kernel import (
     EmbeddedMapper,
     KernelConfig,
     decode_keys,
-    kernel_bounded,
     kernel_model,
     kernel_source,
 )
 from rescuemap.errors import ArrayError, ConfigError, MachineError, ReadingError
 from rescuemap.geometry.grid import pack_keys
 from rescuemap.mapping.fusion import Bayes
-from rescuemap.mapping.models import DEFAULT_MODEL, Bounded, Murphy
+from rescuemap.mapping.models import DEFAULT_MODEL, Bounded, Constant, Murphy, Spread
 from rescuemap.mapping.sensor_model import reading_voxels
 
 CONFIG = KernelConfig(resolution_m=0.02, capacity=60000)
 BOUNDED = KernelConfig(resolution_m=0.02, capacity=60000, bounded=True)
+SPREAD = KernelConfig.for_model("spread", resolution_m=0.02, capacity=60000)
 
 
 @pytest.fixture(scope="module")
@@ -52,17 +55,20 @@ def bounded_program():  # type: ignore[no-untyped-def]
 
 
 def _program_of(config: KernelConfig, program, bounded_program):  # type: ignore[no-untyped-def]
+    if config.footprint_m is not None:
+        return config.program()
     return bounded_program if config.bounded else program
 
 
-@pytest.mark.parametrize("config", [CONFIG, BOUNDED], ids=["book", "bounded"])
+@pytest.mark.parametrize("config", [CONFIG, BOUNDED, SPREAD], ids=["book", "bounded", "spread"])
 @pytest.mark.parametrize("sensor", ["sonar", "ir"])
 def test_crosscheck_many_random_readings(sensor: str, config: KernelConfig, program, bounded_program) -> None:  # type: ignore[no-untyped-def]
     rng = np.random.default_rng(2026 if sensor == "sonar" else 117)
     total_voxels = 0
+    own = _program_of(config, program, bounded_program)
     for _ in range(40):
         distance, xyz, rpy, pan, tilt = _random_case(rng, sensor)
-        em = EmbeddedMapper(config, program=_program_of(config, program, bounded_program))
+        em = EmbeddedMapper(config, program=own)
         r = check_reading(config, sensor, distance, xyz, rpy, pan, tilt, mapper=em)  # type: ignore[arg-type]
         assert r.passed, r
         # the differences are rare and all at boundaries
@@ -72,7 +78,7 @@ def test_crosscheck_many_random_readings(sensor: str, config: KernelConfig, prog
     assert total_voxels > (40_000 if sensor == "sonar" else 2_000)
 
 
-@pytest.mark.parametrize("config", [CONFIG, BOUNDED], ids=["book", "bounded"])
+@pytest.mark.parametrize("config", [CONFIG, BOUNDED, SPREAD], ids=["book", "bounded", "spread"])
 def test_crosscheck_near_vertical_cones(config: KernelConfig, program, bounded_program) -> None:  # type: ignore[no-untyped-def]
     """Looking up or down: the cone's surface is nearly vertical on one side, the column quadratic's leading
     coefficient nearly 0 and its far root ill-conditioned; the columns near the apex use linear bounds."""
@@ -100,12 +106,17 @@ def test_crosscheck_at_the_critical_orientation(yaw: float, offset: float, progr
     assert r.n_machine > 25_000
 
 
+@pytest.mark.parametrize("config", [BOUNDED, SPREAD], ids=["bounded", "spread"])
 @pytest.mark.parametrize("sensor", ["sonar", "ir"])
-def test_bounded_crosscheck_at_the_critical_orientation_and_no_return(sensor: str, bounded_program) -> None:  # type: ignore[no-untyped-def]
-    tilt = -(math.pi / 2 - BOUNDED.sonar.half_angle_rad)
+def test_bounded_crosscheck_at_the_critical_orientation_and_no_return(
+    sensor: str, config: KernelConfig, program, bounded_program
+) -> None:  # type: ignore[no-untyped-def]
+    """The bounded form and the spread one (whose no-return weighs 1/4) at the critical orientation."""
+    tilt = -(math.pi / 2 - config.sonar.half_angle_rad)
+    own = _program_of(config, program, bounded_program)
     for distance in (4.99, 5.0):  # a valid reading just below R, and a no-return (Region II only, capped)
-        r = check_reading(BOUNDED, sensor, distance, (0.0, 0.0, 0.0), (0.0, 0.0, 0.7), 0.0, tilt,  # type: ignore[arg-type]
-                          mapper=EmbeddedMapper(BOUNDED, program=bounded_program))  # fmt: skip
+        r = check_reading(config, sensor, distance, (0.0, 0.0, 0.0), (0.0, 0.0, 0.7), 0.0, tilt,  # type: ignore[arg-type]
+                          mapper=EmbeddedMapper(config, program=own))  # fmt: skip
         assert r.passed, r
         assert r.n_machine > (25_000 if sensor == "sonar" else 240)
 
@@ -136,10 +147,13 @@ def test_a_weighted_no_return_crosschecks_and_carves_less(sensor: str, weight: f
 
 
 def test_the_kernel_runs_only_the_no_return_weights_it_can_shift() -> None:
-    assert kernel_model("bounded") == (True, 1.0)
-    assert kernel_model(Bounded(no_return_weight=0.25)) == (True, 0.25)
+    assert kernel_model("bounded") == Bounded()
+    assert kernel_model(Bounded(no_return_weight=0.25)).no_return_weight == 0.25
+    assert kernel_model(Spread(no_return_weight=0.125)).no_return_weight == 0.125
     with pytest.raises(ConfigError, match=r"2\^-k"):
         kernel_model(Bounded(no_return_weight=0.3))
+    with pytest.raises(ConfigError, match=r"2\^-k .*not 0\.2"):
+        kernel_model(Spread(no_return_weight=0.2))
     with pytest.raises(ConfigError, match="book's no-returns with weight 1"):
         kernel_model(Murphy(no_return_weight=0.5))
     with pytest.raises(ConfigError, match="needs the bounded form"):
@@ -148,28 +162,134 @@ def test_the_kernel_runs_only_the_no_return_weights_it_can_shift() -> None:
         KernelConfig(bounded=True, no_return_weight=0.3)
 
 
+@dataclass(frozen=True)
+class _Sharper(Murphy):
+    """A model of the user's, derived from Murphy's, whose formula the kernel does not know."""
+
+    sharpness: float = 2.0
+
+
+def test_the_kernel_runs_exactly_its_three_models_and_names_the_others() -> None:
+    assert type(kernel_model("murphy")) is Murphy
+    assert type(kernel_model("spread")) is Spread
+    assert kernel_model(Spread(footprint_m=0.3, max_occupied=0.9)) == Spread(footprint_m=0.3, max_occupied=0.9)
+    known = "the embedded kernel implements the murphy, bounded, spread models, not"
+    with pytest.raises(ConfigError, match=f"{known} 'murphy' \\(_Sharper\\)"):
+        kernel_model(_Sharper())
+    with pytest.raises(ConfigError, match=f"{known} 'constant' \\(Constant\\)"):
+        kernel_model(Constant())
+    with pytest.raises(ConfigError, match="unknown sensor model 'octomap'"):
+        kernel_model("octomap")
+
+
+def test_a_kernel_config_from_a_model_carries_its_parameters() -> None:
+    config = KernelConfig.for_model(Spread(no_return_weight=0.5, max_occupied=0.9, footprint_m=0.3), capacity=100)
+    assert (config.bounded, config.max_occupied, config.no_return_weight, config.footprint_m) == (True, 0.9, 0.5, 0.3)
+    assert config.model == Spread(no_return_weight=0.5, max_occupied=0.9, footprint_m=0.3)
+    assert KernelConfig.for_model("murphy").model == Murphy()
+    assert KernelConfig.for_model(Bounded(no_return_weight=0.25)).model == Bounded(no_return_weight=0.25)
+    assert config.defines()["SPQ"] == round(math.sin(config.sonar.half_angle_rad) / 0.3 * 65536)
+    assert KernelConfig.for_model("bounded").defines()["SPQ"] == 0
+    with pytest.raises(ConfigError, match="the model 'spread' sets bounded, footprint_m: give them in the model"):
+        KernelConfig.for_model("spread", bounded=False, footprint_m=0.1)
+    with pytest.raises(ConfigError, match=r"footprint_m \(the spread model\) needs the bounded form"):
+        KernelConfig(footprint_m=0.2)
+    with pytest.raises(ConfigError, match=r"footprint_m must be > 0, got -0\.2"):
+        KernelConfig(bounded=True, footprint_m=-0.2)
+    # a 30-degree beam at 5 m spreads over an arc of 1.29 m: a footprint of 1 cm would need n - 1 = 16,700
+    wide = replace(CONFIG.sonar, half_angle_rad=math.radians(15.0))
+    with pytest.raises(ConfigError, match=r"footprint_m 0\.01 is too small for the kernel: .* = 129\.4 exceeds 128"):
+        KernelConfig(sonar=wide, bounded=True, footprint_m=0.01)
+    assert KernelConfig(sonar=wide, bounded=True, footprint_m=0.0102).footprint_m == 0.0102
+
+
+def test_the_spread_model_worked_numbers_on_the_axis() -> None:
+    """A voxel centre on the beam's axis at r = A = 4 m (the robot at (0.01, 0.01, 0.155) puts the sonar's
+    origin on a voxel centre, 0.37, 0.01, 0.31 m at 0.02 m). With a prior of 0.5 formula 4 stores the model's P:
+    the mean of the terms is m = ((5 - 4)/5 + 1)/2 = 0.6, so the book's P is 0.6 x 0.98 = 0.588, the bounded
+    one 0.5 + 0.6 x 0.48 = 0.788 (odds 3.71698), and the spread one, n = 1 + (4 sin(0.04365) / 0.2)^2 =
+    1.761645, keeps odds 1 + 2.71698 / 1.761645 = 2.542297: P = 0.717697."""
+    n = 1.0 + (4.0 * math.sin(0.0873 / 2) / 0.2) ** 2
+    assert n == pytest.approx(1.761645, abs=1e-6)
+    expected = {"murphy": 0.588, "bounded": 0.788, "spread": 0.717697}
+    for name, p_expected in expected.items():
+        config = KernelConfig.for_model(name, resolution_m=0.02, capacity=60000, prior=0.5)
+        em = EmbeddedMapper(config)
+        em.reading("sonar", 4.0, (0.01, 0.01, 0.155), (0.0, 0.0, 0.0), 0.0, 0.0)
+        np.testing.assert_allclose(em.sensor_frame()[0], [0.37, 0.01, 0.31], atol=2e-5)
+        ijk, p = em.points()
+        on_axis = np.flatnonzero((ijk[:, 0] == 218) & (ijk[:, 1] == 0) & (ijk[:, 2] == 15))
+        assert on_axis.size == 1  # the centre (4.37, 0.01, 0.31) m
+        # the roundings of the pose and the PTZ move the centre off the axis by < 1e-5 m: a few ulp of P
+        assert p[on_axis[0]] == pytest.approx(p_expected, abs=8 * ULP)
+
+
 def test_bounded_model_stays_on_its_side_of_one_half(bounded_program) -> None:  # type: ignore[no-untyped-def]
     """With a prior of 0.5 formula 4 stores the model's P itself: the bounded form keeps Region II at or
     below 0.5 and Region I at or above it, where the book's Region II exceeds 0.5 at the range and beam edges;
-    the two kernels run the same instructions (only the model's constants differ)."""
+    the spread form keeps Region II and moves Region I towards 0.5, by 1/n of the odds in favour. The three
+    kernels run the same instructions (only the model's constants differ)."""
     pose = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.3), 0.0, -0.2)
     stored = {}
-    for bounded in (False, True):
-        config = KernelConfig(resolution_m=0.02, capacity=60000, prior=0.5, bounded=bounded)
+    for name in ("murphy", "bounded", "spread"):
+        config = KernelConfig.for_model(name, resolution_m=0.02, capacity=60000, prior=0.5)
         em = EmbeddedMapper(config)
         stats = em.reading("sonar", 4.5, *pose)
         ijk, p = em.points()
         s, d = em.sensor_frame()
-        rv = reading_voxels(config.sonar, frame_from_axis(s, d), 4.5, 0.02, bounded=bounded)
+        rv = reading_voxels(config.sonar, frame_from_axis(s, d), 4.5, 0.02, model=config.model)
         common, di, mi = np.intersect1d(rv.keys, pack_keys(ijk), return_indices=True)
         assert common.size > 0.99 * rv.keys.size
-        stored[bounded] = (rv.region[di], p[mi], stats.cycles)
-    region, p, cycles_bounded = stored[True]
+        stored[name] = (common, rv.region[di], p[mi], stats.cycles)
+    keys, region, p, cycles_bounded = stored["bounded"]
     assert np.all(p[region == 2] <= 0.5 + 4 * ULP)
     assert np.all(p[region == 1] >= 0.5 - 4 * ULP)
-    region, p, cycles_book = stored[False]
+    spread_keys, spread_region, spread_p, cycles_spread = stored["spread"]
+    assert np.array_equal(spread_keys, keys) and np.array_equal(spread_region, region)
+    np.testing.assert_array_equal(spread_p[region == 2], p[region == 2])
+    # n = 1 + (4.5 sin(beta) / 0.2)^2 = 1.964: odds in favour 1 + (odds - 1) / n
+    n = 1.0 + (4.5 * math.sin(SPREAD.sonar.half_angle_rad) / 0.2) ** 2
+    odds = p[region == 1] / (1.0 - p[region == 1])
+    kept = 1.0 + (odds - 1.0) / n
+    np.testing.assert_allclose(spread_p[region == 1], kept / (1.0 + kept), atol=4 * ULP)
+    assert np.all(spread_p[region == 1] <= p[region == 1] + ULP)
+    assert np.all(spread_p[region == 1] >= 0.5 - 4 * ULP)
+    _, region, p, cycles_book = stored["murphy"]
     assert np.count_nonzero(p[region == 2] > 0.5) > 100
-    assert cycles_bounded == cycles_book
+    assert cycles_bounded == cycles_book == cycles_spread
+
+
+@settings(max_examples=12, deadline=None)
+@given(
+    beam_deg=st.floats(2.0, 30.0),
+    distance=st.floats(0.1, 3.5),
+    footprint=st.sampled_from([0.1, 0.2, 0.5]),
+    tilt=st.floats(-1.55, 1.55),
+    yaw=st.floats(-math.pi, math.pi),
+)
+def test_spread_crosschecks_for_beams_from_2_to_30_degrees(
+    beam_deg: float, distance: float, footprint: float, tilt: float, yaw: float
+) -> None:
+    """Property: for any beam width the issue names (2 to 30 degrees: sonar rings use 15 to 30), reading,
+    footprint and orientation, the spread kernel's voxels and probabilities match the desktop's within the
+    derived tolerance, with the prior of 0.5 that stores the model's P unchanged (0.05 m keeps it quick)."""
+    sonar = replace(CONFIG.sonar, half_angle_rad=math.radians(beam_deg / 2))
+    config = KernelConfig.for_model(
+        Spread(footprint_m=footprint), resolution_m=0.05, capacity=60000, sonar=sonar, prior=0.5
+    )
+    r = check_reading(config, "sonar", distance, (0.2, -0.1, 0.0), (0.0, 0.0, yaw), 0.3, tilt)
+    assert r.passed, r  # a thin beam close by may hold no voxel centre at all: then both sets are empty
+
+
+@pytest.mark.parametrize(("beam_deg", "voxels"), [(2.0, 40), (15.0, 3_500), (30.0, 15_000)])
+def test_spread_crosschecks_a_sonar_ring_beam(beam_deg: float, voxels: int) -> None:
+    """The beam widths of the issue at 3 m (n = 1.07, 4.83, 16.1 with the 0.2 m footprint): a cone of
+    pi (3 tan(beta))^2 3 / 3 m^3 and its cap, at 0.05 m at least 69, 3,920 and 16,240 voxels."""
+    sonar = replace(CONFIG.sonar, half_angle_rad=math.radians(beam_deg / 2))
+    config = KernelConfig.for_model("spread", resolution_m=0.05, capacity=60000, sonar=sonar)
+    r = check_reading(config, "sonar", 3.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.5), -0.2, 0.1)
+    assert r.passed, r
+    assert r.n_common > voxels
 
 
 def test_crosscheck_end_to_end_from_the_pose(program) -> None:  # type: ignore[no-untyped-def]
@@ -183,9 +303,9 @@ def test_crosscheck_end_to_end_from_the_pose(program) -> None:  # type: ignore[n
         assert r.axis_error <= AXIS_BOUND
 
 
-@pytest.mark.parametrize("bounded", [False, True], ids=["book", "bounded"])
-def test_crosscheck_at_one_centimetre(bounded: bool) -> None:
-    config = KernelConfig(resolution_m=0.01, capacity=300000, bounded=bounded)
+@pytest.mark.parametrize("name", ["murphy", "bounded", "spread"])
+def test_crosscheck_at_one_centimetre(name: str) -> None:
+    config = KernelConfig.for_model(name, resolution_m=0.01, capacity=300000)
     program = config.program()
     rng = np.random.default_rng(9)
     for _ in range(8):
@@ -414,8 +534,9 @@ def test_key_box_errors(box, match: str) -> None:  # type: ignore[no-untyped-def
 
 @pytest.mark.parametrize("sensor", ["sonar", "ir"])
 def test_the_default_model_crosschecks_on_the_machine(sensor: str, program, bounded_program) -> None:  # type: ignore[no-untyped-def]
-    """``rescuemap cpu --model default``'s kernel: the default model's form, cross-checked as the others."""
-    config = KernelConfig(resolution_m=0.02, capacity=60000, bounded=kernel_bounded(DEFAULT_MODEL))
+    """``rescuemap cpu --model default``'s kernel: the default model, cross-checked as the others."""
+    config = KernelConfig.for_model("default", resolution_m=0.02, capacity=60000)
+    assert type(config.model).name == DEFAULT_MODEL
     rng = np.random.default_rng(15)
     for _ in range(10):
         distance, xyz, rpy, pan, tilt = _random_case(rng, sensor)

@@ -1,8 +1,8 @@
 """``rescuemap cpu``: the embedded proof. Runs the worst-case readings on the emulated integer-only CPU and
 prints instructions per reading, data memory and the minimum clock; ``--model NAME`` picks the sensor model
 the kernel runs (``default``, the model the map uses by default, unless named; the kernel implements
-``murphy`` and ``bounded``; ``--bounded`` is ``--model bounded``); ``--export-asm FILE`` writes the kernel's
-commented assembly; ``--isa`` prints the instruction set.
+``murphy``, ``bounded`` and ``spread``; ``--bounded`` is ``--model bounded``); ``--export-asm FILE`` writes the
+kernel's commented assembly; ``--isa`` prints the instruction set.
 """
 
 from __future__ import annotations
@@ -14,10 +14,10 @@ from typing import Any
 from rescuemap.atomic import write_text_atomic
 from rescuemap.cli._common import print_json
 from rescuemap.embedded.isa import reference_markdown
-from rescuemap.embedded.kernel import kernel_bounded, kernel_source
+from rescuemap.embedded.kernel import KERNEL_MODELS, kernel_model, kernel_source
 from rescuemap.embedded.report import PARTS, WorstCase, finest_fitting_resolution, worst_case
 from rescuemap.errors import ConfigError
-from rescuemap.mapping.models import DEFAULT_MODEL, MODEL_CHOICES
+from rescuemap.mapping.models import DEFAULT_MODEL, MODEL_CHOICES, Murphy, SensorModel, Spread
 
 __all__ = ["register"]
 
@@ -48,7 +48,7 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--model", choices=MODEL_CHOICES, default=None,
         help=f"the sensor model the kernel runs (default: default, the map's, now {DEFAULT_MODEL}; the kernel "
-        "implements murphy and bounded)",
+        f"implements {', '.join(c.name for c in KERNEL_MODELS)})",
     )  # fmt: skip
     p.add_argument(
         "--bounded", action="store_true",
@@ -99,7 +99,7 @@ def _parts(cases: list[WorstCase]) -> list[str]:
     return out
 
 
-def _goal(cases: list[WorstCase], *, bounded: bool) -> list[str]:
+def _goal(cases: list[WorstCase], *, model: SensorModel) -> list[str]:
     out = []
     for c in cases:
         if c.sensor == "sonar" and c.rate_hz == 5.0:
@@ -117,7 +117,7 @@ def _goal(cases: list[WorstCase], *, bounded: bool) -> list[str]:
                     f"or {5.0 * BUDGET_HZ / c.min_clock_hz:.2f} readings/s at {c.resolution_m:g} m."
                 )
                 grid = tuple(round(c.resolution_m + k * 0.0025, 4) for k in range(1, 9))
-                found = finest_fitting_resolution(BUDGET_HZ, 5.0, grid, bounded=bounded)
+                found = finest_fitting_resolution(BUDGET_HZ, 5.0, grid, model=model)
                 if found is not None:
                     res, fit = found
                     out.append(
@@ -147,7 +147,8 @@ def _run(args: argparse.Namespace) -> int:
     if args.bounded and args.model not in (None, "bounded"):
         raise ConfigError(f"--bounded asks for the bounded model, but --model {args.model} was given")
     name = "bounded" if args.bounded else args.model or "default"
-    bounded = kernel_bounded(name)
+    chosen = kernel_model(name)
+    bounded = type(chosen) is not Murphy
     for r in args.resolution:
         if not (0.005 <= r <= 1.0):
             raise ConfigError(f"--resolution must be within [0.005, 1] m, got {r}")
@@ -156,16 +157,22 @@ def _run(args: argparse.Namespace) -> int:
             raise ConfigError(f"--rate must be within (0, 1000] Hz, got {hz}")
     cases: list[WorstCase] = []
     for r in args.resolution:
-        cases.extend(worst_case(r, tuple(args.rate), bounded=bounded))
+        cases.extend(worst_case(r, tuple(args.rate), model=chosen))
     if args.json:
-        print_json({"model": name, "bounded": bounded, "cases": [c.to_dict() for c in cases]})
+        records = [c.to_dict() for c in cases]
+        print_json({"model": name, "kernel_model": chosen.name, "bounded": bounded, "cases": records})
         return 0
     print("Emulated CPU: 32-bit, integer only, one cycle per instruction (thesis 3.5). Worst case: a sonar")
     print("reading just below max range (the largest cone), the IR's longest line; several orientations, store")
     print("empty (every voxel inserted) or holding the reading (every voxel updated): the largest. 'both' is one")
     print("PTZ raster stop (sonar + IR). Instructions counted as executed.")
     named = f"{name}, " if name == "default" else ""
-    if bounded:
+    if isinstance(chosen, Spread):
+        print(
+            f"Sensor model: {named}spread (the bounded form; the cone's Region I keeps 1/n of its odds in favour, "
+            f"n = 1 + (A sin(beta) / {chosen.footprint_m:g} m)^2; no-return weight {chosen.no_return_weight:g})."
+        )
+    elif bounded:
         print(f"Sensor model: {named}bounded (Region II (1 - m)/2, Region I 0.5 + m (max_occ - 0.5)).")
     else:
         print(f"Sensor model: {named}the book's, murphy (Region II 1 - m, Region I m max_occ).")
@@ -173,7 +180,7 @@ def _run(args: argparse.Namespace) -> int:
     for line in _table(cases):
         print(line)
     print()
-    for line in _goal(cases, bounded=bounded):
+    for line in _goal(cases, model=chosen):
         print(line)
     print()
     for line in _parts(cases):

@@ -22,8 +22,9 @@ from dataclasses import dataclass
 from typing import Literal
 
 from rescuemap.checks import check_choice, check_positive
-from rescuemap.embedded.kernel import WORDS_PER_POINT, EmbeddedMapper, KernelConfig
+from rescuemap.embedded.kernel import WORDS_PER_POINT, EmbeddedMapper, KernelConfig, kernel_model
 from rescuemap.embedded.machine import RunStats
+from rescuemap.mapping.models import ModelLike
 
 __all__ = [
     "CATEGORIES",
@@ -145,7 +146,9 @@ class WorstCase:
         min_clock_hz: instructions_per_reading x rate_hz.
         case: which orientation and store state gave the worst case.
         parts: part name -> the fraction of that part's time the readings would take (<= 1 keeps up).
-        bounded: whether the kernel ran the bounded form of the model (else the book's).
+        bounded: whether the kernel ran the bounded form of the model (``bounded`` or ``spread``; else the
+            book's).
+        model: the model the kernel ran: ``murphy``, ``bounded`` or ``spread``.
     """
 
     sensor: str
@@ -161,6 +164,7 @@ class WorstCase:
     case: str
     parts: dict[str, float]
     bounded: bool = False
+    model: str = "murphy"
 
     def to_dict(self) -> dict[str, object]:
         """A JSON-ready record."""
@@ -182,6 +186,7 @@ class WorstCase:
             "parts_load": self.parts,
             "parts_ram_fits": {p.name: self.data_words * 4 <= p.ram_bytes for p in PARTS},
             "bounded": self.bounded,
+            "model": self.model,
         }
 
 
@@ -245,24 +250,26 @@ def worst_case(
     rates_hz: tuple[float, ...] = (5.0,),
     sensors: tuple[str, ...] = ("sonar", "ir", "both"),
     *,
-    bounded: bool = False,
+    model: ModelLike = "murphy",
 ) -> list[WorstCase]:
-    """Worst-case figures, one record per sensor x rate, at ``resolution_m``, measured on the machine;
-    ``bounded`` runs the kernel with the bounded form of the model.
+    """Worst-case figures, one record per sensor x rate, at ``resolution_m``, measured on the machine running
+    ``model`` (a name, ``default`` included, or a model :func:`~rescuemap.embedded.kernel.kernel_model` accepts).
 
     Raises:
-        ConfigError: a rate is not a finite number > 0, a sensor is not ``sonar``, ``ir`` or ``both``, or
-            ``resolution_m`` is outside the kernel's range (:class:`~rescuemap.embedded.kernel.KernelConfig`).
+        ConfigError: a rate is not a finite number > 0, a sensor is not ``sonar``, ``ir`` or ``both``,
+            ``resolution_m`` is outside the kernel's range (:class:`~rescuemap.embedded.kernel.KernelConfig`),
+            or the kernel does not run ``model``.
         MachineError: a worst-case beam leaves the default key box (never a skipped case) or the machine faults.
     """
     check_positive("resolution_m", resolution_m)  # before it divides; KernelConfig checks its range
+    chosen = kernel_model(model)
     for r in rates_hz:
         check_positive("rate_hz", r)
     for name in sensors:
         check_choice("sensor", name, ("sonar", "ir", "both"))
     longest = 5.1 / resolution_m
     capacity = int(math.pi * (longest * 0.0437) ** 2 * longest / 3 * 1.2) + 4096
-    config = KernelConfig(resolution_m=resolution_m, capacity=capacity, bounded=bounded)
+    config = KernelConfig.for_model(chosen, resolution_m=resolution_m, capacity=capacity)
     worst: dict[str, _Run] = {}
     for sensor in ("sonar", "ir"):
         if sensor in sensors or "both" in sensors:
@@ -295,25 +302,28 @@ def worst_case(
                     min_clock_hz=float(run.stats.cycles * rate),
                     case=run.case,
                     parts=load,
-                    bounded=bounded,
+                    bounded=config.bounded,
+                    model=chosen.name,
                 )
             )
     return out
 
 
 def finest_fitting_resolution(
-    budget_hz: float, rate_hz: float, candidates_m: tuple[float, ...], *, bounded: bool = False
+    budget_hz: float, rate_hz: float, candidates_m: tuple[float, ...], *, model: ModelLike = "murphy"
 ) -> tuple[float, WorstCase] | None:
-    """The finest of ``candidates_m`` whose measured worst-case sonar reading fits ``budget_hz`` at ``rate_hz``.
+    """The finest of ``candidates_m`` whose measured worst-case sonar reading of ``model`` fits ``budget_hz``
+    at ``rate_hz``.
 
     Candidates are tried finest first; returns (resolution, its worst case), or None if none fits.
 
     Raises:
-        ConfigError: ``rate_hz`` is not a finite number > 0, or a candidate is outside the kernel's range.
+        ConfigError: ``rate_hz`` is not a finite number > 0, a candidate is outside the kernel's range, or the
+            kernel does not run ``model``.
         MachineError: as for :func:`worst_case`.
     """
     for res in sorted(candidates_m):
-        case = worst_case(res, (rate_hz,), ("sonar",), bounded=bounded)[0]
+        case = worst_case(res, (rate_hz,), ("sonar",), model=model)[0]
         if case.min_clock_hz <= budget_hz:
             return res, case
     return None
