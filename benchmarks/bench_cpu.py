@@ -3,7 +3,8 @@
 The interpreter runs the kernel's worst-case sonar reading (the largest cone) at 0.05 m with both engines: the
 same code, the same instructions counted, so the ratio is the gain of compiling the loop. The worst-case
 figures (instructions per reading, minimum clock at the sonar's 5 Hz) come from ``rescuemap cpu``'s own
-function, beside the desktop kernel's voxel count for the same reading.
+function, beside the desktop kernel's voxel count for the same reading: the book's model's sonar and IR, and the
+spread model's sonar beside them (its line is the bounded form's, whose instructions are the book's).
 """
 
 from __future__ import annotations
@@ -45,6 +46,7 @@ def run(quick: bool) -> dict[str, Any]:
     data: dict[str, Any] = {
         "interpreter": {"instructions": cycles, "numba_s": t_jit, "python_s": t_py, "ratio": ips_jit / ips_py},
         "cases": [],
+        "spread_cases": [],
     }
     for res in (0.02,) if quick else (0.02, 0.01):
         t0 = time.perf_counter()
@@ -59,4 +61,12 @@ def run(quick: bool) -> dict[str, Any]:
             ])  # fmt: skip
             data["cases"].append(c.to_dict())
         rows.append([f"worst-case search at {res} m, wall time", f"{elapsed:.2f} s", "", "all orientations"])
+        (spread,) = worst_case(res, (5.0,), ("sonar",), model="spread")
+        rows.append([
+            f"sonar worst case at {res} m, spread model: instructions/reading",
+            f"{spread.instructions_per_reading:,}",
+            f"{spread.points:,} voxels",
+            f"min clock {spread.min_clock_hz / 1e6:.2f} MHz at 5 Hz",
+        ])  # fmt: skip
+        data["spread_cases"].append(spread.to_dict())
     return {"rows": rows, "data": data}
