@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rescuemap.embedded.crosscheck import AXIS_BOUND, ORIGIN_BOUND_M, check_reading, frame_from_axis
+from rescuemap.embedded.crosscheck import AXIS_BOUND, ORIGIN_BOUND_M, check_reading, frame_from_axis, random_reading
 from rescuemap.embedded.fixedpoint import ULP
 from rescuemap.embedded.kernel import (
     BASE_Z_RANGE_M,
@@ -38,17 +38,6 @@ def program():  # type: ignore[no-untyped-def]
     return CONFIG.program()
 
 
-def _random_case(
-    rng: np.random.Generator, sensor: str
-) -> tuple[float, tuple[float, ...], tuple[float, ...], float, float]:
-    xyz = (rng.uniform(-2, 2), rng.uniform(-2, 2), rng.uniform(-0.3, 0.3))
-    rpy = (rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3), rng.uniform(-math.pi, math.pi))
-    pan = rng.uniform(-1.5, 1.5)
-    tilt = rng.uniform(-1.5, 1.5) if rng.uniform() < 0.3 else rng.uniform(-0.4, 0.4)
-    distance = 5.0 if rng.uniform() < 0.1 else rng.uniform(0.05, 4.99)
-    return distance, xyz, rpy, pan, tilt
-
-
 @pytest.fixture(scope="module")
 def bounded_program():  # type: ignore[no-untyped-def]
     return BOUNDED.program()
@@ -67,7 +56,7 @@ def test_crosscheck_many_random_readings(sensor: str, config: KernelConfig, prog
     total_voxels = 0
     own = _program_of(config, program, bounded_program)
     for _ in range(40):
-        distance, xyz, rpy, pan, tilt = _random_case(rng, sensor)
+        distance, (xyz, rpy, pan, tilt) = random_reading(rng)
         em = EmbeddedMapper(config, program=own)
         r = check_reading(config, sensor, distance, xyz, rpy, pan, tilt, mapper=em)  # type: ignore[arg-type]
         assert r.passed, r
@@ -295,7 +284,7 @@ def test_spread_crosschecks_a_sonar_ring_beam(beam_deg: float, voxels: int) -> N
 def test_crosscheck_end_to_end_from_the_pose(program) -> None:  # type: ignore[no-untyped-def]
     rng = np.random.default_rng(5)
     for _ in range(12):
-        distance, xyz, rpy, pan, tilt = _random_case(rng, "sonar")
+        distance, (xyz, rpy, pan, tilt) = random_reading(rng)
         r = check_reading(CONFIG, "sonar", distance, xyz, rpy, pan, tilt, stage="end-to-end",
                           mapper=EmbeddedMapper(CONFIG, program=program))  # fmt: skip
         assert r.passed, r
@@ -309,7 +298,7 @@ def test_crosscheck_at_one_centimetre(name: str) -> None:
     program = config.program()
     rng = np.random.default_rng(9)
     for _ in range(8):
-        distance, xyz, rpy, pan, tilt = _random_case(rng, "sonar")
+        distance, (xyz, rpy, pan, tilt) = random_reading(rng)
         r = check_reading(config, "sonar", distance, xyz, rpy, pan, tilt,
                           mapper=EmbeddedMapper(config, program=program))  # fmt: skip
         assert r.passed, r
@@ -539,8 +528,21 @@ def test_the_default_model_crosschecks_on_the_machine(sensor: str, program, boun
     assert type(config.model).name == DEFAULT_MODEL
     rng = np.random.default_rng(15)
     for _ in range(10):
-        distance, xyz, rpy, pan, tilt = _random_case(rng, sensor)
+        distance, (xyz, rpy, pan, tilt) = random_reading(rng)
         em = EmbeddedMapper(config, program=_program_of(config, program, bounded_program))
         r = check_reading(config, sensor, distance, xyz, rpy, pan, tilt, mapper=em)  # type: ignore[arg-type]
         assert r.passed, r
         assert r.n_common > 0
+
+
+def test_the_survey_command_prints_the_worst_differences(capsys: pytest.CaptureFixture[str]) -> None:
+    """``python -m rescuemap.embedded.crosscheck``, the embedded README's figures, on a few readings."""
+    from rescuemap.embedded.crosscheck import main
+
+    assert main(["--model", "spread", "--readings", "3", "--seed", "4"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0] == "model spread, 3 random readings each, seed 4, 0.02 m"
+    assert [line.split(":")[0].split() for line in out[1:]] == [["sonar", "kernel"], ["ir", "kernel"],
+                                                                ["sonar", "end-to-end"]]  # fmt: skip
+    for line in out[1:]:
+        assert line.endswith(" 0 failed") and "of the tolerance (" in line

@@ -39,12 +39,16 @@ a boundary (r near A + tol or A - tol, alpha near beta; for a line, a crossing s
 end near the line's length): the cone is the set of centres *within* a surface, and a rounding can move a
 centre across it by no more than the bounds above. :func:`check_reading` runs stage B from the machine's own
 s and d (tight) or from the desktop's transform (``stage="end-to-end"``: the margins then also carry the
-measured transform difference).
+measured transform difference). :func:`survey` runs many random readings (:func:`random_reading`) and keeps the
+worst; ``python -m rescuemap.embedded.crosscheck [--model NAME] [--readings N]`` prints its figures for the
+sonar and the IR (the machine's own frame) and the sonar from the pose, the embedded README's.
 """
 
 from __future__ import annotations
 
+import argparse
 import math
+import sys
 from dataclasses import dataclass
 from typing import Literal
 
@@ -53,7 +57,7 @@ from numpy.typing import NDArray
 
 from rescuemap.checks import check_array
 from rescuemap.embedded.fixedpoint import ULP, from_fixed, to_fixed
-from rescuemap.embedded.kernel import EmbeddedMapper, KernelConfig
+from rescuemap.embedded.kernel import KERNEL_MODELS, EmbeddedMapper, KernelConfig
 from rescuemap.errors import ArrayError
 from rescuemap.geometry.frames import pose_to_transform, sensor2world
 from rescuemap.geometry.grid import pack_keys, unpack_keys
@@ -61,7 +65,16 @@ from rescuemap.mapping.fusion import Bayes
 from rescuemap.mapping.sensor_model import reading_voxels
 from rescuemap.mapping.sensors import region_band
 
-__all__ = ["AXIS_BOUND", "ORIGIN_BOUND_M", "CrossCheck", "check_reading", "frame_from_axis"]
+__all__ = [
+    "AXIS_BOUND",
+    "ORIGIN_BOUND_M",
+    "CrossCheck",
+    "check_reading",
+    "frame_from_axis",
+    "main",
+    "random_reading",
+    "survey",
+]
 
 #: Bound of each component of the kernel's axis error (stage A), dimensionless.
 AXIS_BOUND = 15 * ULP
@@ -80,6 +93,7 @@ class CrossCheck:
             the margins of a boundary: 0 for a pass.
         max_abs_diff: largest |P_machine - P_desktop| over common voxels of the same region.
         max_ratio: largest |P_machine - P_desktop| / tolerance over those voxels (< 1 for a pass).
+        max_ratio_region1: the same over the Region I voxels alone (where the models differ most).
         origin_error_m, axis_error: stage A, the largest component errors of s and d.
         cycles: instructions the machine ran for the reading.
     """
@@ -92,6 +106,7 @@ class CrossCheck:
     unexplained: int
     max_abs_diff: float
     max_ratio: float
+    max_ratio_region1: float
     origin_error_m: float
     axis_error: float
     cycles: int
@@ -302,6 +317,7 @@ def check_reading(
     tol = _bayes_tolerance(p_model, dp_model, config.prior, float(from_fixed(to_fixed(config.prior))))
     diff = np.abs(m_p[mi] - Bayes.update_probability(config.prior, p_model))
     same = ~flip
+    occupied = same & (rv.region[di] == 1)
     return CrossCheck(
         n_desktop=int(rv.keys.size),
         n_machine=int(m_keys.size),
@@ -311,7 +327,73 @@ def check_reading(
         unexplained=int(np.count_nonzero(~near) + np.count_nonzero((diff > tol) & same)),
         max_abs_diff=float(diff[same].max(initial=0.0)),
         max_ratio=float((diff[same] / tol[same]).max(initial=0.0)),
+        max_ratio_region1=float((diff[occupied] / tol[occupied]).max(initial=0.0)),
         origin_error_m=float(np.max(np.abs(s_m - T_desk[:3, 3]))),
         axis_error=float(np.max(np.abs(d_m - T_desk[:3, 0]))),
         cycles=stats.cycles,
     )
+
+
+Pose = tuple[tuple[float, float, float], tuple[float, float, float], float, float]
+
+
+def random_reading(rng: np.random.Generator) -> tuple[float, Pose]:
+    """A random reading (m) and pose (xyz, rpy, pan, tilt) of the robot within 2 m of the origin: level to
+    within 0.3 rad, any heading, the PTZ anywhere (tilted steeply three times in ten), a no-return one time
+    in ten."""
+    xyz = (rng.uniform(-2, 2), rng.uniform(-2, 2), rng.uniform(-0.3, 0.3))
+    rpy = (rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3), rng.uniform(-math.pi, math.pi))
+    pan = rng.uniform(-1.5, 1.5)
+    tilt = rng.uniform(-1.5, 1.5) if rng.uniform() < 0.3 else rng.uniform(-0.4, 0.4)
+    distance = 5.0 if rng.uniform() < 0.1 else rng.uniform(0.05, 4.99)
+    return distance, (xyz, rpy, pan, tilt)
+
+
+def survey(
+    config: KernelConfig,
+    sensor: Literal["sonar", "ir"],
+    readings: int,
+    *,
+    seed: int = 0,
+    stage: Literal["kernel", "end-to-end"] = "kernel",
+) -> tuple[int, float, float]:
+    """(readings that failed, the worst ``max_ratio``, the worst ``max_ratio_region1``) over ``readings`` random
+    readings (:func:`random_reading`, generator ``seed``), each into an empty store.
+
+    Raises:
+        MachineError: as :func:`check_reading`.
+    """
+    program = config.program()
+    rng = np.random.default_rng(seed)
+    failed, worst, worst1 = 0, 0.0, 0.0
+    for _ in range(readings):
+        distance, pose = random_reading(rng)
+        r = check_reading(config, sensor, distance, *pose, stage=stage, mapper=EmbeddedMapper(config, program=program))
+        failed += not r.passed
+        worst = max(worst, r.max_ratio)
+        worst1 = max(worst1, r.max_ratio_region1)
+    return failed, worst, worst1
+
+
+def main(argv: list[str] | None = None) -> int:
+    """The survey's figures for one model: sonar and IR from the machine's own frame, sonar from the pose."""
+    p = argparse.ArgumentParser(prog="python -m rescuemap.embedded.crosscheck", description=main.__doc__)
+    p.add_argument("--model", default="default", help=f"{', '.join(c.name for c in KERNEL_MODELS)} or default")
+    p.add_argument("--readings", type=int, default=100, help="random readings per figure (default 100)")
+    p.add_argument("--seed", type=int, default=0)
+    args = p.parse_args(argv)
+    config = KernelConfig.for_model(args.model, resolution_m=0.02, capacity=60000)
+    print(f"model {config.model.name}, {args.readings} random readings each, seed {args.seed}, 0.02 m")
+    total = 0
+    for sensor, stage in (("sonar", "kernel"), ("ir", "kernel"), ("sonar", "end-to-end")):
+        failed, worst, worst1 = survey(config, sensor, args.readings, seed=args.seed, stage=stage)  # type: ignore[arg-type]
+        print(
+            f"  {sensor:5s} {stage:10s}: worst difference {worst:.2f} of the tolerance ({worst1:.2f} in Region I), "
+            f"{failed} failed"
+        )
+        total += failed
+    return 1 if total else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
