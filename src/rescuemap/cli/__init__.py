@@ -1,8 +1,11 @@
 """The ``rescuemap`` command: the only place that prints and sets exit codes.
 
-Each sub-command lives in a module of this package that defines ``register(subparsers)``; modules are found
-by discovery so that each command group is one file. Exit codes: 0 success, 1 a user error (one line, no
-traceback unless ``--debug``; an ``OSError`` too, as the OS's reason and the path), 2 usage.
+Each sub-command lives in a module of this package that defines ``register(subparsers)``, each command group
+one file; :data:`COMMANDS` names each command's module, so that a command imports its own module only and
+starts without the others' dependencies (the simulator, matplotlib, the viewer's server). Help without a
+command, and a command no module has, load them all (discovered, so that a new module's commands are listed
+even before the table knows them). Exit codes: 0 success, 1 a user error (one line, no traceback unless
+``--debug``; an ``OSError`` too, as the OS's reason and the path), 2 usage.
 """
 
 from __future__ import annotations
@@ -17,11 +20,30 @@ from collections.abc import Sequence
 from rescuemap import __version__
 from rescuemap.errors import RescuemapError
 
-__all__ = ["build_parser", "main"]
+__all__ = ["COMMANDS", "build_parser", "main"]
+
+#: Each command's module in this package (``tests/cli/test_main.py`` checks it against what the modules register).
+COMMANDS: dict[str, str] = {
+    "analyze": "analyze", "arena": "arena", "calibrate": "calibrate", "config": "experiment", "cpu": "cpu",
+    "demo": "demo", "evaluate": "experiment", "experiment": "experiment", "export": "export", "import": "export",
+    "live": "live", "map-bag": "bags", "record": "bags", "snapshot": "view", "sweep": "sweep", "view": "view",
+}  # fmt: skip
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The full argument parser, with every sub-command module of this package registered."""
+def command_modules() -> list[str]:
+    """The sub-command modules of this package, discovered (private ``_`` modules left out), sorted."""
+    return sorted(m.name for m in pkgutil.iter_modules(__path__) if not m.name.startswith("_"))
+
+
+def _command_of(argv: Sequence[str]) -> str | None:
+    """The command ``argv`` names: its first word that is not an option (the top level's options take no
+    value), or None."""
+    return next((a for a in argv if not a.startswith("-")), None)
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The argument parser, with the module of ``command`` registered if :data:`COMMANDS` knows it, else every
+    sub-command module of this package."""
     parser = argparse.ArgumentParser(
         prog="rescuemap",
         description="Probabilistic 3D maps of disaster sites from a sonar and an IR on a pan-tilt unit.",
@@ -29,17 +51,16 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"rescuemap {__version__}")
     parser.add_argument("--debug", action="store_true", help="show tracebacks of errors")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for info in sorted(pkgutil.iter_modules(__path__), key=lambda m: m.name):
-        if info.name.startswith("_"):
-            continue
-        module = importlib.import_module(f"{__name__}.{info.name}")
-        module.register(sub)
+    names = [COMMANDS[command]] if command in COMMANDS else command_modules()
+    for name in names:
+        importlib.import_module(f"{__name__}.{name}").register(sub)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit code."""
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(_command_of(argv))
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help(sys.stderr)
