@@ -119,7 +119,8 @@ class VoxelMap:
             :class:`~rescuemap.mapping.fusion.Fusion`); by default the ``default`` preset's, log-odds
             (:mod:`rescuemap.mapping.presets`; the thesis's is ``"bayes"`` with ``model="murphy"``).
         max_occupied: cap of Region I of the sensor model (0.98), for a model given by name (Murphy's or bounded).
-        bounded_model: use the bounded form of the sensor model (the same as ``model="bounded"``, kept as an alias).
+        bounded_model: use the bounded form of the sensor model (the same as ``model="bounded"``, kept as an alias;
+            with ``model`` left at ``default`` it picks the bounded model whatever the default names).
         model: the inverse sensor model (:mod:`rescuemap.mapping.models`): a name, a model, or a table of them keyed
             by sensor name or kind (``cone``, ``line``), one per sensor of a map that fuses several; by default
             ``default``, the model chosen by measurement (the ``default`` preset's); None: ``murphy`` (or
@@ -157,9 +158,10 @@ class VoxelMap:
         self.resolution_m = check_resolution(resolution_m)
         self.fusion = make_fusion(fusion)
         self.max_occupied = check_max_occupied(max_occupied)
-        chosen = resolve_models(
-            ("bounded" if bounded_model else "murphy") if model is None else model, max_occupied=self.max_occupied
-        )
+        if model is None or (bounded_model and model == "default"):
+            # The alias asks for the bounded model; a model left at its default asks for nothing else.
+            model = "bounded" if bounded_model else "murphy"
+        chosen = resolve_models(model, max_occupied=self.max_occupied)
         if bounded_model and not isinstance(chosen, Bounded):
             raise ConfigError(f"bounded_model=True asks for the bounded model, but model={model!r} was given")
         self.model: ModelChoice = chosen
