@@ -43,7 +43,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import Any, Generic, TypeVar, cast
+from typing import Any, cast
 
 import numpy as np
 from numba import types
@@ -52,7 +52,7 @@ from numpy.typing import NDArray
 
 from rescuemap._jitcache import kernel
 from rescuemap.geometry.grid import BITS, BRICK_BITS, MASK, OFFSET
-from rescuemap.mapping._memory import GrowingArray, fix_mmap_threshold
+from rescuemap.mapping._memory import fix_mmap_threshold
 from rescuemap.mapping.fusion import fuse
 
 __all__ = ["BRICK_EDGE", "ShardedStore", "VoxelStore"]
@@ -75,7 +75,7 @@ DENSE_FROM = 192
 N_SIZES = 14
 #: Pools longer than this (values) are compacted as soon as a quarter of them is left-behind segments.
 COMPACT_FROM = 1 << 14
-#: A full pool grows to this many times its size (:meth:`VoxelStore.grow`).
+#: A full pool is copied into one this many times its size (:meth:`VoxelStore.grow`).
 POOL_GROWTH = 4
 # Fibonacci hashing: the golden-ratio multiplier as a wrapping int64 (0x9E3779B97F4A7C15 - 2**64).
 _HASH_MULT = 0x9E3779B97F4A7C15 - (1 << 64)
@@ -651,56 +651,40 @@ _BRICK_ARRAYS = (
 )  # fmt: skip
 
 
-_T = TypeVar("_T", bound=np.generic)
-
-
-class _Grown(Generic[_T]):
-    """An array of the store kept in a :class:`~rescuemap.mapping._memory.GrowingArray` (``_grown[name]``), read
-    through the store's attribute of that name. The store holds no view of its own, so the mapping can grow in
-    place (no view may be held while it does)."""
-
-    def __set_name__(self, owner: type, name: str) -> None:
-        self.name = name
-
-    def __get__(self, store: VoxelStore, owner: type | None = None) -> NDArray[_T]:
-        return cast(NDArray[_T], store._grown[self.name].array)
-
-
 class VoxelStore:
     """The arrays of a brick store and their growth (see the module docstring for the layout).
 
     Kernels receive :meth:`arrays`; when one returns a ``NEED_*`` code, :meth:`grow` makes room and the kernel
-    is called again from where it stopped. The value pool and the per-brick arrays grow in place
-    (:class:`~rescuemap.mapping._memory.GrowingArray`): a caller takes :meth:`arrays` again after each growth.
+    is called again from where it stopped.
     """
 
-    # Per brick (made by _new_bricks): key, occupancy mask, set bits before each word, segment start, count, size.
-    bkey: _Grown[np.int64] = _Grown()
-    bm: _Grown[np.int64] = _Grown()
-    bpre: _Grown[np.int16] = _Grown()
-    bstart: _Grown[np.int64] = _Grown()
-    bcount: _Grown[np.int32] = _Grown()
-    bsize: _Grown[np.int32] = _Grown()
-    #: The value pool.
-    vals: _Grown[np.float32] = _Grown()
+    # Per brick (set by _new_bricks): key, occupancy mask, set bits before each word, segment start, count, size.
+    bkey: NDArray[np.int64]
+    bm: NDArray[np.int64]
+    bpre: NDArray[np.int16]
+    bstart: NDArray[np.int64]
+    bcount: NDArray[np.int32]
+    bsize: NDArray[np.int32]
 
     def __init__(self, bricks: int = 256, pool: int = 4096) -> None:
         fix_mmap_threshold()  # the first store of the process tunes the allocator (see _memory), not the import
         # [bricks, voxels, end of the pool, values left behind in it, shift of the multiplicative hash]
         self.state = np.zeros(5, np.int64)
-        self._grown: dict[str, GrowingArray] = {}
         self._new_hash(4 * bricks)
         self._new_bricks(bricks)
-        self._grown["vals"] = GrowingArray(pool, np.float32)
+        self.vals = np.zeros(pool, np.float32)
         # First left-behind segment of each size (-1: none); each holds the start of the next (see _release).
         self.free = np.full(N_SIZES, -1, np.int64)
         self._sorted: tuple[NDArray[np.int64], NDArray[np.float32]] | None = None
         self._bmax: NDArray[np.float32] | None = None
 
-    def _new_bricks(self, rows: int) -> None:
-        """Empty brick arrays for ``rows`` bricks (zero-filled)."""
+    def _new_bricks(self, rows: int, keep: int = 0) -> None:
+        """Brick arrays with room for ``rows`` bricks, keeping the first ``keep`` of the current ones."""
         for name, dtype, width in _BRICK_ARRAYS:
-            self._grown[name] = GrowingArray(rows, dtype, width)
+            new = np.zeros((rows, width) if width else rows, dtype)
+            if keep:
+                new[:keep] = getattr(self, name)[:keep]
+            setattr(self, name, new)
 
     def _new_hash(self, capacity: int) -> None:
         cap = 1 << max(int(capacity - 1).bit_length(), 4)
@@ -746,9 +730,7 @@ class VoxelStore:
             self._new_hash(2 * self.hk.size)
             _rehash(self.bkey, nb_, self.hk, self.hv, int(self.state[S_SHIFT]))
         elif need == NEED_BRICKS:
-            rows = 2 * self.bkey.size
-            for name, _dtype, _width in _BRICK_ARRAYS:
-                self._grown[name].resize(rows)
+            self._new_bricks(2 * self.bkey.size, keep=nb_)
         elif need == NEED_POOL:
             end = int(self.state[S_END])
             # The kernel asks with room to spare only when a quarter of the pool is segments left behind.
@@ -756,30 +738,28 @@ class VoxelStore:
             if end > COMPACT_FROM and left_behind:
                 # Lay the live segments out again, into room for as many again.
                 live = int(self.bsize[:nb_].sum())
-                new_pool = GrowingArray(max(2 * live, 4096), np.float32)
-                out = cast(NDArray[np.float32], new_pool.array)
-                self.state[S_END] = _compact(nb_, self.bstart, self.bcount, self.bsize, self.vals, out)
-                del out
-                self._grown["vals"] = new_pool
+                new_vals = np.empty(max(2 * live, 4096), np.float32)
+                self.state[S_END] = _compact(nb_, self.bstart, self.bcount, self.bsize, self.vals, new_vals)
                 self.state[S_GARBAGE] = 0
                 self.free[:] = -1
             else:
-                self._grow_pool()
+                new_vals = self._larger_pool()
+                new_vals[:end] = self.vals[:end]
+            self.vals = new_vals
         else:  # pragma: no cover - the kernels return only the codes above
             raise ValueError(f"unknown store request {need}")
 
-    def _grow_pool(self) -> None:
-        """The pool grown in place to POOL_GROWTH times its size (twice where that much is refused).
+    def _larger_pool(self) -> NDArray[np.float32]:
+        """An empty pool POOL_GROWTH times the size (twice where that much address space is refused).
 
-        Only the values up to the pool's end are ever written, and pages that are never written take no memory
-        (they are mapped on first write), so a larger step costs address space, not resident memory, and saves
-        remaps (or, where the pool cannot grow in place, copies).
+        Only the values up to the pool's end are ever written, and a large array's pages that are never written
+        take no memory (they are mapped on first write), so a larger step costs address space, not resident
+        memory, and saves copies: each copy writes, and so page-faults, memory the step after it drops.
         """
-        pool = self._grown["vals"]
         try:
-            pool.resize(max(POOL_GROWTH * pool.rows, 4096))
+            return np.empty(max(POOL_GROWTH * self.vals.size, 4096), np.float32)
         except MemoryError:
-            pool.resize(max(2 * pool.rows, 4096))
+            return np.empty(max(2 * self.vals.size, 4096), np.float32)
 
     def apply(
         self,
@@ -858,7 +838,7 @@ class VoxelStore:
             cap *= 4
         store._new_bricks(nb_)
         end = _layout_sorted(store._arrays(), keys)
-        store._grown["vals"] = GrowingArray(end + MAX_SEGMENT, np.float32)
+        store.vals = np.empty(end + MAX_SEGMENT, np.float32)
         _fill_sorted(store._arrays(), keys, values)
         store.state[S_BRICKS] = nb_
         store.state[S_VOXELS] = keys.size
