@@ -690,6 +690,18 @@ def cone_kernel(
     return n
 
 
+@kernel(inline="always")
+def _axis_start(o: float, da: float, res: float) -> tuple[int, int, float, float]:
+    """A line walk's start along one axis from ``o`` with direction component ``da``: (voxel index, step, the t
+    of the first boundary crossed, t between boundaries)."""
+    c = math.floor(o / res)
+    if da > 0.0:
+        return c, 1, ((c + 1) * res - o) / da, res / da
+    if da < 0.0:
+        return c, -1, (c * res - o) / da, -res / da
+    return c, 0, math.inf, math.inf
+
+
 @kernel
 def line_kernel(
     origin: NDArray[np.float64],
@@ -717,49 +729,44 @@ def line_kernel(
     bound = 3 * (int(length / res) + 2)
     if bound > out_keys.size:
         return -bound
-    cur = np.empty(3, dtype=np.int64)
-    step = np.empty(3, dtype=np.int64)
-    t_max = np.empty(3, dtype=np.float64)
-    t_delta = np.empty(3, dtype=np.float64)
-    for a in range(3):
-        cur[a] = math.floor(origin[a] / res)
-        if d[a] > 0.0:
-            step[a] = 1
-            t_max[a] = ((cur[a] + 1) * res - origin[a]) / d[a]
-            t_delta[a] = res / d[a]
-        elif d[a] < 0.0:
-            step[a] = -1
-            t_max[a] = (cur[a] * res - origin[a]) / d[a]
-            t_delta[a] = -res / d[a]
-        else:
-            step[a] = 0
-            t_max[a] = math.inf
-            t_delta[a] = math.inf
+    # The walk's state in scalars, not arrays: no allocation per line, and all of it stays in registers.
+    ci, si, ti, di = _axis_start(origin[0], d[0], res)
+    cj, sj, tj, dj = _axis_start(origin[1], d[1], res)
+    ck, sk, tk, dk = _axis_start(origin[2], d[2], res)
     t0 = 0.0
     n = 0
     while t0 <= length and n < bound:
         # This voxel is crossed over [t0, t1].
-        t1 = min(t_max[0], min(t_max[1], t_max[2]))
+        t1 = min(ti, min(tj, tk))
         if t1 <= reading - tol:
             r = 0.5 * (t0 + min(t1, length))
             reg = 2
         else:
             r = min(max(0.5 * (t0 + t1), reading - tol), reading + tol)
             reg = 1
-        out_keys[n] = _pack(cur[0], cur[1], cur[2])
+        out_keys[n] = _pack(ci, cj, ck)
         out_p[n] = _voxel_value(code, prm, r, 0.0, reading, tol, reg, max_range, inv_r, 0.0, 0.0, mode, binary)
         out_region[n] = reg
         n += 1
         if t1 >= length:
             break
         # OctoMap's tie rule for the axis to step along.
-        if t_max[0] < t_max[1]:
-            dim = 0 if t_max[0] < t_max[2] else 2
+        if ti < tj:
+            dim = 0 if ti < tk else 2
         else:
-            dim = 1 if t_max[1] < t_max[2] else 2
-        t0 = t_max[dim]
-        cur[dim] += step[dim]
-        t_max[dim] += t_delta[dim]
+            dim = 1 if tj < tk else 2
+        if dim == 0:
+            t0 = ti
+            ci += si
+            ti += di
+        elif dim == 1:
+            t0 = tj
+            cj += sj
+            tj += dj
+        else:
+            t0 = tk
+            ck += sk
+            tk += dk
     return n
 
 
