@@ -15,6 +15,7 @@ from rescuemap.embedded.crosscheck import AXIS_BOUND, ORIGIN_BOUND_M, check_read
 from rescuemap.embedded.fixedpoint import ULP
 from rescuemap.embedded.kernel import (
     BASE_Z_RANGE_M,
+    KEY_HEAD,
     KEY_SPACE,
     EmbeddedMapper,
     KernelConfig,
@@ -329,6 +330,33 @@ def test_second_reading_updates_with_formula_4(program) -> None:  # type: ignore
     assert np.median(np.abs(p[mi] - twice)) < 1e-3
 
 
+def _column_walks(em: EmbeddedMapper) -> dict[int, list[int]]:
+    """colkey -> the slots of that column's list from its sentinel, checking the hash table and the links."""
+    m, d = em.machine, em.config.defines()
+    hkey, hslot = m.array("hkey"), m.array("hslot")
+    nxt, prv, keys = m.array("st_next"), m.array("st_prev"), m.array("st_key")
+    used = np.flatnonzero(hkey != KEY_HEAD)
+    assert used.size == em.columns <= d["COLCAP"]
+    walks: dict[int, list[int]] = {}
+    for e in used:
+        colkey = int(hkey[e])
+        # linear probing: every entry from the column's hash to its own is taken
+        h = ((((colkey * d["HMUL"]) + (1 << 31)) % (1 << 32) - (1 << 31)) >> d["HSH"]) & d["HMASK"]
+        while h != e:
+            assert hkey[h] != KEY_HEAD
+            h = (h + 1) & d["HMASK"]
+        s = int(hslot[e])
+        assert keys[s] == KEY_HEAD
+        walk = []
+        while int(nxt[s]) != 1:
+            assert prv[nxt[s]] == s
+            s = int(nxt[s])
+            walk.append(s)
+        assert walk, "a stored column holds a point"
+        walks[colkey] = walk
+    return walks
+
+
 def test_store_invariants_after_overlapping_readings(program) -> None:  # type: ignore[no-untyped-def]
     em = EmbeddedMapper(CONFIG, program=program)
     rng = np.random.default_rng(3)
@@ -336,34 +364,53 @@ def test_store_invariants_after_overlapping_readings(program) -> None:  # type: 
         sensor = "sonar" if k % 2 == 0 else "ir"
         em.reading(sensor, rng.uniform(0.5, 3.0), (0.0, 0.0, 0.2), (0.0, 0.0, rng.uniform(-0.4, 0.4)),  # type: ignore[arg-type]
                    rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3))  # fmt: skip
-    m = em.machine
-    n = em.size
-    nxt, prv = m.array("st_next"), m.array("st_prev")
-    keys = m.array("st_key")
-    # walk the list both ways: n points, ascending keys, prev(next(s)) = s
-    order = [int(nxt[0])]
-    for _ in range(n):
-        order.append(int(nxt[order[-1]]))
-    assert order[-1] == 1
-    assert len(order) == n + 1
-    walk = np.array(order[:-1])
-    assert np.all(np.diff(keys[walk]) > 0)
-    assert np.array_equal(prv[walk], np.concatenate([[0], walk[:-1]]))
-    # the index is every 16th point of the list, and points() decodes the list
-    assert np.array_equal(m.array("st_idx", m.peek("nidx")), walk[::16])
-    assert np.array_equal(em.slots(), walk)
+    keys = em.machine.array("st_key")
+    walks = _column_walks(em)
+    # each column's list: ascending keys, all of its column (key - k = colkey), the sentinel first
+    ijk_all = []
+    for colkey, walk in walks.items():
+        ijk = decode_keys(keys[walk], CONFIG.keys)
+        assert np.all(np.diff(keys[walk]) > 0)
+        assert np.all(keys[walk] - ijk[:, 2] == colkey)
+        ijk_all.append(ijk)
+    # every point in exactly one column; the columns in key order are the thesis's one ordered list
+    ordered = np.concatenate([walks[c] for c in sorted(walks)])
+    assert ordered.size == em.size == len(set(ordered.tolist()))
+    assert em.machine.peek("st_n") == 3 + em.size + em.columns
+    assert np.array_equal(em.slots(), ordered)
     ijk, p = em.points()
     assert np.array_equal(pack_keys(ijk), np.sort(pack_keys(ijk)))
     assert np.all((p > 0.0) & (p < 1.0))
-    assert np.array_equal(decode_keys(keys[walk], CONFIG.keys), ijk)
-    assert np.array_equal(CONFIG.keys.encode(ijk), keys[walk])
+    assert np.array_equal(decode_keys(keys[ordered], CONFIG.keys), ijk)
+    assert np.array_equal(CONFIG.keys.encode(ijk), keys[ordered])
+
+
+def test_a_line_straight_down_walks_back_in_its_column(program) -> None:  # type: ignore[no-untyped-def]
+    # the line's keys descend in one column: each voxel one step back from the last, not a walk from the bottom
+    em = EmbeddedMapper(CONFIG, program=program)
+    pose = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, math.pi / 2)
+    first = em.reading("ir", 0.3, *pose)
+    again = em.reading("ir", 0.3, *pose)
+    walks = _column_walks(em)
+    assert len(walks) == em.columns
+    assert first.calls.get("srch_column", 0) == again.calls.get("srch_column", 0) == em.columns
+    # the repeat finds each voxel with one step back (and the walk past it): about 2 steps a voxel
+    assert again.calls.get("srch_stepback", 0) <= em.size + em.columns
 
 
 def test_store_full_is_reported() -> None:
-    config = KernelConfig(resolution_m=0.05, capacity=50)
+    config = KernelConfig(resolution_m=0.05, capacity=50, columns=1024)
     em = EmbeddedMapper(config)
-    with pytest.raises(MachineError, match=r"the point store is full \(50 points\)"):
+    with pytest.raises(MachineError, match=r"the point store is full \(50 slots: \d+ points and \d+ column sentinels\)"):
         em.reading("sonar", 3.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0)
+
+
+def test_column_table_full_is_reported() -> None:
+    em = EmbeddedMapper(KernelConfig(resolution_m=0.05, capacity=5000, columns=16))
+    with pytest.raises(MachineError, match=r"the store's column table is full \(8 columns in 16 entries\)"):
+        em.reading("sonar", 3.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0)
+    with pytest.raises(ConfigError, match="columns must be a power of two"):
+        KernelConfig(columns=100)
 
 
 def test_beam_outside_the_key_range_is_reported(program) -> None:  # type: ignore[no-untyped-def]

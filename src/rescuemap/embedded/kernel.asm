@@ -33,8 +33,11 @@
 ;   * Rounding: mulq/divq/sqrtq/hyp/trig round to nearest (see isa.py); shr floors (the half of the two model
 ;     terms too: within 1 ulp). Saturation: mulq, divq, hyp, trig saturate to 32 bits.
 ;
-; THE POINT STORE (thesis 3.6.3: an indexed, ordered, two-way linked list in arrays, searched by binary
-; search). Slots 0 and 1 are the head and tail sentinels (keys -2^31 and 2^31 - 1); a point lives in a slot
+; THE POINT STORE (thesis 3.6.3 keeps one ordered, two-way linked list searched by binary search of an index of
+; every 16th point; that index is rebuilt after every reading that inserts, 2.25 instructions per STORED point,
+; so a store holding a map pays millions per reading). Here the same ordered list is cut into COLUMNS: the
+; points of one column (i, j) form their own two-way list in ascending k, and a hash table of the columns
+; finds a column's list in O(1). A point lives in a slot:
 ;   st_key[s]  its voxel key, i NJK + j NK + k + KOFF (wrapping 32-bit arithmetic): the mixed-radix number
 ;              KLO + ((i - imin) NJ + (j - jmin)) NK + (k - kmin), for i, j, k within the host's key box
 ;              (KernelConfig.key_box); keys sort like (i, j, k), the desktop's order. Bit fields would need
@@ -43,20 +46,34 @@
 ;              (and below the tail) so that a column's widened run, which may start or end a few voxels
 ;              outside the box, never wraps around.
 ;   st_p[s]    its P(occupied), Q16.16
-;   st_next[s], st_prev[s]   the two-way list in ascending key order
-;   st_idx[m]  the index: every 16th slot in key order, for the binary search (rebuilt after a reading that
-;              inserted)
-; so 4 1/16 words a point. New points go to the next free slot and are linked in place (O(1)); a search is a
-; short walk along the list from a cursor, or a binary search of the index then a walk.
+;   st_next[s], st_prev[s]   the column's list in ascending key order
+; so 4 words a point. Each column starts at a sentinel slot of its own (key -2^31, below every key) and ends at
+; the shared tail (slot 1, key 2^31 - 1); slot 2 (SCRS) is the sentinel of a column not yet stored, so that a
+; search needs no special case: the column is created (its sentinel slot and hash entry) when its first point
+; is inserted. The hash table: hkey[h] the column's key colkey = i NJK + j NK + KOFF (-2^31: free), hslot[h] its
+; sentinel's slot, HCAP entries (a power of two) filled to at most COLCAP = HCAP / 2, linear probing from the
+; top bits of colkey times 2654435761 (Knuth's multiplicative hash). Every key of a column lies strictly between
+; its sentinel's and the tail's, so walking a column in either direction stops at its ends with no test
+; but the key's. Reading the lists column by column in ascending colkey gives exactly the ordered list of the
+; thesis (the host sorts the columns; the contents and their order are unchanged).
+; A reading seeks each cone column once (one hash look-up), then merges its run of voxels into the column's
+; list with a cursor (a merge walk: one step per point passed, none for a voxel inserted before the cursor's
+; next point); the line seeks each voxel, keeping the cursor while it stays in one column (walking back when
+; the keys descend, as a line straight down does). Nothing is done per stored point: no index to rebuild.
 ;
 ; FUNCTION NAMES carry the cost category the report uses: xf_ transform, cone_ / line_ geometry and model,
-; srch_ search, upd_ update (formula 4 and insertion), idx_ index upkeep, rd_ reading setup.
+; srch_ search (the column look-up and the merge walk), upd_ update (formula 4 and insertion), rd_ reading setup.
 ; ===========================================================================================================
 .strict
 
 ; ---- parameters (the host may override any .const with assemble(defines=...)) ----
-.const CAP 65536            ; store capacity in points
-.const IDXCAP 4098          ; index capacity, CAP / 16 + 2
+.const CAP 65536            ; store capacity in slots: points and one sentinel per column
+.const HCAP 16384           ; hash table entries (a power of two); HMASK = HCAP - 1, HSH = 32 - log2(HCAP)
+.const HMASK 16383
+.const HSH 18
+.const COLCAP 8192          ; columns at most: HCAP / 2, so that a probe sequence stays short
+.const HMUL -1640531535     ; 2654435761 (Knuth's multiplicative hash) as a signed word
+.const SCRS 2               ; the sentinel slot of a column not stored yet
 .const INVRES 50q           ; 1 / resolution (1/m), Q16.16: 50 for 0.02 m
 .const RMAX 5q              ; R, max range (m)
 .const EMAX 0.05q           ; E(R), the error at max range (m); E(d) = EMAX * d / RMAX
@@ -112,13 +129,14 @@
 .const NPRIOR 0.02q         ; 1 - PRIOR
 
 ; ---- the point store ----
-.space st_key CAP+2
-.space st_p CAP+2
-.space st_next CAP+2
-.space st_prev CAP+2
-.space st_idx IDXCAP         ; every 16th point: IDXCAP = CAP / 16 + 2
-.var st_n nidx cur st_full st_range captot lim_lo lim_hi
-.var KEYB PB NXB PVB IDXB
+.space st_key CAP+3
+.space st_p CAP+3
+.space st_next CAP+3
+.space st_prev CAP+3
+.space hkey HCAP
+.space hslot HCAP
+.var st_n ncol cur st_full st_range captot capm1 lim_lo lim_hi
+.var KEYB PB NXB PVB HKB HSB
 
 ; ---- transform ----
 .var sr cr sp cp syw cyw spa cpa st ct
@@ -130,37 +148,55 @@
 .var A E tol L ALO RV LEN PFMAX SHV NN N2
 ; ---- cone ----
 .var rho ex ey ilo ihi jlo jhi i j wx wy h hq Lq T0 K1 K2 c3 A2 c2 bh hn2 qx qy nt D sD lo hi u1 u2 hs
-.var ga gb Cq qq rlo rhi DH2 DHT u2ok ka kin kt blo bhi ut t4 inside km jh tlo thi y1 y2 y3 y4 n0
+.var ga gb Cq qq rlo rhi DH2 DHT u2ok ka kin kt blo bhi ut t4 inside km jh tlo thi y1 y2 y3 y4
 .var k0 k1 colkey key key1 u r xp c1 cc2 al tr ta s
 ; ---- line ----
 .var cx cy cz stx sty stz tmx tmy tmz tdx tdy tdz t0 tnext t1p
 ; ---- store access ----
-.var pnew pold post num q1 q2 den ck nx nk fslot fk lo2 hi2 gap mid ms mk pos t
+.var pnew pold post num q1 q2 den ck nx nk ccol hh hk hgo gap t
 
 ; ===========================================================================================================
-; store_init: empty store = head (slot 0, key -2^31) <-> tail (slot 1, key 2^31 - 1).
+; store_init: empty store: no column in the hash table; the tail (slot 1) and the sentinel of a column not stored
+; yet (slot 2) end every list. Slot 0 (key -2^31) is kept as the thesis's head: nothing links to it.
 store_init:
     ma st_key KEYB
     ma st_p PB
     ma st_next NXB
     ma st_prev PVB
-    ma st_idx IDXB
+    ma hkey HKB
+    ma hslot HSB
     vm KHEAD KEYB           ; st_key[0] = -2^31
     add KEYB 1 t
     vm BIG t                ; st_key[1] = 2^31 - 1
+    add KEYB SCRS t
+    vm KHEAD t              ; st_key[2] = -2^31, the pending column's sentinel
     add NXB 0 t
     vm 1 t                  ; st_next[0] = 1
-    add PVB 1 t
-    vm 0 t                  ; st_prev[1] = 0
     add NXB 1 t
     vm 1 t                  ; st_next[1] = 1 (the tail points to itself)
-    mov st_n 2
-    mov nidx 0
-    mov cur 0
-    mov ck KHEAD            ; ck = st_key[cur] always (kept wherever cur moves)
+    add NXB SCRS t
+    vm 1 t                  ; st_next[2] = 1 (a column not stored is empty)
+    add PVB 1 t
+    vm 0 t                  ; st_prev[1] = 0
+    mov hh 0
+    wl hh HCAP init_free    ; every hash entry free
+    mov st_n 3
+    mov ncol 0
+    mov cur SCRS
+    mov ck KHEAD
+    mov nx 1
+    mov nk BIG
+    mov ccol KHEAD
     mov st_full 0
     mov st_range 0
-    add CAP 2 captot
+    add CAP 3 captot
+    sub captot 1 capm1
+    ret
+
+init_free:
+    add HKB hh t
+    vm KHEAD t
+    add hh 1 hh
     ret
 
 ; ===========================================================================================================
@@ -171,9 +207,8 @@ sonar_reading:
     call xf_transform
     mov A sonar
     call rd_cone
-    mov n0 st_n
+    mov ccol KHEAD          ; no cursor from an earlier reading (its pending column may be stale)
     call cone_build
-    ifne n0 st_n idx_rebuild
     ret
 
 ir_reading:
@@ -182,9 +217,8 @@ ir_reading:
     call xf_transform
     mov A ir
     call rd_line
-    mov n0 st_n
+    mov ccol KHEAD
     call line_build
-    ifne n0 st_n idx_rebuild
     ret
 
 ; ===========================================================================================================
@@ -516,10 +550,10 @@ cone_column:
     add colkey KOFF colkey
     add colkey k0 key
     add colkey k1 key1
-    call srch_seek
-    sub k1 k0 t1            ; room for the whole run, checked once a column
+    call srch_column
+    sub k1 k0 t1            ; room for the whole run and a sentinel, checked once a column
     add t1 st_n t1
-    ifge t1 captot upd_full
+    ifge t1 capm1 upd_full
     shl k0 16 u             ; u = k0 + 0.5 - sz
     add u HALF u
     sub u sz u
@@ -974,13 +1008,13 @@ line_step:
     min tmx tmy tnext
     min tnext tmz tnext     ; this voxel is crossed over [t0, tnext]
     ifle2 tnext ALO line_region2 line_region1
-    mul cx NJK key          ; key of voxel (cx, cy, cz): cx NJK + cy NK + cz + KOFF
+    mul cx NJK colkey       ; key of voxel (cx, cy, cz): colkey + cz, colkey = cx NJK + cy NK + KOFF
     mul cy NK t1
-    add key t1 key
-    add key cz key
-    add key KOFF key
+    add colkey t1 colkey
+    add colkey KOFF colkey
+    add colkey cz key
     call srch_seek
-    ifge st_n captot upd_full
+    ifge st_n capm1 upd_full
     call upd_put
     mov t1p tnext
     ifl2 tmx tmy line_x_or_z line_y_or_z
@@ -1040,94 +1074,69 @@ line_go_z:
     ret
 
 ; ===========================================================================================================
-; srch_seek: place the cursor `cur` on a node whose st_key <= key (the voxel sought), close before it. Two
-; steps along the list from the cursor are tried first (a cone's columns follow each other); else a binary
-; search of the index, keeping the cursor if it lies between the node found and the key (the cursor may be
-; past nodes inserted since the index was built).
+; srch_column: the cursor on the sentinel of column colkey (SCRS if the column is not stored: hh is then the
+; free entry its first insertion takes). On return, as after every store operation, nx = st_next[cur] and
+; nk = st_key[nx] (the merge walk reads them without loading).
+srch_column:
+    mul colkey HMUL hh      ; the top HSH.. bits of colkey times Knuth's constant
+    shr hh HSH hh
+    and hh HMASK hh
+    mov hgo 1
+    wt hgo srch_probe
+    mov ck KHEAD
+    mov ccol colkey
+    add NXB cur t
+    mv t nx
+    add KEYB nx t
+    mv t nk
+    ret
+
+srch_probe:
+    add HKB hh t
+    mv t hk
+    ife2 hk colkey srch_hit srch_miss
+    ret
+
+srch_hit:
+    add HSB hh t
+    mv t cur
+    mov hgo 0
+    ret
+
+srch_miss:
+    ife2 hk KHEAD srch_pending srch_next
+    ret
+
+srch_pending:               ; a free entry: the column is not stored
+    mov cur SCRS
+    mov hgo 0
+    ret
+
+srch_next:
+    add hh 1 hh
+    and hh HMASK hh
+    ret
+
+; srch_seek: the line's search for voxel `key` of column colkey: the column's sentinel, unless the cursor is in
+; that column already; then back along the list while the cursor's key is above the key (keys descending).
 srch_seek:
-    mov pos 0
-    call srch_near
-    iftr pos
-    call srch_near
-    iftr pos
-    call srch_bsearch
-    add KEYB cur t
-    mv t ck
-    ifg ck key srch_take
-    ifg fk ck srch_take
+    ifne2 colkey ccol srch_column srch_back
     ret
 
-srch_take:
-    mov cur fslot
-    mov ck fk
+srch_back:
+    wg ck key srch_stepback
     ret
 
-; srch_near: if st_key[cur] <= key: pos = 1 when st_key[st_next[cur]] > key, else advance cur by one node.
-srch_near:
-    add KEYB cur t
-    mv t ck
-    ifgr ck key
-    add NXB cur t
-    mv t nx
-    add KEYB nx t
-    mv t nk
-    ifg nk key srch_positioned
-    iftr pos                ; positioned: leave cur
-    mov cur nx
+srch_stepback:
+    mov nx cur
     mov ck nk
+    add PVB cur t
+    mv t cur
+    add KEYB cur t
+    mv t ck
     ret
 
-srch_positioned:
-    mov pos 1
-    ret
-
-; srch_bsearch: fslot = the last indexed slot with st_key <= key (the head, key -2^31, if none); fk its st_key.
-; Invariant: st_key[st_idx[lo2]] <= key < st_key[st_idx[hi2]], st_idx[-1] the head, st_idx[nidx] the tail.
-srch_bsearch:
-    mov lo2 -1
-    mov hi2 nidx
-    sub hi2 lo2 gap
-    wg gap 1 srch_half
-    mov fslot 0
-    mov fk KHEAD
-    ifge lo2 0 srch_found
-    ret
-
-srch_half:
-    add lo2 hi2 mid
-    shr mid 1 mid
-    add IDXB mid t
-    mv t ms
-    add KEYB ms t
-    mv t mk
-    ifle2 mk key srch_up srch_down
-    sub hi2 lo2 gap
-    ret
-
-srch_up:
-    mov lo2 mid
-    ret
-
-srch_down:
-    mov hi2 mid
-    ret
-
-srch_found:
-    add IDXB lo2 t
-    mv t fslot
-    add KEYB fslot t
-    mv t fk
-    ret
-
-; srch_walk: advance cur while the next node's st_key <= key. On return nx = st_next[cur].
-srch_walk:
-    add NXB cur t
-    mv t nx
-    add KEYB nx t
-    mv t nk
-    wle nk key srch_step
-    ret
-
+; srch_step: one step of the merge walk (cur to its next node).
 srch_step:
     mov cur nx
     mov ck nk
@@ -1141,7 +1150,7 @@ srch_step:
 ; upd_put: fuse P = pnew into the voxel `key`: found (st_key[cur] == key) -> formula 4 with its P_-1;
 ; not found -> a new point after cur, with P_-1 = PRIOR. The cursor ends on the voxel.
 upd_put:
-    call srch_walk
+    wle nk key srch_step    ; the merge walk: past every point below the key
     ife2 ck key upd_existing upd_insert
     ret
 
@@ -1154,6 +1163,7 @@ upd_existing:
     ret
 
 upd_insert:                 ; the new point goes to slot st_n
+    ife cur SCRS upd_column ; the column's first point: store the column first
     call upd_bayes_prior
     add KEYB st_n t
     vm key t                ; st_key[new] = key
@@ -1172,8 +1182,29 @@ upd_insert:                 ; the new point goes to slot st_n
     add st_n 1 st_n
     ret
 
+upd_column:                 ; column colkey into hash entry hh, its sentinel into slot st_n (nx is the tail)
+    ifge ncol COLCAP upd_colfull
+    add HKB hh t
+    vm colkey t
+    add HSB hh t
+    vm st_n t
+    add KEYB st_n t
+    vm KHEAD t
+    add NXB st_n t
+    vm 1 t
+    add PVB st_n t
+    vm 0 t
+    mov cur st_n
+    add st_n 1 st_n
+    add ncol 1 ncol
+    ret
+
 upd_full:                   ; no free slot: st_full = 1 and stop (the host reports it)
     mov st_full 1
+    halt
+
+upd_colfull:                ; the hash table holds COLCAP columns: st_full = 2 and stop
+    mov st_full 2
     halt
 
 ; upd_bayes: formula 4, post = P P-1 / (P P-1 + (1 - P)(1 - P-1)), saturated to [PMIN, PMAX].
@@ -1201,49 +1232,3 @@ upd_bayes_prior:
     ret
 
 ; ===========================================================================================================
-; idx_rebuild: after a reading that inserted, the index lists every 16th point again, in key order (a search
-; ends with a walk along the list, so an index of every 16th point costs a search at most 15 more steps, and
-; the rebuild follows 16 links per entry written). The tail's next is itself, so running past it is harmless.
-idx_rebuild:
-    mov ms IDXB             ; ms: where the next index entry goes
-    mv NXB s                ; s = st_next[0], the first point
-    wne s 1 idx_block
-    sub ms IDXB nidx
-    ret
-
-idx_block:
-    vm s ms
-    add ms 1 ms
-    add NXB s t             ; 16 x s = st_next[s]
-    mv t s
-    add NXB s t
-    mv t s
-    add NXB s t
-    mv t s
-    add NXB s t
-    mv t s
-    add NXB s t
-    mv t s
-    add NXB s t
-    mv t s
-    add NXB s t
-    mv t s
-    add NXB s t
-    mv t s
-    add NXB s t
-    mv t s
-    add NXB s t
-    mv t s
-    add NXB s t
-    mv t s
-    add NXB s t
-    mv t s
-    add NXB s t
-    mv t s
-    add NXB s t
-    mv t s
-    add NXB s t
-    mv t s
-    add NXB s t
-    mv t s
-    ret

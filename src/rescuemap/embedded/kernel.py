@@ -18,7 +18,6 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from rescuemap._jitcache import kernel
 from rescuemap.checks import check_array, check_int, check_positive, check_range
 from rescuemap.embedded.assembler import Program, assemble
 from rescuemap.embedded.fixedpoint import ONE, from_fixed, to_fixed
@@ -35,6 +34,7 @@ __all__ = [
     "KERNEL_MODELS",
     "KEY_SPACE",
     "SPREAD_Q_MAX",
+    "WORDS_PER_POINT",
     "EmbeddedMapper",
     "KernelConfig",
     "KeyLayout",
@@ -60,27 +60,18 @@ INDEX_BOUND = 16383
 #: Heights of base_link (m) whose beams the default key box holds, in any attitude of the robot and at any pan
 #: and tilt (project choice: a ground robot within half a metre of the floor plane z = 0).
 BASE_Z_RANGE_M = (-0.5, 0.5)
-#: Points per index entry: the index lists every 16th point of the list.
-INDEX_STEP = 16
-#: Words of data memory per stored point: key, probability, next, previous, and 1/16 of an index entry.
-WORDS_PER_POINT = 4 + 1 / INDEX_STEP
+#: Words of data memory per stored slot (a point, or a column's sentinel): key, probability, next, previous.
+WORDS_PER_POINT = 4
+#: Slots the store keeps for itself: the thesis's head (0), the tail (1), the sentinel of a column not stored (2).
+RESERVED_SLOTS = 3
+#: Knuth's multiplicative hash constant: the column table's hash is the top bits of colkey times it (32 bits).
+HASH_MULTIPLIER = 2654435761
 #: The models the kernel implements, exactly these classes (a subclass may change the formula): the book's,
 #: its bounded form, and the bounded form spread over the arc.
 KERNEL_MODELS: tuple[type[SensorModel], ...] = (Murphy, Bounded, Spread)
 #: Largest ``A sin(beta) / footprint`` of the spread model at the max range: its square, n - 1, and the
 #: kernel's 2 (n - 1) x stay far inside a Q16.16 word (< 32768).
 SPREAD_Q_MAX = 128.0
-
-
-@kernel
-def _list_order(next_slot: NDArray[np.int64], n: int) -> NDArray[np.int64]:
-    """The first ``n`` slots of the list from the head (slot 0), following ``next_slot``."""
-    out = np.empty(n, np.int64)
-    s = next_slot[0]
-    for i in range(n):
-        out[i] = s
-        s = next_slot[s]
-    return out
 
 
 def kernel_no_return_shift(weight: float) -> int:
@@ -277,7 +268,10 @@ class KernelConfig:
 
     Attributes:
         resolution_m: voxel edge (m); its inverse is held in Q16.16 (exact for 0.02 and 0.01 m).
-        capacity: points the store can hold (4 1/16 words each).
+        capacity: slots the store can hold (4 words each): the points, and one sentinel per column.
+        columns: entries of the store's column hash table (a power of two; 2 words each); it holds at most
+            ``columns // 2`` columns. None: the smallest power of two >= ``capacity / 4`` (16 at least), room
+            for a column per 8 slots (a worst-case cone at 0.02 m stores about 5.5 points per column).
         sonar, ir: the sensors (max range, error at max range, half angle, mount): both must have the same
             max range and error (one model constant each in the kernel, as in the thesis's Table 10).
         max_occupied: cap of Region I; prior: P_-1 of a voxel never seen (thesis: max_occupied).
@@ -303,6 +297,7 @@ class KernelConfig:
 
     resolution_m: float = 0.02
     capacity: int = 65536
+    columns: int | None = None
     sonar: SensorSpec = SONAR
     ir: SensorSpec = IR
     max_occupied: float = 0.98
@@ -318,6 +313,10 @@ class KernelConfig:
         if not (self.resolution_m >= 0.005):
             raise ConfigError(f"resolution_m must be >= 0.005 for the kernel, got {self.resolution_m}")
         check_int("capacity", self.capacity, 1, 1 << 24)
+        if self.columns is not None:
+            check_int("columns", self.columns, 16, 1 << 24)
+            if self.columns & (self.columns - 1):
+                raise ConfigError(f"columns must be a power of two (the hash table's size), got {self.columns}")
         check_range("max_occupied", self.max_occupied, 0.0, 1.0)
         check_range("prior", self.prior, 1e-4, 1.0 - 1e-4)
         if self.sonar.kind != "cone" or self.ir.kind != "line":
@@ -380,6 +379,13 @@ class KernelConfig:
         return Murphy(max_occupied=self.max_occupied)
 
     @property
+    def hash_entries(self) -> int:
+        """Entries of the column hash table (:attr:`columns`, or its default)."""
+        if self.columns is not None:
+            return self.columns
+        return max(16, 1 << max(0, math.ceil(math.log2(self.capacity / 4))))
+
+    @property
     def spread_q(self) -> float:
         """sin(beta) / footprint (1/m), the spread model's n = 1 + (A spread_q)^2; 0 without spread."""
         if self.footprint_m is None:
@@ -430,7 +436,11 @@ class KernelConfig:
         beta = self.sonar.half_angle_rad
         values = {
             "CAP": self.capacity,
-            "IDXCAP": self.capacity // INDEX_STEP + 2,
+            "HCAP": self.hash_entries,
+            "HMASK": self.hash_entries - 1,
+            "HSH": 32 - self.hash_entries.bit_length() + 1,
+            "COLCAP": self.hash_entries // 2,
+            "HMUL": _wrap32(HASH_MULTIPLIER),
             "INVRES": _q(1.0 / self.resolution_m),
             "RMAX": _q(self.sonar.max_range_m),
             "EMAX": _q(self.sonar.max_error_m),
@@ -504,18 +514,35 @@ class EmbeddedMapper:
                 f"k {k0}..{k1} voxels of {res} m: x {i0 * res:.2f}..{(i1 + 1) * res:.2f}, "
                 f"y {j0 * res:.2f}..{(j1 + 1) * res:.2f}, z {k0 * res:.2f}..{(k1 + 1) * res:.2f} m)"
             )
-        if m.peek("st_full"):
-            raise MachineError(f"the point store is full ({self.config.capacity} points)")
+        full = m.peek("st_full")
+        if full == 1:
+            raise MachineError(
+                f"the point store is full ({self.config.capacity} slots: {self.size} points and {self.columns} "
+                "column sentinels)"
+            )
+        if full == 2:
+            raise MachineError(
+                f"the store's column table is full ({self.columns} columns in {self.config.hash_entries} entries)"
+            )
         return stats
+
+    @property
+    def columns(self) -> int:
+        """Columns (i, j) in the store: entries of its hash table, one sentinel slot each."""
+        return self.machine.peek("ncol")
 
     @property
     def size(self) -> int:
         """Points in the store."""
-        return self.machine.peek("st_n") - 2
+        return self.machine.peek("st_n") - RESERVED_SLOTS - self.columns
 
     def slots(self) -> NDArray[np.int64]:
-        """Store slots (n,) of the points in list order (ascending keys)."""
-        return _list_order(self.machine.array("st_next"), self.size)
+        """Store slots (n,) of the points in ascending key order: the columns' lists one after the other, in the
+        order of their keys (the thesis's one ordered list)."""
+        m = self.machine
+        used = m.array("st_key", m.peek("st_n"))[RESERVED_SLOTS:]
+        points = np.flatnonzero(used != KEY_HEAD)
+        return np.asarray(RESERVED_SLOTS + points[np.argsort(used[points], kind="stable")], dtype=np.int64)
 
     def points(self) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
         """Voxel indices (n, 3) int64 and P(occupied) (n,) float64 of the stored points, in key order."""
@@ -538,7 +565,7 @@ class EmbeddedMapper:
         return self.program.data_words
 
     def words_in_use(self) -> int:
-        """Data words in use: everything but the store's free slots and free index entries."""
-        free = self.config.capacity - self.size
-        free_index = self.program.sizes["st_idx"] - self.machine.peek("nidx")
-        return self.program.data_words - 4 * free - free_index
+        """Data words in use: everything but the store's free slots (the column hash table counts whole: it
+        is allocated at its size)."""
+        free = self.program.sizes["st_key"] - self.machine.peek("st_n")
+        return self.program.data_words - WORDS_PER_POINT * free
