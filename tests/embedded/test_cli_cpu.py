@@ -25,7 +25,7 @@ def test_worst_case_figures_are_consistent() -> None:
         assert sum(c.by_category.values()) == c.instructions_per_reading
         assert sum(c.by_class.values()) == c.instructions_per_reading
         assert c.min_clock_hz == c.instructions_per_reading * c.rate_hz
-        assert c.words_per_point == 4 + 1 / 16
+        assert c.words_per_point == 4
     sonar, ir, both = by["sonar", 5.0], by["ir", 5.0], by["both", 5.0]
     assert both.instructions_per_reading == sonar.instructions_per_reading + ir.instructions_per_reading
     # the largest cone at 0.05 m: about pi (5.05 tan b)^2 5.05 / 3 / res^3 = 2,000 voxels
@@ -67,6 +67,13 @@ def test_cpu_json(capsys: pytest.CaptureFixture[str]) -> None:
             assert key in rec
         assert rec["resolution_m"] == 0.05
         assert rec["min_clock_hz"] == rec["instructions_per_reading"] * rec["rate_hz"]
+    # the populated worst case: the sonar at each rate, into the box room's raster map
+    populated = out["populated_worst_case"]
+    assert [(c["sensor"], c["rate_hz"]) for c in populated] == [("sonar", 5.0), ("sonar", 20.0)]
+    for rec in populated:
+        assert rec["store_points"] == 76_822 and rec["store_columns"] == 3_599
+        assert "into the box room's raster map (76,822 points, 3,599 columns)" in rec["case"]
+        assert rec["min_clock_hz"] == rec["instructions_per_reading"] * rec["rate_hz"]
 
 
 def test_cpu_table(capsys: pytest.CaptureFixture[str]) -> None:
@@ -75,6 +82,7 @@ def test_cpu_table(capsys: pytest.CaptureFixture[str]) -> None:
     assert "instr/reading" in out
     assert "min clock" in out
     assert "Goal, sonar at 5 Hz, 0.05 m:" in out
+    assert "Goal, sonar at 5 Hz, 0.05 m, into a populated store: " in out
     assert "Cortex-M4 @ 168 MHz" in out
 
 
@@ -108,11 +116,18 @@ def test_cpu_bad_options(argv: list[str], match: str, capsys: pytest.CaptureFixt
     assert re.search(match, err)
 
 
+@pytest.mark.slow
 def test_cpu_default_table_quotes_the_goal(capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["cpu", "--json"]) == 0
-    cases = json.loads(capsys.readouterr().out)["cases"]
-    sonar_002 = next(c for c in cases if c["sensor"] == "sonar" and c["resolution_m"] == 0.02 and c["rate_hz"] == 5)
+    """The defaults (0.02 and 0.01 m): the goal within 16 MHz at 0.02 m and 5 Hz into an empty store and into the
+    populated one (measured at 0.02 m only: the raster map at 0.01 m would take the emulator minutes)."""
+    assert main(["cpu", "--json", "--rate", "5"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    sonar_002 = next(c for c in out["cases"] if c["sensor"] == "sonar" and c["resolution_m"] == 0.02)
     assert sonar_002["min_clock_hz"] <= 16e6
+    (populated,) = out["populated_worst_case"]
+    assert populated["resolution_m"] == 0.02
+    assert populated["instructions_per_reading"] > sonar_002["instructions_per_reading"] - 100_000
+    assert populated["min_clock_hz"] <= 16e6
 
 
 def test_cpu_bounded(capsys: pytest.CaptureFixture[str]) -> None:

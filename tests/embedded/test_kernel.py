@@ -353,6 +353,7 @@ def _column_walks(em: EmbeddedMapper) -> dict[int, list[int]]:
             s = int(nxt[s])
             walk.append(s)
         assert walk, "a stored column holds a point"
+        assert prv[hslot[e]] == walk[-1]  # the sentinel knows its column's last point
         walks[colkey] = walk
     return walks
 
@@ -401,7 +402,9 @@ def test_a_line_straight_down_walks_back_in_its_column(program) -> None:  # type
 def test_store_full_is_reported() -> None:
     config = KernelConfig(resolution_m=0.05, capacity=50, columns=1024)
     em = EmbeddedMapper(config)
-    with pytest.raises(MachineError, match=r"the point store is full \(50 slots: \d+ points and \d+ column sentinels\)"):
+    with pytest.raises(
+        MachineError, match=r"the point store is full \(50 slots: \d+ points and \d+ column sentinels\)"
+    ):
         em.reading("sonar", 3.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0)
 
 

@@ -1,5 +1,7 @@
 """``rescuemap cpu``: the embedded proof. Runs the worst-case readings on the emulated integer-only CPU and
-prints instructions per reading, data memory and the minimum clock; ``--model NAME`` picks the sensor model
+prints instructions per reading, data memory and the minimum clock, into an empty store and, at 0.02 m and
+coarser, into a populated one (the thesis's raster of the box room built by the kernel first: JSON key
+``populated_worst_case``); ``--model NAME`` picks the sensor model
 the kernel runs (``default``, the model the map uses by default, unless named; the kernel implements
 ``murphy``, ``bounded`` and ``spread``; ``--bounded`` is ``--model bounded``); ``--export-asm FILE`` writes the
 kernel's commented assembly; ``--isa`` prints the instruction set.
@@ -15,7 +17,13 @@ from rescuemap.atomic import write_text_atomic
 from rescuemap.cli._common import print_json
 from rescuemap.embedded.isa import reference_markdown
 from rescuemap.embedded.kernel import KERNEL_MODELS, kernel_model, kernel_source
-from rescuemap.embedded.report import PARTS, WorstCase, finest_fitting_resolution, worst_case
+from rescuemap.embedded.report import (
+    PARTS,
+    WorstCase,
+    finest_fitting_resolution,
+    populated_worst_case,
+    worst_case,
+)
 from rescuemap.errors import ConfigError
 from rescuemap.mapping.models import DEFAULT_MODEL, MODEL_CHOICES, Murphy, SensorModel, Spread
 
@@ -27,6 +35,9 @@ DEFAULT_RATES = (5.0, 10.0)
 DEFAULT_RESOLUTIONS = (0.02, 0.01)
 #: The clock the goal is measured against (a 16 MHz part) and the rate (the sonar's).
 BUDGET_HZ = 16e6
+#: The finest grid whose populated worst case is measured: building the raster map at 0.01 m would take the
+#: emulator minutes (about 8 times 1.1 M points).
+POPULATED_FINEST_M = 0.02
 
 
 def register(subparsers: Any) -> None:
@@ -65,14 +76,14 @@ def _mhz(hz: float) -> str:
 
 def _table(cases: list[WorstCase]) -> list[str]:
     head = ["sensor", "res m", "rate Hz", "instr/reading", "setup", "transform", "cone|line", "search",
-            "update", "index", "points", "words/pt", "data words", "min clock"]  # fmt: skip
+            "update", "points", "words/pt", "data words", "min clock"]  # fmt: skip
     rows = [head]
     for c in cases:
         cat = c.by_category
         rows.append([
             c.sensor, f"{c.resolution_m:g}", f"{c.rate_hz:g}", f"{c.instructions_per_reading:,}",
             f"{cat.get('setup', 0):,}", f"{cat.get('transform', 0):,}", f"{cat.get('cone', 0) + cat.get('line', 0):,}",
-            f"{cat.get('search', 0):,}", f"{cat.get('update', 0):,}", f"{cat.get('index', 0):,}",
+            f"{cat.get('search', 0):,}", f"{cat.get('update', 0):,}",
             f"{c.points:,}", f"{c.words_per_point:.2f}", f"{c.data_words:,}", _mhz(c.min_clock_hz),
         ])  # fmt: skip
     widths = [max(len(r[i]) for r in rows) for i in range(len(head))]
@@ -96,6 +107,20 @@ def _parts(cases: list[WorstCase]) -> list[str]:
             verdict = "keeps up" if load <= 1.0 else "too slow"
             loads.append(f"{p.name.split(' @')[0]}: {load:.2f} ({verdict}; RAM {'fits' if fits else 'too small'})")
         out.append(f"  {c.sensor} {c.resolution_m:g} m {c.rate_hz:g} Hz: " + "; ".join(loads))
+    return out
+
+
+def _populated_goal(cases: list[WorstCase], skipped: list[float]) -> list[str]:
+    out = []
+    for c in cases:
+        if c.rate_hz == 5.0:
+            ok = c.min_clock_hz <= BUDGET_HZ
+            out.append(
+                f"Goal, sonar at 5 Hz, {c.resolution_m:g} m, into a populated store: {_mhz(c.min_clock_hz)} needed, "
+                + ("within" if ok else f"{c.min_clock_hz / BUDGET_HZ:.2f} x over")
+                + f" a 16 MHz budget (worst case: {c.case})."
+            )
+    out.extend(f"Populated store at {r:g} m: not measured (finer than {POPULATED_FINEST_M:g} m)." for r in skipped)
     return out
 
 
@@ -124,14 +149,6 @@ def _goal(cases: list[WorstCase], *, model: SensorModel) -> list[str]:
                         f"  Measured: the finest of {', '.join(f'{g:g}' for g in grid)} m that fits is {res:g} m "
                         f"({fit.instructions_per_reading:,} instructions, {_mhz(fit.min_clock_hz)} at 5 Hz)."
                     )
-        if c.sensor == "sonar" and c.rate_hz == 5.0 and c.points:
-            per_point = c.by_category.get("index", 0) / c.points
-            big = 100_000
-            out.append(
-                f"  Index upkeep is {per_point:.1f} instructions per stored point after a reading that inserts: "
-                f"a map of {big:,} points adds {per_point * big / 1e6:.2f} M instructions "
-                f"({per_point * big * 5.0 / 1e6:.2f} MHz at 5 Hz) to such a reading."
-            )
     return out
 
 
@@ -156,11 +173,20 @@ def _run(args: argparse.Namespace) -> int:
         if not (0.0 < hz <= 1000.0):
             raise ConfigError(f"--rate must be within (0, 1000] Hz, got {hz}")
     cases: list[WorstCase] = []
+    populated: list[WorstCase] = []
+    skipped: list[float] = []
     for r in args.resolution:
         cases.extend(worst_case(r, tuple(args.rate), model=chosen))
+        if r >= POPULATED_FINEST_M:
+            populated.extend(populated_worst_case(r, tuple(args.rate), model=chosen))
+        else:
+            skipped.append(r)
     if args.json:
-        records = [c.to_dict() for c in cases]
-        print_json({"model": name, "kernel_model": chosen.name, "bounded": bounded, "cases": records})
+        print_json({
+            "model": name, "kernel_model": chosen.name, "bounded": bounded,
+            "cases": [c.to_dict() for c in cases],
+            "populated_worst_case": [c.to_dict() for c in populated],
+        })  # fmt: skip
         return 0
     print("Emulated CPU: 32-bit, integer only, one cycle per instruction (thesis 3.5). Worst case: a sonar")
     print("reading just below max range (the largest cone), the IR's longest line; several orientations, store")
@@ -181,6 +207,17 @@ def _run(args: argparse.Namespace) -> int:
         print(line)
     print()
     for line in _goal(cases, model=chosen):
+        print(line)
+    print()
+    if populated:
+        print("Into a populated store: the thesis's raster (72 x 72 stops, sonar and IR) of the box room mapped by the")
+        print("kernel first, then the largest cone from the raster's sensor position in every orientation of a sweep")
+        print("(every 45 degrees of yaw, tilts -85..85 degrees, and the orientations above); the costliest:")
+        print()
+        for line in _table(populated):
+            print(line)
+        print()
+    for line in _populated_goal(populated, skipped):
         print(line)
     print()
     for line in _parts(cases):

@@ -144,7 +144,10 @@ def frame_from_axis(origin_m: NDArray[np.float64], axis: NDArray[np.float64]) ->
 
 
 def _bayes_tolerance(
-    p: NDArray[np.float64], dp: NDArray[np.float64], prior: float, prior_q: float
+    p: NDArray[np.float64],
+    dp: NDArray[np.float64],
+    prior: float | NDArray[np.float64],
+    prior_q: float | NDArray[np.float64],
 ) -> NDArray[np.float64]:
     f = Bayes.update_probability
     lo = np.clip(p - dp, 0.0, 1.0)
@@ -152,7 +155,7 @@ def _bayes_tolerance(
     centre = f(prior, p)
     slope_spread = np.maximum(np.abs(f(prior, hi) - centre), np.abs(f(prior, lo) - centre))
     den = p * prior + (1.0 - p) * (1.0 - prior)
-    dprev = (p * (1.0 - p)) / np.maximum(den, 1e-12) ** 2 * abs(prior_q - prior)
+    dprev = (p * (1.0 - p)) / np.maximum(den, 1e-12) ** 2 * np.abs(np.asarray(prior_q) - prior)
     return np.asarray(slope_spread + dprev + 0.5 * ULP + 1.5 * ULP / np.maximum(den, 1e-12) + ULP)
 
 
@@ -251,11 +254,14 @@ def check_reading(
     stage: Literal["kernel", "end-to-end"] = "kernel",
     mapper: EmbeddedMapper | None = None,
 ) -> CrossCheck:
-    """Run one reading into an empty store on the machine and through the desktop kernel; compare.
+    """Run one reading into the machine's store and through the desktop kernel; compare.
 
     ``stage="kernel"`` feeds the desktop the machine's own sensor origin and axis (stage B alone); with
     ``"end-to-end"`` the desktop computes them from the pose (the cone only: a line's crossings move by the
-    transform difference over |d_a|, which has no useful bound). ``mapper`` (fresh, empty) saves assembling.
+    transform difference over |d_a|, which has no useful bound). ``mapper`` saves assembling; it may hold points
+    already (a populated store): the reading's voxels are then the ones the same reading stores into an empty
+    store of the same program (the cone and the line do not depend on the store), and each one's P is compared
+    with formula 4 of the desktop's P and the store's P before the reading (the prior for a new point).
 
     Raises:
         ConfigError: ``sensor`` is neither ``sonar`` nor ``ir``.
@@ -266,8 +272,16 @@ def check_reading(
     em = mapper if mapper is not None else EmbeddedMapper(config)
     spec = config.spec(sensor)
     res = config.resolution_m
+    held_ijk, held_p = em.points()
     stats = em.reading(sensor, distance_m, xyz_m, rpy_rad, pan_rad, tilt_rad)
     m_ijk, m_p = em.points()
+    prior_q = float(from_fixed(to_fixed(config.prior)))
+    if held_p.size:
+        after_keys = pack_keys(m_ijk)
+        fresh = EmbeddedMapper(config, program=em.program)
+        fresh.reading(sensor, distance_m, xyz_m, rpy_rad, pan_rad, tilt_rad)
+        m_ijk = fresh.points()[0]
+        m_p = m_p[np.searchsorted(after_keys, pack_keys(m_ijk))]
     s_m, d_m = em.sensor_frame()
     # The inputs as the machine saw them.
     qx = from_fixed(to_fixed([*xyz_m, *rpy_rad, pan_rad, tilt_rad]))
@@ -314,8 +328,16 @@ def check_reading(
         dp_model[region1] = _spread_margin(
             p_model[region1], dp_model[region1], 1.0 + q * q, 2.0 * q * dq + dq * dq + 0.5 * ULP
         )
-    tol = _bayes_tolerance(p_model, dp_model, config.prior, float(from_fixed(to_fixed(config.prior))))
-    diff = np.abs(m_p[mi] - Bayes.update_probability(config.prior, p_model))
+    # P before the reading: the store's (exact in Q16.16: no rounding of its own) or the prior for a new point
+    prev: NDArray[np.float64] = np.full(common.size, config.prior)
+    prev_q: NDArray[np.float64] = np.full(common.size, prior_q)
+    if held_p.size:
+        held_keys = pack_keys(held_ijk)
+        at = np.minimum(np.searchsorted(held_keys, common), held_keys.size - 1)
+        stored = held_keys[at] == common
+        prev[stored] = prev_q[stored] = held_p[at[stored]]
+    tol = _bayes_tolerance(p_model, dp_model, prev, prev_q)
+    diff = np.abs(m_p[mi] - Bayes.update_probability(prev, p_model))
     same = ~flip
     occupied = same & (rv.region[di] == 1)
     return CrossCheck(

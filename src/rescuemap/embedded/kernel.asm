@@ -47,8 +47,9 @@
 ;              outside the box, never wraps around.
 ;   st_p[s]    its P(occupied), Q16.16
 ;   st_next[s], st_prev[s]   the column's list in ascending key order
-; so 4 words a point. Each column starts at a sentinel slot of its own (key -2^31, below every key) and ends at
-; the shared tail (slot 1, key 2^31 - 1); slot 2 (SCRS) is the sentinel of a column not yet stored, so that a
+; so 4 words a point. Each column starts at a sentinel slot of its own (key -2^31, below every key; its st_prev
+; is the column's last point, so a search may start from either end) and ends at the shared tail (slot 1, key
+; 2^31 - 1); slot 2 (SCRS) is the sentinel of a column not yet stored, so that a
 ; search needs no special case: the column is created (its sentinel slot and hash entry) when its first point
 ; is inserted. The hash table: hkey[h] the column's key colkey = i NJK + j NK + KOFF (-2^31: free), hslot[h] its
 ; sentinel's slot, HCAP entries (a power of two) filled to at most COLCAP = HCAP / 2, linear probing from the
@@ -153,7 +154,7 @@
 ; ---- line ----
 .var cx cy cz stx sty stz tmx tmy tmz tdx tdy tdz t0 tnext t1p
 ; ---- store access ----
-.var pnew pold post num q1 q2 den ck nx nk ccol hh hk hgo gap t
+.var pnew pold post num q1 q2 den ck nx nk ccol csent last lk hh hk hgo gap t
 
 ; ===========================================================================================================
 ; store_init: empty store: no column in the hash table; the tail (slot 1) and the sentinel of a column not stored
@@ -1074,21 +1075,46 @@ line_go_z:
     ret
 
 ; ===========================================================================================================
-; srch_column: the cursor on the sentinel of column colkey (SCRS if the column is not stored: hh is then the
-; free entry its first insertion takes). On return, as after every store operation, nx = st_next[cur] and
-; nk = st_key[nx] (the merge walk reads them without loading).
+; srch_column: the cursor into column colkey, at or below the key `key` (SCRS if the column is not stored: hh
+; is then the free entry its first insertion takes); csent its sentinel. On return, as after every store
+; operation, nx = st_next[cur] and nk = st_key[nx] (the merge walk reads them without loading).
 srch_column:
     mul colkey HMUL hh      ; the top HSH.. bits of colkey times Knuth's constant
     shr hh HSH hh
     and hh HMASK hh
     mov hgo 1
     wt hgo srch_probe
-    mov ck KHEAD
     mov ccol colkey
+    mov csent cur
+    mov ck KHEAD
+    mov nx 1                ; a column not stored: the tail next
+    mov nk BIG
+    ifne cur SCRS srch_end
+    ret
+
+; srch_end: from whichever end of the stored column is nearer the key (by key, the points being about evenly
+; spread): from the sentinel forwards (the merge walk), or from the column's last point (the sentinel's st_prev)
+; backwards to the last point at or below the key.
+srch_end:
     add NXB cur t
     mv t nx
     add KEYB nx t
     mv t nk
+    add PVB cur t
+    mv t last
+    add KEYB last t
+    mv t lk
+    sub key nk t1           ; key - first key against last key - key
+    sub lk key t2
+    ifl t2 t1 srch_from_last
+    ret
+
+srch_from_last:
+    mov cur last
+    mov ck lk
+    mov nx 1
+    mov nk BIG
+    wg ck key srch_stepback
     ret
 
 srch_probe:
@@ -1129,7 +1155,7 @@ srch_back:
 
 srch_stepback:
     mov nx cur
-    mov ck nk
+    mov nk ck
     add PVB cur t
     mv t cur
     add KEYB cur t
@@ -1164,6 +1190,7 @@ upd_existing:
 
 upd_insert:                 ; the new point goes to slot st_n
     ife cur SCRS upd_column ; the column's first point: store the column first
+    ife nx 1 upd_last       ; the column's new last point: its sentinel's st_prev
     call upd_bayes_prior
     add KEYB st_n t
     vm key t                ; st_key[new] = key
@@ -1182,6 +1209,11 @@ upd_insert:                 ; the new point goes to slot st_n
     add st_n 1 st_n
     ret
 
+upd_last:
+    add PVB csent t
+    vm st_n t
+    ret
+
 upd_column:                 ; column colkey into hash entry hh, its sentinel into slot st_n (nx is the tail)
     ifge ncol COLCAP upd_colfull
     add HKB hh t
@@ -1192,9 +1224,8 @@ upd_column:                 ; column colkey into hash entry hh, its sentinel int
     vm KHEAD t
     add NXB st_n t
     vm 1 t
-    add PVB st_n t
-    vm 0 t
     mov cur st_n
+    mov csent st_n
     add st_n 1 st_n
     add ncol 1 ncol
     ret

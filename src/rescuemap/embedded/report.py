@@ -4,10 +4,18 @@ The worst case of the sonar is its largest cone: a valid reading just below the 
 (A = R - 2^-16 m, so that Region I is kept and the cone reaches A + E(A) + res/2; a reading of exactly R is a
 no-return, whose cone stops at R). It is run from several orientations (the count of voxels is nearly the
 same; the count of columns and of tested voxels is not) and into two store states: **empty** (every voxel is
-inserted, the index is rebuilt) and **repeat** (the same reading again: every voxel is found and updated);
-the largest is the worst case. The IR's worst case is its longest line, along a diagonal of the grid. A PTZ
-raster stop (``both``) reads both sensors: the sum of the two. Every run stands the robot at the origin on the
-floor (base_link at z = 0): the kernel's default key box holds every beam from there, at any pan and tilt.
+inserted, a column created for each of its columns) and **repeat** (the same reading again: every voxel is
+found and updated); the largest is the worst case. The IR's worst case is its longest line, along a diagonal
+of the grid. A PTZ raster stop (``both``) reads both sensors: the sum of the two. Every run stands the robot at
+the origin on the floor (base_link at z = 0): the kernel's default key box holds every beam from there, at any
+pan and tilt.
+
+A robot that has mapped for a while reads into a store that holds its map. :func:`populated_worst_case` builds
+one with the kernel itself: the thesis's raster (the PTZ's full range, a stop every half beam: 72 x 72 stops)
+of the box room (:class:`~rescuemap.arenas.synthetic.BoxRoom`, noise seed 0), the sonar then the IR at every
+stop, from the robot at :data:`POPULATED_BASE` (the benchmarks' scan), then runs the largest cone from that
+sensor position in every orientation of :data:`SWEEP` into a copy of that store: the costliest is the
+populated worst case.
 
 The minimum clock of the emulated CPU is instructions x rate (one cycle per instruction, the thesis's
 assumption). Real parts execute one of our memory-to-memory instructions in several of their own cycles: the
@@ -21,19 +29,28 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
+import numpy as np
+from numpy.typing import NDArray
+
+from rescuemap.arenas.synthetic import BoxRoom, raster_angles, raster_poses
 from rescuemap.checks import check_choice, check_positive
 from rescuemap.embedded.kernel import WORDS_PER_POINT, EmbeddedMapper, KernelConfig, kernel_model
 from rescuemap.embedded.machine import RunStats
-from rescuemap.mapping.models import ModelLike
+from rescuemap.mapping.models import ModelLike, Murphy, Spread
 
 __all__ = [
     "CATEGORIES",
     "ORIENTATIONS",
     "PARTS",
+    "POPULATED_BASE",
+    "SWEEP",
     "Part",
+    "PopulatedStore",
     "WorstCase",
     "finest_fitting_resolution",
     "instruction_class",
+    "populated_store",
+    "populated_worst_case",
     "worst_case",
 ]
 
@@ -45,7 +62,6 @@ CATEGORIES = {
     "line": "line",
     "srch": "search",
     "upd": "update",
-    "idx": "index",
     "sonar": "setup",
     "ir": "setup",
 }
@@ -64,6 +80,16 @@ ORIENTATIONS: dict[str, tuple[float, float]] = {
     "straight up": (0.0, -math.pi / 2),
     "straight down": (0.0, math.pi / 2),
 }
+
+#: The sweep of the populated worst case: the orientations above, and every 45 degrees of yaw at tilts from
+#: -85 degrees (looking up) to 85 (looking down), 15 degrees apart. Name -> (yaw, tilt) radians, pan 0.
+SWEEP: dict[str, tuple[float, float]] = ORIENTATIONS | {
+    f"yaw {yaw} deg, tilt {tilt} deg": (math.radians(yaw), math.radians(tilt))
+    for yaw in range(0, 360, 45)
+    for tilt in (-85, -70, -55, -40, -25, -10, 0, 10, 25, 40, 55, 70, 85)
+}
+#: The robot of the populated store's raster: x, y (m) and yaw (rad) on the floor of the box room.
+POPULATED_BASE = (0.8, 1.5, 0.0)
 
 _CLASSES = {
     "mul": ("mul", "mulq"),
@@ -142,7 +168,8 @@ class WorstCase:
         points: voxels the reading stored.
         data_words: data memory in use after the reading: peripherals, variables, constants, the store's
             sentinels and ``words_per_point`` for each point (the store's unused capacity excluded).
-        words_per_point: data words per stored point (key, P, next, previous, 1/16 of an index entry).
+        words_per_point: data words per store slot (key, P, next, previous): each point, and each column's
+            sentinel; the column hash table (2 words an entry) counts in ``data_words`` at its allocated size.
         min_clock_hz: instructions_per_reading x rate_hz.
         case: which orientation and store state gave the worst case.
         parts: part name -> the fraction of that part's time the readings would take (<= 1 keeps up).
@@ -165,9 +192,12 @@ class WorstCase:
     parts: dict[str, float]
     bounded: bool = False
     model: str = "murphy"
+    store_points: int = 0
+    store_columns: int = 0
 
     def to_dict(self) -> dict[str, object]:
-        """A JSON-ready record."""
+        """A JSON-ready record (``store_points`` and ``store_columns``: what the store held before the reading;
+        0 for the empty-store worst case)."""
         return {
             "sensor": self.sensor,
             "resolution_m": self.resolution_m,
@@ -180,13 +210,12 @@ class WorstCase:
             "words_per_point": self.words_per_point,
             "min_clock_hz": self.min_clock_hz,
             "case": self.case,
-            "index_instructions_per_stored_point": (
-                self.by_category.get("index", 0) / self.points if self.points else 0.0
-            ),
             "parts_load": self.parts,
             "parts_ram_fits": {p.name: self.data_words * 4 <= p.ram_bytes for p in PARTS},
             "bounded": self.bounded,
             "model": self.model,
+            "store_points": self.store_points,
+            "store_columns": self.store_columns,
         }
 
 
@@ -280,33 +309,142 @@ def worst_case(
         worst["both"] = _Run(
             _merge(s.stats, i.stats),
             s.points + i.points,
-            s.data_words + round(WORDS_PER_POINT * i.points),
+            # the IR's points and their columns' sentinels, at most one a point (the table is the sonar's)
+            s.data_words + WORDS_PER_POINT * 2 * i.points,
             f"sonar {s.case} + ir {i.case}",
         )
-    out: list[WorstCase] = []
-    for sensor in sensors:
-        run = worst[sensor]
-        for rate in rates_hz:
-            load = {p.name: p.cycles_for(run.stats.by_mnemonic) * rate / p.clock_hz for p in PARTS}
-            out.append(
-                WorstCase(
-                    sensor=sensor,
-                    resolution_m=resolution_m,
-                    rate_hz=rate,
-                    instructions_per_reading=run.stats.cycles,
-                    by_category=_categories(run.stats),
-                    by_class=_classes(run.stats),
-                    points=run.points,
-                    data_words=run.data_words,
-                    words_per_point=WORDS_PER_POINT,
-                    min_clock_hz=float(run.stats.cycles * rate),
-                    case=run.case,
-                    parts=load,
-                    bounded=config.bounded,
-                    model=chosen.name,
-                )
-            )
-    return out
+    return [_record(sensor, worst[sensor], rate, config) for sensor in sensors for rate in rates_hz]
+
+
+def _record(sensor: str, run: _Run, rate: float, config: KernelConfig, store: tuple[int, int] = (0, 0)) -> WorstCase:
+    load = {p.name: p.cycles_for(run.stats.by_mnemonic) * rate / p.clock_hz for p in PARTS}
+    return WorstCase(
+        sensor=sensor,
+        resolution_m=config.resolution_m,
+        rate_hz=rate,
+        instructions_per_reading=run.stats.cycles,
+        by_category=_categories(run.stats),
+        by_class=_classes(run.stats),
+        points=run.points,
+        data_words=run.data_words,
+        words_per_point=WORDS_PER_POINT,
+        min_clock_hz=float(run.stats.cycles * rate),
+        case=run.case,
+        parts=load,
+        bounded=config.bounded,
+        model=config.model.name,
+        store_points=store[0],
+        store_columns=store[1],
+    )
+
+
+@dataclass(frozen=True)
+class PopulatedStore:
+    """The kernel's store after the thesis's raster of the box room (:func:`populated_store`).
+
+    Attributes:
+        config: the kernel's configuration (its capacity and column table sized for the map and one cone).
+        mapper: the kernel with the map in its store; :meth:`snapshot` is its data memory then.
+        snapshot: a copy of the machine's data memory after the raster.
+        stops: raster stops read (each: sonar, then IR).
+        instructions: instructions the raster took (both sensors, every stop).
+        costliest_stop: the most instructions one reading of the raster took.
+    """
+
+    config: KernelConfig
+    mapper: EmbeddedMapper
+    snapshot: NDArray[np.int64]
+    stops: int
+    instructions: int
+    costliest_stop: int
+
+    def restore(self) -> None:
+        """Put the store back as the raster left it."""
+        np.copyto(self.mapper.machine.memory, self.snapshot)
+
+
+_POPULATED: dict[KernelConfig, PopulatedStore] = {}
+
+
+def _populated_config(resolution_m: float, model: Murphy | Spread) -> KernelConfig:
+    room = BoxRoom()
+    sx, sy, sz = room.size_m
+    voxels = sx * sy * sz / resolution_m**3
+    cone = int(math.pi * (5.1 / resolution_m * 0.0437) ** 2 * 5.1 / resolution_m / 3 * 1.2) + 4096
+    # the raster stores about 62 % of the room's voxels (1.12 M of 1.8 M at 0.02 m); columns: the room's floor
+    # plan with a margin, and a horizontal cone's (250 x 22 at 0.02 m), the table at most half full
+    columns = (sx / resolution_m + 20) * (sy / resolution_m + 20) + 8000 * (0.02 / resolution_m) ** 2
+    return KernelConfig.for_model(
+        model,
+        resolution_m=resolution_m,
+        capacity=int(0.8 * voxels) + cone,
+        columns=1 << math.ceil(math.log2(2 * columns)),
+    )
+
+
+def populated_store(resolution_m: float, *, model: ModelLike = "murphy") -> PopulatedStore:
+    """The store of a robot that has mapped its room: the thesis's raster of the box room built by the kernel
+    running ``model`` (cached per resolution and model in this process; :meth:`PopulatedStore.restore` puts
+    it back after a reading).
+
+    Raises:
+        ConfigError: as :func:`worst_case`.
+        MachineError: the map does not fit the store sized for it, or the machine faults.
+    """
+    check_positive("resolution_m", resolution_m)
+    config = _populated_config(resolution_m, kernel_model(model))
+    cached = _POPULATED.get(config)
+    if cached is not None:
+        cached.restore()
+        return cached
+    em = EmbeddedMapper(config)
+    x, y, yaw = POPULATED_BASE
+    step = config.sonar.half_angle_rad
+    angles = raster_angles(step, config.ptz)
+    room, rng = BoxRoom(), np.random.default_rng(0)
+    readings = {
+        sensor: room.read(config.spec(sensor), raster_poses(config.spec(sensor), POPULATED_BASE, step, config.ptz), rng)
+        for sensor in ("sonar", "ir")
+    }
+    total = costliest = 0
+    for n, (pan, tilt) in enumerate(angles):
+        for sensor in ("sonar", "ir"):
+            reading = float(readings[sensor][n])
+            stats = em.reading(sensor, reading, (x, y, 0.0), (0.0, 0.0, yaw), float(pan), float(tilt))
+            total += stats.cycles
+            costliest = max(costliest, stats.cycles)
+    store = PopulatedStore(config, em, em.machine.memory.copy(), len(angles), total, costliest)
+    _POPULATED[config] = store
+    return store
+
+
+def populated_worst_case(
+    resolution_m: float = 0.02, rates_hz: tuple[float, ...] = (5.0,), *, model: ModelLike = "murphy"
+) -> list[WorstCase]:
+    """The sonar's worst case into a populated store, one record per rate: the largest cone (A = R - 2^-16),
+    from the raster's own sensor position (pan 0), in every orientation of :data:`SWEEP`, each into the store
+    of :func:`populated_store`; the costliest one.
+
+    Raises:
+        ConfigError: a rate is not a finite number > 0, or as :func:`populated_store`.
+        MachineError: as :func:`populated_store`.
+    """
+    for r in rates_hz:
+        check_positive("rate_hz", r)
+    store = populated_store(resolution_m, model=model)
+    em, config = store.mapper, store.config
+    held = (em.size, em.columns)
+    x, y, _ = POPULATED_BASE
+    distance = config.sonar.max_range_m - 2.0**-16
+    worst: _Run | None = None
+    for name, (yaw, tilt) in SWEEP.items():
+        stats = em.reading("sonar", distance, (x, y, 0.0), (0.0, 0.0, yaw), 0.0, tilt)
+        if worst is None or stats.cycles > worst.stats.cycles:
+            case = f"{name}, into the box room's raster map ({held[0]:,} points, {held[1]:,} columns)"
+            worst = _Run(stats, em.size, em.words_in_use(), case)
+        store.restore()
+    assert worst is not None  # SWEEP is not empty
+    return [_record("sonar", worst, rate, config, held) for rate in rates_hz]
 
 
 def finest_fitting_resolution(
