@@ -23,6 +23,7 @@ def test_worst_case_figures_are_consistent() -> None:
     by = {(c.sensor, c.rate_hz): c for c in cases}
     for c in cases:
         assert sum(c.by_category.values()) == c.instructions_per_reading
+        assert sum(c.by_phase.values()) == c.instructions_per_reading
         assert sum(c.by_class.values()) == c.instructions_per_reading
         assert c.min_clock_hz == c.instructions_per_reading * c.rate_hz
         assert c.words_per_point == 4

@@ -35,10 +35,12 @@ def test_the_raster_map_fills_the_store(store: PopulatedStore) -> None:
 def test_the_populated_worst_case_is_pinned(store: PopulatedStore) -> None:
     """The costliest of the sweep at 0.05 m: instructions as executed, and the store put back after each."""
     (case,) = populated_worst_case(0.05, (5.0,), model="default")
-    assert (case.instructions_per_reading, case.store_points, case.store_columns) == (276_737, 76_822, 3_599)
+    assert (case.instructions_per_reading, case.store_points, case.store_columns) == (270_261, 76_822, 3_599)
     assert case.case.startswith("yaw 90 deg, tilt 0 deg, into the box room's raster map")
     assert sum(case.by_category.values()) == case.instructions_per_reading
     assert "index" not in case.by_category  # nothing is done per stored point
+    assert set(case.by_phase) == {"setup", "cone enumeration", "P", "search", "insert", "fusion"}
+    assert case.by_phase["P"] + case.by_phase["cone enumeration"] == case.by_category["cone"]
     assert store.mapper.size == 76_822  # restored
     assert len(SWEEP) == 9 + 8 * 13
 
@@ -49,7 +51,7 @@ def test_the_populated_worst_case_fits_16_mhz_at_2_cm() -> None:
     within 16 MHz at 5 Hz with the default model."""
     (case,) = populated_worst_case(0.02, (5.0,), model="default")
     assert (case.store_points, case.store_columns) == (1_116_025, 22_055)
-    assert case.instructions_per_reading == 3_078_170
+    assert case.instructions_per_reading == 2_952_194
     assert case.case.startswith("critical, into the box room's raster map")
     assert case.min_clock_hz == 5.0 * case.instructions_per_reading <= 16e6
 

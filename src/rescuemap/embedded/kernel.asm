@@ -559,6 +559,7 @@ cone_column:
     add u HALF u
     sub u sz u
     wle key key1 cone_vstep
+    ife nx 1 upd_last       ; once a column, not once a point appended
     ret
 
 cone_vstep:
@@ -1017,6 +1018,7 @@ line_step:
     call srch_seek
     ifge st_n capm1 upd_full
     call upd_put
+    ife nx 1 upd_last
     mov t1p tnext
     ifl2 tmx tmy line_x_or_z line_y_or_z
     ret
@@ -1190,7 +1192,6 @@ upd_existing:
 
 upd_insert:                 ; the new point goes to slot st_n
     ife cur SCRS upd_column ; the column's first point: store the column first
-    ife nx 1 upd_last       ; the column's new last point: its sentinel's st_prev
     call upd_bayes_prior
     add KEYB st_n t
     vm key t                ; st_key[new] = key
@@ -1209,9 +1210,9 @@ upd_insert:                 ; the new point goes to slot st_n
     add st_n 1 st_n
     ret
 
-upd_last:
+upd_last:                   ; the cursor is the column's last point (nx the tail): its sentinel's st_prev
     add PVB csent t
-    vm st_n t
+    vm cur t
     ret
 
 upd_column:                 ; column colkey into hash entry hh, its sentinel into slot st_n (nx is the tail)

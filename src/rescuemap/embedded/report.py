@@ -42,6 +42,7 @@ __all__ = [
     "CATEGORIES",
     "ORIENTATIONS",
     "PARTS",
+    "PHASES",
     "POPULATED_BASE",
     "SWEEP",
     "Part",
@@ -65,6 +66,29 @@ CATEGORIES = {
     "sonar": "setup",
     "ir": "setup",
 }
+
+#: The phases of a reading (the issue's split): the kernel's functions by what they do. Every other function of
+#: a sonar reading is setup (the entry point, the transform, the reading's bands); the line is one phase.
+PHASES = {
+    "cone_model": "P",
+    "cone_region1": "P",
+    "cone_region2": "P",
+    "upd_insert": "insert",
+    "upd_column": "insert",
+    "upd_last": "insert",
+    "upd_put": "fusion",
+    "upd_existing": "fusion",
+    "upd_bayes": "fusion",
+    "upd_bayes_prior": "fusion",
+}
+
+
+def _phase(function: str) -> str:
+    if function in PHASES:
+        return PHASES[function]
+    prefix = function.split("_")[0]
+    return {"cone": "cone enumeration", "line": "line", "srch": "search"}.get(prefix, "setup")
+
 
 #: Orientations of the worst-case runs: name -> (yaw, tilt) radians, pan 0, the robot level at the origin.
 #: Negative tilt looks up; the PTZ's tilt limits are +-pi/2.
@@ -164,6 +188,7 @@ class WorstCase:
         resolution_m, rate_hz: the grid and the readings per second.
         instructions_per_reading: instructions (= cycles) of the worst case.
         by_category: those instructions by cost category (:data:`CATEGORIES`).
+        by_phase: by phase (:data:`PHASES`): cone enumeration (or line), P, search, insert, fusion, setup.
         by_class: by instruction class (:func:`instruction_class`).
         points: voxels the reading stored.
         data_words: data memory in use after the reading: peripherals, variables, constants, the store's
@@ -183,6 +208,7 @@ class WorstCase:
     rate_hz: float
     instructions_per_reading: int
     by_category: dict[str, int]
+    by_phase: dict[str, int]
     by_class: dict[str, int]
     points: int
     data_words: int
@@ -204,6 +230,7 @@ class WorstCase:
             "rate_hz": self.rate_hz,
             "instructions_per_reading": self.instructions_per_reading,
             "by_category": self.by_category,
+            "by_phase": self.by_phase,
             "by_class": self.by_class,
             "points": self.points,
             "data_words": self.data_words,
@@ -232,6 +259,14 @@ def _categories(stats: RunStats) -> dict[str, int]:
     for fn, n in stats.exclusive.items():
         cat = CATEGORIES.get(fn.split("_")[0], "other")
         out[cat] = out.get(cat, 0) + n
+    return out
+
+
+def _phases(stats: RunStats) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for fn, n in stats.exclusive.items():
+        ph = _phase(fn)
+        out[ph] = out.get(ph, 0) + n
     return out
 
 
@@ -324,6 +359,7 @@ def _record(sensor: str, run: _Run, rate: float, config: KernelConfig, store: tu
         rate_hz=rate,
         instructions_per_reading=run.stats.cycles,
         by_category=_categories(run.stats),
+        by_phase=_phases(run.stats),
         by_class=_classes(run.stats),
         points=run.points,
         data_words=run.data_words,
