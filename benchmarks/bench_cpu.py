@@ -4,7 +4,9 @@ The interpreter runs the kernel's worst-case sonar reading (the largest cone) at
 same code, the same instructions counted, so the ratio is the gain of compiling the loop. The worst-case
 figures (instructions per reading, minimum clock at the sonar's 5 Hz) come from ``rescuemap cpu``'s own
 function, beside the desktop kernel's voxel count for the same reading: the book's model's sonar and IR, and the
-spread model's sonar beside them (its line is the bounded form's, whose instructions are the book's).
+spread model's sonar beside them (its line is the bounded form's, whose instructions are the book's), and the
+sonar's worst case into the populated store at 0.02 m (the box room's raster map built by the kernel, then the
+sweep of orientations: ``populated_worst_case``; the build's CPU seconds beside it).
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ import time
 from typing import Any
 
 from rescuemap.embedded.kernel import EmbeddedMapper, KernelConfig
-from rescuemap.embedded.report import worst_case
+from rescuemap.embedded.report import populated_worst_case, worst_case
 
 NAME = "cpu"
 
@@ -48,6 +50,15 @@ def run(quick: bool) -> dict[str, Any]:
         "cases": [],
         "spread_cases": [],
     }
+    c0 = time.process_time()
+    (populated,) = populated_worst_case(0.02, (5.0,), model="default")
+    rows.append([
+        "sonar worst case at 0.02 m into the raster map: instructions/reading",
+        f"{populated.instructions_per_reading:,}",
+        f"{populated.store_points:,} points held",
+        f"min clock {populated.min_clock_hz / 1e6:.2f} MHz at 5 Hz ({time.process_time() - c0:.1f} CPU s)",
+    ])  # fmt: skip
+    data["populated_worst_case"] = populated.to_dict()
     for res in (0.02,) if quick else (0.02, 0.01):
         t0 = time.perf_counter()
         cases = worst_case(res, (5.0,), ("sonar", "ir"))

@@ -454,7 +454,7 @@ def test_no_return_reading_carves_free_space_only(program) -> None:  # type: ign
 def test_kernel_source_is_commented_and_assembles() -> None:
     text = kernel_source()
     assert text.count(";") > 200
-    for entry in ("store_init:", "sonar_reading:", "ir_reading:", "upd_bayes:", "srch_bsearch:"):
+    for entry in ("store_init:", "sonar_reading:", "ir_reading:", "upd_bayes:", "srch_column:"):
         assert entry in text
     assert CONFIG.program().op.size > 300
 
