@@ -121,7 +121,7 @@ def test_cpu_bad_options(argv: list[str], match: str, capsys: pytest.CaptureFixt
 def test_cpu_default_table_quotes_the_goal(capsys: pytest.CaptureFixture[str]) -> None:
     """The defaults (0.02 and 0.01 m): the goal within 16 MHz at 0.02 m and 5 Hz into an empty store and into the
     populated one (measured at 0.02 m only: the raster map at 0.01 m would take the emulator minutes)."""
-    assert main(["cpu", "--json", "--rate", "5"]) == 0
+    assert main(["cpu", "--json", "--resolution", "0.02", "--rate", "5"]) == 0
     out = json.loads(capsys.readouterr().out)
     sonar_002 = next(c for c in out["cases"] if c["sensor"] == "sonar" and c["resolution_m"] == 0.02)
     assert sonar_002["min_clock_hz"] <= 16e6

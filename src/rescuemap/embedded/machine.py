@@ -306,6 +306,7 @@ class Machine:
         self.program = program
         self.max_cycles = max_cycles
         self.memory: NDArray[np.int64] = program.data.copy()
+        self._decode()
 
     def poke(self, name: str, value: int, offset: int = 0) -> None:
         """Write a 32-bit word into data word ``name`` (+ ``offset`` for an array element).
@@ -388,12 +389,33 @@ class Machine:
         entry_fn = int(prog.function_of[start])
         if entry_fn >= 0:
             incl[prog.functions[entry_fn]] = cycles
-        mnemonics: dict[str, int] = {}
-        kinds: dict[str, int] = {}
-        for pc in np.flatnonzero(counts):
-            ins = _BY_CODE[(int(prog.op[pc]), int(prog.cc[pc]))]
-            mnemonics[ins.mnemonic] = mnemonics.get(ins.mnemonic, 0) + int(counts[pc])
-            kinds[ins.kind] = kinds.get(ins.kind, 0) + int(counts[pc])
+        # Per mnemonic and per kind with one bincount each (a loop over the executed addresses cost a raster of
+        # 10,000 readings most of its time); keys in the order of their first executed address, as that loop's.
+        executed = np.flatnonzero(counts)
+        mnemonics = self._tally(self._mnemonic_of, self._mnemonic_names, counts, executed)
+        kinds = self._tally(self._kind_of, self._kind_names, counts, executed)
         # Entries into f = executions of its first instruction (our programs never fall into a label).
         calls = {f: int(counts[s]) for s, f in zip(prog.starts, prog.functions, strict=True) if counts[s]}
         return RunStats(cycles, exclusive, incl, mnemonics, kinds, calls)
+
+    @staticmethod
+    def _tally(
+        of_pc: NDArray[np.int64], names: list[str], counts: NDArray[np.int64], executed: NDArray[np.int64]
+    ) -> dict[str, int]:
+        totals = np.bincount(of_pc, weights=counts, minlength=len(names))
+        ids, first = np.unique(of_pc[executed], return_index=True)
+        return {names[i]: int(totals[i]) for i in ids[np.argsort(first, kind="stable")]}
+
+    def _decode(self) -> None:
+        """Each address's mnemonic and instruction kind as small integers, once a machine."""
+        prog = self.program
+        mnemonic: dict[str, int] = {}
+        kind: dict[str, int] = {}
+        m_of = np.empty(prog.op.size, np.int64)
+        k_of = np.empty(prog.op.size, np.int64)
+        for pc in range(prog.op.size):
+            ins = _BY_CODE[(int(prog.op[pc]), int(prog.cc[pc]))]
+            m_of[pc] = mnemonic.setdefault(ins.mnemonic, len(mnemonic))
+            k_of[pc] = kind.setdefault(ins.kind, len(kind))
+        self._mnemonic_of, self._mnemonic_names = m_of, list(mnemonic)
+        self._kind_of, self._kind_names = k_of, list(kind)

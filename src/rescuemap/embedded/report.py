@@ -32,7 +32,6 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from rescuemap.arenas.synthetic import BoxRoom, raster_angles, raster_poses
 from rescuemap.checks import check_choice, check_positive
 from rescuemap.embedded.kernel import WORDS_PER_POINT, EmbeddedMapper, KernelConfig, kernel_model
 from rescuemap.embedded.machine import RunStats
@@ -403,6 +402,8 @@ _POPULATED: dict[KernelConfig, PopulatedStore] = {}
 
 
 def _populated_config(resolution_m: float, model: Murphy | Spread) -> KernelConfig:
+    from rescuemap.arenas.synthetic import BoxRoom  # the arenas load scipy: only for the populated store
+
     room = BoxRoom()
     sx, sy, sz = room.size_m
     voxels = sx * sy * sz / resolution_m**3
@@ -427,6 +428,8 @@ def populated_store(resolution_m: float, *, model: ModelLike = "murphy") -> Popu
         ConfigError: as :func:`worst_case`.
         MachineError: the map does not fit the store sized for it, or the machine faults.
     """
+    from rescuemap.arenas.synthetic import BoxRoom, raster_angles, raster_poses
+
     check_positive("resolution_m", resolution_m)
     config = _populated_config(resolution_m, kernel_model(model))
     cached = _POPULATED.get(config)
