@@ -25,13 +25,22 @@ def test_calibrate_fits_a_wide_sonar_and_scores_the_heldout_scene(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     out = tmp_path / "m.json"
+    # A 20-degree sonar (a ring's), on a coarse grid and raster to keep it quick.
     args = ["calibrate", "--out", str(out), "--train", "yellow:1", "--train", "yellow:2", "--heldout", "yellow:3",
-            "--beam-deg", "30", "--resolution", "0.05", "--no-return-weight", "0.5"]  # fmt: skip
+            "--beam-deg", "20", "--resolution", "0.05", "--step-factor", "8", "--no-return-weight", "0.5"]  # fmt: skip
     assert main(args) == 0
-    assert f"wrote {out}" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert f"wrote {out}" in printed and "cone: Region I offset" in printed
     model, table = read_learned(out)
     assert isinstance(model, Learned) and model.no_return_weight == 0.5
-    assert table["sensor"]["sonar"]["half_angle_rad"] == pytest.approx(0.2617993878)
+    assert table["sensor"]["sonar"]["half_angle_rad"] == pytest.approx(0.1745329252)
+    assert table["sensor"]["step_factor"] == 8.0
     assert table["fit"]["train"] == [["yellow", "1"], ["yellow", "2"]] and table["fit"]["heldout"] == [["yellow", "3"]]
     scores = table["fit"]["scores"]["cone_occupied"]["heldout"]
-    assert scores["samples"] > 100 and scores["balanced_accuracy"] > 0.5  # better than a coin on unseen scenes
+    assert scores["samples"] > 100 and scores["auc"] > 0.5  # ranks better than a coin on the unseen scene
+    for kind in ("cone", "line"):
+        fusion = table["fit"]["fusion"][kind]
+        tried = dict(map(tuple, fusion["tried"]))
+        # the chosen offset is the best tried, and the search went half a step either side of the grid's best
+        assert tried[fusion["offset"]] == fusion["f1_own"] == max(tried.values()) > 0.3
+        assert len(tried) == 9

@@ -65,24 +65,39 @@ def test_the_fit_recovers_known_coefficients() -> None:
     f = rng.uniform(-1.0, 1.0, 40000)
     a2 = rng.uniform(0.0, 1.0, f.size)
     X = np.stack([np.ones_like(f), f, f * f, a2, np.full_like(f, 0.5)], axis=1)
-    true = np.array([0.0, 3.0, -2.0, -1.0, 0.0])
+    true = np.array([-1.0, 3.0, -2.0, -1.0, 0.0])
     y = rng.uniform(size=f.size) < _sigmoid(X @ true)
     c = fit_logistic(X, y, ridge=1e-6)
-    # The balanced weights move only the intercept (by the log-odds of the occupied share); the slopes stay.
+    # Every sample weighted alike: the intercept too is recovered (the last column is constant, so only the sum
+    # of the two constant terms is determined).
     assert c[1:4] == pytest.approx(true[1:4], abs=0.15)
+    assert c[0] + 0.5 * c[4] == pytest.approx(true[0], abs=0.1)
     with pytest.raises(ConfigError, match="need samples of both classes to fit, got 0 occupied of 3"):
         fit_logistic(np.ones((3, 5)), [False, False, False])
 
 
+def test_a_rare_class_is_fitted_at_its_rate() -> None:
+    # 1 occupied in 1000 with nothing to tell them apart: P = 0.001, not the 0.5 of balanced classes (which
+    # put P > 0.5 wherever occupied voxels were denser than their share, the first release's failure).
+    X = np.ones((1000, 1))
+    y = np.zeros(1000, bool)
+    y[0] = True
+    (c,) = fit_logistic(X, y, ridge=0.0)
+    assert _sigmoid(np.array(c)) == pytest.approx(0.001, rel=1e-6)
+
+
+FIT = {"fusion": {"cone": {"offset": 1.5}, "line": {"offset": 0.0}}}
+
+
 def _write(path: Path, **change: object) -> Path:
-    table = {"format": FORMAT_NAME, "version": FORMAT_VERSION, "model": MODEL.to_dict(), "sensor": {}, "fit": {}}
+    table = {"format": FORMAT_NAME, "version": FORMAT_VERSION, "model": MODEL.to_dict(), "sensor": {}, "fit": FIT}
     table.update(change)
     path.write_text(json.dumps(table))
     return path
 
 
 def test_files_round_trip_and_the_shipped_one_loads(tmp_path: Path) -> None:
-    p = write_learned(tmp_path / "m.json", MODEL, sensor={"sonar": {}}, fit={"train": []})
+    p = write_learned(tmp_path / "m.json", MODEL, sensor={"sonar": {}}, fit=FIT)
     model, table = read_learned(p)
     assert model == MODEL and table["version"] == FORMAT_VERSION
     shipped, table = read_learned(SHIPPED)
@@ -98,7 +113,9 @@ def test_files_round_trip_and_the_shipped_one_loads(tmp_path: Path) -> None:
     ("change", "match"),
     [
         ({"format": "other"}, "format is not 'rescuemap-learned-model'"),
-        ({"version": 2}, "version 2, this release reads 1"),
+        ({"version": 1}, "version 1, this release reads 2; refit it with rescuemap calibrate"),
+        ({"fit": {"fusion": {"cone": {"offset": 1.0}}}}, "fit.fusion.line.offset must be a finite number"),
+        ({"fit": {"fusion": {"cone": {"offset": "1"}, "line": {"offset": 0.0}}}}, "fit.fusion.cone.offset"),
         ({"model": {"name": "elfes"}}, "its 'model' is not a learned model's table"),
         ({"model": {**MODEL.to_dict(), "cone_free": [1.0, 2.0]}}, r"cone_free must hold 5 numbers, got \[1.0, 2.0\]"),
         ({"model": {**MODEL.to_dict(), "line_free": [1.0, 2.0, math.nan, 0.0, 0.0]}}, "not a finite number"),

@@ -2,8 +2,9 @@
 
 The agent scans the training scenes (``--train ARENA:POSITION``, repeatable) with the sensor described by the
 options (sonar beam width, both sensors' range, noise), every voxel each reading touches is labelled from the
-true geometry, and a logistic model per beam kind and region is fitted
-(:func:`rescuemap.experiment.calibrate.calibrate`); the held-out scenes (``--heldout``) score it. The model is
+true geometry, a logistic model per beam kind and region is fitted and then calibrated for fusion on the
+training scenes' maps (:func:`rescuemap.experiment.calibrate.calibrate`); the held-out scenes (``--heldout``)
+score the fit. The calibration depends on how densely the raster samples a surface (``--step-factor``). The model is
 written atomically as a learned-model file (:mod:`rescuemap.mapping.models.learned`), which
 ``VoxelMap(model=read_learned(path)[0])`` uses.
 """
@@ -40,7 +41,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--noise-scale", type=float, default=1.0, help="multiplies the sensors' error curve (default 1)")
     p.add_argument("--noise-kind", choices=("uniform", "gaussian"), default="uniform", help="noise (uniform)")
     p.add_argument("--resolution", type=float, default=0.02, help="voxel edge in metres (default 0.02)")
-    p.add_argument("--step-factor", type=float, default=4.0, help="the raster's step times this (default 4)")
+    p.add_argument("--step-factor", type=float, default=2.0, help="the raster's step times this (default 2)")
     p.add_argument("--no-return-weight", type=float, default=1.0, help="weight of a no-return reading (1)")
     p.add_argument("--force", action="store_true", help="replace an existing file")
     p.add_argument("--json", action="store_true", help="print the fit's scores as JSON")
@@ -94,6 +95,7 @@ def run_calibrate(args: argparse.Namespace) -> int:
                   "max_error_m": sonar.max_error_m},
         "ir": {"max_range_m": ir.max_range_m, "max_error_m": ir.max_error_m},
         "noise": {"kind": args.noise_kind, "error_scale": args.noise_scale},
+        "step_factor": args.step_factor,
     }  # fmt: skip
     write_learned(out, model, sensor=sensor, fit=fit)
     if args.json:
@@ -101,7 +103,9 @@ def run_calibrate(args: argparse.Namespace) -> int:
     else:
         for name, s in fit["scores"].items():
             h = s["heldout"]
-            print(f"  {name}: held-out balanced accuracy {h.get('balanced_accuracy', float('nan')):.3f} "
-                  f"over {h['samples']} voxels")  # fmt: skip
+            print(f"  {name}: held-out AUC {h.get('auc', float('nan')):.3f} over {h['samples']} voxels")
+        for kind, f in fit["fusion"].items():
+            print(f"  {kind}: Region I offset {f['offset']:+.1f}, f1_own of the training {f['sensor']} maps "
+                  f"{f['f1_own']:.3f}")  # fmt: skip
         print(f"wrote {out}")
     return 0

@@ -12,16 +12,20 @@ The row of features is ``(1, f, f^2, (alpha/beta)^2, A/R)`` and ``P = 1 / (1 + e
 evaluate the same formula (:mod:`rescuemap.mapping.sensor_model`), this module's :func:`features` is its numpy
 twin for fitting and checking.
 
-:func:`fit_logistic` fits ``c`` by Newton's method (iteratively reweighted least squares) with the two classes
-weighted equally: then ``logit P`` estimates the log-likelihood ratio ``log p(features | occupied) / p(features
-| free)``, which is what a log-odds map adds per reading (the map's prior is its own, not the training set's
-share of occupied voxels).
+:func:`fit_logistic` fits ``c`` by Newton's method (iteratively reweighted least squares), every sample
+weighted alike, so that ``P`` estimates P(occupied | one reading's features). The first release weighted the two
+classes equally instead, taking ``logit P`` for the log-likelihood ratio a log-odds map adds: but that puts
+``P > 0.5`` wherever occupied voxels are denser than their share of the set (0.2 % in a cone's Region II), and
+its maps marked 16 % of Region II voxels occupied. What a map adds per reading is calibrated for fusion
+afterwards, by an offset of the Region I intercept (:mod:`rescuemap.experiment.calibrate`).
 
 The fitted model ships as a small JSON file, ``learned_default.json`` beside this module, format
 :data:`FORMAT_NAME` version :data:`FORMAT_VERSION`: ``format``, ``version``, ``model`` (the four coefficient
 sets and ``no_return_weight``, as :meth:`Learned.to_dict`), ``sensor`` (what it was fitted for) and ``fit``
-(where: training and held-out scenes, samples, held-out scores). :func:`read_learned` checks every field;
-:func:`write_learned` writes atomically. ``rescuemap calibrate`` refits it for another sensor.
+(where: training and held-out scenes, samples, held-out scores, and ``fusion``: the offsets fusion calibration
+chose, per beam kind). :func:`read_learned` checks every field it uses; :func:`write_learned` writes atomically.
+``rescuemap calibrate`` refits it for another sensor. Version 1 files (fitted with balanced classes, no fusion
+calibration) are refused: refit them.
 """
 
 from __future__ import annotations
@@ -52,7 +56,7 @@ __all__ = [
 ]
 
 FORMAT_NAME = "rescuemap-learned-model"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 #: The file shipped in the package.
 SHIPPED = Path(__file__).with_name("learned_default.json")
 
@@ -100,9 +104,9 @@ def _sigmoid(x: NDArray[np.float64]) -> NDArray[np.float64]:
 def fit_logistic(
     rows: ArrayLike, labels: ArrayLike, *, ridge: float = 1e-3, iterations: int = 50
 ) -> NDArray[np.float64]:
-    """Coefficients (k,) of a logistic regression of ``labels`` (n,) bool on ``rows`` (n, k), both classes
-    weighted equally (module doc), with an L2 penalty ``ridge`` (on the mean loss) that keeps it finite when the
-    classes separate.
+    """Coefficients (k,) of a logistic regression of ``labels`` (n,) bool on ``rows`` (n, k), every sample weighted
+    alike (module doc), with an L2 penalty ``ridge`` (on the mean loss) that keeps it finite when the classes
+    separate.
 
     Raises:
         ConfigError: fewer than one sample of each class, or rows that are not (n, k) finite numbers.
@@ -114,7 +118,7 @@ def fit_logistic(
     pos = int(y.sum())
     if pos == 0 or pos == y.size:
         raise ConfigError(f"need samples of both classes to fit, got {pos} occupied of {y.size}")
-    weight = np.where(y, 0.5 / pos, 0.5 / (y.size - pos))
+    weight = np.full(y.size, 1.0 / y.size)
     c = np.zeros(X.shape[1])
     eye = ridge * np.eye(X.shape[1])
     for _ in range(iterations):
@@ -136,8 +140,9 @@ def read_learned(path: str | os.PathLike[str]) -> tuple[Learned, dict[str, Any]]
     """The model of a learned-model file and the file's whole table.
 
     Raises:
-        MapFormatError: naming the file: it cannot be read, is not JSON, is of another format or version, or its
-            coefficients are not four sets of :data:`~rescuemap.mapping.models.LEARNED_TERMS` finite numbers.
+        MapFormatError: naming the file: it cannot be read, is not JSON, is of another format or version, its
+            coefficients are not four sets of :data:`~rescuemap.mapping.models.LEARNED_TERMS` finite numbers, or
+            it does not record its fusion calibration (``fit.fusion``, a finite ``offset`` per beam kind).
     """
     p = Path(path)
     try:
@@ -147,7 +152,8 @@ def read_learned(path: str | os.PathLike[str]) -> tuple[Learned, dict[str, Any]]
     if not isinstance(table, dict) or table.get("format") != FORMAT_NAME:
         raise _bad(p, f"format is not {FORMAT_NAME!r}")
     if table.get("version") != FORMAT_VERSION:
-        raise _bad(p, f"version {table.get('version')!r}, this release reads {FORMAT_VERSION}")
+        raise _bad(p, f"version {table.get('version')!r}, this release reads {FORMAT_VERSION}; refit it with "
+                   "rescuemap calibrate")  # fmt: skip
     model = table.get("model")
     if not isinstance(model, dict) or model.get("name") != "learned":
         raise _bad(p, "its 'model' is not a learned model's table")
@@ -157,6 +163,12 @@ def read_learned(path: str | os.PathLike[str]) -> tuple[Learned, dict[str, Any]]
             raise _bad(p, f"{key} must hold {LEARNED_TERMS} numbers, got {v!r}")
         if not all(isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x) for x in v):
             raise _bad(p, f"{key} holds a value that is not a finite number: {v!r}")
+    fusion = table.get("fit", {}).get("fusion") if isinstance(table.get("fit"), dict) else None
+    for kind in ("cone", "line"):
+        entry = fusion.get(kind) if isinstance(fusion, dict) else None
+        offset = entry.get("offset") if isinstance(entry, dict) else None
+        if not (isinstance(offset, int | float) and not isinstance(offset, bool) and math.isfinite(offset)):
+            raise _bad(p, f"fit.fusion.{kind}.offset must be a finite number (the fusion calibration), got {offset!r}")
     try:
         learned = model_from_dict(model)
     except ConfigError as err:

@@ -1,0 +1,72 @@
+"""Calibration's labels: a voxel on the true surface is occupied, one beyond the tolerance free, the ones between
+left out; pinned on a wall whose voxels are known."""
+
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from rescuemap.experiment.calibrate import Samples, scene_samples
+from rescuemap.experiment.config import ExperimentConfig
+from rescuemap.experiment.truth import Truth
+from rescuemap.geometry.grid import pack_keys
+from rescuemap.mapping.readings import ReadingBatch
+from rescuemap.mapping.sensor_model import reading_voxels
+
+RES = 0.02
+#: A wall: the voxels i = 50 (x in [1.00, 1.02) m) of a 60 x 20 x 20 grid from voxel (0, 0, 0).
+WALL = np.stack(np.meshgrid([50], np.arange(20), np.arange(20), indexing="ij"), axis=-1).reshape(-1, 3)
+
+
+@dataclass
+class _Scan:
+    """What labelling reads of a scan: one reading per sensor."""
+
+    poses: dict[str, np.ndarray]
+    distance_m: float
+
+    def batch(self, sensor: str, *, ideal: bool) -> ReadingBatch:
+        T = self.poses[sensor][None]
+        return ReadingBatch(sensor, np.zeros(1), np.array([self.distance_m]), T, T, np.zeros(1), np.zeros(1))
+
+
+def _pose(y: float) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, 3] = (0.005, y, 0.21)  # looking along +x at the wall, 0.995 m away
+    return T
+
+
+@pytest.fixture
+def labelled() -> tuple[ExperimentConfig, _Scan, Samples]:
+    truth = Truth.from_surface("wall", 0, RES, (0, 0, 0), (60, 20, 20), np.sort(pack_keys(WALL)))
+    config = ExperimentConfig()
+    scan = _Scan({"ir": _pose(0.21), "sonar": _pose(0.19)}, 0.995)
+    out = Samples.empty()
+    scene_samples(config, scan, truth, out)  # type: ignore[arg-type]  # a scan of one reading per sensor
+    return config, scan, out
+
+
+def test_a_line_labels_its_hit_occupied_and_what_it_crossed_free(
+    labelled: tuple[ExperimentConfig, _Scan, Samples],
+) -> None:
+    _, _, out = labelled
+    # E(0.995) = 0.01: Region I is t in [0.985, 1.005], the voxels i = 49 and 50. Voxel 50 holds the wall:
+    # occupied; voxel 49 is one voxel (the tolerance) from it: left out. Region II is i = 0..48, all farther.
+    X, y = out.stacked(("line", 1))
+    assert y.tolist() == [True]
+    assert X[0, 1] == pytest.approx((1.01 - 0.005 - 0.995) / 0.01)  # f of the voxel's centre, clipped to the band
+    X, y = out.stacked(("line", 2))
+    assert y.size == 49 and not y.any()
+
+
+def test_a_cone_labels_the_wall_in_its_band_and_leaves_out_the_voxels_beside_it(
+    labelled: tuple[ExperimentConfig, _Scan, Samples],
+) -> None:
+    config, scan, out = labelled
+    rv = reading_voxels(config.sonar, scan.poses["sonar"], 0.995, RES)
+    band_i = rv.ijk[rv.region == 1, 0]
+    _, y = out.stacked(("cone", 1))
+    assert int(y.sum()) == int(np.sum(band_i == 50)) > 0
+    assert int((~y).sum()) == int(np.sum(np.abs(band_i - 50) > 1))  # i = 49 and 51 are within the tolerance
+    _, y = out.stacked(("cone", 2))
+    assert y.size == min(int(np.sum(rv.region == 2)), 256) and not y.any()
