@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from rescuemap.errors import ConfigError, MapFormatError
 from rescuemap.mapping.models import Learned, resolve_model
@@ -133,3 +135,22 @@ def test_a_file_that_is_not_json(tmp_path: Path) -> None:
         read_learned(tmp_path / "m.json")
     with pytest.raises(MapFormatError, match="FileNotFoundError"):
         read_learned(tmp_path / "missing.json")
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    reading=st.one_of(st.floats(0.2, 5.0), st.just(math.inf)),
+    u=st.floats(0.0, 1.0),
+    v=st.floats(0.0, 1.0),
+    cone=st.booleans(),
+)
+def test_the_shipped_model_never_rates_region_ii_occupied(reading: float, u: float, v: float, cone: bool) -> None:
+    # The first release's failure: its balanced fit put 16 % of a cone's Region II voxels above 0.5.
+    half_angle = math.radians(2.5) if cone else 0.0
+    tol = 0.0 if math.isinf(reading) else 0.02
+    far = 5.0 if math.isinf(reading) else reading - tol
+    p, region = occupancy(u * far, v * half_angle, reading=reading, tolerance=tol, max_range=5.0,
+                          half_angle=half_angle, model=shipped_model())  # fmt: skip
+    assert region.item() in (1, 2)
+    if region.item() == 2:
+        assert p.item() < 0.5

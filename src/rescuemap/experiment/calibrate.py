@@ -187,7 +187,8 @@ class _Scene:
 
 def _shifted(model: Learned, kind: str, offset: float) -> Learned:
     c = getattr(model, f"{kind}_occupied")
-    return replace(model, **{f"{kind}_occupied": (c[0] + offset, *c[1:])})
+    change: dict[str, Any] = {f"{kind}_occupied": (c[0] + offset, *c[1:])}
+    return replace(model, **change)
 
 
 def _f1_own(model: Learned, kind: str, scenes: Sequence[_Scene]) -> float:
@@ -268,7 +269,8 @@ def calibrate(
         Xh, yh = samples["heldout"].stacked(key)
         scores[_FIELDS[key]] = {"train": _scores(c, X, y), "heldout": _scores(c, Xh, yh)}
     model, fusion = fusion_offsets(Learned(no_return_weight=no_return_weight, **coefs), scenes)
-    model = replace(model, **{f: tuple(round(v, 6) for v in getattr(model, f)) for f in _FIELDS.values()})
+    rounded: dict[str, Any] = {f: tuple(round(v, 6) for v in getattr(model, f)) for f in _FIELDS.values()}
+    model = replace(model, **rounded)
     fit = {
         "train": [list(s) for s in train],
         "heldout": [list(s) for s in heldout],

@@ -1,0 +1,44 @@
+"""``tools/learned_vs_default.py`` on hand-made rows: held-out cells only, paired learned − default."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+from types import ModuleType
+
+import pytest
+
+_TOOLS = Path(__file__).resolve().parents[2] / "tools"
+
+
+def _load(name: str) -> ModuleType:
+    spec = importlib.util.spec_from_file_location(name, _TOOLS / f"{name}.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_paired_difference_over_the_heldout_cells(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    compare = _load("compare_models")
+    tool = _load("learned_vs_default")
+    rows = []
+    # Seeds 0 and 1 of a held-out scene, the learned model ahead by 0.1 and 0.3 in F1; a trained-on scene, where
+    # it is far behind, is left out.
+    for arena, position, held, f1s in (("red", "1", True, (0.5, 0.7)), ("yellow", "1", False, (0.0, 0.0))):
+        for seed, f1 in enumerate(f1s):
+            for variant, value in (("logodds_learned", f1), ("default", 0.4)):
+                rows.append({"arena": arena, "position": position, "seed": seed, "sensor": "sonar",
+                             "variant": variant, "sensor_model": compare.VARIANTS[variant][1], "step_factor": 2.0,
+                             "resolution_m": 0.02, **dict.fromkeys(compare.TRUTH_KEYS, 0.5), "f1": value,
+                             "false_free_rate": 0.0, "heldout_for_learned": held})  # fmt: skip
+    out = tmp_path / "m.jsonl"
+    out.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    tool.main(out)
+    lines = capsys.readouterr().out.splitlines()
+    f1 = next(line for line in lines if line.startswith("| sonar | 2 | f1 |"))
+    assert f1.startswith("| sonar | 2 | f1 | 0.6000 | 0.4000 | +0.2000 [")
+    assert "| sonar | 2 | precision | 0.5000 | 0.5000 | +0.0000 [+0.0000, +0.0000] |" in lines
