@@ -20,7 +20,10 @@ for many readings, each of which alone rates it at ``P`` well below 0.5 (most of
 of the training scenes' maps of that sensor alone (the sonar's for the cone, the IR's for the line; log-odds
 fusion with its default clamps, the held-out stops left out as the experiment does), searched on
 :data:`OFFSETS`, past its ends while the maps improve, and then half a step either side of the best. The
-offsets depend on how densely the raster samples a surface: the file records the raster's step.
+offsets depend on how densely the raster samples a surface: the file records the raster's step. Region II is
+left as fitted: its per-reading term (log-odds about -6) is far beyond the map's lower clamp (-2), so on the
+default training maps an offset of up to +3 changed no voxel's state, and +4 or more cost precision (0.42 to 0.37
+at +4).
 
 The held-out scenes score the per-reading fit (log-loss and the area under the ROC curve per set); the file
 records both lists of scenes, and ``tools/compare_models.py`` measures the maps on the held-out scenes.
