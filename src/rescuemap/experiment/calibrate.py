@@ -22,8 +22,8 @@ fusion with its default clamps, the held-out stops left out as the experiment do
 :data:`OFFSETS`, past its ends while the maps improve, and then half a step either side of the best. The
 offsets depend on how densely the raster samples a surface: the file records the raster's step. Region II is
 left as fitted: its per-reading term (log-odds about -6) is far beyond the map's lower clamp (-2), so on the
-default training maps an offset of up to +3 changed no voxel's state, and +4 or more cost precision (0.42 to 0.37
-at +4).
+default training scenes a cone Region II offset of up to +3 left the sonar maps' f1_own, precision and
+completeness the same to four decimals, and +4 cost precision (0.42 to 0.37).
 
 The held-out scenes score the per-reading fit (log-loss and the area under the ROC curve per set); the file
 records both lists of scenes, and ``tools/compare_models.py`` measures the maps on the held-out scenes.
