@@ -6,7 +6,8 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from rescuemap.experiment.calibrate import Samples, scene_samples
+from rescuemap.errors import ConfigError
+from rescuemap.experiment.calibrate import Samples, _fit, scene_samples
 from rescuemap.experiment.config import ExperimentConfig
 from rescuemap.experiment.truth import Truth
 from rescuemap.geometry.grid import pack_keys
@@ -70,3 +71,11 @@ def test_a_cone_labels_the_wall_in_its_band_and_leaves_out_the_voxels_beside_it(
     assert int((~y).sum()) == int(np.sum(np.abs(band_i - 50) > 1))  # i = 49 and 51 are within the tolerance
     _, y = out.stacked(("cone", 2))
     assert y.size == min(int(np.sum(rv.region == 2)), 256) and not y.any()
+
+
+def test_a_set_of_one_class_gets_the_rule_of_successions_rate() -> None:
+    # 998 free samples and no occupied one (a wide cone's Region II on a coarse grid): P = 1 / 1000 everywhere.
+    c = _fit(np.ones((998, 5)), np.zeros(998, bool), ("cone", 2))
+    assert c.tolist()[1:] == [0.0] * 4 and 1.0 / (1.0 + np.exp(-c[0])) == pytest.approx(1e-3, rel=1e-12)
+    with pytest.raises(ConfigError, match="no cone voxel in Region II of any training reading"):
+        _fit(np.empty((0, 5)), np.empty(0, bool), ("cone", 2))
