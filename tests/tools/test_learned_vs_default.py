@@ -39,6 +39,6 @@ def test_the_paired_difference_over_the_heldout_cells(tmp_path: Path, capsys: py
     out.write_text("".join(json.dumps(r) + "\n" for r in rows))
     tool.main(out)
     lines = capsys.readouterr().out.splitlines()
-    f1 = next(line for line in lines if line.startswith("| sonar | 2 | f1 |"))
-    assert f1.startswith("| sonar | 2 | f1 | 0.6000 | 0.4000 | +0.2000 [")
+    row = next(line for line in lines if line.startswith("| sonar | 2 | f1 |"))
+    assert row.startswith("| sonar | 2 | f1 | 0.6000 | 0.4000 | +0.2000 [")
     assert "| sonar | 2 | precision | 0.5000 | 0.5000 | +0.0000 [+0.0000, +0.0000] |" in lines
