@@ -88,3 +88,46 @@ def test_make_fusion_and_errors() -> None:
         LogOdds(clamp_min=0.7)
     with pytest.raises(ConfigError, match="unexpected"):
         make_fusion({"name": "bayes", "priors": 0.5})
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    p=st.floats(0.0, 1.0),
+    prev=st.floats(-40.0, 40.0, width=32),
+    seen=st.booleans(),
+    method=st.sampled_from(["dumb", "bayes", "logodds", "count"]),
+)
+def test_fuse_fast_stores_what_fuse_stores_bit_for_bit(p: float, prev: float, seen: bool, method: str) -> None:
+    from rescuemap.mapping.fusion import fast_logit, fuse, fuse_fast
+
+    fusion = make_fusion(method)
+    a, lo, hi = fusion.params
+    want = np.float32(fuse(fusion.code, prev, seen, p, a, lo, hi))
+    assert np.float32(fuse_fast(fusion.code, prev, seen, p, fast_logit(p), a, lo, hi)).view(np.int32) == want.view(
+        np.int32
+    )
+
+
+@settings(max_examples=100, deadline=None)
+@given(p=st.floats(0.0, 1.0), above=st.booleans())
+def test_fuse_fast_falls_back_to_the_library_log_next_to_a_float32_rounding_boundary(p: float, above: bool) -> None:
+    """A new voxel's value is the prior's log-odds plus the reading's: with the prior chosen so that the sum lies
+    on (or next to) a point halfway between two float32 values, fast_logit's last bits would decide the rounding,
+    so fuse_fast must take the library's log there."""
+    from rescuemap.mapping.fusion import BAYES, _logit, fast_logit, fuse, fuse_fast
+
+    # 1.5 + 2**-24 is halfway between the float32 values 1.5 and 1.5 + 2**-23; the sum lands within 1e-15 of it.
+    a = 1.5 + 2.0**-24 + (2.0**-50 if above else -(2.0**-50)) - _logit(p)
+    want = np.float32(fuse(BAYES, 0.0, False, p, a, -BAYES_LIMIT, BAYES_LIMIT))
+    got = np.float32(fuse_fast(BAYES, 0.0, False, p, fast_logit(p), a, -BAYES_LIMIT, BAYES_LIMIT))
+    assert got.view(np.int32) == want.view(np.int32)
+
+
+def test_fast_logit_is_within_an_ulp_of_the_library_s() -> None:
+    from rescuemap.mapping.fusion import FAST_MARGIN, _logit, fast_logit
+
+    rng = np.random.default_rng(3)
+    ps = np.concatenate([rng.random(2000), 10.0 ** rng.uniform(-8, -0.3, 500), 1 - 10.0 ** rng.uniform(-8, -0.3, 500),
+                         [0.0, 1.0, 0.5, 1e-6, 1 - 1e-6, 0.98]])  # fmt: skip
+    err = np.array([abs(fast_logit(p) - _logit(p)) / (1.0 + abs(_logit(p))) for p in ps.tolist()])
+    assert err.max() < 4e-16 < FAST_MARGIN / 1000

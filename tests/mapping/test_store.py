@@ -150,3 +150,75 @@ def test_a_full_pool_grows_pool_growth_times_or_twice_when_refused(monkeypatch: 
         monkeypatch.setattr(np, "empty", real_empty)
         assert store.vals.size == (2 if refuse else POOL_GROWTH) * 4096
         _check(store, dict.fromkeys(keys.tolist(), 0.75))
+
+
+def _cone_order(keys: np.ndarray) -> np.ndarray:
+    """Distinct keys listed as the cone kernel lists a cone: brick by brick, ascending local index in each."""
+    from rescuemap.mapping.store import BRICK_MASK
+
+    keys = np.unique(keys)
+    return keys[np.lexsort((keys, keys & BRICK_MASK))]
+
+
+def _apply_cone(store: VoxelStore, keys: np.ndarray, p: np.ndarray, fusion: tuple[int, float, float, float],
+                ib: np.ndarray | None, shard: int = 0, shards: int = 1) -> tuple[int, int]:  # fmt: skip
+    from rescuemap.mapping.store import OK, apply_cone
+
+    counts = np.zeros(2, np.int64)
+    box = ib if ib is not None else np.zeros(6, np.int64)
+    m = 0
+    while True:
+        m, need = apply_cone(store.arrays(), keys, p, m, keys.size, *fusion, ib is not None, box, shard, shards, counts)
+        if need == OK:
+            return int(counts[0]), int(counts[1])
+        store.grow(need)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    cones=st.lists(st.lists(st.tuples(ijk_dense, st.floats(0.0, 1.0)), max_size=700), min_size=1, max_size=8),
+    method=st.sampled_from(["dumb", "bayes", "logodds"]),
+    shards=st.integers(1, 3),
+    bounded=st.booleans(),
+)
+def test_the_cone_path_equals_the_general_one_bit_for_bit(
+    cones: list[list[tuple[tuple[int, int, int], float]]], method: str, shards: int, bounded: bool
+) -> None:
+    """apply_cone (a cone's bricks in one pass each, fast_logit's log-odds, bricks dense as soon as a cone fills
+    them past CONE_DENSE_FROM) stores the same voxels with the same value bits as apply_updates, for any cones,
+    method, shard and index box."""
+    fusion = make_fusion(method)
+    params = (fusion.code, *fusion.params)
+    ib = np.array([-6, 2, 0, 5, 13, 6], np.int64) if bounded else None
+    general = [VoxelStore(bricks=2, pool=8) for _ in range(shards)]
+    cone = [VoxelStore(bricks=2, pool=8) for _ in range(shards)]
+    for batch in cones:
+        if not batch:
+            continue
+        keys = pack_keys([b[0] for b in batch])
+        p = dict(zip(keys.tolist(), (b[1] for b in batch), strict=True))  # one P per voxel and cone
+        keys = _cone_order(keys)
+        probs = np.array([p[k] for k in keys.tolist()], np.float64)
+        for s in range(shards):
+            assert _apply_cone(cone[s], keys, probs, params, ib, s, shards) == general[s].apply(
+                keys, probs, params, ib, s, shards
+            )
+    for g, c in zip(general, cone, strict=True):
+        gk, gv = g.sorted_items()
+        ck, cv = c.sorted_items()
+        np.testing.assert_array_equal(ck, gk)
+        np.testing.assert_array_equal(cv.view(np.int32), gv.view(np.int32))
+
+
+def test_a_cone_filling_a_brick_past_cone_dense_from_makes_it_dense_at_once() -> None:
+    from rescuemap.mapping.store import CONE_DENSE_FROM
+
+    local = np.argwhere(np.ones((8, 8, 8), bool))
+    store = VoxelStore()
+    few = _cone_order(pack_keys(local[:CONE_DENSE_FROM]))
+    _apply_cone(store, few, np.full(few.size, 0.25), DUMB_PARAMS, None)
+    assert int(store.bsize[0]) == CONE_DENSE_FROM  # sparse, in a segment of its size
+    more = _cone_order(pack_keys(local[: CONE_DENSE_FROM + 1]))
+    assert _apply_cone(store, more, np.full(more.size, 0.75), DUMB_PARAMS, None) == (more.size, 1)
+    assert int(store.bsize[0]) == MAX_SEGMENT
+    _check(store, {**dict.fromkeys(few.tolist(), 0.5), more[-1].item(): 0.75})

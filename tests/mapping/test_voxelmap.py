@@ -391,3 +391,29 @@ def test_readings_larger_than_the_scratch_buffers(monkeypatch: pytest.MonkeyPatc
     for T, d in zip(poses, dist, strict=True):
         want.insert_reading(SONAR, T, d)
     assert got[0] == want and len(want) > 64
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("method", "voxels", "built", "again"),
+    [
+        ("dumb", 1073390, "be7b3c7b1182c401", "82dddcaf8e2781b1"),
+        ("bayes", 1104928, "02aeb8f8290ca942", "620cd94667d5c0e0"),
+        ("logodds", 1104928, "e505356a0229e067", "32a96b24a42a0084"),
+    ],
+)
+def test_the_raster_scan_s_map_is_pinned_to_the_bit(method: str, voxels: int, built: str, again: str) -> None:
+    """The thesis's raster scan of the box room at 0.02 m (5,184 sonar readings, the bench's sonar workload), built
+    and then inserted again into the built map, on one thread and on two: keys and value bytes are those the map
+    held before the cone path of the store (session 6's code), so a faster path is the same map."""
+    import hashlib
+
+    poses = raster_poses(SONAR, (0.8, 1.5, 0.0), SONAR.half_angle_rad)
+    dist = BoxRoom().read(SONAR, poses, np.random.default_rng(0))
+    for threads in (1, 2):
+        m = VoxelMap(0.02, method, threads=threads)
+        digests = []
+        for _ in range(2):
+            m.insert_readings(SONAR, poses, dist)
+            digests.append(hashlib.sha256(m.keys.tobytes() + m.values.tobytes()).hexdigest()[:16])
+        assert (len(m), digests) == (voxels, [built, again])
