@@ -184,9 +184,8 @@ def _apply_cone(store: VoxelStore, keys: np.ndarray, p: np.ndarray, fusion: tupl
 def test_the_cone_path_equals_the_general_one_bit_for_bit(
     cones: list[list[tuple[tuple[int, int, int], float]]], method: str, shards: int, bounded: bool
 ) -> None:
-    """apply_cone (a cone's bricks in one pass each, fast_logit's log-odds, bricks dense as soon as a cone fills
-    them past CONE_DENSE_FROM) stores the same voxels with the same value bits as apply_updates, for any cones,
-    method, shard and index box."""
+    """apply_cone (a cone's bricks in one pass each, fast_logit's log-odds) stores the same voxels with the same
+    value bits as apply_updates, for any cones, method, shard and index box; bricks grow and turn dense."""
     fusion = make_fusion(method)
     params = (fusion.code, *fusion.params)
     ib = np.array([-6, 2, 0, 5, 13, 6], np.int64) if bounded else None
@@ -208,17 +207,3 @@ def test_the_cone_path_equals_the_general_one_bit_for_bit(
         ck, cv = c.sorted_items()
         np.testing.assert_array_equal(ck, gk)
         np.testing.assert_array_equal(cv.view(np.int32), gv.view(np.int32))
-
-
-def test_a_cone_filling_a_brick_past_cone_dense_from_makes_it_dense_at_once() -> None:
-    from rescuemap.mapping.store import CONE_DENSE_FROM
-
-    local = np.argwhere(np.ones((8, 8, 8), bool))
-    store = VoxelStore()
-    few = _cone_order(pack_keys(local[:CONE_DENSE_FROM]))
-    _apply_cone(store, few, np.full(few.size, 0.25), DUMB_PARAMS, None)
-    assert int(store.bsize[0]) == CONE_DENSE_FROM  # sparse, in a segment of its size
-    more = _cone_order(pack_keys(local[: CONE_DENSE_FROM + 1]))
-    assert _apply_cone(store, more, np.full(more.size, 0.75), DUMB_PARAMS, None) == (more.size, 1)
-    assert int(store.bsize[0]) == MAX_SEGMENT
-    _check(store, {**dict.fromkeys(few.tolist(), 0.5), more[-1].item(): 0.75})

@@ -22,9 +22,8 @@ neighbours, touches a few bricks and finds each next voxel in memory it has just
 
 New voxels of one brick that come in ascending local index (a cone's voxels, listed brick by brick; a ray's
 stretch through a brick) are merged into its segment in one pass from the back. A cone's voxels have a path of
-their own (:func:`apply_cone`): each brick found, sized and updated once, the log-odds of its updates computed
-in one vector loop, and a brick that one cone fills past :data:`CONE_DENSE_FROM` voxels made dense at once; the
-map is the same bit for bit as through :func:`apply_updates`.
+their own (:func:`apply_cone`): each brick found, sized and updated once, and the log-odds of its updates
+computed in one vector loop; the map is the same bit for bit as through :func:`apply_updates`.
 
 Memory is the value (4 bytes), the segments' spare room and the bricks' 104 bytes of bookkeeping shared by
 their voxels: 6-9 bytes per voxel for maps of rays and cones (the bench measures resident memory).
@@ -73,8 +72,6 @@ MIN_SEGMENT = 4
 MAX_SEGMENT = 512
 #: A brick of more voxels than this is dense (MAX_SEGMENT values at their local indices).
 DENSE_FROM = 192
-#: A brick that a cone's voxels fill past this many turns dense at once (:func:`apply_cone`).
-CONE_DENSE_FROM = 64
 #: Segment size classes: 4, 8, 12, 16, 24, 32, 48, 64, 96, 128, 192, 256, 384, 512 (those above DENSE_FROM but
 #: 512 unused, kept so that the classes do not depend on it).
 N_SIZES = 14
@@ -467,10 +464,8 @@ def apply_cone(
         for t in range(m, e):
             loc = _local(q_keys[t])
             fresh += 1 - ((bm[b, loc >> 6] >> (loc & 63)) & 1)
-        if c + fresh > bsize[b]:
-            size = MAX_SEGMENT if c + fresh > CONE_DENSE_FROM else _size_for(c + fresh)
-            if _resize(st, b, size) != OK:
-                return m, NEED_POOL
+        if c + fresh > bsize[b] and _resize(st, b, _size_for(c + fresh)) != OK:
+            return m, NEED_POOL
         start = bstart[b]
         if bsize[b] == MAX_SEGMENT:
             if fresh == 0:
