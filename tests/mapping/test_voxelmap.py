@@ -404,8 +404,8 @@ def test_readings_larger_than_the_scratch_buffers(monkeypatch: pytest.MonkeyPatc
 )
 def test_the_raster_scan_s_map_is_pinned_to_the_bit(method: str, voxels: int, built: str, again: str) -> None:
     """The thesis's raster scan of the box room at 0.02 m (5,184 sonar readings, the bench's sonar workload), built
-    and then inserted again into the built map, on one thread and on two: keys and value bytes are those the map
-    held before the cone path of the store (session 6's code), so a faster path is the same map."""
+    and then inserted again into the built map, on one thread and on two: keys and value bytes are those session
+    6's code built, so that a faster insertion path has to build the same map to the bit."""
     import hashlib
 
     poses = raster_poses(SONAR, (0.8, 1.5, 0.0), SONAR.half_angle_rad)

@@ -24,22 +24,15 @@ beam axis at the sensor origin).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, ClassVar, cast
+from typing import ClassVar
 
 import numpy as np
-from numba import types
-from numba.core import cgutils as _cgutils
-from numba.extending import intrinsic
 from numpy.typing import ArrayLike, NDArray
 
 from rescuemap._jitcache import kernel
 from rescuemap.checks import check_range
 from rescuemap.errors import ConfigError
-
-# numba's code generation helpers (and the llvmlite IR they are built on) are untyped: used untyped here.
-cgutils: Any = _cgutils
 
 __all__ = [
     "BAYES_LIMIT",
@@ -90,114 +83,6 @@ def fuse(method: int, prev: float, seen: bool, p: float, a: float, lo: float, hi
     if v > hi:
         return hi
     return v
-
-
-def _as_bits(typingctx: Any, x: Any) -> Any:
-    """A float64's bits as an int64 (LLVM's bitcast: no instruction, and it vectorises)."""
-    if x != types.float64:
-        return None
-
-    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
-        return builder.bitcast(args[0], context.get_value_type(types.int64))
-
-    return types.int64(x), codegen
-
-
-def _from_bits(typingctx: Any, x: Any) -> Any:
-    """An int64's bits as a float64."""
-    if x != types.int64:
-        return None
-
-    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
-        return builder.bitcast(args[0], context.get_value_type(types.float64))
-
-    return types.float64(x), codegen
-
-
-def _log_call(typingctx: Any, x: Any) -> Any:
-    """The C library's ``log``, the function ``math.log`` compiles to, called as an opaque function: LLVM takes
-    its ``math.log`` for free of side effects and computes it ahead of a branch that needs it only rarely."""
-    if x != types.float64:
-        return None
-
-    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
-        double = context.get_value_type(types.float64)
-        fn = cgutils.get_or_insert_function(builder.module, cgutils.ir.FunctionType(double, [double]), "log")
-        return builder.call(fn, args)
-
-    return types.float64(x), codegen
-
-
-_bits_of = cast(Callable[[float], int], intrinsic(_as_bits))
-_libm_log = cast(Callable[[float], float], intrinsic(_log_call))
-_float_of = cast(Callable[[int], float], intrinsic(_from_bits))
-
-# fdlibm's e_log.c: log(1 + f) = f - hfsq + s (hfsq + R(s^2)), s = f / (2 + f), R a minimax polynomial good to
-# 2**-58.45 on |s| < 0.1716, so the log is within 1 ulp.
-_LN2_HI = 6.93147180369123816490e-01
-_LN2_LO = 1.90821492927058770002e-10
-_LG1, _LG2, _LG3 = 6.666666666666735130e-01, 3.999999999940941908e-01, 2.857142874366239149e-01
-_LG4, _LG5 = 2.222219843214978396e-01, 1.818357216161805012e-01
-_LG6, _LG7 = 1.531383769920937332e-01, 1.479819860511658591e-01
-#: Bound of |value from fast_logit - value from the library's log| relative to 1 + |value|, for
-#: :func:`fuse_fast`: both logs are within about 1 ulp (< 4e-15 for the logits of [P_EPS, 1 - P_EPS], at most
-#: 14), the sums within 1 ulp more; 1e-11 leaves a factor over 1000.
-FAST_MARGIN = 1e-11
-
-
-@kernel(inline="always")
-def fast_logit(p: float) -> float:
-    """``_logit(p)`` (log-odds of ``p`` clipped to [P_EPS, 1 - P_EPS]) within 1 ulp, with no library call: the
-    same clipped ratio, its log by fdlibm's method in arithmetic and bit operations only, so a loop of it
-    compiles to vector instructions. Not bit for bit the library's log: :func:`fuse_fast` says when that
-    matters."""
-    if p < P_EPS:
-        p = P_EPS
-    elif p > 1.0 - P_EPS:
-        p = 1.0 - P_EPS
-    x = p / (1.0 - p)  # a normal number in [1e-6, 1e6]
-    bits = _bits_of(x)
-    # x = 2**k (1 + f) with sqrt(2)/2 <= 1 + f < sqrt(2): the exponent and mantissa of x, the mantissa halved
-    # (and k one more) when it is sqrt(2) or more.
-    hx = (bits >> 32) & 0x7FFFFFFF
-    k = (hx >> 20) - 1023
-    hx &= 0x000FFFFF
-    i = (hx + 0x95F64) & 0x100000  # 0x100000 when the mantissa is at least sqrt(2)
-    k += i >> 20
-    m = _float_of(((hx | (i ^ 0x3FF00000)) << 32) | (bits & 0xFFFFFFFF))
-    f = m - 1.0
-    s = f / (2.0 + f)
-    dk = float(k)
-    z = s * s
-    w = z * z
-    t1 = w * (_LG2 + w * (_LG4 + w * _LG6))
-    t2 = z * (_LG1 + w * (_LG3 + w * (_LG5 + w * _LG7)))
-    r = t2 + t1
-    hfsq = 0.5 * f * f
-    return dk * _LN2_HI - ((hfsq - (s * (hfsq + r) + dk * _LN2_LO)) - f)
-
-
-@kernel(inline="always")
-def fuse_fast(method: int, prev: float, seen: bool, p: float, lg: float, a: float, lo: float, hi: float) -> float:
-    """:func:`fuse` as the map stores it, a float32, bit for bit, from ``lg`` = :func:`fast_logit` of ``p``.
-
-    The log-odds methods' value ``v`` is a float64 rounded to float32 when it is stored; ``lg`` is within
-    :data:`FAST_MARGIN` of the library's log-odds, so when every value within that margin of ``v`` (clamped as
-    fuse clamps) rounds to the same float32, so does :func:`fuse`'s (rounding and clamping are monotonic). Else
-    (about one update in a thousand: 0.06-0.14 % measured) it is :func:`fuse`'s arithmetic with the C library's
-    ``log``, the function ``math.log`` compiles to.
-    """
-    if method in (DUMB, COUNT):
-        return float(np.float32(fuse(method, prev, seen, p, a, lo, hi)))
-    v = (prev if seen else a) + lg
-    margin = FAST_MARGIN * (1.0 + abs(v))
-    low = np.float32(min(max(v - margin, lo), hi))
-    if low == np.float32(min(max(v + margin, lo), hi)):
-        return float(low)
-    # fuse's arithmetic, with the same log called where LLVM cannot hoist it out of this branch.
-    q = min(max(p, P_EPS), 1.0 - P_EPS)
-    v = (prev if seen else a) + _libm_log(q / (1.0 - q))
-    return float(np.float32(min(max(v, lo), hi)))
 
 
 @kernel

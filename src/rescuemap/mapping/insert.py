@@ -31,7 +31,7 @@ from numpy.typing import NDArray
 from rescuemap._jitcache import kernel
 from rescuemap.mapping.beams import BeamModel, Beams
 from rescuemap.mapping.sensor_model import beam_voxels, scratch_buffers
-from rescuemap.mapping.store import OK, ShardedStore, StoreArrays, VoxelStore, apply_cone, apply_updates
+from rescuemap.mapping.store import OK, ShardedStore, StoreArrays, VoxelStore, apply_updates
 
 __all__ = ["PARALLEL_FROM", "default_threads", "insert_beams"]
 
@@ -89,10 +89,7 @@ def _insert_batch(
             if n < 0:
                 return r, 0, -n, NEED_SCRATCH
             m = 0
-        if model.cone[beams.sensor[r]]:
-            m, code = apply_cone(store, keys, p, m, n, method, a, lo, hi, use_bounds, ib, shard, shards, counts)
-        else:
-            m, code = apply_updates(store, keys, p, m, n, method, a, lo, hi, use_bounds, ib, shard, shards, counts)
+        m, code = apply_updates(store, keys, p, m, n, method, a, lo, hi, use_bounds, ib, shard, shards, counts)
         if code != OK:
             return r, m, n, code
         r += 1
@@ -134,12 +131,8 @@ def _insert_all(
                 return r, 0, 0, -n, NEED_SCRATCH
             s = 0
             m = 0
-        cone = model.cone[beams.sensor[r]]
         while s < shards:
-            if cone:
-                m, code = apply_cone(stores[s], keys, p, m, n, method, a, lo, hi, use_bounds, ib, s, shards, counts)
-            else:
-                m, code = apply_updates(stores[s], keys, p, m, n, method, a, lo, hi, use_bounds, ib, s, shards, counts)
+            m, code = apply_updates(stores[s], keys, p, m, n, method, a, lo, hi, use_bounds, ib, s, shards, counts)
             if code != OK:
                 return r, s, m, n, code
             s += 1

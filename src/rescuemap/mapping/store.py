@@ -21,9 +21,7 @@ neighbours, touches a few bricks and finds each next voxel in memory it has just
   more a voxel.
 
 New voxels of one brick that come in ascending local index (a cone's voxels, listed brick by brick; a ray's
-stretch through a brick) are merged into its segment in one pass from the back. A cone's voxels have a path of
-their own (:func:`apply_cone`): each brick found, sized and updated once, and the log-odds of its updates
-computed in one vector loop; the map is the same bit for bit as through :func:`apply_updates`.
+stretch through a brick) are merged into its segment in one pass from the back.
 
 Memory is the value (4 bytes), the segments' spare room and the bricks' 104 bytes of bookkeeping shared by
 their voxels: 6-9 bytes per voxel for maps of rays and cones (the bench measures resident memory).
@@ -55,7 +53,7 @@ from numpy.typing import NDArray
 from rescuemap._jitcache import kernel
 from rescuemap.geometry.grid import BITS, BRICK_BITS, MASK, OFFSET
 from rescuemap.mapping._memory import fix_mmap_threshold
-from rescuemap.mapping.fusion import BAYES, LOGODDS, fast_logit, fuse, fuse_fast
+from rescuemap.mapping.fusion import fuse
 
 __all__ = ["BRICK_EDGE", "ShardedStore", "VoxelStore"]
 
@@ -400,130 +398,6 @@ def apply_updates(
             total += _popcount(bm[b, wd])
         bcount[b] = c + fresh
         state[S_VOXELS] += fresh
-        counts[0] += e - m
-        counts[1] += fresh
-        m = e
-    return n, OK
-
-
-@kernel(error_model="numpy")
-def apply_cone(
-    st: StoreArrays,
-    q_keys: NDArray[np.int64],
-    q_p: NDArray[np.float64],
-    m0: int,
-    n: int,
-    method: int,
-    a: float,
-    lo: float,
-    hi: float,
-    use_bounds: bool,
-    ib: NDArray[np.int64],
-    shard: int,
-    shards: int,
-    counts: NDArray[np.int64],
-) -> tuple[int, int]:
-    """:func:`apply_updates` for the voxels of one cone as
-    :func:`~rescuemap.mapping.sensor_model.cone_kernel` lists them: brick by brick, each brick's voxels once and in
-    ascending local index. So a brick is found once, its new voxels counted and its segment sized once, and its
-    updates applied in one pass; the values are the same bit for bit (the same :func:`fuse` of the same updates).
-    Arguments and returns are :func:`apply_updates`'s.
-    """
-    # Everything in this one body: a helper taking the store's arrays costs their reference counts per call,
-    # which per brick was as much as the updates.
-    hk, hv, _bkey, bm, bpre, bstart, bcount, bsize, vals, _links, _free, state = st
-    shift = state[S_SHIFT]
-    # The log-odds of a brick's updates in one loop of vector instructions (fast_logit; fuse_fast keeps the
-    # stored values those of fuse, bit for bit).
-    logs = method in (BAYES, LOGODDS)
-    lg = np.zeros(MAX_SEGMENT, np.float64)
-    m = m0
-    while m < n:
-        bk = q_keys[m] & _BRICK
-        e = m + 1
-        while e < n and q_keys[e] & _BRICK == bk and e - m < MAX_SEGMENT:
-            e += 1
-        if not (shards == 1 or owner(bk, shards) == shard):
-            m = e
-            continue
-        if use_bounds:
-            # Some of the brick's voxels may lie outside the box: the general path skips them.
-            m, code = apply_updates(st, q_keys, q_p, m, e, method, a, lo, hi, True, ib, shard, shards, counts)
-            if code != OK:
-                return m, code
-            continue
-        s = _find_brick(hk, hv, bk, shift)
-        b = hv[s] if hk[s] != EMPTY else _add_brick(st, s, bk)
-        if b < 0:
-            return m, -b
-        if logs:
-            for t in range(m, e):
-                lg[t - m] = fast_logit(q_p[t])
-        c = bcount[b]
-        fresh = 0
-        for t in range(m, e):
-            loc = _local(q_keys[t])
-            fresh += 1 - ((bm[b, loc >> 6] >> (loc & 63)) & 1)
-        if c + fresh > bsize[b] and _resize(st, b, _size_for(c + fresh)) != OK:
-            return m, NEED_POOL
-        start = bstart[b]
-        if bsize[b] == MAX_SEGMENT:
-            if fresh == 0:
-                for t in range(m, e):
-                    pos = start + _local(q_keys[t])
-                    vals[pos] = fuse_fast(method, vals[pos], True, q_p[t], lg[t - m], a, lo, hi)
-            else:
-                for t in range(m, e):
-                    loc = _local(q_keys[t])
-                    seen = (bm[b, loc >> 6] >> (loc & 63)) & 1 == 1
-                    # An unseen voxel's slot holds anything, and fuse ignores it.
-                    vals[start + loc] = fuse_fast(method, vals[start + loc], seen, q_p[t], lg[t - m], a, lo, hi)
-                for t in range(m, e):
-                    loc = _local(q_keys[t])
-                    bm[b, loc >> 6] |= 1 << (loc & 63)
-        elif fresh == 0:
-            for t in range(m, e):
-                loc = _local(q_keys[t])
-                word = bm[b, loc >> 6]
-                pos = start + bpre[b, loc >> 6] + _popcount(word & ((1 << (loc & 63)) - 1))
-                vals[pos] = fuse_fast(method, vals[pos], True, q_p[t], lg[t - m], a, lo, hi)
-        else:
-            # From the back: while new voxels remain below, old values move up by their number; once none does,
-            # every value below is in place and the rest are updates of seen voxels.
-            w = start + c + fresh - 1
-            j = start + c - 1
-            t = e - 1
-            while w > j:
-                loc = _local(q_keys[t])
-                word = bm[b, loc >> 6]
-                rank = start + bpre[b, loc >> 6] + _popcount(word & ((1 << (loc & 63)) - 1))
-                seen_bit = (word >> (loc & 63)) & 1
-                while j >= rank + seen_bit:
-                    vals[w] = vals[j]
-                    w -= 1
-                    j -= 1
-                if seen_bit:
-                    vals[w] = fuse_fast(method, vals[j], True, q_p[t], lg[t - m], a, lo, hi)
-                    j -= 1
-                else:
-                    vals[w] = fuse_fast(method, 0.0, False, q_p[t], lg[t - m], a, lo, hi)
-                w -= 1
-                t -= 1
-            for t2 in range(t, m - 1, -1):
-                loc = _local(q_keys[t2])
-                word = bm[b, loc >> 6]
-                pos = start + bpre[b, loc >> 6] + _popcount(word & ((1 << (loc & 63)) - 1))
-                vals[pos] = fuse_fast(method, vals[pos], True, q_p[t2], lg[t2 - m], a, lo, hi)
-            for t2 in range(m, e):
-                loc = _local(q_keys[t2])
-                bm[b, loc >> 6] |= 1 << (loc & 63)
-        if fresh:
-            total = 0
-            for wd in range(8):
-                bpre[b, wd] = total
-                total += _popcount(bm[b, wd])
-            bcount[b] = c + fresh
-            state[S_VOXELS] += fresh
         counts[0] += e - m
         counts[1] += fresh
         m = e
