@@ -649,11 +649,15 @@ def cone_kernel(
                     c = active[t]
                     if ck1[c] < klo or ck0[c] > klo + 7:
                         continue
+                    # In scalars: the stores below might alias the column arrays, which would reload them per voxel.
+                    wxy2 = cwxy2[c]
+                    txy = ctxy[c]
+                    base = cbase[c] + OFFSET
                     for k in range(max(ck0[c], klo), min(ck1[c], klo + 7) + 1):
-                        vwxy2[nv] = cwxy2[c]
-                        vtxy[nv] = ctxy[c]
+                        vwxy2[nv] = wxy2
+                        vtxy[nv] = txy
                         vwz[nv] = (k + 0.5) * res - az
-                        out_keys[n + nv] = cbase[c] | (k + OFFSET)
+                        out_keys[n + nv] = base + k
                         nv += 1
                 # Specialised with constants for the common models, so that the loop has no branch left with a
                 # library call in it (acos, exp) and compiles to vector instructions; the values are the same.
