@@ -99,7 +99,9 @@ def test_spread_evidence_lies_between_one_half_and_the_bounded_models(
 ) -> None:
     beta = math.radians(beam_deg) / 2
     kw: dict[str, Any] = {"reading": reading, "tolerance": 0.05, "max_range": 5.0, "half_angle": beta}
-    r, alpha = (reading - 0.05) + 0.1 * r_frac, alpha_frac * beta  # in the band, inside the cone
+    # In the band, inside the cone: r within [A - 0.05, A + 0.05], clipped so that rounding (A - 0.05) + 0.1 cannot
+    # step past the band's end (3.05 + 1 ulp is outside it, and rightly so).
+    r, alpha = min((reading - 0.05) + 0.1 * r_frac, reading + 0.05), alpha_frac * beta
     p_b, reg = occupancy(r, alpha, **kw, model="bounded")
     p_s, _ = occupancy(r, alpha, **kw, model=Spread(footprint_m=footprint))
     assert int(reg) == 1 and 0.5 <= float(p_s) <= float(p_b) + 1e-12
