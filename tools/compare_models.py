@@ -6,18 +6,23 @@ seeded_scan`, held-out stops left out) and each variant builds the sonar, IR and
 experiment's :func:`~rescuemap.experiment.evaluate.truth_metrics`: coverage-aware F1 against the
 visible-surface mask of both sensors (``f1``, ``precision``, ``completeness``, ``pr_auc``) and against the
 map's own sensor's mask (``f1_own``, ``precision_own``, ``completeness_own``, ``pr_auc_own``: what the issue's
-per-sensor targets are judged on), and the held-out beams' ``false_free_rate``.
+per-sensor targets are judged on), and the held-out beams' ``false_free_rate``. Each map is judged at the
+occupied threshold its preset exports (``threshold``: 0.7 for ``default`` and ``spread``,
+:func:`~rescuemap.mapping.presets.occupied_threshold`; 0.5 for the rest), as the experiment judges it; F1 at
+0.5 is kept beside it for comparison (``f1_at_0.5``, ``f1_own_at_0.5``).
 
 Writes one JSON line per map to ``--out`` as it goes; a run given an ``--out`` that holds lines already goes
 on with it, skipping the maps there (the same raster and grid only: another one is refused), so an interrupted
 run, or one with more ``--variants`` or seeds, redoes nothing. Then prints the table of means over the arena x
-position x seed cells, with the paired difference of each variant's F1 (both masks) minus the dumb method's
-and OctoMap's (``constant``) and its 95 % bootstrap interval (:func:`~rescuemap.experiment.stats.paired`), and
-the per-cell check of the issue's target: in how many arena x position x sensor cells the default beats
-``dumb`` and ``constant`` with the interval over the seeds above zero (a cell of one seed claims nothing).
+position x seed cells, each with its 95 % bootstrap interval over the cells (:func:`~rescuemap.experiment.
+stats.mean_ci`), the paired difference of each variant's F1 (both masks, and own) minus the dumb method's and
+OctoMap's (``constant``) and its interval (:func:`~rescuemap.experiment.stats.paired`), the per-cell check of the
+issue's target: in how many arena x position x sensor cells each candidate (``default``, ``spread``) beats
+``dumb`` and ``constant`` with the interval over the seeds above zero (a cell of one seed claims nothing), and
+the issue's accuracy targets per arena.
 
     python tools/compare_models.py --out models.jsonl [--seeds 5] [--resolution 0.02] [--step-factor 1]
-        [--arenas yellow,orange,red] [--positions 1,2,3] [--variants default,dumb,constant]
+        [--arenas yellow,orange,red] [--positions 1,2,3] [--variants dumb,default,spread,constant]
 """
 
 from __future__ import annotations
@@ -35,10 +40,12 @@ import numpy as np
 from rescuemap.agent.scan import build_map
 from rescuemap.experiment.config import ExperimentConfig
 from rescuemap.experiment.evaluate import truth_metrics
-from rescuemap.experiment.stats import paired
+from rescuemap.experiment.stats import mean_ci, paired
+from rescuemap.experiment.visibility import VISIBILITY_VERSION
 from rescuemap.experiment.work import make_truth, make_visibility, map_bounds, scan_position, seeded_scan
 from rescuemap.mapping.fusion import Bayes, Dumb, Fusion, LogOdds
 from rescuemap.mapping.models import DEFAULT_MODEL
+from rescuemap.mapping.presets import occupied_threshold
 
 #: variant -> (fusion, sensor model): the thesis's methods beside log-odds with each model; ``default`` is the
 #: shipped default model (:data:`~rescuemap.mapping.models.DEFAULT_MODEL`), whichever it is.
@@ -51,10 +58,17 @@ VARIANTS: dict[str, tuple[Fusion, str]] = {
     "constant": (LogOdds(), "constant"),
     "logodds_elfes": (LogOdds(), "elfes"),
     "logodds_learned": (LogOdds(), "learned"),
+    "spread": (LogOdds(), "spread"),
 }
 SENSORS = ("sonar", "ir", "both")
 #: The variants the default is compared with, cell by cell (the issue's target).
 RIVALS = ("dumb", "constant")
+#: The variants that may become the default, each checked against the rivals and the targets.
+CANDIDATES = ("default", "spread")
+#: The issue's targets: the F1 (against the own mask) each sensor's maps must reach, and the false-free rate
+#: no map may exceed.
+F1_TARGET = {"ir": 0.95, "sonar": 0.85, "both": 0.90}
+FALSE_FREE_TARGET = 0.01
 #: The fewest seeds a cell's claim rests on (one seed's "interval" is its one difference).
 MIN_SEEDS = 2
 #: The scenes the shipped learned model was fitted on (its file's ``fit.train``): its scores there are not
@@ -96,6 +110,11 @@ def run(out: Path, *, arenas: list[str], positions: list[str] | None, variants: 
     grids = {(r["step_factor"], r["resolution_m"]) for r in done}
     if grids - {(step_factor, resolution_m)}:
         raise SystemExit(f"{out} holds rows of another raster or grid {sorted(grids)}: use another --out")
+    # Rows judged against older masks (or at 0.5 whatever the preset) measure something else: not mixed in.
+    versions = {r.get("visibility_version") for r in done}
+    if versions - {VISIBILITY_VERSION}:
+        raise SystemExit(f"{out} holds rows judged against visibility versions {sorted(map(str, versions))}, "
+                         f"not {VISIBILITY_VERSION}: use another --out")  # fmt: skip
     have = {_cell(r) for r in done if _current(r)}
     if done and not out.read_text().endswith("\n"):  # a line cut short: start the next one on its own
         out.write_text("\n".join(json.dumps(r) for r in done) + "\n")
@@ -121,13 +140,17 @@ def run(out: Path, *, arenas: list[str], positions: list[str] | None, variants: 
                     if seed not in seeded:
                         seeded = {seed: seeded_scan(cfg, scan, seed)}
                     fusion, model = VARIANTS[variant]
+                    threshold = occupied_threshold(fusion.name, model)
                     m = build_map(seeded[seed], sensor, ideal=False, fusion=fusion, specs=dict(cfg.specs),
                                   resolution_m=resolution_m, model=model, bounds_m=bounds)  # fmt: skip
-                    j = truth_metrics(m, truth, vis, tolerance_voxels=cfg.evaluation.tolerance_voxels, sensor=sensor)
+                    j = truth_metrics(m, truth, vis, threshold=threshold,
+                                      tolerance_voxels=cfg.evaluation.tolerance_voxels, sensor=sensor)  # fmt: skip
                     t = j.truth.to_dict()
                     row = {"arena": arena, "position": position, "seed": seed, "sensor": sensor, "variant": variant,
                            "sensor_model": model, "step_factor": step_factor, "resolution_m": resolution_m,
+                           "visibility_version": VISIBILITY_VERSION, "threshold": threshold,
                            **{k: t[k] for k in TRUTH_KEYS}, "false_free_rate": j.heldout.false_free_rate,
+                           "f1_at_0.5": j.curve.at(0.5)["f1"], "f1_own_at_0.5": j.own_curve.at(0.5)["f1"],
                            "heldout_for_learned": (arena, position) not in TRAINED}  # fmt: skip
                     f.write(json.dumps(row) + "\n")
                     f.flush()
@@ -140,60 +163,68 @@ def _diff(p: Any, digits: int = 3) -> str:
     return f"{d.mean:+.{digits}f} [{d.lo:+.{digits}f}, {d.hi:+.{digits}f}]"
 
 
+#: The summary's figures, each a mean with its interval over the cells: (row key, column title, digits).
+FIGURES = (("f1_own", "F1 own", 3), ("f1", "F1", 3), ("precision_own", "precision own", 3),
+           ("completeness_own", "completeness own", 3), ("pr_auc_own", "pr_auc own", 3),
+           ("false_free_rate", "false_free_rate", 4), ("f1_own_at_0.5", "F1 own at 0.5", 3),
+           ("f1_at_0.5", "F1 at 0.5", 3))  # fmt: skip
+Value = dict[tuple[str, str, int, str, str], dict[str, Any]]
+
+
 def summarise(path: Path, heldout_only: bool, variants: list[str]) -> None:
-    rows = [r for r in _read(path) if _current(r)]
+    rows = [r for r in _read(path) if _current(r) and r["variant"] in variants]
     if heldout_only:
         rows = [r for r in rows if r["heldout_for_learned"]]
     by: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
-    value: dict[tuple[str, str, int, str, str], dict[str, Any]] = {}
+    value: Value = {}
     for r in rows:
         by[r["variant"], r["sensor"]].append(r)
         value[_cell(r)] = r
     n_cells = len({(r["arena"], r["position"], r["seed"]) for r in rows})
     print(f"means over {n_cells} arena x position x seed cells (step factor "
-          f"{sorted({r['step_factor'] for r in rows})}, {sorted({r['resolution_m'] for r in rows})} m)")  # fmt: skip
-    print(
-        "| variant | sensor | F1 | F1 own | precision | precision own | completeness | completeness own | "
-        "pr_auc | pr_auc own | false_free_rate | F1 − dumb | F1 own − dumb | F1 − constant | F1 own − constant |"
-    )
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+          f"{sorted({r['step_factor'] for r in rows})}, {sorted({r['resolution_m'] for r in rows})} m), "
+          "each with its 95 % bootstrap interval over the cells; differences paired over the cells")  # fmt: skip
+    diff_cols = [f"{name} − {rival}" for rival in RIVALS for name in ("F1 own", "F1")]
+    titles = [t for _, t, _ in FIGURES] + diff_cols
+    print("| variant | sensor | threshold | " + " | ".join(titles) + " |")
+    print("|---|---|---|" + "---|" * len(titles))
     for variant in [v for v in VARIANTS if v in variants]:
         for sensor in SENSORS:
             rs = by[variant, sensor]
             if not rs:
                 continue
-            mean = {k: float(np.nanmean([r[k] for r in rs])) for k in (*TRUTH_KEYS, "false_free_rate")}
+            figures = [mean_ci([r[k] for r in rs]).text(digits) for k, _, digits in FIGURES]
             diffs = []
             for rival in RIVALS:
                 found = [(r, value.get((*_cell(r)[:4], rival))) for r in rs]
                 pairs = [(r, o) for r, o in found if o is not None]
                 diffs += [_diff(paired([r[k] for r, _ in pairs], [o[k] for _, o in pairs])) if pairs else ""
-                          for k in ("f1", "f1_own")]  # fmt: skip
-            print(f"| {variant} | {sensor} | {mean['f1']:.3f} | {mean['f1_own']:.3f} | {mean['precision']:.3f} | "
-                  f"{mean['precision_own']:.3f} | {mean['completeness']:.3f} | {mean['completeness_own']:.3f} | "
-                  f"{mean['pr_auc']:.3f} | {mean['pr_auc_own']:.3f} | {mean['false_free_rate']:.4f} | "
-                  f"{' | '.join(diffs)} |")  # fmt: skip
-    _per_cell(rows, value)
+                          for k in ("f1_own", "f1")]  # fmt: skip
+            thresholds = "/".join(f"{t:g}" for t in sorted({r["threshold"] for r in rs}))
+            print(f"| {variant} | {sensor} | {thresholds} | {' | '.join(figures)} | {' | '.join(diffs)} |")
+    for candidate in CANDIDATES:
+        _per_cell(rows, value, candidate)
+        _targets(rows, candidate)
 
 
-def _per_cell(rows: list[dict[str, Any]], value: dict[tuple[str, str, int, str, str], dict[str, Any]]) -> None:
-    """The issue's target, cell by cell: the default against each rival in every arena x position x sensor cell,
-    paired over the seeds, the claim holding where the interval lies above zero."""
-    cells = sorted({(r["arena"], r["position"], r["sensor"]) for r in rows if r["variant"] == "default"})
+def _per_cell(rows: list[dict[str, Any]], value: Value, candidate: str) -> None:
+    """The issue's target, cell by cell: ``candidate`` against each rival in every arena x position x sensor
+    cell, paired over the seeds, the claim holding where the interval lies above zero."""
+    cells = sorted({(r["arena"], r["position"], r["sensor"]) for r in rows if r["variant"] == candidate})
     if not cells:
         return
-    print("\ndefault against its rivals per arena x position x sensor cell (paired over seeds, 95 % bootstrap):")
-    print("| arena | position | sensor | seeds | default F1 own | " + " | ".join(
-        f"F1 − {r} | F1 own − {r}" for r in RIVALS) + " |")  # fmt: skip
+    print(f"\n{candidate} against its rivals per arena x position x sensor cell (paired over seeds, 95 % bootstrap):")
+    print(f"| arena | position | sensor | seeds | {candidate} F1 own | " + " | ".join(
+        f"F1 own − {r} | F1 − {r}" for r in RIVALS) + " |")  # fmt: skip
     print("|---|---|---|---|---|" + "---|---|" * len(RIVALS))
-    held = {(rival, k): 0 for rival in RIVALS for k in ("f1", "f1_own")}
+    held = {(rival, k): 0 for rival in RIVALS for k in ("f1_own", "f1")}
     for arena, position, sensor in cells:
-        seeds = sorted(s for (a, p, s, se, v) in value if (a, p, se, v) == (arena, position, sensor, "default"))
-        mine = [value[arena, position, s, sensor, "default"] for s in seeds]
+        seeds = sorted(s for (a, p, s, se, v) in value if (a, p, se, v) == (arena, position, sensor, candidate))
+        mine = [value[arena, position, s, sensor, candidate] for s in seeds]
         out = []
         for rival in RIVALS:
             theirs = [value.get((arena, position, s, sensor, rival)) for s in seeds]
-            for k in ("f1", "f1_own"):
+            for k in ("f1_own", "f1"):
                 if any(t is None for t in theirs):
                     out.append("")
                     continue
@@ -204,7 +235,30 @@ def _per_cell(rows: list[dict[str, Any]], value: dict[tuple[str, str, int, str, 
         f1_own = float(np.mean([m["f1_own"] for m in mine]))
         print(f"| {arena} | {position} | {sensor} | {len(seeds)} | {f1_own:.3f} | {' | '.join(out)} |")
     for (rival, k), n in held.items():
-        print(f"default beats {rival} in {k} with the interval above zero in {n} of {len(cells)} cells")
+        print(f"{candidate} beats {rival} in {k} with the interval above zero in {n} of {len(cells)} cells")
+
+
+def _targets(rows: list[dict[str, Any]], candidate: str) -> None:
+    """The issue's accuracy targets for ``candidate``, arena by arena (the issue asks them of every arena): the
+    mean F1 against the own mask with its interval over the arena's position x seed cells, and the false-free
+    rate."""
+    mine = [r for r in rows if r["variant"] == candidate]
+    if not mine:
+        return
+    print(f"\n{candidate} against the issue's targets (F1 own: ir >= {F1_TARGET['ir']}, sonar >= "
+          f"{F1_TARGET['sonar']}, both >= {F1_TARGET['both']}; false_free_rate <= {FALSE_FREE_TARGET}):")  # fmt: skip
+    print("| arena | sensor | cells | F1 own | F1 target | false_free_rate | false-free target |")
+    print("|---|---|---|---|---|---|---|")
+    for arena in sorted({r["arena"] for r in mine}):
+        for sensor in SENSORS:
+            rs = [r for r in mine if (r["arena"], r["sensor"]) == (arena, sensor)]
+            if not rs:
+                continue
+            f1 = mean_ci([r["f1_own"] for r in rs])
+            ffr = mean_ci([r["false_free_rate"] for r in rs])
+            f1_met = "met" if f1.mean >= F1_TARGET[sensor] else "not met"
+            ffr_met = "met" if ffr.mean <= FALSE_FREE_TARGET else "not met"
+            print(f"| {arena} | {sensor} | {len(rs)} | {f1.text()} | {f1_met} | {ffr.text(4)} | {ffr_met} |")
 
 
 def _names(text: str) -> list[str]:

@@ -254,12 +254,14 @@ class RangeCounts(Keyed):
 @dataclass(frozen=True)
 class Judgement:
     """Everything :func:`truth_metrics` finds about one map: the metrics, the held-out beams' verdict, the
-    counts by range, and the curve over every threshold."""
+    counts by range, and the curves over every threshold, against the mask of both sensors (``curve``) and
+    against the map's sensor's own mask (``own_curve``; the same curve for a map of both)."""
 
     truth: TruthMetrics
     heldout: HeldoutRecord
     ranges: RangeCounts
     curve: ThresholdCurve
+    own_curve: ThresholdCurve
 
 
 def map_sensor(m: VoxelMap) -> str:
@@ -387,7 +389,7 @@ def truth_metrics(
     mask_ranges = _derived(vis, ("mask ranges", sensor), lambda: _ranges(vis, sensor, mask_c))
     rng = by_range(_ranges(vis, sensor, occ_c), correct[occupied], mask_ranges, covered, max_range_m=max_range_m)
     ranges = RangeCounts(*(tuple(int(v) for v in rng[k]) for k in ("occupied", "correct", "mask", "covered")))
-    return Judgement(metrics, heldout, ranges, curve)
+    return Judgement(metrics, heldout, ranges, curve, own)
 
 
 #: The priors of the thesis's statistic against the prior (:func:`thesis_by_prior`).

@@ -6,7 +6,8 @@ differences (the mask of both sensors and each sensor's own) and each sensor's f
 foreign file raises :class:`~rescuemap.errors.MapFormatError` naming it. Older versions are refused, naming
 what they lack: version 1 kept one mean origin instead of the stops' frames (its maps' ranges would be measured
 from the wrong place), version 2 only the mask of both sensors (a map of one sensor could not be judged against
-what that sensor could see).
+what that sensor could see), version 3 masks from every stop, held-out ones included (a voxel only a held-out
+stop saw, which no map could hold, counted as missed).
 """
 
 from __future__ import annotations
@@ -33,11 +34,12 @@ __all__ = [
 ]
 
 VISIBILITY_FORMAT = "rescuemap-visibility"
-VISIBILITY_VERSION = 3
+VISIBILITY_VERSION = 4
 #: What each older version lacks, for the error that refuses it.
 _OLD_VERSIONS = {
     1: "the stops' frames (it kept one mean origin)",
     2: "each sensor's own mask (it kept only the mask of both sensors)",
+    3: "masks of the mapped stops alone (its masks held what only the held-out stops saw)",
 }
 #: The sensors whose frames at each stop a visibility keeps, in the order of its ``stop_*`` arrays' first axis.
 STOP_SENSORS = ("sonar", "ir")
@@ -51,8 +53,8 @@ class Visibility:
     """A position's visible-surface masks and held-out beams on a grid of ``resolution_m``.
 
     Attributes:
-        mask: (m,) sorted keys of the true surface voxels the ideal rays of the whole sweep hit, both sensors'
-            (the union of the two below).
+        mask: (m,) sorted keys of the true surface voxels the ideal rays of the mapped stops (every stop but
+            the held-out ones: what the maps are built from) hit, both sensors' (the union of the two below).
         mask_sonar: sorted keys of those the sonar's rays (its whole bundle) hit: the sonar's own mask.
         mask_ir: sorted keys of those the IR's rays hit: the IR's own mask.
         free: (f,) sorted keys the held-out stops' rays cross before their hits (truly free; a seeded sample of

@@ -1,12 +1,13 @@
-"""What the robot could have seen from a position: the ideal rays of its whole PTZ sweep, cast in the simulator.
+"""What the robot could have seen from a position: the ideal rays of its PTZ sweep, cast in the simulator.
 
 The metrics of :mod:`.metrics` judge a map against what its scan could see, not against what the map happens to
 hold. This module casts, in MuJoCo, every ray of both sensors at every stop of a scan (the sonar's whole ray
 bundle, :func:`~rescuemap.sim.rangefinders.cone_directions`, and the IR ray), as the ideal sensors would, and
 turns the hits into voxel keys on the map's grid:
 
-* :func:`visible_surface`: the *visible-surface mask*, the true surface voxels the rays hit within the sensors'
-  range: of both sensors' rays, and each sensor's *own mask* of its rays alone (a hit point is moved
+* :func:`visible_surface`: the *visible-surface mask*, the true surface voxels the rays of the mapped stops (all
+  but the held-out ones) hit within the sensors' range: of both sensors' rays, and each sensor's *own mask* of
+  its rays alone (a hit point is moved
   ``res / 20`` on along its ray, into the solid, as the truth's surface samples are moved into theirs, so that
   a face on a voxel boundary belongs to the solid's voxel);
 * :func:`heldout_voxels`: for the rays of the held-out stops, the voxels they cross before their hits (truly
@@ -202,10 +203,11 @@ def visibility(
     max_free: int = MAX_FREE,
     seed: int = 0,
 ) -> Visibility:
-    """What ``scan`` could see, on ``truth``'s grid: the mask from every stop's rays (and each sensor's own
-    mask, from its rays alone), the held-out voxels from
-    the rays of the held-out stops (:func:`heldout_stops`) inside the truth's grid (the maps' box), the free ones
-    sampled down to ``max_free``, and both sensors' frames at every stop (what the ranges are measured from).
+    """What ``scan``'s maps could see, on ``truth``'s grid: the mask from the rays of the stops the maps are
+    built from, every stop but the held-out ones (and each sensor's own mask, from its rays alone), the held-out
+    voxels from the rays of the held-out stops (:func:`heldout_stops`) inside the truth's grid (the maps' box),
+    the free ones sampled down to ``max_free``, and both sensors' frames at every stop (what the ranges are
+    measured from).
 
     Raises:
         ConfigError: ``heldout_every`` below 2 or ``max_free`` below 1.
@@ -221,8 +223,10 @@ def visibility(
     if free.size > max_free:
         pick = np.random.default_rng(seed).choice(free.size, size=max_free, replace=False)
         free = np.sort(free[pick])
-    # The mask of both is the union of the two own masks: a key's membership does not depend on the other rays.
-    own = {name: visible_surface(r, truth) for name, r in per_sensor.items()}
+    # The masks are what the maps' own stops saw: the maps are built without the held-out stops, and a voxel
+    # only a held-out stop saw is one no map could hold (an ideal map would score it as missed). The mask of
+    # both is the union of the two own masks: a key's membership does not depend on the other rays.
+    own = {name: visible_surface(r.select(~held[r.stop]), truth) for name, r in per_sensor.items()}
     return Visibility(
         resolution_m=truth.resolution_m,
         mask=union_keys(own["sonar"], own["ir"]),
