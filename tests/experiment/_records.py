@@ -83,7 +83,7 @@ def run_record(
     return RunRecord(
         name=key.name, arena_seed=arena_seed, seed=seed, position=position, sensor=sensor, method=method,
         variant=variant, sensor_model="bounded" if variant.endswith("bounded") else "murphy",
-        ir_angular_term=0 if variant.endswith("ir_literal") else 1, threshold_operator="P > 0.5",
+        ir_angular_term=0 if variant.endswith("ir_literal") else 1, threshold_operator="P > 0.5", threshold=0.5,
         reference_error_model=REFERENCE_ERROR_MODEL, fusion=make_fusion(method),
         reference=map_record(map_file(key.cell, "reference"), 0.9, counted=False, curve=curve),
         noisy=map_record(map_file(key.name, "noisy") if seed == 0 else "", f1, precision, completeness=completeness,

@@ -22,6 +22,7 @@ from rescuemap.experiment.config import (
     parse_config,
 )
 from rescuemap.mapping.fusion import Bayes, LogOdds
+from rescuemap.mapping.models import DEFAULT_MODEL
 from rescuemap.mapping.sensors import IR, SONAR
 
 
@@ -44,8 +45,11 @@ def test_default_toml_marks_every_key_and_parses_back_to_the_defaults() -> None:
     assert parse_config(text) == ExperimentConfig()
     data = tomllib.loads(text)
     lines = [ln for ln in text.splitlines() if "=" in ln and not ln.startswith("#")]
-    assert len(lines) == sum(len(t) for t in data.values()) == len(PROVENANCE)
-    for ln in lines:
+    # The one unset key (TOML has no null), commented out with its provenance: each map at its preset's.
+    unset = [ln for ln in text.splitlines() if ln.startswith("# threshold = 0.5")]
+    assert len(unset) == 1 and "preset's export threshold" in unset[0]
+    assert len(lines) == sum(len(t) for t in data.values()) == len(PROVENANCE) - 1
+    for ln in lines + unset:
         assert "# thesis:" in ln or "# ours:" in ln, ln
     assert "step_rad = 0.043" in text and "# ours: half the sonar beam" in text
     assert "max_range_m = 5.0" in text and "# thesis: Table 10" in text
@@ -120,6 +124,8 @@ def test_seeds_arena_seeds_and_heldout_stops_from_a_file(tmp_path: Path) -> None
         ("[experiment]\narena_seeds = 0\n", r"c\.toml:2: \[experiment\] arena_seeds must be within"),
         ("[evaluation]\nheldout_every = 1\n", r"c\.toml:2: \[evaluation\] heldout_every must be within \[2, 1000\]"),
         ("[evaluation]\nthreshold = 0.501\n", r"c\.toml:2: \[evaluation\] threshold must be a multiple of 0\.0025"),
+        ('[evaluation]\nthreshold = "preset"\n', r"c\.toml:2: \[evaluation\] threshold must be a number"),
+        ("[evaluation]\nthreshold = 1.0\n", r"c\.toml:2: \[evaluation\] threshold must be within \[0\.01, 0\.99\]"),
     ],
 )
 def test_bad_files_name_the_line_and_the_key(tmp_path: Path, text: str, match: str) -> None:
@@ -193,3 +199,17 @@ def test_tables_round_trip_to_the_same_configuration() -> None:
     assert config_from_dict(ExperimentConfig().quick().to_dict()) == ExperimentConfig().quick()
     with pytest.raises(ConfigError, match=r"results\.json: unknown key 'voxel' in \[map\]"):
         config_from_dict({"map": {"voxel": 1}}, "results.json")
+
+
+def test_each_map_is_judged_at_its_presets_threshold_unless_the_file_sets_one() -> None:
+    unset = ExperimentConfig().evaluation
+    assert unset.threshold is None
+    # The thesis's methods and the maps of no preset at 0.5; the default's and spread's maps at 0.7.
+    assert unset.threshold_for("bayes", "murphy") == unset.threshold_for("dumb", "murphy") == 0.5
+    assert unset.threshold_for("logodds", "constant") == 0.5
+    assert unset.threshold_for("logodds", DEFAULT_MODEL) == unset.threshold_for("logodds", "spread") == 0.7
+    fixed = parse_config("[evaluation]\nthreshold = 0.6\n").evaluation
+    assert fixed.threshold_for("bayes", "murphy") == fixed.threshold_for("logodds", DEFAULT_MODEL) == 0.6
+    # Unset survives the tables results.json holds (JSON null), and a set one too.
+    for c in (ExperimentConfig(), parse_config("[evaluation]\nthreshold = 0.6\n")):
+        assert config_from_dict(c.to_dict()) == c

@@ -36,7 +36,8 @@ from rescuemap.experiment.folder import ExperimentFolder
 from rescuemap.experiment.metrics import THRESHOLDS
 from rescuemap.experiment.records import REFERENCE_ERROR_MODEL
 from rescuemap.experiment.visible import heldout_stops
-from rescuemap.mapping.models import resolve_model
+from rescuemap.mapping.models import DEFAULT_MODEL, resolve_model
+from rescuemap.mapping.presets import occupied_threshold
 
 from .test_records import MAP_KEYS, RUN_KEYS, SCAN_KEYS
 
@@ -88,7 +89,7 @@ def _run_files(out: Path) -> list[Path]:
 def test_results_have_every_run_with_finite_figures_in_range(quick_run: tuple[Path, str]) -> None:
     out, _ = quick_run
     r = _results(out)
-    assert r["format"] == "rescuemap-experiment" and r["version"] == 3
+    assert r["format"] == "rescuemap-experiment" and r["version"] == 4
     runs, variants = r["runs"], r["variants"]
     # 27 cells of the thesis's runs and 24 of the variants, each with --quick's two noise seeds.
     from rescuemap.experiment.plan import EXTRA_VARIANTS
@@ -151,7 +152,10 @@ def test_every_record_discloses_how_it_was_made(quick_run: tuple[Path, str]) -> 
     out, _ = quick_run
     r = _results(out)
     for x in r["runs"] + r["variants"]:
-        assert x["threshold_operator"] == "P > 0.5", x["name"]
+        # Judged at its preset's export threshold: the thesis's methods at 0.5, the default's maps at 0.7.
+        t = occupied_threshold(x["fusion"]["name"], x["sensor_model"])
+        assert x["threshold"] == t and x["threshold_operator"] == f"P > {t}", x["name"]
+        assert t == (0.7 if x["variant"] == "default" or x["variant"] == f"logodds_{DEFAULT_MODEL}" else 0.5)
         assert x["reference_error_model"] == REFERENCE_ERROR_MODEL, x["name"]
         # Our IR model keeps the angular term; the variant of the thesis's literal IR model sets it to 0.
         assert x["ir_angular_term"] == (0 if x["variant"] == "bayes_ir_literal" else 1), x["name"]

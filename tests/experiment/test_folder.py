@@ -92,7 +92,7 @@ def test_the_manifest_is_written_first_and_checked_on_resume(tmp_path: Path) -> 
     folder = ExperimentFolder(tmp_path)
     folder.start(CONFIG, ["a0_p1_ir_dumb_s0"], resume=False)
     manifest = json.loads(folder.manifest.read_text())
-    assert manifest["format"] == "rescuemap-experiment" and manifest["version"] == 3
+    assert manifest["format"] == "rescuemap-experiment" and manifest["version"] == 4
     assert manifest["config_sha256"] == config_digest(CONFIG) and manifest["runs"] == ["a0_p1_ir_dumb_s0"]
     folder.start(CONFIG, ["a0_p1_ir_dumb_s0"], resume=True)  # the same experiment: goes on
     with pytest.raises(ConfigError, match="already holds an experiment: pass --resume"):
@@ -102,8 +102,8 @@ def test_the_manifest_is_written_first_and_checked_on_resume(tmp_path: Path) -> 
     with pytest.raises(ConfigError, match="run with another configuration"):  # more seeds: another experiment
         folder.start(replace(CONFIG, noise=replace(CONFIG.noise, seeds=3)), [], resume=True)
     # The same configuration in an older format (its records lack keys this version writes): refused first.
-    folder.manifest.write_text(json.dumps({**manifest, "version": 2}))
-    with pytest.raises(ConfigError, match="written in format version 2, this is version 3; use another --out"):
+    folder.manifest.write_text(json.dumps({**manifest, "version": 3}))
+    with pytest.raises(ConfigError, match="written in format version 3, this is version 4; use another --out"):
         folder.start(CONFIG, ["a0_p1_ir_dumb_s0"], resume=True)
     folder.manifest.write_text("{")
     with pytest.raises(ConfigError, match=r"manifest\.json: unreadable manifest"):

@@ -1,4 +1,4 @@
-"""The typed records from run to report: the JSON keys of the files (format version 3), a lossless round trip,
+"""The typed records from run to report: the JSON keys of the files (format version 4), a lossless round trip,
 strict reading."""
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ _PER_VOXEL = slice(MAP_KEYS.index("readings_per_voxel_histogram"), MAP_KEYS.inde
 #: ``abs_error_mean_by_prior`` at the end). The reference map has no readings-per-voxel figures.
 RUN_KEYS = [
     "name", "arena_seed", "seed", "position", "sensor", "method", "variant", "sensor_model", "ir_angular_term",
-    "threshold_operator", "reference_error_model", "fusion",
+    "threshold_operator", "threshold", "reference_error_model", "fusion",
     *(f"reference_{k}" for k in MAP_KEYS[: _PER_VOXEL.start] + MAP_KEYS[_PER_VOXEL.stop :]),
     *MAP_KEYS,
     "common_voxels", "abs_error_mean", "abs_error_std", "only_noisy_voxels", "only_reference_voxels",
@@ -97,7 +97,7 @@ def _results() -> Results:
 def test_the_keys_are_those_of_the_files() -> None:
     results = _results()
     d = results.to_dict()
-    assert list(d) == RESULTS_KEYS and d["format"] == "rescuemap-experiment" and d["version"] == 3
+    assert list(d) == RESULTS_KEYS and d["format"] == "rescuemap-experiment" and d["version"] == 4
     assert list(d["runs"][0]) == RUN_KEYS
     assert list(d["runs"][1]) == [*RUN_KEYS, "abs_error_mean_by_prior"]  # a Bayesian run: the statistic by prior
     # A run's own file holds its F1 curves, where results.json holds the F1 at the held-out threshold.
@@ -108,7 +108,7 @@ def test_the_keys_are_those_of_the_files() -> None:
     every_map_key = [*MAP_KEYS[:at], "f1_curve", *MAP_KEYS[at:]]
     assert MapRecord.keys() == every_map_key
     assert RunRecord.keys() == [
-        *RUN_KEYS[:12], *(f"reference_{k}" for k in every_map_key), *every_map_key, *RUN_KEYS[-7:],
+        *RUN_KEYS[:13], *(f"reference_{k}" for k in every_map_key), *every_map_key, *RUN_KEYS[-7:],
         "abs_error_mean_by_prior",
     ]  # fmt: skip
     assert list(d["scans"][0]) == SCAN_KEYS

@@ -47,10 +47,13 @@ def test_the_file_keeps_every_mask(tmp_path: Path) -> None:
     w = load_visibility(save_visibility(v, tmp_path / "v.npz"))
     for name in ("mask", "mask_sonar", "mask_ir", "free", "occupied", "stop_origins_m", "stop_axes"):
         np.testing.assert_array_equal(getattr(w, name), getattr(v, name))
-    assert (w.resolution_m, w.heldout_every) == (0.02, 5) and VISIBILITY_VERSION == 3
+    assert (w.resolution_m, w.heldout_every) == (0.02, 5) and VISIBILITY_VERSION == 4
 
 
-@pytest.mark.parametrize(("version", "lacks"), [(1, "the stops' frames"), (2, "each sensor's own mask")])
+@pytest.mark.parametrize(
+    ("version", "lacks"),
+    [(1, "the stops' frames"), (2, "each sensor's own mask"), (3, "masks of the mapped stops alone")],
+)
 def test_older_versions_are_refused_naming_what_they_lack(tmp_path: Path, version: int, lacks: str) -> None:
     v = _vis([10, 20, 30], [20, 40])
     path = save_visibility(v, tmp_path / "v.npz")
@@ -59,7 +62,7 @@ def test_older_versions_are_refused_naming_what_they_lack(tmp_path: Path, versio
     parts["version"] = np.array(version)
     old = tmp_path / "old.npz"
     np.savez(old, **parts)  # type: ignore[arg-type]
-    with pytest.raises(MapFormatError, match=rf"old.npz: visibility version {version} lacks {lacks}.*version 3"):
+    with pytest.raises(MapFormatError, match=rf"old.npz: visibility version {version} lacks {lacks}.*version 4"):
         load_visibility(old)
     parts["version"] = np.array(9)
     np.savez(old, **parts)  # type: ignore[arg-type]

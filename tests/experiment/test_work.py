@@ -20,6 +20,8 @@ from rescuemap.experiment.records import REFERENCE_ERROR_MODEL
 from rescuemap.experiment.visible import heldout_stops
 from rescuemap.experiment.work import make_truth, make_visibility, run_one, scan_position, scan_record, seeded_scan
 from rescuemap.mapping.fusion import Bayes
+from rescuemap.mapping.models import DEFAULT_MODEL
+from rescuemap.mapping.presets import occupied_threshold
 from rescuemap.mapping.readings import ReadingBatch
 from rescuemap.mapping.voxelmap import VoxelMap
 
@@ -109,6 +111,19 @@ def test_one_run_builds_saves_and_evaluates_its_two_maps(tmp_path: Path) -> None
     assert not (tmp_path / "maps" / "a0_p1_ir_dumb_s1_noisy.npz").exists()
     bounded = run_one(CONFIG, RunKey("1", "ir", "logodds", "logodds_bounded", model="bounded"), scan, truth, vis)
     assert bounded.sensor_model == "bounded"
+    # Each map is judged at the threshold its preset exports: the thesis's methods at 0.5, the default's map
+    # (log-odds with the default model) at 0.7, its F1 the curve's at 0.7 (index 280 of 0.0025 steps); a
+    # threshold in the configuration judges every map at it.
+    assert record.threshold == 0.5 and bounded.threshold == occupied_threshold("logodds", "bounded")
+    default = run_one(CONFIG, RunKey("1", "ir", "logodds", "default", "default"), scan, truth, vis)
+    assert default.sensor_model == DEFAULT_MODEL and default.threshold == 0.7
+    assert default.threshold_operator == "P > 0.7"
+    for part in (default.noisy, default.reference):  # both maps of the run, at the one threshold
+        assert part.f1_curve is not None and part.truth.f1 == part.f1_curve[280]
+    fixed = replace(CONFIG, evaluation=replace(CONFIG.evaluation, threshold=0.6))
+    at = run_one(fixed, RunKey("1", "ir", "logodds", "default", "default"), scan, truth, vis)
+    assert at.threshold == 0.6 and at.threshold_operator == "P > 0.6" and at.noisy.f1_curve is not None
+    assert at.noisy.truth.f1 == at.noisy.f1_curve[240]
     assert not (tmp_path / bounded.noisy.map).exists()  # no folder: not saved
     assert math.isfinite(bounded.noisy.truth.chamfer_mean_m)
     # The thesis's literal IR model (angular term 0) is disclosed in its record; a Bayesian run carries its

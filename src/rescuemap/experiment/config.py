@@ -30,6 +30,7 @@ from rescuemap.checks import check_choice, check_int, check_range
 from rescuemap.errors import ConfigError
 from rescuemap.mapping.fusion import METHODS, Bayes, Fusion, LogOdds, make_fusion
 from rescuemap.mapping.models import MODEL_CHOICES
+from rescuemap.mapping.presets import occupied_threshold
 from rescuemap.mapping.sensors import IR, SONAR, SensorSpec
 
 __all__ = [
@@ -144,24 +145,35 @@ class FusionConfig:
 
 @dataclass(frozen=True)
 class EvaluationConfig:
-    """Ground-truth metrics: P above ``threshold`` is occupied; a voxel is right within ``tolerance_voxels``.
+    """Ground-truth metrics: P above the threshold is occupied; a voxel is right within ``tolerance_voxels``.
+
+    ``threshold`` None (the default, no key in the file) judges each map at the occupied threshold its preset
+    exports (:meth:`threshold_for`): a map is judged as its user sees it. A number judges every map at it.
 
     Raises:
         ConfigError: a value is out of range.
     """
 
-    threshold: float = 0.5
+    threshold: float | None = None
     tolerance_voxels: int = 1
     heldout_every: int = 5
 
     def __post_init__(self) -> None:
-        check_range("[evaluation] threshold", self.threshold, 0.01, 0.99)
-        if abs(self.threshold * 400 - round(self.threshold * 400)) > 1e-9:
-            raise ConfigError(
-                f"[evaluation] threshold must be a multiple of 0.0025 (the curves' grid), got {self.threshold}"
-            )
+        if self.threshold is not None:
+            check_range("[evaluation] threshold", self.threshold, 0.01, 0.99)
+            if abs(self.threshold * 400 - round(self.threshold * 400)) > 1e-9:
+                raise ConfigError(
+                    f"[evaluation] threshold must be a multiple of 0.0025 (the curves' grid), got {self.threshold}"
+                )
         check_int("[evaluation] tolerance_voxels", self.tolerance_voxels, 0, 5)
         check_int("[evaluation] heldout_every", self.heldout_every, 2, 1000)
+
+    def threshold_for(self, method: str, model_name: str) -> float:
+        """The threshold a map of fusion ``method`` and sensor model ``model_name`` (resolved, not ``default``)
+        is judged at: the configured one, else its preset's occupied threshold
+        (:func:`~rescuemap.mapping.presets.occupied_threshold`: 0.7 for the default's and ``spread``'s maps,
+        0.5 for the thesis's methods and every map of no preset)."""
+        return occupied_threshold(method, model_name) if self.threshold is None else self.threshold
 
 
 @dataclass(frozen=True)
@@ -377,7 +389,11 @@ PROVENANCE: dict[tuple[str, str], tuple[str, str]] = {
     ("fusion", "extra_variants"): ("ours", "also run Bayes with prior 0.5 and log-odds with the bounded model"),
     ("fusion", "extra_seeds"): ("ours", "noise seeds of the extra variants: the first of [noise] seeds (time budget)"),
     ("fusion", "sensor_model"): ("thesis", "the inverse sensor model of the thesis's runs: Murphy's (3.4.2)"),
-    ("evaluation", "threshold"): ("ours", "occupied means P > threshold, free P <= threshold (everywhere)"),
+    ("evaluation", "threshold"): (
+        "ours",
+        "occupied means P > threshold, free P <= threshold; unset: each map at "
+        "its preset's export threshold (0.7 default and spread, else 0.5)",
+    ),
     ("evaluation", "tolerance_voxels"): ("ours", "a voxel this close to a true surface is right"),
     ("evaluation", "heldout_every"): ("ours", "every k-th PTZ stop is left out of the maps and judges them"),
 }
@@ -404,10 +420,12 @@ def default_toml(config: ExperimentConfig | None = None) -> str:
     ]
     for section, table in c.to_dict().items():
         lines += ["", f"[{section}]"]
-        width = max(len(f"{k} = {_toml_value(v)}") for k, v in table.items())
-        for k, v in table.items():
+        # TOML has no null: an unset value is shown commented out, with the value most maps take.
+        keys = {k: f"# {k} = 0.5" if v is None else f"{k} = {_toml_value(v)}" for k, v in table.items()}
+        width = max(len(line) for line in keys.values())
+        for k, line in keys.items():
             src, why = PROVENANCE[(section, k)]
-            lines.append(f"{f'{k} = {_toml_value(v)}':<{width}}  # {src}: {why}")
+            lines.append(f"{line:<{width}}  # {src}: {why}")
     return "\n".join(lines) + "\n"
 
 
@@ -438,7 +456,12 @@ _where = toml_where
 
 
 def _coerce(section: str, key: str, value: Any, default: Any) -> Any:
-    """``value`` in the type of ``default`` (ints are accepted for floats, lists become tuples)."""
+    """``value`` in the type of ``default`` (ints are accepted for floats, lists become tuples; a default of
+    None, an unset optional number, takes a number, or None from a results file's tables)."""
+    if default is None:
+        if value is None:
+            return None
+        default = 0.0
     if isinstance(default, (bool, str)):
         if type(value) is not type(default):
             raise ConfigError(f"[{section}] {key} must be a {type(default).__name__}, got {value!r}")

@@ -1,7 +1,7 @@
 """The experiment's records, from a run to the report: frozen dataclasses, written as the JSON objects of
-``runs/RUN.json``, ``scans/position_N.json`` and ``results.json`` (format ``rescuemap-experiment``, version 3:
-versions 1, before the honest metrics and the seeds, and 2, before the metrics against each sensor's own mask,
-are not read).
+``runs/RUN.json``, ``scans/position_N.json`` and ``results.json`` (format ``rescuemap-experiment``, version 4:
+versions 1, before the honest metrics and the seeds, 2, before the metrics against each sensor's own mask, and
+3, before each map was judged at its preset's threshold against masks of its own stops, are not read).
 
 The JSON is flat, as the report's tables read it: a run's record holds its test map's figures under their own
 names (``f1``), its reference map's under the same names prefixed (``reference_f1``), and the thesis's statistics
@@ -9,7 +9,7 @@ of the pair (``abs_error_mean``). The records name their keys once (:mod:`rescue
 ``Results.from_dict(results.to_dict()) == results`` and the keys are those the files have always had::
 
     RunRecord     name arena_seed seed position sensor method variant sensor_model ir_angular_term
-                  threshold_operator reference_error_model fusion
+                  threshold_operator threshold reference_error_model fusion
                   reference_<MapRecord keys>  <MapRecord keys>  <ThesisStats keys>  kl_to_reference
                   [abs_error_mean_by_prior: Bayes runs]
     MapRecord     <TruthMetrics keys> <HeldoutRecord keys> <RangeCounts keys> [f1_curve: run files]
@@ -59,7 +59,7 @@ __all__ = [
 
 #: The experiment's files (``manifest.json``, ``results.json``) carry this name and version.
 FORMAT_NAME = "rescuemap-experiment"
-FORMAT_VERSION = 3
+FORMAT_VERSION = 4
 
 
 def _position_json(name: str) -> int | str:
@@ -117,7 +117,9 @@ REFERENCE_ERROR_MODEL = "ideal readings of the same rays, sensor error E = 0 (du
 @dataclass(frozen=True)
 class RunRecord(Keyed):
     """A finished run: which one (:class:`~rescuemap.experiment.plan.RunKey`'s fields, the sensor model, the IR's
-    angular term, the threshold operator, the reference maps' error model and the fusion with its parameters,
+    angular term, the threshold operator and the threshold its maps were judged at (``threshold``: its
+    preset's, :meth:`~rescuemap.experiment.config.EvaluationConfig.threshold_for`, unless the configuration sets
+    one), the reference maps' error model and the fusion with its parameters,
     prior included), its reference map, its test map, the thesis's statistics of the two (and, for Bayes, the
     statistic at every prior of :data:`~rescuemap.experiment.evaluate.PRIORS`) and the KL divergence of the test
     map from its reference."""
@@ -129,9 +131,10 @@ class RunRecord(Keyed):
     sensor: str
     method: str
     variant: str
-    sensor_model: Literal["murphy", "bounded", "constant", "elfes", "learned"]
+    sensor_model: Literal["murphy", "bounded", "constant", "elfes", "learned", "spread"]
     ir_angular_term: int
     threshold_operator: str
+    threshold: float
     reference_error_model: str
     fusion: Fusion = field(metadata=codec(lambda f: f.to_dict(), make_fusion))
     reference: MapRecord = field(metadata=splice(MapRecord, "reference_"))

@@ -252,7 +252,8 @@ def run_one(
     specs = dict(config.specs)
     if key.ir_literal:
         specs["ir"] = replace(specs["ir"], angular_term=False)
-    threshold = config.evaluation.threshold
+    # Judged as its user sees it: at the threshold its preset exports (the thesis's methods at 0.5).
+    threshold = config.evaluation.threshold_for(fusion.name, model)
     seeded = seeded_scan(config, scan, key.seed, key.arena_seed)
 
     def build(ideal: bool, fuse_with: Fusion, **extra: Any) -> VoxelMap:
@@ -325,6 +326,7 @@ def run_one(
         sensor_model=model,  # type: ignore[arg-type]  # one of MODEL_NAMES: the config checked it
         ir_angular_term=int(specs["ir"].angular_term),
         threshold_operator=f"P > {threshold}",
+        threshold=threshold,
         reference_error_model=REFERENCE_ERROR_MODEL,
         fusion=fusion,
         reference=reference_record,

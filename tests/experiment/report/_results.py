@@ -73,7 +73,7 @@ def run(position: str, sensor: str, variant: str, seed: int) -> RunRecord:
     return RunRecord(
         name=name, arena_seed=0, seed=seed, position=position, sensor=sensor, method=method, variant=variant,
         sensor_model="bounded" if variant == "logodds_bounded" else "murphy",
-        ir_angular_term=0 if variant == "bayes_ir_literal" else 1, threshold_operator="P > 0.5",
+        ir_angular_term=0 if variant == "bayes_ir_literal" else 1, threshold_operator="P > 0.5", threshold=0.5,
         reference_error_model=REFERENCE_ERROR_MODEL, fusion=_fusion(variant),
         reference=map_record(f"a0_p{position}_{sensor}_{variant}_reference", 0.9, inverted),
         noisy=map_record(f"{name}_noisy", F1[variant] + 0.01 * seed, inverted, kept=seed == 0),

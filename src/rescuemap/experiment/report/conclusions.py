@@ -104,6 +104,21 @@ def prior_sentence(c: PriorCurve, digits: int = 4) -> str:
     )
 
 
+def thresholds_text(records: Sequence[RunRecord]) -> str:
+    """``0.5`` when every map was judged at it, else ``0.5 (0.7 for default, logodds_bounded)``: the threshold
+    most variants were judged at, then the others' (each the export threshold of its preset)."""
+    by: dict[float, list[str]] = {}
+    for r in records:
+        names = by.setdefault(r.threshold, [])
+        if r.variant not in names:
+            names.append(r.variant)
+    if not by:
+        return "0.5"
+    common = max(by, key=lambda t: len(by[t]))
+    others = "; ".join(f"{t:g} for {', '.join(v)}" for t, v in sorted(by.items()) if t != common)
+    return f"{common:g}" + (f" ({others}: their preset's export threshold)" if others else "")
+
+
 def draws_text(results: Results) -> str:
     """``4 draws (2 arena seeds × 2 noise seeds)``: what the intervals are over."""
     draws = {(r.arena_seed, r.seed) for r in results.records}
@@ -181,11 +196,12 @@ def _on(sensor: str, text: str | None) -> str | None:
 def _how_to_read(results: Results, config: ExperimentConfig) -> str:
     ops = sorted({r.threshold_operator for r in results.records})
     n = len({(r.arena_seed, r.seed) for r in results.records})
-    t = config.evaluation.threshold
+    t = thresholds_text(results.records)
     text = (
-        f"How to read the numbers. Occupied means P > {t:g} (threshold operator '{', '.join(ops) or f'P > {t:g}'}'); "
-        f"free P <= {t:g}; unknown, not in the map. Every figure is over {draws_text(results)}: a draw's value of "
-        f"a metric is its mean over the {len(config.positions)} positions, because the positions (cells) of one "
+        f"How to read the numbers. Occupied means P > {t} (threshold operator '{', '.join(ops) or f'P > {t}'}'); "
+        "free P <= the same threshold; unknown, not in the map. "
+        f"Every figure is over {draws_text(results)}: a draw's value of a metric is its mean over the "
+        f"{len(config.positions)} positions, because the positions (cells) of one "
         "arena share its walls and debris and are not independent samples; no interval is taken over them. A value "
         "reads 'mean [lo, hi]', the mean over the draws and its 95 % percentile bootstrap interval over the draws. "
         "Every 'A beats B' is a paired comparison, draw against draw: 'A beats B in k of n draws, difference d "

@@ -86,17 +86,18 @@ def map_grid(
     title: str,
     robot_xy: tuple[float, float] | None = None,
     budget: int = POINT_BUDGET,
-    threshold: float = 0.5,
+    threshold: float | Sequence[float] = 0.5,
 ) -> Path:
     """One PNG: a grid of oblique 3D views of the maps ``maps[row][col]`` (None leaves a cell empty), their
-    occupied voxels (P > ``threshold``).
+    occupied voxels (P > ``threshold``, or P > ``threshold[col]``: each column's own).
 
     Each view is an orthographic projection from the south-south-east, above, drawn far to near so that
     near voxels cover far ones; the robot is a red triangle.
     """
     rows, cols = len(maps), max(len(r) for r in maps)
     fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.4 * rows), squeeze=False)
-    norm = Normalize(threshold, 1.0)
+    ts = [float(threshold)] * cols if isinstance(threshold, int | float) else [float(t) for t in threshold]
+    norm = Normalize(min(ts), 1.0)
     for i, row in enumerate(maps):
         for j in range(cols):
             ax = axes[i][j]
@@ -106,8 +107,8 @@ def map_grid(
             if m is None:
                 ax.set_axis_off()
                 continue
-            pts, p = _points(m, budget, seed=i * cols + j, threshold=threshold)
-            occupied = int(np.count_nonzero(m.probabilities() > threshold))
+            pts, p = _points(m, budget, seed=i * cols + j, threshold=ts[j])
+            occupied = int(np.count_nonzero(m.probabilities() > ts[j]))
             if pts.size:
                 q = iso_projection(pts)
                 order = np.argsort(-q[:, 2], kind="stable")
@@ -188,7 +189,7 @@ def range_figure(
     path: Path,
     *,
     marks: Mapping[str, float],
-    threshold: float = 0.5,
+    threshold: float | str = 0.5,
 ) -> Path:
     """One PNG: precision, completeness and falsely occupied voxels per map against the range (metres, from the
     position's sensor origin), one column per sensor and one line per variant of ``pooled[(sensor, variant)]``;
@@ -222,7 +223,8 @@ def range_figure(
     first = next(iter(pooled.values()), None)
     if first is not None:
         axes[2][0].set_xticks(np.append(first.starts_m, first.starts_m[-1] + first.bin_m))
-    axes[0][0].set_ylabel(f"precision (occupied: P > {threshold:g})")
+    t = f"{threshold:g}" if isinstance(threshold, float | int) else threshold
+    axes[0][0].set_ylabel(f"precision (occupied: P > {t})")
     axes[1][0].set_ylabel("completeness")
     axes[2][0].set_ylabel("falsely occupied voxels per map")
     labels = [v for v in variants if v in handles]

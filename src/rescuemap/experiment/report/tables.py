@@ -13,7 +13,7 @@ import numpy as np
 from rescuemap.experiment.config import ExperimentConfig
 from rescuemap.experiment.evaluate import WEIGHTED_MEAN_FORMULA, ReadingsPerVoxel, weighted_mean
 from rescuemap.experiment.records import Results, RunRecord
-from rescuemap.experiment.report.conclusions import Facts, draws_text
+from rescuemap.experiment.report.conclusions import Facts, draws_text, thresholds_text
 from rescuemap.experiment.report.document import Document
 from rescuemap.experiment.report.inversion import cone_shares, line_values
 from rescuemap.mapping.fusion import Bayes, LogOdds
@@ -52,13 +52,14 @@ def _pairs(results: Results, config: ExperimentConfig) -> list[tuple[str, str]]:
 def summary_tables(results: Results, config: ExperimentConfig, doc: Document) -> None:
     """Every metric per sensor and variant as mean [lo, hi] over the draws (from ``results.summaries``)."""
     f = Facts.of(results)
-    t = config.evaluation.threshold
+    t = thresholds_text(results.records)
     pairs = _pairs(results, config)
     doc.p(
         f"Each value: the mean over {draws_text(results)} and its 95 % bootstrap interval over them, a draw's "
-        f"value being the mean over the positions. Occupied means P > {t:g}. Precision: occupied voxels within "
+        f"value being the mean over the positions. Occupied means P > {t}. Precision: occupied voxels within "
         f"{config.evaluation.tolerance_voxels} voxel of a true surface; completeness: the position's visible-surface "
-        "mask (the true surface the ideal rays of the whole sweep hit, the same for every map) with an occupied "
+        "mask (the true surface the ideal rays of the mapped stops hit, every stop but the held-out ones: the "
+        "same for every map) with an occupied "
         "voxel that near; F1 of the two; recall seen: the old recall over the surface voxels the map holds "
         "(near 1 for every map: it cannot tell a good map from a few correct voxels); PR AUC: the area under "
         "precision against completeness over every threshold; best F1: at the map's own best threshold "
@@ -233,9 +234,9 @@ def thesis_tables(results: Results, config: ExperimentConfig, doc: Document) -> 
 
 def truth_table(results: Results, doc: Document) -> None:
     """Every map of the first draw against the true geometry."""
-    t = results.config.evaluation.threshold
     doc.p(
-        f"Occupied means P > {t:g}. Precision, completeness, recall seen and F1 as in the summary; distances "
+        f"Occupied means P > {thresholds_text(results.records)}. Precision, completeness, recall seen and F1 as "
+        "in the summary; distances "
         "centre to centre in metres (map→truth: each occupied voxel to the nearest true surface voxel; "
         "truth→map: each mask voxel to the nearest occupied one); chamfer = mean of the two mean distances. "
         "'ref F1' is the reference (ideal-sensor) map's F1. One draw only (arena seed "

@@ -22,7 +22,7 @@ from rescuemap.errors import MachineError
 from rescuemap.experiment.config import PROVENANCE, ExperimentConfig
 from rescuemap.experiment.config import default_toml as _default_toml
 from rescuemap.experiment.records import Results
-from rescuemap.experiment.report.conclusions import conclusions, prior_sentence
+from rescuemap.experiment.report.conclusions import conclusions, prior_sentence, thresholds_text
 from rescuemap.experiment.report.document import Document
 from rescuemap.experiment.report.figures import (
     arena_pictures,
@@ -64,7 +64,9 @@ def _hero(out: Path, results: Results, config: ExperimentConfig, doc: Document) 
     if dumb is None or other is None:
         return
     path = out / "figures" / f"viewer_position_{p}.png"
-    t = config.evaluation.threshold
+    # One band for the two maps: the lower threshold, so that neither map's occupied voxels are hidden (the
+    # other's between the two show in the lowest band).
+    t = min(dumb.threshold, other.threshold)
     try:
         from rescuemap.viewer.snapshot import snapshot
         from rescuemap.viewer.view_state import ViewState
@@ -78,8 +80,9 @@ def _hero(out: Path, results: Results, config: ExperimentConfig, doc: Document) 
         doc.p(f"(The map viewer's picture could not be made here: {type(err).__name__}: {err})")
         return
     doc.p(
-        f"The map viewer (rescuemap view), position {p}, sensors fused ('both'), occupied voxels (P > {t:g}), "
-        f"coloured by probability band: {dumb.variant} (left) and {other.variant} (right)."
+        f"The map viewer (rescuemap view), position {p}, sensors fused ('both'), voxels of P > {t:g}, coloured by "
+        f"probability band: {dumb.variant} (left, occupied above {dumb.threshold:g}) and {other.variant} (right, "
+        f"occupied above {other.threshold:g})."
     )
     doc.img(f"figures/{path.name}", "map viewer picture")
 
@@ -91,7 +94,6 @@ def _maps(out: Path, results: Results, config: ExperimentConfig, doc: Document) 
     fig_dir = out / "figures"
     methods = list(config.fusion.methods)
     sensors = list(config.sensors)
-    t = config.evaluation.threshold
     drawn = first_draw(results)
     names = list(dict.fromkeys(r.variant for r in results.variants))
     for p in config.positions:
@@ -105,10 +107,13 @@ def _maps(out: Path, results: Results, config: ExperimentConfig, doc: Document) 
             if not cols:
                 continue
             grid = [[_load(out, by[(s, m)].noisy.map) if (s, m) in by else None for m in cols] for s in sensors]
+            # Each column at the threshold its maps were judged at (a variant's is the same for every sensor).
+            ts = [next((by[s, m].threshold for s in sensors if (s, m) in by), 0.5) for m in cols]
+            shown = [r for (_, m), r in by.items() if m in cols]
             path = map_grid(
                 grid, sensors, cols, fig_dir / f"{stem}_position_{p}.png",
-                title=f"Position {p}: {title}, occupied voxels (P > {t:g}) coloured by P", robot_xy=(pos.x, pos.y),
-                threshold=t,
+                title=f"Position {p}: {title}, occupied voxels (P > {thresholds_text(shown)}) coloured by P",
+                robot_xy=(pos.x, pos.y), threshold=ts,
             )  # fmt: skip
             doc.img(f"figures/{path.name}", f"{stem} of position {p}")
     path = error_histograms(results.records, sensors, fig_dir / "error_histograms.png")
@@ -132,12 +137,12 @@ def _analysis(out: Path, results: Results, config: ExperimentConfig, doc: Docume
     from rescuemap.errors import RescuemapError
 
     arena = get_arena(config.arena, config.arena_seed)
-    t = config.evaluation.threshold
     drawn = first_draw(results)
+    t = thresholds_text([r for r in drawn if r.sensor == "both"])
     doc.p(
         "For each position, the 'both' test map of the best variant by F1 analysed as `rescuemap analyze` does "
         "(the Mapper robot's footprint and step; occupied is P > "
-        f"{t:g}; the terrain resting on the voxels the IR's readings of that map placed, as `rescuemap analyze "
+        f"{t}; the terrain resting on the voxels the IR's readings of that map placed, as `rescuemap analyze "
         "--scan` does): where the ground is flat and low enough to drive, the nav2-style costmap, and the enclosed "
         "unknown volumes (voids), biggest first."
     )
@@ -153,7 +158,7 @@ def _analysis(out: Path, results: Results, config: ExperimentConfig, doc: Docume
         try:
             paths = analysis_figures(
                 m, fig_dir, prefix=f"analysis_position_{p}", title=f"position {p}, {best.variant}, both sensors",
-                threshold=t, robot_xyz_m=(pos.x, pos.y, arena.floor_z), robot_yaw_rad=pos.yaw,
+                threshold=best.threshold, robot_xyz_m=(pos.x, pos.y, arena.floor_z), robot_yaw_rad=pos.yaw,
                 line_readings=_ir_readings(out, config, best.arena_seed, p),
             )  # fmt: skip
         except RescuemapError as err:
@@ -192,7 +197,7 @@ def _by_range(results: Results, config: ExperimentConfig, doc: Document, fig_dir
     R = config.sonar.max_range_m
     marks = {s: R / 3 for s in sensors if s != "ir"}  # the IR's ray has no cross-section to invert over
     path = range_figure(
-        pooled, sensors, variants, fig_dir / "by_range.png", marks=marks, threshold=config.evaluation.threshold
+        pooled, sensors, variants, fig_dir / "by_range.png", marks=marks, threshold=thresholds_text(results.records)
     )
     near = cone_shares(config.sonar, [0.5, 1.0], max_occupied=config.map.max_occupied).free_marked_occupied
     doc.p(

@@ -48,7 +48,7 @@ BETTER: dict[str, Literal["higher", "lower"]] = {
 #: The keys of a run's record that say which run it is or how it was judged, not how good it is.
 _IDENTITY = frozenset({
     "name", "arena_seed", "seed", "position", "sensor", "method", "variant", "sensor_model", "ir_angular_term",
-    "threshold_operator", "reference_error_model", "fusion",
+    "threshold_operator", "threshold", "reference_error_model", "fusion",
 })  # fmt: skip
 
 
