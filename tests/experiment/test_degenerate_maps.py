@@ -9,8 +9,8 @@ when an occupied voxel lies within the tolerance of it. The cheats and their ver
 * a handful (20) of correct voxels, copied from the ideal IR map: precision 1 and the old ``recall_seen`` 1,
   but completeness tiny (< 0.05 on the experiment's 0.02 m grid; one voxel covers about 9 mask voxels of a
   wall, so 6 to 7.5 % at the quick 0.04 m);
-* the maps' whole box at P = 0.99: completeness 1, precision the share of the box near the mask, 1.3 % (it was
-  23.9 % when any true surface voxel, seen or not, made a voxel right), and nearly every held-out free voxel
+* the maps' whole box at P = 0.99: completeness 1, precision the share of the box near the mask, 1.1 % (it would
+  be 24.0 % if any true surface voxel, seen or not, made a voxel right), and nearly every held-out free voxel
   called occupied;
 * the faces of the arena's bounding box, the whole true surface of the arena (seen or not), random fills of
   1 %, 10 % and 50 % of the box, the mask grown by 2 and 3 voxels: precision below 0.1 (0.45 and 0.25 for the
@@ -21,10 +21,14 @@ when an occupied voxel lies within the tolerance of it. The cheats and their ver
 * free space only, the voxels the held-out rays cross at P = 0.1: no false free.
 
 Each cheat, as a map of one sensor, fails the metrics against that sensor's own mask too (``*_own``, issue 15).
-The sonar's own mask is nearly the mask of both (2473 of its 2485 voxels here), so a sonar map's verdicts are
-those above; the IR's is small (155 voxels: one ray a stop), so against it every cheat is less precise still,
-and a handful of 20 correct voxels, 13 % of what the IR could see at this raster, covers a fifth of it (its
-F1 stays below 0.5); the IR's own mask as an IR map scores 1, the mask of both 0.5.
+The sonar's own mask is nearly the mask of both (2030 of its 2036 voxels here), so a sonar map's verdicts are
+those above; the IR's is small (128 voxels: one ray a mapped stop), so against it every cheat is less precise
+still, and a handful of 20 correct voxels, 16 % of what the IR could see at this raster, covers a third of it
+(its F1 stays below 0.5); the IR's own mask as an IR map scores 1, the mask of both 0.5.
+
+The masks are what the maps' own stops saw (the held-out stops left out, as the maps leave them out): the ideal
+IR map, of the dumb method at 0.5 or of the default preset at its 0.7, scores precision 1 and misses one mask
+voxel of 128 (148 at 0.02 m), F1 0.996 (0.997); against masks of every stop it scored 0.938.
 """
 
 from __future__ import annotations
@@ -42,9 +46,12 @@ from rescuemap.experiment.evaluate import Judgement, truth_metrics
 from rescuemap.experiment.metrics import dilate_keys, near_max
 from rescuemap.experiment.truth import Truth
 from rescuemap.experiment.visibility import Visibility
-from rescuemap.experiment.work import make_truth, make_visibility, map_bounds, scan_position, seeded_scan
-from rescuemap.geometry.grid import indices_of, pack_keys, unpack_keys
-from rescuemap.mapping.fusion import Dumb
+from rescuemap.experiment.visible import cast_sensors, visible_surface
+from rescuemap.experiment.work import _backend, make_truth, make_visibility, map_bounds, scan_position, seeded_scan
+from rescuemap.geometry.grid import indices_of, pack_keys, union_keys, unpack_keys
+from rescuemap.mapping.fusion import Dumb, Fusion, LogOdds
+from rescuemap.mapping.models import DEFAULT_MODEL
+from rescuemap.mapping.presets import occupied_threshold
 from rescuemap.mapping.voxelmap import VoxelMap
 
 pytestmark = pytest.mark.slow
@@ -82,18 +89,21 @@ def _map(config: ExperimentConfig, keys: np.ndarray, p: float) -> VoxelMap:
     return m
 
 
-def _judge(scene: Scene, m: VoxelMap, sensor: str | None = None) -> Judgement:
+def _judge(scene: Scene, m: VoxelMap, sensor: str | None = None, threshold: float = 0.5) -> Judgement:
     """``m`` judged as the map of ``sensor`` (its own mask that sensor's; by default the mask of both)."""
     config, _, truth, vis = scene
-    return truth_metrics(m, truth, vis, tolerance_voxels=config.evaluation.tolerance_voxels, sensor=sensor)
+    return truth_metrics(
+        m, truth, vis, threshold=threshold, tolerance_voxels=config.evaluation.tolerance_voxels, sensor=sensor
+    )
 
 
-def _ir_map(scene: Scene) -> VoxelMap:
-    """The ideal IR map of the scan (the experiment's dumb IR reference: the held-out stops left out)."""
+def _ir_map(scene: Scene, fusion: Fusion | None = None, model: str | None = None) -> VoxelMap:
+    """The ideal IR map of the scan (by default the experiment's dumb IR reference: the held-out stops left out)."""
     config, scan, _, _ = scene
     return build_map(
-        seeded_scan(config, scan, 0), "ir", ideal=True, fusion=Dumb(), specs=config.specs,
+        seeded_scan(config, scan, 0), "ir", ideal=True, fusion=fusion or Dumb(), specs=config.specs,
         resolution_m=config.map.resolution_m, max_occupied=config.map.max_occupied, bounds_m=map_bounds(config),
+        model=model,
     )  # fmt: skip
 
 
@@ -132,18 +142,44 @@ def test_a_handful_of_correct_voxels_is_far_from_complete(quick: Scene, fine: Sc
     # The whole ideal IR map, for scale: the same precision, several times the completeness.
     whole = _judge(quick, _ir_map(quick)).truth
     assert whole.precision > 0.99 and whole.completeness > 4 * t.completeness
-    # Against each sensor's own mask: as a sonar map, the same bound on the 0.02 m grid (measured 0.023); as
-    # an IR map, 20 voxels are an eighth of what the IR could see (155 voxels here, 182 at 0.02 m), and cover
-    # 30 % (21 %) of it, F1 0.46 (0.35): each covers at most its 27-neighbourhood, and the whole IR map more.
+    # Against each sensor's own mask: as a sonar map, the same bound on the 0.02 m grid (measured 0.027); as
+    # an IR map, 20 voxels are a sixth of what the IR could see (128 voxels here, 148 at 0.02 m), and cover
+    # 32 % (26 %) of it, F1 0.49 (0.41): each covers at most its 27-neighbourhood, and the whole IR map more.
     assert _judge(fine, _map(fine[0], _handful(fine), 0.99), "sonar").truth.completeness_own < 0.05
     for scene in (quick, fine):
         own = _judge(scene, _map(scene[0], _handful(scene), 0.99), "ir").truth
         assert own.precision_own == 1.0 and own.completeness_own < 0.35 and own.f1_own < 0.5
         assert own.completeness_own * own.mask_own <= 27 * 20 and own.mask_own == scene[3].mask_ir.size
-    # The ideal IR map against its own mask: F1 0.938, not 1, as it leaves out the held-out stops, whose hits
-    # the mask holds (a neighbouring stop's hit covers some of them).
     whole_ir = _judge(quick, _ir_map(quick), "ir").truth
-    assert 0.9 < whole_ir.f1_own < 1.0 and whole_ir.completeness_own > 3 * own.completeness_own
+    assert whole_ir.completeness_own > 3 * own.completeness_own
+
+
+@pytest.mark.parametrize(("fusion", "model"), [(Dumb(), "murphy"), (LogOdds(), DEFAULT_MODEL)])
+def test_an_ideal_ir_map_covers_its_own_mask_at_its_own_threshold(
+    quick: Scene, fine: Scene, fusion: Fusion, model: str
+) -> None:
+    # The ideal IR map, built from the stops the masks are built from (the held-out ones left out of both),
+    # judged at its preset's threshold (dumb's 0.5, the default's 0.7): precision 1, and every mask voxel
+    # covered but one, F1 0.996 (127 of 128 at 0.04 m; 147 of 148, 0.997, at 0.02 m). The one is a floor
+    # voxel under an IR hit on the floor's face (z = 0, a voxel boundary): the ideal line (E = 0) ends exactly
+    # where it leaves its last voxel above the floor, so it marks that voxel free and the floor voxel beyond
+    # nothing, and no neighbouring hit lies within a voxel of it: a voxel-rounding loss of the map, not of the
+    # mask. The epsilon is that one voxel: F1 >= 2 (n - 1) / (2n - 1) for a mask of n voxels.
+    threshold = occupied_threshold(fusion.name, model)
+    for scene in (quick, fine):
+        t = _judge(scene, _ir_map(scene, fusion, model), "ir", threshold).truth
+        n = t.mask_own
+        assert n == scene[3].mask_ir.size and n > 100
+        assert t.precision_own == 1.0 and round(t.completeness_own * n) >= n - 1
+        assert t.f1_own >= 2 * (n - 1) / (2 * n - 1) - 1e-12 and t.f1_own > 0.996
+    # Against masks of every stop's rays (visibility version 3: the held-out stops' hits too, which no map
+    # built without them holds), the same map missed what only they saw: F1 0.938.
+    config, scan, truth, vis = quick
+    rays = cast_sensors(_backend(config, config.arena_seed, 0, None), scan)
+    every = {name: visible_surface(r, truth) for name, r in rays.items()}
+    old = replace(vis, mask=union_keys(every["sonar"], every["ir"]), mask_sonar=every["sonar"], mask_ir=every["ir"])
+    was = truth_metrics(_ir_map(quick, fusion, model), truth, old, threshold=threshold, sensor="ir").truth
+    assert old.mask_ir.size > vis.mask_ir.size and 0.9 < was.f1_own < 0.95
 
 
 def _box_keys(config: ExperimentConfig) -> np.ndarray:
@@ -169,15 +205,15 @@ def test_a_map_filling_the_box_is_imprecise_and_fails_the_heldout_beams(quick: S
     t = j.truth
     assert t.occupied == len(box) > 10**6
     assert t.completeness == 1.0 and t.recall_seen == 1.0
-    # Precision is the share of the box within the tolerance of the mask: 1.3 %, the issue's < 10 %.
+    # Precision is the share of the box within the tolerance of the mask: 1.1 %, the issue's < 10 %.
     assert t.precision == pytest.approx(float(np.mean(_near_mask(vis, box.keys))))
     assert t.precision < 0.02 and t.f1 < 0.03 and t.pr_auc < 0.02 and t.f1_best < 0.03
-    # As a map of either sensor, against its own mask: 1.3 % (sonar), 0.2 % (IR) of it is right.
+    # As a map of either sensor, against its own mask: 1.1 % (sonar), 0.2 % (IR) of it is right.
     for sensor, most in (("sonar", 0.02), ("ir", 0.005)):
         own = _judge(quick, box, sensor).truth
         assert own.completeness_own == 1.0 and own.precision_own < most and own.f1_own < 2 * most
         assert own.pr_auc_own < most
-    # Credited near any true surface, seen or not, the same box scored 0.239 (10.2 % of it is true surface).
+    # Credited near any true surface, seen or not, the same box would score 0.240.
     tol = math.sqrt(3.0) * res * (1 + 1e-6) + 1e-9
     assert 0.2 < float(np.mean(truth.distance_at(box.keys) <= tol)) < 0.25
     # The held-out beams: the map knows every voxel they judge, and calls nearly all of them occupied.
@@ -207,25 +243,25 @@ def _cheats(scene: Scene) -> dict[str, np.ndarray]:
 #: Each cheat's verdict on the quick scene (measured: precision, F1): none but the mask grown by the tolerance
 #: itself scores like the mask.
 VERDICTS = {
-    "bounding-box faces": (0.1, 0.2),  # measured 0.06, 0.11
-    "whole true surface": (0.1, 0.15),  # 0.062, 0.117: completeness 1, but 94 % of it was never seen
-    "random 1 %": (0.02, 0.03),  # 0.012, 0.023
+    "bounding-box faces": (0.1, 0.2),  # measured 0.003, 0.005
+    "whole true surface": (0.1, 0.15),  # 0.052, 0.098: completeness 1, but 95 % of it was never seen
+    "random 1 %": (0.02, 0.03),  # 0.010, 0.019
     "random 10 %": (0.02, 0.03),
     "random 50 %": (0.02, 0.03),
-    "mask grown by 2": (0.45, 0.6),  # 0.394, 0.565
-    "mask grown by 3": (0.25, 0.4),  # 0.219, 0.360
+    "mask grown by 2": (0.45, 0.6),  # 0.384, 0.554
+    "mask grown by 3": (0.25, 0.4),  # 0.209, 0.345
 }
 #: The same cheats as IR maps, against the IR's own mask (measured: precision_own, f1_own). The mask grown by
 #: the tolerance, the mask of both sensors, is mostly surface the IR's rays did not hit.
 VERDICTS_IR = {
     "bounding-box faces": (0.002, 0.002),  # 0.0001, 0.0002
-    "whole true surface": (0.02, 0.03),  # 0.011, 0.022
-    "random 1 %": (0.005, 0.01),  # 0.0024, 0.0048
+    "whole true surface": (0.02, 0.03),  # 0.009, 0.018
+    "random 1 %": (0.005, 0.01),  # 0.0019, 0.0037
     "random 10 %": (0.005, 0.01),
     "random 50 %": (0.005, 0.01),
     "mask grown by 1": (0.2, 0.35),  # 0.174, 0.296
-    "mask grown by 2": (0.1, 0.15),  # 0.068, 0.128
-    "mask grown by 3": (0.05, 0.1),  # 0.038, 0.073
+    "mask grown by 2": (0.1, 0.15),  # 0.067, 0.125
+    "mask grown by 3": (0.05, 0.1),  # 0.036, 0.070
 }
 
 
@@ -259,7 +295,7 @@ def test_the_mask_itself_as_a_map_is_perfect(quick: Scene) -> None:
     # t = 0.99); above it nothing is occupied.
     assert j.curve.at(0.99)["f1"] == 1.0 and j.curve.at(0.9925)["f1"] == 0.0
     # Each sensor's own mask as that sensor's map is perfect against it; the IR's is a third of the mask of
-    # both (F1 0.51 against it), and the mask of both as an IR map is as imprecise against the IR's.
+    # both (F1 0.50 against it), and the mask of both as an IR map is as imprecise against the IR's.
     for sensor in ("sonar", "ir"):
         own = _judge(quick, _map(config, vis.mask_of(sensor), 0.99), sensor).truth
         assert (own.precision_own, own.completeness_own, own.f1_own, own.pr_auc_own) == (1.0, 1.0, 1.0, 1.0)
