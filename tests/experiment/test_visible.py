@@ -102,10 +102,19 @@ def test_each_sensor_has_its_own_mask_of_its_own_rays(wall_scan):
     rays = cast_sensors(backend, scan)
     assert len(rays["sonar"]) == len(scan.sonar) * 161 and len(rays["ir"]) == len(scan.ir)
     vis = visibility(backend, scan, truth, heldout_every=5)
-    np.testing.assert_array_equal(vis.mask_sonar, visible_surface(rays["sonar"], truth))
-    np.testing.assert_array_equal(vis.mask_ir, visible_surface(rays["ir"], truth))
-    # The mask of both is what all the rays together hit.
-    np.testing.assert_array_equal(vis.mask, visible_surface(cast_sweep(backend, scan), truth))
+    # The masks are what the rays of the mapped stops hit, the held-out ones left out as the maps leave them.
+    mapped = ~heldout_stops(len(scan), every=5)
+    own = {name: r.select(mapped[r.stop]) for name, r in rays.items()}
+    np.testing.assert_array_equal(vis.mask_sonar, visible_surface(own["sonar"], truth))
+    np.testing.assert_array_equal(vis.mask_ir, visible_surface(own["ir"], truth))
+    # The mask of both is what all those rays together hit.
+    sweep = cast_sweep(backend, scan)
+    np.testing.assert_array_equal(vis.mask, visible_surface(sweep.select(mapped[sweep.stop]), truth))
+    # What only the held-out stops saw (the lowest tilts' floor, 0.6 to 0.9 m ahead) is in no mask: it is
+    # what they judge as occupied, and no map built without them could hold it.
+    every = visible_surface(sweep, truth)
+    only_held = every[~np.isin(every, vis.mask)]
+    assert only_held.size > 0 and np.all(np.isin(only_held, vis.occupied))
     # One IR ray a stop against the sonar's bundle of 161: the IR sees a few voxels, nearly all in the
     # sonar's bundle too (the IR sits 2 cm from the sonar, along its axis).
     assert 0 < vis.mask_ir.size <= len(scan.ir) and vis.mask_sonar.size > 10 * vis.mask_ir.size
