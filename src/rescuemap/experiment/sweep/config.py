@@ -292,8 +292,9 @@ def sweep_toml(config: SweepConfig | None = None, title: str | None = None) -> s
     lines += [f"{r:<{width}}  # {why}" for r, why in rows]
     for section in ("scan", "map", "evaluation"):
         # TOML has no null: an unset value (the evaluation's threshold: each map at its preset's) is commented out.
-        lines += ["", f"[{section}]", *(f"# {k} = 0.5  (unset)" if v is None else f"{k} = {_toml(v)}"
-                                        for k, v in tables[section].items())]  # fmt: skip
+        unset = "  (unset: each map at its preset's export threshold)"
+        lines += ["", f"[{section}]"]
+        lines += [f"# {k} = 0.5{unset}" if v is None else f"{k} = {_toml(v)}" for k, v in tables[section].items()]
     lines += ["", "# One table per fusion method; a list of values for a parameter is an axis too."]
     for f in tables["fusion"]:
         lines += ["", "[[fusion]]", *(f"{k} = {_toml(v)}" for k, v in f.items())]
