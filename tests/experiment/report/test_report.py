@@ -15,7 +15,7 @@ import pytest
 from rescuemap.errors import ArrayError, ConfigError, MapFormatError
 from rescuemap.experiment.records import Comparison, PriorCurve, Results, Summary
 from rescuemap.experiment.report import conclusions, write_report
-from rescuemap.experiment.report.conclusions import claim, interval, prior_sentence, unknown_text
+from rescuemap.experiment.report.conclusions import claim, interval, prior_sentence, thresholds_text, unknown_text
 from rescuemap.experiment.report.figures import iso_projection
 from rescuemap.experiment.report.inversion import (
     bins_below,
@@ -245,3 +245,13 @@ def test_the_report_states_how_much_of_the_heldout_beams_the_maps_do_not_know() 
     quick = unknown_text(res, cfg.quick())
     assert quick is not None and "the raster's step, 10.0°, is wider than the sonar's beam, 5.0°" in quick
     assert text in " ".join(conclusions(res, cfg))
+
+
+def test_the_report_names_each_variants_threshold() -> None:
+    runs = [_results.run("1", "ir", v, 0) for v in ("dumb", "bayes", "logodds_bounded")]
+    assert thresholds_text(runs) == "0.5" and thresholds_text([]) == "0.5"
+    # The default's maps judged at its preset's 0.7: named beside the threshold most variants were judged at.
+    default = [
+        replace(_results.run("1", s, "logodds_bounded", 0), variant="default", threshold=0.7) for s in ("ir", "both")
+    ]
+    assert thresholds_text(runs + default) == "0.5 (0.7 for default: their preset's export threshold)"
