@@ -9,8 +9,9 @@ map's own sensor's mask (``f1_own``, ``precision_own``, ``completeness_own``, ``
 per-sensor targets are judged on), and the held-out beams' ``false_free_rate``. Each map is judged at the
 occupied threshold its preset exports (``threshold``: 0.7 for ``default`` and ``spread``,
 :func:`~rescuemap.mapping.presets.occupied_threshold`; 0.5 for the rest), as the experiment judges it; F1 at
-0.5 is kept beside it for comparison (``f1_at_0.5``, ``f1_own_at_0.5``), and the false-free rate at 0.5
-(``false_free_rate_at_0.5``: at 0.7 a held-out hit the map holds at 0.5 < P <= 0.7 counts as free).
+0.5 is kept beside it for comparison (``f1_at_0.5``, ``f1_own_at_0.5``). The false-free rate calls a voxel free
+at P <= 0.5 whatever the threshold (:func:`~rescuemap.experiment.metrics.heldout_beams`), so it is the same at
+0.5 and at 0.7.
 
 Writes one JSON line per map to ``--out`` as it goes; a run given an ``--out`` that holds lines already goes
 on with it, skipping the maps there (the same raster and grid only: another one is refused), so an interrupted
@@ -42,7 +43,6 @@ import numpy as np
 from rescuemap.agent.scan import build_map
 from rescuemap.experiment.config import ExperimentConfig
 from rescuemap.experiment.evaluate import truth_metrics
-from rescuemap.experiment.metrics import heldout_beams
 from rescuemap.experiment.stats import mean_ci, paired
 from rescuemap.experiment.visibility import VISIBILITY_VERSION
 from rescuemap.experiment.work import make_truth, make_visibility, map_bounds, scan_position, seeded_scan
@@ -154,8 +154,6 @@ def run(out: Path, *, arenas: list[str], positions: list[str] | None, variants: 
                            "visibility_version": VISIBILITY_VERSION, "threshold": threshold,
                            **{k: t[k] for k in TRUTH_KEYS}, "false_free_rate": j.heldout.false_free_rate,
                            "f1_at_0.5": j.curve.at(0.5)["f1"], "f1_own_at_0.5": j.own_curve.at(0.5)["f1"],
-                           "false_free_rate_at_0.5": heldout_beams(m.keys, m.probabilities(), vis.free, vis.occupied,
-                                                                   threshold=0.5).false_free_rate,
                            "heldout_for_learned": (arena, position) not in TRAINED}  # fmt: skip
                     f.write(json.dumps(row) + "\n")
                     f.flush()
@@ -172,7 +170,7 @@ def _diff(p: Any, digits: int = 3) -> str:
 FIGURES = (("f1_own", "F1 own", 3), ("f1", "F1", 3), ("precision_own", "precision own", 3),
            ("completeness_own", "completeness own", 3), ("pr_auc_own", "pr_auc own", 3),
            ("false_free_rate", "false_free_rate", 4), ("f1_own_at_0.5", "F1 own at 0.5", 3),
-           ("f1_at_0.5", "F1 at 0.5", 3), ("false_free_rate_at_0.5", "false_free_rate at 0.5", 4))  # fmt: skip
+           ("f1_at_0.5", "F1 at 0.5", 3))  # fmt: skip
 Value = dict[tuple[str, str, int, str, str], dict[str, Any]]
 
 

@@ -69,6 +69,15 @@ def test_evaluate_counts_and_missing_map(tmp_path: Path, capsys: pytest.CaptureF
     assert "no such map file" in capsys.readouterr().err
 
 
+def test_evaluate_judges_a_map_at_its_presets_threshold(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A map of the default preset is judged at 0.7, as ``export`` exports it; ``--threshold`` overrides."""
+    path = VoxelMap(0.1).save(tmp_path / "default.npz")
+    assert main(["evaluate", str(path), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["threshold_operator"] == "P > 0.7"
+    assert main(["evaluate", str(path), "--json", "--threshold", "0.5"]) == 0
+    assert json.loads(capsys.readouterr().out)["threshold_operator"] == "P > 0.5"
+
+
 def test_evaluate_needs_a_position_it_can_find(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     m = VoxelMap(0.1, "dumb")
     m.update_voxels(pack_keys(np.array([[0, 0, 0]])), np.array([1.0]))

@@ -141,6 +141,26 @@ def test_heldout_beams_counts_and_a_map_of_free_space_only():
     assert h.unknown == 1.0 and h.false_free_rate == 0.0
 
 
+def test_heldout_beams_at_a_higher_threshold_call_the_middle_unknown_not_free():
+    """At an occupied threshold of 0.7 (the default preset's) a voxel at 0.6 is neither occupied nor free: a hit held
+    there is no false free, a free voxel there is not wrong; free still means P <= 0.5."""
+    free = _keys((0, 0, 0), (1, 0, 0), (2, 0, 0))
+    occ = _keys((4, 0, 0), (5, 0, 0))
+    keys = np.sort(np.r_[free, occ])
+    probs = np.empty(5)
+    probs[np.searchsorted(keys, free)] = [0.5, 0.6, 0.8]  # free (at most 0.5), unknown, wrong
+    probs[np.searchsorted(keys, occ)] = [0.6, 0.4]  # unknown, false free
+    h = heldout_beams(keys, probs, free, occ, threshold=0.7)
+    assert (h.correct, h.wrong, h.unknown) == (0.2, 0.4, 0.4)
+    assert h.false_free_rate == 0.5
+    # At 0.5 the same map: the 0.6 hit is occupied, the 0.6 free voxel wrong.
+    h = heldout_beams(keys, probs, free, occ, threshold=0.5)
+    assert (h.correct, h.wrong, h.unknown) == (0.4, 0.6, 0.0) and h.false_free_rate == 0.5
+    # Below 0.5 the threshold is the free bound too: at 0.3 a hit at 0.4 is occupied.
+    h = heldout_beams(keys, probs, free, occ, threshold=0.3)
+    assert h.false_free_rate == 0.0
+
+
 def test_by_range_bins_the_ranges_it_is_given():
     # Occupied voxels at 0.2, 0.7, 0.8, 4.9 and 7.0 m (the last bin holds everything beyond 4.5 m).
     ranges = np.array([0.2, 0.7, 0.8, 4.9, 7.0])

@@ -30,7 +30,7 @@ def _row(tool: ModuleType, variant: str, seed: int, f1_own: float, sensor: str =
             "sensor_model": model, "step_factor": 1.0, "resolution_m": 0.02,
             "visibility_version": tool.VISIBILITY_VERSION, "threshold": tool.occupied_threshold(fusion.name, model),
             **dict.fromkeys(tool.TRUTH_KEYS, 0.5), "f1_own": f1_own, "false_free_rate": 0.0,
-            "f1_at_0.5": 0.5, "f1_own_at_0.5": f1_own - 0.1, "false_free_rate_at_0.5": 0.0,
+            "f1_at_0.5": 0.5, "f1_own_at_0.5": f1_own - 0.1,
             "heldout_for_learned": False}  # fmt: skip
 
 

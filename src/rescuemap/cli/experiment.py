@@ -18,6 +18,7 @@ from rescuemap.experiment.report import write_report
 from rescuemap.experiment.runner import run_experiment
 from rescuemap.experiment.truth import Truth
 from rescuemap.experiment.work import arena_box
+from rescuemap.mapping.presets import map_threshold
 from rescuemap.mapping.voxelmap import VoxelMap
 
 from ._common import engine_args, engine_config, note_dashboard, print_json, task_bar
@@ -51,7 +52,8 @@ def register(subparsers: Any) -> None:
     e.add_argument("--truth", metavar="ARENA", help="an arena name (yellow, orange, red); default: the map's")
     e.add_argument("--position", metavar="N", help="the position it was scanned from (default: the map's)")
     e.add_argument("--arena-seed", type=int, default=None, help="the arena's seed (default: the map's, or 0)")
-    e.add_argument("--threshold", type=float, default=0.5, help="occupied means P > it (default 0.5)")
+    e.add_argument("--threshold", type=float, default=None, help="occupied means P > it (default: the threshold "
+                   "of the map's preset, 0.7 for the default one, as export's; else 0.5)")  # fmt: skip
     e.add_argument("--tolerance-voxels", type=int, default=1, help="a voxel this close is right (default 1)")
     e.add_argument("--json", action="store_true", help="print JSON (default: one 'key: value' a line)")
     e.set_defaults(func=_evaluate)
@@ -180,6 +182,8 @@ def _evaluate(args: argparse.Namespace) -> int:
     out: dict[str, Any] = {"map": args.map, **map_counts(m).to_dict()}
     if "readings" in m.metadata:
         out["readings"] = m.metadata["readings"]
+    if args.threshold is None:
+        args.threshold = map_threshold(m.method, m.model)
     out["threshold_operator"] = f"P > {args.threshold}"
     if args.reference:
         ref = VoxelMap.load(args.reference)

@@ -80,12 +80,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 def _threshold(given: float | None, vmap: VoxelMap) -> float:
     """``--threshold``, or the occupied threshold of the preset the map was made with (0.7 for a log-odds map of the
     default model, :mod:`rescuemap.mapping.presets`), else 0.5."""
-    from rescuemap.mapping.models import choice_name
-    from rescuemap.mapping.presets import occupied_threshold
+    from rescuemap.mapping.presets import map_threshold
 
-    if given is not None:
-        return given
-    return occupied_threshold(vmap.method, choice_name(vmap.model))
+    return map_threshold(vmap.method, vmap.model) if given is None else given
 
 
 def run_export(args: argparse.Namespace) -> int:

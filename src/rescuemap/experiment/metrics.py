@@ -45,8 +45,12 @@ the sensor put its voxels where its own rays say the surface is, and the own mas
 **Held-out beams** (:func:`heldout_beams`): every k-th PTZ stop is left out of mapping; along each of its ideal
 rays the voxels before the hit are truly free (those within the tolerance of the hit voxel are left out: the
 grid cannot tell them apart) and the hit voxel is truly occupied. Each such voxel is *correct* (the map says
-what the truth is), *wrong* (the opposite) or *unknown*; ``false_free_rate`` is the share of the truly occupied
-held-out voxels that the map calls free: the error that drives a robot into a wall.
+what the truth is), *wrong* (the opposite) or *unknown* (no value, or one between free and occupied);
+``false_free_rate`` is the share of the truly occupied held-out voxels that the map calls free: the error that
+drives a robot into a wall. Occupied means P above the map's occupied threshold, free P at most 0.5 (the
+readings' evidence leans free, or says nothing): a voxel a map of the ``default`` preset holds at 0.6 is not
+occupied at its threshold 0.7, but nor does the map call it free, and a planner that keeps out of uncertain space
+(nav2's trinary map, free below 0.196) does not drive into it.
 
 **By range** (:func:`by_range`): precision and completeness per range bin, a voxel's range being its distance
 from the sensor that observed it at the stop that observed it (:func:`observed_range`: the stop whose beam axis
@@ -73,6 +77,7 @@ from rescuemap.errors import ArrayError, ConfigError
 from rescuemap.geometry.grid import pack_keys, unique_keys, unpack_keys
 
 __all__ = [
+    "FREE_AT_MOST",
     "OBSERVER_GRID_DEG",
     "RANGE_BIN_M",
     "THRESHOLDS",
@@ -330,6 +335,10 @@ def heldout_threshold(curves: Sequence[ThresholdCurve]) -> float:
     return float(grid[int(np.argmax(mean_f1))])
 
 
+#: The most P a voxel may have for a held-out beam's judgement to call it free, whatever the occupied threshold.
+FREE_AT_MOST = 0.5
+
+
 @dataclass(frozen=True)
 class HeldoutMetrics:
     """Held-out beams (module docstring): shares of the held-out voxels the map gets right, wrong, or does
@@ -357,7 +366,8 @@ def heldout_beams(
         map_keys: (n,) packed keys of the map, strictly ascending; ``map_probabilities`` (n,) beside them.
         free_keys: (f,) keys the held-out rays crossed before their hits (truly free), unique.
         occupied_keys: (o,) keys of the held-out rays' hit voxels (truly occupied), unique.
-        threshold: occupied means P > threshold, free P <= threshold.
+        threshold: occupied means P > threshold; free means P <= min(threshold, :data:`FREE_AT_MOST`), and
+            a voxel between the two is unknown (module doc).
 
     A map with no held-out voxel to judge gets zeros (and 0 false-free: it called nothing free).
 
@@ -386,13 +396,14 @@ def heldout_beams(
     total = pf.size + po.size
     if total == 0:
         return HeldoutMetrics(0.0, 0.0, 0.0, 0.0, 0, 0)
-    unknown = int(np.isnan(pf).sum() + np.isnan(po).sum())
-    right = int(np.count_nonzero(pf <= threshold) + np.count_nonzero(po > threshold))
-    false_free = int(np.count_nonzero(po <= threshold))
+    free_at_most = min(threshold, FREE_AT_MOST)
+    right = int(np.count_nonzero(pf <= free_at_most) + np.count_nonzero(po > threshold))
+    false_free = int(np.count_nonzero(po <= free_at_most))
+    wrong = int(np.count_nonzero(pf > threshold)) + false_free
     return HeldoutMetrics(
         correct=right / total,
-        wrong=(total - unknown - right) / total,
-        unknown=unknown / total,
+        wrong=wrong / total,
+        unknown=(total - right - wrong) / total,
         false_free_rate=false_free / po.size if po.size else 0.0,
         voxels=total,
         occupied_voxels=int(po.size),

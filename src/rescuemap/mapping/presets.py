@@ -19,9 +19,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from rescuemap.errors import ConfigError
-from rescuemap.mapping.models import DEFAULT_MODEL
+from rescuemap.mapping.models import DEFAULT_MODEL, ModelChoice, choice_name
 
-__all__ = ["PRESETS", "Preset", "occupied_threshold", "preset"]
+__all__ = ["PRESETS", "Preset", "map_threshold", "occupied_threshold", "preset"]
 
 
 @dataclass(frozen=True)
@@ -69,3 +69,9 @@ def occupied_threshold(method: str, model_name: str) -> float:
         if (p.method, name) == (method, model_name):
             return p.occupied_threshold
     return 0.5
+
+
+def map_threshold(method: str, model: ModelChoice) -> float:
+    """The occupied threshold of a map made with fusion ``method`` and sensor ``model`` (a map's ``method`` and
+    ``model``): what ``rescuemap export`` exports and ``rescuemap evaluate`` judges it at unless told otherwise."""
+    return occupied_threshold(method, choice_name(model))
