@@ -2,14 +2,13 @@
 m.npz`` and ``rescuemap export m.npz --format ply --out m.ply`` with every default, the cloud judged against the
 bag's true surfaces and hit points (within 0.10 m).
 
-Bag A (a thesis-like PTZ raster, 5-degree sonar and IR, ideal readings, ROS 2) meets both targets: >= 95 % of
-the exported points on a surface and >= 90 % of the true hits covered. Bag B (the ring of eight 15-degree sonars
-driving the L corridor, noise and specular misses, ROS 1) covers its hits but puts about 93 % of its points on a
-surface (``tools/bag_targets.py``; the README's "Choosing the default sensor model"): the remaining points are
-Region I arcs of wide beams that no later reading carves. Its precision target is kept as a strict expected
-failure, so that the day the default meets it this test says so. The ``spread`` preset (log-odds, the bounded
-model with its Region I evidence spread over the arc, threshold 0.7) meets both targets on both bags; it is not
-the default because the embedded kernel does not run it.
+Both kinds meet both targets under the default (the ``default`` preset: log-odds, the ``spread`` model, threshold
+0.7): bag A (a thesis-like PTZ raster, 5-degree sonar and IR, ideal readings, ROS 2) and bag B (the ring of eight
+15-degree sonars driving the L corridor, noise and specular misses, ROS 1): >= 95 % of the exported points on a
+surface and >= 90 % of the true hits covered. The ``bounded`` model, the default before, covers B's hits but puts
+about 93 % of its points on a surface (Region I arcs of wide beams that no later reading carves: the README's
+"Choosing the default sensor model"); the last test keeps that contrast, the measurement the default was
+switched on.
 """
 
 from __future__ import annotations
@@ -27,11 +26,11 @@ from rescuemap.io.ply import read_ply
 pytestmark = pytest.mark.slow
 
 
-def _scores(bag: TargetBag, tmp_path: Path, *options: str) -> tuple[float, float]:
+def _scores(bag: TargetBag, tmp_path: Path, *options: str, export: tuple[str, ...] = ()) -> tuple[float, float]:
     m, ply = tmp_path / "m.npz", tmp_path / "m.ply"
     with contextlib.redirect_stdout(io.StringIO()):
         assert main(["map-bag", str(bag.path), "--out", str(m), "--no-progress", "--force", *options]) == 0
-        assert main(["export", str(m), "--format", "ply", "--out", str(ply), "--force"]) == 0
+        assert main(["export", str(m), "--format", "ply", "--out", str(ply), "--force", *export]) == 0
     return cloud_scores(read_ply(ply).points, bag.surfaces, bag.hits)
 
 
@@ -60,21 +59,16 @@ def corridor_scores(corridor: tuple[TargetBag, Path]) -> tuple[float, float]:
     return _scores(*corridor)
 
 
-def test_a_sonar_ring_bag_covers_its_hits_and_lies_mostly_on_the_walls(corridor_scores: tuple[float, float]) -> None:
+def test_a_sonar_ring_bag_covers_its_hits_and_lies_on_the_walls(corridor_scores: tuple[float, float]) -> None:
+    # Measured (tools/bag_targets.py): 0.996 / 1.000.
     on_surface, covered = corridor_scores
     assert covered >= 0.90
-    assert on_surface >= 0.90  # what the default does today (0.93 measured); the target is below
-
-
-@pytest.mark.xfail(strict=True, reason="issue 15: the default puts ~93 % of a wide sonar ring's points on a surface")
-def test_a_sonar_ring_bag_meets_the_precision_target(corridor_scores: tuple[float, float]) -> None:
-    assert corridor_scores[0] >= 0.95
-
-
-@pytest.mark.parametrize("kind", ["room", "corridor"])
-def test_the_spread_preset_maps_both_kinds_of_bag_onto_the_walls(kind: str, request: pytest.FixtureRequest) -> None:
-    # Measured (tools/bag_targets.py, threshold 0.7): A 0.962 / 1.000, B seed 0 0.996 / 1.000.
-    bag, tmp = request.getfixturevalue(kind)
-    on_surface, covered = _scores(bag, tmp, "--preset", "spread")
     assert on_surface >= 0.95
+
+
+def test_the_bounded_model_misses_the_rings_precision_target(corridor: tuple[TargetBag, Path]) -> None:
+    # Measured: 0.931 / 0.985 (the README's bag table): the arcs of 15-degree beams stay where one reading put them.
+    # At the default preset's threshold, 0.7 (no preset pairs log-odds with bounded now, so export would say 0.5).
+    on_surface, covered = _scores(*corridor, "--model", "bounded", export=("--threshold", "0.7"))
     assert covered >= 0.90
+    assert 0.85 <= on_surface < 0.95

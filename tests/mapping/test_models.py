@@ -249,8 +249,8 @@ def test_default_names_the_measured_model_and_the_presets_pair_it_with_a_method(
     from rescuemap.mapping.models import DEFAULT_MODEL
     from rescuemap.mapping.presets import Preset, preset
 
-    assert DEFAULT_MODEL == "bounded" and resolve_model("default") == Bounded()
-    assert VoxelMap(model="default").model == Bounded()
+    assert DEFAULT_MODEL == "spread" and resolve_model("default") == Spread()
+    assert VoxelMap(model="default").model == Spread() and VoxelMap().model == Spread()
     assert preset("thesis") == Preset("bayes", "murphy") and preset("default") == Preset("logodds", "default", 0.7)
     with pytest.raises(ConfigError, match=r"unknown preset 'octomap' \(known: default, thesis, spread\)"):
         preset("octomap")

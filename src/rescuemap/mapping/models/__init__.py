@@ -49,10 +49,10 @@ at 0.5 (a no-return is no evidence of anything solid) and then moved towards 0.5
 keeps ``p`` as it is (the thesis's runs), ``w = 0`` lets no-returns change nothing.
 
 :func:`resolve_model` turns what a user gives (a model, or a name of :data:`MODEL_CHOICES`) into a model.
-``default`` names the model chosen by measurement, :data:`DEFAULT_MODEL`: the README's "Choosing the default
-sensor model" has the table (``tools/compare_models.py``: log-odds fusion on the yellow, orange and red arenas,
-three positions, five noise seeds), where it has the best ``pr_auc`` of the sonar and fused maps, an F1 tied
-with the best, and no false free voxel.
+``default`` names the model chosen by measurement, :data:`DEFAULT_MODEL`, ``spread``: the README's "Choosing the
+default sensor model" has the tables (``tools/compare_models.py``: log-odds fusion on the yellow, orange and red
+arenas, three positions, five noise seeds, where it is level with ``bounded`` in F1 and ahead in ``pr_auc``; and
+``tools/bag_targets.py``, where it alone puts 95 % of a sonar ring's exported points on the walls).
 """
 
 from __future__ import annotations
@@ -298,7 +298,7 @@ _CLASSES: dict[str, type[SensorModel]] = {c.name: c for c in (Murphy, Bounded, C
 #: The models' own names.
 MODEL_NAMES: tuple[str, ...] = tuple(_CLASSES)
 #: The model ``default`` names, chosen by measurement (module doc).
-DEFAULT_MODEL = "bounded"
+DEFAULT_MODEL = "spread"
 #: The names :func:`resolve_model` accepts: the models' and ``default``.
 MODEL_CHOICES: tuple[str, ...] = (*MODEL_NAMES, "default")
 
