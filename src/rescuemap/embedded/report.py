@@ -26,6 +26,7 @@ the measured mix of instructions.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
 
@@ -253,28 +254,25 @@ class _Run:
     case: str
 
 
-def _categories(stats: RunStats) -> dict[str, int]:
+def _tally(counts: dict[str, int], group: Callable[[str], str]) -> dict[str, int]:
+    """``counts`` summed by ``group`` of each key (a function's category or phase, a mnemonic's class)."""
     out: dict[str, int] = {}
-    for fn, n in stats.exclusive.items():
-        cat = CATEGORIES.get(fn.split("_")[0], "other")
-        out[cat] = out.get(cat, 0) + n
+    for name, n in counts.items():
+        g = group(name)
+        out[g] = out.get(g, 0) + n
     return out
+
+
+def _categories(stats: RunStats) -> dict[str, int]:
+    return _tally(stats.exclusive, lambda fn: CATEGORIES.get(fn.split("_")[0], "other"))
 
 
 def _phases(stats: RunStats) -> dict[str, int]:
-    out: dict[str, int] = {}
-    for fn, n in stats.exclusive.items():
-        ph = _phase(fn)
-        out[ph] = out.get(ph, 0) + n
-    return out
+    return _tally(stats.exclusive, _phase)
 
 
 def _classes(stats: RunStats) -> dict[str, int]:
-    out: dict[str, int] = {}
-    for m, n in stats.by_mnemonic.items():
-        c = instruction_class(m)
-        out[c] = out.get(c, 0) + n
-    return out
+    return _tally(stats.by_mnemonic, instruction_class)
 
 
 def _merge(a: RunStats, b: RunStats) -> RunStats:
