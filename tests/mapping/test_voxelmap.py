@@ -405,13 +405,14 @@ def test_readings_larger_than_the_scratch_buffers(monkeypatch: pytest.MonkeyPatc
 def test_the_raster_scan_s_map_is_pinned_to_the_bit(method: str, voxels: int, built: str, again: str) -> None:
     """The thesis's raster scan of the box room at 0.02 m (5,184 sonar readings, the bench's sonar workload), built
     and then inserted again into the built map, on one thread and on two: keys and value bytes are those session
-    6's code built, so that a faster insertion path has to build the same map to the bit."""
+    6's code built (with its default model, ``bounded``), so that a faster insertion path has to build the same map
+    to the bit."""
     import hashlib
 
     poses = raster_poses(SONAR, (0.8, 1.5, 0.0), SONAR.half_angle_rad)
     dist = BoxRoom().read(SONAR, poses, np.random.default_rng(0))
     for threads in (1, 2):
-        m = VoxelMap(0.02, method, threads=threads)
+        m = VoxelMap(0.02, method, model="bounded", threads=threads)
         digests = []
         for _ in range(2):
             m.insert_readings(SONAR, poses, dist)
