@@ -164,6 +164,34 @@ def test_nothing_is_saved_before_a_reading_is_fused(tmp_path: Path) -> None:
     assert session.saves == 0 and not out.exists()
 
 
+class _Counting:
+    def __init__(self) -> None:
+        self.frames = 0
+
+    def publish(self, frame: LiveFrame) -> None:
+        self.frames += 1
+
+    def publish_grid(self, grid: Grid2D, frame: LiveFrame) -> None:
+        self.frames += 1
+
+    def close(self) -> None:
+        pass
+
+
+def test_the_warm_up_touches_neither_the_map_nor_the_sinks(tmp_path: Path) -> None:
+    sink = _Counting()
+    m = VoxelMap(0.05, model={"sonar": "spread", "ir": "bounded"})
+    session = LiveSession(m, (SONAR, IR), (sink,), LiveConfig(decay_half_life_s=5.0), out=tmp_path / "m.npz")
+    session.warm_up()
+    assert len(m) == 0 and session.fused == 0 and session.published == 0 and sink.frames == 0
+    assert not (tmp_path / "m.npz").exists()
+    # A model table of other sensors: nothing to warm, and no error.
+    LiveSession(VoxelMap(0.05, model={"front": "spread"})).warm_up()
+    # The session works as before.
+    session.fuse([0], np.eye(4)[None], [1.0], stamp_s=1.0)
+    assert session.fused == 1 and len(m) > 0
+
+
 def test_the_changes_add_up_to_the_occupied_set() -> None:
     sensor, poses, d = _readings(120, seed=2)
     m = VoxelMap(0.05, "logodds", model="default")

@@ -196,6 +196,7 @@ def run_live(args: argparse.Namespace) -> int:
         vmap.metadata.update({"source": "live", "arena": args.arena, "position": args.position})
     sinks, fox = _open_sinks(args, vmap)
     session = LiveSession(vmap, specs, sinks, config, out=args.out)
+    session.warm_up()  # the JIT before the robot's first reading, not during its first seconds
     outcome = None if args.connect is None else live_connect.start(session, source[0], source[1], args)
     stops = 0
     interrupted = False

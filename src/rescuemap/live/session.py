@@ -37,7 +37,7 @@ from rescuemap.analysis.projection import Grid2D, project
 from rescuemap.checks import check_positive
 from rescuemap.errors import AnalysisError, ArrayError, ConfigError
 from rescuemap.mapping.beams import MAX_READING_VOXELS, beam_model, prepare_beams
-from rescuemap.mapping.sensors import SensorSpec
+from rescuemap.mapping.sensors import IR, SONAR, SensorSpec
 from rescuemap.mapping.voxelmap import InsertStats, VoxelMap
 
 from .changes import Changes, OccupiedSet, beam_keys
@@ -350,6 +350,24 @@ class LiveSession:
                 sink.publish_grid(grid, frame)
             self.grids += 1
         return frame
+
+    def warm_up(self) -> None:
+        """Compile (or load from numba's cache) every kernel this session's stream runs, before the stream starts:
+        a throwaway session on a map like this one's (resolution, fusion, models, threads) fuses one reading of
+        each of its sensors (the default sonar and IR while the robot's are not known yet) and publishes a
+        snapshot and a change frame. On a cold cache the first readings would otherwise wait seconds for the
+        JIT while the robot goes on. A model table that names other sensors than these warms nothing."""
+        m = self.map
+        like = VoxelMap(m.resolution_m, m.fusion, max_occupied=m.max_occupied, model=m.model, threads=m.threads)
+        specs = self.specs or (SONAR, IR)
+        twin = LiveSession(like, specs, (), self.config, clock=self.clock)
+        pose = np.eye(4)[None].repeat(len(specs), axis=0)
+        try:
+            twin.fuse(np.arange(len(specs)), pose, np.ones(len(specs)), stamp_s=0.0)
+        except ConfigError:  # no model for these sensors: the robot's own come later
+            return
+        twin.publish(snapshot=False)
+        twin.publish(final=True)
 
     def save(self) -> Path | None:
         """Write the map to ``out`` atomically (nothing without ``out``, or before a reading was fused); returns
