@@ -90,23 +90,23 @@ def summary_tables(results: Results, config: ExperimentConfig, doc: Document) ->
         "occupied voxel is right within the tolerance of its own sensor's mask (a voxel on a surface only the "
         "other sensor's rays hit earns nothing); the same threshold."
     )
-    own = ("f1_own", "precision_own", "completeness_own", "pr_auc_own")
-    doc.table(
-        ["sensor", "variant", "F1 own", "precision own", "completeness own", "PR AUC own"],
-        [[s, v, *(f.ci(s, v, m) for m in own)] for s, v in pairs],
-    )
+
+    def figures(titles: Sequence[str], metrics: Sequence[str]) -> None:
+        """A table of each (sensor, variant) pair's mean and interval of ``metrics``, headed by ``titles``."""
+        doc.table(["sensor", "variant", *titles], [[s, v, *(f.ci(s, v, m) for m in metrics)] for s, v in pairs])
+
+    figures(["F1 own", "precision own", "completeness own", "PR AUC own"],
+            ["f1_own", "precision_own", "completeness_own", "pr_auc_own"])  # fmt: skip
     doc.p(
         "The held-out beams and the maps against their references: false-free rate, the share of the held-out "
-        "rays' truly occupied voxels that the map calls free (lower is better); held-out correct, the share of "
-        "the judged voxels the map gets right (the rest wrong or not in the map); mean |ΔP|, the thesis's "
+        "rays' truly occupied voxels that the map calls free, P at most 0.5 (lower is better); held-out correct, the "
+        "share of the judged voxels the map gets right (the rest wrong, not in the map, or between free and its "
+        "occupied threshold); mean |ΔP|, the thesis's "
         "statistic against the ideal-sensor reference; KL to the reference, the mean KL divergence "
         "D(P_ref || P_test) over the common voxels, in nats (as OctoMap's compare_octrees)."
     )
-    other = ("false_free_rate", "heldout_correct", "abs_error_mean", "kl_to_reference")
-    doc.table(
-        ["sensor", "variant", "false-free rate", "held-out correct", "mean |ΔP| (thesis)", "KL to reference"],
-        [[s, v, *(f.ci(s, v, m) for m in other)] for s, v in pairs],
-    )
+    figures(["false-free rate", "held-out correct", "mean |ΔP| (thesis)", "KL to reference"],
+            ["false_free_rate", "heldout_correct", "abs_error_mean", "kl_to_reference"])  # fmt: skip
 
 
 def _by_variant(records: Sequence[RunRecord], get: Callable[[RunRecord], Any]) -> str:
