@@ -5,18 +5,21 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from typing import Literal
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from rescuemap.embedded.assembler import Program
 from rescuemap.embedded.crosscheck import AXIS_BOUND, ORIGIN_BOUND_M, check_reading, frame_from_axis, random_reading
 from rescuemap.embedded.fixedpoint import ULP
 from rescuemap.embedded.kernel import (
     BASE_Z_RANGE_M,
     KEY_HEAD,
     KEY_SPACE,
+    Box,
     EmbeddedMapper,
     KernelConfig,
     decode_keys,
@@ -33,18 +36,21 @@ CONFIG = KernelConfig(resolution_m=0.02, capacity=60000)
 BOUNDED = KernelConfig(resolution_m=0.02, capacity=60000, bounded=True)
 SPREAD = KernelConfig.for_model("spread", resolution_m=0.02, capacity=60000)
 
+Sensor = Literal["sonar", "ir"]
+SENSORS: tuple[Sensor, ...] = ("sonar", "ir")
+
 
 @pytest.fixture(scope="module")
-def program():  # type: ignore[no-untyped-def]
+def program() -> Program:
     return CONFIG.program()
 
 
 @pytest.fixture(scope="module")
-def bounded_program():  # type: ignore[no-untyped-def]
+def bounded_program() -> Program:
     return BOUNDED.program()
 
 
-def _program_of(config: KernelConfig, program, bounded_program):  # type: ignore[no-untyped-def]
+def _program_of(config: KernelConfig, program: Program, bounded_program: Program) -> Program:
     if config.footprint_m is not None:
         return config.program()
     return bounded_program if config.bounded else program
@@ -52,14 +58,16 @@ def _program_of(config: KernelConfig, program, bounded_program):  # type: ignore
 
 @pytest.mark.parametrize("config", [CONFIG, BOUNDED, SPREAD], ids=["book", "bounded", "spread"])
 @pytest.mark.parametrize("sensor", ["sonar", "ir"])
-def test_crosscheck_many_random_readings(sensor: str, config: KernelConfig, program, bounded_program) -> None:  # type: ignore[no-untyped-def]
+def test_crosscheck_many_random_readings(
+    sensor: Sensor, config: KernelConfig, program: Program, bounded_program: Program
+) -> None:
     rng = np.random.default_rng(2026 if sensor == "sonar" else 117)
     total_voxels = 0
     own = _program_of(config, program, bounded_program)
     for _ in range(40):
         distance, (xyz, rpy, pan, tilt) = random_reading(rng)
         em = EmbeddedMapper(config, program=own)
-        r = check_reading(config, sensor, distance, xyz, rpy, pan, tilt, mapper=em)  # type: ignore[arg-type]
+        r = check_reading(config, sensor, distance, xyz, rpy, pan, tilt, mapper=em)
         assert r.passed, r
         # the differences are rare and all at boundaries
         assert r.only_desktop + r.only_machine <= max(3, r.n_desktop // 500)
@@ -69,7 +77,7 @@ def test_crosscheck_many_random_readings(sensor: str, config: KernelConfig, prog
 
 
 @pytest.mark.parametrize("config", [CONFIG, BOUNDED, SPREAD], ids=["book", "bounded", "spread"])
-def test_crosscheck_near_vertical_cones(config: KernelConfig, program, bounded_program) -> None:  # type: ignore[no-untyped-def]
+def test_crosscheck_near_vertical_cones(config: KernelConfig, program: Program, bounded_program: Program) -> None:
     """Looking up or down: the cone's surface is nearly vertical on one side, the column quadratic's leading
     coefficient nearly 0 and its far root ill-conditioned; the columns near the apex use linear bounds."""
     rng = np.random.default_rng(77)
@@ -85,7 +93,7 @@ def test_crosscheck_near_vertical_cones(config: KernelConfig, program, bounded_p
 
 @pytest.mark.parametrize("yaw", [0.0, 0.7, 2.0, -2.6])
 @pytest.mark.parametrize("offset", [-0.003, 0.0, 0.002])
-def test_crosscheck_at_the_critical_orientation(yaw: float, offset: float, program) -> None:  # type: ignore[no-untyped-def]
+def test_crosscheck_at_the_critical_orientation(yaw: float, offset: float, program: Program) -> None:
     """The axis beta from the vertical: one side of the cone's surface is vertical, the leading coefficient of
     the column quadratic is ~0 and the runs come from the binary search with the exact test. The robot
     stands on the floor: the key box holds a cone looking up."""
@@ -99,13 +107,13 @@ def test_crosscheck_at_the_critical_orientation(yaw: float, offset: float, progr
 @pytest.mark.parametrize("config", [BOUNDED, SPREAD], ids=["bounded", "spread"])
 @pytest.mark.parametrize("sensor", ["sonar", "ir"])
 def test_bounded_crosscheck_at_the_critical_orientation_and_no_return(
-    sensor: str, config: KernelConfig, program, bounded_program
-) -> None:  # type: ignore[no-untyped-def]
+    sensor: Sensor, config: KernelConfig, program: Program, bounded_program: Program
+) -> None:
     """The bounded form and the spread one (whose no-return weighs 1/4) at the critical orientation."""
     tilt = -(math.pi / 2 - config.sonar.half_angle_rad)
     own = _program_of(config, program, bounded_program)
     for distance in (4.99, 5.0):  # a valid reading just below R, and a no-return (Region II only, capped)
-        r = check_reading(config, sensor, distance, (0.0, 0.0, 0.0), (0.0, 0.0, 0.7), 0.0, tilt,  # type: ignore[arg-type]
+        r = check_reading(config, sensor, distance, (0.0, 0.0, 0.0), (0.0, 0.0, 0.7), 0.0, tilt,
                           mapper=EmbeddedMapper(config, program=own))  # fmt: skip
         assert r.passed, r
         assert r.n_machine > (25_000 if sensor == "sonar" else 240)
@@ -113,20 +121,20 @@ def test_bounded_crosscheck_at_the_critical_orientation_and_no_return(
 
 @pytest.mark.parametrize("weight", [0.5, 0.25, 0.125])
 @pytest.mark.parametrize("sensor", ["sonar", "ir"])
-def test_a_weighted_no_return_crosschecks_and_carves_less(sensor: str, weight: float) -> None:
+def test_a_weighted_no_return_crosschecks_and_carves_less(sensor: Sensor, weight: float) -> None:
     """A no-return of weight 2^-k: the kernel shifts the model's term k bits more, the desktop computes
     1/2 - w (1/2 - P); the two agree voxel by voxel, valid readings are untouched, and with a prior of 0.5 each
     carved voxel moves w times as far below 0.5 as with weight 1."""
     weighted = KernelConfig(resolution_m=0.02, capacity=60000, bounded=True, no_return_weight=weight)
     tilt = -0.3
     for distance in (3.0, 5.0):  # a valid reading (unchanged by the weight) and a no-return
-        r = check_reading(weighted, sensor, distance, (0.0, 0.0, 0.0), (0.0, 0.0, 0.7), 0.0, tilt)  # type: ignore[arg-type]
+        r = check_reading(weighted, sensor, distance, (0.0, 0.0, 0.0), (0.0, 0.0, 0.7), 0.0, tilt)
         assert r.passed, r
     lowered = {}
     for w in (1.0, weight):
         config = KernelConfig(resolution_m=0.02, capacity=60000, prior=0.5, bounded=True, no_return_weight=w)
         em = EmbeddedMapper(config)
-        em.reading(sensor, 5.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.3), 0.0, tilt)  # type: ignore[arg-type]
+        em.reading(sensor, 5.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.3), 0.0, tilt)
         ijk, p = em.points()
         lowered[w] = dict(zip(pack_keys(ijk).tolist(), (0.5 - p).tolist(), strict=True))
     assert lowered[1.0].keys() == lowered[weight].keys()
@@ -214,7 +222,7 @@ def test_the_spread_model_worked_numbers_on_the_axis() -> None:
         assert p[on_axis[0]] == pytest.approx(p_expected, abs=8 * ULP)
 
 
-def test_bounded_model_stays_on_its_side_of_one_half(bounded_program) -> None:  # type: ignore[no-untyped-def]
+def test_bounded_model_stays_on_its_side_of_one_half(bounded_program: Program) -> None:
     """With a prior of 0.5 formula 4 stores the model's P itself: the bounded form keeps Region II at or
     below 0.5 and Region I at or above it, where the book's Region II exceeds 0.5 at the range and beam edges;
     the spread form keeps Region II and moves Region I towards 0.5, by 1/n of the odds in favour. The three
@@ -282,7 +290,7 @@ def test_spread_crosschecks_a_sonar_ring_beam(beam_deg: float, voxels: int) -> N
     assert r.n_common > voxels
 
 
-def test_crosscheck_end_to_end_from_the_pose(program) -> None:  # type: ignore[no-untyped-def]
+def test_crosscheck_end_to_end_from_the_pose(program: Program) -> None:
     rng = np.random.default_rng(5)
     for _ in range(12):
         distance, (xyz, rpy, pan, tilt) = random_reading(rng)
@@ -305,14 +313,14 @@ def test_crosscheck_at_one_centimetre(name: str) -> None:
         assert r.passed, r
 
 
-def test_a_horizontal_cone_matches_exactly_in_count(program) -> None:  # type: ignore[no-untyped-def]
+def test_a_horizontal_cone_matches_exactly_in_count(program: Program) -> None:
     em = EmbeddedMapper(CONFIG, program=program)
     r = check_reading(CONFIG, "sonar", 3.0, (0.1, 0.2, 0.0), (0.0, 0.0, 0.3), 0.0, 0.0, mapper=em)
     assert r.passed
     assert r.n_machine > 5000
 
 
-def test_second_reading_updates_with_formula_4(program) -> None:  # type: ignore[no-untyped-def]
+def test_second_reading_updates_with_formula_4(program: Program) -> None:
     em = EmbeddedMapper(CONFIG, program=program)
     pose = ((0.3, -0.2, 0.1), (0.0, 0.05, 0.4), 0.2, -0.1)
     em.reading("sonar", 2.5, *pose)
@@ -358,12 +366,12 @@ def _column_walks(em: EmbeddedMapper) -> dict[int, list[int]]:
     return walks
 
 
-def test_store_invariants_after_overlapping_readings(program) -> None:  # type: ignore[no-untyped-def]
+def test_store_invariants_after_overlapping_readings(program: Program) -> None:
     em = EmbeddedMapper(CONFIG, program=program)
     rng = np.random.default_rng(3)
     for k in range(6):
-        sensor = "sonar" if k % 2 == 0 else "ir"
-        em.reading(sensor, rng.uniform(0.5, 3.0), (0.0, 0.0, 0.2), (0.0, 0.0, rng.uniform(-0.4, 0.4)),  # type: ignore[arg-type]
+        sensor: Sensor = "sonar" if k % 2 == 0 else "ir"
+        em.reading(sensor, rng.uniform(0.5, 3.0), (0.0, 0.0, 0.2), (0.0, 0.0, rng.uniform(-0.4, 0.4)),
                    rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3))  # fmt: skip
     keys = em.machine.array("st_key")
     walks = _column_walks(em)
@@ -386,7 +394,7 @@ def test_store_invariants_after_overlapping_readings(program) -> None:  # type: 
     assert np.array_equal(CONFIG.keys.encode(ijk), keys[ordered])
 
 
-def test_a_line_straight_down_walks_back_in_its_column(program) -> None:  # type: ignore[no-untyped-def]
+def test_a_line_straight_down_walks_back_in_its_column(program: Program) -> None:
     # the line's keys descend in one column: each voxel one step back from the last, not a walk from the bottom
     em = EmbeddedMapper(CONFIG, program=program)
     pose = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, math.pi / 2)
@@ -416,7 +424,7 @@ def test_column_table_full_is_reported() -> None:
         KernelConfig(columns=100)
 
 
-def test_beam_outside_the_key_range_is_reported(program) -> None:  # type: ignore[no-untyped-def]
+def test_beam_outside_the_key_range_is_reported(program: Program) -> None:
     em = EmbeddedMapper(CONFIG, program=program)
     with pytest.raises(MachineError, match=r"leaves the store's key range \(i -1310\.\.1310, j -1310\.\.1310, k -312"):
         em.reading("sonar", 4.0, (24.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0)
@@ -424,7 +432,7 @@ def test_beam_outside_the_key_range_is_reported(program) -> None:  # type: ignor
     assert em.size > 0
 
 
-def test_reading_and_config_errors(program) -> None:  # type: ignore[no-untyped-def]
+def test_reading_and_config_errors(program: Program) -> None:
     em = EmbeddedMapper(CONFIG, program=program)
     with pytest.raises(ReadingError, match=r"sonar reading must be within \[0, 5.0\] m, got 5.5"):
         em.reading("sonar", 5.5, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0)
@@ -443,7 +451,7 @@ def test_reading_and_config_errors(program) -> None:  # type: ignore[no-untyped-
         KernelConfig(capacity=0)
 
 
-def test_no_return_reading_carves_free_space_only(program) -> None:  # type: ignore[no-untyped-def]
+def test_no_return_reading_carves_free_space_only(program: Program) -> None:
     em = EmbeddedMapper(CONFIG, program=program)
     em.reading("ir", 5.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.1), 0.0, 0.0)
     _, p = em.points()
@@ -459,7 +467,7 @@ def test_kernel_source_is_commented_and_assembles() -> None:
     assert CONFIG.program().op.size > 300
 
 
-def test_overlapping_readings_fuse_as_on_the_desktop(program) -> None:  # type: ignore[no-untyped-def]
+def test_overlapping_readings_fuse_as_on_the_desktop(program: Program) -> None:
     """Six readings, sonar and IR, into one store; the desktop fuses the same readings (from the machine's own
     sensor frames) with formula 4 in float64. Boundary voxels can differ reading by reading, so the check is on
     the bulk: nearly every common voxel agrees to the single-reading tolerance scale."""
@@ -467,11 +475,11 @@ def test_overlapping_readings_fuse_as_on_the_desktop(program) -> None:  # type: 
     rng = np.random.default_rng(11)
     desk: dict[int, float] = {}
     for k in range(6):
-        sensor = "sonar" if k % 3 else "ir"
+        sensor: Sensor = "sonar" if k % 3 else "ir"
         spec = CONFIG.spec(sensor)
         distance = float(rng.uniform(1.0, 3.0))
         pose = ((0.1, -0.1, 0.2), (0.0, 0.0, float(rng.uniform(-0.1, 0.1))), float(rng.uniform(-0.05, 0.05)), 0.0)
-        em.reading(sensor, distance, *pose)  # type: ignore[arg-type]
+        em.reading(sensor, distance, *pose)
         s, d = em.sensor_frame()
         rv = reading_voxels(spec, frame_from_axis(s, d), round(distance * 65536) / 65536, CONFIG.resolution_m)
         prev = np.array([desk.get(int(key), CONFIG.prior) for key in rv.keys])
@@ -504,11 +512,11 @@ def test_every_ptz_orientation_fits_the_key_box(resolution: float) -> None:
     ]
     lo_z, hi_z = BASE_Z_RANGE_M
     poses += [((0.0, 0.0, hi_z), (0.0, -0.3, 0.0), 0.0, tilt_lo), ((0.0, 0.0, lo_z), (0.3, 0.3, 1.0), 0.0, tilt_hi)]
-    for sensor in ("sonar", "ir"):
+    for sensor in SENSORS:
         distance = config.spec(sensor).max_range_m - 2.0**-16
         for pose in poses:
             em = EmbeddedMapper(config, program=program)
-            em.reading(sensor, distance, *pose)  # type: ignore[arg-type]
+            em.reading(sensor, distance, *pose)
             assert em.size > 0.9 * distance / resolution
 
 
@@ -527,9 +535,9 @@ def test_key_layout_orders_and_round_trips() -> None:
     assert np.array_equal(np.argsort(keys), np.argsort(pack_keys(ijk)))
     assert keys.min() > -(2**31) + 2**16 and keys.max() < 2**31 - 1 - 2**16
     with pytest.raises(ArrayError, match=r"voxel indices outside the key box"):
-        layout.encode([[i1 + 1, 0, 0]])
+        layout.encode(np.array([[i1 + 1, 0, 0]]))
     with pytest.raises(ArrayError, match=r"voxel indices must have shape \(n, 3\), got \(2,\)"):
-        layout.encode([0, 0])
+        layout.encode(np.array([0, 0]))
 
 
 def test_frame_from_axis_is_rigid_or_refuses() -> None:
@@ -545,7 +553,7 @@ def test_frame_from_axis_is_rigid_or_refuses() -> None:
         frame_from_axis(np.zeros(3), np.array([1.0, 0.0]))
 
 
-def test_an_explicit_key_box_off_the_origin(program) -> None:  # type: ignore[no-untyped-def]
+def test_an_explicit_key_box_off_the_origin(program: Program) -> None:
     """A box over an arena (x from -1 to 10 m, y from -1 to 9 m at 0.02 m): keys, range check and decoding
     follow it."""
     config = KernelConfig(resolution_m=0.02, capacity=60000, key_box=((-50, 500), (-50, 450), (-300, 300)))
@@ -566,13 +574,15 @@ def test_an_explicit_key_box_off_the_origin(program) -> None:  # type: ignore[no
         (((-10, 10), (-10, 10)), "key_box must be three"),
     ],
 )
-def test_key_box_errors(box, match: str) -> None:  # type: ignore[no-untyped-def]
+def test_key_box_errors(box: Box, match: str) -> None:
     with pytest.raises(ConfigError, match=match):
         KernelConfig(key_box=box)
 
 
 @pytest.mark.parametrize("sensor", ["sonar", "ir"])
-def test_the_default_model_crosschecks_on_the_machine(sensor: str, program, bounded_program) -> None:  # type: ignore[no-untyped-def]
+def test_the_default_model_crosschecks_on_the_machine(
+    sensor: Sensor, program: Program, bounded_program: Program
+) -> None:
     """``rescuemap cpu --model default``'s kernel: the default model, cross-checked as the others."""
     config = KernelConfig.for_model("default", resolution_m=0.02, capacity=60000)
     assert type(config.model).name == DEFAULT_MODEL
@@ -580,7 +590,7 @@ def test_the_default_model_crosschecks_on_the_machine(sensor: str, program, boun
     for _ in range(10):
         distance, (xyz, rpy, pan, tilt) = random_reading(rng)
         em = EmbeddedMapper(config, program=_program_of(config, program, bounded_program))
-        r = check_reading(config, sensor, distance, xyz, rpy, pan, tilt, mapper=em)  # type: ignore[arg-type]
+        r = check_reading(config, sensor, distance, xyz, rpy, pan, tilt, mapper=em)
         assert r.passed, r
         assert r.n_common > 0
 
