@@ -33,7 +33,7 @@ from rescuemap.mapping.sensors import IR, SONAR
 from rescuemap.mapping.voxelmap import VoxelMap
 
 # Murphy's worked example: R = 10 m, beta = 15 deg, reading 6 m, tolerance 0.5 m; two beam elements.
-BOOK = {"reading": 6.0, "tolerance": 0.5, "max_range": 10.0, "half_angle": math.radians(15)}
+BOOK: dict[str, Any] = {"reading": 6.0, "tolerance": 0.5, "max_range": 10.0, "half_angle": math.radians(15)}
 R_ALPHA = ([3.5, 6.0], [0.0, math.radians(5)])
 
 
@@ -84,6 +84,47 @@ def test_spread_leaves_a_line_and_a_certain_voxel_alone_and_halves_at_one_footpr
     p_s = float(occupancy(2.0, 0.0, reading=2.0, tolerance=0.0, max_range=5.0, half_angle=beta,
                           model=Spread(footprint_m=0.1))[0])  # fmt: skip
     assert p_s / (1.0 - p_s) - 1.0 == pytest.approx((p_b / (1.0 - p_b) - 1.0) / 2.0)
+
+
+def test_spread_free_falloff_by_worked_numbers() -> None:
+    # Murphy's book cone (R = 10, beta = 15 deg, reading 6, tolerance 0.5); Region II at r = 3.5: range term 0.65.
+    # At alpha = 5 deg the angular term is 2/3 with the fall-off, m = (0.65 + 2/3) / 2 = 0.658333, P = (1 - m) / 2
+    # = 0.170833; without it the term is 1 at every angle, m = 0.825, P = 0.0875, the axis's value.
+    r, alpha = [3.5, 3.5, 3.5, 6.0], [0.0, math.radians(5), math.radians(15), math.radians(5)]
+    kept, region = occupancy(r, alpha, **BOOK, model=Spread())
+    flat, region_flat = occupancy(r, alpha, **BOOK, model=Spread(free_falloff=False))
+    assert region.tolist() == region_flat.tolist() == [2, 2, 2, 1]
+    # At the beam's edge (alpha = beta) the fall-off leaves only the range term: m = 0.325, P = 0.3375.
+    assert kept.tolist() == pytest.approx([0.0875, 0.170833, 0.3375, 0.508415], abs=1e-6)
+    # Region I (r = 6, the reading) is untouched: the fall-off parameter is about free space only.
+    assert flat.tolist() == pytest.approx([0.0875, 0.0875, 0.0875, 0.508415], abs=1e-6)
+    assert Spread().free_falloff and Spread().row()[2] == 1.0 and Spread(free_falloff=False).row()[2] == 0.0
+    # A no-return's Region II takes the flat value too, then its weight: 0.5 - 0.25 (0.5 - 0.0875) = 0.396875.
+    nr, _ = occupancy(3.5, math.radians(5), **{**BOOK, "reading": math.inf}, model=Spread(free_falloff=False))
+    assert float(nr) == pytest.approx(0.396875)
+    # A line has no fall-off to drop: both values give the bounded model's (1 - (0.8 + 1) / 2) / 2 = 0.05 at 1 m of 5.
+    kw: dict[str, Any] = {"reading": 2.0, "tolerance": 0.0, "max_range": 5.0, "half_angle": 0.0}
+    assert occupancy(1.0, 0.0, **kw, model=Spread(free_falloff=False))[0] == pytest.approx(0.05)
+    assert occupancy(1.0, 0.0, **kw, model=Spread())[0] == pytest.approx(0.05)
+
+
+def test_spread_free_falloff_reaches_the_kernel_and_the_map_file(tmp_path: Path) -> None:
+    spec = replace(SONAR, half_angle_rad=math.radians(15))
+    kept = reading_voxels(spec, _pose(), 2.0, 0.05, model=Spread())
+    flat = reading_voxels(spec, _pose(), 2.0, 0.05, model=Spread(free_falloff=False))
+    assert np.array_equal(kept.keys, flat.keys) and np.array_equal(kept.region, flat.region)
+    free = kept.region == 2
+    # Off the axis the flat Region II is the emptier; in Region I nothing changes.
+    assert np.all(flat.p_occupied[free] <= kept.p_occupied[free] + 1e-12)
+    assert np.any(flat.p_occupied[free] < kept.p_occupied[free] - 0.01)
+    assert np.array_equal(flat.p_occupied[~free], kept.p_occupied[~free])
+    m = VoxelMap(0.05, "logodds", model=Spread(free_falloff=False))
+    m.insert_reading(spec, _pose(), 2.0)
+    back = VoxelMap.load(m.save(tmp_path / "flat.npz"))
+    assert back == m and back.model == Spread(free_falloff=False)
+    assert _header(tmp_path / "flat.npz")["sensor_model"] == {**Spread().to_dict(), "free_falloff": False}
+    # A table written before the parameter existed reads as the fall-off kept.
+    assert model_from_dict({k: v for k, v in Spread().to_dict().items() if k != "free_falloff"}) == Spread()
 
 
 @settings(max_examples=60, deadline=None)
@@ -144,6 +185,10 @@ def test_models_are_validated_with_the_field_named() -> None:
         Spread(footprint_m=0.0)
     with pytest.raises(ConfigError, match=r"'spread': max_occupied must be within \(0.0, 1.0\]"):
         Spread(max_occupied=1.5)
+    with pytest.raises(ConfigError, match=r"'spread': free_falloff must be true or false, got 'false'"):
+        Spread(free_falloff="false")  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match=r"'spread': free_falloff must be true or false, got 0"):
+        model_from_dict({"name": "spread", "free_falloff": 0})
     with pytest.raises(ConfigError, match=r"unknown sensor model 'octomap' \(known: murphy, bounded"):
         resolve_model("octomap")
     with pytest.raises(ConfigError, match="unknown parameter"):

@@ -180,16 +180,20 @@ def _learned(
 @kernel(inline="always")
 def _spread(
     r: float, alpha: float, reading: float, region: int, max_range: float, inv_range: float, beta: float,
-    inv_beta: float, mode: int, max_occ: float, footprint: float,
+    inv_beta: float, mode: int, max_occ: float, footprint: float, falloff: float,
 ) -> float:  # fmt: skip
     """The bounded model with its Region I evidence spread over the arc (:class:`~rescuemap.mapping.models.Spread`).
 
     The bounded ``p``'s odds keep ``1/n`` of their excess over 1, ``n = 1 + (A sin(beta) / footprint)^2``,
     computed as ``(u + d) / (2u + d)`` with ``d = 2p - 1`` and ``u = (1 - p) n``: no division by ``1 - p``, so
-    ``p = 1`` stays 1, and no transcendental but the one ``sin`` of a Region I voxel.
+    ``p = 1`` stays 1, and no transcendental but the one ``sin`` of a Region I voxel. ``falloff`` 0 (the row's
+    ``free_falloff`` false) gives a cone's Region II the axis's angular term 1, as a line has.
     """
+    if region == 2:
+        free_mode = ANGULAR_AXIS if mode == ANGULAR_CONE and falloff == 0.0 else mode
+        return _evidence(_terms(r, alpha, max_range, inv_range, beta, inv_beta, free_mode), 2, max_occ, True)
     p = _evidence(_terms(r, alpha, max_range, inv_range, beta, inv_beta, mode), region, max_occ, True)
-    if region == 2 or mode != ANGULAR_CONE:
+    if mode != ANGULAR_CONE:
         return p
     q = reading * math.sin(beta) / footprint
     u = (1.0 - p) * (1.0 + q * q)
@@ -229,7 +233,7 @@ def _voxel_value(
     elif code == ELFES:
         p = _elfes(r, alpha, reading, tol, region, max_range, inv_beta, mode, prm[0], prm[1])
     elif code == SPREAD:
-        p = _spread(r, alpha, reading, region, max_range, inv_range, beta, inv_beta, mode, prm[0], prm[1])
+        p = _spread(r, alpha, reading, region, max_range, inv_range, beta, inv_beta, mode, prm[0], prm[1], prm[2])
     else:
         p = _learned(r, alpha, reading, tol, region, inv_range, inv_beta, mode, prm)
     if region == 2 and math.isinf(reading):

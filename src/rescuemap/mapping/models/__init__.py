@@ -38,8 +38,11 @@ The models:
   ``1/n`` of the bounded model's odds in favour: ``odds - 1`` becomes ``(odds - 1) / n`` (the issue's
   ``log(1 + (odds - 1)/n)`` in log-odds). An arc alone then stays below the export threshold, and only where
   readings agree (the wall) does the evidence rise above it; near readings, with small arcs, count most.
-  Region II is the bounded model's (a first echo at ``A`` says the whole cone before it is empty), and so is a
-  line (``beta = 0``, ``n = 1``) and a narrow beam close by (``n`` near 1). The form is the project's; the idea
+  Region II is the bounded model's, and so is a line (``beta = 0``, ``n = 1``) and a narrow beam close by
+  (``n`` near 1). With ``free_falloff`` false a cone's Region II drops the angular fall-off: its angular term is
+  1, as on the axis, ``(1 - ((R - r)/R + 1) / 2) / 2``, so that a first echo at ``A`` says the whole cone before
+  it is empty at every angle, as the dumb method's 0 does (the sound came back from ``A``; nothing nearer in the
+  cone reflected it). The form is the project's; the idea
   that one echo's occupied evidence is shared by the arc, not given whole to each of its cells, goes back to
   Moravec and Elfes (ICRA 1985, cited above), here kept to a per-voxel formula.
 
@@ -267,10 +270,12 @@ class Spread(SensorModel):
     radius of the patch of surface one echo stands for (0.2 m measured on the bags of issue 15: the README's
     "Choosing the default sensor model"). Its no-return weight is 1/4 unless given: on the same bags it keeps
     0.98-1.00 of the true hits covered against 0.92-0.96 at weight 1 (a specular miss no longer erases the wall
-    the arcs agreed on), with the same share of points on a surface.
+    the arcs agreed on), with the same share of points on a surface. ``free_falloff``: a cone's Region II keeps
+    the bounded model's angular fall-off (true) or takes the axis's angular term 1 at every angle (false).
 
     Raises:
-        ConfigError: a parameter is out of range (``max_occupied`` in (0, 1], ``footprint_m`` a finite number > 0).
+        ConfigError: a parameter is out of range (``max_occupied`` in (0, 1], ``footprint_m`` a finite number > 0,
+            ``free_falloff`` a bool).
     """
 
     name: ClassVar[str] = "spread"
@@ -278,6 +283,7 @@ class Spread(SensorModel):
     no_return_weight: float = 0.25
     max_occupied: float = 0.98
     footprint_m: float = 0.2
+    free_falloff: bool = True
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -289,9 +295,14 @@ class Spread(SensorModel):
         if not (math.isfinite(f) and f > 0.0):
             raise ConfigError(f"sensor model {self.name!r}: footprint_m must be a finite number > 0 metres, got {v!r}")
         object.__setattr__(self, "footprint_m", f)
+        # Only a truth value: a number or a string here ("false" is truthy) is a slip, not a choice.
+        if not isinstance(self.free_falloff, bool):
+            raise ConfigError(
+                f"sensor model {self.name!r}: free_falloff must be true or false, got {self.free_falloff!r}"
+            )
 
     def _slots(self) -> tuple[float, ...]:
-        return (self.max_occupied, self.footprint_m)
+        return (self.max_occupied, self.footprint_m, 1.0 if self.free_falloff else 0.0)
 
 
 _CLASSES: dict[str, type[SensorModel]] = {c.name: c for c in (Murphy, Bounded, Constant, Elfes, Learned, Spread)}
