@@ -172,8 +172,37 @@ def test_cpu_spread(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["cpu", "--model", "spread", "--resolution", "0.05", "--rate", "5"]) == 0
     text = capsys.readouterr().out
     assert "Sensor model: spread (the bounded form; the cone's Region I keeps 1/n of its odds in favour, " in text
-    assert "n = 1 + (A sin(beta) / 0.2 m)^2; no-return weight 0.25)." in text
+    assert "n = 1 + (A sin(beta) / 0.2 m)^2; no-return weight 0.25; Region II with" in text
     assert "Goal, sonar at 5 Hz, 0.05 m:" in text and "instr/reading" in text
+
+
+def test_cpu_spread_with_and_without_the_free_falloff(capsys: pytest.CaptureFixture[str]) -> None:
+    """``--model spread`` is ``Spread()`` with its default ``free_falloff``; ``--free-falloff`` runs the cone's
+    Region II with the angular fall-off (the book's instructions), ``--no-free-falloff`` without it: fewer
+    instructions (6 a Region II voxel), the same voxels. The records carry the value."""
+    runs = {}
+    for flag in ("", "--free-falloff", "--no-free-falloff"):
+        argv = ["cpu", "--json", "--model", "spread", *([flag] if flag else []), "--resolution", "0.05", "--rate", "5"]
+        assert main(argv) == 0
+        runs[flag] = json.loads(capsys.readouterr().out)
+    assert runs[""]["free_falloff"] is Spread().free_falloff
+    assert runs[""]["cases"] == runs["--free-falloff" if Spread().free_falloff else "--no-free-falloff"]["cases"]
+    on, off = runs["--free-falloff"], runs["--no-free-falloff"]
+    assert (on["free_falloff"], off["free_falloff"]) == (True, False)
+    assert {c["free_falloff"] for c in on["cases"]} == {True} and {c["free_falloff"] for c in off["cases"]} == {False}
+    sonar_on, sonar_off = on["cases"][0], off["cases"][0]
+    assert sonar_on["sensor"] == sonar_off["sensor"] == "sonar"
+    assert sonar_off["points"] == sonar_on["points"]
+    # the same worst cone; most of it is Region II, whose P takes 6 instructions fewer a voxel (a third of them)
+    assert sonar_off["case"] == sonar_on["case"]
+    saved = sonar_on["by_phase"]["P"] - sonar_off["by_phase"]["P"]
+    assert saved % 6 == 0 and saved > 0.3 * sonar_on["by_phase"]["P"]
+    assert sonar_on["instructions_per_reading"] - sonar_off["instructions_per_reading"] == saved
+    assert on["cases"][1] == {**off["cases"][1], "free_falloff": True}  # the IR's line is the same either way
+    (pop_on,), (pop_off,) = on["populated_worst_case"], off["populated_worst_case"]
+    assert pop_off["instructions_per_reading"] < pop_on["instructions_per_reading"]
+    assert main(["cpu", "--model", "spread", "--no-free-falloff", "--resolution", "0.05", "--rate", "5"]) == 0
+    assert "no-return weight 0.25; Region II's angular term 1)." in capsys.readouterr().out
 
 
 @pytest.mark.parametrize("default", ["bounded", "spread"])
@@ -210,6 +239,10 @@ def test_cpu_runs_the_default_model_by_default(capsys: pytest.CaptureFixture[str
         (["--model", "learned"], "the embedded kernel implements the murphy, bounded, spread models, not 'learned'"),
         (["--model", "elfes"], "the embedded kernel implements the murphy, bounded, spread models, not 'elfes'"),
         (["--bounded", "--model", "murphy"], "--bounded asks for the bounded model, but --model murphy was given"),
+        (
+            ["--model", "murphy", "--no-free-falloff"],
+            "free_falloff is a parameter of the spread model, not of 'murphy'",
+        ),
     ],
 )
 def test_cpu_refuses_a_model_the_kernel_does_not_run(

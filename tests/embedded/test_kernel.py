@@ -35,6 +35,7 @@ from rescuemap.mapping.sensor_model import reading_voxels
 CONFIG = KernelConfig(resolution_m=0.02, capacity=60000)
 BOUNDED = KernelConfig(resolution_m=0.02, capacity=60000, bounded=True)
 SPREAD = KernelConfig.for_model("spread", resolution_m=0.02, capacity=60000)
+FLAT = KernelConfig.for_model(Spread(free_falloff=False), resolution_m=0.02, capacity=60000)
 
 Sensor = Literal["sonar", "ir"]
 SENSORS: tuple[Sensor, ...] = ("sonar", "ir")
@@ -56,7 +57,7 @@ def _program_of(config: KernelConfig, program: Program, bounded_program: Program
     return bounded_program if config.bounded else program
 
 
-@pytest.mark.parametrize("config", [CONFIG, BOUNDED, SPREAD], ids=["book", "bounded", "spread"])
+@pytest.mark.parametrize("config", [CONFIG, BOUNDED, SPREAD, FLAT], ids=["book", "bounded", "spread", "flat"])
 @pytest.mark.parametrize("sensor", ["sonar", "ir"])
 def test_crosscheck_many_random_readings(
     sensor: Sensor, config: KernelConfig, program: Program, bounded_program: Program
@@ -76,7 +77,7 @@ def test_crosscheck_many_random_readings(
     assert total_voxels > (40_000 if sensor == "sonar" else 2_000)
 
 
-@pytest.mark.parametrize("config", [CONFIG, BOUNDED, SPREAD], ids=["book", "bounded", "spread"])
+@pytest.mark.parametrize("config", [CONFIG, BOUNDED, SPREAD, FLAT], ids=["book", "bounded", "spread", "flat"])
 def test_crosscheck_near_vertical_cones(config: KernelConfig, program: Program, bounded_program: Program) -> None:
     """Looking up or down: the cone's surface is nearly vertical on one side, the column quadratic's leading
     coefficient nearly 0 and its far root ill-conditioned; the columns near the apex use linear bounds."""
@@ -104,12 +105,13 @@ def test_crosscheck_at_the_critical_orientation(yaw: float, offset: float, progr
     assert r.n_machine > 25_000
 
 
-@pytest.mark.parametrize("config", [BOUNDED, SPREAD], ids=["bounded", "spread"])
+@pytest.mark.parametrize("config", [BOUNDED, SPREAD, FLAT], ids=["bounded", "spread", "flat"])
 @pytest.mark.parametrize("sensor", ["sonar", "ir"])
 def test_bounded_crosscheck_at_the_critical_orientation_and_no_return(
     sensor: Sensor, config: KernelConfig, program: Program, bounded_program: Program
 ) -> None:
-    """The bounded form and the spread one (whose no-return weighs 1/4) at the critical orientation."""
+    """The bounded form and the spread one (whose no-return weighs 1/4), with and without the free fall-off, at
+    the critical orientation."""
     tilt = -(math.pi / 2 - config.sonar.half_angle_rad)
     own = _program_of(config, program, bounded_program)
     for distance in (4.99, 5.0):  # a valid reading just below R, and a no-return (Region II only, capped)
@@ -178,6 +180,12 @@ def test_the_kernel_runs_exactly_its_three_models_and_names_the_others() -> None
         kernel_model(Constant())
     with pytest.raises(ConfigError, match="unknown sensor model 'octomap'"):
         kernel_model("octomap")
+    # spread follows Spread()'s own free_falloff unless it is given
+    assert kernel_model("spread").free_falloff is Spread().free_falloff  # type: ignore[union-attr]
+    assert kernel_model("spread", free_falloff=False) == Spread(free_falloff=False)
+    assert kernel_model(Spread(footprint_m=0.3), free_falloff=True) == Spread(footprint_m=0.3, free_falloff=True)
+    with pytest.raises(ConfigError, match="free_falloff is a parameter of the spread model, not of 'bounded'"):
+        kernel_model("bounded", free_falloff=False)
 
 
 def test_a_kernel_config_from_a_model_carries_its_parameters() -> None:
@@ -188,6 +196,15 @@ def test_a_kernel_config_from_a_model_carries_its_parameters() -> None:
     assert KernelConfig.for_model(Bounded(no_return_weight=0.25)).model == Bounded(no_return_weight=0.25)
     assert config.defines()["SPQ"] == round(math.sin(config.sonar.half_angle_rad) / 0.3 * 65536)
     assert KernelConfig.for_model("bounded").defines()["SPQ"] == 0
+    flat = KernelConfig.for_model(Spread(free_falloff=False))
+    assert flat.free_falloff is False and flat.model == Spread(free_falloff=False)
+    assert (flat.defines()["FLAT2"], KernelConfig.for_model("spread").defines()["FLAT2"]) == (-1, 0)
+    with pytest.raises(ConfigError, match="the model 'spread' sets free_falloff: give them in the model"):
+        KernelConfig.for_model("spread", free_falloff=False)
+    with pytest.raises(ConfigError, match=r"free_falloff=False .* is the spread model's: it needs footprint_m"):
+        KernelConfig(bounded=True, free_falloff=False)
+    with pytest.raises(ConfigError, match="free_falloff must be True or False, got 0"):
+        KernelConfig(bounded=True, footprint_m=0.2, free_falloff=0)  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match="the model 'spread' sets bounded, footprint_m: give them in the model"):
         KernelConfig.for_model("spread", bounded=False, footprint_m=0.1)
     with pytest.raises(ConfigError, match=r"footprint_m \(the spread model\) needs the bounded form"):
@@ -220,6 +237,33 @@ def test_the_spread_model_worked_numbers_on_the_axis() -> None:
         assert on_axis.size == 1  # the centre (4.37, 0.01, 0.31) m
         # the roundings of the pose and the PTZ move the centre off the axis by < 1e-5 m: a few ulp of P
         assert p[on_axis[0]] == pytest.approx(p_expected, abs=8 * ULP)
+
+
+def test_region2_without_the_free_falloff_worked_numbers_and_its_instructions() -> None:
+    """Spread(free_falloff=False) on the machine. The voxel centred at v = (2, 0.06, 0) m from the sonar's origin
+    (voxel (118, 3, 15), the origin on a voxel centre as above) has r = 2.000900 m and alpha = 0.029991 rad, so
+    (R - r)/R = 0.599820 and (beta - alpha)/beta = 0.312921: with the fall-off P = (1 - 0.456371)/2 = 0.271815,
+    without it (angular term 1) P = (1 - 0.799910)/2 = 0.100045. Region I is the same in both. Each Region II
+    voxel costs 6 instructions fewer (no call, no atan2, no angular term: cone_region2_flat), and the fall-off
+    variant runs the book's instructions."""
+    voxel, stored, cycles = (118, 3, 15), {}, {}
+    for name, model in (("murphy", Murphy()), ("falloff", Spread()), ("flat", Spread(free_falloff=False))):
+        config = KernelConfig.for_model(model, resolution_m=0.02, capacity=60000, prior=0.5)
+        em = EmbeddedMapper(config)
+        cycles[name] = em.reading("sonar", 4.0, (0.01, 0.01, 0.155), (0.0, 0.0, 0.0), 0.0, 0.0).cycles
+        ijk, p = em.points()
+        stored[name] = dict(zip(map(tuple, ijk.tolist()), p.tolist(), strict=True))
+    assert stored["falloff"][voxel] == pytest.approx(0.271815, abs=8 * ULP)
+    assert stored["flat"][voxel] == pytest.approx(0.100045, abs=8 * ULP)
+    assert stored["flat"].keys() == stored["falloff"].keys()
+    flat, falloff = stored["flat"], stored["falloff"]
+    region2 = [k for k, v in falloff.items() if v < 0.5]  # with the prior 0.5: Region II <= 1/2 <= Region I
+    region1 = [k for k in falloff if falloff[k] >= 0.5]
+    assert len(region2) > 10_000 and len(region1) > 1_000
+    assert all(flat[k] == falloff[k] for k in region1)
+    assert all(flat[k] <= falloff[k] for k in region2)  # the angular term 1 >= (beta - alpha)/beta
+    assert cycles["falloff"] == cycles["murphy"]
+    assert cycles["falloff"] - cycles["flat"] == 6 * len(region2)
 
 
 def test_bounded_model_stays_on_its_side_of_one_half(bounded_program: Program) -> None:
@@ -257,24 +301,25 @@ def test_bounded_model_stays_on_its_side_of_one_half(bounded_program: Program) -
     assert cycles_bounded == cycles_book == cycles_spread
 
 
-@settings(max_examples=12, deadline=None)
+@settings(max_examples=16, deadline=None)
 @given(
     beam_deg=st.floats(2.0, 30.0),
     distance=st.floats(0.1, 3.5),
     footprint=st.sampled_from([0.1, 0.2, 0.5]),
     tilt=st.floats(-1.55, 1.55),
     yaw=st.floats(-math.pi, math.pi),
+    free_falloff=st.booleans(),
 )
 def test_spread_crosschecks_for_beams_from_2_to_30_degrees(
-    beam_deg: float, distance: float, footprint: float, tilt: float, yaw: float
+    beam_deg: float, distance: float, footprint: float, tilt: float, yaw: float, free_falloff: bool
 ) -> None:
     """Property: for any beam width the issue names (2 to 30 degrees: sonar rings use 15 to 30), reading,
-    footprint and orientation, the spread kernel's voxels and probabilities match the desktop's within the
-    derived tolerance, with the prior of 0.5 that stores the model's P unchanged (0.05 m keeps it quick)."""
+    footprint, orientation and ``free_falloff``, the spread kernel's voxels and probabilities match the
+    desktop's within the derived tolerance, with the prior of 0.5 that stores the model's P unchanged (0.05 m
+    keeps it quick)."""
     sonar = replace(CONFIG.sonar, half_angle_rad=math.radians(beam_deg / 2))
-    config = KernelConfig.for_model(
-        Spread(footprint_m=footprint), resolution_m=0.05, capacity=60000, sonar=sonar, prior=0.5
-    )
+    model = Spread(footprint_m=footprint, free_falloff=free_falloff)
+    config = KernelConfig.for_model(model, resolution_m=0.05, capacity=60000, sonar=sonar, prior=0.5)
     r = check_reading(config, "sonar", distance, (0.2, -0.1, 0.0), (0.0, 0.0, yaw), 0.3, tilt)
     assert r.passed, r  # a thin beam close by may hold no voxel centre at all: then both sets are empty
 
@@ -599,10 +644,13 @@ def test_the_survey_command_prints_the_worst_differences(capsys: pytest.CaptureF
     """``python -m rescuemap.embedded.crosscheck``, the embedded README's figures, on a few readings."""
     from rescuemap.embedded.crosscheck import main
 
-    assert main(["--model", "spread", "--readings", "3", "--seed", "4"]) == 0
-    out = capsys.readouterr().out.splitlines()
-    assert out[0] == "model spread, 3 random readings each, seed 4, 0.02 m"
-    assert [line.split(":")[0].split() for line in out[1:]] == [["sonar", "kernel"], ["ir", "kernel"],
-                                                                ["sonar", "end-to-end"]]  # fmt: skip
-    for line in out[1:]:
-        assert line.endswith(" 0 failed") and "of the tolerance (" in line
+    for flag, value in (([], str(Spread().free_falloff).lower()), (["--no-free-falloff"], "false")):
+        assert main(["--model", "spread", *flag, "--readings", "3", "--seed", "4"]) == 0
+        out = capsys.readouterr().out.splitlines()
+        assert out[0] == f"model spread, free_falloff {value}, 3 random readings each, seed 4, 0.02 m"
+        assert [line.split(":")[0].split() for line in out[1:]] == [["sonar", "kernel"], ["ir", "kernel"],
+                                                                    ["sonar", "end-to-end"]]  # fmt: skip
+        for line in out[1:]:
+            assert line.endswith(" 0 failed") and "of the tolerance (" in line
+    with pytest.raises(ConfigError, match="free_falloff is a parameter of the spread model, not of 'murphy'"):
+        main(["--model", "murphy", "--free-falloff", "--readings", "1"])

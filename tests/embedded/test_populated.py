@@ -14,6 +14,7 @@ from rescuemap.embedded.kernel import EmbeddedMapper
 from rescuemap.embedded.report import POPULATED_BASE, SWEEP, PopulatedStore, populated_store, populated_worst_case
 from rescuemap.geometry.frames import pose_to_transform, sensor2world
 from rescuemap.geometry.grid import pack_keys
+from rescuemap.mapping.models import Spread
 
 
 @pytest.fixture(scope="module")
@@ -32,10 +33,12 @@ def test_the_raster_map_fills_the_store(store: PopulatedStore) -> None:
     assert np.all((p > 0.0) & (p < 1.0))
 
 
-def test_the_populated_worst_case_is_pinned(store: PopulatedStore) -> None:
-    """The costliest of the sweep at 0.05 m: instructions as executed, and the store put back after each."""
-    (case,) = populated_worst_case(0.05, (5.0,), model="default")
-    assert (case.instructions_per_reading, case.store_points, case.store_columns) == (270_261, 76_822, 3_599)
+@pytest.mark.parametrize(("free_falloff", "instructions"), [(True, 270_262), (False, 258_700)])
+def test_the_populated_worst_case_is_pinned(free_falloff: bool, instructions: int, store: PopulatedStore) -> None:
+    """The costliest of the sweep at 0.05 m: instructions as executed, and the store put back after each. Without
+    the free fall-off a Region II voxel costs 6 instructions fewer (the same voxels: the same cone)."""
+    (case,) = populated_worst_case(0.05, (5.0,), model=Spread(free_falloff=free_falloff))
+    assert (case.instructions_per_reading, case.store_points, case.store_columns) == (instructions, 76_822, 3_599)
     assert case.case.startswith("yaw 90 deg, tilt 0 deg, into the box room's raster map")
     assert sum(case.by_category.values()) == case.instructions_per_reading
     assert "index" not in case.by_category  # nothing is done per stored point
@@ -46,12 +49,13 @@ def test_the_populated_worst_case_is_pinned(store: PopulatedStore) -> None:
 
 
 @pytest.mark.slow
-def test_the_populated_worst_case_fits_16_mhz_at_2_cm() -> None:
+@pytest.mark.parametrize(("free_falloff", "instructions"), [(True, 2_952_195), (False, 2_772_771)])
+def test_the_populated_worst_case_fits_16_mhz_at_2_cm(free_falloff: bool, instructions: int) -> None:
     """The thesis's raster at 0.02 m (1.1 M points) built by the kernel, then the sweep: the worst reading, pinned,
-    within 16 MHz at 5 Hz with the default model."""
-    (case,) = populated_worst_case(0.02, (5.0,), model="default")
+    within 16 MHz at 5 Hz with the spread model (the default), with and without the free fall-off."""
+    (case,) = populated_worst_case(0.02, (5.0,), model=Spread(free_falloff=free_falloff))
     assert (case.store_points, case.store_columns) == (1_116_025, 22_055)
-    assert case.instructions_per_reading == 2_952_194
+    assert case.instructions_per_reading == instructions
     assert case.case.startswith("critical, into the box room's raster map")
     assert case.min_clock_hz == 5.0 * case.instructions_per_reading <= 16e6
 

@@ -3,7 +3,9 @@ prints instructions per reading, data memory and the minimum clock, into an empt
 coarser, into a populated one (the thesis's raster of the box room built by the kernel first: JSON key
 ``populated_worst_case``); ``--model NAME`` picks the sensor model
 the kernel runs (``default``, the model the map uses by default, unless named; the kernel implements
-``murphy``, ``bounded`` and ``spread``; ``--bounded`` is ``--model bounded``); ``--export-asm FILE`` writes the
+``murphy``, ``bounded`` and ``spread``; ``--bounded`` is ``--model bounded``; ``--model spread`` is ``Spread()``
+with its default ``free_falloff``, and ``--free-falloff`` or ``--no-free-falloff`` sets it: a cone's Region II
+with or without the angular fall-off); ``--export-asm FILE`` writes the
 kernel's commented assembly; ``--isa`` prints the instruction set.
 """
 
@@ -64,6 +66,11 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--bounded", action="store_true",
         help="the bounded sensor model (Region II (1 - m)/2, Region I 0.5 + m (max_occ - 0.5)): --model bounded",
+    )  # fmt: skip
+    p.add_argument(
+        "--free-falloff", action=argparse.BooleanOptionalAction, default=None,
+        help="the spread model's free_falloff: a cone's Region II with the angular fall-off, or without it "
+        "(--no-free-falloff); default: Spread()'s",
     )  # fmt: skip
     p.add_argument("--export-asm", metavar="FILE", help="write the kernel's commented assembly to FILE and stop")
     p.add_argument("--isa", action="store_true", help="print the instruction set (Markdown) and stop")
@@ -164,7 +171,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.bounded and args.model not in (None, "bounded"):
         raise ConfigError(f"--bounded asks for the bounded model, but --model {args.model} was given")
     name = "bounded" if args.bounded else args.model or "default"
-    chosen = kernel_model(name)
+    chosen = kernel_model(name, free_falloff=args.free_falloff)
     bounded = type(chosen) is not Murphy
     for r in args.resolution:
         if not (0.005 <= r <= 1.0):
@@ -184,6 +191,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.json:
         print_json({
             "model": name, "kernel_model": chosen.name, "bounded": bounded,
+            "free_falloff": chosen.free_falloff if isinstance(chosen, Spread) else None,
             "cases": [c.to_dict() for c in cases],
             "populated_worst_case": [c.to_dict() for c in populated],
         })  # fmt: skip
@@ -196,7 +204,8 @@ def _run(args: argparse.Namespace) -> int:
     if isinstance(chosen, Spread):
         print(
             f"Sensor model: {named}spread (the bounded form; the cone's Region I keeps 1/n of its odds in favour, "
-            f"n = 1 + (A sin(beta) / {chosen.footprint_m:g} m)^2; no-return weight {chosen.no_return_weight:g})."
+            f"n = 1 + (A sin(beta) / {chosen.footprint_m:g} m)^2; no-return weight {chosen.no_return_weight:g}; "
+            + ("Region II with the angular fall-off)." if chosen.free_falloff else "Region II's angular term 1).")
         )
     elif bounded:
         print(f"Sensor model: {named}bounded (Region II (1 - m)/2, Region I 0.5 + m (max_occ - 0.5)).")

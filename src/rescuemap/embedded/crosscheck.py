@@ -32,7 +32,8 @@ The spread model is the bounded form whose cone maps Region I's x = P - 1/2 to x
 to an interval, evaluated exactly. The kernel's n carries q = A SPQ's rounding (u/2 plus A times SPQ's own)
 and that of q^2 (u/2): delta n <= 2 q delta q + delta q^2 + u/2, moving P by x (1 - 2 x) / den^2 per unit of n
 (den = n - 2 (n - 1) x >= 1); the product 2 (n - 1) x and the division add u/2 each (the first divided by
-den^2). Region II and a line are the bounded form's.
+den^2). Region II and a line are the bounded form's; without the free fall-off (``free_falloff`` False) a cone's
+Region II has the angular term 1, exact, so its delta P loses the term in delta alpha.
 
 A voxel in one set only, or in different regions, is accepted only if its centre lies within the margins of
 a boundary (r near A + tol or A - tol, alpha near beta; for a line, a crossing shorter than 2 delta t or its
@@ -41,7 +42,8 @@ centre across it by no more than the bounds above. :func:`check_reading` runs st
 s and d (tight) or from the desktop's transform (``stage="end-to-end"``: the margins then also carry the
 measured transform difference). :func:`survey` runs many random readings (:func:`random_reading`) and keeps the
 worst; ``python -m rescuemap.embedded.crosscheck [--model NAME] [--readings N]`` prints its figures for the
-sonar and the IR (the machine's own frame) and the sonar from the pose, the embedded README's.
+sonar and the IR (the machine's own frame) and the sonar from the pose, the embedded README's; ``--model spread``
+is ``Spread()`` with its default ``free_falloff``, and ``--free-falloff`` / ``--no-free-falloff`` pick the value.
 """
 
 from __future__ import annotations
@@ -57,11 +59,12 @@ from numpy.typing import NDArray
 
 from rescuemap.checks import check_array
 from rescuemap.embedded.fixedpoint import ULP, from_fixed, to_fixed
-from rescuemap.embedded.kernel import KERNEL_MODELS, EmbeddedMapper, KernelConfig
+from rescuemap.embedded.kernel import KERNEL_MODELS, EmbeddedMapper, KernelConfig, kernel_model
 from rescuemap.errors import ArrayError
 from rescuemap.geometry.frames import pose_to_transform, sensor2world
 from rescuemap.geometry.grid import pack_keys, unpack_keys
 from rescuemap.mapping.fusion import Bayes
+from rescuemap.mapping.models import Spread
 from rescuemap.mapping.sensor_model import reading_voxels
 from rescuemap.mapping.sensors import region_band
 
@@ -203,9 +206,15 @@ class _Geometry:
 
 
 def _cone_margins(
-    geo: _Geometry, beta: float, common: NDArray[np.int64], others: NDArray[np.int64]
+    geo: _Geometry,
+    beta: float,
+    common: NDArray[np.int64],
+    others: NDArray[np.int64],
+    flat: NDArray[np.bool_] | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_]]:
-    """(delta P of the model, region may flip) for ``common`` voxels; near a boundary for ``others``."""
+    """(delta P of the model, region may flip) for ``common`` voxels; near a boundary for ``others``. ``flat``
+    marks the common voxels whose angular term is the constant 1 (spread's Region II without the fall-off):
+    alpha's error does not reach their P."""
     uv = ULP
 
     def r_alpha(keys: NDArray[np.int64]) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
@@ -220,6 +229,8 @@ def _cone_margins(
     near |= np.abs(r - geo.alo_v) <= geo.margin_r
     r_c, _, margin_c = r_alpha(common)
     dalpha = margin_c + 1.5 * uv * math.tan(beta) / np.maximum(r_c, 1e-9)
+    if flat is not None:
+        dalpha = np.where(flat, 0.0, dalpha)
     dp = np.asarray(geo.slope * 0.5 * (geo.margin_r / geo.R_v + dalpha / beta) + 2.5 * ULP, dtype=np.float64)
     return dp, np.abs(r_c - geo.alo_v) <= geo.margin_r, near
 
@@ -315,7 +326,8 @@ def check_reading(
     only_m = np.setdiff1d(m_keys, rv.keys)
     others = np.concatenate([only_d, only_m])
     if spec.kind == "cone":
-        dp_model, flip, near = _cone_margins(geo, spec.half_angle_rad, common, others)
+        flat = rv.region[di] == 2 if not config.free_falloff else None
+        dp_model, flip, near = _cone_margins(geo, spec.half_angle_rad, common, others, flat)
     else:
         dp_model, flip, near = _line_margins(geo, rv.keys, common, others)
     p_model = rv.p_occupied[di]
@@ -401,11 +413,18 @@ def main(argv: list[str] | None = None) -> int:
     """The survey's figures for one model: sonar and IR from the machine's own frame, sonar from the pose."""
     p = argparse.ArgumentParser(prog="python -m rescuemap.embedded.crosscheck", description=main.__doc__)
     p.add_argument("--model", default="default", help=f"{', '.join(c.name for c in KERNEL_MODELS)} or default")
+    p.add_argument(
+        "--free-falloff", action=argparse.BooleanOptionalAction, default=None,
+        help="spread: a cone's Region II with the angular fall-off or (--no-free-falloff) without it "
+        "(default: Spread()'s)",
+    )  # fmt: skip
     p.add_argument("--readings", type=int, default=100, help="random readings per figure (default 100)")
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)
-    config = KernelConfig.for_model(args.model, resolution_m=0.02, capacity=60000)
-    print(f"model {config.model.name}, {args.readings} random readings each, seed {args.seed}, 0.02 m")
+    chosen = kernel_model(args.model, free_falloff=args.free_falloff)
+    config = KernelConfig.for_model(chosen, resolution_m=0.02, capacity=60000)
+    variant = f", free_falloff {str(chosen.free_falloff).lower()}" if isinstance(chosen, Spread) else ""
+    print(f"model {chosen.name}{variant}, {args.readings} random readings each, seed {args.seed}, 0.02 m")
     total = 0
     for sensor, stage in (("sonar", "kernel"), ("ir", "kernel"), ("sonar", "end-to-end")):
         failed, worst, worst1 = survey(config, sensor, args.readings, seed=args.seed, stage=stage)  # type: ignore[arg-type]

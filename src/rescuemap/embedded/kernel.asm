@@ -30,6 +30,11 @@
 ;     cone_region1 always runs the step: with SPQ = 0 (the book's, bounded) NN = 1 and N2 = 0, and the
 ;     step returns x exactly (divq by 1 is exact). So the three forms execute the same instructions. A
 ;     line is the bounded form (n = 1, as the desktop's spread on a line).
+;   * The spread model without the free fall-off (the desktop's Spread(free_falloff=False)): a cone's Region II
+;     takes the axis's angular term 1, as a line does, so its P needs neither alpha nor the angular term.
+;     cone_voxel sends a voxel below FLATLIM to cone_region2_flat before atan2; FLATLIM = ALO & FLAT2 is set
+;     once a reading, FLAT2 = -1 (all bits: FLATLIM = ALO) without the fall-off, else 0 (no r < 0: every
+;     voxel goes to cone_model as before, with the same count of instructions: the test replaces the call).
 ;   * Rounding: mulq/divq/sqrtq/hyp/trig round to nearest (see isa.py); shr floors (the half of the two model
 ;     terms too: within 1 ulp). Saturation: mulq, divq, hyp, trig saturate to 32 bits.
 ;
@@ -90,6 +95,7 @@
 .const OCC 0.98q
 .const OCC0 0
 .const SPQ 0                ; the spread model's sin(beta) / footprint (1/m, Q16.16); 0: no spread (n = 1)
+.const FLAT2 0              ; -1: a cone's Region II takes angular term 1 (spread without the free fall-off); 0: not
 .const NJK 1638125          ; the key box (the host sets it from KernelConfig.key_box; here 0.02 m's): NJ NK
 .const NK 625               ; NK, voxels along z in the box
 .const KOFF -655299         ; KLO - imin NJK - jmin NK - kmin, wrapped to 32 bits
@@ -146,7 +152,7 @@
 .var sx sy sz dx dy dz
 
 ; ---- reading ----
-.var A E tol L ALO RV LEN PFMAX SHV NN N2
+.var A E tol L ALO RV LEN PFMAX SHV NN N2 FLATLIM
 ; ---- cone ----
 .var rho ex ey ilo ihi jlo jhi i j wx wy h hq Lq T0 K1 K2 c3 A2 c2 bh hn2 qx qy nt D sD lo hi u1 u2 hs
 .var ga gb Cq qq rlo rhi DH2 DHT u2ok ka kin kt blo bhi ut t4 inside km jh tlo thi y1 y2 y3 y4
@@ -333,6 +339,7 @@ rd_cone:
     add A tol L
     sub A tol ALO
     ifge A RV rd_noreturn
+    and ALO FLAT2 FLATLIM   ; Region II's own path (ALO) without the fall-off, else none (0: r is never < 0)
     call rd_check
     ret
 
@@ -910,15 +917,15 @@ cone_voxel:
     hyp t1 c3 rho           ; distance from the axis
     mulq rho COTB t1
     ifgr t1 xp              ; alpha > beta (or behind the apex)
-    atan2 rho xp al
-    call cone_model
+    ifl2 r FLATLIM cone_region2_flat cone_model
     call upd_put
     ret
 
-; cone_model: P(occupied) of a voxel at distance r, angle al, from the mean m of (R - r)/R and
+; cone_model: P(occupied) of a voxel at distance r, angle al = atan2(rho, xp), from the mean m of (R - r)/R and
 ; (beta - alpha)/beta (each floored at 0): s = m (the book's) or m/2 (bounded, spread), floored once; Region II
 ; (r < ALO) gives F2 - s, Region I OCC0 + x / (NN - N2 x) with x = s OCC (see NUMBERS at the top).
 cone_model:
+    atan2 rho xp al
     sub RV r t1
     divq t1 RV tr
     max tr 0 tr
@@ -933,6 +940,19 @@ cone_model:
 cone_region2:
     sub F2 s pnew
     min pnew PFMAX pnew     ; a no-return is no evidence of anything solid: capped at 0.5 (desktop's rule)
+    ret
+
+; cone_region2_flat: Region II with the angular term 1 (FLAT2, see NUMBERS): s = ((R - r)/R + 1) / 2^SHV, no
+; alpha: a line's Region II (line_terms, line_region2) inlined, so that it costs no call and its instructions
+; count as the cone's model, not the line's.
+cone_region2_flat:
+    sub RV r t1
+    divq t1 RV tr
+    max tr 0 tr
+    add tr ONE s
+    shr s SHV s
+    sub F2 s pnew
+    min pnew PFMAX pnew
     ret
 
 cone_region1:

@@ -11,7 +11,7 @@ point on the emulated CPU, and reads the point store back as voxel indices and p
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from importlib import resources
 from typing import Any, Literal
 
@@ -86,18 +86,25 @@ def kernel_no_return_shift(weight: float) -> int:
     raise ConfigError(f"the embedded kernel weights a no-return by 2^-k (1, 0.5, 0.25, ... 2^-15), not {weight}")
 
 
-def kernel_model(model: ModelLike) -> Murphy | Spread:
-    """The model ``model`` names (or ``model`` itself, ``default`` included) if the kernel runs it, checked.
+def kernel_model(model: ModelLike, *, free_falloff: bool | None = None) -> Murphy | Spread:
+    """The model ``model`` names (or ``model`` itself, ``default`` included) if the kernel runs it, checked;
+    ``free_falloff`` True or False sets the spread model's (None keeps the model's own, so ``spread`` is
+    ``Spread()``'s default).
 
     The kernel implements exactly :data:`KERNEL_MODELS`: Murphy's model with a no-return weight of 1 (a
-    no-return carves with P capped at 0.5), its bounded form and the spread model with any weight ``2^-k``.
-    A subclass of one of them is refused: it may change the formula the kernel would not follow.
+    no-return carves with P capped at 0.5), its bounded form and the spread model with any weight ``2^-k``
+    and either ``free_falloff``. A subclass of one of them is refused: it may change the formula the kernel
+    would not follow.
 
     Raises:
         ConfigError: the model is unknown, is not one of those classes, or has a no-return weight the kernel
-            cannot run.
+            cannot run; ``free_falloff`` is given for a model other than spread.
     """
     chosen = resolve_model(model)
+    if free_falloff is not None:
+        if not isinstance(chosen, Spread):
+            raise ConfigError(f"free_falloff is a parameter of the spread model, not of {chosen.name!r}")
+        chosen = replace(chosen, free_falloff=free_falloff)
     if type(chosen) not in KERNEL_MODELS or not isinstance(chosen, Murphy | Spread):
         names = ", ".join(c.name for c in KERNEL_MODELS)
         raise ConfigError(
@@ -286,13 +293,16 @@ class KernelConfig:
             Spread`): the cone's Region I keeps 1/n of its odds in favour, n = 1 + (A sin(beta) / footprint)^2;
             None (the default) is no spread. :meth:`for_model` sets it, and the model's other fields, from a
             model.
+        free_falloff: with ``footprint_m``, the spread model's ``free_falloff``: a cone's Region II keeps the
+            angular fall-off (True, the default) or takes the angular term 1 (False: no alpha, fewer
+            instructions a voxel; ``FLAT2`` in ``kernel.asm``).
 
     Raises:
         ConfigError: a field is out of range, the sensors are not a cone and a line sharing max range and
             error, a mount or the PTZ is off the plane y = 0, or ``key_box`` is not a valid
             :class:`KeyLayout` box, or ``no_return_weight`` is not one the kernel runs, or ``footprint_m`` is
             given without ``bounded``, or so small that ``R sin(beta) / footprint`` exceeds
-            :data:`SPREAD_Q_MAX`.
+            :data:`SPREAD_Q_MAX`, or ``free_falloff`` is not a bool, or False without ``footprint_m``.
     """
 
     resolution_m: float = 0.02
@@ -307,6 +317,7 @@ class KernelConfig:
     key_box: Box | None = None
     no_return_weight: float = 1.0
     footprint_m: float | None = None
+    free_falloff: bool = True
 
     def __post_init__(self) -> None:
         check_resolution(self.resolution_m)
@@ -346,6 +357,14 @@ class KernelConfig:
                     f"footprint_m {self.footprint_m} is too small for the kernel: R sin(beta) / footprint_m = "
                     f"{q:.4g} exceeds {SPREAD_Q_MAX:g} (n - 1 would leave its Q16.16 word)"
                 )
+        if not isinstance(self.free_falloff, bool):
+            raise ConfigError(f"free_falloff must be True or False, got {self.free_falloff!r}")
+        if not self.free_falloff and self.footprint_m is None:
+            # The desktop has the variant for the spread model only: the cross-check needs its twin.
+            raise ConfigError(
+                "free_falloff=False (Region II without the angular fall-off) is the spread model's: "
+                "it needs footprint_m"
+            )
 
     @classmethod
     def for_model(cls, model: ModelLike, **fields: Any) -> KernelConfig:
@@ -353,10 +372,11 @@ class KernelConfig:
 
         Raises:
             ConfigError: the kernel does not run ``model``; ``fields`` sets a field the model sets (``bounded``,
-                ``max_occupied``, ``no_return_weight``, ``footprint_m``), or is out of range.
+                ``max_occupied``, ``no_return_weight``, ``footprint_m``, ``free_falloff``), or is out of range.
         """
         chosen = kernel_model(model)
-        clash = sorted({"bounded", "max_occupied", "no_return_weight", "footprint_m"} & set(fields))
+        own = {"bounded", "max_occupied", "no_return_weight", "footprint_m", "free_falloff"}
+        clash = sorted(own & set(fields))
         if clash:
             raise ConfigError(f"the model {chosen.name!r} sets {', '.join(clash)}: give them in the model")
         return cls(
@@ -364,6 +384,7 @@ class KernelConfig:
             max_occupied=chosen.max_occupied,
             no_return_weight=chosen.no_return_weight,
             footprint_m=chosen.footprint_m if isinstance(chosen, Spread) else None,
+            free_falloff=chosen.free_falloff if isinstance(chosen, Spread) else True,
             **fields,
         )
 
@@ -372,7 +393,10 @@ class KernelConfig:
         """The desktop's model this configuration runs (:mod:`rescuemap.mapping.models`)."""
         if self.footprint_m is not None:
             return Spread(
-                no_return_weight=self.no_return_weight, max_occupied=self.max_occupied, footprint_m=self.footprint_m
+                no_return_weight=self.no_return_weight,
+                max_occupied=self.max_occupied,
+                footprint_m=self.footprint_m,
+                free_falloff=self.free_falloff,
             )
         if self.bounded:
             return Bounded(max_occupied=self.max_occupied, no_return_weight=self.no_return_weight)
@@ -421,9 +445,10 @@ class KernelConfig:
     def model_defines(self) -> dict[str, int]:
         """The model's constants (see NUMBERS in ``kernel.asm``): Region II P = F2 - s, Region I
         P = OCC0 + x / (n - 2 (n - 1) x), x = s OCC, with s the mean of the terms shifted right by SSH - 1 more
-        bits and n = 1 + (A SPQ)^2 (1 unless the spread model's SPQ is set)."""
+        bits and n = 1 + (A SPQ)^2 (1 unless the spread model's SPQ is set); FLAT2 -1 gives a cone's Region II
+        the angular term 1 (``free_falloff`` False), 0 keeps the fall-off."""
         maxocc = _q(self.max_occupied)
-        spread = {"SPQ": _q(self.spread_q)}
+        spread = {"SPQ": _q(self.spread_q), "FLAT2": 0 if self.free_falloff else -1}
         if self.bounded:
             # (1 - m)/2 = 1/2 - m/2 and 1/2 + m (max_occ - 1/2) = 1/2 + (m/2)(2 max_occ - 1): OCC is exact
             # against the book's rounded MAXOCC.

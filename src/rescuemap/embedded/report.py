@@ -73,6 +73,7 @@ PHASES = {
     "cone_model": "P",
     "cone_region1": "P",
     "cone_region2": "P",
+    "cone_region2_flat": "P",
     "upd_insert": "insert",
     "upd_column": "insert",
     "upd_last": "insert",
@@ -201,6 +202,7 @@ class WorstCase:
         bounded: whether the kernel ran the bounded form of the model (``bounded`` or ``spread``; else the
             book's).
         model: the model the kernel ran: ``murphy``, ``bounded`` or ``spread``.
+        free_falloff: the spread model's ``free_falloff`` (None for the other two).
     """
 
     sensor: str
@@ -220,6 +222,7 @@ class WorstCase:
     model: str = "murphy"
     store_points: int = 0
     store_columns: int = 0
+    free_falloff: bool | None = None
 
     def to_dict(self) -> dict[str, object]:
         """A JSON-ready record (``store_points`` and ``store_columns``: what the store held before the reading;
@@ -241,6 +244,7 @@ class WorstCase:
             "parts_ram_fits": {p.name: self.data_words * 4 <= p.ram_bytes for p in PARTS},
             "bounded": self.bounded,
             "model": self.model,
+            "free_falloff": self.free_falloff,
             "store_points": self.store_points,
             "store_columns": self.store_columns,
         }
@@ -368,6 +372,7 @@ def _record(sensor: str, run: _Run, rate: float, config: KernelConfig, store: tu
         model=config.model.name,
         store_points=store[0],
         store_columns=store[1],
+        free_falloff=config.free_falloff if config.footprint_m is not None else None,
     )
 
 
