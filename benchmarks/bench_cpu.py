@@ -4,9 +4,10 @@ The interpreter runs the kernel's worst-case sonar reading (the largest cone) at
 same code, the same instructions counted, so the ratio is the gain of compiling the loop. The worst-case
 figures (instructions per reading, minimum clock at the sonar's 5 Hz) come from ``rescuemap cpu``'s own
 function, beside the desktop kernel's voxel count for the same reading: the book's model's sonar and IR, and the
-spread model's sonar beside them (its line is the bounded form's, whose instructions are the book's), and the
-sonar's worst case into the populated store at 0.02 m (the box room's raster map built by the kernel, then the
-sweep of orientations: ``populated_worst_case``; the build's CPU seconds beside it).
+spread model's sonar beside them with each ``free_falloff`` (its line is the bounded form's, whose instructions
+are the book's), and the sonar's worst case into the populated store at 0.02 m (the box room's raster map built
+by the kernel, then the sweep of orientations) for each ``free_falloff``: ``populated_worst_case`` is the
+default model's, ``populated_worst_case_spread`` both (the build's CPU seconds beside each).
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from typing import Any
 
 from rescuemap.embedded.kernel import EmbeddedMapper, KernelConfig
 from rescuemap.embedded.report import populated_worst_case, worst_case
+from rescuemap.mapping.models import Spread, resolve_model
 
 NAME = "cpu"
 
@@ -49,16 +51,25 @@ def run(quick: bool) -> dict[str, Any]:
         "interpreter": {"instructions": cycles, "numba_s": t_jit, "python_s": t_py, "ratio": ips_jit / ips_py},
         "cases": [],
         "spread_cases": [],
+        "populated_worst_case_spread": [],
     }
-    c0 = time.process_time()
-    (populated,) = populated_worst_case(0.02, (5.0,), model="default")
-    rows.append([
-        "sonar worst case at 0.02 m into the raster map: instructions/reading",
-        f"{populated.instructions_per_reading:,}",
-        f"{populated.store_points:,} points held",
-        f"min clock {populated.min_clock_hz / 1e6:.2f} MHz at 5 Hz ({time.process_time() - c0:.1f} CPU s)",
-    ])  # fmt: skip
-    data["populated_worst_case"] = populated.to_dict()
+    default = resolve_model("default")
+    for free_falloff in (True, False):
+        c0 = time.process_time()
+        model = Spread(free_falloff=free_falloff)
+        (populated,) = populated_worst_case(0.02, (5.0,), model=model)
+        rows.append([
+            f"sonar worst case at 0.02 m into the raster map, spread free_falloff={str(free_falloff).lower()}: "
+            "instructions/reading",
+            f"{populated.instructions_per_reading:,}",
+            f"{populated.store_points:,} points held",
+            f"min clock {populated.min_clock_hz / 1e6:.2f} MHz at 5 Hz ({time.process_time() - c0:.1f} CPU s)",
+        ])  # fmt: skip
+        data["populated_worst_case_spread"].append(populated.to_dict())
+        if model == default:
+            data["populated_worst_case"] = populated.to_dict()
+    if "populated_worst_case" not in data:  # a default other than spread
+        data["populated_worst_case"] = populated_worst_case(0.02, (5.0,), model=default)[0].to_dict()
     for res in (0.02,) if quick else (0.02, 0.01):
         t0 = time.perf_counter()
         cases = worst_case(res, (5.0,), ("sonar", "ir"))
@@ -72,12 +83,13 @@ def run(quick: bool) -> dict[str, Any]:
             ])  # fmt: skip
             data["cases"].append(c.to_dict())
         rows.append([f"worst-case search at {res} m, wall time", f"{elapsed:.2f} s", "", "all orientations"])
-        (spread,) = worst_case(res, (5.0,), ("sonar",), model="spread")
-        rows.append([
-            f"sonar worst case at {res} m, spread model: instructions/reading",
-            f"{spread.instructions_per_reading:,}",
-            f"{spread.points:,} voxels",
-            f"min clock {spread.min_clock_hz / 1e6:.2f} MHz at 5 Hz",
-        ])  # fmt: skip
-        data["spread_cases"].append(spread.to_dict())
+        for free_falloff in (True, False):
+            (spread,) = worst_case(res, (5.0,), ("sonar",), model=Spread(free_falloff=free_falloff))
+            rows.append([
+                f"sonar worst case at {res} m, spread free_falloff={str(free_falloff).lower()}: instructions/reading",
+                f"{spread.instructions_per_reading:,}",
+                f"{spread.points:,} voxels",
+                f"min clock {spread.min_clock_hz / 1e6:.2f} MHz at 5 Hz",
+            ])  # fmt: skip
+            data["spread_cases"].append(spread.to_dict())
     return {"rows": rows, "data": data}

@@ -4,7 +4,9 @@ One batch of sonar readings (a raster of the synthetic box room from one base po
 empty log-odds map at 0.02 m with each model, repeated and interleaved so that the machine's load hits every
 model alike; the cost per voxel is the median time over the voxel updates the insertion reports (every model
 touches the same voxels: they share the cone's discretisation). ``default_model_cost_ratio`` is the default
-model's cost per voxel over Murphy's (target <= 1.5).
+model's cost per voxel over Murphy's (target <= 1.5), the default as ``VoxelMap(model="default")`` resolves it
+(``default_model_params``: the ``Spread()`` of today, whatever its ``free_falloff``); ``spread_cost_ratio``
+gives the spread model's ratio with each value of ``free_falloff``.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from rescuemap.arenas.synthetic import BoxRoom, raster_poses
-from rescuemap.mapping.models import DEFAULT_MODEL, MODEL_NAMES
+from rescuemap.mapping.models import DEFAULT_MODEL, MODEL_NAMES, ModelLike, Spread, resolve_model
 from rescuemap.mapping.sensors import SONAR
 from rescuemap.mapping.voxelmap import VoxelMap
 
@@ -31,7 +33,13 @@ def _readings(step_deg: float) -> tuple[np.ndarray, np.ndarray]:
     return poses, BoxRoom().read(SONAR, poses, np.random.default_rng(0))
 
 
-def _cost(model: str, poses: np.ndarray, dist: np.ndarray) -> float:
+#: The spread model with each value of its free_falloff (a cone's Region II with or without the angular fall-off).
+FALLOFF_VARIANTS: dict[str, Spread] = {
+    f"spread free_falloff={str(v).lower()}": Spread(free_falloff=v) for v in (True, False)
+}
+
+
+def _cost(model: ModelLike, poses: np.ndarray, dist: np.ndarray) -> float:
     """Seconds per voxel update of one insertion into a fresh map."""
     m = VoxelMap(0.02, "logodds", model=model)
     t0 = time.perf_counter()
@@ -41,13 +49,13 @@ def _cost(model: str, poses: np.ndarray, dist: np.ndarray) -> float:
 
 def run(quick: bool) -> dict[str, Any]:
     poses, dist = _readings(10.0 if quick else 5.0)
-    names = ("default", *MODEL_NAMES)
-    for name in names:  # compile (or load the cache) and warm the store's allocator
-        _cost(name, poses[:8], dist[:8])
-    costs: dict[str, list[float]] = {n: [] for n in names}
+    models: dict[str, ModelLike] = {"default": "default", **{n: n for n in MODEL_NAMES}, **FALLOFF_VARIANTS}
+    for model in models.values():  # compile (or load the cache) and warm the store's allocator
+        _cost(model, poses[:8], dist[:8])
+    costs: dict[str, list[float]] = {n: [] for n in models}
     for _ in range(3 if quick else 9):
-        for name in names:
-            costs[name].append(_cost(name, poses, dist))
+        for name, model in models.items():
+            costs[name].append(_cost(model, poses, dist))
     med = {n: statistics.median(v) for n, v in costs.items()}
     ratio = med["default"] / med["murphy"]
     rows: list[list[str]] = [
@@ -57,12 +65,16 @@ def run(quick: bool) -> dict[str, Any]:
     rows.extend(
         [f"{name}: ns per voxel", f"{med[name] * 1e9:.1f}", f"{med['murphy'] * 1e9:.1f} (murphy)",
          f"{med[name] / med['murphy']:.2f}x"]
-        for name in MODEL_NAMES
+        for name in (*MODEL_NAMES, *FALLOFF_VARIANTS)
         if name != "murphy"
     )  # fmt: skip
     data: dict[str, Any] = {
         "default_model": DEFAULT_MODEL,
+        "default_model_params": resolve_model("default").to_dict(),
         "default_model_cost_ratio": ratio,
+        "spread_cost_ratio": {
+            str(m.free_falloff).lower(): med[name] / med["murphy"] for name, m in FALLOFF_VARIANTS.items()
+        },
         "ns_per_voxel": {n: v * 1e9 for n, v in med.items()},
         "readings": int(dist.size),
     }
