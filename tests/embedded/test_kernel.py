@@ -324,12 +324,15 @@ def test_spread_crosschecks_for_beams_from_2_to_30_degrees(
     assert r.passed, r  # a thin beam close by may hold no voxel centre at all: then both sets are empty
 
 
+@pytest.mark.parametrize("free_falloff", [True, False])
 @pytest.mark.parametrize(("beam_deg", "voxels"), [(2.0, 40), (15.0, 3_500), (30.0, 15_000)])
-def test_spread_crosschecks_a_sonar_ring_beam(beam_deg: float, voxels: int) -> None:
+def test_spread_crosschecks_a_sonar_ring_beam(beam_deg: float, voxels: int, free_falloff: bool) -> None:
     """The beam widths of the issue at 3 m (n = 1.07, 4.83, 16.1 with the 0.2 m footprint): a cone of
-    pi (3 tan(beta))^2 3 / 3 m^3 and its cap, at 0.05 m at least 69, 3,920 and 16,240 voxels."""
+    pi (3 tan(beta))^2 3 / 3 m^3 and its cap, at 0.05 m at least 69, 3,920 and 16,240 voxels; with and without
+    the free fall-off (a wide beam's Region II is where the two differ most)."""
     sonar = replace(CONFIG.sonar, half_angle_rad=math.radians(beam_deg / 2))
-    config = KernelConfig.for_model("spread", resolution_m=0.05, capacity=60000, sonar=sonar)
+    model = Spread(free_falloff=free_falloff)
+    config = KernelConfig.for_model(model, resolution_m=0.05, capacity=60000, sonar=sonar)
     r = check_reading(config, "sonar", 3.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.5), -0.2, 0.1)
     assert r.passed, r
     assert r.n_common > voxels
