@@ -2,11 +2,12 @@
 
 One batch of sonar readings (a raster of the synthetic box room from one base pose, noisy) is fused into an
 empty log-odds map at 0.02 m with each model, repeated and interleaved so that the machine's load hits every
-model alike; the cost per voxel is the median time over the voxel updates the insertion reports (every model
-touches the same voxels: they share the cone's discretisation). ``default_model_cost_ratio`` is the default
-model's cost per voxel over Murphy's (target <= 1.5), the default as ``VoxelMap(model="default")`` resolves it
-(``default_model_params``: the ``Spread()`` of today, whatever its ``free_falloff``); ``spread_cost_ratio``
-gives the spread model's ratio with each value of ``free_falloff``.
+model alike; the cost per voxel is the median CPU time (one insertion thread, ``time.process_time``: the
+machines are shared, and a second thread's wait for a core would count in the wall clock) over the voxel
+updates the insertion reports (every model touches the same voxels: they share the cone's discretisation).
+``default_model_cost_ratio`` is the default model's cost per voxel over Murphy's (target <= 1.5), the default as
+``VoxelMap(model="default")`` resolves it (``default_model_params``: the ``Spread()`` of today, whatever its
+``free_falloff``); ``spread_cost_ratio`` gives the spread model's ratio with each value of ``free_falloff``.
 """
 
 from __future__ import annotations
@@ -40,11 +41,11 @@ FALLOFF_VARIANTS: dict[str, Spread] = {
 
 
 def _cost(model: ModelLike, poses: np.ndarray, dist: np.ndarray) -> float:
-    """Seconds per voxel update of one insertion into a fresh map."""
-    m = VoxelMap(0.02, "logodds", model=model)
-    t0 = time.perf_counter()
+    """CPU seconds per voxel update of one insertion into a fresh map, on one thread."""
+    m = VoxelMap(0.02, "logodds", model=model, threads=1)
+    t0 = time.process_time()
     stats = m.insert_readings(SONAR, poses, dist)
-    return (time.perf_counter() - t0) / max(stats.voxel_updates, 1)
+    return (time.process_time() - t0) / max(stats.voxel_updates, 1)
 
 
 def run(quick: bool) -> dict[str, Any]:
@@ -59,11 +60,11 @@ def run(quick: bool) -> dict[str, Any]:
     med = {n: statistics.median(v) for n, v in costs.items()}
     ratio = med["default"] / med["murphy"]
     rows: list[list[str]] = [
-        [f"default model ({DEFAULT_MODEL}): ns per voxel", f"{med['default'] * 1e9:.1f}",
+        [f"default model ({DEFAULT_MODEL}): CPU ns per voxel", f"{med['default'] * 1e9:.1f}",
          f"{med['murphy'] * 1e9:.1f} (murphy)", f"{ratio:.2f}x (target <= {TARGET_RATIO})"],
     ]  # fmt: skip
     rows.extend(
-        [f"{name}: ns per voxel", f"{med[name] * 1e9:.1f}", f"{med['murphy'] * 1e9:.1f} (murphy)",
+        [f"{name}: CPU ns per voxel", f"{med[name] * 1e9:.1f}", f"{med['murphy'] * 1e9:.1f} (murphy)",
          f"{med[name] / med['murphy']:.2f}x"]
         for name in (*MODEL_NAMES, *FALLOFF_VARIANTS)
         if name != "murphy"
