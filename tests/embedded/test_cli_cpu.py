@@ -154,11 +154,11 @@ def test_cpu_bounded(capsys: pytest.CaptureFixture[str]) -> None:
 
 
 def test_cpu_spread(capsys: pytest.CaptureFixture[str]) -> None:
-    """``--model spread``: the bounded form with its cone's Region I spread over the arc, run by the same
-    instructions as the book's model (the spread step runs in every form, as a division by 1 in the others):
-    the same worst-case instructions and minimum clock, the data memory but the constant pool's words of its
-    own constants (SPQ, and the bounded form's OCC and F2), and records naming the model."""
-    assert main(["cpu", "--json", "--model", "spread", "--resolution", "0.05", "--rate", "5"]) == 0
+    """``--model spread --free-falloff``: the bounded form with its cone's Region I spread over the arc, run by
+    the same instructions as the book's model (the spread step runs in every form, as a division by 1 in the
+    others): the same worst-case instructions and minimum clock, the data memory but the constant pool's words
+    of its own constants (SPQ, and the bounded form's OCC and F2), and records naming the model."""
+    assert main(["cpu", "--json", "--model", "spread", "--free-falloff", "--resolution", "0.05", "--rate", "5"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert (out["model"], out["kernel_model"], out["bounded"]) == ("spread", "spread", True)
     assert main(["cpu", "--json", "--model", "murphy", "--resolution", "0.05", "--rate", "5"]) == 0
@@ -169,7 +169,7 @@ def test_cpu_spread(capsys: pytest.CaptureFixture[str]) -> None:
         for key in ("instructions_per_reading", "min_clock_hz", "points"):
             assert s[key] == k[key] > 0
         assert 0 <= s["data_words"] - k["data_words"] <= 3
-    assert main(["cpu", "--model", "spread", "--resolution", "0.05", "--rate", "5"]) == 0
+    assert main(["cpu", "--model", "spread", "--free-falloff", "--resolution", "0.05", "--rate", "5"]) == 0
     text = capsys.readouterr().out
     assert "Sensor model: spread (the bounded form; the cone's Region I keeps 1/n of its odds in favour, " in text
     assert "n = 1 + (A sin(beta) / 0.2 m)^2; no-return weight 0.25; Region II with" in text

@@ -34,7 +34,7 @@ from rescuemap.mapping.sensor_model import reading_voxels
 
 CONFIG = KernelConfig(resolution_m=0.02, capacity=60000)
 BOUNDED = KernelConfig(resolution_m=0.02, capacity=60000, bounded=True)
-SPREAD = KernelConfig.for_model("spread", resolution_m=0.02, capacity=60000)
+SPREAD = KernelConfig.for_model(Spread(free_falloff=True), resolution_m=0.02, capacity=60000)
 FLAT = KernelConfig.for_model(Spread(free_falloff=False), resolution_m=0.02, capacity=60000)
 
 Sensor = Literal["sonar", "ir"]
@@ -198,7 +198,7 @@ def test_a_kernel_config_from_a_model_carries_its_parameters() -> None:
     assert KernelConfig.for_model("bounded").defines()["SPQ"] == 0
     flat = KernelConfig.for_model(Spread(free_falloff=False))
     assert flat.free_falloff is False and flat.model == Spread(free_falloff=False)
-    assert (flat.defines()["FLAT2"], KernelConfig.for_model("spread").defines()["FLAT2"]) == (-1, 0)
+    assert (flat.defines()["FLAT2"], KernelConfig.for_model(Spread(free_falloff=True)).defines()["FLAT2"]) == (-1, 0)
     with pytest.raises(ConfigError, match="the model 'spread' sets free_falloff: give them in the model"):
         KernelConfig.for_model("spread", free_falloff=False)
     with pytest.raises(ConfigError, match=r"free_falloff=False .* is the spread model's: it needs footprint_m"):
@@ -273,8 +273,8 @@ def test_bounded_model_stays_on_its_side_of_one_half(bounded_program: Program) -
     kernels run the same instructions (only the model's constants differ)."""
     pose = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.3), 0.0, -0.2)
     stored = {}
-    for name in ("murphy", "bounded", "spread"):
-        config = KernelConfig.for_model(name, resolution_m=0.02, capacity=60000, prior=0.5)
+    for name, model in (("murphy", Murphy()), ("bounded", Bounded()), ("spread", Spread(free_falloff=True))):
+        config = KernelConfig.for_model(model, resolution_m=0.02, capacity=60000, prior=0.5)
         em = EmbeddedMapper(config)
         stats = em.reading("sonar", 4.5, *pose)
         ijk, p = em.points()
