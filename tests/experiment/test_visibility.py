@@ -11,6 +11,7 @@ from rescuemap.errors import ArrayError, ConfigError, MapFormatError
 from rescuemap.experiment.visibility import (
     VISIBILITY_VERSION,
     Visibility,
+    check_visibility,
     load_visibility,
     save_visibility,
 )
@@ -47,12 +48,17 @@ def test_the_file_keeps_every_mask(tmp_path: Path) -> None:
     w = load_visibility(save_visibility(v, tmp_path / "v.npz"))
     for name in ("mask", "mask_sonar", "mask_ir", "free", "occupied", "stop_origins_m", "stop_axes"):
         np.testing.assert_array_equal(getattr(w, name), getattr(v, name))
-    assert (w.resolution_m, w.heldout_every) == (0.02, 5) and VISIBILITY_VERSION == 4
+    assert (w.resolution_m, w.heldout_every) == (0.02, 5) and VISIBILITY_VERSION == 5
 
 
 @pytest.mark.parametrize(
     ("version", "lacks"),
-    [(1, "the stops' frames"), (2, "each sensor's own mask"), (3, "masks of the mapped stops alone")],
+    [
+        (1, "the stops' frames"),
+        (2, "each sensor's own mask"),
+        (3, "masks of the mapped stops alone"),
+        (4, "first-echo masks"),
+    ],
 )
 def test_older_versions_are_refused_naming_what_they_lack(tmp_path: Path, version: int, lacks: str) -> None:
     v = _vis([10, 20, 30], [20, 40])
@@ -61,10 +67,19 @@ def test_older_versions_are_refused_naming_what_they_lack(tmp_path: Path, versio
         parts = {k: z[k] for k in z.files if not k.startswith(("mask_sonar", "mask_ir"))}
     parts["version"] = np.array(version)
     old = tmp_path / "old.npz"
-    np.savez(old, **parts)  # type: ignore[arg-type]
-    with pytest.raises(MapFormatError, match=rf"old.npz: visibility version {version} lacks {lacks}.*version 4"):
-        load_visibility(old)
+    np.savez(old, **parts)
+    # The header check a resumed experiment makes before any work refuses it alike.
+    for read in (load_visibility, check_visibility):
+        with pytest.raises(MapFormatError, match=rf"old.npz: visibility version {version} lacks {lacks}.*version 5"):
+            read(old)
     parts["version"] = np.array(9)
-    np.savez(old, **parts)  # type: ignore[arg-type]
-    with pytest.raises(MapFormatError, match="version 9 is not a visibility file"):
-        load_visibility(old)
+    np.savez(old, **parts)
+    for read in (load_visibility, check_visibility):
+        with pytest.raises(MapFormatError, match="version 9 is not a visibility file"):
+            read(old)
+
+
+def test_the_header_check_passes_this_version_and_names_a_missing_file(tmp_path: Path) -> None:
+    check_visibility(save_visibility(_vis([10], [20]), tmp_path / "v.npz"))
+    with pytest.raises(MapFormatError, match=r"gone\.npz: not a readable visibility file"):
+        check_visibility(tmp_path / "gone.npz")

@@ -36,7 +36,7 @@ from rescuemap.experiment.plan import RunKey, plan, scenes
 from rescuemap.experiment.records import Results, Timing
 from rescuemap.experiment.truth import Truth
 from rescuemap.experiment.truthfile import load_truth, save_truth
-from rescuemap.experiment.visibility import Visibility, load_visibility, save_visibility
+from rescuemap.experiment.visibility import Visibility, check_visibility, load_visibility, save_visibility
 from rescuemap.experiment.visible import heldout_stops
 from rescuemap.experiment.work import make_truth, make_visibility, run_one, scan_position, scan_record
 
@@ -134,6 +134,9 @@ def run_experiment(
     all_scenes = scenes(config)
     total = 2 * stops * len(all_scenes) + sum(_units(k, kept) for k in keys)
     scans_todo = [s for s in all_scenes if not folder.scan_record(*s).exists()]
+    for a, p in sorted(set(all_scenes) - set(scans_todo)):
+        # Before any work: a finished scene's visibility of an older version judged its runs against other masks.
+        check_visibility(folder.visibility(a, p))
     runs_todo = [k for k in keys if not folder.run_record(k.name).exists()]
     done = 2 * stops * (len(all_scenes) - len(scans_todo))
     done += sum(_units(k, kept) for k in keys if k not in runs_todo)

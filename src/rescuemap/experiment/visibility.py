@@ -7,7 +7,8 @@ foreign file raises :class:`~rescuemap.errors.MapFormatError` naming it. Older v
 what they lack: version 1 kept one mean origin instead of the stops' frames (its maps' ranges would be measured
 from the wrong place), version 2 only the mask of both sensors (a map of one sensor could not be judged against
 what that sensor could see), version 3 masks from every stop, held-out ones included (a voxel only a held-out
-stop saw, which no map could hold, counted as missed).
+stop saw, which no map could hold, counted as missed), version 4 a sonar mask of every voxel a ray of the bundle
+hit, beyond the reading's first echo too (a surface the reading says nothing of counted as missed).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from __future__ import annotations
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -29,17 +31,19 @@ __all__ = [
     "VISIBILITY_FORMAT",
     "VISIBILITY_VERSION",
     "Visibility",
+    "check_visibility",
     "load_visibility",
     "save_visibility",
 ]
 
 VISIBILITY_FORMAT = "rescuemap-visibility"
-VISIBILITY_VERSION = 4
+VISIBILITY_VERSION = 5
 #: What each older version lacks, for the error that refuses it.
 _OLD_VERSIONS = {
     1: "the stops' frames (it kept one mean origin)",
     2: "each sensor's own mask (it kept only the mask of both sensors)",
     3: "masks of the mapped stops alone (its masks held what only the held-out stops saw)",
+    4: "first-echo masks (its sonar mask held every voxel a ray of the bundle hit, beyond the reading's echo too)",
 }
 #: The sensors whose frames at each stop a visibility keeps, in the order of its ``stop_*`` arrays' first axis.
 STOP_SENSORS = ("sonar", "ir")
@@ -53,10 +57,13 @@ class Visibility:
     """A position's visible-surface masks and held-out beams on a grid of ``resolution_m``.
 
     Attributes:
-        mask: (m,) sorted keys of the true surface voxels the ideal rays of the mapped stops (every stop but
-            the held-out ones: what the maps are built from) hit, both sensors' (the union of the two below).
-        mask_sonar: sorted keys of those the sonar's rays (its whole bundle) hit: the sonar's own mask.
-        mask_ir: sorted keys of those the IR's rays hit: the IR's own mask.
+        mask: (m,) sorted keys of the true surface voxels the ideal readings' first echoes at the mapped stops
+            (every stop but the held-out ones: what the maps are built from) could have come from, both sensors'
+            (the union of the two below).
+        mask_sonar: sorted keys of those of the sonar: the voxels the rays of its bundle hit within the echo band
+            of the bundle's nearest hit (:func:`.visible.first_echoes`): the sonar's own mask.
+        mask_ir: sorted keys of those the IR's rays hit (one ray a stop: its hit is its first echo): the IR's own
+            mask.
         free: (f,) sorted keys the held-out stops' rays cross before their hits (truly free; a seeded sample of
             at most ``max_free`` of them, see :func:`.visible.visibility`).
         occupied: (o,) sorted keys the held-out stops' rays hit (truly occupied).
@@ -133,6 +140,34 @@ def save_visibility(vis: Visibility, path: str | Path) -> Path:
     return Path(path)
 
 
+def _check_version(path: str | Path, z: Any) -> None:
+    fmt, version = str(z["format"]), int(z["version"])
+    if fmt == VISIBILITY_FORMAT and version in _OLD_VERSIONS:
+        raise MapFormatError(
+            f"{path}: visibility version {version} lacks {_OLD_VERSIONS[version]}; this is version "
+            f"{VISIBILITY_VERSION}: run the experiment again in a new folder"
+        )
+    if fmt != VISIBILITY_FORMAT or version != VISIBILITY_VERSION:
+        raise MapFormatError(f"{path}: format {fmt!r} version {version} is not a visibility file")
+
+
+def check_visibility(path: str | Path) -> None:
+    """Check that ``path`` is a visibility file of this version, reading its header alone (a resumed experiment
+    checks every finished scene's before it starts, not when a run first needs one).
+
+    Raises:
+        MapFormatError: the file is missing, unreadable, of another format, or of an older version (naming what
+            it lacks).
+    """
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            _check_version(path, z)
+    except MapFormatError:
+        raise
+    except (OSError, KeyError, ValueError, TypeError, EOFError, zipfile.BadZipFile) as err:
+        raise MapFormatError(f"{path}: not a readable visibility file ({err})") from err
+
+
 def load_visibility(path: str | Path) -> Visibility:
     """Read what :func:`save_visibility` wrote.
 
@@ -141,14 +176,7 @@ def load_visibility(path: str | Path) -> Visibility:
     """
     try:
         with np.load(path, allow_pickle=False) as z:
-            fmt, version = str(z["format"]), int(z["version"])
-            if fmt == VISIBILITY_FORMAT and version in _OLD_VERSIONS:
-                raise MapFormatError(
-                    f"{path}: visibility version {version} lacks {_OLD_VERSIONS[version]}; this is version "
-                    f"{VISIBILITY_VERSION}: run the experiment again in a new folder"
-                )
-            if fmt != VISIBILITY_FORMAT or version != VISIBILITY_VERSION:
-                raise MapFormatError(f"{path}: format {fmt!r} version {version} is not a visibility file")
+            _check_version(path, z)
             keys = {n: np.cumsum(z[f"{n}_delta"].astype(np.int64)) for n in _KEYS}
             return Visibility(
                 float(z["resolution_m"]), keys["mask"], keys["free"], keys["occupied"],

@@ -6,10 +6,14 @@ bundle, :func:`~rescuemap.sim.rangefinders.cone_directions`, and the IR ray), as
 turns the hits into voxel keys on the map's grid:
 
 * :func:`visible_surface`: the *visible-surface mask*, the true surface voxels the rays of the mapped stops (all
-  but the held-out ones) hit within the sensors' range: of both sensors' rays, and each sensor's *own mask* of
-  its rays alone (a hit point is moved
-  ``res / 20`` on along its ray, into the solid, as the truth's surface samples are moved into theirs, so that
-  a face on a voxel boundary belongs to the solid's voxel);
+  but the held-out ones) hit within the sensors' range (a hit point is moved ``res / 20`` on along its ray, into
+  the solid, as the truth's surface samples are moved into theirs, so that a face on a voxel boundary belongs to
+  the solid's voxel);
+* :func:`first_echoes`: of a sensor's rays, those whose hits its reading's first echo could have come from. A
+  reading is the nearest hit of its sensor's rays at a stop (:meth:`~rescuemap.sim.rangefinders.Rangefinder.
+  true_range`), so a surface one ray of the sonar's bundle reaches beyond that echo lies in the reading's Region
+  III: the reading says nothing of it, and no map can have learnt it from that reading. Each sensor's *own mask*
+  is the surface its mapped stops' first echoes could have come from; the mask of both is the union of the two;
 * :func:`heldout_voxels`: for the rays of the held-out stops, the voxels they cross before their hits (truly
   free) and the voxels they hit (truly occupied), the voxels within one voxel of a hit left out of the free ones.
 
@@ -20,6 +24,7 @@ it is judged on what its own rays could see, which is what a per-sensor target a
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import mujoco
@@ -34,7 +39,7 @@ from rescuemap.experiment.visibility import Visibility
 from rescuemap.geometry.grid import indices_of, pack_keys, union_keys, unique_keys, unpack_keys
 from rescuemap.mapping.fusion import Dumb
 from rescuemap.mapping.readings import ReadingBatch
-from rescuemap.mapping.sensors import SensorSpec
+from rescuemap.mapping.sensors import SensorSpec, region_band
 from rescuemap.mapping.voxelmap import VoxelMap
 from rescuemap.sim import MujocoBackend
 from rescuemap.sim.rangefinders import cone_directions, ray_geomgroup
@@ -46,6 +51,8 @@ __all__ = [
     "SweepRays",
     "cast_sensors",
     "cast_sweep",
+    "echo_band",
+    "first_echoes",
     "heldout_stops",
     "heldout_voxels",
     "visibility",
@@ -135,6 +142,36 @@ def _hit_keys(rays: SweepRays, resolution_m: float) -> _I64:
     return pack_keys(indices_of(pts, resolution_m))
 
 
+def echo_band(spec: SensorSpec, reading_m: NDArray[np.float64], resolution_m: float) -> NDArray[np.float64]:
+    """(n,) metres: how far beyond an ideal reading ``reading_m`` (n,) a ray's hit may lie and still be one its
+    first echo could have come from: Region I's half width on the grid (``region_band``: E(A), plus half a
+    voxel for a cone, whose voxels are taken by their centres) plus the half diagonal of a voxel, the farthest a
+    hit point lies from its voxel's centre. A hit within it lies in a voxel whose centre the reading's Region I
+    may hold; one beyond it does not, whichever voxel of the shell a model marks."""
+    cone = spec.kind == "cone"
+    band: NDArray[np.float64] = region_band(spec.error_at(reading_m), resolution_m, cone) + (
+        math.sqrt(3.0) / 2 * resolution_m
+    )
+    return band
+
+
+def first_echoes(rays: SweepRays, spec: SensorSpec, resolution_m: float) -> SweepRays:
+    """The rays of ``rays`` (one sensor's, of ``spec``) whose hits its ideal readings' first echoes could have
+    come from: at each stop the reading is the nearest hit A of the stop's rays, and a ray is kept when it hits
+    within :func:`echo_band` beyond A. A stop whose nearest hit is closer than the sensor's minimum range reads
+    ``-inf`` (too close, REP 117: the map takes nothing from it) and keeps none; one with no hit keeps none. For
+    one ray a stop (the IR) every hit is its own first echo."""
+    if len(rays) == 0:
+        return rays
+    nearest = np.full(int(rays.stop.max()) + 1, np.inf)
+    np.minimum.at(nearest, rays.stop, rays.distance_m)
+    a = nearest[rays.stop]
+    with np.errstate(invalid="ignore"):  # inf - inf where a stop hits nothing: not kept
+        keep = np.isfinite(rays.distance_m) & (a >= spec.min_range_m)
+        keep &= rays.distance_m - a <= echo_band(spec, np.where(np.isfinite(a), a, 0.0), resolution_m)
+    return rays.select(keep)
+
+
 def visible_surface(rays: SweepRays, truth: Truth) -> _I64:
     """The visible-surface mask (m,): sorted unique keys of the true surface voxels the rays hit.
 
@@ -203,8 +240,9 @@ def visibility(
     max_free: int = MAX_FREE,
     seed: int = 0,
 ) -> Visibility:
-    """What ``scan``'s maps could see, on ``truth``'s grid: the mask from the rays of the stops the maps are
-    built from, every stop but the held-out ones (and each sensor's own mask, from its rays alone), the held-out
+    """What ``scan``'s maps could see, on ``truth``'s grid: the masks from the first echoes (:func:`first_echoes`)
+    of the stops the maps are built from, every stop but the held-out ones (each sensor's own mask, from its rays
+    alone, and the mask of both, their union), the held-out
     voxels from the rays of the held-out stops (:func:`heldout_stops`) inside the truth's grid (the maps' box),
     the free ones sampled down to ``max_free``, and both sensors' frames at every stop (what the ranges are
     measured from).
@@ -223,10 +261,15 @@ def visibility(
     if free.size > max_free:
         pick = np.random.default_rng(seed).choice(free.size, size=max_free, replace=False)
         free = np.sort(free[pick])
-    # The masks are what the maps' own stops saw: the maps are built without the held-out stops, and a voxel
-    # only a held-out stop saw is one no map could hold (an ideal map would score it as missed). The mask of
+    # The masks are what the maps' own stops' first echoes could have come from: the maps are built without the
+    # held-out stops, and a voxel only a held-out stop saw is one no map could hold (an ideal map would score it
+    # as missed); a surface beyond a reading's echo is in its Region III, learnt by no map from it. The mask of
     # both is the union of the two own masks: a key's membership does not depend on the other rays.
-    own = {name: visible_surface(r.select(~held[r.stop]), truth) for name, r in per_sensor.items()}
+    specs = {"sonar": backend.sonar, "ir": backend.ir}
+    own = {
+        name: visible_surface(first_echoes(r.select(~held[r.stop]), specs[name], truth.resolution_m), truth)
+        for name, r in per_sensor.items()
+    }
     return Visibility(
         resolution_m=truth.resolution_m,
         mask=union_keys(own["sonar"], own["ir"]),
