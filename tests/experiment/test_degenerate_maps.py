@@ -7,13 +7,13 @@ held-out beams are the experiment's own (:func:`~rescuemap.experiment.work.make_
 when an occupied voxel lies within the tolerance of it. The cheats and their verdicts:
 
 * a handful (20) of correct voxels, copied from the ideal IR map: precision 1 and the old ``recall_seen`` 1,
-  but completeness tiny (< 0.05 on the experiment's 0.02 m grid; one voxel covers about 9 mask voxels of a
-  wall, so 6 to 7.5 % at the quick 0.04 m);
-* the maps' whole box at P = 0.99: completeness 1, precision the share of the box near the mask, 1.1 % (it would
+  but completeness small (5.8 % of the quick raster's mask on the experiment's 0.02 m grid, 9.5 % at the quick
+  0.04 m; one voxel covers about 9 mask voxels of a wall), F1 below 0.18;
+* the maps' whole box at P = 0.99: completeness 1, precision the share of the box near the mask, 0.6 % (it would
   be 24.0 % if any true surface voxel, seen or not, made a voxel right), and nearly every held-out free voxel
   called occupied;
 * the faces of the arena's bounding box, the whole true surface of the arena (seen or not), random fills of
-  1 %, 10 % and 50 % of the box, the mask grown by 2 and 3 voxels: precision below 0.1 (0.45 and 0.25 for the
+  1 %, 10 % and 50 % of the box, the mask grown by 2 and 3 voxels: precision below 0.1 (0.35 and 0.18 for the
   grown masks, whose extra voxels lie beyond the tolerance of any surface);
 * the mask grown by 1 voxel, the tolerance itself: F1 1, as the mask's, since the metric cannot see inside its
   tolerance; its mean distance to the true surface gives it away;
@@ -21,10 +21,20 @@ when an occupied voxel lies within the tolerance of it. The cheats and their ver
 * free space only, the voxels the held-out rays cross at P = 0.1: no false free.
 
 Each cheat, as a map of one sensor, fails the metrics against that sensor's own mask too (``*_own``, issue 15).
-The sonar's own mask is nearly the mask of both (2030 of its 2036 voxels here), so a sonar map's verdicts are
+The sonar's own mask is nearly the mask of both (929 of its 952 voxels here), so a sonar map's verdicts are
 those above; the IR's is small (128 voxels: one ray a mapped stop), so against it every cheat is less precise
 still, and a handful of 20 correct voxels, 16 % of what the IR could see at this raster, covers a third of it
-(its F1 stays below 0.5); the IR's own mask as an IR map scores 1, the mask of both 0.5.
+(its F1 stays below 0.5); the IR's own mask as an IR map scores 1, the mask of both 0.48.
+
+The masks are of first echoes (visibility format 5): a sonar reading is the nearest hit of its ray bundle, and
+a surface a ray of the bundle reaches beyond it lies in the reading's Region III, so the sonar's own mask holds
+the hits within the echo band of the nearest one (:func:`~rescuemap.experiment.visible.first_echoes`): 929 of
+the 2030 voxels its bundle's rays hit here (the quick raster's stops, 10 degrees apart, are twice the beam).
+The mask of both is half as large as before (952 voxels, 2036 before), so the figures above that are shares of
+it moved: the handful covers twice the share (at the experiment's raster, where the sonar's first echoes at
+yellow 1 reach 13,765 voxels, 20 voxels cover at most 27 x 20 / 13,765 = 3.9 %), the box and the grown masks
+are less precise (less of the box lies near the mask), and as IR maps the grown masks of both, in which the
+IR's own mask is a larger part, a little more precise.
 
 The masks are what the maps' own stops saw (the held-out stops left out, as the maps leave them out): the ideal
 IR map, of the dumb method at 0.5 or of the default preset at its 0.7, scores precision 1 and misses one mask
@@ -119,7 +129,7 @@ def test_the_scene_is_the_quick_experiments(quick: Scene) -> None:
     config, scan, truth, vis = quick
     assert config.map.resolution_m == truth.resolution_m == vis.resolution_m == 0.04
     assert len(scan) == 361 and vis.heldout_every == 5  # 19 x 19 stops, every 5th held out
-    assert vis.mask.size > 2000 and np.all(np.isin(vis.mask, truth.surface_keys))
+    assert vis.mask.size > 900 and np.all(np.isin(vis.mask, truth.surface_keys))
     assert vis.occupied.size > 100 and vis.free.size > 10 * vis.occupied.size
     # Every held-out voxel is one a map of the experiment's box can hold.
     box = _map(config, np.concatenate((vis.free, vis.occupied)), 0.5)
@@ -131,21 +141,24 @@ def test_a_handful_of_correct_voxels_is_far_from_complete(quick: Scene, fine: Sc
     t = _judge(quick, _map(config, _handful(quick), 0.99)).truth
     assert t.occupied == 20 and t.precision == 1.0
     assert t.recall_seen == 1.0  # the old recall is fooled: it counts only the surface the map holds
-    # Each voxel covers at most the mask voxels of its 27-neighbourhood, about 9 on a wall: 6 % at 0.04 m.
-    assert t.completeness < 0.08 and t.f1 < 0.15 and t.pr_auc < 0.08
+    # Each voxel covers at most the mask voxels of its 27-neighbourhood, about 9 on a wall: 9.5 % of the quick
+    # raster's 952 first-echo voxels at 0.04 m (measured 0.0945, F1 0.173).
+    assert t.completeness < 0.1 and t.f1 < 0.18 and t.pr_auc < 0.1
     assert t.completeness * vis.mask.size <= 27 * 20
-    assert t.f1_best < 0.15  # no threshold helps
-    # On the experiment's own 0.02 m grid, the issue's bound: completeness < 0.05.
+    assert t.f1_best < 0.18  # no threshold helps
+    # On the experiment's own 0.02 m grid: 5.8 % of the quick raster's 1869 mask voxels (F1 0.109); the issue's
+    # bound, completeness < 0.05, holds at the experiment's raster by the 27-neighbourhood bound alone (module
+    # docstring: 3.9 % at most).
     f = _judge(fine, _map(fine[0], _handful(fine), 0.99)).truth
     assert f.occupied == 20 and f.precision == 1.0 and f.recall_seen == 1.0
-    assert f.completeness < 0.05 and f.f1 < 0.1
+    assert f.completeness < 0.06 and f.f1 < 0.11
     # The whole ideal IR map, for scale: the same precision, several times the completeness.
     whole = _judge(quick, _ir_map(quick)).truth
     assert whole.precision > 0.99 and whole.completeness > 4 * t.completeness
-    # Against each sensor's own mask: as a sonar map, the same bound on the 0.02 m grid (measured 0.027); as
+    # Against each sensor's own mask: as a sonar map, the same bound on the 0.02 m grid (measured 0.054); as
     # an IR map, 20 voxels are a sixth of what the IR could see (128 voxels here, 148 at 0.02 m), and cover
     # 32 % (26 %) of it, F1 0.49 (0.41): each covers at most its 27-neighbourhood, and the whole IR map more.
-    assert _judge(fine, _map(fine[0], _handful(fine), 0.99), "sonar").truth.completeness_own < 0.05
+    assert _judge(fine, _map(fine[0], _handful(fine), 0.99), "sonar").truth.completeness_own < 0.06
     for scene in (quick, fine):
         own = _judge(scene, _map(scene[0], _handful(scene), 0.99), "ir").truth
         assert own.precision_own == 1.0 and own.completeness_own < 0.35 and own.f1_own < 0.5
@@ -205,10 +218,10 @@ def test_a_map_filling_the_box_is_imprecise_and_fails_the_heldout_beams(quick: S
     t = j.truth
     assert t.occupied == len(box) > 10**6
     assert t.completeness == 1.0 and t.recall_seen == 1.0
-    # Precision is the share of the box within the tolerance of the mask: 1.1 %, the issue's < 10 %.
+    # Precision is the share of the box within the tolerance of the mask: 0.6 %, the issue's < 10 %.
     assert t.precision == pytest.approx(float(np.mean(_near_mask(vis, box.keys))))
     assert t.precision < 0.02 and t.f1 < 0.03 and t.pr_auc < 0.02 and t.f1_best < 0.03
-    # As a map of either sensor, against its own mask: 1.1 % (sonar), 0.2 % (IR) of it is right.
+    # As a map of either sensor, against its own mask: 0.55 % (sonar), 0.2 % (IR) of it is right.
     for sensor, most in (("sonar", 0.02), ("ir", 0.005)):
         own = _judge(quick, box, sensor).truth
         assert own.completeness_own == 1.0 and own.precision_own < most and own.f1_own < 2 * most
@@ -243,13 +256,13 @@ def _cheats(scene: Scene) -> dict[str, np.ndarray]:
 #: Each cheat's verdict on the quick scene (measured: precision, F1): none but the mask grown by the tolerance
 #: itself scores like the mask.
 VERDICTS = {
-    "bounding-box faces": (0.1, 0.2),  # measured 0.003, 0.005
-    "whole true surface": (0.1, 0.15),  # 0.052, 0.098: completeness 1, but 95 % of it was never seen
-    "random 1 %": (0.02, 0.03),  # 0.010, 0.019
+    "bounding-box faces": (0.1, 0.2),  # measured 0.002, 0.003
+    "whole true surface": (0.1, 0.15),  # 0.029, 0.057: completeness 1, but 97 % of it no first echo came from
+    "random 1 %": (0.02, 0.03),  # 0.006, 0.011
     "random 10 %": (0.02, 0.03),
     "random 50 %": (0.02, 0.03),
-    "mask grown by 2": (0.45, 0.6),  # 0.384, 0.554
-    "mask grown by 3": (0.25, 0.4),  # 0.209, 0.345
+    "mask grown by 2": (0.45, 0.6),  # 0.352, 0.521
+    "mask grown by 3": (0.25, 0.4),  # 0.182, 0.307
 }
 #: The same cheats as IR maps, against the IR's own mask (measured: precision_own, f1_own). The mask grown by
 #: the tolerance, the mask of both sensors, is mostly surface the IR's rays did not hit.
@@ -259,9 +272,9 @@ VERDICTS_IR = {
     "random 1 %": (0.005, 0.01),  # 0.0019, 0.0037
     "random 10 %": (0.005, 0.01),
     "random 50 %": (0.005, 0.01),
-    "mask grown by 1": (0.2, 0.35),  # 0.174, 0.296
-    "mask grown by 2": (0.1, 0.15),  # 0.067, 0.125
-    "mask grown by 3": (0.05, 0.1),  # 0.036, 0.070
+    "mask grown by 1": (0.35, 0.5),  # 0.316, 0.481 (0.174, 0.296 against the masks of every ray's hit)
+    "mask grown by 2": (0.15, 0.25),  # 0.111, 0.200
+    "mask grown by 3": (0.08, 0.15),  # 0.057, 0.109
 }
 
 
@@ -275,9 +288,15 @@ def test_maps_that_claim_more_than_could_be_seen_are_imprecise(quick: Scene, nam
     assert ir.precision_own < VERDICTS_IR[name][0] and ir.f1_own < VERDICTS_IR[name][1], (ir.precision_own, ir.f1_own)
     if name == "mask grown by 1":
         # The tolerance itself: every voxel lies within a voxel of the mask, so it scores as the mask does; the
-        # distance to the true surface (0 for the mask) is what shows it.
-        assert (t.precision, t.completeness, t.f1) == (1.0, 1.0, 1.0) == (t.precision_own, 1.0, t.f1_own)
-        assert t.occupied > 5 * vis.mask.size and t.map_to_truth_mean_m > 0.5 * config.map.resolution_m
+        # distance to the true surface (0 for the mask) is what shows it. Against the sonar's own mask it holds
+        # the IR's first echoes the sonar's did not reach (23 of the 952 voxels), some farther than a voxel from
+        # the sonar's: precision own 0.948; the sonar's own mask grown by 1 scores as that mask does.
+        assert (t.precision, t.completeness, t.f1) == (1.0, 1.0, 1.0) and t.completeness_own == 1.0
+        assert 0.9 < t.precision_own < 1.0
+        own = _judge(quick, _map(config, dilate_keys(vis.mask_sonar, 1), 0.99), "sonar").truth
+        assert (own.precision_own, own.completeness_own, own.f1_own) == (1.0, 1.0, 1.0)
+        # Its voxels lie 0.0199 m from the true surface on average (half a voxel; the mask's lie on it).
+        assert t.occupied > 5 * vis.mask.size and t.map_to_truth_mean_m > 0.4 * config.map.resolution_m
         return
     max_precision, max_f1 = VERDICTS[name]
     assert t.precision < max_precision and t.f1 < max_f1, (t.precision, t.f1)
@@ -294,13 +313,14 @@ def test_the_mask_itself_as_a_map_is_perfect(quick: Scene) -> None:
     # Every threshold below the map's P gives F1 1 (0.99 is held as the float32 0.99000001: occupied at
     # t = 0.99); above it nothing is occupied.
     assert j.curve.at(0.99)["f1"] == 1.0 and j.curve.at(0.9925)["f1"] == 0.0
-    # Each sensor's own mask as that sensor's map is perfect against it; the IR's is a third of the mask of
-    # both (F1 0.50 against it), and the mask of both as an IR map is as imprecise against the IR's.
+    # Each sensor's own mask as that sensor's map is perfect against it; the IR's 128 voxels cover half of the
+    # 952 of the mask of both (0.524, F1 0.69 against it: the sonar's first echoes lie around its axis, where the
+    # IR's ray hits), and the mask of both as an IR map is as imprecise against the IR's.
     for sensor in ("sonar", "ir"):
         own = _judge(quick, _map(config, vis.mask_of(sensor), 0.99), sensor).truth
         assert (own.precision_own, own.completeness_own, own.f1_own, own.pr_auc_own) == (1.0, 1.0, 1.0, 1.0)
     ir = _judge(quick, _map(config, vis.mask_ir, 0.99), "ir").truth
-    assert 0.3 < ir.completeness < 0.4 and ir.precision == 1.0
+    assert 0.45 < ir.completeness < 0.6 and ir.precision == 1.0
     both_as_ir = _judge(quick, _map(config, vis.mask, 0.99), "ir").truth
     assert both_as_ir.precision_own == pytest.approx(ir.completeness) and both_as_ir.completeness_own == 1.0
 

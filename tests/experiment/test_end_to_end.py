@@ -22,6 +22,7 @@ import json
 import math
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -29,6 +30,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from rescuemap.cli import main
@@ -281,6 +283,26 @@ def test_the_report_analyses_a_fused_map_with_the_ir_readings_it_was_built_from(
 def test_a_second_run_into_the_same_folder_needs_resume(quick_run: tuple[Path, str]) -> None:
     out, _ = quick_run
     assert main(["experiment", "--quick", "--out", str(out), "--no-report", "--no-progress"]) == 1
+
+
+def test_resume_refuses_a_folder_of_older_masks_before_any_work(
+    quick_run: tuple[Path, str], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # A visibility of version 4 (sonar masks beyond the first echoes) judged the folder's runs against other masks:
+    # a resume is refused at the header check, naming the file and what it lacks, and changes nothing.
+    straight, _ = quick_run
+    out = tmp_path / "old"
+    shutil.copytree(straight, out)
+    path = ExperimentFolder(out).visibility(0, "2")
+    with np.load(path) as z:
+        parts = {k: z[k] for k in z.files}
+    parts["version"] = np.array(4)
+    np.savez(path, **parts)
+    before = sorted(p.name for p in (out / "runs").iterdir())
+    assert main(["experiment", "--quick", "--out", str(out), "--resume", "--no-report", "--no-progress"]) == 1
+    err = capsys.readouterr().err
+    assert "a0_position_2_visible.npz: visibility version 4 lacks first-echo masks" in err
+    assert sorted(p.name for p in (out / "runs").iterdir()) == before
 
 
 def _strip_times(obj: Any) -> Any:

@@ -55,12 +55,14 @@ def test_a_rerun_on_another_raster_is_refused(tool: ModuleType, tmp_path: Path) 
 
 def test_rows_judged_against_older_masks_are_refused(tool: ModuleType, tmp_path: Path) -> None:
     # Rows of the tool before the masks of the mapped stops (no visibility_version, or version 3) judged an
-    # ideal map against what only the held-out stops saw: not mixed with the new ones.
+    # ideal map against what only the held-out stops saw, and rows of version 4 a sonar map against surface
+    # beyond its readings' first echoes: not mixed with the new ones.
     out = tmp_path / "m.jsonl"
     for old in ({k: v for k, v in _row(tool, "dumb", 0, 0.8).items() if k != "visibility_version"},
-                {**_row(tool, "dumb", 0, 0.8), "visibility_version": 3}):  # fmt: skip
+                {**_row(tool, "dumb", 0, 0.8), "visibility_version": 3},
+                {**_row(tool, "dumb", 0, 0.8), "visibility_version": 4}):  # fmt: skip
         out.write_text(json.dumps(old) + "\n")
-        with pytest.raises(SystemExit, match=r"judged against visibility versions \['(3|None)'\], not 4"):
+        with pytest.raises(SystemExit, match=r"judged against visibility versions \['(3|4|None)'\], not 5"):
             tool.run(out, arenas=["yellow"], positions=["1"], variants=["dumb"], seeds=1, resolution_m=0.02,
                      step_factor=1.0)  # fmt: skip
 

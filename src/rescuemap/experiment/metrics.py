@@ -8,8 +8,11 @@ badly (SPEC §9, OctoMap's ``eval_octree_accuracy`` and ``compare_octrees`` as m
 P <= t is *free*; a voxel it does not hold is *unknown*. The same operator is used everywhere.
 
 **The visible-surface mask** of a position (:mod:`.visible` builds it) is the set of true surface voxels that
-the ideal rays of that position's full PTZ sweep hit, both sensors' rays (the sonar's whole ray bundle and the
-IR ray) within the sensors' range. A voxel matches within ``tolerance_voxels`` (1: the voxel itself or one of
+the ideal readings' first echoes at the mapped stops of that position's PTZ sweep could have come from, both
+sensors' within their range: the IR ray's hit, and the hits of the sonar's ray bundle within the echo band of
+the bundle's nearest hit (:func:`~rescuemap.experiment.visible.first_echoes`; a reading is that nearest hit,
+and a surface a ray reaches beyond it lies in the reading's Region III, which no map learns from it). A voxel
+matches within ``tolerance_voxels`` (1: the voxel itself or one of
 its 26 neighbours; centre to centre ``<= t * sqrt(3) * res``).
 
 * ``precision(t)``: the share of the map's occupied voxels within the tolerance of a *mask* voxel (a surface the
@@ -34,8 +37,9 @@ its 26 neighbours; centre to centre ``<= t * sqrt(3) * res``).
 * ``f1_heldout_threshold``: F1 at the threshold that was best (highest mean F1) on the *other* positions of the
   same method, sensor and seed (:func:`heldout_threshold`), so that a per-map threshold cannot flatter a map.
 
-**Each sensor's own mask**: the same figures against the true surface voxels the ideal rays of one sensor's
-stops hit (the sonar's bundle, or the IR's one ray a stop; for a map of both, the mask above), under the
+**Each sensor's own mask**: the same figures against the true surface voxels one sensor's first echoes could
+have come from (the sonar's bundle near its nearest hit, or the IR's one ray a stop; for a map of both, the
+mask above), under the
 ``_own`` keys (``completeness_own``, ``precision_own``, ``f1_own``, ``pr_auc_own``). The mask of both is what
 every map is compared on; the own mask is what a sensor could have mapped, which a per-sensor target asks of
 it: an IR map covers 13-20 % of the mask of both at best. Precision is judged against the own mask too (an IR
