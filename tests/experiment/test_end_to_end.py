@@ -12,8 +12,9 @@ hit voxel that a later ray grazing the surface carves free, which the dumb mean 
 recall (``recall_seen``) misses only the surface voxels that rays cross at grazing incidence before their hit
 (the floor far from the robot, where a ray crosses the one-voxel layer over more than one voxel of length):
 measured 0.78 to 0.97 over the quick run's positions, so >= 0.75. Its completeness, against what the sonar's
-cone could also see, is what the IR's single ray leaves out: 0.25 to 0.29, below the ideal sonar map's at
-every position (0.33 to 0.40).
+first echoes could also have come from, is what the IR's single ray leaves out: 0.43 to 0.52, below the ideal
+sonar map's at every position (0.84 to 0.91; 0.25 to 0.29 and 0.33 to 0.40 against the masks of every ray's
+hit, before visibility format 5).
 """
 
 from __future__ import annotations
@@ -127,7 +128,7 @@ def test_results_have_every_run_with_finite_figures_in_range(quick_run: tuple[Pa
         # The held-out stops are in no map; 'both' fuses two readings per stop.
         assert x["readings"] == x["reference_readings"] == MAPPED * (2 if x["sensor"] == "both" else 1)
         # The same visible-surface mask judges every method and sensor of a position.
-        assert x["mask_voxels"] == x["reference_mask_voxels"] > 1000
+        assert x["mask_voxels"] == x["reference_mask_voxels"] > 900
         # A noisy map differs from its reference.
         assert x["abs_error_mean"] > 0.0
         if x["seed"] == 0:  # the test map's readings counted per voxel, and its file kept

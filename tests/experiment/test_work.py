@@ -64,8 +64,11 @@ def test_one_run_builds_saves_and_evaluates_its_two_maps(tmp_path: Path) -> None
     scan = _scan("1", 2.9, 1.25, 5.0, 0.9)
     truth = make_truth(CONFIG)
     vis = make_visibility(CONFIG, scan, truth)
-    # One stop: nothing held out (stops 4, 9, ... are); what the sonar's cone and the IR ray hit is the mask.
-    assert vis.free.size == vis.occupied.size == 0 and vis.mask.size == 24
+    # One stop: nothing held out (stops 4, 9, ... are). The mask is what the two readings' first echoes could
+    # have come from: the sonar's bundle hits a surface 0.95 to 1.03 m ahead (2 voxels), the IR ray 1; the 21
+    # voxels its rays hit past that surface's edge, 1.15 to 4.3 m away, are beyond the reading (Region III).
+    assert vis.free.size == vis.occupied.size == 0 and vis.mask.size == 3
+    assert (vis.mask_sonar.size, vis.mask_ir.size) == (2, 1)
     # Each sensor's frame at the stop, the ranges' origin: both at the head, looking along +x.
     np.testing.assert_allclose(vis.stop_origins_m, [[(2.9, 1.25, 0.3)]] * 2)
     np.testing.assert_allclose(vis.stop_axes, [[(1.0, 0.0, 0.0)]] * 2)
@@ -91,10 +94,10 @@ def test_one_run_builds_saves_and_evaluates_its_two_maps(tmp_path: Path) -> None
     assert folder.read_reference("a0_p1_ir_dumb") == record.reference
     # A ray of 0.9 m at 0.1 m voxels: its voxels up to the hit, the hit occupied, within a voxel of the wall.
     t = record.noisy.truth
-    assert t.occupied == 1 and t.precision == 1.0 and t.mask == 24
+    assert t.occupied == 1 and t.precision == 1.0 and t.mask == 3
     # The ray ends on the wall's face (x = 3.8 m), its hit voxel just in front of it: it covers the one mask
-    # voxel beside it of the 24 the sonar's cone and the IR could see. Precision 1, completeness 1 / 24.
-    assert t.completeness == pytest.approx(1 / 24) and t.f1 == pytest.approx(2 * (1 / 24) / (1 + 1 / 24))
+    # voxel beside it of the 3 the two first echoes could have come from. Precision 1, completeness 1 / 3.
+    assert t.completeness == pytest.approx(1 / 3) and t.f1 == pytest.approx(2 * (1 / 3) / (1 + 1 / 3))
     assert record.noisy.readings_per_voxel is not None and record.reference.readings_per_voxel is None
     assert record.noisy.readings_per_voxel.median == 1.0
     assert record.noisy.f1_curve is not None and len(record.noisy.f1_curve) == 401
