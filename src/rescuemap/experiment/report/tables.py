@@ -83,8 +83,9 @@ def summary_tables(results: Results, config: ExperimentConfig, doc: Document) ->
          for s, v in pairs],
     )  # fmt: skip
     doc.p(
-        "Against each sensor's own mask (the true surface voxels the ideal rays of that sensor alone hit: the "
-        "sonar's whole ray bundle, the IR's one ray a stop; for the fused maps, the mask above), what a "
+        "Against each sensor's own mask (the true surface voxels that sensor's ideal readings' first echoes could "
+        "have come from: the sonar bundle's hits near its nearest one, the IR's one ray a stop; for the fused "
+        "maps, the mask above), what a "
         "per-sensor target is judged on: the IR's one ray a stop sees a fraction of the surface the sonar's "
         "bundle sees, so against the mask of both its completeness, and F1, are bounded by that fraction. An "
         "occupied voxel is right within the tolerance of its own sensor's mask (a voxel on a surface only the "
@@ -160,11 +161,13 @@ def provenance_table(results: Results, config: ExperimentConfig, doc: Document) 
         ["match tolerance", f"{config.evaluation.tolerance_voxels} voxel ({config.map.resolution_m:g} m voxels)",
          "–", "ours"],
         ["precision and completeness", "an occupied voxel is right within the tolerance of the visible-surface "
-         "mask (the true surface the ideal rays of the whole sweep hit: a surface the robot could see); a mask "
+         "mask (the true surface the ideal readings' first echoes at the mapped stops could have come from: a "
+         "surface the robot could see; beyond a reading's echo is its Region III); a mask "
          "voxel is covered within the tolerance of an occupied voxel", "–",
          "ours: a voxel on a surface no ray reached earns nothing (a map filling the box cannot score)"],
-        ["the own metrics (*_own)", "the same against the own mask of the map's sensor (the surface its rays "
-         "alone hit; a fused map: the mask of both), precision too", "–", "ours (issue 15's per-sensor targets)"],
+        ["the own metrics (*_own)", "the same against the own mask of the map's sensor (the surface its "
+         "first echoes alone could have come from; a fused map: the mask of both), precision too", "–",
+         "ours (issue 15's per-sensor targets)"],
         ["range of a voxel (figures by range)", "from the sensor that observed it, at the stop whose beam axis "
          "points nearest to it (PTZ chain); a fused map: the nearer of the two sensors", "–", "ours"],
     ]  # fmt: skip
