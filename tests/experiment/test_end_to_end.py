@@ -12,8 +12,9 @@ hit voxel that a later ray grazing the surface carves free, which the dumb mean 
 recall (``recall_seen``) misses only the surface voxels that rays cross at grazing incidence before their hit
 (the floor far from the robot, where a ray crosses the one-voxel layer over more than one voxel of length):
 measured 0.78 to 0.97 over the quick run's positions, so >= 0.75. Its completeness, against what the sonar's
-cone could also see, is what the IR's single ray leaves out: 0.25 to 0.29, below the ideal sonar map's at
-every position (0.33 to 0.40).
+first echoes could also have come from, is what the IR's single ray leaves out: 0.43 to 0.52, below the ideal
+sonar map's at every position (0.84 to 0.91; 0.25 to 0.29 and 0.33 to 0.40 against the masks of every ray's
+hit, before visibility format 5).
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import json
 import math
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -29,6 +31,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from rescuemap.cli import main
@@ -125,7 +128,7 @@ def test_results_have_every_run_with_finite_figures_in_range(quick_run: tuple[Pa
         # The held-out stops are in no map; 'both' fuses two readings per stop.
         assert x["readings"] == x["reference_readings"] == MAPPED * (2 if x["sensor"] == "both" else 1)
         # The same visible-surface mask judges every method and sensor of a position.
-        assert x["mask_voxels"] == x["reference_mask_voxels"] > 1000
+        assert x["mask_voxels"] == x["reference_mask_voxels"] > 900
         # A noisy map differs from its reference.
         assert x["abs_error_mean"] > 0.0
         if x["seed"] == 0:  # the test map's readings counted per voxel, and its file kept
@@ -281,6 +284,26 @@ def test_the_report_analyses_a_fused_map_with_the_ir_readings_it_was_built_from(
 def test_a_second_run_into_the_same_folder_needs_resume(quick_run: tuple[Path, str]) -> None:
     out, _ = quick_run
     assert main(["experiment", "--quick", "--out", str(out), "--no-report", "--no-progress"]) == 1
+
+
+def test_resume_refuses_a_folder_of_older_masks_before_any_work(
+    quick_run: tuple[Path, str], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # A visibility of version 4 (sonar masks beyond the first echoes) judged the folder's runs against other masks:
+    # a resume is refused at the header check, naming the file and what it lacks, and changes nothing.
+    straight, _ = quick_run
+    out = tmp_path / "old"
+    shutil.copytree(straight, out)
+    path = ExperimentFolder(out).visibility(0, "2")
+    with np.load(path) as z:
+        parts = {k: z[k] for k in z.files}
+    parts["version"] = np.array(4)
+    np.savez(path, **parts)
+    before = sorted(p.name for p in (out / "runs").iterdir())
+    assert main(["experiment", "--quick", "--out", str(out), "--resume", "--no-report", "--no-progress"]) == 1
+    err = capsys.readouterr().err
+    assert "a0_position_2_visible.npz: visibility version 4 lacks first-echo masks" in err
+    assert sorted(p.name for p in (out / "runs").iterdir()) == before
 
 
 def _strip_times(obj: Any) -> Any:
