@@ -7,7 +7,17 @@ import numpy as np
 import pytest
 
 from rescuemap.errors import ConfigError
-from rescuemap.experiment.calibrate import Samples, _fit, scene_samples
+from rescuemap.experiment.calibrate import (
+    MAX_FALSE_FREE_RATE,
+    MAX_OFFSET,
+    OFFSETS,
+    Samples,
+    Trial,
+    _fit,
+    choose_offset,
+    scene_samples,
+    search_offset,
+)
 from rescuemap.experiment.config import ExperimentConfig
 from rescuemap.experiment.truth import Truth
 from rescuemap.geometry.grid import pack_keys
@@ -79,3 +89,43 @@ def test_a_set_of_one_class_gets_the_rule_of_successions_rate() -> None:
     assert c.tolist()[1:] == [0.0] * 4 and 1.0 / (1.0 + np.exp(-c[0])) == pytest.approx(1e-3, rel=1e-12)
     with pytest.raises(ConfigError, match="no cone voxel in Region II of any training reading"):
         _fit(np.empty((0, 5)), np.empty(0, bool), ("cone", 2))
+
+
+# Fusion calibration's choice under the false-free bound. The numbers are of the kind measured on a training scene
+# (yellow 1) at the experiment's raster with the step-factor-2 model: the best F1 at +0 calls 7 % of the held-out
+# hits free; +1 still 1.5 %; +2 meets the bound at a lower F1.
+YELLOW_1 = {0.0: Trial(0.55, 0.07), 1.0: Trial(0.519, 0.015), 2.0: Trial(0.471, 0.0024), 3.0: Trial(0.44, 0.0011)}
+
+
+def test_the_choice_is_the_best_f1_whose_false_free_rate_meets_the_bound() -> None:
+    assert max(YELLOW_1, key=lambda b: YELLOW_1[b].f1_own) == 0.0  # unbounded, the best F1 breaks the bound
+    assert choose_offset(YELLOW_1) == 2.0 and YELLOW_1[2.0].false_free_rate <= MAX_FALSE_FREE_RATE
+    assert choose_offset(YELLOW_1, 0.02) == 1.0  # a looser bound lets +1 in
+    assert choose_offset(YELLOW_1, 0.001) is None
+    # equals: the smallest offset
+    assert choose_offset({1.0: Trial(0.5, 0.0), 2.0: Trial(0.5, 0.0)}) == 1.0
+
+
+def _judge(b: float) -> Trial:
+    """F1 that peaks at +0.5 and a false-free rate that falls 0.012 an offset step, 0.009 at +1.75."""
+    return Trial(1.0 - (b - 0.5) ** 2 / 10.0, max(0.0, 0.03 - 0.012 * b))
+
+
+def test_the_search_refines_to_the_boundary_of_the_bound() -> None:
+    best, met, tried = search_offset(_judge)
+    # The grid's best allowed is +2 (+1: 0.018); half a step below, +1.5, is not allowed (0.012), a quarter, +1.75,
+    # is (0.009), with the better F1 of the two allowed neighbours.
+    assert (best, met) == (1.75, True)
+    assert sorted(tried) == sorted({*OFFSETS, 1.5, 2.5, 1.75, 2.25})
+    assert tried[1.75].f1_own == pytest.approx(1.0 - 1.25**2 / 10.0)
+    unbounded, _, _ = search_offset(_judge, max_false_free_rate=1.0)
+    assert unbounded == 0.5  # without the bound, the F1 peak
+
+
+def test_the_search_goes_upwards_until_the_bound_is_met_or_reports_it_is_not() -> None:
+    best, met, tried = search_offset(lambda b: Trial(1.0 / (1.0 + b * b), 0.1 if b < 7.0 else 0.0))
+    # +6 and +7 tried past the grid, +8 (allowed, a lower F1) ends the way up; +6.5 and +6.75 are not allowed
+    assert (best, met) == (7.0, True)
+    assert sorted(tried) == sorted({*OFFSETS, 6.0, 7.0, 8.0, 6.5, 7.5, 6.75, 7.25})
+    best, met, tried = search_offset(lambda b: Trial(0.5, 0.2 - 0.01 * b))  # never within 0.01 up to +10
+    assert (best, met) == (MAX_OFFSET, False) and max(tried) == MAX_OFFSET

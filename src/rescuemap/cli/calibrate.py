@@ -4,9 +4,10 @@ The agent scans the training scenes (``--train ARENA:POSITION``, repeatable) wit
 options (sonar beam width, both sensors' range, noise), every voxel each reading touches is labelled from the
 true geometry, a logistic model per beam kind and region is fitted and then calibrated for fusion on the
 training scenes' maps (:func:`rescuemap.experiment.calibrate.calibrate`); the held-out scenes (``--heldout``)
-score the fit. The calibration depends on how densely the raster samples a surface (``--step-factor``). The model is
-written atomically as a learned-model file (:mod:`rescuemap.mapping.models.learned`), which
-``VoxelMap(model=read_learned(path)[0])`` uses.
+score the fit. The fusion calibration keeps every training map's held-out false-free rate within
+``--max-false-free-rate``, and depends on how densely the raster samples a surface (``--step-factor``: 1, the
+experiment's own raster, by default). The model is written atomically as a learned-model file
+(:mod:`rescuemap.mapping.models.learned`), which ``VoxelMap(model=read_learned(path)[0])`` uses.
 """
 
 from __future__ import annotations
@@ -28,6 +29,8 @@ _HELDOUT = ("yellow:3", "orange:3", "red:1", "red:2", "red:3")
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     """Add the ``calibrate`` sub-command."""
+    from rescuemap.experiment.calibrate import MAX_FALSE_FREE_RATE  # here: only this command pays for the import
+
     p = sub.add_parser("calibrate", help="fit the learned inverse sensor model on simulator labels",
                        description=__doc__.split("\n\n")[1].replace("\n", " "))  # fmt: skip
     p.add_argument("--out", required=True, help="learned-model file to write (.json)")
@@ -41,7 +44,10 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--noise-scale", type=float, default=1.0, help="multiplies the sensors' error curve (default 1)")
     p.add_argument("--noise-kind", choices=("uniform", "gaussian"), default="uniform", help="noise (uniform)")
     p.add_argument("--resolution", type=float, default=0.02, help="voxel edge in metres (default 0.02)")
-    p.add_argument("--step-factor", type=float, default=2.0, help="the raster's step times this (default 2)")
+    p.add_argument("--step-factor", type=float, default=1.0, help="the raster's step times this (default 1: the "
+                   "experiment's)")  # fmt: skip
+    p.add_argument("--max-false-free-rate", type=float, default=MAX_FALSE_FREE_RATE, help="the held-out "
+                   f"false-free rate no training map may exceed (default {MAX_FALSE_FREE_RATE})")  # fmt: skip
     p.add_argument("--no-return-weight", type=float, default=1.0, help="weight of a no-return reading (1)")
     p.add_argument("--force", action="store_true", help="replace an existing file")
     p.add_argument("--json", action="store_true", help="print the fit's scores as JSON")
@@ -74,6 +80,9 @@ def run_calibrate(args: argparse.Namespace) -> int:
         raise ConfigError(f"{out} exists already (give --force to replace it)")
     if not (math.isfinite(args.step_factor) and args.step_factor >= 1.0):
         raise ConfigError(f"--step-factor must be a number >= 1, got {args.step_factor}")
+    bound = args.max_false_free_rate
+    if not (math.isfinite(bound) and 0.0 <= bound <= 1.0):
+        raise ConfigError(f"--max-false-free-rate must be within [0, 1], got {bound}")
     train = _scenes(args.train, _TRAIN, "--train")
     heldout = _scenes(args.heldout, _HELDOUT, "--heldout")
     base = ExperimentConfig()
@@ -88,8 +97,13 @@ def run_calibrate(args: argparse.Namespace) -> int:
         map=replace(base.map, resolution_m=args.resolution),
         noise=replace(base.noise, error_scale=args.noise_scale, kind=args.noise_kind),
     )  # fmt: skip
-    model, fit = calibrate(config, train, heldout, no_return_weight=args.no_return_weight,
-                           on_scene=None if args.json else lambda a, p: print(f"scanned {a} position {p}"))  # fmt: skip
+    quiet = bool(args.json)
+    model, fit = calibrate(
+        config, train, heldout, no_return_weight=args.no_return_weight, max_false_free_rate=bound,
+        on_scene=None if quiet else lambda a, p: print(f"scanned {a} position {p}", flush=True),
+        on_trial=None if quiet else lambda k, b, t: print(f"  {k} offset {b:+.2f}: f1_own {t.f1_own:.4f}, worst "
+                                                          f"false_free_rate {t.false_free_rate:.4f}", flush=True),
+    )  # fmt: skip
     sensor = {
         "sonar": {"half_angle_rad": sonar.half_angle_rad, "max_range_m": sonar.max_range_m,
                   "max_error_m": sonar.max_error_m},
@@ -105,7 +119,8 @@ def run_calibrate(args: argparse.Namespace) -> int:
             h = s["heldout"]
             print(f"  {name}: held-out AUC {h.get('auc', float('nan')):.3f} over {h['samples']} voxels")
         for kind, f in fit["fusion"].items():
-            print(f"  {kind}: Region I offset {f['offset']:+.1f}, f1_own of the training {f['sensor']} maps "
-                  f"{f['f1_own']:.3f}")  # fmt: skip
+            print(f"  {kind}: Region I offset {f['offset']:+.2f}, f1_own of the training {f['sensor']} maps "
+                  f"{f['f1_own']:.3f}, worst false_free_rate {f['false_free_rate']:.4f}"
+                  + ("" if f["bound_met"] else f" (above the bound {bound}: no offset tried meets it)"))  # fmt: skip
         print(f"wrote {out}")
     return 0

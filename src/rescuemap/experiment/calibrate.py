@@ -15,15 +15,24 @@ One logistic regression per beam kind and region (:func:`~rescuemap.mapping.mode
 samples as they come, not reweighted) gives ``P(occupied | one reading)``. That is not yet what a map should
 add: a log-odds map sums every reading's term from a prior of 0.5, and a voxel of a wall is in a cone's band
 for many readings, each of which alone rates it at ``P`` well below 0.5 (most of an arc is not the wall).
-**Fusion calibration** shifts the Region I intercept of each beam kind by the offset that gives the best mean
-``f1_own`` (coverage-aware F1 against the sensor's own visible-surface mask, :func:`~.evaluate.truth_metrics`)
-of the training scenes' maps of that sensor alone (the sonar's for the cone, the IR's for the line; log-odds
-fusion with its default clamps, the held-out stops left out as the experiment does), searched on
-:data:`OFFSETS`, past its ends while the maps improve, and then half a step either side of the best. The
-offsets depend on how densely the raster samples a surface: the file records the raster's step. Region II is
-left as fitted: its per-reading term (log-odds about -6) is far beyond the map's lower clamp (-2), so on the
-default training scenes a cone Region II offset of up to +3 left the sonar maps' f1_own, precision and
-completeness the same to four decimals, and +4 cost precision (0.42 to 0.37).
+**Fusion calibration** shifts the Region I intercept of each beam kind by an offset chosen on the training
+scenes' maps (log-odds fusion with its default clamps, the held-out stops left out as the experiment does):
+the one with the best mean ``f1_own`` (coverage-aware F1 against the sensor's own visible-surface mask,
+:func:`~.evaluate.truth_metrics`) of the maps of that kind's sensor alone (the sonar's for the cone, the IR's
+for the line), **subject to** the held-out beams' ``false_free_rate`` (free meaning P <= 0.5,
+:data:`~.metrics.FREE_AT_MOST`) of every training scene's map within :data:`MAX_FALSE_FREE_RATE`: the IR's map
+for the line; for the cone the sonar's and the fused map, judged with the line's offset already chosen. Unbounded,
+the best F1 came at an offset whose maps called held-out hits free: a cone offset calibrated at twice the
+raster's step gave a sonar false-free rate of 0.075 at the experiment's own raster, where a wall voxel that
+some reading's Region II put at the lower clamp comes back too slowly under a weak Region I term. The bound is
+per scene, not on the mean, because issue 15 asks it of every arena. The search tries :data:`OFFSETS`, goes
+upwards while none meets the bound (a larger offset adds more per echo, and lowers the false-free rate), past
+an end while the best allowed one improves, then half and a quarter step either side of the best
+(:func:`search_offset`). The offsets depend on how densely the raster samples a surface: the file records the
+raster's step, and ``rescuemap calibrate`` calibrates at the experiment's own by default. Region II is left as
+fitted: its per-reading term (log-odds about -6) is far beyond the map's lower clamp (-2), so a cone Region II
+offset of up to +3 left the sonar maps' f1_own, precision and completeness the same to four decimals at step
+factor 2 (+4 cost precision, 0.42 to 0.37), and the false-free rate the same (0.0666, yellow 1) at step 1.
 
 The held-out scenes score the per-reading fit (log-loss and the area under the ROC curve per set); the file
 records both lists of scenes, and ``tools/compare_models.py`` measures the maps on the held-out scenes.
@@ -36,7 +45,7 @@ band in Region I as the kernel does.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -58,7 +67,18 @@ from rescuemap.mapping.models.learned import features, fit_logistic
 from rescuemap.mapping.sensor_model import reading_voxels
 from rescuemap.mapping.sensors import ReadingStatus, SensorSpec
 
-__all__ = ["MAX_OFFSET", "OFFSETS", "Samples", "calibrate", "fusion_offsets", "scene_samples"]
+__all__ = [
+    "MAX_FALSE_FREE_RATE",
+    "MAX_OFFSET",
+    "OFFSETS",
+    "Samples",
+    "Trial",
+    "calibrate",
+    "choose_offset",
+    "fusion_offsets",
+    "scene_samples",
+    "search_offset",
+]
 
 #: The four sets of a learned model, as (beam kind, region).
 SETS = (("cone", 1), ("cone", 2), ("line", 1), ("line", 2))
@@ -167,13 +187,19 @@ def _fit(X: NDArray[np.float64], y: NDArray[np.bool_], key: tuple[str, int]) -> 
     return fit_logistic(X, y)
 
 
-#: The Region I intercept offsets fusion calibration tries first (module doc); when the best is at an end, it
-#: goes on past that end a step at a time while the maps improve (up to :data:`MAX_OFFSET`), then tries half a
-#: step either side of the best.
+#: The Region I intercept offsets fusion calibration tries first (module doc); when the best allowed one is at an
+#: end, it goes on past that end a step at a time while the maps improve, or upwards until one is allowed (up to
+#: :data:`MAX_OFFSET`), then tries half a step and a quarter step either side of the best.
 OFFSETS = (-1.0, 0.0, 1.0, 2.0, 3.0, 4.0, 5.0)
 MAX_OFFSET = 10.0
+#: The held-out beams' false-free rate (free meaning P <= :data:`~.metrics.FREE_AT_MOST`) that no training
+#: scene's map may exceed at the chosen offsets: issue 15's target.
+MAX_FALSE_FREE_RATE = 0.01
 #: Which map judges each beam kind's offset: the map of the sensor of that kind alone.
 _SENSOR_OF = {"cone": "sonar", "line": "ir"}
+#: The maps whose false-free rate bounds each kind's offset: the cone's also bounds the fused map (whose
+#: false-free voxels are mostly the sonar's), judged with the line's offset already chosen.
+_BOUNDED_BY = {"cone": ("sonar", "both"), "line": ("ir",)}
 
 
 @dataclass(frozen=True)
@@ -188,43 +214,109 @@ class _Scene:
     bounds: Bounds
 
 
+@dataclass(frozen=True)
+class Trial:
+    """How the training maps did at one offset: the mean ``f1_own`` of the kind's sensor's maps over the scenes,
+    and the worst ``false_free_rate`` of any scene's map that bounds the kind (:data:`_BOUNDED_BY`)."""
+
+    f1_own: float
+    false_free_rate: float
+
+
 def _shifted(model: Learned, kind: str, offset: float) -> Learned:
     c = getattr(model, f"{kind}_occupied")
     change: dict[str, Any] = {f"{kind}_occupied": (c[0] + offset, *c[1:])}
     return replace(model, **change)
 
 
-def _f1_own(model: Learned, kind: str, scenes: Sequence[_Scene]) -> float:
-    sensor = _SENSOR_OF[kind]
-    out = []
+def _trial(model: Learned, kind: str, scenes: Sequence[_Scene]) -> Trial:
+    f1, ffr = [], []
     for s in scenes:
-        m = build_map(s.scan, sensor, ideal=False, fusion=LogOdds(), specs=dict(s.config.specs),
-                      resolution_m=s.config.map.resolution_m, model=model, bounds_m=s.bounds)  # fmt: skip
-        t = truth_metrics(m, s.truth, s.vis, tolerance_voxels=s.config.evaluation.tolerance_voxels, sensor=sensor)
-        out.append(t.truth.f1_own)
-    return float(np.mean(out))
+        for sensor in _BOUNDED_BY[kind]:
+            m = build_map(s.scan, sensor, ideal=False, fusion=LogOdds(), specs=dict(s.config.specs),
+                          resolution_m=s.config.map.resolution_m, model=model, bounds_m=s.bounds)  # fmt: skip
+            j = truth_metrics(m, s.truth, s.vis, tolerance_voxels=s.config.evaluation.tolerance_voxels, sensor=sensor)
+            ffr.append(j.heldout.false_free_rate)
+            if sensor == _SENSOR_OF[kind]:
+                f1.append(j.truth.f1_own)
+    return Trial(float(np.mean(f1)), float(np.max(ffr)))
 
 
-def fusion_offsets(model: Learned, scenes: Sequence[_Scene]) -> tuple[Learned, dict[str, Any]]:
-    """``model`` with each beam kind's Region I intercept shifted by the offset whose training maps score best
-    (module doc), and the table of what was tried: per kind, the chosen ``offset`` and each ``tried`` offset's
-    mean ``f1_own``."""
+def choose_offset(tried: Mapping[float, Trial], max_false_free_rate: float = MAX_FALSE_FREE_RATE) -> float | None:
+    """The offset of ``tried`` with the best ``f1_own`` among those whose ``false_free_rate`` is within
+    ``max_false_free_rate`` (the smallest of equals), or None if none is."""
+    allowed = sorted(b for b, t in tried.items() if t.false_free_rate <= max_false_free_rate)
+    return max(allowed, key=lambda b: tried[b].f1_own) if allowed else None
+
+
+def search_offset(
+    judge: Callable[[float], Trial], max_false_free_rate: float = MAX_FALSE_FREE_RATE
+) -> tuple[float, bool, dict[float, Trial]]:
+    """The offset to ship for one beam kind, whether it meets the bound, and every offset tried with its trial
+    (``judge(offset)``; module doc). When no offset up to :data:`MAX_OFFSET` meets the bound (a sensor whose
+    maps miss held-out hits whatever a reading adds), the one with the lowest false-free rate, and False."""
+    tried = {b: judge(b) for b in OFFSETS}
+
+    def step_to(b: float) -> bool:
+        """Try ``b``; whether it is new and within the search's range."""
+        if b in tried or abs(b) > MAX_OFFSET:
+            return False
+        tried[b] = judge(b)
+        return True
+
+    best = choose_offset(tried, max_false_free_rate)
+    while best is None and step_to(max(tried) + 1.0):  # a larger offset lowers the false-free rate
+        best = choose_offset(tried, max_false_free_rate)
+    while best is not None and best in (min(tried), max(tried)):  # the best at an end: go on past it
+        if not step_to(best + (1.0 if best == max(tried) else -1.0)):
+            break
+        new = choose_offset(tried, max_false_free_rate)
+        if new == best:
+            break
+        best = new
+    for half in (0.5, 0.25):
+        if best is not None:
+            for b in (best - half, best + half):
+                step_to(b)
+            best = choose_offset(tried, max_false_free_rate)
+    if best is None:
+        return min(sorted(tried), key=lambda b: tried[b].false_free_rate), False, tried
+    return best, True, tried
+
+
+def fusion_offsets(
+    model: Learned,
+    scenes: Sequence[_Scene],
+    *,
+    max_false_free_rate: float = MAX_FALSE_FREE_RATE,
+    on_trial: Callable[[str, float, Trial], None] | None = None,
+) -> tuple[Learned, dict[str, Any]]:
+    """``model`` with each beam kind's Region I intercept shifted by the offset whose training maps score the
+    best ``f1_own`` with every scene's false-free rate within ``max_false_free_rate`` (module doc), and the table
+    of what was tried: per kind, the chosen ``offset``, its ``f1_own`` and ``false_free_rate``, the bound and
+    whether it was met, and each ``tried`` offset's ``[offset, f1_own, false_free_rate]``. ``on_trial`` hears
+    of each trial as it ends."""
     table: dict[str, Any] = {}
-    for kind in ("cone", "line"):
-        tried = {b: _f1_own(_shifted(model, kind, b), kind, scenes) for b in OFFSETS}
-        best = max(tried, key=lambda b: tried[b])  # the first of equals: the smallest offset
-        while best in (min(tried), max(tried)) and abs(best) < MAX_OFFSET:  # the best at an end: go on past it
-            b = best + (1.0 if best == max(tried) else -1.0)
-            tried[b] = _f1_own(_shifted(model, kind, b), kind, scenes)
-            if tried[b] <= tried[best]:
-                break
-            best = b
-        for b in (best - 0.5, best + 0.5):
-            tried[b] = _f1_own(_shifted(model, kind, b), kind, scenes)
-        best = max(sorted(tried), key=lambda b: tried[b])
+    for kind in ("line", "cone"):  # the line first: the cone's bound judges the fused map with it
+
+        def judge(b: float, kind: str = kind, base: Learned = model) -> Trial:
+            t = _trial(_shifted(base, kind, b), kind, scenes)
+            if on_trial is not None:
+                on_trial(kind, b, t)
+            return t
+
+        best, met, tried = search_offset(judge, max_false_free_rate)
         model = _shifted(model, kind, best)
-        table[kind] = {"sensor": _SENSOR_OF[kind], "offset": best, "f1_own": round(tried[best], 4),
-                       "tried": [[b, round(tried[b], 4)] for b in sorted(tried)]}  # fmt: skip
+        table[kind] = {
+            "sensor": _SENSOR_OF[kind],
+            "offset": best,
+            "f1_own": round(tried[best].f1_own, 4),
+            "false_free_rate": round(tried[best].false_free_rate, 4),
+            "max_false_free_rate": max_false_free_rate,
+            "bound_met": met,
+            "bounded_maps": list(_BOUNDED_BY[kind]),
+            "tried": [[b, round(tried[b].f1_own, 4), round(tried[b].false_free_rate, 4)] for b in sorted(tried)],
+        }
     return model, table
 
 
@@ -234,11 +326,14 @@ def calibrate(
     heldout: Sequence[tuple[str, str]],
     *,
     no_return_weight: float = 1.0,
+    max_false_free_rate: float = MAX_FALSE_FREE_RATE,
     on_scene: Callable[[str, str], None] | None = None,
+    on_trial: Callable[[str, float, Trial], None] | None = None,
 ) -> tuple[Learned, dict[str, Any]]:
     """Fit a learned model on the scenes ``train`` ((arena, position) pairs) of ``config``'s sensors, grid, raster
-    and noise, calibrate it for fusion on the same scenes, and score the per-reading fit on ``heldout``. Returns
-    the model and the ``fit`` table of its file.
+    and noise, calibrate it for fusion on the same scenes (each training map's false-free rate within
+    ``max_false_free_rate``), and score the per-reading fit on ``heldout``. Returns the model and the ``fit``
+    table of its file. ``on_scene`` hears of each scene scanned, ``on_trial`` of each offset tried.
 
     Raises:
         ConfigError: no training scene, a scene shared by both lists, an unknown arena or position, or a set
@@ -271,7 +366,8 @@ def calibrate(
         coefs[_FIELDS[key]] = tuple(float(v) for v in c)
         Xh, yh = samples["heldout"].stacked(key)
         scores[_FIELDS[key]] = {"train": _scores(c, X, y), "heldout": _scores(c, Xh, yh)}
-    model, fusion = fusion_offsets(Learned(no_return_weight=no_return_weight, **coefs), scenes)
+    model, fusion = fusion_offsets(Learned(no_return_weight=no_return_weight, **coefs), scenes,
+                                   max_false_free_rate=max_false_free_rate, on_trial=on_trial)  # fmt: skip
     rounded: dict[str, Any] = {f: tuple(round(v, 6) for v in getattr(model, f)) for f in _FIELDS.values()}
     model = replace(model, **rounded)
     fit = {

@@ -23,9 +23,11 @@ The fitted model ships as a small JSON file, ``learned_default.json`` beside thi
 :data:`FORMAT_NAME` version :data:`FORMAT_VERSION`: ``format``, ``version``, ``model`` (the four coefficient
 sets and ``no_return_weight``, as :meth:`Learned.to_dict`), ``sensor`` (what it was fitted for) and ``fit``
 (where: training and held-out scenes, samples, held-out scores, and ``fusion``: the offsets fusion calibration
-chose, per beam kind). :func:`read_learned` checks every field it uses; :func:`write_learned` writes atomically.
-``rescuemap calibrate`` refits it for another sensor. Version 1 files (fitted with balanced classes, no fusion
-calibration) are refused: refit them.
+chose, per beam kind, with the training maps' worst ``false_free_rate`` there and the bound it was chosen
+under, ``max_false_free_rate``). :func:`read_learned` checks every field it uses; :func:`write_learned` writes
+atomically. ``rescuemap calibrate`` refits it for another sensor. Version 2 files (offsets chosen on F1 alone,
+no false-free bound) are read as they are: their model is of the same form. Version 1 files (fitted with
+balanced classes, no fusion calibration) are refused: refit them.
 """
 
 from __future__ import annotations
@@ -47,6 +49,7 @@ from rescuemap.mapping.models import LEARNED_TERMS, Learned, model_from_dict
 __all__ = [
     "FORMAT_NAME",
     "FORMAT_VERSION",
+    "READABLE_VERSIONS",
     "SHIPPED",
     "features",
     "fit_logistic",
@@ -56,7 +59,9 @@ __all__ = [
 ]
 
 FORMAT_NAME = "rescuemap-learned-model"
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
+#: Version 2 lacks the fusion calibration's false-free figures (module doc).
+READABLE_VERSIONS = (2, 3)
 #: The file shipped in the package.
 SHIPPED = Path(__file__).with_name("learned_default.json")
 
@@ -142,7 +147,8 @@ def read_learned(path: str | os.PathLike[str]) -> tuple[Learned, dict[str, Any]]
     Raises:
         MapFormatError: naming the file: it cannot be read, is not JSON, is of another format or version, its
             coefficients are not four sets of :data:`~rescuemap.mapping.models.LEARNED_TERMS` finite numbers, or
-            it does not record its fusion calibration (``fit.fusion``, a finite ``offset`` per beam kind).
+            it does not record its fusion calibration (``fit.fusion``: per beam kind a finite ``offset``, and
+            from version 3 its ``false_free_rate`` and ``max_false_free_rate``).
     """
     p = Path(path)
     try:
@@ -151,9 +157,10 @@ def read_learned(path: str | os.PathLike[str]) -> tuple[Learned, dict[str, Any]]
         raise _bad(p, f"{type(err).__name__}: {err}") from err
     if not isinstance(table, dict) or table.get("format") != FORMAT_NAME:
         raise _bad(p, f"format is not {FORMAT_NAME!r}")
-    if table.get("version") != FORMAT_VERSION:
-        raise _bad(p, f"version {table.get('version')!r}, this release reads {FORMAT_VERSION}; refit it with "
-                   "rescuemap calibrate")  # fmt: skip
+    version = table.get("version")
+    if version not in READABLE_VERSIONS or isinstance(version, bool):
+        raise _bad(p, f"version {version!r}, this release reads {' and '.join(map(str, READABLE_VERSIONS))}; "
+                   "refit it with rescuemap calibrate")  # fmt: skip
     model = table.get("model")
     if not isinstance(model, dict) or model.get("name") != "learned":
         raise _bad(p, "its 'model' is not a learned model's table")
@@ -164,11 +171,13 @@ def read_learned(path: str | os.PathLike[str]) -> tuple[Learned, dict[str, Any]]
         if not all(isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x) for x in v):
             raise _bad(p, f"{key} holds a value that is not a finite number: {v!r}")
     fusion = table.get("fit", {}).get("fusion") if isinstance(table.get("fit"), dict) else None
+    fields = ("offset",) if version == 2 else ("offset", "false_free_rate", "max_false_free_rate")
     for kind in ("cone", "line"):
         entry = fusion.get(kind) if isinstance(fusion, dict) else None
-        offset = entry.get("offset") if isinstance(entry, dict) else None
-        if not (isinstance(offset, int | float) and not isinstance(offset, bool) and math.isfinite(offset)):
-            raise _bad(p, f"fit.fusion.{kind}.offset must be a finite number (the fusion calibration), got {offset!r}")
+        for field in fields:
+            v = entry.get(field) if isinstance(entry, dict) else None
+            if not (isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)):
+                raise _bad(p, f"fit.fusion.{kind}.{field} must be a finite number (the fusion calibration), got {v!r}")
     try:
         learned = model_from_dict(model)
     except ConfigError as err:
