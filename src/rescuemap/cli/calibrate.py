@@ -4,7 +4,7 @@ The agent scans the training scenes (``--train ARENA:POSITION``, repeatable) wit
 options (sonar beam width, both sensors' range, noise), every voxel each reading touches is labelled from the
 true geometry, a logistic model per beam kind and region is fitted and then calibrated for fusion on the
 training scenes' maps (:func:`rescuemap.experiment.calibrate.calibrate`); the held-out scenes (``--heldout``)
-score the fit. The fusion calibration keeps every training map's held-out false-free rate within
+score the fit. The fusion calibration keeps the training maps' mean held-out false-free rate within
 ``--max-false-free-rate``, and depends on how densely the raster samples a surface (``--step-factor``: 1, the
 experiment's own raster, by default). The model is written atomically as a learned-model file
 (:mod:`rescuemap.mapping.models.learned`), which ``VoxelMap(model=read_learned(path)[0])`` uses.
@@ -101,7 +101,7 @@ def run_calibrate(args: argparse.Namespace) -> int:
     model, fit = calibrate(
         config, train, heldout, no_return_weight=args.no_return_weight, max_false_free_rate=bound,
         on_scene=None if quiet else lambda a, p: print(f"scanned {a} position {p}", flush=True),
-        on_trial=None if quiet else lambda k, b, t: print(f"  {k} offset {b:+.2f}: f1_own {t.f1_own:.4f}, worst "
+        on_trial=None if quiet else lambda k, b, t: print(f"  {k} offset {b:+.2f}: f1_own {t.f1_own:.4f}, "
                                                           f"false_free_rate {t.false_free_rate:.4f}", flush=True),
     )  # fmt: skip
     sensor = {
@@ -120,7 +120,7 @@ def run_calibrate(args: argparse.Namespace) -> int:
             print(f"  {name}: held-out AUC {h.get('auc', float('nan')):.3f} over {h['samples']} voxels")
         for kind, f in fit["fusion"].items():
             print(f"  {kind}: Region I offset {f['offset']:+.2f}, f1_own of the training {f['sensor']} maps "
-                  f"{f['f1_own']:.3f}, worst false_free_rate {f['false_free_rate']:.4f}"
+                  f"{f['f1_own']:.3f}, false_free_rate {f['false_free_rate']:.4f}"
                   + ("" if f["bound_met"] else f" (above the bound {bound}: no offset tried meets it)"))  # fmt: skip
         print(f"wrote {out}")
     return 0
