@@ -88,7 +88,8 @@ def test_a_rare_class_is_fitted_at_its_rate() -> None:
     assert _sigmoid(np.array(c)) == pytest.approx(0.001, rel=1e-6)
 
 
-FIT = {"fusion": {"cone": {"offset": 1.5}, "line": {"offset": 0.0}}}
+FIT = {"fusion": {kind: {"offset": b, "false_free_rate": 0.008, "max_false_free_rate": 0.01}
+                  for kind, b in (("cone", 1.5), ("line", 0.0))}}  # fmt: skip
 
 
 def _write(path: Path, **change: object) -> Path:
@@ -115,9 +116,22 @@ def test_files_round_trip_and_the_shipped_one_loads(tmp_path: Path) -> None:
     ("change", "match"),
     [
         ({"format": "other"}, "format is not 'rescuemap-learned-model'"),
-        ({"version": 1}, "version 1, this release reads 2; refit it with rescuemap calibrate"),
-        ({"fit": {"fusion": {"cone": {"offset": 1.0}}}}, "fit.fusion.line.offset must be a finite number"),
-        ({"fit": {"fusion": {"cone": {"offset": "1"}, "line": {"offset": 0.0}}}}, "fit.fusion.cone.offset"),
+        ({"version": 1}, "version 1, this release reads 2 and 3; refit it with rescuemap calibrate"),
+        ({"version": True}, "version True, this release reads 2 and 3"),
+        ({"fit": {"fusion": {"cone": FIT["fusion"]["cone"]}}}, "fit.fusion.line.offset must be a finite number"),
+        (
+            {"fit": {"fusion": {**FIT["fusion"], "cone": {**FIT["fusion"]["cone"], "offset": "1"}}}},
+            "fit.fusion.cone.offset",
+        ),
+        # version 3 records the false-free figures the offsets were chosen under
+        (
+            {"fit": {"fusion": {**FIT["fusion"], "line": {"offset": 0.0}}}},
+            "fit.fusion.line.false_free_rate must be a finite number .* got None",
+        ),
+        (
+            {"fit": {"fusion": {**FIT["fusion"], "cone": {**FIT["fusion"]["cone"], "max_false_free_rate": math.inf}}}},
+            "fit.fusion.cone.max_false_free_rate must be a finite number",
+        ),
         ({"model": {"name": "elfes"}}, "its 'model' is not a learned model's table"),
         ({"model": {**MODEL.to_dict(), "cone_free": [1.0, 2.0]}}, r"cone_free must hold 5 numbers, got \[1.0, 2.0\]"),
         ({"model": {**MODEL.to_dict(), "line_free": [1.0, 2.0, math.nan, 0.0, 0.0]}}, "not a finite number"),
@@ -127,6 +141,27 @@ def test_files_round_trip_and_the_shipped_one_loads(tmp_path: Path) -> None:
 def test_a_bad_file_is_refused_with_its_name(tmp_path: Path, change: dict[str, object], match: str) -> None:
     with pytest.raises(MapFormatError, match=rf"m\.json: not a valid learned sensor model \(.*{match}"):
         read_learned(_write(tmp_path / "m.json", **change))
+
+
+def test_a_version_2_file_is_read_without_the_false_free_figures(tmp_path: Path) -> None:
+    # Version 2 (offsets chosen on F1 alone) holds a model of the same form: it is read, its calibration as it is.
+    fit = {"fusion": {"cone": {"offset": 1.5}, "line": {"offset": -1.5}}}
+    model, table = read_learned(_write(tmp_path / "m.json", version=2, fit=fit))
+    assert model == MODEL and table["version"] == 2
+    with pytest.raises(MapFormatError, match=r"fit\.fusion\.cone\.false_free_rate must be a finite number"):
+        read_learned(_write(tmp_path / "m.json", version=3, fit=fit))
+
+
+def test_the_shipped_calibration_met_its_false_free_bound_at_the_experiments_raster() -> None:
+    _, table = read_learned(SHIPPED)
+    assert table["version"] == FORMAT_VERSION == 3 and table["sensor"]["step_factor"] == 1.0
+    for kind in ("cone", "line"):
+        f = table["fit"]["fusion"][kind]
+        assert f["bound_met"] and f["false_free_rate"] <= f["max_false_free_rate"] == 0.01
+        tried = {b: (f1, ffr) for b, f1, ffr in f["tried"]}
+        assert tried[f["offset"]] == (f["f1_own"], f["false_free_rate"])
+        # the chosen offset has the best F1 of those within the bound
+        assert f["f1_own"] == max(f1 for f1, ffr in tried.values() if ffr <= f["max_false_free_rate"])
 
 
 def test_a_file_that_is_not_json(tmp_path: Path) -> None:
