@@ -91,17 +91,18 @@ def test_a_set_of_one_class_gets_the_rule_of_successions_rate() -> None:
         _fit(np.empty((0, 5)), np.empty(0, bool), ("cone", 2))
 
 
-# Fusion calibration's choice under the false-free bound. The numbers are of the kind measured on a training scene
-# (yellow 1) at the experiment's raster with the step-factor-2 model: the best F1 at +0 calls 7 % of the held-out
-# hits free; +1 still 1.5 %; +2 meets the bound at a lower F1.
-YELLOW_1 = {0.0: Trial(0.55, 0.07), 1.0: Trial(0.519, 0.015), 2.0: Trial(0.471, 0.0024), 3.0: Trial(0.44, 0.0011)}
+# Fusion calibration's choice under the false-free bound, on the cone offsets the shipped file's calibration tried
+# (training scenes yellow 1-2 and orange 1-2 at the experiment's raster: mean sonar f1_own, then the higher of the
+# sonar's and the fused maps' mean false-free rate): the best F1, at +1, calls 13 % of the held-out hits free.
+TRIED = {1.0: Trial(0.5738, 0.1302), 2.0: Trial(0.568, 0.0285), 3.0: Trial(0.5138, 0.0108),
+         3.25: Trial(0.5014, 0.0088), 3.5: Trial(0.4907, 0.0076), 4.0: Trial(0.4727, 0.0068)}  # fmt: skip
 
 
 def test_the_choice_is_the_best_f1_whose_false_free_rate_meets_the_bound() -> None:
-    assert max(YELLOW_1, key=lambda b: YELLOW_1[b].f1_own) == 0.0  # unbounded, the best F1 breaks the bound
-    assert choose_offset(YELLOW_1) == 2.0 and YELLOW_1[2.0].false_free_rate <= MAX_FALSE_FREE_RATE
-    assert choose_offset(YELLOW_1, 0.02) == 1.0  # a looser bound lets +1 in
-    assert choose_offset(YELLOW_1, 0.001) is None
+    assert max(TRIED, key=lambda b: TRIED[b].f1_own) == 1.0  # unbounded, the best F1 breaks the bound
+    assert choose_offset(TRIED) == 3.25 and TRIED[3.25].false_free_rate <= MAX_FALSE_FREE_RATE
+    assert choose_offset(TRIED, 0.03) == 2.0  # a looser bound lets +2 in
+    assert choose_offset(TRIED, 0.005) is None
     # equals: the smallest offset
     assert choose_offset({1.0: Trial(0.5, 0.0), 2.0: Trial(0.5, 0.0)}) == 1.0
 
