@@ -4,7 +4,11 @@ and model, and print the share of exported occupied points within 0.10 m of a tr
 the share of true hit points within 0.10 m of an exported point (target >= 90 %).
 
 The bags vary: bag A (PTZ raster, ideal) over beam widths and room sizes, bag B (corridor, noise and misses)
-over seeds, beam widths and corridor widths. One JSON line per (bag, variant) goes to ``--out``.
+over seeds (0-7), beam widths, corridor widths and leg lengths. One JSON line per (bag, variant) goes to
+``--out``. A variant is the command line's options, or a model the command line cannot name (a parameter of
+its own, as ``spread_flat``'s ``free_falloff``): that map is built by what ``map-bag`` runs with its defaults
+(:func:`~rescuemap.io.bags.read_bag`, :func:`~rescuemap.agent.replay.map_bag`, log-odds at 0.02 m) and
+exported by the command line as the others, at the threshold of the model's preset.
 
     PYTHONPATH=src python tools/bag_targets.py --out bag_targets.jsonl [--variants default thesis ...]
 """
@@ -24,12 +28,16 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests" / "suppo
 
 from target_bags import TargetBag, cloud_scores, corridor_bag, ptz_room_bag  # type: ignore[import-not-found]
 
+from rescuemap.agent.replay import map_bag
 from rescuemap.arenas.synthetic import BoxRoom
 from rescuemap.cli import main as cli
+from rescuemap.io.bags import read_bag
 from rescuemap.io.ply import read_ply
+from rescuemap.mapping.models import SensorModel, Spread
+from rescuemap.mapping.voxelmap import VoxelMap
 
-#: name -> extra map-bag arguments.
-VARIANTS: dict[str, list[str]] = {
+#: name -> extra map-bag arguments, or the model of a log-odds map built through the Python API.
+VARIANTS: dict[str, list[str] | SensorModel] = {
     "default": [],
     "thesis": ["--preset", "thesis"],
     "dumb": ["--method", "dumb"],
@@ -39,6 +47,7 @@ VARIANTS: dict[str, list[str]] = {
     "elfes": ["--model", "elfes"],
     "learned": ["--model", "learned"],
     "spread": ["--preset", "spread"],
+    "spread_flat": Spread(free_falloff=False),
 }
 
 
@@ -53,12 +62,16 @@ def bags(folder: Path, quick: bool) -> list[tuple[str, TargetBag]]:
         base = (1.0, 1.2, 0.3) if room == "room4x3" else (2.0, 2.5, -0.4)
         out.append((label, ptz_room_bag(folder / label.replace(" ", "_"), room=rooms[room], beam_deg=beam,
                                         step_deg=beam / 2, base_xy_yaw=base)))  # fmt: skip
-    b_cases = [(0, 15.0, 1.5)] if quick else [(0, 15.0, 1.5), (1, 15.0, 1.5), (2, 30.0, 1.5), (3, 15.0, 2.0),
-                                              (4, 5.0, 1.2)]  # fmt: skip
-    for seed, beam, width in b_cases:
-        label = f"B seed {seed} beam {beam:g} width {width:g}"
+    legs = (6.0, 5.0)
+    b_cases = [(0, 15.0, 1.5, legs)] if quick else [
+        (0, 15.0, 1.5, legs), (1, 15.0, 1.5, legs), (2, 30.0, 1.5, legs), (3, 15.0, 2.0, legs), (4, 5.0, 1.2, legs),
+        (5, 20.0, 1.8, legs), (6, 30.0, 2.0, legs), (7, 25.0, 1.5, (8.0, 4.0))]  # fmt: skip
+    for seed, beam, width, legs_m in b_cases:
+        label = f"B seed {seed} beam {beam:g} width {width:g}" + (
+            "" if legs_m == legs else " legs {:g}x{:g}".format(*legs_m)
+        )
         out.append((label, corridor_bag(folder / (label.replace(" ", "_") + ".bag"), seed=seed, beam_deg=beam,
-                                        width_m=width)))  # fmt: skip
+                                        width_m=width, legs_m=legs_m)))  # fmt: skip
     return out
 
 
@@ -67,8 +80,15 @@ def measure(bag: TargetBag, variant: str, folder: Path) -> dict[str, float]:
     m = folder / f"{bag.path.name}.{variant}.npz"
     ply = folder / f"{bag.path.name}.{variant}.ply"
     t0 = time.perf_counter()
+    how = VARIANTS[variant]
     with contextlib.redirect_stdout(io.StringIO()):
-        code = cli(["map-bag", str(bag.path), "--out", str(m), "--no-progress", "--force", *VARIANTS[variant]])
+        if isinstance(how, SensorModel):
+            vmap = VoxelMap(0.02, "logodds", model=how)
+            map_bag(read_bag(bag.path), vmap)
+            vmap.save(m)
+            code = 0
+        else:
+            code = cli(["map-bag", str(bag.path), "--out", str(m), "--no-progress", "--force", *how])
         code |= cli(["export", str(m), "--format", "ply", "--out", str(ply), "--force"])
     if code:
         raise SystemExit(f"{bag.path}: rescuemap failed under {variant}")

@@ -1,0 +1,212 @@
+"""Issue 15, session 8: the ``spread`` model's Region II with its angular fall-off (``Spread()``, today's) against
+without it (``Spread(free_falloff=False)``), beside the thesis's ``dumb`` method, at the experiment's raster.
+
+The maps and their judgement are ``tools/compare_models.py``'s (the same scans, noise seeds, masks, thresholds
+and row keys, through its constants and the experiment's functions), but a variant here is a model object, not
+a model name, so that a parameter the command line cannot name is measured: ``spread_flat``'s rows carry
+``sensor_model`` ``spread`` (its preset's threshold, 0.7) and the model's table under ``model``.
+
+Writes one JSON line per map to ``--out`` (resumed as compare_models resumes: the maps there are skipped);
+``--share K/N`` runs every N-th arena x position from the K-th, so that two processes split the work, their
+files read together by ``--summary``. The summary: each variant's means per sensor with their 95 % bootstrap
+intervals over the cells, the paired differences ``spread_flat`` minus ``spread`` over the cells, and per arena x
+position x sensor cell each candidate against ``dumb``, paired over the seeds.
+
+    PYTHONPATH=src python tools/free_falloff.py --out ff.jsonl [--share 0/2] [--seeds 5] [--step-factor 1]
+    PYTHONPATH=src python tools/free_falloff.py --summary ff0.jsonl ff1.jsonl
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections import defaultdict
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from compare_models import SENSORS, TRUTH_KEYS  # type: ignore[import-not-found]
+
+from rescuemap.agent.scan import build_map
+from rescuemap.experiment.config import ExperimentConfig
+from rescuemap.experiment.evaluate import truth_metrics
+from rescuemap.experiment.stats import mean_ci, paired
+from rescuemap.experiment.visibility import VISIBILITY_VERSION
+from rescuemap.experiment.work import make_truth, make_visibility, map_bounds, scan_position, seeded_scan
+from rescuemap.mapping.fusion import Dumb, Fusion, LogOdds
+from rescuemap.mapping.models import Murphy, SensorModel, Spread
+from rescuemap.mapping.presets import occupied_threshold
+
+#: variant -> (fusion, model).
+VARIANTS: dict[str, tuple[Fusion, SensorModel]] = {
+    "dumb": (Dumb(), Murphy()),
+    "spread": (LogOdds(), Spread()),
+    "spread_flat": (LogOdds(), Spread(free_falloff=False)),
+}
+#: The summary's figures: (row key, title, digits).
+FIGURES = (("f1_own", "F1 own", 3), ("precision_own", "precision own", 3), ("completeness_own", "completeness own", 3),
+           ("pr_auc_own", "pr_auc own", 3), ("false_free_rate", "false_free_rate", 4), ("f1", "F1", 3),
+           ("f1_own_at_0.5", "F1 own at 0.5", 3))  # fmt: skip
+ARENAS = ("yellow", "orange", "red")
+Cell = tuple[str, str, int, str, str]
+
+
+def _cell(row: dict[str, Any]) -> Cell:
+    return row["arena"], str(row["position"]), int(row["seed"]), row["sensor"], row["variant"]
+
+
+def _read(paths: list[Path]) -> list[dict[str, Any]]:
+    """The rows of ``paths`` (missing files hold none); a last line cut short by a kill is dropped."""
+    rows = []
+    for path in paths:
+        if not path.exists():
+            continue
+        lines = path.read_text().splitlines()
+        for i, line in enumerate(lines):
+            try:
+                rows.append(json.loads(line))
+            except json.JSONDecodeError:
+                if i != len(lines) - 1:
+                    raise SystemExit(f"{path}: line {i + 1} is not JSON") from None
+    return rows
+
+
+def run(out: Path, *, share: tuple[int, int], seeds: int, resolution_m: float, step_factor: float) -> None:
+    done = _read([out])
+    if {(r["step_factor"], r["resolution_m"], r["visibility_version"]) for r in done} - {
+        (step_factor, resolution_m, VISIBILITY_VERSION)
+    }:
+        raise SystemExit(f"{out} holds rows of another raster, grid or visibility version: use another --out")
+    have = {_cell(r) for r in done if r.get("model") == VARIANTS[r["variant"]][1].to_dict()}
+    scenes = [(a, p) for a in ARENAS for p in ExperimentConfig(arena=a).positions]
+    k, n = share
+    if done and not out.read_text().endswith("\n"):  # a line cut short by a kill: dropped, the rest kept
+        out.write_text("".join(json.dumps(r) + "\n" for r in done))
+    with out.open("a") as f:
+        for arena, position in scenes[k::n]:
+            base = ExperimentConfig(arena=arena)
+            cfg = replace(base, scan=replace(base.scan, step_rad=base.scan.step_rad * step_factor),
+                          map=replace(base.map, resolution_m=resolution_m),
+                          noise=replace(base.noise, seeds=seeds))  # fmt: skip
+            cells = [(s, sensor, v) for s in range(seeds) for sensor in SENSORS for v in VARIANTS
+                     if (arena, position, s, sensor, v) not in have]  # fmt: skip
+            if not cells:
+                continue
+            c0, t0 = time.process_time(), time.time()
+            truth, bounds = make_truth(cfg), map_bounds(cfg)
+            scan = scan_position(cfg, position)
+            vis = make_visibility(cfg, scan, truth)
+            seeded: dict[int, Any] = {}
+            for seed, sensor, variant in cells:
+                if seed not in seeded:
+                    seeded = {seed: seeded_scan(cfg, scan, seed)}
+                fusion, model = VARIANTS[variant]
+                threshold = occupied_threshold(fusion.name, model.name)
+                m = build_map(seeded[seed], sensor, ideal=False, fusion=fusion, specs=dict(cfg.specs),
+                              resolution_m=resolution_m, model=model, bounds_m=bounds)  # fmt: skip
+                j = truth_metrics(m, truth, vis, threshold=threshold,
+                                  tolerance_voxels=cfg.evaluation.tolerance_voxels, sensor=sensor)  # fmt: skip
+                t = j.truth.to_dict()
+                row = {"arena": arena, "position": position, "seed": seed, "sensor": sensor, "variant": variant,
+                       "sensor_model": model.name, "model": model.to_dict(), "step_factor": step_factor,
+                       "resolution_m": resolution_m, "visibility_version": VISIBILITY_VERSION,
+                       "threshold": threshold, **{k: t[k] for k in TRUTH_KEYS},
+                       "false_free_rate": j.heldout.false_free_rate, "f1_at_0.5": j.curve.at(0.5)["f1"],
+                       "f1_own_at_0.5": j.own_curve.at(0.5)["f1"]}  # fmt: skip
+                f.write(json.dumps(row) + "\n")
+                f.flush()
+            print(f"{arena} {position}: {len(cells)} maps, {time.process_time() - c0:.0f} CPU s, "
+                  f"{time.time() - t0:.0f} s", flush=True)  # fmt: skip
+
+
+def _diff(a: list[float], b: list[float], digits: int) -> tuple[str, bool]:
+    p = paired(a, b)
+    d = p.difference
+    return f"{d.mean:+.{digits}f} [{d.lo:+.{digits}f}, {d.hi:+.{digits}f}]", p.holds and p.n >= 2
+
+
+def summarise(paths: list[Path]) -> None:
+    rows = [r for r in _read(paths) if r.get("model") == VARIANTS[r["variant"]][1].to_dict()]
+    value = {_cell(r): r for r in rows}
+    scenes = sorted({(r["arena"], r["position"], r["seed"]) for r in rows})
+    print(f"means over {len(scenes)} arena x position x seed cells (step factor "
+          f"{sorted({r['step_factor'] for r in rows})}, {sorted({r['resolution_m'] for r in rows})} m), 95 % "
+          "bootstrap intervals over the cells")  # fmt: skip
+    print("| variant | sensor | threshold | " + " | ".join(t for _, t, _ in FIGURES) + " |")
+    print("|---|---|---|" + "---|" * len(FIGURES))
+    for variant in VARIANTS:
+        for sensor in SENSORS:
+            rs = [value[(*s, sensor, variant)] for s in scenes if (*s, sensor, variant) in value]
+            if rs:
+                figures = [mean_ci([r[k] for r in rs]).text(d) for k, _, d in FIGURES]
+                print(f"| {variant} | {sensor} | {rs[0]['threshold']:g} | {' | '.join(figures)} |")
+    print("\nspread_flat − spread, paired over the cells (95 % bootstrap interval of the mean difference):")
+    print("| sensor | cells | " + " | ".join(t for _, t, _ in FIGURES) + " |")
+    print("|---|---|" + "---|" * len(FIGURES))
+    for sensor in SENSORS:
+        both = [s for s in scenes if (*s, sensor, "spread") in value and (*s, sensor, "spread_flat") in value]
+        if both:
+            diffs = [_diff([value[(*s, sensor, "spread_flat")][k] for s in both],
+                           [value[(*s, sensor, "spread")][k] for s in both], d)[0] for k, _, d in FIGURES]  # fmt: skip
+            print(f"| {sensor} | {len(both)} | {' | '.join(diffs)} |")
+    print("\nper arena x position x sensor cell, F1 own against dumb, paired over the seeds (✓: interval above 0):")
+    print("| arena | position | sensor | seeds | dumb | spread | − dumb | spread_flat | − dumb | flat − spread | "
+          "flat at 0.5 − dumb |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    wins: dict[str, int] = defaultdict(int)
+    cells = sorted({(a, p, se) for a, p, _, se in ((c[0], c[1], c[2], c[3]) for c in value)})
+    for arena, position, sensor in cells:
+        seeds = [s for a, p, s in scenes if (a, p) == (arena, position)
+                 and all((a, p, s, sensor, v) in value for v in VARIANTS)]  # fmt: skip
+        if not seeds:
+            continue
+        f1 = {v: [value[arena, position, s, sensor, v]["f1_own"] for s in seeds] for v in VARIANTS}
+        out = [f"{np.mean(f1['dumb']):.3f}"]
+        for v in ("spread", "spread_flat"):
+            text, holds = _diff(f1[v], f1["dumb"], 3)
+            wins[v] += holds
+            out += [f"{np.mean(f1[v]):.3f}", text + (" ✓" if holds else "")]
+        out.append(_diff(f1["spread_flat"], f1["spread"], 3)[0])
+        # At 0.5, not the preset's 0.7: whether the threshold alone keeps the model behind dumb in this cell.
+        at_half = [value[arena, position, s, sensor, "spread_flat"]["f1_own_at_0.5"] for s in seeds]
+        text, holds = _diff(at_half, f1["dumb"], 3)
+        wins["spread_flat at 0.5"] += holds
+        out.append(text + (" ✓" if holds else ""))
+        print(f"| {arena} | {position} | {sensor} | {len(seeds)} | {' | '.join(out)} |")
+    for v in ("spread", "spread_flat", "spread_flat at 0.5"):
+        print(f"{v} beats dumb in F1 own with the interval above zero in {wins[v]} of {len(cells)} cells")
+
+
+def _share(text: str) -> tuple[int, int]:
+    k, _, n = text.partition("/")
+    if not (k.isdigit() and n.isdigit() and 0 <= int(k) < int(n)):
+        raise argparse.ArgumentTypeError(f"--share must be K/N with 0 <= K < N, got {text!r}")
+    return int(k), int(n)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--out", type=Path, help="JSON lines, appended to (resumed) if they exist")
+    p.add_argument("--share", type=_share, default=(0, 1), help="K/N: every N-th arena x position from the K-th")
+    p.add_argument("--seeds", type=int, default=5)
+    p.add_argument("--resolution", type=float, default=0.02)
+    p.add_argument("--step-factor", type=float, default=1.0, help="the raster's step times this (1: the experiment's)")
+    p.add_argument("--summary", type=Path, nargs="+", default=None, help="summarise these files (no run)")
+    a = p.parse_args()
+    if a.summary:
+        summarise(a.summary)
+        return
+    if a.out is None:
+        p.error("--out is required unless --summary is given")
+    run(a.out, share=a.share, seeds=a.seeds, resolution_m=a.resolution, step_factor=a.step_factor)
+    summarise([a.out])
+
+
+if __name__ == "__main__":
+    main()
