@@ -91,40 +91,43 @@ def test_spread_free_falloff_by_worked_numbers() -> None:
     # At alpha = 5 deg the angular term is 2/3 with the fall-off, m = (0.65 + 2/3) / 2 = 0.658333, P = (1 - m) / 2
     # = 0.170833; without it the term is 1 at every angle, m = 0.825, P = 0.0875, the axis's value.
     r, alpha = [3.5, 3.5, 3.5, 6.0], [0.0, math.radians(5), math.radians(15), math.radians(5)]
-    kept, region = occupancy(r, alpha, **BOOK, model=Spread())
-    flat, region_flat = occupancy(r, alpha, **BOOK, model=Spread(free_falloff=False))
+    kept, region = occupancy(r, alpha, **BOOK, model=Spread(free_falloff=True))
+    flat, region_flat = occupancy(r, alpha, **BOOK, model=Spread())
     assert region.tolist() == region_flat.tolist() == [2, 2, 2, 1]
     # At the beam's edge (alpha = beta) the fall-off leaves only the range term: m = 0.325, P = 0.3375.
     assert kept.tolist() == pytest.approx([0.0875, 0.170833, 0.3375, 0.508415], abs=1e-6)
     # Region I (r = 6, the reading) is untouched: the fall-off parameter is about free space only.
     assert flat.tolist() == pytest.approx([0.0875, 0.0875, 0.0875, 0.508415], abs=1e-6)
-    assert Spread().free_falloff and Spread().row()[2] == 1.0 and Spread(free_falloff=False).row()[2] == 0.0
+    # The default (session 8, measured: the README) is without the fall-off.
+    assert not Spread().free_falloff and Spread().row()[2] == 0.0 and Spread(free_falloff=True).row()[2] == 1.0
     # A no-return's Region II takes the flat value too, then its weight: 0.5 - 0.25 (0.5 - 0.0875) = 0.396875.
-    nr, _ = occupancy(3.5, math.radians(5), **{**BOOK, "reading": math.inf}, model=Spread(free_falloff=False))
+    nr, _ = occupancy(3.5, math.radians(5), **{**BOOK, "reading": math.inf}, model=Spread())
     assert float(nr) == pytest.approx(0.396875)
     # A line has no fall-off to drop: both values give the bounded model's (1 - (0.8 + 1) / 2) / 2 = 0.05 at 1 m of 5.
     kw: dict[str, Any] = {"reading": 2.0, "tolerance": 0.0, "max_range": 5.0, "half_angle": 0.0}
-    assert occupancy(1.0, 0.0, **kw, model=Spread(free_falloff=False))[0] == pytest.approx(0.05)
+    assert occupancy(1.0, 0.0, **kw, model=Spread(free_falloff=True))[0] == pytest.approx(0.05)
     assert occupancy(1.0, 0.0, **kw, model=Spread())[0] == pytest.approx(0.05)
 
 
 def test_spread_free_falloff_reaches_the_kernel_and_the_map_file(tmp_path: Path) -> None:
     spec = replace(SONAR, half_angle_rad=math.radians(15))
-    kept = reading_voxels(spec, _pose(), 2.0, 0.05, model=Spread())
-    flat = reading_voxels(spec, _pose(), 2.0, 0.05, model=Spread(free_falloff=False))
+    kept = reading_voxels(spec, _pose(), 2.0, 0.05, model=Spread(free_falloff=True))
+    flat = reading_voxels(spec, _pose(), 2.0, 0.05, model=Spread())
     assert np.array_equal(kept.keys, flat.keys) and np.array_equal(kept.region, flat.region)
     free = kept.region == 2
     # Off the axis the flat Region II is the emptier; in Region I nothing changes.
     assert np.all(flat.p_occupied[free] <= kept.p_occupied[free] + 1e-12)
     assert np.any(flat.p_occupied[free] < kept.p_occupied[free] - 0.01)
     assert np.array_equal(flat.p_occupied[~free], kept.p_occupied[~free])
-    m = VoxelMap(0.05, "logodds", model=Spread(free_falloff=False))
-    m.insert_reading(spec, _pose(), 2.0)
-    back = VoxelMap.load(m.save(tmp_path / "flat.npz"))
-    assert back == m and back.model == Spread(free_falloff=False)
-    assert _header(tmp_path / "flat.npz")["sensor_model"] == {**Spread().to_dict(), "free_falloff": False}
-    # A table written before the parameter existed reads as the fall-off kept.
-    assert model_from_dict({k: v for k, v in Spread().to_dict().items() if k != "free_falloff"}) == Spread()
+    for value in (True, False):  # the value that is not the default survives too
+        m = VoxelMap(0.05, "logodds", model=Spread(free_falloff=value))
+        m.insert_reading(spec, _pose(), 2.0)
+        back = VoxelMap.load(m.save(tmp_path / f"{value}.npz"))
+        assert back == m and back.model == Spread(free_falloff=value)
+        assert _header(tmp_path / f"{value}.npz")["sensor_model"]["free_falloff"] is value  # type: ignore[index]
+    # A table written before the parameter existed (session 7's maps) was made with the fall-off: it reads so.
+    old = {k: v for k, v in Spread().to_dict().items() if k != "free_falloff"}
+    assert model_from_dict(old) == Spread(free_falloff=True)
 
 
 @settings(max_examples=60, deadline=None)
@@ -149,10 +152,14 @@ def test_spread_evidence_lies_between_one_half_and_the_bounded_models(
     # The wider the arc (a farther reading, a smaller footprint), the less each voxel is told.
     p_wider, _ = occupancy(r, alpha, **kw, model=Spread(footprint_m=footprint / 2))
     assert float(p_wider) <= float(p_s) + 1e-12
-    # Region II is the bounded model's, whatever the footprint.
+    # Region II is the bounded model's with the fall-off kept, whatever the footprint; without it (the default),
+    # the bounded model's value on the axis at every angle.
     before = max(reading - 0.06, 0.0) * r_frac
-    assert occupancy(before, alpha, **kw, model=Spread(footprint_m=footprint))[0] == pytest.approx(
+    assert occupancy(before, alpha, **kw, model=Spread(footprint_m=footprint, free_falloff=True))[0] == pytest.approx(
         occupancy(before, alpha, **kw, model="bounded")[0]
+    )
+    assert occupancy(before, alpha, **kw, model=Spread(footprint_m=footprint))[0] == pytest.approx(
+        occupancy(before, 0.0, **kw, model="bounded")[0]
     )
 
 

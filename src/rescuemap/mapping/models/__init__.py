@@ -38,11 +38,12 @@ The models:
   ``1/n`` of the bounded model's odds in favour: ``odds - 1`` becomes ``(odds - 1) / n`` (the issue's
   ``log(1 + (odds - 1)/n)`` in log-odds). An arc alone then stays below the export threshold, and only where
   readings agree (the wall) does the evidence rise above it; near readings, with small arcs, count most.
-  Region II is the bounded model's, and so is a line (``beta = 0``, ``n = 1``) and a narrow beam close by
-  (``n`` near 1). With ``free_falloff`` false a cone's Region II drops the angular fall-off: its angular term is
-  1, as on the axis, ``(1 - ((R - r)/R + 1) / 2) / 2``, so that a first echo at ``A`` says the whole cone before
-  it is empty at every angle, as the dumb method's 0 does (the sound came back from ``A``; nothing nearer in the
-  cone reflected it). The form is the project's; the idea
+  A cone's Region II is the bounded model's without the angular fall-off (``free_falloff`` false, the default
+  since session 8): its angular term is 1, as on the axis, ``(1 - ((R - r)/R + 1) / 2) / 2``, so that a first
+  echo at ``A`` says the whole cone before it is empty at every angle, as the dumb method's 0 does (the sound
+  came back from ``A``; nothing nearer in the cone reflected it); ``free_falloff`` true keeps the bounded
+  model's ``(beta - alpha)/beta`` there (the default of session 7). A line (``beta = 0``, ``n = 1``) is the
+  bounded model's, and a narrow beam close by (``n`` near 1) nearly so in Region I. The form is the project's; the idea
   that one echo's occupied evidence is shared by the arc, not given whole to each of its cells, goes back to
   Moravec and Elfes (ICRA 1985, cited above), here kept to a per-voxel formula.
 
@@ -128,6 +129,9 @@ class SensorModel:
 
     name: ClassVar[str] = ""
     code: ClassVar[int] = -1
+    #: Parameters added after files were written, with the value the model had before: a table without one was
+    #: written then, and its map was made with that value, not with today's default.
+    unwritten: ClassVar[tuple[tuple[str, object], ...]] = ()
     no_return_weight: float = 1.0
 
     def __post_init__(self) -> None:
@@ -271,7 +275,9 @@ class Spread(SensorModel):
     "Choosing the default sensor model"). Its no-return weight is 1/4 unless given: on the same bags it keeps
     0.98-1.00 of the true hits covered against 0.92-0.96 at weight 1 (a specular miss no longer erases the wall
     the arcs agreed on), with the same share of points on a surface. ``free_falloff``: a cone's Region II keeps
-    the bounded model's angular fall-off (true) or takes the axis's angular term 1 at every angle (false).
+    the bounded model's angular fall-off (true) or takes the axis's angular term 1 at every angle (false, the
+    default: at the experiment's raster its sonar and fused F1 are 0.02 higher, the IR the same, and it meets
+    both bag targets on the same bags; the README's "Region II without the angular fall-off (session 8)").
 
     Raises:
         ConfigError: a parameter is out of range (``max_occupied`` in (0, 1], ``footprint_m`` a finite number > 0,
@@ -280,10 +286,11 @@ class Spread(SensorModel):
 
     name: ClassVar[str] = "spread"
     code: ClassVar[int] = SPREAD
+    unwritten: ClassVar[tuple[tuple[str, object], ...]] = (("free_falloff", True),)
     no_return_weight: float = 0.25
     max_occupied: float = 0.98
     footprint_m: float = 0.2
-    free_falloff: bool = True
+    free_falloff: bool = False
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -340,7 +347,8 @@ def resolve_model(model: ModelLike, *, max_occupied: float = 0.98) -> SensorMode
 
 
 def model_from_dict(table: object) -> SensorModel:
-    """The model of a JSON table written by :meth:`SensorModel.to_dict`.
+    """The model of a JSON table written by :meth:`SensorModel.to_dict`; a parameter the table lacks is the
+    value the model had when such tables were written (:attr:`SensorModel.unwritten`), else its default.
 
     Raises:
         ConfigError: ``table`` is not a table with a known ``name``, or its parameters are unknown or out of range.
@@ -352,7 +360,7 @@ def model_from_dict(table: object) -> SensorModel:
     if cls is None:
         raise ConfigError(f"unknown sensor model {table['name']!r} (known: {', '.join(MODEL_NAMES)})")
     try:
-        return cls(**params)
+        return cls(**{**dict(cls.unwritten), **params})
     except TypeError as err:
         raise ConfigError(f"sensor model {table['name']!r}: unknown parameter in {sorted(params)}") from err
 
