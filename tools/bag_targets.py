@@ -6,7 +6,7 @@ the share of true hit points within 0.10 m of an exported point (target >= 90 %)
 The bags vary: bag A (PTZ raster, ideal) over beam widths and room sizes, bag B (corridor, noise and misses)
 over seeds (0-7), beam widths, corridor widths and leg lengths. One JSON line per (bag, variant) goes to
 ``--out``. A variant is the command line's options, or a model the command line cannot name (a parameter of
-its own, as ``spread_flat``'s ``free_falloff``): that map is built by what ``map-bag`` runs with its defaults
+its own, as ``spread_falloff``'s ``free_falloff``): that map is built by what ``map-bag`` runs with its defaults
 (:func:`~rescuemap.io.bags.read_bag`, :func:`~rescuemap.agent.replay.map_bag`, log-odds at 0.02 m) and
 exported by the command line as the others, at the threshold of the model's preset.
 
@@ -47,7 +47,7 @@ VARIANTS: dict[str, list[str] | SensorModel] = {
     "elfes": ["--model", "elfes"],
     "learned": ["--model", "learned"],
     "spread": ["--preset", "spread"],
-    "spread_flat": Spread(free_falloff=False),
+    "spread_falloff": Spread(free_falloff=True),  # session 7's default: Region II with the angular fall-off
 }
 
 

@@ -1,5 +1,6 @@
-"""Issue 15, session 8: the ``spread`` model's Region II with its angular fall-off (``Spread()``, today's) against
-without it (``Spread(free_falloff=False)``), beside the thesis's ``dumb`` method, at the experiment's raster.
+"""Issue 15, session 8: the ``spread`` model's Region II with its angular fall-off (``Spread(free_falloff=True)``,
+session 7's default) against without it (``Spread(free_falloff=False)``, the default since), beside the thesis's
+``dumb`` method, at the experiment's raster.
 
 The maps and their judgement are ``tools/compare_models.py``'s (the same scans, noise seeds, masks, thresholds
 and row keys, through its constants and the experiment's functions), but a variant here is a model object, not
@@ -31,7 +32,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from compare_models import SENSORS, TRUTH_KEYS  # type: ignore[import-not-found]
+from compare_models import SENSORS, TRUTH_KEYS
 
 from rescuemap.agent.scan import build_map
 from rescuemap.experiment.config import ExperimentConfig
@@ -46,7 +47,7 @@ from rescuemap.mapping.presets import occupied_threshold
 #: variant -> (fusion, model).
 VARIANTS: dict[str, tuple[Fusion, SensorModel]] = {
     "dumb": (Dumb(), Murphy()),
-    "spread": (LogOdds(), Spread()),
+    "spread": (LogOdds(), Spread(free_falloff=True)),
     "spread_flat": (LogOdds(), Spread(free_falloff=False)),
 }
 #: The summary's figures: (row key, title, digits).

@@ -41,6 +41,7 @@ def room(tmp_path_factory: pytest.TempPathFactory) -> tuple[TargetBag, Path]:
 
 
 def test_a_ptz_raster_bag_maps_onto_the_walls(room: tuple[TargetBag, Path]) -> None:
+    # Measured (tools/bag_targets.py): 0.979 / 1.000; 0.962 / 1.000 with Region II's angular fall-off (session 7).
     on_surface, covered = _scores(*room)
     assert on_surface >= 0.95
     assert covered >= 0.90
