@@ -136,10 +136,12 @@ def test_step_field_fused_map_alone_misses_only_sonar_columns(field: int, seed: 
     """The fused map without its scan: the sonar's Region I spans its cone's cross-section at the range of its
     nearest hit, so it hangs over and beside the posts, and several cones' arcs over a top edge reinforce each
     other (P up to 0.97). The surface evidence (:func:`~rescuemap.analysis.evidence.surface_states`) removes
-    most of it: measured, 81 to 87 % of the measured columns within one voxel of the band's truth (41 to 54 %
-    without it). Every column it misses is one the IR alone never measured (a sonar-only column, where the
-    sonar places a top only to within its cone); on the columns the IR measured too it holds (measured: all of
-    them, 38 to 85 per map; 24 to 50 % of the sonar-only ones). Pinned: the share, and where the misses are."""
+    most of it: measured, 83 to 93 % of the measured columns within one voxel of the band's truth (52 to 57 %
+    without it; 81 to 87 and 41 to 54 % with Region II's angular fall-off, the default model until session 8).
+    Every column it misses is one the IR alone never measured (a sonar-only column, where the sonar places a top
+    only to within its cone); on the columns the IR measured too it holds (measured: all of them, 38 to 85 per
+    map; 30 to 65 % of the sonar-only ones, 24 to 50 % with the fall-off). Pinned: the share, and where the
+    misses are."""
     arena, s = step_scan(field, seed)
     where = sensor_xyz(arena, "1")
     t = ground_layer(fuse((s,), "both"), where)
@@ -159,7 +161,7 @@ def test_step_field_fused_map_alone_misses_only_sonar_columns(field: int, seed: 
           f"of the {(~by_ir).sum()} sonar-only")  # fmt: skip
     assert err.size >= 30 and by_ir.sum() >= 30
     assert share >= 0.75 and share > before + 0.05, (share, before)
-    assert not np.any(~ok & by_ir) and np.mean(ok[~by_ir]) <= 0.6  # the misses: sonar-only columns
+    assert not np.any(~ok & by_ir) and np.mean(ok[~by_ir]) <= 0.7  # the misses: sonar-only columns
 
 
 @pytest.fixture(scope="module")
