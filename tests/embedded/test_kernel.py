@@ -247,7 +247,11 @@ def test_region2_without_the_free_falloff_worked_numbers_and_its_instructions() 
     voxel costs 6 instructions fewer (no call, no atan2, no angular term: cone_region2_flat), and the fall-off
     variant runs the book's instructions."""
     voxel, stored, cycles = (118, 3, 15), {}, {}
-    for name, model in (("murphy", Murphy()), ("falloff", Spread()), ("flat", Spread(free_falloff=False))):
+    for name, model in (
+        ("murphy", Murphy()),
+        ("falloff", Spread(free_falloff=True)),
+        ("flat", Spread(free_falloff=False)),
+    ):
         config = KernelConfig.for_model(model, resolution_m=0.02, capacity=60000, prior=0.5)
         em = EmbeddedMapper(config)
         cycles[name] = em.reading("sonar", 4.0, (0.01, 0.01, 0.155), (0.0, 0.0, 0.0), 0.0, 0.0).cycles
