@@ -55,8 +55,9 @@ keeps ``p`` as it is (the thesis's runs), ``w = 0`` lets no-returns change nothi
 :func:`resolve_model` turns what a user gives (a model, or a name of :data:`MODEL_CHOICES`) into a model.
 ``default`` names the model chosen by measurement, :data:`DEFAULT_MODEL`, ``spread``: the README's "Choosing the
 default sensor model" has the tables (``tools/compare_models.py``: log-odds fusion on the yellow, orange and red
-arenas, three positions, five noise seeds, where it is level with ``bounded`` in F1 and ahead in ``pr_auc``; and
-``tools/bag_targets.py``, where it alone puts 95 % of a sonar ring's exported points on the walls).
+arenas, three positions, several noise seeds, where it is level with ``bounded`` in F1 with the fall-off, ahead in
+``pr_auc``, and ahead by about 0.02 on the sonar and the fused maps without it; and ``tools/bag_targets.py``,
+where it alone puts 95 % of a sonar ring's exported points on the walls).
 """
 
 from __future__ import annotations
