@@ -33,6 +33,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from compare_models import SENSORS, TRUTH_KEYS
+from compare_models import _read as read_rows
 
 from rescuemap.agent.scan import build_map
 from rescuemap.experiment.config import ExperimentConfig
@@ -64,18 +65,7 @@ def _cell(row: dict[str, Any]) -> Cell:
 
 def _read(paths: list[Path]) -> list[dict[str, Any]]:
     """The rows of ``paths`` (missing files hold none); a last line cut short by a kill is dropped."""
-    rows = []
-    for path in paths:
-        if not path.exists():
-            continue
-        lines = path.read_text().splitlines()
-        for i, line in enumerate(lines):
-            try:
-                rows.append(json.loads(line))
-            except json.JSONDecodeError:
-                if i != len(lines) - 1:
-                    raise SystemExit(f"{path}: line {i + 1} is not JSON") from None
-    return rows
+    return [row for path in paths for row in read_rows(path)]
 
 
 def run(out: Path, *, share: tuple[int, int], seeds: int, resolution_m: float, step_factor: float) -> None:
