@@ -107,6 +107,30 @@ def _read(out: Path) -> list[dict[str, Any]]:
     return rows
 
 
+def raster_config(arena: str, *, step_factor: float, resolution_m: float, seeds: int) -> ExperimentConfig:
+    """The experiment's configuration of ``arena`` with its raster's step times ``step_factor``, the grid and seeds."""
+    base = ExperimentConfig(arena=arena)
+    return replace(base, scan=replace(base.scan, step_rad=base.scan.step_rad * step_factor),
+                   map=replace(base.map, resolution_m=resolution_m),
+                   noise=replace(base.noise, seeds=seeds))  # fmt: skip
+
+
+def judge(cfg: ExperimentConfig, seeded: Any, sensor: str, fusion: Fusion, model: Any, *, truth: Any, vis: Any,
+          bounds: Any) -> dict[str, Any]:  # fmt: skip
+    """One map of ``sensor`` built from the seeded scan with ``fusion`` and ``model`` (a name or a model), judged at
+    its preset's threshold against ``truth`` and the visibility ``vis``: a row's figures."""
+    name = model if isinstance(model, str) else model.name
+    threshold = occupied_threshold(fusion.name, name)
+    m = build_map(seeded, sensor, ideal=False, fusion=fusion, specs=dict(cfg.specs),
+                  resolution_m=cfg.map.resolution_m, model=model, bounds_m=bounds)  # fmt: skip
+    j = truth_metrics(m, truth, vis, threshold=threshold,
+                      tolerance_voxels=cfg.evaluation.tolerance_voxels, sensor=sensor)  # fmt: skip
+    t = j.truth.to_dict()
+    return {"visibility_version": VISIBILITY_VERSION, "threshold": threshold, **{k: t[k] for k in TRUTH_KEYS},
+            "false_free_rate": j.heldout.false_free_rate, "f1_at_0.5": j.curve.at(0.5)["f1"],
+            "f1_own_at_0.5": j.own_curve.at(0.5)["f1"]}  # fmt: skip
+
+
 def run(out: Path, *, arenas: list[str], positions: list[str] | None, variants: list[str], seeds: int,
         resolution_m: float, step_factor: float) -> None:  # fmt: skip
     done = _read(out)
@@ -123,10 +147,7 @@ def run(out: Path, *, arenas: list[str], positions: list[str] | None, variants: 
         out.write_text("\n".join(json.dumps(r) for r in done) + "\n")
     with out.open("a") as f:
         for arena in arenas:
-            base = ExperimentConfig(arena=arena)
-            cfg = replace(base, scan=replace(base.scan, step_rad=base.scan.step_rad * step_factor),
-                          map=replace(base.map, resolution_m=resolution_m),
-                          noise=replace(base.noise, seeds=seeds))  # fmt: skip
+            cfg = raster_config(arena, step_factor=step_factor, resolution_m=resolution_m, seeds=seeds)
             todo = {p: [(s, sensor, v) for s in range(seeds) for sensor in SENSORS for v in variants
                         if (arena, p, s, sensor, v) not in have] for p in positions or cfg.positions}  # fmt: skip
             if not any(todo.values()):
@@ -143,18 +164,10 @@ def run(out: Path, *, arenas: list[str], positions: list[str] | None, variants: 
                     if seed not in seeded:
                         seeded = {seed: seeded_scan(cfg, scan, seed)}
                     fusion, model = VARIANTS[variant]
-                    threshold = occupied_threshold(fusion.name, model)
-                    m = build_map(seeded[seed], sensor, ideal=False, fusion=fusion, specs=dict(cfg.specs),
-                                  resolution_m=resolution_m, model=model, bounds_m=bounds)  # fmt: skip
-                    j = truth_metrics(m, truth, vis, threshold=threshold,
-                                      tolerance_voxels=cfg.evaluation.tolerance_voxels, sensor=sensor)  # fmt: skip
-                    t = j.truth.to_dict()
+                    figures = judge(cfg, seeded[seed], sensor, fusion, model, truth=truth, vis=vis, bounds=bounds)
                     row = {"arena": arena, "position": position, "seed": seed, "sensor": sensor, "variant": variant,
                            "sensor_model": model, "step_factor": step_factor, "resolution_m": resolution_m,
-                           "visibility_version": VISIBILITY_VERSION, "threshold": threshold,
-                           **{k: t[k] for k in TRUTH_KEYS}, "false_free_rate": j.heldout.false_free_rate,
-                           "f1_at_0.5": j.curve.at(0.5)["f1"], "f1_own_at_0.5": j.own_curve.at(0.5)["f1"],
-                           "heldout_for_learned": (arena, position) not in TRAINED}  # fmt: skip
+                           **figures, "heldout_for_learned": (arena, position) not in TRAINED}  # fmt: skip
                     f.write(json.dumps(row) + "\n")
                     f.flush()
                 print(f"{arena} {position}: {len(cells)} maps, {time.process_time() - c0:.0f} CPU s, "

@@ -24,7 +24,6 @@ import json
 import sys
 import time
 from collections import defaultdict
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -32,18 +31,15 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from compare_models import SENSORS, TRUTH_KEYS
+from compare_models import SENSORS, judge, raster_config
 from compare_models import _read as read_rows
 
-from rescuemap.agent.scan import build_map
 from rescuemap.experiment.config import ExperimentConfig
-from rescuemap.experiment.evaluate import truth_metrics
 from rescuemap.experiment.stats import mean_ci, paired
 from rescuemap.experiment.visibility import VISIBILITY_VERSION
 from rescuemap.experiment.work import make_truth, make_visibility, map_bounds, scan_position, seeded_scan
 from rescuemap.mapping.fusion import Dumb, Fusion, LogOdds
 from rescuemap.mapping.models import Murphy, SensorModel, Spread
-from rescuemap.mapping.presets import occupied_threshold
 
 #: variant -> (fusion, model).
 VARIANTS: dict[str, tuple[Fusion, SensorModel]] = {
@@ -81,10 +77,7 @@ def run(out: Path, *, share: tuple[int, int], seeds: int, resolution_m: float, s
         out.write_text("".join(json.dumps(r) + "\n" for r in done))
     with out.open("a") as f:
         for arena, position in scenes[k::n]:
-            base = ExperimentConfig(arena=arena)
-            cfg = replace(base, scan=replace(base.scan, step_rad=base.scan.step_rad * step_factor),
-                          map=replace(base.map, resolution_m=resolution_m),
-                          noise=replace(base.noise, seeds=seeds))  # fmt: skip
+            cfg = raster_config(arena, step_factor=step_factor, resolution_m=resolution_m, seeds=seeds)
             cells = [(s, sensor, v) for s in range(seeds) for sensor in SENSORS for v in VARIANTS
                      if (arena, position, s, sensor, v) not in have]  # fmt: skip
             if not cells:
@@ -98,18 +91,10 @@ def run(out: Path, *, share: tuple[int, int], seeds: int, resolution_m: float, s
                 if seed not in seeded:
                     seeded = {seed: seeded_scan(cfg, scan, seed)}
                 fusion, model = VARIANTS[variant]
-                threshold = occupied_threshold(fusion.name, model.name)
-                m = build_map(seeded[seed], sensor, ideal=False, fusion=fusion, specs=dict(cfg.specs),
-                              resolution_m=resolution_m, model=model, bounds_m=bounds)  # fmt: skip
-                j = truth_metrics(m, truth, vis, threshold=threshold,
-                                  tolerance_voxels=cfg.evaluation.tolerance_voxels, sensor=sensor)  # fmt: skip
-                t = j.truth.to_dict()
+                figures = judge(cfg, seeded[seed], sensor, fusion, model, truth=truth, vis=vis, bounds=bounds)
                 row = {"arena": arena, "position": position, "seed": seed, "sensor": sensor, "variant": variant,
                        "sensor_model": model.name, "model": model.to_dict(), "step_factor": step_factor,
-                       "resolution_m": resolution_m, "visibility_version": VISIBILITY_VERSION,
-                       "threshold": threshold, **{k: t[k] for k in TRUTH_KEYS},
-                       "false_free_rate": j.heldout.false_free_rate, "f1_at_0.5": j.curve.at(0.5)["f1"],
-                       "f1_own_at_0.5": j.own_curve.at(0.5)["f1"]}  # fmt: skip
+                       "resolution_m": resolution_m, **figures}  # fmt: skip
                 f.write(json.dumps(row) + "\n")
                 f.flush()
             print(f"{arena} {position}: {len(cells)} maps, {time.process_time() - c0:.0f} CPU s, "
