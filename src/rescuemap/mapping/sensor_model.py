@@ -27,8 +27,12 @@ Discretisation (project choices, documented because the thesis is silent):
   one-voxel-thick occupied shell.
 * A **line** holds the voxels its ray traverses (Amanatides & Woo, with OctoMap's tie rule). A voxel crossed
   over ``[t0, t1]`` is Region II if ``t1 <= A - E``, Region I if ``t0 <= A + E`` and ``t1 > A - E``; its ``r`` is
-  the midpoint of the crossing (for Region I clipped into the band). With ``E = 0`` these are exactly the voxels
-  OctoMap marks free (``computeRayKeys``) and occupied (the end point's voxel).
+  the midpoint of the crossing (for Region I clipped into the band). The end point's voxel (``floor(p / res)``,
+  OctoMap's ``coordToKey``) is Region I whatever its crossing: a reading that ends exactly on a face belongs to
+  the voxel above the face on that axis, which the walk leaves at ``t = A`` going down an axis (``t1 = A``, so
+  Region II by the rule) and never enters going up it (the walk ends at ``A + E = A``); at an edge or corner
+  the walk may pass beside it. With ``E = 0`` the end point's voxel is the only Region I voxel, and these are
+  exactly the voxels OctoMap marks free (``computeRayKeys``) and occupied (the end point's voxel).
 * A **no-return** reading (``+Inf`` or exactly the max range) carves free space only: every voxel up to ``R`` is
   Region II, with P(occupied) capped at 0.5. (Murphy's Region II gives P_occ = 1 - mean(terms), which exceeds 0.5
   near the range and beam edges; for a reading that saw something we keep the book's formula, for a no-return,
@@ -741,18 +745,37 @@ def line_kernel(
     ci, si, ti, di = _axis_start(origin[0], d[0], res)
     cj, sj, tj, dj = _axis_start(origin[1], d[1], res)
     ck, sk, tk, dk = _axis_start(origin[2], d[2], res)
+    # The end point's voxel, as OctoMap's coordToKey picks it (and the map keys a point): a reading that ends on a
+    # face belongs to the voxel above it on that axis, which the walk leaves (-) or never enters (+) at t = A.
+    # It is Region I whatever the crossing says, and the only one when E = 0.
+    end_key = -1
+    if not math.isinf(reading):
+        end_key = _pack(
+            math.floor((origin[0] + reading * d[0]) / res),
+            math.floor((origin[1] + reading * d[1]) / res),
+            math.floor((origin[2] + reading * d[2]) / res),
+        )
+    seen_end = end_key < 0
     t0 = 0.0
     n = 0
     while t0 <= length and n < bound:
         # This voxel is crossed over [t0, t1].
         t1 = min(ti, min(tj, tk))
-        if t1 <= reading - tol:
-            r = 0.5 * (t0 + min(t1, length))
+        key = _pack(ci, cj, ck)
+        if key == end_key:
+            seen_end = True
+            reg = 1
+        elif t1 <= reading - tol:
             reg = 2
+        elif tol > 0.0 and t0 <= reading + tol:
+            reg = 1
+        else:  # with E = 0 a voxel the walk reaches past the end point's is beyond it: Region III
+            break
+        if reg == 2:
+            r = 0.5 * (t0 + min(t1, length))
         else:
             r = min(max(0.5 * (t0 + t1), reading - tol), reading + tol)
-            reg = 1
-        out_keys[n] = _pack(ci, cj, ck)
+        out_keys[n] = key
         out_p[n] = _voxel_value(code, prm, r, 0.0, reading, tol, reg, max_range, inv_r, 0.0, 0.0, mode, binary)
         out_region[n] = reg
         n += 1
@@ -775,6 +798,14 @@ def line_kernel(
             t0 = tk
             ck += sk
             tk += dk
+    if not seen_end:
+        # The walk stopped at the face or passed the corner beside the end point's voxel: the one slot left is its.
+        # (A walk over [0, L] crosses at most floor(L / res) + 1 faces an axis, so it lists at most 3 floor(L / res)
+        # + 4 voxels, two fewer than the bound.)
+        out_keys[n] = end_key
+        out_p[n] = _voxel_value(code, prm, reading, 0.0, reading, tol, 1, max_range, inv_r, 0.0, 0.0, mode, binary)
+        out_region[n] = 1
+        n += 1
     return n
 
 
