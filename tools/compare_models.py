@@ -13,9 +13,17 @@ occupied threshold its preset exports (``threshold``: 0.7 for ``default`` and ``
 at P <= 0.5 whatever the threshold (:func:`~rescuemap.experiment.metrics.heldout_beams`), so it is the same at
 0.5 and at 0.7.
 
-Writes one JSON line per map to ``--out`` as it goes; a run given an ``--out`` that holds lines already goes
-on with it, skipping the maps there (the same raster and grid only: another one is refused), so an interrupted
-run, or one with more ``--variants`` or seeds, redoes nothing. Then prints the table of means over the arena x
+Writes one JSON line per map to ``--out`` as it goes, each with what it was measured with: the map's sensor
+model and fusion as tables (``model``, ``fusion``: every parameter), the raster (``raster``), the grid and the
+visibility version. A run given an ``--out`` that holds lines already goes on with it, skipping the maps there,
+so an interrupted run, or one with more ``--variants`` or seeds, redoes nothing; a line whose model or fusion
+differs from what the run would build is measured again (and left out of the summary), the first such named
+with the difference; lines of another raster, grid or visibility version are refused, naming one. A line
+written before lines carried the tables is read as a map file of then is: its model the one its name made then
+(:func:`~rescuemap.mapping.models.model_from_dict` with the name alone: a ``spread`` line is the fall-off's,
+``free_falloff`` true), so it counts only where that is today's model (``murphy``, ``bounded``, ``constant``,
+``elfes``; not ``spread``, ``default`` or ``learned``); its fusion the variant's (whose parameters have not
+changed), its raster unchecked beyond ``--step-factor``. Then prints the table of means over the arena x
 position x seed cells, each with its 95 % bootstrap interval over the cells (:func:`~rescuemap.experiment.
 stats.mean_ci`), the paired difference of each variant's F1 (both masks, and own) minus the dumb method's and
 OctoMap's (``constant``) and its interval (:func:`~rescuemap.experiment.stats.paired`), the per-cell check of the
@@ -34,20 +42,28 @@ import json
 import math
 import time
 from collections import defaultdict
-from dataclasses import replace
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from rescuemap.agent.scan import build_map
+from rescuemap.errors import ConfigError
 from rescuemap.experiment.config import ExperimentConfig
 from rescuemap.experiment.evaluate import truth_metrics
 from rescuemap.experiment.stats import mean_ci, paired
 from rescuemap.experiment.visibility import VISIBILITY_VERSION
 from rescuemap.experiment.work import make_truth, make_visibility, map_bounds, scan_position, seeded_scan
 from rescuemap.mapping.fusion import Bayes, Dumb, Fusion, LogOdds
-from rescuemap.mapping.models import DEFAULT_MODEL
+from rescuemap.mapping.models import (
+    DEFAULT_MODEL,
+    ModelLike,
+    model_from_dict,
+    models_from_json,
+    models_to_json,
+    resolve_model,
+)
 from rescuemap.mapping.presets import occupied_threshold
 
 #: variant -> (fusion, sensor model): the thesis's methods beside log-odds with each model; ``default`` is the
@@ -86,25 +102,111 @@ def _cell(row: dict[str, Any]) -> tuple[str, str, int, str, str]:
     return row["arena"], str(row["position"]), int(row["seed"]), row["sensor"], row["variant"]
 
 
+def _changed(was: dict[str, Any], now: dict[str, Any]) -> str:
+    """The keys of two tables that differ, as ``key old -> new``."""
+    keys = [k for k in {**was, **now} if was.get(k) != now.get(k)]
+    return ", ".join(f"{k} {was.get(k, '(none)')!r} -> {now.get(k, '(none)')!r}" for k in keys)
+
+
+def built_with(fusion: Fusion, model: ModelLike) -> dict[str, Any]:
+    """The ``model`` and ``fusion`` tables of a row whose map is built now with ``fusion`` and ``model`` (a name
+    or a model)."""
+    return {"model": models_to_json(resolve_model(model)), "fusion": fusion.to_dict()}
+
+
+def stale(row: dict[str, Any], fusion: Fusion, model: ModelLike) -> str:
+    """How the map of ``row`` differs from one built now with ``fusion`` and ``model`` (a name or a model): its
+    sensor model's parameters or its fusion's, or ``""`` when it is the same map (module doc: a row without the
+    tables)."""
+    want = built_with(fusion, model)
+    try:
+        was = models_to_json(
+            models_from_json(row["model"]) if "model" in row else model_from_dict({"name": row["sensor_model"]})
+        )
+    except ConfigError as err:
+        return f"its sensor model {row.get('model', row['sensor_model'])!r} is not one this version reads ({err})"
+    if was != want["model"]:
+        return f"sensor model {row['sensor_model']}: {_changed(was, want['model'])}" + (
+            "" if "model" in row else " (a row without its model's table)"
+        )
+    fusion_was = row.get("fusion", want["fusion"])
+    if fusion_was != want["fusion"]:
+        return f"fusion: {_changed(fusion_was, want['fusion'])}"
+    return ""
+
+
 def _current(row: dict[str, Any]) -> bool:
-    """Whether a row is of its variant as defined now (``default`` follows the shipped model: rows of an older
-    default are neither skipped nor summarised)."""
-    return row["variant"] in VARIANTS and row["sensor_model"] == VARIANTS[row["variant"]][1]
+    """Whether a row is of its variant as defined now (``default`` follows the shipped model, every parameter:
+    rows of an older default are neither skipped nor summarised)."""
+    return row["variant"] in VARIANTS and not stale(row, *VARIANTS[row["variant"]])
 
 
 def _read(out: Path) -> list[dict[str, Any]]:
-    """The rows already in ``out`` (none if it does not exist); a last line cut short by a kill is dropped."""
+    """The rows already in ``out`` (none if it does not exist), each with its line number under ``"_line"``; a
+    last line cut short by a kill is dropped."""
     if not out.exists():
         return []
     lines = out.read_text().splitlines()
     rows = []
     for i, line in enumerate(lines):
         try:
-            rows.append(json.loads(line))
+            rows.append({**json.loads(line), "_line": i + 1})
         except json.JSONDecodeError:
             if i != len(lines) - 1:
                 raise SystemExit(f"{out}: line {i + 1} is not JSON") from None
     return rows
+
+
+def _where(out: Path, row: dict[str, Any]) -> str:
+    return (f"{out} line {row.get('_line', '?')} ({row.get('variant')} {row.get('arena')} {row.get('position')} "
+            f"seed {row.get('seed')} {row.get('sensor')})")  # fmt: skip
+
+
+def raster_of(cfg: ExperimentConfig) -> dict[str, float]:
+    """A row's ``raster``: the limits and step of the PTZ raster the scan took (radians)."""
+    return {k: v for k, v in asdict(cfg.scan).items() if k != "settle_timeout_s"}
+
+
+def refuse_foreign(out: Path, done: list[dict[str, Any]], *, step_factor: float, resolution_m: float) -> None:
+    """Refuse to go on with ``out`` if one of its rows ``done`` was measured on another raster, grid or
+    visibility version than a run with these arguments (naming the first such row and what differs)."""
+    grids = {(r["step_factor"], r["resolution_m"]) for r in done}
+    if grids - {(step_factor, resolution_m)}:
+        raise SystemExit(f"{out} holds rows of another raster or grid {sorted(grids)}: use another --out")
+    # Rows judged against older masks (or at 0.5 whatever the preset) measure something else: not mixed in.
+    versions = {r.get("visibility_version") for r in done}
+    if versions - {VISIBILITY_VERSION}:
+        raise SystemExit(f"{out} holds rows judged against visibility versions {sorted(map(str, versions))}, "
+                         f"not {VISIBILITY_VERSION}: use another --out")  # fmt: skip
+    rasters: dict[str, dict[str, float]] = {}
+    for r in done:
+        if "raster" not in r:
+            continue
+        if r["arena"] not in rasters:
+            rasters[r["arena"]] = raster_of(raster_config(r["arena"], step_factor=step_factor,
+                                                          resolution_m=resolution_m, seeds=1))  # fmt: skip
+        if r["raster"] != rasters[r["arena"]]:
+            raise SystemExit(f"{_where(out, r)} was measured on another raster than this run's: "
+                             f"{_changed(r['raster'], rasters[r['arena']])}; use another --out")  # fmt: skip
+
+
+def current_cells(out: Path, done: list[dict[str, Any]], variants: dict[str, tuple[Fusion, ModelLike]]) -> set[Any]:
+    """The cells of ``done`` measured as a run would measure them now; the rest are measured again, the first
+    of them named with its difference."""
+    have, again = set(), []
+    for r in done:
+        if r["variant"] not in variants:  # a variant this tool no longer has: neither skipped nor measured
+            continue
+        why = stale(r, *variants[r["variant"]])
+        if why:
+            again.append((r, why))
+        else:
+            have.add(_cell(r))
+    if again:
+        r, why = again[0]
+        print(f"{len(again)} rows of {out} measured another map than this run builds are measured again; the first, "
+              f"{_where(out, r)}: {why}", flush=True)  # fmt: skip
+    return have
 
 
 def raster_config(arena: str, *, step_factor: float, resolution_m: float, seeds: int) -> ExperimentConfig:
@@ -126,7 +228,8 @@ def judge(cfg: ExperimentConfig, seeded: Any, sensor: str, fusion: Fusion, model
     j = truth_metrics(m, truth, vis, threshold=threshold,
                       tolerance_voxels=cfg.evaluation.tolerance_voxels, sensor=sensor)  # fmt: skip
     t = j.truth.to_dict()
-    return {"visibility_version": VISIBILITY_VERSION, "threshold": threshold, **{k: t[k] for k in TRUTH_KEYS},
+    return {"model": models_to_json(m.model), "fusion": m.fusion.to_dict(), "raster": raster_of(cfg),
+            "visibility_version": VISIBILITY_VERSION, "threshold": threshold, **{k: t[k] for k in TRUTH_KEYS},
             "false_free_rate": j.heldout.false_free_rate, "f1_at_0.5": j.curve.at(0.5)["f1"],
             "f1_own_at_0.5": j.own_curve.at(0.5)["f1"]}  # fmt: skip
 
@@ -134,17 +237,10 @@ def judge(cfg: ExperimentConfig, seeded: Any, sensor: str, fusion: Fusion, model
 def run(out: Path, *, arenas: list[str], positions: list[str] | None, variants: list[str], seeds: int,
         resolution_m: float, step_factor: float) -> None:  # fmt: skip
     done = _read(out)
-    grids = {(r["step_factor"], r["resolution_m"]) for r in done}
-    if grids - {(step_factor, resolution_m)}:
-        raise SystemExit(f"{out} holds rows of another raster or grid {sorted(grids)}: use another --out")
-    # Rows judged against older masks (or at 0.5 whatever the preset) measure something else: not mixed in.
-    versions = {r.get("visibility_version") for r in done}
-    if versions - {VISIBILITY_VERSION}:
-        raise SystemExit(f"{out} holds rows judged against visibility versions {sorted(map(str, versions))}, "
-                         f"not {VISIBILITY_VERSION}: use another --out")  # fmt: skip
-    have = {_cell(r) for r in done if _current(r)}
+    refuse_foreign(out, done, step_factor=step_factor, resolution_m=resolution_m)
+    have = current_cells(out, done, dict(VARIANTS))
     if done and not out.read_text().endswith("\n"):  # a line cut short: start the next one on its own
-        out.write_text("\n".join(json.dumps(r) for r in done) + "\n")
+        out.write_text("".join(_line(r) for r in done))
     with out.open("a") as f:
         for arena in arenas:
             cfg = raster_config(arena, step_factor=step_factor, resolution_m=resolution_m, seeds=seeds)
@@ -168,10 +264,15 @@ def run(out: Path, *, arenas: list[str], positions: list[str] | None, variants: 
                     row = {"arena": arena, "position": position, "seed": seed, "sensor": sensor, "variant": variant,
                            "sensor_model": model, "step_factor": step_factor, "resolution_m": resolution_m,
                            **figures, "heldout_for_learned": (arena, position) not in TRAINED}  # fmt: skip
-                    f.write(json.dumps(row) + "\n")
+                    f.write(_line(row))
                     f.flush()
                 print(f"{arena} {position}: {len(cells)} maps, {time.process_time() - c0:.0f} CPU s, "
                       f"{time.time() - t0:.0f} s", flush=True)  # fmt: skip
+
+
+def _line(row: dict[str, Any]) -> str:
+    """A row as its JSON line (without the line number :func:`_read` adds)."""
+    return json.dumps({k: v for k, v in row.items() if k != "_line"}) + "\n"
 
 
 def _diff(p: Any, digits: int = 3) -> str:

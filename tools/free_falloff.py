@@ -7,7 +7,8 @@ and row keys, through its constants and the experiment's functions), but a varia
 a model name, so that a parameter the command line cannot name is measured: ``spread_flat``'s rows carry
 ``sensor_model`` ``spread`` (its preset's threshold, 0.7) and the model's table under ``model``.
 
-Writes one JSON line per map to ``--out`` (resumed as compare_models resumes: the maps there are skipped);
+Writes one JSON line per map to ``--out`` (resumed as compare_models resumes: the maps there are skipped, a map
+of another model or fusion measured again, another raster, grid or visibility version refused);
 ``--share K/N`` runs every N-th arena x position from the K-th, so that two processes split the work, their
 files read together by ``--summary``. The summary: each variant's means per sensor with their 95 % bootstrap
 intervals over the cells, the paired differences ``spread_flat`` minus ``spread`` over the cells, and per arena x
@@ -20,7 +21,6 @@ position x sensor cell each candidate against ``dumb``, paired over the seeds.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from collections import defaultdict
@@ -31,12 +31,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from compare_models import SENSORS, judge, raster_config
+from compare_models import SENSORS, current_cells, judge, raster_config, refuse_foreign, stale
+from compare_models import _line as line_of
 from compare_models import _read as read_rows
 
 from rescuemap.experiment.config import ExperimentConfig
 from rescuemap.experiment.stats import mean_ci, paired
-from rescuemap.experiment.visibility import VISIBILITY_VERSION
 from rescuemap.experiment.work import make_truth, make_visibility, map_bounds, scan_position, seeded_scan
 from rescuemap.mapping.fusion import Dumb, Fusion, LogOdds
 from rescuemap.mapping.models import Murphy, SensorModel, Spread
@@ -66,15 +66,12 @@ def _read(paths: list[Path]) -> list[dict[str, Any]]:
 
 def run(out: Path, *, share: tuple[int, int], seeds: int, resolution_m: float, step_factor: float) -> None:
     done = _read([out])
-    if {(r["step_factor"], r["resolution_m"], r["visibility_version"]) for r in done} - {
-        (step_factor, resolution_m, VISIBILITY_VERSION)
-    }:
-        raise SystemExit(f"{out} holds rows of another raster, grid or visibility version: use another --out")
-    have = {_cell(r) for r in done if r.get("model") == VARIANTS[r["variant"]][1].to_dict()}
+    refuse_foreign(out, done, step_factor=step_factor, resolution_m=resolution_m)
+    have = current_cells(out, done, dict(VARIANTS))
     scenes = [(a, p) for a in ARENAS for p in ExperimentConfig(arena=a).positions]
     k, n = share
     if done and not out.read_text().endswith("\n"):  # a line cut short by a kill: dropped, the rest kept
-        out.write_text("".join(json.dumps(r) + "\n" for r in done))
+        out.write_text("".join(line_of(r) for r in done))
     with out.open("a") as f:
         for arena, position in scenes[k::n]:
             cfg = raster_config(arena, step_factor=step_factor, resolution_m=resolution_m, seeds=seeds)
@@ -93,9 +90,9 @@ def run(out: Path, *, share: tuple[int, int], seeds: int, resolution_m: float, s
                 fusion, model = VARIANTS[variant]
                 figures = judge(cfg, seeded[seed], sensor, fusion, model, truth=truth, vis=vis, bounds=bounds)
                 row = {"arena": arena, "position": position, "seed": seed, "sensor": sensor, "variant": variant,
-                       "sensor_model": model.name, "model": model.to_dict(), "step_factor": step_factor,
-                       "resolution_m": resolution_m, **figures}  # fmt: skip
-                f.write(json.dumps(row) + "\n")
+                       "sensor_model": model.name, "step_factor": step_factor, "resolution_m": resolution_m,
+                       **figures}  # fmt: skip
+                f.write(line_of(row))
                 f.flush()
             print(f"{arena} {position}: {len(cells)} maps, {time.process_time() - c0:.0f} CPU s, "
                   f"{time.time() - t0:.0f} s", flush=True)  # fmt: skip
@@ -108,7 +105,7 @@ def _diff(a: list[float], b: list[float], digits: int) -> tuple[str, bool]:
 
 
 def summarise(paths: list[Path]) -> None:
-    rows = [r for r in _read(paths) if r.get("model") == VARIANTS[r["variant"]][1].to_dict()]
+    rows = [r for r in _read(paths) if r["variant"] in VARIANTS and not stale(r, *VARIANTS[r["variant"]])]
     value = {_cell(r): r for r in rows}
     scenes = sorted({(r["arena"], r["position"], r["seed"]) for r in rows})
     print(f"means over {len(scenes)} arena x position x seed cells (step factor "

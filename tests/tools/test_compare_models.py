@@ -5,9 +5,11 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import re
 import sys
 from pathlib import Path
 from types import ModuleType
+from typing import Any
 
 import pytest
 
@@ -24,10 +26,11 @@ def tool() -> ModuleType:
     return module
 
 
-def _row(tool: ModuleType, variant: str, seed: int, f1_own: float, sensor: str = "ir") -> dict[str, object]:
+def _row(tool: ModuleType, variant: str, seed: int, f1_own: float, sensor: str = "ir") -> dict[str, Any]:
     fusion, model = tool.VARIANTS[variant]
     return {"arena": "yellow", "position": "1", "seed": seed, "sensor": sensor, "variant": variant,
-            "sensor_model": model, "step_factor": 1.0, "resolution_m": 0.02,
+            "sensor_model": model, **tool.built_with(fusion, model), "step_factor": 1.0, "resolution_m": 0.02,
+            "raster": tool.raster_of(tool.raster_config("yellow", step_factor=1.0, resolution_m=0.02, seeds=1)),
             "visibility_version": tool.VISIBILITY_VERSION, "threshold": tool.occupied_threshold(fusion.name, model),
             **dict.fromkeys(tool.TRUTH_KEYS, 0.5), "f1_own": f1_own, "false_free_rate": 0.0,
             "f1_at_0.5": 0.5, "f1_own_at_0.5": f1_own - 0.1,
@@ -36,7 +39,7 @@ def _row(tool: ModuleType, variant: str, seed: int, f1_own: float, sensor: str =
 
 def test_a_cut_last_line_is_dropped_and_an_older_default_is_not_taken(tool: ModuleType, tmp_path: Path) -> None:
     out = tmp_path / "m.jsonl"
-    old = {**_row(tool, "default", 0, 0.9), "sensor_model": "an older default"}
+    old = {**_row(tool, "default", 0, 0.9), "sensor_model": "murphy", "model": {"name": "murphy"}}
     out.write_text(json.dumps(_row(tool, "dumb", 0, 0.8)) + "\n" + json.dumps(old) + "\n" + '{"arena": "yel')
     rows = tool._read(out)
     assert len(rows) == 2 and [tool._current(r) for r in rows] == [True, False]
@@ -103,3 +106,86 @@ def test_the_default_beats_a_rival_in_a_cell_where_its_interval_is_above_zero(
     out.write_text("".join(json.dumps(r) + "\n" for r in rows if r["seed"] == 0))
     tool.summarise(out, False, list(tool.VARIANTS))
     assert "default beats dumb in f1_own with the interval above zero in 0 of 1 cells" in capsys.readouterr().out
+
+
+def test_a_default_row_of_an_older_spread_is_measured_again(
+    tool: ModuleType, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A row of the name ``default`` (``spread``) measured with session 7's Spread (the Region II fall-off) is not
+    today's default: not skipped, not summarised, and the resume names it with the parameter that differs."""
+    falloff = {**_row(tool, "default", 0, 0.9), "model": {**tool.built_with(*tool.VARIANTS["default"])["model"],
+                                                          "free_falloff": True}}  # fmt: skip
+    assert tool.VARIANTS["default"][1] == "spread" and falloff["sensor_model"] == "spread"
+    assert not tool._current(falloff)
+    assert tool.stale(falloff, *tool.VARIANTS["default"]) == "sensor model spread: free_falloff True -> False"
+    out = tmp_path / "m.jsonl"
+    out.write_text(json.dumps(_row(tool, "dumb", 0, 0.8)) + "\n" + json.dumps(falloff) + "\n")
+    have = tool.current_cells(out, tool._read(out), tool.VARIANTS)
+    assert have == {("yellow", "1", 0, "ir", "dumb")}
+    assert capsys.readouterr().out == (
+        f"1 rows of {out} measured another map than this run builds are measured again; the first, {out} line 2 "
+        "(default yellow 1 seed 0 ir): sensor model spread: free_falloff True -> False\n"
+    )
+    tool.summarise(out, False, list(tool.VARIANTS))
+    assert "| default |" not in capsys.readouterr().out
+
+
+def test_rows_without_the_model_s_table_count_only_where_the_name_s_model_is_unchanged(tool: ModuleType) -> None:
+    """A row written before rows carried tables is read as a map file of then: ``spread`` by name alone is the
+    fall-off's (``free_falloff`` true), not today's; the learned model by name has no shipped coefficients; the
+    models whose parameters never changed still count."""
+
+    def old(variant: str) -> dict[str, Any]:
+        return {k: v for k, v in _row(tool, variant, 0, 0.5).items() if k not in ("model", "fusion", "raster")}
+
+    assert [tool._current(old(v)) for v in ("dumb", "thesis", "logodds_murphy", "logodds_bounded", "constant",
+                                            "logodds_elfes")] == [True] * 6  # fmt: skip
+    assert not tool._current(old("default")) and not tool._current(old("spread"))
+    assert tool.stale(old("default"), *tool.VARIANTS["default"]) == (
+        "sensor model spread: free_falloff True -> False (a row without its model's table)"
+    )
+    assert not tool._current(old("logodds_learned"))
+    # A row of another name than its variant's model (an older default) is stale too.
+    assert not tool._current({**old("default"), "sensor_model": "bounded"})
+
+
+def test_a_row_of_another_fusion_is_stale(tool: ModuleType) -> None:
+    row = _row(tool, "default", 0, 0.9)
+    row["fusion"] = {**row["fusion"], "clamp_max": 0.99}
+    assert tool.stale(row, *tool.VARIANTS["default"]).startswith("fusion: clamp_max 0.99 -> ")
+    assert not tool._current(row)
+
+
+def test_the_rows_tables_are_what_the_map_is_built_with(tool: ModuleType) -> None:
+    """``judge`` writes the map's own model and fusion; a variant's expected tables are those of the map that
+    ``build_map`` makes from its name (the shipped default, every parameter)."""
+    from rescuemap.mapping.models import models_to_json
+    from rescuemap.mapping.voxelmap import VoxelMap
+
+    for variant, (fusion, model) in tool.VARIANTS.items():
+        m = VoxelMap(0.02, fusion, model=model)
+        assert tool.built_with(fusion, model) == {"model": models_to_json(m.model), "fusion": m.fusion.to_dict()}, (
+            variant
+        )
+    assert tool.built_with(*tool.VARIANTS["default"])["model"]["free_falloff"] is False
+
+
+def test_a_row_of_another_raster_is_refused_by_name(tool: ModuleType, tmp_path: Path) -> None:
+    out = tmp_path / "m.jsonl"
+    row = _row(tool, "dumb", 0, 0.8)
+    step = row["raster"]["step_rad"]
+    out.write_text(json.dumps(row) + "\n" + json.dumps({**row, "raster": {**row["raster"], "step_rad": step / 2}}))
+    why = f"line 2 (dumb yellow 1 seed 0 ir) was measured on another raster than this run's: step_rad {step / 2!r} -> "
+    with pytest.raises(SystemExit, match=re.escape(f"{why}{step!r}; use another --out")):
+        tool.run(out, arenas=["yellow"], positions=["1"], variants=["dumb"], seeds=1, resolution_m=0.02,
+                 step_factor=1.0)  # fmt: skip
+
+
+def test_a_resume_rewrites_a_cut_line_without_the_line_numbers(tool: ModuleType, tmp_path: Path) -> None:
+    """Every cell already measured: the run measures nothing, and the line cut by a kill is dropped from the file,
+    the rows kept as they were written."""
+    out = tmp_path / "m.jsonl"
+    rows = [_row(tool, "dumb", 0, 0.8, sensor) for sensor in tool.SENSORS]
+    out.write_text("".join(json.dumps(r) + "\n" for r in rows) + '{"arena": "yel')
+    tool.run(out, arenas=["yellow"], positions=["1"], variants=["dumb"], seeds=1, resolution_m=0.02, step_factor=1.0)
+    assert [json.loads(line) for line in out.read_text().splitlines()] == rows

@@ -33,7 +33,8 @@ def test_the_paired_differences_over_the_heldout_cells(tmp_path: Path, capsys: p
         for seed, f1 in enumerate(f1s):
             for variant, value in (("logodds_learned", f1), *((v, x[seed]) for v, x in rivals.items())):
                 rows.append({"arena": arena, "position": position, "seed": seed, "sensor": "sonar",
-                             "variant": variant, "sensor_model": compare.VARIANTS[variant][1], "step_factor": 1.0,
+                             "variant": variant, "sensor_model": compare.VARIANTS[variant][1],
+                             **compare.built_with(*compare.VARIANTS[variant]), "step_factor": 1.0,
                              "resolution_m": 0.02, **dict.fromkeys(compare.TRUTH_KEYS, 0.5), "f1_own": value,
                              "false_free_rate": 0.002 if variant == "logodds_learned" else 0.0,
                              "heldout_for_learned": held})  # fmt: skip
