@@ -198,7 +198,17 @@ def test_cpu_spread_with_and_without_the_free_falloff(capsys: pytest.CaptureFixt
     saved = sonar_on["by_phase"]["P"] - sonar_off["by_phase"]["P"]
     assert saved % 6 == 0 and saved > 0.3 * sonar_on["by_phase"]["P"]
     assert sonar_on["instructions_per_reading"] - sonar_off["instructions_per_reading"] == saved
-    assert on["cases"][1] == {**off["cases"][1], "free_falloff": True}  # the IR's line is the same either way
+    # the IR's line is the same either way; the records name the model's value
+    ir_off = off["cases"][1]
+    assert on["cases"][1] == {
+        **ir_off,
+        "free_falloff": True,
+        "sensor_model": {**ir_off["sensor_model"], "free_falloff": True},
+    }
+    assert (on["sensor_model"], off["sensor_model"]) == (
+        Spread(free_falloff=True).to_dict(),
+        Spread(free_falloff=False).to_dict(),
+    )
     (pop_on,), (pop_off,) = on["populated_worst_case"], off["populated_worst_case"]
     assert pop_off["instructions_per_reading"] < pop_on["instructions_per_reading"]
     assert main(["cpu", "--model", "spread", "--no-free-falloff", "--resolution", "0.05", "--rate", "5"]) == 0

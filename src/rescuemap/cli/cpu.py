@@ -192,6 +192,7 @@ def _run(args: argparse.Namespace) -> int:
         print_json({
             "model": name, "kernel_model": chosen.name, "bounded": bounded,
             "free_falloff": chosen.free_falloff if isinstance(chosen, Spread) else None,
+            "sensor_model": chosen.to_dict(),
             "cases": [c.to_dict() for c in cases],
             "populated_worst_case": [c.to_dict() for c in populated],
         })  # fmt: skip

@@ -26,9 +26,9 @@ the measured mix of instructions.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -36,7 +36,8 @@ from numpy.typing import NDArray
 from rescuemap.checks import check_choice, check_positive
 from rescuemap.embedded.kernel import WORDS_PER_POINT, EmbeddedMapper, KernelConfig, kernel_model
 from rescuemap.embedded.machine import RunStats
-from rescuemap.mapping.models import ModelLike, Murphy, Spread
+from rescuemap.errors import ConfigError
+from rescuemap.mapping.models import ModelLike, Murphy, Spread, model_from_dict
 
 __all__ = [
     "CATEGORIES",
@@ -202,7 +203,15 @@ class WorstCase:
         bounded: whether the kernel ran the bounded form of the model (``bounded`` or ``spread``; else the
             book's).
         model: the model the kernel ran: ``murphy``, ``bounded`` or ``spread``.
-        free_falloff: the spread model's ``free_falloff`` (None for the other two).
+        free_falloff: the spread model's ``free_falloff`` (None for the other two), written whatever its value, so
+            that a record does not depend on the default of the day (``Spread()``'s changed in session 8).
+        sensor_model: that model's table, every parameter (:meth:`~rescuemap.mapping.models.SensorModel.to_dict`;
+            :func:`~rescuemap.mapping.models.model_from_dict` reads it back); None in a record written before
+            records carried it.
+
+    :meth:`from_dict` reads a record back. A record without ``free_falloff`` was written before session 8, when
+    the kernel's spread model always had Region II's angular fall-off: it reads as ``True`` for ``spread`` (None
+    for the other models).
     """
 
     sensor: str
@@ -223,6 +232,7 @@ class WorstCase:
     store_points: int = 0
     store_columns: int = 0
     free_falloff: bool | None = None
+    sensor_model: dict[str, Any] | None = None
 
     def to_dict(self) -> dict[str, object]:
         """A JSON-ready record (``store_points`` and ``store_columns``: what the store held before the reading;
@@ -245,9 +255,66 @@ class WorstCase:
             "bounded": self.bounded,
             "model": self.model,
             "free_falloff": self.free_falloff,
+            "sensor_model": self.sensor_model,
             "store_points": self.store_points,
             "store_columns": self.store_columns,
         }
+
+    @classmethod
+    def from_dict(cls, record: Mapping[str, Any]) -> WorstCase:
+        """The worst case of a record :meth:`to_dict` wrote (class doc: a record without ``free_falloff``).
+
+        Raises:
+            ConfigError: ``record`` is not such a table (a key missing or of another type, named), or its
+                ``sensor_model`` is not a model table, or disagrees with its ``model`` or ``free_falloff``.
+        """
+        if not isinstance(record, Mapping):
+            raise ConfigError(f"a worst-case record must be a table, got {type(record).__name__}")
+        missing = [k for k in _RECORD_KEYS if k not in record]
+        if missing:
+            raise ConfigError(f"worst-case record lacks {', '.join(missing)}")
+        model = str(record.get("model", "bounded" if record.get("bounded") else "murphy"))
+        free_falloff = record.get("free_falloff", True if model == "spread" else None)
+        table = record.get("sensor_model")
+        if table is not None:
+            chosen = model_from_dict(table)
+            own = chosen.free_falloff if isinstance(chosen, Spread) else None
+            if chosen.name != model or own != free_falloff:
+                raise ConfigError(
+                    f"worst-case record: sensor_model {table!r} is not its model {model!r} with free_falloff "
+                    f"{free_falloff!r}"
+                )
+        try:
+            return cls(
+                sensor=str(record["sensor"]),
+                resolution_m=float(record["resolution_m"]),
+                rate_hz=float(record["rate_hz"]),
+                instructions_per_reading=int(record["instructions_per_reading"]),
+                by_category=dict(record["by_category"]),
+                by_phase=dict(record["by_phase"]),
+                by_class=dict(record["by_class"]),
+                points=int(record["points"]),
+                data_words=int(record["data_words"]),
+                words_per_point=float(record["words_per_point"]),
+                min_clock_hz=float(record["min_clock_hz"]),
+                case=str(record["case"]),
+                parts=dict(record["parts_load"]),
+                bounded=bool(record.get("bounded", model != "murphy")),
+                model=model,
+                store_points=int(record.get("store_points", 0)),
+                store_columns=int(record.get("store_columns", 0)),
+                free_falloff=None if free_falloff is None else bool(free_falloff),
+                sensor_model=None if table is None else dict(table),
+            )
+        except (TypeError, ValueError) as err:
+            raise ConfigError(f"worst-case record: a value is of the wrong type ({err})") from err
+
+
+#: The keys a record must hold (:meth:`WorstCase.to_dict`); the model's and the store's came later, and a
+#: record without them reads with what the kernel ran before them.
+_RECORD_KEYS = ("sensor", "resolution_m", "rate_hz", "instructions_per_reading", "by_category", "by_phase",
+                "by_class", "points", "data_words", "words_per_point", "min_clock_hz", "case",
+                "parts_load")  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -373,6 +440,7 @@ def _record(sensor: str, run: _Run, rate: float, config: KernelConfig, store: tu
         store_points=store[0],
         store_columns=store[1],
         free_falloff=config.free_falloff if config.footprint_m is not None else None,
+        sensor_model=config.model.to_dict(),
     )
 
 
