@@ -54,13 +54,18 @@ def tables_digest(tables: dict[str, Any]) -> str:
     return hashlib.sha256(json.dumps(tables, sort_keys=True).encode()).hexdigest()
 
 
-def start_manifest(path: Path, manifest: dict[str, Any], *, resume: bool, what: str) -> None:
+def start_manifest(
+    path: Path, manifest: dict[str, Any], *, resume: bool, what: str, same: dict[str, str] | None = None
+) -> None:
     """Write ``manifest`` (whose ``config_sha256`` names the configuration) to ``path``, or, with ``resume``,
-    check that the manifest there names the same configuration; ``what`` says what the folder holds.
+    check that the manifest there names the same configuration; ``what`` says what the folder holds. ``same``:
+    further keys of ``manifest`` the one there must hold with the same value, each with what a manifest without
+    it (written before manifests held it) may have been.
 
     Raises:
         ConfigError: the folder holds one (``what``) and ``resume`` is false, or its manifest is unreadable,
-            of another format version, or was written for another configuration.
+            of another format version, was written for another configuration, or differs in a key of ``same``
+            (the message names the folder, the key and both values).
     """
     root = path.parent
     if path.exists():
@@ -81,6 +86,13 @@ def start_manifest(path: Path, manifest: dict[str, Any], *, resume: bool, what: 
             raise ConfigError(
                 f"{path}: the {what.split()[-1]} there was run with another configuration; use another --out"
             )
+        for key, before in (same or {}).items():
+            if key not in old or old[key] != manifest[key]:
+                was = f"{old[key]!r}" if key in old else f"not recorded ({before})"
+                raise ConfigError(
+                    f"{path}: the {what.split()[-1]} there has {key} {was}, this is {manifest[key]!r}: its records "
+                    "would be mixed with others; use another --out"
+                )
         return
     write_text_atomic(path, json.dumps(manifest, indent=1) + "\n")
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from pathlib import Path
 
 import pytest
@@ -12,6 +13,7 @@ from rescuemap.errors import ConfigError, MapFormatError
 from rescuemap.experiment.sweep.config import SweepConfig, parse_sweep_config
 from rescuemap.experiment.sweep.plan import plan
 from rescuemap.experiment.sweep.records import SweepFolder, SweepRecord, SweepResults
+from rescuemap.experiment.visibility import VISIBILITY_VERSION
 
 from ._records import BAYES, record
 
@@ -82,3 +84,29 @@ def test_sweep_json_holds_every_record_and_the_metrics_directions(tmp_path: Path
     folder.results.write_text(json.dumps({**data, "version": 9}))
     with pytest.raises(MapFormatError, match=r"sweep\.json: not a rescuemap-sweep file of version 1"):
         folder.read_results()
+
+
+@pytest.mark.parametrize(
+    ("old", "was"),
+    [
+        (4, "visibility_version 4"),
+        (None, "visibility_version not recorded (a sweep of before manifests named it: version 4 or older possible)"),
+    ],
+)
+def test_a_resume_over_records_judged_against_other_masks_is_refused(tmp_path: Path, old: int | None, was: str) -> None:
+    """A task's masks are made in memory: a sweep begun by a version of the masks before first-echo masks (4), or
+    by one whose manifest did not say (before it recorded the version), would mix records judged against the
+    old masks with new ones. Its manifest is fabricated as such a version wrote it."""
+    folder = SweepFolder(tmp_path / "s")
+    folder.start(SWEEP, 3, resume=False)
+    manifest = json.loads(folder.manifest.read_text())
+    assert manifest["visibility_version"] == VISIBILITY_VERSION == 5
+    if old is None:
+        del manifest["visibility_version"]
+    else:
+        manifest["visibility_version"] = old
+    folder.manifest.write_text(json.dumps(manifest))
+    folder.write_record(record(f1=0.5))
+    message = f"{folder.manifest}: the sweep there has {was}, this is 5: its records would be mixed with others"
+    with pytest.raises(ConfigError, match=re.escape(message)):
+        folder.start(SWEEP, 3, resume=True)

@@ -2,7 +2,8 @@
 
 Layout::
 
-    manifest.json          the sweep's configuration; written first, checked on --resume
+    manifest.json          the sweep's configuration and the visibility version that judges its records;
+                           written first, checked on --resume
     records/TASK.json      one record per task (SweepRecord), written once: the journal of the sweep
     sweep.json             every record with its factors, the metrics' directions, the timing; written last
     sweep.md sweep.html    the report, with figures/*.png
@@ -28,11 +29,14 @@ from rescuemap.experiment.folder import start_manifest, tables_digest
 from rescuemap.experiment.sweep.config import SweepConfig, sweep_from_dict
 from rescuemap.experiment.sweep.evaluation import BETTER, Metrics
 from rescuemap.experiment.sweep.plan import SweepTask
+from rescuemap.experiment.visibility import VISIBILITY_VERSION
 
 __all__ = ["FORMAT_NAME", "FORMAT_VERSION", "SweepFolder", "SweepRecord", "SweepResults"]
 
 FORMAT_NAME = "rescuemap-sweep"
 FORMAT_VERSION = 1
+#: What a resume checks in the manifest beside the configuration, with what a manifest without the key was.
+_SAME = {"visibility_version": "a sweep of before manifests named it: version 4 or older possible"}
 
 
 def _json_number(v: float) -> float | None:
@@ -170,8 +174,10 @@ class SweepFolder:
         """Make the folder and write its manifest, or, with ``resume``, check the one there.
 
         Raises:
-            ConfigError: the folder holds a sweep and ``resume`` is false, or its manifest is unreadable or was
-                written for another configuration.
+            ConfigError: the folder holds a sweep and ``resume`` is false, or its manifest is unreadable, was
+                written for another configuration, or names another visibility version than
+                :data:`~rescuemap.experiment.visibility.VISIBILITY_VERSION` (or none: a sweep of before
+                manifests named it, whose records may have been judged against version 4's masks).
         """
         self.records.mkdir(parents=True, exist_ok=True)
         tables = config.to_dict()
@@ -181,8 +187,11 @@ class SweepFolder:
             "config": tables,
             "config_sha256": tables_digest(tables),
             "tasks": tasks,
+            "visibility_version": VISIBILITY_VERSION,
         }
-        start_manifest(self.manifest, manifest, resume=resume, what="a sweep")
+        # A task's masks are made in memory, not read from the folder: the manifest says which version judged its
+        # records, so that a resume by another version does not add records judged against other masks.
+        start_manifest(self.manifest, manifest, resume=resume, what="a sweep", same=_SAME)
 
     def finished(self, tasks: Iterable[SweepTask]) -> set[str]:
         """The names of ``tasks`` whose record exists (one listing of the folder, not one look-up a task)."""
