@@ -299,7 +299,7 @@ class KernelConfig:
 
     Raises:
         ConfigError: a field is out of range, the sensors are not a cone and a line sharing max range and
-            error, a mount or the PTZ is off the plane y = 0, or ``key_box`` is not a valid
+            error (> 0), a mount or the PTZ is off the plane y = 0, or ``key_box`` is not a valid
             :class:`KeyLayout` box, or ``no_return_weight`` is not one the kernel runs, or ``footprint_m`` is
             given without ``bounded``, or so small that ``R sin(beta) / footprint`` exceeds
             :data:`SPREAD_Q_MAX`, or ``free_falloff`` is not a bool, or False without ``footprint_m``.
@@ -334,6 +334,14 @@ class KernelConfig:
             raise ConfigError("sonar must be a cone sensor and ir a line sensor")
         if (self.sonar.max_range_m, self.sonar.max_error_m) != (self.ir.max_range_m, self.ir.max_error_m):
             raise ConfigError("sonar and ir must share max_range_m and max_error_m in the kernel")
+        if not self.ir.max_error_m > 0.0:
+            # The kernel's line has the crossing's rule alone (Region I where t1 > A - E); the desktop's line also
+            # makes the end point's voxel Region I, which with E = 0 is the only one the rule can miss (a reading
+            # ending on a voxel face): with E > 0 the two agree, and the cross-check's tolerance needs E.
+            raise ConfigError(
+                f"the kernel needs sensors with an error (max_error_m > 0, got {self.ir.max_error_m}): with E = 0 its "
+                "line would leave a reading that ends on a voxel face without an occupied voxel"
+            )
         if self.ir.mount_xyz_m[1] != 0.0 or self.sonar.mount_xyz_m[1] != 0.0:
             raise ConfigError("the kernel assumes sensors mounted at y = 0 on the tilt link")
         if self.ptz.ptz_xyz_m[1] != 0.0:
