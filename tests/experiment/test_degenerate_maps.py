@@ -7,8 +7,8 @@ held-out beams are the experiment's own (:func:`~rescuemap.experiment.work.make_
 when an occupied voxel lies within the tolerance of it. The cheats and their verdicts:
 
 * a handful (20) of correct voxels, copied from the ideal IR map: precision 1 and the old ``recall_seen`` 1,
-  but completeness small (5.8 % of the quick raster's mask on the experiment's 0.02 m grid, 9.5 % at the quick
-  0.04 m; one voxel covers about 9 mask voxels of a wall), F1 below 0.18;
+  but completeness small (5.9 % of the quick raster's mask on the experiment's 0.02 m grid, 10.0 % at the quick
+  0.04 m; one voxel covers about 9 mask voxels of a wall), F1 below 0.19;
 * the maps' whole box at P = 0.99: completeness 1, precision the share of the box near the mask, 0.6 % (it would
   be 24.0 % if any true surface voxel, seen or not, made a voxel right), and nearly every held-out free voxel
   called occupied;
@@ -24,7 +24,7 @@ Each cheat, as a map of one sensor, fails the metrics against that sensor's own 
 The sonar's own mask is nearly the mask of both (929 of its 952 voxels here), so a sonar map's verdicts are
 those above; the IR's is small (128 voxels: one ray a mapped stop), so against it every cheat is less precise
 still, and a handful of 20 correct voxels, 16 % of what the IR could see at this raster, covers a third of it
-(its F1 stays below 0.5); the IR's own mask as an IR map scores 1, the mask of both 0.48.
+(its F1 about 0.5: 0.51, 0.41 on the 0.02 m grid); the IR's own mask as an IR map scores 1, the mask of both 0.48.
 
 The masks are of first echoes (visibility format 5): a sonar reading is the nearest hit of its ray bundle, and
 a surface a ray of the bundle reaches beyond it lies in the reading's Region III, so the sonar's own mask holds
@@ -141,27 +141,31 @@ def test_a_handful_of_correct_voxels_is_far_from_complete(quick: Scene, fine: Sc
     t = _judge(quick, _map(config, _handful(quick), 0.99)).truth
     assert t.occupied == 20 and t.precision == 1.0
     assert t.recall_seen == 1.0  # the old recall is fooled: it counts only the surface the map holds
-    # Each voxel covers at most the mask voxels of its 27-neighbourhood, about 9 on a wall: 9.5 % of the quick
-    # raster's 952 first-echo voxels at 0.04 m (measured 0.0945, F1 0.173).
-    assert t.completeness < 0.1 and t.f1 < 0.18 and t.pr_auc < 0.1
+    # Each voxel covers at most the mask voxels of its 27-neighbourhood, about 9 on a wall: 10.0 % of the quick
+    # raster's 952 first-echo voxels at 0.04 m (measured 0.0998, F1 0.181; 0.0945 and 0.173 before the line rule
+    # gave the 7 of the map's 289 readings that end on the floor's face, which had none, their end point's voxel:
+    # the handful, evenly spaced over the occupied keys, is another 20; 7 of 289 at 0.02 m too).
+    assert t.completeness < 0.1 and t.f1 < 0.19 and t.pr_auc < 0.1
     assert t.completeness * vis.mask.size <= 27 * 20
-    assert t.f1_best < 0.18  # no threshold helps
-    # On the experiment's own 0.02 m grid: 5.8 % of the quick raster's 1869 mask voxels (F1 0.109); the issue's
+    assert t.f1_best < 0.19  # no threshold helps
+    # On the experiment's own 0.02 m grid: 5.9 % of the quick raster's 1869 mask voxels (F1 0.112; 5.8 % and 0.109
+    # before the line rule's end point's voxel, as above); the issue's
     # bound, completeness < 0.05, holds at the experiment's raster by the 27-neighbourhood bound alone (module
     # docstring: 3.9 % at most).
     f = _judge(fine, _map(fine[0], _handful(fine), 0.99)).truth
     assert f.occupied == 20 and f.precision == 1.0 and f.recall_seen == 1.0
-    assert f.completeness < 0.06 and f.f1 < 0.11
+    assert f.completeness < 0.06 and f.f1 < 0.12
     # The whole ideal IR map, for scale: the same precision, several times the completeness.
     whole = _judge(quick, _ir_map(quick)).truth
     assert whole.precision > 0.99 and whole.completeness > 4 * t.completeness
-    # Against each sensor's own mask: as a sonar map, the same bound on the 0.02 m grid (measured 0.054); as
+    # Against each sensor's own mask: as a sonar map, the same bound on the 0.02 m grid (measured 0.055); as
     # an IR map, 20 voxels are a sixth of what the IR could see (128 voxels here, 148 at 0.02 m), and cover
-    # 32 % (26 %) of it, F1 0.49 (0.41): each covers at most its 27-neighbourhood, and the whole IR map more.
+    # 34 % (26 %) of it, F1 0.51 (0.41; 32 % and 0.49 before the end point's voxel, above): each covers at most
+    # its 27-neighbourhood, and the whole IR map more.
     assert _judge(fine, _map(fine[0], _handful(fine), 0.99), "sonar").truth.completeness_own < 0.06
     for scene in (quick, fine):
         own = _judge(scene, _map(scene[0], _handful(scene), 0.99), "ir").truth
-        assert own.precision_own == 1.0 and own.completeness_own < 0.35 and own.f1_own < 0.5
+        assert own.precision_own == 1.0 and own.completeness_own < 0.35 and own.f1_own < 0.52
         assert own.completeness_own * own.mask_own <= 27 * 20 and own.mask_own == scene[3].mask_ir.size
     whole_ir = _judge(quick, _ir_map(quick), "ir").truth
     assert whole_ir.completeness_own > 3 * own.completeness_own
