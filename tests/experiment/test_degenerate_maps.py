@@ -37,8 +37,9 @@ are less precise (less of the box lies near the mask), and as IR maps the grown 
 IR's own mask is a larger part, a little more precise.
 
 The masks are what the maps' own stops saw (the held-out stops left out, as the maps leave them out): the ideal
-IR map, of the dumb method at 0.5 or of the default preset at its 0.7, scores precision 1 and misses one mask
-voxel of 128 (148 at 0.02 m), F1 0.996 (0.997); against masks of every stop it scored 0.938.
+IR map, of the dumb method at 0.5 or of the default preset at its 0.7, scores precision 1 and covers every mask
+voxel, 128 (148 at 0.02 m), F1 1 (0.996 until its line's Region I held the end point's voxel of a reading ending
+on the floor's face); against masks of every stop it scored 0.938.
 """
 
 from __future__ import annotations
@@ -177,18 +178,17 @@ def test_an_ideal_ir_map_covers_its_own_mask_at_its_own_threshold(
 ) -> None:
     # The ideal IR map, built from the stops the masks are built from (the held-out ones left out of both),
     # judged at its preset's threshold (dumb's 0.5, the default's 0.7): precision 1, and every mask voxel
-    # covered but one, F1 0.996 (127 of 128 at 0.04 m; 147 of 148, 0.997, at 0.02 m). The one is a floor
-    # voxel under an IR hit on the floor's face (z = 0, a voxel boundary): the ideal line (E = 0) ends exactly
-    # where it leaves its last voxel above the floor, so it marks that voxel free and the floor voxel beyond
-    # nothing, and no neighbouring hit lies within a voxel of it: a voxel-rounding loss of the map, not of the
-    # mask. The epsilon is that one voxel: F1 >= 2 (n - 1) / (2n - 1) for a mask of n voxels.
+    # covered (128 at 0.04 m, 148 at 0.02 m), F1 1. Until session 9 one was missed, F1 0.996 (0.997): a floor
+    # voxel under an IR hit on the floor's face (z = 0, a voxel boundary), where the ideal line (E = 0) ended
+    # exactly as it left its last voxel above the floor, marked that voxel free and no voxel occupied. The
+    # line's Region I now holds the end point's voxel (the one above the face, as OctoMap's coordToKey picks
+    # it), within the tolerance of the floor voxel.
     threshold = occupied_threshold(fusion.name, model)
     for scene in (quick, fine):
         t = _judge(scene, _ir_map(scene, fusion, model), "ir", threshold).truth
         n = t.mask_own
         assert n == scene[3].mask_ir.size and n > 100
-        assert t.precision_own == 1.0 and round(t.completeness_own * n) >= n - 1
-        assert t.f1_own >= 2 * (n - 1) / (2 * n - 1) - 1e-12 and t.f1_own > 0.996
+        assert t.precision_own == 1.0 and t.completeness_own == 1.0 and t.f1_own == 1.0
     # Against masks of every stop's rays (visibility version 3: the held-out stops' hits too, which no map
     # built without them holds), the same map missed what only they saw: F1 0.938.
     config, scan, truth, vis = quick
