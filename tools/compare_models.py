@@ -190,9 +190,15 @@ def refuse_foreign(out: Path, done: list[dict[str, Any]], *, step_factor: float,
                              f"{_changed(r['raster'], rasters[r['arena']])}; use another --out")  # fmt: skip
 
 
-def current_cells(out: Path, done: list[dict[str, Any]], variants: dict[str, tuple[Fusion, ModelLike]]) -> set[Any]:
-    """The cells of ``done`` measured as a run would measure them now; the rest are measured again, the first
-    of them named with its difference."""
+def current_cells(
+    out: Path,
+    done: list[dict[str, Any]],
+    variants: dict[str, tuple[Fusion, ModelLike]],
+    *,
+    then: str = "measured again",
+) -> set[Any]:
+    """The cells of ``done`` measured as a run would measure them now; the rest are ``then`` (measured again by
+    a run, left out by a summary), the first of them named with its difference."""
     have, again = set(), []
     for r in done:
         if r["variant"] not in variants:  # a variant this tool no longer has: neither skipped nor measured
@@ -204,7 +210,7 @@ def current_cells(out: Path, done: list[dict[str, Any]], variants: dict[str, tup
             have.add(_cell(r))
     if again:
         r, why = again[0]
-        print(f"{len(again)} rows of {out} measured another map than this run builds are measured again; the first, "
+        print(f"{len(again)} rows of {out} measured another map than this run builds are {then}; the first, "
               f"{_where(out, r)}: {why}", flush=True)  # fmt: skip
     return have
 
@@ -289,6 +295,7 @@ Value = dict[tuple[str, str, int, str, str], dict[str, Any]]
 
 
 def summarise(path: Path, heldout_only: bool, variants: list[str]) -> None:
+    current_cells(path, _read(path), {v: VARIANTS[v] for v in variants if v in VARIANTS}, then="left out")
     rows = [r for r in _read(path) if _current(r) and r["variant"] in variants]
     if heldout_only:
         rows = [r for r in rows if r["heldout_for_learned"]]

@@ -105,6 +105,8 @@ def _diff(a: list[float], b: list[float], digits: int) -> tuple[str, bool]:
 
 
 def summarise(paths: list[Path]) -> None:
+    for path in paths:
+        current_cells(path, read_rows(path), dict(VARIANTS), then="left out")
     rows = [r for r in _read(paths) if r["variant"] in VARIANTS and not stale(r, *VARIANTS[r["variant"]])]
     value = {_cell(r): r for r in rows}
     scenes = sorted({(r["arena"], r["position"], r["seed"]) for r in rows})

@@ -127,7 +127,9 @@ def test_a_default_row_of_an_older_spread_is_measured_again(
         "(default yellow 1 seed 0 ir): sensor model spread: free_falloff True -> False\n"
     )
     tool.summarise(out, False, list(tool.VARIANTS))
-    assert "| default |" not in capsys.readouterr().out
+    text = capsys.readouterr().out
+    assert "| default |" not in text
+    assert text.startswith(f"1 rows of {out} measured another map than this run builds are left out; the first, ")
 
 
 def test_rows_without_the_model_s_table_count_only_where_the_name_s_model_is_unchanged(tool: ModuleType) -> None:

@@ -56,6 +56,8 @@ def test_a_row_of_another_model_or_fusion_is_neither_skipped_nor_summarised(
     assert "2 rows of" in capsys.readouterr().out
     tool.summarise([out])
     text = capsys.readouterr().out
+    assert text.startswith(f"2 rows of {out} measured another map than this run builds are left out; the first, ")
+    assert "line 2 (spread_flat yellow 1 seed 0 sonar): sensor model spread: free_falloff True -> False" in text
     assert "| spread_flat | sonar | 0.7 |" in text
     assert "| dumb | sonar |" not in text and "| spread | sonar |" not in text
 
