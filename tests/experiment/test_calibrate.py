@@ -1,7 +1,10 @@
 """Calibration's labels: a voxel on the true surface is occupied, one beyond the tolerance free, the ones between
-left out; pinned on a wall whose voxels are known."""
+left out; pinned on a wall whose voxels are known. The choice of the fusion offsets, and the progress file a run
+resumes from."""
 
+import json
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,10 +14,14 @@ from rescuemap.experiment.calibrate import (
     MAX_FALSE_FREE_RATE,
     MAX_OFFSET,
     OFFSETS,
+    PROGRESS_FORMAT,
+    PROGRESS_VERSION,
+    Progress,
     Samples,
     Trial,
     _fit,
     choose_offset,
+    progress_path,
     scene_samples,
     search_offset,
 )
@@ -130,3 +137,47 @@ def test_the_search_goes_upwards_until_the_bound_is_met_or_reports_it_is_not() -
     assert sorted(tried) == sorted({*OFFSETS, 6.0, 7.0, 8.0, 6.5, 7.5, 6.75, 7.25})
     best, met, tried = search_offset(lambda b: Trial(0.5, 0.2 - 0.01 * b))  # never within 0.01 up to +10
     assert (best, met) == (MAX_OFFSET, False) and max(tried) == MAX_OFFSET
+
+
+def _progress_file(tmp_path: Path, **change: object) -> Path:
+    table: dict[str, object] = {"format": PROGRESS_FORMAT, "version": PROGRESS_VERSION, "run": RUN, "fit": None,
+                                "trials": {"line": [[-1.0, 0.9, 0.02]], "cone": []}}  # fmt: skip
+    table.update(change)
+    path = tmp_path / "m.json.progress.json"
+    path.write_text(json.dumps(table))
+    return path
+
+
+RUN = {"train": [["yellow", "1"]], "max_false_free_rate": 0.01}
+
+
+def test_progress_round_trips_its_trials_at_full_precision(tmp_path: Path) -> None:
+    p = Progress(progress_path(tmp_path / "m.json"), RUN)
+    assert p.path == tmp_path / "m.json.progress.json" and not p.path.exists()  # nothing written until a step
+    p.record_fit({"cone_occupied": [0.1] * 5, "cone_free": [0.2] * 5, "line_occupied": [0.3] * 5,
+                  "line_free": [0.4] * 5}, {"cone_free": {"train": {"samples": 3}}})  # fmt: skip
+    p.record_trial("cone", 3.25, Trial(0.1 + 0.2, 1.0 / 3.0))
+    q = Progress.load(p.path, RUN)
+    assert q.trials == {"line": {}, "cone": {3.25: Trial(0.30000000000000004, 0.3333333333333333)}}
+    assert q.fitted is not None and q.fitted["coefficients"]["line_free"] == [0.4] * 5
+
+
+@pytest.mark.parametrize(
+    ("change", "match"),
+    [
+        ({"format": "x"}, "not a calibration's progress .format is not 'rescuemap-calibrate-progress'"),
+        ({"version": 9}, "progress version 9, this release resumes version 1: start afresh"),
+        ({"run": {**RUN, "train": [["red", "1"]]}}, r"with other settings \(train differ\)"),
+        ({"run": {"train": [["yellow", "1"]]}}, r"with other settings \(max_false_free_rate differ\)"),
+        ({"trials": {"line": [[-1.0, 0.9]]}}, r"trials.line holds \[-1.0, 0.9\], not \[offset, f1_own"),
+        ({"trials": {"cone": [[1.0, float("nan"), 0.0]]}}, r"trials.cone holds \[1.0, nan, 0.0\]"),
+        ({"trials": {"cone": {}}}, "trials.cone must be a list"),
+        ({"fit": {"coefficients": {"cone_free": [1.0] * 5}, "scores": {}}}, "its 'fit' must hold 'coefficients'"),
+    ],
+)
+def test_a_bad_progress_file_is_refused_with_its_name(tmp_path: Path, change: dict[str, object], match: str) -> None:
+    with pytest.raises(ConfigError, match=rf"m\.json\.progress\.json: .*{match}"):
+        Progress.load(_progress_file(tmp_path, **change), RUN)
+    (tmp_path / "bad.json").write_text("{")
+    with pytest.raises(ConfigError, match=r"bad\.json: not a calibration's progress \(JSONDecodeError"):
+        Progress.load(tmp_path / "bad.json", RUN)

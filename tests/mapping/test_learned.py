@@ -4,6 +4,7 @@ checked on load."""
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -33,7 +34,8 @@ MODEL = Learned(
 
 
 def _sigmoid(x: np.ndarray) -> np.ndarray:
-    return 1.0 / (1.0 + np.exp(-x))
+    out: np.ndarray = 1.0 / (1.0 + np.exp(-x))
+    return out
 
 
 @pytest.mark.parametrize("reading", [3.0, math.inf])
@@ -88,8 +90,11 @@ def test_a_rare_class_is_fitted_at_its_rate() -> None:
     assert _sigmoid(np.array(c)) == pytest.approx(0.001, rel=1e-6)
 
 
-FIT = {"fusion": {kind: {"offset": b, "false_free_rate": 0.008, "max_false_free_rate": 0.01}
-                  for kind, b in (("cone", 1.5), ("line", 0.0))}}  # fmt: skip
+FIT: dict[str, Any] = {
+    "fusion": {kind: {"offset": b, "false_free_rate": 0.008, "max_false_free_rate": 0.01}
+               for kind, b in (("cone", 1.5), ("line", 0.0))},
+    "visibility": {"format": "rescuemap-visibility", "version": 5, "masks": "first echoes"},
+}  # fmt: skip
 
 
 def _write(path: Path, **change: object) -> Path:
@@ -116,8 +121,8 @@ def test_files_round_trip_and_the_shipped_one_loads(tmp_path: Path) -> None:
     ("change", "match"),
     [
         ({"format": "other"}, "format is not 'rescuemap-learned-model'"),
-        ({"version": 1}, "version 1, this release reads 2 and 3; refit it with rescuemap calibrate"),
-        ({"version": True}, "version True, this release reads 2 and 3"),
+        ({"version": 1}, "version 1, this release reads 2, 3 and 4; refit it with rescuemap calibrate"),
+        ({"version": True}, "version True, this release reads 2, 3 and 4"),
         ({"fit": {"fusion": {"cone": FIT["fusion"]["cone"]}}}, "fit.fusion.line.offset must be a finite number"),
         (
             {"fit": {"fusion": {**FIT["fusion"], "cone": {**FIT["fusion"]["cone"], "offset": "1"}}}},
@@ -132,6 +137,16 @@ def test_files_round_trip_and_the_shipped_one_loads(tmp_path: Path) -> None:
             {"fit": {"fusion": {**FIT["fusion"], "cone": {**FIT["fusion"]["cone"], "max_false_free_rate": math.inf}}}},
             "fit.fusion.cone.max_false_free_rate must be a finite number",
         ),
+        # version 4 records the masks the offsets were judged against
+        (
+            {"fit": {"fusion": FIT["fusion"]}},
+            "fit.visibility must name the masks it was calibrated against .* got None",
+        ),
+        (
+            {"fit": {**FIT, "visibility": {**FIT["visibility"], "version": "5"}}},
+            "fit.visibility must name the masks .* 'version': '5'",
+        ),
+        ({"fit": {**FIT, "visibility": {"format": "rescuemap-visibility", "version": 5}}}, "fit.visibility must name"),
         ({"model": {"name": "elfes"}}, "its 'model' is not a learned model's table"),
         ({"model": {**MODEL.to_dict(), "cone_free": [1.0, 2.0]}}, r"cone_free must hold 5 numbers, got \[1.0, 2.0\]"),
         ({"model": {**MODEL.to_dict(), "line_free": [1.0, 2.0, math.nan, 0.0, 0.0]}}, "not a finite number"),
@@ -143,13 +158,16 @@ def test_a_bad_file_is_refused_with_its_name(tmp_path: Path, change: dict[str, o
         read_learned(_write(tmp_path / "m.json", **change))
 
 
-def test_a_version_2_file_is_read_without_the_false_free_figures(tmp_path: Path) -> None:
-    # Version 2 (offsets chosen on F1 alone) holds a model of the same form: it is read, its calibration as it is.
+def test_versions_2_and_3_are_read_without_what_they_did_not_record(tmp_path: Path) -> None:
+    # Version 2 (offsets chosen on F1 alone) and 3 (no record of the masks: visibility version 4's) hold a model
+    # of the same form: they are read, their calibration as it is.
     fit = {"fusion": {"cone": {"offset": 1.5}, "line": {"offset": -1.5}}}
     model, table = read_learned(_write(tmp_path / "m.json", version=2, fit=fit))
     assert model == MODEL and table["version"] == 2
     with pytest.raises(MapFormatError, match=r"fit\.fusion\.cone\.false_free_rate must be a finite number"):
         read_learned(_write(tmp_path / "m.json", version=3, fit=fit))
+    model, table = read_learned(_write(tmp_path / "m.json", version=3, fit={"fusion": FIT["fusion"]}))
+    assert model == MODEL and table["version"] == 3 and "visibility" not in table["fit"]
 
 
 def test_the_shipped_calibration_met_its_false_free_bound_at_the_experiments_raster() -> None:

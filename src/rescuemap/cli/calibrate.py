@@ -8,6 +8,10 @@ score the fit. The fusion calibration keeps the training maps' mean held-out fal
 ``--max-false-free-rate``, and depends on how densely the raster samples a surface (``--step-factor``: 1, the
 experiment's own raster, by default). The model is written atomically as a learned-model file
 (:mod:`rescuemap.mapping.models.learned`), which ``VoxelMap(model=read_learned(path)[0])`` uses.
+
+While it runs, what is done is kept beside the output (``OUT.progress.json``, rewritten atomically after the
+fit and after each offset tried) and removed once the output is written: ``--resume`` goes on with an
+interrupted run of the same settings, redoing neither the fit nor a trial it recorded.
 """
 
 from __future__ import annotations
@@ -49,7 +53,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--max-false-free-rate", type=float, default=MAX_FALSE_FREE_RATE, help="the held-out "
                    f"false-free rate no training map may exceed (default {MAX_FALSE_FREE_RATE})")  # fmt: skip
     p.add_argument("--no-return-weight", type=float, default=1.0, help="weight of a no-return reading (1)")
-    p.add_argument("--force", action="store_true", help="replace an existing file")
+    p.add_argument("--force", action="store_true", help="replace an existing file (and start afresh)")
+    p.add_argument("--resume", action="store_true", help="go on with an interrupted run of the same settings")
     p.add_argument("--json", action="store_true", help="print the fit's scores as JSON")
     p.set_defaults(func=run_calibrate)
 
@@ -71,13 +76,17 @@ def run_calibrate(args: argparse.Namespace) -> int:
         ConfigError: the output exists without ``--force``, a scene is malformed, unknown or in both lists, or
             an option is out of range.
     """
-    from rescuemap.experiment.calibrate import calibrate
+    from rescuemap.experiment.calibrate import Progress, calibrate, progress_path, run_settings
     from rescuemap.experiment.config import ExperimentConfig
     from rescuemap.mapping.models.learned import write_learned
 
     out = Path(args.out)
     if out.exists() and not args.force:
         raise ConfigError(f"{out} exists already (give --force to replace it)")
+    kept = progress_path(out)
+    if kept.exists() and not (args.resume or args.force):
+        raise ConfigError(f"{kept} holds an interrupted calibration into {out}: give --resume to go on with it, "
+                          "or --force to start afresh")  # fmt: skip
     if not (math.isfinite(args.step_factor) and args.step_factor >= 1.0):
         raise ConfigError(f"--step-factor must be a number >= 1, got {args.step_factor}")
     bound = args.max_false_free_rate
@@ -98,8 +107,17 @@ def run_calibrate(args: argparse.Namespace) -> int:
         noise=replace(base.noise, error_scale=args.noise_scale, kind=args.noise_kind),
     )  # fmt: skip
     quiet = bool(args.json)
+    run = run_settings(config, train, heldout, no_return_weight=args.no_return_weight, max_false_free_rate=bound)
+    if args.resume and kept.exists():
+        progress = Progress.load(kept, run)
+        if not quiet:
+            done = sum(map(len, progress.trials.values()))
+            print(f"resuming {kept}: fit {'done' if progress.fitted else 'not done'}, {done} offset(s) tried",
+                  flush=True)  # fmt: skip
+    else:
+        progress = Progress(kept, run)  # written at the fit's end: a run refused before that leaves nothing
     model, fit = calibrate(
-        config, train, heldout, no_return_weight=args.no_return_weight, max_false_free_rate=bound,
+        config, train, heldout, no_return_weight=args.no_return_weight, max_false_free_rate=bound, progress=progress,
         on_scene=None if quiet else lambda a, p: print(f"scanned {a} position {p}", flush=True),
         on_trial=None if quiet else lambda k, b, t: print(f"  {k} offset {b:+.2f}: f1_own {t.f1_own:.4f}, "
                                                           f"false_free_rate {t.false_free_rate:.4f}", flush=True),
@@ -112,6 +130,7 @@ def run_calibrate(args: argparse.Namespace) -> int:
         "step_factor": args.step_factor,
     }  # fmt: skip
     write_learned(out, model, sensor=sensor, fit=fit)
+    kept.unlink(missing_ok=True)
     if args.json:
         print_json({"out": str(out), "model": model.to_dict(), "fit": fit})
     else:

@@ -37,7 +37,14 @@ offset of up to +3 left the sonar maps' f1_own, precision and completeness the s
 factor 2 (+4 cost precision, 0.42 to 0.37), and the false-free rate the same (0.0666, yellow 1) at step 1.
 
 The held-out scenes score the per-reading fit (log-loss and the area under the ROC curve per set); the file
-records both lists of scenes, and ``tools/compare_models.py`` measures the maps on the held-out scenes.
+records both lists of scenes, and ``tools/compare_models.py`` measures the maps on the held-out scenes. The
+``f1_own`` and false-free rate the offsets are chosen on are judged against the experiment's visibility masks of
+the time (since visibility format 5, first echoes: :func:`~.visible.first_echoes`), which the file records
+(``fit.visibility``): offsets chosen against other masks are chosen on another F1.
+
+A calibration at the experiment's raster takes tens of CPU minutes (labelling the scenes' readings, then a map
+of each training scene per sensor per offset tried); :class:`Progress` keeps what is done, so that an
+interrupted run goes on where it stopped (``rescuemap calibrate --resume``).
 
 A voxel's ``r`` is its centre's distance for a cone and its centre's projection on the axis for a line (the
 kernel takes the midpoint of the ray's crossing: the two differ by less than half a voxel), clipped into the
@@ -46,9 +53,11 @@ band in Region I as the kernel does.
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -56,28 +65,35 @@ from numpy.typing import NDArray
 from scipy.stats import rankdata
 
 from rescuemap.agent.scan import Scan, build_map
+from rescuemap.atomic import write_text_atomic
 from rescuemap.errors import ConfigError
 from rescuemap.experiment.config import ExperimentConfig
 from rescuemap.experiment.evaluate import truth_metrics
 from rescuemap.experiment.truth import Bounds, Truth
-from rescuemap.experiment.visibility import Visibility
+from rescuemap.experiment.visibility import VISIBILITY_FORMAT, VISIBILITY_VERSION, Visibility
 from rescuemap.experiment.work import make_truth, make_visibility, map_bounds, scan_position, seeded_scan
 from rescuemap.geometry.grid import centers_of
 from rescuemap.mapping.fusion import LogOdds
 from rescuemap.mapping.models import LEARNED_TERMS, Learned
-from rescuemap.mapping.models.learned import features, fit_logistic
+from rescuemap.mapping.models.learned import FORMAT_VERSION, features, fit_logistic
 from rescuemap.mapping.sensor_model import reading_voxels
 from rescuemap.mapping.sensors import ReadingStatus, SensorSpec
 
 __all__ = [
+    "MASKS",
     "MAX_FALSE_FREE_RATE",
     "MAX_OFFSET",
     "OFFSETS",
+    "PROGRESS_FORMAT",
+    "PROGRESS_VERSION",
+    "Progress",
     "Samples",
     "Trial",
     "calibrate",
     "choose_offset",
     "fusion_offsets",
+    "progress_path",
+    "run_settings",
     "scene_samples",
     "search_offset",
 ]
@@ -297,21 +313,34 @@ def search_offset(
 
 def fusion_offsets(
     model: Learned,
-    scenes: Sequence[_Scene],
+    scenes: Sequence[_Scene] | Callable[[], Sequence[_Scene]],
     *,
     max_false_free_rate: float = MAX_FALSE_FREE_RATE,
     on_trial: Callable[[str, float, Trial], None] | None = None,
+    known: Mapping[str, Mapping[float, Trial]] | None = None,
 ) -> tuple[Learned, dict[str, Any]]:
     """``model`` with each beam kind's Region I intercept shifted by the offset whose training maps score the
     best ``f1_own`` with their mean false-free rate within ``max_false_free_rate`` (module doc), and the table
     of what was tried: per kind, the chosen ``offset``, its ``f1_own`` and ``false_free_rate``, the bound and
     whether it was met, and each ``tried`` offset's ``[offset, f1_own, false_free_rate]``. ``on_trial`` hears
-    of each trial as it ends."""
+    of each trial judged as it ends. ``known`` holds trials judged before (per kind, by offset: a run resumed,
+    :class:`Progress`), taken as they are; ``scenes`` may be a function that gives them, called at the first
+    trial not known, so that a resumed run whose trials are all known builds no map at all."""
+    built: list[Sequence[_Scene]] = []
+
+    def training() -> Sequence[_Scene]:
+        if not built:
+            built.append(scenes() if callable(scenes) else scenes)
+        return built[0]
+
     table: dict[str, Any] = {}
     for kind in ("line", "cone"):  # the line first: the cone's bound judges the fused map with it
+        before = (known or {}).get(kind, {})
 
-        def judge(b: float, kind: str = kind, base: Learned = model) -> Trial:
-            t = _trial(_shifted(base, kind, b), kind, scenes, max_false_free_rate)
+        def judge(b: float, kind: str = kind, base: Learned = model, before: Mapping[float, Trial] = before) -> Trial:
+            if b in before:
+                return before[b]
+            t = _trial(_shifted(base, kind, b), kind, training(), max_false_free_rate)
             if on_trial is not None:
                 on_trial(kind, b, t)
             return t
@@ -331,6 +360,127 @@ def fusion_offsets(
     return model, table
 
 
+PROGRESS_FORMAT = "rescuemap-calibrate-progress"
+PROGRESS_VERSION = 1
+#: What the fit table says of the masks the offsets were chosen against (:mod:`~.visibility`).
+MASKS = (
+    "first echoes: the true surface voxels a sensor's first echo at a mapped stop could have come from "
+    "(the sonar's: the voxels its bundle's rays hit within the echo band of the bundle's nearest hit)"
+)
+
+
+def progress_path(out: str | Path) -> Path:
+    """Where a calibration into ``out`` keeps its progress: beside it, ``OUT.progress.json``."""
+    p = Path(out)
+    return p.with_name(p.name + ".progress.json")
+
+
+def _plain(v: Any) -> Any:
+    """``v`` as JSON gives it back (tuples as lists), so that a run's settings compare equal to those read."""
+    return json.loads(json.dumps(v))
+
+
+def _finite(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+
+
+@dataclass
+class Progress:
+    """What an interrupted calibration had done, kept in a small JSON file (:func:`progress_path`) rewritten
+    atomically after each step, so that a run killed at any point goes on from its last step: the fit (the
+    coefficients and scores of the four sets: the scenes' labelling, a third of the run, is not done again)
+    and every fusion trial judged (per beam kind, offset, ``f1_own`` and ``false_free_rate`` as computed, not
+    rounded). A trial costs the training scenes' maps; the search, deterministic, asks for the same offsets in
+    the same order, so a resumed run chooses what an uninterrupted one would.
+
+    ``run`` is what the result depends on (:func:`run_settings`); a file of another run is refused.
+    """
+
+    path: Path
+    run: dict[str, Any]
+    fitted: dict[str, Any] | None = None
+    trials: dict[str, dict[float, Trial]] = field(default_factory=lambda: {"line": {}, "cone": {}})
+
+    @classmethod
+    def load(cls, path: str | Path, run: Mapping[str, Any]) -> Progress:
+        """The progress in ``path``, of the run ``run``.
+
+        Raises:
+            ConfigError: naming the file: it cannot be read, is not a calibration's progress of this version,
+                holds a value out of shape, or is the progress of a run with other settings (naming them).
+        """
+        p = Path(path)
+        try:
+            table = json.loads(p.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+            raise ConfigError(f"{p}: not a calibration's progress ({type(err).__name__}: {err})") from err
+        if not isinstance(table, dict) or table.get("format") != PROGRESS_FORMAT:
+            raise ConfigError(f"{p}: not a calibration's progress (format is not {PROGRESS_FORMAT!r})")
+        if table.get("version") != PROGRESS_VERSION:
+            raise ConfigError(f"{p}: progress version {table.get('version')!r}, this release resumes version "
+                              f"{PROGRESS_VERSION}: start afresh")  # fmt: skip
+        mine, theirs = _plain(dict(run)), table.get("run")
+        if mine != theirs:
+            keys = sorted(set(mine) | set(theirs if isinstance(theirs, dict) else {}))
+            differ = [k for k in keys if not isinstance(theirs, dict) or mine.get(k) != theirs.get(k)]
+            raise ConfigError(f"{p}: the progress of a calibration with other settings ({', '.join(differ)} "
+                              "differ): it cannot be resumed with these")  # fmt: skip
+        fitted = table.get("fit")
+        if fitted is not None:
+            coefs = fitted.get("coefficients") if isinstance(fitted, dict) else None
+            ok = isinstance(coefs, dict) and isinstance(fitted.get("scores"), dict) and all(
+                isinstance(coefs.get(f), list) and len(coefs[f]) == LEARNED_TERMS and all(map(_finite, coefs[f]))
+                for f in _FIELDS.values()
+            )  # fmt: skip
+            if not ok:
+                raise ConfigError(f"{p}: its 'fit' must hold 'coefficients' ({LEARNED_TERMS} finite numbers for "
+                                  f"each of {', '.join(_FIELDS.values())}) and 'scores'")  # fmt: skip
+        trials: dict[str, dict[float, Trial]] = {"line": {}, "cone": {}}
+        recorded = table.get("trials", {})
+        for kind in trials:
+            rows = recorded.get(kind, []) if isinstance(recorded, dict) else None
+            if not isinstance(rows, list):
+                raise ConfigError(f"{p}: trials.{kind} must be a list of [offset, f1_own, false_free_rate]")
+            for row in rows:
+                if not (isinstance(row, list) and len(row) == 3 and all(map(_finite, row))):
+                    raise ConfigError(f"{p}: trials.{kind} holds {row!r}, not [offset, f1_own, false_free_rate]")
+                trials[kind][float(row[0])] = Trial(float(row[1]), float(row[2]))
+        return cls(p, dict(mine), fitted, trials)
+
+    def save(self) -> None:
+        """Write the progress, atomically (a kill leaves the previous step's file)."""
+        table = {"format": PROGRESS_FORMAT, "version": PROGRESS_VERSION, "run": _plain(self.run), "fit": self.fitted,
+                 "trials": {k: [[b, t.f1_own, t.false_free_rate] for b, t in v.items()]
+                            for k, v in self.trials.items()}}  # fmt: skip
+        write_text_atomic(self.path, json.dumps(table, indent=1) + "\n")
+
+    def record_fit(self, coefficients: Mapping[str, Sequence[float]], scores: Mapping[str, Any]) -> None:
+        self.fitted = {"coefficients": {k: list(v) for k, v in coefficients.items()}, "scores": _plain(scores)}
+        self.save()
+
+    def record_trial(self, kind: str, offset: float, trial: Trial) -> None:
+        self.trials[kind][offset] = trial
+        self.save()
+
+
+def run_settings(
+    config: ExperimentConfig,
+    train: Sequence[tuple[str, str]],
+    heldout: Sequence[tuple[str, str]],
+    *,
+    no_return_weight: float,
+    max_false_free_rate: float,
+) -> dict[str, Any]:
+    """What a calibration's result depends on: its configuration, scenes, no-return weight and bound, and the
+    versions of the labels' and masks' rules (a progress file of an older rule is not resumed)."""
+    out: dict[str, Any] = _plain({
+        "config": config.to_dict(), "train": list(train), "heldout": list(heldout),
+        "no_return_weight": no_return_weight, "max_false_free_rate": max_false_free_rate,
+        "model_format": FORMAT_VERSION, "visibility_version": VISIBILITY_VERSION, "per_reading": PER_READING,
+    })  # fmt: skip
+    return out
+
+
 def calibrate(
     config: ExperimentConfig,
     train: Sequence[tuple[str, str]],
@@ -340,11 +490,14 @@ def calibrate(
     max_false_free_rate: float = MAX_FALSE_FREE_RATE,
     on_scene: Callable[[str, str], None] | None = None,
     on_trial: Callable[[str, float, Trial], None] | None = None,
+    progress: Progress | None = None,
 ) -> tuple[Learned, dict[str, Any]]:
     """Fit a learned model on the scenes ``train`` ((arena, position) pairs) of ``config``'s sensors, grid, raster
     and noise, calibrate it for fusion on the same scenes (each training map's false-free rate within
     ``max_false_free_rate``), and score the per-reading fit on ``heldout``. Returns the model and the ``fit``
     table of its file. ``on_scene`` hears of each scene scanned, ``on_trial`` of each offset tried.
+    ``progress`` (of this run: :func:`run_settings`) is given what is done as it is done, and what it holds
+    already is not done again (:class:`Progress`).
 
     Raises:
         ConfigError: no training scene, a scene shared by both lists, an unknown arena or position, or a set
@@ -354,31 +507,59 @@ def calibrate(
         raise ConfigError("calibration needs at least one training scene")
     if set(train) & set(heldout):
         raise ConfigError(f"scenes both trained on and held out: {sorted(set(train) & set(heldout))}")
-    samples = {"train": Samples.empty(), "heldout": Samples.empty()}
     truths: dict[str, Truth] = {}
-    scenes: list[_Scene] = []
-    for part, names in (("train", train), ("heldout", heldout)):
-        for arena, position in names:
-            cfg = replace(config, arena=arena)
-            if arena not in truths:
-                truths[arena] = make_truth(cfg)
-            scan = scan_position(cfg, position)
-            scene_samples(cfg, scan, truths[arena], samples[part])
-            if part == "train":
-                vis = make_visibility(cfg, scan, truths[arena])
-                scenes.append(_Scene(cfg, seeded_scan(cfg, scan, 0), vis, truths[arena], map_bounds(cfg)))
+    scans: dict[tuple[str, str], Scan] = {}
+
+    def scanned(arena: str, position: str) -> tuple[ExperimentConfig, Scan, Truth]:
+        cfg = replace(config, arena=arena)
+        if arena not in truths:
+            truths[arena] = make_truth(cfg)
+        if (arena, position) not in scans:
+            scans[arena, position] = scan_position(cfg, position)
             if on_scene is not None:
                 on_scene(arena, position)
+        return cfg, scans[arena, position], truths[arena]
+
     coefs: dict[str, tuple[float, ...]] = {}
     scores: dict[str, Any] = {}
-    for key in SETS:
-        X, y = samples["train"].stacked(key)
-        c = _fit(X, y, key)
-        coefs[_FIELDS[key]] = tuple(float(v) for v in c)
-        Xh, yh = samples["heldout"].stacked(key)
-        scores[_FIELDS[key]] = {"train": _scores(c, X, y), "heldout": _scores(c, Xh, yh)}
+    if progress is not None and progress.fitted is not None:
+        coefs = {f: tuple(v) for f, v in progress.fitted["coefficients"].items()}
+        scores = progress.fitted["scores"]
+    else:
+        samples = {"train": Samples.empty(), "heldout": Samples.empty()}
+        for part, names in (("train", train), ("heldout", heldout)):
+            for arena, position in names:
+                cfg, scan, truth = scanned(arena, position)
+                scene_samples(cfg, scan, truth, samples[part])
+                if part == "heldout":
+                    del scans[arena, position]  # only the training scenes' scans are mapped
+        for key in SETS:
+            X, y = samples["train"].stacked(key)
+            c = _fit(X, y, key)
+            coefs[_FIELDS[key]] = tuple(float(v) for v in c)
+            Xh, yh = samples["heldout"].stacked(key)
+            scores[_FIELDS[key]] = {"train": _scores(c, X, y), "heldout": _scores(c, Xh, yh)}
+        del samples
+        if progress is not None:
+            progress.record_fit(coefs, scores)
+
+    def scenes() -> list[_Scene]:
+        out = []
+        for arena, position in train:
+            cfg, scan, truth = scanned(arena, position)
+            vis = make_visibility(cfg, scan, truth)
+            out.append(_Scene(cfg, seeded_scan(cfg, scan, 0), vis, truth, map_bounds(cfg)))
+        return out
+
+    def heard(kind: str, b: float, t: Trial) -> None:
+        if progress is not None:
+            progress.record_trial(kind, b, t)
+        if on_trial is not None:
+            on_trial(kind, b, t)
+
     model, fusion = fusion_offsets(Learned(no_return_weight=no_return_weight, **coefs), scenes,
-                                   max_false_free_rate=max_false_free_rate, on_trial=on_trial)  # fmt: skip
+                                   max_false_free_rate=max_false_free_rate, on_trial=heard,
+                                   known=None if progress is None else progress.trials)  # fmt: skip
     rounded: dict[str, Any] = {f: tuple(round(v, 6) for v in getattr(model, f)) for f in _FIELDS.values()}
     model = replace(model, **rounded)
     fit = {
@@ -390,5 +571,6 @@ def calibrate(
         "scan_step_rad": config.scan.step_rad,
         "scores": scores,
         "fusion": fusion,
+        "visibility": {"format": VISIBILITY_FORMAT, "version": VISIBILITY_VERSION, "masks": MASKS},
     }
     return model, fit

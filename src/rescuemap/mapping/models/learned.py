@@ -24,10 +24,13 @@ The fitted model ships as a small JSON file, ``learned_default.json`` beside thi
 sets and ``no_return_weight``, as :meth:`Learned.to_dict`), ``sensor`` (what it was fitted for) and ``fit``
 (where: training and held-out scenes, samples, held-out scores, and ``fusion``: the offsets fusion calibration
 chose, per beam kind, with the training maps' worst ``false_free_rate`` there and the bound it was chosen
-under, ``max_false_free_rate``). :func:`read_learned` checks every field it uses; :func:`write_learned` writes
-atomically. ``rescuemap calibrate`` refits it for another sensor. Version 2 files (offsets chosen on F1 alone,
-no false-free bound) are read as they are: their model is of the same form. Version 1 files (fitted with
-balanced classes, no fusion calibration) are refused: refit them.
+under, ``max_false_free_rate``), and ``visibility``: the masks the offsets' F1 and false-free rate were judged
+against (the experiment's visibility ``format``, ``version`` and what its ``masks`` are). :func:`read_learned`
+checks every field it uses; :func:`write_learned` writes atomically. ``rescuemap calibrate`` refits it for
+another sensor. Versions 2 (offsets chosen on F1 alone, no false-free bound) and 3 (no record of the masks:
+they were visibility version 4's, every voxel a ray of the sonar's bundle hit) are read as they are: their
+model is of the same form. Version 1 files (fitted with balanced classes, no fusion calibration) are refused:
+refit them.
 """
 
 from __future__ import annotations
@@ -59,9 +62,10 @@ __all__ = [
 ]
 
 FORMAT_NAME = "rescuemap-learned-model"
-FORMAT_VERSION = 3
-#: Version 2 lacks the fusion calibration's false-free figures (module doc).
-READABLE_VERSIONS = (2, 3)
+FORMAT_VERSION = 4
+#: Version 2 lacks the fusion calibration's false-free figures, version 3 the masks it was judged against
+#: (module doc).
+READABLE_VERSIONS = (2, 3, 4)
 #: The file shipped in the package.
 SHIPPED = Path(__file__).with_name("learned_default.json")
 
@@ -148,7 +152,8 @@ def read_learned(path: str | os.PathLike[str]) -> tuple[Learned, dict[str, Any]]
         MapFormatError: naming the file: it cannot be read, is not JSON, is of another format or version, its
             coefficients are not four sets of :data:`~rescuemap.mapping.models.LEARNED_TERMS` finite numbers, or
             it does not record its fusion calibration (``fit.fusion``: per beam kind a finite ``offset``, and
-            from version 3 its ``false_free_rate`` and ``max_false_free_rate``).
+            from version 3 its ``false_free_rate`` and ``max_false_free_rate``) or, from version 4, the masks
+            it was judged against (``fit.visibility``).
     """
     p = Path(path)
     try:
@@ -159,8 +164,8 @@ def read_learned(path: str | os.PathLike[str]) -> tuple[Learned, dict[str, Any]]
         raise _bad(p, f"format is not {FORMAT_NAME!r}")
     version = table.get("version")
     if version not in READABLE_VERSIONS or isinstance(version, bool):
-        raise _bad(p, f"version {version!r}, this release reads {' and '.join(map(str, READABLE_VERSIONS))}; "
-                   "refit it with rescuemap calibrate")  # fmt: skip
+        known = ", ".join(map(str, READABLE_VERSIONS[:-1])) + f" and {READABLE_VERSIONS[-1]}"
+        raise _bad(p, f"version {version!r}, this release reads {known}; refit it with rescuemap calibrate")
     model = table.get("model")
     if not isinstance(model, dict) or model.get("name") != "learned":
         raise _bad(p, "its 'model' is not a learned model's table")
@@ -178,6 +183,13 @@ def read_learned(path: str | os.PathLike[str]) -> tuple[Learned, dict[str, Any]]
             v = entry.get(field) if isinstance(entry, dict) else None
             if not (isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)):
                 raise _bad(p, f"fit.fusion.{kind}.{field} must be a finite number (the fusion calibration), got {v!r}")
+    if version >= 4:
+        vis = table["fit"].get("visibility")
+        ok = isinstance(vis, dict) and isinstance(vis.get("format"), str) and isinstance(vis.get("masks"), str)
+        v = vis.get("version") if isinstance(vis, dict) else None
+        if not (ok and isinstance(v, int) and not isinstance(v, bool) and v >= 1):
+            raise _bad(p, f"fit.visibility must name the masks it was calibrated against (a 'format', a 'version' "
+                       f">= 1 and its 'masks'), got {vis!r}")  # fmt: skip
     try:
         learned = model_from_dict(model)
     except ConfigError as err:
