@@ -224,22 +224,22 @@ def summarise(path: Path, heldout_only: bool, variants: list[str]) -> None:
         _targets(rows, candidate)
 
 
-def _per_cell(rows: list[dict[str, Any]], value: Value, candidate: str) -> None:
-    """The issue's target, cell by cell: ``candidate`` against each rival in every arena x position x sensor
-    cell, paired over the seeds, the claim holding where the interval lies above zero."""
+def _per_cell(rows: list[dict[str, Any]], value: Value, candidate: str, rivals: tuple[str, ...] = RIVALS) -> None:
+    """The issue's target, cell by cell: ``candidate`` against each of ``rivals`` in every arena x position x
+    sensor cell, paired over the seeds, the claim holding where the interval lies above zero."""
     cells = sorted({(r["arena"], r["position"], r["sensor"]) for r in rows if r["variant"] == candidate})
     if not cells:
         return
     print(f"\n{candidate} against its rivals per arena x position x sensor cell (paired over seeds, 95 % bootstrap):")
     print(f"| arena | position | sensor | seeds | {candidate} F1 own | " + " | ".join(
-        f"F1 own − {r} | F1 − {r}" for r in RIVALS) + " |")  # fmt: skip
-    print("|---|---|---|---|---|" + "---|---|" * len(RIVALS))
-    held = {(rival, k): 0 for rival in RIVALS for k in ("f1_own", "f1")}
+        f"F1 own − {r} | F1 − {r}" for r in rivals) + " |")  # fmt: skip
+    print("|---|---|---|---|---|" + "---|---|" * len(rivals))
+    held = {(rival, k): 0 for rival in rivals for k in ("f1_own", "f1")}
     for arena, position, sensor in cells:
         seeds = sorted(s for (a, p, s, se, v) in value if (a, p, se, v) == (arena, position, sensor, candidate))
         mine = [value[arena, position, s, sensor, candidate] for s in seeds]
         out = []
-        for rival in RIVALS:
+        for rival in rivals:
             theirs = [value.get((arena, position, s, sensor, rival)) for s in seeds]
             for k in ("f1_own", "f1"):
                 if any(t is None for t in theirs):

@@ -5,10 +5,10 @@ For each sensor, the mean of each metric over the held-out arena x position x se
 and the paired differences learned − default and learned − dumb with their 95 % bootstrap intervals
 (:func:`~rescuemap.experiment.stats.paired`; the difference is learned − rival for every metric, so for
 ``false_free_rate`` a negative one is the better); then, from ``compare_models.py`` itself, the learned model
-against ``dumb`` and ``constant`` per arena x position x sensor cell (paired over the seeds, ✓ where the interval
-lies above zero) and against issue 15's targets per arena::
+against the default, ``dumb`` and ``constant`` per arena x position x sensor cell (paired over the seeds, ✓ where
+the interval lies above zero) and against issue 15's targets per arena (its false-free rate per arena too)::
 
-    python tools/compare_models.py --out models.jsonl --step-factor 1 --seeds 3 \\
+    python tools/compare_models.py --out models.jsonl --step-factor 1 --seeds 5 \\
         --variants logodds_learned,default,dumb,constant --arenas red   # and yellow,orange --positions 3
     python tools/learned_vs_default.py models.jsonl
 """
@@ -25,6 +25,8 @@ from rescuemap.experiment.stats import paired
 
 LEARNED = "logodds_learned"
 RIVALS = ("default", "dumb")
+#: Those it is checked against cell by cell: the issue's rivals of a default, and the default it would replace.
+CELL_RIVALS = ("default", "dumb", "constant")
 METRICS = ("f1_own", "precision_own", "completeness_own", "pr_auc_own", "f1", "precision", "completeness", "pr_auc",
            "false_free_rate")  # fmt: skip
 
@@ -51,7 +53,7 @@ def main(path: Path) -> None:
                 means.append(f"{np.nanmean(b):.4f}")
                 diffs.append(f"{d.mean:+.4f} [{d.lo:+.4f}, {d.hi:+.4f}]")
             print(f"| {sensor} | {len(full)} | {k} | {np.nanmean(a):.4f} | {' | '.join(means)} | {' | '.join(diffs)} |")
-    _per_cell(rows, value, LEARNED)
+    _per_cell(rows, value, LEARNED, CELL_RIVALS)
     _targets(rows, LEARNED)
 
 

@@ -50,8 +50,11 @@ def test_the_paired_differences_over_the_heldout_cells(tmp_path: Path, capsys: p
     )
     ffr = next(line for line in lines if line.startswith("| sonar | 2 | false_free_rate |"))
     assert "| +0.0020 [+0.0020, +0.0020] | +0.0020 [+0.0020, +0.0020] |" in ffr  # learned − rival: higher is worse
-    # the per-cell verdict against dumb and constant, over the two held-out seeds, and the targets
+    # the per-cell verdict against the default, dumb and constant, over the two held-out seeds, and the targets
     cell = next(line for line in lines if line.startswith("| red | 1 | sonar | 2 |"))
-    assert cell.startswith("| red | 1 | sonar | 2 | 0.600 | +0.1250 [") and cell.count("✓") >= 1
-    assert "logodds_learned beats dumb in f1_own with the interval above zero in 1 of 1 cells" in lines
+    assert cell.startswith("| red | 1 | sonar | 2 | 0.600 | +0.2000 [+0.1000, +0.3000] ✓ | +0.0000 [") and (
+        "| +0.1250 [+0.0500, +0.2000] ✓ |" in cell
+    )
+    for rival in ("default", "dumb", "constant"):
+        assert f"logodds_learned beats {rival} in f1_own with the interval above zero in 1 of 1 cells" in lines
     assert any(line.startswith("| red | sonar | 2 |") and line.endswith("| met |") for line in lines)
