@@ -12,6 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rescuemap.errors import ConfigError, MapFormatError
+from rescuemap.experiment.visibility import VISIBILITY_VERSION
 from rescuemap.mapping.models import Learned, resolve_model
 from rescuemap.mapping.models.learned import (
     FORMAT_NAME,
@@ -172,7 +173,9 @@ def test_versions_2_and_3_are_read_without_what_they_did_not_record(tmp_path: Pa
 
 def test_the_shipped_calibration_met_its_false_free_bound_at_the_experiments_raster() -> None:
     _, table = read_learned(SHIPPED)
-    assert table["version"] == FORMAT_VERSION == 3 and table["sensor"]["step_factor"] == 1.0
+    assert table["version"] == FORMAT_VERSION == 4 and table["sensor"]["step_factor"] == 1.0
+    # chosen against the experiment's masks of today (first echoes): refit it when they change
+    assert table["fit"]["visibility"]["version"] == VISIBILITY_VERSION == 5
     for kind in ("cone", "line"):
         f = table["fit"]["fusion"][kind]
         assert f["bound_met"] and f["false_free_rate"] <= f["max_false_free_rate"] == 0.01
