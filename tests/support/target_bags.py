@@ -33,7 +33,7 @@ from scipy.spatial import cKDTree
 
 from rescuemap.arenas.synthetic import BoxRoom, raster_angles
 from rescuemap.geometry.frames import PtzGeometry, pose_to_transform, sensor2world
-from rescuemap.io.bags import open_bag, write_readings_bag
+from rescuemap.io.bags import Storage, open_bag, write_readings_bag
 from rescuemap.mapping.readings import ReadingBatch
 from rescuemap.mapping.sensors import IR, SONAR, SensorSpec
 
@@ -156,11 +156,15 @@ def ptz_room_bag(
     beam_deg: float = 5.0,
     step_deg: float = 2.5,
     base_xy_yaw: tuple[float, float, float] = (1.0, 1.2, 0.3),
+    ptz: PtzGeometry | None = None,
+    storage: Storage = "sqlite3",
+    fixed_frame: str = "world",
 ) -> TargetBag:
-    """Bag A at ``path`` (a ROS 2 folder): a PTZ raster of ``step_deg`` from one base pose, ideal readings."""
+    """Bag A at ``path`` (a ROS 2 folder, or a ROS 1 file with ``storage="ros1"``): a PTZ raster of ``step_deg``
+    over ``ptz``'s limits from one base pose, ideal readings, the robot's tree under ``fixed_frame``."""
     room = room or BoxRoom()
     sonar = SensorSpec("sonar", "cone", half_angle_rad=math.radians(beam_deg) / 2, mount_xyz_m=SONAR.mount_xyz_m)
-    ptz = PtzGeometry()
+    ptz = ptz or PtzGeometry()
     angles = raster_angles(math.radians(step_deg), ptz)
     base = pose_to_transform(base_xy_yaw[0], base_xy_yaw[1], 0.0, yaw=base_xy_yaw[2])
     n = len(angles)
@@ -172,7 +176,7 @@ def ptz_room_bag(
         hits.append(hit)
         batches.append(ReadingBatch(spec.name, stamps, dist, poses, np.repeat(base[None], n, axis=0),
                                     angles[:, 0], angles[:, 1]))  # fmt: skip
-    write_readings_bag(path, batches, specs={"sonar": sonar, "ir": IR}, ptz=ptz)
+    write_readings_bag(path, batches, specs={"sonar": sonar, "ir": IR}, ptz=ptz, storage=storage, fixed_frame=fixed_frame)
     h = np.concatenate(hits)
     return TargetBag(path, surface_points(room), h[np.isfinite(h[:, 0])], 2 * n, 0)
 
