@@ -21,6 +21,7 @@ from rescuemap.analysis.projection import Grid2D
 from rescuemap.checks import check_array
 from rescuemap.errors import ArrayError, BagError
 
+from .bags.read import unreadable_bag
 from .bags.write import Storage, open_bag
 from .nav2 import OCCUPANCY_GRID_TYPE, occupancy_grid_message
 
@@ -117,5 +118,5 @@ def read_pointcloud2_bag(path: str | os.PathLike[str], topic: str | None = None)
                 msg: Any = reader.deserialize(raw, conn.msgtype)
                 out.append((msg.header.frame_id, msg))
     except Exception as err:
-        raise BagError(f"{p}: cannot read the bag ({type(err).__name__}: {err})") from err
+        raise BagError(unreadable_bag(p, err)) from err
     return out

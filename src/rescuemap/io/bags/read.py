@@ -31,7 +31,7 @@ from .decode import (
 )
 from .tf import TfBuffer, normalize_frame
 
-__all__ = ["BagContents", "RangeStream", "read_bag"]
+__all__ = ["BagContents", "RangeStream", "read_bag", "unreadable_bag"]
 
 _F64 = NDArray[np.float64]
 
@@ -132,6 +132,20 @@ def _storage_of(path: Path) -> str:
     return "sqlite3"
 
 
+def unreadable_bag(path: Path, err: Exception) -> str:
+    """The one line that says why the bag at ``path`` could not be read.
+
+    The readers' own errors say what they found (their messages may span lines: a YAML parser's points at the
+    column); Python's built-in ones from inside a reader (an ``AssertionError`` with no text, a ``KeyError`` of a
+    connection id read from flipped bytes) only say that the bytes are not what the format promised.
+    """
+    detail = " ".join(str(err).split())
+    name = type(err).__name__
+    if type(err).__module__ in ("builtins", "struct") and not isinstance(err, OSError):
+        return f"{path}: cannot read the bag (truncated or corrupt: {name}{': ' + detail if detail else ''})"
+    return f"{path}: cannot read the bag ({name}: {detail})"
+
+
 def read_bag(
     path: str | os.PathLike[str],
     *,
@@ -198,7 +212,7 @@ def read_bag(
     except BagError:
         raise
     except Exception as err:  # rosbags, sqlite/apsw, lz4, zstd raise many types for a damaged bag: one error here
-        raise BagError(f"{p}: cannot read the bag ({type(err).__name__}: {err})") from err
+        raise BagError(unreadable_bag(p, err)) from err
     # Decoding happens outside that net: a bad message is counted, anything else is a bug and says so.
     tf_rows, tf_bad = _decode_tf_messages(tf_raws, tf_static, tf_types, decode)
     layout = _range_layout(decode.typestore, ros1=decode.ros1)
