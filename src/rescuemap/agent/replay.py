@@ -129,8 +129,17 @@ def map_bag(
                             max_reading_voxels=max_reading_voxels)  # fmt: skip
     frames = sorted({f for s in contents.ranges.values() for f in s.frame_ids})
     tf = contents.tf
-    target = pick_fixed_frame(tf, frames, fixed_frame) if frames else normalize_frame(fixed_frame or "world")
     ordered = _topic_order(contents, kinds)
+    if tf.frames:
+        # A frame missing from the tree is named with the messages that carry it: one wrong frame_id among
+        # thousands is found by its topic and position, not by searching the bag.
+        for topic in ordered:
+            s = contents.ranges[topic]
+            for k, fid in enumerate(s.frame_ids):
+                mine = np.flatnonzero(s.frame_index == k)
+                tf.root_of(fid, f" (the sensor frame of {mine.size} of {len(s)} messages on {topic}, the first "
+                                f"message {int(s.index[mine[0]])})")  # fmt: skip
+    target = pick_fixed_frame(tf, frames, fixed_frame) if frames else normalize_frame(fixed_frame or "world")
     # Check every chain first: nothing is fused from a bag that cannot be mapped whole.
     for topic in ordered:
         for fid in contents.ranges[topic].frame_ids:

@@ -24,6 +24,7 @@ from ._common import print_json, progress, raster_args, scan_config
 
 if TYPE_CHECKING:  # the command line starts fast: the mapping stack is imported when a command runs
     from rescuemap.agent.replay import MapBagReport
+    from rescuemap.io.bags import BagContents
     from rescuemap.mapping.voxelmap import VoxelMap
 
 __all__ = ["register"]
@@ -148,6 +149,34 @@ def _new_map(args: argparse.Namespace) -> VoxelMap:
     return VoxelMap(args.resolution, args.method or chosen.method, model=args.model or chosen.model)
 
 
+def _refuse_a_robot_that_never_moves(contents: BagContents) -> None:
+    """Refuse a bag whose sensor frames reach the root of their tf tree through static transforms only.
+
+    That is what a recording without its ``/tf`` looks like (``ros2 bag record`` of the sensors and
+    ``/tf_static``): the mounts make a tree whose root is a frame of the robot, and every reading would be fused
+    at one pose, a map of nothing, written without a word. A sensor that truly stands still is mapped with
+    ``--fixed-frame``, which skips this check.
+
+    Raises:
+        BagError: every sensor frame's chain to the root is static, naming the root and the way out.
+    """
+    import numpy as np
+
+    from rescuemap.agent.stream import pick_fixed_frame
+
+    frames = sorted({f for s in contents.ranges.values() for f in s.frame_ids})
+    try:
+        root = pick_fixed_frame(contents.tf, frames, None)
+    except BagError:
+        return  # map_bag says what is wrong with the frames, topic by topic
+    always = np.iinfo(np.int64).max
+    if frames and all(contents.tf.latest_common_time(root, f) == always for f in frames):
+        why = "the bag has no /tf topic" if "/tf" not in contents.topics else "/tf moves none of them"
+        raise BagError(f"the sensor frames ({', '.join(frames)}) reach {root!r}, the root of their tf tree, by "
+                       f"static transforms only ({why}): every reading would be mapped at one pose; give "
+                       f"--fixed-frame {root} to map a sensor that does not move")  # fmt: skip
+
+
 def run_map_bag(args: argparse.Namespace) -> int:
     """Entry point of ``rescuemap map-bag``.
 
@@ -189,10 +218,16 @@ def run_map_bag(args: argparse.Namespace) -> int:
         listed = ", ".join(f"{t} ({ty})" for t, ty in sorted(contents.topics.items())) or "none"
         raise BagError(f"{args.bag}: no sensor_msgs/Range topics (topics: {listed})")
     n = sum(len(s) for s in contents.ranges.values())
-    with progress(n, "fusing", disable=quiet) as fbar:
-        report = map_bag(contents, vmap, kinds=kinds, fixed_frame=args.fixed_frame, reorder=args.reorder,
-                         order=args.order, variance_sigmas=args.variance_sigmas, progress=fbar.update,
-                         max_range_m=max_range, max_error_m=max_error, max_reading_voxels=max_voxels)  # fmt: skip
+    try:
+        if args.fixed_frame is None:
+            _refuse_a_robot_that_never_moves(contents)
+        with progress(n, "fusing", disable=quiet) as fbar:
+            report = map_bag(contents, vmap, kinds=kinds, fixed_frame=args.fixed_frame, reorder=args.reorder,
+                             order=args.order, variance_sigmas=args.variance_sigmas, progress=fbar.update,
+                             max_range_m=max_range, max_error_m=max_error,
+                             max_reading_voxels=max_voxels)  # fmt: skip
+    except BagError as err:  # the bag's own faults (frames, tf) name the bag, as its reading errors do
+        raise BagError(f"{args.bag}: {err}") from err
     if report.fused == 0:
         raise BagError(f"{args.bag}: no reading could be fused (skipped: {report.skipped or 'none'}); no map written")
     vmap.metadata.update({"source": "map-bag", "bag": report.bag, "fixed_frame": report.fixed_frame,

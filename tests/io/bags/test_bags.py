@@ -138,8 +138,9 @@ def sonar_row(stamp: int, value: float = 1.0, **kw: float) -> tuple:
 
 def test_missing_transforms_name_the_frames_and_list_those_present(tmp_path: Path) -> None:
     path = write_bag(tmp_path / "b", [sonar_row(T0)], BASE_TF)
-    with pytest.raises(BagError, match=r"frame 'sonar' \(the sensor frame\) is not in the tf tree \(frames present in "
-                       r"/tf and /tf_static: base_link, world\)"):  # fmt: skip
+    with pytest.raises(BagError, match=r"frame 'sonar' \(the sensor frame of 1 of 1 messages on /sonar, the first "
+                       r"message 0\) is not in the tf tree \(frames present in /tf and /tf_static: base_link, "
+                       r"world\)"):  # fmt: skip
         map_bag(read_bag(path), VoxelMap(RES))
     path = write_bag(tmp_path / "c", [sonar_row(T0)], [])
     with pytest.raises(BagError, match="no transforms on /tf or /tf_static: the sensor poses are unknown"):

@@ -83,7 +83,9 @@ def test_map_bag_json_and_topic_choice(scan_bag: Path, tmp_path: Path, capsys: p
 def test_map_bag_errors_write_nothing(scan_bag: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "m.npz"
     assert main(["map-bag", str(scan_bag), "--out", str(out), "--fixed-frame", "odom"]) == 1
-    assert "rescuemap: error: frame 'odom' (the fixed frame) is not in the tf tree" in capsys.readouterr().err
+    assert (
+        f"rescuemap: error: {scan_bag}: frame 'odom' (the fixed frame) is not in the tf tree" in capsys.readouterr().err
+    )
     assert main(["map-bag", str(scan_bag), "--out", str(out), "--sonar-topic", "/ir", "--ir-topic", "/ir"]) == 1
     assert "given as both --sonar-topic and --ir-topic" in capsys.readouterr().err
     assert main(["map-bag", str(tmp_path / "nothing"), "--out", str(out)]) == 1
