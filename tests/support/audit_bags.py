@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import itertools
 import math
 import sys
 import tempfile
@@ -83,7 +84,7 @@ def _pose_table(waypoints: _F64, speed: float, turn_rate: float) -> tuple[_F64, 
     heading = math.atan2(*(waypoints[1] - waypoints[0])[::-1])
     poses.append((*waypoints[0], heading))
     t = 0.0
-    for a, b in zip(waypoints[:-1], waypoints[1:], strict=True):
+    for a, b in itertools.pairwise(waypoints):
         want = math.atan2(b[1] - a[1], b[0] - a[0])
         turn = (want - heading + math.pi) % (2 * math.pi) - math.pi
         if abs(turn) > 1e-9:
@@ -162,12 +163,14 @@ def ring_bag(
     odom2map = invert_transform(map2odom)
     hits, n_miss = [], 0
     rows: list[tuple[int, str, SensorSpec, float]] = []
+    truth: dict[str, tuple[NDArray[np.int64], _F64]] = {}
     for spec, yaw, ph in zip(specs, yaws, phase, strict=True):
         t = t_cycle + ph
         xyw = _poses_at(times, table, t)
         base = np.stack([pose_to_transform(x, y, 0.0, yaw=w) for x, y, w in xyw])
         mount = pose_to_transform(*spec.mount_xyz_m, yaw=yaw)
         dist, hit = first_echoes(room, spec, base @ mount, floor_echoes=spec.kind == "line")
+        truth[spec.name.lstrip("/")] = (np.round((T0_S + t) * 1e9).astype(np.int64), base @ mount)
         noisy = dist + rng.normal(0.0, noise, dist.shape) * dist
         miss = rng.random(dist.shape) < miss_rate
         n_miss += int(miss.sum())
@@ -212,7 +215,7 @@ def ring_bag(
                 msg = range_msg(bw, stamp, spec.name, rad, 2 * spec.half_angle_rad, 0.0, spec.max_range_m, value)
                 bw.write(topic, "sensor_msgs/msg/Range", msg, log_ns)
     h = np.concatenate(hits)
-    return TargetBag(path, surface_points(room), h[np.isfinite(h[:, 0])], len(rows), n_miss)
+    return TargetBag(path, surface_points(room), h[np.isfinite(h[:, 0])], len(rows), n_miss, truth)
 
 
 def _quat(T: _F64) -> tuple[float, float, float, float]:

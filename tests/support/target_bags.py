@@ -23,7 +23,7 @@ true surface (precision) and the share of the true hit points within ``tol_m`` o
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -56,13 +56,15 @@ _RING_STEP_RAD = math.radians(1.0)
 
 @dataclass(frozen=True)
 class TargetBag:
-    """A bag on disk and its truth: ``surfaces`` (m, 3) and ``hits`` (h, 3), metres in the bag's fixed frame."""
+    """A bag on disk and its truth: ``surfaces`` (m, 3) and ``hits`` (h, 3), metres in the bag's fixed frame;
+    ``poses`` maps a sensor frame to the stamps (n,) ns of its readings and its true poses (n, 4, 4) then."""
 
     path: Path
     surfaces: NDArray[np.float64]
     hits: NDArray[np.float64]
     readings: int
     misses: int
+    poses: dict[str, tuple[NDArray[np.int64], NDArray[np.float64]]] = field(default_factory=dict)
 
 
 def _beam_dirs(spec: SensorSpec) -> NDArray[np.float64]:
@@ -169,16 +171,19 @@ def ptz_room_bag(
     base = pose_to_transform(base_xy_yaw[0], base_xy_yaw[1], 0.0, yaw=base_xy_yaw[2])
     n = len(angles)
     stamps = T0_S + 0.05 * np.arange(1, n + 1)
-    batches, hits = [], []
+    batches, hits, truth = [], [], {}
     for spec in (sonar, IR):
         poses = sensor2world(base, angles[:, 0], angles[:, 1], spec.mount_xyz_m, ptz)
         dist, hit = first_echoes(room, spec, poses)
         hits.append(hit)
+        truth[spec.name] = (np.round(stamps * 1e9).astype(np.int64), poses)
         batches.append(ReadingBatch(spec.name, stamps, dist, poses, np.repeat(base[None], n, axis=0),
                                     angles[:, 0], angles[:, 1]))  # fmt: skip
-    write_readings_bag(path, batches, specs={"sonar": sonar, "ir": IR}, ptz=ptz, storage=storage, fixed_frame=fixed_frame)
+    write_readings_bag(
+        path, batches, specs={"sonar": sonar, "ir": IR}, ptz=ptz, storage=storage, fixed_frame=fixed_frame
+    )
     h = np.concatenate(hits)
-    return TargetBag(path, surface_points(room), h[np.isfinite(h[:, 0])], 2 * n, 0)
+    return TargetBag(path, surface_points(room), h[np.isfinite(h[:, 0])], 2 * n, 0, truth)
 
 
 def corridor_room(width_m: float = 1.5, legs_m: tuple[float, float] = (6.0, 5.0), height_m: float = 1.2) -> BoxRoom:
