@@ -139,13 +139,16 @@ def ring_bag(
     storage: Storage = "ros1",
     log_delay_s: float = 0.0,
     one_sonar_topic: bool = False,
+    burst: bool = False,
 ) -> TargetBag:
     """Kind B generalised (see the module's docstring) at ``path``; the sonars get no echo from floor or ceiling.
 
     ``miss_value`` is what a specular miss reads (None: the max range; ``math.inf``: REP 117's no return).
     ``log_delay_s`` > 0 logs each message up to that late (a delay of each topic's own plus a little jitter, so
     the bag's order differs from the stamps' across topics). ``one_sonar_topic`` publishes the whole ring on
-    ``/sonar`` (frames telling the sonars apart), as many ring drivers do.
+    ``/sonar`` (frames telling the sonars apart), as many ring drivers do. ``burst`` fires the ring interleaved
+    (the even sonars, then the odd ones, so that neighbours do not hear each other) and publishes each cycle's
+    readings at its end in the sonars' order: on one topic, the bag's order is then not the stamps'.
     """
     ring = ring or Ring()
     frames = frames or Frames()
@@ -157,7 +160,8 @@ def ring_bag(
     t_cycle = np.arange(0.1, duration - cycle, cycle)
     # Each sonar fires in turn within the cycle (one at a time, so they do not hear each other); the IR with the
     # first: stamps between odometry's, where tf must interpolate.
-    phase = [cycle * k / ring.n_sonars for k in range(ring.n_sonars)] + [0.0]
+    fire = list(range(0, ring.n_sonars, 2)) + list(range(1, ring.n_sonars, 2)) if burst else list(range(ring.n_sonars))
+    phase = [cycle * fire.index(k) / ring.n_sonars for k in range(ring.n_sonars)] + [0.0]
     t_odom = np.arange(0.0, duration, 1.0 / odom_hz)
     map2odom = pose_to_transform(*frames.map_to_odom[:2], 0.0, yaw=frames.map_to_odom[2])
     odom2map = invert_transform(map2odom)
@@ -187,7 +191,12 @@ def ring_bag(
     jitter = 0.1 * log_delay_s
     events = [(round((T0_S + t) * 1e9 + 1e9 * rng.uniform(0.0, log_delay_s / 2)), 0, i)
               for i, t in enumerate(t_odom)]  # fmt: skip
-    events += [(round(r[0] + 1e9 * (delay[r[1]] + rng.uniform(0.0, jitter))), 1, i) for i, r in enumerate(rows)]
+    log = [r[0] + 1e9 * (delay[r[1]] + rng.uniform(0.0, jitter)) for r in rows]
+    if burst:  # at the cycle's end, in the sonars' order (1 ms apart)
+        k_of = {spec.name: k for k, spec in enumerate(specs)}
+        t_end = [T0_S * 1e9 + 1e9 * (0.1 + cycle * (1 + (r[0] - T0_S * 1e9 - 1e8) // (cycle * 1e9))) for r in rows]
+        log = [e + 1e6 * k_of[r[2].name] + (v - r[0]) for e, r, v in zip(t_end, rows, log, strict=True)]
+    events += [(round(v), 1, i) for i, v in enumerate(log)]
     events.sort()
     odom_xyw = _poses_at(times, table, t_odom)
     with open_bag(path, storage=storage) as bw:
@@ -279,6 +288,10 @@ RING_VARIANTS: dict[str, RingCase] = {
         lambda: BoxRoom((6.5, 5.5, 1.2), (_wall(1.7, 1.7, 6.5, 5.5, 1.2),)),
         [(0.85, 5.0), (0.85, 0.85), (6.0, 0.85)],
         {"seed": 15, "ring": Ring(8, 20.0), "log_delay_s": 0.08, "one_sonar_topic": True}),
+    "L, 8 x 20 deg, one /sonar topic, interleaved firing published per cycle": RingCase(
+        lambda: BoxRoom((6.5, 5.5, 1.2), (_wall(1.7, 1.7, 6.5, 5.5, 1.2),)),
+        [(0.85, 5.0), (0.85, 0.85), (6.0, 0.85)],
+        {"seed": 17, "ring": Ring(8, 20.0), "one_sonar_topic": True, "burst": True}),
     "T, 10 x 15 deg, frames /odom, base_footprint, a ring frame, map offset": RingCase(
         lambda: _t_corridor(1.8), [(0.9, 4.1), (6.1, 4.1), (3.5, 4.1), (3.5, 0.9)],
         {"seed": 16, "ring": Ring(10, 15.0), "odom_hz": 15.0,

@@ -14,8 +14,8 @@ reason (see :data:`SKIP_REASONS`).
 Order of fusion (it matters for the dumb and log-odds methods): by default (``order="topics"``) the sonar
 topics first, then the IR topics, each group by topic name, each topic in the order of its header stamps;
 ``order="stamp"`` merges every topic by header stamp (ties in that topic order), the order a live stream of the
-same robot is fused in. A reading stamped earlier than one already taken from its topic is skipped as
-``out_of_order`` (or, with ``reorder=True``, the topic is sorted by stamp first).
+same robot is fused in. A reading stamped earlier than one already taken from its topic with its frame_id is
+skipped as ``out_of_order`` (or, with ``reorder=True``, the topic is sorted by stamp first).
 
 The checks, the pose lookup and the fusion are :class:`~rescuemap.agent.stream.StreamMapper`'s, the same code
 as a live stream's; this module adds what only a whole bag allows: every chain checked before anything is

@@ -7,9 +7,9 @@ topic of a bag whole with the whole tf known (``live=False``), a live client (``
 The rules, the same on both paths:
 
 * a Range message is checked when it is offered: ``corrupt_message``, ``out_of_order`` (stamped earlier than a
-  message already offered on its topic), ``nonfinite_field``, ``unknown_radiation_type``, ``bad_range_limits``,
-  ``bad_field_of_view``, ``bad_variance`` (see :data:`SKIP_REASONS`); ULTRASOUND is a cone, INFRARED a line, or as
-  the topic's forced kind says;
+  message already offered on its topic with its frame_id), ``nonfinite_field``, ``unknown_radiation_type``,
+  ``bad_range_limits``, ``bad_field_of_view``, ``bad_variance`` (see :data:`SKIP_REASONS`); ULTRASOUND is a cone,
+  INFRARED a line, or as the topic's forced kind says;
 * its pose is the tf chain from its ``frame_id`` to the fixed frame, interpolated at its header stamp and never
   extrapolated (:class:`~rescuemap.io.bags.tf.TfBuffer`); where the chain has no data it is skipped as
   ``no_transform_at_stamp``;
@@ -19,10 +19,10 @@ The rules, the same on both paths:
 **Order.** Fusion is order-dependent (log-odds clamping, the dumb mean's rounding). A batch mapper fuses at
 :meth:`StreamMapper.finish`, in the order asked: ``"topics"`` (what it was offered, topic after topic: map-bag's
 sonar topics first, then IR) or ``"stamp"`` (every topic merged by header stamp, ties in the order offered). A
-live mapper fuses in **arrival order**: each topic in stamp order (a message stamped earlier than one before it
-on its topic is ``out_of_order``), topics interleaved as they arrive. A reading waiting for tf holds back those
-behind it, so the order never depends on when the transforms come; for a robot whose topics arrive in stamp
-order, the live map is map-bag's with ``order="stamp"`` (the tests check it).
+live mapper fuses in **arrival order**: each sensor in stamp order (a message stamped earlier than one before it
+on its topic with its frame_id is ``out_of_order``), topics interleaved as they arrive. A reading waiting for tf
+holds back those behind it, so the order never depends on when the transforms come; for a robot whose topics
+arrive in stamp order, the live map is map-bag's with ``order="stamp"`` (the tests check it).
 
 **Waiting for tf (live).** A reading is looked up once tf covers its stamp: every dynamic link of its chain has
 a sample at or after it (:meth:`~rescuemap.io.bags.tf.TfBuffer.latest_common_time`); later transforms cannot
@@ -78,7 +78,7 @@ SKIP_REASONS = {
     "bad_range_limits": "min_range < 0 or min_range >= max_range",
     "bad_field_of_view": "an ultrasound field_of_view outside (0, 2*pi/3] rad",
     "unknown_radiation_type": "radiation_type is neither ULTRASOUND (0) nor INFRARED (1)",
-    "out_of_order": "stamped earlier than a reading already taken from its topic",
+    "out_of_order": "stamped earlier than a reading already taken from its topic with its frame_id",
     "no_transform_at_stamp": "the tf chain has no data at or around the stamp (tf2 would extrapolate)",
     "bad_variance": "variance is negative, NaN or infinite (0 means unknown; not checked with variance_sigmas 0)",
     "tf_timeout": "live: tf did not cover the stamp within the wait (tf_wait_s, max_pending) or before the end",
@@ -303,7 +303,8 @@ class _Topic:
     report: TopicReport
     forced: str | None
     radiation: set[int] = field(default_factory=set)
-    max_stamp: int | None = None
+    #: The latest stamp taken from each sensor frame of the topic (a ring driver may publish all its sonars on one).
+    max_stamp: dict[str, int] = field(default_factory=dict)
 
 
 def _kind_label(forced: str | None, radiation: set[int]) -> str:
@@ -444,10 +445,18 @@ class StreamMapper:
                 rep.first_skipped.setdefault(reason, int(index[hit].min()))
             use[hit] = False
 
-        before = np.maximum.accumulate(np.concatenate([[st.max_stamp if st.max_stamp is not None else stamp[0]],
-                                                       stamp]))[:-1]  # fmt: skip
-        skip("out_of_order", stamp < before)
-        st.max_stamp = int(max(before[-1], stamp[-1]))
+        # In order per sensor, not per topic: a ring driver that fires its sonars interleaved and publishes each
+        # cycle on one topic in the sonars' order is in order sensor by sensor (3 readings in 8 were lost).
+        late = np.zeros(n, dtype=bool)
+        for k, fid in enumerate(s.frame_ids):
+            mine = np.flatnonzero(s.frame_index == k)
+            if mine.size == 0:
+                continue
+            at = stamp[mine]
+            before = np.maximum.accumulate(np.concatenate([[st.max_stamp.get(fid, at[0])], at]))[:-1]
+            late[mine] = at < before
+            st.max_stamp[fid] = int(max(before[-1], at[-1]))
+        skip("out_of_order", late)
         fov, rmin, rmax, rad = s.field_of_view, s.min_range, s.max_range, s.radiation_type
         finite = np.isfinite(fov) & np.isfinite(rmin) & np.isfinite(rmax)
         kind = np.where(rad == INFRARED, 1, np.where(rad == ULTRASOUND, 0, -1))

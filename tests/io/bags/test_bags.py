@@ -175,6 +175,21 @@ def test_readings_out_of_order_are_skipped_or_sorted(tmp_path: Path) -> None:
     assert sorted_map == expected
 
 
+def test_one_topic_of_several_sensors_is_in_order_sensor_by_sensor(tmp_path: Path) -> None:
+    # A ring driver fires its sonars interleaved and publishes the cycle in the sonars' order: on the topic the
+    # stamps go back (s1 at 300 ms, then s0 at 200 ms, a later reading of s0), sensor by sensor they do not; before,
+    # the third message was skipped as out_of_order too. A stamp that goes back on its own frame (s1 at 350 ms
+    # after 400 ms) still is.
+    ms = 10**6
+    mounts = [(T0, "base_link", "s0", (0.1, 0, 0.2), ID), (T0, "base_link", "s1", (0, 0.1, 0.2), ID)]
+    rows = [sonar_row(T0 + 100 * ms, 1.0) for _ in range(6)]
+    order = [("s0", 100), ("s1", 300), ("s0", 200), ("s1", 400), ("s0", 500), ("s1", 350)]
+    rows = [(T0 + t * ms, f, *row[2:]) for (f, t), row in zip(order, rows, strict=True)]
+    report = map_bag(read_bag(write_bag(tmp_path / "b", rows, BASE_TF, mounts)), VoxelMap(RES, "dumb"))
+    assert report.skipped == {"out_of_order": 1} and report.fused == 5
+    assert report.topics[0].first_skipped == {"out_of_order": 5}
+
+
 def test_rep117_values_are_classified_and_counted(tmp_path: Path) -> None:
     values = [np.nan, np.inf, -np.inf, -1.0, 7.0, 2.0]
     rows = [sonar_row(T0 + k, v) for k, v in enumerate(values)]
