@@ -2,13 +2,13 @@
 odometry rates, frame names and message orders, each with its truth (:class:`~target_bags.TargetBag`).
 
 * :func:`raster_room_bag` -- kind A: :func:`target_bags.ptz_room_bag`'s PTZ raster (ideal readings) of any
-  :class:`BoxRoom`, base pose, step, PTZ limits, storage (ROS 2 sqlite3 or MCAP, or ROS 1), fixed frame and
-  topic names.
-* :func:`ring_bag` -- kind B generalised: a base driving a polyline of waypoints (turning on the spot at each),
-  a ring of ``n_sonars`` cones and one forward IR, odometry on ``/tf`` at ``odom_hz``, each sonar firing in turn
-  within a 5 Hz cycle (so its stamps lie between odometry stamps), Gaussian noise, specular misses reported as
-  ``max_range`` or REP 117's ``+inf``, REP 105 frames (``map -> odom -> base_link``, or odometry alone),
-  frames given any names, and messages logged late by a delay of their own (the bag's order is not its stamps').
+  :class:`BoxRoom`, base pose, step, PTZ limits, storage (ROS 2 sqlite3 or MCAP, or ROS 1) and fixed frame.
+* kind B through :func:`target_bags.ring_bag` (the generator of the project's corridors too): a base driving a
+  polyline of waypoints (turning on the spot at each), a ring of ``n_sonars`` cones and one forward IR,
+  odometry on ``/tf`` at ``odom_hz``, each sonar firing in turn within a 5 Hz cycle (so its stamps lie between
+  odometry stamps), Gaussian noise, specular misses reported as ``max_range`` or REP 117's ``+inf``, REP 105
+  frames (``map -> odom -> base_link``, or odometry alone) under any names, messages logged late by a delay of
+  their own (the bag's order is not its stamps'), a ring on one topic.
 
 :data:`ROOM_VARIANTS` and :data:`RING_VARIANTS` are the audit's cases; ``python tests/support/audit_bags.py``
 maps each with ``rescuemap map-bag BAG --out m.npz`` and ``rescuemap export m.npz --format ply --out m.ply``
@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import contextlib
 import io
-import itertools
 import math
 import sys
 import tempfile
@@ -29,20 +28,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-from bag_scenes import T0_S, range_msg, tf_msg
-from numpy.typing import NDArray
-from target_bags import TargetBag, cloud_scores, first_echoes, ptz_room_bag, surface_points
+from target_bags import Frames, Ring, TargetBag, cloud_scores, ptz_room_bag, ring_bag
 
 from rescuemap.arenas.synthetic import BoxRoom
-from rescuemap.geometry.frames import PtzGeometry, invert_transform, pose_to_transform
-from rescuemap.geometry.quaternions import matrix_to_quaternion
-from rescuemap.io.bags import Storage, open_bag
-from rescuemap.mapping.sensors import SensorSpec
+from rescuemap.geometry.frames import PtzGeometry
+from rescuemap.io.bags import Storage
 
-__all__ = ["RING_VARIANTS", "ROOM_VARIANTS", "Frames", "map_and_score", "raster_room_bag", "ring_bag"]
+__all__ = ["RING_VARIANTS", "ROOM_VARIANTS", "build", "map_and_score", "raster_room_bag"]
 
-_F64 = NDArray[np.float64]
 _Box = tuple[tuple[float, float, float], tuple[float, float, float]]
 
 
@@ -60,176 +53,6 @@ def raster_room_bag(
     """Kind A in ``room``: a PTZ raster of ``step_deg`` over ``ptz``'s limits, ideal readings, ``storage``."""
     return ptz_room_bag(path, room=room, beam_deg=beam_deg, step_deg=step_deg, base_xy_yaw=base_xy_yaw, ptz=ptz,
                         storage=storage, fixed_frame=fixed_frame)  # fmt: skip
-
-
-@dataclass(frozen=True)
-class Frames:
-    """The frame names of a ring robot. ``map`` None: odometry is the root (no ``map -> odom``). ``sonar`` is a
-    pattern of ``k`` (the sonar's index); ``mount`` an optional frame between ``base`` and the sensors."""
-
-    map: str | None = "map"
-    odom: str = "odom"
-    base: str = "base_link"
-    mount: str | None = None
-    sonar: str = "sonar_{k}"
-    ir: str = "ir"
-    #: The map -> odom offset (x, y, yaw): where odometry started in the map.
-    map_to_odom: tuple[float, float, float] = (0.0, 0.0, 0.0)
-
-
-def _pose_table(waypoints: _F64, speed: float, turn_rate: float) -> tuple[_F64, _F64]:
-    """Knot times (k,) s and poses (k, 3) x, y, yaw (unwrapped) of a drive through ``waypoints`` (w, 2): at each
-    waypoint the base turns on the spot to the next leg's heading, then drives it."""
-    times, poses = [0.0], []
-    heading = math.atan2(*(waypoints[1] - waypoints[0])[::-1])
-    poses.append((*waypoints[0], heading))
-    t = 0.0
-    for a, b in itertools.pairwise(waypoints):
-        want = math.atan2(b[1] - a[1], b[0] - a[0])
-        turn = (want - heading + math.pi) % (2 * math.pi) - math.pi
-        if abs(turn) > 1e-9:
-            t += abs(turn) / turn_rate
-            heading += turn
-            times.append(t)
-            poses.append((*a, heading))
-        t += float(np.hypot(*(b - a))) / speed
-        times.append(t)
-        poses.append((*b, heading))
-    return np.asarray(times), np.asarray(poses)
-
-
-def _poses_at(times: _F64, table: _F64, t: _F64) -> _F64:
-    return np.column_stack([np.interp(t, times, table[:, c]) for c in range(3)])
-
-
-@dataclass(frozen=True)
-class Ring:
-    """A ring of ``n_sonars`` cones of ``beam_deg`` on a circle of ``radius_m`` at ``height_m``, the first facing
-    forward, and a forward IR just below it."""
-
-    n_sonars: int = 8
-    beam_deg: float = 15.0
-    radius_m: float = 0.2
-    height_m: float = 0.3
-
-    def specs(self, frames: Frames) -> tuple[list[SensorSpec], list[float]]:
-        half = math.radians(self.beam_deg) / 2
-        yaws = [2 * math.pi * k / self.n_sonars for k in range(self.n_sonars)]
-        out = [SensorSpec(frames.sonar.format(k=k), "cone", half_angle_rad=half,
-                          mount_xyz_m=(self.radius_m * math.cos(w), self.radius_m * math.sin(w), self.height_m))
-               for k, w in enumerate(yaws)]  # fmt: skip
-        out.append(SensorSpec(frames.ir, "line", mount_xyz_m=(self.radius_m + 0.02, 0.0, self.height_m - 0.05)))
-        return out, [*yaws, 0.0]
-
-
-def ring_bag(
-    path: Path,
-    room: BoxRoom,
-    waypoints: list[tuple[float, float]],
-    *,
-    seed: int = 0,
-    ring: Ring | None = None,
-    noise: float = 0.01,
-    miss_rate: float = 0.05,
-    miss_value: float | None = None,
-    odom_hz: float = 20.0,
-    speed_mps: float = 0.4,
-    turn_rate: float = math.pi / 6,
-    frames: Frames | None = None,
-    storage: Storage = "ros1",
-    log_delay_s: float = 0.0,
-    one_sonar_topic: bool = False,
-    burst: bool = False,
-) -> TargetBag:
-    """Kind B generalised (see the module's docstring) at ``path``; the sonars get no echo from floor or ceiling.
-
-    ``miss_value`` is what a specular miss reads (None: the max range; ``math.inf``: REP 117's no return).
-    ``log_delay_s`` > 0 logs each message up to that late (a delay of each topic's own plus a little jitter, so
-    the bag's order differs from the stamps' across topics). ``one_sonar_topic`` publishes the whole ring on
-    ``/sonar`` (frames telling the sonars apart), as many ring drivers do. ``burst`` fires the ring interleaved
-    (the even sonars, then the odd ones, so that neighbours do not hear each other) and publishes each cycle's
-    readings at its end in the sonars' order: on one topic, the bag's order is then not the stamps'.
-    """
-    ring = ring or Ring()
-    frames = frames or Frames()
-    rng = np.random.default_rng(seed)
-    specs, yaws = ring.specs(frames)
-    times, table = _pose_table(np.asarray(waypoints, float), speed_mps, turn_rate)
-    duration = float(times[-1])
-    cycle = 0.2
-    t_cycle = np.arange(0.1, duration - cycle, cycle)
-    # Each sonar fires in turn within the cycle (one at a time, so they do not hear each other); the IR with the
-    # first: stamps between odometry's, where tf must interpolate.
-    fire = list(range(0, ring.n_sonars, 2)) + list(range(1, ring.n_sonars, 2)) if burst else list(range(ring.n_sonars))
-    phase = [cycle * fire.index(k) / ring.n_sonars for k in range(ring.n_sonars)] + [0.0]
-    t_odom = np.arange(0.0, duration, 1.0 / odom_hz)
-    map2odom = pose_to_transform(*frames.map_to_odom[:2], 0.0, yaw=frames.map_to_odom[2])
-    odom2map = invert_transform(map2odom)
-    hits, n_miss = [], 0
-    rows: list[tuple[int, str, SensorSpec, float]] = []
-    truth: dict[str, tuple[NDArray[np.int64], _F64]] = {}
-    for spec, yaw, ph in zip(specs, yaws, phase, strict=True):
-        t = t_cycle + ph
-        xyw = _poses_at(times, table, t)
-        base = np.stack([pose_to_transform(x, y, 0.0, yaw=w) for x, y, w in xyw])
-        mount = pose_to_transform(*spec.mount_xyz_m, yaw=yaw)
-        dist, hit = first_echoes(room, spec, base @ mount, floor_echoes=spec.kind == "line")
-        truth[spec.name.lstrip("/")] = (np.round((T0_S + t) * 1e9).astype(np.int64), base @ mount)
-        noisy = dist + rng.normal(0.0, noise, dist.shape) * dist
-        miss = rng.random(dist.shape) < miss_rate
-        n_miss += int(miss.sum())
-        saturated = miss | (dist >= spec.max_range_m)
-        noisy = np.clip(noisy, 0.0, np.nextafter(spec.max_range_m, 0.0))
-        value = spec.max_range_m if miss_value is None else miss_value
-        noisy = np.where(saturated, value, noisy)
-        hits.append(hit[~miss])
-        topic = "/sonar" if one_sonar_topic and spec.kind == "cone" else f"/{spec.name}"
-        rows.extend((round((T0_S + s) * 1e9), topic, spec, float(v)) for s, v in zip(t, noisy, strict=True))
-    # (log time, kind, index): kind 0 tf, 1 a reading; each topic logged late by its own delay plus jitter.
-    topics = sorted({r[1] for r in rows})
-    delay = dict(zip(topics, rng.uniform(0.0, log_delay_s, len(topics)), strict=True))
-    jitter = 0.1 * log_delay_s
-    events = [(round((T0_S + t) * 1e9 + 1e9 * rng.uniform(0.0, log_delay_s / 2)), 0, i)
-              for i, t in enumerate(t_odom)]  # fmt: skip
-    log = [r[0] + 1e9 * (delay[r[1]] + rng.uniform(0.0, jitter)) for r in rows]
-    if burst:  # at the cycle's end, in the sonars' order (1 ms apart)
-        k_of = {spec.name: k for k, spec in enumerate(specs)}
-        t_end = [T0_S * 1e9 + 1e9 * (0.1 + cycle * (1 + (r[0] - T0_S * 1e9 - 1e8) // (cycle * 1e9))) for r in rows]
-        log = [e + 1e6 * k_of[r[2].name] + (v - r[0]) for e, r, v in zip(t_end, rows, log, strict=True)]
-    events += [(round(v), 1, i) for i, v in enumerate(log)]
-    events.sort()
-    odom_xyw = _poses_at(times, table, t_odom)
-    with open_bag(path, storage=storage) as bw:
-        t0 = round(T0_S * 1e9)
-        static: list[tuple[int, str, str, tuple[float, float, float], tuple[float, float, float, float]]] = []
-        if frames.map is not None:
-            static.append((t0, frames.map, frames.odom, tuple(map2odom[:3, 3]), _quat(map2odom)))
-        parent = frames.base
-        if frames.mount is not None:
-            static.append((t0, frames.base, frames.mount, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0)))
-            parent = frames.mount
-        for spec, yaw in zip(specs, yaws, strict=True):
-            static.append((t0, parent, spec.name, spec.mount_xyz_m, (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2))))
-        bw.write("/tf_static", "tf2_msgs/msg/TFMessage", tf_msg(bw, static), t0, latched=True)
-        for log_ns, kind, i in events:
-            if kind == 0:
-                x, y, w = odom_xyw[i]
-                odom2base = odom2map @ pose_to_transform(x, y, 0.0, yaw=w)
-                stamp = round((T0_S + t_odom[i]) * 1e9)
-                row = (stamp, frames.odom, frames.base, tuple(odom2base[:3, 3]), _quat(odom2base))
-                bw.write("/tf", "tf2_msgs/msg/TFMessage", tf_msg(bw, [row]), log_ns)
-            else:
-                stamp, topic, spec, value = rows[i]
-                rad = 0 if spec.kind == "cone" else 1
-                msg = range_msg(bw, stamp, spec.name, rad, 2 * spec.half_angle_rad, 0.0, spec.max_range_m, value)
-                bw.write(topic, "sensor_msgs/msg/Range", msg, log_ns)
-    h = np.concatenate(hits)
-    return TargetBag(path, surface_points(room), h[np.isfinite(h[:, 0])], len(rows), n_miss, truth)
-
-
-def _quat(T: _F64) -> tuple[float, float, float, float]:
-    q = matrix_to_quaternion(T[:3, :3])
-    return (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
 
 
 # -- the audit's cases ---------------------------------------------------------------------------------------

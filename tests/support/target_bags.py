@@ -4,7 +4,8 @@ cloud against it.
 * **A** (:func:`ptz_room_bag`): a thesis-like PTZ raster of a :class:`BoxRoom` from one base pose, a narrow sonar
   (5 degrees by default) and the IR, ideal readings, a ROS 2 bag (:func:`~rescuemap.io.bags.write_readings_bag`,
   the messages ``rescuemap record`` writes).
-* **B** (:func:`corridor_bag`): a base driving down an L-shaped corridor (a :class:`BoxRoom` with one box filling
+* **B** (:func:`corridor_bag`, by :func:`ring_bag`, which drives any route with any ring): a base driving down an
+  L-shaped corridor (a :class:`BoxRoom` with one box filling
   the inside of the L), a ring of eight sonars (15 degrees by default) and one forward IR on ``base_link``,
   odometry on ``/tf`` (``odom -> base_link`` at 20 Hz, readings at 5 Hz between its stamps), the mounts on
   ``/tf_static``, Gaussian noise of 1 % of the range, and 5 % of the readings specular misses reported as the
@@ -22,6 +23,7 @@ true surface (precision) and the share of the true hit points within ``tol_m`` o
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,19 +34,23 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from rescuemap.arenas.synthetic import BoxRoom, raster_angles
-from rescuemap.geometry.frames import PtzGeometry, pose_to_transform, sensor2world
+from rescuemap.geometry.frames import PtzGeometry, invert_transform, pose_to_transform, sensor2world
+from rescuemap.geometry.quaternions import matrix_to_quaternion
 from rescuemap.io.bags import Storage, open_bag, write_readings_bag
 from rescuemap.mapping.readings import ReadingBatch
 from rescuemap.mapping.sensors import IR, SONAR, SensorSpec
 
 __all__ = [
     "SURFACE_STEP_M",
+    "Frames",
+    "Ring",
     "TargetBag",
     "cloud_scores",
     "corridor_bag",
     "corridor_room",
     "first_echoes",
     "ptz_room_bag",
+    "ring_bag",
     "surface_points",
 ]
 
@@ -52,6 +58,7 @@ __all__ = [
 SURFACE_STEP_M = 0.01
 #: Rays across a beam: rings about this far apart (radians, about a degree), at least three.
 _RING_STEP_RAD = math.radians(1.0)
+_F64 = NDArray[np.float64]
 
 
 @dataclass(frozen=True)
@@ -192,25 +199,181 @@ def corridor_room(width_m: float = 1.5, legs_m: tuple[float, float] = (6.0, 5.0)
     return BoxRoom(size_m=(lx, ly, height_m), obstacles=(((width_m, width_m, 0.0), (lx, ly, height_m)),))
 
 
-def _path(room: BoxRoom, width_m: float, t: NDArray[np.float64], speed: float) -> NDArray[np.float64]:
-    """(n, 3) x, y, yaw of the base at times ``t`` s: down the y leg, a turn on the spot at the corner, along x."""
-    mid = width_m / 2
-    lx, ly = room.size_m[0], room.size_m[1]
-    leg1 = ly - 2 * mid  # from (mid, ly - mid) to (mid, mid), heading -y
-    turn_s = 3.0
-    leg2 = lx - 2 * mid
-    t1 = leg1 / speed
-    out = np.empty((t.size, 3))
-    a = t <= t1
-    out[a] = np.column_stack([np.full(a.sum(), mid), ly - mid - speed * t[a], np.full(a.sum(), -np.pi / 2)])
-    b = (t > t1) & (t <= t1 + turn_s)
-    out[b] = np.column_stack(
-        [np.full(b.sum(), mid), np.full(b.sum(), mid), -np.pi / 2 + (t[b] - t1) / turn_s * np.pi / 2]
-    )
-    c = t > t1 + turn_s
-    s = np.minimum(speed * (t[c] - t1 - turn_s), leg2)
-    out[c] = np.column_stack([mid + s, np.full(c.sum(), mid), np.zeros(c.sum())])
-    return out
+@dataclass(frozen=True)
+class Frames:
+    """The frame names of a ring robot. ``map`` None: odometry is the root (no ``map -> odom``). ``sonar`` is a
+    pattern of ``k`` (the sonar's index); ``mount`` an optional frame between ``base`` and the sensors."""
+
+    map: str | None = "map"
+    odom: str = "odom"
+    base: str = "base_link"
+    mount: str | None = None
+    sonar: str = "sonar_{k}"
+    ir: str = "ir"
+    #: The map -> odom offset (x, y, yaw): where odometry started in the map.
+    map_to_odom: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+def _pose_table(waypoints: _F64, speed: float, turn_rate: float) -> tuple[_F64, _F64]:
+    """Knot times (k,) s and poses (k, 3) x, y, yaw (unwrapped) of a drive through ``waypoints`` (w, 2): at each
+    waypoint the base turns on the spot to the next leg's heading, then drives it."""
+    times, poses = [0.0], []
+    heading = math.atan2(*(waypoints[1] - waypoints[0])[::-1])
+    poses.append((*waypoints[0], heading))
+    t = 0.0
+    for a, b in itertools.pairwise(waypoints):
+        want = math.atan2(b[1] - a[1], b[0] - a[0])
+        turn = (want - heading + math.pi) % (2 * math.pi) - math.pi
+        if abs(turn) > 1e-9:
+            t += abs(turn) / turn_rate
+            heading += turn
+            times.append(t)
+            poses.append((*a, heading))
+        t += float(np.hypot(*(b - a))) / speed
+        times.append(t)
+        poses.append((*b, heading))
+    return np.asarray(times), np.asarray(poses)
+
+
+def _poses_at(times: _F64, table: _F64, t: _F64) -> _F64:
+    return np.column_stack([np.interp(t, times, table[:, c]) for c in range(3)])
+
+
+@dataclass(frozen=True)
+class Ring:
+    """A ring of ``n_sonars`` cones of ``beam_deg`` on a circle of ``radius_m`` at ``height_m``, the first facing
+    forward, and a forward IR just below it."""
+
+    n_sonars: int = 8
+    beam_deg: float = 15.0
+    radius_m: float = 0.2
+    height_m: float = 0.3
+
+    def specs(self, frames: Frames) -> tuple[list[SensorSpec], list[float]]:
+        half = math.radians(self.beam_deg) / 2
+        yaws = [2 * math.pi * k / self.n_sonars for k in range(self.n_sonars)]
+        out = [SensorSpec(frames.sonar.format(k=k), "cone", half_angle_rad=half,
+                          mount_xyz_m=(self.radius_m * math.cos(w), self.radius_m * math.sin(w), self.height_m))
+               for k, w in enumerate(yaws)]  # fmt: skip
+        out.append(SensorSpec(frames.ir, "line", mount_xyz_m=(self.radius_m + 0.02, 0.0, self.height_m - 0.05)))
+        return out, [*yaws, 0.0]
+
+
+def ring_bag(
+    path: Path,
+    room: BoxRoom,
+    waypoints: list[tuple[float, float]],
+    *,
+    seed: int = 0,
+    ring: Ring | None = None,
+    noise: float = 0.01,
+    miss_rate: float = 0.05,
+    miss_value: float | None = None,
+    odom_hz: float = 20.0,
+    speed_mps: float = 0.4,
+    turn_rate: float = math.pi / 6,
+    frames: Frames | None = None,
+    storage: Storage = "ros1",
+    log_delay_s: float = 0.0,
+    one_sonar_topic: bool = False,
+    burst: bool = False,
+    in_turn: bool = True,
+    floor_echoes: bool = False,
+) -> TargetBag:
+    """Bag B generalised at ``path``: a base driving the polyline ``waypoints`` (x, y) at ``speed_mps``, turning
+    on the spot at ``turn_rate`` rad/s at each; ``ring``'s sonars and its forward IR read every 0.2 s, each sonar
+    in turn within the cycle (``in_turn``: its stamps lie between odometry's) or all at its start; odometry
+    ``frames.odom -> frames.base`` on ``/tf`` at ``odom_hz``, the mounts (and ``frames.map -> frames.odom``) on
+    ``/tf_static``; Gaussian noise of ``noise`` x the range, a share ``miss_rate`` of specular misses. The sonars
+    get no echo from the floor and ceiling unless ``floor_echoes`` (:func:`first_echoes`), the IR does.
+
+    ``miss_value`` is what a specular miss reads (None: the max range; ``math.inf``: REP 117's no return).
+    ``log_delay_s`` > 0 logs each message up to that late (a delay of each topic's own plus a little jitter, so
+    the bag's order differs from the stamps' across topics). ``one_sonar_topic`` publishes the whole ring on
+    ``/sonar`` (frames telling the sonars apart), as many ring drivers do. ``burst`` fires the ring interleaved
+    (the even sonars, then the odd ones, so that neighbours do not hear each other) and publishes each cycle's
+    readings at its end in the sonars' order: on one topic, the bag's order is then not the stamps'.
+    """
+    ring = ring or Ring()
+    frames = frames or Frames()
+    rng = np.random.default_rng(seed)
+    specs, yaws = ring.specs(frames)
+    times, table = _pose_table(np.asarray(waypoints, float), speed_mps, turn_rate)
+    duration = float(times[-1])
+    cycle = 0.2
+    # Each sonar fires in turn within the cycle (one at a time, so they do not hear each other); the IR with the
+    # first: stamps between odometry's, where tf must interpolate.
+    fire = list(range(0, ring.n_sonars, 2)) + list(range(1, ring.n_sonars, 2)) if burst else list(range(ring.n_sonars))
+    phase = [cycle * fire.index(k) / ring.n_sonars if in_turn else 0.0 for k in range(ring.n_sonars)] + [0.0]
+    t_cycle = np.arange(0.1, duration - max(phase), cycle)
+    t_odom = np.arange(0.0, duration + 1.0 / odom_hz, 1.0 / odom_hz)
+    map2odom = pose_to_transform(*frames.map_to_odom[:2], 0.0, yaw=frames.map_to_odom[2])
+    odom2map = invert_transform(map2odom)
+    hits, n_miss = [], 0
+    rows: list[tuple[int, str, SensorSpec, float]] = []
+    truth: dict[str, tuple[NDArray[np.int64], _F64]] = {}
+    for spec, yaw, ph in zip(specs, yaws, phase, strict=True):
+        t = t_cycle + ph
+        xyw = _poses_at(times, table, t)
+        base = np.stack([pose_to_transform(x, y, 0.0, yaw=w) for x, y, w in xyw])
+        mount = pose_to_transform(*spec.mount_xyz_m, yaw=yaw)
+        dist, hit = first_echoes(room, spec, base @ mount, floor_echoes=floor_echoes or spec.kind == "line")
+        truth[spec.name.lstrip("/")] = (np.round((T0_S + t) * 1e9).astype(np.int64), base @ mount)
+        noisy = dist + rng.normal(0.0, noise, dist.shape) * dist
+        miss = rng.random(dist.shape) < miss_rate
+        n_miss += int(miss.sum())
+        # A miss, nothing in range, or noise past the max range: the sensor saturates (reads its max range).
+        noisy = np.where(miss | (dist >= spec.max_range_m), spec.max_range_m, np.clip(noisy, 0.0, spec.max_range_m))
+        if miss_value is not None:
+            noisy = np.where(noisy == spec.max_range_m, miss_value, noisy)
+        hits.append(hit[~miss])
+        topic = "/sonar" if one_sonar_topic and spec.kind == "cone" else f"/{spec.name}"
+        rows.extend((round((T0_S + s) * 1e9), topic, spec, float(v)) for s, v in zip(t, noisy, strict=True))
+    # (log time, kind, index): kind 0 tf, 1 a reading; each topic logged late by its own delay plus jitter.
+    topics = sorted({r[1] for r in rows})
+    delay = dict(zip(topics, rng.uniform(0.0, log_delay_s, len(topics)), strict=True))
+    jitter = 0.1 * log_delay_s
+    events = [(round((T0_S + t) * 1e9 + 1e9 * rng.uniform(0.0, log_delay_s / 2)), 0, i)
+              for i, t in enumerate(t_odom)]  # fmt: skip
+    log = [r[0] + 1e9 * (delay[r[1]] + rng.uniform(0.0, jitter)) for r in rows]
+    if burst:  # at the cycle's end, in the sonars' order (1 ms apart)
+        k_of = {spec.name: k for k, spec in enumerate(specs)}
+        t_end = [T0_S * 1e9 + 1e9 * (0.1 + cycle * (1 + (r[0] - T0_S * 1e9 - 1e8) // (cycle * 1e9))) for r in rows]
+        log = [e + 1e6 * k_of[r[2].name] + (v - r[0]) for e, r, v in zip(t_end, rows, log, strict=True)]
+    events += [(round(v), 1, i) for i, v in enumerate(log)]
+    events.sort()
+    odom_xyw = _poses_at(times, table, t_odom)
+    with open_bag(path, storage=storage) as bw:
+        t0 = round(T0_S * 1e9)
+        static: list[tuple[int, str, str, tuple[float, float, float], tuple[float, float, float, float]]] = []
+        if frames.map is not None:
+            static.append((t0, frames.map, frames.odom, tuple(map2odom[:3, 3]), _quat(map2odom)))
+        parent = frames.base
+        if frames.mount is not None:
+            static.append((t0, frames.base, frames.mount, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0)))
+            parent = frames.mount
+        for spec, yaw in zip(specs, yaws, strict=True):
+            static.append((t0, parent, spec.name, spec.mount_xyz_m, (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2))))
+        bw.write("/tf_static", "tf2_msgs/msg/TFMessage", tf_msg(bw, static), t0, latched=True)
+        for log_ns, kind, i in events:
+            if kind == 0:
+                x, y, w = odom_xyw[i]
+                odom2base = odom2map @ pose_to_transform(x, y, 0.0, yaw=w)
+                stamp = round((T0_S + t_odom[i]) * 1e9)
+                row = (stamp, frames.odom, frames.base, tuple(odom2base[:3, 3]), _quat(odom2base))
+                bw.write("/tf", "tf2_msgs/msg/TFMessage", tf_msg(bw, [row]), log_ns)
+            else:
+                stamp, topic, spec, value = rows[i]
+                rad = 0 if spec.kind == "cone" else 1
+                msg = range_msg(bw, stamp, spec.name, rad, 2 * spec.half_angle_rad, 0.0, spec.max_range_m, value)
+                bw.write(topic, "sensor_msgs/msg/Range", msg, log_ns)
+    h = np.concatenate(hits)
+    return TargetBag(path, surface_points(room), h[np.isfinite(h[:, 0])], len(rows), n_miss, truth)
+
+
+def _quat(T: _F64) -> tuple[float, float, float, float]:
+    q = matrix_to_quaternion(T[:3, :3])
+    return (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
 
 
 def corridor_bag(
@@ -226,61 +389,11 @@ def corridor_bag(
     ring_height_m: float = 0.3,
     floor_echoes: bool = False,
 ) -> TargetBag:
-    """Bag B at ``path`` (a ROS 1 file): the ring and the IR read at 5 Hz along the corridor's path; the sonars
-    get no echo from the floor and ceiling unless ``floor_echoes`` (:func:`first_echoes`), the IR does."""
+    """Bag B at ``path`` (a ROS 1 file): down the y leg of :func:`corridor_room`, a turn on the spot at the corner
+    (3 s), along x; the ring of eight and the IR read at once every 0.2 s, odometry at 20 Hz (:func:`ring_bag`)."""
     room = corridor_room(width_m, legs_m)
-    rng = np.random.default_rng(seed)
-    duration = (legs_m[1] - width_m) / speed_mps + 3.0 + (legs_m[0] - width_m) / speed_mps
-    t_read = np.arange(0.1, duration, 0.2)
-    t_tf = np.arange(0.0, duration + 0.05, 0.05)
-    half = math.radians(beam_deg) / 2
-    specs = [SensorSpec(f"sonar_{k}", "cone", half_angle_rad=half, mount_xyz_m=(0.2 * math.cos(k * math.pi / 4),
-                        0.2 * math.sin(k * math.pi / 4), ring_height_m)) for k in range(8)]  # fmt: skip
-    specs.append(SensorSpec("ir", "line", mount_xyz_m=(0.22, 0.0, ring_height_m - 0.05)))
-    yaws = [k * math.pi / 4 for k in range(8)] + [0.0]
-    xyyaw = _path(room, width_m, t_read, speed_mps)
-    base = np.stack([pose_to_transform(x, y, 0.0, yaw=w) for x, y, w in xyyaw])
-    hits, n_miss = [], 0
-    readings: list[tuple[int, str, SensorSpec, float]] = []
-    for spec, yaw in zip(specs, yaws, strict=True):
-        mount = pose_to_transform(*spec.mount_xyz_m, yaw=yaw)
-        dist, hit = first_echoes(room, spec, base @ mount, floor_echoes=floor_echoes or spec.kind == "line")
-        noisy = dist + rng.normal(0.0, noise, dist.shape) * dist
-        miss = rng.random(dist.shape) < miss_rate
-        n_miss += int(miss.sum())
-        noisy = np.where(miss | (dist >= spec.max_range_m), spec.max_range_m, np.clip(noisy, 0.0, spec.max_range_m))
-        hits.append(hit[~miss])
-        readings.extend(
-            (round(((T0_S + t) * 1e9)), f"/{spec.name}", spec, float(v)) for t, v in zip(t_read, noisy, strict=True)
-        )
-    readings.sort(key=lambda r: r[0])
-    tf_xyyaw = _path(room, width_m, t_tf, speed_mps)
-    with open_bag(path, storage="ros1") as bw:
-        t0 = round((T0_S + t_tf[0]) * 1e9)
-        static = []
-        for spec, yaw in zip(specs, yaws, strict=True):
-            static.append(
-                (t0, "base_link", spec.name, spec.mount_xyz_m, (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)))
-            )
-        bw.write("/tf_static", "tf2_msgs/msg/TFMessage", tf_msg(bw, static), t0, latched=True)
-        events = [(round((T0_S + t) * 1e9), 0, i) for i, t in enumerate(t_tf)]
-        events += [(r[0], 1, i) for i, r in enumerate(readings)]
-        events.sort()
-        for stamp, kind, i in events:
-            if kind == 0:
-                x, y, w = tf_xyyaw[i]
-                row = (
-                    stamp,
-                    "odom",
-                    "base_link",
-                    (float(x), float(y), 0.0),
-                    (0.0, 0.0, math.sin(w / 2), math.cos(w / 2)),
-                )
-                bw.write("/tf", "tf2_msgs/msg/TFMessage", tf_msg(bw, [row]), stamp)
-            else:
-                _, topic, spec, value = readings[i]
-                rad = 0 if spec.kind == "cone" else 1
-                msg = range_msg(bw, stamp, spec.name, rad, 2 * spec.half_angle_rad, 0.0, spec.max_range_m, value)
-                bw.write(topic, "sensor_msgs/msg/Range", msg, stamp)
-    h = np.concatenate(hits)
-    return TargetBag(path, surface_points(room), h[np.isfinite(h[:, 0])], len(readings), n_miss)
+    mid = width_m / 2
+    route = [(mid, legs_m[1] - mid), (mid, mid), (legs_m[0] - mid, mid)]
+    return ring_bag(path, room, route, seed=seed, ring=Ring(8, beam_deg, 0.2, ring_height_m), noise=noise,
+                    miss_rate=miss_rate, speed_mps=speed_mps, frames=Frames(map=None), in_turn=False,
+                    floor_echoes=floor_echoes)  # fmt: skip
