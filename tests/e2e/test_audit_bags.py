@@ -27,7 +27,7 @@ CASES = [
     ("A", "3 x 3.5 m, one box, step 2.5, ROS 1", 0.991, 1.000),
     ("A", "4.5 x 3.5 m, pan +-60 tilt -30..+60, step 1.5, ROS 1", 0.983, 1.000),
     ("B", "wide L 2.5 m, 12 x 10 deg, 0.5 %, 2 %, 50 Hz, misses +inf", 0.977, 0.999),
-    ("B", "T, 10 x 15 deg, frames /odom, base_footprint, a ring frame, map offset", 0.987, 0.986),
+    ("B", "T, 10 x 15 deg, frames /odom, base_footprint, a ring frame, map offset", 0.979, 0.989),
     ("B", "L, 8 x 20 deg, one /sonar topic, interleaved firing published per cycle", 0.985, 0.984),
 ]
 

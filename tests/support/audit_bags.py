@@ -180,13 +180,15 @@ def map_and_score(bag: TargetBag, folder: Path, *options: str) -> tuple[float, f
 
 def main() -> None:
     """Print the audit's table: every case through the two commands, default options."""
-    wanted = set(sys.argv[1:])
+    # Arguments: A or B (one kind), or words of the labels to run; --verbose prints map-bag's summaries.
+    kinds = {k for k in sys.argv[1:] if k in ("A", "B")} or {"A", "B"}
+    wanted = set(sys.argv[1:]) - kinds - {"--verbose"}
     print("| kind | bag | on surface | hits covered | points | pass | s |")
     print("|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         for kind, cases in (("A", ROOM_VARIANTS), ("B", RING_VARIANTS)):
             for label in cases:
-                if wanted and not any(w in label for w in wanted):
+                if kind not in kinds or (wanted and not any(w in label for w in wanted)):
                     continue
                 t0 = time.process_time()
                 bag = build(kind, label, Path(tmp))
@@ -194,7 +196,7 @@ def main() -> None:
                 ok = "yes" if s >= 0.95 and c >= 0.90 else "**no**"
                 print(f"| {kind} | {label} | {s:.3f} | {c:.3f} | {n:,} | {ok} | {time.process_time() - t0:.0f} |",
                       flush=True)  # fmt: skip
-                if "--verbose" in wanted or ok != "yes":
+                if "--verbose" in sys.argv or ok != "yes":
                     print(summary, file=sys.stderr)
 
 
