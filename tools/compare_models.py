@@ -120,9 +120,19 @@ def judge(cfg: ExperimentConfig, seeded: Any, sensor: str, fusion: Fusion, model
     """One map of ``sensor`` built from the seeded scan with ``fusion`` and ``model`` (a name or a model), judged at
     its preset's threshold against ``truth`` and the visibility ``vis``: a row's figures."""
     name = model if isinstance(model, str) else model.name
-    threshold = occupied_threshold(fusion.name, name)
-    m = build_map(seeded, sensor, ideal=False, fusion=fusion, specs=dict(cfg.specs),
-                  resolution_m=cfg.map.resolution_m, model=model, bounds_m=bounds)  # fmt: skip
+    m = raster_map(cfg, seeded, sensor, fusion, model, bounds=bounds)
+    return judge_map(cfg, m, sensor, occupied_threshold(fusion.name, name), truth=truth, vis=vis)
+
+
+def raster_map(cfg: ExperimentConfig, seeded: Any, sensor: str, fusion: Fusion, model: Any, *, bounds: Any,
+               ideal: bool = False) -> Any:  # fmt: skip
+    """The map of ``sensor`` that :func:`judge` judges (``ideal``: of the scan's ideal readings, with E = 0)."""
+    return build_map(seeded, sensor, ideal=ideal, fusion=fusion, specs=dict(cfg.specs),
+                     resolution_m=cfg.map.resolution_m, model=model, bounds_m=bounds)  # fmt: skip
+
+
+def judge_map(cfg: ExperimentConfig, m: Any, sensor: str, threshold: float, *, truth: Any, vis: Any) -> dict[str, Any]:
+    """A built map of ``sensor`` judged at ``threshold`` as :func:`judge` judges it: a row's figures."""
     j = truth_metrics(m, truth, vis, threshold=threshold,
                       tolerance_voxels=cfg.evaluation.tolerance_voxels, sensor=sensor)  # fmt: skip
     t = j.truth.to_dict()

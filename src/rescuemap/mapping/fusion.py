@@ -17,6 +17,12 @@ the method defines, and one compiled rule :func:`fuse` serves every kernel.
 Beside them, :class:`Count` is no fusion of evidence but a tally: its value is the number of readings that
 touched the voxel, so that a map of the same readings tells how many readings each voxel of a map rests on.
 
+:class:`Carve` (issue 15, session 9) keeps two tallies in the one value: how many readings put the voxel in their
+Region I (hits) and how many in their Region II (carves: a reading whose echo came from farther away says the
+voxel is empty). A hit voxel stays occupied while fewer than ``carves`` readings carve it: with ``carves`` 1 that
+is the *carving* (morphological opening) of the readings, the tightest map one viewpoint's first echoes allow.
+The tallies add, so the map does not depend on the order of the readings.
+
 Model probabilities are clipped to ``[P_EPS, 1 - P_EPS]`` before ``logit`` (the model gives exactly 0 on the
 beam axis at the sensor origin).
 """
@@ -36,9 +42,11 @@ from rescuemap.errors import ConfigError
 
 __all__ = [
     "BAYES_LIMIT",
+    "CARVE_CAP",
     "METHODS",
     "P_EPS",
     "Bayes",
+    "Carve",
     "Count",
     "Dumb",
     "Fusion",
@@ -48,13 +56,17 @@ __all__ = [
     "make_fusion",
 ]
 
-DUMB, BAYES, LOGODDS, COUNT = 0, 1, 2, 3
+DUMB, BAYES, LOGODDS, COUNT, CARVE = 0, 1, 2, 3, 4
 #: Method names, in the order of their codes.
 METHODS = ("dumb", "bayes", "logodds")
 #: Bound of the Bayesian log-odds value (keeps it finite; P = 1/(1 + e^40) ~ 4e-18).
 BAYES_LIMIT = 40.0
 #: Model probabilities are clipped to [P_EPS, 1 - P_EPS] before taking log-odds.
 P_EPS = 1e-6
+#: A carve map's value is ``hits * CARVE_BASE + carves``; each tally saturates at CARVE_CAP, so the value stays
+#: an integer below 2**24, exact in the store's float32.
+CARVE_BASE = 4096.0
+CARVE_CAP = 4095.0
 
 
 @kernel(inline="always")
@@ -77,6 +89,16 @@ def fuse(method: int, prev: float, seen: bool, p: float, a: float, lo: float, hi
         return 0.5 * (prev + p) if seen else p
     if method == COUNT:
         return prev + 1.0 if seen else 1.0
+    if method == CARVE:
+        v = prev if seen else 0.0
+        hits = float(math.floor(v / CARVE_BASE))
+        carves = v - hits * CARVE_BASE
+        # The model's side of 0.5 is the region (Carve's doc); exactly 0.5 (a no-return of weight 0) tells nothing.
+        if p > 0.5:
+            hits = min(hits + 1.0, CARVE_CAP)
+        elif p < 0.5:
+            carves = min(carves + 1.0, CARVE_CAP)
+        return hits * CARVE_BASE + carves
     v = (prev if seen else a) + _logit(p)
     if v < lo:
         return lo
@@ -267,6 +289,67 @@ class Count(Fusion):
         raise ConfigError("a count map holds numbers of readings, not probabilities")
 
 
+@dataclass(frozen=True)
+class Carve(Fusion):
+    """Carving (module doc): the value tallies each voxel's hits (readings that put it in their Region I) and
+    carves (readings that put it in their Region II), and a hit voxel is occupied while it has fewer than
+    ``carves`` carves.
+
+    The region is read off the model's side of 0.5 (the store passes P, not the region), so it is made with a
+    model whose Region I lies above 0.5 and Region II below at every voxel: ``constant`` (OctoMap's 0.7 / 0.4)
+    does; ``bounded`` and ``spread`` do except where their evidence is nil (P exactly 0.5, counted as neither).
+    A no-return carves unless its weight is 0. Errors are the sensor's, as for log-odds: Region II ends at
+    ``A - E``.
+
+    P(occupied) of a voxel with ``h`` hits and ``c`` carves, ``k = carves``: ``k / (k + c)`` if ``h > 0`` (1 with
+    no carve, above 0.5 while ``c < k``, 0.5 at ``c = k``: no longer occupied, and called free), and 0 if ``h =
+    0`` (only ever carved). So a map is judged at 0.5 and its values do not depend on ``carves``: one map serves
+    every ``k`` (:meth:`counts` reads the tallies).
+
+    Raises:
+        ConfigError: ``carves`` is not a whole number in [1, 4095].
+    """
+
+    carves: int = 1
+    name: ClassVar[str] = "carve"
+    code: ClassVar[int] = CARVE
+    log_odds: ClassVar[bool] = False
+
+    def __post_init__(self) -> None:
+        k = self.carves
+        if isinstance(k, bool) or not isinstance(k, int | np.integer) or not 1 <= k <= CARVE_CAP:
+            raise ConfigError(f"carve.carves must be a whole number in [1, {int(CARVE_CAP)}], got {k!r}")
+        object.__setattr__(self, "carves", int(k))
+
+    @property
+    def params(self) -> tuple[float, float, float]:
+        return (0.0, 0.0, CARVE_BASE * CARVE_BASE)
+
+    def to_dict(self) -> dict[str, float | str]:
+        return {"name": self.name, "carves": self.carves}
+
+    @staticmethod
+    def counts(values: ArrayLike) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        """(hits, carves) (n,) of stored values (n,)."""
+        v = np.asarray(values, dtype=np.float64)
+        hits = np.floor(v / CARVE_BASE)
+        return hits.astype(np.int64), (v - hits * CARVE_BASE).astype(np.int64)
+
+    def to_probability(self, values: ArrayLike) -> NDArray[np.float64]:
+        """P(occupied) (n,) of stored values (n,): the class doc's rule."""
+        hits, carves = self.counts(values)
+        k = float(self.carves)
+        return np.where(hits > 0, k / (k + carves), 0.0)
+
+    def from_probability(self, p: ArrayLike) -> NDArray[np.float64]:
+        """None: a probability does not say how many readings hit and carved a voxel.
+
+        Raises:
+            ConfigError: always.
+        """
+        raise ConfigError("a carve map holds tallies of hits and carves, not probabilities")
+
+
 def make_fusion(spec: str | dict[str, object] | Fusion) -> Fusion:
     """A fusion method from its name (``dumb``, ``bayes``, ``logodds``), a dict of name and parameters, or itself.
 
@@ -282,9 +365,10 @@ def make_fusion(spec: str | dict[str, object] | Fusion) -> Fusion:
     else:
         raise ConfigError(f"fusion must be a method name or a table, got {spec!r}")
     name = params.pop("name", None)
-    classes: dict[str, type[Fusion]] = {"dumb": Dumb, "bayes": Bayes, "logodds": LogOdds, "count": Count}
+    classes: dict[str, type[Fusion]] = {"dumb": Dumb, "bayes": Bayes, "logodds": LogOdds, "count": Count,
+                                        "carve": Carve}  # fmt: skip
     if name not in classes:
-        raise ConfigError(f"fusion method must be one of {', '.join(METHODS)} (or count); got {name!r}")
+        raise ConfigError(f"fusion method must be one of {', '.join(METHODS)} (or count, carve); got {name!r}")
     try:
         return classes[str(name)](**params)
     except TypeError as err:
