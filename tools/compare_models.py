@@ -46,7 +46,7 @@ from rescuemap.experiment.evaluate import truth_metrics
 from rescuemap.experiment.stats import mean_ci, paired
 from rescuemap.experiment.visibility import VISIBILITY_VERSION
 from rescuemap.experiment.work import make_truth, make_visibility, map_bounds, scan_position, seeded_scan
-from rescuemap.mapping.fusion import Bayes, Dumb, Fusion, LogOdds
+from rescuemap.mapping.fusion import Bayes, Carve, Dumb, Fusion, LogOdds
 from rescuemap.mapping.models import DEFAULT_MODEL
 from rescuemap.mapping.presets import occupied_threshold
 
@@ -62,6 +62,9 @@ VARIANTS: dict[str, tuple[Fusion, str]] = {
     "logodds_elfes": (LogOdds(), "elfes"),
     "logodds_learned": (LogOdds(), "learned"),
     "spread": (LogOdds(), "spread"),
+    # The carving of the readings (issue 15, session 9: README "What one viewpoint can show"), its regions a
+    # quarter of the error wide; the constant model's values only say which region a voxel is in.
+    "carve": (Carve(error_scale=0.25), "constant"),
 }
 SENSORS = ("sonar", "ir", "both")
 #: The variants the default is compared with, cell by cell (the issue's target).

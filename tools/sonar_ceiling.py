@@ -50,6 +50,7 @@ from compare_models import _read as read_rows
 
 from rescuemap.experiment.metrics import dilate_keys, in_sorted
 from rescuemap.experiment.stats import mean_ci
+from rescuemap.experiment.truth import Truth
 from rescuemap.experiment.visibility import VISIBILITY_VERSION
 from rescuemap.experiment.work import make_truth, make_visibility, map_bounds, scan_position, seeded_scan
 from rescuemap.mapping.fusion import Carve
@@ -63,7 +64,8 @@ REGIONS = "constant"
 FIGURES = (("f1_own", "F1 own", 3), ("precision_own", "precision own", 3), ("completeness_own", "completeness own", 3),
            ("false_free_rate", "false_free_rate", 4), ("occupied_voxels", "occupied", 0),
            ("false_positive", "false positives", 0), ("carvable_share", "carvable share", 3),
-           ("precision_own_uncarved", "precision own uncarved", 3))  # fmt: skip
+           ("precision_own_uncarved", "precision own uncarved", 3), ("fp_on_surface_share", "FP on a surface", 3),
+           ("fp_in_air_share", "FP > 3 voxels from one", 3))  # fmt: skip
 
 
 def carved_keys(carve: VoxelMap) -> NDArray[np.int64]:
@@ -73,20 +75,28 @@ def carved_keys(carve: VoxelMap) -> NDArray[np.int64]:
     return keys
 
 
-def decompose(m: VoxelMap, threshold: float, near_own: NDArray[np.int64], carved: NDArray[np.int64]) -> dict[str, Any]:
+def decompose(m: VoxelMap, threshold: float, near_own: NDArray[np.int64], carved: NDArray[np.int64],
+              truth: Truth | None = None) -> dict[str, Any]:  # fmt: skip
     """``m``'s false positives (occupied at P > ``threshold``, not among ``near_own``, the own mask grown by the
     tolerance) split into those some reading carves (among ``carved``) and those none does.
 
     ``precision_own_uncarved`` is the precision against the own mask with the carvable false positives removed
-    (the true positives kept): what evidence weighting alone could give this map.
+    (the true positives kept): what evidence weighting alone could give this map. With ``truth``, where the
+    false positives lie: the share on a true surface (within a voxel of one, but not of a first echo's:
+    ``fp_on_surface_share``) and the share more than three voxels from any (``fp_in_air_share``).
     """
     occ = m.keys[m.probabilities() > threshold]
     fp = occ[~in_sorted(near_own, occ)]
     carvable = int(np.count_nonzero(in_sorted(carved, fp)))
     kept = occ.size - carvable
-    return {"false_positive": int(fp.size), "carvable": carvable, "not_carvable": int(fp.size) - carvable,
-            "carvable_share": carvable / fp.size if fp.size else 0.0,
-            "precision_own_uncarved": (occ.size - fp.size) / kept if kept else 0.0}  # fmt: skip
+    out = {"false_positive": int(fp.size), "carvable": carvable, "not_carvable": int(fp.size) - carvable,
+           "carvable_share": carvable / fp.size if fp.size else 0.0,
+           "precision_own_uncarved": (occ.size - fp.size) / kept if kept else 0.0}  # fmt: skip
+    if truth is not None:
+        d = truth.distance_at(fp) / m.resolution_m
+        out["fp_on_surface_share"] = float(np.mean(d <= 1.0 + 1e-9)) if fp.size else 0.0
+        out["fp_in_air_share"] = float(np.mean(d > 3.0 + 1e-9)) if fp.size else 0.0
+    return out
 
 
 def with_carves(carve: VoxelMap, k: int) -> VoxelMap:
@@ -141,7 +151,7 @@ def run(out: Path, *, arenas: list[str], positions: list[str] | None, seeds: int
                         threshold = occupied_threshold(m.fusion.name, REGIONS if m.fusion.name == "carve"
                                                        else VARIANTS[method][1])  # fmt: skip
                         row = {**base, "method": method, **judge_map(cfg, m, sensor, threshold, truth=truth, vis=vis),
-                               **decompose(m, threshold, near_own, carved)}  # fmt: skip
+                               **decompose(m, threshold, near_own, carved, truth)}  # fmt: skip
                         f.write(json.dumps(row) + "\n")
                     f.flush()
                 print(f"{arena} {position}: {len(cells)} cells, {time.process_time() - c0:.0f} CPU s, "
@@ -158,7 +168,7 @@ def summarise(paths: list[Path]) -> None:
     print("| sensor | method | cells | " + " | ".join(t for _, t, _ in FIGURES) + " |")
     print("|---|---|---|" + "---|" * len(FIGURES))
     for (sensor, method), rs in sorted(by.items()):
-        figures = [mean_ci([float(r[k]) for r in rs]).text(d) for k, _, d in FIGURES]
+        figures = [mean_ci([float(r.get(k, np.nan)) for r in rs]).text(d) for k, _, d in FIGURES]
         print(f"| {sensor} | {method} | {len(rs)} | {' | '.join(figures)} |")
 
 

@@ -38,7 +38,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from rescuemap._jitcache import kernel
-from rescuemap.checks import check_array, check_int
+from rescuemap.checks import check_array, check_int, check_range
 from rescuemap.errors import ArrayError, ConfigError, PoseError, ReadingError
 from rescuemap.geometry.frames import BAD_LAST_ROW, NOT_FINITE, transform_fault
 from rescuemap.geometry.grid import INDEX_LIMIT, check_resolution
@@ -98,6 +98,8 @@ class BeamModel(NamedTuple):
         model_params: (s, PARAMS) float64 each sensor's model parameters (:meth:`SensorModel.row`).
         binary: the dumb method's values, 1 in Region I and 0 in Region II (and the error taken as zero).
         resolution_m: voxel edge, metres.
+        error_scale: the share of each reading's error E that bounds its regions (the fusion's,
+            :attr:`~rescuemap.mapping.fusion.Fusion.error_scale`: 1 but for a carve map's).
     """
 
     cone: NDArray[np.bool_]
@@ -109,6 +111,7 @@ class BeamModel(NamedTuple):
     model_params: NDArray[np.float64]
     binary: bool
     resolution_m: float
+    error_scale: float = 1.0
 
 
 class Beams(NamedTuple):
@@ -156,6 +159,7 @@ def beam_model(
     max_occupied: float = 0.98,
     bounded: bool = False,
     binary: bool = False,
+    error_scale: float = 1.0,
 ) -> BeamModel:
     """The :class:`BeamModel` of sensors ``specs`` on a grid of ``resolution_m`` metres (its arrays read-only).
 
@@ -171,13 +175,14 @@ def beam_model(
         models = [one] * len(specs)
     if len(models) != len(specs) or not all(isinstance(m, SensorModel) for m in models):
         raise ConfigError(f"need one sensor model per sensor: {len(specs)} sensors, got {models!r}")
-    return _beam_model(tuple(specs), check_resolution(resolution_m), tuple(models), bool(binary))
+    scale = 0.0 if binary else check_range("error_scale", error_scale, 0.0, 1.0)
+    return _beam_model(tuple(specs), check_resolution(resolution_m), tuple(models), bool(binary), scale)
 
 
 # A map builds the model of its sensors on every call, most often the same one: kept, it costs a dictionary look-up.
 @functools.lru_cache(maxsize=64)
 def _beam_model(
-    specs: tuple[SensorSpec, ...], resolution_m: float, models: tuple[SensorModel, ...], binary: bool
+    specs: tuple[SensorSpec, ...], resolution_m: float, models: tuple[SensorModel, ...], binary: bool, scale: float
 ) -> BeamModel:
     cone = np.array([s.kind == "cone" for s in specs], np.bool_)
     # A cone always uses its angular term; a line takes it as 1 or 0 (SensorSpec.angular_term).
@@ -185,13 +190,13 @@ def _beam_model(
     half_angle = np.array([s.half_angle_rad for s in specs], np.float64)
     max_range = np.array([s.max_range_m for s in specs], np.float64)
     # The farthest a reading of the sensor's own curve reaches (d < R, so d + E(d) + res/2 < R + E(R) + res/2).
-    own_error = np.array([0.0 if binary else s.max_error_m for s in specs], np.float64)
+    own_error = np.array([scale * s.max_error_m for s in specs], np.float64)
     reach = max_range + region_band(own_error, resolution_m, cone)
     code = np.array([m.code for m in models], np.int64)
     params = np.array([m.row() for m in models], np.float64).reshape(len(models), PARAMS)
     for arr in (cone, half_angle, max_range, reach, angular, code, params):
         arr.flags.writeable = False  # shared by every caller of the cache
-    return BeamModel(cone, half_angle, max_range, reach, angular, code, params, binary, resolution_m)
+    return BeamModel(cone, half_angle, max_range, reach, angular, code, params, binary, resolution_m, scale)
 
 
 def _check_poses(poses: NDArray[np.float64]) -> None:
@@ -369,6 +374,8 @@ def prepare_beams(
             err[sel] = spec.error_at(reading[sel])
         if own is not None:
             err = np.where(seen & ~np.isnan(own[use]), own[use], err)
+        if model.error_scale != 1.0:
+            err = err * model.error_scale
     res = model.resolution_m
     # A no-return has no Region I: no band (its error is 0 already).
     band = region_band(err, res, model.cone[which] & np.isfinite(reading))

@@ -284,7 +284,8 @@ class VoxelMap:
             ConfigError: the map's models are per sensor and a sensor of ``specs`` has none, or as
                 :meth:`insert_readings`.
         """
-        model = beam_model(specs, self.resolution_m, models=self.sensor_models(specs), binary=self.fusion.binary)
+        model = beam_model(specs, self.resolution_m, models=self.sensor_models(specs), binary=self.fusion.binary,
+                           error_scale=self.fusion.error_scale)  # fmt: skip
         dist = np.ravel(distances_m)  # any shape, as it always was: one reading per element
         beams, status = prepare_beams(
             specs, model, sensor, sensor2world, dist, error_m=error_m, strict=strict,
