@@ -62,9 +62,9 @@ VARIANTS: dict[str, tuple[Fusion, str]] = {
     "logodds_elfes": (LogOdds(), "elfes"),
     "logodds_learned": (LogOdds(), "learned"),
     "spread": (LogOdds(), "spread"),
-    # The carving of the readings (issue 15, session 9: README "What one viewpoint can show"), its regions a
-    # quarter of the error wide; the constant model's values only say which region a voxel is in.
-    "carve": (Carve(error_scale=0.25), "constant"),
+    # The carving of the readings (issue 15, session 9: README "What one viewpoint can show"), a cone's regions
+    # bounded by a quarter of its error; the constant model's values only say which region a voxel is in.
+    "carve": (Carve(cone_error_scale=0.25), "constant"),
 }
 SENSORS = ("sonar", "ir", "both")
 #: The variants the default is compared with, cell by cell (the issue's target).

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from rescuemap.errors import ConfigError
 from rescuemap.mapping.fusion import CARVE_CAP, Carve, make_fusion
-from rescuemap.mapping.sensors import SONAR
+from rescuemap.mapping.sensors import IR, SONAR, SensorSpec
 from rescuemap.mapping.voxelmap import VoxelMap
 
 RES = 0.02
@@ -58,13 +58,12 @@ def test_order_free(ps: list[float], rnd: object) -> None:
 def test_config_validated() -> None:
     assert make_fusion({"name": "carve", "carves": 2}) == Carve(carves=2)
     assert Carve(carves=np.int64(3)).carves == 3  # type: ignore[arg-type]
-    assert Carve(carves=2).to_dict() == {"name": "carve", "carves": 2, "error_scale": 1.0}
-    assert make_fusion(dict(Carve(error_scale=0.5).to_dict())) == Carve(error_scale=0.5)
-    assert Carve(error_scale=0).binary and not Carve(error_scale=0.5).binary
-    assert Carve(error_scale=0.25).error_scale == 0.25 and Carve(error_scale=0).error_scale == 0.0
+    assert Carve(carves=2).to_dict() == {"name": "carve", "carves": 2, "cone_error_scale": 1.0}
+    assert make_fusion(dict(Carve(cone_error_scale=0.5).to_dict())) == Carve(cone_error_scale=0.5)
+    assert not Carve(cone_error_scale=0).binary and Carve(cone_error_scale=0).cone_error_scale == 0.0
     for bad_scale in (-0.1, 1.5, math.nan, "half"):
-        with pytest.raises(ConfigError, match=r"carve\.error_scale must be"):
-            Carve(error_scale=bad_scale)  # type: ignore[arg-type]
+        with pytest.raises(ConfigError, match=r"carve\.cone_error_scale must be"):
+            Carve(cone_error_scale=bad_scale)  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match="tallies of hits and carves"):
         Carve().from_probability([0.5])
 
@@ -159,7 +158,7 @@ def test_streaming_insertion_is_the_batch_map() -> None:
     d = _raster(math.radians(10.0), WIDE.half_angle_rad)
     poses, dist = _look(d), _first_echo(d, normal, 1.0, WIDE.half_angle_rad) + 0.01 * np.cos(np.arange(len(d)))
     noisy = replace(WIDE, max_error_m=0.05)
-    for fusion in (Carve(), Carve(error_scale=0.5), Carve(error_scale=0.0)):
+    for fusion in (Carve(), Carve(cone_error_scale=0.5), Carve(cone_error_scale=0.0)):
         batch = VoxelMap(RES, fusion, model="constant", threads=2)
         batch.insert_readings(noisy, poses, dist)
         one = VoxelMap(RES, fusion, model="constant", threads=1)
@@ -168,18 +167,20 @@ def test_streaming_insertion_is_the_batch_map() -> None:
         assert len(batch) > 1000 and one == batch
 
 
-def test_error_scale_narrows_both_regions() -> None:
-    # One 2 m reading of the thesis's sonar, E(2 m) = 0.02 m: Region I is |r - 2| <= s E + 0.01 on the axis.
-    def shell(scale: float) -> tuple[float, float]:
-        m = VoxelMap(RES, Carve(error_scale=scale), model="constant", threads=1)
-        m.insert_reading(SONAR, np.eye(4), 2.0)
+def test_cone_error_scale_narrows_a_cones_regions_not_a_lines() -> None:
+    def shell(spec: SensorSpec, scale: float) -> tuple[float, float]:
+        m = VoxelMap(RES, Carve(cone_error_scale=scale), model="constant", threads=1)
+        m.insert_reading(spec, np.eye(4), 2.0)
         hits, carves = Carve.counts(m.values)
         c = m.centers()
-        axis = np.hypot(c[:, 1], c[:, 2]) < RES  # the four columns about the axis, centres 0.0141 m off it
+        axis = np.hypot(c[:, 1], c[:, 2]) < RES  # a cone's four columns about the axis, a line's one
         return float(c[axis & (hits > 0), 0].min()), float(c[axis & (carves > 0), 0].max())
 
-    # Voxel centres sit at odd hundredths, r = x + 0.00005 m on those columns: s = 1 takes r in 1.97..2.03
-    # (E + half a voxel), s = 0.5 1.98..2.02, s = 0 1.99..2.01; Region II (r < 2 - band) ends before each.
-    assert shell(1.0) == pytest.approx((1.97, 1.95))
-    assert shell(0.5) == pytest.approx((1.99, 1.97))
-    assert shell(0.0) == pytest.approx((1.99, 1.97))
+    # One 2 m reading, E(2 m) = 0.02 m. A cone's voxel centres sit at odd hundredths, r = x + 0.00005 m on the
+    # columns about the axis: s = 1 takes r in 1.97..2.03 (E plus half a voxel), s = 0.5 1.98..2.02, s = 0
+    # 1.99..2.01; Region II (r < 2 - band) ends before each.
+    assert shell(SONAR, 1.0) == pytest.approx((1.97, 1.95))
+    assert shell(SONAR, 0.5) == pytest.approx((1.99, 1.97))
+    assert shell(SONAR, 0.0) == pytest.approx((1.99, 1.97))
+    # A line keeps its whole E at any scale: its crossings of 1.96..2.04 are Region I, 1.94..1.96 the last of II.
+    assert shell(IR, 1.0) == shell(IR, 0.0) == pytest.approx((1.97, 1.95))

@@ -612,7 +612,8 @@ class StreamMapper:
         if stats.by_status.get("too_large", 0):
             # Rare: which readings the map refused is asked again of the one preparation the map used.
             vm = self.vmap
-            model = beam_model(specs, vm.resolution_m, models=vm.sensor_models(specs), binary=vm.fusion.binary)
+            model = beam_model(specs, vm.resolution_m, models=vm.sensor_models(specs), binary=vm.fusion.binary,
+                               cone_error_scale=vm.fusion.cone_error_scale)  # fmt: skip
             _, status = prepare_beams(specs, model, which, poses, rows["dist"], error_m=own_err,
                                       max_reading_voxels=limit)  # fmt: skip
         else:

@@ -81,7 +81,8 @@ def beam_keys(
     Raises:
         ArrayError, PoseError: as :meth:`~rescuemap.mapping.voxelmap.VoxelMap.insert_mixed`.
     """
-    model = beam_model(specs, vmap.resolution_m, models=vmap.sensor_models(specs), binary=vmap.fusion.binary)
+    model = beam_model(specs, vmap.resolution_m, models=vmap.sensor_models(specs), binary=vmap.fusion.binary,
+                       cone_error_scale=vmap.fusion.cone_error_scale)  # fmt: skip
     beams, _ = prepare_beams(specs, model, sensor, sensor2world, np.ravel(distances_m), error_m=error_m,
                              max_reading_voxels=max_reading_voxels)  # fmt: skip
     out = np.empty(min(max(1024, 4096 * beams.reading.size), 1 << 22), np.int64)  # doubled when full

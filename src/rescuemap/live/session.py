@@ -264,8 +264,9 @@ class LiveSession:
         if not new:
             return
         # Rare (a reason seen for the first time): which reading it was is asked of the map's own preparation.
-        model = beam_model(specs, self.map.resolution_m, models=self.map.sensor_models(specs),
-                           binary=self.map.fusion.binary)  # fmt: skip
+        fusion = self.map.fusion
+        model = beam_model(specs, self.map.resolution_m, models=self.map.sensor_models(specs), binary=fusion.binary,
+                           cone_error_scale=fusion.cone_error_scale)  # fmt: skip
         _, status = prepare_beams(specs, model, idx, poses, dist, error_m=None if np.isnan(err).all() else err,
                                   max_reading_voxels=limit)  # fmt: skip
         for code in np.unique(status).tolist():

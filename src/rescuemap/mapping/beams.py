@@ -98,8 +98,8 @@ class BeamModel(NamedTuple):
         model_params: (s, PARAMS) float64 each sensor's model parameters (:meth:`SensorModel.row`).
         binary: the dumb method's values, 1 in Region I and 0 in Region II (and the error taken as zero).
         resolution_m: voxel edge, metres.
-        error_scale: the share of each reading's error E that bounds its regions (the fusion's,
-            :attr:`~rescuemap.mapping.fusion.Fusion.error_scale`: 1 but for a carve map's).
+        cone_error_scale: the share of a cone reading's error E that bounds its regions (the fusion's,
+            :attr:`~rescuemap.mapping.fusion.Fusion.cone_error_scale`: 1 but for a carve map's); a line keeps E.
     """
 
     cone: NDArray[np.bool_]
@@ -111,7 +111,7 @@ class BeamModel(NamedTuple):
     model_params: NDArray[np.float64]
     binary: bool
     resolution_m: float
-    error_scale: float = 1.0
+    cone_error_scale: float = 1.0
 
 
 class Beams(NamedTuple):
@@ -159,7 +159,7 @@ def beam_model(
     max_occupied: float = 0.98,
     bounded: bool = False,
     binary: bool = False,
-    error_scale: float = 1.0,
+    cone_error_scale: float = 1.0,
 ) -> BeamModel:
     """The :class:`BeamModel` of sensors ``specs`` on a grid of ``resolution_m`` metres (its arrays read-only).
 
@@ -175,7 +175,7 @@ def beam_model(
         models = [one] * len(specs)
     if len(models) != len(specs) or not all(isinstance(m, SensorModel) for m in models):
         raise ConfigError(f"need one sensor model per sensor: {len(specs)} sensors, got {models!r}")
-    scale = 0.0 if binary else check_range("error_scale", error_scale, 0.0, 1.0)
+    scale = 0.0 if binary else check_range("cone_error_scale", cone_error_scale, 0.0, 1.0)
     return _beam_model(tuple(specs), check_resolution(resolution_m), tuple(models), bool(binary), scale)
 
 
@@ -190,7 +190,8 @@ def _beam_model(
     half_angle = np.array([s.half_angle_rad for s in specs], np.float64)
     max_range = np.array([s.max_range_m for s in specs], np.float64)
     # The farthest a reading of the sensor's own curve reaches (d < R, so d + E(d) + res/2 < R + E(R) + res/2).
-    own_error = np.array([scale * s.max_error_m for s in specs], np.float64)
+    own_error = np.array([0.0 if binary else (scale if s.kind == "cone" else 1.0) * s.max_error_m for s in specs],
+                         np.float64)  # fmt: skip
     reach = max_range + region_band(own_error, resolution_m, cone)
     code = np.array([m.code for m in models], np.int64)
     params = np.array([m.row() for m in models], np.float64).reshape(len(models), PARAMS)
@@ -374,8 +375,8 @@ def prepare_beams(
             err[sel] = spec.error_at(reading[sel])
         if own is not None:
             err = np.where(seen & ~np.isnan(own[use]), own[use], err)
-        if model.error_scale != 1.0:
-            err = err * model.error_scale
+        if model.cone_error_scale != 1.0:
+            err = np.where(model.cone[which], err * model.cone_error_scale, err)
     res = model.resolution_m
     # A no-return has no Region I: no band (its error is 0 already).
     band = region_band(err, res, model.cone[which] & np.isfinite(reading))

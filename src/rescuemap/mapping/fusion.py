@@ -148,9 +148,9 @@ class Fusion:
         raise NotImplementedError
 
     @property
-    def error_scale(self) -> float:
-        """The share of each reading's error ``E`` that bounds its regions: 0 for a binary method, else 1
-        (:class:`Carve` sets it)."""
+    def cone_error_scale(self) -> float:
+        """The share of a cone reading's error ``E`` that bounds its regions: 0 for a binary method (which takes
+        every error as zero), else 1 (:class:`Carve` sets it)."""
         return 0.0 if self.binary else 1.0
 
     def to_dict(self) -> dict[str, float | str]:
@@ -304,11 +304,12 @@ class Carve(Fusion):
     The region is read off the model's side of 0.5 (the store passes P, not the region), so it is made with a
     model whose Region I lies above 0.5 and Region II below at every voxel: ``constant`` (OctoMap's 0.7 / 0.4)
     does; ``bounded`` and ``spread`` do except where their evidence is nil (P exactly 0.5, counted as neither).
-    A no-return carves unless its weight is 0. ``error_scale`` scales the sensor's error ``E`` that bounds the
-    regions (Region II ends at ``A - s E``, Region I is ``|r - A| <= s E`` plus a cone's half voxel): 1 takes it
-    whole, as log-odds does; 0 takes it as zero, as the dumb method does (Region I the one voxel shell at ``A``,
-    every model's values 1 and 0). Below 1 a noisy reading's band thickens the walls less, and carving a wall
-    takes a reading whose noise put it more than ``s E`` beyond it (the README's "What one viewpoint can show").
+    A no-return carves unless its weight is 0. ``cone_error_scale`` ``s`` scales the sensor's error ``E`` that
+    bounds a cone's regions (Region II ends at ``A - s E`` less half a voxel, Region I is ``|r - A| <= s E`` plus
+    half a voxel): 1 takes it whole, as log-odds does, 0 not at all, as the dumb method does. Below 1 a noisy
+    reading's arc thickens the walls less (a wall is only as thin as the band), and carving a wall takes a reading
+    whose noise put it more than ``s E`` beyond it (the README's "What one viewpoint can show"). A line keeps its
+    whole error: it has no arc to thin, and its noise would carve the walls it hits.
 
     P(occupied) of a voxel with ``h`` hits and ``c`` carves, ``k = carves``: ``k / (k + c)`` if ``h > 0`` (1 with
     no carve, above 0.5 while ``c < k``, 0.5 at ``c = k``: no longer occupied, and called free), and 0 if ``h =
@@ -316,11 +317,11 @@ class Carve(Fusion):
     every ``k`` (:meth:`counts` reads the tallies).
 
     Raises:
-        ConfigError: ``carves`` is not a whole number in [1, 4095], or ``error_scale`` not a number in [0, 1].
+        ConfigError: ``carves`` is not a whole number in [1, 4095], or ``cone_error_scale`` not a number in [0, 1].
     """
 
     carves: int = 1
-    error_scale: float = 1.0
+    cone_error_scale: float = 1.0
     name: ClassVar[str] = "carve"
     code: ClassVar[int] = CARVE
     log_odds: ClassVar[bool] = False
@@ -330,19 +331,15 @@ class Carve(Fusion):
         if isinstance(k, bool) or not isinstance(k, int | np.integer) or not 1 <= k <= CARVE_CAP:
             raise ConfigError(f"carve.carves must be a whole number in [1, {int(CARVE_CAP)}], got {k!r}")
         object.__setattr__(self, "carves", int(k))
-        check_range("carve.error_scale", self.error_scale, 0.0, 1.0)
-        object.__setattr__(self, "error_scale", float(self.error_scale))
-
-    @property
-    def binary(self) -> bool:  # type: ignore[override]
-        return self.error_scale == 0.0
+        check_range("carve.cone_error_scale", self.cone_error_scale, 0.0, 1.0)
+        object.__setattr__(self, "cone_error_scale", float(self.cone_error_scale))
 
     @property
     def params(self) -> tuple[float, float, float]:
         return (0.0, 0.0, CARVE_BASE * CARVE_BASE)
 
     def to_dict(self) -> dict[str, float | str]:
-        return {"name": self.name, "carves": self.carves, "error_scale": self.error_scale}
+        return {"name": self.name, "carves": self.carves, "cone_error_scale": self.cone_error_scale}
 
     @staticmethod
     def counts(values: ArrayLike) -> tuple[NDArray[np.int64], NDArray[np.int64]]:

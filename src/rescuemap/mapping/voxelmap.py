@@ -285,7 +285,7 @@ class VoxelMap:
                 :meth:`insert_readings`.
         """
         model = beam_model(specs, self.resolution_m, models=self.sensor_models(specs), binary=self.fusion.binary,
-                           error_scale=self.fusion.error_scale)  # fmt: skip
+                           cone_error_scale=self.fusion.cone_error_scale)  # fmt: skip
         dist = np.ravel(distances_m)  # any shape, as it always was: one reading per element
         beams, status = prepare_beams(
             specs, model, sensor, sensor2world, dist, error_m=error_m, strict=strict,
