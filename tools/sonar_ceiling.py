@@ -14,6 +14,8 @@ For each arena x position x seed cell and sensor (``--sensors``, default sonar a
 
 * ``carve``: the carving of the seed's noisy readings (each tolerated carve count ``k`` of ``--carves`` is a row
   ``carve_k``: occupied while fewer than ``k`` readings carve a voxel; ``carve_1`` is the carving);
+* ``carve_s<s>_<k>`` (with ``--cone-error-scales``): the same with a cone's regions bounded by ``s E``
+  (:attr:`~rescuemap.mapping.fusion.Carve.cone_error_scale`), the exploration behind the ``carve`` variant;
 * ``carve_ideal``: the carving of the scan's ideal readings, the simulator's noise-free range of the same ray
   recorded beside each noisy one (``Scan.sonar_ideal_m``; the same for every seed), with ``E = 0`` as the
   experiment's reference maps take them: what the geometry alone allows;
@@ -26,7 +28,7 @@ Writes one JSON line per map to ``--out`` (resumed: the cells there are skipped)
 mean of each figure over the cells with its 95 % bootstrap interval.
 
     PYTHONPATH=src python tools/sonar_ceiling.py --out ceiling.jsonl [--arenas yellow,orange,red]
-        [--positions 1,2,3] [--seeds 1] [--sensors sonar,both] [--carves 1,2,3]
+        [--positions 1,2,3] [--seeds 1] [--sensors sonar,both] [--carves 1,2,3] [--cone-error-scales 0,0.25]
     PYTHONPATH=src python tools/sonar_ceiling.py --summary ceiling.jsonl
 """
 
@@ -107,7 +109,7 @@ def with_carves(carve: VoxelMap, k: int) -> VoxelMap:
 
 
 def run(out: Path, *, arenas: list[str], positions: list[str] | None, seeds: int, sensors: list[str],
-        carves: list[int], resolution_m: float, step_factor: float) -> None:  # fmt: skip
+        carves: list[int], scales: list[float], resolution_m: float, step_factor: float) -> None:  # fmt: skip
     done = read_rows(out)
     if {(r["step_factor"], r["resolution_m"], r["visibility_version"]) for r in done} - {
         (step_factor, resolution_m, VISIBILITY_VERSION)
@@ -144,6 +146,10 @@ def run(out: Path, *, arenas: list[str], positions: list[str] | None, seeds: int
                     carved = carved_keys(carve)
                     near_own = dilate_keys(vis.mask_of(sensor), cfg.evaluation.tolerance_voxels)
                     maps = {f"carve_{k}": with_carves(carve, k) for k in carves} | {"carve_ideal": ideal[sensor]}
+                    for scale in scales:  # narrower cone bands (Carve.cone_error_scale), each at every k
+                        narrow = raster_map(cfg, seeded[seed], sensor, Carve(cone_error_scale=scale), REGIONS,
+                                            bounds=bounds)  # fmt: skip
+                        maps |= {f"carve_s{scale:g}_{k}": with_carves(narrow, k) for k in carves}
                     for method in METHODS:
                         fusion, model = VARIANTS[method]
                         maps[method] = raster_map(cfg, seeded[seed], sensor, fusion, model, bounds=bounds)
@@ -187,6 +193,12 @@ def main() -> None:
     p.add_argument("--sensors", type=_names, default=["sonar", "both"])
     p.add_argument("--carves", type=lambda t: [int(k) for k in _names(t)], default=[1, 2, 3],
                    help="the tolerated carve counts k to judge the noisy carving at")  # fmt: skip
+    p.add_argument(
+        "--cone-error-scales",
+        type=lambda t: [float(x) for x in _names(t)],
+        default=[],
+        help="also the carvings whose cone regions are bounded by these shares of E (e.g. 0,0.25,0.5)",
+    )
     p.add_argument("--summary", type=Path, nargs="+", default=None, help="summarise these files (no run)")
     a = p.parse_args()
     if a.summary:
@@ -198,7 +210,7 @@ def main() -> None:
     if bad:
         p.error(f"unknown sensor(s) {', '.join(bad)}: choose from sonar, ir, both")
     run(a.out, arenas=a.arenas, positions=a.positions, seeds=a.seeds, sensors=a.sensors, carves=a.carves,
-        resolution_m=a.resolution, step_factor=a.step_factor)  # fmt: skip
+        scales=a.cone_error_scales, resolution_m=a.resolution, step_factor=a.step_factor)  # fmt: skip
     summarise([a.out])
 
 
