@@ -65,6 +65,8 @@ VARIANTS: dict[str, tuple[Fusion, str]] = {
     # The carving of the readings (issue 15, session 9: README "What one viewpoint can show"), a cone's regions
     # bounded by a quarter of its error; the constant model's values only say which region a voxel is in.
     "carve": (Carve(cone_error_scale=0.25), "constant"),
+    # The same with half the error: fewer walls carved by noise, thicker shells.
+    "carve_half": (Carve(cone_error_scale=0.5), "constant"),
 }
 SENSORS = ("sonar", "ir", "both")
 #: The variants the default is compared with, cell by cell (the issue's target).
