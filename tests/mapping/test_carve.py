@@ -2,6 +2,7 @@
 
 import math
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -152,7 +153,7 @@ def test_carving_of_an_oblique_plane_is_within_a_raster_step(stops_per_beam: int
         assert np.count_nonzero(occupied & inner) == np.count_nonzero(arcs)
 
 
-def test_streaming_insertion_is_the_batch_map() -> None:
+def test_streaming_insertion_is_the_batch_map(tmp_path: Path) -> None:
     # Each reading fused on its own, in any order, gives the map of one batch: the tallies only add.
     normal = np.array([math.cos(0.6), math.sin(0.6), 0.0])
     d = _raster(math.radians(10.0), WIDE.half_angle_rad)
@@ -165,6 +166,8 @@ def test_streaming_insertion_is_the_batch_map() -> None:
         for i in np.random.default_rng(1).permutation(len(d)):
             one.insert_reading(noisy, poses[i], float(dist[i]))
         assert len(batch) > 1000 and one == batch
+    # A carve map's file keeps its tallies and its fusion's parameters.
+    assert VoxelMap.load(batch.save(tmp_path / "carve.npz")) == batch
 
 
 def test_cone_error_scale_narrows_a_cones_regions_not_a_lines() -> None:
