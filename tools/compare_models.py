@@ -55,7 +55,7 @@ from rescuemap.experiment.evaluate import truth_metrics
 from rescuemap.experiment.stats import mean_ci, paired
 from rescuemap.experiment.visibility import VISIBILITY_VERSION
 from rescuemap.experiment.work import make_truth, make_visibility, map_bounds, scan_position, seeded_scan
-from rescuemap.mapping.fusion import Bayes, Dumb, Fusion, LogOdds
+from rescuemap.mapping.fusion import Bayes, Carve, Dumb, Fusion, LogOdds
 from rescuemap.mapping.models import (
     DEFAULT_MODEL,
     ModelLike,
@@ -78,6 +78,11 @@ VARIANTS: dict[str, tuple[Fusion, str]] = {
     "logodds_elfes": (LogOdds(), "elfes"),
     "logodds_learned": (LogOdds(), "learned"),
     "spread": (LogOdds(), "spread"),
+    # The carving of the readings (issue 15, session 9: README "What one viewpoint can show"), a cone's regions
+    # bounded by a quarter of its error; the constant model's values only say which region a voxel is in.
+    "carve": (Carve(cone_error_scale=0.25), "constant"),
+    # The same with half the error: fewer walls carved by noise, thicker shells.
+    "carve_half": (Carve(cone_error_scale=0.5), "constant"),
 }
 SENSORS = ("sonar", "ir", "both")
 #: The variants the default is compared with, cell by cell (the issue's target).
@@ -228,9 +233,19 @@ def judge(cfg: ExperimentConfig, seeded: Any, sensor: str, fusion: Fusion, model
     """One map of ``sensor`` built from the seeded scan with ``fusion`` and ``model`` (a name or a model), judged at
     its preset's threshold against ``truth`` and the visibility ``vis``: a row's figures."""
     name = model if isinstance(model, str) else model.name
-    threshold = occupied_threshold(fusion.name, name)
-    m = build_map(seeded, sensor, ideal=False, fusion=fusion, specs=dict(cfg.specs),
-                  resolution_m=cfg.map.resolution_m, model=model, bounds_m=bounds)  # fmt: skip
+    m = raster_map(cfg, seeded, sensor, fusion, model, bounds=bounds)
+    return judge_map(cfg, m, sensor, occupied_threshold(fusion.name, name), truth=truth, vis=vis)
+
+
+def raster_map(cfg: ExperimentConfig, seeded: Any, sensor: str, fusion: Fusion, model: Any, *, bounds: Any,
+               ideal: bool = False) -> Any:  # fmt: skip
+    """The map of ``sensor`` that :func:`judge` judges (``ideal``: of the scan's ideal readings, with E = 0)."""
+    return build_map(seeded, sensor, ideal=ideal, fusion=fusion, specs=dict(cfg.specs),
+                     resolution_m=cfg.map.resolution_m, model=model, bounds_m=bounds)  # fmt: skip
+
+
+def judge_map(cfg: ExperimentConfig, m: Any, sensor: str, threshold: float, *, truth: Any, vis: Any) -> dict[str, Any]:
+    """A built map of ``sensor`` judged at ``threshold`` as :func:`judge` judges it: a row's figures."""
     j = truth_metrics(m, truth, vis, threshold=threshold,
                       tolerance_voxels=cfg.evaluation.tolerance_voxels, sensor=sensor)  # fmt: skip
     t = j.truth.to_dict()
