@@ -19,6 +19,7 @@ from rescuemap.checks import check_int, check_positive
 from rescuemap.errors import BagError, ConfigError
 from rescuemap.mapping.models import MODEL_CHOICES, choice_name
 from rescuemap.mapping.presets import PRESETS, preset
+from rescuemap.mapping.sensors import SONAR
 
 from ._common import print_json, progress, raster_args, scan_config
 
@@ -56,6 +57,10 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--variance-sigmas", type=float, default=2.0, metavar="K", help="a Range message's variance "
                    "> 0 (Jazzy) gives its reading the error K*sqrt(variance) instead of 1%% of the distance; 0 "
                    "ignores the variance (default 2, the ~95%% band of a Gaussian)")  # fmt: skip
+    p.add_argument("--error-fraction", type=float, default=SONAR.max_error_m / SONAR.max_range_m, metavar="F",
+                   help="the error of a reading without a variance (every ROS 1 and Humble message) as a "
+                   "fraction of its distance, the half width of Region I (default %(default)g: 1%% of the "
+                   "distance); a noisier sensor declares its own")  # fmt: skip
     p.add_argument("--max-range", type=float, default=50.0, metavar="M", help="skip a message whose max_range "
                    "exceeds M metres (default 50)")  # fmt: skip
     p.add_argument("--max-error", type=float, default=1.0, metavar="M", help="skip a reading whose error from its "
@@ -193,6 +198,9 @@ def run_map_bag(args: argparse.Namespace) -> int:
     if not (math.isfinite(args.variance_sigmas) and args.variance_sigmas >= 0):  # before a long read, not after
         raise ConfigError(f"--variance-sigmas must be a finite number >= 0 (0 ignores the variance), got "
                           f"{args.variance_sigmas}")  # fmt: skip
+    if not (math.isfinite(args.error_fraction) and 0 <= args.error_fraction < 1):
+        raise ConfigError(f"--error-fraction must be a finite number in [0, 1) (the error as a share of the "
+                          f"distance), got {args.error_fraction}")  # fmt: skip
     max_range = check_positive("--max-range", args.max_range)
     max_error = check_positive("--max-error", args.max_error)
     max_voxels = check_int("--max-reading-voxels", args.max_reading_voxels or MAX_READING_VOXELS, 1, 2**62)
@@ -223,7 +231,8 @@ def run_map_bag(args: argparse.Namespace) -> int:
             _refuse_a_robot_that_never_moves(contents)
         with progress(n, "fusing", disable=quiet) as fbar:
             report = map_bag(contents, vmap, kinds=kinds, fixed_frame=args.fixed_frame, reorder=args.reorder,
-                             order=args.order, variance_sigmas=args.variance_sigmas, progress=fbar.update,
+                             order=args.order, variance_sigmas=args.variance_sigmas, error_fraction=args.error_fraction,
+                             progress=fbar.update,
                              max_range_m=max_range, max_error_m=max_error,
                              max_reading_voxels=max_voxels)  # fmt: skip
     except BagError as err:  # the bag's own faults (frames, tf) name the bag, as its reading errors do

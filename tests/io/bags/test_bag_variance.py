@@ -230,3 +230,23 @@ def test_humble_and_ros1_streams_have_zero_variance(tmp_path: Path, batches: lis
             assert s.variance.shape == (len(s),) and not s.variance.any()
             assert s.index.tolist() == list(range(len(s)))
     assert _range_layout(_typestore("sqlite3", "humble"), ros1=False).variance is False  # type: ignore[union-attr]
+
+
+def test_map_bag_cli_takes_the_error_fraction_of_readings_without_a_variance(
+    tmp_path: Path, batches: list[ReadingBatch], capsys: pytest.CaptureFixture[str]
+) -> None:
+    bag = write_readings_bag(tmp_path / "b", batches)  # Humble: no variance, every reading on the error curve
+    wide, curve = VoxelMap(RES, "bayes", model="murphy"), VoxelMap(RES, "bayes", model="murphy")  # the thesis's
+    map_bag(read_bag(bag), wide, error_fraction=0.04)
+    map_bag(read_bag(bag), curve)
+    out = tmp_path / "m.npz"
+    argv = ["map-bag", str(bag), "--out", str(out), "--preset", "thesis", "--resolution", str(RES), "--no-progress"]
+    assert main([*argv, "--error-fraction", "0.04"]) == 0
+    assert VoxelMap.load(out) == wide
+    assert main([*argv, "--force"]) == 0  # the default is the sensors' own curve, 1 % of the distance
+    assert VoxelMap.load(out) == curve != wide
+    capsys.readouterr()
+    for bad in ("1", "-0.01", "nan"):
+        assert main([*argv, "--force", "--error-fraction", bad]) == 1
+        assert f"--error-fraction must be a finite number in [0, 1) (the error as a share of the distance), got " \
+               f"{float(bad)}" in capsys.readouterr().err  # fmt: skip
