@@ -680,6 +680,11 @@ def cone_kernel(
                         nv, n, vwxy2, vtxy, vwz, vin, dz, rmax2, cos_b, lo_band, True, BOUNDED, prm, reading, tol,
                         max_range, inv_r, beta, inv_b, False, out_p, out_region,
                     )  # fmt: skip
+                elif series and code == SPREAD:
+                    outside = _brick_values(
+                        nv, n, vwxy2, vtxy, vwz, vin, dz, rmax2, cos_b, lo_band, True, SPREAD, prm, reading, tol,
+                        max_range, inv_r, beta, inv_b, False, out_p, out_region,
+                    )  # fmt: skip
                 else:
                     outside = _brick_values(
                         nv, n, vwxy2, vtxy, vwz, vin, dz, rmax2, cos_b, lo_band, series, code, prm, reading, tol,
