@@ -30,8 +30,6 @@ from numpy.typing import NDArray
 
 from rescuemap._jitcache import kernel
 from rescuemap.mapping.beams import BeamModel, Beams
-from rescuemap.mapping.fastlog import logits
-from rescuemap.mapping.fusion import BAYES, LOGODDS
 from rescuemap.mapping.sensor_model import beam_voxels, scratch_buffers
 from rescuemap.mapping.store import OK, ShardedStore, StoreArrays, VoxelStore, apply_updates
 
@@ -41,17 +39,6 @@ __all__ = ["PARALLEL_FROM", "default_threads", "insert_beams"]
 NEED_SCRATCH = 4
 #: Beams of a batch from which its shards are inserted by threads of their own (fewer: one after the other).
 PARALLEL_FROM = 64
-
-
-_LOGITS = threading.local()
-
-
-def _logit_buffer(size: int) -> NDArray[np.float64]:
-    """This thread's buffer for a beam's log-odds, as large as its scratch buffers (they hold one beam)."""
-    buf: NDArray[np.float64] | None = getattr(_LOGITS, "buffer", None)
-    if buf is None or buf.size < size:
-        buf = _LOGITS.buffer = np.empty(size, np.float64)
-    return buf
 
 
 def default_threads() -> int:
@@ -81,7 +68,6 @@ def _insert_batch(
     keys: NDArray[np.int64],
     p: NDArray[np.float64],
     region: NDArray[np.int8],
-    lg: NDArray[np.float64],
     counts: NDArray[np.int64],
 ) -> tuple[int, int, int, int]:
     """Insert beams ``r0..`` in order into shard ``shard`` of ``shards``, each one's voxels computed into
@@ -92,8 +78,7 @@ def _insert_batch(
     a ``NEED_*`` code of :mod:`rescuemap.mapping.store` when the store must grow (then call again with the same
     three numbers); ``NEED_SCRATCH`` when the buffers must hold ``count`` voxels (then call again with
     ``(beam, 0, -1)``). ``method``, ``a``, ``lo``, ``hi`` are the fusion's (:func:`~rescuemap.mapping.fusion.fuse`),
-    ``ib`` the index box kept when ``use_bounds``; ``lg`` holds the voxels' log-odds (the methods that add them:
-    one vector loop per beam, :mod:`rescuemap.mapping.fastlog`); ``counts`` accumulates (updates, new voxels).
+    ``ib`` the index box kept when ``use_bounds``; ``counts`` accumulates (updates, new voxels).
     """
     r = r0
     m = m0
@@ -103,10 +88,8 @@ def _insert_batch(
             n = beam_voxels(model, beams, r, keys, p, region)
             if n < 0:
                 return r, 0, -n, NEED_SCRATCH
-            if method == BAYES or method == LOGODDS:
-                logits(p, lg, n)
             m = 0
-        m, code = apply_updates(store, keys, p, lg, m, n, method, a, lo, hi, use_bounds, ib, shard, shards, counts)
+        m, code = apply_updates(store, keys, p, m, n, method, a, lo, hi, use_bounds, ib, shard, shards, counts)
         if code != OK:
             return r, m, n, code
         r += 1
@@ -132,7 +115,6 @@ def _insert_all(
     keys: NDArray[np.int64],
     p: NDArray[np.float64],
     region: NDArray[np.int8],
-    lg: NDArray[np.float64],
     counts: NDArray[np.int64],
 ) -> tuple[int, int, int, int, int]:
     """:func:`_insert_batch` on one thread for every shard: each beam's voxels computed once, then fused into
@@ -147,12 +129,10 @@ def _insert_all(
             n = beam_voxels(model, beams, r, keys, p, region)
             if n < 0:
                 return r, 0, 0, -n, NEED_SCRATCH
-            if method == BAYES or method == LOGODDS:
-                logits(p, lg, n)
             s = 0
             m = 0
         while s < shards:
-            m, code = apply_updates(stores[s], keys, p, lg, m, n, method, a, lo, hi, use_bounds, ib, s, shards, counts)
+            m, code = apply_updates(stores[s], keys, p, m, n, method, a, lo, hi, use_bounds, ib, s, shards, counts)
             if code != OK:
                 return r, s, m, n, code
             s += 1
@@ -178,8 +158,7 @@ def _insert_serial(
     while r < beams.reading.size:
         keys, p, region = scratch_buffers()
         r, s, m, n, code = _insert_all(
-            model, beams, r, s, m, n, stores.arrays(), method, a, lo, hi, use_bounds, box, keys, p, region,
-            _logit_buffer(keys.size), counts,
+            model, beams, r, s, m, n, stores.arrays(), method, a, lo, hi, use_bounds, box, keys, p, region, counts
         )  # fmt: skip
         if code == NEED_SCRATCH:
             scratch_buffers(n)
@@ -209,7 +188,7 @@ def _insert_shard(
         keys, p, region = scratch_buffers()
         r, m, n, code = _insert_batch(
             model, beams, r, m, n, store.arrays(), method, a, lo, hi, use_bounds, box, shard, shards, keys, p,
-            region, _logit_buffer(keys.size), counts,
+            region, counts,
         )  # fmt: skip
         if code == NEED_SCRATCH:
             scratch_buffers(n)

@@ -53,8 +53,7 @@ from numpy.typing import NDArray
 from rescuemap._jitcache import kernel
 from rescuemap.geometry.grid import BITS, BRICK_BITS, MASK, OFFSET
 from rescuemap.mapping._memory import fix_mmap_threshold
-from rescuemap.mapping.fastlog import fuse_fast, logits
-from rescuemap.mapping.fusion import BAYES, LOGODDS
+from rescuemap.mapping.fusion import fuse
 
 __all__ = ["BRICK_EDGE", "ShardedStore", "VoxelStore"]
 
@@ -287,7 +286,6 @@ def apply_updates(
     st: StoreArrays,
     q_keys: NDArray[np.int64],
     q_p: NDArray[np.float64],
-    q_l: NDArray[np.float64],
     m0: int,
     n: int,
     method: int,
@@ -300,8 +298,7 @@ def apply_updates(
     shards: int,
     counts: NDArray[np.int64],
 ) -> tuple[int, int]:
-    """Fuse ``q_p[m0:n]`` into voxels ``q_keys[m0:n]`` in list order (a voxel may repeat); ``q_l[m0:n]`` are
-    their log-odds (:func:`~rescuemap.mapping.fastlog.logits`) for the methods that add them, else unread.
+    """Fuse ``q_p[m0:n]`` into voxels ``q_keys[m0:n]`` in list order (a voxel may repeat).
 
     Voxels outside the index box ``ib`` are skipped when ``use_bounds``, and so are those of bricks that another
     shard holds (:func:`owner`: this store is shard ``shard`` of ``shards``). ``counts`` accumulates (updates,
@@ -337,12 +334,12 @@ def apply_updates(
         dense = bsize[b] == MAX_SEGMENT
         if (word >> (loc & 63)) & 1:
             pos = bstart[b] + (loc if dense else bpre[b, w] + _popcount(word & ((1 << (loc & 63)) - 1)))
-            vals[pos] = fuse_fast(method, vals[pos], True, q_p[m], q_l[m], a, lo, hi)
+            vals[pos] = fuse(method, vals[pos], True, q_p[m], a, lo, hi)
             counts[0] += 1
             m += 1
             continue
         if dense:
-            vals[bstart[b] + loc] = fuse_fast(method, 0.0, False, q_p[m], q_l[m], a, lo, hi)
+            vals[bstart[b] + loc] = fuse(method, 0.0, False, q_p[m], a, lo, hi)
             bm[b, w] = word | (1 << (loc & 63))
             for w2 in range(w + 1, 8):
                 bpre[b, w2] += 1
@@ -387,10 +384,10 @@ def apply_updates(
                 w -= 1
                 j -= 1
             if seen:
-                vals[w] = fuse_fast(method, vals[j], True, q_p[t], q_l[t], a, lo, hi)
+                vals[w] = fuse(method, vals[j], True, q_p[t], a, lo, hi)
                 j -= 1
             else:
-                vals[w] = fuse_fast(method, 0.0, False, q_p[t], q_l[t], a, lo, hi)
+                vals[w] = fuse(method, 0.0, False, q_p[t], a, lo, hi)
             w -= 1
         for t in range(m, e):
             loc = _local(q_keys[t])
@@ -780,13 +777,10 @@ class VoxelStore:
         counts = np.zeros(2, np.int64)
         code, a, lo, hi = fusion
         box = ib if ib is not None else np.zeros(6, np.int64)
-        lg = np.empty(keys.size, np.float64)
-        if code in (BAYES, LOGODDS):
-            logits(p, lg, keys.size)
         m = 0
         while True:
             m, need = apply_updates(
-                self.arrays(), keys, p, lg, m, keys.size, code, a, lo, hi, ib is not None, box, shard, shards, counts
+                self.arrays(), keys, p, m, keys.size, code, a, lo, hi, ib is not None, box, shard, shards, counts
             )  # fmt: skip
             if need == OK:
                 return int(counts[0]), int(counts[1])
