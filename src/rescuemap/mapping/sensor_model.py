@@ -581,9 +581,10 @@ def cone_kernel(
     cbase = np.empty(64, np.int64)
     active = np.empty(64, np.int64)
     # Per candidate voxel of one brick (at most 512): the terms of its r and alpha, and whether it is inside.
-    vwxy2 = np.empty(512, np.float64)
-    vtxy = np.empty(512, np.float64)
-    vwz = np.empty(512, np.float64)
+    # (8 more than a brick holds: each column's stretch is written 8 long, see below.)
+    vwxy2 = np.empty(512 + 8, np.float64)
+    vtxy = np.empty(512 + 8, np.float64)
+    vwz = np.empty(512 + 8, np.float64)
     vin = np.empty(512, np.bool_)
     # A voxel inside has alpha <= beta, so 1 - cos(alpha) <= 1 - cos(beta) (rounding is monotonic): below the
     # series' bound, every voxel takes the series and the brick's loop has no call to acos (it vectorises).
@@ -643,26 +644,29 @@ def cone_kernel(
                     na += 1
             if total == 0:
                 continue
-            if n + total > cap:
-                return int(-2 * (cap + total))
+            if n + total + 8 > cap:
+                return int(-2 * (cap + total + 8))
             for bk in range(kmin >> BRICK_BITS, (kmax >> BRICK_BITS) + 1):
                 klo = bk << BRICK_BITS
                 # The brick's candidates (its columns' k ranges, in key order), keyed straight into the output.
                 nv = 0
                 for t in range(na):
                     c = active[t]
-                    if ck1[c] < klo or ck0[c] > klo + 7:
-                        continue
                     # In scalars: the stores below might alias the column arrays, which would reload them per voxel.
+                    k0 = max(ck0[c], klo)
+                    run = min(ck1[c], klo + 7) - k0 + 1
                     wxy2 = cwxy2[c]
                     txy = ctxy[c]
-                    base = cbase[c] + OFFSET
-                    for k in range(max(ck0[c], klo), min(ck1[c], klo + 7) + 1):
-                        vwxy2[nv] = wxy2
-                        vtxy[nv] = txy
-                        vwz[nv] = (k + 0.5) * res - az
-                        out_keys[n + nv] = base + k
-                        nv += 1
+                    key = cbase[c] + OFFSET + k0
+                    # Eight written whatever the stretch's length (at most 8; none where the column misses the
+                    # brick), the next stretch written over the rest: no branch on a length of 3-4 voxels on
+                    # average to mispredict, and the stores vectorise.
+                    for e in range(8):
+                        vwxy2[nv + e] = wxy2
+                        vtxy[nv + e] = txy
+                        vwz[nv + e] = (k0 + e + 0.5) * res - az
+                        out_keys[n + nv + e] = key + e
+                    nv += max(run, 0)
                 # Specialised with constants for the common models, so that the loop has no branch left with a
                 # library call in it (acos, exp) and compiles to vector instructions; the values are the same.
                 if series and binary:
