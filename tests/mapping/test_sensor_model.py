@@ -157,14 +157,16 @@ def test_cone_is_the_voxel_centres_inside_along_the_grid_s_axes(axis: tuple[floa
     [
         ("murphy", 58135, "549cabe349e5fb66"),
         ("bounded", 58135, "754f6b1e6ec86dd3"),
+        ("spread", 58135, "99a2355e9030bf8b"),
         ("dumb", 56477, "b3f72e965a75be58"),
     ],
 )
 def test_the_cone_kernel_s_output_is_pinned_to_the_bit(kind: str, voxels: int, digest: str) -> None:
     """81 readings of the thesis's raster scan of the box room at 0.02 m: the voxels, P and regions are those the
-    kernel gave before it was vectorised, bit for bit (the digest of the scalar kernel, session 5). Only sqrt,
-    division and arithmetic enter these models' values (no acos: the beam is narrow; no exp), which IEEE 754
-    rounds the same on every machine."""
+    kernel gave before it was vectorised, bit for bit (the digest of the scalar kernel, session 5; for ``spread``,
+    the default model, that of session 8's kernel, before it had a brick loop of its own). Only sqrt, division
+    and arithmetic enter these models' values (no acos: the beam is narrow; no exp), which IEEE 754 rounds the
+    same on every machine; spread adds one ``sin``, of the half angle, the C library's."""
     import hashlib
 
     from rescuemap.arenas.synthetic import BoxRoom, raster_poses
