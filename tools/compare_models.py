@@ -42,7 +42,8 @@ import json
 import math
 import time
 from collections import defaultdict
-from dataclasses import asdict, replace
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -255,6 +256,58 @@ def judge_map(cfg: ExperimentConfig, m: Any, sensor: str, threshold: float, *, t
             "f1_own_at_0.5": j.own_curve.at(0.5)["f1"]}  # fmt: skip
 
 
+@dataclass
+class Scene:
+    """One arena x position of a run: its configuration, truth, map bounds, scan and visibility; ``seeded``
+    gives a noise seed's readings (the last one kept: cells come seed by seed)."""
+
+    arena: str
+    position: str
+    cfg: ExperimentConfig
+    truth: Any
+    bounds: Any
+    scan: Any
+    vis: Any
+    _seeds: dict[int, Any] = field(default_factory=dict)
+
+    def seeded(self, seed: int) -> Any:
+        if seed not in self._seeds:
+            self._seeds = {seed: seeded_scan(self.cfg, self.scan, seed)}
+        return self._seeds[seed]
+
+
+def scenes(
+    pairs: list[tuple[str, str]],
+    todo: Callable[[str, str], list[Any]],
+    *,
+    seeds: int,
+    step_factor: float,
+    resolution_m: float,
+) -> Iterator[tuple[Scene, list[Any]]]:
+    """Each arena x position of ``pairs`` with cells left (``todo(arena, position)``, none: skipped before its
+    scan) as a :class:`Scene` and its cells, the arena's truth made once; after a scene's cells are done, prints
+    how many and the CPU and wall-clock seconds they took (scan and visibility included)."""
+    truths: dict[str, tuple[ExperimentConfig, Any, Any]] = {}
+    for arena, position in pairs:
+        cells = todo(arena, position)
+        if not cells:
+            continue
+        c0, t0 = time.process_time(), time.time()
+        if arena not in truths:
+            cfg = raster_config(arena, step_factor=step_factor, resolution_m=resolution_m, seeds=seeds)
+            truths = {arena: (cfg, make_truth(cfg), map_bounds(cfg))}
+        cfg, truth, bounds = truths[arena]
+        scan = scan_position(cfg, position)
+        yield Scene(arena, position, cfg, truth, bounds, scan, make_visibility(cfg, scan, truth)), cells
+        print(f"{arena} {position}: {len(cells)} cells, {time.process_time() - c0:.0f} CPU s, "
+              f"{time.time() - t0:.0f} s", flush=True)  # fmt: skip
+
+
+def scene_pairs(arenas: Sequence[str], positions: Sequence[str] | None) -> list[tuple[str, str]]:
+    """The arena x position pairs of ``arenas`` (each at ``positions``, or at all of its own)."""
+    return [(a, p) for a in arenas for p in positions or ExperimentConfig(arena=a).positions]
+
+
 def run(out: Path, *, arenas: list[str], positions: list[str] | None, variants: list[str], seeds: int,
         resolution_m: float, step_factor: float) -> None:  # fmt: skip
     done = _read(out)
@@ -263,32 +316,23 @@ def run(out: Path, *, arenas: list[str], positions: list[str] | None, variants: 
     if done and not out.read_text().endswith("\n"):  # a line cut short: start the next one on its own
         out.write_text("".join(_line(r) for r in done))
     with out.open("a") as f:
-        for arena in arenas:
-            cfg = raster_config(arena, step_factor=step_factor, resolution_m=resolution_m, seeds=seeds)
-            todo = {p: [(s, sensor, v) for s in range(seeds) for sensor in SENSORS for v in variants
-                        if (arena, p, s, sensor, v) not in have] for p in positions or cfg.positions}  # fmt: skip
-            if not any(todo.values()):
-                continue
-            truth, bounds = make_truth(cfg), map_bounds(cfg)
-            for position, cells in todo.items():
-                if not cells:
-                    continue
-                c0, t0 = time.process_time(), time.time()
-                scan = scan_position(cfg, position)
-                vis = make_visibility(cfg, scan, truth)
-                seeded: dict[int, Any] = {}
-                for seed, sensor, variant in cells:
-                    if seed not in seeded:
-                        seeded = {seed: seeded_scan(cfg, scan, seed)}
-                    fusion, model = VARIANTS[variant]
-                    figures = judge(cfg, seeded[seed], sensor, fusion, model, truth=truth, vis=vis, bounds=bounds)
-                    row = {"arena": arena, "position": position, "seed": seed, "sensor": sensor, "variant": variant,
-                           "sensor_model": model, "step_factor": step_factor, "resolution_m": resolution_m,
-                           **figures, "heldout_for_learned": (arena, position) not in TRAINED}  # fmt: skip
-                    f.write(_line(row))
-                    f.flush()
-                print(f"{arena} {position}: {len(cells)} maps, {time.process_time() - c0:.0f} CPU s, "
-                      f"{time.time() - t0:.0f} s", flush=True)  # fmt: skip
+
+        def todo(arena: str, position: str) -> list[tuple[int, str, str]]:
+            return [(s, sensor, v) for s in range(seeds) for sensor in SENSORS for v in variants
+                    if (arena, position, s, sensor, v) not in have]  # fmt: skip
+
+        for sc, cells in scenes(scene_pairs(arenas, positions), todo, seeds=seeds, step_factor=step_factor,
+                                resolution_m=resolution_m):  # fmt: skip
+            for seed, sensor, variant in cells:
+                fusion, model = VARIANTS[variant]
+                figures = judge(sc.cfg, sc.seeded(seed), sensor, fusion, model, truth=sc.truth, vis=sc.vis,
+                                bounds=sc.bounds)  # fmt: skip
+                row = {"arena": sc.arena, "position": sc.position, "seed": seed, "sensor": sensor,
+                       "variant": variant, "sensor_model": model, "step_factor": step_factor,
+                       "resolution_m": resolution_m, **figures,
+                       "heldout_for_learned": (sc.arena, sc.position) not in TRAINED}  # fmt: skip
+                f.write(_line(row))
+                f.flush()
 
 
 def _line(row: dict[str, Any]) -> str:

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from collections import defaultdict
 from pathlib import Path
 from typing import Any
@@ -31,13 +30,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from compare_models import SENSORS, current_cells, judge, raster_config, refuse_foreign, stale
+from compare_models import SENSORS, current_cells, judge, refuse_foreign, scene_pairs, scenes, stale
 from compare_models import _line as line_of
 from compare_models import _read as read_rows
 
-from rescuemap.experiment.config import ExperimentConfig
 from rescuemap.experiment.stats import mean_ci, paired
-from rescuemap.experiment.work import make_truth, make_visibility, map_bounds, scan_position, seeded_scan
 from rescuemap.mapping.fusion import Dumb, Fusion, LogOdds
 from rescuemap.mapping.models import Murphy, SensorModel, Spread
 
@@ -68,34 +65,26 @@ def run(out: Path, *, share: tuple[int, int], seeds: int, resolution_m: float, s
     done = _read([out])
     refuse_foreign(out, done, step_factor=step_factor, resolution_m=resolution_m)
     have = current_cells(out, done, dict(VARIANTS))
-    scenes = [(a, p) for a in ARENAS for p in ExperimentConfig(arena=a).positions]
+    pairs = scene_pairs(ARENAS, None)
     k, n = share
     if done and not out.read_text().endswith("\n"):  # a line cut short by a kill: dropped, the rest kept
         out.write_text("".join(line_of(r) for r in done))
     with out.open("a") as f:
-        for arena, position in scenes[k::n]:
-            cfg = raster_config(arena, step_factor=step_factor, resolution_m=resolution_m, seeds=seeds)
-            cells = [(s, sensor, v) for s in range(seeds) for sensor in SENSORS for v in VARIANTS
-                     if (arena, position, s, sensor, v) not in have]  # fmt: skip
-            if not cells:
-                continue
-            c0, t0 = time.process_time(), time.time()
-            truth, bounds = make_truth(cfg), map_bounds(cfg)
-            scan = scan_position(cfg, position)
-            vis = make_visibility(cfg, scan, truth)
-            seeded: dict[int, Any] = {}
+
+        def todo(arena: str, position: str) -> list[tuple[int, str, str]]:
+            return [(s, sensor, v) for s in range(seeds) for sensor in SENSORS for v in VARIANTS
+                    if (arena, position, s, sensor, v) not in have]  # fmt: skip
+
+        for sc, cells in scenes(pairs[k::n], todo, seeds=seeds, step_factor=step_factor, resolution_m=resolution_m):
             for seed, sensor, variant in cells:
-                if seed not in seeded:
-                    seeded = {seed: seeded_scan(cfg, scan, seed)}
                 fusion, model = VARIANTS[variant]
-                figures = judge(cfg, seeded[seed], sensor, fusion, model, truth=truth, vis=vis, bounds=bounds)
-                row = {"arena": arena, "position": position, "seed": seed, "sensor": sensor, "variant": variant,
-                       "sensor_model": model.name, "step_factor": step_factor, "resolution_m": resolution_m,
-                       **figures}  # fmt: skip
+                figures = judge(sc.cfg, sc.seeded(seed), sensor, fusion, model, truth=sc.truth, vis=sc.vis,
+                                bounds=sc.bounds)  # fmt: skip
+                row = {"arena": sc.arena, "position": sc.position, "seed": seed, "sensor": sensor,
+                       "variant": variant, "sensor_model": model.name, "step_factor": step_factor,
+                       "resolution_m": resolution_m, **figures}  # fmt: skip
                 f.write(line_of(row))
                 f.flush()
-            print(f"{arena} {position}: {len(cells)} maps, {time.process_time() - c0:.0f} CPU s, "
-                  f"{time.time() - t0:.0f} s", flush=True)  # fmt: skip
 
 
 def _diff(a: list[float], b: list[float], digits: int) -> tuple[str, bool]:

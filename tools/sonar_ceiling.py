@@ -37,7 +37,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from collections import defaultdict
 from pathlib import Path
 from typing import Any
@@ -47,14 +46,13 @@ from numpy.typing import NDArray
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from compare_models import VARIANTS, judge_map, raster_config, raster_map
+from compare_models import VARIANTS, judge_map, raster_map, scene_pairs, scenes
 from compare_models import _read as read_rows
 
 from rescuemap.experiment.metrics import dilate_keys, in_sorted
 from rescuemap.experiment.stats import mean_ci
 from rescuemap.experiment.truth import Truth
 from rescuemap.experiment.visibility import VISIBILITY_VERSION
-from rescuemap.experiment.work import make_truth, make_visibility, map_bounds, scan_position, seeded_scan
 from rescuemap.mapping.fusion import Carve
 from rescuemap.mapping.presets import occupied_threshold
 from rescuemap.mapping.voxelmap import VoxelMap
@@ -119,49 +117,38 @@ def run(out: Path, *, arenas: list[str], positions: list[str] | None, seeds: int
     if done and not out.read_text().endswith("\n"):  # a line cut short by a kill: dropped, the rest kept
         out.write_text("".join(json.dumps(r) + "\n" for r in done))
     with out.open("a") as f:
-        for arena in arenas:
-            cfg = raster_config(arena, step_factor=step_factor, resolution_m=resolution_m, seeds=seeds)
-            todo = {p: [(s, se) for s in range(seeds) for se in sensors if (arena, p, s, se) not in have]
-                    for p in positions or cfg.positions}  # fmt: skip
-            if not any(todo.values()):
-                continue
-            truth, bounds = make_truth(cfg), map_bounds(cfg)
-            for position, cells in todo.items():
-                if not cells:
-                    continue
-                c0, t0 = time.process_time(), time.time()
-                scan = scan_position(cfg, position)
-                vis = make_visibility(cfg, scan, truth)
-                ideal: dict[str, VoxelMap] = {}
-                seeded: dict[int, Any] = {}
-                for seed, sensor in cells:
-                    if seed not in seeded:
-                        seeded = {seed: seeded_scan(cfg, scan, seed)}
-                    base = {"arena": arena, "position": position, "seed": seed, "sensor": sensor,
-                            "step_factor": step_factor, "resolution_m": resolution_m}  # fmt: skip
-                    if sensor not in ideal:  # the ideal readings are every seed's
-                        ideal[sensor] = raster_map(cfg, seeded[seed], sensor, Carve(), REGIONS, bounds=bounds,
-                                                   ideal=True)  # fmt: skip
-                    carve = raster_map(cfg, seeded[seed], sensor, Carve(), REGIONS, bounds=bounds)
-                    carved = carved_keys(carve)
-                    near_own = dilate_keys(vis.mask_of(sensor), cfg.evaluation.tolerance_voxels)
-                    maps = {f"carve_{k}": with_carves(carve, k) for k in carves} | {"carve_ideal": ideal[sensor]}
-                    for scale in scales:  # narrower cone bands (Carve.cone_error_scale), each at every k
-                        narrow = raster_map(cfg, seeded[seed], sensor, Carve(cone_error_scale=scale), REGIONS,
-                                            bounds=bounds)  # fmt: skip
-                        maps |= {f"carve_s{scale:g}_{k}": with_carves(narrow, k) for k in carves}
-                    for method in METHODS:
-                        fusion, model = VARIANTS[method]
-                        maps[method] = raster_map(cfg, seeded[seed], sensor, fusion, model, bounds=bounds)
-                    for method, m in maps.items():
-                        threshold = occupied_threshold(m.fusion.name, REGIONS if m.fusion.name == "carve"
-                                                       else VARIANTS[method][1])  # fmt: skip
-                        row = {**base, "method": method, **judge_map(cfg, m, sensor, threshold, truth=truth, vis=vis),
-                               **decompose(m, threshold, near_own, carved, truth)}  # fmt: skip
-                        f.write(json.dumps(row) + "\n")
-                    f.flush()
-                print(f"{arena} {position}: {len(cells)} cells, {time.process_time() - c0:.0f} CPU s, "
-                      f"{time.time() - t0:.0f} s", flush=True)  # fmt: skip
+
+        def todo(arena: str, position: str) -> list[tuple[int, str]]:
+            return [(s, se) for s in range(seeds) for se in sensors if (arena, position, s, se) not in have]
+
+        for sc, cells in scenes(scene_pairs(arenas, positions), todo, seeds=seeds, step_factor=step_factor,
+                                resolution_m=resolution_m):  # fmt: skip
+            ideal: dict[str, VoxelMap] = {}
+            for seed, sensor in cells:
+                base = {"arena": sc.arena, "position": sc.position, "seed": seed, "sensor": sensor,
+                        "step_factor": step_factor, "resolution_m": resolution_m}  # fmt: skip
+                if sensor not in ideal:  # the ideal readings are every seed's
+                    ideal[sensor] = raster_map(sc.cfg, sc.seeded(seed), sensor, Carve(), REGIONS, bounds=sc.bounds,
+                                               ideal=True)  # fmt: skip
+                carve = raster_map(sc.cfg, sc.seeded(seed), sensor, Carve(), REGIONS, bounds=sc.bounds)
+                carved = carved_keys(carve)
+                near_own = dilate_keys(sc.vis.mask_of(sensor), sc.cfg.evaluation.tolerance_voxels)
+                maps = {f"carve_{k}": with_carves(carve, k) for k in carves} | {"carve_ideal": ideal[sensor]}
+                for scale in scales:  # narrower cone bands (Carve.cone_error_scale), each at every k
+                    narrow = raster_map(sc.cfg, sc.seeded(seed), sensor, Carve(cone_error_scale=scale), REGIONS,
+                                        bounds=sc.bounds)  # fmt: skip
+                    maps |= {f"carve_s{scale:g}_{k}": with_carves(narrow, k) for k in carves}
+                for method in METHODS:
+                    fusion, model = VARIANTS[method]
+                    maps[method] = raster_map(sc.cfg, sc.seeded(seed), sensor, fusion, model, bounds=sc.bounds)
+                for method, m in maps.items():
+                    threshold = occupied_threshold(m.fusion.name, REGIONS if m.fusion.name == "carve"
+                                                   else VARIANTS[method][1])  # fmt: skip
+                    judged = judge_map(sc.cfg, m, sensor, threshold, truth=sc.truth, vis=sc.vis)
+                    row = {**base, "method": method, **judged,
+                           **decompose(m, threshold, near_own, carved, sc.truth)}  # fmt: skip
+                    f.write(json.dumps(row) + "\n")
+                f.flush()
 
 
 def summarise(paths: list[Path]) -> None:
