@@ -88,8 +88,9 @@ VARIANTS: dict[str, tuple[Fusion, str]] = {
 SENSORS = ("sonar", "ir", "both")
 #: The variants the default is compared with, cell by cell (the issue's target).
 RIVALS = ("dumb", "constant")
-#: The variants that may become the default, each checked against the rivals and the targets.
-CANDIDATES = ("default", "spread")
+#: The variants that may become the default, each checked against the rivals and the targets (a summary prints
+#: the checks of those its rows hold).
+CANDIDATES = ("default", "spread", "carve", "carve_half")
 #: The issue's targets: the F1 (against the own mask) each sensor's maps must reach, and the false-free rate
 #: no map may exceed.
 F1_TARGET = {"ir": 0.95, "sonar": 0.85, "both": 0.90}
