@@ -3,21 +3,16 @@ result)."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 from pathlib import Path
 from types import ModuleType
 
-_TOOL = Path(__file__).resolve().parents[2] / "tools" / "same_results.py"
+from tool_modules import load_tool
 
 
 def _tool() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("same_results", _TOOL)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_tool("same_results")
 
 
 RESULTS = {

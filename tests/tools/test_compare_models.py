@@ -3,27 +3,19 @@ each candidate default, and its targets."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import re
-import sys
 from pathlib import Path
 from types import ModuleType
 from typing import Any
 
 import pytest
-
-_PATH = Path(__file__).resolve().parents[2] / "tools" / "compare_models.py"
+from tool_modules import load_tool
 
 
 @pytest.fixture(scope="module")
 def tool() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("compare_models", _PATH)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["compare_models"] = module
-    spec.loader.exec_module(module)
-    return module
+    return load_tool("compare_models")
 
 
 def _row(tool: ModuleType, variant: str, seed: int, f1_own: float, sensor: str = "ir") -> dict[str, Any]:

@@ -3,7 +3,6 @@ and refuses rows of another raster, grid or visibility version, as ``compare_mod
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import sys
 from pathlib import Path
@@ -11,23 +10,13 @@ from types import ModuleType
 from typing import Any
 
 import pytest
-
-_TOOLS = Path(__file__).resolve().parents[2] / "tools"
-
-
-def _load(name: str) -> ModuleType:
-    spec = importlib.util.spec_from_file_location(name, _TOOLS / f"{name}.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module
-    spec.loader.exec_module(module)
-    return module
+from tool_modules import load_tool
 
 
 @pytest.fixture(scope="module")
 def tool() -> ModuleType:
-    _load("compare_models")
-    return _load("free_falloff")
+    load_tool("compare_models")
+    return load_tool("free_falloff")
 
 
 def _row(tool: ModuleType, variant: str, seed: int, sensor: str) -> dict[str, Any]:

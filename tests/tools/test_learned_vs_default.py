@@ -2,29 +2,16 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
 from pathlib import Path
-from types import ModuleType
 
 import pytest
-
-_TOOLS = Path(__file__).resolve().parents[2] / "tools"
-
-
-def _load(name: str) -> ModuleType:
-    spec = importlib.util.spec_from_file_location(name, _TOOLS / f"{name}.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module
-    spec.loader.exec_module(module)
-    return module
+from tool_modules import load_tool
 
 
 def test_the_paired_differences_over_the_heldout_cells(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    compare = _load("compare_models")
-    tool = _load("learned_vs_default")
+    compare = load_tool("compare_models")
+    tool = load_tool("learned_vs_default")
     rows = []
     # Seeds 0 and 1 of a held-out scene: the learned model's F1 own 0.5 and 0.7 against the default's 0.4 and
     # dumb's 0.45 and 0.5; a trained-on scene, where it is far behind, is left out.

@@ -3,13 +3,11 @@ case: two sonar readings along one axis and a map of four voxels."""
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
 from types import ModuleType
 
 import numpy as np
 import pytest
+from tool_modules import load_tool
 
 from rescuemap.experiment.metrics import dilate_keys
 from rescuemap.geometry.grid import indices_of, pack_keys
@@ -17,18 +15,12 @@ from rescuemap.mapping.fusion import Carve
 from rescuemap.mapping.sensors import SONAR
 from rescuemap.mapping.voxelmap import VoxelMap
 
-_PATH = Path(__file__).resolve().parents[2] / "tools" / "sonar_ceiling.py"
 RES = 0.02
 
 
 @pytest.fixture(scope="module")
 def tool() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("sonar_ceiling", _PATH)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["sonar_ceiling"] = module
-    spec.loader.exec_module(module)
-    return module
+    return load_tool("sonar_ceiling")
 
 
 def _key(x: float) -> int:
