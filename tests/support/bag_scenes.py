@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from rescuemap.arenas.synthetic import BoxRoom, raster_angles
 from rescuemap.geometry.frames import PtzGeometry, pose_to_transform, sensor2world
+from rescuemap.io.bags import BagWriter
 from rescuemap.mapping.readings import ReadingBatch
 from rescuemap.mapping.sensors import IR, SONAR, SensorSpec
 
@@ -29,9 +32,9 @@ def scan_batches(
     x, y, yaw = base_xy_yaw
     base = pose_to_transform(x, y, 0.0, yaw=yaw)
     n = len(angles)
-    stamps = t0_s + dt_s * np.arange(1, n + 1)
+    stamps = t0_s + dt_s * np.arange(1, n + 1, dtype=np.float64)
     rng = np.random.default_rng(seed) if seed is not None else None
-    out = []
+    out: list[ReadingBatch] = []
     for spec in specs:
         poses = np.stack([sensor2world(base, pan, tilt, spec.mount_xyz_m, ptz) for pan, tilt in angles])
         dist = room.read(spec, poses, rng)
@@ -41,12 +44,14 @@ def scan_batches(
     return out
 
 
-def range_msg(bw: object, stamp_ns: int, frame: str, rad: int, fov: float, rmin: float, rmax: float, value: float):
-    """A sensor_msgs/Range of the bag writer's typestore."""
-    types = bw.typestore.types  # type: ignore[attr-defined]
+def range_msg(
+    bw: BagWriter, stamp_ns: int, frame: str, rad: int, fov: float, rmin: float, rmax: float, value: float
+) -> Any:
+    """A sensor_msgs/Range of the bag writer's typestore (rosbags builds its message classes at run time)."""
+    types = bw.typestore.types
     return types["sensor_msgs/msg/Range"](
         header=bw.header(stamp_ns, frame),
-        radiation_type=rad,  # type: ignore[attr-defined]
+        radiation_type=rad,
         field_of_view=fov,
         min_range=rmin,
         max_range=rmax,
@@ -54,17 +59,19 @@ def range_msg(bw: object, stamp_ns: int, frame: str, rad: int, fov: float, rmin:
     )
 
 
-def tf_msg(bw: object, rows: list[tuple[int, str, str, tuple[float, float, float], tuple[float, float, float, float]]]):
+def tf_msg(
+    bw: BagWriter, rows: list[tuple[int, str, str, tuple[float, float, float], tuple[float, float, float, float]]]
+) -> Any:
     """A TFMessage of (stamp_ns, parent, child, xyz, quaternion xyzw) rows, quaternions written as given."""
-    types = bw.typestore.types  # type: ignore[attr-defined]
-    out = []
+    types = bw.typestore.types
+    out: list[Any] = []
     for stamp, parent, child, xyz, q in rows:
         tr = types["geometry_msgs/msg/Vector3"](x=xyz[0], y=xyz[1], z=xyz[2])
         rot = types["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3])
         out.append(
             types["geometry_msgs/msg/TransformStamped"](
                 header=bw.header(stamp, parent),
-                child_frame_id=child,  # type: ignore[attr-defined]
+                child_frame_id=child,
                 transform=types["geometry_msgs/msg/Transform"](translation=tr, rotation=rot),
             )
         )

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import json
 import socket
 import struct
@@ -206,7 +207,7 @@ class BagBridge:
                     self.proxy.drop()
                     self.dropped = True
                     deadline = time.monotonic() + self.rejoin_timeout_s
-                    self._wait(lambda old=before: self._subscribed(old), deadline)
+                    self._wait(functools.partial(self._subscribed, before), deadline)
                     self._resend_static()
                     w0 = time.monotonic() - (t - t0) / 1e9 / self.speed
             # The SDK drops a client's queued frames when it stops: wait until the client has them (when the test
@@ -253,8 +254,11 @@ class ScriptedBridge:
 
     async def __aenter__(self) -> ScriptedBridge:
         import websockets
+        from websockets.typing import Subprotocol
 
-        self._server = await websockets.serve(self._handler, "127.0.0.1", 0, subprotocols=["foxglove.websocket.v1"])
+        self._server = await websockets.serve(
+            self._handler, "127.0.0.1", 0, subprotocols=[Subprotocol("foxglove.websocket.v1")]
+        )
         self.port = self._server.sockets[0].getsockname()[1]
         return self
 

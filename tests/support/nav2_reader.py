@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 import yaml
+from numpy.typing import NDArray
 from PIL import Image
 
 
@@ -22,7 +23,7 @@ def map_server_reads(yaml_path: Path, *, free_thresh: float | None = None) -> tu
     channels = [rgba[..., 0], rgba[..., 1], rgba[..., 2]]
     if mode == "trinary" and has_alpha:
         channels.append(rgba[..., 3])  # map_io averages alpha in, in trinary mode
-    shade = sum(channels) / len(channels) / 255.0
+    shade: NDArray[np.float64] = np.sum(channels, axis=0) / len(channels) / 255.0
     occ = shade if doc["negate"] else 1.0 - shade
     occ_th = doc["occupied_thresh"]
     free = doc["free_thresh"] if free_thresh is None else free_thresh

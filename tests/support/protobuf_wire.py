@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import struct
 
-__all__ = ["decode", "field_numbers", "message"]
+__all__ = ["as_bytes", "as_int", "decode", "field_numbers", "message"]
 
 
 def _varint(buf: bytes, i: int) -> tuple[int, int]:
@@ -46,14 +46,28 @@ def decode(buf: bytes) -> dict[int, list[int | bytes]]:
     return out
 
 
+def as_bytes(value: int | bytes) -> bytes:
+    """A length-delimited value (a string, packed numbers or a sub-message) of :func:`decode`'s output."""
+    if not isinstance(value, bytes):
+        raise TypeError(f"expected a length-delimited field, got the number {value}")
+    return value
+
+
+def as_int(value: int | bytes) -> int:
+    """A varint or fixed-width value of :func:`decode`'s output."""
+    if not isinstance(value, int):
+        raise TypeError(f"expected a number field, got the bytes {value!r}")
+    return value
+
+
 def field_numbers(descriptor_set: bytes, message_name: str) -> dict[str, int]:
     """Field name -> number of message ``message_name`` (e.g. ``PointCloud``) in a FileDescriptorSet."""
     for file_bytes in decode(descriptor_set).get(1, []):  # FileDescriptorSet.file
-        for msg in decode(file_bytes).get(4, []):  # FileDescriptorProto.message_type
-            d = decode(msg)  # type: ignore[arg-type]
+        for msg in decode(as_bytes(file_bytes)).get(4, []):  # FileDescriptorProto.message_type
+            d = decode(as_bytes(msg))
             if d[1][0] == message_name.encode():  # DescriptorProto.name
-                fields = [decode(f) for f in d.get(2, [])]  # type: ignore[arg-type]
-                return {f[1][0].decode(): int(f[3][0]) for f in fields}  # type: ignore[union-attr]
+                fields = [decode(as_bytes(f)) for f in d.get(2, [])]
+                return {as_bytes(f[1][0]).decode(): as_int(f[3][0]) for f in fields}
     raise KeyError(message_name)
 
 

@@ -140,7 +140,7 @@ def surface_points(room: BoxRoom, step_m: float = SURFACE_STEP_M) -> NDArray[np.
 
 
 def _free(room: BoxRoom, p: NDArray[np.float64]) -> NDArray[np.bool_]:
-    inside = np.all((p > 0.0) & (p < np.asarray(room.size_m)), axis=1)
+    inside: NDArray[np.bool_] = np.all((p > 0.0) & (p < np.asarray(room.size_m)), axis=1)
     for lo, hi in room.obstacles:
         inside &= ~np.all((p > np.asarray(lo)) & (p < np.asarray(hi)), axis=1)
     return inside
@@ -177,7 +177,7 @@ def ptz_room_bag(
     angles = raster_angles(math.radians(step_deg), ptz)
     base = pose_to_transform(base_xy_yaw[0], base_xy_yaw[1], 0.0, yaw=base_xy_yaw[2])
     n = len(angles)
-    stamps = T0_S + 0.05 * np.arange(1, n + 1)
+    stamps = T0_S + 0.05 * np.arange(1, n + 1, dtype=np.float64)
     batches, hits, truth = [], [], {}
     for spec in (sonar, IR):
         poses = sensor2world(base, angles[:, 0], angles[:, 1], spec.mount_xyz_m, ptz)
