@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 from rescuemap.agent.replay import map_bag, recorded_spec
 from rescuemap.arenas.synthetic import BoxRoom, raster_angles
 from rescuemap.geometry.frames import PtzGeometry, pose_to_transform
-from rescuemap.io.bags import as_recorded, read_bag, write_readings_bag
+from rescuemap.io.bags import Storage, as_recorded, read_bag, write_readings_bag
 from rescuemap.mapping.readings import ReadingBatch
 from rescuemap.mapping.sensors import IR, SONAR
 from rescuemap.mapping.voxelmap import VoxelMap
@@ -51,7 +51,7 @@ def _batches(n_poses: int) -> list[ReadingBatch]:
         take = min(len(angles), n_poses - done)
         a = angles[:take]
         base = pose_to_transform(0.8 + 0.25 * (k % 5), 0.8 + 0.5 * (k // 5), 0.0, yaw=0.4 * k)
-        stamps = 1_700_000_000.0 + 0.02 * np.arange(done, done + take)
+        stamps = 1_700_000_000.0 + 0.02 * np.arange(done, done + take, dtype=np.float64)
         for spec in (SONAR, IR):
             J = np.stack([ptz.tilt2base(p, t) for p, t in a])
             J[:, :3, 3] += np.einsum("nij,j->ni", J[:, :3, :3], spec.mount_xyz_m)
@@ -106,7 +106,8 @@ def run(quick: bool) -> dict[str, Any]:
         generic = _generic_decode(path)
         equal = m == ref
         var = _variances(batches)
-        jazzy = write_readings_bag(Path(tmp) / "scan_jazzy", batches, distro="jazzy", variances=var)
+        # dict(): write_readings_bag asks for a dict[str, ArrayLike], and a dict's value type is invariant
+        jazzy = write_readings_bag(Path(tmp) / "scan_jazzy", batches, distro="jazzy", variances=dict(var))
         t0 = time.perf_counter()
         m_var = VoxelMap(RESOLUTION_M, "bayes")
         contents_var = read_bag(jazzy)
@@ -120,10 +121,11 @@ def run(quick: bool) -> dict[str, Any]:
             poses, _ = contents_var.tf.lookup("world", b.sensor, np.round(b.stamp_s * 1e9).astype(np.int64))
             ref_var.insert_readings(recorded_spec(spec), poses, b.distance_m, error_m=2 * np.sqrt(v))
         equal_var = m_var == ref_var
-        others: dict[str, float] = {}
+        others: dict[Storage, float] = {}
         if not quick:  # the same bag stored as MCAP and as ROS 1: one timed run each
-            for storage, name in (("mcap", "scan_mcap"), ("ros1", "scan.bag")):
-                other = write_readings_bag(Path(tmp) / name, batches, storage=storage)  # type: ignore[arg-type]
+            storages: tuple[tuple[Storage, str], ...] = (("mcap", "scan_mcap"), ("ros1", "scan.bag"))
+            for storage, name in storages:
+                other = write_readings_bag(Path(tmp) / name, batches, storage=storage)
                 t0 = time.perf_counter()
                 map_bag(read_bag(other), VoxelMap(RESOLUTION_M, "bayes"))
                 others[storage] = time.perf_counter() - t0

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import statistics
 import time
-from typing import Any
+from typing import Any, Literal
 
 from rescuemap.embedded.kernel import EmbeddedMapper, KernelConfig
 from rescuemap.embedded.report import populated_worst_case, worst_case
@@ -23,14 +23,14 @@ from rescuemap.mapping.models import Spread, resolve_model
 NAME = "cpu"
 
 
-def _time_reading(config: KernelConfig, engine: str, repeats: int) -> tuple[float, int]:
+def _time_reading(config: KernelConfig, engine: Literal["numba", "python"], repeats: int) -> tuple[float, int]:
     program = config.program()
     times = []
     cycles = 0
     for _ in range(repeats):
         em = EmbeddedMapper(config, program=program)
         t0 = time.perf_counter()
-        stats = em.reading("sonar", 5.0 - 2.0**-16, (0.0, 0.0, 0.0), (0.0, 0.0, 0.7), 0.0, 0.0, engine=engine)  # type: ignore[arg-type]
+        stats = em.reading("sonar", 5.0 - 2.0**-16, (0.0, 0.0, 0.0), (0.0, 0.0, 0.7), 0.0, 0.0, engine=engine)
         times.append(time.perf_counter() - t0)
         cycles = stats.cycles
     return statistics.median(times), cycles

@@ -73,8 +73,9 @@ def _subscriber(port: int, got: dict[str, list[Any]], ready: threading.Event) ->
     """Subscribe to the occupied cloud and the changes; note each message's size, and for the changes their log
     time (ns) and the wall time they arrived (the session's clock, ``time.monotonic``)."""
     from websockets.sync.client import connect
+    from websockets.typing import Subprotocol
 
-    with connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"], max_size=None) as ws:  # type: ignore[list-item]
+    with connect(f"ws://127.0.0.1:{port}", subprotocols=[Subprotocol("foxglove.sdk.v1")], max_size=None) as ws:
         channels: dict[str, int] = {}
         json.loads(ws.recv(timeout=30))  # serverInfo
         while len(channels) < 2:

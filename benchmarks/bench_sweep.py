@@ -118,7 +118,8 @@ def run(quick: bool) -> dict[str, Any]:
     with contextlib.ExitStack() as stack:
         root = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="rescuemap-bench-sweep-")))
         one, two = (stack.enter_context(Engine(EngineConfig(workers=n))) for n in (1, 2))
-        stream = stack.enter_context(distributed.Client(one.address, set_as_default=False))
+        dask: Any = distributed  # partly typed (Client untyped), as in rescuemap.experiment.engine
+        stream = stack.enter_context(dask.Client(one.address, set_as_default=False))
         stream.get_task_stream()  # the scheduler records its task stream from now on
         serial(WARM, root / "warm")
         for e in (one, two):
