@@ -18,7 +18,7 @@ def _two_boxes() -> Arena:
     return Arena("test", 0, "two boxes", shapes, [NamedPosition("1", -1, -1, 0)], extent=(-2, -2, 2, 2))
 
 
-def test_samples_lie_on_the_union_surface_and_not_in_buried_faces():
+def test_samples_lie_on_the_union_surface_and_not_in_buried_faces() -> None:
     arena = _two_boxes()
     pts, nrm, owner = arena.sample_surface_with_normals(0.02, np.random.default_rng(0))
     np.testing.assert_allclose(arena.surface_distance(pts), 0.0, atol=1e-9)
@@ -30,7 +30,7 @@ def test_samples_lie_on_the_union_surface_and_not_in_buried_faces():
     assert np.all(arena.signed_distance(pts + 1e-4 * nrm) > 0)
 
 
-def test_signed_distance_exact_outside_and_depth_inside():
+def test_signed_distance_exact_outside_and_depth_inside() -> None:
     arena = _two_boxes()
     q = np.random.default_rng(1).uniform((-2, -2, -0.2), (2, 2, 1.2), (20000, 3))
     d = arena.signed_distance(q)
@@ -43,7 +43,7 @@ def test_signed_distance_exact_outside_and_depth_inside():
     assert arena.signed_distance([[0, 0, 0.5]])[0] == pytest.approx(-0.05)
 
 
-def test_positions_and_errors():
+def test_positions_and_errors() -> None:
     arena = _two_boxes()
     assert arena.position("1").as_tuple() == (-1, -1, 0)
     with pytest.raises(ConfigError, match="no position '7'; known positions: 1"):
@@ -83,7 +83,7 @@ def _same_near(a: list[tuple[int, np.ndarray]], b: list[tuple[int, np.ndarray]])
     )
 
 
-def test_bucketed_near_finds_exactly_the_points_of_testing_every_point():
+def test_bucketed_near_finds_exactly_the_points_of_testing_every_point() -> None:
     from rescuemap.arenas import get_arena
     from rescuemap.arenas.arena import _BUCKET_MIN_POINTS
 
@@ -121,7 +121,7 @@ def _with_routes(routes: dict[tuple[str, str], list[tuple[float, float]]]) -> Ar
     return Arena("routes", 0, "", shapes, positions, extent=(-2, -2, 2, 2), routes=routes)
 
 
-def test_routes_between_positions_both_ways():
+def test_routes_between_positions_both_ways() -> None:
     arena = _with_routes({("1", "2"): [(0, -1.5), (0.5, -1.5)], ("2", "3"): []})
     assert arena.route("1", "2") == ((0.0, -1.5), (0.5, -1.5))
     assert arena.route("2", "1") == ((0.5, -1.5), (0.0, -1.5))  # the way back, reversed
@@ -129,7 +129,7 @@ def test_routes_between_positions_both_ways():
     assert arena.route("1", "3") is None
 
 
-def test_routes_must_join_known_positions_through_finite_waypoints():
+def test_routes_must_join_known_positions_through_finite_waypoints() -> None:
     with pytest.raises(ConfigError, match="the route 1 -> 9 names no position '9'"):
         _with_routes({("1", "9"): []})
     with pytest.raises(ArrayError, match=r"route 1 -> 2 must have shape \(n, 2\), got \(1, 3\)"):
@@ -138,7 +138,7 @@ def test_routes_must_join_known_positions_through_finite_waypoints():
         _with_routes({("1", "2"): [(0, np.inf)]})
 
 
-def test_the_yellow_arena_routes_its_experiment_through_the_doorways():
+def test_the_yellow_arena_routes_its_experiment_through_the_doorways() -> None:
     from rescuemap.arenas import get_arena
 
     yellow = get_arena("yellow")

@@ -17,13 +17,13 @@ from rescuemap.errors import ConfigError
 NAMES = ("yellow", "orange", "red")
 
 
-def test_list_and_describe():
+def test_list_and_describe() -> None:
     assert list_arenas() == NAMES
     for n in NAMES:
         assert describe_arena(n)
 
 
-def test_unknown_arena_and_bad_seed():
+def test_unknown_arena_and_bad_seed() -> None:
     with pytest.raises(ConfigError, match="unknown arena 'purple'; known arenas: yellow, orange, red"):
         get_arena("purple")
     with pytest.raises(ConfigError, match="arena seed"):
@@ -33,7 +33,7 @@ def test_unknown_arena_and_bad_seed():
 
 
 @pytest.mark.parametrize("name", NAMES)
-def test_required_positions_and_victims(name):
+def test_required_positions_and_victims(name: str) -> None:
     arena = get_arena(name)
     for p in REQUIRED_POSITIONS:
         assert p in arena.positions
@@ -47,7 +47,7 @@ def test_required_positions_and_victims(name):
 
 
 @pytest.mark.parametrize("name", NAMES)
-def test_seed_moves_debris_but_never_the_positions(name):
+def test_seed_moves_debris_but_never_the_positions(name: str) -> None:
     a, b, c = get_arena(name, 0), get_arena(name, 0), get_arena(name, 7)
     assert [s.name for s in a.shapes] == [s.name for s in b.shapes]
     debris_a = np.vstack([s.aabb()[0] for s in a.shapes if s.kind in ("debris", "rubble")])
@@ -58,7 +58,7 @@ def test_seed_moves_debris_but_never_the_positions(name):
 
 @pytest.mark.parametrize("name", NAMES)
 @pytest.mark.parametrize("seed", [0, 1, 2, 3, 4])
-def test_positions_stay_clear_for_every_seed(name, seed):
+def test_positions_stay_clear_for_every_seed(name: str, seed: int) -> None:
     arena = get_arena(name, seed)
     for p in arena.positions.values():
         cx, cy = p.keepout_center
@@ -66,7 +66,7 @@ def test_positions_stay_clear_for_every_seed(name, seed):
 
 
 @pytest.mark.parametrize("name", NAMES)
-def test_true_surface_of_each_arena(name):
+def test_true_surface_of_each_arena(name: str) -> None:
     arena = get_arena(name)
     rng = np.random.default_rng(0)
     pts, nrm, _ = arena.sample_surface_with_normals(0.1, rng)

@@ -10,14 +10,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 
-from rescuemap.arenas import Box, Capsule, ConvexMesh, Cylinder, Sphere
+from rescuemap.arenas import Box, Capsule, ConvexMesh, Cylinder, Shape, Sphere
 from rescuemap.arenas.shapes import rotation_about_z
 from rescuemap.errors import ArrayError, ConfigError, PoseError
 
 
 def _rot(yaw: float, pitch: float) -> np.ndarray:
     c, s = math.cos(pitch), math.sin(pitch)
-    return rotation_about_z(yaw) @ np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+    rot: np.ndarray = rotation_about_z(yaw) @ np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+    return rot
 
 
 SHAPES = [
@@ -30,7 +31,7 @@ SHAPES = [
 
 
 @pytest.mark.parametrize("shape", SHAPES, ids=lambda s: s.name)
-def test_surface_samples_lie_on_the_surface_with_outward_normals(shape):
+def test_surface_samples_lie_on_the_surface_with_outward_normals(shape: Shape) -> None:
     pts, nrm = shape.sample_surface(0.02, np.random.default_rng(0))
     assert pts.shape == nrm.shape
     assert pts.shape[1] == 3
@@ -42,7 +43,7 @@ def test_surface_samples_lie_on_the_surface_with_outward_normals(shape):
 
 
 @pytest.mark.parametrize("shape", SHAPES, ids=lambda s: s.name)
-def test_sample_density_follows_the_area(shape):
+def test_sample_density_follows_the_area(shape: Shape) -> None:
     s = 0.02
     pts, _ = shape.sample_surface(s, np.random.default_rng(1))
     expected = shape.area() / s**2
@@ -50,7 +51,7 @@ def test_sample_density_follows_the_area(shape):
 
 
 @pytest.mark.parametrize("shape", SHAPES, ids=lambda s: s.name)
-def test_outside_distance_matches_brute_force_over_dense_samples(shape):
+def test_outside_distance_matches_brute_force_over_dense_samples(shape: Shape) -> None:
     rng = np.random.default_rng(2)
     dense, _ = shape.sample_surface(0.004, rng)
     lo, hi = shape.aabb()
@@ -65,15 +66,16 @@ def test_outside_distance_matches_brute_force_over_dense_samples(shape):
 
 
 @pytest.mark.parametrize("shape", SHAPES, ids=lambda s: s.name)
-def test_aabb_contains_the_solid(shape):
+def test_aabb_contains_the_solid(shape: Shape) -> None:
     pts, _ = shape.sample_surface(0.02, np.random.default_rng(0))
     lo, hi = shape.aabb()
     assert np.all(pts >= lo - 1e-9)
     assert np.all(pts <= hi + 1e-9)
 
 
-def test_box_as_a_convex_mesh_has_the_same_signed_distance():
+def test_box_as_a_convex_mesh_has_the_same_signed_distance() -> None:
     box = SHAPES[0]
+    assert isinstance(box, Box)
     mesh = ConvexMesh("boxmesh", vertices=box.corners())
     q = np.random.default_rng(4).uniform(-1.5, 1.5, (3000, 3))
     np.testing.assert_allclose(mesh.signed_distance(q), box.signed_distance(q), atol=1e-9)
@@ -86,13 +88,13 @@ def test_box_as_a_convex_mesh_has_the_same_signed_distance():
     st.lists(st.floats(-2, 2), min_size=3, max_size=3),
     st.sampled_from(range(len(SHAPES))),
 )
-def test_signed_distance_is_1_lipschitz(a, b, i):
+def test_signed_distance_is_1_lipschitz(a: list[float], b: list[float], i: int) -> None:
     shape = SHAPES[i]
     da, db = shape.signed_distance(np.array([a, b]))
     assert abs(da - db) <= np.linalg.norm(np.subtract(a, b)) + 1e-9
 
 
-def test_analytic_values():
+def test_analytic_values() -> None:
     box = Box("b", center=(0, 0, 0), half_size=(1, 2, 3))
     np.testing.assert_allclose(box.signed_distance([[2, 0, 0], [0, 0, 0], [2, 3, 0]]), [1, -1, math.sqrt(2)])
     cyl = Cylinder("c", center=(0, 0, 0), radius=1, half_length=2)
@@ -102,7 +104,7 @@ def test_analytic_values():
     assert box.contains([[0.9, 1.9, 2.9], [1.1, 0, 0]]).tolist() == [True, False]
 
 
-def test_bad_shapes_are_refused():
+def test_bad_shapes_are_refused() -> None:
     with pytest.raises(ConfigError, match="half_size must be > 0"):
         Box("b", half_size=(1, 0, 1))
     with pytest.raises(PoseError, match=r"b.rotation is not a rotation \(orthonormal, det \+1\)"):
@@ -125,7 +127,7 @@ def test_bad_shapes_are_refused():
         SHAPES[0].sample_surface(0.0, np.random.default_rng(0))
 
 
-def test_rotating_in_pieces_is_bit_identical_to_one_product():
+def test_rotating_in_pieces_is_bit_identical_to_one_product() -> None:
     from rescuemap.arenas.shapes import _MATMUL_ROWS, _times
 
     rng = np.random.default_rng(5)

@@ -249,7 +249,9 @@ def map_file(bags: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) ->
     return out
 
 
-def test_a_truncated_map_is_one_line_naming_it(map_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]):
+def test_a_truncated_map_is_one_line_naming_it(
+    map_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     raw = map_file.read_bytes()
     for cut in (0, 10, len(raw) // 4, len(raw) // 2, len(raw) - 30, len(raw) - 1):
         src = tmp_path / f"t{cut}.npz"

@@ -32,7 +32,7 @@ def _keys(*ijk):
     return pack_keys(np.array(ijk, dtype=np.int64))
 
 
-def test_dilate_keys_grows_a_voxel_into_its_cube():
+def test_dilate_keys_grows_a_voxel_into_its_cube() -> None:
     grown = dilate_keys(_keys((0, 0, 0), (1, 0, 0)))
     # Two neighbours' cubes of 27 overlap in 18: 36 voxels, x from -1 to 2.
     assert grown.size == 36 and np.all(np.diff(grown) > 0)
@@ -43,7 +43,7 @@ def test_dilate_keys_grows_a_voxel_into_its_cube():
         dilate_keys(_keys((0, 0, 0)), 11)
 
 
-def test_near_max_looks_at_the_voxel_and_its_26_neighbours():
+def test_near_max_looks_at_the_voxel_and_its_26_neighbours() -> None:
     m_keys = np.sort(_keys((0, 0, 0), (1, 1, 1), (5, 5, 5)))
     order = np.argsort(_keys((0, 0, 0), (1, 1, 1), (5, 5, 5)))
     vals = np.array([0.2, 0.9, 0.7])[order]
@@ -57,7 +57,7 @@ def test_near_max_looks_at_the_voxel_and_its_26_neighbours():
         near_max(m_keys, vals[:2], q)
 
 
-def test_a_worked_curve():
+def test_a_worked_curve() -> None:
     # Four map voxels: P 0.9 (right), 0.8 (wrong), 0.6 (right), 0.3 (right); a mask of 5 voxels whose nearest
     # map voxels have P 0.9, 0.6, 0.3, and none for two of them.
     p = np.array([0.9, 0.8, 0.6, 0.3])
@@ -81,13 +81,13 @@ def test_a_worked_curve():
         c.at(0.5001)
 
 
-def test_ties_at_the_threshold_are_not_occupied():
+def test_ties_at_the_threshold_are_not_occupied() -> None:
     c = threshold_curve(np.array([0.5, 0.5]), np.array([True, True]), np.array([0.5]), np.array([0.5]))
     assert c.at(0.5) == {"precision": 0.0, "completeness": 0.0, "recall_seen": 0.0, "f1": 0.0}
     assert c.at(0.4975)["f1"] == 1.0
 
 
-def test_cheating_maps_fail():
+def test_cheating_maps_fail() -> None:
     rng = np.random.default_rng(0)
     mask_n = 5000
     # A handful of correct voxels: precision 1, completeness tiny.
@@ -108,7 +108,7 @@ def test_cheating_maps_fail():
     assert exact.at(0.5)["f1"] == 1.0 and exact.pr_auc == pytest.approx(1.0)
 
 
-def test_the_heldout_threshold_comes_from_the_other_curves():
+def test_the_heldout_threshold_comes_from_the_other_curves() -> None:
     def curve(best):  # precision falls and completeness rises as t drops; F1 peaks near `best`
         p = np.linspace(0, 1, 1001)
         ok = np.abs(p - best) < 0.2
@@ -121,7 +121,7 @@ def test_the_heldout_threshold_comes_from_the_other_curves():
     assert t in THRESHOLDS
 
 
-def test_heldout_beams_counts_and_a_map_of_free_space_only():
+def test_heldout_beams_counts_and_a_map_of_free_space_only() -> None:
     free = _keys((0, 0, 0), (1, 0, 0), (2, 0, 0))
     occ = _keys((4, 0, 0))
     keys = np.sort(np.r_[free, occ])
@@ -141,7 +141,7 @@ def test_heldout_beams_counts_and_a_map_of_free_space_only():
     assert h.unknown == 1.0 and h.false_free_rate == 0.0
 
 
-def test_heldout_beams_at_a_higher_threshold_call_the_middle_unknown_not_free():
+def test_heldout_beams_at_a_higher_threshold_call_the_middle_unknown_not_free() -> None:
     """At an occupied threshold of 0.7 (the default preset's) a voxel at 0.6 is neither occupied nor free: a hit held
     there is no false free, a free voxel there is not wrong; free still means P <= 0.5."""
     free = _keys((0, 0, 0), (1, 0, 0), (2, 0, 0))
@@ -161,7 +161,7 @@ def test_heldout_beams_at_a_higher_threshold_call_the_middle_unknown_not_free():
     assert h.false_free_rate == 0.0
 
 
-def test_by_range_bins_the_ranges_it_is_given():
+def test_by_range_bins_the_ranges_it_is_given() -> None:
     # Occupied voxels at 0.2, 0.7, 0.8, 4.9 and 7.0 m (the last bin holds everything beyond 4.5 m).
     ranges = np.array([0.2, 0.7, 0.8, 4.9, 7.0])
     ok = np.array([True, False, True, True, True])
@@ -184,7 +184,7 @@ def _ptz_stops(spec: SensorSpec) -> tuple[np.ndarray, np.ndarray]:
     return T[:, :3, 3], T[:, :3, 0]
 
 
-def test_the_range_is_from_the_stop_that_observed_the_voxel_a_worked_example():
+def test_the_range_is_from_the_stop_that_observed_the_voxel_a_worked_example() -> None:
     # The PTZ chain puts the sonar at (0.36, 0, 0.155) and the IR 2 cm below it, (0.36, 0, 0.135), at pan 0; at
     # pan pi/2 both swing to x = 0.30, y = 0.06.
     so, sa = _ptz_stops(SONAR)
@@ -216,7 +216,7 @@ def test_the_range_is_from_the_stop_that_observed_the_voxel_a_worked_example():
         observed_range(centres, so, sa[:1])
 
 
-def test_kl_to_reference():
+def test_kl_to_reference() -> None:
     k = _keys((0, 0, 0), (1, 0, 0))
     assert kl_to_reference(k, [0.3, 0.8], k, [0.3, 0.8]) == 0.0
     p, q = 0.9, 0.5
@@ -226,7 +226,7 @@ def test_kl_to_reference():
     assert math.isfinite(kl_to_reference(k, [0.0, 1.0], k, [1.0, 0.0]))
 
 
-def test_the_observing_stop_is_found_to_within_millimetres_of_range():
+def test_the_observing_stop_is_found_to_within_millimetres_of_range() -> None:
     # A raster of 2.5 degree steps through the PTZ chain; voxels 0.5 to 5 m out in the directions it covers.
     pan, tilt = np.meshgrid(np.radians(np.arange(-50, 51, 2.5)), np.radians(np.arange(-20, 21, 2.5)))
     T = sensor2world(np.eye(4), pan.ravel(), tilt.ravel(), SONAR.mount_xyz_m)
@@ -241,7 +241,7 @@ def test_the_observing_stop_is_found_to_within_millimetres_of_range():
     np.testing.assert_allclose(observed_range(centres, origins, axes), exact, atol=5e-3)
 
 
-def test_common_indices_are_those_of_intersect1d():
+def test_common_indices_are_those_of_intersect1d() -> None:
     rng = np.random.default_rng(7)
     a = np.unique(rng.integers(0, 5000, 3000))
     b = np.unique(rng.integers(0, 5000, 2000))

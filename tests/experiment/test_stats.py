@@ -11,7 +11,7 @@ from rescuemap.errors import ArrayError
 from rescuemap.experiment.stats import mean_ci, paired
 
 
-def test_mean_ci_covers_the_mean_and_shrinks_with_n():
+def test_mean_ci_covers_the_mean_and_shrinks_with_n() -> None:
     rng = np.random.default_rng(1)
     small = mean_ci(rng.normal(0.5, 0.1, 5))
     large = mean_ci(rng.normal(0.5, 0.1, 500))
@@ -22,7 +22,7 @@ def test_mean_ci_covers_the_mean_and_shrinks_with_n():
     assert mean_ci([1.0, 2.0, 4.0]) == mean_ci([1.0, 2.0, 4.0])
 
 
-def test_mean_ci_edge_cases():
+def test_mean_ci_edge_cases() -> None:
     assert mean_ci([]).n == 0 and math.isnan(mean_ci([]).mean) and mean_ci([]).text() == "n/a"
     one = mean_ci([0.25])
     assert (one.mean, one.lo, one.hi, one.n) == (0.25, 0.25, 0.25, 1) and one.text() == "0.250"
@@ -33,7 +33,7 @@ def test_mean_ci_edge_cases():
         mean_ci([[1.0, 2.0]])
 
 
-def test_paired_comparisons():
+def test_paired_comparisons() -> None:
     a = np.array([0.90, 0.91, 0.89, 0.92, 0.90])
     b = a - np.array([0.20, 0.21, 0.19, 0.22, 0.18])
     p = paired(a, b)

@@ -28,7 +28,7 @@ def _pyproject_requirements() -> list[Requirement]:
     return [Requirement(r) for r in reqs]
 
 
-def test_the_lock_pins_every_requirement_within_its_bounds():
+def test_the_lock_pins_every_requirement_within_its_bounds() -> None:
     pins = read_pins(LOCK.read_text())
     assert len(pins) > 20
     for req in _pyproject_requirements():
@@ -39,13 +39,13 @@ def test_the_lock_pins_every_requirement_within_its_bounds():
         )
 
 
-def test_mujoco_is_locked_at_4_1_or_newer():
+def test_mujoco_is_locked_at_4_1_or_newer() -> None:
     major, minor = (int(x) for x in read_pins(LOCK.read_text())["mujoco"].split(".")[:2])
     assert (major, minor) >= (4, 1)
 
 
 @pytest.mark.skipif(_UNLOCKED, reason="make test-latest runs on the newest releases, not the lock")
-def test_the_venv_holds_exactly_the_locked_versions():
+def test_the_venv_holds_exactly_the_locked_versions() -> None:
     wrong = []
     for name, version in read_pins(LOCK.read_text()).items():
         try:
@@ -59,7 +59,7 @@ def test_the_venv_holds_exactly_the_locked_versions():
     )
 
 
-def test_read_pins_and_differences():
+def test_read_pins_and_differences() -> None:
     text = "# header\nnumpy==2.4.6\n    # via scipy\nRuamel.YAML==0.19.1 ; python_version >= '3.11'\n-e .\n"
     pins = read_pins(text)
     assert pins == {"numpy": "2.4.6", "ruamel-yaml": "0.19.1"}

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -24,7 +25,7 @@ def _yaw(T: np.ndarray) -> float:
     return math.atan2(T[1, 0], T[0, 0])
 
 
-def test_it_is_a_sim_backend():
+def test_it_is_a_sim_backend() -> None:
     b = MujocoBackend("yellow")
     assert isinstance(b, SimBackend) and isinstance(b, GroundTruthRanges) and isinstance(b, GroundTruthBackend)
     # The ideal readings are the noisy ones' rays without noise: within the error curve of each other.
@@ -33,7 +34,7 @@ def test_it_is_a_sim_backend():
     assert b.ir.name == "ir"
 
 
-def test_the_model_is_the_thesis_robot():
+def test_the_model_is_the_thesis_robot() -> None:
     b = MujocoBackend("yellow", start=None)
     m = b.model
     robot = [i for i in range(m.nbody) if i and m.body(m.body_rootid[i]).name == "base_link"]
@@ -49,7 +50,7 @@ def test_the_model_is_the_thesis_robot():
 
 
 @pytest.mark.parametrize("name", ["yellow", "orange", "red"])
-def test_every_named_position_settles_on_the_floor(name):
+def test_every_named_position_settles_on_the_floor(name: str) -> None:
     b = MujocoBackend(name)
     for p in b.arena.positions.values():
         b.place(p.name)
@@ -62,7 +63,7 @@ def test_every_named_position_settles_on_the_floor(name):
         assert settled
 
 
-def test_it_settles_on_a_ramp_and_stays():
+def test_it_settles_on_a_ramp_and_stays() -> None:
     b = MujocoBackend("yellow", start=(5.2, 0.9, 0.0))  # on the 14 degree ramp up to the platform
     T = b.pose()
     pitch = math.asin(-T[2, 0])
@@ -72,7 +73,7 @@ def test_it_settles_on_a_ramp_and_stays():
     assert np.linalg.norm(b.pose()[:3, 3] - p0) < 0.002
 
 
-def test_teleoperation_drives_and_turns():
+def test_teleoperation_drives_and_turns() -> None:
     b = MujocoBackend("yellow", start="5")  # the corridor, heading north
     T0 = b.pose()
     b.drive(0.3, 0.3)
@@ -93,7 +94,7 @@ def test_teleoperation_drives_and_turns():
     assert np.linalg.norm(b.pose()[:3, 3] - p) < 0.002
 
 
-def test_settle_returns_the_simulated_time_and_times_out():
+def test_settle_returns_the_simulated_time_and_times_out() -> None:
     b = MujocoBackend("yellow")
     t0 = b.time()
     b.set_ptz(1.0, -0.5)
@@ -116,14 +117,14 @@ def test_settle_returns_the_simulated_time_and_times_out():
         ("0.1", 0.0, "pan_rad must be a number"),
     ],
 )
-def test_bad_ptz_commands(pan, tilt, match):
+def test_bad_ptz_commands(pan: float | str, tilt: float, match: str) -> None:
     b = MujocoBackend("yellow")
     with pytest.raises(ConfigError, match=match):
-        b.set_ptz(pan, tilt)
+        b.set_ptz(pan, tilt)  # type: ignore[arg-type]  # a string pan on purpose
     assert b.ptz_command() == (0.0, 0.0)
 
 
-def test_bad_input_is_a_clear_error():
+def test_bad_input_is_a_clear_error() -> None:
     with pytest.raises(ConfigError, match="unknown arena 'blue'"):
         MujocoBackend("blue")
     b = MujocoBackend("yellow")
@@ -151,7 +152,7 @@ def test_bad_input_is_a_clear_error():
     assert b.read_ir() > 0
 
 
-def test_place_takes_a_pose_matrix():
+def test_place_takes_a_pose_matrix() -> None:
     b = MujocoBackend("yellow")
     b.place("3")
     T = b.pose()
@@ -167,7 +168,7 @@ def test_place_takes_a_pose_matrix():
         other.place(skew)
 
 
-def test_an_unstable_simulation_raises_naming_the_step(tmp_path, monkeypatch):
+def test_an_unstable_simulation_raises_naming_the_step(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.chdir(tmp_path)  # MuJoCo appends its warning to MUJOCO_LOG.TXT in the working directory
     b = MujocoBackend("yellow")
     b.step(0.1)
@@ -183,7 +184,7 @@ def test_an_unstable_simulation_raises_naming_the_step(tmp_path, monkeypatch):
     assert 0 < b.read_ir() <= 5.0
 
 
-def test_a_nan_state_is_caught_and_never_read(tmp_path, monkeypatch):
+def test_a_nan_state_is_caught_and_never_read(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.chdir(tmp_path)
     b = MujocoBackend("yellow")
     b.data.qpos[0] = math.nan
@@ -208,13 +209,13 @@ def _readings(noise_seed: int, arena_seed: int = 0) -> np.ndarray:
     return np.array(out)
 
 
-def test_same_seed_gives_bit_identical_readings():
+def test_same_seed_gives_bit_identical_readings() -> None:
     a, b = _readings(3), _readings(3)
     assert a.tobytes() == b.tobytes()
     assert a.tobytes() != _readings(4).tobytes()
 
 
-def test_place_needs_ground_and_rest():
+def test_place_needs_ground_and_rest() -> None:
     from rescuemap.arenas import Arena, Box, NamedPosition
 
     floor = Box("floor", center=(0, 0, -0.05), half_size=(1.0, 1.0, 0.05), material="floor", kind="floor")
@@ -233,7 +234,7 @@ def test_place_needs_ground_and_rest():
         MujocoBackend(arena, config=SimConfig(rest_timeout_s=0.001))
 
 
-def test_unknown_site_and_bad_model(monkeypatch):
+def test_unknown_site_and_bad_model(monkeypatch: pytest.MonkeyPatch) -> None:
     b = MujocoBackend("yellow")
     with pytest.raises(ConfigError, match="no site 'lidar'"):
         b.site_pose("lidar")
@@ -254,6 +255,6 @@ def test_unknown_site_and_bad_model(monkeypatch):
         ("noise_seed", -3, "noise_seed must be within"),
     ],
 )
-def test_bad_sim_config(field, value, match):
+def test_bad_sim_config(field: str, value: float | str, match: str) -> None:
     with pytest.raises(ConfigError, match=match):
-        SimConfig(**{field: value})
+        SimConfig(**{field: value})  # type: ignore[arg-type]  # one field by name, some of the wrong type

@@ -12,7 +12,7 @@ from rescuemap.mapping.sensors import IR, SONAR
 from rescuemap.sim import RangeNoise, SonarPattern, cone_directions
 
 
-def test_usarsim_pattern_161_rays_inside_the_cone():
+def test_usarsim_pattern_161_rays_inside_the_cone() -> None:
     pattern = SonarPattern()
     d = cone_directions(SONAR.half_angle_rad, pattern)
     assert d.shape == (161, 3)
@@ -26,7 +26,7 @@ def test_usarsim_pattern_161_rays_inside_the_cone():
     assert all((rings == k).sum() == 16 for k in range(1, 11))
 
 
-def test_stagger_turns_odd_rings_by_half_a_step():
+def test_stagger_turns_odd_rings_by_half_a_step() -> None:
     a = cone_directions(0.1, SonarPattern(rings=2, rays_per_ring=4, stagger=False))
     b = cone_directions(0.1, SonarPattern(rings=2, rays_per_ring=4, stagger=True))
     np.testing.assert_allclose(a[5:], b[5:])  # ring 2 unchanged
@@ -34,7 +34,7 @@ def test_stagger_turns_odd_rings_by_half_a_step():
     np.testing.assert_allclose(np.sort(np.mod(phi, 360)), [45, 135, 225, 315])
 
 
-def test_uniform_noise_bounds_and_spread():
+def test_uniform_noise_bounds_and_spread() -> None:
     noise = RangeNoise(IR, np.random.default_rng(0))
     true = 2.5
     e = IR.error_at(true)
@@ -46,7 +46,7 @@ def test_uniform_noise_bounds_and_spread():
     assert r.std() == pytest.approx(e / math.sqrt(3), rel=0.03)
 
 
-def test_gaussian_noise_is_clipped_to_the_error_bound():
+def test_gaussian_noise_is_clipped_to_the_error_bound() -> None:
     noise = RangeNoise(SONAR, np.random.default_rng(1), kind="gaussian")
     r = np.array([noise.apply(4.0) for _ in range(20000)])
     e = SONAR.error_at(4.0)
@@ -54,7 +54,7 @@ def test_gaussian_noise_is_clipped_to_the_error_bound():
     assert r.std() == pytest.approx(e / 3, rel=0.05)
 
 
-def test_ideal_sensors_and_saturation():
+def test_ideal_sensors_and_saturation() -> None:
     rng = np.random.default_rng(2)
     state = rng.bit_generator.state
     assert RangeNoise(IR, rng, error_scale=0.0).apply(1.2345) == 1.2345

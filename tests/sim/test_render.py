@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Literal
+
 import numpy as np
 import pytest
 from PIL import Image
@@ -9,7 +12,7 @@ from PIL import Image
 from rescuemap.cli import main
 from rescuemap.errors import ConfigError, SimulationError
 from rescuemap.sim import MujocoBackend
-from rescuemap.sim.render import arena_outline, render_arena, render_backend, render_view, save_png
+from rescuemap.sim.render import View, ViewFrame, arena_outline, render_arena, render_backend, render_view, save_png
 
 
 def _looks_like_a_picture(img: np.ndarray) -> None:
@@ -20,7 +23,7 @@ def _looks_like_a_picture(img: np.ndarray) -> None:
 
 
 @pytest.mark.parametrize("view", ["top", "perspective"])
-def test_render_an_arena(view, tmp_path):
+def test_render_an_arena(view: View, tmp_path: Path) -> None:
     img = render_arena("yellow", view, width=320, height=240)
     assert img.shape == (240, 320, 3)
     _looks_like_a_picture(img)
@@ -30,7 +33,7 @@ def test_render_an_arena(view, tmp_path):
         assert im.mode == "RGB"
 
 
-def _out_of_frame(view: str, frame, pts: np.ndarray, what: str) -> str:
+def _out_of_frame(view: str, frame: ViewFrame, pts: np.ndarray, what: str) -> str:
     px = frame.pixels(pts)
     bad = ~frame.inside(pts)
     listed = "; ".join(
@@ -43,7 +46,7 @@ def _out_of_frame(view: str, frame, pts: np.ndarray, what: str) -> str:
 
 
 @pytest.mark.parametrize("arena", ["yellow", "orange", "red"])
-def test_the_top_view_frames_the_whole_arena(arena):
+def test_the_top_view_frames_the_whole_arena(arena: str) -> None:
     b = MujocoBackend(arena, start="1")
     _, frame = render_view(b, "top", width=400, height=300, annotate=False)
     corners = arena_outline(b.arena)
@@ -54,7 +57,7 @@ def test_the_top_view_frames_the_whole_arena(arena):
     assert span.max() > 0.85, f"top view: the arena spans only {span.round(2)} of the frame (zoomed out)"
 
 
-def test_the_perspective_view_frames_the_whole_arena():
+def test_the_perspective_view_frames_the_whole_arena() -> None:
     b = MujocoBackend("yellow", start="1")
     _, frame = render_view(b, "perspective", width=400, height=300, annotate=False)
     corners = arena_outline(b.arena)
@@ -62,7 +65,7 @@ def test_the_perspective_view_frames_the_whole_arena():
 
 
 @pytest.mark.parametrize("view", ["top", "perspective"])
-def test_the_robot_is_drawn_at_its_position(view):
+def test_the_robot_is_drawn_at_its_position(view: Literal["top", "perspective"]) -> None:
     """Moving the robot away changes the pixels where the view's camera says the robot stands, and only there
     (within the robot's size): the projection and the picture agree, so the frame checks above are real."""
     b = MujocoBackend("yellow", start="1")
@@ -84,7 +87,7 @@ def test_the_robot_is_drawn_at_its_position(view):
     )
 
 
-def test_both_views_side_by_side_and_bad_views():
+def test_both_views_side_by_side_and_bad_views() -> None:
     img = render_arena("red", "both", width=400, height=200)
     assert img.shape == (200, 400, 3)
     _looks_like_a_picture(img[:, :200])
@@ -95,7 +98,7 @@ def test_both_views_side_by_side_and_bad_views():
         save_png(img, "out.jpg")
 
 
-def test_cli_list(capsys):
+def test_cli_list(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["arena", "--list"]) == 0
     out = capsys.readouterr().out
     for name in ("yellow", "orange", "red"):
@@ -103,7 +106,7 @@ def test_cli_list(capsys):
     assert "positions: 1=(" in out
 
 
-def test_cli_render(tmp_path, capsys):
+def test_cli_render(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "arena.png"
     assert main(["arena", "orange", "--out", str(out), "--view", "top", "--size", "300x200", "--seed", "2"]) == 0
     with Image.open(out) as im:
@@ -121,13 +124,13 @@ def test_cli_render(tmp_path, capsys):
         (["arena", "yellow", "--out", "x.png", "--size", "big"], "--size must look like"),
     ],
 )
-def test_cli_errors(argv, message, capsys):
+def test_cli_errors(argv: list[str], message: str, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(argv) == 1
     assert message in capsys.readouterr().err
 
 
 @pytest.mark.filterwarnings("ignore::UserWarning")
-def test_bad_sizes_and_a_missing_gl_stack(monkeypatch):
+def test_bad_sizes_and_a_missing_gl_stack(monkeypatch: pytest.MonkeyPatch) -> None:
     b = MujocoBackend("yellow")
     with pytest.raises(ConfigError, match="width must be within"):
         render_backend(b, "top", width=5000, height=100)

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from rescuemap.arenas import Box
+from rescuemap.arenas import Arena, Box
 from rescuemap.geometry.frames import sensor2world, transform_points
 from rescuemap.mapping.sensors import IR, SONAR
 from rescuemap.sim import MujocoBackend, SimConfig
@@ -18,7 +18,7 @@ from ._helpers import post, sensor_ray_distance_to_wall, wall_arena
 IDEAL = SimConfig(error_scale=0.0)
 
 
-def test_ir_and_sonar_facing_a_wall_read_the_analytic_distance(wall):
+def test_ir_and_sonar_facing_a_wall_read_the_analytic_distance(wall: Arena) -> None:
     b = MujocoBackend(wall, config=IDEAL)
     b.set_ptz(0.0, 0.0)
     b.settle()
@@ -30,7 +30,7 @@ def test_ir_and_sonar_facing_a_wall_read_the_analytic_distance(wall):
 
 
 @pytest.mark.parametrize("pan", [0.0, 0.3, -0.25])
-def test_noise_bounds_hold_over_many_draws(wall, pan):
+def test_noise_bounds_hold_over_many_draws(wall: Arena, pan: float) -> None:
     b = MujocoBackend(wall, config=SimConfig(noise_seed=5))
     b.set_ptz(pan, 0.05)
     b.settle()
@@ -43,7 +43,7 @@ def test_noise_bounds_hold_over_many_draws(wall, pan):
         assert abs(r.mean() - true) < 0.1 * e
 
 
-def test_nothing_within_range_reads_max_range():
+def test_nothing_within_range_reads_max_range() -> None:
     b = MujocoBackend(wall_arena(), config=SimConfig(noise_seed=1))
     b.set_ptz(0.0, -math.pi / 2 + 0.05)  # looking almost straight up
     b.settle()
@@ -51,7 +51,7 @@ def test_nothing_within_range_reads_max_range():
     assert b.read_sonar() == SONAR.max_range_m
 
 
-def test_sonar_returns_the_shortest_hit_in_its_cone():
+def test_sonar_returns_the_shortest_hit_in_its_cone() -> None:
     # A thin post 1.5 m ahead, 0.03 rad off the axis: inside the sonar's cone (beta 0.0437), off the IR line.
     x, off = 1.86, 0.03
     arena = wall_arena(post("post_0", x, 1.5 * math.tan(off) + 0.0, radius=0.01))
@@ -69,7 +69,7 @@ def test_sonar_returns_the_shortest_hit_in_its_cone():
     assert b.read_sonar() > 2.5
 
 
-def test_sonar_sees_an_edge_off_axis():
+def test_sonar_sees_an_edge_off_axis() -> None:
     # A box to the left whose right edge is 0.025 rad off the sonar's axis, 1.2 m ahead.
     o_x, d = 0.36, 1.2
     edge_y = d * math.tan(0.025)
@@ -83,7 +83,7 @@ def test_sonar_sees_an_edge_off_axis():
     assert nearest - 1e-9 <= b.read_sonar() <= nearest / math.cos(SONAR.half_angle_rad) + 1e-6
 
 
-def test_specular_sonar_loses_oblique_echoes():
+def test_specular_sonar_loses_oblique_echoes() -> None:
     arena = wall_arena(wall_yaw=math.radians(60.0))  # the wall's normal is 60 degrees off the sonar's axis
     plain = MujocoBackend(arena, config=IDEAL)
     strict = MujocoBackend(arena, config=dataclasses.replace(IDEAL, sonar_max_incidence_rad=math.radians(45)))
@@ -97,7 +97,7 @@ def test_specular_sonar_loses_oblique_echoes():
     assert strict.read_ir() == pytest.approx(plain.read_ir())  # the IR has no specular model
 
 
-def test_minimum_range_gives_too_close(wall):
+def test_minimum_range_gives_too_close(wall: Arena) -> None:
     near = dataclasses.replace(IR, min_range_m=3.0)
     b = MujocoBackend(wall, ir=near, config=SimConfig(noise_seed=3))
     b.set_ptz(0.0, 0.0)
@@ -109,7 +109,7 @@ def test_minimum_range_gives_too_close(wall):
     assert 1.0 <= ok.read_ir() < 5.0
 
 
-def test_sensor_sites_sit_where_the_frame_chain_says():
+def test_sensor_sites_sit_where_the_frame_chain_says() -> None:
     b = MujocoBackend("yellow", config=IDEAL)
     rng = np.random.default_rng(0)
     for pan, tilt in rng.uniform(-math.pi / 2, math.pi / 2, (12, 2)):
@@ -128,7 +128,7 @@ def test_sensor_sites_sit_where_the_frame_chain_says():
             )
 
 
-def test_positive_tilt_points_down():
+def test_positive_tilt_points_down() -> None:
     b = MujocoBackend("yellow", config=IDEAL)
     b.set_ptz(0.0, 0.5)
     b.settle()
@@ -142,7 +142,7 @@ def test_positive_tilt_points_down():
 
 
 @pytest.mark.parametrize("name", ["yellow", "red"])
-def test_reading_end_points_land_on_the_true_surface(name):
+def test_reading_end_points_land_on_the_true_surface(name: str) -> None:
     b = MujocoBackend(name, config=IDEAL)
     arena = b.arena
     rng = np.random.default_rng(1)
@@ -165,7 +165,7 @@ def test_reading_end_points_land_on_the_true_surface(name):
     assert np.all(arena.surface_distance(np.array(sonar_ends)) <= np.array(sonar_slack) + 1e-6)
 
 
-def test_every_sonar_ray_hit_lies_on_the_true_surface():
+def test_every_sonar_ray_hit_lies_on_the_true_surface() -> None:
     b = MujocoBackend("orange", config=IDEAL)
     b.set_ptz(0.4, 0.3)
     b.settle()

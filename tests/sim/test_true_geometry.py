@@ -12,7 +12,7 @@ from rescuemap.sim.robot import ROBOT_GEOM_GROUP
 
 
 @pytest.mark.parametrize("name", ["yellow", "orange", "red"])
-def test_surface_samples_lie_on_mujoco_geoms(name):
+def test_surface_samples_lie_on_mujoco_geoms(name: str) -> None:
     b = MujocoBackend(name, start=None)
     arena, m, d = b.arena, b.model, b.data
     mujoco.mj_forward(m, d)
@@ -32,7 +32,7 @@ def test_surface_samples_lie_on_mujoco_geoms(name):
     assert same_geom / ok > 0.99
 
 
-def test_every_shape_is_a_geom_of_the_same_name():
+def test_every_shape_is_a_geom_of_the_same_name() -> None:
     b = MujocoBackend("red", start=None)
     names = {mujoco.mj_id2name(b.model, mujoco.mjtObj.mjOBJ_GEOM, i) for i in range(b.model.ngeom)}
     assert {s.name for s in b.arena.shapes} <= names

@@ -278,7 +278,9 @@ def test_corrupt_bags_raise_bag_errors(tmp_path: Path, batches: list[ReadingBatc
         read_bag(tmp_path / "missing")
 
 
-def test_writing_refuses_an_existing_bag_and_leaves_nothing_on_failure(tmp_path: Path, batches: list[ReadingBatch]):
+def test_writing_refuses_an_existing_bag_and_leaves_nothing_on_failure(
+    tmp_path: Path, batches: list[ReadingBatch]
+) -> None:
     path = write_readings_bag(tmp_path / "b", batches)
     with pytest.raises(ConfigError, match="exists already"):
         write_readings_bag(path, batches)
