@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from typing import cast
 
 import numpy as np
 import pytest
@@ -29,6 +30,12 @@ from rescuemap.experiment.records import Comparison, DumbMinusBayes, RunRecord, 
 from ._records import run_record
 
 
+def _approx(expected: float) -> float:
+    """``pytest.approx(expected)`` in a record's float field: the record then compares equal within tolerance
+    (typed as the float it stands for; a record's __eq__ compares its fields with ==)."""
+    return cast(float, pytest.approx(expected))
+
+
 def test_weighted_pools_every_position_of_a_sensor_and_variant() -> None:
     records = [
         run_record("1", "sonar", "dumb", 0.1, 0.5, common=1, std=0.0),
@@ -41,7 +48,7 @@ def test_weighted_pools_every_position_of_a_sensor_and_variant() -> None:
     w = got[0]
     assert w.mean == pytest.approx(0.25) and w.common_voxels == 4  # (1 * 0.1 + 3 * 0.3) / 4
     assert w.std == pytest.approx(math.sqrt((0.15**2 + 3 * 0.05**2) / 4))
-    assert got[1] == WeightedStats("sonar", "bayes", 0.2, pytest.approx(0.1), 2)
+    assert got[1] == WeightedStats("sonar", "bayes", 0.2, _approx(0.1), 2)
     # The seeds of a cell pool with the positions: a second draw of position 1 weighs in by its voxels.
     again = weighted([*records, run_record("1", "sonar", "dumb", 0.5, 0.5, common=4, std=0.0, seed=1)])
     assert again[0].mean == pytest.approx((0.1 + 0.9 + 2.0) / 8) and again[0].common_voxels == 8
@@ -55,7 +62,7 @@ def test_dumb_minus_bayes_pairs_the_two_methods_of_a_position_and_sensor() -> No
         run_record("2", "ir", "dumb", 0.05, 0.9),  # no Bayesian run here: no row
     ]
     (row,) = dumb_minus_bayes(main)
-    assert row == DumbMinusBayes("1", "ir", pytest.approx(0.04), 0.125, pytest.approx(0.7))
+    assert row == DumbMinusBayes("1", "ir", _approx(0.04), 0.125, _approx(0.7))
 
 
 def test_dumb_minus_bayes_pools_the_seeds_of_a_cell() -> None:
@@ -149,7 +156,7 @@ def test_summaries_are_means_over_the_draws_of_the_means_over_positions() -> Non
     b = by[("bayes", "f1")]  # 0.3, 0.2, 0.15
     assert b.mean == pytest.approx(0.65 / 3) and b.lo == pytest.approx(0.15) and b.hi == pytest.approx(0.3)
     same = by[("dumb", "abs_error_mean")]
-    assert (same.mean, same.lo, same.hi, same.n) == (pytest.approx(0.02), pytest.approx(0.02), pytest.approx(0.02), 3)
+    assert (same.mean, same.lo, same.hi, same.n) == pytest.approx((0.02, 0.02, 0.02, 3))
     # Nothing to summarise (no F1 at a held-out threshold before heldout_thresholds): NaN over no draws.
     none = by[("dumb", "f1_heldout_threshold")]
     assert none.n == 0 and math.isnan(none.mean)
@@ -166,8 +173,8 @@ def test_comparisons_are_paired_draw_by_draw() -> None:
     assert f1.difference == pytest.approx(-0.6) and f1.lo == pytest.approx(-0.7) and f1.hi == pytest.approx(-0.5)
     # An error: lower is better, the difference is dumb - bayes, and bayes is ahead in every draw.
     err = by["abs_error_mean"]
-    assert err == Comparison("sonar", "abs_error_mean", "bayes", "dumb", 3, 3, pytest.approx(0.01),
-                             pytest.approx(0.01), pytest.approx(0.01), True)  # fmt: skip
+    assert err == Comparison("sonar", "abs_error_mean", "bayes", "dumb", 3, 3, _approx(0.01),
+                             _approx(0.01), _approx(0.01), True)  # fmt: skip
     # A tie is no win and no claim.
     ties = by["false_free_rate"]
     assert (ties.wins, ties.difference, ties.holds) == (0, 0.0, False)

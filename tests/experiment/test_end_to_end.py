@@ -81,7 +81,8 @@ def quick_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
 
 
 def _results(out: Path) -> dict[str, Any]:
-    return json.loads((out / "results.json").read_text())
+    results: dict[str, Any] = json.loads((out / "results.json").read_text())
+    return results
 
 
 def _run_files(out: Path) -> list[Path]:
@@ -139,7 +140,7 @@ def test_results_have_every_run_with_finite_figures_in_range(quick_run: tuple[Pa
         else:
             assert x["map"] == "" and "readings_per_voxel_median" not in x
         assert (out / x["reference_map"]).is_file()
-    masks = {}
+    masks: dict[str, int] = {}
     for x in runs + variants:
         assert masks.setdefault(x["position"], x["mask_voxels"]) == x["mask_voxels"]
     assert len(r["dumb_minus_bayes"]) == 9

@@ -59,7 +59,7 @@ def test_results_are_collected_from_the_records_and_read_back(tmp_path: Path) ->
     assert [(r.method, r.seed) for r in results.runs] == [("dumb", 0), ("dumb", 1), ("bayes", 0), ("bayes", 1)]
     assert len(results.dumb_minus_bayes) == 1 and results.dumb_minus_bayes[0].f1 == pytest.approx(0.0)
     f1 = next(s for s in results.summaries if (s.variant, s.metric) == ("dumb", "f1"))
-    assert (f1.n, f1.mean) == (2, pytest.approx(0.55))  # two seeds
+    assert (f1.n, f1.mean) == pytest.approx((2, 0.55))  # two seeds
     folder.write_results(results)
     assert folder.read_results() == results
     data = json.loads(folder.results.read_text())

@@ -8,10 +8,12 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+from numpy.typing import NDArray
 
 from rescuemap.errors import ArrayError, ConfigError
 from rescuemap.experiment.metrics import (
     THRESHOLDS,
+    ThresholdCurve,
     by_range,
     common_indices,
     dilate_keys,
@@ -28,7 +30,7 @@ from rescuemap.geometry.grid import pack_keys, unpack_keys
 from rescuemap.mapping.sensors import IR, SONAR, SensorSpec
 
 
-def _keys(*ijk):
+def _keys(*ijk: tuple[int, int, int]) -> NDArray[np.int64]:
     return pack_keys(np.array(ijk, dtype=np.int64))
 
 
@@ -109,7 +111,7 @@ def test_cheating_maps_fail() -> None:
 
 
 def test_the_heldout_threshold_comes_from_the_other_curves() -> None:
-    def curve(best):  # precision falls and completeness rises as t drops; F1 peaks near `best`
+    def curve(best: float) -> ThresholdCurve:  # precision falls and completeness rises as t drops; F1 peaks near `best`
         p = np.linspace(0, 1, 1001)
         ok = np.abs(p - best) < 0.2
         return threshold_curve(p, ok, p[ok], p[ok])

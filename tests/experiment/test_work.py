@@ -153,7 +153,7 @@ def test_a_reference_cut_short_is_built_again(tmp_path: Path) -> None:
 def _stops(n: int) -> Scan:
     """``n`` stops, the sonar and IR ideal readings 1 m + 0.01 m per stop, the noisy ones equal to them."""
     pose = np.eye(4)
-    ideal = 1.0 + 0.01 * np.arange(n)
+    ideal = 1.0 + 0.01 * np.arange(n, dtype=np.float64)
 
     def batch(name: str) -> ReadingBatch:
         return ReadingBatch(name, np.zeros(n), ideal.copy(), np.repeat(pose[None], n, 0), np.repeat(pose[None], n, 0),
