@@ -77,7 +77,7 @@ def test_grid_values_are_checked() -> None:
     with pytest.raises(ArrayError, match=r"grid cell \(0, 1\) is 101"):
         Grid2D(np.array([[0, 101]]), R, (0.0, 0.0))
     with pytest.raises(ArrayError, match="2D array of integers"):
-        Grid2D(np.zeros((2, 2)), R, (0.0, 0.0))
+        Grid2D(np.zeros((2, 2)), R, (0.0, 0.0))  # type: ignore[arg-type]  # floats on purpose
     with pytest.raises(ConfigError, match="resolution_m must be > 0"):
         Grid2D(np.zeros((2, 2), np.int8), 0.0, (0.0, 0.0))
 

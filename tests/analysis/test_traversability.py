@@ -94,7 +94,8 @@ def test_bad_files_and_parameters(trav: Traversability, tmp_path: Path) -> None:
     with pytest.raises(MapFormatError, match="truncated or corrupt terrain file"):
         Traversability.load(bad)
     other = tmp_path / "other.npz"
-    np.savez(other, header=np.frombuffer(b'{"format": "x"}', np.uint8), **{k: np.zeros(1) for k in (
+    # allow_pickle, the default, named: mypy would match the ** members against it
+    np.savez(other, header=np.frombuffer(b'{"format": "x"}', np.uint8), allow_pickle=True, **{k: np.zeros(1) for k in (
         "ground_m", "measured", "step_m", "slope_rad", "clearance_m", "obstacle", "cost", "traversable")})  # fmt: skip
     with pytest.raises(MapFormatError, match="not a rescuemap terrain file"):
         Traversability.load(other)

@@ -32,7 +32,7 @@ def bags(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     tmp = tmp_path_factory.mktemp("bags")
     b = scan_batches(np.pi / 8)
     return {storage: write_readings_bag(tmp / (f"{storage}.bag" if storage == "ros1" else storage), b,
-                                        storage=storage)  # type: ignore[arg-type]
+                                        storage=storage)
             for storage in ("ros1", "sqlite3", "mcap")}  # fmt: skip
 
 
@@ -281,7 +281,7 @@ def test_a_map_with_a_field_removed_retyped_or_cut_is_one_line_naming_it(
     ]
     for k, (fields, problem) in enumerate(cases):
         src = tmp_path / f"m{k}.npz"
-        np.savez(src, **fields)
+        np.savez(src, allow_pickle=True, **fields)  # the default, named: mypy would match **fields against it
         _refused(capsys, ["export", str(src), "--format", "pcd", "--out", str(tmp_path / "o.pcd")], src, problem)
         src.unlink()
     _nothing_written(tmp_path)

@@ -89,8 +89,15 @@ RNG = np.random.default_rng(11)
 N = 64
 PANS = RNG.uniform(-np.pi / 2, np.pi / 2, N)
 TILTS = RNG.uniform(-np.pi / 2, np.pi / 2, N)
-BASES = np.stack([pose_to_transform(*RNG.uniform(-3, 3, 3), *RNG.uniform(-0.4, 0.4, 2), RNG.uniform(-3, 3))
-                  for _ in range(N)])  # fmt: skip
+
+
+def _random_base() -> np.ndarray:
+    x, y, z = RNG.uniform(-3, 3, 3)
+    roll, pitch = RNG.uniform(-0.4, 0.4, 2)
+    return pose_to_transform(x, y, z, roll, pitch, RNG.uniform(-3, 3))
+
+
+BASES = np.stack([_random_base() for _ in range(N)])
 MOUNT = (0.06, 0.0, 0.01)
 
 

@@ -79,7 +79,7 @@ def test_one_and_a_batch_are_the_same_code() -> None:
     assert matrix_to_quaternion(ROTATIONS[5]).shape == (4,)
     np.testing.assert_array_equal(np.stack([matrix_to_quaternion(R) for R in ROTATIONS]), q)
     np.testing.assert_array_equal(np.stack([quaternion_to_matrix(r) for r in q]), quaternion_to_matrix(q))
-    t = RNG.uniform(0, 1, q.shape[0])
+    t = RNG.uniform(0, 1, len(q))
     batch = slerp(q, q[::-1], t)
     np.testing.assert_array_equal(np.stack([slerp(a, b, f) for a, b, f in zip(q, q[::-1], t, strict=True)]), batch)
 
@@ -93,7 +93,9 @@ def test_slerp_is_scipys(a: float, b: float, c: float, t: float) -> None:
 
 
 def test_slerp_halfway_and_the_short_way_and_exact_ends() -> None:
-    qz = lambda a: [0.0, 0.0, math.sin(a / 2), math.cos(a / 2)]  # noqa: E731
+    def qz(a: float) -> list[float]:
+        return [0.0, 0.0, math.sin(a / 2), math.cos(a / 2)]
+
     np.testing.assert_allclose(slerp(qz(0.0), qz(math.pi / 2), 0.5), qz(math.pi / 4), atol=1e-15)
     a, b = np.array([qz(0.1)]), -np.array([qz(0.3)])  # b is qz(0.3) with the other sign
     np.testing.assert_allclose(quaternion_to_matrix(slerp(a, b, [0.5])), [rotation_z(0.2)], atol=1e-15)
@@ -105,7 +107,7 @@ def test_quaternions_are_checked_as_tf2_does() -> None:
     np.testing.assert_allclose(check_quaternions([0, 0, 0, s]), [0, 0, 0, 1], atol=1e-15)  # renormalised
     big = math.sqrt(1 + 1.1 * TF2_QUATERNION_TOLERANCE)
     with pytest.raises(PoseError, match=r"quaternion\[1\] squared norm 1.011 is not 1 within 0.01"):
-        check_quaternions([[0, 0, 0, 1], [0, 0, 0, big]])
+        check_quaternions([[0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 0.0, big]])
     with pytest.raises(PoseError, match="squared norm 0 is not 1"):
         quaternion_to_matrix([0, 0, 0, 0])
     with pytest.raises(PoseError, match="quaternion must be finite"):

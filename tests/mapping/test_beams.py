@@ -146,7 +146,7 @@ def test_bad_input_to_the_preparation() -> None:
     with pytest.raises(ConfigError, match=r"max_occupied must be within \(0, 1\], got 0"):
         beam_model([SONAR], RES, max_occupied=0)
     with pytest.raises(ConfigError, match=r"max_occupied must be within \(0, 1\], got True"):
-        reading_voxels(SONAR, np.eye(4), 1.0, RES, max_occupied=True)  # type: ignore[arg-type]
+        reading_voxels(SONAR, np.eye(4), 1.0, RES, max_occupied=True)
     with pytest.raises(ConfigError, match="resolution_m must be within"):
         beam_model([SONAR], 0.0)
     with pytest.raises(PoseError, match="sensor pose 0 is not finite"):

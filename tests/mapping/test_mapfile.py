@@ -56,7 +56,7 @@ def _contents(**change: Any) -> MapContents:
 def _write_raw(path: Path, header: dict[str, Any], **arrays: np.ndarray) -> Path:
     """A file with the given header and members, as a careless or old writer would leave it."""
     blob = np.frombuffer(json.dumps(header).encode(), dtype=np.uint8)
-    np.savez(path, header=blob, **arrays)
+    np.savez(path, header=blob, allow_pickle=True, **arrays)  # the default, named: mypy would match **arrays against it
     return path
 
 

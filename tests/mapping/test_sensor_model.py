@@ -1,4 +1,5 @@
 import math
+from typing import TypedDict
 
 import numpy as np
 import pytest
@@ -11,7 +12,17 @@ from rescuemap.geometry.grid import centers_of, indices_of, pack_keys, unpack_ke
 from rescuemap.mapping.sensor_model import occupancy, reading_voxels
 from rescuemap.mapping.sensors import IR, SONAR, ReadingStatus, SensorSpec
 
-MURPHY = {"reading": 6.0, "tolerance": 0.5, "max_range": 10.0, "half_angle": math.radians(15)}
+
+class Beam(TypedDict):
+    """The keyword arguments of :func:`occupancy` that describe a reading and its beam."""
+
+    reading: float
+    tolerance: float
+    max_range: float
+    half_angle: float
+
+
+MURPHY: Beam = {"reading": 6.0, "tolerance": 0.5, "max_range": 10.0, "half_angle": math.radians(15)}
 
 
 def test_murphy_worked_examples() -> None:
@@ -32,7 +43,7 @@ def test_regions_and_unknown() -> None:
 
 
 def test_line_angular_term() -> None:
-    args = {"reading": 2.0, "tolerance": 0.1, "max_range": 5.0, "half_angle": 0.0}
+    args: Beam = {"reading": 2.0, "tolerance": 0.1, "max_range": 5.0, "half_angle": 0.0}
     p_axis, _ = occupancy([1.0, 2.0], 0.0, **args)
     p_zero, _ = occupancy([1.0, 2.0], 0.0, angular_term=False, **args)
     # Axis reading: the term is 1 -> free P = 1 - (0.8 + 1)/2 = 0.1; occupied = (0.6 + 1)/2 * 0.98.

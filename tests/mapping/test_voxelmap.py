@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from numpy.typing import ArrayLike
 
 from rescuemap.arenas.synthetic import BoxRoom, raster_poses
 from rescuemap.errors import ArrayError, ConfigError, PoseError, ReadingError
@@ -19,7 +20,7 @@ from rescuemap.mapping.sensors import IR, SONAR, SensorSpec
 from rescuemap.mapping.voxelmap import VoxelMap
 
 
-def _pose(origin: np.ndarray, direction: np.ndarray) -> np.ndarray:
+def _pose(origin: np.ndarray, direction: ArrayLike) -> np.ndarray:
     d = np.asarray(direction, float) / np.linalg.norm(direction)
     a = np.array([0.0, 0.0, 1.0]) if abs(d[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
     y = np.cross(a, d)
@@ -42,18 +43,18 @@ def scan() -> tuple[np.ndarray, np.ndarray]:
 
 @pytest.mark.parametrize("method", ["dumb", "bayes", "logodds"])
 @pytest.mark.parametrize("spec", [SONAR, IR], ids=["sonar", "ir"])
-def test_map_equals_a_reference_replay(method: str, spec: object) -> None:
+def test_map_equals_a_reference_replay(method: str, spec: SensorSpec) -> None:
     """The compiled store gives what a plain dict replay of reading_voxels + the fusion rule gives."""
     poses, dist = _random_readings(60, seed=1)
     res = 0.05
     m = VoxelMap(res, method, model=None)
     # Insert in small batches, so that the store grows (hash, bricks, pool) between and within calls.
     for i in range(0, 60, 7):
-        m.insert_readings(spec, poses[i : i + 7], dist[i : i + 7])  # type: ignore[arg-type]
+        m.insert_readings(spec, poses[i : i + 7], dist[i : i + 7])
     fusion = make_fusion(method)
     ref: dict[int, float] = {}
     for T, d in zip(poses, dist, strict=True):
-        v = reading_voxels(spec, T, d, res, binary=fusion.binary)  # type: ignore[arg-type]
+        v = reading_voxels(spec, T, d, res, binary=fusion.binary)
         for k, p in zip(v.keys.tolist(), v.p_occupied.tolist(), strict=True):
             seen = k in ref
             ref[k] = float(np.float32(fusion.update([ref.get(k, 0.0)], [seen], [p])[0]))
@@ -61,14 +62,13 @@ def test_map_equals_a_reference_replay(method: str, spec: object) -> None:
     np.testing.assert_array_equal(m.keys, keys)
     np.testing.assert_allclose(m.values, np.array([ref[k] for k in keys.tolist()], np.float32), rtol=1e-6)
     assert m.stats.readings == 60 and m.stats.voxel_updates == sum(
-        reading_voxels(spec, T, d, res, binary=fusion.binary).keys.size  # type: ignore[arg-type]
-        for T, d in zip(poses, dist, strict=True)
+        reading_voxels(spec, T, d, res, binary=fusion.binary).keys.size for T, d in zip(poses, dist, strict=True)
     )
 
 
 def _surface_distance(p: np.ndarray, room: BoxRoom) -> np.ndarray:
     size = np.array(room.size_m)
-    d = np.minimum(p, size - p).min(axis=1)
+    d: np.ndarray = np.minimum(p, size - p).min(axis=1)
     for lo, hi in room.obstacles:
         lo_a, hi_a = np.array(lo), np.array(hi)
         outside = np.linalg.norm(np.maximum(np.maximum(lo_a - p, p - hi_a), 0.0), axis=1)
@@ -170,7 +170,7 @@ def test_bad_resolution(res: object) -> None:
 def test_float32_and_lists_accepted() -> None:
     T = _pose(np.array([0.01, 0.02, 0.03]), [1.0, 0.3, 0.1])
     a = VoxelMap(0.05)
-    a.insert_reading(SONAR, T.astype(np.float32), np.float32(1.5))
+    a.insert_reading(SONAR, T.astype(np.float32), np.float32(1.5))  # type: ignore[arg-type]  # float32 on purpose
     b = VoxelMap(0.05)
     b.insert_readings(SONAR, [T.tolist()], [1.5])
     assert len(a) > 0 and len(b) == len(a)
@@ -286,7 +286,8 @@ def test_ir_lines_match_octomap_ray_traversal() -> None:
         end = origin + A * d
         tree = pyoctomap.OcTree(res)
         tree.insertPointCloud(end[None].astype(np.float64), origin.astype(np.float64), max_range=-1.0)
-        occ, free = set(), set()
+        occ: set[int] = set()
+        free: set[int] = set()
         for leaf in tree.begin_leafs():
             c = np.array(leaf.getCoordinate())
             key = int(pack_keys(indices_of(c, res))[0])
