@@ -95,7 +95,7 @@ def offenders(source: str, module: str) -> list[str]:
                 for item in node.body
                 if isinstance(item, ast.FunctionDef | ast.AsyncFunctionDef)
             )
-    out = []
+    out: list[str] = []
     for qualname, fn in functions:
         if fn.name.startswith("_"):
             continue

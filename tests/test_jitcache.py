@@ -10,6 +10,7 @@ import sys
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -35,7 +36,8 @@ def test_the_stamp_follows_every_source(tmp_path: Path) -> None:
 
 
 def test_package_kernels_use_the_source_keyed_cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    cache = fusion._fuse_array._cache  # a kernel of the package, decorated at import
+    kernel: Any = fusion._fuse_array  # a numba dispatcher, typed in the package as the function it compiles
+    cache = kernel._cache  # a kernel of the package, decorated at import
     locator = cache._impl.locator
     assert isinstance(locator, _jitcache._PackageLocator)
     assert locator.get_source_stamp() == _jitcache.source_digest()
@@ -159,7 +161,12 @@ def test_a_save_writes_the_code_before_the_index_names_it_and_under_the_kernels_
     done = threading.Event()
     with open(tmp_path / "k-1.py311.nbi.lock", "ab") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
-        saver = threading.Thread(target=lambda: (cache_file.save("sig-b", ("code", "b")), done.set()))
+
+        def save_and_tell() -> None:
+            cache_file.save("sig-b", ("code", "b"))
+            done.set()
+
+        saver = threading.Thread(target=save_and_tell)
         saver.start()
         assert not done.wait(0.5)  # held by the lock
     assert done.wait(30)

@@ -12,4 +12,4 @@ def test_unknown_name() -> None:
     import pytest
 
     with pytest.raises(AttributeError, match="no attribute"):
-        _ = rescuemap.no_such_thing  # type: ignore[attr-defined]
+        _ = rescuemap.no_such_thing

@@ -10,6 +10,7 @@ import socket
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -35,13 +36,13 @@ def bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.fixture(scope="module")
-def reference(bag: Path) -> tuple[VoxelMap, dict]:
+def reference(bag: Path) -> tuple[VoxelMap, dict[str, Any]]:
     """map-bag of the bag in stamp order (the order a live stream of it arrives in)."""
     m = VoxelMap(RES, "logodds")
     return m, map_bag(read_bag(bag), m, order="stamp").to_dict()
 
 
-def stream(server: BagBridge, **kw: object) -> tuple[VoxelMap, dict, dict]:
+def stream(server: BagBridge, **kw: object) -> tuple[VoxelMap, dict[str, Any], dict[str, Any]]:
     m = VoxelMap(RES, "logodds")
     mapper = StreamMapper(m, StreamOptions())
     client = BridgeClient(BridgeOptions(server.url, backoff_s=0.05, **kw))  # type: ignore[arg-type]
@@ -78,7 +79,7 @@ def test_bridge_options_are_checked() -> None:
         BridgeOptions("ws://127.0.0.1:1", backoff_s=float("nan"))
 
 
-def test_the_live_map_equals_map_bag_of_the_same_bag(bag: Path, reference: tuple[VoxelMap, dict]) -> None:
+def test_the_live_map_equals_map_bag_of_the_same_bag(bag: Path, reference: tuple[VoxelMap, dict[str, Any]]) -> None:
     server = BagBridge(bag, speed=100).start()
     live, report, stats = stream(server)
     server.join()
@@ -91,7 +92,7 @@ def test_the_live_map_equals_map_bag_of_the_same_bag(bag: Path, reference: tuple
 
 
 def test_a_connection_dropped_mid_stream_is_retried_and_the_map_still_equals(
-    bag: Path, reference: tuple[VoxelMap, dict]
+    bag: Path, reference: tuple[VoxelMap, dict[str, Any]]
 ) -> None:
     server = BagBridge(bag, speed=100, drop_after=200).start()
     try:
@@ -147,7 +148,7 @@ def _range(stamp_ns: int, value: float) -> bytes:
 
 def test_malformed_frames_are_counted_by_reason_and_the_good_ones_mapped() -> None:
     tf_type, range_type = "tf2_msgs/msg/TFMessage", "sensor_msgs/msg/Range"
-    channels = [
+    channels: list[dict[str, Any]] = [
         {"id": 1, "topic": "/ir", "encoding": "cdr", "schemaName": range_type, "schema": _schema(range_type),
          "schemaEncoding": "ros2msg"},
         {"id": 2, "topic": "/tf", "encoding": "cdr", "schemaName": tf_type, "schema": _schema(tf_type),
@@ -173,7 +174,7 @@ def test_malformed_frames_are_counted_by_reason_and_the_good_ones_mapped() -> No
             message_data(ir, good), message_data(ir, good[:9]),  # the second is cut: corrupt_message
         ]  # fmt: skip
 
-    async def go() -> tuple[VoxelMap, dict, dict, ScriptedBridge]:
+    async def go() -> tuple[VoxelMap, dict[str, Any], dict[str, Any], ScriptedBridge]:
         async with ScriptedBridge(channels, script) as server:
             m = VoxelMap(RES, "logodds")
             mapper = StreamMapper(m, StreamOptions())
@@ -197,11 +198,13 @@ def test_the_servers_of_these_tests_listen_on_loopback_only(bag: Path) -> None:
     server = BagBridge(bag, drop_after=1)
     try:
         listening = _listening_addresses()
-        for port in (server.server.port, server.proxy.port):  # type: ignore[union-attr]
+        assert server.proxy is not None  # drop_after makes one
+        for port in (server.server.port, server.proxy.port):
             assert listening[port] == {"127.0.0.1"}, listening[port]
     finally:
         server.server.stop()
-        server.proxy.close()  # type: ignore[union-attr]
+        if server.proxy is not None:
+            server.proxy.close()
 
     async def scripted() -> set[str]:
         async with ScriptedBridge([], lambda subs: []) as s:

@@ -5,6 +5,7 @@ with rosbags; both compared cell by cell with the grid and with the 3D map's vox
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -17,6 +18,7 @@ from rescuemap.cli import main
 from rescuemap.errors import ArrayError, ConfigError, MapFormatError
 from rescuemap.io.nav2 import read_nav2, write_nav2
 from rescuemap.io.pointcloud2 import write_pointcloud2_bag
+from rescuemap.mapping.voxelmap import VoxelMap
 
 R = 0.05
 
@@ -27,7 +29,7 @@ def scene() -> Scene:
     return s.clear((11, 8, 0), (12, 9, 8)).clear((0, 8, 0), (3, 9, 8))
 
 
-def from_voxels(m, z0: float, z1: float, grid: Grid2D) -> np.ndarray:  # type: ignore[no-untyped-def]
+def from_voxels(m: VoxelMap, z0: float, z1: float, grid: Grid2D) -> np.ndarray:
     """What each cell of the grid must be, from the map's voxels (trinary)."""
     ijk, p = m.indices(), m.probabilities()
     cz = (ijk[:, 2] + 0.5) * R
@@ -52,6 +54,7 @@ def test_trinary_map_reads_back_as_the_3d_map(tmp_path: Path) -> None:
     assert doc == {"image": "map.pgm", "mode": "trinary", "resolution": R, "origin": [0.0, 0.0, 0.0], "negate": 0,
                    "occupied_thresh": 0.65, "free_thresh": 0.196}  # fmt: skip
     np.testing.assert_array_equal(data, grid.data)
+    assert grid.z_range_m is not None
     np.testing.assert_array_equal(data, from_voxels(m, *grid.z_range_m, grid))
     assert {-1, 0, 100} == set(np.unique(data).tolist())
     np.testing.assert_array_equal(read_nav2(files.yaml).data, data)  # our reader agrees
@@ -106,7 +109,8 @@ def test_bad_names_and_files(tmp_path: Path) -> None:
         read_nav2(tmp_path / "b.yaml")
 
 
-def read_map_topic(bag: Path) -> tuple[object, object]:
+def read_map_topic(bag: Path) -> tuple[Any, Any]:
+    """The one message on /map and its connection (rosbags builds both types at run time)."""
     from rosbags.highlevel import AnyReader
 
     with AnyReader([bag]) as reader:
@@ -140,6 +144,7 @@ def test_cli_export_nav2_and_bag_agree_cell_by_cell(tmp_path: Path, capsys: pyte
     msg, _ = read_map_topic(tmp_path / "bag")
     np.testing.assert_array_equal(np.asarray(msg.data).reshape(data.shape), data)
     grid = project(m)
+    assert grid.z_range_m is not None
     np.testing.assert_array_equal(data, from_voxels(m, *grid.z_range_m, grid))
     # Heights of the user's, and outside the map: refused with its extent.
     assert main(["export", str(path), "--format", "nav2", "--out", str(tmp_path / "n2"), "--z-min", "0.1",

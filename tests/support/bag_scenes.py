@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -14,6 +15,9 @@ from rescuemap.mapping.sensors import IR, SONAR, SensorSpec
 
 #: Where the scans start (seconds): a ROS-like epoch, so that stamps are far from zero.
 T0_S = 1_700_000_000.0
+
+#: A transform of :func:`tf_msg`: (stamp_ns, parent, child, xyz, quaternion xyzw).
+TfRow = tuple[int, str, str, tuple[float, float, float], tuple[float, float, float, float]]
 
 
 def scan_batches(
@@ -59,9 +63,7 @@ def range_msg(
     )
 
 
-def tf_msg(
-    bw: BagWriter, rows: list[tuple[int, str, str, tuple[float, float, float], tuple[float, float, float, float]]]
-) -> Any:
+def tf_msg(bw: BagWriter, rows: Sequence[TfRow]) -> Any:
     """A TFMessage of (stamp_ns, parent, child, xyz, quaternion xyzw) rows, quaternions written as given."""
     types = bw.typestore.types
     out: list[Any] = []

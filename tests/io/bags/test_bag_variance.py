@@ -16,6 +16,7 @@ from rescuemap.io.bags import (
     RANGE_TYPE,
     ULTRASOUND,
     BagWriter,
+    Storage,
     _decode_ranges,
     _typestore,
     as_recorded,
@@ -40,9 +41,10 @@ def batches() -> list[ReadingBatch]:
 
 
 def known_variances(batches: list[ReadingBatch]) -> dict[str, np.ndarray]:
-    """Variances of 1e-4 to 4e-3 m^2 (E = 2 to 12.6 cm), every fifth one 0 (unknown)."""
+    """Variances of 1e-4 to 4e-3 m^2 (E = 2 to 12.6 cm), every fifth one 0 (unknown); passed on as ``dict(...)``:
+    write_readings_bag asks for a dict[str, ArrayLike], and a dict's value type is invariant."""
     rng = np.random.default_rng(7)
-    out = {}
+    out: dict[str, np.ndarray] = {}
     for b in batches:
         v = rng.uniform(1e-4, 4e-3, len(b))
         v[::5] = 0.0
@@ -66,10 +68,10 @@ def reference_map(batches: list[ReadingBatch], method: str, variances: dict[str,
 
 @pytest.mark.parametrize(("storage", "method"), [("sqlite3", "bayes"), ("mcap", "logodds"), ("sqlite3", "dumb")])
 def test_known_variances_give_the_map_of_their_own_errors(
-    tmp_path: Path, batches: list[ReadingBatch], storage: str, method: str
+    tmp_path: Path, batches: list[ReadingBatch], storage: Storage, method: str
 ) -> None:
     var = known_variances(batches)
-    path = write_readings_bag(tmp_path / "b", batches, distro="jazzy", storage=storage, variances=var)  # type: ignore[arg-type]
+    path = write_readings_bag(tmp_path / "b", batches, distro="jazzy", storage=storage, variances=dict(var))
     contents = read_bag(path)
     np.testing.assert_array_equal(contents.ranges["/sonar"].variance, var["sonar"].astype(np.float32))
     m = VoxelMap(RES, method)
@@ -94,7 +96,7 @@ def test_variance_zero_or_ignored_gives_the_map_of_the_error_curve(tmp_path: Pat
     m = VoxelMap(RES, "bayes")
     assert map_bag(read_bag(zero), m).variance_used == 0
     assert m == reference_map(batches, "bayes", None)
-    known = write_readings_bag(tmp_path / "known", batches, distro="jazzy", variances=known_variances(batches))
+    known = write_readings_bag(tmp_path / "known", batches, distro="jazzy", variances=dict(known_variances(batches)))
     ignored = VoxelMap(RES, "bayes")
     report = map_bag(read_bag(known), ignored, variance_sigmas=0)
     assert report.variance_used == 0 and report.to_dict()["variance_sigmas"] == 0
@@ -181,12 +183,12 @@ def test_writing_variances_is_checked(tmp_path: Path, batches: list[ReadingBatch
     var = known_variances(batches)
     with pytest.raises(ConfigError, match="humble sensor_msgs/Range has no variance field; write variances with "
                        "distro='jazzy'"):  # fmt: skip
-        write_readings_bag(tmp_path / "a", batches, variances=var)
+        write_readings_bag(tmp_path / "a", batches, variances=dict(var))
     with pytest.raises(ConfigError, match="ROS 1 sensor_msgs/Range has no variance field"):
-        write_readings_bag(tmp_path / "a.bag", batches, storage="ros1", variances=var)
+        write_readings_bag(tmp_path / "a.bag", batches, storage="ros1", variances=dict(var))
     bad = dict(var, ir=np.where(np.arange(len(batches[1])) == 3, -1e-3, var["ir"]))
     with pytest.raises(ArrayError, match=r"ir reading 3: variance -0.001 m\^2 is not a finite float32 >= 0"):
-        write_readings_bag(tmp_path / "a", batches, distro="jazzy", variances=bad)
+        write_readings_bag(tmp_path / "a", batches, distro="jazzy", variances=dict(bad))
     with pytest.raises(ArrayError, match=r"sonar variances must have shape \(169,\), got \(3,\)"):
         write_readings_bag(tmp_path / "a", batches, distro="jazzy", variances={"sonar": [0.0, 0.0, 0.0]})
     with pytest.raises(ConfigError, match="variances given for lidar, which have no readings here"):
@@ -199,7 +201,7 @@ f32 = st.floats(width=32, allow_nan=True, allow_infinity=True)
 
 @settings(max_examples=40, deadline=None)
 @given(st.lists(st.tuples(st.text("abc_/", max_size=7), st.integers(0, 255), f32, f32), min_size=1, max_size=6))
-def test_the_fast_and_the_generic_decoders_read_the_same_variance(rows: list[tuple]) -> None:
+def test_the_fast_and_the_generic_decoders_read_the_same_variance(rows: list[tuple[str, int, float, float]]) -> None:
     ts = _typestore("sqlite3", "jazzy")
     types = ts.types
     raws = []

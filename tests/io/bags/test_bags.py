@@ -1,10 +1,11 @@
 import math
+from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
-from bag_scenes import T0_S, range_msg, scan_batches, tf_msg
+from bag_scenes import T0_S, TfRow, range_msg, scan_batches, tf_msg
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -14,6 +15,7 @@ from rescuemap.geometry.frames import invert_transform
 from rescuemap.io.bags import (
     INFRARED,
     ULTRASOUND,
+    Storage,
     _decode_ranges,
     _Decoder,
     _typestore,
@@ -114,13 +116,23 @@ def test_an_absent_topic_lists_the_range_topics(tmp_path: Path, batches: list[Re
         read_bag(path, topics=["/nope"])
 
 
-def write_bag(path: Path, ranges: list[tuple], tfs: list[tuple], static: list[tuple] = (), storage: str = "sqlite3"):
+#: A Range of :func:`range_msg`: (stamp_ns, frame, radiation type, fov, min, max, range).
+RangeRow = tuple[int, str, int, float, float, float, float]
+
+
+def write_bag(
+    path: Path,
+    ranges: Sequence[RangeRow],
+    tfs: Sequence[TfRow],
+    static: Sequence[TfRow] = (),
+    storage: Storage = "sqlite3",
+) -> Path:
     """A bag of Range rows (stamp_ns, frame, rad, fov, min, max, range) on /sonar, tf rows on /tf and /tf_static."""
-    with open_bag(path, storage=storage) as bw:  # type: ignore[arg-type]
+    with open_bag(path, storage=storage) as bw:
         if static:
             bw.write("/tf_static", "tf2_msgs/msg/TFMessage", tf_msg(bw, list(static)), T0, latched=True)
-        for row in tfs:
-            bw.write("/tf", "tf2_msgs/msg/TFMessage", tf_msg(bw, [row]), row[0])
+        for tf_row in tfs:
+            bw.write("/tf", "tf2_msgs/msg/TFMessage", tf_msg(bw, [tf_row]), tf_row[0])
         for k, row in enumerate(ranges):  # logged in the order given, whatever the header stamps say
             bw.write("/sonar", "sensor_msgs/msg/Range", range_msg(bw, *row), T0 + 5 * 10**9 + k)
     return path
@@ -131,7 +143,7 @@ BASE_TF = [(T0, "world", "base_link", (1, 1, 0), ID), (T0 + 10**9, "world", "bas
 MOUNT = [(T0, "base_link", "sonar", (0.1, 0, 0.2), ID)]
 
 
-def sonar_row(stamp: int, value: float = 1.0, **kw: float) -> tuple:
+def sonar_row(stamp: int, value: float = 1.0, **kw: float) -> RangeRow:
     f = {"rad": ULTRASOUND, "fov": 0.0873, "rmin": 0.0, "rmax": 5.0} | kw
     return (stamp, "sonar", int(f["rad"]), f["fov"], f["rmin"], f["rmax"], value)
 
@@ -326,11 +338,13 @@ RANGE = "sensor_msgs/msg/Range"
         max_size=6,
     ),
 )
-def test_the_vectorised_decoder_reads_what_rosbags_reads(distro: str, rows: list[tuple]) -> None:
-    storage = "ros1" if distro == "ros1" else "sqlite3"
-    ts = _typestore(storage, distro if distro != "ros1" else "humble")  # type: ignore[arg-type]
+def test_the_vectorised_decoder_reads_what_rosbags_reads(
+    distro: str, rows: list[tuple[int, int, str, int, float, float, float, float]]
+) -> None:
+    storage: Storage = "ros1" if distro == "ros1" else "sqlite3"
+    ts = _typestore(storage, distro if distro != "ros1" else "humble")
     types = ts.types
-    raws = []
+    raws: list[bytes | memoryview] = []
     for sec, nsec, frame, rad, *vals in rows:
         stamp = types["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec)
         header = types["std_msgs/msg/Header"](**({"seq": 1} if storage == "ros1" else {}), stamp=stamp, frame_id=frame)
@@ -338,11 +352,11 @@ def test_the_vectorised_decoder_reads_what_rosbags_reads(distro: str, rows: list
         msg = types[RANGE](header=header, radiation_type=rad, field_of_view=vals[0], min_range=vals[1],
                            max_range=vals[2], range=vals[3], **kw)  # fmt: skip
         raws.append(ts.serialize_ros1(msg, RANGE) if storage == "ros1" else ts.serialize_cdr(msg, RANGE))
-    ok, stamp, rad, vals, frames = _decode_ranges(raws, ros1=storage == "ros1")
+    ok, stamps, rads, values, frames = _decode_ranges(raws, ros1=storage == "ros1")
     assert ok.all()
     for k, (sec, nsec, frame, r, *v) in enumerate(rows):
-        assert stamp[k] == sec * 10**9 + nsec and rad[k] == r and frames[k] == frame
-        np.testing.assert_array_equal(vals[k], np.asarray(v, dtype=np.float32).astype(np.float64))
+        assert stamps[k] == sec * 10**9 + nsec and rads[k] == r and frames[k] == frame
+        np.testing.assert_array_equal(values[k], np.asarray(v, dtype=np.float32).astype(np.float64))
 
 
 def test_the_vectorised_decoder_refuses_short_and_big_endian_messages() -> None:
@@ -371,13 +385,16 @@ name_st = st.text("abz_/", min_size=1, max_size=9)
         min_size=1, max_size=4,
     ),
 )  # fmt: skip
-def test_the_compiled_tf_decoder_reads_what_rosbags_reads(ros1: bool, messages: list[list[tuple]]) -> None:
+def test_the_compiled_tf_decoder_reads_what_rosbags_reads(
+    ros1: bool, messages: list[list[tuple[int, int, str, str, list[float]]]]
+) -> None:
     from rescuemap.io.bags import _decode_tf_messages
     from rescuemap.io.bags.tf import normalize_frame
 
     ts = _typestore("ros1" if ros1 else "sqlite3", "humble")
     types = ts.types
-    raws, expected = [], {}
+    raws: list[bytes | memoryview] = []
+    expected: dict[tuple[str, str, bool], list[tuple[int, list[float]]]] = {}
     for msg_rows in messages:
         out = []
         for sec, nsec, parent, child, v in msg_rows:
@@ -517,7 +534,9 @@ def test_the_recorded_tf_tree_is_the_robots(tmp_path: Path, batches: list[Readin
     ],
     ids=["nan_translation", "zero_quaternion", "non_unit_quaternion", "nan_quaternion"],
 )
-def test_a_bag_whose_robot_transforms_are_all_refused_is_an_error(tmp_path: Path, bad: tuple, reason: tuple) -> None:
+def test_a_bag_whose_robot_transforms_are_all_refused_is_an_error(
+    tmp_path: Path, bad: tuple[float, float, float], reason: tuple[float, float, float, float]
+) -> None:
     tfs = [(T0, "world", "base_link", bad, reason), (T0 + 10**9, "world", "base_link", bad, reason)]
     path = write_bag(tmp_path / "b", [sonar_row(T0), sonar_row(T0 + 5 * 10**8)], tfs, MOUNT)
     contents = read_bag(path)

@@ -119,7 +119,7 @@ def test_the_limits_are_parameters(tmp_path: Path) -> None:
     assert report.skipped["too_large"] == 4 and report.fused == 1
     for kw in ({"max_range_m": 0.0}, {"max_error_m": math.nan}, {"max_reading_voxels": 0}):
         with pytest.raises(ConfigError, match=next(iter(kw))):
-            map_bag(contents, VoxelMap(0.05), **kw)  # type: ignore[arg-type]
+            map_bag(contents, VoxelMap(0.05), **kw)
 
 
 def test_map_bag_names_the_limits_in_its_summary(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -88,8 +88,8 @@ def test_quaternions_within_tf2_tolerance_are_renormalised_beyond_refused() -> N
     tf = TfBuffer()
     s = math.sqrt(1 + 0.9 * TF2_QUATERNION_TOLERANCE)  # squared norm off by 0.9 x tolerance: accepted
     big = math.sqrt(1 + 1.1 * TF2_QUATERNION_TOLERANCE)  # 1.1 x: refused
-    got = tf.add("world", "base_link", [1, 2, 3], np.zeros((3, 3)), [[0, 0, 0, s], [0, 0, 0, big], [0, 0, 0, 0]],
-                 static=False)  # fmt: skip
+    q = [[0.0, 0.0, 0.0, s], [0.0, 0.0, 0.0, big], [0.0, 0.0, 0.0, 0.0]]
+    got = tf.add("world", "base_link", [1, 2, 3], np.zeros((3, 3)), q, static=False)
     assert got == 1
     assert tf.rejected["denormalized_quaternion"] == 2
     assert tf.renormalized == 1
@@ -99,8 +99,8 @@ def test_quaternions_within_tf2_tolerance_are_renormalised_beyond_refused() -> N
 
 def test_nan_and_self_transforms_are_refused_and_counted() -> None:
     tf = TfBuffer()
-    assert tf.add("world", "base_link", [1, 2], [[np.nan, 0, 0], [0, 0, 0]], [[0, 0, 0, 1], [0, 0, np.inf, 1]],
-                  static=False) == 0  # fmt: skip
+    xyz = [[np.nan, 0.0, 0.0], [0.0, 0.0, 0.0]]
+    assert tf.add("world", "base_link", [1, 2], xyz, [[0.0, 0.0, 0.0, 1.0], [0.0, 0.0, np.inf, 1.0]], static=False) == 0
     assert tf.add("a", "a", [1], [[0, 0, 0]], [[0, 0, 0, 1]], static=True) == 0
     assert tf.add("", "a", [1], [[0, 0, 0]], [[0, 0, 0, 1]], static=True) == 0
     assert dict(tf.rejected) == {"nan": 2, "self_transform": 1, "empty_frame_id": 1, "denormalized_quaternion": 0}
@@ -174,7 +174,9 @@ def test_quaternion_of_a_half_turn_is_accurate() -> None:
     st.floats(-3, 3), st.floats(-3, 3), st.floats(0, 1),
     st.lists(st.floats(-5, 5), min_size=6, max_size=6),
 )  # fmt: skip
-def test_interpolated_transforms_are_rigid_and_between_their_samples(a: float, b: float, f: float, xyz: list) -> None:
+def test_interpolated_transforms_are_rigid_and_between_their_samples(
+    a: float, b: float, f: float, xyz: list[float]
+) -> None:
     tf = TfBuffer()
     q0 = matrix_to_quaternion((rotation_z(a) @ rotation_x(b))[None])[0]
     q1 = matrix_to_quaternion((rotation_y(b) @ rotation_z(-a))[None])[0]
