@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import zipfile
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -21,9 +22,9 @@ def _scan(n: int = 3) -> Scan:
     """A scan of ``n`` stops panning left from a robot at (1, 2, 0.1), ideal readings 1 cm off the noisy ones."""
     base = np.repeat(pose_to_transform(1.0, 2.0, 0.1, yaw=0.5)[None], n, axis=0)
     pan, tilt = np.linspace(-0.2, 0.2, n), np.full(n, -0.1)
-    stamp = 10.0 + 0.5 * np.arange(n)
+    stamp = 10.0 + 0.5 * np.arange(n, dtype=np.float64)
     batches = []
-    for spec, d in ((SONAR, 1.5 + 0.25 * np.arange(n)), (IR, np.full(n, 2.0))):
+    for spec, d in ((SONAR, 1.5 + 0.25 * np.arange(n, dtype=np.float64)), (IR, np.full(n, 2.0))):
         poses = sensor2world(base, pan, tilt, spec.mount_xyz_m)
         batches.append(ReadingBatch(spec.name, stamp, d, poses, base, pan, tilt))
     return Scan("2", batches[0], batches[1], batches[0].distance_m - 0.01, np.full(n, np.nan), 1.25)
@@ -46,16 +47,17 @@ def _write_v1(scan: Scan, path: Path) -> Path:
             arrays[f"{name}.{f}"] = getattr(b, f)
     arrays["sonar_ideal_m"] = scan.sonar_ideal_m
     arrays["ir_ideal_m"] = scan.ir_ideal_m
-    np.savez(path, **arrays)
+    np.savez(path, allow_pickle=True, **arrays)  # the default, named: mypy would match **arrays against it
     return path
 
 
-def _header(path: Path) -> dict:
+def _header(path: Path) -> dict[str, Any]:
     with np.load(path) as z:
-        return json.loads(bytes(z["header"]).decode("utf-8"))
+        header: dict[str, Any] = json.loads(bytes(z["header"]).decode("utf-8"))
+    return header
 
 
-def _rewrite(path: Path, out: Path, **changes: np.ndarray) -> Path:
+def _rewrite(path: Path, out: Path, **changes: np.ndarray | dict[str, Any] | None) -> Path:
     """``path`` with some members replaced (a header dict is written as JSON bytes) or, given None, removed."""
     with np.load(path) as z:
         members = {k: z[k] for k in z.files}
@@ -111,7 +113,7 @@ def test_a_version_1_file_written_before_the_format_had_a_name_still_loads(tmp_p
         ({"sonar.distance_m": np.array([1.5, 1.75, 9.0])}, r"checksum mismatch \(the file is corrupt\)"),
     ],
 )
-def test_a_foreign_or_damaged_file_is_named_in_the_error(tmp_path: Path, damage: dict, match: str) -> None:
+def test_a_foreign_or_damaged_file_is_named_in_the_error(tmp_path: Path, damage: dict[str, Any], match: str) -> None:
     good = _scan().save(tmp_path / "good.npz")
     if isinstance(damage.get("header"), list):
         damage = {"header": np.frombuffer(json.dumps(damage["header"]).encode(), np.uint8)}

@@ -19,7 +19,9 @@ from rescuemap.viewer.view_state import window_detail
 from .maps import noisy_layer, sample_layer
 
 
-def get(server: ViewerServer, path: str, host: str | None = None, method: str = "GET") -> tuple[int, bytes, dict]:
+def get(
+    server: ViewerServer, path: str, host: str | None = None, method: str = "GET"
+) -> tuple[int, bytes, dict[str, str]]:
     conn = http.client.HTTPConnection("127.0.0.1", server.port, timeout=10)
     try:
         conn.putrequest(method, path, skip_host=True, skip_accept_encoding=True)

@@ -11,6 +11,7 @@ import socket
 import struct
 import threading
 import time
+from typing import Any
 
 import aiohttp
 import numpy as np
@@ -143,7 +144,7 @@ def test_error_pages_carry_the_security_headers(server: ViewerServer, request_by
         assert f"\r\n{name}: {value}" in head, name
 
 
-async def _live_messages(url: str, n: int, origin: str | None = None) -> list[dict]:
+async def _live_messages(url: str, n: int, origin: str | None = None) -> list[dict[str, Any]]:
     headers = {} if origin is None else {"Origin": origin}
     async with aiohttp.ClientSession() as session, session.ws_connect(url, headers=headers) as ws:
         return [json.loads((await ws.receive(timeout=10)).data) for _ in range(n)]
@@ -154,7 +155,7 @@ def test_replace_layer_serves_the_new_map_and_tells_live_pages(ref: MapLayer) ->
         meta = json.loads(get(s, "/api/meta.json")[1])
         assert meta["versions"] == [0] and meta["layers"][0]["total"] == 0  # a live run starts empty
         url = f"ws://127.0.0.1:{s.port}/api/live"
-        got: list[dict] = []
+        got: list[dict[str, Any]] = []
         listener = threading.Thread(target=lambda: got.extend(asyncio.run(_live_messages(url, 3))))
         listener.start()
         deadline = time.monotonic() + 10

@@ -50,7 +50,7 @@ def test_visible_mask_known_counts() -> None:
     """A 10 x 10 x 10 grid of unit cubes with P = x / 10: counts follow from the geometry."""
     i, j, k = np.meshgrid(np.arange(10), np.arange(10), np.arange(10), indexing="ij")
     pos = np.stack([i, j, k], axis=-1).reshape(-1, 3).astype(np.float32) + 0.5
-    p = (pos[:, 0] - 0.5) / 10  # 0.0 .. 0.9
+    p = ((pos[:, 0] - 0.5) / 10).astype(np.float32)  # 0.0 .. 0.9, float32 as the page has them
     assert visible_mask(pos, p, ViewState()).sum() == 1000
     # float32(0.3) > 0.3 and float32(0.6) > 0.6: x = 3, 4, 5 pass [0.3, 0.6], x = 6 does not
     assert visible_mask(pos, p, ViewState(p_min=0.3, p_max=0.6)).sum() == 300
