@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from mcap.reader import make_reader
-from protobuf_wire import message
+from protobuf_wire import as_bytes, descriptor, message
 
 from rescuemap.cli import main
 from rescuemap.live.foxglove_sink import TOPICS
@@ -47,7 +47,11 @@ def _batch_map() -> VoxelMap:
 def _points(payload: bytes, schema: bytes) -> np.ndarray:
     m = message(payload, schema, "PointCloud")
     assert m["point_stride"] == [12]
-    return np.frombuffer(m["data"][0], np.float32).reshape(-1, 3) if "data" in m else np.empty((0, 3), np.float32)
+    return (
+        np.frombuffer(as_bytes(m["data"][0]), np.float32).reshape(-1, 3)
+        if "data" in m
+        else np.empty((0, 3), np.float32)
+    )
 
 
 def test_live_writes_an_mcap_and_the_batch_map(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -76,7 +80,7 @@ def test_live_writes_an_mcap_and_the_batch_map(tmp_path: Path, capsys: pytest.Ca
         assert n == 29 and 2 <= snapshots <= n
         assert counts["/map/changes"] == counts["/tf"] == counts["/scene"] == n
         assert counts["/map/occupied"] == snapshots and 1 <= counts["/map/grid"] <= snapshots
-        clouds = [(sch.data, msg.data) for sch, ch, msg in reader.iter_messages(topics=["/map/occupied"])]
+        clouds = [(descriptor(sch), msg.data) for sch, ch, msg in reader.iter_messages(topics=["/map/occupied"])]
     sizes = [_points(d, sch).shape[0] for sch, d in clouds]
     assert sizes[0] < sizes[-1] == summary["occupied"]
     np.testing.assert_array_equal(_points(clouds[-1][1], clouds[-1][0]), live.occupied().astype(np.float32))
@@ -90,6 +94,7 @@ def _start(args: list[str], tmp_path: Path) -> subprocess.Popen[str]:
 
 def test_a_websocket_client_sees_the_map_grow(tmp_path: Path) -> None:
     from websockets.sync.client import connect
+    from websockets.typing import Subprotocol
 
     out = tmp_path / "live.npz"
     # A message after every stop (the rate's bound is never reached): on a quiet machine the short scan ends in
@@ -99,9 +104,11 @@ def test_a_websocket_client_sees_the_map_grow(tmp_path: Path) -> None:
         assert proc.stdout is not None
         line = proc.stdout.readline()
         assert line.startswith("foxglove: ws://127.0.0.1:"), line
-        port = int(re.match(r"foxglove: ws://127\.0\.0\.1:(\d+) ", line).group(1))  # type: ignore[union-attr]
+        found = re.match(r"foxglove: ws://127\.0\.0\.1:(\d+) ", line)
+        assert found is not None, line
+        port = int(found.group(1))
         sizes: list[int] = []
-        with connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"], open_timeout=30) as ws:  # type: ignore[list-item]
+        with connect(f"ws://127.0.0.1:{port}", subprotocols=[Subprotocol("foxglove.sdk.v1")], open_timeout=30) as ws:
             info = json.loads(ws.recv(timeout=30))
             assert info["op"] == "serverInfo"
             channels: dict[str, dict[str, object]] = {}

@@ -22,7 +22,7 @@ import pytest
 from bag_scenes import scan_batches
 from bridge_server import BagBridge
 from mcap.reader import make_reader
-from protobuf_wire import message
+from protobuf_wire import as_bytes, descriptor, message
 
 from rescuemap.agent.replay import map_bag
 from rescuemap.cli import main
@@ -72,15 +72,20 @@ def _start(args: list[str], cwd: Path) -> subprocess.Popen[str]:
 def _cloud(payload: bytes, schema: bytes) -> tuple[np.ndarray, str]:
     """A foxglove.PointCloud of x, y, z: its points (n, 3) float32 and its frame."""
     m = message(payload, schema, "PointCloud")
-    pts = np.frombuffer(m["data"][0], np.float32).reshape(-1, 3) if "data" in m else np.empty((0, 3), np.float32)
-    return pts, bytes(m["frame_id"][0]).decode()  # type: ignore[arg-type]
+    pts = (
+        np.frombuffer(as_bytes(m["data"][0]), np.float32).reshape(-1, 3)
+        if "data" in m
+        else np.empty((0, 3), np.float32)
+    )
+    return pts, as_bytes(m["frame_id"][0]).decode()
 
 
 def _occupied_sizes(port: int, sizes: list[int], ready: threading.Event) -> None:
     """A Foxglove client of ``live --foxglove``: subscribes to /map/occupied and records each cloud's size."""
     from websockets.sync.client import connect
+    from websockets.typing import Subprotocol
 
-    with connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"], open_timeout=30) as ws:  # type: ignore[list-item]
+    with connect(f"ws://127.0.0.1:{port}", subprotocols=[Subprotocol("foxglove.sdk.v1")], open_timeout=30) as ws:
         assert json.loads(ws.recv(timeout=30))["op"] == "serverInfo"
         channels: dict[str, dict[str, Any]] = {}
         while len(channels) < len(TOPICS):
@@ -140,15 +145,15 @@ def test_connect_streams_to_foxglove_and_mcap_and_writes_map_bags_map(bag: Path,
         counts = {s.channels[cid].topic: n for cid, n in s.statistics.channel_message_counts.items()}
         assert counts["/map/changes"] == counts["/scene"] == summary["stream"]["frames"]
         assert counts["/map/occupied"] == summary["stream"]["snapshots"] and counts["/tf"] >= 1
-        last = [(sch.data, msg.data) for sch, _, msg in reader.iter_messages(topics=["/map/occupied"])][-1]
+        last = [(descriptor(sch), msg.data) for sch, _, msg in reader.iter_messages(topics=["/map/occupied"])][-1]
         f.seek(0)
-        tf = [(sch.data, msg.data) for sch, _, msg in make_reader(f).iter_messages(topics=["/tf"])][-1]
+        tf = [(descriptor(sch), msg.data) for sch, _, msg in make_reader(f).iter_messages(topics=["/tf"])][-1]
     points, frame = _cloud(last[1], last[0])
     assert frame == "world" and points.shape[0] == summary["occupied"]
     np.testing.assert_array_equal(points, live.occupied().astype(np.float32))
     # /tf: the transforms the robot sent (the moving base and the sensors' static mounts).
-    edges = {(bytes(e["parent_frame_id"][0]).decode(), bytes(e["child_frame_id"][0]).decode())  # type: ignore[arg-type]
-             for e in (message(t, tf[0], "FrameTransform")  # type: ignore[arg-type]
+    edges = {(as_bytes(e["parent_frame_id"][0]).decode(), as_bytes(e["child_frame_id"][0]).decode())
+             for e in (message(as_bytes(t), tf[0], "FrameTransform")
                        for t in message(tf[1], tf[0], "FrameTransforms")["transforms"])}  # fmt: skip
     assert ("world", "base_link") in edges and len(edges) >= 3
 

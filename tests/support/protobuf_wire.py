@@ -5,8 +5,12 @@ environment has no protobuf library, so the live tests decode the bytes the way 
 from __future__ import annotations
 
 import struct
+from typing import TYPE_CHECKING
 
-__all__ = ["as_bytes", "as_int", "decode", "field_numbers", "message"]
+if TYPE_CHECKING:
+    from mcap.records import Schema
+
+__all__ = ["as_bytes", "as_int", "decode", "descriptor", "field_numbers", "message"]
 
 
 def _varint(buf: bytes, i: int) -> tuple[int, int]:
@@ -58,6 +62,13 @@ def as_int(value: int | bytes) -> int:
     if not isinstance(value, int):
         raise TypeError(f"expected a number field, got the bytes {value!r}")
     return value
+
+
+def descriptor(schema: Schema | None) -> bytes:
+    """The FileDescriptorSet of an MCAP message's protobuf schema (every Foxglove channel has one)."""
+    if schema is None:
+        raise ValueError("an MCAP message without a schema: nothing to decode it with")
+    return schema.data
 
 
 def field_numbers(descriptor_set: bytes, message_name: str) -> dict[str, int]:
