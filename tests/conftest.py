@@ -18,6 +18,7 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 
 import signal  # noqa: E402
 import warnings  # noqa: E402
+from collections.abc import Iterator  # noqa: E402
 
 import pytest  # noqa: E402
 
@@ -41,7 +42,7 @@ def _module(item: pytest.Item) -> str:
 
 
 @pytest.fixture(autouse=True)
-def _sigint_left_as_it_was(request: pytest.FixtureRequest):  # type: ignore[no-untyped-def]
+def _sigint_left_as_it_was(request: pytest.FixtureRequest) -> Iterator[None]:
     """A test that leaves Ctrl-C ignored in this process would pass that on to every later subprocess (an
     ignored signal stays ignored across exec), and their Ctrl-C tests would see runs that cannot be
     interrupted: put it back, and say which test did it."""

@@ -16,7 +16,7 @@ import pytest
 from arena_truth import seen_into, tents, true_clearances, true_tops, true_voids
 
 from rescuemap.agent.scan import ScanConfig, build_map, raster, run_scan
-from rescuemap.analysis.terrain import terrain
+from rescuemap.analysis.terrain import Terrain, terrain
 from rescuemap.analysis.voids import CLOSING_M, find_voids
 from rescuemap.analysis.voxelstates import voxel_states
 from rescuemap.arenas import Arena, get_arena
@@ -55,7 +55,7 @@ def scan_ir(
     return out
 
 
-def columns_in(t, box: tuple[float, float, float, float], mask: np.ndarray):  # type: ignore[no-untyped-def]
+def columns_in(t: Terrain, box: tuple[float, float, float, float], mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     c = t.cell_centers()
     x0, x1, y0, y1 = box
     return mask & (c[..., 0] > x0) & (c[..., 0] < x1) & (c[..., 1] > y0) & (c[..., 1] < y1), c

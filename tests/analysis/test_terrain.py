@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from voxel_scenes import Scene
 
-from rescuemap.analysis.terrain import NEIGHBOURS, terrain
-from rescuemap.analysis.voxelstates import voxel_states
+from rescuemap.analysis.terrain import NEIGHBOURS, Terrain, terrain
+from rescuemap.analysis.voxelstates import VoxelStates, voxel_states
 from rescuemap.errors import ConfigError
 
 R = 0.05
@@ -29,18 +29,18 @@ def scene() -> Scene:
 
 
 @pytest.fixture(scope="module")
-def layer():  # type: ignore[no-untyped-def]
+def layer() -> tuple[Terrain, VoxelStates]:
     st = voxel_states(scene().map(), max_height_m=0.6)
     return terrain(st), st
 
 
-def at(t, i: int, j: int) -> tuple[int, int]:  # type: ignore[no-untyped-def]
+def at(t: Terrain, i: int, j: int) -> tuple[int, int]:
     """(row, col) of voxel column (i, j) in the terrain's arrays."""
     x0, y0 = t.origin_xy_m
     return round(j - y0 / R), round(i - x0 / R)
 
 
-def test_ground_clearance_and_clusters(layer) -> None:  # type: ignore[no-untyped-def]
+def test_ground_clearance_and_clusters(layer: tuple[Terrain, VoxelStates]) -> None:
     t, _ = layer
     g, c = t.ground_m, t.clearance_m
     assert t.floor_m == pytest.approx(0.0)
@@ -55,7 +55,7 @@ def test_ground_clearance_and_clusters(layer) -> None:  # type: ignore[no-untype
     assert g[at(t, 17, 8)] == pytest.approx(0.075)  # one free voxel under a hit is an error band: ground
 
 
-def test_filling(layer) -> None:  # type: ignore[no-untyped-def]
+def test_filling(layer: tuple[Terrain, VoxelStates]) -> None:
     t, _ = layer
     assert t.known[at(t, 3, 10)] and not t.measured[at(t, 3, 10)]  # a column from measured ground: filled
     assert np.isnan(t.ground_m[at(t, 0, 12)]) and np.isnan(t.clearance_m[at(t, 0, 12)])  # 0.2 m away: unknown
@@ -64,7 +64,7 @@ def test_filling(layer) -> None:  # type: ignore[no-untyped-def]
     assert t.ground_m[at(t, 8, 12)] == pytest.approx(FLOOR) and not t.measured[at(t, 8, 12)]
 
 
-def test_steps_to_the_neighbours(layer) -> None:  # type: ignore[no-untyped-def]
+def test_steps_to_the_neighbours(layer: tuple[Terrain, VoxelStates]) -> None:
     t, _ = layer
     east = NEIGHBOURS.index((1, 0))
     west = NEIGHBOURS.index((-1, 0))
@@ -96,7 +96,7 @@ def test_slope_of_a_voxelised_ramp() -> None:
     assert np.degrees(t.slope_rad[row, round(5 - x0 / r)]) == pytest.approx(0.0, abs=1e-9)
 
 
-def test_bad_parameters(layer) -> None:  # type: ignore[no-untyped-def]
+def test_bad_parameters(layer: tuple[Terrain, VoxelStates]) -> None:
     _, st = layer
     with pytest.raises(ConfigError, match="slope_radius_m must be > 0"):
         terrain(st, slope_radius_m=0.0)

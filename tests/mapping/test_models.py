@@ -282,7 +282,8 @@ def test_voxelmap_defaults_are_the_default_preset() -> None:
 
 def _header(path: Path) -> dict[str, object]:
     with zipfile.ZipFile(path) as z, z.open("header.npy") as f:
-        return json.loads(np.lib.format.read_array(f).tobytes())  # type: ignore[no-any-return]
+        header: dict[str, object] = json.loads(np.lib.format.read_array(f).tobytes())
+    return header
 
 
 def test_map_files_keep_the_models(tmp_path: Path) -> None:

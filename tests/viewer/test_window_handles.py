@@ -69,11 +69,13 @@ def face_centre(box: tuple[float, ...], k: int) -> np.ndarray:
 
 
 def handles(page: Any) -> dict[str, Any]:
-    return page.evaluate("() => window.rescuemap.windowHandles()")  # type: ignore[no-any-return]
+    got: dict[str, Any] = page.evaluate("() => window.rescuemap.windowHandles()")
+    return got
 
 
 def camera(page: Any) -> dict[str, Any]:
-    return page.evaluate("() => window.rescuemap.camera()")  # type: ignore[no-any-return]
+    got: dict[str, Any] = page.evaluate("() => window.rescuemap.camera()")
+    return got
 
 
 def box_fields(page: Any) -> tuple[float, ...]:
