@@ -25,7 +25,7 @@ def test_bad_batches() -> None:
     with pytest.raises(ArrayError, match=r"ReadingBatch\.sensor2world must have shape \(3, 4, 4\), got \(2, 4, 4\)"):
         ReadingBatch("ir", b.stamp_s, b.distance_m, b.sensor2world[:2], b.base2world, b.pan_rad, b.tilt_rad)
     with pytest.raises(ArrayError, match=r"ReadingBatch\.tilt_rad must be an array of float64"):
-        ReadingBatch("ir", b.stamp_s, b.distance_m, b.sensor2world, b.base2world, b.pan_rad, ["a", "b", "c"])  # type: ignore[arg-type]
+        ReadingBatch("ir", b.stamp_s, b.distance_m, b.sensor2world, b.base2world, b.pan_rad, ["a", "b", "c"])  # type: ignore[arg-type]  # strings on purpose
     with pytest.raises(ArrayError, match=r"stamp_s must be non-decreasing; stamp 2 \(0.5 s\) comes before stamp 1"):
         ReadingBatch("ir", np.array([0.0, 1.0, 0.5]), b.distance_m, b.sensor2world, b.base2world, b.pan_rad, b.tilt_rad)
     with pytest.raises(ArrayError, match="non-decreasing"):
