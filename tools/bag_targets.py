@@ -26,7 +26,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests" / "support"))
 
-from target_bags import TargetBag, cloud_scores, corridor_bag, ptz_room_bag  # type: ignore[import-not-found]
+from target_bags import TargetBag, cloud_scores, corridor_bag, ptz_room_bag
 
 from rescuemap.agent.replay import map_bag
 from rescuemap.arenas.synthetic import BoxRoom
