@@ -107,7 +107,7 @@ def run(quick: bool) -> dict[str, Any]:
         equal = m == ref
         var = _variances(batches)
         # dict(): write_readings_bag asks for a dict[str, ArrayLike], and a dict's value type is invariant
-        jazzy = write_readings_bag(Path(tmp) / "scan_jazzy", batches, distro="jazzy", variances=dict(var))
+        jazzy = write_readings_bag(Path(tmp) / "scan_jazzy", batches, distro="jazzy", variances=var)
         t0 = time.perf_counter()
         m_var = VoxelMap(RESOLUTION_M, "bayes")
         contents_var = read_bag(jazzy)

@@ -71,7 +71,7 @@ def test_known_variances_give_the_map_of_their_own_errors(
     tmp_path: Path, batches: list[ReadingBatch], storage: Storage, method: str
 ) -> None:
     var = known_variances(batches)
-    path = write_readings_bag(tmp_path / "b", batches, distro="jazzy", storage=storage, variances=dict(var))
+    path = write_readings_bag(tmp_path / "b", batches, distro="jazzy", storage=storage, variances=var)
     contents = read_bag(path)
     np.testing.assert_array_equal(contents.ranges["/sonar"].variance, var["sonar"].astype(np.float32))
     m = VoxelMap(RES, method)
@@ -183,9 +183,9 @@ def test_writing_variances_is_checked(tmp_path: Path, batches: list[ReadingBatch
     var = known_variances(batches)
     with pytest.raises(ConfigError, match="humble sensor_msgs/Range has no variance field; write variances with "
                        "distro='jazzy'"):  # fmt: skip
-        write_readings_bag(tmp_path / "a", batches, variances=dict(var))
+        write_readings_bag(tmp_path / "a", batches, variances=var)
     with pytest.raises(ConfigError, match="ROS 1 sensor_msgs/Range has no variance field"):
-        write_readings_bag(tmp_path / "a.bag", batches, storage="ros1", variances=dict(var))
+        write_readings_bag(tmp_path / "a.bag", batches, storage="ros1", variances=var)
     bad = dict(var, ir=np.where(np.arange(len(batches[1])) == 3, -1e-3, var["ir"]))
     with pytest.raises(ArrayError, match=r"ir reading 3: variance -0.001 m\^2 is not a finite float32 >= 0"):
         write_readings_bag(tmp_path / "a", batches, distro="jazzy", variances=dict(bad))

@@ -14,7 +14,7 @@ import contextlib
 import os
 import shutil
 import tempfile
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import Any, Literal
@@ -192,7 +192,7 @@ def as_recorded(batch: ReadingBatch) -> ReadingBatch:
 
 
 def _variances(
-    batches: Sequence[ReadingBatch], variances: dict[str, ArrayLike], storage: Storage, distro: str
+    batches: Sequence[ReadingBatch], variances: Mapping[str, ArrayLike], storage: Storage, distro: str
 ) -> list[_F64]:
     """Each batch's variances (n,) m^2 for :func:`write_readings_bag`, 0 where not given; checked."""
     if variances and "variance" not in _typestore(storage, distro).types[RANGE_TYPE].__dataclass_fields__:
@@ -225,7 +225,7 @@ def write_readings_bag(
     storage: Storage = "sqlite3",
     distro: str = "humble",
     overwrite: bool = False,
-    variances: dict[str, ArrayLike] | None = None,
+    variances: Mapping[str, ArrayLike] | None = None,
 ) -> Path:
     """Write ``batches`` (one per sensor) as a bag of Range + tf; returns the path.
 
