@@ -28,13 +28,17 @@ from rescuemap.mapping.voxelmap import VoxelMap
 from .robot import MAPPER, RobotSpec
 from .voxelstates import floor_height
 
-__all__ = ["FREE_CELL", "MODES", "OCCUPIED_CELL", "UNKNOWN_CELL", "Grid2D", "map_extent", "project"]
+__all__ = ["FREE_CELL", "MAX_CELLS", "MODES", "OCCUPIED_CELL", "UNKNOWN_CELL", "Grid2D", "map_extent", "project"]
 
 UNKNOWN_CELL = -1
 FREE_CELL = 0
 OCCUPIED_CELL = 100
 #: How cell values are given: occupied / free / unknown only, or the occupancy in percent.
 MODES = ("trinary", "scale")
+#: Largest 2D map (cells): the projection holds about 10 bytes per cell (a float per cell for its highest P, the
+#: int8 grid, the image or message), so a few stray voxels far apart cannot make it take gigabytes (two voxels
+#: 1 km apart at 0.05 m were 400 M cells, 5.2 GB and a 400 MB image). 50 M cells is 350 m x 350 m at 0.05 m.
+MAX_CELLS = 50_000_000
 
 
 @dataclass(frozen=True, eq=False)
@@ -159,7 +163,7 @@ def project(
             below ``z_max_m``.
         ArrayError: the map holds no voxel.
         AnalysisError: a default height is needed and the map has no occupied voxel (no floor), or nothing
-            above its floor.
+            above its floor; or the grid would exceed :data:`MAX_CELLS` cells (the message gives the extent).
     """
     mode = check_choice("mode", mode, MODES)
     threshold = check_range("threshold", threshold, 0.0, 1.0)
@@ -188,6 +192,11 @@ def project(
     j0 = round(extent[1][0] / r)
     width = round(extent[0][1] / r) - i0
     height = round(extent[1][1] / r) - j0
+    if width * height > MAX_CELLS:
+        raise AnalysisError(
+            f"the 2D map would be {width} x {height} cells of {r} m ({width * height:,}, at most {MAX_CELLS:,}): "
+            f"the map's voxels span {_describe(extent)}"
+        )
     cz = (ijk[:, 2] + 0.5) * r
     band = (cz >= z_min_m) & (cz < z_max_m)
     cell = (ijk[band, 1] - j0) * width + (ijk[band, 0] - i0)
