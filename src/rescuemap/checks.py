@@ -8,14 +8,27 @@ Range checks are written ``lo <= v <= hi`` so that NaN never passes.
 from __future__ import annotations
 
 import math
+import os
+import zipfile
+import zlib
+from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from rescuemap.errors import ArrayError, ConfigError
+from rescuemap.errors import ArrayError, ConfigError, MapFormatError
 
-__all__ = ["check_array", "check_choice", "check_finite", "check_int", "check_positive", "check_range"]
+__all__ = [
+    "check_array",
+    "check_choice",
+    "check_finite",
+    "check_int",
+    "check_positive",
+    "check_range",
+    "read_npz",
+]
 
 
 def _as_float(name: str, value: Any) -> float:
@@ -110,3 +123,98 @@ def check_array(
         bad = int(np.argmin(np.isfinite(arr).reshape(-1)))
         raise ArrayError(f"{name} must be finite, got {float(arr.reshape(-1)[bad])} at flat index {bad}")
     return arr
+
+
+#: Deflate cannot expand data more than about 1032 times: a member that claims more is corrupt.
+_MAX_DEFLATE_RATIO = 1100
+
+
+def _npz_member(
+    p: Path, what: str, zf: zipfile.ZipFile, name: str, want: tuple[str | None, int | None]
+) -> NDArray[Any]:
+    """Member ``name`` (without ``.npy``) of ``zf``: its declared dtype, number of dimensions and size checked
+    against ``want`` and against the zip's own sizes from its header alone, before any of its data is read."""
+    info = zf.getinfo(f"{name}.npy")
+    ratio = _MAX_DEFLATE_RATIO if info.compress_type == zipfile.ZIP_DEFLATED else 1
+    if info.file_size > info.compress_size * ratio + 1024:
+        raise MapFormatError(f"{p}: truncated or corrupt {what} ({name} claims {info.file_size} bytes from "
+                             f"{info.compress_size})")  # fmt: skip
+    with zf.open(info) as f:
+        try:
+            version = np.lib.format.read_magic(f)
+            if version not in ((1, 0), (2, 0)):
+                raise ValueError(f"npy version {version[0]}.{version[1]}")
+            read = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+            shape, fortran, dtype = read(f)
+        except (zipfile.BadZipFile, zlib.error, EOFError, OSError):
+            raise
+        except Exception as err:  # numpy's header parser fails in many ways on a damaged header: all "corrupt"
+            why = " ".join(str(err).split())  # numpy's own message runs over several lines
+            raise MapFormatError(f"{p}: truncated or corrupt {what} ({name}: {type(err).__name__}: {why})") from err
+        code, ndim = want
+        got = "U" if dtype.kind == "U" else f"{dtype.kind}{dtype.itemsize}"
+        if dtype.hasobject:  # never read without pickle, whatever the caller allows
+            raise MapFormatError(f"{p}: {name} holds Python objects, a corrupt {what}")
+        if (code is not None and got != code) or (ndim is not None and len(shape) != ndim):
+            dims = "" if ndim is None else f" of {ndim} dimension(s)"
+            raise MapFormatError(f"{p}: {name} is {dtype}{tuple(shape)}, a corrupt {what} (expected {code}{dims})")
+        nbytes = math.prod(shape) * dtype.itemsize
+        if info.file_size - f.tell() != nbytes:
+            raise MapFormatError(f"{p}: truncated or corrupt {what} ({name} declares {nbytes} bytes of data for "
+                                 f"shape {tuple(shape)}, holds {info.file_size - f.tell()})")  # fmt: skip
+        data = f.read(nbytes)
+    if len(data) != nbytes:
+        raise MapFormatError(f"{p}: truncated or corrupt {what} ({name} ends after {len(data)} bytes)")
+    # numpy writes a transposed array in Fortran order.
+    return (
+        np.frombuffer(data, dtype=dtype).astype(dtype.newbyteorder("=")).reshape(shape, order="F" if fortran else "C")
+    )
+
+
+def read_npz(
+    path: str | os.PathLike[str], what: str, members: Mapping[str, tuple[str | None, int | None]]
+) -> tuple[dict[str, NDArray[Any]], list[str]]:
+    """The ``members`` of the ``.npz`` archive ``path`` that it holds, by name, and the names of every member it
+    holds, sorted; a member it lacks is left out (the caller names what is missing) and one not in ``members``
+    is not read.
+
+    ``members`` gives each one's dtype, as its kind and size in bytes (``"f8"``, ``"i8"``, ``"u1"``, ``"b1"``;
+    ``"U"`` for text of any length; None: any but Python objects, for a caller that names the dtype it wants
+    itself), and its number of dimensions (None: any). Unlike ``numpy.load``, every
+    member's declared type, shape and size are checked against these and against the archive's own sizes before
+    its data is read, so a damaged header cannot allocate what it claims, and a member of another type is
+    refused rather than cast. ``what`` names the kind of file in messages (``"scan file"``).
+
+    Raises:
+        MapFormatError: naming ``path``: it does not exist, is a folder or cannot be read, is not an ``.npz``, is
+            truncated or corrupt (a damaged zip or deflate stream, an unknown compression), or a member has another
+            type, number of dimensions or size than it declares.
+    """
+    p = Path(path)
+    try:
+        fh = open(p, "rb")  # noqa: SIM115 - closed by the with below, once the open's own errors are named
+    except FileNotFoundError as err:
+        raise MapFormatError(f"{p}: no such {what}") from err
+    except IsADirectoryError as err:
+        raise MapFormatError(f"{p}: is a folder, not a {what}") from err
+    except PermissionError as err:
+        raise MapFormatError(f"{p}: cannot read the {what} (permission denied)") from err
+    except OSError as err:
+        raise MapFormatError(f"{p}: cannot read the {what} ({err.strerror})") from err
+    with fh:
+        try:
+            # numpy takes anything that is not a zip archive for a pickle, and says so: not the news a reader needs.
+            if not zipfile.is_zipfile(fh):
+                raise MapFormatError(f"{p}: not a readable {what} (not an .npz archive)")
+            fh.seek(0)
+            with zipfile.ZipFile(fh) as zf:
+                names = sorted(n.removesuffix(".npy") for n in zf.namelist() if n.endswith(".npy"))
+                arrays = {n: _npz_member(p, what, zf, n, want) for n, want in members.items() if n in names}
+                return arrays, names
+        except MapFormatError:
+            raise
+        except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, KeyError, NotImplementedError,
+                RuntimeError) as err:  # fmt: skip
+            # zipfile raises NotImplementedError for an unknown compression, RuntimeError for an encrypted member.
+            why = " ".join(str(err).split())
+            raise MapFormatError(f"{p}: truncated or corrupt {what} ({type(err).__name__}: {why})") from err

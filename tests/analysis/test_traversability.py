@@ -91,7 +91,7 @@ def test_bad_files_and_parameters(trav: Traversability, tmp_path: Path) -> None:
         Traversability.load(tmp_path / "none.npz")
     bad = tmp_path / "bad.npz"
     bad.write_bytes(b"not a zip")
-    with pytest.raises(MapFormatError, match="truncated or corrupt terrain file"):
+    with pytest.raises(MapFormatError, match=r"not a readable terrain file \(not an \.npz archive\)"):
         Traversability.load(bad)
     other = tmp_path / "other.npz"
     np.savez(other, header=np.frombuffer(b'{"format": "x"}', np.uint8), **{k: np.zeros(1) for k in (

@@ -23,7 +23,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rescuemap.atomic import atomic_path
+from rescuemap.checks import read_npz
 from rescuemap.errors import MapFormatError
 from rescuemap.mapping.readings import ReadingBatch
 
@@ -87,34 +87,37 @@ def save_scan(scan: Scan, path: str | os.PathLike[str]) -> Path:
     return target
 
 
+#: Every member a scan file of any version may hold, with its dtype and number of dimensions
+#: (:func:`~rescuemap.checks.read_npz`): the header bytes, version 1's 0-d scalars, and the arrays, whose dtype
+#: and shape :func:`load_scan` checks itself (it names the shape the stops give).
+_MEMBERS: dict[str, tuple[str | None, int | None]] = {
+    "header": ("u1", 1),
+    **dict.fromkeys(ARRAYS, (None, None)),
+    "position": ("U", 0),
+    "settle_s": ("f8", 0),
+}
+
+
 def _read(p: Path) -> tuple[dict[str, Any], dict[str, NDArray[Any]]]:
     """The header (version 1: made from its 0-d arrays) and the arrays of the file ``p``."""
+    z, members = read_npz(p, "scan file", _MEMBERS)
+    names = set(members)
     try:
-        # np.load takes anything that is not a zip archive for a pickle, and says so: not the news a reader needs.
-        if p.is_file() and not zipfile.is_zipfile(p):
-            raise MapFormatError(f"{p}: not a readable scan file (not an .npz archive)")
-        with np.load(p, allow_pickle=False) as z:
-            names = set(z.files)
-            if "header" in names:
-                header = json.loads(bytes(z["header"]).decode("utf-8"))
-                if not isinstance(header, dict):
-                    raise MapFormatError(f"{p}: not a rescuemap scan file (its header is not a JSON object)")
-            elif set(_V1_SCALARS) <= names and set(ARRAYS) <= names:
-                header = {"format": FORMAT_NAME, "version": 1, "position": str(z["position"]),
-                          "settle_s": float(z["settle_s"])}  # fmt: skip
-            else:
-                raise MapFormatError(f"{p}: not a rescuemap scan file (no header; members {', '.join(sorted(names))})")
-            missing = sorted(set(ARRAYS) - names)
-            if missing:
-                raise MapFormatError(f"{p}: scan file lacks {', '.join(missing)}")
-            arrays = {k: z[k] for k in ARRAYS}
-    except MapFormatError:
-        raise
-    except FileNotFoundError as err:
-        raise MapFormatError(f"{p}: no such scan file") from err
-    except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError, TypeError, UnicodeDecodeError) as err:
+        if "header" in names:
+            header = json.loads(bytes(z["header"]).decode("utf-8"))
+            if not isinstance(header, dict):
+                raise MapFormatError(f"{p}: not a rescuemap scan file (its header is not a JSON object)")
+        elif set(_V1_SCALARS) <= names and set(ARRAYS) <= names:
+            header = {"format": FORMAT_NAME, "version": 1, "position": str(z["position"]),
+                      "settle_s": float(z["settle_s"])}  # fmt: skip
+        else:
+            raise MapFormatError(f"{p}: not a rescuemap scan file (no header; members {', '.join(members)})")
+    except (ValueError, UnicodeDecodeError) as err:
         raise MapFormatError(f"{p}: not a readable scan file ({type(err).__name__}: {err})") from err
-    return header, arrays
+    missing = sorted(set(ARRAYS) - names)
+    if missing:
+        raise MapFormatError(f"{p}: scan file lacks {', '.join(missing)}")
+    return header, {k: z[k] for k in ARRAYS}
 
 
 def load_scan(path: str | os.PathLike[str]) -> Scan:

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import json
 import os
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -31,7 +30,7 @@ from numpy.typing import NDArray
 from scipy import ndimage
 
 from rescuemap.atomic import write_atomic
-from rescuemap.checks import check_positive
+from rescuemap.checks import check_positive, read_npz
 from rescuemap.errors import ConfigError, MapFormatError
 
 from .projection import Grid2D
@@ -65,6 +64,19 @@ FORMAT_NAME = "rescuemap-terrain"
 FORMAT_VERSION = 1
 
 _ARRAYS = ("ground_m", "measured", "step_m", "slope_rad", "clearance_m", "obstacle", "cost", "traversable")
+#: Each member's dtype and number of dimensions, as :meth:`Traversability.save` writes them: another is refused,
+#: not cast (:func:`~rescuemap.checks.read_npz`).
+_MEMBERS: dict[str, tuple[str | None, int | None]] = {
+    "header": ("u1", 1),
+    "ground_m": ("f8", 2),
+    "measured": ("b1", 2),
+    "step_m": ("f4", 3),
+    "slope_rad": ("f8", 2),
+    "clearance_m": ("f8", 2),
+    "obstacle": ("u1", 2),
+    "cost": ("i1", 2),
+    "traversable": ("b1", 2),
+}
 
 
 @dataclass(frozen=True, eq=False)
@@ -139,27 +151,27 @@ class Traversability:
         """Read a ``terrain.npz`` written by :meth:`save`.
 
         Raises:
-            MapFormatError: the file is missing, unreadable, of another format or version, or an array has the
-                wrong shape; the message names the file.
+            MapFormatError: the file is missing, unreadable, truncated or corrupt, of another format or version,
+                or an array has another dtype or shape than the format's, or values out of its range (a cost not
+                -1 to 100, an unknown obstacle flag, an infinite height, step or slope, a negative clearance);
+                the message names the file.
         """
         p = Path(path)
+        # The header first: a file of another format is named as such, not by the first member it types otherwise.
+        z, names = read_npz(p, "terrain file", {"header": _MEMBERS["header"]})
+        missing = [k for k in _MEMBERS if k not in names]
+        if missing:
+            raise MapFormatError(f"{p}: not a terrain file (missing {', '.join(missing)})")
         try:
-            with np.load(p, allow_pickle=False) as z:
-                missing = [k for k in ("header", *_ARRAYS) if k not in z.files]
-                if missing:
-                    raise MapFormatError(f"{p}: not a terrain file (missing {', '.join(missing)})")
-                header = json.loads(bytes(z["header"]).decode("utf-8"))
-                arrays = {k: z[k] for k in _ARRAYS}
-        except MapFormatError:
-            raise
-        except FileNotFoundError as err:
-            raise MapFormatError(f"{p}: no such terrain file") from err
-        except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError, UnicodeDecodeError) as err:
+            header = json.loads(bytes(z["header"]).decode("utf-8"))
+        except (ValueError, UnicodeDecodeError) as err:
             raise MapFormatError(f"{p}: truncated or corrupt terrain file ({type(err).__name__}: {err})") from err
         if not isinstance(header, dict) or header.get("format") != FORMAT_NAME:
             raise MapFormatError(f"{p}: not a rescuemap terrain file")
         if header.get("version") != FORMAT_VERSION:
             raise MapFormatError(f"{p}: terrain format version {header.get('version')!r} is not {FORMAT_VERSION}")
+        z, _ = read_npz(p, "terrain file", {k: _MEMBERS[k] for k in _ARRAYS})
+        arrays = {k: z[k] for k in _ARRAYS}
         try:
             shape = tuple(int(v) for v in header["shape"])
             robot = RobotSpec.from_dict(header["robot"])
@@ -182,6 +194,18 @@ class Traversability:
             want = (8, *shape) if name == "step_m" else shape
             if arr.shape != want:
                 raise MapFormatError(f"{p}: array {name} has shape {arr.shape}, the header says {want}")
+        cost, obstacle = arrays["cost"], arrays["obstacle"]
+        bad = {
+            "cost": ~((cost == -1) | ((cost >= 0) & (cost <= LETHAL))),
+            "obstacle": (obstacle & ~np.uint8(STEP | SLOPE | CLEARANCE)) != 0,
+            **{k: np.isinf(arrays[k]) for k in ("ground_m", "step_m", "slope_rad")},
+            "clearance_m": (arrays["clearance_m"] < 0) | np.isneginf(arrays["clearance_m"]),
+        }
+        for name, wrong in bad.items():
+            if wrong.any():
+                at = int(np.argmax(wrong.reshape(-1)))
+                raise MapFormatError(f"{p}: array {name} holds {arrays[name].reshape(-1)[at]} at flat index {at}, "
+                                     "out of its range (the file is corrupt)")  # fmt: skip
         return cls(
             terrain,
             robot,

@@ -14,6 +14,7 @@ import argparse
 import importlib
 import os
 import pkgutil
+import re
 import sys
 from collections.abc import Sequence
 
@@ -57,6 +58,10 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+def _one_line(text: str) -> str:
+    return re.sub(r"\s*\n\s*", " ", text.strip())
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit code."""
     argv = sys.argv[1:] if argv is None else list(argv)
@@ -76,7 +81,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except RescuemapError as err:
         if args.debug:
             raise
-        print(f"rescuemap: error: {err}", file=sys.stderr)
+        # One line, whatever a library (numpy's header parser, zlib) put in the message it carries.
+        print(f"rescuemap: error: {_one_line(str(err))}", file=sys.stderr)
         return 1
     except OSError as err:  # the OS refused (a full disk, a folder that refuses): what and where, in one line
         if args.debug:

@@ -11,7 +11,7 @@ import numpy as np
 
 from rescuemap.atomic import check_output
 from rescuemap.checks import check_range
-from rescuemap.errors import AnalysisError, ConfigError, MapFormatError
+from rescuemap.errors import AnalysisError, ArrayError, ConfigError, MapFormatError
 from rescuemap.geometry.grid import indices_of, pack_keys
 
 if TYPE_CHECKING:
@@ -189,7 +189,13 @@ def run_import(args: argparse.Namespace) -> int:
         if not (np.all(prob >= 0.0) and np.all(prob <= 1.0)):
             raise MapFormatError(f"{src}: 'probability' values outside [0, 1]")
     vmap = VoxelMap(0.02 if args.resolution is None else args.resolution, args.method)
-    keys = pack_keys(indices_of(points, vmap.resolution_m))
+    try:
+        keys = pack_keys(indices_of(points, vmap.resolution_m))
+    except ArrayError as err:  # the grid's own limit: which file, and its farthest point
+        far = points[int(np.argmax(np.abs(points).max(axis=1)))]
+        raise MapFormatError(
+            f"{src}: {err}; its farthest point is ({far[0]:.6g}, {far[1]:.6g}, {far[2]:.6g}) m"
+        ) from err
     # One value per voxel: the most confident point in it.
     order = np.lexsort((-prob, keys))
     keys, prob = keys[order], prob[order]

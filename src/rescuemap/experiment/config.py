@@ -557,6 +557,8 @@ def load_config(path: str | Path) -> ExperimentConfig:
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
+    except UnicodeDecodeError as err:
+        raise ConfigError(f"{p}: not UTF-8 text (byte {err.start}: {err.reason}); TOML is UTF-8") from err
     except OSError as err:
         raise ConfigError(f"{p}: cannot read the configuration ({err.strerror})") from err
     return parse_config(text, str(p))

@@ -13,7 +13,6 @@ hit, beyond the reading's first echo too (a surface the reading says nothing of 
 
 from __future__ import annotations
 
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -22,7 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rescuemap.atomic import atomic_path
-from rescuemap.checks import check_array, check_choice, check_int, check_range
+from rescuemap.checks import check_array, check_choice, check_int, check_range, read_npz
 from rescuemap.errors import ArrayError, ConfigError, MapFormatError
 from rescuemap.geometry.grid import union_keys
 
@@ -140,7 +139,26 @@ def save_visibility(vis: Visibility, path: str | Path) -> Path:
     return Path(path)
 
 
-def _check_version(path: str | Path, z: Any) -> None:
+#: The members of a visibility file, with their dtype and number of dimensions (:func:`~rescuemap.checks.read_npz`):
+#: a member of another type is refused, not cast (an int8 delta would wrap the keys, a float one round them).
+_MEMBERS: dict[str, tuple[str | None, int | None]] = {
+    "format": ("U", 0),
+    "version": ("i8", 0),
+    "resolution_m": ("f8", 0),
+    "heldout_every": ("i8", 0),
+    "stop_origins_m": ("f8", 3),
+    "stop_axes": ("f8", 3),
+    **{f"{n}_delta": ("i8", 1) for n in _KEYS},
+}
+
+
+def _read(path: str | Path, names: tuple[str, ...]) -> dict[str, NDArray[Any]]:
+    """The members ``names`` of the visibility file ``path``, its format and version checked first."""
+    if not Path(path).exists():
+        raise MapFormatError(f"{path}: not a readable visibility file (no such file)")
+    z, _ = read_npz(path, "visibility file", {n: _MEMBERS[n] for n in ("format", "version", *names)})
+    if "format" not in z or "version" not in z:
+        raise MapFormatError(f"{path}: not a readable visibility file (it has no format or version)")
     fmt, version = str(z["format"]), int(z["version"])
     if fmt == VISIBILITY_FORMAT and version in _OLD_VERSIONS:
         raise MapFormatError(
@@ -149,6 +167,10 @@ def _check_version(path: str | Path, z: Any) -> None:
         )
     if fmt != VISIBILITY_FORMAT or version != VISIBILITY_VERSION:
         raise MapFormatError(f"{path}: format {fmt!r} version {version} is not a visibility file")
+    missing = [n for n in names if n not in z]
+    if missing:
+        raise MapFormatError(f"{path}: not a readable visibility file (it lacks {', '.join(missing)})")
+    return z
 
 
 def check_visibility(path: str | Path) -> None:
@@ -159,34 +181,24 @@ def check_visibility(path: str | Path) -> None:
         MapFormatError: the file is missing, unreadable, of another format, or of an older version (naming what
             it lacks).
     """
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            _check_version(path, z)
-    except MapFormatError:
-        raise
-    except (OSError, KeyError, ValueError, TypeError, EOFError, zipfile.BadZipFile) as err:
-        raise MapFormatError(f"{path}: not a readable visibility file ({err})") from err
+    _read(path, ())
 
 
 def load_visibility(path: str | Path) -> Visibility:
     """Read what :func:`save_visibility` wrote.
 
     Raises:
-        MapFormatError: the file is missing, unreadable, of another format or version, or corrupt.
+        MapFormatError: the file is missing, unreadable, truncated, of another format or version, corrupt, or a
+            member has another type or number of dimensions than the format's.
     """
+    names = tuple(n for n in _MEMBERS if n not in ("format", "version"))
+    z = _read(path, names)
     try:
-        with np.load(path, allow_pickle=False) as z:
-            _check_version(path, z)
-            keys = {n: np.cumsum(z[f"{n}_delta"].astype(np.int64)) for n in _KEYS}
-            return Visibility(
-                float(z["resolution_m"]), keys["mask"], keys["free"], keys["occupied"],
-                z["stop_origins_m"].astype(np.float64), z["stop_axes"].astype(np.float64), int(z["heldout_every"]),
-                keys["mask_sonar"], keys["mask_ir"],
-            )  # fmt: skip
-    except MapFormatError:
-        raise
+        keys = {n: np.cumsum(z[f"{n}_delta"]) for n in _KEYS}
+        return Visibility(
+            float(z["resolution_m"]), keys["mask"], keys["free"], keys["occupied"],
+            z["stop_origins_m"], z["stop_axes"], int(z["heldout_every"]),
+            keys["mask_sonar"], keys["mask_ir"],
+        )  # fmt: skip
     except (ArrayError, ConfigError) as err:
         raise MapFormatError(f"{path}: a corrupt visibility file ({err})") from err
-    except (OSError, KeyError, ValueError, TypeError, EOFError, zipfile.BadZipFile, RuntimeError,
-            NotImplementedError) as err:  # fmt: skip
-        raise MapFormatError(f"{path}: not a readable visibility file ({err})") from err

@@ -333,6 +333,8 @@ def load_sweep_config(path: str | Path) -> SweepConfig:
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
+    except UnicodeDecodeError as err:
+        raise ConfigError(f"{p}: not UTF-8 text (byte {err.start}: {err.reason}); TOML is UTF-8") from err
     except OSError as err:
         raise ConfigError(f"{p}: cannot read the sweep's configuration ({err.strerror})") from err
     return parse_sweep_config(text, str(p))
