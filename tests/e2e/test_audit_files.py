@@ -1,7 +1,7 @@
 """Issue 16 audited with mutations its fuzzers did not try (``tests/fuzz`` mutates maps, clouds, trees and bags):
-scan files, visibility files and ``terrain.npz`` with every byte flipped in turn, a member whose ``.npy`` header
-declares 2^40 rows, members of another dtype or number of dimensions inside a valid archive, values out of
-range; and experiment and sweep TOML configurations that are not UTF-8.
+scan files, visibility files, truth files and ``terrain.npz`` with every byte flipped in turn, a member whose
+``.npy`` header declares 2^40 rows, members of another dtype or number of dimensions inside a valid archive,
+values out of range; and experiment and sweep TOML configurations that are not UTF-8.
 
 Each must be refused with the project's own error, one line naming the file and the problem (never a numpy or
 zlib traceback, never 8 TiB asked of the allocator), or read back whole.
@@ -27,8 +27,11 @@ from rescuemap.cli import main
 from rescuemap.errors import ConfigError, MapFormatError
 from rescuemap.experiment.config import default_toml, load_config
 from rescuemap.experiment.sweep.config import load_sweep_config, sweep_toml
+from rescuemap.experiment.truth import Truth
+from rescuemap.experiment.truthfile import load_truth, save_truth
 from rescuemap.experiment.visibility import Visibility, load_visibility, save_visibility
 from rescuemap.geometry.frames import pose_to_transform, sensor2world
+from rescuemap.geometry.grid import pack_keys
 from rescuemap.mapping.readings import ReadingBatch
 from rescuemap.mapping.sensors import IR, SONAR
 
@@ -53,6 +56,12 @@ def _visibility() -> Visibility:
     )  # fmt: skip
 
 
+def _truth() -> Truth:
+    """A 6 x 6 x 6 grid of 0.1 m whose surface is a 2 x 2 x 1 patch of voxels."""
+    ijk = np.array([[i, j, 2] for i in (2, 3) for j in (2, 3)], np.int64)
+    return Truth.from_surface("audit", 0, 0.1, (0, 0, 0), (6, 6, 6), np.sort(pack_keys(ijk)))
+
+
 @pytest.fixture(scope="module")
 def files(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[Path, Callable[[Path], Any]]]:
     tmp = tmp_path_factory.mktemp("seeds")
@@ -61,6 +70,7 @@ def files(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[Path, Cal
         "scan": (_scan().save(tmp / "scan.npz"), load_scan),
         "visibility": (save_visibility(_visibility(), tmp / "vis.npz"), load_visibility),
         "terrain": (trav.save(tmp / "terrain.npz"), Traversability.load),
+        "truth": (save_truth(_truth(), tmp / "truth.npz"), load_truth),
     }
 
 
@@ -92,7 +102,7 @@ def _npy(a: np.ndarray) -> bytes:
     return b.getvalue()
 
 
-@pytest.mark.parametrize("kind", ["scan", "visibility", "terrain"])
+@pytest.mark.parametrize("kind", ["scan", "visibility", "terrain", "truth"])
 def test_every_flipped_byte_is_refused_in_one_line_or_reads_back(
     files: dict[str, tuple[Path, Callable[[Path], Any]]], tmp_path: Path, kind: str
 ) -> None:
@@ -117,11 +127,11 @@ def test_every_flipped_byte_is_refused_in_one_line_or_reads_back(
     assert sorted(p.name for p in tmp_path.iterdir()) == [seed.name]
 
 
-@pytest.mark.parametrize("kind", ["scan", "visibility", "terrain"])
+@pytest.mark.parametrize("kind", ["scan", "visibility", "terrain", "truth"])
 def test_a_member_declaring_2_40_rows_is_refused_before_it_allocates(
     files: dict[str, tuple[Path, Callable[[Path], Any]]], tmp_path: Path, kind: str
 ) -> None:
-    """Before: MemoryError ('Unable to allocate 8.00 TiB') for every member so damaged."""
+    """Before: MemoryError ('Unable to allocate 8.00 TiB') for every member so damaged (truth files too)."""
     seed, read = files[kind]
     members = _members(seed)
     for name, raw in members.items():

@@ -23,17 +23,14 @@ Every length and type is checked before it is used; a file that fails a check ra
 
 from __future__ import annotations
 
-import struct
-import zipfile
-import zlib
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.lib.npyio import NpzFile
 from numpy.typing import NDArray
 
 from rescuemap.atomic import atomic_path
+from rescuemap.checks import read_npz
 from rescuemap.errors import ArrayError, ConfigError, MapFormatError
 from rescuemap.experiment.truth import MAX_CELLS, Truth
 
@@ -69,18 +66,16 @@ def load_truth(path: str | Path) -> Truth:
     """
     p = Path(path)
     try:
-        loaded = np.load(p, allow_pickle=False)
-        if not isinstance(loaded, NpzFile):
-            raise MapFormatError(f"{p}: not a truth file (one .npy array, not an .npz)")
-        with loaded as z:
-            members = {name: z[name] for name in z.files}
-    except MapFormatError:
-        raise
-    except FileNotFoundError as err:
-        raise MapFormatError(f"{p}: no such truth file") from err
-    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error, struct.error, RuntimeError) as err:
-        # RuntimeError: zipfile's refusal of a member whose flags a damaged byte turned on (encrypted, patched).
-        raise MapFormatError(f"{p}: not a readable truth file ({type(err).__name__}: {err})") from err
+        with open(p, "rb") as f:
+            one_array = f.read(6) == b"\x93NUMPY"
+    except OSError:
+        one_array = False  # read_npz names what is wrong with the file
+    if one_array:
+        raise MapFormatError(f"{p}: not a truth file (one .npy array, not an .npz)")
+    # Every member's declared size is checked before its data is read (a damaged header once asked for 8 TiB);
+    # their types are checked below, by what each must hold.
+    _, names = read_npz(p, "truth file", {})
+    members, _ = read_npz(p, "truth file", dict.fromkeys(names, (None, None)))
     version = 1 if "format" not in members and "distance_m" in members else _scalar(p, members, "version", int)
     if version == 1:
         _require(p, members, _V1)
