@@ -39,9 +39,10 @@ from rescuemap.mapping.sensors import IR, SONAR
 def _scan(n: int = 4) -> Scan:
     base = np.repeat(pose_to_transform(1.0, 2.0, 0.1, yaw=0.5)[None], n, axis=0)
     pan, tilt = np.linspace(-0.2, 0.2, n), np.full(n, -0.1)
-    stamp = 10.0 + 0.5 * np.arange(n)
+    stamp = 10.0 + 0.5 * np.arange(n, dtype=np.float64)
     batches = []
-    for spec, d in ((SONAR, 1.5 + 0.25 * np.arange(n)), (IR, np.full(n, 2.0))):
+    sonar_m = 1.5 + 0.25 * np.arange(n, dtype=np.float64)
+    for spec, d in ((SONAR, sonar_m), (IR, np.full(n, 2.0, dtype=np.float64))):
         batches.append(ReadingBatch(spec.name, stamp, d, sensor2world(base, pan, tilt, spec.mount_xyz_m), base,
                                     pan, tilt))  # fmt: skip
     return Scan("2", batches[0], batches[1], batches[0].distance_m - 0.01, batches[1].distance_m, 1.25)
