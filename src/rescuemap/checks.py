@@ -11,7 +11,7 @@ import math
 import os
 import zipfile
 import zlib
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -129,16 +129,26 @@ def check_array(
 _MAX_DEFLATE_RATIO = 1100
 
 
-def _npz_member(
-    p: Path, what: str, zf: zipfile.ZipFile, name: str, want: tuple[str | None, int | None]
-) -> NDArray[Any]:
-    """Member ``name`` (without ``.npy``) of ``zf``: its declared dtype, number of dimensions and size checked
-    against ``want`` and against the zip's own sizes from its header alone, before any of its data is read."""
+#: Checks a member's declared ``(shape, fortran, dtype)`` before its data is read; raises the caller's error.
+MemberCheck = Callable[[tuple[int, ...], bool, "np.dtype[Any]"], None]
+
+
+def read_npy_member(p: Path, what: str, zf: zipfile.ZipFile, name: str, check: MemberCheck) -> NDArray[Any]:
+    """Member ``name`` (without ``.npy``) of the ``.npz`` archive ``zf`` of file ``p`` (a ``what``, for messages),
+    read only after its size in the zip, its ``.npy`` header and ``check(shape, fortran, dtype)`` (the caller's
+    rules: dtype, shape) have passed, so that a damaged header cannot allocate what it claims. Little-endian and
+    Fortran-ordered data come back as native C arrays.
+
+    Raises:
+        MapFormatError: naming ``p`` and the member: it claims more than deflate can give, its header is damaged,
+            or its data is shorter or longer than its header declares (and whatever ``check`` raises).
+        zipfile.BadZipFile, zlib.error, EOFError, OSError: the zip itself is damaged (the caller names the file).
+    """
     info = zf.getinfo(f"{name}.npy")
     ratio = _MAX_DEFLATE_RATIO if info.compress_type == zipfile.ZIP_DEFLATED else 1
     if info.file_size > info.compress_size * ratio + 1024:
-        raise MapFormatError(f"{p}: truncated or corrupt {what} ({name} claims {info.file_size} bytes from "
-                             f"{info.compress_size})")  # fmt: skip
+        raise MapFormatError(f"{p}: truncated or corrupt {what} (member {name} claims {info.file_size} bytes "
+                             f"from {info.compress_size})")  # fmt: skip
     with zf.open(info) as f:
         try:
             version = np.lib.format.read_magic(f)
@@ -150,25 +160,39 @@ def _npz_member(
             raise
         except Exception as err:  # numpy's header parser fails in many ways on a damaged header: all "corrupt"
             why = " ".join(str(err).split())  # numpy's own message runs over several lines
-            raise MapFormatError(f"{p}: truncated or corrupt {what} ({name}: {type(err).__name__}: {why})") from err
-        code, ndim = want
-        got = "U" if dtype.kind == "U" else f"{dtype.kind}{dtype.itemsize}"
+            raise MapFormatError(f"{p}: truncated or corrupt {what} (member {name}: {type(err).__name__}: "
+                                 f"{why})") from err  # fmt: skip
+        shape = tuple(int(n) for n in shape)
         if dtype.hasobject:  # never read without pickle, whatever the caller allows
             raise MapFormatError(f"{p}: {name} holds Python objects, a corrupt {what}")
-        if (code is not None and got != code) or (ndim is not None and len(shape) != ndim):
-            dims = "" if ndim is None else f" of {ndim} dimension(s)"
-            raise MapFormatError(f"{p}: {name} is {dtype}{tuple(shape)}, a corrupt {what} (expected {code}{dims})")
+        check(shape, bool(fortran), dtype)
         nbytes = math.prod(shape) * dtype.itemsize
         if info.file_size - f.tell() != nbytes:
-            raise MapFormatError(f"{p}: truncated or corrupt {what} ({name} declares {nbytes} bytes of data for "
-                                 f"shape {tuple(shape)}, holds {info.file_size - f.tell()})")  # fmt: skip
+            raise MapFormatError(f"{p}: truncated or corrupt {what} (member {name} declares {nbytes} bytes of data, "
+                                 f"holds {info.file_size - f.tell()})")  # fmt: skip
         data = f.read(nbytes)
     if len(data) != nbytes:
-        raise MapFormatError(f"{p}: truncated or corrupt {what} ({name} ends after {len(data)} bytes)")
+        raise MapFormatError(f"{p}: truncated or corrupt {what} (member {name} ends after {len(data)} bytes)")
     # numpy writes a transposed array in Fortran order.
     return (
         np.frombuffer(data, dtype=dtype).astype(dtype.newbyteorder("=")).reshape(shape, order="F" if fortran else "C")
     )
+
+
+def _npz_member(
+    p: Path, what: str, zf: zipfile.ZipFile, name: str, want: tuple[str | None, int | None]
+) -> NDArray[Any]:
+    """Member ``name`` of ``zf`` (:func:`read_npy_member`), its declared dtype and number of dimensions checked
+    against ``want``."""
+    code, ndim = want
+
+    def check(shape: tuple[int, ...], fortran: bool, dtype: np.dtype[Any]) -> None:
+        got = "U" if dtype.kind == "U" else f"{dtype.kind}{dtype.itemsize}"
+        if (code is not None and got != code) or (ndim is not None and len(shape) != ndim):
+            dims = "" if ndim is None else f" of {ndim} dimension(s)"
+            raise MapFormatError(f"{p}: {name} is {dtype}{shape}, a corrupt {what} (expected {code}{dims})")
+
+    return read_npy_member(p, what, zf, name, check)
 
 
 def read_npz(

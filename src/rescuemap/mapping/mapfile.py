@@ -27,13 +27,13 @@ import zipfile
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from rescuemap.atomic import atomic_path
-from rescuemap.checks import check_array
+from rescuemap.checks import check_array, read_npy_member
 from rescuemap.errors import ArrayError, ConfigError, MapFormatError
 
 __all__ = ["FORMAT_NAME", "FORMAT_VERSION", "READABLE_VERSIONS", "MapContents", "checksum", "read_map", "write_map"]
@@ -140,53 +140,26 @@ def write_map(path: str | os.PathLike[str], contents: MapContents) -> Path:
 
 #: Largest JSON header read (metadata is free, but a header is settings, not data).
 _MAX_HEADER_BYTES = 64 << 20
-#: Deflate cannot expand data more than about 1032 times: a member that claims more is corrupt.
-_MAX_DEFLATE_RATIO = 1100
 #: The dtype of each member, as written (little-endian).
 _DTYPES = {"header": np.dtype("|u1"), "keys": np.dtype("<i8"), "keys_delta": np.dtype("<i8"), "values": np.dtype("<f4")}
 
 
-def _npy_header(p: Path, name: str, f: IO[bytes]) -> tuple[tuple[int, ...], np.dtype[Any]]:
-    """The declared shape and dtype of the ``.npy`` member open as ``f``, read before any of its data."""
-    try:
-        major, minor = np.lib.format.read_magic(f)
-        read = np.lib.format.read_array_header_1_0 if major == 1 else np.lib.format.read_array_header_2_0
-        if (major, minor) not in ((1, 0), (2, 0)):
-            raise ValueError(f"npy version {major}.{minor}")
-        shape, fortran, dtype = read(f)  # numpy's parser: a damaged header fails in many ways, all "corrupt" here
-    except Exception as err:
-        raise MapFormatError(
-            f"{p}: truncated or corrupt map file (member {name}: {type(err).__name__}: {err})"
-        ) from err
-    if fortran and len(shape) > 1:
-        raise MapFormatError(f"{p}: member {name} is a Fortran-ordered array")
-    return tuple(int(n) for n in shape), dtype
-
-
 def _read_member(p: Path, zf: zipfile.ZipFile, name: str, count: int | None) -> NDArray[Any]:
     """Member ``name`` as a 1-D array, its declared shape checked against ``count`` voxels (when given), its type
-    against the format's, and its declared size against the zip's, all before its data is read."""
-    info = zf.getinfo(f"{name}.npy")
-    limit = info.compress_size * (_MAX_DEFLATE_RATIO if info.compress_type == zipfile.ZIP_DEFLATED else 1) + 1024
-    if info.file_size > limit:
-        raise MapFormatError(f"{p}: truncated or corrupt map file (member {name} claims {info.file_size} bytes "
-                             f"from {info.compress_size})")  # fmt: skip
-    with zf.open(info) as f:
-        shape, dtype = _npy_header(p, name, f)
+    against the format's, and its declared size against the zip's, all before its data is read
+    (:func:`~rescuemap.checks.read_npy_member`)."""
+
+    def check(shape: tuple[int, ...], fortran: bool, dtype: np.dtype[Any]) -> None:
+        if fortran and len(shape) > 1:
+            raise MapFormatError(f"{p}: member {name} is a Fortran-ordered array")
         if count is not None and shape != (count,):
             raise MapFormatError(f"{p}: header says {count} voxels, file holds {_describe(shape)} ({name})")
         if dtype != _DTYPES[name] or len(shape) != 1:
             raise MapFormatError(f"{p}: arrays have wrong types or lengths ({name}: {dtype}{shape})")
-        nbytes = shape[0] * dtype.itemsize
-        if name == "header" and nbytes > _MAX_HEADER_BYTES:
-            raise MapFormatError(f"{p}: header of {nbytes} bytes is over the limit of {_MAX_HEADER_BYTES}")
-        if info.file_size - f.tell() != nbytes:
-            raise MapFormatError(f"{p}: truncated or corrupt map file (member {name} declares {nbytes} bytes of "
-                                 f"data, holds {info.file_size - f.tell()})")  # fmt: skip
-        data = f.read(nbytes)
-    if len(data) != nbytes:
-        raise MapFormatError(f"{p}: truncated or corrupt map file (member {name} ends after {len(data)} bytes)")
-    return np.frombuffer(data, dtype=dtype).astype(dtype.newbyteorder("="))
+        if name == "header" and shape[0] > _MAX_HEADER_BYTES:
+            raise MapFormatError(f"{p}: header of {shape[0]} bytes is over the limit of {_MAX_HEADER_BYTES}")
+
+    return read_npy_member(p, "map file", zf, name, check)
 
 
 def _describe(shape: tuple[int, ...]) -> str:
