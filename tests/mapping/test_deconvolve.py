@@ -1,0 +1,236 @@
+"""Deconvolving the sonar's beam with local planes (:mod:`rescuemap.mapping.deconvolve`), on readings computed
+analytically: the first echo of a cone is the minimum of the surface's distance over the cone."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from rescuemap.errors import ArrayError, ConfigError
+from rescuemap.experiment.visible import echo_band as mask_band
+from rescuemap.mapping.deconvolve import (
+    echo_band,
+    line_poses,
+    line_spec,
+    local_planes,
+    neighbours,
+    tangent_basis,
+    virtual_rays,
+)
+from rescuemap.mapping.sensors import IR, SONAR
+
+BETA = SONAR.half_angle_rad
+RES = 0.02
+
+
+def raster_axes(step: float, half: int) -> np.ndarray:
+    """(n, 3) unit axes of a square pan x tilt raster about +x, ``2 half + 1`` stops a side, ``step`` apart."""
+    a = np.arange(-half, half + 1) * step
+    pan, tilt = (g.ravel() for g in np.meshgrid(a, a, indexing="ij"))
+    return np.stack([np.cos(tilt) * np.cos(pan), np.cos(tilt) * np.sin(pan), -np.sin(tilt)], axis=1)
+
+
+def plane_echo(axes: np.ndarray, normal: np.ndarray, d: float, beta: float) -> np.ndarray:
+    """The first echo from the origin of the plane ``normal . x = d`` over each cone: at the cone's direction
+    nearest the normal, ``angle - beta`` from it (the normal itself inside the cone: ``d``)."""
+    gamma = np.arccos(np.clip(axes @ normal, -1.0, 1.0))
+    echo: np.ndarray = d / np.cos(np.maximum(gamma - beta, 0.0))
+    return echo
+
+
+def turned(deg: float) -> np.ndarray:
+    a = math.radians(deg)
+    return np.array([math.cos(a), math.sin(a), 0.0])
+
+
+def test_a_facing_plane_puts_every_virtual_hit_on_it() -> None:
+    u = raster_axes(BETA, 8)
+    o = np.zeros_like(u)
+    r = plane_echo(u, turned(0.0), 2.0, BETA)
+    rays = virtual_rays(o, u, r, SONAR, RES, refine=5)
+    assert len(rays) > 20 * len(u)  # rings a voxel apart at 2 m: 91 a cone, a few carved or beyond the band
+    assert np.max(np.abs(rays.hits[:, 0] - 2.0)) < 1e-3
+    # Every cone casts; its rays lie inside it and beyond its echo (clamped: never nearer).
+    assert set(rays.source.tolist()) == set(range(len(u)))
+    assert np.all(np.einsum("mi,mi->m", rays.directions, u[rays.source]) >= math.cos(BETA) - 1e-12)
+    assert np.all(rays.ranges_m >= r[rays.source])
+    assert np.all(np.diff(rays.source) >= 0)
+
+
+@pytest.mark.parametrize("incidence_deg", [30.0, 45.0, 60.0])
+def test_an_oblique_plane_is_recovered_from_a_raster_of_ideal_readings(incidence_deg: float) -> None:
+    u = raster_axes(BETA, 10)
+    o = np.zeros_like(u)
+    normal = turned(incidence_deg)
+    d = 1.5 * math.cos(math.radians(incidence_deg))
+    r = plane_echo(u, normal, d, BETA)
+    planes = local_planes(o, u, r, SONAR, refine=5)
+    gamma = np.arccos(u @ normal)
+    # psi is the incidence at the touch point: the axis's angle from the normal less the half angle.
+    fitted = planes.fitted
+    assert fitted.mean() > 0.9
+    err = np.abs(np.degrees(planes.incidence_rad[fitted] - (gamma[fitted] - BETA)))
+    assert err.max() < 1.0
+    assert np.max(np.degrees(np.arccos(np.clip(planes.normal[fitted] @ normal, -1, 1)))) < 1.0
+    rays = virtual_rays(o, u, r, SONAR, RES, planes=planes)
+    assert len(rays) > 0
+    assert np.max(np.abs(rays.hits @ normal - d)) < 1e-3
+    # Only the part of each cone within the echo band casts: the steeper the plane, the fewer rays.
+    assert np.all(rays.ranges_m - r[rays.source] <= echo_band(SONAR, r[rays.source], RES) + 1e-12)
+
+
+def test_the_first_order_plane_is_within_a_degree_away_from_the_raster_border() -> None:
+    # The lead's first-order plane (no refinement): exact to first order where the fit is two-sided.
+    u = raster_axes(BETA, 10)
+    normal = turned(30.0)
+    r = plane_echo(u, normal, 1.3, BETA)
+    planes = local_planes(np.zeros_like(u), u, r, SONAR)
+    inner = planes.used.sum(axis=1) == planes.used.sum(axis=1).max()
+    gamma = np.arccos(u[inner] @ normal)
+    assert np.max(np.abs(np.degrees(planes.incidence_rad[inner] - (gamma - BETA)))) < 1.0
+
+
+def test_a_30_degree_cone_recovers_its_plane() -> None:
+    wide = replace(SONAR, half_angle_rad=math.radians(15.0))
+    # Axes up to 85 deg from the normal (incidence 70 deg); nearer grazing the refinement can stall.
+    u = raster_axes(wide.half_angle_rad / 2, 6)
+    normal = turned(40.0)
+    d = 1.0
+    r = plane_echo(u, normal, d, wide.half_angle_rad)
+    planes = local_planes(np.zeros_like(u), u, r, wide, refine=8)
+    rays = virtual_rays(np.zeros_like(u), u, r, wide, RES, planes=planes)
+    assert len(rays) > 0
+    assert np.max(np.abs(rays.hits @ normal - d)) < 1e-3
+    # Capped: no cone casts more than max_rays.
+    assert np.bincount(rays.source).max() <= 400
+
+
+def cone_bundle(axes: np.ndarray, beta: float, rings: int = 24) -> np.ndarray:
+    """(n, b, 3): a dense bundle of directions over each cone (the simulator's is 161 rays)."""
+    e1, e2 = tangent_basis(axes)
+    alpha = np.concatenate([[0.0], np.repeat(np.arange(1, rings + 1) / rings * beta, 12 * np.arange(1, rings + 1))])
+    az = np.concatenate([[0.0], *[2 * np.pi * np.arange(12 * i) / (12 * i) for i in range(1, rings + 1)]])
+    c, s = np.cos(alpha), np.sin(alpha)
+    bundle: np.ndarray = (c[None, :, None] * axes[:, None] + (s * np.cos(az))[None, :, None] * e1[:, None]
+                          + (s * np.sin(az))[None, :, None] * e2[:, None])  # fmt: skip
+    return bundle
+
+
+def step_scene(directions: np.ndarray) -> np.ndarray:
+    """Ranges from the origin along ``directions`` (..., 3) to a box's face x = 1.5 for y < 0 before a wall
+    x = 2.5: a step edge at y = 0."""
+    dx = directions[..., 0]
+    near = 1.5 / dx
+    on_box = near * directions[..., 1] < 0.0
+    return np.where(on_box, near, 2.5 / dx)
+
+
+def test_a_step_edge_keeps_the_near_plane_out_of_the_air_beside_it() -> None:
+    u = raster_axes(BETA, 12)
+    o = np.zeros_like(u)
+    r = step_scene(cone_bundle(u, BETA)).min(axis=1)
+    rays = virtual_rays(o, u, r, SONAR, RES)
+    hits = rays.hits
+    on_box = np.abs(hits[:, 0] - 1.5) < RES
+    on_wall = np.abs(hits[:, 0] - 2.5) < RES
+    # No hit in the air between the two (the first-order planes are within a voxel of their surfaces): the far
+    # neighbours are not part of the near plane.
+    assert np.all(on_box | on_wall)
+    assert on_box.sum() > 1000 and on_wall.sum() > 1000
+    # The box's plane reaches past its edge by less than one raster step: the far readings' cones, a step apart,
+    # carve the rest (the edge's place within a step is what the readings cannot tell).
+    assert hits[on_box, 1].max() < 1.5 * BETA + RES
+    # Without the carving of the neighbours' Region II, the plane would spill by up to a cone's width.
+    planes = local_planes(o, u, r, SONAR)
+    alone = np.full_like(planes.neighbours, -1)  # no neighbours: nothing carves
+    loose = virtual_rays(o, u, r, SONAR, RES, planes=replace(planes, neighbours=alone))
+    assert loose.hits[np.abs(loose.hits[:, 0] - 1.5) < 0.005, 1].max() > 1.8 * BETA * 1.5
+
+
+def test_readings_that_are_no_echo_are_no_planes_and_a_no_return_carves() -> None:
+    u = raster_axes(BETA, 6)
+    o = np.zeros_like(u)
+    r = plane_echo(u, turned(0.0), 2.0, BETA)
+    r[5], r[7], r[9] = np.nan, -np.inf, np.inf
+    planes = local_planes(o, u, r, SONAR)
+    assert not planes.valid[[5, 7, 9]].any() and planes.valid.sum() == len(u) - 3
+    assert np.isnan(planes.normal[[5, 7, 9]]).all()
+    rays = virtual_rays(o, u, r, SONAR, RES)
+    assert not np.isin(rays.source, [5, 7, 9]).any()
+    # A neighbour that saw nothing within range carves its whole cone: the rays inside it are dropped.
+    inside_9 = rays.directions @ u[9] >= math.cos(BETA)
+    assert not inside_9.any()
+
+
+@settings(max_examples=15, deadline=None)
+@given(
+    q=st.lists(st.floats(-1.0, 1.0), min_size=4, max_size=4).filter(lambda v: np.linalg.norm(v) > 0.1),
+    shift=st.lists(st.floats(-3.0, 3.0), min_size=3, max_size=3),
+)
+def test_moving_the_scene_moves_the_planes_and_the_virtual_rays(q: list[float], shift: list[float]) -> None:
+    w, x, y, z = np.asarray(q) / np.linalg.norm(q)
+    rot = np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])  # fmt: skip
+    u = raster_axes(BETA, 5)
+    o = np.zeros_like(u)
+    r = plane_echo(u, turned(35.0), 1.2, BETA)
+    before = virtual_rays(o, u, r, SONAR, RES)
+    after = virtual_rays(o @ rot.T + np.asarray(shift), u @ rot.T, r, SONAR, RES)
+    assert np.allclose(after.planes.normal, before.planes.normal @ rot.T, atol=1e-9)
+    assert np.allclose(after.planes.distance_m, before.planes.distance_m)
+    assert np.array_equal(after.source, before.source)
+    assert np.allclose(after.directions, before.directions @ rot.T, atol=1e-9)
+    assert np.allclose(after.hits, before.hits @ rot.T + np.asarray(shift), atol=1e-9)
+
+
+def test_neighbours_are_within_the_angle_and_the_origin_tolerance() -> None:
+    u = raster_axes(0.05, 3)
+    o = np.zeros_like(u)
+    o[len(u) // 2] = [0.0, 0.0, 0.2]  # the middle reading from elsewhere: nobody's neighbour
+    nb = neighbours(o, u, radius_rad=0.051 * 1.5, origin_tol_m=0.05)
+    mid = len(u) // 2
+    assert np.all(nb[mid] == -1)
+    assert not np.any(nb == mid)
+    # A corner's: the next stop along each axis (0.05 rad) and the diagonal one (0.071 rad).
+    assert sorted(nb[0][nb[0] >= 0].tolist()) == [1, 7, 8]
+
+
+def test_the_echo_band_is_the_own_masks() -> None:
+    r = np.array([0.3, 1.0, 2.5, 4.9])
+    assert np.array_equal(echo_band(SONAR, r, RES), mask_band(SONAR, r, RES))
+
+
+def test_line_poses_are_rigid_and_look_along_the_rays() -> None:
+    dirs = np.array([[1.0, 0, 0], [0, 0, -1.0], [0.6, 0.8, 0]])
+    poses = line_poses(np.ones((3, 3)), dirs)
+    assert np.allclose(poses[:, :3, 0], dirs)
+    assert np.allclose(np.einsum("nij,nik->njk", poses[:, :3, :3], poses[:, :3, :3]), np.eye(3))
+    assert np.allclose(np.linalg.det(poses[:, :3, :3]), 1.0)
+    spec = line_spec(SONAR)
+    assert (spec.kind, spec.half_angle_rad, spec.name, spec.max_error_m) == ("line", 0.0, "sonar", SONAR.max_error_m)
+
+
+def test_bad_input_is_refused_with_its_name() -> None:
+    u = raster_axes(BETA, 1)
+    o = np.zeros_like(u)
+    r = np.full(len(u), 2.0)
+    with pytest.raises(ConfigError, match="cone sensor"):
+        local_planes(o, u, r, IR)
+    with pytest.raises(ArrayError, match="origins"):
+        local_planes(o[:-1], u, r, SONAR)
+    with pytest.raises(ArrayError, match="unit vectors; row 2"):
+        local_planes(o, np.where(np.arange(len(u))[:, None] == 2, 2 * u, u), r, SONAR)
+    with pytest.raises(ArrayError, match="axes"):
+        local_planes(o, np.full_like(u, np.nan), r, SONAR)
+    with pytest.raises(ConfigError, match="max_rays"):
+        virtual_rays(o, u, r, SONAR, RES, max_rays=0)
+    with pytest.raises(ConfigError, match="resolution_m"):
+        virtual_rays(o, u, r, SONAR, -1.0)
