@@ -16,8 +16,10 @@ from rescuemap.errors import ArrayError, ConfigError, SimulationError
 from rescuemap.geometry.frames import PtzGeometry, pose_to_transform, sensor2world
 from rescuemap.geometry.grid import indices_of, pack_keys
 from rescuemap.geometry.raster import raster_axis
+from rescuemap.mapping.deconvolve import line_poses, line_spec, virtual_rays
 from rescuemap.mapping.fusion import Dumb, LogOdds
 from rescuemap.mapping.sensors import IR, SONAR
+from rescuemap.mapping.voxelmap import VoxelMap
 from rescuemap.sim import GroundTruthBackend, MujocoBackend, SimBackend
 from rescuemap.sim import GroundTruthRanges as SimGroundTruthRanges
 
@@ -236,6 +238,38 @@ def test_both_fuses_sonar_then_ir_at_each_stop() -> None:
     assert both == ref
     with pytest.raises(ConfigError, match="sonar, ir or both"):
         build_map(scan, "lidar", ideal=False, fusion=LogOdds(), specs=specs, resolution_m=0.05)
+
+
+def test_deconvolved_maps_lie_on_the_wall_and_fuse_each_stops_rays_then_its_ir() -> None:
+    backend = FakeBackend()
+    step = SONAR.half_angle_rad
+    pans, tilts = raster(ScanConfig(pan_min_rad=-0.3, pan_max_rad=0.3, tilt_min_rad=-0.2, tilt_max_rad=0.2,
+                                    step_rad=step))  # fmt: skip
+    scan = run_scan(backend, pans, tilts, position="1")
+    specs = {"sonar": SONAR, "ir": IR}
+    res = 0.02
+    ideal = build_map(scan, "sonar", ideal=True, fusion=LogOdds(), specs=specs, resolution_m=res, deconvolve=True)
+    occupied = ideal.occupied(0.5)
+    assert len(occupied) > 100
+    # The fake reads the wall along the axis, not at the cone's nearest direction, so a reading off the wall's
+    # normal lies a little beyond the cone's first echo: its plane up to 3 cm behind the wall, within two voxels.
+    assert np.all(np.abs(occupied[:, 0] - WALL_X) <= 2 * res)
+    # Opt-in: without the flag the map is the cone map it always was.
+    cones = build_map(scan, "sonar", ideal=True, fusion=LogOdds(), specs=specs, resolution_m=res)
+    assert cones == build_map(scan, "sonar", ideal=True, fusion=LogOdds(), specs=specs, resolution_m=res,
+                              deconvolve=False)  # fmt: skip
+    assert cones != ideal
+    # Fused, stop by stop: the sonar's virtual rays (its line, its error curve), then the IR reading.
+    both = build_map(scan, "both", ideal=False, fusion=LogOdds(), specs=specs, resolution_m=res, deconvolve=True)
+    T = scan.sonar.sensor2world
+    rays = virtual_rays(T[:, :3, 3], T[:, :3, 0], scan.sonar.distance_m, SONAR, res)
+    by_hand = VoxelMap(res, LogOdds(), model=None)  # as build_map makes it
+    for k in range(len(scan)):
+        mine = rays.source == k
+        by_hand.insert_readings(line_spec(SONAR), line_poses(rays.origins[mine], rays.directions[mine]),
+                                rays.ranges_m[mine])  # fmt: skip
+        by_hand.insert_readings(IR, scan.ir.sensor2world[k : k + 1], scan.ir.distance_m[k : k + 1])
+    assert both == by_hand
 
 
 def test_ideal_map_needs_ideal_readings() -> None:

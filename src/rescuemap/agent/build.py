@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from rescuemap.errors import ConfigError
+from rescuemap.mapping.deconvolve import line_poses, line_spec, virtual_rays
 from rescuemap.mapping.fusion import Fusion
 from rescuemap.mapping.models import ModelSpec
 from rescuemap.mapping.sensors import SensorSpec
@@ -38,6 +39,8 @@ def build_map(
     bounds_m: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None,
     metadata: dict[str, Any] | None = None,
     on_readings: Callable[[int], None] | None = None,
+    deconvolve: bool = False,
+    deconvolve_options: dict[str, Any] | None = None,
 ) -> VoxelMap:
     """Fuse a scan into a new map: ``sensor`` is ``sonar``, ``ir`` or ``both``; ``ideal`` picks the ideal
     readings and the ideal sensor model (E = 0, ``spec.ideal()``) for a reference map.
@@ -46,6 +49,12 @@ def build_map(
     reading is fused, then its IR reading, as the thesis's loop does (the order matters for the dumb mean).
     ``model`` is the inverse sensor model (:class:`~rescuemap.mapping.voxelmap.VoxelMap`'s); ``on_readings(k)`` is
     called with the number of readings fused since the last call.
+
+    ``deconvolve``: the sonar's valid readings are fused as the virtual line readings of their local planes
+    (:func:`~rescuemap.mapping.deconvolve.virtual_rays`, with ``deconvolve_options``), as the sonar's line (its
+    model, its error curve, widened by ``deconvolve_options["error_pad_m"]``, default 0); its other readings
+    (no-returns above all) stay cones. For ``both``, each stop's
+    virtual rays (or its cone), then its IR reading. ``on_readings`` then counts the rays and readings fused.
 
     Raises:
         ConfigError: an unknown ``sensor``, an ideal map from a scan without ideal readings, or a map setting
@@ -66,6 +75,9 @@ def build_map(
         b = scan.batch(name, ideal=ideal)
         parts.append((spec, b.sensor2world, b.distance_m))
     n = len(scan)
+    if deconvolve:
+        _insert_deconvolved(m, parts, names, resolution_m, deconvolve_options or {}, on_readings)
+        return m
     if len(parts) == 1:
         spec, poses, dist = parts[0]
         for i in range(0, n, _BATCH):
@@ -84,3 +96,51 @@ def build_map(
         if on_readings is not None:
             on_readings(min(step, both_dist.size - i))
     return m
+
+
+def _insert_deconvolved(
+    m: VoxelMap,
+    parts: list[tuple[SensorSpec, np.ndarray, np.ndarray]],
+    names: tuple[str, ...],
+    resolution_m: float,
+    options: dict[str, Any],
+    on_readings: Callable[[int], None] | None,
+) -> None:
+    """Fuse the readings ``parts`` (spec, poses, distances per sensor of ``names``) in stop order, the sonar's
+    valid readings as their virtual rays (:func:`build_map`'s ``deconvolve``)."""
+    options = dict(options)
+    pad = float(options.pop("error_pad_m", 0.0))
+    specs: list[SensorSpec] = []
+    stops, slots, poses, dists, which, errors = [], [], [], [], [], []
+    for name, (spec, pose, dist) in zip(names, parts, strict=True):
+        stop = np.arange(dist.size)
+        if name == "sonar":
+            rays = virtual_rays(pose[:, :3, 3], pose[:, :3, 0], dist, spec, resolution_m, **options)
+            specs.append(line_spec(spec))
+            stops.append(rays.source)
+            slots.append(np.zeros(len(rays), np.int64))
+            poses.append(line_poses(rays.origins, rays.directions))
+            dists.append(rays.ranges_m)
+            which.append(np.full(len(rays), len(specs) - 1))
+            errors.append(spec.error_at(rays.ranges_m) + pad)
+            cone = ~rays.planes.valid  # no-returns and the unusable readings, as cones (REP 117 as always)
+            stop, pose, dist = stop[cone], pose[cone], dist[cone]
+        specs.append(spec)
+        stops.append(stop)
+        slots.append(np.full(stop.size, len(specs) - 1))
+        poses.append(pose)
+        dists.append(dist)
+        which.append(np.full(stop.size, len(specs) - 1))
+        errors.append(np.full(stop.size, np.nan))  # the sensor's own error curve
+    # Stop by stop: the sonar's virtual rays, its cone if it has no plane, then the IR reading.
+    order = np.lexsort((np.concatenate(slots), np.concatenate(stops)))
+    all_poses = np.concatenate(poses)[order]
+    all_dist = np.concatenate(dists)[order]
+    all_which = np.concatenate(which)[order]
+    all_errors = np.concatenate(errors)[order]
+    step = 64 * _BATCH  # line readings are cheap: larger batches
+    for i in range(0, all_dist.size, step):
+        s = slice(i, i + step)
+        m.insert_mixed(specs, all_which[s], all_poses[s], all_dist[s], error_m=all_errors[s])
+        if on_readings is not None:
+            on_readings(int(all_dist[s].size))
