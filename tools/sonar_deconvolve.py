@@ -1,0 +1,258 @@
+"""Deconvolving the sonar's beam with local planes, beside the fusions that judge each voxel on its own.
+
+Issue 15's sonar target (F1 own >= 0.85) lies beyond the carving ceiling of session 9 (README "What one viewpoint
+can show": 0.697 for the ideal readings' carving), which binds any method that judges each voxel on its own. A
+method that uses the surface's continuity across neighbouring readings is not bound by it:
+:mod:`rescuemap.mapping.deconvolve` fits each reading's local plane from its neighbours and fuses the plane's
+virtual line readings within the echo band (``build_map(..., deconvolve=True)``: log-odds, ``DEFAULT_MODEL``, the
+sonar's error curve; no-returns stay cones).
+
+For each arena x position x seed cell (:func:`compare_models.scenes`, the experiment's raster) and sensor
+(``--sensors``, default sonar and both) it writes rows of:
+
+* ``deconv``: the seed's noisy readings deconvolved (``--options``: :func:`~rescuemap.mapping.deconvolve.
+  virtual_rays`' keywords as JSON, and ``error_pad_m``; each row records them under ``deconvolve``);
+* ``deconv_ideal``: the scan's ideal readings deconvolved with E = 0 (``Scan.sonar_ideal_m``, as the carving
+  ceiling takes them): the method's own ceiling, the same for every seed;
+* ``default``, ``dumb`` and ``carve_half``: compare_models' variants on the same readings (``--rivals``).
+
+Every map is judged as compare_models judges it (:func:`compare_models.judge_map`, at its preset's threshold:
+0.7 for the deconvolved maps, log-odds with the default model), with where its false positives lie
+(:func:`sonar_ceiling.decompose`: on a true surface but off the own mask, or more than three voxels from any),
+the CPU seconds its build took (``build_cpu_s``) and the virtual rays it fused. ``--maps DIR`` also saves the
+deconvolved maps. Writes one JSON line per map to ``--out``, resumed: a map there with the same method, options
+and (for the rivals) model and fusion is skipped; ``--summary`` prints the means over the cells with 95 %
+bootstrap intervals (:func:`~rescuemap.experiment.stats.mean_ci`) and the paired differences of ``deconv``'s F1
+own minus each rival's, over all cells and cell by cell (paired over the seeds).
+
+    PYTHONPATH=src python tools/sonar_deconvolve.py --out deconv.jsonl [--arenas yellow,orange,red]
+        [--positions 1,2,3] [--seeds 1] [--sensors sonar,both] [--options '{"refine": 5}'] [--maps DIR]
+    PYTHONPATH=src python tools/sonar_deconvolve.py --summary deconv.jsonl [more.jsonl ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from compare_models import VARIANTS, judge_map, raster_map, scene_pairs, scenes, stale
+from compare_models import _read as read_rows
+from sonar_ceiling import decompose
+
+from rescuemap.agent.build import build_map
+from rescuemap.errors import ConfigError
+from rescuemap.experiment.metrics import dilate_keys
+from rescuemap.experiment.stats import mean_ci, paired
+from rescuemap.experiment.visibility import VISIBILITY_VERSION
+from rescuemap.mapping.deconvolve import virtual_rays
+from rescuemap.mapping.fusion import LogOdds
+from rescuemap.mapping.models import DEFAULT_MODEL
+from rescuemap.mapping.presets import occupied_threshold
+from rescuemap.mapping.sensors import SONAR
+
+#: The deconvolved maps' methods (noisy readings, ideal readings with E = 0).
+DECONV = ("deconv", "deconv_ideal")
+#: compare_models' variants built beside them by default.
+RIVALS = ("default", "dumb", "carve_half")
+FIGURES = (("f1_own", "F1 own", 3), ("precision_own", "precision own", 3), ("completeness_own", "completeness own", 3),
+           ("pr_auc_own", "pr_auc own", 3), ("false_free_rate", "false_free_rate", 4),
+           ("f1_own_at_0.5", "F1 own at 0.5", 3),
+           ("fp_on_surface_share", "FP on a surface", 3), ("fp_in_air_share", "FP > 3 voxels off", 3),
+           ("build_cpu_s", "build CPU s", 1))  # fmt: skip
+
+
+def _key(row: dict[str, Any]) -> tuple[str, str, int, str, str, str]:
+    """A row's cell, method and options (as sorted JSON; rivals have none)."""
+    return (row["arena"], str(row["position"]), int(row["seed"]), row["sensor"], row["method"],
+            json.dumps(row.get("deconvolve") or {}, sort_keys=True))  # fmt: skip
+
+
+def _current(row: dict[str, Any]) -> bool:
+    """Whether a rival's row is of its variant as compare_models defines it now (a deconvolved row always is: its
+    options are part of its key)."""
+    if row["method"] in DECONV:
+        return True
+    return row["method"] in VARIANTS and not stale(row, *VARIANTS[row["method"]])
+
+
+def deconvolved(sc: Any, seed: int, sensor: str, options: dict[str, Any], *, ideal: bool) -> tuple[Any, float]:
+    """The deconvolved map of ``sensor`` from the scene's seeded (or ideal) readings and its build's CPU seconds."""
+    c0 = time.process_time()
+    m = build_map(sc.seeded(seed), sensor, ideal=ideal, fusion=LogOdds(), specs=dict(sc.cfg.specs),
+                  resolution_m=sc.cfg.map.resolution_m, model=DEFAULT_MODEL, bounds_m=sc.bounds, deconvolve=True,
+                  deconvolve_options=options)  # fmt: skip
+    return m, time.process_time() - c0
+
+
+def run(out: Path, *, arenas: list[str], positions: list[str] | None, seeds: int, sensors: list[str],
+        rivals: list[str], options: dict[str, Any], resolution_m: float, maps: Path | None) -> None:  # fmt: skip
+    done = read_rows(out)
+    if {(r["resolution_m"], r["visibility_version"]) for r in done} - {(resolution_m, VISIBILITY_VERSION)}:
+        raise SystemExit(f"{out} holds rows of another grid or visibility version: use another --out")
+    have = {_key(r) for r in done if _current(r)}
+    tag = json.dumps(options, sort_keys=True)
+    methods = [*DECONV, *rivals]
+    if done and not out.read_text().endswith("\n"):  # a line cut short by a kill: dropped, the rest kept
+        out.write_text("".join(json.dumps({k: v for k, v in r.items() if k != "_line"}) + "\n" for r in done))
+    if maps is not None:
+        maps.mkdir(parents=True, exist_ok=True)
+
+    def key(arena: str, position: str, seed: int, sensor: str, method: str) -> tuple[str, str, int, str, str, str]:
+        return arena, position, seed, sensor, method, tag if method in DECONV else "{}"
+
+    with out.open("a") as f:
+
+        def todo(arena: str, position: str) -> list[tuple[int, str]]:
+            return [(s, se) for s in range(seeds) for se in sensors
+                    if any(key(arena, position, s, se, m) not in have for m in methods)]  # fmt: skip
+
+        for sc, cells in scenes(scene_pairs(arenas, positions), todo, seeds=seeds, step_factor=1.0,
+                                resolution_m=resolution_m):  # fmt: skip
+            ideal: dict[str, tuple[Any, float]] = {}
+            for seed, sensor in cells:
+                base = {"arena": sc.arena, "position": sc.position, "seed": seed, "sensor": sensor,
+                        "step_factor": 1.0, "resolution_m": resolution_m}  # fmt: skip
+                near_own = dilate_keys(sc.vis.mask_of(sensor), sc.cfg.evaluation.tolerance_voxels)
+                for method in methods:
+                    if key(sc.arena, sc.position, seed, sensor, method) in have:
+                        continue
+                    extra: dict[str, Any] = {}
+                    if method in DECONV:
+                        if method == "deconv_ideal":
+                            if sensor not in ideal:  # the ideal readings are every seed's
+                                ideal[sensor] = deconvolved(sc, seed, sensor, options, ideal=True)
+                            m, cpu = ideal[sensor]
+                        else:
+                            m, cpu = deconvolved(sc, seed, sensor, options, ideal=False)
+                        threshold = occupied_threshold("logodds", DEFAULT_MODEL)
+                        extra = {"deconvolve": options, "virtual_rays": int(m.stats.readings)}
+                        if maps is not None:
+                            m.save(maps / f"{sc.arena}_{sc.position}_{seed}_{sensor}_{method}.npz")
+                    else:
+                        fusion, model = VARIANTS[method]
+                        c0 = time.process_time()
+                        m = raster_map(sc.cfg, sc.seeded(seed), sensor, fusion, model, bounds=sc.bounds)
+                        cpu = time.process_time() - c0
+                        threshold = occupied_threshold(fusion.name, model)
+                        extra = {"sensor_model": model}
+                    judged = judge_map(sc.cfg, m, sensor, threshold, truth=sc.truth, vis=sc.vis)
+                    empty = np.empty(0, np.int64)  # no carving decomposition here: sonar_ceiling's
+                    where = decompose(m, threshold, near_own, empty, sc.truth)
+                    row = {**base, "method": method, **extra, "build_cpu_s": cpu, **judged,
+                           "false_positive": where["false_positive"],
+                           "fp_on_surface_share": where["fp_on_surface_share"],
+                           "fp_in_air_share": where["fp_in_air_share"]}  # fmt: skip
+                    f.write(json.dumps(row) + "\n")
+                    f.flush()
+
+
+def _label(row: dict[str, Any]) -> str:
+    opts = row.get("deconvolve") or {}
+    return row["method"] + (f" {json.dumps(opts, sort_keys=True)}" if opts else "")
+
+
+def _diff(p: Any, digits: int = 3) -> str:
+    d = p.difference
+    return f"{d.mean:+.{digits}f} [{d.lo:+.{digits}f}, {d.hi:+.{digits}f}]" + (" ✓" if p.holds else "")
+
+
+def summarise(paths: list[Path]) -> None:
+    rows = [r for path in paths for r in read_rows(path) if _current(r)]
+    by: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
+    value: dict[tuple[str, str, int, str, str], dict[str, Any]] = {}
+    for r in rows:
+        by[r["sensor"], _label(r)].append(r)
+        value[(r["arena"], str(r["position"]), int(r["seed"]), r["sensor"], _label(r))] = r
+    cells = sorted({(r["arena"], str(r["position"]), int(r["seed"])) for r in rows})
+    print(f"means over {len(cells)} arena x position x seed cells, each with its 95 % bootstrap interval")
+    rivals = [m for m in RIVALS if any(_label(r) == m for r in rows)]
+    cols = [t for _, t, _ in FIGURES] + [f"F1 own − {m}" for m in rivals]
+    print("| sensor | method | cells | " + " | ".join(cols) + " |")
+    print("|---|---|---|" + "---|" * len(cols))
+    for (sensor, label), rs in sorted(by.items()):
+        figures = [mean_ci([float(r.get(k, math.nan)) for r in rs]).text(d) for k, _, d in FIGURES]
+        diffs = []
+        for rival in rivals:
+            pairs = [(r, value.get((r["arena"], str(r["position"]), int(r["seed"]), sensor, rival))) for r in rs]
+            got = [(a, b) for a, b in pairs if b is not None]
+            diffs.append(_diff(paired([a["f1_own"] for a, _ in got], [b["f1_own"] for _, b in got])) if got else "")
+        print(f"| {sensor} | {label} | {len(rs)} | {' | '.join(figures)} | {' | '.join(diffs)} |")
+    for label in sorted({_label(r) for r in rows if r["method"] == "deconv"}):
+        _per_cell(rows, value, label, rivals)
+
+
+def _per_cell(rows: list[dict[str, Any]], value: dict[Any, dict[str, Any]], label: str, rivals: list[str]) -> None:
+    """``label``'s F1 own minus each rival's per arena x position x sensor cell, paired over the seeds (✓: the
+    95 % interval above zero, two seeds or more)."""
+    cells = sorted({(r["arena"], str(r["position"]), r["sensor"]) for r in rows if _label(r) == label})
+    print(f"\n{label} per arena x position x sensor cell, F1 own (paired over seeds, 95 % bootstrap):")
+    print("| arena | position | sensor | seeds | F1 own | " + " | ".join(f"− {m}" for m in rivals) + " |")
+    print("|---|---|---|---|---|" + "---|" * len(rivals))
+    for arena, position, sensor in cells:
+        seeds = sorted(s for (a, p, s, se, lab) in value if (a, p, se, lab) == (arena, position, sensor, label))
+        mine = [value[arena, position, s, sensor, label] for s in seeds]
+        out = []
+        for rival in rivals:
+            theirs = [value.get((arena, position, s, sensor, rival)) for s in seeds]
+            if any(t is None for t in theirs):
+                out.append("")
+                continue
+            p = paired([m["f1_own"] for m in mine], [t["f1_own"] for t in theirs if t is not None])
+            out.append(_diff(p, 4) if len(seeds) > 1 else f"{p.difference.mean:+.4f}")
+        f1 = float(np.mean([m["f1_own"] for m in mine]))
+        print(f"| {arena} | {position} | {sensor} | {len(seeds)} | {f1:.3f} | {' | '.join(out)} |")
+
+
+def _names(text: str) -> list[str]:
+    return [t for t in text.split(",") if t]
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--out", type=Path, help="JSON lines, appended to (resumed) if they exist")
+    p.add_argument("--seeds", type=int, default=1)
+    p.add_argument("--resolution", type=float, default=0.02)
+    p.add_argument("--arenas", type=_names, default=["yellow", "orange", "red"])
+    p.add_argument("--positions", type=_names, default=None, help="default: each arena's positions")
+    p.add_argument("--sensors", type=_names, default=["sonar", "both"])
+    p.add_argument("--rivals", type=_names, default=list(RIVALS), help="compare_models variants built beside")
+    p.add_argument("--options", type=json.loads, default={},
+                   help="deconvolution keywords as JSON (virtual_rays', local_planes', error_pad_m)")  # fmt: skip
+    p.add_argument("--maps", type=Path, default=None, help="save the deconvolved maps in this folder")
+    p.add_argument("--summary", type=Path, nargs="+", default=None, help="summarise these files (no run)")
+    a = p.parse_args()
+    if a.summary:
+        summarise(a.summary)
+        return
+    if a.out is None:
+        p.error("--out is required unless --summary is given")
+    bad = [s for s in a.sensors if s not in ("sonar", "both")]
+    if bad:
+        p.error(f"unknown sensor(s) {', '.join(bad)}: choose from sonar, both (the IR alone has no cone)")
+    unknown = [v for v in a.rivals if v not in VARIANTS]
+    if unknown:
+        p.error(f"unknown rival(s) {', '.join(unknown)}: choose from {', '.join(VARIANTS)}")
+    if not isinstance(a.options, dict):
+        p.error(f"--options must be a JSON object, got {a.options!r}")
+    try:  # a misspelt keyword is refused now, not after the first scan
+        virtual_rays(np.zeros((1, 3)), np.array([[1.0, 0.0, 0.0]]), np.ones(1), SONAR, a.resolution,
+                     **{k: v for k, v in a.options.items() if k != "error_pad_m"})  # fmt: skip
+    except (TypeError, ConfigError) as err:
+        p.error(f"--options: {err}")
+    run(a.out, arenas=a.arenas, positions=a.positions, seeds=a.seeds, sensors=a.sensors, rivals=a.rivals,
+        options=a.options, resolution_m=a.resolution, maps=a.maps)  # fmt: skip
+    summarise([a.out])
+
+
+if __name__ == "__main__":
+    main()
