@@ -20,22 +20,33 @@ skipped as ``out_of_order`` (or, with ``reorder=True``, the topic is sorted by s
 The checks, the pose lookup and the fusion are :class:`~rescuemap.agent.stream.StreamMapper`'s, the same code
 as a live stream's; this module adds what only a whole bag allows: every chain checked before anything is
 fused, and the order above.
+
+**Deconvolution** (``deconvolve=True``, opt-in): a sonar's echoes, all of a sensor's at once with their poses
+from tf, go through :func:`~rescuemap.mapping.deconvolve.virtual_rays` (the local planes of a raster of cone
+readings), and each echo with a fitted plane is fused as its virtual line readings (the sonar's model on a line,
+its error curve), in the echo's place in the order of fusion: with ``order="stamp"`` every ray takes its echo's
+stamp. An echo without a fitted plane (too few consistent neighbours: a ring on a moving base has few) and every
+no-return stay cone readings, as without the option; :class:`DeconvolveCounts` (in the report) says how many of
+each.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import replace
-from typing import Literal
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass, fields, replace
+from typing import Any, Literal
 
 import numpy as np
+from numpy.typing import NDArray
 
+from rescuemap.errors import ConfigError
 from rescuemap.io.bags.decode import INFRARED
 from rescuemap.io.bags.read import BagContents, RangeStream
 from rescuemap.io.bags.tf import normalize_frame
-from rescuemap.mapping.beams import MAX_READING_VOXELS
-from rescuemap.mapping.sensors import SensorSpec
-from rescuemap.mapping.voxelmap import VoxelMap
+from rescuemap.mapping.beams import MAX_READING_VOXELS, beam_model, prepare_beams
+from rescuemap.mapping.deconvolve import line_poses, line_spec, virtual_rays
+from rescuemap.mapping.sensors import ReadingStatus, SensorSpec
+from rescuemap.mapping.voxelmap import InsertStats, VoxelMap
 
 from .stream import (
     ERROR_FRACTION,
@@ -57,6 +68,8 @@ __all__ = [
     "MAX_RANGE_M",
     "SKIP_REASONS",
     "VARIANCE_SIGMAS",
+    "BagReport",
+    "DeconvolveCounts",
     "MapBagReport",
     "TopicReport",
     "bag_sensor_spec",
@@ -64,16 +77,157 @@ __all__ = [
     "recorded_spec",
 ]
 
+#: Readings fused per call when deconvolving: virtual rays are lines, cheap, and many.
+_CHUNK = 32_768
+
+
+def _kind_of(contents: BagContents, kinds: dict[str, str | None], topic: str) -> str:
+    forced = kinds.get(topic)
+    if forced:
+        return forced
+    rad = contents.ranges[topic].radiation_type
+    return "line" if rad.size and np.all(rad == INFRARED) else "cone"
+
 
 def _topic_order(contents: BagContents, kinds: dict[str, str | None]) -> list[str]:
-    def kind_of(topic: str) -> str:
-        forced = kinds.get(topic)
-        if forced:
-            return forced
-        rad = contents.ranges[topic].radiation_type
-        return "line" if rad.size and np.all(rad == INFRARED) else "cone"
+    return sorted(contents.ranges, key=lambda t: (_kind_of(contents, kinds, t) != "cone", t))
 
-    return sorted(contents.ranges, key=lambda t: (kind_of(t) != "cone", t))
+
+@dataclass
+class DeconvolveCounts:
+    """What :func:`map_bag`'s deconvolution did with one sonar (a sensor frame): of its ``echoes`` (valid
+    readings fused), ``deconvolved`` were fused as ``rays`` virtual line readings, ``cones`` (no fitted local
+    plane) as cone readings; its ``no_return`` readings were fused as cones too."""
+
+    sensor: str
+    echoes: int = 0
+    deconvolved: int = 0
+    cones: int = 0
+    no_return: int = 0
+    rays: int = 0
+
+
+@dataclass
+class BagReport(MapBagReport):
+    """:class:`MapBagReport` and, when :func:`map_bag` deconvolved, what it did per sonar (``deconvolve``)."""
+
+    deconvolve: list[DeconvolveCounts] | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        out = super().to_dict()
+        if self.deconvolve is not None:
+            total = {k: sum(getattr(c, k) for c in self.deconvolve) for k in ("echoes", "deconvolved", "cones",
+                                                                              "no_return", "rays")}  # fmt: skip
+            out["deconvolve"] = total | {"sensors": [asdict(c) for c in self.deconvolve]}
+        return out
+
+
+class _Deconvolving:
+    """The :class:`~rescuemap.agent.stream.Insert` of a deconvolving :func:`map_bag`: each cone sensor's echoes
+    with a fitted local plane become their virtual rays, in the echo's place (module doc); the rest is fused as
+    given. The stats it returns are of the readings offered (the mapper's accounting is per message)."""
+
+    def __init__(self, vmap: VoxelMap, options: Mapping[str, Any]) -> None:
+        self.vmap = vmap
+        opts = dict(options)
+        self.pad = float(opts.pop("error_pad_m", 0.0))
+        if not (np.isfinite(self.pad) and self.pad >= 0):
+            raise ConfigError(f"deconvolve_options['error_pad_m'] must be a finite number of metres >= 0, got "
+                              f"{self.pad}")  # fmt: skip
+        self.options = opts
+        self.counts: dict[str, DeconvolveCounts] = {}
+
+    def __call__(
+        self,
+        specs: Sequence[SensorSpec],
+        sensor: NDArray[np.int64],
+        sensor2world: NDArray[np.float64],
+        distances_m: NDArray[np.float64],
+        *,
+        error_m: NDArray[np.float64] | None,
+        max_reading_voxels: int,
+        stamps_ns: NDArray[np.int64],
+    ) -> InsertStats:
+        vm = self.vmap
+        n = distances_m.size
+        err = np.full(n, np.nan) if error_m is None else np.asarray(error_m, np.float64)
+        # The readings' status as the map would give it (REP 117, too_large): only a valid echo within the limit
+        # is deconvolved, so the mapper's own count of each message stays true.
+        model = beam_model(specs, vm.resolution_m, models=vm.sensor_models(specs), binary=vm.fusion.binary,
+                           cone_error_scale=vm.fusion.cone_error_scale)  # fmt: skip
+        _, status = prepare_beams(specs, model, sensor, sensor2world, distances_m, error_m=err,
+                                  max_reading_voxels=max_reading_voxels)  # fmt: skip
+        all_specs = list(specs)
+        deconv = np.zeros(n, bool)
+        counts = np.ones(n, np.int64)  # readings fused in each reading's place: its rays, or itself
+        src_parts, org_parts, dir_parts, rng_parts, which_parts = [], [], [], [], []
+        for k, spec in enumerate(specs):
+            if spec.kind != "cone":
+                continue
+            sel = np.flatnonzero(sensor == k)
+            if sel.size == 0:
+                continue
+            rays = virtual_rays(sensor2world[sel, :3, 3], sensor2world[sel, :3, 0], distances_m[sel], spec,
+                                vm.resolution_m, **self.options)  # fmt: skip
+            valid = status[sel] == ReadingStatus.VALID
+            mine = rays.planes.fitted & valid
+            keep = mine[rays.source]
+            per = np.bincount(rays.source[keep], minlength=sel.size)
+            deconv[sel[mine]] = True
+            counts[sel[mine]] = per[mine]
+            all_specs.append(line_spec(spec))
+            src_parts.append(sel[rays.source[keep]])
+            org_parts.append(rays.origins[keep])
+            dir_parts.append(rays.directions[keep])
+            rng_parts.append(rays.ranges_m[keep])
+            which_parts.append(np.full(int(keep.sum()), len(all_specs) - 1))
+            c = self.counts.setdefault(spec.name, DeconvolveCounts(spec.name))
+            c.echoes += int(valid.sum())
+            c.deconvolved += int(mine.sum())
+            c.cones += int((valid & ~mine).sum())
+            c.no_return += int((status[sel] == ReadingStatus.NO_RETURN).sum())
+            c.rays += int(keep.sum())
+        if not src_parts:
+            return vm.insert_mixed(specs, sensor, sensor2world, distances_m, error_m=error_m,
+                                   max_reading_voxels=max_reading_voxels)  # fmt: skip
+        # The rays of one echo together, echoes in the order given: each ray takes its echo's place (and stamp).
+        src = np.concatenate(src_parts)
+        order = np.argsort(src, kind="stable")
+        src = src[order]
+        origins, dirs = np.concatenate(org_parts)[order], np.concatenate(dir_parts)[order]
+        ranges, line_which = np.concatenate(rng_parts)[order], np.concatenate(which_parts)[order]
+        at = np.repeat(np.arange(n), counts)  # the reading each fused one stands for
+        is_ray = deconv[at]
+        ray_at = np.cumsum(is_ray) - 1  # the ray of each fused one that is a ray
+        # The echo's own error (from its variance) carries to its rays; NaN keeps the sonar's curve, which a pad
+        # (build_map's error_pad_m) widens as it does there.
+        ray_err = err[src]
+        if self.pad:
+            curve = np.empty(src.size)
+            cone_of = sensor[src]
+            for k in np.unique(cone_of).tolist():
+                sel = cone_of == k
+                curve[sel] = specs[k].error_at(ranges[sel])
+            ray_err = np.where(np.isnan(ray_err), curve, ray_err) + self.pad
+        names = tuple(InsertStats().by_status)  # the map's status names, in code order
+        tally = np.bincount(status, minlength=len(names)).tolist()
+        stats = InsertStats(readings=n, by_status=dict(zip(names, tally, strict=True)))
+        for i in range(0, at.size, _CHUNK):
+            part = slice(i, i + _CHUNK)
+            a, r = at[part], is_ray[part]
+            j = ray_at[part][r]
+            poses = sensor2world[a].copy()
+            poses[r] = line_poses(origins[j], dirs[j])
+            which = sensor[a].copy()
+            which[r] = line_which[j]
+            dist = distances_m[a].copy()
+            dist[r] = ranges[j]
+            e = err[a].copy()
+            e[r] = ray_err[j]
+            got = vm.insert_mixed(all_specs, which, poses, dist, error_m=e, max_reading_voxels=max_reading_voxels)
+            stats.voxel_updates += got.voxel_updates
+            stats.new_voxels += got.new_voxels
+        return stats
 
 
 def _by_stamp(s: RangeStream) -> RangeStream:
@@ -98,7 +252,9 @@ def map_bag(
     max_range_m: float = MAX_RANGE_M,
     max_error_m: float = MAX_ERROR_M,
     max_reading_voxels: int = MAX_READING_VOXELS,
-) -> MapBagReport:
+    deconvolve: bool = False,
+    deconvolve_options: Mapping[str, Any] | None = None,
+) -> BagReport:
     """Fuse the Range readings of ``contents`` into ``vmap``; returns the report of what was used and skipped.
 
     ``kinds`` maps a topic to ``"cone"`` / ``"line"`` (forcing the sensor model whatever radiation_type says) or
@@ -114,6 +270,11 @@ def map_bag(
     ``max_reading_voxels`` as ``too_large`` (:meth:`~rescuemap.mapping.voxelmap.VoxelMap.insert_readings`);
     the report names the limits.
 
+    ``deconvolve``: the sonars' echoes with a fitted local plane are fused as their virtual line readings
+    (module doc; ``deconvolve_options``: :func:`~rescuemap.mapping.deconvolve.virtual_rays`' keywords and
+    ``error_pad_m``, metres added to the rays' error, as :func:`~rescuemap.agent.build.build_map`'s); the
+    report's ``deconvolve`` counts them per sonar.
+
     Raises:
         BagError: a sensor frame has no transform chain to the fixed frame (naming the missing frames, listing
             those present and the transforms refused), the bag has no transforms, the sensor frames lie in
@@ -121,9 +282,15 @@ def map_bag(
             is a root only because every transform to its parent was refused (naming them by reason).
         ConfigError: a ``variance_sigmas`` that is not a finite number >= 0, an unknown ``order``, a
             ``max_range_m`` or ``max_error_m`` that is not a finite number > 0, or a ``max_reading_voxels`` that is
-            not an integer >= 1.
+            not an integer >= 1; ``deconvolve`` with no cone topic, or ``deconvolve_options`` that
+            :func:`~rescuemap.mapping.deconvolve.virtual_rays` refuses.
     """
     kinds = dict(kinds or {})
+    deconvolving = _Deconvolving(vmap, deconvolve_options or {}) if deconvolve else None
+    if deconvolving is not None and not any(_kind_of(contents, kinds, t) == "cone" for t in contents.ranges):
+        listed = ", ".join(sorted(contents.ranges)) or "none"
+        raise ConfigError(f"deconvolve needs a sonar (cone) topic, and every Range topic of the bag is an IR line "
+                          f"({listed}); map it without deconvolving, or name a sonar topic")  # fmt: skip
     options = StreamOptions(kinds=kinds, fixed_frame=fixed_frame, error_fraction=error_fraction,
                             variance_sigmas=variance_sigmas, max_range_m=max_range_m, max_error_m=max_error_m,
                             max_reading_voxels=max_reading_voxels)  # fmt: skip
@@ -144,14 +311,18 @@ def map_bag(
     for topic in ordered:
         for fid in contents.ranges[topic].frame_ids:
             tf.lookup(target, fid, np.zeros(0, dtype=np.int64))
-    mapper = StreamMapper(vmap, replace(options, fixed_frame=target), tf=tf, live=False, order=order)
+    mapper = StreamMapper(vmap, replace(options, fixed_frame=target), tf=tf, live=False, order=order,
+                          insert=deconvolving)  # fmt: skip
     for topic in ordered:
         s = contents.ranges[topic]
         mapper.add_ranges(_by_stamp(s) if reorder else s)
     report = mapper.finish()
     if progress is not None:
         progress(sum(len(s) for s in contents.ranges.values()))
-    return replace(report, bag=contents.path.name, storage=contents.storage)
+    done = {f.name: getattr(report, f.name) for f in fields(report)} | {"bag": contents.path.name,
+                                                                         "storage": contents.storage}  # fmt: skip
+    counts = None if deconvolving is None else [deconvolving.counts[k] for k in sorted(deconvolving.counts)]
+    return BagReport(**done, deconvolve=counts)
 
 
 def recorded_spec(spec: SensorSpec, error_fraction: float = ERROR_FRACTION) -> SensorSpec:

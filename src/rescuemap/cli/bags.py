@@ -74,6 +74,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
                    "(each topic whole, the sonar topics first, then the IR ones; default) or stamp (every topic "
                    "merged by header stamp, as a live stream arrives: the map rescuemap live --connect makes of "
                    "the same recording)")  # fmt: skip
+    p.add_argument("--deconvolve", action="store_true", help="fuse each sonar echo that has a local plane "
+                   "(fitted from its neighbours in a raster) as the virtual line readings of that plane within its "
+                   "cone, not as a cone; echoes without one, and no-returns, stay cones (off by default)")  # fmt: skip
     p.add_argument("--force", action="store_true", help="replace an existing map file")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -139,6 +142,13 @@ def _print_summary(report: MapBagReport, vmap: VoxelMap, out: Path) -> None:
         why = SKIP_REASONS.get(k, {"invalid": "NaN (REP 117: invalid)", "too_close": "-Inf (REP 117: too close)",
                                    "out_of_range": "outside [min_range, max_range]"}.get(k, ""))  # fmt: skip
         print(f"  {k}: {v}  ({why})")
+    if "deconvolve" in d:
+        dec = d["deconvolve"]
+        print(f"deconvolved {dec['deconvolved']} of {dec['echoes']} sonar echoes into {dec['rays']} virtual rays; "
+              f"stayed cones: {dec['cones']} echoes without a local plane, {dec['no_return']} no-returns")  # fmt: skip
+        for c in dec["sensors"] if len(dec["sensors"]) > 1 else ():
+            print(f"  {c['sensor']}: {c['deconvolved']} of {c['echoes']} into {c['rays']} rays, {c['cones']} cones, "
+                  f"{c['no_return']} no-returns")  # fmt: skip
     if d["tf_rejected"] or d["tf_repeated"] or d["tf_renormalized"]:
         refused = ", ".join(f"{k} {v}" for k, v in d["tf_rejected"].items()) or "none"
         print(f"tf: refused {refused}; repeated stamps dropped {d['tf_repeated']}; quaternions renormalised "
@@ -234,13 +244,15 @@ def run_map_bag(args: argparse.Namespace) -> int:
                              order=args.order, variance_sigmas=args.variance_sigmas, error_fraction=args.error_fraction,
                              progress=fbar.update,
                              max_range_m=max_range, max_error_m=max_error,
-                             max_reading_voxels=max_voxels)  # fmt: skip
+                             max_reading_voxels=max_voxels, deconvolve=args.deconvolve)  # fmt: skip
     except BagError as err:  # the bag's own faults (frames, tf) name the bag, as its reading errors do
         raise BagError(f"{args.bag}: {err}") from err
     if report.fused == 0:
         raise BagError(f"{args.bag}: no reading could be fused (skipped: {report.skipped or 'none'}); no map written")
     vmap.metadata.update({"source": "map-bag", "bag": report.bag, "fixed_frame": report.fixed_frame,
                           "topics": [t.topic for t in report.topics]})  # fmt: skip
+    if args.deconvolve:  # only then: a map made without it keeps the metadata (and digest) it always had
+        vmap.metadata["deconvolve"] = report.to_dict()["deconvolve"]
     out = vmap.save(args.out)
     if args.json:
         print_json(report.to_dict() | {"out": str(out), "voxels": len(vmap)})
