@@ -48,6 +48,7 @@ VARIANTS: dict[str, list[str] | SensorModel] = {
     "learned": ["--model", "learned"],
     "spread": ["--preset", "spread"],
     "spread_falloff": Spread(free_falloff=True),  # session 7's default: Region II with the angular fall-off
+    "deconvolve": ["--deconvolve"],  # the default's map with the sonars' echoes as their virtual rays
 }
 
 

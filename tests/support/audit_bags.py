@@ -144,6 +144,20 @@ ROOM_VARIANTS: dict[str, RoomCase] = {
         BoxRoom((4.5, 3.5, 1.3), (((3.0, 2.2, 0.0), (3.6, 2.9, 0.5)),)), (1.2, 1.0, 0.2),
         {"step_deg": 1.5, "storage": "ros1",
          "ptz": PtzGeometry(pan_limits_rad=(-math.pi / 3, math.pi / 3), tilt_limits_rad=(-math.pi / 6, math.pi / 3))}),
+    # Session 10's, for map-bag --deconvolve: other heights, steps and beams than the four above.
+    "6 x 5 x 2.6 m, one box, step 3, MCAP": RoomCase(
+        BoxRoom((6.0, 5.0, 2.6), (((3.8, 3.0, 0.0), (4.6, 4.2, 1.3)),)), (2.0, 1.6, 0.9),
+        {"step_deg": 3.0, "storage": "mcap"}),
+    "4 x 4 x 1.8 m, two boxes, 12 deg sonar, step 2.5": RoomCase(
+        BoxRoom((4.0, 4.0, 1.8), (((2.6, 0.4, 0.0), (3.4, 1.2, 0.5)), ((0.5, 2.8, 0.0), (1.1, 3.5, 1.4)))),
+        (1.5, 1.7, -1.2), {"beam_deg": 12.0}),
+    "7 x 3 x 1.6 m, 15 deg sonar, step 2, ROS 1": RoomCase(
+        BoxRoom((7.0, 3.0, 1.6), (((4.5, 1.8, 0.0), (5.3, 3.0, 0.9)),)), (1.3, 1.2, 0.4),
+        {"beam_deg": 15.0, "step_deg": 2.0, "storage": "ros1"}),
+    "5 x 5 x 3 m, 10 deg sonar, step 3, tilt -20..+80": RoomCase(
+        BoxRoom((5.0, 5.0, 3.0), (((3.0, 3.2, 0.0), (3.9, 4.0, 1.0)),)), (2.2, 2.0, 2.3),
+        {"beam_deg": 10.0, "step_deg": 3.0,
+         "ptz": PtzGeometry(tilt_limits_rad=(-math.radians(20), math.radians(80)))}),
 }  # fmt: skip
 
 
@@ -179,25 +193,29 @@ def map_and_score(bag: TargetBag, folder: Path, *options: str) -> tuple[float, f
 
 
 def main() -> None:
-    """Print the audit's table: every case through the two commands, default options."""
+    """Print the audit's table: every case through the two commands, default options (and, with
+    ``--deconvolve``, each bag again with map-bag's ``--deconvolve``: a row of each)."""
     # Arguments: A or B (one kind), or words of the labels to run; --verbose prints map-bag's summaries.
+    flags = {"--verbose", "--deconvolve"}
     kinds = {k for k in sys.argv[1:] if k in ("A", "B")} or {"A", "B"}
-    wanted = set(sys.argv[1:]) - kinds - {"--verbose"}
-    print("| kind | bag | on surface | hits covered | points | pass | s |")
-    print("|---|---|---|---|---|---|---|")
+    wanted = set(sys.argv[1:]) - kinds - flags
+    runs = [[], ["--deconvolve"]] if "--deconvolve" in sys.argv else [[]]
+    print("| kind | bag | options | on surface | hits covered | points | pass | CPU s |")
+    print("|---|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         for kind, cases in (("A", ROOM_VARIANTS), ("B", RING_VARIANTS)):
             for label in cases:
                 if kind not in kinds or (wanted and not any(w in label for w in wanted)):
                     continue
-                t0 = time.process_time()
                 bag = build(kind, label, Path(tmp))
-                s, c, n, summary = map_and_score(bag, Path(tmp))
-                ok = "yes" if s >= 0.95 and c >= 0.90 else "**no**"
-                print(f"| {kind} | {label} | {s:.3f} | {c:.3f} | {n:,} | {ok} | {time.process_time() - t0:.0f} |",
-                      flush=True)  # fmt: skip
-                if "--verbose" in sys.argv or ok != "yes":
-                    print(summary, file=sys.stderr)
+                for options in runs:
+                    t0 = time.process_time()
+                    s, c, n, summary = map_and_score(bag, Path(tmp), *options)
+                    ok = "yes" if s >= 0.95 and c >= 0.90 else "**no**"
+                    print(f"| {kind} | {label} | {' '.join(options) or '-'} | {s:.3f} | {c:.3f} | {n:,} | {ok} | "
+                          f"{time.process_time() - t0:.0f} |", flush=True)  # fmt: skip
+                    if "--verbose" in sys.argv or ok != "yes":
+                        print(summary, file=sys.stderr)
 
 
 if __name__ == "__main__":

@@ -32,6 +32,7 @@ each.
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Any, Literal
@@ -44,7 +45,7 @@ from rescuemap.io.bags.decode import INFRARED
 from rescuemap.io.bags.read import BagContents, RangeStream
 from rescuemap.io.bags.tf import normalize_frame
 from rescuemap.mapping.beams import MAX_READING_VOXELS, beam_model, prepare_beams
-from rescuemap.mapping.deconvolve import line_poses, line_spec, virtual_rays
+from rescuemap.mapping.deconvolve import line_poses, line_spec, local_planes, virtual_rays
 from rescuemap.mapping.sensors import ReadingStatus, SensorSpec
 from rescuemap.mapping.voxelmap import InsertStats, VoxelMap
 
@@ -79,6 +80,13 @@ __all__ = [
 
 #: Readings fused per call when deconvolving: virtual rays are lines, cheap, and many.
 _CHUNK = 32_768
+#: The keywords of :func:`virtual_rays` and :func:`local_planes` a deconvolving map_bag passes on.
+_OPTIONS = frozenset(
+    name
+    for f in (virtual_rays, local_planes)
+    for name, par in inspect.signature(f).parameters.items()
+    if par.kind == par.KEYWORD_ONLY and name != "planes"
+)
 
 
 def _kind_of(contents: BagContents, kinds: dict[str, str | None], topic: str) -> str:
@@ -134,6 +142,10 @@ class _Deconvolving:
         if not (np.isfinite(self.pad) and self.pad >= 0):
             raise ConfigError(f"deconvolve_options['error_pad_m'] must be a finite number of metres >= 0, got "
                               f"{self.pad}")  # fmt: skip
+        unknown = sorted(set(opts) - _OPTIONS)
+        if unknown:
+            raise ConfigError(f"unknown deconvolve_options {', '.join(unknown)} (known: error_pad_m, "
+                              f"{', '.join(sorted(_OPTIONS))})")  # fmt: skip
         self.options = opts
         self.counts: dict[str, DeconvolveCounts] = {}
 
