@@ -10,8 +10,9 @@ sonar's error curve; no-returns stay cones).
 For each arena x position x seed cell (:func:`compare_models.scenes`, the experiment's raster) and sensor
 (``--sensors``, default sonar and both) it writes rows of:
 
-* ``deconv``: the seed's noisy readings deconvolved (``--options``: :func:`~rescuemap.mapping.deconvolve.
-  virtual_rays`' keywords as JSON, and ``error_pad_m``; each row records them under ``deconvolve``);
+* ``deconv``: the seed's noisy readings deconvolved (``--options``: settings of
+  :class:`~rescuemap.mapping.deconvolve.Deconvolution` as JSON, the rest default; each row records them all under
+  ``deconvolve``, and a summary names those that differ from today's defaults);
 * ``deconv_ideal``: the scan's ideal readings deconvolved with E = 0 (``Scan.sonar_ideal_m``, as the carving
   ceiling takes them): the method's own ceiling, the same for every seed;
 * ``default``, ``dumb`` and ``carve_half``: compare_models' variants on the same readings (``--rivals``).
@@ -26,7 +27,7 @@ bootstrap intervals (:func:`~rescuemap.experiment.stats.mean_ci`) and the paired
 own minus each rival's, over all cells and cell by cell (paired over the seeds).
 
     PYTHONPATH=src python tools/sonar_deconvolve.py --out deconv.jsonl [--arenas yellow,orange,red]
-        [--positions 1,2,3] [--seeds 1] [--sensors sonar,both] [--options '{"refine": 5}'] [--maps DIR]
+        [--positions 1,2,3] [--seeds 1] [--sensors sonar,both] [--options '{"refine": 0}'] [--maps DIR]
     PYTHONPATH=src python tools/sonar_deconvolve.py --summary deconv.jsonl [more.jsonl ...]
 """
 
@@ -54,11 +55,10 @@ from rescuemap.errors import ConfigError
 from rescuemap.experiment.metrics import dilate_keys
 from rescuemap.experiment.stats import mean_ci, paired
 from rescuemap.experiment.visibility import VISIBILITY_VERSION
-from rescuemap.mapping.deconvolve import virtual_rays
+from rescuemap.mapping.deconvolve import Deconvolution
 from rescuemap.mapping.fusion import LogOdds
 from rescuemap.mapping.models import DEFAULT_MODEL
 from rescuemap.mapping.presets import occupied_threshold
-from rescuemap.mapping.sensors import SONAR
 
 #: The deconvolved maps' methods (noisy readings, ideal readings with E = 0).
 DECONV = ("deconv", "deconv_ideal")
@@ -85,21 +85,22 @@ def _current(row: dict[str, Any]) -> bool:
     return row["method"] in VARIANTS and not stale(row, *VARIANTS[row["method"]])
 
 
-def deconvolved(sc: Any, seed: int, sensor: str, options: dict[str, Any], *, ideal: bool) -> tuple[Any, float]:
+def deconvolved(sc: Any, seed: int, sensor: str, settings: Deconvolution, *, ideal: bool) -> tuple[Any, float]:
     """The deconvolved map of ``sensor`` from the scene's seeded (or ideal) readings and its build's CPU seconds."""
     c0 = time.process_time()
     m = build_map(sc.seeded(seed), sensor, ideal=ideal, fusion=LogOdds(), specs=dict(sc.cfg.specs),
-                  resolution_m=sc.cfg.map.resolution_m, model=DEFAULT_MODEL, bounds_m=sc.bounds, deconvolve=True,
-                  deconvolve_options=options)  # fmt: skip
+                  resolution_m=sc.cfg.map.resolution_m, model=DEFAULT_MODEL, bounds_m=sc.bounds,
+                  deconvolve=settings)  # fmt: skip
     return m, time.process_time() - c0
 
 
 def run(out: Path, *, arenas: list[str], positions: list[str] | None, seeds: int, sensors: list[str],
-        rivals: list[str], options: dict[str, Any], resolution_m: float, maps: Path | None) -> None:  # fmt: skip
+        rivals: list[str], settings: Deconvolution, resolution_m: float, maps: Path | None) -> None:  # fmt: skip
     done = read_rows(out)
     if {(r["resolution_m"], r["visibility_version"]) for r in done} - {(resolution_m, VISIBILITY_VERSION)}:
         raise SystemExit(f"{out} holds rows of another grid or visibility version: use another --out")
     have = {_key(r) for r in done if _current(r)}
+    options = settings.to_dict()
     tag = json.dumps(options, sort_keys=True)
     methods = [*DECONV, *rivals]
     if done and not out.read_text().endswith("\n"):  # a line cut short by a kill: dropped, the rest kept
@@ -130,12 +131,12 @@ def run(out: Path, *, arenas: list[str], positions: list[str] | None, seeds: int
                     if method in DECONV:
                         if method == "deconv_ideal":
                             if sensor not in ideal:  # the ideal readings are every seed's
-                                ideal[sensor] = deconvolved(sc, seed, sensor, options, ideal=True)
+                                ideal[sensor] = deconvolved(sc, seed, sensor, settings, ideal=True)
                             m, cpu = ideal[sensor]
                         else:
-                            m, cpu = deconvolved(sc, seed, sensor, options, ideal=False)
+                            m, cpu = deconvolved(sc, seed, sensor, settings, ideal=False)
                         threshold = occupied_threshold("logodds", DEFAULT_MODEL)
-                        extra = {"deconvolve": options, "virtual_rays": int(m.stats.readings)}
+                        extra = {"deconvolve": options, "readings_fused": int(m.stats.readings)}
                         if maps is not None:
                             m.save(maps / f"{sc.arena}_{sc.position}_{seed}_{sensor}_{method}.npz")
                     else:
@@ -157,8 +158,12 @@ def run(out: Path, *, arenas: list[str], positions: list[str] | None, seeds: int
 
 
 def _label(row: dict[str, Any]) -> str:
-    opts = row.get("deconvolve") or {}
-    return row["method"] + (f" {json.dumps(opts, sort_keys=True)}" if opts else "")
+    """A row's method, with the deconvolution settings that differ from today's defaults."""
+    if row["method"] not in DECONV:
+        return str(row["method"])
+    base = Deconvolution().to_dict()
+    diff = {k: v for k, v in (row.get("deconvolve") or {}).items() if base.get(k) != v}
+    return row["method"] + (f" {json.dumps(diff, sort_keys=True)}" if diff else "")
 
 
 def _diff(p: Any, digits: int = 3) -> str:
@@ -227,7 +232,7 @@ def main() -> None:
     p.add_argument("--sensors", type=_names, default=["sonar", "both"])
     p.add_argument("--rivals", type=_names, default=list(RIVALS), help="compare_models variants built beside")
     p.add_argument("--options", type=json.loads, default={},
-                   help="deconvolution keywords as JSON (virtual_rays', local_planes', error_pad_m)")  # fmt: skip
+                   help="Deconvolution settings as JSON (the rest default)")  # fmt: skip
     p.add_argument("--maps", type=Path, default=None, help="save the deconvolved maps in this folder")
     p.add_argument("--summary", type=Path, nargs="+", default=None, help="summarise these files (no run)")
     a = p.parse_args()
@@ -244,13 +249,12 @@ def main() -> None:
         p.error(f"unknown rival(s) {', '.join(unknown)}: choose from {', '.join(VARIANTS)}")
     if not isinstance(a.options, dict):
         p.error(f"--options must be a JSON object, got {a.options!r}")
-    try:  # a misspelt keyword is refused now, not after the first scan
-        virtual_rays(np.zeros((1, 3)), np.array([[1.0, 0.0, 0.0]]), np.ones(1), SONAR, a.resolution,
-                     **{k: v for k, v in a.options.items() if k != "error_pad_m"})  # fmt: skip
+    try:  # a misspelt setting is refused now, not after the first scan
+        settings = Deconvolution.from_dict(a.options)
     except (TypeError, ConfigError) as err:
         p.error(f"--options: {err}")
     run(a.out, arenas=a.arenas, positions=a.positions, seeds=a.seeds, sensors=a.sensors, rivals=a.rivals,
-        options=a.options, resolution_m=a.resolution, maps=a.maps)  # fmt: skip
+        settings=settings, resolution_m=a.resolution, maps=a.maps)  # fmt: skip
     summarise([a.out])
 
 

@@ -16,7 +16,7 @@ from rescuemap.errors import ArrayError, ConfigError, SimulationError
 from rescuemap.geometry.frames import PtzGeometry, pose_to_transform, sensor2world
 from rescuemap.geometry.grid import indices_of, pack_keys
 from rescuemap.geometry.raster import raster_axis
-from rescuemap.mapping.deconvolve import line_poses, line_spec, virtual_rays
+from rescuemap.mapping.deconvolve import Deconvolution, line_poses, line_spec
 from rescuemap.mapping.fusion import Dumb, LogOdds
 from rescuemap.mapping.sensors import IR, SONAR
 from rescuemap.mapping.voxelmap import VoxelMap
@@ -248,7 +248,8 @@ def test_deconvolved_maps_lie_on_the_wall_and_fuse_each_stops_rays_then_its_ir()
     scan = run_scan(backend, pans, tilts, position="1")
     specs = {"sonar": SONAR, "ir": IR}
     res = 0.02
-    ideal = build_map(scan, "sonar", ideal=True, fusion=LogOdds(), specs=specs, resolution_m=res, deconvolve=True)
+    exact = Deconvolution(grazing_voxels=0.0)  # ideal readings, E = 0: each ray's Region I is the voxel it ends in
+    ideal = build_map(scan, "sonar", ideal=True, fusion=LogOdds(), specs=specs, resolution_m=res, deconvolve=exact)
     occupied = ideal.occupied(0.5)
     assert len(occupied) > 100
     # The fake reads the wall along the axis, not at the cone's nearest direction, so a reading off the wall's
@@ -259,15 +260,18 @@ def test_deconvolved_maps_lie_on_the_wall_and_fuse_each_stops_rays_then_its_ir()
     assert cones == build_map(scan, "sonar", ideal=True, fusion=LogOdds(), specs=specs, resolution_m=res,
                               deconvolve=False)  # fmt: skip
     assert cones != ideal
-    # Fused, stop by stop: the sonar's virtual rays (its line, its error curve), then the IR reading.
-    both = build_map(scan, "both", ideal=False, fusion=LogOdds(), specs=specs, resolution_m=res, deconvolve=True)
+    # Fused, stop by stop: the sonar's virtual rays (its line, the settings' errors), then the IR reading.
+    settings = Deconvolution(refine=2, error_scale=1.0)
+    both = build_map(scan, "both", ideal=False, fusion=LogOdds(), specs=specs, resolution_m=res,
+                     deconvolve=settings)  # fmt: skip
     T = scan.sonar.sensor2world
-    rays = virtual_rays(T[:, :3, 3], T[:, :3, 0], scan.sonar.distance_m, SONAR, res)
+    rays = settings.rays(T[:, :3, 3], T[:, :3, 0], scan.sonar.distance_m, SONAR, res)
+    errors = settings.line_errors(rays, SONAR, res)
     by_hand = VoxelMap(res, LogOdds(), model=None)  # as build_map makes it
     for k in range(len(scan)):
         mine = rays.source == k
         by_hand.insert_readings(line_spec(SONAR), line_poses(rays.origins[mine], rays.directions[mine]),
-                                rays.ranges_m[mine])  # fmt: skip
+                                rays.ranges_m[mine], error_m=errors[mine])  # fmt: skip
         by_hand.insert_readings(IR, scan.ir.sensor2world[k : k + 1], scan.ir.distance_m[k : k + 1])
     assert both == by_hand
 

@@ -14,6 +14,8 @@ from hypothesis import strategies as st
 from rescuemap.errors import ArrayError, ConfigError
 from rescuemap.experiment.visible import echo_band as mask_band
 from rescuemap.mapping.deconvolve import (
+    FIRST_ORDER,
+    Deconvolution,
     echo_band,
     line_poses,
     line_spec,
@@ -234,3 +236,32 @@ def test_bad_input_is_refused_with_its_name() -> None:
         virtual_rays(o, u, r, SONAR, RES, max_rays=0)
     with pytest.raises(ConfigError, match="resolution_m"):
         virtual_rays(o, u, r, SONAR, -1.0)
+
+
+def test_settings_are_checked_and_round_trip() -> None:
+    d = Deconvolution(refine=3, max_incidence_deg=65.0)
+    assert Deconvolution.from_dict(d.to_dict()) == d
+    assert Deconvolution.from_dict({}) == Deconvolution()
+    with pytest.raises(ConfigError, match="unknown deconvolution setting.*refin"):
+        Deconvolution.from_dict({"refin": 1})
+    with pytest.raises(ConfigError, match="refine must be a whole number"):
+        Deconvolution(refine=-1)
+    with pytest.raises(ConfigError, match="max_incidence_deg"):
+        Deconvolution(max_incidence_deg=95.0)
+    with pytest.raises(ConfigError, match="fit_offset"):
+        Deconvolution(fit_offset=1)  # type: ignore[arg-type]
+
+
+def test_a_ray_is_fused_with_a_voxel_across_its_surface_at_least() -> None:
+    # Facing its plane a ray keeps a share of the sonar's error; grazing it, a voxel over the incidence's cosine,
+    # so that its free part ends before the surface's voxels.
+    u = raster_axes(BETA, 6)
+    r = plane_echo(u, turned(60.0), 1.0, BETA)
+    d = Deconvolution()
+    rays = d.rays(np.zeros_like(u), u, r, SONAR, RES)
+    err = d.line_errors(rays, SONAR, RES)
+    cos = rays.cos_incidence
+    assert np.all(cos > 0) and cos.min() < 0.6
+    assert np.allclose(err, np.maximum(0.5 * SONAR.error_at(rays.ranges_m), RES / np.maximum(cos, 0.2)))
+    assert FIRST_ORDER.refine == 0 and FIRST_ORDER.grazing_voxels == 0.0
+    assert np.allclose(FIRST_ORDER.line_errors(rays, SONAR, RES), SONAR.error_at(rays.ranges_m))

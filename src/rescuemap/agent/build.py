@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from rescuemap.errors import ConfigError
-from rescuemap.mapping.deconvolve import line_poses, line_spec, virtual_rays
+from rescuemap.mapping.deconvolve import Deconvolution, line_poses, line_spec
 from rescuemap.mapping.fusion import Fusion
 from rescuemap.mapping.models import ModelSpec
 from rescuemap.mapping.sensors import SensorSpec
@@ -39,8 +39,7 @@ def build_map(
     bounds_m: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None,
     metadata: dict[str, Any] | None = None,
     on_readings: Callable[[int], None] | None = None,
-    deconvolve: bool = False,
-    deconvolve_options: dict[str, Any] | None = None,
+    deconvolve: bool | Deconvolution = False,
 ) -> VoxelMap:
     """Fuse a scan into a new map: ``sensor`` is ``sonar``, ``ir`` or ``both``; ``ideal`` picks the ideal
     readings and the ideal sensor model (E = 0, ``spec.ideal()``) for a reference map.
@@ -50,10 +49,11 @@ def build_map(
     ``model`` is the inverse sensor model (:class:`~rescuemap.mapping.voxelmap.VoxelMap`'s); ``on_readings(k)`` is
     called with the number of readings fused since the last call.
 
-    ``deconvolve``: the sonar's valid readings are fused as the virtual line readings of their local planes
-    (:func:`~rescuemap.mapping.deconvolve.virtual_rays`, with ``deconvolve_options``), as the sonar's line (its
-    model, its error curve, widened by ``deconvolve_options["error_pad_m"]``, default 0); its other readings
-    (no-returns above all) stay cones. For ``both``, each stop's
+    ``deconvolve`` (True: the default :class:`~rescuemap.mapping.deconvolve.Deconvolution`, or one): the sonar's
+    valid readings are fused as the virtual line readings of their local planes
+    (:func:`~rescuemap.mapping.deconvolve.virtual_rays`), as the sonar's line (its model; the error of
+    :meth:`~rescuemap.mapping.deconvolve.Deconvolution.line_errors`); its other readings (no-returns above all)
+    stay cones. For ``both``, each stop's
     virtual rays (or its cone), then its IR reading. ``on_readings`` then counts the rays and readings fused.
 
     Raises:
@@ -75,8 +75,9 @@ def build_map(
         b = scan.batch(name, ideal=ideal)
         parts.append((spec, b.sensor2world, b.distance_m))
     n = len(scan)
-    if deconvolve:
-        _insert_deconvolved(m, parts, names, resolution_m, deconvolve_options or {}, on_readings)
+    if deconvolve is not False:
+        settings = Deconvolution() if deconvolve is True else deconvolve
+        _insert_deconvolved(m, parts, names, resolution_m, settings, on_readings)
         return m
     if len(parts) == 1:
         spec, poses, dist = parts[0]
@@ -103,26 +104,24 @@ def _insert_deconvolved(
     parts: list[tuple[SensorSpec, np.ndarray, np.ndarray]],
     names: tuple[str, ...],
     resolution_m: float,
-    options: dict[str, Any],
+    settings: Deconvolution,
     on_readings: Callable[[int], None] | None,
 ) -> None:
     """Fuse the readings ``parts`` (spec, poses, distances per sensor of ``names``) in stop order, the sonar's
     valid readings as their virtual rays (:func:`build_map`'s ``deconvolve``)."""
-    options = dict(options)
-    pad = float(options.pop("error_pad_m", 0.0))
     specs: list[SensorSpec] = []
     stops, slots, poses, dists, which, errors = [], [], [], [], [], []
     for name, (spec, pose, dist) in zip(names, parts, strict=True):
         stop = np.arange(dist.size)
         if name == "sonar":
-            rays = virtual_rays(pose[:, :3, 3], pose[:, :3, 0], dist, spec, resolution_m, **options)
+            rays = settings.rays(pose[:, :3, 3], pose[:, :3, 0], dist, spec, resolution_m)
             specs.append(line_spec(spec))
             stops.append(rays.source)
             slots.append(np.zeros(len(rays), np.int64))
             poses.append(line_poses(rays.origins, rays.directions))
             dists.append(rays.ranges_m)
             which.append(np.full(len(rays), len(specs) - 1))
-            errors.append(spec.error_at(rays.ranges_m) + pad)
+            errors.append(settings.line_errors(rays, spec, resolution_m))
             cone = ~rays.planes.valid  # no-returns and the unusable readings, as cones (REP 117 as always)
             stop, pose, dist = stop[cone], pose[cone], dist[cone]
         specs.append(spec)

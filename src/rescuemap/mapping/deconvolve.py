@@ -29,7 +29,8 @@ The virtual rays are fused as line readings with the sonar's error curve (:func:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, fields, replace
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -40,6 +41,8 @@ from rescuemap.errors import ArrayError, ConfigError
 from rescuemap.mapping.sensors import ReadingStatus, SensorSpec, classify_readings, region_band
 
 __all__ = [
+    "FIRST_ORDER",
+    "Deconvolution",
     "LocalPlanes",
     "VirtualRays",
     "echo_band",
@@ -414,6 +417,12 @@ class VirtualRays:
         return int(self.ranges_m.size)
 
     @property
+    def cos_incidence(self) -> _F64:
+        """(m,) the cosine of each ray's incidence on its plane (``n . v``, > 0)."""
+        out: _F64 = np.einsum("mi,mi->m", self.directions, self.planes.normal[self.source])
+        return out
+
+    @property
     def hits(self) -> _F64:
         """(m, 3) the rays' hit points on their planes."""
         pts: _F64 = self.origins + self.ranges_m[:, None] * self.directions
@@ -533,3 +542,83 @@ def _carved(o: _F64, u: _F64, r: _F64, spec: SensorSpec, nb: _I64, src: _I64, pt
         inside = np.einsum("mki,mki->mk", q, u[j]) >= d * cos_beta
         out[s] = np.any(has & inside & (d < reach[j]), axis=1)
     return out
+
+
+@dataclass(frozen=True)
+class Deconvolution:
+    """How a sonar map is deconvolved (:func:`~rescuemap.agent.build.build_map`'s ``deconvolve``): the planes' fit
+    (:func:`local_planes`), the virtual rays (:func:`virtual_rays`) and the error each ray is fused with.
+
+    A virtual ray is fused as a line reading whose Region I half width is ``max(error_scale * E(D),
+    grazing_voxels * resolution / cos(incidence))``: the plane averages its neighbours' noise, so a fraction of the
+    sonar's error E; but a ray grazing its plane crosses the surface's voxels some way before it reaches the
+    surface, and its free part must end before them (else it calls the surface free). The defaults were chosen on
+    yellow 2, seed 0 (``tools/sonar_deconvolve.py``; README of the branch's report): refinement on, the errors as
+    above.
+
+    Raises:
+        ConfigError: a setting is out of range (the message names it).
+    """
+
+    refine: int = 5
+    max_incidence_deg: float = math.degrees(MAX_INCIDENCE_RAD)
+    radius_half_angles: float = RADIUS_HALF_ANGLES
+    origin_tol_m: float = 0.05
+    max_neighbours: int = MAX_NEIGHBOURS
+    fit_offset: bool = False
+    max_rays: int = MAX_RAYS
+    error_scale: float = 0.5
+    grazing_voxels: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in ("refine", "max_neighbours", "max_rays"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < (0 if name == "refine" else 1):
+                raise ConfigError(f"deconvolution {name} must be a whole number >= {0 if name == 'refine' else 1}, "
+                                  f"got {v!r}")  # fmt: skip
+        check_range("deconvolution max_incidence_deg", self.max_incidence_deg, 0.0, 89.0)
+        check_positive("deconvolution radius_half_angles", self.radius_half_angles)
+        check_positive("deconvolution origin_tol_m", self.origin_tol_m)
+        check_range("deconvolution error_scale", self.error_scale, 0.0, 10.0)
+        check_range("deconvolution grazing_voxels", self.grazing_voxels, 0.0, 10.0)
+        if not isinstance(self.fit_offset, bool):
+            raise ConfigError(f"deconvolution fit_offset must be true or false, got {self.fit_offset!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        """Every setting, by name (what a row of a measurement records)."""
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, table: dict[str, Any]) -> Deconvolution:
+        """The settings of ``table`` (any subset of the fields; the rest default).
+
+        Raises:
+            ConfigError: a key is not a setting, or a value out of range.
+        """
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(table) - known)
+        if unknown:
+            raise ConfigError(
+                f"unknown deconvolution setting(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}"
+            )
+        return cls(**table)
+
+    def rays(self, origins: ArrayLike, axes: ArrayLike, ranges: ArrayLike, spec: SensorSpec,
+             resolution_m: float) -> VirtualRays:  # fmt: skip
+        """The virtual rays of cone readings (:func:`virtual_rays`) with these settings."""
+        planes = local_planes(
+            origins, axes, ranges, spec, radius_rad=self.radius_half_angles * spec.half_angle_rad,
+            origin_tol_m=self.origin_tol_m, max_incidence_rad=math.radians(self.max_incidence_deg),
+            max_neighbours=self.max_neighbours, fit_offset=self.fit_offset, refine=self.refine,
+        )  # fmt: skip
+        return virtual_rays(origins, axes, ranges, spec, resolution_m, planes=planes, max_rays=self.max_rays)
+
+    def line_errors(self, rays: VirtualRays, spec: SensorSpec, resolution_m: float) -> _F64:
+        """(m,) metres: the Region I half width each virtual ray is fused with (class doc)."""
+        grazing = self.grazing_voxels * resolution_m / np.maximum(rays.cos_incidence, 0.2)
+        out: _F64 = np.maximum(self.error_scale * spec.error_at(rays.ranges_m), grazing)
+        return out
+
+
+#: The lead's first-order method as derived (session 10's first run): no refinement, the sonar's whole error.
+FIRST_ORDER = Deconvolution(refine=0, error_scale=1.0, grazing_voxels=0.0)
