@@ -172,7 +172,8 @@ def _diff(p: Any, digits: int = 3) -> str:
 
 
 def summarise(paths: list[Path]) -> None:
-    rows = [r for path in paths for r in read_rows(path) if _current(r)]
+    # A map measured in two files (a copy resumed by two processes) counts once: the last line of its key.
+    rows = list({_key(r): r for path in paths for r in read_rows(path) if _current(r)}.values())
     by: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
     value: dict[tuple[str, str, int, str, str], dict[str, Any]] = {}
     for r in rows:

@@ -242,7 +242,7 @@ def test_settings_are_checked_and_round_trip() -> None:
     d = Deconvolution(refine=3, max_incidence_deg=65.0)
     assert Deconvolution.from_dict(d.to_dict()) == d
     assert Deconvolution.from_dict({}) == Deconvolution()
-    with pytest.raises(ConfigError, match="unknown deconvolution setting.*refin"):
+    with pytest.raises(ConfigError, match=r"unknown deconvolution setting.*refin"):
         Deconvolution.from_dict({"refin": 1})
     with pytest.raises(ConfigError, match="refine must be a whole number"):
         Deconvolution(refine=-1)
