@@ -31,6 +31,9 @@ issue's target: in how many arena x position x sensor cells each candidate (``de
 ``dumb`` and ``constant`` with the interval over the seeds above zero (a cell of one seed claims nothing), and
 the issue's accuracy targets per arena.
 
+``deconv`` is the sonar deconvolved with local planes (:data:`DECONVOLVED`; ``tools/sonar_deconvolve.py``): its
+rows record the settings (``deconvolve``), and a row of other settings is measured again.
+
     python tools/compare_models.py --out models.jsonl [--seeds 5] [--resolution 0.02] [--step-factor 1]
         [--arenas yellow,orange,red] [--positions 1,2,3] [--variants dumb,default,spread,constant]
 """
@@ -56,6 +59,7 @@ from rescuemap.experiment.evaluate import truth_metrics
 from rescuemap.experiment.stats import mean_ci, paired
 from rescuemap.experiment.visibility import VISIBILITY_VERSION
 from rescuemap.experiment.work import make_truth, make_visibility, map_bounds, scan_position, seeded_scan
+from rescuemap.mapping.deconvolve import Deconvolution
 from rescuemap.mapping.fusion import Bayes, Carve, Dumb, Fusion, LogOdds
 from rescuemap.mapping.models import (
     DEFAULT_MODEL,
@@ -84,13 +88,19 @@ VARIANTS: dict[str, tuple[Fusion, str]] = {
     "carve": (Carve(cone_error_scale=0.25), "constant"),
     # The same with half the error: fewer walls carved by noise, thicker shells.
     "carve_half": (Carve(cone_error_scale=0.5), "constant"),
+    # The sonar deconvolved with local planes (session 10: tools/sonar_deconvolve.py): its valid readings fused
+    # as virtual line readings, log-odds with the default model (DECONVOLVED holds its settings).
+    "deconv": (LogOdds(), DEFAULT_MODEL),
 }
+#: The variants whose sonar is deconvolved (``build_map(..., deconvolve=...)``), with their settings; a row of
+#: one records them (``deconvolve``) and is stale when they differ.
+DECONVOLVED: dict[str, Deconvolution] = {"deconv": Deconvolution()}
 SENSORS = ("sonar", "ir", "both")
 #: The variants the default is compared with, cell by cell (the issue's target).
 RIVALS = ("dumb", "constant")
 #: The variants that may become the default, each checked against the rivals and the targets (a summary prints
 #: the checks of those its rows hold).
-CANDIDATES = ("default", "spread", "carve", "carve_half")
+CANDIDATES = ("default", "spread", "carve", "carve_half", "deconv")
 #: The issue's targets: the F1 (against the own mask) each sensor's maps must reach, and the false-free rate
 #: no map may exceed.
 F1_TARGET = {"ir": 0.95, "sonar": 0.85, "both": 0.90}
@@ -121,10 +131,14 @@ def built_with(fusion: Fusion, model: ModelLike) -> dict[str, Any]:
     return {"model": models_to_json(resolve_model(model)), "fusion": fusion.to_dict()}
 
 
-def stale(row: dict[str, Any], fusion: Fusion, model: ModelLike) -> str:
-    """How the map of ``row`` differs from one built now with ``fusion`` and ``model`` (a name or a model): its
-    sensor model's parameters or its fusion's, or ``""`` when it is the same map (module doc: a row without the
-    tables)."""
+def stale(row: dict[str, Any], fusion: Fusion, model: ModelLike, deconvolve: Deconvolution | None = None) -> str:
+    """How the map of ``row`` differs from one built now with ``fusion`` and ``model`` (a name or a model) and the
+    sonar deconvolved with ``deconvolve`` (None: not): its sensor model's parameters, its fusion's or its
+    deconvolution's, or ``""`` when it is the same map (module doc: a row without the tables)."""
+    was_deconvolved = row.get("deconvolve")
+    now_deconvolved = None if deconvolve is None else deconvolve.to_dict()
+    if was_deconvolved != now_deconvolved:
+        return f"deconvolution: {_changed(was_deconvolved or {}, now_deconvolved or {})}"
     want = built_with(fusion, model)
     try:
         was = models_to_json(
@@ -145,7 +159,8 @@ def stale(row: dict[str, Any], fusion: Fusion, model: ModelLike) -> str:
 def _current(row: dict[str, Any]) -> bool:
     """Whether a row is of its variant as defined now (``default`` follows the shipped model, every parameter:
     rows of an older default are neither skipped nor summarised)."""
-    return row["variant"] in VARIANTS and not stale(row, *VARIANTS[row["variant"]])
+    v = row["variant"]
+    return v in VARIANTS and not stale(row, *VARIANTS[v], DECONVOLVED.get(v))
 
 
 def _read(out: Path) -> list[dict[str, Any]]:
@@ -210,7 +225,7 @@ def current_cells(
     for r in done:
         if r["variant"] not in variants:  # a variant this tool no longer has: neither skipped nor measured
             continue
-        why = stale(r, *variants[r["variant"]])
+        why = stale(r, *variants[r["variant"]], DECONVOLVED.get(r["variant"]))
         if why:
             again.append((r, why))
         else:
@@ -231,19 +246,22 @@ def raster_config(arena: str, *, step_factor: float, resolution_m: float, seeds:
 
 
 def judge(cfg: ExperimentConfig, seeded: Any, sensor: str, fusion: Fusion, model: Any, *, truth: Any, vis: Any,
-          bounds: Any) -> dict[str, Any]:  # fmt: skip
-    """One map of ``sensor`` built from the seeded scan with ``fusion`` and ``model`` (a name or a model), judged at
-    its preset's threshold against ``truth`` and the visibility ``vis``: a row's figures."""
+          bounds: Any, deconvolve: Deconvolution | None = None) -> dict[str, Any]:  # fmt: skip
+    """One map of ``sensor`` built from the seeded scan with ``fusion`` and ``model`` (a name or a model), the sonar
+    deconvolved with ``deconvolve`` (None: not), judged at its preset's threshold against ``truth`` and the
+    visibility ``vis``: a row's figures."""
     name = model if isinstance(model, str) else model.name
-    m = raster_map(cfg, seeded, sensor, fusion, model, bounds=bounds)
+    m = raster_map(cfg, seeded, sensor, fusion, model, bounds=bounds, deconvolve=deconvolve)
     return judge_map(cfg, m, sensor, occupied_threshold(fusion.name, name), truth=truth, vis=vis)
 
 
 def raster_map(cfg: ExperimentConfig, seeded: Any, sensor: str, fusion: Fusion, model: Any, *, bounds: Any,
-               ideal: bool = False) -> Any:  # fmt: skip
-    """The map of ``sensor`` that :func:`judge` judges (``ideal``: of the scan's ideal readings, with E = 0)."""
+               ideal: bool = False, deconvolve: Deconvolution | None = None) -> Any:  # fmt: skip
+    """The map of ``sensor`` that :func:`judge` judges (``ideal``: of the scan's ideal readings, with E = 0;
+    ``deconvolve``: the sonar deconvolved with these settings)."""
     return build_map(seeded, sensor, ideal=ideal, fusion=fusion, specs=dict(cfg.specs),
-                     resolution_m=cfg.map.resolution_m, model=model, bounds_m=bounds)  # fmt: skip
+                     resolution_m=cfg.map.resolution_m, model=model, bounds_m=bounds,
+                     deconvolve=False if deconvolve is None else deconvolve)  # fmt: skip
 
 
 def judge_map(cfg: ExperimentConfig, m: Any, sensor: str, threshold: float, *, truth: Any, vis: Any) -> dict[str, Any]:
@@ -326,12 +344,14 @@ def run(out: Path, *, arenas: list[str], positions: list[str] | None, variants: 
                                 resolution_m=resolution_m):  # fmt: skip
             for seed, sensor, variant in cells:
                 fusion, model = VARIANTS[variant]
+                settings = DECONVOLVED.get(variant)
                 figures = judge(sc.cfg, sc.seeded(seed), sensor, fusion, model, truth=sc.truth, vis=sc.vis,
-                                bounds=sc.bounds)  # fmt: skip
+                                bounds=sc.bounds, deconvolve=settings)  # fmt: skip
                 row = {"arena": sc.arena, "position": sc.position, "seed": seed, "sensor": sensor,
                        "variant": variant, "sensor_model": model, "step_factor": step_factor,
                        "resolution_m": resolution_m, **figures,
-                       "heldout_for_learned": (sc.arena, sc.position) not in TRAINED}  # fmt: skip
+                       "heldout_for_learned": (sc.arena, sc.position) not in TRAINED,
+                       **({} if settings is None else {"deconvolve": settings.to_dict()})}  # fmt: skip
                 f.write(_line(row))
                 f.flush()
 

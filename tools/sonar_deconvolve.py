@@ -46,7 +46,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from compare_models import VARIANTS, judge_map, raster_map, scene_pairs, scenes, stale
+from compare_models import DECONVOLVED, VARIANTS, judge_map, raster_map, scene_pairs, scenes, stale
 from compare_models import _read as read_rows
 from sonar_ceiling import decompose
 
@@ -82,7 +82,7 @@ def _current(row: dict[str, Any]) -> bool:
     options are part of its key)."""
     if row["method"] in DECONV:
         return True
-    return row["method"] in VARIANTS and not stale(row, *VARIANTS[row["method"]])
+    return row["method"] in VARIANTS and not stale(row, *VARIANTS[row["method"]], DECONVOLVED.get(row["method"]))
 
 
 def deconvolved(sc: Any, seed: int, sensor: str, settings: Deconvolution, *, ideal: bool) -> tuple[Any, float]:
@@ -142,10 +142,13 @@ def run(out: Path, *, arenas: list[str], positions: list[str] | None, seeds: int
                     else:
                         fusion, model = VARIANTS[method]
                         c0 = time.process_time()
-                        m = raster_map(sc.cfg, sc.seeded(seed), sensor, fusion, model, bounds=sc.bounds)
+                        m = raster_map(sc.cfg, sc.seeded(seed), sensor, fusion, model, bounds=sc.bounds,
+                                       deconvolve=DECONVOLVED.get(method))  # fmt: skip
                         cpu = time.process_time() - c0
                         threshold = occupied_threshold(fusion.name, model)
                         extra = {"sensor_model": model}
+                        if method in DECONVOLVED:
+                            extra["deconvolve"] = DECONVOLVED[method].to_dict()
                     judged = judge_map(sc.cfg, m, sensor, threshold, truth=sc.truth, vis=sc.vis)
                     empty = np.empty(0, np.int64)  # no carving decomposition here: sonar_ceiling's
                     where = decompose(m, threshold, near_own, empty, sc.truth)

@@ -183,3 +183,18 @@ def test_a_resume_rewrites_a_cut_line_without_the_line_numbers(tool: ModuleType,
     out.write_text("".join(json.dumps(r) + "\n" for r in rows) + '{"arena": "yel')
     tool.run(out, arenas=["yellow"], positions=["1"], variants=["dumb"], seeds=1, resolution_m=0.02, step_factor=1.0)
     assert [json.loads(line) for line in out.read_text().splitlines()] == rows
+
+
+def test_a_deconvolved_row_records_its_settings_and_another_s_is_stale(tool: ModuleType) -> None:
+    from rescuemap.mapping.deconvolve import FIRST_ORDER
+
+    assert "deconv" in tool.CANDIDATES and tool.DECONVOLVED["deconv"] == tool.Deconvolution()
+    row = {**_row(tool, "deconv", 0, 0.8, "sonar"), "deconvolve": tool.Deconvolution().to_dict()}
+    assert tool._current(row)
+    older = {**row, "deconvolve": FIRST_ORDER.to_dict()}
+    assert tool.stale(older, *tool.VARIANTS["deconv"], tool.DECONVOLVED["deconv"]).startswith(
+        "deconvolution: refine 0 -> 5"
+    )
+    # A row of the same fusion and model without the deconvolution is another map (the default's).
+    assert not tool._current({**row, "deconvolve": None})
+    assert tool.stale(_row(tool, "default", 0, 0.8), *tool.VARIANTS["default"]) == ""
