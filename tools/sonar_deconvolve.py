@@ -165,7 +165,9 @@ def _label(row: dict[str, Any]) -> str:
     if row["method"] not in DECONV:
         return str(row["method"])
     base = Deconvolution().to_dict()
-    diff = {k: v for k, v in (row.get("deconvolve") or {}).items() if base.get(k) != v}
+    mine = row.get("deconvolve") or {}
+    # A setting the row lacks (measured before it existed) shows as null: that map was built without it.
+    diff = {k: mine.get(k) for k in sorted({*base, *mine}) if base.get(k) != mine.get(k)}
     return row["method"] + (f" {json.dumps(diff, sort_keys=True)}" if diff else "")
 
 

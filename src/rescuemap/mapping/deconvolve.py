@@ -246,6 +246,7 @@ def local_planes(
     max_neighbours: int = MAX_NEIGHBOURS,
     fit_offset: bool = False,
     refine: int = 0,
+    anchor_tol_m: float = 0.005,
 ) -> LocalPlanes:
     """The local plane behind each cone reading (module doc, step 1).
 
@@ -267,6 +268,8 @@ def local_planes(
             from the first-order plane: exact on ideal readings of a plane, whatever the half angle and the
             raster's step (the first-order gradient is off where the fit is one-sided, at a raster's border or
             beside the flat patch of a facing plane). 0: the first-order plane.
+        anchor_tol_m: with ``refine``, a refined plane that misses the reading's own echo by more than its error
+            and this keeps its normal but is moved to the echo (``D(w) = r_k``).
 
     Raises:
         ConfigError: ``spec`` is not a cone, or a limit is out of range.
@@ -316,6 +319,12 @@ def local_planes(
         psi = np.where(inside, 0.0, gamma - beta)
         touch = np.where(inside[:, None], normal, cb * u - sb * t0)
         tangent = np.where(inside[:, None], t0, sb * u + cb * t0)
+        # Where the refined plane misses the reading's own echo by more than its error (the neighbourhood is not
+        # one plane: a curve, a corner), its distance is a compromise and the echo is not: the plane keeps its
+        # orientation and is moved to the echo. Elsewhere it keeps the fitted distance, which averages the noise.
+        with np.errstate(invalid="ignore"):
+            off = np.abs(d / np.cos(psi) - r) > err + anchor_tol_m
+        d = np.where(off, r * np.cos(psi), d)
         r_axis = np.where(valid, d / np.cos(psi), np.nan)
         gn = r_axis * np.tan(psi)
         g = np.stack([np.einsum("ni,ni->n", t0, e1), np.einsum("ni,ni->n", t0, e2)], axis=1) * gn[:, None]
@@ -553,8 +562,9 @@ class Deconvolution:
     grazing_voxels * resolution / cos(incidence))``: the plane averages its neighbours' noise, so a fraction of the
     sonar's error E; but a ray grazing its plane crosses the surface's voxels some way before it reaches the
     surface, and its free part must end before them (else it calls the surface free). The defaults were chosen on
-    yellow 2, seed 0 (``tools/sonar_deconvolve.py``; README of the branch's report): refinement on, the errors as
-    above.
+    yellow 2 and yellow 3, seed 0 (``tools/sonar_deconvolve.py``): refinement on, a refined plane that misses its
+    own echo moved to it (``anchor_tol_m``; without, the compromise planes of curved or cornered neighbourhoods
+    cost yellow 3 a tenth of its F1), the errors as above.
 
     Raises:
         ConfigError: a setting is out of range (the message names it).
@@ -569,6 +579,7 @@ class Deconvolution:
     max_rays: int = MAX_RAYS
     error_scale: float = 0.5
     grazing_voxels: float = 1.0
+    anchor_tol_m: float = 0.005
 
     def __post_init__(self) -> None:
         for name in ("refine", "max_neighbours", "max_rays"):
@@ -581,6 +592,7 @@ class Deconvolution:
         check_positive("deconvolution origin_tol_m", self.origin_tol_m)
         check_range("deconvolution error_scale", self.error_scale, 0.0, 10.0)
         check_range("deconvolution grazing_voxels", self.grazing_voxels, 0.0, 10.0)
+        check_positive("deconvolution anchor_tol_m", self.anchor_tol_m, allow_zero=True)
         if not isinstance(self.fit_offset, bool):
             raise ConfigError(f"deconvolution fit_offset must be true or false, got {self.fit_offset!r}")
 
@@ -610,6 +622,7 @@ class Deconvolution:
             origins, axes, ranges, spec, radius_rad=self.radius_half_angles * spec.half_angle_rad,
             origin_tol_m=self.origin_tol_m, max_incidence_rad=math.radians(self.max_incidence_deg),
             max_neighbours=self.max_neighbours, fit_offset=self.fit_offset, refine=self.refine,
+            anchor_tol_m=self.anchor_tol_m,
         )  # fmt: skip
         return virtual_rays(origins, axes, ranges, spec, resolution_m, planes=planes, max_rays=self.max_rays)
 
