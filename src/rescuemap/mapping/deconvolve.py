@@ -311,10 +311,10 @@ def local_planes(
         # The touch point, incidence and gradient of the refined plane: w is the cone's direction nearest n.
         cos_g = np.clip(np.einsum("ni,ni->n", normal, u), -1.0, 1.0)
         gamma = np.arccos(cos_g)
-        off = normal - cos_g[:, None] * u
-        off_n = np.linalg.norm(off, axis=1)
+        side = normal - cos_g[:, None] * u
+        side_n = np.linalg.norm(side, axis=1)
         inside = gamma <= beta
-        away = np.where((off_n > 1e-12)[:, None], -off / np.where(off_n > 1e-12, off_n, 1.0)[:, None], tangent)
+        away = np.where((side_n > 1e-12)[:, None], -side / np.where(side_n > 1e-12, side_n, 1.0)[:, None], tangent)
         t0 = np.where(inside[:, None], t0, away)
         psi = np.where(inside, 0.0, gamma - beta)
         touch = np.where(inside[:, None], normal, cb * u - sb * t0)
@@ -323,8 +323,8 @@ def local_planes(
         # one plane: a curve, a corner), its distance is a compromise and the echo is not: the plane keeps its
         # orientation and is moved to the echo. Elsewhere it keeps the fitted distance, which averages the noise.
         with np.errstate(invalid="ignore"):
-            off = np.abs(d / np.cos(psi) - r) > err + anchor_tol_m
-        d = np.where(off, r * np.cos(psi), d)
+            misses = np.abs(d / np.cos(psi) - r) > err + anchor_tol_m
+        d = np.where(misses, r * np.cos(psi), d)
         r_axis = np.where(valid, d / np.cos(psi), np.nan)
         gn = r_axis * np.tan(psi)
         g = np.stack([np.einsum("ni,ni->n", t0, e1), np.einsum("ni,ni->n", t0, e2)], axis=1) * gn[:, None]
