@@ -29,7 +29,8 @@ The virtual rays are fused as line readings with the sonar's error curve (:func:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, fields, replace
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -40,6 +41,8 @@ from rescuemap.errors import ArrayError, ConfigError
 from rescuemap.mapping.sensors import ReadingStatus, SensorSpec, classify_readings, region_band
 
 __all__ = [
+    "FIRST_ORDER",
+    "Deconvolution",
     "LocalPlanes",
     "VirtualRays",
     "echo_band",
@@ -243,6 +246,7 @@ def local_planes(
     max_neighbours: int = MAX_NEIGHBOURS,
     fit_offset: bool = False,
     refine: int = 0,
+    anchor_tol_m: float = 0.005,
 ) -> LocalPlanes:
     """The local plane behind each cone reading (module doc, step 1).
 
@@ -264,6 +268,8 @@ def local_planes(
             from the first-order plane: exact on ideal readings of a plane, whatever the half angle and the
             raster's step (the first-order gradient is off where the fit is one-sided, at a raster's border or
             beside the flat patch of a facing plane). 0: the first-order plane.
+        anchor_tol_m: with ``refine``, a refined plane that misses the reading's own echo by more than its error
+            and this keeps its normal but is moved to the echo (``D(w) = r_k``).
 
     Raises:
         ConfigError: ``spec`` is not a cone, or a limit is out of range.
@@ -305,14 +311,20 @@ def local_planes(
         # The touch point, incidence and gradient of the refined plane: w is the cone's direction nearest n.
         cos_g = np.clip(np.einsum("ni,ni->n", normal, u), -1.0, 1.0)
         gamma = np.arccos(cos_g)
-        off = normal - cos_g[:, None] * u
-        off_n = np.linalg.norm(off, axis=1)
+        side = normal - cos_g[:, None] * u
+        side_n = np.linalg.norm(side, axis=1)
         inside = gamma <= beta
-        away = np.where((off_n > 1e-12)[:, None], -off / np.where(off_n > 1e-12, off_n, 1.0)[:, None], tangent)
+        away = np.where((side_n > 1e-12)[:, None], -side / np.where(side_n > 1e-12, side_n, 1.0)[:, None], tangent)
         t0 = np.where(inside[:, None], t0, away)
         psi = np.where(inside, 0.0, gamma - beta)
         touch = np.where(inside[:, None], normal, cb * u - sb * t0)
         tangent = np.where(inside[:, None], t0, sb * u + cb * t0)
+        # Where the refined plane misses the reading's own echo by more than its error (the neighbourhood is not
+        # one plane: a curve, a corner), its distance is a compromise and the echo is not: the plane keeps its
+        # orientation and is moved to the echo. Elsewhere it keeps the fitted distance, which averages the noise.
+        with np.errstate(invalid="ignore"):
+            misses = np.abs(d / np.cos(psi) - r) > err + anchor_tol_m
+        d = np.where(misses, r * np.cos(psi), d)
         r_axis = np.where(valid, d / np.cos(psi), np.nan)
         gn = r_axis * np.tan(psi)
         g = np.stack([np.einsum("ni,ni->n", t0, e1), np.einsum("ni,ni->n", t0, e2)], axis=1) * gn[:, None]
@@ -412,6 +424,12 @@ class VirtualRays:
 
     def __len__(self) -> int:
         return int(self.ranges_m.size)
+
+    @property
+    def cos_incidence(self) -> _F64:
+        """(m,) the cosine of each ray's incidence on its plane (``n . v``, > 0)."""
+        out: _F64 = np.einsum("mi,mi->m", self.directions, self.planes.normal[self.source])
+        return out
 
     @property
     def hits(self) -> _F64:
@@ -533,3 +551,87 @@ def _carved(o: _F64, u: _F64, r: _F64, spec: SensorSpec, nb: _I64, src: _I64, pt
         inside = np.einsum("mki,mki->mk", q, u[j]) >= d * cos_beta
         out[s] = np.any(has & inside & (d < reach[j]), axis=1)
     return out
+
+
+@dataclass(frozen=True)
+class Deconvolution:
+    """How a sonar map is deconvolved (:func:`~rescuemap.agent.build.build_map`'s ``deconvolve``): the planes' fit
+    (:func:`local_planes`), the virtual rays (:func:`virtual_rays`) and the error each ray is fused with.
+
+    A virtual ray is fused as a line reading whose Region I half width is ``max(error_scale * E(D),
+    grazing_voxels * resolution / cos(incidence))``: the plane averages its neighbours' noise, so a fraction of the
+    sonar's error E; but a ray grazing its plane crosses the surface's voxels some way before it reaches the
+    surface, and its free part must end before them (else it calls the surface free). The defaults were chosen on
+    yellow 2 and yellow 3, seed 0 (``tools/sonar_deconvolve.py``): refinement on, a refined plane that misses its
+    own echo moved to it (``anchor_tol_m``; without, the compromise planes of curved or cornered neighbourhoods
+    cost yellow 3 a tenth of its F1), the errors as above.
+
+    Raises:
+        ConfigError: a setting is out of range (the message names it).
+    """
+
+    refine: int = 5
+    max_incidence_deg: float = math.degrees(MAX_INCIDENCE_RAD)
+    radius_half_angles: float = RADIUS_HALF_ANGLES
+    origin_tol_m: float = 0.05
+    max_neighbours: int = MAX_NEIGHBOURS
+    fit_offset: bool = False
+    max_rays: int = MAX_RAYS
+    error_scale: float = 0.5
+    grazing_voxels: float = 1.0
+    anchor_tol_m: float = 0.005
+
+    def __post_init__(self) -> None:
+        for name in ("refine", "max_neighbours", "max_rays"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < (0 if name == "refine" else 1):
+                raise ConfigError(f"deconvolution {name} must be a whole number >= {0 if name == 'refine' else 1}, "
+                                  f"got {v!r}")  # fmt: skip
+        check_range("deconvolution max_incidence_deg", self.max_incidence_deg, 0.0, 89.0)
+        check_positive("deconvolution radius_half_angles", self.radius_half_angles)
+        check_positive("deconvolution origin_tol_m", self.origin_tol_m)
+        check_range("deconvolution error_scale", self.error_scale, 0.0, 10.0)
+        check_range("deconvolution grazing_voxels", self.grazing_voxels, 0.0, 10.0)
+        check_positive("deconvolution anchor_tol_m", self.anchor_tol_m, allow_zero=True)
+        if not isinstance(self.fit_offset, bool):
+            raise ConfigError(f"deconvolution fit_offset must be true or false, got {self.fit_offset!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        """Every setting, by name (what a row of a measurement records)."""
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, table: dict[str, Any]) -> Deconvolution:
+        """The settings of ``table`` (any subset of the fields; the rest default).
+
+        Raises:
+            ConfigError: a key is not a setting, or a value out of range.
+        """
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(table) - known)
+        if unknown:
+            raise ConfigError(
+                f"unknown deconvolution setting(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}"
+            )
+        return cls(**table)
+
+    def rays(self, origins: ArrayLike, axes: ArrayLike, ranges: ArrayLike, spec: SensorSpec,
+             resolution_m: float) -> VirtualRays:  # fmt: skip
+        """The virtual rays of cone readings (:func:`virtual_rays`) with these settings."""
+        planes = local_planes(
+            origins, axes, ranges, spec, radius_rad=self.radius_half_angles * spec.half_angle_rad,
+            origin_tol_m=self.origin_tol_m, max_incidence_rad=math.radians(self.max_incidence_deg),
+            max_neighbours=self.max_neighbours, fit_offset=self.fit_offset, refine=self.refine,
+            anchor_tol_m=self.anchor_tol_m,
+        )  # fmt: skip
+        return virtual_rays(origins, axes, ranges, spec, resolution_m, planes=planes, max_rays=self.max_rays)
+
+    def line_errors(self, rays: VirtualRays, spec: SensorSpec, resolution_m: float) -> _F64:
+        """(m,) metres: the Region I half width each virtual ray is fused with (class doc)."""
+        grazing = self.grazing_voxels * resolution_m / np.maximum(rays.cos_incidence, 0.2)
+        out: _F64 = np.maximum(self.error_scale * spec.error_at(rays.ranges_m), grazing)
+        return out
+
+
+#: The lead's first-order method as derived (session 10's first run): no refinement, the sonar's whole error.
+FIRST_ORDER = Deconvolution(refine=0, error_scale=1.0, grazing_voxels=0.0)
