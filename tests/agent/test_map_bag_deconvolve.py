@@ -21,7 +21,7 @@ from rescuemap.cli import main
 from rescuemap.errors import ConfigError
 from rescuemap.geometry.frames import PtzGeometry, pose_to_transform, sensor2world
 from rescuemap.io.bags import read_bag, write_readings_bag
-from rescuemap.mapping.deconvolve import line_poses, line_spec, virtual_rays
+from rescuemap.mapping.deconvolve import FIRST_ORDER, Deconvolution, line_poses, line_spec
 from rescuemap.mapping.readings import ReadingBatch
 from rescuemap.mapping.sensors import IR, SONAR, ReadingStatus, SensorSpec, classify_readings
 from rescuemap.mapping.voxelmap import VoxelMap
@@ -63,14 +63,19 @@ def _readings(path: Path, topic: str, spec: SensorSpec) -> tuple[np.ndarray, np.
     return poses, s.range.astype(np.float64), s.stamp_ns
 
 
-def _expected(path: Path, method: str, order: str) -> tuple[VoxelMap, dict[str, int]]:
+def _expected(
+    path: Path, method: str, order: str, settings: Deconvolution | None = None
+) -> tuple[VoxelMap, dict[str, int]]:
     """The map the deconvolution should make, built by hand: each sonar echo with a fitted plane replaced by its
-    virtual rays, the rest (no-returns above all) as cones, then the IR (``order="topics"``), or every reading in
-    stamp order, a sonar's before the IR's of the same stamp (``"stamp"``); and the counts."""
+    virtual rays (with the errors of ``settings``), the rest (no-returns above all) as cones with the sonar's
+    curve, then the IR (``order="topics"``), or every reading in stamp order, a sonar's before the IR's of the
+    same stamp (``"stamp"``); and the counts."""
+    settings = settings or Deconvolution()
     cone, ir = recorded_spec(_SONAR), recorded_spec(IR)
     sp, sd, ss = _readings(path, "/sonar", _SONAR)
     ip, idist, istamp = _readings(path, "/ir", IR)
-    rays = virtual_rays(sp[:, :3, 3], sp[:, :3, 0], sd, cone, RES)
+    rays = settings.rays(sp[:, :3, 3], sp[:, :3, 0], sd, cone, RES)
+    ray_err = settings.line_errors(rays, cone, RES)
     valid = classify_readings(sd, cone) == ReadingStatus.VALID
     deconv = rays.planes.fitted & valid
     keep = deconv[rays.source]
@@ -89,8 +94,10 @@ def _expected(path: Path, method: str, order: str) -> tuple[VoxelMap, dict[str, 
     r = ray >= 0
     poses[r] = line_poses(rays.origins[ray[r]], rays.directions[ray[r]])
     dist[r] = rays.ranges_m[ray[r]]
+    err = np.full(dist.size, np.nan)  # the sensor's curve, for the cones and the IR
+    err[r] = ray_err[ray[r]]
     m = VoxelMap(RES, method, model="default")
-    m.insert_mixed(specs, which, poses, dist)
+    m.insert_mixed(specs, which, poses, dist, error_m=err)
     counts = {"echoes": int(valid.sum()), "deconvolved": int(deconv.sum()), "cones": int((valid & ~deconv).sum()),
               "no_return": int((~valid).sum()), "rays": int(keep.sum())}  # fmt: skip
     return m, counts
@@ -131,7 +138,8 @@ def test_the_orders_differ_and_the_option_changes_the_map(bag: Path) -> None:
 
 
 def test_the_rays_fit_the_room_better_than_the_cones(bag: Path) -> None:
-    """The reason for the option: the cones' arcs stand off the walls, the rays' hits lie on them."""
+    """The reason for the option: the cones' arcs stand off the walls, the rays' hits lie on them (the share of
+    the occupied voxels within the bag targets' 0.10 m of a face: 0.973 as cones, 0.993 deconvolved)."""
     surfaces = surface_points(BoxRoom())
     share = {}
     for deconvolve in (False, True):
@@ -139,8 +147,8 @@ def test_the_rays_fit_the_room_better_than_the_cones(bag: Path) -> None:
         map_bag(read_bag(bag), m, deconvolve=deconvolve)
         cloud = m.occupied(0.7)
         near, _ = cKDTree(surfaces).query(cloud)
-        share[deconvolve] = float(np.mean(near <= 0.05))
-    assert share[True] > share[False]
+        share[deconvolve] = float(np.mean(near <= 0.10))
+    assert share[False] < 0.98 and share[True] > 0.99
 
 
 def test_deconvolve_without_a_sonar_topic_is_refused(bag: Path) -> None:
@@ -151,14 +159,19 @@ def test_deconvolve_without_a_sonar_topic_is_refused(bag: Path) -> None:
         map_bag(read_bag(bag), VoxelMap(RES), kinds={"/sonar": "line"}, deconvolve=True)
 
 
-@pytest.mark.parametrize(
-    ("options", "match"),
-    [({"error_pad_m": -0.01}, "error_pad_m"), ({"refne": 2}, "unknown deconvolve_options refne"),
-     ({"max_rays": 0}, "max_rays")],
-)  # fmt: skip
-def test_bad_deconvolve_options_are_named(bag: Path, options: dict[str, float], match: str) -> None:
-    with pytest.raises(ConfigError, match=match):
-        map_bag(read_bag(bag), VoxelMap(RES), deconvolve=True, deconvolve_options=options)
+def test_map_bag_takes_the_settings_of_a_deconvolution(bag: Path) -> None:
+    # The lead's first-order method (no refinement, the sonar's whole error): its own map, its settings reported.
+    expected, counts = _expected(bag, "logodds", "topics", FIRST_ORDER)
+    m = VoxelMap(RES, "logodds", model="default")
+    report = map_bag(read_bag(bag), m, deconvolve=FIRST_ORDER)
+    assert m == expected
+    d = report.to_dict()["deconvolve"]
+    assert d["settings"] == FIRST_ORDER.to_dict() and d["rays"] == counts["rays"]
+    default = VoxelMap(RES, "logodds", model="default")
+    assert map_bag(read_bag(bag), default, deconvolve=True).to_dict()["deconvolve"]["settings"] == (
+        Deconvolution().to_dict()
+    )
+    assert default != m
 
 
 def test_map_bag_deconvolve_on_the_command_line(bag: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

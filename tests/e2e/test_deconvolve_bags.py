@@ -39,7 +39,7 @@ def test_a_room_the_default_misses_meets_both_targets_deconvolved(folder: Path) 
     assert s0 < 0.95  # the default's miss (README's audit table: 0.949)
     s, c, _, summary = map_and_score(bag, folder, "--deconvolve")
     assert s >= 0.95 and c >= 0.90
-    assert (s, c) == pytest.approx((0.986, 1.000), abs=0.002)  # measured: audit_bags.py A --deconvolve
+    assert (s, c) == pytest.approx((0.992, 1.000), abs=0.002)  # measured: audit_bags.py A --deconvolve
     deconvolved, echoes, rays, cones = _counts(summary)
     assert echoes == bag.readings // 2 and deconvolved + cones == echoes and deconvolved >= 0.9 * echoes
     assert rays > 10 * deconvolved

@@ -32,8 +32,7 @@ each.
 
 from __future__ import annotations
 
-import inspect
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Any, Literal
 
@@ -45,7 +44,7 @@ from rescuemap.io.bags.decode import INFRARED
 from rescuemap.io.bags.read import BagContents, RangeStream
 from rescuemap.io.bags.tf import normalize_frame
 from rescuemap.mapping.beams import MAX_READING_VOXELS, beam_model, prepare_beams
-from rescuemap.mapping.deconvolve import line_poses, line_spec, local_planes, virtual_rays
+from rescuemap.mapping.deconvolve import Deconvolution, line_poses, line_spec
 from rescuemap.mapping.sensors import ReadingStatus, SensorSpec
 from rescuemap.mapping.voxelmap import InsertStats, VoxelMap
 
@@ -80,13 +79,6 @@ __all__ = [
 
 #: Readings fused per call when deconvolving: virtual rays are lines, cheap, and many.
 _CHUNK = 32_768
-#: The keywords of :func:`virtual_rays` and :func:`local_planes` a deconvolving map_bag passes on.
-_OPTIONS = frozenset(
-    name
-    for f in (virtual_rays, local_planes)
-    for name, par in inspect.signature(f).parameters.items()
-    if par.kind == par.KEYWORD_ONLY and name != "planes"
-)
 
 
 def _kind_of(contents: BagContents, kinds: dict[str, str | None], topic: str) -> str:
@@ -117,9 +109,11 @@ class DeconvolveCounts:
 
 @dataclass
 class BagReport(MapBagReport):
-    """:class:`MapBagReport` and, when :func:`map_bag` deconvolved, what it did per sonar (``deconvolve``)."""
+    """:class:`MapBagReport` and, when :func:`map_bag` deconvolved, what it did per sonar (``deconvolve``) and with
+    which settings (``deconvolution``)."""
 
     deconvolve: list[DeconvolveCounts] | None = None
+    deconvolution: Deconvolution | None = None
 
     def to_dict(self) -> dict[str, Any]:
         out = super().to_dict()
@@ -127,6 +121,8 @@ class BagReport(MapBagReport):
             total = {k: sum(getattr(c, k) for c in self.deconvolve) for k in ("echoes", "deconvolved", "cones",
                                                                               "no_return", "rays")}  # fmt: skip
             out["deconvolve"] = total | {"sensors": [asdict(c) for c in self.deconvolve]}
+            if self.deconvolution is not None:
+                out["deconvolve"]["settings"] = self.deconvolution.to_dict()
         return out
 
 
@@ -135,18 +131,9 @@ class _Deconvolving:
     with a fitted local plane become their virtual rays, in the echo's place (module doc); the rest is fused as
     given. The stats it returns are of the readings offered (the mapper's accounting is per message)."""
 
-    def __init__(self, vmap: VoxelMap, options: Mapping[str, Any]) -> None:
+    def __init__(self, vmap: VoxelMap, settings: Deconvolution) -> None:
         self.vmap = vmap
-        opts = dict(options)
-        self.pad = float(opts.pop("error_pad_m", 0.0))
-        if not (np.isfinite(self.pad) and self.pad >= 0):
-            raise ConfigError(f"deconvolve_options['error_pad_m'] must be a finite number of metres >= 0, got "
-                              f"{self.pad}")  # fmt: skip
-        unknown = sorted(set(opts) - _OPTIONS)
-        if unknown:
-            raise ConfigError(f"unknown deconvolve_options {', '.join(unknown)} (known: error_pad_m, "
-                              f"{', '.join(sorted(_OPTIONS))})")  # fmt: skip
-        self.options = opts
+        self.settings = settings
         self.counts: dict[str, DeconvolveCounts] = {}
 
     def __call__(
@@ -172,15 +159,15 @@ class _Deconvolving:
         all_specs = list(specs)
         deconv = np.zeros(n, bool)
         counts = np.ones(n, np.int64)  # readings fused in each reading's place: its rays, or itself
-        src_parts, org_parts, dir_parts, rng_parts, which_parts = [], [], [], [], []
+        src_parts, org_parts, dir_parts, rng_parts, err_parts, which_parts = [], [], [], [], [], []
         for k, spec in enumerate(specs):
             if spec.kind != "cone":
                 continue
             sel = np.flatnonzero(sensor == k)
             if sel.size == 0:
                 continue
-            rays = virtual_rays(sensor2world[sel, :3, 3], sensor2world[sel, :3, 0], distances_m[sel], spec,
-                                vm.resolution_m, **self.options)  # fmt: skip
+            rays = self.settings.rays(sensor2world[sel, :3, 3], sensor2world[sel, :3, 0], distances_m[sel], spec,
+                                      vm.resolution_m)  # fmt: skip
             valid = status[sel] == ReadingStatus.VALID
             mine = rays.planes.fitted & valid
             keep = mine[rays.source]
@@ -192,6 +179,11 @@ class _Deconvolving:
             org_parts.append(rays.origins[keep])
             dir_parts.append(rays.directions[keep])
             rng_parts.append(rays.ranges_m[keep])
+            # The Deconvolution's errors, or an echo's own (from its variance) scaled as it scales the curve's.
+            own = err[sel][rays.source[keep]]
+            curve = self.settings.line_errors(rays, spec, vm.resolution_m)[keep]
+            grazing = self.settings.line_errors(rays, spec.ideal(), vm.resolution_m)[keep]
+            err_parts.append(np.where(np.isnan(own), curve, np.maximum(self.settings.error_scale * own, grazing)))
             which_parts.append(np.full(int(keep.sum()), len(all_specs) - 1))
             c = self.counts.setdefault(spec.name, DeconvolveCounts(spec.name))
             c.echoes += int(valid.sum())
@@ -208,19 +200,10 @@ class _Deconvolving:
         src = src[order]
         origins, dirs = np.concatenate(org_parts)[order], np.concatenate(dir_parts)[order]
         ranges, line_which = np.concatenate(rng_parts)[order], np.concatenate(which_parts)[order]
+        ray_err = np.concatenate(err_parts)[order]
         at = np.repeat(np.arange(n), counts)  # the reading each fused one stands for
         is_ray = deconv[at]
         ray_at = np.cumsum(is_ray) - 1  # the ray of each fused one that is a ray
-        # The echo's own error (from its variance) carries to its rays; NaN keeps the sonar's curve, which a pad
-        # (build_map's error_pad_m) widens as it does there.
-        ray_err = err[src]
-        if self.pad:
-            curve = np.empty(src.size)
-            cone_of = sensor[src]
-            for k in np.unique(cone_of).tolist():
-                sel = cone_of == k
-                curve[sel] = specs[k].error_at(ranges[sel])
-            ray_err = np.where(np.isnan(ray_err), curve, ray_err) + self.pad
         names = tuple(InsertStats().by_status)  # the map's status names, in code order
         tally = np.bincount(status, minlength=len(names)).tolist()
         stats = InsertStats(readings=n, by_status=dict(zip(names, tally, strict=True)))
@@ -264,8 +247,7 @@ def map_bag(
     max_range_m: float = MAX_RANGE_M,
     max_error_m: float = MAX_ERROR_M,
     max_reading_voxels: int = MAX_READING_VOXELS,
-    deconvolve: bool = False,
-    deconvolve_options: Mapping[str, Any] | None = None,
+    deconvolve: bool | Deconvolution = False,
 ) -> BagReport:
     """Fuse the Range readings of ``contents`` into ``vmap``; returns the report of what was used and skipped.
 
@@ -282,10 +264,10 @@ def map_bag(
     ``max_reading_voxels`` as ``too_large`` (:meth:`~rescuemap.mapping.voxelmap.VoxelMap.insert_readings`);
     the report names the limits.
 
-    ``deconvolve``: the sonars' echoes with a fitted local plane are fused as their virtual line readings
-    (module doc; ``deconvolve_options``: :func:`~rescuemap.mapping.deconvolve.virtual_rays`' keywords and
-    ``error_pad_m``, metres added to the rays' error, as :func:`~rescuemap.agent.build.build_map`'s); the
-    report's ``deconvolve`` counts them per sonar.
+    ``deconvolve`` (True: the default :class:`~rescuemap.mapping.deconvolve.Deconvolution`, or one, as
+    :func:`~rescuemap.agent.build.build_map`'s): the sonars' echoes with a fitted local plane are fused as their
+    virtual line readings with the settings' errors (module doc); the report's ``deconvolve`` counts them per
+    sonar.
 
     Raises:
         BagError: a sensor frame has no transform chain to the fixed frame (naming the missing frames, listing
@@ -294,11 +276,11 @@ def map_bag(
             is a root only because every transform to its parent was refused (naming them by reason).
         ConfigError: a ``variance_sigmas`` that is not a finite number >= 0, an unknown ``order``, a
             ``max_range_m`` or ``max_error_m`` that is not a finite number > 0, or a ``max_reading_voxels`` that is
-            not an integer >= 1; ``deconvolve`` with no cone topic, or ``deconvolve_options`` that
-            :func:`~rescuemap.mapping.deconvolve.virtual_rays` refuses.
+            not an integer >= 1; ``deconvolve`` with no cone topic.
     """
     kinds = dict(kinds or {})
-    deconvolving = _Deconvolving(vmap, deconvolve_options or {}) if deconvolve else None
+    settings = Deconvolution() if deconvolve is True else deconvolve or None
+    deconvolving = _Deconvolving(vmap, settings) if settings is not None else None
     if deconvolving is not None and not any(_kind_of(contents, kinds, t) == "cone" for t in contents.ranges):
         listed = ", ".join(sorted(contents.ranges)) or "none"
         raise ConfigError(f"deconvolve needs a sonar (cone) topic, and every Range topic of the bag is an IR line "
@@ -334,7 +316,7 @@ def map_bag(
     done = {f.name: getattr(report, f.name) for f in fields(report)} | {"bag": contents.path.name,
                                                                          "storage": contents.storage}  # fmt: skip
     counts = None if deconvolving is None else [deconvolving.counts[k] for k in sorted(deconvolving.counts)]
-    return BagReport(**done, deconvolve=counts)
+    return BagReport(**done, deconvolve=counts, deconvolution=settings)
 
 
 def recorded_spec(spec: SensorSpec, error_fraction: float = ERROR_FRACTION) -> SensorSpec:
