@@ -40,7 +40,7 @@ def bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
     angles = raster_angles(math.radians(2.5), ptz)
     base = pose_to_transform(1.0, 1.2, 0.0, yaw=0.3)
     n = len(angles)
-    stamps = T0_S + 0.05 * np.arange(1, n + 1)
+    stamps = T0_S + 0.05 * np.arange(1, n + 1, dtype=np.float64)
     batches = []
     for spec in (_SONAR, IR):
         poses = sensor2world(base, angles[:, 0], angles[:, 1], spec.mount_xyz_m, ptz)
@@ -127,7 +127,7 @@ def test_the_orders_differ_and_the_option_changes_the_map(bag: Path) -> None:
     for order in ("topics", "stamp"):
         for deconvolve in (False, True):
             maps[order, deconvolve] = m = VoxelMap(RES, "dumb", model="default")
-            report = map_bag(read_bag(bag), m, order=order, deconvolve=deconvolve)  # type: ignore[arg-type]
+            report = map_bag(read_bag(bag), m, order=order, deconvolve=deconvolve)
             assert (report.to_dict().get("deconvolve") is None) is not deconvolve
     assert maps["topics", True] != maps["topics", False]
     assert maps["stamp", True] != maps["topics", True]
