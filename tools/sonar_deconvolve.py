@@ -168,7 +168,7 @@ def _label(row: dict[str, Any]) -> str:
     mine = row.get("deconvolve") or {}
     # A setting the row lacks (measured before it existed) shows as null: that map was built without it.
     diff = {k: mine.get(k) for k in sorted({*base, *mine}) if base.get(k) != mine.get(k)}
-    return row["method"] + (f" {json.dumps(diff, sort_keys=True)}" if diff else "")
+    return str(row["method"]) + (f" {json.dumps(diff, sort_keys=True)}" if diff else "")
 
 
 def _diff(p: Any, digits: int = 3) -> str:
