@@ -207,7 +207,12 @@ def test_neighbours_are_within_the_angle_and_the_origin_tolerance() -> None:
 
 def test_the_echo_band_is_the_own_masks() -> None:
     r = np.array([0.3, 1.0, 2.5, 4.9])
-    assert np.array_equal(echo_band(SONAR, r, RES), mask_band(SONAR, r, RES))
+    assert mask_band is echo_band  # one band for the masks and the rays (mapping.sensors.echo_band)
+    # A 5 deg cone at 2 m, 0.02 m voxels: E(2) = 0.02, half a voxel (a cone's voxels by their centres) and the
+    # voxel's half diagonal; a line the same without the half voxel.
+    assert echo_band(SONAR, np.array([2.0]), 0.02)[0] == pytest.approx(0.02 + 0.01 + 0.02 * np.sqrt(3) / 2)
+    assert echo_band(IR, np.array([2.0]), 0.02)[0] == pytest.approx(0.02 + 0.02 * np.sqrt(3) / 2)
+    assert np.all(np.diff(echo_band(SONAR, r, RES)) > 0)
 
 
 def test_line_poses_are_rigid_and_look_along_the_rays() -> None:

@@ -24,7 +24,6 @@ it is judged on what its own rays could see, which is what a per-sensor target a
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import mujoco
@@ -39,7 +38,7 @@ from rescuemap.experiment.visibility import Visibility
 from rescuemap.geometry.grid import indices_of, pack_keys, union_keys, unique_keys, unpack_keys
 from rescuemap.mapping.fusion import Dumb
 from rescuemap.mapping.readings import ReadingBatch
-from rescuemap.mapping.sensors import SensorSpec, region_band
+from rescuemap.mapping.sensors import SensorSpec, echo_band
 from rescuemap.mapping.voxelmap import VoxelMap
 from rescuemap.sim import MujocoBackend
 from rescuemap.sim.rangefinders import cone_directions, ray_geomgroup
@@ -140,19 +139,6 @@ def _hit_keys(rays: SweepRays, resolution_m: float) -> _I64:
     d = rays.distance_m[hit, None] + resolution_m / 20
     pts = rays.origins[hit] + rays.directions[hit] * d
     return pack_keys(indices_of(pts, resolution_m))
-
-
-def echo_band(spec: SensorSpec, reading_m: NDArray[np.float64], resolution_m: float) -> NDArray[np.float64]:
-    """(n,) metres: how far beyond an ideal reading ``reading_m`` (n,) a ray's hit may lie and still be one its
-    first echo could have come from: Region I's half width on the grid (``region_band``: E(A), plus half a
-    voxel for a cone, whose voxels are taken by their centres) plus the half diagonal of a voxel, the farthest a
-    hit point lies from its voxel's centre. A hit within it lies in a voxel whose centre the reading's Region I
-    may hold; one beyond it does not, whichever voxel of the shell a model marks."""
-    cone = spec.kind == "cone"
-    band: NDArray[np.float64] = region_band(spec.error_at(reading_m), resolution_m, cone) + (
-        math.sqrt(3.0) / 2 * resolution_m
-    )
-    return band
 
 
 def first_echoes(rays: SweepRays, spec: SensorSpec, resolution_m: float) -> SweepRays:

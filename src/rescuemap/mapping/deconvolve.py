@@ -38,7 +38,7 @@ from scipy.spatial import cKDTree
 
 from rescuemap.checks import check_array, check_positive, check_range
 from rescuemap.errors import ArrayError, ConfigError
-from rescuemap.mapping.sensors import ReadingStatus, SensorSpec, classify_readings, region_band
+from rescuemap.mapping.sensors import ReadingStatus, SensorSpec, classify_readings, echo_band
 
 __all__ = [
     "FIRST_ORDER",
@@ -69,15 +69,6 @@ MAX_NEIGHBOURS = 32
 MAX_RAYS = 400
 #: Virtual rays whose carving is checked in one vectorised block (bounds the (rays, neighbours, 3) temporaries).
 _CHUNK = 32_768
-
-
-def echo_band(spec: SensorSpec, reading_m: ArrayLike, resolution_m: float) -> _F64:
-    """(n,) metres: how far beyond a reading ``reading_m`` (n,) a surface may lie and still be one its first echo
-    could have come from: Region I's half width on the grid (:func:`~rescuemap.mapping.sensors.region_band`) plus a
-    voxel's half diagonal. It is the band of the experiment's own masks (``experiment.visible.echo_band``)."""
-    r = np.asarray(reading_m, np.float64)
-    band: _F64 = region_band(spec.error_at(r), resolution_m, spec.kind == "cone") + math.sqrt(3.0) / 2 * resolution_m
-    return band
 
 
 def tangent_basis(axes: ArrayLike) -> tuple[_F64, _F64]:

@@ -5,6 +5,7 @@ Values marked *thesis* come from thesis Table 10; values marked *project default
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 from enum import IntEnum
 from typing import Literal
@@ -15,7 +16,7 @@ from numpy.typing import ArrayLike, NDArray
 from rescuemap.checks import check_choice, check_finite, check_positive, check_range
 from rescuemap.errors import ConfigError
 
-__all__ = ["IR", "SONAR", "ReadingStatus", "SensorSpec", "classify_readings", "region_band"]
+__all__ = ["IR", "SONAR", "ReadingStatus", "SensorSpec", "classify_readings", "echo_band", "region_band"]
 
 
 class ReadingStatus(IntEnum):
@@ -155,3 +156,18 @@ def region_band(error_m: ArrayLike, resolution_m: float, cone: ArrayLike) -> NDA
         float64 array of the broadcast shape. A no-return has no band (its caller gives it 0: it is all Region II).
     """
     return np.asarray(np.asarray(error_m, np.float64) + np.where(cone, 0.5 * resolution_m, 0.0), np.float64)
+
+
+def echo_band(spec: SensorSpec, reading_m: ArrayLike, resolution_m: float) -> NDArray[np.float64]:
+    """(n,) metres: how far beyond a reading ``reading_m`` (n,) a surface may lie and still be one its first echo
+    could have come from: Region I's half width on the grid (:func:`region_band`: E(A), plus half a voxel for a
+    cone, whose voxels are taken by their centres) plus a voxel's half diagonal, the farthest a hit point lies
+    from its voxel's centre. A hit within it lies in a voxel whose centre the reading's Region I may hold; one
+    beyond it does not, whichever voxel of the shell a model marks. The band of the experiment's own masks
+    (:func:`rescuemap.experiment.visible.first_echoes`) and of the deconvolution's virtual rays
+    (:mod:`rescuemap.mapping.deconvolve`)."""
+    r = np.asarray(reading_m, np.float64)
+    band: NDArray[np.float64] = region_band(spec.error_at(r), resolution_m, spec.kind == "cone") + (
+        math.sqrt(3.0) / 2 * resolution_m
+    )
+    return band
