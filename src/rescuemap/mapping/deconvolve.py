@@ -472,7 +472,10 @@ def virtual_rays(
         :class:`VirtualRays`, ``source`` ascending (a cone's rays together, cones in reading order).
 
     Raises:
-        ConfigError, ArrayError: as :func:`local_planes`; ``resolution_m`` or ``max_rays`` out of range.
+        ConfigError: a sensor that is not a cone (as :func:`local_planes`), or ``resolution_m`` or ``max_rays``
+            out of range.
+        ArrayError: origins or axes of another shape than the ranges, axes that are not unit vectors, or
+            ``planes`` of another number of readings.
     """
     o, u, r = _checked(origins, axes, ranges, spec)
     res = check_positive("resolution_m", resolution_m)
