@@ -32,7 +32,9 @@ Discretisation (project choices, documented because the thesis is silent):
   the voxel above the face on that axis, which the walk leaves at ``t = A`` going down an axis (``t1 = A``, so
   Region II by the rule) and never enters going up it (the walk ends at ``A + E = A``); at an edge or corner
   the walk may pass beside it. With ``E = 0`` the end point's voxel is the only Region I voxel, and these are
-  exactly the voxels OctoMap marks free (``computeRayKeys``) and occupied (the end point's voxel).
+  exactly the voxels OctoMap marks free (``computeRayKeys``) and occupied (the end point's voxel). The spread
+  model's ``line_band_share`` ``s`` narrows Region I to ``|r - A| <= s E`` with Region II where it was
+  (``t1 <= A - E``): the voxels crossed between the two are not listed.
 * A **no-return** reading (``+Inf`` or exactly the max range) carves free space only: every voxel up to ``R`` is
   Region II, with P(occupied) capped at 0.5. (Murphy's Region II gives P_occ = 1 - mean(terms), which exceeds 0.5
   near the range and beam edges; for a reading that saw something we keep the book's formula, for a no-return,
@@ -206,6 +208,14 @@ def _spread(
 
 
 @kernel(inline="always")
+def _line_band(code: int, prm: tuple[float, ...], tol: float) -> float:
+    """The half width of a line's Region I under model ``code``: the spread model's ``line_band_share`` of the
+    band ``tol`` (:class:`~rescuemap.mapping.models.Spread`), the whole band for the others. Region II still ends
+    at ``A - tol``: between the two a line's voxels are left untouched."""
+    return tol * prm[3] if code == SPREAD else tol
+
+
+@kernel(inline="always")
 def _voxel_value(
     code: int,
     prm: tuple[float, ...],
@@ -279,8 +289,10 @@ def _occupancy_array(
     inv_range = 1.0 / max_range
     inv_beta = 1.0 / beta if beta > 0.0 else 0.0
     prm = _row(params, 0)
+    occ = tol if beta > 0.0 else _line_band(code, prm, tol)
     for i in range(n):
-        if (beta > 0.0 and abs(alpha[i]) > beta) or r[i] > reading + tol:
+        # Beyond the beam, past Region I, or (a line's thinner Region I) between Region II and Region I.
+        if (beta > 0.0 and abs(alpha[i]) > beta) or r[i] > reading + occ or reading - tol <= r[i] < reading - occ:
             p[i] = math.nan
             region[i] = 3
         else:
@@ -746,7 +758,8 @@ def line_kernel(
     count, or ``-bound`` when the buffers are too small.
     """
     inv_r = 1.0 / max_range
-    length = max_range if math.isinf(reading) else min(reading + tol, reach)  # clipped as a cone is
+    occ = _line_band(code, prm, tol)
+    length = max_range if math.isinf(reading) else min(reading + occ, reach)  # clipped as a cone is
     bound = 3 * (int(length / res) + 2)
     if bound > out_keys.size:
         return -bound
@@ -776,18 +789,21 @@ def line_kernel(
             reg = 1
         elif t1 <= reading - tol:
             reg = 2
-        elif tol > 0.0 and t0 <= reading + tol:
+        elif occ > 0.0 and t0 <= reading + occ and t1 > reading - occ:
             reg = 1
+        elif t1 <= reading - occ:  # a thinner Region I: the gap between it and Region II is not touched
+            reg = 3
         else:  # with E = 0 a voxel the walk reaches past the end point's is beyond it: Region III
             break
         if reg == 2:
             r = 0.5 * (t0 + min(t1, length))
         else:
-            r = min(max(0.5 * (t0 + t1), reading - tol), reading + tol)
-        out_keys[n] = key
-        out_p[n] = _voxel_value(code, prm, r, 0.0, reading, tol, reg, max_range, inv_r, 0.0, 0.0, mode, binary)
-        out_region[n] = reg
-        n += 1
+            r = min(max(0.5 * (t0 + t1), reading - occ), reading + occ)
+        if reg != 3:
+            out_keys[n] = key
+            out_p[n] = _voxel_value(code, prm, r, 0.0, reading, tol, reg, max_range, inv_r, 0.0, 0.0, mode, binary)
+            out_region[n] = reg
+            n += 1
         if t1 >= length:
             break
         # OctoMap's tie rule for the axis to step along.

@@ -45,7 +45,12 @@ The models:
   model's ``(beta - alpha)/beta`` there (the default of session 7). A line (``beta = 0``, ``n = 1``) is the
   bounded model's, and a narrow beam close by (``n`` near 1) nearly so in Region I. The form is the project's; the idea
   that one echo's occupied evidence is shared by the arc, not given whole to each of its cells, goes back to
-  Moravec and Elfes (ICRA 1985, cited above), here kept to a per-voxel formula.
+  Moravec and Elfes (ICRA 1985, cited above), here kept to a per-voxel formula. ``line_band_share`` ``s`` in
+  [0, 1] keeps a line's Region I to ``|r - A| <= s band`` and leaves the rest of its band untouched (Region II
+  still ends at ``A - band``): a line's band is its reading's error ``E``, 2-5 voxels thick at 2-5 m at 0.02 m,
+  over which readings already scatter, and under log-odds every band voxel no other ray carves (behind the
+  surface above all) ends occupied; ``s = 0`` keeps the end point's voxel alone, as OctoMap and the dumb method
+  do (``tools/ir_precision.py``). At 1, the default, the model is the one before the parameter.
 
 Every model has ``no_return_weight`` ``w`` in [0, 1]: how strongly a no-return reading (REP 117 ``+Inf`` or the
 max range: a specular miss as much as empty space) carves free space. Its Region II value ``p`` is first capped
@@ -279,10 +284,12 @@ class Spread(SensorModel):
     the bounded model's angular fall-off (true) or takes the axis's angular term 1 at every angle (false, the
     default: at the experiment's raster its sonar and fused F1 are 0.02 higher, the IR the same, and it meets
     both bag targets on the same bags; the README's "Region II without the angular fall-off (session 8)").
+    ``line_band_share``: the share of a line's band that is Region I, the rest of the band untouched (module doc;
+    1, the whole band, unless given).
 
     Raises:
         ConfigError: a parameter is out of range (``max_occupied`` in (0, 1], ``footprint_m`` a finite number > 0,
-            ``free_falloff`` a bool).
+            ``free_falloff`` a bool, ``line_band_share`` in [0, 1]).
     """
 
     name: ClassVar[str] = "spread"
@@ -292,6 +299,7 @@ class Spread(SensorModel):
     max_occupied: float = 0.98
     footprint_m: float = 0.2
     free_falloff: bool = False
+    line_band_share: float = 1.0
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -308,9 +316,20 @@ class Spread(SensorModel):
             raise ConfigError(
                 f"sensor model {self.name!r}: free_falloff must be true or false, got {self.free_falloff!r}"
             )
+        object.__setattr__(
+            self, "line_band_share", _probability(self.name, "line_band_share", self.line_band_share, 0.0, 1.0)
+        )
 
     def _slots(self) -> tuple[float, ...]:
-        return (self.max_occupied, self.footprint_m, 1.0 if self.free_falloff else 0.0)
+        return (self.max_occupied, self.footprint_m, 1.0 if self.free_falloff else 0.0, self.line_band_share)
+
+    def to_dict(self) -> dict[str, Any]:
+        table = super().to_dict()
+        # At 1 (the whole band) the model is the one written before the parameter existed: its tables, and the
+        # map files and records that carry them, stay byte for byte what they were.
+        if table["line_band_share"] == 1.0:
+            del table["line_band_share"]
+        return table
 
 
 _CLASSES: dict[str, type[SensorModel]] = {c.name: c for c in (Murphy, Bounded, Constant, Elfes, Learned, Spread)}
