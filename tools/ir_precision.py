@@ -1,0 +1,235 @@
+"""Issue 15, session 10: why the default's IR maps lose to the dumb method's in F1 against the IR's own mask, and
+the spread model's ``line_band_share`` that closes the gap, measured at the experiment's raster.
+
+A line's Region I is ``|r - A| <= E`` (E = 1 % of the reading: 2-5 voxels thick at 2-5 m at 0.02 m), while the
+dumb method takes E as 0 (one voxel a ray, the reading's own) and the own mask is one voxel a ray with a
+tolerance of one voxel. The readings scatter by up to E around the surface already (uniform noise), so under
+log-odds every voxel of the band that no other ray's free part reaches (those behind the surface above all)
+ends above the export threshold: a shell up to 2E thick. ``Spread(line_band_share=s)`` keeps Region I to
+``|r - A| <= s E`` and leaves the rest of the band untouched (Region II still ends at ``A - E``, so a thinner
+band carves no more than the whole one).
+
+The maps and their judgement are ``tools/compare_models.py``'s (the same scans, noise seeds, masks, thresholds
+and row keys, through its functions): each variant is a fusion and a model object, ``band_S`` the default model
+with ``line_band_share`` S (its preset's threshold, 0.7, as the default's). Writes one JSON line per map to
+``--out`` as it goes, resumed as compare_models resumes (the maps there skipped, one of another model or fusion
+measured again, another raster, grid or visibility version refused); ``--share K/N`` runs every N-th arena x
+position from the K-th, so that two processes split the work, their files read together by ``--summary``.
+
+The summary: each variant's means per sensor with their 95 % bootstrap intervals over the arena x position x
+seed cells (:func:`~rescuemap.experiment.stats.mean_ci`), and per arena x position x sensor cell each variant
+minus ``dumb`` (and minus ``constant``) in F1 own, paired over the seeds (:func:`~rescuemap.experiment.stats.
+paired`; a cell holds where the interval lies above zero, on at least two seeds), with the false-free rate.
+``--fit-arenas`` names the arenas a share was chosen on: their cells are marked ``fit``, the rest ``held out``,
+and the count of cells won is given over the held-out ones apart.
+
+    PYTHONPATH=src python tools/ir_precision.py --out irp.jsonl [--share 0/2] [--seeds 5] [--shares 1,0.5,0.25,0]
+    PYTHONPATH=src python tools/ir_precision.py --summary irp0.jsonl irp1.jsonl [--fit-arenas yellow]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections import defaultdict
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from compare_models import _line as line_of
+from compare_models import _read as read_rows
+from compare_models import current_cells, judge, refuse_foreign, scene_pairs, scenes, stale
+
+from rescuemap.atomic import write_text_atomic
+from rescuemap.experiment.stats import mean_ci, paired
+from rescuemap.mapping.fusion import Dumb, Fusion, LogOdds
+from rescuemap.mapping.models import Constant, Murphy, SensorModel, Spread, resolve_model
+
+#: The shares measured unless told otherwise: the whole band (today's default), half, a quarter, none (the end
+#: point's voxel alone, as the dumb method and OctoMap have it).
+SHARES = (1.0, 0.5, 0.25, 0.0)
+#: The sensors whose maps hold a line: the IR's and the fused ones (a sonar map has no line to change).
+SENSORS = ("ir", "both")
+ARENAS = ("yellow", "orange", "red")
+RIVALS = ("dumb", "constant")
+#: The summary's figures: (row key, title, digits).
+FIGURES = (("f1_own", "F1 own", 3), ("precision_own", "precision own", 3), ("completeness_own", "completeness own", 3),
+           ("pr_auc_own", "pr_auc own", 3), ("f1", "F1", 3), ("pr_auc", "pr_auc", 3),
+           ("false_free_rate", "false_free_rate", 4))  # fmt: skip
+#: The fewest seeds a cell's claim rests on (one seed's "interval" is its one difference).
+MIN_SEEDS = 2
+Cell = tuple[str, str, int, str, str]
+
+
+def band_name(share: float) -> str:
+    """The variant of the default model with ``line_band_share`` ``share``: ``band_0.5``."""
+    return f"band_{share:g}"
+
+
+def variants(shares: list[float] | tuple[float, ...]) -> dict[str, tuple[Fusion, SensorModel]]:
+    """variant -> (fusion, model): the rivals, and the default model (``DEFAULT_MODEL``, whichever it is, which
+    must be the spread model) with each share of the band."""
+    default = resolve_model("default")
+    if not isinstance(default, Spread):
+        raise SystemExit(f"the default model is {default.name!r}, not the spread model whose band this measures")
+    out: dict[str, tuple[Fusion, SensorModel]] = {"dumb": (Dumb(), Murphy()), "constant": (LogOdds(), Constant())}
+    for s in shares:
+        out[band_name(s)] = (LogOdds(), replace(default, line_band_share=s))
+    return out
+
+
+def _cell(row: dict[str, Any]) -> Cell:
+    return row["arena"], str(row["position"]), int(row["seed"]), row["sensor"], row["variant"]
+
+
+def run(out: Path, *, shares: list[float], share: tuple[int, int], seeds: int, resolution_m: float,
+        step_factor: float, arenas: list[str], positions: list[str] | None,
+        sensors: list[str] | tuple[str, ...] = SENSORS) -> None:  # fmt: skip
+    chosen = variants(shares)
+    done = read_rows(out)
+    refuse_foreign(out, done, step_factor=step_factor, resolution_m=resolution_m)
+    have = current_cells(out, done, dict(chosen))
+    pairs = scene_pairs(arenas, positions)
+    k, n = share
+    if done and not out.read_text().endswith("\n"):  # a line cut short by a kill: dropped, the rest kept
+        write_text_atomic(out, "".join(line_of(r) for r in done))
+    with out.open("a") as f:
+
+        def todo(arena: str, position: str) -> list[tuple[int, str, str]]:
+            return [(s, sensor, v) for s in range(seeds) for sensor in sensors for v in chosen
+                    if (arena, position, s, sensor, v) not in have]  # fmt: skip
+
+        for sc, cells in scenes(pairs[k::n], todo, seeds=seeds, step_factor=step_factor, resolution_m=resolution_m):
+            for seed, sensor, variant in cells:
+                fusion, model = chosen[variant]
+                figures = judge(sc.cfg, sc.seeded(seed), sensor, fusion, model, truth=sc.truth, vis=sc.vis,
+                                bounds=sc.bounds)  # fmt: skip
+                row = {"arena": sc.arena, "position": sc.position, "seed": seed, "sensor": sensor,
+                       "variant": variant, "sensor_model": model.name, "step_factor": step_factor,
+                       "resolution_m": resolution_m, **figures}  # fmt: skip
+                if isinstance(model, Spread):
+                    row["line_band_share"] = model.line_band_share
+                f.write(line_of(row))
+                f.flush()
+
+
+def _diff(a: list[float], b: list[float], digits: int) -> tuple[str, bool]:
+    p = paired(a, b)
+    d = p.difference
+    return f"{d.mean:+.{digits}f} [{d.lo:+.{digits}f}, {d.hi:+.{digits}f}]", p.holds and p.n >= MIN_SEEDS
+
+
+def summarise(
+    paths: list[Path], *, shares: list[float], fit_arenas: set[str], sensors: list[str] | tuple[str, ...] = SENSORS
+) -> None:
+    chosen = variants(shares)
+    for path in paths:
+        current_cells(path, read_rows(path), dict(chosen), then="left out")
+    rows = [r for path in paths for r in read_rows(path)
+            if r["variant"] in chosen and r["sensor"] in sensors and not stale(r, *chosen[r["variant"]])]  # fmt: skip
+    value = {_cell(r): r for r in rows}
+    names = [v for v in chosen if any(c[4] == v for c in value)]
+    scene_keys = sorted({(r["arena"], r["position"], r["seed"]) for r in rows})
+    print(f"means over {len(scene_keys)} arena x position x seed cells (step factor "
+          f"{sorted({r['step_factor'] for r in rows})}, {sorted({r['resolution_m'] for r in rows})} m), 95 % "
+          "bootstrap intervals over the cells")  # fmt: skip
+    print("| variant | sensor | threshold | " + " | ".join(t for _, t, _ in FIGURES) + " |")
+    print("|---|---|---|" + "---|" * len(FIGURES))
+    for variant in names:
+        for sensor in sensors:
+            rs = [value[(*s, sensor, variant)] for s in scene_keys if (*s, sensor, variant) in value]
+            if rs:
+                figures = [mean_ci([r[k] for r in rs]).text(d) for k, _, d in FIGURES]
+                print(f"| {variant} | {sensor} | {rs[0]['threshold']:g} | {' | '.join(figures)} |")
+    candidates = [v for v in names if v not in RIVALS]
+    for rival in [r for r in RIVALS if r in names]:
+        _per_cell(value, scene_keys, candidates, rival, fit_arenas)
+
+
+def _per_cell(value: dict[Cell, dict[str, Any]], scene_keys: list[tuple[str, str, int]], candidates: list[str],
+              rival: str, fit_arenas: set[str]) -> None:  # fmt: skip
+    """Each candidate minus ``rival`` in F1 own per arena x position x sensor cell, paired over the seeds that
+    have all of them, with the candidates' false-free rates; and the count of cells each wins, held out apart."""
+    print(f"\nper arena x position x sensor cell, F1 own minus {rival}, paired over the seeds (95 % bootstrap; ✓: "
+          "the interval above 0), and each candidate's mean false_free_rate:")  # fmt: skip
+    print(f"| arena | position | sensor | fit or held out | seeds | {rival} F1 own | "
+          + " | ".join(f"{v} − {rival} | {v} ffr" for v in candidates) + " |")  # fmt: skip
+    print("|---|---|---|---|---|---|" + "---|---|" * len(candidates))
+    wins: dict[tuple[str, bool], int] = defaultdict(int)
+    count: dict[bool, int] = defaultdict(int)
+    cells = sorted({(c[0], c[1], c[3]) for c in value})
+    for arena, position, sensor in cells:
+        seeds = [s for a, p, s in scene_keys if (a, p) == (arena, position)
+                 and all((a, p, s, sensor, v) in value for v in (rival, *candidates))]  # fmt: skip
+        if not seeds:
+            continue
+        held = arena not in fit_arenas
+        count[held] += 1
+        theirs = [value[arena, position, s, sensor, rival]["f1_own"] for s in seeds]
+        out = [f"{np.mean(theirs):.3f}"]
+        for v in candidates:
+            mine = [value[arena, position, s, sensor, v] for s in seeds]
+            text, holds = _diff([m["f1_own"] for m in mine], theirs, 4)
+            wins[v, held] += holds
+            out += [text + (" ✓" if holds else ""), f"{np.mean([m['false_free_rate'] for m in mine]):.4f}"]
+        kind = "held out" if held else "fit"
+        print(f"| {arena} | {position} | {sensor} | {kind} | {len(seeds)} | {' | '.join(out)} |")
+    for v in candidates:
+        parts = [f"{wins[v, h]} of {count[h]} {'held-out' if h else 'fit'} cells" for h in (True, False) if count[h]]
+        print(f"{v} beats {rival} in F1 own with the interval above zero in {', '.join(parts)}")
+
+
+def _share(text: str) -> tuple[int, int]:
+    k, _, n = text.partition("/")
+    if not (k.isdigit() and n.isdigit() and 0 <= int(k) < int(n)):
+        raise argparse.ArgumentTypeError(f"--share must be K/N with 0 <= K < N, got {text!r}")
+    return int(k), int(n)
+
+
+def _shares(text: str) -> list[float]:
+    try:
+        out = [float(t) for t in text.split(",") if t]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--shares must be numbers in [0, 1] joined by commas, got {text!r}") from None
+    if not out or not all(0.0 <= s <= 1.0 for s in out):
+        raise argparse.ArgumentTypeError(f"--shares must be numbers in [0, 1] joined by commas, got {text!r}")
+    return out
+
+
+def _names(text: str) -> list[str]:
+    return [t for t in text.split(",") if t]
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--out", type=Path, help="JSON lines, appended to (resumed) if they exist")
+    p.add_argument("--share", type=_share, default=(0, 1), help="K/N: every N-th arena x position from the K-th")
+    p.add_argument("--shares", type=_shares, default=list(SHARES), help="line_band_share values, joined by commas")
+    p.add_argument("--seeds", type=int, default=5)
+    p.add_argument("--resolution", type=float, default=0.02)
+    p.add_argument("--step-factor", type=float, default=1.0, help="the raster's step times this (1: the experiment's)")
+    p.add_argument("--arenas", type=_names, default=list(ARENAS))
+    p.add_argument("--positions", type=_names, default=None, help="default: each arena's positions")
+    p.add_argument("--sensors", type=_names, default=list(SENSORS), help=f"of {', '.join(SENSORS)}")
+    p.add_argument("--fit-arenas", type=_names, default=[], help="arenas a share was chosen on (marked fit)")
+    p.add_argument("--summary", type=Path, nargs="+", default=None, help="summarise these files (no run)")
+    a = p.parse_args()
+    unknown = [s for s in a.sensors if s not in SENSORS]
+    if unknown:
+        p.error(f"unknown sensor(s) {', '.join(unknown)}: choose from {', '.join(SENSORS)}")
+    if a.summary:
+        summarise(a.summary, shares=a.shares, fit_arenas=set(a.fit_arenas), sensors=a.sensors)
+        return
+    if a.out is None:
+        p.error("--out is required unless --summary is given")
+    run(a.out, shares=a.shares, share=a.share, seeds=a.seeds, resolution_m=a.resolution, step_factor=a.step_factor,
+        arenas=a.arenas, positions=a.positions, sensors=a.sensors)  # fmt: skip
+    summarise([a.out], shares=a.shares, fit_arenas=set(a.fit_arenas), sensors=a.sensors)
+
+
+if __name__ == "__main__":
+    main()
