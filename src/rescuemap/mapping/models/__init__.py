@@ -50,7 +50,10 @@ The models:
   still ends at ``A - band``): a line's band is its reading's error ``E``, 2-5 voxels thick at 2-5 m at 0.02 m,
   over which readings already scatter, and under log-odds every band voxel no other ray carves (behind the
   surface above all) ends occupied; ``s = 0`` keeps the end point's voxel alone, as OctoMap and the dumb method
-  do (``tools/ir_precision.py``). At 1, the default, the model is the one before the parameter.
+  do. Measured (``tools/ir_precision.py``, the experiment's raster, 9 arena x position cells, 5 seeds): at 1 the
+  IR maps score F1 0.960 against their own mask, at 0 0.995, ahead of the dumb method's 0.991 in every cell
+  (its interval over the seeds above zero), with the same false-free rate (0.0062). At 1, the default, the
+  model is the one before the parameter.
 
 Every model has ``no_return_weight`` ``w`` in [0, 1]: how strongly a no-return reading (REP 117 ``+Inf`` or the
 max range: a specular miss as much as empty space) carves free space. Its Region II value ``p`` is first capped
