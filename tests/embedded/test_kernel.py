@@ -162,6 +162,12 @@ def test_the_kernel_runs_only_the_no_return_weights_it_can_shift() -> None:
         KernelConfig(bounded=True, no_return_weight=0.3)
 
 
+def test_the_kernel_refuses_a_line_band_it_would_run_whole() -> None:
+    assert kernel_model(Spread(line_band_share=1.0)) == Spread()
+    with pytest.raises(ConfigError, match=r"whole band as Region I, not line_band_share 0\.25"):
+        kernel_model(Spread(line_band_share=0.25))
+
+
 @dataclass(frozen=True)
 class _Sharper(Murphy):
     """A model of the user's, derived from Murphy's, whose formula the kernel does not know."""

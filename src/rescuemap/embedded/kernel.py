@@ -97,8 +97,9 @@ def kernel_model(model: ModelLike, *, free_falloff: bool | None = None) -> Murph
     would not follow.
 
     Raises:
-        ConfigError: the model is unknown, is not one of those classes, or has a no-return weight the kernel
-            cannot run; ``free_falloff`` is given for a model other than spread.
+        ConfigError: the model is unknown, is not one of those classes, has a no-return weight the kernel
+            cannot run, or is a spread model whose line band share is not 1; ``free_falloff`` is given for a
+            model other than spread.
     """
     chosen = resolve_model(model)
     if free_falloff is not None:
@@ -110,6 +111,10 @@ def kernel_model(model: ModelLike, *, free_falloff: bool | None = None) -> Murph
         raise ConfigError(
             f"the embedded kernel implements the {names} models, not {chosen.name!r} ({type(chosen).__qualname__})"
         )
+    if isinstance(chosen, Spread) and chosen.line_band_share != 1.0:
+        # The kernel's line takes the whole band E as Region I: a thinner one would be run as the whole.
+        raise ConfigError(f"the embedded kernel runs a line's whole band as Region I, not line_band_share "
+                          f"{chosen.line_band_share} ({chosen.name!r})")  # fmt: skip
     w = chosen.no_return_weight
     if type(chosen) is Murphy and w != 1.0:
         raise ConfigError(f"the embedded kernel carves the book's no-returns with weight 1, not {w} ({chosen.name!r})")
