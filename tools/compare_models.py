@@ -45,7 +45,7 @@ import json
 import math
 import time
 from collections import defaultdict
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -53,6 +53,7 @@ from typing import Any
 import numpy as np
 
 from rescuemap.agent.scan import build_map
+from rescuemap.atomic import write_text_atomic
 from rescuemap.errors import ConfigError
 from rescuemap.experiment.config import ExperimentConfig
 from rescuemap.experiment.evaluate import truth_metrics
@@ -327,33 +328,56 @@ def scene_pairs(arenas: Sequence[str], positions: Sequence[str] | None) -> list[
     return [(a, p) for a in arenas for p in positions or ExperimentConfig(arena=a).positions]
 
 
-def run(out: Path, *, arenas: list[str], positions: list[str] | None, variants: list[str], seeds: int,
-        resolution_m: float, step_factor: float) -> None:  # fmt: skip
+def run_cells(
+    out: Path,
+    variants: Mapping[str, tuple[Fusion, ModelLike]],
+    pairs: list[tuple[str, str]],
+    *,
+    seeds: int,
+    sensors: Sequence[str],
+    resolution_m: float,
+    step_factor: float,
+    extra: Callable[[Scene, str, ModelLike], dict[str, Any]] | None = None,
+) -> None:
+    """Build and judge (:func:`judge`) each map of ``variants`` (name -> fusion, model) x ``sensors`` x seeds
+    ``0 .. seeds - 1`` over the arena x position ``pairs``, one JSON line a map appended to ``out`` as it goes:
+    the rows there of another raster, grid or visibility are refused (:func:`refuse_foreign`), those measured as
+    this run would measure them skipped (:func:`current_cells`), a last line cut short by a kill dropped. A row
+    holds its cell, the variant's sensor model's name, the grid and the judgement, the deconvolution's settings for
+    a variant of :data:`DECONVOLVED`, and what ``extra(scene, variant, model)`` adds (the tools' own columns)."""
     done = _read(out)
     refuse_foreign(out, done, step_factor=step_factor, resolution_m=resolution_m)
-    have = current_cells(out, done, dict(VARIANTS))
+    have = current_cells(out, done, dict(variants))
     if done and not out.read_text().endswith("\n"):  # a line cut short: start the next one on its own
-        out.write_text("".join(_line(r) for r in done))
+        write_text_atomic(out, "".join(_line(r) for r in done))
     with out.open("a") as f:
 
         def todo(arena: str, position: str) -> list[tuple[int, str, str]]:
-            return [(s, sensor, v) for s in range(seeds) for sensor in SENSORS for v in variants
+            return [(s, sensor, v) for s in range(seeds) for sensor in sensors for v in variants
                     if (arena, position, s, sensor, v) not in have]  # fmt: skip
 
-        for sc, cells in scenes(scene_pairs(arenas, positions), todo, seeds=seeds, step_factor=step_factor,
-                                resolution_m=resolution_m):  # fmt: skip
+        for sc, cells in scenes(pairs, todo, seeds=seeds, step_factor=step_factor, resolution_m=resolution_m):
             for seed, sensor, variant in cells:
-                fusion, model = VARIANTS[variant]
+                fusion, model = variants[variant]
                 settings = DECONVOLVED.get(variant)
                 figures = judge(sc.cfg, sc.seeded(seed), sensor, fusion, model, truth=sc.truth, vis=sc.vis,
                                 bounds=sc.bounds, deconvolve=settings)  # fmt: skip
                 row = {"arena": sc.arena, "position": sc.position, "seed": seed, "sensor": sensor,
-                       "variant": variant, "sensor_model": model, "step_factor": step_factor,
-                       "resolution_m": resolution_m, **figures,
-                       "heldout_for_learned": (sc.arena, sc.position) not in TRAINED,
-                       **({} if settings is None else {"deconvolve": settings.to_dict()})}  # fmt: skip
+                       "variant": variant, "sensor_model": model if isinstance(model, str) else model.name,
+                       "step_factor": step_factor, "resolution_m": resolution_m, **figures,
+                       **({} if settings is None else {"deconvolve": settings.to_dict()}),
+                       **({} if extra is None else extra(sc, variant, model))}  # fmt: skip
                 f.write(_line(row))
                 f.flush()
+
+
+def run(out: Path, *, arenas: list[str], positions: list[str] | None, variants: list[str], seeds: int,
+        resolution_m: float, step_factor: float) -> None:  # fmt: skip
+    """The table's maps (:func:`run_cells` of ``variants`` of :data:`VARIANTS`, every sensor), each row saying
+    whether its scene is held out of the learned model's fit."""
+    run_cells(out, {v: VARIANTS[v] for v in variants}, scene_pairs(arenas, positions), seeds=seeds, sensors=SENSORS,
+              resolution_m=resolution_m, step_factor=step_factor,
+              extra=lambda sc, _v, _m: {"heldout_for_learned": (sc.arena, sc.position) not in TRAINED})  # fmt: skip
 
 
 def _line(row: dict[str, Any]) -> str:

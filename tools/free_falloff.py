@@ -30,8 +30,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from compare_models import SENSORS, current_cells, judge, refuse_foreign, scene_pairs, scenes, stale
-from compare_models import _line as line_of
+from compare_models import SENSORS, current_cells, run_cells, scene_pairs, stale
 from compare_models import _read as read_rows
 
 from rescuemap.experiment.stats import mean_ci, paired
@@ -62,29 +61,11 @@ def _read(paths: list[Path]) -> list[dict[str, Any]]:
 
 
 def run(out: Path, *, share: tuple[int, int], seeds: int, resolution_m: float, step_factor: float) -> None:
-    done = _read([out])
-    refuse_foreign(out, done, step_factor=step_factor, resolution_m=resolution_m)
-    have = current_cells(out, done, dict(VARIANTS))
-    pairs = scene_pairs(ARENAS, None)
+    """The maps of :data:`VARIANTS` on every ``share[1]``-th arena x position from the ``share[0]``-th
+    (:func:`compare_models.run_cells`)."""
     k, n = share
-    if done and not out.read_text().endswith("\n"):  # a line cut short by a kill: dropped, the rest kept
-        out.write_text("".join(line_of(r) for r in done))
-    with out.open("a") as f:
-
-        def todo(arena: str, position: str) -> list[tuple[int, str, str]]:
-            return [(s, sensor, v) for s in range(seeds) for sensor in SENSORS for v in VARIANTS
-                    if (arena, position, s, sensor, v) not in have]  # fmt: skip
-
-        for sc, cells in scenes(pairs[k::n], todo, seeds=seeds, step_factor=step_factor, resolution_m=resolution_m):
-            for seed, sensor, variant in cells:
-                fusion, model = VARIANTS[variant]
-                figures = judge(sc.cfg, sc.seeded(seed), sensor, fusion, model, truth=sc.truth, vis=sc.vis,
-                                bounds=sc.bounds)  # fmt: skip
-                row = {"arena": sc.arena, "position": sc.position, "seed": seed, "sensor": sensor,
-                       "variant": variant, "sensor_model": model.name, "step_factor": step_factor,
-                       "resolution_m": resolution_m, **figures}  # fmt: skip
-                f.write(line_of(row))
-                f.flush()
+    run_cells(out, dict(VARIANTS), scene_pairs(ARENAS, None)[k::n], seeds=seeds, sensors=SENSORS,
+              resolution_m=resolution_m, step_factor=step_factor)  # fmt: skip
 
 
 def _diff(a: list[float], b: list[float], digits: int) -> tuple[str, bool]:

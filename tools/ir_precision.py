@@ -40,11 +40,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from compare_models import _line as line_of
 from compare_models import _read as read_rows
-from compare_models import current_cells, judge, refuse_foreign, scene_pairs, scenes, stale
+from compare_models import current_cells, run_cells, scene_pairs, stale
 
-from rescuemap.atomic import write_text_atomic
 from rescuemap.experiment.stats import mean_ci, paired
 from rescuemap.mapping.fusion import Dumb, Fusion, LogOdds
 from rescuemap.mapping.models import Constant, Murphy, SensorModel, Spread, resolve_model
@@ -89,32 +87,15 @@ def _cell(row: dict[str, Any]) -> Cell:
 def run(out: Path, *, shares: list[float], share: tuple[int, int], seeds: int, resolution_m: float,
         step_factor: float, arenas: list[str], positions: list[str] | None,
         sensors: list[str] | tuple[str, ...] = SENSORS) -> None:  # fmt: skip
-    chosen = variants(shares)
-    done = read_rows(out)
-    refuse_foreign(out, done, step_factor=step_factor, resolution_m=resolution_m)
-    have = current_cells(out, done, dict(chosen))
-    pairs = scene_pairs(arenas, positions)
+    """The maps of the shares' variants (:func:`variants`) on every ``share[1]``-th arena x position from the
+    ``share[0]``-th (:func:`compare_models.run_cells`), each row with its model's ``line_band_share``."""
     k, n = share
-    if done and not out.read_text().endswith("\n"):  # a line cut short by a kill: dropped, the rest kept
-        write_text_atomic(out, "".join(line_of(r) for r in done))
-    with out.open("a") as f:
 
-        def todo(arena: str, position: str) -> list[tuple[int, str, str]]:
-            return [(s, sensor, v) for s in range(seeds) for sensor in sensors for v in chosen
-                    if (arena, position, s, sensor, v) not in have]  # fmt: skip
+    def band(_sc: Any, _variant: str, model: Any) -> dict[str, Any]:
+        return {"line_band_share": model.line_band_share} if isinstance(model, Spread) else {}
 
-        for sc, cells in scenes(pairs[k::n], todo, seeds=seeds, step_factor=step_factor, resolution_m=resolution_m):
-            for seed, sensor, variant in cells:
-                fusion, model = chosen[variant]
-                figures = judge(sc.cfg, sc.seeded(seed), sensor, fusion, model, truth=sc.truth, vis=sc.vis,
-                                bounds=sc.bounds)  # fmt: skip
-                row = {"arena": sc.arena, "position": sc.position, "seed": seed, "sensor": sensor,
-                       "variant": variant, "sensor_model": model.name, "step_factor": step_factor,
-                       "resolution_m": resolution_m, **figures}  # fmt: skip
-                if isinstance(model, Spread):
-                    row["line_band_share"] = model.line_band_share
-                f.write(line_of(row))
-                f.flush()
+    run_cells(out, variants(shares), scene_pairs(arenas, positions)[k::n], seeds=seeds, sensors=sensors,
+              resolution_m=resolution_m, step_factor=step_factor, extra=band)  # fmt: skip
 
 
 def _diff(a: list[float], b: list[float], digits: int) -> tuple[str, bool]:
