@@ -28,6 +28,7 @@ own minus each rival's, over all cells and cell by cell (paired over the seeds).
 
     PYTHONPATH=src python tools/sonar_deconvolve.py --out deconv.jsonl [--arenas yellow,orange,red]
         [--positions 1,2,3] [--seeds 1] [--sensors sonar,both] [--options '{"refine": 0}'] [--maps DIR]
+        [--line-band-share 0]
     PYTHONPATH=src python tools/sonar_deconvolve.py --summary deconv.jsonl [more.jsonl ...]
 """
 
@@ -39,6 +40,7 @@ import math
 import sys
 import time
 from collections import defaultdict
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -57,7 +59,7 @@ from rescuemap.experiment.stats import mean_ci, paired
 from rescuemap.experiment.visibility import VISIBILITY_VERSION
 from rescuemap.mapping.deconvolve import Deconvolution
 from rescuemap.mapping.fusion import LogOdds
-from rescuemap.mapping.models import DEFAULT_MODEL
+from rescuemap.mapping.models import DEFAULT_MODEL, Spread, resolve_model
 from rescuemap.mapping.presets import occupied_threshold
 
 #: The deconvolved maps' methods (noisy readings, ideal readings with E = 0).
@@ -71,10 +73,22 @@ FIGURES = (("f1_own", "F1 own", 3), ("precision_own", "precision own", 3), ("com
            ("build_cpu_s", "build CPU s", 1))  # fmt: skip
 
 
+def _tag(options: dict[str, Any], line_band_share: float) -> str:
+    """The options of a deconvolved map as one key: its settings and its model's line band share (1, today's
+    model, adds nothing, so rows of before the share are of share 1)."""
+    return json.dumps({**options, **({} if line_band_share == 1.0 else {"line_band_share": line_band_share})},
+                      sort_keys=True)  # fmt: skip
+
+
 def _key(row: dict[str, Any]) -> tuple[str, str, int, str, str, str]:
     """A row's cell, method and options (as sorted JSON; rivals have none)."""
-    return (row["arena"], str(row["position"]), int(row["seed"]), row["sensor"], row["method"],
-            json.dumps(row.get("deconvolve") or {}, sort_keys=True))  # fmt: skip
+    options = row.get("deconvolve") or {}
+    tag = (
+        _tag(options, float(row.get("line_band_share", 1.0)))
+        if row["method"] in DECONV
+        else json.dumps(options, sort_keys=True)
+    )
+    return row["arena"], str(row["position"]), int(row["seed"]), row["sensor"], row["method"], tag
 
 
 def _current(row: dict[str, Any]) -> bool:
@@ -85,23 +99,30 @@ def _current(row: dict[str, Any]) -> bool:
     return row["method"] in VARIANTS and not stale(row, *VARIANTS[row["method"]], DECONVOLVED.get(row["method"]))
 
 
-def deconvolved(sc: Any, seed: int, sensor: str, settings: Deconvolution, *, ideal: bool) -> tuple[Any, float]:
-    """The deconvolved map of ``sensor`` from the scene's seeded (or ideal) readings and its build's CPU seconds."""
+def deconvolved(sc: Any, seed: int, sensor: str, settings: Deconvolution, *, ideal: bool,
+                line_band_share: float = 1.0) -> tuple[Any, float]:  # fmt: skip
+    """The deconvolved map of ``sensor`` from the scene's seeded (or ideal) readings and its build's CPU seconds:
+    log-odds with the default model, its lines' band at ``line_band_share`` (the virtual rays' and the IR's)."""
+    default = resolve_model(DEFAULT_MODEL)
+    if not isinstance(default, Spread):  # the share is the spread model's
+        raise SystemExit(f"--line-band-share needs the spread model as the default, not {default.name!r}")
+    model = replace(default, line_band_share=line_band_share)
     c0 = time.process_time()
     m = build_map(sc.seeded(seed), sensor, ideal=ideal, fusion=LogOdds(), specs=dict(sc.cfg.specs),
-                  resolution_m=sc.cfg.map.resolution_m, model=DEFAULT_MODEL, bounds_m=sc.bounds,
+                  resolution_m=sc.cfg.map.resolution_m, model=model, bounds_m=sc.bounds,
                   deconvolve=settings)  # fmt: skip
     return m, time.process_time() - c0
 
 
 def run(out: Path, *, arenas: list[str], positions: list[str] | None, seeds: int, sensors: list[str],
-        rivals: list[str], settings: Deconvolution, resolution_m: float, maps: Path | None) -> None:  # fmt: skip
+        rivals: list[str], settings: Deconvolution, resolution_m: float, maps: Path | None,
+        line_band_share: float = 1.0) -> None:  # fmt: skip
     done = read_rows(out)
     if {(r["resolution_m"], r["visibility_version"]) for r in done} - {(resolution_m, VISIBILITY_VERSION)}:
         raise SystemExit(f"{out} holds rows of another grid or visibility version: use another --out")
     have = {_key(r) for r in done if _current(r)}
     options = settings.to_dict()
-    tag = json.dumps(options, sort_keys=True)
+    tag = _tag(options, line_band_share)
     methods = [*DECONV, *rivals]
     if done and not out.read_text().endswith("\n"):  # a line cut short by a kill: dropped, the rest kept
         out.write_text("".join(json.dumps({k: v for k, v in r.items() if k != "_line"}) + "\n" for r in done))
@@ -131,12 +152,18 @@ def run(out: Path, *, arenas: list[str], positions: list[str] | None, seeds: int
                     if method in DECONV:
                         if method == "deconv_ideal":
                             if sensor not in ideal:  # the ideal readings are every seed's
-                                ideal[sensor] = deconvolved(sc, seed, sensor, settings, ideal=True)
+                                ideal[sensor] = deconvolved(sc, seed, sensor, settings, ideal=True,
+                                                            line_band_share=line_band_share)  # fmt: skip
                             m, cpu = ideal[sensor]
                         else:
-                            m, cpu = deconvolved(sc, seed, sensor, settings, ideal=False)
+                            m, cpu = deconvolved(sc, seed, sensor, settings, ideal=False,
+                                                 line_band_share=line_band_share)  # fmt: skip
                         threshold = occupied_threshold("logodds", DEFAULT_MODEL)
-                        extra = {"deconvolve": options, "readings_fused": int(m.stats.readings)}
+                        extra = {
+                            "deconvolve": options,
+                            "readings_fused": int(m.stats.readings),
+                            **({} if line_band_share == 1.0 else {"line_band_share": line_band_share}),
+                        }
                         if maps is not None:
                             m.save(maps / f"{sc.arena}_{sc.position}_{seed}_{sensor}_{method}.npz")
                     else:
@@ -168,7 +195,9 @@ def _label(row: dict[str, Any]) -> str:
     mine = row.get("deconvolve") or {}
     # A setting the row lacks (measured before it existed) shows as null: that map was built without it.
     diff = {k: mine.get(k) for k in sorted({*base, *mine}) if base.get(k) != mine.get(k)}
-    return str(row["method"]) + (f" {json.dumps(diff, sort_keys=True)}" if diff else "")
+    share = float(row.get("line_band_share", 1.0))
+    return (str(row["method"]) + (f" {json.dumps(diff, sort_keys=True)}" if diff else "")
+            + ("" if share == 1.0 else f" line_band_share {share:g}"))  # fmt: skip
 
 
 def _diff(p: Any, digits: int = 3) -> str:
@@ -239,6 +268,12 @@ def main() -> None:
     p.add_argument("--rivals", type=_names, default=list(RIVALS), help="compare_models variants built beside")
     p.add_argument("--options", type=json.loads, default={},
                    help="Deconvolution settings as JSON (the rest default)")  # fmt: skip
+    p.add_argument(
+        "--line-band-share",
+        type=float,
+        default=1.0,
+        help="the default model's line band share for the deconvolved maps (rays and IR; 1: today's)",
+    )
     p.add_argument("--maps", type=Path, default=None, help="save the deconvolved maps in this folder")
     p.add_argument("--summary", type=Path, nargs="+", default=None, help="summarise these files (no run)")
     a = p.parse_args()
@@ -259,8 +294,10 @@ def main() -> None:
         settings = Deconvolution.from_dict(a.options)
     except (TypeError, ConfigError) as err:
         p.error(f"--options: {err}")
+    if not 0.0 <= a.line_band_share <= 1.0:
+        p.error(f"--line-band-share must be in [0, 1], got {a.line_band_share}")
     run(a.out, arenas=a.arenas, positions=a.positions, seeds=a.seeds, sensors=a.sensors, rivals=a.rivals,
-        settings=settings, resolution_m=a.resolution, maps=a.maps)  # fmt: skip
+        settings=settings, resolution_m=a.resolution, maps=a.maps, line_band_share=a.line_band_share)  # fmt: skip
     summarise([a.out])
 
 

@@ -43,6 +43,16 @@ def test_rows_are_keyed_by_their_settings_and_named_by_what_differs(tool: Module
     assert tool._label(_row(tool, "dumb", 0, 0.6)) == "dumb"
 
 
+def test_a_line_band_share_keys_and_names_its_rows_and_share_1_is_todays(tool: ModuleType) -> None:
+    now, thin, one = (_row(tool, "deconv", 0, 0.87), _row(tool, "deconv", 0, 0.91), _row(tool, "deconv", 0, 0.87))
+    thin["line_band_share"], one["line_band_share"] = 0.0, 1.0
+    assert tool._key(thin) != tool._key(now)  # another map: measured, not skipped
+    assert tool._key(one) == tool._key(now)  # share 1 is today's model, as a row without the key
+    assert tool._label(thin) == "deconv line_band_share 0"
+    assert tool._label(one) == tool._label(now) == "deconv"
+    assert tool._tag({}, 1.0) == "{}" and json.loads(tool._tag({}, 0.5)) == {"line_band_share": 0.5}
+
+
 def test_a_summary_counts_a_map_once_and_pairs_it_with_its_rivals(
     tool: ModuleType, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
