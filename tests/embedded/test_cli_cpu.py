@@ -215,6 +215,26 @@ def test_cpu_spread_with_and_without_the_free_falloff(capsys: pytest.CaptureFixt
     assert "no-return weight 0.25; Region II's angular term 1)." in capsys.readouterr().out
 
 
+def test_cpu_spread_with_a_thin_line_band(capsys: pytest.CaptureFixture[str]) -> None:
+    """``--line-band-share 0``: the line's Region I is its end point's voxel alone; the JSON carries the share (top
+    level and in every record's ``sensor_model``), the cone's figures are the whole band's, the IR's line fuses
+    fewer voxels."""
+    runs = {}
+    for share in ("0", "1"):
+        argv = ["cpu", "--json", "--model", "spread", "--line-band-share", share, "--resolution", "0.05", "--rate", "5"]
+        assert main(argv) == 0
+        runs[share] = json.loads(capsys.readouterr().out)
+    thin, whole = runs["0"], runs["1"]
+    assert (thin["line_band_share"], whole["line_band_share"]) == (0.0, 1.0)
+    assert thin["sensor_model"] == Spread(line_band_share=0.0).to_dict() and thin["sensor_model"]["line_band_share"] == 0
+    assert {c["sensor_model"]["line_band_share"] for c in thin["cases"]} == {0.0}
+    assert thin["cases"][0] == {**whole["cases"][0], "sensor_model": thin["cases"][0]["sensor_model"]}
+    assert thin["cases"][1]["sensor"] == "ir"
+    assert thin["cases"][1]["points"] < whole["cases"][1]["points"]
+    assert main(["cpu", "--model", "spread", "--line-band-share", "0.5", "--resolution", "0.05", "--rate", "5"]) == 0
+    assert "; a line's Region I |r - A| <= 0.5 E)." in capsys.readouterr().out
+
+
 @pytest.mark.parametrize("default", ["bounded", "spread"])
 def test_cpu_default_follows_the_default_model(
     default: str, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
@@ -253,6 +273,11 @@ def test_cpu_runs_the_default_model_by_default(capsys: pytest.CaptureFixture[str
             ["--model", "murphy", "--no-free-falloff"],
             "free_falloff is a parameter of the spread model, not of 'murphy'",
         ),
+        (
+            ["--model", "bounded", "--line-band-share", "0"],
+            "line_band_share is a parameter of the spread model, not of 'bounded'",
+        ),
+        (["--model", "spread", "--line-band-share", "1.5"], "line_band_share must be"),
     ],
 )
 def test_cpu_refuses_a_model_the_kernel_does_not_run(

@@ -162,10 +162,18 @@ def test_the_kernel_runs_only_the_no_return_weights_it_can_shift() -> None:
         KernelConfig(bounded=True, no_return_weight=0.3)
 
 
-def test_the_kernel_refuses_a_line_band_it_would_run_whole() -> None:
+def test_the_kernel_runs_any_line_band_share_and_carries_it() -> None:
     assert kernel_model(Spread(line_band_share=1.0)) == Spread()
-    with pytest.raises(ConfigError, match=r"whole band as Region I, not line_band_share 0\.25"):
-        kernel_model(Spread(line_band_share=0.25))
+    assert kernel_model("spread", line_band_share=0.25) == Spread(line_band_share=0.25)
+    config = KernelConfig.for_model(Spread(line_band_share=0.25))
+    assert (config.line_band_share, config.model) == (0.25, Spread(line_band_share=0.25))
+    assert config.defines()["LBS"] == 16384
+    with pytest.raises(ConfigError, match="line_band_share is a parameter of the spread model, not of 'murphy'"):
+        kernel_model("murphy", line_band_share=0.5)
+    with pytest.raises(ConfigError, match=r"line_band_share 0\.5 .* is the spread model's: it needs footprint_m"):
+        KernelConfig(bounded=True, line_band_share=0.5)
+    with pytest.raises(ConfigError, match="line_band_share"):
+        KernelConfig.for_model("spread", line_band_share=0.5)
 
 
 @dataclass(frozen=True)
@@ -657,7 +665,10 @@ def test_the_survey_command_prints_the_worst_differences(capsys: pytest.CaptureF
     """``python -m rescuemap.embedded.crosscheck``, the embedded README's figures, on a few readings."""
     from rescuemap.embedded.crosscheck import main
 
-    for flag, value in (([], str(Spread().free_falloff).lower()), (["--no-free-falloff"], "false")):
+    for flag, value in (
+        ([], f"{str(Spread().free_falloff).lower()}, line_band_share {Spread().line_band_share:g}"),
+        (["--no-free-falloff", "--line-band-share", "0"], "false, line_band_share 0"),
+    ):
         assert main(["--model", "spread", *flag, "--readings", "3", "--seed", "4"]) == 0
         out = capsys.readouterr().out.splitlines()
         assert out[0] == f"model spread, free_falloff {value}, 3 random readings each, seed 4, 0.02 m"

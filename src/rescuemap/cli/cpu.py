@@ -5,7 +5,8 @@ coarser, into a populated one (the thesis's raster of the box room built by the 
 the kernel runs (``default``, the model the map uses by default, unless named; the kernel implements
 ``murphy``, ``bounded`` and ``spread``; ``--bounded`` is ``--model bounded``; ``--model spread`` is ``Spread()``
 with its default ``free_falloff``, and ``--free-falloff`` or ``--no-free-falloff`` sets it: a cone's Region II
-with or without the angular fall-off); ``--export-asm FILE`` writes the
+with or without the angular fall-off; ``--line-band-share S`` sets its line's Region I to ``|r - A| <= S E``);
+``--export-asm FILE`` writes the
 kernel's commented assembly; ``--isa`` prints the instruction set.
 """
 
@@ -71,6 +72,11 @@ def register(subparsers: Any) -> None:
         "--free-falloff", action=argparse.BooleanOptionalAction, default=None,
         help="the spread model's free_falloff: a cone's Region II with the angular fall-off, or without it "
         "(--no-free-falloff); default: Spread()'s",
+    )  # fmt: skip
+    p.add_argument(
+        "--line-band-share", type=float, default=None, metavar="S",
+        help="the spread model's line_band_share: a line's Region I is |r - A| <= S E, the end point's voxel "
+        "always (0..1; default: the model's own)",
     )  # fmt: skip
     p.add_argument("--export-asm", metavar="FILE", help="write the kernel's commented assembly to FILE and stop")
     p.add_argument("--isa", action="store_true", help="print the instruction set (Markdown) and stop")
@@ -171,7 +177,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.bounded and args.model not in (None, "bounded"):
         raise ConfigError(f"--bounded asks for the bounded model, but --model {args.model} was given")
     name = "bounded" if args.bounded else args.model or "default"
-    chosen = kernel_model(name, free_falloff=args.free_falloff)
+    chosen = kernel_model(name, free_falloff=args.free_falloff, line_band_share=args.line_band_share)
     bounded = type(chosen) is not Murphy
     for r in args.resolution:
         if not (0.005 <= r <= 1.0):
@@ -192,6 +198,7 @@ def _run(args: argparse.Namespace) -> int:
         print_json({
             "model": name, "kernel_model": chosen.name, "bounded": bounded,
             "free_falloff": chosen.free_falloff if isinstance(chosen, Spread) else None,
+            "line_band_share": chosen.line_band_share if isinstance(chosen, Spread) else None,
             "sensor_model": chosen.to_dict(),
             "cases": [c.to_dict() for c in cases],
             "populated_worst_case": [c.to_dict() for c in populated],
@@ -206,7 +213,9 @@ def _run(args: argparse.Namespace) -> int:
         print(
             f"Sensor model: {named}spread (the bounded form; the cone's Region I keeps 1/n of its odds in favour, "
             f"n = 1 + (A sin(beta) / {chosen.footprint_m:g} m)^2; no-return weight {chosen.no_return_weight:g}; "
-            + ("Region II with the angular fall-off)." if chosen.free_falloff else "Region II's angular term 1).")
+            + ("Region II with the angular fall-off" if chosen.free_falloff else "Region II's angular term 1")
+            + ("" if chosen.line_band_share == 1.0 else f"; a line's Region I |r - A| <= {chosen.line_band_share:g} E")
+            + ")."
         )
     elif bounded:
         print(f"Sensor model: {named}bounded (Region II (1 - m)/2, Region I 0.5 + m (max_occ - 0.5)).")

@@ -43,7 +43,11 @@ s and d (tight) or from the desktop's transform (``stage="end-to-end"``: the mar
 measured transform difference). :func:`survey` runs many random readings (:func:`random_reading`) and keeps the
 worst; ``python -m rescuemap.embedded.crosscheck [--model NAME] [--readings N]`` prints its figures for the
 sonar and the IR (the machine's own frame) and the sonar from the pose, the embedded README's; ``--model spread``
-is ``Spread()`` with its default ``free_falloff``, and ``--free-falloff`` / ``--no-free-falloff`` pick the value.
+is ``Spread()`` with its default ``free_falloff`` and ``line_band_share``; ``--free-falloff`` / ``--no-free-falloff``
+and ``--line-band-share S`` pick the values. A line's band share ``s`` moves two of its boundaries: Region I starts
+at ``A - s E`` and the line ends at ``A + s E`` (``s E`` rounded once: its margin carries ``s`` times E's error and
+``u/2``), and the end point's voxel, Region I whatever its crossing, may differ where the end point lies within
+the crossings' rounding of a face.
 """
 
 from __future__ import annotations
@@ -202,6 +206,9 @@ class _Geometry:
     L_v: float
     alo_v: float
     margin_r: float
+    a_v: float  # the reading A (the end point's t on a line)
+    a1lo_v: float  # where Region I starts: alo_v, or a line's A - s E (its band share s)
+    margin_band: float  # the rounding of a line's s E (LBS E), voxels
     slope: float  # the model's largest slope in the mean of its terms: 1 (the book's) or 1/2 (bounded)
 
 
@@ -244,12 +251,16 @@ def _line_margins(
     # The n-th voxel's crossing times carry n roundings of t_delta.
     dt_max = (n + 2.0) * uv + geo.delta_s
     t_in, t_out = _crossings(unpack_keys(others).astype(np.float64), geo.origin_v, geo.axis)
-    near = (t_out - t_in <= 2 * dt_max) | (np.abs(t_in - geo.L_v) <= 2 * dt_max + 1.5 * uv)
+    near = (t_out - t_in <= 2 * dt_max) | (np.abs(t_in - geo.L_v) <= 2 * dt_max + 1.5 * uv + geo.margin_band)
+    # Region I's start (a thinner band leaves the voxels before it untouched) and the end point's voxel, whose
+    # face the end point may lie on within the rounding of s + A d.
+    near |= np.abs(t_out - geo.a1lo_v) <= 2 * dt_max + 1.5 * uv + geo.margin_band
+    near |= np.minimum(np.abs(t_in - geo.a_v), np.abs(t_out - geo.a_v)) <= 2 * dt_max + 1.5 * uv
     order = np.argsort(traversal)
     step = order[np.searchsorted(traversal[order], common)]
     dt = (step + 2.0) * uv + geo.delta_s
     _, t_out_c = _crossings(unpack_keys(common).astype(np.float64), geo.origin_v, geo.axis)
-    dp = np.asarray(geo.slope * 0.5 * (dt + uv) / geo.R_v + 2.0 * ULP, dtype=np.float64)
+    dp = np.asarray(geo.slope * 0.5 * (dt + uv + geo.margin_band) / geo.R_v + 2.0 * ULP, dtype=np.float64)
     return dp, np.abs(t_out_c - geo.alo_v) <= dt + 1.5 * uv, near
 
 
@@ -309,16 +320,21 @@ def check_reading(
     no_return = spec.max_range_m <= A
     # The desktop's rule in voxel units (a voxel edge of 1); a no-return has no band.
     tol_v = 0.0 if no_return else float(region_band(E_v, 1.0, spec.kind == "cone"))
+    # A line's Region I is the band share s of its band (the spread model's line_band_share; 1 otherwise).
+    share = config.line_band_share if spec.kind == "line" else 1.0
     geo = _Geometry(
         origin_v=T_used[:3, 3] / res,
         axis=T_used[:3, 0],
         delta_s=delta_s,
         delta_d=float(np.linalg.norm(d_m - T_used[:3, 0])),
         R_v=R_v,
-        L_v=R_v if no_return else A / res + tol_v,
+        L_v=R_v if no_return else A / res + share * tol_v,
         alo_v=math.inf if no_return else A / res - tol_v,
         margin_r=3.0 * ULP + delta_s + delta_e,
         slope=0.5 if config.bounded else 1.0,
+        a_v=math.inf if no_return else A / res,
+        a1lo_v=math.inf if no_return else A / res - share * tol_v,
+        margin_band=share * delta_e + 0.5 * ULP,
     )
     m_keys = pack_keys(m_ijk)
     common, di, mi = np.intersect1d(rv.keys, m_keys, return_indices=True)
@@ -418,12 +434,20 @@ def main(argv: list[str] | None = None) -> int:
         help="spread: a cone's Region II with the angular fall-off or (--no-free-falloff) without it "
         "(default: Spread()'s)",
     )  # fmt: skip
+    p.add_argument(
+        "--line-band-share", type=float, default=None, metavar="S",
+        help="spread: a line's Region I is |r - A| <= S E (default: Spread()'s)",
+    )  # fmt: skip
     p.add_argument("--readings", type=int, default=100, help="random readings per figure (default 100)")
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)
-    chosen = kernel_model(args.model, free_falloff=args.free_falloff)
+    chosen = kernel_model(args.model, free_falloff=args.free_falloff, line_band_share=args.line_band_share)
     config = KernelConfig.for_model(chosen, resolution_m=0.02, capacity=60000)
-    variant = f", free_falloff {str(chosen.free_falloff).lower()}" if isinstance(chosen, Spread) else ""
+    variant = (
+        f", free_falloff {str(chosen.free_falloff).lower()}, line_band_share {chosen.line_band_share:g}"
+        if isinstance(chosen, Spread)
+        else ""
+    )
     print(f"model {chosen.name}{variant}, {args.readings} random readings each, seed {args.seed}, 0.02 m")
     total = 0
     for sensor, stage in (("sonar", "kernel"), ("ir", "kernel"), ("sonar", "end-to-end")):

@@ -96,6 +96,7 @@
 .const OCC0 0
 .const SPQ 0                ; the spread model's sin(beta) / footprint (1/m, Q16.16); 0: no spread (n = 1)
 .const FLAT2 0              ; -1: a cone's Region II takes angular term 1 (spread without the free fall-off); 0: not
+.const LBS 1q               ; a line's Region I is |r - A| <= LBS E (spread's line_band_share; 1q: the whole band)
 .const NJK 1638125          ; the key box (the host sets it from KernelConfig.key_box; here 0.02 m's): NJ NK
 .const NK 625               ; NK, voxels along z in the box
 .const KOFF -655299         ; KLO - imin NJK - jmin NK - kmin, wrapped to 32 bits
@@ -159,6 +160,7 @@
 .var k0 k1 colkey key key1 u r xp c1 cc2 al tr ta s
 ; ---- line ----
 .var cx cy cz stx sty stz tmx tmy tmz tdx tdy tdz t0 tnext t1p
+.var OCCL A1LO T1LO ENDC ENDK seen
 ; ---- store access ----
 .var pnew pold post num q1 q2 den ck nx nk ccol csent last lk hh hk hgo gap t
 
@@ -346,10 +348,39 @@ rd_cone:
 rd_line:
     call rd_common
     mov tol E
-    add A tol L
+    mulq E LBS OCCL         ; Region I's half width: the line band share of E
+    add A OCCL L
     sub A tol ALO
-    ifge A RV rd_noreturn
+    sub A OCCL A1LO
+    mov T1LO A1LO
+    ifle OCCL 0 line_noband
+    mov seen 0
+    mulq A dx t1            ; the end point's voxel: floor(s + A d)
+    add sx t1 t1
+    shr t1 16 cx
+    mulq A dy t1
+    add sy t1 t1
+    shr t1 16 cy
+    mulq A dz t1
+    add sz t1 t1
+    shr t1 16 cz
+    mul cx NJK ENDC
+    mul cy NK t1
+    add ENDC t1 ENDC
+    add ENDC KOFF ENDC
+    add ENDC cz ENDK
+    ifge A RV line_noreturn
     call rd_check
+    ret
+
+line_noband:                ; no band (OCCL = 0): no voxel but the end point's is Region I
+    mov T1LO BIG
+    ret
+
+line_noreturn:              ; all Region II up to R: no end point
+    call rd_noreturn
+    mov seen 1
+    mov ENDK KHEAD
     ret
 
 rd_noreturn:
@@ -965,8 +996,12 @@ cone_region1:
 
 ; ===========================================================================================================
 ; line_build: the voxels the ray crosses (Amanatides & Woo, OctoMap's tie rule), each with the model at the
-; midpoint of its crossing [t0, t1] (t in voxel units). A voxel is Region II if t1 <= ALO, else Region I
-; with r clipped into [ALO, L]; the angular term is 1 (the axis). Traversal order, so each voxel is sought.
+; midpoint of its crossing [t0, t1] (t in voxel units), the angular term 1 (the axis). A voxel is Region II if
+; t1 <= ALO = A - E; Region I if t1 > A1LO = A - OCCL (OCCL = LBS E, the line band share's half width) with r
+; clipped into [A1LO, L], L = A + OCCL; between the two (LBS < 1) it is not touched. The end point's voxel
+; (ENDK, floor(s + A d)) is Region I whatever its crossing (the desktop's rule: with OCCL = 0 it is the only
+; one), and is appended after the walk if the walk passed beside it or stopped at its face (seen = 0).
+; Traversal order, so each voxel is sought.
 line_build:
     shr sx 16 cx
     shr sy 16 cy
@@ -995,6 +1030,15 @@ line_build:
     mov t0 0
     mov t1p -1
     wl t1p L line_step
+    ife seen 0 line_end_last
+    ret
+
+line_end_last:              ; the end point's voxel, r = A (A clipped into [A1LO, L])
+    mov colkey ENDC
+    mov key ENDK
+    mov t0 A
+    mov tnext A
+    call line_region1
     ret
 
 ; line_axis: for direction v0, origin v1, cell v2 -> step o0, first boundary t o1, t between boundaries o2.
@@ -1029,18 +1073,34 @@ line_axis_neg:
 line_step:
     min tmx tmy tnext
     min tnext tmz tnext     ; this voxel is crossed over [t0, tnext]
-    ifle2 tnext ALO line_region2 line_region1
     mul cx NJK colkey       ; key of voxel (cx, cy, cz): colkey + cz, colkey = cx NJK + cy NK + KOFF
     mul cy NK t1
     add colkey t1 colkey
     add colkey KOFF colkey
     add colkey cz key
+    ifle2 tnext ALO line_region2 line_band
+    mov t1p tnext
+    ifl2 tmx tmy line_x_or_z line_y_or_z
+    ret
+
+line_band:                  ; beyond Region II (the end point's voxel is: t1 >= A > A - E): the end point's
+    ife2 key ENDK line_end line_inband
+    ret
+
+line_inband:                ; Region I, or (LBS < 1) the untouched gap before it
+    ifg tnext T1LO line_region1
+    ret
+
+line_end:
+    mov seen 1
+    call line_region1
+    ret
+
+line_store:                 ; fuse pnew into voxel `key` of column colkey
     call srch_seek
     ifge st_n capm1 upd_full
     call upd_put
     ife nx 1 upd_last
-    mov t1p tnext
-    ifl2 tmx tmy line_x_or_z line_y_or_z
     ret
 
 line_region2:               ; r = (t0 + min(tnext, L)) / 2
@@ -1050,16 +1110,18 @@ line_region2:               ; r = (t0 + min(tnext, L)) / 2
     call line_terms
     sub F2 s pnew
     min pnew PFMAX pnew
+    call line_store
     ret
 
-line_region1:               ; r = clip((t0 + tnext) / 2, ALO, L)
+line_region1:               ; r = clip((t0 + tnext) / 2, A1LO, L)
     add t0 tnext r
     shr r 1 r
-    max r ALO r
+    max r A1LO r
     min r L r
     call line_terms
     mulq s OCC pnew
     add pnew OCC0 pnew
+    call line_store
     ret
 
 line_terms:                 ; s = (max(0, (R - r)/R) + 1) / 2^SHV: the mean (the book's) or its half (bounded)

@@ -86,35 +86,35 @@ def kernel_no_return_shift(weight: float) -> int:
     raise ConfigError(f"the embedded kernel weights a no-return by 2^-k (1, 0.5, 0.25, ... 2^-15), not {weight}")
 
 
-def kernel_model(model: ModelLike, *, free_falloff: bool | None = None) -> Murphy | Spread:
+def kernel_model(
+    model: ModelLike, *, free_falloff: bool | None = None, line_band_share: float | None = None
+) -> Murphy | Spread:
     """The model ``model`` names (or ``model`` itself, ``default`` included) if the kernel runs it, checked;
-    ``free_falloff`` True or False sets the spread model's (None keeps the model's own, so ``spread`` is
-    ``Spread()``'s default).
+    ``free_falloff`` True or False and ``line_band_share`` in [0, 1] set the spread model's (None keeps the
+    model's own, so ``spread`` is ``Spread()``'s default).
 
     The kernel implements exactly :data:`KERNEL_MODELS`: Murphy's model with a no-return weight of 1 (a
-    no-return carves with P capped at 0.5), its bounded form and the spread model with any weight ``2^-k``
-    and either ``free_falloff``. A subclass of one of them is refused: it may change the formula the kernel
-    would not follow.
+    no-return carves with P capped at 0.5), its bounded form and the spread model with any weight ``2^-k``,
+    either ``free_falloff`` and any ``line_band_share``. A subclass of one of them is refused: it may change the
+    formula the kernel would not follow.
 
     Raises:
-        ConfigError: the model is unknown, is not one of those classes, has a no-return weight the kernel
-            cannot run, or is a spread model whose line band share is not 1; ``free_falloff`` is given for a
-            model other than spread.
+        ConfigError: the model is unknown, is not one of those classes, or has a no-return weight the kernel
+            cannot run; ``free_falloff`` or ``line_band_share`` is given for a model other than spread, or out
+            of range.
     """
     chosen = resolve_model(model)
-    if free_falloff is not None:
+    given: dict[str, Any] = {"free_falloff": free_falloff, "line_band_share": line_band_share}
+    given = {k: v for k, v in given.items() if v is not None}
+    if given:
         if not isinstance(chosen, Spread):
-            raise ConfigError(f"free_falloff is a parameter of the spread model, not of {chosen.name!r}")
-        chosen = replace(chosen, free_falloff=free_falloff)
+            raise ConfigError(f"{next(iter(given))} is a parameter of the spread model, not of {chosen.name!r}")
+        chosen = replace(chosen, **given)
     if type(chosen) not in KERNEL_MODELS or not isinstance(chosen, Murphy | Spread):
         names = ", ".join(c.name for c in KERNEL_MODELS)
         raise ConfigError(
             f"the embedded kernel implements the {names} models, not {chosen.name!r} ({type(chosen).__qualname__})"
         )
-    if isinstance(chosen, Spread) and chosen.line_band_share != 1.0:
-        # The kernel's line takes the whole band E as Region I: a thinner one would be run as the whole.
-        raise ConfigError(f"the embedded kernel runs a line's whole band as Region I, not line_band_share "
-                          f"{chosen.line_band_share} ({chosen.name!r})")  # fmt: skip
     w = chosen.no_return_weight
     if type(chosen) is Murphy and w != 1.0:
         raise ConfigError(f"the embedded kernel carves the book's no-returns with weight 1, not {w} ({chosen.name!r})")
@@ -301,13 +301,18 @@ class KernelConfig:
         free_falloff: with ``footprint_m``, the spread model's ``free_falloff``: a cone's Region II keeps the
             angular fall-off (True, the default) or takes the angular term 1 (False: no alpha, fewer
             instructions a voxel; ``FLAT2`` in ``kernel.asm``).
+        line_band_share: with ``footprint_m``, the spread model's ``line_band_share`` ``s`` in [0, 1]: a line's
+            Region I is ``|r - A| <= s E`` (the end point's voxel always), Region II still ends at ``A - E`` and
+            the voxels between are not touched (``LBS`` in ``kernel.asm``, held in Q16.16); 1 (the whole band)
+            by default.
 
     Raises:
         ConfigError: a field is out of range, the sensors are not a cone and a line sharing max range and
             error (> 0), a mount or the PTZ is off the plane y = 0, or ``key_box`` is not a valid
             :class:`KeyLayout` box, or ``no_return_weight`` is not one the kernel runs, or ``footprint_m`` is
             given without ``bounded``, or so small that ``R sin(beta) / footprint`` exceeds
-            :data:`SPREAD_Q_MAX`, or ``free_falloff`` is not a bool, or False without ``footprint_m``.
+            :data:`SPREAD_Q_MAX`, or ``free_falloff`` is not a bool, or False without ``footprint_m``, or
+            ``line_band_share`` is not within [0, 1], or below 1 without ``footprint_m``.
     """
 
     resolution_m: float = 0.02
@@ -323,6 +328,7 @@ class KernelConfig:
     no_return_weight: float = 1.0
     footprint_m: float | None = None
     free_falloff: bool = True
+    line_band_share: float = 1.0
 
     def __post_init__(self) -> None:
         check_resolution(self.resolution_m)
@@ -378,6 +384,12 @@ class KernelConfig:
                 "free_falloff=False (Region II without the angular fall-off) is the spread model's: "
                 "it needs footprint_m"
             )
+        check_range("line_band_share", self.line_band_share, 0.0, 1.0)
+        if self.line_band_share != 1.0 and self.footprint_m is None:
+            raise ConfigError(
+                f"line_band_share {self.line_band_share} (a thinner line band) is the spread model's: it needs "
+                "footprint_m"
+            )
 
     @classmethod
     def for_model(cls, model: ModelLike, **fields: Any) -> KernelConfig:
@@ -385,10 +397,11 @@ class KernelConfig:
 
         Raises:
             ConfigError: the kernel does not run ``model``; ``fields`` sets a field the model sets (``bounded``,
-                ``max_occupied``, ``no_return_weight``, ``footprint_m``, ``free_falloff``), or is out of range.
+                ``max_occupied``, ``no_return_weight``, ``footprint_m``, ``free_falloff``,
+                ``line_band_share``), or is out of range.
         """
         chosen = kernel_model(model)
-        own = {"bounded", "max_occupied", "no_return_weight", "footprint_m", "free_falloff"}
+        own = {"bounded", "max_occupied", "no_return_weight", "footprint_m", "free_falloff", "line_band_share"}
         clash = sorted(own & set(fields))
         if clash:
             raise ConfigError(f"the model {chosen.name!r} sets {', '.join(clash)}: give them in the model")
@@ -398,6 +411,7 @@ class KernelConfig:
             no_return_weight=chosen.no_return_weight,
             footprint_m=chosen.footprint_m if isinstance(chosen, Spread) else None,
             free_falloff=chosen.free_falloff if isinstance(chosen, Spread) else True,
+            line_band_share=chosen.line_band_share if isinstance(chosen, Spread) else 1.0,
             **fields,
         )
 
@@ -410,6 +424,7 @@ class KernelConfig:
                 max_occupied=self.max_occupied,
                 footprint_m=self.footprint_m,
                 free_falloff=self.free_falloff,
+                line_band_share=self.line_band_share,
             )
         if self.bounded:
             return Bounded(max_occupied=self.max_occupied, no_return_weight=self.no_return_weight)
@@ -459,9 +474,9 @@ class KernelConfig:
         """The model's constants (see NUMBERS in ``kernel.asm``): Region II P = F2 - s, Region I
         P = OCC0 + x / (n - 2 (n - 1) x), x = s OCC, with s the mean of the terms shifted right by SSH - 1 more
         bits and n = 1 + (A SPQ)^2 (1 unless the spread model's SPQ is set); FLAT2 -1 gives a cone's Region II
-        the angular term 1 (``free_falloff`` False), 0 keeps the fall-off."""
+        the angular term 1 (``free_falloff`` False), 0 keeps the fall-off; LBS is the line's band share."""
         maxocc = _q(self.max_occupied)
-        spread = {"SPQ": _q(self.spread_q), "FLAT2": 0 if self.free_falloff else -1}
+        spread = {"SPQ": _q(self.spread_q), "FLAT2": 0 if self.free_falloff else -1, "LBS": _q(self.line_band_share)}
         if self.bounded:
             # (1 - m)/2 = 1/2 - m/2 and 1/2 + m (max_occ - 1/2) = 1/2 + (m/2)(2 max_occ - 1): OCC is exact
             # against the book's rounded MAXOCC.
