@@ -64,7 +64,7 @@ from numpy.typing import NDArray
 from rescuemap.checks import check_array
 from rescuemap.embedded.fixedpoint import ULP, from_fixed, to_fixed
 from rescuemap.embedded.kernel import KERNEL_MODELS, EmbeddedMapper, KernelConfig, kernel_model
-from rescuemap.errors import ArrayError
+from rescuemap.errors import ArrayError, ConfigError
 from rescuemap.geometry.frames import pose_to_transform, sensor2world
 from rescuemap.geometry.grid import pack_keys, unpack_keys
 from rescuemap.mapping.fusion import Bayes
@@ -76,9 +76,14 @@ __all__ = [
     "AXIS_BOUND",
     "ORIGIN_BOUND_M",
     "CrossCheck",
+    "DeconvolutionCheck",
+    "PlaneRaster",
+    "check_deconvolution",
     "check_reading",
     "frame_from_axis",
     "main",
+    "normal_bound_rad",
+    "plane_raster",
     "random_reading",
     "survey",
 ]
@@ -462,3 +467,239 @@ def main(argv: list[str] | None = None) -> int:
 
 if __name__ == "__main__":
     sys.exit(main())
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The deconvolution (deconvolve.asm) against the desktop's first-order local planes and virtual rays.
+
+
+def normal_bound_rad(beta: float) -> float:
+    """The derived bound of the kernel's plane normal error (rad) for a half angle ``beta`` (rad): the offsets'
+    relative error ``eps`` = 4 (3 u / (beta / 2)), psi within ``eps / 2``, the gradient's direction within ``eps``,
+    the construction's roundings 10 u (:func:`check_deconvolution`)."""
+    eps = 4.0 * 3.0 * ULP / (beta / 2.0)
+    return 1.5 * eps + 10.0 * ULP
+
+
+@dataclass(frozen=True)
+class PlaneRaster:
+    """A raster of sonar stops around a centre orientation, its readings, and the robot's pose.
+
+    Attributes:
+        stops: (n, 2) pan, tilt (rad), serpentine rows of ``width`` stops a half angle apart.
+        readings_m: (n,) the first echoes (the max range for none).
+        xyz_m, rpy_rad: the robot's pose (level at the origin, its yaw).
+        width: stops a row (and rows).
+    """
+
+    stops: NDArray[np.float64]
+    readings_m: NDArray[np.float64]
+    xyz_m: tuple[float, float, float]
+    rpy_rad: tuple[float, float, float]
+    width: int
+
+
+def plane_raster(
+    config: KernelConfig,
+    *,
+    yaw: float = 0.0,
+    tilt: float = 0.0,
+    width: int = 5,
+    distance_m: float = 2.0,
+    incidence_deg: float = 0.0,
+    noise: float = 0.0,
+    seed: int = 0,
+) -> PlaneRaster:
+    """The sonar's raster of ``width`` x ``width`` stops (a half angle apart, centred on pan 0 and ``tilt``, the
+    robot level at the origin with ``yaw``) of a plane through the centre stop's axis at ``distance_m``, turned by
+    ``incidence_deg`` about the centre sensor's y axis: each reading is the plane's first echo over the cone
+    (its distance over the cosine of the normal's angle from the cone's nearest direction), with Gaussian noise of
+    ``noise`` times the reading (0: ideal); the max range where there is none.
+    """
+    beta = config.sonar.half_angle_rad
+    rows = []
+    for i in range(width):
+        cols = range(width) if i % 2 == 0 else range(width - 1, -1, -1)
+        rows += [((j - width // 2) * beta, tilt + (i - width // 2) * beta) for j in cols]
+    stops = np.array(rows)
+    base = pose_to_transform(0.0, 0.0, 0.0, 0.0, 0.0, yaw)
+    T = sensor2world(base, stops[:, 0], stops[:, 1], config.sonar.mount_xyz_m, config.ptz)
+    centre = sensor2world(base, 0.0, tilt, config.sonar.mount_xyz_m, config.ptz)
+    a = math.radians(incidence_deg)
+    normal = math.cos(a) * centre[:3, 0] + math.sin(a) * centre[:3, 1]
+    point = centre[:3, 3] + distance_m * centre[:3, 0]
+    dist = (point - T[:, :3, 3]) @ normal
+    gamma = np.arccos(np.clip(T[:, :3, 0] @ normal, -1.0, 1.0))
+    with np.errstate(divide="ignore"):
+        r = dist / np.cos(np.minimum(np.maximum(gamma - beta, 0.0), math.pi / 2))
+    if noise:
+        r = r + np.random.default_rng(seed).normal(0.0, noise, r.shape) * r
+    rmax = config.sonar.max_range_m
+    r = np.where((dist > 0) & (r > 0) & (r < rmax), r, rmax)
+    return PlaneRaster(stops, r, (0.0, 0.0, 0.0), (0.0, 0.0, yaw), width)
+
+
+@dataclass(frozen=True)
+class DeconvolutionCheck:
+    """The kernel's deconvolution of a raster's stops against the desktop's (:func:`check_deconvolution`).
+
+    Attributes:
+        stops: the stops deconvolved (echoes).
+        fitted_agree: stops whose ``fitted`` is the same on both.
+        normal_error_rad: the largest angle between the two planes' normals; ``normal_bound_rad`` its bound.
+        distance_error_m: the largest difference of the planes' distances from their origins.
+        rays_desktop, rays_machine, rays_matched: rays in all; matched: the same direction within
+            ``ray_bound`` on both.
+        range_error_m: the largest range difference of matched rays; error_error_m: of their Region I widths.
+        unmatched_near_edge: unmatched rays within ``edge_margin_m`` of the echo band's edge (a ray on it may be
+            kept on one side only).
+        voxels_desktop, voxels_machine, voxels_common: the map after the stops' rays, on each side: the
+            machine's rays (its origin, directions, ranges and errors) as the desktop's line readings fused by
+            formula 4, against the machine's store (as the single reading's ``stage="kernel"``).
+        max_p_diff: the largest |P_machine - P_desktop| over the common voxels; p_beyond: how many differ by
+            more than 1e-3 (a voxel whose region one ray's rounding flips, at a face or the band's edge).
+        cycles: instructions of each deconvolved stop (its push excluded).
+    """
+
+    stops: int
+    fitted_agree: int
+    normal_error_rad: float
+    normal_bound_rad: float
+    distance_error_m: float
+    rays_desktop: int
+    rays_machine: int
+    rays_matched: int
+    range_error_m: float
+    error_error_m: float
+    unmatched_near_edge: int
+    voxels_desktop: int
+    voxels_machine: int
+    voxels_common: int
+    max_p_diff: float
+    p_beyond: int
+    cycles: list[int]
+
+
+def check_deconvolution(
+    config: KernelConfig, raster: PlaneRaster, targets: list[int] | None = None, *, voxels: bool = True
+) -> DeconvolutionCheck:
+    """Push every stop of ``raster`` into the kernel, deconvolve ``targets`` (default: the centre stop), and
+    compare with the desktop's ``local_planes``/``virtual_rays`` with ``config.deconvolve``'s settings (``refine``
+    0) run on the machine's own inputs (its sensor origins and axes, the readings as Q16.16 words).
+
+    The planes: the normal within :func:`normal_bound_rad` (the offsets delta = (u_j . e1, u_j . e2) angle /
+    sin(angle) carry about 3 u each and are at least half a step long, so the normal equations' solution is within
+    a relative ``eps`` of the desktop's; psi moves by at most ``eps / 2``, the gradient's direction by ``eps``, and
+    the normal's construction adds 10 u). The rays: matched by direction (within the normal's bound plus 20 u);
+    a ray on one side only must lie within the range margin of the echo band's edge. The voxels: the machine's
+    rays fused as the desktop's line readings (``reading_voxels`` with each ray's error) against the machine's
+    store (a ray's voxels depend on its direction to the last bit at the faces, so the desktop's own rays would
+    measure the ray stage again); their P difference is measured, not bounded (it accumulates the fusions of
+    up to hundreds of rays a voxel).
+
+    Raises:
+        ConfigError: ``config`` does not deconvolve.
+        MachineError: as :meth:`~rescuemap.embedded.kernel.DeconvolvingMapper.push`.
+    """
+    from rescuemap.embedded.kernel import DeconvolvingMapper
+    from rescuemap.mapping.deconvolve import line_spec, local_planes, virtual_rays
+    from rescuemap.mapping.sensors import echo_band
+
+    settings = config.deconvolve
+    if settings is None:
+        raise ConfigError("check_deconvolution needs KernelConfig.deconvolve")
+    em = DeconvolvingMapper(config)
+    for k, (pan, tilt) in enumerate(raster.stops):
+        em.push(float(raster.readings_m[k]), raster.xyz_m, raster.rpy_rad, float(pan), float(tilt))
+    n = len(raster.stops)
+    m = em.machine
+    res = config.resolution_m
+    spec = config.sonar
+    beta = spec.half_angle_rad
+    origins = np.stack([from_fixed(m.array(a)[:n]) for a in ("dv_ox", "dv_oy", "dv_oz")], axis=1) * res
+    axes = np.stack([from_fixed(m.array(a)[:n]) for a in ("dv_ux", "dv_uy", "dv_uz")], axis=1)
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)  # the desktop wants unit axes; within 2 u of the words
+    ranges = from_fixed(to_fixed(raster.readings_m))
+    planes = local_planes(
+        origins, axes, ranges, spec, radius_rad=settings.radius_half_angles * beta,
+        origin_tol_m=settings.origin_tol_m, max_incidence_rad=math.radians(settings.max_incidence_deg),
+        max_neighbours=settings.max_neighbours, refine=0,
+    )  # fmt: skip
+    rays = virtual_rays(origins, axes, ranges, spec, res, planes=planes, max_rays=settings.max_rays)
+    errors = settings.line_errors(rays, spec, res)
+    chosen = [n // 2] if targets is None else targets
+    bound = normal_bound_rad(beta)
+    fitted_agree = 0
+    worst_n = worst_d = worst_r = worst_e = 0.0
+    n_desk = n_mach = matched = near_edge = 0
+    cycles = []
+    held: dict[int, float] = {}
+    line = line_spec(spec)
+    for k in chosen:
+        stats = em.deconvolve(k)
+        cycles.append(stats.cycles)
+        plane = em.plane()
+        if not plane.valid:
+            continue
+        fitted_agree += plane.fitted == bool(planes.fitted[k])
+        cos = float(np.clip(plane.normal @ planes.normal[k] / np.linalg.norm(plane.normal), -1.0, 1.0))
+        worst_n = max(worst_n, math.acos(cos))
+        worst_d = max(worst_d, abs(plane.distance_m - float(planes.distance_m[k])))
+        dirs, dist, err = em.rays()
+        sel = np.flatnonzero(rays.source == k)
+        n_desk += sel.size
+        n_mach += len(dist)
+        ray_bound = bound + 20 * ULP
+        used = np.zeros(sel.size, bool)
+        for i in range(len(dist)):
+            ang = np.arccos(np.clip(rays.directions[sel] @ dirs[i], -1.0, 1.0)) if sel.size else np.zeros(0)
+            best = int(np.argmin(np.where(used, np.inf, ang))) if sel.size else -1
+            if best >= 0 and ang[best] <= ray_bound:
+                used[best] = True
+                matched += 1
+                worst_r = max(worst_r, abs(dist[i] - float(rays.ranges_m[sel[best]])))
+                worst_e = max(worst_e, abs(err[i] - float(errors[sel[best]])))
+        # a ray on one side only: its plane range within the margin of the band's edge
+        band = float(echo_band(spec, ranges[k], res))
+        margin = 2.0 * float(ranges[k]) * bound * math.tan(float(planes.incidence_rad[k]) + beta) + 1e-4
+        edge = np.abs(rays.ranges_m[sel] - ranges[k] - band) <= margin
+        near_edge += int(np.count_nonzero(edge & ~used))
+        if voxels:  # the machine's own rays as the desktop's line readings: its arithmetic alone
+            for i in range(len(dist)):
+                T = frame_from_axis(origins[k], dirs[i])
+                rv = reading_voxels(line, T, float(dist[i]), res, error_m=float(err[i]), model=config.model)
+                for key, p in zip(rv.keys.tolist(), rv.p_occupied.tolist(), strict=True):
+                    held[key] = float(Bayes.update_probability(held.get(key, config.prior), p))
+    # the stops without an echo were fused by the machine as their cones when pushed: the desktop's too
+    if voxels:
+        for k in np.flatnonzero(ranges >= spec.max_range_m).tolist():
+            pan, tilt = (float(a) for a in raster.stops[k])
+            base = pose_to_transform(*raster.xyz_m, *raster.rpy_rad)
+            T = sensor2world(base, pan, tilt, spec.mount_xyz_m, config.ptz)
+            rv = reading_voxels(spec, T, float(ranges[k]), res, model=config.model)
+            for key, p in zip(rv.keys.tolist(), rv.p_occupied.tolist(), strict=True):
+                held[key] = float(Bayes.update_probability(held.get(key, config.prior), p))
+    m_ijk, m_p = em.points()
+    m_keys = pack_keys(m_ijk)
+    d_keys = np.array(sorted(held), dtype=np.int64)
+    d_p = np.array([held[k] for k in d_keys.tolist()])
+    common, di, mi = np.intersect1d(d_keys, m_keys, return_indices=True)
+    return DeconvolutionCheck(
+        stops=len(chosen),
+        fitted_agree=fitted_agree,
+        normal_error_rad=worst_n,
+        normal_bound_rad=bound,
+        distance_error_m=worst_d,
+        rays_desktop=n_desk,
+        rays_machine=n_mach,
+        rays_matched=matched,
+        range_error_m=worst_r,
+        error_error_m=worst_e,
+        unmatched_near_edge=near_edge,
+        voxels_desktop=int(d_keys.size),
+        voxels_machine=int(m_keys.size),
+        voxels_common=int(common.size),
+        max_p_diff=float(np.abs(m_p[mi] - d_p[di]).max(initial=0.0)),
+        p_beyond=int(np.count_nonzero(np.abs(m_p[mi] - d_p[di]) > 1e-3)),
+        cycles=cycles,
+    )

@@ -347,6 +347,10 @@ rd_cone:
 
 rd_line:
     call rd_common
+    call rd_band
+    ret
+
+rd_band:                    ; a line of reading A and error E (voxel units) along d from s: its bands and end
     mov tol E
     mulq E LBS OCCL         ; Region I's half width: the line band share of E
     add A OCCL L
@@ -1346,3 +1350,4 @@ upd_bayes_prior:
     ret
 
 ; ===========================================================================================================
+

@@ -26,21 +26,26 @@ from rescuemap.embedded.peripherals import pose_words
 from rescuemap.errors import ArrayError, ConfigError, MachineError, ReadingError
 from rescuemap.geometry.frames import PtzGeometry
 from rescuemap.geometry.grid import check_resolution
+from rescuemap.mapping.deconvolve import Deconvolution
 from rescuemap.mapping.models import Bounded, ModelLike, Murphy, SensorModel, Spread, resolve_model
 from rescuemap.mapping.sensors import IR, SONAR, SensorSpec
 
 __all__ = [
     "BASE_Z_RANGE_M",
+    "DECONV_WORDS_PER_STOP",
     "KERNEL_MODELS",
     "KEY_SPACE",
     "SPREAD_Q_MAX",
     "WORDS_PER_POINT",
+    "DeconvolvingMapper",
     "EmbeddedMapper",
     "KernelConfig",
+    "KernelPlane",
     "KeyLayout",
     "decode_keys",
     "default_key_box",
     "kernel_bounded",
+    "kernel_deconvolution",
     "kernel_model",
     "kernel_no_return_shift",
     "kernel_source",
@@ -132,9 +137,38 @@ def kernel_bounded(model: ModelLike) -> bool:
     return type(kernel_model(model)) is not Murphy
 
 
-def kernel_source() -> str:
-    """The text of ``kernel.asm``, the kernel's commented assembly."""
-    return resources.files("rescuemap.embedded").joinpath("kernel.asm").read_text(encoding="utf-8")
+def kernel_source(*, deconvolve: bool = False) -> str:
+    """The text of ``kernel.asm``, the kernel's commented assembly; with ``deconvolve``, ``deconvolve.asm``
+    appended (the sonar's deconvolution, which uses the kernel's routines)."""
+    files = ("kernel.asm", "deconvolve.asm") if deconvolve else ("kernel.asm",)
+    pkg = resources.files("rescuemap.embedded")
+    return "".join(pkg.joinpath(f).read_text(encoding="utf-8") for f in files)
+
+
+#: Data words a buffered raster stop takes in the deconvolution's ring buffer (origin 3, axis 3, reading, status).
+DECONV_WORDS_PER_STOP = 8
+
+
+def kernel_deconvolution(settings: Deconvolution | None = None) -> Deconvolution:
+    """The deconvolution the kernel runs for ``settings`` (``Deconvolution()`` if None): the same settings with the
+    first-order plane (``refine`` 0; ``anchor_tol_m`` then has no effect). The desktop's default refines its planes
+    by Gauss-Newton (``refine`` 5): the kernel's is a different method, and is cross-checked against the desktop
+    run with ``refine=0``.
+
+    Raises:
+        ConfigError: ``settings`` fits the range offset (``fit_offset``), which the kernel does not.
+    """
+    chosen = settings if settings is not None else Deconvolution()
+    if not isinstance(chosen, Deconvolution):
+        raise ConfigError(f"deconvolve must be a Deconvolution, got {chosen!r}")
+    if chosen.fit_offset:
+        raise ConfigError("the embedded kernel's plane fits no range offset (deconvolution fit_offset true)")
+    return replace(chosen, refine=0)
+
+
+def _rays_for(rings: int) -> int:
+    """Sub-directions of a cone on ``rings`` rings (the axis and 6 i on ring i: :mod:`rescuemap.mapping.deconvolve`)."""
+    return 1 + 3 * rings * (rings + 1)
 
 
 def _q(x: float) -> int:
@@ -301,6 +335,10 @@ class KernelConfig:
         free_falloff: with ``footprint_m``, the spread model's ``free_falloff``: a cone's Region II keeps the
             angular fall-off (True, the default) or takes the angular term 1 (False: no alpha, fewer
             instructions a voxel; ``FLAT2`` in ``kernel.asm``).
+        deconvolve: the sonar's deconvolution (``deconvolve.asm``; :func:`kernel_deconvolution`'s settings, with
+            ``refine`` 0), or None (the default): no deconvolution, the kernel alone.
+        ring_size: with ``deconvolve``, the ring buffer's entries (a power of two, 8 words each): it must hold a
+            stop's neighbours on both sides (a serpentine raster of W stops a row: 4 W + 5 entries).
         line_band_share: with ``footprint_m``, the spread model's ``line_band_share`` ``s`` in [0, 1]: a line's
             Region I is ``|r - A| <= s E`` (the end point's voxel always), Region II still ends at ``A - E`` and
             the voxels between are not touched (``LBS`` in ``kernel.asm``, held in Q16.16); 1 (the whole band)
@@ -329,6 +367,8 @@ class KernelConfig:
     footprint_m: float | None = None
     free_falloff: bool = True
     line_band_share: float = 1.0
+    deconvolve: Deconvolution | None = None
+    ring_size: int = 512
 
     def __post_init__(self) -> None:
         check_resolution(self.resolution_m)
@@ -385,6 +425,14 @@ class KernelConfig:
                 "it needs footprint_m"
             )
         check_range("line_band_share", self.line_band_share, 0.0, 1.0)
+        if self.deconvolve is not None and kernel_deconvolution(self.deconvolve) != self.deconvolve:
+            raise ConfigError(
+                f"the embedded kernel runs the first-order plane (deconvolution refine 0), not refine "
+                f"{self.deconvolve.refine}: give kernel_deconvolution(settings)"
+            )
+        check_int("ring_size", self.ring_size, 8, 1 << 16)
+        if self.ring_size & (self.ring_size - 1):
+            raise ConfigError(f"ring_size must be a power of two (the ring buffer's mask), got {self.ring_size}")
         if self.line_band_share != 1.0 and self.footprint_m is None:
             raise ConfigError(
                 f"line_band_share {self.line_band_share} (a thinner line band) is the spread model's: it needs "
@@ -513,11 +561,43 @@ class KernelConfig:
             "IR_MZ": _q(self.ir.mount_xyz_m[2]),
             "QSH": self.column_shift,
         }
-        return values | self.model_defines() | self.keys.defines()
+        return values | self.model_defines() | self.keys.defines() | self.deconvolve_defines()
+
+    def deconvolve_defines(self) -> dict[str, int]:
+        """The constants of ``deconvolve.asm`` (none without ``deconvolve``): the settings in the kernel's units
+        (lengths in voxels, angles in radians, the offsets' spread in half angles squared)."""
+        dc = self.deconvolve
+        if dc is None:
+            return {}
+        beta = self.sonar.half_angle_rad
+        rings = 0
+        while 1 + 3 * (rings + 1) * (rings + 2) <= dc.max_rays:
+            rings += 1
+        return {
+            "RSIZE": self.ring_size,
+            "RMASK": self.ring_size - 1,
+            "NBMAX": dc.max_neighbours,
+            "COSRAD": _q(math.cos(dc.radius_half_angles * beta)),
+            "OTOL": _q(dc.origin_tol_m / self.resolution_m),
+            "TANMI": _q(math.tan(math.radians(dc.max_incidence_deg))),
+            "SPRMIN": _q((dc.radius_half_angles / 8.0) ** 2),
+            "BETA": _q(beta),
+            "TWOPI": _q(2.0 * math.pi),
+            "RCAP": rings,
+            "EBAND": _q(0.5 + math.sqrt(3.0) / 2.0),
+            "CMARG": _q(0.5),
+            "ESCALE": _q(dc.error_scale),
+            "GRAZE": _q(dc.grazing_voxels),
+            "CMIN": _q(0.2),
+            "RLOG": _rays_for(rings),
+            "RLOGW": 5 * _rays_for(rings),
+        }
 
     def program(self) -> Program:
-        """The kernel assembled for this configuration."""
-        return assemble(kernel_source(), source="kernel.asm", defines=self.defines())
+        """The kernel assembled for this configuration (with ``deconvolve.asm`` when it deconvolves)."""
+        return assemble(
+            kernel_source(deconvolve=self.deconvolve is not None), source="kernel.asm", defines=self.defines()
+        )
 
 
 class EmbeddedMapper:
@@ -550,6 +630,19 @@ class EmbeddedMapper:
             ArrayError: a coordinate or an angle of the pose is NaN.
             MachineError: the store is full, the beam leaves the key range, or the machine faults.
         """
+        return self._run_reading(sensor, f"{sensor}_reading", distance_m, xyz_m, rpy_rad, pan_rad, tilt_rad, engine)
+
+    def _run_reading(
+        self,
+        sensor: Literal["sonar", "ir"],
+        entry: str,
+        distance_m: float,
+        xyz_m: tuple[float, float, float],
+        rpy_rad: tuple[float, float, float],
+        pan_rad: float,
+        tilt_rad: float,
+        engine: Literal["numba", "python"],
+    ) -> RunStats:
         spec = self.config.spec(sensor)
         if not (0.0 <= distance_m <= spec.max_range_m):
             raise ReadingError(f"{sensor} reading must be within [0, {spec.max_range_m}] m, got {distance_m!r}")
@@ -557,13 +650,20 @@ class EmbeddedMapper:
         for name, value in pose_words(xyz_m, rpy_rad, pan_rad, tilt_rad).items():
             m.poke(name, value)
         m.poke(sensor, int(to_fixed(distance_m)))
-        stats = m.run(f"{sensor}_reading", engine=engine)
+        stats = m.run(entry, engine=engine)
+        self._check_faults(sensor, xyz_m)
+        return stats
+
+    def _check_faults(self, sensor: str, xyz_m: tuple[float, float, float] | None = None) -> None:
+        """Raise the machine's stop of the last run as an error (the flags the kernel sets before it halts)."""
+        m = self.machine
         if m.peek("st_range"):
             m.poke("st_range", 0)
             (i0, i1), (j0, j1), (k0, k1) = self.config.keys.box
             res = self.config.resolution_m
+            where = "" if xyz_m is None else f" from {xyz_m}"
             raise MachineError(
-                f"the {sensor} beam from {xyz_m} leaves the store's key range (i {i0}..{i1}, j {j0}..{j1}, "
+                f"the {sensor} beam{where} leaves the store's key range (i {i0}..{i1}, j {j0}..{j1}, "
                 f"k {k0}..{k1} voxels of {res} m: x {i0 * res:.2f}..{(i1 + 1) * res:.2f}, "
                 f"y {j0 * res:.2f}..{(j1 + 1) * res:.2f}, z {k0 * res:.2f}..{(k1 + 1) * res:.2f} m)"
             )
@@ -577,7 +677,6 @@ class EmbeddedMapper:
             raise MachineError(
                 f"the store's column table is full ({self.columns} columns in {self.config.hash_entries} entries)"
             )
-        return stats
 
     @property
     def columns(self) -> int:
@@ -622,3 +721,104 @@ class EmbeddedMapper:
         is allocated at its size)."""
         free = self.program.sizes["st_key"] - self.machine.peek("st_n")
         return self.program.data_words - WORDS_PER_POINT * free
+
+
+@dataclass(frozen=True)
+class KernelPlane:
+    """The local plane the kernel fitted for a buffered stop (``deconvolve.asm``), world frame.
+
+    Attributes:
+        valid: whether the stop was an echo (only those have a plane; the rest are zeros).
+        fitted: whether a gradient was fitted (else the plane facing the axis).
+        used: the neighbours that entered the fit; neighbours: all the stop's neighbours.
+        normal: (3,) unit normal; distance_m: the plane's distance from the stop's origin; incidence_rad: psi.
+        tangent_start: (3,) the unit gradient direction t0 (the rays' azimuth 0).
+    """
+
+    valid: bool
+    fitted: bool
+    used: int
+    neighbours: int
+    normal: NDArray[np.float64]
+    distance_m: float
+    incidence_rad: float
+    tangent_start: NDArray[np.float64]
+
+
+class DeconvolvingMapper(EmbeddedMapper):
+    """The kernel with the sonar's deconvolution (``deconvolve.asm``): :meth:`push` buffers a raster stop (a stop
+    without an echo is fused as its cone there and then), :meth:`deconvolve` fuses a buffered stop's virtual rays.
+
+    Raises:
+        ConfigError: ``config`` has no ``deconvolve``.
+    """
+
+    def __init__(self, config: KernelConfig, *, program: Program | None = None) -> None:
+        if config.deconvolve is None:
+            raise ConfigError("a deconvolving mapper needs KernelConfig.deconvolve")
+        super().__init__(config, program=program)
+        self.machine.run("dv_init")
+        self.pushed = 0
+
+    def push(
+        self,
+        distance_m: float,
+        xyz_m: tuple[float, float, float],
+        rpy_rad: tuple[float, float, float],
+        pan_rad: float,
+        tilt_rad: float,
+        *,
+        engine: Literal["numba", "python"] = "numba",
+    ) -> RunStats:
+        """Buffer one sonar stop (into entry ``pushed mod ring_size``); a no-return is fused as its cone.
+
+        Raises:
+            as :meth:`EmbeddedMapper.reading`.
+        """
+        stats = self._run_reading("sonar", "sonar_push", distance_m, xyz_m, rpy_rad, pan_rad, tilt_rad, engine)
+        self.pushed += 1
+        return stats
+
+    def deconvolve(self, stop: int, *, engine: Literal["numba", "python"] = "numba") -> RunStats:
+        """Fuse the virtual rays of buffered stop number ``stop`` (counted from the first push; it must still be
+        in the buffer, and its neighbours too: the caller's raster order decides when).
+
+        Raises:
+            ConfigError: ``stop`` was not pushed or has left the buffer.
+            MachineError: as :meth:`EmbeddedMapper.reading`.
+        """
+        if not (0 <= stop < self.pushed and self.pushed - stop <= self.config.ring_size):
+            raise ConfigError(
+                f"stop {stop} is not in the ring buffer ({self.pushed} pushed, {self.config.ring_size} entries)"
+            )
+        m = self.machine
+        m.poke("dv_tgt", stop % self.config.ring_size)
+        stats = m.run("sonar_deconvolve", engine=engine)
+        self._check_faults("sonar")
+        return stats
+
+    def plane(self) -> KernelPlane:
+        """The plane of the last :meth:`deconvolve`'s stop."""
+        m = self.machine
+        valid = m.peek("dvkst") == 1
+        normal = np.array([m.peek(n) for n in ("dvnx", "dvny", "dvnz")], dtype=np.float64) / ONE
+        t0 = np.array([m.peek(n) for n in ("dvt0x", "dvt0y", "dvt0z")], dtype=np.float64) / ONE
+        return KernelPlane(
+            valid=bool(valid),
+            fitted=bool(m.peek("dv_fit")),
+            used=m.peek("dv_cnt"),
+            neighbours=m.peek("dv_nbn"),
+            normal=normal,
+            distance_m=float(from_fixed(m.peek("dv_d"))) * self.config.resolution_m,
+            incidence_rad=float(from_fixed(m.peek("dv_psi"))),
+            tangent_start=t0,
+        )
+
+    def rays(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """The last :meth:`deconvolve`'s virtual rays as fused: unit directions (m, 3), ranges (m,) and Region I
+        half widths (m,) in metres."""
+        m = self.machine
+        n = m.peek("dv_nlog")
+        log = m.array("dv_log")[: 5 * n].reshape(n, 5).astype(np.float64) / ONE
+        res = self.config.resolution_m
+        return log[:, :3], log[:, 3] * res, log[:, 4] * res
