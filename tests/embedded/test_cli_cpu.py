@@ -12,6 +12,7 @@ from rescuemap.embedded.kernel import kernel_bounded, kernel_source
 from rescuemap.embedded.report import PARTS, instruction_class, worst_case
 from rescuemap.errors import ConfigError
 from rescuemap.mapping import models
+from rescuemap.mapping.deconvolve import Deconvolution
 from rescuemap.mapping.models import DEFAULT_MODEL, Bounded, Spread
 
 
@@ -226,13 +227,51 @@ def test_cpu_spread_with_a_thin_line_band(capsys: pytest.CaptureFixture[str]) ->
         runs[share] = json.loads(capsys.readouterr().out)
     thin, whole = runs["0"], runs["1"]
     assert (thin["line_band_share"], whole["line_band_share"]) == (0.0, 1.0)
-    assert thin["sensor_model"] == Spread(line_band_share=0.0).to_dict() and thin["sensor_model"]["line_band_share"] == 0
+    assert (
+        thin["sensor_model"] == Spread(line_band_share=0.0).to_dict() and thin["sensor_model"]["line_band_share"] == 0
+    )
     assert {c["sensor_model"]["line_band_share"] for c in thin["cases"]} == {0.0}
     assert thin["cases"][0] == {**whole["cases"][0], "sensor_model": thin["cases"][0]["sensor_model"]}
     assert thin["cases"][1]["sensor"] == "ir"
     assert thin["cases"][1]["points"] < whole["cases"][1]["points"]
     assert main(["cpu", "--model", "spread", "--line-band-share", "0.5", "--resolution", "0.05", "--rate", "5"]) == 0
     assert "; a line's Region I |r - A| <= 0.5 E)." in capsys.readouterr().out
+
+
+def test_cpu_deconvolve(capsys: pytest.CaptureFixture[str]) -> None:
+    """``--deconvolve``: the deconvolved sonar's worst case beside the kernel's, the JSON naming the CPU's method
+    (the first-order plane) and the desktop's settings it stands for; without the flag, none."""
+    argv = ["cpu", "--json", "--model", "spread", "--line-band-share", "0", "--resolution", "0.05", "--rate", "5"]
+    assert main([*argv, "--deconvolve"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    (case,) = out["deconvolved_worst_case"]
+    assert case["sensor"] == "sonar deconvolved" and case["instructions_per_reading"] == 1495017
+    assert case["sensor_model"] == Spread(line_band_share=0.0).to_dict()
+    dc = out["deconvolution"]
+    assert dc["method"] == "first-order plane (refine 0)" and dc["same_as_desktop"] is False
+    assert dc["settings"] == Deconvolution(refine=0).to_dict() and dc["desktop_settings"] == Deconvolution().to_dict()
+    assert main(argv) == 0
+    plain = json.loads(capsys.readouterr().out)
+    assert plain["deconvolution"] is None and plain["deconvolved_worst_case"] == []
+    assert main(["cpu", "--deconvolve", "--model", "spread", "--resolution", "0.05", "--rate", "5"]) == 0
+    text = capsys.readouterr().out
+    assert "Goal, deconvolved sonar at 5 Hz, 0.05 m: " in text and "within a 16 MHz budget" in text
+    assert "Not the desktop's method: its planes are refined (5 Gauss-Newton steps), the CPU's are not." in text
+
+
+def test_cpu_default_deconvolves_when_the_default_preset_does(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``--model default`` reads the default preset's ``deconvolve`` (``getattr``: the field may not exist yet)."""
+    from rescuemap.cli import cpu
+
+    monkeypatch.setattr(cpu, "_default_deconvolution", lambda: Deconvolution(refine=0, max_rays=100))
+    assert main(["cpu", "--json", "--model", "default", "--resolution", "0.05", "--rate", "5"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["deconvolution"]["same_as_desktop"] is True
+    assert out["deconvolution"]["settings"]["max_rays"] == 100 and len(out["deconvolved_worst_case"]) == 1
+    assert main(["cpu", "--json", "--model", "spread", "--resolution", "0.05", "--rate", "5"]) == 0
+    assert json.loads(capsys.readouterr().out)["deconvolution"] is None
 
 
 @pytest.mark.parametrize("default", ["bounded", "spread"])

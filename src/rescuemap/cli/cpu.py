@@ -6,7 +6,9 @@ the kernel runs (``default``, the model the map uses by default, unless named; t
 ``murphy``, ``bounded`` and ``spread``; ``--bounded`` is ``--model bounded``; ``--model spread`` is ``Spread()``
 with its default ``free_falloff``, and ``--free-falloff`` or ``--no-free-falloff`` sets it: a cone's Region II
 with or without the angular fall-off; ``--line-band-share S`` sets its line's Region I to ``|r - A| <= S E``);
-``--export-asm FILE`` writes the
+``--deconvolve`` also measures the sonar's deconvolution on the CPU (``deconvolve.asm``: the first-order plane
+and the virtual rays; JSON key ``deconvolved_worst_case``), as ``--model default`` does when the default preset
+deconvolves; ``--export-asm FILE`` writes the
 kernel's commented assembly; ``--isa`` prints the instruction set.
 """
 
@@ -19,15 +21,17 @@ from typing import Any
 from rescuemap.atomic import write_text_atomic
 from rescuemap.cli._common import print_json
 from rescuemap.embedded.isa import reference_markdown
-from rescuemap.embedded.kernel import KERNEL_MODELS, kernel_model, kernel_source
+from rescuemap.embedded.kernel import KERNEL_MODELS, kernel_deconvolution, kernel_model, kernel_source
 from rescuemap.embedded.report import (
     PARTS,
     WorstCase,
+    deconvolution_worst_case,
     finest_fitting_resolution,
     populated_worst_case,
     worst_case,
 )
 from rescuemap.errors import ConfigError
+from rescuemap.mapping.deconvolve import Deconvolution
 from rescuemap.mapping.models import DEFAULT_MODEL, MODEL_CHOICES, Murphy, SensorModel, Spread
 
 __all__ = ["register"]
@@ -77,6 +81,11 @@ def register(subparsers: Any) -> None:
         "--line-band-share", type=float, default=None, metavar="S",
         help="the spread model's line_band_share: a line's Region I is |r - A| <= S E, the end point's voxel "
         "always (0..1; default: the model's own)",
+    )  # fmt: skip
+    p.add_argument(
+        "--deconvolve", action="store_true",
+        help="also the sonar's deconvolution on the CPU (its first-order plane and virtual rays: the desktop's "
+        "settings with refine 0); implied by --model default when the default preset deconvolves",
     )  # fmt: skip
     p.add_argument("--export-asm", metavar="FILE", help="write the kernel's commented assembly to FILE and stop")
     p.add_argument("--isa", action="store_true", help="print the instruction set (Markdown) and stop")
@@ -165,6 +174,48 @@ def _goal(cases: list[WorstCase], *, model: SensorModel) -> list[str]:
     return out
 
 
+def _default_deconvolution() -> Deconvolution | None:
+    """The default preset's deconvolution, if it has one (the field lands with the default preset's plumbing)."""
+    from rescuemap.mapping import presets
+
+    found = getattr(presets.preset("default"), "deconvolve", None)
+    return found if isinstance(found, Deconvolution) else None
+
+
+def _deconvolution_lines(cases: list[WorstCase], settings: Deconvolution, model: SensorModel) -> list[str]:
+    out = [
+        "The sonar deconvolved on the CPU (deconvolve.asm): a ring buffer of raster stops, each echo's local plane",
+        f"from its neighbours, its first-order plane (refine 0; the desktop's settings otherwise: max_rays "
+        f"{settings.max_rays}, error_scale {settings.error_scale:g}, grazing_voxels {settings.grazing_voxels:g}),",
+        "then its virtual rays fused as line readings. Worst case: a plane facing the axis near the max range.",
+        "",
+    ]
+    out += _table(cases)
+    out.append("")
+    for c in cases:
+        if c.rate_hz == 5.0:
+            ok = c.min_clock_hz <= BUDGET_HZ
+            out.append(
+                f"Goal, deconvolved sonar at 5 Hz, {c.resolution_m:g} m: {_mhz(c.min_clock_hz)} needed, "
+                + ("within" if ok else f"{c.min_clock_hz / BUDGET_HZ:.1f} x over")
+                + f" a 16 MHz budget (worst case: {c.case}; deconvolution itself "
+                + f"{c.by_phase.get('deconvolution', 0):,} instructions, the rays' lines the rest)."
+            )
+            if not ok:
+                grid = tuple(round(c.resolution_m + k * 0.005, 4) for k in range(1, 7))
+                for res in grid:
+                    fit = deconvolution_worst_case(res, (5.0,), model=model, settings=settings)[0]
+                    if fit.min_clock_hz <= BUDGET_HZ:
+                        out.append(
+                            f"  Measured: the finest of {', '.join(f'{g:g}' for g in grid)} m that fits is {res:g} m "
+                            f"({fit.instructions_per_reading:,} instructions, {_mhz(fit.min_clock_hz)} at 5 Hz)."
+                        )
+                        break
+                else:
+                    out.append(f"  Measured: none of {', '.join(f'{g:g}' for g in grid)} m fits.")
+    return out
+
+
 def _run(args: argparse.Namespace) -> int:
     if args.export_asm:
         path = Path(args.export_asm)
@@ -178,6 +229,10 @@ def _run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--bounded asks for the bounded model, but --model {args.model} was given")
     name = "bounded" if args.bounded else args.model or "default"
     chosen = kernel_model(name, free_falloff=args.free_falloff, line_band_share=args.line_band_share)
+    settings = _default_deconvolution() if name == "default" else None
+    if args.deconvolve and settings is None:
+        settings = Deconvolution()
+    kernel_dc = None if settings is None else kernel_deconvolution(settings)
     bounded = type(chosen) is not Murphy
     for r in args.resolution:
         if not (0.005 <= r <= 1.0):
@@ -187,9 +242,12 @@ def _run(args: argparse.Namespace) -> int:
             raise ConfigError(f"--rate must be within (0, 1000] Hz, got {hz}")
     cases: list[WorstCase] = []
     populated: list[WorstCase] = []
+    deconvolved: list[WorstCase] = []
     skipped: list[float] = []
     for r in args.resolution:
         cases.extend(worst_case(r, tuple(args.rate), model=chosen))
+        if kernel_dc is not None:
+            deconvolved.extend(deconvolution_worst_case(r, tuple(args.rate), model=chosen, settings=kernel_dc))
         if r >= POPULATED_FINEST_M:
             populated.extend(populated_worst_case(r, tuple(args.rate), model=chosen))
         else:
@@ -202,6 +260,11 @@ def _run(args: argparse.Namespace) -> int:
             "sensor_model": chosen.to_dict(),
             "cases": [c.to_dict() for c in cases],
             "populated_worst_case": [c.to_dict() for c in populated],
+            "deconvolution": None if kernel_dc is None or settings is None else {
+                "method": "first-order plane (refine 0)", "settings": kernel_dc.to_dict(),
+                "desktop_settings": settings.to_dict(), "same_as_desktop": settings.refine == 0,
+            },
+            "deconvolved_worst_case": [c.to_dict() for c in deconvolved],
         })  # fmt: skip
         return 0
     print("Emulated CPU: 32-bit, integer only, one cycle per instruction (thesis 3.5). Worst case: a sonar")
@@ -239,6 +302,13 @@ def _run(args: argparse.Namespace) -> int:
     for line in _populated_goal(populated, skipped):
         print(line)
     print()
+    if kernel_dc is not None and settings is not None:
+        for line in _deconvolution_lines(deconvolved, kernel_dc, chosen):
+            print(line)
+        if settings.refine:
+            print(f"  Not the desktop's method: its planes are refined ({settings.refine} Gauss-Newton steps), "
+                  "the CPU's are not.")  # fmt: skip
+        print()
     for line in _parts(cases):
         print(line)
     return 0

@@ -85,6 +85,7 @@ __all__ = [
     "normal_bound_rad",
     "plane_raster",
     "random_reading",
+    "room_raster",
     "survey",
 ]
 
@@ -499,6 +500,22 @@ class PlaneRaster:
     width: int
 
 
+def _raster_frames(
+    config: KernelConfig, yaw: float, tilt: float, width: int, xyz_m: tuple[float, float, float]
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Serpentine stops (n, 2) of a ``width`` x ``width`` raster a half angle apart around pan 0 and ``tilt``, the
+    sonar's frames (n, 4, 4) from the robot level at ``xyz_m`` with ``yaw``, and the centre stop's frame."""
+    beta = config.sonar.half_angle_rad
+    rows = []
+    for i in range(width):
+        cols = range(width) if i % 2 == 0 else range(width - 1, -1, -1)
+        rows += [((j - width // 2) * beta, tilt + (i - width // 2) * beta) for j in cols]
+    stops = np.array(rows)
+    base = pose_to_transform(*xyz_m, 0.0, 0.0, yaw)
+    frames = sensor2world(base, stops[:, 0], stops[:, 1], config.sonar.mount_xyz_m, config.ptz)
+    return stops, frames, sensor2world(base, 0.0, tilt, config.sonar.mount_xyz_m, config.ptz)
+
+
 def plane_raster(
     config: KernelConfig,
     *,
@@ -512,31 +529,45 @@ def plane_raster(
 ) -> PlaneRaster:
     """The sonar's raster of ``width`` x ``width`` stops (a half angle apart, centred on pan 0 and ``tilt``, the
     robot level at the origin with ``yaw``) of a plane through the centre stop's axis at ``distance_m``, turned by
-    ``incidence_deg`` about the centre sensor's y axis: each reading is the plane's first echo over the cone
+    ``incidence_deg`` about the centre sensor's z axis: each reading is the plane's first echo over the cone
     (its distance over the cosine of the normal's angle from the cone's nearest direction), with Gaussian noise of
     ``noise`` times the reading (0: ideal); the max range where there is none.
     """
     beta = config.sonar.half_angle_rad
-    rows = []
-    for i in range(width):
-        cols = range(width) if i % 2 == 0 else range(width - 1, -1, -1)
-        rows += [((j - width // 2) * beta, tilt + (i - width // 2) * beta) for j in cols]
-    stops = np.array(rows)
-    base = pose_to_transform(0.0, 0.0, 0.0, 0.0, 0.0, yaw)
-    T = sensor2world(base, stops[:, 0], stops[:, 1], config.sonar.mount_xyz_m, config.ptz)
-    centre = sensor2world(base, 0.0, tilt, config.sonar.mount_xyz_m, config.ptz)
+    xyz = (0.0, 0.0, 0.0)
+    stops, T, centre = _raster_frames(config, yaw, tilt, width, xyz)
     a = math.radians(incidence_deg)
     normal = math.cos(a) * centre[:3, 0] + math.sin(a) * centre[:3, 1]
     point = centre[:3, 3] + distance_m * centre[:3, 0]
     dist = (point - T[:, :3, 3]) @ normal
     gamma = np.arccos(np.clip(T[:, :3, 0] @ normal, -1.0, 1.0))
-    with np.errstate(divide="ignore"):
-        r = dist / np.cos(np.minimum(np.maximum(gamma - beta, 0.0), math.pi / 2))
+    r = dist / np.cos(np.minimum(np.maximum(gamma - beta, 0.0), 1.5))
     if noise:
         r = r + np.random.default_rng(seed).normal(0.0, noise, r.shape) * r
     rmax = config.sonar.max_range_m
-    r = np.where((dist > 0) & (r > 0) & (r < rmax), r, rmax)
-    return PlaneRaster(stops, r, (0.0, 0.0, 0.0), (0.0, 0.0, yaw), width)
+    r = np.where((dist > 0) & (gamma - beta < math.pi / 2) & (r > 0) & (r < rmax), r, rmax)
+    return PlaneRaster(stops, r, xyz, (0.0, 0.0, yaw), width)
+
+
+def room_raster(
+    config: KernelConfig,
+    *,
+    base: tuple[float, float, float] = (0.8, 1.5, 0.0),
+    yaw: float = 0.0,
+    tilt: float = 0.0,
+    width: int = 9,
+    seed: int | None = 0,
+) -> PlaneRaster:
+    """The sonar's raster (as :func:`plane_raster`'s) of the box room (:class:`~rescuemap.arenas.synthetic.BoxRoom`)
+    from the robot at ``base`` = (x, y, yaw0) turned by ``yaw`` more: its readings as the arena's sensor reads
+    them (the bundle of rays' nearest, with its noise from ``seed``; None: ideal)."""
+    from rescuemap.arenas.synthetic import BoxRoom
+
+    xyz = (base[0], base[1], 0.0)
+    stops, T, _ = _raster_frames(config, base[2] + yaw, tilt, width, xyz)
+    rng = None if seed is None else np.random.default_rng(seed)
+    r = np.minimum(BoxRoom().read(config.sonar, T, rng), config.sonar.max_range_m)
+    return PlaneRaster(stops, np.asarray(r, np.float64), xyz, (0.0, 0.0, base[2] + yaw), width)
 
 
 @dataclass(frozen=True)
@@ -546,6 +577,9 @@ class DeconvolutionCheck:
     Attributes:
         stops: the stops deconvolved (echoes).
         fitted_agree: stops whose ``fitted`` is the same on both.
+        used_differ: stops whose neighbours differ, or their fitted ones in number (more neighbours within the
+            radius than ``max_neighbours``: the desktop keeps the nearest, the kernel the first in its buffer; or a
+            test decided on its edge): the planes, and their rays, are then not compared.
         normal_error_rad: the largest angle between the two planes' normals; ``normal_bound_rad`` its bound.
         distance_error_m: the largest difference of the planes' distances from their origins.
         rays_desktop, rays_machine, rays_matched: rays in all; matched: the same direction within
@@ -563,6 +597,7 @@ class DeconvolutionCheck:
 
     stops: int
     fitted_agree: int
+    used_differ: int
     normal_error_rad: float
     normal_bound_rad: float
     distance_error_m: float
@@ -629,7 +664,7 @@ def check_deconvolution(
     errors = settings.line_errors(rays, spec, res)
     chosen = [n // 2] if targets is None else targets
     bound = normal_bound_rad(beta)
-    fitted_agree = 0
+    fitted_agree = used_differ = 0
     worst_n = worst_d = worst_r = worst_e = 0.0
     n_desk = n_mach = matched = near_edge = 0
     cycles = []
@@ -642,6 +677,14 @@ def check_deconvolution(
         if not plane.valid:
             continue
         fitted_agree += plane.fitted == bool(planes.fitted[k])
+        mine = {int(j) for j in m.array("dv_nb")[: plane.neighbours]}
+        theirs = {int(j) % config.ring_size for j in planes.neighbours[k] if j >= 0}
+        if plane.used != int(planes.used[k].sum()) or mine != theirs:
+            # more neighbours within the radius than max_neighbours (the desktop keeps the nearest, the kernel the
+            # first in its buffer), or one on the edge of a test (the range change at its reach: a depth jump):
+            # the two fit different sets, so their planes are not compared
+            used_differ += 1
+            continue
         cos = float(np.clip(plane.normal @ planes.normal[k] / np.linalg.norm(plane.normal), -1.0, 1.0))
         worst_n = max(worst_n, math.acos(cos))
         worst_d = max(worst_d, abs(plane.distance_m - float(planes.distance_m[k])))
@@ -687,6 +730,7 @@ def check_deconvolution(
     return DeconvolutionCheck(
         stops=len(chosen),
         fitted_agree=fitted_agree,
+        used_differ=used_differ,
         normal_error_rad=worst_n,
         normal_bound_rad=bound,
         distance_error_m=worst_d,

@@ -34,9 +34,17 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rescuemap.checks import check_choice, check_positive
-from rescuemap.embedded.kernel import WORDS_PER_POINT, EmbeddedMapper, KernelConfig, kernel_model
+from rescuemap.embedded.kernel import (
+    WORDS_PER_POINT,
+    DeconvolvingMapper,
+    EmbeddedMapper,
+    KernelConfig,
+    kernel_deconvolution,
+    kernel_model,
+)
 from rescuemap.embedded.machine import RunStats
 from rescuemap.errors import ConfigError
+from rescuemap.mapping.deconvolve import Deconvolution
 from rescuemap.mapping.models import ModelLike, Murphy, Spread, model_from_dict
 
 __all__ = [
@@ -49,6 +57,7 @@ __all__ = [
     "Part",
     "PopulatedStore",
     "WorstCase",
+    "deconvolution_worst_case",
     "finest_fitting_resolution",
     "instruction_class",
     "populated_store",
@@ -66,6 +75,7 @@ CATEGORIES = {
     "upd": "update",
     "sonar": "setup",
     "ir": "setup",
+    "dv": "deconvolution",
 }
 
 #: The phases of a reading (the issue's split): the kernel's functions by what they do. Every other function of
@@ -89,7 +99,7 @@ def _phase(function: str) -> str:
     if function in PHASES:
         return PHASES[function]
     prefix = function.split("_")[0]
-    return {"cone": "cone enumeration", "line": "line", "srch": "search"}.get(prefix, "setup")
+    return {"cone": "cone enumeration", "line": "line", "srch": "search", "dv": "deconvolution"}.get(prefix, "setup")
 
 
 #: Orientations of the worst-case runs: name -> (yaw, tilt) radians, pan 0, the robot level at the origin.
@@ -575,3 +585,61 @@ def finest_fitting_resolution(
         if case.min_clock_hz <= budget_hz:
             return res, case
     return None
+
+
+#: The deconvolution's worst case: a plane facing the centre stop's axis at this share of the max range (every
+#: sub-direction of the cone within the echo band, the most rings, the longest lines short of a no-return).
+DECONV_RANGE_SHARE = 0.98
+
+
+def deconvolution_worst_case(
+    resolution_m: float = 0.02,
+    rates_hz: tuple[float, ...] = (5.0,),
+    *,
+    model: ModelLike = "murphy",
+    settings: Deconvolution | None = None,
+) -> list[WorstCase]:
+    """The deconvolved sonar's worst case, one record per rate (sensor ``sonar deconvolved``): in every orientation
+    of :data:`ORIENTATIONS` (the robot level at the origin), a 5 x 5 raster of stops a half angle apart around it
+    reads a plane facing the centre axis at :data:`DECONV_RANGE_SHARE` of the max range, pushed into the ring
+    buffer; the centre stop's push and deconvolution (its plane and every virtual ray fused as a line, into a
+    store that holds the raster's no-return cones only: none here) are one reading. The costliest.
+
+    ``settings``: the deconvolution's (:func:`~rescuemap.embedded.kernel.kernel_deconvolution`: the kernel runs
+    its first-order plane).
+
+    Raises:
+        ConfigError: as :func:`worst_case`; ``settings`` fits an offset.
+        MachineError: the machine faults.
+    """
+    from rescuemap.embedded.crosscheck import plane_raster
+
+    check_positive("resolution_m", resolution_m)
+    for r in rates_hz:
+        check_positive("rate_hz", r)
+    chosen = kernel_model(model)
+    dc = kernel_deconvolution(settings)
+    longest = 5.1 / resolution_m
+    # every ray of the cone a line of up to 3 L voxels; the cone's own voxels bound them all (their union)
+    capacity = int(math.pi * (longest * 0.0437) ** 2 * longest / 3 * 1.2) + 4096
+    config = KernelConfig.for_model(chosen, resolution_m=resolution_m, capacity=capacity, deconvolve=dc)
+    program = config.program()
+    distance = DECONV_RANGE_SHARE * config.sonar.max_range_m
+    worst: _Run | None = None
+    for name, (yaw, tilt) in ORIENTATIONS.items():
+        raster = plane_raster(config, yaw=yaw, tilt=tilt, width=5, distance_m=distance)
+        em = DeconvolvingMapper(config, program=program)
+        centre = len(raster.stops) // 2
+        stats = None
+        for k, (pan, t) in enumerate(raster.stops):
+            pushed = em.push(float(raster.readings_m[k]), raster.xyz_m, raster.rpy_rad, float(pan), float(t))
+            if k == centre:
+                stats = pushed
+        assert stats is not None
+        run = _merge(stats, em.deconvolve(centre))
+        rays = len(em.rays()[1])
+        if worst is None or run.cycles > worst.stats.cycles:
+            case = f"{name}, a plane facing it at {distance:g} m ({rays} virtual rays), empty store"
+            worst = _Run(run, em.size, em.words_in_use(), case)
+    assert worst is not None  # ORIENTATIONS is not empty
+    return [_record("sonar deconvolved", worst, rate, config) for rate in rates_hz]
