@@ -68,7 +68,7 @@ from rescuemap.errors import ArrayError, ConfigError
 from rescuemap.geometry.frames import pose_to_transform, sensor2world
 from rescuemap.geometry.grid import pack_keys, unpack_keys
 from rescuemap.mapping.fusion import Bayes
-from rescuemap.mapping.models import Spread
+from rescuemap.mapping.models import SensorModel, Spread
 from rescuemap.mapping.sensor_model import reading_voxels
 from rescuemap.mapping.sensors import region_band
 
@@ -444,6 +444,11 @@ def main(argv: list[str] | None = None) -> int:
         "--line-band-share", type=float, default=None, metavar="S",
         help="spread: a line's Region I is |r - A| <= S E (default: Spread()'s)",
     )  # fmt: skip
+    p.add_argument(
+        "--deconvolve", action="store_true",
+        help="also the deconvolution: planes at 2 m facing, at 30 and 60 degrees (ideal and 0.5 %% noise) and the "
+        "box room, against the desktop's first-order planes and rays",
+    )  # fmt: skip
     p.add_argument("--readings", type=int, default=100, help="random readings per figure (default 100)")
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)
@@ -463,11 +468,42 @@ def main(argv: list[str] | None = None) -> int:
             f"{failed} failed"
         )
         total += failed
+    if args.deconvolve:
+        total += _deconvolution_survey(chosen, args.seed)
     return 1 if total else 0
 
 
-if __name__ == "__main__":
-    sys.exit(main())
+def _deconvolution_survey(model: SensorModel, seed: int) -> int:
+    """Print the deconvolution's cross-check on the analytic planes and the arena (:func:`check_deconvolution`);
+    the count of scenes whose compared planes exceed the normal's bound or whose rays do not all match."""
+    from rescuemap.embedded.kernel import kernel_deconvolution
+
+    config = KernelConfig.for_model(model, resolution_m=0.02, capacity=400000, deconvolve=kernel_deconvolution())
+    scenes: list[tuple[str, PlaneRaster, list[int]]] = []
+    for incidence in (0.0, 30.0, 60.0):
+        for noise in (0.0, 0.005):
+            raster = plane_raster(config, width=7, incidence_deg=incidence, noise=noise, seed=seed)
+            inner = [i * 7 + j for i in range(2, 5) for j in range(2, 5)]
+            scenes.append((f"plane {incidence:g} deg, noise {noise:g}", raster, inner))
+    for yaw, tilt in ((0.0, 0.0), (3.0, -0.3), (0.7, 0.2), (-2.0, 0.9)):
+        raster = room_raster(config, yaw=yaw, tilt=tilt, width=9, seed=seed)
+        scenes.append(
+            (f"box room yaw {yaw:g} tilt {tilt:g}", raster, [i * 9 + j for i in range(2, 7) for j in range(2, 7)])
+        )
+    print("deconvolution, first-order plane (refine 0), 0.02 m: the kernel against the desktop's")
+    failed = 0
+    for name, raster, targets in scenes:
+        c = check_deconvolution(config, raster, targets)
+        bad = c.normal_error_rad > c.normal_bound_rad or c.rays_matched != c.rays_desktop
+        failed += bad
+        print(
+            f"  {name:28s}: normal {c.normal_error_rad:.1e} rad (bound {c.normal_bound_rad:.1e}; {c.used_differ} of "
+            f"{c.stops} with other neighbours), rays {c.rays_matched}/{c.rays_desktop} matched (machine "
+            f"{c.rays_machine}), range {1e3 * c.range_error_m:.2f} mm, voxels {c.voxels_common}/"
+            f"{max(c.voxels_desktop, c.voxels_machine)} common, P within {c.max_p_diff:.1e} ({c.p_beyond} beyond 1e-3)"
+            + (" FAILED" if bad else "")
+        )
+    return failed
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -747,3 +783,7 @@ def check_deconvolution(
         p_beyond=int(np.count_nonzero(np.abs(m_p[mi] - d_p[di]) > 1e-3)),
         cycles=cycles,
     )
+
+
+if __name__ == "__main__":
+    sys.exit(main())
