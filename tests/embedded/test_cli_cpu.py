@@ -239,24 +239,25 @@ def test_cpu_spread_with_a_thin_line_band(capsys: pytest.CaptureFixture[str]) ->
 
 
 def test_cpu_deconvolve(capsys: pytest.CaptureFixture[str]) -> None:
-    """``--deconvolve``: the deconvolved sonar's worst case beside the kernel's, the JSON naming the CPU's method
-    (the first-order plane) and the desktop's settings it stands for; without the flag, none."""
+    """``--deconvolve``: the deconvolved sonar's worst case beside the kernel's, the JSON naming the method and the
+    settings (``Deconvolution()``'s: refined planes); without the flag, none."""
     argv = ["cpu", "--json", "--model", "spread", "--line-band-share", "0", "--resolution", "0.05", "--rate", "5"]
     assert main([*argv, "--deconvolve"]) == 0
     out = json.loads(capsys.readouterr().out)
     (case,) = out["deconvolved_worst_case"]
-    assert case["sensor"] == "sonar deconvolved" and case["instructions_per_reading"] == 1495017
+    assert case["sensor"] == "sonar deconvolved" and case["instructions_per_reading"] == 1514584
     assert case["sensor_model"] == Spread(line_band_share=0.0).to_dict()
-    dc = out["deconvolution"]
-    assert dc["method"] == "first-order plane (refine 0)" and dc["same_as_desktop"] is False
-    assert dc["settings"] == Deconvolution(refine=0).to_dict() and dc["desktop_settings"] == Deconvolution().to_dict()
+    assert out["deconvolution"] == {
+        "method": "local planes refined by 5 Gauss-Newton steps, anchored to their echoes",
+        "settings": Deconvolution().to_dict(),
+    }
     assert main(argv) == 0
     plain = json.loads(capsys.readouterr().out)
     assert plain["deconvolution"] is None and plain["deconvolved_worst_case"] == []
     assert main(["cpu", "--deconvolve", "--model", "spread", "--resolution", "0.05", "--rate", "5"]) == 0
     text = capsys.readouterr().out
     assert "Goal, deconvolved sonar at 5 Hz, 0.05 m: " in text and "within a 16 MHz budget" in text
-    assert "Not the desktop's method: its planes are refined (5 Gauss-Newton steps), the CPU's are not." in text
+    assert "(local planes refined by 5 Gauss-Newton steps, anchored to their echoes; max_rays 400" in text
 
 
 def test_cpu_default_deconvolves_when_the_default_preset_does(
@@ -268,7 +269,7 @@ def test_cpu_default_deconvolves_when_the_default_preset_does(
     monkeypatch.setattr(cpu, "_default_deconvolution", lambda: Deconvolution(refine=0, max_rays=100))
     assert main(["cpu", "--json", "--model", "default", "--resolution", "0.05", "--rate", "5"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["deconvolution"]["same_as_desktop"] is True
+    assert out["deconvolution"]["method"] == "first-order local planes (refine 0)"
     assert out["deconvolution"]["settings"]["max_rays"] == 100 and len(out["deconvolved_worst_case"]) == 1
     assert main(["cpu", "--json", "--model", "spread", "--resolution", "0.05", "--rate", "5"]) == 0
     assert json.loads(capsys.readouterr().out)["deconvolution"] is None

@@ -16,28 +16,33 @@ from rescuemap.embedded.fixedpoint import ULP
 from rescuemap.embedded.kernel import DeconvolvingMapper, EmbeddedMapper, KernelConfig, kernel_deconvolution
 from rescuemap.embedded.report import deconvolution_worst_case
 from rescuemap.errors import ConfigError
+from rescuemap.geometry.frames import pose_to_transform, sensor2world
 from rescuemap.mapping.deconvolve import Deconvolution
 from rescuemap.mapping.models import Spread
 
 MODEL = Spread(line_band_share=0.0)
+#: The refinement's functions in deconvolve.asm.
+REFINING = ("dv_refine", "dv_gn", "dv_res", "dv_solve3", "dv_post", "dv_anchor")
 CONFIG = KernelConfig.for_model(MODEL, resolution_m=0.02, capacity=120000, deconvolve=kernel_deconvolution())
+FIRST_ORDER = KernelConfig.for_model(MODEL, resolution_m=0.02, capacity=120000, deconvolve=Deconvolution(refine=0))
 
 
 @cache
-def _program() -> Program:
-    return CONFIG.program()
+def _program(config: KernelConfig = CONFIG) -> Program:
+    return config.program()
 
 
-def _mapper() -> DeconvolvingMapper:
-    return DeconvolvingMapper(CONFIG, program=_program())
+def _mapper(config: KernelConfig = CONFIG) -> DeconvolvingMapper:
+    return DeconvolvingMapper(config, program=_program(config))
 
 
 def test_equal_echoes_give_the_facing_plane_exactly() -> None:
-    """Every stop of a 5 x 5 raster reads 2 m (a facing plane's flat patch): the gradient is exactly 0, so the
-    plane is the axis's own words and the reading, psi 0; the cone's 91 sub-directions (5 rings: ceil(beta 100
-    voxels)) all lie in the echo band, each at 2 / cos(alpha) within rounding, with the error max(E/2, one voxel)."""
-    raster = plane_raster(CONFIG, width=5, distance_m=2.0)
-    em = _mapper()
+    """The first-order plane: every stop of a 5 x 5 raster reads 2 m (a facing plane's flat patch): the gradient is
+    exactly 0, so the plane is the axis's own words and the reading, psi 0; the cone's 91 sub-directions (5 rings:
+    ceil(beta 100 voxels)) all lie in the echo band, each at 2 / cos(alpha) within rounding, with the error
+    max(E/2, one voxel)."""
+    raster = plane_raster(FIRST_ORDER, width=5, distance_m=2.0)
+    em = _mapper(FIRST_ORDER)
     pushes = {em.push(2.0, raster.xyz_m, raster.rpy_rad, float(p), float(t)).cycles for p, t in raster.stops}
     assert pushes == {124}  # the transform and the buffer's 8 words; an echo fuses nothing yet
     assert em.size == 0
@@ -53,23 +58,49 @@ def test_equal_echoes_give_the_facing_plane_exactly() -> None:
     alpha = np.arccos(np.clip(dirs @ plane.normal, -1.0, 1.0))
     assert np.abs(ranges - 2.0 / np.cos(alpha)).max() < 4 * ULP * 0.02 * 100
     assert np.abs(errors - np.maximum(0.5 * 0.01 * ranges, 0.02)).max() < 2e-5  # E(D) = 0.01 D
-    assert stats.cycles == 1034748  # measured: the plane 4 % of it, the 91 lines the rest
+    assert stats.cycles == 1034803  # measured: the plane 4 % of it, the 91 lines the rest
     assert stats.exclusive.get("dv_candidate", 0) < 0.05 * stats.cycles
+
+
+def test_the_refined_plane_of_an_ideal_facing_plane_is_the_plane() -> None:
+    """Refined (Deconvolution()'s 5 steps): the ideal raster of a plane facing the centre axis at 2 m gives the plane
+    itself within rounding, as the desktop's refinement does, where the first-order fit is off by the origins'
+    motion with the PTZ (0.05 rad); the refinement costs the stop under 25,000 instructions."""
+    raster = plane_raster(CONFIG, width=5, distance_m=2.0)
+    centre = sensor2world(pose_to_transform(0.0, 0.0, 0.0), 0.0, 0.0, CONFIG.sonar.mount_xyz_m, CONFIG.ptz)
+    angles, refining = [], []
+    for config in (CONFIG, FIRST_ORDER):
+        em = _mapper(config)
+        for k, (pan, tilt) in enumerate(raster.stops):
+            em.push(float(raster.readings_m[k]), raster.xyz_m, raster.rpy_rad, float(pan), float(tilt))
+        stats = em.deconvolve(12)
+        plane = em.plane()
+        angles.append(math.acos(min(1.0, float(plane.normal @ centre[:3, 0] / np.linalg.norm(plane.normal)))))
+        refining.append(sum(v for f, v in stats.exclusive.items() if f.startswith(REFINING)))
+        if config is CONFIG:
+            assert abs(plane.distance_m - 2.0) < 1e-4 and plane.incidence_rad == 0.0
+    assert angles[0] < 1e-4 and angles[1] > 0.04
+    assert 0 < refining[0] < 25000 and refining[1] == 1  # the first-order run: the test of REFINE
 
 
 @pytest.mark.parametrize("incidence", [0.0, 30.0, 60.0])
 @pytest.mark.parametrize("noise", [0.0, 0.005])
-def test_analytic_planes_crosscheck(incidence: float, noise: float) -> None:
-    """A 7 x 7 raster of a plane at 2 m (facing, 30 and 60 degrees), ideal and with 0.5 % Gaussian noise: the inner
-    3 x 3 stops' planes on both sides within the derived angle (measured: below 1e-4 rad), every ray matched, its
-    range within a millimetre (measured 0.2 mm), and the voxels of the machine's rays as on the desktop."""
-    raster = plane_raster(CONFIG, width=7, distance_m=2.0, incidence_deg=incidence, noise=noise, seed=1)
+@pytest.mark.parametrize("refined", [True, False])
+def test_analytic_planes_crosscheck(incidence: float, noise: float, refined: bool) -> None:
+    """A 7 x 7 raster of a plane at 2.01 m (facing, 30 and 60 degrees), ideal and with 0.5 % Gaussian noise: the inner
+    3 x 3 stops' planes on both sides within the derived angle (measured: first-order below 1e-4 rad, refined below
+    2.5e-3 with noise, 1.2e-4 without), every ray matched but at the echo band's edge, its range within a
+    millimetre (measured 0.3 mm), and the voxels of the machine's rays as on the desktop."""
+    config = CONFIG if refined else FIRST_ORDER
+    # 2.01 m: the plane half a voxel off the faces (at 2 m the refined plane lies on a face of the grid, and every
+    # ray's end point with it: its end voxel is then the rounding's choice on either side)
+    raster = plane_raster(config, width=7, distance_m=2.01, incidence_deg=incidence, noise=noise, seed=1)
     inner = [i * 7 + j for i in range(2, 5) for j in range(2, 5)]
-    c = check_deconvolution(CONFIG, raster, inner)
+    c = check_deconvolution(config, raster, inner)
     assert c.stops == c.fitted_agree == 9 and c.used_differ == 0
-    assert c.normal_error_rad <= c.normal_bound_rad == normal_bound_rad(CONFIG.sonar.half_angle_rad)
-    assert c.normal_error_rad < 1e-4
-    assert c.rays_desktop == c.rays_machine == c.rays_matched > 9
+    assert c.normal_error_rad <= c.normal_bound_rad == normal_bound_rad(config.sonar.half_angle_rad)
+    assert c.normal_error_rad < (2.5e-3 if refined and noise else 1.5e-4)
+    assert c.rays_explained and c.rays_matched >= 0.98 * c.rays_desktop > 9
     assert c.range_error_m < 1e-3 and c.error_error_m < 1e-4
     assert c.voxels_common >= 0.999 * max(c.voxels_desktop, c.voxels_machine)
     assert c.p_beyond <= 0.002 * c.voxels_common
@@ -87,7 +118,7 @@ def test_the_arena_scan_crosschecks(yaw: float, tilt: float) -> None:
     assert c.stops == c.fitted_agree == 25
     assert c.used_differ == (4 if tilt > 0.5 else 0)
     assert c.normal_error_rad <= c.normal_bound_rad
-    assert c.rays_desktop == c.rays_machine == c.rays_matched
+    assert c.rays_explained and c.rays_matched >= 0.99 * c.rays_desktop
     assert c.voxels_common >= 0.999 * max(c.voxels_desktop, c.voxels_machine)
 
 
@@ -105,20 +136,22 @@ def test_a_stop_without_an_echo_is_its_cone_at_once() -> None:
 
 
 def test_the_deconvolution_worst_case_and_its_share() -> None:
-    """At 0.05 m the worst case (a plane facing the diagonal axis at 4.9 m: 91 rays) costs 1,495,017 instructions
-    (7.5 MHz at 5 Hz, within 16 MHz); the plane and the rays' directions are 4 % of it, the lines the rest."""
+    """At 0.05 m the worst case (a plane facing the diagonal axis at 4.9 m: 91 rays) costs 1,514,584 instructions
+    (7.6 MHz at 5 Hz, within 16 MHz), 1,495,072 with the first-order plane; the plane, its refinement and the
+    rays' directions are 5 % of it, the lines the rest."""
     (case,) = deconvolution_worst_case(0.05, (5.0,), model=MODEL)
     assert case.sensor == "sonar deconvolved" and case.case.startswith("diagonal xyz")
-    assert case.instructions_per_reading == 1495017
-    assert case.min_clock_hz == pytest.approx(7.475e6, rel=1e-3)
-    assert case.by_phase["deconvolution"] < 0.05 * case.instructions_per_reading
+    assert case.instructions_per_reading == 1514584
+    assert case.min_clock_hz == pytest.approx(7.573e6, rel=1e-3)
+    (first,) = deconvolution_worst_case(0.05, (5.0,), model=MODEL, settings=Deconvolution(refine=0))
+    assert first.instructions_per_reading == 1495072
+    assert case.by_phase["deconvolution"] == 76931  # 5.1 %: the lines are the rest
 
 
-def test_the_kernel_runs_the_first_order_plane_only() -> None:
-    assert kernel_deconvolution() == Deconvolution(refine=0)
-    assert kernel_deconvolution(Deconvolution(refine=3, max_rays=100)) == Deconvolution(refine=0, max_rays=100)
-    with pytest.raises(ConfigError, match=r"first-order plane \(deconvolution refine 0\), not refine 5"):
-        KernelConfig(deconvolve=Deconvolution())
+def test_the_kernel_runs_the_desktops_settings() -> None:
+    assert kernel_deconvolution() == Deconvolution()
+    assert kernel_deconvolution(Deconvolution(refine=3, max_rays=100)) == Deconvolution(refine=3, max_rays=100)
+    assert KernelConfig(deconvolve=Deconvolution()).defines()["REFINE"] == 5
     with pytest.raises(ConfigError, match="fits no range offset"):
         kernel_deconvolution(Deconvolution(fit_offset=True))
     with pytest.raises(ConfigError, match="ring_size must be a power of two"):

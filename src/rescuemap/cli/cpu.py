@@ -6,9 +6,9 @@ the kernel runs (``default``, the model the map uses by default, unless named; t
 ``murphy``, ``bounded`` and ``spread``; ``--bounded`` is ``--model bounded``; ``--model spread`` is ``Spread()``
 with its default ``free_falloff``, and ``--free-falloff`` or ``--no-free-falloff`` sets it: a cone's Region II
 with or without the angular fall-off; ``--line-band-share S`` sets its line's Region I to ``|r - A| <= S E``);
-``--deconvolve`` also measures the sonar's deconvolution on the CPU (``deconvolve.asm``: the first-order plane
-and the virtual rays; JSON key ``deconvolved_worst_case``), as ``--model default`` does when the default preset
-deconvolves; ``--export-asm FILE`` writes the
+``--deconvolve`` also measures the sonar's deconvolution on the CPU (``deconvolve.asm``: the local planes, refined
+as the desktop's, and the virtual rays; JSON key ``deconvolved_worst_case``), as ``--model default`` does when the
+default preset deconvolves; ``--export-asm FILE`` writes the
 kernel's commented assembly; ``--isa`` prints the instruction set.
 """
 
@@ -84,8 +84,8 @@ def register(subparsers: Any) -> None:
     )  # fmt: skip
     p.add_argument(
         "--deconvolve", action="store_true",
-        help="also the sonar's deconvolution on the CPU (its first-order plane and virtual rays: the desktop's "
-        "settings with refine 0); implied by --model default when the default preset deconvolves",
+        help="also the sonar's deconvolution on the CPU (its local planes and virtual rays, Deconvolution()'s "
+        "settings); implied by --model default when the default preset deconvolves, with its settings",
     )  # fmt: skip
     p.add_argument("--export-asm", metavar="FILE", help="write the kernel's commented assembly to FILE and stop")
     p.add_argument("--isa", action="store_true", help="print the instruction set (Markdown) and stop")
@@ -182,12 +182,18 @@ def _default_deconvolution() -> Deconvolution | None:
     return found if isinstance(found, Deconvolution) else None
 
 
+def _method(settings: Deconvolution) -> str:
+    if settings.refine:
+        return f"local planes refined by {settings.refine} Gauss-Newton steps, anchored to their echoes"
+    return "first-order local planes (refine 0)"
+
+
 def _deconvolution_lines(cases: list[WorstCase], settings: Deconvolution, model: SensorModel) -> list[str]:
     out = [
         "The sonar deconvolved on the CPU (deconvolve.asm): a ring buffer of raster stops, each echo's local plane",
-        f"from its neighbours, its first-order plane (refine 0; the desktop's settings otherwise: max_rays "
-        f"{settings.max_rays}, error_scale {settings.error_scale:g}, grazing_voxels {settings.grazing_voxels:g}),",
-        "then its virtual rays fused as line readings. Worst case: a plane facing the axis near the max range.",
+        f"from its neighbours ({_method(settings)}; max_rays {settings.max_rays}, error_scale "
+        f"{settings.error_scale:g}, grazing_voxels {settings.grazing_voxels:g}), then its virtual rays fused as",
+        "line readings. Worst case: a plane facing the axis near the max range.",
         "",
     ]
     out += _table(cases)
@@ -260,9 +266,8 @@ def _run(args: argparse.Namespace) -> int:
             "sensor_model": chosen.to_dict(),
             "cases": [c.to_dict() for c in cases],
             "populated_worst_case": [c.to_dict() for c in populated],
-            "deconvolution": None if kernel_dc is None or settings is None else {
-                "method": "first-order plane (refine 0)", "settings": kernel_dc.to_dict(),
-                "desktop_settings": settings.to_dict(), "same_as_desktop": settings.refine == 0,
+            "deconvolution": None if kernel_dc is None else {
+                "method": _method(kernel_dc), "settings": kernel_dc.to_dict(),
             },
             "deconvolved_worst_case": [c.to_dict() for c in deconvolved],
         })  # fmt: skip
@@ -302,12 +307,9 @@ def _run(args: argparse.Namespace) -> int:
     for line in _populated_goal(populated, skipped):
         print(line)
     print()
-    if kernel_dc is not None and settings is not None:
+    if kernel_dc is not None:
         for line in _deconvolution_lines(deconvolved, kernel_dc, chosen):
             print(line)
-        if settings.refine:
-            print(f"  Not the desktop's method: its planes are refined ({settings.refine} Gauss-Newton steps), "
-                  "the CPU's are not.")  # fmt: skip
         print()
     for line in _parts(cases):
         print(line)

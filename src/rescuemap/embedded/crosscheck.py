@@ -446,8 +446,8 @@ def main(argv: list[str] | None = None) -> int:
     )  # fmt: skip
     p.add_argument(
         "--deconvolve", action="store_true",
-        help="also the deconvolution: planes at 2 m facing, at 30 and 60 degrees (ideal and 0.5 %% noise) and the "
-        "box room, against the desktop's first-order planes and rays",
+        help="also the deconvolution: planes at 2.01 m facing, at 30 and 60 degrees (ideal and 0.5 %% noise) and the "
+        "box room, against the desktop's planes and rays (Deconvolution()'s settings, and refine 0)",
     )  # fmt: skip
     p.add_argument("--readings", type=int, default=100, help="random readings per figure (default 100)")
     p.add_argument("--seed", type=int, default=0)
@@ -476,13 +476,22 @@ def main(argv: list[str] | None = None) -> int:
 def _deconvolution_survey(model: SensorModel, seed: int) -> int:
     """Print the deconvolution's cross-check on the analytic planes and the arena (:func:`check_deconvolution`);
     the count of scenes whose compared planes exceed the normal's bound or whose rays do not all match."""
-    from rescuemap.embedded.kernel import kernel_deconvolution
+    from rescuemap.mapping.deconvolve import Deconvolution
 
-    config = KernelConfig.for_model(model, resolution_m=0.02, capacity=400000, deconvolve=kernel_deconvolution())
+    failed = 0
+    for settings in (Deconvolution(), Deconvolution(refine=0)):
+        config = KernelConfig.for_model(model, resolution_m=0.02, capacity=400000, deconvolve=settings)
+        failed += _deconvolution_scenes(config, seed)
+    return failed
+
+
+def _deconvolution_scenes(config: KernelConfig, seed: int) -> int:
+    assert config.deconvolve is not None
     scenes: list[tuple[str, PlaneRaster, list[int]]] = []
     for incidence in (0.0, 30.0, 60.0):
         for noise in (0.0, 0.005):
-            raster = plane_raster(config, width=7, incidence_deg=incidence, noise=noise, seed=seed)
+            # 2.01 m: off the grid's faces (a refined plane on a face puts every ray's end point on it)
+            raster = plane_raster(config, width=7, distance_m=2.01, incidence_deg=incidence, noise=noise, seed=seed)
             inner = [i * 7 + j for i in range(2, 5) for j in range(2, 5)]
             scenes.append((f"plane {incidence:g} deg, noise {noise:g}", raster, inner))
     for yaw, tilt in ((0.0, 0.0), (3.0, -0.3), (0.7, 0.2), (-2.0, 0.9)):
@@ -490,11 +499,11 @@ def _deconvolution_survey(model: SensorModel, seed: int) -> int:
         scenes.append(
             (f"box room yaw {yaw:g} tilt {tilt:g}", raster, [i * 9 + j for i in range(2, 7) for j in range(2, 7)])
         )
-    print("deconvolution, first-order plane (refine 0), 0.02 m: the kernel against the desktop's")
+    print(f"deconvolution, refine {config.deconvolve.refine}, 0.02 m: the kernel against the desktop's")
     failed = 0
     for name, raster, targets in scenes:
         c = check_deconvolution(config, raster, targets)
-        bad = c.normal_error_rad > c.normal_bound_rad or c.rays_matched != c.rays_desktop
+        bad = c.normal_error_rad > c.normal_bound_rad or not c.rays_explained
         failed += bad
         print(
             f"  {name:28s}: normal {c.normal_error_rad:.1e} rad (bound {c.normal_bound_rad:.1e}; {c.used_differ} of "
@@ -507,7 +516,7 @@ def _deconvolution_survey(model: SensorModel, seed: int) -> int:
 
 
 # ---------------------------------------------------------------------------------------------------------------
-# The deconvolution (deconvolve.asm) against the desktop's first-order local planes and virtual rays.
+# The deconvolution (deconvolve.asm) against the desktop's local planes and virtual rays.
 
 
 def normal_bound_rad(beta: float) -> float:
@@ -621,8 +630,9 @@ class DeconvolutionCheck:
         rays_desktop, rays_machine, rays_matched: rays in all; matched: the same direction within
             ``ray_bound`` on both.
         range_error_m: the largest range difference of matched rays; error_error_m: of their Region I widths.
-        unmatched_near_edge: unmatched rays within ``edge_margin_m`` of the echo band's edge (a ray on it may be
-            kept on one side only).
+        unmatched_near_edge: unmatched rays (of either side) within the range margin of the echo band's edge (a ray
+            on it may be kept on one side only): a pass has ``rays_desktop + rays_machine - 2 rays_matched`` of
+            them (:attr:`rays_explained`).
         voxels_desktop, voxels_machine, voxels_common: the map after the stops' rays, on each side: the
             machine's rays (its origin, directions, ranges and errors) as the desktop's line readings fused by
             formula 4, against the machine's store (as the single reading's ``stage="kernel"``).
@@ -650,18 +660,26 @@ class DeconvolutionCheck:
     p_beyond: int
     cycles: list[int]
 
+    @property
+    def rays_explained(self) -> bool:
+        """Whether every ray on one side only lies at the edge of the echo band."""
+        return self.rays_desktop + self.rays_machine - 2 * self.rays_matched == self.unmatched_near_edge
+
 
 def check_deconvolution(
     config: KernelConfig, raster: PlaneRaster, targets: list[int] | None = None, *, voxels: bool = True
 ) -> DeconvolutionCheck:
     """Push every stop of ``raster`` into the kernel, deconvolve ``targets`` (default: the centre stop), and
-    compare with the desktop's ``local_planes``/``virtual_rays`` with ``config.deconvolve``'s settings (``refine``
-    0) run on the machine's own inputs (its sensor origins and axes, the readings as Q16.16 words).
+    compare with the desktop's ``local_planes``/``virtual_rays`` with ``config.deconvolve``'s settings run on the
+    machine's own inputs (its sensor origins and axes, the readings as Q16.16 words).
 
-    The planes: the normal within :func:`normal_bound_rad` (the offsets delta = (u_j . e1, u_j . e2) angle /
-    sin(angle) carry about 3 u each and are at least half a step long, so the normal equations' solution is within
-    a relative ``eps`` of the desktop's; psi moves by at most ``eps / 2``, the gradient's direction by ``eps``, and
-    the normal's construction adds 10 u). The rays: matched by direction (within the normal's bound plus 20 u);
+    The planes: the normal within :func:`normal_bound_rad`, derived for the first-order plane (the offsets delta =
+    (u_j . e1, u_j . e2) angle / sin(angle) carry about 3 u each and are at least half a step long, so the normal
+    equations' solution is within a relative ``eps`` of the desktop's; psi moves by at most ``eps / 2``, the
+    gradient's direction by ``eps``, and the normal's construction adds 10 u). The refinement's steps are not
+    bounded on their own: where the readings constrain the plane weakly (noise, a flat patch) the two iterations
+    may stop apart along what the readings do not fix; the refined planes are held to the same bound.
+    The rays: matched by direction (within the normal's bound plus 20 u);
     a ray on one side only must lie within the range margin of the echo band's edge. The voxels: the machine's
     rays fused as the desktop's line readings (``reading_voxels`` with each ray's error) against the machine's
     store (a ray's voxels depend on its direction to the last bit at the faces, so the desktop's own rays would
@@ -694,7 +712,7 @@ def check_deconvolution(
     planes = local_planes(
         origins, axes, ranges, spec, radius_rad=settings.radius_half_angles * beta,
         origin_tol_m=settings.origin_tol_m, max_incidence_rad=math.radians(settings.max_incidence_deg),
-        max_neighbours=settings.max_neighbours, refine=0,
+        max_neighbours=settings.max_neighbours, refine=settings.refine, anchor_tol_m=settings.anchor_tol_m,
     )  # fmt: skip
     rays = virtual_rays(origins, axes, ranges, spec, res, planes=planes, max_rays=settings.max_rays)
     errors = settings.line_errors(rays, spec, res)
@@ -730,19 +748,24 @@ def check_deconvolution(
         n_mach += len(dist)
         ray_bound = bound + 20 * ULP
         used = np.zeros(sel.size, bool)
+        mine_used = np.zeros(len(dist), bool)
         for i in range(len(dist)):
             ang = np.arccos(np.clip(rays.directions[sel] @ dirs[i], -1.0, 1.0)) if sel.size else np.zeros(0)
             best = int(np.argmin(np.where(used, np.inf, ang))) if sel.size else -1
             if best >= 0 and ang[best] <= ray_bound:
-                used[best] = True
+                used[best] = mine_used[i] = True
                 matched += 1
                 worst_r = max(worst_r, abs(dist[i] - float(rays.ranges_m[sel[best]])))
                 worst_e = max(worst_e, abs(err[i] - float(errors[sel[best]])))
-        # a ray on one side only: its plane range within the margin of the band's edge
-        band = float(echo_band(spec, ranges[k], res))
-        margin = 2.0 * float(ranges[k]) * bound * math.tan(float(planes.incidence_rad[k]) + beta) + 1e-4
-        edge = np.abs(rays.ranges_m[sel] - ranges[k] - band) <= margin
+        # a ray on one side only: its plane range within the margin of the band's edge (the band is the range at
+        # the axis's)
+        axis_m = float(planes.range_m[k])
+        band = float(echo_band(spec, axis_m, res))
+        margin = 2.0 * axis_m * bound * math.tan(float(planes.incidence_rad[k]) + beta) + 1e-4
+        edge = np.abs(rays.ranges_m[sel] - axis_m - band) <= margin
         near_edge += int(np.count_nonzero(edge & ~used))
+        edge_m = np.abs(dist - plane.range_m - float(echo_band(spec, plane.range_m, res))) <= margin
+        near_edge += int(np.count_nonzero(edge_m & ~mine_used))
         if voxels:  # the machine's own rays as the desktop's line readings: its arithmetic alone
             for i in range(len(dist)):
                 T = frame_from_axis(origins[k], dirs[i])

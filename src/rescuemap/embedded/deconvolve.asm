@@ -3,7 +3,7 @@
 ; deconvolves: KernelConfig.deconvolve): it uses the kernel's transform, cone, line and store, and its names.
 ; Entry points: dv_init (once, after store_init), sonar_push, sonar_deconvolve (below).
 ; ===========================================================================================================
-; THE DECONVOLUTION (the desktop's rescuemap.mapping.deconvolve, with its first-order plane: refine 0).
+; THE DECONVOLUTION (the desktop's rescuemap.mapping.deconvolve: local planes, refined, and virtual rays).
 ; A raster's sonar stops go into a ring buffer (sonar_push: the sensor origin and axis as the transform gives them,
 ; the reading in voxel units, its status); a stop without an echo is fused as its cone there and then. The host
 ; then names a buffered stop whose neighbours are all in the buffer (dv_tgt: with a serpentine raster of W stops a
@@ -11,7 +11,8 @@
 ; sonar_deconvolve: the stop's neighbours (axes within the radius, origins within the tolerance: every entry of
 ; the buffer is tested), the least-squares gradient of the range over the consistent ones in the tangent plane of
 ; the axis (the sphere's log map; angles in half angles, so that their squares keep their precision in Q16.16),
-; the incidence, touch direction, normal and distance of the plane; then the virtual rays: the cone's
+; the incidence, touch direction, normal and distance of the plane, refined by REFINE Gauss-Newton steps
+; (dv_refine, below) and anchored to its echo; then the virtual rays: the cone's
 ; sub-directions on rings (1 + 3 n (n + 1) of them, n = min(ceil(beta A / voxel), RCAP)) whose plane range lies in
 ; the echo band and short of the max range, less those a neighbour's Region II holds, each fused as a line
 ; reading (rd_band, line_build) with the error max(ESCALE E(D), GRAZE / max(cos, CMIN)) voxels.
@@ -45,11 +46,12 @@
 .space dv_st RSIZE
 .space dv_nb NBMAX
 .space dv_nr NBMAX
+.space dv_us NBMAX
 .space dv_log RLOGW
 .var dv_head dv_tgt dv_fit dv_cnt dv_nbn dv_nlog dv_nring dv_psi dv_d dv_gn
-.var dvOXB dvOYB dvOZB dvUXB dvUYB dvUZB dvRB dvSTB dvNBB dvNRB dvLOGB dvst
+.var dvOXB dvOYB dvOZB dvUXB dvUYB dvUZB dvRB dvSTB dvNBB dvNRB dvLOGB dvst dvUSB
 .var dvkx dvky dvkz dvux dvuy dvuz dvkr dvkst dvkE dvband
-.var dve1x dve1y dve1z dve2x dve2y dve2z dvbx dvby dvbz dvcx dvcy dvcz dvax dvay dvaz
+.var dve1x dve1y dve1z dve2x dve2y dve2z dvbx dvby dvbz dvcx dvcy dvcz dvax dvay dvaz dvwx dvwy dvwz dvrax
 .var dvj dvjx dvjy dvjz dvjux dvjuy dvjuz dvjr dvjst dvjE dvjre dvc dvp1 dvp2 dvsn dvang dvd1 dvd2 dvdr dvdn dvre
 .var dvS1 dvS2 dvS11 dvS12 dvS22 dvB1 dvB2 dvmq dvm1 dvm2 dva dvb dvcc dvlmin dvkq dvG1 dvG2
 .var dvt0x dvt0y dvt0z dvtgx dvtgy dvtgz dvtcx dvtcy dvtcz dvnx dvny dvnz dvs0x dvs0y dvs0z dvcp dvsp
@@ -67,6 +69,7 @@ dv_init:                    ; once, after store_init: the buffer's addresses (it
     ma dv_st dvSTB
     ma dv_nb dvNBB
     ma dv_nr dvNRB
+    ma dv_us dvUSB
     ma dv_log dvLOGB
     mov dv_head 0
     ret
@@ -144,17 +147,21 @@ sonar_deconvolve:
     mulq RMAX INVRES RV
     mulq dvkr EMAX t1       ; E(A), voxel units
     divq t1 RMAX dvkE
+    call dv_w_u
     call dv_basis
     call dv_scan
     call dv_plane
+    mov dvrax dvkr          ; the range at the axis: the reading, unless the refinement moves the plane
+    ift dv_fit dv_refine
     call dv_rays
     ret
 
-; dv_basis: e1, e2 with (u, e1, e2) right-handed: e1 = u x (the world axis least aligned with u), normalised.
+; dv_basis: e1, e2 with (w, e1, e2) right-handed for the unit vector w (dvwx, dvwy, dvwz): e1 = w x (the world
+; axis least aligned with w, the first on a tie), normalised (the desktop's tangent_basis).
 dv_basis:
-    abs dvux dvax
-    abs dvuy dvay
-    abs dvuz dvaz
+    abs dvwx dvax
+    abs dvwy dvay
+    abs dvwz dvaz
     min dvay dvaz t1
     ifle2 dvax t1 dv_hx dv_hyz
     hyp dve1x dve1y t1
@@ -175,34 +182,40 @@ dv_hyz:
     ifle2 dvay dvaz dv_hy dv_hz
     ret
 
-dv_hx:                      ; u x e_x
+dv_hx:                      ; w x e_x
     mov dve1x 0
-    mov dve1y dvuz
-    neg dvuy dve1z
+    mov dve1y dvwz
+    neg dvwy dve1z
     ret
 
-dv_hy:                      ; u x e_y
-    neg dvuz dve1x
+dv_hy:                      ; w x e_y
+    neg dvwz dve1x
     mov dve1y 0
-    mov dve1z dvux
+    mov dve1z dvwx
     ret
 
-dv_hz:                      ; u x e_z
-    mov dve1x dvuy
-    neg dvux dve1y
+dv_hz:                      ; w x e_z
+    mov dve1x dvwy
+    neg dvwx dve1y
     mov dve1z 0
     ret
 
-dv_cross:                   ; (dvcx, dvcy, dvcz) = u x (dvbx, dvby, dvbz)
-    mulq dvuy dvbz t1
-    mulq dvuz dvby t2
+dv_cross:                   ; (dvcx, dvcy, dvcz) = w x (dvbx, dvby, dvbz)
+    mulq dvwy dvbz t1
+    mulq dvwz dvby t2
     sub t1 t2 dvcx
-    mulq dvuz dvbx t1
-    mulq dvux dvbz t2
+    mulq dvwz dvbx t1
+    mulq dvwx dvbz t2
     sub t1 t2 dvcy
-    mulq dvux dvby t1
-    mulq dvuy dvbx t2
+    mulq dvwx dvby t1
+    mulq dvwy dvbx t2
     sub t1 t2 dvcz
+    ret
+
+dv_w_u:                     ; w = the stop's axis u
+    mov dvwx dvux
+    mov dvwy dvuy
+    mov dvwz dvuz
     ret
 
 ; dv_scan: every buffered stop but the target: a neighbour if its axis is within the radius and its origin within
@@ -305,6 +318,8 @@ dv_fit_one:
     add dvre dvkE dvre
     abs dvdr t1
     ifgr t1 dvre
+    add dvUSB dv_cnt t      ; the fit's neighbours, for the refinement
+    vm dvj t
     add dv_cnt 1 dv_cnt
     add dvS1 dvd1 dvS1
     add dvS2 dvd2 dvS2
@@ -439,6 +454,7 @@ dv_tilted:
 ; t0 (the gradient, the azimuth the desktop starts from), about the axis: v = cos(a) u + sin(a) (cos(az) t0 +
 ; sin(az) s0), s0 = u x t0.
 dv_rays:
+    call dv_w_u
     mov dvbx dvt0x
     mov dvby dvt0y
     mov dvbz dvt0z
@@ -446,11 +462,13 @@ dv_rays:
     mov dvs0x dvcx
     mov dvs0y dvcy
     mov dvs0z dvcz
-    mulq dvkr BETA t1       ; n = min(ceil(beta A), RCAP), A in voxels
+    mulq dvrax BETA t1      ; n = min(ceil(beta A), RCAP), A the range at the axis in voxels
     add t1 65535 t1
     shr t1 16 dv_nring
     min dv_nring RCAP dv_nring
-    add dvkE EBAND dvband
+    mulq dvrax EMAX t1      ; the echo band: E(A) + EBAND
+    divq t1 RMAX t1
+    add t1 EBAND dvband
     mov dvri 0
     wle dvri dv_nring dv_ring
     ret
@@ -517,9 +535,9 @@ dv_ray_one:
     mulq dvvz dvnz t1
     add dvcn t1 dvcn
     ifler dvcn 0
-    divq dv_d dvcn dvdist   ; the plane's range along v, at least the reading
-    max dvdist dvkr dvdist
-    sub dvdist dvkr t1
+    divq dv_d dvcn dvdist   ; the plane's range along v, at least the range at the axis
+    max dvdist dvrax dvdist
+    sub dvdist dvrax t1
     ifgr t1 dvband
     ifger dvdist RV
     mulq dvdist dvvx t1     ; the hit point
@@ -610,4 +628,335 @@ dv_log_ray:
     add t 1 t
     vm E t
     add dv_nlog 1 dv_nlog
+    ret
+
+; ===========================================================================================================
+; dv_refine: the desktop's refinement (local_planes' refine): REFINE damped Gauss-Newton steps that fit the plane
+; (n, d) to the stop and its fitted neighbours by the exact erosion, r_j = (d - n . (o_j - o_k)) / cos(max(gamma_j -
+; beta, 0)), gamma_j the angle between u_j and n; a step is kept only where it lowers the squared residual. The
+; Jacobian is analytic (the desktop differentiates numerically, to 1e-10: the same derivative), the normal turned by
+; (a, b) along the tangent basis of n, in 1/TSC rad so that J^T J stays inside Q16.16; the damping adds DAMPQ of
+; the diagonal (and 1 ulp). Then, as the desktop: the touch point of the refined plane (psi 0 and t0 kept where the
+; normal lies in the cone, else t0 away from the normal's side, psi = gamma - beta), a plane that misses its own echo
+; by more than E + ANCH moved to it (d = r cos(psi)), and the range at the axis d / cos(psi).
+.const REFINE 0             ; Gauss-Newton steps (the desktop's refine; 0: the first-order plane)
+.const ANCH 0.25q           ; anchor_tol_m in voxels
+.const TSC 256              ; the normal's turns in 1/TSC rad
+.const RSC 16               ; the cost sums (RSC res)^2, so that a small residual keeps its square
+.const DAMPQ 0.001q
+.var dvgx dvgy dvgz dvgd dvqx dvqy dvqz dvqd dvgi dvi dvjac dvcost dvcost0 dvdox dvdoy dvdoz dvrj dvD dvcg dvsg
+.var dvgam dvcc1 dvss1 dvres dvup1 dvup2 dvop1 dvop2 dvk1 dvJa dvJb dvJd
+.var dvAaa dvAab dvAad dvAbb dvAbd dvAdd dvRa dvRb dvRd dvl21 dvl31 dvl32 dva22 dva23 dva33 dvb2 dvb3 dvx1 dvx2 dvx3
+
+dv_refine:
+    ifler REFINE 0
+    mov dvgx dvnx
+    mov dvgy dvny
+    mov dvgz dvnz
+    mov dvgd dv_d
+    mov dvgi 0
+    wl dvgi REFINE dv_gn_step
+    call dv_post
+    ret
+
+dv_gn_step:
+    mov dvwx dvgx           ; p1, p2: the tangent basis of n (e1, e2 of w = n)
+    mov dvwy dvgy
+    mov dvwz dvgz
+    call dv_basis
+    mov dvqx dvgx
+    mov dvqy dvgy
+    mov dvqz dvgz
+    mov dvqd dvgd
+    mov dvjac 1
+    call dv_residuals
+    mov dvcost0 dvcost
+    call dv_solve3
+    div dvx1 TSC dvx1       ; the turns in radians
+    div dvx2 TSC dvx2
+    mulq dvx1 dve1x t1      ; the candidate n + a p1 + b p2, normalised, and d + step
+    mulq dvx2 dve2x t2
+    add dvgx t1 dvqx
+    add dvqx t2 dvqx
+    mulq dvx1 dve1y t1
+    mulq dvx2 dve2y t2
+    add dvgy t1 dvqy
+    add dvqy t2 dvqy
+    mulq dvx1 dve1z t1
+    mulq dvx2 dve2z t2
+    add dvgz t1 dvqz
+    add dvqz t2 dvqz
+    hyp dvqx dvqy t1
+    hyp t1 dvqz t1
+    divq dvqx t1 dvqx
+    divq dvqy t1 dvqy
+    divq dvqz t1 dvqz
+    add dvgd dvx3 dvqd
+    mov dvjac 0
+    call dv_residuals
+    ifl dvcost dvcost0 dv_gn_take
+    add dvgi 1 dvgi
+    ret
+
+dv_gn_take:
+    mov dvgx dvqx
+    mov dvgy dvqy
+    mov dvgz dvqz
+    mov dvgd dvqd
+    ret
+
+; dv_residuals: the cost (and with dvjac, J^T J and J^T r) of the plane (dvq, dvqd) over the stop (i = 0) and its
+; fitted neighbours.
+dv_residuals:
+    mov dvcost 0
+    mov dvAaa 0
+    mov dvAab 0
+    mov dvAad 0
+    mov dvAbb 0
+    mov dvAbd 0
+    mov dvAdd 0
+    mov dvRa 0
+    mov dvRb 0
+    mov dvRd 0
+    mov dvi 0
+    wle dvi dv_cnt dv_res_step
+    ret
+
+dv_res_step:
+    call dv_res_one
+    add dvi 1 dvi
+    ret
+
+dv_res_one:
+    call dv_res_load
+    mulq dvdox dvqx t1      ; D = d - n . (o_j - o_k)
+    mulq dvdoy dvqy t2
+    add t1 t2 t1
+    mulq dvdoz dvqz t2
+    add t1 t2 t1
+    sub dvqd t1 dvD
+    mulq dvjux dvqx dvcg    ; cos and sin of gamma (the sine from the cross product: no cancellation)
+    mulq dvjuy dvqy t1
+    add dvcg t1 dvcg
+    mulq dvjuz dvqz t1
+    add dvcg t1 dvcg
+    mulq dvjuy dvqz t1
+    mulq dvjuz dvqy t2
+    sub t1 t2 t1
+    mulq dvjuz dvqx t2
+    mulq dvjux dvqz t3
+    sub t2 t3 t2
+    hyp t1 t2 t1
+    mulq dvjux dvqy t2
+    mulq dvjuy dvqx t3
+    sub t2 t3 t2
+    hyp t1 t2 dvsg
+    atan2 dvsg dvcg dvgam
+    mov dvcc1 ONE
+    mov dvss1 0
+    ifg dvgam BETA dv_res_out
+    ifler dvcc1 0           ; the plane is beyond the cone's reach: no residual (the desktop's non-finite ones)
+    divq dvD dvcc1 t1
+    sub t1 dvrj dvres
+    mul dvres RSC t1
+    mulq t1 t1 t1
+    add dvcost t1 dvcost
+    ift dvjac dv_res_jac
+    ret
+
+dv_res_out:                 ; gamma > beta: the cone's nearest direction is beta from the axis
+    sub dvgam BETA t1
+    cos t1 dvcc1
+    sin t1 dvss1
+    ret
+
+dv_res_load:                ; i = 0: the stop itself; else its fitted neighbour i - 1
+    ife2 dvi 0 dv_res_self dv_res_nb
+    ret
+
+dv_res_self:
+    mov dvdox 0
+    mov dvdoy 0
+    mov dvdoz 0
+    mov dvjux dvux
+    mov dvjuy dvuy
+    mov dvjuz dvuz
+    mov dvrj dvkr
+    ret
+
+dv_res_nb:
+    sub dvi 1 t1
+    add dvUSB t1 t
+    mv t dvj
+    add dvOXB dvj t
+    mv t t1
+    sub t1 dvkx dvdox
+    add dvOYB dvj t
+    mv t t1
+    sub t1 dvky dvdoy
+    add dvOZB dvj t
+    mv t t1
+    sub t1 dvkz dvdoz
+    add dvUXB dvj t
+    mv t dvjux
+    add dvUYB dvj t
+    mv t dvjuy
+    add dvUZB dvj t
+    mv t dvjuz
+    add dvRB dvj t
+    mv t dvrj
+    ret
+
+; dv_res_jac: dpred/da = -(o . p1) / c - D s (u . p1) / (c^2 sin(gamma)) (the second term only where gamma > beta),
+; dpred/dd = 1 / c; the turns' columns in 1/TSC rad.
+dv_res_jac:
+    mulq dvjux dve1x dvup1
+    mulq dvjuy dve1y t1
+    add dvup1 t1 dvup1
+    mulq dvjuz dve1z t1
+    add dvup1 t1 dvup1
+    mulq dvjux dve2x dvup2
+    mulq dvjuy dve2y t1
+    add dvup2 t1 dvup2
+    mulq dvjuz dve2z t1
+    add dvup2 t1 dvup2
+    mulq dvdox dve1x dvop1
+    mulq dvdoy dve1y t1
+    add dvop1 t1 dvop1
+    mulq dvdoz dve1z t1
+    add dvop1 t1 dvop1
+    mulq dvdox dve2x dvop2
+    mulq dvdoy dve2y t1
+    add dvop2 t1 dvop2
+    mulq dvdoz dve2z t1
+    add dvop2 t1 dvop2
+    mov dvk1 0
+    ifg dvss1 0 dv_res_k1
+    divq dvop1 dvcc1 t1
+    mulq dvk1 dvup1 t2
+    add t1 t2 t1
+    neg t1 dvJa
+    div dvJa TSC dvJa
+    divq dvop2 dvcc1 t1
+    mulq dvk1 dvup2 t2
+    add t1 t2 t1
+    neg t1 dvJb
+    div dvJb TSC dvJb
+    divq ONE dvcc1 dvJd
+    mulq dvJa dvJa t1
+    add dvAaa t1 dvAaa
+    mulq dvJa dvJb t1
+    add dvAab t1 dvAab
+    mulq dvJa dvJd t1
+    add dvAad t1 dvAad
+    mulq dvJb dvJb t1
+    add dvAbb t1 dvAbb
+    mulq dvJb dvJd t1
+    add dvAbd t1 dvAbd
+    mulq dvJd dvJd t1
+    add dvAdd t1 dvAdd
+    mulq dvJa dvres t1
+    add dvRa t1 dvRa
+    mulq dvJb dvres t1
+    add dvRb t1 dvRb
+    mulq dvJd dvres t1
+    add dvRd t1 dvRd
+    ret
+
+dv_res_k1:                  ; D s / (c^2 sin(gamma))
+    mulq dvD dvss1 t1
+    divq t1 dvcc1 t1
+    divq t1 dvcc1 t1
+    divq t1 dvsg dvk1
+    ret
+
+; dv_solve3: (J^T J + damping) x = -J^T r by elimination (the matrix is positive definite: no pivoting).
+dv_solve3:
+    mulq dvAaa DAMPQ t1
+    add dvAaa t1 dvAaa
+    add dvAaa 1 dvAaa
+    mulq dvAbb DAMPQ t1
+    add dvAbb t1 dvAbb
+    add dvAbb 1 dvAbb
+    mulq dvAdd DAMPQ t1
+    add dvAdd t1 dvAdd
+    add dvAdd 1 dvAdd
+    neg dvRa dvRa
+    neg dvRb dvRb
+    neg dvRd dvRd
+    divq dvAab dvAaa dvl21
+    divq dvAad dvAaa dvl31
+    mulq dvl21 dvAab t1
+    sub dvAbb t1 dva22
+    mulq dvl21 dvAad t1
+    sub dvAbd t1 dva23
+    mulq dvl21 dvRa t1
+    sub dvRb t1 dvb2
+    mulq dvl31 dvAad t1
+    sub dvAdd t1 dva33
+    mulq dvl31 dvRa t1
+    sub dvRd t1 dvb3
+    divq dva23 dva22 dvl32
+    mulq dvl32 dva23 t1
+    sub dva33 t1 dva33
+    mulq dvl32 dvb2 t1
+    sub dvb3 t1 dvb3
+    divq dvb3 dva33 dvx3
+    mulq dva23 dvx3 t1
+    sub dvb2 t1 t1
+    divq t1 dva22 dvx2
+    mulq dvAab dvx2 t1
+    mulq dvAad dvx3 t2
+    add t1 t2 t1
+    sub dvRa t1 t1
+    divq t1 dvAaa dvx1
+    ret
+
+; dv_post: the refined plane's touch point and incidence, its anchoring, the range at the axis.
+dv_post:
+    mov dvnx dvgx
+    mov dvny dvgy
+    mov dvnz dvgz
+    mov dv_d dvgd
+    mulq dvnx dvux t1       ; side = n - (n . u) u
+    mulq dvny dvuy t2
+    add t1 t2 t1
+    mulq dvnz dvuz t2
+    add t1 t2 dvcg
+    mulq dvcg dvux t1
+    sub dvnx t1 dvbx
+    mulq dvcg dvuy t1
+    sub dvny t1 dvby
+    mulq dvcg dvuz t1
+    sub dvnz t1 dvbz
+    hyp dvbx dvby t1
+    hyp t1 dvbz dvsg
+    atan2 dvsg dvcg dvgam
+    mov dv_psi 0
+    ifg dvgam BETA dv_post_out
+    cos dv_psi dvcp
+    divq dv_d dvcp t1       ; a plane that misses its echo by more than E + ANCH: moved to it
+    sub t1 dvkr t1
+    abs t1 t1
+    add dvkE ANCH t2
+    ifg t1 t2 dv_anchor
+    divq dv_d dvcp dvrax
+    ret
+
+dv_post_out:                ; the normal outside the cone: t0 away from its side, psi = gamma - beta
+    ifle dvsg 0 dv_post_keep
+    divq dvbx dvsg t1
+    neg t1 dvt0x
+    divq dvby dvsg t1
+    neg t1 dvt0y
+    divq dvbz dvsg t1
+    neg t1 dvt0z
+    sub dvgam BETA dv_psi
+    ret
+
+dv_post_keep:
+    ret
+
+dv_anchor:
+    mulq dvkr dvcp dv_d
     ret

@@ -150,10 +150,9 @@ DECONV_WORDS_PER_STOP = 8
 
 
 def kernel_deconvolution(settings: Deconvolution | None = None) -> Deconvolution:
-    """The deconvolution the kernel runs for ``settings`` (``Deconvolution()`` if None): the same settings with the
-    first-order plane (``refine`` 0; ``anchor_tol_m`` then has no effect). The desktop's default refines its planes
-    by Gauss-Newton (``refine`` 5): the kernel's is a different method, and is cross-checked against the desktop
-    run with ``refine=0``.
+    """The deconvolution the kernel runs for ``settings`` (``Deconvolution()`` if None), checked: every setting
+    as the desktop's, the refinement included (``refine`` Gauss-Newton steps with an analytic Jacobian where the
+    desktop differentiates numerically, and the anchoring); ``refine`` 0 is the first-order plane.
 
     Raises:
         ConfigError: ``settings`` fits the range offset (``fit_offset``), which the kernel does not.
@@ -163,7 +162,7 @@ def kernel_deconvolution(settings: Deconvolution | None = None) -> Deconvolution
         raise ConfigError(f"deconvolve must be a Deconvolution, got {chosen!r}")
     if chosen.fit_offset:
         raise ConfigError("the embedded kernel's plane fits no range offset (deconvolution fit_offset true)")
-    return replace(chosen, refine=0)
+    return chosen
 
 
 def _rays_for(rings: int) -> int:
@@ -335,8 +334,8 @@ class KernelConfig:
         free_falloff: with ``footprint_m``, the spread model's ``free_falloff``: a cone's Region II keeps the
             angular fall-off (True, the default) or takes the angular term 1 (False: no alpha, fewer
             instructions a voxel; ``FLAT2`` in ``kernel.asm``).
-        deconvolve: the sonar's deconvolution (``deconvolve.asm``; :func:`kernel_deconvolution`'s settings, with
-            ``refine`` 0), or None (the default): no deconvolution, the kernel alone.
+        deconvolve: the sonar's deconvolution (``deconvolve.asm``; settings :func:`kernel_deconvolution` accepts),
+            or None (the default): no deconvolution, the kernel alone.
         ring_size: with ``deconvolve``, the ring buffer's entries (a power of two, 8 words each): it must hold a
             stop's neighbours on both sides (a serpentine raster of W stops a row: 4 W + 5 entries).
         line_band_share: with ``footprint_m``, the spread model's ``line_band_share`` ``s`` in [0, 1]: a line's
@@ -425,11 +424,8 @@ class KernelConfig:
                 "it needs footprint_m"
             )
         check_range("line_band_share", self.line_band_share, 0.0, 1.0)
-        if self.deconvolve is not None and kernel_deconvolution(self.deconvolve) != self.deconvolve:
-            raise ConfigError(
-                f"the embedded kernel runs the first-order plane (deconvolution refine 0), not refine "
-                f"{self.deconvolve.refine}: give kernel_deconvolution(settings)"
-            )
+        if self.deconvolve is not None:
+            kernel_deconvolution(self.deconvolve)  # raises ConfigError for what the kernel does not run
         check_int("ring_size", self.ring_size, 8, 1 << 16)
         if self.ring_size & (self.ring_size - 1):
             raise ConfigError(f"ring_size must be a power of two (the ring buffer's mask), got {self.ring_size}")
@@ -589,6 +585,8 @@ class KernelConfig:
             "ESCALE": _q(dc.error_scale),
             "GRAZE": _q(dc.grazing_voxels),
             "CMIN": _q(0.2),
+            "REFINE": dc.refine,
+            "ANCH": _q(dc.anchor_tol_m / self.resolution_m),
             "RLOG": _rays_for(rings),
             "RLOGW": 5 * _rays_for(rings),
         }
@@ -731,7 +729,8 @@ class KernelPlane:
         valid: whether the stop was an echo (only those have a plane; the rest are zeros).
         fitted: whether a gradient was fitted (else the plane facing the axis).
         used: the neighbours that entered the fit; neighbours: all the stop's neighbours.
-        normal: (3,) unit normal; distance_m: the plane's distance from the stop's origin; incidence_rad: psi.
+        normal: (3,) unit normal; distance_m: the plane's distance from the stop's origin; incidence_rad: psi;
+            range_m: the plane's range at the axis (the reading, or the refined plane's d / cos(psi)).
         tangent_start: (3,) the unit gradient direction t0 (the rays' azimuth 0).
     """
 
@@ -743,6 +742,7 @@ class KernelPlane:
     distance_m: float
     incidence_rad: float
     tangent_start: NDArray[np.float64]
+    range_m: float
 
 
 class DeconvolvingMapper(EmbeddedMapper):
@@ -812,6 +812,7 @@ class DeconvolvingMapper(EmbeddedMapper):
             distance_m=float(from_fixed(m.peek("dv_d"))) * self.config.resolution_m,
             incidence_rad=float(from_fixed(m.peek("dv_psi"))),
             tangent_start=t0,
+            range_m=float(from_fixed(m.peek("dvrax"))) * self.config.resolution_m,
         )
 
     def rays(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:

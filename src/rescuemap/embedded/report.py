@@ -605,8 +605,8 @@ def deconvolution_worst_case(
     buffer; the centre stop's push and deconvolution (its plane and every virtual ray fused as a line, into a
     store that holds the raster's no-return cones only: none here) are one reading. The costliest.
 
-    ``settings``: the deconvolution's (:func:`~rescuemap.embedded.kernel.kernel_deconvolution`: the kernel runs
-    its first-order plane).
+    ``settings``: the deconvolution's (``Deconvolution()`` if None; :func:`~rescuemap.embedded.kernel.
+    kernel_deconvolution`).
 
     Raises:
         ConfigError: as :func:`worst_case`; ``settings`` fits an offset.
