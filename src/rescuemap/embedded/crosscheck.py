@@ -624,7 +624,11 @@ class DeconvolutionCheck:
         fitted_agree: stops whose ``fitted`` is the same on both.
         used_differ: stops whose neighbours differ, or their fitted ones in number (more neighbours within the
             radius than ``max_neighbours``: the desktop keeps the nearest, the kernel the first in its buffer; or a
-            test decided on its edge): the planes, and their rays, are then not compared.
+            test decided on its edge), or whose refined plane misses its echo within a millimetre of the
+            anchoring's threshold: the planes, and their rays, are then not compared.
+        t0_differ: compared stops whose rays are not paired: their patterns' azimuths (from the gradient's
+            direction t0) differ by more than a quarter of the rays' spacing, as where the plane nearly faces the
+            axis (a small gradient, whose direction the rounding turns).
         normal_error_rad: the largest angle between the two planes' normals; ``normal_bound_rad`` its bound.
         distance_error_m: the largest difference of the planes' distances from their origins.
         rays_desktop, rays_machine, rays_matched: rays in all; matched: the same direction within
@@ -644,6 +648,7 @@ class DeconvolutionCheck:
     stops: int
     fitted_agree: int
     used_differ: int
+    t0_differ: int
     normal_error_rad: float
     normal_bound_rad: float
     distance_error_m: float
@@ -716,9 +721,21 @@ def check_deconvolution(
     )  # fmt: skip
     rays = virtual_rays(origins, axes, ranges, spec, res, planes=planes, max_rays=settings.max_rays)
     errors = settings.line_errors(rays, spec, res)
+    # how far each refined plane is from the anchoring's threshold (its miss of its echo against E + anchor_tol_m):
+    # a plane within a millimetre of it may be anchored on one side only
+    anchor_edge = np.full(n, np.inf)
+    if settings.refine:
+        loose = local_planes(
+            origins, axes, ranges, spec, radius_rad=settings.radius_half_angles * beta,
+            origin_tol_m=settings.origin_tol_m, max_incidence_rad=math.radians(settings.max_incidence_deg),
+            max_neighbours=settings.max_neighbours, refine=settings.refine, anchor_tol_m=1e9,
+        )  # fmt: skip
+        with np.errstate(invalid="ignore"):
+            miss = np.abs(loose.distance_m / np.cos(loose.incidence_rad) - ranges)
+            anchor_edge = np.abs(miss - spec.error_at(ranges) - settings.anchor_tol_m)
     chosen = [n // 2] if targets is None else targets
     bound = normal_bound_rad(beta)
-    fitted_agree = used_differ = 0
+    fitted_agree = used_differ = t0_differ = 0
     worst_n = worst_d = worst_r = worst_e = 0.0
     n_desk = n_mach = matched = near_edge = 0
     cycles = []
@@ -730,33 +747,56 @@ def check_deconvolution(
         plane = em.plane()
         if not plane.valid:
             continue
+        dirs, dist, err = em.rays()
+        if voxels:  # the machine's own rays as the desktop's line readings: its arithmetic alone
+            for i in range(len(dist)):
+                T = frame_from_axis(origins[k], dirs[i])
+                rv = reading_voxels(line, T, float(dist[i]), res, error_m=float(err[i]), model=config.model)
+                for key, p in zip(rv.keys.tolist(), rv.p_occupied.tolist(), strict=True):
+                    held[key] = float(Bayes.update_probability(held.get(key, config.prior), p))
         fitted_agree += plane.fitted == bool(planes.fitted[k])
         mine = {int(j) for j in m.array("dv_nb")[: plane.neighbours]}
         theirs = {int(j) % config.ring_size for j in planes.neighbours[k] if j >= 0}
-        if plane.used != int(planes.used[k].sum()) or mine != theirs:
+        if plane.used != int(planes.used[k].sum()) or mine != theirs or anchor_edge[k] <= 1e-3:
             # more neighbours within the radius than max_neighbours (the desktop keeps the nearest, the kernel the
-            # first in its buffer), or one on the edge of a test (the range change at its reach: a depth jump):
-            # the two fit different sets, so their planes are not compared
+            # first in its buffer), or one on the edge of a test (the range change at its reach: a depth jump), or
+            # the plane on the edge of the anchoring: the two planes are not the same fit, so not compared
             used_differ += 1
             continue
         cos = float(np.clip(plane.normal @ planes.normal[k] / np.linalg.norm(plane.normal), -1.0, 1.0))
         worst_n = max(worst_n, math.acos(cos))
         worst_d = max(worst_d, abs(plane.distance_m - float(planes.distance_m[k])))
-        dirs, dist, err = em.rays()
+        # the rays' azimuths start at t0, the gradient's direction: where the plane nearly faces the axis (a small
+        # gradient) t0 turns with the gradient's rounding, and the two patterns with it; their rays are not paired
+        t_desk = planes.tangent[k] - float(planes.tangent[k] @ axes[k]) * axes[k]
+        cos_t = float(t_desk @ plane.tangent_start) / max(
+            float(np.linalg.norm(t_desk) * np.linalg.norm(plane.tangent_start)), 1e-12
+        )
+        if math.acos(min(1.0, max(-1.0, cos_t))) * beta > 0.25 * beta / max(1, int(em.machine.peek("dv_nring"))):
+            t0_differ += 1
+            continue
         sel = np.flatnonzero(rays.source == k)
         n_desk += sel.size
         n_mach += len(dist)
         ray_bound = bound + 20 * ULP
+        # pairs: each the other's nearest direction (the rays lie a ring's spacing apart, beta / rings, less than
+        # the bound: a ray kept on one side only must not take its neighbour's partner), within the bound
         used = np.zeros(sel.size, bool)
         mine_used = np.zeros(len(dist), bool)
-        for i in range(len(dist)):
-            ang = np.arccos(np.clip(rays.directions[sel] @ dirs[i], -1.0, 1.0)) if sel.size else np.zeros(0)
-            best = int(np.argmin(np.where(used, np.inf, ang))) if sel.size else -1
-            if best >= 0 and ang[best] <= ray_bound:
-                used[best] = mine_used[i] = True
-                matched += 1
-                worst_r = max(worst_r, abs(dist[i] - float(rays.ranges_m[sel[best]])))
-                worst_e = max(worst_e, abs(err[i] - float(errors[sel[best]])))
+        if sel.size and len(dist):
+            # angles from the cross product: a Q16.16 direction is unit within a few ulp, which arccos of the
+            # dot product would turn into milliradians
+            desk = rays.directions[sel]
+            sin = np.linalg.norm(np.cross(dirs[:, None, :], desk[None, :, :]), axis=2)
+            ang = np.arctan2(sin, dirs @ desk.T)
+            near_d, near_m = np.argmin(ang, axis=1), np.argmin(ang, axis=0)
+            for i in range(len(dist)):
+                jd = int(near_d[i])
+                if near_m[jd] == i and ang[i, jd] <= ray_bound:
+                    used[jd] = mine_used[i] = True
+                    matched += 1
+                    worst_r = max(worst_r, abs(dist[i] - float(rays.ranges_m[sel[jd]])))
+                    worst_e = max(worst_e, abs(err[i] - float(errors[sel[jd]])))
         # a ray on one side only: its plane range within the margin of the band's edge (the band is the range at
         # the axis's)
         axis_m = float(planes.range_m[k])
@@ -766,12 +806,6 @@ def check_deconvolution(
         near_edge += int(np.count_nonzero(edge & ~used))
         edge_m = np.abs(dist - plane.range_m - float(echo_band(spec, plane.range_m, res))) <= margin
         near_edge += int(np.count_nonzero(edge_m & ~mine_used))
-        if voxels:  # the machine's own rays as the desktop's line readings: its arithmetic alone
-            for i in range(len(dist)):
-                T = frame_from_axis(origins[k], dirs[i])
-                rv = reading_voxels(line, T, float(dist[i]), res, error_m=float(err[i]), model=config.model)
-                for key, p in zip(rv.keys.tolist(), rv.p_occupied.tolist(), strict=True):
-                    held[key] = float(Bayes.update_probability(held.get(key, config.prior), p))
     # the stops without an echo were fused by the machine as their cones when pushed: the desktop's too
     if voxels:
         for k in np.flatnonzero(ranges >= spec.max_range_m).tolist():
@@ -790,6 +824,7 @@ def check_deconvolution(
         stops=len(chosen),
         fitted_agree=fitted_agree,
         used_differ=used_differ,
+        t0_differ=t0_differ,
         normal_error_rad=worst_n,
         normal_bound_rad=bound,
         distance_error_m=worst_d,
