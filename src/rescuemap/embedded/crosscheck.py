@@ -507,7 +507,7 @@ def _deconvolution_scenes(config: KernelConfig, seed: int) -> int:
         failed += bad
         print(
             f"  {name:28s}: normal {c.normal_error_rad:.1e} rad (bound {c.normal_bound_rad:.1e}; {c.used_differ} of "
-            f"{c.stops} with other neighbours), rays {c.rays_matched}/{c.rays_desktop} matched (machine "
+            f"{c.stops} set aside, {c.t0_differ} unpaired), rays {c.rays_matched}/{c.rays_desktop} matched (machine "
             f"{c.rays_machine}), range {1e3 * c.range_error_m:.2f} mm, voxels {c.voxels_common}/"
             f"{max(c.voxels_desktop, c.voxels_machine)} common, P within {c.max_p_diff:.1e} ({c.p_beyond} beyond 1e-3)"
             + (" FAILED" if bad else "")

@@ -16,8 +16,9 @@
 ; sub-directions on rings (1 + 3 n (n + 1) of them, n = min(ceil(beta A / voxel), RCAP)) whose plane range lies in
 ; the echo band and short of the max range, less those a neighbour's Region II holds, each fused as a line
 ; reading (rd_band, line_build) with the error max(ESCALE E(D), GRAZE / max(cos, CMIN)) voxels.
-; Memory: 8 words a buffered stop (origin 3, axis 3, reading, status), 2 a neighbour (NBMAX), 5 a logged ray
-; (RLOG: direction, range, error, for the host's cross-check).
+; Memory: 8 words a buffered stop (origin 3, axis 3, reading, status), 3 a neighbour (NBMAX: its index and what it
+; carves to; the fit's neighbours' indices for the refinement), 5 a logged ray (RLOG: direction, range, error,
+; for the host's cross-check), and the variables.
 .const RSIZE 512            ; ring buffer entries (a power of two); RMASK = RSIZE - 1
 .const RMASK 511
 .const NBMAX 32             ; neighbours kept at most (the desktop's max_neighbours; the first in buffer order)
