@@ -5,6 +5,7 @@ and its cost."""
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from functools import cache
 
 import numpy as np
@@ -13,7 +14,13 @@ import pytest
 from rescuemap.embedded.assembler import Program
 from rescuemap.embedded.crosscheck import check_deconvolution, normal_bound_rad, plane_raster, room_raster
 from rescuemap.embedded.fixedpoint import ULP
-from rescuemap.embedded.kernel import DeconvolvingMapper, EmbeddedMapper, KernelConfig, kernel_deconvolution
+from rescuemap.embedded.kernel import (
+    KERNEL_DECONVOLUTION,
+    DeconvolvingMapper,
+    EmbeddedMapper,
+    KernelConfig,
+    kernel_deconvolution,
+)
 from rescuemap.embedded.report import deconvolution_worst_case
 from rescuemap.errors import ConfigError
 from rescuemap.geometry.frames import pose_to_transform, sensor2world
@@ -149,10 +156,21 @@ def test_the_deconvolution_worst_case_and_its_share() -> None:
     assert case.by_phase["deconvolution"] == 76931  # 5.1 %: the lines are the rest
 
 
+@dataclass(frozen=True)
+class _Later(Deconvolution):
+    """A setting the desktop might gain after the kernel was written."""
+
+    extra: float = 1.0
+
+
 def test_the_kernel_runs_the_desktops_settings() -> None:
     assert kernel_deconvolution() == Deconvolution()
     assert kernel_deconvolution(Deconvolution(refine=3, max_rays=100)) == Deconvolution(refine=3, max_rays=100)
     assert KernelConfig(deconvolve=Deconvolution()).defines()["REFINE"] == 5
+    assert set(Deconvolution().to_dict()) >= KERNEL_DECONVOLUTION  # the settings it runs are the desktop's
+    with pytest.raises(ConfigError, match="does not run the deconvolution setting"):
+        kernel_deconvolution(_Later(extra=2.0))
+    assert kernel_deconvolution(_Later()) == _Later()  # a later setting at its default: today's method
     with pytest.raises(ConfigError, match="fits no range offset"):
         kernel_deconvolution(Deconvolution(fit_offset=True))
     with pytest.raises(ConfigError, match="ring_size must be a power of two"):

@@ -145,6 +145,11 @@ def kernel_source(*, deconvolve: bool = False) -> str:
     return "".join(pkg.joinpath(f).read_text(encoding="utf-8") for f in files)
 
 
+#: The deconvolution's settings deconvolve.asm implements (any other must keep its default).
+KERNEL_DECONVOLUTION = frozenset(
+    {"refine", "max_incidence_deg", "radius_half_angles", "origin_tol_m", "max_neighbours", "fit_offset", "max_rays",
+     "error_scale", "grazing_voxels", "anchor_tol_m"}
+)  # fmt: skip
 #: Data words a buffered raster stop takes in the deconvolution's ring buffer (origin 3, axis 3, reading, status).
 DECONV_WORDS_PER_STOP = 8
 
@@ -155,13 +160,19 @@ def kernel_deconvolution(settings: Deconvolution | None = None) -> Deconvolution
     desktop differentiates numerically, and the anchoring); ``refine`` 0 is the first-order plane.
 
     Raises:
-        ConfigError: ``settings`` fits the range offset (``fit_offset``), which the kernel does not.
+        ConfigError: ``settings`` fits the range offset (``fit_offset``), which the kernel does not, or sets a
+            setting the kernel does not know (one added to :class:`Deconvolution` after it) to other than its
+            default.
     """
     chosen = settings if settings is not None else Deconvolution()
     if not isinstance(chosen, Deconvolution):
         raise ConfigError(f"deconvolve must be a Deconvolution, got {chosen!r}")
     if chosen.fit_offset:
         raise ConfigError("the embedded kernel's plane fits no range offset (deconvolution fit_offset true)")
+    default = type(chosen)().to_dict()
+    unknown = sorted(k for k, v in chosen.to_dict().items() if k not in KERNEL_DECONVOLUTION and v != default[k])
+    if unknown:
+        raise ConfigError(f"the embedded kernel does not run the deconvolution setting(s) {', '.join(unknown)}")
     return chosen
 
 
