@@ -636,14 +636,15 @@ dv_log_ray:
 ; (n, d) to the stop and its fitted neighbours by the exact erosion, r_j = (d - n . (o_j - o_k)) / cos(max(gamma_j -
 ; beta, 0)), gamma_j the angle between u_j and n; a step is kept only where it lowers the squared residual. The
 ; Jacobian is analytic (the desktop differentiates numerically, to 1e-10: the same derivative), the normal turned by
-; (a, b) along the tangent basis of n, in 1/TSC rad so that J^T J stays inside Q16.16; the damping adds DAMPQ of
+; (a, b) along the tangent basis of n, in 1/TSC rad so that J^T J stays inside Q16.16 (the cost, a sum of squares
+; of RSC r, saturates rather than wraps); the damping adds DAMPQ of
 ; the diagonal (and 1 ulp). Then, as the desktop: the touch point of the refined plane (psi 0 and t0 kept where the
 ; normal lies in the cone, else t0 away from the normal's side, psi = gamma - beta), a plane that misses its own echo
 ; by more than E + ANCH moved to it (d = r cos(psi)), and the range at the axis d / cos(psi).
 .const REFINE 0             ; Gauss-Newton steps (the desktop's refine; 0: the first-order plane)
 .const ANCH 0.25q           ; anchor_tol_m in voxels
 .const TSC 256              ; the normal's turns in 1/TSC rad
-.const RSC 16               ; the cost sums (RSC res)^2, so that a small residual keeps its square
+.const RSC 4                ; the cost sums (RSC res)^2 (a small residual keeps its square), saturating at BIG
 .const DAMPQ 0.001q
 .var dvgx dvgy dvgz dvgd dvqx dvqy dvqz dvqd dvgi dvi dvjac dvcost dvcost0 dvdox dvdoy dvdoz dvrj dvD dvcg dvsg
 .var dvgam dvcc1 dvss1 dvres dvup1 dvup2 dvop1 dvop2 dvk1 dvJa dvJb dvJd
@@ -761,6 +762,8 @@ dv_res_one:
     sub t1 dvrj dvres
     mul dvres RSC t1
     mulq t1 t1 t1
+    sub BIG t1 t2           ; a saturating sum: a wrapped cost would take a worse step
+    min dvcost t2 dvcost
     add dvcost t1 dvcost
     ift dvjac dv_res_jac
     ret
