@@ -5,7 +5,7 @@ loop reads them, fused into a new :class:`~rescuemap.mapping.voxelmap.VoxelMap` 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
@@ -13,6 +13,7 @@ from rescuemap.errors import ConfigError
 from rescuemap.mapping.deconvolve import Deconvolution, line_poses, line_spec
 from rescuemap.mapping.fusion import Fusion
 from rescuemap.mapping.models import ModelSpec
+from rescuemap.mapping.presets import DEFAULT_DECONVOLUTION
 from rescuemap.mapping.sensors import SensorSpec
 from rescuemap.mapping.voxelmap import VoxelMap
 
@@ -39,7 +40,7 @@ def build_map(
     bounds_m: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None,
     metadata: dict[str, Any] | None = None,
     on_readings: Callable[[int], None] | None = None,
-    deconvolve: bool | Deconvolution = False,
+    deconvolve: bool | Deconvolution | Literal["default"] = "default",
 ) -> VoxelMap:
     """Fuse a scan into a new map: ``sensor`` is ``sonar``, ``ir`` or ``both``; ``ideal`` picks the ideal
     readings and the ideal sensor model (E = 0, ``spec.ideal()``) for a reference map.
@@ -49,12 +50,16 @@ def build_map(
     ``model`` is the inverse sensor model (:class:`~rescuemap.mapping.voxelmap.VoxelMap`'s); ``on_readings(k)`` is
     called with the number of readings fused since the last call.
 
-    ``deconvolve`` (True: the default :class:`~rescuemap.mapping.deconvolve.Deconvolution`, or one): the sonar's
+    ``deconvolve`` (``"default"``: the map's, :class:`~rescuemap.mapping.voxelmap.VoxelMap`'s ``deconvolve``, the
+    default preset's for a log-odds map of the default model and none for any other; True: the default preset's
+    :data:`~rescuemap.mapping.presets.DEFAULT_DECONVOLUTION` whatever the map; False: none; or a
+    :class:`~rescuemap.mapping.deconvolve.Deconvolution`): the sonar's
     valid readings are fused as the virtual line readings of their local planes
     (:func:`~rescuemap.mapping.deconvolve.virtual_rays`), as the sonar's line (its model; the error of
     :meth:`~rescuemap.mapping.deconvolve.Deconvolution.line_errors`); its other readings (no-returns above all)
     stay cones. For ``both``, each stop's
-    virtual rays (or its cone), then its IR reading. ``on_readings`` then counts the rays and readings fused.
+    virtual rays (or its cone), then its IR reading. ``on_readings`` then counts the rays and readings fused, and
+    the map records the settings (:attr:`~rescuemap.mapping.voxelmap.VoxelMap.deconvolved`, in its file's header).
 
     Raises:
         ConfigError: an unknown ``sensor``, an ideal map from a scan without ideal readings, or a map setting
@@ -64,9 +69,10 @@ def build_map(
         raise ConfigError(f"sensor must be sonar, ir or both, got {sensor!r}")
     if ideal and not scan.has_ideal:
         raise ConfigError(f"the scan of position {scan.position!r} holds no ideal readings")
+    chosen = DEFAULT_DECONVOLUTION if deconvolve is True else None if deconvolve is False else deconvolve
     m = VoxelMap(
         resolution_m, fusion, max_occupied=max_occupied, bounded_model=bounded_model, model=model,
-        bounds_m=bounds_m, metadata=metadata,
+        bounds_m=bounds_m, metadata=metadata, deconvolve=chosen,
     )  # fmt: skip
     names = ("sonar", "ir") if sensor == "both" else (sensor,)
     parts = []
@@ -75,9 +81,9 @@ def build_map(
         b = scan.batch(name, ideal=ideal)
         parts.append((spec, b.sensor2world, b.distance_m))
     n = len(scan)
-    if deconvolve is not False:
-        settings = Deconvolution() if deconvolve is True else deconvolve
-        _insert_deconvolved(m, parts, names, resolution_m, settings, on_readings)
+    if m.deconvolve is not None and "sonar" in names:
+        _insert_deconvolved(m, parts, names, resolution_m, m.deconvolve, on_readings)
+        m.deconvolved = m.deconvolve
         return m
     if len(parts) == 1:
         spec, poses, dist = parts[0]

@@ -5,7 +5,9 @@ A map file is a zip of three ``.npy`` members that numpy opens as it is (``np.lo
 * ``header``: uint8, UTF-8 JSON with sorted keys: ``format`` (``rescuemap-map``), ``version``,
   ``resolution_m``, ``method`` (the fusion method's name), ``fusion`` (its name and parameters),
   ``max_occupied``, ``bounded_model``, ``sensor_model`` (the inverse model(s) and their parameters; absent
-  when ``max_occupied`` and ``bounded_model`` say it all), ``bounds_m`` (two corners, or null),
+  when ``max_occupied`` and ``bounded_model`` say it all), ``deconvolve`` (the settings a sonar sweep was
+  deconvolved with, :class:`~rescuemap.mapping.deconvolve.Deconvolution`; absent when none was), ``bounds_m``
+  (two corners, or null),
   ``count`` (voxels), ``metadata`` (free JSON) and ``sha256``, the SHA-256 of the keys as little-endian int64
   followed by the values as little-endian float32;
 * the keys (int64, strictly ascending): version 2 stores them as differences, ``keys_delta`` (the first one
@@ -64,6 +66,9 @@ class MapContents:
         sensor_model: the inverse model(s) as a JSON table (:func:`~rescuemap.mapping.models.models_to_json`), or
             None when ``max_occupied`` and ``bounded_model`` say it all (Murphy's or the bounded model, as every
             file written before models could be chosen): such a file is the same, byte for byte, as before.
+        deconvolve: the settings a sonar sweep of the map was deconvolved with, as a JSON table
+            (:meth:`~rescuemap.mapping.deconvolve.Deconvolution.to_dict`), or None when no sweep was: a map made
+            without the deconvolution is the same, byte for byte, as before it existed.
 
     Raises:
         ConfigError: ``fusion`` is not a table with a ``name``.
@@ -80,6 +85,7 @@ class MapContents:
     keys: NDArray[np.int64]
     values: NDArray[np.float32]
     sensor_model: dict[str, Any] | None = None
+    deconvolve: dict[str, Any] | None = None
 
     def __post_init__(self) -> None:
         if not (isinstance(self.fusion, dict) and isinstance(self.fusion.get("name"), str)):
@@ -93,8 +99,10 @@ class MapContents:
         object.__setattr__(self, "values", values)
 
     def header(self) -> dict[str, Any]:
-        """The JSON header of the file (without the checksum); ``sensor_model`` only when it is set."""
+        """The JSON header of the file (without the checksum); ``sensor_model`` and ``deconvolve`` only when set."""
         extra = {} if self.sensor_model is None else {"sensor_model": self.sensor_model}
+        if self.deconvolve is not None:
+            extra["deconvolve"] = self.deconvolve
         return {
             **extra,
             "format": FORMAT_NAME,
@@ -257,6 +265,7 @@ def read_map(path: str | os.PathLike[str]) -> MapContents:
             keys=keys,
             values=values,
             sensor_model=header.get("sensor_model"),
+            deconvolve=header.get("deconvolve"),
         )
     except ArrayError as err:
         raise MapFormatError(f"{p}: {err} (the file is corrupt)") from err

@@ -1,17 +1,27 @@
 """Named settings of a map: the method a user gets by default, and the thesis's, one flag away.
 
 * ``default``: log-odds fusion (OctoMap's clamps) with the sensor model chosen by measurement
-  (:data:`~rescuemap.mapping.models.DEFAULT_MODEL`, the README's "Choosing the default sensor model"), its
-  occupied voxels those above 0.7 (measured on the bags of ``tools/bag_targets.py``: at 0.5 a wide sonar's
-  Region I arc, seen once and never carved, is exported wherever one reading put it; at 0.7 a voxel needs
-  one strong or several agreeing hits);
+  (:data:`~rescuemap.mapping.models.DEFAULT_MODEL` with a line's Region I its end point's voxel,
+  :data:`~rescuemap.mapping.models.DEFAULT_LINE_BAND_SHARE`; the README's "Choosing the default sensor model"),
+  a sonar sweep fused as the virtual line readings of its deconvolution (:data:`DEFAULT_DECONVOLUTION`,
+  :mod:`rescuemap.mapping.deconvolve`; the README's "Beyond the ceiling: deconvolving the beam (session 10)":
+  sonar F1 0.912 and fused 0.919 against 0.609 and 0.650 with cones), its occupied voxels those above 0.7
+  (measured on the bags of ``tools/bag_targets.py``: at 0.5 a wide sonar's Region I arc, seen once and never
+  carved, is exported wherever one reading put it; at 0.7 a voxel needs one strong or several agreeing hits);
 * ``thesis``: the thesis's method, Bayes fusion by formula 4 with the prior 0.98, Murphy's model, the IR read
   on the beam's axis (our term: :attr:`~rescuemap.mapping.sensors.SensorSpec.angular_term`, the sensors'
   default): what the experiment's main runs use; occupied above 0.5;
 * ``spread``: log-odds fusion with the ``spread`` model (:class:`~rescuemap.mapping.models.Spread`: the bounded
   model with its Region I evidence spread over the arc, for sonar rings of 15 to 30 degree beams), occupied
   above 0.7 as the default: the model is built for a threshold above one reading's evidence (an arc alone stays
-  below it), and at 0.5 every arc seen once is exported again (the README's bag targets).
+  below it), and at 0.5 every arc seen once is exported again (the README's bag targets); cones, no
+  deconvolution: the default of session 10.
+
+A preset's ``deconvolve`` applies where a whole sweep of a sonar is fused at once (``rescuemap map-bag``,
+:func:`~rescuemap.agent.build.build_map`, the experiment, ``rescuemap record --map-out``,
+:meth:`~rescuemap.mapping.voxelmap.VoxelMap.insert_sweep`) and the map's fusion and model are the preset's
+(:func:`preset_deconvolution`); one reading at a time (:meth:`~rescuemap.mapping.voxelmap.VoxelMap.insert_readings`,
+a live stream) has no neighbours to deconvolve with and stays a cone.
 """
 
 from __future__ import annotations
@@ -19,15 +29,28 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from rescuemap.errors import ConfigError
-from rescuemap.mapping.models import DEFAULT_MODEL, ModelChoice, choice_name
+from rescuemap.mapping.deconvolve import Deconvolution
+from rescuemap.mapping.models import DEFAULT_MODEL, ModelChoice, choice_name, resolve_model
 
-__all__ = ["PRESETS", "Preset", "map_threshold", "occupied_threshold", "preset"]
+__all__ = [
+    "DEFAULT_DECONVOLUTION",
+    "PRESETS",
+    "Preset",
+    "map_threshold",
+    "occupied_threshold",
+    "preset",
+    "preset_deconvolution",
+]
+
+#: The default preset's deconvolution of a sonar sweep (the settings of :mod:`rescuemap.mapping.deconvolve`).
+DEFAULT_DECONVOLUTION = Deconvolution()
 
 
 @dataclass(frozen=True)
 class Preset:
-    """A fusion method's name (:func:`~rescuemap.mapping.fusion.make_fusion`), a sensor model's name, and the
-    P(occupied) above which a voxel counts as occupied (``rescuemap export``'s default ``--threshold``).
+    """A fusion method's name (:func:`~rescuemap.mapping.fusion.make_fusion`), a sensor model's name, the
+    P(occupied) above which a voxel counts as occupied (``rescuemap export``'s default ``--threshold``), and the
+    deconvolution a sonar sweep is fused with (None: its readings as cones; module doc).
 
     Raises:
         ConfigError: ``occupied_threshold`` is not within [0.5, 1).
@@ -36,6 +59,7 @@ class Preset:
     method: str
     model: str
     occupied_threshold: float = 0.5
+    deconvolve: Deconvolution | None = None
 
     def __post_init__(self) -> None:
         if not (0.5 <= self.occupied_threshold < 1.0):
@@ -43,7 +67,7 @@ class Preset:
 
 
 PRESETS: dict[str, Preset] = {
-    "default": Preset("logodds", "default", occupied_threshold=0.7),
+    "default": Preset("logodds", "default", occupied_threshold=0.7, deconvolve=DEFAULT_DECONVOLUTION),
     "thesis": Preset("bayes", "murphy"),
     "spread": Preset("logodds", "spread", occupied_threshold=0.7),
 }
@@ -75,3 +99,18 @@ def map_threshold(method: str, model: ModelChoice) -> float:
     """The occupied threshold of a map made with fusion ``method`` and sensor ``model`` (a map's ``method`` and
     ``model``): what ``rescuemap export`` exports and ``rescuemap evaluate`` judges it at unless told otherwise."""
     return occupied_threshold(method, choice_name(model))
+
+
+def preset_deconvolution(method: str, model: ModelChoice, *, max_occupied: float = 0.98) -> Deconvolution | None:
+    """The deconvolution of the preset whose fusion method and sensor model a map has (its fusion's name, and
+    one model equal to the preset's, :func:`~rescuemap.mapping.models.resolve_model` of its name at the map's
+    ``max_occupied``): the default preset's for a log-odds map of the default model, None for any other map
+    (the ``spread`` model with its whole line band, the thesis's, a table of models per sensor)."""
+    for p in PRESETS.values():
+        if (
+            p.deconvolve is not None
+            and p.method == method
+            and model == resolve_model(p.model, max_occupied=max_occupied)
+        ):
+            return p.deconvolve
+    return None

@@ -14,6 +14,13 @@ once and kept until the map changes. A map of ``threads`` = N inserts on N threa
 the same result bit for bit (:mod:`rescuemap.mapping.insert`); :meth:`VoxelMap.cast_ray` finds the first occupied
 voxel along rays (:mod:`rescuemap.mapping.raycast`).
 
+A whole sweep of one sensor (a raster from a standing pose, or several) is fused by :meth:`VoxelMap.insert_sweep`:
+a sonar's echoes as the virtual line readings of their local planes when the map deconvolves
+(:attr:`VoxelMap.deconvolve`, :mod:`rescuemap.mapping.deconvolve`; by default the default preset's for a map of
+its fusion and model, :func:`~rescuemap.mapping.presets.preset_deconvolution`), and the settings used are then
+recorded in the map's file. One reading alone has no neighbours: :meth:`VoxelMap.insert_readings` fuses each
+as its cone or line, whatever the map's deconvolution.
+
 The value per voxel is defined by the fusion method (:mod:`rescuemap.mapping.fusion`): a probability for the dumb
 method, a log-odds for Bayes and log-odds fusion, a number of readings for :class:`~rescuemap.mapping.fusion.Count`;
 :meth:`VoxelMap.probabilities` converts.
@@ -30,7 +37,7 @@ import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -45,6 +52,7 @@ from rescuemap.mapping.beams import (
     check_max_occupied,
     prepare_beams,
 )
+from rescuemap.mapping.deconvolve import Deconvolution, line_poses, line_spec
 from rescuemap.mapping.fusion import Fusion, make_fusion
 from rescuemap.mapping.insert import default_threads, insert_beams
 from rescuemap.mapping.mapfile import FORMAT_NAME, FORMAT_VERSION, READABLE_VERSIONS, MapContents, read_map, write_map
@@ -59,6 +67,7 @@ from rescuemap.mapping.models import (
     models_to_json,
     resolve_models,
 )
+from rescuemap.mapping.presets import preset_deconvolution
 from rescuemap.mapping.raycast import RayHits, cast_rays
 from rescuemap.mapping.sensors import ReadingStatus, SensorSpec
 from rescuemap.mapping.store import ShardedStore
@@ -130,12 +139,16 @@ class VoxelMap:
         metadata: free JSON-serialisable information saved with the map (robot positions, sensor, ...).
         threads: threads that insert a batch of readings (:mod:`rescuemap.mapping.insert`); None: the cores this
             process may run on. The map is the same, bit for bit, for any number.
+        deconvolve: how :meth:`insert_sweep` deconvolves a sonar's sweep (a
+            :class:`~rescuemap.mapping.deconvolve.Deconvolution`), None for cones; by default (``"default"``) the
+            preset's whose fusion and model the map has (:func:`~rescuemap.mapping.presets.preset_deconvolution`:
+            the default preset's for ``VoxelMap()``, None for the thesis's method or the ``spread`` preset).
 
     Raises:
         ConfigError: the resolution is outside 1 mm to 1 m, the fusion method is unknown or its parameters out of
             range, ``max_occupied`` is outside (0, 1], the model is unknown (or contradicts ``bounded_model``), or
             ``bounds_m`` is not two finite corners with min < max inside the addressable grid, or ``threads`` is
-            not a whole number >= 1.
+            not a whole number >= 1, or ``deconvolve`` is neither a ``Deconvolution``, None nor ``"default"``.
     """
 
     def __init__(
@@ -149,6 +162,7 @@ class VoxelMap:
         bounds_m: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None,
         metadata: dict[str, Any] | None = None,
         threads: int | None = None,
+        deconvolve: Deconvolution | Literal["default"] | None = "default",
     ) -> None:
         if threads is None:
             threads = default_threads()
@@ -165,6 +179,15 @@ class VoxelMap:
         if bounded_model and not isinstance(chosen, Bounded):
             raise ConfigError(f"bounded_model=True asks for the bounded model, but model={model!r} was given")
         self.model: ModelChoice = chosen
+        if deconvolve == "default":
+            deconvolve = preset_deconvolution(self.fusion.name, chosen, max_occupied=self.max_occupied)
+        if not (deconvolve is None or isinstance(deconvolve, Deconvolution)):
+            raise ConfigError(f"deconvolve must be a Deconvolution, None or 'default', got {deconvolve!r}")
+        #: The settings :meth:`insert_sweep` deconvolves a sonar's sweep with (None: as cones).
+        self.deconvolve: Deconvolution | None = deconvolve
+        #: The settings a sonar sweep of this map was deconvolved with (its file's header records them), None if
+        #: none was: set by :meth:`insert_sweep`, or by whoever fuses a sweep's virtual rays itself.
+        self.deconvolved: Deconvolution | None = None
         self.metadata: dict[str, Any] = dict(metadata or {})
         self.bounds_m = bounds_m
         self._ib = np.array([-INDEX_LIMIT] * 3 + [INDEX_LIMIT - 1] * 3, dtype=np.int64)
@@ -258,6 +281,51 @@ class VoxelMap:
             [spec], np.zeros(n, np.int64), sensor2world, distances_m, strict=strict, error_m=error_m,
             max_reading_voxels=max_reading_voxels,
         )  # fmt: skip
+
+    def insert_sweep(
+        self,
+        spec: SensorSpec,
+        sensor2world: ArrayLike,
+        distances_m: ArrayLike,
+        *,
+        strict: bool = False,
+        max_reading_voxels: int = MAX_READING_VOXELS,
+    ) -> InsertStats:
+        """Fuse a sweep of one sensor's readings at once (a raster from a standing pose, or several), in order:
+        ``sensor2world`` (n, 4, 4) poses in world, ``distances_m`` (n,) metres.
+
+        A cone sensor's sweep, with the map's :attr:`deconvolve` set, is deconvolved
+        (:meth:`~rescuemap.mapping.deconvolve.Deconvolution.rays`): each valid echo is fused as the virtual line
+        readings of its local plane within its cone (the sensor's model on a line,
+        :func:`~rescuemap.mapping.deconvolve.line_spec`, with the settings' errors), in its place; its other
+        readings (no-returns above all) as cones; the settings are recorded (:attr:`deconvolved`). The same map as
+        :func:`~rescuemap.agent.build.build_map` of the sweep with those settings. A line sensor's sweep, or any
+        sweep of a map that does not deconvolve, is :meth:`insert_readings`'s. The stats count the readings
+        fused (virtual rays included).
+
+        Raises:
+            ArrayError, ConfigError, PoseError, ReadingError: as :meth:`insert_readings`; ArrayError for a pose
+                whose axis is not a unit vector.
+        """
+        settings = self.deconvolve
+        if settings is None or spec.kind != "cone":
+            return self.insert_readings(spec, sensor2world, distances_m, strict=strict,
+                                        max_reading_voxels=max_reading_voxels)  # fmt: skip
+        dist = np.ravel(np.asarray(distances_m, np.float64))
+        poses = check_array("sensor2world", sensor2world, (dist.size, 4, 4))
+        rays = settings.rays(poses[:, :3, 3], poses[:, :3, 0], dist, spec, self.resolution_m)
+        cone = np.flatnonzero(~rays.planes.valid)  # no-returns and the unusable readings stay cones
+        # Reading by reading: a valid echo's rays (ascending source), or the reading itself as a cone.
+        source = np.concatenate([rays.source, cone])
+        order = np.argsort(source, kind="stable")
+        which = np.concatenate([np.zeros(len(rays), np.int64), np.ones(cone.size, np.int64)])[order]
+        all_poses = np.concatenate([line_poses(rays.origins, rays.directions), poses[cone]])[order]
+        all_dist = np.concatenate([rays.ranges_m, dist[cone]])[order]
+        errors = np.concatenate([settings.line_errors(rays, spec, self.resolution_m), np.full(cone.size, np.nan)])
+        stats = self.insert_mixed([line_spec(spec), spec], which, all_poses, all_dist, strict=strict,
+                                  error_m=errors[order], max_reading_voxels=max_reading_voxels)  # fmt: skip
+        self.deconvolved = settings
+        return stats
 
     def insert_mixed(
         self,
@@ -489,8 +557,9 @@ class VoxelMap:
         """A deep copy."""
         other = VoxelMap(
             self.resolution_m, self.fusion, max_occupied=self.max_occupied, model=self.model, bounds_m=self.bounds_m,
-            metadata=json.loads(json.dumps(self.metadata)), threads=self.threads,
+            metadata=json.loads(json.dumps(self.metadata)), threads=self.threads, deconvolve=self.deconvolve,
         )  # fmt: skip
+        other.deconvolved = self.deconvolved
         other._store = self._store.copy()
         other.stats.add(self.stats)
         return other
@@ -503,6 +572,7 @@ class VoxelMap:
             and self.fusion == other.fusion
             and self.max_occupied == other.max_occupied
             and self.model == other.model
+            and self.deconvolved == other.deconvolved
             and np.array_equal(self.keys, other.keys)
             and np.array_equal(self.values, other.values)
         )
@@ -526,6 +596,7 @@ class VoxelMap:
             keys=self.keys,
             values=self.values,
             sensor_model=None if self.model == self._legacy_model() else models_to_json(self.model),
+            deconvolve=None if self.deconvolved is None else self.deconvolved.to_dict(),
         )
 
     def header(self) -> dict[str, Any]:
@@ -549,15 +620,29 @@ class VoxelMap:
         try:
             # Files written before models could be chosen say only whether theirs was the bounded one.
             model = None if c.sensor_model is None else models_from_json(c.sensor_model)
+            # A map that was deconvolved goes on with its own settings; any other takes its preset's.
+            used = None if c.deconvolve is None else _deconvolution_of(c.deconvolve)
             m = cls(
                 c.resolution_m, c.fusion, max_occupied=c.max_occupied, model=model,
                 bounded_model=c.bounded_model if model is None else False, bounds_m=c.bounds_m, metadata=c.metadata,
-                threads=threads,
+                threads=threads, deconvolve="default" if used is None else used,
             )  # fmt: skip
+            m.deconvolved = used
         except ConfigError as err:
             raise MapFormatError(f"{Path(path)}: bad header ({err})") from err
         m._store = ShardedStore.from_sorted(c.keys, c.values, m.threads)
         return m
+
+
+def _deconvolution_of(table: object) -> Deconvolution:
+    """The settings of a header's ``deconvolve`` table.
+
+    Raises:
+        ConfigError: the table is not a table of settings, or a setting is unknown or out of range.
+    """
+    if not isinstance(table, dict):
+        raise ConfigError(f"deconvolve must be a table of settings, got {table!r}")
+    return Deconvolution.from_dict(table)
 
 
 def bytes_per_voxel(m: VoxelMap) -> float:

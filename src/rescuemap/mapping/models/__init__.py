@@ -65,7 +65,9 @@ keeps ``p`` as it is (the thesis's runs), ``w = 0`` lets no-returns change nothi
 default sensor model" has the tables (``tools/compare_models.py``: log-odds fusion on the yellow, orange and red
 arenas, three positions, several noise seeds, where it is level with ``bounded`` in F1 with the fall-off, ahead in
 ``pr_auc``, and ahead by about 0.02 on the sonar and the fused maps without it; and ``tools/bag_targets.py``,
-where it alone puts 95 % of a sonar ring's exported points on the walls).
+where it alone puts 95 % of a sonar ring's exported points on the walls), with a line's Region I the end point's
+voxel alone (:data:`DEFAULT_LINE_BAND_SHARE`): the default preset fuses a sonar sweep as the virtual line readings
+of its deconvolution (:mod:`rescuemap.mapping.presets`), and those lines, as the IR's, are sharpest so.
 """
 
 from __future__ import annotations
@@ -81,6 +83,7 @@ from rescuemap.errors import ConfigError
 __all__ = [
     "BOUNDED",
     "CONSTANT",
+    "DEFAULT_LINE_BAND_SHARE",
     "DEFAULT_MODEL",
     "ELFES",
     "LEARNED",
@@ -340,6 +343,11 @@ _CLASSES: dict[str, type[SensorModel]] = {c.name: c for c in (Murphy, Bounded, C
 MODEL_NAMES: tuple[str, ...] = tuple(_CLASSES)
 #: The model ``default`` names, chosen by measurement (module doc).
 DEFAULT_MODEL = "spread"
+#: The share of a line's band that is Region I in the model ``default`` names (:class:`Spread`'s
+#: ``line_band_share``): 0, the end point's voxel alone, measured with the sonar's deconvolution (whose virtual
+#: rays are lines) in the README's "Beyond the ceiling: deconvolving the beam (session 10)": sonar F1 0.912 and
+#: fused 0.919 against 0.609 and 0.650 with the whole band and cones.
+DEFAULT_LINE_BAND_SHARE = 0.0
 #: The names :func:`resolve_model` accepts: the models' and ``default``.
 MODEL_CHOICES: tuple[str, ...] = (*MODEL_NAMES, "default")
 
@@ -348,7 +356,7 @@ ModelLike = str | SensorModel
 
 def resolve_model(model: ModelLike, *, max_occupied: float = 0.98) -> SensorModel:
     """The model ``model`` names (or ``model`` itself); ``max_occupied`` is given to a named Murphy, bounded or
-    spread model.
+    spread model. ``default`` is :data:`DEFAULT_MODEL` with :data:`DEFAULT_LINE_BAND_SHARE`.
 
     Raises:
         ConfigError: ``model`` is neither a :class:`SensorModel` nor one of :data:`MODEL_CHOICES`.
@@ -356,7 +364,7 @@ def resolve_model(model: ModelLike, *, max_occupied: float = 0.98) -> SensorMode
     if isinstance(model, SensorModel):
         return model
     if model == "default":
-        model = DEFAULT_MODEL
+        return Spread(max_occupied=max_occupied, line_band_share=DEFAULT_LINE_BAND_SHARE)
     cls = _CLASSES.get(model) if isinstance(model, str) else None
     if cls is None:
         raise ConfigError(f"unknown sensor model {model!r} (known: {', '.join(MODEL_CHOICES)})")
