@@ -55,16 +55,15 @@ def test_the_default_preset_names_its_deconvolution_and_model_once() -> None:
 
 def test_the_default_presets_map_is_the_deconvolution_with_the_thin_line_band(scan: Scan) -> None:
     d = PRESETS["default"]
+    fusion = make_fusion(d.method)
     for sensor in ("sonar", "both"):
-        default = build_map(
-            scan, sensor, ideal=False, fusion=make_fusion(d.method), specs=SPECS, resolution_m=RES, model=d.model
-        )
+        default = build_map(scan, sensor, ideal=False, fusion=fusion, specs=SPECS, resolution_m=RES, model=d.model)
         explicit = build_map(scan, sensor, ideal=False, fusion=LogOdds(), specs=SPECS, resolution_m=RES,
                              model=Spread(line_band_share=DEFAULT_LINE_BAND_SHARE),
                              deconvolve=DEFAULT_DECONVOLUTION)  # fmt: skip
         assert default == explicit and np.array_equal(default.values, explicit.values)
         assert default.deconvolved is DEFAULT_DECONVOLUTION
-        cones = build_map(scan, sensor, ideal=False, fusion=make_fusion(d.method), specs=SPECS, resolution_m=RES, model=d.model,
+        cones = build_map(scan, sensor, ideal=False, fusion=fusion, specs=SPECS, resolution_m=RES, model=d.model,
                           deconvolve=False)  # fmt: skip
         assert cones != default and cones.deconvolved is None
         # The cones' occupied voxels make a layer 5 voxels thick about the wall (x from 1.97 to 2.05 m, the sonar
@@ -75,8 +74,8 @@ def test_the_default_presets_map_is_the_deconvolution_with_the_thin_line_band(sc
         assert np.ptp(x) <= 2 * RES + 1e-9 < 4 * RES - 1e-9 <= np.ptp(x_cones)
         assert np.all(np.abs(x - WALL_X) <= 2 * RES + 1e-9) and x.size < x_cones.size
     # The IR alone has no sweep to deconvolve: its readings as lines, and nothing recorded.
-    ir = build_map(scan, "ir", ideal=False, fusion=make_fusion(d.method), specs=SPECS, resolution_m=RES, model=d.model)
-    assert ir.deconvolved is None and ir == build_map(scan, "ir", ideal=False, fusion=make_fusion(d.method), specs=SPECS,
+    ir = build_map(scan, "ir", ideal=False, fusion=fusion, specs=SPECS, resolution_m=RES, model=d.model)
+    assert ir.deconvolved is None and ir == build_map(scan, "ir", ideal=False, fusion=fusion, specs=SPECS,
                                                       resolution_m=RES, model=d.model, deconvolve=False)  # fmt: skip
 
 

@@ -1,4 +1,5 @@
-"""``map_bag(..., deconvolve=True)`` and ``rescuemap map-bag --deconvolve`` on a small PTZ raster of the box room
+"""``map_bag(..., deconvolve=True)`` and ``rescuemap map-bag --deconvolve`` (the default preset's default,
+``--no-deconvolve`` to turn it off) on a small PTZ raster of the box room
 (ideal first echoes, a few sonar readings turned into no-returns): the sonar's echoes with a fitted local plane
 are fused as their virtual rays in the echo's place, the others and the no-returns as cones, in topic or stamp
 order; the report counts them."""
@@ -22,6 +23,7 @@ from rescuemap.errors import ConfigError
 from rescuemap.geometry.frames import PtzGeometry, pose_to_transform, sensor2world
 from rescuemap.io.bags import read_bag, write_readings_bag
 from rescuemap.mapping.deconvolve import FIRST_ORDER, Deconvolution, line_poses, line_spec
+from rescuemap.mapping.presets import DEFAULT_DECONVOLUTION
 from rescuemap.mapping.readings import ReadingBatch
 from rescuemap.mapping.sensors import IR, SONAR, ReadingStatus, SensorSpec, classify_readings
 from rescuemap.mapping.voxelmap import VoxelMap
@@ -131,10 +133,23 @@ def test_the_orders_differ_and_the_option_changes_the_map(bag: Path) -> None:
             assert (report.to_dict().get("deconvolve") is None) is not deconvolve
     assert maps["topics", True] != maps["topics", False]
     assert maps["stamp", True] != maps["topics", True]
-    # Without the option the map is the one map_bag always made (the default's report has no counts).
+    # A map of no preset that deconvolves (the dumb method) is, without the option, the one map_bag always made,
+    # its report without counts; the default preset's map (VoxelMap()) is deconvolved unless told not to.
     plain = VoxelMap(RES, "dumb", model="default")
-    assert map_bag(read_bag(bag), plain).to_dict().keys() == map_bag(read_bag(bag), VoxelMap(RES)).to_dict().keys()
-    assert plain == maps["topics", False]
+    assert "deconvolve" not in map_bag(read_bag(bag), plain).to_dict()
+    assert plain == maps["topics", False] and plain.deconvolved is None
+    default = VoxelMap(RES)
+    assert map_bag(read_bag(bag), default).to_dict()["deconvolve"]["settings"] == DEFAULT_DECONVOLUTION.to_dict()
+    explicit = VoxelMap(RES)
+    map_bag(read_bag(bag), explicit, deconvolve=DEFAULT_DECONVOLUTION)
+    assert default == explicit and default.deconvolved is DEFAULT_DECONVOLUTION
+    cones = VoxelMap(RES)
+    assert "deconvolve" not in map_bag(read_bag(bag), cones, deconvolve=False).to_dict()
+    assert cones != default and cones.deconvolved is None
+    # An IR-only bag has no sweep to deconvolve: the default maps it as it always did (True would refuse it).
+    ir = VoxelMap(RES)
+    assert "deconvolve" not in map_bag(read_bag(bag, topics=["/ir"]), ir).to_dict()
+    assert ir.deconvolved is None
 
 
 def test_the_rays_fit_the_room_better_than_the_cones(bag: Path) -> None:
@@ -187,9 +202,26 @@ def test_map_bag_deconvolve_on_the_command_line(bag: Path, tmp_path: Path, capsy
     assert main([*args, "--deconvolve", "--json", "--force"]) == 0
     d = json.loads(capsys.readouterr().out)
     assert d["deconvolve"]["deconvolved"] == counts["deconvolved"]
-    assert main([*args, "--force"]) == 0  # without it: no counts, no metadata key, another map
+    assert m.deconvolved == DEFAULT_DECONVOLUTION  # the header records the settings
+    # The default preset deconvolves without being asked: the same map, the same counts.
+    assert main([*args, "--force"]) == 0
+    assert f"deconvolved {counts['deconvolved']} of {counts['echoes']} sonar echoes" in capsys.readouterr().out
+    assert VoxelMap.load(out) == m and VoxelMap.load(out).metadata["deconvolve"] == m.metadata["deconvolve"]
+    assert main([*args, "--no-deconvolve", "--force"]) == 0  # without it: no counts, no key, another map
     assert "deconvolved" not in capsys.readouterr().out
     plain = VoxelMap.load(out)
-    assert "deconvolve" not in plain.metadata and plain != m
+    assert "deconvolve" not in plain.metadata and "deconvolve" not in plain.header() and plain != m
+    # The spread preset fuses cones unless asked; the thesis's method deconvolves when asked.
+    assert main([*args, "--preset", "spread", "--force"]) == 0
+    assert "deconvolved" not in capsys.readouterr().out and VoxelMap.load(out).deconvolved is None
+    assert main([*args, "--preset", "thesis", "--deconvolve", "--force"]) == 0
+    assert "deconvolved" in capsys.readouterr().out
+    thesis = VoxelMap.load(out)
+    assert thesis.method == "bayes" and thesis.deconvolved == DEFAULT_DECONVOLUTION
+    with pytest.raises(SystemExit) as exc:  # one or the other
+        main([*args, "--deconvolve", "--no-deconvolve", "--force"])
+    assert exc.value.code == 2 and "not allowed with argument --deconvolve" in capsys.readouterr().err
     assert main([*args, "--deconvolve", "--force", "--ir-topic", "/ir"]) == 1
     assert "deconvolve needs a sonar (cone) topic" in capsys.readouterr().err
+    assert main([*args, "--force", "--ir-topic", "/ir"]) == 0  # the default: an IR-only map, as cones were
+    assert "deconvolved" not in capsys.readouterr().out

@@ -40,7 +40,7 @@ from rescuemap.experiment.metrics import THRESHOLDS
 from rescuemap.experiment.records import REFERENCE_ERROR_MODEL
 from rescuemap.experiment.visible import heldout_stops
 from rescuemap.mapping.models import DEFAULT_MODEL, resolve_model
-from rescuemap.mapping.presets import occupied_threshold
+from rescuemap.mapping.presets import DEFAULT_DECONVOLUTION, occupied_threshold
 
 from .test_records import MAP_KEYS, RUN_KEYS, SCAN_KEYS
 
@@ -180,6 +180,9 @@ def test_every_record_discloses_how_it_was_made(quick_run: tuple[Path, str]) -> 
         else:
             assert x["fusion"]["name"] == x["method"] and x["fusion"]["prior"] == want[x["variant"]], x["name"]
         assert ("abs_error_mean_by_prior" in x) == (x["method"] == "bayes"), x["name"]
+        # The default a user gets: the default preset's deconvolution of every sonar sweep, its settings disclosed.
+        deconvolved = x["variant"] == "default" and x["sensor"] != "ir"
+        assert x.get("deconvolve") == (DEFAULT_DECONVOLUTION.to_dict() if deconvolved else None), x["name"]
     assert {x["sensor"] for x in r["variants"] if x["variant"] == "bayes_ir_literal"} == {"ir", "both"}
 
 
@@ -193,6 +196,8 @@ def test_results_json_reads_back_into_the_records_it_was_written_from(quick_run:
         want = [*RUN_KEYS, "abs_error_mean_by_prior"] if x["method"] == "bayes" else list(RUN_KEYS)
         if x["seed"] > 0:  # a later seed's test map: no readings counted per voxel
             want = [k for k in want if k not in PER_VOXEL_KEYS]
+        if x["variant"] == "default" and x["sensor"] != "ir":  # the default preset deconvolves the sonar's sweep
+            want.append("deconvolve")
         assert list(x) == want, x["name"]
     assert all(list(s) == SCAN_KEYS for s in data["scans"])
     assert results.records[0].name == "a0_p1_sonar_dumb_s0" and results.records[0].position == "1"

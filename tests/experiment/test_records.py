@@ -25,6 +25,7 @@ from rescuemap.experiment.records import (
     Timing,
     WeightedStats,
 )
+from rescuemap.mapping.deconvolve import Deconvolution
 from rescuemap.mapping.fusion import Bayes, LogOdds
 
 from ._records import run_record
@@ -109,7 +110,7 @@ def test_the_keys_are_those_of_the_files() -> None:
     assert MapRecord.keys() == every_map_key
     assert RunRecord.keys() == [
         *RUN_KEYS[:13], *(f"reference_{k}" for k in every_map_key), *every_map_key, *RUN_KEYS[-7:],
-        "abs_error_mean_by_prior",
+        "abs_error_mean_by_prior", "deconvolve",
     ]  # fmt: skip
     assert list(d["scans"][0]) == SCAN_KEYS
     assert list(d["weighted"][0]) == ["sensor", "variant", "abs_error_mean_w", "abs_error_std_w", "common_voxels"]
@@ -203,3 +204,18 @@ def test_a_whole_float_written_as_an_int_reads_back_as_written() -> None:
     d = run_record("1", "sonar", "dumb", 0.02, 0.9).to_dict()
     d["seconds"] = 3
     assert RunRecord.from_dict(d).to_dict()["seconds"] == 3
+
+
+def test_a_deconvolved_runs_record_carries_its_settings_and_reads_back() -> None:
+    plain = run_record("1", "sonar", "logodds", 0.04, 0.5, "default")
+    assert "deconvolve" not in plain.to_dict()  # every other record stays what it was
+    settings = Deconvolution(refine=3)
+    record = replace(plain, deconvolve=settings)
+    d = record.to_dict()
+    assert list(d) == [*plain.to_dict(), "deconvolve"] and d["variant"] == "default"  # the last key
+    assert d["deconvolve"] == settings.to_dict() and d["deconvolve"]["refine"] == 3
+    assert RunRecord.from_dict(d) == record
+    with pytest.raises(MapFormatError, match="deconvolve: unknown deconvolution setting"):
+        RunRecord.from_dict({**d, "deconvolve": {"refines": 3}})
+    with pytest.raises(MapFormatError, match="deconvolve: must be a table of deconvolution settings, got 3"):
+        RunRecord.from_dict({**d, "deconvolve": 3})

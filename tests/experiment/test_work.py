@@ -21,7 +21,7 @@ from rescuemap.experiment.visible import heldout_stops
 from rescuemap.experiment.work import make_truth, make_visibility, run_one, scan_position, scan_record, seeded_scan
 from rescuemap.mapping.fusion import Bayes
 from rescuemap.mapping.models import DEFAULT_MODEL
-from rescuemap.mapping.presets import occupied_threshold
+from rescuemap.mapping.presets import DEFAULT_DECONVOLUTION, occupied_threshold
 from rescuemap.mapping.readings import ReadingBatch
 from rescuemap.mapping.voxelmap import VoxelMap
 
@@ -123,6 +123,16 @@ def test_one_run_builds_saves_and_evaluates_its_two_maps(tmp_path: Path) -> None
     assert default.threshold_operator == "P > 0.7"
     for part in (default.noisy, default.reference):  # both maps of the run, at the one threshold
         assert part.f1_curve is not None and part.truth.f1 == part.f1_curve[280]
+    # The default preset deconvolves a sonar sweep and says so in the record; the IR alone has none to deconvolve,
+    # and the spread model (its whole line band) is no preset that deconvolves.
+    assert default.deconvolve is None and "deconvolve" not in default.to_dict()
+    sonar = run_one(CONFIG, RunKey("1", "sonar", "logodds", "default", "default"), scan, truth, vis)
+    assert sonar.variant == "default" and sonar.sensor_model == DEFAULT_MODEL
+    assert (
+        sonar.deconvolve == DEFAULT_DECONVOLUTION and sonar.to_dict()["deconvolve"] == DEFAULT_DECONVOLUTION.to_dict()
+    )
+    spread = run_one(CONFIG, RunKey("1", "sonar", "logodds", "spread", "spread"), scan, truth, vis)
+    assert spread.sensor_model == "spread" and spread.deconvolve is None
     fixed = replace(CONFIG, evaluation=replace(CONFIG.evaluation, threshold=0.6))
     at = run_one(fixed, RunKey("1", "ir", "logodds", "default", "default"), scan, truth, vis)
     assert at.threshold == 0.6 and at.threshold_operator == "P > 0.6" and at.noisy.f1_curve is not None

@@ -16,6 +16,7 @@ from rescuemap.live.changes import OccupiedSet, beam_keys
 from rescuemap.live.decay import Decay, DecayClock
 from rescuemap.live.frames import Beam, FrameTree, ptz_frames
 from rescuemap.live.session import LiveConfig, LiveFrame, LiveSession
+from rescuemap.mapping.presets import DEFAULT_DECONVOLUTION
 from rescuemap.mapping.sensors import IR, SONAR
 from rescuemap.mapping.voxelmap import VoxelMap
 
@@ -72,6 +73,10 @@ def test_live_map_equals_the_batch_map_bit_for_bit_and_the_stream_ends_on_it() -
         session.fuse(sensor[i : i + 2], poses[i : i + 2], d[i : i + 2], stamp_s=i * 0.1)
     session.close()
     assert live == batch
+    # A stop at a time has no neighbours to deconvolve: the default preset's live map is its cone map, and
+    # records no deconvolution (map-bag --no-deconvolve's map of the same readings; the module doc of live).
+    assert live.deconvolve is DEFAULT_DECONVOLUTION and live.deconvolved is None
+    assert "deconvolve" not in live.header()
     assert rec.closed and rec.frames[-1].final
     # 300 readings, 0.02 s of clock per stop (arrival and check): a frame of changes every 0.05 s (every third
     # stop: about 50), a snapshot of them every 0.1 s (about 30), over 3.3 s of clock.

@@ -21,7 +21,9 @@ The checks, the pose lookup and the fusion are :class:`~rescuemap.agent.stream.S
 as a live stream's; this module adds what only a whole bag allows: every chain checked before anything is
 fused, and the order above.
 
-**Deconvolution** (``deconvolve=True``, opt-in): a sonar's echoes, all of a sensor's at once with their poses
+**Deconvolution** (by default the map's, :attr:`~rescuemap.mapping.voxelmap.VoxelMap.deconvolve`: the default
+preset's for a log-odds map of the default model, none for any other; ``deconvolve=True`` asks for it whatever
+the map): a sonar's echoes, all of a sensor's at once with their poses
 from tf, go through :func:`~rescuemap.mapping.deconvolve.virtual_rays` (the local planes of a raster of cone
 readings), and each echo with a fitted plane is fused as its virtual line readings (the sonar's model on a line,
 its error curve), in the echo's place in the order of fusion: with ``order="stamp"`` every ray takes its echo's
@@ -45,6 +47,7 @@ from rescuemap.io.bags.read import BagContents, RangeStream
 from rescuemap.io.bags.tf import normalize_frame
 from rescuemap.mapping.beams import MAX_READING_VOXELS, beam_model, prepare_beams
 from rescuemap.mapping.deconvolve import Deconvolution, line_poses, line_spec
+from rescuemap.mapping.presets import DEFAULT_DECONVOLUTION
 from rescuemap.mapping.sensors import ReadingStatus, SensorSpec
 from rescuemap.mapping.voxelmap import InsertStats, VoxelMap
 
@@ -247,7 +250,7 @@ def map_bag(
     max_range_m: float = MAX_RANGE_M,
     max_error_m: float = MAX_ERROR_M,
     max_reading_voxels: int = MAX_READING_VOXELS,
-    deconvolve: bool | Deconvolution = False,
+    deconvolve: bool | Deconvolution | Literal["default"] = "default",
 ) -> BagReport:
     """Fuse the Range readings of ``contents`` into ``vmap``; returns the report of what was used and skipped.
 
@@ -264,10 +267,13 @@ def map_bag(
     ``max_reading_voxels`` as ``too_large`` (:meth:`~rescuemap.mapping.voxelmap.VoxelMap.insert_readings`);
     the report names the limits.
 
-    ``deconvolve`` (True: the default :class:`~rescuemap.mapping.deconvolve.Deconvolution`, or one, as
-    :func:`~rescuemap.agent.build.build_map`'s): the sonars' echoes with a fitted local plane are fused as their
-    virtual line readings with the settings' errors (module doc); the report's ``deconvolve`` counts them per
-    sonar.
+    ``deconvolve`` (``"default"``: ``vmap``'s :attr:`~rescuemap.mapping.voxelmap.VoxelMap.deconvolve`, for the
+    bag's cone topics if it has any; True: the map's or, if it has none, the default preset's
+    :data:`~rescuemap.mapping.presets.DEFAULT_DECONVOLUTION`; False: none; or a
+    :class:`~rescuemap.mapping.deconvolve.Deconvolution`, as :func:`~rescuemap.agent.build.build_map`'s): the
+    sonars' echoes with a fitted local plane are fused as their virtual line readings with the settings' errors
+    (module doc); the report's ``deconvolve`` counts them per sonar, and ``vmap`` records the settings
+    (:attr:`~rescuemap.mapping.voxelmap.VoxelMap.deconvolved`).
 
     Raises:
         BagError: a sensor frame has no transform chain to the fixed frame (naming the missing frames, listing
@@ -276,12 +282,19 @@ def map_bag(
             is a root only because every transform to its parent was refused (naming them by reason).
         ConfigError: a ``variance_sigmas`` that is not a finite number >= 0, an unknown ``order``, a
             ``max_range_m`` or ``max_error_m`` that is not a finite number > 0, or a ``max_reading_voxels`` that is
-            not an integer >= 1; ``deconvolve`` with no cone topic.
+            not an integer >= 1; ``deconvolve`` asked for (True or settings) with no cone topic.
     """
     kinds = dict(kinds or {})
-    settings = Deconvolution() if deconvolve is True else deconvolve or None
+    has_cone = any(_kind_of(contents, kinds, t) == "cone" for t in contents.ranges)
+    if deconvolve == "default":
+        # The map's own: an IR-only bag has no sweep to deconvolve, and is mapped as it always was.
+        settings = vmap.deconvolve if has_cone else None
+    elif deconvolve is True:
+        settings = vmap.deconvolve or DEFAULT_DECONVOLUTION
+    else:
+        settings = deconvolve if isinstance(deconvolve, Deconvolution) else None
     deconvolving = _Deconvolving(vmap, settings) if settings is not None else None
-    if deconvolving is not None and not any(_kind_of(contents, kinds, t) == "cone" for t in contents.ranges):
+    if deconvolving is not None and not has_cone:
         listed = ", ".join(sorted(contents.ranges)) or "none"
         raise ConfigError(f"deconvolve needs a sonar (cone) topic, and every Range topic of the bag is an IR line "
                           f"({listed}); map it without deconvolving, or name a sonar topic")  # fmt: skip
@@ -316,6 +329,8 @@ def map_bag(
     done = {f.name: getattr(report, f.name) for f in fields(report)} | {"bag": contents.path.name,
                                                                          "storage": contents.storage}  # fmt: skip
     counts = None if deconvolving is None else [deconvolving.counts[k] for k in sorted(deconvolving.counts)]
+    if settings is not None:
+        vmap.deconvolved = settings
     return BagReport(**done, deconvolve=counts, deconvolution=settings)
 
 

@@ -3,7 +3,12 @@ as a ROS 2 bag of the same messages).
 
 ``record`` scans with the agent (:func:`rescuemap.agent.scan.run_scan`: command the PTZ, settle, read both sensors,
 take the pose and the measured angles) over the agent's raster, and writes the scan's readings, noisy or ideal
-(the same rays), with :func:`rescuemap.io.bags.write_readings_bag`.
+(the same rays), with :func:`rescuemap.io.bags.write_readings_bag`; its ``--map-out`` is the map ``map-bag`` makes
+of that bag with the same settings (the bag is read back and mapped by the same code).
+
+Both deconvolve the sonar's sweep when the map's settings are the default preset's (its ``deconvolve``,
+:mod:`rescuemap.mapping.presets`); ``map-bag --no-deconvolve`` fuses every echo as its cone, ``--deconvolve``
+deconvolves whatever the preset.
 """
 
 from __future__ import annotations
@@ -12,7 +17,7 @@ import argparse
 import math
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal
 
 from rescuemap.atomic import check_output
 from rescuemap.checks import check_int, check_positive
@@ -47,7 +52,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--ir-topic", action="append", default=[], metavar="T", help="a Range topic mapped as an IR "
                    "line (repeatable)")  # fmt: skip
     p.add_argument("--preset", choices=tuple(PRESETS), default="default", help="default: log-odds with the sensor "
-                   "model chosen by measurement; thesis: the thesis's method (Bayes, prior 0.98, murphy)")  # fmt: skip
+                   "model chosen by measurement and the sonar's deconvolution; thesis: the thesis's method (Bayes, "
+                   "prior 0.98, murphy); spread: log-odds with the spread model, cones")  # fmt: skip
     p.add_argument("--method", choices=("bayes", "dumb", "logodds"), default=None, help="fusion (default: the "
                    "preset's)")  # fmt: skip
     p.add_argument("--model", choices=MODEL_CHOICES, default=None, help="inverse sensor model of every sensor "
@@ -74,9 +80,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
                    "(each topic whole, the sonar topics first, then the IR ones; default) or stamp (every topic "
                    "merged by header stamp, as a live stream arrives: the map rescuemap live --connect makes of "
                    "the same recording)")  # fmt: skip
-    p.add_argument("--deconvolve", action="store_true", help="fuse each sonar echo that has a local plane "
-                   "(fitted from its neighbours in a raster) as the virtual line readings of that plane within its "
-                   "cone, not as a cone; echoes without one, and no-returns, stay cones (off by default)")  # fmt: skip
+    _deconvolve_args(p, "")
     p.add_argument("--force", action="store_true", help="replace an existing map file")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -106,8 +110,20 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     r.add_argument("--resolution", type=float, default=0.02, help="for --map-out (default 0.02 m)")
     r.add_argument("--model", choices=MODEL_CHOICES, default=None, help="for --map-out: the inverse sensor "
                    "model (default: the preset's)")  # fmt: skip
+    _deconvolve_args(r, "for --map-out: ")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.set_defaults(func=run_record)
+
+
+def _deconvolve_args(p: argparse.ArgumentParser, what: str) -> None:
+    deconv = p.add_mutually_exclusive_group()
+    deconv.add_argument("--deconvolve", dest="deconvolve", action="store_true", default=None, help=f"{what}fuse "
+                        "each sonar echo that has a local plane (fitted from its neighbours in a raster) as the "
+                        "virtual line readings of that plane within its cone, not as a cone; echoes without one, "
+                        "and no-returns, stay cones (default: on for the default preset's method and model, off "
+                        "for any other)")  # fmt: skip
+    deconv.add_argument("--no-deconvolve", dest="deconvolve", action="store_false", help=f"{what}fuse every sonar "
+                        "echo as its cone, whatever the preset")  # fmt: skip
 
 
 def _kinds(args: argparse.Namespace) -> dict[str, str | None]:
@@ -162,6 +178,12 @@ def _new_map(args: argparse.Namespace) -> VoxelMap:
 
     chosen = preset(args.preset)
     return VoxelMap(args.resolution, args.method or chosen.method, model=args.model or chosen.model)
+
+
+def _deconvolve(args: argparse.Namespace) -> bool | Literal["default"]:
+    """:func:`~rescuemap.agent.replay.map_bag`'s ``deconvolve`` of ``--deconvolve`` / ``--no-deconvolve``: the
+    map's own (its preset's) unless one is given."""
+    return "default" if args.deconvolve is None else bool(args.deconvolve)
 
 
 def _refuse_a_robot_that_never_moves(contents: BagContents) -> None:
@@ -244,14 +266,14 @@ def run_map_bag(args: argparse.Namespace) -> int:
                              order=args.order, variance_sigmas=args.variance_sigmas, error_fraction=args.error_fraction,
                              progress=fbar.update,
                              max_range_m=max_range, max_error_m=max_error,
-                             max_reading_voxels=max_voxels, deconvolve=args.deconvolve)  # fmt: skip
+                             max_reading_voxels=max_voxels, deconvolve=_deconvolve(args))  # fmt: skip
     except BagError as err:  # the bag's own faults (frames, tf) name the bag, as its reading errors do
         raise BagError(f"{args.bag}: {err}") from err
     if report.fused == 0:
         raise BagError(f"{args.bag}: no reading could be fused (skipped: {report.skipped or 'none'}); no map written")
     vmap.metadata.update({"source": "map-bag", "bag": report.bag, "fixed_frame": report.fixed_frame,
                           "topics": [t.topic for t in report.topics]})  # fmt: skip
-    if args.deconvolve:  # only then: a map made without it keeps the metadata (and digest) it always had
+    if report.deconvolution is not None:  # only then: a map made without it keeps the metadata it always had
         vmap.metadata["deconvolve"] = report.to_dict()["deconvolve"]
     out = vmap.save(args.out)
     if args.json:
@@ -268,9 +290,9 @@ def run_record(args: argparse.Namespace) -> int:
         ConfigError: the output exists and ``--force`` is not given, an option is out of range, or
             ``--ideal`` is asked of a scan without ideal readings.
     """
-    from rescuemap.agent.replay import recorded_spec
+    from rescuemap.agent.replay import map_bag
     from rescuemap.agent.scan import raster, run_scan
-    from rescuemap.io.bags import as_recorded, write_readings_bag
+    from rescuemap.io.bags import read_bag, write_readings_bag
     from rescuemap.sim import MujocoBackend, SimConfig
 
     out = check_output(args.out, force=args.force, folder=True)
@@ -298,9 +320,8 @@ def run_record(args: argparse.Namespace) -> int:
     print(f"wrote {out} ({n} PTZ stops, {2 * n} Range messages, {args.storage}, {args.distro}; arena "
           f"{args.arena} position {args.position}, {noise})")  # fmt: skip
     if vmap is not None:
-        for b in batches:
-            rec = as_recorded(b)
-            vmap.insert_readings(recorded_spec(specs[b.sensor]), rec.sensor2world, rec.distance_m)
+        # The bag as map-bag reads it: the map is map-bag's of this bag by construction (deconvolved or not).
+        map_bag(read_bag(out), vmap, deconvolve=_deconvolve(args))
         vmap.metadata.update({"source": "record", "arena": args.arena, "position": args.position})
         vmap.save(args.map_out)
         print(f"wrote {args.map_out} ({len(vmap)} voxels, {vmap.resolution_m} m, {vmap.method}, model "

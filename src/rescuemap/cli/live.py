@@ -69,7 +69,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
                    "log-odds toward the prior with this half-life, in seconds of the robot's clock (default: "
                    "off)")  # fmt: skip
     p.add_argument("--preset", choices=tuple(PRESETS), default="default", help="map settings, as map-bag's "
-                   "(default: log-odds with the default model)")  # fmt: skip
+                   "(default: log-odds with the default model); readings arrive one at a time, so each is fused as "
+                   "its cone or line, without map-bag's deconvolution of a sonar sweep")  # fmt: skip
     p.add_argument("--method", choices=("bayes", "dumb", "logodds"), default=None, help="fusion (default: the "
                    "preset's)")  # fmt: skip
     p.add_argument("--model", choices=MODEL_CHOICES, default=None, help="inverse sensor model (default: the "

@@ -7,9 +7,9 @@ The variants are the configured methods with the thesis's sensor model (the thes
 ``results.json``) and, with ``[fusion] extra_variants``, more (``variants``): Bayes with Murphy's prior 0.5
 instead of the thesis's 0.98 (the prior's effect), log-odds with the bounded sensor model (the model's effect),
 Bayes with the thesis's literal IR model (angular term 0, for the maps that use the IR: what the thesis's words
-give, beside our reading of them), the default a user gets (``default``: log-odds with the model chosen by
-measurement, its records naming that model in ``sensor_model``) and OctoMap's model with log-odds
-(``constant``).
+give, beside our reading of them), the default a user gets (``default``: the default preset, log-odds with the
+model chosen by measurement and the sonar's deconvolution, its records naming that model in ``sensor_model`` and
+the deconvolution's settings in ``deconvolve``) and OctoMap's model with log-odds (``constant``).
 """
 
 from __future__ import annotations
@@ -51,9 +51,14 @@ class RunKey:
         """Whether this run uses the bounded sensor model."""
         return self.model == "bounded"
 
+    def model_choice(self, config: ExperimentConfig) -> str:
+        """This run's inverse sensor model as configured (``default`` as it is: the map resolves it, with the
+        default model's own parameters, :func:`~rescuemap.mapping.models.resolve_model`)."""
+        return config.fusion.sensor_model if self.model is None else self.model
+
     def sensor_model(self, config: ExperimentConfig) -> str:
         """The name of this run's inverse sensor model (``default`` resolved to the model it names)."""
-        name = config.fusion.sensor_model if self.model is None else self.model
+        name = self.model_choice(config)
         return DEFAULT_MODEL if name == "default" else name
 
     @property

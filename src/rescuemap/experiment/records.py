@@ -11,7 +11,7 @@ of the pair (``abs_error_mean``). The records name their keys once (:mod:`rescue
     RunRecord     name arena_seed seed position sensor method variant sensor_model ir_angular_term
                   threshold_operator threshold reference_error_model fusion
                   reference_<MapRecord keys>  <MapRecord keys>  <ThesisStats keys>  kl_to_reference
-                  [abs_error_mean_by_prior: Bayes runs]
+                  [abs_error_mean_by_prior: Bayes runs] [deconvolve: the deconvolved runs' settings]
     MapRecord     <TruthMetrics keys> <HeldoutRecord keys> <RangeCounts keys> [f1_curve: run files]
                   [f1_heldout_threshold: results.json] <MapCounts keys> [<ReadingsPerVoxel keys>: test maps]
                   seconds evaluation_seconds map
@@ -39,6 +39,7 @@ from rescuemap.experiment.evaluate import (
     TruthMetrics,
 )
 from rescuemap.experiment.keyed import Keyed, codec, key, splice
+from rescuemap.mapping.deconvolve import Deconvolution
 from rescuemap.mapping.fusion import Fusion, make_fusion
 
 __all__ = [
@@ -74,6 +75,12 @@ def _position_name(value: Any) -> str:
 
 
 _POSITION = codec(_position_json, _position_name)
+
+
+def _deconvolution(table: Any) -> Deconvolution:
+    if not isinstance(table, dict):
+        raise ConfigError(f"must be a table of deconvolution settings, got {table!r}")
+    return Deconvolution.from_dict(table)
 
 
 def _many(kind: type[Keyed]) -> dict[str, Any]:
@@ -121,8 +128,9 @@ class RunRecord(Keyed):
     preset's, :meth:`~rescuemap.experiment.config.EvaluationConfig.threshold_for`, unless the configuration sets
     one), the reference maps' error model and the fusion with its parameters,
     prior included), its reference map, its test map, the thesis's statistics of the two (and, for Bayes, the
-    statistic at every prior of :data:`~rescuemap.experiment.evaluate.PRIORS`) and the KL divergence of the test
-    map from its reference."""
+    statistic at every prior of :data:`~rescuemap.experiment.evaluate.PRIORS`), the KL divergence of the test
+    map from its reference, and the settings its sonar sweeps were deconvolved with (``deconvolve``, the default
+    preset's runs; absent from every other record, which stays what it was)."""
 
     name: str
     arena_seed: int
@@ -142,6 +150,7 @@ class RunRecord(Keyed):
     thesis: ThesisStats = field(metadata=splice(ThesisStats))
     kl_to_reference: float
     abs_error_mean_by_prior: tuple[float, ...] | None
+    deconvolve: Deconvolution | None = field(default=None, metadata=codec(lambda d: d.to_dict(), _deconvolution))
 
     @property
     def main(self) -> bool:

@@ -248,6 +248,7 @@ def run_one(
     """
     fusion = key.fusion(config)
     model = key.sensor_model(config)
+    choice = key.model_choice(config)
     bounds = map_bounds(config, key.arena_seed)
     specs = dict(config.specs)
     if key.ir_literal:
@@ -259,7 +260,7 @@ def run_one(
     def build(ideal: bool, fuse_with: Fusion, **extra: Any) -> VoxelMap:
         return build_map(
             seeded, key.sensor, ideal=ideal, fusion=fuse_with, specs=specs, resolution_m=config.map.resolution_m,
-            max_occupied=config.map.max_occupied, model=model, bounds_m=bounds, **extra,
+            max_occupied=config.map.max_occupied, model=choice, bounds_m=bounds, **extra,
         )  # fmt: skip
 
     def judge(m: VoxelMap, t_build: float, rel: str, tally: Any) -> MapRecord:
@@ -307,9 +308,14 @@ def run_one(
     noisy_rel = map_file(key.name, "noisy") if key.seed == 0 else ""
     if folder is not None and noisy_rel:
         noisy.save(folder.root / noisy_rel)
-    # The test map's readings counted per voxel (seed 0): how many readings its voxels rest on.
+    # The test map's readings counted per voxel (seed 0): how many readings its voxels rest on (a deconvolved
+    # map's: its virtual rays).
     tally = (
-        readings_per_voxel(noisy, build(False, Count(errorless=fusion.binary)), threshold=threshold)
+        readings_per_voxel(
+            noisy,
+            build(False, Count(errorless=fusion.binary), deconvolve=noisy.deconvolved or False),
+            threshold=threshold,
+        )
         if key.seed == 0
         else None
     )
@@ -334,4 +340,5 @@ def run_one(
         thesis=thesis_statistics(noisy, reference),
         kl_to_reference=kl_maps(noisy, reference),
         abs_error_mean_by_prior=by_prior,
+        deconvolve=noisy.deconvolved,
     )

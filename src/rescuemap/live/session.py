@@ -2,7 +2,8 @@
 steady rate, and the map saved as it grows.
 
 :meth:`LiveSession.fuse` inserts a batch of readings (a stop's sonar and IR, or the messages a bridge delivered)
-with the map's own insertion, so the map after the last reading is the batch map of the same readings. Two
+with the map's own insertion, so the map after the last reading is the batch map of the same readings, each
+reading a cone or a line (no deconvolution, even for the default preset: :mod:`rescuemap.live`). Two
 cadences of wall time, checked after each batch and by :meth:`LiveSession.poll` (which a stream that may fall
 quiet calls on a timer):
 

@@ -565,6 +565,8 @@ class VoxelMap:
         return other
 
     def __eq__(self, other: object) -> bool:
+        # The settings that make the values, and the voxels; the metadata and the record of a deconvolution (what
+        # made the readings fused, as the metadata says where they came from) are not compared.
         if not isinstance(other, VoxelMap):
             return NotImplemented
         return (
@@ -572,7 +574,6 @@ class VoxelMap:
             and self.fusion == other.fusion
             and self.max_occupied == other.max_occupied
             and self.model == other.model
-            and self.deconvolved == other.deconvolved
             and np.array_equal(self.keys, other.keys)
             and np.array_equal(self.values, other.values)
         )
