@@ -30,7 +30,8 @@ SRC = str(Path(__file__).resolve().parents[2] / "src")
 
 
 def _batch_map() -> VoxelMap:
-    """The batch path on the same scan: run_scan, then build_map of both sensors, the default preset."""
+    """The batch path on the same scan: run_scan, then build_map of both sensors, the default preset, each reading
+    a cone or a line as a live stream fuses it (no deconvolution of the sonar's sweep: :mod:`rescuemap.live`)."""
     from rescuemap.agent.build import build_map
     from rescuemap.agent.scan import ScanConfig, raster, run_scan
     from rescuemap.mapping.fusion import make_fusion
@@ -41,7 +42,7 @@ def _batch_map() -> VoxelMap:
     backend = MujocoBackend("yellow", config=SimConfig(noise_seed=0), start="1")
     scan = run_scan(backend, *raster(cfg), position="1", settle_timeout_s=cfg.settle_timeout_s)
     return build_map(scan, "both", ideal=False, fusion=make_fusion("logodds"), resolution_m=0.02, model="default",
-                     specs={"sonar": backend.sonar, "ir": backend.ir})  # fmt: skip
+                     specs={"sonar": backend.sonar, "ir": backend.ir}, deconvolve=False)  # fmt: skip
 
 
 def _points(payload: bytes, schema: bytes) -> np.ndarray:
@@ -61,6 +62,7 @@ def test_live_writes_an_mcap_and_the_batch_map(tmp_path: Path, capsys: pytest.Ca
     summary = json.loads(capsys.readouterr().out)
     live = VoxelMap.load(out)
     assert live == _batch_map()  # bit for bit: the same keys, the same float32 values, the same settings
+    assert live.deconvolved is None and "deconvolve" not in live.header()
     assert summary["voxels"] == len(live) and summary["stops"] == 28 and not summary["interrupted"]
     # map-bag's keys where they mean the same: the 56 readings all went in (the simulator's are all valid or
     # no-returns), under the limit per reading.

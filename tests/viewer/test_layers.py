@@ -13,6 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rescuemap.errors import ArrayError, ConfigError, MapFormatError
+from rescuemap.mapping.models import SensorModel, resolve_model
 from rescuemap.viewer.layers import (
     HEADER_SIZE,
     MapLayer,
@@ -86,6 +87,7 @@ class FakeMap:
     resolution_m: float = 0.1
     method: str = "logodds"
     metadata: dict[str, Any] = field(default_factory=dict)
+    model: SensorModel = field(default_factory=lambda: resolve_model("default"))
 
     def __len__(self) -> int:
         return len(self.p)
@@ -106,6 +108,9 @@ def test_layer_from_map_reads_positions_and_method() -> None:
     assert layer.name == "m"
     np.testing.assert_array_equal(layer.probabilities, p)
     assert layer_from_map(FakeMap(c, p, method="octomap")).method == "unknown"
+    # The occupied count at the map's preset's export threshold: the default's 0.7, the thesis's 0.5.
+    assert layer.occupied_threshold == 0.7
+    assert layer_from_map(FakeMap(c, p, method="bayes", model=resolve_model("murphy"))).occupied_threshold == 0.5
     with pytest.raises(ConfigError, match="robot_positions must be a list, got str"):
         layer_from_map(FakeMap(c, p, metadata={"robot_positions": "A"}))
 
@@ -167,7 +172,11 @@ def test_layer_stats_known_numbers() -> None:
     c = np.array([[0.0, 0.0, 0.0], [1.0, 2.0, 3.0], [-1.0, 0.5, 0.2]])
     s = layer_stats(MapLayer(c, np.array([0.2, 0.6, 1.0]), 0.05))
     assert s["total"] == 3
-    assert s["occupied"] == 2
+    assert s["occupied"] == 2 and s["occupied_threshold"] == 0.5
+    at = layer_stats(MapLayer(c, np.array([0.2, 0.6, 1.0]), 0.05, occupied_threshold=0.7))
+    assert at["occupied"] == 1 and at["occupied_threshold"] == 0.7
+    with pytest.raises(ConfigError, match=r"occupied_threshold must lie in \[0, 1\), got 1\.0"):
+        MapLayer(c, np.array([0.2, 0.6, 1.0]), 0.05, occupied_threshold=1.0)
     assert s["p"]["min"] == 0.2
     assert s["p"]["max"] == 1.0
     assert s["p"]["mean"] == pytest.approx(0.6)

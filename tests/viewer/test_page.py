@@ -88,6 +88,8 @@ def test_state_panel_shows_the_numbers_of_the_map(browser_page: Any, server: Vie
     assert number(browser_page, "#pmean-0") == pytest.approx(s["p"]["mean"], abs=5e-5)
     assert number(browser_page, "#pstd-0") == pytest.approx(s["p"]["std"], abs=5e-5)
     assert number(browser_page, "#occ-0") == s["occupied"]
+    # Counted at the map's preset's threshold (a Bayes map of Murphy's model: the thesis's 0.5).
+    assert f"P > {s['occupied_threshold']} (occupied)" in (browser_page.text_content("#layer-0-state") or "")
 
 
 def test_probability_filter_by_keyboard_matches_python(browser_page: Any, server: ViewerServer, ref: MapLayer) -> None:

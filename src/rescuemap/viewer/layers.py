@@ -27,13 +27,16 @@ import struct
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
-from rescuemap.checks import check_finite, check_int, check_positive
+from rescuemap.checks import check_finite, check_int, check_positive, check_range
 from rescuemap.errors import ArrayError, ConfigError, MapFormatError
+
+if TYPE_CHECKING:
+    from rescuemap.mapping.models import ModelChoice
 
 __all__ = [
     "DECIMATION_SEED",
@@ -106,12 +109,15 @@ class MapLayer:
 
     ``centers``: (n, 3) float64, metres, frame ``world``; ``probabilities``: (n,) float64 in [0, 1];
     ``resolution_m``: edge of a voxel (metres); ``method``: ``dumb``, ``bayes``, ``logodds`` or ``unknown``;
-    ``name``: shown on the page; ``positions``: the robot's scan positions.
+    ``name``: shown on the page; ``positions``: the robot's scan positions; ``occupied_threshold``: the P above
+    which the page counts a voxel occupied (the map's preset's, as ``rescuemap export`` exports it:
+    :func:`~rescuemap.mapping.presets.map_threshold`; 0.5 for a layer of no map).
 
     Raises:
         ArrayError: ``centers`` is not (n, 3) or not finite, there is not one probability per centre, a
             probability lies outside [0, 1], or there are more voxels than the wire form's count can carry.
-        ConfigError: ``method`` is unknown or ``resolution_m`` is not a finite number > 0.
+        ConfigError: ``method`` is unknown, ``resolution_m`` is not a finite number > 0, or
+            ``occupied_threshold`` is not within [0, 1).
     """
 
     centers: NDArray[np.float64]
@@ -120,6 +126,7 @@ class MapLayer:
     method: str = "unknown"
     name: str = "map"
     positions: tuple[RobotPosition, ...] = field(default_factory=tuple)
+    occupied_threshold: float = 0.5
 
     def __post_init__(self) -> None:
         c = np.array(self.centers, dtype=np.float64, order="C", copy=True)  # ours: made read-only below
@@ -142,6 +149,10 @@ class MapLayer:
         object.__setattr__(self, "probabilities", p)
         object.__setattr__(self, "resolution_m", check_positive("resolution_m", self.resolution_m))
         object.__setattr__(self, "positions", tuple(self.positions))
+        t = check_range("occupied_threshold", self.occupied_threshold, 0.0, 1.0)
+        if t >= 1.0:
+            raise ConfigError(f"layer {self.name!r}: occupied_threshold must lie in [0, 1), got {t}")
+        object.__setattr__(self, "occupied_threshold", t)
 
     def __len__(self) -> int:
         return int(self.probabilities.shape[0])
@@ -156,6 +167,8 @@ class MapLike(Protocol):
     def method(self) -> str: ...
     @property
     def metadata(self) -> dict[str, Any]: ...
+    @property
+    def model(self) -> ModelChoice: ...
 
     def __len__(self) -> int: ...
     def centers(self) -> NDArray[np.float64]: ...
@@ -163,7 +176,8 @@ class MapLike(Protocol):
 
 
 def layer_from_map(m: MapLike, name: str = "map") -> MapLayer:
-    """The viewer's layer of a loaded map: its centres, probabilities, resolution, method and positions.
+    """The viewer's layer of a loaded map: its centres, probabilities, resolution, method, positions and the
+    occupied threshold of its preset (:func:`~rescuemap.mapping.presets.map_threshold`: 0.7 for the default's).
 
     Raises:
         ConfigError: the map's ``robot_positions`` metadata is not a list of valid positions, or its
@@ -173,9 +187,12 @@ def layer_from_map(m: MapLike, name: str = "map") -> MapLayer:
     raw = m.metadata.get("robot_positions", []) if isinstance(m.metadata, Mapping) else []
     if not isinstance(raw, Sequence) or isinstance(raw, str | bytes):
         raise ConfigError(f"map {name!r}: metadata robot_positions must be a list, got {type(raw).__name__}")
+    from rescuemap.mapping.presets import map_threshold
+
     positions = tuple(RobotPosition.from_dict(d) for d in raw)
     method = str(m.method) if str(m.method) in METHODS else "unknown"
-    return MapLayer(m.centers(), m.probabilities(), float(m.resolution_m), method, name, positions)
+    return MapLayer(m.centers(), m.probabilities(), float(m.resolution_m), method, name, positions,
+                    map_threshold(str(m.method), m.model))  # fmt: skip
 
 
 def load_layer(path: str | os.PathLike[str]) -> MapLayer:
@@ -237,7 +254,8 @@ def encode_layer(positions: NDArray[np.float32], probabilities: NDArray[np.float
 
 
 def layer_stats(layer: MapLayer) -> dict[str, Any]:
-    """Statistics of the whole map shown in the state panel: count, P min/mean/std/max, bounds (metres)."""
+    """Statistics of the whole map shown in the state panel: count, P min/mean/std/max, the voxels above the
+    layer's occupied threshold (and that threshold), bounds (metres)."""
     p = layer.probabilities
     n = len(layer)
     if n == 0:
@@ -250,7 +268,8 @@ def layer_stats(layer: MapLayer) -> dict[str, Any]:
     return {
         "total": n,
         "p": {k: (None if math.isnan(v) else v) for k, v in pst.items()},
-        "occupied": int(np.count_nonzero(p > 0.5)),
+        "occupied": int(np.count_nonzero(p > layer.occupied_threshold)),
+        "occupied_threshold": layer.occupied_threshold,
         "bounds_min": lo,
         "bounds_max": hi,
     }

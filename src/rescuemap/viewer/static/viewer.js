@@ -443,7 +443,8 @@ function updateStatePanel() {
       ['P min / max', `<span id="pmin-${i}">${fmtP(m.p.min)}</span> / <span id="pmax-${i}">${fmtP(m.p.max)}</span>`],
       ['P mean ± std', `<span id="pmean-${i}">${fmtP(m.p.mean)}</span> ± <span id="pstd-${i}">${fmtP(m.p.std)}</span>`],
       ['shown P mean ± std', `<span id="spmean-${i}">${fmtP(L.shownMean)}</span> ± <span id="spstd-${i}">${fmtP(L.shownStd)}</span>`],
-      ['P > 0.5 (occupied)', `<span id="occ-${i}">${fmtInt(m.occupied)}</span>`],
+      // The map's preset's threshold, as rescuemap export exports it (0.7 for the default preset's maps).
+      [`P > ${m.occupied_threshold} (occupied)`, `<span id="occ-${i}">${fmtInt(m.occupied)}</span>`],
       ['scan positions', `${m.positions.length}`],
     ];
     for (const [k, v] of rows) {
