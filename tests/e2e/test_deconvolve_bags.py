@@ -2,8 +2,9 @@
 --format ply --out m.ply``: >= 95 % of the exported points within 0.10 m of a true surface and >= 90 % of the
 true hits within 0.10 m of an exported point.
 
-Kind A (a PTZ raster, ideal readings): a room the default misses (the oblique ceiling's sonar arcs) meets both
-targets once the sonar's echoes are fused as their virtual rays. Kind B (a ring on a moving base, noise and
+Kind A (a PTZ raster, ideal readings): a room session 10's default (``--preset spread``, cones) misses (the
+oblique ceiling's sonar arcs) meets both targets once the sonar's echoes are fused as their virtual rays, as the
+default preset now fuses them without being asked. Kind B (a ring on a moving base, noise and
 misses): few echoes have a local plane (a sonar's neighbours are its own earlier readings, from elsewhere), so the
 bag is mapped as without the option, and still meets both.
 """
@@ -35,8 +36,8 @@ def _counts(summary: str) -> tuple[int, int, int, int]:
 
 def test_a_room_the_default_misses_meets_both_targets_deconvolved(folder: Path) -> None:
     bag = build("A", "5 x 4 m, two boxes, step 2, MCAP", folder)
-    s0, _, _, _ = map_and_score(bag, folder)
-    assert s0 < 0.95  # the default's miss (README's audit table: 0.949)
+    s0, _, _, _ = map_and_score(bag, folder, "--preset", "spread")
+    assert s0 < 0.95  # session 10's default's miss (README's audit table: 0.949)
     s, c, _, summary = map_and_score(bag, folder, "--deconvolve")
     assert s >= 0.95 and c >= 0.90
     assert (s, c) == pytest.approx((0.992, 1.000), abs=0.002)  # measured: audit_bags.py A --deconvolve

@@ -93,7 +93,8 @@ def test_the_share_is_checked_and_written_only_when_it_changes_the_model() -> No
             Spread(line_band_share=bad)  # type: ignore[arg-type]
     # At 1 the table is the one written before the parameter existed (map files and records unchanged).
     assert "line_band_share" not in Spread().to_dict()
-    assert Spread().to_dict() == resolve_model("default").to_dict()
+    assert Spread().to_dict() == resolve_model("spread").to_dict()
+    assert resolve_model("default").to_dict()["line_band_share"] == 0.0  # the default's thin band is written
     assert model_from_dict(Spread().to_dict()) == Spread()
     half = Spread(line_band_share=0.5)
     assert half.to_dict()["line_band_share"] == 0.5 and model_from_dict(half.to_dict()) == half

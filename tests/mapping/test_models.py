@@ -299,12 +299,16 @@ def test_map_files_keep_the_models(tmp_path: Path) -> None:
 
 
 def test_default_names_the_measured_model_and_the_presets_pair_it_with_a_method() -> None:
-    from rescuemap.mapping.models import DEFAULT_MODEL
-    from rescuemap.mapping.presets import Preset, preset
+    from rescuemap.mapping.models import DEFAULT_LINE_BAND_SHARE, DEFAULT_MODEL
+    from rescuemap.mapping.presets import DEFAULT_DECONVOLUTION, Preset, preset
 
-    assert DEFAULT_MODEL == "spread" and resolve_model("default") == Spread()
-    assert VoxelMap(model="default").model == Spread() and VoxelMap().model == Spread()
-    assert preset("thesis") == Preset("bayes", "murphy") and preset("default") == Preset("logodds", "default", 0.7)
+    # The spread model with a line's Region I the end point's voxel alone (session 11: the deconvolution's rays).
+    assert DEFAULT_MODEL == "spread" and DEFAULT_LINE_BAND_SHARE == 0.0
+    thin = Spread(line_band_share=0.0)
+    assert resolve_model("default") == thin and resolve_model("spread") == Spread()
+    assert VoxelMap(model="default").model == thin and VoxelMap().model == thin
+    assert preset("thesis") == Preset("bayes", "murphy") and preset("spread") == Preset("logodds", "spread", 0.7)
+    assert preset("default") == Preset("logodds", "default", 0.7, DEFAULT_DECONVOLUTION)
     with pytest.raises(ConfigError, match=r"unknown preset 'octomap' \(known: default, thesis, spread\)"):
         preset("octomap")
 
