@@ -13,6 +13,7 @@ from rescuemap.io.pcd import read_pcd
 from rescuemap.io.ply import read_ply
 from rescuemap.io.pointcloud2 import cloud_arrays, read_pointcloud2_bag
 from rescuemap.mapping.models import resolve_model
+from rescuemap.mapping.presets import DEFAULT_DECONVOLUTION
 from rescuemap.mapping.sensors import IR, SONAR
 from rescuemap.mapping.voxelmap import VoxelMap
 
@@ -190,3 +191,41 @@ def test_a_simulated_run_and_its_replayed_bag_give_the_same_map(
     assert VoxelMap.load(ideal_map) == VoxelMap.load(replay) != a
     assert main(["record", "--out", str(tmp_path / "x"), "--pan-deg", "-100", "0"]) == 1
     assert "pan_min_rad must be within" in capsys.readouterr().err
+
+
+def test_model_default_is_accepted_and_is_the_default_presets(
+    scan_bag: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    base = ["map-bag", str(scan_bag), "--resolution", "0.05", "--no-progress"]
+    assert main([*base, "--out", str(tmp_path / "a.npz")]) == 0
+    assert main([*base, "--out", str(tmp_path / "d.npz"), "--model", "default"]) == 0
+    a, d = VoxelMap.load(tmp_path / "a.npz"), VoxelMap.load(tmp_path / "d.npz")
+    assert a == d and d.model == resolve_model("default") and a.deconvolved == d.deconvolved == DEFAULT_DECONVOLUTION
+    # The default model under the thesis's fusion is no preset that deconvolves: cones, nothing recorded.
+    assert main([*base, "--out", str(tmp_path / "b.npz"), "--method", "bayes", "--model", "default"]) == 0
+    b = VoxelMap.load(tmp_path / "b.npz")
+    assert b.model == resolve_model("default") and b.method == "bayes" and b.deconvolved is None
+    assert "model spread)" in capsys.readouterr().out
+
+
+def test_record_map_out_is_map_bags_map_deconvolved_by_default(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A raster a half beam apart (the sonar's 2.5 degrees, 9 x 5 stops): map-bag's deconvolution has neighbours."""
+    bag = tmp_path / "run"
+    small = ["--pan-deg", "-10", "10", "--tilt-deg", "-5", "5", "--step-deg", "2.5", "--resolution", "0.05"]
+    args = ["record", "--out", str(bag), *small, "--no-progress", "--map-out", str(tmp_path / "rec.npz")]
+    assert main([*args, "--model", "default"]) == 0
+    rec = VoxelMap.load(tmp_path / "rec.npz")
+    assert rec.deconvolved == DEFAULT_DECONVOLUTION and rec.model == resolve_model("default")
+    assert main(["map-bag", str(bag), "--out", str(tmp_path / "bag.npz"), "--resolution", "0.05",
+                 "--no-progress"]) == 0  # fmt: skip
+    assert "deconvolved" in capsys.readouterr().out
+    assert VoxelMap.load(tmp_path / "bag.npz") == rec
+    # --no-deconvolve, on both: the cone map, the same again, and another map than the default's.
+    assert main([*args, "--force", "--no-deconvolve"]) == 0
+    cones = VoxelMap.load(tmp_path / "rec.npz")
+    assert cones.deconvolved is None and cones != rec
+    assert main(["map-bag", str(bag), "--out", str(tmp_path / "bag.npz"), "--resolution", "0.05", "--no-progress",
+                 "--force", "--no-deconvolve"]) == 0  # fmt: skip
+    assert VoxelMap.load(tmp_path / "bag.npz") == cones
