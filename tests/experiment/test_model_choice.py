@@ -44,3 +44,13 @@ def test_the_default_and_octomaps_model_run_beside_the_thesis_methods() -> None:
     # The thesis's runs are untouched: Bayes with the prior 0.98 and Murphy's model.
     bayes = next(k for k in keys if k.variant == "bayes")
     assert bayes.sensor_model(config) == "murphy" and bayes.fusion(config) == Bayes(prior=0.98)
+
+
+def test_default_is_accepted_as_the_configured_model_and_built_as_itself(tmp_path: Path) -> None:
+    path = tmp_path / "c.toml"
+    path.write_text('[fusion]\nsensor_model = "default"\n')
+    config = load_config(path)
+    main = [k for k in plan(config) if k.main]
+    # Records name the model (spread); the maps are built of "default" (its thin line band, resolve_model).
+    assert {k.sensor_model(config) for k in main} == {DEFAULT_MODEL}
+    assert {k.model_choice(config) for k in main} == {"default"}

@@ -19,7 +19,8 @@ from rescuemap.experiment.sweep.config import (
 )
 from rescuemap.experiment.sweep.plan import SweepTask, methods, plan, variants
 from rescuemap.mapping.fusion import Bayes, Dumb, LogOdds
-from rescuemap.mapping.models import DEFAULT_MODEL, MODEL_CHOICES
+from rescuemap.mapping.models import DEFAULT_MODEL, MODEL_CHOICES, resolve_model
+from rescuemap.mapping.presets import DEFAULT_DECONVOLUTION, preset_deconvolution
 
 README = Path(__file__).resolve().parents[3] / "README.md"
 
@@ -70,8 +71,12 @@ def test_presets_add_their_fusion_and_model_beside_the_product() -> None:
     assert thesis.run_key().fusion(thesis.experiment(c)) == Bayes(0.98)
     assert thesis.run_key().sensor_model(thesis.experiment(c)) == "murphy"
     assert default.run_key().fusion(default.experiment(c)) == LogOdds()
-    # "default" is resolved to the model chosen by measurement.
+    # "default" is resolved to the model chosen by measurement; the map is built of "default" itself (the thin
+    # line band), and its run is the default preset's, which deconvolves the sonar (the experiment's run_one).
     assert default.run_key().sensor_model(default.experiment(c)) == DEFAULT_MODEL
+    choice = default.run_key().model_choice(default.experiment(c))
+    assert choice == "default" and preset_deconvolution("logodds", resolve_model(choice)) is DEFAULT_DECONVOLUTION
+    assert thesis.run_key().model_choice(thesis.experiment(c)) == "murphy"
     with pytest.raises(ConfigError, match=r"s\.toml:2: \[sweep\] presets must be one of default, thesis, spread"):
         parse_sweep_config('[sweep]\npresets = ["fast"]\n', "s.toml")
 
