@@ -1,7 +1,7 @@
 """``rescuemap live --connect`` streams as the simulated run does, through the same session and sinks: against
 the Foxglove SDK's server replaying a recorded bag (tests/support/bridge_server.py), the MCAP it writes read back
 with the ``mcap`` package, a WebSocket client of its Foxglove server seeing the map grow, our viewer served and
-stopped, Ctrl-C in the middle of the stream; and the map it writes equals ``map-bag --order stamp``."""
+stopped, Ctrl-C in the middle of the stream; and the map it writes equals ``map-bag --order stamp --no-deconvolve``."""
 
 from __future__ import annotations
 
@@ -129,7 +129,7 @@ def test_connect_streams_to_foxglove_and_mcap_and_writes_map_bags_map(bag: Path,
     assert proc.returncode == 0, stderr
     summary = json.loads(stdout)
     live = VoxelMap.load(out)
-    want = _map_bag_cli(bag, tmp_path / "bag.npz", "stamp")
+    want = _map_bag_cli(bag, tmp_path / "bag.npz", "stamp", "--no-deconvolve")
     assert live == want and len(live) > 1000
     # map-bag's keys, and what the stream did.
     assert summary["fused"] == 338 and summary["skipped"] == {} and summary["limits"]["max_reading_voxels"] > 0
@@ -183,7 +183,9 @@ def test_ctrl_c_mid_stream_saves_the_map_of_what_had_arrived(bag: Path, tmp_path
     # The map saved is map-bag's, in stamp order, of exactly the messages that had arrived.
     got = VoxelMap.load(out)
     want = VoxelMap(float(RES), preset("default").method, model=preset("default").model)
-    report = map_bag(read_bag(server.prefix_bag(received, tmp_path / "prefix")), want, order="stamp")
+    # A live stream fuses cones (rescuemap.live): map-bag's map without the default preset's deconvolution.
+    report = map_bag(read_bag(server.prefix_bag(received, tmp_path / "prefix")), want, order="stamp",
+                     deconvolve=False)  # fmt: skip
     assert got == want and summary["fused"] == report.fused and 0 < report.fused < 338
     assert summary["skipped"] == report.skipped
     with mcap.open("rb") as f:
