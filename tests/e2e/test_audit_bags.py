@@ -22,10 +22,13 @@ from rescuemap.io.bags import read_bag
 
 pytestmark = pytest.mark.slow
 
-#: (kind, case, measured on surface, measured hits covered): ``python tests/support/audit_bags.py``.
+#: (kind, case, measured on surface, measured hits covered): ``python tests/support/audit_bags.py``. Under the
+#: default since session 11 (the sonar deconvolved, a line's band its end voxel): the rooms A 0.991 and 0.983
+#: under session 10's (``--preset spread``, the README's table's column); B's rings get no local plane, their
+#: maps the same within the tolerance.
 CASES = [
-    ("A", "3 x 3.5 m, one box, step 2.5, ROS 1", 0.991, 1.000),
-    ("A", "4.5 x 3.5 m, pan +-60 tilt -30..+60, step 1.5, ROS 1", 0.983, 1.000),
+    ("A", "3 x 3.5 m, one box, step 2.5, ROS 1", 0.999, 1.000),
+    ("A", "4.5 x 3.5 m, pan +-60 tilt -30..+60, step 1.5, ROS 1", 0.991, 1.000),
     ("B", "wide L 2.5 m, 12 x 10 deg, 0.5 %, 2 %, 50 Hz, misses +inf", 0.977, 0.999),
     ("B", "T, 10 x 15 deg, frames /odom, base_footprint, a ring frame, map offset", 0.979, 0.989),
     ("B", "L, 8 x 20 deg, one /sonar topic, interleaved firing published per cycle", 0.985, 0.984),
@@ -69,4 +72,4 @@ def test_a_bag_not_tuned_on_maps_onto_its_walls(
     s, c, _, summary = map_and_score(bag, folder)
     assert "skipped 0" in summary  # none dropped: not the late ones, not the ring's interleaved stamps
     assert s >= 0.95 and c >= 0.90
-    assert (s, c) == pytest.approx((on_surface, covered), abs=0.002)  # what the README's table says
+    assert (s, c) == pytest.approx((on_surface, covered), abs=0.002)  # what the README says

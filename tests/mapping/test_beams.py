@@ -158,7 +158,9 @@ def test_a_count_map_of_one_reading_holds_its_voxels_once() -> None:
     for spec in (SONAR, IR):
         c = VoxelMap(RES, Count())
         c.insert_reading(spec, T, 3.0)
-        np.testing.assert_array_equal(c.keys, np.sort(reading_voxels(spec, T, 3.0, RES).keys))
+        # The map's model's voxels (the default's thin line band leaves a line's band beyond its end voxel out).
+        own = reading_voxels(spec, T, 3.0, RES, model=c.sensor_models([spec])[0])
+        np.testing.assert_array_equal(c.keys, np.sort(own.keys))
         assert np.all(c.values == 1.0)
 
 

@@ -270,7 +270,7 @@ def test_voxelmap_defaults_are_the_default_preset() -> None:
     method is the ``thesis`` preset, named."""
     chosen = PRESETS["default"]
     assert VoxelMap().method == chosen.method == "logodds"
-    assert VoxelMap().model == resolve_model(chosen.model) == resolve_model(DEFAULT_MODEL)
+    assert VoxelMap().model == resolve_model(chosen.model) and VoxelMap().model.name == DEFAULT_MODEL
     thesis = PRESETS["thesis"]
     assert (VoxelMap(fusion=thesis.method, model=thesis.model).method, VoxelMap(model="murphy").model) == (
         "bayes",
