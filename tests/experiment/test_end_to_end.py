@@ -126,8 +126,13 @@ def test_results_have_every_run_with_finite_figures_in_range(quick_run: tuple[Pa
             assert math.isfinite(x[k]) and x[k] >= 0.0, (x["name"], k)
         assert x["chamfer_mean_m"] < 1.0
         assert isinstance(x["voxels"], int) and x["voxels"] > 0 and x["memory_bytes"] > 0
-        # The held-out stops are in no map; 'both' fuses two readings per stop.
-        assert x["readings"] == x["reference_readings"] == MAPPED * (2 if x["sensor"] == "both" else 1)
+        # The held-out stops are in no map; 'both' fuses two readings per stop. A deconvolved map (the default's
+        # sonar) fuses its echoes' virtual rays in their place: its readings are those rays, its cones and its IR.
+        if "deconvolve" in x:  # the IR's readings (both), then at least one ray or cone of the sonar's
+            least = MAPPED if x["sensor"] == "both" else 0
+            assert x["readings"] > least and x["reference_readings"] > least, x["name"]
+        else:
+            assert x["readings"] == x["reference_readings"] == MAPPED * (2 if x["sensor"] == "both" else 1)
         # The same visible-surface mask judges every method and sensor of a position.
         assert x["mask_voxels"] == x["reference_mask_voxels"] > 900
         # A noisy map differs from its reference.
