@@ -22,6 +22,7 @@ from rescuemap.mapping.models import (
     Elfes,
     Murphy,
     Spread,
+    choice_name,
     model_from_dict,
     models_from_json,
     models_to_json,
@@ -270,7 +271,7 @@ def test_voxelmap_defaults_are_the_default_preset() -> None:
     method is the ``thesis`` preset, named."""
     chosen = PRESETS["default"]
     assert VoxelMap().method == chosen.method == "logodds"
-    assert VoxelMap().model == resolve_model(chosen.model) and VoxelMap().model.name == DEFAULT_MODEL
+    assert VoxelMap().model == resolve_model(chosen.model) and choice_name(VoxelMap().model) == DEFAULT_MODEL
     thesis = PRESETS["thesis"]
     assert (VoxelMap(fusion=thesis.method, model=thesis.model).method, VoxelMap(model="murphy").model) == (
         "bayes",
