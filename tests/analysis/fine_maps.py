@@ -1,8 +1,13 @@
 """Maps like the experiment's at its 0.02 m voxels, for the fine checks of the analysis against the arenas'
 truth (``test_arena_checks_fine.py``, ``test_slab_voids_fine.py``): scans, maps built as the experiment's best
-variant builds them (log-odds, the default model, IR alone or sonar and IR fused), the terrain as
+variant of session 10 built them (log-odds, the ``spread`` model with its whole line band, no deconvolution:
+``--preset spread``, the default until session 11; IR alone or sonar and IR fused), the terrain as
 ``analyze_map`` builds it, and the error band of a column. Scans and maps are made once per test session
-(:func:`scan` and :func:`fuse` are cached: the two modules' fixtures and tests share them)."""
+(:func:`scan` and :func:`fuse` are cached: the two modules' fixtures and tests share them).
+
+The default since session 11 (a line's Region I its end voxel alone) is not what these checks hold: measured on
+the same scans, its IR maps give the step fields 4 to 21 measured columns and steps where these tests ask for
+20 to 30, the analysis's evidence built on the whole band."""
 
 from __future__ import annotations
 
@@ -59,7 +64,7 @@ def fuse(scans: tuple[Scan, ...], sensor: str) -> VoxelMap:
     session (no test changes a map)."""
     out: VoxelMap | None = None
     for s in scans:
-        part = build_map(s, sensor, ideal=False, fusion=LogOdds(), specs=SPECS, resolution_m=R, model="default")
+        part = build_map(s, sensor, ideal=False, fusion=LogOdds(), specs=SPECS, resolution_m=R, model="spread")
         if out is None:
             out = part
             continue
