@@ -40,7 +40,7 @@ from rescuemap.experiment.metrics import THRESHOLDS
 from rescuemap.experiment.records import REFERENCE_ERROR_MODEL
 from rescuemap.experiment.visible import heldout_stops
 from rescuemap.mapping.models import DEFAULT_MODEL, resolve_model
-from rescuemap.mapping.presets import occupied_threshold
+from rescuemap.mapping.presets import DEFAULT_DECONVOLUTION, occupied_threshold
 
 from .test_records import MAP_KEYS, RUN_KEYS, SCAN_KEYS
 
@@ -126,8 +126,13 @@ def test_results_have_every_run_with_finite_figures_in_range(quick_run: tuple[Pa
             assert math.isfinite(x[k]) and x[k] >= 0.0, (x["name"], k)
         assert x["chamfer_mean_m"] < 1.0
         assert isinstance(x["voxels"], int) and x["voxels"] > 0 and x["memory_bytes"] > 0
-        # The held-out stops are in no map; 'both' fuses two readings per stop.
-        assert x["readings"] == x["reference_readings"] == MAPPED * (2 if x["sensor"] == "both" else 1)
+        # The held-out stops are in no map; 'both' fuses two readings per stop. A deconvolved map (the default's
+        # sonar) fuses its echoes' virtual rays in their place: its readings are those rays, its cones and its IR.
+        if "deconvolve" in x:  # the IR's readings (both), then at least one ray or cone of the sonar's
+            least = MAPPED if x["sensor"] == "both" else 0
+            assert x["readings"] > least and x["reference_readings"] > least, x["name"]
+        else:
+            assert x["readings"] == x["reference_readings"] == MAPPED * (2 if x["sensor"] == "both" else 1)
         # The same visible-surface mask judges every method and sensor of a position.
         assert x["mask_voxels"] == x["reference_mask_voxels"] > 900
         # A noisy map differs from its reference.
@@ -180,6 +185,9 @@ def test_every_record_discloses_how_it_was_made(quick_run: tuple[Path, str]) -> 
         else:
             assert x["fusion"]["name"] == x["method"] and x["fusion"]["prior"] == want[x["variant"]], x["name"]
         assert ("abs_error_mean_by_prior" in x) == (x["method"] == "bayes"), x["name"]
+        # The default a user gets: the default preset's deconvolution of every sonar sweep, its settings disclosed.
+        deconvolved = x["variant"] == "default" and x["sensor"] != "ir"
+        assert x.get("deconvolve") == (DEFAULT_DECONVOLUTION.to_dict() if deconvolved else None), x["name"]
     assert {x["sensor"] for x in r["variants"] if x["variant"] == "bayes_ir_literal"} == {"ir", "both"}
 
 
@@ -193,6 +201,8 @@ def test_results_json_reads_back_into_the_records_it_was_written_from(quick_run:
         want = [*RUN_KEYS, "abs_error_mean_by_prior"] if x["method"] == "bayes" else list(RUN_KEYS)
         if x["seed"] > 0:  # a later seed's test map: no readings counted per voxel
             want = [k for k in want if k not in PER_VOXEL_KEYS]
+        if x["variant"] == "default" and x["sensor"] != "ir":  # the default preset deconvolves the sonar's sweep
+            want.append("deconvolve")
         assert list(x) == want, x["name"]
     assert all(list(s) == SCAN_KEYS for s in data["scans"])
     assert results.records[0].name == "a0_p1_sonar_dumb_s0" and results.records[0].position == "1"
