@@ -267,6 +267,6 @@ def test_a_ray_is_fused_with_a_voxel_across_its_surface_at_least() -> None:
     err = d.line_errors(rays, SONAR, RES)
     cos = rays.cos_incidence
     assert np.all(cos > 0) and cos.min() < 0.6
-    assert np.allclose(err, np.maximum(0.5 * SONAR.error_at(rays.ranges_m), RES / np.maximum(cos, 0.2)))
+    assert np.allclose(err, np.maximum(0.5 * SONAR.error_at(rays.ranges_m), 2 * RES / np.maximum(cos, 0.2)))
     assert FIRST_ORDER.refine == 0 and FIRST_ORDER.grazing_voxels == 0.0
     assert np.allclose(FIRST_ORDER.line_errors(rays, SONAR, RES), SONAR.error_at(rays.ranges_m))

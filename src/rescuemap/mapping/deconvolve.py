@@ -560,6 +560,16 @@ class Deconvolution:
     own echo moved to it (``anchor_tol_m``; without, the compromise planes of curved or cornered neighbourhoods
     cost yellow 3 a tenth of its F1), the errors as above.
 
+    The ray's Region II ends at ``A`` less that half width, so ``grazing_voxels`` ``k`` stops the free part where
+    the ray runs within ``k`` voxels of its plane (``(A - r) cos(psi) < k * resolution``). Under the line band share
+    0 of the default model (:class:`~rescuemap.mapping.models.Spread`'s ``line_band_share``: Region I the end
+    voxel alone) it changes nothing else; with the whole band (share 1) it widens Region I too. ``k = 2`` (session
+    11, from 1) was chosen on yellow 1-3, seed 0, at share 0: the voxels a map calls free among the held-out
+    stops' true hits (``false_free_rate``) came from the virtual rays' free parts 1-2.5 voxels above their planes
+    (99 % of a sonar map's; the IR lines' free parts the rest of a fused map's), and ``k`` 1, 1.5, 2, 2.5, 3 gave
+    a sonar false-free rate of 0.021, 0.008, 0.004, 0.002, 0.001 on yellow 1 (yellow 3: 0.028, 0.011, 0.005,
+    0.003, 0.003) at a cost of 0.001 F1 own a half step; ``error_scale`` 1 and 1.5 trimmed less for the same F1.
+
     Raises:
         ConfigError: a setting is out of range (the message names it).
     """
@@ -572,7 +582,7 @@ class Deconvolution:
     fit_offset: bool = False
     max_rays: int = MAX_RAYS
     error_scale: float = 0.5
-    grazing_voxels: float = 1.0
+    grazing_voxels: float = 2.0
     anchor_tol_m: float = 0.005
 
     def __post_init__(self) -> None:
