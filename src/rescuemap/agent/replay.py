@@ -169,8 +169,7 @@ class _Deconvolving:
             rays = self.settings.rays(sensor2world[sel, :3, 3], sensor2world[sel, :3, 0], distances_m[sel], spec,
                                       vm.resolution_m)  # fmt: skip
             valid = status[sel] == ReadingStatus.VALID
-            mine = rays.planes.fitted & valid
-            keep = mine[rays.source]
+            mine, keep = self.settings.split(rays, valid)
             per = np.bincount(rays.source[keep], minlength=sel.size)
             deconv[sel[mine]] = True
             counts[sel[mine]] = per[mine]

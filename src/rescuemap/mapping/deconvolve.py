@@ -630,6 +630,26 @@ class Deconvolution:
         )  # fmt: skip
         return virtual_rays(origins, axes, ranges, spec, resolution_m, planes=planes, max_rays=self.max_rays)
 
+    def split(self, rays: VirtualRays, usable: ArrayLike | None = None) -> tuple[_B, _B]:
+        """Which readings are fused as their virtual rays, and which rays: ((n,) per reading, (m,) per ray).
+
+        A reading is fused as its rays when it is a valid echo with a fitted plane (and ``usable``, (n,) bool,
+        says so: a caller's own refusals, such as a reading over the voxel limit); every other reading (a
+        no-return, an echo without enough consistent neighbours) is fused as its cone, and its rays (of the
+        plane facing its axis, for an echo without a fit) are dropped. :func:`~rescuemap.agent.build.build_map`
+        and :func:`~rescuemap.agent.replay.map_bag` both split their readings here.
+
+        Raises:
+            ArrayError: ``usable`` is not one bool per reading.
+        """
+        mine = rays.planes.valid & rays.planes.fitted
+        if usable is not None:
+            ok = np.asarray(usable)
+            if ok.shape != mine.shape or ok.dtype != np.bool_:
+                raise ArrayError(f"usable must be ({mine.size},) bool, got {ok.shape} {ok.dtype}")
+            mine = mine & ok
+        return mine, mine[rays.source]
+
     def line_errors(self, rays: VirtualRays, spec: SensorSpec, resolution_m: float) -> _F64:
         """(m,) metres: the Region I half width each virtual ray is fused with (class doc)."""
         grazing = self.grazing_voxels * resolution_m / np.maximum(rays.cos_incidence, 0.2)
