@@ -49,6 +49,7 @@ __all__ = [
     "line_poses",
     "line_spec",
     "local_planes",
+    "min_spread",
     "neighbours",
     "tangent_basis",
     "virtual_rays",
@@ -185,11 +186,11 @@ class LocalPlanes:
     used: _B
 
 
-def _gradient(delta: _F64, dr: _F64, used: _B, valid: _B, fit_offset: bool, min_spread: float
+def _gradient(delta: _F64, dr: _F64, used: _B, valid: _B, fit_offset: bool, min_spread: _F64
               ) -> tuple[_F64, _F64, _B]:  # fmt: skip
     """The least-squares ``G`` (n, 2) of ``dr = c + G . delta`` over the ``used`` neighbours (``c`` (n,) fitted
     with the reading itself as a row when ``fit_offset``, else 0), and whether it was fitted: at least three
-    neighbours whose offsets spread at least ``min_spread`` (rad^2) across their narrowest direction."""
+    neighbours whose offsets spread at least ``min_spread`` ((n,) rad^2) across their narrowest direction."""
     n = delta.shape[0]
     w = used.astype(np.float64)
     count = w.sum(axis=1)
@@ -213,6 +214,19 @@ def _gradient(delta: _F64, dr: _F64, used: _B, valid: _B, fit_offset: bool, min_
     if fit_offset:
         return sol[:, 1:], sol[:, 0], fitted
     return sol, np.zeros(n), fitted
+
+
+def min_spread(delta: _F64, has: _B, radius_rad: float, max_neighbours: int) -> _F64:
+    """(n,) rad^2: the least spread (the smallest variance of the neighbours' offsets ``delta`` (n, K, 2), those
+    ``has`` marks) a reading's fit needs, an eighth of its neighbourhood's reach squared: the search radius, or,
+    where ``max_neighbours`` were found (the cap cut the search short: a wide beam on a fine raster), the
+    farthest of them. A fixed share of the search radius left 3,854 of the 8,273 echoes of a 15 degree beam on a
+    2 degree raster without a plane (their 32 nearest readings span about 5 degrees of its 19): the test is of
+    the neighbours' shape (all along one line, or not), so it scales with what was found."""
+    reach = np.where(has, np.linalg.norm(delta, axis=2), 0.0).max(axis=1) if delta.shape[1] else np.zeros(len(has))
+    capped = has.sum(axis=1) >= max_neighbours
+    out: _F64 = (np.where(capped, np.minimum(reach, radius_rad), radius_rad) / 8.0) ** 2
+    return out
 
 
 def _log_map(u: _F64, e1: _F64, e2: _F64, uj: _F64) -> _F64:
@@ -285,7 +299,7 @@ def local_planes(
         reach = np.maximum(rv[j], rv[:, None]) * math.tan(max_incidence_rad) * np.linalg.norm(delta, axis=2)
         used = has & valid[j] & valid[:, None] & (np.abs(dr) <= reach + err[j] + err[:, None])
     dr = np.where(used, dr, 0.0)
-    g, offset, fitted = _gradient(delta, dr, used, valid, fit_offset, (radius / 8.0) ** 2)
+    g, offset, fitted = _gradient(delta, dr, used, valid, fit_offset, min_spread(delta, has, radius, max_neighbours))
     r_axis = np.where(valid, r + offset, np.nan)
     gn = np.linalg.norm(g, axis=1)
     flat = gn <= 1e-12
