@@ -29,7 +29,8 @@ own minus each rival's, over all cells and cell by cell (paired over the seeds).
     PYTHONPATH=src python tools/sonar_deconvolve.py --out deconv.jsonl [--arenas yellow,orange,red]
         [--positions 1,2,3] [--seeds 1] [--sensors sonar,both] [--options '{"refine": 0}'] [--maps DIR]
         [--line-band-share 0]
-    PYTHONPATH=src python tools/sonar_deconvolve.py --summary deconv.jsonl [more.jsonl ...]
+    PYTHONPATH=src python tools/sonar_deconvolve.py --summary deconv.jsonl [more.jsonl ...] [--arenas orange,red]
+        [--min-seed 1]
 """
 
 from __future__ import annotations
@@ -205,9 +206,12 @@ def _diff(p: Any, digits: int = 3) -> str:
     return f"{d.mean:+.{digits}f} [{d.lo:+.{digits}f}, {d.hi:+.{digits}f}]" + (" ✓" if p.holds else "")
 
 
-def summarise(paths: list[Path]) -> None:
+def summarise(paths: list[Path], *, arenas: list[str] | None = None, min_seed: int = 0) -> None:
+    """The tables of the rows of ``paths`` (of ``arenas`` only, and seeds from ``min_seed``: the cells held out of
+    a fit on the others)."""
     # A map measured in two files (a copy resumed by two processes) counts once: the last line of its key.
-    rows = list({_key(r): r for path in paths for r in read_rows(path) if _current(r)}.values())
+    rows = [r for r in {_key(r): r for path in paths for r in read_rows(path) if _current(r)}.values()
+            if (arenas is None or r["arena"] in arenas) and int(r["seed"]) >= min_seed]  # fmt: skip
     by: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
     value: dict[tuple[str, str, int, str, str], dict[str, Any]] = {}
     for r in rows:
@@ -215,7 +219,8 @@ def summarise(paths: list[Path]) -> None:
         value[(r["arena"], str(r["position"]), int(r["seed"]), r["sensor"], _label(r))] = r
     cells = sorted({(r["arena"], str(r["position"]), int(r["seed"])) for r in rows})
     print(f"means over {len(cells)} arena x position x seed cells, each with its 95 % bootstrap interval")
-    rivals = [m for m in RIVALS if any(_label(r) == m for r in rows)]
+    present = {r["method"] for r in rows if r["method"] not in DECONV}
+    rivals = [m for m in RIVALS if m in present] + sorted(present - set(RIVALS))
     cols = [t for _, t, _ in FIGURES] + [f"F1 own − {m}" for m in rivals]
     print("| sensor | method | cells | " + " | ".join(cols) + " |")
     print("|---|---|---|" + "---|" * len(cols))
@@ -232,12 +237,16 @@ def summarise(paths: list[Path]) -> None:
 
 
 def _per_cell(rows: list[dict[str, Any]], value: dict[Any, dict[str, Any]], label: str, rivals: list[str]) -> None:
-    """``label``'s F1 own minus each rival's per arena x position x sensor cell, paired over the seeds (✓: the
-    95 % interval above zero, two seeds or more)."""
+    """``label``'s F1 own and false-free rate per arena x position x sensor cell (means over the seeds) and its F1
+    own minus each rival's, paired over the seeds (✓: the 95 % interval above zero, two seeds or more); then per
+    sensor the lowest cell's F1 own, the highest cell's false-free rate and the cells each rival is beaten in."""
     cells = sorted({(r["arena"], str(r["position"]), r["sensor"]) for r in rows if _label(r) == label})
     print(f"\n{label} per arena x position x sensor cell, F1 own (paired over seeds, 95 % bootstrap):")
-    print("| arena | position | sensor | seeds | F1 own | " + " | ".join(f"− {m}" for m in rivals) + " |")
-    print("|---|---|---|---|---|" + "---|" * len(rivals))
+    print("| arena | position | sensor | seeds | F1 own | false_free_rate | " + " | ".join(f"− {m}" for m in rivals)
+          + " |")  # fmt: skip
+    print("|---|---|---|---|---|---|" + "---|" * len(rivals))
+    worst: dict[str, list[tuple[float, float]]] = defaultdict(list)
+    beaten: dict[tuple[str, str], int] = defaultdict(int)
     for arena, position, sensor in cells:
         seeds = sorted(s for (a, p, s, se, lab) in value if (a, p, se, lab) == (arena, position, sensor, label))
         mine = [value[arena, position, s, sensor, label] for s in seeds]
@@ -249,8 +258,16 @@ def _per_cell(rows: list[dict[str, Any]], value: dict[Any, dict[str, Any]], labe
                 continue
             p = paired([m["f1_own"] for m in mine], [t["f1_own"] for t in theirs if t is not None])
             out.append(_diff(p, 4) if len(seeds) > 1 else f"{p.difference.mean:+.4f}")
+            beaten[sensor, rival] += int(len(seeds) > 1 and p.holds)
         f1 = float(np.mean([m["f1_own"] for m in mine]))
-        print(f"| {arena} | {position} | {sensor} | {len(seeds)} | {f1:.3f} | {' | '.join(out)} |")
+        ffr = float(np.mean([m["false_free_rate"] for m in mine]))
+        worst[sensor].append((f1, ffr))
+        print(f"| {arena} | {position} | {sensor} | {len(seeds)} | {f1:.3f} | {ffr:.4f} | {' | '.join(out)} |")
+    for sensor, got in sorted(worst.items()):
+        wins = ", ".join(f"{m} in {beaten[sensor, m]} of {len(got)}" for m in rivals)
+        print(f"{sensor}: lowest cell F1 own {min(f for f, _ in got):.3f}, highest cell false_free_rate "
+              f"{max(x for _, x in got):.4f} ({sum(x <= 0.01 for _, x in got)} of {len(got)} cells <= 0.01); "
+              f"beats {wins} with the interval above zero")  # fmt: skip
 
 
 def _names(text: str) -> list[str]:
@@ -276,9 +293,11 @@ def main() -> None:
     )
     p.add_argument("--maps", type=Path, default=None, help="save the deconvolved maps in this folder")
     p.add_argument("--summary", type=Path, nargs="+", default=None, help="summarise these files (no run)")
+    p.add_argument("--min-seed", type=int, default=0,
+                   help="with --summary: only seeds from this one (a fit on seed 0 held the rest out)")  # fmt: skip
     a = p.parse_args()
     if a.summary:
-        summarise(a.summary)
+        summarise(a.summary, arenas=a.arenas, min_seed=a.min_seed)
         return
     if a.out is None:
         p.error("--out is required unless --summary is given")

@@ -13,17 +13,23 @@ from hypothesis import strategies as st
 
 from rescuemap.errors import ArrayError, ConfigError
 from rescuemap.experiment.visible import echo_band as mask_band
+from rescuemap.geometry.grid import centers_of
 from rescuemap.mapping.deconvolve import (
     FIRST_ORDER,
     Deconvolution,
+    LocalPlanes,
+    VirtualRays,
     echo_band,
     line_poses,
     line_spec,
     local_planes,
+    min_spread,
     neighbours,
     tangent_basis,
     virtual_rays,
 )
+from rescuemap.mapping.models import Spread
+from rescuemap.mapping.sensor_model import reading_voxels
 from rescuemap.mapping.sensors import IR, SONAR
 
 BETA = SONAR.half_angle_rad
@@ -270,3 +276,143 @@ def test_a_ray_is_fused_with_a_voxel_across_its_surface_at_least() -> None:
     assert np.allclose(err, np.maximum(0.5 * SONAR.error_at(rays.ranges_m), 2 * RES / np.maximum(cos, 0.2)))
     assert FIRST_ORDER.refine == 0 and FIRST_ORDER.grazing_voxels == 0.0
     assert np.allclose(FIRST_ORDER.line_errors(rays, SONAR, RES), SONAR.error_at(rays.ranges_m))
+
+
+def _one_ray(direction: np.ndarray, normal: np.ndarray, reach: float) -> VirtualRays:
+    """One virtual ray from the origin along unit ``direction`` to the plane of unit ``normal`` at ``reach``."""
+    planes = LocalPlanes(
+        valid=np.ones(1, bool), fitted=np.ones(1, bool), range_m=np.array([reach]), gradient=np.zeros((1, 2)),
+        incidence_rad=np.array([math.acos(float(direction @ normal))]), touch=direction[None], tangent=np.zeros((1, 3)),
+        normal=normal[None], distance_m=np.array([reach * float(direction @ normal)]),
+        neighbours=np.zeros((1, 0), np.int64), used=np.zeros((1, 0), bool),
+    )  # fmt: skip
+    return VirtualRays(np.zeros((1, 3)), direction[None], np.array([reach]), np.zeros(1, np.int64), planes)
+
+
+THIN = Spread(line_band_share=0.0)
+
+
+def _free_voxels(rays: VirtualRays, settings: Deconvolution) -> tuple[np.ndarray, np.ndarray]:
+    """Ray 0's Region II and Region I voxel indices, fused as build_map fuses it under the thin band."""
+    err = settings.line_errors(rays, SONAR, RES)[0]
+    got = reading_voxels(line_spec(SONAR), line_poses(rays.origins, rays.directions)[0], float(rays.ranges_m[0]), RES,
+                         error_m=err, model=THIN)  # fmt: skip
+    return got.ijk[got.region == 2], got.ijk[got.region == 1]
+
+
+@pytest.mark.parametrize(
+    ("incidence_deg", "trim_m", "free"),
+    [
+        # Facing: max(E(1.01) / 2, 2 voxels) = 0.04 m; Region II ends at 0.97, so voxels 0-47 (the 48th ends at
+        # 0.98). The end voxel 50 is Region I, 48 and 49 untouched.
+        (0.0, 0.04, 48),
+        # At 60 deg the ray runs 2 voxels above the plane 0.08 m before its end: Region II ends at 0.93 (0-45).
+        (60.0, 0.08, 46),
+        # At 75 deg, 0.04 / cos 75 = 0.155 m: Region II ends at 0.855 (voxels 0-41).
+        (75.0, 0.04 / math.cos(math.radians(75.0)), 42),
+    ],
+)
+def test_a_rays_free_part_stops_two_voxels_above_its_plane(incidence_deg: float, trim_m: float, free: int) -> None:
+    # A ray along +x from just off a voxel corner (no ties), its plane turned about z by the incidence.
+    normal = turned(incidence_deg)
+    rays = _one_ray(np.array([1.0, 0.0, 0.0]), normal, 1.01)
+    rays = replace(rays, origins=np.array([[0.0, 0.005, 0.005]]))
+    settings = Deconvolution()
+    assert settings.grazing_voxels == 2.0
+    assert settings.line_errors(rays, SONAR, RES)[0] == pytest.approx(trim_m)
+    ii, i1 = _free_voxels(rays, settings)
+    assert ii[:, 0].tolist() == list(range(free))
+    assert i1[:, 0].tolist() == [50]
+    # The height of the ray above the plane where its free part ends: (A - r) cos(psi) >= 2 voxels.
+    assert (1.01 - free * RES) * math.cos(math.radians(incidence_deg)) >= 2 * RES - 1e-12
+    # Session 10's trim of one voxel carved further: to 0.99, 0.97 and 0.933.
+    before, _ = _free_voxels(rays, replace(settings, grazing_voxels=1.0))
+    assert len(before) == {0.0: 49, 60.0: 48, 75.0: 46}[incidence_deg]
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    psi=st.floats(0.0, 75.0),
+    azimuth=st.floats(0.0, 2 * math.pi),
+    k=st.floats(0.0, 4.0),
+    reach=st.floats(0.5, 4.0),
+    tilt=st.floats(-0.6, 0.6),
+)
+def test_no_free_voxel_lies_within_the_trim_of_the_plane(psi: float, azimuth: float, k: float, reach: float,
+                                                         tilt: float) -> None:  # fmt: skip
+    # Each voxel of a ray's Region II holds a stretch of the ray at least k voxels above the plane (it ends
+    # before (A - r) cos(psi) = k * res), so its centre lies within (res / 2) |n|_1 of a point that high.
+    d = np.array([math.cos(tilt), 0.3 * math.sin(tilt), math.sin(tilt)])
+    d /= np.linalg.norm(d)
+    e1, e2 = tangent_basis(d[None])
+    p = math.radians(psi)
+    normal = math.cos(p) * d + math.sin(p) * (math.cos(azimuth) * e1[0] + math.sin(azimuth) * e2[0])
+    rays = replace(_one_ray(d, normal, reach), origins=np.array([[0.0013, 0.0071, 0.0037]]))
+    settings = Deconvolution(grazing_voxels=k)
+    ii, _ = _free_voxels(rays, settings)
+    hit = rays.hits[0]
+    centres = centers_of(ii, RES)
+    height = (hit - centres) @ normal  # the plane faces the ray: its points are at (hit - x) . n >= 0 before it
+    assert np.all(height >= k * RES - 0.5 * RES * np.abs(normal).sum() - 1e-9)
+
+
+def test_a_readings_least_spread_scales_with_the_neighbours_found() -> None:
+    # Four neighbours a step h away on the axes: the cap of 4 was hit, so the reach is h and the least spread
+    # (h / 8)^2; with room for more the search radius's (radius / 8)^2 as before.
+    h, radius = 0.01, 0.05
+    delta = np.array([[[h, 0.0], [-h, 0.0], [0.0, h], [0.0, -h]]])
+    has = np.ones((1, 4), bool)
+    assert min_spread(delta, has, radius, 4)[0] == pytest.approx((h / 8) ** 2)
+    assert min_spread(delta, has, radius, 32)[0] == pytest.approx((radius / 8) ** 2)
+    # Their spread, h^2 / 2 across any direction, clears either.
+    assert 0.5 * h * h > (radius / 8) ** 2
+
+
+def test_a_wide_beam_on_a_fine_raster_gets_planes() -> None:
+    # A 15 deg beam on a 2 deg PTZ raster looking down at a floor (issue 15's wide beams; the audit's kind-A
+    # room): at tilts of 40-76 deg the pan steps shrink to 0.5-1.5 deg, so the 32 nearest readings are a few rows
+    # of the 19 deg search radius. An eighth of the radius (2.3 deg) as their least spread refuses many; an
+    # eighth of their own reach fits all.
+    wide = replace(SONAR, half_angle_rad=math.radians(7.5))
+    pan, tilt = (g.ravel() for g in np.meshgrid(np.radians(np.arange(-20, 21, 2.0)), np.radians(np.arange(40, 78, 2.0)),
+                                                indexing="ij"))  # fmt: skip
+    u = np.stack([np.cos(tilt) * np.cos(pan), np.cos(tilt) * np.sin(pan), -np.sin(tilt)], axis=1)
+    floor = np.array([0.0, 0.0, -1.0])
+    r = plane_echo(u, floor, 1.2, wide.half_angle_rad)
+    radius = 2.5 * wide.half_angle_rad
+    planes = local_planes(np.zeros_like(u), u, r, wide, radius_rad=radius, refine=5)
+    assert planes.fitted.all()
+    assert np.max(np.degrees(np.arccos(np.clip(planes.normal @ floor, -1, 1)))) < 1.0
+    # Across their narrowest direction the neighbours found spread less than the radius's eighth at many.
+    e1, e2 = tangent_basis(u)
+    j = np.where(planes.used, planes.neighbours, 0)
+    delta = np.stack([np.einsum("nkj,nj->nk", u[j], e1), np.einsum("nkj,nj->nk", u[j], e2)], axis=-1)
+    spread = [np.linalg.eigvalsh(np.cov(delta[i][planes.used[i]].T, bias=True))[0] for i in range(len(u))]
+    assert np.mean(np.sqrt(np.maximum(spread, 0.0)) < radius / 8) > 0.3
+    # Neighbours all along one line (a pan sweep at tilt 0: a great circle) are still no plane, however many.
+    a = np.radians(np.arange(-20, 21) * 0.5)
+    line = np.stack([np.cos(a), np.sin(a), np.zeros_like(a)], axis=1)
+    flat = local_planes(np.zeros_like(line), line, plane_echo(line, turned(30.0), 1.2, wide.half_angle_rad), wide)
+    assert flat.used.sum(axis=1).max() >= 30 and not flat.fitted.any()
+
+
+def test_split_fuses_the_fitted_echoes_as_rays_and_the_rest_as_cones() -> None:
+    u = raster_axes(BETA, 4)
+    r = plane_echo(u, turned(20.0), 1.5, BETA)
+    r[3] = np.inf  # a no-return: no plane
+    d = Deconvolution()
+    rays = d.rays(np.zeros_like(u), u, r, SONAR, RES)
+    lonely = rays.planes.valid & ~rays.planes.fitted
+    mine, keep = d.split(rays)
+    assert np.array_equal(mine, rays.planes.valid & rays.planes.fitted)
+    assert not mine[3] and not mine[lonely].any()
+    assert np.array_equal(keep, mine[rays.source])
+    usable = np.ones(len(u), bool)
+    usable[5] = False  # the caller's own refusal (map_bag: a reading over the voxel limit)
+    mine2, keep2 = d.split(rays, usable)
+    assert not mine2[5] and np.array_equal(mine2, mine & usable)
+    assert not np.isin(rays.source[keep2], [3, 5]).any()
+    with pytest.raises(ArrayError, match=r"usable must be \(81,\) bool"):
+        d.split(rays, usable[:-1])
+    with pytest.raises(ArrayError, match="usable"):
+        d.split(rays, usable.astype(int))

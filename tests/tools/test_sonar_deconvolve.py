@@ -70,3 +70,28 @@ def test_a_summary_counts_a_map_once_and_pairs_it_with_its_rivals(
     assert "+0.205 [+0.200, +0.210] ✓" in line and "+0.155 [+0.150, +0.160] ✓" in line
     cell = next(t for t in out.splitlines() if t.startswith("| yellow | 1 | sonar | 2 | 0.805 |"))
     assert "+0.2050" in cell and "+0.1550" in cell
+
+
+def test_a_summary_of_the_held_out_cells_and_each_sensors_worst_cell(
+    tool: ModuleType, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    rows = []
+    for arena, f1 in (("yellow", 0.95), ("red", 0.85)):
+        for s in range(3):
+            mine = _row(tool, "deconv", s, f1 + 0.01 * s)
+            mine |= {"arena": arena, "false_free_rate": 0.004 if arena == "yellow" else 0.012}
+            rival = _row(tool, "constant", s, 0.4) | {"arena": arena}
+            rows += [mine, rival]
+    path = tmp_path / "d.jsonl"
+    path.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    tool.summarise([path], arenas=["red"], min_seed=1)  # the cells a fit on yellow, seed 0 held out
+    out = capsys.readouterr().out
+    assert "means over 2 arena x position x seed cells" in out
+    # Any rival the rows hold is paired, constant too: red's seeds 1 and 2, 0.86 and 0.87 against 0.4.
+    assert "| sonar | deconv | 2 | 0.865 [" in out and "+0.465 [+0.460, +0.470] ✓" in out
+    assert "| red | 1 | sonar | 2 | 0.865 | 0.0120 | +0.4650" in out
+    assert ("sonar: lowest cell F1 own 0.865, highest cell false_free_rate 0.0120 (0 of 1 cells <= 0.01); "
+            "beats constant in 1 of 1 with the interval above zero") in out  # fmt: skip
+    tool.summarise([path])
+    out = capsys.readouterr().out
+    assert "lowest cell F1 own 0.860, highest cell false_free_rate 0.0120 (1 of 2 cells <= 0.01)" in out
