@@ -16,6 +16,7 @@ from rescuemap.experiment.visible import echo_band as mask_band
 from rescuemap.geometry.grid import centers_of
 from rescuemap.mapping.deconvolve import (
     FIRST_ORDER,
+    THIN_BAND,
     Deconvolution,
     LocalPlanes,
     VirtualRays,
@@ -273,7 +274,7 @@ def test_a_ray_is_fused_with_a_voxel_across_its_surface_at_least() -> None:
     err = d.line_errors(rays, SONAR, RES)
     cos = rays.cos_incidence
     assert np.all(cos > 0) and cos.min() < 0.6
-    assert np.allclose(err, np.maximum(0.5 * SONAR.error_at(rays.ranges_m), 2 * RES / np.maximum(cos, 0.2)))
+    assert np.allclose(err, np.maximum(0.5 * SONAR.error_at(rays.ranges_m), RES / np.maximum(cos, 0.2)))
     assert FIRST_ORDER.refine == 0 and FIRST_ORDER.grazing_voxels == 0.0
     assert np.allclose(FIRST_ORDER.line_errors(rays, SONAR, RES), SONAR.error_at(rays.ranges_m))
 
@@ -282,8 +283,8 @@ def _one_ray(direction: np.ndarray, normal: np.ndarray, reach: float) -> Virtual
     """One virtual ray from the origin along unit ``direction`` to the plane of unit ``normal`` at ``reach``."""
     planes = LocalPlanes(
         valid=np.ones(1, bool), fitted=np.ones(1, bool), range_m=np.array([reach]), gradient=np.zeros((1, 2)),
-        incidence_rad=np.array([math.acos(float(direction @ normal))]), touch=direction[None], tangent=np.zeros((1, 3)),
-        normal=normal[None], distance_m=np.array([reach * float(direction @ normal)]),
+        incidence_rad=np.array([math.acos(min(1.0, float(direction @ normal)))]), touch=direction[None],
+        tangent=np.zeros((1, 3)), normal=normal[None], distance_m=np.array([reach * float(direction @ normal)]),
         neighbours=np.zeros((1, 0), np.int64), used=np.zeros((1, 0), bool),
     )  # fmt: skip
     return VirtualRays(np.zeros((1, 3)), direction[None], np.array([reach]), np.zeros(1, np.int64), planes)
@@ -317,8 +318,8 @@ def test_a_rays_free_part_stops_two_voxels_above_its_plane(incidence_deg: float,
     normal = turned(incidence_deg)
     rays = _one_ray(np.array([1.0, 0.0, 0.0]), normal, 1.01)
     rays = replace(rays, origins=np.array([[0.0, 0.005, 0.005]]))
-    settings = Deconvolution()
-    assert settings.grazing_voxels == 2.0
+    settings = THIN_BAND
+    assert settings == Deconvolution(grazing_voxels=2.0)
     assert settings.line_errors(rays, SONAR, RES)[0] == pytest.approx(trim_m)
     ii, i1 = _free_voxels(rays, settings)
     assert ii[:, 0].tolist() == list(range(free))

@@ -42,6 +42,7 @@ from rescuemap.mapping.sensors import ReadingStatus, SensorSpec, classify_readin
 
 __all__ = [
     "FIRST_ORDER",
+    "THIN_BAND",
     "Deconvolution",
     "LocalPlanes",
     "VirtualRays",
@@ -574,15 +575,12 @@ class Deconvolution:
     own echo moved to it (``anchor_tol_m``; without, the compromise planes of curved or cornered neighbourhoods
     cost yellow 3 a tenth of its F1), the errors as above.
 
-    The ray's Region II ends at ``A`` less that half width, so ``grazing_voxels`` ``k`` stops the free part where
-    the ray runs within ``k`` voxels of its plane (``(A - r) cos(psi) < k * resolution``). Under the line band share
-    0 of the default model (:class:`~rescuemap.mapping.models.Spread`'s ``line_band_share``: Region I the end
-    voxel alone) it changes nothing else; with the whole band (share 1) it widens Region I too. ``k = 2`` (session
-    11, from 1) was chosen on yellow 1-3, seed 0, at share 0: the voxels a map calls free among the held-out
-    stops' true hits (``false_free_rate``) came from the virtual rays' free parts 1-2.5 voxels above their planes
-    (99 % of a sonar map's; the IR lines' free parts the rest of a fused map's), and ``k`` 1, 1.5, 2, 2.5, 3 gave
-    a sonar false-free rate of 0.021, 0.008, 0.004, 0.002, 0.001 on yellow 1 (yellow 3: 0.028, 0.011, 0.005,
-    0.003, 0.003) at a cost of 0.001 F1 own a half step; ``error_scale`` 1 and 1.5 trimmed less for the same F1.
+    The ray's Region II ends at ``A`` less that half width, so ``grazing_voxels`` ``k`` also stops the free part
+    where the ray runs within ``k`` voxels of its plane (``(A - r) cos(psi) < k * resolution``). Under the whole
+    line band (:class:`~rescuemap.mapping.models.Spread`'s ``line_band_share`` 1) a larger ``k`` widens Region I
+    as much (a 0.05 m PTZ raster of a box room at ``k = 2``: 0.843 of the occupied voxels within 0.10 m of a face,
+    0.993 at 1); under the thin band (share 0: Region I the end voxel alone) it changes nothing else, and
+    :data:`THIN_BAND` takes ``k = 2`` (session 11).
 
     Raises:
         ConfigError: a setting is out of range (the message names it).
@@ -596,7 +594,7 @@ class Deconvolution:
     fit_offset: bool = False
     max_rays: int = MAX_RAYS
     error_scale: float = 0.5
-    grazing_voxels: float = 2.0
+    grazing_voxels: float = 1.0
     anchor_tol_m: float = 0.005
 
     def __post_init__(self) -> None:
@@ -670,6 +668,16 @@ class Deconvolution:
         out: _F64 = np.maximum(self.error_scale * spec.error_at(rays.ranges_m), grazing)
         return out
 
+
+#: The settings for a model with the thin line band (``line_band_share`` 0, the default model's from session 11):
+#: a ray's free part stops two voxels above its plane. Chosen on yellow 1-3, seed 0, at share 0: the voxels a map
+#: calls free among the held-out stops' true hits (``false_free_rate``) were the virtual rays' free parts 1-2.5
+#: voxels above their planes near the rays' ends (99 % of a sonar map's; the IR lines' carve the rest of a fused
+#: map's); ``grazing_voxels`` 1, 1.5, 2, 2.5, 3 gave a sonar false-free rate of 0.021, 0.008, 0.004, 0.002,
+#: 0.001 on yellow 1 (yellow 3: 0.028, 0.011, 0.005, 0.003, 0.003) for 0.001 of F1 own a half step;
+#: ``error_scale`` 1 and 1.5 trimmed less for the same F1. Over the 45 cells (README, "The false-free bound"):
+#: sonar F1 own 0.909, false-free rate 0.0031; fused 0.917, 0.0072.
+THIN_BAND = Deconvolution(grazing_voxels=2.0)
 
 #: The lead's first-order method as derived (session 10's first run): no refinement, the sonar's whole error.
 FIRST_ORDER = Deconvolution(refine=0, error_scale=1.0, grazing_voxels=0.0)
