@@ -42,6 +42,7 @@ from rescuemap.mapping.sensors import ReadingStatus, SensorSpec, classify_readin
 
 __all__ = [
     "FIRST_ORDER",
+    "THIN_BAND",
     "Deconvolution",
     "LocalPlanes",
     "VirtualRays",
@@ -49,6 +50,7 @@ __all__ = [
     "line_poses",
     "line_spec",
     "local_planes",
+    "min_spread",
     "neighbours",
     "tangent_basis",
     "virtual_rays",
@@ -185,11 +187,11 @@ class LocalPlanes:
     used: _B
 
 
-def _gradient(delta: _F64, dr: _F64, used: _B, valid: _B, fit_offset: bool, min_spread: float
+def _gradient(delta: _F64, dr: _F64, used: _B, valid: _B, fit_offset: bool, min_spread: _F64
               ) -> tuple[_F64, _F64, _B]:  # fmt: skip
     """The least-squares ``G`` (n, 2) of ``dr = c + G . delta`` over the ``used`` neighbours (``c`` (n,) fitted
     with the reading itself as a row when ``fit_offset``, else 0), and whether it was fitted: at least three
-    neighbours whose offsets spread at least ``min_spread`` (rad^2) across their narrowest direction."""
+    neighbours whose offsets spread at least ``min_spread`` ((n,) rad^2) across their narrowest direction."""
     n = delta.shape[0]
     w = used.astype(np.float64)
     count = w.sum(axis=1)
@@ -213,6 +215,19 @@ def _gradient(delta: _F64, dr: _F64, used: _B, valid: _B, fit_offset: bool, min_
     if fit_offset:
         return sol[:, 1:], sol[:, 0], fitted
     return sol, np.zeros(n), fitted
+
+
+def min_spread(delta: _F64, has: _B, radius_rad: float, max_neighbours: int) -> _F64:
+    """(n,) rad^2: the least spread (the smallest variance of the neighbours' offsets ``delta`` (n, K, 2), those
+    ``has`` marks) a reading's fit needs, an eighth of its neighbourhood's reach squared: the search radius, or,
+    where ``max_neighbours`` were found (the cap cut the search short: a wide beam on a fine raster), the
+    farthest of them. A fixed share of the search radius left 3,854 of the 8,273 echoes of a 15 degree beam on a
+    2 degree raster without a plane (their 32 nearest readings span about 5 degrees of its 19): the test is of
+    the neighbours' shape (all along one line, or not), so it scales with what was found."""
+    reach = np.where(has, np.linalg.norm(delta, axis=2), 0.0).max(axis=1) if delta.shape[1] else np.zeros(len(has))
+    capped = has.sum(axis=1) >= max_neighbours
+    out: _F64 = (np.where(capped, np.minimum(reach, radius_rad), radius_rad) / 8.0) ** 2
+    return out
 
 
 def _log_map(u: _F64, e1: _F64, e2: _F64, uj: _F64) -> _F64:
@@ -285,7 +300,7 @@ def local_planes(
         reach = np.maximum(rv[j], rv[:, None]) * math.tan(max_incidence_rad) * np.linalg.norm(delta, axis=2)
         used = has & valid[j] & valid[:, None] & (np.abs(dr) <= reach + err[j] + err[:, None])
     dr = np.where(used, dr, 0.0)
-    g, offset, fitted = _gradient(delta, dr, used, valid, fit_offset, (radius / 8.0) ** 2)
+    g, offset, fitted = _gradient(delta, dr, used, valid, fit_offset, min_spread(delta, has, radius, max_neighbours))
     r_axis = np.where(valid, r + offset, np.nan)
     gn = np.linalg.norm(g, axis=1)
     flat = gn <= 1e-12
@@ -560,6 +575,13 @@ class Deconvolution:
     own echo moved to it (``anchor_tol_m``; without, the compromise planes of curved or cornered neighbourhoods
     cost yellow 3 a tenth of its F1), the errors as above.
 
+    The ray's Region II ends at ``A`` less that half width, so ``grazing_voxels`` ``k`` also stops the free part
+    where the ray runs within ``k`` voxels of its plane (``(A - r) cos(psi) < k * resolution``). Under the whole
+    line band (:class:`~rescuemap.mapping.models.Spread`'s ``line_band_share`` 1) a larger ``k`` widens Region I
+    as much (a 0.05 m PTZ raster of a box room at ``k = 2``: 0.843 of the occupied voxels within 0.10 m of a face,
+    0.993 at 1); under the thin band (share 0: Region I the end voxel alone) it changes nothing else, and
+    :data:`THIN_BAND` takes ``k = 2`` (session 11).
+
     Raises:
         ConfigError: a setting is out of range (the message names it).
     """
@@ -620,12 +642,42 @@ class Deconvolution:
         )  # fmt: skip
         return virtual_rays(origins, axes, ranges, spec, resolution_m, planes=planes, max_rays=self.max_rays)
 
+    def split(self, rays: VirtualRays, usable: ArrayLike | None = None) -> tuple[_B, _B]:
+        """Which readings are fused as their virtual rays, and which rays: ((n,) per reading, (m,) per ray).
+
+        A reading is fused as its rays when it is a valid echo with a fitted plane (and ``usable``, (n,) bool,
+        says so: a caller's own refusals, such as a reading over the voxel limit); every other reading (a
+        no-return, an echo without enough consistent neighbours) is fused as its cone, and its rays (of the
+        plane facing its axis, for an echo without a fit) are dropped. :func:`~rescuemap.agent.build.build_map`
+        and :func:`~rescuemap.agent.replay.map_bag` both split their readings here.
+
+        Raises:
+            ArrayError: ``usable`` is not one bool per reading.
+        """
+        mine = rays.planes.valid & rays.planes.fitted
+        if usable is not None:
+            ok = np.asarray(usable)
+            if ok.shape != mine.shape or ok.dtype != np.bool_:
+                raise ArrayError(f"usable must be ({mine.size},) bool, got {ok.shape} {ok.dtype}")
+            mine = mine & ok
+        return mine, mine[rays.source]
+
     def line_errors(self, rays: VirtualRays, spec: SensorSpec, resolution_m: float) -> _F64:
         """(m,) metres: the Region I half width each virtual ray is fused with (class doc)."""
         grazing = self.grazing_voxels * resolution_m / np.maximum(rays.cos_incidence, 0.2)
         out: _F64 = np.maximum(self.error_scale * spec.error_at(rays.ranges_m), grazing)
         return out
 
+
+#: The settings for a model with the thin line band (``line_band_share`` 0, the default model's from session 11):
+#: a ray's free part stops two voxels above its plane. Chosen on yellow 1-3, seed 0, at share 0: the voxels a map
+#: calls free among the held-out stops' true hits (``false_free_rate``) were the virtual rays' free parts 1-2.5
+#: voxels above their planes near the rays' ends (99 % of a sonar map's; the IR lines' carve the rest of a fused
+#: map's); ``grazing_voxels`` 1, 1.5, 2, 2.5, 3 gave a sonar false-free rate of 0.021, 0.008, 0.004, 0.002,
+#: 0.001 on yellow 1 (yellow 3: 0.028, 0.011, 0.005, 0.003, 0.003) for 0.001 of F1 own a half step;
+#: ``error_scale`` 1 and 1.5 trimmed less for the same F1. Over the 45 cells (README, "The false-free bound"):
+#: sonar F1 own 0.909, false-free rate 0.0031; fused 0.917, 0.0072.
+THIN_BAND = Deconvolution(grazing_voxels=2.0)
 
 #: The lead's first-order method as derived (session 10's first run): no refinement, the sonar's whole error.
 FIRST_ORDER = Deconvolution(refine=0, error_scale=1.0, grazing_voxels=0.0)
