@@ -13,7 +13,6 @@ from rescuemap.errors import ConfigError
 from rescuemap.mapping.deconvolve import Deconvolution, line_poses, line_spec
 from rescuemap.mapping.fusion import Fusion
 from rescuemap.mapping.models import ModelSpec
-from rescuemap.mapping.presets import DEFAULT_DECONVOLUTION
 from rescuemap.mapping.sensors import SensorSpec
 from rescuemap.mapping.voxelmap import VoxelMap
 
@@ -51,8 +50,8 @@ def build_map(
     called with the number of readings fused since the last call.
 
     ``deconvolve`` (``"default"``: the map's, :class:`~rescuemap.mapping.voxelmap.VoxelMap`'s ``deconvolve``, the
-    default preset's for a log-odds map of the default model and none for any other; True: the default preset's
-    :data:`~rescuemap.mapping.presets.DEFAULT_DECONVOLUTION` whatever the map; False: none; or a
+    default preset's for a log-odds map of the default model and none for any other; True: the map's or, if it
+    has none, ``Deconvolution()``; False: none; or a
     :class:`~rescuemap.mapping.deconvolve.Deconvolution`): the sonar's
     valid readings are fused as the virtual line readings of their local planes
     (:func:`~rescuemap.mapping.deconvolve.virtual_rays`), as the sonar's line (its model; the error of
@@ -69,11 +68,15 @@ def build_map(
         raise ConfigError(f"sensor must be sonar, ir or both, got {sensor!r}")
     if ideal and not scan.has_ideal:
         raise ConfigError(f"the scan of position {scan.position!r} holds no ideal readings")
-    chosen = DEFAULT_DECONVOLUTION if deconvolve is True else None if deconvolve is False else deconvolve
+    chosen: Deconvolution | Literal["default"] | None = (
+        "default" if deconvolve is True else None if deconvolve is False else deconvolve
+    )
     m = VoxelMap(
         resolution_m, fusion, max_occupied=max_occupied, bounded_model=bounded_model, model=model,
         bounds_m=bounds_m, metadata=metadata, deconvolve=chosen,
     )  # fmt: skip
+    if deconvolve is True and m.deconvolve is None:
+        m.deconvolve = Deconvolution()  # asked for on a map of no deconvolving preset: the whole band's settings
     names = ("sonar", "ir") if sensor == "both" else (sensor,)
     parts = []
     for name in names:

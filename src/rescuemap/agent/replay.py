@@ -47,7 +47,6 @@ from rescuemap.io.bags.read import BagContents, RangeStream
 from rescuemap.io.bags.tf import normalize_frame
 from rescuemap.mapping.beams import MAX_READING_VOXELS, beam_model, prepare_beams
 from rescuemap.mapping.deconvolve import Deconvolution, line_poses, line_spec
-from rescuemap.mapping.presets import DEFAULT_DECONVOLUTION
 from rescuemap.mapping.sensors import ReadingStatus, SensorSpec
 from rescuemap.mapping.voxelmap import InsertStats, VoxelMap
 
@@ -267,8 +266,8 @@ def map_bag(
     the report names the limits.
 
     ``deconvolve`` (``"default"``: ``vmap``'s :attr:`~rescuemap.mapping.voxelmap.VoxelMap.deconvolve`, for the
-    bag's cone topics if it has any; True: the map's or, if it has none, the default preset's
-    :data:`~rescuemap.mapping.presets.DEFAULT_DECONVOLUTION`; False: none; or a
+    bag's cone topics if it has any; True: the map's or, if it has none, the whole line band's
+    ``Deconvolution()``; False: none; or a
     :class:`~rescuemap.mapping.deconvolve.Deconvolution`, as :func:`~rescuemap.agent.build.build_map`'s): the
     sonars' echoes with a fitted local plane are fused as their virtual line readings with the settings' errors
     (module doc); the report's ``deconvolve`` counts them per sonar, and ``vmap`` records the settings
@@ -289,7 +288,7 @@ def map_bag(
         # The map's own: an IR-only bag has no sweep to deconvolve, and is mapped as it always was.
         settings = vmap.deconvolve if has_cone else None
     elif deconvolve is True:
-        settings = vmap.deconvolve or DEFAULT_DECONVOLUTION
+        settings = vmap.deconvolve or Deconvolution()  # the whole band's, for a map of no deconvolving preset
     else:
         settings = deconvolve if isinstance(deconvolve, Deconvolution) else None
     deconvolving = _Deconvolving(vmap, settings) if settings is not None else None

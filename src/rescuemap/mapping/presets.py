@@ -29,7 +29,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from rescuemap.errors import ConfigError
-from rescuemap.mapping.deconvolve import Deconvolution
+from rescuemap.mapping.deconvolve import THIN_BAND, Deconvolution
 from rescuemap.mapping.models import DEFAULT_MODEL, ModelChoice, choice_name, resolve_model
 
 __all__ = [
@@ -42,8 +42,11 @@ __all__ = [
     "preset_deconvolution",
 ]
 
-#: The default preset's deconvolution of a sonar sweep (the settings of :mod:`rescuemap.mapping.deconvolve`).
-DEFAULT_DECONVOLUTION = Deconvolution()
+#: The default preset's deconvolution of a sonar sweep (the settings of :mod:`rescuemap.mapping.deconvolve`):
+#: :data:`~rescuemap.mapping.deconvolve.THIN_BAND`, whose rays' free part stops two voxels above their plane, since
+#: the default model's thin line band no longer holds the band's voxels against another ray's carving (the
+#: README's "The false-free bound").
+DEFAULT_DECONVOLUTION = THIN_BAND
 
 
 @dataclass(frozen=True)
