@@ -31,7 +31,22 @@ from numpy.typing import NDArray
 from rescuemap._jitcache import kernel
 from rescuemap.mapping.beams import BeamModel, Beams
 from rescuemap.mapping.sensor_model import beam_voxels, scratch_buffers
-from rescuemap.mapping.store import OK, ShardedStore, StoreArrays, VoxelStore, apply_updates
+from rescuemap.mapping.store import (
+    B_FILL,
+    B_FLUSHING,
+    B_RUNS,
+    NEED_FLUSH,
+    NEED_LINKS,
+    OK,
+    BatchArrays,
+    BrickBatch,
+    ShardedStore,
+    StoreArrays,
+    VoxelStore,
+    apply_updates,
+    batch_add,
+    batch_apply,
+)
 
 __all__ = ["PARALLEL_FROM", "default_threads", "insert_beams"]
 
@@ -39,6 +54,10 @@ __all__ = ["PARALLEL_FROM", "default_threads", "insert_beams"]
 NEED_SCRATCH = 4
 #: Beams of a batch from which its shards are inserted by threads of their own (fewer: one after the other).
 PARALLEL_FROM = 64
+#: Beams of a batch from which their updates are grouped by brick (:func:`_insert_grouped`; fewer: beam by beam).
+GROUPED_FROM = 64
+#: Updates a grouped batch holds at most (12 bytes each): a larger call is grouped in batches of this many.
+BATCH_UPDATES = 1 << 20
 
 
 def default_threads() -> int:
@@ -95,6 +114,64 @@ def _insert_batch(
         r += 1
         n = -1
     return r, 0, -1, OK
+
+
+@kernel
+def _insert_grouped(
+    model: BeamModel,
+    beams: Beams,
+    r0: int,
+    m0: int,
+    n0: int,
+    store: StoreArrays,
+    batch: BatchArrays,
+    method: int,
+    a: float,
+    lo: float,
+    hi: float,
+    use_bounds: bool,
+    ib: NDArray[np.int64],
+    shard: int,
+    shards: int,
+    keys: NDArray[np.int64],
+    p: NDArray[np.float64],
+    region: NDArray[np.int8],
+) -> tuple[int, int, int, int]:
+    """:func:`_insert_batch` with the updates grouped by brick: the beams' updates go into ``batch``
+    (:func:`~rescuemap.mapping.store.batch_add`) and, whenever it is full and after the last beam, are fused
+    brick by brick (:func:`~rescuemap.mapping.store.batch_apply`). Returns and resumes as :func:`_insert_batch`,
+    and with ``NEED_FLUSH`` when the empty batch must hold ``count`` updates, ``NEED_LINKS`` when its links must
+    grow with the store's bricks; the counts accumulate in the batch."""
+    bs = batch[7]
+    r = r0
+    m = m0
+    n = n0
+    while True:
+        if bs[B_FLUSHING]:
+            code = batch_apply(store, batch, method, a, lo, hi)
+            if code != OK:
+                return r, m, n, code
+            bs[B_FLUSHING] = 0
+        if r >= beams.reading.size:
+            if bs[B_FILL] == 0 and bs[B_RUNS] == 0:
+                return r, 0, -1, OK
+            bs[B_FLUSHING] = 1
+            continue
+        if n < 0:
+            n = beam_voxels(model, beams, r, keys, p, region)
+            if n < 0:
+                return r, 0, -n, NEED_SCRATCH
+            m = 0
+        m, code = batch_add(store, batch, keys, p, m, n, use_bounds, ib, shard, shards)
+        if code == NEED_FLUSH:
+            if bs[B_FILL] == 0 and bs[B_RUNS] == 0:
+                return r, m, n, NEED_FLUSH
+            bs[B_FLUSHING] = 1
+            continue
+        if code != OK:
+            return r, m, n, code
+        r += 1
+        n = -1
 
 
 @kernel
@@ -198,6 +275,40 @@ def _insert_shard(
     return counts
 
 
+def _insert_shard_grouped(
+    store: VoxelStore,
+    shard: int,
+    shards: int,
+    model: BeamModel,
+    beams: Beams,
+    fusion: tuple[int, float, float, float],
+    ib: NDArray[np.int64] | None,
+) -> NDArray[np.int64]:
+    """:func:`_insert_shard` through :func:`_insert_grouped`, a batch of its own for this call; returns the
+    counts (updates, new voxels)."""
+    method, a, lo, hi = fusion
+    use_bounds = ib is not None
+    box = ib if ib is not None else np.zeros(6, np.int64)
+    batch = BrickBatch(BATCH_UPDATES, store.bkey.size)
+    r, m, n = 0, 0, -1
+    while True:
+        keys, p, region = scratch_buffers()
+        r, m, n, code = _insert_grouped(
+            model, beams, r, m, n, store.arrays(), batch.arrays(), method, a, lo, hi, use_bounds, box, shard,
+            shards, keys, p, region,
+        )  # fmt: skip
+        if code == OK:
+            return np.array(batch.counts, np.int64)
+        if code == NEED_SCRATCH:
+            scratch_buffers(n)
+            m, n = 0, -1
+        elif code == NEED_FLUSH:
+            batch.hold(n)
+        elif code != NEED_LINKS:
+            store.grow(code)
+        batch.link(store.bkey.size)
+
+
 _POOLS: dict[tuple[int, int], ThreadPoolExecutor] = {}
 _POOLS_LOCK = threading.Lock()
 
@@ -230,12 +341,13 @@ def insert_beams(
     """
     stores.arrays()  # the listing of the map is stale from here on
     n = stores.shards
-    if n == 1 or beams.reading.size < PARALLEL_FROM:
+    one = _insert_shard_grouped if beams.reading.size >= GROUPED_FROM else _insert_shard
+    if n == 1 and one is _insert_shard_grouped:
+        done = [one(stores.parts[0], 0, 1, model, beams, fusion, ib)]
+    elif n == 1 or beams.reading.size < PARALLEL_FROM:
         done = [_insert_serial(stores, model, beams, fusion, ib)]
     else:
         pool = _pool(n)
-        futures = [
-            pool.submit(_insert_shard, s, i, n, model, beams, fusion, ib) for i, s in enumerate(stores.parts) if i
-        ]
-        done = [_insert_shard(stores.parts[0], 0, n, model, beams, fusion, ib), *[f.result() for f in futures]]
+        futures = [pool.submit(one, s, i, n, model, beams, fusion, ib) for i, s in enumerate(stores.parts) if i]
+        done = [one(stores.parts[0], 0, n, model, beams, fusion, ib), *[f.result() for f in futures]]
     return sum(int(c[0]) for c in done), sum(int(c[1]) for c in done)

@@ -55,7 +55,7 @@ from rescuemap.geometry.grid import BITS, BRICK_BITS, MASK, OFFSET
 from rescuemap.mapping._memory import fix_mmap_threshold
 from rescuemap.mapping.fusion import fuse
 
-__all__ = ["BRICK_EDGE", "ShardedStore", "VoxelStore"]
+__all__ = ["BRICK_EDGE", "BrickBatch", "ShardedStore", "VoxelStore"]
 
 #: Voxels per brick edge (the kernels below are written for 8: masks of 8 words of 64 bits).
 BRICK_EDGE = 1 << BRICK_BITS
@@ -402,6 +402,211 @@ def apply_updates(
         counts[1] += fresh
         m = e
     return n, OK
+
+
+# -- Grouped insertion: a batch's updates applied brick by brick ------------------------------------------------
+#
+# A beam's updates are handed to :func:`batch_add`, which stores each one's local index and P in the batch and
+# links its stretch through a brick (a *run*) to the brick's earlier runs of the batch; :func:`batch_apply` then
+# takes brick after brick: its new voxels are known before any is written, so its segment grows and its values
+# move once per batch (not once per run), and its updates are applied in batch order from memory in cache.
+# Every voxel still gets its updates in reading order, so the map is the one that one-by-one insertion gives.
+
+#: Slots of a batch's state array (:class:`BrickBatch`).
+B_FILL = 0  # updates held
+B_RUNS = 1  # runs held
+B_TOUCHED = 2  # bricks with runs
+B_DONE = 3  # bricks already applied (where batch_apply resumes)
+B_LAST_BK = 4  # brick key of the last run (-1: none), so that a run may go on across beams
+B_LAST_B = 5  # its brick number (-1: another shard's brick)
+B_UPDATES = 6  # updates applied so far (accumulates over batches)
+B_NEW = 7  # new voxels so far
+B_FLUSHING = 8  # 1 while batch_apply has bricks left to apply
+#: Returned by :func:`batch_add` when the batch has no room for a beam's updates: apply it, then add again.
+NEED_FLUSH = 5
+#: Returned by :func:`batch_add` when the batch's links (one per brick of the store) must grow with the store.
+NEED_LINKS = 6
+
+#: (loc, p, run_start, run_next, head, tail, touched, state), as the batch kernels take them.
+BatchArrays = tuple[
+    NDArray[np.int16], NDArray[np.float64], NDArray[np.int32], NDArray[np.int32], NDArray[np.int32],
+    NDArray[np.int32], NDArray[np.int32], NDArray[np.int64],
+]  # fmt: skip
+
+
+def _ctlz(typingctx: Any, x: Any) -> Any:
+    """Leading zero bits of an integer (LLVM's ctlz; the word must not be 0)."""
+    if not isinstance(x, types.Integer):
+        return None
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        from llvmlite import ir
+
+        return builder.ctlz(args[0], ir.Constant(ir.IntType(1), 1))
+
+    return x(x), codegen
+
+
+_leading_zeros = cast(Callable[[int], int], intrinsic(_ctlz))
+
+
+@kernel(inline="always")
+def batch_add(
+    st: StoreArrays,
+    bt: BatchArrays,
+    q_keys: NDArray[np.int64],
+    q_p: NDArray[np.float64],
+    m0: int,
+    n: int,
+    use_bounds: bool,
+    ib: NDArray[np.int64],
+    shard: int,
+    shards: int,
+) -> tuple[int, int]:
+    """Add updates ``q_keys[m0:n]``/``q_p[m0:n]`` to the batch ``bt`` (those of this shard's bricks, inside
+    ``ib`` when ``use_bounds``), making their bricks. Returns ``(n, OK)``; ``(m0, NEED_FLUSH)`` when the batch
+    might not hold them (nothing added); ``(m, NEED_*)`` when voxel ``m``'s brick needs room in the store
+    (updates before ``m`` added)."""
+    hk, hv = st[0], st[1]
+    shift = st[11][S_SHIFT]
+    loc_a, p_a, run_start, run_next, head, tail, touched, bs = bt
+    fill = bs[B_FILL]
+    runs = bs[B_RUNS]
+    # Each update may start a run; run_start keeps one slot for the end of the last run.
+    if m0 == 0 and (fill + n > loc_a.size or runs + n >= run_start.size):
+        return m0, NEED_FLUSH
+    nt = bs[B_TOUCHED]
+    last_bk = bs[B_LAST_BK]
+    b = bs[B_LAST_B]
+    code = OK
+    m = m0
+    while m < n:
+        q = q_keys[m]
+        if use_bounds and not in_bounds(q, ib):
+            m += 1
+            continue
+        bk = q & _BRICK
+        if bk != last_bk:
+            if shards == 1 or owner(bk, shards) == shard:
+                s = _find_brick(hk, hv, bk, shift)
+                nb_ = hv[s] if hk[s] != EMPTY else _add_brick(st, s, bk)
+                if nb_ < 0:
+                    code = -nb_
+                    break
+                if nb_ >= head.size:
+                    code = NEED_LINKS
+                    break
+                b = nb_
+                run_start[runs] = fill
+                run_next[runs] = -1
+                if head[b] < 0:
+                    head[b] = runs
+                    touched[nt] = b
+                    nt += 1
+                else:
+                    run_next[tail[b]] = runs
+                tail[b] = runs
+                runs += 1
+            else:
+                b = -1
+            last_bk = bk
+        if b >= 0:
+            loc_a[fill] = _local(q)
+            p_a[fill] = q_p[m]
+            fill += 1
+        m += 1
+    run_start[runs] = fill
+    bs[B_FILL] = fill
+    bs[B_RUNS] = runs
+    bs[B_TOUCHED] = nt
+    bs[B_LAST_BK] = last_bk
+    bs[B_LAST_B] = b
+    return m, code
+
+
+@kernel
+def batch_apply(st: StoreArrays, bt: BatchArrays, method: int, a: float, lo: float, hi: float) -> int:
+    """Fuse the batch ``bt`` into the store, brick by brick, and empty it. Returns OK, or NEED_POOL when a
+    brick's segment must grow first (the bricks before it are applied; call again after growing)."""
+    _hk, _hv, _bkey, bm, bpre, bstart, bcount, bsize, vals, _links, _free, state = st
+    loc_a, p_a, run_start, run_next, head, _tail, touched, bs = bt
+    fm = np.zeros(8, np.int64)
+    t = bs[B_DONE]
+    nt = bs[B_TOUCHED]
+    while t < nt:
+        b = touched[t]
+        # The brick's new voxels: every local index its runs name, less those it holds.
+        fm[:] = 0
+        r = head[b]
+        while r >= 0:
+            for u in range(run_start[r], run_start[r + 1]):
+                loc = loc_a[u]
+                fm[loc >> 6] |= 1 << (loc & 63)
+            r = run_next[r]
+        fresh = 0
+        for w in range(8):
+            fm[w] &= ~bm[b, w]
+            fresh += _popcount(fm[w])
+        dense = bsize[b] == MAX_SEGMENT
+        c = bcount[b]
+        if fresh:
+            if not dense and c + fresh > bsize[b]:
+                size = _size_for(c + fresh)
+                if _resize(st, b, size) != OK:
+                    bs[B_DONE] = t
+                    return NEED_POOL
+                dense = size == MAX_SEGMENT
+            if not dense:
+                # Open a gap at each new voxel's rank, from the top: the values above the highest one move up
+                # by all of them, those below it by one fewer, ... each value moves once.
+                start = bstart[b]
+                top = c
+                shift = fresh
+                for w in range(7, -1, -1):
+                    word = fm[w]
+                    while word != 0:
+                        hb = 63 - _leading_zeros(word)
+                        below = bpre[b, w] + _popcount(bm[b, w] & ((1 << hb) - 1))
+                        for i in range(top - 1, below - 1, -1):
+                            vals[start + i + shift] = vals[start + i]
+                        top = below
+                        shift -= 1
+                        word &= ~(1 << hb)
+            total = 0
+            for w in range(8):
+                bm[b, w] |= fm[w]
+                bpre[b, w] = total
+                total += _popcount(bm[b, w])
+            bcount[b] = c + fresh
+            state[S_VOXELS] += fresh
+        # The updates, in batch order: a new voxel's first one starts from the prior.
+        start = bstart[b]
+        updates = 0
+        r = head[b]
+        while r >= 0:
+            for u in range(run_start[r], run_start[r + 1]):
+                loc = loc_a[u]
+                w = loc >> 6
+                bit = loc & 63
+                pos = start + (loc if dense else bpre[b, w] + _popcount(bm[b, w] & ((1 << bit) - 1)))
+                if (fm[w] >> bit) & 1:
+                    vals[pos] = fuse(method, 0.0, False, p_a[u], a, lo, hi)
+                    fm[w] &= ~(1 << bit)
+                else:
+                    vals[pos] = fuse(method, vals[pos], True, p_a[u], a, lo, hi)
+            updates += run_start[r + 1] - run_start[r]
+            r = run_next[r]
+        bs[B_UPDATES] += updates
+        bs[B_NEW] += fresh
+        head[b] = -1
+        t += 1
+    bs[B_FILL] = 0
+    bs[B_RUNS] = 0
+    bs[B_TOUCHED] = 0
+    bs[B_DONE] = 0
+    bs[B_LAST_BK] = -1
+    bs[B_LAST_B] = -1
+    return OK
 
 
 @kernel(inline="always")
@@ -850,6 +1055,62 @@ class VoxelStore:
         """A deep copy, laid out without gaps."""
         keys, vals = self.sorted_items()
         return VoxelStore.from_sorted(keys, vals)
+
+
+class BrickBatch:
+    """The arrays of one batch of :func:`batch_add` / :func:`batch_apply`: room for ``updates`` updates (10 bytes
+    each, and 2 more for its share of runs) and a link per brick of a store of ``bricks``.
+
+    The update arrays are allocated, not written: only the pages a batch fills become resident.
+    """
+
+    def __init__(self, updates: int, bricks: int) -> None:
+        self.loc = np.empty(updates, np.int16)
+        self.p = np.empty(updates, np.float64)
+        runs = max(updates // 4, 1)
+        self.run_start = np.empty(runs + 1, np.int32)
+        self.run_next = np.empty(runs, np.int32)
+        self.touched = np.empty(runs, np.int32)
+        self.head = np.full(bricks, -1, np.int32)
+        self.tail = np.empty(bricks, np.int32)
+        self.state = np.zeros(9, np.int64)
+        self.state[B_LAST_BK] = -1
+        self.state[B_LAST_B] = -1
+
+    def arrays(self) -> BatchArrays:
+        """The arrays, for the batch kernels (:data:`BatchArrays`)."""
+        return (self.loc, self.p, self.run_start, self.run_next, self.head, self.tail, self.touched, self.state)
+
+    @property
+    def empty(self) -> bool:
+        """Whether the batch holds no update."""
+        return bool(self.state[B_FILL] == 0 and self.state[B_RUNS] == 0)
+
+    def hold(self, updates: int) -> None:
+        """Room for a beam of ``updates`` updates in an empty batch (every one of them might start a run)."""
+        if not self.empty:  # pragma: no cover - the kernels ask only when empty
+            raise AssertionError("a batch grows only when empty")
+        n = max(updates, self.loc.size)
+        runs = max(updates, self.run_next.size)
+        self.loc = np.empty(n, np.int16)
+        self.p = np.empty(n, np.float64)
+        self.run_start = np.empty(runs + 1, np.int32)
+        self.run_next = np.empty(runs, np.int32)
+        self.touched = np.empty(runs, np.int32)
+
+    def link(self, bricks: int) -> None:
+        """Links for a store grown to room for ``bricks`` bricks, keeping those of the bricks in the batch."""
+        if bricks > self.head.size:
+            head = np.full(bricks, -1, np.int32)
+            head[: self.head.size] = self.head
+            tail = np.empty(bricks, np.int32)
+            tail[: self.tail.size] = self.tail
+            self.head, self.tail = head, tail
+
+    @property
+    def counts(self) -> tuple[int, int]:
+        """(updates, new voxels) applied so far."""
+        return int(self.state[B_UPDATES]), int(self.state[B_NEW])
 
 
 @kernel
