@@ -33,6 +33,7 @@ from rescuemap.mapping.beams import BeamModel, Beams
 from rescuemap.mapping.sensor_model import beam_voxels, scratch_buffers
 from rescuemap.mapping.store import (
     B_FILL,
+    BATCH_STATE,
     B_FLUSHING,
     B_RUNS,
     NEED_FLUSH,
@@ -142,7 +143,7 @@ def _insert_grouped(
     brick by brick (:func:`~rescuemap.mapping.store.batch_apply`). Returns and resumes as :func:`_insert_batch`,
     and with ``NEED_FLUSH`` when the empty batch must hold ``count`` updates, ``NEED_LINKS`` when its links must
     grow with the store's bricks; the counts accumulate in the batch."""
-    bs = batch[7]
+    bs = batch[BATCH_STATE]
     r = r0
     m = m0
     n = n0

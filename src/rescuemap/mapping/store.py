@@ -407,31 +407,36 @@ def apply_updates(
 # -- Grouped insertion: a batch's updates applied brick by brick ------------------------------------------------
 #
 # A beam's updates are handed to :func:`batch_add`, which stores each one's local index and P in the batch and
-# links its stretch through a brick (a *run*) to the brick's earlier runs of the batch; :func:`batch_apply` then
-# takes brick after brick: its new voxels are known before any is written, so its segment grows and its values
-# move once per batch (not once per run), and its updates are applied in batch order from memory in cache.
-# Every voxel still gets its updates in reading order, so the map is the one that one-by-one insertion gives.
+# each stretch of them through one brick (a *run*) with its brick. :func:`batch_apply` then sorts the updates by
+# brick (a counting sort over the runs: stable, so each brick's updates stay in batch order) and takes brick
+# after brick: its new voxels are known before any is written, so its segment grows and its values move once per
+# batch (not once per run), and its updates are applied in batch order while its values are in cache. Every
+# voxel still gets its updates in reading order, so the map is the one that one-by-one insertion gives.
 
 #: Slots of a batch's state array (:class:`BrickBatch`).
 B_FILL = 0  # updates held
 B_RUNS = 1  # runs held
-B_TOUCHED = 2  # bricks with runs
+B_TOUCHED = 2  # bricks with updates (set by the sort)
 B_DONE = 3  # bricks already applied (where batch_apply resumes)
 B_LAST_BK = 4  # brick key of the last run (-1: none), so that a run may go on across beams
 B_LAST_B = 5  # its brick number (-1: another shard's brick)
 B_UPDATES = 6  # updates applied so far (accumulates over batches)
 B_NEW = 7  # new voxels so far
 B_FLUSHING = 8  # 1 while batch_apply has bricks left to apply
+B_SORTED = 9  # 1 once the batch is sorted by brick
 #: Returned by :func:`batch_add` when the batch has no room for a beam's updates: apply it, then add again.
 NEED_FLUSH = 5
-#: Returned by :func:`batch_add` when the batch's links (one per brick of the store) must grow with the store.
+#: Returned by :func:`batch_add` when the batch's counts (one per brick of the store) must grow with the store.
 NEED_LINKS = 6
 
-#: (loc, p, run_start, run_next, head, tail, touched, state), as the batch kernels take them.
+#: (loc, p, sorted loc, sorted p, run_b, run_start, touched, touched's starts, count per brick, state), as the
+#: batch kernels take them.
 BatchArrays = tuple[
-    NDArray[np.int16], NDArray[np.float64], NDArray[np.int32], NDArray[np.int32], NDArray[np.int32],
-    NDArray[np.int32], NDArray[np.int32], NDArray[np.int64],
+    NDArray[np.int16], NDArray[np.float64], NDArray[np.int16], NDArray[np.float64], NDArray[np.int32],
+    NDArray[np.int32], NDArray[np.int32], NDArray[np.int32], NDArray[np.int32], NDArray[np.int64],
 ]  # fmt: skip
+#: The index of the state array in :data:`BatchArrays`.
+BATCH_STATE = 9
 
 
 def _ctlz(typingctx: Any, x: Any) -> Any:
@@ -469,13 +474,12 @@ def batch_add(
     (updates before ``m`` added)."""
     hk, hv = st[0], st[1]
     shift = st[11][S_SHIFT]
-    loc_a, p_a, run_start, run_next, head, tail, touched, bs = bt
+    loc_a, p_a, _sl, _sp, run_b, run_start, _touched, _tbeg, cnt, bs = bt
     fill = bs[B_FILL]
     runs = bs[B_RUNS]
     # Each update may start a run; run_start keeps one slot for the end of the last run.
     if m0 == 0 and (fill + n > loc_a.size or runs + n >= run_start.size):
         return m0, NEED_FLUSH
-    nt = bs[B_TOUCHED]
     last_bk = bs[B_LAST_BK]
     b = bs[B_LAST_B]
     code = OK
@@ -493,19 +497,12 @@ def batch_add(
                 if nb_ < 0:
                     code = -nb_
                     break
-                if nb_ >= head.size:
+                if nb_ >= cnt.size:
                     code = NEED_LINKS
                     break
                 b = nb_
+                run_b[runs] = b
                 run_start[runs] = fill
-                run_next[runs] = -1
-                if head[b] < 0:
-                    head[b] = runs
-                    touched[nt] = b
-                    nt += 1
-                else:
-                    run_next[tail[b]] = runs
-                tail[b] = runs
                 runs += 1
             else:
                 b = -1
@@ -518,10 +515,43 @@ def batch_add(
     run_start[runs] = fill
     bs[B_FILL] = fill
     bs[B_RUNS] = runs
-    bs[B_TOUCHED] = nt
     bs[B_LAST_BK] = last_bk
     bs[B_LAST_B] = b
     return m, code
+
+
+@kernel(inline="always")
+def _batch_sort(bt: BatchArrays) -> None:
+    """Sort the batch's updates by brick, bricks in order of first appearance, each brick's in batch order."""
+    loc_a, p_a, sl, sp, run_b, run_start, touched, tbeg, cnt, bs = bt
+    runs = bs[B_RUNS]
+    nt = 0
+    for r in range(runs):
+        b = run_b[r]
+        if cnt[b] == 0:
+            touched[nt] = b
+            nt += 1
+        cnt[b] += run_start[r + 1] - run_start[r]
+    # cnt becomes each brick's next place in the sorted arrays.
+    at = 0
+    for t in range(nt):
+        b = touched[t]
+        tbeg[t] = at
+        at += cnt[b]
+        cnt[b] = tbeg[t]
+    tbeg[nt] = at
+    for r in range(runs):
+        b = run_b[r]
+        d = cnt[b]
+        for u in range(run_start[r], run_start[r + 1]):
+            sl[d] = loc_a[u]
+            sp[d] = p_a[u]
+            d += 1
+        cnt[b] = d
+    for t in range(nt):
+        cnt[touched[t]] = 0
+    bs[B_TOUCHED] = nt
+    bs[B_SORTED] = 1
 
 
 @kernel
@@ -529,20 +559,21 @@ def batch_apply(st: StoreArrays, bt: BatchArrays, method: int, a: float, lo: flo
     """Fuse the batch ``bt`` into the store, brick by brick, and empty it. Returns OK, or NEED_POOL when a
     brick's segment must grow first (the bricks before it are applied; call again after growing)."""
     _hk, _hv, _bkey, bm, bpre, bstart, bcount, bsize, vals, _links, _free, state = st
-    loc_a, p_a, run_start, run_next, head, _tail, touched, bs = bt
+    _loc, _p, sl, sp, _run_b, _run_start, touched, tbeg, _cnt, bs = bt
+    if not bs[B_SORTED]:
+        _batch_sort(bt)
     fm = np.zeros(8, np.int64)
     t = bs[B_DONE]
     nt = bs[B_TOUCHED]
     while t < nt:
         b = touched[t]
-        # The brick's new voxels: every local index its runs name, less those it holds.
+        u0 = tbeg[t]
+        u1 = tbeg[t + 1]
+        # The brick's new voxels: every local index its updates name, less those it holds.
         fm[:] = 0
-        r = head[b]
-        while r >= 0:
-            for u in range(run_start[r], run_start[r + 1]):
-                loc = loc_a[u]
-                fm[loc >> 6] |= 1 << (loc & 63)
-            r = run_next[r]
+        for u in range(u0, u1):
+            loc = sl[u]
+            fm[loc >> 6] |= 1 << (loc & 63)
         fresh = 0
         for w in range(8):
             fm[w] &= ~bm[b, w]
@@ -581,33 +612,27 @@ def batch_apply(st: StoreArrays, bt: BatchArrays, method: int, a: float, lo: flo
             state[S_VOXELS] += fresh
         # The updates, in batch order: a new voxel's first one starts from the prior.
         start = bstart[b]
-        updates = 0
-        r = head[b]
-        while r >= 0:
-            for u in range(run_start[r], run_start[r + 1]):
-                loc = loc_a[u]
-                w = loc >> 6
-                bit = loc & 63
-                pos = start + (loc if dense else bpre[b, w] + _popcount(bm[b, w] & ((1 << bit) - 1)))
-                if (fm[w] >> bit) & 1:
-                    vals[pos] = fuse(method, 0.0, False, p_a[u], a, lo, hi)
-                    fm[w] &= ~(1 << bit)
-                else:
-                    vals[pos] = fuse(method, vals[pos], True, p_a[u], a, lo, hi)
-            updates += run_start[r + 1] - run_start[r]
-            r = run_next[r]
-        bs[B_UPDATES] += updates
+        for u in range(u0, u1):
+            loc = sl[u]
+            w = loc >> 6
+            bit = loc & 63
+            pos = start + (loc if dense else bpre[b, w] + _popcount(bm[b, w] & ((1 << bit) - 1)))
+            if (fm[w] >> bit) & 1:
+                vals[pos] = fuse(method, 0.0, False, sp[u], a, lo, hi)
+                fm[w] &= ~(1 << bit)
+            else:
+                vals[pos] = fuse(method, vals[pos], True, sp[u], a, lo, hi)
+        bs[B_UPDATES] += u1 - u0
         bs[B_NEW] += fresh
-        head[b] = -1
         t += 1
     bs[B_FILL] = 0
     bs[B_RUNS] = 0
     bs[B_TOUCHED] = 0
     bs[B_DONE] = 0
+    bs[B_SORTED] = 0
     bs[B_LAST_BK] = -1
     bs[B_LAST_B] = -1
     return OK
-
 
 @kernel(inline="always")
 def brick_of(st: StoreArrays, bk: int) -> int:
@@ -1058,28 +1083,36 @@ class VoxelStore:
 
 
 class BrickBatch:
-    """The arrays of one batch of :func:`batch_add` / :func:`batch_apply`: room for ``updates`` updates (10 bytes
-    each, and 2 more for its share of runs) and a link per brick of a store of ``bricks``.
+    """The arrays of one batch of :func:`batch_add` / :func:`batch_apply`: room for ``updates`` updates (20 bytes
+    each: local index and P, as added and sorted, and 1 more for its share of runs) and a count per brick of a
+    store of ``bricks``.
 
     The update arrays are allocated, not written: only the pages a batch fills become resident.
     """
 
     def __init__(self, updates: int, bricks: int) -> None:
-        self.loc = np.empty(updates, np.int16)
-        self.p = np.empty(updates, np.float64)
-        runs = max(updates // 4, 1)
-        self.run_start = np.empty(runs + 1, np.int32)
-        self.run_next = np.empty(runs, np.int32)
-        self.touched = np.empty(runs, np.int32)
-        self.head = np.full(bricks, -1, np.int32)
-        self.tail = np.empty(bricks, np.int32)
-        self.state = np.zeros(9, np.int64)
+        self.cnt = np.zeros(bricks, np.int32)
+        self.state = np.zeros(10, np.int64)
+        self._room(updates, max(updates // 4, 1))
         self.state[B_LAST_BK] = -1
         self.state[B_LAST_B] = -1
 
+    def _room(self, updates: int, runs: int) -> None:
+        self.loc = np.empty(updates, np.int16)
+        self.p = np.empty(updates, np.float64)
+        self.sloc = np.empty(updates, np.int16)
+        self.sp = np.empty(updates, np.float64)
+        self.run_b = np.empty(runs, np.int32)
+        self.run_start = np.empty(runs + 1, np.int32)
+        self.touched = np.empty(runs, np.int32)
+        self.tbeg = np.empty(runs + 1, np.int32)
+
     def arrays(self) -> BatchArrays:
         """The arrays, for the batch kernels (:data:`BatchArrays`)."""
-        return (self.loc, self.p, self.run_start, self.run_next, self.head, self.tail, self.touched, self.state)
+        return (
+            self.loc, self.p, self.sloc, self.sp, self.run_b, self.run_start, self.touched, self.tbeg, self.cnt,
+            self.state,
+        )  # fmt: skip
 
     @property
     def empty(self) -> bool:
@@ -1090,28 +1123,17 @@ class BrickBatch:
         """Room for a beam of ``updates`` updates in an empty batch (every one of them might start a run)."""
         if not self.empty:  # pragma: no cover - the kernels ask only when empty
             raise AssertionError("a batch grows only when empty")
-        n = max(updates, self.loc.size)
-        runs = max(updates, self.run_next.size)
-        self.loc = np.empty(n, np.int16)
-        self.p = np.empty(n, np.float64)
-        self.run_start = np.empty(runs + 1, np.int32)
-        self.run_next = np.empty(runs, np.int32)
-        self.touched = np.empty(runs, np.int32)
+        self._room(max(updates, self.loc.size), max(updates, self.run_b.size))
 
     def link(self, bricks: int) -> None:
-        """Links for a store grown to room for ``bricks`` bricks, keeping those of the bricks in the batch."""
-        if bricks > self.head.size:
-            head = np.full(bricks, -1, np.int32)
-            head[: self.head.size] = self.head
-            tail = np.empty(bricks, np.int32)
-            tail[: self.tail.size] = self.tail
-            self.head, self.tail = head, tail
+        """Counts for a store grown to room for ``bricks`` bricks (all zero between batches)."""
+        if bricks > self.cnt.size:
+            self.cnt = np.zeros(bricks, np.int32)
 
     @property
     def counts(self) -> tuple[int, int]:
         """(updates, new voxels) applied so far."""
         return int(self.state[B_UPDATES]), int(self.state[B_NEW])
-
 
 @kernel
 def _merge_sorted(
