@@ -429,14 +429,14 @@ NEED_FLUSH = 5
 #: Returned by :func:`batch_add` when the batch's counts (one per brick of the store) must grow with the store.
 NEED_LINKS = 6
 
-#: (loc, p, sorted loc, sorted p, run_b, run_start, touched, touched's starts, count per brick, state), as the
-#: batch kernels take them.
+#: (loc, p, runs sorted by brick, run_b, run_start, touched, touched's first sorted run, count per brick, state),
+#: as the batch kernels take them.
 BatchArrays = tuple[
-    NDArray[np.int16], NDArray[np.float64], NDArray[np.int16], NDArray[np.float64], NDArray[np.int32],
-    NDArray[np.int32], NDArray[np.int32], NDArray[np.int32], NDArray[np.int32], NDArray[np.int64],
+    NDArray[np.int16], NDArray[np.float64], NDArray[np.int32], NDArray[np.int32], NDArray[np.int32],
+    NDArray[np.int32], NDArray[np.int32], NDArray[np.int32], NDArray[np.int64],
 ]  # fmt: skip
 #: The index of the state array in :data:`BatchArrays`.
-BATCH_STATE = 9
+BATCH_STATE = 8
 
 
 def _ctlz(typingctx: Any, x: Any) -> Any:
@@ -474,7 +474,7 @@ def batch_add(
     (updates before ``m`` added)."""
     hk, hv = st[0], st[1]
     shift = st[11][S_SHIFT]
-    loc_a, p_a, _sl, _sp, run_b, run_start, _touched, _tbeg, cnt, bs = bt
+    loc_a, p_a, _order, run_b, run_start, _touched, _tbeg, cnt, bs = bt
     fill = bs[B_FILL]
     runs = bs[B_RUNS]
     # Each update may start a run; run_start keeps one slot for the end of the last run.
@@ -522,8 +522,8 @@ def batch_add(
 
 @kernel(inline="always")
 def _batch_sort(bt: BatchArrays) -> None:
-    """Sort the batch's updates by brick, bricks in order of first appearance, each brick's in batch order."""
-    loc_a, p_a, sl, sp, run_b, run_start, touched, tbeg, cnt, bs = bt
+    """Sort the batch's runs by brick, bricks in order of first appearance, each brick's runs in batch order."""
+    _loc, _p, order, run_b, _run_start, touched, tbeg, cnt, bs = bt
     runs = bs[B_RUNS]
     nt = 0
     for r in range(runs):
@@ -531,8 +531,8 @@ def _batch_sort(bt: BatchArrays) -> None:
         if cnt[b] == 0:
             touched[nt] = b
             nt += 1
-        cnt[b] += run_start[r + 1] - run_start[r]
-    # cnt becomes each brick's next place in the sorted arrays.
+        cnt[b] += 1
+    # cnt becomes each brick's next place in the sorted runs.
     at = 0
     for t in range(nt):
         b = touched[t]
@@ -542,12 +542,8 @@ def _batch_sort(bt: BatchArrays) -> None:
     tbeg[nt] = at
     for r in range(runs):
         b = run_b[r]
-        d = cnt[b]
-        for u in range(run_start[r], run_start[r + 1]):
-            sl[d] = loc_a[u]
-            sp[d] = p_a[u]
-            d += 1
-        cnt[b] = d
+        order[cnt[b]] = r
+        cnt[b] += 1
     for t in range(nt):
         cnt[touched[t]] = 0
     bs[B_TOUCHED] = nt
@@ -559,7 +555,7 @@ def batch_apply(st: StoreArrays, bt: BatchArrays, method: int, a: float, lo: flo
     """Fuse the batch ``bt`` into the store, brick by brick, and empty it. Returns OK, or NEED_POOL when a
     brick's segment must grow first (the bricks before it are applied; call again after growing)."""
     _hk, _hv, _bkey, bm, bpre, bstart, bcount, bsize, vals, _links, _free, state = st
-    _loc, _p, sl, sp, _run_b, _run_start, touched, tbeg, _cnt, bs = bt
+    loc_a, p_a, order, _run_b, run_start, touched, tbeg, _cnt, bs = bt
     if not bs[B_SORTED]:
         _batch_sort(bt)
     fm = np.zeros(8, np.int64)
@@ -569,11 +565,43 @@ def batch_apply(st: StoreArrays, bt: BatchArrays, method: int, a: float, lo: flo
         b = touched[t]
         u0 = tbeg[t]
         u1 = tbeg[t + 1]
-        # The brick's new voxels: every local index its updates name, less those it holds.
+        if bsize[b] == MAX_SEGMENT:
+            # A dense brick's values sit at their local indices: a new voxel moves nothing, so its updates need
+            # no pass of their own to find the new voxels first.
+            start = bstart[b]
+            fresh = 0
+            updates = 0
+            for i in range(u0, u1):
+                r = order[i]
+                for u in range(run_start[r], run_start[r + 1]):
+                    loc = loc_a[u]
+                    w = loc >> 6
+                    bit = loc & 63
+                    word = bm[b, w]
+                    if (word >> bit) & 1:
+                        vals[start + loc] = fuse(method, vals[start + loc], True, p_a[u], a, lo, hi)
+                    else:
+                        vals[start + loc] = fuse(method, 0.0, False, p_a[u], a, lo, hi)
+                        bm[b, w] = word | (1 << bit)
+                        fresh += 1
+                updates += run_start[r + 1] - run_start[r]
+            if fresh:
+                total = 0
+                for w in range(8):
+                    bpre[b, w] = total
+                    total += _popcount(bm[b, w])
+                bcount[b] += fresh
+                state[S_VOXELS] += fresh
+            bs[B_UPDATES] += updates
+            bs[B_NEW] += fresh
+            t += 1
+            continue
         fm[:] = 0
-        for u in range(u0, u1):
-            loc = sl[u]
-            fm[loc >> 6] |= 1 << (loc & 63)
+        for i in range(u0, u1):
+            r = order[i]
+            for u in range(run_start[r], run_start[r + 1]):
+                loc = loc_a[u]
+                fm[loc >> 6] |= 1 << (loc & 63)
         fresh = 0
         for w in range(8):
             fm[w] &= ~bm[b, w]
@@ -612,17 +640,21 @@ def batch_apply(st: StoreArrays, bt: BatchArrays, method: int, a: float, lo: flo
             state[S_VOXELS] += fresh
         # The updates, in batch order: a new voxel's first one starts from the prior.
         start = bstart[b]
-        for u in range(u0, u1):
-            loc = sl[u]
-            w = loc >> 6
-            bit = loc & 63
-            pos = start + (loc if dense else bpre[b, w] + _popcount(bm[b, w] & ((1 << bit) - 1)))
-            if (fm[w] >> bit) & 1:
-                vals[pos] = fuse(method, 0.0, False, sp[u], a, lo, hi)
-                fm[w] &= ~(1 << bit)
-            else:
-                vals[pos] = fuse(method, vals[pos], True, sp[u], a, lo, hi)
-        bs[B_UPDATES] += u1 - u0
+        updates = 0
+        for i in range(u0, u1):
+            r = order[i]
+            for u in range(run_start[r], run_start[r + 1]):
+                loc = loc_a[u]
+                w = loc >> 6
+                bit = loc & 63
+                pos = start + (loc if dense else bpre[b, w] + _popcount(bm[b, w] & ((1 << bit) - 1)))
+                if (fm[w] >> bit) & 1:
+                    vals[pos] = fuse(method, 0.0, False, p_a[u], a, lo, hi)
+                    fm[w] &= ~(1 << bit)
+                else:
+                    vals[pos] = fuse(method, vals[pos], True, p_a[u], a, lo, hi)
+            updates += run_start[r + 1] - run_start[r]
+        bs[B_UPDATES] += updates
         bs[B_NEW] += fresh
         t += 1
     bs[B_FILL] = 0
@@ -1083,9 +1115,8 @@ class VoxelStore:
 
 
 class BrickBatch:
-    """The arrays of one batch of :func:`batch_add` / :func:`batch_apply`: room for ``updates`` updates (20 bytes
-    each: local index and P, as added and sorted, and 1 more for its share of runs) and a count per brick of a
-    store of ``bricks``.
+    """The arrays of one batch of :func:`batch_add` / :func:`batch_apply`: room for ``updates`` updates (10 bytes
+    each, local index and P, and 4 more for its share of runs) and a count per brick of a store of ``bricks``.
 
     The update arrays are allocated, not written: only the pages a batch fills become resident.
     """
@@ -1100,8 +1131,7 @@ class BrickBatch:
     def _room(self, updates: int, runs: int) -> None:
         self.loc = np.empty(updates, np.int16)
         self.p = np.empty(updates, np.float64)
-        self.sloc = np.empty(updates, np.int16)
-        self.sp = np.empty(updates, np.float64)
+        self.order = np.empty(runs, np.int32)
         self.run_b = np.empty(runs, np.int32)
         self.run_start = np.empty(runs + 1, np.int32)
         self.touched = np.empty(runs, np.int32)
@@ -1110,8 +1140,7 @@ class BrickBatch:
     def arrays(self) -> BatchArrays:
         """The arrays, for the batch kernels (:data:`BatchArrays`)."""
         return (
-            self.loc, self.p, self.sloc, self.sp, self.run_b, self.run_start, self.touched, self.tbeg, self.cnt,
-            self.state,
+            self.loc, self.p, self.order, self.run_b, self.run_start, self.touched, self.tbeg, self.cnt, self.state,
         )  # fmt: skip
 
     @property
