@@ -59,6 +59,8 @@ PARALLEL_FROM = 64
 GROUPED_FROM = 64
 #: Updates a grouped batch holds at most (12 bytes each): a larger call is grouped in batches of this many.
 BATCH_UPDATES = 1 << 20
+#: Updates a thread's batch may have held for it to be kept for the next call (about 20 bytes each resident).
+BATCH_KEEP = 1 << 18
 
 
 def default_threads() -> int:
@@ -163,7 +165,7 @@ def _insert_grouped(
             if n < 0:
                 return r, 0, -n, NEED_SCRATCH
             m = 0
-        m, code = batch_add(store, batch, keys, p, m, n, use_bounds, ib, shard, shards)
+        m, code = batch_add(store, batch, keys, p, m, n, use_bounds, ib, shard, shards, method, a, lo, hi)
         if code == NEED_FLUSH:
             if bs[B_FILL] == 0 and bs[B_RUNS] == 0:
                 return r, m, n, NEED_FLUSH
@@ -256,7 +258,10 @@ def _insert_shard(
     ib: NDArray[np.int64] | None,
 ) -> NDArray[np.int64]:
     """Every beam into one shard, growing its store and this thread's buffers as the kernel asks; returns the
-    counts (updates, new voxels)."""
+    counts (updates, new voxels). From :data:`GROUPED_FROM` beams on, their updates are grouped by brick
+    (:func:`_insert_shard_grouped`)."""
+    if beams.reading.size >= GROUPED_FROM:
+        return _insert_shard_grouped(store, shard, shards, model, beams, fusion, ib)
     method, a, lo, hi = fusion
     use_bounds = ib is not None
     box = ib if ib is not None else np.zeros(6, np.int64)
@@ -290,7 +295,8 @@ def _insert_shard_grouped(
     method, a, lo, hi = fusion
     use_bounds = ib is not None
     box = ib if ib is not None else np.zeros(6, np.int64)
-    batch = BrickBatch(BATCH_UPDATES, store.bkey.size)
+    batch = _batch(store.bkey.size)
+    u0, n0 = batch.counts
     r, m, n = 0, 0, -1
     while True:
         keys, p, region = scratch_buffers()
@@ -299,7 +305,11 @@ def _insert_shard_grouped(
             shards, keys, p, region,
         )  # fmt: skip
         if code == OK:
-            return np.array(batch.counts, np.int64)
+            u1, n1 = batch.counts
+            if batch.peak > BATCH_KEEP:
+                # A batch this call filled past BATCH_KEEP updates is resident memory the map would carry.
+                _BATCH.batch = None
+            return np.array([u1 - u0, n1 - n0], np.int64)
         if code == NEED_SCRATCH:
             scratch_buffers(n)
             m, n = 0, -1
@@ -308,6 +318,19 @@ def _insert_shard_grouped(
         elif code != NEED_LINKS:
             store.grow(code)
         batch.link(store.bkey.size)
+
+
+_BATCH = threading.local()
+
+
+def _batch(bricks: int) -> BrickBatch:
+    """This thread's batch, with counts for a store of ``bricks`` bricks: kept between calls (a small cloud's
+    call then page-faults nothing), unless a call filled more of it than :data:`BATCH_KEEP`."""
+    batch: BrickBatch | None = getattr(_BATCH, "batch", None)
+    if batch is None or batch.loc.size != BATCH_UPDATES:
+        batch = _BATCH.batch = BrickBatch(BATCH_UPDATES, bricks)
+    batch.link(bricks)
+    return batch
 
 
 _POOLS: dict[tuple[int, int], ThreadPoolExecutor] = {}
@@ -342,13 +365,14 @@ def insert_beams(
     """
     stores.arrays()  # the listing of the map is stale from here on
     n = stores.shards
-    one = _insert_shard_grouped if beams.reading.size >= GROUPED_FROM else _insert_shard
-    if n == 1 and one is _insert_shard_grouped:
-        done = [one(stores.parts[0], 0, 1, model, beams, fusion, ib)]
+    if n == 1 and beams.reading.size >= GROUPED_FROM:
+        done = [_insert_shard(stores.parts[0], 0, 1, model, beams, fusion, ib)]
     elif n == 1 or beams.reading.size < PARALLEL_FROM:
         done = [_insert_serial(stores, model, beams, fusion, ib)]
     else:
         pool = _pool(n)
-        futures = [pool.submit(one, s, i, n, model, beams, fusion, ib) for i, s in enumerate(stores.parts) if i]
-        done = [one(stores.parts[0], 0, n, model, beams, fusion, ib), *[f.result() for f in futures]]
+        futures = [
+            pool.submit(_insert_shard, s, i, n, model, beams, fusion, ib) for i, s in enumerate(stores.parts) if i
+        ]
+        done = [_insert_shard(stores.parts[0], 0, n, model, beams, fusion, ib), *[f.result() for f in futures]]
     return sum(int(c[0]) for c in done), sum(int(c[1]) for c in done)

@@ -424,19 +424,20 @@ B_UPDATES = 6  # updates applied so far (accumulates over batches)
 B_NEW = 7  # new voxels so far
 B_FLUSHING = 8  # 1 while batch_apply has bricks left to apply
 B_SORTED = 9  # 1 once the batch is sorted by brick
+B_PEAK = 10  # the most updates it has held
 #: Returned by :func:`batch_add` when the batch has no room for a beam's updates: apply it, then add again.
 NEED_FLUSH = 5
 #: Returned by :func:`batch_add` when the batch's counts (one per brick of the store) must grow with the store.
 NEED_LINKS = 6
 
-#: (loc, p, runs sorted by brick, run_b, run_start, touched, touched's first sorted run, count per brick, state),
-#: as the batch kernels take them.
+#: (loc, p, the same two in brick order, run_b, run_start, touched, touched's first sorted update, count per
+#: brick, state), as the batch kernels take them.
 BatchArrays = tuple[
-    NDArray[np.int16], NDArray[np.float64], NDArray[np.int32], NDArray[np.int32], NDArray[np.int32],
-    NDArray[np.int32], NDArray[np.int32], NDArray[np.int32], NDArray[np.int64],
+    NDArray[np.int16], NDArray[np.float64], NDArray[np.int16], NDArray[np.float64], NDArray[np.int32],
+    NDArray[np.int32], NDArray[np.int32], NDArray[np.int32], NDArray[np.int32], NDArray[np.int64],
 ]  # fmt: skip
 #: The index of the state array in :data:`BatchArrays`.
-BATCH_STATE = 8
+BATCH_STATE = 9
 
 
 def _ctlz(typingctx: Any, x: Any) -> Any:
@@ -467,14 +468,23 @@ def batch_add(
     ib: NDArray[np.int64],
     shard: int,
     shards: int,
+    method: int,
+    a: float,
+    lo: float,
+    hi: float,
 ) -> tuple[int, int]:
     """Add updates ``q_keys[m0:n]``/``q_p[m0:n]`` to the batch ``bt`` (those of this shard's bricks, inside
     ``ib`` when ``use_bounds``), making their bricks. Returns ``(n, OK)``; ``(m0, NEED_FLUSH)`` when the batch
     might not hold them (nothing added); ``(m, NEED_*)`` when voxel ``m``'s brick needs room in the store
-    (updates before ``m`` added)."""
-    hk, hv = st[0], st[1]
-    shift = st[11][S_SHIFT]
-    loc_a, p_a, _order, run_b, run_start, _touched, _tbeg, cnt, bs = bt
+    (updates before ``m`` added).
+
+    The updates of a brick that is dense are fused at once (``method``, ``a``, ``lo``, ``hi`` as for
+    :func:`~rescuemap.mapping.fusion.fuse`): only :func:`batch_apply` turns a brick dense, so such a brick was
+    dense when the batch began and none of its updates wait in it; in order for each of its voxels all the same.
+    """
+    hk, hv, _bkey, bm, bpre, bstart, bcount, bsize, vals, _links, _free, state = st
+    shift = state[S_SHIFT]
+    loc_a, p_a, _sl, _sp, run_b, run_start, _touched, _tbeg, cnt, bs = bt
     fill = bs[B_FILL]
     runs = bs[B_RUNS]
     # Each update may start a run; run_start keeps one slot for the end of the last run.
@@ -501,19 +511,38 @@ def batch_add(
                     code = NEED_LINKS
                     break
                 b = nb_
-                run_b[runs] = b
-                run_start[runs] = fill
-                runs += 1
+                if bsize[b] != MAX_SEGMENT:
+                    run_b[runs] = b
+                    run_start[runs] = fill
+                    runs += 1
             else:
                 b = -1
             last_bk = bk
         if b >= 0:
-            loc_a[fill] = _local(q)
-            p_a[fill] = q_p[m]
-            fill += 1
+            loc = _local(q)
+            if bsize[b] == MAX_SEGMENT:
+                pos = bstart[b] + loc
+                w = loc >> 6
+                word = bm[b, w]
+                if (word >> (loc & 63)) & 1:
+                    vals[pos] = fuse(method, vals[pos], True, q_p[m], a, lo, hi)
+                else:
+                    vals[pos] = fuse(method, 0.0, False, q_p[m], a, lo, hi)
+                    bm[b, w] = word | (1 << (loc & 63))
+                    for w2 in range(w + 1, 8):
+                        bpre[b, w2] += 1
+                    bcount[b] += 1
+                    state[S_VOXELS] += 1
+                    bs[B_NEW] += 1
+                bs[B_UPDATES] += 1
+            else:
+                loc_a[fill] = loc
+                p_a[fill] = q_p[m]
+                fill += 1
         m += 1
     run_start[runs] = fill
     bs[B_FILL] = fill
+    bs[B_PEAK] = max(bs[B_PEAK], fill)
     bs[B_RUNS] = runs
     bs[B_LAST_BK] = last_bk
     bs[B_LAST_B] = b
@@ -522,8 +551,9 @@ def batch_add(
 
 @kernel(inline="always")
 def _batch_sort(bt: BatchArrays) -> None:
-    """Sort the batch's runs by brick, bricks in order of first appearance, each brick's runs in batch order."""
-    _loc, _p, order, run_b, _run_start, touched, tbeg, cnt, bs = bt
+    """Copy the batch's updates into brick order (a counting sort over its runs: bricks in order of first
+    appearance, each brick's updates in batch order), so that a brick's updates are read in one stream."""
+    loc_a, p_a, sl, sp, run_b, run_start, touched, tbeg, cnt, bs = bt
     runs = bs[B_RUNS]
     nt = 0
     for r in range(runs):
@@ -531,8 +561,8 @@ def _batch_sort(bt: BatchArrays) -> None:
         if cnt[b] == 0:
             touched[nt] = b
             nt += 1
-        cnt[b] += 1
-    # cnt becomes each brick's next place in the sorted runs.
+        cnt[b] += run_start[r + 1] - run_start[r]
+    # cnt becomes each brick's next place in the sorted arrays.
     at = 0
     for t in range(nt):
         b = touched[t]
@@ -542,8 +572,12 @@ def _batch_sort(bt: BatchArrays) -> None:
     tbeg[nt] = at
     for r in range(runs):
         b = run_b[r]
-        order[cnt[b]] = r
-        cnt[b] += 1
+        d = cnt[b]
+        for u in range(run_start[r], run_start[r + 1]):
+            sl[d] = loc_a[u]
+            sp[d] = p_a[u]
+            d += 1
+        cnt[b] = d
     for t in range(nt):
         cnt[touched[t]] = 0
     bs[B_TOUCHED] = nt
@@ -555,7 +589,7 @@ def batch_apply(st: StoreArrays, bt: BatchArrays, method: int, a: float, lo: flo
     """Fuse the batch ``bt`` into the store, brick by brick, and empty it. Returns OK, or NEED_POOL when a
     brick's segment must grow first (the bricks before it are applied; call again after growing)."""
     _hk, _hv, _bkey, bm, bpre, bstart, bcount, bsize, vals, _links, _free, state = st
-    loc_a, p_a, order, _run_b, run_start, touched, tbeg, _cnt, bs = bt
+    _loc, _p, sl, sp, _run_b, _run_start, touched, tbeg, _cnt, bs = bt
     if not bs[B_SORTED]:
         _batch_sort(bt)
     fm = np.zeros(8, np.int64)
@@ -570,21 +604,17 @@ def batch_apply(st: StoreArrays, bt: BatchArrays, method: int, a: float, lo: flo
             # no pass of their own to find the new voxels first.
             start = bstart[b]
             fresh = 0
-            updates = 0
-            for i in range(u0, u1):
-                r = order[i]
-                for u in range(run_start[r], run_start[r + 1]):
-                    loc = loc_a[u]
-                    w = loc >> 6
-                    bit = loc & 63
-                    word = bm[b, w]
-                    if (word >> bit) & 1:
-                        vals[start + loc] = fuse(method, vals[start + loc], True, p_a[u], a, lo, hi)
-                    else:
-                        vals[start + loc] = fuse(method, 0.0, False, p_a[u], a, lo, hi)
-                        bm[b, w] = word | (1 << bit)
-                        fresh += 1
-                updates += run_start[r + 1] - run_start[r]
+            for u in range(u0, u1):
+                loc = sl[u]
+                w = loc >> 6
+                bit = loc & 63
+                word = bm[b, w]
+                if (word >> bit) & 1:
+                    vals[start + loc] = fuse(method, vals[start + loc], True, sp[u], a, lo, hi)
+                else:
+                    vals[start + loc] = fuse(method, 0.0, False, sp[u], a, lo, hi)
+                    bm[b, w] = word | (1 << bit)
+                    fresh += 1
             if fresh:
                 total = 0
                 for w in range(8):
@@ -592,24 +622,22 @@ def batch_apply(st: StoreArrays, bt: BatchArrays, method: int, a: float, lo: flo
                     total += _popcount(bm[b, w])
                 bcount[b] += fresh
                 state[S_VOXELS] += fresh
-            bs[B_UPDATES] += updates
+            bs[B_UPDATES] += u1 - u0
             bs[B_NEW] += fresh
             t += 1
             continue
         fm[:] = 0
-        for i in range(u0, u1):
-            r = order[i]
-            for u in range(run_start[r], run_start[r + 1]):
-                loc = loc_a[u]
-                fm[loc >> 6] |= 1 << (loc & 63)
+        for u in range(u0, u1):
+            loc = sl[u]
+            fm[loc >> 6] |= 1 << (loc & 63)
         fresh = 0
         for w in range(8):
             fm[w] &= ~bm[b, w]
             fresh += _popcount(fm[w])
-        dense = bsize[b] == MAX_SEGMENT
+        dense = False
         c = bcount[b]
         if fresh:
-            if not dense and c + fresh > bsize[b]:
+            if c + fresh > bsize[b]:
                 size = _size_for(c + fresh)
                 if _resize(st, b, size) != OK:
                     bs[B_DONE] = t
@@ -640,21 +668,17 @@ def batch_apply(st: StoreArrays, bt: BatchArrays, method: int, a: float, lo: flo
             state[S_VOXELS] += fresh
         # The updates, in batch order: a new voxel's first one starts from the prior.
         start = bstart[b]
-        updates = 0
-        for i in range(u0, u1):
-            r = order[i]
-            for u in range(run_start[r], run_start[r + 1]):
-                loc = loc_a[u]
-                w = loc >> 6
-                bit = loc & 63
-                pos = start + (loc if dense else bpre[b, w] + _popcount(bm[b, w] & ((1 << bit) - 1)))
-                if (fm[w] >> bit) & 1:
-                    vals[pos] = fuse(method, 0.0, False, p_a[u], a, lo, hi)
-                    fm[w] &= ~(1 << bit)
-                else:
-                    vals[pos] = fuse(method, vals[pos], True, p_a[u], a, lo, hi)
-            updates += run_start[r + 1] - run_start[r]
-        bs[B_UPDATES] += updates
+        for u in range(u0, u1):
+            loc = sl[u]
+            w = loc >> 6
+            bit = loc & 63
+            pos = start + (loc if dense else bpre[b, w] + _popcount(bm[b, w] & ((1 << bit) - 1)))
+            if (fm[w] >> bit) & 1:
+                vals[pos] = fuse(method, 0.0, False, sp[u], a, lo, hi)
+                fm[w] &= ~(1 << bit)
+            else:
+                vals[pos] = fuse(method, vals[pos], True, sp[u], a, lo, hi)
+        bs[B_UPDATES] += u1 - u0
         bs[B_NEW] += fresh
         t += 1
     bs[B_FILL] = 0
@@ -665,6 +689,7 @@ def batch_apply(st: StoreArrays, bt: BatchArrays, method: int, a: float, lo: flo
     bs[B_LAST_BK] = -1
     bs[B_LAST_B] = -1
     return OK
+
 
 @kernel(inline="always")
 def brick_of(st: StoreArrays, bk: int) -> int:
@@ -1123,7 +1148,7 @@ class BrickBatch:
 
     def __init__(self, updates: int, bricks: int) -> None:
         self.cnt = np.zeros(bricks, np.int32)
-        self.state = np.zeros(10, np.int64)
+        self.state = np.zeros(11, np.int64)
         self._room(updates, max(updates // 4, 1))
         self.state[B_LAST_BK] = -1
         self.state[B_LAST_B] = -1
@@ -1131,7 +1156,8 @@ class BrickBatch:
     def _room(self, updates: int, runs: int) -> None:
         self.loc = np.empty(updates, np.int16)
         self.p = np.empty(updates, np.float64)
-        self.order = np.empty(runs, np.int32)
+        self.sorted_loc = np.empty(updates, np.int16)
+        self.sorted_p = np.empty(updates, np.float64)
         self.run_b = np.empty(runs, np.int32)
         self.run_start = np.empty(runs + 1, np.int32)
         self.touched = np.empty(runs, np.int32)
@@ -1140,7 +1166,7 @@ class BrickBatch:
     def arrays(self) -> BatchArrays:
         """The arrays, for the batch kernels (:data:`BatchArrays`)."""
         return (
-            self.loc, self.p, self.order, self.run_b, self.run_start, self.touched, self.tbeg, self.cnt, self.state,
+            self.loc, self.p, self.sorted_loc, self.sorted_p, self.run_b, self.run_start, self.touched, self.tbeg, self.cnt, self.state,
         )  # fmt: skip
 
     @property
@@ -1158,6 +1184,11 @@ class BrickBatch:
         """Counts for a store grown to room for ``bricks`` bricks (all zero between batches)."""
         if bricks > self.cnt.size:
             self.cnt = np.zeros(bricks, np.int32)
+
+    @property
+    def peak(self) -> int:
+        """The most updates the batch has held (its pages written so far are about 20 bytes each)."""
+        return int(self.state[B_PEAK])
 
     @property
     def counts(self) -> tuple[int, int]:
