@@ -57,6 +57,15 @@ NEED_SCRATCH = 4
 PARALLEL_FROM = 64
 #: Beams of a batch from which their updates are grouped by brick (:func:`_insert_grouped`; fewer: beam by beam).
 GROUPED_FROM = 64
+
+
+def _grouped(model: BeamModel, beams: Beams) -> bool:
+    """Whether a batch's updates go through the grouped path: it has :data:`GROUPED_FROM` line beams or more.
+
+    A cone already lists its voxels brick by brick, each brick's new ones merged in one pass, so a scan of cones
+    gains nothing from grouping and pays its passes (the README's measurements).
+    """
+    return int(np.count_nonzero(~model.cone[beams.sensor])) >= GROUPED_FROM
 #: Updates a grouped batch holds at most (12 bytes each): a larger call is grouped in batches of this many.
 BATCH_UPDATES = 1 << 20
 #: Updates a thread's batch may have held for it to be kept for the next call (about 20 bytes each resident).
@@ -258,9 +267,9 @@ def _insert_shard(
     ib: NDArray[np.int64] | None,
 ) -> NDArray[np.int64]:
     """Every beam into one shard, growing its store and this thread's buffers as the kernel asks; returns the
-    counts (updates, new voxels). From :data:`GROUPED_FROM` beams on, their updates are grouped by brick
+    counts (updates, new voxels). A batch of many line beams has its updates grouped by brick
     (:func:`_insert_shard_grouped`)."""
-    if beams.reading.size >= GROUPED_FROM:
+    if _grouped(model, beams):
         return _insert_shard_grouped(store, shard, shards, model, beams, fusion, ib)
     method, a, lo, hi = fusion
     use_bounds = ib is not None
@@ -365,7 +374,7 @@ def insert_beams(
     """
     stores.arrays()  # the listing of the map is stale from here on
     n = stores.shards
-    if n == 1 and beams.reading.size >= GROUPED_FROM:
+    if n == 1 and _grouped(model, beams):
         done = [_insert_shard(stores.parts[0], 0, 1, model, beams, fusion, ib)]
     elif n == 1 or beams.reading.size < PARALLEL_FROM:
         done = [_insert_serial(stores, model, beams, fusion, ib)]
