@@ -97,8 +97,9 @@ proc = psutil.Process()
 if {which!r} == "ours":
     from rescuemap.mapping.sensors import IR
     from rescuemap.mapping.voxelmap import VoxelMap
+    # 100 rays: past insert.GROUPED_FROM, so that the grouped path's kernel is loaded before rss0 too.
     warm = VoxelMap({res}, "logodds", threads=1)
-    warm.insert_readings(IR, poses_along(origin, dirs[:20]), dist[:20]); del warm
+    warm.insert_readings(IR, poses_along(origin, dirs[:100]), dist[:100]); del warm
     poses = poses_along(origin, dirs)
     rss0 = proc.memory_info().rss
     m = VoxelMap({res}, "logodds", threads=1); m.insert_readings(IR, poses, dist)

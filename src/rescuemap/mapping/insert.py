@@ -33,9 +33,9 @@ from rescuemap.mapping.beams import BeamModel, Beams
 from rescuemap.mapping.sensor_model import beam_voxels, scratch_buffers
 from rescuemap.mapping.store import (
     B_FILL,
-    BATCH_STATE,
     B_FLUSHING,
     B_RUNS,
+    BATCH_STATE,
     NEED_FLUSH,
     NEED_LINKS,
     OK,
@@ -66,7 +66,9 @@ def _grouped(model: BeamModel, beams: Beams) -> bool:
     gains nothing from grouping and pays its passes (the README's measurements).
     """
     return int(np.count_nonzero(~model.cone[beams.sensor])) >= GROUPED_FROM
-#: Updates a grouped batch holds at most (12 bytes each): a larger call is grouped in batches of this many.
+
+
+#: Updates a grouped batch holds at most (about 24 bytes each): a larger call is grouped in batches of this many.
 BATCH_UPDATES = 1 << 20
 #: Updates a thread's batch may have held for it to be kept for the next call (about 20 bytes each resident).
 BATCH_KEEP = 1 << 18

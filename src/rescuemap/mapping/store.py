@@ -446,9 +446,7 @@ def _ctlz(typingctx: Any, x: Any) -> Any:
         return None
 
     def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
-        from llvmlite import ir
-
-        return builder.ctlz(args[0], ir.Constant(ir.IntType(1), 1))
+        return builder.ctlz(args[0], context.get_constant(types.boolean, True))
 
     return x(x), codegen
 
@@ -1140,8 +1138,9 @@ class VoxelStore:
 
 
 class BrickBatch:
-    """The arrays of one batch of :func:`batch_add` / :func:`batch_apply`: room for ``updates`` updates (10 bytes
-    each, local index and P, and 4 more for its share of runs) and a count per brick of a store of ``bricks``.
+    """The arrays of one batch of :func:`batch_add` / :func:`batch_apply`: room for ``updates`` updates (20 bytes
+    each: local index and P, as added and in brick order; 4 more for its share of runs) and a count per brick of
+    a store of ``bricks``.
 
     The update arrays are allocated, not written: only the pages a batch fills become resident.
     """
@@ -1166,7 +1165,8 @@ class BrickBatch:
     def arrays(self) -> BatchArrays:
         """The arrays, for the batch kernels (:data:`BatchArrays`)."""
         return (
-            self.loc, self.p, self.sorted_loc, self.sorted_p, self.run_b, self.run_start, self.touched, self.tbeg, self.cnt, self.state,
+            self.loc, self.p, self.sorted_loc, self.sorted_p, self.run_b, self.run_start, self.touched, self.tbeg,
+            self.cnt, self.state,
         )  # fmt: skip
 
     @property
@@ -1194,6 +1194,7 @@ class BrickBatch:
     def counts(self) -> tuple[int, int]:
         """(updates, new voxels) applied so far."""
         return int(self.state[B_UPDATES]), int(self.state[B_NEW])
+
 
 @kernel
 def _merge_sorted(
