@@ -13,6 +13,14 @@ on one thread (no ``fastmath``, nothing reassociated), so the map is the same bi
 is that every thread computes every beam's voxels (the cheaper part of an insertion: the store's is the larger),
 so N threads run about ``1 / (c + (1 - c) / N)`` times faster for a share ``c`` of that work.
 
+**Grouped by brick.** A batch of :data:`GROUPED_FROM` line beams or more goes through
+:func:`_insert_grouped` instead: the beams' updates are collected in a bounded batch
+(:class:`~rescuemap.mapping.store.BrickBatch`, :data:`BATCH_UPDATES`), copied into brick order by a stable sort,
+and fused brick by brick (:func:`~rescuemap.mapping.store.batch_apply`), so that a brick's new voxels of the
+whole batch are laid out in one pass instead of one merge per stretch of a ray. Voxels are independent and the
+sort keeps each one's updates in reading order, so the map is the same bit for bit; on the single-origin cloud
+a build takes about a fifth less CPU time (the README's numbers).
+
 The kernels release the GIL; the helper threads are a pool made at first use (:func:`_pool`), one per process
 and size, so importing this module starts nothing. A batch of few beams is inserted on the caller's thread,
 each beam's voxels computed once and fused into shard after shard: handing it to threads would cost more than it
@@ -55,7 +63,7 @@ __all__ = ["PARALLEL_FROM", "default_threads", "insert_beams"]
 NEED_SCRATCH = 4
 #: Beams of a batch from which its shards are inserted by threads of their own (fewer: one after the other).
 PARALLEL_FROM = 64
-#: Beams of a batch from which their updates are grouped by brick (:func:`_insert_grouped`; fewer: beam by beam).
+#: Line beams of a batch from which its updates are grouped by brick (:func:`_insert_grouped`; fewer: beam by beam).
 GROUPED_FROM = 64
 
 
