@@ -13,6 +13,14 @@ on one thread (no ``fastmath``, nothing reassociated), so the map is the same bi
 is that every thread computes every beam's voxels (the cheaper part of an insertion: the store's is the larger),
 so N threads run about ``1 / (c + (1 - c) / N)`` times faster for a share ``c`` of that work.
 
+**Grouped by brick.** A batch of :data:`GROUPED_FROM` line beams or more goes through
+:func:`_insert_grouped` instead: the beams' updates are collected in a bounded batch
+(:class:`~rescuemap.mapping.store.BrickBatch`, :data:`BATCH_UPDATES`), copied into brick order by a stable sort,
+and fused brick by brick (:func:`~rescuemap.mapping.store.batch_apply`), so that a brick's new voxels of the
+whole batch are laid out in one pass instead of one merge per stretch of a ray. Voxels are independent and the
+sort keeps each one's updates in reading order, so the map is the same bit for bit; on the single-origin cloud
+a build takes about a fifth less CPU time (the README's numbers).
+
 The kernels release the GIL; the helper threads are a pool made at first use (:func:`_pool`), one per process
 and size, so importing this module starts nothing. A batch of few beams is inserted on the caller's thread,
 each beam's voxels computed once and fused into shard after shard: handing it to threads would cost more than it
@@ -31,7 +39,23 @@ from numpy.typing import NDArray
 from rescuemap._jitcache import kernel
 from rescuemap.mapping.beams import BeamModel, Beams
 from rescuemap.mapping.sensor_model import beam_voxels, scratch_buffers
-from rescuemap.mapping.store import OK, ShardedStore, StoreArrays, VoxelStore, apply_updates
+from rescuemap.mapping.store import (
+    B_FILL,
+    B_FLUSHING,
+    B_RUNS,
+    BATCH_STATE,
+    NEED_FLUSH,
+    NEED_LINKS,
+    OK,
+    BatchArrays,
+    BrickBatch,
+    ShardedStore,
+    StoreArrays,
+    VoxelStore,
+    apply_updates,
+    batch_add,
+    batch_apply,
+)
 
 __all__ = ["PARALLEL_FROM", "default_threads", "insert_beams"]
 
@@ -39,6 +63,23 @@ __all__ = ["PARALLEL_FROM", "default_threads", "insert_beams"]
 NEED_SCRATCH = 4
 #: Beams of a batch from which its shards are inserted by threads of their own (fewer: one after the other).
 PARALLEL_FROM = 64
+#: Line beams of a batch from which its updates are grouped by brick (:func:`_insert_grouped`; fewer: beam by beam).
+GROUPED_FROM = 64
+
+
+def _grouped(model: BeamModel, beams: Beams) -> bool:
+    """Whether a batch's updates go through the grouped path: it has :data:`GROUPED_FROM` line beams or more.
+
+    A cone already lists its voxels brick by brick, each brick's new ones merged in one pass, so a scan of cones
+    gains nothing from grouping and pays its passes (the README's measurements).
+    """
+    return int(np.count_nonzero(~model.cone[beams.sensor])) >= GROUPED_FROM
+
+
+#: Updates a grouped batch holds at most (about 24 bytes each): a larger call is grouped in batches of this many.
+BATCH_UPDATES = 1 << 20
+#: Updates a thread's batch may have held for it to be kept for the next call (about 20 bytes each resident).
+BATCH_KEEP = 1 << 18
 
 
 def default_threads() -> int:
@@ -95,6 +136,64 @@ def _insert_batch(
         r += 1
         n = -1
     return r, 0, -1, OK
+
+
+@kernel
+def _insert_grouped(
+    model: BeamModel,
+    beams: Beams,
+    r0: int,
+    m0: int,
+    n0: int,
+    store: StoreArrays,
+    batch: BatchArrays,
+    method: int,
+    a: float,
+    lo: float,
+    hi: float,
+    use_bounds: bool,
+    ib: NDArray[np.int64],
+    shard: int,
+    shards: int,
+    keys: NDArray[np.int64],
+    p: NDArray[np.float64],
+    region: NDArray[np.int8],
+) -> tuple[int, int, int, int]:
+    """:func:`_insert_batch` with the updates grouped by brick: the beams' updates go into ``batch``
+    (:func:`~rescuemap.mapping.store.batch_add`) and, whenever it is full and after the last beam, are fused
+    brick by brick (:func:`~rescuemap.mapping.store.batch_apply`). Returns and resumes as :func:`_insert_batch`,
+    and with ``NEED_FLUSH`` when the empty batch must hold ``count`` updates, ``NEED_LINKS`` when its links must
+    grow with the store's bricks; the counts accumulate in the batch."""
+    bs = batch[BATCH_STATE]
+    r = r0
+    m = m0
+    n = n0
+    while True:
+        if bs[B_FLUSHING]:
+            code = batch_apply(store, batch, method, a, lo, hi)
+            if code != OK:
+                return r, m, n, code
+            bs[B_FLUSHING] = 0
+        if r >= beams.reading.size:
+            if bs[B_FILL] == 0 and bs[B_RUNS] == 0:
+                return r, 0, -1, OK
+            bs[B_FLUSHING] = 1
+            continue
+        if n < 0:
+            n = beam_voxels(model, beams, r, keys, p, region)
+            if n < 0:
+                return r, 0, -n, NEED_SCRATCH
+            m = 0
+        m, code = batch_add(store, batch, keys, p, m, n, use_bounds, ib, shard, shards, method, a, lo, hi)
+        if code == NEED_FLUSH:
+            if bs[B_FILL] == 0 and bs[B_RUNS] == 0:
+                return r, m, n, NEED_FLUSH
+            bs[B_FLUSHING] = 1
+            continue
+        if code != OK:
+            return r, m, n, code
+        r += 1
+        n = -1
 
 
 @kernel
@@ -178,7 +277,10 @@ def _insert_shard(
     ib: NDArray[np.int64] | None,
 ) -> NDArray[np.int64]:
     """Every beam into one shard, growing its store and this thread's buffers as the kernel asks; returns the
-    counts (updates, new voxels)."""
+    counts (updates, new voxels). A batch of many line beams has its updates grouped by brick
+    (:func:`_insert_shard_grouped`)."""
+    if _grouped(model, beams):
+        return _insert_shard_grouped(store, shard, shards, model, beams, fusion, ib)
     method, a, lo, hi = fusion
     use_bounds = ib is not None
     box = ib if ib is not None else np.zeros(6, np.int64)
@@ -196,6 +298,58 @@ def _insert_shard(
         elif code != OK:
             store.grow(code)
     return counts
+
+
+def _insert_shard_grouped(
+    store: VoxelStore,
+    shard: int,
+    shards: int,
+    model: BeamModel,
+    beams: Beams,
+    fusion: tuple[int, float, float, float],
+    ib: NDArray[np.int64] | None,
+) -> NDArray[np.int64]:
+    """:func:`_insert_shard` through :func:`_insert_grouped`, a batch of its own for this call; returns the
+    counts (updates, new voxels)."""
+    method, a, lo, hi = fusion
+    use_bounds = ib is not None
+    box = ib if ib is not None else np.zeros(6, np.int64)
+    batch = _batch(store.bkey.size)
+    u0, n0 = batch.counts
+    r, m, n = 0, 0, -1
+    while True:
+        keys, p, region = scratch_buffers()
+        r, m, n, code = _insert_grouped(
+            model, beams, r, m, n, store.arrays(), batch.arrays(), method, a, lo, hi, use_bounds, box, shard,
+            shards, keys, p, region,
+        )  # fmt: skip
+        if code == OK:
+            u1, n1 = batch.counts
+            if batch.peak > BATCH_KEEP:
+                # A batch this call filled past BATCH_KEEP updates is resident memory the map would carry.
+                _BATCH.batch = None
+            return np.array([u1 - u0, n1 - n0], np.int64)
+        if code == NEED_SCRATCH:
+            scratch_buffers(n)
+            m, n = 0, -1
+        elif code == NEED_FLUSH:
+            batch.hold(n)
+        elif code != NEED_LINKS:
+            store.grow(code)
+        batch.link(store.bkey.size)
+
+
+_BATCH = threading.local()
+
+
+def _batch(bricks: int) -> BrickBatch:
+    """This thread's batch, with counts for a store of ``bricks`` bricks: kept between calls (a small cloud's
+    call then page-faults nothing), unless a call filled more of it than :data:`BATCH_KEEP`."""
+    batch: BrickBatch | None = getattr(_BATCH, "batch", None)
+    if batch is None or batch.loc.size != BATCH_UPDATES:
+        batch = _BATCH.batch = BrickBatch(BATCH_UPDATES, bricks)
+    batch.link(bricks)
+    return batch
 
 
 _POOLS: dict[tuple[int, int], ThreadPoolExecutor] = {}
@@ -230,7 +384,9 @@ def insert_beams(
     """
     stores.arrays()  # the listing of the map is stale from here on
     n = stores.shards
-    if n == 1 or beams.reading.size < PARALLEL_FROM:
+    if n == 1 and _grouped(model, beams):
+        done = [_insert_shard(stores.parts[0], 0, 1, model, beams, fusion, ib)]
+    elif n == 1 or beams.reading.size < PARALLEL_FROM:
         done = [_insert_serial(stores, model, beams, fusion, ib)]
     else:
         pool = _pool(n)

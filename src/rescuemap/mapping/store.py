@@ -55,7 +55,7 @@ from rescuemap.geometry.grid import BITS, BRICK_BITS, MASK, OFFSET
 from rescuemap.mapping._memory import fix_mmap_threshold
 from rescuemap.mapping.fusion import fuse
 
-__all__ = ["BRICK_EDGE", "ShardedStore", "VoxelStore"]
+__all__ = ["BRICK_EDGE", "BrickBatch", "ShardedStore", "VoxelStore"]
 
 #: Voxels per brick edge (the kernels below are written for 8: masks of 8 words of 64 bits).
 BRICK_EDGE = 1 << BRICK_BITS
@@ -402,6 +402,291 @@ def apply_updates(
         counts[1] += fresh
         m = e
     return n, OK
+
+
+# -- Grouped insertion: a batch's updates applied brick by brick ------------------------------------------------
+#
+# A beam's updates are handed to :func:`batch_add`, which stores each one's local index and P in the batch and
+# each stretch of them through one brick (a *run*) with its brick. :func:`batch_apply` then sorts the updates by
+# brick (a counting sort over the runs: stable, so each brick's updates stay in batch order) and takes brick
+# after brick: its new voxels are known before any is written, so its segment grows and its values move once per
+# batch (not once per run), and its updates are applied in batch order while its values are in cache. Every
+# voxel still gets its updates in reading order, so the map is the one that one-by-one insertion gives.
+
+#: Slots of a batch's state array (:class:`BrickBatch`).
+B_FILL = 0  # updates held
+B_RUNS = 1  # runs held
+B_TOUCHED = 2  # bricks with updates (set by the sort)
+B_DONE = 3  # bricks already applied (where batch_apply resumes)
+B_LAST_BK = 4  # brick key of the last run (-1: none), so that a run may go on across beams
+B_LAST_B = 5  # its brick number (-1: another shard's brick)
+B_UPDATES = 6  # updates applied so far (accumulates over batches)
+B_NEW = 7  # new voxels so far
+B_FLUSHING = 8  # 1 while batch_apply has bricks left to apply
+B_SORTED = 9  # 1 once the batch is sorted by brick
+B_PEAK = 10  # the most updates it has held
+#: Returned by :func:`batch_add` when the batch has no room for a beam's updates: apply it, then add again.
+NEED_FLUSH = 5
+#: Returned by :func:`batch_add` when the batch's counts (one per brick of the store) must grow with the store.
+NEED_LINKS = 6
+
+#: (loc, p, the same two in brick order, run_b, run_start, touched, touched's first sorted update, count per
+#: brick, state), as the batch kernels take them.
+BatchArrays = tuple[
+    NDArray[np.int16], NDArray[np.float64], NDArray[np.int16], NDArray[np.float64], NDArray[np.int32],
+    NDArray[np.int32], NDArray[np.int32], NDArray[np.int32], NDArray[np.int32], NDArray[np.int64],
+]  # fmt: skip
+#: The index of the state array in :data:`BatchArrays`.
+BATCH_STATE = 9
+
+
+def _ctlz(typingctx: Any, x: Any) -> Any:
+    """Leading zero bits of an integer (LLVM's ctlz; the word must not be 0)."""
+    if not isinstance(x, types.Integer):
+        return None
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        return builder.ctlz(args[0], context.get_constant(types.boolean, True))
+
+    return x(x), codegen
+
+
+_leading_zeros = cast(Callable[[int], int], intrinsic(_ctlz))
+
+
+@kernel(inline="always")
+def batch_add(
+    st: StoreArrays,
+    bt: BatchArrays,
+    q_keys: NDArray[np.int64],
+    q_p: NDArray[np.float64],
+    m0: int,
+    n: int,
+    use_bounds: bool,
+    ib: NDArray[np.int64],
+    shard: int,
+    shards: int,
+    method: int,
+    a: float,
+    lo: float,
+    hi: float,
+) -> tuple[int, int]:
+    """Add updates ``q_keys[m0:n]``/``q_p[m0:n]`` to the batch ``bt`` (those of this shard's bricks, inside
+    ``ib`` when ``use_bounds``), making their bricks. Returns ``(n, OK)``; ``(m0, NEED_FLUSH)`` when the batch
+    might not hold them (nothing added); ``(m, NEED_*)`` when voxel ``m``'s brick needs room in the store
+    (updates before ``m`` added).
+
+    The updates of a brick that is dense are fused at once (``method``, ``a``, ``lo``, ``hi`` as for
+    :func:`~rescuemap.mapping.fusion.fuse`): only :func:`batch_apply` turns a brick dense, so such a brick was
+    dense when the batch began and none of its updates wait in it; in order for each of its voxels all the same.
+    """
+    hk, hv, _bkey, bm, bpre, bstart, bcount, bsize, vals, _links, _free, state = st
+    shift = state[S_SHIFT]
+    loc_a, p_a, _sl, _sp, run_b, run_start, _touched, _tbeg, cnt, bs = bt
+    fill = bs[B_FILL]
+    runs = bs[B_RUNS]
+    # Each update may start a run; run_start keeps one slot for the end of the last run.
+    if m0 == 0 and (fill + n > loc_a.size or runs + n >= run_start.size):
+        return m0, NEED_FLUSH
+    last_bk = bs[B_LAST_BK]
+    b = bs[B_LAST_B]
+    code = OK
+    m = m0
+    while m < n:
+        q = q_keys[m]
+        if use_bounds and not in_bounds(q, ib):
+            m += 1
+            continue
+        bk = q & _BRICK
+        if bk != last_bk:
+            if shards == 1 or owner(bk, shards) == shard:
+                s = _find_brick(hk, hv, bk, shift)
+                nb_ = hv[s] if hk[s] != EMPTY else _add_brick(st, s, bk)
+                if nb_ < 0:
+                    code = -nb_
+                    break
+                if nb_ >= cnt.size:
+                    code = NEED_LINKS
+                    break
+                b = nb_
+                if bsize[b] != MAX_SEGMENT:
+                    run_b[runs] = b
+                    run_start[runs] = fill
+                    runs += 1
+            else:
+                b = -1
+            last_bk = bk
+        if b >= 0:
+            loc = _local(q)
+            if bsize[b] == MAX_SEGMENT:
+                pos = bstart[b] + loc
+                w = loc >> 6
+                word = bm[b, w]
+                if (word >> (loc & 63)) & 1:
+                    vals[pos] = fuse(method, vals[pos], True, q_p[m], a, lo, hi)
+                else:
+                    vals[pos] = fuse(method, 0.0, False, q_p[m], a, lo, hi)
+                    bm[b, w] = word | (1 << (loc & 63))
+                    for w2 in range(w + 1, 8):
+                        bpre[b, w2] += 1
+                    bcount[b] += 1
+                    state[S_VOXELS] += 1
+                    bs[B_NEW] += 1
+                bs[B_UPDATES] += 1
+            else:
+                loc_a[fill] = loc
+                p_a[fill] = q_p[m]
+                fill += 1
+        m += 1
+    run_start[runs] = fill
+    bs[B_FILL] = fill
+    bs[B_PEAK] = max(bs[B_PEAK], fill)
+    bs[B_RUNS] = runs
+    bs[B_LAST_BK] = last_bk
+    bs[B_LAST_B] = b
+    return m, code
+
+
+@kernel(inline="always")
+def _batch_sort(bt: BatchArrays) -> None:
+    """Copy the batch's updates into brick order (a counting sort over its runs: bricks in order of first
+    appearance, each brick's updates in batch order), so that a brick's updates are read in one stream."""
+    loc_a, p_a, sl, sp, run_b, run_start, touched, tbeg, cnt, bs = bt
+    runs = bs[B_RUNS]
+    nt = 0
+    for r in range(runs):
+        b = run_b[r]
+        if cnt[b] == 0:
+            touched[nt] = b
+            nt += 1
+        cnt[b] += run_start[r + 1] - run_start[r]
+    # cnt becomes each brick's next place in the sorted arrays.
+    at = 0
+    for t in range(nt):
+        b = touched[t]
+        tbeg[t] = at
+        at += cnt[b]
+        cnt[b] = tbeg[t]
+    tbeg[nt] = at
+    for r in range(runs):
+        b = run_b[r]
+        d = cnt[b]
+        for u in range(run_start[r], run_start[r + 1]):
+            sl[d] = loc_a[u]
+            sp[d] = p_a[u]
+            d += 1
+        cnt[b] = d
+    for t in range(nt):
+        cnt[touched[t]] = 0
+    bs[B_TOUCHED] = nt
+    bs[B_SORTED] = 1
+
+
+@kernel
+def batch_apply(st: StoreArrays, bt: BatchArrays, method: int, a: float, lo: float, hi: float) -> int:
+    """Fuse the batch ``bt`` into the store, brick by brick, and empty it. Returns OK, or NEED_POOL when a
+    brick's segment must grow first (the bricks before it are applied; call again after growing)."""
+    _hk, _hv, _bkey, bm, bpre, bstart, bcount, bsize, vals, _links, _free, state = st
+    _loc, _p, sl, sp, _run_b, _run_start, touched, tbeg, _cnt, bs = bt
+    if not bs[B_SORTED]:
+        _batch_sort(bt)
+    fm = np.zeros(8, np.int64)
+    t = bs[B_DONE]
+    nt = bs[B_TOUCHED]
+    while t < nt:
+        b = touched[t]
+        u0 = tbeg[t]
+        u1 = tbeg[t + 1]
+        if bsize[b] == MAX_SEGMENT:
+            # A dense brick's values sit at their local indices: a new voxel moves nothing, so its updates need
+            # no pass of their own to find the new voxels first.
+            start = bstart[b]
+            fresh = 0
+            for u in range(u0, u1):
+                loc = sl[u]
+                w = loc >> 6
+                bit = loc & 63
+                word = bm[b, w]
+                if (word >> bit) & 1:
+                    vals[start + loc] = fuse(method, vals[start + loc], True, sp[u], a, lo, hi)
+                else:
+                    vals[start + loc] = fuse(method, 0.0, False, sp[u], a, lo, hi)
+                    bm[b, w] = word | (1 << bit)
+                    fresh += 1
+            if fresh:
+                total = 0
+                for w in range(8):
+                    bpre[b, w] = total
+                    total += _popcount(bm[b, w])
+                bcount[b] += fresh
+                state[S_VOXELS] += fresh
+            bs[B_UPDATES] += u1 - u0
+            bs[B_NEW] += fresh
+            t += 1
+            continue
+        fm[:] = 0
+        for u in range(u0, u1):
+            loc = sl[u]
+            fm[loc >> 6] |= 1 << (loc & 63)
+        fresh = 0
+        for w in range(8):
+            fm[w] &= ~bm[b, w]
+            fresh += _popcount(fm[w])
+        dense = False
+        c = bcount[b]
+        if fresh:
+            if c + fresh > bsize[b]:
+                size = _size_for(c + fresh)
+                if _resize(st, b, size) != OK:
+                    bs[B_DONE] = t
+                    return NEED_POOL
+                dense = size == MAX_SEGMENT
+            if not dense:
+                # Open a gap at each new voxel's rank, from the top: the values above the highest one move up
+                # by all of them, those below it by one fewer, ... each value moves once.
+                start = bstart[b]
+                top = c
+                shift = fresh
+                for w in range(7, -1, -1):
+                    word = fm[w]
+                    while word != 0:
+                        hb = 63 - _leading_zeros(word)
+                        below = bpre[b, w] + _popcount(bm[b, w] & ((1 << hb) - 1))
+                        for i in range(top - 1, below - 1, -1):
+                            vals[start + i + shift] = vals[start + i]
+                        top = below
+                        shift -= 1
+                        word &= ~(1 << hb)
+            total = 0
+            for w in range(8):
+                bm[b, w] |= fm[w]
+                bpre[b, w] = total
+                total += _popcount(bm[b, w])
+            bcount[b] = c + fresh
+            state[S_VOXELS] += fresh
+        # The updates, in batch order: a new voxel's first one starts from the prior.
+        start = bstart[b]
+        for u in range(u0, u1):
+            loc = sl[u]
+            w = loc >> 6
+            bit = loc & 63
+            pos = start + (loc if dense else bpre[b, w] + _popcount(bm[b, w] & ((1 << bit) - 1)))
+            if (fm[w] >> bit) & 1:
+                vals[pos] = fuse(method, 0.0, False, sp[u], a, lo, hi)
+                fm[w] &= ~(1 << bit)
+            else:
+                vals[pos] = fuse(method, vals[pos], True, sp[u], a, lo, hi)
+        bs[B_UPDATES] += u1 - u0
+        bs[B_NEW] += fresh
+        t += 1
+    bs[B_FILL] = 0
+    bs[B_RUNS] = 0
+    bs[B_TOUCHED] = 0
+    bs[B_DONE] = 0
+    bs[B_SORTED] = 0
+    bs[B_LAST_BK] = -1
+    bs[B_LAST_B] = -1
+    return OK
 
 
 @kernel(inline="always")
@@ -850,6 +1135,65 @@ class VoxelStore:
         """A deep copy, laid out without gaps."""
         keys, vals = self.sorted_items()
         return VoxelStore.from_sorted(keys, vals)
+
+
+class BrickBatch:
+    """The arrays of one batch of :func:`batch_add` / :func:`batch_apply`: room for ``updates`` updates (20 bytes
+    each: local index and P, as added and in brick order; 4 more for its share of runs) and a count per brick of
+    a store of ``bricks``.
+
+    The update arrays are allocated, not written: only the pages a batch fills become resident.
+    """
+
+    def __init__(self, updates: int, bricks: int) -> None:
+        self.cnt = np.zeros(bricks, np.int32)
+        self.state = np.zeros(11, np.int64)
+        self._room(updates, max(updates // 4, 1))
+        self.state[B_LAST_BK] = -1
+        self.state[B_LAST_B] = -1
+
+    def _room(self, updates: int, runs: int) -> None:
+        self.loc = np.empty(updates, np.int16)
+        self.p = np.empty(updates, np.float64)
+        self.sorted_loc = np.empty(updates, np.int16)
+        self.sorted_p = np.empty(updates, np.float64)
+        self.run_b = np.empty(runs, np.int32)
+        self.run_start = np.empty(runs + 1, np.int32)
+        self.touched = np.empty(runs, np.int32)
+        self.tbeg = np.empty(runs + 1, np.int32)
+
+    def arrays(self) -> BatchArrays:
+        """The arrays, for the batch kernels (:data:`BatchArrays`)."""
+        return (
+            self.loc, self.p, self.sorted_loc, self.sorted_p, self.run_b, self.run_start, self.touched, self.tbeg,
+            self.cnt, self.state,
+        )  # fmt: skip
+
+    @property
+    def empty(self) -> bool:
+        """Whether the batch holds no update."""
+        return bool(self.state[B_FILL] == 0 and self.state[B_RUNS] == 0)
+
+    def hold(self, updates: int) -> None:
+        """Room for a beam of ``updates`` updates in an empty batch (every one of them might start a run)."""
+        if not self.empty:  # pragma: no cover - the kernels ask only when empty
+            raise AssertionError("a batch grows only when empty")
+        self._room(max(updates, self.loc.size), max(updates, self.run_b.size))
+
+    def link(self, bricks: int) -> None:
+        """Counts for a store grown to room for ``bricks`` bricks (all zero between batches)."""
+        if bricks > self.cnt.size:
+            self.cnt = np.zeros(bricks, np.int32)
+
+    @property
+    def peak(self) -> int:
+        """The most updates the batch has held (its pages written so far are about 20 bytes each)."""
+        return int(self.state[B_PEAK])
+
+    @property
+    def counts(self) -> tuple[int, int]:
+        """(updates, new voxels) applied so far."""
+        return int(self.state[B_UPDATES]), int(self.state[B_NEW])
 
 
 @kernel
