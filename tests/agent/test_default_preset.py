@@ -11,7 +11,7 @@ import pytest
 from rescuemap.agent.build import build_map
 from rescuemap.agent.scan import Scan, ScanConfig, raster, run_scan
 from rescuemap.errors import ConfigError, MapFormatError
-from rescuemap.mapping.deconvolve import Deconvolution
+from rescuemap.mapping.deconvolve import THIN_BAND, Deconvolution
 from rescuemap.mapping.fusion import Bayes, LogOdds, make_fusion
 from rescuemap.mapping.mapfile import write_map
 from rescuemap.mapping.models import DEFAULT_LINE_BAND_SHARE, Spread, resolve_model
@@ -35,7 +35,7 @@ def scan() -> Scan:
 
 def test_the_default_preset_names_its_deconvolution_and_model_once() -> None:
     d = PRESETS["default"]
-    assert d.deconvolve is DEFAULT_DECONVOLUTION == Deconvolution()
+    assert d.deconvolve is DEFAULT_DECONVOLUTION == THIN_BAND == Deconvolution(grazing_voxels=2.0)
     assert PRESETS["thesis"].deconvolve is None and PRESETS["spread"].deconvolve is None
     assert DEFAULT_LINE_BAND_SHARE == 0.0
     assert resolve_model("default") == Spread(line_band_share=0.0)

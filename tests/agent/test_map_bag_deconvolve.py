@@ -184,7 +184,7 @@ def test_map_bag_takes_the_settings_of_a_deconvolution(bag: Path) -> None:
     assert d["settings"] == FIRST_ORDER.to_dict() and d["rays"] == counts["rays"]
     default = VoxelMap(RES, "logodds", model="default")
     assert map_bag(read_bag(bag), default, deconvolve=True).to_dict()["deconvolve"]["settings"] == (
-        Deconvolution().to_dict()
+        DEFAULT_DECONVOLUTION.to_dict()  # True on a map of the default preset: its settings
     )
     assert default != m
 
@@ -217,7 +217,7 @@ def test_map_bag_deconvolve_on_the_command_line(bag: Path, tmp_path: Path, capsy
     assert main([*args, "--preset", "thesis", "--deconvolve", "--force"]) == 0
     assert "deconvolved" in capsys.readouterr().out
     thesis = VoxelMap.load(out)
-    assert thesis.method == "bayes" and thesis.deconvolved == DEFAULT_DECONVOLUTION
+    assert thesis.method == "bayes" and thesis.deconvolved == Deconvolution()  # the whole line band's settings
     with pytest.raises(SystemExit) as exc:  # one or the other
         main([*args, "--deconvolve", "--no-deconvolve", "--force"])
     assert exc.value.code == 2 and "not allowed with argument --deconvolve" in capsys.readouterr().err

@@ -73,8 +73,8 @@ def test_cpu_json(capsys: pytest.CaptureFixture[str]) -> None:
     populated = out["populated_worst_case"]
     assert [(c["sensor"], c["rate_hz"]) for c in populated] == [("sonar", 5.0), ("sonar", 20.0)]
     for rec in populated:
-        assert rec["store_points"] == 76_822 and rec["store_columns"] == 3_599
-        assert "into the box room's raster map (76,822 points, 3,599 columns)" in rec["case"]
+        assert rec["store_points"] == 75_433 and rec["store_columns"] == 3_582  # the default model's raster map
+        assert "into the box room's raster map (75,433 points, 3,582 columns)" in rec["case"]
         assert rec["min_clock_hz"] == rec["instructions_per_reading"] * rec["rate_hz"]
 
 

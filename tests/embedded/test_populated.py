@@ -25,7 +25,7 @@ def store() -> PopulatedStore:
 def test_the_raster_map_fills_the_store(store: PopulatedStore) -> None:
     em = store.mapper
     assert store.stops == 72 * 72
-    assert (em.size, em.columns) == (76_822, 3_599)
+    assert (em.size, em.columns) == (75_433, 3_582)  # the default model's map (its IR lines' thin band)
     # a column's points sit in one list each: the room's floor plan at 0.05 m is 80 x 60 columns (and a margin)
     assert 80 * 60 * 0.7 < em.columns < 100 * 80
     ijk, p = em.points()
@@ -44,7 +44,7 @@ def test_the_populated_worst_case_is_pinned(free_falloff: bool, instructions: in
     assert "index" not in case.by_category  # nothing is done per stored point
     assert set(case.by_phase) == {"setup", "cone enumeration", "P", "search", "insert", "fusion"}
     assert case.by_phase["P"] + case.by_phase["cone enumeration"] == case.by_category["cone"]
-    assert store.mapper.size == 76_822  # restored
+    assert store.mapper.size == 75_433  # restored (the default model's map)
     assert len(SWEEP) == 9 + 8 * 13
 
 
@@ -84,4 +84,4 @@ def test_readings_into_the_populated_store_crosscheck(sensor: str, store: Popula
         store.restore()
     # the readings fell mostly into points the map held (the raster saw the same room from there)
     assert min(overlaps) > 0.5, overlaps
-    assert math.isclose(store.mapper.size, 76_822)
+    assert math.isclose(store.mapper.size, 75_433)

@@ -176,6 +176,21 @@ def test_readings_that_are_no_echo_are_no_planes_and_a_no_return_carves() -> Non
     assert not inside_9.any()
 
 
+@pytest.mark.parametrize("fit_offset", [False, True])
+def test_a_sensor_that_never_moves_has_no_plane_and_no_error(fit_offset: bool) -> None:
+    # Every reading from one pose along one axis (a bag mapped in the sensor's own frame): the neighbours'
+    # offsets are all zero, so the normal equations are singular; such readings get no plane, and stay cones.
+    u = np.tile([[1.0, 0.0, 0.0]], (40, 1))
+    o = np.zeros_like(u)
+    r = np.full(40, 2.0)
+    planes = local_planes(o, u, r, SONAR, fit_offset=fit_offset)
+    assert planes.valid.all() and not planes.fitted.any()
+    assert np.allclose(planes.normal, [1.0, 0.0, 0.0]) and np.allclose(planes.distance_m, 2.0)  # facing
+    settings = Deconvolution(fit_offset=fit_offset)
+    as_rays, ray_kept = settings.split(settings.rays(o, u, r, SONAR, RES))
+    assert not as_rays.any() and not ray_kept.any()  # every reading fused as its cone
+
+
 @settings(max_examples=15, deadline=None)
 @given(
     q=st.lists(st.floats(-1.0, 1.0), min_size=4, max_size=4).filter(lambda v: np.linalg.norm(v) > 0.1),

@@ -36,7 +36,8 @@ def _row(tool: ModuleType, variant: str, seed: int, f1_own: float, arena: str = 
 def test_the_variants_are_the_default_model_at_each_share(tool: ModuleType) -> None:
     chosen = tool.variants([1.0, 0.25, 0.0])
     assert list(chosen) == ["dumb", "constant", "band_1", "band_0.25", "band_0"]
-    assert chosen["band_1"][1] == resolve_model("default")
+    assert chosen["band_1"][1] == Spread() == resolve_model("spread")  # the whole band: the spread preset's
+    assert chosen["band_0"][1] == resolve_model("default")  # the default's thin band
     assert chosen["band_0.25"][1] == Spread(line_band_share=0.25)
     assert chosen["band_0"][0].name == "logodds" and chosen["dumb"][0].name == "dumb"
 

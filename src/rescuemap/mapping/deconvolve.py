@@ -67,6 +67,8 @@ RADIUS_HALF_ANGLES = 2.5
 MAX_INCIDENCE_RAD = math.radians(70.0)
 #: The most neighbours kept per reading (the nearest axes first).
 MAX_NEIGHBOURS = 32
+#: rad^2: the least spread of a fit's neighbours whatever their reach (a micro-radian's square).
+MIN_SPREAD_RAD2 = 1e-12
 #: Virtual rays fused per cone at most.
 MAX_RAYS = 400
 #: Virtual rays whose carving is checked in one vectorised block (bounds the (rays, neighbours, 3) temporaries).
@@ -208,7 +210,9 @@ def _gradient(delta: _F64, dr: _F64, used: _B, valid: _B, fit_offset: bool, min_
     mean = np.einsum("nk,nki->ni", w, delta) / m[:, None]
     cov = np.einsum("nk,nki,nkj->nij", w, delta, delta) / m[:, None, None] - np.einsum("ni,nj->nij", mean, mean)
     spread = np.linalg.eigvalsh(cov)[:, 0] if n else np.zeros(0)
-    fitted = valid & (count >= 3) & (spread >= min_spread)
+    # A floor under the least spread: readings of one pose and axis (a sensor that does not move) have no spread
+    # at all, and a zero bound would let their singular normal equations through.
+    fitted = valid & (count >= 3) & (spread >= np.maximum(min_spread, MIN_SPREAD_RAD2))
     a[~fitted] = np.eye(a.shape[1])
     b[~fitted] = 0.0
     sol = np.linalg.solve(a, b[..., None])[..., 0] if n else np.zeros((0, a.shape[1]))

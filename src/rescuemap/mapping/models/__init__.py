@@ -75,7 +75,7 @@ from __future__ import annotations
 import math
 import numbers
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any, ClassVar
 
 from rescuemap.errors import ConfigError
@@ -356,7 +356,8 @@ ModelLike = str | SensorModel
 
 def resolve_model(model: ModelLike, *, max_occupied: float = 0.98) -> SensorModel:
     """The model ``model`` names (or ``model`` itself); ``max_occupied`` is given to a named Murphy, bounded or
-    spread model. ``default`` is :data:`DEFAULT_MODEL` with :data:`DEFAULT_LINE_BAND_SHARE`.
+    spread model. ``default`` is :data:`DEFAULT_MODEL` (read at each call), a spread model with
+    :data:`DEFAULT_LINE_BAND_SHARE`.
 
     Raises:
         ConfigError: ``model`` is neither a :class:`SensorModel` nor one of :data:`MODEL_CHOICES`.
@@ -364,7 +365,8 @@ def resolve_model(model: ModelLike, *, max_occupied: float = 0.98) -> SensorMode
     if isinstance(model, SensorModel):
         return model
     if model == "default":
-        return Spread(max_occupied=max_occupied, line_band_share=DEFAULT_LINE_BAND_SHARE)
+        chosen = resolve_model(DEFAULT_MODEL, max_occupied=max_occupied)
+        return replace(chosen, line_band_share=DEFAULT_LINE_BAND_SHARE) if isinstance(chosen, Spread) else chosen
     cls = _CLASSES.get(model) if isinstance(model, str) else None
     if cls is None:
         raise ConfigError(f"unknown sensor model {model!r} (known: {', '.join(MODEL_CHOICES)})")
