@@ -34,7 +34,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial import cKDTree
 
 from rescuemap.checks import check_array, check_positive, check_range
 from rescuemap.errors import ArrayError, ConfigError
@@ -141,6 +140,8 @@ def neighbours(
     chord = 2.0 * math.sin(min(radius_rad, math.pi) / 2.0)
     pts = np.concatenate([u, o * (chord / origin_tol_m)], axis=1)
     k = min(max_neighbours + 1, n)
+    from scipy.spatial import cKDTree  # here: every command imports presets, and with them this module
+
     _, idx = cKDTree(pts).query(pts, k=k, distance_upper_bound=chord * math.sqrt(2.0) * (1 + 1e-9))
     idx = np.asarray(idx, np.int64).reshape(n, k)
     ok = idx < n
