@@ -88,6 +88,18 @@ def test_the_thesis_preset_does_not_deconvolve(scan: Scan) -> None:
                           deconvolve=False)  # fmt: skip
 
 
+def test_insert_sweep_fuses_an_echo_without_a_plane_as_its_cone(scan: Scan) -> None:
+    # One pose, ten times (a sensor that never moves): no echo has neighbours to fit a plane with, so each is its
+    # cone, as build_map and map_bag fuse such echoes (Deconvolution.split), not the rays of a facing plane.
+    b = scan.batch("sonar", ideal=False)
+    poses, dist = np.repeat(b.sensor2world[:1], 10, axis=0), np.repeat(b.distance_m[:1], 10)
+    m = VoxelMap(RES)
+    m.insert_sweep(SONAR, poses, dist)
+    cones = VoxelMap(RES, deconvolve=None)
+    cones.insert_readings(SONAR, poses, dist)
+    assert m == cones
+
+
 def test_insert_sweep_fuses_a_sonar_sweep_as_build_map_does(scan: Scan) -> None:
     b = scan.batch("sonar", ideal=False)
     m = VoxelMap(RES)  # the default preset's settings

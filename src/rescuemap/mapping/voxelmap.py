@@ -314,14 +314,18 @@ class VoxelMap:
         dist = np.ravel(np.asarray(distances_m, np.float64))
         poses = check_array("sensor2world", sensor2world, (dist.size, 4, 4))
         rays = settings.rays(poses[:, :3, 3], poses[:, :3, 0], dist, spec, self.resolution_m)
-        cone = np.flatnonzero(~rays.planes.valid)  # no-returns and the unusable readings stay cones
-        # Reading by reading: a valid echo's rays (ascending source), or the reading itself as a cone.
-        source = np.concatenate([rays.source, cone])
+        # build_map's and map_bag's rule: an echo with a fitted plane as its rays, every other reading (no-returns,
+        # echoes without a plane) as its cone.
+        mine, keep = settings.split(rays)
+        cone = np.flatnonzero(~mine)
+        # Reading by reading: a fitted echo's rays (ascending source), or the reading itself as a cone.
+        source = np.concatenate([rays.source[keep], cone])
         order = np.argsort(source, kind="stable")
-        which = np.concatenate([np.zeros(len(rays), np.int64), np.ones(cone.size, np.int64)])[order]
-        all_poses = np.concatenate([line_poses(rays.origins, rays.directions), poses[cone]])[order]
-        all_dist = np.concatenate([rays.ranges_m, dist[cone]])[order]
-        errors = np.concatenate([settings.line_errors(rays, spec, self.resolution_m), np.full(cone.size, np.nan)])
+        which = np.concatenate([np.zeros(int(keep.sum()), np.int64), np.ones(cone.size, np.int64)])[order]
+        all_poses = np.concatenate([line_poses(rays.origins[keep], rays.directions[keep]), poses[cone]])[order]
+        all_dist = np.concatenate([rays.ranges_m[keep], dist[cone]])[order]
+        line_errors = settings.line_errors(rays, spec, self.resolution_m)[keep]
+        errors = np.concatenate([line_errors, np.full(cone.size, np.nan)])
         stats = self.insert_mixed([line_spec(spec), spec], which, all_poses, all_dist, strict=strict,
                                   error_m=errors[order], max_reading_voxels=max_reading_voxels)  # fmt: skip
         self.deconvolved = settings
