@@ -485,8 +485,10 @@ def _deconvolution_survey(model: SensorModel, seed: int) -> int:
     return failed
 
 
-def _deconvolution_scenes(config: KernelConfig, seed: int) -> int:
-    assert config.deconvolve is not None
+def _scenes(config: KernelConfig, seed: int) -> list[tuple[str, PlaneRaster, list[int]]]:
+    """The deconvolution's scenes: planes at 2.01 m facing, at 30 and 60 degrees, ideal and with 0.5 % noise (7 x 7
+    stops, the inner 3 x 3 deconvolved), and the box room from the benchmarks' robot in four orientations (9 x 9
+    stops, the inner 5 x 5)."""
     scenes: list[tuple[str, PlaneRaster, list[int]]] = []
     for incidence in (0.0, 30.0, 60.0):
         for noise in (0.0, 0.005):
@@ -499,6 +501,14 @@ def _deconvolution_scenes(config: KernelConfig, seed: int) -> int:
         scenes.append(
             (f"box room yaw {yaw:g} tilt {tilt:g}", raster, [i * 9 + j for i in range(2, 7) for j in range(2, 7)])
         )
+    return scenes
+
+
+def _deconvolution_scenes(config: KernelConfig, seed: int) -> int:
+    assert config.deconvolve is not None
+    if config.deconvolve_form == "plane_cone":
+        return _plane_cone_scenes(config, seed)
+    scenes = _scenes(config, seed)
     print(f"deconvolution, refine {config.deconvolve.refine}, 0.02 m: the kernel against the desktop's")
     failed = 0
     for name, raster, targets in scenes:
@@ -841,6 +851,240 @@ def check_deconvolution(
         p_beyond=int(np.count_nonzero(np.abs(m_p[mi] - d_p[di]) > 1e-3)),
         cycles=cycles,
     )
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The plane cone (deconvolve.asm, form "plane_cone") against the desktop's plane_cone_voxels.
+
+#: The rounding allowed to the machine's boundary quantities (heights, ranges, the cone's and the ball's tests,
+#: the carving's distances), voxel units: its h carries three roundings and exact additions of n_z, its direction
+#: test products of floored 2^-PSH scalings (a few u each, over cos psi), its cone test the kernel's (3 u over r).
+PLANE_CONE_MARGIN_VOXELS = 64 * ULP
+
+
+@dataclass(frozen=True)
+class PlaneConeCheck:
+    """The kernel's plane cones of a raster's stops against the desktop's (:func:`check_plane_cone`).
+
+    Attributes:
+        stops: the stops deconvolved; plane_cones: those compared (echoes with a fitted plane); cones: echoes
+            without one (fused as their cones, the desktop's split; not compared here).
+        voxels_desktop, voxels_machine, voxels_common: the voxels each side's plane cones updated (summed over the
+            stops), and those on both sides.
+        region_differ: common voxels whose region (I or II) differs.
+        boundary: voxels on one side only or of different regions whose centre lies within the rounding of a
+            boundary (the ball, the cone, the direction's band and range, Region I's faces, Region II's height, a
+            carving neighbour's reach or cone): the two inputs' difference plus
+            :data:`PLANE_CONE_MARGIN_VOXELS`; unexplained: the rest (a pass has none).
+        max_ratio: the largest |P_machine - P_desktop| over the tolerance (formula 4 of the stored prior and the
+            desktop's P, the model's P within its rounding), over the common voxels of the same region;
+            max_p_diff: the largest |P_machine - P_desktop| there.
+        cycles: instructions of each deconvolved stop.
+    """
+
+    stops: int
+    plane_cones: int
+    cones: int
+    voxels_desktop: int
+    voxels_machine: int
+    voxels_common: int
+    region_differ: int
+    boundary: int
+    unexplained: int
+    max_ratio: float
+    max_p_diff: float
+    cycles: list[int]
+
+    @property
+    def passed(self) -> bool:
+        """No voxel unexplained, every P within its tolerance."""
+        return self.unexplained == 0 and self.max_ratio <= 1.0
+
+
+def _plane_cone_quantities(
+    c: NDArray[np.float64], o: NDArray[np.float64], u: NDArray[np.float64], n: NDArray[np.float64], d: float, A: float,
+    band: float, rmax: float, cos_b: float, es_per: float, k: float, nb_o: NDArray[np.float64],
+    nb_u: NDArray[np.float64], reach: NDArray[np.float64],
+) -> NDArray[np.float64]:  # fmt: skip
+    """(m, 9) the signed distances of voxel centres ``c`` (m, 3) from each boundary of the plane cone's definition
+    (voxel units, every length in voxels): the ball, the cone, the direction's band and range, Region I's two
+    faces, Region II's height, and the nearest carving neighbour's reach and cone (inf without neighbours)."""
+    v = c - o
+    r = np.linalg.norm(v, axis=1)
+    g = v @ n
+    with np.errstate(divide="ignore", invalid="ignore"):
+        D = np.maximum(d * r / g, A)
+        cos = g / r
+    h = d - g
+    w = 0.5 * float(np.max(np.abs(n)))
+    H = np.maximum(es_per * D, k / np.maximum(cos, 0.2)) * cos
+    out = np.full((c.shape[0], 9), np.inf)
+    out[:, 0] = r - (A + band + 2.5)
+    out[:, 1] = v @ u - r * cos_b
+    out[:, 2] = D - A - band
+    out[:, 3] = D - rmax
+    out[:, 4] = h + w
+    out[:, 5] = h - w
+    out[:, 6] = h - H
+    if nb_o.shape[0]:
+        hit = o + (D / r)[:, None] * v
+        q = hit[:, None, :] - nb_o[None, :, :]
+        dist = np.linalg.norm(q, axis=2)
+        out[:, 7] = np.min(np.abs(dist - reach[None, :]), axis=1)
+        out[:, 8] = np.min(np.abs(np.einsum("mki,ki->mk", q, nb_u) - dist * cos_b), axis=1)
+    return np.asarray(np.nan_to_num(out, nan=0.0), dtype=np.float64)
+
+
+def check_plane_cone(config: KernelConfig, raster: PlaneRaster, targets: list[int] | None = None) -> PlaneConeCheck:
+    """Push every stop of ``raster`` into the kernel (form ``plane_cone``), deconvolve each of ``targets`` (default:
+    the centre stop) into the store as the pushes left it, and compare the voxels it updated with the desktop's
+    :func:`~rescuemap.mapping.planecone.plane_cone_voxels` on the machine's own plane: its origin, axis, normal,
+    distance and range at the axis, its neighbours (their origins, axes and readings as buffered), the
+    configuration's settings and model (the axis and normal normalised, which the desktop requires; the
+    difference enters the margins).
+
+    A voxel on one side only, or in different regions, passes when its centre lies within a boundary's margin
+    (:class:`PlaneConeCheck`); every other voxel's P must be within the tolerance: formula 4 from the voxel's
+    stored P (or the prior) of the desktop's P moved by the model's rounding (Region II's P at r within 1.5 u of r
+    and 2.5 u; Region I's at D within D's difference between the two inputs and the machine's roundings).
+
+    Raises:
+        ConfigError: ``config`` does not deconvolve in the plane cone's form.
+        MachineError: as :meth:`~rescuemap.embedded.kernel.DeconvolvingMapper.push`.
+    """
+    from rescuemap.embedded.kernel import DeconvolvingMapper
+    from rescuemap.mapping.planecone import plane_cone_voxels
+    from rescuemap.mapping.sensors import echo_band
+
+    settings = config.deconvolve
+    if settings is None or config.deconvolve_form != "plane_cone":
+        raise ConfigError("check_plane_cone needs KernelConfig.deconvolve with form plane_cone")
+    em = DeconvolvingMapper(config)
+    for k, (pan, tilt) in enumerate(raster.stops):
+        em.push(float(raster.readings_m[k]), raster.xyz_m, raster.rpy_rad, float(pan), float(tilt))
+    m = em.machine
+    snapshot = m.memory.copy()
+    n_stops = len(raster.stops)
+    res = config.resolution_m
+    spec = config.sonar
+    beta = spec.half_angle_rad
+    cos_b = math.cos(beta)
+    ring = config.ring_size
+    o_v = np.stack([from_fixed(m.array(a)) for a in ("dv_ox", "dv_oy", "dv_oz")], axis=1)  # voxel units
+    u_q = np.stack([from_fixed(m.array(a)) for a in ("dv_ux", "dv_uy", "dv_uz")], axis=1)
+    u_unit = u_q / np.maximum(np.linalg.norm(u_q, axis=1, keepdims=True), 1e-12)
+    r_v = from_fixed(m.array("dv_r"))
+    before_ijk, before_p = em.points()
+    before = dict(zip(pack_keys(before_ijk).tolist(), before_p.tolist(), strict=True))
+    prior_q = float(from_fixed(to_fixed(config.prior)))
+    rmax_v = spec.max_range_m / res
+    es_per = settings.error_scale * spec.max_error_m / spec.max_range_m
+    chosen = [n_stops // 2] if targets is None else targets
+    plane_cones = cones = n_desk = n_mach = n_common = region_differ = boundary = unexplained = 0
+    worst_ratio = worst_p = 0.0
+    cycles: list[int] = []
+    for k in chosen:
+        np.copyto(m.memory, snapshot)
+        stats = em.deconvolve(k)
+        cycles.append(stats.cycles)
+        plane = em.plane()
+        if not plane.valid:
+            continue
+        if not plane.fitted:
+            cones += 1
+            continue
+        plane_cones += 1
+        slot = k % ring
+        a_ijk, a_p = em.points()
+        a_keys = pack_keys(a_ijk)
+        had = np.array([key in before for key in a_keys.tolist()], dtype=bool)
+        prior_m = np.array([before.get(key, prior_q) for key in a_keys.tolist()])
+        touched = ~had | (a_p != prior_m)
+        m_keys, m_post, m_prior, m_had = a_keys[touched], a_p[touched], prior_m[touched], had[touched]
+        m_region = np.where(m_post > m_prior, 1, 2)
+        n_q = plane.normal
+        n_unit = n_q / np.linalg.norm(n_q)
+        nb = m.array("dv_nb")[: plane.neighbours].astype(np.int64)
+        d_keys, d_p, d_region = plane_cone_voxels(
+            o_v[slot] * res, u_unit[slot], plane.range_m, n_unit, plane.distance_m, spec, res, settings=settings,
+            model=config.model, neighbour_origins=o_v[nb] * res, neighbour_axes=u_unit[nb],
+            neighbour_ranges=r_v[nb] * res,
+        )  # fmt: skip
+        n_desk += d_keys.size
+        n_mach += m_keys.size
+        common, di, mi = np.intersect1d(d_keys, m_keys, return_indices=True)
+        n_common += common.size
+        same = d_region[di] == m_region[mi]
+        region_differ += int(np.count_nonzero(~same))
+        # the voxels on one side only or of different regions: within a boundary's margin?
+        odd = np.union1d(np.setxor1d(d_keys, m_keys), common[~same])
+        if odd.size:
+            c = unpack_keys(odd).astype(np.float64) + 0.5
+            A, d = plane.range_m / res, plane.distance_m / res
+            band = float(echo_band(spec, plane.range_m, res)) / res
+            reach = np.array([
+                r_v[j] - spec.error_at(r_v[j] * res) / res - 0.5 if r_v[j] < rmax_v else rmax_v - 0.5 for j in nb
+            ])  # fmt: skip
+            common_args = (d, A, band, rmax_v, cos_b, es_per, settings.grazing_voxels)
+            q_d = _plane_cone_quantities(c, o_v[slot], u_unit[slot], n_unit, *common_args, o_v[nb], u_unit[nb], reach)
+            q_m = _plane_cone_quantities(c, o_v[slot], u_q[slot], n_q, *common_args, o_v[nb], u_q[nb], reach)
+            near = np.abs(q_d) <= np.abs(q_d - q_m) + PLANE_CONE_MARGIN_VOXELS
+            ok = near.any(axis=1)
+            boundary += int(np.count_nonzero(ok))
+            unexplained += int(np.count_nonzero(~ok))
+        if common.size:
+            di, mi = di[same], mi[same]
+            p_d = d_p[di]
+            c = unpack_keys(common[same]).astype(np.float64) + 0.5
+            v = c - o_v[slot]
+            r = np.linalg.norm(v, axis=1)
+            rmax = rmax_v
+            region1 = d_region[di] == 1
+            # Region I's P at D: D's difference between the two inputs and the machine's roundings (divq, mulq)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                D_d = np.maximum(plane.distance_m / res * r / (v @ n_unit), plane.range_m / res)
+                D_m = np.maximum(plane.distance_m / res * r / (v @ n_q), plane.range_m / res)
+            dD = np.abs(D_d - D_m) + (r + D_d) * 2.0 * ULP + 4.0 * ULP
+            dr = np.where(region1, dD, 1.5 * ULP)
+            dp = dr / rmax / 2.0 + 2.5 * ULP
+            prior = np.where(m_had[mi], m_prior[mi], config.prior)
+            tol = _bayes_tolerance(p_d, dp, prior, m_prior[mi])
+            expected = Bayes.update_probability(prior, p_d)
+            diff = np.abs(m_post[mi] - expected)
+            if diff.size:
+                worst_p = max(worst_p, float(diff.max()))
+                worst_ratio = max(worst_ratio, float((diff / tol).max()))
+    return PlaneConeCheck(
+        stops=len(chosen),
+        plane_cones=plane_cones,
+        cones=cones,
+        voxels_desktop=n_desk,
+        voxels_machine=n_mach,
+        voxels_common=n_common,
+        region_differ=region_differ,
+        boundary=boundary,
+        unexplained=unexplained,
+        max_ratio=worst_ratio,
+        max_p_diff=worst_p,
+        cycles=cycles,
+    )
+
+
+def _plane_cone_scenes(config: KernelConfig, seed: int) -> int:
+    assert config.deconvolve is not None
+    print(f"plane cone, refine {config.deconvolve.refine}, 0.02 m: the kernel against plane_cone_voxels")
+    failed = 0
+    for name, raster, targets in _scenes(config, seed):
+        c = check_plane_cone(config, raster, targets)
+        failed += not c.passed
+        print(
+            f"  {name:28s}: {c.plane_cones} plane cones ({c.cones} cones), voxels {c.voxels_common}/"
+            f"{max(c.voxels_desktop, c.voxels_machine)} common (desktop {c.voxels_desktop}, machine "
+            f"{c.voxels_machine}; {c.region_differ} of another region), {c.boundary} at a boundary, "
+            f"{c.unexplained} unexplained; P within {c.max_ratio:.2f} of the tolerance ({c.max_p_diff:.1e})"
+            + ("" if c.passed else " FAILED")
+        )
+    return failed
 
 
 if __name__ == "__main__":

@@ -37,6 +37,10 @@
 .const RLOG 400             ; rays logged a stop at most (RLOGW = 5 RLOG words)
 .const RLOGW 2000
 .const NBIG -2147483647
+.const PCONE 0              ; the form: 1 the plane cone (one reading over the cone's voxels), 0 the virtual rays
+.const PSH 2                ; the plane cone's products d r and cap g in 2^-PSH voxels^2 (host: QSH + 1)
+.const PCBALL 2.5q          ; the plane cone's ball: r <= A + the echo band + PCBALL voxels
+.const PCEPS 4096           ; 1/16 voxel: a neighbour carves the plane only if its reach passes d_j - PCEPS
 .space dv_ox RSIZE
 .space dv_oy RSIZE
 .space dv_oz RSIZE
@@ -154,7 +158,7 @@ sonar_deconvolve:
     call dv_plane
     mov dvrax dvkr          ; the range at the axis: the reading, unless the refinement moves the plane
     ift dv_fit dv_refine
-    call dv_rays
+    ift2 PCONE dv_pcone dv_rays ; the form (Deconvolution.form): the plane cone or the virtual rays
     ret
 
 ; dv_basis: e1, e2 with (w, e1, e2) right-handed for the unit vector w (dvwx, dvwy, dvwz): e1 = w x (the world
@@ -963,4 +967,268 @@ dv_post_keep:
 
 dv_anchor:
     mulq dvkr dvcp dv_d
+    ret
+
+; ===========================================================================================================
+; THE PLANE CONE (Deconvolution.form "plane_cone", PCONE 1; the desktop's rescuemap.mapping.planecone): the echo
+; fused as ONE reading over its own cone's voxels, each voxel classified against the fitted plane (n, d) (the
+; plane {x : n . (x - o) = d}, n . u > 0). The candidates are the kernel's cone-and-ball enumeration (kernel.asm's
+; cone_build .. cone_column, copied by the host under pc_ names with the run's loop calling pc_vstep: the same
+; columns, runs and exact test) with the ball r <= L = A + band + PCBALL (A the range at the axis, band = E(A) +
+; EBAND, the echo band). Per voxel, with g = n . (c - o) = r cos(psi) and the height h = d - g (one subtraction of
+; n_z a step along the run, pc_vstep):
+;   1. direction: D = max(d r / g, A) within the band and short of R, as d r <= min(A + band, R - ulp) g (products,
+;      scaled by 2^-PSH so that they stay inside a word; g <= 0 fails it too, d r being > 0);
+;   2. Region I if -w < h <= w (w = max |n_i| / 2, the naive digital plane), unless a neighbour carves the hit
+;      point o + D v (_carved's rule; only the neighbours whose reach passes the plane, pc_cb: a hit point on the
+;      plane is at least d_j = d - n . (o_j - o) from o_j, so a neighbour whose reach is below d_j carves none);
+;      P the line's Region I P at range D (the end voxel's: r = D);
+;   3. Region II if h >= H = max(s_e E(D), k / max(cos, CMIN)) cos: h >= HMAX (a bound of H over the cone, and
+;      above w) at once, else h >= s_e E(d), h r >= s_e E(A) g and (h >= k or h r >= (k / CMIN) g), products
+;      (E(D) cos = max(d, A g / r), k / max(cos, CMIN) cos = min(k, k g / (CMIN r))); P the line's Region II P at r
+;      (the angular term 1; r < D < R, so the line's clip of (R - r)/R at 0 and its cap at PFMAX cannot act);
+;   4. otherwise untouched.
+; An echo without a fitted plane is fused as its cone (pc_echo_cone), as the desktop's split does.
+.space pc_cbj NBMAX         ; the neighbours that can carve the plane: their buffer index and reach
+.space pc_cbr NBMAX
+.var pcCJB pcCRB pc_ncb pcEA pcband pccap pcdq pcsea pchd pck5 pchmax pcw pcnw pct pcD hp g
+
+dv_pcone:
+    ift2 dv_fit pc_plane pc_echo_cone
+    ret
+
+pc_plane:                   ; the echo's constants, the neighbours that can carve, then the walk
+    ma pc_cbj pcCJB
+    ma pc_cbr pcCRB
+    mulq dvrax EMAX t1      ; E(A), voxels
+    divq t1 RMAX pcEA
+    add pcEA EBAND pcband   ; the echo band
+    add dvrax pcband t1
+    sub RV 1 t2
+    min t1 t2 t1            ; D <= A + band and D < R
+    shr t1 PSH pccap
+    add dvrax pcband L
+    add L PCBALL L          ; the ball
+    shr dv_d PSH pcdq
+    mulq pcEA ESCALE pcsea  ; s_e E(A)
+    mulq dv_d EMAX t1
+    divq t1 RMAX t1
+    mulq t1 ESCALE pchd     ; s_e E(d)
+    divq GRAZE CMIN pck5    ; k / CMIN
+    abs dvnx t1             ; w = max |n_i| / 2
+    abs dvny t2
+    max t1 t2 t1
+    abs dvnz t2
+    max t1 t2 t1
+    shr t1 1 pcw
+    neg pcw pcnw
+    max pchd pcsea pchmax   ; H <= max(s_e E(max(d, A)), k), and Region I comes first: above w
+    max pchmax GRAZE pchmax
+    add pcw 1 t1
+    max pchmax t1 pchmax
+    mov pc_ncb 0
+    mov dvni 0
+    wl dvni dv_nbn pc_cb_step
+    mov sx dvkx             ; the walk: the cone from the stop's origin along its axis
+    mov sy dvky
+    mov sz dvkz
+    mov dx dvux
+    mov dy dvuy
+    mov dz dvuz
+    call rd_check
+    mov ccol KHEAD
+    call pc_build
+    ret
+
+pc_cb_step:
+    call pc_cb_one
+    add dvni 1 dvni
+    ret
+
+pc_cb_one:                  ; neighbour dvni into pc_cb if its reach passes d_j - PCEPS
+    add dvNRB dvni t
+    mv t dvjre
+    ifler dvjre 0
+    add dvNBB dvni t
+    mv t dvj
+    add dvOXB dvj t
+    mv t t1
+    sub t1 dvkx t1
+    mulq t1 dvnx t3
+    add dvOYB dvj t
+    mv t t1
+    sub t1 dvky t1
+    mulq t1 dvny t2
+    add t3 t2 t3
+    add dvOZB dvj t
+    mv t t1
+    sub t1 dvkz t1
+    mulq t1 dvnz t2
+    add t3 t2 t3
+    sub dv_d t3 t3          ; d_j
+    sub t3 PCEPS t3
+    ifler dvjre t3
+    add pcCJB pc_ncb t
+    vm dvj t
+    add pcCRB pc_ncb t
+    vm dvjre t
+    add pc_ncb 1 pc_ncb
+    ret
+
+; pc_run: the height of the column's first voxel, h = d - n . (wx, wy, u) (called by pc_column before its run).
+pc_run:
+    mulq dvnx wx t1
+    mulq dvny wy t2
+    add t1 t2 t1
+    mulq dvnz u t2
+    add t1 t2 t1
+    sub dv_d t1 hp
+    ret
+
+pc_vstep:
+    call pc_voxel
+    add u ONE u
+    add key 1 key
+    sub hp dvnz hp          ; the next voxel's height: one subtraction a step
+    ret
+
+; pc_voxel: cone_voxel's exact test, then the direction check and the regions (section doc).
+pc_voxel:
+    hyp h u r               ; r = |v|
+    ifgr r L                ; beyond the ball
+    mulq u dz t1
+    add T0 t1 xp            ; distance along the axis
+    mulq u dy t1
+    sub K1 t1 c1
+    mulq u dx t1
+    sub t1 K2 cc2
+    hyp c1 cc2 t1
+    hyp t1 c3 rho           ; distance from the axis
+    mulq rho COTB t1
+    ifgr t1 xp              ; alpha > beta (or behind the apex)
+    sub dv_d hp g           ; g = n . (c - o) = r cos(psi)
+    mulq pcdq r t1          ; D = d r / g: within the band and short of R (scaled by 2^-PSH)
+    mulq pccap g t2
+    ifgr t1 t2
+    ifge2 hp pchmax pc_region2 pc_near
+    ret
+
+pc_near:                    ; h < HMAX: beyond the plane, Region I, or Region II by the exact bound
+    ifler hp pcnw
+    ifle2 hp pcw pc_region1 pc_exact2
+    ret
+
+pc_exact2:                  ; w < h < HMAX: Region II if h >= H, by products
+    iflr hp pchd            ; h >= s_e E(d)
+    mulq hp r t3
+    mulq pcsea g t2
+    iflr t3 t2              ; h r >= s_e E(A) g
+    ifge2 hp GRAZE pc_region2 pc_graze
+    ret
+
+pc_graze:                   ; h < k: h r >= (k / CMIN) g (the grazing voxel's bound k cos / CMIN)
+    mulq pck5 g t2
+    ifge t3 t2 pc_region2
+    ret
+
+pc_region2:                 ; the line's Region II P at r (line_terms; no clip: r < D < R)
+    sub RV r t1
+    divq t1 RV tr
+    add tr ONE s
+    shr s SHV s
+    sub F2 s pnew
+    call upd_put
+    ret
+
+pc_region1:                 ; the hit point o + D v (v = (c - o) / r), unless carved; P the line's at range D
+    divq dv_d g pct         ; D / r
+    mulq pct r pcD
+    ifl pcD dvrax pc_clamp  ; D = max(d / cos(psi), A)
+    mulq pct wx t1
+    add dvkx t1 dvhx
+    mulq pct wy t1
+    add dvky t1 dvhy
+    mulq pct u t1
+    add dvkz t1 dvhz
+    mov dvcarv 0
+    mov dvni 0
+    wl dvni pc_ncb pc_carve
+    iftr dvcarv
+    sub RV pcD t1           ; line_terms at r = D, then line_region1's P (the end voxel's: r = D)
+    divq t1 RV tr
+    max tr 0 tr
+    add tr ONE s
+    shr s SHV s
+    mulq s OCC pnew
+    add pnew OCC0 pnew
+    call upd_put
+    ret
+
+pc_clamp:
+    mov pcD dvrax
+    divq dvrax r pct
+    ret
+
+pc_carve:
+    call pc_carve_one
+    add dvni 1 dvni
+    ret
+
+pc_carve_one:               ; dv_carve_one over pc_cb: inside neighbour j's cone and nearer than its reach
+    add pcCRB dvni t
+    mv t dvjre
+    add pcCJB dvni t
+    mv t dvj
+    add dvOXB dvj t
+    mv t dvjx
+    add dvOYB dvj t
+    mv t dvjy
+    add dvOZB dvj t
+    mv t dvjz
+    sub dvhx dvjx dvq1
+    sub dvhy dvjy dvq2
+    sub dvhz dvjz dvq3
+    hyp dvq1 dvq2 t1
+    hyp t1 dvq3 dvdq
+    ifger dvdq dvjre
+    add dvUXB dvj t
+    mv t dvjux
+    add dvUYB dvj t
+    mv t dvjuy
+    add dvUZB dvj t
+    mv t dvjuz
+    mulq dvq1 dvjux dvqa
+    mulq dvq2 dvjuy t1
+    add dvqa t1 dvqa
+    mulq dvq3 dvjuz t1
+    add dvqa t1 dvqa
+    mulq dvdq COSB t1
+    iflr dvqa t1
+    mov dvcarv 1
+    mov dvni pc_ncb
+    ret
+
+; pc_echo_cone: an echo without a fitted plane is its cone (the desktop's split): sonar_reading's rd_cone and
+; cone_build from the buffered stop (its reading already in voxels).
+pc_echo_cone:
+    mov sx dvkx
+    mov sy dvky
+    mov sz dvkz
+    mov dx dvux
+    mov dy dvuy
+    mov dz dvuz
+    mov A dvkr
+    mov E dvkE
+    divq A INVRES t1        ; A in metres for the spread's n
+    mulq t1 SPQ t1
+    mulq t1 t1 t1
+    add ONE t1 NN
+    add t1 t1 N2
+    add E HALF tol
+    add A tol L
+    sub A tol ALO
+    and ALO FLAT2 FLATLIM
+    call rd_check
+    mov ccol KHEAD
+    call cone_build
     ret

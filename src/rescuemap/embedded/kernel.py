@@ -49,6 +49,7 @@ __all__ = [
     "kernel_model",
     "kernel_no_return_shift",
     "kernel_source",
+    "plane_cone_walk",
 ]
 
 #: The store's sentinel keys (head and tail): every key lies strictly between them.
@@ -139,16 +140,57 @@ def kernel_bounded(model: ModelLike) -> bool:
 
 def kernel_source(*, deconvolve: bool = False) -> str:
     """The text of ``kernel.asm``, the kernel's commented assembly; with ``deconvolve``, ``deconvolve.asm``
-    appended (the sonar's deconvolution, which uses the kernel's routines)."""
-    files = ("kernel.asm", "deconvolve.asm") if deconvolve else ("kernel.asm",)
+    appended (the sonar's deconvolution, which uses the kernel's routines) and the plane cone's walk
+    (:func:`plane_cone_walk`)."""
     pkg = resources.files("rescuemap.embedded")
-    return "".join(pkg.joinpath(f).read_text(encoding="utf-8") for f in files)
+    kernel = pkg.joinpath("kernel.asm").read_text(encoding="utf-8")
+    if not deconvolve:
+        return kernel
+    return kernel + pkg.joinpath("deconvolve.asm").read_text(encoding="utf-8") + plane_cone_walk(kernel)
+
+
+#: kernel.asm's cone enumeration, renamed for the plane cone's walk (its names, as whole words).
+_WALK_NAMES = {"cone_build": "pc_build", "cone_slice": "pc_slice", "cone_col_step": "pc_col_step",
+               "cone_column": "pc_column", "cone_vstep": "pc_vstep"}  # fmt: skip
+
+
+def plane_cone_walk(kernel: str) -> str:
+    """The plane cone's walk of the cone-and-ball (``deconvolve.asm``, "THE PLANE CONE"): ``kernel.asm``'s
+    ``cone_build``, ``cone_slice``, ``cone_col_step`` and ``cone_column`` copied under ``pc_`` names (the same
+    columns, runs and exact test, so the enumeration is the kernel's own, not a second one), the column's run
+    preceded by ``pc_run`` (the height of its first voxel) and stepping by ``pc_vstep``; ``cone_slice_y`` and the
+    run's refinement are shared.
+
+    Raises:
+        AssemblyError: ``kernel`` does not have the cone enumeration in the layout this copy expects.
+    """
+    import re
+
+    from rescuemap.errors import AssemblyError
+
+    def cut(text: str, start: str, end: str) -> tuple[int, int]:
+        a, b = text.find(start), text.find(end)
+        if a < 0 or b < a:
+            raise AssemblyError(f"kernel.asm: the plane cone's walk needs {start.strip()!r} before {end.strip()!r}")
+        return a, b
+
+    a, b = cut(kernel, "\n; cone_build:", "\ncone_vstep:")
+    block = kernel[a:b]
+    y0, y1 = cut(block, "\n; cone_slice_y:", "\ncone_col_step:")
+    block = block[:y0] + block[y1:]  # cone_slice_y stays shared
+    block = re.sub(r"\b(" + "|".join(_WALK_NAMES) + r")\b", lambda m: _WALK_NAMES[m.group(1)], block)
+    loop = "    wle key key1 pc_vstep"
+    if block.count(loop) != 1:
+        raise AssemblyError("kernel.asm: the plane cone's walk needs cone_column's one run loop")
+    block = block.replace(loop, "    call pc_run             ; the first voxel's height (plane cone)\n" + loop)
+    head = "\n; ---- the plane cone's walk: kernel.asm's cone enumeration under pc_ names (kernel.py) ----"
+    return head + block
 
 
 #: The deconvolution's settings deconvolve.asm implements (any other must keep its default).
 KERNEL_DECONVOLUTION = frozenset(
     {"refine", "max_incidence_deg", "radius_half_angles", "origin_tol_m", "max_neighbours", "fit_offset", "max_rays",
-     "error_scale", "grazing_voxels", "anchor_tol_m"}
+     "error_scale", "grazing_voxels", "anchor_tol_m", "form"}
 )  # fmt: skip
 #: Data words a buffered raster stop takes in the deconvolution's ring buffer (origin 3, axis 3, reading, status).
 DECONV_WORDS_PER_STOP = 8
@@ -600,7 +642,18 @@ class KernelConfig:
             "ANCH": _q(dc.anchor_tol_m / self.resolution_m),
             "RLOG": _rays_for(rings),
             "RLOGW": 5 * _rays_for(rings),
+            "PCONE": int(self.deconvolve_form == "plane_cone"),
+            "PSH": self.column_shift + 1,
+            "PCBALL": _q(2.5),
         }
+
+    @property
+    def deconvolve_form(self) -> str | None:
+        """The deconvolved echo's form (``Deconvolution.form``): ``rays`` (the virtual rays, each a line reading)
+        or ``plane_cone`` (one reading over the cone's voxels, ``deconvolve.asm``); None without ``deconvolve``."""
+        if self.deconvolve is None:
+            return None
+        return str(getattr(self.deconvolve, "form", "rays"))
 
     def program(self) -> Program:
         """The kernel assembled for this configuration (with ``deconvolve.asm`` when it deconvolves)."""
