@@ -556,17 +556,23 @@ class PlaneRaster:
 
 
 def _raster_frames(
-    config: KernelConfig, yaw: float, tilt: float, width: int, xyz_m: tuple[float, float, float]
+    config: KernelConfig,
+    yaw: float,
+    tilt: float,
+    width: int,
+    xyz_m: tuple[float, float, float],
+    pitch: float = 0.0,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """Serpentine stops (n, 2) of a ``width`` x ``width`` raster a half angle apart around pan 0 and ``tilt``, the
-    sonar's frames (n, 4, 4) from the robot level at ``xyz_m`` with ``yaw``, and the centre stop's frame."""
+    sonar's frames (n, 4, 4) from the robot at ``xyz_m`` with ``yaw`` (and ``pitch``; level by default), and the
+    centre stop's frame."""
     beta = config.sonar.half_angle_rad
     rows = []
     for i in range(width):
         cols = range(width) if i % 2 == 0 else range(width - 1, -1, -1)
         rows += [((j - width // 2) * beta, tilt + (i - width // 2) * beta) for j in cols]
     stops = np.array(rows)
-    base = pose_to_transform(*xyz_m, 0.0, 0.0, yaw)
+    base = pose_to_transform(*xyz_m, 0.0, pitch, yaw)
     frames = sensor2world(base, stops[:, 0], stops[:, 1], config.sonar.mount_xyz_m, config.ptz)
     return stops, frames, sensor2world(base, 0.0, tilt, config.sonar.mount_xyz_m, config.ptz)
 
@@ -581,16 +587,17 @@ def plane_raster(
     incidence_deg: float = 0.0,
     noise: float = 0.0,
     seed: int = 0,
+    pitch: float = 0.0,
 ) -> PlaneRaster:
     """The sonar's raster of ``width`` x ``width`` stops (a half angle apart, centred on pan 0 and ``tilt``, the
-    robot level at the origin with ``yaw``) of a plane through the centre stop's axis at ``distance_m``, turned by
+    robot at the origin with ``yaw``, level or pitched by ``pitch``) of a plane through the centre stop's axis at ``distance_m``, turned by
     ``incidence_deg`` about the centre sensor's z axis: each reading is the plane's first echo over the cone
     (its distance over the cosine of the normal's angle from the cone's nearest direction), with Gaussian noise of
     ``noise`` times the reading (0: ideal); the max range where there is none.
     """
     beta = config.sonar.half_angle_rad
     xyz = (0.0, 0.0, 0.0)
-    stops, T, centre = _raster_frames(config, yaw, tilt, width, xyz)
+    stops, T, centre = _raster_frames(config, yaw, tilt, width, xyz, pitch)
     a = math.radians(incidence_deg)
     normal = math.cos(a) * centre[:3, 0] + math.sin(a) * centre[:3, 1]
     point = centre[:3, 3] + distance_m * centre[:3, 0]
@@ -601,7 +608,7 @@ def plane_raster(
         r = r + np.random.default_rng(seed).normal(0.0, noise, r.shape) * r
     rmax = config.sonar.max_range_m
     r = np.where((dist > 0) & (gamma - beta < math.pi / 2) & (r > 0) & (r < rmax), r, rmax)
-    return PlaneRaster(stops, r, xyz, (0.0, 0.0, yaw), width)
+    return PlaneRaster(stops, r, xyz, (0.0, pitch, yaw), width)
 
 
 def room_raster(
