@@ -41,6 +41,7 @@ from rescuemap.mapping.sensors import ReadingStatus, SensorSpec, classify_readin
 
 __all__ = [
     "FIRST_ORDER",
+    "FORMS",
     "THIN_BAND",
     "Deconvolution",
     "LocalPlanes",
@@ -70,6 +71,10 @@ MAX_NEIGHBOURS = 32
 MIN_SPREAD_RAD2 = 1e-12
 #: Virtual rays fused per cone at most.
 MAX_RAYS = 400
+#: How a deconvolved echo is fused (:attr:`Deconvolution.form`): ``rays``, its virtual line readings
+#: (:func:`virtual_rays`); ``plane_cone``, one reading over its cone's voxels, each classified against the echo's
+#: plane (:func:`rescuemap.mapping.planecone.plane_cone_voxels`).
+FORMS = ("rays", "plane_cone")
 #: Virtual rays whose carving is checked in one vectorised block (bounds the (rays, neighbours, 3) temporaries).
 _CHUNK = 32_768
 
@@ -587,6 +592,12 @@ class Deconvolution:
     0.993 at 1); under the thin band (share 0: Region I the end voxel alone) it changes nothing else, and
     :data:`THIN_BAND` takes ``k = 2`` (session 11).
 
+    ``form`` says how a deconvolved echo is fused: ``"rays"`` (the default), as its virtual rays, each a line
+    reading of the errors above; ``"plane_cone"``, as one reading over its cone's voxels
+    (:func:`~rescuemap.mapping.planecone.plane_cone_voxels`): the voxels of the naive digital plane within the
+    echo band are Region I (unless a neighbour carves their hit point), those at least a ray's Region II end
+    above the plane (the half width above times ``cos(psi)``) Region II, each voxel once an echo.
+
     Raises:
         ConfigError: a setting is out of range (the message names it).
     """
@@ -601,6 +612,7 @@ class Deconvolution:
     error_scale: float = 0.5
     grazing_voxels: float = 1.0
     anchor_tol_m: float = 0.005
+    form: str = "rays"
 
     def __post_init__(self) -> None:
         for name in ("refine", "max_neighbours", "max_rays"):
@@ -616,9 +628,11 @@ class Deconvolution:
         check_positive("deconvolution anchor_tol_m", self.anchor_tol_m, allow_zero=True)
         if not isinstance(self.fit_offset, bool):
             raise ConfigError(f"deconvolution fit_offset must be true or false, got {self.fit_offset!r}")
+        if not isinstance(self.form, str) or self.form not in FORMS:
+            raise ConfigError(f"deconvolution form must be one of {', '.join(FORMS)}, got {self.form!r}")
 
     def to_dict(self) -> dict[str, Any]:
-        """Every setting, by name (what a row of a measurement records)."""
+        """Every setting, by name (what a row of a measurement records, and a map file's header)."""
         return asdict(self)
 
     @classmethod

@@ -1,0 +1,350 @@
+"""The plane cone: a deconvolved sonar echo fused as ONE reading over its cone's own voxels.
+
+:mod:`rescuemap.mapping.deconvolve` fits each echo's local plane from its neighbours; fused as virtual rays
+(``Deconvolution.form == "rays"``) an echo becomes up to 397 line readings that each walk from the sensor to the
+plane, so one echo updates the voxels near the sensor hundreds of times. The same evidence is written here as
+one reading over the voxels of the echo's cone (``form == "plane_cone"``), each voxel classified once against
+the plane (the shared definition, session 12; the embedded CPU's kernel implements the same):
+
+Candidates are the voxel centres ``c`` with ``r = |c - o| > 0`` inside the cone (``(c - o) . u >= r cos(beta)``)
+and the ball ``r <= A + echo_band(A) + 2.5 res``. For each, with ``v = (c - o) / r`` and ``cos_psi = n . v``:
+
+1. the direction check of a virtual ray: ``cos_psi > 1e-9``, ``D = max(d / cos_psi, A)`` within the echo band
+   (``D - A <= echo_band(A)``) and ``D < R``; otherwise the voxel is skipped;
+2. its height above the plane ``h = d - n . (c - o)`` (metres, > 0 on the sensor's side);
+3. Region I (occupied) when ``-w < h <= w``, ``w = res max(|n_x|, |n_y|, |n_z|) / 2`` (the naive digital plane:
+   one voxel per column along the normal's dominant axis, the one the plane passes through), and the hit point
+   ``o + D v`` lies in no neighbour's Region II (:func:`~rescuemap.mapping.deconvolve.virtual_rays`'s carving,
+   margin half a voxel); P is the line model's Region I P of a line reading of range D (its end voxel's);
+4. Region II (free) when ``h >= H``, ``H = max(s_e E(D), k res / max(cos_psi, 0.2)) cos_psi`` (a virtual ray's
+   Region II end, ``D`` less its half width, as a height; no carving test: the air in front of a plane that
+   spilled over an edge is still air); P is the line model's Region II P at distance ``r`` of a line reading of
+   range D and that half width;
+5. otherwise untouched.
+
+The voxels are enumerated by runs along z (columns of the cone's bounding box, each column's interval in the
+cone and the ball solved exactly, then each voxel tested exactly), so the keys come out ascending and each voxel
+once; the height is carried along a run by one addition a step. :func:`plane_cone_voxels` gives one echo's
+voxels; :func:`insert_deconvolved` fuses a whole sweep (the one insertion path of deconvolved readings, both
+forms, for :func:`~rescuemap.agent.build.build_map`, :meth:`~rescuemap.mapping.voxelmap.VoxelMap.insert_sweep`
+and :func:`~rescuemap.agent.replay.map_bag`). Frames: ``world`` (any fixed frame), metres and radians.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from rescuemap._jitcache import kernel
+from rescuemap.checks import check_array, check_positive
+from rescuemap.errors import ArrayError, ConfigError
+from rescuemap.geometry.grid import BITS, OFFSET, check_resolution
+from rescuemap.mapping.beams import BeamModel, beam_model, beam_voxel_bound
+from rescuemap.mapping.deconvolve import THIN_BAND, Deconvolution, line_spec
+from rescuemap.mapping.models import SensorModel, resolve_model
+from rescuemap.mapping.sensor_model import _row, _voxel_value
+from rescuemap.mapping.sensors import ReadingStatus, SensorSpec, classify_readings, echo_band
+
+__all__ = ["carve_reach", "plane_cone_voxels"]
+
+_F64 = NDArray[np.float64]
+_I64 = NDArray[np.int64]
+_I8 = NDArray[np.int8]
+
+#: The ball of an echo's candidates reaches this many voxels beyond its echo band (the definition's 2.5 res).
+BALL_VOXELS = 2.5
+#: A voxel's direction has no range on the plane unless ``n . v`` exceeds this (a virtual ray's test).
+MIN_COS = 1e-9
+#: The least ``cos_psi`` the grazing term divides by (:meth:`Deconvolution.line_errors`'s 0.2).
+GRAZING_FLOOR = 0.2
+#: Updates collected before they are fused into the store (bounds the stream's buffers: 17 bytes each).
+STREAM_UPDATES = 1 << 22
+#: Readings (rays and readings) handed to the map per call in the rays form: line readings are cheap.
+RAY_CHUNK = 32_768
+
+
+@kernel(inline="always")
+def _pack(i: int, j: int, k: int) -> int:
+    return ((i + OFFSET) << (2 * BITS)) | ((j + OFFSET) << BITS) | (k + OFFSET)
+
+
+@kernel(inline="always")
+def _z_span(wx: float, wy: float, ux: float, uy: float, uz: float, cos_b: float, rmax: float
+            ) -> tuple[float, float]:  # fmt: skip
+    """The interval (lo, hi) of ``z`` on the vertical line ``(wx, wy, z)`` (offsets from the apex) that lies in
+    the front nappe of the cone ``v . u >= cos_b |v|`` and the ball ``|v| <= rmax``; lo > hi when it misses.
+    Widened by a nanometre: the exact per-voxel test decides."""
+    W = wx * wx + wy * wy
+    h2 = rmax * rmax - W
+    if h2 < 0.0:
+        return 1.0, -1.0
+    h = math.sqrt(h2)
+    lo, hi = -h, h
+    t0 = wx * ux + wy * uy  # v . u at z = 0
+    c2 = cos_b * cos_b
+    qa = uz * uz - c2
+    qb = 2.0 * t0 * uz
+    qc = t0 * t0 - c2 * W
+    if abs(qa) < 1e-12:  # (v . u)^2 - c2 |v|^2 is linear in z; v . u >= 0 is required too
+        if abs(qb) < 1e-15:
+            if qc < 0.0 or t0 < 0.0:
+                return 1.0, -1.0
+        elif qb > 0.0:
+            lo = max(lo, -qc / qb)
+        else:
+            hi = min(hi, -qc / qb)
+    else:
+        disc = qb * qb - 4.0 * qa * qc
+        if qa < 0.0:  # the quadratic is >= 0 between its roots
+            if disc < 0.0:
+                return 1.0, -1.0
+            s = math.sqrt(disc)
+            z1 = (-qb + s) / (2.0 * qa)
+            z2 = (-qb - s) / (2.0 * qa)
+            if z1 > z2:
+                z1, z2 = z2, z1
+            if t0 + 0.5 * (z1 + z2) * uz < 0.0:  # that piece is the back nappe
+                return 1.0, -1.0
+            lo = max(lo, z1)
+            hi = min(hi, z2)
+        else:  # >= 0 outside its roots: the front nappe is the side where v . u grows
+            if disc >= 0.0:
+                s = math.sqrt(disc)
+                z1 = (-qb - s) / (2.0 * qa)
+                z2 = (-qb + s) / (2.0 * qa)
+                if uz > 0.0:
+                    lo = max(lo, z2)
+                else:
+                    hi = min(hi, z1)
+            elif uz > 0.0:
+                lo = max(lo, -t0 / uz)
+            else:
+                hi = min(hi, -t0 / uz)
+    return lo - 1e-9, hi + 1e-9
+
+
+@kernel(inline="always")
+def _echo(
+    o: NDArray[np.float64], u: NDArray[np.float64], A: float, nrm: NDArray[np.float64], d: float, own: float,
+    cos_b: float, tan_b: float, band: float, max_range: float, err_per_m: float, es: float, kg: float, res: float,
+    nb: NDArray[np.int64], nb_o: NDArray[np.float64], nb_u: NDArray[np.float64], nb_reach: NDArray[np.float64],
+    code: int, prm: tuple[float, ...], mode: int, binary: bool,
+    out_keys: NDArray[np.int64], out_p: NDArray[np.float64], out_region: NDArray[np.int8], start: int, cap: int,
+) -> int:  # fmt: skip
+    """One echo's voxels (module doc) written from ``out_*[start]`` on, keys ascending; returns the end index,
+    or -1 when more than ``cap`` slots would be needed (nothing beyond ``cap`` is written).
+
+    ``nb`` (K,) lists the neighbours (indices into ``nb_o`` (N, 3), ``nb_u`` (N, 3), ``nb_reach`` (N,): the
+    reach of each one's Region II less the margin, :func:`carve_reach`), -1 padding. ``own`` is the echo's own
+    error (NaN: the curve ``err_per_m * D``); ``binary`` the dumb method's 0/1 (its error taken as zero, as the
+    map's lines take it)."""
+    L = A + band + 2.5 * res
+    ox, oy, oz = o[0], o[1], o[2]
+    ux, uy, uz = u[0], u[1], u[2]
+    nx, ny, nz = nrm[0], nrm[1], nrm[2]
+    w = 0.5 * res * max(abs(nx), max(abs(ny), abs(nz)))
+    inv_r = 1.0 / max_range
+    # The cone up to L lies in the hull of its apex and the disc of radius L tan(beta) at L along the axis.
+    rho = L * tan_b
+    ex = rho * math.sqrt(max(0.0, 1.0 - ux * ux))
+    ey = rho * math.sqrt(max(0.0, 1.0 - uy * uy))
+    i0 = math.ceil((min(ox, ox + L * ux - ex)) / res - 0.5)
+    i1 = math.floor((max(ox, ox + L * ux + ex)) / res - 0.5)
+    j0 = math.ceil((min(oy, oy + L * uy - ey)) / res - 0.5)
+    j1 = math.floor((max(oy, oy + L * uy + ey)) / res - 0.5)
+    L2 = L * L
+    n = start
+    for i in range(i0, i1 + 1):
+        wx = (i + 0.5) * res - ox
+        for j in range(j0, j1 + 1):
+            wy = (j + 0.5) * res - oy
+            lo, hi = _z_span(wx, wy, ux, uy, uz, cos_b, L)
+            if lo > hi:
+                continue
+            k0 = math.ceil((oz + lo) / res - 0.5)
+            k1 = math.floor((oz + hi) / res - 0.5)
+            if k0 > k1:
+                continue
+            wz = (k0 + 0.5) * res - oz
+            h = d - (nx * wx + ny * wy + nz * wz)  # carried along the run: one addition a step
+            dh = -nz * res
+            for k in range(k0, k1 + 1):
+                if k > k0:
+                    wz += res
+                    h += dh
+                r2 = wx * wx + wy * wy + wz * wz
+                if r2 <= 0.0 or r2 > L2:
+                    continue
+                r = math.sqrt(r2)
+                if wx * ux + wy * uy + wz * uz < r * cos_b:
+                    continue
+                cos_psi = (d - h) / r  # n . v
+                if cos_psi <= 1e-9:
+                    continue
+                dp = max(d / cos_psi, A)
+                if dp - A > band or dp >= max_range:
+                    continue
+                if binary:
+                    tol = 0.0
+                else:
+                    e = err_per_m * dp if math.isnan(own) else own
+                    tol = max(es * e, kg * res / max(cos_psi, 0.2))
+                reg = 3
+                if -w < h <= w:
+                    # The hit point o + dp v in a neighbour's Region II: carved, not on the surface.
+                    s = dp / r
+                    px, py, pz = ox + s * wx, oy + s * wy, oz + s * wz
+                    carved = False
+                    for t in range(nb.size):
+                        q = nb[t]
+                        if q < 0:
+                            break
+                        qx, qy, qz = px - nb_o[q, 0], py - nb_o[q, 1], pz - nb_o[q, 2]
+                        dist = math.sqrt(qx * qx + qy * qy + qz * qz)
+                        if dist < nb_reach[q] and qx * nb_u[q, 0] + qy * nb_u[q, 1] + qz * nb_u[q, 2] >= dist * cos_b:
+                            carved = True
+                            break
+                    if not carved:
+                        reg = 1
+                elif h >= tol * cos_psi:
+                    reg = 2
+                if reg == 3:
+                    continue
+                if n >= cap:
+                    return -1
+                out_keys[n] = _pack(i, j, k)
+                out_p[n] = _voxel_value(code, prm, dp if reg == 1 else r, 0.0, dp, tol, reg, max_range, inv_r, 0.0,
+                                        0.0, mode, binary)  # fmt: skip
+                out_region[n] = reg
+                n += 1
+    return n
+
+
+@kernel
+def _one_echo(
+    o: NDArray[np.float64], u: NDArray[np.float64], A: float, nrm: NDArray[np.float64], d: float, own: float,
+    cos_b: float, tan_b: float, band: float, max_range: float, err_per_m: float, es: float, kg: float, res: float,
+    nb: NDArray[np.int64], nb_o: NDArray[np.float64], nb_u: NDArray[np.float64], nb_reach: NDArray[np.float64],
+    code: int, params: NDArray[np.float64], mode: int, binary: bool,
+    out_keys: NDArray[np.int64], out_p: NDArray[np.float64], out_region: NDArray[np.int8],
+) -> int:  # fmt: skip
+    return _echo(o, u, A, nrm, d, own, cos_b, tan_b, band, max_range, err_per_m, es, kg, res, nb, nb_o, nb_u,
+                 nb_reach, code, _row(params, 0), mode, binary, out_keys, out_p, out_region, 0,
+                 out_keys.size)  # fmt: skip
+
+
+def carve_reach(ranges: ArrayLike, spec: SensorSpec, margin_m: float) -> _F64:
+    """(n,) metres: how far each reading's Region II carves a hit point inside its cone (``_carved``'s rule): a
+    valid echo's range less its error E(r), a no-return's the sensor's range, any other reading nothing
+    (``-inf``), each less ``margin_m``."""
+    r = np.asarray(ranges, np.float64).reshape(-1)
+    status = classify_readings(r, spec)
+    reach = np.where(status == ReadingStatus.VALID, r - spec.error_at(np.where(np.isfinite(r), r, 0.0)), -np.inf)
+    out: _F64 = np.where(status == ReadingStatus.NO_RETURN, spec.max_range_m, reach) - margin_m
+    return out
+
+
+def _line_model(spec: SensorSpec, model: SensorModel, resolution_m: float, binary: bool) -> BeamModel:
+    return beam_model([line_spec(spec)], resolution_m, models=[model], binary=binary)
+
+
+def plane_cone_voxels(
+    origin: ArrayLike,
+    axis: ArrayLike,
+    reading_m: float,
+    normal: ArrayLike,
+    distance_m: float,
+    spec: SensorSpec,
+    resolution_m: float,
+    *,
+    settings: Deconvolution = THIN_BAND,
+    model: SensorModel | str = "default",
+    neighbour_origins: ArrayLike | None = None,
+    neighbour_axes: ArrayLike | None = None,
+    neighbour_ranges: ArrayLike | None = None,
+    error_m: float | None = None,
+    binary: bool = False,
+    carve_margin_m: float | None = None,
+) -> tuple[_I64, _F64, _I8]:
+    """The voxels of one deconvolved echo fused as one reading, its plane cone (module doc).
+
+    Args:
+        origin: (3,) metres, the sensor origin ``o`` in ``world``.
+        axis: (3,) the unit beam axis ``u``.
+        reading_m: the echo's range ``A`` at its axis (a :class:`~rescuemap.mapping.deconvolve.LocalPlanes`'s
+            ``range_m``), metres, within the sensor's range.
+        normal: (3,) the plane's unit normal ``n`` (``LocalPlanes.normal``), ``n . u > 0``.
+        distance_m: the plane's distance ``d > 0`` from the origin (``LocalPlanes.distance_m``): the plane is
+            ``{x : n . (x - o) = d}``.
+        spec: the cone sensor (half angle, range, error curve E).
+        resolution_m: the map's voxel edge.
+        settings: the deconvolution's ``error_scale`` ``s_e`` and ``grazing_voxels`` ``k`` (default
+            :data:`~rescuemap.mapping.deconvolve.THIN_BAND`'s; its ``form`` is not read).
+        model: the line model (a model or its name; ``default``: the default preset's, the spread model with a
+            line's Region I its end voxel).
+        neighbour_origins, neighbour_axes, neighbour_ranges: (k, 3), (k, 3), (k,) the echo's neighbours (those
+            of ``LocalPlanes.neighbours``), whose Region II carves a Region I hit point; None: none.
+        error_m: the echo's own error E (metres, a message's variance) in place of the curve E(D); None or NaN:
+            the curve.
+        binary: the dumb method's values (1 in Region I, 0 in Region II) and its error taken as zero.
+        carve_margin_m: a neighbour's Region II ends this much short of its echo less its error (default half a
+            voxel, as :func:`~rescuemap.mapping.deconvolve.virtual_rays`).
+
+    Returns:
+        ``(keys, p_occupied, region)``: (m,) int64 voxel keys, ascending, each once; (m,) float64 P(occupied);
+        (m,) int8 region, 1 (the plane's voxels) or 2 (the air in front of it).
+
+    Raises:
+        ConfigError: ``spec`` is not a cone, the resolution or a margin is out of range, or the model unknown.
+        ArrayError: a vector is not (3,) finite, the axis or the normal is not unit, ``n . u <= 0``, ``d <= 0``,
+            the reading is not a valid echo, or the neighbours' arrays disagree in shape.
+    """
+    if spec.kind != "cone":
+        raise ConfigError(f"a plane cone needs a cone sensor; {spec.name!r} is a {spec.kind}")
+    res = check_resolution(resolution_m)
+    o = check_array("origin", origin, (3,))
+    u = check_array("axis", axis, (3,))
+    n = check_array("normal", normal, (3,))
+    for name, vec in (("axis", u), ("normal", n)):
+        if abs(float(np.linalg.norm(vec)) - 1.0) > 1e-6:
+            raise ArrayError(f"{name} must be a unit vector, got length {float(np.linalg.norm(vec)):.6g}")
+    A = float(reading_m)
+    if classify_readings(np.array([A]), spec)[0] != ReadingStatus.VALID:
+        raise ArrayError(f"reading_m must be a valid echo of {spec.name!r} (its range), got {reading_m!r}")
+    d = float(distance_m)
+    if not (math.isfinite(d) and d > 0.0):
+        raise ArrayError(f"distance_m must be a finite distance > 0, got {distance_m!r}")
+    if float(n @ u) <= 0.0:
+        raise ArrayError("the plane's normal must face away from the sensor (n . u > 0)")
+    margin = 0.5 * res if carve_margin_m is None else check_positive("carve_margin_m", carve_margin_m, allow_zero=True)
+    given = [a is not None for a in (neighbour_origins, neighbour_axes, neighbour_ranges)]
+    if any(given) and not all(given):
+        raise ArrayError("neighbour_origins, neighbour_axes and neighbour_ranges go together (all or none)")
+    if neighbour_ranges is None or neighbour_origins is None or neighbour_axes is None:
+        nb_o, nb_u, nb_reach = np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0)
+    else:
+        nb_reach = carve_reach(neighbour_ranges, spec, margin)
+        k = nb_reach.size
+        nb_o = check_array("neighbour_origins", neighbour_origins, (k, 3))
+        nb_u = check_array("neighbour_axes", neighbour_axes, (k, 3))
+    own = math.nan if error_m is None else float(error_m)
+    if not (math.isnan(own) or (math.isfinite(own) and own >= 0.0)):
+        raise ArrayError(f"error_m must be a finite error >= 0 metres (or NaN), got {error_m!r}")
+    bm = _line_model(spec, resolve_model(model), res, binary)
+    beta = spec.half_angle_rad
+    band = float(echo_band(spec, A, res))
+    L = A + band + BALL_VOXELS * res
+    cap = int(beam_voxel_bound([True], [beta], [L], res)[0])
+    keys, p, region = np.empty(cap, np.int64), np.empty(cap, np.float64), np.empty(cap, np.int8)
+    got = _one_echo(
+        o, u / np.linalg.norm(u), A, n / np.linalg.norm(n), d, own, math.cos(beta), math.tan(beta), band,
+        spec.max_range_m, spec.max_error_m / spec.max_range_m, settings.error_scale, settings.grazing_voxels, res,
+        np.arange(nb_reach.size, dtype=np.int64), np.ascontiguousarray(nb_o), np.ascontiguousarray(nb_u),
+        np.ascontiguousarray(nb_reach), int(bm.model_code[0]), np.ascontiguousarray(bm.model_params),
+        int(bm.angular[0]), bool(bm.binary), keys, p, region,
+    )  # fmt: skip
+    if got < 0:  # the bound holds every voxel of the cone up to L: a failure here is a bug, not bad input
+        raise AssertionError(f"plane cone of {cap} voxels overflowed")
+    return keys[:got].copy(), p[:got].copy(), region[:got].copy()
