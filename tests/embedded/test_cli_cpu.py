@@ -346,3 +346,24 @@ def test_worst_case_runs_every_orientation_from_the_floor() -> None:
     runs = _runs(KernelConfig(resolution_m=0.05, capacity=8192), "sonar")
     assert len(runs) == 2 * len(ORIENTATIONS)
     assert {"straight up, empty store", "straight down, empty store", "critical, empty store"} <= {r.case for r in runs}
+
+
+def test_cpu_deconvolve_form(capsys: pytest.CaptureFixture[str]) -> None:
+    """``--deconvolve-form plane_cone``: the plane cone's worst case under its own JSON key, beside the rays' (then
+    empty), the settings naming the form; the text says which form; the flag needs the deconvolution."""
+    argv = ["cpu", "--json", "--model", "spread", "--line-band-share", "0", "--resolution", "0.05", "--rate", "5"]
+    assert main([*argv, "--deconvolve", "--deconvolve-form", "plane_cone"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    (case,) = out["deconvolved_plane_cone_worst_case"]
+    assert case["sensor"] == "sonar plane cone" and case["instructions_per_reading"] == 280269  # grazing_voxels 1
+    assert out["deconvolved_worst_case"] == []
+    assert out["deconvolution"]["settings"] == Deconvolution(form="plane_cone").to_dict()
+    assert main([*argv, "--deconvolve", "--deconvolve-form", "rays"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["deconvolved_plane_cone_worst_case"] == [] and len(out["deconvolved_worst_case"]) == 1
+    assert main(["cpu", "--model", "spread", "--resolution", "0.05", "--rate", "5", "--deconvolve",
+                 "--deconvolve-form", "plane_cone"]) == 0  # fmt: skip
+    text = capsys.readouterr().out
+    assert "form plane_cone)," in text and "the plane cone's voxels the rest)." in text
+    assert main([*argv, "--deconvolve-form", "plane_cone"]) == 1
+    assert "--deconvolve-form needs the deconvolution" in capsys.readouterr().err

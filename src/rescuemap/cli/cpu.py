@@ -7,14 +7,17 @@ the kernel runs (``default``, the model the map uses by default, unless named; t
 with its default ``free_falloff``, and ``--free-falloff`` or ``--no-free-falloff`` sets it: a cone's Region II
 with or without the angular fall-off; ``--line-band-share S`` sets its line's Region I to ``|r - A| <= S E``);
 ``--deconvolve`` also measures the sonar's deconvolution on the CPU (``deconvolve.asm``: the local planes, refined
-as the desktop's, and the virtual rays; JSON key ``deconvolved_worst_case``), as ``--model default`` does when the
-default preset deconvolves; ``--export-asm FILE`` writes the
+as the desktop's, then the form of ``Deconvolution.form``: the virtual rays, JSON key ``deconvolved_worst_case``, or
+the plane cone, one reading over the cone's voxels, ``deconvolved_plane_cone_worst_case``), as ``--model default``
+does when the default preset deconvolves (with its settings and form); ``--deconvolve-form rays|plane_cone`` picks
+the form whatever the settings' (so that both stay measurable); ``--export-asm FILE`` writes the
 kernel's commented assembly; ``--isa`` prints the instruction set.
 """
 
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -31,7 +34,7 @@ from rescuemap.embedded.report import (
     worst_case,
 )
 from rescuemap.errors import ConfigError
-from rescuemap.mapping.deconvolve import Deconvolution
+from rescuemap.mapping.deconvolve import FORMS, Deconvolution
 from rescuemap.mapping.models import DEFAULT_MODEL, MODEL_CHOICES, Murphy, SensorModel, Spread
 
 __all__ = ["register"]
@@ -86,6 +89,11 @@ def register(subparsers: Any) -> None:
         "--deconvolve", action="store_true",
         help="also the sonar's deconvolution on the CPU (its local planes and virtual rays, Deconvolution()'s "
         "settings); implied by --model default when the default preset deconvolves, with its settings",
+    )  # fmt: skip
+    p.add_argument(
+        "--deconvolve-form", choices=FORMS, default=None,
+        help="with the deconvolution, how a deconvolved echo is fused: rays (its virtual rays, each a line reading) "
+        "or plane_cone (one reading over its cone's voxels); default: the settings' form (Deconvolution.form)",
     )  # fmt: skip
     p.add_argument("--export-asm", metavar="FILE", help="write the kernel's commented assembly to FILE and stop")
     p.add_argument("--isa", action="store_true", help="print the instruction set (Markdown) and stop")
@@ -189,11 +197,19 @@ def _method(settings: Deconvolution) -> str:
 
 
 def _deconvolution_lines(cases: list[WorstCase], settings: Deconvolution, model: SensorModel) -> list[str]:
+    plane_cone = settings.form == "plane_cone"
+    fused = (
+        ["then the echo fused as one reading over its cone's voxels, each classified against the plane (the plane",
+         "cone; an echo without a fitted plane is its cone)."]
+        if plane_cone
+        else ["then its virtual rays fused as line readings."]
+    )  # fmt: skip
     out = [
         "The sonar deconvolved on the CPU (deconvolve.asm): a ring buffer of raster stops, each echo's local plane",
         f"from its neighbours ({_method(settings)}; max_rays {settings.max_rays}, error_scale "
-        f"{settings.error_scale:g}, grazing_voxels {settings.grazing_voxels:g}), then its virtual rays fused as",
-        "line readings. Worst case: a plane facing the axis near the max range.",
+        f"{settings.error_scale:g}, grazing_voxels {settings.grazing_voxels:g}, form {settings.form}),",
+        *fused,
+        "Worst case: a plane facing the axis near the max range.",
         "",
     ]
     out += _table(cases)
@@ -205,7 +221,9 @@ def _deconvolution_lines(cases: list[WorstCase], settings: Deconvolution, model:
                 f"Goal, deconvolved sonar at 5 Hz, {c.resolution_m:g} m: {_mhz(c.min_clock_hz)} needed, "
                 + ("within" if ok else f"{c.min_clock_hz / BUDGET_HZ:.1f} x over")
                 + f" a 16 MHz budget (worst case: {c.case}; deconvolution itself "
-                + f"{c.by_phase.get('deconvolution', 0):,} instructions, the rays' lines the rest)."
+                + f"{c.by_phase.get('deconvolution', 0):,} instructions, "
+                + ("the plane cone's voxels" if plane_cone else "the rays' lines")
+                + " the rest)."
             )
             if not ok:
                 grid = tuple(round(c.resolution_m + k * 0.005, 4) for k in range(1, 7))
@@ -238,6 +256,10 @@ def _run(args: argparse.Namespace) -> int:
     settings = _default_deconvolution() if name == "default" else None
     if args.deconvolve and settings is None:
         settings = Deconvolution()
+    if args.deconvolve_form is not None:
+        if settings is None:
+            raise ConfigError("--deconvolve-form needs the deconvolution (--deconvolve, or --model default)")
+        settings = replace(settings, form=args.deconvolve_form)
     kernel_dc = None if settings is None else kernel_deconvolution(settings)
     bounded = type(chosen) is not Murphy
     for r in args.resolution:
@@ -269,7 +291,9 @@ def _run(args: argparse.Namespace) -> int:
             "deconvolution": None if kernel_dc is None else {
                 "method": _method(kernel_dc), "settings": kernel_dc.to_dict(),
             },
-            "deconvolved_worst_case": [c.to_dict() for c in deconvolved],
+            # by form: today's virtual rays, and the plane cone beside them
+            "deconvolved_worst_case": [c.to_dict() for c in deconvolved if c.sensor == "sonar deconvolved"],
+            "deconvolved_plane_cone_worst_case": [c.to_dict() for c in deconvolved if c.sensor == "sonar plane cone"],
         })  # fmt: skip
         return 0
     print("Emulated CPU: 32-bit, integer only, one cycle per instruction (thesis 3.5). Worst case: a sonar")

@@ -449,6 +449,11 @@ def main(argv: list[str] | None = None) -> int:
         help="also the deconvolution: planes at 2.01 m facing, at 30 and 60 degrees (ideal and 0.5 %% noise) and the "
         "box room, against the desktop's planes and rays (Deconvolution()'s settings, and refine 0)",
     )  # fmt: skip
+    p.add_argument(
+        "--deconvolve-form", choices=("rays", "plane_cone"), default=None,
+        help="with --deconvolve, the form checked: rays (the planes and virtual rays against the desktop's) or "
+        "plane_cone (the plane cone's voxels against plane_cone_voxels); default: both",
+    )  # fmt: skip
     p.add_argument("--readings", type=int, default=100, help="random readings per figure (default 100)")
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)
@@ -469,19 +474,27 @@ def main(argv: list[str] | None = None) -> int:
         )
         total += failed
     if args.deconvolve:
-        total += _deconvolution_survey(chosen, args.seed)
+        forms = ("rays", "plane_cone") if args.deconvolve_form is None else (args.deconvolve_form,)
+        total += _deconvolution_survey(chosen, args.seed, forms)
     return 1 if total else 0
 
 
-def _deconvolution_survey(model: SensorModel, seed: int) -> int:
-    """Print the deconvolution's cross-check on the analytic planes and the arena (:func:`check_deconvolution`);
-    the count of scenes whose compared planes exceed the normal's bound or whose rays do not all match."""
-    from rescuemap.mapping.deconvolve import Deconvolution
+def _deconvolution_survey(model: SensorModel, seed: int, forms: tuple[str, ...] = ("rays", "plane_cone")) -> int:
+    """Print the deconvolution's cross-check on the analytic planes and the arena, for each of ``forms``: the rays
+    (:func:`check_deconvolution`, ``Deconvolution()`` and ``refine`` 0) and the plane cone (:func:`check_plane_cone`,
+    :data:`~rescuemap.mapping.deconvolve.THIN_BAND`'s settings, the default preset's, and ``refine`` 0); the count
+    of scenes that fail (compared planes beyond the normal's bound, rays not all matched; voxels unexplained or P
+    beyond its tolerance)."""
+    from dataclasses import replace
+
+    from rescuemap.mapping.deconvolve import THIN_BAND, Deconvolution
 
     failed = 0
-    for settings in (Deconvolution(), Deconvolution(refine=0)):
-        config = KernelConfig.for_model(model, resolution_m=0.02, capacity=400000, deconvolve=settings)
-        failed += _deconvolution_scenes(config, seed)
+    for form in forms:
+        first = THIN_BAND if form == "plane_cone" else Deconvolution()
+        for settings in (replace(first, form=form), Deconvolution(refine=0, form=form)):
+            config = KernelConfig.for_model(model, resolution_m=0.02, capacity=400000, deconvolve=settings)
+            failed += _deconvolution_scenes(config, seed)
     return failed
 
 
@@ -590,10 +603,10 @@ def plane_raster(
     pitch: float = 0.0,
 ) -> PlaneRaster:
     """The sonar's raster of ``width`` x ``width`` stops (a half angle apart, centred on pan 0 and ``tilt``, the
-    robot at the origin with ``yaw``, level or pitched by ``pitch``) of a plane through the centre stop's axis at ``distance_m``, turned by
-    ``incidence_deg`` about the centre sensor's z axis: each reading is the plane's first echo over the cone
-    (its distance over the cosine of the normal's angle from the cone's nearest direction), with Gaussian noise of
-    ``noise`` times the reading (0: ideal); the max range where there is none.
+    robot at the origin with ``yaw``, level or pitched by ``pitch``) of a plane through the centre stop's axis at
+    ``distance_m``, turned by ``incidence_deg`` about the centre sensor's z axis: each reading is the plane's first
+    echo over the cone (its distance over the cosine of the normal's angle from the cone's nearest direction), with
+    Gaussian noise of ``noise`` times the reading (0: ideal); the max range where there is none.
     """
     beta = config.sonar.half_angle_rad
     xyz = (0.0, 0.0, 0.0)
@@ -1079,7 +1092,11 @@ def check_plane_cone(config: KernelConfig, raster: PlaneRaster, targets: list[in
 
 def _plane_cone_scenes(config: KernelConfig, seed: int) -> int:
     assert config.deconvolve is not None
-    print(f"plane cone, refine {config.deconvolve.refine}, 0.02 m: the kernel against plane_cone_voxels")
+    dc = config.deconvolve
+    print(
+        f"plane cone, refine {dc.refine}, grazing_voxels {dc.grazing_voxels:g}, 0.02 m: the kernel against "
+        "plane_cone_voxels"
+    )
     failed = 0
     for name, raster, targets in _scenes(config, seed):
         c = check_plane_cone(config, raster, targets)

@@ -653,7 +653,7 @@ class KernelConfig:
         or ``plane_cone`` (one reading over the cone's voxels, ``deconvolve.asm``); None without ``deconvolve``."""
         if self.deconvolve is None:
             return None
-        return str(getattr(self.deconvolve, "form", "rays"))
+        return self.deconvolve.form
 
     def program(self) -> Program:
         """The kernel assembled for this configuration (with ``deconvolve.asm`` when it deconvolves)."""

@@ -76,6 +76,7 @@ CATEGORIES = {
     "sonar": "setup",
     "ir": "setup",
     "dv": "deconvolution",
+    "pc": "plane cone",
 }
 
 #: The phases of a reading (the issue's split): the kernel's functions by what they do. Every other function of
@@ -92,6 +93,16 @@ PHASES = {
     "upd_existing": "fusion",
     "upd_bayes": "fusion",
     "upd_bayes_prior": "fusion",
+    # the plane cone (deconvolve.asm): its P, its carve test, its per-echo set-up; the rest of pc_ is its walk
+    "pc_region1": "P",
+    "pc_region2": "P",
+    "pc_carve": "carve",
+    "pc_carve_one": "carve",
+    "dv_pcone": "deconvolution",
+    "pc_plane": "deconvolution",
+    "pc_cb_step": "deconvolution",
+    "pc_cb_one": "deconvolution",
+    "pc_echo_cone": "setup",
 }
 
 
@@ -99,7 +110,8 @@ def _phase(function: str) -> str:
     if function in PHASES:
         return PHASES[function]
     prefix = function.split("_")[0]
-    return {"cone": "cone enumeration", "line": "line", "srch": "search", "dv": "deconvolution"}.get(prefix, "setup")
+    return {"cone": "cone enumeration", "pc": "cone enumeration", "line": "line", "srch": "search",
+            "dv": "deconvolution"}.get(prefix, "setup")  # fmt: skip
 
 
 #: Orientations of the worst-case runs: name -> (yaw, tilt) radians, pan 0, the robot level at the origin.
@@ -599,11 +611,17 @@ def deconvolution_worst_case(
     model: ModelLike = "murphy",
     settings: Deconvolution | None = None,
 ) -> list[WorstCase]:
-    """The deconvolved sonar's worst case, one record per rate (sensor ``sonar deconvolved``): in every orientation
-    of :data:`ORIENTATIONS` (the robot level at the origin), a 5 x 5 raster of stops a half angle apart around it
-    reads a plane facing the centre axis at :data:`DECONV_RANGE_SHARE` of the max range, pushed into the ring
-    buffer; the centre stop's push and deconvolution (its plane and every virtual ray fused as a line, into a
-    store that holds the raster's no-return cones only: none here) are one reading. The costliest.
+    """The deconvolved sonar's worst case, one record per rate: in every orientation of :data:`ORIENTATIONS` (the
+    robot level at the origin), a 5 x 5 raster of stops a half angle apart around it reads a plane facing the
+    centre axis at :data:`DECONV_RANGE_SHARE` of the max range, pushed into the ring buffer; the centre stop's push
+    and deconvolution (its plane, then the form's fusion into a store that holds the raster's no-return cones only:
+    none here) are one reading. The costliest.
+
+    The form is ``settings.form``: ``rays`` (sensor ``sonar deconvolved``: every virtual ray fused as a line) or
+    ``plane_cone`` (sensor ``sonar plane cone``: one reading over the cone's voxels). Near the PTZ's poles (near
+    vertical, critical, straight up or down) a level robot's raster has no spread of offsets to fit a plane, and the
+    plane cone's echo falls back to its cone; so the plane cone's form also runs each orientation with the robot
+    pitched by the tilt and the PTZ level (the same axis), where every raster fits: the costliest of both.
 
     ``settings``: the deconvolution's (``Deconvolution()`` if None; :func:`~rescuemap.embedded.kernel.
     kernel_deconvolution`).
@@ -623,11 +641,18 @@ def deconvolution_worst_case(
     # every ray of the cone a line of up to 3 L voxels; the cone's own voxels bound them all (their union)
     capacity = int(math.pi * (longest * 0.0437) ** 2 * longest / 3 * 1.2) + 4096
     config = KernelConfig.for_model(chosen, resolution_m=resolution_m, capacity=capacity, deconvolve=dc)
+    plane_cone = config.deconvolve_form == "plane_cone"
     program = config.program()
     distance = DECONV_RANGE_SHARE * config.sonar.max_range_m
+    runs = [(name, yaw, tilt, False) for name, (yaw, tilt) in ORIENTATIONS.items()]
+    if plane_cone:
+        runs += [(name, yaw, tilt, True) for name, (yaw, tilt) in ORIENTATIONS.items()]
     worst: _Run | None = None
-    for name, (yaw, tilt) in ORIENTATIONS.items():
-        raster = plane_raster(config, yaw=yaw, tilt=tilt, width=5, distance_m=distance)
+    for name, yaw, tilt, pitched in runs:
+        if pitched:
+            raster = plane_raster(config, yaw=yaw, tilt=0.0, pitch=tilt, width=5, distance_m=distance)
+        else:
+            raster = plane_raster(config, yaw=yaw, tilt=tilt, width=5, distance_m=distance)
         em = DeconvolvingMapper(config, program=program)
         centre = len(raster.stops) // 2
         stats = None
@@ -636,10 +661,19 @@ def deconvolution_worst_case(
             if k == centre:
                 stats = pushed
         assert stats is not None
+        held = em.size
         run = _merge(stats, em.deconvolve(centre))
-        rays = len(em.rays()[1])
         if worst is None or run.cycles > worst.stats.cycles:
-            case = f"{name}, a plane facing it at {distance:g} m ({rays} virtual rays), empty store"
+            robot = "the robot pitched, the PTZ level" if pitched else ""
+            if plane_cone:
+                fitted = em.plane().fitted
+                fused = "its plane cone" if fitted else "no fitted plane: its cone"
+                what = f"{fused}, {em.size - held:,} voxels"
+            else:
+                what = f"{len(em.rays()[1])} virtual rays"
+            where = f"{name}{', ' + robot if robot else ''}"
+            case = f"{where}, a plane facing it at {distance:g} m ({what}), empty store"
             worst = _Run(run, em.size, em.words_in_use(), case)
     assert worst is not None  # ORIENTATIONS is not empty
-    return [_record("sonar deconvolved", worst, rate, config) for rate in rates_hz]
+    sensor = "sonar plane cone" if plane_cone else "sonar deconvolved"
+    return [_record(sensor, worst, rate, config) for rate in rates_hz]
