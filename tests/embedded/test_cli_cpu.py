@@ -358,9 +358,12 @@ def test_cpu_deconvolve_form(capsys: pytest.CaptureFixture[str]) -> None:
     assert case["sensor"] == "sonar plane cone" and case["instructions_per_reading"] == 280269  # grazing_voxels 1
     assert out["deconvolved_worst_case"] == []
     assert out["deconvolution"]["settings"] == Deconvolution(form="plane_cone").to_dict()
+    (pop,) = out["populated_plane_cone_worst_case"]  # 0.05 m: the room's raster map is small
+    assert pop["sensor"] == "sonar plane cone" and pop["store_points"] > 50000 and "into the box room" in pop["case"]
     assert main([*argv, "--deconvolve", "--deconvolve-form", "rays"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["deconvolved_plane_cone_worst_case"] == [] and len(out["deconvolved_worst_case"]) == 1
+    assert out["populated_plane_cone_worst_case"] == []
     assert main(["cpu", "--model", "spread", "--resolution", "0.05", "--rate", "5", "--deconvolve",
                  "--deconvolve-form", "plane_cone"]) == 0  # fmt: skip
     text = capsys.readouterr().out

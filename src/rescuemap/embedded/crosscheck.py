@@ -601,15 +601,17 @@ def plane_raster(
     noise: float = 0.0,
     seed: int = 0,
     pitch: float = 0.0,
+    xyz_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
 ) -> PlaneRaster:
     """The sonar's raster of ``width`` x ``width`` stops (a half angle apart, centred on pan 0 and ``tilt``, the
-    robot at the origin with ``yaw``, level or pitched by ``pitch``) of a plane through the centre stop's axis at
-    ``distance_m``, turned by ``incidence_deg`` about the centre sensor's z axis: each reading is the plane's first
-    echo over the cone (its distance over the cosine of the normal's angle from the cone's nearest direction), with
-    Gaussian noise of ``noise`` times the reading (0: ideal); the max range where there is none.
+    robot at ``xyz_m`` (the origin by default) with ``yaw``, level or pitched by ``pitch``) of a plane through the
+    centre stop's axis at ``distance_m``, turned by ``incidence_deg`` about the centre sensor's z axis: each reading
+    is the plane's first echo over the cone (its distance over the cosine of the normal's angle from the cone's
+    nearest direction), with Gaussian noise of ``noise`` times the reading (0: ideal); the max range where there is
+    none.
     """
     beta = config.sonar.half_angle_rad
-    xyz = (0.0, 0.0, 0.0)
+    xyz = (float(xyz_m[0]), float(xyz_m[1]), float(xyz_m[2]))
     stops, T, centre = _raster_frames(config, yaw, tilt, width, xyz, pitch)
     a = math.radians(incidence_deg)
     normal = math.cos(a) * centre[:3, 0] + math.sin(a) * centre[:3, 1]

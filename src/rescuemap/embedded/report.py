@@ -60,6 +60,7 @@ __all__ = [
     "deconvolution_worst_case",
     "finest_fitting_resolution",
     "instruction_class",
+    "populated_plane_cone_worst_case",
     "populated_store",
     "populated_worst_case",
     "worst_case",
@@ -677,3 +678,79 @@ def deconvolution_worst_case(
     assert worst is not None  # ORIENTATIONS is not empty
     sensor = "sonar plane cone" if plane_cone else "sonar deconvolved"
     return [_record(sensor, worst, rate, config) for rate in rates_hz]
+
+
+def populated_plane_cone_worst_case(
+    resolution_m: float = 0.02,
+    rates_hz: tuple[float, ...] = (5.0,),
+    *,
+    model: ModelLike = "murphy",
+    settings: Deconvolution | None = None,
+) -> list[WorstCase]:
+    """The plane cone's worst case into a populated store, one record per rate (sensor ``sonar plane cone``): the
+    store of :func:`populated_store`'s raster (the box room mapped by the kernel, here the kernel with the
+    deconvolution, the same map), then, from the raster's robot position, each run of
+    :func:`deconvolution_worst_case` (every orientation of :data:`ORIENTATIONS`, the robot level and pitched, a 5
+    x 5 raster of a plane facing the centre axis at :data:`DECONV_RANGE_SHARE` of the max range) pushed and its
+    centre stop deconvolved into a copy of that store; the costliest (push and deconvolution of the centre stop).
+
+    ``settings``: the deconvolution's (its form is taken as ``plane_cone``; ``THIN_BAND``'s if None).
+
+    Raises:
+        ConfigError: as :func:`deconvolution_worst_case`.
+        MachineError: as :func:`populated_store`.
+    """
+    from dataclasses import replace
+
+    from rescuemap.arenas.synthetic import BoxRoom, raster_angles, raster_poses
+    from rescuemap.embedded.crosscheck import plane_raster
+    from rescuemap.mapping.deconvolve import THIN_BAND
+
+    check_positive("resolution_m", resolution_m)
+    for r in rates_hz:
+        check_positive("rate_hz", r)
+    dc = replace(kernel_deconvolution(THIN_BAND if settings is None else settings), form="plane_cone")
+    config = replace(_populated_config(resolution_m, kernel_model(model)), deconvolve=dc)
+    em = DeconvolvingMapper(config)
+    x, y, yaw0 = POPULATED_BASE
+    step = config.sonar.half_angle_rad
+    room, rng = BoxRoom(), np.random.default_rng(0)
+    readings = {
+        sensor: room.read(config.spec(sensor), raster_poses(config.spec(sensor), POPULATED_BASE, step, config.ptz), rng)
+        for sensor in ("sonar", "ir")
+    }
+    for n, (pan, tilt) in enumerate(raster_angles(step, config.ptz)):
+        for sensor in ("sonar", "ir"):
+            em.reading(sensor, float(readings[sensor][n]), (x, y, 0.0), (0.0, 0.0, yaw0), float(pan), float(tilt))
+    snapshot = em.machine.memory.copy()
+    held = (em.size, em.columns)
+    distance = DECONV_RANGE_SHARE * config.sonar.max_range_m
+    worst: _Run | None = None
+    for name, (yaw, tilt) in ORIENTATIONS.items():
+        for pitched in (False, True):
+            raster = plane_raster(
+                config, yaw=yaw0 + yaw, tilt=0.0 if pitched else tilt, pitch=tilt if pitched else 0.0, width=5,
+                distance_m=distance, xyz_m=(x, y, 0.0),
+            )  # fmt: skip
+            np.copyto(em.machine.memory, snapshot)
+            em.pushed = 0
+            centre = len(raster.stops) // 2
+            stats = None
+            for k, (pan, t) in enumerate(raster.stops):
+                pushed = em.push(float(raster.readings_m[k]), raster.xyz_m, raster.rpy_rad, float(pan), float(t))
+                if k == centre:
+                    stats = pushed
+            assert stats is not None
+            before = em.size
+            run = _merge(stats, em.deconvolve(centre))
+            if worst is None or run.cycles > worst.stats.cycles:
+                fused = "its plane cone" if em.plane().fitted else "no fitted plane: its cone"
+                robot = ", the robot pitched, the PTZ level" if pitched else ""
+                case = (
+                    f"{name}{robot}, a plane facing it at {distance:g} m ({fused}, {em.size - before:,} voxels), into "
+                    f"the box room's raster map ({held[0]:,} points, {held[1]:,} columns)"
+                )
+                worst = _Run(run, em.size, em.words_in_use(), case)
+    np.copyto(em.machine.memory, snapshot)
+    assert worst is not None  # ORIENTATIONS is not empty
+    return [_record("sonar plane cone", worst, rate, config, held) for rate in rates_hz]
