@@ -10,6 +10,8 @@ from functools import cache
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from rescuemap.embedded.assembler import Program
 from rescuemap.embedded.crosscheck import check_plane_cone, plane_raster, room_raster
@@ -126,6 +128,28 @@ def test_the_plane_cone_cross_checks(incidence: float, noise: float) -> None:
     assert c.passed and c.unexplained == 0 and c.max_ratio < 0.5
     assert c.voxels_common >= 0.998 * max(c.voxels_desktop, c.voxels_machine) > 1000
     assert c.boundary <= 10
+
+
+@settings(max_examples=12, deadline=None)
+@given(
+    yaw=st.floats(-math.pi, math.pi),
+    tilt=st.floats(-1.2, 1.2),
+    pitch=st.floats(-0.5, 0.5),
+    distance=st.floats(0.3, 4.8),
+    incidence=st.floats(-70.0, 70.0),
+    noise=st.sampled_from([0.0, 0.005]),
+)
+def test_any_plane_cross_checks(
+    yaw: float, tilt: float, pitch: float, distance: float, incidence: float, noise: float
+) -> None:
+    """Any orientation of the robot and the PTZ, any plane within 70 degrees of facing, 0.3-4.8 m, ideal or noisy:
+    the inner 3 x 3 stops of a 5 x 5 raster cross-check (voxels on one side only at a boundary, P within the
+    tolerance)."""
+    raster = plane_raster(
+        CONFIG, yaw=yaw, tilt=tilt, pitch=pitch, width=5, distance_m=distance, incidence_deg=incidence, noise=noise
+    )
+    c = check_plane_cone(replace(CONFIG, capacity=200000), raster, [6, 7, 8, 11, 12, 13, 16, 17, 18])
+    assert c.passed, c
 
 
 def test_the_box_room_cross_checks() -> None:
