@@ -20,7 +20,7 @@ from rescuemap.embedded.kernel import DeconvolvingMapper, EmbeddedMapper, Kernel
 from rescuemap.embedded.report import deconvolution_worst_case
 from rescuemap.errors import AssemblyError, ConfigError
 from rescuemap.mapping.deconvolve import THIN_BAND, Deconvolution
-from rescuemap.mapping.models import Spread
+from rescuemap.mapping.models import Bounded, Murphy, SensorModel, Spread
 
 MODEL = Spread(line_band_share=0.0)
 PLANE_CONE = replace(THIN_BAND, form="plane_cone")
@@ -150,6 +150,18 @@ def test_any_plane_cross_checks(
     )
     c = check_plane_cone(replace(CONFIG, capacity=200000), raster, [6, 7, 8, 11, 12, 13, 16, 17, 18])
     assert c.passed, c
+
+
+@pytest.mark.parametrize(
+    "model", [Murphy(), Bounded(), Spread(), Spread(free_falloff=True, line_band_share=0.5)], ids=lambda m: m.name
+)
+def test_every_kernel_model_cross_checks(model: SensorModel) -> None:
+    """The plane cone's P is the line model's: the book's form, the bounded form and spread with any band share."""
+    config = KernelConfig.for_model(model, resolution_m=0.02, capacity=200000, deconvolve=PLANE_CONE)
+    for incidence in (0.0, 45.0):
+        raster = plane_raster(config, width=5, distance_m=3.01, incidence_deg=incidence, noise=0.005)
+        c = check_plane_cone(config, raster)
+        assert c.passed and c.plane_cones == 1 and c.voxels_common == c.voxels_desktop == c.voxels_machine > 1000
 
 
 def test_the_box_room_cross_checks() -> None:
