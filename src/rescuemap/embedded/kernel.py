@@ -388,7 +388,8 @@ class KernelConfig:
             angular fall-off (True, the default) or takes the angular term 1 (False: no alpha, fewer
             instructions a voxel; ``FLAT2`` in ``kernel.asm``).
         deconvolve: the sonar's deconvolution (``deconvolve.asm``; settings :func:`kernel_deconvolution` accepts),
-            or None (the default): no deconvolution, the kernel alone.
+            or None (the default): no deconvolution, the kernel alone. Its ``form`` (:attr:`deconvolve_form`)
+            picks how a deconvolved echo is fused: its virtual rays, or its plane cone (``PCONE``).
         ring_size: with ``deconvolve``, the ring buffer's entries (a power of two, 8 words each): it must hold a
             stop's neighbours on both sides (a serpentine raster of W stops a row: 4 W + 5 entries).
         line_band_share: with ``footprint_m``, the spread model's ``line_band_share`` ``s`` in [0, 1]: a line's
@@ -811,7 +812,9 @@ class KernelPlane:
 
 class DeconvolvingMapper(EmbeddedMapper):
     """The kernel with the sonar's deconvolution (``deconvolve.asm``): :meth:`push` buffers a raster stop (a stop
-    without an echo is fused as its cone there and then), :meth:`deconvolve` fuses a buffered stop's virtual rays.
+    without an echo is fused as its cone there and then), :meth:`deconvolve` fuses a buffered stop's virtual rays, or
+    with the form ``plane_cone`` its plane cone (an echo without a fitted plane: its cone; :meth:`rays` then
+    logs none).
 
     Raises:
         ConfigError: ``config`` has no ``deconvolve``.
@@ -844,8 +847,8 @@ class DeconvolvingMapper(EmbeddedMapper):
         return stats
 
     def deconvolve(self, stop: int, *, engine: Literal["numba", "python"] = "numba") -> RunStats:
-        """Fuse the virtual rays of buffered stop number ``stop`` (counted from the first push; it must still be
-        in the buffer, and its neighbours too: the caller's raster order decides when).
+        """Fuse buffered stop number ``stop`` (its virtual rays or its plane cone; counted from the first push; it
+        must still be in the buffer, and its neighbours too: the caller's raster order decides when).
 
         Raises:
             ConfigError: ``stop`` was not pushed or has left the buffer.
