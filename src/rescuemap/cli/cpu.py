@@ -107,14 +107,18 @@ def _mhz(hz: float) -> str:
 
 
 def _table(cases: list[WorstCase]) -> list[str]:
-    head = ["sensor", "res m", "rate Hz", "instr/reading", "setup", "transform", "cone|line", "search",
-            "update", "points", "words/pt", "data words", "min clock"]  # fmt: skip
+    # the deconvolution's own column only where a case has it (the plane and, for the rays, their directions)
+    deconv = any("deconvolution" in c.by_category for c in cases)
+    head = ["sensor", "res m", "rate Hz", "instr/reading", "setup", "transform", *(["deconv"] if deconv else []),
+            "cone|line", "search", "update", "points", "words/pt", "data words", "min clock"]  # fmt: skip
     rows = [head]
     for c in cases:
         cat = c.by_category
+        geometry = cat.get("cone", 0) + cat.get("line", 0) + cat.get("plane cone", 0)
         rows.append([
             c.sensor, f"{c.resolution_m:g}", f"{c.rate_hz:g}", f"{c.instructions_per_reading:,}",
-            f"{cat.get('setup', 0):,}", f"{cat.get('transform', 0):,}", f"{cat.get('cone', 0) + cat.get('line', 0):,}",
+            f"{cat.get('setup', 0):,}", f"{cat.get('transform', 0):,}",
+            *([f"{cat.get('deconvolution', 0):,}"] if deconv else []), f"{geometry:,}",
             f"{cat.get('search', 0):,}", f"{cat.get('update', 0):,}",
             f"{c.points:,}", f"{c.words_per_point:.2f}", f"{c.data_words:,}", _mhz(c.min_clock_hz),
         ])  # fmt: skip
