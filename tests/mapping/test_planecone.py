@@ -14,11 +14,12 @@ from hypothesis import strategies as st
 
 from rescuemap.errors import ArrayError, ConfigError
 from rescuemap.geometry.grid import centers_of, pack_keys, unpack_keys
-from rescuemap.mapping.deconvolve import THIN_BAND, Deconvolution, echo_band
+from rescuemap.mapping.deconvolve import THIN_BAND, Deconvolution, echo_band, line_poses
 from rescuemap.mapping.models import resolve_model
-from rescuemap.mapping.planecone import carve_reach, plane_cone_voxels
+from rescuemap.mapping.planecone import carve_reach, insert_deconvolved, plane_cone_voxels
 from rescuemap.mapping.sensor_model import occupancy
 from rescuemap.mapping.sensors import IR, SONAR, SensorSpec
+from rescuemap.mapping.voxelmap import VoxelMap
 
 RES = 0.02
 BETA = SONAR.half_angle_rad
@@ -210,7 +211,8 @@ def test_every_voxel_once_keys_ascending_and_the_definition_voxel_by_voxel(
     want = set(zip(bk.tolist(), breg.tolist(), strict=True))
     # Only a voxel on a region's bound (rounding decides) may differ.
     assert {k for k, _ in got ^ want} <= set(tie.tolist())
-    assert len(want) > 0 or d < 1.0  # (near the apex a thin cone may hold no voxel centre)
+    # (near the apex a thin cone may hold no voxel centre; near the range the plane lies beyond it)
+    assert len(want) > 0 or d < 1.0 or d / math.cos(max(a - beta, 0.0)) > 4.0
 
 
 def test_the_dumb_methods_values_and_an_own_error() -> None:
@@ -250,3 +252,79 @@ def test_the_form_is_a_setting_checked_and_recorded() -> None:
     assert Deconvolution.from_dict(cone.to_dict()) == cone
     with pytest.raises(ConfigError, match="form must be one of rays, plane_cone"):
         Deconvolution(form="cone")
+
+
+def raster_sweep(spec: SensorSpec, d: float = 1.2, half: int = 6, misses: bool = True
+                 ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """Poses (n, 4, 4) of a square raster about +x a half angle apart from one origin, and the first echoes of
+    the wall ``x = d`` turned 20 degrees about z (with ``misses``, every seventh a no-return and one NaN)."""
+    step = spec.half_angle_rad
+    a = np.arange(-half, half + 1) * step
+    pan, tilt = (g.ravel() for g in np.meshgrid(a, a, indexing="ij"))
+    axes = np.stack([np.cos(tilt) * np.cos(pan), np.cos(tilt) * np.sin(pan), -np.sin(tilt)], axis=1)
+    origins = np.zeros_like(axes) + np.array([0.013, -0.004, 0.021])
+    n = unit([math.cos(math.radians(20.0)), math.sin(math.radians(20.0)), 0.0])
+    gamma = np.arccos(np.clip(axes @ n, -1.0, 1.0))
+    dist = d / np.cos(np.maximum(gamma - spec.half_angle_rad, 0.0))
+    if misses:
+        dist[::7] = spec.max_range_m
+        dist[5] = np.nan
+    return line_poses(origins, axes), dist
+
+
+@pytest.mark.parametrize("fusion", ["logodds", "dumb"])
+def test_a_plane_cone_sweep_is_its_echoes_fused_one_by_one_in_reading_order(fusion: str) -> None:
+    settings_ = Deconvolution(grazing_voxels=2.0, form="plane_cone")
+    poses, dist = raster_sweep(SONAR)
+    ir_poses = poses.copy()
+    ir_dist = np.where(np.isfinite(dist), np.minimum(dist, 4.0), 1.0)
+    # Stop by stop, the sonar's reading then the IR's, as build_map interleaves them.
+    specs = [SONAR, IR]
+    which = np.tile([0, 1], dist.size)
+    all_poses = np.stack([poses, ir_poses], axis=1).reshape(-1, 4, 4)
+    all_dist = np.stack([dist, ir_dist], axis=1).reshape(-1)
+    got = VoxelMap(RES, fusion, model="default", deconvolve=None)
+    done = insert_deconvolved(got, specs, which, all_poses, all_dist, settings_)
+    # By hand: each fitted echo's plane cone, every other sonar reading as its cone, then the IR reading.
+    planes = settings_.planes(poses[:, :3, 3], poses[:, :3, 0], dist, SONAR)
+    want = VoxelMap(RES, fusion, model="default", deconvolve=None)
+    binary = fusion == "dumb"
+    cones = 0
+    for i in range(dist.size):
+        if planes.valid[i] and planes.fitted[i]:
+            nb = planes.neighbours[i][planes.neighbours[i] >= 0]
+            keys, p, _ = plane_cone_voxels(
+                poses[i, :3, 3], poses[i, :3, 0], planes.range_m[i], planes.normal[i], planes.distance_m[i], SONAR,
+                RES, settings=settings_, neighbour_origins=poses[nb, :3, 3], neighbour_axes=poses[nb, :3, 0],
+                neighbour_ranges=dist[nb], binary=binary,
+            )  # fmt: skip
+            want.update_voxels(keys, p)
+            assert done.echo_voxels[2 * i] == keys.size > 0
+        else:
+            want.insert_readings(SONAR, poses[i : i + 1], dist[i : i + 1])
+            cones += 1
+        want.insert_readings(IR, ir_poses[i : i + 1], ir_dist[i : i + 1])
+    assert got == want
+    assert done.deconvolved[::2].sum() == dist.size - cones and not done.deconvolved[1::2].any()
+    assert 0 < cones < dist.size
+    # The counts: every reading offered (a plane cone one valid reading), the updates those the map made.
+    assert done.stats.readings == all_dist.size and done.stats.by_status["invalid"] == 1
+    assert done.stats.voxel_updates == got.stats.voxel_updates == want.stats.voxel_updates
+    # insert_sweep of the sonar alone, with the settings as the map's: the same as the sweep inserted here.
+    alone = VoxelMap(RES, fusion, model="default", deconvolve=settings_)
+    alone.insert_sweep(SONAR, poses, dist)
+    by_hand = VoxelMap(RES, fusion, model="default", deconvolve=None)
+    insert_deconvolved(by_hand, [SONAR], np.zeros(dist.size, np.int64), poses, dist, settings_)
+    assert alone == by_hand and alone.deconvolved == settings_
+
+
+def test_the_plane_cone_updates_each_voxel_once_an_echo_far_fewer_than_the_rays() -> None:
+    poses, dist = raster_sweep(SONAR, misses=False)
+    counts = {}
+    for form in ("rays", "plane_cone"):
+        m = VoxelMap(RES, "logodds", model="default", deconvolve=None)
+        done = insert_deconvolved(m, [SONAR], np.zeros(dist.size, np.int64), poses, dist,
+                                  Deconvolution(grazing_voxels=2.0, form=form))  # fmt: skip
+        counts[form] = m.stats.voxel_updates
+        assert done.deconvolved.sum() > 100
+    assert counts["plane_cone"] < counts["rays"] / 2

@@ -10,9 +10,10 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 
 from rescuemap.errors import ConfigError
-from rescuemap.mapping.deconvolve import Deconvolution, line_poses, line_spec
+from rescuemap.mapping.deconvolve import Deconvolution
 from rescuemap.mapping.fusion import Fusion
 from rescuemap.mapping.models import ModelSpec
+from rescuemap.mapping.planecone import insert_deconvolved
 from rescuemap.mapping.sensors import SensorSpec
 from rescuemap.mapping.voxelmap import VoxelMap
 
@@ -85,7 +86,7 @@ def build_map(
         parts.append((spec, b.sensor2world, b.distance_m))
     n = len(scan)
     if m.deconvolve is not None and "sonar" in names:
-        _insert_deconvolved(m, parts, names, resolution_m, m.deconvolve, on_readings)
+        _insert_deconvolved(m, parts, m.deconvolve, on_readings)
         m.deconvolved = m.deconvolve
         return m
     if len(parts) == 1:
@@ -111,45 +112,14 @@ def build_map(
 def _insert_deconvolved(
     m: VoxelMap,
     parts: list[tuple[SensorSpec, np.ndarray, np.ndarray]],
-    names: tuple[str, ...],
-    resolution_m: float,
     settings: Deconvolution,
     on_readings: Callable[[int], None] | None,
 ) -> None:
-    """Fuse the readings ``parts`` (spec, poses, distances per sensor of ``names``) in stop order, the sonar's
-    valid readings as their virtual rays (:func:`build_map`'s ``deconvolve``)."""
-    specs: list[SensorSpec] = []
-    stops, slots, poses, dists, which, errors = [], [], [], [], [], []
-    for name, (spec, pose, dist) in zip(names, parts, strict=True):
-        stop = np.arange(dist.size)
-        if name == "sonar":
-            rays = settings.rays(pose[:, :3, 3], pose[:, :3, 0], dist, spec, resolution_m)
-            mine, keep = settings.split(rays)
-            specs.append(line_spec(spec))
-            stops.append(rays.source[keep])
-            slots.append(np.zeros(int(keep.sum()), np.int64))
-            poses.append(line_poses(rays.origins[keep], rays.directions[keep]))
-            dists.append(rays.ranges_m[keep])
-            which.append(np.full(int(keep.sum()), len(specs) - 1))
-            errors.append(settings.line_errors(rays, spec, resolution_m)[keep])
-            cone = ~mine  # no-returns and the echoes without a plane, as cones (REP 117 as always)
-            stop, pose, dist = stop[cone], pose[cone], dist[cone]
-        specs.append(spec)
-        stops.append(stop)
-        slots.append(np.full(stop.size, len(specs) - 1))
-        poses.append(pose)
-        dists.append(dist)
-        which.append(np.full(stop.size, len(specs) - 1))
-        errors.append(np.full(stop.size, np.nan))  # the sensor's own error curve
-    # Stop by stop: the sonar's virtual rays, its cone if it has no plane, then the IR reading.
-    order = np.lexsort((np.concatenate(slots), np.concatenate(stops)))
-    all_poses = np.concatenate(poses)[order]
-    all_dist = np.concatenate(dists)[order]
-    all_which = np.concatenate(which)[order]
-    all_errors = np.concatenate(errors)[order]
-    step = 64 * _BATCH  # line readings are cheap: larger batches
-    for i in range(0, all_dist.size, step):
-        s = slice(i, i + step)
-        m.insert_mixed(specs, all_which[s], all_poses[s], all_dist[s], error_m=all_errors[s])
-        if on_readings is not None:
-            on_readings(int(all_dist[s].size))
+    """Fuse the readings ``parts`` (spec, poses, distances per sensor) in stop order, stop by stop
+    the sonar's reading (its virtual rays or its plane cone, or its cone if it has no plane) and then the IR's
+    (:func:`build_map`'s ``deconvolve``; :func:`~rescuemap.mapping.planecone.insert_deconvolved`)."""
+    specs = [part[0] for part in parts]
+    poses = np.stack([part[1] for part in parts], axis=1).reshape(-1, 4, 4)
+    dist = np.stack([part[2] for part in parts], axis=1).reshape(-1)
+    which = np.tile(np.arange(len(parts)), parts[0][2].size)
+    insert_deconvolved(m, specs, which, poses, dist, settings, on_fused=on_readings)

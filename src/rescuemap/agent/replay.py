@@ -45,8 +45,9 @@ from rescuemap.errors import ConfigError
 from rescuemap.io.bags.decode import INFRARED
 from rescuemap.io.bags.read import BagContents, RangeStream
 from rescuemap.io.bags.tf import normalize_frame
-from rescuemap.mapping.beams import MAX_READING_VOXELS, beam_model, prepare_beams
-from rescuemap.mapping.deconvolve import Deconvolution, line_poses, line_spec
+from rescuemap.mapping.beams import MAX_READING_VOXELS
+from rescuemap.mapping.deconvolve import Deconvolution
+from rescuemap.mapping.planecone import insert_deconvolved
 from rescuemap.mapping.sensors import ReadingStatus, SensorSpec
 from rescuemap.mapping.voxelmap import InsertStats, VoxelMap
 
@@ -79,9 +80,6 @@ __all__ = [
     "recorded_spec",
 ]
 
-#: Readings fused per call when deconvolving: virtual rays are lines, cheap, and many.
-_CHUNK = 32_768
-
 
 def _kind_of(contents: BagContents, kinds: dict[str, str | None], topic: str) -> str:
     forced = kinds.get(topic)
@@ -98,8 +96,9 @@ def _topic_order(contents: BagContents, kinds: dict[str, str | None]) -> list[st
 @dataclass
 class DeconvolveCounts:
     """What :func:`map_bag`'s deconvolution did with one sonar (a sensor frame): of its ``echoes`` (valid
-    readings fused), ``deconvolved`` were fused as ``rays`` virtual line readings, ``cones`` (no fitted local
-    plane) as cone readings; its ``no_return`` readings were fused as cones too."""
+    readings fused), ``deconvolved`` were fused as ``rays`` virtual line readings (the rays form) or as plane
+    cones of ``voxel_updates`` voxel updates in all (the plane-cone form), ``cones`` (no fitted local plane) as
+    cone readings; its ``no_return`` readings were fused as cones too."""
 
     sensor: str
     echoes: int = 0
@@ -107,6 +106,7 @@ class DeconvolveCounts:
     cones: int = 0
     no_return: int = 0
     rays: int = 0
+    voxel_updates: int = 0
 
 
 @dataclass
@@ -120,9 +120,12 @@ class BagReport(MapBagReport):
     def to_dict(self) -> dict[str, Any]:
         out = super().to_dict()
         if self.deconvolve is not None:
-            total = {k: sum(getattr(c, k) for c in self.deconvolve) for k in ("echoes", "deconvolved", "cones",
-                                                                              "no_return", "rays")}  # fmt: skip
-            out["deconvolve"] = total | {"sensors": [asdict(c) for c in self.deconvolve]}
+            # The plane cones' voxel updates only where there are plane cones: a rays report stays as it was.
+            cones = self.deconvolution is not None and self.deconvolution.form == "plane_cone"
+            keys = ("echoes", "deconvolved", "cones", "no_return", "rays", *(("voxel_updates",) if cones else ()))
+            total = {k: sum(getattr(c, k) for c in self.deconvolve) for k in keys}
+            sensors = [{k: v for k, v in asdict(c).items() if k in keys or k == "sensor"} for c in self.deconvolve]
+            out["deconvolve"] = total | {"sensors": sensors}
             if self.deconvolution is not None:
                 out["deconvolve"]["settings"] = self.deconvolution.to_dict()
         return out
@@ -130,8 +133,9 @@ class BagReport(MapBagReport):
 
 class _Deconvolving:
     """The :class:`~rescuemap.agent.stream.Insert` of a deconvolving :func:`map_bag`: each cone sensor's echoes
-    with a fitted local plane become their virtual rays, in the echo's place (module doc); the rest is fused as
-    given. The stats it returns are of the readings offered (the mapper's accounting is per message)."""
+    with a fitted local plane become their virtual rays or their plane cone, in the echo's place (module doc,
+    :func:`~rescuemap.mapping.planecone.insert_deconvolved`); the rest is fused as given. The stats it returns
+    are of the readings offered (the mapper's accounting is per message)."""
 
     def __init__(self, vmap: VoxelMap, settings: Deconvolution) -> None:
         self.vmap = vmap
@@ -149,81 +153,33 @@ class _Deconvolving:
         max_reading_voxels: int,
         stamps_ns: NDArray[np.int64],
     ) -> InsertStats:
-        vm = self.vmap
-        n = distances_m.size
-        err = np.full(n, np.nan) if error_m is None else np.asarray(error_m, np.float64)
-        # The readings' status as the map would give it (REP 117, too_large): only a valid echo within the limit
-        # is deconvolved, so the mapper's own count of each message stays true.
-        model = beam_model(specs, vm.resolution_m, models=vm.sensor_models(specs), binary=vm.fusion.binary,
-                           cone_error_scale=vm.fusion.cone_error_scale)  # fmt: skip
-        _, status = prepare_beams(specs, model, sensor, sensor2world, distances_m, error_m=err,
-                                  max_reading_voxels=max_reading_voxels)  # fmt: skip
-        all_specs = list(specs)
-        deconv = np.zeros(n, bool)
-        counts = np.ones(n, np.int64)  # readings fused in each reading's place: its rays, or itself
-        src_parts, org_parts, dir_parts, rng_parts, err_parts, which_parts = [], [], [], [], [], []
+        done = insert_deconvolved(self.vmap, specs, sensor, sensor2world, distances_m, self.settings,
+                                  error_m=error_m, max_reading_voxels=max_reading_voxels)  # fmt: skip
         for k, spec in enumerate(specs):
             if spec.kind != "cone":
                 continue
-            sel = np.flatnonzero(sensor == k)
-            if sel.size == 0:
+            sel = sensor == k
+            if not sel.any():
                 continue
-            rays = self.settings.rays(sensor2world[sel, :3, 3], sensor2world[sel, :3, 0], distances_m[sel], spec,
-                                      vm.resolution_m)  # fmt: skip
-            valid = status[sel] == ReadingStatus.VALID
-            mine, keep = self.settings.split(rays, valid)
-            per = np.bincount(rays.source[keep], minlength=sel.size)
-            deconv[sel[mine]] = True
-            counts[sel[mine]] = per[mine]
-            all_specs.append(line_spec(spec))
-            src_parts.append(sel[rays.source[keep]])
-            org_parts.append(rays.origins[keep])
-            dir_parts.append(rays.directions[keep])
-            rng_parts.append(rays.ranges_m[keep])
-            # The Deconvolution's errors, or an echo's own (from its variance) scaled as it scales the curve's.
-            own = err[sel][rays.source[keep]]
-            curve = self.settings.line_errors(rays, spec, vm.resolution_m)[keep]
-            grazing = self.settings.line_errors(rays, spec.ideal(), vm.resolution_m)[keep]
-            err_parts.append(np.where(np.isnan(own), curve, np.maximum(self.settings.error_scale * own, grazing)))
-            which_parts.append(np.full(int(keep.sum()), len(all_specs) - 1))
+            valid = done.status[sel] == ReadingStatus.VALID
+            mine = done.deconvolved[sel]
             c = self.counts.setdefault(spec.name, DeconvolveCounts(spec.name))
             c.echoes += int(valid.sum())
             c.deconvolved += int(mine.sum())
             c.cones += int((valid & ~mine).sum())
-            c.no_return += int((status[sel] == ReadingStatus.NO_RETURN).sum())
-            c.rays += int(keep.sum())
-        if not src_parts:
-            return vm.insert_mixed(specs, sensor, sensor2world, distances_m, error_m=error_m,
-                                   max_reading_voxels=max_reading_voxels)  # fmt: skip
-        # The rays of one echo together, echoes in the order given: each ray takes its echo's place (and stamp).
-        src = np.concatenate(src_parts)
-        order = np.argsort(src, kind="stable")
-        src = src[order]
-        origins, dirs = np.concatenate(org_parts)[order], np.concatenate(dir_parts)[order]
-        ranges, line_which = np.concatenate(rng_parts)[order], np.concatenate(which_parts)[order]
-        ray_err = np.concatenate(err_parts)[order]
-        at = np.repeat(np.arange(n), counts)  # the reading each fused one stands for
-        is_ray = deconv[at]
-        ray_at = np.cumsum(is_ray) - 1  # the ray of each fused one that is a ray
+            c.no_return += int((done.status[sel] == ReadingStatus.NO_RETURN).sum())
+            if self.settings.form == "rays":
+                c.rays += int(done.fused[sel][mine].sum())
+            c.voxel_updates += int(done.echo_voxels[sel].sum())
+        # The stats of the readings offered (the mapper's accounting is per message), the updates of all fused.
         names = tuple(InsertStats().by_status)  # the map's status names, in code order
-        tally = np.bincount(status, minlength=len(names)).tolist()
-        stats = InsertStats(readings=n, by_status=dict(zip(names, tally, strict=True)))
-        for i in range(0, at.size, _CHUNK):
-            part = slice(i, i + _CHUNK)
-            a, r = at[part], is_ray[part]
-            j = ray_at[part][r]
-            poses = sensor2world[a].copy()
-            poses[r] = line_poses(origins[j], dirs[j])
-            which = sensor[a].copy()
-            which[r] = line_which[j]
-            dist = distances_m[a].copy()
-            dist[r] = ranges[j]
-            e = err[a].copy()
-            e[r] = ray_err[j]
-            got = vm.insert_mixed(all_specs, which, poses, dist, error_m=e, max_reading_voxels=max_reading_voxels)
-            stats.voxel_updates += got.voxel_updates
-            stats.new_voxels += got.new_voxels
-        return stats
+        tally = np.bincount(done.status, minlength=len(names)).tolist()
+        return InsertStats(
+            readings=int(distances_m.size),
+            voxel_updates=done.stats.voxel_updates,
+            new_voxels=done.stats.new_voxels,
+            by_status=dict(zip(names, tally, strict=True)),
+        )
 
 
 def _by_stamp(s: RangeStream) -> RangeStream:

@@ -650,15 +650,19 @@ class Deconvolution:
             )
         return cls(**table)
 
-    def rays(self, origins: ArrayLike, axes: ArrayLike, ranges: ArrayLike, spec: SensorSpec,
-             resolution_m: float) -> VirtualRays:  # fmt: skip
-        """The virtual rays of cone readings (:func:`virtual_rays`) with these settings."""
-        planes = local_planes(
+    def planes(self, origins: ArrayLike, axes: ArrayLike, ranges: ArrayLike, spec: SensorSpec) -> LocalPlanes:
+        """The local planes of cone readings (:func:`local_planes`) with these settings."""
+        return local_planes(
             origins, axes, ranges, spec, radius_rad=self.radius_half_angles * spec.half_angle_rad,
             origin_tol_m=self.origin_tol_m, max_incidence_rad=math.radians(self.max_incidence_deg),
             max_neighbours=self.max_neighbours, fit_offset=self.fit_offset, refine=self.refine,
             anchor_tol_m=self.anchor_tol_m,
         )  # fmt: skip
+
+    def rays(self, origins: ArrayLike, axes: ArrayLike, ranges: ArrayLike, spec: SensorSpec,
+             resolution_m: float) -> VirtualRays:  # fmt: skip
+        """The virtual rays of cone readings (:func:`virtual_rays`) with these settings."""
+        planes = self.planes(origins, axes, ranges, spec)
         return virtual_rays(origins, axes, ranges, spec, resolution_m, planes=planes, max_rays=self.max_rays)
 
     def split(self, rays: VirtualRays, usable: ArrayLike | None = None) -> tuple[_B, _B]:

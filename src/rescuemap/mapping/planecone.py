@@ -33,6 +33,9 @@ and :func:`~rescuemap.agent.replay.map_bag`). Frames: ``world`` (any fixed frame
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -41,13 +44,16 @@ from rescuemap._jitcache import kernel
 from rescuemap.checks import check_array, check_positive
 from rescuemap.errors import ArrayError, ConfigError
 from rescuemap.geometry.grid import BITS, OFFSET, check_resolution
-from rescuemap.mapping.beams import BeamModel, beam_model, beam_voxel_bound
-from rescuemap.mapping.deconvolve import THIN_BAND, Deconvolution, line_spec
+from rescuemap.mapping.beams import MAX_READING_VOXELS, BeamModel, Beams, beam_model, beam_voxel_bound, prepare_beams
+from rescuemap.mapping.deconvolve import THIN_BAND, Deconvolution, LocalPlanes, line_poses, line_spec, virtual_rays
 from rescuemap.mapping.models import SensorModel, resolve_model
-from rescuemap.mapping.sensor_model import _row, _voxel_value
+from rescuemap.mapping.sensor_model import _row, _voxel_value, beam_voxels
 from rescuemap.mapping.sensors import ReadingStatus, SensorSpec, classify_readings, echo_band
 
-__all__ = ["carve_reach", "plane_cone_voxels"]
+if TYPE_CHECKING:  # the map imports this module
+    from rescuemap.mapping.voxelmap import InsertStats, VoxelMap
+
+__all__ = ["DeconvolvedInsert", "carve_reach", "insert_deconvolved", "plane_cone_voxels"]
 
 _F64 = NDArray[np.float64]
 _I64 = NDArray[np.int64]
@@ -348,3 +354,322 @@ def plane_cone_voxels(
     if got < 0:  # the bound holds every voxel of the cone up to L: a failure here is a bug, not bad input
         raise AssertionError(f"plane cone of {cap} voxels overflowed")
     return keys[:got].copy(), p[:got].copy(), region[:got].copy()
+
+
+# -- A sweep: the one insertion path of deconvolved readings ----------------------------------------------------
+
+
+@kernel
+def _stream(
+    model: BeamModel, beams: Beams, kind: NDArray[np.int8], index: NDArray[np.int64], t0: int,
+    e_o: NDArray[np.float64], e_u: NDArray[np.float64], e_a: NDArray[np.float64], e_n: NDArray[np.float64],
+    e_d: NDArray[np.float64], e_own: NDArray[np.float64], e_sensor: NDArray[np.int64], e_nb: NDArray[np.int64],
+    cos_b: NDArray[np.float64], tan_b: NDArray[np.float64], e_band: NDArray[np.float64],
+    max_range: NDArray[np.float64], err_per_m: NDArray[np.float64], es: float, kg: float,
+    nb_o: NDArray[np.float64], nb_u: NDArray[np.float64], nb_reach: NDArray[np.float64], line: BeamModel,
+    keys: NDArray[np.int64], p: NDArray[np.float64], region: NDArray[np.int8], e_count: NDArray[np.int64],
+) -> tuple[int, int, int]:  # fmt: skip
+    """The updates of items ``t0`` on, in order, into ``keys``/``p`` until they are full: item ``t`` is beam
+    ``index[t]`` (``kind`` 0: its cone or line, :func:`~rescuemap.mapping.sensor_model.beam_voxels`) or echo
+    ``index[t]`` (``kind`` 1: its plane cone, of cone sensor ``e_sensor`` whose line model is ``line``'s row
+    of that index; its count into ``e_count``). Returns ``(next item, updates, 0)``, or ``(t, 0, need)`` when
+    item ``t`` alone needs buffers of ``need`` slots."""
+    t = t0
+    n = 0
+    cap = keys.size
+    while t < kind.size:
+        b = index[t]
+        if kind[t] == 0:
+            got = beam_voxels(model, beams, b, keys[n:], p[n:], region[n:])
+            if got < 0:
+                return (t, 0, n - got) if n == 0 else (t, n, 0)
+            n += got
+        else:
+            s = e_sensor[b]
+            end = _echo(
+                e_o[b], e_u[b], e_a[b], e_n[b], e_d[b], e_own[b], cos_b[s], tan_b[s], e_band[b], max_range[s],
+                err_per_m[s], es, kg, line.resolution_m, e_nb[b], nb_o, nb_u, nb_reach, line.model_code[s],
+                _row(line.model_params, s), line.angular[s], line.binary, keys, p, region, n, cap,
+            )  # fmt: skip
+            if end < 0:
+                return (t, 0, 2 * cap) if n == 0 else (t, n, 0)
+            e_count[b] = end - n
+            n = end
+        t += 1
+    return t, n, 0
+
+
+@dataclass
+class DeconvolvedInsert:
+    """What :func:`insert_deconvolved` fused.
+
+    Attributes:
+        stats: the counts of what was fused, as the map's (the rays form: each virtual ray a reading; the plane
+            cone: each echo one reading), also added to the map's :attr:`~rescuemap.mapping.voxelmap.VoxelMap.stats`.
+        status: (n,) int8 each reading's status as the map gives it (REP 117, or ``too_large``).
+        deconvolved: (n,) bool the readings fused deconvolved (valid echoes within the limit, with a fitted
+            plane); the rest as given (cones, lines).
+        fused: (n,) int64 the readings fused in each reading's place: its virtual rays (rays form), else 1 (0 for
+            a reading that touches nothing).
+        echo_voxels: (n,) int64 the voxel updates of each deconvolved echo in the plane-cone form (0 otherwise).
+    """
+
+    stats: InsertStats
+    status: _I8
+    deconvolved: NDArray[np.bool_]
+    fused: _I64
+    echo_voxels: _I64
+
+
+def insert_deconvolved(
+    vmap: VoxelMap,
+    specs: Sequence[SensorSpec],
+    sensor: ArrayLike,
+    sensor2world: ArrayLike,
+    distances_m: ArrayLike,
+    settings: Deconvolution,
+    *,
+    error_m: ArrayLike | None = None,
+    strict: bool = False,
+    max_reading_voxels: int = MAX_READING_VOXELS,
+    on_fused: Callable[[int], None] | None = None,
+) -> DeconvolvedInsert:
+    """Fuse readings of several sensors in order, each cone sensor's readings deconvolved as one sweep.
+
+    Reading ``i`` is of ``specs[sensor[i]]`` from pose ``sensor2world[i]`` (n, 4, 4, world) with distance
+    ``distances_m[i]`` (n,) metres, as :meth:`~rescuemap.mapping.voxelmap.VoxelMap.insert_mixed` takes them.
+    Each cone sensor's readings are deconvolved together (:meth:`Deconvolution.planes`): a valid echo within
+    ``max_reading_voxels`` with a fitted plane is fused, in its place, as its virtual rays (``settings.form ==
+    "rays"``: line readings of the sensor's model on a line, :func:`~rescuemap.mapping.deconvolve.line_spec`,
+    with :meth:`Deconvolution.line_errors`, an echo's own error scaled as the curve is) or as its plane cone
+    (``"plane_cone"``: :func:`plane_cone_voxels`' voxels, the same line model, one reading); every other reading
+    (no-returns, echoes without a plane, every line sensor's) is fused as it is. ``error_m`` (n,) metres: each
+    reading's own error (NaN: its curve). The one path of :func:`~rescuemap.agent.build.build_map`,
+    :meth:`~rescuemap.mapping.voxelmap.VoxelMap.insert_sweep` and :func:`~rescuemap.agent.replay.map_bag`.
+    ``on_fused(k)`` is called with the readings fused since its last call (rays counted one by one).
+
+    Raises:
+        ArrayError: as :meth:`~rescuemap.mapping.voxelmap.VoxelMap.insert_mixed`; or an axis is not a unit vector.
+        ConfigError: as :meth:`~rescuemap.mapping.voxelmap.VoxelMap.insert_mixed`.
+        PoseError: as :meth:`~rescuemap.mapping.voxelmap.VoxelMap.insert_mixed`.
+        ReadingError: with ``strict``, as :meth:`~rescuemap.mapping.voxelmap.VoxelMap.insert_mixed`.
+    """
+    dist = np.ravel(np.asarray(distances_m, np.float64))
+    n = dist.size
+    poses = check_array("sensor2world", sensor2world, (n, 4, 4), finite=False)
+    err = np.full(n, np.nan) if error_m is None else check_array("error_m", np.ravel(error_m), (n,), finite=False)
+    res = vmap.resolution_m
+    fusion = vmap.fusion
+    model = beam_model(specs, res, models=vmap.sensor_models(specs), binary=fusion.binary,
+                       cone_error_scale=fusion.cone_error_scale)  # fmt: skip
+    # Every check before the map is touched (prepare_beams raises as insert_mixed would), and the statuses: only a
+    # valid echo within the limit is deconvolved, so a reading's count stays true.
+    beams, status = prepare_beams(specs, model, sensor, poses, dist, error_m=None if error_m is None else err,
+                                  strict=strict, max_reading_voxels=max_reading_voxels)  # fmt: skip
+    which = np.asarray(sensor).reshape(-1).astype(np.int64)
+    deconv = np.zeros(n, bool)
+    fused = (status == ReadingStatus.VALID) | (status == ReadingStatus.NO_RETURN)
+    counts = fused.astype(np.int64)
+    cones = [k for k, s in enumerate(specs) if s.kind == "cone"]
+    found = []
+    for k in cones:
+        sel = np.flatnonzero(which == k)
+        if sel.size == 0:
+            continue
+        planes = settings.planes(poses[sel, :3, 3], poses[sel, :3, 0], dist[sel], specs[k])
+        mine = planes.valid & planes.fitted & (status[sel] == ReadingStatus.VALID)
+        deconv[sel[mine]] = True
+        found.append((k, sel, planes, mine))
+    if settings.form == "rays":
+        stats = _insert_rays(vmap, specs, which, poses, dist, err, status, deconv, counts, found, settings,
+                             max_reading_voxels, on_fused)  # fmt: skip
+        return DeconvolvedInsert(stats, status, deconv, counts, np.zeros(n, np.int64))
+    echo_voxels = np.zeros(n, np.int64)
+    if not deconv.any():  # nothing to deconvolve: the readings as they are
+        stats = vmap.insert_mixed(specs, which, poses, dist, error_m=None if error_m is None else err,
+                                  max_reading_voxels=max_reading_voxels)  # fmt: skip
+        if on_fused is not None:
+            on_fused(int(fused.sum()))
+        return DeconvolvedInsert(stats, status, deconv, counts, echo_voxels)
+    stats = _insert_plane_cones(vmap, specs, model, beams, which, poses, dist, err, status, deconv, found, settings,
+                                echo_voxels, on_fused)  # fmt: skip
+    return DeconvolvedInsert(stats, status, deconv, counts, echo_voxels)
+
+
+def _insert_rays(
+    vmap: VoxelMap, specs: Sequence[SensorSpec], which: _I64, poses: _F64, dist: _F64, err: _F64, status: _I8,
+    deconv: NDArray[np.bool_], counts: _I64, found: list[tuple[int, _I64, LocalPlanes, NDArray[np.bool_]]],
+    settings: Deconvolution, max_reading_voxels: int, on_fused: Callable[[int], None] | None,
+) -> InsertStats:  # fmt: skip
+    """The rays form: each deconvolved echo's virtual rays in its place (``counts`` gets how many)."""
+    from rescuemap.mapping.voxelmap import InsertStats
+
+    n = dist.size
+    res = vmap.resolution_m
+    all_specs = list(specs)
+    src_parts, org_parts, dir_parts, rng_parts, err_parts, which_parts = [], [], [], [], [], []
+    for k, sel, planes, mine in found:
+        spec = specs[k]
+        rays = virtual_rays(poses[sel, :3, 3], poses[sel, :3, 0], dist[sel], spec, res, planes=planes,
+                            max_rays=settings.max_rays)  # fmt: skip
+        keep = mine[rays.source]
+        per = np.bincount(rays.source[keep], minlength=sel.size)
+        counts[sel[mine]] = per[mine]
+        all_specs.append(line_spec(spec))
+        src_parts.append(sel[rays.source[keep]])
+        org_parts.append(rays.origins[keep])
+        dir_parts.append(rays.directions[keep])
+        rng_parts.append(rays.ranges_m[keep])
+        # The Deconvolution's errors, or an echo's own (from its variance) scaled as it scales the curve's.
+        own = err[sel][rays.source[keep]]
+        curve = settings.line_errors(rays, spec, res)[keep]
+        grazing = settings.line_errors(rays, spec.ideal(), res)[keep]
+        err_parts.append(np.where(np.isnan(own), curve, np.maximum(settings.error_scale * own, grazing)))
+        which_parts.append(np.full(int(keep.sum()), len(all_specs) - 1))
+    stats = InsertStats()
+    if not src_parts:
+        src_parts, org_parts, dir_parts, rng_parts, err_parts = [
+            [np.zeros(0, np.int64)],
+            [np.zeros((0, 3))],
+            [np.zeros((0, 3))],
+            [np.zeros(0)],
+            [np.zeros(0)],
+        ]
+        which_parts = [np.zeros(0, np.int64)]  # fmt: skip
+    # The rays of one echo together, echoes in the order given: each ray takes its echo's place.
+    src = np.concatenate(src_parts)
+    order = np.argsort(src, kind="stable")
+    origins, dirs = np.concatenate(org_parts)[order], np.concatenate(dir_parts)[order]
+    ranges, line_which = np.concatenate(rng_parts)[order], np.concatenate(which_parts)[order]
+    ray_err = np.concatenate(err_parts)[order]
+    at = np.repeat(np.arange(n), np.where(deconv, counts, 1))  # the reading each fused one stands for
+    is_ray = deconv[at]
+    ray_at = np.cumsum(is_ray) - 1  # the ray of each fused one that is a ray
+    for i in range(0, at.size, RAY_CHUNK):
+        part = slice(i, i + RAY_CHUNK)
+        a, r = at[part], is_ray[part]
+        j = ray_at[part][r]
+        chunk_poses = poses[a].copy()
+        chunk_poses[r] = line_poses(origins[j], dirs[j])
+        chunk_which = which[a].copy()
+        chunk_which[r] = line_which[j]
+        chunk_dist = dist[a].copy()
+        chunk_dist[r] = ranges[j]
+        e = err[a].copy()
+        e[r] = ray_err[j]
+        stats.add(vmap.insert_mixed(all_specs, chunk_which, chunk_poses, chunk_dist, error_m=e,
+                                    max_reading_voxels=max_reading_voxels))  # fmt: skip
+        if on_fused is not None:
+            on_fused(int(a.size))
+    return stats
+
+
+def _insert_plane_cones(
+    vmap: VoxelMap, specs: Sequence[SensorSpec], model: BeamModel, beams: Beams, which: _I64, poses: _F64,
+    dist: _F64, err: _F64, status: _I8, deconv: NDArray[np.bool_],
+    found: list[tuple[int, _I64, LocalPlanes, NDArray[np.bool_]]], settings: Deconvolution, echo_voxels: _I64,
+    on_fused: Callable[[int], None] | None,
+) -> InsertStats:  # fmt: skip
+    """The plane-cone form: each deconvolved echo's plane cone in its place, every other reading's beam, one
+    stream of updates in reading order fused into the map's store (each voxel gets its updates in that order:
+    the map of one-by-one insertion)."""
+    from rescuemap.mapping.voxelmap import InsertStats
+
+    n = dist.size
+    res = vmap.resolution_m
+    fusion = vmap.fusion
+    cone_specs = [specs[k] for k, *_ in found]
+    line_specs = [line_spec(s) for s in cone_specs]
+    line = beam_model(line_specs, res, models=vmap.sensor_models(line_specs), binary=fusion.binary)
+    parts: dict[str, list[NDArray[np.generic]]] = {k: [] for k in ("at", "o", "u", "a", "n", "d", "own", "s", "nb",
+                                                                    "band")}  # fmt: skip
+    nb_o, nb_u, nb_reach, width, offset = [], [], [], 0, 0
+    for s, (k, sel, planes, mine) in enumerate(found):
+        spec = specs[k]
+        e = np.flatnonzero(mine)
+        nb = planes.neighbours[e]
+        parts["at"].append(sel[e])
+        parts["o"].append(poses[sel[e], :3, 3])
+        parts["u"].append(planes_axes(poses[sel, :3, 0])[e])
+        parts["a"].append(planes.range_m[e])
+        parts["n"].append(planes.normal[e])
+        parts["d"].append(planes.distance_m[e])
+        parts["own"].append(err[sel[e]])
+        parts["s"].append(np.full(e.size, s, np.int64))
+        parts["nb"].append(np.where(nb >= 0, nb + offset, -1))
+        parts["band"].append(echo_band(spec, planes.range_m[e], res))
+        width = max(width, nb.shape[1])
+        nb_o.append(poses[sel, :3, 3])
+        nb_u.append(planes_axes(poses[sel, :3, 0]))
+        nb_reach.append(carve_reach(dist[sel], spec, 0.5 * res))
+        offset += sel.size
+    m = sum(int(a.size) for a in parts["at"])
+    at = np.concatenate(parts["at"]) if m else np.zeros(0, np.int64)
+    order = np.argsort(at, kind="stable")  # the echoes in reading order (one sensor's are already)
+    cat = {key: np.concatenate(v) for key, v in parts.items() if key != "nb"}
+    nb_rows = np.full((m, max(width, 1)), -1, np.int64)
+    row = 0
+    for block in parts["nb"]:
+        nb_rows[row : row + len(block), : block.shape[1]] = block
+        row += len(block)
+    o = np.ascontiguousarray(cat["o"][order]) if m else np.zeros((0, 3))
+    u = np.ascontiguousarray(cat["u"][order]) if m else np.zeros((0, 3))
+    a = np.ascontiguousarray(cat["a"][order], np.float64) if m else np.zeros(0)
+    nn = np.ascontiguousarray(cat["n"][order]) if m else np.zeros((0, 3))
+    d = np.ascontiguousarray(cat["d"][order], np.float64) if m else np.zeros(0)
+    own = np.ascontiguousarray(cat["own"][order], np.float64) if m else np.zeros(0)
+    es_ = np.ascontiguousarray(cat["s"][order], np.int64) if m else np.zeros(0, np.int64)
+    band = np.ascontiguousarray(cat["band"][order], np.float64) if m else np.zeros(0)
+    nb_rows = np.ascontiguousarray(nb_rows[order])
+    at = at[order]
+    beta = np.array([s.half_angle_rad for s in cone_specs] or [0.0])
+    max_range = np.array([s.max_range_m for s in cone_specs] or [1.0])
+    err_per_m = np.array([s.max_error_m / s.max_range_m for s in cone_specs] or [0.0])
+    all_o = np.ascontiguousarray(np.concatenate(nb_o)) if nb_o else np.zeros((0, 3))
+    all_u = np.ascontiguousarray(np.concatenate(nb_u)) if nb_u else np.zeros((0, 3))
+    all_reach = np.ascontiguousarray(np.concatenate(nb_reach)) if nb_reach else np.zeros(0)
+    # The items in reading order: a deconvolved echo's plane cone, or the beam of any other reading that has one.
+    has_beam = (status == ReadingStatus.VALID) | (status == ReadingStatus.NO_RETURN)
+    beam_of = np.cumsum(has_beam) - 1
+    echo_of = np.full(n, -1, np.int64)
+    echo_of[at] = np.arange(m)
+    items = np.flatnonzero(has_beam | deconv)
+    kind = deconv[items].astype(np.int8)
+    index = np.where(deconv[items], echo_of[items], beam_of[items]).astype(np.int64)
+    e_count = np.zeros(m, np.int64)
+    size = STREAM_UPDATES
+    keys, p, region = np.empty(size, np.int64), np.empty(size, np.float64), np.empty(size, np.int8)
+    stats = InsertStats()
+    t = 0
+    while t < kind.size:
+        t1, got, need = _stream(
+            model, beams, kind, index, t, o, u, a, nn, d, own, es_, nb_rows, np.cos(beta), np.tan(beta), band,
+            max_range, err_per_m, settings.error_scale, settings.grazing_voxels, all_o, all_u, all_reach, line, keys,
+            p, region, e_count,
+        )  # fmt: skip
+        if need:
+            size = max(need, 2 * size)
+            keys, p, region = np.empty(size, np.int64), np.empty(size, np.float64), np.empty(size, np.int8)
+            continue
+        updates, new = vmap._fuse_stream(keys[:got], p[:got])
+        stats.voxel_updates += updates
+        stats.new_voxels += new
+        if on_fused is not None:
+            on_fused(t1 - t)
+        t = t1
+    echo_voxels[at] = e_count
+    if on_fused is not None and items.size < n:
+        on_fused(n - int(items.size))  # the readings that touch nothing, counted as the map counts them
+    # The counts as the map's: every reading offered, by its status (a plane cone is one valid reading).
+    names = tuple(stats.by_status)
+    tally = np.bincount(status, minlength=len(names)).tolist()
+    stats.readings = n
+    stats.by_status = dict(zip(names, tally, strict=True))
+    vmap.stats.add(stats)
+    return stats
+
+
+def planes_axes(axes: _F64) -> _F64:
+    """Unit axes (n, 3) of ``axes`` (the poses' +x, unit to 1e-6: the deconvolution's check)."""
+    out: _F64 = axes / np.linalg.norm(axes, axis=1, keepdims=True)
+    return out

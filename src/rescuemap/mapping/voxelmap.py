@@ -52,7 +52,7 @@ from rescuemap.mapping.beams import (
     check_max_occupied,
     prepare_beams,
 )
-from rescuemap.mapping.deconvolve import Deconvolution, line_poses, line_spec
+from rescuemap.mapping.deconvolve import Deconvolution
 from rescuemap.mapping.fusion import Fusion, make_fusion
 from rescuemap.mapping.insert import default_threads, insert_beams
 from rescuemap.mapping.mapfile import FORMAT_NAME, FORMAT_VERSION, READABLE_VERSIONS, MapContents, read_map, write_map
@@ -67,6 +67,7 @@ from rescuemap.mapping.models import (
     models_to_json,
     resolve_models,
 )
+from rescuemap.mapping.planecone import insert_deconvolved
 from rescuemap.mapping.presets import preset_deconvolution
 from rescuemap.mapping.raycast import RayHits, cast_rays
 from rescuemap.mapping.sensors import ReadingStatus, SensorSpec
@@ -295,13 +296,14 @@ class VoxelMap:
         ``sensor2world`` (n, 4, 4) poses in world, ``distances_m`` (n,) metres.
 
         A cone sensor's sweep, with the map's :attr:`deconvolve` set, is deconvolved
-        (:meth:`~rescuemap.mapping.deconvolve.Deconvolution.rays`): each valid echo is fused as the virtual line
-        readings of its local plane within its cone (the sensor's model on a line,
-        :func:`~rescuemap.mapping.deconvolve.line_spec`, with the settings' errors), in its place; its other
-        readings (no-returns above all) as cones; the settings are recorded (:attr:`deconvolved`). The same map as
+        (:func:`~rescuemap.mapping.planecone.insert_deconvolved`): each valid echo with a fitted local plane is
+        fused in its place as the virtual line readings of its plane within its cone (the sensor's model on a
+        line, :func:`~rescuemap.mapping.deconvolve.line_spec`, with the settings' errors) or, in the settings'
+        ``plane_cone`` form, as one reading over its cone's voxels; its other readings (no-returns above all) as
+        cones; the settings are recorded (:attr:`deconvolved`). The same map as
         :func:`~rescuemap.agent.build.build_map` of the sweep with those settings. A line sensor's sweep, or any
         sweep of a map that does not deconvolve, is :meth:`insert_readings`'s. The stats count the readings
-        fused (virtual rays included).
+        fused (virtual rays included, a plane cone one reading).
 
         Raises:
             ArrayError, ConfigError, PoseError, ReadingError: as :meth:`insert_readings`; ArrayError for a pose
@@ -312,22 +314,9 @@ class VoxelMap:
             return self.insert_readings(spec, sensor2world, distances_m, strict=strict,
                                         max_reading_voxels=max_reading_voxels)  # fmt: skip
         dist = np.ravel(np.asarray(distances_m, np.float64))
-        poses = check_array("sensor2world", sensor2world, (dist.size, 4, 4))
-        rays = settings.rays(poses[:, :3, 3], poses[:, :3, 0], dist, spec, self.resolution_m)
-        # build_map's and map_bag's rule: an echo with a fitted plane as its rays, every other reading (no-returns,
-        # echoes without a plane) as its cone.
-        mine, keep = settings.split(rays)
-        cone = np.flatnonzero(~mine)
-        # Reading by reading: a fitted echo's rays (ascending source), or the reading itself as a cone.
-        source = np.concatenate([rays.source[keep], cone])
-        order = np.argsort(source, kind="stable")
-        which = np.concatenate([np.zeros(int(keep.sum()), np.int64), np.ones(cone.size, np.int64)])[order]
-        all_poses = np.concatenate([line_poses(rays.origins[keep], rays.directions[keep]), poses[cone]])[order]
-        all_dist = np.concatenate([rays.ranges_m[keep], dist[cone]])[order]
-        line_errors = settings.line_errors(rays, spec, self.resolution_m)[keep]
-        errors = np.concatenate([line_errors, np.full(cone.size, np.nan)])
-        stats = self.insert_mixed([line_spec(spec), spec], which, all_poses, all_dist, strict=strict,
-                                  error_m=errors[order], max_reading_voxels=max_reading_voxels)  # fmt: skip
+        done = insert_deconvolved(self, [spec], np.zeros(dist.size, np.int64), sensor2world, dist, settings,
+                                  strict=strict, max_reading_voxels=max_reading_voxels)  # fmt: skip
+        stats = done.stats
         self.deconvolved = settings
         return stats
 
@@ -375,6 +364,14 @@ class VoxelMap:
         stats.new_voxels = new
         self.stats.add(stats)
         return stats
+
+    def _fuse_stream(self, keys: NDArray[np.int64], p_occupied: NDArray[np.float64]) -> tuple[int, int]:
+        """Fuse ``p_occupied`` (n,) into voxels ``keys`` (n,) in list order, a voxel as often as it comes (the
+        updates of several readings one after the other: :func:`~rescuemap.mapping.planecone.insert_deconvolved`);
+        returns (updates, new voxels). The caller checked them and counts them in :attr:`stats`."""
+        return self._store.apply(
+            keys, p_occupied, (self.fusion.code, *self.fusion.params), self._ib if self.bounds_m is not None else None
+        )
 
     def update_voxels(self, keys: ArrayLike, p_occupied: ArrayLike) -> InsertStats:
         """Fuse P(occupied) ``p_occupied`` (n,) into voxels ``keys`` (n,) int64, each key at most once.
