@@ -8,7 +8,7 @@ visible-surface mask of both sensors (``f1``, ``precision``, ``completeness``, `
 map's own sensor's mask (``f1_own``, ``precision_own``, ``completeness_own``, ``pr_auc_own``: what the issue's
 per-sensor targets are judged on), and the held-out beams' ``false_free_rate``. Each map is judged at the
 occupied threshold its preset exports (``threshold``: 0.7 for ``default`` and ``spread``,
-:func:`~rescuemap.mapping.presets.occupied_threshold`; 0.5 for the rest), as the experiment judges it; F1 at
+:func:`variant_threshold`; 0.5 for the rest), as the experiment judges it; F1 at
 0.5 is kept beside it for comparison (``f1_at_0.5``, ``f1_own_at_0.5``). The false-free rate calls a voxel free
 at P <= 0.5 whatever the threshold (:func:`~rescuemap.experiment.metrics.heldout_beams`), so it is the same at
 0.5 and at 0.7.
@@ -31,8 +31,12 @@ issue's target: in how many arena x position x sensor cells each candidate (``de
 ``dumb`` and ``constant`` with the interval over the seeds above zero (a cell of one seed claims nothing), and
 the issue's accuracy targets per arena.
 
-``deconv`` is the sonar deconvolved with local planes (:data:`DECONVOLVED`; ``tools/sonar_deconvolve.py``): its
-rows record the settings (``deconvolve``), and a row of other settings is measured again.
+``default`` is the default preset (:data:`DEFAULT_PRESET`, :mod:`rescuemap.mapping.presets`): its fusion, its
+model (the name ``default``: since session 11 the spread model with a line's Region I its end voxel alone), its
+sonar deconvolved with the preset's settings and its threshold; a row records the model's table and the
+deconvolution, so that rows of an older default (session 10's whole band and cones) are measured again.
+``deconv`` is session 10's deconvolved sonar (the whole band, ``Deconvolution()``; ``tools/sonar_deconvolve.py``).
+A deconvolved variant's rows record the settings (``deconvolve``), and a row of other settings is measured again.
 
     python tools/compare_models.py --out models.jsonl [--seeds 5] [--resolution 0.02] [--step-factor 1]
         [--arenas yellow,orange,red] [--positions 1,2,3] [--variants dumb,default,spread,constant]
@@ -61,23 +65,29 @@ from rescuemap.experiment.stats import mean_ci, paired
 from rescuemap.experiment.visibility import VISIBILITY_VERSION
 from rescuemap.experiment.work import make_truth, make_visibility, map_bounds, scan_position, seeded_scan
 from rescuemap.mapping.deconvolve import Deconvolution
-from rescuemap.mapping.fusion import Bayes, Carve, Dumb, Fusion, LogOdds
+from rescuemap.mapping.fusion import Bayes, Carve, Dumb, Fusion, LogOdds, make_fusion
 from rescuemap.mapping.models import (
-    DEFAULT_MODEL,
     ModelLike,
+    choice_name,
     model_from_dict,
     models_from_json,
     models_to_json,
     resolve_model,
 )
-from rescuemap.mapping.presets import occupied_threshold
+from rescuemap.mapping.presets import PRESETS, map_threshold, preset
 
-#: variant -> (fusion, sensor model): the thesis's methods beside log-odds with each model; ``default`` is the
-#: shipped default model (:data:`~rescuemap.mapping.models.DEFAULT_MODEL`), whichever it is.
+#: The default preset (:mod:`rescuemap.mapping.presets`): what a user gets, its fusion, model, deconvolution and
+#: occupied threshold; the ``default`` variant is built from it, so it follows the preset when the preset changes.
+DEFAULT_PRESET = preset("default")
+
+#: variant -> (fusion, sensor model name): the thesis's methods beside log-odds with each model; ``default`` is
+#: the default preset's fusion and model (:data:`DEFAULT_PRESET`: the name ``default``, which
+#: :func:`~rescuemap.mapping.models.resolve_model` reads at each call), its sonar deconvolved as the preset does
+#: (:data:`DECONVOLVED`) and judged at the preset's threshold (:func:`variant_threshold`).
 VARIANTS: dict[str, tuple[Fusion, str]] = {
     "dumb": (Dumb(), "murphy"),
     "thesis": (Bayes(prior=0.98), "murphy"),
-    "default": (LogOdds(), DEFAULT_MODEL),
+    "default": (make_fusion(DEFAULT_PRESET.method), DEFAULT_PRESET.model),
     "logodds_murphy": (LogOdds(), "murphy"),
     "logodds_bounded": (LogOdds(), "bounded"),
     "constant": (LogOdds(), "constant"),
@@ -90,12 +100,17 @@ VARIANTS: dict[str, tuple[Fusion, str]] = {
     # The same with half the error: fewer walls carved by noise, thicker shells.
     "carve_half": (Carve(cone_error_scale=0.5), "constant"),
     # The sonar deconvolved with local planes (session 10: tools/sonar_deconvolve.py): its valid readings fused
-    # as virtual line readings, log-odds with the default model (DECONVOLVED holds its settings).
-    "deconv": (LogOdds(), DEFAULT_MODEL),
+    # as virtual line readings, log-odds with the spread model of the whole line band (session 10's default;
+    # DECONVOLVED holds its settings). The default preset's deconvolution is the ``default`` variant's.
+    "deconv": (LogOdds(), "spread"),
 }
 #: The variants whose sonar is deconvolved (``build_map(..., deconvolve=...)``), with their settings; a row of
-#: one records them (``deconvolve``) and is stale when they differ.
-DECONVOLVED: dict[str, Deconvolution] = {"deconv": Deconvolution()}
+#: one records them (``deconvolve``) and is stale when they differ. ``default``'s are the default preset's
+#: (none if the preset fuses the sonar's cones).
+DECONVOLVED: dict[str, Deconvolution] = {
+    "deconv": Deconvolution(),
+    **({} if DEFAULT_PRESET.deconvolve is None else {"default": DEFAULT_PRESET.deconvolve}),
+}
 SENSORS = ("sonar", "ir", "both")
 #: The variants the default is compared with, cell by cell (the issue's target).
 RIVALS = ("dumb", "constant")
@@ -114,6 +129,24 @@ TRAINED = {("yellow", "1"), ("yellow", "2"), ("orange", "1"), ("orange", "2")}
 #: What a row holds of a map's judgement (:class:`~rescuemap.experiment.evaluate.TruthMetrics`), by key.
 TRUTH_KEYS = ("f1", "precision", "completeness", "pr_auc", "f1_own", "precision_own", "completeness_own",
               "pr_auc_own", "mask_voxels", "mask_own_voxels", "occupied_voxels")  # fmt: skip
+
+
+def variant_threshold(fusion: Fusion, model: ModelLike) -> float:
+    """The occupied threshold a map of ``fusion`` and ``model`` (a name or a model) is judged at: that of the
+    preset of this fusion and model name (``default``'s for the name ``default``: 0.7), else that of the preset
+    whose fusion and model the built map has (:func:`~rescuemap.mapping.presets.map_threshold`: 0.7 for any
+    log-odds spread model, 0.5 for a map of no preset)."""
+    if isinstance(model, str):
+        for p in PRESETS.values():
+            if (p.method, p.model) == (fusion.name, model):
+                return p.occupied_threshold
+    return map_threshold(fusion.name, resolve_model(model))
+
+
+def model_name(model: ModelLike) -> str:
+    """A row's ``sensor_model``: the name of the model ``model`` resolves to (``spread`` for ``default``: the
+    model's own name; its parameters are in the row's ``model`` table)."""
+    return choice_name(resolve_model(model))
 
 
 def _cell(row: dict[str, Any]) -> tuple[str, str, int, str, str]:
@@ -251,9 +284,8 @@ def judge(cfg: ExperimentConfig, seeded: Any, sensor: str, fusion: Fusion, model
     """One map of ``sensor`` built from the seeded scan with ``fusion`` and ``model`` (a name or a model), the sonar
     deconvolved with ``deconvolve`` (None: not), judged at its preset's threshold against ``truth`` and the
     visibility ``vis``: a row's figures."""
-    name = model if isinstance(model, str) else model.name
     m = raster_map(cfg, seeded, sensor, fusion, model, bounds=bounds, deconvolve=deconvolve)
-    return judge_map(cfg, m, sensor, occupied_threshold(fusion.name, name), truth=truth, vis=vis)
+    return judge_map(cfg, m, sensor, variant_threshold(fusion, model), truth=truth, vis=vis)
 
 
 def raster_map(cfg: ExperimentConfig, seeded: Any, sensor: str, fusion: Fusion, model: Any, *, bounds: Any,
@@ -363,7 +395,7 @@ def run_cells(
                 figures = judge(sc.cfg, sc.seeded(seed), sensor, fusion, model, truth=sc.truth, vis=sc.vis,
                                 bounds=sc.bounds, deconvolve=settings)  # fmt: skip
                 row = {"arena": sc.arena, "position": sc.position, "seed": seed, "sensor": sensor,
-                       "variant": variant, "sensor_model": model if isinstance(model, str) else model.name,
+                       "variant": variant, "sensor_model": model_name(model),
                        "step_factor": step_factor, "resolution_m": resolution_m, **figures,
                        **({} if settings is None else {"deconvolve": settings.to_dict()}),
                        **({} if extra is None else extra(sc, variant, model))}  # fmt: skip

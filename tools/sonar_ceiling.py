@@ -19,10 +19,11 @@ For each arena x position x seed cell and sensor (``--sensors``, default sonar a
 * ``carve_ideal``: the carving of the scan's ideal readings, the simulator's noise-free range of the same ray
   recorded beside each noisy one (``Scan.sonar_ideal_m``; the same for every seed), with ``E = 0`` as the
   experiment's reference maps take them: what the geometry alone allows;
-* ``default`` and ``dumb``: the two methods of the table, with the decomposition of their false positives (occupied
-  voxels not within the tolerance of the own mask) into ``carvable`` (some noisy reading's Region II holds them:
-  evidence weighting could remove them) and ``not_carvable`` (no reading's Region II does: the information limit
-  of one viewpoint), and the precision they would have with the carvable ones gone (``precision_own_uncarved``).
+* ``default`` (compare_models' variant: the default preset, its sonar deconvolved) and ``dumb``: two methods of
+  the table, with the decomposition of their false positives (occupied voxels not within the tolerance of the own
+  mask) into ``carvable`` (some noisy reading's Region II holds them: evidence weighting could remove them) and
+  ``not_carvable`` (no reading's Region II does: the information limit of one viewpoint), and the precision they
+  would have with the carvable ones gone (``precision_own_uncarved``).
 
 Writes one JSON line per map to ``--out`` (resumed: the cells there are skipped), then prints the summary: the
 mean of each figure over the cells with its 95 % bootstrap interval.
@@ -46,7 +47,7 @@ from numpy.typing import NDArray
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from compare_models import VARIANTS, judge_map, raster_map, scene_pairs, scenes
+from compare_models import DECONVOLVED, VARIANTS, judge_map, raster_map, scene_pairs, scenes, variant_threshold
 from compare_models import _read as read_rows
 
 from rescuemap.experiment.metrics import dilate_keys, in_sorted
@@ -54,7 +55,6 @@ from rescuemap.experiment.stats import mean_ci
 from rescuemap.experiment.truth import Truth
 from rescuemap.experiment.visibility import VISIBILITY_VERSION
 from rescuemap.mapping.fusion import Carve
-from rescuemap.mapping.presets import occupied_threshold
 from rescuemap.mapping.voxelmap import VoxelMap
 
 #: The methods whose false positives are decomposed (compare_models' variants).
@@ -140,10 +140,12 @@ def run(out: Path, *, arenas: list[str], positions: list[str] | None, seeds: int
                     maps |= {f"carve_s{scale:g}_{k}": with_carves(narrow, k) for k in carves}
                 for method in METHODS:
                     fusion, model = VARIANTS[method]
-                    maps[method] = raster_map(sc.cfg, sc.seeded(seed), sensor, fusion, model, bounds=sc.bounds)
+                    # ``default`` as the default preset builds it: its sonar deconvolved (compare_models' rows).
+                    maps[method] = raster_map(sc.cfg, sc.seeded(seed), sensor, fusion, model, bounds=sc.bounds,
+                                              deconvolve=DECONVOLVED.get(method))  # fmt: skip
                 for method, m in maps.items():
-                    threshold = occupied_threshold(m.fusion.name, REGIONS if m.fusion.name == "carve"
-                                                   else VARIANTS[method][1])  # fmt: skip
+                    threshold = variant_threshold(*((m.fusion, REGIONS) if m.fusion.name == "carve"
+                                                    else VARIANTS[method]))  # fmt: skip
                     judged = judge_map(sc.cfg, m, sensor, threshold, truth=sc.truth, vis=sc.vis)
                     row = {**base, "method": method, **judged,
                            **decompose(m, threshold, near_own, carved, sc.truth)}  # fmt: skip

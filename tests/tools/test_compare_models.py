@@ -21,9 +21,11 @@ def tool() -> ModuleType:
 def _row(tool: ModuleType, variant: str, seed: int, f1_own: float, sensor: str = "ir") -> dict[str, Any]:
     fusion, model = tool.VARIANTS[variant]
     return {"arena": "yellow", "position": "1", "seed": seed, "sensor": sensor, "variant": variant,
-            "sensor_model": model, **tool.built_with(fusion, model), "step_factor": 1.0, "resolution_m": 0.02,
+            "sensor_model": tool.model_name(model), **tool.built_with(fusion, model), "step_factor": 1.0,
+            "resolution_m": 0.02,
             "raster": tool.raster_of(tool.raster_config("yellow", step_factor=1.0, resolution_m=0.02, seeds=1)),
-            "visibility_version": tool.VISIBILITY_VERSION, "threshold": tool.occupied_threshold(fusion.name, model),
+            "visibility_version": tool.VISIBILITY_VERSION, "threshold": tool.variant_threshold(fusion, model),
+            **({"deconvolve": tool.DECONVOLVED[variant].to_dict()} if variant in tool.DECONVOLVED else {}),
             **dict.fromkeys(tool.TRUTH_KEYS, 0.5), "f1_own": f1_own, "false_free_rate": 0.0,
             "f1_at_0.5": 0.5, "f1_own_at_0.5": f1_own - 0.1,
             "heldout_for_learned": False}  # fmt: skip
@@ -65,9 +67,39 @@ def test_rows_judged_against_older_masks_are_refused(tool: ModuleType, tmp_path:
 def test_the_candidates_are_judged_at_their_presets_threshold(tool: ModuleType) -> None:
     fusion, model = tool.VARIANTS["spread"]
     assert (fusion.name, model) == ("logodds", "spread")
-    thresholds = {v: tool.occupied_threshold(f.name, m) for v, (f, m) in tool.VARIANTS.items()}
-    assert thresholds["default"] == thresholds["spread"] == 0.7
+    thresholds = {v: tool.variant_threshold(f, m) for v, (f, m) in tool.VARIANTS.items()}
+    assert thresholds["default"] == tool.preset("default").occupied_threshold == 0.7
+    assert thresholds["spread"] == thresholds["deconv"] == 0.7
     assert thresholds["dumb"] == thresholds["thesis"] == thresholds["constant"] == 0.5
+    # A model object is judged at the threshold of the preset its fusion and model's name are.
+    assert tool.variant_threshold(tool.LogOdds(), tool.resolve_model("default")) == 0.7
+
+
+def test_the_default_variant_is_the_default_preset(tool: ModuleType) -> None:
+    """The ``default`` variant builds what a user gets: the preset's fusion, its model (the spread model with a
+    line's Region I its end voxel alone since session 11, ``line_band_share`` 0), its sonar deconvolved with the
+    preset's settings; its rows name the model by its own name, and a row of session 10's default (the whole band,
+    cones) is stale."""
+    from rescuemap.mapping.models import DEFAULT_LINE_BAND_SHARE, Spread, resolve_model
+    from rescuemap.mapping.presets import preset_deconvolution
+    from rescuemap.mapping.voxelmap import VoxelMap
+
+    p = tool.preset("default")
+    fusion, model = tool.VARIANTS["default"]
+    assert fusion.to_dict() == tool.make_fusion(p.method).to_dict() and model == p.model == "default"
+    m = VoxelMap(0.02, fusion, model=model)
+    assert m.model == resolve_model(p.model)
+    assert isinstance(m.model, Spread) and m.model.line_band_share == DEFAULT_LINE_BAND_SHARE
+    assert tool.DECONVOLVED["default"] == p.deconvolve == preset_deconvolution(m.method, m.model)
+    assert tool.model_name(model) == "spread" and _row(tool, "default", 0, 0.9)["sensor_model"] == "spread"
+    # Session 10's default: the spread model's whole band with the sonar's cones.
+    old = {**_row(tool, "spread", 0, 0.9), "variant": "default"}
+    assert not tool._current(old)
+    assert tool.stale(old, *tool.VARIANTS["default"], tool.DECONVOLVED["default"]).startswith("deconvolution: ")
+    # The deconvolved cones of session 10 (deconv) are another map too: the band differs.
+    assert tool.stale(
+        {**_row(tool, "deconv", 0, 0.9), "deconvolve": p.deconvolve.to_dict()}, *tool.VARIANTS["default"], p.deconvolve
+    ).startswith("sensor model spread: line_band_share ")
 
 
 def test_the_default_beats_a_rival_in_a_cell_where_its_interval_is_above_zero(
@@ -107,9 +139,11 @@ def test_a_default_row_of_an_older_spread_is_measured_again(
     today's default: not skipped, not summarised, and the resume names it with the parameter that differs."""
     falloff = {**_row(tool, "default", 0, 0.9), "model": {**tool.built_with(*tool.VARIANTS["default"])["model"],
                                                           "free_falloff": True}}  # fmt: skip
-    assert tool.VARIANTS["default"][1] == "spread" and falloff["sensor_model"] == "spread"
+    assert tool.VARIANTS["default"][1] == "default" and falloff["sensor_model"] == "spread"
     assert not tool._current(falloff)
-    assert tool.stale(falloff, *tool.VARIANTS["default"]) == "sensor model spread: free_falloff True -> False"
+    assert tool.stale(falloff, *tool.VARIANTS["default"], tool.DECONVOLVED["default"]) == (
+        "sensor model spread: free_falloff True -> False"
+    )
     out = tmp_path / "m.jsonl"
     out.write_text(json.dumps(_row(tool, "dumb", 0, 0.8)) + "\n" + json.dumps(falloff) + "\n")
     have = tool.current_cells(out, tool._read(out), tool.VARIANTS)
@@ -135,8 +169,9 @@ def test_rows_without_the_model_s_table_count_only_where_the_name_s_model_is_unc
     assert [tool._current(old(v)) for v in ("dumb", "thesis", "logodds_murphy", "logodds_bounded", "constant",
                                             "logodds_elfes")] == [True] * 6  # fmt: skip
     assert not tool._current(old("default")) and not tool._current(old("spread"))
-    assert tool.stale(old("default"), *tool.VARIANTS["default"]) == (
-        "sensor model spread: free_falloff True -> False (a row without its model's table)"
+    assert tool.stale(old("default"), *tool.VARIANTS["default"], tool.DECONVOLVED["default"]) == (
+        "sensor model spread: free_falloff True -> False, line_band_share '(none)' -> 0.0 (a row without"
+        " its model's table)"
     )
     assert not tool._current(old("logodds_learned"))
     # A row of another name than its variant's model (an older default) is stale too.
@@ -146,7 +181,9 @@ def test_rows_without_the_model_s_table_count_only_where_the_name_s_model_is_unc
 def test_a_row_of_another_fusion_is_stale(tool: ModuleType) -> None:
     row = _row(tool, "default", 0, 0.9)
     row["fusion"] = {**row["fusion"], "clamp_max": 0.99}
-    assert tool.stale(row, *tool.VARIANTS["default"]).startswith("fusion: clamp_max 0.99 -> ")
+    assert tool.stale(row, *tool.VARIANTS["default"], tool.DECONVOLVED["default"]).startswith(
+        "fusion: clamp_max 0.99 -> "
+    )
     assert not tool._current(row)
 
 
@@ -162,6 +199,7 @@ def test_the_rows_tables_are_what_the_map_is_built_with(tool: ModuleType) -> Non
             variant
         )
     assert tool.built_with(*tool.VARIANTS["default"])["model"]["free_falloff"] is False
+    assert tool.built_with(*tool.VARIANTS["default"])["model"]["line_band_share"] == 0.0
 
 
 def test_a_row_of_another_raster_is_refused_by_name(tool: ModuleType, tmp_path: Path) -> None:
@@ -195,6 +233,7 @@ def test_a_deconvolved_row_records_its_settings_and_another_s_is_stale(tool: Mod
     assert tool.stale(older, *tool.VARIANTS["deconv"], tool.DECONVOLVED["deconv"]).startswith(
         "deconvolution: refine 0 -> 5"
     )
-    # A row of the same fusion and model without the deconvolution is another map (the default's).
+    # A row of the same fusion and model without the deconvolution is another map (the spread variant's).
     assert not tool._current({**row, "deconvolve": None})
-    assert tool.stale(_row(tool, "default", 0, 0.8), *tool.VARIANTS["default"]) == ""
+    assert tool.stale({**row, "deconvolve": None}, *tool.VARIANTS["spread"]) == ""
+    assert tool.stale(_row(tool, "default", 0, 0.8), *tool.VARIANTS["default"], tool.DECONVOLVED["default"]) == ""

@@ -20,8 +20,10 @@ def test_the_paired_differences_over_the_heldout_cells(tmp_path: Path, capsys: p
         for seed, f1 in enumerate(f1s):
             for variant, value in (("logodds_learned", f1), *((v, x[seed]) for v, x in rivals.items())):
                 rows.append({"arena": arena, "position": position, "seed": seed, "sensor": "sonar",
-                             "variant": variant, "sensor_model": compare.VARIANTS[variant][1],
+                             "variant": variant, "sensor_model": compare.model_name(compare.VARIANTS[variant][1]),
                              **compare.built_with(*compare.VARIANTS[variant]), "step_factor": 1.0,
+                             **({"deconvolve": compare.DECONVOLVED[variant].to_dict()}
+                                if variant in compare.DECONVOLVED else {}),
                              "resolution_m": 0.02, **dict.fromkeys(compare.TRUTH_KEYS, 0.5), "f1_own": value,
                              "false_free_rate": 0.002 if variant == "logodds_learned" else 0.0,
                              "heldout_for_learned": held})  # fmt: skip

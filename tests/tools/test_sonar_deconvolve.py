@@ -32,6 +32,8 @@ def _row(
     else:
         fusion, model = tool.VARIANTS[method]
         row |= {"sensor_model": model, **load_tool("compare_models").built_with(fusion, model)}
+        if method in tool.DECONVOLVED:  # the default preset's rival: its sonar deconvolved, as run() records it
+            row["deconvolve"] = tool.DECONVOLVED[method].to_dict()
     return row
 
 
