@@ -59,7 +59,8 @@ def logodds_map(s: Scene) -> VoxelMap:
 
 def test_surface_states_drop_weak_and_seen_through_voxels() -> None:
     m = logodds_map(scene())
-    states = voxel_states(m, max_height_m=0.5)
+    # At 0.5 the weak voxel (0.6) is occupied; the map's own threshold (its preset's, 0.7) would make it free.
+    states = voxel_states(m, max_height_m=0.5, threshold=0.5)
     # About 4 m from the post: a band of 0.08 m (two voxels), and one reading's support 0.78 (below the 0.9 of
     # the scene's occupied voxels, above the weak one's 0.6).
     where = (3.0, -3.0, 0.15)

@@ -64,6 +64,37 @@ def test_filling(layer: tuple[Terrain, VoxelStates]) -> None:
     assert t.ground_m[at(t, 8, 12)] == pytest.approx(FLOOR) and not t.measured[at(t, 8, 12)]
 
 
+def test_a_column_without_an_overhead_takes_one_seen_within_the_band() -> None:
+    """At 0.02 m: an underside hit over column (10, 5) (layer 10, free air below it) and floor hits around it, each
+    column's air free up to layer 9 and unknown above (one voxel a reading, as the default's maps hold). The columns
+    within 0.04 m (2E at 2 m) take its overhead: those up to two columns off a clearance of 11 voxels, centre to
+    centre (the floor's layer -1 to layer 10); (13, 5), 0.06 m off, none (+inf); nor does the post (10, 7), whose
+    ground lies above that underside."""
+    r = 0.02
+    s = Scene(r).occupied((0, 0, -1), (20, 12, 0)).free((0, 0, 0), (20, 12, 10))
+    s.clear((10, 5, -1), (11, 6, 11)).free((10, 5, 0), (11, 6, 10)).occupied((10, 5, 10), (11, 6, 11))
+    s.occupied((10, 7, 0), (11, 8, 12))  # a post up to layer 11, above the underside's layer 10
+    t = terrain(voxel_states(s.map(), max_height_m=0.4))
+    c, filled = t.clearance_m, t.overhead_filled
+    assert filled is not None
+    for i in (11, 12, 9, 8):
+        assert c[at_r(t, i, 5, r)] == pytest.approx(11 * r) and filled[at_r(t, i, 5, r)]
+    assert c[at_r(t, 10, 5, r)] == pytest.approx(11 * r)  # its own overhead, its ground filled from the floor
+    assert not filled[at_r(t, 10, 5, r)]
+    assert c[at_r(t, 13, 5, r)] == math.inf and not filled[at_r(t, 13, 5, r)]
+    assert c[at_r(t, 10, 7, r)] == math.inf  # the post's top is above the underside: nothing over it
+    none = terrain(voxel_states(s.map(), max_height_m=0.4), overhead_radius_m=0.0)
+    assert none.clearance_m[at_r(none, 11, 5, r)] == math.inf
+    with pytest.raises(ConfigError, match="overhead_radius_m must be >= 0"):
+        terrain(voxel_states(s.map(), max_height_m=0.4), overhead_radius_m=-0.1)
+
+
+def at_r(t: Terrain, i: int, j: int, r: float) -> tuple[int, int]:
+    """(row, col) of voxel column (i, j) in the arrays of a terrain of ``r`` m columns."""
+    x0, y0 = t.origin_xy_m
+    return round(j - y0 / r), round(i - x0 / r)
+
+
 def test_steps_to_the_neighbours(layer: tuple[Terrain, VoxelStates]) -> None:
     t, _ = layer
     east = NEIGHBOURS.index((1, 0))

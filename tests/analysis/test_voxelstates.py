@@ -6,8 +6,11 @@ import numpy as np
 import pytest
 from voxel_scenes import Scene
 
-from rescuemap.analysis.voxelstates import FREE, OCCUPIED, UNKNOWN, floor_height, voxel_states
-from rescuemap.errors import AnalysisError
+from rescuemap.analysis.voxelstates import FREE, OCCUPIED, UNKNOWN, floor_height, occupied_threshold_of, voxel_states
+from rescuemap.errors import AnalysisError, ConfigError
+from rescuemap.geometry.grid import pack_keys
+from rescuemap.mapping.presets import preset
+from rescuemap.mapping.voxelmap import VoxelMap
 
 R = 0.05
 
@@ -45,3 +48,26 @@ def test_maps_that_cannot_be_analysed() -> None:
         voxel_states(Scene(R).occupied((0, 0, 0), (2, 9, 1)).map())
     with pytest.raises(AnalysisError, match=r"too large to analyse at 0.05 m: its box of 12 x 12 x 43 voxels"):
         voxel_states(Scene(R).occupied((0, 0, 0), (10, 10, 1)).map(), max_voxels=1000)
+
+
+def test_the_threshold_is_the_maps_own_unless_given() -> None:
+    """A voxel is occupied above the threshold of the map's preset, as ``rescuemap export`` exports it: 0.7 for a
+    map of the default preset (a voxel at 0.65, one weak hit, is free), 0.5 for the thesis's and a map of no
+    preset; a threshold given wins."""
+    s = Scene(R).occupied((0, 0, -1), (10, 6, 0)).free((0, 0, 0), (10, 6, 4))
+    s.set((4, 2, 0), (5, 3, 1), 0.65)
+    ijk = np.array(sorted(s.voxels), dtype=np.int64)
+    keys = pack_keys(ijk)
+    order = np.argsort(keys)
+    p = np.array([s.voxels[tuple(v)] for v in ijk.tolist()])[order]
+    for name, want in (("default", 0.7), ("thesis", 0.5)):
+        pr = preset(name)
+        m = VoxelMap(R, pr.method, model=pr.model)
+        m.update_voxels(keys[order], p)
+        assert occupied_threshold_of(m) == pr.occupied_threshold == want
+        st = voxel_states(m, max_height_m=0.5)
+        assert st.threshold == want and st.state[5, 3, 2] == (FREE if want == 0.7 else OCCUPIED)
+        assert voxel_states(m, max_height_m=0.5, threshold=0.5).state[5, 3, 2] == OCCUPIED
+    assert occupied_threshold_of(Scene(R).map()) == 0.5  # the dumb mean: no preset
+    with pytest.raises(ConfigError, match="threshold"):
+        occupied_threshold_of(Scene(R).map(), 1.5)

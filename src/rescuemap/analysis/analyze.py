@@ -16,13 +16,13 @@ from rescuemap.mapping.readings import ReadingBatch
 from rescuemap.mapping.sensors import IR, SensorSpec
 from rescuemap.mapping.voxelmap import VoxelMap
 
-from .evidence import line_hits, surface_states
+from .evidence import column_band_m, line_hits, surface_states
 from .projection import Grid2D, project
 from .robot import MAPPER, RobotSpec
-from .terrain import FILL_RADIUS_M, SLOPE_RADIUS_M, SUPPORT_RADIUS_M, terrain
+from .terrain import FILL_RADIUS_M, OVERHEAD_RADIUS_M, SLOPE_RADIUS_M, SUPPORT_RADIUS_M, terrain
 from .traversability import Traversability, traversability
 from .voids import CLOSING_M, MIN_VOLUME_M3, Void, find_voids
-from .voxelstates import MAX_HEIGHT_M, voxel_states
+from .voxelstates import MAX_HEIGHT_M, occupied_threshold_of, voxel_states
 
 __all__ = ["MapAnalysis", "analyze_map", "robot_position_of", "robot_yaw_of"]
 
@@ -92,11 +92,12 @@ def analyze_map(
     z_min_m: float | None = None,
     z_max_m: float | None = None,
     mode: str = "trinary",
-    threshold: float = 0.5,
+    threshold: float | None = None,
     max_height_m: float = MAX_HEIGHT_M,
     fill_radius_m: float = FILL_RADIUS_M,
     support_radius_m: float = SUPPORT_RADIUS_M,
     slope_radius_m: float = SLOPE_RADIUS_M,
+    overhead_radius_m: float = OVERHEAD_RADIUS_M,
     closing_m: float = CLOSING_M,
     min_volume_m3: float = MIN_VOLUME_M3,
     robot_xyz_m: Sequence[float] | None = None,
@@ -110,7 +111,9 @@ def analyze_map(
     them, at the map's last robot position (:func:`robot_position_of`, :func:`robot_yaw_of`), if any; the
     distances (a voxel's from the sensor, a void's from the robot) are from where its sensors looked from
     (:meth:`~rescuemap.analysis.robot.RobotSpec.sensor_origin`: the pan-tilt unit, 0.145 m above the Mapper's
-    base; without the heading, the point at that height above the base).
+    base; without the heading, the point at that height above the base). A voxel is occupied above ``threshold``,
+    by default the map's own (its preset's, as ``rescuemap export`` exports it: 0.7 for the default preset's maps;
+    :func:`~rescuemap.analysis.voxelstates.occupied_threshold_of`), for the 2D map, the terrain and the voids alike.
 
     With ``surface_evidence`` the terrain rests only on the occupied voxels that are evidence of a surface
     (:func:`~rescuemap.analysis.evidence.surface_states`: one on-axis reading's support, not seen through within
@@ -124,6 +127,7 @@ def analyze_map(
         AnalysisError: the map is too small to analyse, too large, or has no ground.
     """
     # The dense box first: it says why a map is too small or has no ground before any height is looked at.
+    threshold = occupied_threshold_of(m, threshold)
     states = voxel_states(m, threshold=threshold, max_height_m=max_height_m)
     grid = project(m, z_min_m=z_min_m, z_max_m=z_max_m, robot=robot, mode=mode, threshold=threshold)
     if robot_xyz_m is None:
@@ -141,7 +145,12 @@ def analyze_map(
             placed |= line_hits(states, line_spec, b.sensor2world, b.distance_m)
     ground_states = surface_states(states, m, sensor_xyz_m=sensor, placed=placed)[0] if surface_evidence else states
     layer = terrain(
-        ground_states, fill_radius_m=fill_radius_m, support_radius_m=support_radius_m, slope_radius_m=slope_radius_m
+        ground_states,
+        fill_radius_m=fill_radius_m,
+        support_radius_m=support_radius_m,
+        slope_radius_m=slope_radius_m,
+        overhead_radius_m=overhead_radius_m,
+        band_m=None if sensor is None else column_band_m(states, sensor),
     )
     trav = traversability(layer, robot)
     voids = find_voids(states, min_volume_m3=min_volume_m3, closing_m=closing_m, robot_xyz_m=sensor)
@@ -158,6 +167,7 @@ def analyze_map(
         "fill_radius_m": fill_radius_m,
         "support_radius_m": support_radius_m,
         "slope_radius_m": slope_radius_m,
+        "overhead_radius_m": overhead_radius_m,
         "closing_m": closing_m,
         "min_volume_m3": min_volume_m3,
         "surface_evidence": surface_evidence,

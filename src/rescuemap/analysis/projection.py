@@ -21,12 +21,12 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from rescuemap.checks import check_array, check_choice, check_finite, check_positive, check_range
+from rescuemap.checks import check_array, check_choice, check_finite, check_positive
 from rescuemap.errors import AnalysisError, ArrayError, ConfigError
 from rescuemap.mapping.voxelmap import VoxelMap
 
 from .robot import MAPPER, RobotSpec
-from .voxelstates import floor_height
+from .voxelstates import floor_height, occupied_threshold_of
 
 __all__ = ["FREE_CELL", "MAX_CELLS", "MODES", "OCCUPIED_CELL", "UNKNOWN_CELL", "Grid2D", "map_extent", "project"]
 
@@ -152,10 +152,12 @@ def project(
     z_max_m: float | None = None,
     robot: RobotSpec = MAPPER,
     mode: str = "trinary",
-    threshold: float = 0.5,
+    threshold: float | None = None,
 ) -> Grid2D:
     """The 2D map of ``m`` (module docstring) from the voxels between ``z_min_m`` and ``z_max_m`` (metres in
-    ``world``; defaults: the floor's top and that plus ``robot.height_m``, within the map's extent).
+    ``world``; defaults: the floor's top and that plus ``robot.height_m``, within the map's extent), occupied above
+    ``threshold`` (None: the map's own, :func:`~rescuemap.analysis.voxelstates.occupied_threshold_of`, as
+    ``rescuemap export`` takes it).
 
     Raises:
         ConfigError: ``mode`` is not ``trinary`` or ``scale``, ``threshold`` is not within [0, 1], a height is
@@ -166,7 +168,7 @@ def project(
             above its floor; or the grid would exceed :data:`MAX_CELLS` cells (the message gives the extent).
     """
     mode = check_choice("mode", mode, MODES)
-    threshold = check_range("threshold", threshold, 0.0, 1.0)
+    threshold = occupied_threshold_of(m, threshold)
     extent = map_extent(m)
     r = m.resolution_m
     ijk = m.indices()

@@ -28,6 +28,16 @@ between them, so that floor is seen to be free of anything taller. (Only the flo
 passing over a column at some height say nothing of how high a neighbouring post is.) ``measured`` tells the
 columns whose ground is their own.
 
+**The overhead of a column without one** (project choice). A reading places its hit only within its error band
+(2E, 0.04 m at 2 m: :func:`~rescuemap.analysis.evidence.error_band_m`), so an underside hit in one column is, as
+far as the map can tell, as much over its neighbours within the band. A map whose line readings mark their end
+voxel alone (the default model since session 11: ``line_band_share`` 0) holds one voxel per reading: a column
+rarely holds both a floor hit and an underside hit, and without this its clearance would be +inf (nothing above)
+under a slab the map saw. So a column with a ground and no overhead of its own takes the overhead of the nearest
+column within its error band that has one above its ground (2E at the column's distance from the sensors when
+their position is known, at most ``overhead_radius_m``, :data:`OVERHEAD_RADIUS_M`: 2E at 2 m, two columns at
+0.02 m, none at 0.05 m, where one column holds the band); ``overhead_filled`` tells those columns.
+
 **Steps** are ``ground[neighbour] - ground[column]`` (up is positive) towards the neighbours of
 :data:`NEIGHBOURS`, NaN where either ground is unknown. **Slope**: the least-squares plane through the ground
 heights within ``slope_radius_m`` of the column (at least a third of that disc known), ``atan`` of its
@@ -44,7 +54,7 @@ from numpy.typing import NDArray
 from scipy import ndimage
 
 from rescuemap._jitcache import kernel
-from rescuemap.checks import check_positive
+from rescuemap.checks import check_array, check_positive
 
 from .voxelstates import FREE, OCCUPIED, VoxelStates
 
@@ -52,6 +62,7 @@ __all__ = [
     "FILL_RADIUS_M",
     "MIN_OVERHEAD_M",
     "NEIGHBOURS",
+    "OVERHEAD_RADIUS_M",
     "SLOPE_RADIUS_M",
     "SUPPORT_RADIUS_M",
     "Terrain",
@@ -72,6 +83,11 @@ SLOPE_RADIUS_M = 0.25
 #: Free space at least this far below a column's lowest occupied voxel makes that voxel overhead (project
 #: default: twice the sensors' largest error, 0.05 m at 5 m, so that an error band is never taken for a roof).
 MIN_OVERHEAD_M = 0.10
+#: How far a column without an overhead of its own takes its neighbour's (project default: the sensors' error band
+#: 2E at 2 m, ``2 * 0.01 * 2``; module docstring). Measured on the red arena's slab at 0.02 m (the default's IR maps,
+#: noise seeds 7 and 8): within 0.04 m every such clearance is within one voxel of the truth within its band, within
+#: 0.06 m 96-97 % and within 0.10 m 92-98 % (the underside slopes by 15.6 degrees: 0.028 m of height in 0.10 m).
+OVERHEAD_RADIUS_M = 0.04
 
 
 @kernel
@@ -127,11 +143,14 @@ class Terrain:
         step_m: (8, rows, cols) ``ground[neighbour] - ground[column]`` for the neighbours of
             :data:`NEIGHBOURS`; NaN where either is unknown or off the grid.
         slope_rad: slope of the plane fitted to the ground around the column; NaN where too little is known.
-        clearance_m: free height above the ground; +inf where nothing lies above, NaN where the ground is unknown.
+        clearance_m: free height above the ground; +inf where nothing lies above (over the column or, where it has
+            no overhead of its own, within ``overhead_radius_m``), NaN where the ground is unknown.
         resolution_m: edge of a column, metres.
         origin_xy_m: lower-left corner (x, y) of column (0, 0), metres.
         floor_m: height of the floor (:func:`~rescuemap.analysis.voxelstates.floor_height`).
-        fill_radius_m, support_radius_m, slope_radius_m: the parameters it was built with.
+        fill_radius_m, support_radius_m, slope_radius_m, overhead_radius_m: the parameters it was built with.
+        overhead_filled: whether the column's overhead is a neighbour's (module docstring); None: not recorded
+            (a terrain read from a file).
     """
 
     ground_m: _F64
@@ -145,6 +164,8 @@ class Terrain:
     fill_radius_m: float = FILL_RADIUS_M
     support_radius_m: float = SUPPORT_RADIUS_M
     slope_radius_m: float = SLOPE_RADIUS_M
+    overhead_radius_m: float = OVERHEAD_RADIUS_M
+    overhead_filled: NDArray[np.bool_] | None = None
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -223,15 +244,21 @@ def terrain(
     support_radius_m: float = SUPPORT_RADIUS_M,
     slope_radius_m: float = SLOPE_RADIUS_M,
     min_overhead_m: float = MIN_OVERHEAD_M,
+    overhead_radius_m: float = OVERHEAD_RADIUS_M,
+    band_m: NDArray[np.float64] | None = None,
 ) -> Terrain:
-    """The 2.5D terrain of ``states`` (module docstring).
+    """The 2.5D terrain of ``states`` (module docstring). ``band_m`` (rows, cols), when the sensors' position is
+    known: each column's error band (:func:`~rescuemap.analysis.evidence.column_band_m`); a column takes an
+    overhead within the smaller of it and ``overhead_radius_m``.
 
     Raises:
         ConfigError: ``slope_radius_m`` or ``min_overhead_m`` is not a finite number > 0, or a fill radius is
             not >= 0.
+        ArrayError: ``band_m`` is not of the grid's shape.
     """
     fill_radius_m = check_positive("fill_radius_m", fill_radius_m, allow_zero=True)
     support_radius_m = check_positive("support_radius_m", support_radius_m, allow_zero=True)
+    overhead_radius_m = check_positive("overhead_radius_m", overhead_radius_m, allow_zero=True)
     slope_radius_m = check_positive("slope_radius_m", slope_radius_m)
     min_overhead_m = check_positive("min_overhead_m", min_overhead_m)
     r = states.resolution_m
@@ -263,6 +290,17 @@ def terrain(
         )
         fill = ~measured & ((dist_m <= fill_radius_m + 1e-9) | supported)
         ground[fill] = guess[fill]
+    own = np.isfinite(overhead)
+    borrowed = np.zeros(own.shape, dtype=bool)
+    if own.any() and overhead_radius_m > 0:
+        # The nearest column's overhead within the band, where it lies above this column's ground.
+        dist, (rows, cols) = ndimage.distance_transform_edt(~own, return_indices=True)
+        nearest = overhead[rows, cols]
+        reach_m = np.full(own.shape, overhead_radius_m)
+        if band_m is not None:
+            reach_m = np.minimum(reach_m, check_array("band_m", band_m, own.shape))
+        borrowed = ~own & np.isfinite(ground) & (dist * r <= reach_m + 1e-9) & (nearest > ground)
+        overhead = np.where(borrowed, nearest, overhead)
     clearance = np.where(np.isfinite(ground), overhead - ground, np.nan)
     x0 = (states.origin_ijk[0]) * r
     y0 = (states.origin_ijk[1]) * r
@@ -278,4 +316,6 @@ def terrain(
         fill_radius_m=fill_radius_m,
         support_radius_m=support_radius_m,
         slope_radius_m=slope_radius_m,
+        overhead_radius_m=overhead_radius_m,
+        overhead_filled=borrowed,
     )

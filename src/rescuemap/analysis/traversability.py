@@ -129,6 +129,7 @@ class Traversability:
             "fill_radius_m": t.fill_radius_m,
             "support_radius_m": t.support_radius_m,
             "slope_radius_m": t.slope_radius_m,
+            "overhead_radius_m": t.overhead_radius_m,
             "shape": list(t.shape),
             "robot": self.robot.to_dict(),
         }
@@ -187,6 +188,8 @@ class Traversability:
                 fill_radius_m=float(header["fill_radius_m"]),
                 support_radius_m=float(header["support_radius_m"]),
                 slope_radius_m=float(header["slope_radius_m"]),
+                # A file written before the overhead was filled from a neighbour's: its clearances filled none.
+                overhead_radius_m=float(header.get("overhead_radius_m", 0.0)),
             )
         except (KeyError, TypeError, ValueError, IndexError, ConfigError) as err:
             raise MapFormatError(f"{p}: bad terrain header ({type(err).__name__}: {err})") from err

@@ -7,8 +7,11 @@ each side; on z, from the lowest occupied voxel (at most ``max_height_m`` below 
 above the floor, one voxel more below. Voxels above that are left out: the robot looks for ground, overhead
 cover and voids near the floor, and free rays that went up to the sensors' range would only make the box tall.
 
-A voxel is *occupied* when its P(occupied) is above ``threshold`` (0.5), *free* when the map holds it with P at
-or below that, *unknown* when the map does not hold it (no reading ever touched it).
+A voxel is *occupied* when its P(occupied) is above ``threshold``, *free* when the map holds it with P at or below
+that, *unknown* when the map does not hold it (no reading ever touched it). The threshold is by default the map's
+own: that of the preset its fusion and model are (:func:`~rescuemap.mapping.presets.map_threshold`, what
+``rescuemap export`` exports: 0.7 for a map of the default preset, whose occupied voxels need one strong or
+several agreeing hits; 0.5 for the thesis's method and a map of no preset).
 
 **The floor** (:func:`floor_height`): for each column of voxels the lowest occupied one is found; the most
 common height among them is the floor's voxel layer (a floor seen from the side of the room fills most
@@ -37,6 +40,7 @@ __all__ = [
     "UNKNOWN",
     "VoxelStates",
     "floor_height",
+    "occupied_threshold_of",
     "voxel_states",
 ]
 
@@ -114,21 +118,34 @@ def floor_height(ijk: NDArray[np.int64], occupied: NDArray[np.bool_], resolution
     return float((int(layers[near].max()) + 1) * resolution_m)
 
 
+def occupied_threshold_of(m: VoxelMap, threshold: float | None = None) -> float:
+    """``threshold`` (checked), or when None the occupied threshold of the preset ``m``'s fusion and model are
+    (:func:`~rescuemap.mapping.presets.map_threshold`; 0.5 for a map of no preset).
+
+    Raises:
+        ConfigError: ``threshold`` is not within [0, 1].
+    """
+    from rescuemap.mapping.presets import map_threshold
+
+    return map_threshold(m.method, m.model) if threshold is None else check_range("threshold", threshold, 0.0, 1.0)
+
+
 def voxel_states(
     m: VoxelMap,
     *,
-    threshold: float = 0.5,
+    threshold: float | None = None,
     max_height_m: float = MAX_HEIGHT_M,
     max_voxels: int = MAX_VOXELS,
 ) -> VoxelStates:
-    """The states of ``m``'s voxels in the box of the module docstring.
+    """The states of ``m``'s voxels in the box of the module docstring, occupied above ``threshold`` (None: the
+    map's own, :func:`occupied_threshold_of`).
 
     Raises:
         ConfigError: ``threshold`` is not within [0, 1] or ``max_height_m`` not > 0.
         AnalysisError: the map has no occupied voxel (no ground), its occupied voxels span fewer than
             :data:`MIN_COLUMNS` columns on x or y (too small), or the box would exceed ``max_voxels``.
     """
-    threshold = check_range("threshold", threshold, 0.0, 1.0)
+    threshold = occupied_threshold_of(m, threshold)
     max_height_m = check_positive("max_height_m", max_height_m)
     r = m.resolution_m
     ijk = m.indices()

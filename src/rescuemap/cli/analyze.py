@@ -41,7 +41,8 @@ def register(sub: Any) -> None:
         "--z-max", type=float, default=None, metavar="M", help="2D map: highest height (default: floor + robot height)"
     )
     p.add_argument("--mode", choices=("trinary", "scale"), default="trinary", help="2D map mode (default trinary)")
-    p.add_argument("--threshold", type=float, default=0.5, help="occupied above this P (default 0.5)")
+    p.add_argument("--threshold", type=float, default=None, help="occupied above this P (default: the map's "
+                   "preset's, as export takes it: 0.7 for the default preset, 0.5 for the thesis's)")  # fmt: skip
     p.add_argument("--min-void", type=float, default=None, metavar="M3", help="smallest void reported, m^3 (0.02)")
     p.add_argument("--closing", type=float, default=None, metavar="M", help="voids: gaps closed in surfaces (0.1 m)")
     p.add_argument("--robot-at", type=float, nargs=3, default=None, metavar=("X", "Y", "Z"),
