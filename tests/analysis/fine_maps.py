@@ -1,13 +1,17 @@
 """Maps like the experiment's at its 0.02 m voxels, for the fine checks of the analysis against the arenas'
-truth (``test_arena_checks_fine.py``, ``test_slab_voids_fine.py``): scans, maps built as the experiment's best
-variant of session 10 built them (log-odds, the ``spread`` model with its whole line band, no deconvolution:
-``--preset spread``, the default until session 11; IR alone or sonar and IR fused), the terrain as
-``analyze_map`` builds it, and the error band of a column. Scans and maps are made once per test session
-(:func:`scan` and :func:`fuse` are cached: the two modules' fixtures and tests share them).
+truth (``test_arena_checks_fine.py``, ``test_slab_voids_fine.py``): scans, maps built as a user gets them (the
+default preset, :mod:`rescuemap.mapping.presets`: log-odds, the default model, whose line readings mark their end
+voxel alone, the sonar's sweep deconvolved with the preset's settings; IR alone or sonar and IR fused), the
+terrain as ``analyze_map`` builds it (at the map's own threshold, 0.7), the error band of a column, and the
+columns the IR's readings ended in. Scans and maps are made once per test session (:func:`scan` and
+:func:`fuse` are cached: the two modules' fixtures and tests share them).
 
-The default since session 11 (a line's Region I its end voxel alone) is not what these checks hold: measured on
-the same scans, its IR maps give the step fields 4 to 21 measured columns and steps where these tests ask for
-20 to 30, the analysis's evidence built on the whole band."""
+Until session 11 the default's line readings marked their whole band (``|r - A| <= E``): 2E of voxels along the
+ray, two to four columns of one reading on a post's top seen at grazing incidence. The checks counted those
+columns (at least 30 measured columns, 20 steps between measured neighbours, most of them two voxels of one
+reading's band); on the default's maps each measured column is one reading's (the IR maps measure exactly the
+columns their readings ended in), so the checks count readings (:func:`ir_end_columns`) and the steps between
+measured columns within the terrain's fill radius."""
 
 from __future__ import annotations
 
@@ -24,8 +28,9 @@ from rescuemap.analysis.robot import MAPPER
 from rescuemap.analysis.terrain import Terrain, terrain
 from rescuemap.analysis.voxelstates import voxel_states
 from rescuemap.arenas import Arena
-from rescuemap.mapping.fusion import LogOdds
-from rescuemap.mapping.sensors import IR, SONAR
+from rescuemap.mapping.fusion import make_fusion
+from rescuemap.mapping.presets import preset
+from rescuemap.mapping.sensors import IR, SONAR, ReadingStatus, classify_readings
 from rescuemap.mapping.voxelmap import VoxelMap
 from rescuemap.sim import MujocoBackend, SimConfig
 
@@ -63,16 +68,31 @@ def fuse(scans: tuple[Scan, ...], sensor: str) -> VoxelMap:
     """The map of ``sensor`` (``ir`` or ``both``) over the scans, as the experiment builds one; made once per
     session (no test changes a map)."""
     out: VoxelMap | None = None
+    p = preset("default")
     for s in scans:
-        part = build_map(s, sensor, ideal=False, fusion=LogOdds(), specs=SPECS, resolution_m=R, model="spread")
         if out is None:
-            out = part
+            # The preset's fusion and model; deconvolve="default": the map's, the preset's for its fusion and model.
+            out = build_map(s, sensor, ideal=False, fusion=make_fusion(p.method), specs=SPECS, resolution_m=R,
+                            model=p.model, deconvolve="default")  # fmt: skip
+            assert out.deconvolve == p.deconvolve
             continue
         for name in ("sonar", "ir") if sensor == "both" else ("ir",):
             b = s.batch(name, ideal=False)
-            out.insert_readings(SPECS[name], b.sensor2world, b.distance_m)
+            out.insert_sweep(SPECS[name], b.sensor2world, b.distance_m)  # a sonar sweep deconvolved, as build_map
     assert out is not None
     return out
+
+
+def ir_end_columns(t: Terrain, s: Scan, box: tuple[float, float, float, float]) -> NDArray[np.int64]:
+    """(row, col) (n, 2) of the terrain's columns within ``box`` (x0, x1, y0, y1) that a valid IR reading of ``s``
+    ended in (each once): the columns the IR measured, a column a reading."""
+    b = s.batch("ir", ideal=False)
+    ok = classify_readings(b.distance_m, IR) == int(ReadingStatus.VALID)
+    end = b.sensor2world[ok, :3, 3] + b.sensor2world[ok, :3, 0] * b.distance_m[ok, None]
+    x0, x1, y0, y1 = box
+    end = end[(end[:, 0] > x0) & (end[:, 0] < x1) & (end[:, 1] > y0) & (end[:, 1] < y1)]
+    col_row = np.floor((end[:, :2] - np.asarray(t.origin_xy_m)) / t.resolution_m).astype(np.int64)
+    return np.unique(col_row[:, ::-1], axis=0)
 
 
 _CROPS: dict[tuple[int, tuple[float, float, float, float]], VoxelMap] = {}

@@ -1,20 +1,24 @@
 """The analysis of maps like the experiment's, at its 0.02 m voxels, checked against the arenas' truth (issue 17).
 
-Maps are built as the experiment's best variant builds them: log-odds, the default (bounded) model, the PTZ
-raster of the default step (half the sonar's beam) over the part of the scene a check looks at, the simulator's
-noise (U(-E, E), E = 0.01 m per metre), IR alone and the fused sonar+IR map; the step field of the orange arena
-of seeds 0 and 1 (two fields) on noise seeds 7 and 8, and a third field (seed 2) on noise seed 9 that no rule was
-tuned on. Scans and maps are made once per session (:mod:`.fine_maps`).
+Maps are built as a user gets them: the default preset (log-odds, the default model, a line reading's Region I
+its end voxel, the sonar deconvolved; :mod:`.fine_maps`), the PTZ raster of the default step (half the sonar's
+beam) over the part of the scene a check looks at, the simulator's noise (U(-E, E), E = 0.01 m per metre), IR
+alone and the fused sonar+IR map; the step field of the orange arena of seeds 0 and 1 (two fields) on noise seeds
+7 and 8, and a third field (seed 2) on noise seed 9 that no rule was tuned on. Scans and maps are made once per
+session (:mod:`.fine_maps`).
 
 At 0.02 m a reading's error band (2E, 0.04 m at 2 m: two columns) is wider than a voxel: a reading cannot place
 an edge better than that, so a column's truth is the range of true heights over its square grown by the band
 2E(d) (d its distance from the sensors; :func:`rescuemap.analysis.evidence.error_band_m`), where the 0.05 m
 checks (``test_arena_checks.py``) take the square alone. Heights must then be within one voxel (0.02 m) of it.
 
+A line reading marks one voxel: the IR measures the columns its readings ended in (each of them, checked), and a
+step is judged between two measured columns whose heights the terrain's filling sets side by side (within twice
+its fill radius), not only between measured neighbours (rare: the readings are 4 columns apart at 2 m).
+
 The fused map's terrain meets that when the analysis has the scan (``analyze --scan``: the surfaces rest on the
-voxels the IR's readings placed). From the map alone it cannot: every column it misses is one the IR never
-measured, whose occupied voxels only the sonar's cones put there (their arcs place a top only to within the
-cone's width, 0.14 m at 1.6 m); those shares are pinned.
+voxels the IR's readings placed). From the map alone it misses a few columns, mostly ones the IR never measured,
+whose occupied voxels only the sonar put there; those shares are pinned.
 """
 
 from __future__ import annotations
@@ -28,7 +32,7 @@ from rescuemap.agent.scan import Scan
 from rescuemap.analysis.terrain import Terrain
 from rescuemap.arenas import Arena, get_arena
 
-from .fine_maps import R, band_of, fuse, ground_layer, in_box, scan, sensor_xyz
+from .fine_maps import R, band_of, fuse, ground_layer, in_box, ir_end_columns, scan, sensor_xyz
 
 pytestmark = pytest.mark.slow
 
@@ -82,26 +86,24 @@ def step_field_errors(
     arena: Arena, t: Terrain, where: tuple[float, float, float], *, grown: bool = True
 ) -> tuple[_F64, _F64, int]:
     """For the columns the map measured in the field: each ground's distance beyond the band's true range
-    (<= 0: within it; over the column's square alone if not ``grown``), and each step to a measured east or
-    north neighbour's beyond its true range; how many distinct heights (to 0.05 m) were seen."""
+    (<= 0: within it; over the column's square alone if not ``grown``), and each step between two measured
+    columns within twice the terrain's fill radius (0.20 m: the columns whose heights the filling sets side by
+    side, each filling the columns within 0.10 m of it; an east or north neighbour is one) beyond its true range;
+    how many distinct heights (to 0.05 m) were seen."""
     sel, c = in_box(t, FIELD, t.measured)
     xs, ys, tops = field_tops(arena)
     xy = c[sel]
     truth = band_truth(xs, ys, tops, xy, R / 2 + (band_of(xy, where) if grown else np.zeros(len(xy))))
     g = t.ground_m[sel]
     err = np.maximum(truth[:, 0] - g, g - truth[:, 1])
-    rows, cols = np.nonzero(sel)
-    index = {(a, b): n for n, (a, b) in enumerate(zip(rows, cols, strict=True))}
-    step_err = []
-    for (a, b), n in index.items():
-        for da, db in ((0, 1), (1, 0)):
-            k = index.get((a + da, b + db))
-            if k is not None:
-                step = g[k] - g[n]
-                lo, hi = truth[k, 0] - truth[n, 1], truth[k, 1] - truth[n, 0]
-                step_err.append(max(lo - step, step - hi))
+    # Every pair once, k after n: the step from n to k and the range of true steps between their bands.
+    n, k = np.triu_indices(len(g), 1)
+    near = np.hypot(*(xy[k] - xy[n]).T) <= 2 * t.fill_radius_m + 1e-9
+    n, k = n[near], k[near]
+    step = g[k] - g[n]
+    step_err = np.maximum((truth[k, 0] - truth[n, 1]) - step, step - (truth[k, 1] - truth[n, 0]))
     heights = np.unique(np.round(g[err <= R + 1e-9] / 0.05))
-    return err, np.asarray(step_err), len(heights)
+    return err, step_err, len(heights)
 
 
 def step_scan(field: int, seed: int) -> tuple[Arena, Scan]:
@@ -113,35 +115,39 @@ def step_scan(field: int, seed: int) -> tuple[Arena, Scan]:
 @pytest.mark.parametrize(("field", "seed"), CASES)
 @pytest.mark.parametrize("sensor", ["ir", "both"])
 def test_step_field_heights_and_steps_within_one_voxel(field: int, seed: int, sensor: str) -> None:
-    """IR alone, and the fused map analysed with its scan: every column the map measured in the step field has
-    its ground within one voxel of the true heights within its error band, and every step between two measured
-    neighbours within one voxel of the true step."""
+    """IR alone, and the fused map analysed with its scan: every column an IR reading ended in is measured (the
+    analysis keeps each reading's column: a reading marks one voxel), every column the map measured in the step
+    field has its ground within one voxel of the true heights within its error band, and every step between two
+    measured columns within the fill radius within one voxel of the true step."""
     arena, s = step_scan(field, seed)
     where = sensor_xyz(arena, "1")
     m = fuse((s,), sensor)
     t = ground_layer(m, where) if sensor == "ir" else ground_layer(m, where, scans=[s])
     err, step_err, heights = step_field_errors(arena, t, where)
     square, square_steps, _ = step_field_errors(arena, t, where, grown=False)
+    ends = ir_end_columns(t, s, FIELD)
+    kept = t.measured[ends[:, 0], ends[:, 1]]
     alone = f"over the square alone {np.mean(square <= R + 1e-9):.0%}, steps {np.mean(square_steps <= R + 1e-9):.0%}"
-    print(f"step field {field}, seed {seed}, {sensor}: {err.size} columns, {step_err.size} steps, worst "
-          f"{err.max():+.3f} m; {alone}")  # fmt: skip
-    assert err.size >= 30  # seen from 0.155 m above the floor, the posts show mostly their faces
+    print(f"step field {field}, seed {seed}, {sensor}: {kept.sum()} of the {ends.shape[0]} columns IR readings ended "
+          f"in measured, {err.size} columns, {step_err.size} steps, worst {err.max():+.3f} m; {alone}")  # fmt: skip
+    # Seen from 0.155 m above the floor, the posts show mostly their faces: 17 to 35 columns of IR readings.
+    assert ends.shape[0] >= 15 and np.all(kept), ends[~kept]
     assert np.all(err <= R + 1e-9), (err.max(), np.mean(err <= R + 1e-9))
     assert step_err.size >= 20 and np.all(step_err <= R + 1e-9), step_err.max()
     assert heights >= 3  # several of the field's heights were seen, not the floor only
 
 
 @pytest.mark.parametrize(("field", "seed"), CASES)
-def test_step_field_fused_map_alone_misses_only_sonar_columns(field: int, seed: int) -> None:
-    """The fused map without its scan: the sonar's Region I spans its cone's cross-section at the range of its
-    nearest hit, so it hangs over and beside the posts, and several cones' arcs over a top edge reinforce each
-    other (P up to 0.97). The surface evidence (:func:`~rescuemap.analysis.evidence.surface_states`) removes
-    most of it: measured, 83 to 93 % of the measured columns within one voxel of the band's truth (52 to 57 %
-    without it; 81 to 87 and 41 to 54 % with Region II's angular fall-off, the default model until session 8).
-    Every column it misses is one the IR alone never measured (a sonar-only column, where the sonar places a top
-    only to within its cone); on the columns the IR measured too it holds (measured: all of them, 38 to 85 per
-    map; 30 to 65 % of the sonar-only ones, 24 to 50 % with the fall-off). Pinned: the share, and where the
-    misses are."""
+def test_step_field_fused_map_alone(field: int, seed: int) -> None:
+    """The fused map without its scan. Its sonar is deconvolved (the default preset): each echo's virtual rays end
+    on its fitted plane, one voxel each, so a sonar-only column places a top to within a voxel or two, where a
+    cone's Region I hung its arc up to ``d tan(beta)`` over the posts (session 10's default: 83 to 93 % of the
+    measured columns within one voxel of the band's truth, 52 to 57 % without the surface evidence, 30 to 65 % of
+    the sonar-only columns). Measured on the default's maps: 85 to 95 % of 84 to 192 measured columns (81 to 89 %
+    without the evidence), 82 to 94 % of the sonar-only ones; of the 17 to 35 columns the IR map measured, all
+    but at most one, where a virtual ray's end voxel lies two voxels above the post's top with no free voxel
+    between (one cluster: the map does not say which sensor put a voxel there). Pinned: the share, that the
+    evidence does not lower it, and at most one miss on a column the IR measured."""
     arena, s = step_scan(field, seed)
     where = sensor_xyz(arena, "1")
     t = ground_layer(fuse((s,), "both"), where)
@@ -159,9 +165,9 @@ def test_step_field_fused_map_alone_misses_only_sonar_columns(field: int, seed: 
     print(f"step field {field}, seed {seed}, fused, map alone: {share:.0%} of {err.size} columns ({before:.0%} of "
           f"{raw.size} raw); {np.mean(ok[by_ir]):.0%} of the {by_ir.sum()} the IR measured, {np.mean(ok[~by_ir]):.0%} "
           f"of the {(~by_ir).sum()} sonar-only")  # fmt: skip
-    assert err.size >= 30 and by_ir.sum() >= 30
-    assert share >= 0.75 and share > before + 0.05, (share, before)
-    assert not np.any(~ok & by_ir) and np.mean(ok[~by_ir]) <= 0.7  # the misses: sonar-only columns
+    assert err.size >= 30 and by_ir.sum() >= 15
+    assert share >= 0.8 and share >= before, (share, before)
+    assert np.sum(~ok & by_ir) <= 1
 
 
 @pytest.fixture(scope="module")

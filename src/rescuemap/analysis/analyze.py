@@ -16,7 +16,7 @@ from rescuemap.mapping.readings import ReadingBatch
 from rescuemap.mapping.sensors import IR, SensorSpec
 from rescuemap.mapping.voxelmap import VoxelMap
 
-from .evidence import column_band_m, line_hits, surface_states
+from .evidence import line_hits, surface_states
 from .projection import Grid2D, project
 from .robot import MAPPER, RobotSpec
 from .terrain import FILL_RADIUS_M, OVERHEAD_RADIUS_M, SLOPE_RADIUS_M, SUPPORT_RADIUS_M, terrain
@@ -150,7 +150,6 @@ def analyze_map(
         support_radius_m=support_radius_m,
         slope_radius_m=slope_radius_m,
         overhead_radius_m=overhead_radius_m,
-        band_m=None if sensor is None else column_band_m(states, sensor),
     )
     trav = traversability(layer, robot)
     voids = find_voids(states, min_volume_m3=min_volume_m3, closing_m=closing_m, robot_xyz_m=sensor)

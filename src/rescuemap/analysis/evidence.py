@@ -48,7 +48,7 @@ from rescuemap.mapping.voxelmap import VoxelMap
 
 from .voxelstates import FREE, OCCUPIED, UNKNOWN, VoxelStates
 
-__all__ = ["column_band_m", "error_band_m", "line_hits", "one_reading_support", "surface_states"]
+__all__ = ["error_band_m", "line_hits", "one_reading_support", "surface_states"]
 
 _F64 = NDArray[np.float64]
 #: Distances at which one reading's support is probed (metres); values in between are interpolated (the support
@@ -61,22 +61,6 @@ def error_band_m(distance_m: ArrayLike, specs: Sequence[SensorSpec] = (IR,)) -> 
     largest of ``specs`` (Region I is ``A +- E`` and A itself is ``d +- E``)."""
     d = np.asarray(distance_m, dtype=np.float64)
     return np.asarray(2.0 * np.max([s.error_at(d) for s in specs], axis=0), np.float64)
-
-
-def column_band_m(states: VoxelStates, sensor_xyz_m: Sequence[float], specs: Sequence[SensorSpec] = (IR,)) -> _F64:
-    """The error band 2E (:func:`error_band_m`; (rows, cols), metres) of each column of ``states``' box (rows: y,
-    as :class:`~rescuemap.analysis.terrain.Terrain`'s arrays), at the horizontal distance of its centre from the
-    sensors at ``sensor_xyz_m`` (3,): the width over which a reading cannot tell that column from its neighbours.
-
-    Raises:
-        ArrayError: ``sensor_xyz_m`` is not three finite numbers.
-    """
-    o = check_array("sensor_xyz_m", sensor_xyz_m, (3,))
-    nx, ny, _ = states.shape
-    r = states.resolution_m
-    x = (states.origin_ijk[0] + np.arange(nx) + 0.5) * r
-    y = (states.origin_ijk[1] + np.arange(ny) + 0.5) * r
-    return error_band_m(np.hypot(x[None, :] - o[0], y[:, None] - o[1]), specs)
 
 
 def one_reading_support(m: VoxelMap, distance_m: ArrayLike, spec: SensorSpec = IR) -> _F64:

@@ -34,9 +34,11 @@ far as the map can tell, as much over its neighbours within the band. A map whos
 voxel alone (the default model since session 11: ``line_band_share`` 0) holds one voxel per reading: a column
 rarely holds both a floor hit and an underside hit, and without this its clearance would be +inf (nothing above)
 under a slab the map saw. So a column with a ground and no overhead of its own takes the overhead of the nearest
-column within its error band that has one above its ground (2E at the column's distance from the sensors when
-their position is known, at most ``overhead_radius_m``, :data:`OVERHEAD_RADIUS_M`: 2E at 2 m, two columns at
-0.02 m, none at 0.05 m, where one column holds the band); ``overhead_filled`` tells those columns.
+column within ``overhead_radius_m`` that has one above its ground (:data:`OVERHEAD_RADIUS_M`, 2E at 2 m: two
+columns at 0.02 m, none at 0.05 m, where one column holds the band); ``overhead_filled`` tells those columns.
+(Within each column's own band, 2E at its distance, 0.02 to 0.03 m under the red arena's slab seen from 1 to
+1.5 m, it took 6 to 8 columns' overheads there where 0.04 m takes 11 to 16, all within one voxel of the truth
+within their band either way.)
 
 **Steps** are ``ground[neighbour] - ground[column]`` (up is positive) towards the neighbours of
 :data:`NEIGHBOURS`, NaN where either ground is unknown. **Slope**: the least-squares plane through the ground
@@ -54,7 +56,7 @@ from numpy.typing import NDArray
 from scipy import ndimage
 
 from rescuemap._jitcache import kernel
-from rescuemap.checks import check_array, check_positive
+from rescuemap.checks import check_positive
 
 from .voxelstates import FREE, OCCUPIED, VoxelStates
 
@@ -245,16 +247,12 @@ def terrain(
     slope_radius_m: float = SLOPE_RADIUS_M,
     min_overhead_m: float = MIN_OVERHEAD_M,
     overhead_radius_m: float = OVERHEAD_RADIUS_M,
-    band_m: NDArray[np.float64] | None = None,
 ) -> Terrain:
-    """The 2.5D terrain of ``states`` (module docstring). ``band_m`` (rows, cols), when the sensors' position is
-    known: each column's error band (:func:`~rescuemap.analysis.evidence.column_band_m`); a column takes an
-    overhead within the smaller of it and ``overhead_radius_m``.
+    """The 2.5D terrain of ``states`` (module docstring).
 
     Raises:
         ConfigError: ``slope_radius_m`` or ``min_overhead_m`` is not a finite number > 0, or a fill radius is
             not >= 0.
-        ArrayError: ``band_m`` is not of the grid's shape.
     """
     fill_radius_m = check_positive("fill_radius_m", fill_radius_m, allow_zero=True)
     support_radius_m = check_positive("support_radius_m", support_radius_m, allow_zero=True)
@@ -296,10 +294,7 @@ def terrain(
         # The nearest column's overhead within the band, where it lies above this column's ground.
         dist, (rows, cols) = ndimage.distance_transform_edt(~own, return_indices=True)
         nearest = overhead[rows, cols]
-        reach_m = np.full(own.shape, overhead_radius_m)
-        if band_m is not None:
-            reach_m = np.minimum(reach_m, check_array("band_m", band_m, own.shape))
-        borrowed = ~own & np.isfinite(ground) & (dist * r <= reach_m + 1e-9) & (nearest > ground)
+        borrowed = ~own & np.isfinite(ground) & (dist * r <= overhead_radius_m + 1e-9) & (nearest > ground)
         overhead = np.where(borrowed, nearest, overhead)
     clearance = np.where(np.isfinite(ground), overhead - ground, np.nan)
     x0 = (states.origin_ijk[0]) * r
