@@ -20,7 +20,10 @@ For each arena x position x seed cell (:func:`compare_models.scenes`, the experi
 Every map is judged as compare_models judges it (:func:`compare_models.judge_map`, at its preset's threshold:
 0.7 for the deconvolved maps, log-odds with the default model), with where its false positives lie
 (:func:`sonar_ceiling.decompose`: on a true surface but off the own mask, or more than three voxels from any),
-the CPU seconds its build took (``build_cpu_s``) and the virtual rays it fused. ``--maps DIR`` also saves the
+the CPU and wall seconds its build took (``build_cpu_s``, ``build_wall_s``), the readings it fused (virtual rays
+counted one by one, a plane cone as one: ``readings_fused``) and its voxel updates (``voxel_updates``).
+``--options '{"grazing_voxels": 2.0, "form": "plane_cone"}'`` fuses each echo as its plane cone
+(:mod:`rescuemap.mapping.planecone`) instead of its virtual rays. ``--maps DIR`` also saves the
 deconvolved maps. Writes one JSON line per map to ``--out``, resumed: a map there with the same method, options
 and (for the rivals) model and fusion is skipped; ``--summary`` prints the means over the cells with 95 %
 bootstrap intervals (:func:`~rescuemap.experiment.stats.mean_ci`) and the paired differences of ``deconv``'s F1
@@ -31,6 +34,8 @@ own minus each rival's, over all cells and cell by cell (paired over the seeds).
         [--line-band-share 0]
     PYTHONPATH=src python tools/sonar_deconvolve.py --summary deconv.jsonl [more.jsonl ...] [--arenas orange,red]
         [--min-seed 1]
+    PYTHONPATH=src python tools/sonar_deconvolve.py --cost [--arenas yellow --positions 1,2,3] [--min-seed 0]
+        [--options '{"grazing_voxels": 2.0}']
 """
 
 from __future__ import annotations
@@ -81,9 +86,18 @@ def _tag(options: dict[str, Any], line_band_share: float) -> str:
                       sort_keys=True)  # fmt: skip
 
 
+def _options(row: dict[str, Any]) -> dict[str, Any]:
+    """A deconvolved row's settings; a row of before ``form`` existed is of the rays form (its maps are built bit
+    for bit as they were)."""
+    options = dict(row.get("deconvolve") or {})
+    if row["method"] in DECONV and options:
+        options.setdefault("form", "rays")
+    return options
+
+
 def _key(row: dict[str, Any]) -> tuple[str, str, int, str, str, str]:
     """A row's cell, method and options (as sorted JSON; rivals have none)."""
-    options = row.get("deconvolve") or {}
+    options = _options(row)
     tag = (
         _tag(options, float(row.get("line_band_share", 1.0)))
         if row["method"] in DECONV
@@ -101,18 +115,19 @@ def _current(row: dict[str, Any]) -> bool:
 
 
 def deconvolved(sc: Any, seed: int, sensor: str, settings: Deconvolution, *, ideal: bool,
-                line_band_share: float = 1.0) -> tuple[Any, float]:  # fmt: skip
-    """The deconvolved map of ``sensor`` from the scene's seeded (or ideal) readings and its build's CPU seconds:
+                line_band_share: float = 1.0) -> tuple[Any, float, float]:  # fmt: skip
+    """The deconvolved map of ``sensor`` from the scene's seeded (or ideal) readings and its build's CPU and wall
+    seconds:
     log-odds with the default model, its lines' band at ``line_band_share`` (the virtual rays' and the IR's)."""
     default = resolve_model(DEFAULT_MODEL)
     if not isinstance(default, Spread):  # the share is the spread model's
         raise SystemExit(f"--line-band-share needs the spread model as the default, not {default.name!r}")
     model = replace(default, line_band_share=line_band_share)
-    c0 = time.process_time()
+    c0, w0 = time.process_time(), time.perf_counter()
     m = build_map(sc.seeded(seed), sensor, ideal=ideal, fusion=LogOdds(), specs=dict(sc.cfg.specs),
                   resolution_m=sc.cfg.map.resolution_m, model=model, bounds_m=sc.bounds,
                   deconvolve=settings)  # fmt: skip
-    return m, time.process_time() - c0
+    return m, time.process_time() - c0, time.perf_counter() - w0
 
 
 def run(out: Path, *, arenas: list[str], positions: list[str] | None, seeds: int, sensors: list[str],
@@ -141,7 +156,7 @@ def run(out: Path, *, arenas: list[str], positions: list[str] | None, seeds: int
 
         for sc, cells in scenes(scene_pairs(arenas, positions), todo, seeds=seeds, step_factor=1.0,
                                 resolution_m=resolution_m):  # fmt: skip
-            ideal: dict[str, tuple[Any, float]] = {}
+            ideal: dict[str, tuple[Any, float, float]] = {}
             for seed, sensor in cells:
                 base = {"arena": sc.arena, "position": sc.position, "seed": seed, "sensor": sensor,
                         "step_factor": 1.0, "resolution_m": resolution_m}  # fmt: skip
@@ -155,14 +170,16 @@ def run(out: Path, *, arenas: list[str], positions: list[str] | None, seeds: int
                             if sensor not in ideal:  # the ideal readings are every seed's
                                 ideal[sensor] = deconvolved(sc, seed, sensor, settings, ideal=True,
                                                             line_band_share=line_band_share)  # fmt: skip
-                            m, cpu = ideal[sensor]
+                            m, cpu, wall = ideal[sensor]
                         else:
-                            m, cpu = deconvolved(sc, seed, sensor, settings, ideal=False,
+                            m, cpu, wall = deconvolved(sc, seed, sensor, settings, ideal=False,
                                                  line_band_share=line_band_share)  # fmt: skip
                         threshold = occupied_threshold("logodds", DEFAULT_MODEL)
                         extra = {
                             "deconvolve": options,
                             "readings_fused": int(m.stats.readings),
+                            "voxel_updates": int(m.stats.voxel_updates),
+                            "build_wall_s": wall,
                             **({} if line_band_share == 1.0 else {"line_band_share": line_band_share}),
                         }
                         if maps is not None:
@@ -188,12 +205,54 @@ def run(out: Path, *, arenas: list[str], positions: list[str] | None, seeds: int
                     f.flush()
 
 
+def cost(*, arenas: list[str], positions: list[str] | None, seed: int, settings: Deconvolution,
+         resolution_m: float, repeats: int = 3) -> list[dict[str, Any]]:  # fmt: skip
+    """The cost of each form of ``settings`` on the sonar sweep of each arena x position (seed ``seed``): one row
+    per form with the echoes deconvolved, their voxel updates per echo (the plane cone's own count; the rays' the
+    map's updates less those of the same sweep's other readings alone) and the median wall seconds of the sweep's
+    insertion (planes included, ``repeats`` runs, after one that compiles); log-odds, the default model."""
+    from rescuemap.mapping.planecone import insert_deconvolved
+    from rescuemap.mapping.voxelmap import VoxelMap
+
+    model = resolve_model("default")
+    rows = []
+    for sc, _ in scenes(scene_pairs(arenas, positions), lambda a, p: [seed], seeds=seed + 1, step_factor=1.0,
+                        resolution_m=resolution_m):  # fmt: skip
+        spec = sc.cfg.specs["sonar"]
+        b = sc.seeded(seed).batch("sonar", ideal=False)
+        poses, dist = b.sensor2world, b.distance_m
+        which = np.zeros(dist.size, np.int64)
+        for form in ("rays", "plane_cone"):
+            chosen = replace(settings, form=form)
+            walls, done, m = [], None, None
+            for _ in range(repeats + 1):
+                m = VoxelMap(resolution_m, LogOdds(), model=model, bounds_m=sc.bounds, deconvolve=None)
+                w0 = time.perf_counter()
+                done = insert_deconvolved(m, [spec], which, poses, dist, chosen)
+                walls.append(time.perf_counter() - w0)
+            assert done is not None and m is not None
+            echoes = int(done.deconvolved.sum())
+            if form == "plane_cone":
+                updates = int(done.echo_voxels.sum())
+            else:
+                rest = VoxelMap(resolution_m, LogOdds(), model=model, bounds_m=sc.bounds, deconvolve=None)
+                keep = ~done.deconvolved
+                rest.insert_mixed([spec], which[keep], poses[keep], dist[keep])
+                updates = int(m.stats.voxel_updates - rest.stats.voxel_updates)
+            rows.append({"arena": sc.arena, "position": sc.position, "seed": seed, "form": form,
+                         "readings": int(dist.size), "echoes_deconvolved": echoes,
+                         "updates_per_echo": updates / max(echoes, 1), "map_updates": int(m.stats.voxel_updates),
+                         "wall_s": float(np.median(walls[1:]))})  # fmt: skip
+            print(json.dumps(rows[-1]), flush=True)
+    return rows
+
+
 def _label(row: dict[str, Any]) -> str:
     """A row's method, with the deconvolution settings that differ from today's defaults."""
     if row["method"] not in DECONV:
         return str(row["method"])
     base = Deconvolution().to_dict()
-    mine = row.get("deconvolve") or {}
+    mine = _options(row)
     # A setting the row lacks (measured before it existed) shows as null: that map was built without it.
     diff = {k: mine.get(k) for k in sorted({*base, *mine}) if base.get(k) != mine.get(k)}
     share = float(row.get("line_band_share", 1.0))
@@ -295,7 +354,17 @@ def main() -> None:
     p.add_argument("--summary", type=Path, nargs="+", default=None, help="summarise these files (no run)")
     p.add_argument("--min-seed", type=int, default=0,
                    help="with --summary: only seeds from this one (a fit on seed 0 held the rest out)")  # fmt: skip
+    p.add_argument("--cost", action="store_true",
+                   help="measure each form's voxel updates per echo and insertion time on the sonar sweeps "
+                        "(seed --min-seed) instead of building maps")  # fmt: skip
     a = p.parse_args()
+    if a.cost:
+        try:
+            settings = Deconvolution.from_dict(a.options)
+        except (TypeError, ConfigError) as err:
+            p.error(f"--options: {err}")
+        cost(arenas=a.arenas, positions=a.positions, seed=a.min_seed, settings=settings, resolution_m=a.resolution)
+        return
     if a.summary:
         summarise(a.summary, arenas=a.arenas, min_seed=a.min_seed)
         return

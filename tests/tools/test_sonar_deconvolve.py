@@ -43,6 +43,15 @@ def test_rows_are_keyed_by_their_settings_and_named_by_what_differs(tool: Module
     assert tool._label(_row(tool, "dumb", 0, 0.6)) == "dumb"
 
 
+def test_a_row_of_before_the_form_is_of_the_rays_form_and_a_plane_cone_is_named(tool: ModuleType) -> None:
+    now, old = _row(tool, "deconv", 0, 0.8), _row(tool, "deconv", 0, 0.8)
+    del old["deconvolve"]["form"]
+    assert tool._key(old) == tool._key(now) and tool._label(old) == "deconv"
+    cone = _row(tool, "deconv", 0, 0.8, Deconvolution(grazing_voxels=2.0, form="plane_cone"))
+    assert tool._key(cone) != tool._key(now)
+    assert tool._label(cone) == 'deconv {"form": "plane_cone", "grazing_voxels": 2.0}'
+
+
 def test_a_line_band_share_keys_and_names_its_rows_and_share_1_is_todays(tool: ModuleType) -> None:
     now, thin, one = (_row(tool, "deconv", 0, 0.87), _row(tool, "deconv", 0, 0.91), _row(tool, "deconv", 0, 0.87))
     thin["line_band_share"], one["line_band_share"] = 0.0, 1.0
