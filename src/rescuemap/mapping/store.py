@@ -53,7 +53,7 @@ from numpy.typing import NDArray
 from rescuemap._jitcache import kernel
 from rescuemap.geometry.grid import BITS, BRICK_BITS, MASK, OFFSET
 from rescuemap.mapping._memory import fix_mmap_threshold
-from rescuemap.mapping.fusion import fuse
+from rescuemap.mapping.fusion import BAYES, DUMB, LOGODDS, fuse
 
 __all__ = ["BRICK_EDGE", "BrickBatch", "ShardedStore", "VoxelStore"]
 
@@ -455,6 +455,36 @@ _leading_zeros = cast(Callable[[int], int], intrinsic(_ctlz))
 
 
 @kernel(inline="always")
+def _sticks(method: int, lo: float, hi: float) -> tuple[float, float, bool, bool]:
+    """The stored (float32) bounds of a clamping method's values and whether each one *sticks*: an update on its
+    side (P <= 0.5 at the lower, >= 0.5 at the upper) leaves a value at it as it is, bit for bit
+    (:func:`_unchanged`). ``fuse`` returns the float64 bound when the sum passes it, stored as its float32; a
+    value already at that float32 adds a log-odds of the bound's sign, so it passes the bound as long as the
+    float32 lies on the far side of the float64 (``f32(lo) <= lo``, ``f32(hi) >= hi``), as it does for every
+    clamp the tests draw and the defaults (checked here, per call, for any other)."""
+    lo32 = float(np.float32(lo))
+    hi32 = float(np.float32(hi))
+    clamps = method in (BAYES, LOGODDS)
+    return lo32, hi32, clamps and lo32 <= lo, clamps and hi32 >= hi
+
+
+@kernel(inline="always")
+def _unchanged(method: int, v: float, p: float, lo32: float, hi32: float, stick_lo: bool, stick_hi: bool) -> bool:
+    """Whether fusing P ``p`` into a seen voxel of stored value ``v`` gives ``v`` again, bit for bit, so that the
+    ``log`` and the store's write can be skipped (the result is the same as calling :func:`fuse`).
+
+    Log-odds and Bayes: ``v`` at a bound that sticks (:func:`_sticks`) and ``p`` on its side: ``logit(p)`` is then
+    <= 0 (>= 0 at the upper), since ``p / (1 - p)`` rounds to at most 1 for ``p <= 0.5``, and the sum is clamped
+    back to the bound. The dumb mean: ``p == v``, whose mean ``0.5 * (v + p)`` is ``v`` exactly. Near a sensor
+    most updates are of these (half of the single-origin cloud's: voxels every ray crosses sit at the lower
+    clamp).
+    """
+    if method == DUMB:
+        return v == p
+    return (stick_lo and v == lo32 and p <= 0.5) or (stick_hi and v == hi32 and p >= 0.5)
+
+
+@kernel(inline="always")
 def batch_add(
     st: StoreArrays,
     bt: BatchArrays,
@@ -483,6 +513,7 @@ def batch_add(
     hk, hv, _bkey, bm, bpre, bstart, bcount, bsize, vals, _links, _free, state = st
     shift = state[S_SHIFT]
     loc_a, p_a, _sl, _sp, run_b, run_start, _touched, _tbeg, cnt, bs = bt
+    lo32, hi32, stick_lo, stick_hi = _sticks(method, lo, hi)
     fill = bs[B_FILL]
     runs = bs[B_RUNS]
     # Each update may start a run; run_start keeps one slot for the end of the last run.
@@ -523,7 +554,8 @@ def batch_add(
                 w = loc >> 6
                 word = bm[b, w]
                 if (word >> (loc & 63)) & 1:
-                    vals[pos] = fuse(method, vals[pos], True, q_p[m], a, lo, hi)
+                    if not _unchanged(method, vals[pos], q_p[m], lo32, hi32, stick_lo, stick_hi):
+                        vals[pos] = fuse(method, vals[pos], True, q_p[m], a, lo, hi)
                 else:
                     vals[pos] = fuse(method, 0.0, False, q_p[m], a, lo, hi)
                     bm[b, w] = word | (1 << (loc & 63))
@@ -590,6 +622,7 @@ def batch_apply(st: StoreArrays, bt: BatchArrays, method: int, a: float, lo: flo
     _loc, _p, sl, sp, _run_b, _run_start, touched, tbeg, _cnt, bs = bt
     if not bs[B_SORTED]:
         _batch_sort(bt)
+    lo32, hi32, stick_lo, stick_hi = _sticks(method, lo, hi)
     fm = np.zeros(8, np.int64)
     t = bs[B_DONE]
     nt = bs[B_TOUCHED]
@@ -608,7 +641,8 @@ def batch_apply(st: StoreArrays, bt: BatchArrays, method: int, a: float, lo: flo
                 bit = loc & 63
                 word = bm[b, w]
                 if (word >> bit) & 1:
-                    vals[start + loc] = fuse(method, vals[start + loc], True, sp[u], a, lo, hi)
+                    if not _unchanged(method, vals[start + loc], sp[u], lo32, hi32, stick_lo, stick_hi):
+                        vals[start + loc] = fuse(method, vals[start + loc], True, sp[u], a, lo, hi)
                 else:
                     vals[start + loc] = fuse(method, 0.0, False, sp[u], a, lo, hi)
                     bm[b, w] = word | (1 << bit)
@@ -674,7 +708,7 @@ def batch_apply(st: StoreArrays, bt: BatchArrays, method: int, a: float, lo: flo
             if (fm[w] >> bit) & 1:
                 vals[pos] = fuse(method, 0.0, False, sp[u], a, lo, hi)
                 fm[w] &= ~(1 << bit)
-            else:
+            elif not _unchanged(method, vals[pos], sp[u], lo32, hi32, stick_lo, stick_hi):
                 vals[pos] = fuse(method, vals[pos], True, sp[u], a, lo, hi)
         bs[B_UPDATES] += u1 - u0
         bs[B_NEW] += fresh
