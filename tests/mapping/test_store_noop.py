@@ -15,7 +15,7 @@ from rescuemap.mapping.sensors import IR
 from rescuemap.mapping.voxelmap import VoxelMap
 
 # P's where the sign of logit(p) is decided by rounding: 0.5 and its float64 neighbours, the clip at P_EPS.
-_EDGE_P = [0.5, math.nextafter(0.5, 0.0), math.nextafter(0.5, 1.0), 0.5 - 2.0**-55, 0.0, 1.0, P_EPS, 1.0 - P_EPS]
+_EDGE_P = [-0.0, 0.5, math.nextafter(0.5, 0.0), math.nextafter(0.5, 1.0), 0.5 - 2.0**-55, 0.0, 1.0, P_EPS, 1.0 - P_EPS]
 
 
 def _stored(method: int, v: float, p: float, a: float, lo: float, hi: float) -> np.float32:
@@ -35,7 +35,7 @@ def _stored(method: int, v: float, p: float, a: float, lo: float, hi: float) -> 
     ),
     p=st.one_of(st.floats(0.0, 1.0), st.sampled_from(_EDGE_P)),
     where=st.sampled_from(["lo", "hi", "any", "p"]),
-    v_any=st.floats(-45.0, 45.0, width=32),
+    v_any=st.one_of(st.floats(-45.0, 45.0, width=32), st.sampled_from([0.0, -0.0, 1.0, 0.5])),
 )
 def test_a_skipped_update_leaves_the_stored_value_bit_for_bit(spec: object, p: float, where: str, v_any: float) -> None:
     """Whenever ``_unchanged`` says so, ``fuse`` stores the value it was given: at either clamp of any log-odds

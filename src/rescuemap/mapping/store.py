@@ -46,7 +46,9 @@ from collections.abc import Callable
 from typing import Any, cast
 
 import numpy as np
+from llvmlite import ir  # type: ignore[import-untyped]
 from numba import types
+from numba.core import cgutils as _cgutils
 from numba.extending import intrinsic
 from numpy.typing import NDArray
 
@@ -431,10 +433,11 @@ NEED_FLUSH = 5
 NEED_LINKS = 6
 
 #: (loc, p, the same two in brick order, run_b, run_start, touched, touched's first sorted update, count per
-#: brick, state), as the batch kernels take them.
+#: brick, state, the look-ahead's runs (2, AHEAD + 1)), as the batch kernels take them.
 BatchArrays = tuple[
     NDArray[np.int16], NDArray[np.float64], NDArray[np.int16], NDArray[np.float64], NDArray[np.int32],
     NDArray[np.int32], NDArray[np.int32], NDArray[np.int32], NDArray[np.int32], NDArray[np.int64],
+    NDArray[np.int64],
 ]  # fmt: skip
 #: The index of the state array in :data:`BatchArrays`.
 BATCH_STATE = 9
@@ -452,6 +455,37 @@ def _ctlz(typingctx: Any, x: Any) -> Any:
 
 
 _leading_zeros = cast(Callable[[int], int], intrinsic(_ctlz))
+# numba's code-generation helpers are untyped: used untyped here, behind the batch tests.
+cgutils: Any = _cgutils
+
+
+def _prefetch_at(typingctx: Any, arr: Any, idx: Any) -> Any:
+    """Prefetch the cache line of ``arr[idx]`` (a 1-d or C-contiguous array, flat index) for reading: LLVM's
+    prefetch, a hint that never faults (an index past the end prefetches nothing useful, and nothing wrong)."""
+    if not isinstance(arr, types.Array) or not isinstance(idx, types.Integer):
+        return None
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        ary = context.make_array(signature.args[0])(context, builder, args[0])
+        i64 = ir.IntType(64)
+        item = builder.gep(builder.bitcast(ary.data, context.get_data_type(signature.args[0].dtype).as_pointer()),
+                           [builder.sext(args[1], i64) if args[1].type != i64 else args[1]])  # fmt: skip
+        i8p = builder.bitcast(item, ir.IntType(8).as_pointer())
+        i32 = ir.IntType(32)
+        fn = cgutils.get_or_insert_function(
+            builder.module, ir.FunctionType(ir.VoidType(), [i8p.type, i32, i32, i32]), "llvm.prefetch.p0"
+        )
+        builder.call(fn, [i8p, i32(0), i32(3), i32(1)])
+        return context.get_dummy_value()
+
+    return types.void(arr, idx), codegen
+
+
+_prefetch = cast(Callable[[Any, int], None], intrinsic(_prefetch_at))
+#: Runs a batch looks ahead over (:func:`batch_add`): bricks looked up and prefetched before their updates.
+AHEAD = 32
+#: How many runs ahead :func:`batch_add` prefetches a dense brick's values.
+PREFETCH_RUNS = 2
 
 
 @kernel(inline="always")
@@ -461,11 +495,12 @@ def _sticks(method: int, lo: float, hi: float) -> tuple[float, float, bool, bool
     (:func:`_unchanged`). ``fuse`` returns the float64 bound when the sum passes it, stored as its float32; a
     value already at that float32 adds a log-odds of the bound's sign, so it passes the bound as long as the
     float32 lies on the far side of the float64 (``f32(lo) <= lo``, ``f32(hi) >= hi``), as it does for every
-    clamp the tests draw and the defaults (checked here, per call, for any other)."""
+    clamp the tests draw and the defaults (checked here, per call, for any other). A bound of 0 never sticks."""
     lo32 = float(np.float32(lo))
     hi32 = float(np.float32(hi))
     clamps = method in (BAYES, LOGODDS)
-    return lo32, hi32, clamps and lo32 <= lo, clamps and hi32 >= hi
+    # A bound of 0 (clamps at P = 0.5) does not stick: -0.0 == 0.0, and -0.0 + 0.0 is +0.0.
+    return lo32, hi32, clamps and lo32 <= lo and lo32 != 0.0, clamps and hi32 >= hi and hi32 != 0.0
 
 
 @kernel(inline="always")
@@ -475,13 +510,28 @@ def _unchanged(method: int, v: float, p: float, lo32: float, hi32: float, stick_
 
     Log-odds and Bayes: ``v`` at a bound that sticks (:func:`_sticks`) and ``p`` on its side: ``logit(p)`` is then
     <= 0 (>= 0 at the upper), since ``p / (1 - p)`` rounds to at most 1 for ``p <= 0.5``, and the sum is clamped
-    back to the bound. The dumb mean: ``p == v``, whose mean ``0.5 * (v + p)`` is ``v`` exactly. Near a sensor
+    back to the bound. The dumb mean: ``p == v`` (not -0.0 and +0.0), whose mean ``0.5 * (v + p)`` is ``v``
+    exactly. Near a sensor
     most updates are of these (half of the single-origin cloud's: voxels every ray crosses sit at the lower
     clamp).
     """
     if method == DUMB:
-        return v == p
+        # -0.0 == 0.0, but 0.5 * (-0.0 + 0.0) is +0.0: a -0.0 value and a +0.0 P are no no-op.
+        return v == p and math.copysign(1.0, v) >= math.copysign(1.0, p)
     return (stick_lo and v == lo32 and p <= 0.5) or (stick_hi and v == hi32 and p >= 0.5)
+
+
+@kernel(inline="always")
+def _prefetch_run(
+    bsize: NDArray[np.int32], bstart: NDArray[np.int64], vals: NDArray[np.float32], q_keys: NDArray[np.int64],
+    ahead: NDArray[np.int64], j: int,
+) -> None:  # fmt: skip
+    """Prefetch the values of look-ahead run ``j``'s voxels if its brick is dense (:func:`batch_add`)."""
+    bb = ahead[1, j]
+    if bb >= 0 and bsize[bb] == MAX_SEGMENT:
+        s0 = bstart[bb]
+        for u in range(ahead[0, j], ahead[0, j + 1]):
+            _prefetch(vals, s0 + _local(q_keys[u]))
 
 
 @kernel(inline="always")
@@ -509,10 +559,16 @@ def batch_add(
     The updates of a brick that is dense are fused at once (``method``, ``a``, ``lo``, ``hi`` as for
     :func:`~rescuemap.mapping.fusion.fuse`): only :func:`batch_apply` turns a brick dense, so such a brick was
     dense when the batch began and none of its updates wait in it; in order for each of its voxels all the same.
+
+    Two passes over each stretch of :data:`AHEAD` runs (a run: the updates between two changes of brick): the
+    first looks up (or makes, in the same order as one pass would) the runs' bricks and prefetches their
+    bookkeeping, the second adds or fuses the updates, prefetching the values of the next dense run's voxels as it
+    starts a run. A line walks out of the bricks it has just used into ones that are cold; looked up one by one,
+    each brick's hash slot, bookkeeping and values were three dependent cache misses in a row.
     """
     hk, hv, _bkey, bm, bpre, bstart, bcount, bsize, vals, _links, _free, state = st
     shift = state[S_SHIFT]
-    loc_a, p_a, _sl, _sp, run_b, run_start, _touched, _tbeg, cnt, bs = bt
+    loc_a, p_a, _sl, _sp, run_b, run_start, _touched, _tbeg, cnt, bs, ahead = bt
     lo32, hi32, stick_lo, stick_hi = _sticks(method, lo, hi)
     fill = bs[B_FILL]
     runs = bs[B_RUNS]
@@ -522,54 +578,97 @@ def batch_add(
     last_bk = bs[B_LAST_BK]
     b = bs[B_LAST_B]
     code = OK
+    updates = 0
+    fresh = 0
     m = m0
     while m < n:
-        q = q_keys[m]
-        if use_bounds and not in_bounds(q, ib):
-            m += 1
-            continue
-        bk = q & _BRICK
-        if bk != last_bk:
-            if shards == 1 or owner(bk, shards) == shard:
-                s = _find_brick(hk, hv, bk, shift)
-                nb_ = hv[s] if hk[s] != EMPTY else _add_brick(st, s, bk)
-                if nb_ < 0:
-                    code = -nb_
+        # Pass 1: the bricks of up to AHEAD runs from m; ahead[0, j] is where run j starts, ahead[1, j] its brick
+        # (-1: another shard's). Updates before ahead[0, 0] go on in the brick of before (b).
+        b_before = b
+        nr = 0
+        e = m
+        while e < n:
+            q = q_keys[e]
+            if use_bounds and not in_bounds(q, ib):
+                e += 1
+                continue
+            bk = q & _BRICK
+            if bk != last_bk:
+                if nr == AHEAD:
                     break
-                if nb_ >= cnt.size:
-                    code = NEED_LINKS
-                    break
-                b = nb_
-                if bsize[b] != MAX_SEGMENT:
-                    run_b[runs] = b
+                if shards == 1 or owner(bk, shards) == shard:
+                    s = _find_brick(hk, hv, bk, shift)
+                    nb_ = hv[s] if hk[s] != EMPTY else _add_brick(st, s, bk)
+                    if nb_ < 0:
+                        code = -nb_
+                        break
+                    if nb_ >= cnt.size:
+                        code = NEED_LINKS
+                        break
+                    b = nb_
+                    _prefetch(bsize, b)
+                    _prefetch(bstart, b)
+                    _prefetch(bm, b * 8)
+                else:
+                    b = -1
+                ahead[0, nr] = e
+                ahead[1, nr] = b
+                nr += 1
+                last_bk = bk
+            e += 1
+        ahead[0, nr] = e
+        # Pass 2: the updates of [m, e), run by run (j = -1: the stretch that goes on in the brick of before).
+        for j in range(-1, nr):
+            u0 = m if j < 0 else ahead[0, j]
+            u1 = ahead[0, j + 1]
+            bb = b_before if j < 0 else ahead[1, j]
+            if j < 0:
+                # The first runs' values before any is needed, then each run's PREFETCH_RUNS runs ahead.
+                for k in range(min(PREFETCH_RUNS, nr)):
+                    _prefetch_run(bsize, bstart, vals, q_keys, ahead, k)
+            elif j + PREFETCH_RUNS < nr:
+                _prefetch_run(bsize, bstart, vals, q_keys, ahead, j + PREFETCH_RUNS)
+            if bb < 0 or u0 >= u1:
+                continue
+            if bsize[bb] == MAX_SEGMENT:
+                start = bstart[bb]
+                for u in range(u0, u1):
+                    q = q_keys[u]
+                    if use_bounds and not in_bounds(q, ib):
+                        continue
+                    loc = _local(q)
+                    pos = start + loc
+                    w = loc >> 6
+                    word = bm[bb, w]
+                    if (word >> (loc & 63)) & 1:
+                        if not _unchanged(method, vals[pos], q_p[u], lo32, hi32, stick_lo, stick_hi):
+                            vals[pos] = fuse(method, vals[pos], True, q_p[u], a, lo, hi)
+                    else:
+                        vals[pos] = fuse(method, 0.0, False, q_p[u], a, lo, hi)
+                        bm[bb, w] = word | (1 << (loc & 63))
+                        for w2 in range(w + 1, 8):
+                            bpre[bb, w2] += 1
+                        bcount[bb] += 1
+                        fresh += 1
+                    updates += 1
+            else:
+                if j >= 0:
+                    run_b[runs] = bb
                     run_start[runs] = fill
                     runs += 1
-            else:
-                b = -1
-            last_bk = bk
-        if b >= 0:
-            loc = _local(q)
-            if bsize[b] == MAX_SEGMENT:
-                pos = bstart[b] + loc
-                w = loc >> 6
-                word = bm[b, w]
-                if (word >> (loc & 63)) & 1:
-                    if not _unchanged(method, vals[pos], q_p[m], lo32, hi32, stick_lo, stick_hi):
-                        vals[pos] = fuse(method, vals[pos], True, q_p[m], a, lo, hi)
-                else:
-                    vals[pos] = fuse(method, 0.0, False, q_p[m], a, lo, hi)
-                    bm[b, w] = word | (1 << (loc & 63))
-                    for w2 in range(w + 1, 8):
-                        bpre[b, w2] += 1
-                    bcount[b] += 1
-                    state[S_VOXELS] += 1
-                    bs[B_NEW] += 1
-                bs[B_UPDATES] += 1
-            else:
-                loc_a[fill] = loc
-                p_a[fill] = q_p[m]
-                fill += 1
-        m += 1
+                for u in range(u0, u1):
+                    q = q_keys[u]
+                    if use_bounds and not in_bounds(q, ib):
+                        continue
+                    loc_a[fill] = _local(q)
+                    p_a[fill] = q_p[u]
+                    fill += 1
+        m = e
+        if code != OK:
+            break
+    state[S_VOXELS] += fresh
+    bs[B_NEW] += fresh
+    bs[B_UPDATES] += updates
     run_start[runs] = fill
     bs[B_FILL] = fill
     bs[B_PEAK] = max(bs[B_PEAK], fill)
@@ -583,7 +682,7 @@ def batch_add(
 def _batch_sort(bt: BatchArrays) -> None:
     """Copy the batch's updates into brick order (a counting sort over its runs: bricks in order of first
     appearance, each brick's updates in batch order), so that a brick's updates are read in one stream."""
-    loc_a, p_a, sl, sp, run_b, run_start, touched, tbeg, cnt, bs = bt
+    loc_a, p_a, sl, sp, run_b, run_start, touched, tbeg, cnt, bs, _ahead = bt
     runs = bs[B_RUNS]
     nt = 0
     for r in range(runs):
@@ -619,7 +718,7 @@ def batch_apply(st: StoreArrays, bt: BatchArrays, method: int, a: float, lo: flo
     """Fuse the batch ``bt`` into the store, brick by brick, and empty it. Returns OK, or NEED_POOL when a
     brick's segment must grow first (the bricks before it are applied; call again after growing)."""
     _hk, _hv, _bkey, bm, bpre, bstart, bcount, bsize, vals, _links, _free, state = st
-    _loc, _p, sl, sp, _run_b, _run_start, touched, tbeg, _cnt, bs = bt
+    _loc, _p, sl, sp, _run_b, _run_start, touched, tbeg, _cnt, bs, _ahead = bt
     if not bs[B_SORTED]:
         _batch_sort(bt)
     lo32, hi32, stick_lo, stick_hi = _sticks(method, lo, hi)
@@ -630,6 +729,20 @@ def batch_apply(st: StoreArrays, bt: BatchArrays, method: int, a: float, lo: flo
         b = touched[t]
         u0 = tbeg[t]
         u1 = tbeg[t + 1]
+        # The bricks come in order of first appearance, scattered in memory: the bookkeeping of the brick after
+        # next and the values of the next one are prefetched while this one is applied.
+        if t + 2 < nt:
+            b2 = touched[t + 2]
+            _prefetch(bm, b2 * 8)
+            _prefetch(bpre, b2 * 8)
+            _prefetch(bstart, b2)
+            _prefetch(bsize, b2)
+            _prefetch(bcount, b2)
+        if t + 1 < nt:
+            b1 = touched[t + 1]
+            s1 = bstart[b1]
+            for i in range(0, bsize[b1] if bsize[b1] != MAX_SEGMENT else 0, 16):
+                _prefetch(vals, s1 + i)
         if bsize[b] == MAX_SEGMENT:
             # A dense brick's values sit at their local indices: a new voxel moves nothing, so its updates need
             # no pass of their own to find the new voxels first.
@@ -1182,6 +1295,7 @@ class BrickBatch:
     def __init__(self, updates: int, bricks: int) -> None:
         self.cnt = np.zeros(bricks, np.int32)
         self.state = np.zeros(11, np.int64)
+        self.ahead = np.zeros((2, AHEAD + 1), np.int64)
         self._room(updates, max(updates // 4, 1))
         self.state[B_LAST_BK] = -1
         self.state[B_LAST_B] = -1
@@ -1200,7 +1314,7 @@ class BrickBatch:
         """The arrays, for the batch kernels (:data:`BatchArrays`)."""
         return (
             self.loc, self.p, self.sorted_loc, self.sorted_p, self.run_b, self.run_start, self.touched, self.tbeg,
-            self.cnt, self.state,
+            self.cnt, self.state, self.ahead,
         )  # fmt: skip
 
     @property
