@@ -132,3 +132,39 @@ def test_a_thread_keeps_its_batch_only_while_calls_fill_little_of_it(monkeypatch
     monkeypatch.setattr(insert, "BATCH_KEEP", kept.peak)
     m.insert_readings(IR, poses, dist)
     assert insert._BATCH.batch is None
+
+
+@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    method=st.sampled_from(["dumb", "logodds"]),
+    threads=st.integers(1, 2),
+    bounded=st.booleans(),
+)
+def test_rays_of_more_runs_than_the_look_ahead_are_one_by_one(
+    monkeypatch: pytest.MonkeyPatch, seed: int, method: str, threads: int, bounded: bool
+) -> None:
+    """Rays of 3-4.5 m at 0.01 m cross 40-100 bricks each, more than ``store.AHEAD`` runs, so every beam is added
+    in several look-ahead stretches, and the store grows (hash, bricks, pool) in the middle of them; the map is
+    the one-by-one map bit for bit."""
+    from rescuemap.mapping import store
+    from rescuemap.mapping.sensor_model import reading_voxels
+
+    rng = np.random.default_rng(seed)
+    n = 80
+    poses = poses_along(rng.uniform(-0.2, 0.2, (2, 3))[rng.integers(0, 2, n)], rng.normal(size=(n, 3)))
+    dist = rng.uniform(3.0, 4.5, n)
+    box = ((-2.5, -3.0, -1.0), (3.0, 2.0, 3.5)) if bounded else None
+    runs = np.count_nonzero(np.diff(reading_voxels(IR, poses[0], dist[0], 0.01).keys & store.BRICK_MASK)) + 1
+    assert runs > store.AHEAD
+    monkeypatch.setattr(insert, "GROUPED_FROM", 1)
+    monkeypatch.setattr(insert, "PARALLEL_FROM", 1)
+    got = VoxelMap(0.01, method, bounds_m=box, threads=threads)
+    got.insert_readings(IR, poses, dist)
+    monkeypatch.setattr(insert, "GROUPED_FROM", 10**9)
+    one = VoxelMap(0.01, method, bounds_m=box, threads=1)
+    for i in range(n):
+        one.insert_readings(IR, poses[i : i + 1], dist[i : i + 1])
+    np.testing.assert_array_equal(got.keys, one.keys)
+    assert got.values.tobytes() == one.values.tobytes()
+    assert got.stats.voxel_updates == one.stats.voxel_updates
