@@ -19,7 +19,10 @@ so N threads run about ``1 / (c + (1 - c) / N)`` times faster for a share ``c`` 
 and fused brick by brick (:func:`~rescuemap.mapping.store.batch_apply`), so that a brick's new voxels of the
 whole batch are laid out in one pass instead of one merge per stretch of a ray. Voxels are independent and the
 sort keeps each one's updates in reading order, so the map is the same bit for bit; on the single-origin cloud
-a build takes about a fifth less CPU time (the README's numbers).
+a build takes about a fifth less CPU time (the README's numbers). There, the updates that would leave a value as
+it is (a log-odds at its clamp pushed further, :func:`~rescuemap.mapping.store._unchanged`: half of that cloud's)
+are skipped, and each beam's bricks are looked up and prefetched some runs ahead of its updates
+(:func:`~rescuemap.mapping.store.batch_add`; the README's eighth pass).
 
 The kernels release the GIL; the helper threads are a pool made at first use (:func:`_pool`), one per process
 and size, so importing this module starts nothing. A batch of few beams is inserted on the caller's thread,
