@@ -320,6 +320,8 @@ def test_presets_carry_their_occupied_threshold() -> None:
     from rescuemap.mapping.presets import Preset, occupied_threshold
 
     assert occupied_threshold("logodds", DEFAULT_MODEL) == PRESETS["default"].occupied_threshold == 0.7
+    # The default preset's model by its own name (tools' rows name it so): not the 0.5 of a map of no preset.
+    assert occupied_threshold("logodds", "default") == 0.7
     assert occupied_threshold("bayes", "murphy") == PRESETS["thesis"].occupied_threshold == 0.5
     assert occupied_threshold("logodds", "spread") == PRESETS["spread"].occupied_threshold == 0.7
     assert occupied_threshold("logodds", "elfes") == occupied_threshold("logodds", "murphy") == 0.5

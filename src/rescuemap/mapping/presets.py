@@ -90,10 +90,12 @@ def preset(name: str) -> Preset:
 
 def occupied_threshold(method: str, model_name: str) -> float:
     """The occupied threshold of the preset whose method and model a map has (its fusion's name and its model's
-    name, :func:`~rescuemap.mapping.models.choice_name`); 0.5, the usual one, for a map of no preset."""
+    name, :func:`~rescuemap.mapping.models.choice_name`, or ``default`` for the default preset's); 0.5, the usual
+    one, for a map of no preset."""
     for p in PRESETS.values():
-        name = DEFAULT_MODEL if p.model == "default" else p.model
-        if (p.method, name) == (method, model_name):
+        # A preset's model is named by itself or, for the default preset's, by the model it stands for.
+        names = (p.model, DEFAULT_MODEL) if p.model == "default" else (p.model,)
+        if p.method == method and model_name in names:
             return p.occupied_threshold
     return 0.5
 
