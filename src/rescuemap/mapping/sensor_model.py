@@ -385,22 +385,23 @@ def _pack(i: int, j: int, k: int) -> int:
 
 @kernel(inline="always")
 def _column_interval(
-    wx: float, wy: float, dx: float, dy: float, dz: float, cos_b: float, rmax: float
+    wx: float, wy: float, dx: float, dy: float, dz: float, c2: float, A: float, inv_2a: float, rmax2: float
 ) -> tuple[float, float]:
     """Interval of u = z - apex_z on the vertical line (wx, wy) relative to the apex inside the cone.
 
     The cone is ``t >= cos_b * |v|`` (front nappe) and ``|v| <= rmax`` where ``v = (wx, wy, u)`` and
-    ``t = v . d``. Returns (lo, hi) with lo > hi when the line misses it.
+    ``t = v . d``. Returns (lo, hi) with lo > hi when the line misses it. The cone's constants come in computed
+    once per cone: ``c2 = cos_b^2``, ``A = dz^2 - c2``, ``inv_2a = 1 / (2 A)`` (any value when ``|A| < 1e-12``)
+    and ``rmax2 = rmax^2``. The interval only bounds the candidates (widened against rounding; the exact test of
+    each voxel decides), so a product by ``inv_2a`` in place of a division changes no voxel.
     """
     W = wx * wx + wy * wy
-    h2 = rmax * rmax - W
+    h2 = rmax2 - W
     if h2 < 0.0:
         return 1.0, -1.0
     h = math.sqrt(h2)
     lo, hi = -h, h
     T0 = wx * dx + wy * dy
-    c2 = cos_b * cos_b
-    A = dz * dz - c2
     B = 2.0 * T0 * dz
     C = T0 * T0 - c2 * W
     if abs(A) < 1e-12:
@@ -418,8 +419,8 @@ def _column_interval(
             if disc < 0.0:
                 return 1.0, -1.0
             s = math.sqrt(disc)
-            u1 = (-B + s) / (2.0 * A)
-            u2 = (-B - s) / (2.0 * A)
+            u1 = (-B + s) * inv_2a
+            u2 = (-B - s) * inv_2a
             if u1 > u2:
                 u1, u2 = u2, u1
             if T0 + 0.5 * (u1 + u2) * dz < 0.0:  # that bounded piece is the back nappe
@@ -429,8 +430,8 @@ def _column_interval(
         else:
             if disc >= 0.0:
                 s = math.sqrt(disc)
-                u1 = (-B - s) / (2.0 * A)
-                u2 = (-B + s) / (2.0 * A)
+                u1 = (-B - s) * inv_2a
+                u2 = (-B + s) * inv_2a
                 if dz > 0.0:
                     lo = max(lo, u2)
                 else:
@@ -538,10 +539,11 @@ def _brick_values(
         if r == 0.0:
             alpha = 0.0
         reg = 2 if r < lo_band else 1
-        out_p[n + v] = _voxel_value(
+        u = np.uint64(n + v)
+        out_p[u] = _voxel_value(
             code, prm, r, alpha, reading, tol, reg, max_range, inv_r, beta, inv_b, ANGULAR_CONE, binary
         )
-        out_region[n + v] = reg
+        out_region[u] = reg
         vin[v] = inside
         outside += 0 if inside else 1
     return outside
@@ -587,6 +589,12 @@ def cone_kernel(
     lo_band = reading - tol
     inv_r = 1.0 / max_range
     inv_b = 1.0 / beta
+    # Per cone, not per column: the columns' quadratic, and products in place of divisions where only the
+    # candidates' bounds depend on them (the exact test of each voxel decides which are in).
+    inv_res = 1.0 / res
+    c2 = cos_b * cos_b
+    A = dz * dz - c2
+    inv_2a = 0.5 / A if A != 0.0 else 0.0
     cap = out_keys.size
     n = 0
     # Per column (i, j) of one brick column: its k range, the terms shared by its voxels, and its key base.
@@ -641,11 +649,11 @@ def cone_kernel(
                     c = (i & 7) << BRICK_BITS | (j & 7)
                     wx = (i + 0.5) * res - ax
                     wy = (j + 0.5) * res - ay
-                    lo, hi = _column_interval(wx, wy, dx, dy, dz, cos_b, rmax)
+                    lo, hi = _column_interval(wx, wy, dx, dy, dz, c2, A, inv_2a, rmax2)
                     if lo > hi:
                         continue
-                    k0 = math.ceil((az + lo) / res - 0.5)
-                    k1 = math.floor((az + hi) / res - 0.5)
+                    k0 = math.ceil((az + lo) * inv_res - 0.5)
+                    k1 = math.floor((az + hi) * inv_res - 0.5)
                     if k0 > k1:
                         continue
                     ck0[c] = k0
@@ -677,11 +685,14 @@ def cone_kernel(
                     # Eight written whatever the stretch's length (at most 8; none where the column misses the
                     # brick), the next stretch written over the rest: no branch on a length of 3-4 voxels on
                     # average to mispredict, and the stores vectorise.
+                    # (Indices as unsigned: numba adds no wrap-around of negative indices to them, so the stores
+                    # vectorise.)
                     for e in range(8):
-                        vwxy2[nv + e] = wxy2
-                        vtxy[nv + e] = txy
-                        vwz[nv + e] = (k0 + e + 0.5) * res - az
-                        out_keys[n + nv + e] = key + e
+                        u = np.uint64(nv + e)
+                        vwxy2[u] = wxy2
+                        vtxy[u] = txy
+                        vwz[u] = (k0 + e + 0.5) * res - az
+                        out_keys[np.uint64(n + nv + e)] = key + e
                     nv += max(run, 0)
                 # Specialised with constants for the common models, so that the loop has no branch left with a
                 # library call in it (acos, exp) and compiles to vector instructions; the values are the same.

@@ -53,7 +53,7 @@ from numpy.typing import NDArray
 from rescuemap._jitcache import kernel
 from rescuemap.geometry.grid import BITS, BRICK_BITS, MASK, OFFSET
 from rescuemap.mapping._memory import fix_mmap_threshold
-from rescuemap.mapping.fusion import fuse
+from rescuemap.mapping.fusion import BAYES, LOGODDS, fuse
 
 __all__ = ["BRICK_EDGE", "BrickBatch", "ShardedStore", "VoxelStore"]
 
@@ -281,6 +281,20 @@ def _resize(st: StoreArrays, b: int, size: int) -> int:
     return OK
 
 
+@kernel(inline="always")
+def _stays(v: float, p: float, flo: float, fhi: float) -> bool:
+    """Whether fusing P ``p`` into stored log-odds ``v`` stores ``v`` again, known without the logarithm: ``v``
+    is the lower stored bound ``flo`` (float32 of :func:`~rescuemap.mapping.fusion.fuse`'s ``lo``) and ``p``
+    <= 0.5, or the upper ``fhi`` and ``p`` >= 0.5.
+
+    Exact, not approximate: ``p`` <= 0.5 gives ``logit(p)`` <= 0 (``p / (1 - p)`` rounds to at most 1, whose
+    logarithm is at most 0), so ``fuse`` returns a value in ``[lo, v]`` when ``v`` >= ``lo`` (else ``lo``),
+    and float32 rounding, monotonic, takes every value between ``lo`` and its float32 ``v`` to ``v``; the same
+    upwards. NaN bounds (the methods without a clamp) equal nothing, so nothing stays.
+    """
+    return (v == flo and p <= 0.5) or (v == fhi and p >= 0.5)
+
+
 @kernel
 def apply_updates(
     st: StoreArrays,
@@ -304,13 +318,26 @@ def apply_updates(
     shard holds (:func:`owner`: this store is shard ``shard`` of ``shards``). ``counts`` accumulates (updates,
     new voxels). Returns ``(n, OK)``, or ``(m, NEED_*)`` when voxel ``m`` needs room: nothing of ``m`` and after
     it has been applied.
+
+    A dense brick's updates are taken at once, as long as the list stays in it (each value at its local index,
+    the counts before each word redone once); a sparse brick's seen voxels one by one, its new ones in a run
+    merged in one pass. An update that :func:`_stays` is not written (nor its logarithm taken): a log-odds value
+    at its bound pushed further that way, the same bits as :func:`~rescuemap.mapping.fusion.fuse` would store.
     """
     hk, hv, _bkey, bm, bpre, bstart, bcount, bsize, vals, _links, _free, state = st
     shift = state[S_SHIFT]
+    # The stored bounds of a log-odds method (NaN, which equals nothing, for the others: see _stays).
+    clamped = method in (BAYES, LOGODDS)
+    flo = np.float32(lo) if clamped else np.float32(np.nan)
+    fhi = np.float32(hi) if clamped else np.float32(np.nan)
+    # Counted here and added to ``counts`` on return: an array's element updated per voxel is a load and a store
+    # the compiler cannot keep in a register (it might alias the store's arrays).
     last_bk = -1
     mine = True
     b = 0
     m = m0
+    upd = 0
+    new = 0
     while m < n:
         q = q_keys[m]
         if use_bounds and not in_bounds(q, ib):
@@ -323,30 +350,61 @@ def apply_updates(
                 s = _find_brick(hk, hv, bk, shift)
                 b = hv[s] if hk[s] != EMPTY else _add_brick(st, s, bk)
                 if b < 0:
+                    counts[0] += upd
+                    counts[1] += new
                     return m, -b
             last_bk = bk
         if not mine:
             m += 1
             continue
+        if bsize[b] == MAX_SEGMENT:
+            # A dense brick: the brick's updates from m on at once, each value at its local index; the counts
+            # before each word redone once at the end.
+            start = bstart[b]
+            fresh = 0
+            t = m
+            while t < n:
+                q2 = q_keys[t]
+                if q2 & _BRICK != bk:
+                    break
+                t += 1
+                if use_bounds and not in_bounds(q2, ib):
+                    continue
+                loc = _local(q2)
+                w = loc >> 6
+                bit = 1 << (loc & 63)
+                word = bm[b, w]
+                p = q_p[t - 1]
+                if word & bit:
+                    v = vals[start + loc]
+                    if not _stays(v, p, flo, fhi):
+                        vals[start + loc] = fuse(method, v, True, p, a, lo, hi)
+                else:
+                    vals[start + loc] = fuse(method, 0.0, False, p, a, lo, hi)
+                    bm[b, w] = word | bit
+                    fresh += 1
+                upd += 1
+            if fresh:
+                total = 0
+                for wd in range(8):
+                    bpre[b, wd] = total
+                    total += _popcount(bm[b, wd])
+                bcount[b] += fresh
+                state[S_VOXELS] += fresh
+                new += fresh
+            m = t
+            continue
+        # A sparse brick: a seen voxel's value at its rank.
         loc = _local(q)
         w = loc >> 6
         word = bm[b, w]
-        dense = bsize[b] == MAX_SEGMENT
         if (word >> (loc & 63)) & 1:
-            pos = bstart[b] + (loc if dense else bpre[b, w] + _popcount(word & ((1 << (loc & 63)) - 1)))
-            vals[pos] = fuse(method, vals[pos], True, q_p[m], a, lo, hi)
-            counts[0] += 1
-            m += 1
-            continue
-        if dense:
-            vals[bstart[b] + loc] = fuse(method, 0.0, False, q_p[m], a, lo, hi)
-            bm[b, w] = word | (1 << (loc & 63))
-            for w2 in range(w + 1, 8):
-                bpre[b, w2] += 1
-            bcount[b] += 1
-            state[S_VOXELS] += 1
-            counts[0] += 1
-            counts[1] += 1
+            pos = bstart[b] + bpre[b, w] + _popcount(word & ((1 << (loc & 63)) - 1))
+            v = vals[pos]
+            p = q_p[m]
+            if not _stays(v, p, flo, fhi):
+                vals[pos] = fuse(method, v, True, p, a, lo, hi)
+            upd += 1
             m += 1
             continue
         # A new voxel starts a run: the updates from m on that stay in this brick in ascending local index (a
@@ -365,6 +423,8 @@ def apply_updates(
         if bcount[b] + fresh > bsize[b]:
             size = _size_for(bcount[b] + fresh)
             if _resize(st, b, size) != OK:
+                counts[0] += upd
+                counts[1] += new
                 return m, NEED_POOL
             if size == MAX_SEGMENT:
                 continue  # the run again, through the dense path
@@ -384,7 +444,9 @@ def apply_updates(
                 w -= 1
                 j -= 1
             if seen:
-                vals[w] = fuse(method, vals[j], True, q_p[t], a, lo, hi)
+                v = vals[j]
+                p = q_p[t]
+                vals[w] = v if _stays(v, p, flo, fhi) else fuse(method, v, True, p, a, lo, hi)
                 j -= 1
             else:
                 vals[w] = fuse(method, 0.0, False, q_p[t], a, lo, hi)
@@ -398,9 +460,11 @@ def apply_updates(
             total += _popcount(bm[b, wd])
         bcount[b] = c + fresh
         state[S_VOXELS] += fresh
-        counts[0] += e - m
-        counts[1] += fresh
+        upd += e - m
+        new += fresh
         m = e
+    counts[0] += upd
+    counts[1] += new
     return n, OK
 
 
