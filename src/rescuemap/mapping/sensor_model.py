@@ -513,14 +513,16 @@ def _brick_values(
     nv: int, n: int, vwxy2: NDArray[np.float64], vtxy: NDArray[np.float64], vwz: NDArray[np.float64],
     vin: NDArray[np.bool_], dz: float, rmax2: float, cos_b: float, lo_band: float, series: bool, code: int,
     prm: tuple[float, ...], reading: float, tol: float, max_range: float, inv_r: float, beta: float, inv_b: float,
-    binary: bool, out_p: NDArray[np.float64], out_region: NDArray[np.int8],
+    binary: bool, free_only: bool, out_p: NDArray[np.float64], out_region: NDArray[np.int8],
 ) -> int:  # fmt: skip
     """P and region of one brick's ``nv`` candidate voxels of a cone into ``out_*[n:n + nv]``, whether each is
     inside into ``vin``; returns how many are not (a column's interval is widened against rounding).
 
     ``vwxy2``, ``vtxy`` and ``vwz`` give each candidate's centre relative to the apex: its column's squared
     horizontal distance and horizontal part of the dot product with the axis, and its height. ``series``: every
-    voxel inside the cone is close enough to the axis for acos's series (see :func:`cone_kernel`).
+    voxel inside the cone is close enough to the axis for acos's series (see :func:`cone_kernel`). ``free_only``:
+    every candidate is nearer than ``lo_band`` (Region II) and the model's Region II value does not depend on
+    the angle, so none is computed (the values are the same).
     """
     outside = 0
     for v in range(nv):
@@ -530,15 +532,19 @@ def _brick_values(
         ca = (vtxy[v] + wz * dz) / r
         inside = r2 <= rmax2 and (r == 0.0 or ca >= cos_b)
         # A centre on the axis can give ca a rounding above 1: alpha is then 0, never NaN.
-        x = max(1.0 - ca, 0.0)
-        # acos near 1 by its series (relative error < 1e-8 for x < 0.01), else the library.
-        if series or x < 0.01:
-            alpha = math.sqrt(2.0 * x) * (1.0 + x * (1.0 / 12.0 + x * (3.0 / 160.0)))
-        else:
-            alpha = math.acos(ca)
-        if r == 0.0:
+        if free_only:
             alpha = 0.0
-        reg = 2 if r < lo_band else 1
+            reg = 2
+        else:
+            x = max(1.0 - ca, 0.0)
+            # acos near 1 by its series (relative error < 1e-8 for x < 0.01), else the library.
+            if series or x < 0.01:
+                alpha = math.sqrt(2.0 * x) * (1.0 + x * (1.0 / 12.0 + x * (3.0 / 160.0)))
+            else:
+                alpha = math.acos(ca)
+            if r == 0.0:
+                alpha = 0.0
+            reg = 2 if r < lo_band else 1
         u = np.uint64(n + v)
         out_p[u] = _voxel_value(
             code, prm, r, alpha, reading, tol, reg, max_range, inv_r, beta, inv_b, ANGULAR_CONE, binary
@@ -613,6 +619,11 @@ def cone_kernel(
     # A voxel inside has alpha <= beta, so 1 - cos(alpha) <= 1 - cos(beta) (rounding is monotonic): below the
     # series' bound, every voxel takes the series and the brick's loop has no call to acos (it vectorises).
     series = 1.0 - cos_b < 0.01
+    # Region II values that do not depend on the angle (the dumb method's 0, a constant, the spread model's
+    # without the fall-off): a brick wholly nearer than lo_band (its farthest centre, with a margin against
+    # rounding) is computed without one.
+    angle_free = binary or code == CONSTANT or (code == SPREAD and prm[2] == 0.0)
+    free2 = (lo_band * (1.0 - 1e-9)) ** 2 if lo_band > 0.0 else -1.0
     # The columns a cone can cross, row by row: the cone lies in the hull of its apex and the disc of radius
     # rmax*tan(beta) at rmax along its axis, so its columns lie in the hull of the apex's and the disc's
     # projections, and the disc's projection in the disc of that radius (padded against rounding: the exact tests
@@ -638,7 +649,10 @@ def cone_kernel(
                 span1 = max(span1, row_j1[di])
         if span0 > span1:
             continue
+        xb = max(abs(((bi << BRICK_BITS) + 0.5) * res - ax), abs(((bi << BRICK_BITS) + 7.5) * res - ax))
         for bj in range(span0 >> BRICK_BITS, (span1 >> BRICK_BITS) + 1):
+            yb = max(abs(((bj << BRICK_BITS) + 0.5) * res - ay), abs(((bj << BRICK_BITS) + 7.5) * res - ay))
+            xy2 = xb * xb + yb * yb
             kmin = 1 << 40
             kmax = -(1 << 40)
             total = 0
@@ -679,47 +693,64 @@ def cone_kernel(
                     # In scalars: the stores below might alias the column arrays, which would reload them per voxel.
                     k0 = max(ck0[c], klo)
                     run = min(ck1[c], klo + 7) - k0 + 1
+                    if run <= 0:
+                        continue  # a column of a tilted cone misses most bricks of its brick column: skipped
                     wxy2 = cwxy2[c]
                     txy = ctxy[c]
                     key = cbase[c] + OFFSET + k0
-                    # Eight written whatever the stretch's length (at most 8; none where the column misses the
-                    # brick), the next stretch written over the rest: no branch on a length of 3-4 voxels on
-                    # average to mispredict, and the stores vectorise.
-                    # (Indices as unsigned: numba adds no wrap-around of negative indices to them, so the stores
-                    # vectorise.)
+                    # Eight written whatever the stretch's length (1 to 8), the next stretch written over the rest:
+                    # no branch on a length of 2-3 voxels on average to mispredict, and the stores vectorise (the
+                    # indices unsigned, so that numba adds no wrap-around of negative indices to them).
                     for e in range(8):
                         u = np.uint64(nv + e)
                         vwxy2[u] = wxy2
                         vtxy[u] = txy
                         vwz[u] = (k0 + e + 0.5) * res - az
                         out_keys[np.uint64(n + nv + e)] = key + e
-                    nv += max(run, 0)
+                    nv += run
                 # Specialised with constants for the common models, so that the loop has no branch left with a
                 # library call in it (acos, exp) and compiles to vector instructions; the values are the same.
-                if series and binary:
+                zb = max(abs((klo + 0.5) * res - az), abs((klo + 7.5) * res - az))
+                if angle_free and xy2 + zb * zb < free2:
+                    if binary:
+                        outside = _brick_values(
+                            nv, n, vwxy2, vtxy, vwz, vin, dz, rmax2, cos_b, lo_band, True, MURPHY, prm, reading, tol,
+                            max_range, inv_r, beta, inv_b, True, True, out_p, out_region,
+                        )  # fmt: skip
+                    elif code == SPREAD:
+                        outside = _brick_values(
+                            nv, n, vwxy2, vtxy, vwz, vin, dz, rmax2, cos_b, lo_band, True, SPREAD, prm, reading, tol,
+                            max_range, inv_r, beta, inv_b, False, True, out_p, out_region,
+                        )  # fmt: skip
+                    else:
+                        outside = _brick_values(
+                            nv, n, vwxy2, vtxy, vwz, vin, dz, rmax2, cos_b, lo_band, series, code, prm, reading, tol,
+                            max_range, inv_r, beta, inv_b, binary, True, out_p, out_region,
+                        )  # fmt: skip
+                elif series and binary:
                     outside = _brick_values(
                         nv, n, vwxy2, vtxy, vwz, vin, dz, rmax2, cos_b, lo_band, True, MURPHY, prm, reading, tol,
-                        max_range, inv_r, beta, inv_b, True, out_p, out_region,
+                        max_range, inv_r, beta, inv_b, True, False, out_p, out_region,
                     )  # fmt: skip
                 elif series and code == MURPHY:
                     outside = _brick_values(
                         nv, n, vwxy2, vtxy, vwz, vin, dz, rmax2, cos_b, lo_band, True, MURPHY, prm, reading, tol,
-                        max_range, inv_r, beta, inv_b, False, out_p, out_region,
+                        max_range, inv_r, beta, inv_b, False, False, out_p, out_region,
                     )  # fmt: skip
                 elif series and code == BOUNDED:
                     outside = _brick_values(
                         nv, n, vwxy2, vtxy, vwz, vin, dz, rmax2, cos_b, lo_band, True, BOUNDED, prm, reading, tol,
-                        max_range, inv_r, beta, inv_b, False, out_p, out_region,
+                        max_range, inv_r, beta, inv_b, False, False, out_p, out_region,
                     )  # fmt: skip
                 elif series and code == SPREAD:
                     outside = _brick_values(
                         nv, n, vwxy2, vtxy, vwz, vin, dz, rmax2, cos_b, lo_band, True, SPREAD, prm, reading, tol,
-                        max_range, inv_r, beta, inv_b, False, out_p, out_region,
+                        max_range, inv_r, beta, inv_b, False, False, out_p, out_region,
                     )  # fmt: skip
                 else:
                     outside = _brick_values(
                         nv, n, vwxy2, vtxy, vwz, vin, dz, rmax2, cos_b, lo_band, series, code, prm, reading, tol,
-                        max_range, inv_r, beta, inv_b, binary, out_p, out_region,
+                        max_range, inv_r, beta, inv_b, binary, False, out_p, out_region,
                     )  # fmt: skip
                 if outside:
                     m = n
