@@ -282,7 +282,7 @@ def _resize(st: StoreArrays, b: int, size: int) -> int:
 
 
 @kernel(inline="always")
-def _stays(v: float, p: float, flo: float, fhi: float) -> bool:
+def _stays(v: float, p: float, flo: np.float32, fhi: np.float32) -> bool:
     """Whether fusing P ``p`` into stored log-odds ``v`` stores ``v`` again, known without the logarithm: ``v``
     is the lower stored bound ``flo`` (float32 of :func:`~rescuemap.mapping.fusion.fuse`'s ``lo``) and ``p``
     <= 0.5, or the upper ``fhi`` and ``p`` >= 0.5.
