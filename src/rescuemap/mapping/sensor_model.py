@@ -603,18 +603,23 @@ def cone_kernel(
     inv_2a = 0.5 / A if A != 0.0 else 0.0
     cap = out_keys.size
     n = 0
-    # Per column (i, j) of one brick column: its k range, the terms shared by its voxels, and its key base.
-    ck0 = np.empty(64, np.int64)
-    ck1 = np.empty(64, np.int64)
-    cwxy2 = np.empty(64, np.float64)
-    ctxy = np.empty(64, np.float64)
-    cbase = np.empty(64, np.int64)
-    active = np.empty(64, np.int64)
+    # Per column (i, j) of one brick column: its k range, the terms shared by its voxels, and its key base. (The
+    # kernel's scratch arrays are views of three allocations, not twelve: a cone of the thesis's narrow beam has
+    # 600 voxels or so, and an allocation costs as much as a few of them.)
+    rows = ihi - ilo + 1
+    ints = np.empty(4 * 64 + 2 * rows, np.int64)
+    floats = np.empty(2 * 64 + 3 * (512 + 8), np.float64)
+    ck0 = ints[0:64]
+    ck1 = ints[64:128]
+    cbase = ints[128:192]
+    active = ints[192:256]
+    cwxy2 = floats[0:64]
+    ctxy = floats[64:128]
     # Per candidate voxel of one brick (at most 512): the terms of its r and alpha, and whether it is inside.
     # (8 more than a brick holds: each column's stretch is written 8 long, see below.)
-    vwxy2 = np.empty(512 + 8, np.float64)
-    vtxy = np.empty(512 + 8, np.float64)
-    vwz = np.empty(512 + 8, np.float64)
+    vwxy2 = floats[128:648]
+    vtxy = floats[648:1168]
+    vwz = floats[1168:1688]
     vin = np.empty(512, np.bool_)
     # A voxel inside has alpha <= beta, so 1 - cos(alpha) <= 1 - cos(beta) (rounding is monotonic): below the
     # series' bound, every voxel takes the series and the brick's loop has no call to acos (it vectorises).
@@ -628,9 +633,8 @@ def cone_kernel(
     # rmax*tan(beta) at rmax along its axis, so its columns lie in the hull of the apex's and the disc's
     # projections, and the disc's projection in the disc of that radius (padded against rounding: the exact tests
     # of each column and voxel decide, this only skips columns that cannot hold one).
-    rows = ihi - ilo + 1
-    row_j0 = np.empty(rows, np.int64)
-    row_j1 = np.empty(rows, np.int64)
+    row_j0 = ints[256 : 256 + rows]
+    row_j1 = ints[256 + rows : 256 + 2 * rows]
     rho = rmax * tan_b
     pad = 1e-7 * rmax
     for di in range(rows):
