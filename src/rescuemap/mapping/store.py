@@ -306,13 +306,24 @@ def apply_updates(
     shard holds (:func:`owner`: this store is shard ``shard`` of ``shards``). ``counts`` accumulates (updates,
     new voxels). Returns ``(n, OK)``, or ``(m, NEED_*)`` when voxel ``m`` needs room: nothing of ``m`` and after
     it has been applied.
+
+    A dense brick's updates are taken at once, as long as the list stays in it (each value at its local index,
+    the counts before each word redone once); a sparse brick's seen voxels one by one, its new ones in a run
+    merged in one pass. An update that leaves its value :func:`_unchanged` is not written (nor its logarithm
+    taken): a log-odds value at its bound pushed further that way, the same bits as
+    :func:`~rescuemap.mapping.fusion.fuse` would store; the batch kernels skip the same updates.
     """
     hk, hv, _bkey, bm, bpre, bstart, bcount, bsize, vals, _links, _free, state = st
     shift = state[S_SHIFT]
+    lo32, hi32, stick_lo, stick_hi = _sticks(method, lo, hi)
+    # Counted here and added to ``counts`` on return: an array's element updated per voxel is a load and a store
+    # the compiler cannot keep in a register (it might alias the store's arrays).
     last_bk = -1
     mine = True
     b = 0
     m = m0
+    upd = 0
+    new = 0
     while m < n:
         q = q_keys[m]
         if use_bounds and not in_bounds(q, ib):
@@ -325,30 +336,61 @@ def apply_updates(
                 s = _find_brick(hk, hv, bk, shift)
                 b = hv[s] if hk[s] != EMPTY else _add_brick(st, s, bk)
                 if b < 0:
+                    counts[0] += upd
+                    counts[1] += new
                     return m, -b
             last_bk = bk
         if not mine:
             m += 1
             continue
+        if bsize[b] == MAX_SEGMENT:
+            # A dense brick: the brick's updates from m on at once, each value at its local index; the counts
+            # before each word redone once at the end.
+            start = bstart[b]
+            fresh = 0
+            t = m
+            while t < n:
+                q2 = q_keys[t]
+                if q2 & _BRICK != bk:
+                    break
+                t += 1
+                if use_bounds and not in_bounds(q2, ib):
+                    continue
+                loc = _local(q2)
+                w = loc >> 6
+                bit = 1 << (loc & 63)
+                word = bm[b, w]
+                p = q_p[t - 1]
+                if word & bit:
+                    v = vals[start + loc]
+                    if not _unchanged(method, v, p, lo32, hi32, stick_lo, stick_hi):
+                        vals[start + loc] = fuse(method, v, True, p, a, lo, hi)
+                else:
+                    vals[start + loc] = fuse(method, 0.0, False, p, a, lo, hi)
+                    bm[b, w] = word | bit
+                    fresh += 1
+                upd += 1
+            if fresh:
+                total = 0
+                for wd in range(8):
+                    bpre[b, wd] = total
+                    total += _popcount(bm[b, wd])
+                bcount[b] += fresh
+                state[S_VOXELS] += fresh
+                new += fresh
+            m = t
+            continue
+        # A sparse brick: a seen voxel's value at its rank.
         loc = _local(q)
         w = loc >> 6
         word = bm[b, w]
-        dense = bsize[b] == MAX_SEGMENT
         if (word >> (loc & 63)) & 1:
-            pos = bstart[b] + (loc if dense else bpre[b, w] + _popcount(word & ((1 << (loc & 63)) - 1)))
-            vals[pos] = fuse(method, vals[pos], True, q_p[m], a, lo, hi)
-            counts[0] += 1
-            m += 1
-            continue
-        if dense:
-            vals[bstart[b] + loc] = fuse(method, 0.0, False, q_p[m], a, lo, hi)
-            bm[b, w] = word | (1 << (loc & 63))
-            for w2 in range(w + 1, 8):
-                bpre[b, w2] += 1
-            bcount[b] += 1
-            state[S_VOXELS] += 1
-            counts[0] += 1
-            counts[1] += 1
+            pos = bstart[b] + bpre[b, w] + _popcount(word & ((1 << (loc & 63)) - 1))
+            v = vals[pos]
+            p = q_p[m]
+            if not _unchanged(method, v, p, lo32, hi32, stick_lo, stick_hi):
+                vals[pos] = fuse(method, v, True, p, a, lo, hi)
+            upd += 1
             m += 1
             continue
         # A new voxel starts a run: the updates from m on that stay in this brick in ascending local index (a
@@ -367,6 +409,8 @@ def apply_updates(
         if bcount[b] + fresh > bsize[b]:
             size = _size_for(bcount[b] + fresh)
             if _resize(st, b, size) != OK:
+                counts[0] += upd
+                counts[1] += new
                 return m, NEED_POOL
             if size == MAX_SEGMENT:
                 continue  # the run again, through the dense path
@@ -386,7 +430,9 @@ def apply_updates(
                 w -= 1
                 j -= 1
             if seen:
-                vals[w] = fuse(method, vals[j], True, q_p[t], a, lo, hi)
+                v = vals[j]
+                p = q_p[t]
+                vals[w] = v if _unchanged(method, v, p, lo32, hi32, stick_lo, stick_hi) else fuse(method, v, True, p, a, lo, hi)
                 j -= 1
             else:
                 vals[w] = fuse(method, 0.0, False, q_p[t], a, lo, hi)
@@ -400,9 +446,11 @@ def apply_updates(
             total += _popcount(bm[b, wd])
         bcount[b] = c + fresh
         state[S_VOXELS] += fresh
-        counts[0] += e - m
-        counts[1] += fresh
+        upd += e - m
+        new += fresh
         m = e
+    counts[0] += upd
+    counts[1] += new
     return n, OK
 
 
