@@ -47,7 +47,7 @@ from rescuemap.geometry.grid import BITS, OFFSET, check_resolution
 from rescuemap.mapping.beams import MAX_READING_VOXELS, BeamModel, Beams, beam_model, beam_voxel_bound, prepare_beams
 from rescuemap.mapping.deconvolve import THIN_BAND, Deconvolution, LocalPlanes, line_poses, line_spec, virtual_rays
 from rescuemap.mapping.models import SensorModel, resolve_model
-from rescuemap.mapping.sensor_model import _row, _voxel_value, beam_voxels
+from rescuemap.mapping.sensor_model import _column_interval, _row, _voxel_value, beam_voxels
 from rescuemap.mapping.sensors import ReadingStatus, SensorSpec, classify_readings, echo_band
 
 if TYPE_CHECKING:  # the map imports this module
@@ -80,55 +80,12 @@ def _pack(i: int, j: int, k: int) -> int:
 def _z_span(wx: float, wy: float, ux: float, uy: float, uz: float, cos_b: float, rmax: float
             ) -> tuple[float, float]:  # fmt: skip
     """The interval (lo, hi) of ``z`` on the vertical line ``(wx, wy, z)`` (offsets from the apex) that lies in
-    the front nappe of the cone ``v . u >= cos_b |v|`` and the ball ``|v| <= rmax``; lo > hi when it misses.
-    Widened by a nanometre: the exact per-voxel test decides."""
-    W = wx * wx + wy * wy
-    h2 = rmax * rmax - W
-    if h2 < 0.0:
-        return 1.0, -1.0
-    h = math.sqrt(h2)
-    lo, hi = -h, h
-    t0 = wx * ux + wy * uy  # v . u at z = 0
+    the front nappe of the cone ``v . u >= cos_b |v|`` and the ball ``|v| <= rmax``; lo > hi when it misses: the
+    cone kernel's own column interval (widened against rounding: the exact per-voxel test decides)."""
     c2 = cos_b * cos_b
     qa = uz * uz - c2
-    qb = 2.0 * t0 * uz
-    qc = t0 * t0 - c2 * W
-    if abs(qa) < 1e-12:  # (v . u)^2 - c2 |v|^2 is linear in z; v . u >= 0 is required too
-        if abs(qb) < 1e-15:
-            if qc < 0.0 or t0 < 0.0:
-                return 1.0, -1.0
-        elif qb > 0.0:
-            lo = max(lo, -qc / qb)
-        else:
-            hi = min(hi, -qc / qb)
-    else:
-        disc = qb * qb - 4.0 * qa * qc
-        if qa < 0.0:  # the quadratic is >= 0 between its roots
-            if disc < 0.0:
-                return 1.0, -1.0
-            s = math.sqrt(disc)
-            z1 = (-qb + s) / (2.0 * qa)
-            z2 = (-qb - s) / (2.0 * qa)
-            if z1 > z2:
-                z1, z2 = z2, z1
-            if t0 + 0.5 * (z1 + z2) * uz < 0.0:  # that piece is the back nappe
-                return 1.0, -1.0
-            lo = max(lo, z1)
-            hi = min(hi, z2)
-        else:  # >= 0 outside its roots: the front nappe is the side where v . u grows
-            if disc >= 0.0:
-                s = math.sqrt(disc)
-                z1 = (-qb - s) / (2.0 * qa)
-                z2 = (-qb + s) / (2.0 * qa)
-                if uz > 0.0:
-                    lo = max(lo, z2)
-                else:
-                    hi = min(hi, z1)
-            elif uz > 0.0:
-                lo = max(lo, -t0 / uz)
-            else:
-                hi = min(hi, -t0 / uz)
-    return lo - 1e-9, hi + 1e-9
+    inv_2a = 0.5 / qa if abs(qa) >= 1e-12 else 0.0
+    return _column_interval(wx, wy, ux, uy, uz, c2, qa, inv_2a, rmax * rmax)
 
 
 @kernel(inline="always")
