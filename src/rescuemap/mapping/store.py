@@ -432,7 +432,9 @@ def apply_updates(
             if seen:
                 v = vals[j]
                 p = q_p[t]
-                vals[w] = v if _unchanged(method, v, p, lo32, hi32, stick_lo, stick_hi) else fuse(method, v, True, p, a, lo, hi)
+                if not _unchanged(method, v, p, lo32, hi32, stick_lo, stick_hi):
+                    v = fuse(method, v, True, p, a, lo, hi)
+                vals[w] = v
                 j -= 1
             else:
                 vals[w] = fuse(method, 0.0, False, q_p[t], a, lo, hi)
