@@ -48,14 +48,15 @@ def test_threads_give_the_serial_map_bit_for_bit(seed: int, n: int, threads: int
 
 
 def test_a_large_batch_takes_the_threads(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Past PARALLEL_FROM beams the shards go to threads of their own; the map does not change."""
+    """Past PARALLEL_FROM line beams the shards' updates go to threads of their own (the split insertion's
+    phase 2, one round here); the map does not change."""
     rng = np.random.default_rng(3)
     poses = _poses(np.zeros((300, 3)), rng.normal(size=(300, 3)))
     dist = rng.uniform(0.3, 4.0, 300)
     want = VoxelMap(0.02, "logodds", threads=1)
     want.insert_readings(IR, poses, dist)
     seen: list[str] = []
-    run = insert._insert_shard
+    run = insert._apply_task
 
     def spy(*args: object) -> object:
         import threading
@@ -63,7 +64,7 @@ def test_a_large_batch_takes_the_threads(monkeypatch: pytest.MonkeyPatch) -> Non
         seen.append(threading.current_thread().name)
         return run(*args)  # type: ignore[arg-type]
 
-    monkeypatch.setattr(insert, "_insert_shard", spy)
+    monkeypatch.setattr(insert, "_apply_task", spy)
     got = VoxelMap(0.02, "logodds", threads=3)
     got.insert_readings(IR, poses, dist)
     _same_bits(got, want)

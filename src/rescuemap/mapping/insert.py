@@ -6,12 +6,23 @@ Every beam's voxels come from :func:`~rescuemap.mapping.sensor_model.beam_voxels
 order: the map equals one-by-one insertion.
 
 **Threads.** A map of ``threads`` = N keeps its bricks in N stores (:class:`~rescuemap.mapping.store.ShardedStore`,
-each brick in the one :func:`~rescuemap.mapping.store.owner` names). Each of N threads runs the whole loop over
-all the beams and fuses only the voxels of its own store's bricks: the stores are disjoint, no thread waits for
-another, and each voxel gets the updates of the same readings, in the same order, with the same arithmetic as
-on one thread (no ``fastmath``, nothing reassociated), so the map is the same bit for bit whatever N is. The cost
-is that every thread computes every beam's voxels (the cheaper part of an insertion: the store's is the larger),
-so N threads run about ``1 / (c + (1 - c) / N)`` times faster for a share ``c`` of that work.
+each brick in the one :func:`~rescuemap.mapping.store.owner` names), each filled by one thread at a time with the
+same arithmetic as on one thread (no ``fastmath``, nothing reassociated), so the map is the same bit for bit
+whatever N is.
+
+**Split.** A batch of :data:`GROUPED_FROM` line beams or more on N >= 2 threads goes through
+:func:`_insert_split`, each beam walked once: in rounds, phase 1 has thread t walk the t-th contiguous share of
+the round's beams into buckets of its own, one a shard (:func:`_walk_share`: bounds applied, each update to its
+brick's owner's bucket, in reading order; a round ends at the beam that would overflow a bucket), and phase 2 has
+thread s add shard s's buckets of thread 0, 1, ... in that order into its batch and store
+(:func:`_apply_buckets`, as the grouped path below). Each shard so gets its updates in reading order, as on one
+thread. The buckets (:data:`BUCKET_UPDATES`, about 4 MB a thread) and the shards' batches are the calling
+thread's, kept between calls. On the single-origin cloud at 0.02 m this took the CPU-bound ratio of 2 threads
+from x1.56 to x1.99, on the robot's clouds from x1.28 to x1.38 (one process, before/after).
+
+Smaller batches and scans of cones on N threads: each of N threads runs the whole loop over all the beams and
+fuses only the voxels of its own store's bricks. The cost is that every thread computes every beam's voxels, so
+N threads run about ``1 / (c + (1 - c) / N)`` times faster for a share ``c`` of that work.
 
 **Grouped by brick.** A batch of :data:`GROUPED_FROM` line beams or more goes through
 :func:`_insert_grouped` instead: the beams' updates are collected in a bounded batch
@@ -47,6 +58,7 @@ from rescuemap.mapping.store import (
     B_FLUSHING,
     B_RUNS,
     BATCH_STATE,
+    BRICK_MASK,
     NEED_FLUSH,
     NEED_LINKS,
     OK,
@@ -58,6 +70,8 @@ from rescuemap.mapping.store import (
     apply_updates,
     batch_add,
     batch_apply,
+    in_bounds,
+    owner,
 )
 
 __all__ = ["PARALLEL_FROM", "default_threads", "insert_beams"]
@@ -355,6 +369,277 @@ def _batch(bricks: int) -> BrickBatch:
     return batch
 
 
+#: Returned by :func:`_walk_share` when a beam's updates would overflow one of its thread's buckets.
+BUCKET_FULL = 7
+#: Updates a thread's buckets hold in all (16 bytes each: about 4 MB a thread), split evenly over the shards.
+BUCKET_UPDATES = 1 << 18
+#: Share of the buckets a round aims to fill, from the updates per beam of the rounds before: a round that
+#: overflows a bucket wastes the walks of the threads after the one that overflowed.
+ROUND_FILL = 0.7
+
+
+@kernel
+def _walk_share(
+    model: BeamModel,
+    beams: Beams,
+    r0: int,
+    r1: int,
+    use_bounds: bool,
+    ib: NDArray[np.int64],
+    shards: int,
+    keys: NDArray[np.int64],
+    p: NDArray[np.float64],
+    region: NDArray[np.int8],
+    bucket_keys: NDArray[np.int64],
+    bucket_p: NDArray[np.float64],
+    fill: NDArray[np.int64],
+) -> tuple[int, int, int]:
+    """Phase 1 of a split insertion (:func:`_insert_split`): beams ``r0..r1-1`` walked in order
+    (:func:`~rescuemap.mapping.sensor_model.beam_voxels`) into one thread's buckets, ``bucket_keys``/``bucket_p``
+    (shards, capacity) with ``fill`` (shards,) updates each: every update inside ``ib`` (when ``use_bounds``) to
+    the bucket of its brick's :func:`~rescuemap.mapping.store.owner`, in reading order.
+
+    Returns ``(beam, count, code)``: ``(r1, 0, OK)`` when every beam is in; ``(beam, n, NEED_SCRATCH)`` when the
+    scratch buffers must hold ``n`` voxels (the beams before ``beam`` are in); ``(beam, n, BUCKET_FULL)`` when
+    beam ``beam`` (of ``n`` voxels) would overflow a bucket: none of its updates is in, the buckets end at a beam.
+    """
+    cap = bucket_keys.shape[1]
+    saved = np.empty(shards, np.int64)
+    r = r0
+    while r < r1:
+        n = beam_voxels(model, beams, r, keys, p, region)
+        if n < 0:
+            return r, -n, NEED_SCRATCH
+        for s in range(shards):
+            saved[s] = fill[s]
+        last_bk = -1  # brick keys are never negative
+        o = 0
+        for m in range(n):
+            q = keys[m]
+            if use_bounds and not in_bounds(q, ib):
+                continue
+            bk = q & BRICK_MASK
+            if bk != last_bk:
+                o = owner(bk, shards)
+                last_bk = bk
+            f = fill[o]
+            if f == cap:
+                for s in range(shards):
+                    fill[s] = saved[s]
+                return r, n, BUCKET_FULL
+            bucket_keys[o, f] = q
+            bucket_p[o, f] = p[m]
+            fill[o] = f + 1
+        r += 1
+    return r, 0, OK
+
+
+@kernel
+def _apply_buckets(
+    bucket_keys: NDArray[np.int64],
+    bucket_p: NDArray[np.float64],
+    fill: NDArray[np.int64],
+    shard: int,
+    t0: int,
+    m0: int,
+    final: bool,
+    store: StoreArrays,
+    batch: BatchArrays,
+    method: int,
+    a: float,
+    lo: float,
+    hi: float,
+    ib: NDArray[np.int64],
+) -> tuple[int, int, int, int]:
+    """Phase 2 of a split insertion: shard ``shard``'s buckets of every thread, ``bucket_keys[t, shard,
+    :fill[t, shard]]`` for t = 0, 1, ... in that order (reading order), into its ``batch`` and ``store`` as
+    :func:`_insert_grouped` does; the batch is fused when full and, when ``final``, after the last bucket.
+
+    Resumes at bucket ``t0``'s update ``m0``. Returns ``(bucket, update, count, code)``: code ``OK`` when every
+    bucket is in; ``NEED_FLUSH`` when the empty batch must hold ``count`` updates, ``NEED_LINKS`` when its links
+    must grow, another ``NEED_*`` when the store must grow (then call again with the first two numbers).
+    """
+    bs = batch[BATCH_STATE]
+    threads = fill.shape[0]
+    t = t0
+    m = m0
+    while True:
+        if bs[B_FLUSHING]:
+            code = batch_apply(store, batch, method, a, lo, hi)
+            if code != OK:
+                return t, m, 0, code
+            bs[B_FLUSHING] = 0
+        if t >= threads:
+            if not final or (bs[B_FILL] == 0 and bs[B_RUNS] == 0):
+                return t, 0, 0, OK
+            bs[B_FLUSHING] = 1
+            continue
+        n = fill[t, shard]
+        # The buckets hold this shard's updates only, inside the bounds: no owner or bounds to test again.
+        m, code = batch_add(store, batch, bucket_keys[t, shard], bucket_p[t, shard], m, n, False, ib, 0, 1,
+                            method, a, lo, hi)  # fmt: skip
+        if code == NEED_FLUSH:
+            if bs[B_FILL] == 0 and bs[B_RUNS] == 0:
+                return t, m, n, NEED_FLUSH
+            bs[B_FLUSHING] = 1
+            continue
+        if code != OK:
+            return t, m, n, code
+        t += 1
+        m = 0
+
+
+class _Buckets:
+    """The buckets of a split insertion: ``keys``/``p`` (threads, shards, capacity) and ``fill`` (threads,
+    shards), thread ``t`` walking into row ``t``. Allocated, not written: only the pages a round fills become
+    resident, and they are reused by every call of the calling thread."""
+
+    def __init__(self, threads: int, capacity: int) -> None:
+        self.keys = np.empty((threads, threads, capacity), np.int64)
+        self.p = np.empty((threads, threads, capacity), np.float64)
+        self.fill = np.zeros((threads, threads), np.int64)
+
+    @property
+    def capacity(self) -> int:
+        """Updates a bucket holds."""
+        return int(self.keys.shape[2])
+
+
+_SPLIT = threading.local()
+
+
+def _split_state(threads: int, bricks: list[int]) -> tuple[_Buckets, list[BrickBatch]]:
+    """The calling thread's buckets and one batch a shard (linked to ``bricks[s]`` bricks), kept between calls as
+    :func:`_batch` keeps a thread's batch."""
+    buckets: _Buckets | None = getattr(_SPLIT, "buckets", None)
+    want = max(BUCKET_UPDATES // threads, 1)
+    if buckets is None or buckets.fill.shape[0] != threads or buckets.capacity != want:
+        buckets = _SPLIT.buckets = _Buckets(threads, want)
+    batches: list[BrickBatch | None] = getattr(_SPLIT, "batches", [])
+    batches = batches + [None] * (threads - len(batches))
+    out = []
+    for s in range(threads):
+        b = batches[s]
+        if b is None or b.loc.size != BATCH_UPDATES:
+            b = BrickBatch(BATCH_UPDATES, bricks[s])
+        b.link(bricks[s])
+        out.append(b)
+    _SPLIT.batches = out
+    return buckets, out
+
+
+def _walk_task(
+    model: BeamModel,
+    beams: Beams,
+    r0: int,
+    r1: int,
+    ib: NDArray[np.int64] | None,
+    buckets: _Buckets,
+    t: int,
+) -> tuple[int, int, int]:
+    """Phase 1 on one thread: beams ``r0..r1-1`` into row ``t`` of the buckets (emptied first), growing this
+    thread's scratch buffers as the kernel asks; returns its ``(beam, count, code)`` (OK or BUCKET_FULL)."""
+    use_bounds = ib is not None
+    box = ib if ib is not None else np.zeros(6, np.int64)
+    fill = buckets.fill[t]
+    fill[:] = 0
+    r = r0
+    while True:
+        keys, p, region = scratch_buffers()
+        r, n, code = _walk_share(
+            model, beams, r, r1, use_bounds, box, fill.size, keys, p, region, buckets.keys[t], buckets.p[t], fill
+        )  # fmt: skip
+        if code != NEED_SCRATCH:
+            return r, n, code
+        scratch_buffers(n)
+
+
+def _apply_task(
+    store: VoxelStore,
+    batch: BrickBatch,
+    buckets: _Buckets,
+    shard: int,
+    fusion: tuple[int, float, float, float],
+    final: bool,
+) -> None:
+    """Phase 2 on one thread: shard ``shard``'s buckets into its store, growing the store and batch as asked."""
+    method, a, lo, hi = fusion
+    box = np.zeros(6, np.int64)
+    t, m = 0, 0
+    while True:
+        t, m, n, code = _apply_buckets(
+            buckets.keys, buckets.p, buckets.fill, shard, t, m, final, store.arrays(), batch.arrays(), method, a,
+            lo, hi, box,
+        )  # fmt: skip
+        if code == OK:
+            return
+        if code == NEED_FLUSH:
+            batch.hold(n)
+        elif code != NEED_LINKS:
+            store.grow(code)
+        batch.link(store.bkey.size)
+
+
+def _insert_split(
+    stores: ShardedStore,
+    model: BeamModel,
+    beams: Beams,
+    fusion: tuple[int, float, float, float],
+    ib: NDArray[np.int64] | None,
+) -> NDArray[np.int64]:
+    """Every beam into ``stores`` of N shards on N threads, each beam walked once (the module's **Split**).
+
+    Round after round: phase 1, thread ``t`` walks the ``t``-th contiguous share of the round's beams into its
+    buckets, one a shard; phase 2, thread ``s`` adds bucket ``s`` of thread 0, 1, ... in that order into shard
+    ``s``. Where thread ``k``'s share overflows a bucket, the round ends at the beam that overflowed: the buckets
+    of the threads after ``k`` are dropped (their beams walked again next round). Returns the counts.
+    """
+    threads = stores.shards
+    pool = _pool(threads)
+    buckets, batches = _split_state(threads, [s.bkey.size for s in stores.parts])
+    before = [b.counts for b in batches]
+    total = beams.reading.size
+    per_beam = 64.0  # updates a beam, a first guess the rounds correct
+    r = 0
+    while r < total:
+        share = max(1, int(ROUND_FILL * buckets.capacity * threads / per_beam / threads))
+        bounds = [min(total, r + t * share) for t in range(threads + 1)]
+        futures = [
+            pool.submit(_walk_task, model, beams, bounds[t], bounds[t + 1], ib, buckets, t) for t in range(1, threads)
+        ]
+        walked = [_walk_task(model, beams, bounds[0], bounds[1], ib, buckets, 0), *[f.result() for f in futures]]
+        end = bounds[threads]
+        for t, (reached, n, code) in enumerate(walked):
+            if code == BUCKET_FULL:
+                if reached == bounds[t] and t == 0:
+                    # One beam more than a bucket holds: buckets that hold it, then the round again.
+                    buckets = _SPLIT.buckets = _Buckets(threads, max(n, 2 * buckets.capacity))
+                    end = r
+                    break
+                buckets.fill[t + 1 :] = 0
+                end = reached
+                break
+        if end == r:
+            continue
+        applied = int(buckets.fill.sum())
+        per_beam = max(1.0, applied / (end - r))
+        final = end >= total
+        futures2 = [
+            pool.submit(_apply_task, stores.parts[s], batches[s], buckets, s, fusion, final) for s in range(1, threads)
+        ]
+        _apply_task(stores.parts[0], batches[0], buckets, 0, fusion, final)
+        for f in futures2:
+            f.result()
+        r = end
+    done = [np.subtract(b.counts, c0) for b, c0 in zip(batches, before, strict=True)]
+    for s, b in enumerate(batches):
+        if b.peak > BATCH_KEEP:
+            _SPLIT.batches[s] = None  # as in _insert_shard_grouped: a batch filled this far is not kept
+    if buckets.capacity > max(BUCKET_UPDATES // threads, 1):
+        _SPLIT.buckets = None  # an outsized beam's buckets: not kept
+    return np.asarray(np.sum(done, axis=0), np.int64)
+
+
 _POOLS: dict[tuple[int, int], ThreadPoolExecutor] = {}
 _POOLS_LOCK = threading.Lock()
 
@@ -389,6 +674,8 @@ def insert_beams(
     n = stores.shards
     if n == 1 and _grouped(model, beams):
         done = [_insert_shard(stores.parts[0], 0, 1, model, beams, fusion, ib)]
+    elif beams.reading.size >= PARALLEL_FROM and _grouped(model, beams):
+        done = [_insert_split(stores, model, beams, fusion, ib)]
     elif n == 1 or beams.reading.size < PARALLEL_FROM:
         done = [_insert_serial(stores, model, beams, fusion, ib)]
     else:
