@@ -18,7 +18,8 @@ thread s add shard s's buckets of thread 0, 1, ... in that order into its batch 
 (:func:`_apply_buckets`, as the grouped path below). Each shard so gets its updates in reading order, as on one
 thread. The buckets (:data:`BUCKET_UPDATES`, about 4 MB a thread) and the shards' batches are the calling
 thread's, kept between calls. On the single-origin cloud at 0.02 m this took the CPU-bound ratio of 2 threads
-from x1.56 to x1.99, on the robot's clouds from x1.28 to x1.38 (one process, before/after).
+(one thread's CPU time over the busiest of two threads') from x1.45 to x1.97, on the robot's clouds from x1.39 to
+x1.81 (one process, before/after, medians of 5).
 
 Smaller batches and scans of cones on N threads: each of N threads runs the whole loop over all the beams and
 fuses only the voxels of its own store's bricks. The cost is that every thread computes every beam's voxels, so
@@ -602,7 +603,8 @@ def _insert_split(
     per_beam = 64.0  # updates a beam, a first guess the rounds correct
     r = 0
     while r < total:
-        share = max(1, int(ROUND_FILL * buckets.capacity * threads / per_beam / threads))
+        # As many beams a thread as its buckets should hold, and no more than an even share of those left.
+        share = max(1, min(int(ROUND_FILL * buckets.capacity * threads / per_beam), -(-(total - r) // threads)))
         bounds = [min(total, r + t * share) for t in range(threads + 1)]
         futures = [
             pool.submit(_walk_task, model, beams, bounds[t], bounds[t + 1], ib, buckets, t) for t in range(1, threads)
