@@ -283,6 +283,15 @@ def _resize(st: StoreArrays, b: int, size: int) -> int:
     return OK
 
 
+@kernel(inline="always")
+def _recount(bm: NDArray[np.int64], bpre: NDArray[np.int16], b: int) -> None:
+    """Brick ``b``'s running counts of set bits before each of its mask's 8 words, after new voxels were set."""
+    total = 0
+    for w in range(8):
+        bpre[b, w] = total
+        total += _popcount(bm[b, w])
+
+
 @kernel
 def apply_updates(
     st: StoreArrays,
@@ -371,10 +380,7 @@ def apply_updates(
                     fresh += 1
                 upd += 1
             if fresh:
-                total = 0
-                for wd in range(8):
-                    bpre[b, wd] = total
-                    total += _popcount(bm[b, wd])
+                _recount(bm, bpre, b)
                 bcount[b] += fresh
                 state[S_VOXELS] += fresh
                 new += fresh
@@ -442,10 +448,7 @@ def apply_updates(
         for t in range(m, e):
             loc = _local(q_keys[t])
             bm[b, loc >> 6] |= 1 << (loc & 63)
-        total = 0
-        for wd in range(8):
-            bpre[b, wd] = total
-            total += _popcount(bm[b, wd])
+        _recount(bm, bpre, b)
         bcount[b] = c + fresh
         state[S_VOXELS] += fresh
         upd += e - m
@@ -811,10 +814,7 @@ def batch_apply(st: StoreArrays, bt: BatchArrays, method: int, a: float, lo: flo
                     bm[b, w] = word | (1 << bit)
                     fresh += 1
             if fresh:
-                total = 0
-                for w in range(8):
-                    bpre[b, w] = total
-                    total += _popcount(bm[b, w])
+                _recount(bm, bpre, b)
                 bcount[b] += fresh
                 state[S_VOXELS] += fresh
             bs[B_UPDATES] += u1 - u0
