@@ -65,12 +65,21 @@ def test_a_live_session_grows_the_page_to_the_final_map(browser_page: Any) -> No
             T[2, 3] = 0.3
             session.fuse([0], T[None], [2.0 + 0.5 * k], stamp_s=float(k))
             session.publish()
-            page.wait_for_function(f"() => window.rescuemap.liveUpdates >= {sink.updates}", timeout=30_000)
+            # What the sink served (a snapshot held back by its rate limit goes out with a later frame): the page
+            # must come to show exactly that, however long the machine takes.
+            served = len(sink.server.layers[0])
+            page.wait_for_function(
+                f"() => document.querySelector('#total-0').textContent.replace(/,/g, '') === '{served}'",
+                timeout=30_000,
+            )
             wait_idle(page)
             counts.append(number(page, "#total-0"))
-            assert counts[-1] == len(vmap)
-        session.close()
+        session.publish(final=True)  # a final frame always goes out
+        page.wait_for_function(f"() => window.rescuemap.liveUpdates >= {sink.updates}", timeout=30_000)
+        wait_idle(page)
+        assert number(page, "#total-0") == len(vmap) == len(sink.server.layers[0])
         assert counts == sorted(counts) and counts[0] > 0
         assert page.evaluate("() => window.sameDocument") is True
+        session.close()
     finally:
         sink.close()
