@@ -47,6 +47,8 @@ __all__ = [
     "default_toml",
     "load_config",
     "parse_config",
+    "read_toml_text",
+    "toml_tables",
     "toml_where",
 ]
 
@@ -455,6 +457,34 @@ def toml_where(source: str, text: str, section: str, key: str | None, nth: int =
 _where = toml_where
 
 
+def toml_tables(text: str, source: str) -> dict[str, Any]:
+    """The tables of the TOML ``text`` (the experiment's and the sweep's configurations).
+
+    Raises:
+        ConfigError: the text is not TOML; the message starts with ``source``.
+    """
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"{source}: not valid TOML: {err}") from err
+
+
+def read_toml_text(path: Path, what: str) -> str:
+    """The text of the TOML file ``path``; ``what`` names what it holds in the message of an unreadable file
+    (``the configuration``).
+
+    Raises:
+        ConfigError: the file cannot be read, or is not UTF-8 text (TOML is UTF-8); the message starts with
+            ``path``.
+    """
+    try:
+        return path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as err:
+        raise ConfigError(f"{path}: not UTF-8 text (byte {err.start}: {err.reason}); TOML is UTF-8") from err
+    except OSError as err:
+        raise ConfigError(f"{path}: cannot read {what} ({err.strerror})") from err
+
+
 def _coerce(section: str, key: str, value: Any, default: Any) -> Any:
     """``value`` in the type of ``default`` (ints are accepted for floats, lists become tuples; a default of
     None, an unset optional number, takes a number, or None from a results file's tables)."""
@@ -490,11 +520,7 @@ def parse_config(text: str, source: str = "<config>") -> ExperimentConfig:
         ConfigError: the text is not TOML, or names an unknown section or key, or a value is wrong; the
             message starts with ``source`` and the line of the key.
     """
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise ConfigError(f"{source}: not valid TOML: {err}") from err
-    return _from_tables(data, source, text)
+    return _from_tables(toml_tables(text, source), source, text)
 
 
 def config_from_dict(tables: Mapping[str, Any], source: str = "<config>") -> ExperimentConfig:
@@ -555,10 +581,4 @@ def load_config(path: str | Path) -> ExperimentConfig:
         ConfigError: the file cannot be read, or :func:`parse_config` refuses its text.
     """
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except UnicodeDecodeError as err:
-        raise ConfigError(f"{p}: not UTF-8 text (byte {err.start}: {err.reason}); TOML is UTF-8") from err
-    except OSError as err:
-        raise ConfigError(f"{p}: cannot read the configuration ({err.strerror})") from err
-    return parse_config(text, str(p))
+    return parse_config(read_toml_text(p, "the configuration"), str(p))

@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import itertools
 import math
-import tomllib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
@@ -45,7 +44,15 @@ from rescuemap.agent.scan import ScanConfig
 from rescuemap.arenas import get_arena, list_arenas
 from rescuemap.checks import check_choice, check_int, check_range
 from rescuemap.errors import ConfigError
-from rescuemap.experiment.config import SENSORS, EvaluationConfig, MapConfig, NoiseConfig, toml_where
+from rescuemap.experiment.config import (
+    SENSORS,
+    EvaluationConfig,
+    MapConfig,
+    NoiseConfig,
+    read_toml_text,
+    toml_tables,
+    toml_where,
+)
 from rescuemap.mapping.fusion import METHODS, Fusion, make_fusion
 from rescuemap.mapping.models import MODEL_CHOICES
 from rescuemap.mapping.presets import PRESETS
@@ -308,11 +315,7 @@ def parse_sweep_config(text: str, source: str = "<sweep>") -> SweepConfig:
         ConfigError: the text is not TOML, names an unknown section or key, or a value is wrong; the message
             starts with ``source`` and the line of the key.
     """
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise ConfigError(f"{source}: not valid TOML: {err}") from err
-    return _from_tables(data, source, text)
+    return _from_tables(toml_tables(text, source), source, text)
 
 
 def sweep_from_dict(tables: Mapping[str, Any], source: str = "<sweep>") -> SweepConfig:
@@ -331,13 +334,7 @@ def load_sweep_config(path: str | Path) -> SweepConfig:
         ConfigError: the file cannot be read, or :func:`parse_sweep_config` refuses its text.
     """
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except UnicodeDecodeError as err:
-        raise ConfigError(f"{p}: not UTF-8 text (byte {err.start}: {err.reason}); TOML is UTF-8") from err
-    except OSError as err:
-        raise ConfigError(f"{p}: cannot read the sweep's configuration ({err.strerror})") from err
-    return parse_sweep_config(text, str(p))
+    return parse_sweep_config(read_toml_text(p, "the sweep's configuration"), str(p))
 
 
 def _list(key: str, value: Any, kind: type[Any]) -> tuple[Any, ...]:
