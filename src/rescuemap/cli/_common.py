@@ -13,7 +13,7 @@ from tqdm import tqdm
 
 from rescuemap.experiment.engine import EngineConfig, Progress, Tick
 
-__all__ = ["engine_args", "engine_config", "note_dashboard", "print_json", "progress", "task_bar"]
+__all__ = ["engine_args", "engine_config", "note_dashboard", "print_json", "progress", "simulated_raster", "task_bar"]
 
 
 def progress(total: int, desc: str, unit: str = "reading", *, disable: bool = False) -> Any:
@@ -95,6 +95,23 @@ def scan_config(args: argparse.Namespace) -> Any:
     rad = [math.radians(v) for v in (*args.pan_deg, *args.tilt_deg)]
     step = {} if args.step_deg is None else {"step_rad": math.radians(args.step_deg)}
     return ScanConfig(pan_min_rad=rad[0], pan_max_rad=rad[1], tilt_min_rad=rad[2], tilt_max_rad=rad[3], **step)
+
+
+def simulated_raster(args: argparse.Namespace) -> tuple[Any, Any, Any, float]:
+    """The simulated robot (``--arena``, ``--arena-seed``, ``--position``, noise ``--seed``) and its raster of
+    :func:`raster_args`' options (``record``, ``live``): the backend, the pans, the tilts and the settle timeout.
+
+    Raises:
+        ConfigError: as :func:`scan_config`, or an unknown arena or position.
+    """
+    from rescuemap.agent.scan import raster
+    from rescuemap.sim import MujocoBackend, SimConfig
+
+    scan_cfg = scan_config(args)
+    pans, tilts = raster(scan_cfg)
+    backend = MujocoBackend(args.arena, arena_seed=args.arena_seed, config=SimConfig(noise_seed=args.seed),
+                            start=args.position)  # fmt: skip
+    return backend, pans, tilts, scan_cfg.settle_timeout_s
 
 
 def print_json(obj: Any) -> None:

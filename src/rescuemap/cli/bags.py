@@ -26,7 +26,7 @@ from rescuemap.mapping.models import MODEL_CHOICES, choice_name
 from rescuemap.mapping.presets import PRESETS, preset
 from rescuemap.mapping.sensors import SONAR
 
-from ._common import print_json, progress, raster_args, scan_config
+from ._common import print_json, progress, raster_args, simulated_raster
 
 if TYPE_CHECKING:  # the command line starts fast: the mapping stack is imported when a command runs
     from rescuemap.agent.replay import MapBagReport
@@ -291,22 +291,18 @@ def run_record(args: argparse.Namespace) -> int:
             ``--ideal`` is asked of a scan without ideal readings.
     """
     from rescuemap.agent.replay import map_bag
-    from rescuemap.agent.scan import raster, run_scan
+    from rescuemap.agent.scan import run_scan
     from rescuemap.io.bags import read_bag, write_readings_bag
-    from rescuemap.sim import MujocoBackend, SimConfig
 
     out = check_output(args.out, force=args.force, folder=True)
     # The map's settings and output are checked before the scan, not after the bag is written.
     vmap = _new_map(args) if args.map_out else None
     if args.map_out:
         check_output(args.map_out, force=args.force, option="--map-out")
-    scan_cfg = scan_config(args)
-    pans, tilts = raster(scan_cfg)
-    backend = MujocoBackend(args.arena, arena_seed=args.arena_seed, config=SimConfig(noise_seed=args.seed),
-                            start=args.position)  # fmt: skip
+    backend, pans, tilts, settle = simulated_raster(args)
     n = pans.size
     with progress(n, "scanning", "stop", disable=args.no_progress or not sys.stderr.isatty()) as bar:
-        scan = run_scan(backend, pans, tilts, position=args.position, settle_timeout_s=scan_cfg.settle_timeout_s,
+        scan = run_scan(backend, pans, tilts, position=args.position, settle_timeout_s=settle,
                         on_stop=lambda _: bar.update(1))  # fmt: skip
     if args.ideal and not scan.has_ideal:
         raise ConfigError("the simulator gave no ideal readings for this scan")

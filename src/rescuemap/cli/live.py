@@ -25,7 +25,7 @@ from rescuemap.mapping.models import MODEL_CHOICES, choice_name
 from rescuemap.mapping.presets import PRESETS
 
 from . import _live_connect as live_connect
-from ._common import print_json, progress, raster_args, scan_config
+from ._common import print_json, progress, raster_args, simulated_raster
 
 __all__ = ["register"]
 
@@ -192,7 +192,7 @@ def run_live(args: argparse.Namespace) -> int:
         source: Any = live_connect.options(args)  # checked before a server is opened
         specs: tuple[Any, ...] = ()
     else:
-        source = _simulator(args)
+        source = simulated_raster(args)
         specs = (source[0].sonar, source[0].ir)
         vmap.metadata.update({"source": "live", "arena": args.arena, "position": args.position})
     sinks, fox = _open_sinks(args, vmap)
@@ -256,18 +256,6 @@ def _limits() -> dict[str, int]:
     from rescuemap.mapping.beams import MAX_READING_VOXELS
 
     return {"max_reading_voxels": MAX_READING_VOXELS}
-
-
-def _simulator(args: argparse.Namespace) -> tuple[Any, Any, Any, Any]:
-    """The backend at its position and the raster (pans, tilts) with its settle timeout."""
-    from rescuemap.agent.scan import raster
-    from rescuemap.sim import MujocoBackend, SimConfig
-
-    scan_cfg = scan_config(args)
-    pans, tilts = raster(scan_cfg)
-    backend = MujocoBackend(args.arena, arena_seed=args.arena_seed, config=SimConfig(noise_seed=args.seed),
-                            start=args.position)  # fmt: skip
-    return backend, pans, tilts, scan_cfg.settle_timeout_s
 
 
 def _scan(args: argparse.Namespace, session: Any, source: tuple[Any, Any, Any, Any]) -> int:
