@@ -12,33 +12,6 @@ import pytest
 from rescuemap.cli import main
 from rescuemap.experiment.sweep.config import SweepConfig, parse_sweep_config
 
-SMALL = """
-[sweep]
-arenas = ["yellow"]
-positions = ["1", "2"]
-noise_seeds = [0, 1]
-noise_scales = [0.0, 1.0]
-sensors = ["sonar", "ir"]
-sensor_models = ["murphy", "bounded"]
-resolutions_m = [0.1]
-
-[scan]
-step_rad = 0.2
-
-[[fusion]]
-method = "dumb"
-
-[[fusion]]
-method = "bayes"
-"""
-
-
-@pytest.fixture
-def small(tmp_path: Path) -> Path:
-    path = tmp_path / "small.toml"
-    path.write_text(SMALL)
-    return path
-
 
 def test_the_default_config_prints_a_sweep_that_reads_back(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["sweep", "--default-config"]) == 0
@@ -46,7 +19,7 @@ def test_the_default_config_prints_a_sweep_that_reads_back(capsys: pytest.Captur
 
 
 def test_errors_are_one_line_and_usage_is_exit_2(
-    small: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    small_sweep: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     bad = tmp_path / "bad.toml"
     bad.write_text('[sweep]\nsensors = ["radar"]\n')
@@ -54,23 +27,25 @@ def test_errors_are_one_line_and_usage_is_exit_2(
     err = capsys.readouterr().err
     assert "bad.toml:2: [sweep] sensors must be one of sonar, ir, both" in err and err.count("\n") == 1
     with pytest.raises(SystemExit) as usage:
-        main(["sweep", "--config", str(small)])
+        main(["sweep", "--config", str(small_sweep)])
     assert usage.value.code == 2 and "--out DIR is needed" in capsys.readouterr().err
-    assert main(["sweep", "--config", str(small), "--out", "o", "--scheduler", "nowhere"]) == 1
+    assert main(["sweep", "--config", str(small_sweep), "--out", "o", "--scheduler", "nowhere"]) == 1
     assert "--scheduler must be an address like tcp://host:8786" in capsys.readouterr().err
 
 
-def test_the_dry_run_counts_the_tasks_and_estimates_their_time(small: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["sweep", "--config", str(small), "--dry-run", "--workers", "2"]) == 0
+def test_the_dry_run_counts_the_tasks_and_estimates_their_time(
+    small_sweep: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["sweep", "--config", str(small_sweep), "--dry-run", "--workers", "2"]) == 0
     out = capsys.readouterr().out
     assert "48 tasks: 2 scenes × 3 noise draws × 8 variants (2 scans, 1 truth)" in out
     assert "min on 2 local workers" in out and "calibrated in" in out
 
 
 @pytest.mark.slow
-def test_a_small_sweep_end_to_end(small: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_a_small_sweep_end_to_end(small_sweep: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "out"
-    args = ["sweep", "--config", str(small), "--out", str(out), "--workers", "2"]
+    args = ["sweep", "--config", str(small_sweep), "--out", str(out), "--workers", "2"]
     capture = tmp_path / "stderr.txt"
     with open(capture, "w") as err:
         saved, sys.stderr = sys.stderr, err

@@ -10,35 +10,14 @@ from pathlib import Path
 import pytest
 from leftovers import assert_nothing_left, command, dask_workers
 
-#: A sweep of 48 tasks: minutes on two workers, so that it is always killed at work.
-SWEEP = """
-[sweep]
-arenas = ["yellow"]
-positions = ["1", "2"]
-noise_seeds = [0, 1]
-noise_scales = [0.0, 1.0]
-sensors = ["sonar", "ir"]
-sensor_models = ["murphy", "bounded"]
-resolutions_m = [0.1]
-
-[scan]
-step_rad = 0.2
-
-[[fusion]]
-method = "dumb"
-
-[[fusion]]
-method = "bayes"
-"""
-
 
 @pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM], ids=["SIGKILL", "SIGTERM"])
-def test_killing_a_sweep_leaves_no_worker_and_no_temporary_file(tmp_path: Path, sig: signal.Signals) -> None:
-    config = tmp_path / "sweep.toml"
-    config.write_text(SWEEP)
+def test_killing_a_sweep_leaves_no_worker_and_no_temporary_file(
+    small_sweep: Path, tmp_path: Path, sig: signal.Signals
+) -> None:
     out = tmp_path / "out"
-    args = ["sweep", "--config", str(config), "--out", str(out), "--workers", "2", "--no-progress", "--no-report"]
+    args = ["sweep", "--config", str(small_sweep), "--out", str(out), "--workers", "2", "--no-progress", "--no-report"]
     with command(args, tmp_path, watched=[out]) as cmd:
         # At work: both workers up, the output folder made, and a moment for the first tasks to begin.
         cmd.wait_until(lambda: len(dask_workers(cmd.proc.pid)) == 2 and (out / "records").is_dir())
