@@ -605,6 +605,51 @@ def finest_fitting_resolution(
 DECONV_RANGE_SHARE = 0.98
 
 
+def _costliest_plane(
+    config: KernelConfig,
+    runs: list[tuple[str, float, float, bool]],
+    mapper: Callable[[], DeconvolvingMapper],
+    store: str,
+    *,
+    xyz_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
+) -> _Run:
+    """The costliest of ``runs`` (name, the robot's yaw, tilt, pitched: the robot pitched by the tilt and the PTZ
+    level), tried in their order: a 5 x 5 raster of a plane facing the centre axis at :data:`DECONV_RANGE_SHARE` of
+    the max range, from the robot at ``xyz_m``, pushed into the store of ``mapper()`` (called once a run) and its
+    centre stop deconvolved; ``store`` ends the case's text."""
+    from rescuemap.embedded.crosscheck import plane_raster
+
+    plane_cone = config.deconvolve_form == "plane_cone"
+    distance = DECONV_RANGE_SHARE * config.sonar.max_range_m
+    worst: _Run | None = None
+    for name, yaw, tilt, pitched in runs:
+        raster = plane_raster(
+            config, yaw=yaw, tilt=0.0 if pitched else tilt, pitch=tilt if pitched else 0.0, width=5,
+            distance_m=distance, xyz_m=xyz_m,
+        )  # fmt: skip
+        em = mapper()
+        centre = len(raster.stops) // 2
+        stats = None
+        for k, (pan, t) in enumerate(raster.stops):
+            pushed = em.push(float(raster.readings_m[k]), raster.xyz_m, raster.rpy_rad, float(pan), float(t))
+            if k == centre:
+                stats = pushed
+        assert stats is not None
+        before = em.size
+        run = _merge(stats, em.deconvolve(centre))
+        if worst is None or run.cycles > worst.stats.cycles:
+            if plane_cone:
+                fused = "its plane cone" if em.plane().fitted else "no fitted plane: its cone"
+                what = f"{fused}, {em.size - before:,} voxels"
+            else:
+                what = f"{len(em.rays()[1])} virtual rays"
+            robot = ", the robot pitched, the PTZ level" if pitched else ""
+            case = f"{name}{robot}, a plane facing it at {distance:g} m ({what}), {store}"
+            worst = _Run(run, em.size, em.words_in_use(), case)
+    assert worst is not None  # every caller's runs hold ORIENTATIONS
+    return worst
+
+
 def deconvolution_worst_case(
     resolution_m: float = 0.02,
     rates_hz: tuple[float, ...] = (5.0,),
@@ -631,8 +676,6 @@ def deconvolution_worst_case(
         ConfigError: as :func:`worst_case`; ``settings`` fits an offset.
         MachineError: the machine faults.
     """
-    from rescuemap.embedded.crosscheck import plane_raster
-
     check_positive("resolution_m", resolution_m)
     for r in rates_hz:
         check_positive("rate_hz", r)
@@ -644,38 +687,10 @@ def deconvolution_worst_case(
     config = KernelConfig.for_model(chosen, resolution_m=resolution_m, capacity=capacity, deconvolve=dc)
     plane_cone = config.deconvolve_form == "plane_cone"
     program = config.program()
-    distance = DECONV_RANGE_SHARE * config.sonar.max_range_m
     runs = [(name, yaw, tilt, False) for name, (yaw, tilt) in ORIENTATIONS.items()]
     if plane_cone:
         runs += [(name, yaw, tilt, True) for name, (yaw, tilt) in ORIENTATIONS.items()]
-    worst: _Run | None = None
-    for name, yaw, tilt, pitched in runs:
-        if pitched:
-            raster = plane_raster(config, yaw=yaw, tilt=0.0, pitch=tilt, width=5, distance_m=distance)
-        else:
-            raster = plane_raster(config, yaw=yaw, tilt=tilt, width=5, distance_m=distance)
-        em = DeconvolvingMapper(config, program=program)
-        centre = len(raster.stops) // 2
-        stats = None
-        for k, (pan, t) in enumerate(raster.stops):
-            pushed = em.push(float(raster.readings_m[k]), raster.xyz_m, raster.rpy_rad, float(pan), float(t))
-            if k == centre:
-                stats = pushed
-        assert stats is not None
-        held = em.size
-        run = _merge(stats, em.deconvolve(centre))
-        if worst is None or run.cycles > worst.stats.cycles:
-            robot = "the robot pitched, the PTZ level" if pitched else ""
-            if plane_cone:
-                fitted = em.plane().fitted
-                fused = "its plane cone" if fitted else "no fitted plane: its cone"
-                what = f"{fused}, {em.size - held:,} voxels"
-            else:
-                what = f"{len(em.rays()[1])} virtual rays"
-            where = f"{name}{', ' + robot if robot else ''}"
-            case = f"{where}, a plane facing it at {distance:g} m ({what}), empty store"
-            worst = _Run(run, em.size, em.words_in_use(), case)
-    assert worst is not None  # ORIENTATIONS is not empty
+    worst = _costliest_plane(config, runs, lambda: DeconvolvingMapper(config, program=program), "empty store")
     sensor = "sonar plane cone" if plane_cone else "sonar deconvolved"
     return [_record(sensor, worst, rate, config) for rate in rates_hz]
 
@@ -703,7 +718,6 @@ def populated_plane_cone_worst_case(
     from dataclasses import replace
 
     from rescuemap.arenas.synthetic import BoxRoom, raster_angles, raster_poses
-    from rescuemap.embedded.crosscheck import plane_raster
     from rescuemap.mapping.deconvolve import THIN_BAND
 
     check_positive("resolution_m", resolution_m)
@@ -724,33 +738,17 @@ def populated_plane_cone_worst_case(
             em.reading(sensor, float(readings[sensor][n]), (x, y, 0.0), (0.0, 0.0, yaw0), float(pan), float(tilt))
     snapshot = em.machine.memory.copy()
     held = (em.size, em.columns)
-    distance = DECONV_RANGE_SHARE * config.sonar.max_range_m
-    worst: _Run | None = None
-    for name, (yaw, tilt) in ORIENTATIONS.items():
-        for pitched in (False, True):
-            raster = plane_raster(
-                config, yaw=yaw0 + yaw, tilt=0.0 if pitched else tilt, pitch=tilt if pitched else 0.0, width=5,
-                distance_m=distance, xyz_m=(x, y, 0.0),
-            )  # fmt: skip
-            np.copyto(em.machine.memory, snapshot)
-            em.pushed = 0
-            centre = len(raster.stops) // 2
-            stats = None
-            for k, (pan, t) in enumerate(raster.stops):
-                pushed = em.push(float(raster.readings_m[k]), raster.xyz_m, raster.rpy_rad, float(pan), float(t))
-                if k == centre:
-                    stats = pushed
-            assert stats is not None
-            before = em.size
-            run = _merge(stats, em.deconvolve(centre))
-            if worst is None or run.cycles > worst.stats.cycles:
-                fused = "its plane cone" if em.plane().fitted else "no fitted plane: its cone"
-                robot = ", the robot pitched, the PTZ level" if pitched else ""
-                case = (
-                    f"{name}{robot}, a plane facing it at {distance:g} m ({fused}, {em.size - before:,} voxels), into "
-                    f"the box room's raster map ({held[0]:,} points, {held[1]:,} columns)"
-                )
-                worst = _Run(run, em.size, em.words_in_use(), case)
+
+    def restored() -> DeconvolvingMapper:
+        # each run reads into the map as the raster left it, its ring buffer empty
+        np.copyto(em.machine.memory, snapshot)
+        em.pushed = 0
+        return em
+
+    runs = [
+        (name, yaw0 + yaw, tilt, pitched) for name, (yaw, tilt) in ORIENTATIONS.items() for pitched in (False, True)
+    ]
+    store = f"into the box room's raster map ({held[0]:,} points, {held[1]:,} columns)"
+    worst = _costliest_plane(config, runs, restored, store, xyz_m=(x, y, 0.0))
     np.copyto(em.machine.memory, snapshot)
-    assert worst is not None  # ORIENTATIONS is not empty
     return [_record("sonar plane cone", worst, rate, config, held) for rate in rates_hz]
