@@ -24,16 +24,14 @@ import argparse
 import sys
 from collections import defaultdict
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from compare_models import SENSORS, current_cells, run_cells, scene_pairs, stale
-from compare_models import _read as read_rows
+from compare_models import SENSORS, run_cells, scene_pairs
+from variant_summary import by_cell, current_rows, paired_text, print_means, share
 
-from rescuemap.experiment.stats import mean_ci, paired
 from rescuemap.mapping.fusion import Dumb, Fusion, LogOdds
 from rescuemap.mapping.models import Murphy, SensorModel, Spread
 
@@ -48,16 +46,6 @@ FIGURES = (("f1_own", "F1 own", 3), ("precision_own", "precision own", 3), ("com
            ("pr_auc_own", "pr_auc own", 3), ("false_free_rate", "false_free_rate", 4), ("f1", "F1", 3),
            ("f1_own_at_0.5", "F1 own at 0.5", 3))  # fmt: skip
 ARENAS = ("yellow", "orange", "red")
-Cell = tuple[str, str, int, str, str]
-
-
-def _cell(row: dict[str, Any]) -> Cell:
-    return row["arena"], str(row["position"]), int(row["seed"]), row["sensor"], row["variant"]
-
-
-def _read(paths: list[Path]) -> list[dict[str, Any]]:
-    """The rows of ``paths`` (missing files hold none); a last line cut short by a kill is dropped."""
-    return [row for path in paths for row in read_rows(path)]
 
 
 def run(out: Path, *, share: tuple[int, int], seeds: int, resolution_m: float, step_factor: float) -> None:
@@ -68,36 +56,17 @@ def run(out: Path, *, share: tuple[int, int], seeds: int, resolution_m: float, s
               resolution_m=resolution_m, step_factor=step_factor)  # fmt: skip
 
 
-def _diff(a: list[float], b: list[float], digits: int) -> tuple[str, bool]:
-    p = paired(a, b)
-    d = p.difference
-    return f"{d.mean:+.{digits}f} [{d.lo:+.{digits}f}, {d.hi:+.{digits}f}]", p.holds and p.n >= 2
-
-
 def summarise(paths: list[Path]) -> None:
-    for path in paths:
-        current_cells(path, read_rows(path), dict(VARIANTS), then="left out")
-    rows = [r for r in _read(paths) if r["variant"] in VARIANTS and not stale(r, *VARIANTS[r["variant"]])]
-    value = {_cell(r): r for r in rows}
-    scenes = sorted({(r["arena"], r["position"], r["seed"]) for r in rows})
-    print(f"means over {len(scenes)} arena x position x seed cells (step factor "
-          f"{sorted({r['step_factor'] for r in rows})}, {sorted({r['resolution_m'] for r in rows})} m), 95 % "
-          "bootstrap intervals over the cells")  # fmt: skip
-    print("| variant | sensor | threshold | " + " | ".join(t for _, t, _ in FIGURES) + " |")
-    print("|---|---|---|" + "---|" * len(FIGURES))
-    for variant in VARIANTS:
-        for sensor in SENSORS:
-            rs = [value[(*s, sensor, variant)] for s in scenes if (*s, sensor, variant) in value]
-            if rs:
-                figures = [mean_ci([r[k] for r in rs]).text(d) for k, _, d in FIGURES]
-                print(f"| {variant} | {sensor} | {rs[0]['threshold']:g} | {' | '.join(figures)} |")
+    rows = current_rows(paths, VARIANTS)
+    value, scenes = by_cell(rows)
+    print_means(rows, value, scenes, VARIANTS, SENSORS, FIGURES)
     print("\nspread_flat − spread, paired over the cells (95 % bootstrap interval of the mean difference):")
     print("| sensor | cells | " + " | ".join(t for _, t, _ in FIGURES) + " |")
     print("|---|---|" + "---|" * len(FIGURES))
     for sensor in SENSORS:
         both = [s for s in scenes if (*s, sensor, "spread") in value and (*s, sensor, "spread_flat") in value]
         if both:
-            diffs = [_diff([value[(*s, sensor, "spread_flat")][k] for s in both],
+            diffs = [paired_text([value[(*s, sensor, "spread_flat")][k] for s in both],
                            [value[(*s, sensor, "spread")][k] for s in both], d)[0] for k, _, d in FIGURES]  # fmt: skip
             print(f"| {sensor} | {len(both)} | {' | '.join(diffs)} |")
     print("\nper arena x position x sensor cell, F1 own against dumb, paired over the seeds (✓: interval above 0):")
@@ -114,13 +83,13 @@ def summarise(paths: list[Path]) -> None:
         f1 = {v: [value[arena, position, s, sensor, v]["f1_own"] for s in seeds] for v in VARIANTS}
         out = [f"{np.mean(f1['dumb']):.3f}"]
         for v in ("spread", "spread_flat"):
-            text, holds = _diff(f1[v], f1["dumb"], 3)
+            text, holds = paired_text(f1[v], f1["dumb"], 3)
             wins[v] += holds
             out += [f"{np.mean(f1[v]):.3f}", text + (" ✓" if holds else "")]
-        out.append(_diff(f1["spread_flat"], f1["spread"], 3)[0])
+        out.append(paired_text(f1["spread_flat"], f1["spread"], 3)[0])
         # At 0.5, not the preset's 0.7: whether the threshold alone keeps the model behind dumb in this cell.
         at_half = [value[arena, position, s, sensor, "spread_flat"]["f1_own_at_0.5"] for s in seeds]
-        text, holds = _diff(at_half, f1["dumb"], 3)
+        text, holds = paired_text(at_half, f1["dumb"], 3)
         wins["spread_flat at 0.5"] += holds
         out.append(text + (" ✓" if holds else ""))
         print(f"| {arena} | {position} | {sensor} | {len(seeds)} | {' | '.join(out)} |")
@@ -128,17 +97,10 @@ def summarise(paths: list[Path]) -> None:
         print(f"{v} beats dumb in F1 own with the interval above zero in {wins[v]} of {len(cells)} cells")
 
 
-def _share(text: str) -> tuple[int, int]:
-    k, _, n = text.partition("/")
-    if not (k.isdigit() and n.isdigit() and 0 <= int(k) < int(n)):
-        raise argparse.ArgumentTypeError(f"--share must be K/N with 0 <= K < N, got {text!r}")
-    return int(k), int(n)
-
-
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, help="JSON lines, appended to (resumed) if they exist")
-    p.add_argument("--share", type=_share, default=(0, 1), help="K/N: every N-th arena x position from the K-th")
+    p.add_argument("--share", type=share, default=(0, 1), help="K/N: every N-th arena x position from the K-th")
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--resolution", type=float, default=0.02)
     p.add_argument("--step-factor", type=float, default=1.0, help="the raster's step times this (1: the experiment's)")

@@ -40,10 +40,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from compare_models import _read as read_rows
-from compare_models import current_cells, run_cells, scene_pairs, stale
+from compare_models import run_cells, scene_pairs
+from variant_summary import Cell, Scene, by_cell, current_rows, paired_text, print_means, share
 
-from rescuemap.experiment.stats import mean_ci, paired
 from rescuemap.mapping.fusion import Dumb, Fusion, LogOdds
 from rescuemap.mapping.models import Constant, Murphy, SensorModel, Spread, resolve_model
 
@@ -58,9 +57,6 @@ RIVALS = ("dumb", "constant")
 FIGURES = (("f1_own", "F1 own", 3), ("precision_own", "precision own", 3), ("completeness_own", "completeness own", 3),
            ("pr_auc_own", "pr_auc own", 3), ("f1", "F1", 3), ("pr_auc", "pr_auc", 3),
            ("false_free_rate", "false_free_rate", 4))  # fmt: skip
-#: The fewest seeds a cell's claim rests on (one seed's "interval" is its one difference).
-MIN_SEEDS = 2
-Cell = tuple[str, str, int, str, str]
 
 
 def band_name(share: float) -> str:
@@ -80,10 +76,6 @@ def variants(shares: list[float] | tuple[float, ...]) -> dict[str, tuple[Fusion,
     return out
 
 
-def _cell(row: dict[str, Any]) -> Cell:
-    return row["arena"], str(row["position"]), int(row["seed"]), row["sensor"], row["variant"]
-
-
 def run(out: Path, *, shares: list[float], share: tuple[int, int], seeds: int, resolution_m: float,
         step_factor: float, arenas: list[str], positions: list[str] | None,
         sensors: list[str] | tuple[str, ...] = SENSORS) -> None:  # fmt: skip
@@ -98,40 +90,20 @@ def run(out: Path, *, shares: list[float], share: tuple[int, int], seeds: int, r
               resolution_m=resolution_m, step_factor=step_factor, extra=band)  # fmt: skip
 
 
-def _diff(a: list[float], b: list[float], digits: int) -> tuple[str, bool]:
-    p = paired(a, b)
-    d = p.difference
-    return f"{d.mean:+.{digits}f} [{d.lo:+.{digits}f}, {d.hi:+.{digits}f}]", p.holds and p.n >= MIN_SEEDS
-
-
 def summarise(
     paths: list[Path], *, shares: list[float], fit_arenas: set[str], sensors: list[str] | tuple[str, ...] = SENSORS
 ) -> None:
     chosen = variants(shares)
-    for path in paths:
-        current_cells(path, read_rows(path), dict(chosen), then="left out")
-    rows = [r for path in paths for r in read_rows(path)
-            if r["variant"] in chosen and r["sensor"] in sensors and not stale(r, *chosen[r["variant"]])]  # fmt: skip
-    value = {_cell(r): r for r in rows}
+    rows = [r for r in current_rows(paths, chosen) if r["sensor"] in sensors]
+    value, scene_keys = by_cell(rows)
     names = [v for v in chosen if any(c[4] == v for c in value)]
-    scene_keys = sorted({(r["arena"], r["position"], r["seed"]) for r in rows})
-    print(f"means over {len(scene_keys)} arena x position x seed cells (step factor "
-          f"{sorted({r['step_factor'] for r in rows})}, {sorted({r['resolution_m'] for r in rows})} m), 95 % "
-          "bootstrap intervals over the cells")  # fmt: skip
-    print("| variant | sensor | threshold | " + " | ".join(t for _, t, _ in FIGURES) + " |")
-    print("|---|---|---|" + "---|" * len(FIGURES))
-    for variant in names:
-        for sensor in sensors:
-            rs = [value[(*s, sensor, variant)] for s in scene_keys if (*s, sensor, variant) in value]
-            if rs:
-                figures = [mean_ci([r[k] for r in rs]).text(d) for k, _, d in FIGURES]
-                print(f"| {variant} | {sensor} | {rs[0]['threshold']:g} | {' | '.join(figures)} |")
+    print_means(rows, value, scene_keys, names, sensors, FIGURES)
     candidates = [v for v in names if v not in RIVALS]
     for rival in [r for r in RIVALS if r in names]:
         _per_cell(value, scene_keys, candidates, rival, fit_arenas)
 
 
-def _per_cell(value: dict[Cell, dict[str, Any]], scene_keys: list[tuple[str, str, int]], candidates: list[str],
+def _per_cell(value: dict[Cell, dict[str, Any]], scene_keys: list[Scene], candidates: list[str],
               rival: str, fit_arenas: set[str]) -> None:  # fmt: skip
     """Each candidate minus ``rival`` in F1 own per arena x position x sensor cell, paired over the seeds that
     have all of them, with the candidates' false-free rates; and the count of cells each wins, held out apart."""
@@ -154,7 +126,7 @@ def _per_cell(value: dict[Cell, dict[str, Any]], scene_keys: list[tuple[str, str
         out = [f"{np.mean(theirs):.3f}"]
         for v in candidates:
             mine = [value[arena, position, s, sensor, v] for s in seeds]
-            text, holds = _diff([m["f1_own"] for m in mine], theirs, 4)
+            text, holds = paired_text([m["f1_own"] for m in mine], theirs, 4)
             wins[v, held] += holds
             out += [text + (" ✓" if holds else ""), f"{np.mean([m['false_free_rate'] for m in mine]):.4f}"]
         kind = "held out" if held else "fit"
@@ -162,13 +134,6 @@ def _per_cell(value: dict[Cell, dict[str, Any]], scene_keys: list[tuple[str, str
     for v in candidates:
         parts = [f"{wins[v, h]} of {count[h]} {'held-out' if h else 'fit'} cells" for h in (True, False) if count[h]]
         print(f"{v} beats {rival} in F1 own with the interval above zero in {', '.join(parts)}")
-
-
-def _share(text: str) -> tuple[int, int]:
-    k, _, n = text.partition("/")
-    if not (k.isdigit() and n.isdigit() and 0 <= int(k) < int(n)):
-        raise argparse.ArgumentTypeError(f"--share must be K/N with 0 <= K < N, got {text!r}")
-    return int(k), int(n)
 
 
 def _shares(text: str) -> list[float]:
@@ -188,7 +153,7 @@ def _names(text: str) -> list[str]:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, help="JSON lines, appended to (resumed) if they exist")
-    p.add_argument("--share", type=_share, default=(0, 1), help="K/N: every N-th arena x position from the K-th")
+    p.add_argument("--share", type=share, default=(0, 1), help="K/N: every N-th arena x position from the K-th")
     p.add_argument("--shares", type=_shares, default=list(SHARES), help="line_band_share values, joined by commas")
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--resolution", type=float, default=0.02)
