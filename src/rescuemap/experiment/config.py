@@ -49,6 +49,7 @@ __all__ = [
     "parse_config",
     "read_toml_text",
     "toml_tables",
+    "toml_value",
     "toml_where",
 ]
 
@@ -401,13 +402,15 @@ PROVENANCE: dict[tuple[str, str], tuple[str, str]] = {
 }
 
 
-def _toml_value(v: Any) -> str:
+def toml_value(v: Any) -> str:
+    """``v`` (a bool, string, number, or a list or tuple of them) as a TOML value (the experiment's and the
+    sweep's configurations written out)."""
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, str):
         return f'"{v}"'
     if isinstance(v, list | tuple):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+        return "[" + ", ".join(toml_value(x) for x in v) + "]"
     if isinstance(v, float):
         return repr(v)
     return str(v)
@@ -423,7 +426,7 @@ def default_toml(config: ExperimentConfig | None = None) -> str:
     for section, table in c.to_dict().items():
         lines += ["", f"[{section}]"]
         # TOML has no null: an unset value is shown commented out, with the value most maps take.
-        keys = {k: f"# {k} = 0.5" if v is None else f"{k} = {_toml_value(v)}" for k, v in table.items()}
+        keys = {k: f"# {k} = 0.5" if v is None else f"{k} = {toml_value(v)}" for k, v in table.items()}
         width = max(len(line) for line in keys.values())
         for k, line in keys.items():
             src, why = PROVENANCE[(section, k)]

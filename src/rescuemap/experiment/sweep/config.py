@@ -51,6 +51,7 @@ from rescuemap.experiment.config import (
     NoiseConfig,
     read_toml_text,
     toml_tables,
+    toml_value,
     toml_where,
 )
 from rescuemap.mapping.fusion import METHODS, Fusion, make_fusion
@@ -273,16 +274,6 @@ def _axis(name: str, values: Any, check: Callable[[Any], Any]) -> None:
 
 
 # ------------------------------------------------------------------------------------------------ TOML
-def _toml(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, str):
-        return f'"{v}"'
-    if isinstance(v, list | tuple):
-        return "[" + ", ".join(_toml(x) for x in v) + "]"
-    return repr(v) if isinstance(v, float) else str(v)
-
-
 def sweep_toml(config: SweepConfig | None = None, title: str | None = None) -> str:
     """The configuration as a TOML file that :func:`parse_sweep_config` reads back (the defaults when
     ``config`` is None), each axis with a comment."""
@@ -294,17 +285,17 @@ def sweep_toml(config: SweepConfig | None = None, title: str | None = None) -> s
         "",
         "[sweep]",
     ]
-    rows = [(f"{k} = {_toml(v)}", _COMMENTS[k]) for k, v in tables["sweep"].items()]
+    rows = [(f"{k} = {toml_value(v)}", _COMMENTS[k]) for k, v in tables["sweep"].items()]
     width = max(len(r) for r, _ in rows)
     lines += [f"{r:<{width}}  # {why}" for r, why in rows]
     for section in ("scan", "map", "evaluation"):
         # TOML has no null: an unset value (the evaluation's threshold: each map at its preset's) is commented out.
         unset = "  (unset: each map at its preset's export threshold)"
         lines += ["", f"[{section}]"]
-        lines += [f"# {k} = 0.5{unset}" if v is None else f"{k} = {_toml(v)}" for k, v in tables[section].items()]
+        lines += [f"# {k} = 0.5{unset}" if v is None else f"{k} = {toml_value(v)}" for k, v in tables[section].items()]
     lines += ["", "# One table per fusion method; a list of values for a parameter is an axis too."]
     for f in tables["fusion"]:
-        lines += ["", "[[fusion]]", *(f"{k} = {_toml(v)}" for k, v in f.items())]
+        lines += ["", "[[fusion]]", *(f"{k} = {toml_value(v)}" for k, v in f.items())]
     return "\n".join(lines) + "\n"
 
 
