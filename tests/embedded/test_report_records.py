@@ -61,3 +61,17 @@ def test_a_bad_record_is_refused_naming_what_is_wrong(records: dict[str, tuple[W
         WorstCase.from_dict({**record, "points": "many"})
     with pytest.raises(ConfigError, match="must be a table, got list"):
         WorstCase.from_dict([])  # type: ignore[arg-type]
+
+
+def test_merged_counts_keep_the_order_keys_first_appear_in() -> None:
+    """Two runs' counts added key by key, in the order of first appearance (not a set's, which follows the hash
+    seed: ``rescuemap cpu --json`` would write its tables in another order each run)."""
+    from rescuemap.embedded.machine import RunStats
+    from rescuemap.embedded.report import _merge
+
+    a = RunStats(10, {"line": 6, "setup": 4}, {"line": 6}, {"add": 10}, {"A": 10}, {"line": 1})
+    b = RunStats(5, {"search": 3, "line": 2}, {"search": 3}, {"mov": 5}, {"B": 5}, {"search": 2})
+    m = _merge(a, b)
+    assert m.cycles == 15
+    assert list(m.exclusive.items()) == [("line", 8), ("setup", 4), ("search", 3)]
+    assert list(m.by_mnemonic) == ["add", "mov"] and m.calls == {"line": 1, "search": 2}

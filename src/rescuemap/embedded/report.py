@@ -371,7 +371,8 @@ def _classes(stats: RunStats) -> dict[str, int]:
 
 def _merge(a: RunStats, b: RunStats) -> RunStats:
     def add(x: dict[str, int], y: dict[str, int]) -> dict[str, int]:
-        return {k: x.get(k, 0) + y.get(k, 0) for k in {*x, *y}}
+        # Keys in order of first appearance (a set's order follows the hash seed: the JSON would change run to run).
+        return {k: x.get(k, 0) + y.get(k, 0) for k in dict.fromkeys([*x, *y])}
 
     return RunStats(
         a.cycles + b.cycles,
