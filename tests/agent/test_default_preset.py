@@ -35,7 +35,12 @@ def scan() -> Scan:
 
 def test_the_default_preset_names_its_deconvolution_and_model_once() -> None:
     d = PRESETS["default"]
-    assert d.deconvolve is DEFAULT_DECONVOLUTION == THIN_BAND == Deconvolution(grazing_voxels=2.0)
+    assert (
+        d.deconvolve
+        is DEFAULT_DECONVOLUTION
+        == replace(THIN_BAND, max_rays=61)
+        == Deconvolution(grazing_voxels=2.0, max_rays=61)
+    )
     assert PRESETS["thesis"].deconvolve is None and PRESETS["spread"].deconvolve is None
     assert DEFAULT_LINE_BAND_SHARE == 0.0
     assert resolve_model("default") == Spread(line_band_share=0.0)

@@ -23,12 +23,13 @@ from rescuemap.io.bags import read_bag
 pytestmark = pytest.mark.slow
 
 #: (kind, case, measured on surface, measured hits covered): ``python tests/support/audit_bags.py``. Under the
-#: default since session 11 (the sonar deconvolved, a line's band its end voxel): the rooms A 0.991 and 0.983
-#: under session 10's (``--preset spread``, the README's table's column); B's rings get no local plane, their
-#: maps the same within the tolerance.
+#: default since session 11 (the sonar deconvolved, a line's band its end voxel), its rays capped at four rings
+#: since session 13 (the second room 0.991 with 400 rays): the rooms A 0.991 and 0.983 under session 10's
+#: (``--preset spread``, the README's table's column); B's rings get no local plane, their maps the same within
+#: the tolerance.
 CASES = [
     ("A", "3 x 3.5 m, one box, step 2.5, ROS 1", 0.999, 1.000),
-    ("A", "4.5 x 3.5 m, pan +-60 tilt -30..+60, step 1.5, ROS 1", 0.991, 1.000),
+    ("A", "4.5 x 3.5 m, pan +-60 tilt -30..+60, step 1.5, ROS 1", 0.989, 1.000),
     ("B", "wide L 2.5 m, 12 x 10 deg, 0.5 %, 2 %, 50 Hz, misses +inf", 0.977, 0.999),
     ("B", "T, 10 x 15 deg, frames /odom, base_footprint, a ring frame, map offset", 0.979, 0.989),
     ("B", "L, 8 x 20 deg, one /sonar topic, interleaved firing published per cycle", 0.985, 0.984),

@@ -481,17 +481,19 @@ def main(argv: list[str] | None = None) -> int:
 
 def _deconvolution_survey(model: SensorModel, seed: int, forms: tuple[str, ...] = ("rays", "plane_cone")) -> int:
     """Print the deconvolution's cross-check on the analytic planes and the arena, for each of ``forms``: the rays
-    (:func:`check_deconvolution`, ``Deconvolution()`` and ``refine`` 0) and the plane cone (:func:`check_plane_cone`,
-    :data:`~rescuemap.mapping.deconvolve.THIN_BAND`'s settings, the default preset's, and ``refine`` 0); the count
+    (:func:`check_deconvolution`, the default preset's settings, four rings of rays at most, and ``refine`` 0 with
+    400 rays) and the plane cone (:func:`check_plane_cone`, :data:`~rescuemap.mapping.deconvolve.THIN_BAND`'s
+    settings and ``refine`` 0); the count
     of scenes that fail (compared planes beyond the normal's bound, rays not all matched; voxels unexplained or P
     beyond its tolerance)."""
     from dataclasses import replace
 
     from rescuemap.mapping.deconvolve import THIN_BAND, Deconvolution
+    from rescuemap.mapping.presets import DEFAULT_DECONVOLUTION
 
     failed = 0
     for form in forms:
-        first = THIN_BAND if form == "plane_cone" else Deconvolution()
+        first = THIN_BAND if form == "plane_cone" else DEFAULT_DECONVOLUTION
         for settings in (replace(first, form=form), Deconvolution(refine=0, form=form)):
             config = KernelConfig.for_model(model, resolution_m=0.02, capacity=400000, deconvolve=settings)
             failed += _deconvolution_scenes(config, seed)

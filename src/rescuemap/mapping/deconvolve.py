@@ -42,6 +42,7 @@ from rescuemap.mapping.sensors import ReadingStatus, SensorSpec, classify_readin
 __all__ = [
     "FIRST_ORDER",
     "FORMS",
+    "FOUR_RINGS_RAYS",
     "THIN_BAND",
     "Deconvolution",
     "LocalPlanes",
@@ -71,6 +72,13 @@ MAX_NEIGHBOURS = 32
 MIN_SPREAD_RAD2 = 1e-12
 #: Virtual rays fused per cone at most.
 MAX_RAYS = 400
+#: Four rings of virtual rays (1 + 3 * 4 * 5): the default preset's cap (session 13). A cone casts its rings about a
+#: voxel apart at its range, so the cap binds beyond 4 voxels / half angle (1.8 m for the 5-degree sonar at 0.02 m),
+#: where the rays spread wider than a voxel. It is what the embedded CPU casts within 16 MHz at 0.02 m and 5 Hz
+#: (2.48 M instructions the worst echo, 397 rays cost 15.8 M), and over the 45 cells of the experiment's raster it
+#: is the more accurate: sonar F1 own +0.009, fused +0.011 over 400 rays, paired intervals above zero, false-free
+#: rate lower (the README's "Four rings of rays").
+FOUR_RINGS_RAYS = 61
 #: How a deconvolved echo is fused (:attr:`Deconvolution.form`): ``rays``, its virtual line readings
 #: (:func:`virtual_rays`); ``plane_cone``, one reading over its cone's voxels, each classified against the echo's
 #: plane (:func:`rescuemap.mapping.planecone.plane_cone_voxels`).

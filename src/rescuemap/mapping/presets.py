@@ -26,10 +26,10 @@ a live stream) has no neighbours to deconvolve with and stays a cone.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from rescuemap.errors import ConfigError
-from rescuemap.mapping.deconvolve import THIN_BAND, Deconvolution
+from rescuemap.mapping.deconvolve import FOUR_RINGS_RAYS, THIN_BAND, Deconvolution
 from rescuemap.mapping.models import DEFAULT_MODEL, ModelChoice, choice_name, resolve_model
 
 __all__ = [
@@ -45,8 +45,10 @@ __all__ = [
 #: The default preset's deconvolution of a sonar sweep (the settings of :mod:`rescuemap.mapping.deconvolve`):
 #: :data:`~rescuemap.mapping.deconvolve.THIN_BAND`, whose rays' free part stops two voxels above their plane, since
 #: the default model's thin line band no longer holds the band's voxels against another ray's carving (the
-#: README's "The false-free bound").
-DEFAULT_DECONVOLUTION = THIN_BAND
+#: README's "The false-free bound"), with at most four rings of rays a cone
+#: (:data:`~rescuemap.mapping.deconvolve.FOUR_RINGS_RAYS`, session 13: more accurate than 400 rays, and within the
+#: embedded CPU's 16 MHz).
+DEFAULT_DECONVOLUTION = replace(THIN_BAND, max_rays=FOUR_RINGS_RAYS)
 
 
 @dataclass(frozen=True)
