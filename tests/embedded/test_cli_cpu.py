@@ -364,6 +364,9 @@ def test_cpu_deconvolve_form(capsys: pytest.CaptureFixture[str]) -> None:
     out = json.loads(capsys.readouterr().out)
     assert out["deconvolved_plane_cone_worst_case"] == [] and len(out["deconvolved_worst_case"]) == 1
     assert out["populated_plane_cone_worst_case"] == []
+    (pop,) = out["populated_deconvolved_worst_case"]  # the rays into the room's raster map
+    assert pop["sensor"] == "sonar deconvolved" and pop["store_points"] > 50000 and "virtual rays" in pop["case"]
+    assert pop["instructions_per_reading"] >= out["deconvolved_worst_case"][0]["instructions_per_reading"] // 2
     assert main(["cpu", "--model", "spread", "--resolution", "0.05", "--rate", "5", "--deconvolve",
                  "--deconvolve-form", "plane_cone"]) == 0  # fmt: skip
     text = capsys.readouterr().out

@@ -5,7 +5,9 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import signal
 import sys
+import threading
 from collections.abc import Iterator
 from typing import Any
 
@@ -13,7 +15,16 @@ from tqdm import tqdm
 
 from rescuemap.experiment.engine import EngineConfig, Progress, Tick
 
-__all__ = ["engine_args", "engine_config", "note_dashboard", "print_json", "progress", "simulated_raster", "task_bar"]
+__all__ = [
+    "CtrlC",
+    "engine_args",
+    "engine_config",
+    "note_dashboard",
+    "print_json",
+    "progress",
+    "simulated_raster",
+    "task_bar",
+]
 
 
 def progress(total: int, desc: str, unit: str = "reading", *, disable: bool = False) -> Any:
@@ -118,3 +129,38 @@ def print_json(obj: Any) -> None:
     """Print ``obj`` as indented JSON on stdout."""
     json.dump(obj, sys.stdout, indent=2, sort_keys=False)
     sys.stdout.write("\n")
+
+
+class CtrlC:
+    """Ctrl-C that cannot be lost: inside :meth:`watch`, SIGINT raises KeyboardInterrupt as usual and also marks the
+    request, which :meth:`check` raises again. A KeyboardInterrupt raised while Python runs a finalizer (a
+    ``__del__``, such as a zip file's being collected) is printed as "Exception ignored" and swallowed, so a loop
+    that calls :meth:`check` at each step stops even then."""
+
+    def __init__(self) -> None:
+        self.requested = False
+
+    def _handler(self, signum: int, frame: object) -> None:
+        self.requested = True
+        raise KeyboardInterrupt
+
+    @contextlib.contextmanager
+    def watch(self) -> Iterator[CtrlC]:
+        """Install the handler (only the main thread has signal handlers: elsewhere, nothing changes)."""
+        if threading.current_thread() is not threading.main_thread():
+            yield self
+            return
+        previous = signal.signal(signal.SIGINT, self._handler)
+        try:
+            yield self
+        finally:
+            signal.signal(signal.SIGINT, previous)
+
+    def check(self) -> None:
+        """Raise KeyboardInterrupt if Ctrl-C came, whether or not its first KeyboardInterrupt got through.
+
+        Raises:
+            KeyboardInterrupt: Ctrl-C was pressed inside :meth:`watch`.
+        """
+        if self.requested:
+            raise KeyboardInterrupt

@@ -9,7 +9,8 @@ with or without the angular fall-off; ``--line-band-share S`` sets its line's Re
 ``--deconvolve`` also measures the sonar's deconvolution on the CPU (``deconvolve.asm``: the local planes, refined
 as the desktop's, then the form of ``Deconvolution.form``: the virtual rays, JSON key ``deconvolved_worst_case``, or
 the plane cone, one reading over the cone's voxels, ``deconvolved_plane_cone_worst_case``, and at 0.02 m and coarser
-into the populated store, ``populated_plane_cone_worst_case``), as ``--model default``
+into the populated store, ``populated_deconvolved_worst_case`` or ``populated_plane_cone_worst_case``), as
+``--model default``
 does when the default preset deconvolves (with its settings and form); ``--deconvolve-form rays|plane_cone`` picks
 the form whatever the settings' (so that both stay measurable); ``--export-asm FILE`` writes the
 kernel's commented assembly; ``--isa`` prints the instruction set.
@@ -31,7 +32,7 @@ from rescuemap.embedded.report import (
     WorstCase,
     deconvolution_worst_case,
     finest_fitting_resolution,
-    populated_plane_cone_worst_case,
+    populated_deconvolution_worst_case,
     populated_worst_case,
     worst_case,
 )
@@ -285,9 +286,9 @@ def _run(args: argparse.Namespace) -> int:
             deconvolved.extend(deconvolution_worst_case(r, tuple(args.rate), model=chosen, settings=kernel_dc))
         if r >= POPULATED_FINEST_M:
             populated.extend(populated_worst_case(r, tuple(args.rate), model=chosen))
-            if kernel_dc is not None and kernel_dc.form == "plane_cone":
+            if kernel_dc is not None:
                 populated_pc.extend(
-                    populated_plane_cone_worst_case(r, tuple(args.rate), model=chosen, settings=kernel_dc)
+                    populated_deconvolution_worst_case(r, tuple(args.rate), model=chosen, settings=kernel_dc)
                 )
         else:
             skipped.append(r)
@@ -305,7 +306,8 @@ def _run(args: argparse.Namespace) -> int:
             # by form: today's virtual rays, and the plane cone beside them
             "deconvolved_worst_case": [c.to_dict() for c in deconvolved if c.sensor == "sonar deconvolved"],
             "deconvolved_plane_cone_worst_case": [c.to_dict() for c in deconvolved if c.sensor == "sonar plane cone"],
-            "populated_plane_cone_worst_case": [c.to_dict() for c in populated_pc],
+            "populated_deconvolved_worst_case": [c.to_dict() for c in populated_pc if c.sensor == "sonar deconvolved"],
+            "populated_plane_cone_worst_case": [c.to_dict() for c in populated_pc if c.sensor == "sonar plane cone"],
         })  # fmt: skip
         return 0
     print("Emulated CPU: 32-bit, integer only, one cycle per instruction (thesis 3.5). Worst case: a sonar")
@@ -348,8 +350,9 @@ def _run(args: argparse.Namespace) -> int:
             print(line)
         print()
     if populated_pc:
-        print("The plane cone into the populated store (the box room's raster map, then the worst case's rasters from")
-        print("the raster's robot position, each into a copy of the store); the costliest:")
+        form = "plane cone" if kernel_dc is not None and kernel_dc.form == "plane_cone" else "virtual rays"
+        print(f"The deconvolved sonar ({form}) into the populated store (the box room's raster map, then the worst")
+        print("case's rasters from the raster's robot position, each into a copy of the store); the costliest:")
         print()
         for line in _table(populated_pc):
             print(line)

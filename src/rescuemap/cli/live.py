@@ -25,7 +25,7 @@ from rescuemap.mapping.models import MODEL_CHOICES, choice_name
 from rescuemap.mapping.presets import PRESETS
 
 from . import _live_connect as live_connect
-from ._common import print_json, progress, raster_args, simulated_raster
+from ._common import CtrlC, print_json, progress, raster_args, simulated_raster
 
 __all__ = ["register"]
 
@@ -263,13 +263,18 @@ def _scan(args: argparse.Namespace, session: Any, source: tuple[Any, Any, Any, A
 
     backend, pans, tilts, settle = source
     done = 0
+    ctrl_c = CtrlC()
 
     def step(k: int) -> None:
         nonlocal done
         done = k
         bar.update(1)
+        ctrl_c.check()  # a Ctrl-C whose KeyboardInterrupt a finalizer swallowed stops the scan here
 
-    with progress(pans.size, "scanning", "stop", disable=args.no_progress or not sys.stderr.isatty()) as bar:
+    with (
+        ctrl_c.watch(),
+        progress(pans.size, "scanning", "stop", disable=args.no_progress or not sys.stderr.isatty()) as bar,
+    ):
         stream_scan(backend, pans, tilts, session, settle_timeout_s=settle, on_stop=step)
     return done
 

@@ -60,6 +60,7 @@ __all__ = [
     "deconvolution_worst_case",
     "finest_fitting_resolution",
     "instruction_class",
+    "populated_deconvolution_worst_case",
     "populated_plane_cone_worst_case",
     "populated_store",
     "populated_worst_case",
@@ -696,21 +697,22 @@ def deconvolution_worst_case(
     return [_record(sensor, worst, rate, config) for rate in rates_hz]
 
 
-def populated_plane_cone_worst_case(
+def populated_deconvolution_worst_case(
     resolution_m: float = 0.02,
     rates_hz: tuple[float, ...] = (5.0,),
     *,
     model: ModelLike = "murphy",
     settings: Deconvolution | None = None,
 ) -> list[WorstCase]:
-    """The plane cone's worst case into a populated store, one record per rate (sensor ``sonar plane cone``): the
-    store of :func:`populated_store`'s raster (the box room mapped by the kernel, here the kernel with the
-    deconvolution, the same map), then, from the raster's robot position, each run of
-    :func:`deconvolution_worst_case` (every orientation of :data:`ORIENTATIONS`, the robot level and pitched, a 5
-    x 5 raster of a plane facing the centre axis at :data:`DECONV_RANGE_SHARE` of the max range) pushed and its
-    centre stop deconvolved into a copy of that store; the costliest (push and deconvolution of the centre stop).
+    """The deconvolved sonar's worst case into a populated store, one record per rate, in the form of
+    ``settings.form`` (sensor ``sonar deconvolved``, the virtual rays, or ``sonar plane cone``): the store of
+    :func:`populated_store`'s raster (the box room mapped by the kernel, here the kernel with the deconvolution, the
+    same map), then, from the raster's robot position, each run of :func:`deconvolution_worst_case` (every
+    orientation of :data:`ORIENTATIONS`, the robot level, and for the plane cone pitched too, a 5 x 5 raster of a
+    plane facing the centre axis at :data:`DECONV_RANGE_SHARE` of the max range) pushed and its centre stop
+    deconvolved into a copy of that store; the costliest (push and deconvolution of the centre stop).
 
-    ``settings``: the deconvolution's (its form is taken as ``plane_cone``; ``THIN_BAND``'s if None).
+    ``settings``: the deconvolution's (``THIN_BAND``'s if None).
 
     Raises:
         ConfigError: as :func:`deconvolution_worst_case`.
@@ -724,7 +726,8 @@ def populated_plane_cone_worst_case(
     check_positive("resolution_m", resolution_m)
     for r in rates_hz:
         check_positive("rate_hz", r)
-    dc = replace(kernel_deconvolution(THIN_BAND if settings is None else settings), form="plane_cone")
+    dc = kernel_deconvolution(THIN_BAND if settings is None else settings)
+    plane_cone = dc.form == "plane_cone"
     config = replace(_populated_config(resolution_m, kernel_model(model)), deconvolve=dc)
     em = DeconvolvingMapper(config)
     x, y, yaw0 = POPULATED_BASE
@@ -747,9 +750,34 @@ def populated_plane_cone_worst_case(
         return em
 
     runs = [
-        (name, yaw0 + yaw, tilt, pitched) for name, (yaw, tilt) in ORIENTATIONS.items() for pitched in (False, True)
+        (name, yaw0 + yaw, tilt, pitched)
+        for name, (yaw, tilt) in ORIENTATIONS.items()
+        for pitched in ((False, True) if plane_cone else (False,))
     ]
     store = f"into the box room's raster map ({held[0]:,} points, {held[1]:,} columns)"
     worst = _costliest_plane(config, runs, restored, store, xyz_m=(x, y, 0.0))
     np.copyto(em.machine.memory, snapshot)
-    return [_record("sonar plane cone", worst, rate, config, held) for rate in rates_hz]
+    sensor = "sonar plane cone" if plane_cone else "sonar deconvolved"
+    return [_record(sensor, worst, rate, config, held) for rate in rates_hz]
+
+
+def populated_plane_cone_worst_case(
+    resolution_m: float = 0.02,
+    rates_hz: tuple[float, ...] = (5.0,),
+    *,
+    model: ModelLike = "murphy",
+    settings: Deconvolution | None = None,
+) -> list[WorstCase]:
+    """:func:`populated_deconvolution_worst_case` with the form taken as ``plane_cone`` (``THIN_BAND``'s settings
+    if None).
+
+    Raises:
+        ConfigError: as :func:`deconvolution_worst_case`.
+        MachineError: as :func:`populated_store`.
+    """
+    from dataclasses import replace
+
+    from rescuemap.mapping.deconvolve import THIN_BAND
+
+    chosen = replace(THIN_BAND if settings is None else settings, form="plane_cone")
+    return populated_deconvolution_worst_case(resolution_m, rates_hz, model=model, settings=chosen)
