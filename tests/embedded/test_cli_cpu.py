@@ -245,7 +245,7 @@ def test_cpu_deconvolve(capsys: pytest.CaptureFixture[str]) -> None:
     assert main([*argv, "--deconvolve"]) == 0
     out = json.loads(capsys.readouterr().out)
     (case,) = out["deconvolved_worst_case"]
-    assert case["sensor"] == "sonar deconvolved" and case["instructions_per_reading"] == 1515004
+    assert case["sensor"] == "sonar deconvolved" and case["instructions_per_reading"] == 1422078
     assert case["sensor_model"] == Spread(line_band_share=0.0).to_dict()
     assert out["deconvolution"] == {
         "method": "local planes refined by 5 Gauss-Newton steps, anchored to their echoes",

@@ -65,7 +65,7 @@ def test_equal_echoes_give_the_facing_plane_exactly() -> None:
     alpha = np.arccos(np.clip(dirs @ plane.normal, -1.0, 1.0))
     assert np.abs(ranges - 2.0 / np.cos(alpha)).max() < 4 * ULP * 0.02 * 100
     assert np.abs(errors - np.maximum(0.5 * 0.01 * ranges, 0.02)).max() < 2e-5  # E(D) = 0.01 D
-    assert stats.cycles == 1034803  # measured: the plane 4 % of it, the 91 lines the rest
+    assert stats.cycles == 978211  # measured: the plane 4 % of it, the 91 lines the rest
     assert stats.exclusive.get("dv_candidate", 0) < 0.05 * stats.cycles
 
 
@@ -144,16 +144,16 @@ def test_a_stop_without_an_echo_is_its_cone_at_once() -> None:
 
 
 def test_the_deconvolution_worst_case_and_its_share() -> None:
-    """At 0.05 m the worst case (a plane facing the diagonal axis at 4.9 m: 91 rays) costs 1,515,004 instructions
-    (7.6 MHz at 5 Hz, within 16 MHz), 1,495,072 with the first-order plane; the plane, its refinement and the
+    """At 0.05 m the worst case (a plane facing the diagonal axis at 4.9 m: 91 rays) costs 1,422,078 instructions
+    (7.1 MHz at 5 Hz, within 16 MHz), 1,402,106 with the first-order plane; the plane, its refinement and the
     rays' directions are 5 % of it, the lines the rest."""
     (case,) = deconvolution_worst_case(0.05, (5.0,), model=MODEL)
     assert case.sensor == "sonar deconvolved" and case.case.startswith("diagonal xyz")
-    assert case.instructions_per_reading == 1515004
-    assert case.min_clock_hz == pytest.approx(7.573e6, rel=1e-3)
+    assert case.instructions_per_reading == 1422078
+    assert case.min_clock_hz == pytest.approx(7.110e6, rel=1e-3)
     (first,) = deconvolution_worst_case(0.05, (5.0,), model=MODEL, settings=Deconvolution(refine=0))
-    assert first.instructions_per_reading == 1495072
-    assert case.by_phase["deconvolution"] == 77351  # 5.1 %: the lines are the rest
+    assert first.instructions_per_reading == 1402106
+    assert case.by_phase["deconvolution"] == 77351  # 5.4 %: the lines are the rest
 
 
 @dataclass(frozen=True)

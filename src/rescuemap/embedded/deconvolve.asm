@@ -1131,7 +1131,7 @@ pc_graze:                   ; h < k: h r >= (k / CMIN) g (the grazing voxel's bo
     ifge t3 t2 pc_region2
     ret
 
-pc_region2:                 ; the line's Region II P at r (line_terms; no clip: r < D < R)
+pc_region2:                 ; the line's Region II P at r (line_region2's terms; no clip: r < D < R)
     sub RV r t1
     divq t1 RV tr
     add tr ONE s
@@ -1154,7 +1154,7 @@ pc_region1:                 ; the hit point o + D v (v = (c - o) / r), unless ca
     mov dvni 0
     wl dvni pc_ncb pc_carve
     iftr dvcarv
-    sub RV pcD t1           ; line_terms at r = D, then line_region1's P (the end voxel's: r = D)
+    sub RV pcD t1           ; line_region2's terms at r = D, then line_region1's P (the end voxel's: r = D)
     divq t1 RV tr
     max tr 0 tr
     add tr ONE s

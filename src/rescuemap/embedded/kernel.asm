@@ -159,7 +159,7 @@
 .var ga gb Cq qq rlo rhi DH2 DHT u2ok ka kin kt blo bhi ut t4 inside km jh tlo thi y1 y2 y3 y4
 .var k0 k1 colkey key key1 u r xp c1 cc2 al tr ta s
 ; ---- line ----
-.var cx cy cz stx sty stz tmx tmy tmz tdx tdy tdz t0 tnext t1p
+.var cx cy cz stx sty stz tmx tmy tmz tdx tdy tdz t0 tnext t1p dcx dcy
 .var OCCL A1LO T1LO ENDC ENDK seen
 ; ---- store access ----
 .var pnew pold post num q1 q2 den ck nx nk ccol csent last lk hh hk hgo gap t
@@ -978,7 +978,7 @@ cone_region2:
     ret
 
 ; cone_region2_flat: Region II with the angular term 1 (FLAT2, see NUMBERS): s = ((R - r)/R + 1) / 2^SHV, no
-; alpha: a line's Region II (line_terms, line_region2) inlined, so that it costs no call and its instructions
+; alpha: a line's Region II (line_region2's terms) inlined, so that it costs no call and its instructions
 ; count as the cone's model, not the line's.
 cone_region2_flat:
     sub RV r t1
@@ -1031,6 +1031,12 @@ line_build:
     mov stz o0
     mov tmz o1
     mov tdz o2
+    mul cx NJK colkey       ; the first voxel's column key, cx NJK + cy NK + KOFF; a step in x or y adds its stride
+    mul cy NK t1
+    add colkey t1 colkey
+    add colkey KOFF colkey
+    mul stx NJK dcx
+    mul sty NK dcy
     mov t0 0
     mov t1p -1
     wl t1p L line_step
@@ -1077,11 +1083,7 @@ line_axis_neg:
 line_step:
     min tmx tmy tnext
     min tnext tmz tnext     ; this voxel is crossed over [t0, tnext]
-    mul cx NJK colkey       ; key of voxel (cx, cy, cz): colkey + cz, colkey = cx NJK + cy NK + KOFF
-    mul cy NK t1
-    add colkey t1 colkey
-    add colkey KOFF colkey
-    add colkey cz key
+    add colkey cz key       ; key of voxel (cx, cy, cz): colkey + cz (wrapping, as the products it stands for)
     ifle2 tnext ALO line_region2 line_band
     mov t1p tnext
     ifl2 tmx tmy line_x_or_z line_y_or_z
@@ -1107,11 +1109,16 @@ line_store:                 ; fuse pnew into voxel `key` of column colkey
     ife nx 1 upd_last
     ret
 
-line_region2:               ; r = (t0 + min(tnext, L)) / 2
+line_region2:               ; r = (t0 + min(tnext, L)) / 2; then the terms s = (max(0, (R - r)/R) + 1) / 2^SHV (the
+                            ; book's mean, or its half: bounded), inline: a call and a return a voxel less
     min tnext L t1
     add t0 t1 r
     shr r 1 r
-    call line_terms
+    sub RV r t1
+    divq t1 RV tr
+    max tr 0 tr
+    add tr ONE s
+    shr s SHV s
     sub F2 s pnew
     min pnew PFMAX pnew
     call line_store
@@ -1122,18 +1129,14 @@ line_region1:               ; r = clip((t0 + tnext) / 2, A1LO, L)
     shr r 1 r
     max r A1LO r
     min r L r
-    call line_terms
-    mulq s OCC pnew
-    add pnew OCC0 pnew
-    call line_store
-    ret
-
-line_terms:                 ; s = (max(0, (R - r)/R) + 1) / 2^SHV: the mean (the book's) or its half (bounded)
-    sub RV r t1
+    sub RV r t1             ; the terms s, as line_region2's
     divq t1 RV tr
     max tr 0 tr
     add tr ONE s
     shr s SHV s
+    mulq s OCC pnew
+    add pnew OCC0 pnew
+    call line_store
     ret
 
 line_x_or_z:
@@ -1146,13 +1149,13 @@ line_y_or_z:
 
 line_go_x:
     mov t0 tmx
-    add cx stx cx
+    add colkey dcx colkey   ; cx + stx
     add tmx tdx tmx
     ret
 
 line_go_y:
     mov t0 tmy
-    add cy sty cy
+    add colkey dcy colkey   ; cy + sty
     add tmy tdy tmy
     ret
 
