@@ -104,8 +104,7 @@ def test_debug_shows_the_traceback(tmp_path: Path) -> None:
     assert proc.returncode != 0 and "Traceback" in proc.stderr
 
 
-def test_version() -> None:
-    proc = subprocess.run(
-        [sys.executable, "-m", "rescuemap.cli", "--version"], capture_output=True, text=True, check=False
-    )
+@pytest.mark.parametrize("module", ["rescuemap.cli", "rescuemap"])
+def test_version(module: str) -> None:
+    proc = subprocess.run([sys.executable, "-m", module, "--version"], capture_output=True, text=True, check=False)
     assert proc.returncode == 0 and proc.stdout.startswith("rescuemap ")
