@@ -419,3 +419,18 @@ def test_the_raster_scan_s_map_is_pinned_to_the_bit(method: str, voxels: int, bu
             m.insert_readings(SONAR, poses, dist)
             digests.append(hashlib.sha256(m.keys.tobytes() + m.values.tobytes()).hexdigest()[:16])
         assert (len(m), digests) == (voxels, [built, again])
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_probability_at_names_a_point_outside_the_grid_wherever_it_comes(threads: int) -> None:
+    """The store checks each point as it looks it up (no bounds pass before): a point beyond the grid, first or
+    last, is an ArrayError naming the grid's extent; the points inside still read as before."""
+    m = VoxelMap(0.05, "logodds", threads=threads)
+    m.update_voxels(pack_keys(indices_of(np.array([[1.0, 0.0, 0.3]]), 0.05)), [0.9])
+    inside = np.array([[1.0, 0.0, 0.3], [2.0, 0.0, 0.3]])
+    p = m.probability_at(inside)
+    assert p[0] == pytest.approx(0.9) and np.isnan(p[1])
+    far = 1.0e6  # beyond +-52 km at 0.05 m
+    for bad in ([[far, 0.0, 0.0], *inside.tolist()], [*inside.tolist(), [0.0, 0.0, -far]]):
+        with pytest.raises(ArrayError, match="outside the addressable grid"):
+            m.probability_at(np.array(bad))

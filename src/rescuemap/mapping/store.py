@@ -53,7 +53,7 @@ from numba.extending import intrinsic
 from numpy.typing import NDArray
 
 from rescuemap._jitcache import kernel
-from rescuemap.geometry.grid import BITS, BRICK_BITS, MASK, OFFSET
+from rescuemap.geometry.grid import BITS, BRICK_BITS, MASK, OFFSET, indices_of
 from rescuemap.mapping._memory import fix_mmap_threshold
 from rescuemap.mapping.fusion import BAYES, DUMB, LOGODDS, fuse
 
@@ -929,17 +929,22 @@ def _lookup(stores: tuple[StoreArrays, ...], keys: NDArray[np.int64], out: NDArr
 @kernel
 def _values_at_points(
     stores: tuple[StoreArrays, ...], points: NDArray[np.float64], res: float, out: NDArray[np.float64]
-) -> None:
-    """Stored value of the voxel of every point (n, 3) (metres, inside the grid) into ``out`` (n,), NaN if none."""
+) -> int:
+    """Stored value of the voxel of every point (n, 3) (finite metres) into ``out`` (n,), NaN if none; returns -1,
+    or the index of the first point outside the addressable grid (``out`` is then incomplete). Checking here costs
+    three compares a point where a bounds pass over the points before (numpy's min and max along axis 0) took a
+    fifth of a query of 1 M points."""
     n = len(stores)
     for m in range(points.shape[0]):
-        q = (
-            ((math.floor(points[m, 0] / res) + OFFSET) << (2 * BITS))
-            | ((math.floor(points[m, 1] / res) + OFFSET) << BITS)
-            | (math.floor(points[m, 2] / res) + OFFSET)
-        )
+        i = math.floor(points[m, 0] / res)
+        j = math.floor(points[m, 1] / res)
+        k = math.floor(points[m, 2] / res)
+        if not (-OFFSET <= i < OFFSET and -OFFSET <= j < OFFSET and -OFFSET <= k < OFFSET):
+            return m
+        q = ((i + OFFSET) << (2 * BITS)) | ((j + OFFSET) << BITS) | (k + OFFSET)
         st = stores[shard_of(n, q)]
         out[m] = value_in(st, brick_of(st, q & _BRICK), q)
+    return -1
 
 
 @kernel
@@ -1487,10 +1492,18 @@ class ShardedStore:
             part.relax(target, factor)
 
     def values_at(self, points: NDArray[np.float64], resolution_m: float) -> NDArray[np.float64]:
-        """Stored values (n,) of the voxels of ``points`` (n, 3) (finite metres inside the grid of
-        ``resolution_m``; :func:`~rescuemap.geometry.grid.indices_of` checks that), NaN where the map has none."""
+        """Stored values (n,) of the voxels of ``points`` (n, 3) (finite metres), NaN where the map has none.
+
+        Raises:
+            ArrayError: a point lies outside the addressable grid of ``resolution_m`` (as
+                :func:`~rescuemap.geometry.grid.indices_of` says it).
+        """
         out = np.empty(points.shape[0], np.float64)
-        _values_at_points(self.read_arrays(), np.ascontiguousarray(points, np.float64), resolution_m, out)
+        p = np.ascontiguousarray(points, np.float64)
+        bad = _values_at_points(self.read_arrays(), p, resolution_m, out)
+        if bad >= 0:
+            indices_of(p[bad : bad + 1], resolution_m)  # raises, naming the grid's extent
+            raise AssertionError("a point outside the grid that indices_of accepts")  # pragma: no cover
         return out
 
     def sorted_items(self) -> tuple[NDArray[np.int64], NDArray[np.float32]]:

@@ -458,12 +458,11 @@ class VoxelMap:
         """P(occupied) (n,) at points (n, 3) metres in ``world``; NaN where the map knows nothing.
 
         Raises:
-            ConfigError: a point lies outside the addressable grid, or the map counts readings.
+            ArrayError: the points are not a finite (n, 3) array, or one lies outside the addressable grid.
+            ConfigError: the map counts readings.
         """
         p = check_array("points", np.atleast_2d(points) if np.ndim(points) == 1 else points, (None, 3))
-        if p.size:
-            indices_of(np.stack([p.min(axis=0), p.max(axis=0)]), self.resolution_m)  # all inside the grid
-        # NaN (unknown) stays NaN through the conversion.
+        # NaN (unknown) stays NaN through the conversion; the store checks that every point lies in the grid.
         return self.fusion.to_probability(self._store.values_at(p, self.resolution_m))
 
     def cast_ray(
