@@ -22,6 +22,7 @@ __all__ = [
     "note_dashboard",
     "print_json",
     "progress",
+    "sigint_handled",
     "simulated_raster",
     "task_bar",
 ]
@@ -131,6 +132,20 @@ def print_json(obj: Any) -> None:
     sys.stdout.write("\n")
 
 
+@contextlib.contextmanager
+def sigint_handled(handler: Any) -> Iterator[None]:
+    """SIGINT handled by ``handler`` (a function, or ``signal.SIG_IGN``) inside, the previous handler back after;
+    only the main thread has signal handlers: elsewhere, nothing changes."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 class CtrlC:
     """Ctrl-C that cannot be lost: inside :meth:`watch`, SIGINT raises KeyboardInterrupt as usual and also marks the
     request, which :meth:`check` raises again. A KeyboardInterrupt raised while Python runs a finalizer (a
@@ -146,15 +161,9 @@ class CtrlC:
 
     @contextlib.contextmanager
     def watch(self) -> Iterator[CtrlC]:
-        """Install the handler (only the main thread has signal handlers: elsewhere, nothing changes)."""
-        if threading.current_thread() is not threading.main_thread():
+        """Install the handler (:func:`sigint_handled`)."""
+        with sigint_handled(self._handler):
             yield self
-            return
-        previous = signal.signal(signal.SIGINT, self._handler)
-        try:
-            yield self
-        finally:
-            signal.signal(signal.SIGINT, previous)
 
     def check(self) -> None:
         """Raise KeyboardInterrupt if Ctrl-C came, whether or not its first KeyboardInterrupt got through.

@@ -11,12 +11,9 @@ simulator's scan (the one ``record`` and the experiment run) or a robot's ``foxg
 from __future__ import annotations
 
 import argparse
-import contextlib
 import math
 import signal
 import sys
-import threading
-from collections.abc import Iterator
 from typing import Any
 
 from rescuemap.atomic import check_output
@@ -25,7 +22,7 @@ from rescuemap.mapping.models import MODEL_CHOICES, choice_name
 from rescuemap.mapping.presets import PRESETS
 
 from . import _live_connect as live_connect
-from ._common import CtrlC, print_json, progress, raster_args, simulated_raster
+from ._common import CtrlC, print_json, progress, raster_args, sigint_handled, simulated_raster
 
 __all__ = ["register"]
 
@@ -211,7 +208,7 @@ def run_live(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         interrupted = True
     finally:
-        with _sigint_ignored():  # a second Ctrl-C must not break the last save
+        with sigint_handled(signal.SIG_IGN):  # a second Ctrl-C must not break the last save
             try:
                 if outcome is not None:
                     outcome.finish()
@@ -237,19 +234,6 @@ def run_live(args: argparse.Namespace) -> int:
             print(f"wrote {args.out} ({len(vmap)} voxels, {vmap.resolution_m} m, {vmap.method}, model "
                   f"{choice_name(vmap.model)}; saved {session.saves} times)")  # fmt: skip
     return 130 if interrupted else 0
-
-
-@contextlib.contextmanager
-def _sigint_ignored() -> Iterator[None]:
-    """Ctrl-C ignored inside (only the main thread has signal handlers: elsewhere, nothing to do)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
 
 
 def _limits() -> dict[str, int]:

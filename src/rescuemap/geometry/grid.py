@@ -20,6 +20,7 @@ __all__ = [
     "centers_of",
     "check_resolution",
     "indices_of",
+    "outside_grid",
     "pack_keys",
     "union_keys",
     "unique_keys",
@@ -56,10 +57,15 @@ def indices_of(points: ArrayLike, resolution_m: float) -> NDArray[np.int64]:
     p = check_array("points", np.atleast_2d(points) if np.ndim(points) == 1 else points, (None, 3))
     idx = np.floor(p / resolution_m)
     if idx.size and not (np.all(idx >= -INDEX_LIMIT) and np.all(idx < INDEX_LIMIT)):
-        raise ArrayError(
-            f"points lie outside the addressable grid (+-{INDEX_LIMIT * resolution_m:.0f} m at {resolution_m} m)"
-        )
+        raise outside_grid(resolution_m)
     return idx.astype(np.int64)
+
+
+def outside_grid(resolution_m: float) -> ArrayError:
+    """The error of points beyond the addressable grid of ``resolution_m`` (for the caller to raise)."""
+    return ArrayError(
+        f"points lie outside the addressable grid (+-{INDEX_LIMIT * resolution_m:.0f} m at {resolution_m} m)"
+    )
 
 
 def centers_of(ijk: ArrayLike, resolution_m: float) -> NDArray[np.float64]:

@@ -53,7 +53,7 @@ from numba.extending import intrinsic
 from numpy.typing import NDArray
 
 from rescuemap._jitcache import kernel
-from rescuemap.geometry.grid import BITS, BRICK_BITS, MASK, OFFSET, indices_of
+from rescuemap.geometry.grid import BITS, BRICK_BITS, MASK, OFFSET, outside_grid
 from rescuemap.mapping._memory import fix_mmap_threshold
 from rescuemap.mapping.fusion import BAYES, DUMB, LOGODDS, fuse
 
@@ -1495,15 +1495,13 @@ class ShardedStore:
         """Stored values (n,) of the voxels of ``points`` (n, 3) (finite metres), NaN where the map has none.
 
         Raises:
-            ArrayError: a point lies outside the addressable grid of ``resolution_m`` (as
-                :func:`~rescuemap.geometry.grid.indices_of` says it).
+            ArrayError: a point lies outside the addressable grid of ``resolution_m``
+                (:func:`~rescuemap.geometry.grid.outside_grid`).
         """
         out = np.empty(points.shape[0], np.float64)
         p = np.ascontiguousarray(points, np.float64)
-        bad = _values_at_points(self.read_arrays(), p, resolution_m, out)
-        if bad >= 0:
-            indices_of(p[bad : bad + 1], resolution_m)  # raises, naming the grid's extent
-            raise AssertionError("a point outside the grid that indices_of accepts")  # pragma: no cover
+        if _values_at_points(self.read_arrays(), p, resolution_m, out) >= 0:
+            raise outside_grid(resolution_m)
         return out
 
     def sorted_items(self) -> tuple[NDArray[np.int64], NDArray[np.float32]]:
