@@ -1,6 +1,8 @@
 """The split insertion of a large batch of line beams on several threads (mapping/insert.py, ``_insert_split``):
 each beam walked once, the updates handed to their shards' threads, the map the serial one bit for bit."""
 
+from typing import cast
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -9,6 +11,7 @@ from ray_poses import poses_along as _poses
 
 from rescuemap.mapping import insert
 from rescuemap.mapping.sensors import IR
+from rescuemap.mapping.store import BrickBatch
 from rescuemap.mapping.voxelmap import VoxelMap
 
 
@@ -93,3 +96,37 @@ def test_small_buckets_take_many_rounds(monkeypatch: pytest.MonkeyPatch) -> None
     _same_bits(got, want)
     assert len(codes) > 20 and insert.BUCKET_FULL in codes
     assert all(len(s) > 0 for s in got._store.parts)
+
+
+def test_the_shards_batches_are_fused_in_the_same_round(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Batches of 20,000 updates, rounds of at most 2,000 a shard: each round's apply either fuses every shard's
+    batch first or none of them, and a round that fuses none leaves every batch room for all that comes to it,
+    so that no thread fuses its batch while the other adds (and waits for it at the round's end)."""
+    rng = np.random.default_rng(11)
+    poses = _poses(np.zeros((600, 3)), rng.normal(size=(600, 3)))
+    dist = rng.uniform(0.3, 4.0, 600)
+    want = VoxelMap(0.02, "logodds", threads=1)
+    want.insert_readings(IR, poses, dist)
+    monkeypatch.setattr(insert, "BUCKET_UPDATES", 2000)
+    monkeypatch.setattr(insert, "BATCH_UPDATES", 20_000)
+    calls: list[tuple[bool, bool]] = []
+    apply = insert._apply_task
+
+    def spy(store: object, batch: object, buckets: object, shard: int, fusion: object, final: bool,
+            flush_first: bool) -> None:  # fmt: skip
+        b = cast(BrickBatch, batch)
+        incoming = int(cast(insert._Buckets, buckets).fill[:, shard].sum())
+        calls.append((flush_first, b.due(incoming)))
+        apply(store, batch, buckets, shard, fusion, final, flush_first)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(insert, "_apply_task", spy)
+    got = VoxelMap(0.02, "logodds", threads=2)
+    got.insert_readings(IR, poses, dist)
+    _same_bits(got, want)
+    # The two threads' calls of a round come one after the other (in either order): the rounds end at barriers.
+    rounds = [calls[i : i + 2] for i in range(0, len(calls), 2)]
+    assert len(rounds) > 20
+    flushed = [r[0][0] for r in rounds]
+    assert all(len({f for f, _ in r}) == 1 for r in rounds)  # one decision for every shard
+    assert 2 <= sum(flushed) < len(rounds)
+    assert not any(due for r in rounds for f, due in r if not f)  # a round that fuses none has room for all

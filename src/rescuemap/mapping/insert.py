@@ -16,7 +16,10 @@ the round's beams into buckets of its own, one a shard (:func:`_walk_share`: bou
 brick's owner's bucket, in reading order; a round ends at the beam that would overflow a bucket), and phase 2 has
 thread s add shard s's buckets of thread 0, 1, ... in that order into its batch and store
 (:func:`_apply_buckets`, as the grouped path below). Each shard so gets its updates in reading order, as on one
-thread. The buckets (:data:`BUCKET_UPDATES`, about 4 MB a thread) and the shards' batches are the calling
+thread. The shards' batches are fused in the same round, first, once one of them might come full in it
+(:meth:`~rescuemap.mapping.store.BrickBatch.due`): fused whenever each found itself full, they came due in
+different rounds and the other threads waited at each round's end (on the single-origin cloud at 0.02 m, process
+CPU time over wall time on 2 threads went from 1.35 to 1.6-1.8). The buckets (:data:`BUCKET_UPDATES`, about 4 MB a thread) and the shards' batches are the calling
 thread's, kept between calls. On the single-origin cloud at 0.02 m this took the CPU-bound ratio of 2 threads
 (one thread's CPU time over the busiest of two threads') from x1.45 to x1.97, on the robot's clouds from x1.39 to
 x1.81 (one process, before/after, medians of 5).
@@ -562,10 +565,14 @@ def _apply_task(
     shard: int,
     fusion: tuple[int, float, float, float],
     final: bool,
+    flush_first: bool,
 ) -> None:
-    """Phase 2 on one thread: shard ``shard``'s buckets into its store, growing the store and batch as asked."""
+    """Phase 2 on one thread: shard ``shard``'s buckets into its store, growing the store and batch as asked; with
+    ``flush_first`` the batch is fused before them."""
     method, a, lo, hi = fusion
     box = np.zeros(6, np.int64)
+    if flush_first and not batch.empty:
+        batch.state[B_FLUSHING] = 1
     t, m = 0, 0
     while True:
         t, m, n, code = _apply_buckets(
@@ -626,10 +633,17 @@ def _insert_split(
         applied = int(buckets.fill.sum())
         per_beam = max(1.0, applied / (end - r))
         final = end >= total
+        # A batch fills up as its shard's share of the updates comes in, so all shards' batches come due in about
+        # the same round; each one fused when it found itself full left the other threads waiting on it, round
+        # after round (a fused batch takes several rounds' adding). All are fused first in the round that one
+        # might overflow.
+        incoming = buckets.fill.sum(axis=0)
+        flush = any(b.due(int(k)) for b, k in zip(batches, incoming, strict=True))
         futures2 = [
-            pool.submit(_apply_task, stores.parts[s], batches[s], buckets, s, fusion, final) for s in range(1, threads)
+            pool.submit(_apply_task, stores.parts[s], batches[s], buckets, s, fusion, final, flush)
+            for s in range(1, threads)
         ]
-        _apply_task(stores.parts[0], batches[0], buckets, 0, fusion, final)
+        _apply_task(stores.parts[0], batches[0], buckets, 0, fusion, final, flush)
         for f in futures2:
             f.result()
         r = end

@@ -1388,6 +1388,14 @@ class BrickBatch:
         if bricks > self.cnt.size:
             self.cnt = np.zeros(bricks, np.int32)
 
+    def due(self, updates: int) -> bool:
+        """Whether adding ``updates`` more updates (each possibly a run of its own) might find the batch full: the
+        test :func:`batch_add` makes before it adds a stretch, so that a caller can flush it first."""
+        if self.empty:
+            return False
+        fill, runs = int(self.state[B_FILL]), int(self.state[B_RUNS])
+        return fill + updates > self.loc.size or runs + updates >= self.run_start.size
+
     @property
     def peak(self) -> int:
         """The most updates the batch has held (its pages written so far are about 20 bytes each)."""
