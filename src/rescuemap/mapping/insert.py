@@ -16,13 +16,13 @@ the round's beams into buckets of its own, one a shard (:func:`_walk_share`: bou
 brick's owner's bucket, in reading order; a round ends at the beam that would overflow a bucket), and phase 2 has
 thread s add shard s's buckets of thread 0, 1, ... in that order into its batch and store
 (:func:`_apply_buckets`, as the grouped path below). Each shard so gets its updates in reading order, as on one
-thread. The shards' batches are fused in the same round, first, once one of them might come full in it
-(:meth:`~rescuemap.mapping.store.BrickBatch.due`): fused whenever each found itself full, they came due in
-different rounds and the other threads waited at each round's end (on the single-origin cloud at 0.02 m, process
-CPU time over wall time on 2 threads went from 1.35 to 1.6-1.8). The buckets (:data:`BUCKET_UPDATES`, about 4 MB a thread) and the shards' batches are the calling
+thread. The buckets (:data:`BUCKET_UPDATES`, about 4 MB a thread) and the shards' batches are the calling
 thread's, kept between calls. On the single-origin cloud at 0.02 m this took the CPU-bound ratio of 2 threads
 (one thread's CPU time over the busiest of two threads') from x1.45 to x1.97, on the robot's clouds from x1.39 to
-x1.81 (one process, before/after, medians of 5).
+x1.81 (one process, before/after, medians of 5). The shards' batches are fused in the same round, first, once one
+of them might come full in it (:meth:`~rescuemap.mapping.store.BrickBatch.due`): fused whenever each found itself
+full, they came due in different rounds and the other threads waited at each round's end (on the single-origin
+cloud at 0.02 m, process CPU time over wall time on 2 threads went from 1.35 to 1.6-1.8).
 
 Smaller batches and scans of cones on N threads: each of N threads runs the whole loop over all the beams and
 fuses only the voxels of its own store's bricks. The cost is that every thread computes every beam's voxels, so

@@ -57,6 +57,7 @@ from __future__ import annotations
 import math
 import threading
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -250,13 +251,71 @@ def _voxel_value(
         p = _spread(r, alpha, reading, region, max_range, inv_range, beta, inv_beta, mode, prm[0], prm[1], prm[2])
     else:
         p = _learned(r, alpha, reading, tol, region, inv_range, inv_beta, mode, prm)
+    return _no_return(p, region, reading, prm)
+
+
+@kernel(inline="always")
+def _no_return(p: float, region: int, reading: float, prm: tuple[float, ...]) -> float:
+    """A no-return is no evidence of anything solid: its Region II ``p`` moves towards 0.5 by its weight (models
+    module doc); any other ``p`` is returned as it is."""
     if region == 2 and math.isinf(reading):
-        # A no-return is no evidence of anything solid; its weight moves it towards 0.5 (models module doc).
         p = min(p, 0.5)
         w = prm[NO_RETURN_SLOT]
         if w != 1.0:
             p = 0.5 - w * (0.5 - p)
     return p
+
+
+# :func:`_voxel_value` for one model, the code and flag it branches on fixed: the same arithmetic, for the cone's
+# specialised brick loops (:func:`_brick_values_with`), each of which so holds one model's code only.
+
+
+@kernel(inline="always")
+def _binary_value(
+    code: int, prm: tuple[float, ...], r: float, alpha: float, reading: float, tol: float, region: int,
+    max_range: float, inv_range: float, beta: float, inv_beta: float, mode: int, binary: bool,
+) -> float:  # fmt: skip
+    """:func:`_voxel_value` with ``binary``."""
+    return 1.0 if region == 1 else 0.0
+
+
+@kernel(inline="always")
+def _murphy_value(
+    code: int, prm: tuple[float, ...], r: float, alpha: float, reading: float, tol: float, region: int,
+    max_range: float, inv_range: float, beta: float, inv_beta: float, mode: int, binary: bool,
+) -> float:  # fmt: skip
+    """:func:`_voxel_value` of ``MURPHY``, not ``binary``."""
+    m = _terms(r, alpha, max_range, inv_range, beta, inv_beta, mode)
+    return _no_return(_evidence(m, region, prm[0], False), region, reading, prm)
+
+
+@kernel(inline="always")
+def _bounded_value(
+    code: int, prm: tuple[float, ...], r: float, alpha: float, reading: float, tol: float, region: int,
+    max_range: float, inv_range: float, beta: float, inv_beta: float, mode: int, binary: bool,
+) -> float:  # fmt: skip
+    """:func:`_voxel_value` of ``BOUNDED``, not ``binary``."""
+    m = _terms(r, alpha, max_range, inv_range, beta, inv_beta, mode)
+    return _no_return(_evidence(m, region, prm[0], True), region, reading, prm)
+
+
+@kernel(inline="always")
+def _constant_value(
+    code: int, prm: tuple[float, ...], r: float, alpha: float, reading: float, tol: float, region: int,
+    max_range: float, inv_range: float, beta: float, inv_beta: float, mode: int, binary: bool,
+) -> float:  # fmt: skip
+    """:func:`_voxel_value` of ``CONSTANT``, not ``binary``."""
+    return _no_return(prm[0] if region == 1 else prm[1], region, reading, prm)
+
+
+@kernel(inline="always")
+def _spread_value(
+    code: int, prm: tuple[float, ...], r: float, alpha: float, reading: float, tol: float, region: int,
+    max_range: float, inv_range: float, beta: float, inv_beta: float, mode: int, binary: bool,
+) -> float:  # fmt: skip
+    """:func:`_voxel_value` of ``SPREAD``, not ``binary``."""
+    p = _spread(r, alpha, reading, region, max_range, inv_range, beta, inv_beta, mode, prm[0], prm[1], prm[2])
+    return _no_return(p, region, reading, prm)
 
 
 @kernel(inline="always")
@@ -508,51 +567,66 @@ def _hull_span(x: float, ex: float, ey: float, rho: float, pad: float) -> tuple[
     return lo - pad, hi + pad
 
 
-@kernel(inline="always")
-def _brick_values(
-    nv: int, n: int, vwxy2: NDArray[np.float64], vtxy: NDArray[np.float64], vwz: NDArray[np.float64],
-    vin: NDArray[np.bool_], dz: float, rmax2: float, cos_b: float, lo_band: float, series: bool, code: int,
-    prm: tuple[float, ...], reading: float, tol: float, max_range: float, inv_r: float, beta: float, inv_b: float,
-    binary: bool, free_only: bool, out_p: NDArray[np.float64], out_region: NDArray[np.int8],
-) -> int:  # fmt: skip
-    """P and region of one brick's ``nv`` candidate voxels of a cone into ``out_*[n:n + nv]``, whether each is
-    inside into ``vin``; returns how many are not (a column's interval is widened against rounding).
+def _brick_values_with(value: Any) -> Any:
+    """The brick loop of :func:`cone_kernel` with ``value`` for each voxel's P (:func:`_voxel_value` or one
+    model's copy of it). Each specialised loop so inlines its own model's code only: with every model's code in
+    each of the loops, numba typed it all eight times over and compiling the cone kernel took 23 s."""
 
-    ``vwxy2``, ``vtxy`` and ``vwz`` give each candidate's centre relative to the apex: its column's squared
-    horizontal distance and horizontal part of the dot product with the axis, and its height. ``series``: every
-    voxel inside the cone is close enough to the axis for acos's series (see :func:`cone_kernel`). ``free_only``:
-    every candidate is nearer than ``lo_band`` (Region II) and the model's Region II value does not depend on
-    the angle, so none is computed (the values are the same).
-    """
-    outside = 0
-    for v in range(nv):
-        wz = vwz[v]
-        r2 = vwxy2[v] + wz * wz
-        r = math.sqrt(r2)
-        ca = (vtxy[v] + wz * dz) / r
-        inside = r2 <= rmax2 and (r == 0.0 or ca >= cos_b)
-        # A centre on the axis can give ca a rounding above 1: alpha is then 0, never NaN.
-        if free_only:
-            alpha = 0.0
-            reg = 2
-        else:
-            x = max(1.0 - ca, 0.0)
-            # acos near 1 by its series (relative error < 1e-8 for x < 0.01), else the library.
-            if series or x < 0.01:
-                alpha = math.sqrt(2.0 * x) * (1.0 + x * (1.0 / 12.0 + x * (3.0 / 160.0)))
-            else:
-                alpha = math.acos(ca)
-            if r == 0.0:
+    @kernel(inline="always")
+    def brick_values(
+        nv: int, n: int, vwxy2: NDArray[np.float64], vtxy: NDArray[np.float64], vwz: NDArray[np.float64],
+        vin: NDArray[np.bool_], dz: float, rmax2: float, cos_b: float, lo_band: float, series: bool, code: int,
+        prm: tuple[float, ...], reading: float, tol: float, max_range: float, inv_r: float, beta: float, inv_b: float,
+        binary: bool, free_only: bool, out_p: NDArray[np.float64], out_region: NDArray[np.int8],
+    ) -> int:  # fmt: skip
+        """P and region of one brick's ``nv`` candidate voxels of a cone into ``out_*[n:n + nv]``, whether each is
+        inside into ``vin``; returns how many are not (a column's interval is widened against rounding).
+
+        ``vwxy2``, ``vtxy`` and ``vwz`` give each candidate's centre relative to the apex: its column's squared
+        horizontal distance and horizontal part of the dot product with the axis, and its height. ``series``: every
+        voxel inside the cone is close enough to the axis for acos's series (see :func:`cone_kernel`). ``free_only``:
+        every candidate is nearer than ``lo_band`` (Region II) and the model's Region II value does not depend on
+        the angle, so none is computed (the values are the same).
+        """
+        outside = 0
+        for v in range(nv):
+            wz = vwz[v]
+            r2 = vwxy2[v] + wz * wz
+            r = math.sqrt(r2)
+            ca = (vtxy[v] + wz * dz) / r
+            inside = r2 <= rmax2 and (r == 0.0 or ca >= cos_b)
+            # A centre on the axis can give ca a rounding above 1: alpha is then 0, never NaN.
+            if free_only:
                 alpha = 0.0
-            reg = 2 if r < lo_band else 1
-        u = np.uint64(n + v)
-        out_p[u] = _voxel_value(
-            code, prm, r, alpha, reading, tol, reg, max_range, inv_r, beta, inv_b, ANGULAR_CONE, binary
-        )
-        out_region[u] = reg
-        vin[v] = inside
-        outside += 0 if inside else 1
-    return outside
+                reg = 2
+            else:
+                x = max(1.0 - ca, 0.0)
+                # acos near 1 by its series (relative error < 1e-8 for x < 0.01), else the library.
+                if series or x < 0.01:
+                    alpha = math.sqrt(2.0 * x) * (1.0 + x * (1.0 / 12.0 + x * (3.0 / 160.0)))
+                else:
+                    alpha = math.acos(ca)
+                if r == 0.0:
+                    alpha = 0.0
+                reg = 2 if r < lo_band else 1
+            u = np.uint64(n + v)
+            out_p[u] = value(
+                code, prm, r, alpha, reading, tol, reg, max_range, inv_r, beta, inv_b, ANGULAR_CONE, binary
+            )
+            out_region[u] = reg
+            vin[v] = inside
+            outside += 0 if inside else 1
+        return outside
+
+    return brick_values
+
+
+_brick_values = _brick_values_with(_voxel_value)
+_binary_brick_values = _brick_values_with(_binary_value)
+_murphy_brick_values = _brick_values_with(_murphy_value)
+_bounded_brick_values = _brick_values_with(_bounded_value)
+_constant_brick_values = _brick_values_with(_constant_value)
+_spread_brick_values = _brick_values_with(_spread_value)
 
 
 @kernel(error_model="numpy")
@@ -717,37 +791,37 @@ def cone_kernel(
                 zb = max(abs((klo + 0.5) * res - az), abs((klo + 7.5) * res - az))
                 if angle_free and xy2 + zb * zb < free2:
                     if binary:
-                        outside = _brick_values(
+                        outside = _binary_brick_values(
                             nv, n, vwxy2, vtxy, vwz, vin, dz, rmax2, cos_b, lo_band, True, MURPHY, prm, reading, tol,
                             max_range, inv_r, beta, inv_b, True, True, out_p, out_region,
                         )  # fmt: skip
                     elif code == SPREAD:
-                        outside = _brick_values(
+                        outside = _spread_brick_values(
                             nv, n, vwxy2, vtxy, vwz, vin, dz, rmax2, cos_b, lo_band, True, SPREAD, prm, reading, tol,
                             max_range, inv_r, beta, inv_b, False, True, out_p, out_region,
                         )  # fmt: skip
-                    else:
-                        outside = _brick_values(
+                    else:  # CONSTANT: the one other model whose Region II has no angle
+                        outside = _constant_brick_values(
                             nv, n, vwxy2, vtxy, vwz, vin, dz, rmax2, cos_b, lo_band, series, code, prm, reading, tol,
                             max_range, inv_r, beta, inv_b, binary, True, out_p, out_region,
                         )  # fmt: skip
                 elif series and binary:
-                    outside = _brick_values(
+                    outside = _binary_brick_values(
                         nv, n, vwxy2, vtxy, vwz, vin, dz, rmax2, cos_b, lo_band, True, MURPHY, prm, reading, tol,
                         max_range, inv_r, beta, inv_b, True, False, out_p, out_region,
                     )  # fmt: skip
                 elif series and code == MURPHY:
-                    outside = _brick_values(
+                    outside = _murphy_brick_values(
                         nv, n, vwxy2, vtxy, vwz, vin, dz, rmax2, cos_b, lo_band, True, MURPHY, prm, reading, tol,
                         max_range, inv_r, beta, inv_b, False, False, out_p, out_region,
                     )  # fmt: skip
                 elif series and code == BOUNDED:
-                    outside = _brick_values(
+                    outside = _bounded_brick_values(
                         nv, n, vwxy2, vtxy, vwz, vin, dz, rmax2, cos_b, lo_band, True, BOUNDED, prm, reading, tol,
                         max_range, inv_r, beta, inv_b, False, False, out_p, out_region,
                     )  # fmt: skip
                 elif series and code == SPREAD:
-                    outside = _brick_values(
+                    outside = _spread_brick_values(
                         nv, n, vwxy2, vtxy, vwz, vin, dz, rmax2, cos_b, lo_band, True, SPREAD, prm, reading, tol,
                         max_range, inv_r, beta, inv_b, False, False, out_p, out_region,
                     )  # fmt: skip
