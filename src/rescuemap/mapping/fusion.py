@@ -78,12 +78,16 @@ def _logit(p: float) -> float:
     return math.log(p / (1.0 - p))
 
 
-@kernel(inline="always")
+@kernel
 def fuse(method: int, prev: float, seen: bool, p: float, a: float, lo: float, hi: float) -> float:
     """New stored value of a voxel: the one compiled rule behind every method.
 
     ``prev`` is the stored value (ignored when ``seen`` is False), ``p`` the reading's P(occupied); ``a`` is the
     prior's log-odds, ``lo``/``hi`` the bounds of the stored value (see each class's ``params``).
+
+    Compiled on its own, not inlined by numba: the store's kernels call it at a dozen places, and numba typed every
+    method's code at each of them (a second or more of a cold compile per kernel); LLVM still inlines it at every
+    call (no call to it is left in their machine code).
     """
     if method == DUMB:
         return 0.5 * (prev + p) if seen else p
