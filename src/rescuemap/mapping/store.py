@@ -587,7 +587,7 @@ def _prefetch_run(
             _prefetch(vals, s0 + _local(q_keys[u]))
 
 
-@kernel(inline="always")
+@kernel
 def batch_add(
     st: StoreArrays,
     bt: BatchArrays,
@@ -618,6 +618,9 @@ def batch_add(
     bookkeeping, the second adds or fuses the updates, prefetching the values of the next dense run's voxels as it
     starts a run. A line walks out of the bricks it has just used into ones that are cold; looked up one by one,
     each brick's hash slot, bookkeeping and values were three dependent cache misses in a row.
+
+    Compiled on its own (a call a beam or a bucket), not inlined into its two callers: each of them took numba
+    seven seconds more to compile on a cold cache, and the rates are the same.
     """
     hk, hv, _bkey, bm, bpre, bstart, bcount, bsize, vals, _links, _free, state = st
     shift = state[S_SHIFT]
