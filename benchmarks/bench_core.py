@@ -146,12 +146,33 @@ def _ours_clouds(res: float, origins: np.ndarray, poses: list[np.ndarray], dist:
 def _peers(res: float, rep: int, quick: bool, rec: dict[str, Any], ours_map: Any, origin: np.ndarray,
            dirs: np.ndarray, dist: np.ndarray) -> None:  # fmt: skip
     """DUFOMap and OctoMap on both workloads, the agreement of the maps, and our 2-thread figures of the clouds."""
+    from rescuemap.mapping.sensors import IR
+    from rescuemap.mapping.voxelmap import VoxelMap
+
     n_rays = dist.size
+
+    def ours_build(k: int) -> None:
+        VoxelMap(res, "logodds", threads=1).insert_readings(IR, poses_along(origin, dirs[:k]), dist[:k])
+
     ends = origin + dirs * dist[:, None]
     t_d, duf = _median_time(lambda: dufomap_clouds(res, origin[None], [ends]), rep)
     rec["dufomap_rays_per_s"] = n_rays / t_d
     rec["ir_vs_dufomap_ratio"] = rec["ir_rays_per_s"] / rec["dufomap_rays_per_s"]
     rec["ir_2_threads_vs_dufomap_ratio"] = rec["ir_rays_per_s_2_threads"] / rec["dufomap_rays_per_s"]
+    # DUFOMap on two threads too: our default map uses the cores available, so its own two threads are the fair
+    # peer of our two.
+    t_d2, _ = _median_time(lambda: dufomap_clouds(res, origin[None], [ends], threads=2), rep)
+    rec["dufomap_rays_per_s_2_threads"] = n_rays / t_d2
+    # How each side's time grows with the rays of the one cloud: ours with every reading's voxels (each fused on
+    # its own), DUFOMap's hardly at all (its free space is marked once per cloud), so the ratio above is one of
+    # the ray count chosen. A tenth of the rays, the same origin and directions.
+    tenth = max(n_rays // 10, 1)
+    t_o10, _ = _median_time(lambda: ours_build(tenth), rep)
+    t_d10, _ = _median_time(lambda: dufomap_clouds(res, origin[None], [ends[:tenth]]), rep)
+    rec["ir_seconds_tenth_of_the_rays"] = t_o10
+    rec["dufomap_seconds_tenth_of_the_rays"] = t_d10
+    rec["ir_seconds_all_the_rays"] = n_rays / rec["ir_rays_per_s"]
+    rec["dufomap_seconds_all_the_rays"] = t_d
     occ = ours_map.occupied(0.5)
     sample = occ[np.random.default_rng(1).permutation(len(occ))[:20_000]]
     rec["dufomap_agreement"] = dufomap_agreement(duf, sample, ends, res)
@@ -169,6 +190,8 @@ def _peers(res: float, rep: int, quick: bool, rec: dict[str, Any], ours_map: Any
         rec[key] = n_c / t_c
     t_dc, duf_c = _median_time(lambda: dufomap_clouds(res, c_orig, c_ends), rep)
     rec["dufomap_clouds_rays_per_s"] = n_c / t_dc
+    t_dc2, _ = _median_time(lambda: dufomap_clouds(res, c_orig, c_ends, threads=2), rep)
+    rec["dufomap_clouds_rays_per_s_2_threads"] = n_c / t_dc2
     # OctoMap is slow at 0.01 m: a fifth of the clouds gives its rate.
     k = n_poses if res >= 0.02 else max(1, n_poses // 5)
     t_oc, c_tree = _median_time(lambda: octomap_clouds(res, c_orig[:k], c_ends[:k]), 1)
@@ -208,7 +231,14 @@ def _peer_rows(rec: dict[str, Any], r: str) -> list[list[str]]:
         [f"IR rays/s, single-origin cloud ({r})", f"{rec['ir_rays_per_s']:,.0f}",
          f"DUFOMap {rec['dufomap_rays_per_s']:,.0f}",
          f"x{rec['ir_vs_dufomap_ratio']:.2f} (target x1 at 0.02 m); "
-         f"2 threads x{rec['ir_2_threads_vs_dufomap_ratio']:.2f}"],
+         f"2 threads x{rec['ir_2_threads_vs_dufomap_ratio']:.2f} (DUFOMap's 2 threads "
+         f"{rec['dufomap_rays_per_s_2_threads']:,.0f})"],
+        [f"single-origin cloud, seconds for a tenth / all of its rays ({r})",
+         f"{rec['ir_seconds_tenth_of_the_rays']:.3f} / {rec['ir_seconds_all_the_rays']:.3f}",
+         f"DUFOMap {rec['dufomap_seconds_tenth_of_the_rays']:.3f} / {rec['dufomap_seconds_all_the_rays']:.3f}",
+         f"x{rec['ir_seconds_all_the_rays'] / rec['ir_seconds_tenth_of_the_rays']:.1f} ours, "
+         f"x{rec['dufomap_seconds_all_the_rays'] / rec['dufomap_seconds_tenth_of_the_rays']:.1f} DUFOMap's "
+         f"for x10 rays"],
         [f"IR rays/s, 2 threads ({r})", f"{rec['ir_rays_per_s_2_threads']:,.0f}",
          f"1 thread {rec['ir_rays_per_s']:,.0f}",
          f"x{rec['ir_rays_per_s_2_threads'] / rec['ir_rays_per_s']:.2f} (target x1.7); CPU-bound "
@@ -216,7 +246,8 @@ def _peer_rows(rec: dict[str, Any], r: str) -> list[list[str]]:
         [f"IR rays/s, a robot's clouds ({r})", f"{rec['ir_clouds_rays_per_s']:,.0f}",
          f"DUFOMap {rec['dufomap_clouds_rays_per_s']:,.0f}, OctoMap {rec['octomap_clouds_rays_per_s']:,.0f}",
          f"x{rec['ir_vs_dufomap_ratio_clouds']:.2f} DUFOMap (target x1.5), x{rec['ir_vs_octomap_ratio_clouds']:.1f} "
-         f"OctoMap; 2 threads x{rec['ir_2_threads_vs_dufomap_ratio_clouds']:.2f}"],
+         f"OctoMap; 2 threads x{rec['ir_2_threads_vs_dufomap_ratio_clouds']:.2f} (DUFOMap's 2 threads "
+         f"{rec['dufomap_clouds_rays_per_s_2_threads']:,.0f})"],
         [f"our occupied voxels the peer calls occupied ({r})", f"DUFOMap {rec['dufomap_agreement']:.1%}",
          f"OctoMap {rec['octomap_agreement']:.1%}", f"clouds: DUFOMap {rec['dufomap_agreement_clouds']:.1%}"],
         [f"probability_at points/s ({r})", f"{rec['query_points_per_s']:,.0f}",

@@ -9,8 +9,10 @@ workloads they share with us.
 
 Each peer is called as fast as it goes: OctoMap with one ``insertPointCloud(lazy_eval=True)`` per cloud and
 ``updateInnerOccupancy()`` at the end; DUFOMap with ``dufomap(res, 0, 0, num_threads=1)`` and one
-``run(points_f32, pose, cloud_transform=False)`` per cloud (TOOL-FACTS). Both update a voxel once per *cloud*;
-we fuse every reading on its own (the thesis's semantics), so we do more updates for the same rays.
+``run(points_f32, pose, cloud_transform=False)`` per cloud (TOOL-FACTS); the bench also times it with
+``num_threads=2``, which on these workloads gives it no speed-up (measured in session 14: within noise). Both
+update a voxel once per *cloud*; we fuse every reading on its own (the thesis's semantics), so we do more updates
+for the same rays.
 
 *Agreement* is the share of our occupied voxels (P > 0.5) that the peer also calls occupied: for OctoMap, its
 ``isNodeOccupied`` at the voxel's centre; DUFOMap keeps no occupancy, only which voxels rays have seen free, so
@@ -107,12 +109,13 @@ def octomap_clouds(res: float, origins: np.ndarray, ends: list[np.ndarray]) -> A
     return tree
 
 
-def dufomap_clouds(res: float, origins: np.ndarray, ends: list[np.ndarray]) -> Any:
-    """A DUFOMap of the clouds ``ends`` (each (m, 3) end points, world) from ``origins`` (c, 3), one thread."""
+def dufomap_clouds(res: float, origins: np.ndarray, ends: list[np.ndarray], threads: int = 1) -> Any:
+    """A DUFOMap of the clouds ``ends`` (each (m, 3) end points, world) from ``origins`` (c, 3), on ``threads``
+    threads (its ``num_threads``; the bench measures 1 and 2)."""
     import dufomap
 
     with _quiet_stderr():
-        d = dufomap.dufomap(res, 0.0, 0, num_threads=1)
+        d = dufomap.dufomap(res, 0.0, 0, num_threads=threads)
     for o, pts in zip(origins, ends, strict=True):
         pose = np.eye(4)
         pose[:3, 3] = o
