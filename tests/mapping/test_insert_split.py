@@ -74,13 +74,19 @@ def test_split_gives_the_serial_map_bit_for_bit(
     assert split.stats.to_dict() == serial.stats.to_dict()
 
 
-def test_small_buckets_take_many_rounds(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Buckets of 500 updates: many rounds, some ending where a thread's bucket overflowed, and the same map."""
-    rng = np.random.default_rng(7)
-    poses = _poses(np.zeros((300, 3)), rng.normal(size=(300, 3)))
-    dist = rng.uniform(0.3, 4.0, 300)
+def _rays_from_one_point(seed: int, n: int) -> tuple[np.ndarray, np.ndarray, VoxelMap]:
+    """``n`` rays of 0.3-4 m from the origin in random directions, and their map on one thread."""
+    rng = np.random.default_rng(seed)
+    poses = _poses(np.zeros((n, 3)), rng.normal(size=(n, 3)))
+    dist = rng.uniform(0.3, 4.0, n)
     want = VoxelMap(0.02, "logodds", threads=1)
     want.insert_readings(IR, poses, dist)
+    return poses, dist, want
+
+
+def test_small_buckets_take_many_rounds(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Buckets of 500 updates: many rounds, some ending where a thread's bucket overflowed, and the same map."""
+    poses, dist, want = _rays_from_one_point(7, 300)
     monkeypatch.setattr(insert, "BUCKET_UPDATES", 1000)
     codes: list[int] = []
     walk = insert._walk_task
@@ -102,11 +108,7 @@ def test_the_shards_batches_are_fused_in_the_same_round(monkeypatch: pytest.Monk
     """Batches of 20,000 updates, rounds of at most 2,000 a shard: each round's apply either fuses every shard's
     batch first or none of them, and a round that fuses none leaves every batch room for all that comes to it,
     so that no thread fuses its batch while the other adds (and waits for it at the round's end)."""
-    rng = np.random.default_rng(11)
-    poses = _poses(np.zeros((600, 3)), rng.normal(size=(600, 3)))
-    dist = rng.uniform(0.3, 4.0, 600)
-    want = VoxelMap(0.02, "logodds", threads=1)
-    want.insert_readings(IR, poses, dist)
+    poses, dist, want = _rays_from_one_point(11, 600)
     monkeypatch.setattr(insert, "BUCKET_UPDATES", 2000)
     monkeypatch.setattr(insert, "BATCH_UPDATES", 20_000)
     calls: list[tuple[bool, bool]] = []

@@ -279,24 +279,22 @@ def _binary_value(
     return 1.0 if region == 1 else 0.0
 
 
-@kernel(inline="always")
-def _murphy_value(
-    code: int, prm: tuple[float, ...], r: float, alpha: float, reading: float, tol: float, region: int,
-    max_range: float, inv_range: float, beta: float, inv_beta: float, mode: int, binary: bool,
-) -> float:  # fmt: skip
-    """:func:`_voxel_value` of ``MURPHY``, not ``binary``."""
-    m = _terms(r, alpha, max_range, inv_range, beta, inv_beta, mode)
-    return _no_return(_evidence(m, region, prm[0], False), region, reading, prm)
+def _terms_value_with(bounded: bool) -> Any:
+    """:func:`_voxel_value` of ``BOUNDED`` (``bounded``) or ``MURPHY``, not ``binary``."""
+
+    @kernel(inline="always")
+    def terms_value(
+        code: int, prm: tuple[float, ...], r: float, alpha: float, reading: float, tol: float, region: int,
+        max_range: float, inv_range: float, beta: float, inv_beta: float, mode: int, binary: bool,
+    ) -> float:  # fmt: skip
+        m = _terms(r, alpha, max_range, inv_range, beta, inv_beta, mode)
+        return _no_return(_evidence(m, region, prm[0], bounded), region, reading, prm)
+
+    return terms_value
 
 
-@kernel(inline="always")
-def _bounded_value(
-    code: int, prm: tuple[float, ...], r: float, alpha: float, reading: float, tol: float, region: int,
-    max_range: float, inv_range: float, beta: float, inv_beta: float, mode: int, binary: bool,
-) -> float:  # fmt: skip
-    """:func:`_voxel_value` of ``BOUNDED``, not ``binary``."""
-    m = _terms(r, alpha, max_range, inv_range, beta, inv_beta, mode)
-    return _no_return(_evidence(m, region, prm[0], True), region, reading, prm)
+_murphy_value = _terms_value_with(False)
+_bounded_value = _terms_value_with(True)
 
 
 @kernel(inline="always")
