@@ -6,27 +6,11 @@ from pathlib import Path
 
 import pytest
 
+from ._configs import sweep_toml
+
 #: A sweep of 48 tasks (2 scenes x 3 noise draws x 8 variants): minutes on two workers, so that the kill test
 #: always finds it at work; the command line's tests plan it and run it whole.
-SMALL_SWEEP = """
-[sweep]
-arenas = ["yellow"]
-positions = ["1", "2"]
-noise_seeds = [0, 1]
-noise_scales = [0.0, 1.0]
-sensors = ["sonar", "ir"]
-sensor_models = ["murphy", "bounded"]
-resolutions_m = [0.1]
-
-[scan]
-step_rad = 0.2
-
-[[fusion]]
-method = "dumb"
-
-[[fusion]]
-method = "bayes"
-"""
+SMALL_SWEEP = sweep_toml(["1", "2"], 0.1, 0.2)
 
 
 @pytest.fixture

@@ -25,28 +25,12 @@ from rescuemap.experiment.sweep.config import load_sweep_config
 from rescuemap.experiment.sweep.plan import plan
 from rescuemap.experiment.sweep.records import SweepFolder, SweepResults
 
+from ._configs import sweep_toml
+
 pytestmark = pytest.mark.slow
 
 #: 24 tasks of about 0.1-0.3 s: long enough to kill a worker in the middle, short enough for a test.
-SWEEP_TOML = """
-[sweep]
-arenas = ["yellow"]
-positions = ["2"]
-noise_seeds = [0, 1]
-noise_scales = [0.0, 1.0]
-sensors = ["sonar", "ir"]
-sensor_models = ["murphy", "bounded"]
-resolutions_m = [0.05]
-
-[scan]
-step_rad = 0.1
-
-[[fusion]]
-method = "dumb"
-
-[[fusion]]
-method = "bayes"
-"""
+SWEEP_TOML = sweep_toml(["2"], 0.05, 0.1)
 CLI = "import sys; from rescuemap.cli import main; sys.exit(main(sys.argv[1:]))"
 
 
