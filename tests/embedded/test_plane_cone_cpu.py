@@ -10,7 +10,7 @@ from functools import cache
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from rescuemap.embedded.assembler import Program
@@ -130,7 +130,31 @@ def test_the_plane_cone_cross_checks(incidence: float, noise: float) -> None:
     assert c.boundary <= 10
 
 
+def test_the_check_fails_a_desktop_missing_a_voxel_in_fifty(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The margins explain roundings, not differences: the desktop's plane cones with every 50th voxel dropped
+    leave voxels on the machine's side only, and the check fails on those away from a boundary (measured: 371 of
+    the 449 dropped; a plane cone's voxels lie mostly within a few voxels of Region I's faces)."""
+    import rescuemap.mapping.planecone as planecone
+
+    full = planecone.plane_cone_voxels
+
+    def thinned(*args: object, **kwargs: object) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        keys, p, region = full(*args, **kwargs)  # type: ignore[arg-type]
+        keep = np.arange(keys.size) % 50 != 25
+        return keys[keep], p[keep], region[keep]
+
+    monkeypatch.setattr(planecone, "plane_cone_voxels", thinned)
+    raster = plane_raster(CONFIG, width=5, distance_m=4.5, incidence_deg=0.0, noise=0.005, seed=0)
+    c = check_plane_cone(replace(CONFIG, capacity=200000), raster, [12])
+    assert c.plane_cones == 1 and not c.passed
+    dropped = c.voxels_machine - c.voxels_common
+    assert c.unexplained >= 0.7 * dropped > 100
+
+
 @settings(max_examples=12, deadline=None)
+# Found by a fresh clone's run: a neighbour's cone at 4.5 m, where the machine's rounding of D / r moves the hit
+# point by more than the fixed margin (the check's _hit_rounding).
+@example(yaw=1.5, tilt=1.125, pitch=0.0, distance=4.5, incidence=0.0, noise=0.005)
 @given(
     yaw=st.floats(-math.pi, math.pi),
     tilt=st.floats(-1.2, 1.2),

@@ -899,7 +899,8 @@ class PlaneConeCheck:
         boundary: voxels on one side only or of different regions whose centre lies within the rounding of a
             boundary (the ball, the cone, the direction's band and range, Region I's faces, Region II's height, a
             carving neighbour's reach or cone): the two inputs' difference plus
-            :data:`PLANE_CONE_MARGIN_VOXELS`; unexplained: the rest (a pass has none).
+            :data:`PLANE_CONE_MARGIN_VOXELS` plus the machine's rounding of D / r carried into D and the hit point,
+            which grows with the range (:func:`_hit_rounding`); unexplained: the rest (a pass has none).
         max_ratio: the largest |P_machine - P_desktop| over the tolerance (formula 4 of the stored prior and the
             desktop's P, the model's P within its rounding), over the common voxels of the same region;
             max_p_diff: the largest |P_machine - P_desktop| there.
@@ -957,6 +958,23 @@ def _plane_cone_quantities(
         out[:, 7] = np.min(np.abs(dist - reach[None, :]), axis=1)
         out[:, 8] = np.min(np.abs(np.einsum("mki,ki->mk", q, nb_u) - dist * cos_b), axis=1)
     return np.asarray(np.nan_to_num(out, nan=0.0), dtype=np.float64)
+
+
+def _hit_rounding(c: NDArray[np.float64], o: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(m, 9) what the machine's rounding of D / r adds to each boundary quantity of :func:`_plane_cone_quantities`
+    (voxel units) at voxel centres ``c`` (m, 3) from origin ``o``: it takes ``t = D / r`` to one unit, then
+    ``D = t r`` and the hit point ``o + t (c - o)`` (each to one unit more), so D is off by up to ``(r + 1)`` units
+    and the hit point by ``(|c - o|_1 + 3)`` units, r times what the fixed margin allows at a few metres. Enters
+    D's band and range and Region II's height (D's), the neighbour's reach (the hit point's) and its cone (twice
+    that: the dot product and the distance)."""
+    w = c - o
+    d_D = ULP * (np.linalg.norm(w, axis=1) + 1.0)
+    d_hit = ULP * (np.abs(w).sum(axis=1) + 3.0)
+    out = np.zeros((c.shape[0], 9))
+    out[:, 2] = out[:, 3] = out[:, 6] = d_D
+    out[:, 7] = d_hit
+    out[:, 8] = 2.0 * d_hit
+    return out
 
 
 def check_plane_cone(config: KernelConfig, raster: PlaneRaster, targets: list[int] | None = None) -> PlaneConeCheck:
@@ -1052,7 +1070,7 @@ def check_plane_cone(config: KernelConfig, raster: PlaneRaster, targets: list[in
             common_args = (d, A, band, rmax_v, cos_b, es_per, settings.grazing_voxels)
             q_d = _plane_cone_quantities(c, o_v[slot], u_unit[slot], n_unit, *common_args, o_v[nb], u_unit[nb], reach)
             q_m = _plane_cone_quantities(c, o_v[slot], u_q[slot], n_q, *common_args, o_v[nb], u_q[nb], reach)
-            near = np.abs(q_d) <= np.abs(q_d - q_m) + PLANE_CONE_MARGIN_VOXELS
+            near = np.abs(q_d) <= np.abs(q_d - q_m) + PLANE_CONE_MARGIN_VOXELS + _hit_rounding(c, o_v[slot])
             ok = near.any(axis=1)
             boundary += int(np.count_nonzero(ok))
             unexplained += int(np.count_nonzero(~ok))
